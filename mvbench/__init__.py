@@ -1,0 +1,15 @@
+"""mvbench: multi-view markerless pose evaluation.
+
+The public surface, one name per line.
+"""
+
+from mvbench.camera import Camera as Camera
+from mvbench.camera import Rig as Rig
+from mvbench.errors import InputError as InputError
+from mvbench.keypoints import KeypointSet as KeypointSet
+from mvbench.keypoints import read_keypoints as read_keypoints
+from mvbench.keypoints import write_keypoints as write_keypoints
+from mvbench.cohort import load_cohort as load_cohort
+from mvbench import layouts as layouts
+
+__version__ = "0.1.0"

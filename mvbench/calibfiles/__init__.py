@@ -1,0 +1,49 @@
+"""Calibration file formats: anipose TOML (the native one), Pose2Sim TOML and OpenCV YAML.
+
+Each format is one module with ``read(path) -> Rig`` and ``write(rig, path)``, registered by name
+in :data:`FORMATS`. Readers convert to mm and the world → camera convention of DESIGN §3.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from mvbench.calibfiles import anipose, opencv_yaml, pose2sim
+from mvbench.errors import InputError
+
+FORMATS = {
+    "anipose": anipose,
+    "pose2sim": pose2sim,
+    "opencv": opencv_yaml,
+}
+
+
+def detect_format(path: str | Path) -> str:
+    """Guess a calibration file's format from its name and contents."""
+    path = Path(path)
+    if path.is_dir() or path.suffix.lower() in (".yml", ".yaml"):
+        return "opencv"
+    return "pose2sim" if pose2sim.looks_like(path) else "anipose"
+
+
+def read_rig(path: str | Path, format: str = "auto"):
+    """Read a rig from ``path``; ``format`` is a key of :data:`FORMATS` or ``"auto"``."""
+    path = Path(path)
+    if not path.exists():
+        raise InputError(path, "calibration file not found")
+    fmt = detect_format(path) if format == "auto" else format
+    if fmt not in FORMATS:
+        raise InputError(None, f"unknown calibration format {fmt!r}; choose from {sorted(FORMATS)}")
+    try:
+        return FORMATS[fmt].read(path)
+    except InputError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - any parse failure is reported as bad input
+        raise InputError(path, f"cannot read {fmt} calibration: {exc}") from exc
+
+
+def write_rig(rig, path: str | Path, format: str = "anipose") -> None:
+    """Write ``rig`` to ``path`` atomically in ``format``."""
+    if format not in FORMATS:
+        raise InputError(None, f"unknown calibration format {format!r}; choose from {sorted(FORMATS)}")
+    FORMATS[format].write(rig, Path(path))

@@ -1,0 +1,60 @@
+"""Pose2Sim's TOML: one section per camera named after it, translations in metres, 4 distortion
+terms (k1 k2 p1 p2), sections in file order."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import tomli_w
+
+from mvbench import _atomic
+from mvbench.calibfiles._toml import load_toml, unit_scale
+from mvbench.calibfiles.anipose import camera_from_section, section_of
+from mvbench.errors import InputError
+
+_ANIPOSE_SECTION = re.compile(r"^cam_\d+$")
+
+
+def looks_like(path: Path) -> bool:
+    """True for Pose2Sim's variant: camera sections not named ``cam_N``, or no ``units`` and 4 terms."""
+    try:
+        data = load_toml(path)
+    except Exception:  # noqa: BLE001 - let the real reader report the parse error
+        return False
+    cams = {k: v for k, v in data.items() if k != "metadata" and isinstance(v, dict) and "matrix" in v}
+    if not cams:
+        return False
+    if any(not _ANIPOSE_SECTION.match(k) for k in cams):
+        return True
+    units_given = "units" in data.get("metadata", {})
+    return not units_given and all(len(v.get("distortions", [])) == 4 for v in cams.values())
+
+
+def read(path: Path):
+    from mvbench.camera import Rig
+
+    data = load_toml(path)
+    meta = dict(data.get("metadata", {}))
+    scale = unit_scale(str(meta.get("units", "m")), path)
+    cams = [
+        camera_from_section(key, sec, scale)
+        for key, sec in data.items()
+        if key != "metadata" and isinstance(sec, dict) and "matrix" in sec
+    ]
+    if not cams:
+        raise InputError(path, "no camera sections found")
+    meta["units"] = "mm"
+    return Rig(cams, metadata=meta)
+
+
+def write(rig, path: Path) -> None:
+    doc = {}
+    for cam in rig.cameras:
+        if cam.dist.size > 4 and any(abs(v) > 0 for v in cam.dist[4:]):
+            raise InputError(path, f"camera {cam.name} uses k3+ distortion, which Pose2Sim's 4-term model cannot hold")
+        sec = section_of(cam, scale_from_mm=1e-3)
+        sec["distortions"] = cam.dist[:4].tolist()
+        doc[cam.name] = sec
+    doc["metadata"] = {"adjusted": False, "error": float(rig.metadata.get("error", 0.0))}
+    _atomic.write_text(path, tomli_w.dumps(doc))

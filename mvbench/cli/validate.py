@@ -1,0 +1,27 @@
+"""``mvbench validate COHORT``: check a cohort's files, one line per problem."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from mvbench.cli import app
+
+
+@app.command()
+def validate(
+    cohort: Path = typer.Argument(..., help="cohort directory"),
+    source: list[str] = typer.Option(None, "--source", help="only check these keypoint sources"),
+) -> None:
+    """Validate a cohort: calibration files, keypoint files per camera, layouts, frame indices."""
+    from mvbench.cohort import load_cohort, validate_cohort
+    from mvbench.errors import InputError
+
+    c = load_cohort(cohort)
+    problems = validate_cohort(c, sources=source or None)
+    for p in problems:
+        typer.echo(str(p), err=True)
+    if problems:
+        raise InputError(cohort, f"{len(problems)} problem(s) found")
+    typer.echo(f"{cohort}: {len(c.subjects)} subjects, {len(c.sessions)} sessions, {len(c.recordings)} recordings, OK")

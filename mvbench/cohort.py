@@ -1,0 +1,220 @@
+"""A cohort on disk (DESIGN §4): subjects → sessions → recordings → keypoint sources per camera.
+
+```
+COHORT/<subject>/<session>/session.toml   # subject, session, date, fps, cameras, calibration
+COHORT/<subject>/<session>/calibration.toml
+COHORT/<subject>/<session>/<recording>/keypoints/<source>/<camera>.npz
+```
+
+Loading is lazy: :func:`load_cohort` reads the ``session.toml`` files and lists what exists;
+keypoint files are opened by :meth:`Recording.load`. :func:`validate_cohort` opens everything and
+returns one :class:`Problem` per fault (never stops at the first).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as _dt
+from pathlib import Path
+
+from mvbench.calibfiles._toml import load_toml
+from mvbench.errors import InputError
+from mvbench.keypoints import KeypointSet, read_keypoints
+
+GROUND_TRUTH_FILE = "ground_truth.npz"  # written by `mvbench synth` beside each recording
+
+
+@dataclasses.dataclass
+class Recording:
+    name: str
+    path: Path
+    session: "Session"
+
+    @property
+    def id(self) -> str:
+        """``subject/session/recording``."""
+        return f"{self.session.subject}/{self.session.name}/{self.name}"
+
+    def sources(self) -> list[str]:
+        d = self.path / "keypoints"
+        return sorted(p.name for p in d.iterdir() if p.is_dir()) if d.is_dir() else []
+
+    def keypoint_path(self, source: str, camera: str) -> Path:
+        return self.path / "keypoints" / source / f"{camera}.npz"
+
+    def video_path(self, camera: str) -> Path:
+        return self.path / "videos" / f"{camera}.mp4"
+
+    def load(self, source: str, camera: str) -> KeypointSet:
+        """Read one camera's keypoints of ``source``; :class:`InputError` naming the file if bad."""
+        return read_keypoints(self.keypoint_path(source, camera))
+
+    @property
+    def ground_truth_path(self) -> Path:
+        return self.path / GROUND_TRUTH_FILE
+
+
+@dataclasses.dataclass
+class Session:
+    subject: str
+    name: str
+    path: Path
+    date: _dt.date | None
+    fps: float
+    cameras: list[str]
+    calibration: str
+    recordings: list[Recording] = dataclasses.field(default_factory=list)
+
+    @property
+    def calibration_path(self) -> Path:
+        return self.path / self.calibration
+
+    def rig(self):
+        """The session's calibration as a :class:`mvbench.Rig`, in the order of ``cameras``."""
+        from mvbench.camera import Rig
+
+        rig = Rig.load(self.calibration_path)
+        missing = [c for c in self.cameras if c not in rig.names]
+        if missing:
+            raise InputError(self.calibration_path, f"calibration lacks camera(s) {', '.join(missing)} listed in session.toml")
+        return rig.subset(self.cameras)
+
+
+@dataclasses.dataclass
+class Subject:
+    name: str
+    sessions: list[Session] = dataclasses.field(default_factory=list)
+
+    @property
+    def recordings(self) -> list[Recording]:
+        """All recordings in study order: by session date, then session name, then recording name."""
+        return [r for s in self.sessions for r in s.recordings]
+
+    @property
+    def earliest_recording(self) -> Recording | None:
+        recs = self.recordings
+        return recs[0] if recs else None
+
+
+@dataclasses.dataclass
+class Cohort:
+    path: Path
+    subjects: list[Subject]
+
+    @property
+    def recordings(self) -> list[Recording]:
+        return [r for s in self.subjects for r in s.recordings]
+
+    @property
+    def sessions(self) -> list[Session]:
+        return [s for subj in self.subjects for s in subj.sessions]
+
+    def subject(self, name: str) -> Subject:
+        for s in self.subjects:
+            if s.name == name:
+                return s
+        raise KeyError(name)
+
+
+def read_session(path: Path) -> Session:
+    """Parse ``<session>/session.toml``; :class:`InputError` naming it on any problem."""
+    toml_path = path / "session.toml"
+    try:
+        data = load_toml(toml_path)
+    except FileNotFoundError:
+        raise InputError(toml_path, "session.toml not found") from None
+    except Exception as exc:  # noqa: BLE001
+        raise InputError(toml_path, f"invalid TOML ({exc})") from None
+    missing = [k for k in ("cameras",) if k not in data]
+    if missing:
+        raise InputError(toml_path, f"missing key(s) {', '.join(missing)}")
+    cams = data["cameras"]
+    if not isinstance(cams, list) or not cams or not all(isinstance(c, str) for c in cams):
+        raise InputError(toml_path, "'cameras' must be a non-empty list of camera names")
+    date = data.get("date")
+    if isinstance(date, str):
+        try:
+            date = _dt.date.fromisoformat(date[:10])
+        except ValueError:
+            raise InputError(toml_path, f"'date' is not ISO 8601: {date!r}") from None
+    elif isinstance(date, _dt.datetime):
+        date = date.date()
+    session = Session(
+        subject=str(data.get("subject", path.parent.name)),
+        name=str(data.get("session", path.name)),
+        path=path,
+        date=date,
+        fps=float(data.get("fps", 30.0)),
+        cameras=list(cams),
+        calibration=str(data.get("calibration", "calibration.toml")),
+    )
+    recs = sorted(p for p in path.iterdir() if p.is_dir() and ((p / "keypoints").is_dir() or (p / "videos").is_dir()))
+    session.recordings = [Recording(p.name, p, session) for p in recs]
+    return session
+
+
+def load_cohort(path: str | Path) -> Cohort:
+    """Index a cohort directory (no keypoint file is opened).
+
+    Raises:
+        InputError: the directory does not exist, holds no session, or a session.toml is bad.
+    """
+    root = Path(path)
+    if not root.is_dir():
+        raise InputError(root, "cohort directory not found")
+    by_subject: dict[str, list[Session]] = {}
+    for toml_path in sorted(root.glob("*/*/session.toml")):
+        s = read_session(toml_path.parent)
+        by_subject.setdefault(s.subject, []).append(s)
+    if not by_subject:
+        raise InputError(root, "no <subject>/<session>/session.toml found")
+    subjects = []
+    for name in sorted(by_subject):
+        sessions = sorted(by_subject[name], key=lambda s: (s.date or _dt.date.min, s.name))
+        subjects.append(Subject(name, sessions))
+    return Cohort(root, subjects)
+
+
+@dataclasses.dataclass(frozen=True)
+class Problem:
+    """One validation problem: the file at fault and what is wrong."""
+
+    path: str
+    problem: str
+
+    def __str__(self) -> str:
+        return f"{self.path}: {self.problem}"
+
+
+def validate_cohort(cohort: Cohort, sources: list[str] | None = None) -> list[Problem]:
+    """Check every session and keypoint file; one :class:`Problem` per fault.
+
+    Checks: calibration file present and readable and holding the session's cameras; every camera of
+    session.toml has a file in every source folder of each recording; keypoint files readable with
+    valid contents (layout, shapes, increasing frame_index, no NaN confidence on finite points);
+    one layout per source within a recording.
+    """
+    problems: list[Problem] = []
+    for session in cohort.sessions:
+        try:
+            session.rig()
+        except InputError as exc:
+            problems.append(Problem(exc.path or str(session.calibration_path), exc.problem))
+        for rec in session.recordings:
+            for source in sources or rec.sources():
+                layouts = {}
+                for cam in session.cameras:
+                    p = rec.keypoint_path(source, cam)
+                    if not p.exists():
+                        problems.append(Problem(str(p), f"camera {cam} is listed in session.toml but has no {source} keypoint file"))
+                        continue
+                    try:
+                        kp = read_keypoints(p)
+                    except InputError as exc:
+                        problems.append(Problem(exc.path, exc.problem))
+                        continue
+                    layouts[cam] = kp.layout
+                if len(set(layouts.values())) > 1:
+                    problems.append(Problem(str(rec.path / "keypoints" / source),
+                                            f"layout mismatch across cameras: {layouts}"))
+    return problems
