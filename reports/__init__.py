@@ -1,0 +1,31 @@
+"""Per-infant statistics, paper tables, slope plots and loss tables (DESIGN §7)."""
+
+from reports.losses import loss_composition as loss_composition
+from reports.losses import loss_table as loss_table
+from reports.losses import read_train_log as read_train_log
+from reports.metrics_meta import METRICS as METRICS
+from reports.metrics_meta import MetricMeta as MetricMeta
+from reports.metrics_meta import metric_meta as metric_meta
+from reports.render import Cell as Cell
+from reports.render import Table as Table
+from reports.render import to_csv as to_csv
+from reports.render import to_latex as to_latex
+from reports.render import to_markdown as to_markdown
+from reports.report import write_report as write_report
+from reports.results import load_results as load_results
+from reports.results import read_per_infant as read_per_infant
+from reports.slopes import save_figure as save_figure
+from reports.slopes import slope_figure as slope_figure
+from reports.stats import Paired as Paired
+from reports.stats import Summary as Summary
+from reports.stats import comparison_table as comparison_table
+from reports.stats import niqr as niqr
+from reports.stats import paired_wilcoxon as paired_wilcoxon
+from reports.stats import significance_mark as significance_mark
+from reports.stats import stats_table as stats_table
+from reports.stats import summarize as summarize
+from reports.stats import summary_table as summary_table
+from reports.tables import ablation_table as ablation_table
+from reports.tables import main_table as main_table
+from reports.tables import read_published as read_published
+from reports.tables import wilcoxon_table as wilcoxon_table

@@ -1,0 +1,111 @@
+"""Reading the evaluate harness's ``per_infant.csv`` from one or several results directories.
+
+Input contract (DESIGN §8): ``RESULTS_DIR/per_infant.csv``, long form, columns
+``model, subject, metric, value, n``; ``value`` may be NaN (that infant is missing for that metric).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import pandas as pd
+
+from mvbench.errors import InputError
+
+COLUMNS = ("model", "subject", "metric", "value", "n")
+FILENAME = "per_infant.csv"
+
+
+def per_infant_path(results: str | os.PathLike) -> Path:
+    """``results/per_infant.csv``, or ``results`` itself when it is a CSV file."""
+    p = Path(results)
+    return p if p.is_file() and p.suffix == ".csv" else p / FILENAME
+
+
+def read_per_infant(results: str | os.PathLike) -> pd.DataFrame:
+    """Read and check one ``per_infant.csv``.
+
+    Args:
+        results: a results directory (or the CSV file itself).
+
+    Returns:
+        DataFrame with columns ``model, subject, metric`` (str), ``value`` (float, NaN = missing),
+        ``n`` (float; NaN where the file leaves it empty).
+
+    Raises:
+        InputError: file missing or unreadable, columns missing, non-numeric values, or one
+            (model, subject, metric) given twice with different values.
+    """
+    path = per_infant_path(results)
+    if not path.is_file():
+        raise InputError(path, "not found (run `mvbench evaluate ... --out DIR` first)")
+    try:
+        df = pd.read_csv(path, dtype={"model": str, "subject": str, "metric": str})
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        raise InputError(path, f"not a readable CSV ({type(exc).__name__})") from None
+    missing = [c for c in COLUMNS if c not in df.columns]
+    if missing:
+        raise InputError(path, f"missing column(s) {', '.join(missing)}; need {', '.join(COLUMNS)}")
+    df = df[list(COLUMNS)].copy()
+    for col in ("value", "n"):
+        num = pd.to_numeric(df[col], errors="coerce")
+        bad = num.isna() & df[col].notna() & (df[col].astype(str).str.lower() != "nan")
+        if bad.any():
+            row = int(np.flatnonzero(bad.to_numpy())[0]) + 2
+            raise InputError(path, f"line {row}: {col}={df[col].iloc[row - 2]!r} is not a number")
+        df[col] = num.astype(float)
+    if df[["model", "subject", "metric"]].isna().any().any():
+        raise InputError(path, "empty model, subject or metric")
+    df = _dedupe(df, path)
+    return df.reset_index(drop=True)
+
+
+def _same(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.isclose(a, b, rtol=1e-12, atol=0.0, equal_nan=True)
+
+
+def _dedupe(df: pd.DataFrame, path: Path) -> pd.DataFrame:
+    """Drop repeated (model, subject, metric) rows that agree; raise if they disagree."""
+    key = ["model", "subject", "metric"]
+    first = df.groupby(key, sort=False)["value"].transform("first").to_numpy(float)
+    if not _same(df["value"].to_numpy(float), first).all():
+        dup = df[~_same(df["value"].to_numpy(float), first)].iloc[0]
+        raise InputError(path, f"{dup['model']}/{dup['subject']}/{dup['metric']} has two values")
+    return df.drop_duplicates(subset=key, keep="first")
+
+
+def load_results(results_dirs: Sequence[str | os.PathLike]) -> pd.DataFrame:
+    """Read several results directories into one long table.
+
+    A model that appears in several directories with the same values (e.g. the baseline, scored
+    in every run) is kept once. A model name whose values differ between directories is renamed
+    ``<dirname>/<model>`` in every directory that has it, so the two are reported separately.
+
+    Returns:
+        DataFrame with the :data:`COLUMNS` plus ``source`` (the directory the row came from).
+    """
+    if not results_dirs:
+        raise InputError(None, "no results directory given")
+    frames = []
+    for d in results_dirs:
+        df = read_per_infant(d)
+        p = per_infant_path(d).resolve()
+        df["source"] = p.parent.name if p.name == FILENAME else p.stem
+        frames.append(df)
+    allrows = pd.concat(frames, ignore_index=True)
+    key = ["model", "subject", "metric"]
+    vals = allrows["value"].to_numpy(float)
+    first = allrows.groupby(key, sort=False)["value"].transform("first").to_numpy(float)
+    conflicted = set(allrows.loc[~_same(vals, first), "model"])
+    if conflicted:
+        renamed = allrows["source"].astype(str) + "/" + allrows["model"]
+        allrows["model"] = np.where(allrows["model"].isin(conflicted), renamed, allrows["model"])
+        vals = allrows["value"].to_numpy(float)
+        first = allrows.groupby(key, sort=False)["value"].transform("first").to_numpy(float)
+        if not _same(vals, first).all():  # two directories with the same basename
+            raise InputError(None, f"model(s) {', '.join(sorted(conflicted))} differ between "
+                                   "directories that share a name; rename the directories")
+    return allrows.drop_duplicates(subset=key, keep="first").reset_index(drop=True)
