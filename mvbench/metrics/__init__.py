@@ -1,0 +1,9 @@
+"""Multi-view and same-view metrics (DESIGN §6): pure functions on arrays, no I/O."""
+
+from mvbench.metrics.consistency import consistency as consistency
+from mvbench.metrics.pck import pck as pck
+from mvbench.metrics.procrustes import pa_mpjpe as pa_mpjpe
+from mvbench.metrics.procrustes import umeyama as umeyama
+from mvbench.metrics.reprojection import gc as gc
+from mvbench.metrics.reprojection import mean_reprojection as mean_reprojection
+from mvbench.metrics.reprojection import reprojection_errors as reprojection_errors

@@ -1,0 +1,79 @@
+"""Reprojection error of a triangulated reconstruction (DESIGN §6), pure array functions."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def reprojection_errors(rig, points_world, keypoints) -> np.ndarray:
+    """Distance between each detection and its 3D point reprojected through that camera.
+
+    The projection includes each camera's full distortion model.
+
+    Args:
+        rig: :class:`mvbench.Rig` with C cameras.
+        points_world: ``[*S, 3]`` world points, mm (e.g. ``[T, J, 3]``); NaN for missing points.
+        keypoints: ``[C, *S, ≥2]`` detections (x px, y px, …) in the rig's camera order.
+
+    Returns:
+        ``[C, *S]`` errors in px; NaN where the 3D point or the detection is NaN.
+    """
+    pts = np.asarray(points_world, dtype=np.float64)
+    kp = np.asarray(keypoints, dtype=np.float64)
+    if kp.shape[0] != len(rig) or kp.shape[1:-1] != pts.shape[:-1]:
+        raise ValueError(f"keypoints {kp.shape} do not match rig of {len(rig)} cameras and points {pts.shape}")
+    proj = rig.project(pts)
+    return np.sqrt(np.sum((proj - kp[..., :2]) ** 2, axis=-1))
+
+
+def _gated(err_px, conf, gate):
+    err = np.asarray(err_px, dtype=np.float64)
+    conf = np.asarray(conf, dtype=np.float64)
+    if err.shape != conf.shape:
+        raise ValueError(f"err_px {err.shape} and conf {conf.shape} differ in shape")
+    with np.errstate(invalid="ignore"):
+        return err, conf > gate
+
+
+def mean_reprojection(err_px, conf, gate: float = 0.5) -> tuple[float, int]:
+    """Mean reprojection error over the detections with confidence > ``gate``.
+
+    Args:
+        err_px: ``[...]`` errors, px (from :func:`reprojection_errors`).
+        conf: ``[...]`` detection confidences, same shape.
+        gate: strict confidence gate.
+
+    Returns:
+        ``(mean px, n)`` over gated detections whose error is finite (a NaN 3D point is left out
+        here; :func:`gc` counts it as a miss). ``(nan, 0)`` when there are none.
+    """
+    err, keep = _gated(err_px, conf, gate)
+    sel = err[keep & np.isfinite(err)]
+    return (float(sel.mean()) if sel.size else float("nan")), int(sel.size)
+
+
+def gc(err_px, conf, d: float, gate: float = 0.5, detected=None) -> tuple[float, int]:
+    """Geometric consistency GC_d: fraction of gated detections reprojecting within ``d`` px.
+
+    Args:
+        err_px: ``[...]`` reprojection errors, px; NaN where the 3D point is missing (a miss) or
+            the detection itself is missing.
+        conf: ``[...]`` confidences; a detection counts when ``conf > gate``.
+        d: threshold, px (strict: ``err < d``).
+        gate: confidence gate.
+        detected: optional ``[...]`` bool, whether the 2D detection is finite. Without it a
+            detection is taken as present wherever its confidence passes the gate, so a NaN error
+            there is a miss (pass ``np.isfinite(keypoints[..., :2]).all(-1)`` to drop NaN 2D).
+
+    Returns:
+        ``(fraction, n)`` with n the number of gated detections; ``(nan, 0)`` when none.
+    """
+    err, keep = _gated(err_px, conf, gate)
+    if detected is not None:
+        keep &= np.asarray(detected, dtype=bool)
+    n = int(keep.sum())
+    if n == 0:
+        return float("nan"), 0
+    with np.errstate(invalid="ignore"):
+        hit = keep & (err < d)  # NaN < d is False: a missing 3D point is a miss
+    return float(hit.sum() / n), n

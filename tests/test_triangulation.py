@@ -1,0 +1,344 @@
+"""Triangulation against ground truth and against a slow per-point reference of the published method."""
+
+from __future__ import annotations
+
+import itertools
+
+import cv2
+import numpy as np
+import pytest
+
+from mvbench import Camera, Rig
+from mvbench.errors import InputError
+from mvbench.triangulation import (
+    read_triangulation,
+    triangulate,
+    triangulate_weighted,
+    write_triangulation,
+)
+
+STRONG_DIST = (-0.32, 0.11, 0.002, -0.0015, -0.015)
+
+
+def look_at(center, target):
+    z = target - center
+    z = z / np.linalg.norm(z)
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    R = np.stack([x, np.cross(z, x), z])
+    return R, -R @ center
+
+
+def make_rig(C, seed=0, dist=STRONG_DIST, radius=3000.0):
+    """C cameras on a ring around the origin, looking at it, with lens distortion."""
+    rng = np.random.default_rng(seed)
+    cams = []
+    for c in range(C):
+        az = 2 * np.pi * c / C + rng.uniform(-0.2, 0.2)
+        el = rng.uniform(0.4, 0.9)
+        center = radius * np.array([np.cos(az) * np.cos(el), np.sin(az) * np.cos(el), np.sin(el)])
+        R, t = look_at(center, rng.normal(0, 50, 3))
+        f = rng.uniform(1300, 1500)
+        K = np.array([[f, 0, 960 + rng.uniform(-20, 20)], [0, f * 1.002, 540 + rng.uniform(-20, 20)], [0, 0, 1]])
+        cams.append(Camera(f"cam{c + 1:02d}", (1920, 1080), K, np.array(dist) * rng.uniform(0.8, 1.2, 5), R, t))
+    return Rig(cams)
+
+
+def observe(rig, X, noise_px=0.0, seed=1, conf=1.0):
+    rng = np.random.default_rng(seed)
+    px = rig.project(X)
+    px = px + rng.normal(0, noise_px, px.shape) if noise_px else px
+    return np.concatenate([px, np.full(px.shape[:-1] + (1,), conf)], axis=-1)
+
+
+def add_outliers(kp, frac=0.05, seed=2):
+    """Gross outliers (30–150 px) given mid confidence (0.5–0.75); inliers get 0.6–1.0."""
+    rng = np.random.default_rng(seed)
+    kp = kp.copy()
+    out = rng.random(kp.shape[:-1]) < frac
+    shift = rng.uniform(30, 150, kp.shape[:-1] + (2,)) * rng.choice([-1, 1], kp.shape[:-1] + (2,))
+    kp[..., :2] += out[..., None] * shift
+    kp[..., 2] = np.where(out, rng.uniform(0.5, 0.75, out.shape), rng.uniform(0.6, 1.0, out.shape))
+    return kp, out
+
+
+def err3d(tri, X):
+    return np.linalg.norm(tri.points - X, axis=-1)
+
+
+@pytest.mark.parametrize("method,refine", [("dlt", False), ("robust", False), ("robust", True)])
+def test_exact_recovery_noise_free_with_strong_distortion(method, refine):
+    rig = make_rig(6)
+    X = np.random.default_rng(3).normal(0, 400, (50, 7, 3))
+    kp = observe(rig, X)
+    # the distortion is strong: ignoring it would move corner points by tens of px
+    K0 = rig.cameras[0]
+    assert np.nanmax(np.abs(kp[0, ..., :2] - K0.replace(dist=np.zeros(5)).project(X))) > 20
+    tri = triangulate(rig, kp, method=method, refine=refine)
+    assert tri.points.shape == (50, 7, 3) and tri.weights.shape == (6, 50, 7)
+    assert tri.confidence.shape == (50, 7) and tri.n_cameras.shape == (50, 7)
+    assert tri.points.dtype == np.float64
+    assert np.max(err3d(tri, X)) <= 1e-6
+    assert tri.n_failed == 0 and np.all(tri.n_cameras == 6)
+    np.testing.assert_allclose(tri.confidence, 1.0, atol=1e-9)
+
+
+def test_error_falls_with_more_cameras():
+    X = np.random.default_rng(4).normal(0, 300, (4000, 3))
+    errs = []
+    for C in (2, 4, 8):
+        rig = make_rig(C, seed=5)
+        tri = triangulate(rig, observe(rig, X, noise_px=1.0, seed=C))
+        errs.append(np.mean(err3d(tri, X)))
+    assert errs[0] > errs[1] > errs[2]
+    assert errs[2] < 0.6 * errs[0]
+
+
+def test_outliers_rejected():
+    rig = make_rig(8, seed=6)
+    X = np.random.default_rng(7).normal(0, 300, (4000, 3))
+    kp, out = add_outliers(observe(rig, X, noise_px=1.0))
+    e_dlt = np.mean(err3d(triangulate(rig, kp, method="dlt"), X))
+    e_pub = np.mean(err3d(triangulate(rig, kp, refine=False), X))
+    e_rob = np.mean(err3d(triangulate(rig, kp), X))
+    e_oracle = np.mean(err3d(triangulate_weighted(rig, kp, (~out).astype(float)), X))
+    assert e_rob < 0.2 * e_dlt
+    assert e_pub < 0.5 * e_dlt
+    assert e_rob <= 1.15 * e_oracle
+    assert e_rob <= e_pub
+
+
+def test_clean_data_robust_matches_dlt():
+    rig = make_rig(8, seed=8)
+    X = np.random.default_rng(9).normal(0, 300, (3000, 3))
+    kp = observe(rig, X, noise_px=1.0)
+    e_dlt = np.mean(err3d(triangulate(rig, kp, method="dlt"), X))
+    e_rob = np.mean(err3d(triangulate(rig, kp), X))
+    assert e_rob <= 1.05 * e_dlt
+
+
+def test_nan_and_zero_confidence_detections_are_dropped():
+    rig = make_rig(5, seed=10)
+    X = np.random.default_rng(11).normal(0, 300, (200, 3))
+    kp = observe(rig, X)
+    kp[0, :50, :2] = np.nan  # missing coordinates
+    kp[1, 50:100, 2] = 0.0  # confidence 0
+    kp[2, 100:150, 2] = np.nan  # NaN confidence
+    kp[3, 150:, 2] = 0.49  # below the gate
+    kp[4, 150:, :2] += 500.0  # garbage coordinates that must be ignored by the gate …
+    kp[4, 150:, 2] = 0.2  # … because their confidence is low
+    for method in ("dlt", "robust"):
+        tri = triangulate(rig, kp, method=method)
+        assert np.max(err3d(tri, X)) <= 1e-6
+        np.testing.assert_array_equal(tri.n_cameras[:150], 4)
+        np.testing.assert_array_equal(tri.n_cameras[150:], 3)
+        assert np.all(tri.weights[0, :50] == 0) and np.all(tri.weights[1, 50:100] == 0)
+        assert np.all(tri.weights[3:, 150:] == 0)
+
+
+def test_two_camera_and_one_camera_points():
+    rig = make_rig(4, seed=12)
+    X = np.random.default_rng(13).normal(0, 300, (30, 3))
+    kp = observe(rig, X, conf=0.9)
+    kp[2:, :10, 2] = 0.0  # points 0–9: two cameras
+    kp[1:, 10:20, :2] = np.nan  # points 10–19: one camera
+    kp[:, 20:25, 2] = 0.0  # points 20–24: none
+    for method in ("dlt", "robust"):
+        tri = triangulate(rig, kp, method=method)
+        assert np.max(err3d(tri, X)[:10]) <= 1e-6
+        assert np.all(np.isnan(tri.points[10:25]))
+        assert np.all(np.isfinite(tri.points[25:]))
+        assert tri.n_failed == 15
+        np.testing.assert_array_equal(tri.n_cameras[:25], [2] * 10 + [1] * 10 + [0] * 5)
+        assert np.all(tri.weights[:, 10:25] == 0) and np.all(np.isnan(tri.confidence[10:25]))
+    np.testing.assert_allclose(triangulate(rig, kp, method="dlt").confidence[25:], 0.9)
+
+
+def test_weighted_dlt_is_scale_invariant_and_survives_tiny_weights():
+    rig = make_rig(4, seed=24)
+    X = np.random.default_rng(25).normal(0, 300, (100, 3))
+    kp = observe(rig, X, noise_px=1.0)
+    w = np.random.default_rng(26).uniform(0.1, 1.0, (4, 100))
+    a = triangulate_weighted(rig, kp, w).points
+    b = triangulate_weighted(rig, kp, w * 1e-200).points  # w² would underflow to 0 unnormalised
+    np.testing.assert_allclose(a, b, atol=1e-9)
+    assert np.mean(err3d(triangulate_weighted(rig, kp, w), X)) < 5.0
+
+
+def test_single_camera_rig_gives_nan_not_exception():
+    rig = make_rig(1, seed=14)
+    tri = triangulate(rig, observe(rig, np.zeros((3, 3)) + 10.0))
+    assert tri.n_failed == 3 and np.all(np.isnan(tri.points))
+
+
+# ---- the published method, written the slow, obvious way -----------------------------------
+
+def reference_published(rig, kp, sigma_mm=150.0, gate=0.5):
+    """Per-point loops: pairs → Weiszfeld → median pair weight per camera → weighted DLT.
+
+    Undistortion through OpenCV (iterated to convergence); each DLT is the inhomogeneous linear
+    least squares on the rows x·P₃ − P₁, y·P₃ − P₂ of [R | t], rows multiplied by the weights.
+    """
+    C, N = kp.shape[:2]
+    xy = np.full((C, N, 2), np.nan)
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-14)
+    for c, cam in enumerate(rig.cameras):
+        src = np.ascontiguousarray(np.nan_to_num(kp[c, :, :2]).reshape(-1, 1, 2))
+        und = cv2.undistortPoints(src, cam.K, cam.dist, R=None, P=None, criteria=crit)
+        xy[c] = und.reshape(-1, 2)
+
+    def dlt(cams, obs, w):
+        A, b = [], []
+        for c, (x, y), wc in zip(cams, obs, w):
+            R, t = rig.cameras[c].R, rig.cameras[c].t
+            A += [wc * (x * R[2] - R[0]), wc * (y * R[2] - R[1])]
+            b += [wc * (t[0] - x * t[2]), wc * (t[1] - y * t[2])]
+        return np.linalg.lstsq(np.array(A), np.array(b), rcond=None)[0]
+
+    out = np.full((N, 3), np.nan)
+    weights = np.zeros((C, N))
+    for n in range(N):
+        cams = [c for c in range(C) if np.isfinite(kp[c, n, :3]).all() and kp[c, n, 2] >= gate]
+        if len(cams) < 2:
+            continue
+        pairs = list(itertools.combinations(cams, 2))
+        pts = np.array([dlt(p, xy[list(p), n], [1.0, 1.0]) for p in pairs])
+        y = pts.mean(axis=0)
+        for _ in range(100):
+            d = np.maximum(np.linalg.norm(pts - y, axis=1), 1e-9)
+            y_new = (pts / d[:, None]).sum(0) / (1 / d).sum()
+            step = np.linalg.norm(y_new - y)
+            y = y_new
+            if step < 1e-2:
+                break
+        wp = np.exp(-(np.linalg.norm(pts - y, axis=1) / sigma_mm) ** 2)
+        w = [np.median([wp[k] for k, p in enumerate(pairs) if c in p]) for c in cams]
+        out[n] = dlt(cams, xy[cams, n], w)
+        weights[cams, n] = w
+    return out, weights
+
+
+def test_refine_false_matches_per_point_reference():
+    rig = make_rig(6, seed=15)
+    X = np.random.default_rng(16).normal(0, 300, (300, 3))
+    kp, _ = add_outliers(observe(rig, X, noise_px=1.5), frac=0.15, seed=17)
+    kp[0, :40, :2] = np.nan
+    kp[1, 20:60, 2] = 0.1
+    kp[2:, 290:, 2] = 0.0  # two-camera and one-camera points
+    kp[1, 295:, 2] = 0.0
+    ref_pts, ref_w = reference_published(rig, kp)
+    tri = triangulate(rig, kp, refine=False)
+    np.testing.assert_array_equal(np.isnan(tri.points), np.isnan(ref_pts))
+    assert np.nanmax(np.abs(tri.points - ref_pts)) <= 0.1
+    assert np.nanmax(np.abs(tri.weights[:, :295] - ref_w[:, :295])) <= 1e-3
+    # the variant with moderate outliers lets σ = 150 mm through, yet the weights must still move
+    assert np.nanmin(ref_w[ref_w > 0]) < 0.99
+
+
+def test_refinement_reweights_in_pixels():
+    rig = make_rig(8, seed=18)
+    X = np.random.default_rng(19).normal(0, 300, (500, 3))
+    kp = observe(rig, X, noise_px=0.5)
+    kp[3, :, :2] += 40.0  # every detection of camera 3 is 40·√2 px off
+    tri = triangulate(rig, kp, sigma_px=10.0)
+    assert np.all(tri.weights[3] < np.exp(-25))  # exp(−(56/10)²) ≈ 0
+    assert np.all(tri.weights[[0, 1, 2, 4, 5, 6, 7]] > 0.9)
+    assert np.mean(err3d(tri, X)) < 1.0
+
+
+def test_accepts_any_leading_point_shape_and_rejects_wrong_camera_count():
+    rig = make_rig(3, seed=20)
+    X = np.random.default_rng(21).normal(0, 200, (2, 3, 4, 3))
+    tri = triangulate(rig, observe(rig, X))
+    assert tri.points.shape == (2, 3, 4, 3) and tri.weights.shape == (3, 2, 3, 4)
+    with pytest.raises(ValueError):
+        triangulate(rig, observe(rig, X)[:2])
+
+
+def test_write_read_roundtrip_and_bad_file(tmp_path):
+    rig = make_rig(3, seed=22)
+    X = np.random.default_rng(23).normal(0, 200, (5, 4, 3))
+    kp = observe(rig, X)
+    kp[:2, 0, 0, 2] = 0
+    tri = triangulate(rig, kp)
+    p = tmp_path / "triangulated" / "sapiens.npz"
+    write_triangulation(p, tri, np.arange(0, 50, 10), "coco17", rig.names, method="robust", sigma_mm=150.0,
+                        conf_gate=0.5, refine=True)
+    back, meta = read_triangulation(p)
+    np.testing.assert_array_equal(back.points, tri.points)
+    np.testing.assert_allclose(back.weights, tri.weights, rtol=1e-6)
+    np.testing.assert_array_equal(back.n_cameras, tri.n_cameras)
+    assert back.n_failed == tri.n_failed == 1
+    assert meta["cameras"] == rig.names and meta["layout"] == "coco17" and meta["method"] == "robust"
+    assert meta["refine"] is True and meta["sigma_mm"] == 150.0
+    np.testing.assert_array_equal(meta["frame_index"], [0, 10, 20, 30, 40])
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"not a zip")
+    with pytest.raises(InputError, match="bad.npz"):
+        read_triangulation(bad)
+
+
+# ---- CLI -------------------------------------------------------------------------------------
+
+def write_session(root, rig, X, frames_per_cam=None, layout="coco17"):
+    """A one-recording session on disk with noise-free keypoints of world points X [T, J, 3]."""
+    from mvbench.keypoints import KeypointSet, write_keypoints
+
+    sess = root / "infant01" / "s1"
+    sess.mkdir(parents=True)
+    (sess / "session.toml").write_text(
+        'subject = "infant01"\nsession = "s1"\ndate = "2026-01-02"\nfps = 29.0\n'
+        f"cameras = {rig.names!r}\n".replace("'", '"'))
+    rig.save(sess / "calibration.toml")
+    kp = observe(rig, X, conf=0.9).astype(np.float32)
+    T = X.shape[0]
+    for c, name in enumerate(rig.names):
+        keep = np.arange(T) if frames_per_cam is None else frames_per_cam[c]
+        write_keypoints(sess / "rec01" / "keypoints" / "sapiens" / f"{name}.npz",
+                        KeypointSet(kp[c, keep], np.arange(T, dtype=np.int64)[keep] * 5, layout))
+    return sess
+
+
+def run_cli(args):
+    from mvbench.cli import main
+
+    return main(args)
+
+
+def test_cli_triangulates_recording_with_frames_missing_in_one_camera(tmp_path, capsys):
+    rig = make_rig(4, seed=30, dist=(-0.1, 0.01, 0, 0, 0))
+    X = np.random.default_rng(31).normal(0, 300, (12, 17, 3))
+    frames = [np.arange(12), np.arange(12), np.arange(12), np.arange(0, 12, 2)]  # cam 4 lacks odd frames
+    sess = write_session(tmp_path, rig, X, frames)
+    assert run_cli(["triangulate", str(sess / "rec01"), "--source", "sapiens", "--stride", "2"]) == 0
+    assert "points/s" in capsys.readouterr().out
+    tri, meta = read_triangulation(sess / "rec01" / "triangulated" / "sapiens.npz")
+    np.testing.assert_array_equal(meta["frame_index"], np.arange(0, 60, 10))
+    # keypoints were stored as float32 pixels: ~1e-4 px rounding → sub-0.1 mm
+    assert np.max(np.abs(tri.points - X[::2])) < 0.1
+    assert meta["cameras"] == rig.names and meta["refine"] is True
+    # the session form, dlt, all frames: odd frames have 3 cameras
+    assert run_cli(["triangulate", str(sess), "--source", "sapiens", "--method", "dlt", "--no-refine"]) == 0
+    tri, meta = read_triangulation(sess / "rec01" / "triangulated" / "sapiens.npz")
+    assert len(meta["frame_index"]) == 12 and meta["method"] == "dlt"
+    np.testing.assert_array_equal(tri.n_cameras[1::2], 3)
+    np.testing.assert_array_equal(tri.weights[3, 1::2], 0)
+
+
+@pytest.mark.parametrize("fault", ["missing", "corrupt", "layout"])
+def test_cli_bad_input_names_the_file(tmp_path, capsys, fault):
+    from mvbench.keypoints import KeypointSet, write_keypoints
+
+    rig = make_rig(3, seed=32, dist=(0, 0, 0, 0, 0))
+    sess = write_session(tmp_path, rig, np.random.default_rng(33).normal(0, 300, (4, 17, 3)))
+    bad = sess / "rec01" / "keypoints" / "sapiens" / f"{rig.names[1]}.npz"
+    if fault == "missing":
+        bad.unlink()
+    elif fault == "corrupt":
+        bad.write_bytes(b"PK\x03\x04 truncated")
+    else:
+        write_keypoints(bad, KeypointSet(np.zeros((4, 70, 3), np.float32), np.arange(4) * 5, "mhr70"))
+    assert run_cli(["triangulate", str(sess / "rec01"), "--source", "sapiens"]) == 2
+    err = capsys.readouterr().err
+    assert bad.name in err and len(err.strip().splitlines()) == 1
+    assert not (sess / "rec01" / "triangulated" / "sapiens.npz").exists()
