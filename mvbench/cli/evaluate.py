@@ -1,0 +1,36 @@
+"""``mvbench evaluate COHORT --model SPEC [--model SPEC ...] --out DIR``: score models on a cohort."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from mvbench.cli import app
+
+
+@app.command()
+def evaluate(
+    cohort: Path = typer.Argument(..., help="cohort directory (DESIGN §4)"),
+    model: list[str] = typer.Option(..., "--model", help="[NAME=]SPEC: keypoints:SOURCE, module:pkg.mod:factory, "
+                                                          "a checkpoint path, or an entry-point name; repeatable"),
+    out: Path = typer.Option(..., "--out", help="output directory (tables; cache/ for the reference and results)"),
+    reference: str = typer.Option("sapiens", "--reference", help="keypoint source triangulated into the 3D reference"),
+    stride: int = typer.Option(10, "--stride", min=1, help="score frames with frame_index % stride == 0"),
+    workers: int = typer.Option(None, "--workers", min=1, help="run on a local Dask cluster of N worker processes"),
+    scheduler: str = typer.Option(None, "--scheduler", help="address of an existing Dask scheduler"),
+    protocol_exact: bool = typer.Option(False, "--protocol-exact",
+                                        help="published robust triangulation exactly (no pixel refinement)"),
+    min_cameras: int = typer.Option(2, "--min-cameras", min=2, help="skip sessions with fewer cameras"),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="show a progress bar"),
+) -> None:
+    """Score models: multi-view consistency, same-view PCK and PA-MPJPE, per recording, per infant
+    and across infants (writes per_recording.csv, per_infant.csv, summary.csv, summary.md)."""
+    from mvbench.evaluate import run_evaluation
+
+    ev = run_evaluation(cohort, model, out, reference=reference, stride=stride, protocol_exact=protocol_exact,
+                        workers=workers, scheduler=scheduler, min_cameras=min_cameras, progress=progress)
+    scored = sum(not o.skipped for o in ev.outcomes)
+    typer.echo(f"{out}: {len(ev.models)} model(s) on {scored} recording(s); "
+               f"{ev.n_references_built} reference(s) triangulated, {len(ev.problems)} problem(s) "
+               f"(problems.csv); summary in {out / 'summary.md'}")

@@ -1,0 +1,166 @@
+"""The evaluation loop over a cohort: choose recordings, run :func:`~mvbench.evaluate.unit.evaluate_recording`
+on each (in-process, on a local Dask cluster with ``workers``, or on an existing one with
+``scheduler``), collect tables and write them.
+
+Recordings are the unit of work. Sessions with fewer than ``min_cameras`` cameras are skipped and
+counted. PCK is scored on each subject's earliest scored recording only (DESIGN §6).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from pathlib import Path
+from typing import Callable
+
+from mvbench.cohort import load_cohort
+from mvbench.errors import InputError
+from mvbench.evaluate.reference import ReferenceParams
+from mvbench.evaluate.unit import EvalConfig, RecordingOutcome, evaluate_recording
+from mvbench.sources.base import ModelSpec, parse_model_arg, resolve
+from mvbench.sources.module import absolute_module_spec
+
+
+@dataclasses.dataclass
+class Evaluation:
+    """The collected outcome of a run (tables are built by :mod:`mvbench.evaluate.outputs`)."""
+
+    models: list[str]
+    outcomes: list[RecordingOutcome]
+    problems: list[dict]
+    n_references_built: int = 0
+
+
+def select_recordings(cohort, min_cameras: int = 2):
+    """``([(recording, same_view)], skipped_problems)`` in study order.
+
+    ``same_view`` marks each subject's earliest recording among the scored (multi-camera) ones.
+    """
+    chosen, skipped = [], []
+    for subj in cohort.subjects:
+        first = True
+        for session in subj.sessions:
+            if len(session.cameras) < min_cameras:
+                skipped.append(dict(model="", subject=subj.name, session=session.name, recording="", camera="",
+                                    problem=f"session has {len(session.cameras)} camera(s); multi-view scoring "
+                                            f"needs ≥ {min_cameras}: skipped"))
+                continue
+            for rec in session.recordings:
+                chosen.append((rec, first))
+                first = False
+    return chosen, skipped
+
+
+def resolve_models(models: list[str]) -> list:
+    """Resolve every ``--model`` argument (fail fast, before any work); labels must be unique.
+
+    Returns:
+        ``[(ModelSpec, source)]``.
+
+    Raises:
+        InputError: an unknown spec, or two models with the same label.
+    """
+    if not models:
+        raise InputError(None, "no --model given")
+    out, seen = [], set()
+    for arg in models:
+        spec = parse_model_arg(arg) if isinstance(arg, str) else arg
+        if spec.spec.startswith("module:"):
+            spec = ModelSpec(spec.label, absolute_module_spec(spec.spec))
+        source = resolve(spec)
+        if source.name in seen:
+            raise InputError(None, f"two models are labelled {source.name!r}; use --model NAME=SPEC to tell them apart")
+        seen.add(source.name)
+        out.append((ModelSpec(source.name, spec.spec), source))
+    return out
+
+
+def run_evaluation(cohort_path, models: list[str], out_dir, *, reference: str = "sapiens", stride: int = 10,
+                   protocol_exact: bool = False, workers: int | None = None, scheduler: str | None = None,
+                   min_cameras: int = 2, progress: bool = True,
+                   warn: Callable[[str], None] | None = None) -> Evaluation:
+    """Evaluate ``models`` on a cohort and write the tables to ``out_dir`` (see :func:`write_outputs`).
+
+    Args:
+        cohort_path: cohort directory (DESIGN §4).
+        models: ``--model`` arguments (``[NAME=]SPEC``).
+        out_dir: output directory; ``out_dir/cache`` holds the reference and per-result caches.
+        reference: keypoint source of the reference model.
+        stride: frame sampling stride.
+        protocol_exact: the published robust triangulation (no pixel refinement).
+        workers: run on a local Dask cluster of this many worker processes.
+        scheduler: address of an existing Dask scheduler (wins over ``workers``).
+        min_cameras: sessions with fewer cameras are skipped and counted.
+        progress: show a rich progress bar.
+        warn: called with each problem line (default: printed on stderr).
+
+    Raises:
+        InputError: no cohort, unknown model spec, nothing to score.
+    """
+    from mvbench.evaluate.outputs import write_outputs
+
+    cohort = load_cohort(cohort_path)
+    resolved = resolve_models(models)
+    out_dir = Path(out_dir)
+    config = EvalConfig(reference=ReferenceParams(source=reference, stride=int(stride), refine=not protocol_exact),
+                        cache_dir=out_dir / "cache")
+    chosen, problems = select_recordings(cohort, min_cameras)
+    if not chosen:
+        raise InputError(cohort.path, f"no session with ≥ {min_cameras} cameras to score")
+    warn = warn or _stderr_warn
+    if problems:
+        warn(f"{len(problems)} session(s) with fewer than {min_cameras} cameras skipped (listed in problems.csv)")
+    labels = [spec.label for spec, _ in resolved]
+    outcomes = []
+    specs = [spec for spec, _ in resolved]
+    built = {spec.label: src for spec, src in resolved}
+    for outcome in _run(chosen, specs, built, config, workers, scheduler, progress):
+        for p in outcome.problems:
+            warn(p["problem"])
+        problems.extend(outcome.problems)
+        outcomes.append(outcome)
+    key = {(r.session.subject, r.session.name, r.name): i for i, (r, _) in enumerate(chosen)}
+    outcomes.sort(key=lambda o: key[(o.subject, o.session, o.recording)])
+    ev = Evaluation(labels, outcomes, problems, sum(o.reference_built for o in outcomes))
+    write_outputs(out_dir, ev)
+    return ev
+
+
+def _stderr_warn(text: str) -> None:
+    print(f"warning: {text}", file=sys.stderr, flush=True)
+
+
+def _progress_bar(enabled: bool):
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    return Progress(TextColumn("evaluating"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
+                    console=Console(stderr=True), disable=not enabled, transient=False)
+
+
+def _run(chosen, specs, built, config, workers, scheduler, progress):
+    with _progress_bar(progress) as bar:
+        task = bar.add_task("evaluate", total=len(chosen))
+        if workers is None and scheduler is None:
+            for rec, same_view in chosen:
+                yield evaluate_recording(rec, specs, config, same_view, built)
+                bar.advance(task)
+            return
+        from dask.distributed import Client, LocalCluster, as_completed
+
+        cluster = None
+        if scheduler is not None:
+            client = Client(scheduler)
+        else:
+            cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
+                                   dashboard_address=None)
+            client = Client(cluster)
+        try:
+            futures = [client.submit(evaluate_recording, rec, specs, config, sv, pure=False) for rec, sv in chosen]
+            for fut in as_completed(futures):
+                yield fut.result()
+                bar.advance(task)
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()

@@ -1,0 +1,139 @@
+"""Result tables (DESIGN §8): per recording, per infant (pooled sums / counts), summary across
+infants, a Markdown summary and the problems / coverage lists. All written atomically.
+
+Files in ``DIR``:
+- ``per_recording.csv``: model, subject, session, recording, metric, value, n
+- ``per_infant.csv``: model, subject, metric, value, n (long form)
+- ``summary.csv``: model, metric, median, niqr, mean, std, n_infants
+- ``summary.md``: one row per metric, one column per model
+- ``problems.csv``: model, subject, session, recording, camera, problem (every gap, with its reason)
+- ``coverage.csv``: per model and recording, cameras / frames with output and skipped PA frames
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from mvbench import _atomic
+from mvbench.evaluate.score import LOWER_IS_BETTER, METRICS, MULTIVIEW_METRICS
+
+NIQR = 0.7413
+PROBLEM_COLUMNS = ["model", "subject", "session", "recording", "camera", "problem"]
+
+
+def per_recording_sums(ev) -> pd.DataFrame:
+    """Long table with ``sum`` and ``n`` (and ``value = sum / n``, NaN when n = 0) per model,
+    recording and metric."""
+    rows = []
+    for o in ev.outcomes:
+        for model in ev.models:
+            r = o.results.get(model)
+            if r is None:
+                continue
+            for m in METRICS:
+                s, n = r.sums.get(m, (0.0, 0))
+                rows.append((model, o.subject, o.session, o.recording, m, s, n))
+    df = pd.DataFrame(rows, columns=["model", "subject", "session", "recording", "metric", "sum", "n"])
+    df["n"] = df["n"].astype(np.int64)
+    df["value"] = np.where(df["n"] > 0, df["sum"] / df["n"].where(df["n"] > 0, 1), np.nan)
+    return df
+
+
+def per_infant(per_rec: pd.DataFrame, models: list[str]) -> pd.DataFrame:
+    """Pool each infant's recordings: value = Σ sum / Σ n (NaN, n = 0 when nothing was scored)."""
+    g = per_rec.groupby(["model", "subject", "metric"], sort=False, as_index=False)[["sum", "n"]].sum()
+    g["value"] = np.where(g["n"] > 0, g["sum"] / g["n"].where(g["n"] > 0, 1), np.nan)
+    g["model"] = pd.Categorical(g["model"], categories=models, ordered=True)
+    g["metric"] = pd.Categorical(g["metric"], categories=list(METRICS), ordered=True)
+    g = g.sort_values(["model", "subject", "metric"]).reset_index(drop=True)
+    g["model"] = g["model"].astype(str)
+    g["metric"] = g["metric"].astype(str)
+    return g[["model", "subject", "metric", "value", "n"]]
+
+
+def summarise(values: np.ndarray) -> dict:
+    """Median, nIQR (0.7413 × IQR, numpy's linear percentiles), mean, sample std over the finite
+    values; NaN where there are too few."""
+    v = np.asarray(values, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return dict(median=np.nan, niqr=np.nan, mean=np.nan, std=np.nan, n_infants=0)
+    q25, q75 = np.percentile(v, [25, 75])
+    return dict(median=float(np.median(v)), niqr=float(NIQR * (q75 - q25)), mean=float(v.mean()),
+                std=float(v.std(ddof=1)) if v.size > 1 else np.nan, n_infants=int(v.size))
+
+
+def summary_table(per_inf: pd.DataFrame, models: list[str]) -> pd.DataFrame:
+    rows = []
+    for model in models:
+        sub = per_inf[per_inf["model"] == model]
+        for m in METRICS:
+            rows.append(dict(model=model, metric=m, **summarise(sub.loc[sub["metric"] == m, "value"].to_numpy())))
+    return pd.DataFrame(rows, columns=["model", "metric", "median", "niqr", "mean", "std", "n_infants"])
+
+
+def summary_markdown(summary: pd.DataFrame, models: list[str]) -> str:
+    """Rows = metrics, columns = models; ``mean ± std`` for multi-view rows, ``median (nIQR)`` for
+    teacher-agreement rows; a unique best per row in bold; ``—`` where a model has no value."""
+    lines = ["| metric | " + " | ".join(models) + " |", "| --- |" + " --- |" * len(models)]
+    for m in METRICS:
+        sub = summary[summary["metric"] == m].set_index("model")
+        centre = "mean" if m in MULTIVIEW_METRICS else "median"
+        fmt = ".3f" if m.startswith(("gc", "pck")) else ".2f"
+        shown = {k: float(format(sub.loc[k, centre], fmt)) for k in models if np.isfinite(sub.loc[k, centre])}
+        best = None
+        if len(shown) > 1:  # bold only a unique best, as displayed
+            top = (min if m in LOWER_IS_BETTER else max)(shown.values())
+            winners = [k for k, v in shown.items() if v == top]
+            best = winners[0] if len(winners) == 1 else None
+        cells = []
+        for k in models:
+            row = sub.loc[k]
+            if not np.isfinite(row[centre]):
+                cells.append("—")
+                continue
+            spread = row["std"] if centre == "mean" else row["niqr"]
+            sp = "—" if not np.isfinite(spread) else format(spread, fmt)
+            text = f"{row[centre]:{fmt}} ± {sp}" if centre == "mean" else f"{row[centre]:{fmt}} ({sp})"
+            cells.append(f"**{text}**" if k == best else text)
+        arrow = "↓" if m in LOWER_IS_BETTER else "↑"
+        lines.append(f"| {m} {arrow} | " + " | ".join(cells) + " |")
+    n = summary.groupby("model")["n_infants"].max()
+    foot = ", ".join(f"{k}: {int(n.get(k, 0))}" for k in models)
+    return ("# Evaluation summary\n\nMulti-view rows (reproj_px, gc5, gc10): mean ± std over infants; "
+            "other rows: median (nIQR) over infants.\n\n" + "\n".join(lines) + f"\n\nInfants scored: {foot}\n")
+
+
+def coverage_table(ev) -> pd.DataFrame:
+    cols = ["cameras", "cameras_with_output", "frames", "frames_with_reference", "tri_failed",
+            "pa_skipped_core11", "pa_skipped_core13", "pa_skipped_mhr70"]
+    rows = []
+    for o in ev.outcomes:
+        for model in ev.models:
+            r = o.results.get(model)
+            if r is not None:
+                rows.append(dict(model=model, subject=o.subject, session=o.session, recording=o.recording,
+                                 **{c: r.extra.get(c, 0) for c in cols}))
+    return pd.DataFrame(rows, columns=["model", "subject", "session", "recording"] + cols)
+
+
+def write_outputs(out_dir, ev) -> dict[str, pd.DataFrame]:
+    """Write every table to ``out_dir`` atomically; returns them by file stem."""
+    out_dir = Path(out_dir)
+    per_rec = per_recording_sums(ev)
+    per_inf = per_infant(per_rec, ev.models)
+    summ = summary_table(per_inf, ev.models)
+    tables = dict(
+        per_recording=per_rec[["model", "subject", "session", "recording", "metric", "value", "n"]],
+        per_infant=per_inf,
+        summary=summ,
+        problems=pd.DataFrame(ev.problems, columns=PROBLEM_COLUMNS),
+        coverage=coverage_table(ev),
+    )
+    for name, df in tables.items():
+        _atomic.write_text(out_dir / f"{name}.csv", df.to_csv(index=False))
+    _atomic.write_text(out_dir / "summary.md", summary_markdown(summ, ev.models))
+    return tables

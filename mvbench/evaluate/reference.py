@@ -1,0 +1,212 @@
+"""The 3D reference of a recording: robust triangulation of the reference source's 2D keypoints
+at the sampled frames (DESIGN §6), cached on disk.
+
+Cache: ``CACHE/reference/<subject>__<session>__<recording>.npz`` holding the arrays and a key — a
+hash of the reference files' sizes and mtimes, the calibration file's bytes and the parameters.
+A file whose key does not match is recomputed, so a changed input is never served stale.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+
+from mvbench import _atomic
+from mvbench.errors import InputError
+from mvbench.evaluate.sampling import sampled_frames, stack_cameras
+from mvbench.layouts import joint_set
+
+CACHE_VERSION = 1
+
+
+@dataclasses.dataclass(frozen=True)
+class ReferenceParams:
+    """How the reference is built.
+
+    Attributes:
+        source: keypoint source folder of the reference model (``sapiens``).
+        stride: frame sampling stride.
+        refine: the robust triangulation's pixel refinement (``False`` = published protocol).
+        sigma_mm: robust weighting scale.
+        conf_gate: detections with lower confidence are removed before triangulating.
+        joints: named joint set triangulated (the 3D metrics use core13 ⊂ nonfacial).
+    """
+
+    source: str = "sapiens"
+    stride: int = 10
+    refine: bool = True
+    sigma_mm: float = 150.0
+    conf_gate: float = 0.5
+    joints: str = "nonfacial"
+
+
+@dataclasses.dataclass
+class Reference:
+    """A recording's triangulated reference.
+
+    Attributes:
+        key: the cache key it was built under.
+        frame_index: ``[T]`` sampled frame numbers.
+        layout: the reference layout.
+        points: ``[T, J, 3]`` world mm in the full reference layout; NaN where fewer than 2 cameras
+            (and for joints outside ``ReferenceParams.joints``).
+        confidence: ``[T, J]`` the triangulation's 3D confidence (NaN where no point).
+        n_cameras: ``[T, J]`` cameras used.
+        cameras_present: ``[C]`` bool, cameras whose reference file was read.
+        problems: ``[(camera, problem)]`` met while reading.
+        from_cache: whether it was loaded rather than computed.
+    """
+
+    key: str
+    frame_index: np.ndarray
+    layout: str
+    points: np.ndarray
+    confidence: np.ndarray
+    n_cameras: np.ndarray
+    cameras_present: np.ndarray
+    problems: list
+    from_cache: bool = False
+
+    @property
+    def n_valid_frames(self) -> int:
+        """Frames with at least one triangulated keypoint."""
+        return int(np.isfinite(self.points).all(-1).any(-1).sum()) if self.points.size else 0
+
+
+def cache_path(cache_dir: Path, recording) -> Path:
+    s = recording.session
+    return Path(cache_dir) / "reference" / f"{s.subject}__{s.name}__{recording.name}.npz"
+
+
+def _file_stamp(path: Path) -> str:
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        return "missing"
+    return f"{st.st_size}:{st.st_mtime_ns}"
+
+
+def reference_key(recording, params: ReferenceParams) -> str:
+    """Hash of the inputs' sizes and mtimes, the calibration bytes and the parameters."""
+    session = recording.session
+    h = hashlib.sha1()
+    try:
+        calib = session.calibration_path.read_bytes()
+    except OSError:
+        calib = b"<missing>"
+    h.update(hashlib.sha1(calib).digest())
+    stamps = {c: _file_stamp(recording.keypoint_path(params.source, c)) for c in session.cameras}
+    h.update(json.dumps({"v": CACHE_VERSION, "params": dataclasses.asdict(params), "cameras": session.cameras,
+                         "files": stamps}, sort_keys=True).encode())
+    return h.hexdigest()
+
+
+def read_reference_2d(recording, params: ReferenceParams, frames: np.ndarray | None = None):
+    """Read the reference source's files of every camera onto one sampled frame grid.
+
+    Returns:
+        ``(kp2d [C, T, J, 3], frames [T], layout, present [C] bool, problems [(camera, text)])``.
+        Unreadable or missing files are problems and NaN cameras, never exceptions.
+
+    Raises:
+        InputError: no camera's reference file could be read (nothing to build a reference from).
+    """
+    cams = recording.session.cameras
+    sets, problems = [], []
+    for cam in cams:
+        path = recording.keypoint_path(params.source, cam)
+        if not path.exists():
+            problems.append((cam, f"{path}: reference keypoint file not found"))
+            sets.append(None)
+            continue
+        try:
+            sets.append(recording.load(params.source, cam))
+        except InputError as exc:
+            problems.append((cam, str(exc)))
+            sets.append(None)
+    layouts = {kp.layout for kp in sets if kp is not None}
+    if not layouts:
+        raise InputError(recording.path / "keypoints" / params.source, "no readable reference keypoint file")
+    layout = next(kp.layout for kp in sets if kp is not None)
+    for i, kp in enumerate(sets):
+        if kp is not None and kp.layout != layout:
+            problems.append((cams[i], f"{recording.keypoint_path(params.source, cams[i])}: layout {kp.layout} "
+                                      f"differs from the other cameras' {layout}; camera dropped"))
+            sets[i] = None
+    if frames is None:
+        frames = sampled_frames([kp.frame_index for kp in sets if kp is not None], params.stride)
+    kp2d, _ = stack_cameras(sets, frames, layout)
+    present = np.array([kp is not None for kp in sets])
+    return kp2d, frames, layout, present, problems
+
+
+def build_reference(rig, kp2d: np.ndarray, layout: str, params: ReferenceParams):
+    """Triangulate ``kp2d`` ``[C, T, J, 3]`` robustly over ``params.joints``.
+
+    Returns:
+        ``(points [T, J, 3], confidence [T, J], n_cameras [T, J])`` in the full layout.
+    """
+    from mvbench.triangulation import triangulate
+
+    C, T, J, _ = kp2d.shape
+    joints = joint_set(params.joints, layout) if params.joints != "all" else np.arange(J)
+    points = np.full((T, J, 3), np.nan)
+    conf = np.full((T, J), np.nan)
+    ncam = np.zeros((T, J), dtype=np.int16)
+    if T and joints.size:
+        with np.errstate(all="ignore"):  # near-singular systems come back NaN and counted, not as warnings
+            tri = triangulate(rig, kp2d[:, :, joints], method="robust", sigma_mm=params.sigma_mm,
+                              conf_gate=params.conf_gate, refine=params.refine)
+        points[:, joints] = tri.points
+        conf[:, joints] = tri.confidence
+        ncam[:, joints] = tri.n_cameras
+    return points, conf, ncam
+
+
+def load_or_build_reference(recording, rig, params: ReferenceParams, cache_dir: Path | None) -> Reference:
+    """The cached reference if its key matches, else triangulate and cache it.
+
+    Raises:
+        InputError: no reference file of this recording is readable.
+    """
+    key = reference_key(recording, params)
+    path = cache_path(cache_dir, recording) if cache_dir is not None else None
+    if path is not None and path.exists():
+        ref = _read_cache(path, key)
+        if ref is not None:
+            return ref
+    kp2d, frames, layout, present, problems = read_reference_2d(recording, params)
+    points, conf, ncam = build_reference(rig, kp2d, layout, params)
+    ref = Reference(key, frames, layout, points.astype(np.float32), conf.astype(np.float32), ncam, present, problems)
+    if path is not None:
+        _atomic.save_npz(path, key=np.array(key), frame_index=frames, layout=np.array(layout), points=ref.points,
+                         confidence=ref.confidence, n_cameras=ncam, cameras_present=present,
+                         problems=np.array(json.dumps(problems)))
+    return ref
+
+
+def _read_cache(path: Path, key: str) -> Reference | None:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if str(z["key"]) != key:
+                return None
+            return Reference(key, z["frame_index"].astype(np.int64), str(z["layout"]), z["points"], z["confidence"],
+                             z["n_cameras"], z["cameras_present"], [tuple(p) for p in json.loads(str(z["problems"]))],
+                             from_cache=True)
+    except Exception:  # noqa: BLE001 - an unreadable cache entry is simply rebuilt
+        return None
+
+
+def cached_problems(cache_dir: Path | None, recording, key: str) -> list:
+    """The read problems stored with a cached reference (``[]`` if none is cached under ``key``)."""
+    if cache_dir is None:
+        return []
+    try:
+        with np.load(cache_path(cache_dir, recording), allow_pickle=False) as z:
+            return [tuple(p) for p in json.loads(str(z["problems"]))] if str(z["key"]) == key else []
+    except Exception:  # noqa: BLE001
+        return []

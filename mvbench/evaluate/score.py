@@ -1,0 +1,189 @@
+"""Per-recording metric computation (DESIGN §6): pure arrays in, ``{metric: (sum, n)}`` out.
+
+Every metric is returned as a *sum* and a *count* so that per-infant values pool frames, cameras
+and recordings (sum of sums / sum of counts), never a mean of means. For a fraction (GC, PCK) the
+sum is the number of hits. A metric a model cannot provide (a layout without the joints, no 3D
+output) is ``(0.0, 0)`` — reported as NaN with n = 0, never as 0.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from mvbench.layouts import JOINT_SETS, convert, get_layout, joint_set, mapping
+
+METRICS = (
+    "reproj_px", "gc5", "gc10",
+    "pck2_body", "pck5_body", "pck10_body",
+    "pck2_face", "pck5_face", "pck10_face", "pck10_all",
+    "pa_mpjpe_core11_mm", "pa_mpjpe_core13_mm", "pa_mpjpe_mhr70_mm",
+)
+MULTIVIEW_METRICS = ("reproj_px", "gc5", "gc10")
+PCK_METRICS = tuple(m for m in METRICS if m.startswith("pck"))
+PA_METRICS = tuple(m for m in METRICS if m.startswith("pa_mpjpe"))
+LOWER_IS_BETTER = {"reproj_px", "pa_mpjpe_core11_mm", "pa_mpjpe_core13_mm", "pa_mpjpe_mhr70_mm"}
+
+Sums = dict  # metric id -> (sum, n)
+
+
+@dataclasses.dataclass(frozen=True)
+class ScoreParams:
+    """Scoring parameters (DESIGN §6 defaults).
+
+    Attributes:
+        conf_gate: a model's detections with confidence > this enter reprojection / GC.
+        ref_conf_gate: reference keypoints with confidence ≥ this enter PCK.
+        min_joints: PA-MPJPE frames with fewer valid joints are skipped and counted.
+        sigma_mm, refine: robust triangulation parameters (the model's own 2D and the reference).
+    """
+
+    conf_gate: float = 0.5
+    ref_conf_gate: float = 0.3
+    min_joints: int = 4
+    sigma_mm: float = 150.0
+    refine: bool = True
+
+
+def empty_sums() -> Sums:
+    return {m: (0.0, 0) for m in METRICS}
+
+
+def shared_indices(set_name: str, layout_a: str, layout_b: str) -> tuple[np.ndarray, np.ndarray]:
+    """Indices in ``layout_a`` and ``layout_b`` of the named set's joints present in both, by name."""
+    a, b = get_layout(layout_a), get_layout(layout_b)
+    names = [n for n in JOINT_SETS[set_name] if n in a.index and n in b.index]
+    return a.indices(names), b.indices(names)
+
+
+def triangulate_joints(rig, kp2d: np.ndarray, joints: np.ndarray, params: ScoreParams):
+    """Robust triangulation of ``kp2d[:, :, joints]`` (``[C, T, J, 3]``) → ``Triangulation``."""
+    from mvbench.triangulation import triangulate
+
+    with np.errstate(all="ignore"):  # near-singular systems come back NaN and counted, not as warnings
+        return triangulate(rig, kp2d[:, :, joints], method="robust", sigma_mm=params.sigma_mm,
+                           conf_gate=params.conf_gate, refine=params.refine)
+
+
+def multiview_sums(rig, kp2d: np.ndarray, points_world: np.ndarray, params: ScoreParams) -> Sums:
+    """Reprojection error and GC_5/GC_10 of ``points_world`` ``[T, J, 3]`` against ``kp2d``
+    ``[C, T, J, 3]`` (same joints), over detections with confidence > ``params.conf_gate``; a NaN
+    3D point is a GC miss and is left out of the mean error."""
+    from mvbench.metrics import gc, mean_reprojection, reprojection_errors
+
+    err = reprojection_errors(rig, points_world, kp2d)
+    detected = np.isfinite(kp2d[..., :2]).all(-1)  # NaN coordinates are no detection, whatever the confidence
+    conf = np.where(detected, np.nan_to_num(kp2d[..., 2], nan=0.0), 0.0)
+    mean, n = mean_reprojection(err, conf, gate=params.conf_gate)
+    out = {"reproj_px": _pair(mean, n)}
+    for d in (5, 10):
+        frac, n = gc(err, conf, d, gate=params.conf_gate)
+        out[f"gc{d}"] = _pair(frac, n)
+    return out
+
+
+def pck_sums(pred2d: np.ndarray, pred_layout: str, ref2d: np.ndarray, ref_layout: str, params: ScoreParams) -> Sums:
+    """Same-view PCK@2/5/10 px of ``pred2d`` ``[C, T, Jp, 3]`` against ``ref2d`` ``[C, T, Jr, 3]``.
+
+    Groups body (0–69), face (70–307), all, restricted to the joints the predicting layout has;
+    reference keypoints with confidence ≥ ``params.ref_conf_gate`` are counted; a NaN prediction is
+    a miss. A group the model has none of gives ``(0.0, 0)``.
+    """
+    from mvbench.metrics import pck
+
+    pred = convert(pred2d, pred_layout, ref_layout)
+    has = np.zeros(len(get_layout(ref_layout)), dtype=bool)
+    has[mapping(pred_layout, ref_layout)[1]] = True  # reference joints the model has, by name
+    ref_lay = get_layout(ref_layout)
+    groups = {"body": ref_lay.group("body"), "face": ref_lay.group("face"), "all": ref_lay.group("all")}
+    out = {}
+    for m in PCK_METRICS:
+        r = int(m[3:].split("_")[0])
+        joints = groups[m.split("_")[1]]
+        joints = joints[has[joints]]
+        if joints.size == 0:
+            out[m] = (0.0, 0)
+            continue
+        frac, n = pck(pred, ref2d, float(r), conf_gate=params.ref_conf_gate, joints=joints)
+        out[m] = _pair(frac, n)
+    return out
+
+
+def pa_sums(pred3d_cam: np.ndarray, ref_cam: np.ndarray, params: ScoreParams) -> tuple[tuple[float, int], int]:
+    """PA-MPJPE per frame and camera of ``pred3d_cam`` vs ``ref_cam`` (both ``[C, T, J, 3]`` camera
+    frame mm, same joints). A joint is used only where both are finite.
+
+    Returns:
+        ``((sum of per-frame errors mm, n frames scored), n frames skipped)``; frames where the model
+        has no 3D at all are not counted as skipped.
+    """
+    from mvbench.metrics import pa_mpjpe
+
+    J = pred3d_cam.shape[-2]
+    pred = pred3d_cam.reshape(-1, J, 3).astype(np.float64)
+    ref = ref_cam.reshape(-1, J, 3).astype(np.float64)
+    has_pred = np.isfinite(pred).all(-1)
+    keep = has_pred.any(-1)  # frames (camera × time) where the model gave any 3D
+    pred, ref, has_pred = pred[keep], ref[keep], has_pred[keep]
+    if pred.shape[0] == 0:
+        return (0.0, 0), 0
+    valid = has_pred & np.isfinite(ref).all(-1)
+    pred = np.where(valid[..., None], pred, np.nan)
+    ref = np.where(valid[..., None], ref, np.nan)
+    err, n_skipped = pa_mpjpe(pred, ref, min_joints=params.min_joints)
+    ok = np.isfinite(err)
+    return (float(err[ok].sum()), int(ok.sum())), int(n_skipped)
+
+
+def score_recording(rig, model2d: np.ndarray, model_layout: str, model3d: np.ndarray | None,
+                    ref_points: np.ndarray, ref_layout: str, ref2d: np.ndarray | None,
+                    params: ScoreParams = ScoreParams(), own_points: np.ndarray | None = None) -> tuple[Sums, dict]:
+    """All metrics of one model on one recording.
+
+    Args:
+        rig: the session's :class:`~mvbench.Rig` (``C`` cameras, order of the arrays).
+        model2d: ``[C, T, Jm, 3]`` the model's 2D px + confidence (NaN = missing).
+        model_layout: the model's layout name.
+        model3d: ``[C, T, Jm, 3]`` camera-frame mm, or ``None`` (no PA-MPJPE).
+        ref_points: ``[T, Jr, 3]`` triangulated reference, world mm (NaN where not triangulated).
+        ref_layout: the reference's layout.
+        ref2d: ``[C, T, Jr, 3]`` the reference's 2D for same-view PCK, or ``None`` (PCK not scored
+            on this recording).
+        params: :class:`ScoreParams`.
+        own_points: ``[T, Jn, 3]`` precomputed robust triangulation of the model's non-facial joints
+            (reused when the model is the reference source itself).
+
+    Returns:
+        ``(sums, extra)``: ``{metric: (sum, n)}`` for all of :data:`METRICS`, and counts
+        (``tri_failed``: non-facial points the model's own 2D could not triangulate;
+        ``pa_skipped_<set>``: frame × camera pairs with 3D but fewer than ``min_joints`` valid joints).
+    """
+    sums, extra = empty_sums(), {}
+    nonfacial = joint_set("nonfacial", model_layout)
+    if nonfacial.size:
+        if own_points is None:
+            own_points = triangulate_joints(rig, model2d, nonfacial, params).points
+        extra["tri_failed"] = int((~np.isfinite(own_points).all(-1)).sum())
+        sums.update(multiview_sums(rig, model2d[:, :, nonfacial], own_points, params))
+    if ref2d is not None:
+        sums.update(pck_sums(model2d, model_layout, ref2d, ref_layout, params))
+    if model3d is not None:
+        for set_name in ("core11", "core13"):
+            im, ir = shared_indices(set_name, model_layout, ref_layout)
+            if im.size:
+                ref_cam = rig.world_to_camera(ref_points[:, ir])
+                sums[f"pa_mpjpe_{set_name}_mm"], extra[f"pa_skipped_{set_name}"] = pa_sums(model3d[:, :, im], ref_cam, params)
+        if nonfacial.size and own_points is not None:
+            # own_points is indexed like `nonfacial`; keep the mhr70 names among them
+            names = [get_layout(model_layout).keypoints[i] for i in nonfacial]
+            sel = np.array([k for k, n in enumerate(names) if n in set(JOINT_SETS["mhr70"])], dtype=np.int64)
+            if sel.size:
+                own_cam = rig.world_to_camera(own_points[:, sel])
+                sums["pa_mpjpe_mhr70_mm"], extra["pa_skipped_mhr70"] = pa_sums(model3d[:, :, nonfacial[sel]], own_cam, params)
+    return sums, extra
+
+
+def _pair(value, n) -> tuple[float, int]:
+    n = int(n)
+    return (float(value) * n if n else 0.0, n)

@@ -1,0 +1,75 @@
+"""Models that run on video frames: decode only the sampled frames and hand them to a function.
+
+A researcher's own model plugs in as ``module:mypkg.mymodel:factory`` where ``factory`` returns a
+:class:`FrameModel` around a function ``fn(images, frame_index) -> KeypointSet`` (or ``None``).
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Iterator
+
+import numpy as np
+
+from mvbench.errors import InputError
+from mvbench.keypoints import KeypointSet
+
+
+def read_frames(path, frame_index) -> Iterator[tuple[int, np.ndarray]]:
+    """Decode the frames numbered ``frame_index`` (sorted on the way) from a video file.
+
+    Frames are read sequentially and the ones in between only grabbed, not decoded (seeking in
+    compressed video is not frame-exact with every codec).
+
+    Yields:
+        ``(frame number, image [H, W, 3] uint8 BGR)``; frames past the end are absent.
+
+    Raises:
+        InputError: the file is missing or cannot be opened.
+    """
+    import cv2
+
+    wanted = np.unique(np.asarray(frame_index, dtype=np.int64))
+    cap = cv2.VideoCapture(str(path))
+    if not cap.isOpened():
+        raise InputError(path, "video not found or unreadable")
+    try:
+        k, frame = 0, 0
+        while k < len(wanted):
+            if not cap.grab():
+                return
+            if frame == wanted[k]:
+                ok, image = cap.retrieve()
+                if ok:
+                    yield frame, image
+                k += 1
+            frame += 1
+    finally:
+        cap.release()
+
+
+class FrameModel:
+    """A :class:`~mvbench.sources.ModelSource` that runs ``fn`` on ``<recording>/videos/<camera>.mp4``.
+
+    Args:
+        name: table label.
+        fn: ``fn(images [T, H, W, 3] uint8 BGR, frame_index [T] int64) -> KeypointSet | None``, called
+            once per recording and camera with the sampled frames only.
+        fingerprint: optional string identifying the weights (cached results are reused while it
+            is unchanged).
+    """
+
+    def __init__(self, name: str, fn: Callable, fingerprint: str = ""):
+        self.name, self.fn, self._fingerprint = name, fn, fingerprint
+
+    def predict(self, recording, camera: str, frame_index: np.ndarray) -> KeypointSet | None:
+        path = recording.video_path(camera)
+        if not path.exists():
+            return None
+        frames = list(read_frames(path, frame_index))
+        if not frames:
+            return None
+        numbers = np.array([f for f, _ in frames], dtype=np.int64)
+        return self.fn(np.stack([im for _, im in frames]), numbers)
+
+    def fingerprint(self, recording) -> str:
+        return self._fingerprint
