@@ -11,5 +11,6 @@ from mvbench.keypoints import read_keypoints as read_keypoints
 from mvbench.keypoints import write_keypoints as write_keypoints
 from mvbench.cohort import load_cohort as load_cohort
 from mvbench import layouts as layouts
+from mvbench.triangulation import triangulate as triangulate
 
 __version__ = "0.1.0"

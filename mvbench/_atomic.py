@@ -43,8 +43,10 @@ def write_bytes(path: str | os.PathLike, data: bytes) -> None:
         tmp.write_bytes(data)
 
 
-def save_npz(path: str | os.PathLike, **arrays) -> None:
-    """``np.savez_compressed`` to ``path`` atomically (the name is kept exactly, no ``.npz`` added)."""
+def save_npz(path: str | os.PathLike, *, compressed: bool = True, **arrays) -> None:
+    """``np.savez_compressed`` (or ``np.savez`` with ``compressed=False``, much faster for noisy
+    float data that barely compresses) to ``path`` atomically (the name is kept exactly, no
+    ``.npz`` added)."""
     buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
+    (np.savez_compressed if compressed else np.savez)(buf, **arrays)
     write_bytes(path, buf.getvalue())

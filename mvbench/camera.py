@@ -148,9 +148,14 @@ class Camera:
         K = np.asarray(self.K, dtype=np.float64).reshape(3, 3)
         dist = np.asarray(self.dist, dtype=np.float64).reshape(-1)
         R = np.asarray(self.R, dtype=np.float64)
+        rvec = None
         if R.shape == (3,):
+            rvec = R.copy()
             R = rodrigues_to_matrix(R)
         R = R.reshape(3, 3)
+        # Keep the Rodrigues vector a camera was built from: matrix → rvec → matrix is not
+        # bit-exact, so writing it back (rather than re-deriving it) makes file round trips exact.
+        object.__setattr__(self, "_rvec", rvec)
         t = np.asarray(self.t, dtype=np.float64).reshape(3)
         if dist.size not in (4, 5, 8):
             raise ValueError(f"camera {self.name}: distortion must have 4, 5 or 8 terms, got {dist.size}")
@@ -160,7 +165,9 @@ class Camera:
 
     @property
     def rvec(self) -> np.ndarray:
-        """Rodrigues vector of ``R``."""
+        """Rodrigues vector of ``R`` (the one the camera was built from, if it was)."""
+        if self._rvec is not None:
+            return self._rvec.copy()
         return matrix_to_rodrigues(self.R)
 
     @property
@@ -191,6 +198,8 @@ class Camera:
 
     def replace(self, **changes) -> "Camera":
         """A copy with some fields replaced."""
+        if "R" not in changes and self._rvec is not None:
+            changes["R"] = self._rvec
         return dataclasses.replace(self, **changes)
 
     def __eq__(self, other):

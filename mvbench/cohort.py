@@ -28,7 +28,9 @@ GROUND_TRUTH_FILE = "ground_truth.npz"  # written by `mvbench synth` beside each
 class Recording:
     name: str
     path: Path
-    session: "Session"
+    # the back-reference is left out of == and repr: Session compares its recordings, and
+    # comparing through both directions recursed forever
+    session: "Session" = dataclasses.field(compare=False, repr=False)
 
     @property
     def id(self) -> str:
@@ -64,6 +66,7 @@ class Session:
     cameras: list[str]
     calibration: str
     recordings: list[Recording] = dataclasses.field(default_factory=list)
+    role: str = ""  # optional session.toml key; the synthetic cohort writes "heldout" or "train"
 
     @property
     def calibration_path(self) -> Path:
@@ -147,6 +150,7 @@ def read_session(path: Path) -> Session:
         fps=float(data.get("fps", 30.0)),
         cameras=list(cams),
         calibration=str(data.get("calibration", "calibration.toml")),
+        role=str(data.get("role", "")),
     )
     recs = sorted(p for p in path.iterdir() if p.is_dir() and ((p / "keypoints").is_dir() or (p / "videos").is_dir()))
     session.recordings = [Recording(p.name, p, session) for p in recs]

@@ -114,8 +114,8 @@ def read_keypoints(path: str | Path, check: bool = True) -> KeypointSet:
     return kp
 
 
-def write_keypoints(path: str | Path, kp: KeypointSet, check: bool = True) -> None:
-    """Write a :class:`KeypointSet` atomically."""
+def write_keypoints(path: str | Path, kp: KeypointSet, check: bool = True, compressed: bool = True) -> None:
+    """Write a :class:`KeypointSet` atomically (``compressed=False`` trades disk for speed)."""
     if check:
         validate(kp, path)
     arrays = dict(
@@ -127,4 +127,4 @@ def write_keypoints(path: str | Path, kp: KeypointSet, check: bool = True) -> No
         arrays["keypoints_3d"] = np.asarray(kp.keypoints_3d, dtype=np.float32)
     if kp.bbox is not None:
         arrays["bbox"] = np.asarray(kp.bbox, dtype=np.float32)
-    _atomic.save_npz(path, **arrays)
+    _atomic.save_npz(path, compressed=compressed, **arrays)

@@ -55,9 +55,10 @@ def read(path: Path):
 
 
 def write(rig, path: Path) -> None:
-    intri, extri = _pair(path if path.suffix == "" else path.parent)
-    if path.suffix == "":
-        path.mkdir(parents=True, exist_ok=True)
+    # a path without a suffix is the folder to write into (it may not exist yet)
+    folder = path if path.suffix == "" else path.parent
+    folder.mkdir(parents=True, exist_ok=True)
+    intri, extri = folder / "intri.yml", folder / "extri.yml"
     with _atomic.atomic_path(intri) as ti, _atomic.atomic_path(extri) as te:
         fi = cv2.FileStorage(str(ti.with_suffix(".yml")), cv2.FILE_STORAGE_WRITE)
         fe = cv2.FileStorage(str(te.with_suffix(".yml")), cv2.FILE_STORAGE_WRITE)

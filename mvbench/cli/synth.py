@@ -1,0 +1,71 @@
+"""``mvbench synth COHORT``: write a synthetic infant cohort with ground truth."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from mvbench.cli import app
+
+DEFAULT_BOARD = "charuco:7x5:109:87.2:DICT_6X6_250"
+
+
+@app.command()
+def synth(
+    cohort: Path = typer.Argument(..., help="cohort directory to create"),
+    subjects: int = typer.Option(6, "--subjects", help="held-out infants (multi-camera rig)"),
+    train_subjects: int = typer.Option(8, "--train-subjects", help="training infants (one camera each)"),
+    sessions: int = typer.Option(1, "--sessions", help="sessions per infant"),
+    recordings: int = typer.Option(2, "--recordings", help="recordings per session"),
+    frames: int = typer.Option(600, "--frames", help="frames per recording (30 fps)"),
+    cameras: int = typer.Option(8, "--cameras", help="cameras in the held-out rig"),
+    seed: int = typer.Option(0, "--seed", help="random seed (same seed, same cohort)"),
+    noise_px: float = typer.Option(2.0, "--noise-px", help="Sapiens-like pixel noise std"),
+    outlier_rate: float = typer.Option(0.04, "--outlier-rate", help="fraction of gross outliers"),
+    drop_rate: float = typer.Option(0.03, "--drop-rate", help="fraction of dropped detections"),
+    board_videos: bool = typer.Option(True, "--board-videos/--no-board-videos",
+                                      help="render calibration board videos per held-out session"),
+    board: str = typer.Option(DEFAULT_BOARD, "--board", help="board SPEC for the calibration videos"),
+    board_frames: int = typer.Option(120, "--board-frames", help="frames per board video"),
+    force: bool = typer.Option(False, "--force", help="overwrite a non-empty directory"),
+) -> None:
+    """Write a synthetic cohort: infants on a mat, a camera rig, Sapiens-like 2D, simulated models, ground truth."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from mvbench.errors import InputError
+    from mvbench.synth import SynthConfig, count_recordings, plan_sessions, session_rig, write_cohort
+
+    if cohort.is_dir() and any(cohort.iterdir()) and not force:
+        raise InputError(cohort, "directory is not empty (use --force to overwrite)")
+
+    config = SynthConfig(subjects=subjects, train_subjects=train_subjects, sessions_per_subject=sessions,
+                         recordings_per_session=recordings, frames=frames, cameras=cameras, seed=seed,
+                         noise_px=noise_px, outlier_rate=outlier_rate, drop_rate=drop_rate)
+    columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+               TextColumn("{task.fields[item]}"), TimeElapsedColumn())
+    with Progress(*columns, transient=False) as progress:
+        task = progress.add_task("synth", total=count_recordings(config), item="")
+        c = write_cohort(cohort, config, overwrite=force,
+                         on_recording=lambda rec: progress.update(task, advance=1, item=rec))
+        if board_videos:
+            render = _board_renderer()
+            heldout = [p for p in plan_sessions(config) if p.role == "heldout"]
+            if render is None:
+                progress.console.print("[yellow]board videos skipped: calib.synthetic.render_board_videos is not available")
+            elif heldout:
+                btask = progress.add_task("boards", total=len(heldout), item="")
+                for i, plan in enumerate(heldout):
+                    out_dir = Path(cohort) / plan.subject / plan.session / "calibration"
+                    render(session_rig(config, plan), board, out_dir, n_frames=board_frames, seed=seed * 1000 + i)
+                    progress.update(btask, advance=1, item=f"{plan.subject}/{plan.session}")
+    typer.echo(f"{cohort}: {len(c.subjects)} subjects, {len(c.sessions)} sessions, {len(c.recordings)} recordings")
+
+
+def _board_renderer():
+    """``calib.synthetic.render_board_videos`` if that module exists yet, else None."""
+    try:
+        from calib.synthetic import render_board_videos
+    except ImportError:
+        return None
+    return render_board_videos

@@ -1,0 +1,153 @@
+"""Camera model: projection and undistortion against OpenCV; the jax path against numpy."""
+
+import cv2
+import numpy as np
+import pytest
+
+from mvbench.camera import (
+    Camera,
+    Rig,
+    matrix_to_rodrigues,
+    project_camera_frame,
+    project_points,
+    rodrigues_to_matrix,
+)
+
+CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
+
+
+def random_camera(rng, name="cam", n_dist=8, skew=0.0):
+    """A camera with all distortion terms (k1 k2 p1 p2 k3 k4 k5 k6) that stays monotonic in view."""
+    fx = rng.uniform(1100, 1600)
+    K = np.array([[fx, skew, rng.uniform(930, 990)], [0, fx * rng.uniform(0.99, 1.01), rng.uniform(520, 560)], [0, 0, 1]])
+    dist = np.array([rng.uniform(-0.3, -0.1), rng.uniform(0.05, 0.15), rng.uniform(-1e-3, 1e-3),
+                     rng.uniform(-1e-3, 1e-3), rng.uniform(-0.02, 0.02), rng.uniform(-0.05, 0.05),
+                     rng.uniform(-0.02, 0.02), rng.uniform(-0.01, 0.01)])[:n_dist]
+    rvec = rng.normal(0, 0.8, 3)
+    t = rng.normal(0, 200, 3) + np.array([0, 0, 1500.0])
+    return Camera(name, (1920, 1080), K, dist, rvec, t)
+
+
+def points_in_view(rng, cam, n=500):
+    """World points whose image lies inside the frame (normalised radius ≲ 0.9)."""
+    xy = rng.uniform(-0.8, 0.8, (n, 2)) * np.array([1.0, 0.55])
+    z = rng.uniform(800, 2500, n)
+    pc = np.concatenate([xy * z[:, None], z[:, None]], axis=1)
+    return (pc - cam.t) @ cam.R  # R^T (pc - t)
+
+
+@pytest.mark.parametrize("seed", range(5))
+@pytest.mark.parametrize("n_dist", [4, 5, 8])
+def test_projection_matches_opencv(seed, n_dist):
+    rng = np.random.default_rng(seed)
+    cam = random_camera(rng, n_dist=n_dist)
+    X = points_in_view(rng, cam)
+    ours = cam.project(X)
+    ref, _ = cv2.projectPoints(X.reshape(-1, 1, 3), cam.rvec, cam.t, cam.K, cam.dist)
+    np.testing.assert_allclose(ours, ref.reshape(-1, 2), atol=1e-6, rtol=0)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_undistortion_matches_opencv_and_truth(seed):
+    rng = np.random.default_rng(100 + seed)
+    cam = random_camera(rng)
+    X = points_in_view(rng, cam)
+    pc = cam.world_to_camera(X)
+    truth = pc[:, :2] / pc[:, 2:]
+    px = cam.project(X)
+    ours = cam.undistort(px)
+    ref = cv2.undistortPoints(px.reshape(-1, 1, 2), cam.K, cam.dist, criteria=CRITERIA).reshape(-1, 2)
+    fx = cam.K[0, 0]
+    assert np.max(np.abs(ours - ref)) * fx < 1e-6
+    assert np.max(np.abs(ours - truth)) * fx < 1e-6
+
+
+def test_skew_is_honoured_both_ways():
+    rng = np.random.default_rng(3)
+    cam = random_camera(rng, skew=2.5)
+    X = points_in_view(rng, cam, 50)
+    pc = cam.world_to_camera(X)
+    no_skew = cam.replace(K=cam.K * np.array([[1, 0, 1], [1, 1, 1], [1, 1, 1]]))
+    # skew adds skew·y_distorted to u only
+    yd = (no_skew.project(X)[:, 1] - cam.K[1, 2]) / cam.K[1, 1]
+    np.testing.assert_allclose(cam.project(X)[:, 0] - no_skew.project(X)[:, 0], 2.5 * yd, atol=1e-9)
+    np.testing.assert_allclose(cam.undistort(cam.project(X)), pc[:, :2] / pc[:, 2:], atol=1e-12)
+
+
+def test_nan_in_nan_out_and_leading_shapes():
+    rng = np.random.default_rng(4)
+    cam = random_camera(rng)
+    X = points_in_view(rng, cam, 24).reshape(2, 3, 4, 3)
+    X[0, 1, 2] = np.nan
+    px = cam.project(X)
+    assert px.shape == (2, 3, 4, 2)
+    assert np.isnan(px[0, 1, 2]).all() and np.isfinite(np.delete(px.reshape(-1, 2), 6, axis=0)).all()
+    und = cam.undistort(px)
+    assert np.isnan(und[0, 1, 2]).all() and np.isfinite(np.delete(und.reshape(-1, 2), 6, axis=0)).all()
+
+
+def test_rig_project_stacks_cameras_in_order():
+    rng = np.random.default_rng(5)
+    rig = Rig([random_camera(rng, f"c{i}") for i in range(3)])
+    X = points_in_view(rng, rig[0], 10).reshape(5, 2, 3)
+    px = rig.project(X)
+    assert px.shape == (3, 5, 2, 2)
+    for i, cam in enumerate(rig):
+        np.testing.assert_array_equal(px[i], cam.project(X))
+    assert rig.names == ["c0", "c1", "c2"] and rig["c1"] is rig.cameras[1]
+    assert rig.dist.shape == (3, 8) and rig.P.shape == (3, 3, 4)
+
+
+def test_rodrigues_matches_opencv():
+    rng = np.random.default_rng(6)
+    rv = rng.normal(0, 1.2, (20, 3))
+    R = rodrigues_to_matrix(rv)
+    for i in range(20):
+        np.testing.assert_allclose(R[i], cv2.Rodrigues(rv[i])[0], atol=1e-12)
+    for i in range(20):
+        np.testing.assert_allclose(matrix_to_rodrigues(R[i]), cv2.Rodrigues(R[i])[0].ravel(), atol=1e-9)
+    np.testing.assert_allclose(rodrigues_to_matrix(matrix_to_rodrigues(R)), R, atol=1e-12)
+    np.testing.assert_allclose(rodrigues_to_matrix(np.zeros(3)), np.eye(3), atol=0)
+
+
+def test_jax_path_agrees_and_is_differentiable():
+    jax = pytest.importorskip("jax")
+    import jax.numpy as jnp
+
+    rng = np.random.default_rng(7)
+    cam = random_camera(rng)
+    X = points_in_view(rng, cam, 64)
+    ref = cam.project(X)
+    enable_x64 = getattr(jax, "enable_x64", None)
+    if enable_x64 is None:  # older jax keeps it in jax.experimental
+        from jax.experimental import enable_x64
+    with enable_x64(True):
+        args = [jnp.asarray(a) for a in (X, cam.K, cam.dist, cam.R, cam.t)]
+        out = project_points(*args, xp=jnp)
+        assert out.dtype == jnp.float64
+        np.testing.assert_allclose(np.asarray(out), ref, atol=1e-9, rtol=0)
+        jitted = jax.jit(lambda *a: project_points(*a, xp=jnp))
+        np.testing.assert_allclose(np.asarray(jitted(*args)), ref, atol=1e-9, rtol=0)
+
+        def loss(X, K, dist, R, t):
+            return jnp.sum(project_points(X, K, dist, R, t, xp=jnp) ** 2)
+
+        grads = jax.grad(loss, argnums=(0, 1, 2, 3, 4))(*args)
+        for g, a in zip(grads, args):
+            assert g.shape == a.shape and bool(jnp.all(jnp.isfinite(g)))
+        # the gradient is the derivative: check d/dt_z against a central difference
+        h = 1e-3
+        tp, tm = np.array(cam.t), np.array(cam.t)
+        tp[2] += h
+        tm[2] -= h
+        fd = (float(loss(*args[:4], jnp.asarray(tp))) - float(loss(*args[:4], jnp.asarray(tm)))) / (2 * h)
+        assert abs(float(grads[4][2]) - fd) < 1e-5 * max(1.0, abs(fd))
+        # camera-frame projection in jax (the trainer's entry point) also agrees
+        pc = cam.world_to_camera(X)
+        np.testing.assert_allclose(np.asarray(project_camera_frame(jnp.asarray(pc), args[1], args[2], xp=jnp)), ref,
+                                   atol=1e-9, rtol=0)
+
+
+def test_camera_rejects_bad_distortion():
+    with pytest.raises(ValueError):
+        Camera("x", (10, 10), np.eye(3), np.zeros(6), np.zeros(3), np.zeros(3))
