@@ -1,0 +1,99 @@
+"""Top-down crop camera: a padded, fixed-aspect box of the full image resampled to a fixed size.
+
+The crop is a pure change of intrinsics (no rotation): the camera frame is the full camera's.
+Pixel convention (DESIGN §3): origin at the top-left pixel's centre, so pixel ``i`` covers
+``[i − ½, i + ½]``. A crop box ``(x0, y0, w, h)`` is given in those continuous full-image
+coordinates; ``x0`` is the box's left edge; crop pixel ``j`` has its centre at ``x0 + (j + ½)·w/W``.
+Distortion: :meth:`CropCamera.project` can apply the full camera's OpenCV distortion before the
+crop mapping (exact for keypoints); the renderer uses the pinhole ``K`` (frames assumed undistorted).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax.numpy as jnp
+import numpy as np
+
+from mvbench.camera import project_camera_frame
+
+
+def crop_box(bbox, padding: float = 1.25, aspect: float = 0.75) -> tuple[float, float, float, float]:
+    """``bbox (x0, y0, x1, y1)`` px → padded box ``(x0, y0, w, h)`` with ``w / h = aspect``, same centre."""
+    x0, y0, x1, y1 = [float(v) for v in bbox]
+    cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+    w, h = (x1 - x0) * padding, (y1 - y0) * padding
+    if w / h > aspect:
+        h = w / aspect
+    else:
+        w = h * aspect
+    return cx - 0.5 * w, cy - 0.5 * h, w, h
+
+
+def crop_intrinsics(K_full, box, size) -> np.ndarray:
+    """``[3,3]`` intrinsics of the crop ``box (x0, y0, w, h)`` resampled to ``size (H, W)``."""
+    x0, y0, w, h = box
+    H, W = size
+    sx, sy = W / w, H / h
+    # u' = (u − x0)·sx − ½ (x0 the box's left edge in continuous coordinates)
+    A = np.array([[sx, 0, -x0 * sx - 0.5], [0, sy, -y0 * sy - 0.5], [0, 0, 1.0]])
+    return A @ np.asarray(K_full, dtype=np.float64)
+
+
+def project_pinhole(points, K):
+    """``[...,3]`` camera-frame mm → ``[...,2]`` px (jnp; z clamped to 1 mm)."""
+    z = jnp.maximum(points[..., 2:3], 1.0)
+    return points[..., :2] / z @ K[:2, :2].T + K[:2, 2]
+
+
+@dataclasses.dataclass(frozen=True)
+class CropCamera:
+    """A crop of a full camera image.
+
+    Attributes:
+        box: ``(x0, y0, w, h)`` in full-image px (continuous coordinates, see module docstring).
+        size: ``(H, W)`` output size in px.
+        K: ``[3,3]`` crop intrinsics; K_full: ``[3,3]``.
+    """
+
+    box: tuple
+    size: tuple
+    K: np.ndarray
+    K_full: np.ndarray
+
+    @classmethod
+    def from_bbox(cls, bbox, K_full, size=(256, 192), padding: float = 1.25, aspect: float = 0.75) -> "CropCamera":
+        box = crop_box(bbox, padding, aspect)
+        return cls(box=box, size=tuple(size), K=crop_intrinsics(K_full, box, size), K_full=np.asarray(K_full, float))
+
+    @property
+    def scale(self) -> float:
+        """Crop px per full-image px."""
+        return self.size[1] / self.box[2]
+
+    def to_crop(self, uv_full):
+        """Full-image px ``[...,2]`` → crop px."""
+        x0, y0, w, h = self.box
+        s = np.array([self.size[1] / w, self.size[0] / h])
+        return (np.asarray(uv_full) - np.array([x0, y0])) * s - 0.5
+
+    def to_full(self, uv_crop):
+        """Crop px ``[...,2]`` → full-image px."""
+        x0, y0, w, h = self.box
+        s = np.array([self.size[1] / w, self.size[0] / h])
+        return (np.asarray(uv_crop) + 0.5) / s + np.array([x0, y0])
+
+    def project(self, points_cam, dist=None, xp=np):
+        """``[...,3]`` camera-frame mm → ``[...,2]`` crop px (with the full camera's distortion if given)."""
+        if dist is None:
+            return (project_pinhole(jnp.asarray(points_cam), jnp.asarray(self.K)) if xp is jnp
+                    else _pinhole_np(points_cam, self.K))
+        uv = project_camera_frame(points_cam, self.K_full, dist, xp=xp)
+        x0, y0, w, h = self.box
+        s = xp.asarray([self.size[1] / w, self.size[0] / h])
+        return (uv - xp.asarray([x0, y0])) * s - 0.5
+
+
+def _pinhole_np(points, K):
+    p = np.asarray(points, dtype=np.float64)
+    return p[..., :2] / p[..., 2:3] @ np.asarray(K)[:2, :2].T + np.asarray(K)[:2, 2]
