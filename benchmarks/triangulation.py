@@ -2,8 +2,10 @@
 
 Synthetic 8-camera ring rig with lens distortion, ≥ 20,000 points, 1 px Gaussian noise, with and
 without 5 % gross outliers (20–200 px) that carry mid confidence (0.5–0.75; inliers 0.5–1.0).
-Every method sees the same detections; times are the best of ``--repeat`` warm runs on the same
-machine in one process; errors are 3D distances to the ground truth (mm).
+Every method sees the same detections; times are the best of ``--repeat`` warm runs (after one
+warm-up call) on the same machine in one process; errors are 3D distances to the ground truth (mm).
+mvbench's kernels run on all cores (numba ``prange``, ``NUMBA_NUM_THREADS`` to change);
+aniposelib 0.8's triangulation is a jax-``vmap``'d per-point SVD (XLA CPU, free to use all cores).
 
 Peers (``pip install mvbench[bench]``): aniposelib's ``CameraGroup.triangulate`` (unweighted DLT,
 its own ``cv2.undistortPoints``, no confidence input) built in memory from our cameras; Pose2Sim's
@@ -128,7 +130,10 @@ def machine() -> str:
             ["lscpu"], capture_output=True, text=True).stdout.splitlines() if line.startswith("Model name"))
     except (StopIteration, OSError):
         model = platform.processor()
-    return f"{model}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}"
+    import numba
+
+    return (f"{model}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}, "
+            f"numba {numba.__version__} ({numba.get_num_threads()} threads for mvbench's kernels)")
 
 
 def main(argv=None):
@@ -160,8 +165,8 @@ def main(argv=None):
         rows, oracle = [], None
         for name, fn in methods.items():
             reps = 1 if "Pose2Sim" in name else args.repeat
-            if "aniposelib" in name:
-                fn()  # JIT warm-up
+            if "Pose2Sim" not in name:
+                fn()  # warm-up: numba JIT (aniposelib) / loading the cached kernels (mvbench)
             dt, pts = timed(fn, reps)
             n = pts.shape[0]
             e = np.linalg.norm(pts - X[:n], axis=-1)

@@ -84,15 +84,58 @@ def project_camera_frame(points_cam, K, dist, xp=np):
     return xp.stack([u, v], axis=-1)
 
 
-def undistort_normalized(xyd, dist, max_iter: int = 200, tol: float = 1e-14):
-    """Invert :func:`distort_normalized` by fixed-point iteration run to convergence (numpy).
+def _newton_undistort_step(x, y, x0, y0, d):
+    """One Newton step on ``distort(x, y) = (x0, y0)`` with the analytic 2×2 Jacobian (numpy)."""
+    k1, k2, p1, p2, k3, k4, k5, k6 = d
+    r2 = x * x + y * y
+    num = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    iden = 1.0 / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+    rad = num * iden
+    drad = (k1 + r2 * (2 * k2 + 3 * k3 * r2) - rad * (k4 + r2 * (2 * k5 + 3 * k6 * r2))) * iden  # d rad / d r²
+    fx = x * rad + 2 * p1 * x * y + p2 * (r2 + 2 * x * x) - x0
+    fy = y * rad + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y - y0
+    a = rad + 2 * x * x * drad + 2 * p1 * y + 6 * p2 * x
+    b = 2 * x * y * drad + 2 * p1 * x + 2 * p2 * y
+    c = rad + 2 * y * y * drad + 6 * p1 * y + 2 * p2 * x
+    with np.errstate(divide="ignore", invalid="ignore"):
+        idet = 1.0 / (a * c - b * b)
+    sx = (c * fx - b * fy) * idet
+    sy = (a * fy - b * fx) * idet
+    return x - sx, y - sy, np.maximum(np.abs(sx), np.abs(sy))
 
-    OpenCV's default 5 iterations leave ~0.1 px at k1 ≈ −0.25 near the corners (DESIGN §3); this
-    iterates until the largest update is below ``tol`` or ``max_iter`` is reached.
+
+def _fixed_point_undistort(x0, y0, d, max_iter, tol):
+    """OpenCV's fixed-point undistortion iteration run until the largest update is < ``tol``."""
+    k1, k2, p1, p2, k3, k4, k5, k6 = d
+    x, y = x0.copy(), y0.copy()
+    finite = np.isfinite(x) & np.isfinite(y)
+    for _ in range(max_iter):
+        r2 = x * x + y * y
+        icdist = (1 + r2 * (k4 + r2 * (k5 + r2 * k6))) / (1 + r2 * (k1 + r2 * (k2 + r2 * k3)))
+        xn = (x0 - 2 * p1 * x * y - p2 * (r2 + 2 * x * x)) * icdist
+        yn = (y0 - p1 * (r2 + 2 * y * y) - 2 * p2 * x * y) * icdist
+        step = np.max(np.abs(np.where(finite, xn - x, 0.0)), initial=0.0)
+        step = max(step, np.max(np.abs(np.where(finite, yn - y, 0.0)), initial=0.0))
+        x, y = xn, yn
+        if step < tol:
+            break
+    return x, y
+
+
+def undistort_normalized(xyd, dist, max_iter: int = 200, tol: float = 1e-14):
+    """Invert :func:`distort_normalized` to convergence (numpy).
+
+    OpenCV's default 5 iterations leave ~0.1 px at k1 ≈ −0.25 near the corners (DESIGN §3). Here:
+    two of OpenCV's fixed-point steps, then Newton steps with the analytic 2×2 Jacobian until every
+    point's step is < 1e-10 (quadratic convergence: the remaining error is then at rounding level,
+    the same root OpenCV's iteration converges to); points where Newton has not converged after 20
+    steps (or left the finite range) fall back to the fixed-point iteration run until the largest
+    update is below ``tol`` or ``max_iter`` is reached.
 
     Args:
         xyd: ``[..., 2]`` distorted normalised coordinates.
         dist: distortion, 4, 5 or 8 terms.
+        max_iter, tol: of the fixed-point fallback.
 
     Returns:
         ``[..., 2]`` undistorted normalised coordinates; NaN stays NaN.
@@ -100,28 +143,28 @@ def undistort_normalized(xyd, dist, max_iter: int = 200, tol: float = 1e-14):
     d = pad_dist(np.asarray(dist, dtype=np.float64))
     k1, k2, p1, p2, k3, k4, k5, k6 = d
     xyd = np.asarray(xyd, dtype=np.float64)
-    x0 = xyd[..., 0]
-    y0 = xyd[..., 1]
-    x = x0.copy()
-    y = y0.copy()
+    shape = xyd.shape
+    x0 = xyd[..., 0].reshape(-1)
+    y0 = xyd[..., 1].reshape(-1)
     if not np.any(d):
-        return np.stack([x, y], axis=-1)
-    finite = np.isfinite(x) & np.isfinite(y)
-    for _ in range(max_iter):
+        return np.stack([x0, y0], axis=-1).reshape(shape)
+    x, y = x0, y0
+    for _ in range(2):
         r2 = x * x + y * y
-        r4 = r2 * r2
-        r6 = r4 * r2
-        icdist = (1 + k4 * r2 + k5 * r4 + k6 * r6) / (1 + k1 * r2 + k2 * r4 + k3 * r6)
-        dx = 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-        dy = p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-        xn = (x0 - dx) * icdist
-        yn = (y0 - dy) * icdist
-        step = np.max(np.abs(np.where(finite, xn - x, 0.0)), initial=0.0)
-        step = max(step, np.max(np.abs(np.where(finite, yn - y, 0.0)), initial=0.0))
-        x, y = xn, yn
-        if step < tol:
+        icdist = (1 + r2 * (k4 + r2 * (k5 + r2 * k6))) / (1 + r2 * (k1 + r2 * (k2 + r2 * k3)))
+        x, y = ((x0 - 2 * p1 * x * y - p2 * (r2 + 2 * x * x)) * icdist,
+                (y0 - p1 * (r2 + 2 * y * y) - 2 * p2 * x * y) * icdist)
+    x, y = x.copy(), y.copy()
+    live = np.isfinite(x0) & np.isfinite(y0)
+    for _ in range(20):
+        if not live.any():
             break
-    return np.stack([x, y], axis=-1)
+        xn, yn, step = _newton_undistort_step(x[live], y[live], x0[live], y0[live], d)
+        x[live], y[live] = xn, yn
+        live[live] = ~(step < 1e-10)  # NaN steps stay live and end in the fallback
+    if live.any():
+        x[live], y[live] = _fixed_point_undistort(x0[live], y0[live], d, max_iter, tol)
+    return np.stack([x, y], axis=-1).reshape(shape)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

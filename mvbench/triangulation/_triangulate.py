@@ -1,16 +1,20 @@
-"""``triangulate``: confidence-weighted DLT and the robust (published + refined) triangulation."""
+"""``triangulate``: confidence-weighted DLT and the robust (published + refined) triangulation.
+
+The numerics run in compiled, point-parallel numba kernels (:mod:`mvbench.triangulation._kernels`),
+imported on first use so ``import mvbench`` does not load numba; this module validates the input,
+builds the rig's scaled frame and reshapes the results.
+"""
 
 from __future__ import annotations
 
 import dataclasses
+import threading
 
 import numpy as np
 
-from mvbench.triangulation._linear import NormalEquations, normal_equations, weighted_solve
-from mvbench.triangulation._robust import refine_pixel, robust_weights
+_LOCK = threading.Lock()
 
 METHODS = ("robust", "dlt")
-CHUNK = 4096  # points per block: the [pairs, points] working arrays then stay in cache
 
 
 @dataclasses.dataclass
@@ -40,63 +44,48 @@ def _as_points(rig, keypoints) -> np.ndarray:
     return kp
 
 
-def prepare(rig, kp: np.ndarray, conf_gate: float) -> tuple[NormalEquations, np.ndarray, np.ndarray]:
-    """Gate, undistort (full model) and build normal equations.
+def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool, sigma_mm: float = 150.0,
+         sigma_px: float = 10.0, refine_iters: int = 0) -> Triangulation:
+    """Run the compiled kernel on ``kp [C, *S, 3]`` and assemble the :class:`Triangulation`.
 
-    Args:
-        rig: :class:`mvbench.Rig` with C cameras.
-        kp: ``[C, N, 3]`` x px, y px, confidence.
-        conf_gate: detections with confidence < gate (or NaN coordinates/confidence) are unusable.
-
-    Returns:
-        ``(normal equations, px [C, N, 2], conf [C, N])``.
+    A detection is usable where its coordinates and confidence (channel 2) are finite, the
+    confidence is ≥ ``gate`` and its undistortion is finite. ``wts [C, *S]``: the weights of the
+    weighted DLT when not ``robust`` (None: the confidences).
     """
-    px, conf = kp[..., :2], kp[..., 2]
-    with np.errstate(invalid="ignore"):
-        usable = np.isfinite(px).all(axis=-1) & np.isfinite(conf) & (conf >= conf_gate)
-    xy = rig.undistort(np.where(usable[..., None], px, np.nan))
-    usable &= np.isfinite(xy).all(axis=-1)
-    return normal_equations(xy, usable, rig.R, rig.t), px, conf
+    import numba
 
+    from mvbench.triangulation._kernels import MODE_ROBUST, MODE_WEIGHTED, triangulate_points
+    from mvbench.triangulation._linear import scaled_frame
 
-def _finish(parts, S: tuple, C: int) -> Triangulation:
-    """Assemble chunk results ``[(ne, X [3, n] scaled, w [C, n]), ...]`` into a Triangulation."""
-    if parts:
-        usable = np.concatenate([ne.usable for ne, _, _ in parts], axis=1)
-        pts = np.concatenate([ne.to_world(X) for ne, X, _ in parts], axis=0)
-        w = np.concatenate([w for _, _, w in parts], axis=1)
-    else:
-        usable, pts, w = np.zeros((C, 0), bool), np.zeros((0, 3)), np.zeros((C, 0))
-    n_cam = usable.sum(axis=0)
-    bad = (n_cam < 2) | ~np.isfinite(pts).all(axis=-1)
-    pts[bad] = np.nan
-    w = np.where(usable & ~bad, w, 0.0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        conf3 = np.where(bad, np.nan, (w * w).sum(axis=0) / w.sum(axis=0))
+    C, S = len(rig), kp.shape[1:-1]
+    kp = np.ascontiguousarray(kp.reshape(C, -1, 3))
+    N = kp.shape[1]
+    R, t = rig.R.reshape(C, 3, 3), rig.t.reshape(C, 3)
+    center, scale, ts = scaled_frame(R, t)
+    pts = np.full((N, 3), np.nan)
+    w = np.zeros((C, N))
+    n_cam = np.zeros(N, dtype=np.int64)
+    conf3 = np.full(N, np.nan)
+    if N and C:
+        if robust:
+            wts = np.empty((C, 0))  # unused
+        else:
+            wts = np.ascontiguousarray((kp[..., 2] if wts is None else wts), dtype=np.float64).reshape(C, N)
+        # one parallel kernel at a time per process (numba's thread pool is shared); blocks are
+        # handed out in chunks of 8 so a thread that gets descheduled on a busy machine does not
+        # hold back the others (static partitioning)
+        with _LOCK, numba.parallel_chunksize(8):
+            triangulate_points(kp, wts, float(gate), MODE_ROBUST if robust else MODE_WEIGHTED,
+                               np.ascontiguousarray(rig.K.reshape(C, 3, 3)), np.ascontiguousarray(rig.dist.reshape(C, 8)),
+                               np.ascontiguousarray(R), np.ascontiguousarray(ts), center, scale, float(sigma_mm),
+                               float(sigma_px), int(refine_iters), pts, w, n_cam, conf3)
     return Triangulation(
         points=pts.reshape(S + (3,)),
         weights=w.reshape((C,) + S),
         confidence=conf3.reshape(S),
-        n_cameras=n_cam.astype(np.int64).reshape(S),
-        n_failed=int(bad.sum()),
+        n_cameras=n_cam.reshape(S),
+        n_failed=int(np.count_nonzero(np.isnan(pts[:, 0]))),
     )
-
-
-def _projector(rig):
-    """``[N, 3]`` world mm → ``[C, N, 2]`` distorted pixels, all cameras at once (the core's
-    distortion model, batched over cameras)."""
-    from mvbench.camera import distort_normalized
-
-    R, t, K, dist = rig.R, rig.t, rig.K, rig.dist[:, None, :]
-
-    def project(points_world):
-        pc = np.einsum("cij,nj->cni", R, points_world) + t[:, None, :]
-        xyd = distort_normalized(pc[..., :2] / pc[..., 2:3], dist)
-        u = K[:, 0, 0, None] * xyd[..., 0] + K[:, 0, 1, None] * xyd[..., 1] + K[:, 0, 2, None]
-        v = K[:, 1, 1, None] * xyd[..., 1] + K[:, 1, 2, None]
-        return np.stack([u, v], axis=-1)
-
-    return project
 
 
 def triangulate(
@@ -115,7 +104,8 @@ def triangulate(
     *usable* when its coordinates and confidence are finite and its confidence is ≥ ``conf_gate``.
     Every DLT here is the inhomogeneous linear least squares on the weighted rows ``w·(x·P₃ − P₁)``,
     ``w·(y·P₃ − P₂)`` of ``P = [R | t]`` in normalised image coordinates (see
-    :mod:`mvbench.triangulation._linear`), solved in closed form for all points at once.
+    :mod:`mvbench.triangulation._linear`), solved in closed form per point by compiled kernels
+    (:mod:`mvbench.triangulation._kernels`, numba, parallel over points).
 
     Methods:
         ``"dlt"``: weighted DLT over the usable detections with weight = confidence (rows scaled by
@@ -147,21 +137,10 @@ def triangulate(
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     kp = _as_points(rig, keypoints)
-    S, kp = kp.shape[1:-1], kp.reshape(len(rig), -1, 3)
-    project = _projector(rig)
-    parts = []
-    for s0 in range(0, kp.shape[1], CHUNK):  # chunks keep the working arrays in cache
-        ne, px, conf = prepare(rig, kp[:, s0:s0 + CHUNK], conf_gate)
-        if method == "dlt":
-            w = np.where(ne.usable, conf, 0.0)
-            X = weighted_solve(ne, w)
-        else:
-            w = robust_weights(ne, sigma_mm)
-            X = weighted_solve(ne, w)
-            if refine and refine_iters > 0:
-                X, w = refine_pixel(ne, X, w, project, px, sigma_px, refine_iters)
-        parts.append((ne, X, w))
-    return _finish(parts, S, len(rig))
+    if method == "dlt":
+        return _run(rig, kp, None, conf_gate, robust=False)
+    return _run(rig, kp, None, conf_gate, robust=True, sigma_mm=sigma_mm, sigma_px=sigma_px,
+                refine_iters=refine_iters if refine else 0)
 
 
 def triangulate_weighted(rig, keypoints, weights) -> Triangulation:
@@ -177,12 +156,6 @@ def triangulate_weighted(rig, keypoints, weights) -> Triangulation:
         :class:`Triangulation` (``n_cameras`` counts detections with weight > 0).
     """
     kp = _as_points(rig, keypoints).copy()
-    S = kp.shape[1:-1]
-    w = np.asarray(weights, dtype=np.float64).reshape(len(rig), -1)
-    kp = kp.reshape(len(rig), -1, 3)
+    w = np.asarray(weights, dtype=np.float64).reshape(kp.shape[:-1])
     kp[..., 2] = np.where(w > 0, 1.0, 0.0)
-    parts = []
-    for s0 in range(0, kp.shape[1], CHUNK):
-        ne, _, _ = prepare(rig, kp[:, s0:s0 + CHUNK], conf_gate=0.5)
-        parts.append((ne, weighted_solve(ne, w[:, s0:s0 + CHUNK]), w[:, s0:s0 + CHUNK]))
-    return _finish(parts, S, len(rig))
+    return _run(rig, kp, w, gate=0.5, robust=False)

@@ -1,0 +1,538 @@
+"""Compiled kernels (numba) of the whole triangulation: undistortion, DLT, published method, refinement.
+
+One ``prange`` loop over blocks of ``BLOCK`` points; inside a block every stage is a loop over the
+block's points on ``[..., BLOCK]`` scratch arrays, branch-free where it matters so LLVM vectorises
+it across points (each point's own arithmetic keeps the order of a per-point loop): gate →
+undistort (full OpenCV model: 2 fixed-point + 2 Newton steps, scalar fallback where not converged)
+→ per-camera normal equations → (robust) all pair DLTs → Weiszfeld geometric median → median pair
+weight per camera → weighted DLT → (refine) pixel re-weighting rounds → NaN/weights/confidence.
+Everything is float64 except the Weiszfeld iteration (float32, see :func:`_weiszfeld_block`);
+``fastmath=False`` and ``error_model='numpy'`` (IEEE division, no Python exceptions). The kernels
+are cached on disk (``cache=True``): only the first run on a machine pays the compile (~10–15 s).
+All numba code lives in this one file on purpose: numba's cache only notices edits to the file
+that defines the cached function.
+
+The DLT is the *inhomogeneous* linear least squares on the weighted rows ``w·(x·P₃ − P₁)``,
+``w·(y·P₃ − P₂)`` of ``P = [R | t']`` acting on ``[X'; 1]`` in the rig's centred, scaled frame
+(:func:`mvbench.triangulation._linear.scaled_frame`); each camera contributes the six unique
+entries of its 3×3 normal matrix and a 3-vector, a set of cameras is solved by summing them with
+weights ``w²`` (normalised by the largest weight, so tiny weights cannot underflow) and a
+closed-form adjugate solve that returns NaN when ``det / trace³ < 1e-12`` (fewer than two cameras,
+parallel rays).
+
+Published method (DESIGN §6), per point: every pair of usable cameras whose two-view system is
+regular gives a point; Weiszfeld's geometric median of those points starts at their centroid and
+stops after 100 iterations or once a step is < 1e-2 mm (distances floored at 1e-12 scaled units);
+a pair's weight is ``exp(−e²/σ²)`` with ``e`` its distance (mm) from the median; a camera's weight
+is the median of its valid pairs' weights (mean of the middle two for an even count, 0 if none).
+"""
+from __future__ import annotations
+
+import math
+import os
+
+# OpenMP threads that spin while idle steal the cores from the busy ones on a shared machine
+# (measured: 2 spinning threads slower than 1 under load); must be set before numba loads OpenMP
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import numba as nb  # noqa: E402
+import numpy as np  # noqa: E402
+
+_OPT = dict(cache=True, fastmath=False, nogil=True, error_model="numpy")
+BLOCK = 64  # points per prange task: the [.., BLOCK] working arrays of a block stay in cache
+DET_RTOL = 1e-12
+WEISZFELD_MAX_ITER = 100
+WEISZFELD_TOL_MM = 1e-2
+WEISZFELD_EPS = 1e-12
+NEWTON_MAX_ITER = 20
+NEWTON_TOL = 1e-10  # |step| below this: the next error would be ~1e-20 (quadratic convergence)
+BLOCK_NEWTON_TOL = 1e-8  # a last step below this leaves an error ~K·1e-16 (K ≈ |D''/2D'| < 1)
+FIXED_POINT_MAX_ITER = 200  # fallback where Newton does not converge
+FIXED_POINT_TOL = 1e-14
+MIN_REFINE_WEIGHT = 1e-3
+
+MODE_WEIGHTED, MODE_ROBUST = 0, 1
+
+
+# ---- lens ------------------------------------------------------------------------------------
+
+@nb.njit(**_OPT)
+def _fp_step(x, y, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6):
+    """One step of OpenCV's fixed-point undistortion iteration."""
+    r2 = x * x + y * y
+    icd = (1 + r2 * (k4 + r2 * (k5 + r2 * k6))) / (1 + r2 * (k1 + r2 * (k2 + r2 * k3)))
+    return ((x0 - 2 * p1 * x * y - p2 * (r2 + 2 * x * x)) * icd,
+            (y0 - p1 * (r2 + 2 * y * y) - 2 * p2 * x * y) * icd)
+
+
+@nb.njit(**_OPT)
+def _newton_step(x, y, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6):
+    """One Newton step on distort(x, y) = (x0, y0); returns ``(x, y, |step|²)``."""
+    r2 = x * x + y * y
+    num = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    iden = 1.0 / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+    rad = num * iden
+    drad = (k1 + r2 * (2 * k2 + 3 * k3 * r2) - rad * (k4 + r2 * (2 * k5 + 3 * k6 * r2))) * iden  # d rad / d r²
+    fx = x * rad + 2 * p1 * x * y + p2 * (r2 + 2 * x * x) - x0
+    fy = y * rad + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y - y0
+    a = rad + 2 * x * x * drad + 2 * p1 * y + 6 * p2 * x
+    b = 2 * x * y * drad + 2 * p1 * x + 2 * p2 * y
+    c = rad + 2 * y * y * drad + 6 * p1 * y + 2 * p2 * x
+    idet = 1.0 / (a * c - b * b)
+    sx = (c * fx - b * fy) * idet
+    sy = (a * fy - b * fx) * idet
+    return x - sx, y - sy, sx * sx + sy * sy
+
+
+@nb.njit(**_OPT)
+def undistort1(x0, y0, k1, k2, p1, p2, k3, k4, k5, k6):
+    """Invert the OpenCV distortion ``k1 … k6`` at one distorted normalised point ``(x0, y0)``.
+
+    Two fixed-point steps (OpenCV's iteration) then Newton with the analytic 2×2 Jacobian until a
+    step is < 1e-10; if Newton does not converge (or leaves the finite range) the plain fixed-point
+    iteration is run instead, to 1e-14 or 200 steps. Returns ``(x, y)`` (NaN in → NaN out).
+    """
+    x, y = _fp_step(x0, y0, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6)
+    x, y = _fp_step(x, y, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6)
+    for _ in range(NEWTON_MAX_ITER):
+        x, y, s2 = _newton_step(x, y, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6)
+        if s2 < NEWTON_TOL * NEWTON_TOL:
+            return x, y
+        if not (math.isfinite(x) and math.isfinite(y)):
+            break
+    if not (math.isfinite(x0) and math.isfinite(y0)):
+        return x0, y0
+    x, y = x0, y0  # fallback: the fixed-point iteration run to convergence
+    for _ in range(FIXED_POINT_MAX_ITER):
+        xn, yn = _fp_step(x, y, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6)
+        step = max(abs(xn - x), abs(yn - y))
+        x, y = xn, yn
+        if step < FIXED_POINT_TOL:
+            break
+    return x, y
+
+
+@nb.njit(**_OPT)
+def _undistort_block(U, V, xs, ys, res, fx, fy, cx, cy, sk, k1, k2, p1, p2, k3, k4, k5, k6):
+    """Undistort pixels ``U, V`` ``[n]`` of one camera with a fixed 2 fixed-point + 2 Newton steps
+    (a branch-free loop the compiler vectorises) into ``xs, ys``; ``res`` gets the last step², which
+    the caller checks against ``BLOCK_NEWTON_TOL²`` (falling back to :func:`undistort1` where it
+    fails: ~1 % of detections at k1 ≈ −0.3)."""
+    for j in range(U.size):
+        y0 = (V[j] - cy) / fy
+        x0 = (U[j] - cx - sk * y0) / fx
+        x, y = _fp_step(x0, y0, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6)
+        x, y = _fp_step(x, y, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6)
+        x, y, s2 = _newton_step(x, y, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6)
+        x, y, s2 = _newton_step(x, y, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6)
+        xs[j] = x
+        ys[j] = y
+        res[j] = s2
+
+
+LN2_HI = 6.93147180369123816490e-01  # fdlibm's split of ln 2
+LN2_LO = 1.90821492927058770002e-10
+INV_LN2 = 1.44269504088896338700e+00
+EXP_MIN_ARG = -708.39  # below: exp < 2.2e-308 (subnormal) → returned as 0
+
+
+@nb.njit(**_OPT)
+def _exp_nonpos(a, out, bits, n):
+    """``out[:n] = exp(a[:n])`` for ``a ≤ 0`` in a loop the compiler vectorises (libm's ``exp`` is a
+    scalar call): ``2^−k · exp(r)``, ``k = round(−a/ln 2)``, ``|r| ≤ ln2/2``, degree-13 Taylor
+    polynomial; within ~1 ulp of ``math.exp``; ``a < −708.39`` → 0 (instead of a subnormal),
+    NaN → NaN. ``bits`` ``[≥ n]`` int64 scratch."""
+    for j in range(n):
+        xc = min(max(a[j], EXP_MIN_ARG), 0.0)
+        ki = np.int64(0.5 - xc * INV_LN2)  # round(−xc / ln 2) ≥ 0
+        kf = -np.float64(ki)
+        r = (xc - kf * LN2_HI) - kf * LN2_LO
+        p = 1.0 / 6227020800.0
+        p = p * r + 1.0 / 479001600.0
+        p = p * r + 1.0 / 39916800.0
+        p = p * r + 1.0 / 3628800.0
+        p = p * r + 1.0 / 362880.0
+        p = p * r + 1.0 / 40320.0
+        p = p * r + 1.0 / 5040.0
+        p = p * r + 1.0 / 720.0
+        p = p * r + 1.0 / 120.0
+        p = p * r + 1.0 / 24.0
+        p = p * r + 1.0 / 6.0
+        p = p * r + 0.5
+        p = p * r + 1.0
+        p = p * r + 1.0
+        out[j] = p
+        bits[j] = (1023 - ki) << 52  # the float64 2^−k
+    scale = bits.view(np.float64)
+    for j in range(n):
+        x = a[j]
+        out[j] = out[j] * scale[j] if x >= EXP_MIN_ARG else (0.0 if x < EXP_MIN_ARG else x)
+
+
+# ---- block stages: arrays [..., B] over the points of one block, loops vectorised over points ---
+
+@nb.njit(**_OPT)
+def _normal_block(xs, ys, m, R, ts, nb_, G):
+    """Each camera's normal equations ``G [C, 9, B]`` (6 unique matrix entries, then the right-hand
+    side) from undistorted ``xs, ys [C, B]``; rows ``a·X' = b`` with ``a = x·R₃ − R₁``,
+    ``b = t₁ − x·t₃`` (and ``y`` with ``R₂, t₂``); exact zeros where ``m`` (usable) is 0."""
+    for c in range(G.shape[0]):
+        r00, r01, r02, r10, r11, r12 = R[c, 0, 0], R[c, 0, 1], R[c, 0, 2], R[c, 1, 0], R[c, 1, 1], R[c, 1, 2]
+        r20, r21, r22, t0, t1, t2 = R[c, 2, 0], R[c, 2, 1], R[c, 2, 2], ts[c, 0], ts[c, 1], ts[c, 2]
+        for j in range(nb_):
+            ok = m[c, j] > 0
+            x = xs[c, j] if ok else 0.0
+            y = ys[c, j] if ok else 0.0
+            a0, a1, a2 = x * r20 - r00, x * r21 - r01, x * r22 - r02
+            c0, c1, c2 = y * r20 - r10, y * r21 - r11, y * r22 - r12
+            b1, b2 = t0 - x * t2, t1 - y * t2
+            G[c, 0, j] = (a0 * a0 + c0 * c0) if ok else 0.0
+            G[c, 1, j] = (a0 * a1 + c0 * c1) if ok else 0.0
+            G[c, 2, j] = (a0 * a2 + c0 * c2) if ok else 0.0
+            G[c, 3, j] = (a1 * a1 + c1 * c1) if ok else 0.0
+            G[c, 4, j] = (a1 * a2 + c1 * c2) if ok else 0.0
+            G[c, 5, j] = (a2 * a2 + c2 * c2) if ok else 0.0
+            G[c, 6, j] = (a0 * b1 + c0 * b2) if ok else 0.0
+            G[c, 7, j] = (a1 * b1 + c1 * b2) if ok else 0.0
+            G[c, 8, j] = (a2 * b1 + c2 * b2) if ok else 0.0
+
+
+@nb.njit(**_OPT)
+def _sym3(A, B, Cc, D, E, F, g0, g1, g2):
+    """Adjugate solve of [[A B C] [B D E] [C E F]] X = g: ``(X0, X1, X2, regular)``; regular is
+    ``det > 1e-12·trace³`` (X is garbage where it is False)."""
+    A00 = D * F - E * E
+    A01 = Cc * E - B * F
+    A02 = B * E - Cc * D
+    A11 = A * F - Cc * Cc
+    A12 = B * Cc - A * E
+    A22 = A * D - B * B
+    det = A * A00 + B * A01 + Cc * A02
+    tr = A + D + F
+    idet = 1.0 / det
+    return ((A00 * g0 + A01 * g1 + A02 * g2) * idet, (A01 * g0 + A11 * g1 + A12 * g2) * idet,
+            (A02 * g0 + A12 * g1 + A22 * g2) * idet, det > DET_RTOL * tr * tr * tr)
+
+
+@nb.njit(**_OPT)
+def _solve_block(G, w, m, nb_, X, wmax):
+    """Weighted DLT of every point of the block: rows × w (normal matrix × w², weights normalised by
+    the largest usable one); ``X [3, B]`` scaled frame, NaN where singular or no weight > 0."""
+    C = G.shape[0]
+    for j in range(nb_):
+        wmax[j] = 0.0
+    for c in range(C):
+        for j in range(nb_):
+            q = w[c, j] if m[c, j] > 0 else 0.0
+            wmax[j] = max(wmax[j], q)
+    for j in range(nb_):
+        iw = 1.0 / wmax[j] if wmax[j] > 0 else 0.0
+        S0 = S1 = S2 = S3 = S4 = S5 = s0 = s1 = s2 = 0.0
+        for c in range(C):
+            q = (w[c, j] * iw) if m[c, j] > 0 else 0.0
+            q *= q
+            S0 += q * G[c, 0, j]
+            S1 += q * G[c, 1, j]
+            S2 += q * G[c, 2, j]
+            S3 += q * G[c, 3, j]
+            S4 += q * G[c, 4, j]
+            S5 += q * G[c, 5, j]
+            s0 += q * G[c, 6, j]
+            s1 += q * G[c, 7, j]
+            s2 += q * G[c, 8, j]
+        X0, X1, X2, reg = _sym3(S0, S1, S2, S3, S4, S5, s0, s1, s2)
+        X[0, j] = X0 if reg else np.nan
+        X[1, j] = X1 if reg else np.nan
+        X[2, j] = X2 if reg else np.nan
+
+
+@nb.njit(**_OPT)
+def _pairs_block(G, m, pa, pb, nb_, P, pm):
+    """Two-view DLT of every pair ``(pa[i], pb[i])``: ``P [3, K, B]`` (0 where invalid) and
+    ``pm [K, B]`` (1 where both detections are usable and the system is regular)."""
+    for i in range(pa.shape[0]):
+        a, b = pa[i], pb[i]
+        for j in range(nb_):
+            X0, X1, X2, reg = _sym3(G[a, 0, j] + G[b, 0, j], G[a, 1, j] + G[b, 1, j], G[a, 2, j] + G[b, 2, j],
+                                    G[a, 3, j] + G[b, 3, j], G[a, 4, j] + G[b, 4, j], G[a, 5, j] + G[b, 5, j],
+                                    G[a, 6, j] + G[b, 6, j], G[a, 7, j] + G[b, 7, j], G[a, 8, j] + G[b, 8, j])
+            ok = reg & (m[a, j] > 0) & (m[b, j] > 0) & (abs(X0) < np.inf) & (abs(X1) < np.inf) & (abs(X2) < np.inf)
+            pm[i, j] = 1.0 if ok else 0.0
+            P[0, i, j] = X0 if ok else 0.0
+            P[1, i, j] = X1 if ok else 0.0
+            P[2, i, j] = X2 if ok else 0.0
+
+
+@nb.njit(**_OPT)
+def _weiszfeld_block(P, pm, nb_, tol, y, Q, qm, z, s, act):
+    """Weiszfeld geometric median of each point's valid pair points, started at their centroid;
+    a point stops after ``WEISZFELD_MAX_ITER`` or once its step is < ``tol`` (it is then frozen,
+    exactly as in a per-point loop). Result ``y [3, B]`` (NaN where no pair is valid).
+
+    The iteration runs in float32 (≈ 1e-4 mm resolution in the scaled frame, far below the 1e-2 mm
+    tolerance; the median only enters through weights with σ = 150 mm), which doubles the SIMD
+    width. The still-active points are kept compacted at the front of the float32 work arrays
+    ``Q [3, K, B]``, ``qm [K, B]``, ``z [3, B]`` (``act`` maps them back), so each sweep is one
+    contiguous vectorised loop per pair; they are re-compacted once half of them have converged
+    (the converged ones are frozen meanwhile). Scratch ``s [5, B]`` float32: the sums Σ1/d,
+    Σ(x−y)/d and the live flags.
+    """
+    K = pm.shape[0]
+    for j in range(nb_):  # centroid start (float64)
+        n = x0 = x1 = x2 = 0.0
+        for i in range(K):
+            n += pm[i, j]
+            x0 += P[0, i, j]
+            x1 += P[1, i, j]
+            x2 += P[2, i, j]
+        y[0, j] = x0 / n if n > 0 else np.nan
+        y[1, j] = x1 / n if n > 0 else np.nan
+        y[2, j] = x2 / n if n > 0 else np.nan
+        s[0, j] = n
+    L = 0
+    for j in range(nb_):
+        if s[0, j] > 1:  # one candidate: the centroid is the median
+            act[L] = j
+            L += 1
+    for l in range(L):
+        j = act[l]
+        z[0, l], z[1, l], z[2, l] = y[0, j], y[1, j], y[2, j]
+        for i in range(K):
+            Q[0, i, l], Q[1, i, l], Q[2, i, l], qm[i, l] = P[0, i, j], P[1, i, j], P[2, i, j], pm[i, j]
+    tol2 = np.float32(tol * tol)
+    eps = np.float32(WEISZFELD_EPS)
+    zero, one = np.float32(0.0), np.float32(1.0)
+    for l in range(L):
+        s[3, l] = one  # live flag; converged points stay frozen until the next compaction
+    for _ in range(WEISZFELD_MAX_ITER):
+        if L == 0:
+            break
+        for l in range(L):
+            s[0, l] = s[1, l] = s[2, l] = zero
+            s[4, l] = zero
+        for i in range(K):
+            for l in range(L):  # vectorised over the active points
+                d0, d1, d2 = Q[0, i, l] - z[0, l], Q[1, i, l] - z[1, l], Q[2, i, l] - z[2, l]
+                q = qm[i, l] / max(math.sqrt(d0 * d0 + d1 * d1 + d2 * d2), eps)
+                s[0, l] += q
+                s[1, l] += d0 * q
+                s[2, l] += d1 * q
+                s[4, l] += d2 * q
+        n_live = 0
+        for l in range(L):  # vectorised: y_new − y, frozen where converged
+            live = s[3, l]
+            t0, t1, t2 = s[1, l] / s[0, l] * live, s[2, l] / s[0, l] * live, s[4, l] / s[0, l] * live
+            z[0, l] += t0
+            z[1, l] += t1
+            z[2, l] += t2
+            live = one if (live > 0) & (t0 * t0 + t1 * t1 + t2 * t2 >= tol2) else zero
+            s[3, l] = live
+            n_live += live > 0
+        if n_live == 0 or n_live * 2 < L:  # compact: write the converged back, keep the live
+            k = 0
+            for l in range(L):
+                if s[3, l] > 0:
+                    if k != l:
+                        act[k] = act[l]
+                        z[0, k], z[1, k], z[2, k] = z[0, l], z[1, l], z[2, l]
+                        for i in range(K):
+                            Q[0, i, k], Q[1, i, k], Q[2, i, k], qm[i, k] = Q[0, i, l], Q[1, i, l], Q[2, i, l], qm[i, l]
+                    s[3, k] = one
+                    k += 1
+                else:
+                    j = act[l]
+                    y[0, j], y[1, j], y[2, j] = z[0, l], z[1, l], z[2, l]
+            L = k
+    for l in range(L):  # the rest (frozen since the last compaction, or at the iteration cap)
+        j = act[l]
+        y[0, j], y[1, j], y[2, j] = z[0, l], z[1, l], z[2, l]
+
+
+@nb.njit(**_OPT)
+def _median_weights_block(P, pm, y, m, pidx, nb_, s, V, e, w, alo, ahi, xlo, xhi, cnts, bits):
+    """Per-camera weights of the published method: the median over the camera's valid pairs of
+    ``exp(−e²)``, ``e`` = pair point's distance from ``y`` × ``s`` (scale/σ); 0 where unusable or
+    no pair is valid. ``exp`` is monotone, so the distances are sorted (branch-free odd-even
+    transposition network over ``V [C−1, B]``, +inf padding) and only the middle one(s) exp'd.
+    Scratch: ``alo, ahi, xlo, xhi`` ``[B]`` float64, ``cnts, bits`` ``[B]`` int64."""
+    K, C = pm.shape[0], m.shape[0]
+    for i in range(K):
+        for j in range(nb_):
+            d0, d1, d2 = P[0, i, j] - y[0, j], P[1, i, j] - y[1, j], P[2, i, j] - y[2, j]
+            e[i, j] = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) * s if pm[i, j] > 0 else np.inf
+    n = C - 1
+    for c in range(C):
+        r = 0
+        for d in range(C):
+            if d != c:
+                k = pidx[c, d]
+                for j in range(nb_):
+                    V[r, j] = e[k, j]
+                r += 1
+        for rnd in range(n):
+            for i in range(rnd % 2, n - 1, 2):
+                for j in range(nb_):
+                    lo, hi = V[i, j], V[i + 1, j]
+                    V[i, j] = min(lo, hi)
+                    V[i + 1, j] = max(lo, hi)
+        for j in range(nb_):
+            cnt = 0
+            for d in range(C):
+                if d != c:
+                    cnt += pm[pidx[c, d], j] > 0
+            lo, hi = (cnt - 1) // 2, cnt // 2
+            e_lo, e_hi = V[max(lo, 0), j], V[hi, j]
+            cnts[j] = cnt
+            alo[j] = -(e_lo * e_lo)
+            ahi[j] = -(e_hi * e_hi)
+        _exp_nonpos(alo, xlo, bits, nb_)
+        _exp_nonpos(ahi, xhi, bits, nb_)
+        for j in range(nb_):
+            cnt = cnts[j]
+            v = xlo[j] if cnt % 2 == 1 else 0.5 * (xlo[j] + xhi[j])
+            w[c, j] = v if (cnt > 0) & (m[c, j] > 0) else 0.0
+
+
+@nb.njit(**_OPT)
+def _refine_block(G, m, pu, pv, R, ts, intr, dist, inv_sp2, iters, nb_, X, w, Y, wn, arg, wmax, bits):
+    """Pixel-space refinement: ``iters`` rounds of re-weighting every usable detection by
+    ``exp(−e_px²/σ_px²)`` of its reprojection error (full distortion model) and re-solving; a
+    point keeps its previous ``X``/``w`` when fewer than two cameras keep a weight ≥ 1e-3 or the
+    new solve is singular (so it never turns a solved point into NaN)."""
+    C = m.shape[0]
+    for _ in range(iters):
+        for c in range(C):
+            r00, r01, r02, r10, r11, r12 = R[c, 0, 0], R[c, 0, 1], R[c, 0, 2], R[c, 1, 0], R[c, 1, 1], R[c, 1, 2]
+            r20, r21, r22, t0, t1, t2 = R[c, 2, 0], R[c, 2, 1], R[c, 2, 2], ts[c, 0], ts[c, 1], ts[c, 2]
+            fx, fy, cx, cy, sk = intr[c, 0], intr[c, 1], intr[c, 2], intr[c, 3], intr[c, 4]
+            k1, k2, p1, p2, k3, k4, k5, k6 = (dist[c, 0], dist[c, 1], dist[c, 2], dist[c, 3], dist[c, 4],
+                                              dist[c, 5], dist[c, 6], dist[c, 7])
+            for j in range(nb_):  # vectorised projection
+                X0, X1, X2 = X[0, j], X[1, j], X[2, j]
+                iz = 1.0 / (r20 * X0 + r21 * X1 + r22 * X2 + t2)
+                x = (r00 * X0 + r01 * X1 + r02 * X2 + t0) * iz
+                y = (r10 * X0 + r11 * X1 + r12 * X2 + t1) * iz
+                r2 = x * x + y * y
+                radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+                xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+                yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+                du = fx * xd + sk * yd + cx - pu[c, j]
+                dv = fy * yd + cy - pv[c, j]
+                arg[c, j] = -(du * du + dv * dv) * inv_sp2
+            _exp_nonpos(arg[c], wn[c], bits, nb_)
+            for j in range(nb_):
+                q = wn[c, j]
+                wn[c, j] = q if (m[c, j] > 0) & (q == q) else 0.0
+        _solve_block(G, wn, m, nb_, Y, wmax)
+        for j in range(nb_):
+            n_keep = 0
+            for c in range(C):
+                n_keep += wn[c, j] >= MIN_REFINE_WEIGHT
+            if n_keep >= 2 and abs(Y[0, j]) < np.inf and abs(Y[1, j]) < np.inf and abs(Y[2, j]) < np.inf:
+                X[0, j], X[1, j], X[2, j] = Y[0, j], Y[1, j], Y[2, j]
+                for c in range(C):
+                    w[c, j] = wn[c, j]
+
+
+# ---- driver ----------------------------------------------------------------------------------
+
+@nb.njit(parallel=True, **_OPT)
+def triangulate_points(kp, wts, gate, mode, K, dist, R, ts, center, scale, sigma_mm, sigma_px, refine_iters,
+                       X_out, w_out, ncam_out, conf_out):
+    """Triangulate every point; results go to the output arrays.
+
+    Args:
+        kp: ``[C, N, 3]`` x px, y px, confidence; a detection is usable where its coordinates and
+            confidence are finite, the confidence is ≥ ``gate`` and the undistortion is finite.
+        wts: ``[C, N]`` weights of the weighted DLT (``mode`` 0); unused by ``mode`` 1 (robust).
+        K: ``[C, 3, 3]``; dist: ``[C, 8]``; R: ``[C, 3, 3]``; ts: ``[C, 3]`` scaled-frame
+            translations; center ``[3]`` mm, scale mm: the scaled frame.
+        sigma_mm, sigma_px, refine_iters: robust parameters (``refine_iters`` 0: no refinement).
+        X_out: ``[N, 3]`` world mm, NaN where fewer than 2 detections are usable or the system is
+            singular; w_out: ``[C, N]`` final weights (0 where unusable or the point is NaN);
+            ncam_out: ``[N]`` int64 usable detections; conf_out: ``[N]`` Σw²/Σw (NaN where the
+            point is NaN).
+    """
+    C, N = kp.shape[0], kp.shape[1]
+    B = BLOCK
+    intr = np.empty((C, 5))
+    for c in range(C):
+        intr[c, 0], intr[c, 1], intr[c, 2], intr[c, 3], intr[c, 4] = K[c, 0, 0], K[c, 1, 1], K[c, 0, 2], K[c, 1, 2], K[c, 0, 1]
+    tol2 = BLOCK_NEWTON_TOL * BLOCK_NEWTON_TOL
+    nK = C * (C - 1) // 2
+    pa = np.empty(nK, dtype=np.int64)
+    pb = np.empty_like(pa)
+    pidx = np.zeros((C, C), dtype=np.int64)
+    i = 0
+    for a in range(C):
+        for b in range(a + 1, C):
+            pa[i], pb[i] = a, b
+            pidx[a, b] = pidx[b, a] = i
+            i += 1
+    robust = mode == MODE_ROBUST
+    n_blocks = (N + B - 1) // B
+    for blk in nb.prange(n_blocks):
+        pu, pv = np.empty((C, B)), np.empty((C, B))
+        xs, ys, res, m = np.empty((C, B)), np.empty((C, B)), np.empty((C, B)), np.empty((C, B))
+        G = np.empty((C, 9, B))
+        w = np.empty((C, B))
+        X = np.empty((3, B))
+        wmax = np.empty(B)
+        bits = np.empty(B, dtype=np.int64)
+        n0 = blk * B
+        nb_ = min(N, n0 + B) - n0
+        for c in range(C):
+            for j in range(nb_):  # contiguous copies, so the undistortion loop vectorises
+                pu[c, j] = kp[c, n0 + j, 0]
+                pv[c, j] = kp[c, n0 + j, 1]
+            _undistort_block(pu[c, :nb_], pv[c, :nb_], xs[c], ys[c], res[c],
+                             intr[c, 0], intr[c, 1], intr[c, 2], intr[c, 3], intr[c, 4], dist[c, 0], dist[c, 1],
+                             dist[c, 2], dist[c, 3], dist[c, 4], dist[c, 5], dist[c, 6], dist[c, 7])
+            for j in range(nb_):
+                u, v, cf = pu[c, j], pv[c, j], kp[c, n0 + j, 2]
+                ok = math.isfinite(u) and math.isfinite(v) and math.isfinite(cf) and cf >= gate
+                if ok and not res[c, j] < tol2:  # the fixed Newton steps did not converge: iterate on
+                    yd = (v - intr[c, 3]) / intr[c, 1]
+                    xd = (u - intr[c, 2] - intr[c, 4] * yd) / intr[c, 0]
+                    xs[c, j], ys[c, j] = undistort1(xd, yd, dist[c, 0], dist[c, 1], dist[c, 2], dist[c, 3],
+                                                    dist[c, 4], dist[c, 5], dist[c, 6], dist[c, 7])
+                ok = ok and math.isfinite(xs[c, j]) and math.isfinite(ys[c, j])
+                m[c, j] = 1.0 if ok else 0.0
+        _normal_block(xs, ys, m, R, ts, nb_, G)
+        if robust and nK > 0:
+            P, Q = np.empty((3, nK, B)), np.empty((3, nK, B), dtype=np.float32)
+            pm, qm, e = np.empty((nK, B)), np.empty((nK, B), dtype=np.float32), np.empty((nK, B))
+            y, z, s4 = np.empty((3, B)), np.empty((3, B), dtype=np.float32), np.empty((5, B), dtype=np.float32)
+            act = np.empty(B, dtype=np.int64)
+            V = np.empty((max(C - 1, 1), B))
+            _pairs_block(G, m, pa, pb, nb_, P, pm)
+            _weiszfeld_block(P, pm, nb_, WEISZFELD_TOL_MM / scale, y, Q, qm, z, s4, act)
+            _median_weights_block(P, pm, y, m, pidx, nb_, scale / sigma_mm, V, e, w, np.empty(B), np.empty(B),
+                                  np.empty(B), np.empty(B), np.empty(B, dtype=np.int64), bits)
+        elif robust:
+            w[:] = 0.0
+        else:
+            for c in range(C):
+                for j in range(nb_):
+                    w[c, j] = wts[c, n0 + j] if m[c, j] > 0 else 0.0
+        _solve_block(G, w, m, nb_, X, wmax)
+        if robust and refine_iters > 0:
+            _refine_block(G, m, pu, pv, R, ts, intr, dist, 1.0 / (sigma_px * sigma_px), refine_iters, nb_,
+                          X, w, np.empty((3, B)), np.empty((C, B)), np.empty((C, B)), wmax, bits)
+        for j in range(nb_):
+            n = n0 + j
+            n_cam = 0
+            for c in range(C):
+                n_cam += m[c, j] > 0
+            ncam_out[n] = n_cam
+            good = (n_cam >= 2) & (abs(X[0, j]) < np.inf) & (abs(X[1, j]) < np.inf) & (abs(X[2, j]) < np.inf)
+            X_out[n, 0] = X[0, j] * scale + center[0] if good else np.nan
+            X_out[n, 1] = X[1, j] * scale + center[1] if good else np.nan
+            X_out[n, 2] = X[2, j] * scale + center[2] if good else np.nan
+            sw = sw2 = 0.0
+            for c in range(C):
+                q = w[c, j] if good & (m[c, j] > 0) else 0.0
+                w_out[c, n] = q
+                sw += q
+                sw2 += q * q
+            conf_out[n] = sw2 / sw if good else np.nan
