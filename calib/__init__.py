@@ -1,0 +1,18 @@
+"""Rig calibration from ChArUco and checkerboard footage (DESIGN §8, issue 4).
+
+The public surface, one name per line.
+"""
+
+from calib.api import calibrate as calibrate
+from calib.boards import Board as Board
+from calib.boards import parse_board as parse_board
+from calib.bundle import bundle_adjust as bundle_adjust
+from calib.charuco import CharucoBoard as CharucoBoard
+from calib.checkerboard import Checkerboard as Checkerboard
+from calib.compare import compare_rigs as compare_rigs
+from calib.compare import umeyama as umeyama
+from calib.detect import Detections as Detections
+from calib.detect import detect_all as detect_all
+from calib.frames import FrameSource as FrameSource
+from calib.report import CalibrationReport as CalibrationReport
+from calib.report import CameraReport as CameraReport

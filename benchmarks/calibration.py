@@ -1,0 +1,83 @@
+"""Calibration benchmark (issue 4): board detection throughput and end-to-end calibration.
+
+Renders synthetic ChArUco videos through a known 8-camera rig, then times
+
+* ``calib.detect_all`` (thread pool over (camera, frame-chunk) tasks), and
+* plain per-frame sequential OpenCV (``VideoCapture.read`` → ``cvtColor`` →
+  ``CharucoDetector.detectBoard`` in one loop, OpenCV's own threading left at its default),
+
+and the full ``calib.calibrate`` on the detections, with its errors against the truth.
+
+    python benchmarks/calibration.py --cameras 8 --frames 300 --size 1920x1080
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+
+import cv2
+
+from calib import FrameSource, calibrate, compare_rigs, detect_all, parse_board
+from calib.synthetic import render_board_videos, ring_rig
+
+SPEC = "charuco:9x6:70:52:DICT_6X6_250"
+
+
+def plain_opencv(board, paths) -> int:
+    """The baseline: every frame of every video, one after another."""
+    det = cv2.aruco.CharucoDetector(board._make_board())
+    n = 0
+    for p in paths.values():
+        cap = cv2.VideoCapture(str(p))
+        while True:
+            ok, frame = cap.read()
+            if not ok:
+                break
+            det.detectBoard(cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY))
+            n += 1
+        cap.release()
+    return n
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--cameras", type=int, default=8)
+    ap.add_argument("--frames", type=int, default=300)
+    ap.add_argument("--size", default="1920x1080")
+    ap.add_argument("--workers", type=int, default=os.cpu_count())
+    args = ap.parse_args()
+    w, h = (int(v) for v in args.size.split("x"))
+    rig = ring_rig(args.cameras, size=(w, h), seed=3)
+    board = parse_board(SPEC)
+    with tempfile.TemporaryDirectory() as tmp:
+        t = time.perf_counter()
+        paths = render_board_videos(rig, SPEC, tmp, n_frames=args.frames, seed=5)
+        t_render = time.perf_counter() - t
+        total = args.cameras * args.frames
+
+        t = time.perf_counter()
+        n_plain = plain_opencv(board, paths)
+        t_plain = time.perf_counter() - t
+
+        t = time.perf_counter()
+        det = detect_all(board, {n: FrameSource(p) for n, p in paths.items()}, workers=args.workers)
+        t_ours = time.perf_counter() - t
+
+        t = time.perf_counter()
+        est, rep = calibrate(board, {n: str(p) for n, p in paths.items()}, detections=det)
+        t_cal = time.perf_counter() - t
+    err = compare_rigs(est, rig)
+    print(f"cores: {os.cpu_count()}, {args.cameras} cameras x {args.frames} frames at {w}x{h} ({total} frames)")
+    print(f"render + encode (mp4v):        {t_render:7.1f} s  ({total / t_render:6.1f} frames/s)")
+    print(f"plain sequential OpenCV:       {t_plain:7.1f} s  ({n_plain / t_plain:6.1f} frames/s)")
+    print(f"calib.detect_all ({args.workers} threads):  {t_ours:7.1f} s  ({int(det.searched.sum()) / t_ours:6.1f} frames/s)")
+    print(f"calibrate (intrinsics + BA):   {t_cal:7.1f} s  on {int(det.seen.sum())} board views")
+    print(f"errors: focal {100 * err['focal_rel'].max():.3f} %, rotation {err['rotation_deg'].max():.3f} deg, "
+          f"centres {err['centre_mm'].max():.2f} mm, RMS {rep.rms_px:.3f} px")
+
+
+if __name__ == "__main__":
+    main()

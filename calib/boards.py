@@ -1,0 +1,131 @@
+"""Calibration targets: the :class:`Board` interface, the spec parser and the registry.
+
+A board is a planar target whose corners have fixed positions ``object_points`` ``[N, 3]`` (mm,
+``z = 0``, board frame: x along the columns, y along the rows, z into the printed face). Each
+board type lives in its own module and registers itself under its spec prefix::
+
+    charuco:COLSxROWS:SQUARE:MARKER:DICT[:legacy]   (squares; lengths in mm)
+    checkerboard:COLSxROWS:SQUARE                  (inner corners; length in mm)
+"""
+
+from __future__ import annotations
+
+import abc
+from typing import Callable
+
+import numpy as np
+
+from mvbench.errors import InputError
+
+BOARDS: dict[str, Callable[[list[str], str], "Board"]] = {}
+
+
+def register(prefix: str):
+    """Class decorator: make ``prefix:...`` specs build this board via ``cls.from_fields``."""
+
+    def deco(cls):
+        BOARDS[prefix] = cls.from_fields
+        return cls
+
+    return deco
+
+
+class Board(abc.ABC):
+    """A planar calibration target.
+
+    Attributes:
+        spec: the spec string the board was built from.
+        object_points: ``[N, 3]`` corner positions in the board frame, mm (z = 0).
+    """
+
+    spec: str
+    object_points: np.ndarray
+
+    @property
+    def n_corners(self) -> int:
+        return int(self.object_points.shape[0])
+
+    @abc.abstractmethod
+    def detect(self, gray: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Find the board's corners in one image.
+
+        Args:
+            gray: ``[H, W]`` uint8 image.
+
+        Returns:
+            ``(corners, partial)``: ``corners`` is ``[N, 2]`` float64 pixels with NaN rows for
+            corners not found (all NaN when the board is not found); ``partial`` is True when
+            something board-like was seen but no corners came out (e.g. ChArUco markers found
+            but no corner interpolated) — the sign of a spec that doesn't match the print.
+        """
+
+    @abc.abstractmethod
+    def render(self, px_per_mm: float) -> tuple[np.ndarray, np.ndarray]:
+        """Draw the board for synthetic images.
+
+        Returns:
+            ``(image, S)``: ``image`` ``[h, w]`` uint8 (white margin included) and ``S``
+            ``[3, 3]``, the map from board-frame mm ``(X, Y, 1)`` to that image's pixels.
+        """
+
+    @property
+    def min_corners(self) -> int:
+        """Fewest corners a view must have to be used (6: enough for a non-degenerate homography)."""
+        return 6
+
+    def usable(self, corners: np.ndarray) -> bool:
+        """Whether a detection (``[N, 2]``, NaN = missing) can be used: at least
+        :attr:`min_corners` corners, not all on one line of the board (a collinear set makes
+        the plane → image homography degenerate)."""
+        ok = np.isfinite(corners[:, 0])
+        if ok.sum() < self.min_corners:
+            return False
+        xy = self.object_points[ok, :2]
+        s = np.linalg.svd(xy - xy.mean(0), compute_uv=False)
+        return bool(s[1] > 0.05 * s[0])
+
+
+def parse_board(spec: "str | Board") -> Board:
+    """Build a :class:`Board` from a spec string (a :class:`Board` is returned unchanged).
+
+    Raises:
+        InputError: unknown prefix or malformed fields, with the expected form.
+    """
+    if isinstance(spec, Board):
+        return spec
+    import calib.charuco  # noqa: F401  (registration)
+    import calib.checkerboard  # noqa: F401
+
+    fields = str(spec).strip().split(":")
+    kind = fields[0].lower()
+    if kind not in BOARDS:
+        raise InputError(None, f"unknown board type {fields[0]!r} in {spec!r}; choose from {sorted(BOARDS)}")
+    return BOARDS[kind](fields[1:], str(spec))
+
+
+def parse_grid(text: str, spec: str) -> tuple[int, int]:
+    """``"7x5"`` → ``(7, 5)``; raises :class:`InputError` quoting ``spec`` otherwise."""
+    try:
+        cols, rows = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise InputError(None, f"board spec {spec!r}: expected COLSxROWS like 7x5, got {text!r}") from None
+    if cols < 2 or rows < 2:
+        raise InputError(None, f"board spec {spec!r}: grid {text!r} is too small")
+    return cols, rows
+
+
+def parse_length(text: str, what: str, spec: str) -> float:
+    """A positive length in mm, or :class:`InputError`."""
+    try:
+        val = float(text)
+    except ValueError:
+        raise InputError(None, f"board spec {spec!r}: {what} must be a number in mm, got {text!r}") from None
+    if not val > 0:
+        raise InputError(None, f"board spec {spec!r}: {what} must be positive")
+    return val
+
+
+def scale_matrix(px_per_mm: float, offset_px: float) -> np.ndarray:
+    """Board mm → drawing pixels for a drawing whose board origin lies ``offset_px`` in
+    (pixel centres at integers, so a board edge at pixel boundary ``b`` is at ``b - 0.5``)."""
+    return np.array([[px_per_mm, 0, offset_px - 0.5], [0, px_per_mm, offset_px - 0.5], [0, 0, 1.0]])

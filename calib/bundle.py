@@ -1,0 +1,172 @@
+"""Bundle adjustment of all cameras and board poses: ``scipy.optimize.least_squares`` (trf) with a
+sparse Jacobian pattern, a robust loss and ``x_scale='jac'``.
+
+Parameters: per camera a Rodrigues rotation and translation (camera 0 held fixed: it sets the
+gauge; the board's known size sets the scale) and, by default, the intrinsics
+``fx fy cx cy k1 k2 p1 p2 k3`` — refining intrinsics jointly uses every view of every camera, not
+just the subset each ``calibrateCamera`` saw. Per frame a board → world pose.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.sparse import coo_matrix
+from threadpoolctl import threadpool_limits
+
+from mvbench.camera import distort_normalized, rodrigues_to_matrix
+
+N_INTR = 9  # fx fy cx cy k1 k2 p1 p2 k3
+
+
+@dataclasses.dataclass
+class BundleResult:
+    """Refined rig parameters and residuals.
+
+    Attributes:
+        K: ``[C, 3, 3]``. dist: ``[C, 5]``. R, t: ``[C, 3, 3]``, ``[C, 3]`` world → camera.
+        board_rvec, board_t: ``[F, 3]`` board → world per frame.
+        residuals_px: ``[M, 2]`` final reprojection residuals. cam_index: ``[M]`` their camera.
+        inlier: ``[M]`` residuals under the outlier cut of the final pass.
+        rms_px: RMS over inliers (norm of the 2-vector). success, message: optimiser status.
+    """
+
+    K: np.ndarray
+    dist: np.ndarray
+    R: np.ndarray
+    t: np.ndarray
+    board_rvec: np.ndarray
+    board_t: np.ndarray
+    residuals_px: np.ndarray
+    cam_index: np.ndarray
+    inlier: np.ndarray
+    rms_px: float
+    success: bool
+    message: str
+
+
+def _observations(corners: np.ndarray):
+    """``[C, F, N, 2]`` → (cam, frame, corner) index arrays and ``[M, 2]`` pixels of finite corners."""
+    c, f, n = np.nonzero(np.isfinite(corners[..., 0]))
+    return c, f, n, corners[c, f, n]
+
+
+class _Layout:
+    """Parameter vector layout: ``[intrinsics C x 9 (if fitted) | poses of cameras 1.. (C-1) x 6 |
+    board poses F x 6]``; camera 0's pose is fixed at the identity (the gauge)."""
+
+    def __init__(self, C, F, fit_intr):
+        self.C, self.F, self.fit = C, F, fit_intr
+        self.n_intr = C * N_INTR if fit_intr else 0
+        self.n_pose = (C - 1) * 6
+        self.size = self.n_intr + self.n_pose + F * 6
+
+    def pack(self, intr, cam_pose, board_pose):
+        parts = [intr.ravel()] if self.fit else []
+        return np.concatenate(parts + [cam_pose[1:].ravel(), board_pose.ravel()])
+
+    def unpack(self, x):
+        intr = x[: self.n_intr].reshape(self.C, N_INTR) if self.fit else None
+        cam_pose = np.concatenate([np.zeros((1, 6)), x[self.n_intr: self.n_intr + self.n_pose].reshape(-1, 6)])
+        board_pose = x[self.n_intr + self.n_pose:].reshape(self.F, 6)
+        return intr, cam_pose, board_pose
+
+    def sparsity(self, cam, frame):
+        """``[2M, size]`` 0/1 pattern: a corner's residuals touch its camera's and frame's blocks."""
+        M = len(cam)
+        blocks = []
+        if self.fit:
+            blocks.append(cam[:, None] * N_INTR + np.arange(N_INTR))
+        blocks.append(np.where(cam[:, None] > 0, self.n_intr + (cam[:, None] - 1) * 6 + np.arange(6), -1))
+        blocks.append(self.n_intr + self.n_pose + frame[:, None] * 6 + np.arange(6))
+        cols = np.repeat(np.concatenate(blocks, 1), 2, axis=0)
+        rows = np.repeat(np.arange(2 * M), cols.shape[1])
+        flat = cols.ravel()
+        m = flat >= 0
+        return coo_matrix((np.ones(m.sum()), (rows[m], flat[m])), shape=(2 * M, self.size)).tocsr()
+
+
+def _project(x, lay: _Layout, obj, cam, frame, corner, K0, d0):
+    """Pixels ``[M, 2]`` of the observed corners under parameters ``x``."""
+    intr, cam_pose, board_pose = lay.unpack(x)
+    Rc = rodrigues_to_matrix(cam_pose[:, :3])
+    Rf = rodrigues_to_matrix(board_pose[:, :3])
+    Xw = np.einsum("mij,mj->mi", Rf[frame], obj[corner]) + board_pose[frame, 3:]
+    Xc = np.einsum("mij,mj->mi", Rc[cam], Xw) + cam_pose[cam, 3:]
+    xy = Xc[:, :2] / Xc[:, 2:3]
+    if intr is not None:
+        fx, fy, cx, cy = (intr[cam, i] for i in range(4))
+        d = np.concatenate([intr[:, 4:], np.zeros((lay.C, 3))], 1)[cam]
+    else:
+        fx, fy, cx, cy = K0[cam, 0, 0], K0[cam, 1, 1], K0[cam, 0, 2], K0[cam, 1, 2]
+        d = d0[cam]
+    xyd = distort_normalized(xy, d)
+    return np.stack([fx * xyd[:, 0] + cx, fy * xyd[:, 1] + cy], -1)
+
+
+def bundle_adjust(obj, corners, K, dist, R, t, board_rvec, board_t, fit_intrinsics: bool = True,
+                  loss: str = "soft_l1", f_scale_px: float = 1.0, outlier_px: float = 4.0,
+                  max_nfev: int = 200) -> BundleResult:
+    """Refine cameras (and intrinsics) and board poses jointly.
+
+    Args:
+        obj: ``[N, 3]`` board points, mm.
+        corners: ``[C, F, N, 2]`` detections, px (NaN = missing).
+        K, dist: ``[C, 3, 3]``, ``[C, 5]`` initial intrinsics (skew is dropped when fitting).
+        R, t: ``[C, 3, 3]``, ``[C, 3]`` initial world → camera; camera 0 must be the identity
+            (the world is camera 0's frame during the adjustment).
+        board_rvec, board_t: ``[F, 3]`` initial board → world poses.
+        fit_intrinsics: refine ``fx fy cx cy k1 k2 p1 p2 k3`` too; else hold ``K``, ``dist``.
+        loss: ``least_squares`` robust loss (``soft_l1``, ``huber``, ``cauchy``, ``linear``).
+        f_scale_px: where the robust loss bends, px.
+        outlier_px: after a pass, observations with a residual above this are dropped and the
+            problem solved again (up to 3 passes, until the inlier set stops changing).
+
+    Returns:
+        :class:`BundleResult`.
+    """
+    from mvbench.camera import matrix_to_rodrigues
+
+    C, F = corners.shape[:2]
+    cam, frame, corner, uv = _observations(corners)
+    K0 = np.asarray(K, np.float64)
+    d0 = np.zeros((C, 8))
+    d0[:, : np.asarray(dist).shape[1]] = dist
+    lay = _Layout(C, F, fit_intrinsics)
+    intr0 = np.concatenate([K0[:, 0, 0:1], K0[:, 1, 1:2], K0[:, 0, 2:3], K0[:, 1, 2:3], d0[:, :5]], 1)
+    x = lay.pack(intr0, np.concatenate([matrix_to_rodrigues(R), t], 1), np.concatenate([board_rvec, board_t], 1))
+
+    keep = np.ones(len(cam), bool)
+    result = None
+    for _pass in range(3):
+        c_, f_, n_, uv_ = cam[keep], frame[keep], corner[keep], uv[keep]
+
+        def fun(x):
+            return (_project(x, lay, obj, c_, f_, n_, K0, d0) - uv_).ravel()
+
+        # lsmr does thousands of dot products on long vectors: a multi-threaded BLAS spends far
+        # more time synchronising its threads than computing them (5x slower on a busy 2-core box)
+        with threadpool_limits(1, user_api="blas"):
+            result = least_squares(fun, x, jac_sparsity=lay.sparsity(c_, f_), loss=loss, f_scale=f_scale_px,
+                                   x_scale="jac", method="trf", tr_options={"atol": 1e-8, "btol": 1e-8},
+                                   max_nfev=max_nfev, xtol=1e-8, ftol=1e-9)
+        x = result.x
+        res = _project(x, lay, obj, cam, frame, corner, K0, d0) - uv
+        new_keep = np.linalg.norm(res, axis=1) < outlier_px
+        if np.array_equal(new_keep, keep) or not new_keep.any():
+            break
+        keep = new_keep
+
+    intr, cam_pose, board_pose = lay.unpack(x)
+    Kout, dout = K0.copy(), d0[:, :5].copy()
+    if intr is not None:
+        Kout[:, 0, 0], Kout[:, 1, 1], Kout[:, 0, 2], Kout[:, 1, 2] = intr[:, 0], intr[:, 1], intr[:, 2], intr[:, 3]
+        Kout[:, 0, 1] = 0.0
+        dout = intr[:, 4:].copy()
+    res = _project(x, lay, obj, cam, frame, corner, K0, d0) - uv
+    inl = np.linalg.norm(res, axis=1) < outlier_px
+    rms = float(np.sqrt(np.mean(np.sum(res[inl] ** 2, 1)))) if inl.any() else float("nan")
+    return BundleResult(Kout, dout, rodrigues_to_matrix(cam_pose[:, :3]), cam_pose[:, 3:], board_pose[:, :3],
+                        board_pose[:, 3:], res, cam, inl, rms, bool(result.success), str(result.message))

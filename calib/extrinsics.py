@@ -1,0 +1,122 @@
+"""Initial camera poses from boards seen by several cameras at the same frame.
+
+Each camera's board poses come from PnP; every frame seen by cameras i and j gives one estimate
+of their relative pose. Cameras form a graph weighted by shared frames; a maximum spanning tree
+from the root chains every camera in, even those that never share a view with the root.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import breadth_first_order, connected_components, minimum_spanning_tree
+
+from mvbench.camera import matrix_to_rodrigues
+
+
+def board_poses(obj: np.ndarray, corners: np.ndarray, K: np.ndarray, dist: np.ndarray):
+    """Board → camera pose of every view by PnP (IPPE, then Levenberg–Marquardt refinement).
+
+    Args:
+        obj: ``[N, 3]`` board points, mm. corners: ``[F, N, 2]`` px (NaN = missing).
+
+    Returns:
+        ``(R [F, 3, 3], t [F, 3], ok [F])``; rows with ``ok`` False are NaN.
+    """
+    F = corners.shape[0]
+    R = np.full((F, 3, 3), np.nan)
+    t = np.full((F, 3), np.nan)
+    ok = np.zeros(F, bool)
+    for f in range(F):
+        m = np.isfinite(corners[f, :, 0])
+        if m.sum() < 4:
+            continue
+        good, rv, tv = cv2.solvePnP(obj[m], corners[f, m], K, dist, flags=cv2.SOLVEPNP_IPPE)
+        if not good:
+            continue
+        rv, tv = cv2.solvePnPRefineLM(obj[m], corners[f, m], K, dist, rv, tv)
+        R[f], t[f], ok[f] = cv2.Rodrigues(rv)[0], tv.ravel(), tv.ravel()[2] > 0
+    return R, t, ok
+
+
+def _medoid_pose(Rs: np.ndarray, ts: np.ndarray):
+    """The candidate pose closest to all others (rotation degrees + translation cm): robust to
+    the occasional flipped PnP solution."""
+    rel = np.einsum("aji,bjk->abik", Rs, Rs)
+    ang = np.degrees(np.arccos(np.clip((np.trace(rel, axis1=-2, axis2=-1) - 1) / 2, -1, 1)))
+    dt = np.linalg.norm(ts[:, None] - ts[None], axis=-1) / 10.0
+    k = int(np.argmin(np.median(ang + dt, axis=1)))
+    return Rs[k], ts[k]
+
+
+def relative_poses(R_cb: np.ndarray, t_cb: np.ndarray, ok: np.ndarray):
+    """Pairwise relative poses (camera j → camera i) from shared views.
+
+    Args:
+        R_cb, t_cb: ``[C, F, 3, 3]``, ``[C, F, 3]`` board → camera poses. ok: ``[C, F]``.
+
+    Returns:
+        ``(count [C, C], R_ij [C, C, 3, 3], t_ij [C, C, 3])`` with ``X_i = R_ij X_j + t_ij``.
+    """
+    C = ok.shape[0]
+    count = (ok[:, None] & ok[None]).sum(-1)
+    R_ij = np.tile(np.eye(3), (C, C, 1, 1))
+    t_ij = np.zeros((C, C, 3))
+    for i in range(C):
+        for j in range(C):
+            if i == j or count[i, j] == 0:
+                continue
+            fr = np.where(ok[i] & ok[j])[0]
+            Rs = np.einsum("fik,fjk->fij", R_cb[i, fr], R_cb[j, fr])  # R_i R_j^T
+            ts = t_cb[i, fr] - np.einsum("fij,fj->fi", Rs, t_cb[j, fr])
+            R_ij[i, j], t_ij[i, j] = _medoid_pose(Rs, ts)
+    return count, R_ij, t_ij
+
+
+def chain_cameras(count: np.ndarray, R_ij: np.ndarray, t_ij: np.ndarray, root: int = 0):
+    """Camera poses in the root camera's frame along a maximum spanning tree of shared views.
+
+    Returns:
+        ``(R [C, 3, 3], t [C, 3], components)``: world (= root camera) → camera; ``components``
+        ``[C]`` labels; cameras outside the root's component keep NaN poses.
+    """
+    C = count.shape[0]
+    w = np.where(count > 0, count.max() + 1 - count, 0).astype(float)
+    tree = minimum_spanning_tree(csr_matrix(w))
+    tree = tree + tree.T
+    _, labels = connected_components(csr_matrix(count > 0), directed=False)
+    R = np.full((C, 3, 3), np.nan)
+    t = np.full((C, 3), np.nan)
+    R[root], t[root] = np.eye(3), np.zeros(3)
+    order, pred = breadth_first_order(tree, root, directed=False)
+    for c in order[1:]:
+        p = pred[c]
+        # X_c = R_cp X_p + t_cp, X_p = R_p X_w + t_p
+        R[c] = R_ij[c, p] @ R[p]
+        t[c] = R_ij[c, p] @ t[p] + t_ij[c, p]
+    return R, t, labels
+
+
+def initial_board_world(R_cw, t_cw, R_cb, t_cb, ok, n_pts):
+    """World pose of the board at every frame from the camera that sees most of it.
+
+    Args:
+        R_cw, t_cw: ``[C, 3, 3]``, ``[C, 3]`` world → camera. R_cb, t_cb, ok: per-view board poses.
+        n_pts: ``[C, F]`` corners per view.
+
+    Returns:
+        ``(rvec [F, 3], t [F, 3], seen [F])`` board → world.
+    """
+    score = np.where(ok & np.isfinite(R_cw[:, None, 0, 0]), n_pts, -1)
+    best = np.argmax(score, axis=0)
+    F = ok.shape[1]
+    fr = np.arange(F)
+    seen = score[best, fr] > 0
+    Rc, tc = R_cw[best], t_cw[best]
+    Rb = np.einsum("fji,fjk->fik", Rc, np.nan_to_num(R_cb[best, fr]))  # R_c^T R_cb
+    tb = np.einsum("fji,fj->fi", Rc, np.nan_to_num(t_cb[best, fr]) - tc)
+    Rb[~seen] = np.eye(3)
+    tb[~seen] = 0.0
+    return matrix_to_rodrigues(Rb), tb, seen
+

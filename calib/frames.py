@@ -1,0 +1,105 @@
+"""Frame sources for board detection: a video file, a folder of images or a glob.
+
+Frames are addressed by index (video frame number, or position in the sorted file list), so
+cameras filmed in sync share indices. Reading returns grey uint8 images.
+"""
+
+from __future__ import annotations
+
+import glob as _glob
+from pathlib import Path
+from typing import Iterator, Sequence
+
+import cv2
+import numpy as np
+
+from mvbench.errors import InputError
+
+IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp"}
+
+
+class FrameSource:
+    """Grey frames from a video, an image folder or a glob pattern.
+
+    Args:
+        path: a video file, a directory of images (sorted by name) or a glob (``"cam1/*.png"``).
+
+    Raises:
+        InputError: the path does not exist, matches no images, or the video can't be read.
+    """
+
+    def __init__(self, path: str | Path):
+        self.path = str(path)
+        p = Path(path)
+        self.files: list[Path] | None = None
+        if any(ch in self.path for ch in "*?["):
+            self.files = sorted(Path(f) for f in _glob.glob(self.path) if Path(f).suffix.lower() in IMAGE_SUFFIXES)
+            if not self.files:
+                raise InputError(path, "glob matches no images")
+        elif p.is_dir():
+            self.files = sorted(f for f in p.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES)
+            if not self.files:
+                raise InputError(path, "folder holds no images")
+        elif not p.exists():
+            raise InputError(path, "not found")
+        if self.files is not None:
+            first = cv2.imread(str(self.files[0]), cv2.IMREAD_GRAYSCALE)
+            if first is None:
+                raise InputError(self.files[0], "unreadable image")
+            self.n_frames = len(self.files)
+            self.size = (first.shape[1], first.shape[0])
+        else:
+            cap = cv2.VideoCapture(self.path)
+            ok, frame = cap.read() if cap.isOpened() else (False, None)
+            if not ok:
+                cap.release()
+                raise InputError(path, "unreadable video (no frame could be decoded)")
+            n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+            cap.release()
+            self.n_frames = n if n > 0 else 1
+            self.size = (frame.shape[1], frame.shape[0])
+
+    @property
+    def is_video(self) -> bool:
+        return self.files is None
+
+    def read(self, indices: Sequence[int]) -> Iterator[tuple[int, np.ndarray]]:
+        """Yield ``(index, grey [H, W] uint8)`` for the sorted ``indices`` (unreadable ones skipped).
+
+        Videos are decoded sequentially from the first index (``grab`` skips frames without
+        decoding them to images), which is faster and more reliable than seeking.
+        """
+        idx = sorted(set(int(i) for i in indices))
+        if not idx:
+            return
+        if self.files is not None:
+            for i in idx:
+                if 0 <= i < len(self.files):
+                    img = cv2.imread(str(self.files[i]), cv2.IMREAD_GRAYSCALE)
+                    if img is not None:
+                        yield i, img
+            return
+        cap = cv2.VideoCapture(self.path)
+        try:
+            if idx[0] > 0:
+                cap.set(cv2.CAP_PROP_POS_FRAMES, idx[0])
+            pos = idx[0]
+            for i in idx:
+                while pos < i:
+                    if not cap.grab():
+                        return
+                    pos += 1
+                ok, frame = cap.read()
+                pos += 1
+                if not ok:
+                    return
+                yield i, (cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if frame.ndim == 3 else frame)
+        finally:
+            cap.release()
+
+
+def sample_indices(n_frames: int, max_frames: int | None) -> np.ndarray:
+    """``max_frames`` indices spread evenly over ``[0, n_frames)`` (all when None or enough)."""
+    if max_frames is None or max_frames >= n_frames:
+        return np.arange(n_frames)
+    return np.unique(np.linspace(0, n_frames - 1, max(1, max_frames)).round().astype(np.int64))

@@ -1,0 +1,124 @@
+"""Per-camera intrinsics: choose views that cover the image and the board tilts, then
+``cv2.calibrateCamera`` with the 5-term model (k1 k2 p1 p2 k3; ``rational=True`` adds k4–k6)."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+GRID = (8, 6)  # image cells (x, y) used for coverage
+
+
+def cells_covered(corners: np.ndarray, size: tuple[int, int], grid=GRID) -> np.ndarray:
+    """``[..., N, 2]`` pixels (NaN allowed) → ``[..., gx * gy]`` bool: cells holding a corner."""
+    w, h = size
+    pts = np.asarray(corners)
+    ok = np.isfinite(pts[..., 0])
+    cx = np.clip((np.nan_to_num(pts[..., 0]) / w * grid[0]).astype(int), 0, grid[0] - 1)
+    cy = np.clip((np.nan_to_num(pts[..., 1]) / h * grid[1]).astype(int), 0, grid[1] - 1)
+    cell = cy * grid[0] + cx
+    onehot = (cell[..., None] == np.arange(grid[0] * grid[1])) & ok[..., None]
+    return onehot.any(axis=-2)
+
+
+def coverage_fraction(corners: np.ndarray, size: tuple[int, int], grid=(10, 10)) -> float:
+    """Fraction of a ``grid`` of image cells that hold at least one detected corner (``[F, N, 2]``)."""
+    return float(cells_covered(np.asarray(corners).reshape(-1, 2), size, grid).mean())
+
+
+def tilt_bins(obj: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    """Coarse board tilt of each view, ``[F]`` ints in 0..8 (0: facing the camera; 1–8: tilted
+    15–35° or more, in 4 directions), from the anisotropy of the board → image homography at the
+    board's centre. Views without corners get −1."""
+    F = corners.shape[0]
+    out = np.full(F, -1)
+    centre = obj[:, :2].mean(0)
+    for f in range(F):
+        ok = np.isfinite(corners[f, :, 0])
+        if ok.sum() < 4:
+            continue
+        H, _ = cv2.findHomography(obj[ok, :2], corners[f, ok])
+        if H is None:
+            continue
+        x = np.array([*centre, 1.0])
+        w = H[2] @ x
+        J = (H[:2, :2] * w - np.outer(H[:2] @ x, H[2, :2])) / w**2  # d(image)/d(board) at the centre
+        U, s, _ = np.linalg.svd(J)
+        tilt = np.degrees(np.arccos(np.clip(s[1] / s[0], 0, 1)))
+        direction = int(((np.arctan2(U[1, 1], U[0, 1]) % np.pi) / (np.pi / 4)) % 4)
+        out[f] = 0 if tilt < 15 else 1 + direction + 4 * (tilt >= 35)
+    return out
+
+
+def select_views(obj: np.ndarray, corners: np.ndarray, size: tuple[int, int], max_views: int = 40) -> np.ndarray:
+    """Greedy choice of views that cover the image cells and the tilt bins, then an even spread.
+
+    Args:
+        obj: ``[N, 3]`` board points.
+        corners: ``[F, N, 2]`` detections (NaN = missing).
+        size: image ``(width, height)``.
+        max_views: at most this many views.
+
+    Returns:
+        Sorted indices into ``F`` of views with any corners.
+    """
+    has = np.where(np.isfinite(corners[..., 0]).any(-1))[0]
+    if len(has) <= max_views:
+        return has
+    cells = cells_covered(corners[has], size)
+    tilts = tilt_bins(obj, corners[has])
+    n_pts = np.isfinite(corners[has, :, 0]).sum(-1)
+    chosen: list[int] = []
+    seen_cells = np.zeros(cells.shape[1], bool)
+    seen_tilts: set[int] = set()
+    while len(chosen) < max_views:
+        gain = (cells & ~seen_cells).sum(1) + 3.0 * np.array([t not in seen_tilts for t in tilts]) + 1e-3 * n_pts
+        gain[chosen] = -1
+        k = int(np.argmax(gain))
+        if gain[k] < 1:
+            break
+        chosen.append(k)
+        seen_cells |= cells[k]
+        seen_tilts.add(int(tilts[k]))
+    rest = np.setdiff1d(np.arange(len(has)), chosen)
+    n_more = max_views - len(chosen)
+    if n_more > 0 and len(rest):
+        chosen.extend(rest[np.unique(np.linspace(0, len(rest) - 1, n_more).round().astype(int))].tolist())
+    return np.sort(has[np.array(chosen[:max_views])])
+
+
+def calibrate_intrinsics(obj: np.ndarray, corners: np.ndarray, size: tuple[int, int], views: np.ndarray,
+                         rational: bool = False, max_rounds: int = 5) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+    """``cv2.calibrateCamera`` on the chosen views, dropping views that don't fit.
+
+    A single mis-detected view (a corner assigned to the wrong id) can drag the whole solution
+    away, so views whose RMS exceeds ``max(1 px, 4 x median)`` are dropped and the calibration
+    repeated, up to ``max_rounds`` times.
+
+    Args:
+        obj: ``[N, 3]`` board points, mm.
+        corners: ``[F, N, 2]`` detections, px (NaN = missing).
+        size: image ``(width, height)``.
+        views: indices of the views to use.
+        rational: also fit k4 k5 k6.
+
+    Returns:
+        ``(K [3, 3], dist [5] or [8], rms_px, views_kept)``.
+    """
+    views = np.asarray(views)
+    flags = cv2.CALIB_RATIONAL_MODEL if rational else 0
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-10)
+    for _ in range(max_rounds):
+        objs, imgs = [], []
+        for f in views:
+            ok = np.isfinite(corners[f, :, 0])
+            objs.append(obj[ok].astype(np.float32))
+            imgs.append(corners[f, ok].astype(np.float32).reshape(-1, 1, 2))
+        rms, K, dist, _, _, _, _, per_view = cv2.calibrateCameraExtended(
+            objs, imgs, tuple(size), None, None, flags=flags, criteria=crit)
+        per_view = per_view.ravel()
+        bad = per_view > max(1.0, 4 * np.median(per_view))
+        if not bad.any() or len(views) - bad.sum() < 4:
+            break
+        views = views[~bad]
+    return K, dist.reshape(-1)[: 8 if rational else 5], float(rms), views

@@ -1,0 +1,119 @@
+"""Calibration from synthetic board footage rendered through a known rig (issue 4)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from calib import calibrate, compare_rigs, parse_board
+from calib.detect import Detections, detect_images
+from calib.synthetic import render_board_images, ring_rig
+from mvbench.errors import InputError
+
+SPEC = "charuco:9x6:70:52:DICT_6X6_250"
+
+
+@pytest.fixture(scope="module")
+def small():
+    """4 cameras at 960x540, 40 synchronised frames: truth, rendered frames, detections."""
+    rig = ring_rig(4, size=(960, 540), seed=1)
+    frames = render_board_images(rig, SPEC, n_frames=40, seed=0)
+    det = detect_images(parse_board(SPEC), {n: [im for im, _ in v] for n, v in frames.items()})
+    return rig, frames, det
+
+
+def test_detected_corners_match_ground_truth(small):
+    rig, frames, det = small
+    truth = np.stack([[gt for _, gt in frames[n]] for n in rig.names])  # [C, F, N, 2]
+    both = np.isfinite(det.corners[..., 0]) & np.isfinite(truth[..., 0])
+    err = det.corners[both] - truth[both]
+    assert both.sum() > 2000
+    assert np.sqrt(np.mean(np.sum(err**2, -1))) < 0.4
+    assert np.abs(err.mean(0)).max() < 0.05  # rendering and detection agree on the pixel convention
+
+
+def test_calibrate_small_rig_recovers_truth(small):
+    rig, _, det = small
+    est, rep = calibrate(SPEC, {n: n for n in rig.names}, detections=det)
+    err = compare_rigs(est, rig)
+    assert err["focal_rel"].max() < 0.003
+    assert err["rotation_deg"].max() < 0.3  # 4 cameras x 40 frames at 960x540: looser than the 8-camera target
+    assert err["centre_mm"].max() < 3.0
+    assert abs(err["scale"] - 1) < 0.002  # the board's known size fixes the scale
+    assert est.metadata["error"] == pytest.approx(rep.rms_px) and rep.rms_px < 0.6
+    assert [c.name for c in rep.cameras] == rig.names
+    assert all(c.detections == int(det.seen[i].sum()) for i, c in enumerate(rep.cameras))
+    assert all(0.2 < c.coverage <= 1 for c in rep.cameras)
+
+
+def test_world_is_the_board_plane_at_the_chosen_frame(small):
+    rig, _, det = small
+    board = parse_board(SPEC)
+    k = int(np.argmax(det.seen.sum(0)))
+    est, rep = calibrate(board, {n: n for n in rig.names}, detections=det, world="board", world_frame=k)
+    assert rep.world_frame == k
+    # the board at frame k lies in z = 0, face up, centred on the origin: project it through the
+    # estimated rig and compare with what the cameras detected at that frame
+    pts = board.object_points - board.object_points.mean(0)
+    pts = pts * [1, -1, -1]
+    for c, cam in enumerate(est):
+        ok = np.isfinite(det.corners[c, k, :, 0])
+        if ok.any():
+            assert np.abs(cam.project(pts[ok]) - det.corners[c, k, ok]).max() < 2.0
+    assert all(cam.center[2] > 300 for cam in est)  # the cameras look down at the board from above
+
+
+def test_camera0_world_and_intrinsics_only(small):
+    rig, _, det = small
+    est, _ = calibrate(SPEC, {n: n for n in rig.names}, detections=det, world="camera0", fit_intrinsics=False)
+    np.testing.assert_allclose(est[0].R, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(est[0].t, 0, atol=1e-9)
+    only, rep = calibrate(SPEC, {n: n for n in rig.names}, detections=det, intrinsics_only=True)
+    assert rep.intrinsics_only and rep.rms_px < 0.6
+    f_err = [abs(o.K[0, 0] / t.K[0, 0] - 1) for o, t in zip(only, rig)]
+    assert max(f_err) < 0.01
+
+
+def test_disconnected_cameras_are_named(small):
+    rig, _, det = small
+    corners = det.corners.copy()
+    F = corners.shape[1]
+    corners[:2, F // 2:] = np.nan  # cam01, cam02 see only the first half, cam03, cam04 the second
+    corners[2:, : F // 2] = np.nan
+    split = Detections(det.names, det.sizes, det.frames, corners, det.searched, det.partial)
+    with pytest.raises(InputError, match=r"cam03, cam04 never share a board view"):
+        calibrate(SPEC, {n: n for n in rig.names}, detections=split)
+
+
+def test_wrong_dictionary_says_no_board_and_names_camera(small):
+    rig, frames, _ = small
+    ims = {n: [im for im, _ in frames[n][:8]] for n in rig.names[:2]}
+    det = detect_images(parse_board("charuco:9x6:70:52:DICT_4X4_50"), ims)
+    with pytest.raises(InputError, match=r"camera cam01: no board found in 8 frames searched.*board spec"):
+        calibrate("charuco:9x6:70:52:DICT_4X4_50", {n: n for n in ims}, detections=det)
+
+
+def test_wrong_grid_reports_markers_without_corners(small):
+    rig, frames, _ = small
+    ims = {n: [im for im, _ in frames[n][:8]] for n in rig.names[:2]}
+    det = detect_images(parse_board("charuco:5x4:70:52:DICT_6X6_250"), ims)
+    assert det.partial.sum() > 0
+    with pytest.raises(InputError, match=r"markers were found in \d+ frames but no corners"):
+        calibrate("charuco:5x4:70:52:DICT_6X6_250", {n: n for n in ims}, detections=det)
+
+
+@pytest.mark.slow
+def test_eight_camera_full_resolution_targets():
+    """Issue 4 targets: 8 cameras at 1080p, ~0.5 px RMS corner noise (render noise plus
+    0.35 px per axis added to the detections): focal within 0.3 %, rotation within 0.1°, centres
+    within 3 mm after a similarity alignment, RMS below 0.6 px."""
+    rig = ring_rig(8, size=(1920, 1080), seed=3)
+    frames = render_board_images(rig, SPEC, n_frames=80, seed=5)
+    det = detect_images(parse_board(SPEC), {n: [im for im, _ in v] for n, v in frames.items()})
+    det.corners += np.random.default_rng(0).normal(0, 0.35, det.corners.shape)
+    est, rep = calibrate(SPEC, {n: n for n in rig.names}, detections=det)
+    err = compare_rigs(est, rig)
+    assert err["focal_rel"].max() < 0.003
+    assert err["rotation_deg"].max() < 0.1
+    assert err["centre_mm"].max() < 3.0
+    assert 0.4 < rep.rms_px < 0.6
