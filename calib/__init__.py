@@ -10,7 +10,6 @@ from calib.bundle import bundle_adjust as bundle_adjust
 from calib.charuco import CharucoBoard as CharucoBoard
 from calib.checkerboard import Checkerboard as Checkerboard
 from calib.compare import compare_rigs as compare_rigs
-from calib.compare import umeyama as umeyama
 from calib.detect import Detections as Detections
 from calib.detect import detect_all as detect_all
 from calib.frames import FrameSource as FrameSource

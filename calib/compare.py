@@ -1,31 +1,12 @@
 """Compare an estimated rig with the truth: focal, rotation and centre errors after a
-similarity alignment of the camera centres (Umeyama)."""
+similarity alignment of the camera centres (Umeyama, :func:`mvbench.metrics.umeyama`)."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from mvbench.camera import Rig
-
-
-def umeyama(src: np.ndarray, dst: np.ndarray, with_scale: bool = True):
-    """Least-squares similarity ``dst ≈ s R src + t`` (Umeyama 1991).
-
-    Args:
-        src, dst: ``[n, 3]`` corresponding points (n ≥ 3, not collinear).
-
-    Returns:
-        ``(s, R [3, 3], t [3])``.
-    """
-    mu_s, mu_d = src.mean(0), dst.mean(0)
-    a, b = src - mu_s, dst - mu_d
-    U, S, Vt = np.linalg.svd(b.T @ a / len(src))
-    D = np.eye(3)
-    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
-        D[2, 2] = -1
-    R = U @ D @ Vt
-    s = np.trace(np.diag(S) @ D) / a.var(0).sum() if with_scale else 1.0
-    return s, R, mu_d - s * R @ mu_s
+from mvbench.metrics import umeyama
 
 
 def compare_rigs(estimate: Rig, truth: Rig) -> dict[str, np.ndarray]:
