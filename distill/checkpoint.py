@@ -1,0 +1,160 @@
+"""Checkpoints: one ``.npz`` per save, written atomically, holding everything a resume needs.
+
+Layout of a run directory::
+
+    RUN/config.toml                      # the config the run started with (every key)
+    RUN/checkpoints/step_00001000.npz    # one file per save
+    RUN/checkpoints/LATEST               # name of the newest complete checkpoint
+    RUN/log.csv, RUN/log.jsonl           # per-term losses (see distill.train)
+
+Keys of a checkpoint ``.npz``:
+
+| key        | content                                                                 |
+| ---------- | ----------------------------------------------------------------------- |
+| ``meta``   | JSON: format_version, step, config (TOML text), layout (ParamLayout JSON), token_dim, hidden, loader state, n_head, n_opt |
+| ``head/i`` | leaf ``i`` of the pose head (``jax.tree_util`` flatten order)            |
+| ``opt/i``  | leaf ``i`` of the optimiser state                                        |
+
+Arrays are stored at their exact dtype, so a resumed run continues bit-identically. A file is
+only ever complete: it is written to a temp file and renamed (``mvbench._atomic``); ``LATEST``
+is updated after the rename.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from mvbench import _atomic
+from mvbench.errors import InputError
+
+FORMAT_VERSION = 1
+CKPT_DIR = "checkpoints"
+
+
+def _flatten(tree) -> list[np.ndarray]:
+    import jax
+
+    return [np.asarray(x) for x in jax.tree_util.tree_leaves(tree)]
+
+
+def _unflatten(like, arrays: list[np.ndarray], what: str, path) -> object:
+    import jax
+    import jax.numpy as jnp
+
+    leaves, treedef = jax.tree_util.tree_flatten(like)
+    if len(leaves) != len(arrays):
+        raise InputError(path, f"checkpoint {what} has {len(arrays)} arrays; this model needs {len(leaves)}")
+    out = []
+    for i, (ref, a) in enumerate(zip(leaves, arrays)):
+        ref_shape = np.shape(ref)
+        if tuple(a.shape) != tuple(ref_shape):
+            raise InputError(path, f"checkpoint {what} array {i} has shape {a.shape}, expected {ref_shape}")
+        out.append(jnp.asarray(a, dtype=getattr(ref, "dtype", a.dtype)))
+    return jax.tree_util.tree_unflatten(treedef, out)
+
+
+def save_checkpoint(path: str | os.PathLike, *, head, opt_state, step: int, config_text: str,
+                    layout_json: str, token_dim: int, hidden: int, loader_state: dict | None = None,
+                    extra: dict | None = None) -> Path:
+    """Write one checkpoint file atomically.
+
+    Args:
+        path: the ``.npz`` to write.
+        head: the pose head (an Equinox module).
+        opt_state: the optimiser state (or None for a head-only checkpoint, e.g. the base head).
+        step: optimiser updates done.
+        config_text: the run's config as TOML text.
+        layout_json: ``ParamLayout.to_json()`` of the head's output.
+        token_dim, hidden: head sizes (to rebuild its structure on load).
+        loader_state: JSON-able loader state.
+        extra: any other JSON-able metadata.
+    """
+    head_leaves = _flatten(head)
+    opt_leaves = [] if opt_state is None else _flatten(opt_state)
+    meta = dict(format_version=FORMAT_VERSION, step=int(step), config=config_text, layout=layout_json,
+                token_dim=int(token_dim), hidden=int(hidden), loader_state=loader_state,
+                n_head=len(head_leaves), n_opt=len(opt_leaves), extra=extra or {})
+    arrays = {"meta": np.array(json.dumps(meta))}
+    arrays.update({f"head/{i}": a for i, a in enumerate(head_leaves)})
+    arrays.update({f"opt/{i}": a for i, a in enumerate(opt_leaves)})
+    path = Path(path)
+    _atomic.save_npz(path, **arrays)
+    return path
+
+
+class Checkpoint:
+    """A checkpoint file opened for reading (arrays are loaded eagerly; they are small).
+
+    Attributes:
+        path, step, meta (dict), config_text, layout_json, token_dim, hidden, loader_state.
+    """
+
+    def __init__(self, path: str | os.PathLike):
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                meta = json.loads(str(z["meta"]))
+                self._head = [z[f"head/{i}"] for i in range(meta["n_head"])]
+                self._opt = [z[f"opt/{i}"] for i in range(meta["n_opt"])]
+        except FileNotFoundError:
+            raise InputError(path, "checkpoint not found") from None
+        except (OSError, ValueError, KeyError, json.JSONDecodeError) as exc:
+            raise InputError(path, f"unreadable checkpoint ({type(exc).__name__}: {exc})") from None
+        if meta.get("format_version") != FORMAT_VERSION:
+            raise InputError(path, f"checkpoint format {meta.get('format_version')} is not {FORMAT_VERSION}")
+        self.path = path
+        self.meta = meta
+        self.step = int(meta["step"])
+        self.config_text = meta["config"]
+        self.layout_json = meta["layout"]
+        self.token_dim = int(meta["token_dim"])
+        self.hidden = int(meta["hidden"])
+        self.loader_state = meta.get("loader_state")
+
+    def head(self, like):
+        """The stored head, poured into the structure of ``like`` (a head of the same sizes)."""
+        return _unflatten(like, self._head, "head", self.path)
+
+    def opt_state(self, like):
+        """The stored optimiser state in the structure of ``like`` (``optimizer.init(head)``)."""
+        if not self._opt:
+            raise InputError(self.path, "checkpoint holds no optimiser state (a head-only checkpoint)")
+        return _unflatten(like, self._opt, "optimiser state", self.path)
+
+
+def checkpoint_name(step: int) -> str:
+    return f"step_{step:08d}.npz"
+
+
+def save_run_checkpoint(run_dir: str | os.PathLike, keep: int | None = None, **kwargs) -> Path:
+    """Save into ``RUN/checkpoints/``, point ``LATEST`` at it, prune to the newest ``keep``."""
+    ckdir = Path(run_dir) / CKPT_DIR
+    path = save_checkpoint(ckdir / checkpoint_name(kwargs["step"]), **kwargs)
+    _atomic.write_text(ckdir / "LATEST", path.name + "\n")
+    if keep:
+        for old in sorted(ckdir.glob("step_*.npz"))[:-keep]:
+            old.unlink(missing_ok=True)
+    return path
+
+
+def latest_checkpoint(path: str | os.PathLike) -> Path | None:
+    """The checkpoint a path means: a ``.npz`` itself, or the newest in a run or checkpoints dir."""
+    path = Path(path)
+    if path.is_file():
+        return path
+    for d in (path / CKPT_DIR, path):
+        if not d.is_dir():
+            continue
+        latest = d / "LATEST"
+        if latest.is_file():
+            cand = d / latest.read_text().strip()
+            if cand.is_file():
+                return cand
+        files = sorted(d.glob("step_*.npz"))
+        if files:
+            return files[-1]
+    return None

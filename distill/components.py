@@ -1,0 +1,88 @@
+"""Build the run's parts from a config: rigs, synthetic encoder, base head, teacher, feature source.
+
+Shared by the trainer and the model sources so that a checkpoint and ``--model base`` rebuild
+exactly the parts a run used. Rigs and the base head are cached per process (they are pure
+functions of the config).
+"""
+
+from __future__ import annotations
+
+import functools
+
+from mvbench.errors import InputError
+
+
+@functools.lru_cache(maxsize=4)
+def student_rig(spacing_mm: float = 20.0):
+    """The student's body: the procedural rig with **adult** mean proportions (the pretrained mean)."""
+    from distill.rig_infant import adult_rig
+
+    return adult_rig(spacing_mm=float(spacing_mm))
+
+
+@functools.lru_cache(maxsize=4)
+def truth_rig(spacing_mm: float = 20.0):
+    """The body the synthetic teacher renders: the same topology with infant mean proportions."""
+    from distill.rig_infant import infant_rig
+
+    return infant_rig(spacing_mm=float(spacing_mm))
+
+
+def encoder_for(cfg, rig):
+    from distill.features.synthetic import default_encoder
+
+    f = cfg.features
+    return default_encoder(rig, f.token_dim, f.encoder_seed, f.domain_shift)
+
+
+@functools.lru_cache(maxsize=4)
+def _base_head(spacing_mm, token_dim, encoder_seed, domain_shift, hidden, base_seed):
+    from distill.base_head import fit_base_head
+    from distill.features.synthetic import default_encoder
+
+    rig = student_rig(spacing_mm)
+    return fit_base_head(rig, default_encoder(rig, token_dim, encoder_seed, domain_shift), hidden=hidden,
+                         seed=base_seed)
+
+
+def base_head_for(cfg):
+    """The pretrained base head of a config (deterministic; cached)."""
+    f = cfg.features
+    return _base_head(float(cfg.data.mesh_spacing_mm), f.token_dim, f.encoder_seed, f.domain_shift, f.hidden,
+                      cfg.train.base_seed)
+
+
+def make_features(cfg, rig):
+    """The feature source ``[data] features`` names."""
+    spec = cfg.data.features
+    if spec == "synthetic":
+        from distill.features.synthetic import SyntheticFeatures
+
+        return SyntheticFeatures(rig, encoder_for(cfg, rig))
+    if spec.startswith("cached:"):
+        from distill.features.cached import CachedFeatures
+
+        return CachedFeatures(cfg.resolve(spec.split(":", 1)[1]), cfg.features.token_dim)
+    if spec.startswith("module:"):
+        from distill.features.callable import load_callable
+
+        return load_callable(spec, cfg.features.token_dim)
+    raise InputError(None, f"unknown feature source {spec!r}")
+
+
+def make_teacher(cfg):
+    """The teacher ``[data] teacher`` names."""
+    spec = cfg.data.teacher
+    if spec == "synthetic":
+        from distill.teachers.synthetic import SyntheticTeacher, teacher_config_from
+
+        return SyntheticTeacher(truth_rig(float(cfg.data.mesh_spacing_mm)), teacher_config_from(cfg))
+    if spec.startswith("cached:"):
+        from distill.teachers.cached import CachedTeacher
+
+        return CachedTeacher(cfg.resolve(spec.split(":", 1)[1]))
+    if spec.startswith("module:"):
+        from distill.teachers.callable import load_callable
+
+        return load_callable(spec)
+    raise InputError(None, f"unknown teacher {spec!r}")

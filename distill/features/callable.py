@@ -1,0 +1,37 @@
+"""Tokens from a user factory: ``module:pkg.mod:factory`` → ``factory()`` returns a function
+``fn(recording, camera, frame_index [T], bbox [T, 4]) -> [T, D]`` (or an object with ``tokens``)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mvbench.errors import InputError
+
+
+class CallableFeatures:
+    """Wrap a user function as a feature source (its output shape is checked on every call)."""
+
+    fixed_crop = False
+
+    def __init__(self, fn, token_dim: int, name: str = "callable"):
+        self._fn = getattr(fn, "tokens", fn)
+        if not callable(self._fn):
+            raise InputError(None, f"feature factory gave {type(fn).__name__}, not a callable")
+        self.token_dim = int(token_dim)
+        self.name = name
+
+    def tokens(self, recording, camera, frame_index, bbox) -> np.ndarray:
+        out = np.asarray(self._fn(recording, camera, np.asarray(frame_index), np.asarray(bbox)), np.float32)
+        if out.shape != (len(frame_index), self.token_dim):
+            raise InputError(None, f"feature function {self.name} returned {out.shape}, expected "
+                                   f"({len(frame_index)}, {self.token_dim})")
+        return out
+
+
+def load_callable(spec: str, token_dim: int):
+    """``module:pkg.mod:factory[:k=v]`` → :class:`CallableFeatures` (via mvbench's module specs)."""
+    from mvbench.sources.module import load_module_source
+
+    made = load_module_source(spec)
+    dim = int(getattr(made, "token_dim", token_dim))
+    return CallableFeatures(made, dim, name=spec)

@@ -1,0 +1,153 @@
+"""Distillation heads as ``mvbench evaluate`` model sources (entry points in ``mvbench.models``).
+
+``base`` is the untrained, "pretrained" base head (:mod:`distill.base_head`; a pure function of the
+seeds in the default config, so it is the same on every run); ``checkpoint`` is a trained head read
+from a checkpoint file or run directory. For each requested frame the source takes the frame's pose
+token (synthetic encoder of the recording's ground truth, or the run's cached/callable feature
+source), runs the head, poses the body (:func:`distill.body.forward`, camera frame, mm) and projects
+its 308 keypoints through the session's calibrated camera (full OpenCV distortion) into the image.
+Output: goliath308 2D keypoints (confidence 1) and camera-frame ``keypoints_3d``; frames without a
+token are absent.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import numpy as np
+
+from mvbench.errors import InputError
+from mvbench.keypoints import KeypointSet
+
+
+def _predict(head, rig, tokens):
+    """``tokens [T, D]`` → camera-frame keypoints ``[T, 308, 3]`` mm (jit-compiled on first use)."""
+    import jax
+
+    from distill.body import forward
+
+    global _predict_jit
+    if _predict_jit is None:
+        _predict_jit = jax.jit(lambda h, r, t: jax.vmap(lambda p: forward(r, p).keypoints)(jax.vmap(h)(t)))
+    return _predict_jit(head, rig, tokens)
+
+
+_predict_jit = None
+
+
+class HeadSource:
+    """A pose head + feature source as a model source.
+
+    Args:
+        name: table label; head: the pose head; cfg: the run's config (rig, features, reference);
+        fingerprint_key: a string that changes whenever the head does.
+    """
+
+    def __init__(self, name: str, head, cfg, fingerprint_key: str):
+        from distill import components
+
+        self.name = name
+        self.head, self.cfg = head, cfg
+        self.rig = components.student_rig(float(cfg.data.mesh_spacing_mm))
+        self._features = None
+        self._key = fingerprint_key
+
+    @property
+    def features(self):
+        if self._features is None:
+            from distill import components
+
+            self._features = components.make_features(self.cfg, self.rig)
+        return self._features
+
+    def fingerprint(self, recording) -> str:
+        gt = Path(recording.ground_truth_path)
+        stamp = f"{gt.stat().st_size}:{gt.stat().st_mtime_ns}" if gt.is_file() else ""
+        enc = getattr(self.features, "encoder", None)
+        code = "" if enc is None else hashlib.sha256(np.asarray(enc.A).tobytes() + np.asarray(enc.shift).tobytes()).hexdigest()
+        return hashlib.sha256(f"{self._key}|{code}|{stamp}".encode()).hexdigest()[:16]
+
+    def predict(self, recording, camera: str, frame_index) -> KeypointSet | None:
+        """2D (image px) and camera-frame 3D (mm) goliath308 keypoints at the requested frames."""
+        import jax.numpy as jnp
+
+        from mvbench.camera import project_camera_frame
+
+        fi = np.asarray(frame_index, np.int64)
+        if fi.size == 0:
+            return None
+        rig_cams = recording.session.rig()
+        if camera not in rig_cams.names:
+            return None
+        cam = rig_cams[camera]
+        bbox = self._bboxes(recording, camera, fi)
+        tok = self.features.tokens(recording, camera, fi, bbox)
+        ok = np.all(np.isfinite(tok), axis=1)
+        if not ok.any():
+            return None
+        kp3d = np.asarray(_predict(self.head, self.rig, jnp.asarray(tok[ok])), np.float64)
+        uv = project_camera_frame(kp3d, np.asarray(cam.K), np.asarray(cam.dist))
+        behind = kp3d[..., 2] <= 1.0
+        uv[behind] = np.nan
+        conf = np.where(behind, 0.0, 1.0)[..., None]
+        return KeypointSet(np.concatenate([uv, conf], -1).astype(np.float32), fi[ok], "goliath308",
+                           keypoints_3d=kp3d.astype(np.float32), bbox=bbox[ok].astype(np.float32))
+
+    def _bboxes(self, recording, camera, fi) -> np.ndarray:
+        """The reference source's bbox at each frame (NaN where it has none)."""
+        out = np.full((len(fi), 4), np.nan)
+        path = recording.keypoint_path(self.cfg.data.reference_source, camera)
+        if path.is_file():
+            kp = recording.load(self.cfg.data.reference_source, camera)
+            if kp.bbox is not None:
+                pos = np.clip(np.searchsorted(kp.frame_index, fi), 0, len(kp.frame_index) - 1)
+                hit = kp.frame_index[pos] == fi
+                out[hit] = kp.bbox[pos[hit]]
+        return out
+
+
+def base_source(config: str | None = None) -> HeadSource:
+    """The untrained base head (entry point ``base``); ``config`` = optional trainer TOML whose
+    [features], [data] mesh and [train] base_seed to use (default: the defaults)."""
+    from distill import components
+    from distill.config import Config, dump_config, load_config
+
+    cfg = load_config(config) if config else Config()
+    head = components.base_head_for(cfg)
+    return HeadSource("base", head, cfg, _head_digest(head, dump_config(cfg)))
+
+
+def checkpoint_source(path) -> HeadSource:
+    """A trained head from a checkpoint file or run directory (entry point ``checkpoint``)."""
+    from distill import checkpoint as ckpt
+    from distill import components
+    from distill.config import config_from_text
+
+    p = ckpt.latest_checkpoint(path)
+    if p is None:
+        raise InputError(path, "no distillation checkpoint (step_*.npz) found here")
+    ck = ckpt.Checkpoint(p)
+    base_dir = _run_base_dir(p)
+    cfg = config_from_text(ck.config_text, base_dir=base_dir)
+    head = ck.head(components.base_head_for(cfg))
+    digest = _head_digest(head, ck.config_text)
+    name = Path(path).name if Path(path).is_dir() else p.stem
+    return HeadSource(name or "checkpoint", head, cfg, digest)
+
+
+def _head_digest(head, config_text: str) -> str:
+    """Changes whenever the head's arrays or the config (features, rig) change."""
+    import jax
+
+    h = hashlib.sha256(config_text.encode())
+    for leaf in jax.tree_util.tree_leaves(head):
+        h.update(np.ascontiguousarray(np.asarray(leaf)).tobytes())
+    return h.hexdigest()
+
+
+def _run_base_dir(p: Path) -> str:
+    """Relative cached-source paths in a stored config resolve against the run's original config
+    folder when known; else the run directory."""
+    run = p.parent.parent if p.parent.name == "checkpoints" else p.parent
+    return str(run)

@@ -1,0 +1,102 @@
+"""The jit-compiled training and evaluation steps (pure functions of head, optimiser state, batch).
+
+* optimiser: Adam (no weight decay) after global-norm clipping, learning rate warmed up linearly
+  to its peak and then held constant; shape/scale readout rows frozen by
+  :func:`distill.head.masked_optimizer` unless ``train_shape_scale``;
+* gradient accumulation: a step takes ``[A, B, ...]`` micro-batches, ``lax.scan`` sums their
+  gradients, and applies one update with the mean (effective batch ``A·B``);
+* data parallel: with more than one local device the micro-batch axis ``B`` is sharded over a
+  1-D mesh (``data``) and head/optimiser state are replicated; XLA inserts the gradient all-reduce.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+LABEL_FIELDS = ("keypoints", "depth", "normals", "segmentation", "mask", "det_score")
+BATCH_KEYS = ("tokens", "K") + LABEL_FIELDS
+
+
+def lr_schedule(peak: float, warmup_steps: int):
+    """Linear warmup from 0 to ``peak`` over ``warmup_steps`` updates, then constant."""
+    if warmup_steps <= 0:
+        return optax.constant_schedule(peak)
+    return optax.join_schedules([optax.linear_schedule(0.0, peak, warmup_steps), optax.constant_schedule(peak)],
+                                [warmup_steps])
+
+
+def make_optimizer(cfg, head) -> optax.GradientTransformation:
+    """Clip → Adam(warmup→constant), with the shape/scale rows masked unless ``train_shape_scale``."""
+    from distill.head import masked_optimizer
+
+    o = cfg.optim
+    inner = optax.chain(optax.clip_by_global_norm(o.clip_norm),
+                        optax.adam(lr_schedule(o.lr, o.warmup_steps), b1=o.b1, b2=o.b2))
+    return masked_optimizer(inner, head, cfg.train.train_shape_scale)
+
+
+def batch_loss(head, rig, batch: dict, loss_cfg):
+    """Mean over the batch of every loss term; returns ``(total, terms)``."""
+    from distill.losses import TeacherLabels, compute_losses
+
+    params = jax.vmap(head)(batch["tokens"])
+    labels = TeacherLabels(*(batch[k] for k in LABEL_FIELDS))
+    terms = jax.vmap(lambda p, K, lab: compute_losses(rig, p, K, lab, loss_cfg))(params, batch["K"], labels)
+    terms = {k: jnp.mean(v) for k, v in terms.items()}
+    return terms["total"], terms
+
+
+def make_train_step(loss_cfg, optimizer):
+    """``step(head, opt_state, rig, batch[A, B, ...]) -> (head, opt_state, terms)`` (jit-compiled)."""
+    grad_fn = jax.value_and_grad(lambda h, r, b: batch_loss(h, r, b, loss_cfg), has_aux=True)
+
+    def step(head, opt_state, rig, batch):
+        def micro(carry, mb):
+            g_acc, t_acc = carry
+            (_, terms), g = grad_fn(head, rig, mb)
+            return (jax.tree_util.tree_map(jnp.add, g_acc, g), jax.tree_util.tree_map(jnp.add, t_acc, terms)), None
+
+        first = jax.tree_util.tree_map(lambda x: x[0], batch)
+        t_shape = jax.eval_shape(lambda h, r, b: batch_loss(h, r, b, loss_cfg)[1], head, rig, first)
+        zeros = (jax.tree_util.tree_map(jnp.zeros_like, head),
+                 jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), t_shape))
+        (g, t), _ = jax.lax.scan(micro, zeros, batch)
+        n = batch["tokens"].shape[0]
+        g = jax.tree_util.tree_map(lambda x: x / n, g)
+        t = jax.tree_util.tree_map(lambda x: x / n, t)
+        updates, opt_state = optimizer.update(g, opt_state, head)
+        return optax.apply_updates(head, updates), opt_state, t
+
+    return jax.jit(step)
+
+
+def make_eval_step(loss_cfg):
+    """``evaluate(head, rig, batch[B, ...]) -> terms`` (jit-compiled)."""
+    return jax.jit(lambda head, rig, batch: batch_loss(head, rig, batch, loss_cfg)[1])
+
+
+class Placement:
+    """Where arrays live: one device, or a 1-D ``data`` mesh over all local devices."""
+
+    def __init__(self, devices=None):
+        self.devices = list(devices if devices is not None else jax.local_devices())
+        self.n = len(self.devices)
+        if self.n > 1:
+            from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+            mesh = Mesh(np.array(self.devices), ("data",))
+            self.replicated = NamedSharding(mesh, PartitionSpec())
+            self.micro = NamedSharding(mesh, PartitionSpec(None, "data"))  # [A, B, ...]: shard B
+            self.flat = NamedSharding(mesh, PartitionSpec("data"))          # [B, ...]
+
+    def replicate(self, tree):
+        return tree if self.n == 1 else jax.device_put(tree, self.replicated)
+
+    def batch(self, arrays: dict, accumulated: bool = True) -> dict:
+        arrays = {k: jnp.asarray(arrays[k]) for k in BATCH_KEYS}
+        if self.n == 1:
+            return arrays
+        return jax.device_put(arrays, self.micro if accumulated else self.flat)

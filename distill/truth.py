@@ -1,0 +1,90 @@
+"""Ground truth of a synthetic recording, expressed as body parameters in one camera's frame.
+
+Reads ``<recording>/ground_truth.npz`` (written by ``mvbench synth``) and the session's true
+calibration (``calibration_true.toml``, else ``calibration.toml``). The synthetic teacher and the
+synthetic feature source both start from here; real cohorts have no such file.
+"""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+import numpy as np
+
+from mvbench.errors import InputError
+
+TRUE_CALIBRATION = "calibration_true.toml"
+
+
+@functools.lru_cache(maxsize=32)
+def _load_gt(path: str) -> dict:
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(p, "ground_truth.npz not found (synthetic teacher/features need a synthetic cohort)")
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            return {k: np.asarray(z[k]) for k in ("frame_index", "root_R", "root_t", "joint_rotvec", "log_scale",
+                                                   "expression")}
+    except (OSError, ValueError, KeyError) as exc:
+        raise InputError(p, f"unreadable ground truth ({type(exc).__name__}: {exc})") from None
+
+
+@functools.lru_cache(maxsize=32)
+def _true_rig(session_path: str, calibration: str):
+    from mvbench.camera import Rig
+
+    p = Path(session_path) / TRUE_CALIBRATION
+    return Rig.load(p if p.is_file() else Path(session_path) / calibration)
+
+
+def true_camera(recording, camera: str):
+    """The session's true :class:`mvbench.Camera` named ``camera``."""
+    rig = _true_rig(str(recording.session.path), recording.session.calibration)
+    if camera not in rig.names:
+        raise InputError(recording.session.path / TRUE_CALIBRATION, f"no camera {camera!r}")
+    return rig[camera]
+
+
+def has_truth(recording) -> bool:
+    return Path(recording.ground_truth_path).is_file()
+
+
+def true_pose_camera(recording, camera: str, frame_index) -> dict:
+    """True pose of the requested frames in ``camera``'s frame.
+
+    Returns:
+        dict with ``valid [T] bool`` (frame exists in the ground truth), ``root_R [T,3,3]`` body →
+        camera, ``root_t [T,3]`` mm, ``joint_rotvec [T,J,3]``, ``log_scale [11]``, ``expression [T,6]``
+        (rows of invalid frames hold frame 0's values, never NaN, so encoders stay finite).
+    """
+    gt = _load_gt(str(recording.ground_truth_path))
+    cam = true_camera(recording, camera)
+    fi = np.asarray(frame_index, np.int64)
+    pos = np.searchsorted(gt["frame_index"], fi)
+    pos_c = np.clip(pos, 0, len(gt["frame_index"]) - 1)
+    valid = (pos < len(gt["frame_index"])) & (gt["frame_index"][pos_c] == fi)
+    pos_c = np.where(valid, pos_c, 0)
+    R, t = np.asarray(cam.R, np.float64), np.asarray(cam.t, np.float64)
+    return dict(valid=valid, root_R=np.einsum("ij,tjk->tik", R, gt["root_R"][pos_c]),
+                root_t=gt["root_t"][pos_c] @ R.T + t, joint_rotvec=gt["joint_rotvec"][pos_c],
+                log_scale=gt["log_scale"], expression=gt["expression"][pos_c])
+
+
+def true_params(rig, recording, camera: str, frame_index) -> tuple[np.ndarray, np.ndarray]:
+    """``([T, P] float64 parameter vectors in the camera frame, [T] valid)`` under ``rig``'s layout."""
+    from distill.params import encode
+
+    p = true_pose_camera(recording, camera, frame_index)
+    z = encode(rig, p["root_R"], p["root_t"], p["joint_rotvec"], p["log_scale"], p["expression"])
+    return z, p["valid"]
+
+
+def session_role(session) -> str:
+    """The session's ``role`` from session.toml (``train`` when absent)."""
+    from mvbench.calibfiles._toml import load_toml
+
+    try:
+        return str(load_toml(Path(session.path) / "session.toml").get("role", "train"))
+    except Exception:  # noqa: BLE001 - read_session already validated the file
+        return "train"

@@ -1,0 +1,78 @@
+"""The trainer config: defaults are the paper's, every key round-trips, bad keys are named."""
+
+from __future__ import annotations
+
+import pytest
+
+from distill.config import Config, config_from_text, dump_config, load_config
+from mvbench.errors import InputError
+
+
+def _write(tmp_path, text):
+    p = tmp_path / "train.toml"
+    p.write_text(text)
+    return p
+
+
+def test_defaults_are_the_published_values():
+    c = Config()
+    assert (c.loss.w_kpt, c.loss.w_normal, c.loss.w_depth, c.loss.w_silh, c.loss.lambda_ss) == (0.5, 0.5, 0.5, 0.1, 0.0)
+    assert (c.loss.kpt_w_major12, c.loss.kpt_w_head5, c.loss.kpt_w_face, c.loss.conf_gate) == (1.0, 1.0, 0.1, 0.3)
+    assert (c.gate.min_score, c.gate.min_mask_px, c.gate.min_iou, c.gate.min_inside) == (0.5, 5000, 0.35, 0.7)
+    assert (c.optim.lr, c.optim.clip_norm, c.optim.steps, c.loader.stride) == (2e-5, 1.0, 20000, 10)
+    assert c.train.train_shape_scale is False
+
+
+def test_file_round_trip_and_relative_paths(tmp_path):
+    p = _write(tmp_path, '[data]\ncohort = "cohort"\n[optim]\nlr = 1e-3\nsteps = 50\nwarmup_steps = 5\n'
+                         '[loss]\nface_neck_classes = [2]\nhair_classes = [3]\n')
+    c = load_config(p)
+    assert c.optim.lr == 1e-3 and c.optim.steps == 50 and c.loss.face_neck_classes == [2]
+    assert c.resolve(c.data.cohort) == tmp_path / "cohort"
+    assert config_from_text(dump_config(c)).to_dict() == c.to_dict()
+    assert c.absolute().data.cohort == str((tmp_path / "cohort").resolve())
+
+
+def test_core_loss_config_gets_the_named_values():
+    from distill.config import core_loss_config
+
+    c = Config().replace(loss={"w_depth": 0.25, "face_neck_classes": [2], "hair_classes": [3]})
+    core = core_loss_config(c)
+    assert core.w_depth == 0.25 and tuple(core.exclude_classes) == (2, 3)
+
+
+@pytest.mark.parametrize("text, needle", [
+    ("[optim]\nlrr = 1.0\n", "optim.lrr"),
+    ("[optimiser]\nlr = 1.0\n", "[optimiser]"),
+    ("[optim]\nlr = -1.0\n", "optim.lr"),
+    ("[optim]\nsteps = 2.5\n", "optim.steps"),
+    ("[optim]\nbatch_size = true\n", "optim.batch_size"),
+    ("[train]\ntrain_shape_scale = 1\n", "train.train_shape_scale"),
+    ("[gate]\nmin_iou = 1.5\n", "gate.min_iou"),
+    ("[data]\ncrop_hw = [64]\n", "data.crop_hw"),
+    ("[data]\nteacher = \"sapiens\"\n", "data.teacher"),
+    ("[loss]\nkpt_robust = \"l2\"\n", "loss.kpt_robust"),
+    ("[loss]\nnormal_transform = [[1, 0], [0, 1], [0, 0]]\n", "loss.normal_transform"),
+    ("[loss]\nhair_classes = [\"hair\"]\n", "loss.hair_classes"),
+    ("[optim]\nsteps = 10\nwarmup_steps = 20\n", "warmup_steps"),
+    ("optim = 3\n", "[optim]"),
+    ("[optim\n", "invalid TOML"),
+])
+def test_bad_keys_are_rejected_by_name(tmp_path, text, needle):
+    p = _write(tmp_path, text)
+    with pytest.raises(InputError) as err:
+        load_config(p)
+    assert needle in str(err.value) and str(p) in str(err.value)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(InputError, match="not found"):
+        load_config(tmp_path / "nope.toml")
+
+
+def test_cli_rejects_a_bad_config_with_exit_code_2(tmp_path, capsys):
+    from mvbench.cli import main
+
+    p = _write(tmp_path, "[optim]\nlrr = 1.0\n")
+    assert main(["distill", "train", str(p), "--no-progress"]) == 2
+    assert "optim.lrr" in capsys.readouterr().err

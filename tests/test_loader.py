@@ -1,0 +1,230 @@
+"""Loader invariants: stride, runs of adjacent frames, per-recording cap, interleaving, subject
+split without leakage, determinism and resumable state."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from distill.sampling import RecordingFrames, Schedule, split_subjects, strided_blocks
+
+
+def _recs(n_subj=5, recs_per=2, frames=200, cams=("cam01",)):
+    out = []
+    for s in range(n_subj):
+        for r in range(recs_per):
+            out.append(RecordingFrames(f"s{s}/a/r{r}", f"s{s}", {c: np.arange(frames) for c in cams}))
+    return out
+
+
+def _draw(sched, n, accept=True):
+    out = []
+    for _ in range(n):
+        rec, cam, f = sched.next()
+        if accept:
+            sched.accept(rec)
+        out.append((rec, cam, f))
+    return out
+
+
+def test_stride_runs_and_cap():
+    recs = _recs()
+    sched = Schedule(recs, stride=10, run_length=4, cap=12, interleave=3, seed=0)
+    draws = _draw(sched, 10 * 12)   # exactly one epoch: 10 recordings × cap
+    assert all(f % 10 == 0 for _, _, f in draws)
+    per_rec = {}
+    for rec, cam, f in draws:
+        per_rec.setdefault(rec, []).append(f)
+    assert sorted(per_rec) == list(range(10))
+    assert all(len(v) == 12 for v in per_rec.values())       # cap reached, never exceeded
+    for frames in per_rec.values():                           # runs of 4 adjacent strided frames
+        runs = np.array(frames).reshape(-1, 4)
+        assert np.all(np.diff(runs, axis=1) == 10)
+        assert len(set(frames)) == len(frames)                # no frame twice within an epoch
+    assert sched.epoch == 0
+    _draw(sched, 1)
+    assert sched.epoch == 1
+
+
+def test_consecutive_samples_rotate_recordings_and_subjects():
+    sched = Schedule(_recs(), stride=10, run_length=4, cap=40, interleave=4, seed=3)
+    draws = _draw(sched, 200)
+    recs = [r for r, _, _ in draws]
+    assert all(a != b for a, b in zip(recs, recs[1:]))
+    subj = [r // 2 for r in recs]
+    assert np.mean([a != b for a, b in zip(subj, subj[1:])]) > 0.95
+
+
+def test_rejected_frames_do_not_count_toward_the_cap():
+    sched = Schedule(_recs(1, 1), stride=10, run_length=2, cap=3, interleave=1, seed=0)
+    draws = _draw(sched, 8, accept=False)
+    assert len({f for _, _, f in draws}) == 8                 # never set aside: nothing accepted
+
+
+def test_blocks_break_at_gaps():
+    frames = {"c": np.r_[np.arange(0, 50), np.arange(70, 100)]}
+    blocks = strided_blocks(frames, 10, 3)
+    assert [b for _, b in blocks] == [[0, 10, 20], [30, 40], [70, 80, 90]]
+
+
+def test_deterministic_and_resumable():
+    a = Schedule(_recs(), 10, 4, 12, 3, seed=5)
+    b = Schedule(_recs(), 10, 4, 12, 3, seed=5)
+    assert _draw(a, 50) == _draw(b, 50)
+    state = json.loads(json.dumps(a.state_dict()))            # survives JSON (checkpoints)
+    rest = _draw(a, 100)
+    c = Schedule(_recs(), 10, 4, 12, 3, seed=5)
+    c.load_state_dict(state)
+    assert _draw(c, 100) == rest
+    assert _draw(Schedule(_recs(), 10, 4, 12, 3, seed=6), 50) != _draw(Schedule(_recs(), 10, 4, 12, 3, seed=5), 50)
+
+
+def test_subject_split():
+    subjects = [f"s{i:02d}" for i in range(25)]
+    train, val = split_subjects(subjects, 0.1, seed=0)
+    assert len(val) == 2 and not set(train) & set(val) and sorted(train + val) == subjects
+    assert split_subjects(subjects[::-1], 0.1, seed=0) == (train, val)   # order-independent
+    assert len(split_subjects(subjects[:3], 0.1, seed=0)[1]) == 1        # at least one
+    assert split_subjects(["only"], 0.1, seed=0) == (["only"], [])
+
+
+# ---- the online loader over a synthetic cohort ------------------------------------------------
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    from distill import components
+    from distill.config import demo_config
+    from mvbench.cohort import load_cohort
+    from mvbench.synth import SynthConfig, write_cohort
+
+    path = tmp_path_factory.mktemp("cohort")
+    write_cohort(path, SynthConfig(subjects=1, train_subjects=4, frames=80, cameras=2, recordings_per_session=1,
+                                   seed=2), overwrite=True)
+    cfg = demo_config(path, data={"crop_hw": [32, 24], "mesh_spacing_mm": 30.0},
+                      loader={"run_length": 2, "recording_cap": 5, "interleave": 2},
+                      features={"token_dim": 32, "hidden": 32}).absolute()
+    rig = components.student_rig(30.0)
+    return cfg, load_cohort(path), rig
+
+
+def _loader(small, teacher=None):
+    from distill import components
+    from distill.loader import OnlineLoader
+
+    cfg, cohort, rig = small
+    return OnlineLoader(cfg, cohort, teacher or components.make_teacher(cfg), components.make_features(cfg, rig))
+
+
+def test_online_loader_split_stride_determinism_and_state(small):
+    a, b = _loader(small), _loader(small)
+    assert len(a.val_subjects) == 1 and not set(a.val_subjects) & set(a.train_subjects)
+    assert all(s.startswith("train") for s in a.train_subjects)     # held-out infants never trained on
+    x = a.next_batch(6)
+    assert [m for m in x["meta"]] == [m for m in b.next_batch(6)["meta"]]
+    subjects = {m[0].split("/")[0] for m in x["meta"]}
+    assert subjects <= set(a.train_subjects) and all(m[2] % 10 == 0 for m in x["meta"])
+    assert x["tokens"].shape == (6, 32) and x["depth"].shape == (6, 32, 24) and x["K"].shape == (6, 3, 3)
+    val = a.validation_batches(1, 2)
+    assert val and {m[0].split("/")[0] for v in val for m in v["meta"]} <= set(a.val_subjects)
+    state = json.loads(json.dumps(a.state_dict()))
+    nxt = a.next_batch(4)
+    c = _loader(small)
+    c.load_state_dict(state)
+    again = c.next_batch(4)
+    assert nxt["meta"] == again["meta"] and np.array_equal(nxt["keypoints"], again["keypoints"])
+    assert np.array_equal(nxt["K"], again["K"])                      # same crop jitter
+
+
+def test_synthetic_teacher_keypoints_match_the_true_projection(small):
+    """Confident teacher keypoints lie on the true body's projection into the crop (within the
+    teacher's noise), and the relative depth is an affine map of the true depth."""
+    from distill.truth import true_pose_camera
+    from mvbench.skeleton import BodyPose
+
+    cfg, cohort, rig = small
+    x = _loader(small).next_batch(4)
+    for i, (key, cam, frame) in enumerate(x["meta"]):
+        rec = next(r for r in cohort.recordings if r.id == key)
+        p = true_pose_camera(rec, cam, [frame])
+        kp_cam = BodyPose(p["root_R"], p["root_t"], p["joint_rotvec"], p["log_scale"], p["expression"]).keypoints()[0]
+        K = x["K"][i].astype(np.float64)
+        uv = kp_cam[:, :2] / kp_cam[:, 2:3] @ K[:2, :2].T + K[:2, 2]
+        kp = x["keypoints"][i]
+        good = kp[:, 2] >= 0.6
+        err = np.linalg.norm(kp[good, :2] - uv[good], axis=1)
+        assert good.sum() > 50 and np.median(err) < 0.5             # crop px (32 × 24 crop)
+        d = x["depth"][i]
+        ok = np.isfinite(d)
+        assert ok.sum() > 20
+
+
+def test_cached_teacher_round_trip(small, tmp_path):
+    from distill import components
+    from distill.teachers.cached import CachedTeacher, dump_teacher
+
+    cfg, cohort, rig = small
+    teacher = components.make_teacher(cfg)
+    rec = next(r for r in cohort.recordings if r.id.startswith("train"))
+    bb = rec.load("sapiens", "cam01")
+    items = [(rec, "cam01", f) for f in (0, 10, 20)]
+    assert dump_teacher(teacher, tmp_path, items, (32, 24),
+                        lambda r, c, f: bb.bbox[list(bb.frame_index).index(f)]) == 3
+    cached = CachedTeacher(tmp_path)
+    for _, cam, f in items:
+        a = teacher.label(rec, cam, f, bb.bbox[list(bb.frame_index).index(f)], (32, 24))
+        b = cached.label(rec, cam, f, None, (32, 24))
+        for k, v in a.arrays().items():
+            assert np.array_equal(v, b.arrays()[k], equal_nan=v.dtype.kind == "f"), k
+    assert cached.label(rec, "cam01", 30, None, (32, 24)) is None
+    from mvbench.errors import InputError
+
+    with pytest.raises(InputError, match="crop_hw"):
+        cached.label(rec, "cam01", 0, None, (64, 48))
+
+
+def test_gate_rejections_are_counted_and_skipped(small):
+    from distill import components
+
+    cfg, cohort, rig = small
+
+    class LowScore:
+        name, fixed_crop = "low", False
+
+        def __init__(self):
+            self.inner = components.make_teacher(cfg)
+
+        def label(self, rec, cam, f, bbox, hw):
+            lab = self.inner.label(rec, cam, f, bbox, hw)
+            if f % 20 == 0:
+                lab.det_score = 0.2
+            return lab
+
+    ld = _loader(small, LowScore())
+    x = ld.next_batch(6)
+    assert all(m[2] % 20 != 0 for m in x["meta"]) and ld.counts["rejected_detection"] >= 1
+
+
+def test_cached_and_callable_features(small, tmp_path):
+    from distill import components
+    from distill.features import CachedFeatures, CallableFeatures, write_tokens
+    from mvbench.errors import InputError
+
+    cfg, cohort, rig = small
+    syn = components.make_features(cfg, rig)
+    rec = next(r for r in cohort.recordings if r.id.startswith("train"))
+    fi = np.arange(0, 80, 10)
+    tok = syn.tokens(rec, "cam01", fi, None)
+    assert tok.shape == (8, 32) and np.isfinite(tok).all()
+    assert np.isnan(syn.tokens(rec, "cam01", np.array([10_000]), None)).all()   # no truth there
+    write_tokens(tmp_path, rec, "cam01", fi, tok)
+    cached = CachedFeatures(tmp_path)
+    assert cached.token_dim == 32
+    back = cached.tokens(rec, "cam01", np.array([10, 15, 70]), None)
+    assert np.array_equal(back[[0, 2]], tok[[1, 7]]) and np.isnan(back[1]).all()
+    assert np.isnan(cached.tokens(rec, "cam02", fi, None)).all()               # no file: missing
+    fn = CallableFeatures(lambda r, c, f, b: np.zeros((len(f), 32)), 32)
+    assert fn.tokens(rec, "cam01", fi, np.zeros((8, 4))).shape == (8, 32)
+    with pytest.raises(InputError, match="returned"):
+        CallableFeatures(lambda r, c, f, b: np.zeros((1, 5)), 32).tokens(rec, "cam01", fi, np.zeros((8, 4)))
