@@ -359,7 +359,11 @@ def demo_config(cohort: str | os.PathLike, **sections) -> Config:
         # depth and normal terms would make up ~95 % of the objective instead of the paper's ~2 %
         # and pull the body off the mask. The demo scales them back to a small share.
         # At 48×36 one crop px is ~20 image px: a 2-px robust scale keeps the keypoint term precise.
-        loss={"render_patch": 8, "w_normal": 0.05, "w_depth": 0.05, "depth_scale_mm": 100.0, "kpt_scale_px": 2.0},
+        # Huber, not Geman–McClure: the base head starts mostly > 10 crop px off, where a redescending
+        # loss has almost no gradient (measured: held-out PCK@10 fell 0.039 → 0.014 with it, rose
+        # 0.039 → 0.060 with Huber on the same cohort and schedule).
+        loss={"render_patch": 8, "w_normal": 0.05, "w_depth": 0.05, "depth_scale_mm": 100.0, "kpt_scale_px": 2.0,
+              "kpt_robust": "huber"},
         optim={"lr": 1e-4, "warmup_steps": 10, "steps": 300, "batch_size": 4},
         features={"token_dim": 256, "hidden": 512},
         train={"val_every": 50, "val_batches": 2, "log_every": 10, "ckpt_every": 100, "progress": True},

@@ -1,0 +1,258 @@
+"""``mvbench demo``: the whole study end to end on a synthetic cohort it writes itself.
+
+synthetic cohort → calibration from board videos → robust reference → distillation → evaluation →
+report. Every step records a key (a hash of what it depends on) in ``OUT/steps.json``; a rerun
+with the same settings reuses finished steps. This module only wires the packages together; the
+numbers come from ``mvbench.synth``, ``calib``, ``mvbench.evaluate``, ``distill`` and ``reports``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import time
+from pathlib import Path
+
+import typer
+
+from mvbench.cli import app
+
+BOARD = "charuco:7x5:109:87.2:DICT_6X6_250"
+
+
+@dataclasses.dataclass(frozen=True)
+class DemoPlan:
+    """Sizes of one demo run (``quick`` for tests, full for the README)."""
+
+    heldout: int
+    train: int
+    recordings: int
+    frames: int
+    cameras: int
+    image_size: tuple[int, int]
+    board_frames: int
+    steps: int
+    seed: int
+
+    @classmethod
+    def make(cls, quick: bool, seed: int) -> "DemoPlan":
+        if quick:
+            return cls(heldout=6, train=6, recordings=1, frames=200, cameras=8, image_size=(960, 540),
+                       board_frames=24, steps=150, seed=seed)
+        return cls(heldout=10, train=16, recordings=2, frames=400, cameras=8, image_size=(1920, 1080),
+                   board_frames=40, steps=300, seed=seed)
+
+
+def _key(*parts) -> str:
+    return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+class Steps:
+    """Per-step cache keys and timings in ``OUT/steps.json`` (written atomically)."""
+
+    def __init__(self, out: Path, console):
+        from mvbench.calibfiles._toml import tomllib  # noqa: F401  (keeps imports uniform)
+
+        self.path = out / "steps.json"
+        self.console = console
+        self.done = json.loads(self.path.read_text()) if self.path.exists() else {}
+
+    def fresh(self, name: str, key: str) -> bool:
+        return self.done.get(name, {}).get("key") == key
+
+    def run(self, number: int, title: str, name: str, key: str, fn):
+        from mvbench import _atomic
+
+        if self.fresh(name, key):
+            self.console.print(f"[bold]{number}. {title}[/] — cached ({self.done[name]['seconds']:.1f} s when run)")
+            return self.done[name].get("result")
+        self.console.rule(f"[bold]{number}. {title}")
+        t0 = time.perf_counter()
+        result = fn()
+        dt = time.perf_counter() - t0
+        self.done[name] = {"key": key, "seconds": dt, "result": result}
+        _atomic.write_text(self.path, json.dumps(self.done, indent=2, default=str))
+        self.console.print(f"   done in {dt:.1f} s")
+        return result
+
+
+def _synth(plan: DemoPlan, cohort: Path, console) -> dict:
+    from rich.progress import Progress
+
+    from calib.synthetic import render_board_videos
+    from mvbench.synth import SynthConfig, count_recordings, plan_sessions, session_rig, write_cohort
+
+    cfg = SynthConfig(subjects=plan.heldout, train_subjects=plan.train, recordings_per_session=plan.recordings,
+                      frames=plan.frames, cameras=plan.cameras, image_size=plan.image_size, seed=plan.seed)
+    heldout = [p for p in plan_sessions(cfg) if p.role == "heldout"]
+    with Progress(console=console, transient=True) as progress:
+        task = progress.add_task("cohort", total=count_recordings(cfg))
+        write_cohort(cohort, cfg, overwrite=True, on_recording=lambda _r: progress.advance(task))
+        btask = progress.add_task("board videos", total=len(heldout))
+        for i, p in enumerate(heldout):
+            render_board_videos(session_rig(cfg, p), BOARD, cohort / p.subject / p.session / "calibration",
+                                n_frames=plan.board_frames, seed=plan.seed * 1000 + i)
+            progress.advance(btask)
+    console.print(f"   {plan.heldout} held-out infants × {plan.recordings} recording(s) on {plan.cameras} cameras, "
+                  f"{plan.train} training infants (one camera each), {plan.frames} frames per recording")
+    return {"heldout": [f"{p.subject}/{p.session}" for p in heldout]}
+
+
+def _calibrate(cohort: Path, console) -> dict:
+    import numpy as np
+    from rich.progress import Progress
+
+    from calib import calibrate
+    from calib.compare import compare_rigs
+    from mvbench.camera import Rig
+    from mvbench.cohort import load_cohort
+
+    sessions = [s for s in load_cohort(cohort).sessions if s.role == "heldout"]
+    rows = []
+    with Progress(console=console, transient=True) as progress:
+        task = progress.add_task("calibrate", total=len(sessions))
+        for s in sessions:
+            videos = {cam: str(s.path / "calibration" / f"{cam}.mp4") for cam in s.cameras}
+            rig, _report = calibrate(BOARD, videos)
+            truth = Rig.load(s.path / "calibration_true.toml")
+            err = compare_rigs(rig, truth)
+            rig.save(s.calibration_path)
+            rows.append(dict(session=f"{s.subject}/{s.name}", rms_px=float(rig.metadata["error"]),
+                             focal_pct=100 * float(np.max(err["focal_rel"])),
+                             rotation_deg=float(np.max(err["rotation_deg"])),
+                             centre_mm=float(np.max(err["centre_mm"]))))
+            progress.advance(task)
+    worst = {k: max(r[k] for r in rows) for k in ("rms_px", "focal_pct", "rotation_deg", "centre_mm")}
+    console.print(f"   {len(rows)} sessions; worst camera: RMS {worst['rms_px']:.2f} px, focal {worst['focal_pct']:.3f} %, "
+                  f"rotation {worst['rotation_deg']:.3f}°, centre {worst['centre_mm']:.2f} mm (vs the true rig)")
+    return {"sessions": rows, "worst": worst}
+
+
+def _reference(cohort: Path, cache: Path, console) -> dict:
+    """Triangulate the `sapiens` reference with the calibrated rigs (into evaluate's cache) and
+    score it against the ground truth, after aligning the calibrated world onto the true one."""
+    import numpy as np
+
+    from mvbench.metrics import umeyama
+    from mvbench.camera import Rig
+    from mvbench.cohort import load_cohort
+    from mvbench.evaluate.reference import ReferenceParams, load_or_build_reference
+    from mvbench.layouts import joint_set
+
+    core13 = joint_set("core13", "goliath308")
+    errs = []
+    for s in (s for s in load_cohort(cohort).sessions if s.role == "heldout"):
+        rig, truth = s.rig(), Rig.load(s.path / "calibration_true.toml").subset(s.cameras)
+        sc, R, t = umeyama(np.stack([c.center for c in rig]), np.stack([c.center for c in truth]))
+        for rec in s.recordings:
+            ref = load_or_build_reference(rec, rig, ReferenceParams(), cache)
+            with np.load(rec.ground_truth_path) as gt:
+                fi, kp = gt["frame_index"], gt["keypoints_3d"]
+            pos = np.searchsorted(fi, ref.frame_index)
+            est = sc * ref.points[:, core13] @ R.T + t
+            errs.append(np.linalg.norm(est - kp[pos][:, core13], axis=-1).ravel())
+    e = np.concatenate(errs)
+    e = e[np.isfinite(e)]
+    out = {"median_mm": float(np.median(e)), "mean_mm": float(np.mean(e)), "p95_mm": float(np.percentile(e, 95))}
+    console.print(f"   reference vs ground truth (core13): median {out['median_mm']:.1f} mm, mean {out['mean_mm']:.1f} mm, "
+                  f"95th percentile {out['p95_mm']:.1f} mm")
+    return out
+
+
+def _distill(plan: DemoPlan, cohort: Path, run_dir: Path, console) -> dict:
+    from distill.config import demo_config, dump_config
+    from distill.train import train
+    from mvbench import _atomic
+
+    cfg = demo_config(cohort, optim={"steps": plan.steps}, train={"seed": plan.seed})
+    run_dir.mkdir(parents=True, exist_ok=True)
+    _atomic.write_text(run_dir / "demo_config.toml", dump_config(cfg))
+    result = train(cfg, run_dir, progress=True)
+    console.print(f"   {result.step} steps; final validation loss {result.val_terms.get('total', float('nan')):.4g}")
+    return {"run": str(run_dir), "steps": result.step}
+
+
+def _evaluate(cohort: Path, run_dir: Path, out: Path, console) -> dict:
+    from mvbench.evaluate import run_evaluation
+
+    base = f"base=module:distill.model_source:base_source:config='{run_dir / 'demo_config.toml'}'"
+    models = ["sapiens=keypoints:sapiens", base, f"distilled={run_dir}"]
+    ev = run_evaluation(cohort, models, out, progress=True)
+    return {"models": ev.models, "problems": len(ev.problems)}
+
+
+def _report(eval_dir: Path, run_dir: Path, out: Path, console) -> dict:
+    import pandas as pd
+
+    from reports import write_report
+    from reports.stats import comparison_table
+
+    index = write_report([eval_dir], "base", out, train_log=run_dir / "log.csv")
+    df = pd.read_csv(eval_dir / "per_infant.csv")
+    comp = comparison_table(df, "base")
+    head = {}
+    for metric in ("pck10_body", "pa_mpjpe_core11_mm"):
+        piv = df[df.metric == metric].groupby("model")["value"].median()
+        row = comp[(comp.model == "distilled") & (comp.metric == metric)]
+        head[metric] = {"base": float(piv.get("base", float("nan"))),
+                        "distilled": float(piv.get("distilled", float("nan"))),
+                        "p": float(row["p_value"].iloc[0]) if len(row) else float("nan")}
+    return {"index": str(index), "headline": head}
+
+
+@app.command()
+def demo(
+    out: Path = typer.Option(Path("mvbench-demo"), "--out", help="output folder (reused by a second run)"),
+    quick: bool = typer.Option(False, "--quick", help="a smaller cohort and a shorter run (what the tests run)"),
+    seed: int = typer.Option(0, "--seed", help="random seed: the same seed gives the same numbers"),
+    force: bool = typer.Option(False, "--force", help="recompute every step"),
+) -> None:
+    """The whole study on a synthetic cohort: calibrate, triangulate, distil, evaluate, report."""
+    from rich.console import Console
+
+    console = Console(stderr=False)
+    plan = DemoPlan.make(quick, seed)
+    out.mkdir(parents=True, exist_ok=True)
+    steps = Steps(out, console)
+    if force:
+        steps.done = {}
+    cohort, run_dir, eval_dir, report_dir = out / "cohort", out / "runs" / "distilled", out / "eval", out / "report"
+    t0 = time.perf_counter()
+    k1 = _key("synth", dataclasses.asdict(plan))
+    steps.run(1, "synthetic cohort (with ground truth and board videos)", "synth", k1,
+              lambda: _synth(plan, cohort, console))
+    k2 = _key(k1, "calibrate", BOARD)
+    steps.run(2, "calibrate each held-out session from its board videos", "calibrate", k2,
+              lambda: _calibrate(cohort, console))
+    k3 = _key(k2, "reference")
+    steps.run(3, "robust reference triangulation (sapiens, calibrated rig)", "reference", k3,
+              lambda: _reference(cohort, eval_dir / "cache", console))
+    k4 = _key(k1, "distill", plan.steps)
+    steps.run(4, "distil the teacher into the base head (training infants)", "distill", k4,
+              lambda: _distill(plan, cohort, run_dir, console))
+    k5 = _key(k3, k4, "evaluate")
+    steps.run(5, "evaluate sapiens, base and distilled on the held-out infants", "evaluate", k5,
+              lambda: _evaluate(cohort, run_dir, eval_dir, console))
+    k6 = _key(k5, "report")
+    rep = steps.run(6, "report: tables, slope plots, loss composition", "report", k6,
+                    lambda: _report(eval_dir, run_dir, report_dir, console))
+    _print_headline(console, steps, rep, time.perf_counter() - t0)
+
+
+def _print_headline(console, steps: Steps, rep: dict, seconds: float) -> None:
+    cal = steps.done.get("calibrate", {}).get("result", {}).get("worst", {})
+    ref = steps.done.get("reference", {}).get("result", {})
+    h = rep["headline"]
+    console.rule("[bold]headline")
+    if cal:
+        console.print(f"calibration (worst camera vs truth): focal {cal['focal_pct']:.3f} %, rotation "
+                      f"{cal['rotation_deg']:.3f}°, centre {cal['centre_mm']:.2f} mm, RMS {cal['rms_px']:.2f} px")
+    if ref:
+        console.print(f"reference vs ground truth: median {ref['median_mm']:.1f} mm (core13)")
+    p, m = h["pck10_body"], h["pa_mpjpe_core11_mm"]
+    console.print(f"PCK@10 body (median over infants): base {p['base']:.3f} → distilled {p['distilled']:.3f} "
+                  f"(Wilcoxon p = {p['p']:.3g})")
+    console.print(f"PA-MPJPE core11 (median over infants): base {m['base']:.1f} mm → distilled {m['distilled']:.1f} mm "
+                  f"(Wilcoxon p = {m['p']:.3g})")
+    console.print(f"report: {rep['index']}   ({seconds:.0f} s this run)")
