@@ -21,22 +21,9 @@ from scipy.spatial.transform import Rotation
 
 from calib.boards import Board, parse_board
 from mvbench.camera import Camera, Rig
+from mvbench.synth.rig import look_at
 
 BACKGROUND = 110  # grey level of the mat
-
-
-def look_at(eye, target=(0.0, 0.0, 0.0), up=(0.0, 0.0, 1.0)) -> tuple[np.ndarray, np.ndarray]:
-    """World → camera ``(R [3, 3], t [3])`` for a camera at ``eye`` (mm) looking at ``target``."""
-    eye, target, up = (np.asarray(v, np.float64) for v in (eye, target, up))
-    z = target - eye
-    z /= np.linalg.norm(z)
-    x = np.cross(z, up)
-    if np.linalg.norm(x) < 1e-9:
-        x = np.cross(z, [0.0, 1.0, 0.0])
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)  # image y points "down" (towards -up)
-    R = np.stack([x, y, z])
-    return R, -R @ eye
 
 
 def ring_rig(n_cameras: int = 8, size=(1920, 1080), focal_px: float | None = None,
@@ -62,7 +49,7 @@ def ring_rig(n_cameras: int = 8, size=(1920, 1080), focal_px: float | None = Non
         el = np.deg2rad(rng.uniform(*elevation_deg))
         d = rng.uniform(*distance_mm)
         eye = d * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
-        R, t = look_at(eye, target=rng.normal(0, 40, 3) * [1, 1, 0])
+        R, t = look_at(eye, rng.normal(0, 40, 3) * [1, 1, 0])
         f = f0 * rng.uniform(0.95, 1.05)
         K = np.array([[f, 0, w / 2 + rng.uniform(-10, 10)], [0, f * rng.uniform(0.998, 1.002), h / 2 + rng.uniform(-8, 8)], [0, 0, 1]])
         dd = np.asarray(dist, np.float64) * rng.uniform(0.8, 1.2, len(dist))

@@ -10,6 +10,7 @@ import pytest
 
 from mvbench import Camera, Rig
 from mvbench.errors import InputError
+from mvbench.synth.rig import look_at
 from mvbench.triangulation import (
     read_triangulation,
     triangulate,
@@ -18,15 +19,6 @@ from mvbench.triangulation import (
 )
 
 STRONG_DIST = (-0.32, 0.11, 0.002, -0.0015, -0.015)
-
-
-def look_at(center, target):
-    z = target - center
-    z = z / np.linalg.norm(z)
-    x = np.cross(z, [0.0, 0.0, 1.0])
-    x /= np.linalg.norm(x)
-    R = np.stack([x, np.cross(z, x), z])
-    return R, -R @ center
 
 
 def make_rig(C, seed=0, dist=STRONG_DIST, radius=3000.0):
