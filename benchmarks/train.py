@@ -44,7 +44,7 @@ def _batch(rig, crop_hw, n, token_dim, seed=0):
                depth=np.where(np.asarray(r.mask), np.asarray(r.depth), np.nan).astype(np.float32),
                normals=np.asarray(r.normals, np.float32), segmentation=np.where(np.asarray(r.mask), 22, 0).astype(np.int32),
                mask=np.asarray(r.mask), det_score=np.float32(0.9))
-    return {k: np.stack([v] * n) for k, v in one.items()}, jax
+    return {k: np.stack([v] * n) for k, v in one.items()}
 
 
 def bench(rig_name: str, crop_hw, batch: int, accumulation: int, repeats: int, patch: int) -> dict:
@@ -72,7 +72,7 @@ def bench(rig_name: str, crop_hw, batch: int, accumulation: int, repeats: int, p
     opt = make_optimizer(cfg, head)
     step = make_train_step(core_loss_config(cfg), opt)
     place = Placement()
-    arrays, _ = _batch(rig, crop_hw, batch * accumulation, token_dim)
+    arrays = _batch(rig, crop_hw, batch * accumulation, token_dim)
     arrays = {k: v.reshape((accumulation, batch) + v.shape[1:]) for k, v in arrays.items()}
     b = place.batch(arrays)
     h, s, r = place.replicate(head), place.replicate(opt.init(head)), place.replicate(rig)
@@ -99,7 +99,7 @@ def main() -> None:
     args = ap.parse_args()
     if args.devices > 1 and "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
         env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={args.devices}", JAX_PLATFORMS="cpu")
-        sys.exit(subprocess.call([sys.executable, __file__] + [a for a in sys.argv[1:]], env=env))
+        sys.exit(subprocess.call([sys.executable, __file__] + sys.argv[1:], env=env))
     os.environ.setdefault("JAX_PLATFORMS", "cpu")
     rep = 2 if args.quick else 5
     configs = [("demo", (48, 36), 4, 1, 8), ("demo", (48, 36), 2, 2, 8)]

@@ -165,8 +165,7 @@ def bundle_adjust(obj, corners, K, dist, R, t, board_rvec, board_t, fit_intrinsi
         Kout[:, 0, 0], Kout[:, 1, 1], Kout[:, 0, 2], Kout[:, 1, 2] = intr[:, 0], intr[:, 1], intr[:, 2], intr[:, 3]
         Kout[:, 0, 1] = 0.0
         dout = intr[:, 4:].copy()
-    res = _project(x, lay, obj, cam, frame, corner, K0, d0) - uv
-    inl = np.linalg.norm(res, axis=1) < outlier_px
+    inl = new_keep  # `res` and `new_keep` are the final x's, computed on every way out of the loop
     rms = float(np.sqrt(np.mean(np.sum(res[inl] ** 2, 1)))) if inl.any() else float("nan")
     return BundleResult(Kout, dout, rodrigues_to_matrix(cam_pose[:, :3]), cam_pose[:, 3:], board_pose[:, :3],
                         board_pose[:, 3:], res, cam, inl, rms, bool(result.success), str(result.message))

@@ -16,7 +16,9 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-LABEL_FIELDS = ("keypoints", "depth", "normals", "segmentation", "mask", "det_score")
+from distill.losses import TeacherLabels
+
+LABEL_FIELDS = TeacherLabels._fields  # keypoints, depth, normals, segmentation, mask, det_score
 BATCH_KEYS = ("tokens", "K") + LABEL_FIELDS
 
 
@@ -40,7 +42,7 @@ def make_optimizer(cfg, head) -> optax.GradientTransformation:
 
 def batch_loss(head, rig, batch: dict, loss_cfg):
     """Mean over the batch of every loss term; returns ``(total, terms)``."""
-    from distill.losses import TeacherLabels, compute_losses
+    from distill.losses import compute_losses
 
     params = jax.vmap(head)(batch["tokens"])
     labels = TeacherLabels(*(batch[k] for k in LABEL_FIELDS))

@@ -81,10 +81,5 @@ def true_params(rig, recording, camera: str, frame_index) -> tuple[np.ndarray, n
 
 
 def session_role(session) -> str:
-    """The session's ``role`` from session.toml (``train`` when absent)."""
-    from mvbench.calibfiles._toml import load_toml
-
-    try:
-        return str(load_toml(Path(session.path) / "session.toml").get("role", "train"))
-    except Exception:  # noqa: BLE001 - read_session already validated the file
-        return "train"
+    """The session's ``role`` from session.toml (``train`` when absent); parsed by the cohort loader."""
+    return session.role or "train"

@@ -318,11 +318,6 @@ class Rig:
         pts = np.asarray(points_world, dtype=np.float64)
         return np.stack([c.project(pts) for c in self.cameras])
 
-    def project_per_camera(self, points_world) -> np.ndarray:
-        """``[C, ..., 3]`` (one set of world points per camera) → ``[C, ..., 2]`` pixels."""
-        pts = np.asarray(points_world, dtype=np.float64)
-        return np.stack([c.project(pts[i]) for i, c in enumerate(self.cameras)])
-
     def undistort(self, pixels) -> np.ndarray:
         """``[C, ..., 2]`` distorted pixels → ``[C, ..., 2]`` undistorted normalised coordinates."""
         px = np.asarray(pixels, dtype=np.float64)

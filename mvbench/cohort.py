@@ -67,20 +67,33 @@ class Session:
     calibration: str
     recordings: list[Recording] = dataclasses.field(default_factory=list)
     role: str = ""  # optional session.toml key; the synthetic cohort writes "heldout" or "train"
+    _rig_cache: tuple = dataclasses.field(default=(), compare=False, repr=False)  # ((mtime_ns, size), rig)
 
     @property
     def calibration_path(self) -> Path:
         return self.path / self.calibration
 
     def rig(self):
-        """The session's calibration as a :class:`mvbench.Rig`, in the order of ``cameras``."""
+        """The session's calibration as a :class:`mvbench.Rig`, in the order of ``cameras``.
+
+        Read once per session and reused while the file is unchanged (callers ask per recording
+        and per camera).
+        """
         from mvbench.camera import Rig
 
+        try:
+            st = self.calibration_path.stat()
+            stamp = (st.st_mtime_ns, st.st_size)
+        except OSError:
+            stamp = None
+        if stamp is not None and self._rig_cache and self._rig_cache[0] == stamp:
+            return self._rig_cache[1]
         rig = Rig.load(self.calibration_path)
         missing = [c for c in self.cameras if c not in rig.names]
         if missing:
             raise InputError(self.calibration_path, f"calibration lacks camera(s) {', '.join(missing)} listed in session.toml")
-        return rig.subset(self.cameras)
+        self._rig_cache = (stamp, rig.subset(self.cameras))
+        return self._rig_cache[1]
 
 
 @dataclasses.dataclass

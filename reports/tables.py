@@ -39,10 +39,7 @@ def read_published(path: str | os.PathLike) -> pd.DataFrame:
     if not path.is_file():
         raise InputError(path, "published-values file not found")
     if path.suffix.lower() == ".toml":
-        try:
-            import tomllib
-        except ModuleNotFoundError:  # Python < 3.11
-            import tomli as tomllib
+        from mvbench.calibfiles._toml import tomllib
         try:
             data = tomllib.loads(path.read_text(encoding="utf-8"))
         except tomllib.TOMLDecodeError as exc:

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from mvbench import _atomic
@@ -24,6 +23,8 @@ def _read_names(fs) -> list[str]:
 
 
 def read(path: Path):
+    import cv2  # imported here: `import mvbench` and `mvbench --help` should not load OpenCV
+
     from mvbench.camera import Camera, Rig
 
     intri, extri = _pair(path)
@@ -55,6 +56,8 @@ def read(path: Path):
 
 
 def write(rig, path: Path) -> None:
+    import cv2
+
     # a path without a suffix is the folder to write into (it may not exist yet)
     folder = path if path.suffix == "" else path.parent
     folder.mkdir(parents=True, exist_ok=True)

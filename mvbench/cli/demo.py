@@ -52,8 +52,6 @@ class Steps:
     """Per-step cache keys and timings in ``OUT/steps.json`` (written atomically)."""
 
     def __init__(self, out: Path, console):
-        from mvbench.calibfiles._toml import tomllib  # noqa: F401  (keeps imports uniform)
-
         self.path = out / "steps.json"
         self.console = console
         self.done = json.loads(self.path.read_text()) if self.path.exists() else {}
@@ -149,9 +147,10 @@ def _reference(cohort: Path, cache: Path, console) -> dict:
             ref = load_or_build_reference(rec, rig, ReferenceParams(), cache)
             with np.load(rec.ground_truth_path) as gt:
                 fi, kp = gt["frame_index"], gt["keypoints_3d"]
-            pos = np.searchsorted(fi, ref.frame_index)
-            est = sc * ref.points[:, core13] @ R.T + t
-            errs.append(np.linalg.norm(est - kp[pos][:, core13], axis=-1).ravel())
+            pos = np.clip(np.searchsorted(fi, ref.frame_index), 0, len(fi) - 1)
+            hit = fi[pos] == ref.frame_index  # reference frames that have a ground truth
+            est = sc * ref.points[hit][:, core13] @ R.T + t
+            errs.append(np.linalg.norm(est - kp[pos[hit]][:, core13], axis=-1).ravel())
     e = np.concatenate(errs)
     e = e[np.isfinite(e)]
     out = {"median_mm": float(np.median(e)), "mean_mm": float(np.mean(e)), "p95_mm": float(np.percentile(e, 95))}

@@ -18,7 +18,7 @@ import numpy as np
 from mvbench import _atomic
 from mvbench.errors import InputError
 from mvbench.evaluate.sampling import sampled_frames, stack_cameras
-from mvbench.layouts import joint_set
+from mvbench.layouts import get_layout
 
 CACHE_VERSION = 1
 
@@ -153,7 +153,7 @@ def build_reference(rig, kp2d: np.ndarray, layout: str, params: ReferenceParams)
     from mvbench.triangulation import triangulate
 
     C, T, J, _ = kp2d.shape
-    joints = joint_set(params.joints, layout) if params.joints != "all" else np.arange(J)
+    joints = get_layout(layout).group(params.joints)
     points = np.full((T, J, 3), np.nan)
     conf = np.full((T, J), np.nan)
     ncam = np.zeros((T, J), dtype=np.int16)
@@ -167,13 +167,15 @@ def build_reference(rig, kp2d: np.ndarray, layout: str, params: ReferenceParams)
     return points, conf, ncam
 
 
-def load_or_build_reference(recording, rig, params: ReferenceParams, cache_dir: Path | None) -> Reference:
-    """The cached reference if its key matches, else triangulate and cache it.
+def load_or_build_reference(recording, rig, params: ReferenceParams, cache_dir: Path | None,
+                            key: str | None = None) -> Reference:
+    """The cached reference if its key matches, else triangulate and cache it (``key``: the
+    :func:`reference_key` when the caller has already computed it).
 
     Raises:
         InputError: no reference file of this recording is readable.
     """
-    key = reference_key(recording, params)
+    key = key or reference_key(recording, params)
     path = cache_path(cache_dir, recording) if cache_dir is not None else None
     if path is not None and path.exists():
         ref = _read_cache(path, key)

@@ -169,15 +169,19 @@ def score_recording(rig, model2d: np.ndarray, model_layout: str, model3d: np.nda
     if ref2d is not None:
         sums.update(pck_sums(model2d, model_layout, ref2d, ref_layout, params))
     if model3d is not None:
+        ref_cam_all = None
         for set_name in ("core11", "core13"):
             im, ir = shared_indices(set_name, model_layout, ref_layout)
             if im.size:
-                ref_cam = rig.world_to_camera(ref_points[:, ir])
-                sums[f"pa_mpjpe_{set_name}_mm"], extra[f"pa_skipped_{set_name}"] = pa_sums(model3d[:, :, im], ref_cam, params)
+                if ref_cam_all is None:  # [C, T, J, 3]: the reference in every camera's frame, once
+                    ref_cam_all = rig.world_to_camera(ref_points)
+                sums[f"pa_mpjpe_{set_name}_mm"], extra[f"pa_skipped_{set_name}"] = pa_sums(
+                    model3d[:, :, im], ref_cam_all[:, :, ir], params)
         if nonfacial.size and own_points is not None:
             # own_points is indexed like `nonfacial`; keep the mhr70 names among them
             names = [get_layout(model_layout).keypoints[i] for i in nonfacial]
-            sel = np.array([k for k, n in enumerate(names) if n in set(JOINT_SETS["mhr70"])], dtype=np.int64)
+            mhr70 = set(JOINT_SETS["mhr70"])
+            sel = np.array([k for k, n in enumerate(names) if n in mhr70], dtype=np.int64)
             if sel.size:
                 own_cam = rig.world_to_camera(own_points[:, sel])
                 sums["pa_mpjpe_mhr70_mm"], extra["pa_skipped_mhr70"] = pa_sums(model3d[:, :, nonfacial[sel]], own_cam, params)

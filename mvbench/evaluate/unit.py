@@ -167,7 +167,7 @@ def evaluate_recording(rec, models: list, config: EvalConfig, same_view: bool,
         return out
     try:
         rig = s.rig()
-        ref = load_or_build_reference(rec, rig, config.reference, config.cache_dir)
+        ref = load_or_build_reference(rec, rig, config.reference, config.cache_dir, key=ref_key)
     except InputError as exc:
         out.problems.append(_problem(rec, f"{exc}; recording skipped"))
         out.skipped = True
