@@ -166,7 +166,7 @@ class SyntheticTeacher:
         n = normals @ T.T + rng.normal(0, 0.03, normals.shape)
         n = np.where(mask[..., None], n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-9), 0.0)
         # keypoints: projection, visibility from the depth buffer, noise
-        uv = crop.project(kp3d)
+        uv = np.asarray(crop.K[:2, :2] @ (kp3d[:, :2] / kp3d[:, 2:3]).T).T + crop.K[:2, 2]
         ix = np.clip(np.round(uv[:, 0]).astype(int), 0, W - 1)
         iy = np.clip(np.round(uv[:, 1]).astype(int), 0, H - 1)
         inside = (uv[:, 0] > -0.5) & (uv[:, 0] < W - 0.5) & (uv[:, 1] > -0.5) & (uv[:, 1] < H - 0.5)
