@@ -20,7 +20,7 @@ from mvbench.errors import InputError
 from mvbench.evaluate.sampling import sampled_frames, stack_cameras
 from mvbench.layouts import get_layout
 
-CACHE_VERSION = 1
+CACHE_VERSION = 2  # bumped when the triangulation itself changes (2: 2 refinement rounds, relaxed Weiszfeld)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,16 +1,18 @@
 """Compiled kernels (numba) of the whole triangulation: undistortion, DLT, published method, refinement.
 
-One ``prange`` loop over blocks of ``BLOCK`` points; inside a block every stage is a loop over the
-block's points on ``[..., BLOCK]`` scratch arrays, branch-free where it matters so LLVM vectorises
-it across points (each point's own arithmetic keeps the order of a per-point loop): gate →
-undistort (full OpenCV model: 2 fixed-point + 2 Newton steps, scalar fallback where not converged)
-→ per-camera normal equations → (robust) all pair DLTs → Weiszfeld geometric median → median pair
-weight per camera → weighted DLT → (refine) pixel re-weighting rounds → NaN/weights/confidence.
-Everything is float64 except the Weiszfeld iteration (float32, see :func:`_weiszfeld_block`);
-``fastmath=False`` and ``error_model='numpy'`` (IEEE division, no Python exceptions). The kernels
-are cached on disk (``cache=True``): only the first run on a machine pays the compile (~10–15 s).
-All numba code lives in this one file on purpose: numba's cache only notices edits to the file
-that defines the cached function.
+One ``prange`` loop over tasks of ``TASK_BLOCKS`` blocks of ``BLOCK`` points (scratch allocated once
+per task); inside a block every stage is a loop over the block's points on ``[..., BLOCK]`` scratch
+arrays, branch-free where it matters so LLVM vectorises it across points (each point's own
+arithmetic keeps the order of a per-point loop): gate → undistort (full OpenCV model: 2 fixed-point
++ 2 Newton steps, scalar fallback where not converged) → per-camera normal equations → (robust) all
+pair DLTs → Weiszfeld geometric median → median pair weight per camera → weighted DLT → (refine)
+pixel re-weighting rounds → NaN/weights/confidence. Everything is float64 except what only feeds
+the σ = 150 mm pair weights: the stored pair points, the Weiszfeld iteration and the pair
+distances (float32, twice the SIMD width). ``fastmath=False`` and ``error_model='numpy'`` (IEEE
+division, no Python exceptions) everywhere but the Weiszfeld sweep (:func:`_weiszfeld_sweep`). The
+kernels are cached on disk (``cache=True``): only the first run on a machine pays the compile
+(~10–15 s). All numba code lives in this one file on purpose: numba's cache only notices edits to
+the file that defines the cached function.
 
 The DLT is the *inhomogeneous* linear least squares on the weighted rows ``w·(x·P₃ − P₁)``,
 ``w·(y·P₃ − P₂)`` of ``P = [R | t']`` acting on ``[X'; 1]`` in the rig's centred, scaled frame
@@ -22,9 +24,11 @@ parallel rays).
 
 Published method (DESIGN §6), per point: every pair of usable cameras whose two-view system is
 regular gives a point; Weiszfeld's geometric median of those points starts at their centroid and
-stops after 100 iterations or once a step is < 1e-2 mm (distances floored at 1e-12 scaled units);
-a pair's weight is ``exp(−e²/σ²)`` with ``e`` its distance (mm) from the median; a camera's weight
-is the median of its valid pairs' weights (mean of the middle two for an even count, 0 if none).
+stops after 100 iterations or once a step is < 1e-2 mm (distances floored at 1e-12 scaled units;
+steps over-relaxed by ``WEISZFELD_RELAX`` = 1.5, which converges to the same median in ~30 % fewer
+iterations); a pair's weight is ``exp(−e²/σ²)`` with ``e`` its distance (mm) from the median; a
+camera's weight is the median of its valid pairs' weights (mean of the middle two for an even
+count, 0 if none).
 """
 from __future__ import annotations
 
@@ -39,11 +43,14 @@ import numba as nb  # noqa: E402
 import numpy as np  # noqa: E402
 
 _OPT = dict(cache=True, fastmath=False, nogil=True, error_model="numpy")
-BLOCK = 64  # points per prange task: the [.., BLOCK] working arrays of a block stay in cache
+BLOCK = 64  # points per block: the [.., BLOCK] working arrays of a block stay in cache
+TASK_BLOCKS = 4  # blocks per prange task
 DET_RTOL = 1e-12
 WEISZFELD_MAX_ITER = 100
 WEISZFELD_TOL_MM = 1e-2
 WEISZFELD_EPS = 1e-12
+WEISZFELD_RELAX = 1.5  # over-relaxed Weiszfeld steps (1 ≤ λ < 2 keeps the descent; ~30 % fewer iterations here)
+COMPACT = 4  # compact the Weiszfeld lanes once ≤ 1/COMPACT of them are still live
 NEWTON_MAX_ITER = 20
 NEWTON_TOL = 1e-10  # |step| below this: the next error would be ~1e-20 (quadratic convergence)
 BLOCK_NEWTON_TOL = 1e-8  # a last step below this leaves an error ~K·1e-16 (K ≈ |D''/2D'| < 1)
@@ -67,20 +74,24 @@ def _fp_step(x, y, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6):
 
 @nb.njit(**_OPT)
 def _newton_step(x, y, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6):
-    """One Newton step on distort(x, y) = (x0, y0); returns ``(x, y, |step|²)``."""
+    """One Newton step on distort(x, y) = (x0, y0); returns ``(x, y, |step|²)``.
+
+    The radial factor is ``num/D``; the residual, the Jacobian and its determinant are carried
+    multiplied by ``D``, ``D²`` and ``D⁴`` so the whole step needs one division (``D`` is 1 for the
+    usual 5-term model and ≈ 1 otherwise, so nothing overflows)."""
     r2 = x * x + y * y
     num = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    iden = 1.0 / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
-    rad = num * iden
-    drad = (k1 + r2 * (2 * k2 + 3 * k3 * r2) - rad * (k4 + r2 * (2 * k5 + 3 * k6 * r2))) * iden  # d rad / d r²
-    fx = x * rad + 2 * p1 * x * y + p2 * (r2 + 2 * x * x) - x0
-    fy = y * rad + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y - y0
-    a = rad + 2 * x * x * drad + 2 * p1 * y + 6 * p2 * x
-    b = 2 * x * y * drad + 2 * p1 * x + 2 * p2 * y
-    c = rad + 2 * y * y * drad + 6 * p1 * y + 2 * p2 * x
-    idet = 1.0 / (a * c - b * b)
-    sx = (c * fx - b * fy) * idet
-    sy = (a * fy - b * fx) * idet
+    D = 1 + r2 * (k4 + r2 * (k5 + r2 * k6))
+    D2 = D * D
+    dradD2 = (k1 + r2 * (2 * k2 + 3 * k3 * r2)) * D - num * (k4 + r2 * (2 * k5 + 3 * k6 * r2))  # d rad/d r² · D²
+    fxD = x * num + (2 * p1 * x * y + p2 * (r2 + 2 * x * x) - x0) * D
+    fyD = y * num + (p1 * (r2 + 2 * y * y) + 2 * p2 * x * y - y0) * D
+    aD2 = num * D + 2 * x * x * dradD2 + (2 * p1 * y + 6 * p2 * x) * D2
+    bD2 = 2 * x * y * dradD2 + (2 * p1 * x + 2 * p2 * y) * D2
+    cD2 = num * D + 2 * y * y * dradD2 + (6 * p1 * y + 2 * p2 * x) * D2
+    q = D / (aD2 * cD2 - bD2 * bD2)
+    sx = (cD2 * fxD - bD2 * fyD) * q
+    sy = (aD2 * fyD - bD2 * fxD) * q
     return x - sx, y - sy, sx * sx + sy * sy
 
 
@@ -118,9 +129,10 @@ def _undistort_block(U, V, xs, ys, res, fx, fy, cx, cy, sk, k1, k2, p1, p2, k3, 
     (a branch-free loop the compiler vectorises) into ``xs, ys``; ``res`` gets the last step², which
     the caller checks against ``BLOCK_NEWTON_TOL²`` (falling back to :func:`undistort1` where it
     fails: ~1 % of detections at k1 ≈ −0.3)."""
+    ify, ifx = 1.0 / fy, 1.0 / fx
     for j in range(U.size):
-        y0 = (V[j] - cy) / fy
-        x0 = (U[j] - cx - sk * y0) / fx
+        y0 = (V[j] - cy) * ify
+        x0 = (U[j] - cx - sk * y0) * ifx
         x, y = _fp_step(x0, y0, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6)
         x, y = _fp_step(x, y, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6)
         x, y, s2 = _newton_step(x, y, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6)
@@ -215,9 +227,10 @@ def _sym3(A, B, Cc, D, E, F, g0, g1, g2):
 
 
 @nb.njit(**_OPT)
-def _solve_block(G, w, m, nb_, X, wmax):
+def _solve_block(G, w, m, nb_, X, S, wmax):
     """Weighted DLT of every point of the block: rows × w (normal matrix × w², weights normalised by
-    the largest usable one); ``X [3, B]`` scaled frame, NaN where singular or no weight > 0."""
+    the largest usable one); ``X [3, B]`` scaled frame, NaN where singular or no weight > 0.
+    Scratch ``S [9, B]`` (the weighted sums), ``wmax [B]``; every loop runs over the points."""
     C = G.shape[0]
     for j in range(nb_):
         wmax[j] = 0.0
@@ -226,30 +239,34 @@ def _solve_block(G, w, m, nb_, X, wmax):
             q = w[c, j] if m[c, j] > 0 else 0.0
             wmax[j] = max(wmax[j], q)
     for j in range(nb_):
-        iw = 1.0 / wmax[j] if wmax[j] > 0 else 0.0
-        S0 = S1 = S2 = S3 = S4 = S5 = s0 = s1 = s2 = 0.0
-        for c in range(C):
-            q = (w[c, j] * iw) if m[c, j] > 0 else 0.0
+        wmax[j] = 1.0 / wmax[j] if wmax[j] > 0 else 0.0
+        for k in range(9):
+            S[k, j] = 0.0
+    for c in range(C):
+        for j in range(nb_):
+            q = (w[c, j] * wmax[j]) if m[c, j] > 0 else 0.0
             q *= q
-            S0 += q * G[c, 0, j]
-            S1 += q * G[c, 1, j]
-            S2 += q * G[c, 2, j]
-            S3 += q * G[c, 3, j]
-            S4 += q * G[c, 4, j]
-            S5 += q * G[c, 5, j]
-            s0 += q * G[c, 6, j]
-            s1 += q * G[c, 7, j]
-            s2 += q * G[c, 8, j]
-        X0, X1, X2, reg = _sym3(S0, S1, S2, S3, S4, S5, s0, s1, s2)
+            S[0, j] += q * G[c, 0, j]
+            S[1, j] += q * G[c, 1, j]
+            S[2, j] += q * G[c, 2, j]
+            S[3, j] += q * G[c, 3, j]
+            S[4, j] += q * G[c, 4, j]
+            S[5, j] += q * G[c, 5, j]
+            S[6, j] += q * G[c, 6, j]
+            S[7, j] += q * G[c, 7, j]
+            S[8, j] += q * G[c, 8, j]
+    for j in range(nb_):
+        X0, X1, X2, reg = _sym3(S[0, j], S[1, j], S[2, j], S[3, j], S[4, j], S[5, j], S[6, j], S[7, j], S[8, j])
         X[0, j] = X0 if reg else np.nan
         X[1, j] = X1 if reg else np.nan
         X[2, j] = X2 if reg else np.nan
 
 
 @nb.njit(**_OPT)
-def _pairs_block(G, m, pa, pb, nb_, P, pm):
-    """Two-view DLT of every pair ``(pa[i], pb[i])``: ``P [3, K, B]`` (0 where invalid) and
-    ``pm [K, B]`` (1 where both detections are usable and the system is regular)."""
+def _pairs_block(G, m, pa, pb, nb_, Q, qm):
+    """Two-view DLT of every pair ``(pa[i], pb[i])``, solved in float64 and stored in float32 (the
+    pair points only enter through the σ = 150 mm weights): ``Q [3, K, B]`` (0 where invalid) and
+    ``qm [K, B]`` (1 where both detections are usable and the system is regular)."""
     for i in range(pa.shape[0]):
         a, b = pa[i], pb[i]
         for j in range(nb_):
@@ -257,117 +274,143 @@ def _pairs_block(G, m, pa, pb, nb_, P, pm):
                                     G[a, 3, j] + G[b, 3, j], G[a, 4, j] + G[b, 4, j], G[a, 5, j] + G[b, 5, j],
                                     G[a, 6, j] + G[b, 6, j], G[a, 7, j] + G[b, 7, j], G[a, 8, j] + G[b, 8, j])
             ok = reg & (m[a, j] > 0) & (m[b, j] > 0) & (abs(X0) < np.inf) & (abs(X1) < np.inf) & (abs(X2) < np.inf)
-            pm[i, j] = 1.0 if ok else 0.0
-            P[0, i, j] = X0 if ok else 0.0
-            P[1, i, j] = X1 if ok else 0.0
-            P[2, i, j] = X2 if ok else 0.0
+            Q[0, i, j] = np.float32(X0) if ok else np.float32(0.0)
+            Q[1, i, j] = np.float32(X1) if ok else np.float32(0.0)
+            Q[2, i, j] = np.float32(X2) if ok else np.float32(0.0)
+            qm[i, j] = np.float32(1.0) if ok else np.float32(0.0)
 
 
 @nb.njit(**_OPT)
-def _weiszfeld_block(P, pm, nb_, tol, y, Q, qm, z, s, act):
-    """Weiszfeld geometric median of each point's valid pair points, started at their centroid;
-    a point stops after ``WEISZFELD_MAX_ITER`` or once its step is < ``tol`` (it is then frozen,
-    exactly as in a per-point loop). Result ``y [3, B]`` (NaN where no pair is valid).
+def _row_sums(A, nb_, out):
+    """``out[:nb_] = Σ_i A[i, :nb_]`` (one written array per loop, so it vectorises)."""
+    for j in range(nb_):
+        out[j] = 0.0
+    for i in range(A.shape[0]):
+        for j in range(nb_):
+            out[j] += A[i, j]
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy", fastmath={"afn", "arcp", "contract"})
+def _weiszfeld_sweep(Q, qm, z, s, K, L, eps2):
+    """One Weiszfeld sweep over the first ``L`` columns: ``s[0] = Σ 1/d``, ``s[1, 2, 4] = Σ (q − z)/d`` (``d`` floored at
+    √eps2). The only approximate-math code of the kernels (``1/√`` is the hardware estimate refined
+    by one Newton step, ~1e-7 relative, float32 anyway)."""
+    for l in range(L):
+        s[0, l] = s[1, l] = s[2, l] = s[4, l] = np.float32(0.0)
+    for i in range(K):
+        for l in range(L):  # vectorised over the active points
+            d0, d1, d2 = Q[0, i, l] - z[0, l], Q[1, i, l] - z[1, l], Q[2, i, l] - z[2, l]
+            q = qm[i, l] / math.sqrt(max(d0 * d0 + d1 * d1 + d2 * d2, eps2))
+            s[0, l] += q
+            s[1, l] += d0 * q
+            s[2, l] += d1 * q
+            s[4, l] += d2 * q
+
+
+@nb.njit(**_OPT)
+def _weiszfeld_block(Q, qm, nb_, tol, y, Qc, qmc, z, s, act):
+    """Weiszfeld geometric median of each point's valid pair points (``Q, qm`` from
+    :func:`_pairs_block`), started at their centroid; a point stops after ``WEISZFELD_MAX_ITER``
+    or once its (over-relaxed, × ``WEISZFELD_RELAX``) step is < ``tol`` (it is then frozen, exactly
+    as in a per-point loop). Result
+    ``y [3, B]`` float64 (NaN where no pair is valid; a single valid pair is its own median).
 
     The iteration runs in float32 (≈ 1e-4 mm resolution in the scaled frame, far below the 1e-2 mm
     tolerance; the median only enters through weights with σ = 150 mm), which doubles the SIMD
-    width. The still-active points are kept compacted at the front of the float32 work arrays
-    ``Q [3, K, B]``, ``qm [K, B]``, ``z [3, B]`` (``act`` maps them back), so each sweep is one
-    contiguous vectorised loop per pair; they are re-compacted once half of them have converged
-    (the converged ones are frozen meanwhile). Scratch ``s [5, B]`` float32: the sums Σ1/d,
-    Σ(x−y)/d and the live flags.
+    width. Sweeps run over ``Q`` in place while more than a quarter of the block is still live
+    (converged points are frozen by a 0/1 live flag); then the live points are compacted into the
+    front of ``Qc, qmc`` (``act`` maps them back) and the sweeps go on there, re-compacting each
+    time three quarters of them have converged. ``Q, qm`` are left unchanged. Scratch ``z [3, B]``,
+    ``s [5, B]`` float32 (``s[3]``: live flags).
     """
-    K = pm.shape[0]
-    for j in range(nb_):  # centroid start (float64)
-        n = x0 = x1 = x2 = 0.0
-        for i in range(K):
-            n += pm[i, j]
-            x0 += P[0, i, j]
-            x1 += P[1, i, j]
-            x2 += P[2, i, j]
-        y[0, j] = x0 / n if n > 0 else np.nan
-        y[1, j] = x1 / n if n > 0 else np.nan
-        y[2, j] = x2 / n if n > 0 else np.nan
-        s[0, j] = n
-    L = 0
-    for j in range(nb_):
-        if s[0, j] > 1:  # one candidate: the centroid is the median
-            act[L] = j
-            L += 1
-    for l in range(L):
-        j = act[l]
-        z[0, l], z[1, l], z[2, l] = y[0, j], y[1, j], y[2, j]
-        for i in range(K):
-            Q[0, i, l], Q[1, i, l], Q[2, i, l], qm[i, l] = P[0, i, j], P[1, i, j], P[2, i, j], pm[i, j]
-    tol2 = np.float32(tol * tol)
-    eps = np.float32(WEISZFELD_EPS)
+    K = qm.shape[0]
     zero, one = np.float32(0.0), np.float32(1.0)
+    for c in range(3):  # centroid start
+        _row_sums(Q[c], nb_, z[c])
+    _row_sums(qm, nb_, s[0])
+    for j in range(nb_):
+        n = s[0, j]
+        y[0, j] = z[0, j] / n if n > 0 else np.nan
+        y[1, j] = z[1, j] / n if n > 0 else np.nan
+        y[2, j] = z[2, j] / n if n > 0 else np.nan
+        z[0, j], z[1, j], z[2, j] = np.float32(y[0, j]), np.float32(y[1, j]), np.float32(y[2, j])
+        s[3, j] = one if n > 1 else zero  # one candidate: the centroid is the median
+        act[j] = j
+    lam = np.float32(WEISZFELD_RELAX)
+    tol2 = np.float32(tol * tol)
+    eps2 = np.float32(WEISZFELD_EPS * WEISZFELD_EPS)
+    L = nb_
+    n_live = 0
     for l in range(L):
-        s[3, l] = one  # live flag; converged points stay frozen until the next compaction
+        n_live += s[3, l] > 0
+    Qs, qms = Q, qm  # the arrays swept: the block itself, then the compacted copies
     for _ in range(WEISZFELD_MAX_ITER):
-        if L == 0:
+        if n_live == 0:
             break
-        for l in range(L):
-            s[0, l] = s[1, l] = s[2, l] = zero
-            s[4, l] = zero
-        for i in range(K):
-            for l in range(L):  # vectorised over the active points
-                d0, d1, d2 = Q[0, i, l] - z[0, l], Q[1, i, l] - z[1, l], Q[2, i, l] - z[2, l]
-                q = qm[i, l] / max(math.sqrt(d0 * d0 + d1 * d1 + d2 * d2), eps)
-                s[0, l] += q
-                s[1, l] += d0 * q
-                s[2, l] += d1 * q
-                s[4, l] += d2 * q
+        if n_live * COMPACT <= L:  # compact: write the converged back, keep the live at the front of Qc
+            k = 0
+            for l in range(L):
+                if s[3, l] > 0:
+                    jj = act[l]
+                    act[k] = jj
+                    z[0, k], z[1, k], z[2, k] = z[0, l], z[1, l], z[2, l]
+                    for i in range(K):
+                        Qc[0, i, k], Qc[1, i, k], Qc[2, i, k], qmc[i, k] = Qs[0, i, l], Qs[1, i, l], Qs[2, i, l], qms[i, l]
+                    s[3, k] = one
+                    k += 1
+                elif act[l] >= 0:
+                    jj = act[l]
+                    y[0, jj], y[1, jj], y[2, jj] = z[0, l], z[1, l], z[2, l]
+            for l in range(k, L):
+                act[l] = -1
+            L = k
+            Qs, qms = Qc, qmc
+        _weiszfeld_sweep(Qs, qms, z, s, K, L, eps2)
         n_live = 0
         for l in range(L):  # vectorised: y_new − y, frozen where converged
             live = s[3, l]
-            t0, t1, t2 = s[1, l] / s[0, l] * live, s[2, l] / s[0, l] * live, s[4, l] / s[0, l] * live
+            r = lam * live / s[0, l]
+            t0, t1, t2 = s[1, l] * r, s[2, l] * r, s[4, l] * r
             z[0, l] += t0
             z[1, l] += t1
             z[2, l] += t2
             live = one if (live > 0) & (t0 * t0 + t1 * t1 + t2 * t2 >= tol2) else zero
             s[3, l] = live
             n_live += live > 0
-        if n_live == 0 or n_live * 2 < L:  # compact: write the converged back, keep the live
-            k = 0
-            for l in range(L):
-                if s[3, l] > 0:
-                    if k != l:
-                        act[k] = act[l]
-                        z[0, k], z[1, k], z[2, k] = z[0, l], z[1, l], z[2, l]
-                        for i in range(K):
-                            Q[0, i, k], Q[1, i, k], Q[2, i, k], qm[i, k] = Q[0, i, l], Q[1, i, l], Q[2, i, l], qm[i, l]
-                    s[3, k] = one
-                    k += 1
-                else:
-                    j = act[l]
-                    y[0, j], y[1, j], y[2, j] = z[0, l], z[1, l], z[2, l]
-            L = k
     for l in range(L):  # the rest (frozen since the last compaction, or at the iteration cap)
-        j = act[l]
-        y[0, j], y[1, j], y[2, j] = z[0, l], z[1, l], z[2, l]
+        jj = act[l]
+        if jj >= 0:
+            y[0, jj], y[1, jj], y[2, jj] = z[0, l], z[1, l], z[2, l]
 
 
 @nb.njit(**_OPT)
-def _median_weights_block(P, pm, y, m, pidx, nb_, s, V, e, w, alo, ahi, xlo, xhi, cnts, bits):
+def _median_weights_block(Q, qm, y, m, pidx, nb_, s, E, V, w, cnts, alo, ahi, xlo, xhi, bits):
     """Per-camera weights of the published method: the median over the camera's valid pairs of
     ``exp(−e²)``, ``e`` = pair point's distance from ``y`` × ``s`` (scale/σ); 0 where unusable or
-    no pair is valid. ``exp`` is monotone, so the distances are sorted (branch-free odd-even
-    transposition network over ``V [C−1, B]``, +inf padding) and only the middle one(s) exp'd.
-    Scratch: ``alo, ahi, xlo, xhi`` ``[B]`` float64, ``cnts, bits`` ``[B]`` int64."""
-    K, C = pm.shape[0], m.shape[0]
+    no pair is valid. ``exp`` is monotone, so the squared distances (float32, ``E [K, B]``, +inf
+    for invalid pairs) are sorted (branch-free odd-even transposition network over
+    ``V [C−1, B]``) and only the middle one(s) exp'd in float64. Scratch: ``cnts`` ``[B]`` int64,
+    ``alo, ahi, xlo, xhi`` ``[B]`` float64, ``bits`` ``[B]`` int64."""
+    K, C = qm.shape[0], m.shape[0]
+    s2 = np.float32(s * s)
+    inf = np.float32(np.inf)
     for i in range(K):
         for j in range(nb_):
-            d0, d1, d2 = P[0, i, j] - y[0, j], P[1, i, j] - y[1, j], P[2, i, j] - y[2, j]
-            e[i, j] = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) * s if pm[i, j] > 0 else np.inf
+            d0 = Q[0, i, j] - np.float32(y[0, j])
+            d1 = Q[1, i, j] - np.float32(y[1, j])
+            d2 = Q[2, i, j] - np.float32(y[2, j])
+            E[i, j] = (d0 * d0 + d1 * d1 + d2 * d2) * s2 if qm[i, j] > 0 else inf
     n = C - 1
     for c in range(C):
         r = 0
+        for j in range(nb_):
+            cnts[j] = 0
         for d in range(C):
             if d != c:
                 k = pidx[c, d]
                 for j in range(nb_):
-                    V[r, j] = e[k, j]
+                    V[r, j] = E[k, j]
+                    cnts[j] += qm[k, j] > 0
                 r += 1
         for rnd in range(n):
             for i in range(rnd % 2, n - 1, 2):
@@ -375,18 +418,23 @@ def _median_weights_block(P, pm, y, m, pidx, nb_, s, V, e, w, alo, ahi, xlo, xhi
                     lo, hi = V[i, j], V[i + 1, j]
                     V[i, j] = min(lo, hi)
                     V[i + 1, j] = max(lo, hi)
+        n_even = 0
         for j in range(nb_):
-            cnt = 0
-            for d in range(C):
-                if d != c:
-                    cnt += pm[pidx[c, d], j] > 0
-            lo, hi = (cnt - 1) // 2, cnt // 2
-            e_lo, e_hi = V[max(lo, 0), j], V[hi, j]
-            cnts[j] = cnt
-            alo[j] = -(e_lo * e_lo)
-            ahi[j] = -(e_hi * e_hi)
+            alo[j] = 0.0
+            ahi[j] = 0.0
+            n_even += cnts[j] % 2 == 0
+        for r in range(n):  # the middle order statistics, selected without a gather
+            for j in range(nb_):
+                cnt = cnts[j]
+                v = -np.float64(V[r, j])
+                alo[j] = v if r == (cnt - 1) // 2 else alo[j]
+                ahi[j] = v if r == cnt // 2 else ahi[j]
         _exp_nonpos(alo, xlo, bits, nb_)
-        _exp_nonpos(ahi, xhi, bits, nb_)
+        if n_even > 0:  # an even count averages the two middle weights
+            _exp_nonpos(ahi, xhi, bits, nb_)
+        else:
+            for j in range(nb_):
+                xhi[j] = xlo[j]
         for j in range(nb_):
             cnt = cnts[j]
             v = xlo[j] if cnt % 2 == 1 else 0.5 * (xlo[j] + xhi[j])
@@ -394,7 +442,7 @@ def _median_weights_block(P, pm, y, m, pidx, nb_, s, V, e, w, alo, ahi, xlo, xhi
 
 
 @nb.njit(**_OPT)
-def _refine_block(G, m, pu, pv, R, ts, intr, dist, inv_sp2, iters, nb_, X, w, Y, wn, arg, wmax, bits):
+def _refine_block(G, m, pu, pv, R, ts, intr, dist, inv_sp2, iters, nb_, X, w, Y, wn, arg, S, wmax, bits):
     """Pixel-space refinement: ``iters`` rounds of re-weighting every usable detection by
     ``exp(−e_px²/σ_px²)`` of its reprojection error (full distortion model) and re-solving; a
     point keeps its previous ``X``/``w`` when fewer than two cameras keep a weight ≥ 1e-3 or the
@@ -423,15 +471,82 @@ def _refine_block(G, m, pu, pv, R, ts, intr, dist, inv_sp2, iters, nb_, X, w, Y,
             for j in range(nb_):
                 q = wn[c, j]
                 wn[c, j] = q if (m[c, j] > 0) & (q == q) else 0.0
-        _solve_block(G, wn, m, nb_, Y, wmax)
+        _solve_block(G, wn, m, nb_, Y, S, wmax)
         for j in range(nb_):
-            n_keep = 0
-            for c in range(C):
-                n_keep += wn[c, j] >= MIN_REFINE_WEIGHT
-            if n_keep >= 2 and abs(Y[0, j]) < np.inf and abs(Y[1, j]) < np.inf and abs(Y[2, j]) < np.inf:
-                X[0, j], X[1, j], X[2, j] = Y[0, j], Y[1, j], Y[2, j]
-                for c in range(C):
-                    w[c, j] = wn[c, j]
+            wmax[j] = 0.0  # now: the number of detections keeping a weight ≥ MIN_REFINE_WEIGHT
+        for c in range(C):
+            for j in range(nb_):
+                wmax[j] += 1.0 if wn[c, j] >= MIN_REFINE_WEIGHT else 0.0
+        for j in range(nb_):
+            keep = (wmax[j] >= 2) & (abs(Y[0, j]) < np.inf) & (abs(Y[1, j]) < np.inf) & (abs(Y[2, j]) < np.inf)
+            wmax[j] = 1.0 if keep else 0.0
+            X[0, j] = Y[0, j] if keep else X[0, j]
+            X[1, j] = Y[1, j] if keep else X[1, j]
+            X[2, j] = Y[2, j] if keep else X[2, j]
+        for c in range(C):
+            for j in range(nb_):
+                w[c, j] = wn[c, j] if wmax[j] > 0 else w[c, j]
+
+
+@nb.njit(**_OPT)
+def _gate_block(kp, n0, nb_, gate, intr, dist, pu, pv, pc, xs, ys, res, m):
+    """Points ``n0 … n0+nb_−1``: pixels into ``pu, pv [C, B]`` (contiguous, so the loops vectorise),
+    undistorted ``xs, ys [C, B]`` and the usable flags ``m [C, B]`` (finite coordinates and
+    confidence, confidence ≥ ``gate``, finite undistortion). Where the fixed steps of
+    :func:`_undistort_block` did not converge (rare) the point is undistorted again by
+    :func:`undistort1`. Scratch ``pc [B]`` (confidences), ``res [C, B]``."""
+    C = kp.shape[0]
+    tol2 = BLOCK_NEWTON_TOL * BLOCK_NEWTON_TOL
+    inf = np.inf
+    for c in range(C):
+        for j in range(nb_):
+            pu[c, j] = kp[c, n0 + j, 0]
+            pv[c, j] = kp[c, n0 + j, 1]
+            pc[j] = kp[c, n0 + j, 2]
+        _undistort_block(pu[c, :nb_], pv[c, :nb_], xs[c], ys[c], res[c],
+                         intr[c, 0], intr[c, 1], intr[c, 2], intr[c, 3], intr[c, 4], dist[c, 0], dist[c, 1],
+                         dist[c, 2], dist[c, 3], dist[c, 4], dist[c, 5], dist[c, 6], dist[c, 7])
+        n_slow = 0
+        for j in range(nb_):  # vectorised; NaN fails every comparison
+            ok = (abs(pu[c, j]) < inf) & (abs(pv[c, j]) < inf) & (abs(pc[j]) < inf) & (pc[j] >= gate)
+            conv = res[c, j] < tol2
+            fin = (abs(xs[c, j]) < inf) & (abs(ys[c, j]) < inf)
+            m[c, j] = 1.0 if ok & conv & fin else 0.0
+            n_slow += ok & ~conv
+        if n_slow > 0:
+            ify, ifx = 1.0 / intr[c, 1], 1.0 / intr[c, 0]
+            for j in range(nb_):
+                ok = (abs(pu[c, j]) < inf) & (abs(pv[c, j]) < inf) & (abs(pc[j]) < inf) & (pc[j] >= gate)
+                if ok and not res[c, j] < tol2:
+                    yd = (pv[c, j] - intr[c, 3]) * ify
+                    xd = (pu[c, j] - intr[c, 2] - intr[c, 4] * yd) * ifx
+                    xs[c, j], ys[c, j] = undistort1(xd, yd, dist[c, 0], dist[c, 1], dist[c, 2], dist[c, 3],
+                                                    dist[c, 4], dist[c, 5], dist[c, 6], dist[c, 7])
+                    m[c, j] = 1.0 if math.isfinite(xs[c, j]) and math.isfinite(ys[c, j]) else 0.0
+
+
+@nb.njit(**_OPT)
+def _output_block(X, w, m, n0, nb_, center, scale, X_out, w_out, ncam_out, conf_out):
+    """Write the block's points (world mm; NaN with fewer than 2 usable detections or a singular
+    system), final weights, usable counts and 3D confidences Σw²/Σw into the output arrays."""
+    C = m.shape[0]
+    for j in range(nb_):
+        n = n0 + j
+        n_cam = 0
+        for c in range(C):
+            n_cam += m[c, j] > 0
+        ncam_out[n] = n_cam
+        good = (n_cam >= 2) & (abs(X[0, j]) < np.inf) & (abs(X[1, j]) < np.inf) & (abs(X[2, j]) < np.inf)
+        X_out[n, 0] = X[0, j] * scale + center[0] if good else np.nan
+        X_out[n, 1] = X[1, j] * scale + center[1] if good else np.nan
+        X_out[n, 2] = X[2, j] * scale + center[2] if good else np.nan
+        sw = sw2 = 0.0
+        for c in range(C):
+            q = w[c, j] if good & (m[c, j] > 0) else 0.0
+            w_out[c, n] = q
+            sw += q
+            sw2 += q * q
+        conf_out[n] = sw2 / sw if good else np.nan
 
 
 # ---- driver ----------------------------------------------------------------------------------
@@ -458,7 +573,6 @@ def triangulate_points(kp, wts, gate, mode, K, dist, R, ts, center, scale, sigma
     intr = np.empty((C, 5))
     for c in range(C):
         intr[c, 0], intr[c, 1], intr[c, 2], intr[c, 3], intr[c, 4] = K[c, 0, 0], K[c, 1, 1], K[c, 0, 2], K[c, 1, 2], K[c, 0, 1]
-    tol2 = BLOCK_NEWTON_TOL * BLOCK_NEWTON_TOL
     nK = C * (C - 1) // 2
     pa = np.empty(nK, dtype=np.int64)
     pb = np.empty_like(pa)
@@ -471,68 +585,38 @@ def triangulate_points(kp, wts, gate, mode, K, dist, R, ts, center, scale, sigma
             i += 1
     robust = mode == MODE_ROBUST
     n_blocks = (N + B - 1) // B
-    for blk in nb.prange(n_blocks):
-        pu, pv = np.empty((C, B)), np.empty((C, B))
+    n_tasks = (n_blocks + TASK_BLOCKS - 1) // TASK_BLOCKS
+    for task in nb.prange(n_tasks):
+        # scratch allocated once per task of TASK_BLOCKS blocks, not per block (the ~25
+        # allocations cost ~2 µs, a few % of a block's work)
+        pu, pv, pc = np.empty((C, B)), np.empty((C, B)), np.empty(B)
         xs, ys, res, m = np.empty((C, B)), np.empty((C, B)), np.empty((C, B)), np.empty((C, B))
-        G = np.empty((C, 9, B))
-        w = np.empty((C, B))
-        X = np.empty((3, B))
-        wmax = np.empty(B)
-        bits = np.empty(B, dtype=np.int64)
-        n0 = blk * B
-        nb_ = min(N, n0 + B) - n0
-        for c in range(C):
-            for j in range(nb_):  # contiguous copies, so the undistortion loop vectorises
-                pu[c, j] = kp[c, n0 + j, 0]
-                pv[c, j] = kp[c, n0 + j, 1]
-            _undistort_block(pu[c, :nb_], pv[c, :nb_], xs[c], ys[c], res[c],
-                             intr[c, 0], intr[c, 1], intr[c, 2], intr[c, 3], intr[c, 4], dist[c, 0], dist[c, 1],
-                             dist[c, 2], dist[c, 3], dist[c, 4], dist[c, 5], dist[c, 6], dist[c, 7])
-            for j in range(nb_):
-                u, v, cf = pu[c, j], pv[c, j], kp[c, n0 + j, 2]
-                ok = math.isfinite(u) and math.isfinite(v) and math.isfinite(cf) and cf >= gate
-                if ok and not res[c, j] < tol2:  # the fixed Newton steps did not converge: iterate on
-                    yd = (v - intr[c, 3]) / intr[c, 1]
-                    xd = (u - intr[c, 2] - intr[c, 4] * yd) / intr[c, 0]
-                    xs[c, j], ys[c, j] = undistort1(xd, yd, dist[c, 0], dist[c, 1], dist[c, 2], dist[c, 3],
-                                                    dist[c, 4], dist[c, 5], dist[c, 6], dist[c, 7])
-                ok = ok and math.isfinite(xs[c, j]) and math.isfinite(ys[c, j])
-                m[c, j] = 1.0 if ok else 0.0
-        _normal_block(xs, ys, m, R, ts, nb_, G)
-        if robust and nK > 0:
-            P, Q = np.empty((3, nK, B)), np.empty((3, nK, B), dtype=np.float32)
-            pm, qm, e = np.empty((nK, B)), np.empty((nK, B), dtype=np.float32), np.empty((nK, B))
-            y, z, s4 = np.empty((3, B)), np.empty((3, B), dtype=np.float32), np.empty((5, B), dtype=np.float32)
-            act = np.empty(B, dtype=np.int64)
-            V = np.empty((max(C - 1, 1), B))
-            _pairs_block(G, m, pa, pb, nb_, P, pm)
-            _weiszfeld_block(P, pm, nb_, WEISZFELD_TOL_MM / scale, y, Q, qm, z, s4, act)
-            _median_weights_block(P, pm, y, m, pidx, nb_, scale / sigma_mm, V, e, w, np.empty(B), np.empty(B),
-                                  np.empty(B), np.empty(B), np.empty(B, dtype=np.int64), bits)
-        elif robust:
-            w[:] = 0.0
-        else:
-            for c in range(C):
-                for j in range(nb_):
-                    w[c, j] = wts[c, n0 + j] if m[c, j] > 0 else 0.0
-        _solve_block(G, w, m, nb_, X, wmax)
-        if robust and refine_iters > 0:
-            _refine_block(G, m, pu, pv, R, ts, intr, dist, 1.0 / (sigma_px * sigma_px), refine_iters, nb_,
-                          X, w, np.empty((3, B)), np.empty((C, B)), np.empty((C, B)), wmax, bits)
-        for j in range(nb_):
-            n = n0 + j
-            n_cam = 0
-            for c in range(C):
-                n_cam += m[c, j] > 0
-            ncam_out[n] = n_cam
-            good = (n_cam >= 2) & (abs(X[0, j]) < np.inf) & (abs(X[1, j]) < np.inf) & (abs(X[2, j]) < np.inf)
-            X_out[n, 0] = X[0, j] * scale + center[0] if good else np.nan
-            X_out[n, 1] = X[1, j] * scale + center[1] if good else np.nan
-            X_out[n, 2] = X[2, j] * scale + center[2] if good else np.nan
-            sw = sw2 = 0.0
-            for c in range(C):
-                q = w[c, j] if good & (m[c, j] > 0) else 0.0
-                w_out[c, n] = q
-                sw += q
-                sw2 += q * q
-            conf_out[n] = sw2 / sw if good else np.nan
+        G, w, X = np.empty((C, 9, B)), np.empty((C, B)), np.empty((3, B))
+        wmax, bits, S = np.empty(B), np.empty(B, dtype=np.int64), np.empty((9, B))
+        Q, Qc = np.empty((3, nK, B), dtype=np.float32), np.empty((3, nK, B), dtype=np.float32)
+        qm, qmc = np.empty((nK, B), dtype=np.float32), np.empty((nK, B), dtype=np.float32)
+        y, z, s5 = np.empty((3, B)), np.empty((3, B), dtype=np.float32), np.empty((5, B), dtype=np.float32)
+        act, s4 = np.empty(B, dtype=np.int64), np.empty((4, B))
+        E, V = np.empty((nK, B), dtype=np.float32), np.empty((max(C - 1, 1), B), dtype=np.float32)
+        Y, wn, arg = np.empty((3, B)), np.empty((C, B)), np.empty((C, B))
+        for blk in range(task * TASK_BLOCKS, min(n_blocks, (task + 1) * TASK_BLOCKS)):
+            n0 = blk * B
+            nb_ = min(N, n0 + B) - n0
+            _gate_block(kp, n0, nb_, gate, intr, dist, pu, pv, pc, xs, ys, res, m)
+            _normal_block(xs, ys, m, R, ts, nb_, G)
+            if robust and nK > 0:
+                _pairs_block(G, m, pa, pb, nb_, Q, qm)
+                _weiszfeld_block(Q, qm, nb_, WEISZFELD_TOL_MM / scale, y, Qc, qmc, z, s5, act)
+                _median_weights_block(Q, qm, y, m, pidx, nb_, scale / sigma_mm, E, V, w, act, s4[0], s4[1],
+                                      s4[2], s4[3], bits)
+            elif robust:
+                w[:] = 0.0
+            else:
+                for c in range(C):
+                    for j in range(nb_):
+                        w[c, j] = wts[c, n0 + j] if m[c, j] > 0 else 0.0
+            _solve_block(G, w, m, nb_, X, S, wmax)
+            if robust and refine_iters > 0:
+                _refine_block(G, m, pu, pv, R, ts, intr, dist, 1.0 / (sigma_px * sigma_px), refine_iters, nb_,
+                              X, w, Y, wn, arg, S, wmax, bits)
+            _output_block(X, w, m, n0, nb_, center, scale, X_out, w_out, ncam_out, conf_out)

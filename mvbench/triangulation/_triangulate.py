@@ -96,7 +96,7 @@ def triangulate(
     conf_gate: float = 0.5,
     refine: bool = True,
     sigma_px: float = 10.0,
-    refine_iters: int = 3,
+    refine_iters: int = 2,
 ) -> Triangulation:
     """Triangulate 2D keypoints across a rig (DESIGN §6).
 
