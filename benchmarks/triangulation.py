@@ -3,7 +3,7 @@
 Synthetic 8-camera ring rig with lens distortion, ≥ 20,000 points, 1 px Gaussian noise, with and
 without 5 % gross outliers (20–200 px) that carry mid confidence (0.5–0.75; inliers 0.5–1.0).
 Every method sees the same detections; times are the best of ``--repeat`` warm runs (after one
-warm-up call) on the same machine in one process; errors are 3D distances to the ground truth (mm).
+warm-up call; the methods interleaved round by round) on the same machine in one process; errors are 3D distances to the ground truth (mm).
 mvbench's kernels run on all cores (numba ``prange``, ``NUMBA_NUM_THREADS`` to change);
 aniposelib 0.8's triangulation is a jax-``vmap``'d per-point SVD (XLA CPU, free to use all cores).
 
@@ -112,13 +112,22 @@ def aniposelib_group(rig):
                         for c in rig.cameras])
 
 
-def timed(fn, repeat):
-    best, result = np.inf, None
+def timed_round_robin(methods: dict, repeat: int) -> dict:
+    """Best wall time of each method over ``repeat`` rounds, the methods interleaved within each
+    round (so a slow spell of a shared machine hits every method alike) and 50 ms apart; returns
+    ``{name: (seconds, result)}``. Each method is called once first (warm-up: JIT, cached kernels)."""
+    best = {}
+    for name, fn in methods.items():
+        best[name] = (np.inf, fn())
     for _ in range(repeat):
-        t0 = time.perf_counter()
-        result = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, result
+        for name, fn in methods.items():
+            time.sleep(0.05)  # let the previous method's worker threads (XLA's spin) go idle
+            t0 = time.perf_counter()
+            result = fn()
+            dt = time.perf_counter() - t0
+            if dt < best[name][0]:
+                best[name] = (dt, result)
+    return best
 
 
 def machine() -> str:
@@ -136,7 +145,7 @@ def machine() -> str:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--points", type=int, default=20000)
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=10)
     ap.add_argument("--p2s-points", type=int, default=2000, help="points given to the (slow) Pose2Sim search")
     ap.add_argument("--no-peers", action="store_true")
     args = ap.parse_args(argv)
@@ -144,9 +153,10 @@ def main(argv=None):
     rig = make_rig()
     cg = None if args.no_peers else aniposelib_group(rig)
     print(f"machine: {machine()}\n")
-    print(f"{args.points} points × 8 cameras, 1 px noise, k1 ≈ −0.25 distortion; best of {args.repeat} warm runs\n")
+    print(f"{args.points} points × 8 cameras, 1 px noise, k1 ≈ −0.25 distortion; best of {args.repeat} warm runs, interleaved\n")
     print("| data | method | points/s | mean 3D error (mm) | median (mm) | × oracle mean | failed |")
     print("| --- | --- | ---: | ---: | ---: | ---: | ---: |")
+    ratios = []
     for outliers in (False, True):
         X, kp, out = make_data(rig, args.points, outliers)
         methods = {
@@ -159,12 +169,14 @@ def main(argv=None):
             methods["aniposelib CameraGroup.triangulate"] = lambda: cg.triangulate(kp[..., :2].copy())
             m = args.p2s_points
             methods[f"Pose2Sim best-cameras (re-impl., {m} pts)"] = lambda: pose2sim_best_cameras(rig, kp[:, :m])
+        p2s = {k: methods.pop(k) for k in [k for k in methods if "Pose2Sim" in k]}
+        times = timed_round_robin(methods, args.repeat)
+        for name, fn in p2s.items():  # per-point Python loops: timed once
+            t0 = time.perf_counter()
+            pts = fn()
+            times[name] = (time.perf_counter() - t0, pts)
         rows, oracle = [], None
-        for name, fn in methods.items():
-            reps = 1 if "Pose2Sim" in name else args.repeat
-            if "Pose2Sim" not in name:
-                fn()  # warm-up: numba JIT (aniposelib) / loading the cached kernels (mvbench)
-            dt, pts = timed(fn, reps)
+        for name, (dt, pts) in times.items():
             n = pts.shape[0]
             e = np.linalg.norm(pts - X[:n], axis=-1)
             rows.append((name, n / dt, np.nanmean(e), np.nanmedian(e), int(np.isnan(e).sum())))
@@ -173,6 +185,14 @@ def main(argv=None):
         for name, rate, mean, med, failed in rows:
             print(f"| {'5 % outliers' if outliers else 'clean'} | {name} | {rate:,.0f} | {mean:.3f} | {med:.3f} "
                   f"| {mean / oracle:.2f} | {failed} |")
+        rate = {name: r for name, r, *_ in rows}
+        peer = rate.get("aniposelib CameraGroup.triangulate")
+        if peer:
+            ratios.append((outliers, rate["mvbench robust (refine, default)"] / peer, rate["mvbench dlt"] / peer))
+    for outliers, robust, dlt in ratios:
+        print(f"\nsame run, {'5 % outliers' if outliers else 'clean'}: robust {robust:.1f}× aniposelib, "
+              f"dlt {dlt:.1f}× aniposelib", end="")
+    print()
 
 
 if __name__ == "__main__":

@@ -559,7 +559,8 @@ def triangulate_points(kp, wts, gate, mode, K, dist, R, ts, center, scale, sigma
     Args:
         kp: ``[C, N, 3]`` x px, y px, confidence; a detection is usable where its coordinates and
             confidence are finite, the confidence is ≥ ``gate`` and the undistortion is finite.
-        wts: ``[C, N]`` weights of the weighted DLT (``mode`` 0); unused by ``mode`` 1 (robust).
+        wts: ``[C, N]`` weights of the weighted DLT (``mode`` 0; ``[C, 0]``: the confidences);
+            unused by ``mode`` 1 (robust).
         K: ``[C, 3, 3]``; dist: ``[C, 8]``; R: ``[C, 3, 3]``; ts: ``[C, 3]`` scaled-frame
             translations; center ``[3]`` mm, scale mm: the scaled frame.
         sigma_mm, sigma_px, refine_iters: robust parameters (``refine_iters`` 0: no refinement).
@@ -611,6 +612,10 @@ def triangulate_points(kp, wts, gate, mode, K, dist, R, ts, center, scale, sigma
                                       s4[2], s4[3], bits)
             elif robust:
                 w[:] = 0.0
+            elif wts.shape[1] == 0:  # weighted DLT with the confidences as weights
+                for c in range(C):
+                    for j in range(nb_):
+                        w[c, j] = kp[c, n0 + j, 2] if m[c, j] > 0 else 0.0
             else:
                 for c in range(C):
                     for j in range(nb_):

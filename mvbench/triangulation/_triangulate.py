@@ -62,23 +62,29 @@ def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool,
     N = kp.shape[1]
     R, t = rig.R.reshape(C, 3, 3), rig.t.reshape(C, 3)
     center, scale, ts = scaled_frame(R, t)
-    pts = np.full((N, 3), np.nan)
-    w = np.zeros((C, N))
-    n_cam = np.zeros(N, dtype=np.int64)
-    conf3 = np.full(N, np.nan)
+    # every element is written by the kernel (NaN / 0 where a point fails), so no fill here
+    pts = np.empty((N, 3))
+    w = np.empty((C, N))
+    n_cam = np.empty(N, dtype=np.int64)
+    conf3 = np.empty(N)
     if N and C:
-        if robust:
-            wts = np.empty((C, 0))  # unused
+        if robust or wts is None:
+            wts = np.empty((C, 0))  # robust: unused; weighted DLT: the confidences kp[..., 2]
         else:
-            wts = np.ascontiguousarray((kp[..., 2] if wts is None else wts), dtype=np.float64).reshape(C, N)
-        # one parallel kernel at a time per process (numba's thread pool is shared); blocks are
-        # handed out in chunks of 8 so a thread that gets descheduled on a busy machine does not
-        # hold back the others (static partitioning)
-        with _LOCK, numba.parallel_chunksize(8):
+            wts = np.ascontiguousarray(wts, dtype=np.float64).reshape(C, N)
+        # one parallel kernel at a time per process (numba's thread pool is shared); tasks are
+        # handed out two at a time (dynamic), so a thread descheduled on a busy machine does not
+        # hold back the others as static partitioning would
+        with _LOCK, numba.parallel_chunksize(2):
             triangulate_points(kp, wts, float(gate), MODE_ROBUST if robust else MODE_WEIGHTED,
                                np.ascontiguousarray(rig.K.reshape(C, 3, 3)), np.ascontiguousarray(rig.dist.reshape(C, 8)),
                                np.ascontiguousarray(R), np.ascontiguousarray(ts), center, scale, float(sigma_mm),
                                float(sigma_px), int(refine_iters), pts, w, n_cam, conf3)
+    else:
+        pts[:] = np.nan
+        w[:] = 0.0
+        n_cam[:] = 0
+        conf3[:] = np.nan
     return Triangulation(
         points=pts.reshape(S + (3,)),
         weights=w.reshape((C,) + S),
