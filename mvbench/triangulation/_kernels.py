@@ -43,8 +43,8 @@ import numba as nb  # noqa: E402
 import numpy as np  # noqa: E402
 
 _OPT = dict(cache=True, fastmath=False, nogil=True, error_model="numpy")
-BLOCK = 64  # points per block: the [.., BLOCK] working arrays of a block stay in cache
-TASK_BLOCKS = 4  # blocks per prange task
+BLOCK = 128  # points per block: the [.., BLOCK] working arrays of a block stay in cache
+TASK_BLOCKS = 2  # blocks per prange task
 DET_RTOL = 1e-12
 WEISZFELD_MAX_ITER = 100
 WEISZFELD_TOL_MM = 1e-2
@@ -64,26 +64,29 @@ MODE_WEIGHTED, MODE_ROBUST = 0, 1
 # ---- lens ------------------------------------------------------------------------------------
 
 @nb.njit(**_OPT)
-def _fp_step(x, y, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6):
-    """One step of OpenCV's fixed-point undistortion iteration."""
+def _fp_step(x, y, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6, rational=True):
+    """One step of OpenCV's fixed-point undistortion iteration (``rational=False``: k4 = k5 = k6 = 0,
+    the terms are skipped; with a constant flag the compiler removes them)."""
     r2 = x * x + y * y
-    icd = (1 + r2 * (k4 + r2 * (k5 + r2 * k6))) / (1 + r2 * (k1 + r2 * (k2 + r2 * k3)))
+    icd = ((1 + r2 * (k4 + r2 * (k5 + r2 * k6))) if rational else 1.0) / (1 + r2 * (k1 + r2 * (k2 + r2 * k3)))
     return ((x0 - 2 * p1 * x * y - p2 * (r2 + 2 * x * x)) * icd,
             (y0 - p1 * (r2 + 2 * y * y) - 2 * p2 * x * y) * icd)
 
 
 @nb.njit(**_OPT)
-def _newton_step(x, y, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6):
-    """One Newton step on distort(x, y) = (x0, y0); returns ``(x, y, |step|²)``.
+def _newton_step(x, y, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6, rational=True):
+    """One Newton step on distort(x, y) = (x0, y0); returns ``(x, y, |step|²)`` (``rational``: as
+    in :func:`_fp_step`).
 
     The radial factor is ``num/D``; the residual, the Jacobian and its determinant are carried
     multiplied by ``D``, ``D²`` and ``D⁴`` so the whole step needs one division (``D`` is 1 for the
     usual 5-term model and ≈ 1 otherwise, so nothing overflows)."""
     r2 = x * x + y * y
     num = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    D = 1 + r2 * (k4 + r2 * (k5 + r2 * k6))
+    D = (1 + r2 * (k4 + r2 * (k5 + r2 * k6))) if rational else 1.0
     D2 = D * D
-    dradD2 = (k1 + r2 * (2 * k2 + 3 * k3 * r2)) * D - num * (k4 + r2 * (2 * k5 + 3 * k6 * r2))  # d rad/d r² · D²
+    dradD2 = ((k1 + r2 * (2 * k2 + 3 * k3 * r2)) * D
+              - (num * (k4 + r2 * (2 * k5 + 3 * k6 * r2)) if rational else 0.0))  # d rad/d r² · D²
     fxD = x * num + (2 * p1 * x * y + p2 * (r2 + 2 * x * x) - x0) * D
     fyD = y * num + (p1 * (r2 + 2 * y * y) + 2 * p2 * x * y - y0) * D
     aD2 = num * D + 2 * x * x * dradD2 + (2 * p1 * y + 6 * p2 * x) * D2
@@ -123,23 +126,32 @@ def undistort1(x0, y0, k1, k2, p1, p2, k3, k4, k5, k6):
     return x, y
 
 
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def _undistort_loop(U, V, xs, ys, res, fx, fy, cx, cy, sk, k1, k2, p1, p2, k3, k4, k5, k6, rational):
+    ify, ifx = 1.0 / fy, 1.0 / fx
+    for j in range(U.size):
+        y0 = (V[j] - cy) * ify
+        x0 = (U[j] - cx - sk * y0) * ifx
+        x, y = _fp_step(x0, y0, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6, rational)
+        x, y = _fp_step(x, y, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6, rational)
+        x, y, s2 = _newton_step(x, y, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6, rational)
+        x, y, s2 = _newton_step(x, y, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6, rational)
+        xs[j] = x
+        ys[j] = y
+        res[j] = s2
+
+
 @nb.njit(**_OPT)
 def _undistort_block(U, V, xs, ys, res, fx, fy, cx, cy, sk, k1, k2, p1, p2, k3, k4, k5, k6):
     """Undistort pixels ``U, V`` ``[n]`` of one camera with a fixed 2 fixed-point + 2 Newton steps
     (a branch-free loop the compiler vectorises) into ``xs, ys``; ``res`` gets the last step², which
     the caller checks against ``BLOCK_NEWTON_TOL²`` (falling back to :func:`undistort1` where it
-    fails: ~1 % of detections at k1 ≈ −0.3)."""
-    ify, ifx = 1.0 / fy, 1.0 / fx
-    for j in range(U.size):
-        y0 = (V[j] - cy) * ify
-        x0 = (U[j] - cx - sk * y0) * ifx
-        x, y = _fp_step(x0, y0, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6)
-        x, y = _fp_step(x, y, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6)
-        x, y, s2 = _newton_step(x, y, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6)
-        x, y, s2 = _newton_step(x, y, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6)
-        xs[j] = x
-        ys[j] = y
-        res[j] = s2
+    fails: ~1 % of detections at k1 ≈ −0.3). The usual 5-term model (k4 = k5 = k6 = 0) runs a
+    loop compiled without the rational terms."""
+    if k4 == 0.0 and k5 == 0.0 and k6 == 0.0:
+        _undistort_loop(U, V, xs, ys, res, fx, fy, cx, cy, sk, k1, k2, p1, p2, k3, k4, k5, k6, False)
+    else:
+        _undistort_loop(U, V, xs, ys, res, fx, fy, cx, cy, sk, k1, k2, p1, p2, k3, k4, k5, k6, True)
 
 
 LN2_HI = 6.93147180369123816490e-01  # fdlibm's split of ln 2
@@ -179,6 +191,40 @@ def _exp_nonpos(a, out, bits, n):
     for j in range(n):
         x = a[j]
         out[j] = out[j] * scale[j] if x >= EXP_MIN_ARG else (0.0 if x < EXP_MIN_ARG else x)
+
+
+F32_EXP_MIN = -87.33  # below: exp < 1.2e-38 (float32 subnormal) → returned as 0
+LN2_HI_F32 = 0.693145751953125  # ln 2 split for float32 (8 trailing zero bits in the high part)
+LN2_LO_F32 = 1.428606765330187e-06
+
+
+@nb.njit(**_OPT)
+def _exp_nonpos32(a, out, bits, n):
+    """float32 ``out[:n] = exp(a[:n])`` for ``a ≤ 0``, vectorised like :func:`_exp_nonpos`:
+    ``2^−k · exp(r)``, ``|r| ≤ ln2/2``, degree-7 Taylor polynomial (truncation 5e-9, within ~2 ulp
+    of float32); ``a < −87.33`` → 0, NaN → NaN. ``bits`` ``[≥ n]`` int32 scratch."""
+    lo, zero, inv_ln2 = np.float32(F32_EXP_MIN), np.float32(0.0), np.float32(INV_LN2)
+    hi_, lo_ = np.float32(LN2_HI_F32), np.float32(LN2_LO_F32)
+    c7, c6, c5, c4 = np.float32(1.0 / 5040.0), np.float32(1.0 / 720.0), np.float32(1.0 / 120.0), np.float32(1.0 / 24.0)
+    c3, c2, one = np.float32(1.0 / 6.0), np.float32(0.5), np.float32(1.0)
+    for j in range(n):
+        xc = min(max(a[j], lo), zero)
+        ki = np.int32(np.float32(0.5) - xc * inv_ln2)  # round(−xc / ln 2) ∈ [0, 126]
+        kf = -np.float32(ki)
+        r = (xc - kf * hi_) - kf * lo_
+        p = c7 * r + c6
+        p = p * r + c5
+        p = p * r + c4
+        p = p * r + c3
+        p = p * r + c2
+        p = p * r + one
+        p = p * r + one
+        out[j] = p
+        bits[j] = (np.int32(127) - ki) << np.int32(23)  # the float32 2^−k
+    scale = bits.view(np.float32)
+    for j in range(n):
+        x = a[j]
+        out[j] = out[j] * scale[j] if x >= lo else (zero if x < lo else x)
 
 
 # ---- block stages: arrays [..., B] over the points of one block, loops vectorised over points ---
@@ -441,35 +487,64 @@ def _median_weights_block(Q, qm, y, m, pidx, nb_, s, E, V, w, cnts, alo, ahi, xl
             w[c, j] = v if (cnt > 0) & (m[c, j] > 0) else 0.0
 
 
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def _reprojection_args(Xf, puf, pvf, R, t, intr, dist, isp, nb_, arg, rational):
+    """float32 ``arg[:nb_] = −e²·isp``, ``e`` the pixel distance of the projection of ``Xf [3, B]``
+    (scaled frame) through one camera (full distortion model; ``rational=False``: k4 = k5 = k6 = 0,
+    compiled without the division) from its detection ``puf, pvf``."""
+    r00, r01, r02 = np.float32(R[0, 0]), np.float32(R[0, 1]), np.float32(R[0, 2])
+    r10, r11, r12 = np.float32(R[1, 0]), np.float32(R[1, 1]), np.float32(R[1, 2])
+    r20, r21, r22 = np.float32(R[2, 0]), np.float32(R[2, 1]), np.float32(R[2, 2])
+    t0, t1, t2 = np.float32(t[0]), np.float32(t[1]), np.float32(t[2])
+    fx, fy, cx, cy, sk = np.float32(intr[0]), np.float32(intr[1]), np.float32(intr[2]), np.float32(intr[3]), np.float32(intr[4])
+    k1, k2, p1, p2 = np.float32(dist[0]), np.float32(dist[1]), np.float32(dist[2]), np.float32(dist[3])
+    k3, k4, k5, k6 = np.float32(dist[4]), np.float32(dist[5]), np.float32(dist[6]), np.float32(dist[7])
+    one, two = np.float32(1.0), np.float32(2.0)
+    for j in range(nb_):  # vectorised projection
+        X0, X1, X2 = Xf[0, j], Xf[1, j], Xf[2, j]
+        iz = one / (r20 * X0 + r21 * X1 + r22 * X2 + t2)
+        x = (r00 * X0 + r01 * X1 + r02 * X2 + t0) * iz
+        y = (r10 * X0 + r11 * X1 + r12 * X2 + t1) * iz
+        r2 = x * x + y * y
+        radial = one + r2 * (k1 + r2 * (k2 + r2 * k3))
+        if rational:
+            radial = radial / (one + r2 * (k4 + r2 * (k5 + r2 * k6)))
+        xd = x * radial + two * p1 * x * y + p2 * (r2 + two * x * x)
+        yd = y * radial + p1 * (r2 + two * y * y) + two * p2 * x * y
+        du = fx * xd + sk * yd + cx - puf[j]
+        dv = fy * yd + cy - pvf[j]
+        arg[j] = -(du * du + dv * dv) * isp
+
+
 @nb.njit(**_OPT)
-def _refine_block(G, m, pu, pv, R, ts, intr, dist, inv_sp2, iters, nb_, X, w, Y, wn, arg, S, wmax, bits):
+def _refine_block(G, m, pu, pv, R, ts, intr, dist, inv_sp2, iters, nb_, X, w, Y, wn, S, wmax, F, bits32):
     """Pixel-space refinement: ``iters`` rounds of re-weighting every usable detection by
-    ``exp(−e_px²/σ_px²)`` of its reprojection error (full distortion model) and re-solving; a
-    point keeps its previous ``X``/``w`` when fewer than two cameras keep a weight ≥ 1e-3 or the
-    new solve is singular (so it never turns a solved point into NaN)."""
+    ``exp(−e_px²/σ_px²)`` of its reprojection error (full distortion model) and re-solving (float64);
+    a point keeps its previous ``X``/``w`` when fewer than two cameras keep a weight ≥ 1e-3 or the
+    new solve is singular (so it never turns a solved point into NaN).
+
+    The weights alone are computed in float32 (twice the SIMD width): the projection of the
+    scaled-frame point and the residual are good to ~2e-4 px, which moves a weight by < 1e-4
+    relative at e = 10 px. Scratch ``F [2C + 3 + C + C, B]`` float32 (pixels, point, arguments,
+    weights), ``bits32 [B]`` int32."""
     C = m.shape[0]
+    puf, pvf, Xf, arg, wf = F[:C], F[C:2 * C], F[2 * C:2 * C + 3], F[2 * C + 3:3 * C + 3], F[3 * C + 3:4 * C + 3]
+    for c in range(C):
+        for j in range(nb_):
+            puf[c, j] = np.float32(pu[c, j])
+            pvf[c, j] = np.float32(pv[c, j])
+    isp = np.float32(inv_sp2)
     for _ in range(iters):
+        for j in range(nb_):
+            Xf[0, j], Xf[1, j], Xf[2, j] = np.float32(X[0, j]), np.float32(X[1, j]), np.float32(X[2, j])
         for c in range(C):
-            r00, r01, r02, r10, r11, r12 = R[c, 0, 0], R[c, 0, 1], R[c, 0, 2], R[c, 1, 0], R[c, 1, 1], R[c, 1, 2]
-            r20, r21, r22, t0, t1, t2 = R[c, 2, 0], R[c, 2, 1], R[c, 2, 2], ts[c, 0], ts[c, 1], ts[c, 2]
-            fx, fy, cx, cy, sk = intr[c, 0], intr[c, 1], intr[c, 2], intr[c, 3], intr[c, 4]
-            k1, k2, p1, p2, k3, k4, k5, k6 = (dist[c, 0], dist[c, 1], dist[c, 2], dist[c, 3], dist[c, 4],
-                                              dist[c, 5], dist[c, 6], dist[c, 7])
-            for j in range(nb_):  # vectorised projection
-                X0, X1, X2 = X[0, j], X[1, j], X[2, j]
-                iz = 1.0 / (r20 * X0 + r21 * X1 + r22 * X2 + t2)
-                x = (r00 * X0 + r01 * X1 + r02 * X2 + t0) * iz
-                y = (r10 * X0 + r11 * X1 + r12 * X2 + t1) * iz
-                r2 = x * x + y * y
-                radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
-                xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-                yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-                du = fx * xd + sk * yd + cx - pu[c, j]
-                dv = fy * yd + cy - pv[c, j]
-                arg[c, j] = -(du * du + dv * dv) * inv_sp2
-            _exp_nonpos(arg[c], wn[c], bits, nb_)
+            if dist[c, 5] == 0.0 and dist[c, 6] == 0.0 and dist[c, 7] == 0.0:
+                _reprojection_args(Xf, puf[c], pvf[c], R[c], ts[c], intr[c], dist[c], isp, nb_, arg[c], False)
+            else:
+                _reprojection_args(Xf, puf[c], pvf[c], R[c], ts[c], intr[c], dist[c], isp, nb_, arg[c], True)
+            _exp_nonpos32(arg[c], wf[c], bits32, nb_)
             for j in range(nb_):
-                q = wn[c, j]
+                q = np.float64(wf[c, j])
                 wn[c, j] = q if (m[c, j] > 0) & (q == q) else 0.0
         _solve_block(G, wn, m, nb_, Y, S, wmax)
         for j in range(nb_):
@@ -526,27 +601,31 @@ def _gate_block(kp, n0, nb_, gate, intr, dist, pu, pv, pc, xs, ys, res, m):
 
 
 @nb.njit(**_OPT)
-def _output_block(X, w, m, n0, nb_, center, scale, X_out, w_out, ncam_out, conf_out):
+def _output_block(X, w, m, n0, nb_, center, scale, X_out, w_out, ncam_out, conf_out, T):
     """Write the block's points (world mm; NaN with fewer than 2 usable detections or a singular
-    system), final weights, usable counts and 3D confidences Σw²/Σw into the output arrays."""
+    system), final weights, usable counts and 3D confidences Σw²/Σw into the output arrays
+    (loops over the points, so they vectorise). Scratch ``T [4, B]``."""
     C = m.shape[0]
     for j in range(nb_):
-        n = n0 + j
-        n_cam = 0
-        for c in range(C):
-            n_cam += m[c, j] > 0
-        ncam_out[n] = n_cam
-        good = (n_cam >= 2) & (abs(X[0, j]) < np.inf) & (abs(X[1, j]) < np.inf) & (abs(X[2, j]) < np.inf)
-        X_out[n, 0] = X[0, j] * scale + center[0] if good else np.nan
-        X_out[n, 1] = X[1, j] * scale + center[1] if good else np.nan
-        X_out[n, 2] = X[2, j] * scale + center[2] if good else np.nan
-        sw = sw2 = 0.0
-        for c in range(C):
-            q = w[c, j] if good & (m[c, j] > 0) else 0.0
-            w_out[c, n] = q
-            sw += q
-            sw2 += q * q
-        conf_out[n] = sw2 / sw if good else np.nan
+        T[0, j] = T[2, j] = T[3, j] = 0.0
+    for c in range(C):
+        for j in range(nb_):
+            T[0, j] += 1.0 if m[c, j] > 0 else 0.0
+    for j in range(nb_):
+        good = (T[0, j] >= 2) & (abs(X[0, j]) < np.inf) & (abs(X[1, j]) < np.inf) & (abs(X[2, j]) < np.inf)
+        T[1, j] = 1.0 if good else 0.0
+        ncam_out[n0 + j] = np.int64(T[0, j])
+        X_out[n0 + j, 0] = X[0, j] * scale + center[0] if good else np.nan
+        X_out[n0 + j, 1] = X[1, j] * scale + center[1] if good else np.nan
+        X_out[n0 + j, 2] = X[2, j] * scale + center[2] if good else np.nan
+    for c in range(C):
+        for j in range(nb_):
+            q = w[c, j] if (T[1, j] > 0) & (m[c, j] > 0) else 0.0
+            w_out[c, n0 + j] = q
+            T[2, j] += q
+            T[3, j] += q * q
+    for j in range(nb_):
+        conf_out[n0 + j] = T[3, j] / T[2, j] if T[1, j] > 0 else np.nan
 
 
 # ---- driver ----------------------------------------------------------------------------------
@@ -599,7 +678,8 @@ def triangulate_points(kp, wts, gate, mode, K, dist, R, ts, center, scale, sigma
         y, z, s5 = np.empty((3, B)), np.empty((3, B), dtype=np.float32), np.empty((5, B), dtype=np.float32)
         act, s4 = np.empty(B, dtype=np.int64), np.empty((4, B))
         E, V = np.empty((nK, B), dtype=np.float32), np.empty((max(C - 1, 1), B), dtype=np.float32)
-        Y, wn, arg = np.empty((3, B)), np.empty((C, B)), np.empty((C, B))
+        Y, wn = np.empty((3, B)), np.empty((C, B))
+        F, bits32 = np.empty((4 * C + 3, B), dtype=np.float32), np.empty(B, dtype=np.int32)
         for blk in range(task * TASK_BLOCKS, min(n_blocks, (task + 1) * TASK_BLOCKS)):
             n0 = blk * B
             nb_ = min(N, n0 + B) - n0
@@ -623,5 +703,5 @@ def triangulate_points(kp, wts, gate, mode, K, dist, R, ts, center, scale, sigma
             _solve_block(G, w, m, nb_, X, S, wmax)
             if robust and refine_iters > 0:
                 _refine_block(G, m, pu, pv, R, ts, intr, dist, 1.0 / (sigma_px * sigma_px), refine_iters, nb_,
-                              X, w, Y, wn, arg, S, wmax, bits)
-            _output_block(X, w, m, n0, nb_, center, scale, X_out, w_out, ncam_out, conf_out)
+                              X, w, Y, wn, S, wmax, F, bits32)
+            _output_block(X, w, m, n0, nb_, center, scale, X_out, w_out, ncam_out, conf_out, s4)
