@@ -15,7 +15,7 @@ over the cameras above its likelihood threshold (0.3), and while the mean reproj
 ≥ 15 px, drop 1, 2, … cameras keeping the combination with the lowest error (≥ 2 cameras), with
 the per-point Python loops of the original. It runs on ``--p2s-points`` of the points only.
 
-Usage: ``python benchmarks/triangulation.py [--points 20000] [--repeat 3]`` (prints Markdown).
+Usage: ``python benchmarks/triangulation.py [--points 100000] [--repeat 20]`` (prints Markdown).
 """
 
 from __future__ import annotations
@@ -144,8 +144,8 @@ def machine() -> str:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--points", type=int, default=20000)
-    ap.add_argument("--repeat", type=int, default=10)
+    ap.add_argument("--points", type=int, default=100000)
+    ap.add_argument("--repeat", type=int, default=20)
     ap.add_argument("--p2s-points", type=int, default=2000, help="points given to the (slow) Pose2Sim search")
     ap.add_argument("--no-peers", action="store_true")
     args = ap.parse_args(argv)

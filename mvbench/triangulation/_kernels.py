@@ -273,20 +273,23 @@ def _sym3(A, B, Cc, D, E, F, g0, g1, g2):
 
 
 @nb.njit(**_OPT)
-def _solve_block(G, w, m, nb_, X, S, wmax):
+def _solve_block(G, w, m, nb_, X, S, wmax, normalise=True):
     """Weighted DLT of every point of the block: rows × w (normal matrix × w², weights normalised by
-    the largest usable one); ``X [3, B]`` scaled frame, NaN where singular or no weight > 0.
-    Scratch ``S [9, B]`` (the weighted sums), ``wmax [B]``; every loop runs over the points."""
+    the largest usable one, so tiny weights cannot underflow; ``normalise=False`` skips that for
+    weights known to be ≥ 1e-38 or 0); ``X [3, B]`` scaled frame, NaN where singular or no weight
+    > 0. Scratch ``S [9, B]`` (the weighted sums), ``wmax [B]``; every loop runs over the points."""
     C = G.shape[0]
     for j in range(nb_):
-        wmax[j] = 0.0
-    for c in range(C):
+        wmax[j] = 0.0 if normalise else 1.0
+    if normalise:
+        for c in range(C):
+            for j in range(nb_):
+                q = w[c, j] if m[c, j] > 0 else 0.0
+                wmax[j] = max(wmax[j], q)
         for j in range(nb_):
-            q = w[c, j] if m[c, j] > 0 else 0.0
-            wmax[j] = max(wmax[j], q)
-    for j in range(nb_):
-        wmax[j] = 1.0 / wmax[j] if wmax[j] > 0 else 0.0
-        for k in range(9):
+            wmax[j] = 1.0 / wmax[j] if wmax[j] > 0 else 0.0
+    for k in range(9):
+        for j in range(nb_):
             S[k, j] = 0.0
     for c in range(C):
         for j in range(nb_):
@@ -336,17 +339,37 @@ def _row_sums(A, nb_, out):
             out[j] += A[i, j]
 
 
+@nb.njit(cache=True, nogil=True, error_model="numpy", fastmath={"afn", "arcp", "contract"}, inline="always")
+def _inv_dist(Q, qm, i, l, z0, z1, z2, eps2):
+    """``(q, d0, d1, d2)``: pair ``i``'s offset from ``z`` at lane ``l`` and its weight ``qm / |d|``."""
+    d0, d1, d2 = Q[0, i, l] - z0, Q[1, i, l] - z1, Q[2, i, l] - z2
+    return qm[i, l] / math.sqrt(max(d0 * d0 + d1 * d1 + d2 * d2, eps2)), d0, d1, d2
+
+
 @nb.njit(cache=True, nogil=True, error_model="numpy", fastmath={"afn", "arcp", "contract"})
 def _weiszfeld_sweep(Q, qm, z, s, K, L, eps2):
-    """One Weiszfeld sweep over the first ``L`` columns: ``s[0] = Σ 1/d``, ``s[1, 2, 4] = Σ (q − z)/d`` (``d`` floored at
-    √eps2). The only approximate-math code of the kernels (``1/√`` is the hardware estimate refined
-    by one Newton step, ~1e-7 relative, float32 anyway)."""
+    """One Weiszfeld sweep over the first ``L`` columns: ``s[0] = Σ 1/d``, ``s[1, 2, 4] = Σ (q − z)/d``
+    (``d`` floored at √eps2). Four pairs per pass over the lanes, so the sums and ``z`` stay in
+    registers for four pairs (the loop is bound by memory traffic, not arithmetic). The only
+    approximate-math code of the kernels (``1/√`` is the hardware estimate refined by one Newton
+    step, ~1e-7 relative, float32 anyway)."""
     for l in range(L):
         s[0, l] = s[1, l] = s[2, l] = s[4, l] = np.float32(0.0)
-    for i in range(K):
+    K4 = K - K % 4
+    for i in range(0, K4, 4):
         for l in range(L):  # vectorised over the active points
-            d0, d1, d2 = Q[0, i, l] - z[0, l], Q[1, i, l] - z[1, l], Q[2, i, l] - z[2, l]
-            q = qm[i, l] / math.sqrt(max(d0 * d0 + d1 * d1 + d2 * d2, eps2))
+            z0, z1, z2 = z[0, l], z[1, l], z[2, l]
+            qa, a0, a1, a2 = _inv_dist(Q, qm, i, l, z0, z1, z2, eps2)
+            qb, b0, b1, b2 = _inv_dist(Q, qm, i + 1, l, z0, z1, z2, eps2)
+            qc, c0, c1, c2 = _inv_dist(Q, qm, i + 2, l, z0, z1, z2, eps2)
+            qd, e0, e1, e2 = _inv_dist(Q, qm, i + 3, l, z0, z1, z2, eps2)
+            s[0, l] += (qa + qb) + (qc + qd)
+            s[1, l] += (a0 * qa + b0 * qb) + (c0 * qc + e0 * qd)
+            s[2, l] += (a1 * qa + b1 * qb) + (c1 * qc + e1 * qd)
+            s[4, l] += (a2 * qa + b2 * qb) + (c2 * qc + e2 * qd)
+    for i in range(K4, K):
+        for l in range(L):
+            q, d0, d1, d2 = _inv_dist(Q, qm, i, l, z[0, l], z[1, l], z[2, l], eps2)
             s[0, l] += q
             s[1, l] += d0 * q
             s[2, l] += d1 * q
@@ -354,7 +377,7 @@ def _weiszfeld_sweep(Q, qm, z, s, K, L, eps2):
 
 
 @nb.njit(**_OPT)
-def _weiszfeld_block(Q, qm, nb_, tol, y, Qc, qmc, z, s, act):
+def _weiszfeld_block(Q, qm, nb_, tol, y, Qc, qmc, z, s, act, idx):
     """Weiszfeld geometric median of each point's valid pair points (``Q, qm`` from
     :func:`_pairs_block`), started at their centroid; a point stops after ``WEISZFELD_MAX_ITER``
     or once its (over-relaxed, × ``WEISZFELD_RELAX``) step is < ``tol`` (it is then frozen, exactly
@@ -363,11 +386,12 @@ def _weiszfeld_block(Q, qm, nb_, tol, y, Qc, qmc, z, s, act):
 
     The iteration runs in float32 (≈ 1e-4 mm resolution in the scaled frame, far below the 1e-2 mm
     tolerance; the median only enters through weights with σ = 150 mm), which doubles the SIMD
-    width. Sweeps run over ``Q`` in place while more than a quarter of the block is still live
-    (converged points are frozen by a 0/1 live flag); then the live points are compacted into the
-    front of ``Qc, qmc`` (``act`` maps them back) and the sweeps go on there, re-compacting each
-    time three quarters of them have converged. ``Q, qm`` are left unchanged. Scratch ``z [3, B]``,
-    ``s [5, B]`` float32 (``s[3]``: live flags).
+    width. Sweeps run over ``Q`` in place while more than 1/``COMPACT`` of the block is still live
+    (converged points are frozen by a 0/1 live flag); then the live points are gathered into the
+    front of one of the two buffers ``Qc [2, 3, K, B], qmc [2, K, B]`` (``act`` maps them back) and
+    the sweeps go on there, re-compacting into the other buffer each time the live share falls to
+    1/``COMPACT`` again. ``Q, qm`` are left unchanged. Scratch ``z [3, B]``, ``s [5, B]`` float32
+    (``s[3]``: live flags), ``idx [B]`` int64.
     """
     K = qm.shape[0]
     zero, one = np.float32(0.0), np.float32(1.0)
@@ -390,18 +414,17 @@ def _weiszfeld_block(Q, qm, nb_, tol, y, Qc, qmc, z, s, act):
     for l in range(L):
         n_live += s[3, l] > 0
     Qs, qms = Q, qm  # the arrays swept: the block itself, then the compacted copies
+    buf = 1
     for _ in range(WEISZFELD_MAX_ITER):
         if n_live == 0:
             break
-        if n_live * COMPACT <= L:  # compact: write the converged back, keep the live at the front of Qc
+        if n_live * COMPACT <= L:  # compact: write the converged back, gather the live to the front
             k = 0
             for l in range(L):
                 if s[3, l] > 0:
-                    jj = act[l]
-                    act[k] = jj
+                    idx[k] = l
+                    act[k] = act[l]  # in place: k ≤ l
                     z[0, k], z[1, k], z[2, k] = z[0, l], z[1, l], z[2, l]
-                    for i in range(K):
-                        Qc[0, i, k], Qc[1, i, k], Qc[2, i, k], qmc[i, k] = Qs[0, i, l], Qs[1, i, l], Qs[2, i, l], qms[i, l]
                     s[3, k] = one
                     k += 1
                 elif act[l] >= 0:
@@ -409,8 +432,17 @@ def _weiszfeld_block(Q, qm, nb_, tol, y, Qc, qmc, z, s, act):
                     y[0, jj], y[1, jj], y[2, jj] = z[0, l], z[1, l], z[2, l]
             for l in range(k, L):
                 act[l] = -1
+            buf = 1 - buf  # gather into the other buffer (no overlap, so the loops vectorise)
+            Qn, qmn = Qc[buf], qmc[buf]
+            for i in range(K):
+                for kk in range(k):
+                    src = idx[kk]
+                    Qn[0, i, kk] = Qs[0, i, src]
+                    Qn[1, i, kk] = Qs[1, i, src]
+                    Qn[2, i, kk] = Qs[2, i, src]
+                    qmn[i, kk] = qms[i, src]
             L = k
-            Qs, qms = Qc, qmc
+            Qs, qms = Qn, qmn
         _weiszfeld_sweep(Qs, qms, z, s, K, L, eps2)
         n_live = 0
         for l in range(L):  # vectorised: y_new − y, frozen where converged
@@ -546,7 +578,7 @@ def _refine_block(G, m, pu, pv, R, ts, intr, dist, inv_sp2, iters, nb_, X, w, Y,
             for j in range(nb_):
                 q = np.float64(wf[c, j])
                 wn[c, j] = q if (m[c, j] > 0) & (q == q) else 0.0
-        _solve_block(G, wn, m, nb_, Y, S, wmax)
+        _solve_block(G, wn, m, nb_, Y, S, wmax, False)  # weights from the float32 exp: ≥ 1.2e-38 or 0
         for j in range(nb_):
             wmax[j] = 0.0  # now: the number of detections keeping a weight ≥ MIN_REFINE_WEIGHT
         for c in range(C):
@@ -673,8 +705,9 @@ def triangulate_points(kp, wts, gate, mode, K, dist, R, ts, center, scale, sigma
         xs, ys, res, m = np.empty((C, B)), np.empty((C, B)), np.empty((C, B)), np.empty((C, B))
         G, w, X = np.empty((C, 9, B)), np.empty((C, B)), np.empty((3, B))
         wmax, bits, S = np.empty(B), np.empty(B, dtype=np.int64), np.empty((9, B))
-        Q, Qc = np.empty((3, nK, B), dtype=np.float32), np.empty((3, nK, B), dtype=np.float32)
-        qm, qmc = np.empty((nK, B), dtype=np.float32), np.empty((nK, B), dtype=np.float32)
+        Q, Qc = np.empty((3, nK, B), dtype=np.float32), np.empty((2, 3, nK, B), dtype=np.float32)
+        qm, qmc = np.empty((nK, B), dtype=np.float32), np.empty((2, nK, B), dtype=np.float32)
+        idx = np.empty(B, dtype=np.int64)
         y, z, s5 = np.empty((3, B)), np.empty((3, B), dtype=np.float32), np.empty((5, B), dtype=np.float32)
         act, s4 = np.empty(B, dtype=np.int64), np.empty((4, B))
         E, V = np.empty((nK, B), dtype=np.float32), np.empty((max(C - 1, 1), B), dtype=np.float32)
@@ -687,7 +720,7 @@ def triangulate_points(kp, wts, gate, mode, K, dist, R, ts, center, scale, sigma
             _normal_block(xs, ys, m, R, ts, nb_, G)
             if robust and nK > 0:
                 _pairs_block(G, m, pa, pb, nb_, Q, qm)
-                _weiszfeld_block(Q, qm, nb_, WEISZFELD_TOL_MM / scale, y, Qc, qmc, z, s5, act)
+                _weiszfeld_block(Q, qm, nb_, WEISZFELD_TOL_MM / scale, y, Qc, qmc, z, s5, act, idx)
                 _median_weights_block(Q, qm, y, m, pidx, nb_, scale / sigma_mm, E, V, w, act, s4[0], s4[1],
                                       s4[2], s4[3], bits)
             elif robust:
