@@ -1,0 +1,157 @@
+"""The compiled triangulation stages against independent references (numpy, OpenCV)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import cv2
+import numpy as np
+import pytest
+
+from mvbench import Rig
+from mvbench.triangulation import _kernels as K
+from mvbench.triangulation import triangulate
+from test_triangulation import err3d, make_rig, observe
+
+RATIONAL_DIST = (-0.28, 0.09, 0.0015, -0.001, -0.01, 0.05, -0.02, 0.004)  # OpenCV's 8-term model
+
+
+def test_exp_kernels_match_numpy():
+    a = np.concatenate([-np.linspace(0, 800, 400001), [0.0, -1e-300, -87.32, -708.3, -708.5, -1e4]])
+    out, bits = np.empty_like(a), np.empty(a.size, dtype=np.int64)
+    K._exp_nonpos(a, out, bits, a.size)
+    ref = np.exp(a)
+    kept = a >= K.EXP_MIN_ARG
+    assert np.max(np.abs(out[kept] / ref[kept] - 1)) < 4e-16
+    assert np.all(out[~kept] == 0.0)  # instead of a subnormal
+
+    a32 = a.astype(np.float32)
+    out32, bits32 = np.empty_like(a32), np.empty(a.size, dtype=np.int32)
+    K._exp_nonpos32(a32, out32, bits32, a.size)
+    ref32 = np.exp(a32.astype(np.float64))
+    kept = a32 >= np.float32(K.F32_EXP_MIN)
+    assert np.max(np.abs(out32[kept] / ref32[kept] - 1)) < 2e-7
+    assert np.all(out32[~kept] == 0.0)
+
+    nan = np.array([np.nan, np.nan])
+    K._exp_nonpos(nan, out[:2], bits, 2)
+    K._exp_nonpos32(nan.astype(np.float32), out32[:2], bits32, 2)
+    assert np.isnan(out[:2]).all() and np.isnan(out32[:2]).all()
+
+
+@pytest.mark.parametrize("dist", [(-0.32, 0.11, 0.002, -0.0015, -0.015), RATIONAL_DIST])
+def test_gate_and_undistortion_match_opencv(dist):
+    """The block undistortion (5-term and rational paths, with the scalar fallback) against
+    cv2.undistortPoints iterated to convergence, over the whole image, and the usable flags."""
+    rng = np.random.default_rng(3)
+    Kmat = np.array([[1400.0, 0.0, 955.0], [0.0, 1402.0, 548.0], [0.0, 0.0, 1.0]])
+    C, N = 2, 4000
+    kp = np.empty((C, N, 3))
+    kp[..., 0] = rng.uniform(0, 1920, (C, N))
+    kp[..., 1] = rng.uniform(0, 1080, (C, N))
+    kp[..., 2] = rng.uniform(0, 1, (C, N))
+    kp[0, :5, 0] = np.nan
+    kp[1, 5:10, 2] = np.inf
+    d = np.zeros(8)
+    d[:len(dist)] = dist
+    dist8 = np.tile(d, (C, 1))
+    intr = np.tile([Kmat[0, 0], Kmat[1, 1], Kmat[0, 2], Kmat[1, 2], 0.0], (C, 1))
+    B = N
+    pu, pv, pc = np.empty((C, B)), np.empty((C, B)), np.empty(B)
+    xs, ys, res, m = np.empty((C, B)), np.empty((C, B)), np.empty((C, B)), np.empty((C, B))
+    K._gate_block(kp, 0, N, 0.5, intr, dist8, pu, pv, pc, xs, ys, res, m)
+
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-15)
+    for c in range(C):
+        ok = np.isfinite(kp[c]).all(axis=1) & (kp[c, :, 2] >= 0.5)
+        np.testing.assert_array_equal(m[c] > 0, ok)
+        src = np.nan_to_num(kp[c, :, :2]).reshape(-1, 1, 2)
+        ref = cv2.undistortPoints(src, Kmat, np.array(dist), R=None, P=None, criteria=crit).reshape(-1, 2)
+        assert np.max(np.abs(xs[c, ok] - ref[ok, 0])) < 1e-12
+        assert np.max(np.abs(ys[c, ok] - ref[ok, 1])) < 1e-12
+
+
+def test_noise_free_recovery_with_the_rational_model():
+    rig = make_rig(5, seed=30)
+    rig = Rig([dataclasses.replace(cam, dist=np.array(RATIONAL_DIST)) for cam in rig.cameras])
+    assert np.all(rig.dist[:, 5:] != 0)
+    X = np.random.default_rng(31).normal(0, 300, (500, 3))
+    kp = observe(rig, X)
+    for kw in (dict(method="dlt"), dict(refine=False), {}):
+        assert np.max(err3d(triangulate(rig, kp, **kw), X)) < 1e-6
+
+
+def _converged_median(P):
+    y = P.mean(axis=0)
+    for _ in range(5000):
+        d = np.maximum(np.linalg.norm(P - y, axis=1), 1e-12)
+        y = (P / d[:, None]).sum(axis=0) / (1 / d).sum()
+    return y
+
+
+def test_weiszfeld_block_reaches_the_geometric_median():
+    """Clusters with far outliers, one- and two-point sets and empty sets, against a fully
+    converged float64 Weiszfeld; the kernel stops at a 1e-2 mm step, so within 0.1 mm."""
+    rng = np.random.default_rng(4)
+    Kp, B = 28, 128
+    P = rng.normal(0, 2.0, (B, Kp, 3)) + rng.normal(0, 300, (B, 1, 3))
+    far = rng.random((B, Kp)) < 0.25  # a quarter of the pair points 50–500 mm off
+    P += far[..., None] * rng.normal(0, 1, (B, Kp, 3)) * rng.uniform(50, 500, (B, Kp, 1))
+    valid = rng.random((B, Kp)) < 0.9
+    valid[0] = False  # no valid pair
+    valid[1] = False
+    valid[1, 3] = True  # one
+    valid[2] = False
+    valid[2, [4, 9]] = True  # two: any point of the segment is a median; the centroid is kept
+    Q = np.ascontiguousarray(np.where(valid[..., None], P, 0.0).transpose(2, 1, 0), dtype=np.float32)
+    qm = np.ascontiguousarray(valid.T, dtype=np.float32)
+    y = np.empty((3, B))
+    Qc, qmc = np.empty((2, 3, Kp, B), np.float32), np.empty((2, Kp, B), np.float32)
+    z, s = np.empty((3, B), np.float32), np.empty((5, B), np.float32)
+    K._weiszfeld_block(Q, qm, B, 1e-2, y, Qc, qmc, z, s, np.empty(B, np.int64), np.empty(B, np.int64))
+    assert np.isnan(y[:, 0]).all()
+    np.testing.assert_allclose(y[:, 1], P[1, 3], atol=1e-3)
+    np.testing.assert_allclose(y[:, 2], P[2, [4, 9]].mean(axis=0), atol=1e-3)
+    errs = [np.linalg.norm(y[:, b] - _converged_median(P[b, valid[b]])) for b in range(3, B)]
+    assert max(errs) < 0.1
+
+
+def test_refinement_weights_match_a_float64_reprojection():
+    """The first refinement round's weights (computed in float32) against exp(−e²/σ²) of the
+    float64 reprojection of the published point."""
+    rig = make_rig(6, seed=32)
+    X = np.random.default_rng(33).normal(0, 300, (400, 3))
+    kp = observe(rig, X, noise_px=4.0, seed=34)
+    kp[2, :50, :2] += 25.0  # moderate outliers: weights in the steep part of the curve
+    kp[0, 60:70, 2] = 0.0
+    pub = triangulate(rig, kp, refine=False).points
+    one = triangulate(rig, kp, refine_iters=1)
+    e2 = np.sum((rig.project(pub) - kp[..., :2]) ** 2, axis=-1)
+    ref = np.where(kp[..., 2] >= 0.5, np.exp(-e2 / 10.0 ** 2), 0.0)
+    assert np.max(np.abs(one.weights - ref)) < 1e-4  # float32: ~2e-4 px of reprojection
+    assert np.min(ref[ref > 0]) < 0.01 and np.max(ref) > 0.9
+
+
+@pytest.mark.parametrize("refine", [False, True])
+def test_points_are_independent_of_their_position_in_the_batch(refine):
+    """Blocks, tasks, compaction and remainder loops must not leak between points: a permuted
+    batch and single points give the same answers (to the float32 Weiszfeld's last bits)."""
+    from test_triangulation import add_outliers
+
+    rig = make_rig(7, seed=35)
+    X = np.random.default_rng(36).normal(0, 300, (1000, 3))
+    kp, _ = add_outliers(observe(rig, X, noise_px=1.0, seed=37), frac=0.1, seed=38)
+    kp[3, ::7, :2] = np.nan
+    kp[:5, 900:, 2] = 0.0  # two-camera points
+    kp[:6, 950:, 2] = 0.0  # one-camera points
+    full = triangulate(rig, kp, refine=refine)
+    perm = np.random.default_rng(39).permutation(1000)
+    shuf = triangulate(rig, kp[:, perm], refine=refine)
+    np.testing.assert_array_equal(np.isnan(shuf.points), np.isnan(full.points[perm]))
+    np.testing.assert_allclose(shuf.points, full.points[perm], atol=1e-6)
+    np.testing.assert_allclose(shuf.weights, full.weights[:, perm], atol=1e-6)
+    for n in (0, 499, 901, 960):
+        one = triangulate(rig, kp[:, n:n + 1], refine=refine)
+        np.testing.assert_allclose(one.points[0], full.points[n], atol=1e-6)
+        assert one.n_cameras[0] == full.n_cameras[n]
+    assert full.n_failed == 50 and np.all(full.n_cameras[950:] == 1)
