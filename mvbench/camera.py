@@ -28,8 +28,7 @@ def pad_dist(dist, xp=np):
         raise ValueError(f"distortion has {n} terms; at most {N_DIST} (k1 k2 p1 p2 k3 k4 k5 k6) are supported")
     if n == N_DIST:
         return dist
-    pad = [(0, 0)] * (dist.ndim - 1) + [(0, N_DIST - n)]
-    return xp.pad(dist, pad)
+    return xp.concatenate([dist, xp.zeros(dist.shape[:-1] + (N_DIST - n,), dtype=dist.dtype)], axis=-1)
 
 
 def distort_normalized(xy, dist, xp=np):
