@@ -128,6 +128,7 @@ def undistort1(x0, y0, k1, k2, p1, p2, k3, k4, k5, k6):
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
 def _undistort_loop(U, V, xs, ys, res, fx, fy, cx, cy, sk, k1, k2, p1, p2, k3, k4, k5, k6, rational):
+    """The loop of :func:`_undistort_block`, inlined there with a constant ``rational``."""
     ify, ifx = 1.0 / fy, 1.0 / fx
     for j in range(U.size):
         y0 = (V[j] - cy) * ify
