@@ -309,10 +309,11 @@ def test_cli_triangulates_recording_with_frames_missing_in_one_camera(tmp_path, 
     # keypoints were stored as float32 pixels: ~1e-4 px rounding → sub-0.1 mm
     assert np.max(np.abs(tri.points - X[::2])) < 0.1
     assert meta["cameras"] == rig.names and meta["refine"] is True
+    assert meta["refine_iters"] == 2 and meta["sigma_px"] == 10.0
     # the session form, dlt, all frames: odd frames have 3 cameras
     assert run_cli(["triangulate", str(sess), "--source", "sapiens", "--method", "dlt", "--no-refine"]) == 0
     tri, meta = read_triangulation(sess / "rec01" / "triangulated" / "sapiens.npz")
-    assert len(meta["frame_index"]) == 12 and meta["method"] == "dlt"
+    assert len(meta["frame_index"]) == 12 and meta["method"] == "dlt" and meta["refine_iters"] == 0
     np.testing.assert_array_equal(tri.n_cameras[1::2], 3)
     np.testing.assert_array_equal(tri.weights[3, 1::2], 0)
 

@@ -66,10 +66,14 @@ def triangulate(
     sigma_mm: float = typer.Option(150.0, "--sigma-mm", help="σ of the robust pair weighting, mm"),
     conf_gate: float = typer.Option(0.5, "--conf-gate", help="detections with lower confidence are removed"),
     no_refine: bool = typer.Option(False, "--no-refine", help="the published method exactly (no pixel refinement)"),
+    sigma_px: float = typer.Option(10.0, "--sigma-px", help="σ of the pixel refinement, px"),
+    refine_iters: int = typer.Option(2, "--refine-iters", min=1, help="pixel refinement rounds"),
     stride: int = typer.Option(1, "--stride", min=1, help="keep frames with frame_index % stride == 0"),
 ) -> None:
     """Triangulate a source's 2D keypoints across the rig into <recording>/triangulated/<source>.npz."""
     import time
+
+    import numpy as np
 
     from mvbench.errors import InputError
     from mvbench.triangulation import METHODS, triangulate as run_triangulation, write_triangulation
@@ -91,11 +95,13 @@ def triangulate(
         kp2d, frames, layout = stack_cameras(kpsets, lambda n: rec.keypoint_path(source, n))
         t0 = time.perf_counter()
         tri = run_triangulation(rig, kp2d, method=method, sigma_mm=sigma_mm, conf_gate=conf_gate,
-                                refine=not no_refine)
+                                refine=not no_refine, sigma_px=sigma_px, refine_iters=refine_iters)
         dt = time.perf_counter() - t0
         out = rec.path / "triangulated" / f"{source}.npz"
+        refined = method == "robust" and not no_refine
         write_triangulation(out, tri, frames, layout, rig.names, method=method, sigma_mm=sigma_mm,
-                            conf_gate=conf_gate, refine=not no_refine)
+                            conf_gate=conf_gate, refine=not no_refine, sigma_px=sigma_px if refined else np.nan,
+                            refine_iters=refine_iters if refined else 0)
         n = tri.points.shape[0] * tri.points.shape[1]
         typer.echo(f"{rec.id}: {len(frames)} frames × {tri.points.shape[1]} keypoints, "
                    f"{n / max(dt, 1e-9):,.0f} points/s, {tri.n_failed} of {n} failed (< 2 cameras) → {out}")

@@ -10,6 +10,7 @@
 | ``layout``   | str                 | keypoint layout                                 |
 | ``cameras``  | str (C,)            | camera names, in the order of ``weights``       |
 | ``method``, ``sigma_mm``, ``conf_gate``, ``refine`` | scalars | how it was made         |
+| ``sigma_px``, ``refine_iters`` | scalars | the pixel refinement (``mvbench triangulate``; NaN / 0 without) |
 """
 
 from __future__ import annotations
