@@ -31,24 +31,14 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
 import numpy as np  # noqa: E402
 
-from mvbench import Camera, Rig  # noqa: E402
-from mvbench.synth.rig import look_at  # noqa: E402
+from mvbench import Rig  # noqa: E402
+from mvbench.synth.rig import ring_rig  # noqa: E402
 from mvbench.triangulation import triangulate, triangulate_weighted  # noqa: E402
 
 
-def make_rig(C=8, seed=0, dist=(-0.25, 0.08, 0.001, -0.001, -0.01), radius=3000.0) -> Rig:
+def make_rig(C=8, seed=0) -> Rig:
     """C cameras on a ring 3 m from the origin, 20–50° elevation, looking at it, 1920×1080."""
-    rng = np.random.default_rng(seed)
-    cams = []
-    for c in range(C):
-        az = 2 * np.pi * c / C + rng.uniform(-0.2, 0.2)
-        el = rng.uniform(0.35, 0.9)
-        centre = radius * np.array([np.cos(az) * np.cos(el), np.sin(az) * np.cos(el), np.sin(el)])
-        R, t = look_at(centre, rng.normal(0, 50, 3))
-        f = rng.uniform(1300, 1500)
-        K = [[f, 0, 960 + rng.uniform(-20, 20)], [0, f, 540 + rng.uniform(-20, 20)], [0, 0, 1]]
-        cams.append(Camera(f"cam{c + 1:02d}", (1920, 1080), K, np.array(dist) * rng.uniform(0.8, 1.2, 5), R, t))
-    return Rig(cams)
+    return ring_rig(C, seed, dist=(-0.25, 0.08, 0.001, -0.001, -0.01), radius=3000.0, elevation=(0.35, 0.9))
 
 
 def make_data(rig, n_points, outliers, seed=1):

@@ -8,9 +8,8 @@ import cv2
 import numpy as np
 import pytest
 
-from mvbench import Camera, Rig
 from mvbench.errors import InputError
-from mvbench.synth.rig import look_at
+from mvbench.synth.rig import ring_rig
 from mvbench.triangulation import (
     read_triangulation,
     triangulate,
@@ -23,17 +22,7 @@ STRONG_DIST = (-0.32, 0.11, 0.002, -0.0015, -0.015)
 
 def make_rig(C, seed=0, dist=STRONG_DIST, radius=3000.0):
     """C cameras on a ring around the origin, looking at it, with lens distortion."""
-    rng = np.random.default_rng(seed)
-    cams = []
-    for c in range(C):
-        az = 2 * np.pi * c / C + rng.uniform(-0.2, 0.2)
-        el = rng.uniform(0.4, 0.9)
-        center = radius * np.array([np.cos(az) * np.cos(el), np.sin(az) * np.cos(el), np.sin(el)])
-        R, t = look_at(center, rng.normal(0, 50, 3))
-        f = rng.uniform(1300, 1500)
-        K = np.array([[f, 0, 960 + rng.uniform(-20, 20)], [0, f * 1.002, 540 + rng.uniform(-20, 20)], [0, 0, 1]])
-        cams.append(Camera(f"cam{c + 1:02d}", (1920, 1080), K, np.array(dist) * rng.uniform(0.8, 1.2, 5), R, t))
-    return Rig(cams)
+    return ring_rig(C, seed, dist, radius, elevation=(0.4, 0.9), fy_ratio=1.002)
 
 
 def observe(rig, X, noise_px=0.0, seed=1, conf=1.0):

@@ -11,7 +11,7 @@ import pytest
 from mvbench import Rig
 from mvbench.triangulation import _kernels as K
 from mvbench.triangulation import triangulate
-from test_triangulation import err3d, make_rig, observe
+from test_triangulation import add_outliers, err3d, make_rig, observe
 
 RATIONAL_DIST = (-0.28, 0.09, 0.0015, -0.001, -0.01, 0.05, -0.02, 0.004)  # OpenCV's 8-term model
 
@@ -136,8 +136,6 @@ def test_refinement_weights_match_a_float64_reprojection():
 def test_points_are_independent_of_their_position_in_the_batch(refine):
     """Blocks, tasks, compaction and remainder loops must not leak between points: a permuted
     batch and single points give the same answers (to the float32 Weiszfeld's last bits)."""
-    from test_triangulation import add_outliers
-
     rig = make_rig(7, seed=35)
     X = np.random.default_rng(36).normal(0, 300, (1000, 3))
     kp, _ = add_outliers(observe(rig, X, noise_px=1.0, seed=37), frac=0.1, seed=38)

@@ -78,6 +78,26 @@ def nominal_rig(rng: np.random.Generator, n_cameras: int = 8, image_size=(1920, 
     return Rig(cams, metadata={"units": "mm", "error": 0.0})
 
 
+def ring_rig(n_cameras: int, seed: int = 0, dist=(-0.25, 0.08, 0.001, -0.001, -0.01), radius: float = 3000.0,
+             elevation=(0.35, 0.9), fy_ratio: float = 1.0, image_size=(1920, 1080)) -> Rig:
+    """A test/benchmark rig: ``n_cameras`` on a ring of ``radius`` mm around the origin (±0.2 rad
+    azimuth jitter, ``elevation`` rad range), looking at a point ~N(0, 50 mm) from it; focal
+    1300–1500 px (fy = fx·``fy_ratio``), principal point within ±20 px of the image centre and
+    ``dist`` scaled by U(0.8, 1.2) per term. Deterministic per ``seed``."""
+    rng = np.random.default_rng(seed)
+    w, h = image_size
+    cams = []
+    for c, name in enumerate(camera_names(n_cameras)):
+        az = 2 * np.pi * c / n_cameras + rng.uniform(-0.2, 0.2)
+        el = rng.uniform(*elevation)
+        center = radius * np.array([np.cos(az) * np.cos(el), np.sin(az) * np.cos(el), np.sin(el)])
+        R, t = look_at(center, rng.normal(0, 50, 3))
+        f = rng.uniform(1300, 1500)
+        K = [[f, 0, w / 2 + rng.uniform(-20, 20)], [0, f * fy_ratio, h / 2 + rng.uniform(-20, 20)], [0, 0, 1]]
+        cams.append(Camera(name, tuple(image_size), K, np.array(dist) * rng.uniform(0.8, 1.2, len(dist)), R, t))
+    return Rig(cams)
+
+
 def jitter_rig(rig: Rig, rng: np.random.Generator, rot_deg: float = 0.5, trans_mm: float = 10.0,
                focal_rel: float = 0.005) -> Rig:
     """The same rig after the tripods were set up again: each camera rotated by ≲ ``rot_deg``,
