@@ -521,10 +521,9 @@ def _median_weights_block(Q, qm, y, m, pidx, nb_, s, E, V, w, cnts, alo, ahi, xl
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
-def _reprojection_args(Xf, puf, pvf, R, t, intr, dist, isp, nb_, arg, rational):
+def _reprojection_args(Xf, puf, pvf, R, t, intr, dist, isp, nb_, arg):
     """float32 ``arg[:nb_] = −e²·isp``, ``e`` the pixel distance of the projection of ``Xf [3, B]``
-    (scaled frame) through one camera (full distortion model; ``rational=False``: k4 = k5 = k6 = 0,
-    compiled without the division) from its detection ``puf, pvf``."""
+    (scaled frame) through one camera (full distortion model) from its detection ``puf, pvf``."""
     r00, r01, r02 = np.float32(R[0, 0]), np.float32(R[0, 1]), np.float32(R[0, 2])
     r10, r11, r12 = np.float32(R[1, 0]), np.float32(R[1, 1]), np.float32(R[1, 2])
     r20, r21, r22 = np.float32(R[2, 0]), np.float32(R[2, 1]), np.float32(R[2, 2])
@@ -539,9 +538,7 @@ def _reprojection_args(Xf, puf, pvf, R, t, intr, dist, isp, nb_, arg, rational):
         x = (r00 * X0 + r01 * X1 + r02 * X2 + t0) * iz
         y = (r10 * X0 + r11 * X1 + r12 * X2 + t1) * iz
         r2 = x * x + y * y
-        radial = one + r2 * (k1 + r2 * (k2 + r2 * k3))
-        if rational:
-            radial = radial / (one + r2 * (k4 + r2 * (k5 + r2 * k6)))
+        radial = (one + r2 * (k1 + r2 * (k2 + r2 * k3))) / (one + r2 * (k4 + r2 * (k5 + r2 * k6)))
         xd = x * radial + two * p1 * x * y + p2 * (r2 + two * x * x)
         yd = y * radial + p1 * (r2 + two * y * y) + two * p2 * x * y
         du = fx * xd + sk * yd + cx - puf[j]
@@ -571,10 +568,7 @@ def _refine_block(G, m, pu, pv, R, ts, intr, dist, inv_sp2, iters, nb_, X, w, Y,
         for j in range(nb_):
             Xf[0, j], Xf[1, j], Xf[2, j] = np.float32(X[0, j]), np.float32(X[1, j]), np.float32(X[2, j])
         for c in range(C):
-            if dist[c, 5] == 0.0 and dist[c, 6] == 0.0 and dist[c, 7] == 0.0:
-                _reprojection_args(Xf, puf[c], pvf[c], R[c], ts[c], intr[c], dist[c], isp, nb_, arg[c], False)
-            else:
-                _reprojection_args(Xf, puf[c], pvf[c], R[c], ts[c], intr[c], dist[c], isp, nb_, arg[c], True)
+            _reprojection_args(Xf, puf[c], pvf[c], R[c], ts[c], intr[c], dist[c], isp, nb_, arg[c])
             _exp_nonpos32(arg[c], wf[c], bits32, nb_)
             for j in range(nb_):
                 q = np.float64(wf[c, j])
