@@ -27,8 +27,9 @@ from distill.losses import LossConfig as LossConfig
 from distill.losses import TeacherLabels as TeacherLabels
 from distill.losses import compute_losses as compute_losses
 from distill.losses import depth_loss as depth_loss
-from distill.losses import keypoint_loss as keypoint_loss
-from distill.losses import keypoint_weights as keypoint_weights
+from distill.losses import KPT_GROUPS as KPT_GROUPS
+from distill.losses import keypoint_groups as keypoint_groups
+from distill.losses import keypoint_losses as keypoint_losses
 from distill.losses import loss_weights as loss_weights
 from distill.losses import normal_loss as normal_loss
 from distill.losses import prior_loss as prior_loss

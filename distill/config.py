@@ -84,20 +84,22 @@ class LossConfig:
     ``exclude_classes`` (DESIGN §5: the ids differ between Sapiens 1 and 2, so they are config).
     """
 
-    w_kpt: float = _f(0.5, lo=0.0)
+    w_kpt: float = _f(0.5, lo=0.0, doc="weight of the body keypoint group (all 70 body and hand keypoints)")
     w_normal: float = _f(0.5, lo=0.0)
     w_depth: float = _f(0.5, lo=0.0)
     w_silh: float = _f(0.1, lo=0.0)
     lambda_ss: float = _f(0.0, lo=0.0, doc="L2 prior on shape and scale (its rows train only with train.train_shape_scale)")
     conf_gate: float = _f(0.3, lo=0.0, hi=1.0, doc="teacher keypoints below this confidence are dropped")
-    kpt_w_major12: float = _f(1.0, lo=0.0)
-    kpt_w_head5: float = _f(1.0, lo=0.0)
-    kpt_w_body: float = _f(0.5, lo=0.0, doc="the other body and hand keypoints")
-    kpt_w_face: float = _f(0.1, lo=0.0, doc="the 238 dense face landmarks")
-    kpt_robust: str = _f("geman_mcclure", choices=["geman_mcclure", "huber"])
-    kpt_scale_px: float = _f(10.0, lo=0.0, lo_open=True, doc="scale of the robust keypoint loss, px")
+    kpt_w_major12: float = _f(1.0, lo=0.0, doc="weight of the 12 major joints' term")
+    kpt_w_head5: float = _f(1.0, lo=0.0, doc="weight of the 5 head anchors' term")
+    kpt_w_face: float = _f(0.1, lo=0.0, doc="weight of the 238 dense face landmarks' term")
+    kpt_robust: str = _f("huber", choices=["geman_mcclure", "huber"])
+    kpt_scale_px: float = _f(4.0, lo=0.0, lo_open=True,
+                             doc="robust keypoint kernel scale δ in full-image px (Huber/δ ≈ r/δ beyond δ)")
     normal_erode_px: int = _f(2, lo=0, doc="erosion of the body mask for the normal term, px")
-    depth_scale_mm: float = _f(10.0, lo=0.0, lo_open=True)
+    depth_scale_mm: float = _f(100.0, lo=0.0, lo_open=True, doc="depth residual unit, mm")
+    depth_cap: float = _f(1.0, lo=0.0, lo_open=True,
+                          doc="per-pixel depth cost cap (in depth_scale_mm units) = cost of an uncovered mask pixel")
     silh_sigma_px: float = _f(2.0, lo=0.0, lo_open=True)
     face_neck_classes: list = _f([3], doc="segmentation ids of face/neck (Sapiens 2: 3; Sapiens 1: 2)")
     hair_classes: list = _f([4], doc="segmentation ids of hair (Sapiens 2: 4; Sapiens 1: 3)")
@@ -105,6 +107,7 @@ class LossConfig:
                                 doc="camera-frame normals → teacher convention (3×3 rows)")
     render_patch: int = _f(16, lo=1, doc="rasterizer patch size, px")
     vis_tol_mm: float = _f(15.0, lo=0.0)
+    lens: bool = _f(True, doc="project through the full camera's lens distortion (false: pinhole crop camera)")
 
 
 @dataclasses.dataclass
@@ -349,21 +352,15 @@ def core_loss_config(cfg: Config):
 
 
 def demo_config(cohort: str | os.PathLike, **sections) -> Config:
-    """The small CPU demo run (≈ 2–3 min on 2 cores): 48×36 crops, a coarse mesh, 300 updates at a
-    larger learning rate than the paper's 2e-5 (which is meant for ~20k updates). ``sections``
-    override fields, e.g. ``optim={"steps": 50}``."""
+    """The small CPU demo run (≈ 2–3 min on 2 cores): the published objective, 48×36 crops, a coarse
+    mesh, 300 updates at a larger learning rate than the paper's 2e-5 (which is meant for ~20k
+    updates). ``sections`` override fields, e.g. ``optim={"steps": 50}``."""
     cfg = Config().replace(
         data={"cohort": str(cohort), "crop_hw": [48, 36], "mesh_spacing_mm": 30.0},
         loader={"recording_cap": 40, "interleave": 4},
-        # Our keypoint term is a normalised robust loss in [0, 1]; at the published dense weights the
-        # depth and normal terms would make up ~95 % of the objective instead of the paper's ~2 %
-        # and pull the body off the mask. The demo scales them back to a small share.
-        # At 48×36 one crop px is ~20 image px: a 2-px robust scale keeps the keypoint term precise.
-        # Huber, not Geman–McClure: the base head starts mostly > 10 crop px off, where a redescending
-        # loss has almost no gradient (measured: held-out PCK@10 fell 0.039 → 0.014 with it, rose
-        # 0.039 → 0.060 with Huber on the same cohort and schedule).
-        loss={"render_patch": 8, "w_normal": 0.05, "w_depth": 0.05, "depth_scale_mm": 100.0, "kpt_scale_px": 2.0,
-              "kpt_robust": "huber"},
+        # the published objective (LossConfig defaults: weights 0.5/0.5/0.5/0.1, keypoint groups
+        # 1.0/1.0/0.5/0.1, Huber at 4 image px); only the rasterizer patch shrinks with the crop
+        loss={"render_patch": 8},
         optim={"lr": 1e-4, "warmup_steps": 10, "steps": 300, "batch_size": 4},
         features={"token_dim": 256, "hidden": 512},
         train={"val_every": 50, "val_batches": 2, "log_every": 10, "ckpt_every": 100, "progress": True},

@@ -29,6 +29,7 @@ from mvbench.errors import InputError
 class _RecInfo:
     recording: object
     K: dict        # camera → [3,3]
+    dist: dict     # camera → [8] OpenCV distortion
     size: dict     # camera → (w, h)
     bbox: dict     # camera → (frame_index [T], bbox [T,4])
 
@@ -40,6 +41,7 @@ def build_index(cohort, roles, reference_source: str) -> list[tuple[RecordingFra
         InputError: no such session, or a session without the reference keypoints.
     """
     from distill.truth import session_role
+    from mvbench.camera import pad_dist
 
     out = []
     for session in cohort.sessions:
@@ -60,6 +62,7 @@ def build_index(cohort, roles, reference_source: str) -> list[tuple[RecordingFra
                 boxes[cam] = (kp.frame_index[ok], kp.bbox[ok].astype(np.float64))
             if frames:
                 info = _RecInfo(rec, {c: np.asarray(rig[c].K, np.float64) for c in frames},
+                                {c: pad_dist(np.asarray(rig[c].dist, np.float64)) for c in frames},
                                 {c: tuple(rig[c].size) for c in frames}, boxes)
                 out.append((RecordingFrames(rec.id, session.subject, frames), info))
     if not out:
@@ -161,6 +164,7 @@ class OnlineLoader:
         if not np.all(np.isfinite(tok)):
             return None, "no_token"
         return dict(tokens=np.asarray(tok, np.float32), K=np.asarray(crop.K, np.float32),
+                    K_full=np.asarray(info.K[camera], np.float32), dist=np.asarray(info.dist[camera], np.float32),
                     keypoints=label.keypoints, depth=label.depth, normals=label.normals,
                     segmentation=label.segmentation, mask=label.mask, det_score=np.float32(label.det_score),
                     meta=(key, camera, int(frame))), None

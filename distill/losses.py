@@ -1,22 +1,36 @@
 """Distillation losses, each term returned separately, and the teacher-label structure.
 
-Terms (one crop; ``vmap`` over a batch):
+Terms (one crop; ``vmap`` over a batch). ``M`` is the teacher's infant mask less the excluded
+classes (face/neck, hair), ``R`` the rendered foreground:
 
-* ``keypoints``: robust loss on 2D keypoints in crop px. Per keypoint weight
-  ``w = group_w · conf · [conf ≥ gate] · [teacher keypoint's pixel inside the infant mask] · [finite]``
-  with group weights major12 = head5 = 1.0, other body/hand (0–69) 0.5, face238 0.1.
-  ``ρ(r)`` is Geman–McClure ``r² / (r² + σ²)`` (default, σ = ``kpt_scale_px``) or Huber
-  (``r²/2δ`` for ``r ≤ δ``, else ``r − δ/2``, divided by δ); loss = ``Σ w ρ / max(Σ w, 1)``.
-* ``normals``: mean cosine distance ``1 − n_r·n_t`` over the infant mask eroded by
-  ``normal_erode_px`` ∧ rendered mask ∧ not an excluded class (face/neck, hair).
+* keypoints, one term per group, each ``L_g = Σ_g c ρ(r) / Σ_g c`` over the group's **gated**
+  keypoints (``c`` = confidence, gated to 0 below ``conf_gate``, outside the infant mask at the
+  teacher keypoint's own pixel, or missing); 0 when a group has none. Groups (Goliath-308):
+  ``kpt_major`` (12 major joints), ``kpt_head`` (5 head anchors), ``kpt_body`` (all 70 body and
+  hand keypoints) and ``kpt_face`` (238 dense face landmarks). Weights in the objective:
+  ``kpt_w_major12`` = ``kpt_w_head5`` = 1.0, ``w_kpt`` = 0.5 on the body group, ``kpt_w_face`` =
+  0.1 — the paper's loss-composition table (Table 3) weights exactly.
+  ``r`` is the residual in **full-image pixels** (crop px ÷ the crop's px per image px), so the
+  kernel's scale does not depend on the crop size. ``ρ`` is the scaled Huber loss (default)
+  ``ρ(r) = r²/(2δ²)`` for ``r ≤ δ``, else ``(r − δ/2)/δ`` — about ``r/δ`` for large residuals — with
+  ``δ = kpt_scale_px`` = 4 image px: a residual distribution with the paper's converged PCK@10 of
+  0.42 (Rayleigh, mean residual ≈ 12 px) gives ``L ≈ 2.5``, the paper's 2.37 / 2.40 for the major
+  joints and head; or Geman–McClure ``r²/(r² + δ²)`` (bounded by 1, redescending).
+* ``normals``: over the eroded mask ``M_e`` (``normal_erode_px``): ``[Σ_{M_e∧R} (1 − n_r·n_t) +
+  2 · |M_e ∧ ¬R|] / |M_e|`` — normalised by the teacher's mask area, and a mask pixel the render does
+  not cover costs 2, the largest cosine distance, so moving the body off the mask never lowers it.
 * ``depth``: per frame, closed-form least-squares fit of ``s·D_teacher + o`` to the rendered depth
-  over the valid pixels (rendered ∧ mask ∧ finite teacher ∧ not excluded), then mean L1 in mm
-  divided by ``depth_scale_mm``. Invariant to any affine change of the teacher depth.
-* ``silhouette``: bidirectional over non-excluded pixels: ``extend = Σ M(1 − S) / ΣM`` (grow into
-  the mask) + ``retract = Σ (1 − M) S / ΣM`` (leave where the mask excludes).
+  over ``M ∧ R`` (finite teacher depth), then ``[Σ_{M∧R} min(|e| / depth_scale_mm, depth_cap) +
+  depth_cap · |M ∧ ¬R|] / |M|``: a truncated L1 (in units of ``depth_scale_mm``) whose cap is also
+  the cost of an uncovered mask pixel, so leaving the mask is never cheaper. Invariant to any affine
+  change of the teacher depth.
+* ``silhouette``: bidirectional over non-excluded pixels: ``extend = Σ M(1 − S) / |M|`` (grow into
+  the mask) + ``retract = Σ (1 − M) S / |M|`` (leave where the mask excludes), ``S`` the soft
+  silhouette (back-face and depth culling detached).
 * ``prior``: ``‖shape‖² + ‖scale coeffs‖²``.
 
-``total = w_kpt·keypoints + w_normal·normals + w_depth·depth + w_silh·silhouette + λ_ss·prior``.
+``total = Σ_g w_g·kpt_g + w_normal·normals + w_depth·depth + w_silh·silhouette + λ_ss·prior``
+(:func:`loss_weights` names every weight; the trainer logs every term with its weight).
 """
 
 from __future__ import annotations
@@ -65,18 +79,19 @@ class LossConfig:
     lambda_ss: float = 0.0
     kpt_w_major12: float = 1.0
     kpt_w_head5: float = 1.0
-    kpt_w_body: float = 0.5
     kpt_w_face: float = 0.1
     conf_gate: float = 0.3
-    kpt_robust: str = "geman_mcclure"
-    kpt_scale_px: float = 10.0
+    kpt_robust: str = "huber"
+    kpt_scale_px: float = 4.0
     normal_erode_px: int = 2
-    depth_scale_mm: float = 10.0
+    depth_scale_mm: float = 100.0
+    depth_cap: float = 1.0
     silh_sigma_px: float = 2.0
     exclude_classes: tuple = (3, 4)  # Sapiens 2: Face_Neck 3, Hair 4 (Sapiens 1: 2, 3)
     normal_transform: tuple = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
     render_patch: int = 16
     vis_tol_mm: float = 15.0
+    lens: bool = True
 
     def __post_init__(self):
         # lists from a TOML file → tuples, so the config stays hashable (a static jit argument)
@@ -88,13 +103,19 @@ class LossConfig:
             raise ValueError(f"kpt_robust must be 'geman_mcclure' or 'huber', not {self.kpt_robust!r}")
 
 
-def keypoint_weights(cfg: LossConfig) -> np.ndarray:
-    """``[308]`` group weights (major12, head5, other body/hand, face238)."""
-    w = np.full(308, cfg.kpt_w_body)
-    w[70:] = cfg.kpt_w_face
-    w[joint_set("major12")] = cfg.kpt_w_major12
-    w[joint_set("head5")] = cfg.kpt_w_head5
-    return w
+#: keypoint groups, in log order: (term name, Goliath-308 indices, LossConfig weight field)
+KPT_GROUPS = (("kpt_major", "major12", "kpt_w_major12"), ("kpt_head", "head5", "kpt_w_head5"),
+              ("kpt_body", "body70", "w_kpt"), ("kpt_face", "face238", "kpt_w_face"))
+
+
+def keypoint_groups() -> dict[str, np.ndarray]:
+    """``{term: [308] bool}`` membership of each keypoint group (body = keypoints 0–69)."""
+    out = {}
+    for term, name, _ in KPT_GROUPS:
+        m = np.zeros(308, bool)
+        m[np.arange(70) if name == "body70" else joint_set(name)] = True
+        out[term] = m
+    return out
 
 
 def _robust(r2, cfg: LossConfig):
@@ -105,8 +126,11 @@ def _robust(r2, cfg: LossConfig):
     return jnp.where(r <= s, 0.5 * r2 / s, r - 0.5 * s) / s
 
 
-def keypoint_loss(kp_px, labels: TeacherLabels, cfg: LossConfig):
-    """``kp_px [308,2]`` predicted crop px vs ``labels.keypoints`` → scalar (see module docstring)."""
+def keypoint_losses(kp_px, labels: TeacherLabels, cfg: LossConfig, px_per_image_px=1.0) -> dict:
+    """``kp_px [308,2]`` predicted crop px vs ``labels.keypoints`` → ``{group term: scalar}``.
+
+    ``px_per_image_px``: crop px per full-image px (residuals are scored in image px).
+    """
     t = labels.keypoints
     H, W = labels.mask.shape
     xy, conf = t[:, :2], t[:, 2]
@@ -116,11 +140,17 @@ def keypoint_loss(kp_px, labels: TeacherLabels, cfg: LossConfig):
     c = jnp.round(xy).astype(jnp.int32)
     inimg = (c[:, 0] >= 0) & (c[:, 0] < W) & (c[:, 1] >= 0) & (c[:, 1] < H)
     inmask = inimg & labels.mask[jnp.clip(c[:, 1], 0, H - 1), jnp.clip(c[:, 0], 0, W - 1)]
-    w = jnp.asarray(keypoint_weights(cfg), kp_px.dtype) * conf * (conf >= cfg.conf_gate) * inmask
+    w = conf * (conf >= cfg.conf_gate) * inmask
     # gated keypoints: no value and an exactly zero gradient, also when kp_px is NaN there
     kp = jnp.where((w > 0)[:, None], kp_px, xy)
-    r2 = jnp.sum((kp - xy) ** 2, -1)
-    return jnp.sum(w * _robust(r2, cfg)) / jnp.maximum(jnp.sum(w), 1.0)
+    r2 = jnp.sum((kp - xy) ** 2, -1) / jnp.asarray(px_per_image_px, kp_px.dtype) ** 2
+    rho = _robust(r2, cfg)
+    out = {}
+    for term, m in keypoint_groups().items():
+        wg = jnp.where(jnp.asarray(m), w, 0.0)
+        n = jnp.sum(wg)
+        out[term] = jnp.where(n > 0, jnp.sum(wg * rho) / jnp.where(n > 0, n, 1.0), 0.0)
+    return out
 
 
 def _excluded(labels: TeacherLabels, cfg: LossConfig):
@@ -139,17 +169,19 @@ def erode(mask, r: int):
 
 
 def normal_loss(raster: Raster, labels: TeacherLabels, cfg: LossConfig):
-    """Mean cosine distance over the eroded infant mask ∧ rendered ∧ not excluded."""
-    m = erode(labels.mask, cfg.normal_erode_px) & raster.mask & ~_excluded(labels, cfg)
+    """Cosine distance over the eroded mask, normalised by its area; uncovered mask pixels cost 2."""
+    m = erode(labels.mask, cfg.normal_erode_px) & ~_excluded(labels, cfg)
     nt = jnp.where(jnp.isfinite(labels.normals), labels.normals, 0.0)
     nr = to_teacher_normals(raster.normals, cfg.normal_transform)
-    cos = jnp.sum(nr * nt, -1)
-    return jnp.sum(jnp.where(m, 1.0 - cos, 0.0)) / jnp.maximum(jnp.sum(m), 1.0)
+    cost = jnp.where(raster.mask, 1.0 - jnp.sum(nr * nt, -1), 2.0)
+    return jnp.sum(jnp.where(m, cost, 0.0)) / jnp.maximum(jnp.sum(m), 1.0)
 
 
 def depth_loss(raster: Raster, labels: TeacherLabels, cfg: LossConfig):
-    """Affine-aligned L1 depth (mm / ``depth_scale_mm``); 0 when fewer than 2 valid pixels."""
-    m = raster.mask & labels.mask & jnp.isfinite(labels.depth) & ~_excluded(labels, cfg)
+    """Affine-aligned, truncated L1 depth over the mask, normalised by its area (uncovered mask pixels
+    cost ``depth_cap``); 0 for an empty mask."""
+    mask = labels.mask & ~_excluded(labels, cfg)
+    m = raster.mask & mask & jnp.isfinite(labels.depth)
     wt = m.astype(raster.depth.dtype)
     n = jnp.maximum(jnp.sum(wt), 1.0)
     dt = jnp.where(m, labels.depth, 0.0)
@@ -159,7 +191,9 @@ def depth_loss(raster: Raster, labels: TeacherLabels, cfg: LossConfig):
     cov = jnp.sum(wt * (dt - mt) * (dr - mr)) / n
     s = cov / jnp.where(var > 1e-12, var, 1.0) * (var > 1e-12)
     o = mr - s * mt
-    return jnp.sum(wt * jnp.abs(s * dt + o - dr)) / n / cfg.depth_scale_mm
+    e = jnp.minimum(jnp.abs(s * dt + o - dr) / cfg.depth_scale_mm, cfg.depth_cap)
+    uncovered = mask & ~raster.mask
+    return (jnp.sum(wt * e) + cfg.depth_cap * jnp.sum(uncovered)) / jnp.maximum(jnp.sum(mask), 1.0)
 
 
 def silhouette_loss(silh, labels: TeacherLabels, cfg: LossConfig):
@@ -177,30 +211,35 @@ def prior_loss(params, layout: ParamLayout):
 
 
 def loss_weights(cfg: LossConfig) -> dict[str, float]:
-    """Weight of each term in ``total``."""
-    return {"keypoints": cfg.w_kpt, "normals": cfg.w_normal, "depth": cfg.w_depth, "silhouette": cfg.w_silh,
-            "prior": cfg.lambda_ss}
+    """Weight of each term in ``total`` (log order: keypoint groups, dense terms, prior)."""
+    kpt = {term: float(getattr(cfg, field)) for term, _, field in KPT_GROUPS}
+    return kpt | {"normals": cfg.w_normal, "depth": cfg.w_depth, "silhouette": cfg.w_silh, "prior": cfg.lambda_ss}
 
 
-def compute_losses(rig: BodyRig, params, K, labels: TeacherLabels, cfg: LossConfig) -> dict:
+def compute_losses(rig: BodyRig, params, K, labels: TeacherLabels, cfg: LossConfig, lens=None) -> dict:
     """Body → render → every term for one crop.
 
     Args:
         rig: the body; params: ``[P]``; K: ``[3,3]`` crop intrinsics; labels: one crop's teacher labels
-            (their ``[H,W]`` shape sets the render size); cfg: the configuration.
+            (their ``[H,W]`` shape sets the render size); cfg: the configuration; lens: ``(K_full [3,3],
+            dist [8])`` of the full camera — used for the projection when ``cfg.lens`` (else pinhole
+            ``K``), and for the crop's px per image px (else 1).
 
     Returns:
-        dict of scalars: keypoints, normals, depth, silhouette, silhouette_extend,
-        silhouette_retract, prior, total.
+        dict of scalars: kpt_major, kpt_head, kpt_body, kpt_face, normals, depth, silhouette,
+        silhouette_extend, silhouette_retract, prior, total.
     """
     size = labels.mask.shape
+    proj = lens if (cfg.lens and lens is not None) else None
     out = forward(rig, params)
-    raster = rasterize(out.vertices, rig.faces, K, size, patch=cfg.render_patch)
+    raster = rasterize(out.vertices, rig.faces, K, size, patch=cfg.render_patch, lens=proj)
     silh = soft_silhouette(out.vertices, rig.faces, K, size, cfg.silh_sigma_px, raster=raster,
-                           vis_tol_mm=cfg.vis_tol_mm)
-    kp_px, _ = project(out.keypoints, K)
+                           vis_tol_mm=cfg.vis_tol_mm, lens=proj)
+    kp_px, _ = project(out.keypoints, K, lens=proj)
+    scale = 1.0 if lens is None else K[0, 0] / lens[0][0, 0]
     ext, ret = silhouette_loss(silh, labels, cfg)
-    terms = {"keypoints": keypoint_loss(kp_px, labels, cfg), "normals": normal_loss(raster, labels, cfg),
-             "depth": depth_loss(raster, labels, cfg), "silhouette": ext + ret, "prior": prior_loss(params, rig.layout)}
+    terms = keypoint_losses(kp_px, labels, cfg, scale) | {
+        "normals": normal_loss(raster, labels, cfg), "depth": depth_loss(raster, labels, cfg),
+        "silhouette": ext + ret, "prior": prior_loss(params, rig.layout)}
     total = sum(w * terms[k] for k, w in loss_weights(cfg).items())
     return terms | {"silhouette_extend": ext, "silhouette_retract": ret, "total": total}

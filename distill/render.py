@@ -12,6 +12,13 @@ denominators: their values are masked and their gradients are zero, never NaN.
 
 Pixel convention: OpenCV, origin at the top-left pixel's centre; pixel ``(row i, col j)`` has its
 centre at ``u = j, v = i``.
+
+Lens: every function takes ``lens = (K_full [3,3], dist [8])`` or ``None``. With a lens the
+vertices go through the full camera's OpenCV distortion (:func:`mvbench.camera.distort_normalized`,
+the same formula as everywhere else) and then the crop's affine map ``K_crop · K_full⁻¹``; the
+rasterizer then fills straight-edged triangles between the distorted vertices (a piecewise-linear
+approximation of the curved image of each triangle, exact at its vertices). ``None`` is the pinhole
+``K_crop`` (frames assumed undistorted).
 """
 
 from __future__ import annotations
@@ -43,12 +50,22 @@ class Raster(NamedTuple):
     bary: jax.Array
 
 
-def project(vertices, K, near_mm: float = 1.0):
-    """``[V,3]`` camera-frame mm → (``uv [V,2]`` px, ``z [V]`` clamped to ``near_mm``)."""
+def project(vertices, K, near_mm: float = 1.0, lens=None):
+    """``[V,3]`` camera-frame mm → (``uv [V,2]`` crop px, ``z [V]`` clamped to ``near_mm``).
+
+    ``K`` is the crop's pinhole intrinsics; ``lens = (K_full, dist)`` adds the full camera's
+    distortion (module docstring)."""
     z = jnp.maximum(vertices[:, 2], near_mm)
     xy = vertices[:, :2] / z[:, None]
-    uv = xy @ K[:2, :2].T + K[:2, 2]
-    return uv, z
+    if lens is None:
+        return xy @ K[:2, :2].T + K[:2, 2], z
+    from mvbench.camera import distort_normalized, pad_dist
+
+    K_full, dist = lens
+    xyd = distort_normalized(xy, pad_dist(dist, xp=jnp), xp=jnp)
+    A = K @ jnp.linalg.inv(K_full)                                   # full image px → crop px
+    M = A[:2, :2] @ K_full[:2, :2]
+    return xyd @ M.T + (A[:2, :2] @ K_full[:2, 2] + A[:2, 2]), z
 
 
 def _edge_bary(uv, p):
@@ -110,18 +127,19 @@ def vertex_normals(vertices, faces):
     return acc / jnp.sqrt(jnp.maximum(jnp.sum(acc * acc, -1, keepdims=True), 1e-20))
 
 
-def rasterize(vertices, faces, K, size, *, patch: int = 16, near_mm: float = 1.0) -> Raster:
+def rasterize(vertices, faces, K, size, *, patch: int = 16, near_mm: float = 1.0, lens=None) -> Raster:
     """Rasterize a triangle mesh into an ``size = (H, W)`` image.
 
     Args:
         vertices: ``[V,3]`` camera frame, mm; faces: ``[F,3]`` int; K: ``[3,3]`` pinhole intrinsics
-            (of the crop); size: static ``(H, W)``; patch: static max triangle footprint in px.
+            (of the crop); size: static ``(H, W)``; patch: static max triangle footprint in px;
+            lens: ``(K_full, dist)`` or None (module docstring).
 
     Returns:
         :class:`Raster`. Differentiable in ``vertices`` (and ``K``) through depth/normals/bary.
     """
     H, W = size
-    uv, z = project(vertices, K, near_mm)
+    uv, z = project(vertices, K, near_mm, lens)
     uv_d, z_d = jax.lax.stop_gradient(uv), jax.lax.stop_gradient(z)
     _, area = _edge_bary(uv_d[faces], jnp.zeros(2, uv.dtype))
     valid = jnp.all(jax.lax.stop_gradient(vertices)[faces][..., 2] > near_mm, -1) & (jnp.abs(area) > 1e-6)
@@ -152,18 +170,21 @@ def rasterize(vertices, faces, K, size, *, patch: int = 16, near_mm: float = 1.0
 
 
 def soft_silhouette(vertices, faces, K, size, sigma_px: float = 2.0, *, raster: Raster | None = None,
-                    vis_tol_mm: float = 15.0, patch: int = 16, near_mm: float = 1.0):
+                    vis_tol_mm: float = 15.0, patch: int = 16, near_mm: float = 1.0, lens=None,
+                    cull_back: bool = True):
     """Soft coverage ``[H,W]`` in [0, 1]: max over visible mesh vertices of Gaussian kernels.
 
-    A vertex is visible (detached) when it is used by a face, in front of ``near_mm`` and not more
-    than ``vis_tol_mm`` behind the z-buffer at its pixel (or its pixel is background / outside the
-    image). Each kernel is splatted over a ``(2⌈3σ⌉+1)²`` window with a scatter-max; the value is
-    differentiable in the vertex's projected position.
+    A vertex is visible (a hard, detached test) when it is used by a face, in front of ``near_mm``,
+    **front-facing** (``cull_back``: its area-weighted normal, whose side the faces' winding sets,
+    points toward the camera, ``n · v < 0``) and not more than ``vis_tol_mm`` behind the z-buffer at
+    its pixel (or its pixel is background / outside the image). Each kernel is splatted over a
+    ``(2⌈3σ⌉+1)²`` window with a scatter-max; the value is differentiable in the vertex's projected
+    position.
     """
     H, W = size
     if raster is None:
-        raster = rasterize(vertices, faces, K, size, patch=patch, near_mm=near_mm)
-    uv, z = project(vertices, K, near_mm)
+        raster = rasterize(vertices, faces, K, size, patch=patch, near_mm=near_mm, lens=lens)
+    uv, z = project(vertices, K, near_mm, lens)
     V = vertices.shape[0]
     used = jnp.zeros(V, bool).at[faces.ravel()].set(True)
     uvd = jax.lax.stop_gradient(uv)
@@ -172,6 +193,9 @@ def soft_silhouette(vertices, faces, K, size, sigma_px: float = 2.0, *, raster: 
     zb = jax.lax.stop_gradient(raster.depth)[jnp.clip(c[:, 1], 0, H - 1), jnp.clip(c[:, 0], 0, W - 1)]
     zv = jax.lax.stop_gradient(vertices[:, 2])
     visible = used & (zv > near_mm) & (~inimg | (zb <= 0) | (zv <= zb + vis_tol_mm))
+    if cull_back:
+        vd = jax.lax.stop_gradient(vertices)
+        visible = visible & (jnp.sum(vertex_normals(vd, faces) * vd, -1) < 0)
     r = int(np.ceil(3 * sigma_px))
     o = jnp.arange(-r, r + 1)
     ox, oy = [a.ravel() for a in jnp.meshgrid(o, o)]

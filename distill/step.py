@@ -19,7 +19,7 @@ import optax
 from distill.losses import TeacherLabels
 
 LABEL_FIELDS = TeacherLabels._fields  # keypoints, depth, normals, segmentation, mask, det_score
-BATCH_KEYS = ("tokens", "K") + LABEL_FIELDS
+BATCH_KEYS = ("tokens", "K", "K_full", "dist") + LABEL_FIELDS
 
 
 def lr_schedule(peak: float, warmup_steps: int):
@@ -46,7 +46,8 @@ def batch_loss(head, rig, batch: dict, loss_cfg):
 
     params = jax.vmap(head)(batch["tokens"])
     labels = TeacherLabels(*(batch[k] for k in LABEL_FIELDS))
-    terms = jax.vmap(lambda p, K, lab: compute_losses(rig, p, K, lab, loss_cfg))(params, batch["K"], labels)
+    terms = jax.vmap(lambda p, K, Kf, d, lab: compute_losses(rig, p, K, lab, loss_cfg, lens=(Kf, d)))(
+        params, batch["K"], batch["K_full"], batch["dist"], labels)
     terms = {k: jnp.mean(v) for k, v in terms.items()}
     return terms["total"], terms
 

@@ -2,7 +2,8 @@
 
 For each requested crop: the ground-truth pose (``ground_truth.npz`` + true calibration) is encoded
 under the rig, posed with :func:`distill.body.forward` in the camera frame and rasterized into the
-crop (:mod:`distill.crop`, :mod:`distill.render`). From the render:
+crop (:mod:`distill.crop`, :mod:`distill.render`) through the true camera's lens distortion (a
+real teacher sees the distorted frame). From the render:
 
 - **segmentation**: body-part classes from each pixel's triangle (dominant skinning joint); the head
   splits into face/neck (anterior) and hair (posterior, top) with the configured class ids;
@@ -106,14 +107,16 @@ def _frame_rng(seed: int, key: str, camera: str, frame: int) -> np.random.Genera
 
 
 @functools.partial(__import__("jax").jit, static_argnames=("size", "patch"))
-def _render(rig, params, K, size: tuple[int, int], patch: int):
-    """``(depth, normals, triangle, mask, keypoints [308,3])`` of the posed rig in the crop."""
+def _render(rig, params, K, K_full, dist, size: tuple[int, int], patch: int):
+    """``(depth, normals, triangle, mask, keypoints [308,3], keypoints uv [308,2])`` of the posed rig
+    in the crop, through the lens."""
     from distill.body import forward
-    from distill.render import rasterize
+    from distill.render import project, rasterize
 
     out = forward(rig, params)
-    r = rasterize(out.vertices, rig.faces, K, size, patch=patch)
-    return r.depth, r.normals, r.triangle, r.mask, out.keypoints
+    r = rasterize(out.vertices, rig.faces, K, size, patch=patch, lens=(K_full, dist))
+    uv, _ = project(out.keypoints, K, lens=(K_full, dist))
+    return r.depth, r.normals, r.triangle, r.mask, out.keypoints, uv
 
 
 class SyntheticTeacher:
@@ -147,13 +150,17 @@ class SyntheticTeacher:
             return None
         cam = true_camera(recording, camera)
         crop = CropCamera.from_bbox(np.asarray(bbox, np.float64), np.asarray(cam.K), size=tuple(crop_hw))
-        depth, normals, tri, mask, kp3d = (np.asarray(a) for a in _render(
+        from mvbench.camera import pad_dist
+
+        depth, normals, tri, mask, kp3d, uv = (np.asarray(a) for a in _render(
             self.rig, np.asarray(z[0], np.float32), np.asarray(crop.K, np.float32),
+            np.asarray(cam.K, np.float32), np.asarray(pad_dist(np.asarray(cam.dist, np.float64)), np.float32),
             size=tuple(int(v) for v in crop_hw), patch=int(self.config.render_patch)))
         rng = _frame_rng(self.config.seed, recording.id, camera, frame_index)
-        return self._corrupt(rng, crop, cam, depth, normals, tri, mask, kp3d, np.asarray(bbox, np.float32))
+        return self._corrupt(rng, crop, cam, depth, normals, tri, mask, kp3d, uv.astype(np.float64),
+                             np.asarray(bbox, np.float32))
 
-    def _corrupt(self, rng, crop, cam, depth, normals, tri, mask, kp3d, bbox) -> TeacherLabel:
+    def _corrupt(self, rng, crop, cam, depth, normals, tri, mask, kp3d, uv, bbox) -> TeacherLabel:
         c = self.config
         H, W = depth.shape
         px_per_full = float(crop.K[0, 0] / cam.K[0, 0])
@@ -165,8 +172,7 @@ class SyntheticTeacher:
         T = np.asarray(c.normal_transform, np.float64)
         n = normals @ T.T + rng.normal(0, 0.03, normals.shape)
         n = np.where(mask[..., None], n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-9), 0.0)
-        # keypoints: projection, visibility from the depth buffer, noise
-        uv = np.asarray(crop.K[:2, :2] @ (kp3d[:, :2] / kp3d[:, 2:3]).T).T + crop.K[:2, 2]
+        # keypoints: projection (through the lens), visibility from the depth buffer, noise
         ix = np.clip(np.round(uv[:, 0]).astype(int), 0, W - 1)
         iy = np.clip(np.round(uv[:, 1]).astype(int), 0, H - 1)
         inside = (uv[:, 0] > -0.5) & (uv[:, 0] < W - 0.5) & (uv[:, 1] > -0.5) & (uv[:, 1] < H - 0.5)
