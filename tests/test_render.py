@@ -181,3 +181,65 @@ def test_soft_silhouette_covers_the_rendered_mask():
     m = np.asarray(r.mask)
     assert s.min() >= 0 and s.max() <= 1
     assert s[m].mean() > 0.9 and s[~m].mean() < 0.1
+
+
+def test_back_faces_do_not_cover_the_silhouette():
+    """A lone sheet (nothing occludes it, so the depth test passes everywhere) covers the soft
+    silhouette when its winding faces the camera and not at all when it faces away; on a sphere
+    with the depth tolerance opened wide, the culled back hemisphere adds nothing."""
+    v, f = grid_plane(n=12, half=300.0)
+    Kj = jnp.asarray(K, jnp.float32)
+    va = jnp.asarray(v, jnp.float32)
+    # grid_plane's winding: normal (b − a) × (c − a) along +z, away from the camera
+    away = np.asarray(soft_silhouette(va, jnp.asarray(f), Kj, (H, W)))
+    toward = np.asarray(soft_silhouette(va, jnp.asarray(f[:, ::-1]), Kj, (H, W)))
+    no_cull = np.asarray(soft_silhouette(va, jnp.asarray(f), Kj, (H, W), cull_back=False))
+    assert away.max() == 0.0
+    assert toward.max() > 0.9 and toward.mean() > 0.3
+    np.testing.assert_array_equal(no_cull, toward)
+    # sphere: every vertex passes a 1 m depth tolerance; culling keeps only the front hemisphere's
+    vs, fs = sphere(200.0, (0.0, 0.0, 1000.0), 24, 48)
+    vsa, fsa = jnp.asarray(vs, jnp.float32), jnp.asarray(fs)
+    from distill.render import vertex_normals
+
+    front = np.sum(np.asarray(vertex_normals(vsa, fsa)) * vs, -1) < 0
+    # the analytic front: n·v < 0 ⇔ in front of the camera's tangent circle (z < 960 mm)
+    band = np.abs(vs[:, 2] - 960.0) < 10.0
+    assert np.array_equal(front[~band], vs[~band, 2] < 960.0)
+    wide = np.asarray(soft_silhouette(vsa, fsa, Kj, (H, W), sigma_px=1.5, vis_tol_mm=1e3))
+    ref = np.asarray(soft_silhouette(vsa[front], jnp.asarray(_faces_within(fs, front)), Kj, (H, W), sigma_px=1.5,
+                                     vis_tol_mm=1e3, cull_back=False))
+    np.testing.assert_allclose(wide, ref, atol=1e-6)
+
+
+def _faces_within(faces, keep):
+    """Faces whose three vertices are kept, re-indexed into the kept vertices."""
+    idx = np.cumsum(keep) - 1
+    sel = keep[faces].all(1)
+    return idx[faces[sel]]
+
+
+def test_lens_projection_matches_the_camera_model():
+    """With ``lens = (K_full, dist)`` the renderer projects exactly as mvbench.camera and
+    CropCamera.project (full OpenCV model, then the crop map), and the rasterized silhouette
+    moves with the distortion."""
+    from distill.crop import CropCamera
+    from distill.render import project
+    from mvbench.camera import pad_dist
+
+    K_full = np.array([[1300.0, 0, 955.0], [0, 1302.0, 545.0], [0, 0, 1]])
+    dist = pad_dist(np.array([-0.25, 0.1, 1e-3, -5e-4, -0.01]))
+    crop = CropCamera.from_bbox(np.array([1200.0, 600.0, 1500.0, 1000.0]), K_full, size=(H, W))
+    rng = np.random.default_rng(0)
+    pts = np.stack([rng.uniform(200, 500, 200), rng.uniform(50, 350, 200), rng.uniform(1400, 1600, 200)], -1)
+    uv, _ = project(jnp.asarray(pts), jnp.asarray(crop.K), lens=(jnp.asarray(K_full), jnp.asarray(dist)))
+    np.testing.assert_allclose(np.asarray(uv), crop.project(pts, dist), atol=1e-3)
+    assert np.abs(np.asarray(uv) - crop.project(pts)).max() > 1.0  # distortion moves crop px here
+    v, f = sphere(120.0, (350.0, 200.0, 1500.0), 12, 24)
+    lens = (jnp.asarray(K_full, jnp.float32), jnp.asarray(dist, jnp.float32))
+    r_lens = rasterize(jnp.asarray(v, jnp.float32), jnp.asarray(f), jnp.asarray(crop.K, jnp.float32), (H, W), lens=lens)
+    r_pin = rasterize(jnp.asarray(v, jnp.float32), jnp.asarray(f), jnp.asarray(crop.K, jnp.float32), (H, W))
+    ys, xs = np.nonzero(np.asarray(r_lens.mask))
+    c_pred = crop.project(np.array([[350.0, 200.0, 1500.0]]), dist)[0]
+    assert np.hypot(xs.mean() - c_pred[0], ys.mean() - c_pred[1]) < 1.0
+    assert (np.asarray(r_lens.mask) != np.asarray(r_pin.mask)).sum() > 20

@@ -1,4 +1,5 @@
-"""``mvbench distill train CONFIG.toml``: the distillation trainer (DESIGN §8)."""
+"""``mvbench distill train CONFIG.toml`` (the distillation trainer, DESIGN §8) and ``mvbench distill
+sweep CONFIG.toml`` (the shape/scale-constraint ablation, :mod:`distill.sweep`)."""
 
 from __future__ import annotations
 
@@ -33,6 +34,42 @@ def train(
                + (f" (val loss {val:.4g})" if val is not None else "")
                + f"; frames accepted {result.counts.get('accepted', 0)}, rejected "
                f"{sum(v for k, v in result.counts.items() if k.startswith('rejected'))}")
+
+
+def _floats(text: str, option: str) -> list[float]:
+    from mvbench.errors import InputError
+
+    try:
+        return [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise InputError(None, f"{option} must be comma-separated numbers, got {text!r}") from None
+
+
+@distill_app.command("sweep")
+def sweep(
+    config: Path = typer.Argument(..., help="trainer config TOML (its cohort, objective and schedule)"),
+    lambda_ss: str = typer.Option("0.05,0.005,0", "--lambda-ss", help="comma-separated λ_ss of the trained-readout runs"),
+    masked: bool = typer.Option(True, "--masked/--no-masked", help="also train the masked-readout (reported) run"),
+    rebalance: Optional[str] = typer.Option(
+        None, "--rebalance", help="multiply w_normal, w_depth, w_silh of the trained-readout runs, e.g. "
+                                  "26,128,100 (the paper's); 'paper' for those"),
+    out: Optional[Path] = typer.Option(None, "--out", help="sweep directory (default: runs/<config name>-sweep)"),
+    steps: Optional[int] = typer.Option(None, "--steps", min=1, help="updates per run (overrides [optim] steps)"),
+    no_progress: bool = typer.Option(False, "--no-progress", help="no progress bars"),
+) -> None:
+    """Train the masked run and one trained-readout run per λ_ss, evaluate each at its final
+    checkpoint against the base head, write the ablation and loss-composition tables."""
+    from distill.config import load_config
+    from distill.sweep import PAPER_REBALANCE, sweep as run_sweep
+
+    cfg = load_config(config)
+    factors = None
+    if rebalance is not None:
+        factors = PAPER_REBALANCE if rebalance.strip().lower() == "paper" else _floats(rebalance, "--rebalance")
+    path = run_sweep(cfg, out if out is not None else Path("runs") / f"{config.stem}-sweep",
+                     _floats(lambda_ss, "--lambda-ss"), masked=masked, rebalance=factors, steps=steps,
+                     progress=not no_progress, echo=typer.echo)
+    typer.echo(f"sweep: tables in {path}")
 
 
 app.add_typer(distill_app, name="distill")
