@@ -51,7 +51,9 @@ class DataConfig:
 
 @dataclasses.dataclass
 class LoaderConfig:
-    """The online loader (method: interleaved recordings, strided short runs, per-recording cap)."""
+    """The online loader (method: interleaved recordings, strided short runs, per-recording cap) and
+    its augmentation: crop-scale/shift jitter and photometric jitter of the features' input (which
+    sources can have which: :mod:`distill.augment`)."""
 
     stride: int = _f(10, lo=1, doc="sample every stride-th frame (frame_index % stride == 0)")
     run_length: int = _f(4, lo=1, doc="temporally adjacent sampled frames per run")
@@ -60,7 +62,10 @@ class LoaderConfig:
     val_fraction: float = _f(0.1, lo=0.0, hi=0.9, doc="fraction of training subjects held out for validation (at least one)")
     crop_scale_jitter: float = _f(0.1, lo=0.0, hi=0.5, doc="bbox scale factor drawn from exp(U(-j, j))")
     crop_shift_jitter: float = _f(0.05, lo=0.0, hi=0.5, doc="bbox centre shift, fraction of its size")
-    photometric_jitter: float = _f(0.1, lo=0.0, hi=1.0, doc="brightness/contrast jitter for sources that read images (the built-in ones have none)")
+    brightness_jitter: float = _f(0.1, lo=0.0, hi=1.0, doc="photometric: additive brightness U(-j, j) (image in [0, 1])")
+    contrast_jitter: float = _f(0.2, lo=0.0, hi=1.0, doc="photometric: contrast gain exp(U(-j, j))")
+    colour_jitter: float = _f(0.1, lo=0.0, hi=1.0, doc="photometric: per-channel gain exp(U(-j, j))")
+    blur_max_px: float = _f(1.0, lo=0.0, hi=10.0, doc="photometric: Gaussian blur sigma U(0, b) crop px")
     max_rejections: int = _f(1000, lo=1, doc="consecutive gate rejections before the loader gives up")
 
 

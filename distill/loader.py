@@ -9,7 +9,9 @@ subject, :func:`distill.sampling.split_subjects`) gives a fixed validation set. 
 2. teacher labels for that crop; the detection gate (score, mask area, frame edge) then the
    teacher gate (mask vs body segmentation) of :mod:`distill.gating`; a rejected frame is skipped
    and does not count toward the recording's cap;
-3. the pose token from the feature source (a NaN token skips the frame).
+3. the pose token from the feature source (a NaN token skips the frame), for training samples with
+   a photometric draw (:mod:`distill.augment`; its own random stream, so labels and the schedule do
+   not depend on it) handed to sources that take one.
 
 Deterministic for a seed; :meth:`OnlineLoader.state_dict` (RNG + schedule cursors + counters) is
 JSON-able and saved in checkpoints.
@@ -123,21 +125,29 @@ class OnlineLoader:
         L = cfg.loader
         self.schedule = Schedule(self._train, L.stride, L.run_length, L.recording_cap, L.interleave, cfg.train.seed)
         self._rng = np.random.default_rng([cfg.train.seed, 17])
+        self._aug_rng = np.random.default_rng([cfg.train.seed, 23])
         self.counts = {"accepted": 0, "rejected_detection": 0, "rejected_teacher": 0, "no_label": 0, "no_token": 0}
         self._val_cache: list | None = None
 
     # -- state --------------------------------------------------------------------------------
     def state_dict(self) -> dict:
-        return dict(schedule=self.schedule.state_dict(), rng=self._rng.bit_generator.state, counts=dict(self.counts))
+        return dict(schedule=self.schedule.state_dict(), rng=self._rng.bit_generator.state,
+                    aug_rng=self._aug_rng.bit_generator.state, counts=dict(self.counts))
 
     def load_state_dict(self, state: dict) -> None:
         self.schedule.load_state_dict(state["schedule"])
         self._rng.bit_generator.state = state["rng"]
+        if "aug_rng" in state:
+            self._aug_rng.bit_generator.state = state["aug_rng"]
         self.counts = dict(state["counts"])
 
     # -- one frame ----------------------------------------------------------------------------
-    def make_sample(self, key: str, camera: str, frame: int, rng: np.random.Generator | None):
-        """Crop, label, gate and tokenise one frame; ``(sample dict, None)`` or ``(None, reason)``."""
+    def make_sample(self, key: str, camera: str, frame: int, rng: np.random.Generator | None,
+                    aug_rng: np.random.Generator | None = None):
+        """Crop, label, gate and tokenise one frame; ``(sample dict, None)`` or ``(None, reason)``.
+
+        ``rng`` draws the crop jitter (None: no jitter); ``aug_rng`` the photometric augmentation
+        handed to feature sources that take one (None: none). The sample's ``augment`` records it."""
         from distill import gating
         from distill.crop import CropCamera
 
@@ -160,14 +170,21 @@ class OnlineLoader:
             return None, "rejected_detection"
         if not gating.accept_teacher(label.mask, label.segmentation, min_iou=g.min_iou, min_inside=g.min_inside):
             return None, "rejected_teacher"
-        tok = self.features.tokens(info.recording, camera, np.array([frame]), np.asarray(label.bbox)[None])[0]
+        aug = None
+        if aug_rng is not None and getattr(self.features, "takes_augment", False):
+            from distill.augment import sample_photometric
+
+            L = self.cfg.loader
+            aug = sample_photometric(aug_rng, L.brightness_jitter, L.contrast_jitter, L.colour_jitter, L.blur_max_px)
+        kw = {"augment": [aug]} if getattr(self.features, "takes_augment", False) else {}
+        tok = self.features.tokens(info.recording, camera, np.array([frame]), np.asarray(label.bbox)[None], **kw)[0]
         if not np.all(np.isfinite(tok)):
             return None, "no_token"
         return dict(tokens=np.asarray(tok, np.float32), K=np.asarray(crop.K, np.float32),
                     K_full=np.asarray(info.K[camera], np.float32), dist=np.asarray(info.dist[camera], np.float32),
                     keypoints=label.keypoints, depth=label.depth, normals=label.normals,
                     segmentation=label.segmentation, mask=label.mask, det_score=np.float32(label.det_score),
-                    meta=(key, camera, int(frame))), None
+                    meta=(key, camera, int(frame)), augment=aug), None
 
     # -- batches ------------------------------------------------------------------------------
     def next_batch(self, n: int) -> dict:
@@ -175,7 +192,7 @@ class OnlineLoader:
         out, misses = [], 0
         while len(out) < n:
             rec, cam, frame = self.schedule.next()
-            sample, reason = self.make_sample(self.schedule.recordings[rec].key, cam, frame, self._rng)
+            sample, reason = self.make_sample(self.schedule.recordings[rec].key, cam, frame, self._rng, self._aug_rng)
             if sample is None:
                 self.counts[reason] += 1
                 misses += 1
@@ -209,7 +226,8 @@ class OnlineLoader:
 
 
 def stack(samples: list[dict]) -> dict:
-    """Stack per-sample dicts into arrays with a leading batch axis; ``meta`` stays a list."""
-    out = {k: np.stack([s[k] for s in samples]) for k in samples[0] if k != "meta"}
+    """Stack per-sample dicts into arrays with a leading batch axis; ``meta`` and ``augment`` stay lists."""
+    out = {k: np.stack([s[k] for s in samples]) for k in samples[0] if k not in ("meta", "augment")}
     out["meta"] = [s["meta"] for s in samples]
+    out["augment"] = [s.get("augment") for s in samples]
     return out

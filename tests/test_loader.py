@@ -228,3 +228,80 @@ def test_cached_and_callable_features(small, tmp_path):
     assert fn.tokens(rec, "cam01", fi, np.zeros((8, 4))).shape == (8, 32)
     with pytest.raises(InputError, match="returned"):
         CallableFeatures(lambda r, c, f, b: np.zeros((1, 5)), 32).tokens(rec, "cam01", fi, np.zeros((8, 4)))
+
+
+def _pattern_features(calls):
+    """A callable feature source that 'reads' a crop image (a fixed pattern per frame), applies the
+    loader's photometric draw to it, and returns image statistics as the token."""
+    from distill.augment import apply_photometric
+    from distill.features.callable import CallableFeatures
+
+    def fn(recording, camera, frame_index, bbox, augment):
+        calls.append((np.array(bbox), list(augment)))
+        out = []
+        for f, a in zip(frame_index, augment):
+            yy, xx = np.mgrid[0:32, 0:24]
+            img = np.stack([(xx + f) % 7 / 7.0, (yy % 5) / 5.0, ((xx + yy) % 3) / 3.0], -1).astype(np.float32) * 0.8 + 0.1
+            img = apply_photometric(img, a)
+            hf = np.abs(np.diff(img, axis=1)).mean()
+            out.append(np.r_[img.mean((0, 1)), img.std(), hf, np.zeros(27)])
+        return np.asarray(out, np.float32)
+
+    return CallableFeatures(fn, 32, name="pattern")
+
+
+def test_augmentation_changes_the_input_not_the_labels(small):
+    from distill import components
+    from distill.loader import OnlineLoader
+
+    cfg, cohort, _ = small
+    calls = []
+    loader = OnlineLoader(cfg, cohort, components.make_teacher(cfg), _pattern_features(calls))
+    key = loader._train[0].key
+    cam, frames = next(iter(loader._train[0].frames.items()))
+    frame = int(frames[frames % 10 == 0][0])
+    plain, _ = loader.make_sample(key, cam, frame, None, None)
+    aug, _ = loader.make_sample(key, cam, frame, None, np.random.default_rng(5))
+    assert plain["augment"] is None and aug["augment"] is not None and not aug["augment"].identity
+    for k in ("keypoints", "depth", "normals", "segmentation", "mask", "K"):   # labels and crop unchanged
+        np.testing.assert_array_equal(plain[k], aug[k])
+    assert np.abs(plain["tokens"] - aug["tokens"]).max() > 1e-3               # the input changed
+    # crop-scale jitter: the features get the jittered box; labels are made for that crop, so the
+    # teacher's keypoints are the same points of the image (noise is drawn in image px per frame)
+    from distill.crop import CropCamera
+
+    jit, _ = loader.make_sample(key, cam, frame, np.random.default_rng(1), None)
+    assert not np.allclose(calls[-1][0], calls[0][0])
+    K_full = loader._info[key].K[cam]
+    full = []
+    for s, box in ((plain, calls[0][0][0]), (jit, calls[-1][0][0])):
+        crop = CropCamera.from_bbox(box, K_full, size=tuple(cfg.data.crop_hw))
+        full.append(crop.to_full(s["keypoints"][:, :2]))
+    ok = (plain["keypoints"][:, 2] > 0.6) & (jit["keypoints"][:, 2] > 0.6)
+    assert ok.sum() > 30
+    assert np.median(np.linalg.norm(full[0][ok] - full[1][ok], axis=-1)) < 0.5
+
+
+def test_photometric_draws_act_as_configured():
+    from distill.augment import Photometric, apply_photometric, sample_photometric
+
+    rng = np.random.default_rng(0)
+    img = rng.uniform(0.2, 0.8, (40, 30, 3)).astype(np.float32)
+    assert apply_photometric(img, Photometric()) is img and apply_photometric(img, None) is img
+    brighter = apply_photometric(img, Photometric(brightness=0.1))
+    np.testing.assert_allclose(brighter, img + 0.1, atol=1e-6)
+    flat = apply_photometric(img, Photometric(contrast=0.5))
+    assert flat.std() == pytest.approx(0.5 * img.std(), rel=1e-4)
+    np.testing.assert_allclose(flat.mean((0, 1)), img.mean((0, 1)), atol=1e-6)
+    red = apply_photometric(img, Photometric(colour=(1.2, 1.0, 1.0)))
+    np.testing.assert_allclose(red[..., 0], np.clip(img[..., 0] * 1.2, 0, 1), atol=1e-6)
+    np.testing.assert_allclose(red[..., 1:], img[..., 1:], atol=1e-6)
+    blurred = apply_photometric(img, Photometric(blur_px=1.5))
+    assert np.abs(np.diff(blurred, axis=0)).mean() < 0.5 * np.abs(np.diff(img, axis=0)).mean()
+    u8 = (img * 255).astype(np.uint8)
+    out = apply_photometric(u8, Photometric(brightness=0.05))
+    assert out.dtype == np.uint8 and int(out.astype(int).mean() - u8.astype(int).mean()) in (12, 13)
+    draws = [sample_photometric(rng, 0.1, 0.2, 0.1, 1.0) for _ in range(200)]
+    assert max(abs(d.brightness) for d in draws) <= 0.1 and all(np.exp(-0.2) <= d.contrast <= np.exp(0.2) for d in draws)
+    assert all(0 <= d.blur_px <= 1.0 for d in draws) and len({d.colour for d in draws}) == 200
+    assert sample_photometric(rng, 0, 0, 0, 0).identity

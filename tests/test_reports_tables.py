@@ -153,10 +153,10 @@ def test_ablation_table_bold_per_column():
     assert body["ours"][0].endswith("\\*\\*\\*")  # 11/11 improve: p = 2/2048
 
 
-PAPER_LOSS = [  # seed paper, Table 3: term, value, weight → % of total
-    ("kpt_major", 2.37, 1.0, 32.6), ("kpt_head", 2.40, 1.0, 33.0), ("kpt_body", 3.43, 0.5, 23.6),
-    ("kpt_face", 6.57, 0.1, 9.0), ("normal", 0.185, 0.5, 1.3), ("silh", 0.243, 0.1, 0.3),
-    ("depth", 0.037, 0.5, 0.3),
+LOG_TERMS = [  # a hand-made log (term, value, weight → % of the total 8.0); the table from a real
+    # training run's log is tested in tests/test_train.py
+    ("kpt_major", 3.0, 1.0, 37.5), ("kpt_head", 2.0, 1.0, 25.0), ("kpt_body", 4.0, 0.5, 25.0),
+    ("kpt_face", 6.0, 0.1, 7.5), ("normals", 0.4, 0.5, 2.5), ("silhouette", 2.0, 0.1, 2.5),
 ]
 
 
@@ -166,13 +166,13 @@ def _log_rows():
         for split in ("train", "val"):
             scale = 1.0 if (step == 200 and split == "val") else 3.0
             rows += [{"step": step, "split": split, "term": t, "value": v * scale, "weight": w}
-                     for t, v, w, _ in PAPER_LOSS]
-            rows.append({"step": step, "split": split, "term": "total", "value": 7.3, "weight": 1})
+                     for t, v, w, _ in LOG_TERMS]
+            rows.append({"step": step, "split": split, "term": "total", "value": 8.0, "weight": 1})
     return rows
 
 
 @pytest.mark.parametrize("fmt", ["csv", "jsonl"])
-def test_loss_composition_reproduces_paper(tmp_path, fmt):
+def test_loss_composition_of_a_log(tmp_path, fmt):
     path = tmp_path / f"log.{fmt}"
     rows = _log_rows()
     if fmt == "csv":
@@ -182,15 +182,15 @@ def test_loss_composition_reproduces_paper(tmp_path, fmt):
         path.write_text("\n".join(json.dumps(r) for r in rows) + "\n")
     comp = loss_composition(read_train_log(path))  # default: val, last step (200)
     assert comp.attrs == {"split": "val", "step": 200}
-    assert comp["weighted"].tolist() == pytest.approx([v * w for _, v, w, _ in PAPER_LOSS])
-    assert comp["percent"].round(1).tolist() == [p for *_, p in PAPER_LOSS]
+    assert comp["weighted"].tolist() == pytest.approx([v * w for _, v, w, _ in LOG_TERMS])
+    assert comp["percent"].round(1).tolist() == [p for *_, p in LOG_TERMS]
     assert comp["percent"].sum() == pytest.approx(100.0)
     md = to_markdown(loss_table(comp))
     rows_md = assert_valid_markdown(md)
-    assert rows_md[2] == ["kpt\\_major", "2.37", "1", "2.37", "32.6"]
-    assert rows_md[-1][0] == "**Total**" and rows_md[-1][3] == "**7.28**"
+    assert rows_md[2] == ["kpt\\_major", "3", "1", "3", "37.5"]
+    assert rows_md[-1][0] == "**Total**" and rows_md[-1][3] == "**8**"
     train = loss_composition(read_train_log(path), split="train", step=100)
-    assert train["value"].iloc[0] == pytest.approx(3 * 2.37)
+    assert train["value"].iloc[0] == pytest.approx(3 * 3.0)
 
 
 def test_train_log_missing_column(tmp_path):

@@ -119,6 +119,30 @@ def test_logs_have_the_reports_schema(runs):
     assert comp["percent"].sum() == pytest.approx(100.0)
 
 
+def test_loss_composition_table_from_a_real_log(runs):
+    """The loss-composition table (the paper's Table 3) from a real run's log: one row per keypoint
+    group and dense term with the objective's weights, values as the trainer logged them, the
+    weighted rows summing to the logged total."""
+    from distill.config import core_loss_config
+    from distill.losses import loss_weights
+    from reports.losses import loss_composition, loss_table, read_train_log
+    from reports.render import to_markdown
+
+    cfg, root, res, _ = runs
+    comp = loss_composition(read_train_log(root / "a" / "log.csv"), split="val")
+    weights = loss_weights(core_loss_config(cfg))
+    assert comp["term"].tolist() == list(weights)
+    assert comp["term"].tolist()[:4] == ["kpt_major", "kpt_head", "kpt_body", "kpt_face"]
+    assert comp["weight"].tolist() == pytest.approx(list(weights.values()))
+    assert comp["weight"].tolist()[:7] == pytest.approx([1.0, 1.0, 0.5, 0.1, 0.5, 0.5, 0.1])
+    assert comp["value"].tolist() == pytest.approx([res.val_terms[k] for k in weights], rel=1e-6)
+    assert comp["weighted"].sum() == pytest.approx(res.val_terms["total"], rel=1e-5)
+    # keypoints dominate the published objective, as in the paper (their share there: 98 %)
+    kpt = comp[comp["term"].str.startswith("kpt_")]["percent"].sum()
+    assert kpt > 80.0
+    assert "kpt\\_face" in to_markdown(loss_table(comp))
+
+
 def test_kill_and_resume_is_bit_identical(runs):
     from distill.checkpoint import Checkpoint, latest_checkpoint
 
@@ -132,18 +156,30 @@ def test_kill_and_resume_is_bit_identical(runs):
         assert np.array_equal(x, y)
     assert ca.loader_state == cb.loader_state
     steps_b = [int(r["step"]) for r in csv.DictReader(open(root / "b" / "log.csv")) if r["split"] == "train"]
-    assert sorted(set(steps_b)) == [1, 2, 3, 4] and len(steps_b) == len(set(steps_b)) * 6
+    n_rows = len(list(csv.DictReader(open(root / "a" / "log.csv")))) // 6  # 4 train + 2 val steps logged
+    assert sorted(set(steps_b)) == [1, 2, 3, 4] and len(steps_b) == len(set(steps_b)) * n_rows
 
 
-def test_shape_scale_rows_train_in_lambda_mode(cohort, tmp_path):
+def test_strong_prior_pulls_shape_and_scale_toward_the_prior(cohort, tmp_path):
+    """Trained readout (λ_ss mode): the shape/scale rows change, and under a strong λ_ss the predicted
+    shape/scale coefficients (the prior term ‖shape‖² + ‖scale‖², on the validation frames) fall
+    below the base head's, and far below an otherwise identical run without the prior (which the
+    infant data pull the other way: measured base 6.8, λ 5 → 4.8, λ 0 → 10.8)."""
     from distill import components
     from distill.train import train
 
-    cfg = _cfg(cohort, train={"train_shape_scale": True}, loss={"lambda_ss": 0.01})
-    res = train(cfg, tmp_path / "run", steps=2)
-    base = components.base_head_for(cfg.absolute())
+    over = dict(optim={"lr": 3e-3, "steps": 8, "warmup_steps": 1}, train={"train_shape_scale": True, "val_every": 8})
+    strong_cfg = _cfg(cohort, loss={"lambda_ss": 5.0}, **over)
+    strong = train(strong_cfg, tmp_path / "strong")
+    free = train(_cfg(cohort, loss={"lambda_ss": 0.0}, **over), tmp_path / "free")
+    rows = list(csv.DictReader(open(tmp_path / "strong" / "log.csv")))
+    start = next(float(r["value"]) for r in rows if r["split"] == "val" and r["step"] == "0" and r["term"] == "prior")
+    print("prior: base", start, "strong", strong.val_terms["prior"], "free", free.val_terms["prior"])
+    assert strong.val_terms["prior"] < 0.8 * start
+    assert strong.val_terms["prior"] < 0.6 * free.val_terms["prior"]
+    base = components.base_head_for(strong_cfg.absolute())
     ss = _ss_rows(base.layout)
-    assert np.abs(np.asarray(base.lin2.weight)[ss] - np.asarray(res.head.lin2.weight)[ss]).max() > 0
+    assert np.abs(np.asarray(base.lin2.weight)[ss] - np.asarray(strong.head.lin2.weight)[ss]).max() > 0
 
 
 def test_resume_without_checkpoint_is_an_input_error(cohort, tmp_path):

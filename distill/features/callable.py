@@ -1,5 +1,9 @@
 """Tokens from a user factory: ``module:pkg.mod:factory`` → ``factory()`` returns a function
-``fn(recording, camera, frame_index [T], bbox [T, 4]) -> [T, D]`` (or an object with ``tokens``)."""
+``fn(recording, camera, frame_index [T], bbox [T, 4]) -> [T, D]`` (or an object with ``tokens``).
+
+A function with an ``augment`` parameter also receives the loader's photometric draw per frame
+(``augment=[Photometric | None, ...]``, :mod:`distill.augment`) and applies it to the crop it reads
+(:func:`distill.augment.apply_photometric`) before its backbone."""
 
 from __future__ import annotations
 
@@ -19,9 +23,17 @@ class CallableFeatures:
             raise InputError(None, f"feature factory gave {type(fn).__name__}, not a callable")
         self.token_dim = int(token_dim)
         self.name = name
+        import inspect
 
-    def tokens(self, recording, camera, frame_index, bbox) -> np.ndarray:
-        out = np.asarray(self._fn(recording, camera, np.asarray(frame_index), np.asarray(bbox)), np.float32)
+        try:
+            self.takes_augment = "augment" in inspect.signature(self._fn).parameters
+        except (TypeError, ValueError):
+            self.takes_augment = False
+
+    def tokens(self, recording, camera, frame_index, bbox, augment=None) -> np.ndarray:
+        kw = {"augment": list(augment) if augment is not None else [None] * len(frame_index)} \
+            if self.takes_augment else {}
+        out = np.asarray(self._fn(recording, camera, np.asarray(frame_index), np.asarray(bbox), **kw), np.float32)
         if out.shape != (len(frame_index), self.token_dim):
             raise InputError(None, f"feature function {self.name} returned {out.shape}, expected "
                                    f"({len(frame_index)}, {self.token_dim})")
