@@ -156,7 +156,10 @@ def test_kill_and_resume_is_bit_identical(runs):
         assert np.array_equal(x, y)
     assert ca.loader_state == cb.loader_state
     steps_b = [int(r["step"]) for r in csv.DictReader(open(root / "b" / "log.csv")) if r["split"] == "train"]
-    n_rows = len(list(csv.DictReader(open(root / "a" / "log.csv")))) // 6  # 4 train + 2 val steps logged
+    from distill.config import core_loss_config
+    from distill.losses import loss_weights
+
+    n_rows = len(loss_weights(core_loss_config(runs[0]))) + 1                 # every weighted term + total
     assert sorted(set(steps_b)) == [1, 2, 3, 4] and len(steps_b) == len(set(steps_b)) * n_rows
 
 
