@@ -338,11 +338,21 @@ def dump_config(cfg: Config) -> str:
     return tomli_w.dumps(cfg.to_dict())
 
 
+#: keys earlier versions wrote and this one no longer has (a checkpoint's stored config may hold them)
+REMOVED_KEYS = {"loader": ("photometric_jitter",), "loss": ("kpt_w_body",)}
+
+
 def config_from_text(text: str, base_dir: str = "") -> Config:
-    """Parse TOML text written by :func:`dump_config` (e.g. from a checkpoint)."""
+    """Parse TOML text written by :func:`dump_config` (e.g. from a checkpoint); keys of
+    :data:`REMOVED_KEYS` are dropped, so older checkpoints stay readable."""
     from mvbench.calibfiles._toml import tomllib
 
-    return config_from_dict(tomllib.loads(text), path=None, base_dir=base_dir)
+    data = tomllib.loads(text)
+    for sec, keys in REMOVED_KEYS.items():
+        for k in keys:
+            if isinstance(data.get(sec), dict):
+                data[sec].pop(k, None)
+    return config_from_dict(data, path=None, base_dir=base_dir)
 
 
 def core_loss_config(cfg: Config):

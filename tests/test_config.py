@@ -76,3 +76,14 @@ def test_cli_rejects_a_bad_config_with_exit_code_2(tmp_path, capsys):
     p = _write(tmp_path, "[optim]\nlrr = 1.0\n")
     assert main(["distill", "train", str(p), "--no-progress"]) == 2
     assert "optim.lrr" in capsys.readouterr().err
+
+
+def test_removed_keys_are_dropped_from_checkpoint_configs_only(tmp_path):
+    """An older checkpoint's stored config (photometric_jitter, kpt_w_body) still reads; a user's
+    config file with those keys is told they are unknown."""
+    text = dump_config(Config()).replace("[loader]\n", "[loader]\nphotometric_jitter = 0.1\n", 1) \
+                                .replace("[loss]\n", "[loss]\nkpt_w_body = 0.5\n", 1)
+    assert "photometric_jitter" in text and "kpt_w_body" in text
+    assert config_from_text(text).to_dict() == Config().to_dict()
+    with pytest.raises(InputError, match="photometric_jitter"):
+        load_config(_write(tmp_path, text))
