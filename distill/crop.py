@@ -4,8 +4,13 @@ The crop is a pure change of intrinsics (no rotation): the camera frame is the f
 Pixel convention (DESIGN §3): origin at the top-left pixel's centre, so pixel ``i`` covers
 ``[i − ½, i + ½]``. A crop box ``(x0, y0, w, h)`` is given in those continuous full-image
 coordinates; ``x0`` is the box's left edge; crop pixel ``j`` has its centre at ``x0 + (j + ½)·w/W``.
-Distortion: :meth:`CropCamera.project` can apply the full camera's OpenCV distortion before the
-crop mapping (exact for keypoints); the renderer uses the pinhole ``K`` (frames assumed undistorted).
+Distortion: the crops are of the **distorted** frame (what a teacher sees), and training projects
+through the full lens model: :meth:`CropCamera.project` with ``dist`` and the renderer's
+``lens = (K_full, dist)`` (:mod:`distill.render`) both apply :func:`mvbench.camera.distort_normalized`
+before the crop mapping — exact at keypoints and mesh vertices, piecewise linear inside each
+triangle. ``[loss] lens = false`` falls back to the pinhole ``K`` (frames assumed undistorted).
+Measured on the synthetic cohort (k1 −0.3…−0.1, infant near the image centre): the lens moves body
+keypoints by 0.4 image px median, 2.6 px at the 95th percentile (0.02 / 0.11 px of a 48×36 crop).
 """
 
 from __future__ import annotations
