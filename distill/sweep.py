@@ -120,9 +120,9 @@ def sweep(cfg, out: str | os.PathLike, lambdas: Sequence[float] = (0.05, 0.005, 
           f"cohort `{cfg.resolve(cfg.data.cohort)}`\n",
           "| run | readout | λ_ss | dense weights (normal, depth, silh) |", "|---|---|---|---|"]
     for run in runs:
-        l = run_config(cfg, run, rebalance).loss
+        lc = run_config(cfg, run, rebalance).loss
         md.append(f"| {run.name} | {'trained' if run.train_shape_scale else 'masked'} | "
-                  f"{run.lambda_ss:g} | {l.w_normal:g}, {l.w_depth:g}, {l.w_silh:g} |")
+                  f"{run.lambda_ss:g} | {lc.w_normal:g}, {lc.w_depth:g}, {lc.w_silh:g} |")
     md += ["", "## Ablation (held-out infants)\n", (report_dir / "ablation.md").read_text()
            if (report_dir / "ablation.md").is_file() else "(one run: no ablation table)\n"]
     md.append("## Loss composition (last validation step of each run's own log)\n")

@@ -32,7 +32,20 @@ def test_quick_demo_end_to_end_and_cached_rerun(tmp_path, capsys):
     wide = per_infant[per_infant.metric == "pck10_body"].pivot(index="subject", columns="model", values="value")
     assert len(wide) == 6
     np.testing.assert_allclose(wide["sapiens"], 1.0)  # the reference against itself
-    assert wide["distilled"].median() > wide["base"].median()  # distillation moves toward the teacher
+    # the published objective (measured 2026-12-16, seed 0: body PCK@10 0.111 → 0.202, PA-MPJPE core11
+    # 21.7 → 16.3 mm, every infant better on both, Wilcoxon p = 0.031, the smallest p 6 pairs allow)
+    assert 0.10 < wide["base"].median() < 0.125 and 0.18 < wide["distilled"].median() < 0.225
+    assert (wide["distilled"] > wide["base"]).all()
+    mm = per_infant[per_infant.metric == "pa_mpjpe_core11_mm"].pivot(index="subject", columns="model", values="value")
+    assert 20.0 < mm["base"].median() < 23.5 and 15.0 < mm["distilled"].median() < 17.5
+    assert (mm["distilled"] < mm["base"]).all()
+    head = steps["report"]["result"]["headline"]
+    assert head["pck10_body"]["p"] < 0.05 and head["pa_mpjpe_core11_mm"]["p"] < 0.05
+    # the loss composition from the run's own log: the keypoint groups dominate (paper: 98 %)
+    from reports.losses import loss_composition, read_train_log
+
+    comp = loss_composition(read_train_log(out / "runs" / "distilled" / "log.csv"), split="val")
+    assert comp[comp.term.str.startswith("kpt_")]["percent"].sum() > 85.0
     index = (out / "report" / "index.md").read_text()
     assert "slopes_distilled.png" in index and (out / "report" / "losses.md").exists()
 
