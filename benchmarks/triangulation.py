@@ -2,7 +2,7 @@
 
 Synthetic 8-camera ring rig with lens distortion, ≥ 20,000 points, 1 px Gaussian noise, with and
 without 5 % gross outliers (20–200 px) that carry mid confidence (0.5–0.75; inliers 0.5–1.0).
-Every method sees the same detections; times are the best of ``--repeat`` warm runs (after one
+Every mvbench DLT is the homogeneous one (as aniposelib's). Every method sees the same detections; times are the best of ``--repeat`` warm runs (after one
 warm-up call; the methods interleaved round by round) on the same machine in one process; errors are 3D distances to the ground truth (mm).
 mvbench's kernels run on all cores (numba ``prange``, ``NUMBA_NUM_THREADS`` to change);
 aniposelib 0.8's triangulation is a jax-``vmap``'d per-point SVD (XLA CPU, free to use all cores).
@@ -151,8 +151,8 @@ def main(argv=None):
         X, kp, out = make_data(rig, args.points, outliers)
         methods = {
             "mvbench dlt": lambda: triangulate(rig, kp, method="dlt").points,
-            "mvbench robust (refine, default)": lambda: triangulate(rig, kp).points,
-            "mvbench robust refine=False (published)": lambda: triangulate(rig, kp, refine=False).points,
+            "mvbench robust (published, default)": lambda: triangulate(rig, kp).points,
+            "mvbench robust refine=True (adaptive σ_px)": lambda: triangulate(rig, kp, refine=True).points,
             "oracle DLT (told the outliers)": lambda: triangulate_weighted(rig, kp, (~out).astype(float)).points,
         }
         if cg is not None:
@@ -178,11 +178,12 @@ def main(argv=None):
         rate = {name: r for name, r, *_ in rows}
         peer = rate.get("aniposelib CameraGroup.triangulate")
         if peer:
-            ratios.append((outliers, rate["mvbench robust (refine, default)"] / peer, rate["mvbench dlt"] / peer))
-    for outliers, robust, dlt in ratios:
+            ratios.append((outliers, rate["mvbench robust (published, default)"] / peer,
+                           rate["mvbench robust refine=True (adaptive σ_px)"] / peer, rate["mvbench dlt"] / peer))
+    for outliers, robust, refined, dlt in ratios:
         print(f"\nsame run, {'5 % outliers' if outliers else 'clean'}: robust {robust:.1f}× aniposelib, "
-              f"dlt {dlt:.1f}× aniposelib", end="")
-    print()
+              f"robust + refine {refined:.1f}×, dlt {dlt:.1f}× aniposelib", end="")
+    print(f"\nload average (uptime) after the run: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f}")
 
 
 if __name__ == "__main__":

@@ -81,7 +81,7 @@ def test_outliers_rejected():
     kp, out = add_outliers(observe(rig, X, noise_px=1.0))
     e_dlt = np.mean(err3d(triangulate(rig, kp, method="dlt"), X))
     e_pub = np.mean(err3d(triangulate(rig, kp, refine=False), X))
-    e_rob = np.mean(err3d(triangulate(rig, kp), X))
+    e_rob = np.mean(err3d(triangulate(rig, kp, refine=True), X))
     e_oracle = np.mean(err3d(triangulate_weighted(rig, kp, (~out).astype(float)), X))
     assert e_rob < 0.2 * e_dlt
     assert e_pub < 0.5 * e_dlt
@@ -94,8 +94,9 @@ def test_clean_data_robust_matches_dlt():
     X = np.random.default_rng(9).normal(0, 300, (3000, 3))
     kp = observe(rig, X, noise_px=1.0)
     e_dlt = np.mean(err3d(triangulate(rig, kp, method="dlt"), X))
-    e_rob = np.mean(err3d(triangulate(rig, kp), X))
-    assert e_rob <= 1.05 * e_dlt
+    e_pub = np.mean(err3d(triangulate(rig, kp), X))
+    e_rob = np.mean(err3d(triangulate(rig, kp, refine=True), X))
+    assert e_pub <= 1.05 * e_dlt and e_rob <= 1.05 * e_dlt
 
 
 def test_nan_and_zero_confidence_detections_are_dropped():
@@ -157,8 +158,9 @@ def test_single_camera_rig_gives_nan_not_exception():
 def reference_published(rig, kp, sigma_mm=150.0, gate=0.5):
     """Per-point loops: pairs → Weiszfeld → median pair weight per camera → weighted DLT.
 
-    Undistortion through OpenCV (iterated to convergence); each DLT is the inhomogeneous linear
-    least squares on the rows x·P₃ − P₁, y·P₃ − P₂ of [R | t], rows multiplied by the weights.
+    Undistortion through OpenCV (iterated to convergence); each DLT is the homogeneous one of the
+    lab's code and aniposelib: the smallest right singular vector (``np.linalg.svd``) of the rows
+    x·P₃ − P₁, y·P₃ − P₂ of [R | t] (world mm) multiplied by the weights.
     """
     C, N = kp.shape[:2]
     xy = np.full((C, N, 2), np.nan)
@@ -169,12 +171,12 @@ def reference_published(rig, kp, sigma_mm=150.0, gate=0.5):
         xy[c] = und.reshape(-1, 2)
 
     def dlt(cams, obs, w):
-        A, b = [], []
+        A = []
         for c, (x, y), wc in zip(cams, obs, w):
-            R, t = rig.cameras[c].R, rig.cameras[c].t
-            A += [wc * (x * R[2] - R[0]), wc * (y * R[2] - R[1])]
-            b += [wc * (t[0] - x * t[2]), wc * (t[1] - y * t[2])]
-        return np.linalg.lstsq(np.array(A), np.array(b), rcond=None)[0]
+            P = np.hstack([rig.cameras[c].R, rig.cameras[c].t[:, None]])
+            A += [wc * (x * P[2] - P[0]), wc * (y * P[2] - P[1])]
+        v = np.linalg.svd(np.array(A))[2][-1]
+        return v[:3] / v[3]
 
     out = np.full((N, 3), np.nan)
     weights = np.zeros((C, N))
@@ -216,12 +218,37 @@ def test_refine_false_matches_per_point_reference():
     assert np.nanmin(ref_w[ref_w > 0]) < 0.99
 
 
+@pytest.mark.parametrize("C", [4, 8])
+def test_published_method_matches_per_point_svd_on_inconsistent_data(C):
+    """Detections that disagree with the calibration (two cameras biased by 10–20 px, like a real
+    rig's) plus missing and gated detections: the kernels against the per-point SVD reference."""
+    rig = make_rig(C, seed=40 + C)
+    X = np.random.default_rng(41).normal(0, 300, (400 if C == 4 else 250, 3))
+    kp = observe(rig, X, noise_px=2.0, seed=42, conf=0.9)
+    kp[0, :, :2] += (-12.0, -1.0)  # the real trial's mean signed residuals
+    kp[1, :, :2] += (-13.0, -10.0)
+    kp, _ = add_outliers(kp, frac=0.05, seed=43)
+    rng = np.random.default_rng(44)
+    kp[..., :2][rng.random(kp.shape[:2]) < 0.1] = np.nan  # missing
+    kp[..., 2][rng.random(kp.shape[:2]) < 0.1] = 0.3  # gated
+    ref_pts, ref_w = reference_published(rig, kp)
+    tri = triangulate(rig, kp)  # the default: the published method
+    np.testing.assert_array_equal(np.isnan(tri.points), np.isnan(ref_pts))
+    d = np.linalg.norm(tri.points - ref_pts, axis=-1)
+    d = d[np.isfinite(d)]
+    assert d.size > 0.9 * len(X)
+    assert np.median(d) <= 0.05 and np.percentile(d, 99) <= 0.5
+    # the inhomogeneous solve is a different estimator on such data: it must not pass for it
+    e = np.linalg.norm(triangulate(rig, kp, solve="inhomogeneous").points - ref_pts, axis=-1)
+    assert np.nanmedian(e) > 0.1
+
+
 def test_refinement_reweights_in_pixels():
     rig = make_rig(8, seed=18)
     X = np.random.default_rng(19).normal(0, 300, (500, 3))
     kp = observe(rig, X, noise_px=0.5)
     kp[3, :, :2] += 40.0  # every detection of camera 3 is 40·√2 px off
-    tri = triangulate(rig, kp, sigma_px=10.0)
+    tri = triangulate(rig, kp, refine=True, sigma_px=10.0)
     assert np.all(tri.weights[3] < np.exp(-25))  # exp(−(56/10)²) ≈ 0
     assert np.all(tri.weights[[0, 1, 2, 4, 5, 6, 7]] > 0.9)
     assert np.mean(err3d(tri, X)) < 1.0

@@ -125,11 +125,18 @@ def test_refinement_weights_match_a_float64_reprojection():
     kp[2, :50, :2] += 25.0  # moderate outliers: weights in the steep part of the curve
     kp[0, 60:70, 2] = 0.0
     pub = triangulate(rig, kp, refine=False).points
-    one = triangulate(rig, kp, refine_iters=1)
+    one = triangulate(rig, kp, refine=True, sigma_px=10.0, refine_iters=1)
     e2 = np.sum((rig.project(pub) - kp[..., :2]) ** 2, axis=-1)
     ref = np.where(kp[..., 2] >= 0.5, np.exp(-e2 / 10.0 ** 2), 0.0)
     assert np.max(np.abs(one.weights - ref)) < 1e-4  # float32: ~2e-4 px of reprojection
     assert np.min(ref[ref > 0]) < 0.01 and np.max(ref) > 0.9
+    # adaptive: one σ per camera, k × the robust scale of that camera's published residuals
+    ada = triangulate(rig, kp, refine=True, refine_iters=1)
+    e = np.sqrt(e2)
+    sig = np.array([max(3.0, 4.0 * np.median(e[c][kp[c, :, 2] >= 0.5]) / np.sqrt(2 * np.log(2))) for c in range(6)])
+    np.testing.assert_allclose(ada.sigma_px, sig, rtol=1e-9)
+    ref = np.where(kp[..., 2] >= 0.5, np.exp(-e2 / sig[:, None] ** 2), 0.0)
+    assert np.max(np.abs(ada.weights - ref)) < 1e-4
 
 
 @pytest.mark.parametrize("refine", [False, True])
@@ -142,14 +149,15 @@ def test_points_are_independent_of_their_position_in_the_batch(refine):
     kp[3, ::7, :2] = np.nan
     kp[:5, 900:, 2] = 0.0  # two-camera points
     kp[:6, 950:, 2] = 0.0  # one-camera points
-    full = triangulate(rig, kp, refine=refine)
+    kw = dict(refine=refine, sigma_px=10.0)  # a fixed σ: the adaptive one is a property of the whole batch
+    full = triangulate(rig, kp, **kw)
     perm = np.random.default_rng(39).permutation(1000)
-    shuf = triangulate(rig, kp[:, perm], refine=refine)
+    shuf = triangulate(rig, kp[:, perm], **kw)
     np.testing.assert_array_equal(np.isnan(shuf.points), np.isnan(full.points[perm]))
     np.testing.assert_allclose(shuf.points, full.points[perm], atol=1e-6)
     np.testing.assert_allclose(shuf.weights, full.weights[:, perm], atol=1e-6)
     for n in (0, 499, 901, 960):
-        one = triangulate(rig, kp[:, n:n + 1], refine=refine)
+        one = triangulate(rig, kp[:, n:n + 1], **kw)
         np.testing.assert_allclose(one.points[0], full.points[n], atol=1e-6)
         assert one.n_cameras[0] == full.n_cameras[n]
     assert full.n_failed == 50 and np.all(full.n_cameras[950:] == 1)

@@ -14,13 +14,15 @@ kernels are cached on disk (``cache=True``): only the first run on a machine pay
 (~10–15 s). All numba code lives in this one file on purpose: numba's cache only notices edits to
 the file that defines the cached function.
 
-The DLT is the *inhomogeneous* linear least squares on the weighted rows ``w·(x·P₃ − P₁)``,
-``w·(y·P₃ − P₂)`` of ``P = [R | t']`` acting on ``[X'; 1]`` in the rig's centred, scaled frame
-(:func:`mvbench.triangulation._linear.scaled_frame`); each camera contributes the six unique
-entries of its 3×3 normal matrix and a 3-vector, a set of cameras is solved by summing them with
-weights ``w²`` (normalised by the largest weight, so tiny weights cannot underflow) and a
-closed-form adjugate solve that returns NaN when ``det / trace³ < 1e-12`` (fewer than two cameras,
-parallel rays).
+The DLT is the *homogeneous* one of the lab's code and aniposelib: the smallest eigenvector of the
+weighted 4×4 normal matrix of the rows ``w·(x·P₃ − P₁)``, ``w·(y·P₃ − P₂)`` of ``P = [R | t]``
+(world mm) acting on ``[X; 1]``. It is solved in the rig's centred, scaled frame
+(:func:`mvbench.triangulation._linear.scaled_frame`) as the equivalent generalised problem: each
+camera contributes the six unique entries of its 3×3 normal matrix, a 3-vector and ``|b|²``; a set
+of cameras is solved by summing them with weights ``w²`` (normalised by the largest weight, so tiny
+weights cannot underflow), a closed-form adjugate solve (the inhomogeneous least squares, NaN when
+``det / trace³ < 1e-12``: fewer than two cameras, parallel rays) and Newton steps on the secular
+equation from there (:func:`_homogeneous`; a scalar fallback where they do not settle).
 
 Published method (DESIGN §6), per point: every pair of usable cameras whose two-view system is
 regular gives a point; Weiszfeld's geometric median of those points starts at their centroid and
@@ -57,8 +59,13 @@ BLOCK_NEWTON_TOL = 1e-8  # a last step below this leaves an error ~K·1e-16 (K �
 FIXED_POINT_MAX_ITER = 200  # fallback where Newton does not converge
 FIXED_POINT_TOL = 1e-14
 MIN_REFINE_WEIGHT = 1e-3
+HOMOG_STEPS = 3  # Newton steps of the homogeneous DLT (unrolled in _homogeneous)
+PAIR_HOMOG_STEPS = 2  # … of a pair's point (float32, only feeds the σ = 150 mm weights)
+PAIR_STEP_TOL = 1e-5
+HOMOG_SLOW_STEPS = 40  # the scalar continuation of the points whose unrolled steps did not settle
+HOMOG_STEP_TOL = 1e-7  # scaled-frame units (~3e-4 mm on a 3 m rig): the last Newton step of the homogeneous DLT
 
-MODE_WEIGHTED, MODE_ROBUST = 0, 1
+MODE_WEIGHTED, MODE_ROBUST, MODE_REFINE = 0, 1, 2
 
 
 # ---- lens ------------------------------------------------------------------------------------
@@ -232,8 +239,8 @@ def _exp_nonpos32(a, out, bits, n):
 
 @nb.njit(**_OPT)
 def _normal_block(xs, ys, m, R, ts, nb_, G):
-    """Each camera's normal equations ``G [C, 9, B]`` (6 unique matrix entries, then the right-hand
-    side) from undistorted ``xs, ys [C, B]``; rows ``a·X' = b`` with ``a = x·R₃ − R₁``,
+    """Each camera's normal equations ``G [C, 10, B]`` (6 unique matrix entries, the right-hand
+    side, then ``|b|²``, which the homogeneous solve needs) from undistorted ``xs, ys [C, B]``; rows ``a·X' = b`` with ``a = x·R₃ − R₁``,
     ``b = t₁ − x·t₃`` (and ``y`` with ``R₂, t₂``); exact zeros where ``m`` (usable) is 0."""
     for c in range(G.shape[0]):
         r00, r01, r02, r10, r11, r12 = R[c, 0, 0], R[c, 0, 1], R[c, 0, 2], R[c, 1, 0], R[c, 1, 1], R[c, 1, 2]
@@ -254,6 +261,7 @@ def _normal_block(xs, ys, m, R, ts, nb_, G):
             G[c, 6, j] = (a0 * b1 + c0 * b2) if ok else 0.0
             G[c, 7, j] = (a1 * b1 + c1 * b2) if ok else 0.0
             G[c, 8, j] = (a2 * b1 + c2 * b2) if ok else 0.0
+            G[c, 9, j] = (b1 * b1 + b2 * b2) if ok else 0.0
 
 
 @nb.njit(**_OPT)
@@ -273,12 +281,157 @@ def _sym3(A, B, Cc, D, E, F, g0, g1, g2):
             (A02 * g0 + A12 * g1 + A22 * g2) * idet, det > DET_RTOL * tr * tr * tr)
 
 
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def _homog_step(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, X0, X1, X2, good):
+    """One Newton step of :func:`_homogeneous`: ``(X0, X1, X2, good, |step|²)``."""
+    Q = (X0 * (A * X0 + B * X1 + Cc * X2) + X1 * (B * X0 + D * X1 + E * X2) + X2 * (Cc * X0 + E * X1 + F * X2)
+         - 2.0 * (g0 * X0 + g1 * X1 + g2 * X2) + q0)
+    w0, w1, w2 = c0 + s * X0, c1 + s * X1, c2 + s * X2
+    mu = max(Q, 0.0) / (1.0 + w0 * w0 + w1 * w1 + w2 * w2)
+    sh = mu * s * s
+    a, d, f = A - sh, D - sh, F - sh
+    pd = (a > 0) & (a * d - B * B > 0) & (a * (d * f - E * E) - B * (B * f - E * Cc) + Cc * (B * E - d * Cc) > 0)
+    Y0, Y1, Y2, ok = _sym3(a, B, Cc, d, E, f, g0 + mu * s * c0, g1 + mu * s * c1, g2 + mu * s * c2)
+    ok = ok & pd & (abs(Y0) < np.inf) & (abs(Y1) < np.inf) & (abs(Y2) < np.inf)
+    step2 = (Y0 - X0) * (Y0 - X0) + (Y1 - X1) * (Y1 - X1) + (Y2 - X2) * (Y2 - X2)
+    return (Y0 if ok else X0), (Y1 if ok else X1), (Y2 if ok else X2), good & ok, step2
+
+
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def _homogeneous(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, homog, pair):
+    """The homogeneous DLT of one point from its weighted sums (scaled frame):
+    ``(X0, X1, X2, regular, converged)``.
+
+    The homogeneous DLT (the lab's code, aniposelib) takes the smallest eigenvector ``v`` of the
+    weighted 4×4 normal matrix of the rows acting on ``[X; 1]`` in *world mm*, i.e. it minimises
+    the Rayleigh quotient ``Q(X')/D(X')`` with ``Q = X'ᵀHX' − 2gᵀX' + q0`` the inhomogeneous
+    objective in the scaled frame (``H`` = ``[[A B C] [B D E] [C E F]]``) and
+    ``D = 1 + |c + s·X'|²`` (world ``X = c + s·X'``, mm; the rows differ from the world rows by the
+    uniform factor ``s``, which leaves the eigenvector alone). Its stationarity condition is
+    ``(H − μs²I)X' = g + μsc`` with ``μ = Q/D``; Newton's method on that secular equation in ``μ``
+    is ``μ ← Q(X')/D(X')`` then the shifted 3×3 solve, started from the inhomogeneous solution
+    (``μ = 0``; ``HOMOG_STEPS`` steps, or ``PAIR_HOMOG_STEPS`` for a ``pair``'s point, which only
+    enters the σ = 150 mm weights, in float32; unrolled so the loops over points stay vectorised;
+    ``homog`` False: the inhomogeneous solve). The secular function is concave and
+    decreasing below its pole (``H − μs²I`` positive definite), so once a step lands there the
+    iterates fall monotonically and quadratically onto the smallest root — the smallest
+    eigenvector. ``converged``: every shifted matrix was positive definite and the last step was
+    < ``HOMOG_STEP_TOL`` (``PAIR_STEP_TOL``; scaled units; the error left after it is ~its square); where it is False (two-view systems with a gross outlier, whose
+    eigenvector lies far away) the caller goes on
+    (:func:`_homogeneous_slow`). ``regular``: the unshifted system's test (:func:`_sym3`)."""
+    X0, X1, X2, reg = _sym3(A, B, Cc, D, E, F, g0, g1, g2)
+    if not homog:
+        return X0, X1, X2, reg, True
+    good = True
+    st = 0.0
+    for _ in range(PAIR_HOMOG_STEPS if pair else HOMOG_STEPS):  # constant trip counts: fully unrolled
+        X0, X1, X2, good, st = _homog_step(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, X0, X1, X2, good)
+    tol = PAIR_STEP_TOL if pair else HOMOG_STEP_TOL
+    return X0, X1, X2, reg, good & (st < tol * tol)
+
+
 @nb.njit(**_OPT)
-def _solve_block(G, w, m, nb_, X, S, wmax, normalise=True):
+def _jacobi_min_eigvec4(M, V):
+    """Cyclic Jacobi on the symmetric 4×4 ``M`` (destroyed): ``V`` gets the eigenvectors (columns);
+    returns the column of the smallest eigenvalue. Rotations until the off-diagonal mass is
+    < 1e-30 of the total (≤ 15 sweeps; a 4×4 takes ~5). No allocation, no LAPACK call: this is
+    the fallback of :func:`_homogeneous`, called for a few % of two-view systems."""
+    for a in range(4):
+        for b in range(4):
+            V[a, b] = 1.0 if a == b else 0.0
+    for _ in range(15):
+        off = 0.0
+        tot = 0.0
+        for a in range(4):
+            tot += M[a, a] * M[a, a]
+            for b in range(a + 1, 4):
+                off += M[a, b] * M[a, b]
+        if off <= 1e-30 * (tot + off):
+            break
+        for p in range(3):
+            for q in range(p + 1, 4):
+                apq = M[p, q]
+                if apq == 0.0:
+                    continue
+                theta = (M[q, q] - M[p, p]) / (2.0 * apq)
+                t = (1.0 if theta >= 0 else -1.0) / (abs(theta) + math.sqrt(theta * theta + 1.0))
+                c = 1.0 / math.sqrt(t * t + 1.0)
+                sn = t * c
+                for k in range(4):  # M ← Jᵀ M J
+                    mkp, mkq = M[k, p], M[k, q]
+                    M[k, p] = c * mkp - sn * mkq
+                    M[k, q] = sn * mkp + c * mkq
+                for k in range(4):
+                    mpk, mqk = M[p, k], M[q, k]
+                    M[p, k] = c * mpk - sn * mqk
+                    M[q, k] = sn * mpk + c * mqk
+                for k in range(4):
+                    vkp, vkq = V[k, p], V[k, q]
+                    V[k, p] = c * vkp - sn * vkq
+                    V[k, q] = sn * vkp + c * vkq
+    best = 0
+    for a in range(1, 4):
+        best = a if M[a, a] < M[best, best] else best
+    return best
+
+
+@nb.njit(**_OPT)
+def _homogeneous_exact(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, M, V):
+    """The homogeneous DLT by a symmetric eigensolver (:func:`_jacobi_min_eigvec4`) of the
+    world-frame 4×4 matrix ``T⁻ᵀ M' T⁻¹`` (``M'`` the scaled-frame one, ``T = [[sI, c], [0, 1]]``),
+    normalised by its largest diagonal entry; returns the scaled-frame point (NaN where the
+    eigenvector's last entry is 0). Scratch ``M, V [4, 4]``. The rare fallback of
+    :func:`_homogeneous`."""
+    # T⁻¹ = [[I/s, −c/s], [0, 1]]:  Mw = T⁻ᵀ M' T⁻¹, with M' = [[H, −g], [−gᵀ, q0]]
+    H00, H01, H02, H11, H12, H22 = A / (s * s), B / (s * s), Cc / (s * s), D / (s * s), E / (s * s), F / (s * s)
+    h0 = -(A * c0 + B * c1 + Cc * c2) / (s * s) - g0 / s  # Mw[i, 3]
+    h1 = -(B * c0 + D * c1 + E * c2) / (s * s) - g1 / s
+    h2 = -(Cc * c0 + E * c1 + F * c2) / (s * s) - g2 / s
+    cHc = (c0 * (A * c0 + B * c1 + Cc * c2) + c1 * (B * c0 + D * c1 + E * c2) + c2 * (Cc * c0 + E * c1 + F * c2))
+    h3 = cHc / (s * s) + 2.0 * (g0 * c0 + g1 * c1 + g2 * c2) / s + q0
+    M[0, 0], M[0, 1], M[0, 2], M[0, 3] = H00, H01, H02, h0
+    M[1, 1], M[1, 2], M[1, 3] = H11, H12, h1
+    M[2, 2], M[2, 3] = H22, h2
+    M[3, 3] = h3
+    M[1, 0], M[2, 0], M[3, 0], M[2, 1], M[3, 1], M[3, 2] = H01, H02, h0, H12, h1, h2
+    big = max(max(abs(H00), abs(H11)), max(abs(H22), abs(h3)))
+    if not big > 0:
+        return np.nan, np.nan, np.nan
+    for a in range(4):
+        for b in range(4):
+            M[a, b] /= big
+    k = _jacobi_min_eigvec4(M, V)
+    v3 = V[3, k]
+    if v3 == 0.0:
+        return np.nan, np.nan, np.nan
+    return (V[0, k] / v3 - c0) / s, (V[1, k] / v3 - c1) / s, (V[2, k] / v3 - c2) / s
+
+
+@nb.njit(**_OPT)
+def _homogeneous_slow(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, M, V):
+    """Where the unrolled steps of :func:`_homogeneous` did not settle: Newton from the
+    inhomogeneous start until a step is < ``HOMOG_STEP_TOL`` (≤ ``HOMOG_SLOW_STEPS``), and the
+    4×4 eigensolver (:func:`_homogeneous_exact`) where a shifted matrix is not positive definite
+    or it still has not converged. Returns the scaled-frame point."""
+    X0, X1, X2, reg = _sym3(A, B, Cc, D, E, F, g0, g1, g2)
+    good = True
+    for _ in range(HOMOG_SLOW_STEPS):
+        X0, X1, X2, good, st = _homog_step(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, X0, X1, X2, good)
+        if not good:
+            break
+        if st < HOMOG_STEP_TOL * HOMOG_STEP_TOL:
+            return X0, X1, X2
+    return _homogeneous_exact(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, M, V)
+
+
+@nb.njit(**_OPT)
+def _solve_block(G, w, m, nb_, X, S, wmax, center, scale, hiters, M4, normalise=True):
     """Weighted DLT of every point of the block: rows × w (normal matrix × w², weights normalised by
     the largest usable one, so tiny weights cannot underflow; ``normalise=False`` skips that for
-    weights known to be ≥ 1e-38 or 0); ``X [3, B]`` scaled frame, NaN where singular or no weight
-    > 0. Scratch ``S [9, B]`` (the weighted sums), ``wmax [B]``; every loop runs over the points."""
+    weights known to be ≥ 1e-38 or 0), homogeneous where ``hiters > 0``
+    (:func:`_homogeneous`; 0: inhomogeneous); ``X [3, B]`` scaled frame, NaN where singular or no
+    weight > 0. Scratch ``S [10, B]`` (the weighted sums), ``wmax [B]``; every loop runs over the
+    points."""
     C = G.shape[0]
     for j in range(nb_):
         wmax[j] = 0.0 if normalise else 1.0
@@ -289,7 +442,7 @@ def _solve_block(G, w, m, nb_, X, S, wmax, normalise=True):
                 wmax[j] = max(wmax[j], q)
         for j in range(nb_):
             wmax[j] = 1.0 / wmax[j] if wmax[j] > 0 else 0.0
-    for k in range(9):
+    for k in range(10):
         for j in range(nb_):
             S[k, j] = 0.0
     for c in range(C):
@@ -305,29 +458,63 @@ def _solve_block(G, w, m, nb_, X, S, wmax, normalise=True):
             S[6, j] += q * G[c, 6, j]
             S[7, j] += q * G[c, 7, j]
             S[8, j] += q * G[c, 8, j]
+            S[9, j] += q * G[c, 9, j]
+    c0, c1, c2 = center[0], center[1], center[2]
+    homog = hiters > 0
+    n_slow = 0
     for j in range(nb_):
-        X0, X1, X2, reg = _sym3(S[0, j], S[1, j], S[2, j], S[3, j], S[4, j], S[5, j], S[6, j], S[7, j], S[8, j])
+        X0, X1, X2, reg, conv = _homogeneous(S[0, j], S[1, j], S[2, j], S[3, j], S[4, j], S[5, j], S[6, j], S[7, j],
+                                             S[8, j], S[9, j], c0, c1, c2, scale, homog, False)
         X[0, j] = X0 if reg else np.nan
         X[1, j] = X1 if reg else np.nan
         X[2, j] = X2 if reg else np.nan
+        slow = reg & ~conv
+        wmax[j] = 1.0 if slow else 0.0
+        n_slow += slow
+    if n_slow > 0:
+        for j in range(nb_):
+            if wmax[j] > 0:
+                X[0, j], X[1, j], X[2, j] = _homogeneous_slow(S[0, j], S[1, j], S[2, j], S[3, j], S[4, j], S[5, j],
+                                                               S[6, j], S[7, j], S[8, j], S[9, j], c0, c1, c2, scale,
+                                                               M4[0], M4[1])
 
 
 @nb.njit(**_OPT)
-def _pairs_block(G, m, pa, pb, nb_, Q, qm):
-    """Two-view DLT of every pair ``(pa[i], pb[i])``, solved in float64 and stored in float32 (the
-    pair points only enter through the σ = 150 mm weights): ``Q [3, K, B]`` (0 where invalid) and
-    ``qm [K, B]`` (1 where both detections are usable and the system is regular)."""
+def _pairs_block(G, m, pa, pb, nb_, Q, qm, center, scale, hiters, M4):
+    """Two-view DLT of every pair ``(pa[i], pb[i])`` (homogeneous where ``hiters > 0``,
+    :func:`_homogeneous`), solved in float64 and stored in float32 (the pair points only enter
+    through the σ = 150 mm weights): ``Q [3, K, B]`` (0 where invalid) and ``qm [K, B]`` (1 where
+    both detections are usable and the system is regular)."""
+    c0, c1, c2 = center[0], center[1], center[2]
+    homog = hiters > 0
     for i in range(pa.shape[0]):
         a, b = pa[i], pb[i]
+        n_slow = 0
         for j in range(nb_):
-            X0, X1, X2, reg = _sym3(G[a, 0, j] + G[b, 0, j], G[a, 1, j] + G[b, 1, j], G[a, 2, j] + G[b, 2, j],
-                                    G[a, 3, j] + G[b, 3, j], G[a, 4, j] + G[b, 4, j], G[a, 5, j] + G[b, 5, j],
-                                    G[a, 6, j] + G[b, 6, j], G[a, 7, j] + G[b, 7, j], G[a, 8, j] + G[b, 8, j])
+            X0, X1, X2, reg, conv = _homogeneous(
+                G[a, 0, j] + G[b, 0, j], G[a, 1, j] + G[b, 1, j], G[a, 2, j] + G[b, 2, j], G[a, 3, j] + G[b, 3, j],
+                G[a, 4, j] + G[b, 4, j], G[a, 5, j] + G[b, 5, j], G[a, 6, j] + G[b, 6, j], G[a, 7, j] + G[b, 7, j],
+                G[a, 8, j] + G[b, 8, j], G[a, 9, j] + G[b, 9, j], c0, c1, c2, scale, homog, True)
             ok = reg & (m[a, j] > 0) & (m[b, j] > 0) & (abs(X0) < np.inf) & (abs(X1) < np.inf) & (abs(X2) < np.inf)
             Q[0, i, j] = np.float32(X0) if ok else np.float32(0.0)
             Q[1, i, j] = np.float32(X1) if ok else np.float32(0.0)
             Q[2, i, j] = np.float32(X2) if ok else np.float32(0.0)
-            qm[i, j] = np.float32(1.0) if ok else np.float32(0.0)
+            slow = ok & ~conv
+            qm[i, j] = np.float32(2.0) if slow else (np.float32(1.0) if ok else np.float32(0.0))
+            n_slow += slow
+        if n_slow > 0:  # the exact 4×4 eigenvector where Newton did not settle (rare, see _homogeneous)
+            for j in range(nb_):
+                if qm[i, j] > 1:
+                    X0, X1, X2 = _homogeneous_slow(
+                        G[a, 0, j] + G[b, 0, j], G[a, 1, j] + G[b, 1, j], G[a, 2, j] + G[b, 2, j],
+                        G[a, 3, j] + G[b, 3, j], G[a, 4, j] + G[b, 4, j], G[a, 5, j] + G[b, 5, j],
+                        G[a, 6, j] + G[b, 6, j], G[a, 7, j] + G[b, 7, j], G[a, 8, j] + G[b, 8, j],
+                        G[a, 9, j] + G[b, 9, j], c0, c1, c2, scale, M4[0], M4[1])
+                    ok = math.isfinite(X0) and math.isfinite(X1) and math.isfinite(X2)
+                    Q[0, i, j] = np.float32(X0) if ok else np.float32(0.0)
+                    Q[1, i, j] = np.float32(X1) if ok else np.float32(0.0)
+                    Q[2, i, j] = np.float32(X2) if ok else np.float32(0.0)
+                    qm[i, j] = np.float32(1.0) if ok else np.float32(0.0)
 
 
 @nb.njit(**_OPT)
@@ -547,9 +734,11 @@ def _reprojection_args(Xf, puf, pvf, R, t, intr, dist, isp, nb_, arg):
 
 
 @nb.njit(**_OPT)
-def _refine_block(G, m, pu, pv, R, ts, intr, dist, inv_sp2, iters, nb_, X, w, Y, wn, S, wmax, F, bits32):
+def _refine_block(G, m, pu, pv, R, ts, intr, dist, inv_sp2, iters, nb_, X, w, Y, wn, S, wmax, F, bits32,
+                  center, scale, hiters, M4):
     """Pixel-space refinement: ``iters`` rounds of re-weighting every usable detection by
-    ``exp(−e_px²/σ_px²)`` of its reprojection error (full distortion model) and re-solving (float64);
+    ``exp(−e_px²/σ_c²)`` of its reprojection error (full distortion model; ``inv_sp2 [C]`` = 1/σ_c²,
+    one pixel scale per camera) and re-solving (float64, as :func:`_solve_block`);
     a point keeps its previous ``X``/``w`` when fewer than two cameras keep a weight ≥ 1e-3 or the
     new solve is singular (so it never turns a solved point into NaN).
 
@@ -563,17 +752,16 @@ def _refine_block(G, m, pu, pv, R, ts, intr, dist, inv_sp2, iters, nb_, X, w, Y,
         for j in range(nb_):
             puf[c, j] = np.float32(pu[c, j])
             pvf[c, j] = np.float32(pv[c, j])
-    isp = np.float32(inv_sp2)
     for _ in range(iters):
         for j in range(nb_):
             Xf[0, j], Xf[1, j], Xf[2, j] = np.float32(X[0, j]), np.float32(X[1, j]), np.float32(X[2, j])
         for c in range(C):
-            _reprojection_args(Xf, puf[c], pvf[c], R[c], ts[c], intr[c], dist[c], isp, nb_, arg[c])
+            _reprojection_args(Xf, puf[c], pvf[c], R[c], ts[c], intr[c], dist[c], np.float32(inv_sp2[c]), nb_, arg[c])
             _exp_nonpos32(arg[c], wf[c], bits32, nb_)
             for j in range(nb_):
                 q = np.float64(wf[c, j])
                 wn[c, j] = q if (m[c, j] > 0) & (q == q) else 0.0
-        _solve_block(G, wn, m, nb_, Y, S, wmax, False)  # weights from the float32 exp: ≥ 1.2e-38 or 0
+        _solve_block(G, wn, m, nb_, Y, S, wmax, center, scale, hiters, M4, False)  # float32 exp: ≥ 1.2e-38 or 0
         for j in range(nb_):
             wmax[j] = 0.0  # now: the number of detections keeping a weight ≥ MIN_REFINE_WEIGHT
         for c in range(C):
@@ -658,18 +846,22 @@ def _output_block(X, w, m, n0, nb_, center, scale, X_out, w_out, ncam_out, conf_
 # ---- driver ----------------------------------------------------------------------------------
 
 @nb.njit(parallel=True, **_OPT)
-def triangulate_points(kp, wts, gate, mode, K, dist, R, ts, center, scale, sigma_mm, sigma_px, refine_iters,
-                       X_out, w_out, ncam_out, conf_out):
+def triangulate_points(kp, wts, X_init, gate, mode, K, dist, R, ts, center, scale, sigma_mm, inv_sp2, refine_iters,
+                       hiters, X_out, w_out, ncam_out, conf_out):
     """Triangulate every point; results go to the output arrays.
 
     Args:
         kp: ``[C, N, 3]`` x px, y px, confidence; a detection is usable where its coordinates and
             confidence are finite, the confidence is ≥ ``gate`` and the undistortion is finite.
-        wts: ``[C, N]`` weights of the weighted DLT (``mode`` 0; ``[C, 0]``: the confidences);
-            unused by ``mode`` 1 (robust).
+        wts: ``[C, N]`` weights of the weighted DLT (``mode`` 0; ``[C, 0]``: the confidences), the
+            starting weights of ``mode`` 2 (refine); unused by ``mode`` 1 (robust).
+        X_init: ``[N, 3]`` world mm, the starting points of ``mode`` 2 (``[0, 3]`` otherwise).
         K: ``[C, 3, 3]``; dist: ``[C, 8]``; R: ``[C, 3, 3]``; ts: ``[C, 3]`` scaled-frame
             translations; center ``[3]`` mm, scale mm: the scaled frame.
-        sigma_mm, sigma_px, refine_iters: robust parameters (``refine_iters`` 0: no refinement).
+        sigma_mm, inv_sp2 ``[C]`` (1/σ_px² per camera), refine_iters: robust parameters
+            (``refine_iters`` 0: no refinement; ``mode`` 1 refines after the published method,
+            ``mode`` 2 refines ``X_init``).
+        hiters: > 0: the homogeneous DLT (:func:`_homogeneous`); 0: inhomogeneous.
         X_out: ``[N, 3]`` world mm, NaN where fewer than 2 detections are usable or the system is
             singular; w_out: ``[C, N]`` final weights (0 where unusable or the point is NaN);
             ncam_out: ``[N]`` int64 usable detections; conf_out: ``[N]`` Σw²/Σw (NaN where the
@@ -691,6 +883,7 @@ def triangulate_points(kp, wts, gate, mode, K, dist, R, ts, center, scale, sigma
             pidx[a, b] = pidx[b, a] = i
             i += 1
     robust = mode == MODE_ROBUST
+    refine_only = mode == MODE_REFINE
     n_blocks = (N + B - 1) // B
     n_tasks = (n_blocks + TASK_BLOCKS - 1) // TASK_BLOCKS
     for task in nb.prange(n_tasks):
@@ -698,8 +891,8 @@ def triangulate_points(kp, wts, gate, mode, K, dist, R, ts, center, scale, sigma
         # allocations cost ~2 µs, a few % of a block's work)
         pu, pv, pc = np.empty((C, B)), np.empty((C, B)), np.empty(B)
         xs, ys, res, m = np.empty((C, B)), np.empty((C, B)), np.empty((C, B)), np.empty((C, B))
-        G, w, X = np.empty((C, 9, B)), np.empty((C, B)), np.empty((3, B))
-        wmax, bits, S = np.empty(B), np.empty(B, dtype=np.int64), np.empty((9, B))
+        G, w, X = np.empty((C, 10, B)), np.empty((C, B)), np.empty((3, B))
+        wmax, bits, S = np.empty(B), np.empty(B, dtype=np.int64), np.empty((10, B))
         Q, Qc = np.empty((3, nK, B), dtype=np.float32), np.empty((2, 3, nK, B), dtype=np.float32)
         qm, qmc = np.empty((nK, B), dtype=np.float32), np.empty((2, nK, B), dtype=np.float32)
         idx = np.empty(B, dtype=np.int64)
@@ -708,13 +901,26 @@ def triangulate_points(kp, wts, gate, mode, K, dist, R, ts, center, scale, sigma
         E, V = np.empty((nK, B), dtype=np.float32), np.empty((max(C - 1, 1), B), dtype=np.float32)
         Y, wn = np.empty((3, B)), np.empty((C, B))
         F, bits32 = np.empty((4 * C + 3, B), dtype=np.float32), np.empty(B, dtype=np.int32)
+        M4 = np.empty((2, 4, 4))
         for blk in range(task * TASK_BLOCKS, min(n_blocks, (task + 1) * TASK_BLOCKS)):
             n0 = blk * B
             nb_ = min(N, n0 + B) - n0
             _gate_block(kp, n0, nb_, gate, intr, dist, pu, pv, pc, xs, ys, res, m)
             _normal_block(xs, ys, m, R, ts, nb_, G)
+            if refine_only:
+                for j in range(nb_):
+                    X[0, j] = (X_init[n0 + j, 0] - center[0]) / scale
+                    X[1, j] = (X_init[n0 + j, 1] - center[1]) / scale
+                    X[2, j] = (X_init[n0 + j, 2] - center[2]) / scale
+                for c in range(C):
+                    for j in range(nb_):
+                        w[c, j] = wts[c, n0 + j] if m[c, j] > 0 else 0.0
+                _refine_block(G, m, pu, pv, R, ts, intr, dist, inv_sp2, refine_iters, nb_,
+                              X, w, Y, wn, S, wmax, F, bits32, center, scale, hiters, M4)
+                _output_block(X, w, m, n0, nb_, center, scale, X_out, w_out, ncam_out, conf_out, s4)
+                continue
             if robust and nK > 0:
-                _pairs_block(G, m, pa, pb, nb_, Q, qm)
+                _pairs_block(G, m, pa, pb, nb_, Q, qm, center, scale, hiters, M4)
                 _weiszfeld_block(Q, qm, nb_, WEISZFELD_TOL_MM / scale, y, Qc, qmc, z, s5, act, idx)
                 _median_weights_block(Q, qm, y, m, pidx, nb_, scale / sigma_mm, E, V, w, act, s4[0], s4[1],
                                       s4[2], s4[3], bits)
@@ -728,8 +934,8 @@ def triangulate_points(kp, wts, gate, mode, K, dist, R, ts, center, scale, sigma
                 for c in range(C):
                     for j in range(nb_):
                         w[c, j] = wts[c, n0 + j] if m[c, j] > 0 else 0.0
-            _solve_block(G, w, m, nb_, X, S, wmax)
+            _solve_block(G, w, m, nb_, X, S, wmax, center, scale, hiters, M4)
             if robust and refine_iters > 0:
-                _refine_block(G, m, pu, pv, R, ts, intr, dist, 1.0 / (sigma_px * sigma_px), refine_iters, nb_,
-                              X, w, Y, wn, S, wmax, F, bits32)
+                _refine_block(G, m, pu, pv, R, ts, intr, dist, inv_sp2, refine_iters, nb_,
+                              X, w, Y, wn, S, wmax, F, bits32, center, scale, hiters, M4)
             _output_block(X, w, m, n0, nb_, center, scale, X_out, w_out, ncam_out, conf_out, s4)

@@ -1,13 +1,13 @@
 """The centred, scaled frame every DLT is solved in (float64; numpy, computed once per rig).
 
-The DLT used throughout is the *inhomogeneous* linear least-squares form: each usable detection
-(x, y) in undistorted normalised coordinates contributes the two rows ``x·P₃ − P₁`` and
-``y·P₃ − P₂`` of ``P = [R | t]`` acting on ``[X; 1]``, each row multiplied by the detection's weight
-``w`` (so the normal matrix carries ``w²``), and the 3D point minimises the weighted sum of squared
-rows. Unlike the homogeneous SVD form this does not depend on how the world is parameterised, so
-it is solved in a frame centred on the cameras and scaled by their spread, where a noise-free
-configuration is recovered to ~1e-9 mm and a per-point ``np.linalg.lstsq`` reference gives the same
-answer. The per-point solves themselves are compiled (:mod:`mvbench.triangulation._kernels`).
+Each usable detection (x, y) in undistorted normalised coordinates contributes the two rows
+``x·P₃ − P₁`` and ``y·P₃ − P₂`` of ``P = [R | t]`` acting on ``[X; 1]``, each row multiplied by the
+detection's weight ``w`` (so the normal matrix carries ``w²``). The homogeneous DLT (default: the
+smallest singular vector of those rows in world mm) depends on the world's parameterisation, the
+inhomogeneous one (least squares in ``X``) does not; both are solved in a frame centred on the
+cameras and scaled by their spread, the homogeneous one through the equivalent generalised
+eigenproblem (:func:`mvbench.triangulation._kernels._homogeneous`), so a per-point
+``np.linalg.svd`` of the world-mm rows gives the same answer.
 """
 
 from __future__ import annotations

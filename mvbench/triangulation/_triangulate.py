@@ -15,6 +15,11 @@ import numpy as np
 _LOCK = threading.Lock()
 
 METHODS = ("robust", "dlt")
+SOLVES = ("homogeneous", "inhomogeneous")
+HOMOGENEOUS_NEWTON_STEPS = 3  # > 0: the homogeneous DLT (its Newton steps are fixed in _kernels.HOMOG_STEPS)
+SIGMA_PX_K = 4.0  # adaptive pixel scale: σ_c = max(floor, k · robust per-axis scale of camera c's residuals)
+SIGMA_PX_FLOOR = 3.0
+RAYLEIGH_MEDIAN = 1.1774100225154747  # median |r| / σ for a 2D isotropic Gaussian residual r: √(2 ln 2)
 
 
 @dataclasses.dataclass
@@ -27,6 +32,7 @@ class Triangulation:
         confidence: ``[*S]`` 3D confidence Σw²/Σw over cameras (NaN where the point is NaN).
         n_cameras: ``[*S]`` int, number of usable detections (finite and kept by the gate).
         n_failed: number of NaN points.
+        sigma_px: ``[C]`` the pixel scale of each camera used by the refinement (None without).
     """
 
     points: np.ndarray
@@ -34,6 +40,7 @@ class Triangulation:
     confidence: np.ndarray
     n_cameras: np.ndarray
     n_failed: int
+    sigma_px: np.ndarray | None = None
 
 
 def _as_points(rig, keypoints) -> np.ndarray:
@@ -45,16 +52,19 @@ def _as_points(rig, keypoints) -> np.ndarray:
 
 
 def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool, sigma_mm: float = 150.0,
-         sigma_px: float = 10.0, refine_iters: int = 0) -> Triangulation:
+         sigma_px=10.0, refine_iters: int = 0, solve: str = "homogeneous",
+         X_init: np.ndarray | None = None) -> Triangulation:
     """Run the compiled kernel on ``kp [C, *S, 3]`` and assemble the :class:`Triangulation`.
 
     A detection is usable where its coordinates and confidence (channel 2) are finite, the
     confidence is ≥ ``gate`` and its undistortion is finite. ``wts [C, *S]``: the weights of the
-    weighted DLT when not ``robust`` (None: the confidences).
+    weighted DLT when not ``robust`` (None: the confidences), or the starting weights with
+    ``X_init [*S, 3]`` (world mm): then only the refinement runs, from those points.
+    ``sigma_px``: a scalar or ``[C]``.
     """
     import numba
 
-    from mvbench.triangulation._kernels import MODE_ROBUST, MODE_WEIGHTED, triangulate_points
+    from mvbench.triangulation._kernels import MODE_REFINE, MODE_ROBUST, MODE_WEIGHTED, triangulate_points
     from mvbench.triangulation._linear import scaled_frame
 
     C, S = len(rig), kp.shape[1:-1]
@@ -68,18 +78,22 @@ def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool,
     n_cam = np.empty(N, dtype=np.int64)
     conf3 = np.empty(N)
     if N and C:
-        if robust or wts is None:
+        if (robust and X_init is None) or wts is None:
             wts = np.empty((C, 0))  # robust: unused; weighted DLT: the confidences kp[..., 2]
         else:
             wts = np.ascontiguousarray(wts, dtype=np.float64).reshape(C, N)
+        mode = MODE_WEIGHTED if not robust else (MODE_ROBUST if X_init is None else MODE_REFINE)
+        X0 = np.empty((0, 3)) if X_init is None else np.ascontiguousarray(X_init, dtype=np.float64).reshape(N, 3)
+        inv_sp2 = 1.0 / np.broadcast_to(np.asarray(sigma_px, dtype=np.float64), (C,)) ** 2
+        hiters = HOMOGENEOUS_NEWTON_STEPS if solve == "homogeneous" else 0
         # one parallel kernel at a time per process (numba's thread pool is shared); tasks are
         # handed out two at a time (dynamic), so a thread descheduled on a busy machine does not
         # hold back the others as static partitioning would
         with _LOCK, numba.parallel_chunksize(2):
-            triangulate_points(kp, wts, float(gate), MODE_ROBUST if robust else MODE_WEIGHTED,
+            triangulate_points(kp, wts, X0, float(gate), mode,
                                np.ascontiguousarray(rig.K.reshape(C, 3, 3)), np.ascontiguousarray(rig.dist.reshape(C, 8)),
                                np.ascontiguousarray(R), np.ascontiguousarray(ts), center, scale, float(sigma_mm),
-                               float(sigma_px), int(refine_iters), pts, w, n_cam, conf3)
+                               np.ascontiguousarray(inv_sp2), int(refine_iters), int(hiters), pts, w, n_cam, conf3)
     else:
         pts[:] = np.nan
         w[:] = 0.0
@@ -94,37 +108,76 @@ def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool,
     )
 
 
+def adaptive_sigma_px(rig, keypoints, points, conf_gate: float = 0.5, k: float = SIGMA_PX_K,
+                      floor_px: float = SIGMA_PX_FLOOR) -> np.ndarray:
+    """Each camera's pixel scale of the refinement, from the data: ``max(floor, k·σ̂_c)``.
+
+    ``σ̂_c`` is a robust per-axis scale of camera ``c``'s reprojection residuals ``r`` (px, full
+    distortion model) of ``points``: ``median |r| / √(2 ln 2)`` over its gated detections whose
+    point is finite (the σ of an isotropic 2D Gaussian with that median distance). A camera whose
+    residuals are uniformly biased by 15 px gets a scale of ~k·13 px, so its detections are not
+    taken for outliers, while a gross outlier far beyond its camera's typical residual still is.
+    A camera with no residual gets the floor.
+
+    Args:
+        rig: :class:`mvbench.Rig`.
+        keypoints: ``[C, *S, 3]``.
+        points: ``[*S, 3]`` world mm (NaN: not triangulated).
+        conf_gate, k, floor_px: the gate, the multiplier and the floor (px).
+
+    Returns:
+        ``[C]`` σ in px.
+    """
+    kp = _as_points(rig, keypoints)
+    C = len(rig)
+    with np.errstate(all="ignore"):
+        e = np.linalg.norm(rig.project(np.asarray(points, dtype=np.float64)).reshape(C, -1, 2)
+                           - kp[..., :2].reshape(C, -1, 2), axis=-1)
+    conf = kp[..., 2].reshape(C, -1)
+    use = np.isfinite(e) & np.isfinite(conf) & (conf >= conf_gate)
+    sig = np.full(C, float(floor_px))
+    for c in range(C):  # C medians (the points are vectorised)
+        if use[c].any():
+            sig[c] = max(float(floor_px), k * float(np.median(e[c, use[c]])) / RAYLEIGH_MEDIAN)
+    return sig
+
+
 def triangulate(
     rig,
     keypoints,
     method: str = "robust",
     sigma_mm: float = 150.0,
     conf_gate: float = 0.5,
-    refine: bool = True,
-    sigma_px: float = 10.0,
+    refine: bool = False,
+    sigma_px: float | None = None,
     refine_iters: int = 2,
+    sigma_px_k: float = SIGMA_PX_K,
+    sigma_px_floor: float = SIGMA_PX_FLOOR,
+    solve: str = "homogeneous",
 ) -> Triangulation:
     """Triangulate 2D keypoints across a rig (DESIGN §6).
 
     Detections are undistorted with each camera's full OpenCV model first. A detection is
     *usable* when its coordinates and confidence are finite and its confidence is ≥ ``conf_gate``.
-    Every DLT here is the inhomogeneous linear least squares on the weighted rows ``w·(x·P₃ − P₁)``,
-    ``w·(y·P₃ − P₂)`` of ``P = [R | t]`` in normalised image coordinates (see
-    :mod:`mvbench.triangulation._linear`), solved in closed form per point by compiled kernels
-    (:mod:`mvbench.triangulation._kernels`, numba, parallel over points).
+    Every DLT here is, by default, the *homogeneous* DLT as the lab's code and aniposelib solve it:
+    the rows ``w·(x·P₃ − P₁)``, ``w·(y·P₃ − P₂)`` of ``P = [R | t]`` (world mm, normalised image
+    coordinates) acting on ``[X; 1]``, the point being the smallest singular vector of that
+    system (solved per point in closed form plus Newton steps by compiled kernels,
+    :mod:`mvbench.triangulation._kernels`, numba, parallel over points). ``solve="inhomogeneous"``
+    solves the same rows as ordinary least squares in ``X`` instead (~5–10 % faster; identical on
+    consistent data, ~1 mm apart on real detections that disagree by 10–20 px).
 
     Methods:
         ``"dlt"``: weighted DLT over the usable detections with weight = confidence (rows scaled by
-        the confidence, so the normal matrix carries confidence²); detections below the gate are
-        removed, not down-weighted.
-        ``"robust"``: the published method — confidences binarised at the gate, every camera pair
-        triangulated, Weiszfeld geometric median of the pair points (≤ 100 iterations, 1e-2 mm),
-        per-camera weight = median over its pairs of ``exp(−e²/σ²)`` (``e`` mm from the median,
-        σ = ``sigma_mm``), final weighted DLT. With ``refine=True`` (default) the detections are
-        then re-weighted ``refine_iters`` times by ``exp(−e_px²/σ_px²)`` of their reprojection
-        error in pixels (through the full distortion model) and re-solved; ``refine=False`` is the
-        published method (it agrees with a straightforward per-point float64 implementation to
-        ~0.02 mm; the kernels reach the same median with over-relaxed float32 Weiszfeld steps).
+        the confidence); detections below the gate are removed, not down-weighted.
+        ``"robust"``: the published method (default) — confidences binarised at the gate, every
+        camera pair triangulated, Weiszfeld geometric median of the pair points (≤ 100 iterations,
+        1e-2 mm), per-camera weight = median over its pairs of ``exp(−e²/σ²)`` (``e`` mm from the
+        median, σ = ``sigma_mm``), final weighted DLT. With ``refine=True`` (opt-in) the detections
+        are then re-weighted ``refine_iters`` times by ``exp(−e_px²/σ_c²)`` of their reprojection
+        error in pixels (through the full distortion model) and re-solved; ``σ_c`` is estimated per
+        camera from the published solution's residuals (:func:`adaptive_sigma_px`) unless
+        ``sigma_px`` fixes it for every camera.
 
     Args:
         rig: :class:`mvbench.Rig`; camera ``c`` of ``keypoints`` is ``rig.cameras[c]``.
@@ -133,10 +186,11 @@ def triangulate(
         method: ``"robust"`` or ``"dlt"``.
         sigma_mm: σ of the published pair weighting, mm.
         conf_gate: confidence gate.
-        refine: run the pixel-space refinement (robust only).
-        sigma_px: σ of the refinement, px.
-        refine_iters: refinement rounds (2: on the benchmark's data a third round changes the mean
-            3D error by < 1e-4 mm; 1 leaves it 0.5 % higher with 5 % gross outliers).
+        refine: run the pixel-space refinement (robust only; off by default: the published method).
+        sigma_px: a fixed σ of the refinement for every camera, px (None: adaptive per camera).
+        refine_iters: refinement rounds.
+        sigma_px_k, sigma_px_floor: the adaptive scale's multiplier and floor (px).
+        solve: ``"homogeneous"`` (default) or ``"inhomogeneous"``.
 
     Returns:
         :class:`Triangulation`; points with fewer than 2 usable cameras (or a singular system) are
@@ -144,14 +198,27 @@ def triangulate(
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if solve not in SOLVES:
+        raise ValueError(f"solve must be one of {SOLVES}, got {solve!r}")
     kp = _as_points(rig, keypoints)
     if method == "dlt":
-        return _run(rig, kp, None, conf_gate, robust=False)
-    return _run(rig, kp, None, conf_gate, robust=True, sigma_mm=sigma_mm, sigma_px=sigma_px,
-                refine_iters=refine_iters if refine else 0)
+        return _run(rig, kp, None, conf_gate, robust=False, solve=solve)
+    if not refine or refine_iters <= 0:
+        return _run(rig, kp, None, conf_gate, robust=True, sigma_mm=sigma_mm, solve=solve)
+    if sigma_px is not None:
+        tri = _run(rig, kp, None, conf_gate, robust=True, sigma_mm=sigma_mm, sigma_px=sigma_px,
+                   refine_iters=refine_iters, solve=solve)
+        tri.sigma_px = np.full(len(rig), float(sigma_px))
+        return tri
+    pub = _run(rig, kp, None, conf_gate, robust=True, sigma_mm=sigma_mm, solve=solve)
+    sig = adaptive_sigma_px(rig, kp, pub.points, conf_gate, sigma_px_k, sigma_px_floor)
+    tri = _run(rig, kp, pub.weights, conf_gate, robust=True, sigma_mm=sigma_mm, sigma_px=sig,
+               refine_iters=refine_iters, solve=solve, X_init=pub.points)
+    tri.sigma_px = sig
+    return tri
 
 
-def triangulate_weighted(rig, keypoints, weights) -> Triangulation:
+def triangulate_weighted(rig, keypoints, weights, solve: str = "homogeneous") -> Triangulation:
     """Weighted DLT with caller-given weights (e.g. an oracle that zeroes known outliers).
 
     Args:
@@ -166,4 +233,4 @@ def triangulate_weighted(rig, keypoints, weights) -> Triangulation:
     kp = _as_points(rig, keypoints).copy()
     w = np.asarray(weights, dtype=np.float64).reshape(kp.shape[:-1])
     kp[..., 2] = np.where(w > 0, 1.0, 0.0)
-    return _run(rig, kp, w, gate=0.5, robust=False)
+    return _run(rig, kp, w, gate=0.5, robust=False, solve=solve)
