@@ -124,7 +124,8 @@ def _infant(out, model, metric):
 def test_tables_have_the_contract_columns_and_metric_ids(main_run):
     ev, out = main_run
     per_rec = pd.read_csv(out / "per_recording.csv")
-    assert list(per_rec.columns) == ["model", "subject", "session", "recording", "metric", "value", "n"]
+    assert list(per_rec.columns) == ["model", "subject", "session", "recording", "metric", "value", "n", "reference"]
+    assert set(per_rec.reference) == {"robust published (σ 150 mm, gate 0.5, homogeneous DLT)"}
     per_inf = pd.read_csv(out / "per_infant.csv")
     assert list(per_inf.columns) == ["model", "subject", "metric", "value", "n"]
     assert set(per_inf.metric) == set(METRICS)
@@ -134,6 +135,7 @@ def test_tables_have_the_contract_columns_and_metric_ids(main_run):
     assert len(per_rec) == 5 * 4 * len(METRICS)  # 5 models × 4 multi-camera recordings
     md = (out / "summary.md").read_text()
     assert "| pa_mpjpe_core11_mm ↓ |" in md and "rigid" in md
+    assert "3D reference: robust published (σ 150 mm, gate 0.5, homogeneous DLT)." in md
     problems = pd.read_csv(out / "problems.csv")
     assert problems.subject.tolist() == ["train01"] and "1 camera" in problems.problem[0]
 
@@ -240,12 +242,13 @@ def test_reference_cached_once_and_reused_by_new_models(cohort_dir, tmp_path):
     assert ev4.n_references_built == 1
 
 
-def test_protocol_exact_is_a_separate_reference(cohort_dir, tmp_path):
+def test_refined_reference_is_a_separate_reference(cohort_dir, tmp_path):
     out = tmp_path / "out"
     run_evaluation(cohort_dir, ["keypoints:sam3d-sim"], out, progress=False, warn=lambda s: None)
-    ev = run_evaluation(cohort_dir, ["keypoints:sam3d-sim"], out, protocol_exact=True, progress=False,
+    ev = run_evaluation(cohort_dir, ["keypoints:sam3d-sim"], out, refine=True, progress=False,
                         warn=lambda s: None)
     assert ev.n_references_built == 4 and not any(o.results["sam3d-sim"].from_cache for o in ev.outcomes)
+    assert "robust + pixel refinement" in (out / "summary.md").read_text()
 
 
 @pytest.fixture

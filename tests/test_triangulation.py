@@ -318,16 +318,20 @@ def test_cli_triangulates_recording_with_frames_missing_in_one_camera(tmp_path, 
     X = np.random.default_rng(31).normal(0, 300, (12, 17, 3))
     frames = [np.arange(12), np.arange(12), np.arange(12), np.arange(0, 12, 2)]  # cam 4 lacks odd frames
     sess = write_session(tmp_path, rig, X, frames)
-    assert run_cli(["triangulate", str(sess / "rec01"), "--source", "sapiens", "--stride", "2"]) == 0
+    assert run_cli(["triangulate", str(sess / "rec01"), "--source", "sapiens", "--stride", "2", "--refine"]) == 0
     assert "points/s" in capsys.readouterr().out
     tri, meta = read_triangulation(sess / "rec01" / "triangulated" / "sapiens.npz")
     np.testing.assert_array_equal(meta["frame_index"], np.arange(0, 60, 10))
     # keypoints were stored as float32 pixels: ~1e-4 px rounding → sub-0.1 mm
     assert np.max(np.abs(tri.points - X[::2])) < 0.1
     assert meta["cameras"] == rig.names and meta["refine"] is True
-    assert meta["refine_iters"] == 2 and meta["sigma_px"] == 10.0
-    # the session form, dlt, all frames: odd frames have 3 cameras
-    assert run_cli(["triangulate", str(sess), "--source", "sapiens", "--method", "dlt", "--no-refine"]) == 0
+    assert meta["refine_iters"] == 2 and meta["sigma_px"].shape == (4,)  # adaptive: the floor on exact data
+    assert "adaptive" in meta["settings"] and "stride 2" in meta["settings"]
+    # other settings do not silently replace the file …
+    assert run_cli(["triangulate", str(sess), "--source", "sapiens", "--method", "dlt"]) == 2
+    assert "--force" in capsys.readouterr().err
+    # … --force does: the session form, dlt, all frames: odd frames have 3 cameras
+    assert run_cli(["triangulate", str(sess), "--source", "sapiens", "--method", "dlt", "--force"]) == 0
     tri, meta = read_triangulation(sess / "rec01" / "triangulated" / "sapiens.npz")
     assert len(meta["frame_index"]) == 12 and meta["method"] == "dlt" and meta["refine_iters"] == 0
     np.testing.assert_array_equal(tri.n_cameras[1::2], 3)

@@ -20,7 +20,8 @@ def evaluate(
     workers: int = typer.Option(None, "--workers", min=1, help="run on a local Dask cluster of N worker processes"),
     scheduler: str = typer.Option(None, "--scheduler", help="address of an existing Dask scheduler"),
     protocol_exact: bool = typer.Option(False, "--protocol-exact",
-                                        help="published robust triangulation exactly (no pixel refinement)"),
+                                        help="the published robust triangulation (the default; overrides --refine)"),
+    refine: bool = typer.Option(False, "--refine", help="opt in to the reference's pixel refinement (adaptive σ_px)"),
     min_cameras: int = typer.Option(2, "--min-cameras", min=2, help="skip sessions with fewer cameras"),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="show a progress bar"),
 ) -> None:
@@ -28,7 +29,7 @@ def evaluate(
     and across infants (writes per_recording.csv, per_infant.csv, summary.csv, summary.md)."""
     from mvbench.evaluate import run_evaluation
 
-    ev = run_evaluation(cohort, model, out, reference=reference, stride=stride, protocol_exact=protocol_exact,
+    ev = run_evaluation(cohort, model, out, reference=reference, stride=stride, protocol_exact=protocol_exact, refine=refine,
                         workers=workers, scheduler=scheduler, min_cameras=min_cameras, progress=progress)
     scored = sum(not o.skipped for o in ev.outcomes)
     typer.echo(f"{out}: {len(ev.models)} model(s) on {scored} recording(s); "

@@ -29,6 +29,7 @@ class Evaluation:
     outcomes: list[RecordingOutcome]
     problems: list[dict]
     n_references_built: int = 0
+    reference_method: str = ""
 
 
 def select_recordings(cohort, min_cameras: int = 2):
@@ -76,7 +77,7 @@ def resolve_models(models: list[str]) -> list:
 
 
 def run_evaluation(cohort_path, models: list[str], out_dir, *, reference: str = "sapiens", stride: int = 10,
-                   protocol_exact: bool = False, workers: int | None = None, scheduler: str | None = None,
+                   protocol_exact: bool = False, refine: bool = False, workers: int | None = None, scheduler: str | None = None,
                    min_cameras: int = 2, progress: bool = True,
                    warn: Callable[[str], None] | None = None) -> Evaluation:
     """Evaluate ``models`` on a cohort and write the tables to ``out_dir`` (see :func:`write_outputs`).
@@ -87,7 +88,8 @@ def run_evaluation(cohort_path, models: list[str], out_dir, *, reference: str = 
         out_dir: output directory; ``out_dir/cache`` holds the reference and per-result caches.
         reference: keypoint source of the reference model.
         stride: frame sampling stride.
-        protocol_exact: the published robust triangulation (no pixel refinement).
+        protocol_exact: the published robust triangulation (the default now; wins over ``refine``).
+        refine: the opt-in pixel refinement of the robust triangulation (adaptive σ_px).
         workers: run on a local Dask cluster of this many worker processes.
         scheduler: address of an existing Dask scheduler (wins over ``workers``).
         min_cameras: sessions with fewer cameras are skipped and counted.
@@ -102,7 +104,7 @@ def run_evaluation(cohort_path, models: list[str], out_dir, *, reference: str = 
     cohort = load_cohort(cohort_path)
     resolved = resolve_models(models)
     out_dir = Path(out_dir)
-    config = EvalConfig(reference=ReferenceParams(source=reference, stride=int(stride), refine=not protocol_exact),
+    config = EvalConfig(reference=ReferenceParams(source=reference, stride=int(stride), refine=refine and not protocol_exact),
                         cache_dir=out_dir / "cache")
     chosen, problems = select_recordings(cohort, min_cameras)
     if not chosen:
@@ -121,7 +123,8 @@ def run_evaluation(cohort_path, models: list[str], out_dir, *, reference: str = 
         outcomes.append(outcome)
     key = {(r.session.subject, r.session.name, r.name): i for i, (r, _) in enumerate(chosen)}
     outcomes.sort(key=lambda o: key[(o.subject, o.session, o.recording)])
-    ev = Evaluation(labels, outcomes, problems, sum(o.reference_built for o in outcomes))
+    ev = Evaluation(labels, outcomes, problems, sum(o.reference_built for o in outcomes),
+                    reference_method=config.reference.method)
     write_outputs(out_dir, ev)
     return ev
 

@@ -126,8 +126,9 @@ def write_outputs(out_dir, ev) -> dict[str, pd.DataFrame]:
     per_rec = per_recording_sums(ev)
     per_inf = per_infant(per_rec, ev.models)
     summ = summary_table(per_inf, ev.models)
+    per_rec = per_rec.assign(reference=getattr(ev, "reference_method", ""))
     tables = dict(
-        per_recording=per_rec[["model", "subject", "session", "recording", "metric", "value", "n"]],
+        per_recording=per_rec[["model", "subject", "session", "recording", "metric", "value", "n", "reference"]],
         per_infant=per_inf,
         summary=summ,
         problems=pd.DataFrame(ev.problems, columns=PROBLEM_COLUMNS),
@@ -135,5 +136,8 @@ def write_outputs(out_dir, ev) -> dict[str, pd.DataFrame]:
     )
     for name, df in tables.items():
         _atomic.write_text(out_dir / f"{name}.csv", df.to_csv(index=False))
-    _atomic.write_text(out_dir / "summary.md", summary_markdown(summ, ev.models))
+    md = summary_markdown(summ, ev.models)
+    if getattr(ev, "reference_method", ""):
+        md = md.rstrip("\n") + f"\n\n3D reference: {ev.reference_method}.\n"
+    _atomic.write_text(out_dir / "summary.md", md)
     return tables

@@ -20,7 +20,7 @@ from mvbench.errors import InputError
 from mvbench.evaluate.sampling import sampled_frames, stack_cameras
 from mvbench.layouts import get_layout
 
-CACHE_VERSION = 2  # bumped when the triangulation itself changes (2: 2 refinement rounds, relaxed Weiszfeld)
+CACHE_VERSION = 3  # bumped when the triangulation itself changes (3: homogeneous DLT, adaptive σ_px)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -30,7 +30,8 @@ class ReferenceParams:
     Attributes:
         source: keypoint source folder of the reference model (``sapiens``).
         stride: frame sampling stride.
-        refine: the robust triangulation's pixel refinement (``False`` = published protocol).
+        refine: the robust triangulation's opt-in pixel refinement (default ``False``: the published
+            protocol).
         sigma_mm: robust weighting scale.
         conf_gate: detections with lower confidence are removed before triangulating.
         joints: named joint set triangulated (the 3D metrics use core13 ⊂ nonfacial).
@@ -38,10 +39,17 @@ class ReferenceParams:
 
     source: str = "sapiens"
     stride: int = 10
-    refine: bool = True
+    refine: bool = False
     sigma_mm: float = 150.0
     conf_gate: float = 0.5
     joints: str = "nonfacial"
+
+    @property
+    def method(self) -> str:
+        """The line naming the triangulation method and its settings (written with the tables)."""
+        from mvbench.triangulation import describe_method
+
+        return describe_method("robust", self.refine, self.sigma_mm, self.conf_gate)
 
 
 @dataclasses.dataclass

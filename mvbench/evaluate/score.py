@@ -43,7 +43,7 @@ class ScoreParams:
     ref_conf_gate: float = 0.3
     min_joints: int = 4
     sigma_mm: float = 150.0
-    refine: bool = True
+    refine: bool = False
 
 
 def empty_sums() -> Sums:

@@ -10,7 +10,9 @@
 | ``layout``   | str                 | keypoint layout                                 |
 | ``cameras``  | str (C,)            | camera names, in the order of ``weights``       |
 | ``method``, ``sigma_mm``, ``conf_gate``, ``refine`` | scalars | how it was made         |
-| ``sigma_px``, ``refine_iters`` | scalars | the pixel refinement (``mvbench triangulate``; NaN / 0 without) |
+| ``sigma_px`` | float (C,) | the refinement's pixel scale per camera (NaN without) |
+| ``refine_iters``, ``solve``, ``stride`` | scalars | refinement rounds (0 without), DLT form, frame stride |
+| ``settings`` | str | one line naming the method and all its settings (``mvbench triangulate`` compares it) |
 """
 
 from __future__ import annotations

@@ -108,6 +108,23 @@ def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool,
     )
 
 
+def describe_method(method: str = "robust", refine: bool = False, sigma_mm: float = 150.0, conf_gate: float = 0.5,
+                    sigma_px: float | None = None, refine_iters: int = 2, solve: str = "homogeneous") -> str:
+    """One line naming how a triangulation was made, for every output that depends on it.
+
+    >>> describe_method()
+    'robust published (σ 150 mm, gate 0.5, homogeneous DLT)'
+    """
+    if method == "dlt":
+        return f"confidence-weighted DLT (gate {conf_gate:g}, {solve} DLT)"
+    base = f"σ {sigma_mm:g} mm, gate {conf_gate:g}, {solve} DLT"
+    if not refine:
+        return f"robust published ({base})"
+    scale = f"σ_px {sigma_px:g} px fixed" if sigma_px is not None else \
+        f"σ_px adaptive per camera (k {SIGMA_PX_K:g}, floor {SIGMA_PX_FLOOR:g} px)"
+    return f"robust + pixel refinement ({base}; {scale}, {refine_iters} rounds)"
+
+
 def adaptive_sigma_px(rig, keypoints, points, conf_gate: float = 0.5, k: float = SIGMA_PX_K,
                       floor_px: float = SIGMA_PX_FLOOR) -> np.ndarray:
     """Each camera's pixel scale of the refinement, from the data: ``max(floor, k·σ̂_c)``.

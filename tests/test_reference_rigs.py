@@ -1,0 +1,82 @@
+"""The reference on a rig whose calibration disagrees with the detections (issue 18): the default is
+the published method, equal to an independent per-point implementation, and ``mvbench triangulate``
+names the camera at fault."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mvbench.camera import Rig, rodrigues_to_matrix
+from mvbench.cohort import load_cohort
+from test_triangulation import reference_published
+
+
+@pytest.fixture(scope="module")
+def biased_cohort(tmp_path_factory):
+    """One 4-camera session, noisy detections with outliers and drops, and a calibration in which
+    camera 3 is rotated by 0.5° (≈ 12 px at f ≈ 1400 px) against the one the detections came from."""
+    from mvbench.synth import SynthConfig, write_cohort
+
+    root = tmp_path_factory.mktemp("biased")
+    cfg = SynthConfig(subjects=1, train_subjects=0, recordings_per_session=1, frames=40, cameras=4,
+                      noise_px=2.0, outlier_rate=0.03, drop_rate=0.05, seed=11)
+    cohort = write_cohort(root, cfg, overwrite=True)
+    session = cohort.recordings[0].session
+    rig = Rig.load(session.calibration_path)
+    cams = list(rig.cameras)
+    dR = rodrigues_to_matrix(np.array([0.0, np.deg2rad(0.5), 0.0]))
+    cams[2] = cams[2].replace(R=dR @ cams[2].R, t=dR @ cams[2].t)  # turned about its own centre
+    Rig(cams).save(session.calibration_path)
+    return root
+
+
+def test_default_reference_is_the_published_method(biased_cohort, tmp_path):
+    from mvbench.evaluate import run_evaluation
+    from mvbench.evaluate.reference import ReferenceParams, cache_path, read_reference_2d
+    from mvbench.layouts import get_layout
+
+    out = tmp_path / "eval"
+    ev = run_evaluation(biased_cohort, ["keypoints:sapiens"], out, progress=False, warn=lambda s: None)
+    assert ev.n_references_built == 1
+    rec = load_cohort(biased_cohort).recordings[0]
+    rig = rec.session.rig()
+    params = ReferenceParams()
+    kp2d, frames, layout, _, _ = read_reference_2d(rec, params)
+    with np.load(cache_path(out / "cache", rec)) as z:
+        ref_pts = z["points"].astype(np.float64)
+    joints = get_layout(layout).group(params.joints)
+    C, T, J = kp2d.shape[0], len(frames), len(joints)
+    mine, _ = reference_published(rig, kp2d[:, :, joints].reshape(C, T * J, 3))
+    got = ref_pts[:, joints].reshape(T * J, 3)
+    np.testing.assert_array_equal(np.isnan(got).any(-1), np.isnan(mine).any(-1))
+    d = np.linalg.norm(got - mine, axis=-1)
+    d = d[np.isfinite(d)]
+    assert d.size > 100
+    # the cache stores float32 (~1e-5 relative: ≤ ~0.03 mm at 2 m)
+    assert np.median(d) <= 0.1 and np.percentile(d, 99) <= 0.5
+    assert "robust published" in (out / "summary.md").read_text()
+
+
+def test_triangulate_names_the_perturbed_camera(biased_cohort, capsys):
+    import pandas as pd
+
+    from mvbench.cli import main
+
+    rec = load_cohort(biased_cohort).recordings[0]
+    names = rec.session.cameras
+    assert main(["triangulate", str(rec.path), "--source", "sapiens"]) == 0
+    text = capsys.readouterr().out
+    flagged = [line for line in text.splitlines() if "recalibrating" in line]
+    assert len(flagged) == 1 and f"camera {names[2]}:" in flagged[0]
+    assert "never detected by sapiens (not counted)" not in text  # goliath's face is produced by the synth source
+    diag = pd.read_csv(rec.path / "triangulated" / "sapiens.cameras.csv")
+    assert list(diag.camera) == names
+    assert diag.loo_bias_px.idxmax() == 2 and diag.loo_bias_px[2] > 8.0
+    assert (diag.n_used > 0).all() and (diag.n_gated >= 0).all()
+    assert np.all(np.isnan(diag.sigma_px))  # published method: no pixel scale
+    # the opt-in refinement with the adaptive scale keeps the biased camera (it is not an outlier)
+    assert main(["triangulate", str(rec.path), "--source", "sapiens", "--refine", "--force"]) == 0
+    diag = pd.read_csv(rec.path / "triangulated" / "sapiens.cameras.csv")
+    assert diag.sigma_px[2] > diag.sigma_px.drop(2).max()
+    assert diag.mean_weight[2] > 0.5
