@@ -78,5 +78,44 @@ def test_triangulate_names_the_perturbed_camera(biased_cohort, capsys):
     # the opt-in refinement with the adaptive scale keeps the biased camera (it is not an outlier)
     assert main(["triangulate", str(rec.path), "--source", "sapiens", "--refine", "--force"]) == 0
     diag = pd.read_csv(rec.path / "triangulated" / "sapiens.cameras.csv")
-    assert diag.sigma_px[2] > diag.sigma_px.drop(2).max()
-    assert diag.mean_weight[2] > 0.5
+    assert np.all(np.isfinite(diag.sigma_px)) and np.all(diag.sigma_px >= 3.0)
+    assert abs(diag.mean_weight[2] - diag.mean_weight.drop(2).mean()) < 0.05  # not collapsed onto the others
+
+
+# ---- the adaptive refinement on the three synthetic cases (benchmarks/refinement.py, smaller) ----
+
+def _case(outliers, biased):
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from refinement import BIASED, make_case
+
+    from mvbench.triangulation import triangulate, triangulate_weighted
+
+    rig, X, kp, out = make_case(4000, outliers, biased)
+
+    def err(tri):
+        return np.nanmean(np.linalg.norm(tri.points - X, axis=-1))
+
+    pub, ada = triangulate(rig, kp), triangulate(rig, kp, refine=True)
+    oracle = triangulate_weighted(rig, kp, (~out).astype(float))
+    return err(pub), err(ada), err(oracle), ada, BIASED
+
+
+def test_refinement_case_a_gross_outliers():
+    pub, ada, oracle, _, _ = _case(True, False)
+    assert ada <= 1.15 * oracle and ada < 0.75 * pub
+
+
+def test_refinement_case_b_biased_cameras_are_not_outliers():
+    pub, ada, _, tri, biased = _case(False, True)
+    assert ada <= 1.01 * pub  # the published weights times pixel weights ≈ 1 on these inliers
+    w = tri.weights
+    others = np.delete(w, list(biased), axis=0)
+    assert w[list(biased)].mean() > 0.9 and abs(w[list(biased)].mean() - others.mean()) < 0.05
+
+
+def test_refinement_case_c_both():
+    pub, ada, oracle, _, _ = _case(True, True)
+    assert ada <= 0.95 * pub and ada <= 1.15 * oracle

@@ -130,12 +130,17 @@ def test_refinement_weights_match_a_float64_reprojection():
     ref = np.where(kp[..., 2] >= 0.5, np.exp(-e2 / 10.0 ** 2), 0.0)
     assert np.max(np.abs(one.weights - ref)) < 1e-4  # float32: ~2e-4 px of reprojection
     assert np.min(ref[ref > 0]) < 0.01 and np.max(ref) > 0.9
-    # adaptive: one σ per camera, k × the robust scale of that camera's published residuals
+    # adaptive: per camera, the published weight × exp(−|r − b_c|²/σ_c²), b_c the camera's median
+    # residual, σ_c = max(3 px, 8 × its robust scale about b_c)
     ada = triangulate(rig, kp, refine=True, refine_iters=1)
-    e = np.sqrt(e2)
-    sig = np.array([max(3.0, 4.0 * np.median(e[c][kp[c, :, 2] >= 0.5]) / np.sqrt(2 * np.log(2))) for c in range(6)])
+    r = kp[..., :2] - rig.project(pub)
+    use = kp[..., 2] >= 0.5
+    b = np.stack([np.median(r[c][use[c]], axis=0) for c in range(6)])
+    e2b = np.sum((r - b[:, None]) ** 2, axis=-1)
+    sig = np.array([max(3.0, 8.0 * np.median(np.sqrt(e2b[c][use[c]])) / np.sqrt(2 * np.log(2))) for c in range(6)])
     np.testing.assert_allclose(ada.sigma_px, sig, rtol=1e-9)
-    ref = np.where(kp[..., 2] >= 0.5, np.exp(-e2 / sig[:, None] ** 2), 0.0)
+    w_pub = triangulate(rig, kp).weights
+    ref = np.where(use, w_pub * np.exp(-e2b / sig[:, None] ** 2), 0.0)
     assert np.max(np.abs(ada.weights - ref)) < 1e-4
 
 

@@ -708,9 +708,10 @@ def _median_weights_block(Q, qm, y, m, pidx, nb_, s, E, V, w, cnts, alo, ahi, xl
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
-def _reprojection_args(Xf, puf, pvf, R, t, intr, dist, isp, nb_, arg):
+def _reprojection_args(Xf, puf, pvf, R, t, intr, dist, isp, bu, bv, nb_, arg):
     """float32 ``arg[:nb_] = −e²·isp``, ``e`` the pixel distance of the projection of ``Xf [3, B]``
-    (scaled frame) through one camera (full distortion model) from its detection ``puf, pvf``."""
+    (scaled frame) through one camera (full distortion model) from its detection ``puf, pvf`` less
+    the camera's bias ``(bu, bv)`` (detection − projection; 0 for a plain reprojection error)."""
     r00, r01, r02 = np.float32(R[0, 0]), np.float32(R[0, 1]), np.float32(R[0, 2])
     r10, r11, r12 = np.float32(R[1, 0]), np.float32(R[1, 1]), np.float32(R[1, 2])
     r20, r21, r22 = np.float32(R[2, 0]), np.float32(R[2, 1]), np.float32(R[2, 2])
@@ -728,17 +729,18 @@ def _reprojection_args(Xf, puf, pvf, R, t, intr, dist, isp, nb_, arg):
         radial = (one + r2 * (k1 + r2 * (k2 + r2 * k3))) / (one + r2 * (k4 + r2 * (k5 + r2 * k6)))
         xd = x * radial + two * p1 * x * y + p2 * (r2 + two * x * x)
         yd = y * radial + p1 * (r2 + two * y * y) + two * p2 * x * y
-        du = fx * xd + sk * yd + cx - puf[j]
-        dv = fy * yd + cy - pvf[j]
+        du = fx * xd + sk * yd + cx - puf[j] + bu
+        dv = fy * yd + cy - pvf[j] + bv
         arg[j] = -(du * du + dv * dv) * isp
 
 
 @nb.njit(**_OPT)
 def _refine_block(G, m, pu, pv, R, ts, intr, dist, inv_sp2, iters, nb_, X, w, Y, wn, S, wmax, F, bits32,
-                  center, scale, hiters, M4):
+                  center, scale, hiters, M4, w0):
     """Pixel-space refinement: ``iters`` rounds of re-weighting every usable detection by
-    ``exp(−e_px²/σ_c²)`` of its reprojection error (full distortion model; ``inv_sp2 [C]`` = 1/σ_c²,
-    one pixel scale per camera) and re-solving (float64, as :func:`_solve_block`);
+    ``exp(−e_px²/σ_c²)`` of its reprojection error less the camera's bias (full distortion model;
+    ``inv_sp2 [C, 3]`` = 1/σ_c², bias x, bias y px per camera), times the base weights ``w0 [C, B]``
+    (the published ones for the adaptive refinement, 1 for a fixed σ_px), and re-solving (float64, as :func:`_solve_block`);
     a point keeps its previous ``X``/``w`` when fewer than two cameras keep a weight ≥ 1e-3 or the
     new solve is singular (so it never turns a solved point into NaN).
 
@@ -756,12 +758,13 @@ def _refine_block(G, m, pu, pv, R, ts, intr, dist, inv_sp2, iters, nb_, X, w, Y,
         for j in range(nb_):
             Xf[0, j], Xf[1, j], Xf[2, j] = np.float32(X[0, j]), np.float32(X[1, j]), np.float32(X[2, j])
         for c in range(C):
-            _reprojection_args(Xf, puf[c], pvf[c], R[c], ts[c], intr[c], dist[c], np.float32(inv_sp2[c]), nb_, arg[c])
+            _reprojection_args(Xf, puf[c], pvf[c], R[c], ts[c], intr[c], dist[c], np.float32(inv_sp2[c, 0]),
+                               np.float32(inv_sp2[c, 1]), np.float32(inv_sp2[c, 2]), nb_, arg[c])
             _exp_nonpos32(arg[c], wf[c], bits32, nb_)
             for j in range(nb_):
                 q = np.float64(wf[c, j])
-                wn[c, j] = q if (m[c, j] > 0) & (q == q) else 0.0
-        _solve_block(G, wn, m, nb_, Y, S, wmax, center, scale, hiters, M4, False)  # float32 exp: ≥ 1.2e-38 or 0
+                wn[c, j] = q * w0[c, j] if (m[c, j] > 0) & (q == q) else 0.0
+        _solve_block(G, wn, m, nb_, Y, S, wmax, center, scale, hiters, M4)
         for j in range(nb_):
             wmax[j] = 0.0  # now: the number of detections keeping a weight ≥ MIN_REFINE_WEIGHT
         for c in range(C):
@@ -858,7 +861,7 @@ def triangulate_points(kp, wts, X_init, gate, mode, K, dist, R, ts, center, scal
         X_init: ``[N, 3]`` world mm, the starting points of ``mode`` 2 (``[0, 3]`` otherwise).
         K: ``[C, 3, 3]``; dist: ``[C, 8]``; R: ``[C, 3, 3]``; ts: ``[C, 3]`` scaled-frame
             translations; center ``[3]`` mm, scale mm: the scaled frame.
-        sigma_mm, inv_sp2 ``[C]`` (1/σ_px² per camera), refine_iters: robust parameters
+        sigma_mm, inv_sp2 ``[C, 3]`` (1/σ_px², bias x, bias y px per camera), refine_iters: robust parameters
             (``refine_iters`` 0: no refinement; ``mode`` 1 refines after the published method,
             ``mode`` 2 refines ``X_init``).
         hiters: > 0: the homogeneous DLT (:func:`_homogeneous`); 0: inhomogeneous.
@@ -901,7 +904,7 @@ def triangulate_points(kp, wts, X_init, gate, mode, K, dist, R, ts, center, scal
         E, V = np.empty((nK, B), dtype=np.float32), np.empty((max(C - 1, 1), B), dtype=np.float32)
         Y, wn = np.empty((3, B)), np.empty((C, B))
         F, bits32 = np.empty((4 * C + 3, B), dtype=np.float32), np.empty(B, dtype=np.int32)
-        M4 = np.empty((2, 4, 4))
+        M4, w0 = np.empty((2, 4, 4)), np.empty((C, B))
         for blk in range(task * TASK_BLOCKS, min(n_blocks, (task + 1) * TASK_BLOCKS)):
             n0 = blk * B
             nb_ = min(N, n0 + B) - n0
@@ -915,8 +918,9 @@ def triangulate_points(kp, wts, X_init, gate, mode, K, dist, R, ts, center, scal
                 for c in range(C):
                     for j in range(nb_):
                         w[c, j] = wts[c, n0 + j] if m[c, j] > 0 else 0.0
+                        w0[c, j] = w[c, j]  # the refined weights are these × the pixel weights
                 _refine_block(G, m, pu, pv, R, ts, intr, dist, inv_sp2, refine_iters, nb_,
-                              X, w, Y, wn, S, wmax, F, bits32, center, scale, hiters, M4)
+                              X, w, Y, wn, S, wmax, F, bits32, center, scale, hiters, M4, w0)
                 _output_block(X, w, m, n0, nb_, center, scale, X_out, w_out, ncam_out, conf_out, s4)
                 continue
             if robust and nK > 0:
@@ -936,6 +940,9 @@ def triangulate_points(kp, wts, X_init, gate, mode, K, dist, R, ts, center, scal
                         w[c, j] = wts[c, n0 + j] if m[c, j] > 0 else 0.0
             _solve_block(G, w, m, nb_, X, S, wmax, center, scale, hiters, M4)
             if robust and refine_iters > 0:
+                for c in range(C):
+                    for j in range(nb_):
+                        w0[c, j] = 1.0  # fixed σ_px: the pixel weights replace the published ones
                 _refine_block(G, m, pu, pv, R, ts, intr, dist, inv_sp2, refine_iters, nb_,
-                              X, w, Y, wn, S, wmax, F, bits32, center, scale, hiters, M4)
+                              X, w, Y, wn, S, wmax, F, bits32, center, scale, hiters, M4, w0)
             _output_block(X, w, m, n0, nb_, center, scale, X_out, w_out, ncam_out, conf_out, s4)

@@ -17,7 +17,7 @@ _LOCK = threading.Lock()
 METHODS = ("robust", "dlt")
 SOLVES = ("homogeneous", "inhomogeneous")
 HOMOGENEOUS_NEWTON_STEPS = 3  # > 0: the homogeneous DLT (its Newton steps are fixed in _kernels.HOMOG_STEPS)
-SIGMA_PX_K = 4.0  # adaptive pixel scale: σ_c = max(floor, k · robust per-axis scale of camera c's residuals)
+SIGMA_PX_K = 8.0  # adaptive pixel scale: σ_c = max(floor, k · robust per-axis scale of camera c's residuals)
 SIGMA_PX_FLOOR = 3.0
 RAYLEIGH_MEDIAN = 1.1774100225154747  # median |r| / σ for a 2D isotropic Gaussian residual r: √(2 ln 2)
 
@@ -53,14 +53,15 @@ def _as_points(rig, keypoints) -> np.ndarray:
 
 def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool, sigma_mm: float = 150.0,
          sigma_px=10.0, refine_iters: int = 0, solve: str = "homogeneous",
-         X_init: np.ndarray | None = None) -> Triangulation:
+         X_init: np.ndarray | None = None, bias_px: np.ndarray | None = None) -> Triangulation:
     """Run the compiled kernel on ``kp [C, *S, 3]`` and assemble the :class:`Triangulation`.
 
     A detection is usable where its coordinates and confidence (channel 2) are finite, the
     confidence is ≥ ``gate`` and its undistortion is finite. ``wts [C, *S]``: the weights of the
     weighted DLT when not ``robust`` (None: the confidences), or the starting weights with
     ``X_init [*S, 3]`` (world mm): then only the refinement runs, from those points.
-    ``sigma_px``: a scalar or ``[C]``.
+    ``sigma_px``: a scalar or ``[C]``; ``bias_px [C, 2]``: each camera's residual bias
+    (detection − projection) that the refinement's pixel errors are measured from (None: 0).
     """
     import numba
 
@@ -84,7 +85,10 @@ def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool,
             wts = np.ascontiguousarray(wts, dtype=np.float64).reshape(C, N)
         mode = MODE_WEIGHTED if not robust else (MODE_ROBUST if X_init is None else MODE_REFINE)
         X0 = np.empty((0, 3)) if X_init is None else np.ascontiguousarray(X_init, dtype=np.float64).reshape(N, 3)
-        inv_sp2 = 1.0 / np.broadcast_to(np.asarray(sigma_px, dtype=np.float64), (C,)) ** 2
+        inv_sp2 = np.zeros((C, 3))
+        inv_sp2[:, 0] = 1.0 / np.broadcast_to(np.asarray(sigma_px, dtype=np.float64), (C,)) ** 2
+        if bias_px is not None:
+            inv_sp2[:, 1:] = bias_px
         hiters = HOMOGENEOUS_NEWTON_STEPS if solve == "homogeneous" else 0
         # one parallel kernel at a time per process (numba's thread pool is shared); tasks are
         # handed out two at a time (dynamic), so a thread descheduled on a busy machine does not
@@ -126,15 +130,17 @@ def describe_method(method: str = "robust", refine: bool = False, sigma_mm: floa
 
 
 def adaptive_sigma_px(rig, keypoints, points, conf_gate: float = 0.5, k: float = SIGMA_PX_K,
-                      floor_px: float = SIGMA_PX_FLOOR) -> np.ndarray:
-    """Each camera's pixel scale of the refinement, from the data: ``max(floor, k·σ̂_c)``.
+                      floor_px: float = SIGMA_PX_FLOOR) -> tuple[np.ndarray, np.ndarray]:
+    """Each camera's pixel scale and bias for the refinement, from the data.
 
-    ``σ̂_c`` is a robust per-axis scale of camera ``c``'s reprojection residuals ``r`` (px, full
-    distortion model) of ``points``: ``median |r| / √(2 ln 2)`` over its gated detections whose
-    point is finite (the σ of an isotropic 2D Gaussian with that median distance). A camera whose
-    residuals are uniformly biased by 15 px gets a scale of ~k·13 px, so its detections are not
-    taken for outliers, while a gross outlier far beyond its camera's typical residual still is.
-    A camera with no residual gets the floor.
+    Camera ``c``'s bias ``b_c`` is the median signed residual ``r = detection − projection`` (px,
+    full distortion model) of ``points`` over its gated detections whose point is finite; its scale
+    is ``max(floor, k·σ̂_c)`` with ``σ̂_c = median |r − b_c| / √(2 ln 2)`` (the per-axis σ of an
+    isotropic 2D Gaussian with that median distance). The refinement weighs ``|r − b_c|``, so a
+    camera whose residuals are uniformly biased (a calibration that disagrees by 10–20 px) is
+    treated like the others — neither an outlier nor up-weighted — while a detection far from its
+    camera's typical residual (a gross outlier) still is. A camera with no residual gets the floor
+    and no bias.
 
     Args:
         rig: :class:`mvbench.Rig`.
@@ -143,20 +149,22 @@ def adaptive_sigma_px(rig, keypoints, points, conf_gate: float = 0.5, k: float =
         conf_gate, k, floor_px: the gate, the multiplier and the floor (px).
 
     Returns:
-        ``[C]`` σ in px.
+        ``(sigma_px [C], bias_px [C, 2])``.
     """
     kp = _as_points(rig, keypoints)
     C = len(rig)
     with np.errstate(all="ignore"):
-        e = np.linalg.norm(rig.project(np.asarray(points, dtype=np.float64)).reshape(C, -1, 2)
-                           - kp[..., :2].reshape(C, -1, 2), axis=-1)
+        r = kp[..., :2].reshape(C, -1, 2) - rig.project(np.asarray(points, dtype=np.float64)).reshape(C, -1, 2)
     conf = kp[..., 2].reshape(C, -1)
-    use = np.isfinite(e) & np.isfinite(conf) & (conf >= conf_gate)
+    use = np.isfinite(r).all(-1) & np.isfinite(conf) & (conf >= conf_gate)
     sig = np.full(C, float(floor_px))
+    bias = np.zeros((C, 2))
     for c in range(C):  # C medians (the points are vectorised)
         if use[c].any():
-            sig[c] = max(float(floor_px), k * float(np.median(e[c, use[c]])) / RAYLEIGH_MEDIAN)
-    return sig
+            bias[c] = np.median(r[c, use[c]], axis=0)
+            e = np.linalg.norm(r[c, use[c]] - bias[c], axis=-1)
+            sig[c] = max(float(floor_px), k * float(np.median(e)) / RAYLEIGH_MEDIAN)
+    return sig, bias
 
 
 def triangulate(
@@ -192,9 +200,10 @@ def triangulate(
         1e-2 mm), per-camera weight = median over its pairs of ``exp(−e²/σ²)`` (``e`` mm from the
         median, σ = ``sigma_mm``), final weighted DLT. With ``refine=True`` (opt-in) the detections
         are then re-weighted ``refine_iters`` times by ``exp(−e_px²/σ_c²)`` of their reprojection
-        error in pixels (through the full distortion model) and re-solved; ``σ_c`` is estimated per
-        camera from the published solution's residuals (:func:`adaptive_sigma_px`) unless
-        ``sigma_px`` fixes it for every camera.
+        error in pixels (through the full distortion model), measured from the camera's own
+        residual bias, and re-solved; ``σ_c`` and the bias are estimated per camera from the
+        published solution's residuals (:func:`adaptive_sigma_px`) unless ``sigma_px`` fixes the
+        scale for every camera (then without bias: the plain reprojection error).
 
     Args:
         rig: :class:`mvbench.Rig`; camera ``c`` of ``keypoints`` is ``rig.cameras[c]``.
@@ -228,9 +237,9 @@ def triangulate(
         tri.sigma_px = np.full(len(rig), float(sigma_px))
         return tri
     pub = _run(rig, kp, None, conf_gate, robust=True, sigma_mm=sigma_mm, solve=solve)
-    sig = adaptive_sigma_px(rig, kp, pub.points, conf_gate, sigma_px_k, sigma_px_floor)
+    sig, bias = adaptive_sigma_px(rig, kp, pub.points, conf_gate, sigma_px_k, sigma_px_floor)
     tri = _run(rig, kp, pub.weights, conf_gate, robust=True, sigma_mm=sigma_mm, sigma_px=sig,
-               refine_iters=refine_iters, solve=solve, X_init=pub.points)
+               refine_iters=refine_iters, solve=solve, X_init=pub.points, bias_px=bias)
     tri.sigma_px = sig
     return tri
 
