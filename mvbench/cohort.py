@@ -4,6 +4,7 @@
 COHORT/<subject>/<session>/session.toml   # subject, session, date, fps, cameras, calibration
 COHORT/<subject>/<session>/calibration.toml
 COHORT/<subject>/<session>/<recording>/keypoints/<source>/<camera>.npz
+COHORT/layouts/<name>.toml                 # optional: the cohort's own keypoint layouts
 ```
 
 Loading is lazy: :func:`load_cohort` reads the ``session.toml`` files and lists what exists;
@@ -20,6 +21,7 @@ from pathlib import Path
 from mvbench.calibfiles._toml import load_toml
 from mvbench.errors import InputError
 from mvbench.keypoints import KeypointSet, read_keypoints
+from mvbench.layouts import use_cohort_layouts
 
 GROUND_TRUTH_FILE = "ground_truth.npz"  # written by `mvbench synth` beside each recording
 
@@ -49,6 +51,7 @@ class Recording:
 
     def load(self, source: str, camera: str) -> KeypointSet:
         """Read one camera's keypoints of ``source``; :class:`InputError` naming the file if bad."""
+        use_cohort_layouts(self.session.cohort_root)  # also in worker processes that got this by pickle
         return read_keypoints(self.keypoint_path(source, camera))
 
     @property
@@ -68,6 +71,11 @@ class Session:
     recordings: list[Recording] = dataclasses.field(default_factory=list)
     role: str = ""  # optional session.toml key; the synthetic cohort writes "heldout" or "train"
     _rig_cache: tuple = dataclasses.field(default=(), compare=False, repr=False)  # ((mtime_ns, size), rig)
+
+    @property
+    def cohort_root(self) -> Path:
+        """``COHORT`` of ``COHORT/<subject>/<session>`` (where a ``layouts/`` folder may be)."""
+        return self.path.parent.parent
 
     @property
     def calibration_path(self) -> Path:
@@ -135,6 +143,7 @@ class Cohort:
 def read_session(path: Path) -> Session:
     """Parse ``<session>/session.toml``; :class:`InputError` naming it on any problem."""
     toml_path = path / "session.toml"
+    use_cohort_layouts(path.parent.parent)
     try:
         data = load_toml(toml_path)
     except FileNotFoundError:

@@ -4,7 +4,7 @@
 | -------------- | --------------------- | ------------------------------------- |
 | ``keypoints``  | float32 (T, J, 3)     | x px, y px, confidence in [0, 1]      |
 | ``frame_index``| int64 (T,)            | frame numbers in the recording        |
-| ``layout``     | str                   | ``goliath308``, ``mhr70``, ``coco17`` |
+| ``layout``     | str                   | a layout name (:mod:`mvbench.layouts`) |
 | ``keypoints_3d`` | float32 (T, J, 3), optional | camera-frame 3D, mm             |
 | ``bbox``       | float32 (T, 4), optional | x0 y0 x1 y1 px                     |
 
