@@ -26,14 +26,29 @@ def detect_format(path: str | Path) -> str:
     return "pose2sim" if pose2sim.looks_like(path) else "anipose"
 
 
+_TOML_FORMATS = ("anipose", "pose2sim")
+
+
 def read_rig(path: str | Path, format: str = "auto"):
-    """Read a rig from ``path``; ``format`` is a key of :data:`FORMATS` or ``"auto"``."""
+    """Read a rig from ``path``; ``format`` is a key of :data:`FORMATS` or ``"auto"``.
+
+    Units always come from the content (a Pose2Sim file is in metres whatever it is called). A
+    forced TOML format that the content contradicts (``format="anipose"`` on Pose2Sim's variant, or
+    the reverse) is an :class:`InputError`, never a silent reading in the wrong units.
+    """
     path = Path(path)
     if not path.exists():
         raise InputError(path, "calibration file not found")
     fmt = detect_format(path) if format == "auto" else format
     if fmt not in FORMATS:
         raise InputError(None, f"unknown calibration format {fmt!r}; choose from {sorted(FORMATS)}")
+    if format in _TOML_FORMATS and path.is_file() and detect_format(path) in _TOML_FORMATS:
+        found = detect_format(path)
+        if found != format:
+            why = ("camera sections not named cam_N, or no [metadata] units and 4 distortion terms (metres)"
+                   if found == "pose2sim" else "[cam_N] sections with [metadata] units or 5+ distortion terms")
+            raise InputError(path, f"format {format!r} was asked for but the content is {found}'s ({why}); "
+                                   f"read it with format='auto' or {found!r}")
     try:
         return FORMATS[fmt].read(path)
     except InputError:

@@ -18,10 +18,16 @@ def validate(
     from mvbench.cohort import load_cohort, validate_cohort
     from mvbench.errors import InputError
 
+    from mvbench.image_checks import image_warnings
+
     c = load_cohort(cohort)
     problems = validate_cohort(c, sources=source or None)
     for p in problems:
         typer.echo(str(p), err=True)
+    warnings = image_warnings(c, sources=source or None)
+    for w in warnings:
+        typer.echo(f"warning: {w}", err=True)
     if problems:
         raise InputError(cohort, f"{len(problems)} problem(s) found")
-    typer.echo(f"{cohort}: {len(c.subjects)} subjects, {len(c.sessions)} sessions, {len(c.recordings)} recordings, OK")
+    typer.echo(f"{cohort}: {len(c.subjects)} subjects, {len(c.sessions)} sessions, {len(c.recordings)} recordings, OK"
+               + (f" ({len(warnings)} warning(s))" if warnings else ""))

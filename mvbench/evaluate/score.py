@@ -12,7 +12,7 @@ import dataclasses
 
 import numpy as np
 
-from mvbench.layouts import JOINT_SETS, convert, get_layout, joint_set, mapping
+from mvbench.layouts import JOINT_SETS, convert, get_layout, joint_set, mapping, missing_joints
 
 METRICS = (
     "reproj_px", "gc5", "gc10",
@@ -157,7 +157,9 @@ def score_recording(rig, model2d: np.ndarray, model_layout: str, model3d: np.nda
     Returns:
         ``(sums, extra)``: ``{metric: (sum, n)}`` for all of :data:`METRICS`, and counts
         (``tri_failed``: non-facial points the model's own 2D could not triangulate;
-        ``pa_skipped_<set>``: frame × camera pairs with 3D but fewer than ``min_joints`` valid joints).
+        ``pa_skipped_<set>``: frame × camera pairs with 3D but fewer than ``min_joints`` valid joints;
+        ``pa_unscored_<set>``: the one-line reason a set was not scored, when a layout lacks joints
+        of it, e.g. COCO-17's neck for core11).
     """
     sums, extra = empty_sums(), {}
     nonfacial = joint_set("nonfacial", model_layout)
@@ -171,6 +173,12 @@ def score_recording(rig, model2d: np.ndarray, model_layout: str, model3d: np.nda
     if model3d is not None:
         ref_cam_all = None
         for set_name in ("core11", "core13"):
+            lacking = missing_joints(set_name, model_layout, ref_layout)
+            if lacking:  # never score a different set under this set's name
+                extra[f"pa_unscored_{set_name}"] = (f"pa_mpjpe_{set_name}_mm not scored: layout "
+                                                    f"{_lacking_layout(lacking, model_layout, ref_layout)} has no "
+                                                    f"{', '.join(lacking)}")
+                continue
             im, ir = shared_indices(set_name, model_layout, ref_layout)
             if im.size:
                 if ref_cam_all is None:  # [C, T, J, 3]: the reference in every camera's frame, once
@@ -186,6 +194,10 @@ def score_recording(rig, model2d: np.ndarray, model_layout: str, model3d: np.nda
                 own_cam = rig.world_to_camera(own_points[:, sel])
                 sums["pa_mpjpe_mhr70_mm"], extra["pa_skipped_mhr70"] = pa_sums(model3d[:, :, nonfacial[sel]], own_cam, params)
     return sums, extra
+
+
+def _lacking_layout(lacking, model_layout, ref_layout) -> str:
+    return model_layout if lacking[0] not in get_layout(model_layout).index else ref_layout
 
 
 def _pair(value, n) -> tuple[float, int]:

@@ -213,4 +213,5 @@ def _score_model(rec, rig, ref, ref2d, source, config: EvalConfig) -> tuple[Mode
                                  ref2d, params=config.score, own_points=own)
     extra.update(more)
     extra["layout"] = layout
+    problems.extend(_problem(rec, f"model {label}: {v}", label) for k, v in more.items() if k.startswith("pa_unscored_"))
     return ModelResult(sums, extra, problems), clean

@@ -8,6 +8,7 @@ the harness asks for. Specs (DESIGN §8):
 | --------------------------------- | ----------------------------------------------------------------- |
 | ``keypoints:SOURCE``              | the files ``<recording>/keypoints/SOURCE/<camera>.npz``           |
 | ``module:pkg.mod:factory[:k=v,…]``| ``factory(**options)`` (``pkg.mod`` may also be a ``.py`` path)    |
+| ``trc:PATTERN[:up=y,…]``          | another tool's 3D file per recording (:mod:`mvbench.sources.trc`)  |
 | an existing filesystem path       | entry point ``checkpoint`` of group ``mvbench.models``, ``f(path)`` |
 | any other bare name               | entry point of that name, ``factory()``                           |
 
@@ -88,7 +89,7 @@ def registered_models() -> dict:
 def known_specs() -> list[str]:
     """Human-readable list of what a spec may be (for error messages)."""
     names = sorted(registered_models())
-    return ["keypoints:SOURCE", "module:pkg.mod:factory", "PATH (checkpoint)"] + names
+    return ["keypoints:SOURCE", "module:pkg.mod:factory", "trc:PATTERN", "PATH (checkpoint)"] + names
 
 
 def resolve(spec: str | ModelSpec) -> ModelSource:
@@ -103,6 +104,10 @@ def resolve(spec: str | ModelSpec) -> ModelSource:
         from mvbench.sources.keypoints import KeypointsSource
 
         source = KeypointsSource(s.split(":", 1)[1])
+    elif s.startswith("trc:"):
+        from mvbench.sources.trc import TrcSource
+
+        source = TrcSource(s)
     elif s.startswith("module:"):
         from mvbench.sources.module import load_module_source
 

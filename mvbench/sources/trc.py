@@ -1,0 +1,138 @@
+"""``trc:PATTERN[:up=y][:layout=NAME][:units=m]``: another tool's 3D (a TRC file, or an anipose-style
+3D CSV) as a model source, so Pose2Sim's, OpenCap's or anipose's 3D is scored beside any model.
+
+``PATTERN`` names one file per recording: relative to the recording folder unless absolute, with
+``{subject}``, ``{session}``, ``{recording}`` and ``{cohort}`` filled in and glob wildcards allowed
+(e.g. ``trc:pose-3d/*.trc`` or ``trc:/data/p2s/{recording}/pose-3d/*.trc``); no file → the recording
+has no output, several → an error. Options:
+
+- ``up``: the file's axis convention (``z``: the rig's world frame; ``y``: Y-up as Pose2Sim writes
+  TRCs, see :mod:`mvbench.interop.trc`). Default ``z``; Pose2Sim's TRCs need ``up=y``.
+- ``layout``: the layout the markers are mapped into (by keypoint, marker or alias name, case
+  insensitive); default: the shipped or registered layout sharing the most names with the file.
+- ``units``: override the file's units (TRC ``Units``; CSV: mm).
+
+For each camera the world points go through the rig (world → camera frame, mm) as
+``keypoints_3d``; the 2D ``keypoints`` are their projections with confidence 0, so same-view PCK
+and PA-MPJPE are scored while the multi-view metrics (reprojection error, GC), meaningless for a
+projection of one 3D answer, have no gated detections and stay unscored.
+"""
+
+from __future__ import annotations
+
+import glob
+import hashlib
+from pathlib import Path
+
+import numpy as np
+
+from mvbench.errors import InputError
+from mvbench.keypoints import KeypointSet
+
+
+def parse_trc_spec(spec: str) -> tuple[str, dict]:
+    """``trc:PATTERN[:key=value...]`` → ``(PATTERN, options)`` (a Windows drive letter stays in PATTERN)."""
+    rest = spec[len("trc:"):] if spec.startswith("trc:") else spec
+    parts = rest.split(":")
+    opts = {}
+    while len(parts) > 1 and "=" in parts[-1] and parts[-1].split("=", 1)[0] in ("up", "layout", "units"):
+        k, v = parts.pop().split("=", 1)
+        opts[k] = v
+    pattern = ":".join(parts)
+    if not pattern:
+        raise InputError(None, f"model spec {spec!r} must be trc:PATTERN[:up=y][:layout=NAME][:units=m]")
+    bad = set(opts.get("up", "z")) - {"y", "z"}
+    if bad or len(opts.get("up", "z")) != 1:
+        raise InputError(None, f"model spec {spec!r}: up must be y or z")
+    return pattern, opts
+
+
+def read_world_markers(path: Path, units: str | None = None) -> tuple[np.ndarray, list[str], np.ndarray]:
+    """``(points [T, M, 3] world mm in the file's axes, names, frame_index)`` of a TRC or 3D CSV."""
+    from mvbench.interop.trc import read_trc, unit_scale
+
+    if path.suffix.lower() == ".csv":
+        from mvbench.interop.csv3d import read_csv3d
+
+        pts, names, fi = read_csv3d(path)
+        return pts / unit_scale(units or "mm", path), names, fi
+    d = read_trc(path)
+    return d.points / unit_scale(units or d.units, path), d.names, d.frame_index
+
+
+def best_layout(names: list[str], path=None) -> str:
+    """The registered layout that maps the most of ``names``."""
+    from mvbench.layouts import LAYOUTS
+
+    scores = {n: sum(m.lower() in LAYOUTS[n].lookup for m in names) for n in LAYOUTS}
+    best = max(sorted(scores), key=lambda n: (scores[n], -len(LAYOUTS[n])))
+    if scores[best] == 0:
+        raise InputError(path, f"no layout knows any of the markers {names[:6]}; pass :layout=NAME")
+    return best
+
+
+class TrcSource:
+    """A model source reading 3D files (see the module docstring)."""
+
+    def __init__(self, spec: str):
+        self.spec = spec
+        self.pattern, opts = parse_trc_spec(spec)
+        self.up = opts.get("up", "z")
+        self.layout = opts.get("layout")
+        self.units = opts.get("units")
+        self.name = "trc"
+        self._cache: dict = {}
+
+    def __repr__(self) -> str:
+        return f"TrcSource({self.spec!r})"
+
+    def file_for(self, recording) -> Path | None:
+        s = recording.session
+        pat = self.pattern.format(subject=s.subject, session=s.name, recording=recording.name,
+                                  cohort=str(s.path.parent.parent))
+        if not Path(pat).is_absolute():
+            pat = str(recording.path / pat)
+        hits = sorted(glob.glob(pat))
+        if len(hits) > 1:
+            raise InputError(pat, f"matches {len(hits)} files for recording {recording.id}; make the pattern name one")
+        return Path(hits[0]) if hits else None
+
+    def _world(self, recording, path: Path):
+        """``(points [T, J, 3] world mm in the layout, frame_index, layout)``, cached per file."""
+        from mvbench.interop.trc import from_axes
+        from mvbench.layouts import get_layout
+
+        st = path.stat()
+        key = (str(path), st.st_mtime_ns, st.st_size)
+        if key not in self._cache:
+            pts, names, fi = read_world_markers(path, self.units)
+            lay = get_layout(self.layout or best_layout(names, path))
+            out = np.full((len(fi), len(lay), 3), np.nan)
+            for m, n in enumerate(names):
+                j = lay.lookup.get(n.lower())
+                if j is not None:
+                    out[:, j] = pts[:, m]
+            self._cache = {key: (from_axes(out, self.up), fi, lay.name)}
+        return self._cache[key]
+
+    def predict(self, recording, camera: str, frame_index: np.ndarray) -> KeypointSet | None:
+        path = self.file_for(recording)
+        if path is None:
+            return None
+        world, fi, layout = self._world(recording, path)
+        pick = np.isin(fi, np.asarray(frame_index))
+        cam = recording.session.rig()[camera]
+        p3 = cam.world_to_camera(world[pick])
+        with np.errstate(invalid="ignore", divide="ignore"):
+            uv = cam.project(world[pick])
+        uv[~(p3[..., 2] > 0)] = np.nan  # behind the camera: no projection
+        kp = np.concatenate([uv, np.zeros(uv.shape[:-1] + (1,))], axis=-1)
+        return KeypointSet(kp.astype(np.float32), fi[pick], layout, keypoints_3d=p3.astype(np.float32))
+
+    def fingerprint(self, recording) -> str:
+        path = self.file_for(recording)
+        h = hashlib.sha1(self.spec.encode())
+        if path is not None:
+            st = path.stat()
+            h.update(f"{path}:{st.st_size}:{st.st_mtime_ns}".encode())
+        return h.hexdigest()
