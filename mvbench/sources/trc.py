@@ -61,11 +61,18 @@ def read_world_markers(path: Path, units: str | None = None) -> tuple[np.ndarray
 
 
 def best_layout(names: list[str], path=None) -> str:
-    """The registered layout that maps the most of ``names``."""
+    """The registered layout that maps the most of ``names`` (then: the most in the file's order,
+    then the smallest)."""
     from mvbench.layouts import LAYOUTS
 
-    scores = {n: sum(m.lower() in LAYOUTS[n].lookup for m in names) for n in LAYOUTS}
-    best = max(sorted(scores), key=lambda n: (scores[n], -len(LAYOUTS[n])))
+    def score(n):
+        idx = [LAYOUTS[n].lookup[m.lower()] for m in names if m.lower() in LAYOUTS[n].lookup]
+        in_order = sum(a < b for a, b in zip(idx, idx[1:]))  # ties (BODY_25 vs BODY_25B): the file's order
+        return len(idx), in_order, -len(LAYOUTS[n])
+
+    scores = {n: score(n) for n in LAYOUTS}
+    best = max(sorted(scores), key=lambda n: scores[n])
+    scores = {n: v[0] for n, v in scores.items()}
     if scores[best] == 0:
         raise InputError(path, f"no layout knows any of the markers {names[:6]}; pass :layout=NAME")
     return best
