@@ -364,3 +364,53 @@ def test_dlc_h5_needs_pytables_or_reads(anipose_cohort, tmp_path):
     got, scorer = read_dlc_table(tmp_path / "a.h5")
     assert scorer.startswith("DLC_") and list(dict.fromkeys(got.columns.get_level_values(0))) == BODYPARTS
     np.testing.assert_allclose(got[("neck", "x")].to_numpy(), px[0][:, 1, 0])
+
+
+# ---- real data: the Pose2Sim 0.4.15 demo trial (pip install --no-deps pose2sim==0.4.15) ----------------
+
+
+def _pose2sim_demo():
+    import importlib.util
+
+    spec = importlib.util.find_spec("Pose2Sim")  # located, not imported (its dependencies are heavy)
+    demo = Path(spec.submodule_search_locations[0]) / "Demo" if spec and spec.submodule_search_locations else None
+    if demo is None or not (demo / "pose").is_dir():
+        pytest.skip("needs the Pose2Sim demo trial: pip install --no-deps pose2sim==0.4.15")
+    return demo
+
+
+@pytest.mark.slow
+def test_real_pose2sim_demo_trial(tmp_path):
+    """Pose2Sim's own demo (4 cameras, 60 fps, OpenPose BODY_25B JSON, Qualisys calibration in metres,
+    two people in two cameras): import → validate → triangulate → export TRC, then Pose2Sim's own
+    TRC of the trial scored against ours with the trc: source."""
+    import shutil
+
+    import pandas as pd
+
+    from mvbench.interop.trc import read_trc
+
+    demo = tmp_path / "Demo"
+    src = _pose2sim_demo()
+    shutil.copytree(src, demo, ignore=shutil.ignore_patterns("*.png", "*.jpg", "*.vtp", "*.osim"))
+    out = tmp_path / "cohort"
+    assert main(["import", "pose2sim", str(demo), "--out", str(out)]) == 0
+    sess = out / "Demo" / "session"
+    assert main(["validate", str(out)]) == 0
+    assert main(["triangulate", str(sess), "--source", "openpose"]) == 0
+    assert main(["export", str(sess / "Demo"), "--source", "openpose", "--format", "trc", "--up", "y",
+                 "--out", str(tmp_path / "ours.trc")]) == 0
+    ours, theirs = read_trc(tmp_path / "ours.trc"), read_trc(demo / "opensim" / "Balancing_for_IK.trc")
+    assert ours.units == "m" and ours.rate == 60.0 and len(ours.frame_index) == 100
+    shared = [n for n in theirs.names if n in ours.names]
+    assert len(shared) == 21
+    a = ours.points[:, [ours.names.index(n) for n in shared]]
+    b = theirs.points[:, [theirs.names.index(n) for n in shared]]
+    dist_mm = np.nanmedian(np.linalg.norm(a - b, axis=-1)) * 1000
+    assert dist_mm < 60  # same axes, same metres: the two tools' 3D agree to a few cm (measured 27 mm)
+    ev = tmp_path / "eval"
+    trc = demo / "opensim" / "Balancing_for_IK.trc"
+    assert main(["evaluate", str(out), "--model", f"pose2sim=trc:{trc}:up=y", "--reference", "openpose",
+                 "--stride", "1", "--out", str(ev), "--no-progress"]) == 0
+    r = pd.read_csv(ev / "per_recording.csv").set_index(["model", "metric"])
+    assert 5 < r.loc[("pose2sim", "pa_mpjpe_core11_mm"), "value"] < 60
