@@ -414,3 +414,17 @@ def test_real_pose2sim_demo_trial(tmp_path):
                  "--stride", "1", "--out", str(ev), "--no-progress"]) == 0
     r = pd.read_csv(ev / "per_recording.csv").set_index(["model", "metric"])
     assert 5 < r.loc[("pose2sim", "pa_mpjpe_core11_mm"), "value"] < 60
+
+
+def test_multi_animal_dlc_keeps_the_best_individual(tmp_path):
+    import pandas as pd
+
+    from mvbench.interop.anipose import read_dlc_table
+
+    cols = pd.MultiIndex.from_product([["DLC_x"], ["ind1", "ind2"], ["nose", "tail"], ["x", "y", "likelihood"]],
+                                      names=["scorer", "individuals", "bodyparts", "coords"])
+    vals = np.tile([1.0, 2.0, 0.2, 3.0, 4.0, 0.3, 5.0, 6.0, 0.9, 7.0, 8.0, 0.8], (3, 1))
+    pd.DataFrame(vals, columns=cols).to_csv(tmp_path / "ma.csv")
+    df, scorer = read_dlc_table(tmp_path / "ma.csv")
+    assert scorer == "DLC_x" and df.columns.nlevels == 2
+    np.testing.assert_allclose(df[("nose", "x")].to_numpy(), 5.0)  # ind2: mean likelihood 0.85 > 0.25

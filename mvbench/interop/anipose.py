@@ -40,8 +40,7 @@ def read_dlc_table(path: str | Path):
     try:
         if path.suffix.lower() == ".csv":
             df = pd.read_csv(path, header=[0, 1, 2], index_col=0)
-            if str(df.columns.get_level_values(1)[0]).lower() == "individuals" or \
-                    str(df.index[0]).lower() in ("bodyparts", "individuals"):
+            if len(df) and str(df.index[0]).strip().lower() == "coords":  # multi-animal: a fourth header row
                 df = pd.read_csv(path, header=[0, 1, 2, 3], index_col=0)
         elif path.suffix.lower() in (".h5", ".hdf5"):
             try:

@@ -123,6 +123,9 @@ class TrcSource:
         return self._cache[key]
 
     def predict(self, recording, camera: str, frame_index: np.ndarray) -> KeypointSet | None:
+        from mvbench.layouts import use_cohort_layouts
+
+        use_cohort_layouts(recording.session.cohort_root)  # a layout of the cohort's (also in workers)
         path = self.file_for(recording)
         if path is None:
             return None
