@@ -240,7 +240,7 @@ def test_pose2sim_prefers_pose_associated(small_cohort, tmp_path):
     rig = Rig([c.replace(name=f"cam_{i + 1:02d}", dist=c.dist[:4]) for i, c in enumerate(rig0.cameras)])
     (tmp_path / "calibration").mkdir()
     rig.save(tmp_path / "calibration" / "Calib.toml", format="pose2sim")
-    (tmp_path / "Config.toml").write_text("[project]\nframe_rate = 25\n[pose]\npose_model = 'HALPE_26'\n")
+    (tmp_path / "Config.toml").write_text("[project]\nframe_rate = 25\n[pose]\npose_model = 'Body_with_feet'\n")
     for sub in ("pose", "pose-associated"):
         for c in range(len(rig)):
             (tmp_path / sub / f"cam{c + 1}_json").mkdir(parents=True)

@@ -25,6 +25,7 @@ import numpy as np
 from mvbench.calibfiles._toml import load_toml
 from mvbench.errors import InputError
 from mvbench.interop.matching import match_cameras, natural_key
+from mvbench.interop.openpose import clean
 from mvbench.keypoints import KeypointSet
 from mvbench.layouts import Layout
 
@@ -91,10 +92,7 @@ def read_dlc(path: str | Path, layout: Layout) -> KeypointSet:
         out[:, j, 0] = df[(bp, "x")].to_numpy(dtype=np.float64)
         out[:, j, 1] = df[(bp, "y")].to_numpy(dtype=np.float64)
         out[:, j, 2] = df[(bp, "likelihood")].to_numpy(dtype=np.float64)
-    conf = out[..., 2]
-    missing = ~(conf > 0) | ~np.isfinite(out[..., :2]).all(-1)
-    out[missing, :2] = np.nan
-    out[..., 2] = np.where(missing, 0.0, np.clip(conf, 0.0, 1.0))
+    out, _ = clean(out)  # the missing-value rule of the OpenPose reader
     try:
         frames = np.asarray(df.index, dtype=np.int64)
     except (TypeError, ValueError):

@@ -17,8 +17,12 @@ from mvbench.calibfiles._toml import load_toml
 from mvbench.errors import InputError
 from mvbench.interop.matching import match_cameras, natural_key
 
+# Config.toml's pose_model → layout; the RTMLib names of Pose2Sim ≥ 0.10 too (Body_with_feet is HALPE_26,
+# Whole_body(_wrist) COCO_133, Body COCO_17; Lower_body runs HALPE_26)
 POSE_MODELS = {"BODY_25B": "body25b", "BODY_25": "body25", "HALPE_26": "halpe26", "COCO_133": "coco_wholebody133",
-               "COCO_17": "coco17", "COCO_133_WRIST": "coco_wholebody133", "WHOLE_BODY": "coco_wholebody133"}
+               "COCO_17": "coco17", "COCO_133_WRIST": "coco_wholebody133", "BODY_WITH_FEET": "halpe26",
+               "WHOLE_BODY": "coco_wholebody133", "WHOLE_BODY_WRIST": "coco_wholebody133", "BODY": "coco17",
+               "LOWER_BODY": "halpe26"}
 
 
 def _merge(base: dict, over: dict) -> dict:
