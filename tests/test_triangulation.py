@@ -355,3 +355,15 @@ def test_cli_bad_input_names_the_file(tmp_path, capsys, fault):
     err = capsys.readouterr().err
     assert bad.name in err and len(err.strip().splitlines()) == 1
     assert not (sess / "rec01" / "triangulated" / "sapiens.npz").exists()
+
+
+def test_cli_counts_never_detected_keypoints_apart_from_failures(tmp_path, capsys):
+    rig = make_rig(3, seed=34, dist=(-0.1, 0.01, 0, 0, 0))
+    X = np.random.default_rng(35).normal(0, 300, (5, 17, 3))
+    X[:, 16] = np.nan  # a keypoint the source never fills
+    sess = write_session(tmp_path, rig, X)
+    assert run_cli(["triangulate", str(sess / "rec01"), "--source", "sapiens"]) == 0
+    out = capsys.readouterr().out
+    assert "80 points at" in out and "0 failed" in out
+    assert "1 of 17 keypoints never detected by sapiens (not counted)" in out
+    assert "recalibrating" not in out  # consistent noise-free detections: no camera flagged
