@@ -21,8 +21,8 @@ import numpy as np  # noqa: E402
 
 from mvbench import Rig  # noqa: E402
 from mvbench.camera import rodrigues_to_matrix  # noqa: E402
-from mvbench.synth.rig import ring_rig  # noqa: E402
 from mvbench.triangulation import triangulate, triangulate_weighted  # noqa: E402
+from triangulation import make_data, make_rig  # noqa: E402  (benchmarks/triangulation.py)
 
 BIASED = (2, 5)  # the two cameras whose calibration is off in cases (b) and (c)
 ANGLES_DEG = (0.3, 0.5)
@@ -30,27 +30,19 @@ ANGLES_DEG = (0.3, 0.5)
 
 def make_case(n_points: int, outliers: bool, biased: bool, seed: int = 1):
     """``(calibrated_rig, truth X [N, 3], kp [C, N, 3], outlier mask [C, N])``: detections come from
-    the true rig; the returned rig has cameras ``BIASED`` turned by ``ANGLES_DEG`` when ``biased``."""
-    true = ring_rig(8, 0, dist=(-0.25, 0.08, 0.001, -0.001, -0.01), radius=3000.0, elevation=(0.35, 0.9))
-    rng = np.random.default_rng(seed)
-    X = rng.normal(0, 300, (n_points, 3))
-    px = true.project(X) + rng.normal(0, 1.0, (8, n_points, 2))
-    conf = rng.uniform(0.5, 1.0, px.shape[:2])
-    out = np.zeros(px.shape[:2], dtype=bool)
-    if outliers:
-        out = rng.random(px.shape[:2]) < 0.05
-        ang = rng.uniform(0, 2 * np.pi, out.shape)
-        mag = rng.uniform(20, 200, out.shape)
-        px += out[..., None] * (mag[..., None] * np.stack([np.cos(ang), np.sin(ang)], -1))
-        conf = np.where(out, rng.uniform(0.5, 0.75, out.shape), conf)
+    the true rig (the triangulation benchmark's rig and data); the returned rig has cameras
+    ``BIASED`` turned by ``ANGLES_DEG`` about their own centres when ``biased``."""
+    true = make_rig()
+    X, kp, out = make_data(true, n_points, outliers, seed)
     cams = list(true.cameras)
     if biased:
+        rng = np.random.default_rng(seed + 100)
         for c, deg in zip(BIASED, ANGLES_DEG):
             axis = rng.normal(size=3)
             axis[2] = 0.0  # about an image axis: a shift, not a roll about the optical axis
             dR = rodrigues_to_matrix(np.deg2rad(deg) * axis / np.linalg.norm(axis))
             cams[c] = cams[c].replace(R=dR @ cams[c].R, t=dR @ cams[c].t)
-    return Rig(cams), X, np.concatenate([px, conf[..., None]], -1), out
+    return Rig(cams), X, kp, out
 
 
 def bias_px(rig_true, rig, X):
