@@ -138,7 +138,7 @@ def test_refinement_weights_match_a_float64_reprojection():
     b = np.stack([np.median(r[c][use[c]], axis=0) for c in range(6)])
     e2b = np.sum((r - b[:, None]) ** 2, axis=-1)
     sig = np.array([max(3.0, 8.0 * np.median(np.sqrt(e2b[c][use[c]])) / np.sqrt(2 * np.log(2))) for c in range(6)])
-    np.testing.assert_allclose(ada.sigma_px, sig, rtol=1e-9)
+    np.testing.assert_allclose(ada.sigma_px, sig, rtol=1e-6)  # the kernel keeps the residuals in float32
     w_pub = triangulate(rig, kp).weights
     ref = np.where(use, w_pub * np.exp(-e2b / sig[:, None] ** 2), 0.0)
     assert np.max(np.abs(ada.weights - ref)) < 1e-4

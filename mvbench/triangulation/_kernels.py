@@ -819,6 +819,33 @@ def _gate_block(kp, n0, nb_, gate, intr, dist, pu, pv, pc, xs, ys, res, m):
 
 
 @nb.njit(**_OPT)
+def _residual_block(X, pu, pv, m, R, ts, intr, dist, n0, nb_, res_out):
+    """Signed reprojection residuals (detection − projection, px, float64 projection through the
+    full distortion model) of the block's scaled-frame points ``X [3, B]`` into
+    ``res_out [2, C, N]`` (float32; NaN where the detection is unusable or the point NaN) — what the
+    adaptive refinement's per-camera scale is estimated from."""
+    C = m.shape[0]
+    for c in range(C):
+        r00, r01, r02, r10, r11, r12 = R[c, 0, 0], R[c, 0, 1], R[c, 0, 2], R[c, 1, 0], R[c, 1, 1], R[c, 1, 2]
+        r20, r21, r22, t0, t1, t2 = R[c, 2, 0], R[c, 2, 1], R[c, 2, 2], ts[c, 0], ts[c, 1], ts[c, 2]
+        fx, fy, cx, cy, sk = intr[c, 0], intr[c, 1], intr[c, 2], intr[c, 3], intr[c, 4]
+        k1, k2, p1, p2, k3, k4, k5, k6 = (dist[c, 0], dist[c, 1], dist[c, 2], dist[c, 3], dist[c, 4], dist[c, 5],
+                                          dist[c, 6], dist[c, 7])
+        for j in range(nb_):  # vectorised projection
+            X0, X1, X2 = X[0, j], X[1, j], X[2, j]
+            iz = 1.0 / (r20 * X0 + r21 * X1 + r22 * X2 + t2)
+            x = (r00 * X0 + r01 * X1 + r02 * X2 + t0) * iz
+            y = (r10 * X0 + r11 * X1 + r12 * X2 + t1) * iz
+            r2 = x * x + y * y
+            radial = (1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1.0 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+            xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+            yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+            ok = m[c, j] > 0
+            res_out[0, c, n0 + j] = np.float32(pu[c, j] - (fx * xd + sk * yd + cx)) if ok else np.float32(np.nan)
+            res_out[1, c, n0 + j] = np.float32(pv[c, j] - (fy * yd + cy)) if ok else np.float32(np.nan)
+
+
+@nb.njit(**_OPT)
 def _output_block(X, w, m, n0, nb_, center, scale, X_out, w_out, ncam_out, conf_out, T):
     """Write the block's points (world mm; NaN with fewer than 2 usable detections or a singular
     system), final weights, usable counts and 3D confidences Σw²/Σw into the output arrays
@@ -850,7 +877,7 @@ def _output_block(X, w, m, n0, nb_, center, scale, X_out, w_out, ncam_out, conf_
 
 @nb.njit(parallel=True, **_OPT)
 def triangulate_points(kp, wts, X_init, gate, mode, K, dist, R, ts, center, scale, sigma_mm, inv_sp2, refine_iters,
-                       hiters, X_out, w_out, ncam_out, conf_out):
+                       hiters, X_out, w_out, ncam_out, conf_out, res_out):
     """Triangulate every point; results go to the output arrays.
 
     Args:
@@ -868,7 +895,8 @@ def triangulate_points(kp, wts, X_init, gate, mode, K, dist, R, ts, center, scal
         X_out: ``[N, 3]`` world mm, NaN where fewer than 2 detections are usable or the system is
             singular; w_out: ``[C, N]`` final weights (0 where unusable or the point is NaN);
             ncam_out: ``[N]`` int64 usable detections; conf_out: ``[N]`` Σw²/Σw (NaN where the
-            point is NaN).
+            point is NaN); res_out: ``[2, C, N]`` float32 signed residuals of the points
+            (:func:`_residual_block`; ``[2, C, 0]``: not computed).
     """
     C, N = kp.shape[0], kp.shape[1]
     B = BLOCK
@@ -945,4 +973,6 @@ def triangulate_points(kp, wts, X_init, gate, mode, K, dist, R, ts, center, scal
                         w0[c, j] = 1.0  # fixed σ_px: the pixel weights replace the published ones
                 _refine_block(G, m, pu, pv, R, ts, intr, dist, inv_sp2, refine_iters, nb_,
                               X, w, Y, wn, S, wmax, F, bits32, center, scale, hiters, M4, w0)
+            if res_out.shape[2] > 0:
+                _residual_block(X, pu, pv, m, R, ts, intr, dist, n0, nb_, res_out)
             _output_block(X, w, m, n0, nb_, center, scale, X_out, w_out, ncam_out, conf_out, s4)

@@ -53,7 +53,7 @@ def _as_points(rig, keypoints) -> np.ndarray:
 
 def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool, sigma_mm: float = 150.0,
          sigma_px=10.0, refine_iters: int = 0, solve: str = "homogeneous",
-         X_init: np.ndarray | None = None, bias_px: np.ndarray | None = None) -> Triangulation:
+         X_init: np.ndarray | None = None, bias_px: np.ndarray | None = None, residuals: bool = False):
     """Run the compiled kernel on ``kp [C, *S, 3]`` and assemble the :class:`Triangulation`.
 
     A detection is usable where its coordinates and confidence (channel 2) are finite, the
@@ -62,6 +62,8 @@ def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool,
     ``X_init [*S, 3]`` (world mm): then only the refinement runs, from those points.
     ``sigma_px``: a scalar or ``[C]``; ``bias_px [C, 2]``: each camera's residual bias
     (detection − projection) that the refinement's pixel errors are measured from (None: 0).
+    ``residuals``: also return the signed residuals ``[2, C, N]`` float32 of the points (NaN where a
+    detection is unusable), as ``(Triangulation, residuals)``.
     """
     import numba
 
@@ -78,6 +80,7 @@ def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool,
     w = np.empty((C, N))
     n_cam = np.empty(N, dtype=np.int64)
     conf3 = np.empty(N)
+    res = np.full((2, C, N if residuals else 0), np.nan, dtype=np.float32)
     if N and C:
         if (robust and X_init is None) or wts is None:
             wts = np.empty((C, 0))  # robust: unused; weighted DLT: the confidences kp[..., 2]
@@ -97,19 +100,21 @@ def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool,
             triangulate_points(kp, wts, X0, float(gate), mode,
                                np.ascontiguousarray(rig.K.reshape(C, 3, 3)), np.ascontiguousarray(rig.dist.reshape(C, 8)),
                                np.ascontiguousarray(R), np.ascontiguousarray(ts), center, scale, float(sigma_mm),
-                               np.ascontiguousarray(inv_sp2), int(refine_iters), int(hiters), pts, w, n_cam, conf3)
+                               np.ascontiguousarray(inv_sp2), int(refine_iters), int(hiters), pts, w, n_cam, conf3,
+                               res)
     else:
         pts[:] = np.nan
         w[:] = 0.0
         n_cam[:] = 0
         conf3[:] = np.nan
-    return Triangulation(
+    tri = Triangulation(
         points=pts.reshape(S + (3,)),
         weights=w.reshape((C,) + S),
         confidence=conf3.reshape(S),
         n_cameras=n_cam.reshape(S),
         n_failed=int(np.count_nonzero(np.isnan(pts[:, 0]))),
     )
+    return (tri, res) if residuals else tri
 
 
 def describe_method(method: str = "robust", refine: bool = False, sigma_mm: float = 150.0, conf_gate: float = 0.5,
@@ -157,12 +162,21 @@ def adaptive_sigma_px(rig, keypoints, points, conf_gate: float = 0.5, k: float =
         r = kp[..., :2].reshape(C, -1, 2) - rig.project(np.asarray(points, dtype=np.float64)).reshape(C, -1, 2)
     conf = kp[..., 2].reshape(C, -1)
     use = np.isfinite(r).all(-1) & np.isfinite(conf) & (conf >= conf_gate)
+    r = np.where(use[..., None], r, np.nan)
+    return _scale_from_residuals(r[..., 0], r[..., 1], k, floor_px)
+
+
+def _scale_from_residuals(rx: np.ndarray, ry: np.ndarray, k: float, floor_px: float):
+    """:func:`adaptive_sigma_px` from signed residuals ``rx, ry [C, N]`` (NaN: not used)."""
+    C = rx.shape[0]
     sig = np.full(C, float(floor_px))
     bias = np.zeros((C, 2))
+    use = np.isfinite(rx) & np.isfinite(ry)
     for c in range(C):  # C medians (the points are vectorised)
-        if use[c].any():
-            bias[c] = np.median(r[c, use[c]], axis=0)
-            e = np.linalg.norm(r[c, use[c]] - bias[c], axis=-1)
+        x, y = rx[c][use[c]].astype(np.float64), ry[c][use[c]].astype(np.float64)
+        if x.size:
+            bias[c] = np.median(x), np.median(y)
+            e = np.hypot(x - bias[c, 0], y - bias[c, 1])
             sig[c] = max(float(floor_px), k * float(np.median(e)) / RAYLEIGH_MEDIAN)
     return sig, bias
 
@@ -236,8 +250,8 @@ def triangulate(
                    refine_iters=refine_iters, solve=solve)
         tri.sigma_px = np.full(len(rig), float(sigma_px))
         return tri
-    pub = _run(rig, kp, None, conf_gate, robust=True, sigma_mm=sigma_mm, solve=solve)
-    sig, bias = adaptive_sigma_px(rig, kp, pub.points, conf_gate, sigma_px_k, sigma_px_floor)
+    pub, res = _run(rig, kp, None, conf_gate, robust=True, sigma_mm=sigma_mm, solve=solve, residuals=True)
+    sig, bias = _scale_from_residuals(res[0], res[1], sigma_px_k, sigma_px_floor)
     tri = _run(rig, kp, pub.weights, conf_gate, robust=True, sigma_mm=sigma_mm, sigma_px=sig,
                refine_iters=refine_iters, solve=solve, X_init=pub.points, bias_px=bias)
     tri.sigma_px = sig
