@@ -27,7 +27,7 @@ def _root() -> None:
 
 from mvbench.cli import validate as _validate  # noqa: E402,F401
 
-for _mod in ("synth", "triangulate", "calibrate", "evaluate", "report", "distill", "demo"):
+for _mod in ("synth", "triangulate", "calibrate", "evaluate", "report", "distill", "demo", "predict"):
     try:  # commands land one issue at a time; a module not written yet is simply absent
         __import__(f"mvbench.cli.{_mod}")
     except ModuleNotFoundError as _exc:

@@ -29,6 +29,8 @@ def synth(
     board: str = typer.Option(DEFAULT_BOARD, "--board", help="board SPEC for the calibration videos"),
     board_frames: int = typer.Option(120, "--board-frames", help="frames per board video"),
     force: bool = typer.Option(False, "--force", help="overwrite a non-empty directory"),
+    videos: bool = typer.Option(False, "--videos", help="render videos/<camera>.mp4 of every recording "
+                                                       "(the shaded infant on its mat; for mvbench predict)"),
 ) -> None:
     """Write a synthetic cohort: infants on a mat, a camera rig, Sapiens-like 2D, simulated models, ground truth."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -59,6 +61,11 @@ def synth(
                     out_dir = Path(cohort) / plan.subject / plan.session / "calibration"
                     render(session_rig(config, plan), board, out_dir, n_frames=board_frames, seed=seed * 1000 + i)
                     progress.update(btask, advance=1, item=f"{plan.subject}/{plan.session}")
+        if videos:
+            from mvbench.synth.video import render_cohort_videos
+
+            vtask = progress.add_task("videos", total=count_recordings(config), item="")
+            render_cohort_videos(cohort, on_recording=lambda rec: progress.update(vtask, advance=1, item=rec))
     typer.echo(f"{cohort}: {len(c.subjects)} subjects, {len(c.sessions)} sessions, {len(c.recordings)} recordings")
 
 

@@ -8,6 +8,7 @@ the harness asks for. Specs (DESIGN §8):
 | --------------------------------- | ----------------------------------------------------------------- |
 | ``keypoints:SOURCE``              | the files ``<recording>/keypoints/SOURCE/<camera>.npz``           |
 | ``module:pkg.mod:factory[:k=v,…]``| ``factory(**options)`` (``pkg.mod`` may also be a ``.py`` path)    |
+| ``onnx:PATH[:k=v…]``, ``torch:PATH[:k=v…]`` | a top-down 2D model run on the videos (:mod:`mvbench.models`) |
 | an existing filesystem path       | entry point ``checkpoint`` of group ``mvbench.models``, ``f(path)`` |
 | any other bare name               | entry point of that name, ``factory()``                           |
 
@@ -88,7 +89,8 @@ def registered_models() -> dict:
 def known_specs() -> list[str]:
     """Human-readable list of what a spec may be (for error messages)."""
     names = sorted(registered_models())
-    return ["keypoints:SOURCE", "module:pkg.mod:factory", "PATH (checkpoint)"] + names
+    return ["keypoints:SOURCE", "module:pkg.mod:factory", "onnx:PATH[:k=v...]", "torch:PATH[:k=v...]",
+            "PATH (checkpoint)"] + names
 
 
 def resolve(spec: str | ModelSpec) -> ModelSource:
@@ -107,6 +109,10 @@ def resolve(spec: str | ModelSpec) -> ModelSource:
         from mvbench.sources.module import load_module_source
 
         source = load_module_source(s)
+    elif s.startswith(("onnx:", "torch:")):
+        from mvbench.models.source import load_pose_source
+
+        source = load_pose_source(s)
     else:
         from mvbench.sources.entrypoints import load_entry_point_source
 

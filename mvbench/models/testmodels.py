@@ -1,0 +1,196 @@
+"""Small ONNX graphs whose outputs are known functions of the input, and videos with known bright
+targets: what the tests and ``benchmarks/predict.py`` run the pipeline on (no weights can be
+downloaded here). Built with the ``onnx`` package.
+
+:func:`peak_model`: keypoint ``j`` is where input channel ``channels[j]`` is brightest. The graph
+computes ``relu(x[:, c_j])`` and samples its Gaussian-smoothed copy at the output grid's input
+positions — ``(i + ½)·s − ½`` (``centre``), ``i·s`` (``mmpose``) or ``i·(W − 1)/(w − 1)`` (``udp``),
+written out here independently of :mod:`mvbench.models.decoders` — as heatmaps ``[N, J, h, w]``
+or as SimCC pairs ``[N, J, W·r]``, ``[N, J, H·r]`` (separable: two MatMuls per axis). A Gaussian
+spot in the image therefore gives a peak exactly at its (crop-space) centre.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+OPSET = 17
+
+
+def _grid_positions(n_out: int, n_in: int, coords: str) -> np.ndarray:
+    i = np.arange(n_out, dtype=np.float64)
+    s = n_in / n_out
+    if coords == "centre":
+        return (i + 0.5) * s - 0.5
+    if coords == "mmpose":
+        return i * s
+    if coords == "udp":
+        return i * (n_in - 1) / (n_out - 1)
+    raise ValueError(coords)
+
+
+def _smoothing(n_in: int, positions: np.ndarray, sigma: float) -> np.ndarray:
+    """``[n_in, n_out]``: column k is a Gaussian over input pixels centred at ``positions[k]``."""
+    u = np.arange(n_in, dtype=np.float64)[:, None]
+    g = np.exp(-0.5 * ((u - positions[None, :]) / sigma) ** 2)
+    return (g / (np.sqrt(2 * np.pi) * sigma)).astype(np.float32)
+
+
+def _save(graph, path) -> Path:
+    import onnx
+    from onnx import helper
+
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", OPSET)], producer_name="mvbench-tests")
+    model.ir_version = 8
+    onnx.checker.check_model(model)
+    path = Path(path)
+    onnx.save(model, str(path))
+    return path
+
+
+def peak_model(path, n_joints: int, input_wh: tuple[int, int], output: str = "heatmap", *, stride: int = 4,
+               split: float = 2.0, coords: str = "centre", sigma_px: float = 2.0, channels=None,
+               gain: float = 0.4, fixed_batch: int | None = None) -> Path:
+    """Write the peak model (module docstring) to ``path``.
+
+    Args:
+        n_joints: J; input_wh: (W, H) of the input.
+        output: ``heatmap`` (grid ``W/stride × H/stride``) or ``simcc`` (``W·split``, ``H·split`` bins).
+        coords: which output-grid convention the graph is built for.
+        sigma_px: smoothing (input px). channels: ``[J]`` input channel per keypoint (default 0).
+        gain: output scale (heatmap peaks ~0.3–0.9 for a 255 spot under ImageNet normalisation).
+        fixed_batch: a fixed batch dimension (default dynamic).
+    """
+    from onnx import TensorProto, helper, numpy_helper
+
+    W, H = input_wh
+    ch = np.zeros(n_joints, int) if channels is None else np.asarray(channels, int)
+    sel = np.zeros((n_joints, 3, 1, 1), np.float32)
+    sel[np.arange(n_joints), ch] = 1.0
+    if output == "heatmap":
+        w_out, h_out = W // stride, H // stride
+    else:
+        w_out, h_out = int(round(W * split)), int(round(H * split))
+    gx = _smoothing(W, _grid_positions(w_out, W, coords), sigma_px)  # [W, w]
+    gy = _smoothing(H, _grid_positions(h_out, H, coords), sigma_px)  # [H, h]
+    inits = [numpy_helper.from_array(sel, "sel"), numpy_helper.from_array(gx, "gx"),
+             numpy_helper.from_array(np.ascontiguousarray(gy.T), "gyT"),
+             numpy_helper.from_array(np.array(gain, np.float32), "gain")]
+    nodes = [helper.make_node("Conv", ["x", "sel"], ["c"]), helper.make_node("Relu", ["c"], ["r"])]
+    batch = fixed_batch if fixed_batch else "N"
+    if output == "heatmap":
+        nodes += [helper.make_node("MatMul", ["r", "gx"], ["rx"]),      # [N, J, H, w]
+                  helper.make_node("MatMul", ["gyT", "rx"], ["hm0"]),   # [N, J, h, w]
+                  helper.make_node("Mul", ["hm0", "gain"], ["heatmaps"])]
+        outputs = [helper.make_tensor_value_info("heatmaps", TensorProto.FLOAT, [batch, n_joints, h_out, w_out])]
+    elif output == "simcc":
+        # smooth along the other axis too, so the 1-D profiles peak at the spot's centre
+        gyy = _smoothing(H, np.arange(H, dtype=np.float64), sigma_px)
+        gxx = _smoothing(W, np.arange(W, dtype=np.float64), sigma_px)
+        inits += [numpy_helper.from_array(np.ascontiguousarray(gyy.T), "gyyT"), numpy_helper.from_array(gxx, "gxx"),
+]
+        nodes += [helper.make_node("MatMul", ["gyyT", "r"], ["ry"]), helper.make_node("MatMul", ["ry", "gxx"], ["s"]),
+                  # profile along x: the row through the brightest point ≈ max over rows
+                  helper.make_node("ReduceMax", ["s"], ["px"], axes=[2], keepdims=0),   # [N, J, W]
+                  helper.make_node("ReduceMax", ["s"], ["py"], axes=[3], keepdims=0),   # [N, J, H]
+                  helper.make_node("MatMul", ["px", "gx"], ["sx0"]),
+                  helper.make_node("MatMul", ["py", "gyTT"], ["sy0"]),
+                  helper.make_node("Mul", ["sx0", "gain"], ["simcc_x"]),
+                  helper.make_node("Mul", ["sy0", "gain"], ["simcc_y"])]
+        inits.append(numpy_helper.from_array(gy, "gyTT"))
+        outputs = [helper.make_tensor_value_info("simcc_x", TensorProto.FLOAT, [batch, n_joints, w_out]),
+                   helper.make_tensor_value_info("simcc_y", TensorProto.FLOAT, [batch, n_joints, h_out])]
+    else:
+        raise ValueError(output)
+    graph = helper.make_graph(nodes, "peak", [helper.make_tensor_value_info("x", TensorProto.FLOAT, [batch, 3, H, W])],
+                              outputs, inits)
+    return _save(graph, path)
+
+
+def trivial_model(path, n_joints: int, input_wh: tuple[int, int], stride: int = 4) -> Path:
+    """A near-free heatmap model (average-pool of channel 0, repeated per keypoint): the toolkit's overhead."""
+    from onnx import TensorProto, helper, numpy_helper
+
+    W, H = input_wh
+    sel = np.zeros((n_joints, 3, 1, 1), np.float32)
+    sel[:, 0] = 1.0 / 255
+    nodes = [helper.make_node("AveragePool", ["x"], ["p"], kernel_shape=[stride, stride], strides=[stride, stride]),
+             helper.make_node("Conv", ["p", "sel"], ["heatmaps"])]
+    graph = helper.make_graph(nodes, "trivial", [helper.make_tensor_value_info("x", TensorProto.FLOAT, ["N", 3, H, W])],
+                              [helper.make_tensor_value_info("heatmaps", TensorProto.FLOAT,
+                                                             ["N", n_joints, H // stride, W // stride])],
+                              [numpy_helper.from_array(sel, "sel")])
+    return _save(graph, path)
+
+
+def conv_model(path, n_joints: int, input_wh: tuple[int, int], width: int = 128, depth: int = 2, seed: int = 0) -> Path:
+    """A realistically sized heatmap network with random weights (stride-4 stem, ``depth`` 3×3 convs of
+    ``width`` channels at 1/4 resolution: ~1.9 GFLOP per 256×192 crop at the defaults, about RTMPose-m's)."""
+    from onnx import TensorProto, helper, numpy_helper
+
+    rng = np.random.default_rng(seed)
+    W, H = input_wh
+    inits, nodes, prev, cin = [], [], "x", 3
+    layers = [(32, 3, 2), (width // 2, 3, 2)] + [(width, 3, 1)] * depth
+    for k, (cout, ks, st) in enumerate(layers):
+        w = (rng.standard_normal((cout, cin, ks, ks)) * np.sqrt(2.0 / (cin * ks * ks))).astype(np.float32)
+        inits += [numpy_helper.from_array(w, f"w{k}"), numpy_helper.from_array(np.zeros(cout, np.float32), f"b{k}")]
+        nodes += [helper.make_node("Conv", [prev, f"w{k}", f"b{k}"], [f"c{k}"], strides=[st, st], pads=[1, 1, 1, 1]),
+                  helper.make_node("Relu", [f"c{k}"], [f"r{k}"])]
+        prev, cin = f"r{k}", cout
+    head = (rng.standard_normal((n_joints, cin, 1, 1)) * 0.01).astype(np.float32)
+    inits.append(numpy_helper.from_array(head, "head"))
+    nodes += [helper.make_node("Conv", [prev, "head"], ["h"]), helper.make_node("Sigmoid", ["h"], ["heatmaps"])]
+    graph = helper.make_graph(nodes, "conv", [helper.make_tensor_value_info("x", TensorProto.FLOAT, ["N", 3, H, W])],
+                              [helper.make_tensor_value_info("heatmaps", TensorProto.FLOAT,
+                                                             ["N", n_joints, H // 4, W // 4])], inits)
+    return _save(graph, path)
+
+
+def constant_detector(path, candidates: np.ndarray, input_wh: tuple[int, int] = (640, 640), n_classes: int = 1) -> Path:
+    """A YOLOv8-layout detector whose output ``[1, 4 + classes, A]`` is the constant ``candidates``
+    (``[A, 4 + classes]``: cx, cy, w, h in letterboxed input px, then class scores), whatever the image."""
+    from onnx import TensorProto, helper, numpy_helper
+
+    W, H = input_wh
+    c = np.asarray(candidates, np.float32).T[None]  # [1, 4 + nc, A]
+    inits = [numpy_helper.from_array(c, "cand"), numpy_helper.from_array(np.zeros((1, 1, 1), np.float32), "zero")]
+    # depend on the input so the graph is a function of it (x·0 + candidates)
+    nodes = [helper.make_node("ReduceMean", ["x"], ["m"], keepdims=0, axes=[1, 2, 3]),
+             helper.make_node("Unsqueeze", ["m", "ax"], ["m3"]),
+             helper.make_node("Mul", ["m3", "zero"], ["z"]), helper.make_node("Add", ["z", "cand"], ["output0"])]
+    inits.append(numpy_helper.from_array(np.array([1, 2], np.int64), "ax"))
+    graph = helper.make_graph(nodes, "detector", [helper.make_tensor_value_info("x", TensorProto.FLOAT, [1, 3, H, W])],
+                              [helper.make_tensor_value_info("output0", TensorProto.FLOAT, [1, c.shape[1], c.shape[2]])],
+                              inits)
+    return _save(graph, path)
+
+
+def spot_frames(centres: np.ndarray, colours, size_wh: tuple[int, int], sigma_px: float = 5.0,
+                background: int = 20) -> np.ndarray:
+    """``[T, H, W, 3]`` uint8 BGR frames with Gaussian spots: ``centres [T, K, 2]`` px, ``colours [K]`` BGR."""
+    W, H = size_wh
+    c = np.asarray(centres, np.float64)
+    xs, ys = np.arange(W)[None, None, None, :], np.arange(H)[None, None, :, None]
+    g = np.exp(-0.5 * (((xs - c[..., 0, None, None]) ** 2 + (ys - c[..., 1, None, None]) ** 2) / sigma_px ** 2))
+    col = np.asarray(colours, np.float64)  # [K, 3]
+    img = background + np.einsum("tkhw,kc->thwc", g, col - background)
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+def write_video(path, frames: np.ndarray, fps: float = 30.0) -> Path:
+    """Write ``[T, H, W, 3]`` BGR frames as an mp4v ``.mp4`` (OpenCV)."""
+    import cv2
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    T, H, W, _ = frames.shape
+    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (W, H))
+    if not vw.isOpened():
+        raise RuntimeError(f"cv2.VideoWriter cannot write {path}")
+    for f in frames:
+        vw.write(f)
+    vw.release()
+    return path

@@ -1,0 +1,72 @@
+"""torch runner for :class:`~mvbench.models.topdown.TopDownModel`: a TorchScript file
+(``torch.jit.save``) or an exported program (``torch.export.save``, ``.pt2``).
+
+torch is the optional extra ``mvbench[torch]`` (pinned ``torch==2.13.0``, a CPU build; install a
+CUDA build yourself for ``device=cuda``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import numpy as np
+
+from mvbench.errors import InputError
+
+
+def _torch():
+    try:
+        import torch
+    except ImportError:
+        raise InputError(None, "torch: model specs need torch (pip install 'mvbench[torch]')") from None
+    return torch
+
+
+class TorchRunner:
+    """A saved torch model taking ``[N, 3, H, W]`` float32 and returning a tensor or a tuple of them.
+
+    Raises:
+        InputError: torch missing, the file missing or not a TorchScript / exported program.
+    """
+
+    input_wh = None  # torch files do not declare their input size: give input=WxH or a preset
+
+    def __init__(self, path, device: str = "cpu"):
+        torch = _torch()
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise InputError(self.path, "torch model not found")
+        if device == "cuda" and not torch.cuda.is_available():
+            raise InputError(None, "device=cuda: this torch build sees no CUDA device")
+        self.device = torch.device(device)
+        errors = []
+        self.module = None
+        for load in (self._load_script, self._load_export):
+            try:
+                self.module = load(torch)
+                break
+            except Exception as exc:  # noqa: BLE001 - try the other format, report both
+                errors.append(f"{type(exc).__name__}: {str(exc).splitlines()[0][:120] if str(exc) else ''}")
+        if self.module is None:
+            raise InputError(self.path, "neither a TorchScript file nor an exported program (" + "; ".join(errors) + ")")
+        st = self.path.stat()
+        self.fingerprint = hashlib.sha1(f"{self.path.resolve()}:{st.st_size}:{st.st_mtime_ns}".encode()).hexdigest()
+
+    def _load_script(self, torch):
+        m = torch.jit.load(str(self.path), map_location=self.device)
+        m.eval()
+        return m
+
+    def _load_export(self, torch):
+        return torch.export.load(str(self.path)).module().to(self.device)
+
+    def __call__(self, x: np.ndarray) -> list[np.ndarray]:
+        torch = _torch()
+        with torch.inference_mode():
+            out = self.module(torch.from_numpy(x).to(self.device))
+        if isinstance(out, dict):
+            out = list(out.values())
+        if not isinstance(out, (list, tuple)):
+            out = [out]
+        return [o.detach().float().cpu().numpy() for o in out]

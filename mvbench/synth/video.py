@@ -1,0 +1,148 @@
+"""Cheap videos of the synthetic infant (``mvbench synth --videos``): what a 2D model sees.
+
+Each camera of a recording gets ``videos/<camera>.mp4`` (mp4v, the session's fps, the calibration's
+image size): a shaded mat on the floor plane (world z = 0) and the infant as projected capsules —
+torso, limbs, neck — and a head disc, drawn far to near (painter's order) with OpenCV, each shaded
+by its distance to the camera with a lighter core line for a rounded look. Projection uses the full
+lens model (:meth:`mvbench.camera.Rig.project`), so the drawn body lines up with the ground truth
+keypoints to the accuracy of the capsule model. Not a photorealistic renderer: it gives the 2D
+pipeline (decoding, boxes, crops) real frames to run on.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from mvbench.cohort import load_cohort
+
+# (goliath308 keypoint a, keypoint b, radius mm, BGR colour); 69 neck, 41/62 wrists (DESIGN §5)
+_SEGMENTS = [
+    (69, "pelvis", 55.0, (150, 170, 215)),
+    (5, 6, 35.0, (150, 170, 215)),
+    (9, 10, 40.0, (150, 170, 215)),
+    (5, 7, 20.0, (140, 165, 210)), (7, 62, 16.0, (135, 160, 205)),
+    (6, 8, 20.0, (140, 165, 210)), (8, 41, 16.0, (135, 160, 205)),
+    (9, 11, 28.0, (200, 170, 120)), (11, 13, 22.0, (195, 165, 115)),
+    (10, 12, 28.0, (200, 170, 120)), (12, 14, 22.0, (195, 165, 115)),
+    (69, 0, 22.0, (150, 175, 220)),
+]
+_HEAD_RADIUS_MM = 60.0
+_MAT_MM = (-700.0, 700.0, -500.0, 500.0)
+_MAT_COLOUR = np.array([120.0, 150.0, 95.0])
+
+
+def _segment_points(kw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``kw [T, 308, 3]`` → capsule ends ``a, b [T, S, 3]`` and head centre ``[T, 3]`` (world mm)."""
+    pelvis = 0.5 * (kw[:, 9] + kw[:, 10])
+    pick = lambda i: pelvis if i == "pelvis" else kw[:, i]  # noqa: E731
+    a = np.stack([pick(s[0]) for s in _SEGMENTS], axis=1)
+    b = np.stack([pick(s[1]) for s in _SEGMENTS], axis=1)
+    head = 0.5 * (kw[:, 3] + kw[:, 4])
+    return a, b, head
+
+
+def render_camera(camera, keypoints_world: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
+    """``[T, H, W, 3]`` uint8 BGR frames of one camera (the module's drawing)."""
+    import cv2
+
+    W, H = image_size
+    a, b, head = _segment_points(np.asarray(keypoints_world, np.float64))
+    T, S = a.shape[:2]
+    pts = np.concatenate([a, b, head[:, None]], axis=1)  # [T, 2S + 1, 3]
+    cam = pts @ camera.R.T + camera.t
+    px = camera.project(pts.reshape(-1, 3)).reshape(T, -1, 2)
+    z = np.maximum(cam[..., 2], 1.0)
+    fx = camera.K[0, 0]
+    radius = np.concatenate([np.array([s[2] for s in _SEGMENTS])] * 2 + [[_HEAD_RADIUS_MM]])
+    r_px = fx * radius[None] / z  # [T, 2S + 1]
+    depth = z[:, :S] * 0.5 + z[:, S:2 * S] * 0.5
+    depth = np.concatenate([depth, z[:, 2 * S:]], axis=1)  # [T, S + 1]
+    zmin, zmax = float(depth.min()), float(depth.max()) + 1e-6
+    shade = 1.05 - 0.35 * (depth - zmin) / (zmax - zmin)
+    colours = np.array([s[3] for s in _SEGMENTS] + [(160, 185, 230)], np.float64)
+
+    mx0, mx1, my0, my1 = _MAT_MM
+    gx, gy = np.meshgrid(np.linspace(mx0, mx1, 15), np.linspace(my0, my1, 11))
+    mat_world = np.stack([gx, gy, np.zeros_like(gx)], axis=-1)
+    mat_px = camera.project(mat_world.reshape(-1, 3)).reshape(gx.shape + (2,))
+    mat_cam_z = (mat_world.reshape(-1, 3) @ camera.R.T + camera.t)[:, 2].reshape(gx.shape)
+    backdrop = np.full((H, W, 3), 60, np.uint8)
+    # the mat as a grid of quads, lit a little brighter towards the camera (a cheap falloff)
+    zq = 0.25 * (mat_cam_z[:-1, :-1] + mat_cam_z[1:, :-1] + mat_cam_z[:-1, 1:] + mat_cam_z[1:, 1:])
+    lit = 1.1 - 0.3 * (zq - zq.min()) / (np.ptp(zq) + 1e-6)
+    for i in range(gx.shape[0] - 1):
+        for j in range(gx.shape[1] - 1):
+            quad = np.array([mat_px[i, j], mat_px[i, j + 1], mat_px[i + 1, j + 1], mat_px[i + 1, j]])
+            if np.all(mat_cam_z[i:i + 2, j:j + 2] > 1) and np.isfinite(quad).all():
+                checker = 0.92 if (i + j) % 2 else 1.0
+                cv2.fillConvexPoly(backdrop, np.rint(quad * 16).astype(np.int32),
+                                   tuple(float(v) for v in np.clip(_MAT_COLOUR * lit[i, j] * checker, 0, 255)),
+                                   lineType=cv2.LINE_AA, shift=4)
+    frames = np.empty((T, H, W, 3), np.uint8)
+    for t in range(T):
+        img = backdrop.copy()
+        for s in np.argsort(-depth[t]):  # far to near
+            col = np.clip(colours[s] * shade[t, s], 0, 255)
+            if s < S:
+                p, q = px[t, s], px[t, S + s]
+                r = 0.5 * (r_px[t, s] + r_px[t, S + s])
+                if not (np.isfinite(p).all() and np.isfinite(q).all()) or min(z[t, s], z[t, S + s]) <= 1:
+                    continue
+                pi, qi = tuple(np.rint(p).astype(int)), tuple(np.rint(q).astype(int))
+                cv2.line(img, pi, qi, tuple(float(v) for v in 0.75 * col), max(int(2 * r), 1), cv2.LINE_AA)
+                cv2.line(img, pi, qi, tuple(float(v) for v in col), max(int(1.2 * r), 1), cv2.LINE_AA)
+            else:
+                c = px[t, 2 * S]
+                if not np.isfinite(c).all() or z[t, 2 * S] <= 1:
+                    continue
+                ci, r = tuple(np.rint(c).astype(int)), max(int(r_px[t, 2 * S]), 1)
+                cv2.circle(img, ci, r, tuple(float(v) for v in 0.75 * col), -1, cv2.LINE_AA)
+                cv2.circle(img, (ci[0] - r // 5, ci[1] - r // 5), max(int(0.7 * r), 1),
+                           tuple(float(v) for v in col), -1, cv2.LINE_AA)
+        frames[t] = img
+    return frames
+
+
+def write_video_atomic(path, frames: np.ndarray, fps: float) -> Path:
+    """Write ``[T, H, W, 3]`` BGR frames to ``path`` (mp4v) through a temp file in the same folder."""
+    import cv2
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".mp4", dir=path.parent)
+    os.close(fd)
+    try:
+        T, H, W, _ = frames.shape
+        vw = cv2.VideoWriter(tmp, cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (W, H))
+        if not vw.isOpened():
+            raise OSError(f"cv2.VideoWriter cannot write {path}")
+        for f in frames:
+            vw.write(f)
+        vw.release()
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def render_cohort_videos(cohort_path, on_recording=None) -> int:
+    """Write ``videos/<camera>.mp4`` for every recording of a synthetic cohort (from its
+    ``ground_truth.npz`` and calibration). Returns the number of videos written."""
+    cohort = load_cohort(cohort_path)
+    n = 0
+    for rec in cohort.recordings:
+        with np.load(rec.ground_truth_path) as gt:
+            kw = gt["keypoints_3d"]
+        rig = rec.session.rig()
+        for cam in rig.cameras:
+            frames = render_camera(cam, kw, tuple(cam.size))
+            write_video_atomic(rec.video_path(cam.name), frames, rec.session.fps)
+            n += 1
+        if on_recording is not None:
+            on_recording(rec.id)
+    return n
