@@ -22,6 +22,10 @@ def predict(
     progress: bool = typer.Option(True, "--progress/--no-progress", help="show a progress bar"),
 ) -> None:
     """Run a top-down 2D model (ONNX or torch) over every recording's videos; resumable per file."""
+    import os
+
+    # FFmpeg's own log lines ("moov atom not found") would bury the one-line error for a bad video
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from mvbench.models.boxes import resolve_boxes

@@ -1,0 +1,113 @@
+"""`mvbench synth --videos` → `mvbench predict` → `mvbench evaluate` → `mvbench report` on a small
+synthetic cohort with rendered videos, with a test-built ONNX model."""
+
+import shutil
+
+import numpy as np
+import pytest
+
+pytest.importorskip("onnxruntime")
+
+from mvbench.cli import main  # noqa: E402
+from mvbench.keypoints import read_keypoints  # noqa: E402
+from mvbench.models import testmodels as tm  # noqa: E402
+
+NORM = "rgb:mean=123.675,116.28,103.53:std=58.395,57.12,57.375"
+
+
+@pytest.fixture(scope="module")
+def video_cohort(tmp_path_factory):
+    from mvbench.synth import SynthConfig, write_cohort
+    from mvbench.synth.video import render_cohort_videos
+
+    root = tmp_path_factory.mktemp("video_cohort")
+    write_cohort(root / "c", SynthConfig(subjects=2, train_subjects=0, recordings_per_session=1, frames=30,
+                                         cameras=3, image_size=(640, 360), seed=3))
+    assert render_cohort_videos(root / "c") == 6
+    # keypoint j of this model is where the crop's red channel is brightest: the infant's skin
+    model = tm.peak_model(root / "peak.onnx", 17, (192, 256), "heatmap")
+    return root, f"onnx:{model}:layout=coco17:{NORM}"
+
+
+def test_synth_videos_match_the_calibration(video_cohort):
+    import cv2
+
+    root, _ = video_cohort
+    video = root / "c" / "infant01" / "s1" / "rec01" / "videos" / "cam01.mp4"
+    cap = cv2.VideoCapture(str(video))
+    assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 30
+    ok, frame = cap.read()
+    cap.release()
+    assert ok and frame.shape == (360, 640, 3)
+    # the reference keypoints of the torso land on the drawn body (skin: red ≫ green), not the mat
+    kp = read_keypoints(root / "c" / "infant01" / "s1" / "rec01" / "keypoints" / "sapiens" / "cam01.npz")
+    neck = np.rint(kp.keypoints[0, 69, :2]).astype(int)
+    b, g, r = frame[neck[1], neck[0]].astype(int)
+    assert r > g + 30 and r > 150
+
+
+@pytest.mark.slow
+def test_predict_evaluate_report(video_cohort, tmp_path, capsys):
+    root, spec = video_cohort
+    cohort = tmp_path / "c"
+    shutil.copytree(root / "c", cohort)
+    assert main(["predict", str(cohort), "--model", spec, "--boxes", "keypoints:sapiens", "--out-source", "peak",
+                 "--no-progress"]) == 0
+    rec = cohort / "infant01" / "s1" / "rec01"
+    kp = read_keypoints(rec / "keypoints" / "peak" / "cam02.npz")
+    assert kp.layout == "coco17" and kp.frame_index.tolist() == [0, 10, 20] and kp.bbox.shape == (3, 4)
+    # every predicted point is on the infant's skin in the decoded frame (the model's brightest red)
+    import cv2
+
+    cap = cv2.VideoCapture(str(rec / "videos" / "cam02.mp4"))
+    frames = [cap.read()[1] for _ in range(21)]
+    cap.release()
+    for i, f in enumerate(kp.frame_index):
+        x, y = np.rint(kp.keypoints[i, :, :2]).astype(int).T
+        red = frames[f][y, x, 2].astype(int)
+        assert (red > 150).all()
+        assert (kp.keypoints[i, :, 0] >= kp.bbox[i, 0]).all() and (kp.keypoints[i, :, 0] <= kp.bbox[i, 2]).all()
+
+    # resumable: a second run keeps every file; another spec into the same source is refused
+    capsys.readouterr()
+    assert main(["predict", str(cohort), "--model", spec, "--out-source", "peak", "--no-progress"]) == 0
+    assert "0 file(s) written (0 frames), 6 kept" in capsys.readouterr().out
+    other = spec.replace("layout=coco17", "layout=coco17:refine=none")
+    assert main(["predict", str(cohort), "--model", other, "--out-source", "peak", "--no-progress"]) == 2
+    assert "use --force or another --out-source" in capsys.readouterr().err
+
+    # evaluate the written files and the same spec run directly (sampled frames only): identical
+    out = tmp_path / "ev"
+    assert main(["evaluate", str(cohort), "--model", "keypoints:peak", "--model", f"direct={spec}",
+                 "--out", str(out), "--no-progress"]) == 0
+    import pandas as pd
+
+    per = pd.read_csv(out / "per_infant.csv")
+    a = per[per.model == "peak"].set_index(["subject", "metric"]).value
+    b = per[per.model == "direct"].set_index(["subject", "metric"]).value
+    assert len(a) > 0 and np.allclose(a.sort_index(), b.sort_index(), equal_nan=True)
+    assert np.isfinite(a.xs("reproj_px", level="metric")).all()
+    assert main(["report", str(out), "--baseline", "peak", "--out", str(tmp_path / "rep")]) == 0
+    assert (tmp_path / "rep" / "index.md").is_file()
+
+
+def test_unreadable_video_is_one_line(video_cohort, tmp_path, capsys):
+    root, spec = video_cohort
+    cohort = tmp_path / "c"
+    shutil.copytree(root / "c", cohort)
+    bad = cohort / "infant02" / "s1" / "rec01" / "videos" / "cam03.mp4"
+    bad.write_bytes(b"not a video")
+    capsys.readouterr()
+    assert main(["predict", str(cohort), "--model", spec, "--out-source", "peak", "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"mvbench: error: {bad}: video not found or unreadable"]
+    # files finished before the bad one are whole and kept; nothing half-written
+    done = sorted(p.name for p in (cohort / "infant01" / "s1" / "rec01" / "keypoints" / "peak").glob("*"))
+    assert done == ["cam01.npz", "cam02.npz", "cam03.npz"]
+
+
+def test_synth_cli_videos(tmp_path):
+    assert main(["synth", str(tmp_path / "c"), "--subjects", "1", "--train-subjects", "0", "--recordings", "1",
+                 "--frames", "5", "--cameras", "2", "--no-board-videos", "--videos"]) == 0
+    assert sorted(p.name for p in (tmp_path / "c" / "infant01" / "s1" / "rec01" / "videos").iterdir()) == \
+        ["cam01.mp4", "cam02.mp4"]
