@@ -194,3 +194,39 @@ def write_video(path, frames: np.ndarray, fps: float = 30.0) -> Path:
         vw.write(f)
     vw.release()
     return path
+
+
+def peak_torch_module(n_joints: int, input_wh: tuple[int, int], output: str = "heatmap", *, stride: int = 4,
+                      split: float = 2.0, coords: str = "centre", sigma_px: float = 2.0, channels=None,
+                      gain: float = 0.4):
+    """The same computation as :func:`peak_model` as a ``torch.nn.Module`` (needs torch)."""
+    import torch
+
+    W, H = input_wh
+    ch = np.zeros(n_joints, int) if channels is None else np.asarray(channels, int)
+    if output == "heatmap":
+        w_out, h_out = W // stride, H // stride
+    else:
+        w_out, h_out = int(round(W * split)), int(round(H * split))
+    gx = torch.from_numpy(_smoothing(W, _grid_positions(w_out, W, coords), sigma_px))
+    gy = torch.from_numpy(_smoothing(H, _grid_positions(h_out, H, coords), sigma_px))
+    gxx = torch.from_numpy(_smoothing(W, np.arange(W, dtype=np.float64), sigma_px))
+    gyy = torch.from_numpy(_smoothing(H, np.arange(H, dtype=np.float64), sigma_px))
+    index = torch.from_numpy(ch.astype(np.int64))
+
+    class Peak(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            for name, t in (("gx", gx), ("gy", gy), ("gxx", gxx), ("gyy", gyy), ("index", index)):
+                self.register_buffer(name, t)
+            self.heatmap = output == "heatmap"
+            self.gain = gain
+
+        def forward(self, x: torch.Tensor):
+            r = torch.relu(x.index_select(1, self.index))  # [N, J, H, W]
+            if self.heatmap:
+                return self.gain * (self.gy.T @ (r @ self.gx))
+            s = self.gyy.T @ r @ self.gxx
+            return self.gain * (s.amax(dim=2) @ self.gx), self.gain * (s.amax(dim=3) @ self.gy)
+
+    return Peak().eval()

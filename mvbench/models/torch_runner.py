@@ -42,7 +42,8 @@ class TorchRunner:
         self.device = torch.device(device)
         errors = []
         self.module = None
-        for load in (self._load_script, self._load_export):
+        loaders = (self._load_script, self._load_export)
+        for load in loaders[::-1] if self.path.suffix == ".pt2" else loaders:
             try:
                 self.module = load(torch)
                 break
@@ -54,7 +55,11 @@ class TorchRunner:
         self.fingerprint = hashlib.sha1(f"{self.path.resolve()}:{st.st_size}:{st.st_mtime_ns}".encode()).hexdigest()
 
     def _load_script(self, torch):
-        m = torch.jit.load(str(self.path), map_location=self.device)
+        import warnings
+
+        with warnings.catch_warnings():  # torch 2.13 deprecates TorchScript; labs still ship it
+            warnings.simplefilter("ignore", DeprecationWarning)
+            m = torch.jit.load(str(self.path), map_location=self.device)
         m.eval()
         return m
 

@@ -1,0 +1,59 @@
+"""The torch: source (TorchScript and exported programs) through the same chain as the ONNX tests,
+to <= 1 px against bright targets. Skipped only when the optional extra `mvbench[torch]` is absent."""
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch", reason="optional extra mvbench[torch] not installed")
+
+from mvbench.errors import InputError  # noqa: E402
+from mvbench.models import testmodels as tm  # noqa: E402
+from mvbench.models.source import load_pose_source  # noqa: E402
+
+from test_models import IMAGENET, _run, _spot_video  # noqa: E402
+
+
+def _trace(module, W, H):
+    import warnings
+
+    with warnings.catch_warnings():  # torch 2.13 marks TorchScript deprecated; labs still ship it
+        warnings.simplefilter("ignore")
+        return torch.jit.trace(module, torch.zeros(2, 3, H, W))
+
+
+@pytest.mark.parametrize("decoder", ["heatmap", "simcc"])
+@pytest.mark.parametrize("input_wh", [(192, 256), (288, 384)])
+def test_torchscript_chain_within_one_pixel(tmp_path, decoder, input_wh):
+    video, red, blue, box = _spot_video(tmp_path)
+    module = tm.peak_torch_module(17, input_wh, decoder, coords="mmpose", channels=[0] * 9 + [2] * 8)
+    path = tmp_path / "m.pt"
+    W, H = input_wh
+    torch.jit.save(_trace(module, W, H), str(path))
+    model = load_pose_source(f"torch:{path}:layout=coco17:input={W}x{H}:decoder={decoder}:coords=mmpose:batch=4:{IMAGENET}")
+    kp = _run(model, video, box).keypoints
+    assert np.linalg.norm(kp[:, :9, :2] - red[:, None], axis=-1).max() <= 1.0
+    assert np.linalg.norm(kp[:, 9:, :2] - blue[:, None], axis=-1).max() <= 1.0
+
+
+def test_exported_program_matches_onnx(tmp_path):
+    video, red, _, box = _spot_video(tmp_path, T=4)
+    module = tm.peak_torch_module(17, (192, 256), "heatmap")
+    path = tmp_path / "m.pt2"
+    ex = torch.export.export(module, (torch.zeros(2, 3, 256, 192),),
+                             dynamic_shapes=({0: torch.export.Dim("batch", min=1, max=64)},))
+    torch.export.save(ex, str(path))
+    t = _run(load_pose_source(f"torch:{path}:layout=coco17:input=192x256:batch=3:{IMAGENET}"), video, box).keypoints
+    onnx_path = tm.peak_model(tmp_path / "m.onnx", 17, (192, 256), "heatmap")
+    o = _run(load_pose_source(f"onnx:{onnx_path}:layout=coco17:batch=3:{IMAGENET}"), video, box).keypoints
+    assert np.abs(t - o).max() < 1e-3
+    assert np.linalg.norm(t[..., :2] - red[:, None], axis=-1).max() <= 1.0
+
+
+def test_torch_errors(tmp_path):
+    (tmp_path / "junk.pt").write_bytes(b"junk")
+    with pytest.raises(InputError, match="neither a TorchScript file nor an exported program"):
+        load_pose_source(f"torch:{tmp_path / 'junk.pt'}:layout=coco17:input=192x256")
+    module = tm.peak_torch_module(17, (192, 256))
+    torch.jit.save(_trace(module, 192, 256), str(tmp_path / "m.pt"))
+    with pytest.raises(InputError, match="give input=WxH"):
+        load_pose_source(f"torch:{tmp_path / 'm.pt'}:layout=coco17")
