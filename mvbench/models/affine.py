@@ -75,8 +75,8 @@ def apply_affine(M: np.ndarray, points: np.ndarray) -> np.ndarray:
     return np.einsum("nij,nkj->nki", M[:, :, :2], points) + M[:, None, :, 2]
 
 
-def crop_images(images: np.ndarray, M: np.ndarray, input_wh: tuple[int, int]) -> np.ndarray:
-    """``images [N, H, W, 3]`` uint8 cut through ``M [N, 2, 3]`` → ``[N, h, w, 3]`` uint8 crops.
+def crop_images(images, M: np.ndarray, input_wh: tuple[int, int]) -> np.ndarray:
+    """``images [N, H, W, 3]`` uint8 (an array or a list of frames) cut through ``M [N, 2, 3]`` → ``[N, h, w, 3]`` uint8 crops.
 
     Bilinear; outside the frame is black (the value mmpose and Sapiens pad with). A NaN matrix (no
     box) gives a black crop.
@@ -84,7 +84,7 @@ def crop_images(images: np.ndarray, M: np.ndarray, input_wh: tuple[int, int]) ->
     import cv2
 
     W, H = input_wh
-    out = np.zeros((len(images), H, W, images.shape[-1]), dtype=np.uint8)
+    out = np.zeros((len(images), H, W, 3), dtype=np.uint8)
     for i in range(len(images)):  # OpenCV warps one image per call; everything around it is batched
         if np.all(np.isfinite(M[i])):
             out[i] = cv2.warpAffine(images[i], M[i], (W, H), flags=cv2.INTER_LINEAR,

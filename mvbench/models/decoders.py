@@ -111,19 +111,39 @@ def _parabola_offset(a, b, c):
     return np.clip(np.nan_to_num(off), -0.5, 0.5)
 
 
-def _dark(hm, x, y, sigma):
-    from scipy.ndimage import gaussian_filter
+def _blurred_stencil(hm, x, y, sigma):
+    """Log of the Gaussian-blurred heatmap on the 3×3 stencil around (x, y): ``[N, J, 3, 3]``.
 
-    finite = np.isfinite(hm)
-    b = gaussian_filter(np.where(finite, hm, 0.0), sigma=(0, 0, sigma, sigma), mode="constant") if sigma > 0 else hm
-    b = np.log(np.maximum(b, 1e-10))
-    at = _neighbours(b, x, y)
-    c = at(0, 0)
-    dx = 0.5 * (at(1, 0) - at(-1, 0))
-    dy = 0.5 * (at(0, 1) - at(0, -1))
-    dxx = at(1, 0) - 2 * c + at(-1, 0)
-    dyy = at(0, 1) - 2 * c + at(0, -1)
-    dxy = 0.25 * (at(1, 1) - at(1, -1) - at(-1, 1) + at(-1, -1))
+    Only the window the stencil needs is blurred (zero padding outside the heatmap, like a
+    constant-mode filter), so the cost does not grow with the heatmap size.
+    """
+    from numpy.lib.stride_tricks import sliding_window_view
+
+    N, J, h, w = hm.shape
+    r = max(int(np.ceil(3 * sigma)), 0) if sigma > 0 else 0
+    pad = r + 1
+    a = np.pad(np.where(np.isfinite(hm), hm, 0.0), ((0, 0), (0, 0), (pad, pad), (pad, pad)))
+    off = np.arange(-1 - r, r + 2)
+    n, j = np.arange(N)[:, None, None, None], np.arange(J)[None, :, None, None]
+    rows = (y[..., None, None] + pad + off[:, None])
+    cols = (x[..., None, None] + pad + off[None, :])
+    patch = a[n, j, rows, cols]  # [N, J, 2r + 3, 2r + 3]
+    if r:
+        g = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
+        g /= g.sum()
+        patch = sliding_window_view(patch, 2 * r + 1, axis=-1) @ g                      # [N, J, 2r+3, 3]
+        patch = sliding_window_view(patch, 2 * r + 1, axis=-2) @ g                      # [N, J, 3, 3]
+    return np.log(np.maximum(patch, 1e-10))
+
+
+def _dark(hm, x, y, sigma):
+    b = _blurred_stencil(hm, x, y, sigma)
+    c = b[..., 1, 1]
+    dx = 0.5 * (b[..., 1, 2] - b[..., 1, 0])
+    dy = 0.5 * (b[..., 2, 1] - b[..., 0, 1])
+    dxx = b[..., 1, 2] - 2 * c + b[..., 1, 0]
+    dyy = b[..., 2, 1] - 2 * c + b[..., 0, 1]
+    dxy = 0.25 * (b[..., 2, 2] - b[..., 0, 2] - b[..., 2, 0] + b[..., 0, 0])
     det = dxx * dyy - dxy * dxy
     w, h = hm.shape[-1], hm.shape[-2]
     ok = (det > 1e-12) & (dxx < 0) & (x > 0) & (x < w - 1) & (y > 0) & (y < h - 1)

@@ -24,10 +24,17 @@ from mvbench.models.decoders import decode_heatmap, decode_simcc, output_to_inpu
 
 
 def normalise(crops: np.ndarray, mean, std, rgb: bool) -> np.ndarray:
-    """``crops [N, H, W, 3]`` uint8 BGR → ``[N, 3, H, W]`` float32 ``(pixel − mean) / std`` (0–255 units)."""
-    x = crops[..., ::-1] if rgb else crops
-    x = (x.astype(np.float32) - np.asarray(mean, np.float32)) / np.asarray(std, np.float32)
-    return np.ascontiguousarray(x.transpose(0, 3, 1, 2))
+    """``crops [N, H, W, 3]`` uint8 BGR → ``[N, 3, H, W]`` float32 ``(pixel − mean) / std`` (0–255 units).
+
+    Through a 256-entry table per channel: one gather per channel instead of a float conversion,
+    a subtraction, a division and a transpose of the whole batch.
+    """
+    lut = (np.arange(256, dtype=np.float32)[None] - np.asarray(mean, np.float32)[:, None]) \
+        / np.asarray(std, np.float32)[:, None]
+    out = np.empty((crops.shape[0], 3, crops.shape[1], crops.shape[2]), np.float32)
+    for k in range(3):  # model channel k reads frame channel 2 − k when feeding RGB
+        np.take(lut[k], crops[..., 2 - k if rgb else k], out=out[:, k])
+    return out
 
 
 def iter_frames(path, frame_index=None) -> Iterator[tuple[int, np.ndarray]]:
@@ -86,8 +93,8 @@ class TopDownModel:
         self.n_joints = len(LAYOUTS[config.layout])
 
     # -- the pipeline ------------------------------------------------------------------------
-    def infer(self, images: np.ndarray, bbox: np.ndarray) -> np.ndarray:
-        """``images [N, H, W, 3]`` uint8 BGR, ``bbox [N, 4]`` image px (NaN = no person) →
+    def infer(self, images, bbox: np.ndarray) -> np.ndarray:
+        """``images [N, H, W, 3]`` uint8 BGR (an array or a list of frames), ``bbox [N, 4]`` image px (NaN = no person) →
         ``[N, J, 3]`` float32 keypoints (x, y image px, confidence)."""
         cfg = self.config
         centre, size = padded_boxes(bbox, cfg.padding, cfg.crop_aspect)
@@ -148,7 +155,7 @@ class TopDownModel:
 
         def flush():
             numbers = np.array([f for f, _ in chunk], dtype=np.int64)
-            images = np.stack([im for _, im in chunk])
+            images = [im for _, im in chunk]  # not stacked: a copy of N full frames costs as much as decoding
             b = np.asarray(box_fn(numbers, images), dtype=np.float64).reshape(len(numbers), 4)
             kps.append(self.infer(images, b))
             boxes.append(b.astype(np.float32))
