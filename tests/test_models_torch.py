@@ -57,3 +57,28 @@ def test_torch_errors(tmp_path):
     torch.jit.save(_trace(module, 192, 256), str(tmp_path / "m.pt"))
     with pytest.raises(InputError, match="give input=WxH"):
         load_pose_source(f"torch:{tmp_path / 'm.pt'}:layout=coco17")
+
+
+def test_example_plugin_wraps_a_state_dict_model(tmp_path):
+    """examples/torch_plugin.py as `module:`: same keypoints as its traced export run as `torch:`."""
+    from pathlib import Path
+
+    from mvbench.sources import resolve
+
+    example = Path(__file__).resolve().parents[1] / "examples" / "torch_plugin.py"
+    video, _, _, box = _spot_video(tmp_path, T=3)
+    torch.manual_seed(0)
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("torch_plugin_example", example)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    weights = tmp_path / "lab.pt"
+    torch.save(mod.LabPoseNet().state_dict(), weights)
+    plugin = resolve(f"mylab=module:{example}:make_source:weights='{weights}',batch=2")
+    assert plugin.name == "mylab"
+    a = _run(plugin, video, box).keypoints
+    traced = mod.export(str(weights), str(tmp_path / "lab_traced.pt"))
+    b = _run(load_pose_source(f"torch:{traced}:layout=coco17:input=192x256:coords=mmpose:{IMAGENET}"), video, box).keypoints
+    assert a.shape == (3, 17, 3) and np.isfinite(a).all()
+    assert np.abs(a - b).max() < 1e-3
