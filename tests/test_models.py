@@ -171,7 +171,8 @@ def test_bad_specs_are_one_line_errors(tmp_path, spec, message):
 def test_presets_document_their_source_and_parse():
     for name, preset in PRESETS.items():
         _, _, cfg = parse_pose_spec(f"onnx:x.onnx:preset={name}")
-        assert cfg.layout and cfg.input_wh and cfg.decoder and preset.source
+        assert cfg.input_wh and preset.source
+        assert name.startswith("sapiens-dense") or (cfg.layout and cfg.decoder)
     _, _, cfg = parse_pose_spec("onnx:x.onnx:preset=sapiens-1024x768:batch=2")
     assert cfg.input_wh == (768, 1024) and cfg.layout == "goliath308" and cfg.coords == "udp"
     assert cfg.mean == (123.675, 116.28, 103.53) and cfg.std == (58.395, 57.12, 57.375) and cfg.batch == 2

@@ -36,3 +36,4 @@ def train(
 
 
 app.add_typer(distill_app, name="distill")
+from mvbench.cli import distill_teach as _distill_teach  # noqa: E402,F401  (issue 20: `distill teach`)

@@ -97,6 +97,9 @@ PRESETS: dict[str, Preset] = {
                                "Sapiens pose (facebookresearch/sapiens pose/configs/sapiens_pose/goliath/"
                                "sapiens_*-210e_goliath-1024x768.py): UDPHeatmap input 768x1024 → heatmap 192x256, "
                                "308 Goliath keypoints, ImageNet mean/std 0-255, RGB"),
+    "sapiens-dense-1024x768": Preset(dict(input_wh=(768, 1024), **_MMPOSE_NORM),
+                                     "Sapiens depth / normal / seg (facebookresearch/sapiens lite demos): input "
+                                     "1024x768 (H x W), ImageNet mean/std 0-255, RGB; here cut top-down like the pose"),
 }
 
 _FLOAT_KEYS = {"padding", "aspect", "blur", "split"}

@@ -230,3 +230,29 @@ def peak_torch_module(n_joints: int, input_wh: tuple[int, int], output: str = "h
             return self.gain * (s.amax(dim=2) @ self.gx), self.gain * (s.amax(dim=3) @ self.gy)
 
     return Peak().eval()
+
+
+def dense_model(path, input_wh: tuple[int, int], task: str, *, stride: int = 2, classes: int = 5,
+                seg_class: int = 3) -> Path:
+    """A dense test model on ``[N, 3, H, W]`` at 1/``stride`` resolution: ``depth`` = pooled
+    ``relu(x[:, 0])``; ``normals`` = pooled ``x`` (3 channels); ``seg`` = logits whose class
+    ``seg_class`` is pooled ``x[:, 0]`` and all others 0 (so that class wins where channel 0 > 0)."""
+    from onnx import TensorProto, helper, numpy_helper
+
+    W, H = input_wh
+    C = {"depth": 1, "normals": 3, "seg": classes}[task]
+    sel = np.zeros((C, 3, 1, 1), np.float32)
+    if task == "normals":
+        sel[np.arange(3), np.arange(3)] = 1.0
+    else:
+        sel[seg_class if task == "seg" else 0, 0] = 1.0
+    nodes = [helper.make_node("Conv", ["x", "sel"], ["c"])]
+    last = "c"
+    if task == "depth":
+        nodes.append(helper.make_node("Relu", ["c"], ["r"]))
+        last = "r"
+    nodes.append(helper.make_node("AveragePool", [last], ["y"], kernel_shape=[stride, stride], strides=[stride, stride]))
+    graph = helper.make_graph(nodes, task, [helper.make_tensor_value_info("x", TensorProto.FLOAT, ["N", 3, H, W])],
+                              [helper.make_tensor_value_info("y", TensorProto.FLOAT, ["N", C, H // stride, W // stride])],
+                              [numpy_helper.from_array(sel, "sel")])
+    return _save(graph, path)
