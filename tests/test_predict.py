@@ -106,6 +106,26 @@ def test_unreadable_video_is_one_line(video_cohort, tmp_path, capsys):
     assert done == ["cam01.npz", "cam02.npz", "cam03.npz"]
 
 
+def test_predict_all_frames_and_csv_boxes(video_cohort, tmp_path):
+    root, spec = video_cohort
+    cohort = tmp_path / "c"
+    shutil.copytree(root / "c", cohort)
+    for p in cohort.glob("*/*/*/videos/cam0[23].mp4"):
+        p.unlink()  # cameras without video are skipped, not errors
+    rows = ["recording,camera,frame,x0,y0,x1,y1"] + [f"infant01/s1/rec01,cam01,{f},100,50,400,300" for f in range(0, 30, 2)]
+    (tmp_path / "boxes.csv").write_text("\n".join(rows) + "\n")
+    assert main(["predict", str(cohort), "--model", spec, "--boxes", str(tmp_path / "boxes.csv"),
+                 "--out-source", "peak", "--frames", "all", "--no-progress"]) == 0
+    kp = read_keypoints(cohort / "infant01" / "s1" / "rec01" / "keypoints" / "peak" / "cam01.npz")
+    assert kp.frame_index.tolist() == list(range(30))
+    has_box = kp.frame_index % 2 == 0
+    assert np.allclose(kp.bbox[has_box], [100, 50, 400, 300]) and np.isnan(kp.bbox[~has_box]).all()
+    assert (kp.keypoints[~has_box, :, 2] == 0).all() and (kp.keypoints[has_box, :, 2] > 0).all()
+    # infant02 has no CSV rows: every frame is a missing detection, the file is still written
+    kp2 = read_keypoints(cohort / "infant02" / "s1" / "rec01" / "keypoints" / "peak" / "cam01.npz")
+    assert len(kp2) == 30 and (kp2.keypoints[..., 2] == 0).all()
+
+
 def test_synth_cli_videos(tmp_path):
     assert main(["synth", str(tmp_path / "c"), "--subjects", "1", "--train-subjects", "0", "--recordings", "1",
                  "--frames", "5", "--cameras", "2", "--no-board-videos", "--videos"]) == 0

@@ -13,6 +13,7 @@ from mvbench.cli import app
 def evaluate(
     cohort: Path = typer.Argument(..., help="cohort directory (DESIGN §4)"),
     model: list[str] = typer.Option(..., "--model", help="[NAME=]SPEC: keypoints:SOURCE, module:pkg.mod:factory, "
+                                                          "onnx:PATH[:k=v...], torch:PATH[:k=v...], "
                                                           "a checkpoint path, or an entry-point name; repeatable"),
     out: Path = typer.Option(..., "--out", help="output directory (tables; cache/ for the reference and results)"),
     reference: str = typer.Option("sapiens", "--reference", help="keypoint source triangulated into the 3D reference"),
