@@ -131,6 +131,15 @@ def test_preset_and_fixed_batch_graph(tmp_path):
     assert np.linalg.norm(kp.keypoints[..., :2] - red[:, None], axis=-1).max() <= 1.0
 
 
+def test_wholebody_preset(tmp_path):
+    """rtmw-384x288: COCO-WholeBody-133 SimCC at 288x384."""
+    video, red, _, box = _spot_video(tmp_path, T=2)
+    path = tm.peak_model(tmp_path / "m.onnx", 133, (288, 384), "simcc", coords="mmpose")
+    kp = _run(load_pose_source(f"onnx:{path}:preset=rtmw-384x288"), video, box)
+    assert kp.layout == "coco_wholebody133" and kp.keypoints.shape == (2, 133, 3)
+    assert np.linalg.norm(kp.keypoints[..., :2] - red[:, None], axis=-1).max() <= 1.0
+
+
 def test_frames_without_a_box_give_missing_keypoints(tmp_path):
     video, red, _, box = _spot_video(tmp_path, T=4)
     box = box.copy()
