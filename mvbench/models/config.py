@@ -71,22 +71,21 @@ _MMPOSE_NORM = dict(mean=IMAGENET_MEAN_255, std=IMAGENET_STD_255, rgb=True)
 _RTM = "mmpose data_preprocessor (mean/std, bgr_to_rgb=True), codec SimCCLabel(simcc_split_ratio=2.0), " \
        "GetBBoxCenterScale(padding=1.25) + TopdownAffine (non-UDP warp)"
 
+
+def _simcc(layout: str, input_wh: tuple[int, int], what: str) -> Preset:
+    """An RTMPose-family preset (they share preprocessing and SimCC decoding)."""
+    return Preset(dict(layout=layout, input_wh=input_wh, decoder="simcc", split=2.0, coords="mmpose",
+                       **_MMPOSE_NORM), f"{what}: {_RTM}")
+
+
 PRESETS: dict[str, Preset] = {
-    "rtmpose-256x192": Preset(dict(layout="coco17", input_wh=(192, 256), decoder="simcc", split=2.0,
-                                   coords="mmpose", **_MMPOSE_NORM),
-                              f"RTMPose body, mmpose projects/rtmpose rtmpose-*_coco-256x192.py: {_RTM}"),
-    "rtmpose-384x288": Preset(dict(layout="coco17", input_wh=(288, 384), decoder="simcc", split=2.0,
-                                   coords="mmpose", **_MMPOSE_NORM),
-                              f"RTMPose body, mmpose projects/rtmpose rtmpose-*_coco-384x288.py: {_RTM}"),
-    "rtmw-256x192": Preset(dict(layout="coco_wholebody133", input_wh=(192, 256), decoder="simcc", split=2.0,
-                                coords="mmpose", **_MMPOSE_NORM),
-                           f"RTMW whole-body, mmpose projects/rtmpose rtmw-*_cocktail14-256x192.py: {_RTM}"),
-    "rtmw-384x288": Preset(dict(layout="coco_wholebody133", input_wh=(288, 384), decoder="simcc", split=2.0,
-                                coords="mmpose", **_MMPOSE_NORM),
-                           f"RTMW whole-body, mmpose projects/rtmpose rtmw-*_cocktail14-384x288.py: {_RTM}"),
-    "dwpose-384x288": Preset(dict(layout="coco_wholebody133", input_wh=(288, 384), decoder="simcc", split=2.0,
-                                  coords="mmpose", **_MMPOSE_NORM),
-                             f"DWPose (RTMPose-l distilled, dw-ll_ucoco_384.onnx): {_RTM}"),
+    "rtmpose-256x192": _simcc("coco17", (192, 256), "RTMPose body, mmpose projects/rtmpose rtmpose-*_coco-256x192.py"),
+    "rtmpose-384x288": _simcc("coco17", (288, 384), "RTMPose body, mmpose projects/rtmpose rtmpose-*_coco-384x288.py"),
+    "rtmw-256x192": _simcc("coco_wholebody133", (192, 256),
+                           "RTMW whole-body, mmpose projects/rtmpose rtmw-*_cocktail14-256x192.py"),
+    "rtmw-384x288": _simcc("coco_wholebody133", (288, 384),
+                           "RTMW whole-body, mmpose projects/rtmpose rtmw-*_cocktail14-384x288.py"),
+    "dwpose-384x288": _simcc("coco_wholebody133", (288, 384), "DWPose (RTMPose-l distilled, dw-ll_ucoco_384.onnx)"),
     "vitpose-256x192": Preset(dict(layout="coco17", input_wh=(192, 256), decoder="heatmap", coords="udp",
                                    refine="dark", blur=2.0, **_MMPOSE_NORM),
                               "ViTPose, mmpose td-hm_ViTPose-*_8xb64-210e_coco-256x192.py: UDPHeatmap "

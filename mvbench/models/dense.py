@@ -76,16 +76,7 @@ class DenseModel:
 def load_dense(task: str, spec: str) -> DenseModel:
     """``onnx:PATH[:…]`` / ``torch:PATH[:…]`` (options as for pose specs; layout/decoder unused)."""
     from mvbench.models.config import parse_pose_spec
+    from mvbench.models.source import make_runner
 
     kind, path, config = parse_pose_spec(spec)
-    if kind == "onnx":
-        from mvbench.models.onnx_runner import OnnxRunner
-
-        runner = OnnxRunner(path, config.provider)
-    elif kind == "torch":
-        from mvbench.models.torch_runner import TorchRunner
-
-        runner = TorchRunner(path, config.device)
-    else:
-        raise InputError(None, f"--{task} {spec!r}: expected onnx:PATH[...] or torch:PATH[...]")
-    return DenseModel(task, runner, config)
+    return DenseModel(task, make_runner(kind, path, config), config)

@@ -2,9 +2,27 @@
 
 from __future__ import annotations
 
+from mvbench.errors import InputError
 from mvbench.models.boxes import resolve_boxes
 from mvbench.models.config import parse_pose_spec
 from mvbench.models.topdown import TopDownModel
+
+
+def make_runner(kind: str, path: str, config):
+    """The runner for ``onnx`` or ``torch`` (the part of a spec before the first ``:``).
+
+    Raises:
+        InputError: another kind, or a model that cannot be loaded.
+    """
+    if kind == "onnx":
+        from mvbench.models.onnx_runner import OnnxRunner
+
+        return OnnxRunner(path, config.provider)
+    if kind == "torch":
+        from mvbench.models.torch_runner import TorchRunner
+
+        return TorchRunner(path, config.device)
+    raise InputError(None, f"model spec {kind}:{path}: expected onnx:PATH[...] or torch:PATH[...]")
 
 
 def load_pose_source(spec: str, boxes=None) -> TopDownModel:
@@ -18,16 +36,7 @@ def load_pose_source(spec: str, boxes=None) -> TopDownModel:
         InputError: a bad spec, a missing or unloadable model, torch not installed.
     """
     kind, path, config = parse_pose_spec(spec)
-    if kind == "onnx":
-        from mvbench.models.onnx_runner import OnnxRunner
-
-        runner = OnnxRunner(path, config.provider)
-    elif kind == "torch":
-        from mvbench.models.torch_runner import TorchRunner
-
-        runner = TorchRunner(path, config.device)
-    else:
-        raise ValueError(kind)
+    runner = make_runner(kind, path, config)
     return TopDownModel(spec, runner, config, boxes if boxes is not None else resolve_boxes(config.boxes), spec)
 
 
