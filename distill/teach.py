@@ -7,7 +7,8 @@ the pose model's Goliath-308 keypoints are mapped from image px into that crop; 
 predicted on the same crop and resampled to ``crop_hw``. No instance-segmentation detector runs
 here, so the infant ``mask`` is the teacher segmentation's foreground: classes other than 0
 (background) and other than ``mask_exclude`` (configuration: class ids differ between Sapiens 1
-and 2, DESIGN §5). ``det_score`` is 1 (boxes from keypoints or files carry no detector score);
+and 2, DESIGN §5). ``det_score`` is the detector's score (``--boxes detector.onnx``, or a CSV
+``score`` column), else 1;
 ``touches_edge`` is whether the box reaches the frame border; ``depth`` is NaN and ``normals`` 0
 off the mask. Frames without a box are skipped (counted).
 """
@@ -37,8 +38,9 @@ class TeachSummary:
 
 
 def teach_labels(pose, depth, normals, seg, images, bbox: np.ndarray, crop_hw=(256, 192),
-                 mask_exclude=()) -> list[TeacherLabel | None]:
-    """Labels for N frames (``images``, ``bbox [N, 4]``); None where the box is NaN."""
+                 mask_exclude=(), det_score: np.ndarray | None = None) -> list[TeacherLabel | None]:
+    """Labels for N frames (``images``, ``bbox [N, 4]``, optional ``det_score [N]``, else 1); None
+    where the box is NaN."""
     H, W = crop_hw
     ok = np.isfinite(bbox).all(axis=1)
     out: list[TeacherLabel | None] = [None] * len(bbox)
@@ -63,7 +65,7 @@ def teach_labels(pose, depth, normals, seg, images, bbox: np.ndarray, crop_hw=(2
         fh, fw = images[i].shape[:2]
         x0, y0, x1, y1 = b[k]
         out[i] = TeacherLabel(keypoints=kp[k], depth=d[k], normals=n[k], segmentation=s[k], mask=mask[k],
-                              det_score=1.0, bbox=b[k].astype(np.float32),
+                              det_score=1.0 if det_score is None else float(det_score[i]), bbox=b[k].astype(np.float32),
                               mask_area_px=float(mask[k].sum() * full_px_per_crop_px[k]),
                               touches_edge=bool(x0 <= 0 or y0 <= 0 or x1 >= fw - 1 or y1 >= fh - 1))
     return out
@@ -90,8 +92,9 @@ def teach_cohort(cohort_path, out, pose, depth, normals, seg, boxes, *, crop_hw=
             def flush():
                 frames = np.array([f for f, _ in chunk])
                 images = [im for _, im in chunk]
-                labels = teach_labels(pose, depth, normals, seg, images,
-                                      np.asarray(box_fn(frames, images), np.float64), crop_hw, mask_exclude)
+                b = np.asarray(box_fn(frames, images), np.float64).reshape(len(frames), -1)
+                labels = teach_labels(pose, depth, normals, seg, images, b[:, :4], crop_hw, mask_exclude,
+                                      det_score=b[:, 4] if b.shape[1] > 4 else None)
                 for f, label in zip(frames, labels):
                     if label is None:
                         summary.no_box += 1

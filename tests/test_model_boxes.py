@@ -28,7 +28,7 @@ def test_csv_boxes_pick_the_best_scoring_box_per_frame(tmp_path):
                  "infant01/s1/rec01,cam02,0,7,7,9,9,0.7\n")
     fn = CsvBoxes(p).for_camera(_Rec(), "cam01")
     out = fn(np.array([0, 10, 20]))
-    assert np.allclose(out[0], [5, 5, 50, 50]) and np.isnan(out[1]).all() and np.allclose(out[2], [1, 2, 3, 4])
+    assert np.allclose(out[0], [5, 5, 50, 50, 0.9]) and np.isnan(out[1]).all() and np.allclose(out[2], [1, 2, 3, 4, 0.7])
     assert np.isnan(CsvBoxes(p).for_camera(_Rec(), "cam09")(np.array([0]))).all()
 
 
@@ -60,7 +60,7 @@ def test_yolo_detector_letterbox_nms_and_one_subject(tmp_path):
     assert np.allclose(scores, [0.9, 0.5])
     assert np.allclose(boxes[0], [250, 200 - 140, 350, 400 - 140])
     fn = det.for_camera(None, "cam01")
-    assert np.allclose(fn(np.array([0]), np.zeros((1, 360, 640, 3), np.uint8))[0], boxes[0])
+    assert np.allclose(fn(np.array([0]), np.zeros((1, 360, 640, 3), np.uint8))[0], [*boxes[0], 0.9])
     # a 1280x720 frame is halved: image px = (input px − pad) / 0.5
     boxes, _ = det.detect(np.zeros((720, 1280, 3), np.uint8))
     assert np.allclose(boxes[0], [500, 120, 700, 520])

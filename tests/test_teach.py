@@ -32,7 +32,9 @@ def test_labels_put_keypoints_and_maps_in_the_cache_crop(tmp_path):
     pose_spec, specs = _models(tmp_path)
     pose = load_pose_source(pose_spec)
     dense = {t: load_dense(t, s) for t, s in specs.items()}
-    labels = teach_labels(pose, dense["depth"], dense["normals"], dense["seg"], list(frames), bbox, (256, 192))
+    labels = teach_labels(pose, dense["depth"], dense["normals"], dense["seg"], list(frames), bbox, (256, 192),
+                          det_score=np.array([0.8, 0.6]))
+    assert [label.det_score for label in labels] == pytest.approx([0.8, 0.6])
     for k, label in enumerate(labels):
         # expected crop position: the centre convention of distill.crop (u' = (u − x0)·W/w − ½)
         cx, cy = (bbox[k, :2] + bbox[k, 2:]) / 2

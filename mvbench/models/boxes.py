@@ -11,7 +11,8 @@ NMS) the one with the highest score is used, ties going to the larger box. A fra
 (fewer than 2 confident keypoints, no CSV row, no detection) gets a NaN box; the model's keypoints
 there are NaN with confidence 0.
 
-A box source gives ``for_camera(recording, camera) -> fn(frame_index [T], images [T,H,W,3] | None) -> [T, 4]``.
+A box source gives ``for_camera(recording, camera) -> fn(frame_index [T], images [T,H,W,3] | None) -> [T, 4]``
+(or ``[T, 5]`` with the detector's score last: a detector and a CSV with ``score`` give it).
 """
 
 from __future__ import annotations
@@ -91,15 +92,18 @@ class CsvBoxes:
         xy = df[["x0", "y0", "x1", "y1"]].to_numpy(np.float64)
         if not np.isfinite(xy).all() or np.any(xy[:, 2] <= xy[:, 0]) or np.any(xy[:, 3] <= xy[:, 1]):
             raise InputError(self.path, "boxes must be finite with x1 > x0 and y1 > y0")
+        self._has_score = "score" in df
         df = df.assign(_score=df["score"] if "score" in df else 0.0,
                        _area=(xy[:, 2] - xy[:, 0]) * (xy[:, 3] - xy[:, 1]))
         # one subject: the highest score per frame, then the largest box
         df = df.sort_values(["_score", "_area"], ascending=False).drop_duplicates(["recording", "camera", "frame"])
-        self._by = {key: (g["frame"].to_numpy(np.int64), g[["x0", "y0", "x1", "y1"]].to_numpy(np.float64))
+        cols = ["x0", "y0", "x1", "y1"] + (["score"] if "score" in df else [])
+        self._by = {key: (g["frame"].to_numpy(np.int64), g[cols].to_numpy(np.float64))
                     for key, g in df.groupby(["recording", "camera"])}
 
     def for_camera(self, recording, camera: str):
-        frames, box = self._by.get((recording.id, camera), (np.zeros(0, np.int64), np.zeros((0, 4))))
+        width = 5 if self._has_score else 4
+        frames, box = self._by.get((recording.id, camera), (np.zeros(0, np.int64), np.zeros((0, width))))
         order = np.argsort(frames)
         return lambda f, images=None: _lookup(frames[order], box[order], f)
 
@@ -111,7 +115,7 @@ class CsvBoxes:
 def _lookup(have: np.ndarray, box: np.ndarray, frames) -> np.ndarray:
     """Rows of ``box`` for ``frames`` (``have`` sorted); NaN where a frame has none."""
     frames = np.asarray(frames, dtype=np.int64)
-    out = np.full((len(frames), 4), np.nan)
+    out = np.full((len(frames), box.shape[1]), np.nan)
     if len(have):
         i = np.clip(np.searchsorted(have, frames), 0, len(have) - 1)
         hit = have[i] == frames

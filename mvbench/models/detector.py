@@ -81,11 +81,11 @@ class DetectorBoxes:
         def fn(frames, images=None):
             if images is None:
                 raise InputError(self.path, "a detector needs the frames")
-            out = np.full((len(frames), 4), np.nan)
+            out = np.full((len(frames), 5), np.nan)
             for i, image in enumerate(images):
-                b, _ = self.detect(image)
+                b, s = self.detect(image)
                 if len(b):
-                    out[i] = b[0]  # one subject: the best-scoring box after NMS
+                    out[i] = [*b[0], s[0]]  # one subject: the best-scoring box after NMS
             return out
 
         return fn

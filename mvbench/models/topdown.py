@@ -156,7 +156,7 @@ class TopDownModel:
         def flush():
             numbers = np.array([f for f, _ in chunk], dtype=np.int64)
             images = [im for _, im in chunk]  # not stacked: a copy of N full frames costs as much as decoding
-            b = np.asarray(box_fn(numbers, images), dtype=np.float64).reshape(len(numbers), 4)
+            b = np.asarray(box_fn(numbers, images), dtype=np.float64).reshape(len(numbers), -1)[:, :4]
             kps.append(self.infer(images, b))
             boxes.append(b.astype(np.float32))
             frames.append(numbers)
