@@ -150,6 +150,14 @@ def test_frames_without_a_box_give_missing_keypoints(tmp_path):
     assert np.linalg.norm(kp[[0, 2], :, :2] - red[[0, 2], None], axis=-1).max() <= 1.0
 
 
+def test_unknown_layout_fails_at_first_use(tmp_path):
+    video, _, _, box = _spot_video(tmp_path, T=2)
+    path = tm.peak_model(tmp_path / "m.onnx", 17, (192, 256), "heatmap")
+    model = load_pose_source(f"onnx:{path}:layout=lab_layout")  # may come from COHORT/layouts/ later
+    with pytest.raises(InputError, match="unknown layout 'lab_layout'"):
+        _run(model, video, box)
+
+
 def test_output_not_matching_layout_is_one_clear_error(tmp_path):
     video, _, _, box = _spot_video(tmp_path, T=2)
     path = tm.peak_model(tmp_path / "m.onnx", 17, (192, 256), "heatmap")

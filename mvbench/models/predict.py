@@ -76,7 +76,8 @@ def predict_cohort(cohort_path, model, out_source: str, *, frames: str = "sample
         raise InputError(None, f"--frames must be sampled or all, got {frames!r}")
     if not out_source or "/" in out_source or out_source.startswith("."):
         raise InputError(None, f"--out-source must be a plain folder name, got {out_source!r}")
-    cohort = load_cohort(cohort_path)
+    cohort = load_cohort(cohort_path)  # registers COHORT/layouts/, which the model's layout may be
+    model.n_joints  # noqa: B018 - an unknown layout fails here, before any work
     stamp = _stamp(model.spec, frames, stride)
     summary = PredictSummary()
     todo = []

@@ -73,14 +73,10 @@ class TopDownModel:
     """
 
     def __init__(self, name: str, runner: Callable, config: PoseConfig, boxes=None, spec: str = ""):
-        from mvbench.layouts import LAYOUTS
-
         self.name, self.runner, self.boxes, self.spec = name, runner, boxes, spec
         path = getattr(runner, "path", None)
         if config.layout is None:
             raise InputError(path, "model spec needs layout=NAME or preset=NAME (the output's keypoint layout)")
-        if config.layout not in LAYOUTS:
-            raise InputError(path, f"unknown layout {config.layout!r} (known: {', '.join(sorted(LAYOUTS))})")
         fixed = getattr(runner, "input_wh", None)
         if config.input_wh is None and fixed is None:
             raise InputError(path, "the model's input size is not fixed in the graph: give input=WxH")
@@ -90,7 +86,16 @@ class TopDownModel:
         import dataclasses
 
         self.config = dataclasses.replace(config, input_wh=tuple(config.input_wh or fixed))
-        self.n_joints = len(LAYOUTS[config.layout])
+
+    @property
+    def n_joints(self) -> int:
+        """Keypoints of the declared layout (looked up late: a cohort's ``layouts/`` may define it)."""
+        from mvbench.layouts import LAYOUTS
+
+        if self.config.layout not in LAYOUTS:
+            raise InputError(getattr(self.runner, "path", None), f"unknown layout {self.config.layout!r} "
+                                                                 f"(known: {', '.join(sorted(LAYOUTS))})")
+        return len(LAYOUTS[self.config.layout])
 
     # -- the pipeline ------------------------------------------------------------------------
     def infer(self, images, bbox: np.ndarray) -> np.ndarray:
@@ -177,6 +182,9 @@ class TopDownModel:
 
     def predict(self, recording, camera: str, frame_index: np.ndarray) -> KeypointSet | None:
         """The sampled frames of ``<recording>/videos/<camera>.mp4``; None without that video."""
+        from mvbench.layouts import use_cohort_layouts
+
+        use_cohort_layouts(recording.session.cohort_root)  # also in worker processes
         path = recording.video_path(camera)
         if not path.exists():
             return None
