@@ -131,6 +131,15 @@ def test_preset_and_fixed_batch_graph(tmp_path):
     assert np.linalg.norm(kp.keypoints[..., :2] - red[:, None], axis=-1).max() <= 1.0
 
 
+def test_vitpose_preset_udp(tmp_path):
+    """vitpose-256x192: UDP warp and UDP heatmap grid, DARK refinement."""
+    video, red, blue, box = _spot_video(tmp_path, T=3)
+    path = tm.peak_model(tmp_path / "m.onnx", 17, (192, 256), "heatmap", coords="udp", channels=[0] * 9 + [2] * 8)
+    kp = _run(load_pose_source(f"onnx:{path}:preset=vitpose-256x192"), video, box).keypoints
+    assert np.linalg.norm(kp[:, :9, :2] - red[:, None], axis=-1).max() <= 1.0
+    assert np.linalg.norm(kp[:, 9:, :2] - blue[:, None], axis=-1).max() <= 1.0
+
+
 def test_wholebody_preset(tmp_path):
     """rtmw-384x288: COCO-WholeBody-133 SimCC at 288x384."""
     video, red, _, box = _spot_video(tmp_path, T=2)
