@@ -6,7 +6,7 @@ file. Wrap it as a model source with a factory and hand the factory to ``module:
     mvbench evaluate COHORT --out results \\
         --model "mylab=module:examples/torch_plugin.py:make_source:weights='lab_pose.pt',boxes='sapiens'"
     mvbench predict COHORT --out-source mylab --boxes keypoints:sapiens \\
-        --model "module:examples/torch_plugin.py:make_source:weights='lab_pose.pt'"      # (see below)
+        --model "module:examples/torch_plugin.py:make_source:weights='lab_pose.pt'"
 
 The factory returns a :class:`mvbench.models.TopDownModel`: mvbench then does the person boxes,
 the padded crop, the normalisation, batching, heatmap decoding and the mapping back to image
@@ -14,8 +14,8 @@ pixels, exactly as for ``onnx:`` / ``torch:`` specs; the lab supplies only the n
 weights and its preprocessing numbers (:class:`mvbench.models.PoseConfig`). Replace
 :class:`LabPoseNet` with your own module class; keep ``forward(x [N, 3, H, W]) -> heatmaps``.
 
-(``mvbench predict`` takes ``onnx:`` / ``torch:`` specs; to run a state-dict model there, export it
-once with ``torch.jit.trace`` or ``torch.export`` — :func:`export` below — and pass ``torch:FILE``.)
+To hand the model to others without this file, export it once (:func:`export`, TorchScript) and
+use ``torch:FILE:input=192x256:...``.
 """
 
 from __future__ import annotations

@@ -126,6 +126,22 @@ def test_predict_all_frames_and_csv_boxes(video_cohort, tmp_path):
     assert len(kp2) == 30 and (kp2.keypoints[..., 2] == 0).all()
 
 
+def test_predict_module_factory(video_cohort, tmp_path):
+    """A `module:` factory returning a TopDownModel (how a lab's own model plugs in) predicts the same."""
+    root, spec = video_cohort
+    cohort = tmp_path / "c"
+    shutil.copytree(root / "c", cohort)
+    model = root / "peak.onnx"
+    factory = (f"module:mvbench.models.source:onnx_source:path='{model}',layout='coco17',rgb='1',"
+               f"mean='123.675,116.28,103.53',std='58.395,57.12,57.375'")
+    assert main(["predict", str(cohort), "--model", factory, "--out-source", "fac", "--no-progress"]) == 0
+    assert main(["predict", str(cohort), "--model", spec, "--out-source", "direct", "--no-progress"]) == 0
+    kp = cohort / "infant02" / "s1" / "rec01" / "keypoints"
+    a, b = read_keypoints(kp / "fac" / "cam01.npz"), read_keypoints(kp / "direct" / "cam01.npz")
+    assert np.array_equal(a.keypoints, b.keypoints) and np.array_equal(a.bbox, b.bbox)
+    assert main(["predict", str(cohort), "--model", "keypoints:sapiens", "--out-source", "x", "--no-progress"]) == 2
+
+
 def test_synth_cli_videos(tmp_path):
     assert main(["synth", str(tmp_path / "c"), "--subjects", "1", "--train-subjects", "0", "--recordings", "1",
                  "--frames", "5", "--cameras", "2", "--no-board-videos", "--videos"]) == 0

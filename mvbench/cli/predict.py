@@ -12,7 +12,8 @@ from mvbench.cli import app
 @app.command()
 def predict(
     cohort: Path = typer.Argument(..., help="cohort directory (DESIGN §4) with <recording>/videos/<camera>.mp4"),
-    model: str = typer.Option(..., "--model", help="onnx:PATH[:preset=NAME][:layout=L][:input=WxH]... or torch:PATH..."),
+    model: str = typer.Option(..., "--model", help="onnx:PATH[:preset=NAME][:layout=L][:input=WxH]..., torch:PATH... "
+                                                    "or module:pkg.mod:factory giving a TopDownModel"),
     out_source: str = typer.Option(..., "--out-source", help="writes <recording>/keypoints/NAME/<camera>.npz"),
     boxes: str = typer.Option(None, "--boxes", help="person boxes: keypoints:SOURCE | detector.onnx | boxes.csv "
                                                     "(default: the spec's boxes=, else keypoints:sapiens)"),
@@ -32,7 +33,20 @@ def predict(
     from mvbench.models.predict import predict_cohort
     from mvbench.models.source import load_pose_source
 
-    m = load_pose_source(model, boxes=resolve_boxes(boxes) if boxes else None)
+    if model.startswith(("onnx:", "torch:")):
+        m = load_pose_source(model, boxes=resolve_boxes(boxes) if boxes else None)
+    else:  # a lab's factory (module:…) returning a TopDownModel, e.g. examples/torch_plugin.py
+        from mvbench.errors import InputError
+        from mvbench.sources import resolve
+
+        source = resolve(model)
+        m = getattr(source, "inner", source)
+        if not callable(getattr(m, "run_video", None)):
+            raise InputError(None, f"--model {model!r}: predict runs onnx:, torch: or a module: factory that "
+                                   f"returns a mvbench.models.TopDownModel")
+        if boxes:
+            m.boxes = resolve_boxes(boxes)
+        m.spec = m.spec or model
     columns = (TextColumn("[bold]predict"), BarColumn(), MofNCompleteColumn(),
                TextColumn("{task.fields[fps]} frames/s"), TextColumn("{task.fields[item]}"), TimeElapsedColumn())
     with Progress(*columns, disable=not progress, transient=False) as bar:
