@@ -140,6 +140,15 @@ def test_vitpose_preset_udp(tmp_path):
     assert np.linalg.norm(kp[:, 9:, :2] - blue[:, None], axis=-1).max() <= 1.0
 
 
+def test_sapiens_preset_at_full_size(tmp_path):
+    """sapiens-1024x768: 308 keypoints, 768x1024 input, 192x256 UDP heatmaps."""
+    video, red, _, box = _spot_video(tmp_path, T=2)
+    path = tm.peak_model(tmp_path / "m.onnx", 308, (768, 1024), "heatmap", coords="udp", sigma_px=6.0)
+    kp = _run(load_pose_source(f"onnx:{path}:preset=sapiens-1024x768:batch=1"), video, box)
+    assert kp.layout == "goliath308" and kp.keypoints.shape == (2, 308, 3)
+    assert np.linalg.norm(kp.keypoints[..., :2] - red[:, None], axis=-1).max() <= 1.0
+
+
 def test_wholebody_preset(tmp_path):
     """rtmw-384x288: COCO-WholeBody-133 SimCC at 288x384."""
     video, red, _, box = _spot_video(tmp_path, T=2)

@@ -67,8 +67,10 @@ def peak_model(path, n_joints: int, input_wh: tuple[int, int], output: str = "he
 
     W, H = input_wh
     ch = np.zeros(n_joints, int) if channels is None else np.asarray(channels, int)
-    sel = np.zeros((n_joints, 3, 1, 1), np.float32)
-    sel[np.arange(n_joints), ch] = 1.0
+    # computed once per distinct input channel, then gathered out to the J keypoints (cheap at 308)
+    distinct, which = np.unique(ch, return_inverse=True)
+    sel = np.zeros((len(distinct), 3, 1, 1), np.float32)
+    sel[np.arange(len(distinct)), distinct] = 1.0
     if output == "heatmap":
         w_out, h_out = W // stride, H // stride
     else:
@@ -77,13 +79,15 @@ def peak_model(path, n_joints: int, input_wh: tuple[int, int], output: str = "he
     gy = _smoothing(H, _grid_positions(h_out, H, coords), sigma_px)  # [H, h]
     inits = [numpy_helper.from_array(sel, "sel"), numpy_helper.from_array(gx, "gx"),
              numpy_helper.from_array(np.ascontiguousarray(gy.T), "gyT"),
-             numpy_helper.from_array(np.array(gain, np.float32), "gain")]
+             numpy_helper.from_array(np.array(gain, np.float32), "gain"),
+             numpy_helper.from_array(which.astype(np.int64), "which")]
     nodes = [helper.make_node("Conv", ["x", "sel"], ["c"]), helper.make_node("Relu", ["c"], ["r"])]
     batch = fixed_batch if fixed_batch else "N"
     if output == "heatmap":
         nodes += [helper.make_node("MatMul", ["r", "gx"], ["rx"]),      # [N, J, H, w]
                   helper.make_node("MatMul", ["gyT", "rx"], ["hm0"]),   # [N, J, h, w]
-                  helper.make_node("Mul", ["hm0", "gain"], ["heatmaps"])]
+                  helper.make_node("Mul", ["hm0", "gain"], ["hm1"]),
+                  helper.make_node("Gather", ["hm1", "which"], ["heatmaps"], axis=1)]
         outputs = [helper.make_tensor_value_info("heatmaps", TensorProto.FLOAT, [batch, n_joints, h_out, w_out])]
     elif output == "simcc":
         # smooth along the other axis too, so the 1-D profiles peak at the spot's centre
@@ -97,8 +101,10 @@ def peak_model(path, n_joints: int, input_wh: tuple[int, int], output: str = "he
                   helper.make_node("ReduceMax", ["s"], ["py"], axes=[3], keepdims=0),   # [N, J, H]
                   helper.make_node("MatMul", ["px", "gx"], ["sx0"]),
                   helper.make_node("MatMul", ["py", "gyTT"], ["sy0"]),
-                  helper.make_node("Mul", ["sx0", "gain"], ["simcc_x"]),
-                  helper.make_node("Mul", ["sy0", "gain"], ["simcc_y"])]
+                  helper.make_node("Mul", ["sx0", "gain"], ["sx1"]),
+                  helper.make_node("Mul", ["sy0", "gain"], ["sy1"]),
+                  helper.make_node("Gather", ["sx1", "which"], ["simcc_x"], axis=1),
+                  helper.make_node("Gather", ["sy1", "which"], ["simcc_y"], axis=1)]
         inits.append(numpy_helper.from_array(gy, "gyTT"))
         outputs = [helper.make_tensor_value_info("simcc_x", TensorProto.FLOAT, [batch, n_joints, w_out]),
                    helper.make_tensor_value_info("simcc_y", TensorProto.FLOAT, [batch, n_joints, h_out])]
