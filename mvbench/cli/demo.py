@@ -153,9 +153,10 @@ def _reference(cohort: Path, cache: Path, console) -> dict:
             errs.append(np.linalg.norm(est - kp[pos[hit]][:, core13], axis=-1).ravel())
     e = np.concatenate(errs)
     e = e[np.isfinite(e)]
-    out = {"median_mm": float(np.median(e)), "mean_mm": float(np.mean(e)), "p95_mm": float(np.percentile(e, 95))}
+    out = {"median_mm": float(np.median(e)), "mean_mm": float(np.mean(e)), "p95_mm": float(np.percentile(e, 95)),
+           "method": ReferenceParams().method}
     console.print(f"   reference vs ground truth (core13): median {out['median_mm']:.1f} mm, mean {out['mean_mm']:.1f} mm, "
-                  f"95th percentile {out['p95_mm']:.1f} mm")
+                  f"95th percentile {out['p95_mm']:.1f} mm ({out['method']})")
     return out
 
 
