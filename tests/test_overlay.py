@@ -52,3 +52,11 @@ def test_cli_overlay_writes_one_tiled_png_per_frame(tmp_path, capsys):
     assert "triangulated now" in capsys.readouterr().out
     assert run_cli(["overlay", str(sess / "rec01"), "--source", "sapiens", "--frames", "3", "--out", str(out)]) == 2
     assert "frame(s) 3 not in the sapiens keypoints" in capsys.readouterr().err
+    # with a stored triangulation and a model spec: the same detections drawn on the same reference
+    assert run_cli(["triangulate", str(sess / "rec01"), "--source", "sapiens"]) == 0
+    capsys.readouterr()
+    out2 = tmp_path / "ov2"
+    assert run_cli(["overlay", str(sess / "rec01"), "--source", "sapiens", "--model", "keypoints:sapiens",
+                    "--frames", "0", "--out", str(out2), "--tile-width", "320"]) == 0
+    assert "reference: sapiens.npz (robust published" in capsys.readouterr().out
+    np.testing.assert_array_equal(cv2.imread(str(out2 / pngs[0].name)), img)
