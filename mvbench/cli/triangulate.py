@@ -81,6 +81,35 @@ def _diagnostics_csv(diag) -> str:
     return buf.getvalue()
 
 
+def _temporal(tri, frames, fps: float, cutoff_hz: float, max_gap_s: float):
+    """Smooth ``tri`` on the regular grid of its frames (missing frames become gaps)."""
+    import dataclasses
+
+    import numpy as np
+
+    from mvbench.triangulation._temporal import smooth_trajectories
+
+    step = int(np.gcd.reduce(np.diff(frames))) if len(frames) > 1 else 1
+    grid = np.arange(frames[0], frames[-1] + 1, step) if len(frames) else frames
+    pos = (frames - frames[0]) // step if len(frames) else frames
+    T, J = len(grid), tri.points.shape[1]
+    pts, conf = np.full((T, J, 3), np.nan), np.zeros((T, J))
+    w, ncam = np.zeros((tri.weights.shape[0], T, J)), np.zeros((T, J), dtype=np.int64)
+    pts[pos], conf[pos], w[:, pos], ncam[pos] = tri.points, np.nan_to_num(tri.confidence), tri.weights, tri.n_cameras
+    sm = smooth_trajectories(pts, conf, fps / step, cutoff_hz, max_gap_s)
+    return dataclasses.replace(tri, points=sm, weights=w, confidence=np.where(conf > 0, conf, np.nan),
+                               n_cameras=ncam, n_failed=int(np.isnan(sm[..., 0]).sum())), grid
+
+
+def _on_grid(kp2d, frames, grid):
+    """``kp2d [C, T, J, 3]`` at ``frames`` placed onto ``grid`` (NaN where absent)."""
+    import numpy as np
+
+    out = np.full((kp2d.shape[0], len(grid)) + kp2d.shape[2:], np.nan)
+    out[:, np.searchsorted(grid, frames)] = kp2d
+    return out
+
+
 @app.command()
 def triangulate(
     target: Path = typer.Argument(..., help="a session folder (all its recordings) or one recording folder"),
@@ -95,6 +124,9 @@ def triangulate(
     solve: str = typer.Option("homogeneous", "--solve", help="homogeneous (the published DLT) | inhomogeneous"),
     stride: int = typer.Option(1, "--stride", min=1, help="keep frames with frame_index % stride == 0"),
     force: bool = typer.Option(False, "--force", help="replace a triangulation made with other settings"),
+    temporal: float = typer.Option(None, "--temporal", help="optional (never the published protocol): robust "
+                                                            "temporal smoothing and gap filling, cutoff in Hz"),
+    max_gap_s: float = typer.Option(0.5, "--max-gap-s", help="with --temporal: longest gap filled, s"),
 ) -> None:
     """Triangulate a source's 2D keypoints across the rig into <recording>/triangulated/<source>.npz
     (the published robust method by default) and report each camera's agreement with the result."""
@@ -116,6 +148,10 @@ def triangulate(
     refined = method == "robust" and refine
     desc = describe_method(method, refined, sigma_mm, conf_gate, sigma_px if refined else None, refine_iters, solve)
     settings = f"{desc}; stride {stride}"
+    if temporal is not None:
+        if not temporal > 0:
+            raise InputError(None, f"--temporal must be a cutoff frequency > 0 Hz, got {temporal}")
+        settings += f"; temporal smoothing {temporal:g} Hz, gaps ≤ {max_gap_s:g} s filled"
     session, recordings = _resolve(target)
     rig = session.rig()
     todo = [r for r in recordings if (r.path / "keypoints" / source).is_dir()]
@@ -145,12 +181,15 @@ def triangulate(
         tri = run_triangulation(rig, kp2d, method=method, sigma_mm=sigma_mm, conf_gate=conf_gate, refine=refined,
                                 sigma_px=sigma_px, refine_iters=refine_iters, solve=solve)
         dt = time.perf_counter() - t0
+        if temporal is not None:
+            tri, grid = _temporal(tri, frames, session.fps, temporal, max_gap_s)
+            kp2d, frames = _on_grid(kp2d, frames, grid), grid
         out = rec.path / "triangulated" / f"{source}.npz"
         sig = tri.sigma_px if tri.sigma_px is not None else np.full(len(rig), np.nan)
         write_triangulation(out, tri, frames, layout, rig.names, method=method, sigma_mm=sigma_mm,
                             conf_gate=conf_gate, refine=refined, sigma_px=sig,
                             refine_iters=refine_iters if refined else 0, solve=solve, stride=stride,
-                            settings=settings)
+                            temporal_hz=np.nan if temporal is None else temporal, settings=settings)
         diag = camera_diagnostics(rig, kp2d, tri, conf_gate)
         csv_path = out.with_name(f"{source}.cameras.csv")
         _atomic.write_text(csv_path, _diagnostics_csv(diag))
