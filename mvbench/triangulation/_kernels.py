@@ -407,20 +407,51 @@ def _homogeneous_exact(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, M, V):
     return (V[0, k] / v3 - c0) / s, (V[1, k] / v3 - c1) / s, (V[2, k] / v3 - c2) / s
 
 
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def _rayleigh(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, X0, X1, X2):
+    """``μ = Q(X')/D(X')`` of :func:`_homogeneous` (clamped at 0)."""
+    Q = (X0 * (A * X0 + B * X1 + Cc * X2) + X1 * (B * X0 + D * X1 + E * X2) + X2 * (Cc * X0 + E * X1 + F * X2)
+         - 2.0 * (g0 * X0 + g1 * X1 + g2 * X2) + q0)
+    w0, w1, w2 = c0 + s * X0, c1 + s * X1, c2 + s * X2
+    return max(Q, 0.0) / (1.0 + w0 * w0 + w1 * w1 + w2 * w2)
+
+
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def _shifted_solve(A, B, Cc, D, E, F, g0, g1, g2, c0, c1, c2, s, mu):
+    """``X'(μ)`` of :func:`_homogeneous` and whether ``H − μs²I`` is positive definite."""
+    sh = mu * s * s
+    a, d, f = A - sh, D - sh, F - sh
+    pd = (a > 0) & (a * d - B * B > 0) & (a * (d * f - E * E) - B * (B * f - E * Cc) + Cc * (B * E - d * Cc) > 0)
+    Y0, Y1, Y2, ok = _sym3(a, B, Cc, d, E, f, g0 + mu * s * c0, g1 + mu * s * c1, g2 + mu * s * c2)
+    ok = ok & pd & (abs(Y0) < np.inf) & (abs(Y1) < np.inf) & (abs(Y2) < np.inf)
+    return Y0, Y1, Y2, ok
+
+
 @nb.njit(**_OPT)
 def _homogeneous_slow(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, M, V):
-    """Where the unrolled steps of :func:`_homogeneous` did not settle: Newton from the
-    inhomogeneous start until a step is < ``HOMOG_STEP_TOL`` (≤ ``HOMOG_SLOW_STEPS``), and the
-    4×4 eigensolver (:func:`_homogeneous_exact`) where a shifted matrix is not positive definite
-    or it still has not converged. Returns the scaled-frame point."""
+    """Where the unrolled steps of :func:`_homogeneous` did not settle: safeguarded Newton on the
+    secular equation, then the 4×4 eigensolver (:func:`_homogeneous_exact`) if that has not
+    converged after ``HOMOG_SLOW_STEPS``. The secular function is concave and decreasing below the
+    pole, ``μ = Q/D`` of any point is ≥ the root ``μ*``, and ``μ < μ*`` exactly where ``Q/D > μ``
+    at ``X'(μ)``; so a Newton step that lands beyond the pole (``H − μs²I`` not positive definite)
+    is halved back towards the largest ``μ`` known to lie left of the root. Returns the point."""
     X0, X1, X2, reg = _sym3(A, B, Cc, D, E, F, g0, g1, g2)
-    good = True
+    lo = 0.0  # ψ(0) ≥ 0: left of (or at) the root
+    mu = _rayleigh(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, X0, X1, X2)
+    tol2 = HOMOG_STEP_TOL * HOMOG_STEP_TOL
     for _ in range(HOMOG_SLOW_STEPS):
-        X0, X1, X2, good, st = _homog_step(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, X0, X1, X2, good)
-        if not good:
-            break
-        if st < HOMOG_STEP_TOL * HOMOG_STEP_TOL:
+        Y0, Y1, Y2, ok = _shifted_solve(A, B, Cc, D, E, F, g0, g1, g2, c0, c1, c2, s, mu)
+        if not ok:
+            mu = 0.5 * (lo + mu)  # beyond the pole: back towards the left bracket
+            continue
+        st = (Y0 - X0) * (Y0 - X0) + (Y1 - X1) * (Y1 - X1) + (Y2 - X2) * (Y2 - X2)
+        X0, X1, X2 = Y0, Y1, Y2
+        nxt = _rayleigh(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, X0, X1, X2)
+        if nxt > mu:
+            lo = mu  # left of the root
+        elif st < tol2:
             return X0, X1, X2
+        mu = nxt
     return _homogeneous_exact(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, M, V)
 
 
