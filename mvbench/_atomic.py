@@ -1,6 +1,8 @@
 """Atomic file writes: a temp file in the destination folder, then ``os.replace``.
 
 An interrupted run never leaves a truncated output that a later run would trust (DESIGN §4).
+Files get the mode an ordinary ``open()`` would give them (0666 less the umask: 0644 under
+umask 022), not ``mkstemp``'s private 0600, so a lab's other users can read tables and checkpoints.
 """
 
 from __future__ import annotations
@@ -15,6 +17,25 @@ from typing import Iterator
 import numpy as np
 
 
+def current_umask() -> int:
+    """The process umask, read without changing it where the OS allows (Linux ``/proc``)."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    mask = os.umask(0o022)  # elsewhere: set and restore (not thread-safe, hence the /proc path first)
+    os.umask(mask)
+    return mask
+
+
+def file_mode(executable: bool = False) -> int:
+    """0666 (0777 for folders and executables) less the umask."""
+    return (0o777 if executable else 0o666) & ~current_umask()
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` if the block succeeds."""
@@ -25,6 +46,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     tmp_path = Path(tmp)
     try:
         yield tmp_path
+        os.chmod(tmp_path, file_mode())
         os.replace(tmp_path, path)
     except BaseException:
         tmp_path.unlink(missing_ok=True)

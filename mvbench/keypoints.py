@@ -16,13 +16,13 @@ from __future__ import annotations
 
 import dataclasses
 import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
 
-from mvbench import _atomic
+from mvbench import _atomic, validation
 from mvbench.errors import InputError
-from mvbench.layouts import LAYOUTS
 
 
 @dataclasses.dataclass
@@ -54,36 +54,9 @@ class KeypointSet:
 
 
 def validate(kp: KeypointSet, path: str | Path | None = None) -> None:
-    """Raise :class:`InputError` naming ``path`` on the first problem found."""
-    if kp.layout not in LAYOUTS:
-        raise InputError(path, f"unknown layout {kp.layout!r} (known: {', '.join(sorted(LAYOUTS))})")
-    J = len(LAYOUTS[kp.layout])
-    k = kp.keypoints
-    if k.ndim != 3 or k.shape[2] != 3:
-        raise InputError(path, f"'keypoints' must be (T, J, 3), got {k.shape}")
-    if k.shape[1] != J:
-        raise InputError(path, f"layout {kp.layout} has {J} keypoints but 'keypoints' has {k.shape[1]}")
-    fi = kp.frame_index
-    if fi.ndim != 1 or fi.shape[0] != k.shape[0]:
-        raise InputError(path, f"'frame_index' must be ({k.shape[0]},), got {fi.shape}")
-    if fi.size > 1 and np.any(np.diff(fi) <= 0):
-        bad = int(np.argmax(np.diff(fi) <= 0))
-        raise InputError(path, f"frame_index not strictly increasing at position {bad + 1} ({fi[bad]} → {fi[bad + 1]})")
-    conf = k[..., 2]
-    xy_nan = np.isnan(k[..., 0]) | np.isnan(k[..., 1])
-    if np.any(np.isnan(conf) & ~xy_nan):
-        raise InputError(path, "NaN confidence on a detection with finite coordinates")
-    c = conf[~np.isnan(conf)]
-    if c.size and (c.min() < 0 or c.max() > 1):
-        raise InputError(path, f"confidence outside [0, 1] (range {c.min():.3g}…{c.max():.3g})")
-    if np.any(np.isinf(k)):
-        raise InputError(path, "infinite values in 'keypoints'")
-    for name in ("keypoints_3d", "bbox"):
-        a = getattr(kp, name)
-        if a is not None and a.shape[0] != k.shape[0]:
-            raise InputError(path, f"'{name}' has {a.shape[0]} frames but 'keypoints' has {k.shape[0]}")
-    if kp.keypoints_3d is not None and kp.keypoints_3d.shape[1:] != (J, 3):
-        raise InputError(path, f"'keypoints_3d' must be (T, {J}, 3), got {kp.keypoints_3d.shape}")
+    """Raise :class:`InputError` naming ``path`` on the first problem found (the checks live in
+    :func:`mvbench.validation.check_keypoint_set`)."""
+    validation.check_keypoint_set(kp, path)
 
 
 def read_keypoints(path: str | Path, check: bool = True) -> KeypointSet:
@@ -98,16 +71,19 @@ def read_keypoints(path: str | Path, check: bool = True) -> KeypointSet:
             missing = {"keypoints", "frame_index", "layout"} - keys
             if missing:
                 raise InputError(path, f"missing key(s) {', '.join(sorted(missing))}")
-            kp = KeypointSet(
-                keypoints=np.asarray(z["keypoints"], dtype=np.float32),
-                frame_index=np.asarray(z["frame_index"]).astype(np.int64),
-                layout=str(z["layout"]),
-                keypoints_3d=np.asarray(z["keypoints_3d"], dtype=np.float32) if "keypoints_3d" in keys else None,
-                bbox=np.asarray(z["bbox"], dtype=np.float32) if "bbox" in keys else None,
-            )
+            raw = {k: z[k] for k in ("keypoints", "frame_index", "layout", "keypoints_3d", "bbox") if k in keys}
+        if check:  # dtypes before any cast (an int16 file would otherwise be silently truncated)
+            validation.check_keypoint_arrays(raw, path)
+        kp = KeypointSet(
+            keypoints=np.asarray(raw["keypoints"], dtype=np.float32),
+            frame_index=np.asarray(raw["frame_index"]).astype(np.int64),
+            layout=str(raw["layout"]),
+            keypoints_3d=np.asarray(raw["keypoints_3d"], dtype=np.float32) if "keypoints_3d" in raw else None,
+            bbox=np.asarray(raw["bbox"], dtype=np.float32) if "bbox" in raw else None,
+        )
     except InputError:
         raise
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError, KeyError) as exc:
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError, KeyError, zlib.error) as exc:
         raise InputError(path, f"unreadable keypoint file ({type(exc).__name__}: {exc})") from None
     if check:
         validate(kp, path)
@@ -116,8 +92,6 @@ def read_keypoints(path: str | Path, check: bool = True) -> KeypointSet:
 
 def write_keypoints(path: str | Path, kp: KeypointSet, check: bool = True, compressed: bool = True) -> None:
     """Write a :class:`KeypointSet` atomically (``compressed=False`` trades disk for speed)."""
-    if check:
-        validate(kp, path)
     arrays = dict(
         keypoints=np.asarray(kp.keypoints, dtype=np.float32),
         frame_index=np.asarray(kp.frame_index, dtype=np.int64),
@@ -127,4 +101,7 @@ def write_keypoints(path: str | Path, kp: KeypointSet, check: bool = True, compr
         arrays["keypoints_3d"] = np.asarray(kp.keypoints_3d, dtype=np.float32)
     if kp.bbox is not None:
         arrays["bbox"] = np.asarray(kp.bbox, dtype=np.float32)
+    if check:  # what is written, as the reader will see it
+        validate(KeypointSet(arrays["keypoints"], arrays["frame_index"], kp.layout, arrays.get("keypoints_3d"),
+                             arrays.get("bbox")), path)
     _atomic.save_npz(path, compressed=compressed, **arrays)

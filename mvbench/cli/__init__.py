@@ -8,6 +8,7 @@ printed as one line on stderr with exit code 2 — never a traceback.
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 import typer
 
@@ -21,7 +22,9 @@ app = typer.Typer(
 
 
 @app.callback()
-def _root() -> None:
+def _root(
+    debug: bool = typer.Option(False, "--debug", help="show the Python traceback of an error (for bug reports)"),
+) -> None:
     """Multi-view markerless pose evaluation and distillation for infant video."""
 
 
@@ -35,26 +38,77 @@ for _mod in ("synth", "triangulate", "calibrate", "evaluate", "report", "distill
             raise
 
 
+EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point: run the app, turning :class:`InputError` into one line and exit code 2."""
-    import click
+    """Entry point; returns the process exit code (README "Exit codes").
+
+    0 success; 2 bad input or usage (one line naming the file and the problem); 130 interrupted
+    (Ctrl-C); 1 an internal error (one line; ``--debug`` prints the traceback). The click command
+    is invoked directly (not through Typer's standalone wrapper), so no exception type is
+    swallowed and every exit code a command raises is returned.
+    """
+    import traceback
 
     from mvbench.errors import InputError
 
+    Exit, Abort, ClickException = _click_exceptions()
+
+    args = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in args[: next((i for i, a in enumerate(args) if not a.startswith("-")), len(args))]
     try:
-        app(args=argv, standalone_mode=False)
+        cmd = typer.main.get_command(app)
+        with cmd.make_context("mvbench", args) as ctx:
+            cmd.invoke(ctx)
     except InputError as exc:
+        if debug:
+            traceback.print_exc()
         typer.echo(f"mvbench: error: {exc}", err=True)
-        return 2
-    except click.exceptions.Abort:
-        typer.echo("mvbench: aborted", err=True)
-        return 130
-    except click.exceptions.Exit as exc:
-        return exc.exit_code
-    except click.ClickException as exc:
+        return EXIT_INPUT
+    except (KeyboardInterrupt, *Abort):
+        typer.echo("mvbench: interrupted (Ctrl-C); outputs already complete are kept, nothing half-written",
+                   err=True)
+        return EXIT_INTERRUPTED
+    except Exit as exc:
+        return int(exc.exit_code)
+    except ClickException as exc:
         exc.show()
-        return 2
-    return 0
+        return int(exc.exit_code) if exc.exit_code else EXIT_INPUT
+    except BrokenPipeError:  # `mvbench ... | head`
+        return EXIT_INTERNAL
+    except MemoryError:
+        typer.echo("mvbench: error: out of memory (use smaller batches or fewer workers)", err=True)
+        return EXIT_INTERNAL
+    except Exception as exc:  # noqa: BLE001 - the last line of defence: never a traceback for users
+        if debug:
+            traceback.print_exc()
+        where = ""
+        tb = traceback.extract_tb(exc.__traceback__)
+        if tb:
+            where = f" at {Path(tb[-1].filename).name}:{tb[-1].lineno}"
+        typer.echo(f"mvbench: internal error: {type(exc).__name__}: {exc}{where} "
+                   f"(a bug: please report it; run again with --debug for the traceback)", err=True)
+        return EXIT_INTERNAL
+    return EXIT_OK
+
+
+def _click_exceptions() -> tuple[tuple, tuple, tuple]:
+    """``(Exit, Abort, ClickException)`` classes of click and of Typer (which vendors its own copy of
+    click from 0.20 on): a command may raise either, depending on what it imports."""
+    import click
+
+    exit_, abort, click_exc = [click.exceptions.Exit], [click.exceptions.Abort], [click.ClickException]
+    for name, bucket in (("Exit", exit_), ("Abort", abort)):
+        if hasattr(typer, name):
+            bucket.append(getattr(typer, name))
+    try:
+        from typer._click.exceptions import ClickException as VendoredClickException
+    except ImportError:
+        pass
+    else:
+        click_exc.append(VendoredClickException)
+    return tuple(exit_), tuple(abort), tuple(click_exc)
 
 
 def run() -> None:
