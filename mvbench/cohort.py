@@ -18,6 +18,7 @@ import datetime as _dt
 from pathlib import Path
 
 from mvbench.calibfiles._toml import load_toml
+from mvbench import validation
 from mvbench.errors import InputError
 from mvbench.keypoints import KeypointSet, read_keypoints
 
@@ -144,9 +145,8 @@ def read_session(path: Path) -> Session:
     missing = [k for k in ("cameras",) if k not in data]
     if missing:
         raise InputError(toml_path, f"missing key(s) {', '.join(missing)}")
+    validation.check_session_fields(data, toml_path)
     cams = data["cameras"]
-    if not isinstance(cams, list) or not cams or not all(isinstance(c, str) for c in cams):
-        raise InputError(toml_path, "'cameras' must be a non-empty list of camera names")
     date = data.get("date")
     if isinstance(date, str):
         try:
@@ -170,18 +170,31 @@ def read_session(path: Path) -> Session:
     return session
 
 
-def load_cohort(path: str | Path) -> Cohort:
+def load_cohort(path: str | Path, tree_problems: list | None = None) -> Cohort:
     """Index a cohort directory (no keypoint file is opened).
 
+    Args:
+        path: the cohort directory.
+        tree_problems: if given, structural faults of the tree (a session folder without
+            session.toml, two sessions claiming one subject/session) are appended to it as
+            :class:`Problem` instead of raised (``mvbench validate`` lists them all).
+
     Raises:
-        InputError: the directory does not exist, holds no session, or a session.toml is bad.
+        InputError: the directory does not exist, holds no session, a session.toml is bad, or
+            (without ``tree_problems``) the tree has a structural fault.
     """
     root = Path(path)
     if not root.is_dir():
         raise InputError(root, "cohort directory not found")
+    found = [read_session(toml_path.parent) for toml_path in sorted(root.glob("*/*/session.toml"))]
+    faults = [Problem(p, text) for p, text in validation.cohort_tree_problems(root, found)]
+    if faults and tree_problems is None:
+        more = f" ({len(faults) - 1} more: run mvbench validate)" if len(faults) > 1 else ""
+        raise InputError(faults[0].path, faults[0].problem + more)
+    if tree_problems is not None:
+        tree_problems.extend(faults)
     by_subject: dict[str, list[Session]] = {}
-    for toml_path in sorted(root.glob("*/*/session.toml")):
-        s = read_session(toml_path.parent)
+    for s in found:
         by_subject.setdefault(s.subject, []).append(s)
     if not by_subject:
         raise InputError(root, "no <subject>/<session>/session.toml found")
@@ -208,8 +221,10 @@ def validate_cohort(cohort: Cohort, sources: list[str] | None = None) -> list[Pr
 
     Checks: calibration file present and readable and holding the session's cameras; every camera of
     session.toml has a file in every source folder of each recording; keypoint files readable with
-    valid contents (layout, shapes, increasing frame_index, no NaN confidence on finite points);
-    one layout per source within a recording.
+    valid contents (:mod:`mvbench.validation`: dtypes, layout, shapes, increasing integer frame_index,
+    confidence in [0, 1] and finite on finite points); one layout per source within a recording; no
+    camera whose frames share none with the other cameras'. Tree faults (a session folder without
+    session.toml, duplicate subject/session claims, unsafe names) are found by :func:`load_cohort`.
     """
     problems: list[Problem] = []
     for session in cohort.sessions:
@@ -219,7 +234,7 @@ def validate_cohort(cohort: Cohort, sources: list[str] | None = None) -> list[Pr
             problems.append(Problem(exc.path or str(session.calibration_path), exc.problem))
         for rec in session.recordings:
             for source in sources or rec.sources():
-                layouts = {}
+                layouts, frames = {}, {}
                 for cam in session.cameras:
                     p = rec.keypoint_path(source, cam)
                     if not p.exists():
@@ -231,6 +246,12 @@ def validate_cohort(cohort: Cohort, sources: list[str] | None = None) -> list[Pr
                         problems.append(Problem(exc.path, exc.problem))
                         continue
                     layouts[cam] = kp.layout
+                    frames[cam] = kp.frame_index
+                names = list(frames)
+                for i in validation.disjoint_cameras([frames[c] for c in names]):
+                    problems.append(Problem(str(rec.keypoint_path(source, names[i])),
+                                            "'frame_index' shares no frame with any other camera (a shifted or "
+                                            "re-numbered file?): it cannot be triangulated; fix its frame numbers"))
                 if len(set(layouts.values())) > 1:
                     problems.append(Problem(str(rec.path / "keypoints" / source),
                                             f"layout mismatch across cameras: {layouts}"))

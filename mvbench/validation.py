@@ -83,11 +83,10 @@ def _layout_size(name: str, where) -> int:
 
     try:
         return len(get_layout(name))
-    except KeyError:
-        from mvbench.layouts import LAYOUTS
-
-        raise InputError(where, f"unknown layout {name!r} (known: {', '.join(sorted(LAYOUTS))}); set 'layout' "
-                                f"to one of them or register the layout") from None
+    except KeyError as exc:  # the lookup's own message lists the known layouts
+        known = str(exc.args[0]).split("known:", 1)[-1].strip() if exc.args else "?"
+        raise InputError(where, f"unknown layout {name!r} (known: {known}); set 'layout' to one of them, "
+                                f"or register the layout") from None
 
 
 def check_keypoint_set(kp, where) -> None:

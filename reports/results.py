@@ -40,6 +40,10 @@ def read_per_infant(results: str | os.PathLike) -> pd.DataFrame:
             (model, subject, metric) given twice with different values.
     """
     path = per_infant_path(results)
+    if Path(results).is_dir():  # finish or discard a table set an interrupted evaluate left
+        from mvbench.evaluate.outputs import recover_outputs
+
+        recover_outputs(results)
     if not path.is_file():
         raise InputError(path, "not found (run `mvbench evaluate ... --out DIR` first)")
     try:

@@ -12,29 +12,20 @@ from pathlib import Path
 import numpy as np
 import tomli_w
 
-from mvbench import _atomic
+from mvbench import _atomic, validation
 from mvbench.calibfiles._toml import load_toml, unit_scale
 from mvbench.errors import InputError
 
 _SECTION = re.compile(r"^cam_(\d+)$")
 
 
-def camera_from_section(name: str, sec: dict, scale_mm: float):
+def camera_from_section(name: str, sec: dict, scale_mm: float, path=None):
+    """A :class:`~mvbench.camera.Camera` from one TOML section, every field checked
+    (:func:`mvbench.validation.check_camera_section`); the translation scaled to mm."""
     from mvbench.camera import Camera
 
-    missing = [k for k in ("matrix", "distortions", "rotation", "translation") if k not in sec]
-    if missing:
-        raise ValueError(f"section [{name}] lacks {', '.join(missing)}")
-    if sec.get("fisheye", False):
-        raise ValueError(f"section [{name}] is a fisheye camera, which mvbench does not model")
-    return Camera(
-        name=str(sec.get("name", name)),
-        size=tuple(sec.get("size", (0, 0))),
-        K=np.asarray(sec["matrix"], dtype=np.float64),
-        dist=np.asarray(sec["distortions"], dtype=np.float64),
-        R=np.asarray(sec["rotation"], dtype=np.float64),
-        t=np.asarray(sec["translation"], dtype=np.float64) * scale_mm,
-    )
+    f = validation.check_camera_section(name, sec, path)
+    return Camera(name=f["name"], size=f["size"], K=f["K"], dist=f["dist"], R=f["R"], t=f["t"] * scale_mm)
 
 
 def read(path: Path):
@@ -42,7 +33,6 @@ def read(path: Path):
 
     data = load_toml(path)
     meta = dict(data.get("metadata", {}))
-    scale = unit_scale(str(meta.get("units", "mm")), path)
     sections = []
     for key, sec in data.items():
         m = _SECTION.match(key)
@@ -51,9 +41,17 @@ def read(path: Path):
     if not sections:
         raise InputError(path, "no [cam_N] sections found")
     sections.sort()
-    cams = [camera_from_section(key, sec, scale) for _, key, sec in sections]
+    for _, key, sec in sections:  # every camera's fields first, then the file-wide units
+        validation.check_camera_section(key, sec, path)
+    if "units" not in meta:  # never guessed: a metres file read as mm is off by 1000 everywhere
+        raise InputError(path, "[metadata] has no 'units': add units = \"mm\" (or \"m\") saying what the translations are in")
+    units = str(meta["units"])
+    scale = unit_scale(units, path)
+    cams = [camera_from_section(key, sec, scale, path) for _, key, sec in sections]
     meta["units"] = "mm"
-    return Rig(cams, metadata=meta)
+    rig = Rig(cams, metadata=meta)
+    validation.check_rig_scale(rig, units, path)
+    return rig
 
 
 def section_of(cam, scale_from_mm: float = 1.0) -> dict:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mvbench import _atomic
+from mvbench import _atomic, validation
 from mvbench.errors import InputError
 
 
@@ -52,7 +52,11 @@ def read(path: Path):
         cams.append(Camera(n, size, K, np.asarray(dist).reshape(-1), rot, np.asarray(T).reshape(3) * 1000.0))
     fi.release()
     fe.release()
-    return Rig(cams, metadata={"units": "mm"})
+    for cam in cams:
+        validation.check_camera(cam, intri)
+    rig = Rig(cams, metadata={"units": "mm"})
+    validation.check_rig_scale(rig, "m", extri)  # EasyMocap's T_x are metres
+    return rig
 
 
 def write(rig, path: Path) -> None:

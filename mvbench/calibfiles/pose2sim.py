@@ -8,7 +8,7 @@ from pathlib import Path
 
 import tomli_w
 
-from mvbench import _atomic
+from mvbench import _atomic, validation
 from mvbench.calibfiles._toml import load_toml, unit_scale
 from mvbench.calibfiles.anipose import camera_from_section, section_of
 from mvbench.errors import InputError
@@ -36,16 +36,19 @@ def read(path: Path):
 
     data = load_toml(path)
     meta = dict(data.get("metadata", {}))
-    scale = unit_scale(str(meta.get("units", "m")), path)
+    units = str(meta.get("units", "m"))  # Pose2Sim's files are metres by definition
+    scale = unit_scale(units, path)
     cams = [
-        camera_from_section(key, sec, scale)
+        camera_from_section(key, sec, scale, path)
         for key, sec in data.items()
         if key != "metadata" and isinstance(sec, dict) and "matrix" in sec
     ]
     if not cams:
         raise InputError(path, "no camera sections found")
     meta["units"] = "mm"
-    return Rig(cams, metadata=meta)
+    rig = Rig(cams, metadata=meta)
+    validation.check_rig_scale(rig, units, path)
+    return rig
 
 
 def write(rig, path: Path) -> None:

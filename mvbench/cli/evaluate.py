@@ -23,9 +23,17 @@ def evaluate(
                                         help="published robust triangulation exactly (no pixel refinement)"),
     min_cameras: int = typer.Option(2, "--min-cameras", min=2, help="skip sessions with fewer cameras"),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="show a progress bar"),
+    allow_unusable: bool = typer.Option(False, "--allow-unusable",
+                                        help="exit 0 even when some input files or model outputs were unusable "
+                                             "(corrupt, invalid, crashed); they are listed in problems.csv either way"),
 ) -> None:
     """Score models: multi-view consistency, same-view PCK and PA-MPJPE, per recording, per infant
-    and across infants (writes per_recording.csv, per_infant.csv, summary.csv, summary.md)."""
+    and across infants (writes per_recording.csv, per_infant.csv, summary.csv, summary.md).
+
+    Missing files and cameras are normal and scored around. An input that exists but is unusable (a
+    corrupt or invalid keypoint file, a rejected model output) is left out of the tables, listed in
+    problems.csv and makes the exit code 2 unless --allow-unusable."""
+    from mvbench.errors import InputError
     from mvbench.evaluate import run_evaluation
 
     ev = run_evaluation(cohort, model, out, reference=reference, stride=stride, protocol_exact=protocol_exact,
@@ -34,3 +42,7 @@ def evaluate(
     typer.echo(f"{out}: {len(ev.models)} model(s) on {scored} recording(s); "
                f"{ev.n_references_built} reference(s) triangulated, {len(ev.problems)} problem(s) "
                f"(problems.csv); summary in {out / 'summary.md'}")
+    if ev.n_unusable and not allow_unusable:
+        raise InputError(out / "problems.csv", f"{ev.n_unusable} input(s) unusable (corrupt or invalid file, rejected "
+                                               f"model output): the tables were written without them; fix them, or "
+                                               f"pass --allow-unusable to accept the tables")

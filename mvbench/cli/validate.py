@@ -18,8 +18,9 @@ def validate(
     from mvbench.cohort import load_cohort, validate_cohort
     from mvbench.errors import InputError
 
-    c = load_cohort(cohort)
-    problems = validate_cohort(c, sources=source or None)
+    problems = []
+    c = load_cohort(cohort, tree_problems=problems)
+    problems += validate_cohort(c, sources=source or None)
     for p in problems:
         typer.echo(str(p), err=True)
     if problems:

@@ -19,6 +19,7 @@ from mvbench.evaluate.reference import ReferenceParams
 from mvbench.evaluate.unit import EvalConfig, RecordingOutcome, evaluate_recording
 from mvbench.sources.base import ModelSpec, parse_model_arg, resolve
 from mvbench.sources.module import absolute_module_spec
+from mvbench.validation import check_source_present
 
 
 @dataclasses.dataclass
@@ -29,6 +30,17 @@ class Evaluation:
     outcomes: list[RecordingOutcome]
     problems: list[dict]
     n_references_built: int = 0
+
+    @property
+    def n_unusable(self) -> int:
+        """Problems where an input existed but could not be used (corrupt or invalid file, rejected
+        model output, crashed model, unreadable calibration); absent data is not counted."""
+        return sum(bool(p.get("unusable")) for p in self.problems)
+
+    @property
+    def n_scored(self) -> int:
+        """Recordings where at least one model scored at least one metric value."""
+        return sum(any(n for r in o.results.values() for _, n in r.sums.values()) for o in self.outcomes)
 
 
 def select_recordings(cohort, min_cameras: int = 2):
@@ -95,11 +107,13 @@ def run_evaluation(cohort_path, models: list[str], out_dir, *, reference: str = 
         warn: called with each problem line (default: printed on stderr).
 
     Raises:
-        InputError: no cohort, unknown model spec, nothing to score.
+        InputError: no cohort, a ``reference`` source no recording has, unknown model spec, nothing
+            to score or nothing scored (then no table is written and an existing result stays).
     """
     from mvbench.evaluate.outputs import write_outputs
 
     cohort = load_cohort(cohort_path)
+    check_source_present(cohort, reference, "--reference")  # a typo would give empty tables
     resolved = resolve_models(models)
     out_dir = Path(out_dir)
     config = EvalConfig(reference=ReferenceParams(source=reference, stride=int(stride), refine=not protocol_exact),
@@ -122,6 +136,10 @@ def run_evaluation(cohort_path, models: list[str], out_dir, *, reference: str = 
     key = {(r.session.subject, r.session.name, r.name): i for i, (r, _) in enumerate(chosen)}
     outcomes.sort(key=lambda o: key[(o.subject, o.session, o.recording)])
     ev = Evaluation(labels, outcomes, problems, sum(o.reference_built for o in outcomes))
+    if ev.n_scored == 0:  # never replace an existing result with empty tables
+        first = next((p["problem"] for p in problems if p.get("problem")), "no problem recorded")
+        raise InputError(cohort.path, f"nothing scored in {len(outcomes)} recording(s) (first problem: {first}); "
+                                      f"no table written")
     write_outputs(out_dir, ev)
     return ev
 

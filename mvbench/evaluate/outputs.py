@@ -8,10 +8,15 @@ Files in ``DIR``:
 - ``summary.md``: one row per metric, one column per model
 - ``problems.csv``: model, subject, session, recording, camera, problem (every gap, with its reason)
 - ``coverage.csv``: per model and recording, cameras / frames with output and skipped PA frames
+- ``manifest.json``: the set's file names and SHA-256 (written last; see :func:`write_outputs`)
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
+import os
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -120,8 +125,21 @@ def coverage_table(ev) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["model", "subject", "session", "recording"] + cols)
 
 
+STAGING = ".tables.partial"  # the new set is written here in full before any table in DIR is replaced
+COMPLETE = "COMPLETE"
+MANIFEST = "manifest.json"
+
+
 def write_outputs(out_dir, ev) -> dict[str, pd.DataFrame]:
-    """Write every table to ``out_dir`` atomically; returns them by file stem."""
+    """Write every table to ``out_dir`` as one set; returns them by file stem.
+
+    The set is first written in full into ``out_dir/.tables.partial/`` with ``manifest.json``
+    (file names and SHA-256), then marked complete, then moved into ``out_dir`` file by file
+    (manifest last). An interruption before the mark leaves the old tables untouched (the partial
+    folder is discarded next time); one after it is finished by :func:`recover_outputs`, which the
+    next evaluate or report runs first. Either way ``out_dir`` never holds a mix of two runs' tables
+    once recovered.
+    """
     out_dir = Path(out_dir)
     per_rec = per_recording_sums(ev)
     per_inf = per_infant(per_rec, ev.models)
@@ -133,7 +151,40 @@ def write_outputs(out_dir, ev) -> dict[str, pd.DataFrame]:
         problems=pd.DataFrame(ev.problems, columns=PROBLEM_COLUMNS),
         coverage=coverage_table(ev),
     )
-    for name, df in tables.items():
-        _atomic.write_text(out_dir / f"{name}.csv", df.to_csv(index=False))
-    _atomic.write_text(out_dir / "summary.md", summary_markdown(summ, ev.models))
+    texts = {f"{name}.csv": df.to_csv(index=False) for name, df in tables.items()}
+    texts["summary.md"] = summary_markdown(summ, ev.models)
+    recover_outputs(out_dir)
+    stage = out_dir / STAGING
+    if stage.exists():
+        shutil.rmtree(stage)
+    stage.mkdir(parents=True)
+    for name, text in texts.items():
+        _atomic.write_text(stage / name, text)
+    manifest = dict(files={n: hashlib.sha256(t.encode("utf-8")).hexdigest() for n, t in texts.items()},
+                    models=list(ev.models))
+    _atomic.write_text(stage / MANIFEST, json.dumps(manifest, indent=1, sort_keys=True) + "\n")
+    _atomic.write_text(stage / COMPLETE, "")
+    recover_outputs(out_dir)
     return tables
+
+
+def recover_outputs(out_dir) -> None:
+    """Finish (if it was complete) or discard (if not) a table set left in ``out_dir`` by an
+    interrupted :func:`write_outputs`."""
+    stage = Path(out_dir) / STAGING
+    if not stage.is_dir():
+        return
+    if (stage / COMPLETE).is_file():
+        names = sorted(p.name for p in stage.iterdir() if p.name not in (COMPLETE, MANIFEST) and not p.name.startswith("."))
+        for name in names + ([MANIFEST] if (stage / MANIFEST).is_file() else []):
+            os.replace(stage / name, Path(out_dir) / name)
+    shutil.rmtree(stage)
+
+
+def read_manifest(out_dir) -> dict | None:
+    """``manifest.json`` of a results folder (``None`` for a folder written before manifests)."""
+    path = Path(out_dir) / MANIFEST
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return None

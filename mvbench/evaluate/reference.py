@@ -2,7 +2,7 @@
 at the sampled frames (DESIGN §6), cached on disk.
 
 Cache: ``CACHE/reference/<subject>__<session>__<recording>.npz`` holding the arrays and a key — a
-hash of the reference files' sizes and mtimes, the calibration file's bytes and the parameters.
+hash of the reference files' sizes, mtimes and contents, the calibration file's bytes and the parameters.
 A file whose key does not match is recomputed, so a changed input is never served stale.
 """
 
@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mvbench import _atomic
+from mvbench import _atomic, validation
+from mvbench._digest import file_digest
 from mvbench.errors import InputError
 from mvbench.evaluate.sampling import sampled_frames, stack_cameras
 from mvbench.layouts import get_layout
@@ -83,15 +84,11 @@ def cache_path(cache_dir: Path, recording) -> Path:
 
 
 def _file_stamp(path: Path) -> str:
-    try:
-        st = path.stat()
-    except FileNotFoundError:
-        return "missing"
-    return f"{st.st_size}:{st.st_mtime_ns}"
+    return file_digest(path)  # size, mtime and a content hash (mvbench._digest)
 
 
 def reference_key(recording, params: ReferenceParams) -> str:
-    """Hash of the inputs' sizes and mtimes, the calibration bytes and the parameters."""
+    """Hash of the inputs' sizes, mtimes and content digests, the calibration bytes and the parameters."""
     session = recording.session
     h = hashlib.sha1()
     try:
@@ -109,7 +106,7 @@ def read_reference_2d(recording, params: ReferenceParams, frames: np.ndarray | N
     """Read the reference source's files of every camera onto one sampled frame grid.
 
     Returns:
-        ``(kp2d [C, T, J, 3], frames [T], layout, present [C] bool, problems [(camera, text)])``.
+        ``(kp2d [C, T, J, 3], frames [T], layout, present [C] bool, problems [(camera, text[, "unusable"])])``.
         Unreadable or missing files are problems and NaN cameras, never exceptions.
 
     Raises:
@@ -126,7 +123,7 @@ def read_reference_2d(recording, params: ReferenceParams, frames: np.ndarray | N
         try:
             sets.append(recording.load(params.source, cam))
         except InputError as exc:
-            problems.append((cam, str(exc)))
+            problems.append((cam, str(exc), "unusable"))
             sets.append(None)
     layouts = {kp.layout for kp in sets if kp is not None}
     if not layouts:
@@ -135,8 +132,12 @@ def read_reference_2d(recording, params: ReferenceParams, frames: np.ndarray | N
     for i, kp in enumerate(sets):
         if kp is not None and kp.layout != layout:
             problems.append((cams[i], f"{recording.keypoint_path(params.source, cams[i])}: layout {kp.layout} "
-                                      f"differs from the other cameras' {layout}; camera dropped"))
+                                      f"differs from the other cameras' {layout}; camera dropped", "unusable"))
             sets[i] = None
+    for i in validation.disjoint_cameras([None if kp is None else kp.frame_index for kp in sets]):
+        problems.append((cams[i], f"{recording.keypoint_path(params.source, cams[i])}: 'frame_index' shares no "
+                                  f"frame with the other cameras'; camera dropped (fix its frame numbers)", "unusable"))
+        sets[i] = None
     if frames is None:
         frames = sampled_frames([kp.frame_index for kp in sets if kp is not None], params.stride)
     kp2d, _ = stack_cameras(sets, frames, layout)

@@ -16,13 +16,13 @@ import re
 from pathlib import Path
 
 
-from mvbench import _atomic
+from mvbench import _atomic, validation
 from mvbench.errors import InputError
 from mvbench.evaluate.reference import (ReferenceParams, cached_problems, load_or_build_reference, read_reference_2d,
                                         reference_key)
 from mvbench.evaluate.sampling import stack_cameras
 from mvbench.evaluate.score import ScoreParams, empty_sums, score_recording
-from mvbench.layouts import LAYOUTS, joint_set
+from mvbench.layouts import joint_set
 from mvbench.sources.base import ModelSpec, resolve
 from mvbench.sources.keypoints import KeypointsSource
 
@@ -68,9 +68,19 @@ class RecordingOutcome:
     skipped: bool = False
 
 
-def _problem(rec, text: str, model: str = "", camera: str = "") -> dict:
+def _problem(rec, text: str, model: str = "", camera: str = "", unusable: bool = False) -> dict:
+    """A problems.csv row; ``unusable`` marks an input that exists but could not be used (a corrupt or
+    invalid file, a rejected model output, a crashed model) as opposed to data that is simply absent."""
     s = rec.session
-    return dict(model=model, subject=s.subject, session=s.name, recording=rec.name, camera=camera, problem=text)
+    row = dict(model=model, subject=s.subject, session=s.name, recording=rec.name, camera=camera, problem=text)
+    if unusable:
+        row["unusable"] = True
+    return row
+
+
+def _ref_problem(rec, p) -> dict:
+    """A reference read problem ``(camera, text[, "unusable"])`` as a problems.csv row."""
+    return _problem(rec, p[1], "", p[0], unusable=len(p) > 2)
 
 
 @functools.lru_cache(maxsize=64)
@@ -110,28 +120,30 @@ def _predict_all(source, rec, frames, label: str):
     sets, problems, clean = [], [], True
     for cam in rec.session.cameras:
         try:
-            kp = source.predict(rec, cam, frames)
+            kp = validation.check_model_output(source.predict(rec, cam, frames), label, cam)
         except InputError as exc:
-            problems.append(_problem(rec, f"{exc}; camera counted as missing", label, cam))
+            problems.append(_problem(rec, f"{exc}; camera counted as missing", label, cam, unusable=True))
             kp = None
         except Exception as exc:  # noqa: BLE001 - a model's own code failing on one camera
             problems.append(_problem(rec, f"model {label} failed on camera {cam} ({type(exc).__name__}: {exc}); "
-                                          "camera counted as missing", label, cam))
+                                          "camera counted as missing", label, cam, unusable=True))
             kp, clean = None, False
         else:
             if kp is None:
                 problems.append(_problem(rec, f"model {label} has no output for camera {cam}; counted as missing", label, cam))
-            elif kp.layout not in LAYOUTS:
-                problems.append(_problem(rec, f"model {label} camera {cam}: unknown layout {kp.layout!r}", label, cam))
-                kp = None
         sets.append(kp)
     layouts = [kp.layout for kp in sets if kp is not None]
     layout = layouts[0] if layouts else None
     for i, kp in enumerate(sets):
         if kp is not None and kp.layout != layout:
             problems.append(_problem(rec, f"model {label} camera {rec.session.cameras[i]}: layout {kp.layout} differs "
-                                          f"from {layout}; camera dropped", label, rec.session.cameras[i]))
+                                          f"from {layout}; camera dropped", label, rec.session.cameras[i], unusable=True))
             sets[i] = None
+    for i in validation.disjoint_cameras([None if kp is None else kp.frame_index for kp in sets]):
+        cam = rec.session.cameras[i]
+        problems.append(_problem(rec, f"model {label} camera {cam}: its frames share none with the other cameras' "
+                                      f"(check its frame_index); camera dropped", label, cam, unusable=True))
+        sets[i] = None
     return sets, layout, problems, clean
 
 
@@ -161,7 +173,7 @@ def evaluate_recording(rec, models: list, config: EvalConfig, same_view: bool,
         else:
             todo.append((source, key, path))
     if not todo:  # all resumed; the reference's own problems still belong in this run's list
-        out.problems.extend(_problem(rec, text, "", cam) for cam, text in cached_problems(config.cache_dir, rec, ref_key))
+        out.problems.extend(_ref_problem(rec, p) for p in cached_problems(config.cache_dir, rec, ref_key))
         for r in out.results.values():
             out.problems.extend(r.problems)
         return out
@@ -169,11 +181,11 @@ def evaluate_recording(rec, models: list, config: EvalConfig, same_view: bool,
         rig = s.rig()
         ref = load_or_build_reference(rec, rig, config.reference, config.cache_dir, key=ref_key)
     except InputError as exc:
-        out.problems.append(_problem(rec, f"{exc}; recording skipped"))
+        out.problems.append(_problem(rec, f"{exc}; recording skipped", unusable=True))
         out.skipped = True
         return out
     out.reference_built = not ref.from_cache
-    out.problems.extend(_problem(rec, text, "", cam) for cam, text in ref.problems)
+    out.problems.extend(_ref_problem(rec, p) for p in ref.problems)
     if len(ref.frame_index) == 0 or ref.n_valid_frames == 0:
         why = ("no frame on the sampling stride" if len(ref.frame_index) == 0
                else f"the reference triangulates no keypoint in any of {len(ref.frame_index)} sampled frames")

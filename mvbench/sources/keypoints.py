@@ -17,7 +17,9 @@ class KeypointsSource:
     """
 
     def __init__(self, source: str):
-        self.source = source
+        from mvbench.validation import check_name
+
+        self.source = check_name("keypoint source", source, None)
         self.name = source
 
     def __repr__(self) -> str:
@@ -36,11 +38,12 @@ class KeypointsSource:
         return kp.select_frames(np.isin(kp.frame_index, np.asarray(frame_index)))
 
     def fingerprint(self, recording) -> str:
-        """Sizes and mtimes of this source's files for ``recording``."""
+        """Sizes, mtimes and content digests of this source's files for ``recording``."""
+        from mvbench._digest import file_digest
+
         d = recording.path / "keypoints" / self.source
         h = hashlib.sha1(self.source.encode())
         if d.is_dir():
             for p in sorted(d.glob("*.npz")):
-                st = p.stat()
-                h.update(f"{p.name}:{st.st_size}:{st.st_mtime_ns};".encode())
+                h.update(f"{p.name}:{file_digest(p)};".encode())
         return h.hexdigest()
