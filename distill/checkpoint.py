@@ -17,14 +17,20 @@ Keys of a checkpoint ``.npz``:
 
 Arrays are stored at their exact dtype, so a resumed run continues bit-identically. A file is
 only ever complete: it is written to a temp file and renamed (``mvbench._atomic``); ``LATEST``
-is updated after the rename.
+is updated after the rename and the pruning, and always names an existing file. A file damaged
+afterwards (a truncated copy, a full disk) is skipped by :func:`latest_checkpoint` with a warning.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import re
+import sys
+import zipfile
+import zlib
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -33,6 +39,7 @@ from mvbench.errors import InputError
 
 FORMAT_VERSION = 1
 CKPT_DIR = "checkpoints"
+_STEP_NAME = re.compile(r"^step_(\d+)\.npz$")
 
 
 def _flatten(tree) -> list[np.ndarray]:
@@ -102,7 +109,7 @@ class Checkpoint:
                 self._opt = [z[f"opt/{i}"] for i in range(meta["n_opt"])]
         except FileNotFoundError:
             raise InputError(path, "checkpoint not found") from None
-        except (OSError, ValueError, KeyError, json.JSONDecodeError) as exc:
+        except (OSError, ValueError, KeyError, json.JSONDecodeError, zipfile.BadZipFile, EOFError, zlib.error) as exc:
             raise InputError(path, f"unreadable checkpoint ({type(exc).__name__}: {exc})") from None
         if meta.get("format_version") != FORMAT_VERSION:
             raise InputError(path, f"checkpoint format {meta.get('format_version')} is not {FORMAT_VERSION}")
@@ -130,31 +137,75 @@ def checkpoint_name(step: int) -> str:
     return f"step_{step:08d}.npz"
 
 
+def checkpoint_step(path: Path) -> int | None:
+    """The step a ``step_XXXXXXXX.npz`` name stands for (``None`` for other names)."""
+    m = _STEP_NAME.match(Path(path).name)
+    return int(m.group(1)) if m else None
+
+
+def run_checkpoints(ckdir: Path) -> list[Path]:
+    """``step_*.npz`` files of a checkpoints folder, by step (oldest first)."""
+    files = [p for p in Path(ckdir).glob("step_*.npz") if checkpoint_step(p) is not None]
+    return sorted(files, key=checkpoint_step)
+
+
 def save_run_checkpoint(run_dir: str | os.PathLike, keep: int | None = None, **kwargs) -> Path:
-    """Save into ``RUN/checkpoints/``, point ``LATEST`` at it, prune to the newest ``keep``."""
+    """Save into ``RUN/checkpoints/``, prune to the newest ``keep``, then point ``LATEST`` at it.
+
+    The checkpoint just written is never pruned (it is kept whatever other files the folder holds)
+    and ``LATEST`` is written only once its file exists, so it always names an existing checkpoint.
+    """
     ckdir = Path(run_dir) / CKPT_DIR
     path = save_checkpoint(ckdir / checkpoint_name(kwargs["step"]), **kwargs)
-    _atomic.write_text(ckdir / "LATEST", path.name + "\n")
     if keep:
-        for old in sorted(ckdir.glob("step_*.npz"))[:-keep]:
+        others = [p for p in run_checkpoints(ckdir) if p.name != path.name]
+        older = [p for p in others if checkpoint_step(p) < kwargs["step"]]
+        newer = [p for p in others if checkpoint_step(p) > kwargs["step"]]  # another history's: not ours
+        for old in newer + older[: max(0, len(older) - (keep - 1))]:
             old.unlink(missing_ok=True)
+    _atomic.write_text(ckdir / "LATEST", path.name + "\n")
     return path
 
 
-def latest_checkpoint(path: str | os.PathLike) -> Path | None:
-    """The checkpoint a path means: a ``.npz`` itself, or the newest in a run or checkpoints dir."""
+def is_readable(path: Path) -> bool:
+    """Whether a checkpoint file is a complete archive (every member's CRC checked)."""
+    try:
+        with zipfile.ZipFile(path) as zf:
+            return zf.testzip() is None and "meta.npy" in zf.namelist()
+    except (OSError, zipfile.BadZipFile, EOFError, ValueError):
+        return False
+
+
+def _warn_stderr(text: str) -> None:
+    print(f"warning: {text}", file=sys.stderr, flush=True)
+
+
+def latest_checkpoint(path: str | os.PathLike, warn: Callable[[str], None] | None = _warn_stderr) -> Path | None:
+    """The checkpoint a path means: a ``.npz`` itself, or the newest *readable* one in a run or
+    checkpoints folder (``LATEST``'s target first, then by step). A truncated or corrupt newer file is
+    skipped with a warning (``warn``), so a run killed while a disk filled up still resumes and
+    scores from its previous checkpoint."""
     path = Path(path)
     if path.is_file():
         return path
     for d in (path / CKPT_DIR, path):
         if not d.is_dir():
             continue
+        cands = run_checkpoints(d)[::-1]
         latest = d / "LATEST"
         if latest.is_file():
-            cand = d / latest.read_text().strip()
-            if cand.is_file():
+            named = d / latest.read_text().strip()
+            if named in cands:  # LATEST first, the rest newest first
+                cands.remove(named)
+                cands.insert(0, named)
+        skipped = []
+        for cand in cands:
+            if is_readable(cand):
+                if skipped and warn is not None:
+                    warn(f"{', '.join(str(p) for p in skipped)}: truncated or corrupt checkpoint skipped; "
+                         f"using {cand.name} (step {checkpoint_step(cand)})")
                 return cand
-        files = sorted(d.glob("step_*.npz"))
-        if files:
-            return files[-1]
+            skipped.append(cand)
+        if skipped:
+            raise InputError(d, f"no readable checkpoint: {len(skipped)} file(s), all truncated or corrupt")
     return None

@@ -115,40 +115,106 @@ def _reshape(batch: dict, A: int, B: int) -> dict:
     return {k: batch[k].reshape((A, B) + batch[k].shape[1:]) for k in BATCH_KEYS}
 
 
+RUN_FILES = ("config.toml", "log.csv", "log.jsonl", ckpt.CKPT_DIR)
+RESUME_FREE_KEYS = ("optim.steps", "train.progress")  # may change on --resume without asking
+
+
+def config_changes(old: Config, new: Config, ignore=RESUME_FREE_KEYS) -> list[tuple[str, object, object]]:
+    """``[(section.key, old value, new value)]`` where two configs differ (keys in ``ignore`` left out)."""
+    a, b = old.to_dict(), new.to_dict()
+    out = []
+    for sec in a:
+        for key in a[sec]:
+            name = f"{sec}.{key}"
+            if name not in ignore and a[sec][key] != b[sec].get(key):
+                out.append((name, a[sec][key], b[sec].get(key)))
+    return out
+
+
+def check_run_dir(run_dir: Path, *, resume: bool, force: bool) -> list[Path]:
+    """A fresh run may only go into an empty (or absent) folder, unless ``force``.
+
+    Returns:
+        The existing run files a forced fresh run replaces (removed only once its setup succeeded).
+
+    Raises:
+        InputError: a fresh run into a non-empty folder without ``force``; ``resume`` with ``force``.
+    """
+    if resume and force:
+        raise InputError(None, "--resume continues a run and --force replaces it: give one of them")
+    if resume or not run_dir.exists():
+        return []
+    if not run_dir.is_dir():
+        raise InputError(run_dir, "the run folder is a file: choose another --out")
+    entries = sorted(p.name for p in run_dir.iterdir())
+    if entries and not force:
+        n_ck = len(ckpt.run_checkpoints(run_dir / ckpt.CKPT_DIR))
+        raise InputError(run_dir, f"is not empty ({', '.join(entries[:4])}{', …' if len(entries) > 4 else ''}; "
+                                  f"{n_ck} checkpoint(s)): pass --resume to continue that run, --force to replace "
+                                  f"it, or choose another --out")
+    return [run_dir / n for n in RUN_FILES if (run_dir / n).exists()]
+
+
+def _remove_run_files(paths: list[Path]) -> None:
+    import shutil
+
+    for p in paths:
+        if p.is_dir():
+            shutil.rmtree(p)
+        else:
+            p.unlink(missing_ok=True)
+
+
 def train(cfg: Config, run_dir: str | os.PathLike, *, steps: int | None = None, resume: bool = False,
-          progress: bool | None = None, devices=None) -> TrainResult:
+          force: bool = False, allow_config_change: bool = False, progress: bool | None = None,
+          devices=None) -> TrainResult:
     """Run (or resume) a distillation run.
 
     Args:
         cfg: the configuration; ``steps`` overrides ``cfg.optim.steps`` (total updates, including
             those done before a resume).
-        run_dir: output folder (config.toml, log.csv, log.jsonl, checkpoints/).
-        resume: continue from the newest checkpoint in ``run_dir`` (its config is used; ``steps``
-            may extend the run).
+        run_dir: output folder (config.toml, log.csv, log.jsonl, checkpoints/). A fresh run needs it
+            empty or absent.
+        resume: continue from the newest readable checkpoint in ``run_dir``. ``cfg`` must equal the
+            run's config except ``optim.steps`` (which may extend the run) and ``train.progress``.
+        force: a fresh run replaces the run already in ``run_dir`` (its files are removed only once
+            the new run's setup has succeeded).
+        allow_config_change: with ``resume``, continue under ``cfg`` although it differs.
         progress: show a Rich progress bar (default ``cfg.train.progress``).
         devices: devices for data parallelism (default: all local devices).
 
     Raises:
-        InputError: bad cohort or sources, no checkpoint to resume, batch not divisible by devices.
+        InputError: bad cohort or sources; a fresh run into a non-empty folder without ``force``; no
+            checkpoint to resume; a changed config on resume without ``allow_config_change``; batch
+            not divisible by devices or too large for memory.
     """
     import jax
 
     from distill import components
+    from distill.config import config_from_text
     from distill.loader import OnlineLoader
     from distill.losses import loss_weights
     from distill.step import Placement
     from mvbench.cohort import load_cohort
 
     run_dir = Path(run_dir)
-    start = None
+    replaced = check_run_dir(run_dir, resume=resume, force=force)
+    start, changed = None, []
     if resume:
         path = ckpt.latest_checkpoint(run_dir)
         if path is None:
             raise InputError(run_dir, "nothing to resume: no checkpoint in this run directory")
         start = ckpt.Checkpoint(path)
-        from distill.config import config_from_text
-
-        cfg = config_from_text(start.config_text, base_dir=cfg.base_dir)
+        stored = config_from_text(start.config_text, base_dir=cfg.base_dir)
+        given = cfg.absolute() if cfg.data.cohort else cfg
+        changed = config_changes(stored, given)
+        if changed and not allow_config_change:
+            listed = "; ".join(f"{k}: {a!r} → {b!r}" for k, a, b in changed[:6])
+            more = f"; and {len(changed) - 6} more" if len(changed) > 6 else ""
+            raise InputError(run_dir, f"--resume with a changed config ({listed}{more}): restore the run's values, "
+                                      f"or pass --allow-config-change to continue under the new ones")
+        cfg = given if changed else stored.replace(optim={"steps": given.optim.steps},
+                                                   train={"progress": given.train.progress})
     if not cfg.data.cohort:
         raise InputError(None, "[data] cohort is not set")
     cfg = cfg.absolute()
@@ -157,9 +223,6 @@ def train(cfg: Config, run_dir: str | os.PathLike, *, steps: int | None = None, 
     o = cfg.optim
     if o.batch_size % place.n:
         raise InputError(None, f"optim.batch_size = {o.batch_size} is not divisible by the {place.n} devices")
-    run_dir.mkdir(parents=True, exist_ok=True)
-    if start is None:
-        _atomic.write_text(run_dir / "config.toml", dump_config(cfg))
 
     rig = components.student_rig(float(cfg.data.mesh_spacing_mm))
     features = components.make_features(cfg, rig)
@@ -176,6 +239,11 @@ def train(cfg: Config, run_dir: str | os.PathLike, *, steps: int | None = None, 
     if start is not None:
         head, opt_state, step = start.head(base), start.opt_state(opt_state), start.step
         loader.load_state_dict(start.loader_state)
+    # the setup succeeded: only now is anything of an existing run replaced
+    run_dir.mkdir(parents=True, exist_ok=True)
+    _remove_run_files(replaced)
+    if start is None or changed:
+        _atomic.write_text(run_dir / "config.toml", dump_config(cfg))
     log = RunLog(run_dir, None if start is None else step)
     rig_d, head, opt_state = place.replicate(rig), place.replicate(head), place.replicate(opt_state)
     val = loader.validation_batches(cfg.train.val_batches, o.batch_size)

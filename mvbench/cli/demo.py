@@ -167,7 +167,7 @@ def _distill(plan: DemoPlan, cohort: Path, run_dir: Path, console) -> dict:
     cfg = demo_config(cohort, optim={"steps": plan.steps}, train={"seed": plan.seed})
     run_dir.mkdir(parents=True, exist_ok=True)
     _atomic.write_text(run_dir / "demo_config.toml", dump_config(cfg))
-    result = train(cfg, run_dir, progress=True)
+    result = train(cfg, run_dir, progress=True, force=True)  # the demo's own folder: a rerun redoes the step
     console.print(f"   {result.step} steps; final validation loss {result.val_terms.get('total', float('nan')):.4g}")
     return {"run": str(run_dir), "steps": result.step}
 

@@ -19,15 +19,23 @@ def train(
     out: Optional[Path] = typer.Option(None, "--out", help="run directory (default: runs/<config name>)"),
     steps: Optional[int] = typer.Option(None, "--steps", min=1, help="total optimiser updates (overrides [optim] steps)"),
     resume: bool = typer.Option(False, "--resume", help="continue from the newest checkpoint in the run directory"),
+    force: bool = typer.Option(False, "--force", help="start afresh in a run directory that holds a run (its "
+                                                      "checkpoints and logs are replaced once the new run starts)"),
+    allow_config_change: bool = typer.Option(False, "--allow-config-change",
+                                             help="with --resume: continue under CONFIG although it differs from "
+                                                  "the run's (the changed keys are listed)"),
     no_progress: bool = typer.Option(False, "--no-progress", help="no progress bar"),
 ) -> None:
-    """Train the pose head; checkpoints in OUT/checkpoints are `mvbench evaluate --model OUT` sources."""
+    """Train the pose head; checkpoints in OUT/checkpoints are `mvbench evaluate --model OUT` sources.
+
+    A fresh run needs an empty or new OUT (--resume continues the run there, --force replaces it)."""
     from distill.config import load_config
     from distill.train import train as run_train
 
     cfg = load_config(config)
     run_dir = out if out is not None else Path("runs") / config.stem
-    result = run_train(cfg, run_dir, steps=steps, resume=resume, progress=False if no_progress else None)
+    result = run_train(cfg, run_dir, steps=steps, resume=resume, force=force, allow_config_change=allow_config_change,
+                       progress=False if no_progress else None)
     val = result.val_terms.get("total")
     typer.echo(f"distill: {result.step} steps → {result.run_dir / 'checkpoints'}"
                + (f" (val loss {val:.4g})" if val is not None else "")
