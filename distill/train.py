@@ -165,6 +165,50 @@ def _remove_run_files(paths: list[Path]) -> None:
             p.unlink(missing_ok=True)
 
 
+# Peak working memory of one frame in the compiled train step, measured with XLA's memory analysis
+# (CPU, jax 0.7): ≈ 70 B per (triangle × patch²) of the rasterizer plus the crop's per-pixel buffers
+# (5 122 triangles, patch 8: 21 MB per frame at 48×36 and 22 MB at 96×72; 9 446 triangles: 37 MB).
+BYTES_PER_TRIANGLE_PX = 70
+BYTES_PER_CROP_PX = 200
+
+
+def step_bytes_per_frame(n_triangles: int, patch: int, crop_hw) -> int:
+    """Estimated peak bytes one frame of a micro-batch needs in the train step."""
+    return int(n_triangles * patch * patch * BYTES_PER_TRIANGLE_PX + crop_hw[0] * crop_hw[1] * BYTES_PER_CROP_PX)
+
+
+def available_bytes(device) -> int | None:
+    """Memory a device can still give: the accelerator's limit, or the host's MemAvailable."""
+    try:
+        stats = device.memory_stats() or {}
+    except Exception:  # noqa: BLE001 - not every backend reports
+        stats = {}
+    if stats.get("bytes_limit"):
+        return int(stats["bytes_limit"]) - int(stats.get("bytes_in_use", 0))
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError):
+        pass
+    return None
+
+
+def check_batch_fits(batch_size: int, n_devices: int, n_triangles: int, patch: int, crop_hw, device) -> None:
+    """Refuse, before any frame is loaded, a micro-batch whose estimated step memory exceeds what the
+    device has (a batch of 100 000 would otherwise load frames for many minutes and then fail)."""
+    per_frame = step_bytes_per_frame(n_triangles, patch, crop_hw)
+    need = per_frame * (batch_size // max(n_devices, 1))
+    have = available_bytes(device)
+    if have is not None and need > have:
+        fit = max(1, have // per_frame) * max(n_devices, 1)
+        raise InputError(None, f"optim.batch_size = {batch_size} needs ≈ {need / 2**30:.1f} GiB per device in the "
+                               f"train step ({per_frame / 2**20:.0f} MiB per frame) but {have / 2**30:.1f} GiB is "
+                               f"available: use optim.batch_size ≤ {fit} (and optim.accumulation for a larger "
+                               f"effective batch)")
+
+
 def train(cfg: Config, run_dir: str | os.PathLike, *, steps: int | None = None, resume: bool = False,
           force: bool = False, allow_config_change: bool = False, progress: bool | None = None,
           devices=None) -> TrainResult:
@@ -225,6 +269,8 @@ def train(cfg: Config, run_dir: str | os.PathLike, *, steps: int | None = None, 
         raise InputError(None, f"optim.batch_size = {o.batch_size} is not divisible by the {place.n} devices")
 
     rig = components.student_rig(float(cfg.data.mesh_spacing_mm))
+    check_batch_fits(o.batch_size, place.n, int(rig.faces.shape[0]), cfg.loss.render_patch, cfg.data.crop_hw,
+                     place.devices[0])
     features = components.make_features(cfg, rig)
     teacher = components.make_teacher(cfg)
     loader = OnlineLoader(cfg, load_cohort(cfg.resolve(cfg.data.cohort)), teacher, features)
