@@ -81,7 +81,8 @@ def calibrate(board: "str | Board", camera_sources: Mapping[str, str], intrinsic
                     f"does the board spec {board.spec!r} (size, dictionary, legacy pattern) match the printed board?"
                     if det.partial[c] else f"; check that the board spec {board.spec!r} matches the printed board")
             what = "no board found" if n == 0 else f"the board was found in only {n} frame(s)"
-            raise InputError(paths.get(name), f"camera {name}: {what} in {det.searched[c]} frames searched{hint}")
+            raise InputError(paths.get(name), f"camera {name}: {what} in {det.searched[c]} frames searched"
+                                              f"{_short_video_hint(det, c, sources if detections is None else None)}{hint}")
 
     K = np.zeros((C, 3, 3))
     dist = np.zeros((C, 5))
@@ -148,6 +149,26 @@ def calibrate(board: "str | Board", camera_sources: Mapping[str, str], intrinsic
                                shared_frames=int((ok[:, used].sum(0) >= 2).sum()), world=world,
                                world_frame=chosen_frame, outliers=int((~ba.inlier).sum()))
     return rig, report
+
+
+def _short_video_hint(det, c: int, sources) -> str:
+    """Why camera ``c`` may have been searched over fewer frames than it has: its own video is cut
+    (fewer frames decoded than sampled), or another camera's shorter video limited every camera's
+    search (frames are searched over the shortest source). Names the camera at fault."""
+    names, F = det.names, det.corners.shape[1]
+    if det.searched[c] < F:
+        return (f" (its video is cut: only {det.searched[c]} of the {F} sampled frames could be decoded; "
+                f"re-export it)")
+    cut = [n for k, n in enumerate(names) if det.searched[k] < F]
+    if cut:
+        return f" (camera {', '.join(cut)} has a cut video, which limits the frames compared)"
+    if sources:
+        lengths = {n: sources[n].n_frames for n in names}
+        short = min(lengths, key=lengths.get)
+        if lengths[short] < lengths[names[c]] and short != names[c]:
+            return (f" (only the first {lengths[short]} of its {lengths[names[c]]} frames were searched: camera "
+                    f"{short}'s video is that short; give it full-length footage)")
+    return ""
 
 
 def _frame_position(frames: np.ndarray, frame: int) -> int:

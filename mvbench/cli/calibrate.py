@@ -9,6 +9,23 @@ import typer
 from mvbench.cli import app
 
 
+def check_output_file(path: Path, option: str) -> None:
+    """An output path must name a file whose folder exists or can be made (checked before the work)."""
+    from mvbench.errors import InputError
+
+    if path.is_dir():
+        raise InputError(path, f"{option} is a folder; give a file name, e.g. {option} {path / 'calibration.toml'}")
+    parent = path.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise InputError(path, f"{option}: {parent} is a file, not a folder")
+    import os
+
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise InputError(path, f"{option}: folder {parent} is not writable")
+
+
 @app.command()
 def calibrate(
     board: str = typer.Option(..., "--board", help="charuco:COLSxROWS:SQUARE:MARKER:DICT[:legacy] or checkerboard:COLSxROWS:SQUARE (mm)"),
@@ -39,6 +56,9 @@ def calibrate(
     if world not in ("board", "camera0"):
         raise InputError(None, f"--world must be 'board' or 'camera0', got {world!r}")
     board_obj = parse_board(board)  # a bad spec fails before any video is opened
+    check_output_file(out, "--out")  # ...and a bad --out before the calibration is computed
+    if report is not None:
+        check_output_file(report, "--report")
 
     with Progress(TextColumn("detecting {task.description}"), BarColumn(), MofNCompleteColumn(),
                   TimeRemainingColumn(), transient=True) as bar:
@@ -50,8 +70,11 @@ def calibrate(
         rig, rep = run_calibration(board_obj, sources, intrinsics_only=intrinsics_only, max_frames=max_frames,
                                    world=world, world_frame=world_frame, fit_intrinsics=not hold_intrinsics,
                                    progress=progress)
-    rig.save(out)
-    if report is not None:
-        rep.save(report)
+    try:
+        rig.save(out)
+        if report is not None:
+            rep.save(report)
+    except OSError as exc:
+        raise InputError(out, f"cannot write the calibration ({exc.strerror or exc})") from None
     typer.echo(rep.summary())
     typer.echo(f"wrote {out}" + (f" and {report}" if report else ""))
