@@ -9,12 +9,12 @@ import typer
 from mvbench.cli import app
 
 
-def check_output_file(path: Path, option: str) -> None:
+def check_output_file(path: Path, option: str, example: str) -> None:
     """An output path must name a file whose folder exists or can be made (checked before the work)."""
     from mvbench.errors import InputError
 
     if path.is_dir():
-        raise InputError(path, f"{option} is a folder; give a file name, e.g. {option} {path / 'calibration.toml'}")
+        raise InputError(path, f"{option} is a folder; give a file name, e.g. {option} {path / example}")
     parent = path.parent
     while not parent.exists() and parent != parent.parent:
         parent = parent.parent
@@ -56,9 +56,9 @@ def calibrate(
     if world not in ("board", "camera0"):
         raise InputError(None, f"--world must be 'board' or 'camera0', got {world!r}")
     board_obj = parse_board(board)  # a bad spec fails before any video is opened
-    check_output_file(out, "--out")  # ...and a bad --out before the calibration is computed
+    check_output_file(out, "--out", "calibration.toml")  # ...and a bad --out before the calibration is computed
     if report is not None:
-        check_output_file(report, "--report")
+        check_output_file(report, "--report", "report.json")
 
     with Progress(TextColumn("detecting {task.description}"), BarColumn(), MofNCompleteColumn(),
                   TimeRemainingColumn(), transient=True) as bar:
