@@ -112,10 +112,12 @@ def run_evaluation(cohort_path, models: list[str], out_dir, *, reference: str = 
     """
     from mvbench.evaluate.outputs import write_outputs
 
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError(out_dir, "--out is a file; give a folder for the tables")
     cohort = load_cohort(cohort_path)
     check_source_present(cohort, reference, "--reference")  # a typo would give empty tables
     resolved = resolve_models(models)
-    out_dir = Path(out_dir)
     config = EvalConfig(reference=ReferenceParams(source=reference, stride=int(stride), refine=not protocol_exact),
                         cache_dir=out_dir / "cache")
     chosen, problems = select_recordings(cohort, min_cameras)

@@ -69,7 +69,13 @@ def load_module_source(spec: str):
     fn = getattr(mod, factory, None)
     if not callable(fn):
         raise InputError(None, f"model spec {spec!r}: {module} has no callable {factory!r}")
-    return fn(**options)
+    try:
+        return fn(**options)
+    except InputError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - a plug-in's factory failing is bad input for the user
+        raise InputError(None, f"model spec {spec!r}: {factory}({', '.join(f'{k}=' for k in options)}) failed "
+                               f"({type(exc).__name__}: {exc})") from None
 
 
 def absolute_module_spec(spec: str) -> str:
