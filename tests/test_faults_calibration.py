@@ -1,0 +1,124 @@
+"""Impossible calibration files: each a real TOML on disk, refused at load time with one line naming
+the file and the field, so `mvbench validate` and `mvbench evaluate` agree and no metric is ever
+computed through a NaN focal length or a rig a thousand times too large."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import tomli_w
+
+from faults_util import cli, copy_tree, error_lines, evaluate_args, hashes, write_tiny_cohort
+from mvbench.calibfiles._toml import load_toml
+from mvbench.camera import Rig
+from mvbench.errors import InputError
+
+
+@pytest.fixture(scope="module")
+def base(tmp_path_factory):
+    return write_tiny_cohort(tmp_path_factory.mktemp("calib") / "cohort")
+
+
+def _edit(path, change):
+    doc = load_toml(path)
+    change(doc)
+    path.write_text(tomli_w.dumps(doc))
+
+
+def _cam(doc, i=1):
+    return doc[f"cam_{i}"]
+
+
+def _scale_t(doc, f):
+    for k, v in doc.items():
+        if k.startswith("cam_"):
+            v["translation"] = [x * f for x in v["translation"]]
+
+
+def _matrix_rotation(doc):
+    from mvbench.camera import rodrigues_to_matrix
+
+    R = rodrigues_to_matrix(np.asarray(_cam(doc)["rotation"]))
+    R[1] *= 2.0  # a scaled row: not orthonormal
+    _cam(doc)["rotation"] = R.tolist()
+
+
+CASES = {
+    # name: (edit, phrase in the one line)
+    "nan_focal": (lambda d: _cam(d)["matrix"][0].__setitem__(0, math.nan), "[cam_1] matrix holds NaN or infinite values"),
+    "zero_focal": (lambda d: _cam(d)["matrix"][1].__setitem__(1, 0.0), "[cam_1] matrix focal lengths must be > 0 px"),
+    "not_a_rotation": (_matrix_rotation, "[cam_1] rotation is not a rotation matrix"),
+    "size_string": (lambda d: _cam(d).__setitem__("size", "1920x1080"), "[cam_1] size must be [width, height] in px"),
+    "size_negative": (lambda d: _cam(d).__setitem__("size", [640, -480]), "[cam_1] size must be two positive whole numbers"),
+    "units_m_on_mm": (lambda d: d["metadata"].__setitem__("units", "m"), "the translations look like millimetres: set units = \"mm\""),
+    "units_mm_on_m": (lambda d: _scale_t(d, 1e-3), "the translations look like metres: set units = \"m\""),
+    "units_missing": (lambda d: d["metadata"].pop("units"), "[metadata] has no 'units'"),
+    "units_unknown": (lambda d: d["metadata"].__setitem__("units", "furlong"), "unknown units 'furlong'"),
+    "camera_name_escapes": (lambda d: _cam(d).__setitem__("name", "../sam3d-sim/cam02"), "camera name '../sam3d-sim/cam02' must be a plain name"),
+    "distortion_terms": (lambda d: _cam(d).__setitem__("distortions", [0.1, 0.0, 0.0]), "[cam_1] distortions must have 4, 5 or 8 terms"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_worst_4_impossible_calibration_is_refused(base, tmp_path, case):
+    """Worst #4: all of these were accepted (NaN focal even improved the reprojection error)."""
+    cohort = copy_tree(base, tmp_path / "c")
+    calib = sorted(cohort.glob("*/*/calibration.toml"))[0]
+    edit, phrase = CASES[case]
+    _edit(calib, edit)
+    with pytest.raises(InputError) as exc:
+        Rig.load(calib)
+    assert exc.value.path == str(calib) and phrase in exc.value.problem, exc.value.problem
+    before = hashes(cohort)
+    code, err = cli("validate", cohort)
+    assert code == 2 and f"{calib}: " in err and phrase in err and "Traceback" not in err
+    assert hashes(cohort) == before
+
+
+@pytest.mark.parametrize("case", ["nan_focal", "units_m_on_mm"])
+def test_no_session_scorable_keeps_existing_tables(base, tmp_path, case):
+    cohort = copy_tree(base, tmp_path / "c")
+    out = tmp_path / "out"
+    assert cli(*evaluate_args(cohort, out))[0] == 0
+    before = hashes(out)
+    for calib in cohort.glob("*/*/calibration.toml"):
+        _edit(calib, CASES[case][0])
+    code, err = cli(*evaluate_args(cohort, out))
+    assert code == 2
+    (line,) = error_lines(err)
+    assert line.startswith(f"mvbench: error: {cohort}: nothing scored in 2 recording(s)") and "calibration.toml" in line
+    assert hashes(out) == before  # the earlier result is untouched
+
+
+def test_one_bad_calibration_skips_its_session_and_counts(base, tmp_path):
+    cohort = copy_tree(base, tmp_path / "c")
+    calib = sorted(cohort.glob("*/*/calibration.toml"))[0]
+    _edit(calib, CASES["nan_focal"][0])
+    out = tmp_path / "out"
+    code, err = cli(*evaluate_args(cohort, out))
+    assert code == 2 and "1 input(s) unusable" in err
+    import pandas as pd
+
+    per = pd.read_csv(out / "per_infant.csv").query("metric == 'reproj_px'")
+    assert sorted(per.loc[per["n"] > 0, "subject"].unique()) == ["infant02"]
+
+
+def test_pose2sim_in_mm_is_refused(tmp_path):
+    """Pose2Sim files carry no units (metres by definition); one holding mm is caught by the content
+    check instead of scoring a rig kilometres wide."""
+    from mvbench.synth.rig import ring_rig
+
+    rig = ring_rig(3)
+    lines = []
+    for cam in rig:
+        K = cam.K.tolist()
+        lines.append(f"[{cam.name}]\nname = \"{cam.name}\"\nsize = [640.0, 480.0]\n"
+                     f"matrix = [[{K[0][0]}, 0.0, {K[0][2]}], [0.0, {K[1][1]}, {K[1][2]}], [0.0, 0.0, 1.0]]\n"
+                     f"distortions = [0.0, 0.0, 0.0, 0.0]\nrotation = {cam.rvec.tolist()}\n"
+                     f"translation = {cam.t.tolist()}\nfisheye = false\n")
+    p = tmp_path / "p2s.toml"
+    p.write_text("\n".join(lines) + "[metadata]\nadjusted = false\nerror = 0.0\n")
+    with pytest.raises(InputError, match="look like millimetres"):
+        Rig.load(p)
