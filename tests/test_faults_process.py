@@ -1,0 +1,114 @@
+"""Process faults observed from outside: a real SIGINT (Ctrl-C) to `mvbench evaluate` exits 130 with
+one line and leaves the earlier tables untouched; a real SIGKILL while a table set is being written
+never leaves a mix of two sets once recovered."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+
+from faults_util import cli, evaluate_args, hashes, write_tiny_cohort
+
+RUN_CLI = "import sys; from mvbench.cli import run; sys.argv[0] = 'mvbench'; run()"
+
+SLOW_PLUGIN = textwrap.dedent('''
+    import pathlib, time
+
+    class Slow:
+        name = "slow"
+
+        def __init__(self, marker):
+            self.marker = pathlib.Path(marker)
+
+        def predict(self, rec, cam, frames):
+            self.marker.write_text("predicting")  # the run is inside the scoring loop now
+            time.sleep(120)
+
+    def make(marker):
+        return Slow(marker)
+''')
+
+
+def _tables(out):
+    return {k: v for k, v in hashes(out).items() if "/" not in k}
+
+
+def _env():
+    return dict(os.environ, JAX_PLATFORMS="cpu", PYTHONUNBUFFERED="1")
+
+
+def test_worst_2_ctrl_c_exits_130_with_one_line(tmp_path):
+    """Worst #2: Ctrl-C exited 0 and printed nothing, so `evaluate && report` went on with stale tables."""
+    cohort = write_tiny_cohort(tmp_path / "cohort")
+    out = tmp_path / "out"
+    assert cli(*evaluate_args(cohort, out))[0] == 0
+    before = _tables(out)
+    (tmp_path / "slow.py").write_text(SLOW_PLUGIN)
+    marker = tmp_path / "marker"
+    proc = subprocess.Popen([sys.executable, "-c", RUN_CLI, "evaluate", str(cohort), "--model", "keypoints:sapiens",
+                             "--model", f"module:{tmp_path / 'slow.py'}:make:marker='{marker}'", "--out", str(out),
+                             "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
+    try:
+        deadline = time.monotonic() + 120
+        while not marker.exists():
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "the run never reached the model"
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert lines[-1].startswith("mvbench: interrupted (Ctrl-C)")
+    assert _tables(out) == before
+
+
+WRITER = textwrap.dedent('''
+    import sys
+    from mvbench.evaluate.harness import Evaluation
+    from mvbench.evaluate.outputs import write_outputs
+
+    out = sys.argv[1]
+    i = 0
+    while True:  # every set differs from the one before (its model names and problem text)
+        i += 1
+        ev = Evaluation([f"m{i}"], [], [dict(model=f"m{i}", subject="s", session="x", recording="r", camera="c",
+                                            problem=f"set {i}")])
+        write_outputs(out, ev)
+        print(i, flush=True)
+''')
+
+
+@pytest.mark.parametrize("delay_s", [0.3, 0.7, 1.3])
+def test_sigkill_between_table_writes_never_mixes_two_sets(tmp_path, delay_s):
+    """Worst #9: a SIGKILL between table writes left a mixed set of new and old tables."""
+    import hashlib
+
+    from mvbench.evaluate.outputs import MANIFEST, read_manifest, recover_outputs
+
+    out = tmp_path / "out"
+    script = tmp_path / "writer.py"
+    script.write_text(WRITER)
+    proc = subprocess.Popen([sys.executable, str(script), str(out)], stdout=subprocess.PIPE, text=True, env=_env())
+    first = proc.stdout.readline()  # one complete set exists
+    assert first.strip() == "1"
+    time.sleep(delay_s)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    recover_outputs(out)
+    manifest = read_manifest(out)
+    files = sorted(p.name for p in out.iterdir())
+    assert files == sorted(list(manifest["files"]) + [MANIFEST])
+    for name, digest in manifest["files"].items():
+        assert hashlib.sha256((out / name).read_bytes()).hexdigest() == digest, name
+    (model,) = manifest["models"]
+    assert f"{model}," in (out / "problems.csv").read_text()  # the tables are of the manifest's set
