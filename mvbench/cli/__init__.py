@@ -26,6 +26,7 @@ def _root(
     debug: bool = typer.Option(False, "--debug", help="show the Python traceback of an error (for bug reports)"),
 ) -> None:
     """Multi-view markerless pose evaluation and distillation for infant video."""
+    del debug  # main() reads --debug from the arguments itself: it must know before any command runs
 
 
 from mvbench.cli import validate as _validate  # noqa: E402,F401
