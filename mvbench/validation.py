@@ -222,8 +222,9 @@ def check_intrinsics(K, where, field: str = "matrix") -> np.ndarray:
     return K
 
 
-def check_rotation(R, where, field: str = "rotation", tol: float = 1e-6) -> np.ndarray:
-    """A Rodrigues vector (3) or a proper rotation matrix (3×3: orthonormal, determinant +1)."""
+def check_rotation(R, where, field: str = "rotation", tol: float = 1e-4) -> np.ndarray:
+    """A Rodrigues vector (3) or a proper rotation matrix (3×3: orthonormal, determinant +1; ``tol``
+    allows matrices written with 6 decimals)."""
     a = _numbers(R, (), field, where)
     if a.shape == (3,):
         return a
@@ -298,7 +299,7 @@ def check_camera(cam, where) -> None:
         check_image_size(list(cam.size), where, f"camera {cam.name} size")
     check_intrinsics(cam.K, where, f"camera {cam.name} K")
     check_distortion(cam.dist, where, f"camera {cam.name} dist")
-    check_rotation(cam.R, where, f"camera {cam.name} R", tol=1e-5)
+    check_rotation(cam.R, where, f"camera {cam.name} R")
     _numbers(cam.t, (3,), f"camera {cam.name} T", where)
 
 
