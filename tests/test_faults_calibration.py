@@ -122,3 +122,39 @@ def test_pose2sim_in_mm_is_refused(tmp_path):
     p.write_text("\n".join(lines) + "[metadata]\nadjusted = false\nerror = 0.0\n")
     with pytest.raises(InputError, match="look like millimetres"):
         Rig.load(p)
+
+
+def _pose2sim_calibration():
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.find_spec("Pose2Sim")  # located, not imported (its dependencies are heavy)
+    if not spec or not spec.submodule_search_locations:
+        pytest.skip("needs Pose2Sim's demo calibration: pip install --no-deps pose2sim==0.4.15")
+    path = Path(spec.submodule_search_locations[0]) / "Demo" / "calibration" / "Calib_qualisys.toml"
+    if not path.is_file():
+        pytest.skip("needs Pose2Sim's demo calibration: pip install --no-deps pose2sim==0.4.15")
+    return path
+
+
+def test_real_pose2sim_calibration_passes_and_its_broken_copies_do_not(tmp_path):
+    """Real data (pose2sim 0.4.15's Demo/calibration/Calib_qualisys.toml, a 4-camera Qualisys rig in
+    metres): the checks accept it as it is, and refuse it with its translations in mm or a NaN focal."""
+    real = _pose2sim_calibration()
+    rig = Rig.load(real)
+    assert len(rig) == 4
+    spread = max(np.linalg.norm(a.center - b.center) for a in rig for b in rig)
+    assert 1000 < spread < 20000  # mm: a room-sized rig
+    doc = load_toml(real)
+    cams = [k for k, v in doc.items() if isinstance(v, dict) and "matrix" in v]
+    mm = tmp_path / "mm.toml"
+    mm.write_text(tomli_w.dumps({k: (dict(v, translation=[x * 1000 for x in v["translation"]]) if k in cams else v)
+                                 for k, v in doc.items()}))
+    with pytest.raises(InputError, match="look like millimetres"):
+        Rig.load(mm)
+    nan = tmp_path / "nan.toml"
+    first = cams[0]
+    doc[first]["matrix"][0][0] = math.nan
+    nan.write_text(tomli_w.dumps(doc))
+    with pytest.raises(InputError, match=rf"\[{first}\] matrix holds NaN"):
+        Rig.load(nan)
