@@ -247,7 +247,8 @@ def train(cfg: Config, run_dir: str | os.PathLike, *, steps: int | None = None, 
     if resume:
         path = ckpt.latest_checkpoint(run_dir)
         if path is None:
-            raise InputError(run_dir, "nothing to resume: no checkpoint in this run directory")
+            raise InputError(run_dir, "nothing to resume: no checkpoint in this run directory (a run stopped "
+                                      "before its first checkpoint: start it again with --force)")
         start = ckpt.Checkpoint(path)
         stored = config_from_text(start.config_text, base_dir=cfg.base_dir)
         given = cfg.absolute() if cfg.data.cohort else cfg

@@ -1,5 +1,5 @@
-"""Process faults observed from outside: a real SIGINT (Ctrl-C) to `mvbench evaluate` exits 130 with
-one line and leaves the earlier tables untouched; a real SIGKILL while a table set is being written
+"""Process faults observed from outside: a real SIGINT (Ctrl-C) to `mvbench evaluate` or `mvbench distill
+train` exits 130 with one line and leaves earlier results untouched and nothing half-written; a real SIGKILL while a table set is being written
 never leaves a mix of two sets once recovered."""
 
 from __future__ import annotations
@@ -70,6 +70,47 @@ def test_worst_2_ctrl_c_exits_130_with_one_line(tmp_path):
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert lines[-1].startswith("mvbench: interrupted (Ctrl-C)")
     assert _tables(out) == before
+
+
+SLOW_TEACHER = textwrap.dedent('''
+    import pathlib, time
+
+    def make(marker):
+        def label(recording, camera, frame_index, bbox, crop_hw):
+            pathlib.Path(marker).write_text("labelling")  # the trainer is loading its first frames
+            time.sleep(120)
+        return label
+''')
+
+
+def test_worst_2_ctrl_c_in_distill_train_exits_130(tmp_path):
+    from mvbench.synth import SynthConfig, write_cohort
+
+    write_cohort(tmp_path / "cohort", SynthConfig(subjects=1, train_subjects=2, frames=30, cameras=2,
+                                                  recordings_per_session=1, seed=2), overwrite=True)
+    (tmp_path / "teacher.py").write_text(SLOW_TEACHER)
+    marker = tmp_path / "marker"
+    cfg = tmp_path / "train.toml"
+    teacher = f"module:{tmp_path / 'teacher.py'}:make:marker='{marker}'"
+    cfg.write_text(f'[data]\ncohort = "cohort"\nteacher = "{teacher}"\ncrop_hw = [32, 24]\nmesh_spacing_mm = 30.0\n'
+                   '[features]\ntoken_dim = 32\nhidden = 32\n[optim]\nsteps = 2\nwarmup_steps = 1\n')
+    run = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-c", RUN_CLI, "distill", "train", str(cfg), "--out", str(run),
+                             "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
+    try:
+        deadline = time.monotonic() + 240
+        while not marker.exists():
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "the trainer never asked the teacher"
+            time.sleep(0.1)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130 and "Traceback" not in err, err
+    assert [ln for ln in err.splitlines() if ln.strip()][-1].startswith("mvbench: interrupted (Ctrl-C)")
+    assert not list(run.rglob("*.tmp")) and not (run / "checkpoints").exists()  # nothing half-written
 
 
 WRITER = textwrap.dedent('''
