@@ -1,6 +1,6 @@
 """Process faults observed from outside: a real SIGINT (Ctrl-C) to `mvbench evaluate` or `mvbench distill
-train` exits 130 with one line and leaves earlier results untouched and nothing half-written; a real SIGKILL while a table set is being written
-never leaves a mix of two sets once recovered."""
+train` exits 130 with one line, leaves earlier results untouched and nothing half-written; a real
+SIGKILL while a table set is being written never leaves a mix of two sets once recovered."""
 
 from __future__ import annotations
 
