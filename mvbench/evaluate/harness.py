@@ -19,6 +19,7 @@ from mvbench.evaluate.reference import ReferenceParams
 from mvbench.evaluate.unit import EvalConfig, RecordingOutcome, evaluate_recording
 from mvbench.sources.base import ModelSpec, parse_model_arg, resolve
 from mvbench.sources.module import absolute_module_spec
+from mvbench.validation import check_source_present
 
 
 @dataclasses.dataclass
@@ -30,6 +31,17 @@ class Evaluation:
     problems: list[dict]
     n_references_built: int = 0
     reference_method: str = ""
+
+    @property
+    def n_unusable(self) -> int:
+        """Problems where an input existed but could not be used (corrupt or invalid file, rejected
+        model output, crashed model, unreadable calibration); absent data is not counted."""
+        return sum(bool(p.get("unusable")) for p in self.problems)
+
+    @property
+    def n_scored(self) -> int:
+        """Recordings where at least one model scored at least one metric value."""
+        return sum(any(n for r in o.results.values() for _, n in r.sums.values()) for o in self.outcomes)
 
 
 def select_recordings(cohort, min_cameras: int = 2):
@@ -97,13 +109,17 @@ def run_evaluation(cohort_path, models: list[str], out_dir, *, reference: str = 
         warn: called with each problem line (default: printed on stderr).
 
     Raises:
-        InputError: no cohort, unknown model spec, nothing to score.
+        InputError: no cohort, a ``reference`` source no recording has, unknown model spec, nothing
+            to score or nothing scored (then no table is written and an existing result stays).
     """
     from mvbench.evaluate.outputs import write_outputs
 
-    cohort = load_cohort(cohort_path)
-    resolved = resolve_models(models)
     out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError(out_dir, "--out is a file; give a folder for the tables")
+    cohort = load_cohort(cohort_path)
+    check_source_present(cohort, reference, "--reference")  # a typo would give empty tables
+    resolved = resolve_models(models)
     config = EvalConfig(reference=ReferenceParams(source=reference, stride=int(stride), refine=refine and not protocol_exact),
                         cache_dir=out_dir / "cache")
     chosen, problems = select_recordings(cohort, min_cameras)
@@ -125,6 +141,10 @@ def run_evaluation(cohort_path, models: list[str], out_dir, *, reference: str = 
     outcomes.sort(key=lambda o: key[(o.subject, o.session, o.recording)])
     ev = Evaluation(labels, outcomes, problems, sum(o.reference_built for o in outcomes),
                     reference_method=config.reference.method)
+    if ev.n_scored == 0:  # never replace an existing result with empty tables
+        first = next((p["problem"] for p in problems if p.get("problem")), "no problem recorded")
+        raise InputError(cohort.path, f"nothing scored in {len(outcomes)} recording(s) (first problem: {first}); "
+                                      f"no table written")
     write_outputs(out_dir, ev)
     return ev
 
