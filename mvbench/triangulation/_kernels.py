@@ -59,7 +59,7 @@ BLOCK_NEWTON_TOL = 1e-8  # a last step below this leaves an error ~K·1e-16 (K �
 FIXED_POINT_MAX_ITER = 200  # fallback where Newton does not converge
 FIXED_POINT_TOL = 1e-14
 MIN_REFINE_WEIGHT = 1e-3
-HOMOG_STEPS = 3  # Newton steps of the homogeneous DLT (unrolled in _homogeneous)
+HOMOG_STEPS = 2  # Newton steps of the homogeneous DLT (unrolled in _homogeneous; 3 measured several times slower: the loop over points stops vectorising)
 PAIR_HOMOG_STEPS = 2  # … of a pair's point (float32, only feeds the σ = 150 mm weights)
 PAIR_STEP_TOL = 1e-5
 HOMOG_SLOW_STEPS = 40  # the scalar continuation of the points whose unrolled steps did not settle
