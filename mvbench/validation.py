@@ -248,15 +248,40 @@ def check_distortion(dist, where, field: str = "distortions") -> np.ndarray:
 RIG_SPREAD_MM = (20.0, 100_000.0)
 
 
+def _spread(centres: np.ndarray) -> float:
+    """The largest distance between camera centres (one camera: its distance from the origin)."""
+    if len(centres) > 1:
+        return float(np.max(np.linalg.norm(centres[:, None] - centres[None], axis=-1)))
+    return float(np.linalg.norm(centres[0]))
+
+
+def infer_translation_units(centres: np.ndarray, where) -> str:
+    """The units of a calibration that states none (aniposelib writes no ``units`` line): "mm" or
+    "m", whichever alone puts the camera centres a plausible distance apart
+    (:data:`RIG_SPREAD_MM`). A rig plausible both ways (or neither) is refused with the fix; the
+    choice is reported on stderr so the user can make it explicit.
+    """
+    import sys
+
+    spread = _spread(centres)
+    if spread == 0.0:  # an intrinsics-only rig: no translations for the units to scale
+        return "mm"
+    lo, hi = RIG_SPREAD_MM
+    fits = [u for u, scale in (("mm", 1.0), ("m", 1000.0)) if lo <= spread * scale <= hi]
+    if len(fits) != 1:
+        raise InputError(where, "[metadata] has no 'units' and the translations fit "
+                                f"{'both mm and m' if fits else 'neither mm nor m'}: add units = \"mm\" (or \"m\")")
+    print(f"mvbench: warning: {where}: [metadata] has no 'units'; translations read as {fits[0]} "
+          f"(cameras {spread * (1.0 if fits[0] == 'mm' else 1000.0) / 1000:.2f} m apart): add "
+          f"units = \"{fits[0]}\" to say so", file=sys.stderr)
+    return fits[0]
+
+
 def check_rig_scale(rig, units: str, where) -> None:
     """Plausibility of the translations' units: the largest distance between camera centres (or of
     a single camera from the origin), in mm, must lie within :data:`RIG_SPREAD_MM`. A rig given in
     metres but labelled mm has its cameras a few mm apart; mm labelled metres, kilometres."""
-    centres = np.stack([c.center for c in rig.cameras])
-    if len(centres) > 1:
-        spread = float(np.max(np.linalg.norm(centres[:, None] - centres[None], axis=-1)))
-    else:
-        spread = float(np.linalg.norm(centres[0]))
+    spread = _spread(np.stack([c.center for c in rig.cameras]))
     if spread == 0.0:  # an intrinsics-only rig: no extrinsics to judge
         return
     lo, hi = RIG_SPREAD_MM

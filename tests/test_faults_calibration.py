@@ -54,7 +54,8 @@ CASES = {
     "size_negative": (lambda d: _cam(d).__setitem__("size", [640, -480]), "[cam_1] size must be two positive whole numbers"),
     "units_m_on_mm": (lambda d: d["metadata"].__setitem__("units", "m"), "the translations look like millimetres: set units = \"mm\""),
     "units_mm_on_m": (lambda d: _scale_t(d, 1e-3), "the translations look like metres: set units = \"m\""),
-    "units_missing": (lambda d: d["metadata"].pop("units"), "[metadata] has no 'units'"),
+    "units_missing_ambiguous": (lambda d: (d["metadata"].pop("units"), _scale_t(d, 0.03)),
+                                "[metadata] has no 'units' and the translations fit both mm and m"),
     "units_unknown": (lambda d: d["metadata"].__setitem__("units", "furlong"), "unknown units 'furlong'"),
     "camera_name_escapes": (lambda d: _cam(d).__setitem__("name", "../sam3d-sim/cam02"), "camera name '../sam3d-sim/cam02' must be a plain name"),
     "distortion_terms": (lambda d: _cam(d).__setitem__("distortions", [0.1, 0.0, 0.0]), "[cam_1] distortions must have 4, 5 or 8 terms"),
@@ -75,6 +76,20 @@ def test_worst_4_impossible_calibration_is_refused(base, tmp_path, case):
     code, err = cli("validate", cohort)
     assert code == 2 and f"{calib}: " in err and phrase in err and "Traceback" not in err
     assert hashes(cohort) == before
+
+
+@pytest.mark.parametrize("scale, units", [(1.0, "mm"), (1e-3, "m")])
+def test_missing_units_read_from_the_rigs_scale(base, tmp_path, capsys, scale, units):
+    """aniposelib writes no units line: a rig in mm or in m is read right, and the choice is said."""
+    cohort = copy_tree(base, tmp_path / "c")
+    calib = sorted(cohort.glob("*/*/calibration.toml"))[0]
+    truth = Rig.load(calib)
+    _edit(calib, lambda d: (d["metadata"].pop("units"), _scale_t(d, scale)))
+    rig = Rig.load(calib)
+    assert rig.metadata["units"] == "mm"
+    np.testing.assert_allclose(np.stack([c.t for c in rig.cameras]), np.stack([c.t for c in truth.cameras]),
+                               rtol=1e-9, atol=1e-9)
+    assert f"translations read as {units}" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("case", ["nan_focal", "units_m_on_mm"])

@@ -43,9 +43,11 @@ def read(path: Path):
     sections.sort()
     for _, key, sec in sections:  # every camera's fields first, then the file-wide units
         validation.check_camera_section(key, sec, path)
-    if "units" not in meta:  # never guessed: a metres file read as mm is off by 1000 everywhere
-        raise InputError(path, "[metadata] has no 'units': add units = \"mm\" (or \"m\") saying what the translations are in")
-    units = str(meta["units"])
+    if "units" in meta:
+        units = str(meta["units"])
+    else:  # aniposelib writes no units line: decided by the rig's scale, never by a silent default
+        as_read = [camera_from_section(key, sec, 1.0, path) for _, key, sec in sections]
+        units = validation.infer_translation_units(np.stack([c.center for c in as_read]), path)
     scale = unit_scale(units, path)
     cams = [camera_from_section(key, sec, scale, path) for _, key, sec in sections]
     meta["units"] = "mm"
