@@ -15,7 +15,8 @@ on the config's cohort, and writes, from those results and the runs' own logs:
 ``OUT/report/`` (:func:`reports.write_report`: main table, paired tests, slope plots,
 ``ablation.md/.tex/.csv`` and the reported run's ``losses.md``), ``OUT/report/losses_<run>.md/.csv``
 (every run's loss composition, last validation step) and ``OUT/sweep.md`` (both tables together).
-A finished run (its final checkpoint present) is reused, so an interrupted sweep continues.
+A finished run (its final checkpoint present) is reused and an interrupted one resumed from its
+newest checkpoint, so an interrupted sweep continues.
 """
 
 from __future__ import annotations
@@ -106,7 +107,13 @@ def sweep(cfg, out: str | os.PathLike, lambdas: Sequence[float] = (0.05, 0.005, 
         rcfg = run_config(cfg, run, rebalance)
         echo(f"sweep: {run.name} (readout {'trained' if run.train_shape_scale else 'masked'}, "
              f"λ_ss {run.lambda_ss:g}{', dense weights rebalanced' if run.rebalanced else ''}), {n_steps} steps")
-        train(rcfg, rdir, steps=n_steps, progress=progress)
+        from distill import checkpoint as ckpt
+
+        partial = rdir.is_dir() and ckpt.latest_checkpoint(rdir) is not None
+        if partial:  # an interrupted run continues from its newest checkpoint
+            train(rcfg, rdir, steps=n_steps, resume=True, progress=progress)
+        else:        # a fresh run (a folder left without any checkpoint is replaced)
+            train(rcfg, rdir, steps=n_steps, progress=progress, force=rdir.exists())
     models = [f"base=module:distill.model_source:base_source:config='{base_cfg}'"]
     models += [f"{name}={rdir}" for name, rdir in run_dirs.items()]
     eval_dir = out / "eval"

@@ -173,6 +173,13 @@ def _distill(plan: DemoPlan, cohort: Path, run_dir: Path, console) -> dict:
     return {"run": str(run_dir), "steps": result.step}
 
 
+def _distill_settings(plan: DemoPlan) -> str:
+    """The demo's trainer config as text, without the cohort path (part of the distil step's key)."""
+    from distill.config import demo_config, dump_config
+
+    return dump_config(demo_config("", optim={"steps": plan.steps}, train={"seed": plan.seed}))
+
+
 def _evaluate(cohort: Path, run_dir: Path, out: Path, console) -> dict:
     from mvbench.evaluate import run_evaluation
 
@@ -225,10 +232,12 @@ def demo(
     k2 = _key(k1, "calibrate", BOARD)
     steps.run(2, "calibrate each held-out session from its board videos", "calibrate", k2,
               lambda: _calibrate(cohort, console))
-    k3 = _key(k2, "reference")
+    from mvbench.evaluate.reference import ReferenceParams
+
+    k3 = _key(k2, "reference", ReferenceParams().method)  # a changed method is a new step
     steps.run(3, "robust reference triangulation (sapiens, calibrated rig)", "reference", k3,
               lambda: _reference(cohort, eval_dir / "cache", console))
-    k4 = _key(k1, "distill", plan.steps)
+    k4 = _key(k1, "distill", plan.steps, _distill_settings(plan))  # a changed objective is a new run
     steps.run(4, "distil the teacher into the base head (training infants)", "distill", k4,
               lambda: _distill(plan, cohort, run_dir, console))
     k5 = _key(k3, k4, "evaluate")
