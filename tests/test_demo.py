@@ -33,7 +33,8 @@ def test_quick_demo_end_to_end_and_cached_rerun(tmp_path, capsys):
     assert len(wide) == 6
     np.testing.assert_allclose(wide["sapiens"], 1.0)  # the reference against itself
     # the published objective (measured 2026-12-16, seed 0: body PCK@10 0.111 → 0.202, PA-MPJPE core11
-    # 21.7 → 16.3 mm, every infant better on both, Wilcoxon p = 0.031, the smallest p 6 pairs allow)
+    # 21.2 → 16.4 mm against the published-method reference; every infant better on both, Wilcoxon
+    # p = 0.031, the smallest p 6 pairs allow)
     assert 0.10 < wide["base"].median() < 0.125 and 0.18 < wide["distilled"].median() < 0.225
     assert (wide["distilled"] > wide["base"]).all()
     mm = per_infant[per_infant.metric == "pa_mpjpe_core11_mm"].pivot(index="subject", columns="model", values="value")
