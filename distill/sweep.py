@@ -14,7 +14,7 @@ on the config's cohort, and writes, from those results and the runs' own logs:
 ``OUT/runs/<run>/`` (config, logs, checkpoints), ``OUT/eval/`` (per_infant.csv …),
 ``OUT/report/`` (:func:`reports.write_report`: main table, paired tests, slope plots,
 ``ablation.md/.tex/.csv`` and the reported run's ``losses.md``), ``OUT/report/losses_<run>.md/.csv``
-(every run's loss composition, last validation step) and ``OUT/sweep.md`` (both tables together).
+(every run's loss composition at its last validation step; the CSV unrounded) and ``OUT/sweep.md`` (both tables together).
 A finished run (its final checkpoint present) is reused and an interrupted one resumed from its
 newest checkpoint, so an interrupted sweep continues.
 """
@@ -84,7 +84,7 @@ def sweep(cfg, out: str | os.PathLike, lambdas: Sequence[float] = (0.05, 0.005, 
     from mvbench.evaluate import run_evaluation
     from reports import write_report
     from reports.losses import loss_composition, loss_table, read_train_log
-    from reports.render import to_csv, to_markdown
+    from reports.render import to_markdown
 
     if not cfg.data.cohort:
         raise InputError(None, "[data] cohort is not set")
@@ -137,7 +137,7 @@ def sweep(cfg, out: str | os.PathLike, lambdas: Sequence[float] = (0.05, 0.005, 
         comp = loss_composition(read_train_log(rdir / "log.csv"), split="val")
         table = loss_table(comp)
         write_text(report_dir / f"losses_{name}.md", to_markdown(table))
-        write_text(report_dir / f"losses_{name}.csv", to_csv(table))
+        write_text(report_dir / f"losses_{name}.csv", comp.to_csv(index=False))  # unrounded
         md += [f"### {name}\n", to_markdown(table)]
     path = out / "sweep.md"
     write_text(path, "\n".join(md))

@@ -61,9 +61,9 @@ def test_sweep_end_to_end(tmp_path, capsys):
         last = max(int(r["step"]) for r in rows)
         logged = {r["term"]: float(r["value"]) for r in rows if int(r["step"]) == last and r["term"] != "total"}
         table = pd.read_csv(out / "report" / f"losses_{name}.csv")
-        body = table[table.iloc[:, 0] != "Total"]
-        assert body.iloc[:, 0].tolist() == list(logged)
-        assert [float(v) for v in body.iloc[:, 1]] == pytest.approx(list(logged.values()), rel=2e-3, abs=1e-3)
+        assert table["term"].tolist() == list(logged)
+        assert table["value"].tolist() == pytest.approx(list(logged.values()), rel=1e-6)
+        assert table["percent"].sum() == pytest.approx(100.0)
     text = (out / "sweep.md").read_text()
     assert "## Ablation" in text and "### lambda_0.05" in text and "1, 2, 0.8" in text
     # a second call reuses the finished runs
