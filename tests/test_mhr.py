@@ -1,0 +1,173 @@
+"""MHR in JAX (distill.mhr) against an independent numpy implementation of the official equations.
+
+The reference below is written from the official ``mhr`` package and ``pymomentum.torch.character``
+(read, not copied): quaternion composition for the skeleton (momentum's skeleton state), 4 × 4
+homogeneous matrices for skinning, a dense corrective matrix (as ``SparseLinear`` builds it), and
+a Python loop over joints — a different route to the same numbers.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from distill import mhr
+
+
+
+@pytest.fixture(autouse=True)
+def _x64():
+    """float64 for the exactness comparisons, without changing the process-wide default."""
+    from jax.experimental import enable_x64
+
+    with enable_x64():
+        yield
+
+
+# ---- the independent reference ------------------------------------------------------------------
+
+
+def _qmul(a, b):
+    """Hamilton product of (x, y, z, w) quaternions."""
+    av, aw, bv, bw = a[:3], a[3], b[:3], b[3]
+    return np.concatenate([aw * bv + bw * av + np.cross(av, bv), [aw * bw - av @ bv]])
+
+
+def _qaxis(axis, angle):
+    return np.concatenate([np.sin(angle / 2) * np.asarray(axis, float), [np.cos(angle / 2)]])
+
+
+def _qrot(q, v):
+    qv = np.concatenate([v, [0.0]])
+    conj = np.concatenate([-q[:3], [q[3]]])
+    return _qmul(_qmul(q, qv), conj)[:3]
+
+
+def _qmat(q):
+    return np.stack([_qrot(q, e) for e in np.eye(3)], 1)
+
+
+def reference_forward(a: dict, identity, model_params, expression, correctives=True):
+    """Numpy MHR: returns vertices [V,3] and joints [J,3], cm."""
+    J = len(a["parents"])
+    jp = (a["parameter_transform"].astype(float) @ model_params).reshape(J, 7)
+    gq, gt, gs = [None] * J, [None] * J, [None] * J
+    for j in range(J):
+        x, y, z = jp[j, 3:6]
+        qe = _qmul(_qaxis([0, 0, 1], z), _qmul(_qaxis([0, 1, 0], y), _qaxis([1, 0, 0], x)))
+        pre = a["joint_prerotations"][j].astype(float)
+        ql = _qmul(pre / np.linalg.norm(pre), qe)
+        tl = jp[j, :3] + a["joint_offsets"][j]
+        sl = 2.0 ** jp[j, 6]
+        p = a["parents"][j]
+        if p < 0:
+            gq[j], gt[j], gs[j] = ql, tl, sl
+        else:
+            gq[j] = _qmul(gq[p], ql)
+            gt[j] = gt[p] + gs[p] * _qrot(gq[p], tl)
+            gs[j] = gs[p] * sl
+    rest = a["base_shape"] + np.tensordot(identity, a["identity_basis"], 1) + np.tensordot(expression, a["expression_basis"], 1)
+    if correctives and "corr_components" in a:
+        feats = []
+        for j in range(2, J):
+            x, y, z = jp[j, 3:6]
+            cx, cy, cz, sx, sy, sz = np.cos(x), np.cos(y), np.cos(z), np.sin(x), np.sin(y), np.sin(z)
+            # batch6DFromXYZ's first two columns, minus the identity's
+            feats += [cy * cz - 1, cy * sz, -sy, -cx * sz + sx * sy * cz, cx * cz + sx * sy * sz - 1, sx * cy]
+        feats = np.asarray(feats)
+        H = a["corr_components"].shape[0]
+        W = np.zeros((H, 6 * (J - 2)))
+        W[a["corr_indices"][0], a["corr_indices"][1]] = a["corr_weights"]
+        hidden = np.maximum(W @ feats, 0.0)
+        lin = a["corr_components"].reshape(H, -1).T             # torch Linear weight [V·3, H]
+        rest = rest + (lin @ hidden).reshape(-1, 3)
+    M = []
+    for j in range(J):
+        G = np.eye(4)
+        G[:3, :3], G[:3, 3] = gs[j] * _qmat(gq[j]), gt[j]
+        ib = a["inverse_bind_pose"][j].astype(float)
+        B = np.eye(4)
+        B[:3, :3], B[:3, 3] = ib[7] * _qmat(ib[3:7] / np.linalg.norm(ib[3:7])), ib[:3]
+        M.append(G @ B)
+    M = np.stack(M)
+    hom = np.concatenate([rest, np.ones((len(rest), 1))], 1)
+    verts = np.zeros_like(rest)
+    for k in range(a["skin_indices"].shape[1]):
+        Mk = M[a["skin_indices"][:, k]]
+        verts += a["skin_weights"][:, k, None] * np.einsum("vab,vb->va", Mk, hom)[:, :3]
+    return verts, np.stack(gt)
+
+
+def _random_inputs(a, seed):
+    rng = np.random.default_rng(seed)
+    P = a["parameter_transform"].shape[1]
+    theta = rng.normal(0, 0.4, P)
+    theta[:3] = rng.normal(0, 5.0, 3)
+    theta[-12:] = rng.normal(0, 0.2, 12)
+    return (rng.normal(size=a["identity_basis"].shape[0]), theta, rng.normal(size=a["expression_basis"].shape[0]))
+
+
+@pytest.fixture(scope="module")
+def small():
+    return mhr.make_synthetic_asset(seed=3, n_joints=12, n_vertices=240, dtype=np.float64)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_forward_matches_numpy_reference(small, seed):
+    asset = mhr.make_asset(small, dtype=jnp.float64)
+    beta, theta, psi = _random_inputs(small, seed)
+    out = mhr.forward(asset, jnp.asarray(beta), jnp.asarray(theta), jnp.asarray(psi))
+    v_ref, j_ref = reference_forward(small, beta, theta, psi)
+    np.testing.assert_allclose(np.asarray(out.vertices), v_ref, atol=1e-5, rtol=0)
+    np.testing.assert_allclose(np.asarray(out.joints), j_ref, atol=1e-5, rtol=0)
+    # the correctives do something here (the comparison is not vacuous)
+    v_nc, _ = reference_forward(small, beta, theta, psi, correctives=False)
+    assert np.abs(v_ref - v_nc).max() > 0.1
+    out_nc = mhr.forward(asset, jnp.asarray(beta), jnp.asarray(theta), jnp.asarray(psi), correctives=False)
+    np.testing.assert_allclose(np.asarray(out_nc.vertices), v_nc, atol=1e-5, rtol=0)
+
+
+def test_rest_pose_is_base_shape(small):
+    """Zero parameters: the bind pose undoes the rest skeleton, so vertices = base shape."""
+    asset = mhr.make_asset(small, dtype=jnp.float64)
+    P = small["parameter_transform"].shape[1]
+    out = mhr.forward(asset, jnp.zeros(45), jnp.zeros(P), jnp.zeros(72))
+    np.testing.assert_allclose(np.asarray(out.vertices), small["base_shape"], atol=1e-9)
+
+
+def test_asset_roundtrip_and_jit_grad(small, tmp_path):
+    path = tmp_path / "mhr_small.npz"
+    mhr.save_asset(small, path)
+    asset = mhr.load_asset(path, dtype=jnp.float64)
+    assert asset.has_correctives and asset.n_keypoints == 308
+    beta, theta, psi = _random_inputs(small, 5)
+
+    def loss(th):
+        o = mhr.forward(asset, jnp.asarray(beta), th, jnp.asarray(psi))
+        return jnp.sum(mhr.keypoints(asset, o.vertices, o.joints) ** 2)
+
+    g = jax.jit(jax.grad(loss))(jnp.asarray(theta))
+    # finite differences on a few coordinates
+    rng = np.random.default_rng(0)
+    for i in rng.choice(theta.size, 5, replace=False):
+        e = np.zeros_like(theta)
+        e[i] = 1e-6
+        fd = (loss(jnp.asarray(theta + e)) - loss(jnp.asarray(theta - e))) / 2e-6
+        np.testing.assert_allclose(float(g[i]), float(fd), rtol=1e-4, atol=1e-4)
+    no_corr = mhr.load_asset(path, correctives=False)
+    assert not no_corr.has_correctives
+
+
+def test_load_rejects_bad_asset(small, tmp_path):
+    from mvbench.errors import InputError
+
+    bad = dict(small)
+    bad["skin_indices"] = bad["skin_indices"] + 100
+    mhr.save_asset(bad, tmp_path / "bad.npz")
+    with pytest.raises(InputError, match="skin index past the joints"):
+        mhr.load_asset(tmp_path / "bad.npz")
+    np.savez(tmp_path / "other.npz", x=np.zeros(3))
+    with pytest.raises(InputError, match="not an MHR asset"):
+        mhr.load_asset(tmp_path / "other.npz")
