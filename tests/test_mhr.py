@@ -20,9 +20,7 @@ from distill import mhr
 @pytest.fixture(autouse=True)
 def _x64():
     """float64 for the exactness comparisons, without changing the process-wide default."""
-    from jax.experimental import enable_x64
-
-    with enable_x64():
+    with jax.enable_x64(True):
         yield
 
 
