@@ -75,6 +75,11 @@ class BodyRig(eqx.Module):
     hand_joints: tuple = eqx.field(static=True)
     layout: ParamLayout = eqx.field(static=True)
     n_keypoints: int = eqx.field(static=True, default=308)
+    units = "mm"  # of :meth:`forward`'s outputs (the body-model interface, :mod:`distill.body_model`)
+
+    def forward(self, params) -> "BodyOutput":
+        """The body-model interface: same as :func:`forward`."""
+        return _forward_rig(self, params)
 
     @property
     def n_vertices(self) -> int:
@@ -175,12 +180,20 @@ def keypoints_from(rig: BodyRig, vertices, joints):
     return jax.ops.segment_sum(rig.kp_weights[:, None] * X[rig.kp_cols], rig.kp_rows, num_segments=rig.n_keypoints)
 
 
-def forward(rig: BodyRig, params) -> BodyOutput:
+def forward(rig, params) -> BodyOutput:
     """Parameter vector ``[P]`` (see :mod:`distill.params`) → posed body in the camera frame, mm.
 
+    ``rig`` is any body model (:class:`distill.body_model.BodyModel`); for a :class:`BodyRig` this is
+    the procedural forward below, for another body its own ``forward``.
     NaN in ``params`` propagates to the outputs; nothing is clamped except the 6D/sin-cos
     normalisations, which are safe at zero.
     """
+    if not isinstance(rig, BodyRig):
+        return rig.forward(params)
+    return _forward_rig(rig, params)
+
+
+def _forward_rig(rig: BodyRig, params) -> BodyOutput:
     L = rig.layout
     local_R, root_R, root_t, log_scale = decode_pose(rig, params)
     v_rest = (rig.template + jnp.einsum("s,svd->vd", params[L.slice("shape")], rig.shape_basis)

@@ -1,4 +1,4 @@
-"""Build the run's parts from a config: rigs, synthetic encoder, base head, teacher, feature source.
+"""Build the run's parts from a config: bodies, synthetic encoder, base head, teacher, feature source.
 
 Shared by the trainer and the model sources so that a checkpoint and ``--model base`` rebuild
 exactly the parts a run used. Rigs and the base head are cached per process (they are pure
@@ -45,11 +45,49 @@ def _base_head(spacing_mm, token_dim, encoder_seed, domain_shift, hidden, base_s
                          seed=base_seed)
 
 
+@functools.lru_cache(maxsize=2)
+def _sam3dbody(ckpt: str):
+    from distill.sam3dbody import load_checkpoint
+
+    return load_checkpoint(ckpt)
+
+
+@functools.lru_cache(maxsize=2)
+def _mhr_body(asset: str, ckpt: str | None):
+    from distill.sam3dbody import load_body_spec
+
+    return load_body_spec(asset, _sam3dbody(ckpt)[1] if ckpt else None)
+
+
+def _target(spec: str, cfg) -> str:
+    return str(cfg.resolve(spec.split(":", 1)[1]))
+
+
+def student_body(cfg):
+    """The student's body ``[model] body`` names (:mod:`distill.body_model`): the procedural rig
+    (:func:`student_rig`) or MHR with SAM 3D Body's buffers from ``[model] head`` (cached)."""
+    m = cfg.model
+    if m.body == "procedural":
+        return student_rig(float(cfg.data.mesh_spacing_mm))
+    ckpt = _target(m.head, cfg) if m.head.startswith("sam3dbody:") else None
+    return _mhr_body(_target(m.body, cfg), ckpt)
+
+
 def base_head_for(cfg):
-    """The pretrained base head of a config (deterministic; cached)."""
+    """The pretrained base head of a config (deterministic; cached): SAM 3D Body's own heads when
+    ``[model] head = "sam3dbody:CKPT"``, else the closed-form fit of :mod:`distill.base_head`."""
+    if cfg.model.head.startswith("sam3dbody:"):
+        return _sam3dbody(_target(cfg.model.head, cfg))[0]
     f = cfg.features
     return _base_head(float(cfg.data.mesh_spacing_mm), f.token_dim, f.encoder_seed, f.domain_shift, f.hidden,
                       cfg.train.base_seed)
+
+
+def token_dim(cfg) -> int:
+    """The pose-token width the student's head takes (SAM 3D Body's decoder width, or features.token_dim)."""
+    if cfg.model.head.startswith("sam3dbody:"):
+        return base_head_for(cfg).token_dim
+    return cfg.features.token_dim
 
 
 def make_features(cfg, rig):
@@ -62,11 +100,11 @@ def make_features(cfg, rig):
     if spec.startswith("cached:"):
         from distill.features.cached import CachedFeatures
 
-        return CachedFeatures(cfg.resolve(spec.split(":", 1)[1]), cfg.features.token_dim)
+        return CachedFeatures(cfg.resolve(spec.split(":", 1)[1]), token_dim(cfg))
     if spec.startswith("module:"):
         from distill.features.callable import load_callable
 
-        return load_callable(spec, cfg.features.token_dim)
+        return load_callable(spec, token_dim(cfg))
     raise InputError(None, f"unknown feature source {spec!r}")
 
 

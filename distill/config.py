@@ -160,7 +160,17 @@ class TeacherConfig:
     wrong_mask_rate: float = _f(0.03, lo=0.0, hi=1.0, doc="frames whose detector mask misses the infant")
 
 
+@dataclasses.dataclass
+class ModelConfig:
+    """The student: its body model and the head it starts from (:mod:`distill.body_model`)."""
+
+    body: str = _f("procedural", doc="procedural | mhr:ASSET_NPZ_OR_DIR (a converted MHR asset, `mvbench distill convert-mhr`)")
+    head: str = _f("fitted", doc="fitted (the closed-form base head of distill.base_head) | sam3dbody:CKPT "
+                                 "(SAM 3D Body's MHRHead.proj + camera head; needs body = mhr:…)")
+
+
 SECTIONS = {
+    "model": ModelConfig,
     "data": DataConfig,
     "loader": LoaderConfig,
     "gate": GateConfig,
@@ -176,6 +186,7 @@ SECTIONS = {
 class Config:
     """The whole trainer configuration (one attribute per TOML section)."""
 
+    model: ModelConfig = dataclasses.field(default_factory=ModelConfig)
     data: DataConfig = dataclasses.field(default_factory=DataConfig)
     loader: LoaderConfig = dataclasses.field(default_factory=LoaderConfig)
     gate: GateConfig = dataclasses.field(default_factory=GateConfig)
@@ -200,6 +211,10 @@ class Config:
             spec = d["data"][key]
             if spec.startswith("cached:"):
                 d["data"][key] = "cached:" + str(self.resolve(spec.split(":", 1)[1]).resolve())
+        for key, kind in (("body", "mhr"), ("head", "sam3dbody")):
+            spec = d["model"][key]
+            if spec.startswith(kind + ":"):
+                d["model"][key] = kind + ":" + str(self.resolve(spec.split(":", 1)[1]).resolve())
         return config_from_dict(d, path=None, base_dir=self.base_dir)
 
     def to_dict(self) -> dict:
@@ -295,6 +310,17 @@ def _check_cross(cfg: Config, path) -> None:
             raise InputError(path, f"data.{key} must be 'synthetic', 'cached:DIR' or 'module:pkg.mod:factory', got {spec!r}")
         if kind in ("cached", "module") and ":" not in spec:
             raise InputError(path, f"data.{key} = {spec!r} needs a target after ':'")
+    m = cfg.model
+    if m.body != "procedural" and not (m.body.startswith("mhr:") and len(m.body) > 4):
+        raise InputError(path, f"model.body must be 'procedural' or 'mhr:ASSET_NPZ_OR_DIR', got {m.body!r}")
+    if m.head != "fitted" and not (m.head.startswith("sam3dbody:") and len(m.head) > 10):
+        raise InputError(path, f"model.head must be 'fitted' or 'sam3dbody:CKPT', got {m.head!r}")
+    if (m.body == "procedural") != (m.head == "fitted"):
+        raise InputError(path, "model.body = 'mhr:…' goes with model.head = 'sam3dbody:CKPT' (SAM 3D Body's head drives "
+                               "MHR), and the procedural body with the fitted head")
+    if m.body != "procedural" and cfg.data.features == "synthetic":
+        raise InputError(path, "data.features = 'synthetic' encodes procedural-rig parameters; with model.body = "
+                               "'mhr:…' use cached:DIR or module:… pose tokens (e.g. distill.features.sam3dbody)")
     lo, hi = cfg.teacher.depth_scale_range
     if not 0 < lo <= hi:
         raise InputError(path, f"teacher.depth_scale_range must be 0 < low ≤ high, got {[lo, hi]}")

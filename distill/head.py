@@ -46,6 +46,14 @@ class PoseHead(eqx.Module):
         """``token [D]`` → ``params [P]``."""
         return self.init_offset + self.lin2(jax.nn.relu(self.lin1(token)))
 
+    @property
+    def token_dim(self) -> int:
+        return int(self.lin1.weight.shape[1])
+
+    @property
+    def hidden(self) -> int:
+        return int(self.lin1.weight.shape[0])
+
 
 def output_row_mask(layout: ParamLayout, train_shape_scale: bool) -> np.ndarray:
     """``[P]`` bool, True = trainable output row (False on shape and scale unless ``train_shape_scale``)."""
@@ -57,7 +65,10 @@ def output_row_mask(layout: ParamLayout, train_shape_scale: bool) -> np.ndarray:
 
 
 def trainable_mask(head: PoseHead, train_shape_scale: bool):
-    """A pytree shaped like ``head`` of bool arrays (True = may change)."""
+    """A pytree shaped like ``head`` of bool arrays (True = may change). A head of another class
+    (e.g. :class:`distill.sam3dbody.SAM3DHead`) provides its own ``trainable_mask``."""
+    if not isinstance(head, PoseHead):
+        return head.trainable_mask(train_shape_scale)
     rows = jnp.asarray(output_row_mask(head.layout, train_shape_scale))
     full = jax.tree_util.tree_map(lambda a: jnp.ones(a.shape, bool), eqx.filter(head, eqx.is_array))
     return eqx.tree_at(lambda h: (h.lin2.weight, h.lin2.bias, h.init_offset), full,

@@ -21,16 +21,27 @@ from mvbench.errors import InputError
 from mvbench.keypoints import KeypointSet
 
 
-def _predict(head, rig, tokens):
-    """``tokens [T, D]`` → camera-frame keypoints ``[T, 308, 3]`` mm (jit-compiled on first use)."""
+def _predict(head, rig, tokens, K_crop=None, crop_hw=None):
+    """``tokens [T, D]`` → camera-frame keypoints ``[T, 308, 3]`` mm (jit-compiled on first use).
+
+    A head with a camera of its own (SAM 3D Body's) resolves it for each frame's crop ``K_crop [T,3,3]``
+    of size ``crop_hw``."""
     import jax
 
     from distill.body import forward
 
+    def run(h, r, t, K, hw):
+        p = jax.vmap(h)(t)
+        if hasattr(h, "resolve_camera"):
+            p = jax.vmap(h.resolve_camera, in_axes=(0, 0, None))(p, K, hw)
+        return jax.vmap(lambda q: forward(r, q).keypoints)(p)
+
     global _predict_jit
     if _predict_jit is None:
-        _predict_jit = jax.jit(lambda h, r, t: jax.vmap(lambda p: forward(r, p).keypoints)(jax.vmap(h)(t)))
-    return _predict_jit(head, rig, tokens)
+        _predict_jit = jax.jit(run, static_argnums=4)
+    if K_crop is None:
+        K_crop = np.broadcast_to(np.eye(3, dtype=np.float32), (len(tokens), 3, 3))
+    return _predict_jit(head, rig, tokens, K_crop, None if crop_hw is None else tuple(int(x) for x in crop_hw))
 
 
 _predict_jit = None
@@ -49,7 +60,7 @@ class HeadSource:
 
         self.name = name
         self.head, self.cfg = head, cfg
-        self.rig = components.student_rig(float(cfg.data.mesh_spacing_mm))
+        self.rig = components.student_body(cfg)
         self._features = None
         self._key = fingerprint_key
 
@@ -86,7 +97,13 @@ class HeadSource:
         ok = np.all(np.isfinite(tok), axis=1)
         if not ok.any():
             return None
-        kp3d = np.asarray(_predict(self.head, self.rig, jnp.asarray(tok[ok])), np.float64)
+        K_crop, hw = None, None
+        if hasattr(self.head, "resolve_camera"):
+            from distill.crop import CropCamera
+
+            hw = tuple(int(x) for x in self.cfg.data.crop_hw)
+            K_crop = np.stack([CropCamera.from_bbox(b, np.asarray(cam.K), size=hw).K for b in bbox[ok]]).astype(np.float32)
+        kp3d = np.asarray(_predict(self.head, self.rig, jnp.asarray(tok[ok]), K_crop, hw), np.float64)
         uv = project_camera_frame(kp3d, np.asarray(cam.K), np.asarray(cam.dist))
         behind = kp3d[..., 2] <= 1.0
         uv[behind] = np.nan

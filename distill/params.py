@@ -26,7 +26,8 @@ class ParamLayout:
 
     Attributes:
         n_ball: 3-DoF joints (6D each); n_hinge: 1-DoF joints ((sin, cos) each); n_shape, n_scale,
-        n_hand (coefficients per hand), n_expr: coefficient counts.
+        n_hand (coefficients per hand), n_expr: coefficient counts; n_body_extra: raw entries at the
+        end of ``body_pose`` (SAM 3D Body's 6 joint translations; 0 for the procedural rig).
     """
 
     n_ball: int
@@ -35,9 +36,10 @@ class ParamLayout:
     n_scale: int
     n_hand: int
     n_expr: int
+    n_body_extra: int = 0
 
     def sizes(self) -> dict[str, int]:
-        return {"global_rot": 6, "body_pose": 6 * self.n_ball + 2 * self.n_hinge, "shape": self.n_shape,
+        return {"global_rot": 6, "body_pose": 6 * self.n_ball + 2 * self.n_hinge + self.n_body_extra, "shape": self.n_shape,
                 "scale": self.n_scale, "hands": 2 * self.n_hand, "expression": self.n_expr, "cam": 3}
 
     def slice(self, name: str) -> slice:
@@ -59,7 +61,7 @@ class ParamLayout:
     @classmethod
     def from_json(cls, s: str) -> "ParamLayout":
         d = json.loads(s)
-        return cls(**{f.name: int(d[f.name]) for f in dataclasses.fields(cls)})
+        return cls(**{f.name: int(d.get(f.name, f.default)) for f in dataclasses.fields(cls)})
 
 
 def split(layout: ParamLayout, params):

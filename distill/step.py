@@ -45,6 +45,8 @@ def batch_loss(head, rig, batch: dict, loss_cfg):
     from distill.losses import compute_losses
 
     params = jax.vmap(head)(batch["tokens"])
+    if hasattr(head, "resolve_camera"):   # SAM 3D Body's camera head: (s, tx, ty) → translation for the crop
+        params = jax.vmap(head.resolve_camera, in_axes=(0, 0, None))(params, batch["K"], batch["mask"].shape[-2:])
     labels = TeacherLabels(*(batch[k] for k in LABEL_FIELDS))
     terms = jax.vmap(lambda p, K, lab: compute_losses(rig, p, K, lab, loss_cfg))(params, batch["K"], labels)
     terms = {k: jnp.mean(v) for k, v in terms.items()}

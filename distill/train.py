@@ -161,14 +161,13 @@ def train(cfg: Config, run_dir: str | os.PathLike, *, steps: int | None = None, 
     if start is None:
         _atomic.write_text(run_dir / "config.toml", dump_config(cfg))
 
-    rig = components.student_rig(float(cfg.data.mesh_spacing_mm))
+    rig = components.student_body(cfg)
     features = components.make_features(cfg, rig)
     teacher = components.make_teacher(cfg)
     loader = OnlineLoader(cfg, load_cohort(cfg.resolve(cfg.data.cohort)), teacher, features)
     base = components.base_head_for(cfg)
-    if features.token_dim != base.lin1.weight.shape[1]:
-        raise InputError(None, f"feature source gives {features.token_dim}-d tokens; features.token_dim is "
-                               f"{base.lin1.weight.shape[1]}")
+    if features.token_dim != base.token_dim:
+        raise InputError(None, f"feature source gives {features.token_dim}-d tokens; the head takes {base.token_dim}")
     loss_cfg = core_loss_config(cfg)
     optimizer, train_step, eval_step = _steps(cfg, loss_cfg, base)
     weights = loss_weights(loss_cfg)
@@ -189,7 +188,7 @@ def train(cfg: Config, run_dir: str | os.PathLike, *, steps: int | None = None, 
         ckpt.save_run_checkpoint(run_dir, keep=cfg.train.keep_checkpoints, head=jax.device_get(h),
                                  opt_state=jax.device_get(t), step=s, config_text=dump_config(cfg),
                                  layout_json=rig.layout.to_json(), token_dim=features.token_dim,
-                                 hidden=int(h.lin1.weight.shape[0]), loader_state=loader.state_dict(),
+                                 hidden=int(h.hidden), loader_state=loader.state_dict(),
                                  extra=dict(counts=loader.counts, val_subjects=loader.val_subjects))
 
     val_terms, train_terms = {}, {}
