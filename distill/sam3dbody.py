@@ -409,14 +409,14 @@ def zero_pose_init() -> np.ndarray:
 
 
 def load_body_spec(asset_path: str | os.PathLike, buffers: Sam3dBuffers | None, dtype=jnp.float32) -> MHRBody:
-    """``mhr:PATH`` → an :class:`MHRBody` (PATH = an asset npz, or a folder holding ``mhr_lod1.npz``)."""
+    """``mhr:PATH`` → an :class:`MHRBody` (PATH = an asset npz, or a folder holding one named ``mhr*.npz``)."""
     from distill import mhr
 
     p = Path(asset_path)
     if p.is_dir():
-        cands = sorted(p.glob("mhr_lod*.npz"))
+        cands = sorted(p.glob("mhr*.npz"))
         if not cands:
-            raise InputError(p, "no converted MHR asset (mhr_lod*.npz) here; run `mvbench distill convert-mhr`")
+            raise InputError(p, "no converted MHR asset (mhr*.npz) here; run `mvbench distill convert-mhr`")
         p = cands[0]
     asset = mhr.load_asset(p, dtype=dtype)
     if buffers is None:

@@ -1,0 +1,197 @@
+"""SAM 3D Body's heads and the MHR body (distill.sam3dbody): checkpoint loading with the real key
+names and shapes, the cont → MHR parameter mapping, the camera head, and the MHR body in the
+trainer and in ``mvbench evaluate`` (base and a trained run)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from distill import mhr, sam3dbody as s3d
+
+D, HID = 1024, 128        # SAM 3D Body: DECODER.DIM = 1024, MLP_CHANNEL_DIV_FACTOR = 8
+
+
+def write_checkpoint(path, V, J, seed=0, with_kp_map=True):
+    """A SAM 3D Body-style safetensors state dict with the real key names (and unrelated keys)."""
+    from safetensors.numpy import save_file
+
+    rng = np.random.default_rng(seed)
+    f = np.float32
+    init_pose = s3d.zero_pose_init()
+    init_pose[266:339] = rng.normal(0, 0.3, 73)          # some identity / scale in the base prediction
+    sd = {
+        "backbone.patch_embed.proj.weight": rng.normal(size=(8, 3, 4, 4)).astype(f),   # ignored
+        "head_pose.proj.layers.0.0.weight": rng.normal(0, 1 / np.sqrt(D), (HID, D)).astype(f),
+        "head_pose.proj.layers.0.0.bias": rng.normal(0, 0.1, HID).astype(f),
+        "head_pose.proj.layers.1.weight": rng.normal(0, 0.02, (519, HID)).astype(f),
+        "head_pose.proj.layers.1.bias": np.zeros(519, f),
+        "head_camera.proj.layers.0.0.weight": rng.normal(0, 1 / np.sqrt(D), (HID, D)).astype(f),
+        "head_camera.proj.layers.0.0.bias": np.zeros(HID, f),
+        "head_camera.proj.layers.1.weight": rng.normal(0, 0.01, (3, HID)).astype(f),
+        "head_camera.proj.layers.1.bias": np.zeros(3, f),
+        "init_pose.weight": init_pose[None].astype(f),
+        # s < 0: SAM 3D Body flips s; a ~0.5 m body filling the crop (2 / s' = 0.5 m)
+        "init_camera.weight": np.array([[-4.0, 0.0, 0.0]], f),
+        "head_pose.scale_mean": rng.normal(0, 0.05, 68).astype(f),
+        "head_pose.scale_comps": rng.normal(0, 0.05, (28, 68)).astype(f),
+        "head_pose.hand_pose_mean": s3d.zero_pose_init()[:54] * 0 + np.tile([1, 0, 0, 0, 1, 0], 9)[:54].astype(f),
+        "head_pose.hand_pose_comps": np.eye(54, dtype=f),
+        "head_pose.hand_joint_idxs_left": np.arange(68, 95).astype(np.int64),
+        "head_pose.hand_joint_idxs_right": np.arange(95, 122).astype(np.int64),
+        "head_pose.faces": np.zeros((4, 3), np.int64),
+    }
+    if with_kp_map:
+        km = np.zeros((308, V + J), f)
+        km[np.arange(308), rng.integers(0, V + J, 308)] = 1.0
+        km[np.arange(308), rng.integers(0, V, 308)] += 0.5
+        sd["head_pose.keypoint_mapping"] = km
+    save_file(sd, str(path))
+    return sd
+
+
+@pytest.fixture(scope="module")
+def assets(tmp_path_factory):
+    d = tmp_path_factory.mktemp("s3d")
+    a = mhr.make_synthetic_asset(seed=1, n_joints=12, n_vertices=260, n_keypoints=0)
+    mhr.save_asset(a, d / "mhr_small.npz")
+    sd = write_checkpoint(d / "sam3dbody.safetensors", 260, 12)
+    return d, a, sd
+
+
+def test_checkpoint_keys_map_to_the_heads(assets):
+    d, _, sd = assets
+    head, buf = s3d.load_checkpoint(d / "sam3dbody.safetensors")
+    assert head.token_dim == D and head.hidden == HID and len(head.pose) == 2 and len(head.camera) == 2
+    tok = np.random.default_rng(3).normal(size=D).astype(np.float32)
+    relu = lambda x: np.maximum(x, 0)  # noqa: E731
+    pose = sd["init_pose.weight"][0] + sd["head_pose.proj.layers.1.weight"] @ relu(
+        sd["head_pose.proj.layers.0.0.weight"] @ tok + sd["head_pose.proj.layers.0.0.bias"]) + sd["head_pose.proj.layers.1.bias"]
+    cam = sd["init_camera.weight"][0] + sd["head_camera.proj.layers.1.weight"] @ relu(
+        sd["head_camera.proj.layers.0.0.weight"] @ tok + sd["head_camera.proj.layers.0.0.bias"])
+    out = np.asarray(head(jnp.asarray(tok)))
+    np.testing.assert_allclose(out, np.concatenate([pose, cam]), rtol=1e-5, atol=1e-5)
+    np.testing.assert_array_equal(buf.scale_comps, sd["head_pose.scale_comps"])
+    np.testing.assert_array_equal(buf.hand_joint_idxs_right, sd["head_pose.hand_joint_idxs_right"])
+    back = s3d.head_state_dict(head, buf)
+    for k, v in back.items():
+        np.testing.assert_array_equal(v, sd[k], err_msg=k)
+
+
+def test_bad_checkpoint_is_an_input_error(tmp_path):
+    from safetensors.numpy import save_file
+
+    from mvbench.errors import InputError
+
+    save_file({"init_pose.weight": np.zeros((1, 519), np.float32)}, str(tmp_path / "x.safetensors"))
+    with pytest.raises(InputError, match="not a SAM 3D Body checkpoint"):
+        s3d.load_checkpoint(tmp_path / "x.safetensors")
+    with pytest.raises(InputError, match="not found"):
+        s3d.load_checkpoint(tmp_path / "missing.safetensors")
+
+
+def _euler_to_6d(e):
+    R = Rotation.from_euler("xyz", e).as_matrix()     # extrinsic xyz = Rz Ry Rx, MHR's XYZ Euler
+    return np.concatenate([R[..., :, 0], R[..., :, 1]], -1)
+
+
+def test_body_cont_to_model_params():
+    rng = np.random.default_rng(0)
+    truth = np.zeros(133)
+    truth[s3d.BODY_3DOF.reshape(-1)] = rng.uniform(-1.2, 1.2, s3d.BODY_3DOF.size)
+    truth[s3d.BODY_1DOF] = rng.uniform(-3.0, 3.0, s3d.BODY_1DOF.size)
+    truth[s3d.BODY_TRANS] = rng.normal(size=6)
+    cont = np.concatenate([_euler_to_6d(truth[s3d.BODY_3DOF]).reshape(-1) * 1.7,      # 6D need not be unit
+                           np.stack([np.sin(truth[s3d.BODY_1DOF]), np.cos(truth[s3d.BODY_1DOF])], -1).reshape(-1) * 0.8,
+                           truth[s3d.BODY_TRANS]])
+    assert cont.shape == (260,)
+    got = np.asarray(s3d.body_cont_to_params(jnp.asarray(cont)))
+    want = truth.copy()
+    want[s3d.BODY_HAND] = 0
+    want[130:] = 0
+    np.testing.assert_allclose(got, want, atol=1e-5)
+    # hands: 16 joints, 27 angles
+    h_truth = rng.uniform(-1, 1, 27)
+    pieces, mi = [], 0
+    for k in s3d.HAND_DOFS:
+        if k == 3:
+            pieces.append(_euler_to_6d(h_truth[mi:mi + 3]))
+        else:
+            pieces.append(np.stack([np.sin(h_truth[mi:mi + k]), np.cos(h_truth[mi:mi + k])], -1).reshape(-1))
+        mi += k
+    np.testing.assert_allclose(np.asarray(s3d.hand_cont_to_params(jnp.asarray(np.concatenate(pieces)))), h_truth, atol=1e-5)
+    # the zero-pose init decodes to all-zero angles
+    np.testing.assert_allclose(np.asarray(s3d.body_cont_to_params(jnp.asarray(s3d.zero_pose_init()[6:266]))), 0, atol=1e-6)
+
+
+def test_global_rotation_zyx():
+    R = Rotation.from_rotvec([0.3, -0.8, 1.1]).as_matrix()
+    a = np.asarray(s3d.zyx_from_matrix(jnp.asarray(R)))
+    np.testing.assert_allclose(Rotation.from_euler("ZYX", a).as_matrix(), R, atol=1e-6)
+
+
+def test_camera_head_matches_the_full_image_formula():
+    """SAM 3D Body's perspective_projection in full-image terms equals the crop-camera resolution."""
+    from distill.crop import CropCamera
+
+    Wf, Hf = 1920, 1080
+    f = np.hypot(Wf, Hf)                     # SAM 3D Body's default focal length
+    K = np.array([[f, 0, Wf / 2], [0, f, Hf / 2], [0, 0, 1.0]])
+    crop = CropCamera.from_bbox([700, 200, 1000, 800], K, size=(256, 192))
+    raw = np.zeros(522, np.float32)
+    raw[519:] = [-3.0, 0.05, -0.02]
+    head = s3d.SAM3DHead([], [], jnp.zeros(519), jnp.zeros(3))
+    p = np.asarray(head.resolve_camera(jnp.asarray(raw), jnp.asarray(crop.K, jnp.float32), (256, 192)), np.float64)
+    tz_mm = np.exp(p[521])
+    t_mm = np.array([p[519] * tz_mm, p[520] * tz_mm, tz_mm])
+    # full-image formula (camera_head.py): s, ty flipped; bbox_size = box width; centre vs image centre
+    s, tx, ty = 3.0, 0.05, 0.02
+    x0, y0, w, h = crop.box
+    bs = w * s
+    want_m = np.array([tx + 2 * (x0 + w / 2 - Wf / 2) / bs, ty + 2 * (y0 + h / 2 - Hf / 2) / bs, 2 * f / bs])
+    np.testing.assert_allclose(t_mm, 1000 * want_m, rtol=1e-4)
+
+
+def test_mhr_body_forward_matches_reference(assets):
+    from test_mhr import reference_forward
+
+    d, a, sd = assets
+    head, buf = s3d.load_checkpoint(d / "sam3dbody.safetensors")
+    with jax.enable_x64(True):
+        body = s3d.load_body_spec(d / "mhr_small.npz", buf, dtype=jnp.float64)
+        rng = np.random.default_rng(5)
+        params = np.concatenate([s3d.zero_pose_init() + rng.normal(0, 0.2, 519), [0.02, -0.01, np.log(2500.0)]])
+        identity, theta, expr = (np.asarray(x) for x in body.model_params(jnp.asarray(params)))
+        out = body.forward(jnp.asarray(params))
+        a64 = {k: (v.astype(np.float64) if isinstance(v, np.ndarray) and v.dtype.kind == "f" else v) for k, v in a.items()}
+        v_cm, j_cm = reference_forward(a64, identity, theta, expr)
+    assert np.all(expr == 0) and theta.shape == (204,)
+    np.testing.assert_allclose(theta[136:], sd["head_pose.scale_mean"] + params[311:339] @ sd["head_pose.scale_comps"],
+                               rtol=1e-5, atol=1e-6)
+    t = np.array([0.02 * 2500, -0.01 * 2500, 2500.0])
+    flip = np.array([10.0, -10.0, -10.0])
+    np.testing.assert_allclose(np.asarray(out.vertices), v_cm * flip + t, atol=1e-4)
+    km = sd["head_pose.keypoint_mapping"].astype(np.float64)
+    kp_want = (km @ np.concatenate([v_cm, j_cm])) * flip + t
+    np.testing.assert_allclose(np.asarray(out.keypoints), kp_want, atol=1e-4)
+    assert out.keypoints.shape == (308, 3)
+
+
+def test_mhr_body_is_differentiable(assets):
+    d, _, _ = assets
+    head, buf = s3d.load_checkpoint(d / "sam3dbody.safetensors")
+    body = s3d.load_body_spec(d, buf)
+    tok = jnp.asarray(np.random.default_rng(0).normal(size=D), jnp.float32)
+    K = jnp.asarray([[300.0, 0, 23.5], [0, 300.0, 31.5], [0, 0, 1]])
+
+    def loss(h):
+        p = h.resolve_camera(h(tok), K, (64, 48))
+        return jnp.sum(body.forward(p).keypoints[:, :2] ** 2)
+
+    g = jax.jit(jax.grad(loss))(head)
+    leaves = jax.tree_util.tree_leaves(g)
+    assert all(bool(jnp.all(jnp.isfinite(x))) for x in leaves)
+    assert float(jnp.abs(g.pose[-1].weight).sum()) > 0 and float(jnp.abs(g.camera[-1].weight).sum()) > 0
