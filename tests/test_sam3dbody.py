@@ -195,3 +195,74 @@ def test_mhr_body_is_differentiable(assets):
     leaves = jax.tree_util.tree_leaves(g)
     assert all(bool(jnp.all(jnp.isfinite(x))) for x in leaves)
     assert float(jnp.abs(g.pose[-1].weight).sum()) > 0 and float(jnp.abs(g.camera[-1].weight).sum()) > 0
+
+
+@pytest.fixture(scope="module")
+def mhr_run(assets, tmp_path_factory):
+    """A 2-update run of the trainer with the MHR body and SAM 3D Body's head on cached tokens."""
+    from distill.config import demo_config, dump_config
+    from distill.features import write_tokens
+    from distill.train import train
+    from mvbench.cohort import load_cohort
+    from mvbench.synth import SynthConfig, write_cohort
+
+    d, _, _ = assets
+    root = tmp_path_factory.mktemp("mhr_run")
+    cohort = root / "cohort"
+    write_cohort(cohort, SynthConfig(subjects=1, train_subjects=2, frames=40, cameras=2, recordings_per_session=1,
+                                     seed=8), overwrite=True)
+    rng = np.random.default_rng(0)
+    for subject in load_cohort(cohort).subjects:
+        for rec in subject.recordings:
+            for cam in rec.session.rig().names:
+                fi = np.arange(40)
+                write_tokens(root / "tokens", rec, cam, fi, rng.normal(size=(40, D)).astype(np.float32))
+    cfg = demo_config(cohort, model={"body": f"mhr:{d / 'mhr_small.npz'}", "head": f"sam3dbody:{d / 'sam3dbody.safetensors'}"},
+                      data={"features": f"cached:{root / 'tokens'}", "crop_hw": [32, 24]},
+                      loader={"stride": 5, "recording_cap": 8},
+                      optim={"batch_size": 2, "steps": 2, "warmup_steps": 0, "lr": 1e-3},
+                      train={"val_every": 2, "val_batches": 1, "log_every": 1, "ckpt_every": 2, "progress": False})
+    cfg_path = root / "train.toml"
+    cfg_path.write_text(dump_config(cfg.absolute()))
+    res = train(cfg, root / "run")
+    return root, cohort, cfg, cfg_path, res
+
+
+@pytest.mark.slow
+def test_trainer_keeps_shape_scale_rows_bit_identical(mhr_run):
+    from distill import components
+
+    _, _, cfg, _, res = mhr_run
+    base = components.base_head_for(cfg.absolute())
+    assert isinstance(base, s3d.SAM3DHead) and isinstance(res.head, s3d.SAM3DHead)
+    ss = np.zeros(519, bool)
+    ss[266:339] = True
+    for name in ("weight", "bias"):
+        a, b = np.asarray(getattr(base.pose[-1], name)), np.asarray(getattr(res.head.pose[-1], name))
+        assert a[ss].tobytes() == b[ss].tobytes(), name
+        assert not np.array_equal(a[~ss], b[~ss]), name
+    assert np.asarray(base.init_pose)[ss].tobytes() == np.asarray(res.head.init_pose)[ss].tobytes()
+    assert not np.array_equal(np.asarray(base.camera[-1].weight), np.asarray(res.head.camera[-1].weight))
+    assert np.isfinite(res.train_terms["total"]) and np.isfinite(res.val_terms["total"])
+
+
+@pytest.mark.slow
+def test_evaluate_base_and_run_with_the_mhr_body(mhr_run):
+    from typer.testing import CliRunner
+
+    from mvbench.cli import app
+
+    root, cohort, _, cfg_path, _ = mhr_run
+    out = root / "eval"
+    r = CliRunner().invoke(app, ["evaluate", str(cohort), "--model",
+                                 f"base=module:distill.model_source:base_source:config={cfg_path}",
+                                 "--model", f"distilled={root / 'run'}", "--out", str(out), "--stride", "10",
+                                 "--no-progress"])
+    assert r.exit_code == 0, r.output
+    import csv
+
+    rows = list(csv.DictReader(open(out / "summary.csv")))
+    models = {row["model"] for row in rows}
+    assert {"base", "distilled"} <= models
+    vals = [float(row["median"]) for row in rows if row["model"] in ("base", "distilled") and row["median"] not in ("", "nan")]
+    assert vals and all(np.isfinite(vals))
