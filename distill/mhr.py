@@ -398,3 +398,22 @@ def _np_fk(parents, offsets, quats, jp):
         else:
             t[j], R[j], s[j] = t[p] + s[p] * R[p] @ tl, R[p] @ Rl, s[p] * sl
     return t, R, s
+
+
+def check_against_official(path: str | os.PathLike) -> dict:
+    """Compare the JAX forward with the official outputs stored in an asset by ``convert_mhr --check N``
+    (``check_identity/model_params/expression`` inputs, ``check_vertices/joints`` outputs, cm).
+
+    Returns:
+        dict with ``n`` (parameter sets), ``max_vertex_cm``, ``max_joint_cm``.
+    """
+    with np.load(path, allow_pickle=False) as z:
+        if "check_vertices" not in z.files:
+            raise InputError(path, "no official reference outputs here (convert with --check N)")
+        c = {k: np.asarray(z[k]) for k in z.files if k.startswith("check_")}
+    asset = load_asset(path)
+    fwd = jax.jit(jax.vmap(lambda b, t, e: forward(asset, b, t, e)[:2]))
+    v, j = fwd(jnp.asarray(c["check_identity"]), jnp.asarray(c["check_model_params"]), jnp.asarray(c["check_expression"]))
+    return {"n": int(c["check_vertices"].shape[0]),
+            "max_vertex_cm": float(np.max(np.abs(np.asarray(v) - c["check_vertices"]))),
+            "max_joint_cm": float(np.max(np.abs(np.asarray(j) - c["check_joints"])))}

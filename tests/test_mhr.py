@@ -169,3 +169,80 @@ def test_load_rejects_bad_asset(small, tmp_path):
     np.savez(tmp_path / "other.npz", x=np.zeros(3))
     with pytest.raises(InputError, match="not an MHR asset"):
         mhr.load_asset(tmp_path / "other.npz")
+
+
+def _official_like(a: dict):
+    """An object with the attribute paths of the official ``mhr.mhr.MHR`` module that convert_mhr reads
+    (numpy arrays in place of torch buffers): flattened skinning, blendshape columns in the transform."""
+    from types import SimpleNamespace as NS
+
+    V, K = a["skin_indices"].shape
+    keep = a["skin_weights"] > 0
+    vert = np.repeat(np.arange(V), K).reshape(V, K)[keep]
+    perm = np.random.default_rng(0).permutation(vert.size)             # any order of triplets
+    T = np.concatenate([a["parameter_transform"], np.zeros((a["parameter_transform"].shape[0], 117))], 1)
+    ct = NS(skeleton=NS(joint_parents=np.asarray(a["parents"]), joint_translation_offsets=a["joint_offsets"],
+                        joint_prerotations=a["joint_prerotations"]),
+            parameter_transform=NS(parameter_transform=T),
+            linear_blend_skinning=NS(inverse_bind_pose=a["inverse_bind_pose"],
+                                     skin_indices_flattened=a["skin_indices"][keep][perm],
+                                     skin_weights_flattened=a["skin_weights"][keep][perm],
+                                     vert_indices_flattened=vert[perm]),
+            blend_shape=NS(shape_vectors=np.concatenate([a["identity_basis"], a["expression_basis"]]),
+                           base_shape=a["base_shape"]),
+            mesh=NS(faces=a["faces"]))
+    H = a["corr_components"].shape[0]
+    layers = [NS(sparse_indices=a["corr_indices"], sparse_weight=a["corr_weights"]), None,
+              NS(weight=a["corr_components"].reshape(H, -1).T)]
+    return NS(character_torch=ct, pose_correctives_model=NS(pose_dirs_predictor=layers))
+
+
+def test_convert_extract_reproduces_the_asset(small, tmp_path):
+    from distill.convert_mhr import extract
+
+    a = dict(small)
+    a["parents"] = np.asarray(a["parents"])
+    arrays = extract(_official_like(a), lod=1)
+    assert arrays["parameter_transform"].shape == small["parameter_transform"].shape
+    mhr.save_asset(arrays, tmp_path / "conv.npz")
+    conv = mhr.load_asset(tmp_path / "conv.npz", dtype=jnp.float64)
+    orig = mhr.make_asset(small, dtype=jnp.float64)
+    beta, theta, psi = _random_inputs(small, 9)
+    args = (jnp.asarray(beta), jnp.asarray(theta), jnp.asarray(psi))
+    np.testing.assert_allclose(np.asarray(mhr.forward(conv, *args).vertices), np.asarray(mhr.forward(orig, *args).vertices),
+                               atol=1e-5)
+
+
+def test_check_mhr_cli(small, tmp_path):
+    from typer.testing import CliRunner
+
+    from mvbench.cli import app
+
+    a = dict(small)
+    rng = np.random.default_rng(1)
+    ins = [_random_inputs(small, s) for s in range(3)]
+    outs = [reference_forward(small, *x) for x in ins]
+    a.update(check_identity=np.stack([x[0] for x in ins]), check_model_params=np.stack([x[1] for x in ins]),
+             check_expression=np.stack([x[2] for x in ins]), check_vertices=np.stack([o[0] for o in outs]),
+             check_joints=np.stack([o[1] for o in outs]))
+    mhr.save_asset(a, tmp_path / "ok.npz")
+    r = CliRunner().invoke(app, ["distill", "check-mhr", str(tmp_path / "ok.npz")])
+    assert r.exit_code == 0 and "OK" in r.output, r.output
+    a["check_vertices"] = a["check_vertices"] + rng.normal(0, 0.01, a["check_vertices"].shape)
+    mhr.save_asset(a, tmp_path / "bad.npz")
+    r = CliRunner().invoke(app, ["distill", "check-mhr", str(tmp_path / "bad.npz")])
+    assert r.exit_code == 1 and "MISMATCH" in r.output
+
+
+def test_convert_mhr_cli_without_official_packages(tmp_path, capsys):
+    """Here (Python 3.11, no pymomentum) the command says where to run the standalone script."""
+    from mvbench.cli import main
+
+    try:
+        import mhr.mhr  # noqa: F401
+        pytest.skip("the official packages are installed here")
+    except ImportError:
+        pass
+    code = main(["distill", "convert-mhr", str(tmp_path), "--lod", "1", "--out", str(tmp_path / "x.npz")])
+    assert code == 2 and "convert_mhr.py standalone" in capsys.readouterr().err
+    assert not (tmp_path / "x.npz").exists()

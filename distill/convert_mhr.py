@@ -1,0 +1,170 @@
+"""Convert the official MHR assets to mvbench's ``.npz`` (:mod:`distill.mhr`); runnable standalone.
+
+The official reader needs ``mhr`` + ``pymomentum-cpu`` (+ torch), and pymomentum publishes wheels
+for CPython ≥ 3.12 only, so this file imports nothing from mvbench and needs only those packages
+and numpy. Run it once in such an environment::
+
+    python -m venv mhr-env && mhr-env/bin/pip install mhr pymomentum-cpu torch numpy
+    mhr-env/bin/python distill/convert_mhr.py ASSET_DIR --lod 1 --out mhr_lod1.npz \\
+        [--sam3dbody SAM3DBODY_CKPT] [--check 8]
+
+(``mvbench distill convert-mhr`` runs the same code where the official packages import.)
+``ASSET_DIR`` holds ``compact_v6_1.model``, ``lod{N}.fbx``, ``corrective_blendshapes_lod{N}.npz``
+and ``corrective_activation.npz`` (the gated download). The arrays are read from the official
+``MHR`` module's own buffers — the ones its forward uses: ``character_torch.skeleton``
+(offsets, pre-rotations, parents), ``parameter_transform`` (its 204 model-parameter columns; the
+117 blendshape columns the official forward pads with zeros are dropped), ``linear_blend_skinning``
+(inverse bind pose as a skeleton state, the flattened skin weights regrouped per vertex),
+``blend_shape`` (base shape; the first 45 shape vectors are identity, the next 72 expression),
+``mesh.faces`` and ``pose_correctives_model.pose_dirs_predictor`` (sparse layer indices and
+weights; the final linear layer as ``[H, V, 3]`` components).
+
+``--sam3dbody CKPT`` adds SAM 3D Body's keypoint map (sparse) and its scale / hand PCA buffers
+(``s3d_*`` keys), so the MHR body needs no checkpoint at run time. ``--check N`` runs the official
+forward on N random parameter sets and stores inputs and outputs (``check_*`` keys), which
+``mvbench distill check-mhr OUT.npz`` compares with the JAX forward.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+N_IDENTITY, N_EXPRESSION = 45, 72
+_S3D = ("scale_mean", "scale_comps", "hand_pose_mean", "hand_pose_comps", "hand_joint_idxs_left",
+        "hand_joint_idxs_right")
+
+
+def _np(x) -> np.ndarray:
+    return np.asarray(x.detach().cpu().numpy() if hasattr(x, "detach") else x)
+
+
+def regroup_skinning(joint_idx, weights, vert_idx, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
+    """Flattened ``(joint, weight, vertex)`` triplets → ``[V, K]`` indices and weights (zero padded)."""
+    joint_idx, weights, vert_idx = (np.asarray(a).reshape(-1) for a in (joint_idx, weights, vert_idx))
+    order = np.argsort(vert_idx, kind="stable")
+    v = vert_idx[order]
+    counts = np.bincount(v, minlength=n_vertices)
+    start = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    rank = np.arange(len(v)) - start[v]
+    K = max(int(counts.max(initial=1)), 1)
+    idx = np.zeros((n_vertices, K), np.int64)
+    w = np.zeros((n_vertices, K), np.float32)
+    idx[v, rank] = joint_idx[order]
+    w[v, rank] = weights[order]
+    return idx, w
+
+
+def extract(model, lod: int) -> dict:
+    """Arrays of an official ``mhr.mhr.MHR`` module (see the module docstring)."""
+    ct = model.character_torch
+    sk, lbs, bs = ct.skeleton, ct.linear_blend_skinning, ct.blend_shape
+    parents = _np(sk.joint_parents).astype(np.int64)
+    J = parents.shape[0]
+    parents = np.where((parents < 0) | (parents >= J), -1, parents)
+    T = _np(ct.parameter_transform.parameter_transform).astype(np.float32)
+    n_blend = N_IDENTITY + N_EXPRESSION
+    shapes = _np(bs.shape_vectors).astype(np.float32)
+    if shapes.shape[0] != n_blend:
+        raise ValueError(f"expected {n_blend} blendshapes, got {shapes.shape[0]}")
+    base = _np(bs.base_shape).astype(np.float32)
+    V = base.shape[0]
+    sidx, sw = regroup_skinning(_np(lbs.skin_indices_flattened), _np(lbs.skin_weights_flattened),
+                                _np(lbs.vert_indices_flattened), V)
+    out = dict(parents=parents, joint_offsets=_np(sk.joint_translation_offsets).astype(np.float32),
+               joint_prerotations=_np(sk.joint_prerotations).astype(np.float32),
+               parameter_transform=T[:, : T.shape[1] - n_blend], inverse_bind_pose=_np(lbs.inverse_bind_pose).astype(np.float32),
+               skin_indices=sidx, skin_weights=sw, base_shape=base, identity_basis=shapes[:N_IDENTITY],
+               expression_basis=shapes[N_IDENTITY:], faces=_np(ct.mesh.faces).astype(np.int64), lod=np.int64(lod))
+    pc = model.pose_correctives_model
+    if pc is not None:
+        sparse, dense = pc.pose_dirs_predictor[0], pc.pose_dirs_predictor[2]
+        W = _np(dense.weight).astype(np.float32)                     # [V·3, H]
+        out["corr_indices"] = _np(sparse.sparse_indices).astype(np.int64)
+        out["corr_weights"] = _np(sparse.sparse_weight).astype(np.float32)
+        out["corr_components"] = np.ascontiguousarray(W.T.reshape(W.shape[1], V, 3))
+    return out
+
+
+def sam3dbody_arrays(path) -> dict:
+    """Keypoint map (sparse) and ``s3d_*`` buffers from a SAM 3D Body checkpoint (safetensors or torch)."""
+    p = Path(path)
+    if p.suffix == ".safetensors":
+        from safetensors.numpy import load_file
+
+        sd = dict(load_file(str(p)))
+    else:
+        import torch
+
+        obj = torch.load(str(p), map_location="cpu", weights_only=True)
+        for key in ("state_dict", "model"):
+            if isinstance(obj, dict) and isinstance(obj.get(key), dict):
+                obj = obj[key]
+        sd = {k: _np(v) for k, v in obj.items() if hasattr(v, "detach")}
+    for pre in ("module.", "model."):
+        if sd and all(k.startswith(pre) for k in sd):
+            sd = {k[len(pre):]: v for k, v in sd.items()}
+    out = {f"s3d_{n}": np.asarray(sd[f"head_pose.{n}"]) for n in _S3D}
+    km = np.asarray(sd["head_pose.keypoint_mapping"], np.float32)
+    r, c = np.nonzero(km)
+    out.update(kp_rows=r.astype(np.int64), kp_cols=c.astype(np.int64), kp_weights=km[r, c],
+               n_keypoints=np.int64(km.shape[0]))
+    return out
+
+
+def official_check(model, n: int, seed: int = 0) -> dict:
+    """Official forward on ``n`` random parameter sets: inputs and outputs (cm)."""
+    import torch
+
+    rng = np.random.default_rng(seed)
+    P = model.character_torch.parameter_transform.parameter_transform.shape[1] - N_IDENTITY - N_EXPRESSION
+    ident = rng.normal(0, 1.0, (n, N_IDENTITY)).astype(np.float32)
+    theta = rng.normal(0, 0.3, (n, P)).astype(np.float32)
+    theta[:, :3] = rng.normal(0, 10.0, (n, 3))
+    theta[:, P - 68:] = rng.normal(0, 0.1, (n, 68))
+    expr = rng.normal(0, 0.5, (n, N_EXPRESSION)).astype(np.float32)
+    with torch.no_grad():
+        verts, skel = model(torch.from_numpy(ident), torch.from_numpy(theta), torch.from_numpy(expr))
+    return dict(check_identity=ident, check_model_params=theta, check_expression=expr,
+                check_vertices=_np(verts).astype(np.float32), check_joints=_np(skel)[..., :3].astype(np.float32))
+
+
+def convert(asset_dir, lod: int = 1, out="mhr_lod1.npz", sam3dbody=None, check: int = 0) -> Path:
+    """Read the official assets in ``asset_dir`` and write ``out`` (atomically). Returns ``out``."""
+    import torch
+    from mhr.mhr import MHR
+
+    model = MHR.from_files(folder=Path(asset_dir), device=torch.device("cpu"), lod=lod, wants_pose_correctives=True)
+    arrays = extract(model, lod)
+    if sam3dbody:
+        arrays.update(sam3dbody_arrays(sam3dbody))
+    if check:
+        arrays.update(official_check(model, check))
+    arrays["format"], arrays["format_version"] = np.asarray("mhr-npz"), np.int64(1)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".tmp.npz")
+    np.savez(tmp, **arrays)
+    os.replace(tmp, out)
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description="Convert the official MHR assets to mvbench's npz.")
+    ap.add_argument("asset_dir")
+    ap.add_argument("--lod", type=int, default=1)
+    ap.add_argument("--out", default=None, help="default: mhr_lod{LOD}.npz")
+    ap.add_argument("--sam3dbody", default=None, help="SAM 3D Body checkpoint: add its keypoint map and PCA buffers")
+    ap.add_argument("--check", type=int, default=8, help="random official forwards stored for `mvbench distill check-mhr`")
+    a = ap.parse_args(argv)
+    out = convert(a.asset_dir, a.lod, a.out or f"mhr_lod{a.lod}.npz", a.sam3dbody, a.check)
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
