@@ -5,12 +5,16 @@ Measures, for the jit-compiled gradient of the total loss with respect to the bo
 default) and the compiled step's memory analysis at several batch sizes, from which the per-sample
 memory (slope) and the largest batch a 40 GB accelerator holds are derived.
 
-Usage: ``python benchmarks/render.py [--patch 8] [--batches 1 2 4] [--reps 3] [--rig lod1|infant]``
+``--rig mhr`` is the MHR body (:class:`distill.sam3dbody.MHRBody`) on a synthetic asset of LOD1 sizes with
+the pose correctives on (:func:`distill.mhr.make_lod1_sized_asset`), driven by SAM 3D Body's 522-vector.
+
+Usage: ``python benchmarks/render.py [--patch 8] [--batches 1 2 4] [--reps 3] [--rig lod1|infant|mhr]``
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import time
 
@@ -27,12 +31,27 @@ from distill.rig_infant import infant_rig
 SIZE = (256, 192)
 
 
+@functools.lru_cache(maxsize=1)
+def mhr_body():
+    from distill import mhr, sam3dbody
+
+    return sam3dbody.make_body(mhr.make_asset(mhr.make_lod1_sized_asset()), sam3dbody.synthetic_buffers())
+
+
 def setup(rig_name: str, batch: int, cfg: LossConfig, seed: int = 0):
-    rig = make_lod1_sized_rig() if rig_name == "lod1" else infant_rig()
-    tz = 2500.0 if rig_name == "lod1" else 1100.0
+    if rig_name == "mhr":
+        from distill.sam3dbody import zero_pose_init
+
+        rig = mhr_body()
+    else:
+        rig = make_lod1_sized_rig() if rig_name == "lod1" else infant_rig()
+    tz = 2500.0 if rig_name in ("lod1", "mhr") else 1100.0
     f = SIZE[0] * tz / 900.0
     K = jnp.array([[f, 0, (SIZE[1] - 1) / 2], [0, f, (SIZE[0] - 1) / 2], [0, 0, 1.0]], jnp.float32)
-    p0 = jnp.asarray(rest_params(rig, tz), jnp.float32)
+    if rig_name == "mhr":
+        p0 = jnp.asarray(np.concatenate([zero_pose_init(), [0.0, 0.0, np.log(tz)]]), jnp.float32)
+    else:
+        p0 = jnp.asarray(rest_params(rig, tz), jnp.float32)
     key = jax.random.PRNGKey(seed)
     params = p0 + 0.02 * jax.random.normal(key, (batch, p0.shape[0]))
     out = forward(rig, p0)
@@ -53,7 +72,7 @@ def make_step(cfg: LossConfig):
 
 def main(argv=None):
     ap = argparse.ArgumentParser()
-    ap.add_argument("--rig", default="lod1", choices=["lod1", "infant"])
+    ap.add_argument("--rig", default="lod1", choices=["lod1", "infant", "mhr"])
     ap.add_argument("--patch", type=int, default=8)
     ap.add_argument("--batches", type=int, nargs="+", default=[1, 2, 4])
     ap.add_argument("--reps", type=int, default=3)
@@ -64,6 +83,10 @@ def main(argv=None):
     rows = []
     for b in a.batches:
         rig, K, params, labels = setup(a.rig, b, cfg)
+        if b == a.batches[0]:
+            leaves = jax.tree_util.tree_leaves(rig)
+            print(json.dumps({"rig": a.rig, "vertices": int(rig.faces.max()) + 1, "faces": int(rig.faces.shape[0]),
+                              "body_mb": sum(x.size * x.dtype.itemsize for x in leaves) / 2**20}))
         compiled = step.lower(params, rig, K, labels).compile()
         mem = compiled.memory_analysis()
         t0 = time.perf_counter()

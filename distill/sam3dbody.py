@@ -423,3 +423,31 @@ def load_body_spec(asset_path: str | os.PathLike, buffers: Sam3dBuffers | None, 
         with np.load(p, allow_pickle=False) as z:
             buffers = buffers_from_npz(z)
     return make_body(asset, buffers, dtype)
+
+
+def synthetic_buffers(seed: int = 0) -> Sam3dBuffers:
+    """Random SAM 3D Body buffers of the real shapes (benchmarks and tests): scale PCA around 0,
+    the hand PCA = identity around the zero hand pose, hands written at pose parameters 68–121."""
+    rng = np.random.default_rng(seed)
+    hand0 = np.zeros(54, np.float32)
+    i = 0
+    for k in HAND_DOFS:
+        hand0[i:i + 2 * k] = [1, 0, 0, 0, 1, 0] if k == 3 else np.tile([0.0, 1.0], k)
+        i += 2 * k
+    return Sam3dBuffers(np.zeros(68, np.float32), rng.normal(0, 0.05, (28, 68)).astype(np.float32), hand0,
+                        np.eye(54, dtype=np.float32), np.arange(68, 95), np.arange(95, 122))
+
+
+def synthetic_head(token_dim: int = 1024, seed: int = 0, f_over_w: float = 1.5, tz_m: float = 2.5) -> SAM3DHead:
+    """A randomly initialised SAM 3D Body head of the real shapes (``hidden = token_dim // 8``), its
+    initial estimate the zero pose at ``tz_m`` for a crop with ``f / W = f_over_w`` (benchmarks)."""
+    k = jax.random.split(jax.random.PRNGKey(seed), 4)
+    h = token_dim // 8
+
+    def lin(key, i, o, scale):
+        m = eqx.nn.Linear(i, o, key=key)
+        return eqx.tree_at(lambda l: (l.weight, l.bias), m, (m.weight * scale, jnp.zeros(o)))
+
+    cam0 = jnp.asarray([-2.0 * f_over_w / tz_m, 0.0, 0.0])     # s' = −s = 2 f / (W tz)
+    return SAM3DHead([lin(k[0], token_dim, h, 1.0), lin(k[1], h, N_POSE, 1e-2)],
+                     [lin(k[2], token_dim, h, 1.0), lin(k[3], h, 3, 1e-3)], jnp.asarray(zero_pose_init()), cam0)
