@@ -54,6 +54,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from distill.body import _levels
 from mvbench._atomic import save_npz
 from mvbench.errors import InputError
 
@@ -221,13 +222,6 @@ class MHROutput(NamedTuple):
     joint_rotations: jax.Array
     joint_scales: jax.Array
     joint_params: jax.Array
-
-
-def _levels(parents: tuple) -> list[np.ndarray]:
-    depth = [0] * len(parents)
-    for j, p in enumerate(parents):
-        depth[j] = 0 if p < 0 else depth[p] + 1
-    return [np.array([j for j in range(len(parents)) if depth[j] == d]) for d in range(1, max(depth, default=0) + 1)]
 
 
 def skeleton_state(asset: MHRAsset, joint_params):
