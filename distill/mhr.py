@@ -249,7 +249,10 @@ def pose_correctives(asset: MHRAsset, joint_params):
     out, inp = asset.corr_indices[0], asset.corr_indices[1]
     H = asset.corr_components.shape[0]
     h = jax.nn.relu(jax.ops.segment_sum(asset.corr_weights * f[inp], out, num_segments=H))
-    return jnp.einsum("h,hvd->vd", h, asset.corr_components)
+    # one [H] × [H, V·3] product (a reshape of the contiguous components is free); the 3-index einsum
+    # made XLA copy the whole component tensor in the backward pass (measured: 642 MB temp, ~50× slower)
+    C = asset.corr_components
+    return (h @ C.reshape(C.shape[0], -1)).reshape(C.shape[1], 3)
 
 
 def skin(asset: MHRAsset, rest_vertices, t, R, s):
