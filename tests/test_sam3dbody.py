@@ -266,3 +266,24 @@ def test_evaluate_base_and_run_with_the_mhr_body(mhr_run):
     assert {"base", "distilled"} <= models
     vals = [float(row["median"]) for row in rows if row["model"] in ("base", "distilled") and row["median"] not in ("", "nan")]
     assert vals and all(np.isfinite(vals))
+
+
+def test_model_section_is_validated(tmp_path):
+    from distill.config import Config, load_config
+    from mvbench.errors import InputError
+
+    assert Config().model.body == "procedural" and Config().model.head == "fitted"
+    bad = {
+        'body = "mhr:x.npz"\n': "goes with model.head",
+        'body = "smplx"\nhead = "fitted"\n': "model.body must be",
+        'body = "mhr:x.npz"\nhead = "sam3dbody:c.safetensors"\n': "data.features = 'synthetic'",
+    }
+    for text, msg in bad.items():
+        p = tmp_path / "c.toml"
+        p.write_text("[model]\n" + text)
+        with pytest.raises(InputError, match=msg):
+            load_config(p)
+    p.write_text('[model]\nbody = "mhr:a/x.npz"\nhead = "sam3dbody:c.safetensors"\n[data]\nfeatures = "cached:tok"\n')
+    cfg = load_config(p).absolute()
+    assert cfg.model.body == f"mhr:{(tmp_path / 'a/x.npz').resolve()}"
+    assert cfg.model.head == f"sam3dbody:{(tmp_path / 'c.safetensors').resolve()}"
