@@ -105,7 +105,7 @@ class HeadSource:
             K_crop = np.stack([CropCamera.from_bbox(b, np.asarray(cam.K), size=hw).K for b in bbox[ok]]).astype(np.float32)
         kp3d = np.asarray(_predict(self.head, self.rig, jnp.asarray(tok[ok]), K_crop, hw), np.float64)
         uv = project_camera_frame(kp3d, np.asarray(cam.K), np.asarray(cam.dist))
-        behind = kp3d[..., 2] <= 1.0
+        behind = ~(kp3d[..., 2] > 1.0)          # also NaN (a frame without a crop box for the camera head)
         uv[behind] = np.nan
         conf = np.where(behind, 0.0, 1.0)[..., None]
         return KeypointSet(np.concatenate([uv, conf], -1).astype(np.float32), fi[ok], "goliath308",
