@@ -153,9 +153,10 @@ def _reference(cohort: Path, cache: Path, console) -> dict:
             errs.append(np.linalg.norm(est - kp[pos[hit]][:, core13], axis=-1).ravel())
     e = np.concatenate(errs)
     e = e[np.isfinite(e)]
-    out = {"median_mm": float(np.median(e)), "mean_mm": float(np.mean(e)), "p95_mm": float(np.percentile(e, 95))}
+    out = {"median_mm": float(np.median(e)), "mean_mm": float(np.mean(e)), "p95_mm": float(np.percentile(e, 95)),
+           "method": ReferenceParams().method}
     console.print(f"   reference vs ground truth (core13): median {out['median_mm']:.1f} mm, mean {out['mean_mm']:.1f} mm, "
-                  f"95th percentile {out['p95_mm']:.1f} mm")
+                  f"95th percentile {out['p95_mm']:.1f} mm ({out['method']})")
     return out
 
 
@@ -167,7 +168,7 @@ def _distill(plan: DemoPlan, cohort: Path, run_dir: Path, console) -> dict:
     cfg = demo_config(cohort, optim={"steps": plan.steps}, train={"seed": plan.seed})
     run_dir.mkdir(parents=True, exist_ok=True)
     _atomic.write_text(run_dir / "demo_config.toml", dump_config(cfg))
-    result = train(cfg, run_dir, progress=True)
+    result = train(cfg, run_dir, progress=True, force=True)  # the demo's own folder: a rerun redoes the step
     console.print(f"   {result.step} steps; final validation loss {result.val_terms.get('total', float('nan')):.4g}")
     return {"run": str(run_dir), "steps": result.step}
 

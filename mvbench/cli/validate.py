@@ -20,8 +20,9 @@ def validate(
 
     from mvbench.image_checks import image_warnings
 
-    c = load_cohort(cohort)
-    problems = validate_cohort(c, sources=source or None)
+    problems = []
+    c = load_cohort(cohort, tree_problems=problems)
+    problems += validate_cohort(c, sources=source or None)
     for p in problems:
         typer.echo(str(p), err=True)
     warnings = image_warnings(c, sources=source or None)
