@@ -6,7 +6,6 @@ An interrupted run never leaves a truncated output that a later run would trust 
 from __future__ import annotations
 
 import contextlib
-import io
 import os
 import tempfile
 from pathlib import Path
@@ -47,6 +46,5 @@ def save_npz(path: str | os.PathLike, *, compressed: bool = True, **arrays) -> N
     """``np.savez_compressed`` (or ``np.savez`` with ``compressed=False``, much faster for noisy
     float data that barely compresses) to ``path`` atomically (the name is kept exactly, no
     ``.npz`` added)."""
-    buf = io.BytesIO()
-    (np.savez_compressed if compressed else np.savez)(buf, **arrays)
-    write_bytes(path, buf.getvalue())
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:  # straight to the file: no in-memory copy
+        (np.savez_compressed if compressed else np.savez)(fh, **arrays)

@@ -47,9 +47,12 @@ class Recording:
     def video_path(self, camera: str) -> Path:
         return self.path / "videos" / f"{camera}.mp4"
 
-    def load(self, source: str, camera: str) -> KeypointSet:
-        """Read one camera's keypoints of ``source``; :class:`InputError` naming the file if bad."""
-        return read_keypoints(self.keypoint_path(source, camera))
+    def load(self, source: str, camera: str, frames=None, stride: int | None = None) -> KeypointSet:
+        """Read one camera's keypoints of ``source``; :class:`InputError` naming the file if bad.
+
+        ``frames`` / ``stride``: only those frames (see :func:`mvbench.keypoints.read_keypoints`).
+        """
+        return read_keypoints(self.keypoint_path(source, camera), frames=frames, stride=stride)
 
     @property
     def ground_truth_path(self) -> Path:

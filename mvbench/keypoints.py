@@ -20,7 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mvbench import _atomic
+from mvbench import _atomic, _packing
+from mvbench._npz import NpzMembers, rows_of
 from mvbench.errors import InputError
 from mvbench.layouts import LAYOUTS
 
@@ -66,9 +67,7 @@ def validate(kp: KeypointSet, path: str | Path | None = None) -> None:
     fi = kp.frame_index
     if fi.ndim != 1 or fi.shape[0] != k.shape[0]:
         raise InputError(path, f"'frame_index' must be ({k.shape[0]},), got {fi.shape}")
-    if fi.size > 1 and np.any(np.diff(fi) <= 0):
-        bad = int(np.argmax(np.diff(fi) <= 0))
-        raise InputError(path, f"frame_index not strictly increasing at position {bad + 1} ({fi[bad]} → {fi[bad + 1]})")
+    check_frame_index(fi, path)
     conf = k[..., 2]
     xy_nan = np.isnan(k[..., 0]) | np.isnan(k[..., 1])
     if np.any(np.isnan(conf) & ~xy_nan):
@@ -86,45 +85,89 @@ def validate(kp: KeypointSet, path: str | Path | None = None) -> None:
         raise InputError(path, f"'keypoints_3d' must be (T, {J}, 3), got {kp.keypoints_3d.shape}")
 
 
-def read_keypoints(path: str | Path, check: bool = True) -> KeypointSet:
+def check_frame_index(fi: np.ndarray, path: str | Path | None = None) -> None:
+    """Raise :class:`InputError` unless ``fi`` is strictly increasing."""
+    fi = np.asarray(fi)
+    if fi.ndim == 1 and fi.size > 1 and np.any(np.diff(fi) <= 0):
+        bad = int(np.argmax(np.diff(fi) <= 0))
+        raise InputError(path, f"frame_index not strictly increasing at position {bad + 1} ({fi[bad]} → {fi[bad + 1]})")
+
+
+def read_keypoints(path: str | Path, check: bool = True, frames: np.ndarray | None = None,
+                   stride: int | None = None) -> KeypointSet:
     """Load a keypoint ``.npz``; raises :class:`InputError` naming the file when it is unreadable
-    or invalid."""
+    or invalid.
+
+    Args:
+        path: a DESIGN §4 file as ``np.savez`` / ``np.savez_compressed`` write it, or the packed
+            form of :func:`write_keypoints` (``packed=True``).
+        check: validate what was read.
+        frames: read only the frames whose ``frame_index`` is in ``frames`` (e.g. the sampled
+            ones); the others are never decoded where the file's members are stored uncompressed
+            (``np.savez``, the packed form): those are memory-mapped and only these rows copied.
+        stride: read only the frames with ``frame_index % stride == 0`` (with ``frames``: both).
+    """
     path = Path(path)
     if not path.exists():
         raise InputError(path, "keypoint file not found")
     try:
-        with np.load(path, allow_pickle=False) as z:
-            keys = set(z.files)
-            missing = {"keypoints", "frame_index", "layout"} - keys
-            if missing:
-                raise InputError(path, f"missing key(s) {', '.join(sorted(missing))}")
-            kp = KeypointSet(
-                keypoints=np.asarray(z["keypoints"], dtype=np.float32),
-                frame_index=np.asarray(z["frame_index"]).astype(np.int64),
-                layout=str(z["layout"]),
-                keypoints_3d=np.asarray(z["keypoints_3d"], dtype=np.float32) if "keypoints_3d" in keys else None,
-                bbox=np.asarray(z["bbox"], dtype=np.float32) if "bbox" in keys else None,
-            )
+        raw = _read_arrays(path, frames, stride)
     except InputError:
         raise
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError, KeyError) as exc:
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError, KeyError, IndexError) as exc:
         raise InputError(path, f"unreadable keypoint file ({type(exc).__name__}: {exc})") from None
+    kp = KeypointSet(
+        keypoints=np.asarray(raw["keypoints"], dtype=np.float32),
+        frame_index=np.asarray(raw["frame_index"]).astype(np.int64),
+        layout=str(raw["layout"]),
+        keypoints_3d=np.asarray(raw["keypoints_3d"], dtype=np.float32) if "keypoints_3d" in raw else None,
+        bbox=np.asarray(raw["bbox"], dtype=np.float32) if "bbox" in raw else None,
+    )
     if check:
+        if frames is not None or stride is not None:  # rows read are checked; the frame numbers of all
+            check_frame_index(raw["all_frame_index"], path)
         validate(kp, path)
     return kp
 
 
-def write_keypoints(path: str | Path, kp: KeypointSet, check: bool = True, compressed: bool = True) -> None:
-    """Write a :class:`KeypointSet` atomically (``compressed=False`` trades disk for speed)."""
+def _read_arrays(path: Path, frames, stride) -> dict:
+    """The DESIGN §4 arrays of a file (the selected rows only, if any) plus ``all_frame_index``."""
+    with NpzMembers(path) as z:
+        if _packing.PACKED_KEY in z.names:
+            return _packing.unpack(z, frames, stride)
+        missing = {"keypoints", "frame_index", "layout"} - z.names
+        if missing:
+            raise InputError(path, f"missing key(s) {', '.join(sorted(missing))}")
+        fi = z.read("frame_index")
+        rows = rows_of(fi, frames, stride)
+        raw = {"all_frame_index": fi, "frame_index": fi if rows is None else fi[rows], "layout": z.read("layout")}
+        for name in ("keypoints", "keypoints_3d", "bbox"):
+            if name in z.names:
+                a = z.array(name)
+                if rows is not None and (a.ndim == 0 or a.shape[0] != fi.shape[0]):
+                    raise InputError(path, f"'{name}' has {a.shape[:1]} frames but 'frame_index' has {fi.shape[0]}")
+                raw[name] = np.array(a) if rows is None else np.asarray(a[rows])
+        return raw
+
+
+def write_keypoints(path: str | Path, kp: KeypointSet, check: bool = True, compressed: bool = True,
+                    packed: bool = False) -> None:
+    """Write a :class:`KeypointSet` atomically.
+
+    Args:
+        compressed: ``np.savez_compressed`` (smallest for plain files, slowest to write and read:
+            every read decodes all frames); ``False`` writes plain ``np.savez``.
+        packed: the packed form (:mod:`mvbench._packing`: coordinates on a 1/64 px grid, at most
+            0.0078 px off; everything else exact; 6–8 instead of 12 bytes per keypoint, written
+            uncompressed so reads memory-map the sampled rows). Overrides ``compressed``.
+    """
     if check:
         validate(kp, path)
-    arrays = dict(
-        keypoints=np.asarray(kp.keypoints, dtype=np.float32),
-        frame_index=np.asarray(kp.frame_index, dtype=np.int64),
-        layout=np.array(kp.layout),
-    )
+    keypoints = np.asarray(kp.keypoints, dtype=np.float32)
+    arrays = _packing.pack(keypoints) if packed else dict(keypoints=keypoints)
+    arrays.update(frame_index=np.asarray(kp.frame_index, dtype=np.int64), layout=np.array(kp.layout))
     if kp.keypoints_3d is not None:
         arrays["keypoints_3d"] = np.asarray(kp.keypoints_3d, dtype=np.float32)
     if kp.bbox is not None:
         arrays["bbox"] = np.asarray(kp.bbox, dtype=np.float32)
-    _atomic.save_npz(path, compressed=compressed, **arrays)
+    _atomic.save_npz(path, compressed=compressed and not packed, **arrays)

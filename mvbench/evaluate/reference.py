@@ -124,7 +124,7 @@ def read_reference_2d(recording, params: ReferenceParams, frames: np.ndarray | N
             sets.append(None)
             continue
         try:
-            sets.append(recording.load(params.source, cam))
+            sets.append(recording.load(params.source, cam, stride=params.stride))
         except InputError as exc:
             problems.append((cam, str(exc)))
             sets.append(None)

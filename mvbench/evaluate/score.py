@@ -90,23 +90,25 @@ def pck_sums(pred2d: np.ndarray, pred_layout: str, ref2d: np.ndarray, ref_layout
     reference keypoints with confidence ≥ ``params.ref_conf_gate`` are counted; a NaN prediction is
     a miss. A group the model has none of gives ``(0.0, 0)``.
     """
-    from mvbench.metrics import pck
+    from mvbench.metrics.pck import pck_counts
 
     pred = convert(pred2d, pred_layout, ref_layout)
     has = np.zeros(len(get_layout(ref_layout)), dtype=bool)
     has[mapping(pred_layout, ref_layout)[1]] = True  # reference joints the model has, by name
     ref_lay = get_layout(ref_layout)
     groups = {"body": ref_lay.group("body"), "face": ref_lay.group("face"), "all": ref_lay.group("all")}
+    radii = sorted({int(m[3:].split("_")[0]) for m in PCK_METRICS})
+    hits, counted = pck_counts(pred, ref2d, [float(r) for r in radii], conf_gate=params.ref_conf_gate)
     out = {}
     for m in PCK_METRICS:
         r = int(m[3:].split("_")[0])
         joints = groups[m.split("_")[1]]
         joints = joints[has[joints]]
-        if joints.size == 0:
+        n = int(counted[joints].sum())
+        if joints.size == 0 or n == 0:
             out[m] = (0.0, 0)
             continue
-        frac, n = pck(pred, ref2d, float(r), conf_gate=params.ref_conf_gate, joints=joints)
-        out[m] = _pair(frac, n)
+        out[m] = _pair(float(hits[radii.index(r), joints].sum() / n), n)
     return out
 
 

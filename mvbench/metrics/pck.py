@@ -5,6 +5,33 @@ from __future__ import annotations
 import numpy as np
 
 
+def pck_counts(pred_xy, ref, radii_px, conf_gate: float = 0.3) -> tuple[np.ndarray, np.ndarray]:
+    """Per-keypoint PCK counts for several radii at once, pooled over the leading axes.
+
+    Args:
+        pred_xy: ``[..., J, ≥2]`` predicted pixels (extra channels ignored).
+        ref: ``[..., J, 3]`` reference x px, y px, confidence (same camera and frames).
+        radii_px: ``[R]`` hit radii, px (a hit is distance ≤ radius).
+        conf_gate: a reference keypoint counts when its confidence ≥ gate and its coordinates are
+            finite.
+
+    Returns:
+        ``(hits [R, J], counted [J])`` int64: counted reference keypoints and, per radius, those
+        the prediction hits (a NaN prediction is a miss).
+    """
+    pred = np.asarray(pred_xy, dtype=np.float64)[..., :2]
+    ref = np.asarray(ref, dtype=np.float64)
+    if pred.shape[:-1] != ref.shape[:-1]:
+        raise ValueError(f"pred {pred.shape} and ref {ref.shape} differ in leading shape")
+    J = ref.shape[-2]
+    with np.errstate(invalid="ignore"):
+        counted = np.isfinite(ref[..., :2]).all(axis=-1) & (ref[..., 2] >= conf_gate)
+        dist = np.sqrt(np.sum((pred - ref[..., :2]) ** 2, axis=-1))
+    dist = np.where(counted, dist, np.nan).reshape(-1, J)  # NaN ≤ r is False: uncounted and NaN never hit
+    hits = np.stack([np.count_nonzero(dist <= r, axis=0) for r in np.atleast_1d(radii_px)]).astype(np.int64)
+    return hits, np.count_nonzero(counted.reshape(-1, J), axis=0).astype(np.int64)
+
+
 def pck(pred_xy, ref, radius_px: float, conf_gate: float = 0.3, joints=None) -> tuple[float, int]:
     """Fraction of reference keypoints that the prediction hits within ``radius_px``.
 
@@ -20,16 +47,13 @@ def pck(pred_xy, ref, radius_px: float, conf_gate: float = 0.3, joints=None) -> 
         ``(fraction, n)`` with n the number of counted reference keypoints; a NaN prediction is a
         miss; ``(nan, 0)`` when nothing counts.
     """
-    pred = np.asarray(pred_xy, dtype=np.float64)[..., :2]
-    ref = np.asarray(ref, dtype=np.float64)
+    pred = np.asarray(pred_xy)
+    ref = np.asarray(ref)
     if pred.shape[:-1] != ref.shape[:-1]:
         raise ValueError(f"pred {pred.shape} and ref {ref.shape} differ in leading shape")
     if joints is not None:
         idx = np.asarray(joints)
         pred, ref = pred[..., idx, :], ref[..., idx, :]
-    with np.errstate(invalid="ignore"):
-        counted = np.isfinite(ref[..., :2]).all(axis=-1) & (ref[..., 2] >= conf_gate)
-        dist = np.sqrt(np.sum((pred - ref[..., :2]) ** 2, axis=-1))
-        hit = counted & (dist <= radius_px)
+    hits, counted = pck_counts(pred, ref, [radius_px], conf_gate)
     n = int(counted.sum())
-    return (float(hit.sum() / n) if n else float("nan")), n
+    return (float(hits[0].sum() / n) if n else float("nan")), n

@@ -32,8 +32,7 @@ class KeypointsSource:
         path = recording.keypoint_path(self.source, camera)
         if not path.exists():
             return None
-        kp = recording.load(self.source, camera)
-        return kp.select_frames(np.isin(kp.frame_index, np.asarray(frame_index)))
+        return recording.load(self.source, camera, frames=np.asarray(frame_index))
 
     def fingerprint(self, recording) -> str:
         """Sizes and mtimes of this source's files for ``recording``."""
