@@ -15,13 +15,27 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as _dt
+import functools
 from pathlib import Path
+
+import numpy as np
 
 from mvbench.calibfiles._toml import load_toml
 from mvbench.errors import InputError
 from mvbench.keypoints import KeypointSet, read_keypoints
 
 GROUND_TRUTH_FILE = "ground_truth.npz"  # written by `mvbench synth` beside each recording
+
+
+@functools.lru_cache(maxsize=48)
+def _read_scored(path: str, stamp: tuple, frames: bytes | None, stride: int | None) -> KeypointSet:
+    """One memoised selective read (``stamp``: size, mtime, inode, so a changed file is re-read)."""
+    kp = read_keypoints(path, frames=None if frames is None else np.frombuffer(frames, dtype=np.int64),
+                        stride=stride)
+    for a in (kp.keypoints, kp.frame_index, kp.keypoints_3d, kp.bbox):
+        if a is not None:
+            a.setflags(write=False)
+    return kp
 
 
 @dataclasses.dataclass
@@ -51,8 +65,19 @@ class Recording:
         """Read one camera's keypoints of ``source``; :class:`InputError` naming the file if bad.
 
         ``frames`` / ``stride``: only those frames (see :func:`mvbench.keypoints.read_keypoints`).
+        Such reads of the scored frames are memoised per process while the file is unchanged
+        (the harness asks for the reference's files for the 3D reference, for PCK and as a model);
+        their arrays are read-only.
         """
-        return read_keypoints(self.keypoint_path(source, camera), frames=frames, stride=stride)
+        path = self.keypoint_path(source, camera)
+        if frames is None and stride is None:
+            return read_keypoints(path)
+        try:
+            st = path.stat()
+        except OSError:
+            return read_keypoints(path, frames=frames, stride=stride)  # reports the missing file
+        chosen = None if frames is None else np.asarray(frames, dtype=np.int64).tobytes()
+        return _read_scored(str(path), (st.st_size, st.st_mtime_ns, st.st_ino), chosen, stride)
 
     @property
     def ground_truth_path(self) -> Path:

@@ -8,6 +8,9 @@ Files in ``DIR``:
 - ``summary.md``: one row per metric, one column per model
 - ``problems.csv``: model, subject, session, recording, camera, problem (every gap, with its reason)
 - ``coverage.csv``: per model and recording, cameras / frames with output and skipped PA frames
+- ``per_camera.csv``: model, subject, session, camera, reproj_px, gc5, gc10, n_gated, n_reprojected
+  (the multi-view readouts pooled per camera over a session's recordings: one badly calibrated
+  camera stands out)
 """
 
 from __future__ import annotations
@@ -120,6 +123,34 @@ def coverage_table(ev) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["model", "subject", "session", "recording"] + cols)
 
 
+PER_CAMERA_COLUMNS = ["model", "subject", "session", "camera", "reproj_px", "gc5", "gc10", "n_gated", "n_reprojected"]
+
+
+def per_camera_table(ev) -> pd.DataFrame:
+    """Reprojection error (mean over gated detections with a 3D point), GC_5, GC_10 (over gated
+    detections) and the counts, per model × session × camera, pooled over the session's recordings."""
+    rows = []
+    for model in ev.models:
+        for o in ev.outcomes:
+            r = o.results.get(model)
+            pc = None if r is None else r.extra.get("per_camera")
+            if not pc:
+                continue
+            for c, cam in enumerate(r.extra.get("camera_names", [])):
+                rows.append((model, o.subject, o.session, cam, pc["reproj_sum_px"][c], pc["reprojected"][c],
+                             pc["gc5_hits"][c], pc["gc10_hits"][c], pc["gated"][c]))
+    cols = ["model", "subject", "session", "camera", "s", "nr", "h5", "h10", "ng"]
+    df = pd.DataFrame(rows, columns=cols)
+    g = df.groupby(["model", "subject", "session", "camera"], sort=False, as_index=False)[["s", "nr", "h5", "h10", "ng"]].sum()
+    with np.errstate(invalid="ignore", divide="ignore"):
+        g["reproj_px"] = np.where(g["nr"] > 0, g["s"] / g["nr"].where(g["nr"] > 0, 1), np.nan)
+        g["gc5"] = np.where(g["ng"] > 0, g["h5"] / g["ng"].where(g["ng"] > 0, 1), np.nan)
+        g["gc10"] = np.where(g["ng"] > 0, g["h10"] / g["ng"].where(g["ng"] > 0, 1), np.nan)
+    g["n_gated"] = g["ng"].astype(np.int64)
+    g["n_reprojected"] = g["nr"].astype(np.int64)
+    return g[PER_CAMERA_COLUMNS]
+
+
 def write_outputs(out_dir, ev) -> dict[str, pd.DataFrame]:
     """Write every table to ``out_dir`` atomically; returns them by file stem."""
     out_dir = Path(out_dir)
@@ -132,6 +163,7 @@ def write_outputs(out_dir, ev) -> dict[str, pd.DataFrame]:
         summary=summ,
         problems=pd.DataFrame(ev.problems, columns=PROBLEM_COLUMNS),
         coverage=coverage_table(ev),
+        per_camera=per_camera_table(ev),
     )
     for name, df in tables.items():
         _atomic.write_text(out_dir / f"{name}.csv", df.to_csv(index=False))

@@ -124,7 +124,9 @@ def read_reference_2d(recording, params: ReferenceParams, frames: np.ndarray | N
             sets.append(None)
             continue
         try:
-            sets.append(recording.load(params.source, cam, stride=params.stride))
+            # with the frames known (PCK's read), the same read as the reference model's own
+            sets.append(recording.load(params.source, cam, frames=frames) if frames is not None
+                        else recording.load(params.source, cam, stride=params.stride))
         except InputError as exc:
             problems.append((cam, str(exc)))
             sets.append(None)

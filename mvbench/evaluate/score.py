@@ -12,7 +12,7 @@ import dataclasses
 
 import numpy as np
 
-from mvbench.layouts import JOINT_SETS, convert, get_layout, joint_set, mapping
+from mvbench.layouts import JOINT_SETS, get_layout, joint_set, mapping
 
 METRICS = (
     "reproj_px", "gc5", "gc10",
@@ -66,10 +66,16 @@ def triangulate_joints(rig, kp2d: np.ndarray, joints: np.ndarray, params: ScoreP
                            conf_gate=params.conf_gate, refine=params.refine)
 
 
-def multiview_sums(rig, kp2d: np.ndarray, points_world: np.ndarray, params: ScoreParams) -> Sums:
+def multiview_sums(rig, kp2d: np.ndarray, points_world: np.ndarray, params: ScoreParams) -> tuple[Sums, dict]:
     """Reprojection error and GC_5/GC_10 of ``points_world`` ``[T, J, 3]`` against ``kp2d``
     ``[C, T, J, 3]`` (same joints), over detections with confidence > ``params.conf_gate``; a NaN
-    3D point is a GC miss and is left out of the mean error."""
+    3D point is a GC miss and is left out of the mean error.
+
+    Returns:
+        ``(sums, per_camera)``; ``per_camera`` holds ``[C]`` lists: ``gated`` detections,
+        ``reprojected`` (gated with a 3D point), ``reproj_sum_px`` over those, ``gc5_hits``,
+        ``gc10_hits`` — so one badly calibrated camera shows.
+    """
     from mvbench.metrics import gc, mean_reprojection, reprojection_errors
 
     err = reprojection_errors(rig, points_world, kp2d)
@@ -80,7 +86,15 @@ def multiview_sums(rig, kp2d: np.ndarray, points_world: np.ndarray, params: Scor
     for d in (5, 10):
         frac, n = gc(err, conf, d, gate=params.conf_gate)
         out[f"gc{d}"] = _pair(frac, n)
-    return out
+    C = err.shape[0]
+    gated = (conf > params.conf_gate).reshape(C, -1)
+    e = err.reshape(C, -1)
+    with np.errstate(invalid="ignore"):
+        reprojected = gated & np.isfinite(e)
+        per_camera = dict(gated=gated.sum(1).tolist(), reprojected=reprojected.sum(1).tolist(),
+                          reproj_sum_px=np.where(reprojected, e, 0.0).sum(1).tolist(),
+                          gc5_hits=(gated & (e < 5)).sum(1).tolist(), gc10_hits=(gated & (e < 10)).sum(1).tolist())
+    return out, per_camera
 
 
 def pck_sums(pred2d: np.ndarray, pred_layout: str, ref2d: np.ndarray, ref_layout: str, params: ScoreParams) -> Sums:
@@ -92,23 +106,20 @@ def pck_sums(pred2d: np.ndarray, pred_layout: str, ref2d: np.ndarray, ref_layout
     """
     from mvbench.metrics.pck import pck_counts
 
-    pred = convert(pred2d, pred_layout, ref_layout)
-    has = np.zeros(len(get_layout(ref_layout)), dtype=bool)
-    has[mapping(pred_layout, ref_layout)[1]] = True  # reference joints the model has, by name
+    src, dst = mapping(pred_layout, ref_layout)  # the reference joints the model has, by name
     ref_lay = get_layout(ref_layout)
-    groups = {"body": ref_lay.group("body"), "face": ref_lay.group("face"), "all": ref_lay.group("all")}
+    col = np.full(len(ref_lay), -1)
+    col[dst] = np.arange(dst.size)  # reference joint → its column in the counts
     radii = sorted({int(m[3:].split("_")[0]) for m in PCK_METRICS})
-    hits, counted = pck_counts(pred, ref2d, [float(r) for r in radii], conf_gate=params.ref_conf_gate)
+    hits, counted = pck_counts(pred2d[..., src, :], ref2d[..., dst, :], [float(r) for r in radii],
+                               conf_gate=params.ref_conf_gate)
     out = {}
     for m in PCK_METRICS:
-        r = int(m[3:].split("_")[0])
-        joints = groups[m.split("_")[1]]
-        joints = joints[has[joints]]
-        n = int(counted[joints].sum())
-        if joints.size == 0 or n == 0:
-            out[m] = (0.0, 0)
-            continue
-        out[m] = _pair(float(hits[radii.index(r), joints].sum() / n), n)
+        r, group = int(m[3:].split("_")[0]), m.split("_")[1]
+        cols = col[ref_lay.group(group)]
+        cols = cols[cols >= 0]
+        n = int(counted[cols].sum())
+        out[m] = _pair(float(hits[radii.index(r), cols].sum() / n), n) if n else (0.0, 0)
     return out
 
 
@@ -159,7 +170,8 @@ def score_recording(rig, model2d: np.ndarray, model_layout: str, model3d: np.nda
     Returns:
         ``(sums, extra)``: ``{metric: (sum, n)}`` for all of :data:`METRICS`, and counts
         (``tri_failed``: non-facial points the model's own 2D could not triangulate;
-        ``pa_skipped_<set>``: frame × camera pairs with 3D but fewer than ``min_joints`` valid joints).
+        ``pa_skipped_<set>``: frame × camera pairs with 3D but fewer than ``min_joints`` valid joints;
+        ``per_camera``: the multi-view counts per camera, see :func:`multiview_sums`).
     """
     sums, extra = empty_sums(), {}
     nonfacial = joint_set("nonfacial", model_layout)
@@ -167,7 +179,8 @@ def score_recording(rig, model2d: np.ndarray, model_layout: str, model3d: np.nda
         if own_points is None:
             own_points = triangulate_joints(rig, model2d, nonfacial, params).points
         extra["tri_failed"] = int((~np.isfinite(own_points).all(-1)).sum())
-        sums.update(multiview_sums(rig, model2d[:, :, nonfacial], own_points, params))
+        mv, extra["per_camera"] = multiview_sums(rig, model2d[:, :, nonfacial], own_points, params)
+        sums.update(mv)
     if ref2d is not None:
         sums.update(pck_sums(model2d, model_layout, ref2d, ref_layout, params))
     if model3d is not None:

@@ -26,7 +26,7 @@ from mvbench.layouts import LAYOUTS, joint_set
 from mvbench.sources.base import ModelSpec, resolve
 from mvbench.sources.keypoints import KeypointsSource
 
-RESULT_VERSION = 1
+RESULT_VERSION = 2  # 2: per-camera multi-view counts in extra
 
 
 @dataclasses.dataclass(frozen=True)
@@ -199,7 +199,7 @@ def _score_model(rec, rig, ref, ref2d, source, config: EvalConfig) -> tuple[Mode
     sets, layout, problems, clean = _predict_all(source, rec, frames, label)
     C = len(rec.session.cameras)
     extra = dict(cameras=C, cameras_with_output=sum(kp is not None for kp in sets), frames=int(len(frames)),
-                 frames_with_reference=ref.n_valid_frames)
+                 frames_with_reference=ref.n_valid_frames, camera_names=list(rec.session.cameras))
     if layout is None:
         problems.append(_problem(rec, f"model {label} has no output for this recording; nothing scored", label))
         return ModelResult(empty_sums(), extra, problems), clean
