@@ -1,77 +1,283 @@
-"""Time ``mvbench evaluate`` on a synthetic cohort at a scaled fraction of the study's size.
+"""Time ``mvbench evaluate`` on study-shaped synthetic recordings, today's code beside this one.
 
-The study cohort: 173 recordings × 8 cameras × ~180 sampled frames × 308 keypoints ≈ 77 M reference
-detections. This writes ``--recordings`` recordings of that shape (1800 frames each, every 10th
-scored, files holding all frames as real data would), then times three passes:
+The study cohort: 173 recordings × 8 cameras × 1800 frames (180 scored at stride 10) × 308
+keypoints ≈ 77 M reference detections. This writes ``--recordings`` recordings of that shape as
+plain ``np.savez`` files (the way users write them: nothing converted ahead, every frame stored),
+then for each cohort size in ``--sizes`` (the first n recordings, as symlinked subject folders)
+runs, in a fresh process each, three passes:
 
-1. cold: reference triangulated and two models scored (``sapiens`` as a model, ``sam3d-sim``);
+1. cold: the reference triangulated and two models scored (``sapiens`` as a model, ``sam3d-sim``);
 2. new model: the cached reference reused, one more model scored;
 3. resume: everything cached.
 
-and reports reference detections per second and the projected time for the full cohort.
+Each size is run with this checkout and, with ``--baseline DIR`` (a checkout of today's code, e.g.
+``git worktree add /tmp/base main``), with that code, interleaved round by round so a slow spell
+of a shared machine hits both. The per-recording cost is the least-squares slope over the sizes
+(the fixed cost, its intercept, is shown apart, and so is process start-up: imports and loading
+the compiled triangulation kernels); the projection for the study is intercept + 173 × slope.
 
-    python benchmarks/evaluate.py --recordings 4 [--workers 2] [--keep DIR]
+    python benchmarks/evaluate.py --recordings 20 --sizes 5,10,20 --baseline /tmp/base [--workers 2]
+    python benchmarks/evaluate.py --io          # the file formats side by side (one sapiens file)
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
-FULL_RECORDINGS, FULL_CAMERAS, FULL_FRAMES, KEYPOINTS = 173, 8, 180, 308
-FULL_DETECTIONS = FULL_RECORDINGS * FULL_CAMERAS * FULL_FRAMES * KEYPOINTS
+FULL_RECORDINGS, FULL_CAMERAS, FULL_FRAMES, KEYPOINTS = 173, 8, 1800, 308
+PASSES = [("cold", "cold: reference + 2 models", ["keypoints:sapiens", "keypoints:sam3d-sim"]),
+          ("new_model", "new model, cached reference", ["keypoints:sapiens", "keypoints:sam3d-sim", "again=keypoints:sam3d-sim"]),
+          ("resume", "resume, all cached", ["keypoints:sapiens", "keypoints:sam3d-sim", "again=keypoints:sam3d-sim"])]
 
 
-def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--recordings", type=int, default=4)
-    ap.add_argument("--cameras", type=int, default=FULL_CAMERAS)
-    ap.add_argument("--frames", type=int, default=FULL_FRAMES * 10, help="frames per recording (every 10th scored)")
-    ap.add_argument("--workers", type=int, default=None, help="Dask local cluster workers (default in-process)")
-    ap.add_argument("--keep", type=Path, default=None, help="write the cohort here and keep it")
-    args = ap.parse_args(argv)
+def _load() -> str:
+    return " ".join(f"{x:.1f}" for x in os.getloadavg())
 
+
+# ---- child: one process, one code version, one cohort ------------------------------------------
+def child(cohort: Path, out: Path, workers: int | None) -> None:
+    t0 = time.perf_counter()
+    import numpy as np
+
+    from mvbench.camera import Rig  # noqa: F401 - part of the start-up every run pays
     from mvbench.evaluate import run_evaluation
+    from mvbench.synth import nominal_rig
+    from mvbench.triangulation import triangulate
+
+    rig = nominal_rig(np.random.default_rng(0), 2, (640, 480))
+    triangulate(rig, np.full((2, 1, 3), np.nan))  # loads the compiled kernels (cached on disk)
+    res = {"startup_s": time.perf_counter() - t0, "load_before": _load()}
+    for key, _, models in PASSES:
+        t = time.perf_counter()
+        ev = run_evaluation(cohort, models, out, workers=workers, progress=False, warn=lambda s: None)
+        res[key] = time.perf_counter() - t
+        res[f"{key}_refs_built"] = ev.n_references_built
+        if getattr(ev, "timings", None):
+            res[f"{key}_timings"] = ev.timings
+    res["load_after"] = _load()
+    print("RESULT " + json.dumps(res), flush=True)
+
+
+def _run_child(code: Path | None, cohort: Path, out: Path, workers: int | None) -> dict:
+    env = dict(os.environ)
+    if code is not None:
+        env["PYTHONPATH"] = str(code) + os.pathsep + env.get("PYTHONPATH", "")
+    cmd = [sys.executable, __file__, "--child", str(cohort), "--out", str(out)]
+    if workers:
+        cmd += ["--workers", str(workers)]
+    p = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=str(code or Path(__file__).parents[1]))
+    line = next((ln for ln in p.stdout.splitlines() if ln.startswith("RESULT ")), None)
+    if line is None:
+        raise RuntimeError(f"benchmark child failed ({code or 'this checkout'}):\n{p.stdout}\n{p.stderr}")
+    return json.loads(line[len("RESULT "):])
+
+
+def _view(cohort: Path, subjects: list[str], where: Path) -> Path:
+    """A cohort of the first subjects: symlinked subject folders."""
+    where.mkdir(parents=True, exist_ok=True)
+    for s in subjects:
+        (where / s).symlink_to(cohort / s, target_is_directory=True)
+    return where
+
+
+def _fit(ns, ts) -> tuple[float, float]:
+    import numpy as np
+
+    slope, intercept = np.polyfit(np.asarray(ns, float), np.asarray(ts, float), 1)
+    return float(slope), float(intercept)
+
+
+def _same_tables(a: Path, b: Path) -> str:
+    names = ["per_recording.csv", "per_infant.csv", "summary.csv", "coverage.csv", "problems.csv"]
+    diff = [n for n in names if (a / n).read_bytes() != (b / n).read_bytes()]
+    return "byte-identical" if not diff else "differ: " + ", ".join(diff)
+
+
+def cohort_timings(args) -> None:
     from mvbench.synth import SynthConfig, write_cohort
 
     work = Path(tempfile.mkdtemp(prefix="mvbench-bench-"))
     cohort = args.keep or work / "cohort"
+    sizes = sorted({int(s) for s in args.sizes.split(",")} | {args.recordings})
     try:
         t0 = time.perf_counter()
         if not (cohort / "cohort.toml").exists():
             write_cohort(cohort, SynthConfig(subjects=args.recordings, train_subjects=0, sessions_per_subject=1,
-                                             recordings_per_session=1, frames=args.frames, cameras=args.cameras),
-                         overwrite=True)
-        t_gen = time.perf_counter() - t0
+                                             recordings_per_session=1, frames=args.frames, cameras=args.cameras,
+                                             keypoint_form="plain"), overwrite=True)
+        subjects = sorted(p.name for p in cohort.iterdir() if p.is_dir())
         sampled = len(range(0, args.frames, 10))
-        detections = args.recordings * args.cameras * sampled * KEYPOINTS
-        out = work / "out"
-        kw = dict(workers=args.workers, progress=False, warn=lambda s: None)
-        passes = [("cold: reference + 2 models", ["keypoints:sapiens", "keypoints:sam3d-sim"]),
-                  ("new model, cached reference", ["keypoints:sapiens", "keypoints:sam3d-sim", "again=keypoints:sam3d-sim"]),
-                  ("resume, all cached", ["keypoints:sapiens", "keypoints:sam3d-sim", "again=keypoints:sam3d-sim"])]
-        print(f"cohort: {args.recordings} recordings × {args.cameras} cameras × {sampled} sampled frames × "
-              f"{KEYPOINTS} keypoints = {detections / 1e6:.2f} M reference detections "
-              f"({detections / FULL_DETECTIONS:.1%} of the study's {FULL_DETECTIONS / 1e6:.0f} M); generated in {t_gen:.1f} s")
-        print(f"mode: {'Dask LocalCluster, %d workers' % args.workers if args.workers else 'in-process'}; "
-              f"CPUs visible: {os.cpu_count()}")
-        print("| pass | wall s | s / recording | M detections / s | projected full cohort |")
-        print("| --- | --- | --- | --- | --- |")
-        for name, models in passes:
-            t0 = time.perf_counter()
-            ev = run_evaluation(cohort, models, out, **kw)
-            dt = time.perf_counter() - t0
-            rate = detections / dt
-            print(f"| {name} ({ev.n_references_built} refs built) | {dt:.2f} | {dt / args.recordings:.2f} | "
-                  f"{rate / 1e6:.2f} | {FULL_DETECTIONS / rate / 60:.1f} min |")
+        print(f"cohort: up to {args.recordings} recordings × {args.cameras} cameras × {args.frames} frames "
+              f"({sampled} scored) × {KEYPOINTS} keypoints, plain np.savez ({time.perf_counter() - t0:.0f} s to write "
+              f"or reuse); sizes {sizes}; {args.rounds} interleaved rounds; "
+              f"mode: {'Dask LocalCluster, %d workers' % args.workers if args.workers else 'in-process'}; "
+              f"CPUs: {os.cpu_count()}; load at start: {_load()}")
+        codes = [("this", None)] + ([("today", args.baseline.resolve())] if args.baseline else [])
+        runs: dict = {}
+        for r in range(args.rounds):
+            for n in sizes:
+                view = _view(cohort.resolve(), subjects[:n], work / f"r{r}_n{n}_view")
+                for name, code in (codes if r % 2 == 0 else codes[::-1]):
+                    out = work / f"r{r}_n{n}_{name}"
+                    res = _run_child(code, view, out, args.workers)
+                    res["out"] = str(out)
+                    runs.setdefault((name, n), []).append(res)
+                    print(f"  round {r + 1} n={n:3d} {name:5s}: " + ", ".join(f"{k} {res[k]:.2f} s" for k, *_ in PASSES)
+                          + f" (start-up {res['startup_s']:.1f} s; load {res['load_before']} → {res['load_after']})",
+                          flush=True)
+        _report(runs, codes, sizes, args)
+        if args.baseline:
+            n = max(sizes)
+            print(f"\nresult tables at n={n}, cold pass, this vs today: "
+                  f"{_same_tables(Path(runs[('this', n)][0]['out']), Path(runs[('today', n)][0]['out']))}")
+        print(f"load at end: {_load()}")
+    finally:
+        if args.keep is None:
+            shutil.rmtree(work, ignore_errors=True)
+        else:
+            for p in work.glob("r*_view"):
+                shutil.rmtree(p, ignore_errors=True)
+
+
+def _report(runs, codes, sizes, args) -> None:
+    import numpy as np
+
+    print("\n| code | pass | " + " | ".join(f"s / rec at n={n}" for n in sizes)
+          + " | slope s / rec | intercept s | projected 173 recordings |")
+    print("| --- | --- | " + " | ".join("---" for _ in sizes) + " | --- | --- | --- |")
+    proj = {}
+    for name, _ in codes:
+        for key, label, _ in PASSES:
+            med = [float(np.median([r[key] for r in runs[(name, n)]])) for n in sizes]
+            slope, icept = _fit(sizes, med)
+            proj[(name, key)] = icept + FULL_RECORDINGS * slope
+            cells = " | ".join(f"{t / n:.3f}" for t, n in zip(med, sizes))
+            print(f"| {name} | {label} | {cells} | {slope:.3f} | {icept:.2f} | {proj[(name, key)]:.1f} s |")
+    starts = {name: float(np.median([r["startup_s"] for n in sizes for r in runs[(name, n)]])) for name, _ in codes}
+    print("\nprocess start-up (imports + compiled kernels loaded), median: "
+          + ", ".join(f"{k} {v:.1f} s" for k, v in starts.items()))
+    if len(codes) > 1:
+        print("same-run ratio today / this (projected 173): "
+              + ", ".join(f"{key} {proj[('today', key)] / proj[('this', key)]:.1f}×" for key, _, _ in PASSES[:2]))
+    if args.workers:
+        cs = [r.get("cold_timings", {}).get("cluster_start_s") for n in sizes for r in runs[("this", n)]]
+        cs = [c for c in cs if c is not None]
+        if cs:
+            print(f"Dask cluster start ({args.workers} workers), median over the runs: {np.median(cs):.1f} s per pass")
+
+
+# ---- the file formats side by side --------------------------------------------------------------
+def io_timings(args) -> None:
+    """One study-shaped sapiens file (1800 frames × 308 keypoints): write, read all, read the 180
+    scored frames, in the formats considered (best of 7, same process)."""
+    import numpy as np
+
+    from mvbench import KeypointSet, read_keypoints, write_keypoints
+    from mvbench.synth import SynthConfig, write_cohort
+
+    work = Path(tempfile.mkdtemp(prefix="mvbench-io-"))
+    try:
+        c = write_cohort(work / "c", SynthConfig(subjects=1, train_subjects=0, recordings_per_session=1,
+                                                 frames=args.frames, cameras=1, keypoint_form="plain"))
+        src = c.recordings[0].keypoint_path("sapiens", "cam01")
+        kp = read_keypoints(src)
+        frames = kp.frame_index[kp.frame_index % 10 == 0]
+
+        def best(fn, n=7):
+            ts = []
+            for _ in range(n):
+                t = time.perf_counter()
+                fn()
+                ts.append(time.perf_counter() - t)
+            return 1e3 * min(ts)
+
+        def today_read(p):  # the reader before this change: np.load of every member, then select
+            with np.load(p, allow_pickle=False) as z:
+                k, fi = np.asarray(z["keypoints"], np.float32), z["frame_index"]
+                _ = z["bbox"], str(z["layout"])
+            return k[np.isin(fi, frames)]
+
+        rows = [("plain np.savez, np.load whole file (today's reader)", "plain", lambda p: today_read(p),
+                 lambda p: today_read(p))]
+        rows.append(("plain np.savez, memory-mapped members (this reader)", "plain",
+                     lambda p: read_keypoints(p), lambda p: read_keypoints(p, frames=frames)))
+        rows.append(("np.savez_compressed (this reader: decodes whole)", "compressed",
+                     lambda p: read_keypoints(p), lambda p: read_keypoints(p, frames=frames)))
+        rows.append(("packed (write_keypoints packed=True)", "packed",
+                     lambda p: read_keypoints(p), lambda p: read_keypoints(p, frames=frames)))
+        writers = {"plain": lambda p: write_keypoints(p, kp, compressed=False),
+                   "compressed": lambda p: write_keypoints(p, kp, compressed=True),
+                   "packed": lambda p: write_keypoints(p, kp, packed=True)}
+        print(f"one sapiens file: {len(kp)} frames × {kp.keypoints.shape[1]} keypoints, {len(frames)} scored; "
+              f"load {_load()}")
+        print("| form | MB | write ms | read all ms | read scored frames ms | max |Δxy| px |")
+        print("| --- | --- | --- | --- | --- | --- |")
+        ref = kp.select_frames(np.isin(kp.frame_index, frames)).keypoints
+        for label, form, read_all, read_some in rows:
+            p = work / f"{form}.npz"
+            tw = best(lambda: writers[form](p), 3)
+            got = read_some(p)
+            got = got.keypoints if isinstance(got, KeypointSet) else got
+            err = float(np.nanmax(np.abs(got[..., :2] - ref[..., :2])))
+            print(f"| {label} | {p.stat().st_size / 1e6:.2f} | {tw:.1f} | {best(lambda: read_all(p)):.1f} | "
+                  f"{best(lambda: read_some(p)):.2f} | {err:.4f} |")
+        try:
+            import zarr
+        except ImportError:
+            print("(zarr not installed: chunked-store row skipped)")
+            return
+        zp = work / "k.zarr"
+
+        def zwrite():
+            shutil.rmtree(zp, ignore_errors=True)
+            g = zarr.open_group(str(zp), mode="w")
+            g.create_array("keypoints", data=kp.keypoints, chunks=(10, kp.keypoints.shape[1], 3))
+            g.create_array("frame_index", data=kp.frame_index)
+
+        def zread(select):
+            g = zarr.open_group(str(zp), mode="r")
+            fi = g["frame_index"][:]
+            r = np.flatnonzero(np.isin(fi, frames)) if select else slice(None)
+            return g["keypoints"].get_orthogonal_selection((r, slice(None), slice(None)))
+
+        tw = best(zwrite, 3)
+        size = sum(f.stat().st_size for f in zp.rglob("*") if f.is_file())
+        print(f"| zarr {zarr.__version__}, chunks of 10 frames, default codec | {size / 1e6:.2f} | {tw:.1f} | "
+              f"{best(lambda: zread(False)):.1f} | {best(lambda: zread(True)):.2f} | 0.0000 |")
     finally:
         shutil.rmtree(work, ignore_errors=True)
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--recordings", type=int, default=20, help="recordings written (the largest size)")
+    ap.add_argument("--sizes", default="5,10,20", help="cohort sizes timed (comma-separated)")
+    ap.add_argument("--rounds", type=int, default=2, help="interleaved rounds (the median is reported)")
+    ap.add_argument("--cameras", type=int, default=FULL_CAMERAS)
+    ap.add_argument("--frames", type=int, default=FULL_FRAMES, help="frames per recording (every 10th scored)")
+    ap.add_argument("--workers", type=int, default=None, help="Dask local cluster workers (default in-process)")
+    ap.add_argument("--baseline", type=Path, default=None, help="checkout of today's code, run interleaved")
+    ap.add_argument("--keep", type=Path, default=None, help="write the cohort here and keep it (reused when present)")
+    ap.add_argument("--io", action="store_true", help="only the file formats side by side")
+    ap.add_argument("--child", type=Path, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--out", type=Path, default=None, help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.child is not None:
+        child(args.child, args.out, args.workers)
+    elif args.io:
+        io_timings(args)
+    else:
+        cohort_timings(args)
 
 
 if __name__ == "__main__":

@@ -8,6 +8,7 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
+import zipfile
 from pathlib import Path
 from typing import Iterator
 
@@ -42,9 +43,19 @@ def write_bytes(path: str | os.PathLike, data: bytes) -> None:
         tmp.write_bytes(data)
 
 
-def save_npz(path: str | os.PathLike, *, compressed: bool = True, **arrays) -> None:
+def save_npz(path: str | os.PathLike, *, compressed: bool = True, deflate: tuple[str, ...] = (), **arrays) -> None:
     """``np.savez_compressed`` (or ``np.savez`` with ``compressed=False``, much faster for noisy
     float data that barely compresses) to ``path`` atomically (the name is kept exactly, no
-    ``.npz`` added)."""
-    with atomic_path(path) as tmp, open(tmp, "wb") as fh:  # straight to the file: no in-memory copy
-        (np.savez_compressed if compressed else np.savez)(fh, **arrays)
+    ``.npz`` added). ``deflate``: members compressed even when ``compressed=False`` (e.g. boolean
+    masks, which shrink ~20×); ``np.load`` reads the mixed file as usual."""
+    with atomic_path(path) as tmp:
+        if not deflate or compressed:
+            with open(tmp, "wb") as fh:  # straight to the file: no in-memory copy
+                (np.savez_compressed if compressed else np.savez)(fh, **arrays)
+            return
+        with zipfile.ZipFile(tmp, "w", allowZip64=True) as zf:
+            for name, value in arrays.items():
+                info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+                info.compress_type = zipfile.ZIP_DEFLATED if name in deflate else zipfile.ZIP_STORED
+                with zf.open(info, "w", force_zip64=True) as fh:
+                    np.lib.format.write_array(fh, np.asanyarray(value), allow_pickle=False)

@@ -45,8 +45,9 @@ def test_small_cohort_validates_and_has_the_layout(small_cohort):
             assert rec.sources() == expected
 
 
-def test_ground_truth_projects_onto_clean_detections(tmp_path):
-    cfg = SynthConfig(**TINY, noise_px=0.0, outlier_rate=0.0, drop_rate=0.0, seed=11)
+@pytest.mark.parametrize("form, atol", [("plain", 3e-4), ("packed", 3e-4 + 1 / 128)])  # float32; + the 1/64 px grid
+def test_ground_truth_projects_onto_clean_detections(tmp_path, form, atol):
+    cfg = SynthConfig(**TINY, noise_px=0.0, outlier_rate=0.0, drop_rate=0.0, seed=11, keypoint_form=form)
     c = write_cohort(tmp_path / "clean", cfg)
     for s in c.sessions:
         rig = Rig.load(s.path / "calibration_true.toml")
@@ -55,7 +56,7 @@ def test_ground_truth_projects_onto_clean_detections(tmp_path):
             for ci, cam in enumerate(s.cameras):
                 kp = rec.load("sapiens", cam).keypoints
                 assert np.isfinite(kp[..., :2]).all()
-                np.testing.assert_allclose(kp[..., :2], px[ci], atol=3e-4, rtol=0)  # float32 storage
+                np.testing.assert_allclose(kp[..., :2], px[ci], atol=atol, rtol=0)
                 w, h = rig[cam].size
                 inside = (px[ci, ..., 0] >= 0) & (px[ci, ..., 0] <= w - 1) & (px[ci, ..., 1] >= 0) & (px[ci, ..., 1] <= h - 1)
                 assert inside.mean() > 0.99  # the infant is in view

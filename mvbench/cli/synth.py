@@ -28,6 +28,8 @@ def synth(
                                       help="render calibration board videos per held-out session"),
     board: str = typer.Option(DEFAULT_BOARD, "--board", help="board SPEC for the calibration videos"),
     board_frames: int = typer.Option(120, "--board-frames", help="frames per board video"),
+    keypoint_form: str = typer.Option("packed", "--keypoint-form",
+                                      help="packed (8 bytes per 2D keypoint, ≤ 0.0078 px) or plain (np.savez, exact)"),
     force: bool = typer.Option(False, "--force", help="overwrite a non-empty directory"),
 ) -> None:
     """Write a synthetic cohort: infants on a mat, a camera rig, Sapiens-like 2D, simulated models, ground truth."""
@@ -41,7 +43,7 @@ def synth(
 
     config = SynthConfig(subjects=subjects, train_subjects=train_subjects, sessions_per_subject=sessions,
                          recordings_per_session=recordings, frames=frames, cameras=cameras, seed=seed,
-                         noise_px=noise_px, outlier_rate=outlier_rate, drop_rate=drop_rate)
+                         noise_px=noise_px, outlier_rate=outlier_rate, drop_rate=drop_rate, keypoint_form=keypoint_form)
     columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                TextColumn("{task.fields[item]}"), TimeElapsedColumn())
     with Progress(*columns, transient=False) as progress:

@@ -187,6 +187,7 @@ def _write_session(root: Path, config: SynthConfig, plan: SessionPlan, rig: Rig,
 
 def _write_recording(rdir: Path, config: SynthConfig, rig: Rig, pose, rng_sapiens, model_error, rng_model) -> None:
     T = config.frames
+    packed = config.keypoint_form == "packed"
     frame_index = np.arange(T, dtype=np.int64)
     pos, rot = pose.joints()
     kw = keypoints_world(pos, rot, pose.log_scale, pose.expression)  # [T, 308, 3]
@@ -196,16 +197,17 @@ def _write_recording(rdir: Path, config: SynthConfig, rig: Rig, pose, rng_sapien
                                           config.noise_px, config.outlier_rate, config.drop_rate)
     for c, cam in enumerate(rig.names):
         kp = KeypointSet(sapiens[c], frame_index, "goliath308", bbox=bbox_from_keypoints(sapiens[c]))
-        write_keypoints(rdir / "keypoints" / REFERENCE_SOURCE / f"{cam}.npz", kp, compressed=False)
+        write_keypoints(rdir / "keypoints" / REFERENCE_SOURCE / f"{cam}.npz", kp, compressed=False, packed=packed)
     if model_error is not None:
         model_kp, model_3d = simulate_monocular(rng_model, pose, rig, model_error)
         for c, cam in enumerate(rig.names):
             kp = KeypointSet(model_kp[c], frame_index, "mhr70", keypoints_3d=model_3d[c],
                              bbox=bbox_from_keypoints(model_kp[c]))
-            write_keypoints(rdir / "keypoints" / MODEL_SOURCE / f"{cam}.npz", kp, compressed=False)
+            write_keypoints(rdir / "keypoints" / MODEL_SOURCE / f"{cam}.npz", kp, compressed=False, packed=packed)
     _atomic.save_npz(
         rdir / GROUND_TRUTH_FILE,
         compressed=False,
+        deflate=("visibility", "sapiens_outlier"),  # masks: ~2 MB per 400 frames × 8 cameras, ~0.1 MB deflated
         frame_index=frame_index,
         keypoints_3d=kw,
         root_R=pose.root_R,

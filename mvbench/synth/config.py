@@ -24,6 +24,9 @@ class SynthConfig:
         drop_rate: fraction of dropped Sapiens detections.
         model_bias_mm: size of the simulated monocular model's per-joint bias.
         start_date: ISO date of the first session.
+        keypoint_form: ``"packed"`` (:func:`mvbench.write_keypoints` ``packed=True``: 8 bytes per
+            2D keypoint, coordinates on a 1/64 px grid) or ``"plain"`` (``np.savez`` as users
+            write them, 12 bytes, exact).
     """
 
     subjects: int = 6
@@ -40,6 +43,7 @@ class SynthConfig:
     drop_rate: float = 0.03
     model_bias_mm: float = 12.0
     start_date: str = "2024-03-04"
+    keypoint_form: str = "packed"
 
     def __post_init__(self):
         object.__setattr__(self, "image_size", (int(self.image_size[0]), int(self.image_size[1])))
@@ -55,6 +59,7 @@ class SynthConfig:
             (self.seed >= 0, "seed must be >= 0"),
             (self.noise_px >= 0, "noise must be >= 0"),
             (0 <= self.outlier_rate <= 1 and 0 <= self.drop_rate <= 1, "rates must be within [0, 1]"),
+            (self.keypoint_form in ("packed", "plain"), "keypoint_form must be 'packed' or 'plain'"),
         ]
         for ok, problem in checks:
             if not ok:
