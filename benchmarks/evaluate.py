@@ -40,6 +40,15 @@ PASSES = [("cold", "cold: reference + 2 models", ["keypoints:sapiens", "keypoint
           ("resume", "resume, all cached", ["keypoints:sapiens", "keypoints:sam3d-sim", "again=keypoints:sam3d-sim"])]
 
 
+def _cpu() -> float:
+    """CPU seconds of this process, all threads (user + system): on a machine shared with other
+    jobs this moves far less than wall time, and bounds the wall time an idle machine would take."""
+    import resource
+
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    return ru.ru_utime + ru.ru_stime
+
+
 def _load() -> str:
     return " ".join(f"{x:.1f}" for x in os.getloadavg())
 
@@ -58,9 +67,10 @@ def child(cohort: Path, out: Path, workers: int | None) -> None:
     triangulate(rig, np.full((2, 1, 3), np.nan))  # loads the compiled kernels (cached on disk)
     res = {"startup_s": time.perf_counter() - t0, "load_before": _load()}
     for key, _, models in PASSES:
-        t = time.perf_counter()
+        t, c = time.perf_counter(), _cpu()
         ev = run_evaluation(cohort, models, out, workers=workers, progress=False, warn=lambda s: None)
         res[key] = time.perf_counter() - t
+        res[f"{key}_cpu"] = _cpu() - c
         res[f"{key}_refs_built"] = ev.n_references_built
         if getattr(ev, "timings", None):
             res[f"{key}_timings"] = ev.timings
@@ -152,23 +162,26 @@ def cohort_timings(args) -> None:
 def _report(runs, codes, sizes, args) -> None:
     import numpy as np
 
-    print("\n| code | pass | " + " | ".join(f"s / rec at n={n}" for n in sizes)
-          + " | slope s / rec | intercept s | projected 173 recordings |")
-    print("| --- | --- | " + " | ".join("---" for _ in sizes) + " | --- | --- | --- |")
-    proj = {}
-    for name, _ in codes:
-        for key, label, _ in PASSES:
-            med = [float(np.median([r[key] for r in runs[(name, n)]])) for n in sizes]
-            slope, icept = _fit(sizes, med)
-            proj[(name, key)] = icept + FULL_RECORDINGS * slope
-            cells = " | ".join(f"{t / n:.3f}" for t, n in zip(med, sizes))
-            print(f"| {name} | {label} | {cells} | {slope:.3f} | {icept:.2f} | {proj[(name, key)]:.1f} s |")
+    measures = [("wall", "")] + ([] if args.workers else [("CPU (all threads)", "_cpu")])
+    for title, suffix in measures:
+        print(f"\n{title} seconds, median of the rounds:\n")
+        print("| code | pass | " + " | ".join(f"s / rec at n={n}" for n in sizes)
+              + " | slope s / rec | intercept s | projected 173 recordings |")
+        print("| --- | --- | " + " | ".join("---" for _ in sizes) + " | --- | --- | --- |")
+        proj = {}
+        for name, _ in codes:
+            for key, label, _ in PASSES:
+                med = [float(np.median([r[key + suffix] for r in runs[(name, n)]])) for n in sizes]
+                slope, icept = _fit(sizes, med)
+                proj[(name, key)] = icept + FULL_RECORDINGS * slope
+                cells = " | ".join(f"{t / n:.3f}" for t, n in zip(med, sizes))
+                print(f"| {name} | {label} | {cells} | {slope:.3f} | {icept:.2f} | {proj[(name, key)]:.1f} s |")
+        if len(codes) > 1:
+            print("\nsame-run ratio today / this (projected 173): "
+                  + ", ".join(f"{key} {proj[('today', key)] / proj[('this', key)]:.1f}×" for key, _, _ in PASSES[:2]))
     starts = {name: float(np.median([r["startup_s"] for n in sizes for r in runs[(name, n)]])) for name, _ in codes}
-    print("\nprocess start-up (imports + compiled kernels loaded), median: "
+    print("\nprocess start-up (imports + compiled kernels loaded), median wall: "
           + ", ".join(f"{k} {v:.1f} s" for k, v in starts.items()))
-    if len(codes) > 1:
-        print("same-run ratio today / this (projected 173): "
-              + ", ".join(f"{key} {proj[('today', key)] / proj[('this', key)]:.1f}×" for key, _, _ in PASSES[:2]))
     if args.workers:
         cs = [r.get("cold_timings", {}).get("cluster_start_s") for n in sizes for r in runs[("this", n)]]
         cs = [c for c in cs if c is not None]

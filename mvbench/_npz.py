@@ -8,6 +8,7 @@ Compressed members (``np.savez_compressed``) cannot be sliced and are decoded wh
 
 from __future__ import annotations
 
+import mmap
 import struct
 import zipfile
 from pathlib import Path
@@ -28,6 +29,7 @@ class NpzMembers:
         self._zip = zipfile.ZipFile(self.path)
         self._info = {i.filename[:-4]: i for i in self._zip.infolist() if i.filename.endswith(".npy")}
         self._file = open(self.path, "rb")
+        self._map = None  # one read-only map of the whole file, made on the first stored member
 
     def __enter__(self) -> "NpzMembers":
         return self
@@ -38,13 +40,15 @@ class NpzMembers:
     def close(self) -> None:
         self._zip.close()
         self._file.close()
+        self._map = None  # the map itself closes when no array taken from it is left
 
     @property
     def names(self) -> set[str]:
         return set(self._info)
 
     def _stored_array(self, name: str) -> np.ndarray | None:
-        """A read-only memory map of a stored member, or ``None`` where it cannot be mapped."""
+        """A read-only view of a stored member in the file's memory map, or ``None`` where it
+        cannot be mapped."""
         info = self._info[name]
         if info.compress_type != zipfile.ZIP_STORED:
             return None
@@ -69,7 +73,9 @@ class NpzMembers:
             raise zipfile.BadZipFile(f"member {info.filename} is shorter than its header says")
         if n_bytes == 0:
             return np.zeros(shape, dtype=dtype, order="F" if fortran else "C")
-        return np.memmap(self.path, dtype=dtype, mode="r", offset=offset, shape=shape, order="F" if fortran else "C")
+        if self._map is None:
+            self._map = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+        return np.ndarray(shape, dtype=dtype, buffer=self._map, offset=offset, order="F" if fortran else "C")
 
     def array(self, name: str) -> np.ndarray:
         """Member ``name``: a read-only memory map where it is stored uncompressed, else decoded."""

@@ -61,6 +61,24 @@ class Crashing(TruthModel):
         return super().predict(recording, camera, frame_index)
 
 
+class OneCameraOff(TruthModel):
+    """The truth, with one camera's 2D shifted (what a badly calibrated camera looks like)."""
+
+    def __init__(self, camera, offset_px):
+        super().__init__("offcam", 1.0, (0, 0, 0), (0, 0, 0), 0.0, (0, 0), 0)
+        self.camera, self.shift_px = camera, np.asarray(offset_px, np.float32)
+
+    def predict(self, recording, camera, frame_index):
+        kp = super().predict(recording, camera, frame_index)
+        if camera == self.camera:
+            kp.keypoints[..., :2] += self.shift_px
+        return kp
+
+
+def one_camera_off(camera="cam03", offset_px=(12.0, 0.0)):
+    return OneCameraOff(camera, offset_px)
+
+
 def crashing_model():
     return Crashing("crashy", 1.0, (0, 0, 0), (0, 0, 0), 0.0, (0, 0), 0)
 
@@ -395,3 +413,23 @@ def test_sampling_and_alignment():
     assert kp2d.shape == (3, 6, 17, 3) and kp3d.shape == (3, 6, 17, 3)
     assert np.isfinite(kp2d[0, :, 0, 0]).tolist() == [False, True, False, False, True, False]
     assert np.isnan(kp2d[1]).all() and kp2d[2, 5, 0, 0] == 2.0 and np.isnan(kp3d[0]).all() and kp3d[2, 5, 0, 0] == 7.0
+
+
+def test_per_camera_table_singles_out_the_camera_that_disagrees(cohort_dir, tmp_path):
+    out = tmp_path / "pc"
+    run_evaluation(cohort_dir, [f"module:{HERE}:one_camera_off"], out, progress=False, warn=lambda s: None)
+    df = pd.read_csv(out / "per_camera.csv")
+    assert list(df.columns) == ["model", "subject", "session", "camera", "reproj_px", "gc5", "gc10", "n_gated",
+                                "n_reprojected"]
+    cohort = load_cohort(cohort_dir)
+    heldout = [s for s in cohort.sessions if len(s.cameras) > 1]
+    assert len(df) == sum(len(s.cameras) for s in heldout)  # one row per session × camera
+    for s in heldout:
+        sub = df[(df.subject == s.subject) & (df.session == s.name)].set_index("camera")
+        frames = sum(len(range(0, 60, 10)) for _ in s.recordings)
+        assert (sub.n_gated == frames * 70).all()  # every truth keypoint has confidence 1 > 0.5
+        assert (sub.n_reprojected == sub.n_gated).all()
+        off = sub.loc["cam03"]
+        others = sub.drop(index="cam03")
+        assert off.reproj_px > 4.0 and off.reproj_px > 2 * others.reproj_px.max()
+        assert off.gc5 < others.gc5.min()

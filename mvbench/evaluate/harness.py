@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import sys
+import time
 from pathlib import Path
 from typing import Callable
 
@@ -29,6 +30,7 @@ class Evaluation:
     outcomes: list[RecordingOutcome]
     problems: list[dict]
     n_references_built: int = 0
+    timings: dict = dataclasses.field(default_factory=dict)  # seconds: cluster_start_s (Dask), scoring_s
 
 
 def select_recordings(cohort, min_cameras: int = 2):
@@ -114,14 +116,17 @@ def run_evaluation(cohort_path, models: list[str], out_dir, *, reference: str = 
     outcomes = []
     specs = [spec for spec, _ in resolved]
     built = {spec.label: src for spec, src in resolved}
-    for outcome in _run(chosen, specs, built, config, workers, scheduler, progress):
+    timings: dict = {}
+    t0 = time.perf_counter()
+    for outcome in _run(chosen, specs, built, config, workers, scheduler, progress, timings):
         for p in outcome.problems:
             warn(p["problem"])
         problems.extend(outcome.problems)
         outcomes.append(outcome)
     key = {(r.session.subject, r.session.name, r.name): i for i, (r, _) in enumerate(chosen)}
     outcomes.sort(key=lambda o: key[(o.subject, o.session, o.recording)])
-    ev = Evaluation(labels, outcomes, problems, sum(o.reference_built for o in outcomes))
+    timings["scoring_s"] = time.perf_counter() - t0 - timings.get("cluster_start_s", 0.0)
+    ev = Evaluation(labels, outcomes, problems, sum(o.reference_built for o in outcomes), timings)
     write_outputs(out_dir, ev)
     return ev
 
@@ -138,7 +143,7 @@ def _progress_bar(enabled: bool):
                     console=Console(stderr=True), disable=not enabled, transient=False)
 
 
-def _run(chosen, specs, built, config, workers, scheduler, progress):
+def _run(chosen, specs, built, config, workers, scheduler, progress, timings):
     with _progress_bar(progress) as bar:
         task = bar.add_task("evaluate", total=len(chosen))
         if workers is None and scheduler is None:
@@ -149,12 +154,14 @@ def _run(chosen, specs, built, config, workers, scheduler, progress):
         from dask.distributed import Client, LocalCluster, as_completed
 
         cluster = None
+        t0 = time.perf_counter()
         if scheduler is not None:
             client = Client(scheduler)
         else:
             cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
                                    dashboard_address=None)
             client = Client(cluster)
+        timings["cluster_start_s"] = time.perf_counter() - t0
         try:
             futures = [client.submit(evaluate_recording, rec, specs, config, sv, pure=False) for rec, sv in chosen]
             for fut in as_completed(futures):

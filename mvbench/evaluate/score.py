@@ -186,7 +186,6 @@ def score_recording(rig, model2d: np.ndarray, model_layout: str, model3d: np.nda
     if ref2d is not None:
         sums.update(pck_sums(model2d, model_layout, ref2d, ref_layout, params))
     if model3d is not None:
-        ref_cam_all = None
         for set_name in ("core11", "core13"):
             lacking = missing_joints(set_name, model_layout, ref_layout)
             if lacking:  # never score a different set under this set's name
@@ -195,11 +194,9 @@ def score_recording(rig, model2d: np.ndarray, model_layout: str, model3d: np.nda
                                                     f"{', '.join(lacking)}")
                 continue
             im, ir = shared_indices(set_name, model_layout, ref_layout)
-            if im.size:
-                if ref_cam_all is None:  # [C, T, J, 3]: the reference in every camera's frame, once
-                    ref_cam_all = rig.world_to_camera(ref_points)
+            if im.size:  # [C, T, J, 3]: the set's reference joints in every camera's frame (per point)
                 sums[f"pa_mpjpe_{set_name}_mm"], extra[f"pa_skipped_{set_name}"] = pa_sums(
-                    model3d[:, :, im], ref_cam_all[:, :, ir], params)
+                    model3d[:, :, im], rig.world_to_camera(ref_points[:, ir]), params)
         if nonfacial.size and own_points is not None:
             # own_points is indexed like `nonfacial`; keep the mhr70 names among them
             names = [get_layout(model_layout).keypoints[i] for i in nonfacial]

@@ -1,0 +1,134 @@
+"""Reading only the scored frames (memory-mapped npz members) and the packed keypoint form."""
+
+from __future__ import annotations
+
+import zipfile
+
+import numpy as np
+import pytest
+
+from mvbench import InputError, KeypointSet, read_keypoints, write_keypoints
+from mvbench import _atomic, _packing
+
+
+def _kp(T=50, J=308, seed=0, with_3d=True) -> KeypointSet:
+    rng = np.random.default_rng(seed)
+    k = np.empty((T, J, 3), np.float32)
+    k[..., 0] = rng.uniform(300, 1250, (T, J))  # spans < 1024 px: on the grid
+    k[..., 1] = rng.uniform(100, 900, (T, J))
+    k[..., 2] = rng.random((T, J), dtype=np.float32)
+    k[rng.random((T, J)) < 0.05, :2] = np.nan
+    k[np.isnan(k[..., 0]), 2] = 0.0
+    k[7] = np.nan  # a frame with nothing
+    k[7, :, 2] = 0.0
+    fi = np.arange(T, dtype=np.int64) * 3 + 2  # gaps, not starting at 0
+    k3 = rng.normal(0, 300, (T, J, 3)).astype(np.float32) if with_3d else None
+    box = rng.uniform(0, 1000, (T, 4)).astype(np.float32)
+    return KeypointSet(k, fi, "goliath308", keypoints_3d=k3, bbox=box)
+
+
+def _write(path, kp, form):
+    if form == "plain":  # the way a user writes it
+        arrays = dict(keypoints=kp.keypoints, frame_index=kp.frame_index, layout=np.array(kp.layout), bbox=kp.bbox)
+        if kp.keypoints_3d is not None:
+            arrays["keypoints_3d"] = kp.keypoints_3d
+        np.savez(path, **arrays)
+    elif form == "compressed":
+        write_keypoints(path, kp, compressed=True)
+    else:
+        write_keypoints(path, kp, packed=True)
+
+
+@pytest.mark.parametrize("form", ["plain", "compressed", "packed"])
+def test_selected_frames_equal_the_full_read_selected(tmp_path, form):
+    kp = _kp()
+    p = tmp_path / "k.npz"
+    _write(p, kp, form)
+    full = read_keypoints(p)
+    assert np.array_equal(full.frame_index, kp.frame_index)
+    frames = np.array([2, 5, 23, 24, 26, 1000])  # 24 is not in the file, 1000 neither
+    for sel in (dict(frames=frames), dict(stride=5), dict(frames=frames, stride=2)):
+        got = read_keypoints(p, **sel)
+        keep = np.ones(len(kp), bool)
+        if "frames" in sel:
+            keep &= np.isin(kp.frame_index, sel["frames"])
+        if "stride" in sel:
+            keep &= kp.frame_index % sel["stride"] == 0
+        want = full.select_frames(keep)
+        assert np.array_equal(got.frame_index, kp.frame_index[keep])
+        for name in ("keypoints", "keypoints_3d", "bbox"):
+            assert np.array_equal(getattr(got, name), getattr(want, name), equal_nan=True), name
+
+
+def test_packed_precision_is_within_the_grid_and_everything_else_exact(tmp_path):
+    kp = _kp(T=40, seed=1)
+    k = kp.keypoints
+    k[3, 0, :2] = (-200.0, 50.0)  # this frame spans > 1024 px: stored exactly
+    k[3, 0, 2] = 0.9
+    k[5, :, :2] += 70000.0  # far off any image: stored exactly (float32 grid too coarse)
+    write_keypoints(tmp_path / "p.npz", kp, packed=True)
+    got = read_keypoints(tmp_path / "p.npz")
+    assert np.array_equal(np.isnan(got.keypoints), np.isnan(k))
+    err = np.nanmax(np.abs(got.keypoints[..., :2] - k[..., :2]))
+    assert 0.001 < err <= _packing.MAX_ERROR_PX == 1 / 128
+    assert np.array_equal(got.keypoints[[3, 5], :, :2], k[[3, 5], :, :2], equal_nan=True)  # the exact frames
+    assert np.array_equal(got.keypoints[..., 2], k[..., 2])
+    assert np.array_equal(got.keypoints_3d, kp.keypoints_3d) and np.array_equal(got.bbox, kp.bbox)
+    with np.load(tmp_path / "p.npz") as z:
+        assert sorted(z["xy_exact_rows"].tolist()) == [3, 5]
+        assert z["xy_q"].dtype == np.uint16
+
+
+def test_packed_is_two_thirds_of_plain_and_memory_mappable(tmp_path):
+    kp = _kp(T=200, with_3d=False)
+    write_keypoints(tmp_path / "plain.npz", kp, compressed=False)
+    write_keypoints(tmp_path / "packed.npz", kp, packed=True)
+    ratio = (tmp_path / "packed.npz").stat().st_size / (tmp_path / "plain.npz").stat().st_size
+    assert 0.6 < ratio < 0.7  # 8 of 12 bytes per keypoint
+    with zipfile.ZipFile(tmp_path / "packed.npz") as z:
+        assert all(i.compress_type == zipfile.ZIP_STORED for i in z.infolist())
+
+
+def test_only_the_rows_read_are_validated(tmp_path):
+    kp = _kp(T=20, with_3d=False)
+    k = kp.keypoints
+    k[4, 10] = (100.0, 100.0, np.nan)  # invalid: NaN confidence on a finite detection, frame 14
+    write_keypoints(tmp_path / "bad.npz", kp, check=False, compressed=False)
+    with pytest.raises(InputError, match="NaN confidence"):
+        read_keypoints(tmp_path / "bad.npz")
+    assert len(read_keypoints(tmp_path / "bad.npz", frames=[2, 5])) == 2
+
+
+def test_frame_index_is_checked_whole_even_when_rows_are_selected(tmp_path):
+    kp = _kp(T=10, with_3d=False)
+    fi = kp.frame_index.copy()
+    fi[6] = fi[5]  # repeated frame number, not among the frames asked for
+    np.savez(tmp_path / "dup.npz", keypoints=kp.keypoints, frame_index=fi, layout=np.array("goliath308"))
+    with pytest.raises(InputError, match="not strictly increasing"):
+        read_keypoints(tmp_path / "dup.npz", frames=[2])
+
+
+def test_short_member_and_truncated_file_are_input_errors(tmp_path):
+    kp = _kp(T=10, with_3d=False)
+    np.savez(tmp_path / "short.npz", keypoints=kp.keypoints[:5], frame_index=kp.frame_index,
+             layout=np.array("goliath308"))
+    with pytest.raises(InputError, match="'keypoints' has \\(5,\\) frames but 'frame_index' has 10"):
+        read_keypoints(tmp_path / "short.npz", frames=[2])
+    write_keypoints(tmp_path / "ok.npz", kp, compressed=False)
+    data = (tmp_path / "ok.npz").read_bytes()
+    (tmp_path / "cut.npz").write_bytes(data[: len(data) // 2])
+    with pytest.raises(InputError, match="unreadable keypoint file"):
+        read_keypoints(tmp_path / "cut.npz", frames=[2])
+
+
+def test_save_npz_deflates_only_the_named_members(tmp_path):
+    mask = np.zeros((8, 400, 308), bool)
+    mask[:, ::7] = True
+    x = np.random.default_rng(0).normal(size=(100, 3))
+    _atomic.save_npz(tmp_path / "m.npz", compressed=False, deflate=("mask",), mask=mask, x=x)
+    with zipfile.ZipFile(tmp_path / "m.npz") as z:
+        kinds = {i.filename: i.compress_type for i in z.infolist()}
+    assert kinds == {"mask.npy": zipfile.ZIP_DEFLATED, "x.npy": zipfile.ZIP_STORED}
+    with np.load(tmp_path / "m.npz") as z:
+        assert np.array_equal(z["mask"], mask) and np.array_equal(z["x"], x)
+    assert (tmp_path / "m.npz").stat().st_size < mask.nbytes / 10
