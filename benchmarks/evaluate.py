@@ -196,6 +196,7 @@ def io_timings(args) -> None:
     import numpy as np
 
     from mvbench import KeypointSet, read_keypoints, write_keypoints
+    from mvbench.keypoints import validate
     from mvbench.synth import SynthConfig, write_cohort
 
     work = Path(tempfile.mkdtemp(prefix="mvbench-io-"))
@@ -214,11 +215,12 @@ def io_timings(args) -> None:
                 ts.append(time.perf_counter() - t)
             return 1e3 * min(ts)
 
-        def today_read(p):  # the reader before this change: np.load of every member, then select
+        def today_read(p):  # the reader before this change: np.load of every member, all frames validated
             with np.load(p, allow_pickle=False) as z:
-                k, fi = np.asarray(z["keypoints"], np.float32), z["frame_index"]
-                _ = z["bbox"], str(z["layout"])
-            return k[np.isin(fi, frames)]
+                whole = KeypointSet(np.asarray(z["keypoints"], np.float32), z["frame_index"].astype(np.int64),
+                                    str(z["layout"]), bbox=np.asarray(z["bbox"], np.float32))
+            validate(whole, p)
+            return whole.select_frames(np.isin(whole.frame_index, frames))
 
         rows = [("plain np.savez, np.load whole file (today's reader)", "plain", lambda p: today_read(p),
                  lambda p: today_read(p))]

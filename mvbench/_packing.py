@@ -59,34 +59,37 @@ def _pack_kernel():
     nan_code, steps, max_origin = NAN_CODE, float(STEPS_PER_PX), MAX_ORIGIN_PX
 
     @numba.njit(cache=True, nogil=True)
+    def quantise(v, o, q, t, a, j):
+        """One coordinate → its code; False when it cannot be coded (±inf, beyond the span)."""
+        if np.isnan(v):
+            q[t, a, j] = nan_code
+            return True
+        d = np.rint((np.float64(v) - o) * steps)  # exact in float64: the only error is the rounding
+        if d >= 0.0 and d < nan_code:
+            q[t, a, j] = np.uint16(d)
+            return True
+        q[t, a, j] = nan_code
+        return False
+
+    @numba.njit(cache=True, nogil=True)
     def kernel(k, origin, q, exact, conf):
         T, J = k.shape[0], k.shape[1]
         for t in range(T):
-            bad = False
-            for a in range(2):
-                low = np.inf
-                for j in range(J):
-                    v = k[t, j, a]
-                    if v < low:  # NaN compares False: ignored
-                        low = v
-                o = np.floor(low) if np.isfinite(low) else 0.0
-                if abs(o) >= max_origin:
-                    bad = True
-                origin[t, a] = o
-                for j in range(J):
-                    v = k[t, j, a]
-                    if np.isnan(v):
-                        q[t, a, j] = nan_code
-                        continue
-                    d = np.rint((np.float64(v) - o) * steps)  # exact in float64: the only error is the rounding
-                    if d >= 0.0 and d < nan_code:
-                        q[t, a, j] = np.uint16(d)
-                    else:  # ±inf or beyond the span: the frame is stored exactly
-                        q[t, a, j] = nan_code
-                        bad = True
+            lx, ly = np.inf, np.inf
+            for j in range(J):  # NaN compares False: ignored
+                if k[t, j, 0] < lx:
+                    lx = k[t, j, 0]
+                if k[t, j, 1] < ly:
+                    ly = k[t, j, 1]
+            ox = np.floor(lx) if np.isfinite(lx) else 0.0
+            oy = np.floor(ly) if np.isfinite(ly) else 0.0
+            origin[t, 0], origin[t, 1] = ox, oy
+            ok = abs(ox) < max_origin and abs(oy) < max_origin
             for j in range(J):
+                ok &= quantise(k[t, j, 0], ox, q, t, 0, j)
+                ok &= quantise(k[t, j, 1], oy, q, t, 1, j)
                 conf[t, j] = k[t, j, 2]
-            exact[t] = bad
+            exact[t] = not ok  # the frame is stored exactly
 
     return kernel
 
