@@ -207,7 +207,7 @@ def io_timings(args) -> None:
         kp = read_keypoints(src)
         frames = kp.frame_index[kp.frame_index % 10 == 0]
 
-        def best(fn, n=7):
+        def best(fn, n=args.repeat):
             ts = []
             for _ in range(n):
                 t = time.perf_counter()
@@ -234,18 +234,29 @@ def io_timings(args) -> None:
                    "compressed": lambda p: write_keypoints(p, kp, compressed=True),
                    "packed": lambda p: write_keypoints(p, kp, packed=True)}
         print(f"one sapiens file: {len(kp)} frames × {kp.keypoints.shape[1]} keypoints, {len(frames)} scored; "
-              f"load {_load()}")
-        print("| form | MB | write ms | read all ms | read scored frames ms | max |Δxy| px |")
-        print("| --- | --- | --- | --- | --- | --- |")
+              f"load {_load()}; best of {args.repeat}, the forms interleaved")
         ref = kp.select_frames(np.isin(kp.frame_index, frames)).keypoints
+        ops = {}
         for label, form, read_all, read_some in rows:
             p = work / f"{form}.npz"
-            tw = best(lambda: writers[form](p), 3)
+            ops[label] = [(lambda p=p, form=form: writers[form](p)), (lambda p=p, f=read_all: f(p)),
+                          (lambda p=p, f=read_some: f(p))]
+        best_ms = {label: [np.inf] * 3 for label in ops}
+        for _ in range(args.repeat):  # round-robin: a slow spell hits every form alike
+            for label, fns in ops.items():
+                for i, fn in enumerate(fns):
+                    t = time.perf_counter()
+                    fn()
+                    best_ms[label][i] = min(best_ms[label][i], 1e3 * (time.perf_counter() - t))
+        print("| form | MB | write ms | read all ms | read scored frames ms | max |Δxy| px |")
+        print("| --- | --- | --- | --- | --- | --- |")
+        for label, form, _, read_some in rows:
+            p = work / f"{form}.npz"
             got = read_some(p)
             got = got.keypoints if isinstance(got, KeypointSet) else got
             err = float(np.nanmax(np.abs(got[..., :2] - ref[..., :2])))
-            print(f"| {label} | {p.stat().st_size / 1e6:.2f} | {tw:.1f} | {best(lambda: read_all(p)):.1f} | "
-                  f"{best(lambda: read_some(p)):.2f} | {err:.4f} |")
+            w, r_all, r_some = best_ms[label]
+            print(f"| {label} | {p.stat().st_size / 1e6:.2f} | {w:.1f} | {r_all:.1f} | {r_some:.2f} | {err:.4f} |")
         try:
             import zarr
         except ImportError:
@@ -284,6 +295,7 @@ def main(argv=None) -> None:
     ap.add_argument("--baseline", type=Path, default=None, help="checkout of today's code, run interleaved")
     ap.add_argument("--keep", type=Path, default=None, help="write the cohort here and keep it (reused when present)")
     ap.add_argument("--io", action="store_true", help="only the file formats side by side")
+    ap.add_argument("--repeat", type=int, default=15, help="--io: repetitions (best is reported)")
     ap.add_argument("--child", type=Path, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--out", type=Path, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
