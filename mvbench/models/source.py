@@ -1,0 +1,45 @@
+"""``onnx:PATH[:…]`` and ``torch:PATH[:…]`` model sources (the spec syntax: :mod:`mvbench.models.config`)."""
+
+from __future__ import annotations
+
+from mvbench.errors import InputError
+from mvbench.models.boxes import resolve_boxes
+from mvbench.models.config import parse_pose_spec
+from mvbench.models.topdown import TopDownModel
+
+
+def make_runner(kind: str, path: str, config):
+    """The runner for ``onnx`` or ``torch`` (the part of a spec before the first ``:``).
+
+    Raises:
+        InputError: another kind, or a model that cannot be loaded.
+    """
+    if kind == "onnx":
+        from mvbench.models.onnx_runner import OnnxRunner
+
+        return OnnxRunner(path, config.provider)
+    if kind == "torch":
+        from mvbench.models.torch_runner import TorchRunner
+
+        return TorchRunner(path, config.device)
+    raise InputError(None, f"model spec {kind}:{path}: expected onnx:PATH[...] or torch:PATH[...]")
+
+
+def load_pose_source(spec: str, boxes=None) -> TopDownModel:
+    """Build the :class:`TopDownModel` of an ``onnx:`` / ``torch:`` spec.
+
+    Args:
+        spec: the spec text.
+        boxes: a box source overriding the spec's ``boxes=`` (``mvbench predict --boxes``).
+
+    Raises:
+        InputError: a bad spec, a missing or unloadable model, torch not installed.
+    """
+    kind, path, config = parse_pose_spec(spec)
+    runner = make_runner(kind, path, config)
+    return TopDownModel(spec, runner, config, boxes if boxes is not None else resolve_boxes(config.boxes), spec)
+
+
+def onnx_source(path, **options) -> TopDownModel:
+    """``module:``-style factory: ``onnx_source("m.onnx", preset="vitpose-256x192")``."""
+    return load_pose_source(":".join(["onnx", str(path)] + [f"{k}={v}" for k, v in options.items()]))
