@@ -10,6 +10,10 @@
 
 A missing detection is NaN coordinates or confidence 0; both are legal in ``keypoints``.
 Confidence must be within [0, 1] (NaN allowed only together with NaN coordinates).
+
+:func:`read_keypoints` reads files as ``np.savez`` and ``np.savez_compressed`` write them and the
+packed form (:mod:`mvbench._packing`, ``write_keypoints(..., packed=True)``); given ``frames`` or
+``stride`` it copies only those rows out of uncompressed members (:mod:`mvbench._npz`).
 """
 
 from __future__ import annotations
