@@ -26,7 +26,8 @@ def evaluate(
     progress: bool = typer.Option(True, "--progress/--no-progress", help="show a progress bar"),
 ) -> None:
     """Score models: multi-view consistency, same-view PCK and PA-MPJPE, per recording, per infant
-    and across infants (writes per_recording.csv, per_infant.csv, summary.csv, summary.md)."""
+    and across infants (writes per_recording.csv, per_infant.csv, summary.csv, summary.md and
+    per_camera.csv: reprojection error, GC and gated detections per model × session × camera)."""
     from mvbench.evaluate import run_evaluation
 
     ev = run_evaluation(cohort, model, out, reference=reference, stride=stride, protocol_exact=protocol_exact,
