@@ -81,7 +81,8 @@ class Recording:
         except OSError:
             return read_keypoints(path, frames=frames, stride=stride)  # reports the missing file
         chosen = None if frames is None else np.asarray(frames, dtype=np.int64).tobytes()
-        return _read_scored(str(path), (st.st_size, st.st_mtime_ns, st.st_ino), chosen, stride)
+        # ctime too: a rewrite that keeps size and restores mtime (cp -p, rsync -t, os.utime) still moves it
+        return _read_scored(str(path), (st.st_size, st.st_mtime_ns, st.st_ino, st.st_ctime_ns), chosen, stride)
 
     @property
     def ground_truth_path(self) -> Path:

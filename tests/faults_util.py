@@ -17,7 +17,8 @@ TINY = dict(subjects=2, train_subjects=0, sessions_per_subject=1, recordings_per
 def write_tiny_cohort(path: Path) -> Path:
     from mvbench.synth import SynthConfig, write_cohort
 
-    write_cohort(path, SynthConfig(**TINY), overwrite=True)
+    # plain np.savez keypoint files, as users write them: the fault tests rewrite their arrays
+    write_cohort(path, SynthConfig(**TINY, keypoint_form="plain"), overwrite=True)
     return path
 
 

@@ -434,5 +434,7 @@ def test_per_camera_table_singles_out_the_camera_that_disagrees(cohort_dir, tmp_
         assert (sub.n_reprojected == sub.n_gated).all()
         off = sub.loc["cam03"]
         others = sub.drop(index="cam03")
-        assert off.reproj_px > 4.0 and off.reproj_px > 2 * others.reproj_px.max()
+        # the published reference (the default) shares a 12 px shift among 4 cameras: the shifted
+        # one comes out at ~8.3 px, the others at 2.7-4.8 px (with --refine it would stand out more)
+        assert off.reproj_px > 7.0 and off.reproj_px > 1.5 * others.reproj_px.max()
         assert off.gc5 < others.gc5.min()
