@@ -4,6 +4,8 @@ Conventions (DESIGN §3): world and camera coordinates in millimetres, camera fr
 y down, z forward; ``R``, ``t`` map world → camera (``X_cam = R @ X_world + t``); pixels use
 OpenCV's convention (origin at the centre of the top-left pixel). Distortion is
 ``k1 k2 p1 p2 [k3 [k4 k5 k6]]`` everywhere: projection, undistortion and everything built on them.
+A camera may instead be a fisheye (``Camera.fisheye``: OpenCV's ``cv2.fisheye`` equidistant model,
+``k1 k2 k3 k4`` on the angle θ from the optical axis).
 
 The projection is written once against an array namespace (``numpy`` or ``jax.numpy``) so the
 numpy path used by the metrics and the jax path used by the trainer are the same formula.
@@ -73,11 +75,62 @@ def project_points(points_world, K, dist, R, t, xp=np):
     return project_camera_frame(points_cam, K, dist, xp=xp)
 
 
-def project_camera_frame(points_cam, K, dist, xp=np):
-    """Project camera-frame points ``[..., 3]`` (mm) to pixels ``[..., 2]`` with distortion."""
-    dist = pad_dist(dist, xp=xp)
+def distort_fisheye(xy, dist, xp=np):
+    """OpenCV's fisheye model (``cv2.fisheye``) on normalised coordinates: with ``r = |xy|`` and
+    ``θ = atan r``, ``θd = θ (1 + k1 θ² + k2 θ⁴ + k3 θ⁶ + k4 θ⁸)`` and the distorted point is
+    ``xy · θd / r``.
+
+    Args:
+        xy: ``[..., 2]`` undistorted normalised coordinates. dist: ``[4]`` k1 k2 k3 k4.
+
+    Returns:
+        ``[..., 2]`` distorted normalised coordinates (NaN in → NaN out).
+    """
+    k1, k2, k3, k4 = (dist[..., i, None] for i in range(4))
+    r = xp.sqrt(xy[..., 0:1] ** 2 + xy[..., 1:2] ** 2)
+    small = r < 1e-12
+    safe = xp.where(small, 1.0, r)
+    th = xp.arctan(safe)
+    t2 = th * th
+    thd = th * (1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))))
+    return xy * xp.where(small, 1.0, thd / safe)
+
+
+def undistort_fisheye(xyd, dist, n_iter: int = 30):
+    """Invert :func:`distort_fisheye` (numpy): Newton on θ from ``θd = |xyd|`` to convergence.
+
+    Returns:
+        ``[..., 2]`` undistorted normalised coordinates; NaN stays NaN, and so does a point whose
+        θd is beyond the model's monotonic range (no θ in [0, π/2) maps to it).
+    """
+    k1, k2, k3, k4 = (float(v) for v in np.asarray(dist, np.float64).reshape(-1)[:4])
+    xyd = np.asarray(xyd, np.float64)
+    thd = np.sqrt(xyd[..., 0] ** 2 + xyd[..., 1] ** 2)
+    th = np.minimum(thd, 1.5)
+    for _ in range(n_iter):
+        t2 = th * th
+        f = th * (1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)))) - thd
+        df = 1 + t2 * (3 * k1 + t2 * (5 * k2 + t2 * (7 * k3 + t2 * 9 * k4)))
+        step = f / df
+        th = th - step
+        if np.nanmax(np.abs(step), initial=0.0) < 1e-15:
+            break
+    t2 = th * th
+    bad = (th < 0) | (th >= np.pi / 2) | (np.abs(th * (1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)))) - thd) > 1e-9)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.where(thd > 1e-15, np.tan(th) / np.where(thd > 1e-15, thd, 1.0), 1.0)
+    scale = np.where(bad | np.isnan(thd), np.nan, scale)
+    return xyd * scale[..., None]
+
+
+def project_camera_frame(points_cam, K, dist, xp=np, fisheye: bool = False):
+    """Project camera-frame points ``[..., 3]`` (mm) to pixels ``[..., 2]`` with distortion
+    (``fisheye``: ``dist`` is the 4-term ``cv2.fisheye`` model)."""
     xy = points_cam[..., :2] / points_cam[..., 2:3]
-    xyd = distort_normalized(xy, dist, xp=xp)
+    if fisheye:
+        xyd = distort_fisheye(xy, xp.asarray(dist), xp=xp)
+    else:
+        xyd = distort_normalized(xy, pad_dist(dist, xp=xp), xp=xp)
     u = K[0, 0] * xyd[..., 0] + K[0, 1] * xyd[..., 1] + K[0, 2]
     v = K[1, 1] * xyd[..., 1] + K[1, 2]
     return xp.stack([u, v], axis=-1)
@@ -174,9 +227,11 @@ class Camera:
         name: camera name (e.g. ``"cam01"``).
         size: image ``(width, height)`` in px.
         K: ``[3, 3]`` intrinsics.
-        dist: distortion, 4, 5 or 8 terms (kept at the length it was given).
+        dist: distortion, 4, 5 or 8 terms (kept at the length it was given); k1 k2 k3 k4 of
+            ``cv2.fisheye`` when ``fisheye``.
         R: ``[3, 3]`` world → camera rotation.
         t: ``[3]`` world → camera translation, mm.
+        fisheye: the lens follows OpenCV's fisheye model instead of the pinhole one.
     """
 
     name: str
@@ -185,6 +240,7 @@ class Camera:
     dist: np.ndarray
     R: np.ndarray
     t: np.ndarray
+    fisheye: bool = False
 
     def __post_init__(self):
         K = np.asarray(self.K, dtype=np.float64).reshape(3, 3)
@@ -199,8 +255,11 @@ class Camera:
         # bit-exact, so writing it back (rather than re-deriving it) makes file round trips exact.
         object.__setattr__(self, "_rvec", rvec)
         t = np.asarray(self.t, dtype=np.float64).reshape(3)
+        if self.fisheye and dist.size != 4:
+            raise ValueError(f"camera {self.name}: a fisheye camera has 4 distortion terms (k1 k2 k3 k4), got {dist.size}")
         if dist.size not in (4, 5, 8):
             raise ValueError(f"camera {self.name}: distortion must have 4, 5 or 8 terms, got {dist.size}")
+        object.__setattr__(self, "fisheye", bool(self.fisheye))
         for key, val in (("K", K), ("dist", dist), ("R", R), ("t", t)):
             object.__setattr__(self, key, val)
         object.__setattr__(self, "size", (int(self.size[0]), int(self.size[1])))
@@ -228,6 +287,8 @@ class Camera:
 
     def project(self, points_world):
         """``[..., 3]`` world mm → ``[..., 2]`` distorted pixels."""
+        if self.fisheye:
+            return project_camera_frame(self.world_to_camera(points_world), self.K, self.dist, fisheye=True)
         return project_points(np.asarray(points_world, dtype=np.float64), self.K, self.dist, self.R, self.t)
 
     def undistort(self, pixels):
@@ -236,7 +297,20 @@ class Camera:
         fx, fy, cx, cy, skew = self.K[0, 0], self.K[1, 1], self.K[0, 2], self.K[1, 2], self.K[0, 1]
         yd = (pixels[..., 1] - cy) / fy
         xd = (pixels[..., 0] - cx - skew * yd) / fx
+        if self.fisheye:
+            return undistort_fisheye(np.stack([xd, yd], axis=-1), self.dist)
         return undistort_normalized(np.stack([xd, yd], axis=-1), self.dist)
+
+    def undistort_pixels(self, pixels):
+        """``[..., 2]`` distorted pixels → the pixels an ideal pinhole camera with the same ``K``
+        and no distortion would see (NaN where the undistortion has no answer)."""
+        xy = self.undistort(pixels)
+        K = self.K
+        return np.stack([K[0, 0] * xy[..., 0] + K[0, 1] * xy[..., 1] + K[0, 2], K[1, 1] * xy[..., 1] + K[1, 2]], -1)
+
+    def pinhole(self) -> "Camera":
+        """The same camera without distortion (what :meth:`undistort_pixels` maps onto)."""
+        return self.replace(dist=np.zeros(5), fisheye=False)
 
     def replace(self, **changes) -> "Camera":
         """A copy with some fields replaced."""
@@ -250,6 +324,7 @@ class Camera:
         return (
             self.name == other.name
             and self.size == other.size
+            and self.fisheye == other.fisheye
             and all(np.array_equal(getattr(self, k), getattr(other, k)) for k in ("K", "dist", "R", "t"))
         )
 
@@ -295,8 +370,36 @@ class Rig:
 
     @property
     def dist(self) -> np.ndarray:
-        """``[C, 8]`` distortion padded to the 8-term model."""
+        """``[C, 8]`` distortion padded to the 8-term model.
+
+        Raises:
+            InputError: the rig has fisheye cameras, whose 4 terms mean something else; code
+                that needs pinhole terms takes :meth:`pinhole` and :meth:`undistort_pixels`.
+        """
+        fish = [c.name for c in self.cameras if c.fisheye]
+        if fish:
+            from mvbench.errors import InputError
+
+            raise InputError(None, f"camera(s) {', '.join(fish)} are fisheye: this step needs pinhole distortion "
+                                   "terms (undistort the points with Rig.undistort_pixels and use Rig.pinhole)")
         return np.stack([pad_dist(c.dist) for c in self.cameras])
+
+    @property
+    def fisheye(self) -> np.ndarray:
+        """``[C]`` bool: which cameras use the fisheye model."""
+        return np.array([c.fisheye for c in self.cameras], bool)
+
+    def pinhole(self) -> "Rig":
+        """The rig with every camera's distortion removed (same K, R, t): together with
+        :meth:`undistort_pixels` this lets pinhole-only code (the triangulation kernels) work on
+        fisheye rigs — triangulating ``rig.undistort_pixels(px)`` with ``rig.pinhole()`` is
+        triangulating ``px`` with ``rig``."""
+        return Rig([c.pinhole() for c in self.cameras], self.metadata)
+
+    def undistort_pixels(self, pixels) -> np.ndarray:
+        """``[C, ..., 2]`` distorted pixels → ``[C, ..., 2]`` pixels of :meth:`pinhole`'s cameras."""
+        px = np.asarray(pixels, dtype=np.float64)
+        return np.stack([c.undistort_pixels(px[i]) for i, c in enumerate(self.cameras)])
 
     @property
     def R(self) -> np.ndarray:

@@ -25,8 +25,9 @@ def camera_from_section(name: str, sec: dict, scale_mm: float):
     missing = [k for k in ("matrix", "distortions", "rotation", "translation") if k not in sec]
     if missing:
         raise ValueError(f"section [{name}] lacks {', '.join(missing)}")
-    if sec.get("fisheye", False):
-        raise ValueError(f"section [{name}] is a fisheye camera, which mvbench does not model")
+    fisheye = bool(sec.get("fisheye", False))
+    if fisheye and len(sec["distortions"]) != 4:
+        raise ValueError(f"section [{name}] is a fisheye camera but has {len(sec['distortions'])} distortion terms (needs k1 k2 k3 k4)")
     return Camera(
         name=str(sec.get("name", name)),
         size=tuple(sec.get("size", (0, 0))),
@@ -34,6 +35,7 @@ def camera_from_section(name: str, sec: dict, scale_mm: float):
         dist=np.asarray(sec["distortions"], dtype=np.float64),
         R=np.asarray(sec["rotation"], dtype=np.float64),
         t=np.asarray(sec["translation"], dtype=np.float64) * scale_mm,
+        fisheye=fisheye,
     )
 
 
@@ -64,7 +66,7 @@ def section_of(cam, scale_from_mm: float = 1.0) -> dict:
         "distortions": cam.dist.tolist(),
         "rotation": cam.rvec.tolist(),
         "translation": (cam.t * scale_from_mm).tolist(),
-        "fisheye": False,
+        "fisheye": bool(cam.fisheye),
     }
 
 

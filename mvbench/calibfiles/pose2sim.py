@@ -51,6 +51,8 @@ def read(path: Path):
 def write(rig, path: Path) -> None:
     doc = {}
     for cam in rig.cameras:
+        if cam.fisheye:
+            raise InputError(path, f"camera {cam.name} is a fisheye camera, which Pose2Sim's model cannot hold")
         if cam.dist.size > 4 and any(abs(v) > 0 for v in cam.dist[4:]):
             raise InputError(path, f"camera {cam.name} uses k3+ distortion, which Pose2Sim's 4-term model cannot hold")
         sec = section_of(cam, scale_from_mm=1e-3)

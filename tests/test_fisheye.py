@@ -1,0 +1,90 @@
+"""Fisheye cameras (issue 19): projection and undistortion against ``cv2.fisheye``, files, and the
+pinhole view that lets pinhole-only code (triangulation) use them."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from mvbench.camera import Camera, Rig
+from mvbench.errors import InputError
+from mvbench.synth.rig import look_at
+
+DIST = np.array([0.05, -0.02, 0.004, -0.0007])
+
+
+def _fisheye_camera(seed=0, name="fe"):
+    rng = np.random.default_rng(seed)
+    R, t = look_at(np.array([rng.uniform(-900, 900), rng.uniform(-900, 900), 1500.0]), np.zeros(3))
+    K = np.array([[620.0, 0.4, 640.0 + rng.uniform(-5, 5)], [0, 618.0, 400.0 + rng.uniform(-5, 5)], [0, 0, 1]])
+    return Camera(name, (1280, 800), K, DIST * rng.uniform(0.8, 1.2, 4), R, t, fisheye=True)
+
+
+def _points(n=500, seed=1):
+    rng = np.random.default_rng(seed)
+    return np.column_stack([rng.uniform(-1500, 1500, n), rng.uniform(-1500, 1500, n), rng.uniform(-300, 300, n)])
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_fisheye_projection_matches_opencv(seed):
+    cam = _fisheye_camera(seed)
+    X = _points(seed=seed)
+    ref, _ = cv2.fisheye.projectPoints(X.reshape(-1, 1, 3), cam.rvec, cam.t, cam.K, cam.dist,
+                                       alpha=cam.K[0, 1] / cam.K[0, 0])
+    np.testing.assert_allclose(cam.project(X), ref.reshape(-1, 2), atol=1e-8)
+
+
+def test_fisheye_undistortion_matches_opencv_and_inverts_projection():
+    cam = _fisheye_camera(2)
+    X = _points(seed=3)
+    Xc = cam.world_to_camera(X)
+    px = cam.project(X)
+    und = cam.undistort(px)
+    np.testing.assert_allclose(und, Xc[:, :2] / Xc[:, 2:3], atol=1e-10)
+    # cv2.fisheye.undistortPoints ignores the skew term: compare on a skew-free copy
+    flat = cam.replace(K=cam.K * [[1, 0, 1], [1, 1, 1], [1, 1, 1]])
+    px = flat.project(X)
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-14)
+    ref = cv2.fisheye.undistortPoints(px.reshape(-1, 1, 2), flat.K, flat.dist, criteria=crit).reshape(-1, 2)
+    np.testing.assert_allclose(flat.undistort(px), ref, atol=1e-7)
+    assert np.all(np.isnan(cam.undistort(np.array([[np.nan, 3.0]]))))
+
+
+def test_fisheye_jax_projection_agrees():
+    jnp = pytest.importorskip("jax.numpy")
+    from mvbench.camera import project_camera_frame
+
+    cam = _fisheye_camera(4)
+    Xc = cam.world_to_camera(_points(50, seed=4))
+    out = project_camera_frame(jnp.asarray(Xc), jnp.asarray(cam.K), jnp.asarray(cam.dist), xp=jnp, fisheye=True)
+    np.testing.assert_allclose(np.asarray(out), cam.project(_points(50, seed=4)), atol=2e-3)  # float32
+
+
+def test_fisheye_round_trips_through_anipose_toml_and_refuses_other_formats(tmp_path):
+    rig = Rig([_fisheye_camera(0, "a"), _fisheye_camera(1, "b")], {"units": "mm"})
+    rig.save(tmp_path / "c.toml")
+    assert "fisheye = true" in (tmp_path / "c.toml").read_text()
+    back = Rig.load(tmp_path / "c.toml")
+    assert all(c.fisheye for c in back)
+    np.testing.assert_allclose(back.project(_points(20)), rig.project(_points(20)), atol=1e-9)
+    for fmt in ("pose2sim", "opencv"):
+        with pytest.raises(InputError, match="fisheye"):
+            rig.save(tmp_path / f"x_{fmt}.toml", format=fmt)
+    with pytest.raises(InputError, match="fisheye"):
+        rig.dist  # pinhole-only code can't silently misread the 4 fisheye terms
+
+
+def test_pinhole_view_triangulates_a_fisheye_rig():
+    """Undistorted pixels + the distortion-free rig give the exact 3D points through the
+    (pinhole-only) triangulation: the hook fisheye rigs need."""
+    from mvbench.triangulation import triangulate
+
+    rig = Rig([_fisheye_camera(s, f"c{s}") for s in range(4)], {"units": "mm"})
+    X = _points(200, seed=9) * 0.4
+    px = rig.undistort_pixels(rig.project(X))  # [C, N, 2]
+    kp = np.concatenate([px, np.ones(px.shape[:-1] + (1,))], -1)
+    out = triangulate(rig.pinhole(), kp, method="dlt")
+    np.testing.assert_allclose(out.points, X, atol=1e-3)
+    with pytest.raises(InputError, match="fisheye"):
+        triangulate(rig, np.concatenate([rig.project(X), kp[..., 2:]], -1), method="dlt")
