@@ -11,6 +11,7 @@ board type lives in its own module and registers itself under its spec prefix::
 from __future__ import annotations
 
 import abc
+import dataclasses
 from typing import Callable
 
 import numpy as np
@@ -28,6 +29,49 @@ def register(prefix: str):
         return cls
 
     return deco
+
+
+@dataclasses.dataclass
+class FrameResult:
+    """What the detection made of one frame.
+
+    Attributes:
+        corners: ``[N, 2]`` px, NaN rows for corners not found (all NaN: no board).
+        partial: something board-like was seen but no corners came out.
+        method: the detector that found the board (``""`` when none did).
+        reason: why a board-like find was rejected (``""`` when it was not).
+        sharpness: edge sharpness of the board region, 1/px (≈ 1 / (√(2π) σ) for an edge blurred
+            by a Gaussian of σ px; NaN when no board was found) — see :func:`edge_sharpness`.
+    """
+
+    corners: np.ndarray
+    partial: bool = False
+    method: str = ""
+    reason: str = ""
+    sharpness: float = float("nan")
+
+
+def edge_sharpness(gray: np.ndarray, pts: np.ndarray) -> float:
+    """Sharpness of the board's edges: the 99th percentile of the gradient magnitude in the
+    corners' bounding box divided by the grey-level range there (5th–95th percentile). A step of
+    any contrast blurred by a Gaussian of σ px scores ≈ 1 / (√(2π) σ), whatever the lighting and
+    the square size, so frames of one camera compare directly."""
+    import cv2
+
+    ok = np.isfinite(pts[:, 0])
+    if ok.sum() < 2:
+        return float("nan")
+    h, w = gray.shape
+    x0, y0 = np.floor(np.clip(pts[ok].min(0), 0, [w - 1, h - 1])).astype(int)
+    x1, y1 = np.ceil(np.clip(pts[ok].max(0), 0, [w - 1, h - 1])).astype(int) + 1
+    crop = gray[y0:y1, x0:x1].astype(np.float32)
+    if crop.shape[0] < 4 or crop.shape[1] < 4:
+        return float("nan")
+    gx = cv2.Sobel(crop, cv2.CV_32F, 1, 0, ksize=3) / 8.0  # Sobel 3x3 gives 8 x the slope
+    gy = cv2.Sobel(crop, cv2.CV_32F, 0, 1, ksize=3) / 8.0
+    grad = np.sqrt(gx * gx + gy * gy)[1:-1, 1:-1]
+    lo, hi = np.percentile(crop, [5, 95])
+    return float(np.percentile(grad, 99) / max(hi - lo, 1.0))
 
 
 class Board(abc.ABC):
@@ -58,6 +102,18 @@ class Board(abc.ABC):
             something board-like was seen but no corners came out (e.g. ChArUco markers found
             but no corner interpolated) — the sign of a spec that doesn't match the print.
         """
+
+    def detect_frame(self, gray: np.ndarray) -> FrameResult:
+        """:meth:`detect` with the detector used, a rejection reason and the sharpness."""
+        corners, partial = self.detect(gray)
+        found = bool(np.isfinite(corners[:, 0]).any())
+        return FrameResult(corners, partial, "detect" if found else "", "",
+                           edge_sharpness(gray, corners) if found else float("nan"))
+
+    def neighbours(self) -> list["Board"]:
+        """Boards a user may have meant instead (grid ±1, squares counted as corners, swapped):
+        tried when this one is found in no frame, to say what the footage shows."""
+        return []
 
     @abc.abstractmethod
     def render(self, px_per_mm: float) -> tuple[np.ndarray, np.ndarray]:
