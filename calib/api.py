@@ -7,23 +7,54 @@ from typing import Callable, Mapping
 import numpy as np
 
 from calib.boards import Board, parse_board
-from calib.bundle import bundle_adjust
-from calib.detect import Detections, detect_all
+from calib.bundle import BundleResult, bundle_adjust
+from calib.detect import Detections, detect_all, suggest_board
 from calib.extrinsics import board_poses, chain_cameras, initial_board_world, relative_poses
-from calib.frames import FrameSource
-from calib.intrinsics import calibrate_intrinsics, coverage_fraction, select_views
+from calib.frames import FrameSource, sample_indices
+from calib.intrinsics import calibrate_intrinsics, choose_model, coverage_fraction, select_views
 from calib.report import CalibrationReport, CameraReport
 from mvbench.camera import Camera, Rig, rodrigues_to_matrix
 from mvbench.errors import InputError
 
 MIN_VIEWS = 4  # fewer detections than this and calibrateCamera is not trustworthy
+MAX_RMS_PX = 1.5  # a camera whose final RMS exceeds this is an error unless accepted
+VIEW_OUTLIER = 3.0  # a view whose RMS exceeds this x its camera's median (and 1 px) is dropped
+SUGGEST_FRAMES = 5  # frames tried with the neighbouring boards when a camera finds none
+
+
+def parse_world(world: str, world_frame: int | None = None) -> tuple[str, object]:
+    """``--world`` → ``(kind, arg)``.
+
+    Forms: ``board`` (the board at the earliest frame seen by the most cameras, or at
+    ``world_frame``), ``board-at:FRAME``, ``board-seen-by:N`` (the first frame whose board N or
+    more cameras see), ``camera:NAME`` (that camera's frame) and ``camera0`` (the first camera's).
+    """
+    w = str(world).strip()
+    if w == "board":
+        return ("board-at", int(world_frame)) if world_frame is not None else ("board", None)
+    if w == "camera0":
+        return "camera", 0
+    kind, sep, arg = w.partition(":")
+    if sep and kind in ("board-at", "board-seen-by"):
+        try:
+            val = int(arg)
+        except ValueError:
+            val = -1
+        if val < (0 if kind == "board-at" else 1):
+            raise InputError(None, f"--world {w!r}: expected {kind}:{'FRAME' if kind == 'board-at' else 'N'} with a "
+                                   f"{'frame index' if kind == 'board-at' else 'camera count ≥ 1'}")
+        return kind, val
+    if sep and kind == "camera" and arg:
+        return "camera", arg
+    raise InputError(None, f"--world must be board, board-at:FRAME, board-seen-by:N, camera:NAME or camera0; got {w!r}")
 
 
 def calibrate(board: "str | Board", camera_sources: Mapping[str, str], intrinsics_only: bool = False,
               max_frames: int | None = None, world: str = "board", world_frame: int | None = None,
               max_intrinsic_views: int = 40, fit_intrinsics: bool = True, loss: str = "soft_l1",
               workers: int | None = None, progress: Callable[[int, int], None] | None = None,
-              detections: Detections | None = None) -> tuple[Rig, CalibrationReport]:
+              detections: Detections | None = None, distortion: str = "auto",
+              max_rms_px: float = MAX_RMS_PX, accept_high_rms: bool = False) -> tuple[Rig, CalibrationReport]:
     """Calibrate a rig from synchronised board footage.
 
     Args:
@@ -32,33 +63,39 @@ def calibrate(board: "str | Board", camera_sources: Mapping[str, str], intrinsic
             of every source must show the same instant.
         intrinsics_only: calibrate each camera alone (poses left at the identity).
         max_frames: search at most this many frames per camera, spread evenly.
-        world: ``"board"`` — world = the board at ``world_frame`` (origin at the centre of its
-            corner grid, z up out of the printed face, x along the board's columns, so a board
-            lying on the mat gives the mat plane z = 0); or ``"camera0"``.
-        world_frame: frame index for ``world="board"``; default the earliest frame seen by the
-            most cameras.
+        world: see :func:`parse_world`. Board worlds: origin at the centre of the board's corner
+            grid at that frame, z up out of the printed face, x along the board's columns — a
+            board lying on the mat gives the mat plane z = 0. Camera worlds: that camera's frame.
+            The scale comes from the board's size only.
+        world_frame: frame index for ``world="board"`` (same as ``board-at:FRAME``).
         max_intrinsic_views: views per camera for the initial ``cv2.calibrateCamera``.
         fit_intrinsics: refine intrinsics in the bundle adjustment (default) or hold them.
         loss: robust loss of the bundle adjustment.
         workers: detection threads (default all cores).
         progress: called as ``progress(frames_just_done, total_frames)`` during detection.
         detections: reuse earlier detections instead of reading the sources.
+        distortion: ``auto`` (:func:`calib.intrinsics.choose_model`), ``k1``, ``k1k2``, ``k3``,
+            ``rational`` or ``fisheye``.
+        max_rms_px: a camera whose final RMS exceeds this is an error...
+        accept_high_rms: ...unless this is set (the report still says so).
 
     Returns:
         ``(rig, report)``; ``rig.metadata["error"]`` is the RMS reprojection error in px.
+        ``report.detections`` and ``report.bundle`` keep the arrays the figures are drawn from.
 
     Raises:
-        InputError: unreadable source, no/too few boards in a camera (naming it and the frames
-            searched), cameras that never share a board view with the rest.
+        InputError: unreadable source, no/too few boards in a camera (naming it, the frames
+            searched and — when a neighbouring grid is found instead — the board the footage
+            shows), cameras that never share a board view with the rest, a camera whose RMS is
+            above ``max_rms_px``.
     """
     board = parse_board(board)
-    if world not in ("board", "camera0"):
-        raise InputError(None, f"world must be 'board' or 'camera0', got {world!r}")
+    world_kind, world_arg = parse_world(world, world_frame)
     if not camera_sources:
         raise InputError(None, "no cameras given")
     paths = dict(camera_sources)
+    sources: dict[str, FrameSource] = {}
     if detections is None:
-        sources = {}
         for name, path in paths.items():
             try:
                 sources[name] = FrameSource(path)
@@ -71,42 +108,57 @@ def calibrate(board: "str | Board", camera_sources: Mapping[str, str], intrinsic
     else:
         det = detections
     names, C = det.names, len(det.names)
+    if world_kind == "camera" and isinstance(world_arg, str) and world_arg not in names:
+        raise InputError(None, f"--world camera:{world_arg}: no camera of that name (cameras: {', '.join(names)})")
     seen = det.seen
     obj = board.object_points
 
     for c, name in enumerate(names):
         n = int(seen[c].sum())
         if n < MIN_VIEWS:
-            hint = (f"; ChArUco markers were found in {det.partial[c]} frames but no corners were interpolated: "
-                    f"does the board spec {board.spec!r} (size, dictionary, legacy pattern) match the printed board?"
-                    if det.partial[c] else f"; check that the board spec {board.spec!r} matches the printed board")
-            what = "no board found" if n == 0 else f"the board was found in only {n} frame(s)"
-            raise InputError(paths.get(name), f"camera {name}: {what} in {det.searched[c]} frames searched{hint}")
+            raise InputError(paths.get(name), _too_few_message(board, det, c, n, sources.get(name)))
 
+    model = choose_model(distortion, seen.sum(1))
+    fisheye = model == "fisheye"
     K = np.zeros((C, 3, 3))
-    dist = np.zeros((C, 5))
+    dist = []
     reports = []
     kept = []
     for c, name in enumerate(names):
         views = select_views(obj, det.corners[c], det.sizes[c], max_intrinsic_views)
-        K[c], dist[c], rms, views = calibrate_intrinsics(obj, det.corners[c], det.sizes[c], views)
+        try:
+            K[c], d, rms, views, dropped, per_view = calibrate_intrinsics(obj, det.corners[c], det.sizes[c], views, model)
+        except InputError as exc:
+            raise InputError(paths.get(name), f"camera {name}: {exc.problem}") from None
+        dist.append(d)
         kept.append(views)
-        reports.append(CameraReport(name, int(det.searched[c]), int(seen[c].sum()), int(det.partial[c]),
-                                    coverage_fraction(det.corners[c], det.sizes[c]), int(len(views)), rms, rms))
+        rep = CameraReport(name, int(det.searched[c]), int(seen[c].sum()), int(det.partial[c]),
+                           coverage_fraction(det.corners[c], det.sizes[c]), int(len(views)), rms, rms)
+        rep.detectors = det.method_counts(c)
+        rep.rejected = [{"frame": f, "reason": r} for cc, f, r in det.rejected if cc == c]
+        rep.dropped_views = [{"frame": int(det.frames[v]), "rms_px": e, "reason": "intrinsic calibration: RMS above "
+                              "max(1 px, 4 x median)"} for v, e in sorted(dropped.items())]
+        rep.view_rms_px = {int(det.frames[v]): float(e) for v, e in zip(views, per_view)}
+        reports.append(rep)
+    dist = np.stack(dist)
+    common = dict(board=board.spec, distortion=model, pattern=getattr(board, "pattern", None))
 
     if intrinsics_only:
         n_obs = np.array([np.isfinite(det.corners[c, kept[c], :, 0]).sum() for c in range(C)])
         err = float(np.sqrt(np.sum(n_obs * np.array([r.rms_px for r in reports]) ** 2) / n_obs.sum()))
-        cams = [Camera(n, det.sizes[c], K[c], dist[c], np.eye(3), np.zeros(3)) for c, n in enumerate(names)]
-        return (Rig(cams, {"units": "mm", "error": err}),
-                CalibrationReport(board.spec, reports, err, intrinsics_only=True, world="none"))
+        cams = [Camera(n, det.sizes[c], K[c], dist[c], np.eye(3), np.zeros(3), fisheye=fisheye)
+                for c, n in enumerate(names)]
+        report = CalibrationReport(cameras=reports, rms_px=err, intrinsics_only=True, world="none", **common)
+        report.detections = det
+        _check_rms(report, max_rms_px, accept_high_rms)
+        return Rig(cams, {"units": "mm", "error": err}), report
 
     # ---- extrinsics ----------------------------------------------------------------------
     R_cb = np.full(det.corners.shape[:2] + (3, 3), np.nan)
     t_cb = np.full(det.corners.shape[:2] + (3,), np.nan)
     ok = np.zeros(seen.shape, bool)
     for c in range(C):
-        R_cb[c], t_cb[c], ok[c] = board_poses(obj, det.corners[c], K[c], dist[c])
+        R_cb[c], t_cb[c], ok[c] = board_poses(obj, det.corners[c], K[c], dist[c], fisheye=fisheye)
     count, R_ij, t_ij = relative_poses(R_cb, t_cb, ok)
     R_cw, t_cw, labels = chain_cameras(count, R_ij, t_ij, root=0)
     if len(set(labels)) > 1:
@@ -119,17 +171,44 @@ def calibrate(board: "str | Board", camera_sources: Mapping[str, str], intrinsic
     rv_b, t_b, frame_seen = initial_board_world(R_cw, t_cw, R_cb, t_cb, ok, n_pts)
     used = np.where(frame_seen)[0]
     corners = np.where(ok[..., None, None], det.corners, np.nan)[:, used]
-    # poses first with the intrinsics held (well conditioned, cheap), then everything together
-    ba = bundle_adjust(obj, corners, K, dist, R_cw, t_cw, rv_b[used], t_b[used], fit_intrinsics=False, loss=loss)
-    if fit_intrinsics:
-        ba = bundle_adjust(obj, corners, ba.K, ba.dist, ba.R, ba.t, ba.board_rvec, ba.board_t,
-                           fit_intrinsics=True, loss=loss)
+
+    def adjust(corners):
+        # poses first with the intrinsics held (well conditioned, cheap), then everything together
+        ba = bundle_adjust(obj, corners, K, dist, R_cw, t_cw, rv_b[used], t_b[used], fit_intrinsics=False,
+                           loss=loss, model=model)
+        if fit_intrinsics:
+            ba = bundle_adjust(obj, corners, ba.K, ba.dist, ba.R, ba.t, ba.board_rvec, ba.board_t,
+                               fit_intrinsics=True, loss=loss, model=model)
+        return ba
+
+    ba = adjust(corners)
+    view_rms = _view_rms(ba, C, len(used))
+    bad = _outlier_views(view_rms)
+    for c, k in zip(*np.nonzero(bad)):
+        med = float(np.nanmedian(view_rms[c]))
+        reports[c].dropped_views.append({"frame": int(det.frames[used[k]]), "rms_px": float(view_rms[c, k]),
+                                         "reason": f"bundle adjustment: RMS above {VIEW_OUTLIER:g} x the camera's "
+                                                   f"median {med:.3f} px and 1 px"})
+    if bad.any():
+        corners = corners.copy()
+        corners[bad] = np.nan
+        ba = adjust(corners)
+        view_rms = _view_rms(ba, C, len(used))
 
     R_w, t_w = ba.R, ba.t
     chosen_frame = None
-    if world == "board":
-        n_cams = ok[:, used].sum(0)
-        k = int(np.argmax(n_cams)) if world_frame is None else _frame_position(det.frames[used], world_frame)
+    n_cams = ok[:, used].sum(0)
+    if world_kind.startswith("board"):
+        if world_kind == "board":
+            k = int(np.argmax(n_cams))
+        elif world_kind == "board-at":
+            k = _frame_position(det.frames[used], world_arg)
+        else:
+            hit = np.where(n_cams >= world_arg)[0]
+            if not len(hit):
+                raise InputError(None, f"--world board-seen-by:{world_arg}: no frame's board is seen by {world_arg} "
+                                       f"cameras (at most {int(n_cams.max())})")
+            k = int(hit[0])
         chosen_frame = int(det.frames[used][k])
         R_wb = rodrigues_to_matrix(ba.board_rvec[k])
         A = np.diag([1.0, -1.0, -1.0]) @ R_wb.T  # cam0-world → board frame turned face-up
@@ -137,17 +216,75 @@ def calibrate(board: "str | Board", camera_sources: Mapping[str, str], intrinsic
         # X_c = R X_w + t with X_w = A^T (X_new - b)
         R_w = np.einsum("cij,kj->cik", ba.R, A)
         t_w = ba.t - np.einsum("cij,j->ci", R_w, b)
+    else:
+        r = world_arg if isinstance(world_arg, int) else names.index(world_arg)
+        R_w = np.einsum("cij,kj->cik", ba.R, ba.R[r])  # R_c R_r^T
+        t_w = ba.t - np.einsum("cij,j->ci", R_w, ba.t[r])
 
-    cams = [Camera(n, det.sizes[c], ba.K[c], ba.dist[c], R_w[c], t_w[c]) for c, n in enumerate(names)]
+    cams = [Camera(n, det.sizes[c], ba.K[c], ba.dist[c], R_w[c], t_w[c], fisheye=fisheye) for c, n in enumerate(names)]
     for c, rep in enumerate(reports):
         m = (ba.cam_index == c) & ba.inlier
         rep.rms_px = float(np.sqrt(np.mean(np.sum(ba.residuals_px[m] ** 2, 1)))) if m.any() else float("nan")
         rep.observations = int(m.sum())
+        rep.view_rms_px = {int(det.frames[used[k]]): float(view_rms[c, k]) for k in np.where(np.isfinite(view_rms[c]))[0]}
     rig = Rig(cams, {"units": "mm", "error": ba.rms_px})
-    report = CalibrationReport(board.spec, reports, ba.rms_px, frames_used=int(len(used)),
-                               shared_frames=int((ok[:, used].sum(0) >= 2).sum()), world=world,
-                               world_frame=chosen_frame, outliers=int((~ba.inlier).sum()))
+    world_name = {"board": "board", "board-at": "board", "board-seen-by": "board"}.get(world_kind, "camera")
+    report = CalibrationReport(cameras=reports, rms_px=ba.rms_px, frames_used=int(len(used)),
+                               shared_frames=int((n_cams >= 2).sum()), world=world_name if world_name == "board" else
+                               f"camera:{names[world_arg] if isinstance(world_arg, int) else world_arg}",
+                               world_frame=chosen_frame, outliers=int((~ba.inlier).sum()), **common)
+    report.detections, report.bundle, report.frames_bundled = det, ba, det.frames[used]
+    _check_rms(report, max_rms_px, accept_high_rms)
     return rig, report
+
+
+def _view_rms(ba: BundleResult, C: int, F: int) -> np.ndarray:
+    """``[C, F]`` RMS of each view's inlier residuals (NaN: no inliers)."""
+    sq = np.sum(ba.residuals_px ** 2, 1)
+    m = ba.inlier
+    tot = np.zeros((C, F))
+    n = np.zeros((C, F))
+    np.add.at(tot, (ba.cam_index[m], ba.frame_index[m]), sq[m])
+    np.add.at(n, (ba.cam_index[m], ba.frame_index[m]), 1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n > 0, np.sqrt(tot / np.maximum(n, 1)), np.nan)
+
+
+def _outlier_views(view_rms: np.ndarray) -> np.ndarray:
+    """``[C, F]`` views whose RMS is above ``VIEW_OUTLIER`` x their camera's median and 1 px."""
+    med = np.nanmedian(np.where(np.isfinite(view_rms), view_rms, np.nan), axis=1, keepdims=True)
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(view_rms) & (view_rms > np.maximum(VIEW_OUTLIER * med, 1.0))
+
+
+def _check_rms(report: CalibrationReport, limit: float, accept: bool) -> None:
+    high = [c for c in report.cameras if not c.rms_px <= limit]
+    report.high_rms = [c.name for c in high]
+    if high and not accept:
+        worst = ", ".join(f"{c.name} {c.rms_px:.2f} px" for c in high)
+        raise InputError(None, f"camera RMS above {limit:g} px ({worst}): check the board spec, the board's "
+                               "flatness and focus, or pass --accept-high-rms to keep this calibration")
+
+
+def _too_few_message(board: Board, det: Detections, c: int, n: int, source: FrameSource | None) -> str:
+    name = det.names[c]
+    what = "no board found" if n == 0 else f"the board was found in only {n} frame(s)"
+    msg = f"camera {name}: {what} in {det.searched[c]} frames searched"
+    if n == 0 and source is not None:
+        idx = sample_indices(source.n_frames, SUGGEST_FRAMES)
+        frames = [g for _, g in source.read(idx)]
+        hit = suggest_board(board, frames)
+        if hit is not None:
+            cand, k = hit
+            return (msg + f"; the footage shows a {cand.spec} board instead (found in {k} of {len(frames)} frames "
+                          f"tried; COLSxROWS counts inner corners for checkerboards, squares for ChArUco)")
+    reasons = sorted({r.split(": ", 1)[-1] for cc, _, r in det.rejected if cc == c})
+    if det.partial[c] and not hasattr(board, "dictionary"):
+        return msg + f"; a grid was found but rejected in {det.partial[c]} frames ({'; '.join(reasons[:3])})"
+    if det.partial[c]:
+        return msg + (f"; ChArUco markers were found in {det.partial[c]} frames but no corners were interpolated: "
+                      f"does the board spec {board.spec!r} (size, dictionary, legacy pattern) match the printed board?")
+    return msg + f"; check that the board spec {board.spec!r} matches the printed board"
 
 
 def _frame_position(frames: np.ndarray, frame: int) -> int:

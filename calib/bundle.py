@@ -2,9 +2,10 @@
 sparse Jacobian pattern, a robust loss and ``x_scale='jac'``.
 
 Parameters: per camera a Rodrigues rotation and translation (camera 0 held fixed: it sets the
-gauge; the board's known size sets the scale) and, by default, the intrinsics
-``fx fy cx cy k1 k2 p1 p2 k3`` — refining intrinsics jointly uses every view of every camera, not
-just the subset each ``calibrateCamera`` saw. Per frame a board → world pose.
+gauge; the board's known size sets the scale) and, by default, the intrinsics ``fx fy cx cy`` and
+every distortion term of the chosen model (:data:`calib.intrinsics.MODELS`: up to k1–k6 with
+tangential terms, or the 4 fisheye terms) — refining intrinsics jointly uses every view of every
+camera, not just the subset each ``calibrateCamera`` saw. Per frame a board → world pose.
 """
 
 from __future__ import annotations
@@ -16,9 +17,8 @@ from scipy.optimize import least_squares
 from scipy.sparse import coo_matrix
 from threadpoolctl import threadpool_limits
 
-from mvbench.camera import distort_normalized, rodrigues_to_matrix
-
-N_INTR = 9  # fx fy cx cy k1 k2 p1 p2 k3
+from calib.intrinsics import MODELS
+from mvbench.camera import distort_fisheye, distort_normalized, rodrigues_to_matrix
 
 
 @dataclasses.dataclass
@@ -26,7 +26,7 @@ class BundleResult:
     """Refined rig parameters and residuals.
 
     Attributes:
-        K: ``[C, 3, 3]``. dist: ``[C, 5]``. R, t: ``[C, 3, 3]``, ``[C, 3]`` world → camera.
+        K: ``[C, 3, 3]``. dist: ``[C, 4|5|8]`` (the model's length). R, t: ``[C, 3, 3]``, ``[C, 3]`` world → camera.
         board_rvec, board_t: ``[F, 3]`` board → world per frame.
         residuals_px: ``[M, 2]`` final reprojection residuals. cam_index: ``[M]`` their camera.
         inlier: ``[M]`` residuals under the outlier cut of the final pass.
@@ -45,6 +45,8 @@ class BundleResult:
     rms_px: float
     success: bool
     message: str
+    frame_index: np.ndarray | None = None  # [M] the board frame (position in the F axis) of each residual
+    observed_px: np.ndarray | None = None  # [M, 2] the detections the residuals belong to
 
 
 def _observations(corners: np.ndarray):
@@ -54,12 +56,13 @@ def _observations(corners: np.ndarray):
 
 
 class _Layout:
-    """Parameter vector layout: ``[intrinsics C x 9 (if fitted) | poses of cameras 1.. (C-1) x 6 |
-    board poses F x 6]``; camera 0's pose is fixed at the identity (the gauge)."""
+    """Parameter vector layout: ``[intrinsics C x (4 + free terms) (if fitted) | poses of cameras
+    1.. (C-1) x 6 | board poses F x 6]``; camera 0's pose is fixed at the identity (the gauge)."""
 
-    def __init__(self, C, F, fit_intr):
+    def __init__(self, C, F, fit_intr, n_intr_per_camera):
         self.C, self.F, self.fit = C, F, fit_intr
-        self.n_intr = C * N_INTR if fit_intr else 0
+        self.k = n_intr_per_camera
+        self.n_intr = C * self.k if fit_intr else 0
         self.n_pose = (C - 1) * 6
         self.size = self.n_intr + self.n_pose + F * 6
 
@@ -68,7 +71,7 @@ class _Layout:
         return np.concatenate(parts + [cam_pose[1:].ravel(), board_pose.ravel()])
 
     def unpack(self, x):
-        intr = x[: self.n_intr].reshape(self.C, N_INTR) if self.fit else None
+        intr = x[: self.n_intr].reshape(self.C, self.k) if self.fit else None
         cam_pose = np.concatenate([np.zeros((1, 6)), x[self.n_intr: self.n_intr + self.n_pose].reshape(-1, 6)])
         board_pose = x[self.n_intr + self.n_pose:].reshape(self.F, 6)
         return intr, cam_pose, board_pose
@@ -78,7 +81,7 @@ class _Layout:
         M = len(cam)
         blocks = []
         if self.fit:
-            blocks.append(cam[:, None] * N_INTR + np.arange(N_INTR))
+            blocks.append(cam[:, None] * self.k + np.arange(self.k))
         blocks.append(np.where(cam[:, None] > 0, self.n_intr + (cam[:, None] - 1) * 6 + np.arange(6), -1))
         blocks.append(self.n_intr + self.n_pose + frame[:, None] * 6 + np.arange(6))
         cols = np.repeat(np.concatenate(blocks, 1), 2, axis=0)
@@ -88,8 +91,9 @@ class _Layout:
         return coo_matrix((np.ones(m.sum()), (rows[m], flat[m])), shape=(2 * M, self.size)).tocsr()
 
 
-def _project(x, lay: _Layout, obj, cam, frame, corner, K0, d0):
-    """Pixels ``[M, 2]`` of the observed corners under parameters ``x``."""
+def _project(x, lay: _Layout, obj, cam, frame, corner, K0, d0, free, fisheye):
+    """Pixels ``[M, 2]`` of the observed corners under parameters ``x`` (``d0`` ``[C, 8|4]`` the
+    held distortion, ``free`` the indices of its terms that ``x`` carries)."""
     intr, cam_pose, board_pose = lay.unpack(x)
     Rc = rodrigues_to_matrix(cam_pose[:, :3])
     Rf = rodrigues_to_matrix(board_pose[:, :3])
@@ -98,31 +102,36 @@ def _project(x, lay: _Layout, obj, cam, frame, corner, K0, d0):
     xy = Xc[:, :2] / Xc[:, 2:3]
     if intr is not None:
         fx, fy, cx, cy = (intr[cam, i] for i in range(4))
-        d = np.concatenate([intr[:, 4:], np.zeros((lay.C, 3))], 1)[cam]
+        dc = d0.copy()
+        dc[:, list(free)] = intr[:, 4:]
+        d = dc[cam]
     else:
         fx, fy, cx, cy = K0[cam, 0, 0], K0[cam, 1, 1], K0[cam, 0, 2], K0[cam, 1, 2]
         d = d0[cam]
-    xyd = distort_normalized(xy, d)
+    xyd = distort_fisheye(xy, d) if fisheye else distort_normalized(xy, d)
     return np.stack([fx * xyd[:, 0] + cx, fy * xyd[:, 1] + cy], -1)
 
 
 def bundle_adjust(obj, corners, K, dist, R, t, board_rvec, board_t, fit_intrinsics: bool = True,
                   loss: str = "soft_l1", f_scale_px: float = 1.0, outlier_px: float = 4.0,
-                  max_nfev: int = 200) -> BundleResult:
+                  max_nfev: int = 200, model: str = "k3") -> BundleResult:
     """Refine cameras (and intrinsics) and board poses jointly.
 
     Args:
         obj: ``[N, 3]`` board points, mm.
         corners: ``[C, F, N, 2]`` detections, px (NaN = missing).
-        K, dist: ``[C, 3, 3]``, ``[C, 5]`` initial intrinsics (skew is dropped when fitting).
+        K, dist: ``[C, 3, 3]``, ``[C, 4|5|8]`` initial intrinsics (skew is dropped when fitting).
         R, t: ``[C, 3, 3]``, ``[C, 3]`` initial world → camera; camera 0 must be the identity
             (the world is camera 0's frame during the adjustment).
         board_rvec, board_t: ``[F, 3]`` initial board → world poses.
-        fit_intrinsics: refine ``fx fy cx cy k1 k2 p1 p2 k3`` too; else hold ``K``, ``dist``.
+        fit_intrinsics: refine ``fx fy cx cy`` and the model's distortion terms too; else hold
+            ``K``, ``dist``.
         loss: ``least_squares`` robust loss (``soft_l1``, ``huber``, ``cauchy``, ``linear``).
         f_scale_px: where the robust loss bends, px.
         outlier_px: after a pass, observations with a residual above this are dropped and the
             problem solved again (up to 3 passes, until the inlier set stops changing).
+        model: distortion model (a key of :data:`calib.intrinsics.MODELS`); every one of its
+            terms is refined, the others held at 0.
 
     Returns:
         :class:`BundleResult`.
@@ -132,10 +141,12 @@ def bundle_adjust(obj, corners, K, dist, R, t, board_rvec, board_t, fit_intrinsi
     C, F = corners.shape[:2]
     cam, frame, corner, uv = _observations(corners)
     K0 = np.asarray(K, np.float64)
-    d0 = np.zeros((C, 8))
+    _, free, n_dist = MODELS[model]
+    fisheye = model == "fisheye"
+    d0 = np.zeros((C, 4 if fisheye else 8))
     d0[:, : np.asarray(dist).shape[1]] = dist
-    lay = _Layout(C, F, fit_intrinsics)
-    intr0 = np.concatenate([K0[:, 0, 0:1], K0[:, 1, 1:2], K0[:, 0, 2:3], K0[:, 1, 2:3], d0[:, :5]], 1)
+    lay = _Layout(C, F, fit_intrinsics, 4 + len(free))
+    intr0 = np.concatenate([K0[:, 0, 0:1], K0[:, 1, 1:2], K0[:, 0, 2:3], K0[:, 1, 2:3], d0[:, list(free)]], 1)
     x = lay.pack(intr0, np.concatenate([matrix_to_rodrigues(R), t], 1), np.concatenate([board_rvec, board_t], 1))
 
     keep = np.ones(len(cam), bool)
@@ -144,7 +155,7 @@ def bundle_adjust(obj, corners, K, dist, R, t, board_rvec, board_t, fit_intrinsi
         c_, f_, n_, uv_ = cam[keep], frame[keep], corner[keep], uv[keep]
 
         def fun(x):
-            return (_project(x, lay, obj, c_, f_, n_, K0, d0) - uv_).ravel()
+            return (_project(x, lay, obj, c_, f_, n_, K0, d0, free, fisheye) - uv_).ravel()
 
         # lsmr does thousands of dot products on long vectors: a multi-threaded BLAS spends far
         # more time synchronising its threads than computing them (5x slower on a busy 2-core box)
@@ -153,19 +164,20 @@ def bundle_adjust(obj, corners, K, dist, R, t, board_rvec, board_t, fit_intrinsi
                                    x_scale="jac", method="trf", tr_options={"atol": 1e-8, "btol": 1e-8},
                                    max_nfev=max_nfev, xtol=1e-8, ftol=1e-9)
         x = result.x
-        res = _project(x, lay, obj, cam, frame, corner, K0, d0) - uv
+        res = _project(x, lay, obj, cam, frame, corner, K0, d0, free, fisheye) - uv
         new_keep = np.linalg.norm(res, axis=1) < outlier_px
         if np.array_equal(new_keep, keep) or not new_keep.any():
             break
         keep = new_keep
 
     intr, cam_pose, board_pose = lay.unpack(x)
-    Kout, dout = K0.copy(), d0[:, :5].copy()
+    Kout, dout = K0.copy(), d0.copy()
     if intr is not None:
         Kout[:, 0, 0], Kout[:, 1, 1], Kout[:, 0, 2], Kout[:, 1, 2] = intr[:, 0], intr[:, 1], intr[:, 2], intr[:, 3]
         Kout[:, 0, 1] = 0.0
-        dout = intr[:, 4:].copy()
+        dout[:, list(free)] = intr[:, 4:]
+    dout = dout[:, :n_dist]
     inl = new_keep  # `res` and `new_keep` are the final x's, computed on every way out of the loop
     rms = float(np.sqrt(np.mean(np.sum(res[inl] ** 2, 1)))) if inl.any() else float("nan")
     return BundleResult(Kout, dout, rodrigues_to_matrix(cam_pose[:, :3]), cam_pose[:, 3:], board_pose[:, :3],
-                        board_pose[:, 3:], res, cam, inl, rms, bool(result.success), str(result.message))
+                        board_pose[:, 3:], res, cam, inl, rms, bool(result.success), str(result.message), frame, uv)

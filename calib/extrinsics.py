@@ -15,16 +15,24 @@ from scipy.sparse.csgraph import breadth_first_order, connected_components, mini
 from mvbench.camera import matrix_to_rodrigues
 
 
-def board_poses(obj: np.ndarray, corners: np.ndarray, K: np.ndarray, dist: np.ndarray):
+def board_poses(obj: np.ndarray, corners: np.ndarray, K: np.ndarray, dist: np.ndarray, fisheye: bool = False):
     """Board → camera pose of every view by PnP (IPPE, then Levenberg–Marquardt refinement).
 
     Args:
         obj: ``[N, 3]`` board points, mm. corners: ``[F, N, 2]`` px (NaN = missing).
+        K, dist, fisheye: the camera's intrinsics (fisheye corners are undistorted first and the
+            pose solved in normalised coordinates).
 
     Returns:
         ``(R [F, 3, 3], t [F, 3], ok [F])``; rows with ``ok`` False are NaN.
     """
     F = corners.shape[0]
+    if fisheye:
+        from mvbench.camera import Camera
+
+        cam = Camera("pnp", (0, 0), K, dist, np.eye(3), np.zeros(3), fisheye=True)
+        corners = cam.undistort(corners)
+        K, dist = np.eye(3), np.zeros(5)
     R = np.full((F, 3, 3), np.nan)
     t = np.full((F, 3), np.nan)
     ok = np.zeros(F, bool)

@@ -1,5 +1,9 @@
 """Per-camera intrinsics: choose views that cover the image and the board tilts, then
-``cv2.calibrateCamera`` with the 5-term model (k1 k2 p1 p2 k3; ``rational=True`` adds k4–k6)."""
+``cv2.calibrateCamera`` (or ``cv2.fisheye.calibrate``) with the chosen distortion model.
+
+Models (:data:`MODELS`): ``k1`` (k1 only), ``k1k2`` (k1 k2 p1 p2), ``k3`` (k1 k2 p1 p2 k3),
+``rational`` (k1 k2 p1 p2 k3 k4 k5 k6) and ``fisheye`` (``cv2.fisheye``: k1 k2 k3 k4 on the angle).
+"""
 
 from __future__ import annotations
 
@@ -7,6 +11,29 @@ import cv2
 import numpy as np
 
 GRID = (8, 6)  # image cells (x, y) used for coverage
+
+# model → (OpenCV calibrateCamera flags, indices of the free terms in k1 k2 p1 p2 k3 k4 k5 k6 —
+# or in k1 k2 k3 k4 for the fisheye, length of the stored distortion vector)
+MODELS = {
+    "k1": (cv2.CALIB_FIX_K2 | cv2.CALIB_FIX_K3 | cv2.CALIB_ZERO_TANGENT_DIST, (0,), 5),
+    "k1k2": (cv2.CALIB_FIX_K3, (0, 1, 2, 3), 5),
+    "k3": (0, (0, 1, 2, 3, 4), 5),
+    "rational": (cv2.CALIB_RATIONAL_MODEL, (0, 1, 2, 3, 4, 5, 6, 7), 8),
+    "fisheye": (None, (0, 1, 2, 3), 4),
+}
+AUTO_K3_VIEWS = 12  # the automatic model: k3 with at least this many views in every camera, else k1k2
+
+
+def choose_model(model: str, views_per_camera) -> str:
+    """Resolve ``"auto"``: ``k3`` when every camera has :data:`AUTO_K3_VIEWS` views or more (a
+    sixth-order term needs views near the image corners to be pinned down), else ``k1k2``."""
+    if model == "auto":
+        return "k3" if min(views_per_camera) >= AUTO_K3_VIEWS else "k1k2"
+    if model not in MODELS:
+        from mvbench.errors import InputError
+
+        raise InputError(None, f"unknown distortion model {model!r}; choose from auto, {', '.join(MODELS)}")
+    return model
 
 
 def cells_covered(corners: np.ndarray, size: tuple[int, int], grid=GRID) -> np.ndarray:
@@ -87,9 +114,43 @@ def select_views(obj: np.ndarray, corners: np.ndarray, size: tuple[int, int], ma
     return np.sort(has[np.array(chosen[:max_views])])
 
 
+def _calibrate_once(obj, corners, size, views, model):
+    """One calibration on ``views``: ``(K, dist, rms, per-view RMS [V])``."""
+    flags, _, n_dist = MODELS[model]
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-10)
+    objs, imgs = [], []
+    for f in views:
+        ok = np.isfinite(corners[f, :, 0])
+        objs.append(obj[ok].astype(np.float64))
+        imgs.append(corners[f, ok].astype(np.float64))
+    if model != "fisheye":
+        rms, K, dist, _, _, _, _, per_view = cv2.calibrateCameraExtended(
+            [o.astype(np.float32) for o in objs], [i.astype(np.float32).reshape(-1, 1, 2) for i in imgs],
+            tuple(size), None, None, flags=flags, criteria=crit)
+        return K, dist.reshape(-1)[:n_dist].astype(np.float64), float(rms), per_view.ravel()
+    fflags = cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_FIX_SKEW
+    w, h = size
+    K0 = np.array([[0.5 * w, 0, w / 2 - 0.5], [0, 0.5 * w, h / 2 - 0.5], [0, 0, 1.0]])
+    try:
+        rms, K, dist, rvecs, tvecs = cv2.fisheye.calibrate(
+            [o.reshape(1, -1, 3) for o in objs], [i.reshape(1, -1, 2) for i in imgs], tuple(size), K0, np.zeros(4),
+            flags=fflags, criteria=crit)
+    except cv2.error as exc:
+        from mvbench.errors import InputError
+
+        raise InputError(None, f"cv2.fisheye.calibrate failed ({str(exc).strip().splitlines()[-1]}); "
+                               "too few or too similar views for a fisheye model?") from None
+    per_view = []
+    for o, i, rv, tv in zip(objs, imgs, rvecs, tvecs):
+        p, _ = cv2.fisheye.projectPoints(o.reshape(-1, 1, 3), rv, tv, K, dist)
+        per_view.append(np.sqrt(np.mean(np.sum((p.reshape(-1, 2) - i) ** 2, 1))))
+    return K, dist.reshape(-1).astype(np.float64), float(rms), np.asarray(per_view)
+
+
 def calibrate_intrinsics(obj: np.ndarray, corners: np.ndarray, size: tuple[int, int], views: np.ndarray,
-                         rational: bool = False, max_rounds: int = 5) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
-    """``cv2.calibrateCamera`` on the chosen views, dropping views that don't fit.
+                         model: str = "k3", max_rounds: int = 5):
+    """``cv2.calibrateCamera`` (``cv2.fisheye.calibrate`` for ``fisheye``) on the chosen views,
+    dropping views that don't fit.
 
     A single mis-detected view (a corner assigned to the wrong id) can drag the whole solution
     away, so views whose RMS exceeds ``max(1 px, 4 x median)`` are dropped and the calibration
@@ -100,25 +161,19 @@ def calibrate_intrinsics(obj: np.ndarray, corners: np.ndarray, size: tuple[int, 
         corners: ``[F, N, 2]`` detections, px (NaN = missing).
         size: image ``(width, height)``.
         views: indices of the views to use.
-        rational: also fit k4 k5 k6.
+        model: a key of :data:`MODELS`.
 
     Returns:
-        ``(K [3, 3], dist [5] or [8], rms_px, views_kept)``.
+        ``(K [3, 3], dist [4|5|8], rms_px, views_kept, dropped, per_view)``; ``dropped`` maps
+        each view dropped to its RMS, ``per_view`` ``[len(views_kept)]`` the kept views' RMS.
     """
     views = np.asarray(views)
-    flags = cv2.CALIB_RATIONAL_MODEL if rational else 0
-    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-10)
+    dropped: dict[int, float] = {}
     for _ in range(max_rounds):
-        objs, imgs = [], []
-        for f in views:
-            ok = np.isfinite(corners[f, :, 0])
-            objs.append(obj[ok].astype(np.float32))
-            imgs.append(corners[f, ok].astype(np.float32).reshape(-1, 1, 2))
-        rms, K, dist, _, _, _, _, per_view = cv2.calibrateCameraExtended(
-            objs, imgs, tuple(size), None, None, flags=flags, criteria=crit)
-        per_view = per_view.ravel()
+        K, dist, rms, per_view = _calibrate_once(obj, corners, size, views, model)
         bad = per_view > max(1.0, 4 * np.median(per_view))
         if not bad.any() or len(views) - bad.sum() < 4:
             break
+        dropped.update({int(v): float(e) for v, e in zip(views[bad], per_view[bad])})
         views = views[~bad]
-    return K, dist.reshape(-1)[: 8 if rational else 5], float(rms), views
+    return K, dist, float(rms), views, dropped, per_view

@@ -21,6 +21,11 @@ class CameraReport:
         intrinsic_rms_px: RMS of ``cv2.calibrateCamera`` on those views.
         rms_px: final RMS reprojection error of this camera's corners (bundle inliers), px.
         observations: corners used in the bundle adjustment (0 for intrinsics-only).
+        detectors: detector → views it found (``sb``, ``classic-scaled``, ``classic``, ``charuco``…).
+        rejected: ``{"frame", "reason"}`` for board finds dropped before calibration (implausible
+            grid, too few corners, blurred).
+        dropped_views: ``{"frame", "rms_px", "reason"}`` for views dropped by the calibration.
+        view_rms_px: frame → RMS of that view in the final solution.
     """
 
     name: str
@@ -32,6 +37,10 @@ class CameraReport:
     intrinsic_rms_px: float
     rms_px: float
     observations: int = 0
+    detectors: dict = dataclasses.field(default_factory=dict)
+    rejected: list = dataclasses.field(default_factory=list)
+    dropped_views: list = dataclasses.field(default_factory=list)
+    view_rms_px: dict = dataclasses.field(default_factory=dict)
 
 
 @dataclasses.dataclass
@@ -45,6 +54,12 @@ class CalibrationReport:
         shared_frames: frames seen by two or more cameras.
         world: ``"board"`` or ``"camera0"``; world_frame: the frame whose board pose defines the world.
         intrinsics_only: no extrinsics were computed. outliers: corners the bundle dropped.
+        distortion: the distortion model. pattern: ChArUco pattern used (``legacy``/``new``).
+        high_rms: cameras whose RMS is above the limit (kept with ``accept_high_rms``).
+
+    The arrays the figures are drawn from ride along outside the JSON: ``detections``
+    (:class:`calib.detect.Detections`), ``bundle`` (:class:`calib.bundle.BundleResult`, None for
+    intrinsics only) and ``frames_bundled`` (frame index of each bundle frame).
     """
 
     board: str
@@ -56,9 +71,17 @@ class CalibrationReport:
     world_frame: int | None = None
     intrinsics_only: bool = False
     outliers: int = 0
+    distortion: str = "k3"
+    pattern: str | None = None
+    high_rms: list = dataclasses.field(default_factory=list)
+
+    def __post_init__(self):
+        self.detections = None
+        self.bundle = None
+        self.frames_bundled = None
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        return {f.name: _plain(getattr(self, f.name)) for f in dataclasses.fields(self)}
 
     def save(self, path: str | Path) -> None:
         """Write the report as JSON, atomically."""
@@ -68,9 +91,25 @@ class CalibrationReport:
 
     def summary(self) -> str:
         """A few human-readable lines."""
-        lines = [f"board {self.board}: RMS {self.rms_px:.3f} px, {self.frames_used} frames used, "
-                 f"{self.shared_frames} seen by ≥2 cameras"]
+        lines = [f"board {self.board} ({self.distortion} distortion): RMS {self.rms_px:.3f} px, "
+                 f"{self.frames_used} frames used, {self.shared_frames} seen by ≥2 cameras"]
         for c in self.cameras:
-            lines.append(f"  {c.name}: {c.detections}/{c.frames_searched} frames with the board, "
-                         f"coverage {100 * c.coverage:.0f}%, RMS {c.rms_px:.3f} px")
+            dets = ", ".join(f"{k} {v}" for k, v in c.detectors.items())
+            extra = f", {len(c.dropped_views)} view(s) dropped" if c.dropped_views else ""
+            lines.append(f"  {c.name}: {c.detections}/{c.frames_searched} frames with the board ({dets}), "
+                         f"coverage {100 * c.coverage:.0f}%, RMS {c.rms_px:.3f} px{extra}"
+                         + ("  [above the RMS limit]" if c.name in self.high_rms else ""))
         return "\n".join(lines)
+
+
+def _plain(v):
+    """JSON-ready copy (dataclasses, numpy scalars, int dict keys)."""
+    if dataclasses.is_dataclass(v):
+        return {f.name: _plain(getattr(v, f.name)) for f in dataclasses.fields(v)}
+    if isinstance(v, dict):
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    if hasattr(v, "item") and callable(v.item):
+        return v.item()
+    return v

@@ -11,15 +11,19 @@ from mvbench.cli import app
 
 @app.command()
 def calibrate(
-    board: str = typer.Option(..., "--board", help="charuco:COLSxROWS:SQUARE:MARKER:DICT[:legacy] or checkerboard:COLSxROWS:SQUARE (mm)"),
+    board: str = typer.Option(..., "--board", help="charuco:COLSxROWS:SQUARE:MARKER:DICT[:legacy|:new] (squares; pattern chosen from the footage when not given) or checkerboard:COLSxROWS:SQUARE (inner corners; mm)"),
     camera: list[str] = typer.Option(..., "--camera", help="NAME=PATH (a video, an image folder or a glob); repeat per camera"),
     out: Path = typer.Option(..., "--out", help="calibration TOML to write"),
     intrinsics_only: bool = typer.Option(False, "--intrinsics-only", help="calibrate each camera alone"),
     max_frames: int = typer.Option(None, "--max-frames", help="search at most N frames per camera, spread evenly"),
-    world: str = typer.Option("board", "--world", help="world frame: 'board' (board at the frame seen by most cameras, z up) or 'camera0'"),
+    world: str = typer.Option("board", "--world", help="world frame: 'board' (the board at the frame seen by most cameras, z up), 'board-at:FRAME', 'board-seen-by:N' (first frame seen by N cameras), 'camera:NAME' or 'camera0'"),
     world_frame: int = typer.Option(None, "--world-frame", help="frame whose board pose defines the world (with --world board)"),
-    report: Path = typer.Option(None, "--report", help="also write a JSON report here"),
+    report: Path = typer.Option(None, "--report", help="JSON report path (default: calibration_report.json beside --out); the PNG figures go beside it"),
+    no_figures: bool = typer.Option(False, "--no-figures", help="skip the PNG figures"),
     hold_intrinsics: bool = typer.Option(False, "--hold-intrinsics", help="keep calibrateCamera's intrinsics fixed in the bundle adjustment"),
+    distortion: str = typer.Option("auto", "--distortion", help="auto | k1 | k1k2 (k1 k2 p1 p2) | k3 (k1 k2 p1 p2 k3) | rational (k1-k6 p1 p2) | fisheye (cv2.fisheye); auto: k3 with >= 12 views per camera, else k1k2"),
+    accept_high_rms: bool = typer.Option(False, "--accept-high-rms", help="keep a calibration whose camera RMS exceeds --max-rms"),
+    max_rms: float = typer.Option(1.5, "--max-rms", help="largest acceptable per-camera RMS reprojection error, px"),
 ) -> None:
     """Calibrate a camera rig from synchronised ChArUco or checkerboard footage."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
@@ -36,9 +40,12 @@ def calibrate(
         if name in sources:
             raise InputError(None, f"camera {name!r} given twice")
         sources[name] = path
-    if world not in ("board", "camera0"):
-        raise InputError(None, f"--world must be 'board' or 'camera0', got {world!r}")
-    board_obj = parse_board(board)  # a bad spec fails before any video is opened
+    from calib.api import parse_world
+    from calib.intrinsics import choose_model
+
+    parse_world(world, world_frame)  # bad arguments fail before any video is opened
+    choose_model(distortion, [0])
+    board_obj = parse_board(board)
 
     with Progress(TextColumn("detecting {task.description}"), BarColumn(), MofNCompleteColumn(),
                   TimeRemainingColumn(), transient=True) as bar:
@@ -49,9 +56,17 @@ def calibrate(
 
         rig, rep = run_calibration(board_obj, sources, intrinsics_only=intrinsics_only, max_frames=max_frames,
                                    world=world, world_frame=world_frame, fit_intrinsics=not hold_intrinsics,
-                                   progress=progress)
+                                   progress=progress, distortion=distortion, max_rms_px=max_rms,
+                                   accept_high_rms=accept_high_rms)
+    report = report if report is not None else out.parent / "calibration_report.json"
+    figures = []
+    if not no_figures:
+        from calib.figures import write_figures
+
+        figures = write_figures(rep, rig, report.parent, obj=board_obj.object_points)
     rig.save(out)
-    if report is not None:
-        rep.save(report)
+    rep.save(report)
     typer.echo(rep.summary())
-    typer.echo(f"wrote {out}" + (f" and {report}" if report else ""))
+    if rep.high_rms:
+        typer.echo(f"warning: RMS above {max_rms:g} px in {', '.join(rep.high_rms)} (kept: --accept-high-rms)")
+    typer.echo(f"wrote {out}, {report}" + (f" and {len(figures)} figures in {report.parent}" if figures else ""))

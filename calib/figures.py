@@ -1,0 +1,127 @@
+"""The calibration figures people look at (PNG, matplotlib's Agg backend):
+
+* ``coverage.png`` — per camera, every detected corner where it lies in the image, coloured by
+  the detector that found it (bare patches are where the distortion is extrapolated);
+* ``residuals.png`` — per camera, the final reprojection residual of every corner as a vector
+  (magnified), so a bad view or a corner of the image the model does not fit stands out;
+* ``rig.png`` — the rig from above (world x–y): camera centres with their viewing directions and
+  the board's centre at every frame of the bundle adjustment.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from calib.report import CalibrationReport
+from mvbench.camera import Rig, rodrigues_to_matrix
+
+
+def _grid(n):
+    cols = int(np.ceil(np.sqrt(n)))
+    return int(np.ceil(n / cols)), cols
+
+
+def write_figures(report: CalibrationReport, rig: Rig, out_dir: str | Path, obj: np.ndarray | None = None) -> list[Path]:
+    """Draw the figures of ``report`` into ``out_dir`` (atomically each); returns their paths.
+
+    Args:
+        report: a report from :func:`calib.calibrate` (with its ``detections``).
+        rig: the calibrated rig.
+        out_dir: folder (created).
+        obj: the board's ``[N, 3]`` points (the rig view draws the board poses only with them).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from mvbench._atomic import atomic_path
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    det = report.detections
+    names = det.names
+    C = len(names)
+    rows, cols = _grid(C)
+    written = []
+
+    def save(fig, name):
+        path = out / name
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format="png", dpi=90)
+        plt.close(fig)
+        written.append(path)
+
+    # coverage
+    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 3.2 * rows), squeeze=False)
+    methods = sorted({m for m in det.method.ravel().tolist() if m})
+    colours = {m: f"C{i}" for i, m in enumerate(methods)}
+    for c in range(C):
+        ax = axes.flat[c]
+        w, h = det.sizes[c]
+        for m in methods:
+            sel = det.method[c] == m
+            pts = det.corners[c, sel].reshape(-1, 2)
+            ax.plot(pts[:, 0], pts[:, 1], ".", ms=2, color=colours[m], label=f"{m} ({int(sel.sum())} views)")
+        ax.set_xlim(0, w)
+        ax.set_ylim(h, 0)
+        ax.set_aspect("equal")
+        ax.set_title(f"{names[c]}: coverage {100 * report.cameras[c].coverage:.0f}%", fontsize=9)
+        ax.legend(fontsize=6, loc="upper right")
+    for ax in axes.flat[C:]:
+        ax.axis("off")
+    fig.suptitle("detected corners per camera")
+    fig.tight_layout()
+    save(fig, "coverage.png")
+
+    ba = report.bundle
+    if ba is not None:
+        fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 3.2 * rows), squeeze=False)
+        cam, uv, res = ba.cam_index, ba.observed_px, ba.residuals_px
+        scale = 50.0
+        for c in range(C):
+            ax = axes.flat[c]
+            w, h = det.sizes[c]
+            m = cam == c
+            inl = m & ba.inlier
+            ax.quiver(uv[inl, 0], uv[inl, 1], res[inl, 0] * scale, res[inl, 1] * scale, angles="xy",
+                      scale_units="xy", scale=1, width=0.002, color="C0")
+            out_ = m & ~ba.inlier
+            ax.plot(uv[out_, 0], uv[out_, 1], "x", color="C3", ms=3)
+            ax.set_xlim(0, w)
+            ax.set_ylim(h, 0)
+            ax.set_aspect("equal")
+            ax.set_title(f"{names[c]}: RMS {report.cameras[c].rms_px:.2f} px (vectors x{scale:g})", fontsize=9)
+        for ax in axes.flat[C:]:
+            ax.axis("off")
+        fig.suptitle("reprojection residuals (x: outliers)")
+        fig.tight_layout()
+        save(fig, "residuals.png")
+
+    if not report.intrinsics_only:
+        fig, ax = plt.subplots(figsize=(6, 6))
+        centres = np.stack([c.center for c in rig])
+        axis = np.stack([c.R[2] for c in rig])  # viewing direction in the world
+        span = max(np.ptp(centres[:, :2], axis=0).max(), 1.0)
+        ax.quiver(centres[:, 0], centres[:, 1], axis[:, 0] * 0.15 * span, axis[:, 1] * 0.15 * span, angles="xy",
+                  scale_units="xy", scale=1, color="C0")
+        ax.plot(centres[:, 0], centres[:, 1], "o", color="C0")
+        for c, p in zip(rig, centres):
+            ax.annotate(c.name, p[:2], fontsize=8, xytext=(3, 3), textcoords="offset points")
+        if ba is not None and obj is not None:
+            # board poses are in the bundle's world (camera 0): map them with camera 0's final pose
+            R0, t0 = rig[0].R, rig[0].t
+            Rb = rodrigues_to_matrix(ba.board_rvec)
+            mid = np.einsum("fij,j->fi", Rb, obj.mean(0)) + ba.board_t  # camera-0 frame
+            mid_w = np.einsum("ji,fj->fi", R0, mid - t0)
+            ax.plot(mid_w[:, 0], mid_w[:, 1], ".", ms=3, color="C1", label="board centre per frame")
+            ax.legend(fontsize=8)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (mm)")
+        ax.set_ylabel("y (mm)")
+        ax.set_title(f"rig from above (world: {report.world})")
+        fig.tight_layout()
+        save(fig, "rig.png")
+    return written
