@@ -117,3 +117,77 @@ def test_eight_camera_full_resolution_targets():
     assert err["rotation_deg"].max() < 0.1
     assert err["centre_mm"].max() < 3.0
     assert 0.4 < rep.rms_px < 0.6
+
+
+# ---- issue 19: distortion models, diagnostics, worlds, sparse overlaps --------------------------
+
+@pytest.mark.parametrize("model, n_dist", [("k1k2", 5), ("rational", 8)])
+def test_distortion_models_are_refined_whole(small, model, n_dist):
+    rig, _, det = small
+    est, rep = calibrate(SPEC, {n: n for n in rig.names}, detections=det, distortion=model)
+    assert rep.distortion == model and all(c.dist.size == n_dist for c in est)
+    if model == "k1k2":
+        assert all(c.dist[4] == 0 for c in est)  # k3 held at 0
+    else:  # the bundle adjustment moves k4-k6 (it used to drop them)
+        assert all(np.any(c.dist[5:] != 0) for c in est)
+    err = compare_rigs(est, rig)
+    assert err["focal_rel"].max() < 0.005 and rep.rms_px < 0.6
+
+
+def test_view_rms_and_outlier_view_dropped_with_reason(small):
+    rig, _, det = small
+    corners = det.corners.copy()
+    both = np.where(det.seen.sum(0) >= 3)[0]
+    f = int(both[len(both) // 2])
+    c = int(np.where(det.seen[:, f])[0][0])
+    corners[c, f] += 2.5  # one camera's view of a frame others also see: 3.5 px off
+    bad = Detections(det.names, det.sizes, det.frames, corners, det.searched, det.partial)
+    est, rep = calibrate(SPEC, {n: n for n in rig.names}, detections=bad)
+    dropped = rep.cameras[c].dropped_views
+    assert [d["frame"] for d in dropped] == [f] and "bundle adjustment" in dropped[0]["reason"]
+    assert f not in rep.cameras[c].view_rms_px
+    assert all(max(r.view_rms_px.values()) < 1.5 for r in rep.cameras)
+    assert compare_rigs(est, rig)["focal_rel"].max() < 0.003
+
+
+def test_high_rms_is_an_error_unless_accepted(small):
+    rig, _, det = small
+    noisy = Detections(det.names, det.sizes, det.frames,
+                       det.corners + np.random.default_rng(1).normal(0, 1.6, det.corners.shape), det.searched, det.partial)
+    with pytest.raises(InputError, match=r"camera RMS above 1.5 px \(cam01 .*--accept-high-rms"):
+        calibrate(SPEC, {n: n for n in rig.names}, detections=noisy, intrinsics_only=True)
+    _, rep = calibrate(SPEC, {n: n for n in rig.names}, detections=noisy, intrinsics_only=True, accept_high_rms=True)
+    assert rep.high_rms == rig.names
+
+
+def test_world_from_a_named_camera_and_first_frame_seen_by_n(small):
+    rig, _, det = small
+    est, rep = calibrate(SPEC, {n: n for n in rig.names}, detections=det, world="camera:cam03", fit_intrinsics=False)
+    np.testing.assert_allclose(est["cam03"].R, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(est["cam03"].t, 0, atol=1e-9)
+    assert rep.world == "camera:cam03"
+    est, rep = calibrate(SPEC, {n: n for n in rig.names}, detections=det, world="board-seen-by:3", fit_intrinsics=False)
+    first = int(det.frames[np.where(det.seen.sum(0) >= 3)[0][0]])
+    assert rep.world_frame == first
+    for bad in ("board-seen-by:0", "camera:nope", "floor"):
+        with pytest.raises(InputError, match="world"):
+            calibrate(SPEC, {n: n for n in rig.names}, detections=det, world=bad)
+
+
+def test_cameras_seeing_the_board_only_in_pairs_at_different_times(small):
+    """cam01+cam02 see the board in the first third, cam02+cam03 in the second, cam03+cam04 in
+    the last: never more than two at once, never cam01 with cam04."""
+    rig, _, det = small
+    corners = det.corners.copy()
+    F = corners.shape[1]
+    thirds = np.array_split(np.arange(F), 3)
+    keep = np.zeros(corners.shape[:2], bool)
+    for k, fr in enumerate(thirds):
+        keep[k:k + 2, fr] = True
+    corners[~keep] = np.nan
+    pairs = Detections(det.names, det.sizes, det.frames, corners, det.searched, det.partial)
+    assert (pairs.seen.sum(0) <= 2).all() and not (pairs.seen[0] & pairs.seen[3]).any()
+    est, rep = calibrate(SPEC, {n: n for n in rig.names}, detections=pairs)
+    err = compare_rigs(est, rig)
+    assert err["rotation_deg"].max() < 0.5 and err["centre_mm"].max() < 8.0 and abs(err["scale"] - 1) < 0.005
+    assert rep.rms_px < 0.6
