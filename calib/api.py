@@ -19,7 +19,7 @@ from mvbench.errors import InputError
 MIN_VIEWS = 4  # fewer detections than this and calibrateCamera is not trustworthy
 MAX_RMS_PX = 1.5  # a camera whose final RMS exceeds this is an error unless accepted
 VIEW_OUTLIER = 3.0  # a view whose RMS exceeds this x its camera's median (and 1 px) is dropped
-SUGGEST_FRAMES = 5  # frames tried with the neighbouring boards when a camera finds none
+SUGGEST_FRAMES = 3  # frames tried with the neighbouring boards when a camera finds none
 
 
 def parse_world(world: str, world_frame: int | None = None) -> tuple[str, object]:

@@ -4,9 +4,14 @@ Detection is a cascade per frame, first success wins (the detector is recorded p
 
 1. ``sb`` — ``cv2.findChessboardCornersSB`` (sector based, sub-pixel accurate), full resolution;
 2. ``classic-scaled`` — for frames over :data:`SCALED_MAX_SIDE` px, the classic
-   ``cv2.findChessboardCorners`` (adaptive threshold + normalised image) on a copy downscaled to
-   that size, its corners mapped back to full resolution and refined there by ``cornerSubPix``;
-3. ``classic`` — the classic detector at full resolution, then ``cornerSubPix``.
+   ``cv2.findChessboardCorners`` (adaptive threshold + normalised image + fast check) on a copy
+   downscaled to that size, its corners mapped back to full resolution and refined there by
+   ``cornerSubPix``;
+3. ``classic`` — for smaller frames the classic detector at full resolution, then ``cornerSubPix``.
+
+(The classic detector's cost on a frame where it fails grows steeply with the image size — ~4 s
+at 960x540 for a wrong grid size on a busy machine, 5x less at 640 px — hence one classic pass
+per frame, on at most :data:`SCALED_MAX_SIDE` px.)
 
 On real photographs (oblique views, blur, uneven light) the classic detector finds boards the
 sector-based one misses, and the other way round on some synthetic frames.
@@ -27,9 +32,9 @@ import numpy as np
 from calib.boards import Board, FrameResult, edge_sharpness, parse_grid, parse_length, register, scale_matrix
 from mvbench.errors import InputError
 
-SCALED_MAX_SIDE = 1280  # the classic detector's downscaled copy: longest side, px
+SCALED_MAX_SIDE = 960  # the classic detector's downscaled copy: longest side, px
 MAX_SPACING_RATIO = 1.8  # neighbouring squares' sides differ by less than this in any real view
-CLASSIC_FLAGS = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+CLASSIC_FLAGS = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK
 
 
 @register("checkerboard")
@@ -104,9 +109,10 @@ class Checkerboard(Board):
                 sx, sy = w / small.shape[1], h / small.shape[0]
                 full = (pts.reshape(-1, 2).astype(np.float64) + 0.5) * [sx, sy] - 0.5  # pixel centres
                 yield "classic-scaled", self._refine(gray, full)
-        found, pts = cv2.findChessboardCorners(gray, size, flags=CLASSIC_FLAGS)
-        if found:
-            yield "classic", self._refine(gray, pts.reshape(-1, 2).astype(np.float64))
+        else:
+            found, pts = cv2.findChessboardCorners(gray, size, flags=CLASSIC_FLAGS)
+            if found:
+                yield "classic", self._refine(gray, pts.reshape(-1, 2).astype(np.float64))
 
     def _refine(self, gray, pts):
         """``cornerSubPix`` with a window of a quarter of the smallest square side (2–12 px)."""

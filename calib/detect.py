@@ -21,7 +21,7 @@ from calib.boards import Board
 from calib.frames import FrameSource, sample_indices
 
 BLUR_MIN_VIEWS = 20  # cameras with fewer detections keep every view (photo sets are precious)
-BLUR_FRACTION = 0.35  # views sharper than this fraction of the camera's median sharpness are kept
+BLUR_FRACTION = 0.5  # views sharper than this fraction of the camera's median sharpness are kept
 
 
 @dataclasses.dataclass
@@ -207,11 +207,14 @@ def detect_images(board: Board, images: Mapping[str, list[np.ndarray]], workers:
 
 
 def suggest_board(board: Board, frames: list[np.ndarray]) -> tuple[Board, int] | None:
-    """The neighbouring board (:meth:`Board.neighbours`) found in most of ``frames`` (a few grey
-    frames where ``board`` was found in none), with its count; None when none is found."""
+    """The neighbouring board (:meth:`Board.neighbours`, most likely mistakes first) found in
+    most of ``frames`` (a few grey frames where ``board`` was found in none), with its count;
+    the first found in at least half of them ends the search. None when none is found."""
     best = None
     for cand in board.neighbours():
         n = sum(bool(cand.usable(cand.detect_frame(g).corners)) for g in frames)
         if n and (best is None or n > best[1]):
             best = (cand, n)
+        if best is not None and 2 * best[1] >= len(frames):
+            break
     return best
