@@ -11,7 +11,8 @@ Detection is a cascade per frame, first success wins (the detector is recorded p
 
 (The classic detector's cost on a frame where it fails grows steeply with the image size — ~4 s
 at 960x540 for a wrong grid size on a busy machine, 5x less at 640 px — hence one classic pass
-per frame, on at most :data:`SCALED_MAX_SIDE` px.)
+per frame, on at most :data:`SCALED_MAX_SIDE` px. 1280 px rather than 960 px: on Pose2Sim's
+real 1088x1920 photos it finds the board in 25 of 28 photos against 23.)
 
 On real photographs (oblique views, blur, uneven light) the classic detector finds boards the
 sector-based one misses, and the other way round on some synthetic frames.
@@ -32,7 +33,7 @@ import numpy as np
 from calib.boards import Board, FrameResult, edge_sharpness, parse_grid, parse_length, register, scale_matrix
 from mvbench.errors import InputError
 
-SCALED_MAX_SIDE = 960  # the classic detector's downscaled copy: longest side, px
+SCALED_MAX_SIDE = 1280  # the classic detector's downscaled copy: longest side, px
 MAX_SPACING_RATIO = 1.8  # neighbouring squares' sides differ by less than this in any real view
 CLASSIC_FLAGS = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK
 
