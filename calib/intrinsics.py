@@ -21,6 +21,7 @@ MODELS = {
     "rational": (cv2.CALIB_RATIONAL_MODEL, (0, 1, 2, 3, 4, 5, 6, 7), 8),
     "fisheye": (None, (0, 1, 2, 3), 4),
 }
+FISHEYE_MIN_CORNERS = 10  # views with fewer corners are left out of cv2.fisheye.calibrate
 AUTO_K3_VIEWS = 12  # the automatic model: k3 with at least this many views in every camera, else k1k2
 
 
@@ -168,6 +169,10 @@ def calibrate_intrinsics(obj: np.ndarray, corners: np.ndarray, size: tuple[int, 
         each view dropped to its RMS, ``per_view`` ``[len(views_kept)]`` the kept views' RMS.
     """
     views = np.asarray(views)
+    if model == "fisheye":
+        # cv2.fisheye.calibrate fails on views of a few corners (its homography initialisation)
+        big = views[np.isfinite(corners[views, :, 0]).sum(-1) >= FISHEYE_MIN_CORNERS]
+        views = big if len(big) >= 4 else views
     dropped: dict[int, float] = {}
     for _ in range(max_rounds):
         K, dist, rms, per_view = _calibrate_once(obj, corners, size, views, model)

@@ -108,6 +108,13 @@ def test_cli_calibrate_writes_rig_and_report(videos, tmp_path):
     report = json.loads(rep.read_text())
     assert [c["name"] for c in report["cameras"]] == rig.names
     assert all(c["frames_searched"] == 36 and c["detections"] > 10 for c in report["cameras"])
+    # issue 19: per-view RMS, detectors and the figures beside the report
+    assert all(c["detectors"] == {"charuco": c["detections"]} for c in report["cameras"])
+    assert all(len(c["view_rms_px"]) > 10 and max(c["view_rms_px"].values()) < 1.5 for c in report["cameras"])
+    n_views = min(c["detections"] for c in report["cameras"])
+    assert report["distortion"] == ("k3" if n_views >= 12 else "k1k2") and report["pattern"] == "new"
+    for fig in ("coverage.png", "residuals.png", "rig.png"):
+        assert (tmp_path / fig).read_bytes()[:4] == b"\x89PNG"
 
 
 def test_cli_bad_inputs_exit_2_without_output(videos, tmp_path, capsys):

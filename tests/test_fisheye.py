@@ -88,3 +88,33 @@ def test_pinhole_view_triangulates_a_fisheye_rig():
     np.testing.assert_allclose(out.points, X, atol=1e-3)
     with pytest.raises(InputError, match="fisheye"):
         triangulate(rig, np.concatenate([rig.project(X), kp[..., 2:]], -1), method="dlt")
+
+
+def test_calibrate_a_fisheye_rig_end_to_end(tmp_path):
+    """Board frames rendered through fisheye cameras (the renderer undistorts with the camera's
+    own model), calibrated with ``distortion="fisheye"``: cv2.fisheye intrinsics, the bundle
+    adjustment in the fisheye model, ``fisheye = true`` in the file."""
+    from calib import calibrate, compare_rigs, parse_board
+    from calib.detect import detect_images
+    from calib.synthetic import render_board_images
+
+    spec = "charuco:7x5:110:82:DICT_5X5_100"
+    cams = []
+    for i, az in enumerate(np.deg2rad([0, 100, 200])):
+        eye = np.array([950 * np.cos(az), 950 * np.sin(az), 800.0])
+        R, t = look_at(eye, np.zeros(3))
+        K = np.array([[330.0 + 8 * i, 0, 400.0 + i], [0, 330.0 + 8 * i, 300.0 - i], [0, 0, 1]])
+        cams.append(Camera(f"fe{i}", (800, 600), K, DIST * (1 + 0.1 * i), R, t, fisheye=True))
+    truth = Rig(cams, {"units": "mm"})
+    frames = render_board_images(truth, spec, n_frames=30, seed=3, extent_mm=(350.0, 250.0), max_tilt_deg=35)
+    det = detect_images(parse_board(spec), {n: [im for im, _ in v] for n, v in frames.items()}, workers=1)
+    assert det.seen.sum(1).min() >= 10
+    est, rep = calibrate(spec, {n: n for n in truth.names}, detections=det, distortion="fisheye")
+    assert rep.distortion == "fisheye" and all(c.fisheye and c.dist.size == 4 for c in est)
+    err = compare_rigs(est, truth)
+    # the board fills only the middle of these ~100° views, so the principal point (and with it
+    # the rotation) is the weakest part: measured 0.4 % focal, 0.59° rotation, 1.2 mm centres
+    assert err["focal_rel"].max() < 0.01 and err["rotation_deg"].max() < 1.0 and err["centre_mm"].max() < 3.0
+    assert rep.rms_px < 0.6 and abs(err["scale"] - 1) < 0.002
+    est.save(tmp_path / "fe.toml")
+    assert (tmp_path / "fe.toml").read_text().count("fisheye = true") == 3
