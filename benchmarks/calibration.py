@@ -48,6 +48,7 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--size", default="1920x1080")
     ap.add_argument("--workers", type=int, default=os.cpu_count())
+    ap.add_argument("--distortion", default="auto", help="auto | k1 | k1k2 | k3 | rational")
     args = ap.parse_args()
     w, h = (int(v) for v in args.size.split("x"))
     rig = ring_rig(args.cameras, size=(w, h), seed=3)
@@ -67,14 +68,16 @@ def main() -> None:
         t_ours = time.perf_counter() - t
 
         t = time.perf_counter()
-        est, rep = calibrate(board, {n: str(p) for n, p in paths.items()}, detections=det)
+        est, rep = calibrate(board, {n: str(p) for n, p in paths.items()}, detections=det, distortion=args.distortion)
         t_cal = time.perf_counter() - t
     err = compare_rigs(est, rig)
     print(f"cores: {os.cpu_count()}, {args.cameras} cameras x {args.frames} frames at {w}x{h} ({total} frames)")
     print(f"render + encode (mp4v):        {t_render:7.1f} s  ({total / t_render:6.1f} frames/s)")
     print(f"plain sequential OpenCV:       {t_plain:7.1f} s  ({n_plain / t_plain:6.1f} frames/s)")
     print(f"calib.detect_all ({args.workers} threads):  {t_ours:7.1f} s  ({int(det.searched.sum()) / t_ours:6.1f} frames/s)")
-    print(f"calibrate (intrinsics + BA):   {t_cal:7.1f} s  on {int(det.seen.sum())} board views")
+    print(f"calibrate (intrinsics + BA):   {t_cal:7.1f} s  on {int(det.seen.sum())} board views, "
+          f"{rep.distortion} distortion, {len(det.rejected)} finds rejected, "
+          f"{sum(len(c.dropped_views) for c in rep.cameras)} views dropped")
     print(f"errors: focal {100 * err['focal_rel'].max():.3f} %, rotation {err['rotation_deg'].max():.3f} deg, "
           f"centres {err['centre_mm'].max():.2f} mm, RMS {rep.rms_px:.3f} px")
 

@@ -1,8 +1,8 @@
 """Calibration on real photographs (issue 19): Pose2Sim's demo intrinsics photos.
 
-``pose2sim`` (PyPI, tested with 0.10.49; install with ``pip install --no-deps pose2sim`` — a
-51 MB wheel whose dependencies are not needed here) ships, in ``Demo_SinglePerson/calibration``,
-7 phone-camera photos per camera of a printed 4x7 (inner corners), 60 mm checkerboard for 4
+``pose2sim`` (PyPI; tested with 0.4.15 — a 16 MB wheel, ``pip install --no-deps pose2sim==0.4.15``,
+its dependencies are not needed here — and 0.10.49, 51 MB) ships, in ``Demo/calibration`` (0.4.x)
+or ``Demo_SinglePerson/calibration`` (0.10.x), the same 7 phone-camera photos per camera of a printed 4x7 (inner corners), 60 mm checkerboard for 4
 portrait 1088x1920 cameras (oblique views, some blur, uneven light) and ``Calib.qca.txt``, a
 Qualisys motion-capture calibration of the same cameras (focal lengths in 1/64 px). The tests
 skip when the package is absent.
@@ -23,15 +23,18 @@ from calib import FrameSource, calibrate, detect_all, parse_board
 SPEC = "checkerboard:4x7:60"
 
 
-def _demo() -> Path:
+def _demo() -> tuple[Path, dict[str, str]]:
+    """The demo calibration folder and camera name → photo folder (located, not imported)."""
     try:
         dist = importlib.metadata.distribution("pose2sim")
     except importlib.metadata.PackageNotFoundError:
-        pytest.skip("pose2sim is not installed (pip install --no-deps pose2sim==0.10.49)")
-    root = Path(dist.locate_file("Pose2Sim")) / "Demo_SinglePerson" / "calibration"
-    if not (root / "Calib.qca.txt").exists():
-        pytest.skip(f"pose2sim {dist.version} does not ship the demo calibration photos")
-    return root
+        pytest.skip("pose2sim is not installed (pip install --no-deps pose2sim==0.4.15)")
+    for demo, folder in (("Demo", "int_cam{}_img"), ("Demo_SinglePerson", "int_cam{:02d}_img")):
+        root = Path(dist.locate_file("Pose2Sim")) / demo / "calibration"
+        sources = {f"cam{i:02d}": str(root / "intrinsics" / folder.format(i)) for i in range(1, 5)}
+        if (root / "Calib.qca.txt").exists() and all(Path(p).is_dir() for p in sources.values()):
+            return root, sources
+    pytest.skip(f"pose2sim {dist.version} does not ship the demo calibration photos")
 
 
 def _qualisys_focal(root: Path) -> np.ndarray:
@@ -42,8 +45,7 @@ def _qualisys_focal(root: Path) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def photos():
-    root = _demo()
-    sources = {f"cam{i:02d}": str(root / "intrinsics" / f"int_cam{i:02d}_img") for i in range(1, 5)}
+    root, sources = _demo()
     board = parse_board(SPEC)
     det = detect_all(board, {n: FrameSource(p) for n, p in sources.items()}, workers=2)
     return root, sources, board, det
