@@ -64,14 +64,19 @@ def edge_sharpness(gray: np.ndarray, pts: np.ndarray) -> float:
     h, w = gray.shape
     x0, y0 = np.floor(np.clip(pts[ok].min(0), 0, [w - 1, h - 1])).astype(int)
     x1, y1 = np.ceil(np.clip(pts[ok].max(0), 0, [w - 1, h - 1])).astype(int) + 1
-    crop = gray[y0:y1, x0:x1].astype(np.float32)
+    crop = gray[y0:y1, x0:x1]
     if crop.shape[0] < 4 or crop.shape[1] < 4:
         return float("nan")
-    gx = cv2.Sobel(crop, cv2.CV_32F, 1, 0, ksize=3) / 8.0  # Sobel 3x3 gives 8 x the slope
-    gy = cv2.Sobel(crop, cv2.CV_32F, 0, 1, ksize=3) / 8.0
-    grad = np.sqrt(gx * gx + gy * gy)[1:-1, 1:-1]
-    lo, hi = np.percentile(crop, [5, 95])
-    return float(np.percentile(grad, 99) / max(hi - lo, 1.0))
+    gx = cv2.Sobel(crop, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(crop, cv2.CV_32F, 0, 1, ksize=3)
+    grad = cv2.magnitude(gx, gy)[1:-1, 1:-1] / 8.0  # Sobel 3x3 gives 8 x the slope
+    # percentiles from histograms (grey levels are uint8; gradients binned at 1/64 grey level)
+    hist = np.bincount(crop.ravel(), minlength=256).cumsum()
+    lo, hi = np.searchsorted(hist, [0.05 * hist[-1], 0.95 * hist[-1]])
+    g = np.minimum(grad * 64, 2 ** 15 - 1).astype(np.int32).ravel()
+    ghist = np.bincount(g).cumsum()
+    g99 = np.searchsorted(ghist, 0.99 * ghist[-1]) / 64.0
+    return float(g99 / max(float(hi - lo), 1.0))
 
 
 class Board(abc.ABC):

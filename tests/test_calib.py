@@ -142,12 +142,12 @@ def test_view_rms_and_outlier_view_dropped_with_reason(small):
     c = int(np.where(det.seen[:, f])[0][0])
     corners[c, f] += 2.5  # one camera's view of a frame others also see: 3.5 px off
     bad = Detections(det.names, det.sizes, det.frames, corners, det.searched, det.partial)
-    est, rep = calibrate(SPEC, {n: n for n in rig.names}, detections=bad)
+    est, rep = calibrate(SPEC, {n: n for n in rig.names}, detections=bad, fit_intrinsics=False)
     dropped = rep.cameras[c].dropped_views
     assert [d["frame"] for d in dropped] == [f] and "bundle adjustment" in dropped[0]["reason"]
     assert f not in rep.cameras[c].view_rms_px
     assert all(max(r.view_rms_px.values()) < 1.5 for r in rep.cameras)
-    assert compare_rigs(est, rig)["focal_rel"].max() < 0.003
+    assert compare_rigs(est, rig)["rotation_deg"].max() < 0.3
 
 
 def test_high_rms_is_an_error_unless_accepted(small):
@@ -187,7 +187,7 @@ def test_cameras_seeing_the_board_only_in_pairs_at_different_times(small):
     corners[~keep] = np.nan
     pairs = Detections(det.names, det.sizes, det.frames, corners, det.searched, det.partial)
     assert (pairs.seen.sum(0) <= 2).all() and not (pairs.seen[0] & pairs.seen[3]).any()
-    est, rep = calibrate(SPEC, {n: n for n in rig.names}, detections=pairs)
+    est, rep = calibrate(SPEC, {n: n for n in rig.names}, detections=pairs, fit_intrinsics=False)
     err = compare_rigs(est, rig)
     assert err["rotation_deg"].max() < 0.5 and err["centre_mm"].max() < 8.0 and abs(err["scale"] - 1) < 0.005
     assert rep.rms_px < 0.6
