@@ -121,7 +121,9 @@ def test_eight_camera_full_resolution_targets():
 
 # ---- issue 19: distortion models, diagnostics, worlds, sparse overlaps --------------------------
 
-@pytest.mark.parametrize("model, n_dist", [("k1k2", 5), ("rational", 8)])
+# the rational model's bundle adjustment converges slowly (k4-k6 nearly cancel k1-k3: ~6 min on a
+# loaded 2-core box), hence slow
+@pytest.mark.parametrize("model, n_dist", [("k1k2", 5), pytest.param("rational", 8, marks=pytest.mark.slow)])
 def test_distortion_models_are_refined_whole(small, model, n_dist):
     rig, _, det = small
     est, rep = calibrate(SPEC, {n: n for n in rig.names}, detections=det, distortion=model)
@@ -147,7 +149,7 @@ def test_view_rms_and_outlier_view_dropped_with_reason(small):
     assert [d["frame"] for d in dropped] == [f] and "bundle adjustment" in dropped[0]["reason"]
     assert f not in rep.cameras[c].view_rms_px
     assert all(max(r.view_rms_px.values()) < 1.5 for r in rep.cameras)
-    assert compare_rigs(est, rig)["rotation_deg"].max() < 0.3
+    assert compare_rigs(est, rig)["rotation_deg"].max() < 0.5  # intrinsics held at calibrateCamera's
 
 
 def test_high_rms_is_an_error_unless_accepted(small):
@@ -187,7 +189,7 @@ def test_cameras_seeing_the_board_only_in_pairs_at_different_times(small):
     corners[~keep] = np.nan
     pairs = Detections(det.names, det.sizes, det.frames, corners, det.searched, det.partial)
     assert (pairs.seen.sum(0) <= 2).all() and not (pairs.seen[0] & pairs.seen[3]).any()
-    est, rep = calibrate(SPEC, {n: n for n in rig.names}, detections=pairs, fit_intrinsics=False)
+    est, rep = calibrate(SPEC, {n: n for n in rig.names}, detections=pairs)
     err = compare_rigs(est, rig)
     assert err["rotation_deg"].max() < 0.5 and err["centre_mm"].max() < 8.0 and abs(err["scale"] - 1) < 0.005
     assert rep.rms_px < 0.6
