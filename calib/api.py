@@ -116,7 +116,8 @@ def calibrate(board: "str | Board", camera_sources: Mapping[str, str], intrinsic
     for c, name in enumerate(names):
         n = int(seen[c].sum())
         if n < MIN_VIEWS:
-            raise InputError(paths.get(name), _too_few_message(board, det, c, n, sources.get(name)))
+            hint = _short_video_hint(det, c, sources if detections is None else None)
+            raise InputError(paths.get(name), _too_few_message(board, det, c, n, sources.get(name), hint))
 
     model = choose_model(distortion, seen.sum(1))
     fisheye = model == "fisheye"
@@ -266,10 +267,11 @@ def _check_rms(report: CalibrationReport, limit: float, accept: bool) -> None:
                                "flatness and focus, or pass --accept-high-rms to keep this calibration")
 
 
-def _too_few_message(board: Board, det: Detections, c: int, n: int, source: FrameSource | None) -> str:
+def _too_few_message(board: Board, det: Detections, c: int, n: int, source: FrameSource | None,
+                     hint: str = "") -> str:
     name = det.names[c]
     what = "no board found" if n == 0 else f"the board was found in only {n} frame(s)"
-    msg = f"camera {name}: {what} in {det.searched[c]} frames searched"
+    msg = f"camera {name}: {what} in {det.searched[c]} frames searched{hint}"
     if n == 0 and source is not None:
         idx = sample_indices(source.n_frames, SUGGEST_FRAMES)
         frames = [g for _, g in source.read(idx)]
@@ -285,6 +287,26 @@ def _too_few_message(board: Board, det: Detections, c: int, n: int, source: Fram
         return msg + (f"; ChArUco markers were found in {det.partial[c]} frames but no corners were interpolated: "
                       f"does the board spec {board.spec!r} (size, dictionary, legacy pattern) match the printed board?")
     return msg + f"; check that the board spec {board.spec!r} matches the printed board"
+
+
+def _short_video_hint(det, c: int, sources) -> str:
+    """Why camera ``c`` may have been searched over fewer frames than it has: its own video is cut
+    (fewer frames decoded than sampled), or another camera's shorter video limited every camera's
+    search (frames are searched over the shortest source). Names the camera at fault."""
+    names, F = det.names, det.corners.shape[1]
+    if det.searched[c] < F:
+        return (f" (its video is cut: only {det.searched[c]} of the {F} sampled frames could be decoded; "
+                f"re-export it)")
+    cut = [n for k, n in enumerate(names) if det.searched[k] < F]
+    if cut:
+        return f" (camera {', '.join(cut)} has a cut video, which limits the frames compared)"
+    if sources:
+        lengths = {n: sources[n].n_frames for n in names}
+        short = min(lengths, key=lengths.get)
+        if lengths[short] < lengths[names[c]] and short != names[c]:
+            return (f" (only the first {lengths[short]} of its {lengths[names[c]]} frames were searched: camera "
+                    f"{short}'s video is that short; give it full-length footage)")
+    return ""
 
 
 def _frame_position(frames: np.ndarray, frame: int) -> int:

@@ -9,6 +9,23 @@ import typer
 from mvbench.cli import app
 
 
+def check_output_file(path: Path, option: str, example: str) -> None:
+    """An output path must name a file whose folder exists or can be made (checked before the work)."""
+    from mvbench.errors import InputError
+
+    if path.is_dir():
+        raise InputError(path, f"{option} is a folder; give a file name, e.g. {option} {path / example}")
+    parent = path.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise InputError(path, f"{option}: {parent} is a file, not a folder")
+    import os
+
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise InputError(path, f"{option}: folder {parent} is not writable")
+
+
 @app.command()
 def calibrate(
     board: str = typer.Option(..., "--board", help="charuco:COLSxROWS:SQUARE:MARKER:DICT[:legacy|:new] (squares; pattern chosen from the footage when not given) or checkerboard:COLSxROWS:SQUARE (inner corners; mm)"),
@@ -46,6 +63,9 @@ def calibrate(
     parse_world(world, world_frame)  # bad arguments fail before any video is opened
     choose_model(distortion, [0])
     board_obj = parse_board(board)
+    report = report if report is not None else out.parent / "calibration_report.json"
+    check_output_file(out, "--out", "calibration.toml")  # ...and a bad --out before the calibration is computed
+    check_output_file(report, "--report", "report.json")
 
     with Progress(TextColumn("detecting {task.description}"), BarColumn(), MofNCompleteColumn(),
                   TimeRemainingColumn(), transient=True) as bar:
@@ -58,14 +78,16 @@ def calibrate(
                                    world=world, world_frame=world_frame, fit_intrinsics=not hold_intrinsics,
                                    progress=progress, distortion=distortion, max_rms_px=max_rms,
                                    accept_high_rms=accept_high_rms)
-    report = report if report is not None else out.parent / "calibration_report.json"
     figures = []
-    if not no_figures:
-        from calib.figures import write_figures
+    try:
+        if not no_figures:
+            from calib.figures import write_figures
 
-        figures = write_figures(rep, rig, report.parent, obj=board_obj.object_points)
-    rig.save(out)
-    rep.save(report)
+            figures = write_figures(rep, rig, report.parent, obj=board_obj.object_points)
+        rig.save(out)
+        rep.save(report)
+    except OSError as exc:
+        raise InputError(out, f"cannot write the calibration ({exc.strerror or exc})") from None
     typer.echo(rep.summary())
     if rep.high_rms:
         typer.echo(f"warning: RMS above {max_rms:g} px in {', '.join(rep.high_rms)} (kept: --accept-high-rms)")

@@ -2,7 +2,7 @@
 at the sampled frames (DESIGN §6), cached on disk.
 
 Cache: ``CACHE/reference/<subject>__<session>__<recording>.npz`` holding the arrays and a key — a
-hash of the reference files' sizes and mtimes, the calibration file's bytes and the parameters.
+hash of the reference files' sizes, mtimes and contents, the calibration file's bytes and the parameters.
 A file whose key does not match is recomputed, so a changed input is never served stale.
 """
 
@@ -15,12 +15,13 @@ from pathlib import Path
 
 import numpy as np
 
-from mvbench import _atomic
+from mvbench import _atomic, validation
+from mvbench._digest import file_digest
 from mvbench.errors import InputError
 from mvbench.evaluate.sampling import sampled_frames, stack_cameras
 from mvbench.layouts import get_layout
 
-CACHE_VERSION = 2  # bumped when the triangulation itself changes (2: 2 refinement rounds, relaxed Weiszfeld)
+CACHE_VERSION = 3  # bumped when the triangulation itself changes (3: homogeneous DLT, adaptive σ_px)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -30,7 +31,8 @@ class ReferenceParams:
     Attributes:
         source: keypoint source folder of the reference model (``sapiens``).
         stride: frame sampling stride.
-        refine: the robust triangulation's pixel refinement (``False`` = published protocol).
+        refine: the robust triangulation's opt-in pixel refinement (default ``False``: the published
+            protocol).
         sigma_mm: robust weighting scale.
         conf_gate: detections with lower confidence are removed before triangulating.
         joints: named joint set triangulated (the 3D metrics use core13 ⊂ nonfacial).
@@ -38,10 +40,17 @@ class ReferenceParams:
 
     source: str = "sapiens"
     stride: int = 10
-    refine: bool = True
+    refine: bool = False
     sigma_mm: float = 150.0
     conf_gate: float = 0.5
     joints: str = "nonfacial"
+
+    @property
+    def method(self) -> str:
+        """The line naming the triangulation method and its settings (written with the tables)."""
+        from mvbench.triangulation import describe_method
+
+        return describe_method("robust", self.refine, self.sigma_mm, self.conf_gate)
 
 
 @dataclasses.dataclass
@@ -83,15 +92,11 @@ def cache_path(cache_dir: Path, recording) -> Path:
 
 
 def _file_stamp(path: Path) -> str:
-    try:
-        st = path.stat()
-    except FileNotFoundError:
-        return "missing"
-    return f"{st.st_size}:{st.st_mtime_ns}"
+    return file_digest(path)  # size, mtime and a content hash (mvbench._digest)
 
 
 def reference_key(recording, params: ReferenceParams) -> str:
-    """Hash of the inputs' sizes and mtimes, the calibration bytes and the parameters."""
+    """Hash of the inputs' sizes, mtimes and content digests, the calibration bytes and the parameters."""
     session = recording.session
     h = hashlib.sha1()
     try:
@@ -109,7 +114,7 @@ def read_reference_2d(recording, params: ReferenceParams, frames: np.ndarray | N
     """Read the reference source's files of every camera onto one sampled frame grid.
 
     Returns:
-        ``(kp2d [C, T, J, 3], frames [T], layout, present [C] bool, problems [(camera, text)])``.
+        ``(kp2d [C, T, J, 3], frames [T], layout, present [C] bool, problems [(camera, text[, "unusable"])])``.
         Unreadable or missing files are problems and NaN cameras, never exceptions.
 
     Raises:
@@ -126,7 +131,7 @@ def read_reference_2d(recording, params: ReferenceParams, frames: np.ndarray | N
         try:
             sets.append(recording.load(params.source, cam))
         except InputError as exc:
-            problems.append((cam, str(exc)))
+            problems.append((cam, str(exc), "unusable"))
             sets.append(None)
     layouts = {kp.layout for kp in sets if kp is not None}
     if not layouts:
@@ -135,8 +140,12 @@ def read_reference_2d(recording, params: ReferenceParams, frames: np.ndarray | N
     for i, kp in enumerate(sets):
         if kp is not None and kp.layout != layout:
             problems.append((cams[i], f"{recording.keypoint_path(params.source, cams[i])}: layout {kp.layout} "
-                                      f"differs from the other cameras' {layout}; camera dropped"))
+                                      f"differs from the other cameras' {layout}; camera dropped", "unusable"))
             sets[i] = None
+    for i in validation.disjoint_cameras([None if kp is None else kp.frame_index for kp in sets]):
+        problems.append((cams[i], f"{recording.keypoint_path(params.source, cams[i])}: 'frame_index' shares no "
+                                  f"frame with the other cameras'; camera dropped (fix its frame numbers)", "unusable"))
+        sets[i] = None
     if frames is None:
         frames = sampled_frames([kp.frame_index for kp in sets if kp is not None], params.stride)
     kp2d, _ = stack_cameras(sets, frames, layout)
