@@ -87,7 +87,28 @@ def test_pinhole_view_triangulates_a_fisheye_rig():
     out = triangulate(rig.pinhole(), kp, method="dlt")
     np.testing.assert_allclose(out.points, X, atol=1e-3)
     with pytest.raises(InputError, match="fisheye"):
-        triangulate(rig, np.concatenate([rig.project(X), kp[..., 2:]], -1), method="dlt")
+        rig.dist  # pinhole-only code gets a clear error, never the 4 fisheye terms as k1 k2 p1 p2
+
+
+def test_triangulate_takes_a_mixed_fisheye_and_pinhole_rig():
+    """The triangulation undistorts fisheye cameras' detections itself: a rig of two fisheye and
+    two pinhole (k1 = -0.2) cameras gives the exact points from the distorted pixels, by every
+    method, and a fisheye camera's gross outlier is still caught by the robust method."""
+    from mvbench.triangulation import triangulate
+
+    pin = [_fisheye_camera(s, f"p{s}").replace(fisheye=False, dist=np.array([-0.2, 0.05, 0, 0, 0.0]))
+           for s in (4, 5)]
+    rig = Rig([_fisheye_camera(s, f"c{s}") for s in range(2)] + pin, {"units": "mm"})
+    X = _points(200, seed=9) * 0.4
+    px = rig.project(X)
+    kp = np.concatenate([px, np.ones(px.shape[:-1] + (1,))], -1)
+    for method in ("dlt", "robust"):
+        out = triangulate(rig, kp, method=method)
+        np.testing.assert_allclose(out.points, X, atol=1e-3)
+    kp[0, :20, :2] += 80.0  # a fisheye camera's gross outliers
+    out = triangulate(rig, kp, method="robust")
+    assert np.abs(out.points[:20] - X[:20]).max() < 20.0
+    assert out.weights[0, :20].max() < 0.5
 
 
 def test_calibrate_a_fisheye_rig_end_to_end(tmp_path):

@@ -51,6 +51,22 @@ def _as_points(rig, keypoints) -> np.ndarray:
     return kp
 
 
+def _pinhole_view(rig, kp: np.ndarray):
+    """``(rig, kp)`` with every fisheye camera replaced by its distortion-free view and its
+    detections undistorted onto it (:meth:`mvbench.camera.Rig.undistort_pixels`): the kernels know
+    the pinhole lens model only. Pinhole cameras pass through unchanged; for fisheye cameras the
+    refinement's pixel residuals are then measured in the undistorted image."""
+    fish = rig.fisheye
+    if not fish.any():
+        return rig, kp
+    from mvbench.camera import Rig
+
+    kp = np.array(kp, dtype=np.float64)
+    for i in np.flatnonzero(fish):
+        kp[i, ..., :2] = rig.cameras[i].undistort_pixels(kp[i, ..., :2])
+    return Rig([c.pinhole() if c.fisheye else c for c in rig.cameras], rig.metadata), kp
+
+
 def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool, sigma_mm: float = 150.0,
          sigma_px=10.0, refine_iters: int = 0, solve: str = "homogeneous",
          X_init: np.ndarray | None = None, bias_px: np.ndarray | None = None, residuals: bool = False):
@@ -70,6 +86,7 @@ def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool,
     from mvbench.triangulation._kernels import MODE_REFINE, MODE_ROBUST, MODE_WEIGHTED, triangulate_points
     from mvbench.triangulation._linear import scaled_frame
 
+    rig, kp = _pinhole_view(rig, kp)
     C, S = len(rig), kp.shape[1:-1]
     kp = np.ascontiguousarray(kp.reshape(C, -1, 3))
     N = kp.shape[1]
