@@ -16,7 +16,10 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as _dt
+import functools
 from pathlib import Path
+
+import numpy as np
 
 from mvbench.calibfiles._toml import load_toml
 from mvbench import validation
@@ -25,6 +28,17 @@ from mvbench.keypoints import KeypointSet, read_keypoints
 from mvbench.layouts import use_cohort_layouts
 
 GROUND_TRUTH_FILE = "ground_truth.npz"  # written by `mvbench synth` beside each recording
+
+
+@functools.lru_cache(maxsize=48)
+def _read_scored(path: str, stamp: tuple, frames: bytes | None, stride: int | None) -> KeypointSet:
+    """One memoised selective read (``stamp``: size, mtime, inode, so a changed file is re-read)."""
+    kp = read_keypoints(path, frames=None if frames is None else np.frombuffer(frames, dtype=np.int64),
+                        stride=stride)
+    for a in (kp.keypoints, kp.frame_index, kp.keypoints_3d, kp.bbox):
+        if a is not None:
+            a.setflags(write=False)
+    return kp
 
 
 @dataclasses.dataclass
@@ -50,10 +64,25 @@ class Recording:
     def video_path(self, camera: str) -> Path:
         return self.path / "videos" / f"{camera}.mp4"
 
-    def load(self, source: str, camera: str) -> KeypointSet:
-        """Read one camera's keypoints of ``source``; :class:`InputError` naming the file if bad."""
+    def load(self, source: str, camera: str, frames=None, stride: int | None = None) -> KeypointSet:
+        """Read one camera's keypoints of ``source``; :class:`InputError` naming the file if bad.
+
+        ``frames`` / ``stride``: only those frames (see :func:`mvbench.keypoints.read_keypoints`).
+        Such reads of the scored frames are memoised per process while the file is unchanged
+        (the harness asks for the reference's files for the 3D reference, for PCK and as a model);
+        their arrays are read-only.
+        """
         use_cohort_layouts(self.session.cohort_root)  # also in worker processes that got this by pickle
-        return read_keypoints(self.keypoint_path(source, camera))
+        path = self.keypoint_path(source, camera)
+        if frames is None and stride is None:
+            return read_keypoints(path)
+        try:
+            st = path.stat()
+        except OSError:
+            return read_keypoints(path, frames=frames, stride=stride)  # reports the missing file
+        chosen = None if frames is None else np.asarray(frames, dtype=np.int64).tobytes()
+        # ctime too: a rewrite that keeps size and restores mtime (cp -p, rsync -t, os.utime) still moves it
+        return _read_scored(str(path), (st.st_size, st.st_mtime_ns, st.st_ino, st.st_ctime_ns), chosen, stride)
 
     @property
     def ground_truth_path(self) -> Path:

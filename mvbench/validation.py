@@ -297,14 +297,17 @@ def check_camera_section(name: str, sec: dict, path) -> dict:
     """One camera section of a TOML calibration (anipose or Pose2Sim): field by field.
 
     Returns:
-        ``dict(name, size, K, dist, R, t)`` with arrays (translation in the file's units).
+        ``dict(name, size, K, dist, R, t, fisheye)`` with arrays (translation in the file's units).
     """
     where = path
     missing = [k for k in ("matrix", "distortions", "rotation", "translation") if k not in sec]
     if missing:
         raise InputError(where, f"section [{name}] lacks {', '.join(missing)}")
-    if sec.get("fisheye", False):
-        raise InputError(where, f"section [{name}] is a fisheye camera, which mvbench does not model")
+    fisheye = sec.get("fisheye", False)
+    if not isinstance(fisheye, bool):
+        raise InputError(where, f"section [{name}] fisheye must be true or false, got {fisheye!r}")
+    if fisheye and len(np.asarray(sec["distortions"]).reshape(-1)) != 4:
+        raise InputError(where, f"section [{name}] is a fisheye camera: distortions must be its 4 terms (k1 k2 k3 k4)")
     cam_name = check_name("camera", str(sec.get("name", name)), where)
     size = check_image_size(sec["size"], where, f"[{name}] size") if "size" in sec else (0, 0)
     return dict(
@@ -314,6 +317,7 @@ def check_camera_section(name: str, sec: dict, path) -> dict:
         dist=check_distortion(sec["distortions"], where, f"[{name}] distortions"),
         R=check_rotation(sec["rotation"], where, f"[{name}] rotation"),
         t=_numbers(sec["translation"], (3,), f"[{name}] translation", where),
+        fisheye=fisheye,
     )
 
 

@@ -25,7 +25,8 @@ def camera_from_section(name: str, sec: dict, scale_mm: float, path=None):
     from mvbench.camera import Camera
 
     f = validation.check_camera_section(name, sec, path)
-    return Camera(name=f["name"], size=f["size"], K=f["K"], dist=f["dist"], R=f["R"], t=f["t"] * scale_mm)
+    return Camera(name=f["name"], size=f["size"], K=f["K"], dist=f["dist"], R=f["R"], t=f["t"] * scale_mm,
+                  fisheye=f["fisheye"])
 
 
 def read(path: Path):
@@ -64,7 +65,7 @@ def section_of(cam, scale_from_mm: float = 1.0) -> dict:
         "distortions": cam.dist.tolist(),
         "rotation": cam.rvec.tolist(),
         "translation": (cam.t * scale_from_mm).tolist(),
-        "fisheye": False,
+        "fisheye": bool(cam.fisheye),
     }
 
 

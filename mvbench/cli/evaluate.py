@@ -30,7 +30,8 @@ def evaluate(
                                              "(corrupt, invalid, crashed); they are listed in problems.csv either way"),
 ) -> None:
     """Score models: multi-view consistency, same-view PCK and PA-MPJPE, per recording, per infant
-    and across infants (writes per_recording.csv, per_infant.csv, summary.csv, summary.md).
+    and across infants (writes per_recording.csv, per_infant.csv, summary.csv, summary.md and
+    per_camera.csv: reprojection error, GC and gated detections per model × session × camera).
 
     Missing files and cameras are normal and scored around. An input that exists but is unusable (a
     corrupt or invalid keypoint file, a rejected model output) is left out of the tables, listed in
