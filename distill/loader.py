@@ -62,6 +62,10 @@ def build_index(cohort, roles, reference_source: str) -> list[tuple[RecordingFra
                 ok = np.all(np.isfinite(kp.bbox), axis=1) & (kp.bbox[:, 2] > kp.bbox[:, 0]) & (kp.bbox[:, 3] > kp.bbox[:, 1])
                 frames[cam] = kp.frame_index[ok]
                 boxes[cam] = (kp.frame_index[ok], kp.bbox[ok].astype(np.float64))
+            fish = [c for c in frames if getattr(rig[c], "fisheye", False)]
+            if fish:
+                raise InputError(session.calibration_path, f"camera {fish[0]} is a fisheye; distillation's crop "
+                                 "projection models the OpenCV pinhole + distortion lens only")
             if frames:
                 info = _RecInfo(rec, {c: np.asarray(rig[c].K, np.float64) for c in frames},
                                 {c: pad_dist(np.asarray(rig[c].dist, np.float64)) for c in frames},
