@@ -367,3 +367,30 @@ def test_cli_counts_never_detected_keypoints_apart_from_failures(tmp_path, capsy
     assert "80 points at" in out and "0 failed" in out
     assert "1 of 17 keypoints never detected by sapiens (not counted)" in out
     assert "recalibrating" not in out  # consistent noise-free detections: no camera flagged
+
+
+def test_a_point_behind_its_cameras_is_failed_not_returned():
+    """Two nearly parallel views whose detections diverge: the DLT's least-squares point lies
+    behind both cameras, and projecting it would give errors of ~10⁶ px. It comes back NaN and
+    counted (with its camera count kept: degenerate, not "< 2 cameras"); a consistent point of the
+    same call is untouched."""
+    from mvbench.camera import Camera, Rig
+    from mvbench.synth.rig import look_at
+
+    K = np.array([[1000.0, 0, 640], [0, 1000.0, 360], [0, 0, 1]])
+    cams = []
+    for i, x in enumerate((-100.0, 100.0)):
+        R, t = look_at(np.array([x, 0.0, -2000.0]), np.array([x, 0.0, 0.0]))
+        cams.append(Camera(f"c{i}", (1280, 720), K, np.zeros(5), R, t))
+    rig = Rig(cams, {"units": "mm"})
+    X = np.array([[0.0, 0.0, 0.0], [0.0, 50.0, 100.0]])
+    px = np.asarray(rig.project(X))  # [C, 2, 2]
+    px[0, 0, 0] -= 80.0  # the first point's rays diverge: they "meet" behind the cameras
+    px[1, 0, 0] += 80.0
+    kp = np.concatenate([px, np.ones(px.shape[:-1] + (1,))], -1)
+    for method in ("dlt", "robust"):
+        for solve in ("homogeneous", "inhomogeneous"):
+            tri = triangulate(rig, kp, method=method, solve=solve)
+            assert np.isnan(tri.points[0]).all() and tri.n_failed == 1, (method, solve)
+            assert tri.n_cameras[0] == 2 and np.all(tri.weights[:, 0] == 0)
+            np.testing.assert_allclose(tri.points[1], X[1], atol=1e-6)

@@ -67,6 +67,30 @@ def _pinhole_view(rig, kp: np.ndarray):
     return Rig([c.pinhole() if c.fisheye else c for c in rig.cameras], rig.metadata), kp
 
 
+# a camera whose weight in the final solve is below this does not vote on the point's side
+CHEIRALITY_MIN_WEIGHT = 1e-3
+
+
+def _drop_behind_cameras(pts: np.ndarray, w: np.ndarray, conf3: np.ndarray, R: np.ndarray, t: np.ndarray) -> None:
+    """Set to NaN (in place) every point that lies behind a camera that weighs in its final solve.
+
+    The homogeneous DLT minimises an algebraic error under ‖X‖ = 1: with two inconsistent views
+    (detections that disagree, nearly parallel rays) its minimiser can land behind the cameras or
+    near infinity, and projecting it gives reprojection errors of 10⁶–10¹¹ px that swamp every mean.
+    A detection cannot see a point behind its camera, so such a point is no answer: it becomes NaN
+    and is counted as failed (a GC miss), with ``n_cameras`` kept so it reads as degenerate rather
+    than as "< 2 cameras". ``pts [N, 3]`` world mm, ``w [C, N]``, ``conf3 [N]``, ``R [C, 3, 3]``,
+    ``t [C, 3]``.
+    """
+    depth = np.einsum("ck,nk->cn", R[:, 2, :], pts) + t[:, 2:3]  # [C, N] camera-frame z, mm
+    with np.errstate(invalid="ignore"):
+        behind = ((depth <= 0.0) & (w >= CHEIRALITY_MIN_WEIGHT)).any(axis=0)
+    if behind.any():
+        pts[behind] = np.nan
+        w[:, behind] = 0.0
+        conf3[behind] = np.nan
+
+
 def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool, sigma_mm: float = 150.0,
          sigma_px=10.0, refine_iters: int = 0, solve: str = "homogeneous",
          X_init: np.ndarray | None = None, bias_px: np.ndarray | None = None, residuals: bool = False):
@@ -119,6 +143,7 @@ def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool,
                                np.ascontiguousarray(R), np.ascontiguousarray(ts), center, scale, float(sigma_mm),
                                np.ascontiguousarray(inv_sp2), int(refine_iters), int(hiters), pts, w, n_cam, conf3,
                                res)
+        _drop_behind_cameras(pts, w, conf3, R, t)
     else:
         pts[:] = np.nan
         w[:] = 0.0
