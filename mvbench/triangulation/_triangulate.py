@@ -183,6 +183,15 @@ def adaptive_sigma_px(rig, keypoints, points, conf_gate: float = 0.5, k: float =
     return _scale_from_residuals(r[..., 0], r[..., 1], k, floor_px)
 
 
+def _median(v: np.ndarray) -> float:
+    """``np.median`` of a 1-D float64 array without NaN (one ``np.partition`` at the upper middle;
+    the lower middle of an even count is the largest entry below it): ~6× faster than
+    ``np.median``, which partitions at both middles and checks for NaN."""
+    h = v.size // 2
+    p = np.partition(v, h)
+    return float(p[h]) if v.size % 2 else 0.5 * (float(p[:h].max()) + float(p[h]))
+
+
 def _scale_from_residuals(rx: np.ndarray, ry: np.ndarray, k: float, floor_px: float):
     """:func:`adaptive_sigma_px` from signed residuals ``rx, ry [C, N]`` (NaN: not used)."""
     C = rx.shape[0]
@@ -192,9 +201,11 @@ def _scale_from_residuals(rx: np.ndarray, ry: np.ndarray, k: float, floor_px: fl
     for c in range(C):  # C medians (the points are vectorised)
         x, y = rx[c][use[c]].astype(np.float64), ry[c][use[c]].astype(np.float64)
         if x.size:
-            bias[c] = np.median(x), np.median(y)
-            e = np.hypot(x - bias[c, 0], y - bias[c, 1])
-            sig[c] = max(float(floor_px), k * float(np.median(e)) / RAYLEIGH_MEDIAN)
+            bias[c] = _median(x), _median(y)
+            x -= bias[c, 0]
+            y -= bias[c, 1]
+            e = np.sqrt(x * x + y * y)  # np.hypot is ~5× slower (libm), ≤ 1 ulp apart
+            sig[c] = max(float(floor_px), k * _median(e) / RAYLEIGH_MEDIAN)
     return sig, bias
 
 
