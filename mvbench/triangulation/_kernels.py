@@ -850,6 +850,32 @@ def _gate_block(kp, n0, nb_, gate, intr, dist, pu, pv, pc, xs, ys, res, m):
 
 
 @nb.njit(**_OPT)
+def _store_block(xs, ys, m, n0, nb_, und):
+    """The block's undistorted detections into ``und [2, C, N]`` (NaN where unusable)."""
+    for c in range(m.shape[0]):
+        for j in range(nb_):
+            ok = m[c, j] > 0
+            und[0, c, n0 + j] = xs[c, j] if ok else np.nan
+            und[1, c, n0 + j] = ys[c, j] if ok else np.nan
+
+
+@nb.njit(**_OPT)
+def _stored_block(kp, und, n0, nb_, pu, pv, xs, ys, m):
+    """What :func:`_gate_block` gives, from the detections undistorted by an earlier pass
+    (:func:`_store_block`; the usable flags are where they are finite)."""
+    inf = np.inf
+    for c in range(m.shape[0]):
+        for j in range(nb_):
+            pu[c, j] = kp[c, n0 + j, 0]
+            pv[c, j] = kp[c, n0 + j, 1]
+            x, y = und[0, c, n0 + j], und[1, c, n0 + j]
+            ok = (abs(x) < inf) & (abs(y) < inf)
+            xs[c, j] = x if ok else 0.0
+            ys[c, j] = y if ok else 0.0
+            m[c, j] = 1.0 if ok else 0.0
+
+
+@nb.njit(**_OPT)
 def _residual_block(X, pu, pv, m, R, ts, intr, dist, n0, nb_, res_out):
     """Signed reprojection residuals (detection − projection, px, float64 projection through the
     full distortion model) of the block's scaled-frame points ``X [3, B]`` into
@@ -908,7 +934,7 @@ def _output_block(X, w, m, n0, nb_, center, scale, X_out, w_out, ncam_out, conf_
 
 @nb.njit(parallel=True, **_OPT)
 def triangulate_points(kp, wts, X_init, gate, mode, K, dist, R, ts, center, scale, sigma_mm, inv_sp2, refine_iters,
-                       hiters, X_out, w_out, ncam_out, conf_out, res_out):
+                       hiters, X_out, w_out, ncam_out, conf_out, res_out, und):
     """Triangulate every point; results go to the output arrays.
 
     Args:
@@ -928,6 +954,9 @@ def triangulate_points(kp, wts, X_init, gate, mode, K, dist, R, ts, center, scal
             ncam_out: ``[N]`` int64 usable detections; conf_out: ``[N]`` Σw²/Σw (NaN where the
             point is NaN); res_out: ``[2, C, N]`` float32 signed residuals of the points
             (:func:`_residual_block`; ``[2, C, 0]``: not computed).
+        und: ``[2, C, N]`` the undistorted normalised detections (NaN where unusable): written by
+            ``mode`` 1 and read by ``mode`` 2 instead of gating and undistorting ``kp`` again (the
+            adaptive refinement's second pass); ``[2, C, 0]``: neither.
     """
     C, N = kp.shape[0], kp.shape[1]
     B = BLOCK
@@ -967,7 +996,12 @@ def triangulate_points(kp, wts, X_init, gate, mode, K, dist, R, ts, center, scal
         for blk in range(task * TASK_BLOCKS, min(n_blocks, (task + 1) * TASK_BLOCKS)):
             n0 = blk * B
             nb_ = min(N, n0 + B) - n0
-            _gate_block(kp, n0, nb_, gate, intr, dist, pu, pv, pc, xs, ys, res, m)
+            if refine_only and und.shape[2] > 0:
+                _stored_block(kp, und, n0, nb_, pu, pv, xs, ys, m)
+            else:
+                _gate_block(kp, n0, nb_, gate, intr, dist, pu, pv, pc, xs, ys, res, m)
+                if und.shape[2] > 0:
+                    _store_block(xs, ys, m, n0, nb_, und)
             _normal_block(xs, ys, m, R, ts, nb_, G)
             if refine_only:
                 for j in range(nb_):

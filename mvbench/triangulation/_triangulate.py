@@ -69,7 +69,8 @@ def _pinhole_view(rig, kp: np.ndarray):
 
 def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool, sigma_mm: float = 150.0,
          sigma_px=10.0, refine_iters: int = 0, solve: str = "homogeneous",
-         X_init: np.ndarray | None = None, bias_px: np.ndarray | None = None, residuals: bool = False):
+         X_init: np.ndarray | None = None, bias_px: np.ndarray | None = None, residuals: bool = False,
+         und: np.ndarray | None = None):
     """Run the compiled kernel on ``kp [C, *S, 3]`` and assemble the :class:`Triangulation`.
 
     A detection is usable where its coordinates and confidence (channel 2) are finite, the
@@ -79,7 +80,9 @@ def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool,
     ``sigma_px``: a scalar or ``[C]``; ``bias_px [C, 2]``: each camera's residual bias
     (detection − projection) that the refinement's pixel errors are measured from (None: 0).
     ``residuals``: also return the signed residuals ``[2, C, N]`` float32 of the points (NaN where a
-    detection is unusable), as ``(Triangulation, residuals)``.
+    detection is unusable) and the undistorted detections ``[2, C, N]``, as
+    ``(Triangulation, residuals, undistorted)``; ``und``: those undistorted detections, given back
+    to a refinement from ``X_init`` so it skips the gate and the undistortion.
     """
     import numba
 
@@ -98,6 +101,8 @@ def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool,
     n_cam = np.empty(N, dtype=np.int64)
     conf3 = np.empty(N)
     res = np.full((2, C, N if residuals else 0), np.nan, dtype=np.float32)
+    if und is None:
+        und = np.empty((2, C, N if residuals else 0))
     if N and C:
         if (robust and X_init is None) or wts is None:
             wts = np.empty((C, 0))  # robust: unused; weighted DLT: the confidences kp[..., 2]
@@ -118,7 +123,7 @@ def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool,
                                np.ascontiguousarray(rig.K.reshape(C, 3, 3)), np.ascontiguousarray(rig.dist.reshape(C, 8)),
                                np.ascontiguousarray(R), np.ascontiguousarray(ts), center, scale, float(sigma_mm),
                                np.ascontiguousarray(inv_sp2), int(refine_iters), int(hiters), pts, w, n_cam, conf3,
-                               res)
+                               res, und)
     else:
         pts[:] = np.nan
         w[:] = 0.0
@@ -131,7 +136,7 @@ def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool,
         n_cameras=n_cam.reshape(S),
         n_failed=int(np.count_nonzero(np.isnan(pts[:, 0]))),
     )
-    return (tri, res) if residuals else tri
+    return (tri, res, und) if residuals else tri
 
 
 def describe_method(method: str = "robust", refine: bool = False, sigma_mm: float = 150.0, conf_gate: float = 0.5,
@@ -278,10 +283,10 @@ def triangulate(
                    refine_iters=refine_iters, solve=solve)
         tri.sigma_px = np.full(len(rig), float(sigma_px))
         return tri
-    pub, res = _run(rig, kp, None, conf_gate, robust=True, sigma_mm=sigma_mm, solve=solve, residuals=True)
+    pub, res, und = _run(rig, kp, None, conf_gate, robust=True, sigma_mm=sigma_mm, solve=solve, residuals=True)
     sig, bias = _scale_from_residuals(res[0], res[1], sigma_px_k, sigma_px_floor)
     tri = _run(rig, kp, pub.weights, conf_gate, robust=True, sigma_mm=sigma_mm, sigma_px=sig,
-               refine_iters=refine_iters, solve=solve, X_init=pub.points, bias_px=bias)
+               refine_iters=refine_iters, solve=solve, X_init=pub.points, bias_px=bias, und=und)
     tri.sigma_px = sig
     return tri
 
