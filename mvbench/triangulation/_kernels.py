@@ -61,7 +61,7 @@ FIXED_POINT_TOL = 1e-14
 MIN_REFINE_WEIGHT = 1e-3
 HOMOG_STEPS = 2  # Newton steps of the homogeneous DLT (unrolled in _homogeneous; 3 measured several times slower: the loop over points stops vectorising)
 PAIR_HOMOG_STEPS = 2  # … of a pair's point (float32, only feeds the σ = 150 mm weights)
-PAIR_STEP_TOL = 1e-5
+PAIR_STEP_TOL = 1e-4  # scaled units (~0.3 mm on a 3 m rig); the error after that quadratic step is ≤ ~3e-3 mm, measured
 HOMOG_SLOW_STEPS = 40  # the scalar continuation of the points whose unrolled steps did not settle
 HOMOG_STEP_TOL = 1e-7  # scaled-frame units (~3e-4 mm on a 3 m rig): the last Newton step of the homogeneous DLT
 
@@ -298,6 +298,24 @@ def _homog_step(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, X0, X1, X2, go
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def _inverse_step(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, X0, X1, X2):
+    """One step of inverse iteration on the generalised problem of :func:`_homogeneous`
+    (``M'v = λWv``, ``M' = [[H, −g], [−gᵀ, q0]]``, ``W`` the matrix of ``D``) from the inhomogeneous
+    solution ``X0 = H⁻¹g``: by block elimination with ``H⁻¹`` it is
+    ``X0 + Q(X0)·s·H⁻¹w / (1 + cᵀw + s·X0ᵀw)``, ``w = c + s·X0``. Its error falls by the ratio of
+    the two smallest eigenvalues (≪ 1 but for a few % of two-view systems with a gross outlier); a
+    cheap start that leaves the Newton steps ~5× fewer systems to hand to the slow fallback.
+    Returns ``X0`` unchanged where the step is not finite."""
+    w0, w1, w2 = c0 + s * X0, c1 + s * X1, c2 + s * X2
+    h0, h1, h2, _ = _sym3(A, B, Cc, D, E, F, w0, w1, w2)
+    q = max(q0 - (g0 * X0 + g1 * X1 + g2 * X2), 0.0) * s / (1.0 + c0 * w0 + c1 * w1 + c2 * w2
+                                                           + s * (X0 * w0 + X1 * w1 + X2 * w2))
+    Y0, Y1, Y2 = X0 + q * h0, X1 + q * h1, X2 + q * h2
+    ok = (abs(Y0) < np.inf) & (abs(Y1) < np.inf) & (abs(Y2) < np.inf)
+    return (Y0 if ok else X0), (Y1 if ok else X1), (Y2 if ok else X2)
+
+
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
 def _homogeneous(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, homog, pair):
     """The homogeneous DLT of one point from its weighted sums (scaled frame):
     ``(X0, X1, X2, regular, converged)``.
@@ -324,6 +342,8 @@ def _homogeneous(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, homog, pair):
         return X0, X1, X2, reg, True
     good = True
     st = 0.0
+    if pair:
+        X0, X1, X2 = _inverse_step(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, X0, X1, X2)
     for _ in range(PAIR_HOMOG_STEPS if pair else HOMOG_STEPS):  # constant trip counts: fully unrolled
         X0, X1, X2, good, st = _homog_step(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, X0, X1, X2, good)
     tol = PAIR_STEP_TOL if pair else HOMOG_STEP_TOL
