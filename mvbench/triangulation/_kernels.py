@@ -287,11 +287,15 @@ def _homog_step(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, X0, X1, X2, go
     Q = (X0 * (A * X0 + B * X1 + Cc * X2) + X1 * (B * X0 + D * X1 + E * X2) + X2 * (Cc * X0 + E * X1 + F * X2)
          - 2.0 * (g0 * X0 + g1 * X1 + g2 * X2) + q0)
     w0, w1, w2 = c0 + s * X0, c1 + s * X1, c2 + s * X2
-    mu = max(Q, 0.0) / (1.0 + w0 * w0 + w1 * w1 + w2 * w2)
-    sh = mu * s * s
-    a, d, f = A - sh, D - sh, F - sh
-    pd = (a > 0) & (a * d - B * B > 0) & (a * (d * f - E * E) - B * (B * f - E * Cc) + Cc * (B * E - d * Cc) > 0)
-    Y0, Y1, Y2, ok = _sym3(a, B, Cc, d, E, f, g0 + mu * s * c0, g1 + mu * s * c1, g2 + mu * s * c2)
+    # the shifted system (H − μs²I)Y = g + μs·c with μ = Q/Dn, multiplied through by Dn: the
+    # same Y and positive definiteness with one division (the solve's) instead of two
+    Dn = 1.0 + w0 * w0 + w1 * w1 + w2 * w2
+    Qp = max(Q, 0.0)
+    sh = Qp * s * s
+    a, b, cc, d, e, f = Dn * A - sh, Dn * B, Dn * Cc, Dn * D - sh, Dn * E, Dn * F - sh
+    pd = (a > 0) & (a * d - b * b > 0) & (a * (d * f - e * e) - b * (b * f - e * cc) + cc * (b * e - d * cc) > 0)
+    Qs = Qp * s
+    Y0, Y1, Y2, ok = _sym3(a, b, cc, d, e, f, Dn * g0 + Qs * c0, Dn * g1 + Qs * c1, Dn * g2 + Qs * c2)
     ok = ok & pd & (abs(Y0) < np.inf) & (abs(Y1) < np.inf) & (abs(Y2) < np.inf)
     step2 = (Y0 - X0) * (Y0 - X0) + (Y1 - X1) * (Y1 - X1) + (Y2 - X2) * (Y2 - X2)
     return (Y0 if ok else X0), (Y1 if ok else X1), (Y2 if ok else X2), good & ok, step2
@@ -475,6 +479,23 @@ def _homogeneous_slow(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, M, V):
     return _homogeneous_exact(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, M, V)
 
 
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def _solve_loop(S, nb_, X, slow_out, c0, c1, c2, scale, homog):
+    """The solve loop of :func:`_solve_block`, inlined there with a constant ``homog`` (as
+    :func:`_pairs_loop`); ``slow_out [B]`` 1 where the slow path must finish; returns their count."""
+    n_slow = 0
+    for j in range(nb_):
+        X0, X1, X2, reg, conv = _homogeneous(S[0, j], S[1, j], S[2, j], S[3, j], S[4, j], S[5, j], S[6, j], S[7, j],
+                                             S[8, j], S[9, j], c0, c1, c2, scale, homog, False)
+        X[0, j] = X0 if reg else np.nan
+        X[1, j] = X1 if reg else np.nan
+        X[2, j] = X2 if reg else np.nan
+        slow = reg & ~conv
+        slow_out[j] = 1.0 if slow else 0.0
+        n_slow += slow
+    return n_slow
+
+
 @nb.njit(**_OPT)
 def _solve_block(G, w, m, nb_, X, S, wmax, center, scale, hiters, M4, normalise=True):
     """Weighted DLT of every point of the block: rows × w (normal matrix × w², weights normalised by
@@ -511,23 +532,37 @@ def _solve_block(G, w, m, nb_, X, S, wmax, center, scale, hiters, M4, normalise=
             S[8, j] += q * G[c, 8, j]
             S[9, j] += q * G[c, 9, j]
     c0, c1, c2 = center[0], center[1], center[2]
-    homog = hiters > 0
-    n_slow = 0
-    for j in range(nb_):
-        X0, X1, X2, reg, conv = _homogeneous(S[0, j], S[1, j], S[2, j], S[3, j], S[4, j], S[5, j], S[6, j], S[7, j],
-                                             S[8, j], S[9, j], c0, c1, c2, scale, homog, False)
-        X[0, j] = X0 if reg else np.nan
-        X[1, j] = X1 if reg else np.nan
-        X[2, j] = X2 if reg else np.nan
-        slow = reg & ~conv
-        wmax[j] = 1.0 if slow else 0.0
-        n_slow += slow
+    if hiters > 0:
+        n_slow = _solve_loop(S, nb_, X, wmax, c0, c1, c2, scale, True)
+    else:
+        n_slow = _solve_loop(S, nb_, X, wmax, c0, c1, c2, scale, False)
     if n_slow > 0:
         for j in range(nb_):
             if wmax[j] > 0:
                 X[0, j], X[1, j], X[2, j] = _homogeneous_slow(S[0, j], S[1, j], S[2, j], S[3, j], S[4, j], S[5, j],
                                                                S[6, j], S[7, j], S[8, j], S[9, j], c0, c1, c2, scale,
                                                                M4[0], M4[1])
+
+
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def _pairs_loop(G, m, a, b, i, nb_, Q, qm, c0, c1, c2, scale, homog):
+    """The loop over the points of :func:`_pairs_block` for pair ``i = (a, b)``, inlined there with a
+    constant ``homog`` (with a run-time flag the compiler keeps both solves in one loop body);
+    returns the number of points left to the slow path."""
+    n_slow = 0
+    for j in range(nb_):
+        X0, X1, X2, reg, conv = _homogeneous(
+            G[a, 0, j] + G[b, 0, j], G[a, 1, j] + G[b, 1, j], G[a, 2, j] + G[b, 2, j], G[a, 3, j] + G[b, 3, j],
+            G[a, 4, j] + G[b, 4, j], G[a, 5, j] + G[b, 5, j], G[a, 6, j] + G[b, 6, j], G[a, 7, j] + G[b, 7, j],
+            G[a, 8, j] + G[b, 8, j], G[a, 9, j] + G[b, 9, j], c0, c1, c2, scale, homog, True)
+        ok = reg & (m[a, j] > 0) & (m[b, j] > 0) & (abs(X0) < np.inf) & (abs(X1) < np.inf) & (abs(X2) < np.inf)
+        Q[0, i, j] = np.float32(X0) if ok else np.float32(0.0)
+        Q[1, i, j] = np.float32(X1) if ok else np.float32(0.0)
+        Q[2, i, j] = np.float32(X2) if ok else np.float32(0.0)
+        slow = ok & ~conv
+        qm[i, j] = np.float32(2.0) if slow else (np.float32(1.0) if ok else np.float32(0.0))
+        n_slow += slow
+    return n_slow
 
 
 @nb.njit(**_OPT)
@@ -540,19 +575,10 @@ def _pairs_block(G, m, pa, pb, nb_, Q, qm, center, scale, hiters, M4):
     homog = hiters > 0
     for i in range(pa.shape[0]):
         a, b = pa[i], pb[i]
-        n_slow = 0
-        for j in range(nb_):
-            X0, X1, X2, reg, conv = _homogeneous(
-                G[a, 0, j] + G[b, 0, j], G[a, 1, j] + G[b, 1, j], G[a, 2, j] + G[b, 2, j], G[a, 3, j] + G[b, 3, j],
-                G[a, 4, j] + G[b, 4, j], G[a, 5, j] + G[b, 5, j], G[a, 6, j] + G[b, 6, j], G[a, 7, j] + G[b, 7, j],
-                G[a, 8, j] + G[b, 8, j], G[a, 9, j] + G[b, 9, j], c0, c1, c2, scale, homog, True)
-            ok = reg & (m[a, j] > 0) & (m[b, j] > 0) & (abs(X0) < np.inf) & (abs(X1) < np.inf) & (abs(X2) < np.inf)
-            Q[0, i, j] = np.float32(X0) if ok else np.float32(0.0)
-            Q[1, i, j] = np.float32(X1) if ok else np.float32(0.0)
-            Q[2, i, j] = np.float32(X2) if ok else np.float32(0.0)
-            slow = ok & ~conv
-            qm[i, j] = np.float32(2.0) if slow else (np.float32(1.0) if ok else np.float32(0.0))
-            n_slow += slow
+        if homog:
+            n_slow = _pairs_loop(G, m, a, b, i, nb_, Q, qm, c0, c1, c2, scale, True)
+        else:
+            n_slow = _pairs_loop(G, m, a, b, i, nb_, Q, qm, c0, c1, c2, scale, False)
         if n_slow > 0:  # the exact 4×4 eigenvector where Newton did not settle (rare, see _homogeneous)
             for j in range(nb_):
                 if qm[i, j] > 1:
