@@ -60,8 +60,9 @@ FIXED_POINT_MAX_ITER = 200  # fallback where Newton does not converge
 FIXED_POINT_TOL = 1e-14
 MIN_REFINE_WEIGHT = 1e-3
 HOMOG_STEPS = 2  # Newton steps of the homogeneous DLT (unrolled in _homogeneous; 3 measured several times slower: the loop over points stops vectorising)
-PAIR_HOMOG_STEPS = 2  # … of a pair's point (float32, only feeds the σ = 150 mm weights)
-PAIR_STEP_TOL = 1e-4  # scaled units (~0.3 mm on a 3 m rig); the error after that quadratic step is ≤ ~3e-3 mm, measured
+PAIR_INVERSE_STEPS = 4  # inverse-iteration steps of a pair's point (float32, only feeds the σ = 150 mm weights)
+PAIR_TOL = 1e-5  # scaled units (~0.03 mm on a 3 m rig): the estimated error a pair's point may keep
+PAIR_STEP_TOL = 1e-4  # the slow path's last Newton step for a pair (scaled units; the error after it ≤ ~3e-3 mm, measured)
 HOMOG_SLOW_STEPS = 40  # the scalar continuation of the points whose unrolled steps did not settle
 HOMOG_STEP_TOL = 1e-7  # scaled-frame units (~3e-4 mm on a 3 m rig): the last Newton step of the homogeneous DLT
 
@@ -302,21 +303,45 @@ def _homog_step(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, X0, X1, X2, go
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
-def _inverse_step(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, X0, X1, X2):
-    """One step of inverse iteration on the generalised problem of :func:`_homogeneous`
-    (``M'v = λWv``, ``M' = [[H, −g], [−gᵀ, q0]]``, ``W`` the matrix of ``D``) from the inhomogeneous
-    solution ``X0 = H⁻¹g``: by block elimination with ``H⁻¹`` it is
-    ``X0 + Q(X0)·s·H⁻¹w / (1 + cᵀw + s·X0ᵀw)``, ``w = c + s·X0``. Its error falls by the ratio of
-    the two smallest eigenvalues (≪ 1 but for a few % of two-view systems with a gross outlier); a
-    cheap start that leaves the Newton steps ~5× fewer systems to hand to the slow fallback.
-    Returns ``X0`` unchanged where the step is not finite."""
+def _pair_homogeneous(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, X0, X1, X2, reg):
+    """The homogeneous DLT of a pair's point (:func:`_homogeneous`, ``pair``): inverse iteration
+    on the generalised problem ``M'v = λWv`` (``M' = [[H, −g], [−gᵀ, q0]]``, ``W`` the matrix of
+    ``D``) as a float32 correction ``Δ`` of the float64 inhomogeneous solution ``X0 = H⁻¹g``.
+
+    By block elimination with ``H⁻¹`` one step ``v ← M'⁻¹Wv`` (normalised to ``[X0 + Δ; 1]``) is
+    ``Δ ← Q₀s·H⁻¹(w₀ + sΔ) / (D₀ + s·w₀ᵀΔ)`` with ``w₀ = c + s·X0``, ``D₀ = 1 + |w₀|²`` and
+    ``Q₀ = q0 − gᵀX0`` (the only cancellation, taken once in float64): no new factorisation, one
+    division per step, ``Δ`` small beside ``X0`` (and the pair point is stored in float32 anyway).
+    The error falls by the ratio ``ρ`` of the two smallest eigenvalues per step (≪ 1 but for a few
+    % of two-view systems with a gross outlier). ``PAIR_INVERSE_STEPS`` steps, unrolled;
+    ``converged`` where the last step is < 1e-6 scaled units, or where the last two steps shrink by
+    ``ρ < ½`` and leave an estimated error ``st·ρ/(1 − ρ)`` < ``PAIR_TOL``; the rest (~2 % of the
+    pairs with 5 % outliers) go to the slow path. Returns ``(X0, X1, X2, regular, converged)``."""
+    f32 = np.float32
     w0, w1, w2 = c0 + s * X0, c1 + s * X1, c2 + s * X2
-    h0, h1, h2, _ = _sym3(A, B, Cc, D, E, F, w0, w1, w2)
-    q = max(q0 - (g0 * X0 + g1 * X1 + g2 * X2), 0.0) * s / (1.0 + c0 * w0 + c1 * w1 + c2 * w2
-                                                           + s * (X0 * w0 + X1 * w1 + X2 * w2))
-    Y0, Y1, Y2 = X0 + q * h0, X1 + q * h1, X2 + q * h2
-    ok = (abs(Y0) < np.inf) & (abs(Y1) < np.inf) & (abs(Y2) < np.inf)
-    return (Y0 if ok else X0), (Y1 if ok else X1), (Y2 if ok else X2)
+    Dn0 = f32(1.0 + w0 * w0 + w1 * w1 + w2 * w2)
+    q = f32(max(q0 - (g0 * X0 + g1 * X1 + g2 * X2), 0.0) * s)
+    a, b, cc, d, e, f = f32(A), f32(B), f32(Cc), f32(D), f32(E), f32(F)
+    v0, v1, v2, sf = f32(w0), f32(w1), f32(w2), f32(s)
+    A00, A01, A02 = d * f - e * e, cc * e - b * f, b * e - cc * d  # adjugate of H (float32)
+    A11, A12, A22 = a * f - cc * cc, b * cc - a * e, a * d - b * b
+    idet = f32(1.0) / (a * A00 + b * A01 + cc * A02)
+    zero = f32(0.0)
+    d0 = d1 = d2 = zero
+    st = st_prev = zero
+    for _ in range(PAIR_INVERSE_STEPS):  # constant trip count: unrolled
+        u0, u1, u2 = v0 + sf * d0, v1 + sf * d1, v2 + sf * d2
+        r = q * idet / (Dn0 + sf * (v0 * d0 + v1 * d1 + v2 * d2))
+        y0 = (A00 * u0 + A01 * u1 + A02 * u2) * r
+        y1 = (A01 * u0 + A11 * u1 + A12 * u2) * r
+        y2 = (A02 * u0 + A12 * u1 + A22 * u2) * r
+        st_prev = st
+        st = (y0 - d0) * (y0 - d0) + (y1 - d1) * (y1 - d1) + (y2 - d2) * (y2 - d2)
+        d0, d1, d2 = y0, y1, y2
+    tol2 = f32(PAIR_TOL * PAIR_TOL)
+    conv = (st < f32(1e-12)) | ((f32(4.0) * st < st_prev) & (f32(4.0) * st * st < tol2 * st_prev))
+    fin = (abs(d0) < np.inf) & (abs(d1) < np.inf) & (abs(d2) < np.inf)
+    return (X0 + np.float64(d0), X1 + np.float64(d1), X2 + np.float64(d2), reg, conv & fin)
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
@@ -332,26 +357,25 @@ def _homogeneous(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, homog, pair):
     uniform factor ``s``, which leaves the eigenvector alone). Its stationarity condition is
     ``(H − μs²I)X' = g + μsc`` with ``μ = Q/D``; Newton's method on that secular equation in ``μ``
     is ``μ ← Q(X')/D(X')`` then the shifted 3×3 solve, started from the inhomogeneous solution
-    (``μ = 0``; ``HOMOG_STEPS`` steps, or ``PAIR_HOMOG_STEPS`` for a ``pair``'s point, which only
-    enters the σ = 150 mm weights, in float32; unrolled so the loops over points stay vectorised;
+    (``μ = 0``; ``HOMOG_STEPS`` steps, unrolled so the loops over points stay vectorised; a
+    ``pair``'s point, which only enters the σ = 150 mm weights: :func:`_pair_homogeneous`;
     ``homog`` False: the inhomogeneous solve). The secular function is concave and
     decreasing below its pole (``H − μs²I`` positive definite), so once a step lands there the
     iterates fall monotonically and quadratically onto the smallest root — the smallest
     eigenvector. ``converged``: every shifted matrix was positive definite and the last step was
-    < ``HOMOG_STEP_TOL`` (``PAIR_STEP_TOL``; scaled units; the error left after it is ~its square); where it is False (two-view systems with a gross outlier, whose
+    < ``HOMOG_STEP_TOL`` (scaled units; the error left after it is ~its square); where it is False (two-view systems with a gross outlier, whose
     eigenvector lies far away) the caller goes on
     (:func:`_homogeneous_slow`). ``regular``: the unshifted system's test (:func:`_sym3`)."""
     X0, X1, X2, reg = _sym3(A, B, Cc, D, E, F, g0, g1, g2)
     if not homog:
         return X0, X1, X2, reg, True
+    if pair:
+        return _pair_homogeneous(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, X0, X1, X2, reg)
     good = True
     st = 0.0
-    if pair:
-        X0, X1, X2 = _inverse_step(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, X0, X1, X2)
-    for _ in range(PAIR_HOMOG_STEPS if pair else HOMOG_STEPS):  # constant trip counts: fully unrolled
+    for _ in range(HOMOG_STEPS):  # constant trip counts: fully unrolled
         X0, X1, X2, good, st = _homog_step(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, X0, X1, X2, good)
-    tol = PAIR_STEP_TOL if pair else HOMOG_STEP_TOL
-    return X0, X1, X2, reg, good & (st < tol * tol)
+    return X0, X1, X2, reg, good & (st < HOMOG_STEP_TOL * HOMOG_STEP_TOL)
 
 
 @nb.njit(**_OPT)
@@ -452,7 +476,7 @@ def _shifted_solve(A, B, Cc, D, E, F, g0, g1, g2, c0, c1, c2, s, mu):
 
 
 @nb.njit(**_OPT)
-def _homogeneous_slow(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, M, V):
+def _homogeneous_slow(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, M, V, tol=HOMOG_STEP_TOL):
     """Where the unrolled steps of :func:`_homogeneous` did not settle: safeguarded Newton on the
     secular equation, then the 4×4 eigensolver (:func:`_homogeneous_exact`) if that has not
     converged after ``HOMOG_SLOW_STEPS``. The secular function is concave and decreasing below the
@@ -462,7 +486,7 @@ def _homogeneous_slow(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, M, V):
     X0, X1, X2, reg = _sym3(A, B, Cc, D, E, F, g0, g1, g2)
     lo = 0.0  # ψ(0) ≥ 0: left of (or at) the root
     mu = _rayleigh(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, X0, X1, X2)
-    tol2 = HOMOG_STEP_TOL * HOMOG_STEP_TOL
+    tol2 = tol * tol  # HOMOG_STEP_TOL; PAIR_STEP_TOL for a pair's point
     for _ in range(HOMOG_SLOW_STEPS):
         Y0, Y1, Y2, ok = _shifted_solve(A, B, Cc, D, E, F, g0, g1, g2, c0, c1, c2, s, mu)
         if not ok:
@@ -586,7 +610,7 @@ def _pairs_block(G, m, pa, pb, nb_, Q, qm, center, scale, hiters, M4):
                         G[a, 0, j] + G[b, 0, j], G[a, 1, j] + G[b, 1, j], G[a, 2, j] + G[b, 2, j],
                         G[a, 3, j] + G[b, 3, j], G[a, 4, j] + G[b, 4, j], G[a, 5, j] + G[b, 5, j],
                         G[a, 6, j] + G[b, 6, j], G[a, 7, j] + G[b, 7, j], G[a, 8, j] + G[b, 8, j],
-                        G[a, 9, j] + G[b, 9, j], c0, c1, c2, scale, M4[0], M4[1])
+                        G[a, 9, j] + G[b, 9, j], c0, c1, c2, scale, M4[0], M4[1], PAIR_STEP_TOL)
                     ok = math.isfinite(X0) and math.isfinite(X1) and math.isfinite(X2)
                     Q[0, i, j] = np.float32(X0) if ok else np.float32(0.0)
                     Q[1, i, j] = np.float32(X1) if ok else np.float32(0.0)
