@@ -476,14 +476,19 @@ def _shifted_solve(A, B, Cc, D, E, F, g0, g1, g2, c0, c1, c2, s, mu):
 
 
 @nb.njit(**_OPT)
-def _homogeneous_slow(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, M, V, tol=HOMOG_STEP_TOL):
+def _homogeneous_slow(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, M, V, tol=HOMOG_STEP_TOL, S0=np.nan,
+                      S1=np.nan, S2=np.nan):
     """Where the unrolled steps of :func:`_homogeneous` did not settle: safeguarded Newton on the
     secular equation, then the 4×4 eigensolver (:func:`_homogeneous_exact`) if that has not
     converged after ``HOMOG_SLOW_STEPS``. The secular function is concave and decreasing below the
     pole, ``μ = Q/D`` of any point is ≥ the root ``μ*``, and ``μ < μ*`` exactly where ``Q/D > μ``
     at ``X'(μ)``; so a Newton step that lands beyond the pole (``H − μs²I`` not positive definite)
-    is halved back towards the largest ``μ`` known to lie left of the root. Returns the point."""
+    is halved back towards the largest ``μ`` known to lie left of the root (which holds from any
+    start: a finite ``S`` is started from instead of the inhomogeneous solution, e.g. a pair's
+    inverse-iteration estimate). Returns the point."""
     X0, X1, X2, reg = _sym3(A, B, Cc, D, E, F, g0, g1, g2)
+    if math.isfinite(S0) and math.isfinite(S1) and math.isfinite(S2):
+        X0, X1, X2 = S0, S1, S2
     lo = 0.0  # ψ(0) ≥ 0: left of (or at) the root
     mu = _rayleigh(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, X0, X1, X2)
     tol2 = tol * tol  # HOMOG_STEP_TOL; PAIR_STEP_TOL for a pair's point
@@ -610,7 +615,8 @@ def _pairs_block(G, m, pa, pb, nb_, Q, qm, center, scale, hiters, M4):
                         G[a, 0, j] + G[b, 0, j], G[a, 1, j] + G[b, 1, j], G[a, 2, j] + G[b, 2, j],
                         G[a, 3, j] + G[b, 3, j], G[a, 4, j] + G[b, 4, j], G[a, 5, j] + G[b, 5, j],
                         G[a, 6, j] + G[b, 6, j], G[a, 7, j] + G[b, 7, j], G[a, 8, j] + G[b, 8, j],
-                        G[a, 9, j] + G[b, 9, j], c0, c1, c2, scale, M4[0], M4[1], PAIR_STEP_TOL)
+                        G[a, 9, j] + G[b, 9, j], c0, c1, c2, scale, M4[0], M4[1], PAIR_STEP_TOL,
+                        np.float64(Q[0, i, j]), np.float64(Q[1, i, j]), np.float64(Q[2, i, j]))
                     ok = math.isfinite(X0) and math.isfinite(X1) and math.isfinite(X2)
                     Q[0, i, j] = np.float32(X0) if ok else np.float32(0.0)
                     Q[1, i, j] = np.float32(X1) if ok else np.float32(0.0)
