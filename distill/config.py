@@ -51,7 +51,9 @@ class DataConfig:
 
 @dataclasses.dataclass
 class LoaderConfig:
-    """The online loader (method: interleaved recordings, strided short runs, per-recording cap)."""
+    """The online loader (method: interleaved recordings, strided short runs, per-recording cap) and
+    its augmentation: crop-scale/shift jitter and photometric jitter of the features' input (which
+    sources can have which: :mod:`distill.augment`)."""
 
     stride: int = _f(10, lo=1, doc="sample every stride-th frame (frame_index % stride == 0)")
     run_length: int = _f(4, lo=1, doc="temporally adjacent sampled frames per run")
@@ -60,7 +62,10 @@ class LoaderConfig:
     val_fraction: float = _f(0.1, lo=0.0, hi=0.9, doc="fraction of training subjects held out for validation (at least one)")
     crop_scale_jitter: float = _f(0.1, lo=0.0, hi=0.5, doc="bbox scale factor drawn from exp(U(-j, j))")
     crop_shift_jitter: float = _f(0.05, lo=0.0, hi=0.5, doc="bbox centre shift, fraction of its size")
-    photometric_jitter: float = _f(0.1, lo=0.0, hi=1.0, doc="brightness/contrast jitter for sources that read images (the built-in ones have none)")
+    brightness_jitter: float = _f(0.1, lo=0.0, hi=1.0, doc="photometric: additive brightness U(-j, j) (image in [0, 1])")
+    contrast_jitter: float = _f(0.2, lo=0.0, hi=1.0, doc="photometric: contrast gain exp(U(-j, j))")
+    colour_jitter: float = _f(0.1, lo=0.0, hi=1.0, doc="photometric: per-channel gain exp(U(-j, j))")
+    blur_max_px: float = _f(1.0, lo=0.0, hi=10.0, doc="photometric: Gaussian blur sigma U(0, b) crop px")
     max_rejections: int = _f(1000, lo=1, doc="consecutive gate rejections before the loader gives up")
 
 
@@ -84,20 +89,22 @@ class LossConfig:
     ``exclude_classes`` (DESIGN §5: the ids differ between Sapiens 1 and 2, so they are config).
     """
 
-    w_kpt: float = _f(0.5, lo=0.0)
+    w_kpt: float = _f(0.5, lo=0.0, doc="weight of the body keypoint group (all 70 body and hand keypoints)")
     w_normal: float = _f(0.5, lo=0.0)
     w_depth: float = _f(0.5, lo=0.0)
     w_silh: float = _f(0.1, lo=0.0)
     lambda_ss: float = _f(0.0, lo=0.0, doc="L2 prior on shape and scale (its rows train only with train.train_shape_scale)")
     conf_gate: float = _f(0.3, lo=0.0, hi=1.0, doc="teacher keypoints below this confidence are dropped")
-    kpt_w_major12: float = _f(1.0, lo=0.0)
-    kpt_w_head5: float = _f(1.0, lo=0.0)
-    kpt_w_body: float = _f(0.5, lo=0.0, doc="the other body and hand keypoints")
-    kpt_w_face: float = _f(0.1, lo=0.0, doc="the 238 dense face landmarks")
-    kpt_robust: str = _f("geman_mcclure", choices=["geman_mcclure", "huber"])
-    kpt_scale_px: float = _f(10.0, lo=0.0, lo_open=True, doc="scale of the robust keypoint loss, px")
+    kpt_w_major12: float = _f(1.0, lo=0.0, doc="weight of the 12 major joints' term")
+    kpt_w_head5: float = _f(1.0, lo=0.0, doc="weight of the 5 head anchors' term")
+    kpt_w_face: float = _f(0.1, lo=0.0, doc="weight of the 238 dense face landmarks' term")
+    kpt_robust: str = _f("huber", choices=["geman_mcclure", "huber"])
+    kpt_scale_px: float = _f(4.0, lo=0.0, lo_open=True,
+                             doc="robust keypoint kernel scale δ in full-image px (Huber/δ ≈ r/δ beyond δ)")
     normal_erode_px: int = _f(2, lo=0, doc="erosion of the body mask for the normal term, px")
-    depth_scale_mm: float = _f(10.0, lo=0.0, lo_open=True)
+    depth_scale_mm: float = _f(100.0, lo=0.0, lo_open=True, doc="depth residual unit, mm")
+    depth_cap: float = _f(1.0, lo=0.0, lo_open=True,
+                          doc="per-pixel depth cost cap (in depth_scale_mm units) = cost of an uncovered mask pixel")
     silh_sigma_px: float = _f(2.0, lo=0.0, lo_open=True)
     face_neck_classes: list = _f([3], doc="segmentation ids of face/neck (Sapiens 2: 3; Sapiens 1: 2)")
     hair_classes: list = _f([4], doc="segmentation ids of hair (Sapiens 2: 4; Sapiens 1: 3)")
@@ -105,6 +112,7 @@ class LossConfig:
                                 doc="camera-frame normals → teacher convention (3×3 rows)")
     render_patch: int = _f(16, lo=1, doc="rasterizer patch size, px")
     vis_tol_mm: float = _f(15.0, lo=0.0)
+    lens: bool = _f(True, doc="project through the full camera's lens distortion (false: pinhole crop camera)")
 
 
 @dataclasses.dataclass
@@ -356,11 +364,21 @@ def dump_config(cfg: Config) -> str:
     return tomli_w.dumps(cfg.to_dict())
 
 
+#: keys earlier versions wrote and this one no longer has (a checkpoint's stored config may hold them)
+REMOVED_KEYS = {"loader": ("photometric_jitter",), "loss": ("kpt_w_body",)}
+
+
 def config_from_text(text: str, base_dir: str = "") -> Config:
-    """Parse TOML text written by :func:`dump_config` (e.g. from a checkpoint)."""
+    """Parse TOML text written by :func:`dump_config` (e.g. from a checkpoint); keys of
+    :data:`REMOVED_KEYS` are dropped, so older checkpoints stay readable."""
     from mvbench.calibfiles._toml import tomllib
 
-    return config_from_dict(tomllib.loads(text), path=None, base_dir=base_dir)
+    data = tomllib.loads(text)
+    for sec, keys in REMOVED_KEYS.items():
+        for k in keys:
+            if isinstance(data.get(sec), dict):
+                data[sec].pop(k, None)
+    return config_from_dict(data, path=None, base_dir=base_dir)
 
 
 def core_loss_config(cfg: Config):
@@ -375,21 +393,15 @@ def core_loss_config(cfg: Config):
 
 
 def demo_config(cohort: str | os.PathLike, **sections) -> Config:
-    """The small CPU demo run (≈ 2–3 min on 2 cores): 48×36 crops, a coarse mesh, 300 updates at a
-    larger learning rate than the paper's 2e-5 (which is meant for ~20k updates). ``sections``
-    override fields, e.g. ``optim={"steps": 50}``."""
+    """The small CPU demo run (≈ 2–3 min on 2 cores): the published objective, 48×36 crops, a coarse
+    mesh, 300 updates at a larger learning rate than the paper's 2e-5 (which is meant for ~20k
+    updates). ``sections`` override fields, e.g. ``optim={"steps": 50}``."""
     cfg = Config().replace(
         data={"cohort": str(cohort), "crop_hw": [48, 36], "mesh_spacing_mm": 30.0},
         loader={"recording_cap": 40, "interleave": 4},
-        # Our keypoint term is a normalised robust loss in [0, 1]; at the published dense weights the
-        # depth and normal terms would make up ~95 % of the objective instead of the paper's ~2 %
-        # and pull the body off the mask. The demo scales them back to a small share.
-        # At 48×36 one crop px is ~20 image px: a 2-px robust scale keeps the keypoint term precise.
-        # Huber, not Geman–McClure: the base head starts mostly > 10 crop px off, where a redescending
-        # loss has almost no gradient (measured: held-out PCK@10 fell 0.039 → 0.014 with it, rose
-        # 0.039 → 0.060 with Huber on the same cohort and schedule).
-        loss={"render_patch": 8, "w_normal": 0.05, "w_depth": 0.05, "depth_scale_mm": 100.0, "kpt_scale_px": 2.0,
-              "kpt_robust": "huber"},
+        # the published objective (LossConfig defaults: weights 0.5/0.5/0.5/0.1, keypoint groups
+        # 1.0/1.0/0.5/0.1, Huber at 4 image px); only the rasterizer patch shrinks with the crop
+        loss={"render_patch": 8},
         optim={"lr": 1e-4, "warmup_steps": 10, "steps": 300, "batch_size": 4},
         features={"token_dim": 256, "hidden": 512},
         train={"val_every": 50, "val_batches": 2, "log_every": 10, "ckpt_every": 100, "progress": True},
