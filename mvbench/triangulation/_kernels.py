@@ -22,7 +22,9 @@ camera contributes the six unique entries of its 3×3 normal matrix, a 3-vector 
 of cameras is solved by summing them with weights ``w²`` (normalised by the largest weight, so tiny
 weights cannot underflow), a closed-form adjugate solve (the inhomogeneous least squares, NaN when
 ``det / trace³ < 1e-12``: fewer than two cameras, parallel rays) and Newton steps on the secular
-equation from there (:func:`_homogeneous`; a scalar fallback where they do not settle).
+equation from there (:func:`_homogeneous`; a scalar fallback where they do not settle); a pair's
+point (only an input of the σ = 150 mm weights) by float32 inverse iteration on its correction
+instead (:func:`_pair_homogeneous`).
 
 Published method (DESIGN §6), per point: every pair of usable cameras whose two-view system is
 regular gives a point; Weiszfeld's geometric median of those points starts at their centroid and
