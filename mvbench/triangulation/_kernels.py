@@ -22,7 +22,9 @@ camera contributes the six unique entries of its 3×3 normal matrix, a 3-vector 
 of cameras is solved by summing them with weights ``w²`` (normalised by the largest weight, so tiny
 weights cannot underflow), a closed-form adjugate solve (the inhomogeneous least squares, NaN when
 ``det / trace³ < 1e-12``: fewer than two cameras, parallel rays) and Newton steps on the secular
-equation from there (:func:`_homogeneous`; a scalar fallback where they do not settle).
+equation from there (:func:`_homogeneous`; a scalar fallback where they do not settle); a pair's
+point (only an input of the σ = 150 mm weights) by float32 inverse iteration on its correction
+instead (:func:`_pair_homogeneous`).
 
 Published method (DESIGN §6), per point: every pair of usable cameras whose two-view system is
 regular gives a point; Weiszfeld's geometric median of those points starts at their centroid and
@@ -60,8 +62,9 @@ FIXED_POINT_MAX_ITER = 200  # fallback where Newton does not converge
 FIXED_POINT_TOL = 1e-14
 MIN_REFINE_WEIGHT = 1e-3
 HOMOG_STEPS = 2  # Newton steps of the homogeneous DLT (unrolled in _homogeneous; 3 measured several times slower: the loop over points stops vectorising)
-PAIR_HOMOG_STEPS = 2  # … of a pair's point (float32, only feeds the σ = 150 mm weights)
-PAIR_STEP_TOL = 1e-5
+PAIR_INVERSE_STEPS = 4  # inverse-iteration steps of a pair's point (float32, only feeds the σ = 150 mm weights)
+PAIR_TOL = 1e-5  # scaled units (~0.03 mm on a 3 m rig): the estimated error a pair's point may keep
+PAIR_STEP_TOL = 1e-4  # the slow path's last Newton step for a pair (scaled units; the error after it ≤ ~3e-3 mm, measured)
 HOMOG_SLOW_STEPS = 40  # the scalar continuation of the points whose unrolled steps did not settle
 HOMOG_STEP_TOL = 1e-7  # scaled-frame units (~3e-4 mm on a 3 m rig): the last Newton step of the homogeneous DLT
 
@@ -287,14 +290,60 @@ def _homog_step(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, X0, X1, X2, go
     Q = (X0 * (A * X0 + B * X1 + Cc * X2) + X1 * (B * X0 + D * X1 + E * X2) + X2 * (Cc * X0 + E * X1 + F * X2)
          - 2.0 * (g0 * X0 + g1 * X1 + g2 * X2) + q0)
     w0, w1, w2 = c0 + s * X0, c1 + s * X1, c2 + s * X2
-    mu = max(Q, 0.0) / (1.0 + w0 * w0 + w1 * w1 + w2 * w2)
-    sh = mu * s * s
-    a, d, f = A - sh, D - sh, F - sh
-    pd = (a > 0) & (a * d - B * B > 0) & (a * (d * f - E * E) - B * (B * f - E * Cc) + Cc * (B * E - d * Cc) > 0)
-    Y0, Y1, Y2, ok = _sym3(a, B, Cc, d, E, f, g0 + mu * s * c0, g1 + mu * s * c1, g2 + mu * s * c2)
+    # the shifted system (H − μs²I)Y = g + μs·c with μ = Q/Dn, multiplied through by Dn: the
+    # same Y and positive definiteness with one division (the solve's) instead of two
+    Dn = 1.0 + w0 * w0 + w1 * w1 + w2 * w2
+    Qp = max(Q, 0.0)
+    sh = Qp * s * s
+    a, b, cc, d, e, f = Dn * A - sh, Dn * B, Dn * Cc, Dn * D - sh, Dn * E, Dn * F - sh
+    pd = (a > 0) & (a * d - b * b > 0) & (a * (d * f - e * e) - b * (b * f - e * cc) + cc * (b * e - d * cc) > 0)
+    Qs = Qp * s
+    Y0, Y1, Y2, ok = _sym3(a, b, cc, d, e, f, Dn * g0 + Qs * c0, Dn * g1 + Qs * c1, Dn * g2 + Qs * c2)
     ok = ok & pd & (abs(Y0) < np.inf) & (abs(Y1) < np.inf) & (abs(Y2) < np.inf)
     step2 = (Y0 - X0) * (Y0 - X0) + (Y1 - X1) * (Y1 - X1) + (Y2 - X2) * (Y2 - X2)
     return (Y0 if ok else X0), (Y1 if ok else X1), (Y2 if ok else X2), good & ok, step2
+
+
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def _pair_homogeneous(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, X0, X1, X2, reg):
+    """The homogeneous DLT of a pair's point (:func:`_homogeneous`, ``pair``): inverse iteration
+    on the generalised problem ``M'v = λWv`` (``M' = [[H, −g], [−gᵀ, q0]]``, ``W`` the matrix of
+    ``D``) as a float32 correction ``Δ`` of the float64 inhomogeneous solution ``X0 = H⁻¹g``.
+
+    By block elimination with ``H⁻¹`` one step ``v ← M'⁻¹Wv`` (normalised to ``[X0 + Δ; 1]``) is
+    ``Δ ← Q₀s·H⁻¹(w₀ + sΔ) / (D₀ + s·w₀ᵀΔ)`` with ``w₀ = c + s·X0``, ``D₀ = 1 + |w₀|²`` and
+    ``Q₀ = q0 − gᵀX0`` (the only cancellation, taken once in float64): no new factorisation, one
+    division per step, ``Δ`` small beside ``X0`` (and the pair point is stored in float32 anyway).
+    The error falls by the ratio ``ρ`` of the two smallest eigenvalues per step (≪ 1 but for a few
+    % of two-view systems with a gross outlier). ``PAIR_INVERSE_STEPS`` steps, unrolled;
+    ``converged`` where the last step is < 1e-6 scaled units, or where the last two steps shrink by
+    ``ρ < ½`` and leave an estimated error ``st·ρ/(1 − ρ)`` < ``PAIR_TOL``; the rest (~2 % of the
+    pairs with 5 % outliers) go to the slow path. Returns ``(X0, X1, X2, regular, converged)``."""
+    f32 = np.float32
+    w0, w1, w2 = c0 + s * X0, c1 + s * X1, c2 + s * X2
+    Dn0 = f32(1.0 + w0 * w0 + w1 * w1 + w2 * w2)
+    q = f32(max(q0 - (g0 * X0 + g1 * X1 + g2 * X2), 0.0) * s)
+    a, b, cc, d, e, f = f32(A), f32(B), f32(Cc), f32(D), f32(E), f32(F)
+    v0, v1, v2, sf = f32(w0), f32(w1), f32(w2), f32(s)
+    A00, A01, A02 = d * f - e * e, cc * e - b * f, b * e - cc * d  # adjugate of H (float32)
+    A11, A12, A22 = a * f - cc * cc, b * cc - a * e, a * d - b * b
+    idet = f32(1.0) / (a * A00 + b * A01 + cc * A02)
+    zero = f32(0.0)
+    d0 = d1 = d2 = zero
+    st = st_prev = zero
+    for _ in range(PAIR_INVERSE_STEPS):  # constant trip count: unrolled
+        u0, u1, u2 = v0 + sf * d0, v1 + sf * d1, v2 + sf * d2
+        r = q * idet / (Dn0 + sf * (v0 * d0 + v1 * d1 + v2 * d2))
+        y0 = (A00 * u0 + A01 * u1 + A02 * u2) * r
+        y1 = (A01 * u0 + A11 * u1 + A12 * u2) * r
+        y2 = (A02 * u0 + A12 * u1 + A22 * u2) * r
+        st_prev = st
+        st = (y0 - d0) * (y0 - d0) + (y1 - d1) * (y1 - d1) + (y2 - d2) * (y2 - d2)
+        d0, d1, d2 = y0, y1, y2
+    tol2 = f32(PAIR_TOL * PAIR_TOL)
+    conv = (st < f32(1e-12)) | ((f32(4.0) * st < st_prev) & (f32(4.0) * st * st < tol2 * st_prev))
+    fin = (abs(d0) < np.inf) & (abs(d1) < np.inf) & (abs(d2) < np.inf)
+    return (X0 + np.float64(d0), X1 + np.float64(d1), X2 + np.float64(d2), reg, conv & fin)
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
@@ -310,24 +359,25 @@ def _homogeneous(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, homog, pair):
     uniform factor ``s``, which leaves the eigenvector alone). Its stationarity condition is
     ``(H − μs²I)X' = g + μsc`` with ``μ = Q/D``; Newton's method on that secular equation in ``μ``
     is ``μ ← Q(X')/D(X')`` then the shifted 3×3 solve, started from the inhomogeneous solution
-    (``μ = 0``; ``HOMOG_STEPS`` steps, or ``PAIR_HOMOG_STEPS`` for a ``pair``'s point, which only
-    enters the σ = 150 mm weights, in float32; unrolled so the loops over points stay vectorised;
+    (``μ = 0``; ``HOMOG_STEPS`` steps, unrolled so the loops over points stay vectorised; a
+    ``pair``'s point, which only enters the σ = 150 mm weights: :func:`_pair_homogeneous`;
     ``homog`` False: the inhomogeneous solve). The secular function is concave and
     decreasing below its pole (``H − μs²I`` positive definite), so once a step lands there the
     iterates fall monotonically and quadratically onto the smallest root — the smallest
     eigenvector. ``converged``: every shifted matrix was positive definite and the last step was
-    < ``HOMOG_STEP_TOL`` (``PAIR_STEP_TOL``; scaled units; the error left after it is ~its square); where it is False (two-view systems with a gross outlier, whose
+    < ``HOMOG_STEP_TOL`` (scaled units; the error left after it is ~its square); where it is False (two-view systems with a gross outlier, whose
     eigenvector lies far away) the caller goes on
     (:func:`_homogeneous_slow`). ``regular``: the unshifted system's test (:func:`_sym3`)."""
     X0, X1, X2, reg = _sym3(A, B, Cc, D, E, F, g0, g1, g2)
     if not homog:
         return X0, X1, X2, reg, True
+    if pair:
+        return _pair_homogeneous(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, X0, X1, X2, reg)
     good = True
     st = 0.0
-    for _ in range(PAIR_HOMOG_STEPS if pair else HOMOG_STEPS):  # constant trip counts: fully unrolled
+    for _ in range(HOMOG_STEPS):  # constant trip counts: fully unrolled
         X0, X1, X2, good, st = _homog_step(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, X0, X1, X2, good)
-    tol = PAIR_STEP_TOL if pair else HOMOG_STEP_TOL
-    return X0, X1, X2, reg, good & (st < tol * tol)
+    return X0, X1, X2, reg, good & (st < HOMOG_STEP_TOL * HOMOG_STEP_TOL)
 
 
 @nb.njit(**_OPT)
@@ -428,17 +478,22 @@ def _shifted_solve(A, B, Cc, D, E, F, g0, g1, g2, c0, c1, c2, s, mu):
 
 
 @nb.njit(**_OPT)
-def _homogeneous_slow(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, M, V):
+def _homogeneous_slow(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, M, V, tol=HOMOG_STEP_TOL, S0=np.nan,
+                      S1=np.nan, S2=np.nan):
     """Where the unrolled steps of :func:`_homogeneous` did not settle: safeguarded Newton on the
     secular equation, then the 4×4 eigensolver (:func:`_homogeneous_exact`) if that has not
     converged after ``HOMOG_SLOW_STEPS``. The secular function is concave and decreasing below the
     pole, ``μ = Q/D`` of any point is ≥ the root ``μ*``, and ``μ < μ*`` exactly where ``Q/D > μ``
     at ``X'(μ)``; so a Newton step that lands beyond the pole (``H − μs²I`` not positive definite)
-    is halved back towards the largest ``μ`` known to lie left of the root. Returns the point."""
+    is halved back towards the largest ``μ`` known to lie left of the root (which holds from any
+    start: a finite ``S`` is started from instead of the inhomogeneous solution, e.g. a pair's
+    inverse-iteration estimate). Returns the point."""
     X0, X1, X2, reg = _sym3(A, B, Cc, D, E, F, g0, g1, g2)
+    if math.isfinite(S0) and math.isfinite(S1) and math.isfinite(S2):
+        X0, X1, X2 = S0, S1, S2
     lo = 0.0  # ψ(0) ≥ 0: left of (or at) the root
     mu = _rayleigh(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, X0, X1, X2)
-    tol2 = HOMOG_STEP_TOL * HOMOG_STEP_TOL
+    tol2 = tol * tol  # HOMOG_STEP_TOL; PAIR_STEP_TOL for a pair's point
     for _ in range(HOMOG_SLOW_STEPS):
         Y0, Y1, Y2, ok = _shifted_solve(A, B, Cc, D, E, F, g0, g1, g2, c0, c1, c2, s, mu)
         if not ok:
@@ -453,6 +508,23 @@ def _homogeneous_slow(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, M, V):
             return X0, X1, X2
         mu = nxt
     return _homogeneous_exact(A, B, Cc, D, E, F, g0, g1, g2, q0, c0, c1, c2, s, M, V)
+
+
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def _solve_loop(S, nb_, X, slow_out, c0, c1, c2, scale, homog):
+    """The solve loop of :func:`_solve_block`, inlined there with a constant ``homog`` (as
+    :func:`_pairs_loop`); ``slow_out [B]`` 1 where the slow path must finish; returns their count."""
+    n_slow = 0
+    for j in range(nb_):
+        X0, X1, X2, reg, conv = _homogeneous(S[0, j], S[1, j], S[2, j], S[3, j], S[4, j], S[5, j], S[6, j], S[7, j],
+                                             S[8, j], S[9, j], c0, c1, c2, scale, homog, False)
+        X[0, j] = X0 if reg else np.nan
+        X[1, j] = X1 if reg else np.nan
+        X[2, j] = X2 if reg else np.nan
+        slow = reg & ~conv
+        slow_out[j] = 1.0 if slow else 0.0
+        n_slow += slow
+    return n_slow
 
 
 @nb.njit(**_OPT)
@@ -491,23 +563,37 @@ def _solve_block(G, w, m, nb_, X, S, wmax, center, scale, hiters, M4, normalise=
             S[8, j] += q * G[c, 8, j]
             S[9, j] += q * G[c, 9, j]
     c0, c1, c2 = center[0], center[1], center[2]
-    homog = hiters > 0
-    n_slow = 0
-    for j in range(nb_):
-        X0, X1, X2, reg, conv = _homogeneous(S[0, j], S[1, j], S[2, j], S[3, j], S[4, j], S[5, j], S[6, j], S[7, j],
-                                             S[8, j], S[9, j], c0, c1, c2, scale, homog, False)
-        X[0, j] = X0 if reg else np.nan
-        X[1, j] = X1 if reg else np.nan
-        X[2, j] = X2 if reg else np.nan
-        slow = reg & ~conv
-        wmax[j] = 1.0 if slow else 0.0
-        n_slow += slow
+    if hiters > 0:
+        n_slow = _solve_loop(S, nb_, X, wmax, c0, c1, c2, scale, True)
+    else:
+        n_slow = _solve_loop(S, nb_, X, wmax, c0, c1, c2, scale, False)
     if n_slow > 0:
         for j in range(nb_):
             if wmax[j] > 0:
                 X[0, j], X[1, j], X[2, j] = _homogeneous_slow(S[0, j], S[1, j], S[2, j], S[3, j], S[4, j], S[5, j],
                                                                S[6, j], S[7, j], S[8, j], S[9, j], c0, c1, c2, scale,
                                                                M4[0], M4[1])
+
+
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def _pairs_loop(G, m, a, b, i, nb_, Q, qm, c0, c1, c2, scale, homog):
+    """The loop over the points of :func:`_pairs_block` for pair ``i = (a, b)``, inlined there with a
+    constant ``homog`` (with a run-time flag the compiler keeps both solves in one loop body);
+    returns the number of points left to the slow path."""
+    n_slow = 0
+    for j in range(nb_):
+        X0, X1, X2, reg, conv = _homogeneous(
+            G[a, 0, j] + G[b, 0, j], G[a, 1, j] + G[b, 1, j], G[a, 2, j] + G[b, 2, j], G[a, 3, j] + G[b, 3, j],
+            G[a, 4, j] + G[b, 4, j], G[a, 5, j] + G[b, 5, j], G[a, 6, j] + G[b, 6, j], G[a, 7, j] + G[b, 7, j],
+            G[a, 8, j] + G[b, 8, j], G[a, 9, j] + G[b, 9, j], c0, c1, c2, scale, homog, True)
+        ok = reg & (m[a, j] > 0) & (m[b, j] > 0) & (abs(X0) < np.inf) & (abs(X1) < np.inf) & (abs(X2) < np.inf)
+        Q[0, i, j] = np.float32(X0) if ok else np.float32(0.0)
+        Q[1, i, j] = np.float32(X1) if ok else np.float32(0.0)
+        Q[2, i, j] = np.float32(X2) if ok else np.float32(0.0)
+        slow = ok & ~conv
+        qm[i, j] = np.float32(2.0) if slow else (np.float32(1.0) if ok else np.float32(0.0))
+        n_slow += slow
+    return n_slow
 
 
 @nb.njit(**_OPT)
@@ -520,19 +606,10 @@ def _pairs_block(G, m, pa, pb, nb_, Q, qm, center, scale, hiters, M4):
     homog = hiters > 0
     for i in range(pa.shape[0]):
         a, b = pa[i], pb[i]
-        n_slow = 0
-        for j in range(nb_):
-            X0, X1, X2, reg, conv = _homogeneous(
-                G[a, 0, j] + G[b, 0, j], G[a, 1, j] + G[b, 1, j], G[a, 2, j] + G[b, 2, j], G[a, 3, j] + G[b, 3, j],
-                G[a, 4, j] + G[b, 4, j], G[a, 5, j] + G[b, 5, j], G[a, 6, j] + G[b, 6, j], G[a, 7, j] + G[b, 7, j],
-                G[a, 8, j] + G[b, 8, j], G[a, 9, j] + G[b, 9, j], c0, c1, c2, scale, homog, True)
-            ok = reg & (m[a, j] > 0) & (m[b, j] > 0) & (abs(X0) < np.inf) & (abs(X1) < np.inf) & (abs(X2) < np.inf)
-            Q[0, i, j] = np.float32(X0) if ok else np.float32(0.0)
-            Q[1, i, j] = np.float32(X1) if ok else np.float32(0.0)
-            Q[2, i, j] = np.float32(X2) if ok else np.float32(0.0)
-            slow = ok & ~conv
-            qm[i, j] = np.float32(2.0) if slow else (np.float32(1.0) if ok else np.float32(0.0))
-            n_slow += slow
+        if homog:
+            n_slow = _pairs_loop(G, m, a, b, i, nb_, Q, qm, c0, c1, c2, scale, True)
+        else:
+            n_slow = _pairs_loop(G, m, a, b, i, nb_, Q, qm, c0, c1, c2, scale, False)
         if n_slow > 0:  # the exact 4×4 eigenvector where Newton did not settle (rare, see _homogeneous)
             for j in range(nb_):
                 if qm[i, j] > 1:
@@ -540,7 +617,8 @@ def _pairs_block(G, m, pa, pb, nb_, Q, qm, center, scale, hiters, M4):
                         G[a, 0, j] + G[b, 0, j], G[a, 1, j] + G[b, 1, j], G[a, 2, j] + G[b, 2, j],
                         G[a, 3, j] + G[b, 3, j], G[a, 4, j] + G[b, 4, j], G[a, 5, j] + G[b, 5, j],
                         G[a, 6, j] + G[b, 6, j], G[a, 7, j] + G[b, 7, j], G[a, 8, j] + G[b, 8, j],
-                        G[a, 9, j] + G[b, 9, j], c0, c1, c2, scale, M4[0], M4[1])
+                        G[a, 9, j] + G[b, 9, j], c0, c1, c2, scale, M4[0], M4[1], PAIR_STEP_TOL,
+                        np.float64(Q[0, i, j]), np.float64(Q[1, i, j]), np.float64(Q[2, i, j]))
                     ok = math.isfinite(X0) and math.isfinite(X1) and math.isfinite(X2)
                     Q[0, i, j] = np.float32(X0) if ok else np.float32(0.0)
                     Q[1, i, j] = np.float32(X1) if ok else np.float32(0.0)
@@ -850,6 +928,32 @@ def _gate_block(kp, n0, nb_, gate, intr, dist, pu, pv, pc, xs, ys, res, m):
 
 
 @nb.njit(**_OPT)
+def _store_block(xs, ys, m, n0, nb_, und):
+    """The block's undistorted detections into ``und [2, C, N]`` (NaN where unusable)."""
+    for c in range(m.shape[0]):
+        for j in range(nb_):
+            ok = m[c, j] > 0
+            und[0, c, n0 + j] = xs[c, j] if ok else np.nan
+            und[1, c, n0 + j] = ys[c, j] if ok else np.nan
+
+
+@nb.njit(**_OPT)
+def _stored_block(kp, und, n0, nb_, pu, pv, xs, ys, m):
+    """What :func:`_gate_block` gives, from the detections undistorted by an earlier pass
+    (:func:`_store_block`; the usable flags are where they are finite)."""
+    inf = np.inf
+    for c in range(m.shape[0]):
+        for j in range(nb_):
+            pu[c, j] = kp[c, n0 + j, 0]
+            pv[c, j] = kp[c, n0 + j, 1]
+            x, y = und[0, c, n0 + j], und[1, c, n0 + j]
+            ok = (abs(x) < inf) & (abs(y) < inf)
+            xs[c, j] = x if ok else 0.0
+            ys[c, j] = y if ok else 0.0
+            m[c, j] = 1.0 if ok else 0.0
+
+
+@nb.njit(**_OPT)
 def _residual_block(X, pu, pv, m, R, ts, intr, dist, n0, nb_, res_out):
     """Signed reprojection residuals (detection − projection, px, float64 projection through the
     full distortion model) of the block's scaled-frame points ``X [3, B]`` into
@@ -908,7 +1012,7 @@ def _output_block(X, w, m, n0, nb_, center, scale, X_out, w_out, ncam_out, conf_
 
 @nb.njit(parallel=True, **_OPT)
 def triangulate_points(kp, wts, X_init, gate, mode, K, dist, R, ts, center, scale, sigma_mm, inv_sp2, refine_iters,
-                       hiters, X_out, w_out, ncam_out, conf_out, res_out):
+                       hiters, X_out, w_out, ncam_out, conf_out, res_out, und):
     """Triangulate every point; results go to the output arrays.
 
     Args:
@@ -928,6 +1032,9 @@ def triangulate_points(kp, wts, X_init, gate, mode, K, dist, R, ts, center, scal
             ncam_out: ``[N]`` int64 usable detections; conf_out: ``[N]`` Σw²/Σw (NaN where the
             point is NaN); res_out: ``[2, C, N]`` float32 signed residuals of the points
             (:func:`_residual_block`; ``[2, C, 0]``: not computed).
+        und: ``[2, C, N]`` the undistorted normalised detections (NaN where unusable): written by
+            ``mode`` 1 and read by ``mode`` 2 instead of gating and undistorting ``kp`` again (the
+            adaptive refinement's second pass); ``[2, C, 0]``: neither.
     """
     C, N = kp.shape[0], kp.shape[1]
     B = BLOCK
@@ -967,7 +1074,12 @@ def triangulate_points(kp, wts, X_init, gate, mode, K, dist, R, ts, center, scal
         for blk in range(task * TASK_BLOCKS, min(n_blocks, (task + 1) * TASK_BLOCKS)):
             n0 = blk * B
             nb_ = min(N, n0 + B) - n0
-            _gate_block(kp, n0, nb_, gate, intr, dist, pu, pv, pc, xs, ys, res, m)
+            if refine_only and und.shape[2] > 0:
+                _stored_block(kp, und, n0, nb_, pu, pv, xs, ys, m)
+            else:
+                _gate_block(kp, n0, nb_, gate, intr, dist, pu, pv, pc, xs, ys, res, m)
+                if und.shape[2] > 0:
+                    _store_block(xs, ys, m, n0, nb_, und)
             _normal_block(xs, ys, m, R, ts, nb_, G)
             if refine_only:
                 for j in range(nb_):

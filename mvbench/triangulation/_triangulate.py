@@ -93,7 +93,8 @@ def _drop_behind_cameras(pts: np.ndarray, w: np.ndarray, conf3: np.ndarray, R: n
 
 def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool, sigma_mm: float = 150.0,
          sigma_px=10.0, refine_iters: int = 0, solve: str = "homogeneous",
-         X_init: np.ndarray | None = None, bias_px: np.ndarray | None = None, residuals: bool = False):
+         X_init: np.ndarray | None = None, bias_px: np.ndarray | None = None, residuals: bool = False,
+         und: np.ndarray | None = None):
     """Run the compiled kernel on ``kp [C, *S, 3]`` and assemble the :class:`Triangulation`.
 
     A detection is usable where its coordinates and confidence (channel 2) are finite, the
@@ -103,7 +104,9 @@ def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool,
     ``sigma_px``: a scalar or ``[C]``; ``bias_px [C, 2]``: each camera's residual bias
     (detection − projection) that the refinement's pixel errors are measured from (None: 0).
     ``residuals``: also return the signed residuals ``[2, C, N]`` float32 of the points (NaN where a
-    detection is unusable), as ``(Triangulation, residuals)``.
+    detection is unusable) and the undistorted detections ``[2, C, N]``, as
+    ``(Triangulation, residuals, undistorted)``; ``und``: those undistorted detections, given back
+    to a refinement from ``X_init`` so it skips the gate and the undistortion.
     """
     import numba
 
@@ -122,6 +125,8 @@ def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool,
     n_cam = np.empty(N, dtype=np.int64)
     conf3 = np.empty(N)
     res = np.full((2, C, N if residuals else 0), np.nan, dtype=np.float32)
+    if und is None:
+        und = np.empty((2, C, N if residuals else 0))
     if N and C:
         if (robust and X_init is None) or wts is None:
             wts = np.empty((C, 0))  # robust: unused; weighted DLT: the confidences kp[..., 2]
@@ -142,7 +147,7 @@ def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool,
                                np.ascontiguousarray(rig.K.reshape(C, 3, 3)), np.ascontiguousarray(rig.dist.reshape(C, 8)),
                                np.ascontiguousarray(R), np.ascontiguousarray(ts), center, scale, float(sigma_mm),
                                np.ascontiguousarray(inv_sp2), int(refine_iters), int(hiters), pts, w, n_cam, conf3,
-                               res)
+                               res, und)
         _drop_behind_cameras(pts, w, conf3, R, t)
     else:
         pts[:] = np.nan
@@ -156,7 +161,7 @@ def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool,
         n_cameras=n_cam.reshape(S),
         n_failed=int(np.count_nonzero(np.isnan(pts[:, 0]))),
     )
-    return (tri, res) if residuals else tri
+    return (tri, res, und) if residuals else tri
 
 
 def describe_method(method: str = "robust", refine: bool = False, sigma_mm: float = 150.0, conf_gate: float = 0.5,
@@ -208,6 +213,15 @@ def adaptive_sigma_px(rig, keypoints, points, conf_gate: float = 0.5, k: float =
     return _scale_from_residuals(r[..., 0], r[..., 1], k, floor_px)
 
 
+def _median(v: np.ndarray) -> float:
+    """``np.median`` of a 1-D float64 array without NaN (one ``np.partition`` at the upper middle;
+    the lower middle of an even count is the largest entry below it): ~6× faster than
+    ``np.median``, which partitions at both middles and checks for NaN."""
+    h = v.size // 2
+    p = np.partition(v, h)
+    return float(p[h]) if v.size % 2 else 0.5 * (float(p[:h].max()) + float(p[h]))
+
+
 def _scale_from_residuals(rx: np.ndarray, ry: np.ndarray, k: float, floor_px: float):
     """:func:`adaptive_sigma_px` from signed residuals ``rx, ry [C, N]`` (NaN: not used)."""
     C = rx.shape[0]
@@ -217,9 +231,11 @@ def _scale_from_residuals(rx: np.ndarray, ry: np.ndarray, k: float, floor_px: fl
     for c in range(C):  # C medians (the points are vectorised)
         x, y = rx[c][use[c]].astype(np.float64), ry[c][use[c]].astype(np.float64)
         if x.size:
-            bias[c] = np.median(x), np.median(y)
-            e = np.hypot(x - bias[c, 0], y - bias[c, 1])
-            sig[c] = max(float(floor_px), k * float(np.median(e)) / RAYLEIGH_MEDIAN)
+            bias[c] = _median(x), _median(y)
+            x -= bias[c, 0]
+            y -= bias[c, 1]
+            e = np.sqrt(x * x + y * y)  # np.hypot is ~5× slower (libm), ≤ 1 ulp apart
+            sig[c] = max(float(floor_px), k * _median(e) / RAYLEIGH_MEDIAN)
     return sig, bias
 
 
@@ -292,10 +308,10 @@ def triangulate(
                    refine_iters=refine_iters, solve=solve)
         tri.sigma_px = np.full(len(rig), float(sigma_px))
         return tri
-    pub, res = _run(rig, kp, None, conf_gate, robust=True, sigma_mm=sigma_mm, solve=solve, residuals=True)
+    pub, res, und = _run(rig, kp, None, conf_gate, robust=True, sigma_mm=sigma_mm, solve=solve, residuals=True)
     sig, bias = _scale_from_residuals(res[0], res[1], sigma_px_k, sigma_px_floor)
     tri = _run(rig, kp, pub.weights, conf_gate, robust=True, sigma_mm=sigma_mm, sigma_px=sig,
-               refine_iters=refine_iters, solve=solve, X_init=pub.points, bias_px=bias)
+               refine_iters=refine_iters, solve=solve, X_init=pub.points, bias_px=bias, und=und)
     tri.sigma_px = sig
     return tri
 
