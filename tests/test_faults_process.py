@@ -43,6 +43,22 @@ def _env():
     return dict(os.environ, JAX_PLATFORMS="cpu", PYTHONUNBUFFERED="1")
 
 
+def _interrupt_once(proc, marker, timeout_s: float, never: str) -> str:
+    """Wait until the running command writes ``marker``, send it a real SIGINT (Ctrl-C), and return
+    its stderr; the process is killed if anything goes wrong."""
+    try:
+        deadline = time.monotonic() + timeout_s
+        while not marker.exists():
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, never
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        return proc.communicate(timeout=60)[1]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
 def test_worst_2_ctrl_c_exits_130_with_one_line(tmp_path):
     """Worst #2: Ctrl-C exited 0 and printed nothing, so `evaluate && report` went on with stale tables."""
     cohort = write_tiny_cohort(tmp_path / "cohort")
@@ -54,17 +70,7 @@ def test_worst_2_ctrl_c_exits_130_with_one_line(tmp_path):
     proc = subprocess.Popen([sys.executable, "-c", RUN_CLI, "evaluate", str(cohort), "--model", "keypoints:sapiens",
                              "--model", f"module:{tmp_path / 'slow.py'}:make:marker='{marker}'", "--out", str(out),
                              "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
-    try:
-        deadline = time.monotonic() + 120
-        while not marker.exists():
-            assert proc.poll() is None, proc.communicate()
-            assert time.monotonic() < deadline, "the run never reached the model"
-            time.sleep(0.05)
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+    err = _interrupt_once(proc, marker, 120, "the run never reached the model")
     assert proc.returncode == 130, err
     assert "Traceback" not in err
     lines = [ln for ln in err.splitlines() if ln.strip()]
@@ -97,17 +103,7 @@ def test_worst_2_ctrl_c_in_distill_train_exits_130(tmp_path):
     run = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-c", RUN_CLI, "distill", "train", str(cfg), "--out", str(run),
                              "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
-    try:
-        deadline = time.monotonic() + 240
-        while not marker.exists():
-            assert proc.poll() is None, proc.communicate()
-            assert time.monotonic() < deadline, "the trainer never asked the teacher"
-            time.sleep(0.1)
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+    err = _interrupt_once(proc, marker, 240, "the trainer never asked the teacher")
     assert proc.returncode == 130 and "Traceback" not in err, err
     assert [ln for ln in err.splitlines() if ln.strip()][-1].startswith("mvbench: interrupted (Ctrl-C)")
     assert not list(run.rglob("*.tmp")) and not (run / "checkpoints").exists()  # nothing half-written
