@@ -31,13 +31,10 @@ def _root(
 
 from mvbench.cli import validate as _validate  # noqa: E402,F401
 
+# each module registers its commands on `app`; heavy imports stay inside the command bodies
 for _mod in ("synth", "triangulate", "calibrate", "evaluate", "report", "distill", "demo", "importing", "export", "predict",
              "overlay"):
-    try:  # commands land one issue at a time; a module not written yet is simply absent
-        __import__(f"mvbench.cli.{_mod}")
-    except ModuleNotFoundError as _exc:
-        if _exc.name != f"mvbench.cli.{_mod}":
-            raise
+    __import__(f"mvbench.cli.{_mod}")
 
 
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
