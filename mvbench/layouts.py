@@ -41,7 +41,6 @@ from mvbench.errors import InputError
 ENTRY_POINT_GROUP = "mvbench.layouts"
 COHORT_LAYOUT_FOLDER = "layouts"
 BUILTIN = ("goliath308", "mhr70", "coco17", "body25", "body25b", "halpe26", "coco_wholebody133")
-GROUPS = ("body", "face", "hands", "nonfacial")
 OPENPOSE_PARTS = {"pose": "pose_keypoints_2d", "face": "face_keypoints_2d",
                   "hand_left": "hand_left_keypoints_2d", "hand_right": "hand_right_keypoints_2d"}
 

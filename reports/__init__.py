@@ -19,6 +19,7 @@ from reports.slopes import slope_figure as slope_figure
 from reports.stats import Paired as Paired
 from reports.stats import Summary as Summary
 from reports.stats import comparison_table as comparison_table
+from reports.stats import headline as headline
 from reports.stats import niqr as niqr
 from reports.stats import paired_wilcoxon as paired_wilcoxon
 from reports.stats import significance_mark as significance_mark

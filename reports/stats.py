@@ -13,25 +13,13 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import pandas as pd
 
+from mvbench.metrics.summary import Summary as Summary
+from mvbench.metrics.summary import niqr as niqr
+from mvbench.metrics.summary import summarize as summarize
 from reports.metrics_meta import Direction, metric_meta
-
-#: 1 / (2·Φ⁻¹(0.75)): scales an IQR to a normal distribution's standard deviation.
-NIQR_FACTOR = 0.7413
 
 #: Below this many paired infants the two-sided exact test cannot reach p < 0.05 (2/2⁵ = 0.0625).
 MIN_PAIRED_N = 6
-
-
-@dataclass(frozen=True)
-class Summary:
-    """Across-infant summary of one metric for one model. NaN where ``n`` is too small."""
-
-    n: int
-    median: float
-    niqr: float
-    mean: float
-    std: float
-    sem: float
 
 
 @dataclass(frozen=True)
@@ -58,38 +46,6 @@ class Paired:
     p_value: float
     underpowered: bool
     note: str
-
-
-def niqr(values: np.ndarray) -> float:
-    """Normalised IQR, 0.7413·(Q75 − Q25), numpy's default linear percentiles; NaNs dropped."""
-    v = np.asarray(values, dtype=float)
-    v = v[np.isfinite(v)]
-    if v.size == 0:
-        return float("nan")
-    q25, q75 = np.percentile(v, [25, 75])
-    return float(NIQR_FACTOR * (q75 - q25))
-
-
-def summarize(values: np.ndarray) -> Summary:
-    """Summarise one model's per-infant values.
-
-    Args:
-        values: shape (infants,), NaN for missing infants (dropped).
-
-    Returns:
-        median, nIQR, mean, sample std (ddof = 1, NaN for n < 2), SEM = std/√n, n.
-    """
-    v = np.asarray(values, dtype=float).ravel()
-    v = v[np.isfinite(v)]
-    n = int(v.size)
-    if n == 0:
-        nan = float("nan")
-        return Summary(0, nan, nan, nan, nan, nan)
-    std = float(np.std(v, ddof=1)) if n > 1 else float("nan")
-    return Summary(
-        n=n, median=float(np.median(v)), niqr=niqr(v), mean=float(np.mean(v)), std=std,
-        sem=std / np.sqrt(n),
-    )
 
 
 def paired_wilcoxon(baseline: np.ndarray, model: np.ndarray, direction: Direction) -> Paired:
@@ -215,4 +171,28 @@ def stats_table(per_infant: pd.DataFrame, baseline: str) -> pd.DataFrame:
     for col in ("n_paired", "improved", "regressed", "unchanged"):
         out[col] = out[col].astype("Int64")  # stays integer; empty for the baseline's rows
     out["underpowered"] = out["underpowered"].astype("boolean")
+    return out
+
+
+def headline(per_infant: pd.DataFrame, baseline: str, model: str, metrics: list[str]) -> dict[str, dict[str, float]]:
+    """The demo's headline: per metric, the median over infants of ``baseline`` and ``model`` and the
+    paired Wilcoxon p of ``model`` against ``baseline``.
+
+    Args:
+        per_infant: long table with columns ``model, subject, metric, value``.
+        baseline, model: the two model labels compared.
+        metrics: metric ids.
+
+    Returns:
+        ``{metric: {"base": median, "distilled": median, "p": p_value}}``; NaN where a model has no
+        finite value or there is no pair to test.
+    """
+    comp = comparison_table(per_infant, baseline)
+    out = {}
+    for metric in metrics:
+        sub = per_infant[per_infant["metric"] == metric]
+        row = comp[(comp["model"] == model) & (comp["metric"] == metric)]
+        out[metric] = {"base": summarize(sub.loc[sub["model"] == baseline, "value"].to_numpy(float)).median,
+                       "distilled": summarize(sub.loc[sub["model"] == model, "value"].to_numpy(float)).median,
+                       "p": float(row["p_value"].iloc[0]) if len(row) else float("nan")}
     return out

@@ -179,3 +179,42 @@ def test_pa_mpjpe_skips_frames_with_fewer_than_four_valid_joints():
     # the offset joint enters frame 0 only through the joints kept
     err_sub, _ = pa_mpjpe(pred[:1, 1:], ref[:1, 1:])
     assert err_sub[0] < 1e-9
+
+
+def test_summarize_matches_numpy_scipy_and_drops_nan():
+    from scipy import stats as sps
+
+    from mvbench.metrics import niqr, summarize
+
+    rng = np.random.default_rng(4)
+    v = rng.lognormal(1.0, 0.5, 9)
+    s = summarize(np.r_[np.nan, v, np.inf])
+    assert s.n == 9
+    assert s.median == pytest.approx(np.median(v), rel=1e-12)
+    assert s.niqr == pytest.approx(0.7413 * sps.iqr(v), rel=1e-12) == niqr(v)
+    assert s.std == pytest.approx(np.std(v, ddof=1), rel=1e-12)
+    assert s.sem == pytest.approx(sps.sem(v), rel=1e-12)
+    one, none = summarize(np.array([2.5, np.nan])), summarize(np.array([np.nan]))
+    assert (one.n, one.median, one.niqr) == (1, 2.5, 0.0) and np.isnan(one.std) and np.isnan(one.sem)
+    assert none.n == 0 and np.isnan(none.median) and np.isnan(niqr(np.array([])))
+
+
+def test_evaluate_and_report_summaries_are_the_same_numbers():
+    """summary.csv (mvbench.evaluate) and the report's summary table (reports.stats) share one
+    definition: same median, nIQR, mean, std, count on the same per-infant table."""
+    import pandas as pd
+
+    from mvbench.evaluate.outputs import summary_table as eval_summary
+    from mvbench.evaluate.score import METRICS
+    from reports.stats import summary_table as report_summary
+
+    rng = np.random.default_rng(5)
+    rows = [(m, f"s{i}", metric, np.nan if (i + k) % 7 == 0 else rng.normal(10 * k + 1, 2), 5)
+            for m in ("a", "b") for k, metric in enumerate(METRICS) for i in range(8)]
+    per_inf = pd.DataFrame(rows, columns=["model", "subject", "metric", "value", "n"])
+    ev = eval_summary(per_inf, ["a", "b"]).set_index(["model", "metric"])
+    rep = report_summary(per_inf).set_index(["model", "metric"])
+    assert len(ev) == len(rep) == 2 * len(METRICS)
+    for col_ev, col_rep in (("median", "median"), ("niqr", "niqr"), ("mean", "mean"), ("std", "std"), ("n_infants", "n")):
+        np.testing.assert_array_equal(ev[col_ev].to_numpy(), rep.loc[ev.index, col_rep].to_numpy())
+    assert set(ev["n_infants"]) == {6, 7}  # NaN infants dropped

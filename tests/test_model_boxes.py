@@ -55,7 +55,7 @@ def test_yolo_detector_letterbox_nms_and_one_subject(tmp_path):
                      [500, 400, 60, 60, 0.5, 0.9],     # a second, weaker person
                      [100, 200, 50, 50, 0.1, 0.9]]     # below the score threshold
                     + [[0, 0, 1, 1, 0, 0]] * 6)       # empty anchors (a real head has thousands)
-    det = DetectorBoxes(tm.constant_detector(tmp_path / "det.onnx", cand, n_classes=2))
+    det = DetectorBoxes(tm.constant_detector(tmp_path / "det.onnx", cand))
     boxes, scores = det.detect(np.zeros((360, 640, 3), np.uint8))
     assert np.allclose(scores, [0.9, 0.5])
     assert np.allclose(boxes[0], [250, 200 - 140, 350, 400 - 140])

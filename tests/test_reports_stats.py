@@ -159,3 +159,19 @@ def test_read_per_infant_nan_values(tmp_path):
         "model,subject,metric,value,n\nbase,s01,gc5,0.5,10\nbase,s02,gc5,,0\nbase,s03,gc5,nan,0\n")
     df = read_per_infant(tmp_path)
     assert df["value"].isna().tolist() == [False, True, True]
+
+
+def test_headline_medians_and_p_against_scipy():
+    from reports.stats import headline
+
+    rng = np.random.default_rng(3)
+    base = rng.normal(0.3, 0.05, 9)
+    dist = base + rng.normal(0.05, 0.02, 9)
+    rows = [(m, f"s{i}", "pck10_body", v) for m, vals in (("base", base), ("distilled", dist)) for i, v in enumerate(vals)]
+    rows.append(("distilled", "s9", "pck10_body", np.nan))  # an unscored infant is dropped
+    df = pd.DataFrame(rows, columns=["model", "subject", "metric", "value"])
+    h = headline(df, "base", "distilled", ["pck10_body", "gc10"])
+    assert h["pck10_body"]["base"] == pytest.approx(np.median(base), rel=1e-12)
+    assert h["pck10_body"]["distilled"] == pytest.approx(np.median(dist), rel=1e-12)
+    assert h["pck10_body"]["p"] == pytest.approx(sps.wilcoxon(dist, base).pvalue, rel=1e-12)
+    assert all(np.isnan(v) for v in h["gc10"].values())  # a metric nobody has

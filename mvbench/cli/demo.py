@@ -129,12 +129,12 @@ def _calibrate(cohort: Path, console) -> dict:
 
 def _reference(cohort: Path, cache: Path, console) -> dict:
     """Triangulate the `sapiens` reference with the calibrated rigs (into evaluate's cache) and
-    score it against the ground truth, after aligning the calibrated world onto the true one."""
+    score it against the ground truth (:func:`mvbench.evaluate.accuracy.reference_errors_mm`)."""
     import numpy as np
 
-    from mvbench.metrics import umeyama
     from mvbench.camera import Rig
     from mvbench.cohort import load_cohort
+    from mvbench.evaluate.accuracy import error_summary_mm, reference_errors_mm
     from mvbench.evaluate.reference import ReferenceParams, load_or_build_reference
     from mvbench.layouts import joint_set
 
@@ -142,19 +142,13 @@ def _reference(cohort: Path, cache: Path, console) -> dict:
     errs = []
     for s in (s for s in load_cohort(cohort).sessions if s.role == "heldout"):
         rig, truth = s.rig(), Rig.load(s.path / "calibration_true.toml").subset(s.cameras)
-        sc, R, t = umeyama(np.stack([c.center for c in rig]), np.stack([c.center for c in truth]))
+        centres, true_centres = np.stack([c.center for c in rig]), np.stack([c.center for c in truth])
         for rec in s.recordings:
             ref = load_or_build_reference(rec, rig, ReferenceParams(), cache)
             with np.load(rec.ground_truth_path) as gt:
-                fi, kp = gt["frame_index"], gt["keypoints_3d"]
-            pos = np.clip(np.searchsorted(fi, ref.frame_index), 0, len(fi) - 1)
-            hit = fi[pos] == ref.frame_index  # reference frames that have a ground truth
-            est = sc * ref.points[hit][:, core13] @ R.T + t
-            errs.append(np.linalg.norm(est - kp[pos[hit]][:, core13], axis=-1).ravel())
-    e = np.concatenate(errs)
-    e = e[np.isfinite(e)]
-    out = {"median_mm": float(np.median(e)), "mean_mm": float(np.mean(e)), "p95_mm": float(np.percentile(e, 95)),
-           "method": ReferenceParams().method}
+                errs.append(reference_errors_mm(ref.frame_index, ref.points, gt["frame_index"], gt["keypoints_3d"],
+                                                centres, true_centres, core13))
+    out = {**error_summary_mm(np.concatenate(errs)), "method": ReferenceParams().method}
     console.print(f"   reference vs ground truth (core13): median {out['median_mm']:.1f} mm, mean {out['mean_mm']:.1f} mm, "
                   f"95th percentile {out['p95_mm']:.1f} mm ({out['method']})")
     return out
@@ -193,18 +187,10 @@ def _report(eval_dir: Path, run_dir: Path, out: Path, console) -> dict:
     import pandas as pd
 
     from reports import write_report
-    from reports.stats import comparison_table
+    from reports.stats import headline
 
     index = write_report([eval_dir], "base", out, train_log=run_dir / "log.csv")
-    df = pd.read_csv(eval_dir / "per_infant.csv")
-    comp = comparison_table(df, "base")
-    head = {}
-    for metric in ("pck10_body", "pa_mpjpe_core11_mm"):
-        piv = df[df.metric == metric].groupby("model")["value"].median()
-        row = comp[(comp.model == "distilled") & (comp.metric == metric)]
-        head[metric] = {"base": float(piv.get("base", float("nan"))),
-                        "distilled": float(piv.get("distilled", float("nan"))),
-                        "p": float(row["p_value"].iloc[0]) if len(row) else float("nan")}
+    head = headline(pd.read_csv(eval_dir / "per_infant.csv"), "base", "distilled", ["pck10_body", "pa_mpjpe_core11_mm"])
     return {"index": str(index), "headline": head}
 
 

@@ -63,7 +63,7 @@ def stack_cameras(kpsets: dict, path_of) -> tuple:
 def _format_diagnostics(diag) -> list[str]:
     """The printed per-camera table."""
     lines = ["  camera        used  gated  mean px  median px  bias x  bias y  loo bias  mean w  down-w  σ_px"]
-    for (name, n_det, n_gated, n_used, mean, med, bx, by, _mb, loo, _rest, mw, down, sig) in diag.rows():
+    for (name, _n_det, n_gated, n_used, mean, med, bx, by, _mb, loo, _rest, mw, down, sig) in diag.rows():
         lines.append(f"  {name:<12} {n_used:>5} {n_gated:>6} {mean:>8.2f} {med:>10.2f} {bx:>7.2f} {by:>7.2f} "
                      f"{loo:>9.2f} {mw:>7.2f} {down:>7.1%} {sig:>5.1f}")
     return lines

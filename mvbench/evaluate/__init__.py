@@ -1,6 +1,8 @@
 """The evaluation harness (DESIGN §6, §8): sample, build the cached reference, score every model
 on every recording, pool per infant and summarise."""
 
+from mvbench.evaluate.accuracy import error_summary_mm as error_summary_mm
+from mvbench.evaluate.accuracy import reference_errors_mm as reference_errors_mm
 from mvbench.evaluate.harness import Evaluation as Evaluation
 from mvbench.evaluate.harness import run_evaluation as run_evaluation
 from mvbench.evaluate.harness import select_recordings as select_recordings

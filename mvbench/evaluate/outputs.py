@@ -27,8 +27,8 @@ import pandas as pd
 
 from mvbench import _atomic
 from mvbench.evaluate.score import LOWER_IS_BETTER, METRICS, MULTIVIEW_METRICS
+from mvbench.metrics.summary import summarize
 
-NIQR = 0.7413
 PROBLEM_COLUMNS = ["model", "subject", "session", "recording", "camera", "problem"]
 
 
@@ -62,24 +62,16 @@ def per_infant(per_rec: pd.DataFrame, models: list[str]) -> pd.DataFrame:
     return g[["model", "subject", "metric", "value", "n"]]
 
 
-def summarise(values: np.ndarray) -> dict:
-    """Median, nIQR (0.7413 × IQR, numpy's linear percentiles), mean, sample std over the finite
-    values; NaN where there are too few."""
-    v = np.asarray(values, dtype=np.float64)
-    v = v[np.isfinite(v)]
-    if v.size == 0:
-        return dict(median=np.nan, niqr=np.nan, mean=np.nan, std=np.nan, n_infants=0)
-    q25, q75 = np.percentile(v, [25, 75])
-    return dict(median=float(np.median(v)), niqr=float(NIQR * (q75 - q25)), mean=float(v.mean()),
-                std=float(v.std(ddof=1)) if v.size > 1 else np.nan, n_infants=int(v.size))
-
-
 def summary_table(per_inf: pd.DataFrame, models: list[str]) -> pd.DataFrame:
+    """Median, nIQR, mean, sample std and count of finite per-infant values for every model and
+    metric (:func:`mvbench.metrics.summarize`; NaN and ``n_infants = 0`` where nothing was scored)."""
     rows = []
     for model in models:
         sub = per_inf[per_inf["model"] == model]
         for m in METRICS:
-            rows.append(dict(model=model, metric=m, **summarise(sub.loc[sub["metric"] == m, "value"].to_numpy())))
+            s = summarize(sub.loc[sub["metric"] == m, "value"].to_numpy())
+            rows.append(dict(model=model, metric=m, median=s.median, niqr=s.niqr, mean=s.mean, std=s.std,
+                             n_infants=s.n))
     return pd.DataFrame(rows, columns=["model", "metric", "median", "niqr", "mean", "std", "n_infants"])
 
 

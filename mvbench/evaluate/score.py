@@ -22,7 +22,6 @@ METRICS = (
 )
 MULTIVIEW_METRICS = ("reproj_px", "gc5", "gc10")
 PCK_METRICS = tuple(m for m in METRICS if m.startswith("pck"))
-PA_METRICS = tuple(m for m in METRICS if m.startswith("pa_mpjpe"))
 LOWER_IS_BETTER = {"reproj_px", "pa_mpjpe_core11_mm", "pa_mpjpe_core13_mm", "pa_mpjpe_mhr70_mm"}
 
 Sums = dict  # metric id -> (sum, n)

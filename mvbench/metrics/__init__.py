@@ -7,3 +7,7 @@ from mvbench.metrics.procrustes import umeyama as umeyama
 from mvbench.metrics.reprojection import gc as gc
 from mvbench.metrics.reprojection import mean_reprojection as mean_reprojection
 from mvbench.metrics.reprojection import reprojection_errors as reprojection_errors
+from mvbench.metrics.summary import NIQR_FACTOR as NIQR_FACTOR
+from mvbench.metrics.summary import Summary as Summary
+from mvbench.metrics.summary import niqr as niqr
+from mvbench.metrics.summary import summarize as summarize

@@ -155,7 +155,7 @@ def conv_model(path, n_joints: int, input_wh: tuple[int, int], width: int = 128,
     return _save(graph, path)
 
 
-def constant_detector(path, candidates: np.ndarray, input_wh: tuple[int, int] = (640, 640), n_classes: int = 1) -> Path:
+def constant_detector(path, candidates: np.ndarray, input_wh: tuple[int, int] = (640, 640)) -> Path:
     """A YOLOv8-layout detector whose output ``[1, 4 + classes, A]`` is the constant ``candidates``
     (``[A, 4 + classes]``: cx, cy, w, h in letterboxed input px, then class scores), whatever the image."""
     from onnx import TensorProto, helper, numpy_helper
