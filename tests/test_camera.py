@@ -111,7 +111,7 @@ def test_rodrigues_matches_opencv():
 
 
 def test_jax_path_agrees_and_is_differentiable():
-    jax = pytest.importorskip("jax")
+    import jax
     import jax.numpy as jnp
 
     rng = np.random.default_rng(7)

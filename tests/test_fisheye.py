@@ -52,7 +52,7 @@ def test_fisheye_undistortion_matches_opencv_and_inverts_projection():
 
 
 def test_fisheye_jax_projection_agrees():
-    jnp = pytest.importorskip("jax.numpy")
+    import jax.numpy as jnp
     from mvbench.camera import project_camera_frame
 
     cam = _fisheye_camera(4)

@@ -45,7 +45,6 @@ def test_bad_csv_is_one_clear_error(tmp_path):
 
 
 def test_yolo_detector_letterbox_nms_and_one_subject(tmp_path):
-    pytest.importorskip("onnxruntime")
     from mvbench.models import testmodels as tm
     from mvbench.models.detector import DetectorBoxes, nms
 

@@ -5,15 +5,13 @@ test-built ONNX graphs whose keypoints are known functions of the image (peaks a
 import numpy as np
 import pytest
 
-pytest.importorskip("onnxruntime")
-
-from mvbench.errors import InputError  # noqa: E402
-from mvbench.models import testmodels as tm  # noqa: E402
-from mvbench.models.affine import apply_affine, invert_affine, padded_boxes, warp_matrices  # noqa: E402
-from mvbench.models.config import PRESETS, parse_pose_spec  # noqa: E402
-from mvbench.models.decoders import decode_heatmap, decode_simcc  # noqa: E402
-from mvbench.models.source import load_pose_source  # noqa: E402
-from mvbench.models.topdown import normalise  # noqa: E402
+from mvbench.errors import InputError
+from mvbench.models import testmodels as tm
+from mvbench.models.affine import apply_affine, invert_affine, padded_boxes, warp_matrices
+from mvbench.models.config import PRESETS, parse_pose_spec
+from mvbench.models.decoders import decode_heatmap, decode_simcc
+from mvbench.models.source import load_pose_source
+from mvbench.models.topdown import normalise
 
 IMAGENET = "rgb:mean=123.675,116.28,103.53:std=58.395,57.12,57.375"
 RED, BLUE = (0, 0, 255), (255, 0, 0)  # BGR

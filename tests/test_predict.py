@@ -6,11 +6,9 @@ import shutil
 import numpy as np
 import pytest
 
-pytest.importorskip("onnxruntime")
-
-from mvbench.cli import main  # noqa: E402
-from mvbench.keypoints import read_keypoints  # noqa: E402
-from mvbench.models import testmodels as tm  # noqa: E402
+from mvbench.cli import main
+from mvbench.keypoints import read_keypoints
+from mvbench.models import testmodels as tm
 
 NORM = "rgb:mean=123.675,116.28,103.53:std=58.395,57.12,57.375"
 

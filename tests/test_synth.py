@@ -264,7 +264,6 @@ def test_default_cohort_is_fast(tmp_path):
 
 
 def test_cli_synth_renders_board_videos_per_heldout_session(tmp_path):
-    pytest.importorskip("calib.synthetic")
     import cv2
 
     out = tmp_path / "bv"

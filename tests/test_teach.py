@@ -5,14 +5,12 @@ import shutil
 import numpy as np
 import pytest
 
-pytest.importorskip("onnxruntime")
-
-from distill.teach import teach_labels  # noqa: E402
-from distill.teachers.cached import CachedTeacher, read_label  # noqa: E402
-from mvbench.cli import main  # noqa: E402
-from mvbench.models import testmodels as tm  # noqa: E402
-from mvbench.models.dense import load_dense  # noqa: E402
-from mvbench.models.source import load_pose_source  # noqa: E402
+from distill.teach import teach_labels
+from distill.teachers.cached import CachedTeacher, read_label
+from mvbench.cli import main
+from mvbench.models import testmodels as tm
+from mvbench.models.dense import load_dense
+from mvbench.models.source import load_pose_source
 
 NORM = "rgb:mean=123.675,116.28,103.53:std=58.395,57.12,57.375"
 
