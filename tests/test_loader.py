@@ -3,6 +3,7 @@ split without leakage, determinism and resumable state."""
 
 from __future__ import annotations
 
+import functools
 import json
 
 import numpy as np
@@ -137,6 +138,39 @@ def test_online_loader_split_stride_determinism_and_state(small):
     assert np.array_equal(nxt["K"], again["K"])                      # same crop jitter
 
 
+@functools.lru_cache(maxsize=1)
+def _true_body(spacing_mm: float):
+    """The truth rig and one jitted render of it: ``(rig, render(params, K, K_full, dist, size))``."""
+    import jax
+
+    from distill.body import forward
+    from distill.components import truth_rig
+    from distill.render import rasterize
+
+    rig = truth_rig(spacing_mm)
+
+    @functools.partial(jax.jit, static_argnames="size")
+    def render(params, K, K_full, dist, size):
+        r = rasterize(forward(rig, params).vertices, rig.faces, K, size, lens=(K_full, dist))
+        return r.depth, r.mask
+
+    return rig, render
+
+
+def _true_depth(cfg, rec, cam, frame, batch, i):
+    """Camera-frame depth, mm, and mask of the true (infant) body rendered into sample ``i``'s crop."""
+    from distill.truth import true_params
+    from mvbench.camera import pad_dist
+
+    rig, render = _true_body(float(cfg.data.mesh_spacing_mm))
+    z, valid = true_params(rig, rec, cam, [frame])
+    assert valid[0]
+    dist = np.asarray(pad_dist(batch["dist"][i].astype(np.float64)), np.float32)
+    depth, mask = render(np.asarray(z[0], np.float32), batch["K"][i], batch["K_full"][i], dist,
+                         tuple(batch["depth"].shape[1:]))
+    return np.asarray(depth, np.float64), np.asarray(mask)
+
+
 def test_synthetic_teacher_keypoints_match_the_true_projection(small):
     """Confident teacher keypoints lie on the true body's projection into the crop (within the
     teacher's noise), and the relative depth is an affine map of the true depth."""
@@ -155,9 +189,19 @@ def test_synthetic_teacher_keypoints_match_the_true_projection(small):
         good = kp[:, 2] >= 0.6
         err = np.linalg.norm(kp[good, :2] - uv[good], axis=1)
         assert good.sum() > 50 and np.median(err) < 0.5             # crop px (32 × 24 crop)
-        d = x["depth"][i]
-        ok = np.isfinite(d)
-        assert ok.sum() > 20
+        # relative depth = a·z + b of the true body's depth in the crop (the same body rendered
+        # through the batch's own crop and lens), NaN off the body
+        z_true, mask = _true_depth(cfg, rec, cam, frame, x, i)
+        d = x["depth"][i].astype(np.float64)
+        both = mask & np.isfinite(d)
+        # measured: the same pixels exactly (4 of 4 samples); ≤ 3 of the 768 may differ on an edge
+        assert both.sum() > 20 and np.mean(np.isfinite(d) == mask) >= 0.996
+        A = np.stack([z_true[both], np.ones(both.sum())], 1)
+        (a, b), *_ = np.linalg.lstsq(A, d[both], rcond=None)
+        resid = d[both] - A @ (a, b)
+        assert 0.5 <= a <= 2.0                                        # depth_scale_range
+        # measured RMS residual 1.1–1.8e-7 of the depth (float32 labels); bound 50× that
+        assert np.sqrt(np.mean(resid**2)) < 1e-5 * np.median(np.abs(d[both]))
 
 
 def test_cached_teacher_round_trip(small, tmp_path):

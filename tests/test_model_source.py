@@ -78,9 +78,11 @@ def test_base_head_is_biased_toward_adults(cohort, small_cfg):
     true_cam = gt["keypoints_3d"][kp.frame_index] @ np.asarray(cam.R).T + cam.t
     core = joint_set("core11", "goliath308")
     depth_ratio = np.median(kp.keypoints_3d[:, core, 2] / true_cam[:, core, 2])
-    assert depth_ratio > 1.3
+    # measured (cohort seed 4, cam01): depth ratio 1.84, PA-MPJPE 45.3 mm; cohort seeds 4–6 on both
+    # cameras: ratio 1.30–1.84, 28.8–55.3 mm. The bands are that spread plus ~15 %.
+    assert 1.15 < depth_ratio < 2.1
     err, skipped = pa_mpjpe(kp.keypoints_3d[:, core], true_cam[:, core])
-    assert skipped == 0 and 5.0 < np.mean(err) < 150.0
+    assert skipped == 0 and 25.0 < np.mean(err) < 65.0
 
 
 def test_checkpoint_source(cohort, small_cfg, tmp_path):

@@ -149,13 +149,16 @@ def test_simulated_model_is_self_consistent_and_biased(small_cohort):
             # its 3D is not the truth: biased after the best similarity alignment
             true_cam = rig[cam].world_to_camera(gt["keypoints_3d"][:, :70])
             err = _pa_error(m.keypoints_3d.astype(np.float64), true_cam)
-            assert 5.0 < err < 80.0
+            # seed 7 (this cohort): 14.0–15.6 mm over the 8 cameras; seeds 1–3: 12.4–17.1 mm
+            assert 10.0 < err < 20.0
             ref = rec.load("sapiens", cam).keypoints[:, :70]
             mask = ref[..., 2] >= 0.3
             d = np.linalg.norm(ref[..., :2] - m.keypoints[..., :2], axis=-1)
             hits += np.sum((d < 10) & mask)
             total += mask.sum()
-    assert 0.1 < hits / total < 0.6  # PCK@10 vs the reference: well below 1, like the study's models
+    # PCK@10 vs the reference, well below 1 like the study's models: seed 7 gives 0.271, seeds 1–3
+    # 0.18–0.35 (the two infants' model biases dominate); the band is that spread plus ~0.03
+    assert 0.15 < hits / total < 0.38
 
 
 def _pa_error(pred, ref):
