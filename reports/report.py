@@ -103,7 +103,7 @@ def write_report(
     _write_table(main, out_dir, "main", standalone=True)
 
     n_subjects = per_infant["subject"].nunique()
-    md = [f"# mvbench report\n",
+    md = ["# mvbench report\n",
           f"Baseline: **{baseline}** · models: {', '.join(others) or '(none)'} · "
           f"{n_subjects} infants · results: {', '.join(str(d) for d in results_dirs)}\n",
           "## Main table\n", to_markdown(main), _links("main", standalone=True)]

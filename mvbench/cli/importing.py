@@ -34,7 +34,7 @@ def import_openpose(
     """OpenPose / rtmlib JSON folders (one per camera) + a calibration → a cohort recording."""
     from mvbench.camera import Rig
     from mvbench.errors import InputError
-    from mvbench.interop import match_cameras, read_openpose_folder, write_imported
+    from mvbench.interop import match_cameras
     from mvbench.interop.matching import natural_key
 
     layout = _layout_arg(layout)

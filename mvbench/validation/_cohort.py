@@ -1,0 +1,92 @@
+"""Checks of ``session.toml`` files and of a cohort's folder tree."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from mvbench.errors import InputError
+from mvbench.validation._keypoints import check_name
+
+if TYPE_CHECKING:
+    from mvbench.cohort import Cohort, Session
+
+
+def check_session_fields(data: dict, toml_path: Path) -> None:
+    """``session.toml``: cameras a non-empty list of unique plain names; subject and session plain
+    names; fps a positive number; calibration a file inside the session folder."""
+    cams = data.get("cameras")
+    if not isinstance(cams, list) or not cams or not all(isinstance(c, str) for c in cams):
+        raise InputError(toml_path, "'cameras' must be a non-empty list of camera names, e.g. [\"cam01\", \"cam02\"]")
+    for c in cams:
+        check_name("camera", c, toml_path)
+    dup = sorted({c for c in cams if cams.count(c) > 1})
+    if dup:
+        raise InputError(toml_path, f"'cameras' lists {', '.join(dup)} more than once")
+    for key in ("subject", "session"):
+        if key in data:
+            check_name(key, data[key] if isinstance(data[key], str) else str(data[key]), toml_path)
+    if "fps" in data:
+        fps = data["fps"]
+        if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not math.isfinite(fps) or fps <= 0:
+            raise InputError(toml_path, f"'fps' must be a positive number, got {fps!r}")
+    calib = data.get("calibration", "calibration.toml")
+    if not isinstance(calib, str) or not calib:
+        raise InputError(toml_path, f"'calibration' must be a file name, got {calib!r}")
+    target = (toml_path.parent / calib).resolve()
+    if toml_path.parent.resolve() not in target.parents:
+        raise InputError(toml_path, f"'calibration' = {calib!r} points outside the session folder; "
+                                    f"put the calibration file in {toml_path.parent}")
+
+
+def looks_like_session(folder: Path) -> bool:
+    """A folder holding a calibration file or a recording (``<rec>/keypoints`` or ``<rec>/videos``)."""
+    if (folder / "calibration.toml").is_file():
+        return True
+    try:
+        return any(p.is_dir() and ((p / "keypoints").is_dir() or (p / "videos").is_dir()) for p in folder.iterdir())
+    except OSError:
+        return False
+
+
+def cohort_tree_problems(root: Path, sessions: Sequence[Session]) -> list[tuple[str, str]]:
+    """Structural faults of a cohort tree, as ``(path, problem)``.
+
+    - a ``<subject>/<session>`` folder that holds recordings or a calibration but no ``session.toml``
+      (it would silently drop out of every table);
+    - two ``session.toml`` that claim the same subject and session (they would be merged into one).
+    """
+    problems = []
+    have = {s.path.resolve() for s in sessions}
+    for folder in sorted(p for p in root.glob("*/*") if p.is_dir()):
+        if any(part.startswith(".") for part in folder.relative_to(root).parts):
+            continue
+        if folder.resolve() not in have and looks_like_session(folder):
+            problems.append((str(folder / "session.toml"),
+                             "missing: this folder holds recordings but no session.toml, so it would be "
+                             "left out; add session.toml (subject, session, cameras, calibration)"))
+    claims: dict = {}
+    for s in sessions:
+        claims.setdefault((s.subject, s.name), []).append(s.path)
+    for (subject, session), paths in claims.items():
+        for p in paths[1:]:
+            problems.append((str(p / "session.toml"),
+                             f"claims subject {subject!r} session {session!r}, as {paths[0] / 'session.toml'} "
+                             f"does; give each session folder its own subject/session"))
+    return problems
+
+
+def check_source_present(cohort: Cohort, source: str, option: str = "--reference") -> None:
+    """``source`` must be a keypoint source of at least one recording (a typo otherwise gives
+    tables with nothing in them)."""
+    check_name("source", source, None)
+    seen = set()
+    for rec in cohort.recordings:
+        srcs = rec.sources()
+        if source in srcs:
+            return
+        seen.update(srcs)
+    raise InputError(None, f"{option} {source!r} is a keypoint source of no recording in {cohort.path} "
+                           f"(sources there: {', '.join(sorted(seen)) or 'none'})")

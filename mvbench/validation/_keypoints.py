@@ -1,0 +1,180 @@
+"""Checks of names that become path components, keypoint files and model outputs."""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING
+
+import numpy as np
+from jaxtyping import Int
+
+from mvbench.errors import InputError
+from mvbench.validation._types import Where
+
+if TYPE_CHECKING:
+    from mvbench.keypoints import KeypointSet
+
+
+_BAD_NAME = re.compile(r"[/\\\x00-\x1f]")
+
+
+def check_name(kind: str, name: object, path: Where) -> str:
+    """A camera, subject, session, recording or source name used as one path component.
+
+    Raises:
+        InputError: empty, not a string, ``.``/``..``, a leading dot, or a path separator (a name like
+            ``../sam3d-sim/cam02`` would read another source's file).
+    """
+    if not isinstance(name, str) or not name.strip():
+        raise InputError(path, f"{kind} name {name!r} must be a non-empty string")
+    if _BAD_NAME.search(name) or name.startswith(".") or name != name.strip():
+        raise InputError(path, f"{kind} name {name!r} must be a plain name (no '/', '\\', leading '.', "
+                               f"control characters or surrounding spaces): rename it, e.g. "
+                               f"{re.sub(r'[^A-Za-z0-9_.+-]', '_', name.strip()).lstrip('._') or 'cam01'!r}")
+    return name
+
+
+# ---- keypoint files and model outputs ----------------------------------------------------------
+
+_FLOAT_KINDS = "f"
+_INT_KINDS = "iu"
+
+
+def check_keypoint_arrays(arrays: Mapping[str, np.ndarray], path: Where) -> None:
+    """dtype checks on a keypoint file's raw arrays, before anything is cast.
+
+    ``keypoints`` / ``keypoints_3d`` / ``bbox`` must be floating point (an integer file would have
+    truncated every confidence to 0 or 1; strings, complex numbers and objects are no coordinates);
+    ``frame_index`` integers (or floats holding whole numbers); ``layout`` one string.
+    """
+    for key in ("keypoints", "keypoints_3d", "bbox"):
+        a = arrays.get(key)
+        if a is None:
+            continue
+        if a.dtype.kind not in _FLOAT_KINDS:
+            hint = (" (integer keypoints truncate every confidence to 0 or 1)" if a.dtype.kind in _INT_KINDS
+                    and key == "keypoints" else "")
+            raise InputError(path, f"'{key}' has dtype {a.dtype}{hint}; write it as float32")
+    fi = arrays.get("frame_index")
+    if fi is not None:
+        if fi.dtype.kind in _FLOAT_KINDS:
+            bad = ~np.isfinite(fi) | (fi != np.round(fi))
+            if np.any(bad):
+                pos = int(np.argmax(bad))
+                raise InputError(path, f"'frame_index' holds a non-integer frame number ({fi.reshape(-1)[pos]!r} "
+                                       f"at position {pos}); frame numbers are whole video frames: write int64")
+        elif fi.dtype.kind not in _INT_KINDS:
+            raise InputError(path, f"'frame_index' has dtype {fi.dtype}; write it as int64")
+    lay = arrays.get("layout")
+    if lay is not None and (lay.dtype.kind not in "US" or lay.ndim != 0):
+        raise InputError(path, f"'layout' must be one string (e.g. 'goliath308'), got dtype {lay.dtype} "
+                               f"shape {lay.shape}")
+
+
+def _layout_size(name: str, where: Where) -> int:
+    from mvbench.layouts import get_layout
+
+    try:
+        return len(get_layout(name))
+    except KeyError as exc:  # the lookup's own message lists the known layouts
+        known = str(exc.args[0]).split("known:", 1)[-1].strip() if exc.args else "?"
+        raise InputError(where, f"unknown layout {name!r} (known: {known}); set 'layout' to one of them, "
+                                f"or register the layout") from None
+
+
+def check_keypoint_set(kp: KeypointSet, where: Where) -> None:
+    """Shape, range and consistency of a :class:`~mvbench.keypoints.KeypointSet`.
+
+    Args:
+        kp: the set (from a file or a model source).
+        where: the file path, or a description such as ``"model X camera cam01"``.
+
+    Raises:
+        InputError: the first problem found, naming ``where``, the field and the fix.
+    """
+    if not isinstance(kp.layout, str):
+        raise InputError(where, f"'layout' must be a layout name, got {type(kp.layout).__name__}")
+    J = _layout_size(kp.layout, where)
+    k = np.asarray(kp.keypoints)
+    if k.dtype.kind not in _FLOAT_KINDS:
+        raise InputError(where, f"'keypoints' has dtype {k.dtype}; must be float (x px, y px, confidence)")
+    if k.ndim != 3 or k.shape[2] != 3:
+        raise InputError(where, f"'keypoints' must be (T, J, 3) = x px, y px, confidence; got shape {k.shape}")
+    if k.shape[1] != J:
+        raise InputError(where, f"layout {kp.layout} has {J} keypoints but 'keypoints' has {k.shape[1]}: "
+                                f"set 'layout' to the model's own layout")
+    fi = np.asarray(kp.frame_index)
+    if fi.ndim != 1 or fi.shape[0] != k.shape[0]:
+        raise InputError(where, f"'frame_index' must be ({k.shape[0]},), one entry per frame; got shape {fi.shape}")
+    if fi.dtype.kind not in _INT_KINDS:
+        raise InputError(where, f"'frame_index' has dtype {fi.dtype}; must be int64 frame numbers")
+    if fi.size and fi.min() < 0:
+        raise InputError(where, f"'frame_index' has a negative frame number ({int(fi.min())}); frames count from 0")
+    if fi.size > 1:
+        step = np.diff(fi)
+        if np.any(step <= 0):
+            bad = int(np.argmax(step <= 0))
+            raise InputError(where, f"'frame_index' is not strictly increasing at position {bad + 1} "
+                                    f"({fi[bad]} → {fi[bad + 1]}): one row per video frame, in order")
+    if np.any(np.isinf(k)):
+        raise InputError(where, "'keypoints' holds infinite values; write NaN for a missing detection")
+    xy_nan = np.isnan(k[..., 0]) | np.isnan(k[..., 1])
+    conf = k[..., 2]
+    if np.any(np.isnan(conf) & ~xy_nan):
+        n = int(np.sum(np.isnan(conf) & ~xy_nan))
+        raise InputError(where, f"'keypoints' has NaN confidence on {n} detection(s) with finite x/y; "
+                                f"use confidence 0 (or NaN x/y) for a missing detection")
+    c = conf[np.isfinite(conf)]
+    if c.size and (c.min() < 0 or c.max() > 1):
+        raise InputError(where, f"'keypoints' confidence outside [0, 1] (range {c.min():.3g}…{c.max():.3g}); "
+                                f"rescale scores to [0, 1]")
+    for name, width in (("keypoints_3d", 3), ("bbox", None)):
+        a = getattr(kp, name, None)
+        if a is None:
+            continue
+        a = np.asarray(a)
+        if a.dtype.kind not in _FLOAT_KINDS:
+            raise InputError(where, f"'{name}' has dtype {a.dtype}; must be float")
+        want = (k.shape[0], J, 3) if width else (k.shape[0], 4)
+        if a.ndim < 1 or a.shape[0] != k.shape[0]:
+            raise InputError(where, f"'{name}' has {a.shape[0] if a.ndim else 0} frames but 'keypoints' has {k.shape[0]}")
+        if a.shape != want:
+            raise InputError(where, f"'{name}' must be {want}, got {a.shape}")
+        if np.any(np.isinf(a)):
+            raise InputError(where, f"'{name}' holds infinite values; write NaN where missing")
+
+
+def check_model_output(out: object, label: str, camera: str) -> KeypointSet | None:
+    """What a model source's ``predict`` returned for one camera: ``None`` (no output) or a valid
+    :class:`~mvbench.keypoints.KeypointSet`.
+
+    Raises:
+        InputError: naming the model and the camera (the harness reports it and counts the camera
+            as unusable, so one bad plug-in never aborts the run).
+    """
+    from mvbench.keypoints import KeypointSet
+
+    where = f"model {label} camera {camera}"
+    if out is None:
+        return None
+    if not isinstance(out, KeypointSet):
+        raise InputError(where, f"predict() returned {type(out).__module__}.{type(out).__name__}, not a "
+                                f"mvbench.KeypointSet(keypoints, frame_index, layout)")
+    check_keypoint_set(out, where)
+    return out
+
+
+def disjoint_cameras(frame_indices: Sequence[Int[np.ndarray, " frames"] | None]) -> list[int]:
+    """Positions of cameras whose frames share no frame number with any other camera (``None``
+    entries and empty cameras are ignored; with fewer than two cameras holding frames: none).
+
+    Such a camera cannot be triangulated with the others and would silently count as misses.
+    """
+    present = [(i, np.asarray(f)) for i, f in enumerate(frame_indices) if f is not None and len(f)]
+    if len(present) < 2:
+        return []
+    allf = np.concatenate([f for _, f in present])
+    uniq, counts = np.unique(allf, return_counts=True)
+    shared = uniq[counts > 1]  # each camera's frame_index is strictly increasing: a count > 1 is shared
+    return [i for i, f in present if not np.isin(f, shared).any()]
