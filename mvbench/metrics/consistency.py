@@ -6,12 +6,20 @@ non-facial keypoints, confidence > 0.5, GC at 5 and 10 px).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
+from jaxtyping import Float, Int
 
 from mvbench.metrics.reprojection import gc, mean_reprojection, reprojection_errors
 
+if TYPE_CHECKING:
+    from mvbench.camera import Rig
 
-def consistency(rig, keypoints, joints=None, gate: float = 0.5, d_px=(5.0, 10.0), **triangulate_kw) -> dict:
+
+def consistency(rig: Rig, keypoints: Float[np.ndarray, "cams frames joints 3"], joints: Int[np.ndarray, " k"] | None = None,
+                gate: float = 0.5, d_px: Sequence[float] = (5.0, 10.0), **triangulate_kw: Any) -> dict[str, tuple[float, int]]:
     """Reprojection error and GC_d of a model's own keypoints across a rig.
 
     Args:

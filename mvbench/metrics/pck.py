@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
+from jaxtyping import Float, Int
 
 
-def pck_counts(pred_xy, ref, radii_px, conf_gate: float = 0.3) -> tuple[np.ndarray, np.ndarray]:
+def pck_counts(pred_xy: Float[np.ndarray, "*S joints c"], ref: Float[np.ndarray, "*S joints 3"],
+               radii_px: Float[np.ndarray, " radii"] | Sequence[float], conf_gate: float = 0.3,
+               ) -> tuple[Int[np.ndarray, "radii joints"], Int[np.ndarray, " joints"]]:
     """Per-keypoint PCK counts for several radii at once, pooled over the leading axes.
 
     Args:
@@ -32,7 +37,8 @@ def pck_counts(pred_xy, ref, radii_px, conf_gate: float = 0.3) -> tuple[np.ndarr
     return hits, np.count_nonzero(counted.reshape(-1, J), axis=0).astype(np.int64)
 
 
-def pck(pred_xy, ref, radius_px: float, conf_gate: float = 0.3, joints=None) -> tuple[float, int]:
+def pck(pred_xy: Float[np.ndarray, "*S joints c"], ref: Float[np.ndarray, "*S joints 3"], radius_px: float,
+        conf_gate: float = 0.3, joints: Int[np.ndarray, " k"] | None = None) -> tuple[float, int]:
     """Fraction of reference keypoints that the prediction hits within ``radius_px``.
 
     Args:

@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
+from jaxtyping import Bool, Float
 
 
-def umeyama(src, dst, valid=None):
+def umeyama(src: Float[np.ndarray, "*batch n 3"], dst: Float[np.ndarray, "*batch n 3"],
+            valid: Bool[np.ndarray, "*batch n"] | None = None,
+            ) -> tuple[Float[np.ndarray, "*batch"], Float[np.ndarray, "*batch 3 3"], Float[np.ndarray, "*batch 3"]]:
     """Least-squares similarity ``dst ≈ s·R·src + t`` (Umeyama 1991), batched.
 
     Args:
@@ -51,7 +54,8 @@ def umeyama(src, dst, valid=None):
     return scale, R, t
 
 
-def pa_mpjpe(pred, ref, min_joints: int = 4) -> tuple[np.ndarray, int]:
+def pa_mpjpe(pred: Float[np.ndarray, "frames joints 3"], ref: Float[np.ndarray, "frames joints 3"],
+             min_joints: int = 4) -> tuple[Float[np.ndarray, " frames"], int]:
     """Procrustes-aligned mean per-joint position error, per frame.
 
     Per frame, ``pred`` is aligned onto ``ref`` by :func:`umeyama` (with scale) over the joints

@@ -2,10 +2,17 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+from jaxtyping import Bool, Float
+
+if TYPE_CHECKING:
+    from mvbench.camera import Rig
 
 
-def reprojection_errors(rig, points_world, keypoints) -> np.ndarray:
+def reprojection_errors(rig: Rig, points_world: Float[np.ndarray, "*S 3"],
+                        keypoints: Float[np.ndarray, "cams *S c"]) -> Float[np.ndarray, "cams *S"]:
     """Distance between each detection and its 3D point reprojected through that camera.
 
     The projection includes each camera's full distortion model.
@@ -35,7 +42,7 @@ def _gated(err_px, conf, gate):
         return err, conf > gate
 
 
-def mean_reprojection(err_px, conf, gate: float = 0.5) -> tuple[float, int]:
+def mean_reprojection(err_px: Float[np.ndarray, "*S"], conf: Float[np.ndarray, "*S"], gate: float = 0.5) -> tuple[float, int]:
     """Mean reprojection error over the detections with confidence > ``gate``.
 
     Args:
@@ -52,7 +59,8 @@ def mean_reprojection(err_px, conf, gate: float = 0.5) -> tuple[float, int]:
     return (float(sel.mean()) if sel.size else float("nan")), int(sel.size)
 
 
-def gc(err_px, conf, d: float, gate: float = 0.5, detected=None) -> tuple[float, int]:
+def gc(err_px: Float[np.ndarray, "*S"], conf: Float[np.ndarray, "*S"], d: float, gate: float = 0.5,
+       detected: Bool[np.ndarray, "*S"] | None = None) -> tuple[float, int]:
     """Geometric consistency GC_d: fraction of gated detections reprojecting within ``d`` px.
 
     Args:
