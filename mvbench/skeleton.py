@@ -18,6 +18,7 @@ import dataclasses
 import functools
 
 import numpy as np
+from jaxtyping import Float, Int
 
 from mvbench.layouts import FACE_REGIONS, LAYOUTS
 
@@ -137,7 +138,7 @@ def _face_points() -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=None)
-def keypoint_definition() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def keypoint_definition() -> tuple[Int[np.ndarray, " 308"], Float[np.ndarray, "308 3"], Int[np.ndarray, " 308"]]:
     """The Goliath-308 keypoints on the skeleton.
 
     Returns:
@@ -184,7 +185,7 @@ N_EXPRESSION = 6
 
 
 @functools.lru_cache(maxsize=None)
-def expression_basis() -> np.ndarray:
+def expression_basis() -> Float[np.ndarray, "6 238 3"]:
     """``[N_EXPRESSION, 238, 3]`` mm per unit coefficient: jaw open, smile, brow raise, eye close,
     pout, cheek puff — smooth displacement fields over the face points."""
     face = _face_points()
@@ -202,7 +203,8 @@ def expression_basis() -> np.ndarray:
 # ---- forward kinematics -----------------------------------------------------------------------
 
 
-def bone_offsets(log_scale=None, template: np.ndarray | None = None) -> np.ndarray:
+def bone_offsets(log_scale: Float[np.ndarray, "*batch 11"] | None = None,
+                 template: Float[np.ndarray, "joints 3"] | None = None) -> Float[np.ndarray, "*batch joints 3"]:
     """``[..., J, 3]`` rest offsets scaled by ``exp(log_scale)`` per group (``log_scale [..., 11]``)."""
     tpl = INFANT_OFFSETS if template is None else template
     if log_scale is None:
@@ -211,14 +213,16 @@ def bone_offsets(log_scale=None, template: np.ndarray | None = None) -> np.ndarr
     return tpl * s[..., None]
 
 
-def rotvec_to_matrix(rv) -> np.ndarray:
+def rotvec_to_matrix(rv: Float[np.ndarray, "*batch 3"]) -> Float[np.ndarray, "*batch 3 3"]:
     """``[..., 3]`` axis-angle → ``[..., 3, 3]`` (Rodrigues)."""
     from mvbench.camera import rodrigues_to_matrix
 
     return rodrigues_to_matrix(rv)
 
 
-def forward_kinematics(local_R, root_R, root_t, offsets) -> tuple[np.ndarray, np.ndarray]:
+def forward_kinematics(local_R: Float[np.ndarray, "*batch joints 3 3"], root_R: Float[np.ndarray, "*batch 3 3"],
+                       root_t: Float[np.ndarray, "*batch 3"], offsets: Float[np.ndarray, "*#batch joints 3"],
+                       ) -> tuple[Float[np.ndarray, "*batch joints 3"], Float[np.ndarray, "*batch joints 3 3"]]:
     """Joint world transforms.
 
     Args:
@@ -243,7 +247,9 @@ def forward_kinematics(local_R, root_R, root_t, offsets) -> tuple[np.ndarray, np
     return pos, rot
 
 
-def keypoints_world(pos, rot, log_scale=None, expression=None) -> np.ndarray:
+def keypoints_world(pos: Float[np.ndarray, "*batch joints 3"], rot: Float[np.ndarray, "*batch joints 3 3"],
+                    log_scale: Float[np.ndarray, "*#batch 11"] | None = None,
+                    expression: Float[np.ndarray, "*#batch 6"] | None = None) -> Float[np.ndarray, "*batch 308 3"]:
     """``[..., 308, 3]`` keypoints from FK output (``pos``, ``rot``), scaled offsets and expression."""
     joint, offset, group = keypoint_definition()
     off = np.broadcast_to(offset, pos.shape[:-2] + (308, 3)).copy()
@@ -263,17 +269,18 @@ class BodyPose:
         axis-angle (hinge joints along their axis); log_scale ``[11]``; expression ``[T, 6]``.
     """
 
-    root_R: np.ndarray
-    root_t: np.ndarray
-    joint_rotvec: np.ndarray
-    log_scale: np.ndarray
-    expression: np.ndarray
+    root_R: Float[np.ndarray, "frames 3 3"]
+    root_t: Float[np.ndarray, "frames 3"]
+    joint_rotvec: Float[np.ndarray, "frames joints 3"]
+    log_scale: Float[np.ndarray, " 11"]
+    expression: Float[np.ndarray, "frames 6"]
 
-    def keypoints(self) -> np.ndarray:
+    def keypoints(self) -> Float[np.ndarray, "frames 308 3"]:
         """``[T, 308, 3]`` world keypoints, mm."""
         pos, rot = self.joints()
         return keypoints_world(pos, rot, self.log_scale, self.expression)
 
-    def joints(self) -> tuple[np.ndarray, np.ndarray]:
+    def joints(self) -> tuple[Float[np.ndarray, "frames joints 3"], Float[np.ndarray, "frames joints 3 3"]]:
+        """Joint positions ``[T, J, 3]`` mm and world rotations ``[T, J, 3, 3]`` (forward kinematics)."""
         local = rotvec_to_matrix(self.joint_rotvec)
         return forward_kinematics(local, self.root_R, self.root_t, bone_offsets(self.log_scale))

@@ -1,10 +1,27 @@
 """Shared fixtures: a small synthetic cohort written once per test session."""
 
 import os
+import shutil
+import tempfile
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# One XLA compilation cache for the whole test session (this process and the CLI subprocesses it
+# starts): the many short training runs on the same tiny config compile the same programs, and
+# compiling, not running, is most of their time. Fresh per session, removed at the end, so no test
+# sees a cache from an earlier run.
+_JAX_CACHE = None
+if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
+    _JAX_CACHE = tempfile.mkdtemp(prefix="mvbench-tests-xla-")
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = _JAX_CACHE
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 
 import pytest  # noqa: E402
+
+
+def pytest_sessionfinish(session, exitstatus):
+    if _JAX_CACHE is not None:
+        shutil.rmtree(_JAX_CACHE, ignore_errors=True)
 
 SMALL_COHORT = dict(subjects=2, train_subjects=2, sessions_per_subject=1, recordings_per_session=2,
                     frames=120, cameras=4, seed=7)
