@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import re
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -29,10 +30,13 @@ from mvbench.interop.openpose import clean
 from mvbench.keypoints import KeypointSet
 from mvbench.layouts import Layout
 
+if TYPE_CHECKING:
+    import pandas as pd
+
 DEFAULT_CAM_REGEX = "-cam([A-Z])$"
 
 
-def read_dlc_table(path: str | Path):
+def read_dlc_table(path: str | Path) -> tuple[pd.DataFrame, str]:
     """The DeepLabCut table of ``path`` (``.csv``/``.h5``) as a pandas DataFrame with columns
     (bodyparts, coords), and the scorer."""
     import pandas as pd
@@ -69,7 +73,8 @@ def read_dlc_table(path: str | Path):
     return df, scorer
 
 
-def bodyparts_of(df) -> list[str]:
+def bodyparts_of(df: pd.DataFrame) -> list[str]:
+    """Body-part names of a DeepLabCut table, in column order."""
     seen = []
     for bp in df.columns.get_level_values(0):
         if bp not in seen:

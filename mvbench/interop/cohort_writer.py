@@ -3,13 +3,23 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import tomli_w
 
 from mvbench import _atomic
 from mvbench.errors import InputError
 from mvbench.keypoints import KeypointSet, write_keypoints
-from mvbench.layouts import BUILTIN, COHORT_LAYOUT_FOLDER, get_layout, layout_to_toml, read_layout
+from mvbench.layouts import (
+    BUILTIN,
+    COHORT_LAYOUT_FOLDER,
+    get_layout,
+    layout_to_toml,
+    read_layout,
+)
+
+if TYPE_CHECKING:
+    from mvbench.camera import Rig
 
 
 def write_layout_into(cohort: Path, layout_name: str) -> Path | None:
@@ -26,7 +36,7 @@ def write_layout_into(cohort: Path, layout_name: str) -> Path | None:
     return path
 
 
-def write_imported(cohort: str | Path, subject: str, session: str, recording: str, rig, fps: float,
+def write_imported(cohort: str | Path, subject: str, session: str, recording: str, rig: Rig, fps: float,
                    source: str, keypoints: dict[str, KeypointSet], overwrite: bool = False) -> Path:
     """Write one recording's keypoints (``{calibration camera name: KeypointSet}``) into
     ``COHORT/<subject>/<session>/<recording>/keypoints/<source>/``, with the session's

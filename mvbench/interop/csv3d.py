@@ -6,9 +6,11 @@ columns (its axis alignment) are not written; a reader ignores them."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+from jaxtyping import Float, Int
 
 from mvbench import _atomic
 from mvbench.errors import InputError
@@ -16,7 +18,10 @@ from mvbench.errors import InputError
 _FIELDS = ("x", "y", "z", "error", "ncams", "score")
 
 
-def write_csv3d(path: str | Path, points: np.ndarray, names, frame_index, error=None, ncams=None, score=None) -> None:
+def write_csv3d(path: str | Path, points: Float[np.ndarray, "frames joints 3"], names: Sequence[str],
+                frame_index: Int[np.ndarray, " frames"], error: Float[np.ndarray, "frames joints"] | None = None,
+                ncams: Int[np.ndarray, "frames joints"] | None = None,
+                score: Float[np.ndarray, "frames joints"] | None = None) -> None:
     """Write ``points`` ``[T, J, 3]`` (and optional ``[T, J]`` error px, ncams, score) atomically."""
     import pandas as pd
 
@@ -35,7 +40,7 @@ def write_csv3d(path: str | Path, points: np.ndarray, names, frame_index, error=
         pd.DataFrame(cols).to_csv(tmp, index=False, float_format="%.10g")
 
 
-def read_csv3d(path: str | Path) -> tuple[np.ndarray, list[str], np.ndarray]:
+def read_csv3d(path: str | Path) -> tuple[Float[np.ndarray, "frames joints 3"], list[str], Int[np.ndarray, " frames"]]:
     """``(points [T, J, 3], joint names, frame_index)`` of an anipose-style 3D CSV.
 
     Raises:

@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from mvbench.errors import InputError
 from mvbench.interop.trc import MarkerData, to_axes, unit_scale
+
+if TYPE_CHECKING:
+    from mvbench.cohort import Recording
 
 FORMATS = ("trc", "c3d", "csv")
 
@@ -29,8 +33,8 @@ def triangulation_path(rec_path: Path, source: str, explicit: Path | None = None
     raise InputError(plain, f"no triangulation of source {source}: run mvbench triangulate first")
 
 
-def export_recording(rec, source: str, fmt: str, out: str | Path, up: str = "z", units: str | None = None,
-                     triangulation: Path | None = None, keep_empty: bool = False) -> dict:
+def export_recording(rec: Recording, source: str, fmt: str, out: str | Path, up: str = "z", units: str | None = None,
+                     triangulation: Path | None = None, keep_empty: bool = False) -> dict[str, Any]:
     """Write ``rec``'s triangulation of ``source`` as ``fmt`` to ``out``.
 
     Args:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+from pathlib import Path
 
 from mvbench.errors import InputError
 
@@ -14,12 +15,13 @@ def _number(name: str) -> int | None:
     return int(found[-1]) if found else None
 
 
-def natural_key(name: str):
+def natural_key(name: str) -> list[int | str]:
     """Sort key that orders ``cam2`` before ``cam10``."""
     return [int(p) if p.isdigit() else p.lower() for p in re.split(r"(\d+)", name)]
 
 
-def match_cameras(names: list[str], calibration_names: list[str], where=None) -> tuple[dict[str, str], str]:
+def match_cameras(names: list[str], calibration_names: list[str], where: str | Path | None = None,
+                  ) -> tuple[dict[str, str], str]:
     """Map each of ``names`` (e.g. ``cam1_json``) to a calibration camera (e.g. ``cam_01``).
 
     Rule: an exact name match for all; else by the last number in the names when every name has a

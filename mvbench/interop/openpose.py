@@ -29,6 +29,7 @@ import re
 from pathlib import Path
 
 import numpy as np
+from jaxtyping import Float
 
 from mvbench.errors import InputError
 from mvbench.keypoints import KeypointSet
@@ -84,7 +85,7 @@ def _person_array(person: dict, sizes: dict[str, int], path) -> np.ndarray | Non
     return np.concatenate(blocks) if any_data else None
 
 
-def read_people(path: str | Path, layout: str | Layout) -> np.ndarray:
+def read_people(path: str | Path, layout: str | Layout) -> Float[np.ndarray, "people joints 3"]:
     """All people of one frame file as ``[P, J, 3]`` (raw values, before the missing-value rule).
 
     Raises:
@@ -122,7 +123,7 @@ class ReadStats:
                 + (f", {self.clipped_confidences} confidences > 1 clipped" if self.clipped_confidences else ""))
 
 
-def clean(raw: np.ndarray) -> tuple[np.ndarray, int]:
+def clean(raw: Float[np.ndarray, "*batch joints 3"]) -> tuple[Float[np.ndarray, "*batch joints 3"], int]:
     """Apply the missing-value rule to ``[..., J, 3]``: confidence ≤ 0 → NaN xy, confidence 0;
     confidence > 1 → 1 (returns the count clipped)."""
     out = np.array(raw, dtype=np.float64)
@@ -134,7 +135,8 @@ def clean(raw: np.ndarray) -> tuple[np.ndarray, int]:
     return out, clipped
 
 
-def choose_person(people: np.ndarray, previous: np.ndarray | None) -> tuple[int, str]:
+def choose_person(people: Float[np.ndarray, "people joints 3"], previous: Float[np.ndarray, "joints 3"] | None,
+                  ) -> tuple[int, str]:
     """Index of the person to keep among ``people`` ``[P, J, 3]`` (already cleaned), and the rule that
     decided (``"continuity"`` or ``"confidence"``); see the module docstring."""
     if previous is not None:

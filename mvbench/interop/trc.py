@@ -20,6 +20,7 @@ import io
 from pathlib import Path
 
 import numpy as np
+from jaxtyping import Float, Int
 
 from mvbench import _atomic
 from mvbench.errors import InputError
@@ -28,21 +29,21 @@ UNIT_PER_MM = {"mm": 1.0, "cm": 0.1, "m": 1e-3}
 _AXES = {"z": (0, 1, 2), "y": (1, 2, 0)}  # output column k takes world axis _AXES[up][k]
 
 
-def to_axes(points: np.ndarray, up: str) -> np.ndarray:
+def to_axes(points: Float[np.ndarray, "*batch 3"], up: str) -> Float[np.ndarray, "*batch 3"]:
     """World ``[..., 3]`` → the export convention ``up`` (``"z"``: as is, ``"y"``: Y-up)."""
     if up not in _AXES:
         raise InputError(None, f"--up must be one of {sorted(_AXES)}, got {up!r}")
     return np.asarray(points)[..., list(_AXES[up])]
 
 
-def from_axes(points: np.ndarray, up: str) -> np.ndarray:
+def from_axes(points: Float[np.ndarray, "*batch 3"], up: str) -> Float[np.ndarray, "*batch 3"]:
     """Inverse of :func:`to_axes`."""
     if up not in _AXES:
         raise InputError(None, f"up must be one of {sorted(_AXES)}, got {up!r}")
     return np.asarray(points)[..., list(np.argsort(_AXES[up]))]
 
 
-def unit_scale(units: str, path=None) -> float:
+def unit_scale(units: str, path: str | Path | None = None) -> float:
     """Factor from mm to ``units``."""
     try:
         return UNIT_PER_MM[units.lower()]
@@ -54,9 +55,9 @@ def unit_scale(units: str, path=None) -> float:
 class MarkerData:
     """3D markers: ``points`` ``[T, M, 3]`` in ``units`` (NaN = missing), names, frame numbers, rate."""
 
-    points: np.ndarray
+    points: Float[np.ndarray, "frames markers 3"]
     names: list[str]
-    frame_index: np.ndarray
+    frame_index: Int[np.ndarray, " frames"]
     rate: float
     units: str = "m"
 
