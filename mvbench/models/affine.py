@@ -17,7 +17,10 @@ all-zero crops.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
+from jaxtyping import Float, UInt8
 
 
 def padded_boxes(bbox: np.ndarray, padding: float = 1.25, aspect: float = 0.75) -> tuple[np.ndarray, np.ndarray]:
@@ -75,7 +78,8 @@ def apply_affine(M: np.ndarray, points: np.ndarray) -> np.ndarray:
     return np.einsum("nij,nkj->nki", M[:, :, :2], points) + M[:, None, :, 2]
 
 
-def crop_images(images, M: np.ndarray, input_wh: tuple[int, int]) -> np.ndarray:
+def crop_images(images: UInt8[np.ndarray, "n h w 3"] | Sequence[UInt8[np.ndarray, "h w 3"]], M: Float[np.ndarray, "n 2 3"],
+                input_wh: tuple[int, int]) -> UInt8[np.ndarray, "n crop_h crop_w 3"]:
     """``images [N, H, W, 3]`` uint8 (an array or a list of frames) cut through ``M [N, 2, 3]`` → ``[N, h, w, 3]`` uint8 crops.
 
     Bilinear; outside the frame is black (the value mmpose and Sapiens pad with). A NaN matrix (no

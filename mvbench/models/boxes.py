@@ -19,16 +19,27 @@ from __future__ import annotations
 
 import hashlib
 import warnings
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+from jaxtyping import Float
 
 from mvbench.errors import InputError
 
+if TYPE_CHECKING:
+    from mvbench.cohort import Recording
+    from mvbench.models.detector import DetectorBoxes
+
 CONF_MIN = 0.3
 
+#: ``fn(frame_index [T], images [T, H, W, 3] | None) -> boxes [T, 4] or [T, 5]`` (module docstring).
+BoxFn = Callable[..., Float[np.ndarray, "frames box"]]
 
-def keypoint_extent(keypoints: np.ndarray, margin: float = 0.1, conf_min: float = CONF_MIN) -> np.ndarray:
+
+def keypoint_extent(keypoints: Float[np.ndarray, "frames joints 3"], margin: float = 0.1,
+                    conf_min: float = CONF_MIN) -> Float[np.ndarray, "frames 4"]:
     """``keypoints [T, J, 3]`` → ``[T, 4]`` boxes: extent of confident keypoints, grown by ``margin``.
 
     Frames with fewer than 2 keypoints of confidence ≥ ``conf_min`` give NaN.
@@ -54,7 +65,7 @@ class KeypointBoxes:
         self.source, self.margin = source, margin
         self.name = f"keypoints:{source}"
 
-    def for_camera(self, recording, camera: str):
+    def for_camera(self, recording: Recording, camera: str) -> BoxFn:
         path = recording.keypoint_path(self.source, camera)
         if not path.exists():
             raise InputError(path, f"no {self.source} keypoints for the person boxes of camera {camera}")
@@ -62,7 +73,7 @@ class KeypointBoxes:
         box = keypoint_extent(kp.keypoints, self.margin)
         return lambda frames, images=None: _lookup(kp.frame_index, box, frames)
 
-    def fingerprint(self, recording) -> str:
+    def fingerprint(self, recording: Recording) -> str:
         d = recording.path / "keypoints" / self.source
         h = hashlib.sha1(f"{self.name}:{self.margin}".encode())
         for p in sorted(d.glob("*.npz")) if d.is_dir() else []:
@@ -74,7 +85,7 @@ class KeypointBoxes:
 class CsvBoxes:
     """Boxes from a CSV file (module table); read once."""
 
-    def __init__(self, path):
+    def __init__(self, path: str | Path) -> None:
         import pandas as pd
 
         self.path = Path(path)
@@ -101,13 +112,13 @@ class CsvBoxes:
         self._by = {key: (g["frame"].to_numpy(np.int64), g[cols].to_numpy(np.float64))
                     for key, g in df.groupby(["recording", "camera"])}
 
-    def for_camera(self, recording, camera: str):
+    def for_camera(self, recording: Recording, camera: str) -> BoxFn:
         width = 5 if self._has_score else 4
         frames, box = self._by.get((recording.id, camera), (np.zeros(0, np.int64), np.zeros((0, width))))
         order = np.argsort(frames)
         return lambda f, images=None: _lookup(frames[order], box[order], f)
 
-    def fingerprint(self, recording) -> str:
+    def fingerprint(self, recording: Recording) -> str:
         st = self.path.stat()
         return f"{self.path}:{st.st_size}:{st.st_mtime_ns}"
 
@@ -123,7 +134,7 @@ def _lookup(have: np.ndarray, box: np.ndarray, frames) -> np.ndarray:
     return out
 
 
-def resolve_boxes(spec: str):
+def resolve_boxes(spec: str) -> KeypointBoxes | CsvBoxes | DetectorBoxes:
     """``keypoints:SOURCE`` | ``SOURCE`` | ``FILE.csv`` | ``FILE.onnx`` → a box source.
 
     Raises:

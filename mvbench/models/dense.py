@@ -15,7 +15,11 @@ output maps are resampled to the caller's crop size (``out_hw``, e.g. the distil
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
+from typing import Any
+
 import numpy as np
+from jaxtyping import Float, UInt8
 
 from mvbench.errors import InputError
 from mvbench.models.affine import crop_images, padded_boxes, warp_matrices
@@ -34,7 +38,7 @@ def crop_matrices(bbox: np.ndarray, wh: tuple[int, int], padding: float = 1.25, 
 class DenseModel:
     """One dense task on one runner (:mod:`mvbench.models.topdown` runner contract)."""
 
-    def __init__(self, task: str, runner, config: PoseConfig):
+    def __init__(self, task: str, runner: Callable[[np.ndarray], Any], config: PoseConfig) -> None:
         if task not in TASKS:
             raise ValueError(task)
         self.task, self.runner, self.config = task, runner, config
@@ -43,8 +47,8 @@ class DenseModel:
         if self.input_wh is None:
             raise InputError(getattr(runner, "path", None), f"{task} model: give input=WxH")
 
-    def infer(self, images, bbox: np.ndarray, out_hw: tuple[int, int], padding: float = 1.25,
-              aspect: float = 0.75) -> np.ndarray:
+    def infer(self, images: UInt8[np.ndarray, "n h w 3"] | Sequence[UInt8[np.ndarray, "h w 3"]], bbox: Float[np.ndarray, "n 4"],
+              out_hw: tuple[int, int], padding: float = 1.25, aspect: float = 0.75) -> Float[np.ndarray, "n ..."]:
         """``images`` (N frames) and ``bbox [N, 4]`` → the task's maps at ``out_hw`` (table above)."""
         import cv2
 

@@ -11,10 +11,16 @@ highest-scoring survivor is the box, mapped back through the letterbox. No candi
 from __future__ import annotations
 
 import hashlib
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from mvbench.errors import InputError
+
+if TYPE_CHECKING:
+    from mvbench.cohort import Recording
+    from mvbench.models.boxes import BoxFn
 
 
 def nms(boxes: np.ndarray, scores: np.ndarray, iou_max: float = 0.45) -> np.ndarray:
@@ -51,8 +57,8 @@ def letterbox(image: np.ndarray, size_wh: tuple[int, int]) -> tuple[np.ndarray, 
 class DetectorBoxes:
     """A box source running a YOLO-style detector on the frames (module docstring)."""
 
-    def __init__(self, path, class_id: int = 0, score_min: float = 0.25, iou_max: float = 0.45,
-                 provider: str = "auto"):
+    def __init__(self, path: str | Path, class_id: int = 0, score_min: float = 0.25, iou_max: float = 0.45,
+                 provider: str = "auto") -> None:
         from mvbench.models.onnx_runner import OnnxRunner
 
         self.runner = OnnxRunner(path, provider)
@@ -77,8 +83,8 @@ class DetectorBoxes:
         boxes = (boxes[keep] - np.tile(pad, 2)) / r
         return boxes, scores[keep]
 
-    def for_camera(self, recording, camera: str):
-        def fn(frames, images=None):
+    def for_camera(self, recording: Recording, camera: str) -> BoxFn:
+        def fn(frames: np.ndarray, images: np.ndarray | None = None) -> np.ndarray:
             if images is None:
                 raise InputError(self.path, "a detector needs the frames")
             out = np.full((len(frames), 5), np.nan)
@@ -90,5 +96,5 @@ class DetectorBoxes:
 
         return fn
 
-    def fingerprint(self, recording) -> str:
+    def fingerprint(self, recording: Recording) -> str:
         return hashlib.sha1(f"{self.runner.fingerprint}:{self.class_id}:{self.score_min}:{self.iou_max}".encode()).hexdigest()

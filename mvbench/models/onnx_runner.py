@@ -47,7 +47,7 @@ class OnnxRunner:
         InputError: the file is missing, not a loadable ONNX model, or has no 4-D input.
     """
 
-    def __init__(self, path, provider: str = "auto", threads: int | None = None):
+    def __init__(self, path: str | Path, provider: str = "auto", threads: int | None = None) -> None:
         import onnxruntime as ort
 
         self.path = Path(path)

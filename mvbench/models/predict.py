@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
@@ -19,6 +19,10 @@ from mvbench import _atomic
 from mvbench.cohort import load_cohort
 from mvbench.errors import InputError
 from mvbench.keypoints import validate
+
+if TYPE_CHECKING:
+    from mvbench.cohort import Cohort, Recording
+    from mvbench.models.topdown import TopDownModel
 
 
 @dataclasses.dataclass
@@ -29,7 +33,7 @@ class PredictSummary:
     frames: int = 0
 
 
-def frame_count(video) -> int:
+def frame_count(video: str | Path) -> int:
     """Frames the container declares (0 when it does not say)."""
     import cv2
 
@@ -52,12 +56,12 @@ def _existing_stamp(path: Path) -> str | None:
         return None
 
 
-def jobs(cohort) -> list[tuple]:
+def jobs(cohort: Cohort) -> list[tuple[Recording, str]]:
     """``(recording, camera)`` pairs of the cohort, in study order."""
     return [(rec, cam) for rec in cohort.recordings for cam in rec.session.cameras]
 
 
-def predict_cohort(cohort_path, model, out_source: str, *, frames: str = "sampled", stride: int = 10,
+def predict_cohort(cohort_path: str | Path, model: TopDownModel, out_source: str, *, frames: str = "sampled", stride: int = 10,
                    force: bool = False, on_start: Callable[[int], None] | None = None,
                    on_frames: Callable[[int], None] | None = None,
                    on_file: Callable[[str], None] | None = None) -> PredictSummary:

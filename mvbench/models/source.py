@@ -2,13 +2,23 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import TYPE_CHECKING
+
 from mvbench.errors import InputError
 from mvbench.models.boxes import resolve_boxes
 from mvbench.models.config import parse_pose_spec
 from mvbench.models.topdown import TopDownModel
 
+if TYPE_CHECKING:
+    from mvbench.models.boxes import CsvBoxes, KeypointBoxes
+    from mvbench.models.config import PoseConfig
+    from mvbench.models.detector import DetectorBoxes
+    from mvbench.models.onnx_runner import OnnxRunner
+    from mvbench.models.torch_runner import TorchRunner
 
-def make_runner(kind: str, path: str, config):
+
+def make_runner(kind: str, path: str, config: PoseConfig) -> OnnxRunner | TorchRunner:
     """The runner for ``onnx`` or ``torch`` (the part of a spec before the first ``:``).
 
     Raises:
@@ -25,7 +35,7 @@ def make_runner(kind: str, path: str, config):
     raise InputError(None, f"model spec {kind}:{path}: expected onnx:PATH[...] or torch:PATH[...]")
 
 
-def load_pose_source(spec: str, boxes=None) -> TopDownModel:
+def load_pose_source(spec: str, boxes: KeypointBoxes | CsvBoxes | DetectorBoxes | None = None) -> TopDownModel:
     """Build the :class:`TopDownModel` of an ``onnx:`` / ``torch:`` spec.
 
     Args:
@@ -40,6 +50,6 @@ def load_pose_source(spec: str, boxes=None) -> TopDownModel:
     return TopDownModel(spec, runner, config, boxes if boxes is not None else resolve_boxes(config.boxes), spec)
 
 
-def onnx_source(path, **options) -> TopDownModel:
+def onnx_source(path: str | Path, **options: str) -> TopDownModel:
     """``module:``-style factory: ``onnx_source("m.onnx", preset="vitpose-256x192")``."""
     return load_pose_source(":".join(["onnx", str(path)] + [f"{k}={v}" for k, v in options.items()]))

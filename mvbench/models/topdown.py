@@ -12,18 +12,32 @@ evaluate`` it decodes only the sampled frames of ``<recording>/videos/<camera>.m
 from __future__ import annotations
 
 import hashlib
-from typing import Callable, Iterator
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Callable, Iterator
 
 import numpy as np
+from jaxtyping import Float, Int, UInt8
 
 from mvbench.errors import InputError
 from mvbench.keypoints import KeypointSet
-from mvbench.models.affine import apply_affine, crop_images, invert_affine, padded_boxes, warp_matrices
+from mvbench.models.affine import (
+    apply_affine,
+    crop_images,
+    invert_affine,
+    padded_boxes,
+    warp_matrices,
+)
 from mvbench.models.config import PoseConfig
 from mvbench.models.decoders import decode_heatmap, decode_simcc, output_to_input
 
+if TYPE_CHECKING:
+    from mvbench.cohort import Recording
+    from mvbench.models.boxes import BoxFn
 
-def normalise(crops: np.ndarray, mean, std, rgb: bool) -> np.ndarray:
+
+def normalise(crops: UInt8[np.ndarray, "n h w 3"], mean: Sequence[float], std: Sequence[float],
+              rgb: bool) -> Float[np.ndarray, "n 3 h w"]:
     """``crops [N, H, W, 3]`` uint8 BGR → ``[N, 3, H, W]`` float32 ``(pixel − mean) / std`` (0–255 units).
 
     Through a 256-entry table per channel: one gather per channel instead of a float conversion,
@@ -37,7 +51,8 @@ def normalise(crops: np.ndarray, mean, std, rgb: bool) -> np.ndarray:
     return out
 
 
-def iter_frames(path, frame_index=None) -> Iterator[tuple[int, np.ndarray]]:
+def iter_frames(path: str | Path, frame_index: Int[np.ndarray, " frames"] | None = None,
+                ) -> Iterator[tuple[int, UInt8[np.ndarray, "h w 3"]]]:
     """``(frame number, BGR image)`` for ``frame_index`` (None = every frame) of a video."""
     from mvbench.sources.video import read_frames
 
@@ -72,7 +87,7 @@ class TopDownModel:
         spec: the spec text (part of the fingerprint).
     """
 
-    def __init__(self, name: str, runner: Callable, config: PoseConfig, boxes=None, spec: str = ""):
+    def __init__(self, name: str, runner: Callable, config: PoseConfig, boxes: Any = None, spec: str = "") -> None:
         self.name, self.runner, self.boxes, self.spec = name, runner, boxes, spec
         path = getattr(runner, "path", None)
         if config.layout is None:
@@ -98,7 +113,8 @@ class TopDownModel:
         return len(LAYOUTS[self.config.layout])
 
     # -- the pipeline ------------------------------------------------------------------------
-    def infer(self, images, bbox: np.ndarray) -> np.ndarray:
+    def infer(self, images: UInt8[np.ndarray, "n h w 3"] | Sequence[UInt8[np.ndarray, "h w 3"]],
+              bbox: Float[np.ndarray, "n 4"]) -> Float[np.ndarray, "n joints 3"]:
         """``images [N, H, W, 3]`` uint8 BGR (an array or a list of frames), ``bbox [N, 4]`` image px (NaN = no person) →
         ``[N, J, 3]`` float32 keypoints (x, y image px, confidence)."""
         cfg = self.config
@@ -149,7 +165,8 @@ class TopDownModel:
                              f"{self.config.layout} has {self.n_joints}")
 
     # -- video -------------------------------------------------------------------------------
-    def run_video(self, video, box_fn, frame_index=None, on_batch: Callable[[int], None] | None = None) -> KeypointSet | None:
+    def run_video(self, video: str | Path, box_fn: BoxFn, frame_index: Int[np.ndarray, " frames"] | None = None,
+                  on_batch: Callable[[int], None] | None = None) -> KeypointSet | None:
         """Run on ``frame_index`` (None = all) of ``video``; frames are decoded and inferred in
         chunks of ``batch`` so memory stays flat on long videos.
 
@@ -180,7 +197,7 @@ class TopDownModel:
         return KeypointSet(np.concatenate(kps), np.concatenate(frames), self.config.layout,
                            bbox=np.concatenate(boxes))
 
-    def predict(self, recording, camera: str, frame_index: np.ndarray) -> KeypointSet | None:
+    def predict(self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " frames"]) -> KeypointSet | None:
         """The sampled frames of ``<recording>/videos/<camera>.mp4``; None without that video."""
         from mvbench.layouts import use_cohort_layouts
 
@@ -190,7 +207,7 @@ class TopDownModel:
             return None
         return self.run_video(path, self.boxes.for_camera(recording, camera), frame_index)
 
-    def fingerprint(self, recording) -> str:
+    def fingerprint(self, recording: Recording) -> str:
         h = hashlib.sha1(self.spec.encode())
         h.update(getattr(self.runner, "fingerprint", "").encode())
         if self.boxes is not None and callable(getattr(self.boxes, "fingerprint", None)):

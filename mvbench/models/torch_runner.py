@@ -32,7 +32,7 @@ class TorchRunner:
 
     input_wh = None  # torch files do not declare their input size: give input=WxH or a preset
 
-    def __init__(self, path, device: str = "cpu"):
+    def __init__(self, path: str | Path, device: str = "cpu") -> None:
         torch = _torch()
         self.path = Path(path)
         if not self.path.is_file():
