@@ -18,14 +18,19 @@ import dataclasses
 import datetime as _dt
 import functools
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+from jaxtyping import Int
 
-from mvbench.calibfiles._toml import load_toml
 from mvbench import validation
+from mvbench.calibfiles._toml import load_toml
 from mvbench.errors import InputError
 from mvbench.keypoints import KeypointSet, read_keypoints
 from mvbench.layouts import use_cohort_layouts
+
+if TYPE_CHECKING:
+    from mvbench.camera import Rig
 
 GROUND_TRUTH_FILE = "ground_truth.npz"  # written by `mvbench synth` beside each recording
 
@@ -64,7 +69,8 @@ class Recording:
     def video_path(self, camera: str) -> Path:
         return self.path / "videos" / f"{camera}.mp4"
 
-    def load(self, source: str, camera: str, frames=None, stride: int | None = None) -> KeypointSet:
+    def load(self, source: str, camera: str, frames: Int[np.ndarray, " n"] | None = None,
+             stride: int | None = None) -> KeypointSet:
         """Read one camera's keypoints of ``source``; :class:`InputError` naming the file if bad.
 
         ``frames`` / ``stride``: only those frames (see :func:`mvbench.keypoints.read_keypoints`).
@@ -111,7 +117,7 @@ class Session:
     def calibration_path(self) -> Path:
         return self.path / self.calibration
 
-    def rig(self):
+    def rig(self) -> Rig:
         """The session's calibration as a :class:`mvbench.Rig`, in the order of ``cameras``.
 
         Read once per session and reused while the file is unchanged (callers ask per recording

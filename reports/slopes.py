@@ -11,13 +11,16 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 import pandas as pd
 
 from reports.metrics_meta import metric_meta
 from reports.stats import paired_wilcoxon, significance_mark
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 REGRESS_COLOR = "tab:red"
 IMPROVE_COLOR = "0.55"
@@ -41,7 +44,7 @@ def slope_figure(
     model: str,
     metrics: Sequence[str] | None = None,
     ncols: int = 4,
-):
+) -> Figure:
     """Draw the slope plot of ``model`` against ``baseline``.
 
     Args:
@@ -105,7 +108,7 @@ def _panel(ax, metric, subjects, b, m, baseline, model) -> None:
     ax.grid(axis="y", alpha=0.3)
 
 
-def save_figure(fig, stem: str | os.PathLike) -> list[Path]:
+def save_figure(fig: Figure, stem: str | os.PathLike) -> list[Path]:
     """Write ``stem.png`` (150 dpi) and ``stem.pdf`` atomically; return both paths."""
     from mvbench._atomic import atomic_path
 

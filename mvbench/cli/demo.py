@@ -12,11 +12,16 @@ import dataclasses
 import hashlib
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import typer
 
 from mvbench.cli import app
+
+if TYPE_CHECKING:
+    from rich.console import Console
 
 BOARD = "charuco:7x5:109:87.2:DICT_6X6_250"
 
@@ -51,7 +56,7 @@ def _key(*parts) -> str:
 class Steps:
     """Per-step cache keys and timings in ``OUT/steps.json`` (written atomically)."""
 
-    def __init__(self, out: Path, console):
+    def __init__(self, out: Path, console: Console) -> None:
         self.path = out / "steps.json"
         self.console = console
         self.done = json.loads(self.path.read_text()) if self.path.exists() else {}
@@ -59,7 +64,7 @@ class Steps:
     def fresh(self, name: str, key: str) -> bool:
         return self.done.get(name, {}).get("key") == key
 
-    def run(self, number: int, title: str, name: str, key: str, fn):
+    def run(self, number: int, title: str, name: str, key: str, fn: Callable[[], Any]) -> Any:
         from mvbench import _atomic
 
         if self.fresh(name, key):

@@ -52,7 +52,7 @@ def predict(
     with Progress(*columns, disable=not progress, transient=False) as bar:
         task = bar.add_task("predict", total=None, fps="-", item="")
 
-        def advance(n):
+        def advance(n: int) -> None:
             bar.update(task, advance=n)
             speed = bar.tasks[task].speed
             bar.update(task, fps=f"{speed:.1f}" if speed else "-")

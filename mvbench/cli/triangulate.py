@@ -8,11 +8,19 @@ settings is not replaced without ``--force``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 
 from mvbench.cli import app
+
+if TYPE_CHECKING:
+    import numpy as np
+    from jaxtyping import Float, Int
+
+    from mvbench.keypoints import KeypointSet
 
 
 def _resolve(path: Path):
@@ -35,7 +43,8 @@ def _resolve(path: Path):
     raise InputError(path, "neither a session (no session.toml) nor a recording inside one")
 
 
-def stack_cameras(kpsets: dict, path_of) -> tuple:
+def stack_cameras(kpsets: dict[str, KeypointSet], path_of: Callable[[str], Path],
+                  ) -> tuple[Float[np.ndarray, "cams frames joints 3"], Int[np.ndarray, " frames"], str]:
     """Align per-camera keypoint sets by ``frame_index`` into ``[C, T, J, 3]``.
 
     Frames missing in a camera are NaN there. Returns ``(keypoints, frame_index, layout)``.
@@ -70,8 +79,8 @@ def _format_diagnostics(diag) -> list[str]:
 
 
 def _diagnostics_csv(diag) -> str:
-    import io
     import csv
+    import io
 
     buf = io.StringIO()
     wr = csv.writer(buf, lineterminator="\n")

@@ -21,6 +21,7 @@ import json
 import os
 import shutil
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
@@ -29,10 +30,13 @@ from mvbench import _atomic
 from mvbench.evaluate.score import LOWER_IS_BETTER, METRICS, MULTIVIEW_METRICS
 from mvbench.metrics.summary import summarize
 
+if TYPE_CHECKING:
+    from mvbench.evaluate.harness import Evaluation
+
 PROBLEM_COLUMNS = ["model", "subject", "session", "recording", "camera", "problem"]
 
 
-def per_recording_sums(ev) -> pd.DataFrame:
+def per_recording_sums(ev: Evaluation) -> pd.DataFrame:
     """Long table with ``sum`` and ``n`` (and ``value = sum / n``, NaN when n = 0) per model,
     recording and metric."""
     rows = []
@@ -107,7 +111,8 @@ def summary_markdown(summary: pd.DataFrame, models: list[str]) -> str:
             "other rows: median (nIQR) over infants.\n\n" + "\n".join(lines) + f"\n\nInfants scored: {foot}\n")
 
 
-def coverage_table(ev) -> pd.DataFrame:
+def coverage_table(ev: Evaluation) -> pd.DataFrame:
+    """Per model and recording: cameras and frames with output, failed triangulations, skipped PA frames."""
     cols = ["cameras", "cameras_with_output", "frames", "frames_with_reference", "tri_failed",
             "pa_skipped_core11", "pa_skipped_core13", "pa_skipped_mhr70"]
     rows = []
@@ -128,7 +133,7 @@ MANIFEST = "manifest.json"
 PER_CAMERA_COLUMNS = ["model", "subject", "session", "camera", "reproj_px", "gc5", "gc10", "n_gated", "n_reprojected"]
 
 
-def per_camera_table(ev) -> pd.DataFrame:
+def per_camera_table(ev: Evaluation) -> pd.DataFrame:
     """Reprojection error (mean over gated detections with a 3D point), GC_5, GC_10 (over gated
     detections) and the counts, per model × session × camera, pooled over the session's recordings."""
     rows = []
@@ -153,7 +158,7 @@ def per_camera_table(ev) -> pd.DataFrame:
     return g[PER_CAMERA_COLUMNS]
 
 
-def write_outputs(out_dir, ev) -> dict[str, pd.DataFrame]:
+def write_outputs(out_dir: str | Path, ev: Evaluation) -> dict[str, pd.DataFrame]:
     """Write every table to ``out_dir`` as one set; returns them by file stem.
 
     The set is first written in full into ``out_dir/.tables.partial/`` with ``manifest.json``
@@ -195,7 +200,7 @@ def write_outputs(out_dir, ev) -> dict[str, pd.DataFrame]:
     return tables
 
 
-def recover_outputs(out_dir) -> None:
+def recover_outputs(out_dir: str | Path) -> None:
     """Finish (if it was complete) or discard (if not) a table set left in ``out_dir`` by an
     interrupted :func:`write_outputs`."""
     stage = Path(out_dir) / STAGING
@@ -208,7 +213,7 @@ def recover_outputs(out_dir) -> None:
     shutil.rmtree(stage)
 
 
-def read_manifest(out_dir) -> dict | None:
+def read_manifest(out_dir: str | Path) -> dict | None:
     """``manifest.json`` of a results folder (``None`` for a folder written before manifests)."""
     path = Path(out_dir) / MANIFEST
     try:

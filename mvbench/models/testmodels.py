@@ -12,9 +12,15 @@ spot in the image therefore gives a peak exactly at its (crop-space) centre.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+from jaxtyping import Float, UInt8
+
+if TYPE_CHECKING:
+    import torch
 
 OPSET = 17
 
@@ -50,8 +56,8 @@ def _save(graph, path) -> Path:
     return path
 
 
-def peak_model(path, n_joints: int, input_wh: tuple[int, int], output: str = "heatmap", *, stride: int = 4,
-               split: float = 2.0, coords: str = "centre", sigma_px: float = 2.0, channels=None,
+def peak_model(path: str | Path, n_joints: int, input_wh: tuple[int, int], output: str = "heatmap", *, stride: int = 4,
+               split: float = 2.0, coords: str = "centre", sigma_px: float = 2.0, channels: Sequence[int] | None = None,
                gain: float = 0.4, fixed_batch: int | None = None) -> Path:
     """Write the peak model (module docstring) to ``path``.
 
@@ -115,7 +121,7 @@ def peak_model(path, n_joints: int, input_wh: tuple[int, int], output: str = "he
     return _save(graph, path)
 
 
-def trivial_model(path, n_joints: int, input_wh: tuple[int, int], stride: int = 4) -> Path:
+def trivial_model(path: str | Path, n_joints: int, input_wh: tuple[int, int], stride: int = 4) -> Path:
     """A near-free heatmap model (average-pool of channel 0, repeated per keypoint): the toolkit's overhead."""
     from onnx import TensorProto, helper, numpy_helper
 
@@ -131,7 +137,7 @@ def trivial_model(path, n_joints: int, input_wh: tuple[int, int], stride: int = 
     return _save(graph, path)
 
 
-def conv_model(path, n_joints: int, input_wh: tuple[int, int], width: int = 128, depth: int = 2, seed: int = 0) -> Path:
+def conv_model(path: str | Path, n_joints: int, input_wh: tuple[int, int], width: int = 128, depth: int = 2, seed: int = 0) -> Path:
     """A realistically sized heatmap network with random weights (stride-4 stem, ``depth`` 3×3 convs of
     ``width`` channels at 1/4 resolution: ~1.9 GFLOP per 256×192 crop at the defaults, about RTMPose-m's)."""
     from onnx import TensorProto, helper, numpy_helper
@@ -155,7 +161,7 @@ def conv_model(path, n_joints: int, input_wh: tuple[int, int], width: int = 128,
     return _save(graph, path)
 
 
-def constant_detector(path, candidates: np.ndarray, input_wh: tuple[int, int] = (640, 640)) -> Path:
+def constant_detector(path: str | Path, candidates: Float[np.ndarray, "anchors box"], input_wh: tuple[int, int] = (640, 640)) -> Path:
     """A YOLOv8-layout detector whose output ``[1, 4 + classes, A]`` is the constant ``candidates``
     (``[A, 4 + classes]``: cx, cy, w, h in letterboxed input px, then class scores), whatever the image."""
     from onnx import TensorProto, helper, numpy_helper
@@ -174,8 +180,8 @@ def constant_detector(path, candidates: np.ndarray, input_wh: tuple[int, int] = 
     return _save(graph, path)
 
 
-def spot_frames(centres: np.ndarray, colours, size_wh: tuple[int, int], sigma_px: float = 5.0,
-                background: int = 20) -> np.ndarray:
+def spot_frames(centres: Float[np.ndarray, "frames spots 2"], colours: Sequence[Sequence[int]], size_wh: tuple[int, int],
+                sigma_px: float = 5.0, background: int = 20) -> UInt8[np.ndarray, "frames h w 3"]:
     """``[T, H, W, 3]`` uint8 BGR frames with Gaussian spots: ``centres [T, K, 2]`` px, ``colours [K]`` BGR."""
     W, H = size_wh
     c = np.asarray(centres, np.float64)
@@ -186,7 +192,7 @@ def spot_frames(centres: np.ndarray, colours, size_wh: tuple[int, int], sigma_px
     return np.clip(np.rint(img), 0, 255).astype(np.uint8)
 
 
-def write_video(path, frames: np.ndarray, fps: float = 30.0) -> Path:
+def write_video(path: str | Path, frames: UInt8[np.ndarray, "frames h w 3"], fps: float = 30.0) -> Path:
     """Write ``[T, H, W, 3]`` BGR frames as an mp4v ``.mp4`` (OpenCV)."""
     import cv2
 
@@ -203,8 +209,8 @@ def write_video(path, frames: np.ndarray, fps: float = 30.0) -> Path:
 
 
 def peak_torch_module(n_joints: int, input_wh: tuple[int, int], output: str = "heatmap", *, stride: int = 4,
-                      split: float = 2.0, coords: str = "centre", sigma_px: float = 2.0, channels=None,
-                      gain: float = 0.4):
+                      split: float = 2.0, coords: str = "centre", sigma_px: float = 2.0,
+                      channels: Sequence[int] | None = None, gain: float = 0.4) -> torch.nn.Module:
     """The same computation as :func:`peak_model` as a ``torch.nn.Module`` (needs torch)."""
     import torch
 
@@ -228,7 +234,7 @@ def peak_torch_module(n_joints: int, input_wh: tuple[int, int], output: str = "h
             self.heatmap = output == "heatmap"
             self.gain = gain
 
-        def forward(self, x: torch.Tensor):
+        def forward(self, x: torch.Tensor) -> torch.Tensor:
             r = torch.relu(x.index_select(1, self.index))  # [N, J, H, W]
             if self.heatmap:
                 return self.gain * (self.gy.T @ (r @ self.gx))
@@ -238,7 +244,7 @@ def peak_torch_module(n_joints: int, input_wh: tuple[int, int], output: str = "h
     return Peak().eval()
 
 
-def dense_model(path, input_wh: tuple[int, int], task: str, *, stride: int = 2, classes: int = 5,
+def dense_model(path: str | Path, input_wh: tuple[int, int], task: str, *, stride: int = 2, classes: int = 5,
                 seg_class: int = 3) -> Path:
     """A dense test model on ``[N, 3, H, W]`` at 1/``stride`` resolution: ``depth`` = pooled
     ``relu(x[:, 0])``; ``normals`` = pooled ``x`` (3 channels); ``seg`` = logits whose class
