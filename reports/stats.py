@@ -12,6 +12,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 import pandas as pd
+from jaxtyping import Float
 
 from mvbench.metrics.summary import Summary as Summary
 from mvbench.metrics.summary import niqr as niqr
@@ -48,7 +49,8 @@ class Paired:
     note: str
 
 
-def paired_wilcoxon(baseline: np.ndarray, model: np.ndarray, direction: Direction) -> Paired:
+def paired_wilcoxon(baseline: Float[np.ndarray, " infants"], model: Float[np.ndarray, " infants"],
+                    direction: Direction) -> Paired:
     """Paired Wilcoxon signed-rank test of ``model`` against ``baseline`` (same infant order).
 
     Args:

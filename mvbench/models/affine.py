@@ -23,7 +23,8 @@ import numpy as np
 from jaxtyping import Float, UInt8
 
 
-def padded_boxes(bbox: np.ndarray, padding: float = 1.25, aspect: float = 0.75) -> tuple[np.ndarray, np.ndarray]:
+def padded_boxes(bbox: Float[np.ndarray, "n 4"], padding: float = 1.25, aspect: float = 0.75,
+                 ) -> tuple[Float[np.ndarray, "n 2"], Float[np.ndarray, "n 2"]]:
     """``bbox [N, 4]`` (x0, y0, x1, y1 px) → ``(centre [N, 2], size [N, 2])`` of the crop region.
 
     The box is scaled by ``padding`` about its centre, then its short side is grown until
@@ -39,8 +40,8 @@ def padded_boxes(bbox: np.ndarray, padding: float = 1.25, aspect: float = 0.75) 
     return centre, np.stack([w, h], axis=-1)
 
 
-def warp_matrices(centre: np.ndarray, size: np.ndarray, input_wh: tuple[int, int],
-                  coords: str = "centre") -> np.ndarray:
+def warp_matrices(centre: Float[np.ndarray, "n 2"], size: Float[np.ndarray, "n 2"], input_wh: tuple[int, int],
+                  coords: str = "centre") -> Float[np.ndarray, "n 2 3"]:
     """``[N, 2, 3]`` affine maps from image px to model-input px (no rotation).
 
     Args:
@@ -64,7 +65,7 @@ def warp_matrices(centre: np.ndarray, size: np.ndarray, input_wh: tuple[int, int
     return M
 
 
-def invert_affine(M: np.ndarray) -> np.ndarray:
+def invert_affine(M: Float[np.ndarray, "n 2 3"]) -> Float[np.ndarray, "n 2 3"]:
     """Inverse of ``[N, 2, 3]`` affine maps (any 2×2 linear part)."""
     A, t = M[:, :, :2], M[:, :, 2]
     ok = np.isfinite(M).all(axis=(1, 2))
@@ -73,7 +74,7 @@ def invert_affine(M: np.ndarray) -> np.ndarray:
     return np.concatenate([Ai, -np.einsum("nij,nj->ni", Ai, t)[:, :, None]], axis=2)
 
 
-def apply_affine(M: np.ndarray, points: np.ndarray) -> np.ndarray:
+def apply_affine(M: Float[np.ndarray, "n 2 3"], points: Float[np.ndarray, "n joints 2"]) -> Float[np.ndarray, "n joints 2"]:
     """Map ``points [N, J, 2]`` through ``M [N, 2, 3]``."""
     return np.einsum("nij,nkj->nki", M[:, :, :2], points) + M[:, None, :, 2]
 

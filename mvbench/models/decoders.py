@@ -15,9 +15,11 @@ exceed 1); a NaN output row gives NaN coordinates and confidence 0.
 from __future__ import annotations
 
 import numpy as np
+from jaxtyping import Float
 
 
-def decode_heatmap(heatmaps: np.ndarray, refine: str = "dark", blur_sigma: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
+def decode_heatmap(heatmaps: Float[np.ndarray, "n joints h w"], refine: str = "dark", blur_sigma: float = 2.0,
+                   ) -> tuple[Float[np.ndarray, "n joints 2"], Float[np.ndarray, "n joints"]]:
     """``heatmaps [N, J, h, w]`` → ``(xy [N, J, 2] heatmap px, confidence [N, J])``.
 
     Args:
@@ -44,7 +46,8 @@ def decode_heatmap(heatmaps: np.ndarray, refine: str = "dark", blur_sigma: float
     return xy, _confidence(conf, bad)
 
 
-def decode_simcc(simcc_x: np.ndarray, simcc_y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def decode_simcc(simcc_x: Float[np.ndarray, "n joints wr"], simcc_y: Float[np.ndarray, "n joints hr"],
+                 ) -> tuple[Float[np.ndarray, "n joints 2"], Float[np.ndarray, "n joints"]]:
     """``simcc_x [N, J, Wr]``, ``simcc_y [N, J, Hr]`` → ``(xy [N, J, 2] in SimCC bins, confidence [N, J])``."""
     sx, sy = np.asarray(simcc_x, dtype=np.float64), np.asarray(simcc_y, dtype=np.float64)
     bad = ~(np.isfinite(sx).all(axis=-1) & np.isfinite(sy).all(axis=-1))
@@ -58,8 +61,8 @@ def decode_simcc(simcc_x: np.ndarray, simcc_y: np.ndarray) -> tuple[np.ndarray, 
     return xy, _confidence(np.minimum(vx, vy), bad)
 
 
-def output_to_input(xy: np.ndarray, output_wh: tuple[float, float], input_wh: tuple[int, int],
-                    coords: str = "centre") -> np.ndarray:
+def output_to_input(xy: Float[np.ndarray, "*batch 2"], output_wh: tuple[float, float], input_wh: tuple[int, int],
+                    coords: str = "centre") -> Float[np.ndarray, "*batch 2"]:
     """Keypoints on the output grid (heatmap px or SimCC bins, ``[..., 2]``) → model-input px.
 
     ``centre``: bin ``i`` covers input ``[i·s, (i+1)·s]`` (s = input/output), so its centre is

@@ -29,7 +29,8 @@ from mvbench.models.topdown import normalise
 TASKS = ("depth", "pointmap", "normals", "seg")
 
 
-def crop_matrices(bbox: np.ndarray, wh: tuple[int, int], padding: float = 1.25, aspect: float = 0.75) -> np.ndarray:
+def crop_matrices(bbox: Float[np.ndarray, "n 4"], wh: tuple[int, int], padding: float = 1.25,
+                  aspect: float = 0.75) -> Float[np.ndarray, "n 2 3"]:
     """``[N, 2, 3]`` image → crop px for the cache's crop of ``bbox`` at ``wh`` (centre convention)."""
     centre, size = padded_boxes(bbox, padding, aspect)
     return warp_matrices(centre, size, wh, "centre")

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+from jaxtyping import Float, Int, UInt8
 
 from mvbench.errors import InputError
 
@@ -23,7 +24,7 @@ if TYPE_CHECKING:
     from mvbench.models.boxes import BoxFn
 
 
-def nms(boxes: np.ndarray, scores: np.ndarray, iou_max: float = 0.45) -> np.ndarray:
+def nms(boxes: Float[np.ndarray, "a 4"], scores: Float[np.ndarray, " a"], iou_max: float = 0.45) -> Int[np.ndarray, " kept"]:
     """Indices kept by greedy non-maximum suppression, best first (``boxes [A, 4]`` x0 y0 x1 y1)."""
     order = np.argsort(-scores, kind="stable")
     b = boxes[order]
@@ -39,7 +40,8 @@ def nms(boxes: np.ndarray, scores: np.ndarray, iou_max: float = 0.45) -> np.ndar
     return order[keep]
 
 
-def letterbox(image: np.ndarray, size_wh: tuple[int, int]) -> tuple[np.ndarray, float, np.ndarray]:
+def letterbox(image: UInt8[np.ndarray, "h w 3"], size_wh: tuple[int, int],
+              ) -> tuple[UInt8[np.ndarray, "hi wi 3"], float, Float[np.ndarray, " 2"]]:
     """``image [H, W, 3]`` → ``(canvas [h, w, 3], scale, pad [2])``: input px = image px·scale + pad."""
     import cv2
 
@@ -67,7 +69,7 @@ class DetectorBoxes:
         self.path, self.name = self.runner.path, str(path)
         self.class_id, self.score_min, self.iou_max = class_id, score_min, iou_max
 
-    def detect(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def detect(self, image: UInt8[np.ndarray, "h w 3"]) -> tuple[Float[np.ndarray, "k 4"], Float[np.ndarray, " k"]]:
         """``(boxes [K, 4] image px, scores [K])`` after NMS, best first."""
         canvas, r, pad = letterbox(image, self.runner.input_wh)
         x = np.ascontiguousarray(canvas[..., ::-1].transpose(2, 0, 1)[None], dtype=np.float32) / 255.0
