@@ -7,8 +7,8 @@ OpenCV's convention (origin at the centre of the top-left pixel). Distortion is
 A camera may instead be a fisheye (``Camera.fisheye``: OpenCV's ``cv2.fisheye`` equidistant model,
 ``k1 k2 k3 k4`` on the angle θ from the optical axis).
 
-The projection is written once against an array namespace (``numpy`` or ``jax.numpy``) so the
-numpy path used by the metrics and the jax path used by the trainer are the same formula.
+The lens model (projection, undistortion) is :mod:`mvbench.lens`, its one definition, shared by
+the numpy, JAX and numba paths.
 """
 
 from __future__ import annotations
@@ -19,204 +19,18 @@ from typing import Sequence
 
 import numpy as np
 
-N_DIST = 8  # k1 k2 p1 p2 k3 k4 k5 k6
-
-
-def pad_dist(dist, xp=np):
-    """Pad a distortion vector (4, 5 or 8 terms, leading dims allowed) to the 8-term model."""
-    dist = xp.asarray(dist)
-    n = dist.shape[-1]
-    if n > N_DIST:
-        raise ValueError(f"distortion has {n} terms; at most {N_DIST} (k1 k2 p1 p2 k3 k4 k5 k6) are supported")
-    if n == N_DIST:
-        return dist
-    return xp.concatenate([dist, xp.zeros(dist.shape[:-1] + (N_DIST - n,), dtype=dist.dtype)], axis=-1)
-
-
-def distort_normalized(xy, dist, xp=np):
-    """Apply the OpenCV distortion model to normalised image coordinates.
-
-    Args:
-        xy: ``[..., 2]`` undistorted normalised coordinates (x/z, y/z).
-        dist: ``[8]`` (or broadcastable ``[..., 8]``) k1 k2 p1 p2 k3 k4 k5 k6.
-        xp: array namespace (numpy or jax.numpy).
-
-    Returns:
-        ``[..., 2]`` distorted normalised coordinates. NaN in → NaN out.
-    """
-    k1, k2, p1, p2, k3, k4, k5, k6 = (dist[..., i, None] for i in range(N_DIST))
-    x = xy[..., 0:1]
-    y = xy[..., 1:2]
-    r2 = x * x + y * y
-    r4 = r2 * r2
-    r6 = r4 * r2
-    radial = (1 + k1 * r2 + k2 * r4 + k3 * r6) / (1 + k4 * r2 + k5 * r4 + k6 * r6)
-    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-    return xp.concatenate([xd, yd], axis=-1)
-
-
-def project_points(points_world, K, dist, R, t, xp=np):
-    """Project world points through one camera, with distortion.
-
-    Args:
-        points_world: ``[..., 3]`` world points, mm.
-        K: ``[3, 3]`` intrinsics (skew honoured).
-        dist: ``[4|5|8]`` OpenCV distortion.
-        R: ``[3, 3]`` world → camera rotation.
-        t: ``[3]`` world → camera translation, mm.
-        xp: array namespace; pass ``jax.numpy`` for a differentiable, jit-able projection.
-
-    Returns:
-        ``[..., 2]`` pixel coordinates. NaN points give NaN pixels; points at or behind the
-        camera plane are projected by the same formula (callers decide what that means).
-    """
-    points_cam = xp.einsum("ij,...j->...i", R, points_world) + t
-    return project_camera_frame(points_cam, K, dist, xp=xp)
-
-
-def distort_fisheye(xy, dist, xp=np):
-    """OpenCV's fisheye model (``cv2.fisheye``) on normalised coordinates: with ``r = |xy|`` and
-    ``θ = atan r``, ``θd = θ (1 + k1 θ² + k2 θ⁴ + k3 θ⁶ + k4 θ⁸)`` and the distorted point is
-    ``xy · θd / r``.
-
-    Args:
-        xy: ``[..., 2]`` undistorted normalised coordinates. dist: ``[4]`` k1 k2 k3 k4.
-
-    Returns:
-        ``[..., 2]`` distorted normalised coordinates (NaN in → NaN out).
-    """
-    k1, k2, k3, k4 = (dist[..., i, None] for i in range(4))
-    r = xp.sqrt(xy[..., 0:1] ** 2 + xy[..., 1:2] ** 2)
-    small = r < 1e-12
-    safe = xp.where(small, 1.0, r)
-    th = xp.arctan(safe)
-    t2 = th * th
-    thd = th * (1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))))
-    return xy * xp.where(small, 1.0, thd / safe)
-
-
-def undistort_fisheye(xyd, dist, n_iter: int = 30):
-    """Invert :func:`distort_fisheye` (numpy): Newton on θ from ``θd = |xyd|`` to convergence.
-
-    Returns:
-        ``[..., 2]`` undistorted normalised coordinates; NaN stays NaN, and so does a point whose
-        θd is beyond the model's monotonic range (no θ in [0, π/2) maps to it).
-    """
-    k1, k2, k3, k4 = (float(v) for v in np.asarray(dist, np.float64).reshape(-1)[:4])
-    xyd = np.asarray(xyd, np.float64)
-    thd = np.sqrt(xyd[..., 0] ** 2 + xyd[..., 1] ** 2)
-    th = np.minimum(thd, 1.5)
-    for _ in range(n_iter):
-        t2 = th * th
-        f = th * (1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)))) - thd
-        df = 1 + t2 * (3 * k1 + t2 * (5 * k2 + t2 * (7 * k3 + t2 * 9 * k4)))
-        step = f / df
-        th = th - step
-        if np.nanmax(np.abs(step), initial=0.0) < 1e-15:
-            break
-    t2 = th * th
-    bad = (th < 0) | (th >= np.pi / 2) | (np.abs(th * (1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)))) - thd) > 1e-9)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        scale = np.where(thd > 1e-15, np.tan(th) / np.where(thd > 1e-15, thd, 1.0), 1.0)
-    scale = np.where(bad | np.isnan(thd), np.nan, scale)
-    return xyd * scale[..., None]
-
-
-def project_camera_frame(points_cam, K, dist, xp=np, fisheye: bool = False):
-    """Project camera-frame points ``[..., 3]`` (mm) to pixels ``[..., 2]`` with distortion
-    (``fisheye``: ``dist`` is the 4-term ``cv2.fisheye`` model)."""
-    xy = points_cam[..., :2] / points_cam[..., 2:3]
-    if fisheye:
-        xyd = distort_fisheye(xy, xp.asarray(dist), xp=xp)
-    else:
-        xyd = distort_normalized(xy, pad_dist(dist, xp=xp), xp=xp)
-    u = K[0, 0] * xyd[..., 0] + K[0, 1] * xyd[..., 1] + K[0, 2]
-    v = K[1, 1] * xyd[..., 1] + K[1, 2]
-    return xp.stack([u, v], axis=-1)
-
-
-def _newton_undistort_step(x, y, x0, y0, d):
-    """One Newton step on ``distort(x, y) = (x0, y0)`` with the analytic 2×2 Jacobian (numpy)."""
-    k1, k2, p1, p2, k3, k4, k5, k6 = d
-    r2 = x * x + y * y
-    num = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    iden = 1.0 / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
-    rad = num * iden
-    drad = (k1 + r2 * (2 * k2 + 3 * k3 * r2) - rad * (k4 + r2 * (2 * k5 + 3 * k6 * r2))) * iden  # d rad / d r²
-    fx = x * rad + 2 * p1 * x * y + p2 * (r2 + 2 * x * x) - x0
-    fy = y * rad + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y - y0
-    a = rad + 2 * x * x * drad + 2 * p1 * y + 6 * p2 * x
-    b = 2 * x * y * drad + 2 * p1 * x + 2 * p2 * y
-    c = rad + 2 * y * y * drad + 6 * p1 * y + 2 * p2 * x
-    with np.errstate(divide="ignore", invalid="ignore"):
-        idet = 1.0 / (a * c - b * b)
-    sx = (c * fx - b * fy) * idet
-    sy = (a * fy - b * fx) * idet
-    return x - sx, y - sy, np.maximum(np.abs(sx), np.abs(sy))
-
-
-def _fixed_point_undistort(x0, y0, d, max_iter, tol):
-    """OpenCV's fixed-point undistortion iteration run until the largest update is < ``tol``."""
-    k1, k2, p1, p2, k3, k4, k5, k6 = d
-    x, y = x0.copy(), y0.copy()
-    finite = np.isfinite(x) & np.isfinite(y)
-    for _ in range(max_iter):
-        r2 = x * x + y * y
-        icdist = (1 + r2 * (k4 + r2 * (k5 + r2 * k6))) / (1 + r2 * (k1 + r2 * (k2 + r2 * k3)))
-        xn = (x0 - 2 * p1 * x * y - p2 * (r2 + 2 * x * x)) * icdist
-        yn = (y0 - p1 * (r2 + 2 * y * y) - 2 * p2 * x * y) * icdist
-        step = np.max(np.abs(np.where(finite, xn - x, 0.0)), initial=0.0)
-        step = max(step, np.max(np.abs(np.where(finite, yn - y, 0.0)), initial=0.0))
-        x, y = xn, yn
-        if step < tol:
-            break
-    return x, y
-
-
-def undistort_normalized(xyd, dist, max_iter: int = 200, tol: float = 1e-14):
-    """Invert :func:`distort_normalized` to convergence (numpy).
-
-    OpenCV's default 5 iterations leave ~0.1 px at k1 ≈ −0.25 near the corners (DESIGN §3). Here:
-    two of OpenCV's fixed-point steps, then Newton steps with the analytic 2×2 Jacobian until every
-    point's step is < 1e-10 (quadratic convergence: the remaining error is then at rounding level,
-    the same root OpenCV's iteration converges to); points where Newton has not converged after 20
-    steps (or left the finite range) fall back to the fixed-point iteration run until the largest
-    update is below ``tol`` or ``max_iter`` is reached.
-
-    Args:
-        xyd: ``[..., 2]`` distorted normalised coordinates.
-        dist: distortion, 4, 5 or 8 terms.
-        max_iter, tol: of the fixed-point fallback.
-
-    Returns:
-        ``[..., 2]`` undistorted normalised coordinates; NaN stays NaN.
-    """
-    d = pad_dist(np.asarray(dist, dtype=np.float64))
-    k1, k2, p1, p2, k3, k4, k5, k6 = d
-    xyd = np.asarray(xyd, dtype=np.float64)
-    shape = xyd.shape
-    x0 = xyd[..., 0].reshape(-1)
-    y0 = xyd[..., 1].reshape(-1)
-    if not np.any(d):
-        return np.stack([x0, y0], axis=-1).reshape(shape)
-    x, y = x0, y0
-    for _ in range(2):
-        r2 = x * x + y * y
-        icdist = (1 + r2 * (k4 + r2 * (k5 + r2 * k6))) / (1 + r2 * (k1 + r2 * (k2 + r2 * k3)))
-        x, y = ((x0 - 2 * p1 * x * y - p2 * (r2 + 2 * x * x)) * icdist,
-                (y0 - p1 * (r2 + 2 * y * y) - 2 * p2 * x * y) * icdist)
-    x, y = x.copy(), y.copy()
-    live = np.isfinite(x0) & np.isfinite(y0)
-    for _ in range(20):
-        if not live.any():
-            break
-        xn, yn, step = _newton_undistort_step(x[live], y[live], x0[live], y0[live], d)
-        x[live], y[live] = xn, yn
-        live[live] = ~(step < 1e-10)  # NaN steps stay live and end in the fallback
-    if live.any():
-        x[live], y[live] = _fixed_point_undistort(x0[live], y0[live], d, max_iter, tol)
-    return np.stack([x, y], axis=-1).reshape(shape)
+# The lens model lives in mvbench.lens (its one definition); these names stay importable from here.
+from mvbench.lens import (  # noqa: E402, F401
+    N_DIST,
+    distort_fisheye,
+    distort_normalized,
+    from_pixels,
+    pad_dist,
+    project_camera_frame,
+    project_points,
+    undistort_fisheye,
+    undistort_normalized,
+)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -294,9 +108,8 @@ class Camera:
     def undistort(self, pixels):
         """``[..., 2]`` distorted pixels → ``[..., 2]`` undistorted normalised coordinates (x/z, y/z)."""
         pixels = np.asarray(pixels, dtype=np.float64)
-        fx, fy, cx, cy, skew = self.K[0, 0], self.K[1, 1], self.K[0, 2], self.K[1, 2], self.K[0, 1]
-        yd = (pixels[..., 1] - cy) / fy
-        xd = (pixels[..., 0] - cx - skew * yd) / fx
+        K = self.K
+        xd, yd = from_pixels(pixels[..., 0], pixels[..., 1], K[0, 0], K[1, 1], K[0, 2], K[1, 2], K[0, 1])
         if self.fisheye:
             return undistort_fisheye(np.stack([xd, yd], axis=-1), self.dist)
         return undistort_normalized(np.stack([xd, yd], axis=-1), self.dist)

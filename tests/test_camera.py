@@ -1,4 +1,4 @@
-"""Camera model: projection and undistortion against OpenCV; the jax path against numpy."""
+"""Cameras and rigs: the lens model wired behind R, t, K; skew; shapes; Rodrigues vectors."""
 
 import cv2
 import numpy as np
@@ -12,9 +12,6 @@ from mvbench.camera import (
     project_points,
     rodrigues_to_matrix,
 )
-
-CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
-
 
 def random_camera(rng, name="cam", n_dist=8, skew=0.0):
     """A camera with all distortion terms (k1 k2 p1 p2 k3 k4 k5 k6) that stays monotonic in view."""
@@ -36,30 +33,20 @@ def points_in_view(rng, cam, n=500):
     return (pc - cam.t) @ cam.R  # R^T (pc - t)
 
 
-@pytest.mark.parametrize("seed", range(5))
 @pytest.mark.parametrize("n_dist", [4, 5, 8])
-def test_projection_matches_opencv(seed, n_dist):
-    rng = np.random.default_rng(seed)
+def test_camera_wires_the_lens_model(n_dist):
+    """Camera.project/undistort are mvbench.lens behind R, t and K (the lens itself is tested
+    against OpenCV in test_lens.py): the same numbers, and undistortion inverts projection."""
+    rng = np.random.default_rng(n_dist)
     cam = random_camera(rng, n_dist=n_dist)
     X = points_in_view(rng, cam)
     ours = cam.project(X)
-    ref, _ = cv2.projectPoints(X.reshape(-1, 1, 3), cam.rvec, cam.t, cam.K, cam.dist)
-    np.testing.assert_allclose(ours, ref.reshape(-1, 2), atol=1e-6, rtol=0)
-
-
-@pytest.mark.parametrize("seed", range(5))
-def test_undistortion_matches_opencv_and_truth(seed):
-    rng = np.random.default_rng(100 + seed)
-    cam = random_camera(rng)
-    X = points_in_view(rng, cam)
+    np.testing.assert_array_equal(ours, project_points(X, cam.K, cam.dist, cam.R, cam.t))
     pc = cam.world_to_camera(X)
-    truth = pc[:, :2] / pc[:, 2:]
-    px = cam.project(X)
-    ours = cam.undistort(px)
-    ref = cv2.undistortPoints(px.reshape(-1, 1, 2), cam.K, cam.dist, criteria=CRITERIA).reshape(-1, 2)
-    fx = cam.K[0, 0]
-    assert np.max(np.abs(ours - ref)) * fx < 1e-6
-    assert np.max(np.abs(ours - truth)) * fx < 1e-6
+    np.testing.assert_array_equal(ours, project_camera_frame(pc, cam.K, cam.dist))
+    np.testing.assert_allclose(cam.undistort(ours), pc[:, :2] / pc[:, 2:], rtol=0, atol=1e-12)
+    ref, _ = cv2.projectPoints(X.reshape(-1, 1, 3), cam.rvec, cam.t, cam.K, cam.dist)  # R, t as OpenCV reads them
+    np.testing.assert_allclose(ours, ref.reshape(-1, 2), atol=1e-9, rtol=0)
 
 
 def test_skew_is_honoured_both_ways():
@@ -108,44 +95,6 @@ def test_rodrigues_matches_opencv():
         np.testing.assert_allclose(matrix_to_rodrigues(R[i]), cv2.Rodrigues(R[i])[0].ravel(), atol=1e-9)
     np.testing.assert_allclose(rodrigues_to_matrix(matrix_to_rodrigues(R)), R, atol=1e-12)
     np.testing.assert_allclose(rodrigues_to_matrix(np.zeros(3)), np.eye(3), atol=0)
-
-
-def test_jax_path_agrees_and_is_differentiable():
-    jax = pytest.importorskip("jax")
-    import jax.numpy as jnp
-
-    rng = np.random.default_rng(7)
-    cam = random_camera(rng)
-    X = points_in_view(rng, cam, 64)
-    ref = cam.project(X)
-    enable_x64 = getattr(jax, "enable_x64", None)
-    if enable_x64 is None:  # older jax keeps it in jax.experimental
-        from jax.experimental import enable_x64
-    with enable_x64(True):
-        args = [jnp.asarray(a) for a in (X, cam.K, cam.dist, cam.R, cam.t)]
-        out = project_points(*args, xp=jnp)
-        assert out.dtype == jnp.float64
-        np.testing.assert_allclose(np.asarray(out), ref, atol=1e-9, rtol=0)
-        jitted = jax.jit(lambda *a: project_points(*a, xp=jnp))
-        np.testing.assert_allclose(np.asarray(jitted(*args)), ref, atol=1e-9, rtol=0)
-
-        def loss(X, K, dist, R, t):
-            return jnp.sum(project_points(X, K, dist, R, t, xp=jnp) ** 2)
-
-        grads = jax.grad(loss, argnums=(0, 1, 2, 3, 4))(*args)
-        for g, a in zip(grads, args):
-            assert g.shape == a.shape and bool(jnp.all(jnp.isfinite(g)))
-        # the gradient is the derivative: check d/dt_z against a central difference
-        h = 1e-3
-        tp, tm = np.array(cam.t), np.array(cam.t)
-        tp[2] += h
-        tm[2] -= h
-        fd = (float(loss(*args[:4], jnp.asarray(tp))) - float(loss(*args[:4], jnp.asarray(tm)))) / (2 * h)
-        assert abs(float(grads[4][2]) - fd) < 1e-5 * max(1.0, abs(fd))
-        # camera-frame projection in jax (the trainer's entry point) also agrees
-        pc = cam.world_to_camera(X)
-        np.testing.assert_allclose(np.asarray(project_camera_frame(jnp.asarray(pc), args[1], args[2], xp=jnp)), ref,
-                                   atol=1e-9, rtol=0)
 
 
 def test_camera_rejects_bad_distortion():

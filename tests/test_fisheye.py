@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from mvbench.camera import Camera, Rig
+from mvbench.lens import project_camera_frame
 from mvbench.errors import InputError
 from mvbench.synth.rig import look_at
 
@@ -26,39 +27,19 @@ def _points(n=500, seed=1):
     return np.column_stack([rng.uniform(-1500, 1500, n), rng.uniform(-1500, 1500, n), rng.uniform(-300, 300, n)])
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_fisheye_projection_matches_opencv(seed):
-    cam = _fisheye_camera(seed)
-    X = _points(seed=seed)
-    ref, _ = cv2.fisheye.projectPoints(X.reshape(-1, 1, 3), cam.rvec, cam.t, cam.K, cam.dist,
-                                       alpha=cam.K[0, 1] / cam.K[0, 0])
-    np.testing.assert_allclose(cam.project(X), ref.reshape(-1, 2), atol=1e-8)
-
-
-def test_fisheye_undistortion_matches_opencv_and_inverts_projection():
+def test_fisheye_camera_wires_the_lens_model():
+    """A fisheye Camera is mvbench.lens's fisheye model behind R, t, K with skew (the model itself
+    is tested against cv2.fisheye in test_lens.py), and its undistortion inverts its projection."""
     cam = _fisheye_camera(2)
     X = _points(seed=3)
     Xc = cam.world_to_camera(X)
     px = cam.project(X)
-    und = cam.undistort(px)
-    np.testing.assert_allclose(und, Xc[:, :2] / Xc[:, 2:3], atol=1e-10)
-    # cv2.fisheye.undistortPoints ignores the skew term: compare on a skew-free copy
-    flat = cam.replace(K=cam.K * [[1, 0, 1], [1, 1, 1], [1, 1, 1]])
-    px = flat.project(X)
-    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-14)
-    ref = cv2.fisheye.undistortPoints(px.reshape(-1, 1, 2), flat.K, flat.dist, criteria=crit).reshape(-1, 2)
-    np.testing.assert_allclose(flat.undistort(px), ref, atol=1e-7)
+    np.testing.assert_array_equal(px, project_camera_frame(Xc, cam.K, cam.dist, fisheye=True))
+    ref, _ = cv2.fisheye.projectPoints(X.reshape(-1, 1, 3), cam.rvec, cam.t, cam.K, cam.dist,
+                                       alpha=cam.K[0, 1] / cam.K[0, 0])
+    np.testing.assert_allclose(px, ref.reshape(-1, 2), atol=1e-9)  # R, t and skew as OpenCV reads them
+    np.testing.assert_allclose(cam.undistort(px), Xc[:, :2] / Xc[:, 2:3], atol=1e-12)
     assert np.all(np.isnan(cam.undistort(np.array([[np.nan, 3.0]]))))
-
-
-def test_fisheye_jax_projection_agrees():
-    jnp = pytest.importorskip("jax.numpy")
-    from mvbench.camera import project_camera_frame
-
-    cam = _fisheye_camera(4)
-    Xc = cam.world_to_camera(_points(50, seed=4))
-    out = project_camera_frame(jnp.asarray(Xc), jnp.asarray(cam.K), jnp.asarray(cam.dist), xp=jnp, fisheye=True)
-    np.testing.assert_allclose(np.asarray(out), cam.project(_points(50, seed=4)), atol=2e-3)  # float32
 
 
 def test_fisheye_round_trips_through_anipose_toml_and_refuses_other_formats(tmp_path):

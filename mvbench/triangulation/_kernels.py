@@ -46,6 +46,15 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 import numba as nb  # noqa: E402
 import numpy as np  # noqa: E402
 
+from pathlib import Path  # noqa: E402
+
+from mvbench import lens  # noqa: E402
+from mvbench.triangulation._numba_cache import refresh_if_sources_changed  # noqa: E402
+
+# numba's cache only notices edits to a cached function's own file: recompile all when any changed
+refresh_if_sources_changed([Path(lens.__file__), Path(__file__)],
+                           Path(__file__).parent / "__pycache__" / "kernels.sources.sha256")
+
 _OPT = dict(cache=True, fastmath=False, nogil=True, error_model="numpy")
 BLOCK = 128  # points per block: the [.., BLOCK] working arrays of a block stay in cache
 TASK_BLOCKS = 2  # blocks per prange task
@@ -73,39 +82,12 @@ MODE_WEIGHTED, MODE_ROBUST, MODE_REFINE = 0, 1, 2
 
 # ---- lens ------------------------------------------------------------------------------------
 
-@nb.njit(**_OPT)
-def _fp_step(x, y, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6, rational=True):
-    """One step of OpenCV's fixed-point undistortion iteration (``rational=False``: k4 = k5 = k6 = 0,
-    the terms are skipped; with a constant flag the compiler removes them)."""
-    r2 = x * x + y * y
-    icd = ((1 + r2 * (k4 + r2 * (k5 + r2 * k6))) if rational else 1.0) / (1 + r2 * (k1 + r2 * (k2 + r2 * k3)))
-    return ((x0 - 2 * p1 * x * y - p2 * (r2 + 2 * x * x)) * icd,
-            (y0 - p1 * (r2 + 2 * y * y) - 2 * p2 * x * y) * icd)
-
-
-@nb.njit(**_OPT)
-def _newton_step(x, y, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6, rational=True):
-    """One Newton step on distort(x, y) = (x0, y0); returns ``(x, y, |step|²)`` (``rational``: as
-    in :func:`_fp_step`).
-
-    The radial factor is ``num/D``; the residual, the Jacobian and its determinant are carried
-    multiplied by ``D``, ``D²`` and ``D⁴`` so the whole step needs one division (``D`` is 1 for the
-    usual 5-term model and ≈ 1 otherwise, so nothing overflows)."""
-    r2 = x * x + y * y
-    num = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    D = (1 + r2 * (k4 + r2 * (k5 + r2 * k6))) if rational else 1.0
-    D2 = D * D
-    dradD2 = ((k1 + r2 * (2 * k2 + 3 * k3 * r2)) * D
-              - (num * (k4 + r2 * (2 * k5 + 3 * k6 * r2)) if rational else 0.0))  # d rad/d r² · D²
-    fxD = x * num + (2 * p1 * x * y + p2 * (r2 + 2 * x * x) - x0) * D
-    fyD = y * num + (p1 * (r2 + 2 * y * y) + 2 * p2 * x * y - y0) * D
-    aD2 = num * D + 2 * x * x * dradD2 + (2 * p1 * y + 6 * p2 * x) * D2
-    bD2 = 2 * x * y * dradD2 + (2 * p1 * x + 2 * p2 * y) * D2
-    cD2 = num * D + 2 * y * y * dradD2 + (6 * p1 * y + 2 * p2 * x) * D2
-    q = D / (aD2 * cD2 - bD2 * bD2)
-    sx = (cD2 * fxD - bD2 * fyD) * q
-    sy = (aD2 * fyD - bD2 * fxD) * q
-    return x - sx, y - sy, sx * sx + sy * sy
+# the one lens model (mvbench.lens), compiled from its source
+_fp_step = nb.njit(**_OPT)(lens.undistort_fixed_point_step)
+_newton_step = nb.njit(**_OPT)(lens.undistort_newton_step)
+_distort = nb.njit(**_OPT)(lens.distort_xy)
+_from_pixels = nb.njit(**_OPT)(lens.from_pixels)
+_to_pixels = nb.njit(**_OPT)(lens.to_pixels)
 
 
 @nb.njit(**_OPT)
@@ -139,10 +121,8 @@ def undistort1(x0, y0, k1, k2, p1, p2, k3, k4, k5, k6):
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
 def _undistort_loop(U, V, xs, ys, res, fx, fy, cx, cy, sk, k1, k2, p1, p2, k3, k4, k5, k6, rational):
     """The loop of :func:`_undistort_block`, inlined there with a constant ``rational``."""
-    ify, ifx = 1.0 / fy, 1.0 / fx
     for j in range(U.size):
-        y0 = (V[j] - cy) * ify
-        x0 = (U[j] - cx - sk * y0) * ifx
+        x0, y0 = _from_pixels(U[j], V[j], fx, fy, cx, cy, sk)
         x, y = _fp_step(x0, y0, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6, rational)
         x, y = _fp_step(x, y, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6, rational)
         x, y, s2 = _newton_step(x, y, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6, rational)
@@ -828,18 +808,16 @@ def _reprojection_args(Xf, puf, pvf, R, t, intr, dist, isp, bu, bv, nb_, arg):
     fx, fy, cx, cy, sk = np.float32(intr[0]), np.float32(intr[1]), np.float32(intr[2]), np.float32(intr[3]), np.float32(intr[4])
     k1, k2, p1, p2 = np.float32(dist[0]), np.float32(dist[1]), np.float32(dist[2]), np.float32(dist[3])
     k3, k4, k5, k6 = np.float32(dist[4]), np.float32(dist[5]), np.float32(dist[6]), np.float32(dist[7])
-    one, two = np.float32(1.0), np.float32(2.0)
+    one = np.float32(1.0)
     for j in range(nb_):  # vectorised projection
         X0, X1, X2 = Xf[0, j], Xf[1, j], Xf[2, j]
         iz = one / (r20 * X0 + r21 * X1 + r22 * X2 + t2)
         x = (r00 * X0 + r01 * X1 + r02 * X2 + t0) * iz
         y = (r10 * X0 + r11 * X1 + r12 * X2 + t1) * iz
-        r2 = x * x + y * y
-        radial = (one + r2 * (k1 + r2 * (k2 + r2 * k3))) / (one + r2 * (k4 + r2 * (k5 + r2 * k6)))
-        xd = x * radial + two * p1 * x * y + p2 * (r2 + two * x * x)
-        yd = y * radial + p1 * (r2 + two * y * y) + two * p2 * x * y
-        du = fx * xd + sk * yd + cx - puf[j] + bu
-        dv = fy * yd + cy - pvf[j] + bv
+        xd, yd = _distort(x, y, k1, k2, p1, p2, k3, k4, k5, k6, True, one)
+        u, v = _to_pixels(xd, yd, fx, fy, cx, cy, sk)
+        du = u - puf[j] + bu
+        dv = v - pvf[j] + bv
         arg[j] = -(du * du + dv * dv) * isp
 
 
@@ -916,12 +894,11 @@ def _gate_block(kp, n0, nb_, gate, intr, dist, pu, pv, pc, xs, ys, res, m):
             m[c, j] = 1.0 if ok & conv & fin else 0.0
             n_slow += ok & ~conv
         if n_slow > 0:
-            ify, ifx = 1.0 / intr[c, 1], 1.0 / intr[c, 0]
             for j in range(nb_):
                 ok = (abs(pu[c, j]) < inf) & (abs(pv[c, j]) < inf) & (abs(pc[j]) < inf) & (pc[j] >= gate)
                 if ok and not res[c, j] < tol2:
-                    yd = (pv[c, j] - intr[c, 3]) * ify
-                    xd = (pu[c, j] - intr[c, 2] - intr[c, 4] * yd) * ifx
+                    xd, yd = _from_pixels(pu[c, j], pv[c, j], intr[c, 0], intr[c, 1], intr[c, 2], intr[c, 3],
+                                          intr[c, 4])
                     xs[c, j], ys[c, j] = undistort1(xd, yd, dist[c, 0], dist[c, 1], dist[c, 2], dist[c, 3],
                                                     dist[c, 4], dist[c, 5], dist[c, 6], dist[c, 7])
                     m[c, j] = 1.0 if math.isfinite(xs[c, j]) and math.isfinite(ys[c, j]) else 0.0
@@ -971,13 +948,10 @@ def _residual_block(X, pu, pv, m, R, ts, intr, dist, n0, nb_, res_out):
             iz = 1.0 / (r20 * X0 + r21 * X1 + r22 * X2 + t2)
             x = (r00 * X0 + r01 * X1 + r02 * X2 + t0) * iz
             y = (r10 * X0 + r11 * X1 + r12 * X2 + t1) * iz
-            r2 = x * x + y * y
-            radial = (1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1.0 + r2 * (k4 + r2 * (k5 + r2 * k6)))
-            xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-            yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+            u, v = _to_pixels(*_distort(x, y, k1, k2, p1, p2, k3, k4, k5, k6), fx, fy, cx, cy, sk)
             ok = m[c, j] > 0
-            res_out[0, c, n0 + j] = np.float32(pu[c, j] - (fx * xd + sk * yd + cx)) if ok else np.float32(np.nan)
-            res_out[1, c, n0 + j] = np.float32(pv[c, j] - (fy * yd + cy)) if ok else np.float32(np.nan)
+            res_out[0, c, n0 + j] = np.float32(pu[c, j] - u) if ok else np.float32(np.nan)
+            res_out[1, c, n0 + j] = np.float32(pv[c, j] - v) if ok else np.float32(np.nan)
 
 
 @nb.njit(**_OPT)
