@@ -37,7 +37,7 @@ def write_figures(report: CalibrationReport, rig: Rig, out_dir: str | Path, obj:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from mvbench._atomic import atomic_path
+    from mvbench.io import atomic_path
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

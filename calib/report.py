@@ -85,7 +85,7 @@ class CalibrationReport:
 
     def save(self, path: str | Path) -> None:
         """Write the report as JSON, atomically."""
-        from mvbench._atomic import write_text
+        from mvbench.io import write_text
 
         write_text(path, json.dumps(self.to_dict(), indent=2) + "\n")
 

@@ -219,7 +219,7 @@ def render_board_videos(rig: Rig, board_spec, out_dir, n_frames: int = 120, seed
 
     Same arguments as :func:`render_board_images`. Returns camera name → video path.
     """
-    from mvbench._atomic import atomic_path
+    from mvbench.io import atomic_path
 
     board = parse_board(board_spec)
     out_dir = Path(out_dir)

@@ -35,7 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from distill.params import ParamLayout, decode_pose
-from mvbench._atomic import save_npz
+from mvbench.io import save_npz
 from mvbench.errors import InputError
 
 FORMAT_VERSION = 1

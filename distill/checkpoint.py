@@ -16,7 +16,7 @@ Keys of a checkpoint ``.npz``:
 | ``opt/i``  | leaf ``i`` of the optimiser state                                        |
 
 Arrays are stored at their exact dtype, so a resumed run continues bit-identically. A file is
-only ever complete: it is written to a temp file and renamed (``mvbench._atomic``); ``LATEST``
+only ever complete: it is written to a temp file and renamed (``mvbench.io``); ``LATEST``
 is updated after the rename and the pruning, and always names an existing file. A file damaged
 afterwards (a truncated copy, a full disk) is skipped by :func:`latest_checkpoint` with a warning.
 """
@@ -34,7 +34,7 @@ from typing import Callable
 
 import numpy as np
 
-from mvbench import _atomic
+from mvbench import io
 from mvbench.errors import InputError
 
 FORMAT_VERSION = 1
@@ -89,7 +89,7 @@ def save_checkpoint(path: str | os.PathLike, *, head, opt_state, step: int, conf
     arrays.update({f"head/{i}": a for i, a in enumerate(head_leaves)})
     arrays.update({f"opt/{i}": a for i, a in enumerate(opt_leaves)})
     path = Path(path)
-    _atomic.save_npz(path, **arrays)
+    io.save_npz(path, **arrays)
     return path
 
 
@@ -163,7 +163,7 @@ def save_run_checkpoint(run_dir: str | os.PathLike, keep: int | None = None, **k
         newer = [p for p in others if checkpoint_step(p) > kwargs["step"]]  # another history's: not ours
         for old in newer + older[: max(0, len(older) - (keep - 1))]:
             old.unlink(missing_ok=True)
-    _atomic.write_text(ckdir / "LATEST", path.name + "\n")
+    io.write_text(ckdir / "LATEST", path.name + "\n")
     return path
 
 

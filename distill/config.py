@@ -345,15 +345,10 @@ def load_config(path: str | os.PathLike) -> Config:
     Raises:
         InputError: missing or unparsable file, unknown section/key, wrong type or range.
     """
-    from mvbench.calibfiles._toml import load_toml
+    from mvbench.io import read_toml
 
     path = Path(path)
-    if not path.is_file():
-        raise InputError(path, "config file not found")
-    try:
-        data = load_toml(path)
-    except Exception as exc:  # noqa: BLE001
-        raise InputError(path, f"invalid TOML ({exc})") from None
+    data = read_toml(path, "config file")
     return config_from_dict(data, path=path, base_dir=str(path.parent.resolve()))
 
 
@@ -371,9 +366,9 @@ REMOVED_KEYS = {"loader": ("photometric_jitter",), "loss": ("kpt_w_body",)}
 def config_from_text(text: str, base_dir: str = "") -> Config:
     """Parse TOML text written by :func:`dump_config` (e.g. from a checkpoint); keys of
     :data:`REMOVED_KEYS` are dropped, so older checkpoints stay readable."""
-    from mvbench.calibfiles._toml import tomllib
+    from mvbench.io import parse_toml
 
-    data = tomllib.loads(text)
+    data = parse_toml(text)
     for sec, keys in REMOVED_KEYS.items():
         for k in keys:
             if isinstance(data.get(sec), dict):

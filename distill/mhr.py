@@ -55,7 +55,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from distill.body import _levels
-from mvbench._atomic import save_npz
+from mvbench.io import save_npz
 from mvbench.errors import InputError
 
 FORMAT = "mhr-npz"

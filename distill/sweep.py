@@ -26,7 +26,7 @@ import os
 from pathlib import Path
 from typing import Sequence
 
-from mvbench._atomic import write_text
+from mvbench.io import write_text
 from mvbench.errors import InputError
 
 #: The paper's trained-readout runs raise normals, depth and silhouette weights by about these factors.

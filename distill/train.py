@@ -24,7 +24,7 @@ import numpy as np
 
 from distill import checkpoint as ckpt
 from distill.config import Config, core_loss_config, dump_config
-from mvbench import _atomic
+from mvbench import io as mvio
 from mvbench.errors import InputError
 
 LOG_FIELDS = ("step", "split", "term", "value", "weight", "weighted", "percent")
@@ -60,8 +60,8 @@ class RunLog:
     def __init__(self, run_dir: Path, resume_step: int | None):
         self.csv_path, self.jsonl_path = run_dir / "log.csv", run_dir / "log.jsonl"
         if resume_step is None:
-            _atomic.write_text(self.csv_path, ",".join(LOG_FIELDS) + "\n")
-            _atomic.write_text(self.jsonl_path, "")
+            mvio.write_text(self.csv_path, ",".join(LOG_FIELDS) + "\n")
+            mvio.write_text(self.jsonl_path, "")
         else:
             self._truncate(resume_step)
 
@@ -74,8 +74,8 @@ class RunLog:
         keep_json = []
         if self.jsonl_path.is_file():
             keep_json = [ln for ln in self.jsonl_path.read_text().splitlines() if ln.strip() and json.loads(ln)["step"] <= step]
-        _atomic.write_text(self.csv_path, "\n".join(keep_csv) + "\n")
-        _atomic.write_text(self.jsonl_path, "".join(ln + "\n" for ln in keep_json))
+        mvio.write_text(self.csv_path, "\n".join(keep_csv) + "\n")
+        mvio.write_text(self.jsonl_path, "".join(ln + "\n" for ln in keep_json))
 
     def write(self, rows: list[dict]) -> None:
         with open(self.csv_path, "a", newline="") as fh:
@@ -289,7 +289,7 @@ def train(cfg: Config, run_dir: str | os.PathLike, *, steps: int | None = None, 
     run_dir.mkdir(parents=True, exist_ok=True)
     _remove_run_files(replaced)
     if start is None or changed:
-        _atomic.write_text(run_dir / "config.toml", dump_config(cfg))
+        mvio.write_text(run_dir / "config.toml", dump_config(cfg))
     log = RunLog(run_dir, None if start is None else step)
     rig_d, head, opt_state = place.replicate(rig), place.replicate(head), place.replicate(opt_state)
     val = loader.validation_batches(cfg.train.val_batches, o.batch_size)

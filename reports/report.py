@@ -19,7 +19,7 @@ import re
 from pathlib import Path
 from typing import Sequence
 
-from mvbench._atomic import write_text
+from mvbench.io import write_text
 from mvbench.errors import InputError
 from reports.losses import loss_composition, loss_table, read_train_log
 from reports.metrics_meta import ABLATION_METRICS, MAIN_ROWS, metric_meta

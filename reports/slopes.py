@@ -107,7 +107,7 @@ def _panel(ax, metric, subjects, b, m, baseline, model) -> None:
 
 def save_figure(fig, stem: str | os.PathLike) -> list[Path]:
     """Write ``stem.png`` (150 dpi) and ``stem.pdf`` atomically; return both paths."""
-    from mvbench._atomic import atomic_path
+    from mvbench.io import atomic_path
 
     out = []
     for ext, kw in (("png", {"dpi": 150}), ("pdf", {})):

@@ -39,11 +39,9 @@ def read_published(path: str | os.PathLike) -> pd.DataFrame:
     if not path.is_file():
         raise InputError(path, "published-values file not found")
     if path.suffix.lower() == ".toml":
-        from mvbench.calibfiles._toml import tomllib
-        try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
-        except tomllib.TOMLDecodeError as exc:
-            raise InputError(path, f"invalid TOML ({exc})") from None
+        from mvbench.io import read_toml
+
+        data = read_toml(path, "published-values file")
         entries = data.get("published")
         if not isinstance(entries, list):
             raise InputError(path, "expected [[published]] entries with model, metric, value")

@@ -11,7 +11,7 @@ import pytest
 import tomli_w
 
 from faults_util import cli, copy_tree, error_lines, evaluate_args, hashes, write_tiny_cohort
-from mvbench.calibfiles._toml import load_toml
+from mvbench.io import load_toml
 from mvbench.camera import Rig
 from mvbench.errors import InputError
 

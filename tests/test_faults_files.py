@@ -12,7 +12,7 @@ import pandas as pd
 import pytest
 
 from faults_util import cli, evaluate_args, one_camera_file, write_tiny_cohort
-from mvbench import _atomic
+from mvbench import io
 
 
 @contextlib.contextmanager
@@ -34,9 +34,9 @@ def test_worst_8_modes_follow_the_umask(tmp_path, mask, file_mode, dir_mode):
     from distill import checkpoint as ckpt
 
     with umask(mask):
-        assert _atomic.current_umask() == mask
-        _atomic.write_text(tmp_path / "a.txt", "x")
-        _atomic.save_npz(tmp_path / "b.npz", a=np.zeros(3))
+        assert io.current_umask() == mask
+        io.write_text(tmp_path / "a.txt", "x")
+        io.save_npz(tmp_path / "b.npz", a=np.zeros(3))
         ckpt.save_run_checkpoint(tmp_path / "run", head={"w": np.zeros(2)}, opt_state=None, step=1, config_text="",
                                  layout_json="{}", token_dim=1, hidden=1)
         cohort = write_tiny_cohort(tmp_path / "cohort")
@@ -78,7 +78,7 @@ def test_worst_9_cache_sees_a_change_with_the_same_size_and_mtime(tmp_path):
 
 
 def test_digest_memo_is_per_stat(tmp_path):
-    from mvbench._digest import file_digest
+    from mvbench.io import file_digest
 
     p = tmp_path / "f.bin"
     p.write_bytes(b"a" * 100)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from mvbench import InputError, KeypointSet, read_keypoints, write_keypoints
-from mvbench import _atomic, _packing
+from mvbench import _packing, io
 
 
 def _kp(T=50, J=308, seed=0, with_3d=True) -> KeypointSet:
@@ -125,7 +125,7 @@ def test_save_npz_deflates_only_the_named_members(tmp_path):
     mask = np.zeros((8, 400, 308), bool)
     mask[:, ::7] = True
     x = np.random.default_rng(0).normal(size=(100, 3))
-    _atomic.save_npz(tmp_path / "m.npz", compressed=False, deflate=("mask",), mask=mask, x=x)
+    io.save_npz(tmp_path / "m.npz", compressed=False, deflate=("mask",), mask=mask, x=x)
     with zipfile.ZipFile(tmp_path / "m.npz") as z:
         kinds = {i.filename: i.compress_type for i in z.infolist()}
     assert kinds == {"mask.npy": zipfile.ZIP_DEFLATED, "x.npy": zipfile.ZIP_STORED}

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from mvbench import Rig, load_cohort, read_keypoints
-from mvbench.calibfiles._toml import load_toml
+from mvbench.io import load_toml
 from mvbench.camera import Camera, project_camera_frame
 from mvbench.cli import main
 from mvbench.cohort import validate_cohort

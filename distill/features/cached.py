@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mvbench import _atomic
+from mvbench import io
 from mvbench.errors import InputError
 
 
@@ -30,7 +30,7 @@ def token_path(root: Path, recording, camera: str, ext: str = ".npz") -> Path:
 def write_tokens(root, recording, camera: str, frame_index: np.ndarray, tokens: np.ndarray) -> Path:
     """Write one camera's tokens in the cached schema (atomically)."""
     path = token_path(root, recording, camera)
-    _atomic.save_npz(path, tokens=np.asarray(tokens, np.float32), frame_index=np.asarray(frame_index, np.int64))
+    io.save_npz(path, tokens=np.asarray(tokens, np.float32), frame_index=np.asarray(frame_index, np.int64))
     return path
 
 

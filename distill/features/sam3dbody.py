@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mvbench import _atomic
+from mvbench import io
 from mvbench.errors import InputError
 
 
@@ -148,7 +148,7 @@ def write_cache(root, recording, camera, frame_index, tokens, base, bbox, K) -> 
             bas = np.concatenate([np.asarray(z["base_params"])[new], bas])
             box = np.concatenate([np.asarray(z["bbox"])[new], box])
     order = np.argsort(fi, kind="stable")
-    _atomic.save_npz(path, tokens=tok[order], frame_index=fi[order], base_params=bas[order], bbox=box[order],
+    io.save_npz(path, tokens=tok[order], frame_index=fi[order], base_params=bas[order], bbox=box[order],
                      cam_K=np.asarray(K, np.float32))
     return path
 

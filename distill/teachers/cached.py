@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from distill.teachers.base import LABEL_KEYS, TeacherLabel
-from mvbench import _atomic
+from mvbench import io
 from mvbench.errors import InputError
 
 
@@ -40,7 +40,7 @@ def label_path(root, recording, camera: str, frame_index: int) -> Path:
 def write_label(root, recording, camera: str, frame_index: int, label: TeacherLabel) -> Path:
     """Write one label file (atomically)."""
     path = label_path(root, recording, camera, frame_index)
-    _atomic.save_npz(path, **label.arrays())
+    io.save_npz(path, **label.arrays())
     return path
 
 
