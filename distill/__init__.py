@@ -37,10 +37,7 @@ from distill.losses import silhouette_loss as silhouette_loss
 from distill.params import ParamLayout as ParamLayout
 from distill.params import decode as decode
 from distill.params import encode as encode
-from distill.params import matrix_to_rot6d as matrix_to_rot6d
 from distill.params import rest_params as rest_params
-from distill.params import rot6d_to_matrix as rot6d_to_matrix
-from distill.params import sincos_to_matrix as sincos_to_matrix
 from distill.render import Raster as Raster
 from distill.render import rasterize as rasterize
 from distill.render import soft_silhouette as soft_silhouette

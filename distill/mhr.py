@@ -57,6 +57,7 @@ import numpy as np
 from distill.body import _levels
 from mvbench.io import save_npz
 from mvbench.errors import InputError
+from mvbench.rotations import euler_xyz_to_matrix, quat_to_matrix
 
 FORMAT = "mhr-npz"
 FORMAT_VERSION = 1
@@ -185,29 +186,6 @@ def load_asset(path: str | os.PathLike, dtype=jnp.float32, correctives: bool = T
         for k in ("corr_indices", "corr_weights", "corr_components"):
             z.pop(k, None)
     return make_asset(z, dtype=dtype, lod=int(z.get("lod", -1)))
-
-
-# ---- rotations ----------------------------------------------------------------------------------
-
-
-def euler_xyz_to_matrix(e):
-    """``[..., 3]`` (rx, ry, rz) → ``Rz(rz) Ry(ry) Rx(rx)`` ``[..., 3, 3]`` (MHR's / momentum's XYZ Euler)."""
-    c, s = jnp.cos(e), jnp.sin(e)
-    cx, cy, cz, sx, sy, sz = c[..., 0], c[..., 1], c[..., 2], s[..., 0], s[..., 1], s[..., 2]
-    rows = [jnp.stack([cy * cz, -cx * sz + sx * sy * cz, sx * sz + cx * sy * cz], -1),
-            jnp.stack([cy * sz, cx * cz + sx * sy * sz, -sx * cz + cx * sy * sz], -1),
-            jnp.stack([-sy, sx * cy, cx * cy], -1)]
-    return jnp.stack(rows, -2)
-
-
-def quat_to_matrix(q):
-    """``[..., 4]`` ``(x, y, z, w)`` (normalised here) → ``[..., 3, 3]``."""
-    q = q / jnp.sqrt(jnp.maximum(jnp.sum(q * q, -1, keepdims=True), 1e-30))
-    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    rows = [jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-            jnp.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-            jnp.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1)]
-    return jnp.stack(rows, -2)
 
 
 # ---- forward ------------------------------------------------------------------------------------

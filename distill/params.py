@@ -1,4 +1,4 @@
-"""The body parameter vector: named slices, and 6D / (sin, cos) rotation conversions.
+"""The body parameter vector: named slices, encoded and decoded (rotations: :mod:`mvbench.rotations`).
 
 Layout (MHR-like), in order: ``global_rot`` (6D, body → camera), ``body_pose`` (6D per ball joint,
 then ``(sin θ, cos θ)`` per hinge), ``shape`` (identity blendshape coefficients), ``scale``
@@ -16,8 +16,17 @@ import json
 import jax.numpy as jnp
 import numpy as np
 
+from mvbench.rotations import (
+    angle_axis_to_matrix,
+    angle_to_sincos,
+    matrix_to_rot6d,
+    matrix_to_rotvec,
+    rot6d_to_matrix,
+    rotvec_to_matrix,
+    sincos_to_matrix,
+)
+
 _NAMES = ("global_rot", "body_pose", "shape", "scale", "hands", "expression", "cam")
-_EPS = 1e-8
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,75 +78,6 @@ def split(layout: ParamLayout, params):
     return {n: params[..., layout.slice(n)] for n in _NAMES}
 
 
-# ---- rotations ------------------------------------------------------------------------------
-
-
-def _normalize(v, xp):
-    n2 = xp.sum(v * v, axis=-1, keepdims=True)
-    return v / xp.sqrt(xp.maximum(n2, _EPS))  # safe at zero: no NaN value or gradient
-
-
-def rot6d_to_matrix(x, xp=jnp):
-    """``[..., 6]`` → ``[..., 3, 3]`` rotation by Gram–Schmidt (columns b1, b2, b1×b2)."""
-    a1, a2 = x[..., :3], x[..., 3:6]
-    b1 = _normalize(a1, xp)
-    b2 = _normalize(a2 - xp.sum(b1 * a2, axis=-1, keepdims=True) * b1, xp)
-    b3 = xp.cross(b1, b2)
-    return xp.stack([b1, b2, b3], axis=-1)
-
-
-def matrix_to_rot6d(R, xp=jnp):
-    """``[..., 3, 3]`` → ``[..., 6]`` (first two columns)."""
-    return xp.concatenate([R[..., :, 0], R[..., :, 1]], axis=-1)
-
-
-def angle_to_sincos(a, xp=jnp):
-    """``[...]`` radians → ``[..., 2]`` (sin, cos)."""
-    return xp.stack([xp.sin(a), xp.cos(a)], axis=-1)
-
-
-def sincos_to_angle(sc, xp=jnp):
-    return xp.arctan2(sc[..., 0], sc[..., 1])
-
-
-def _skew(axis, xp):
-    z = xp.zeros_like(axis[..., 0])
-    x, y, w = axis[..., 0], axis[..., 1], axis[..., 2]
-    return xp.stack([xp.stack([z, -w, y], -1), xp.stack([w, z, -x], -1), xp.stack([-y, x, z], -1)], -2)
-
-
-def sincos_to_matrix(sc, axis, xp=jnp):
-    """Rotation about unit ``axis [..., 3]`` by the angle whose (sin, cos) is ``sc [..., 2]``.
-
-    ``sc`` is normalised first (safe at zero), so no ``atan2`` is needed: ``R = I + s K + (1 − c) K²``.
-    """
-    sc = _normalize(sc, xp)
-    Kx = _skew(axis, xp)
-    s, c = sc[..., 0, None, None], sc[..., 1, None, None]
-    return xp.eye(3, dtype=Kx.dtype) + s * Kx + (1 - c) * (Kx @ Kx)
-
-
-def angle_axis_to_matrix(angle, axis, xp=jnp):
-    """Rotation by ``angle [...]`` radians about unit ``axis [..., 3]``."""
-    return sincos_to_matrix(angle_to_sincos(angle, xp), axis, xp)
-
-
-def rotvec_to_matrix_np(rv) -> np.ndarray:
-    """``[..., 3]`` axis-angle → ``[..., 3, 3]`` (numpy, float64)."""
-    rv = np.asarray(rv, dtype=np.float64)
-    th = np.linalg.norm(rv, axis=-1)
-    axis = rv / np.maximum(th, 1e-300)[..., None]
-    return angle_axis_to_matrix(th, axis, xp=np)
-
-
-def matrix_to_rotvec_np(R) -> np.ndarray:
-    """``[..., 3, 3]`` → ``[..., 3]`` axis-angle (numpy; via scipy, robust near π)."""
-    from scipy.spatial.transform import Rotation
-
-    R = np.asarray(R, dtype=np.float64)
-    return Rotation.from_matrix(R.reshape(-1, 3, 3)).as_rotvec().reshape(R.shape[:-2] + (3,))
-
-
 # ---- encode / decode (numpy, for synthetic truth) -------------------------------------------
 
 
@@ -161,7 +101,7 @@ def encode(rig, root_R, root_t, joint_rotvec, log_scale, expression=None, shape=
     rv = np.asarray(joint_rotvec, dtype=np.float64)
     out = np.zeros(lead + (L.size,))
     out[..., L.slice("global_rot")] = matrix_to_rot6d(root_R, xp=np)
-    ball = matrix_to_rot6d(rotvec_to_matrix_np(rv[..., list(rig.ball_joints), :]), xp=np)
+    ball = matrix_to_rot6d(rotvec_to_matrix(rv[..., list(rig.ball_joints), :]), xp=np)
     axes = np.asarray(rig.hinge_axes, dtype=np.float64)
     hinge_angle = np.einsum("...jd,jd->...j", rv[..., list(rig.hinge_joints), :], axes[list(rig.hinge_joints)])
     body = np.concatenate([ball.reshape(lead + (-1,)), angle_to_sincos(hinge_angle, xp=np).reshape(lead + (-1,))], -1)
@@ -240,7 +180,7 @@ def decode(rig, params) -> dict:
     return {
         "root_R": np.stack([r[1] for r in recs]).reshape(lead + (3, 3)),
         "root_t": np.stack([r[2] for r in recs]).reshape(lead + (3,)),
-        "joint_rotvec": matrix_to_rotvec_np(local).reshape(lead + local.shape[1:2] + (3,)),
+        "joint_rotvec": matrix_to_rotvec(local).reshape(lead + local.shape[1:2] + (3,)),
         "log_scale": np.stack([r[3] for r in recs]).reshape(lead + (-1,)),
         "shape": p["shape"], "expression": p["expression"], "finger_angles": fingers,
     }

@@ -63,8 +63,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from distill.body import BodyOutput
-from distill.params import ParamLayout, rot6d_to_matrix
+from distill.params import ParamLayout
 from mvbench.errors import InputError
+from mvbench.rotations import matrix_to_euler_zyx, rot6d_to_matrix, safe_atan2
 
 LAYOUT = ParamLayout(n_ball=23, n_hinge=58, n_shape=45, n_scale=28, n_hand=54, n_expr=72, n_body_extra=6)
 N_POSE = 519
@@ -95,11 +96,6 @@ def _hand_tables():
 HAND_CONT_3, HAND_CONT_1, HAND_MP_3, HAND_MP_1 = _hand_tables()
 
 
-def _safe_atan2(y, x):
-    ok = (x * x + y * y) > 0
-    return jnp.where(ok, jnp.arctan2(y, jnp.where(ok, x, 1.0)), 0.0)
-
-
 def _l2n(v):
     return v / jnp.sqrt(jnp.maximum(jnp.sum(v * v, -1, keepdims=True), 1e-24))
 
@@ -112,17 +108,10 @@ def xyz_from_6d(c):
     m = jnp.stack([x, y, z], -1)
     sy = jnp.sqrt(m[..., 0, 0] ** 2 + m[..., 1, 0] ** 2 + 1e-30)
     singular = sy < 1e-6
-    ex = jnp.where(singular, _safe_atan2(-m[..., 1, 2], m[..., 1, 1]), _safe_atan2(m[..., 2, 1], m[..., 2, 2]))
-    ey = _safe_atan2(-m[..., 2, 0], sy)
-    ez = jnp.where(singular, 0.0, _safe_atan2(m[..., 1, 0], m[..., 0, 0]))
+    ex = jnp.where(singular, safe_atan2(-m[..., 1, 2], m[..., 1, 1]), safe_atan2(m[..., 2, 1], m[..., 2, 2]))
+    ey = safe_atan2(-m[..., 2, 0], sy)
+    ez = jnp.where(singular, 0.0, safe_atan2(m[..., 1, 0], m[..., 0, 0]))
     return jnp.stack([ex, ey, ez], -1)
-
-
-def zyx_from_matrix(R):
-    """Intrinsic ZYX Euler angles ``(θz, θy, θx)`` of ``R = Rz Ry Rx`` (``roma.rotmat_to_euler("ZYX")``)."""
-    sy = jnp.sqrt(R[..., 0, 0] ** 2 + R[..., 1, 0] ** 2 + 1e-30)
-    return jnp.stack([_safe_atan2(R[..., 1, 0], R[..., 0, 0]), _safe_atan2(-R[..., 2, 0], sy),
-                      _safe_atan2(R[..., 2, 1], R[..., 2, 2])], -1)
 
 
 def body_cont_to_params(cont):
@@ -131,7 +120,7 @@ def body_cont_to_params(cont):
     e3 = xyz_from_6d(cont[:n3].reshape(-1, 6)).reshape(-1)
     sc = cont[n3:n3 + 2 * len(BODY_1DOF)].reshape(-1, 2)
     out = jnp.zeros(133, cont.dtype)
-    out = out.at[BODY_3DOF.reshape(-1)].set(e3).at[BODY_1DOF].set(_safe_atan2(sc[:, 0], sc[:, 1]))
+    out = out.at[BODY_3DOF.reshape(-1)].set(e3).at[BODY_1DOF].set(safe_atan2(sc[:, 0], sc[:, 1]))
     out = out.at[BODY_TRANS].set(cont[n3 + 2 * len(BODY_1DOF):])
     return out.at[BODY_HAND].set(0.0).at[130:].set(0.0)
 
@@ -140,7 +129,7 @@ def hand_cont_to_params(cont):
     """``[54]`` hand cont → ``[27]`` hand joint angles (``compact_cont_to_model_params_hand``)."""
     e3 = xyz_from_6d(cont[HAND_CONT_3].reshape(-1, 6)).reshape(-1)
     sc = cont[HAND_CONT_1].reshape(-1, 2)
-    return jnp.zeros(27, cont.dtype).at[HAND_MP_3].set(e3).at[HAND_MP_1].set(_safe_atan2(sc[:, 0], sc[:, 1]))
+    return jnp.zeros(27, cont.dtype).at[HAND_MP_3].set(e3).at[HAND_MP_1].set(safe_atan2(sc[:, 0], sc[:, 1]))
 
 
 @dataclasses.dataclass
@@ -192,7 +181,7 @@ class MHRBody(eqx.Module):
         L = self.layout
         R = rot6d_to_matrix(params[L.slice("global_rot")])
         body = body_cont_to_params(params[L.slice("body_pose")])
-        pose = jnp.concatenate([jnp.zeros(3, params.dtype), zyx_from_matrix(R), body[:130]])
+        pose = jnp.concatenate([jnp.zeros(3, params.dtype), matrix_to_euler_zyx(R), body[:130]])
         hands = params[L.slice("hands")].reshape(2, -1)
         for side, idx in ((0, self.hand_left), (1, self.hand_right)):
             hc = self.hand_pose_mean + hands[side] @ self.hand_pose_comps

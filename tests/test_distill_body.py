@@ -14,6 +14,7 @@ from distill.crop import CropCamera
 from distill.rig_infant import adult_rig, infant_rig
 from mvbench import skeleton as sk
 from mvbench.camera import project_camera_frame
+from mvbench.rotations import rotvec_to_matrix
 
 
 @pytest.fixture(scope="module")
@@ -42,9 +43,9 @@ def test_forward_reproduces_skeleton_keypoints(rig64):
         fwd = jax.jit(body.forward)
         for _ in range(3):
             rv, ls, ex = random_truth(rng)
-            R_w = P.rotvec_to_matrix_np(rng.normal(size=3))
+            R_w = rotvec_to_matrix(rng.normal(size=3))
             t_w = rng.normal(size=3) * 100
-            R_wc, t_wc = P.rotvec_to_matrix_np(rng.normal(size=3) * 0.3), np.array([20.0, -50.0, 1500.0])
+            R_wc, t_wc = rotvec_to_matrix(rng.normal(size=3) * 0.3), np.array([20.0, -50.0, 1500.0])
             pose = sk.BodyPose(R_w[None], t_w[None], rv[None], ls, ex[None])
             kp_cam = pose.keypoints()[0] @ R_wc.T + t_wc
             pos, _ = pose.joints()
@@ -55,8 +56,8 @@ def test_forward_reproduces_skeleton_keypoints(rig64):
             # decode inverts encode
             d = P.decode(rig64, p)
             np.testing.assert_allclose(d["log_scale"], ls, atol=1e-10)
-            np.testing.assert_allclose(P.rotvec_to_matrix_np(d["joint_rotvec"][1:]),
-                                       P.rotvec_to_matrix_np(rv[1:]), atol=1e-9)
+            np.testing.assert_allclose(rotvec_to_matrix(d["joint_rotvec"][1:]),
+                                       rotvec_to_matrix(rv[1:]), atol=1e-9)
 
 
 def test_zero_pose_is_rest_skeleton_and_mesh(rig64):
@@ -99,7 +100,7 @@ def test_one_bone_skinning_is_rigid(rig64):
         rv = np.zeros((sk.N_JOINTS, 3))
         rv[el] = sk.HINGE_AXES[el] * 1.1
         rv[sk.JOINT_INDEX["left_shoulder"]] = [0.3, -0.2, 0.5]
-        R_g = P.rotvec_to_matrix_np([0.1, 0.7, -0.2])
+        R_g = rotvec_to_matrix([0.1, 0.7, -0.2])
         out = body.forward(rig64, jnp.asarray(P.encode(rig64, R_g, np.array([5, 6, 900.0]), rv, np.zeros(11))))
         v = np.asarray(out.vertices)[rigid]
         v_rest = np.asarray(rig64.template)[rigid]
@@ -151,19 +152,6 @@ def test_rig_round_trip_and_lod1_sizes(tmp_path):
     np.savez(tmp_path / "bad.npz", template=np.zeros((3, 3)))
     with pytest.raises(InputError):
         body.load_rig(tmp_path / "bad.npz")
-
-
-def test_rot6d_and_sincos_round_trip():
-    rng = np.random.default_rng(1)
-    R = P.rotvec_to_matrix_np(rng.normal(size=(20, 3)))
-    np.testing.assert_allclose(np.asarray(P.rot6d_to_matrix(P.matrix_to_rot6d(R, np), np)), R, atol=1e-12)
-    a = rng.uniform(-3, 3, 20)
-    axis = rng.normal(size=(20, 3))
-    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
-    np.testing.assert_allclose(P.sincos_to_matrix(5.0 * P.angle_to_sincos(a, np), axis, np),
-                               P.rotvec_to_matrix_np(axis * a[:, None]), atol=1e-12)
-    g = jax.grad(lambda x: P.rot6d_to_matrix(x).sum())(jnp.zeros(6))
-    assert bool(jnp.all(jnp.isfinite(g)))
 
 
 def test_crop_camera_matches_resampling_geometry():

@@ -127,12 +127,6 @@ def test_body_cont_to_model_params():
     np.testing.assert_allclose(np.asarray(s3d.body_cont_to_params(jnp.asarray(s3d.zero_pose_init()[6:266]))), 0, atol=1e-6)
 
 
-def test_global_rotation_zyx():
-    R = Rotation.from_rotvec([0.3, -0.8, 1.1]).as_matrix()
-    a = np.asarray(s3d.zyx_from_matrix(jnp.asarray(R)))
-    np.testing.assert_allclose(Rotation.from_euler("ZYX", a).as_matrix(), R, atol=1e-6)
-
-
 def test_camera_head_matches_the_full_image_formula():
     """SAM 3D Body's perspective_projection in full-image terms equals the crop-camera resolution."""
     from distill.crop import CropCamera
