@@ -46,3 +46,15 @@ def test_error_summary_matches_numpy_and_handles_empty():
     s = error_summary_mm(e)
     assert s == {"median_mm": 50.0, "mean_mm": 50.0, "p95_mm": pytest.approx(95.0)}
     assert all(np.isnan(v) for v in error_summary_mm(np.array([np.nan])).values())
+
+
+def test_worst_camera_and_worst_over_sessions():
+    from mvbench.evaluate import worst_camera, worst_of
+
+    err = {"focal_rel": np.array([0.001, 0.004, 0.002]), "rotation_deg": np.array([0.3, 0.1, 0.2]),
+           "centre_mm": np.array([1.0, 2.5, 0.5]), "scale": np.float64(1.0)}
+    w = worst_camera(err, 0.27)
+    assert w == {"rms_px": 0.27, "focal_pct": pytest.approx(0.4), "rotation_deg": 0.3, "centre_mm": 2.5}
+    rows = [w, {"rms_px": 0.31, "focal_pct": 0.1, "rotation_deg": 0.5, "centre_mm": 1.0, "session": "x"}]
+    assert worst_of(rows, ("rms_px", "focal_pct", "rotation_deg", "centre_mm")) == pytest.approx(
+        {"rms_px": 0.31, "focal_pct": 0.4, "rotation_deg": 0.5, "centre_mm": 2.5})

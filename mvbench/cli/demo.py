@@ -103,13 +103,13 @@ def _synth(plan: DemoPlan, cohort: Path, console) -> dict:
 
 
 def _calibrate(cohort: Path, console) -> dict:
-    import numpy as np
     from rich.progress import Progress
 
     from calib import calibrate
     from calib.compare import compare_rigs
     from mvbench.camera import Rig
     from mvbench.cohort import load_cohort
+    from mvbench.evaluate.accuracy import worst_camera, worst_of
 
     sessions = [s for s in load_cohort(cohort).sessions if s.role == "heldout"]
     rows = []
@@ -121,12 +121,9 @@ def _calibrate(cohort: Path, console) -> dict:
             truth = Rig.load(s.path / "calibration_true.toml")
             err = compare_rigs(rig, truth)
             rig.save(s.calibration_path)
-            rows.append(dict(session=f"{s.subject}/{s.name}", rms_px=float(rig.metadata["error"]),
-                             focal_pct=100 * float(np.max(err["focal_rel"])),
-                             rotation_deg=float(np.max(err["rotation_deg"])),
-                             centre_mm=float(np.max(err["centre_mm"]))))
+            rows.append(dict(session=f"{s.subject}/{s.name}", **worst_camera(err, rig.metadata["error"])))
             progress.advance(task)
-    worst = {k: max(r[k] for r in rows) for k in ("rms_px", "focal_pct", "rotation_deg", "centre_mm")}
+    worst = worst_of(rows, ("rms_px", "focal_pct", "rotation_deg", "centre_mm"))
     console.print(f"   {len(rows)} sessions; worst camera: RMS {worst['rms_px']:.2f} px, focal {worst['focal_pct']:.3f} %, "
                   f"rotation {worst['rotation_deg']:.3f}°, centre {worst['centre_mm']:.2f} mm (vs the true rig)")
     return {"sessions": rows, "worst": worst}

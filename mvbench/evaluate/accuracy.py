@@ -1,4 +1,5 @@
-"""A triangulated reference against the ground truth of a synthetic cohort (the demo's step 3).
+"""A calibration and a triangulated reference against the ground truth of a synthetic cohort (the
+demo's steps 2 and 3).
 
 The calibrated rig lives in its own world frame (a board pose fixes it), so the reference is first
 moved onto the true world by the similarity that best maps the calibrated camera centres onto the
@@ -6,6 +7,8 @@ true ones; the errors are then plain 3D distances, mm.
 """
 
 from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 from jaxtyping import Float, Int
@@ -55,3 +58,24 @@ def error_summary_mm(errors: Float[np.ndarray, " n"]) -> dict[str, float]:
     if e.size == 0:
         return {"median_mm": float("nan"), "mean_mm": float("nan"), "p95_mm": float("nan")}
     return {"median_mm": float(np.median(e)), "mean_mm": float(np.mean(e)), "p95_mm": float(np.percentile(e, 95))}
+
+
+def worst_camera(errors: Mapping[str, Float[np.ndarray, " cams"]], rms_px: float) -> dict[str, float]:
+    """The worst camera of a rig's per-camera errors against the true rig.
+
+    Args:
+        errors: ``focal_rel``, ``rotation_deg`` and ``centre_mm`` per camera (what
+            ``calib.compare.compare_rigs`` returns; other keys ignored).
+        rms_px: the calibration's reprojection RMS, px (passed through).
+
+    Returns:
+        ``rms_px``, ``focal_pct`` (100 × the largest relative focal error), ``rotation_deg`` and
+        ``centre_mm`` (largest over cameras).
+    """
+    return {"rms_px": float(rms_px), "focal_pct": 100 * float(np.max(errors["focal_rel"])),
+            "rotation_deg": float(np.max(errors["rotation_deg"])), "centre_mm": float(np.max(errors["centre_mm"]))}
+
+
+def worst_of(rows: Sequence[Mapping[str, float]], keys: Sequence[str]) -> dict[str, float]:
+    """Per key, the largest value over ``rows`` (e.g. the worst camera over sessions)."""
+    return {k: max(float(r[k]) for r in rows) for k in keys}
