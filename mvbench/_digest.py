@@ -1,46 +1,140 @@
-"""Content digests of input files for the result caches.
+"""Content digests of input files for the result caches, hashed once and then trusted by ``stat``.
 
 Size and mtime alone are not enough: a tool that rewrites a file in place within the same second
 (or restores its mtime, as ``rsync -t`` and ``cp -p`` do) leaves both unchanged while the content
-differs, and a cache keyed on them serves a stale result. The digest adds a BLAKE2b hash of the
-bytes (the whole file up to :data:`FULL_HASH_BYTES`, else its first and last :data:`EDGE_BYTES`),
-memoised per process for an unchanged ``stat`` so a run hashes each file once.
+differs, and a cache keyed on them serves a stale result. So the digest is a 128-bit XXH3 hash of
+the bytes (the whole file up to :data:`FULL_HASH_BYTES`, else its first and last
+:data:`EDGE_BYTES`; XXH3 runs at ~25 GB/s here against ~1 GB/s for BLAKE2b, and a change detector
+needs no cryptographic hash).
+
+Hashing every input on every run would cost more than reading the scored frames, so a hash is
+reused while the file's *stat stamp* is unchanged: size, mtime_ns, ctime_ns, inode and device.
+ctime cannot be set from user space — any write, ``utime`` or rename sets it to the present — so a
+rewrite with the size and mtime restored still changes the stamp. The one gap is the timestamp
+granularity (a coarse kernel clock tick, up to seconds on some network filesystems): a file changed
+again within the same tick as the hash was taken keeps its stamp. As git does for its index
+("racily clean" entries), a hash taken less than :data:`RACY_NS` after the file's last change is not
+trusted by stamp and is taken again next time.
+
+The hashes live in a per-process memo and, inside :func:`digest_store` (the evaluation uses its
+cache folder), in small JSON files ``STORE/<dir hash>.json``, one per input folder, so a new process
+stats the files instead of reading them. An unreadable store entry is simply rehashed.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import json
+import mmap
 import os
+import time
 from pathlib import Path
+from typing import Iterator
 
 FULL_HASH_BYTES = 256 * 2**20
 EDGE_BYTES = 8 * 2**20
-_CHUNK = 2**20
-_MEMO: dict = {}
+RACY_NS = 3 * 10**9  # a hash taken this soon after the file's last change is not trusted by stamp
+_MEMO: dict = {}  # (path, stamp) -> (digest, trusted)
+_STORE: dict = {"root": None, "dirs": {}, "dirty": set()}
+
+
+def _stamp(st: os.stat_result) -> tuple[int, int, int, int, int]:
+    return (st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino, st.st_dev)
+
+
+def _hash(path: Path, size: int) -> str:
+    import xxhash
+
+    h = xxhash.xxh3_128()
+    with open(path, "rb") as fh:
+        if size == 0:
+            pass
+        elif size <= FULL_HASH_BYTES:
+            with mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:  # no copy of the bytes
+                h.update(mm)
+        else:
+            h.update(fh.read(EDGE_BYTES))
+            fh.seek(size - EDGE_BYTES)
+            h.update(fh.read(EDGE_BYTES))
+    return "xxh3:" + h.hexdigest()
+
+
+def _store_dir(directory: Path) -> dict | None:
+    """The stored ``{file name: [*stamp, digest]}`` of ``directory`` (``None`` outside a store)."""
+    root = _STORE["root"]
+    if root is None:
+        return None
+    key = str(directory)
+    entries = _STORE["dirs"].get(key)
+    if entries is None:
+        entries = {}
+        try:
+            data = json.loads(_store_file(root, key).read_text(encoding="utf-8"))
+            if data.get("dir") == key:
+                entries = {str(k): list(v) for k, v in data["files"].items()}
+        except (OSError, ValueError, KeyError, TypeError, AttributeError):
+            pass  # no or unreadable store: every file is hashed
+        _STORE["dirs"][key] = entries
+    return entries
+
+
+def _store_file(root: Path, key: str) -> Path:
+    return root / f"{hashlib.sha1(key.encode()).hexdigest()[:20]}.json"
 
 
 def file_digest(path: str | os.PathLike) -> str:
-    """``"size:mtime_ns:blake2b"`` of a file, or ``"missing"``."""
+    """``"size:xxh3:hash"`` of a file's bytes, or ``"missing"``; hashed only when its stat stamp
+    changed since a trusted hash (see the module docstring)."""
     path = Path(path)
     try:
         st = path.stat()
     except (FileNotFoundError, NotADirectoryError):
         return "missing"
-    memo_key = (str(path), st.st_size, st.st_mtime_ns, st.st_ino, st.st_ctime_ns)
+    stamp = _stamp(st)
+    memo_key = (str(path), stamp)
     hit = _MEMO.get(memo_key)
-    if hit is not None:
-        return hit
-    h = hashlib.blake2b(digest_size=16)
-    with open(path, "rb") as fh:
-        if st.st_size <= FULL_HASH_BYTES:
-            for block in iter(lambda: fh.read(_CHUNK), b""):
-                h.update(block)
-        else:
-            h.update(fh.read(EDGE_BYTES))
-            fh.seek(st.st_size - EDGE_BYTES)
-            h.update(fh.read(EDGE_BYTES))
-    digest = f"{st.st_size}:{st.st_mtime_ns}:{h.hexdigest()}"
+    if hit is not None and hit[1]:
+        return hit[0]
+    stored = _store_dir(path.parent)
+    entry = stored.get(path.name) if stored is not None else None
+    if entry is not None and len(entry) == 6 and tuple(entry[:5]) == stamp:
+        digest = str(entry[5])
+        trusted = True
+    else:
+        hashed_at = time.time_ns()
+        digest = f"{st.st_size}:{_hash(path, st.st_size)}"
+        trusted = hashed_at - max(st.st_mtime_ns, st.st_ctime_ns) >= RACY_NS
+        if stored is not None:
+            if trusted:
+                stored[path.name] = [*stamp, digest]
+            else:
+                stored.pop(path.name, None)
+            _STORE["dirty"].add(str(path.parent))
     if len(_MEMO) > 100_000:
         _MEMO.clear()
-    _MEMO[memo_key] = digest
+    _MEMO[memo_key] = (digest, trusted)
     return digest
+
+
+@contextlib.contextmanager
+def digest_store(root: str | os.PathLike | None) -> Iterator[None]:
+    """Keep the trusted hashes taken inside the block in ``root`` (a cache folder; ``None``: only
+    the per-process memo), read from there on the next run. Written atomically on exit."""
+    from mvbench import _atomic
+
+    previous = dict(_STORE)
+    _STORE.update(root=None if root is None else Path(root), dirs={}, dirty=set())
+    try:
+        yield
+    finally:
+        root_now, dirs, dirty = _STORE["root"], _STORE["dirs"], _STORE["dirty"]
+        _STORE.clear()
+        _STORE.update(previous)
+        if root_now is not None:
+            for key in sorted(dirty):
+                try:
+                    _atomic.write_text(_store_file(root_now, key),
+                                       json.dumps({"dir": key, "files": dirs.get(key, {})}, sort_keys=True))
+                except OSError:
+                    pass  # a store that cannot be written only means hashing again next run

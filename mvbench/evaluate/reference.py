@@ -2,7 +2,7 @@
 at the sampled frames (DESIGN §6), cached on disk.
 
 Cache: ``CACHE/reference/<subject>__<session>__<recording>.npz`` holding the arrays and a key — a
-hash of the reference files' sizes, mtimes and contents, the calibration file's bytes and the parameters.
+hash of the reference files' contents (:mod:`mvbench._digest`), the calibration file's bytes and the parameters.
 A file whose key does not match is recomputed, so a changed input is never served stale.
 """
 
@@ -92,11 +92,11 @@ def cache_path(cache_dir: Path, recording) -> Path:
 
 
 def _file_stamp(path: Path) -> str:
-    return file_digest(path)  # size, mtime and a content hash (mvbench._digest)
+    return file_digest(path)  # size and content hash, trusted by stat stamp (mvbench._digest)
 
 
 def reference_key(recording, params: ReferenceParams) -> str:
-    """Hash of the inputs' sizes, mtimes and content digests, the calibration bytes and the parameters."""
+    """Hash of the inputs' content digests, the calibration bytes and the parameters."""
     session = recording.session
     h = hashlib.sha1()
     try:

@@ -159,6 +159,13 @@ def evaluate_recording(rec, models: list, config: EvalConfig, same_view: bool,
         sources: already-built sources by label (in-process runs); without it each spec is
             resolved here, once per process (how Dask workers get them).
     """
+    from mvbench._digest import digest_store
+
+    with digest_store(None if config.cache_dir is None else Path(config.cache_dir) / "digests"):
+        return _evaluate_recording(rec, models, config, same_view, sources)
+
+
+def _evaluate_recording(rec, models: list, config: EvalConfig, same_view: bool, sources: dict | None) -> RecordingOutcome:
     s = rec.session
     out = RecordingOutcome(s.subject, s.name, rec.name, {}, [])
     sources = [((sources or {}).get(m.label) or _resolve_cached(m), str(m.spec)) for m in models]

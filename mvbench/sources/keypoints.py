@@ -37,7 +37,7 @@ class KeypointsSource:
         return recording.load(self.source, camera, frames=np.asarray(frame_index))
 
     def fingerprint(self, recording) -> str:
-        """Sizes, mtimes and content digests of this source's files for ``recording``."""
+        """Content digests of this source's files for ``recording`` (:func:`mvbench._digest.file_digest`)."""
         from mvbench._digest import file_digest
 
         d = recording.path / "keypoints" / self.source
