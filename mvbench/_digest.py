@@ -28,6 +28,7 @@ import hashlib
 import json
 import mmap
 import os
+import threading
 import time
 from pathlib import Path
 from typing import Iterator
@@ -36,7 +37,14 @@ FULL_HASH_BYTES = 256 * 2**20
 EDGE_BYTES = 8 * 2**20
 RACY_NS = 3 * 10**9  # a hash taken this soon after the file's last change is not trusted by stamp
 _MEMO: dict = {}  # (path, stamp) -> (digest, trusted)
-_STORE: dict = {"root": None, "dirs": {}, "dirty": set()}
+_LOCAL = threading.local()  # the active store, per thread (recordings may be evaluated in threads)
+
+
+def _active() -> dict:
+    state = getattr(_LOCAL, "store", None)
+    if state is None:
+        state = _LOCAL.store = {"root": None, "dirs": {}, "dirty": set()}
+    return state
 
 
 def _stamp(st: os.stat_result) -> tuple[int, int, int, int, int]:
@@ -62,11 +70,12 @@ def _hash(path: Path, size: int) -> str:
 
 def _store_dir(directory: Path) -> dict | None:
     """The stored ``{file name: [*stamp, digest]}`` of ``directory`` (``None`` outside a store)."""
-    root = _STORE["root"]
+    state = _active()
+    root = state["root"]
     if root is None:
         return None
     key = str(directory)
-    entries = _STORE["dirs"].get(key)
+    entries = state["dirs"].get(key)
     if entries is None:
         entries = {}
         try:
@@ -75,7 +84,7 @@ def _store_dir(directory: Path) -> dict | None:
                 entries = {str(k): list(v) for k, v in data["files"].items()}
         except (OSError, ValueError, KeyError, TypeError, AttributeError):
             pass  # no or unreadable store: every file is hashed
-        _STORE["dirs"][key] = entries
+        state["dirs"][key] = entries
     return entries
 
 
@@ -110,7 +119,7 @@ def file_digest(path: str | os.PathLike) -> str:
                 stored[path.name] = [*stamp, digest]
             else:
                 stored.pop(path.name, None)
-            _STORE["dirty"].add(str(path.parent))
+            _active()["dirty"].add(str(path.parent))
     if len(_MEMO) > 100_000:
         _MEMO.clear()
     _MEMO[memo_key] = (digest, trusted)
@@ -123,14 +132,13 @@ def digest_store(root: str | os.PathLike | None) -> Iterator[None]:
     the per-process memo), read from there on the next run. Written atomically on exit."""
     from mvbench import _atomic
 
-    previous = dict(_STORE)
-    _STORE.update(root=None if root is None else Path(root), dirs={}, dirty=set())
+    previous = _active()
+    state = _LOCAL.store = {"root": None if root is None else Path(root), "dirs": {}, "dirty": set()}
     try:
         yield
     finally:
-        root_now, dirs, dirty = _STORE["root"], _STORE["dirs"], _STORE["dirty"]
-        _STORE.clear()
-        _STORE.update(previous)
+        _LOCAL.store = previous
+        root_now, dirs, dirty = state["root"], state["dirs"], state["dirty"]
         if root_now is not None:
             for key in sorted(dirty):
                 try:

@@ -9,6 +9,7 @@ Compressed members (``np.savez_compressed``) cannot be sliced and are decoded wh
 from __future__ import annotations
 
 import mmap
+import re
 import struct
 import zipfile
 from pathlib import Path
@@ -63,8 +64,7 @@ class NpzMembers:
         version = np.lib.format.read_magic(f)
         if version not in ((1, 0), (2, 0)):
             return None
-        header = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
-        shape, fortran, dtype = header(f)
+        shape, fortran, dtype = _read_header(f, version)
         if dtype.hasobject:
             raise ValueError(f"member {name} holds Python objects (not allowed)")
         offset = f.tell()
@@ -91,6 +91,27 @@ class NpzMembers:
         if rows is None or a.ndim == 0:
             return np.array(a)
         return np.asarray(a[rows])
+
+# the header np.save writes (numpy's own reader parses it with ast.literal_eval, ~0.2 ms a member)
+_HEADER = re.compile(r"\{'descr': '([<>|=]?[a-zA-Z]\d*)', 'fortran_order': (True|False), "
+                     r"'shape': \(((?:\d+, ?)*\d*)\), \} *\n")
+
+
+def _read_header(f, version: tuple[int, int]) -> tuple[tuple[int, ...], bool, np.dtype]:
+    """``(shape, fortran_order, dtype)`` of the ``.npy`` header at ``f``'s position (after the magic);
+    the standard form is matched directly, anything else goes to numpy's parser."""
+    pos = f.tell()
+    size = struct.unpack("<H" if version == (1, 0) else "<I", f.read(2 if version == (1, 0) else 4))[0]
+    text = f.read(size)
+    m = _HEADER.fullmatch(text.decode("latin1"))
+    if m is not None:
+        dtype = np.dtype(m.group(1))
+        if dtype.names is None and dtype.subdtype is None:
+            return tuple(int(d) for d in m.group(3).replace(" ", "").split(",") if d), m.group(2) == "True", dtype
+    f.seek(pos)
+    reader = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+    return reader(f)
+
 
 def rows_of(frame_index: np.ndarray, frames=None, stride: int | None = None) -> np.ndarray | None:
     """Positions in ``frame_index`` (``[T]``) of the frames listed in ``frames`` and on ``stride``

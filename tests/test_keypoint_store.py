@@ -132,3 +132,20 @@ def test_save_npz_deflates_only_the_named_members(tmp_path):
     with np.load(tmp_path / "m.npz") as z:
         assert np.array_equal(z["mask"], mask) and np.array_equal(z["x"], x)
     assert (tmp_path / "m.npz").stat().st_size < mask.nbytes / 10
+
+
+def test_member_headers_of_every_kind_read_as_numpy_reads_them(tmp_path):
+    """The fast path for np.save's standard header and numpy's parser for the rest give the same arrays."""
+    from mvbench._npz import NpzMembers
+
+    arrays = dict(f4=np.arange(12, dtype="<f4").reshape(3, 4), fortran=np.asfortranarray(np.ones((2, 3))),
+                  text=np.array("goliath308"), empty=np.zeros((0, 3), np.int16), big_endian=np.array(5, dtype=">i8"),
+                  scalar=np.float64(2.5), raw=np.array([b"ab", b"c"]), record=np.zeros(3, dtype=[("x", "<f4")]),
+                  sub=np.zeros(2, dtype=("<f4", (2,))), u1=np.arange(3, dtype=np.uint8))
+    p = tmp_path / "x.npz"
+    np.savez(p, **arrays)
+    with np.load(p) as ref, NpzMembers(p) as z:
+        for name in arrays:
+            got, want = z.read(name), ref[name]
+            assert got.dtype == want.dtype and got.shape == want.shape, name
+            assert got.flags.f_contiguous == want.flags.f_contiguous and np.array_equal(got, want), name

@@ -111,8 +111,14 @@ def pck_sums(pred2d: np.ndarray, pred_layout: str, ref2d: np.ndarray, ref_layout
     col = np.full(len(ref_lay), -1)
     col[dst] = np.arange(dst.size)  # reference joint → its column in the counts
     radii = sorted({int(m[3:].split("_")[0]) for m in PCK_METRICS})
-    hits, counted = pck_counts(pred2d[..., src, :], ref2d[..., dst, :], [float(r) for r in radii],
-                               conf_gate=params.ref_conf_gate)
+    if _same_points(pred2d, ref2d, src, dst):  # the reference source scored as a model: every counted point hits
+        ref = np.asarray(ref2d, dtype=np.float64)  # the gate compared in float64, as pck_counts does
+        counted = (np.isfinite(ref[..., :2]).all(-1) & (ref[..., 2] >= params.ref_conf_gate)).reshape(-1, ref.shape[-2])
+        counted = np.count_nonzero(counted, axis=0).astype(np.int64)
+        hits = np.repeat(counted[None], len(radii), axis=0)
+    else:
+        hits, counted = pck_counts(pred2d[..., src, :2], ref2d[..., dst, :], [float(r) for r in radii],
+                                   conf_gate=params.ref_conf_gate)
     out = {}
     for m in PCK_METRICS:
         r, group = int(m[3:].split("_")[0]), m.split("_")[1]
@@ -121,6 +127,16 @@ def pck_sums(pred2d: np.ndarray, pred_layout: str, ref2d: np.ndarray, ref_layout
         n = int(counted[cols].sum())
         out[m] = _pair(float(hits[radii.index(r), cols].sum() / n), n) if n else (0.0, 0)
     return out
+
+
+def _same_points(pred2d: np.ndarray, ref2d: np.ndarray, src: np.ndarray, dst: np.ndarray) -> bool:
+    """Whether the prediction's pixels are the reference's own at every joint (same joints in the
+    same order, equal or both NaN): then every distance is 0 (the radii are positive)."""
+    J = ref2d.shape[-2]
+    if pred2d.shape != ref2d.shape or src.size != J or not (np.array_equal(src, np.arange(J))
+                                                             and np.array_equal(dst, np.arange(J))):
+        return False
+    return bool(np.array_equal(pred2d[..., :2], ref2d[..., :2], equal_nan=True))
 
 
 def pa_sums(pred3d_cam: np.ndarray, ref_cam: np.ndarray, params: ScoreParams) -> tuple[tuple[float, int], int]:
@@ -138,12 +154,10 @@ def pa_sums(pred3d_cam: np.ndarray, ref_cam: np.ndarray, params: ScoreParams) ->
     ref = ref_cam.reshape(-1, J, 3).astype(np.float64)
     has_pred = np.isfinite(pred).all(-1)
     keep = has_pred.any(-1)  # frames (camera × time) where the model gave any 3D
-    pred, ref, has_pred = pred[keep], ref[keep], has_pred[keep]
+    pred, ref = pred[keep], ref[keep]
     if pred.shape[0] == 0:
         return (0.0, 0), 0
-    valid = has_pred & np.isfinite(ref).all(-1)
-    pred = np.where(valid[..., None], pred, np.nan)
-    ref = np.where(valid[..., None], ref, np.nan)
+    # pa_mpjpe uses a joint only where pred and ref are both finite: the pairs this function scores
     err, n_skipped = pa_mpjpe(pred, ref, min_joints=params.min_joints)
     ok = np.isfinite(err)
     return (float(err[ok].sum()), int(ok.sum())), int(n_skipped)
