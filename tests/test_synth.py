@@ -253,14 +253,38 @@ def test_help_lists_the_commands(capsys):
 
 
 @pytest.mark.slow
-def test_default_cohort_is_fast(tmp_path):
-    import time
+def _python_calls(fn) -> int:
+    import cProfile
+    import pstats
 
-    t0 = time.perf_counter()
+    prof = cProfile.Profile()
+    prof.enable()
+    fn()
+    prof.disable()
+    return pstats.Stats(prof).total_calls
+
+
+def _cpu_s() -> float:
+    import resource
+
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    return ru.ru_utime + ru.ru_stime
+
+
+def test_default_cohort_is_fast(tmp_path):
+    """Work done, not wall seconds (which a loaded machine stretches at will): the Python calls made
+    are the same for 4× the frames (everything per frame, joint and camera is array work), and the
+    default cohort costs this process < 30 CPU seconds (~3.5 s measured; CPU time moves little with
+    the machine's load, unlike wall time)."""
+    write_cohort(tmp_path / "warm", SynthConfig(subjects=1, train_subjects=1, frames=5))  # imports, first calls
+    small, large = (_python_calls(lambda f=f: write_cohort(tmp_path / f"f{f}", SynthConfig(subjects=1, train_subjects=1,
+                                                                                           frames=f)))
+                    for f in (8, 32))
+    assert large <= small * 1.01 + 50, (small, large)
+    c0 = _cpu_s()
     c = write_cohort(tmp_path / "default", SynthConfig(subjects=2, train_subjects=2))
-    elapsed = time.perf_counter() - t0
     assert len(c.recordings) == 8
-    assert elapsed < 30  # 2 + 2 infants × 2 × 600 frames × 8 cameras: a few seconds unloaded
+    assert _cpu_s() - c0 < 30  # 2 + 2 infants × 2 × 600 frames × 8 cameras
 
 
 def test_cli_synth_renders_board_videos_per_heldout_session(tmp_path):
