@@ -4,19 +4,20 @@ The study cohort: 173 recordings × 8 cameras × 1800 frames (180 scored at stri
 keypoints ≈ 77 M reference detections. This writes ``--recordings`` recordings of that shape as
 plain ``np.savez`` files (the way users write them: nothing converted ahead, every frame stored),
 then for each cohort size in ``--sizes`` (the first n recordings, as symlinked subject folders)
-runs, in a fresh process each, three passes:
+runs three passes, each in a fresh process (as a researcher's reruns are: only the cache folder
+carries over):
 
 1. cold: the reference triangulated and two models scored (``sapiens`` as a model, ``sam3d-sim``);
 2. new model: the cached reference reused, one more model scored;
 3. resume: everything cached.
 
-Each size is run with this checkout and, with ``--baseline DIR`` (a checkout of today's code, e.g.
-``git worktree add /tmp/base main``), with that code, interleaved round by round so a slow spell
+Each size is run with this checkout and, with ``--baseline [NAME=]DIR`` (repeatable: a checkout of other
+code, e.g. ``git worktree add --detach /tmp/base main``), with that code, interleaved round by round so a slow spell
 of a shared machine hits both. The per-recording cost is the least-squares slope over the sizes
 (the fixed cost, its intercept, is shown apart, and so is process start-up: imports and loading
 the compiled triangulation kernels); the projection for the study is intercept + 173 × slope.
 
-    python benchmarks/evaluate.py --recordings 20 --sizes 5,10,20 --baseline /tmp/base [--workers 2]
+    python benchmarks/evaluate.py --recordings 20 --sizes 5,10,20 --baseline main=/tmp/base [--workers 2]
     python benchmarks/evaluate.py --io          # the file formats side by side (one sapiens file)
 """
 
@@ -54,7 +55,7 @@ def _load() -> str:
 
 
 # ---- child: one process, one code version, one cohort ------------------------------------------
-def child(cohort: Path, out: Path, workers: int | None) -> None:
+def child(cohort: Path, out: Path, workers: int | None, pass_key: str) -> None:
     t0 = time.perf_counter()
     import numpy as np
 
@@ -66,30 +67,44 @@ def child(cohort: Path, out: Path, workers: int | None) -> None:
     rig = nominal_rig(np.random.default_rng(0), 2, (640, 480))
     triangulate(rig, np.full((2, 1, 3), np.nan))  # loads the compiled kernels (cached on disk)
     res = {"startup_s": time.perf_counter() - t0, "load_before": _load()}
-    for key, _, models in PASSES:
-        t, c = time.perf_counter(), _cpu()
-        ev = run_evaluation(cohort, models, out, workers=workers, progress=False, warn=lambda s: None)
-        res[key] = time.perf_counter() - t
-        res[f"{key}_cpu"] = _cpu() - c
-        res[f"{key}_refs_built"] = ev.n_references_built
-        if getattr(ev, "timings", None):
-            res[f"{key}_timings"] = ev.timings
+    models = next(m for key, _, m in PASSES if key == pass_key)
+    t, c = time.perf_counter(), _cpu()
+    ev = run_evaluation(cohort, models, out, workers=workers, progress=False, warn=lambda s: None)
+    res[pass_key] = time.perf_counter() - t
+    res[f"{pass_key}_cpu"] = _cpu() - c
+    res[f"{pass_key}_refs_built"] = ev.n_references_built
+    if getattr(ev, "timings", None):
+        res[f"{pass_key}_timings"] = ev.timings
     res["load_after"] = _load()
     print("RESULT " + json.dumps(res), flush=True)
 
 
 def _run_child(code: Path | None, cohort: Path, out: Path, workers: int | None) -> dict:
+    """The three passes, each in a fresh process as a researcher's reruns are (nothing carried over
+    in memory: only what the cache folder holds)."""
     env = dict(os.environ)
     if code is not None:
         env["PYTHONPATH"] = str(code) + os.pathsep + env.get("PYTHONPATH", "")
-    cmd = [sys.executable, __file__, "--child", str(cohort), "--out", str(out)]
-    if workers:
-        cmd += ["--workers", str(workers)]
-    p = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=str(code or Path(__file__).parents[1]))
-    line = next((ln for ln in p.stdout.splitlines() if ln.startswith("RESULT ")), None)
-    if line is None:
-        raise RuntimeError(f"benchmark child failed ({code or 'this checkout'}):\n{p.stdout}\n{p.stderr}")
-    return json.loads(line[len("RESULT "):])
+    res: dict = {}
+    for key, _, _ in PASSES:
+        cmd = [sys.executable, __file__, "--child", str(cohort), "--out", str(out), "--pass", key]
+        if workers:
+            cmd += ["--workers", str(workers)]
+        p = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=str(code or Path(__file__).parents[1]))
+        line = next((ln for ln in p.stdout.splitlines() if ln.startswith("RESULT ")), None)
+        if line is None:
+            raise RuntimeError(f"benchmark child failed ({code or 'this checkout'}):\n{p.stdout}\n{p.stderr}")
+        one = json.loads(line[len("RESULT "):])
+        res.setdefault("load_before", one["load_before"])
+        res["startup_s"] = max(res.get("startup_s", 0.0), one.pop("startup_s"))
+        one.pop("load_before")
+        res.update(one)
+    return res
+
+
+def _baseline(arg: str) -> tuple[str, Path]:
+    name, _, path = arg.rpartition("=")
+    return (name or "today"), Path(path).resolve()
 
 
 def _view(cohort: Path, subjects: list[str], where: Path) -> Path:
@@ -132,7 +147,7 @@ def cohort_timings(args) -> None:
               f"or reuse); sizes {sizes}; {args.rounds} interleaved rounds; "
               f"mode: {'Dask LocalCluster, %d workers' % args.workers if args.workers else 'in-process'}; "
               f"CPUs: {os.cpu_count()}; load at start: {_load()}")
-        codes = [("this", None)] + ([("today", args.baseline.resolve())] if args.baseline else [])
+        codes = [("this", None)] + [_baseline(b) for b in args.baseline]
         runs: dict = {}
         for r in range(args.rounds):
             for n in sizes:
@@ -146,10 +161,10 @@ def cohort_timings(args) -> None:
                           + f" (start-up {res['startup_s']:.1f} s; load {res['load_before']} → {res['load_after']})",
                           flush=True)
         _report(runs, codes, sizes, args)
-        if args.baseline:
-            n = max(sizes)
-            print(f"\nresult tables at n={n}, cold pass, this vs today: "
-                  f"{_same_tables(Path(runs[('this', n)][0]['out']), Path(runs[('today', n)][0]['out']))}")
+        n = max(sizes)
+        for name, _ in codes[1:]:
+            print(f"\nresult tables at n={n}, cold pass, this vs {name}: "
+                  f"{_same_tables(Path(runs[('this', n)][0]['out']), Path(runs[(name, n)][0]['out']))}")
         print(f"load at end: {_load()}")
     finally:
         if args.keep is None:
@@ -176,9 +191,9 @@ def _report(runs, codes, sizes, args) -> None:
                 proj[(name, key)] = icept + FULL_RECORDINGS * slope
                 cells = " | ".join(f"{t / n:.3f}" for t, n in zip(med, sizes))
                 print(f"| {name} | {label} | {cells} | {slope:.3f} | {icept:.2f} | {proj[(name, key)]:.1f} s |")
-        if len(codes) > 1:
-            print("\nsame-run ratio today / this (projected 173): "
-                  + ", ".join(f"{key} {proj[('today', key)] / proj[('this', key)]:.1f}×" for key, _, _ in PASSES[:2]))
+        for name, _ in codes[1:]:
+            print(f"\nsame-run ratio {name} / this (projected 173): "
+                  + ", ".join(f"{key} {proj[(name, key)] / proj[('this', key)]:.1f}×" for key, _, _ in PASSES[:2]))
     starts = {name: float(np.median([r["startup_s"] for n in sizes for r in runs[(name, n)]])) for name, _ in codes}
     print("\nprocess start-up (imports + compiled kernels loaded), median wall: "
           + ", ".join(f"{k} {v:.1f} s" for k, v in starts.items()))
@@ -292,15 +307,17 @@ def main(argv=None) -> None:
     ap.add_argument("--cameras", type=int, default=FULL_CAMERAS)
     ap.add_argument("--frames", type=int, default=FULL_FRAMES, help="frames per recording (every 10th scored)")
     ap.add_argument("--workers", type=int, default=None, help="Dask local cluster workers (default in-process)")
-    ap.add_argument("--baseline", type=Path, default=None, help="checkout of today's code, run interleaved")
+    ap.add_argument("--baseline", action="append", default=[], metavar="[NAME=]DIR",
+                    help="a checkout of other code (e.g. main), run interleaved; may be repeated")
     ap.add_argument("--keep", type=Path, default=None, help="write the cohort here and keep it (reused when present)")
     ap.add_argument("--io", action="store_true", help="only the file formats side by side")
     ap.add_argument("--repeat", type=int, default=15, help="--io: repetitions (best is reported)")
     ap.add_argument("--child", type=Path, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--out", type=Path, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--pass", dest="pass_key", default="cold", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child is not None:
-        child(args.child, args.out, args.workers)
+        child(args.child, args.out, args.workers, args.pass_key)
     elif args.io:
         io_timings(args)
     else:

@@ -8,7 +8,8 @@ the bytes (the whole file up to :data:`FULL_HASH_BYTES`, else its first and last
 needs no cryptographic hash).
 
 Hashing every input on every run would cost more than reading the scored frames, so a hash is
-reused while the file's *stat stamp* is unchanged: size, mtime_ns, ctime_ns, inode and device.
+reused while the file's *stat stamp* is unchanged: size, mtime_ns, ctime_ns and inode (not the device
+number, which differs between the machines that mount one network filesystem).
 ctime cannot be set from user space — any write, ``utime`` or rename sets it to the present — so a
 rewrite with the size and mtime restored still changes the stamp. The one gap is the timestamp
 granularity (a coarse kernel clock tick, up to seconds on some network filesystems): a file changed
@@ -47,8 +48,8 @@ def _active() -> dict:
     return state
 
 
-def _stamp(st: os.stat_result) -> tuple[int, int, int, int, int]:
-    return (st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino, st.st_dev)
+def _stamp(st: os.stat_result) -> tuple[int, int, int, int]:
+    return (st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino)
 
 
 def _hash(path: Path, size: int) -> str:
@@ -107,8 +108,8 @@ def file_digest(path: str | os.PathLike) -> str:
         return hit[0]
     stored = _store_dir(path.parent)
     entry = stored.get(path.name) if stored is not None else None
-    if entry is not None and len(entry) == 6 and tuple(entry[:5]) == stamp:
-        digest = str(entry[5])
+    if entry is not None and len(entry) == 5 and tuple(entry[:4]) == stamp:
+        digest = str(entry[4])
         trusted = True
     else:
         hashed_at = time.time_ns()

@@ -15,6 +15,7 @@ import zipfile
 from pathlib import Path
 
 import numpy as np
+from jaxtyping import Int
 
 _LOCAL_HEADER = struct.Struct("<4s5H3L2H")  # signature … file name length, extra field length
 
@@ -85,7 +86,7 @@ class NpzMembers:
         with self._zip.open(self._info[name]) as fh:
             return np.lib.format.read_array(fh, allow_pickle=False)
 
-    def read(self, name: str, rows: np.ndarray | None = None) -> np.ndarray:
+    def read(self, name: str, rows: Int[np.ndarray, " n"] | None = None) -> np.ndarray:
         """Member ``name`` (all of it, or only ``rows`` along the first axis) as an in-memory array."""
         a = self.array(name)
         if rows is None or a.ndim == 0:
@@ -113,7 +114,8 @@ def _read_header(f, version: tuple[int, int]) -> tuple[tuple[int, ...], bool, np
     return reader(f)
 
 
-def rows_of(frame_index: np.ndarray, frames=None, stride: int | None = None) -> np.ndarray | None:
+def rows_of(frame_index: Int[np.ndarray, " frames"], frames: Int[np.ndarray, " n"] | None = None,
+            stride: int | None = None) -> Int[np.ndarray, " rows"] | None:
     """Positions in ``frame_index`` (``[T]``) of the frames listed in ``frames`` and on ``stride``
     (``frame_index % stride == 0``), in file order; ``None`` (all rows) when neither is given or
     the index is not 1-D (reported by validation)."""

@@ -23,6 +23,7 @@ from __future__ import annotations
 import functools
 
 import numpy as np
+from jaxtyping import Float, Int
 
 from mvbench._npz import NpzMembers, rows_of
 
@@ -34,7 +35,7 @@ MAX_ORIGIN_PX = 2.0 ** 16  # beyond it origin + q/64 would not be exact in float
 MAX_ERROR_PX = 0.5 / STEPS_PER_PX
 
 
-def pack(keypoints: np.ndarray) -> dict[str, np.ndarray]:
+def pack(keypoints: Float[np.ndarray, "frames joints 3"]) -> dict[str, np.ndarray]:
     """``[T, J, 3]`` float32 keypoints → the packed members (see the module docstring)."""
     k = np.ascontiguousarray(keypoints, dtype=np.float32)
     T, J = k.shape[:2]
@@ -94,7 +95,7 @@ def _pack_kernel():
     return kernel
 
 
-def unpack(z: NpzMembers, frames=None, stride: int | None = None) -> dict:
+def unpack(z: NpzMembers, frames: Int[np.ndarray, " n"] | None = None, stride: int | None = None) -> dict[str, np.ndarray]:
     """The DESIGN §4 arrays of a packed file (only the rows of ``frames`` / on ``stride`` when
     given, see :func:`mvbench._npz.rows_of`), plus ``all_frame_index``."""
     if int(z.read(PACKED_KEY)) != VERSION:

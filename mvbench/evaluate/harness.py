@@ -12,7 +12,7 @@ import dataclasses
 import sys
 import time
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Callable, Iterator
 
 from mvbench.cohort import load_cohort
 from mvbench.errors import InputError
@@ -21,6 +21,12 @@ from mvbench.evaluate.unit import EvalConfig, RecordingOutcome, evaluate_recordi
 from mvbench.sources.base import ModelSpec, parse_model_arg, resolve
 from mvbench.sources.module import absolute_module_spec
 from mvbench.validation import check_source_present
+
+if TYPE_CHECKING:
+    from rich.progress import Progress
+
+    from mvbench.cohort import Cohort, Recording
+    from mvbench.sources.base import ModelSource
 
 
 @dataclasses.dataclass
@@ -46,7 +52,7 @@ class Evaluation:
         return sum(any(n for r in o.results.values() for _, n in r.sums.values()) for o in self.outcomes)
 
 
-def select_recordings(cohort, min_cameras: int = 2):
+def select_recordings(cohort: Cohort, min_cameras: int = 2) -> tuple[list[tuple[Recording, bool]], list[dict]]:
     """``([(recording, same_view)], skipped_problems)`` in study order.
 
     ``same_view`` marks each subject's earliest recording among the scored (multi-camera) ones.
@@ -66,7 +72,7 @@ def select_recordings(cohort, min_cameras: int = 2):
     return chosen, skipped
 
 
-def resolve_models(models: list[str]) -> list:
+def resolve_models(models: list[str | ModelSpec]) -> list[tuple[ModelSpec, ModelSource]]:
     """Resolve every ``--model`` argument (fail fast, before any work); labels must be unique.
 
     Returns:
@@ -90,7 +96,7 @@ def resolve_models(models: list[str]) -> list:
     return out
 
 
-def run_evaluation(cohort_path, models: list[str], out_dir, *, reference: str = "sapiens", stride: int = 10,
+def run_evaluation(cohort_path: str | Path, models: list[str], out_dir: str | Path, *, reference: str = "sapiens", stride: int = 10,
                    protocol_exact: bool = False, refine: bool = False, workers: int | None = None, scheduler: str | None = None,
                    min_cameras: int = 2, progress: bool = True,
                    warn: Callable[[str], None] | None = None) -> Evaluation:
@@ -158,7 +164,7 @@ def _stderr_warn(text: str) -> None:
     print(f"warning: {text}", file=sys.stderr, flush=True)
 
 
-def _progress_bar(enabled: bool):
+def _progress_bar(enabled: bool) -> Progress:
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
@@ -166,7 +172,8 @@ def _progress_bar(enabled: bool):
                     console=Console(stderr=True), disable=not enabled, transient=False)
 
 
-def _run(chosen, specs, built, config, workers, scheduler, progress, timings):
+def _run(chosen: list[tuple[Recording, bool]], specs: list[ModelSpec], built: dict[str, ModelSource], config: EvalConfig,
+         workers: int | None, scheduler: str | None, progress: bool, timings: dict) -> Iterator[RecordingOutcome]:
     with _progress_bar(progress) as bar:
         task = bar.add_task("evaluate", total=len(chosen))
         if workers is None and scheduler is None:

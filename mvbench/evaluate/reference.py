@@ -12,14 +12,20 @@ import dataclasses
 import hashlib
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+from jaxtyping import Bool, Float, Int
 
 from mvbench import _atomic, validation
 from mvbench._digest import file_digest
 from mvbench.errors import InputError
 from mvbench.evaluate.sampling import sampled_frames, stack_cameras
 from mvbench.layouts import get_layout
+
+if TYPE_CHECKING:
+    from mvbench.camera import Rig
+    from mvbench.cohort import Recording
 
 CACHE_VERSION = 3  # bumped when the triangulation itself changes (3: homogeneous DLT, adaptive σ_px)
 
@@ -86,7 +92,7 @@ class Reference:
         return int(np.isfinite(self.points).all(-1).any(-1).sum()) if self.points.size else 0
 
 
-def cache_path(cache_dir: Path, recording) -> Path:
+def cache_path(cache_dir: Path, recording: Recording) -> Path:
     s = recording.session
     return Path(cache_dir) / "reference" / f"{s.subject}__{s.name}__{recording.name}.npz"
 
@@ -95,7 +101,7 @@ def _file_stamp(path: Path) -> str:
     return file_digest(path)  # size and content hash, trusted by stat stamp (mvbench._digest)
 
 
-def reference_key(recording, params: ReferenceParams) -> str:
+def reference_key(recording: Recording, params: ReferenceParams) -> str:
     """Hash of the inputs' content digests, the calibration bytes and the parameters."""
     session = recording.session
     h = hashlib.sha1()
@@ -110,7 +116,9 @@ def reference_key(recording, params: ReferenceParams) -> str:
     return h.hexdigest()
 
 
-def read_reference_2d(recording, params: ReferenceParams, frames: np.ndarray | None = None):
+def read_reference_2d(recording: Recording, params: ReferenceParams, frames: Int[np.ndarray, " frames"] | None = None,
+                      ) -> tuple[Float[np.ndarray, "cams frames joints 3"], Int[np.ndarray, " frames"], str,
+                                 Bool[np.ndarray, " cams"], list[tuple[str, ...]]]:
     """Read the reference source's files of every camera onto one sampled frame grid.
 
     Returns:
@@ -155,7 +163,9 @@ def read_reference_2d(recording, params: ReferenceParams, frames: np.ndarray | N
     return kp2d, frames, layout, present, problems
 
 
-def build_reference(rig, kp2d: np.ndarray, layout: str, params: ReferenceParams):
+def build_reference(rig: Rig, kp2d: Float[np.ndarray, "cams frames joints 3"], layout: str, params: ReferenceParams,
+                    ) -> tuple[Float[np.ndarray, "frames joints 3"], Float[np.ndarray, "frames joints"],
+                               Int[np.ndarray, "frames joints"]]:
     """Triangulate ``kp2d`` ``[C, T, J, 3]`` robustly over ``params.joints``.
 
     Returns:
@@ -178,7 +188,7 @@ def build_reference(rig, kp2d: np.ndarray, layout: str, params: ReferenceParams)
     return points, conf, ncam
 
 
-def load_or_build_reference(recording, rig, params: ReferenceParams, cache_dir: Path | None,
+def load_or_build_reference(recording: Recording, rig: Rig, params: ReferenceParams, cache_dir: Path | None,
                             key: str | None = None) -> Reference:
     """The cached reference if its key matches, else triangulate and cache it (``key``: the
     :func:`reference_key` when the caller has already computed it).
@@ -214,7 +224,7 @@ def _read_cache(path: Path, key: str) -> Reference | None:
         return None
 
 
-def cached_problems(cache_dir: Path | None, recording, key: str) -> list:
+def cached_problems(cache_dir: Path | None, recording: Recording, key: str) -> list[tuple[str, ...]]:
     """The read problems stored with a cached reference (``[]`` if none is cached under ``key``)."""
     if cache_dir is None:
         return []

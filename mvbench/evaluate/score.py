@@ -9,10 +9,16 @@ output) is ``(0.0, 0)`` — reported as NaN with n = 0, never as 0.
 from __future__ import annotations
 
 import dataclasses
+from typing import TYPE_CHECKING
 
 import numpy as np
+from jaxtyping import Float, Int
 
 from mvbench.layouts import JOINT_SETS, get_layout, joint_set, mapping, missing_joints
+
+if TYPE_CHECKING:
+    from mvbench.camera import Rig
+    from mvbench.triangulation import Triangulation
 
 METRICS = (
     "reproj_px", "gc5", "gc10",
@@ -50,14 +56,15 @@ def empty_sums() -> Sums:
     return {m: (0.0, 0) for m in METRICS}
 
 
-def shared_indices(set_name: str, layout_a: str, layout_b: str) -> tuple[np.ndarray, np.ndarray]:
+def shared_indices(set_name: str, layout_a: str, layout_b: str) -> tuple[Int[np.ndarray, " n"], Int[np.ndarray, " n"]]:
     """Indices in ``layout_a`` and ``layout_b`` of the named set's joints present in both, by name."""
     a, b = get_layout(layout_a), get_layout(layout_b)
     names = [n for n in JOINT_SETS[set_name] if n in a.index and n in b.index]
     return a.indices(names), b.indices(names)
 
 
-def triangulate_joints(rig, kp2d: np.ndarray, joints: np.ndarray, params: ScoreParams):
+def triangulate_joints(rig: Rig, kp2d: Float[np.ndarray, "cams frames joints 3"], joints: Int[np.ndarray, " j"],
+                       params: ScoreParams) -> Triangulation:
     """Robust triangulation of ``kp2d[:, :, joints]`` (``[C, T, J, 3]``) → ``Triangulation``."""
     from mvbench.triangulation import triangulate
 
@@ -66,7 +73,8 @@ def triangulate_joints(rig, kp2d: np.ndarray, joints: np.ndarray, params: ScoreP
                            conf_gate=params.conf_gate, refine=params.refine)
 
 
-def multiview_sums(rig, kp2d: np.ndarray, points_world: np.ndarray, params: ScoreParams) -> tuple[Sums, dict]:
+def multiview_sums(rig: Rig, kp2d: Float[np.ndarray, "cams frames joints 3"], points_world: Float[np.ndarray, "frames joints 3"],
+                   params: ScoreParams) -> tuple[Sums, dict]:
     """Reprojection error and GC_5/GC_10 of ``points_world`` ``[T, J, 3]`` against ``kp2d``
     ``[C, T, J, 3]`` (same joints), over detections with confidence > ``params.conf_gate``; a NaN
     3D point is a GC miss and is left out of the mean error.
@@ -97,7 +105,8 @@ def multiview_sums(rig, kp2d: np.ndarray, points_world: np.ndarray, params: Scor
     return out, per_camera
 
 
-def pck_sums(pred2d: np.ndarray, pred_layout: str, ref2d: np.ndarray, ref_layout: str, params: ScoreParams) -> Sums:
+def pck_sums(pred2d: Float[np.ndarray, "cams frames jp 3"], pred_layout: str, ref2d: Float[np.ndarray, "cams frames jr 3"],
+             ref_layout: str, params: ScoreParams) -> Sums:
     """Same-view PCK@2/5/10 px of ``pred2d`` ``[C, T, Jp, 3]`` against ``ref2d`` ``[C, T, Jr, 3]``.
 
     Groups body (0–69), face (70–307), all, restricted to the joints the predicting layout has;
@@ -139,7 +148,8 @@ def _same_points(pred2d: np.ndarray, ref2d: np.ndarray, src: np.ndarray, dst: np
     return bool(np.array_equal(pred2d[..., :2], ref2d[..., :2], equal_nan=True))
 
 
-def pa_sums(pred3d_cam: np.ndarray, ref_cam: np.ndarray, params: ScoreParams) -> tuple[tuple[float, int], int]:
+def pa_sums(pred3d_cam: Float[np.ndarray, "cams frames joints 3"], ref_cam: Float[np.ndarray, "cams frames joints 3"],
+            params: ScoreParams) -> tuple[tuple[float, int], int]:
     """PA-MPJPE per frame and camera of ``pred3d_cam`` vs ``ref_cam`` (both ``[C, T, J, 3]`` camera
     frame mm, same joints). A joint is used only where both are finite.
 
@@ -163,9 +173,11 @@ def pa_sums(pred3d_cam: np.ndarray, ref_cam: np.ndarray, params: ScoreParams) ->
     return (float(err[ok].sum()), int(ok.sum())), int(n_skipped)
 
 
-def score_recording(rig, model2d: np.ndarray, model_layout: str, model3d: np.ndarray | None,
-                    ref_points: np.ndarray, ref_layout: str, ref2d: np.ndarray | None,
-                    params: ScoreParams = ScoreParams(), own_points: np.ndarray | None = None) -> tuple[Sums, dict]:
+def score_recording(rig: Rig, model2d: Float[np.ndarray, "cams frames jm 3"], model_layout: str,
+                    model3d: Float[np.ndarray, "cams frames jm 3"] | None, ref_points: Float[np.ndarray, "frames jr 3"],
+                    ref_layout: str, ref2d: Float[np.ndarray, "cams frames jr 3"] | None,
+                    params: ScoreParams = ScoreParams(),
+                    own_points: Float[np.ndarray, "frames jn 3"] | None = None) -> tuple[Sums, dict]:
     """All metrics of one model on one recording.
 
     Args:
@@ -222,10 +234,10 @@ def score_recording(rig, model2d: np.ndarray, model_layout: str, model3d: np.nda
     return sums, extra
 
 
-def _lacking_layout(lacking, model_layout, ref_layout) -> str:
+def _lacking_layout(lacking: list[str], model_layout: str, ref_layout: str) -> str:
     return model_layout if lacking[0] not in get_layout(model_layout).index else ref_layout
 
 
-def _pair(value, n) -> tuple[float, int]:
+def _pair(value: float, n: int) -> tuple[float, int]:
     n = int(n)
     return (float(value) * n if n else 0.0, n)

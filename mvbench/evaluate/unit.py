@@ -14,7 +14,10 @@ import hashlib
 import json
 import re
 from pathlib import Path
+from typing import TYPE_CHECKING
 
+import numpy as np
+from jaxtyping import Int
 
 from mvbench import _atomic, validation
 from mvbench.errors import InputError
@@ -25,6 +28,13 @@ from mvbench.evaluate.score import ScoreParams, empty_sums, score_recording
 from mvbench.layouts import joint_set
 from mvbench.sources.base import ModelSpec, resolve
 from mvbench.sources.keypoints import KeypointsSource
+
+if TYPE_CHECKING:
+    from mvbench.camera import Rig
+    from mvbench.cohort import Recording
+    from mvbench.evaluate.reference import Reference
+    from mvbench.keypoints import KeypointSet
+    from mvbench.sources.base import ModelSource
 
 RESULT_VERSION = 2  # 2: per-camera multi-view counts in extra
 
@@ -68,7 +78,7 @@ class RecordingOutcome:
     skipped: bool = False
 
 
-def _problem(rec, text: str, model: str = "", camera: str = "", unusable: bool = False) -> dict:
+def _problem(rec: Recording, text: str, model: str = "", camera: str = "", unusable: bool = False) -> dict:
     """A problems.csv row; ``unusable`` marks an input that exists but could not be used (a corrupt or
     invalid file, a rejected model output, a crashed model) as opposed to data that is simply absent."""
     s = rec.session
@@ -78,13 +88,13 @@ def _problem(rec, text: str, model: str = "", camera: str = "", unusable: bool =
     return row
 
 
-def _ref_problem(rec, p) -> dict:
+def _ref_problem(rec: Recording, p: tuple[str, ...]) -> dict:
     """A reference read problem ``(camera, text[, "unusable"])`` as a problems.csv row."""
     return _problem(rec, p[1], "", p[0], unusable=len(p) > 2)
 
 
 @functools.lru_cache(maxsize=64)
-def _resolve_cached(spec: ModelSpec):
+def _resolve_cached(spec: ModelSpec) -> ModelSource:
     return resolve(spec)
 
 
@@ -92,12 +102,13 @@ def _safe(label: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.+-]", "_", label)
 
 
-def _result_path(cache_dir: Path, label: str, rec) -> Path:
+def _result_path(cache_dir: Path, label: str, rec: Recording) -> Path:
     s = rec.session
     return Path(cache_dir) / "results" / _safe(label) / f"{s.subject}__{s.name}__{rec.name}.json"
 
 
-def _result_key(source, spec_text: str, ref_key: str, config: EvalConfig, same_view: bool, rec) -> str:
+def _result_key(source: ModelSource, spec_text: str, ref_key: str, config: EvalConfig, same_view: bool,
+                rec: Recording) -> str:
     fp = getattr(source, "fingerprint", None)
     payload = dict(v=RESULT_VERSION, label=source.name, spec=spec_text, ref=ref_key, same_view=same_view,
                    score=dataclasses.asdict(config.score), fingerprint=fp(rec) if callable(fp) else "")
@@ -115,7 +126,8 @@ def _read_result(path: Path, key: str) -> ModelResult | None:
     return ModelResult(sums, data.get("extra", {}), data.get("problems", []), from_cache=True)
 
 
-def _predict_all(source, rec, frames, label: str):
+def _predict_all(source: ModelSource, rec: Recording, frames: Int[np.ndarray, " frames"], label: str,
+                 ) -> tuple[list[KeypointSet | None], str | None, list[dict], bool]:
     """Ask ``source`` for every camera → ``(sets, layout, problems, clean)``."""
     sets, problems, clean = [], [], True
     for cam in rec.session.cameras:
@@ -147,8 +159,8 @@ def _predict_all(source, rec, frames, label: str):
     return sets, layout, problems, clean
 
 
-def evaluate_recording(rec, models: list, config: EvalConfig, same_view: bool,
-                       sources: dict | None = None) -> RecordingOutcome:
+def evaluate_recording(rec: Recording, models: list[ModelSpec], config: EvalConfig, same_view: bool,
+                       sources: dict[str, ModelSource] | None = None) -> RecordingOutcome:
     """Score every model on one recording (see the module docstring).
 
     Args:
@@ -165,7 +177,8 @@ def evaluate_recording(rec, models: list, config: EvalConfig, same_view: bool,
         return _evaluate_recording(rec, models, config, same_view, sources)
 
 
-def _evaluate_recording(rec, models: list, config: EvalConfig, same_view: bool, sources: dict | None) -> RecordingOutcome:
+def _evaluate_recording(rec: Recording, models: list[ModelSpec], config: EvalConfig, same_view: bool,
+                        sources: dict[str, ModelSource] | None) -> RecordingOutcome:
     s = rec.session
     out = RecordingOutcome(s.subject, s.name, rec.name, {}, [])
     sources = [((sources or {}).get(m.label) or _resolve_cached(m), str(m.spec)) for m in models]
@@ -212,7 +225,8 @@ def _evaluate_recording(rec, models: list, config: EvalConfig, same_view: bool, 
     return out
 
 
-def _score_model(rec, rig, ref, ref2d, source, config: EvalConfig) -> tuple[ModelResult, bool]:
+def _score_model(rec: Recording, rig: Rig, ref: Reference, ref2d: np.ndarray | None, source: ModelSource,
+                 config: EvalConfig) -> tuple[ModelResult, bool]:
     """``(result, clean)``; ``clean`` is False when the model's code raised on some camera."""
     label, frames = source.name, ref.frame_index
     sets, layout, problems, clean = _predict_all(source, rec, frames, label)

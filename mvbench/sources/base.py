@@ -22,12 +22,16 @@ from __future__ import annotations
 import dataclasses
 import re
 from pathlib import Path
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
+from jaxtyping import Int
 
 from mvbench.errors import InputError
 from mvbench.keypoints import KeypointSet
+
+if TYPE_CHECKING:
+    from mvbench.cohort import Recording
 
 ENTRY_POINT_GROUP = "mvbench.models"
 _LABEL_RE = re.compile(r"^[A-Za-z0-9_.\-+]+$")
@@ -55,7 +59,7 @@ class ModelSource(Protocol):
 
     name: str
 
-    def predict(self, recording, camera: str, frame_index: np.ndarray) -> KeypointSet | None: ...
+    def predict(self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " frames"]) -> KeypointSet | None: ...
 
 
 @dataclasses.dataclass(frozen=True)
@@ -138,10 +142,10 @@ class Labelled:
         self.inner = inner
         self.name = name
 
-    def predict(self, recording, camera, frame_index):
+    def predict(self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " frames"]) -> KeypointSet | None:
         return self.inner.predict(recording, camera, frame_index)
 
-    def fingerprint(self, recording) -> str:
+    def fingerprint(self, recording: Recording) -> str:
         fp = getattr(self.inner, "fingerprint", None)
         return fp(recording) if callable(fp) else ""
 

@@ -4,9 +4,15 @@ from __future__ import annotations
 
 import hashlib
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+from jaxtyping import Int
 
 from mvbench.keypoints import KeypointSet
+
+if TYPE_CHECKING:
+    from mvbench.cohort import Recording
 
 
 class KeypointsSource:
@@ -25,7 +31,7 @@ class KeypointsSource:
     def __repr__(self) -> str:
         return f"KeypointsSource({self.source!r})"
 
-    def predict(self, recording, camera: str, frame_index: np.ndarray) -> KeypointSet | None:
+    def predict(self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " frames"]) -> KeypointSet | None:
         """The file's frames that are in ``frame_index``; ``None`` when the camera's file is absent.
 
         Raises:
@@ -36,7 +42,7 @@ class KeypointsSource:
             return None
         return recording.load(self.source, camera, frames=np.asarray(frame_index))
 
-    def fingerprint(self, recording) -> str:
+    def fingerprint(self, recording: Recording) -> str:
         """Content digests of this source's files for ``recording`` (:func:`mvbench._digest.file_digest`)."""
         from mvbench._digest import file_digest
 

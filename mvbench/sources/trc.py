@@ -24,10 +24,16 @@ import glob
 import hashlib
 from pathlib import Path
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+from jaxtyping import Float, Int
 
 from mvbench.errors import InputError
 from mvbench.keypoints import KeypointSet
+
+if TYPE_CHECKING:
+    from mvbench.cohort import Recording
 
 
 def parse_trc_spec(spec: str) -> tuple[str, dict]:
@@ -47,7 +53,8 @@ def parse_trc_spec(spec: str) -> tuple[str, dict]:
     return pattern, opts
 
 
-def read_world_markers(path: Path, units: str | None = None) -> tuple[np.ndarray, list[str], np.ndarray]:
+def read_world_markers(path: Path, units: str | None = None,
+                       ) -> tuple[Float[np.ndarray, "frames markers 3"], list[str], Int[np.ndarray, " frames"]]:
     """``(points [T, M, 3] world mm in the file's axes, names, frame_index)`` of a TRC or 3D CSV."""
     from mvbench.interop.trc import read_trc, unit_scale
 
@@ -60,7 +67,7 @@ def read_world_markers(path: Path, units: str | None = None) -> tuple[np.ndarray
     return d.points / unit_scale(units or d.units, path), d.names, d.frame_index
 
 
-def best_layout(names: list[str], path=None) -> str:
+def best_layout(names: list[str], path: Path | None = None) -> str:
     """The registered layout that maps the most of ``names`` (then: the most in the file's order,
     then the smallest)."""
     from mvbench.layouts import LAYOUTS
@@ -122,7 +129,7 @@ class TrcSource:
             self._cache = {key: (from_axes(out, self.up), fi, lay.name)}
         return self._cache[key]
 
-    def predict(self, recording, camera: str, frame_index: np.ndarray) -> KeypointSet | None:
+    def predict(self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " frames"]) -> KeypointSet | None:
         from mvbench.layouts import use_cohort_layouts
 
         use_cohort_layouts(recording.session.cohort_root)  # a layout of the cohort's (also in workers)
@@ -139,7 +146,7 @@ class TrcSource:
         kp = np.concatenate([uv, np.zeros(uv.shape[:-1] + (1,))], axis=-1)
         return KeypointSet(kp.astype(np.float32), fi[pick], layout, keypoints_3d=p3.astype(np.float32))
 
-    def fingerprint(self, recording) -> str:
+    def fingerprint(self, recording: Recording) -> str:
         path = self.file_for(recording)
         h = hashlib.sha1(self.spec.encode())
         if path is not None:

@@ -6,15 +6,20 @@ A researcher's own model plugs in as ``module:mypkg.mymodel:factory`` where ``fa
 
 from __future__ import annotations
 
-from typing import Callable, Iterator
+from pathlib import Path
+from typing import TYPE_CHECKING, Callable, Iterator
 
 import numpy as np
+from jaxtyping import Int, UInt8
 
 from mvbench.errors import InputError
 from mvbench.keypoints import KeypointSet
 
+if TYPE_CHECKING:
+    from mvbench.cohort import Recording
 
-def read_frames(path, frame_index) -> Iterator[tuple[int, np.ndarray]]:
+
+def read_frames(path: str | Path, frame_index: Int[np.ndarray, " n"]) -> Iterator[tuple[int, UInt8[np.ndarray, "h w 3"]]]:
     """Decode the frames numbered ``frame_index`` (sorted on the way) from a video file.
 
     Frames are read sequentially and the ones in between only grabbed, not decoded (seeking in
@@ -61,7 +66,7 @@ class FrameModel:
     def __init__(self, name: str, fn: Callable, fingerprint: str = ""):
         self.name, self.fn, self._fingerprint = name, fn, fingerprint
 
-    def predict(self, recording, camera: str, frame_index: np.ndarray) -> KeypointSet | None:
+    def predict(self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " frames"]) -> KeypointSet | None:
         path = recording.video_path(camera)
         if not path.exists():
             return None
@@ -71,5 +76,5 @@ class FrameModel:
         numbers = np.array([f for f, _ in frames], dtype=np.int64)
         return self.fn(np.stack([im for _, im in frames]), numbers)
 
-    def fingerprint(self, recording) -> str:
+    def fingerprint(self, recording: Recording) -> str:
         return self._fingerprint

@@ -11,6 +11,7 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
+from jaxtyping import Bool, Float
 
 from mvbench.camera import Rig, project_camera_frame
 from mvbench.layouts import LAYOUTS
@@ -20,14 +21,15 @@ HEAD_RADII_MM = np.array([55.0, 65.0, 60.0])  # the head ellipsoid the face poin
 TORSO_RADIUS_MM = 55.0  # the torso as a capsule from the pelvis to the neck
 
 
-def project_rig(rig: Rig, points_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def project_rig(rig: Rig, points_world: Float[np.ndarray, "frames joints 3"],
+                ) -> tuple[Float[np.ndarray, "cams frames joints 2"], Bool[np.ndarray, "cams frames joints"]]:
     """``[T, J, 3]`` world mm → pixels ``[C, T, J, 2]`` and ``in_front [C, T, J]`` (camera z > 0)."""
     cam = rig.world_to_camera(points_world)  # [C, T, J, 3], computed once for both outputs
     px = np.stack([project_camera_frame(cam[c], c_.K, c_.dist) for c, c_ in enumerate(rig.cameras)])
     return px, cam[..., 2] > 1.0
 
 
-def in_image(px: np.ndarray, size) -> np.ndarray:
+def in_image(px: Float[np.ndarray, "*batch 2"], size: tuple[int, int]) -> Bool[np.ndarray, "*batch"]:
     """``[..., 2]`` px → ``[...]`` True where inside ``[0, w−1] × [0, h−1]`` (NaN → False)."""
     w, h = size
     with np.errstate(invalid="ignore"):
@@ -58,8 +60,9 @@ def _segment_distance(p1, q1, p2, q2) -> np.ndarray:
     return np.sqrt(_dot(diff, diff))
 
 
-def visibility(rig: Rig, joint_pos: np.ndarray, joint_rot: np.ndarray, keypoints: np.ndarray,
-               log_scale: np.ndarray) -> np.ndarray:
+def visibility(rig: Rig, joint_pos: Float[np.ndarray, "frames bones 3"], joint_rot: Float[np.ndarray, "frames bones 3 3"],
+               keypoints: Float[np.ndarray, "frames 308 3"], log_scale: Float[np.ndarray, " 11"],
+               ) -> Bool[np.ndarray, "cams frames 308"]:
     """Self-occlusion of the 308 keypoints as seen by each camera.
 
     Points on the head (face, eyes, ears, nose) are hidden when they lie on the head ellipsoid's
@@ -108,9 +111,11 @@ def visibility(rig: Rig, joint_pos: np.ndarray, joint_rot: np.ndarray, keypoints
     return vis
 
 
-def sapiens_detections(rng: np.random.Generator, clean_px: np.ndarray, visible: np.ndarray,
-                       in_front: np.ndarray, image_size, noise_px: float = 2.0, outlier_rate: float = 0.04,
-                       drop_rate: float = 0.03, layout: str = "goliath308") -> tuple[np.ndarray, np.ndarray]:
+def sapiens_detections(rng: np.random.Generator, clean_px: Float[np.ndarray, "cams frames k 2"],
+                       visible: Bool[np.ndarray, "cams frames k"], in_front: Bool[np.ndarray, "cams frames k"],
+                       image_size: tuple[int, int], noise_px: float = 2.0, outlier_rate: float = 0.04,
+                       drop_rate: float = 0.03, layout: str = "goliath308",
+                       ) -> tuple[Float[np.ndarray, "cams frames k 3"], Bool[np.ndarray, "cams frames k"]]:
     """Turn clean projections into Sapiens-like detections.
 
     Args:
@@ -168,8 +173,8 @@ def _caregiver_hand(rng: np.random.Generator, clean_px: np.ndarray, image_size) 
     return centre + radius[..., None] * np.stack([np.cos(angle), np.sin(angle)], -1)
 
 
-def bbox_from_keypoints(keypoints: np.ndarray, conf_min: float = 0.3, pad_rel: float = 0.1,
-                        pad_px: float = 8.0) -> np.ndarray:
+def bbox_from_keypoints(keypoints: Float[np.ndarray, "frames k 3"], conf_min: float = 0.3, pad_rel: float = 0.1,
+                        pad_px: float = 8.0) -> Float[np.ndarray, "frames 4"]:
     """``[T, K, 3]`` keypoints → ``[T, 4]`` float32 x0 y0 x1 y1 around the confident ones, padded by
     ``pad_rel`` of the box's larger side plus ``pad_px``; NaN for a frame with none."""
     xy = keypoints[..., :2]

@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+from jaxtyping import Float
 
 from mvbench.camera import Rig, project_camera_frame
 from mvbench.skeleton import ADULT_LOG_SCALE, BodyPose, keypoints_world
@@ -53,14 +54,15 @@ def sample_model_error(rng: np.random.Generator, bias_mm: float = 12.0) -> Model
     )
 
 
-def adult_log_scale(log_scale: np.ndarray, warp: float) -> np.ndarray:
+def adult_log_scale(log_scale: Float[np.ndarray, " 11"], warp: float) -> Float[np.ndarray, " 11"]:
     """Warp ``[11]`` log-scales ``warp`` of the way toward adult proportions at unchanged overall size."""
     adult = ADULT_LOG_SCALE - ADULT_LOG_SCALE.mean()
     return np.asarray(log_scale, dtype=np.float64) + warp * (adult - (log_scale - np.mean(log_scale)))
 
 
 def simulate_monocular(rng: np.random.Generator, pose: BodyPose, rig: Rig, error: ModelError,
-                       image_size=None) -> tuple[np.ndarray, np.ndarray]:
+                       image_size: tuple[int, int] | None = None,
+                       ) -> tuple[Float[np.ndarray, "cams frames 70 3"], Float[np.ndarray, "cams frames 70 3"]]:
     """One model's per-camera output for a recording.
 
     Args:

@@ -10,6 +10,7 @@ bounded by ``mean ± amp`` and different per infant and recording.
 from __future__ import annotations
 
 import numpy as np
+from jaxtyping import Float
 
 from mvbench.skeleton import (
     DOF,
@@ -24,7 +25,7 @@ from mvbench.skeleton import (
 
 
 def smooth_signals(rng: np.random.Generator, n: int, frames: int, fps: float,
-                   f_lo: float = 0.05, f_hi: float = 0.8, n_components: int = 6) -> np.ndarray:
+                   f_lo: float = 0.05, f_hi: float = 0.8, n_components: int = 6) -> Float[np.ndarray, "frames n"]:
     """``[frames, n]`` independent smooth signals with unit variance (over random phases).
 
     Each is a sum of ``n_components`` sinusoids with frequencies uniform in ``[f_lo, f_hi]`` Hz and
@@ -79,13 +80,15 @@ def _ball_table() -> tuple[np.ndarray, np.ndarray]:
 _BALL_MEAN, _BALL_AMP = _ball_table()
 
 
-def sample_log_scale(rng: np.random.Generator, spread: float = 0.04, global_spread: float = 0.05) -> np.ndarray:
+def sample_log_scale(rng: np.random.Generator, spread: float = 0.04,
+                     global_spread: float = 0.05) -> Float[np.ndarray, " 11"]:
     """``[11]`` per-infant skeletal log-scales around the infant template (0): a common size
     factor plus a per-group proportion change."""
     return rng.normal(0, global_spread) + rng.normal(0, spread, size=len(SCALE_GROUPS))
 
 
-def sample_motion(rng: np.random.Generator, frames: int, fps: float = 30.0, log_scale=None,
+def sample_motion(rng: np.random.Generator, frames: int, fps: float = 30.0,
+                  log_scale: Float[np.ndarray, " 11"] | None = None,
                   heading: float | None = None) -> BodyPose:
     """A recording's worth of supine spontaneous movement.
 

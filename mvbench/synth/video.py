@@ -14,10 +14,15 @@ from __future__ import annotations
 import os
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
+from jaxtyping import Float, UInt8
 
 from mvbench.cohort import load_cohort
+
+if TYPE_CHECKING:
+    from mvbench.camera import Camera
 
 # (goliath308 keypoint a, keypoint b, radius mm, BGR colour); 69 neck, 41/62 wrists (DESIGN §5)
 _SEGMENTS = [
@@ -45,7 +50,8 @@ def _segment_points(kw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     return a, b, head
 
 
-def render_camera(camera, keypoints_world: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
+def render_camera(camera: Camera, keypoints_world: Float[np.ndarray, "frames 308 3"],
+                  image_size: tuple[int, int]) -> UInt8[np.ndarray, "frames h w 3"]:
     """``[T, H, W, 3]`` uint8 BGR frames of one camera (the module's drawing)."""
     import cv2
 
@@ -107,7 +113,7 @@ def render_camera(camera, keypoints_world: np.ndarray, image_size: tuple[int, in
     return frames
 
 
-def write_video_atomic(path, frames: np.ndarray, fps: float) -> Path:
+def write_video_atomic(path: str | Path, frames: UInt8[np.ndarray, "frames h w 3"], fps: float) -> Path:
     """Write ``[T, H, W, 3]`` BGR frames to ``path`` (mp4v) through a temp file in the same folder."""
     import cv2
 
@@ -130,7 +136,7 @@ def write_video_atomic(path, frames: np.ndarray, fps: float) -> Path:
     return path
 
 
-def render_cohort_videos(cohort_path, on_recording=None) -> int:
+def render_cohort_videos(cohort_path: str | Path, on_recording: Callable[[str], None] | None = None) -> int:
     """Write ``videos/<camera>.mp4`` for every recording of a synthetic cohort (from its
     ``ground_truth.npz`` and calibration). Returns the number of videos written."""
     cohort = load_cohort(cohort_path)
