@@ -438,3 +438,35 @@ def test_per_camera_table_singles_out_the_camera_that_disagrees(cohort_dir, tmp_
         # one comes out at ~8.3 px, the others at 2.7-4.8 px (with --refine it would stand out more)
         assert off.reproj_px > 7.0 and off.reproj_px > 1.5 * others.reproj_px.max()
         assert off.gc5 < others.gc5.min()
+
+
+def test_pck_against_the_reference_itself_counts_as_the_distance_path_does():
+    """pck_sums skips the distances when the prediction is the reference's own pixels; its counts
+    equal pck_counts' on the same arrays, and one moved pixel sends it down the distance path."""
+    from mvbench.evaluate.score import PCK_METRICS, ScoreParams, pck_sums
+    from mvbench.layouts import get_layout
+    from mvbench.metrics.pck import pck_counts
+
+    rng = np.random.default_rng(3)
+    ref = np.concatenate([rng.uniform(0, 1000, (3, 20, 308, 2)), rng.uniform(0, 1, (3, 20, 308, 1))], -1)
+    ref = ref.astype(np.float32)
+    ref[rng.random(ref.shape[:3]) < 0.1, :2] = np.nan
+    ref[0, 0, 0, 2] = np.float32(0.3)  # on the gate
+    params = ScoreParams()
+    got = pck_sums(ref.copy(), "goliath308", ref, "goliath308", params)
+    hits, counted = pck_counts(ref, ref, [2.0, 5.0, 10.0], conf_gate=params.ref_conf_gate)
+    lay = get_layout("goliath308")
+    for m in PCK_METRICS:
+        r, group = int(m[3:].split("_")[0]), m.split("_")[1]
+        cols = lay.group(group)
+        n = int(counted[cols].sum())
+        assert got[m] == (float(hits[[2, 5, 10].index(r), cols].sum() / n) * n, n)
+        assert got[m][0] == n  # every counted point hits
+    ref2 = ref.copy()
+    ref2[1, 2, 5] = [100.0, 100.0, 1.0]  # a counted body point …
+    moved = ref2.copy()
+    moved[1, 2, 5, :2] = [103.0, 100.0]  # … predicted 3 px off: a PCK@2 miss, a PCK@5 hit
+    other = pck_sums(moved, "goliath308", ref2, "goliath308", params)
+    base = pck_sums(ref2.copy(), "goliath308", ref2, "goliath308", params)
+    assert other["pck2_body"][1] == base["pck2_body"][1] and other["pck2_body"][0] == base["pck2_body"][0] - 1
+    assert other["pck5_body"] == base["pck5_body"]
