@@ -5,7 +5,7 @@ Size and mtime alone are not enough: a tool that rewrites a file in place within
 differs, and a cache keyed on them serves a stale result. So the digest is a 128-bit XXH3 hash of
 the bytes (the whole file up to :data:`FULL_HASH_BYTES`, else its first and last
 :data:`EDGE_BYTES`; XXH3 runs at ~25 GB/s here against ~1 GB/s for BLAKE2b, and a change detector
-needs no cryptographic hash).
+needs no cryptographic hash; BLAKE2b where ``xxhash`` is not installed, named in the digest).
 
 Hashing every input on every run would cost more than reading the scored frames, so a hash is
 reused while the file's *stat stamp* is unchanged: size, mtime_ns, ctime_ns and inode (not the device
@@ -52,10 +52,16 @@ def _stamp(st: os.stat_result) -> tuple[int, int, int, int]:
     return (st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino)
 
 
-def _hash(path: Path, size: int) -> str:
-    import xxhash
+def _hasher() -> tuple[str, "hashlib._Hash"]:
+    try:
+        import xxhash
+    except ImportError:  # a declared dependency; an environment without it only hashes slower
+        return "b2b", hashlib.blake2b(digest_size=16)
+    return "xxh3", xxhash.xxh3_128()
 
-    h = xxhash.xxh3_128()
+
+def _hash(path: Path, size: int) -> str:
+    name, h = _hasher()
     with open(path, "rb") as fh:
         if size == 0:
             pass
@@ -66,7 +72,7 @@ def _hash(path: Path, size: int) -> str:
             h.update(fh.read(EDGE_BYTES))
             fh.seek(size - EDGE_BYTES)
             h.update(fh.read(EDGE_BYTES))
-    return "xxh3:" + h.hexdigest()
+    return f"{name}:{h.hexdigest()}"
 
 
 def _store_dir(directory: Path) -> dict | None:

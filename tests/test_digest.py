@@ -104,3 +104,17 @@ def test_missing_and_corrupt_store(tmp_path, monkeypatch, hashes):
     with digest_store(store):
         assert file_digest(p) == d  # rehashed, not an error
     assert len(hashes) == 2
+
+
+def test_without_xxhash_blake2b_is_used(tmp_path, monkeypatch):
+    import sys
+
+    p = tmp_path / "f.bin"
+    p.write_bytes(b"abc" * 1000)
+    fast = _digest._hash(p, p.stat().st_size)
+    monkeypatch.setitem(sys.modules, "xxhash", None)  # import fails
+    slow = _digest._hash(p, p.stat().st_size)
+    assert fast.startswith("xxh3:") and slow.startswith("b2b:") and fast != slow
+    import hashlib
+
+    assert slow == "b2b:" + hashlib.blake2b(b"abc" * 1000, digest_size=16).hexdigest()
