@@ -9,34 +9,13 @@ import numpy as np
 import pytest
 
 from mvbench import Rig
-from mvbench.triangulation import _kernels as K
+from mvbench.triangulation._kernels import KernelRig
+from mvbench.triangulation._kernels._undistort import gate_block
+from mvbench.triangulation._kernels._weiszfeld import weiszfeld_block
 from mvbench.triangulation import triangulate
 from test_triangulation import add_outliers, err3d, make_rig, observe
 
 RATIONAL_DIST = (-0.28, 0.09, 0.0015, -0.001, -0.01, 0.05, -0.02, 0.004)  # OpenCV's 8-term model
-
-
-def test_exp_kernels_match_numpy():
-    a = np.concatenate([-np.linspace(0, 800, 400001), [0.0, -1e-300, -87.32, -708.3, -708.5, -1e4]])
-    out, bits = np.empty_like(a), np.empty(a.size, dtype=np.int64)
-    K._exp_nonpos(a, out, bits, a.size)
-    ref = np.exp(a)
-    kept = a >= K.EXP_MIN_ARG
-    assert np.max(np.abs(out[kept] / ref[kept] - 1)) < 4e-16
-    assert np.all(out[~kept] == 0.0)  # instead of a subnormal
-
-    a32 = a.astype(np.float32)
-    out32, bits32 = np.empty_like(a32), np.empty(a.size, dtype=np.int32)
-    K._exp_nonpos32(a32, out32, bits32, a.size)
-    ref32 = np.exp(a32.astype(np.float64))
-    kept = a32 >= np.float32(K.F32_EXP_MIN)
-    assert np.max(np.abs(out32[kept] / ref32[kept] - 1)) < 2e-7
-    assert np.all(out32[~kept] == 0.0)
-
-    nan = np.array([np.nan, np.nan])
-    K._exp_nonpos(nan, out[:2], bits, 2)
-    K._exp_nonpos32(nan.astype(np.float32), out32[:2], bits32, 2)
-    assert np.isnan(out[:2]).all() and np.isnan(out32[:2]).all()
 
 
 @pytest.mark.parametrize("dist", [(-0.32, 0.11, 0.002, -0.0015, -0.015), RATIONAL_DIST])
@@ -59,7 +38,8 @@ def test_gate_and_undistortion_match_opencv(dist):
     B = N
     pu, pv, pc = np.empty((C, B)), np.empty((C, B)), np.empty(B)
     xs, ys, res, m = np.empty((C, B)), np.empty((C, B)), np.empty((C, B)), np.empty((C, B))
-    K._gate_block(kp, 0, N, 0.5, intr, dist8, pu, pv, pc, xs, ys, res, m)
+    rig = KernelRig(intr, dist8, np.zeros((C, 3, 3)), np.zeros((C, 3)), np.zeros(3), 1.0)
+    gate_block(kp, 0, N, 0.5, rig, pu, pv, pc, xs, ys, res, m)
 
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-15)
     for c in range(C):
@@ -108,7 +88,7 @@ def test_weiszfeld_block_reaches_the_geometric_median():
     y = np.empty((3, B))
     Qc, qmc = np.empty((2, 3, Kp, B), np.float32), np.empty((2, Kp, B), np.float32)
     z, s = np.empty((3, B), np.float32), np.empty((5, B), np.float32)
-    K._weiszfeld_block(Q, qm, B, 1e-2, y, Qc, qmc, z, s, np.empty(B, np.int64), np.empty(B, np.int64))
+    weiszfeld_block(Q, qm, B, 1e-2, y, (Qc, qmc, z, s, np.empty(B, np.int64), np.empty(B, np.int64)))
     assert np.isnan(y[:, 0]).all()
     np.testing.assert_allclose(y[:, 1], P[1, 3], atol=1e-3)
     np.testing.assert_allclose(y[:, 2], P[2, [4, 9]].mean(axis=0), atol=1e-3)

@@ -10,6 +10,10 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+from jaxtyping import Float
+
+from mvbench.camera import Rig
+from mvbench.triangulation._triangulate import Triangulation
 
 DOWNWEIGHTED = 0.5  # a usable detection whose final weight is below this counts as down-weighted
 BIAS_FLOOR_PX = 5.0  # a camera is flagged only when its bias is at least this …
@@ -68,7 +72,8 @@ class CameraDiagnostics:
         return [c for c in range(len(b)) if ok[c] and b[c] >= BIAS_FLOOR_PX and b[c] >= BIAS_RATIO * rest[c]]
 
 
-def camera_diagnostics(rig, keypoints, tri, conf_gate: float = 0.5) -> CameraDiagnostics:
+def camera_diagnostics(rig: Rig, keypoints: Float[np.ndarray, "cams *batch 3"], tri: Triangulation,
+                       conf_gate: float = 0.5) -> CameraDiagnostics:
     """Per-camera diagnostics of ``tri`` (a :class:`~mvbench.triangulation.Triangulation` of
     ``keypoints [C, *S, 3]`` across ``rig``), reprojecting through the full distortion model.
 

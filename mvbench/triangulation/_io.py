@@ -19,8 +19,10 @@ from __future__ import annotations
 
 import zipfile
 from pathlib import Path
+from typing import Any, Sequence
 
 import numpy as np
+from jaxtyping import Int
 
 from mvbench import _atomic
 from mvbench.errors import InputError
@@ -29,7 +31,8 @@ from mvbench.triangulation._triangulate import Triangulation
 _REQUIRED = ("points", "weights", "confidence", "n_cameras", "frame_index", "layout", "cameras")
 
 
-def write_triangulation(path, tri: Triangulation, frame_index, layout: str, cameras, **meta) -> None:
+def write_triangulation(path: str | Path, tri: Triangulation, frame_index: Int[np.ndarray, " frames"], layout: str,
+                        cameras: Sequence[str], **meta: Any) -> None:
     """Write a :class:`Triangulation` atomically.
 
     Args:
@@ -58,7 +61,7 @@ def write_triangulation(path, tri: Triangulation, frame_index, layout: str, came
     _atomic.save_npz(path, **arrays)
 
 
-def read_triangulation(path) -> tuple[Triangulation, dict]:
+def read_triangulation(path: str | Path) -> tuple[Triangulation, dict[str, Any]]:
     """Read a triangulation file.
 
     Returns:

@@ -11,12 +11,14 @@ import dataclasses
 import threading
 
 import numpy as np
+from jaxtyping import Float, Int
+
+from mvbench.camera import Rig
 
 _LOCK = threading.Lock()
 
 METHODS = ("robust", "dlt")
 SOLVES = ("homogeneous", "inhomogeneous")
-HOMOGENEOUS_NEWTON_STEPS = 3  # > 0: the homogeneous DLT (its Newton steps are fixed in _kernels.HOMOG_STEPS)
 SIGMA_PX_K = 8.0  # adaptive pixel scale: σ_c = max(floor, k · robust per-axis scale of camera c's residuals)
 SIGMA_PX_FLOOR = 3.0
 RAYLEIGH_MEDIAN = 1.1774100225154747  # median |r| / σ for a 2D isotropic Gaussian residual r: √(2 ln 2)
@@ -35,12 +37,12 @@ class Triangulation:
         sigma_px: ``[C]`` the pixel scale of each camera used by the refinement (None without).
     """
 
-    points: np.ndarray
-    weights: np.ndarray
-    confidence: np.ndarray
-    n_cameras: np.ndarray
+    points: Float[np.ndarray, "*batch 3"]
+    weights: Float[np.ndarray, "cams *batch"]
+    confidence: Float[np.ndarray, "*batch"]
+    n_cameras: Int[np.ndarray, "*batch"]
     n_failed: int
-    sigma_px: np.ndarray | None = None
+    sigma_px: Float[np.ndarray, " cams"] | None = None
 
 
 def _as_points(rig, keypoints) -> np.ndarray:
@@ -110,7 +112,8 @@ def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool,
     """
     import numba
 
-    from mvbench.triangulation._kernels import MODE_REFINE, MODE_ROBUST, MODE_WEIGHTED, triangulate_points
+    from mvbench.triangulation._kernels import (MODE_REFINE, MODE_ROBUST, MODE_WEIGHTED, KernelRig, Options, Outputs,
+                                                triangulate_points)
     from mvbench.triangulation._linear import scaled_frame
 
     rig, kp = _pinhole_view(rig, kp)
@@ -138,16 +141,17 @@ def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool,
         inv_sp2[:, 0] = 1.0 / np.broadcast_to(np.asarray(sigma_px, dtype=np.float64), (C,)) ** 2
         if bias_px is not None:
             inv_sp2[:, 1:] = bias_px
-        hiters = HOMOGENEOUS_NEWTON_STEPS if solve == "homogeneous" else 0
+        K = rig.K.reshape(C, 3, 3)
+        intr = np.ascontiguousarray(np.stack([K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2], K[:, 0, 1]], -1))
+        krig = KernelRig(intr, np.ascontiguousarray(rig.dist.reshape(C, 8)), np.ascontiguousarray(R),
+                         np.ascontiguousarray(ts), np.ascontiguousarray(center, dtype=np.float64), float(scale))
+        opts = Options(float(gate), int(mode), float(sigma_mm), np.ascontiguousarray(inv_sp2), int(refine_iters),
+                       solve == "homogeneous")
         # one parallel kernel at a time per process (numba's thread pool is shared); tasks are
         # handed out two at a time (dynamic), so a thread descheduled on a busy machine does not
         # hold back the others as static partitioning would
         with _LOCK, numba.parallel_chunksize(2):
-            triangulate_points(kp, wts, X0, float(gate), mode,
-                               np.ascontiguousarray(rig.K.reshape(C, 3, 3)), np.ascontiguousarray(rig.dist.reshape(C, 8)),
-                               np.ascontiguousarray(R), np.ascontiguousarray(ts), center, scale, float(sigma_mm),
-                               np.ascontiguousarray(inv_sp2), int(refine_iters), int(hiters), pts, w, n_cam, conf3,
-                               res, und)
+            triangulate_points(kp, wts, X0, krig, opts, Outputs(pts, w, n_cam, conf3, res, und))
         _drop_behind_cameras(pts, w, conf3, R, t)
     else:
         pts[:] = np.nan
@@ -181,8 +185,9 @@ def describe_method(method: str = "robust", refine: bool = False, sigma_mm: floa
     return f"robust + pixel refinement ({base}; {scale}, {refine_iters} rounds)"
 
 
-def adaptive_sigma_px(rig, keypoints, points, conf_gate: float = 0.5, k: float = SIGMA_PX_K,
-                      floor_px: float = SIGMA_PX_FLOOR) -> tuple[np.ndarray, np.ndarray]:
+def adaptive_sigma_px(rig: Rig, keypoints: Float[np.ndarray, "cams *batch 3"], points: Float[np.ndarray, "*batch 3"],
+                      conf_gate: float = 0.5, k: float = SIGMA_PX_K, floor_px: float = SIGMA_PX_FLOOR,
+                      ) -> tuple[Float[np.ndarray, " cams"], Float[np.ndarray, "cams 2"]]:
     """Each camera's pixel scale and bias for the refinement, from the data.
 
     Camera ``c``'s bias ``b_c`` is the median signed residual ``r = detection − projection`` (px,
@@ -240,8 +245,8 @@ def _scale_from_residuals(rx: np.ndarray, ry: np.ndarray, k: float, floor_px: fl
 
 
 def triangulate(
-    rig,
-    keypoints,
+    rig: Rig,
+    keypoints: Float[np.ndarray, "cams *batch 3"],
     method: str = "robust",
     sigma_mm: float = 150.0,
     conf_gate: float = 0.5,
@@ -316,7 +321,8 @@ def triangulate(
     return tri
 
 
-def triangulate_weighted(rig, keypoints, weights, solve: str = "homogeneous") -> Triangulation:
+def triangulate_weighted(rig: Rig, keypoints: Float[np.ndarray, "cams *batch 3"], weights: Float[np.ndarray, "cams *batch"],
+                         solve: str = "homogeneous") -> Triangulation:
     """Weighted DLT with caller-given weights (e.g. an oracle that zeroes known outliers).
 
     Args:

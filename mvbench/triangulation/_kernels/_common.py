@@ -1,0 +1,33 @@
+"""What every kernel stage shares: numba options, block sizes, the grouped arguments."""
+
+from __future__ import annotations
+
+import os
+from collections import namedtuple
+
+# OpenMP threads that spin while idle steal the cores from the busy ones on a shared machine
+# (measured: 2 spinning threads slower than 1 under load); must be set before numba loads OpenMP
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+OPT = dict(cache=True, fastmath=False, nogil=True, error_model="numpy")  # IEEE division, no exceptions
+INLINE = dict(OPT, inline="always")  # numba-level inlining: constant flags then compile away
+BLOCK = 128  # points per block: the [.., BLOCK] working arrays of a block stay in cache
+TASK_BLOCKS = 2  # blocks per prange task
+MODE_WEIGHTED, MODE_ROBUST, MODE_REFINE = 0, 1, 2
+
+KernelRig = namedtuple("KernelRig", "intr dist R ts center scale")
+KernelRig.__doc__ = """The rig as the kernels see it (scaled frame, :func:`mvbench.triangulation._linear.scaled_frame`).
+
+``intr [C, 5]`` fx fy cx cy skew; ``dist [C, 8]`` OpenCV k1 k2 p1 p2 k3 k4 k5 k6; ``R [C, 3, 3]``
+world → camera; ``ts [C, 3]`` scaled-frame translations; ``center [3]`` mm and ``scale`` mm: world
+``X = center + scale · X'``."""
+
+Options = namedtuple("Options", "gate mode sigma_mm inv_sp2 refine_iters homogeneous")
+Options.__doc__ = """What to compute: ``gate`` (confidence), ``mode`` (``MODE_*``), ``sigma_mm``
+(published pair weights), ``inv_sp2 [C, 3]`` (1/σ_px², bias x, bias y px per camera, for the
+refinement), ``refine_iters`` (0: none), ``homogeneous`` (bool: homogeneous DLT, else inhomogeneous)."""
+
+Outputs = namedtuple("Outputs", "points weights n_cameras confidence residuals undistorted")
+Outputs.__doc__ = """The arrays the kernel writes: ``points [N, 3]`` world mm, ``weights [C, N]``,
+``n_cameras [N]`` int64, ``confidence [N]``, ``residuals [2, C, N]`` float32 (``[2, C, 0]``: not
+computed), ``undistorted [2, C, N]`` (``[2, C, 0]``: neither written nor read)."""
