@@ -15,9 +15,10 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Iterator, Sequence
 
 import numpy as np
+from jaxtyping import Bool, Float
 
 # The lens model lives in mvbench.lens (its one definition); these names stay importable from here.
 from mvbench.lens import (  # noqa: E402, F401
@@ -50,13 +51,13 @@ class Camera:
 
     name: str
     size: tuple[int, int]
-    K: np.ndarray
-    dist: np.ndarray
-    R: np.ndarray
-    t: np.ndarray
+    K: Float[np.ndarray, "3 3"]
+    dist: Float[np.ndarray, " n_dist"]
+    R: Float[np.ndarray, "3 3"]  # a Rodrigues vector [3] is accepted and converted
+    t: Float[np.ndarray, "3"]
     fisheye: bool = False
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         K = np.asarray(self.K, dtype=np.float64).reshape(3, 3)
         dist = np.asarray(self.dist, dtype=np.float64).reshape(-1)
         R = np.asarray(self.R, dtype=np.float64)
@@ -79,33 +80,33 @@ class Camera:
         object.__setattr__(self, "size", (int(self.size[0]), int(self.size[1])))
 
     @property
-    def rvec(self) -> np.ndarray:
+    def rvec(self) -> Float[np.ndarray, "3"]:
         """Rodrigues vector of ``R`` (the one the camera was built from, if it was)."""
         if self._rvec is not None:
             return self._rvec.copy()
         return matrix_to_rodrigues(self.R)
 
     @property
-    def center(self) -> np.ndarray:
+    def center(self) -> Float[np.ndarray, "3"]:
         """Camera centre in world coordinates, mm."""
         return -self.R.T @ self.t
 
     @property
-    def P(self) -> np.ndarray:
+    def P(self) -> Float[np.ndarray, "3 4"]:
         """``[3, 4]`` projection matrix K [R | t] (no distortion)."""
         return self.K @ np.hstack([self.R, self.t[:, None]])
 
-    def world_to_camera(self, points_world):
+    def world_to_camera(self, points_world: Float[np.ndarray, "*batch 3"]) -> Float[np.ndarray, "*batch 3"]:
         """``[..., 3]`` world mm → camera-frame mm."""
         return np.einsum("ij,...j->...i", self.R, np.asarray(points_world, dtype=np.float64)) + self.t
 
-    def project(self, points_world):
+    def project(self, points_world: Float[np.ndarray, "*batch 3"]) -> Float[np.ndarray, "*batch 2"]:
         """``[..., 3]`` world mm → ``[..., 2]`` distorted pixels."""
         if self.fisheye:
             return project_camera_frame(self.world_to_camera(points_world), self.K, self.dist, fisheye=True)
         return project_points(np.asarray(points_world, dtype=np.float64), self.K, self.dist, self.R, self.t)
 
-    def undistort(self, pixels):
+    def undistort(self, pixels: Float[np.ndarray, "*batch 2"]) -> Float[np.ndarray, "*batch 2"]:
         """``[..., 2]`` distorted pixels → ``[..., 2]`` undistorted normalised coordinates (x/z, y/z)."""
         pixels = np.asarray(pixels, dtype=np.float64)
         K = self.K
@@ -114,7 +115,7 @@ class Camera:
             return undistort_fisheye(np.stack([xd, yd], axis=-1), self.dist)
         return undistort_normalized(np.stack([xd, yd], axis=-1), self.dist)
 
-    def undistort_pixels(self, pixels):
+    def undistort_pixels(self, pixels: Float[np.ndarray, "*batch 2"]) -> Float[np.ndarray, "*batch 2"]:
         """``[..., 2]`` distorted pixels → the pixels an ideal pinhole camera with the same ``K``
         and no distortion would see (NaN where the undistortion has no answer)."""
         xy = self.undistort(pixels)
@@ -125,13 +126,13 @@ class Camera:
         """The same camera without distortion (what :meth:`undistort_pixels` maps onto)."""
         return self.replace(dist=np.zeros(5), fisheye=False)
 
-    def replace(self, **changes) -> "Camera":
+    def replace(self, **changes: Any) -> "Camera":
         """A copy with some fields replaced."""
         if "R" not in changes and self._rvec is not None:
             changes["R"] = self._rvec
         return dataclasses.replace(self, **changes)
 
-    def __eq__(self, other):
+    def __eq__(self, other: object) -> bool:
         if not isinstance(other, Camera):
             return NotImplemented
         return (
@@ -146,7 +147,7 @@ class Rig:
     """An ordered set of cameras (camera order is significant everywhere: index ``c`` of a
     ``[C, ...]`` array is ``rig.cameras[c]``)."""
 
-    def __init__(self, cameras: Sequence[Camera], metadata: dict | None = None):
+    def __init__(self, cameras: Sequence[Camera], metadata: dict | None = None) -> None:
         self.cameras: list[Camera] = list(cameras)
         names = [c.name for c in self.cameras]
         if len(set(names)) != len(names):
@@ -161,15 +162,15 @@ class Rig:
     def __len__(self) -> int:
         return len(self.cameras)
 
-    def __iter__(self):
+    def __iter__(self) -> Iterator[Camera]:
         return iter(self.cameras)
 
-    def __getitem__(self, key):
+    def __getitem__(self, key: int | str) -> Camera:
         if isinstance(key, str):
             return self.cameras[self.names.index(key)]
         return self.cameras[key]
 
-    def __eq__(self, other):
+    def __eq__(self, other: object) -> bool:
         return isinstance(other, Rig) and self.cameras == other.cameras
 
     def subset(self, names: Sequence[str]) -> "Rig":
@@ -178,11 +179,11 @@ class Rig:
 
     # ---- stacked arrays -----------------------------------------------------------------
     @property
-    def K(self) -> np.ndarray:
+    def K(self) -> Float[np.ndarray, "cams 3 3"]:
         return np.stack([c.K for c in self.cameras])
 
     @property
-    def dist(self) -> np.ndarray:
+    def dist(self) -> Float[np.ndarray, "cams 8"]:
         """``[C, 8]`` distortion padded to the 8-term model.
 
         Raises:
@@ -198,7 +199,7 @@ class Rig:
         return np.stack([pad_dist(c.dist) for c in self.cameras])
 
     @property
-    def fisheye(self) -> np.ndarray:
+    def fisheye(self) -> Bool[np.ndarray, " cams"]:
         """``[C]`` bool: which cameras use the fisheye model."""
         return np.array([c.fisheye for c in self.cameras], bool)
 
@@ -209,36 +210,36 @@ class Rig:
         triangulating ``px`` with ``rig``."""
         return Rig([c.pinhole() for c in self.cameras], self.metadata)
 
-    def undistort_pixels(self, pixels) -> np.ndarray:
+    def undistort_pixels(self, pixels: Float[np.ndarray, "cams *batch 2"]) -> Float[np.ndarray, "cams *batch 2"]:
         """``[C, ..., 2]`` distorted pixels → ``[C, ..., 2]`` pixels of :meth:`pinhole`'s cameras."""
         px = np.asarray(pixels, dtype=np.float64)
         return np.stack([c.undistort_pixels(px[i]) for i, c in enumerate(self.cameras)])
 
     @property
-    def R(self) -> np.ndarray:
+    def R(self) -> Float[np.ndarray, "cams 3 3"]:
         return np.stack([c.R for c in self.cameras])
 
     @property
-    def t(self) -> np.ndarray:
+    def t(self) -> Float[np.ndarray, "cams 3"]:
         return np.stack([c.t for c in self.cameras])
 
     @property
-    def P(self) -> np.ndarray:
+    def P(self) -> Float[np.ndarray, "cams 3 4"]:
         """``[C, 3, 4]`` projection matrices (no distortion)."""
         return np.stack([c.P for c in self.cameras])
 
     # ---- geometry -----------------------------------------------------------------------
-    def project(self, points_world) -> np.ndarray:
+    def project(self, points_world: Float[np.ndarray, "*batch 3"]) -> Float[np.ndarray, "cams *batch 2"]:
         """``[..., 3]`` world mm → ``[C, ..., 2]`` distorted pixels in every camera."""
         pts = np.asarray(points_world, dtype=np.float64)
         return np.stack([c.project(pts) for c in self.cameras])
 
-    def undistort(self, pixels) -> np.ndarray:
+    def undistort(self, pixels: Float[np.ndarray, "cams *batch 2"]) -> Float[np.ndarray, "cams *batch 2"]:
         """``[C, ..., 2]`` distorted pixels → ``[C, ..., 2]`` undistorted normalised coordinates."""
         px = np.asarray(pixels, dtype=np.float64)
         return np.stack([c.undistort(px[i]) for i, c in enumerate(self.cameras)])
 
-    def world_to_camera(self, points_world) -> np.ndarray:
+    def world_to_camera(self, points_world: Float[np.ndarray, "*batch 3"]) -> Float[np.ndarray, "cams *batch 3"]:
         """``[..., 3]`` world → ``[C, ..., 3]`` camera frames, mm."""
         return np.stack([c.world_to_camera(points_world) for c in self.cameras])
 
@@ -260,7 +261,7 @@ class Rig:
         write_rig(self, path, format=format)
 
 
-def rodrigues_to_matrix(rvec) -> np.ndarray:
+def rodrigues_to_matrix(rvec: Float[np.ndarray, "*batch 3"]) -> Float[np.ndarray, "*batch 3 3"]:
     """``[..., 3]`` Rodrigues vectors → ``[..., 3, 3]`` rotation matrices."""
     r = np.asarray(rvec, dtype=np.float64)
     theta = np.linalg.norm(r, axis=-1, keepdims=True)
@@ -276,7 +277,7 @@ def rodrigues_to_matrix(rvec) -> np.ndarray:
     return eye + np.sin(th) * Kx + (1 - np.cos(th)) * (Kx @ Kx)
 
 
-def matrix_to_rodrigues(R) -> np.ndarray:
+def matrix_to_rodrigues(R: Float[np.ndarray, "*batch 3 3"]) -> Float[np.ndarray, "*batch 3"]:
     """``[..., 3, 3]`` rotation matrices → ``[..., 3]`` Rodrigues vectors (via scipy)."""
     from scipy.spatial.transform import Rotation
 
