@@ -14,6 +14,8 @@ Outputs in ``out_dir`` (all written atomically):
 
 from __future__ import annotations
 
+import dataclasses
+
 import os
 import re
 from pathlib import Path
@@ -24,7 +26,7 @@ from mvbench.errors import InputError
 from reports.losses import loss_composition, loss_table, read_train_log
 from reports.metrics_meta import ABLATION_METRICS, MAIN_ROWS, metric_meta
 from reports.render import Table, to_csv, to_latex, to_markdown
-from reports.results import load_results
+from reports.results import load_results, reference_methods
 from reports.slopes import save_figure, slope_figure
 from reports.stats import stats_table
 from reports.tables import ablation_table, main_table, read_published, wilcoxon_table
@@ -100,6 +102,9 @@ def write_report(
     stats = stats_table(per_infant, baseline)
     write_text(out_dir / "stats.csv", stats.to_csv(index=False))
     main = main_table(per_infant, baseline, others, published=pub)
+    refs = reference_methods(results_dirs)
+    if refs:  # the reference and its settings, which every multi-view number depends on
+        main = dataclasses.replace(main, caption=f"{main.caption} 3D reference: {'; '.join(refs)}.")
     _write_table(main, out_dir, "main", standalone=True)
 
     n_subjects = per_infant["subject"].nunique()

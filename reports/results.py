@@ -113,3 +113,21 @@ def load_results(results_dirs: Sequence[str | os.PathLike]) -> pd.DataFrame:
             raise InputError(None, f"model(s) {', '.join(sorted(conflicted))} differ between "
                                    "directories that share a name; rename the directories")
     return allrows.drop_duplicates(subset=key, keep="first").reset_index(drop=True)
+
+
+def reference_methods(results_dirs: Sequence[str | os.PathLike]) -> list[str]:
+    """The 3D reference methods the results were evaluated against, in order of appearance: the
+    ``reference`` column of each directory's ``per_recording.csv`` (the line naming the
+    triangulation method and its settings); empty when no directory records one (older results,
+    or a bare ``per_infant.csv``)."""
+    found: list[str] = []
+    for d in results_dirs:
+        path = Path(d) / "per_recording.csv"
+        if not Path(d).is_dir() or not path.is_file():
+            continue
+        try:
+            col = pd.read_csv(path, usecols=["reference"], dtype={"reference": str})["reference"]
+        except (ValueError, pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError):
+            continue  # no such column: results written before the reference was recorded
+        found += [v for v in col.dropna().unique() if v and v not in found]
+    return found
