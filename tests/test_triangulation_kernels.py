@@ -146,3 +146,23 @@ def test_points_are_independent_of_their_position_in_the_batch(refine):
         np.testing.assert_allclose(one.points[0], full.points[n], atol=1e-6)
         assert one.n_cameras[0] == full.n_cameras[n]
     assert full.n_failed == 50 and np.all(full.n_cameras[950:] == 1)
+
+
+def test_kernel_cache_is_refreshed_when_any_source_changes(tmp_path):
+    """numba checks only a cached function's own file: the digest of all kernel sources bumps
+    every file's mtime (which numba's index does check) as soon as any one of them changed."""
+    import os
+
+    from mvbench.triangulation._numba_cache import refresh_if_sources_changed
+
+    a, b = tmp_path / "a.py", tmp_path / "b.py"
+    a.write_text("x = 1\n")
+    b.write_text("y = 2\n")
+    stamp = tmp_path / "__pycache__" / "sources.sha256"
+    assert refresh_if_sources_changed([a, b], stamp)  # no stamp yet
+    assert not refresh_if_sources_changed([a, b], stamp)
+    os.utime(b, (1_000_000, 1_000_000))
+    a.write_text("x = 3\n")  # an edit to a, not to b
+    assert refresh_if_sources_changed([a, b], stamp)
+    assert b.stat().st_mtime > 1_000_000  # b (whose compiled code may inline a) is recompiled too
+    assert not refresh_if_sources_changed([a, b], stamp)

@@ -6,7 +6,7 @@ detection's weight ``w`` (so the normal matrix carries ``w²``). The homogeneous
 smallest singular vector of those rows in world mm) depends on the world's parameterisation, the
 inhomogeneous one (least squares in ``X``) does not; both are solved in a frame centred on the
 cameras and scaled by their spread, the homogeneous one through the equivalent generalised
-eigenproblem (:func:`mvbench.triangulation._kernels._homogeneous`), so a per-point
+eigenproblem (:func:`mvbench.triangulation._kernels._solve.homogeneous`), so a per-point
 ``np.linalg.svd`` of the world-mm rows gives the same answer.
 """
 
