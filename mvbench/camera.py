@@ -33,6 +33,10 @@ from mvbench.lens import (  # noqa: E402, F401
     undistort_normalized,
 )
 
+# Rotation vectors are mvbench.rotations' (their one definition); the OpenCV names stay importable.
+from mvbench.rotations import matrix_to_rotvec as matrix_to_rodrigues  # noqa: E402
+from mvbench.rotations import rotvec_to_matrix as rodrigues_to_matrix  # noqa: E402
+
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Camera:
@@ -259,27 +263,3 @@ class Rig:
         from mvbench.calibfiles import write_rig
 
         write_rig(self, path, format=format)
-
-
-def rodrigues_to_matrix(rvec: Float[np.ndarray, "*batch 3"]) -> Float[np.ndarray, "*batch 3 3"]:
-    """``[..., 3]`` Rodrigues vectors → ``[..., 3, 3]`` rotation matrices."""
-    r = np.asarray(rvec, dtype=np.float64)
-    theta = np.linalg.norm(r, axis=-1, keepdims=True)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        k = np.where(theta > 1e-12, r / theta, 0.0)
-    kx, ky, kz = k[..., 0], k[..., 1], k[..., 2]
-    zero = np.zeros_like(kx)
-    Kx = np.stack(
-        [np.stack([zero, -kz, ky], -1), np.stack([kz, zero, -kx], -1), np.stack([-ky, kx, zero], -1)], -2
-    )
-    th = theta[..., None]
-    eye = np.broadcast_to(np.eye(3), Kx.shape)
-    return eye + np.sin(th) * Kx + (1 - np.cos(th)) * (Kx @ Kx)
-
-
-def matrix_to_rodrigues(R: Float[np.ndarray, "*batch 3 3"]) -> Float[np.ndarray, "*batch 3"]:
-    """``[..., 3, 3]`` rotation matrices → ``[..., 3]`` Rodrigues vectors (via scipy)."""
-    from scipy.spatial.transform import Rotation
-
-    R = np.asarray(R, dtype=np.float64)
-    return Rotation.from_matrix(R.reshape(-1, 3, 3)).as_rotvec().reshape(R.shape[:-2] + (3,))
