@@ -84,7 +84,7 @@ def _drop_behind_cameras(pts: np.ndarray, w: np.ndarray, conf3: np.ndarray, R: n
     than as "< 2 cameras". ``pts [N, 3]`` world mm, ``w [C, N]``, ``conf3 [N]``, ``R [C, 3, 3]``,
     ``t [C, 3]``.
     """
-    depth = np.einsum("ck,nk->cn", R[:, 2, :], pts) + t[:, 2:3]  # [C, N] camera-frame z, mm
+    depth = R[:, 2, :] @ pts.T + t[:, 2:3]  # [C, N] camera-frame z, mm (a GEMM: einsum took ~1 ms at 20k points)
     with np.errstate(invalid="ignore"):
         behind = ((depth <= 0.0) & (w >= CHEIRALITY_MIN_WEIGHT)).any(axis=0)
     if behind.any():
