@@ -7,8 +7,10 @@ Pure core: scalar-style functions of coordinates and coefficients that use only 
 comparisons and the math functions passed in, so the same source serves numpy arrays, JAX arrays
 (traced, jit-ed, differentiated) and numba (``numba.njit(fn)`` compiles it as is; the
 triangulation kernels do; numba takes ``math.sqrt``/``math.atan`` as arguments from compiled
-code, not from Python). They call no other Python function (numba could not compile that). ``one`` is the number 1 in the arithmetic's type: numba promotes
-float32 to float64 on an untyped literal, so float32 kernels pass ``numpy.float32(1)``.
+code, not from Python). They call no other Python function (numba could not compile that).
+``one`` is the number 1 in the arithmetic's type: numba promotes float32 to float64 on an
+untyped literal, so float32 kernels pass ``numpy.float32(1)``. Polynomials are in Horner form
+(the pre-lens ``mvbench.camera`` expanded the powers: results moved by ~1 ulp).
 
 - ``distort_xy(x, y, k1, k2, p1, p2, k3, k4, k5, k6, rational=True, one=1.0) -> (xd, yd)``
 - ``distort_fisheye_xy(x, y, k1, k2, k3, k4, sqrt, atan, one=1.0) -> (xd, yd)``
