@@ -9,10 +9,16 @@ output) is ``(0.0, 0)`` — reported as NaN with n = 0, never as 0.
 from __future__ import annotations
 
 import dataclasses
+from typing import TYPE_CHECKING
 
 import numpy as np
+from jaxtyping import Float, Int
 
 from mvbench.layouts import JOINT_SETS, get_layout, joint_set, mapping, missing_joints
+
+if TYPE_CHECKING:
+    from mvbench.camera import Rig
+    from mvbench.triangulation import Triangulation
 
 METRICS = (
     "reproj_px", "gc5", "gc10",
@@ -49,14 +55,15 @@ def empty_sums() -> Sums:
     return {m: (0.0, 0) for m in METRICS}
 
 
-def shared_indices(set_name: str, layout_a: str, layout_b: str) -> tuple[np.ndarray, np.ndarray]:
+def shared_indices(set_name: str, layout_a: str, layout_b: str) -> tuple[Int[np.ndarray, " n"], Int[np.ndarray, " n"]]:
     """Indices in ``layout_a`` and ``layout_b`` of the named set's joints present in both, by name."""
     a, b = get_layout(layout_a), get_layout(layout_b)
     names = [n for n in JOINT_SETS[set_name] if n in a.index and n in b.index]
     return a.indices(names), b.indices(names)
 
 
-def triangulate_joints(rig, kp2d: np.ndarray, joints: np.ndarray, params: ScoreParams):
+def triangulate_joints(rig: Rig, kp2d: Float[np.ndarray, "cams frames joints 3"], joints: Int[np.ndarray, " j"],
+                       params: ScoreParams) -> Triangulation:
     """Robust triangulation of ``kp2d[:, :, joints]`` (``[C, T, J, 3]``) → ``Triangulation``."""
     from mvbench.triangulation import triangulate
 
@@ -65,7 +72,8 @@ def triangulate_joints(rig, kp2d: np.ndarray, joints: np.ndarray, params: ScoreP
                            conf_gate=params.conf_gate, refine=params.refine)
 
 
-def multiview_sums(rig, kp2d: np.ndarray, points_world: np.ndarray, params: ScoreParams) -> tuple[Sums, dict]:
+def multiview_sums(rig: Rig, kp2d: Float[np.ndarray, "cams frames joints 3"], points_world: Float[np.ndarray, "frames joints 3"],
+                   params: ScoreParams) -> tuple[Sums, dict]:
     """Reprojection error and GC_5/GC_10 of ``points_world`` ``[T, J, 3]`` against ``kp2d``
     ``[C, T, J, 3]`` (same joints), over detections with confidence > ``params.conf_gate``; a NaN
     3D point is a GC miss and is left out of the mean error.
@@ -96,7 +104,8 @@ def multiview_sums(rig, kp2d: np.ndarray, points_world: np.ndarray, params: Scor
     return out, per_camera
 
 
-def pck_sums(pred2d: np.ndarray, pred_layout: str, ref2d: np.ndarray, ref_layout: str, params: ScoreParams) -> Sums:
+def pck_sums(pred2d: Float[np.ndarray, "cams frames jp 3"], pred_layout: str, ref2d: Float[np.ndarray, "cams frames jr 3"],
+             ref_layout: str, params: ScoreParams) -> Sums:
     """Same-view PCK@2/5/10 px of ``pred2d`` ``[C, T, Jp, 3]`` against ``ref2d`` ``[C, T, Jr, 3]``.
 
     Groups body (0–69), face (70–307), all, restricted to the joints the predicting layout has;
@@ -110,8 +119,14 @@ def pck_sums(pred2d: np.ndarray, pred_layout: str, ref2d: np.ndarray, ref_layout
     col = np.full(len(ref_lay), -1)
     col[dst] = np.arange(dst.size)  # reference joint → its column in the counts
     radii = sorted({int(m[3:].split("_")[0]) for m in PCK_METRICS})
-    hits, counted = pck_counts(pred2d[..., src, :], ref2d[..., dst, :], [float(r) for r in radii],
-                               conf_gate=params.ref_conf_gate)
+    if _same_points(pred2d, ref2d, src, dst):  # the reference source scored as a model: every counted point hits
+        ref = np.asarray(ref2d, dtype=np.float64)  # the gate compared in float64, as pck_counts does
+        counted = (np.isfinite(ref[..., :2]).all(-1) & (ref[..., 2] >= params.ref_conf_gate)).reshape(-1, ref.shape[-2])
+        counted = np.count_nonzero(counted, axis=0).astype(np.int64)
+        hits = np.repeat(counted[None], len(radii), axis=0)
+    else:
+        hits, counted = pck_counts(pred2d[..., src, :2], ref2d[..., dst, :], [float(r) for r in radii],
+                                   conf_gate=params.ref_conf_gate)
     out = {}
     for m in PCK_METRICS:
         r, group = int(m[3:].split("_")[0]), m.split("_")[1]
@@ -122,7 +137,18 @@ def pck_sums(pred2d: np.ndarray, pred_layout: str, ref2d: np.ndarray, ref_layout
     return out
 
 
-def pa_sums(pred3d_cam: np.ndarray, ref_cam: np.ndarray, params: ScoreParams) -> tuple[tuple[float, int], int]:
+def _same_points(pred2d: np.ndarray, ref2d: np.ndarray, src: np.ndarray, dst: np.ndarray) -> bool:
+    """Whether the prediction's pixels are the reference's own at every joint (same joints in the
+    same order, equal or both NaN): then every distance is 0 (the radii are positive)."""
+    J = ref2d.shape[-2]
+    if pred2d.shape != ref2d.shape or src.size != J or not (np.array_equal(src, np.arange(J))
+                                                             and np.array_equal(dst, np.arange(J))):
+        return False
+    return bool(np.array_equal(pred2d[..., :2], ref2d[..., :2], equal_nan=True))
+
+
+def pa_sums(pred3d_cam: Float[np.ndarray, "cams frames joints 3"], ref_cam: Float[np.ndarray, "cams frames joints 3"],
+            params: ScoreParams) -> tuple[tuple[float, int], int]:
     """PA-MPJPE per frame and camera of ``pred3d_cam`` vs ``ref_cam`` (both ``[C, T, J, 3]`` camera
     frame mm, same joints). A joint is used only where both are finite.
 
@@ -137,20 +163,20 @@ def pa_sums(pred3d_cam: np.ndarray, ref_cam: np.ndarray, params: ScoreParams) ->
     ref = ref_cam.reshape(-1, J, 3).astype(np.float64)
     has_pred = np.isfinite(pred).all(-1)
     keep = has_pred.any(-1)  # frames (camera × time) where the model gave any 3D
-    pred, ref, has_pred = pred[keep], ref[keep], has_pred[keep]
+    pred, ref = pred[keep], ref[keep]
     if pred.shape[0] == 0:
         return (0.0, 0), 0
-    valid = has_pred & np.isfinite(ref).all(-1)
-    pred = np.where(valid[..., None], pred, np.nan)
-    ref = np.where(valid[..., None], ref, np.nan)
+    # pa_mpjpe uses a joint only where pred and ref are both finite: the pairs this function scores
     err, n_skipped = pa_mpjpe(pred, ref, min_joints=params.min_joints)
     ok = np.isfinite(err)
     return (float(err[ok].sum()), int(ok.sum())), int(n_skipped)
 
 
-def score_recording(rig, model2d: np.ndarray, model_layout: str, model3d: np.ndarray | None,
-                    ref_points: np.ndarray, ref_layout: str, ref2d: np.ndarray | None,
-                    params: ScoreParams = ScoreParams(), own_points: np.ndarray | None = None) -> tuple[Sums, dict]:
+def score_recording(rig: Rig, model2d: Float[np.ndarray, "cams frames jm 3"], model_layout: str,
+                    model3d: Float[np.ndarray, "cams frames jm 3"] | None, ref_points: Float[np.ndarray, "frames jr 3"],
+                    ref_layout: str, ref2d: Float[np.ndarray, "cams frames jr 3"] | None,
+                    params: ScoreParams = ScoreParams(),
+                    own_points: Float[np.ndarray, "frames jn 3"] | None = None) -> tuple[Sums, dict]:
     """All metrics of one model on one recording.
 
     Args:
@@ -207,10 +233,10 @@ def score_recording(rig, model2d: np.ndarray, model_layout: str, model3d: np.nda
     return sums, extra
 
 
-def _lacking_layout(lacking, model_layout, ref_layout) -> str:
+def _lacking_layout(lacking: list[str], model_layout: str, ref_layout: str) -> str:
     return model_layout if lacking[0] not in get_layout(model_layout).index else ref_layout
 
 
-def _pair(value, n) -> tuple[float, int]:
+def _pair(value: float, n: int) -> tuple[float, int]:
     n = int(n)
     return (float(value) * n if n else 0.0, n)
