@@ -24,7 +24,7 @@ def test_quick_demo_end_to_end_and_cached_rerun(tmp_path, capsys):
     steps = json.loads((out / "steps.json").read_text())
     assert set(steps) == {"synth", "calibrate", "reference", "distill", "evaluate", "report"}
     # the quick demo's own numbers (960×540 images, 24 board frames; the README's are the full
-    # demo's): measured in three runs on 2026-12-16 as worst camera RMS 0.28–0.30 px, focal
+    # demo's): measured in four runs on 2026-12-16 as worst camera RMS 0.28–0.30 px, focal
     # 0.41–0.42 %, rotation 0.53–0.69°, centre 3.55–3.61 mm; reference median 4.17–4.18 mm, 95th
     # percentile 15.0–15.2 mm. Bounds: the worst run + ~30 % (calibration), ±20 % (reference).
     worst = steps["calibrate"]["result"]["worst"]
