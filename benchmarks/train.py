@@ -57,7 +57,7 @@ def _batch(rig, crop_hw, n, token_dim, seed=0):
 def bench(rig_name: str, crop_hw, batch: int, accumulation: int, repeats: int, patch: int) -> dict:
     import jax
 
-    from distill.config import Config, core_loss_config
+    from distill.config import Config
     from distill.head import PoseHead
     from distill.params import rest_params
     from distill.step import Placement, make_optimizer, make_train_step
@@ -65,7 +65,7 @@ def bench(rig_name: str, crop_hw, batch: int, accumulation: int, repeats: int, p
     if rig_name == "demo":
         from distill.components import student_rig
 
-        rig = student_rig(30.0)          # distill.config.demo_config's mesh
+        rig = student_rig(30.0)          # distill.demo.demo_config's mesh
     elif rig_name == "mhr":
         from distill import mhr, sam3dbody
 
@@ -86,7 +86,7 @@ def bench(rig_name: str, crop_hw, batch: int, accumulation: int, repeats: int, p
         head = PoseHead(token_dim, rig.layout, hidden=hidden, init_params=rest_params(rig, 1500.0),
                         key=jax.random.PRNGKey(0))
     opt = make_optimizer(cfg, head)
-    step = make_train_step(core_loss_config(cfg), opt)
+    step = make_train_step(cfg.loss, opt)
     place = Placement()
     arrays = _batch(rig, crop_hw, batch * accumulation, token_dim)
     arrays = {k: v.reshape((accumulation, batch) + v.shape[1:]) for k, v in arrays.items()}

@@ -23,7 +23,7 @@ from distill.head import freeze_rows as freeze_rows
 from distill.head import masked_optimizer as masked_optimizer
 from distill.head import output_row_mask as output_row_mask
 from distill.head import trainable_mask as trainable_mask
-from distill.losses import LossConfig as LossConfig
+from distill.config_sections import LossConfig as LossConfig
 from distill.losses import TeacherLabels as TeacherLabels
 from distill.losses import compute_losses as compute_losses
 from distill.losses import depth_loss as depth_loss

@@ -35,7 +35,6 @@ classes (face/neck, hair), ``R`` the rendered foreground:
 
 from __future__ import annotations
 
-import dataclasses
 from typing import NamedTuple
 
 import jax
@@ -43,6 +42,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from distill.body import BodyRig, forward
+from distill.config_sections import LossConfig
 from distill.params import ParamLayout
 from distill.render import Raster, project, rasterize, soft_silhouette, to_teacher_normals
 from mvbench.layouts import joint_set
@@ -66,41 +66,6 @@ class TeacherLabels(NamedTuple):
     segmentation: jax.Array
     mask: jax.Array
     det_score: jax.Array
-
-
-@dataclasses.dataclass(frozen=True)
-class LossConfig:
-    """Every weight, sub-weight, gate and class id of the losses (filled from the trainer's TOML)."""
-
-    w_kpt: float = 0.5
-    w_normal: float = 0.5
-    w_depth: float = 0.5
-    w_silh: float = 0.1
-    lambda_ss: float = 0.0
-    kpt_w_major12: float = 1.0
-    kpt_w_head5: float = 1.0
-    kpt_w_face: float = 0.1
-    conf_gate: float = 0.3
-    kpt_robust: str = "huber"
-    kpt_scale_px: float = 4.0
-    normal_erode_px: int = 2
-    depth_scale_mm: float = 100.0
-    depth_cap: float = 1.0
-    silh_sigma_px: float = 2.0
-    exclude_classes: tuple = (3, 4)  # Sapiens 2: Face_Neck 3, Hair 4 (Sapiens 1: 2, 3)
-    normal_transform: tuple = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
-    render_patch: int = 16
-    vis_tol_mm: float = 15.0
-    lens: bool = True
-
-    def __post_init__(self):
-        # lists from a TOML file → tuples, so the config stays hashable (a static jit argument)
-        object.__setattr__(self, "exclude_classes", tuple(int(c) for c in self.exclude_classes))
-        object.__setattr__(self, "normal_transform", tuple(tuple(float(x) for x in row) for row in self.normal_transform))
-        if len(self.normal_transform) != 3 or any(len(row) != 3 for row in self.normal_transform):
-            raise ValueError("normal_transform must be 3 × 3")
-        if self.kpt_robust not in ("geman_mcclure", "huber"):
-            raise ValueError(f"kpt_robust must be 'geman_mcclure' or 'huber', not {self.kpt_robust!r}")
 
 
 #: keypoint groups, in log order: (term name, Goliath-308 indices, LossConfig weight field)

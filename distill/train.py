@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from distill import checkpoint as ckpt
-from distill.config import Config, core_loss_config, dump_config
+from distill.config import Config, dump_config
 from mvbench import io as mvio
 from mvbench.errors import InputError
 
@@ -278,7 +278,7 @@ def train(cfg: Config, run_dir: str | os.PathLike, *, steps: int | None = None, 
     base = components.base_head_for(cfg)
     if features.token_dim != base.token_dim:
         raise InputError(None, f"feature source gives {features.token_dim}-d tokens; the head takes {base.token_dim}")
-    loss_cfg = core_loss_config(cfg)
+    loss_cfg = cfg.loss
     optimizer, train_step, eval_step = _steps(cfg, loss_cfg, base)
     weights = loss_weights(loss_cfg)
     head, opt_state, step = base, optimizer.init(base), 0

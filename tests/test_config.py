@@ -27,18 +27,28 @@ def test_file_round_trip_and_relative_paths(tmp_path):
     p = _write(tmp_path, '[data]\ncohort = "cohort"\n[optim]\nlr = 1e-3\nsteps = 50\nwarmup_steps = 5\n'
                          '[loss]\nface_neck_classes = [2]\nhair_classes = [3]\n')
     c = load_config(p)
-    assert c.optim.lr == 1e-3 and c.optim.steps == 50 and c.loss.face_neck_classes == [2]
+    assert c.optim.lr == 1e-3 and c.optim.steps == 50 and c.loss.face_neck_classes == (2,)
     assert c.resolve(c.data.cohort) == tmp_path / "cohort"
     assert config_from_text(dump_config(c)).to_dict() == c.to_dict()
     assert c.absolute().data.cohort == str((tmp_path / "cohort").resolve())
 
 
-def test_core_loss_config_gets_the_named_values():
-    from distill.config import core_loss_config
+def test_the_loss_section_is_the_losses_own_type():
+    """One LossConfig: what the file names is what the losses get (nothing converted or dropped),
+    hashable for the jitted step, and checked when built in code too."""
+    import pydantic
+
+    from distill import losses
 
     c = Config().replace(loss={"w_depth": 0.25, "face_neck_classes": [2], "hair_classes": [3]})
-    core = core_loss_config(c)
-    assert core.w_depth == 0.25 and tuple(core.exclude_classes) == (2, 3)
+    assert type(c.loss) is losses.LossConfig
+    assert c.loss.w_depth == 0.25 and c.loss.exclude_classes == (2, 3)
+    assert losses.loss_weights(c.loss)["depth"] == 0.25
+    assert hash(c.loss) == hash(Config().replace(loss={"w_depth": 0.25, "face_neck_classes": [2],
+                                                       "hair_classes": [3]}).loss)
+    assert c.loss != Config().loss
+    with pytest.raises(pydantic.ValidationError, match="kpt_robust"):
+        losses.LossConfig(kpt_robust="l2")
 
 
 @pytest.mark.parametrize("text, needle", [
@@ -57,12 +67,24 @@ def test_core_loss_config_gets_the_named_values():
     ("[optim]\nsteps = 10\nwarmup_steps = 20\n", "warmup_steps"),
     ("optim = 3\n", "[optim]"),
     ("[optim\n", "invalid TOML"),
+    ("[optim]\nlr = \"1e-3\"\n", "optim.lr"),
+    ("[optim]\nlr = nan\n", "optim.lr"),
+    ("[optim]\nclip_norm = 0\n", "optim.clip_norm"),
+    ("[data]\ncrop_hw = [64, 48, 2]\n", "data.crop_hw"),
+    ("[data]\ncrop_hw = [64, 4]\n", "data.crop_hw"),
+    ("[loss]\nhair_classes = [-1]\n", "loss.hair_classes"),
+    ("[loss]\nlens = \"yes\"\n", "loss.lens"),
+    ("[teacher]\ndepth_scale_range = [2.0, 1.0]\n", "teacher.depth_scale_range"),
+    ("[model]\nbody = \"mhr:asset.npz\"\n", "model.head"),
+    ("[model]\nbody = \"smpl\"\n", "model.body"),
+    ("base_dir = \"/tmp\"\n", "[base_dir]"),
 ])
 def test_bad_keys_are_rejected_by_name(tmp_path, text, needle):
     p = _write(tmp_path, text)
     with pytest.raises(InputError) as err:
         load_config(p)
     assert needle in str(err.value) and str(p) in str(err.value)
+    assert "\n" not in str(err.value)                                   # one line
 
 
 def test_missing_file(tmp_path):

@@ -148,7 +148,8 @@ def test_batch_too_large_for_memory_is_refused_early(tmp_path):
 def test_forced_rerun_and_allowed_config_change_end_to_end(tmp_path):
     """A real run: --force over an old, longer run; LATEST and `--model RUN` give the new head; then
     a resume with an edited learning rate under --allow-config-change."""
-    from distill.config import demo_config, load_config
+    from distill.config import load_config
+    from distill.demo import demo_config
     from distill.model_source import checkpoint_source
     from distill.train import train
     from mvbench.synth import SynthConfig, write_cohort

@@ -95,7 +95,7 @@ def test_subject_split():
 @pytest.fixture(scope="module")
 def small(tmp_path_factory):
     from distill import components
-    from distill.config import demo_config
+    from distill.demo import demo_config
     from mvbench.cohort import load_cohort
     from mvbench.synth import SynthConfig, write_cohort
 

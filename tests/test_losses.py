@@ -54,10 +54,10 @@ def test_excluded_classes_are_removed_from_depth_and_normals(sphere_raster):
     cfg = LossConfig()
     assert float(depth_loss(r, labels(depth=bad, mask=r.mask, segmentation=seg), cfg)) < 1e-3
     # not excluded, the garbage half (after the affine fit) costs up to the cap (1) per pixel
-    assert float(depth_loss(r, labels(depth=bad, mask=r.mask, segmentation=seg), LossConfig(exclude_classes=()))) > 0.2
+    assert float(depth_loss(r, labels(depth=bad, mask=r.mask, segmentation=seg), LossConfig(face_neck_classes=(), hair_classes=()))) > 0.2
     nt = jnp.where((seg == 3)[..., None], -r.normals, r.normals)
     assert float(normal_loss(r, labels(normals=nt, mask=r.mask, segmentation=seg), cfg)) < 1e-5
-    assert float(normal_loss(r, labels(normals=nt, mask=r.mask, segmentation=seg), LossConfig(exclude_classes=()))) > 0.5
+    assert float(normal_loss(r, labels(normals=nt, mask=r.mask, segmentation=seg), LossConfig(face_neck_classes=(), hair_classes=()))) > 0.5
     # silhouette disabled there: an empty mask over the excluded half costs nothing there
     s = r.mask.astype(jnp.float32)
     ext, ret = silhouette_loss(s, labels(mask=r.mask & (seg != 3), segmentation=seg), cfg)

@@ -22,7 +22,8 @@ def cohort(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def small_cfg(cohort, tmp_path_factory):
-    from distill.config import demo_config, dump_config
+    from distill.config import dump_config
+    from distill.demo import demo_config
 
     cfg = demo_config(cohort, data={"crop_hw": [32, 24], "mesh_spacing_mm": 30.0},
                       optim={"batch_size": 2, "steps": 1, "warmup_steps": 0},

@@ -194,7 +194,8 @@ def test_mhr_body_is_differentiable(assets):
 @pytest.fixture(scope="module")
 def mhr_run(assets, tmp_path_factory):
     """A 2-update run of the trainer with the MHR body and SAM 3D Body's head on cached tokens."""
-    from distill.config import demo_config, dump_config
+    from distill.config import dump_config
+    from distill.demo import demo_config
     from distill.features import write_tokens
     from distill.train import train
     from mvbench.cohort import load_cohort

@@ -27,7 +27,8 @@ def test_plan_orders_runs_by_decreasing_constraint():
 @pytest.mark.slow
 def test_sweep_end_to_end(tmp_path, capsys):
     from distill.checkpoint import Checkpoint, latest_checkpoint
-    from distill.config import config_from_text, demo_config, dump_config
+    from distill.config import config_from_text, dump_config
+    from distill.demo import demo_config
     from mvbench.cli import main
     from mvbench.synth import SynthConfig, write_cohort
 

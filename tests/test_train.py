@@ -14,7 +14,7 @@ import jax
 import numpy as np
 import pytest
 
-from distill.config import demo_config
+from distill.demo import demo_config
 
 
 @pytest.fixture(scope="module")
@@ -123,14 +123,13 @@ def test_loss_composition_table_from_a_real_log(runs):
     """The loss-composition table (the paper's Table 3) from a real run's log: one row per keypoint
     group and dense term with the objective's weights, values as the trainer logged them, the
     weighted rows summing to the logged total."""
-    from distill.config import core_loss_config
     from distill.losses import loss_weights
     from reports.losses import loss_composition, loss_table, read_train_log
     from reports.render import to_markdown
 
     cfg, root, res, _ = runs
     comp = loss_composition(read_train_log(root / "a" / "log.csv"), split="val")
-    weights = loss_weights(core_loss_config(cfg))
+    weights = loss_weights(cfg.loss)
     assert comp["term"].tolist() == list(weights)
     assert comp["term"].tolist()[:4] == ["kpt_major", "kpt_head", "kpt_body", "kpt_face"]
     assert comp["weight"].tolist() == pytest.approx(list(weights.values()))
@@ -156,10 +155,9 @@ def test_kill_and_resume_is_bit_identical(runs):
         assert np.array_equal(x, y)
     assert ca.loader_state == cb.loader_state
     steps_b = [int(r["step"]) for r in csv.DictReader(open(root / "b" / "log.csv")) if r["split"] == "train"]
-    from distill.config import core_loss_config
     from distill.losses import loss_weights
 
-    n_rows = len(loss_weights(core_loss_config(runs[0]))) + 1                 # every weighted term + total
+    n_rows = len(loss_weights(runs[0].loss)) + 1                 # every weighted term + total
     assert sorted(set(steps_b)) == [1, 2, 3, 4] and len(steps_b) == len(set(steps_b)) * n_rows
 
 
@@ -209,7 +207,7 @@ def test_two_devices_match_one(cohort, tmp_path):
     script = textwrap.dedent(f"""
         import jax, numpy as np
         jax.config.update("jax_platforms", "cpu")
-        from distill.config import demo_config
+        from distill.demo import demo_config
         from distill.train import train
         cfg = demo_config({str(cohort)!r}, data={{"crop_hw": [32, 24], "mesh_spacing_mm": 30.0}},
                           optim={{"batch_size": 2, "steps": 2, "warmup_steps": 1, "lr": 1e-3}},

@@ -161,7 +161,8 @@ def _reference(cohort: Path, cache: Path, console) -> dict:
 
 
 def _distill(plan: DemoPlan, cohort: Path, run_dir: Path, console) -> dict:
-    from distill.config import demo_config, dump_config
+    from distill.config import dump_config
+    from distill.demo import demo_config
     from distill.train import train
     from mvbench import _atomic
 
@@ -175,7 +176,8 @@ def _distill(plan: DemoPlan, cohort: Path, run_dir: Path, console) -> dict:
 
 def _distill_settings(plan: DemoPlan) -> str:
     """The demo's trainer config as text, without the cohort path (part of the distil step's key)."""
-    from distill.config import demo_config, dump_config
+    from distill.config import dump_config
+    from distill.demo import demo_config
 
     return dump_config(demo_config("", optim={"steps": plan.steps}, train={"seed": plan.seed}))
 
