@@ -1,6 +1,6 @@
 """Render-in-the-loop distillation: differentiable body, renderer, losses, gating, pose head.
 
-Public surface of the core (see ``distill/API.md``); the trainer lives in its own modules.
+Public surface of the core (see ``docs/distill_api.md``); the trainer lives in its own modules.
 """
 
 from distill.body import BodyOutput as BodyOutput

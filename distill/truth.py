@@ -46,10 +46,6 @@ def true_camera(recording, camera: str):
     return rig[camera]
 
 
-def has_truth(recording) -> bool:
-    return Path(recording.ground_truth_path).is_file()
-
-
 def true_pose_camera(recording, camera: str, frame_index) -> dict:
     """True pose of the requested frames in ``camera``'s frame.
 
