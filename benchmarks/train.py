@@ -79,7 +79,7 @@ def bench(rig_name: str, crop_hw, batch: int, accumulation: int, repeats: int, p
     cfg = Config().replace(optim={"batch_size": batch, "accumulation": accumulation, "lr": 1e-4, "warmup_steps": 0},
                            loss={"render_patch": patch})
     if rig_name == "mhr":
-        from distill.sam3dbody import synthetic_head
+        from distill.sam3dbody_head import synthetic_head
 
         head = synthetic_head(token_dim, f_over_w=1.2 * max(crop_hw) / crop_hw[1], tz_m=4.0)
     else:

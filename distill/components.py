@@ -47,7 +47,7 @@ def _base_head(spacing_mm, token_dim, encoder_seed, domain_shift, hidden, base_s
 
 @functools.lru_cache(maxsize=2)
 def _sam3dbody(ckpt: str):
-    from distill.sam3dbody import load_checkpoint
+    from distill.sam3dbody_head import load_checkpoint
 
     return load_checkpoint(ckpt)
 

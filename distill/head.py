@@ -66,7 +66,7 @@ def output_row_mask(layout: ParamLayout, train_shape_scale: bool) -> np.ndarray:
 
 def trainable_mask(head: PoseHead, train_shape_scale: bool):
     """A pytree shaped like ``head`` of bool arrays (True = may change). A head of another class
-    (e.g. :class:`distill.sam3dbody.SAM3DHead`) provides its own ``trainable_mask``."""
+    (e.g. :class:`distill.sam3dbody_head.SAM3DHead`) provides its own ``trainable_mask``."""
     if not isinstance(head, PoseHead):
         return head.trainable_mask(train_shape_scale)
     rows = jnp.asarray(output_row_mask(head.layout, train_shape_scale))

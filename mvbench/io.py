@@ -28,6 +28,9 @@ from mvbench.calibfiles._toml import load_toml as load_toml
 from mvbench.calibfiles._toml import tomllib
 from mvbench.errors import InputError
 
+__all__ = ["TOMLDecodeError", "atomic_path", "current_umask", "file_digest", "file_mode", "load_toml", "parse_toml",
+           "read_toml", "save_npz", "write_bytes", "write_text"]
+
 #: what :func:`parse_toml` raises on text that is not TOML
 TOMLDecodeError = tomllib.TOMLDecodeError
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from distill import mhr, sam3dbody as s3d
+from distill import mhr, sam3dbody as s3d, sam3dbody_head as s3h
 
 D, HID = 1024, 128        # SAM 3D Body: DECODER.DIM = 1024, MLP_CHANNEL_DIV_FACTOR = 8
 
@@ -64,7 +64,7 @@ def assets(tmp_path_factory):
 
 def test_checkpoint_keys_map_to_the_heads(assets):
     d, _, sd = assets
-    head, buf = s3d.load_checkpoint(d / "sam3dbody.safetensors")
+    head, buf = s3h.load_checkpoint(d / "sam3dbody.safetensors")
     assert head.token_dim == D and head.hidden == HID and len(head.pose) == 2 and len(head.camera) == 2
     tok = np.random.default_rng(3).normal(size=D).astype(np.float32)
     relu = lambda x: np.maximum(x, 0)  # noqa: E731
@@ -76,7 +76,7 @@ def test_checkpoint_keys_map_to_the_heads(assets):
     np.testing.assert_allclose(out, np.concatenate([pose, cam]), rtol=1e-5, atol=1e-5)
     np.testing.assert_array_equal(buf.scale_comps, sd["head_pose.scale_comps"])
     np.testing.assert_array_equal(buf.hand_joint_idxs_right, sd["head_pose.hand_joint_idxs_right"])
-    back = s3d.head_state_dict(head, buf)
+    back = s3h.head_state_dict(head, buf)
     for k, v in back.items():
         np.testing.assert_array_equal(v, sd[k], err_msg=k)
 
@@ -88,9 +88,9 @@ def test_bad_checkpoint_is_an_input_error(tmp_path):
 
     save_file({"init_pose.weight": np.zeros((1, 519), np.float32)}, str(tmp_path / "x.safetensors"))
     with pytest.raises(InputError, match="not a SAM 3D Body checkpoint"):
-        s3d.load_checkpoint(tmp_path / "x.safetensors")
+        s3h.load_checkpoint(tmp_path / "x.safetensors")
     with pytest.raises(InputError, match="not found"):
-        s3d.load_checkpoint(tmp_path / "missing.safetensors")
+        s3h.load_checkpoint(tmp_path / "missing.safetensors")
 
 
 def _euler_to_6d(e):
@@ -137,7 +137,7 @@ def test_camera_head_matches_the_full_image_formula():
     crop = CropCamera.from_bbox([700, 200, 1000, 800], K, size=(256, 192))
     raw = np.zeros(522, np.float32)
     raw[519:] = [-3.0, 0.05, -0.02]
-    head = s3d.SAM3DHead([], [], jnp.zeros(519), jnp.zeros(3))
+    head = s3h.SAM3DHead([], [], jnp.zeros(519), jnp.zeros(3))
     p = np.asarray(head.resolve_camera(jnp.asarray(raw), jnp.asarray(crop.K, jnp.float32), (256, 192)), np.float64)
     tz_mm = np.exp(p[521])
     t_mm = np.array([p[519] * tz_mm, p[520] * tz_mm, tz_mm])
@@ -153,7 +153,7 @@ def test_mhr_body_forward_matches_reference(assets):
     from test_mhr import reference_forward
 
     d, a, sd = assets
-    head, buf = s3d.load_checkpoint(d / "sam3dbody.safetensors")
+    head, buf = s3h.load_checkpoint(d / "sam3dbody.safetensors")
     with jax.enable_x64(True):
         body = s3d.load_body_spec(d / "mhr_small.npz", buf, dtype=jnp.float64)
         rng = np.random.default_rng(5)
@@ -176,7 +176,7 @@ def test_mhr_body_forward_matches_reference(assets):
 
 def test_mhr_body_is_differentiable(assets):
     d, _, _ = assets
-    head, buf = s3d.load_checkpoint(d / "sam3dbody.safetensors")
+    head, buf = s3h.load_checkpoint(d / "sam3dbody.safetensors")
     body = s3d.load_body_spec(d, buf)
     tok = jnp.asarray(np.random.default_rng(0).normal(size=D), jnp.float32)
     K = jnp.asarray([[300.0, 0, 23.5], [0, 300.0, 31.5], [0, 0, 1]])
@@ -229,7 +229,7 @@ def test_trainer_keeps_shape_scale_rows_bit_identical(mhr_run):
 
     _, _, cfg, _, res = mhr_run
     base = components.base_head_for(cfg.absolute())
-    assert isinstance(base, s3d.SAM3DHead) and isinstance(res.head, s3d.SAM3DHead)
+    assert isinstance(base, s3h.SAM3DHead) and isinstance(res.head, s3h.SAM3DHead)
     ss = np.zeros(519, bool)
     ss[266:339] = True
     for name in ("weight", "bias"):

@@ -30,7 +30,7 @@ Cache schema (``DIR/<subject>/<session>/<recording>/<camera>.npz``; what
 | ``cam_K`` | float32 (3, 3) | the intrinsics given to the model (its focal length enters the camera head) |
 
 With ``bbox`` and ``cam_K`` recorded, the camera head's output maps back to the image:
-:meth:`distill.sam3dbody.SAM3DHead.resolve_camera` with the crop intrinsics of that bbox.
+:meth:`distill.sam3dbody_head.SAM3DHead.resolve_camera` with the crop intrinsics of that bbox.
 """
 
 from __future__ import annotations
