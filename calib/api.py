@@ -13,7 +13,8 @@ from calib.extrinsics import board_poses, chain_cameras, initial_board_world, re
 from calib.frames import FrameSource, sample_indices
 from calib.intrinsics import calibrate_intrinsics, choose_model, coverage_fraction, select_views
 from calib.report import CalibrationReport, CameraReport
-from mvbench.camera import Camera, Rig, rodrigues_to_matrix
+from mvbench.camera import Camera, Rig
+from mvbench.rotations import rotvec_to_matrix
 from mvbench.errors import InputError
 
 MIN_VIEWS = 4  # fewer detections than this and calibrateCamera is not trustworthy
@@ -211,7 +212,7 @@ def calibrate(board: "str | Board", camera_sources: Mapping[str, str], intrinsic
                                        f"cameras (at most {int(n_cams.max())})")
             k = int(hit[0])
         chosen_frame = int(det.frames[used][k])
-        R_wb = rodrigues_to_matrix(ba.board_rvec[k])
+        R_wb = rotvec_to_matrix(ba.board_rvec[k])
         A = np.diag([1.0, -1.0, -1.0]) @ R_wb.T  # cam0-world → board frame turned face-up
         b = -A @ ba.board_t[k] - np.diag([1.0, -1.0, -1.0]) @ obj.mean(0)
         # X_c = R X_w + t with X_w = A^T (X_new - b)

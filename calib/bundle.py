@@ -18,7 +18,8 @@ from scipy.sparse import coo_matrix
 from threadpoolctl import threadpool_limits
 
 from calib.intrinsics import MODELS
-from mvbench.camera import distort_fisheye, distort_normalized, rodrigues_to_matrix
+from mvbench.lens import distort_fisheye, distort_normalized, to_pixels
+from mvbench.rotations import matrix_to_rotvec, rotvec_to_matrix
 
 
 @dataclasses.dataclass
@@ -95,8 +96,8 @@ def _project(x, lay: _Layout, obj, cam, frame, corner, K0, d0, free, fisheye):
     """Pixels ``[M, 2]`` of the observed corners under parameters ``x`` (``d0`` ``[C, 8|4]`` the
     held distortion, ``free`` the indices of its terms that ``x`` carries)."""
     intr, cam_pose, board_pose = lay.unpack(x)
-    Rc = rodrigues_to_matrix(cam_pose[:, :3])
-    Rf = rodrigues_to_matrix(board_pose[:, :3])
+    Rc = rotvec_to_matrix(cam_pose[:, :3])
+    Rf = rotvec_to_matrix(board_pose[:, :3])
     Xw = np.einsum("mij,mj->mi", Rf[frame], obj[corner]) + board_pose[frame, 3:]
     Xc = np.einsum("mij,mj->mi", Rc[cam], Xw) + cam_pose[cam, 3:]
     xy = Xc[:, :2] / Xc[:, 2:3]
@@ -109,7 +110,7 @@ def _project(x, lay: _Layout, obj, cam, frame, corner, K0, d0, free, fisheye):
         fx, fy, cx, cy = K0[cam, 0, 0], K0[cam, 1, 1], K0[cam, 0, 2], K0[cam, 1, 2]
         d = d0[cam]
     xyd = distort_fisheye(xy, d) if fisheye else distort_normalized(xy, d)
-    return np.stack([fx * xyd[:, 0] + cx, fy * xyd[:, 1] + cy], -1)
+    return np.stack(to_pixels(xyd[:, 0], xyd[:, 1], fx, fy, cx, cy, 0.0), -1)  # skew is not fitted
 
 
 def bundle_adjust(obj, corners, K, dist, R, t, board_rvec, board_t, fit_intrinsics: bool = True,
@@ -136,8 +137,6 @@ def bundle_adjust(obj, corners, K, dist, R, t, board_rvec, board_t, fit_intrinsi
     Returns:
         :class:`BundleResult`.
     """
-    from mvbench.camera import matrix_to_rodrigues
-
     C, F = corners.shape[:2]
     cam, frame, corner, uv = _observations(corners)
     K0 = np.asarray(K, np.float64)
@@ -147,7 +146,7 @@ def bundle_adjust(obj, corners, K, dist, R, t, board_rvec, board_t, fit_intrinsi
     d0[:, : np.asarray(dist).shape[1]] = dist
     lay = _Layout(C, F, fit_intrinsics, 4 + len(free))
     intr0 = np.concatenate([K0[:, 0, 0:1], K0[:, 1, 1:2], K0[:, 0, 2:3], K0[:, 1, 2:3], d0[:, list(free)]], 1)
-    x = lay.pack(intr0, np.concatenate([matrix_to_rodrigues(R), t], 1), np.concatenate([board_rvec, board_t], 1))
+    x = lay.pack(intr0, np.concatenate([matrix_to_rotvec(R), t], 1), np.concatenate([board_rvec, board_t], 1))
 
     keep = np.ones(len(cam), bool)
     result = None
@@ -179,5 +178,5 @@ def bundle_adjust(obj, corners, K, dist, R, t, board_rvec, board_t, fit_intrinsi
     dout = dout[:, :n_dist]
     inl = new_keep  # `res` and `new_keep` are the final x's, computed on every way out of the loop
     rms = float(np.sqrt(np.mean(np.sum(res[inl] ** 2, 1)))) if inl.any() else float("nan")
-    return BundleResult(Kout, dout, rodrigues_to_matrix(cam_pose[:, :3]), cam_pose[:, 3:], board_pose[:, :3],
+    return BundleResult(Kout, dout, rotvec_to_matrix(cam_pose[:, :3]), cam_pose[:, 3:], board_pose[:, :3],
                         board_pose[:, 3:], res, cam, inl, rms, bool(result.success), str(result.message), frame, uv)

@@ -12,7 +12,7 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import breadth_first_order, connected_components, minimum_spanning_tree
 
-from mvbench.camera import matrix_to_rodrigues
+from mvbench.rotations import matrix_to_rotvec
 
 
 def board_poses(obj: np.ndarray, corners: np.ndarray, K: np.ndarray, dist: np.ndarray, fisheye: bool = False):
@@ -126,5 +126,5 @@ def initial_board_world(R_cw, t_cw, R_cb, t_cb, ok, n_pts):
     tb = np.einsum("fji,fj->fi", Rc, np.nan_to_num(t_cb[best, fr]) - tc)
     Rb[~seen] = np.eye(3)
     tb[~seen] = 0.0
-    return matrix_to_rodrigues(Rb), tb, seen
+    return matrix_to_rotvec(Rb), tb, seen
 

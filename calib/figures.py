@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from calib.report import CalibrationReport
-from mvbench.camera import Rig, rodrigues_to_matrix
+from mvbench.camera import Rig
+from mvbench.rotations import rotvec_to_matrix
 
 
 def _grid(n):
@@ -113,7 +114,7 @@ def write_figures(report: CalibrationReport, rig: Rig, out_dir: str | Path, obj:
         if ba is not None and obj is not None:
             # board poses are in the bundle's world (camera 0): map them with camera 0's final pose
             R0, t0 = rig[0].R, rig[0].t
-            Rb = rodrigues_to_matrix(ba.board_rvec)
+            Rb = rotvec_to_matrix(ba.board_rvec)
             mid = np.einsum("fij,j->fi", Rb, obj.mean(0)) + ba.board_t  # camera-0 frame
             mid_w = np.einsum("ji,fj->fi", R0, mid - t0)
             ax.plot(mid_w[:, 0], mid_w[:, 1], ".", ms=3, color="C1", label="board centre per frame")

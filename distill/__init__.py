@@ -12,7 +12,7 @@ from distill.body import make_rig as make_rig
 from distill.body import save_rig as save_rig
 from distill.crop import CropCamera as CropCamera
 from distill.crop import crop_intrinsics as crop_intrinsics
-from distill.crop import project_pinhole as project_pinhole
+from distill.crop import project_to_crop as project_to_crop
 from distill.gating import accept_detection as accept_detection
 from distill.gating import accept_teacher as accept_teacher
 from distill.gating import fraction_inside as fraction_inside

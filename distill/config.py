@@ -148,7 +148,18 @@ def _problem(e: dict[str, Any]) -> str:
     if kind == "string_pattern_mismatch":
         return f"{key} must be {SECTIONS[loc[0]].__pydantic_fields__[loc[1]].description}, got {e['input']!r}"
     where = key + "".join(f"[{i}]" for i in loc[2:])
-    return f"{where}: {e['msg'][0].lower() + e['msg'][1:]}, got {e['input']!r}"
+    rule = _RULES.get(kind)
+    what = rule.format(**e.get("ctx", {})) if rule else e["msg"][0].lower() + e["msg"][1:]
+    return f"{where} must be {what}, got {e['input']!r}" if rule else f"{where}: {what}, got {e['input']!r}"
+
+
+#: pydantic error types → what the value must be, in the words of the config's documentation
+_RULES = {
+    "greater_than": "> {gt}", "greater_than_equal": "≥ {ge}", "less_than_equal": "≤ {le}",
+    "int_type": "an integer", "bool_type": "true or false", "string_type": "a string",
+    "float_type": "a number", "finite_number": "a finite number", "literal_error": "{expected}",
+    "tuple_type": "a list", "dataclass_type": "a table",
+}
 
 
 def load_config(path: str | os.PathLike) -> Config:

@@ -6,9 +6,9 @@ Pixel convention (DESIGN §3): origin at the top-left pixel's centre, so pixel `
 coordinates; ``x0`` is the box's left edge; crop pixel ``j`` has its centre at ``x0 + (j + ½)·w/W``.
 Distortion: the crops are of the **distorted** frame (what a teacher sees), and training projects
 through the full lens model: :meth:`CropCamera.project` with ``dist`` and the renderer's
-``lens = (K_full, dist)`` (:mod:`distill.render`) both apply :func:`mvbench.camera.distort_normalized`
-before the crop mapping — exact at keypoints and mesh vertices, piecewise linear inside each
-triangle. ``[loss] lens = false`` falls back to the pinhole ``K`` (frames assumed undistorted).
+``lens = (K_full, dist)`` (:mod:`distill.render`) both run :func:`project_to_crop`, the lens model
+of :mod:`mvbench.lens` with the crop's intrinsics — exact at keypoints and mesh vertices, piecewise
+linear inside each triangle. ``[loss] lens = false`` falls back to the pinhole ``K`` (frames assumed undistorted).
 Measured on the synthetic cohort (k1 −0.3…−0.1, infant near the image centre): the lens moves body
 keypoints by 0.4 image px median, 2.6 px at the 95th percentile (0.02 / 0.11 px of a 48×36 crop).
 """
@@ -17,10 +17,9 @@ from __future__ import annotations
 
 import dataclasses
 
-import jax.numpy as jnp
 import numpy as np
 
-from mvbench.camera import project_camera_frame
+from mvbench.lens import N_DIST, project_camera_frame
 
 
 def crop_box(bbox, padding: float = 1.25, aspect: float = 0.75) -> tuple[float, float, float, float]:
@@ -45,10 +44,16 @@ def crop_intrinsics(K_full, box, size) -> np.ndarray:
     return A @ np.asarray(K_full, dtype=np.float64)
 
 
-def project_pinhole(points, K):
-    """``[...,3]`` camera-frame mm → ``[...,2]`` px (jnp; z clamped to 1 mm)."""
-    z = jnp.maximum(points[..., 2:3], 1.0)
-    return points[..., :2] / z @ K[:2, :2].T + K[:2, 2]
+def project_to_crop(points_cam, K_crop, dist=None, xp=np):
+    """``[...,3]`` camera-frame mm → ``[...,2]`` crop px: the full camera's lens (``dist``, 4, 5 or
+    8 OpenCV terms; None = pinhole) then the crop's intrinsics ``K_crop``.
+
+    A crop is an affine map of the full image, ``K_crop = A · K_full``, so ``K_crop`` applied to the
+    distorted normalised coordinates equals projecting into the full image and cropping. The one
+    projection of the crop camera, the renderer and the synthetic teacher (numpy or ``xp=jax.numpy``).
+    """
+    d = xp.zeros(N_DIST, dtype=xp.asarray(K_crop).dtype) if dist is None else dist
+    return project_camera_frame(points_cam, K_crop, d, xp=xp)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -89,16 +94,6 @@ class CropCamera:
         return (np.asarray(uv_crop) + 0.5) / s + np.array([x0, y0])
 
     def project(self, points_cam, dist=None, xp=np):
-        """``[...,3]`` camera-frame mm → ``[...,2]`` crop px (with the full camera's distortion if given)."""
-        if dist is None:
-            return (project_pinhole(jnp.asarray(points_cam), jnp.asarray(self.K)) if xp is jnp
-                    else _pinhole_np(points_cam, self.K))
-        uv = project_camera_frame(points_cam, self.K_full, dist, xp=xp)
-        x0, y0, w, h = self.box
-        s = xp.asarray([self.size[1] / w, self.size[0] / h])
-        return (uv - xp.asarray([x0, y0])) * s - 0.5
-
-
-def _pinhole_np(points, K):
-    p = np.asarray(points, dtype=np.float64)
-    return p[..., :2] / p[..., 2:3] @ np.asarray(K)[:2, :2].T + np.asarray(K)[:2, 2]
+        """``[...,3]`` camera-frame mm → ``[...,2]`` crop px (with the full camera's distortion if
+        given): :func:`project_to_crop` with this crop's ``K``."""
+        return project_to_crop(xp.asarray(points_cam), xp.asarray(self.K), dist, xp=xp)

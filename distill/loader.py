@@ -43,7 +43,7 @@ def build_index(cohort, roles, reference_source: str) -> list[tuple[RecordingFra
         InputError: no such session, or a session without the reference keypoints.
     """
     from distill.truth import session_role
-    from mvbench.camera import pad_dist
+    from mvbench.lens import pad_dist
 
     out = []
     for session in cohort.sessions:

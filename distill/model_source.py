@@ -83,7 +83,7 @@ class HeadSource:
         """2D (image px) and camera-frame 3D (mm) goliath308 keypoints at the requested frames."""
         import jax.numpy as jnp
 
-        from mvbench.camera import project_camera_frame
+        from mvbench.lens import project_camera_frame
 
         fi = np.asarray(frame_index, np.int64)
         if fi.size == 0:

@@ -14,11 +14,13 @@ Pixel convention: OpenCV, origin at the top-left pixel's centre; pixel ``(row i,
 centre at ``u = j, v = i``.
 
 Lens: every function takes ``lens = (K_full [3,3], dist [8])`` or ``None``. With a lens the
-vertices go through the full camera's OpenCV distortion (:func:`mvbench.camera.distort_normalized`,
-the same formula as everywhere else) and then the crop's affine map ``K_crop · K_full⁻¹``; the
-rasterizer then fills straight-edged triangles between the distorted vertices (a piecewise-linear
-approximation of the curved image of each triangle, exact at its vertices). ``None`` is the pinhole
-``K_crop`` (frames assumed undistorted).
+vertices go through the full camera's OpenCV distortion (:mod:`mvbench.lens`, the one lens model)
+and then the crop's intrinsics (the crop is an affine map of the full image, so ``K_crop`` applied
+to the distorted normalised coordinates is the full projection followed by the crop; ``K_full``
+itself only sets the crop's scale for the losses); the rasterizer then fills straight-edged
+triangles between the distorted vertices (a piecewise-linear approximation of the curved image of
+each triangle, exact at its vertices). ``None`` is the pinhole ``K_crop`` (frames assumed
+undistorted).
 """
 
 from __future__ import annotations
@@ -28,6 +30,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from distill.crop import project_to_crop
 
 _AREA_EPS = 1e-9
 
@@ -53,19 +57,12 @@ class Raster(NamedTuple):
 def project(vertices, K, near_mm: float = 1.0, lens=None):
     """``[V,3]`` camera-frame mm → (``uv [V,2]`` crop px, ``z [V]`` clamped to ``near_mm``).
 
-    ``K`` is the crop's pinhole intrinsics; ``lens = (K_full, dist)`` adds the full camera's
-    distortion (module docstring)."""
+    ``K`` is the crop's intrinsics; ``lens = (K_full, dist)`` adds the full camera's distortion
+    (module docstring). The projection is :func:`distill.crop.project_to_crop` (the lens model of
+    :mod:`mvbench.lens`), the same one :meth:`distill.crop.CropCamera.project` runs."""
     z = jnp.maximum(vertices[:, 2], near_mm)
-    xy = vertices[:, :2] / z[:, None]
-    if lens is None:
-        return xy @ K[:2, :2].T + K[:2, 2], z
-    from mvbench.camera import distort_normalized, pad_dist
-
-    K_full, dist = lens
-    xyd = distort_normalized(xy, pad_dist(dist, xp=jnp), xp=jnp)
-    A = K @ jnp.linalg.inv(K_full)                                   # full image px → crop px
-    M = A[:2, :2] @ K_full[:2, :2]
-    return xyd @ M.T + (A[:2, :2] @ K_full[:2, 2] + A[:2, 2]), z
+    points = jnp.concatenate([vertices[:, :2], z[:, None]], axis=1)
+    return project_to_crop(points, K, None if lens is None else lens[1], xp=jnp), z
 
 
 def _edge_bary(uv, p):

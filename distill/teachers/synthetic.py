@@ -150,7 +150,7 @@ class SyntheticTeacher:
             return None
         cam = true_camera(recording, camera)
         crop = CropCamera.from_bbox(np.asarray(bbox, np.float64), np.asarray(cam.K), size=tuple(crop_hw))
-        from mvbench.camera import pad_dist
+        from mvbench.lens import pad_dist
 
         depth, normals, tri, mask, kp3d, uv = (np.asarray(a) for a in _render(
             self.rig, np.asarray(z[0], np.float32), np.asarray(crop.K, np.float32),
