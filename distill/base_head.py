@@ -14,13 +14,21 @@ the same head on every run and machine (up to BLAS float rounding).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+from jaxtyping import Float
 
 from mvbench import skeleton
 
+if TYPE_CHECKING:
+    from distill.body import BodyRig
+    from distill.features.synthetic import SyntheticEncoder
+    from distill.head import PoseHead
 
-def adult_samples(rig, n: int, seed: int, adult_fraction_min: float = 0.1,
-                  pose_spread: float = 0.45) -> np.ndarray:
+
+def adult_samples(rig: BodyRig, n: int, seed: int, adult_fraction_min: float = 0.1,
+                  pose_spread: float = 0.45) -> Float[np.ndarray, "n P"]:
     """``[n, P]`` parameter vectors of adult bodies under ``rig``'s layout (camera frame).
 
     Views: facing the camera at any in-plane angle, tilted ≤ 1 rad; body 0.9–3 m away within ±0.2
@@ -59,8 +67,8 @@ def adult_samples(rig, n: int, seed: int, adult_fraction_min: float = 0.1,
     return encode(rig, root_R, root_t, rv, log_scale, expression)
 
 
-def fit_base_head(rig, encoder, hidden: int = 512, seed: int = 0, n_samples: int = 4096,
-                  ridge: float = 1e-2, feature_gain: float = 1.0):
+def fit_base_head(rig: BodyRig, encoder: SyntheticEncoder, hidden: int = 512, seed: int = 0, n_samples: int = 4096,
+                  ridge: float = 1e-2, feature_gain: float = 1.0) -> PoseHead:
     """The base :class:`distill.head.PoseHead` (deterministic for its arguments).
 
     Args:

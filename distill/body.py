@@ -27,16 +27,20 @@ Rig asset ``.npz`` keys (``format_version`` = 1): ``template [V,3]`` f, ``faces 
 from __future__ import annotations
 
 import os
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple, Sequence
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, Float
 
 from distill.params import ParamLayout, decode_pose
 from mvbench.io import save_npz
 from mvbench.errors import InputError
+
+if TYPE_CHECKING:
+    from distill.body_model import BodyModel
 
 FORMAT_VERSION = 1
 _ARRAYS = ("template", "faces", "rest_offsets", "skin_indices", "skin_weights", "shape_basis",
@@ -77,7 +81,7 @@ class BodyRig(eqx.Module):
     n_keypoints: int = eqx.field(static=True, default=308)
     units = "mm"  # of :meth:`forward`'s outputs (the body-model interface, :mod:`distill.body_model`)
 
-    def forward(self, params) -> "BodyOutput":
+    def forward(self, params: Float[Array, " P"]) -> "BodyOutput":
         """The body-model interface: same as :func:`forward`."""
         return _forward_rig(self, params)
 
@@ -89,13 +93,15 @@ class BodyRig(eqx.Module):
     def n_joints(self) -> int:
         return len(self.parents)
 
-    def astype(self, dtype) -> "BodyRig":
+    def astype(self, dtype: jnp.dtype) -> "BodyRig":
         """Copy with floating arrays cast to ``dtype`` (e.g. float64 for exactness tests)."""
         return jax.tree_util.tree_map(lambda a: a.astype(dtype) if jnp.issubdtype(a.dtype, jnp.floating) else a, self)
 
 
-def make_rig(*, parents, dof, ball_joints=None, hinge_joints=None, hand_joints=((), ()), n_keypoints=308,
-             dtype=jnp.float32, **arrays) -> BodyRig:
+def make_rig(*, parents: Sequence[int], dof: Sequence[str], ball_joints: Sequence[int] | None = None,
+             hinge_joints: Sequence[int] | None = None,
+             hand_joints: tuple[Sequence[int], Sequence[int]] = ((), ()), n_keypoints: int = 308,
+             dtype: jnp.dtype = jnp.float32, **arrays: np.ndarray) -> BodyRig:
     """Build a :class:`BodyRig` from numpy arrays (keys as in the module docstring); the layout
     is derived from the array sizes."""
     parents = tuple(int(p) for p in parents)
@@ -134,7 +140,9 @@ def _levels(parents: tuple) -> list[np.ndarray]:
     return [np.array([j for j in range(len(parents)) if depth[j] == d]) for d in range(1, max(depth) + 1)]
 
 
-def joint_transforms(rig: BodyRig, local_R, root_R, root_t, log_scale):
+def joint_transforms(rig: BodyRig, local_R: Float[Array, "J 3 3"], root_R: Float[Array, "3 3"],
+                     root_t: Float[Array, "3"],
+                     log_scale: Float[Array, " G"]) -> tuple[Float[Array, "J 3"], Float[Array, "J 3 3"]]:
     """Forward kinematics, vectorised per tree level.
 
     Args:
@@ -157,13 +165,14 @@ def joint_transforms(rig: BodyRig, local_R, root_R, root_t, log_scale):
     return pos, rot
 
 
-def rest_joints(rig: BodyRig):
+def rest_joints(rig: BodyRig) -> Float[Array, "J 3"]:
     """``[J,3]`` unscaled rest joint positions in the body frame."""
     eye = jnp.broadcast_to(jnp.eye(3, dtype=rig.rest_offsets.dtype), (rig.n_joints, 3, 3))
     return joint_transforms(rig, eye, eye[0], jnp.zeros(3, rig.rest_offsets.dtype), jnp.zeros_like(rig.scale_mean))[0]
 
 
-def skin(rig: BodyRig, v_rest, pos, rot, log_scale):
+def skin(rig: BodyRig, v_rest: Float[Array, "V 3"], pos: Float[Array, "J 3"], rot: Float[Array, "J 3 3"],
+         log_scale: Float[Array, " G"]) -> Float[Array, "V 3"]:
     """Linear blend skinning with per-vertex scale: ``v_rest [V,3]`` → posed ``[V,3]``."""
     J_rest = rest_joints(rig)
     idx, w = rig.skin_indices, rig.skin_weights
@@ -174,13 +183,13 @@ def skin(rig: BodyRig, v_rest, pos, rot, log_scale):
     return s_v * (jnp.einsum("vab,vb->va", Rb, v_rest) - cb) + pb
 
 
-def keypoints_from(rig: BodyRig, vertices, joints):
+def keypoints_from(rig: BodyRig, vertices: Float[Array, "V 3"], joints: Float[Array, "J 3"]) -> Float[Array, "K 3"]:
     """``[K,3]`` keypoints = sparse map over ``[vertices; joints]``."""
     X = jnp.concatenate([vertices, joints], 0)
     return jax.ops.segment_sum(rig.kp_weights[:, None] * X[rig.kp_cols], rig.kp_rows, num_segments=rig.n_keypoints)
 
 
-def forward(rig, params) -> BodyOutput:
+def forward(rig: BodyModel, params: Float[Array, " P"]) -> BodyOutput:
     """Parameter vector ``[P]`` (see :mod:`distill.params`) → posed body in the camera frame, mm.
 
     ``rig`` is any body model (:class:`distill.body_model.BodyModel`); for a :class:`BodyRig` this is
@@ -217,7 +226,7 @@ def save_rig(rig: BodyRig, path: str | os.PathLike) -> None:
              format_version=np.int64(FORMAT_VERSION))
 
 
-def load_rig(path: str | os.PathLike, dtype=jnp.float32) -> BodyRig:
+def load_rig(path: str | os.PathLike, dtype: jnp.dtype = jnp.float32) -> BodyRig:
     """Read a rig ``.npz``; a missing key or inconsistent shape raises :class:`InputError`."""
     try:
         z = np.load(path, allow_pickle=False)
@@ -260,8 +269,8 @@ def uv_sphere(n_rings: int, n_around: int) -> tuple[np.ndarray, np.ndarray]:
     return verts, np.concatenate([top, mid, bot]).astype(np.int64)
 
 
-def make_lod1_sized_rig(seed: int = 0, n_vertices_rings=(103, 179), n_joints=127, n_shape=45, n_scale=28,
-                        n_skin=8) -> BodyRig:
+def make_lod1_sized_rig(seed: int = 0, n_vertices_rings: tuple[int, int] = (103, 179), n_joints: int = 127,
+                        n_shape: int = 45, n_scale: int = 28, n_skin: int = 8) -> BodyRig:
     """A random but valid rig at MHR LOD1 sizes (18,439 V, 36,874 F, 127 J, 45 shape, 28 scale):
     an ellipsoidal closed mesh ~ 300 × 700 × 160 mm, a random joint tree inside it, nearest-joint
     skinning. For benchmarks of memory and speed, not for anatomy."""

@@ -10,11 +10,15 @@ Configuration: ``[model] body = "procedural" | "mhr:ASSET_NPZ_OR_DIR"`` (:func:`
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
+from jaxtyping import Array, Bool, Float
 
 from distill.params import ParamLayout
+
+if TYPE_CHECKING:
+    from distill.body import BodyOutput
 
 
 @runtime_checkable
@@ -38,10 +42,10 @@ class BodyModel(Protocol):
     n_keypoints: int
     units: str
 
-    def forward(self, params): ...
+    def forward(self, params: Float[Array, " P"]) -> BodyOutput: ...
 
 
-def frozen_rows(body: BodyModel) -> np.ndarray:
+def frozen_rows(body: BodyModel) -> Bool[np.ndarray, " P"]:
     """``[P]`` bool: the shape and scale rows (frozen unless ``train.train_shape_scale``)."""
     from distill.head import output_row_mask
 

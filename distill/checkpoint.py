@@ -30,9 +30,10 @@ import sys
 import zipfile
 import zlib
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
+from jaxtyping import PyTree
 
 from mvbench import io
 from mvbench.errors import InputError
@@ -64,7 +65,7 @@ def _unflatten(like, arrays: list[np.ndarray], what: str, path) -> object:
     return jax.tree_util.tree_unflatten(treedef, out)
 
 
-def save_checkpoint(path: str | os.PathLike, *, head, opt_state, step: int, config_text: str,
+def save_checkpoint(path: str | os.PathLike, *, head: PyTree, opt_state: PyTree, step: int, config_text: str,
                     layout_json: str, token_dim: int, hidden: int, loader_state: dict | None = None,
                     extra: dict | None = None) -> Path:
     """Write one checkpoint file atomically.
@@ -122,11 +123,11 @@ class Checkpoint:
         self.hidden = int(meta["hidden"])
         self.loader_state = meta.get("loader_state")
 
-    def head(self, like):
+    def head(self, like: PyTree) -> PyTree:
         """The stored head, poured into the structure of ``like`` (a head of the same sizes)."""
         return _unflatten(like, self._head, "head", self.path)
 
-    def opt_state(self, like):
+    def opt_state(self, like: PyTree) -> PyTree:
         """The stored optimiser state in the structure of ``like`` (``optimizer.init(head)``)."""
         if not self._opt:
             raise InputError(self.path, "checkpoint holds no optimiser state (a head-only checkpoint)")
@@ -149,7 +150,7 @@ def run_checkpoints(ckdir: Path) -> list[Path]:
     return sorted(files, key=checkpoint_step)
 
 
-def save_run_checkpoint(run_dir: str | os.PathLike, keep: int | None = None, **kwargs) -> Path:
+def save_run_checkpoint(run_dir: str | os.PathLike, keep: int | None = None, **kwargs: Any) -> Path:
     """Save into ``RUN/checkpoints/``, prune to the newest ``keep``, then point ``LATEST`` at it.
 
     The checkpoint just written is never pruned (it is kept whatever other files the folder holds)

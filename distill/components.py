@@ -8,12 +8,23 @@ functions of the config).
 from __future__ import annotations
 
 import functools
+from typing import TYPE_CHECKING
 
 from mvbench.errors import InputError
 
+if TYPE_CHECKING:
+    from distill.body import BodyRig
+    from distill.body_model import BodyModel
+    from distill.head import PoseHead
+    from distill.sam3dbody_head import SAM3DHead
+    from distill.config import Config
+    from distill.features.base import FeatureSource
+    from distill.features.synthetic import SyntheticEncoder
+    from distill.teachers.base import Teacher
+
 
 @functools.lru_cache(maxsize=4)
-def student_rig(spacing_mm: float = 20.0):
+def student_rig(spacing_mm: float = 20.0) -> BodyRig:
     """The student's body: the procedural rig with **adult** mean proportions (the pretrained mean)."""
     from distill.rig_infant import adult_rig
 
@@ -21,14 +32,15 @@ def student_rig(spacing_mm: float = 20.0):
 
 
 @functools.lru_cache(maxsize=4)
-def truth_rig(spacing_mm: float = 20.0):
+def truth_rig(spacing_mm: float = 20.0) -> BodyRig:
     """The body the synthetic teacher renders: the same topology with infant mean proportions."""
     from distill.rig_infant import infant_rig
 
     return infant_rig(spacing_mm=float(spacing_mm))
 
 
-def encoder_for(cfg, rig):
+def encoder_for(cfg: Config, rig: BodyRig) -> SyntheticEncoder:
+    """The synthetic frozen encoder ``[features]`` describes, for ``rig``'s parameters."""
     from distill.features.synthetic import default_encoder
 
     f = cfg.features
@@ -59,11 +71,11 @@ def _mhr_body(asset: str, ckpt: str | None):
     return load_body_spec(asset, _sam3dbody(ckpt)[1] if ckpt else None)
 
 
-def _target(spec: str, cfg) -> str:
+def _target(spec: str, cfg: Config) -> str:
     return str(cfg.resolve(spec.split(":", 1)[1]))
 
 
-def student_body(cfg):
+def student_body(cfg: Config) -> BodyModel:
     """The student's body ``[model] body`` names (:mod:`distill.body_model`): the procedural rig
     (:func:`student_rig`) or MHR with SAM 3D Body's buffers from ``[model] head`` (cached)."""
     m = cfg.model
@@ -73,7 +85,7 @@ def student_body(cfg):
     return _mhr_body(_target(m.body, cfg), ckpt)
 
 
-def base_head_for(cfg):
+def base_head_for(cfg: Config) -> PoseHead | SAM3DHead:
     """The pretrained base head of a config (deterministic; cached): SAM 3D Body's own heads when
     ``[model] head = "sam3dbody:CKPT"``, else the closed-form fit of :mod:`distill.base_head`."""
     if cfg.model.head.startswith("sam3dbody:"):
@@ -83,14 +95,14 @@ def base_head_for(cfg):
                       cfg.train.base_seed)
 
 
-def token_dim(cfg) -> int:
+def token_dim(cfg: Config) -> int:
     """The pose-token width the student's head takes (SAM 3D Body's decoder width, or features.token_dim)."""
     if cfg.model.head.startswith("sam3dbody:"):
         return base_head_for(cfg).token_dim
     return cfg.features.token_dim
 
 
-def make_features(cfg, rig):
+def make_features(cfg: Config, rig: BodyModel) -> FeatureSource:
     """The feature source ``[data] features`` names."""
     spec = cfg.data.features
     if spec == "synthetic":
@@ -108,7 +120,7 @@ def make_features(cfg, rig):
     raise InputError(None, f"unknown feature source {spec!r}")
 
 
-def make_teacher(cfg):
+def make_teacher(cfg: Config) -> Teacher:
     """The teacher ``[data] teacher`` names."""
     spec = cfg.data.teacher
     if spec == "synthetic":

@@ -84,7 +84,7 @@ class Config:
         """``{section: {key: value}}`` with TOML's types (tuples as lists); ``base_dir`` left out."""
         return {name: _plain(dataclasses.asdict(getattr(self, name))) for name in SECTIONS}
 
-    def replace(self, **sections) -> "Config":
+    def replace(self, **sections: dict[str, Any]) -> "Config":
         """A copy with some fields changed, e.g. ``cfg.replace(optim={"steps": 10})``."""
         d = self.to_dict()
         for sec, vals in sections.items():

@@ -31,8 +31,10 @@ import argparse
 import os
 import sys
 from pathlib import Path
+from typing import Any, Sequence
 
 import numpy as np
+from jaxtyping import Float, Int
 
 N_IDENTITY, N_EXPRESSION = 45, 72
 _S3D = ("scale_mean", "scale_comps", "hand_pose_mean", "hand_pose_comps", "hand_joint_idxs_left",
@@ -43,7 +45,8 @@ def _np(x) -> np.ndarray:
     return np.asarray(x.detach().cpu().numpy() if hasattr(x, "detach") else x)
 
 
-def regroup_skinning(joint_idx, weights, vert_idx, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
+def regroup_skinning(joint_idx: Int[np.ndarray, " n"], weights: Float[np.ndarray, " n"],
+                     vert_idx: Int[np.ndarray, " n"], n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
     """Flattened ``(joint, weight, vertex)`` triplets → ``[V, K]`` indices and weights (zero padded)."""
     joint_idx, weights, vert_idx = (np.asarray(a).reshape(-1) for a in (joint_idx, weights, vert_idx))
     order = np.argsort(vert_idx, kind="stable")
@@ -59,7 +62,7 @@ def regroup_skinning(joint_idx, weights, vert_idx, n_vertices: int) -> tuple[np.
     return idx, w
 
 
-def extract(model, lod: int) -> dict:
+def extract(model: Any, lod: int) -> dict:
     """Arrays of an official ``mhr.mhr.MHR`` module (see the module docstring)."""
     ct = model.character_torch
     sk, lbs, bs = ct.skeleton, ct.linear_blend_skinning, ct.blend_shape
@@ -90,7 +93,7 @@ def extract(model, lod: int) -> dict:
     return out
 
 
-def sam3dbody_arrays(path) -> dict:
+def sam3dbody_arrays(path: str | os.PathLike) -> dict:
     """Keypoint map (sparse) and ``s3d_*`` buffers from a SAM 3D Body checkpoint (safetensors or torch)."""
     p = Path(path)
     if p.suffix == ".safetensors":
@@ -116,7 +119,7 @@ def sam3dbody_arrays(path) -> dict:
     return out
 
 
-def official_check(model, n: int, seed: int = 0) -> dict:
+def official_check(model: Any, n: int, seed: int = 0) -> dict:
     """Official forward on ``n`` random parameter sets: inputs and outputs (cm)."""
     import torch
 
@@ -133,7 +136,8 @@ def official_check(model, n: int, seed: int = 0) -> dict:
                 check_vertices=_np(verts).astype(np.float32), check_joints=_np(skel)[..., :3].astype(np.float32))
 
 
-def convert(asset_dir, lod: int = 1, out="mhr_lod1.npz", sam3dbody=None, check: int = 0) -> Path:
+def convert(asset_dir: str | os.PathLike, lod: int = 1, out: str | os.PathLike = "mhr_lod1.npz",
+            sam3dbody: str | os.PathLike | None = None, check: int = 0) -> Path:
     """Read the official assets in ``asset_dir`` and write ``out`` (atomically). Returns ``out``."""
     import torch
     from mhr.mhr import MHR
@@ -153,7 +157,7 @@ def convert(asset_dir, lod: int = 1, out="mhr_lod1.npz", sam3dbody=None, check: 
     return out
 
 
-def main(argv=None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description="Convert the official MHR assets to mvbench's npz.")
     ap.add_argument("asset_dir")
     ap.add_argument("--lod", type=int, default=1)

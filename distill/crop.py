@@ -16,13 +16,16 @@ keypoints by 0.4 image px median, 2.6 px at the 95th percentile (0.02 / 0.11 px 
 from __future__ import annotations
 
 import dataclasses
+from types import ModuleType
 
 import numpy as np
+from jaxtyping import Array, Float
 
 from mvbench.lens import N_DIST, project_camera_frame
 
 
-def crop_box(bbox, padding: float = 1.25, aspect: float = 0.75) -> tuple[float, float, float, float]:
+def crop_box(bbox: Float[np.ndarray, "4"] | tuple[float, float, float, float], padding: float = 1.25,
+             aspect: float = 0.75) -> tuple[float, float, float, float]:
     """``bbox (x0, y0, x1, y1)`` px → padded box ``(x0, y0, w, h)`` with ``w / h = aspect``, same centre."""
     x0, y0, x1, y1 = [float(v) for v in bbox]
     cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
@@ -34,7 +37,8 @@ def crop_box(bbox, padding: float = 1.25, aspect: float = 0.75) -> tuple[float, 
     return cx - 0.5 * w, cy - 0.5 * h, w, h
 
 
-def crop_intrinsics(K_full, box, size) -> np.ndarray:
+def crop_intrinsics(K_full: Float[np.ndarray, "3 3"], box: tuple[float, float, float, float],
+                    size: tuple[int, int]) -> Float[np.ndarray, "3 3"]:
     """``[3,3]`` intrinsics of the crop ``box (x0, y0, w, h)`` resampled to ``size (H, W)``."""
     x0, y0, w, h = box
     H, W = size
@@ -44,7 +48,9 @@ def crop_intrinsics(K_full, box, size) -> np.ndarray:
     return A @ np.asarray(K_full, dtype=np.float64)
 
 
-def project_to_crop(points_cam, K_crop, dist=None, xp=np):
+def project_to_crop(points_cam: Float[np.ndarray | Array, "*batch 3"], K_crop: Float[np.ndarray | Array, "3 3"],
+                    dist: Float[np.ndarray | Array, " n"] | None = None,
+                    xp: ModuleType = np) -> Float[np.ndarray | Array, "*batch 2"]:
     """``[...,3]`` camera-frame mm → ``[...,2]`` crop px: the full camera's lens (``dist``, 4, 5 or
     8 OpenCV terms; None = pinhole) then the crop's intrinsics ``K_crop``.
 
@@ -72,7 +78,9 @@ class CropCamera:
     K_full: np.ndarray
 
     @classmethod
-    def from_bbox(cls, bbox, K_full, size=(256, 192), padding: float = 1.25, aspect: float = 0.75) -> "CropCamera":
+    def from_bbox(cls, bbox: Float[np.ndarray, "4"] | tuple[float, float, float, float],
+                  K_full: Float[np.ndarray, "3 3"],
+                  size: tuple[int, int] = (256, 192), padding: float = 1.25, aspect: float = 0.75) -> "CropCamera":
         box = crop_box(bbox, padding, aspect)
         return cls(box=box, size=tuple(size), K=crop_intrinsics(K_full, box, size), K_full=np.asarray(K_full, float))
 
@@ -81,19 +89,21 @@ class CropCamera:
         """Crop px per full-image px."""
         return self.size[1] / self.box[2]
 
-    def to_crop(self, uv_full):
+    def to_crop(self, uv_full: Float[np.ndarray, "*batch 2"]) -> Float[np.ndarray, "*batch 2"]:
         """Full-image px ``[...,2]`` → crop px."""
         x0, y0, w, h = self.box
         s = np.array([self.size[1] / w, self.size[0] / h])
         return (np.asarray(uv_full) - np.array([x0, y0])) * s - 0.5
 
-    def to_full(self, uv_crop):
+    def to_full(self, uv_crop: Float[np.ndarray, "*batch 2"]) -> Float[np.ndarray, "*batch 2"]:
         """Crop px ``[...,2]`` → full-image px."""
         x0, y0, w, h = self.box
         s = np.array([self.size[1] / w, self.size[0] / h])
         return (np.asarray(uv_crop) + 0.5) / s + np.array([x0, y0])
 
-    def project(self, points_cam, dist=None, xp=np):
+    def project(self, points_cam: Float[np.ndarray | Array, "*batch 3"],
+                dist: Float[np.ndarray | Array, " n"] | None = None,
+                xp: ModuleType = np) -> Float[np.ndarray | Array, "*batch 2"]:
         """``[...,3]`` camera-frame mm → ``[...,2]`` crop px (with the full camera's distortion if
         given): :func:`project_to_crop` with this crop's ``K``."""
         return project_to_crop(xp.asarray(points_cam), xp.asarray(self.K), dist, xp=xp)

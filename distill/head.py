@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+from jaxtyping import Array, Bool, Float, PyTree
 
 from distill.params import ParamLayout
 
@@ -42,7 +43,7 @@ class PoseHead(eqx.Module):
         self.init_offset = jnp.zeros(layout.size) if init_params is None else jnp.asarray(init_params, jnp.float32)
         self.layout = layout
 
-    def __call__(self, token):
+    def __call__(self, token: Float[Array, " D"]) -> Float[Array, " P"]:
         """``token [D]`` → ``params [P]``."""
         return self.init_offset + self.lin2(jax.nn.relu(self.lin1(token)))
 
@@ -55,7 +56,7 @@ class PoseHead(eqx.Module):
         return int(self.lin1.weight.shape[0])
 
 
-def output_row_mask(layout: ParamLayout, train_shape_scale: bool) -> np.ndarray:
+def output_row_mask(layout: ParamLayout, train_shape_scale: bool) -> Bool[np.ndarray, " P"]:
     """``[P]`` bool, True = trainable output row (False on shape and scale unless ``train_shape_scale``)."""
     m = np.ones(layout.size, dtype=bool)
     if not train_shape_scale:
@@ -64,7 +65,7 @@ def output_row_mask(layout: ParamLayout, train_shape_scale: bool) -> np.ndarray:
     return m
 
 
-def trainable_mask(head: PoseHead, train_shape_scale: bool):
+def trainable_mask(head: PoseHead, train_shape_scale: bool) -> PyTree[Bool[Array, "..."]]:
     """A pytree shaped like ``head`` of bool arrays (True = may change). A head of another class
     (e.g. :class:`distill.sam3dbody_head.SAM3DHead`) provides its own ``trainable_mask``."""
     if not isinstance(head, PoseHead):
@@ -86,7 +87,8 @@ def freeze_rows(head: PoseHead, train_shape_scale: bool) -> optax.GradientTransf
     return optax.GradientTransformation(lambda params: optax.EmptyState(), update)
 
 
-def masked_optimizer(inner: optax.GradientTransformation, head: PoseHead, train_shape_scale: bool):
+def masked_optimizer(inner: optax.GradientTransformation, head: PoseHead,
+                     train_shape_scale: bool) -> optax.GradientTransformation:
     """``chain(freeze, inner, freeze)``: frozen gradients never reach clipping norms or moments,
     and frozen updates are exactly −0.0."""
     f = freeze_rows(head, train_shape_scale)

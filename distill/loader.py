@@ -20,11 +20,15 @@ JSON-able and saved in checkpoints.
 from __future__ import annotations
 
 import dataclasses
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
 from distill.sampling import RecordingFrames, Schedule, split_subjects
 from mvbench.errors import InputError
+
+if TYPE_CHECKING:
+    from mvbench.cohort import Cohort
 
 
 @dataclasses.dataclass
@@ -36,7 +40,7 @@ class _RecInfo:
     bbox: dict     # camera → (frame_index [T], bbox [T,4])
 
 
-def build_index(cohort, roles, reference_source: str) -> list[tuple[RecordingFrames, _RecInfo]]:
+def build_index(cohort: Cohort, roles: Sequence[str], reference_source: str) -> list[tuple[RecordingFrames, _RecInfo]]:
     """Every recording of sessions whose role is in ``roles``, with its frames that have a bbox.
 
     Raises:
@@ -147,7 +151,7 @@ class OnlineLoader:
 
     # -- one frame ----------------------------------------------------------------------------
     def make_sample(self, key: str, camera: str, frame: int, rng: np.random.Generator | None,
-                    aug_rng: np.random.Generator | None = None):
+                    aug_rng: np.random.Generator | None = None) -> dict[str, np.ndarray] | None:
         """Crop, label, gate and tokenise one frame; ``(sample dict, None)`` or ``(None, reason)``.
 
         ``rng`` draws the crop jitter (None: no jitter); ``aug_rng`` the photometric augmentation

@@ -40,11 +40,12 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, Bool, Float
 
 from distill.body import BodyRig, forward
 from distill.config_sections import LossConfig
 from distill.params import ParamLayout
-from distill.render import Raster, project, rasterize, soft_silhouette, to_teacher_normals
+from distill.render import Lens, Raster, project, rasterize, soft_silhouette, to_teacher_normals
 from mvbench.layouts import joint_set
 
 
@@ -91,7 +92,8 @@ def _robust(r2, cfg: LossConfig):
     return jnp.where(r <= s, 0.5 * r2 / s, r - 0.5 * s) / s
 
 
-def keypoint_losses(kp_px, labels: TeacherLabels, cfg: LossConfig, px_per_image_px=1.0) -> dict:
+def keypoint_losses(kp_px: Float[Array, "308 2"], labels: TeacherLabels, cfg: LossConfig,
+                    px_per_image_px: float | Float[Array, ""] = 1.0) -> dict[str, Float[Array, ""]]:
     """``kp_px [308,2]`` predicted crop px vs ``labels.keypoints`` → ``{group term: scalar}``.
 
     ``px_per_image_px``: crop px per full-image px (residuals are scored in image px).
@@ -124,7 +126,7 @@ def _excluded(labels: TeacherLabels, cfg: LossConfig):
     return jnp.isin(labels.segmentation, jnp.asarray(cfg.exclude_classes, labels.segmentation.dtype))
 
 
-def erode(mask, r: int):
+def erode(mask: Bool[Array, "H W"], r: int) -> Bool[Array, "H W"]:
     """Binary erosion of ``[H,W]`` bool by a ``(2r+1)²`` square (outside the image counts as False)."""
     if r <= 0:
         return mask
@@ -133,7 +135,7 @@ def erode(mask, r: int):
     return m > 0.5
 
 
-def normal_loss(raster: Raster, labels: TeacherLabels, cfg: LossConfig):
+def normal_loss(raster: Raster, labels: TeacherLabels, cfg: LossConfig) -> Float[Array, ""]:
     """Cosine distance over the eroded mask, normalised by its area; uncovered mask pixels cost 2."""
     m = erode(labels.mask, cfg.normal_erode_px) & ~_excluded(labels, cfg)
     nt = jnp.where(jnp.isfinite(labels.normals), labels.normals, 0.0)
@@ -142,7 +144,7 @@ def normal_loss(raster: Raster, labels: TeacherLabels, cfg: LossConfig):
     return jnp.sum(jnp.where(m, cost, 0.0)) / jnp.maximum(jnp.sum(m), 1.0)
 
 
-def depth_loss(raster: Raster, labels: TeacherLabels, cfg: LossConfig):
+def depth_loss(raster: Raster, labels: TeacherLabels, cfg: LossConfig) -> Float[Array, ""]:
     """Affine-aligned, truncated L1 depth over the mask, normalised by its area (uncovered mask pixels
     cost ``depth_cap``); 0 for an empty mask."""
     mask = labels.mask & ~_excluded(labels, cfg)
@@ -161,7 +163,8 @@ def depth_loss(raster: Raster, labels: TeacherLabels, cfg: LossConfig):
     return (jnp.sum(wt * e) + cfg.depth_cap * jnp.sum(uncovered)) / jnp.maximum(jnp.sum(mask), 1.0)
 
 
-def silhouette_loss(silh, labels: TeacherLabels, cfg: LossConfig):
+def silhouette_loss(silh: Float[Array, "H W"], labels: TeacherLabels,
+                    cfg: LossConfig) -> tuple[Float[Array, ""], Float[Array, ""]]:
     """(extend, retract) of the soft silhouette ``[H,W]`` against the infant mask."""
     keep = ~_excluded(labels, cfg)
     M = (labels.mask & keep).astype(silh.dtype)
@@ -170,7 +173,7 @@ def silhouette_loss(silh, labels: TeacherLabels, cfg: LossConfig):
     return jnp.sum(M * (1 - silh)) / area, jnp.sum(out * silh) / area
 
 
-def prior_loss(params, layout: ParamLayout):
+def prior_loss(params: Float[Array, " P"], layout: ParamLayout) -> Float[Array, ""]:
     """``‖shape‖² + ‖scale coefficients‖²``."""
     return jnp.sum(params[layout.slice("shape")] ** 2) + jnp.sum(params[layout.slice("scale")] ** 2)
 
@@ -181,7 +184,9 @@ def loss_weights(cfg: LossConfig) -> dict[str, float]:
     return kpt | {"normals": cfg.w_normal, "depth": cfg.w_depth, "silhouette": cfg.w_silh, "prior": cfg.lambda_ss}
 
 
-def compute_losses(rig: BodyRig, params, K, labels: TeacherLabels, cfg: LossConfig, lens=None) -> dict:
+def compute_losses(rig: BodyRig, params: Float[Array, " P"], K: Float[Array, "3 3"], labels: TeacherLabels,
+                   cfg: LossConfig,
+                   lens: Lens | None = None) -> dict[str, Float[Array, ""]]:
     """Body → render → every term for one crop.
 
     Args:

@@ -53,6 +53,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, Float
 
 from distill.body import _levels
 from mvbench.io import save_npz
@@ -108,7 +109,7 @@ class MHRAsset(eqx.Module):
     def has_correctives(self) -> bool:
         return self.corr_components is not None
 
-    def astype(self, dtype) -> "MHRAsset":
+    def astype(self, dtype: jnp.dtype) -> "MHRAsset":
         return jax.tree_util.tree_map(lambda a: a.astype(dtype) if jnp.issubdtype(a.dtype, jnp.floating) else a, self)
 
     def without_correctives(self) -> "MHRAsset":
@@ -117,7 +118,7 @@ class MHRAsset(eqx.Module):
         return dataclasses.replace(self, corr_indices=None, corr_weights=None, corr_components=None)
 
 
-def make_asset(arrays: dict, dtype=jnp.float32, lod: int = -1) -> MHRAsset:
+def make_asset(arrays: dict[str, np.ndarray], dtype: jnp.dtype = jnp.float32, lod: int = -1) -> MHRAsset:
     """Build an :class:`MHRAsset` from numpy arrays (keys of the module table)."""
     parents = tuple(int(p) for p in np.asarray(arrays["parents"]))
     if parents[0] != -1 or any(p >= j for j, p in enumerate(parents)):
@@ -149,7 +150,7 @@ def save_asset(asset: MHRAsset | dict, path: str | os.PathLike) -> None:
     save_npz(path, **out)
 
 
-def load_asset(path: str | os.PathLike, dtype=jnp.float32, correctives: bool = True) -> MHRAsset:
+def load_asset(path: str | os.PathLike, dtype: jnp.dtype = jnp.float32, correctives: bool = True) -> MHRAsset:
     """Read an asset ``.npz``; a missing key or inconsistent shape raises :class:`InputError`."""
     try:
         z = dict(np.load(path, allow_pickle=False))
@@ -202,7 +203,8 @@ class MHROutput(NamedTuple):
     joint_params: jax.Array
 
 
-def skeleton_state(asset: MHRAsset, joint_params):
+def skeleton_state(asset: MHRAsset, joint_params: Float[Array, "J 7"]
+                   ) -> tuple[Float[Array, "J 3"], Float[Array, "J 3 3"], Float[Array, " J"]]:
     """Joint parameters ``[J,7]`` → global ``(t [J,3], R [J,3,3], s [J])`` (FK, vectorised per tree level)."""
     t_loc = joint_params[:, :3] + asset.joint_offsets
     R_loc = quat_to_matrix(asset.joint_prerotations) @ euler_xyz_to_matrix(joint_params[:, 3:6])
@@ -217,7 +219,7 @@ def skeleton_state(asset: MHRAsset, joint_params):
     return t, R, s
 
 
-def pose_correctives(asset: MHRAsset, joint_params):
+def pose_correctives(asset: MHRAsset, joint_params: Float[Array, "J 7"]) -> Float[Array, "V 3"]:
     """``[V,3]`` corrective offsets, cm (zeros when the asset has none)."""
     if not asset.has_correctives:
         return jnp.zeros_like(asset.base_shape)
@@ -233,7 +235,8 @@ def pose_correctives(asset: MHRAsset, joint_params):
     return (h @ C.reshape(C.shape[0], -1)).reshape(C.shape[1], 3)
 
 
-def skin(asset: MHRAsset, rest_vertices, t, R, s):
+def skin(asset: MHRAsset, rest_vertices: Float[Array, "V 3"], t: Float[Array, "J 3"], R: Float[Array, "J 3 3"],
+         s: Float[Array, " J"]) -> Float[Array, "V 3"]:
     """Linear blend skinning of ``rest_vertices [V,3]`` by the global state, through the inverse bind pose."""
     ib = asset.inverse_bind_pose
     R_ib, t_ib, s_ib = quat_to_matrix(ib[:, 3:7]), ib[:, :3], ib[:, 7]
@@ -245,7 +248,8 @@ def skin(asset: MHRAsset, rest_vertices, t, R, s):
     return jnp.einsum("vab,vb->va", Av, rest_vertices) + bv
 
 
-def forward(asset: MHRAsset, identity, model_params, expression=None, *, correctives: bool = True) -> MHROutput:
+def forward(asset: MHRAsset, identity: Float[Array, " 45"], model_params: Float[Array, " 204"],
+            expression: Float[Array, " 72"] | None = None, *, correctives: bool = True) -> MHROutput:
     """MHR's forward for one body: ``identity [S]``, ``model_params [P]``, ``expression [E]`` (None = 0) → cm."""
     jp = (asset.parameter_transform @ model_params).reshape(asset.n_joints, 7)
     t, R, s = skeleton_state(asset, jp)
@@ -257,7 +261,7 @@ def forward(asset: MHRAsset, identity, model_params, expression=None, *, correct
     return MHROutput(skin(asset, rest, t, R, s), t, R, s, jp)
 
 
-def keypoints(asset: MHRAsset, vertices, joints):
+def keypoints(asset: MHRAsset, vertices: Float[Array, "V 3"], joints: Float[Array, "J 3"]) -> Float[Array, "K 3"]:
     """``[K,3]`` = the asset's keypoint map over ``[vertices; joints]``."""
     if asset.kp_rows is None:
         raise ValueError("this MHR asset has no keypoint map")
@@ -272,7 +276,7 @@ def keypoints(asset: MHRAsset, vertices, joints):
 def make_synthetic_asset(seed: int = 0, n_joints: int = 12, n_vertices: int = 300, n_faces: int | None = None,
                          n_params: int = N_MODEL_PARAMS, n_identity: int = N_IDENTITY,
                          n_expression: int = N_EXPRESSION, n_skin: int = 4, hidden_per_joint: int = 4,
-                         n_keypoints: int = 308, correctives: bool = True, dtype=np.float32) -> dict:
+                         n_keypoints: int = 308, correctives: bool = True, dtype: jnp.dtype = np.float32) -> dict:
     """A random but valid MHR-format asset (numpy dict, cm): a joint chain-tree with pre-rotations and
     bind pose, a parameter transform whose first 3 columns translate the root, 3 rotate it and the
     last ``J`` columns drive per-joint log2-scales (the rest random sparse pose columns), nearest-joint

@@ -13,12 +13,19 @@ token are absent.
 from __future__ import annotations
 
 import hashlib
+import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+from jaxtyping import Int
 
 from mvbench.errors import InputError
 from mvbench.keypoints import KeypointSet
+
+if TYPE_CHECKING:
+    from distill.features.base import FeatureSource
+    from mvbench.cohort import Recording
 
 
 def _predict(head, rig, tokens, K_crop=None, crop_hw=None):
@@ -65,21 +72,21 @@ class HeadSource:
         self._key = fingerprint_key
 
     @property
-    def features(self):
+    def features(self) -> FeatureSource:
         if self._features is None:
             from distill import components
 
             self._features = components.make_features(self.cfg, self.rig)
         return self._features
 
-    def fingerprint(self, recording) -> str:
+    def fingerprint(self, recording: Recording) -> str:
         gt = Path(recording.ground_truth_path)
         stamp = f"{gt.stat().st_size}:{gt.stat().st_mtime_ns}" if gt.is_file() else ""
         enc = getattr(self.features, "encoder", None)
         code = "" if enc is None else hashlib.sha256(np.asarray(enc.A).tobytes() + np.asarray(enc.shift).tobytes()).hexdigest()
         return hashlib.sha256(f"{self._key}|{code}|{stamp}".encode()).hexdigest()[:16]
 
-    def predict(self, recording, camera: str, frame_index) -> KeypointSet | None:
+    def predict(self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " T"]) -> KeypointSet | None:
         """2D (image px) and camera-frame 3D (mm) goliath308 keypoints at the requested frames."""
         import jax.numpy as jnp
 
@@ -135,7 +142,7 @@ def base_source(config: str | None = None) -> HeadSource:
     return HeadSource("base", head, cfg, _head_digest(head, dump_config(cfg)))
 
 
-def checkpoint_source(path) -> HeadSource:
+def checkpoint_source(path: str | os.PathLike) -> HeadSource:
     """A trained head from a checkpoint file or run directory (entry point ``checkpoint``)."""
     from distill import checkpoint as ckpt
     from distill import components

@@ -12,9 +12,12 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from types import ModuleType
+from typing import TYPE_CHECKING
 
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, Float
 
 from mvbench.rotations import (
     angle_axis_to_matrix,
@@ -25,6 +28,9 @@ from mvbench.rotations import (
     rotvec_to_matrix,
     sincos_to_matrix,
 )
+
+if TYPE_CHECKING:
+    from distill.body import BodyRig
 
 _NAMES = ("global_rot", "body_pose", "shape", "scale", "hands", "expression", "cam")
 
@@ -73,7 +79,8 @@ class ParamLayout:
         return cls(**{f.name: int(d.get(f.name, f.default)) for f in dataclasses.fields(cls)})
 
 
-def split(layout: ParamLayout, params):
+def split(layout: ParamLayout,
+          params: Float[np.ndarray | Array, "*batch P"]) -> dict[str, Float[np.ndarray | Array, "*batch _"]]:
     """``params [..., P]`` → dict of the named slices ``[..., n]``."""
     return {n: params[..., layout.slice(n)] for n in _NAMES}
 
@@ -81,7 +88,10 @@ def split(layout: ParamLayout, params):
 # ---- encode / decode (numpy, for synthetic truth) -------------------------------------------
 
 
-def encode(rig, root_R, root_t, joint_rotvec, log_scale, expression=None, shape=None) -> np.ndarray:
+def encode(rig: BodyRig, root_R: Float[np.ndarray, "*batch 3 3"], root_t: Float[np.ndarray, "*batch 3"],
+           joint_rotvec: Float[np.ndarray, "*batch J 3"], log_scale: Float[np.ndarray, "*#batch G"],
+           expression: Float[np.ndarray, "*batch E"] | None = None,
+           shape: Float[np.ndarray, "*batch S"] | None = None) -> Float[np.ndarray, "*batch P"]:
     """True body parameters → parameter vector (numpy float64).
 
     Args:
@@ -125,7 +135,8 @@ def encode(rig, root_R, root_t, joint_rotvec, log_scale, expression=None, shape=
     return out
 
 
-def decode_pose(rig, params, xp=jnp):
+def decode_pose(rig: BodyRig, params: Float[np.ndarray | Array, " P"], xp: ModuleType = jnp
+                ) -> tuple[Float[Array, "J 3 3"], Float[Array, "3 3"], Float[Array, "3"], Float[Array, " G"]]:
     """Parameter vector ``[P]`` → local joint rotations ``[J, 3, 3]``, root R ``[3,3]``, root t ``[3]``
     (mm, camera frame), log_scale ``[G]`` (jnp by default; used by :func:`distill.body.forward`)."""
     L = rig.layout
@@ -166,7 +177,7 @@ def _set_rows(a, idx, v, xp):
     return a.at[idx].set(v.astype(a.dtype))
 
 
-def decode(rig, params) -> dict:
+def decode(rig: BodyRig, params: Float[np.ndarray, "*batch P"]) -> dict[str, np.ndarray]:
     """Parameter vector ``[..., P]`` → numpy dict: root_R, root_t, joint_rotvec ``[..., J, 3]``,
     log_scale, shape, expression, finger_angles ``[..., 2, n]``."""
     params = np.asarray(params, dtype=np.float64)
@@ -186,7 +197,7 @@ def decode(rig, params) -> dict:
     }
 
 
-def rest_params(rig, tz_mm: float = 1000.0) -> np.ndarray:
+def rest_params(rig: BodyRig, tz_mm: float = 1000.0) -> Float[np.ndarray, " P"]:
     """``[P]``: identity rotations, zero coefficients (mean shape/scale), body at (0, 0, tz_mm)."""
     J = len(rig.parents)
     return encode(rig, np.eye(3), np.array([0.0, 0.0, tz_mm]), np.zeros((J, 3)), np.asarray(rig.scale_mean))

@@ -30,10 +30,14 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, Float, Int
 
 from distill.crop import project_to_crop
 
 _AREA_EPS = 1e-9
+
+#: ``(K_full [3,3], dist [8])``: the full camera a crop was cut from (module docstring)
+Lens = tuple[Float[Array, "3 3"], Float[Array, " 8"]]
 
 
 class Raster(NamedTuple):
@@ -54,7 +58,8 @@ class Raster(NamedTuple):
     bary: jax.Array
 
 
-def project(vertices, K, near_mm: float = 1.0, lens=None):
+def project(vertices: Float[Array, "V 3"], K: Float[Array, "3 3"], near_mm: float = 1.0,
+            lens: Lens | None = None) -> tuple[Float[Array, "V 2"], Float[Array, " V"]]:
     """``[V,3]`` camera-frame mm → (``uv [V,2]`` crop px, ``z [V]`` clamped to ``near_mm``).
 
     ``K`` is the crop's intrinsics; ``lens = (K_full, dist)`` adds the full camera's distortion
@@ -116,7 +121,7 @@ def _visibility(uv, z, faces, valid, size, patch):
     return jax.lax.fori_loop(0, patch, idpass, jnp.full(H * W, -1, jnp.int32))
 
 
-def vertex_normals(vertices, faces):
+def vertex_normals(vertices: Float[Array, "V 3"], faces: Int[Array, "F 3"]) -> Float[Array, "V 3"]:
     """``[V,3]`` area-weighted unit vertex normals (faces' winding sets the side; safe at 0)."""
     v = vertices[faces]
     n = jnp.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
@@ -124,7 +129,8 @@ def vertex_normals(vertices, faces):
     return acc / jnp.sqrt(jnp.maximum(jnp.sum(acc * acc, -1, keepdims=True), 1e-20))
 
 
-def rasterize(vertices, faces, K, size, *, patch: int = 16, near_mm: float = 1.0, lens=None) -> Raster:
+def rasterize(vertices: Float[Array, "V 3"], faces: Int[Array, "F 3"], K: Float[Array, "3 3"], size: tuple[int, int], *,
+              patch: int = 16, near_mm: float = 1.0, lens: Lens | None = None) -> Raster:
     """Rasterize a triangle mesh into an ``size = (H, W)`` image.
 
     Args:
@@ -166,9 +172,10 @@ def rasterize(vertices, faces, K, size, *, patch: int = 16, near_mm: float = 1.0
                   bary=jnp.where(m, bary, 0.0).reshape(H, W, 3))
 
 
-def soft_silhouette(vertices, faces, K, size, sigma_px: float = 2.0, *, raster: Raster | None = None,
-                    vis_tol_mm: float = 15.0, patch: int = 16, near_mm: float = 1.0, lens=None,
-                    cull_back: bool = True):
+def soft_silhouette(vertices: Float[Array, "V 3"], faces: Int[Array, "F 3"], K: Float[Array, "3 3"],
+                    size: tuple[int, int],
+                    sigma_px: float = 2.0, *, raster: Raster | None = None, vis_tol_mm: float = 15.0, patch: int = 16,
+                    near_mm: float = 1.0, lens: Lens | None = None, cull_back: bool = True) -> Float[Array, "H W"]:
     """Soft coverage ``[H,W]`` in [0, 1]: max over visible mesh vertices of Gaussian kernels.
 
     A vertex is visible (a hard, detached test) when it is used by a face, in front of ``near_mm``,
@@ -204,7 +211,8 @@ def soft_silhouette(vertices, faces, K, size, sigma_px: float = 2.0, *, raster: 
     return jnp.zeros(H * W, vertices.dtype).at[flat.ravel()].max(val.ravel(), mode="drop").reshape(H, W)
 
 
-def to_teacher_normals(normals, transform):
+def to_teacher_normals(normals: Float[Array, "*batch 3"],
+                       transform: Float[Array, "3 3"] | tuple[tuple[float, float, float], ...]) -> Float[Array, "*batch 3"]:
     """Map camera-frame normals ``[...,3]`` into a teacher's convention: ``n' = transform @ n``
     (e.g. ``diag(1, −1, −1)`` for an x-right, y-up, z-toward-viewer convention)."""
     return jnp.einsum("ij,...j->...i", jnp.asarray(transform, normals.dtype), normals)

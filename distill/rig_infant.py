@@ -177,12 +177,12 @@ def _vertex_normals_np(v, f):
 
 
 def infant_rig(n_shape: int = 10, n_hand: int = 6, seed: int = 0, spacing_mm: float = 9.0,
-              dtype=jnp.float32) -> BodyRig:
+               dtype: jnp.dtype = jnp.float32) -> BodyRig:
     """The infant template rig (``scale_mean = 0``: the skeleton's infant offsets)."""
     return _rig(np.zeros(len(sk.SCALE_GROUPS)), n_shape, n_hand, seed, spacing_mm, dtype)
 
 
 def adult_rig(n_shape: int = 10, n_hand: int = 6, seed: int = 0, spacing_mm: float = 9.0,
-              dtype=jnp.float32) -> BodyRig:
+              dtype: jnp.dtype = jnp.float32) -> BodyRig:
     """Same topology with adult proportions as the mean (``scale_mean = skeleton.ADULT_LOG_SCALE``)."""
     return _rig(np.asarray(sk.ADULT_LOG_SCALE, dtype=np.float64), n_shape, n_hand, seed, spacing_mm, dtype)

@@ -33,16 +33,21 @@ from __future__ import annotations
 import dataclasses
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING, Mapping
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, Float, Int
 
 from distill.body import BodyOutput
 from distill.params import ParamLayout
 from mvbench.errors import InputError
 from mvbench.rotations import matrix_to_euler_zyx, rot6d_to_matrix, safe_atan2
+
+if TYPE_CHECKING:
+    from distill.mhr import MHRAsset
 
 LAYOUT = ParamLayout(n_ball=23, n_hinge=58, n_shape=45, n_scale=28, n_hand=54, n_expr=72, n_body_extra=6)
 N_POSE = 519
@@ -77,7 +82,7 @@ def _l2n(v):
     return v / jnp.sqrt(jnp.maximum(jnp.sum(v * v, -1, keepdims=True), 1e-24))
 
 
-def xyz_from_6d(c):
+def xyz_from_6d(c: Float[Array, "*batch 6"]) -> Float[Array, "*batch 3"]:
     """``[..., 6]`` → ``[..., 3]`` XYZ Euler angles (``mhr_utils.batchXYZfrom6D``)."""
     x = _l2n(c[..., :3])
     z = _l2n(jnp.cross(x, c[..., 3:]))
@@ -91,7 +96,7 @@ def xyz_from_6d(c):
     return jnp.stack([ex, ey, ez], -1)
 
 
-def body_cont_to_params(cont):
+def body_cont_to_params(cont: Float[Array, " 260"]) -> Float[Array, " 133"]:
     """``[260]`` body cont → ``[133]`` body model parameters (hands and jaw zeroed)."""
     n3 = 6 * len(BODY_3DOF)
     e3 = xyz_from_6d(cont[:n3].reshape(-1, 6)).reshape(-1)
@@ -102,7 +107,7 @@ def body_cont_to_params(cont):
     return out.at[BODY_HAND].set(0.0).at[130:].set(0.0)
 
 
-def hand_cont_to_params(cont):
+def hand_cont_to_params(cont: Float[Array, " 54"]) -> Float[Array, " 27"]:
     """``[54]`` hand cont → ``[27]`` hand joint angles (``compact_cont_to_model_params_hand``)."""
     e3 = xyz_from_6d(cont[HAND_CONT_3].reshape(-1, 6)).reshape(-1)
     sc = cont[HAND_CONT_1].reshape(-1, 2)
@@ -142,7 +147,7 @@ class MHRBody(eqx.Module):
     units = "mm"
 
     @property
-    def faces(self):
+    def faces(self) -> Int[Array, "F 3"]:
         return self.asset.faces
 
     @property
@@ -153,7 +158,8 @@ class MHRBody(eqx.Module):
     def n_vertices(self) -> int:
         return self.asset.n_vertices
 
-    def model_params(self, params):
+    def model_params(self, params: Float[Array, " 522"]
+                     ) -> tuple[Float[Array, " 45"], Float[Array, " 204"], Float[Array, " 72"]]:
         """``[522]`` → MHR ``(identity [45], model_params [204], expression [72])``."""
         L = self.layout
         R = rot6d_to_matrix(params[L.slice("global_rot")])
@@ -166,7 +172,7 @@ class MHRBody(eqx.Module):
         scales = self.scale_mean + params[L.slice("scale")] @ self.scale_comps
         return params[L.slice("shape")], jnp.concatenate([pose, scales]), 0.0 * params[L.slice("expression")]
 
-    def forward(self, params) -> BodyOutput:
+    def forward(self, params: Float[Array, " 522"]) -> BodyOutput:
         from distill import mhr
 
         identity, theta, expr = self.model_params(params)
@@ -181,7 +187,7 @@ class MHRBody(eqx.Module):
                           jnp.einsum("ab,jbc->jac", D, out.joint_rotations), theta[136:])
 
 
-def make_body(asset, buffers: Sam3dBuffers | None, dtype=jnp.float32) -> MHRBody:
+def make_body(asset: MHRAsset, buffers: Sam3dBuffers | None, dtype: jnp.dtype = jnp.float32) -> MHRBody:
     """An :class:`MHRBody` from an :class:`distill.mhr.MHRAsset` and SAM 3D Body's buffers (the
     keypoint map comes from the asset, else from ``buffers.keypoint_mapping``)."""
     if buffers is None:
@@ -203,7 +209,7 @@ def make_body(asset, buffers: Sam3dBuffers | None, dtype=jnp.float32) -> MHRBody
                    jnp.asarray(buffers.hand_joint_idxs_right, jnp.int32))
 
 
-def buffers_from_npz(z) -> Sam3dBuffers | None:
+def buffers_from_npz(z: Mapping[str, np.ndarray]) -> Sam3dBuffers | None:
     """SAM 3D Body buffers stored in an MHR asset npz (keys ``s3d_<name>``), or None."""
     names = [f.name for f in dataclasses.fields(Sam3dBuffers)]
     if not all(f"s3d_{n}" in z for n in names[:-1]):
@@ -211,7 +217,7 @@ def buffers_from_npz(z) -> Sam3dBuffers | None:
     return Sam3dBuffers(**{n: (np.asarray(z[f"s3d_{n}"]) if f"s3d_{n}" in z else None) for n in names})
 
 
-def zero_pose_init() -> np.ndarray:
+def zero_pose_init() -> Float[np.ndarray, " 519"]:
     """``[519]`` SAM 3D Body's zero-pose initial estimate (``MHRHead.get_zero_pose_init``): identity
     6D rotation, every body joint at angle 0 (6D identity, (sin, cos) = (0, 1)), zeros elsewhere."""
     v = np.zeros(N_POSE, np.float32)
@@ -222,7 +228,8 @@ def zero_pose_init() -> np.ndarray:
     return v
 
 
-def load_body_spec(asset_path: str | os.PathLike, buffers: Sam3dBuffers | None, dtype=jnp.float32) -> MHRBody:
+def load_body_spec(asset_path: str | os.PathLike, buffers: Sam3dBuffers | None,
+                   dtype: jnp.dtype = jnp.float32) -> MHRBody:
     """``mhr:PATH`` → an :class:`MHRBody` (PATH = an asset npz, or a folder holding one named ``mhr*.npz``)."""
     from distill import mhr
 

@@ -38,7 +38,10 @@ from pathlib import Path
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import os
+
 import numpy as np
+from jaxtyping import Array, Bool, Float, PyTree
 
 from distill.params import ParamLayout
 from distill.sam3dbody import LAYOUT, N_POSE, Sam3dBuffers, zero_pose_init
@@ -65,7 +68,7 @@ class SAM3DHead(eqx.Module):
     init_camera: jax.Array
     layout: ParamLayout = eqx.field(static=True, default=LAYOUT)
 
-    def __call__(self, token):
+    def __call__(self, token: Float[Array, " D"]) -> Float[Array, " 522"]:
         return jnp.concatenate([self.init_pose + _ffn(self.pose, token), self.init_camera + _ffn(self.camera, token)])
 
     @property
@@ -76,7 +79,8 @@ class SAM3DHead(eqx.Module):
     def hidden(self) -> int:
         return int(self.pose[0].weight.shape[0])
 
-    def resolve_camera(self, params, K, crop_hw):
+    def resolve_camera(self, params: Float[Array, " 522"], K: Float[Array, "3 3"],
+                       crop_hw: tuple[int, int]) -> Float[Array, " 522"]:
         """Raw ``(s, tx, ty)`` → ``(x/z, y/z, log z)`` (mm) for the crop with intrinsics ``K`` and size
         ``crop_hw``; ``tz`` is clamped to ≥ 1 mm before the log (a body at or behind the camera)."""
         H, W = crop_hw
@@ -88,7 +92,7 @@ class SAM3DHead(eqx.Module):
         tzc = jnp.maximum(tz, 1e-3)
         return params.at[N_POSE:].set(jnp.stack([x / tzc, y / tzc, jnp.log(1000.0 * tzc)]))
 
-    def trainable_mask(self, train_shape_scale: bool):
+    def trainable_mask(self, train_shape_scale: bool) -> PyTree[Bool[Array, "..."]]:
         """Pytree of bools like the head (True = may change): shape/scale rows frozen unless asked."""
         from distill.head import output_row_mask
 
@@ -118,7 +122,7 @@ def _ffn_from(sd: dict, prefix: str, path) -> list:
     return layers
 
 
-def read_state_dict(path) -> dict:
+def read_state_dict(path: str | os.PathLike) -> dict[str, np.ndarray]:
     """A checkpoint's state dict as numpy arrays (safetensors, npz, or torch with the extra)."""
     p = Path(path)
     if not p.is_file():
@@ -152,7 +156,7 @@ def read_state_dict(path) -> dict:
     return sd
 
 
-def load_checkpoint(path) -> tuple[SAM3DHead, Sam3dBuffers]:
+def load_checkpoint(path: str | os.PathLike) -> tuple[SAM3DHead, Sam3dBuffers]:
     """The pose + camera heads and the MHR-head buffers of a SAM 3D Body checkpoint (the module docstring's table)."""
     sd = read_state_dict(path)
     for k in ("init_pose.weight", "init_camera.weight", "head_pose.scale_mean", "head_pose.scale_comps",
@@ -178,7 +182,7 @@ def load_checkpoint(path) -> tuple[SAM3DHead, Sam3dBuffers]:
     return head, buf
 
 
-def head_state_dict(head: SAM3DHead, buffers: Sam3dBuffers | None = None) -> dict:
+def head_state_dict(head: SAM3DHead, buffers: Sam3dBuffers | None = None) -> dict[str, np.ndarray]:
     """The inverse of :func:`load_checkpoint` (numpy state dict with SAM 3D Body's key names)."""
     sd = {}
     for prefix, layers in (("head_pose.proj", head.pose), ("head_camera.proj", head.camera)):

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+from typing import Iterable
 
 import numpy as np
 
@@ -59,7 +60,7 @@ def strided_blocks(frames: dict, stride: int, run_length: int) -> list[tuple[str
     return blocks
 
 
-def split_subjects(subjects, val_fraction: float, seed: int) -> tuple[list[str], list[str]]:
+def split_subjects(subjects: Iterable[str], val_fraction: float, seed: int) -> tuple[list[str], list[str]]:
     """Subject-level train/validation split, deterministic for a seed.
 
     ``max(1, round(val_fraction · n))`` subjects go to validation when there are at least two

@@ -11,18 +11,23 @@
 
 from __future__ import annotations
 
+from typing import Callable, Sequence
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+from jaxtyping import Array, Float, PyTree
 
+from distill.config import Config
+from distill.config_sections import LossConfig
 from distill.losses import TeacherLabels
 
 LABEL_FIELDS = TeacherLabels._fields  # keypoints, depth, normals, segmentation, mask, det_score
 BATCH_KEYS = ("tokens", "K", "K_full", "dist") + LABEL_FIELDS
 
 
-def lr_schedule(peak: float, warmup_steps: int):
+def lr_schedule(peak: float, warmup_steps: int) -> optax.Schedule:
     """Linear warmup from 0 to ``peak`` over ``warmup_steps`` updates, then constant."""
     if warmup_steps <= 0:
         return optax.constant_schedule(peak)
@@ -30,7 +35,7 @@ def lr_schedule(peak: float, warmup_steps: int):
                                 [warmup_steps])
 
 
-def make_optimizer(cfg, head) -> optax.GradientTransformation:
+def make_optimizer(cfg: Config, head: PyTree) -> optax.GradientTransformation:
     """Clip → Adam(warmup→constant), with the shape/scale rows masked unless ``train_shape_scale``."""
     from distill.head import masked_optimizer
 
@@ -40,7 +45,8 @@ def make_optimizer(cfg, head) -> optax.GradientTransformation:
     return masked_optimizer(inner, head, cfg.train.train_shape_scale)
 
 
-def batch_loss(head, rig, batch: dict, loss_cfg):
+def batch_loss(head: PyTree, rig: PyTree, batch: dict[str, Array],
+               loss_cfg: LossConfig) -> tuple[Float[Array, ""], dict[str, Float[Array, ""]]]:
     """Mean over the batch of every loss term; returns ``(total, terms)``."""
     from distill.losses import compute_losses
 
@@ -54,7 +60,7 @@ def batch_loss(head, rig, batch: dict, loss_cfg):
     return terms["total"], terms
 
 
-def make_train_step(loss_cfg, optimizer):
+def make_train_step(loss_cfg: LossConfig, optimizer: optax.GradientTransformation) -> Callable[..., tuple]:
     """``step(head, opt_state, rig, batch[A, B, ...]) -> (head, opt_state, terms)`` (jit-compiled)."""
     grad_fn = jax.value_and_grad(lambda h, r, b: batch_loss(h, r, b, loss_cfg), has_aux=True)
 
@@ -78,7 +84,7 @@ def make_train_step(loss_cfg, optimizer):
     return jax.jit(step)
 
 
-def make_eval_step(loss_cfg):
+def make_eval_step(loss_cfg: LossConfig) -> Callable[..., dict[str, Float[Array, ""]]]:
     """``evaluate(head, rig, batch[B, ...]) -> terms`` (jit-compiled)."""
     return jax.jit(lambda head, rig, batch: batch_loss(head, rig, batch, loss_cfg)[1])
 
@@ -86,7 +92,7 @@ def make_eval_step(loss_cfg):
 class Placement:
     """Where arrays live: one device, or a 1-D ``data`` mesh over all local devices."""
 
-    def __init__(self, devices=None):
+    def __init__(self, devices: Sequence[jax.Device] | None = None):
         self.devices = list(devices if devices is not None else jax.local_devices())
         self.n = len(self.devices)
         if self.n > 1:
@@ -97,10 +103,10 @@ class Placement:
             self.micro = NamedSharding(mesh, PartitionSpec(None, "data"))  # [A, B, ...]: shard B
             self.flat = NamedSharding(mesh, PartitionSpec("data"))          # [B, ...]
 
-    def replicate(self, tree):
+    def replicate(self, tree: PyTree) -> PyTree:
         return tree if self.n == 1 else jax.device_put(tree, self.replicated)
 
-    def batch(self, arrays: dict, accumulated: bool = True) -> dict:
+    def batch(self, arrays: dict[str, np.ndarray], accumulated: bool = True) -> dict[str, Array]:
         arrays = {k: jnp.asarray(arrays[k]) for k in BATCH_KEYS}
         if self.n == 1:
             return arrays

@@ -24,10 +24,13 @@ from __future__ import annotations
 import dataclasses
 import os
 from pathlib import Path
-from typing import Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 from mvbench.io import write_text
 from mvbench.errors import InputError
+
+if TYPE_CHECKING:
+    from distill.config import Config
 
 #: The paper's trained-readout runs raise normals, depth and silhouette weights by about these factors.
 PAPER_REBALANCE = (26.0, 128.0, 100.0)
@@ -43,7 +46,8 @@ class SweepRun:
     rebalanced: bool
 
 
-def plan_runs(lambdas: Sequence[float], masked: bool = True, rebalance: Sequence[float] | None = None) -> list[SweepRun]:
+def plan_runs(lambdas: Sequence[float], masked: bool = True,
+              rebalance: Sequence[float] | None = None) -> list[SweepRun]:
     """The runs, ordered by decreasing constraint (masked first, then λ from strong to none)."""
     runs = [SweepRun("masked", False, 0.0, False)] if masked else []
     for lam in sorted({float(x) for x in lambdas}, reverse=True):
@@ -55,7 +59,7 @@ def plan_runs(lambdas: Sequence[float], masked: bool = True, rebalance: Sequence
     return runs
 
 
-def run_config(cfg, run: SweepRun, rebalance: Sequence[float] | None = None):
+def run_config(cfg: Config, run: SweepRun, rebalance: Sequence[float] | None = None) -> Config:
     """The config of one sweep run (the base config with the run's readout mode, λ_ss and weights)."""
     loss = {"lambda_ss": run.lambda_ss}
     if run.rebalanced:
@@ -71,9 +75,9 @@ def _finished(run_dir: Path, steps: int) -> bool:
     return p is not None and ckpt.Checkpoint(p).step >= steps
 
 
-def sweep(cfg, out: str | os.PathLike, lambdas: Sequence[float] = (0.05, 0.005, 0.0), *, masked: bool = True,
+def sweep(cfg: Config, out: str | os.PathLike, lambdas: Sequence[float] = (0.05, 0.005, 0.0), *, masked: bool = True,
           rebalance: Sequence[float] | None = None, steps: int | None = None, progress: bool = True,
-          echo=print) -> Path:
+          echo: Callable[[str], None] = print) -> Path:
     """Train, evaluate and tabulate the sweep (module docstring). Returns ``OUT/sweep.md``.
 
     Raises:

@@ -16,17 +16,19 @@ off the mask. Frames without a box are skipped (counted).
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable
+import os
+from typing import Any, Callable, Sequence
 
 import numpy as np
+from jaxtyping import UInt8
 
 from distill.teachers.base import TeacherLabel
 from distill.teachers.cached import label_path, write_label
 from mvbench.cohort import load_cohort
 from mvbench.layouts import convert
 from mvbench.models.affine import apply_affine
-from mvbench.models.dense import crop_matrices
-from mvbench.models.topdown import iter_frames
+from mvbench.models.dense import DenseModel, crop_matrices
+from mvbench.models.topdown import TopDownModel, iter_frames
 
 
 @dataclasses.dataclass
@@ -37,8 +39,9 @@ class TeachSummary:
     no_video: int = 0
 
 
-def teach_labels(pose, depth, normals, seg, images, bbox: np.ndarray, crop_hw=(256, 192),
-                 mask_exclude=(), det_score: np.ndarray | None = None) -> list[TeacherLabel | None]:
+def teach_labels(pose: TopDownModel, depth: DenseModel, normals: DenseModel, seg: DenseModel,
+                 images: UInt8[np.ndarray, "N H W 3"], bbox: np.ndarray, crop_hw: tuple[int, int] = (256, 192),
+                 mask_exclude: Sequence[int] = (), det_score: np.ndarray | None = None) -> list[TeacherLabel | None]:
     """Labels for N frames (``images``, ``bbox [N, 4]``, optional ``det_score [N]``, else 1); None
     where the box is NaN."""
     H, W = crop_hw
@@ -71,8 +74,10 @@ def teach_labels(pose, depth, normals, seg, images, bbox: np.ndarray, crop_hw=(2
     return out
 
 
-def teach_cohort(cohort_path, out, pose, depth, normals, seg, boxes, *, crop_hw=(256, 192), mask_exclude=(),
-                 stride: int = 10, force: bool = False, on_frames: Callable[[int], None] | None = None) -> TeachSummary:
+def teach_cohort(cohort_path: str | os.PathLike, out: str | os.PathLike, pose: TopDownModel, depth: DenseModel,
+                 normals: DenseModel, seg: DenseModel, boxes: Any, *, crop_hw: tuple[int, int] = (256, 192),
+                 mask_exclude: Sequence[int] = (), stride: int = 10, force: bool = False,
+                 on_frames: Callable[[int], None] | None = None) -> TeachSummary:
     """Write the cache for every recording and camera with a video (sampled frames, ``% stride``).
 
     Resumable: a frame whose label file exists is kept unless ``force``.

@@ -19,6 +19,7 @@ import io
 import json
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
@@ -26,6 +27,9 @@ from distill import checkpoint as ckpt
 from distill.config import Config, dump_config
 from mvbench import io as mvio
 from mvbench.errors import InputError
+
+if TYPE_CHECKING:
+    import jax
 
 LOG_FIELDS = ("step", "split", "term", "value", "weight", "weighted", "percent")
 
@@ -119,7 +123,8 @@ RUN_FILES = ("config.toml", "log.csv", "log.jsonl", ckpt.CKPT_DIR)
 RESUME_FREE_KEYS = ("optim.steps", "train.progress")  # may change on --resume without asking
 
 
-def config_changes(old: Config, new: Config, ignore=RESUME_FREE_KEYS) -> list[tuple[str, object, object]]:
+def config_changes(old: Config, new: Config,
+                   ignore: Sequence[str] = RESUME_FREE_KEYS) -> list[tuple[str, object, object]]:
     """``[(section.key, old value, new value)]`` where two configs differ (keys in ``ignore`` left out)."""
     a, b = old.to_dict(), new.to_dict()
     out = []
@@ -172,12 +177,12 @@ BYTES_PER_TRIANGLE_PX = 70
 BYTES_PER_CROP_PX = 200
 
 
-def step_bytes_per_frame(n_triangles: int, patch: int, crop_hw) -> int:
+def step_bytes_per_frame(n_triangles: int, patch: int, crop_hw: Sequence[int]) -> int:
     """Estimated peak bytes one frame of a micro-batch needs in the train step."""
     return int(n_triangles * patch * patch * BYTES_PER_TRIANGLE_PX + crop_hw[0] * crop_hw[1] * BYTES_PER_CROP_PX)
 
 
-def available_bytes(device) -> int | None:
+def available_bytes(device: jax.Device) -> int | None:
     """Memory a device can still give: the accelerator's limit, or the host's MemAvailable."""
     try:
         stats = device.memory_stats() or {}
@@ -195,7 +200,8 @@ def available_bytes(device) -> int | None:
     return None
 
 
-def check_batch_fits(batch_size: int, n_devices: int, n_triangles: int, patch: int, crop_hw, device) -> None:
+def check_batch_fits(batch_size: int, n_devices: int, n_triangles: int, patch: int, crop_hw: Sequence[int],
+                     device: jax.Device) -> None:
     """Refuse, before any frame is loaded, a micro-batch whose estimated step memory exceeds what the
     device has (a batch of 100 000 would otherwise load frames for many minutes and then fail)."""
     per_frame = step_bytes_per_frame(n_triangles, patch, crop_hw)
@@ -211,7 +217,7 @@ def check_batch_fits(batch_size: int, n_devices: int, n_triangles: int, patch: i
 
 def train(cfg: Config, run_dir: str | os.PathLike, *, steps: int | None = None, resume: bool = False,
           force: bool = False, allow_config_change: bool = False, progress: bool | None = None,
-          devices=None) -> TrainResult:
+          devices: Sequence[jax.Device] | None = None) -> TrainResult:
     """Run (or resume) a distillation run.
 
     Args:

@@ -9,10 +9,17 @@ from __future__ import annotations
 
 import functools
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+from jaxtyping import Bool, Float, Int
 
 from mvbench.errors import InputError
+
+if TYPE_CHECKING:
+    from distill.body import BodyRig
+    from mvbench.camera import Camera
+    from mvbench.cohort import Recording, Session
 
 TRUE_CALIBRATION = "calibration_true.toml"
 
@@ -38,7 +45,7 @@ def _true_rig(session_path: str, calibration: str):
     return Rig.load(p if p.is_file() else Path(session_path) / calibration)
 
 
-def true_camera(recording, camera: str):
+def true_camera(recording: Recording, camera: str) -> Camera:
     """The session's true :class:`mvbench.Camera` named ``camera``."""
     rig = _true_rig(str(recording.session.path), recording.session.calibration)
     if camera not in rig.names:
@@ -46,7 +53,7 @@ def true_camera(recording, camera: str):
     return rig[camera]
 
 
-def true_pose_camera(recording, camera: str, frame_index) -> dict:
+def true_pose_camera(recording: Recording, camera: str, frame_index: Int[np.ndarray, " T"]) -> dict[str, np.ndarray]:
     """True pose of the requested frames in ``camera``'s frame.
 
     Returns:
@@ -67,7 +74,8 @@ def true_pose_camera(recording, camera: str, frame_index) -> dict:
                 log_scale=gt["log_scale"], expression=gt["expression"][pos_c])
 
 
-def true_params(rig, recording, camera: str, frame_index) -> tuple[np.ndarray, np.ndarray]:
+def true_params(rig: BodyRig, recording: Recording, camera: str,
+                frame_index: Int[np.ndarray, " T"]) -> tuple[Float[np.ndarray, "T P"], Bool[np.ndarray, " T"]]:
     """``([T, P] float64 parameter vectors in the camera frame, [T] valid)`` under ``rig``'s layout."""
     from distill.params import encode
 
@@ -76,6 +84,6 @@ def true_params(rig, recording, camera: str, frame_index) -> tuple[np.ndarray, n
     return z, p["valid"]
 
 
-def session_role(session) -> str:
+def session_role(session: Session) -> str:
     """The session's ``role`` from session.toml (``train`` when absent); parsed by the cohort loader."""
     return session.role or "train"

@@ -7,9 +7,12 @@ frozen encoder of the truth (``synthetic``).
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from mvbench.cohort import Recording
 
 
 @runtime_checkable
@@ -29,4 +32,4 @@ class FeatureSource(Protocol):
     name: str
     token_dim: int
 
-    def tokens(self, recording, camera: str, frame_index: np.ndarray, bbox: np.ndarray) -> np.ndarray: ...
+    def tokens(self, recording: Recording, camera: str, frame_index: np.ndarray, bbox: np.ndarray) -> np.ndarray: ...

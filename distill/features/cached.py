@@ -14,20 +14,27 @@ read too.) Tokens are for the crop the lab used when dumping them; crop jitter c
 from __future__ import annotations
 
 import functools
+import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+from jaxtyping import Float, Int
 
 from mvbench import io
 from mvbench.errors import InputError
 
+if TYPE_CHECKING:
+    from mvbench.cohort import Recording
 
-def token_path(root: Path, recording, camera: str, ext: str = ".npz") -> Path:
+
+def token_path(root: Path, recording: Recording, camera: str, ext: str = ".npz") -> Path:
     s = recording.session
     return Path(root) / s.subject / s.name / recording.name / f"{camera}{ext}"
 
 
-def write_tokens(root, recording, camera: str, frame_index: np.ndarray, tokens: np.ndarray) -> Path:
+def write_tokens(root: str | os.PathLike, recording: Recording, camera: str, frame_index: np.ndarray,
+                 tokens: np.ndarray) -> Path:
     """Write one camera's tokens in the cached schema (atomically)."""
     path = token_path(root, recording, camera)
     io.save_npz(path, tokens=np.asarray(tokens, np.float32), frame_index=np.asarray(frame_index, np.int64))
@@ -72,7 +79,8 @@ class CachedFeatures:
         except (OSError, ValueError, KeyError) as exc:
             raise InputError(p, f"unreadable token file ({type(exc).__name__}: {exc})") from None
 
-    def tokens(self, recording, camera, frame_index, bbox=None) -> np.ndarray:
+    def tokens(self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " T"],
+               bbox: Float[np.ndarray, "T 4"] | None = None) -> np.ndarray:
         frame_index = np.asarray(frame_index, np.int64)
         out = np.full((len(frame_index), self.token_dim), np.nan, np.float32)
         for ext in (".npz", ".npy"):

@@ -7,9 +7,16 @@ A function with an ``augment`` parameter also receives the loader's photometric 
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+from jaxtyping import Float, Int
 
 from mvbench.errors import InputError
+
+if TYPE_CHECKING:
+    from distill.augment import Photometric
+    from mvbench.cohort import Recording
 
 
 class CallableFeatures:
@@ -30,7 +37,8 @@ class CallableFeatures:
         except (TypeError, ValueError):
             self.takes_augment = False
 
-    def tokens(self, recording, camera, frame_index, bbox, augment=None) -> np.ndarray:
+    def tokens(self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " T"],
+               bbox: Float[np.ndarray, "T 4"], augment: Photometric | None = None) -> np.ndarray:
         kw = {"augment": list(augment) if augment is not None else [None] * len(frame_index)} \
             if self.takes_augment else {}
         out = np.asarray(self._fn(recording, camera, np.asarray(frame_index), np.asarray(bbox), **kw), np.float32)
@@ -40,7 +48,7 @@ class CallableFeatures:
         return out
 
 
-def load_callable(spec: str, token_dim: int):
+def load_callable(spec: str, token_dim: int) -> CallableFeatures:
     """``module:pkg.mod:factory[:k=v]`` → :class:`CallableFeatures` (via mvbench's module specs)."""
     from mvbench.sources.module import load_module_source
 

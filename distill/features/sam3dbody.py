@@ -35,12 +35,18 @@ With ``bbox`` and ``cam_K`` recorded, the camera head's output maps back to the 
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+from jaxtyping import Float, Int, UInt8
 
 from mvbench import io
 from mvbench.errors import InputError
+
+if TYPE_CHECKING:
+    from mvbench.cohort import Recording
 
 
 class SAM3DBodyRunner:
@@ -78,7 +84,8 @@ class SAM3DBodyRunner:
         model.head_pose.register_forward_hook(pose_hook, with_kwargs=True)
         model.head_camera.register_forward_hook(cam_hook, with_kwargs=True)
 
-    def run(self, image_rgb, boxes, K):
+    def run(self, image_rgb: UInt8[np.ndarray, "H W 3"], boxes: Float[np.ndarray, "N 4"],
+            K: Float[np.ndarray, "3 3"]) -> tuple[Float[np.ndarray, "N D"], Float[np.ndarray, "N 522"]]:
         self._pose, self._cam = [], []
         cam_int = self._torch.as_tensor(np.asarray(K, np.float32))[None]
         self.estimator.process_one_image(np.asarray(image_rgb), bboxes=np.asarray(boxes, np.float32),
@@ -106,7 +113,8 @@ class SAM3DBodyFeatures:
         self.cache = None if cache is None else Path(cache)
         self.name = name
 
-    def compute(self, recording, camera: str, frame_index, bbox) -> tuple[np.ndarray, np.ndarray]:
+    def compute(self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " T"],
+                bbox: Float[np.ndarray, "T 4"]) -> tuple[np.ndarray, np.ndarray]:
         """``(tokens [T,D], base [T,522])``; NaN rows where the frame is missing or its bbox is NaN."""
         from mvbench.sources.video import read_frames
 
@@ -127,11 +135,14 @@ class SAM3DBodyFeatures:
             write_cache(self.cache, recording, camera, fi, tok, base, bbox, K)
         return tok, base
 
-    def tokens(self, recording, camera, frame_index, bbox) -> np.ndarray:
+    def tokens(self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " T"],
+               bbox: Float[np.ndarray, "T 4"]) -> np.ndarray:
         return self.compute(recording, camera, frame_index, bbox)[0]
 
 
-def write_cache(root, recording, camera, frame_index, tokens, base, bbox, K) -> Path:
+def write_cache(root: str | os.PathLike, recording: Recording, camera: str, frame_index: Int[np.ndarray, " T"],
+                tokens: Float[np.ndarray, "T D"], base: Float[np.ndarray, "T 522"], bbox: Float[np.ndarray, "T 4"],
+                K: Float[np.ndarray, "T 3 3"]) -> Path:
     """Merge frames into ``root``'s cache file for (recording, camera) (atomic; finite rows only)."""
     from distill.features.cached import token_path
 
@@ -153,7 +164,8 @@ def write_cache(root, recording, camera, frame_index, tokens, base, bbox, K) -> 
     return path
 
 
-def dump(cohort, out, runner, reference: str = "sapiens", stride: int = 1) -> int:
+def dump(cohort: str | os.PathLike, out: str | os.PathLike, runner: SAM3DBodyRunner, reference: str = "sapiens",
+         stride: int = 1) -> int:
     """Run ``runner`` over every recording and camera of ``cohort`` at the reference source's bboxes
     (every ``stride``-th frame) and write the cache to ``out``. Returns the frames written."""
     from mvbench.cohort import load_cohort
@@ -174,6 +186,6 @@ def dump(cohort, out, runner, reference: str = "sapiens", stride: int = 1) -> in
     return n
 
 
-def factory(checkpoint: str, mhr_path: str = "", cache: str | None = None, device: str = "cpu"):
+def factory(checkpoint: str, mhr_path: str = "", cache: str | None = None, device: str = "cpu") -> SAM3DBodyFeatures:
     """``module:distill.features.sam3dbody:factory:checkpoint=…[,mhr_path=…][,cache=…][,device=…]``."""
     return SAM3DBodyFeatures(SAM3DBodyRunner(checkpoint, mhr_path, device), cache=cache)

@@ -15,9 +15,16 @@ infants removes the pose part (the masked shape/scale readout keeps most of the 
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+from jaxtyping import Float, Int
 
 from distill.params import ParamLayout
+
+if TYPE_CHECKING:
+    from distill.body import BodyRig
+    from mvbench.cohort import Recording
 
 
 class SyntheticEncoder:
@@ -67,7 +74,8 @@ class SyntheticEncoder:
         return np.tanh(pre).astype(np.float32)
 
 
-def default_encoder(rig, token_dim: int = 256, seed: int = 1234, domain_shift: float = 0.1) -> SyntheticEncoder:
+def default_encoder(rig: BodyRig, token_dim: int = 256, seed: int = 1234,
+                    domain_shift: float = 0.1) -> SyntheticEncoder:
     """The encoder for a student rig: centred on its rest pose at 1.5 m."""
     from distill.params import rest_params
 
@@ -88,7 +96,8 @@ class SyntheticFeatures:
         self.token_dim = encoder.token_dim
         self.name = "synthetic"
 
-    def tokens(self, recording, camera, frame_index, bbox=None) -> np.ndarray:
+    def tokens(self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " T"],
+               bbox: Float[np.ndarray, "T 4"] | None = None) -> np.ndarray:
         from distill.truth import true_params
 
         z, valid = true_params(self.rig, recording, camera, frame_index)

@@ -9,9 +9,12 @@ crop camera from the label's ``bbox``, so labels and the student always see the 
 from __future__ import annotations
 
 import dataclasses
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Mapping, Protocol, runtime_checkable
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from mvbench.cohort import Recording
 
 LABEL_KEYS = ("keypoints", "depth", "normals", "segmentation", "mask", "det_score", "bbox", "mask_area_px")
 
@@ -54,7 +57,7 @@ class TeacherLabel:
                     mask_area_px=np.float32(self.mask_area_px), touches_edge=np.bool_(self.touches_edge))
 
     @classmethod
-    def from_arrays(cls, a) -> "TeacherLabel":
+    def from_arrays(cls, a: Mapping[str, Any]) -> "TeacherLabel":
         return cls(keypoints=np.asarray(a["keypoints"], np.float32), depth=np.asarray(a["depth"], np.float32),
                    normals=np.asarray(a["normals"], np.float32),
                    segmentation=np.asarray(a["segmentation"], np.int32), mask=np.asarray(a["mask"], bool),
@@ -79,5 +82,5 @@ class Teacher(Protocol):
     name: str
     fixed_crop: bool
 
-    def label(self, recording, camera: str, frame_index: int, bbox: np.ndarray,
+    def label(self, recording: Recording, camera: str, frame_index: int, bbox: np.ndarray,
               crop_hw: tuple[int, int]) -> TeacherLabel | None: ...

@@ -23,28 +23,36 @@ directory must have the run's crop size. :func:`write_label` writes one file ato
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
+from typing import TYPE_CHECKING, Callable, Iterable
 
 import numpy as np
+from jaxtyping import Float
 
 from distill.teachers.base import LABEL_KEYS, TeacherLabel
 from mvbench import io
 from mvbench.errors import InputError
 
+if TYPE_CHECKING:
+    from distill.teachers.base import Teacher
+    from mvbench.cohort import Recording
 
-def label_path(root, recording, camera: str, frame_index: int) -> Path:
+
+def label_path(root: str | os.PathLike, recording: Recording, camera: str, frame_index: int) -> Path:
     s = recording.session
     return Path(root) / s.subject / s.name / recording.name / camera / f"{int(frame_index):06d}.npz"
 
 
-def write_label(root, recording, camera: str, frame_index: int, label: TeacherLabel) -> Path:
+def write_label(root: str | os.PathLike, recording: Recording, camera: str, frame_index: int,
+                label: TeacherLabel) -> Path:
     """Write one label file (atomically)."""
     path = label_path(root, recording, camera, frame_index)
     io.save_npz(path, **label.arrays())
     return path
 
 
-def read_label(path) -> TeacherLabel:
+def read_label(path: str | os.PathLike) -> TeacherLabel:
     path = Path(path)
     try:
         with np.load(path, allow_pickle=False) as z:
@@ -75,7 +83,8 @@ class CachedTeacher:
             raise InputError(self.root, "teacher label directory not found")
         self.name = f"cached:{self.root}"
 
-    def label(self, recording, camera, frame_index, bbox=None, crop_hw=None) -> TeacherLabel | None:
+    def label(self, recording: Recording, camera: str, frame_index: int, bbox: Float[np.ndarray, "4"] | None = None,
+              crop_hw: tuple[int, int] | None = None) -> TeacherLabel | None:
         path = label_path(self.root, recording, camera, frame_index)
         if not path.is_file():
             return None
@@ -85,7 +94,8 @@ class CachedTeacher:
         return label
 
 
-def dump_teacher(teacher, root, items, crop_hw, bbox_of) -> int:
+def dump_teacher(teacher: Teacher, root: str | os.PathLike, items: Iterable[tuple[Recording, str, int]],
+                 crop_hw: tuple[int, int], bbox_of: Callable[[Recording, str, int], Float[np.ndarray, "4"]]) -> int:
     """Label ``items`` with ``teacher`` and write them in the cached schema.
 
     Args:

@@ -4,8 +4,15 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from distill.teachers.base import LABEL_KEYS, TeacherLabel
 from mvbench.errors import InputError
+
+if TYPE_CHECKING:
+    import numpy as np
+    from jaxtyping import Float
+    from mvbench.cohort import Recording
 
 
 class CallableTeacher:
@@ -18,7 +25,8 @@ class CallableTeacher:
         self.name = name
         self.fixed_crop = bool(getattr(fn, "fixed_crop", fixed_crop))
 
-    def label(self, recording, camera, frame_index, bbox, crop_hw):
+    def label(self, recording: Recording, camera: str, frame_index: int, bbox: Float[np.ndarray, "4"],
+              crop_hw: tuple[int, int]) -> TeacherLabel | None:
         out = self._fn(recording, camera, frame_index, bbox, crop_hw)
         if out is None or isinstance(out, TeacherLabel):
             return out

@@ -24,11 +24,18 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
+from jaxtyping import Float
 
 from distill.teachers.base import TeacherLabel
 from mvbench import skeleton
+
+if TYPE_CHECKING:
+    from distill.body import BodyRig
+    from distill.config import Config
+    from mvbench.cohort import Recording
 
 # Body-part ids of the synthetic segmentation (face/neck and hair ids come from the config).
 BACKGROUND = 0
@@ -72,7 +79,7 @@ def _part_of_joint(name: str) -> str:
     return name  # neck, head
 
 
-def vertex_classes(rig, face_neck_class: int, hair_class: int) -> np.ndarray:
+def vertex_classes(rig: BodyRig, face_neck_class: int, hair_class: int) -> np.ndarray:
     """``[V]`` int32 segmentation class of each rig vertex (dominant skinning joint; head split
     into face/neck in front of the head joint and hair behind/above it)."""
     from distill.body import rest_joints
@@ -141,7 +148,8 @@ class SyntheticTeacher:
         self._hands = {s: np.array([i for i, n in enumerate(_goliath()) if n.startswith(f"{s}_") and
                                     any(f in n for f in ("thumb", "finger"))]) for s in ("left", "right")}
 
-    def label(self, recording, camera, frame_index, bbox, crop_hw) -> TeacherLabel | None:
+    def label(self, recording: Recording, camera: str, frame_index: int, bbox: Float[np.ndarray, "4"],
+              crop_hw: tuple[int, int]) -> TeacherLabel | None:
         from distill.crop import CropCamera
         from distill.truth import true_camera, true_params
 
@@ -221,7 +229,7 @@ def _goliath() -> tuple[str, ...]:
     return LAYOUTS["goliath308"].keypoints
 
 
-def joint_set_names(names) -> np.ndarray:
+def joint_set_names(names: Sequence[str]) -> np.ndarray:
     idx = {n: i for i, n in enumerate(_goliath())}
     return np.array([idx[n] for n in names], dtype=np.int64)
 
@@ -249,7 +257,7 @@ def _mask_box_full(xs, ys, crop):
     return corners.ravel()
 
 
-def teacher_config_from(cfg) -> SyntheticTeacherConfig:
+def teacher_config_from(cfg: Config) -> SyntheticTeacherConfig:
     """Build from a :class:`distill.config.Config`."""
     t, loss = cfg.teacher, cfg.loss
     return SyntheticTeacherConfig(seed=t.seed, kpt_noise_px=t.kpt_noise_px, caregiver_hand_rate=t.caregiver_hand_rate,
