@@ -21,7 +21,7 @@ from mvbench.errors import InputError
 BOARDS: dict[str, Callable[[list[str], str], "Board"]] = {}
 
 
-def register(prefix: str):
+def register(prefix: str) -> Callable[[type[Board]], type[Board]]:
     """Class decorator: make ``prefix:...`` specs build this board via ``cls.from_fields``."""
 
     def deco(cls):

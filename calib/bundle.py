@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+from jaxtyping import Float
 from scipy.optimize import least_squares
 from scipy.sparse import coo_matrix
 from threadpoolctl import threadpool_limits
@@ -113,7 +114,9 @@ def _project(x, lay: _Layout, obj, cam, frame, corner, K0, d0, free, fisheye):
     return np.stack(to_pixels(xyd[:, 0], xyd[:, 1], fx, fy, cx, cy, 0.0), -1)  # skew is not fitted
 
 
-def bundle_adjust(obj, corners, K, dist, R, t, board_rvec, board_t, fit_intrinsics: bool = True,
+def bundle_adjust(obj: Float[np.ndarray, "N 3"], corners: Float[np.ndarray, "C F N 2"], K: Float[np.ndarray, "C 3 3"],
+                  dist: Float[np.ndarray, "C n"], R: Float[np.ndarray, "C 3 3"], t: Float[np.ndarray, "C 3"],
+                  board_rvec: Float[np.ndarray, "F 3"], board_t: Float[np.ndarray, "F 3"], fit_intrinsics: bool = True,
                   loss: str = "soft_l1", f_scale_px: float = 1.0, outlier_px: float = 4.0,
                   max_nfev: int = 200, model: str = "k3") -> BundleResult:
     """Refine cameras (and intrinsics) and board poses jointly.

@@ -15,6 +15,7 @@ import threading
 
 import cv2
 import numpy as np
+from jaxtyping import Float, UInt8
 
 from calib.boards import Board, FrameResult, edge_sharpness, parse_grid, parse_length, register, scale_matrix
 from mvbench.errors import InputError
@@ -73,7 +74,7 @@ class CharucoBoard(Board):
         return cls(cols, rows, parse_length(fields[1], "SQUARE", spec), parse_length(fields[2], "MARKER", spec),
                    fields[3], legacy=legacy, spec=spec)
 
-    def neighbours(self):
+    def neighbours(self) -> list[Board]:
         out = []
         grids = [(self.cols + dc, self.rows + dr) for dc, dr in ((-1, 0), (0, -1), (1, 0), (0, 1), (-1, -1), (1, 1))]
         grids += [(self.rows, self.cols), (self.rows + 1, self.cols + 1), (self.rows - 1, self.cols - 1)]
@@ -106,11 +107,11 @@ class CharucoBoard(Board):
         corners[np.asarray(ch_ids).reshape(-1)] = np.asarray(ch_corners, dtype=np.float64).reshape(-1, 2)
         return corners, False, n_markers
 
-    def detect(self, gray):
+    def detect(self, gray: UInt8[np.ndarray, "H W"]) -> tuple[Float[np.ndarray, "N 2"], bool]:
         res = self.detect_frame(gray)
         return res.corners, res.partial
 
-    def detect_frame(self, gray):
+    def detect_frame(self, gray: UInt8[np.ndarray, "H W"]) -> FrameResult:
         if self.legacy is not None:
             corners, partial, _ = self._detect_with(gray, self.legacy)
             method = "charuco-legacy" if self.legacy else "charuco"
@@ -141,7 +142,7 @@ class CharucoBoard(Board):
         """``"legacy"``, ``"new"`` or ``"undecided"`` (auto, too few frames with markers yet)."""
         return {True: "legacy", False: "new", None: "undecided"}[self.legacy]
 
-    def render(self, px_per_mm):
+    def render(self, px_per_mm: float) -> tuple[UInt8[np.ndarray, "h w"], Float[np.ndarray, "3 3"]]:
         sq_px = max(8, int(round(self.square_mm * px_per_mm)))
         ppm = sq_px / self.square_mm
         margin = sq_px // 2

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+from jaxtyping import Float, UInt8
 
 from calib.boards import Board, FrameResult, edge_sharpness, parse_grid, parse_length, register, scale_matrix
 from mvbench.errors import InputError
@@ -68,11 +69,11 @@ class Checkerboard(Board):
                 out.append(Checkerboard(c, r, self.square_mm))
         return out
 
-    def detect(self, gray):
+    def detect(self, gray: UInt8[np.ndarray, "H W"]) -> tuple[Float[np.ndarray, "N 2"], bool]:
         res = self.detect_frame(gray)
         return res.corners, res.partial
 
-    def detect_frame(self, gray) -> FrameResult:
+    def detect_frame(self, gray: UInt8[np.ndarray, "H W"]) -> FrameResult:
         corners = np.full((self.n_corners, 2), np.nan)
         reasons = []
         for method, pts in self._candidates(gray):
@@ -146,7 +147,7 @@ class Checkerboard(Board):
         agree = np.mean(np.sign(vals - mid) == expected)
         return float(2 * agree - 1)
 
-    def render(self, px_per_mm):
+    def render(self, px_per_mm: float) -> tuple[UInt8[np.ndarray, "h w"], Float[np.ndarray, "3 3"]]:
         sq = max(8, int(round(self.square_mm * px_per_mm)))
         ppm = sq / self.square_mm
         margin = sq  # a full white square around the grid, as printed boards have

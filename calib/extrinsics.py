@@ -9,13 +9,16 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+from jaxtyping import Bool, Float, Int
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import breadth_first_order, connected_components, minimum_spanning_tree
 
 from mvbench.rotations import matrix_to_rotvec
 
 
-def board_poses(obj: np.ndarray, corners: np.ndarray, K: np.ndarray, dist: np.ndarray, fisheye: bool = False):
+def board_poses(obj: np.ndarray, corners: np.ndarray, K: np.ndarray, dist: np.ndarray,
+                fisheye: bool = False) -> tuple[Float[np.ndarray, "F 3 3"], Float[np.ndarray, "F 3"], Bool[np.ndarray,
+                " F"]]:
     """Board → camera pose of every view by PnP (IPPE, then Levenberg–Marquardt refinement).
 
     Args:
@@ -58,7 +61,8 @@ def _medoid_pose(Rs: np.ndarray, ts: np.ndarray):
     return Rs[k], ts[k]
 
 
-def relative_poses(R_cb: np.ndarray, t_cb: np.ndarray, ok: np.ndarray):
+def relative_poses(R_cb: np.ndarray, t_cb: np.ndarray, ok: np.ndarray) -> tuple[Int[np.ndarray, "C C"],
+                   Float[np.ndarray, "C C 3 3"], Float[np.ndarray, "C C 3"]]:
     """Pairwise relative poses (camera j → camera i) from shared views.
 
     Args:
@@ -82,7 +86,8 @@ def relative_poses(R_cb: np.ndarray, t_cb: np.ndarray, ok: np.ndarray):
     return count, R_ij, t_ij
 
 
-def chain_cameras(count: np.ndarray, R_ij: np.ndarray, t_ij: np.ndarray, root: int = 0):
+def chain_cameras(count: np.ndarray, R_ij: np.ndarray, t_ij: np.ndarray,
+                  root: int = 0) -> tuple[Float[np.ndarray, "C 3 3"], Float[np.ndarray, "C 3"], Int[np.ndarray, " C"]]:
     """Camera poses in the root camera's frame along a maximum spanning tree of shared views.
 
     Returns:
@@ -106,7 +111,10 @@ def chain_cameras(count: np.ndarray, R_ij: np.ndarray, t_ij: np.ndarray, root: i
     return R, t, labels
 
 
-def initial_board_world(R_cw, t_cw, R_cb, t_cb, ok, n_pts):
+def initial_board_world(R_cw: Float[np.ndarray, "C 3 3"], t_cw: Float[np.ndarray, "C 3"],
+                        R_cb: Float[np.ndarray, "C F 3 3"], t_cb: Float[np.ndarray, "C F 3"], ok: Bool[np.ndarray, "C F"],
+                        n_pts: Int[np.ndarray, "C F"]
+                        ) -> tuple[Float[np.ndarray, "F 3"], Float[np.ndarray, "F 3"], Bool[np.ndarray, " F"]]:
     """World pose of the board at every frame from the camera that sees most of it.
 
     Args:

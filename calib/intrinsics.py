@@ -7,8 +7,11 @@ Models (:data:`MODELS`): ``k1`` (k1 only), ``k1k2`` (k1 k2 p1 p2), ``k3`` (k1 k2
 
 from __future__ import annotations
 
+from typing import Sequence
+
 import cv2
 import numpy as np
+from jaxtyping import Float, Int
 
 GRID = (8, 6)  # image cells (x, y) used for coverage
 
@@ -25,7 +28,7 @@ FISHEYE_MIN_CORNERS = 10  # views with fewer corners are left out of cv2.fisheye
 AUTO_K3_VIEWS = 12  # the automatic model: k3 with at least this many views in every camera, else k1k2
 
 
-def choose_model(model: str, views_per_camera) -> str:
+def choose_model(model: str, views_per_camera: Sequence[int]) -> str:
     """Resolve ``"auto"``: ``k3`` when every camera has :data:`AUTO_K3_VIEWS` views or more (a
     sixth-order term needs views near the image corners to be pinned down), else ``k1k2``."""
     if model == "auto":
@@ -37,7 +40,7 @@ def choose_model(model: str, views_per_camera) -> str:
     return model
 
 
-def cells_covered(corners: np.ndarray, size: tuple[int, int], grid=GRID) -> np.ndarray:
+def cells_covered(corners: np.ndarray, size: tuple[int, int], grid: tuple[int, int] = GRID) -> np.ndarray:
     """``[..., N, 2]`` pixels (NaN allowed) → ``[..., gx * gy]`` bool: cells holding a corner."""
     w, h = size
     pts = np.asarray(corners)
@@ -49,7 +52,7 @@ def cells_covered(corners: np.ndarray, size: tuple[int, int], grid=GRID) -> np.n
     return onehot.any(axis=-2)
 
 
-def coverage_fraction(corners: np.ndarray, size: tuple[int, int], grid=(10, 10)) -> float:
+def coverage_fraction(corners: np.ndarray, size: tuple[int, int], grid: tuple[int, int] = (10, 10)) -> float:
     """Fraction of a ``grid`` of image cells that hold at least one detected corner (``[F, N, 2]``)."""
     return float(cells_covered(np.asarray(corners).reshape(-1, 2), size, grid).mean())
 
@@ -149,7 +152,9 @@ def _calibrate_once(obj, corners, size, views, model):
 
 
 def calibrate_intrinsics(obj: np.ndarray, corners: np.ndarray, size: tuple[int, int], views: np.ndarray,
-                         model: str = "k3", max_rounds: int = 5):
+                         model: str = "k3", max_rounds: int = 5
+                         ) -> tuple[Float[np.ndarray, "3 3"], Float[np.ndarray, " n"], float, Int[np.ndarray, " V"],
+                                    dict[int, float], Float[np.ndarray, " V"]]:
     """``cv2.calibrateCamera`` (``cv2.fisheye.calibrate`` for ``fisheye``) on the chosen views,
     dropping views that don't fit.
 

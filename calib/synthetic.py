@@ -10,12 +10,15 @@ plane → camera homography, and sampled from a high-resolution drawing of the b
 
 from __future__ import annotations
 
+from typing import Any, Sequence
+
 import concurrent.futures as cf
 import os
 from pathlib import Path
 
 import cv2
 import numpy as np
+from jaxtyping import Float
 from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
@@ -26,9 +29,9 @@ from mvbench.synth.rig import look_at
 BACKGROUND = 110  # grey level of the mat
 
 
-def ring_rig(n_cameras: int = 8, size=(1920, 1080), focal_px: float | None = None,
-             distance_mm=(1200.0, 2000.0), elevation_deg=(35.0, 65.0), dist=(-0.12, 0.05, 0.0005, -0.0004, -0.01),
-             seed: int = 0) -> Rig:
+def ring_rig(n_cameras: int = 8, size: tuple[int, int] = (1920, 1080), focal_px: float | None = None,
+             distance_mm: tuple[float, float] = (1200.0, 2000.0), elevation_deg: tuple[float, float] = (35.0, 65.0),
+             dist: Sequence[float] = (-0.12, 0.05, 0.0005, -0.0004, -0.01), seed: int = 0) -> Rig:
     """A ring of cameras around the mat looking at the origin (a rig for synthetic tests).
 
     Args:
@@ -57,8 +60,9 @@ def ring_rig(n_cameras: int = 8, size=(1920, 1080), focal_px: float | None = Non
     return Rig(cams, {"units": "mm"})
 
 
-def board_trajectory(board: Board, n_frames: int, seed: int = 0, extent_mm=(700.0, 450.0),
-                     height_mm=(0.0, 400.0), max_tilt_deg: float = 45.0, fps: float = 30.0):
+def board_trajectory(board: Board, n_frames: int, seed: int = 0, extent_mm: tuple[float, float] = (700.0, 450.0),
+                     height_mm: tuple[float, float] = (0.0, 400.0), max_tilt_deg: float = 45.0,
+                     fps: float = 30.0) -> tuple[Float[np.ndarray, "F 3 3"], Float[np.ndarray, "F 3"]]:
     """Smooth random board poses over the mat.
 
     Returns:
@@ -181,8 +185,8 @@ def _render_camera(cam, board, drawing, S, R_wb, t_wb, seed, noise_sigma, blur, 
         sink(f, img, corners)
 
 
-def render_board_images(rig: Rig, board_spec, n_frames: int = 40, seed: int = 0, noise_sigma: float = 2.0,
-                        blur: bool = True, **trajectory) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
+def render_board_images(rig: Rig, board_spec: str | Board, n_frames: int = 40, seed: int = 0, noise_sigma: float = 2.0,
+                        blur: bool = True, **trajectory: Any) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
     """Render board frames in memory (no video codec).
 
     Args:
@@ -213,8 +217,9 @@ def render_board_images(rig: Rig, board_spec, n_frames: int = 40, seed: int = 0,
     return out
 
 
-def render_board_videos(rig: Rig, board_spec, out_dir, n_frames: int = 120, seed: int = 0, noise_sigma: float = 2.0,
-                        blur: bool = True, fps: float = 30, **trajectory) -> dict[str, Path]:
+def render_board_videos(rig: Rig, board_spec: str | Board, out_dir: str | os.PathLike, n_frames: int = 120,
+                        seed: int = 0, noise_sigma: float = 2.0,
+                        blur: bool = True, fps: float = 30, **trajectory: Any) -> dict[str, Path]:
     """Render frame-synchronised board videos ``<out_dir>/<camera>.mp4`` (mp4v codec).
 
     Same arguments as :func:`render_board_images`. Returns camera name → video path.
