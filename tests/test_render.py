@@ -220,20 +220,28 @@ def _faces_within(faces, keep):
 
 
 def test_lens_projection_matches_the_camera_model():
-    """With ``lens = (K_full, dist)`` the renderer projects exactly as mvbench.camera and
-    CropCamera.project (full OpenCV model, then the crop map), and the rasterized silhouette
-    moves with the distortion."""
+    """With ``lens = (K_full, dist)`` the renderer and CropCamera.project give OpenCV's full-image
+    projection followed by the crop map (one projection, :func:`distill.crop.project_to_crop`), and
+    the rasterized silhouette moves with the distortion."""
+    import cv2
+
     from distill.crop import CropCamera
     from distill.render import project
-    from mvbench.camera import pad_dist
+    from mvbench.lens import pad_dist
 
     K_full = np.array([[1300.0, 0, 955.0], [0, 1302.0, 545.0], [0, 0, 1]])
     dist = pad_dist(np.array([-0.25, 0.1, 1e-3, -5e-4, -0.01]))
     crop = CropCamera.from_bbox(np.array([1200.0, 600.0, 1500.0, 1000.0]), K_full, size=(H, W))
     rng = np.random.default_rng(0)
     pts = np.stack([rng.uniform(200, 500, 200), rng.uniform(50, 350, 200), rng.uniform(1400, 1600, 200)], -1)
+    full = cv2.projectPoints(pts, np.zeros(3), np.zeros(3), K_full, dist)[0].reshape(-1, 2)
+    ref = crop.to_crop(full)                                            # OpenCV, then the crop's affine map
+    np.testing.assert_allclose(crop.project(pts, dist), ref, atol=1e-9)
     uv, _ = project(jnp.asarray(pts), jnp.asarray(crop.K), lens=(jnp.asarray(K_full), jnp.asarray(dist)))
-    np.testing.assert_allclose(np.asarray(uv), crop.project(pts, dist), atol=1e-3)
+    np.testing.assert_allclose(np.asarray(uv), ref, atol=1e-4)           # float32
+    with jax.enable_x64(True):
+        uv64, _ = project(jnp.asarray(pts), jnp.asarray(crop.K), lens=(jnp.asarray(K_full), jnp.asarray(dist)))
+        np.testing.assert_allclose(np.asarray(uv64), ref, atol=1e-9)
     assert np.abs(np.asarray(uv) - crop.project(pts)).max() > 1.0  # distortion moves crop px here
     v, f = sphere(120.0, (350.0, 200.0, 1500.0), 12, 24)
     lens = (jnp.asarray(K_full, jnp.float32), jnp.asarray(dist, jnp.float32))
