@@ -33,7 +33,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float
+from jaxtyping import Array, Float, Int
 
 from distill.params import ParamLayout, decode_pose
 from mvbench.io import save_npz
@@ -260,13 +260,20 @@ def uv_sphere(n_rings: int, n_around: int) -> tuple[np.ndarray, np.ndarray]:
     ring = np.stack([np.sin(th)[:, None] * np.cos(ph), np.cos(th)[:, None] * np.ones_like(ph),
                      np.sin(th)[:, None] * np.sin(ph)], -1).reshape(-1, 3)
     verts = np.concatenate([[[0, 1, 0]], ring, [[0, -1, 0]]])
+    return verts, ring_faces(n_rings, n_around)
+
+
+def ring_faces(n_rings: int, n_around: int) -> Int[np.ndarray, "F 3"]:
+    """Faces of a closed mesh whose vertices are a pole (0), ``n_rings`` rings of ``n_around``
+    vertices, then a pole (last): a fan at each pole and a strip of quads (two triangles) between
+    neighbouring rings, ``2·n_rings·n_around`` faces."""
     idx = 1 + np.arange(n_rings * n_around).reshape(n_rings, n_around)
     nxt = np.roll(idx, -1, axis=1)
-    top = np.stack([np.zeros(n_around, int), nxt[0], idx[0]], -1)
+    first = np.stack([np.zeros(n_around, int), nxt[0], idx[0]], -1)
     a, b, c, d = idx[:-1], nxt[:-1], idx[1:], nxt[1:]
     mid = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([b, d, c], -1).reshape(-1, 3)])
-    bot = np.stack([np.full(n_around, len(verts) - 1), idx[-1], nxt[-1]], -1)
-    return verts, np.concatenate([top, mid, bot]).astype(np.int64)
+    last = np.stack([np.full(n_around, n_rings * n_around + 1), idx[-1], nxt[-1]], -1)
+    return np.concatenate([first, mid, last]).astype(np.int64)
 
 
 def make_lod1_sized_rig(seed: int = 0, n_vertices_rings: tuple[int, int] = (103, 179), n_joints: int = 127,

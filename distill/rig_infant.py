@@ -16,7 +16,7 @@ import functools
 import jax.numpy as jnp
 import numpy as np
 
-from distill.body import BodyRig, make_rig, uv_sphere
+from distill.body import BodyRig, make_rig, ring_faces, uv_sphere
 from mvbench import skeleton as sk
 
 # bone (child joint name) → (radius across x, radius across z) in mm; bones not listed get no mesh.
@@ -55,14 +55,7 @@ def _capsule(a, b, rx, rz, spacing_mm):
             + along[:, None, None] * d + a)
     pts = np.concatenate([[a - r * d], ring.reshape(-1, 3), [b + r * d]])
     t = np.concatenate([[-r], np.repeat(along, n_around), [length + r]]) / length
-    n_r = len(along)
-    idx = 1 + np.arange(n_r * n_around).reshape(n_r, n_around)
-    nxt = np.roll(idx, -1, axis=1)
-    first = np.stack([np.zeros(n_around, int), nxt[0], idx[0]], -1)
-    q0, q1, q2, q3 = idx[:-1], nxt[:-1], idx[1:], nxt[1:]
-    mid = np.concatenate([np.stack([q0, q1, q2], -1).reshape(-1, 3), np.stack([q1, q3, q2], -1).reshape(-1, 3)])
-    last = np.stack([np.full(n_around, len(pts) - 1), idx[-1], nxt[-1]], -1)
-    f = np.concatenate([first, mid, last])
+    f = ring_faces(len(along), n_around)
     # orient outward
     c = pts[f].mean(1)
     n = np.cross(pts[f[:, 1]] - pts[f[:, 0]], pts[f[:, 2]] - pts[f[:, 0]])
