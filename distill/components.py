@@ -124,9 +124,9 @@ def make_teacher(cfg: Config) -> Teacher:
     """The teacher ``[data] teacher`` names."""
     spec = cfg.data.teacher
     if spec == "synthetic":
-        from distill.teachers.synthetic import SyntheticTeacher, teacher_config_from
+        from distill.teachers.synthetic import SyntheticTeacher
 
-        return SyntheticTeacher(truth_rig(float(cfg.data.mesh_spacing_mm)), teacher_config_from(cfg))
+        return SyntheticTeacher(truth_rig(float(cfg.data.mesh_spacing_mm)), cfg.teacher, cfg.loss)
     if spec.startswith("cached:"):
         from distill.teachers.cached import CachedTeacher
 

@@ -21,7 +21,6 @@ the order the loader asks for them (resumed runs see the same labels).
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import hashlib
 from typing import TYPE_CHECKING, Sequence
@@ -29,12 +28,12 @@ from typing import TYPE_CHECKING, Sequence
 import numpy as np
 from jaxtyping import Float
 
+from distill.config_sections import LossConfig, TeacherConfig
 from distill.teachers.base import TeacherLabel
 from mvbench import skeleton
 
 if TYPE_CHECKING:
     from distill.body import BodyRig
-    from distill.config import Config
     from mvbench.cohort import Recording
 
 # Body-part ids of the synthetic segmentation (face/neck and hair ids come from the config).
@@ -48,24 +47,6 @@ _LIMBS = {  # goliath308 keypoint names per limb (for the low-confidence limb fa
     "left_leg": ["left_knee", "left_ankle", "left_big_toe", "left_small_toe", "left_heel"],
     "right_leg": ["right_knee", "right_ankle", "right_big_toe", "right_small_toe", "right_heel"],
 }
-
-
-@dataclasses.dataclass(frozen=True)
-class SyntheticTeacherConfig:
-    """Noise and failure-mode rates (see :class:`distill.config.TeacherConfig`)."""
-
-    seed: int = 7
-    kpt_noise_px: float = 1.5
-    caregiver_hand_rate: float = 0.05
-    blanket_rate: float = 0.05
-    low_conf_limb_rate: float = 0.1
-    depth_scale_range: tuple = (0.5, 2.0)
-    low_det_rate: float = 0.03
-    wrong_mask_rate: float = 0.03
-    face_neck_class: int = 3
-    hair_class: int = 4
-    normal_transform: tuple = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
-    render_patch: int = 16
 
 
 def _part_of_joint(name: str) -> str:
@@ -131,17 +112,21 @@ class SyntheticTeacher:
 
     Args:
         rig: the body rig to render the truth with (same topology as the student's).
-        config: :class:`SyntheticTeacherConfig`.
+        config: the noise and failure-mode rates (the trainer's ``[teacher]`` section).
+        loss: the ``[loss]`` section: the segmentation ids given to face/neck and hair (the first of
+            each list), the normals' convention and the rasterizer patch.
     """
 
     fixed_crop = False
 
-    def __init__(self, rig, config: SyntheticTeacherConfig | None = None):
+    def __init__(self, rig: BodyRig, config: TeacherConfig | None = None, loss: LossConfig | None = None):
         self.rig = rig
-        self.config = config or SyntheticTeacherConfig()
+        self.config = config or TeacherConfig()
+        self.loss = loss or LossConfig()
         self.name = "synthetic"
-        c = self.config
-        self._vclass = vertex_classes(rig, c.face_neck_class, c.hair_class)
+        self._face_neck = int(self.loss.face_neck_classes[0]) if self.loss.face_neck_classes else 3
+        self._hair = int(self.loss.hair_classes[0]) if self.loss.hair_classes else 4
+        self._vclass = vertex_classes(rig, self._face_neck, self._hair)
         self._fclass = self._vclass[np.asarray(rig.faces)[:, 0]]
         self._limbs = {k: joint_set_names(v) for k, v in _LIMBS.items()}
         self._legs = np.concatenate([self._limbs["left_leg"], self._limbs["right_leg"]])
@@ -163,7 +148,7 @@ class SyntheticTeacher:
         depth, normals, tri, mask, kp3d, uv = (np.asarray(a) for a in _render(
             self.rig, np.asarray(z[0], np.float32), np.asarray(crop.K, np.float32),
             np.asarray(cam.K, np.float32), np.asarray(pad_dist(np.asarray(cam.dist, np.float64)), np.float32),
-            size=tuple(int(v) for v in crop_hw), patch=int(self.config.render_patch)))
+            size=tuple(int(v) for v in crop_hw), patch=int(self.loss.render_patch)))
         rng = _frame_rng(self.config.seed, recording.id, camera, frame_index)
         return self._corrupt(rng, crop, cam, depth, normals, tri, mask, kp3d, uv.astype(np.float64),
                              np.asarray(bbox, np.float32))
@@ -177,7 +162,7 @@ class SyntheticTeacher:
         a = rng.uniform(*c.depth_scale_range)
         b = rng.uniform(-0.5, 0.5) * float(np.nanmedian(np.where(mask, depth, np.nan))) if mask.any() else 0.0
         rel_depth = np.where(mask, a * depth + b, np.nan).astype(np.float32)
-        T = np.asarray(c.normal_transform, np.float64)
+        T = np.asarray(self.loss.normal_transform, np.float64)
         n = normals @ T.T + rng.normal(0, 0.03, normals.shape)
         n = np.where(mask[..., None], n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-9), 0.0)
         # keypoints: projection (through the lens), visibility from the depth buffer, noise
@@ -255,16 +240,3 @@ def _mask_box_full(xs, ys, crop):
         return None
     corners = crop.to_full(np.array([[xs.min(), ys.min()], [xs.max(), ys.max()]], np.float64))
     return corners.ravel()
-
-
-def teacher_config_from(cfg: Config) -> SyntheticTeacherConfig:
-    """Build from a :class:`distill.config.Config`."""
-    t, loss = cfg.teacher, cfg.loss
-    return SyntheticTeacherConfig(seed=t.seed, kpt_noise_px=t.kpt_noise_px, caregiver_hand_rate=t.caregiver_hand_rate,
-                                  blanket_rate=t.blanket_rate, low_conf_limb_rate=t.low_conf_limb_rate,
-                                  depth_scale_range=tuple(t.depth_scale_range), low_det_rate=t.low_det_rate,
-                                  wrong_mask_rate=t.wrong_mask_rate,
-                                  face_neck_class=int(loss.face_neck_classes[0]) if loss.face_neck_classes else 3,
-                                  hair_class=int(loss.hair_classes[0]) if loss.hair_classes else 4,
-                                  normal_transform=tuple(tuple(r) for r in loss.normal_transform),
-                                  render_patch=loss.render_patch)
