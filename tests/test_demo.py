@@ -32,14 +32,18 @@ def test_quick_demo_end_to_end_and_cached_rerun(tmp_path, capsys):
     wide = per_infant[per_infant.metric == "pck10_body"].pivot(index="subject", columns="model", values="value")
     assert len(wide) == 6
     np.testing.assert_allclose(wide["sapiens"], 1.0)  # the reference against itself
-    # the published objective (measured 2026-12-16, seed 0: body PCK@10 0.111 → 0.202, PA-MPJPE core11
-    # 21.2 → 16.4 mm against the published-method reference; every infant better on both, Wilcoxon
+    # the published objective (measured 2026-12-16, seed 0: body PCK@10 0.113 → 0.205, PA-MPJPE core11
+    # 21.2 → 16.3 mm against the published-method reference; every infant better on both, Wilcoxon
     # p = 0.031, the smallest p 6 pairs allow)
     assert 0.10 < wide["base"].median() < 0.125 and 0.18 < wide["distilled"].median() < 0.225
-    assert (wide["distilled"] > wide["base"]).all()
     mm = per_infant[per_infant.metric == "pa_mpjpe_core11_mm"].pivot(index="subject", columns="model", values="value")
     assert 20.0 < mm["base"].median() < 23.5 and 15.0 < mm["distilled"].median() < 17.5
-    assert (mm["distilled"] < mm["base"]).all()
+    # "every infant better" must not hang on rounding: each infant's gain keeps a margin (smallest
+    # measured: +0.052 PCK, −1.67 mm) far above what a change of summation order in the projection
+    # moves a trained result (≤ 0.004 PCK and ≤ 0.10 mm per infant, measured when the teacher's
+    # projection became the crop camera's: issue 17)
+    assert (wide["distilled"] - wide["base"]).min() > 0.03
+    assert (mm["base"] - mm["distilled"]).min() > 1.0
     head = steps["report"]["result"]["headline"]
     assert head["pck10_body"]["p"] < 0.05 and head["pa_mpjpe_core11_mm"]["p"] < 0.05
     # the loss composition from the run's own log: the keypoint groups dominate (paper: 98 %)
