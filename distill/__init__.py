@@ -10,6 +10,7 @@ from distill.body import load_rig as load_rig
 from distill.body import make_lod1_sized_rig as make_lod1_sized_rig
 from distill.body import make_rig as make_rig
 from distill.body import save_rig as save_rig
+from distill.config_sections import LossConfig as LossConfig
 from distill.crop import CropCamera as CropCamera
 from distill.crop import crop_intrinsics as crop_intrinsics
 from distill.crop import project_to_crop as project_to_crop
@@ -23,7 +24,6 @@ from distill.head import freeze_rows as freeze_rows
 from distill.head import masked_optimizer as masked_optimizer
 from distill.head import output_row_mask as output_row_mask
 from distill.head import trainable_mask as trainable_mask
-from distill.config_sections import LossConfig as LossConfig
 from distill.losses import TeacherLabels as TeacherLabels
 from distill.losses import compute_losses as compute_losses
 from distill.losses import depth_loss as depth_loss
