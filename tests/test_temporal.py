@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mvbench.triangulation._temporal import smooth_trajectories, whittaker_lambda
+from mvbench.triangulation import smooth_trajectories, whittaker_lambda
 
 
 def _truth(T=600, J=5, fps=30.0, seed=0):

@@ -44,10 +44,10 @@ def overlay(
     import numpy as np
 
     from mvbench import _atomic
-    from mvbench.cli.triangulate import _resolve, stack_cameras
+    from mvbench.cli.triangulate import _resolve
     from mvbench.errors import InputError
     from mvbench.overlay import overlay_frame, read_video_frame
-    from mvbench.triangulation import read_triangulation, triangulate
+    from mvbench.triangulation import read_triangulation, stack_cameras, triangulate
 
     wanted = np.array(_frames(frames), dtype=np.int64)
     session, recs = _resolve(recording)

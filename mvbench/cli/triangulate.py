@@ -8,19 +8,11 @@ settings is not replaced without ``--force``.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import typer
 
 from mvbench.cli import app
-
-if TYPE_CHECKING:
-    import numpy as np
-    from jaxtyping import Float, Int
-
-    from mvbench.keypoints import KeypointSet
 
 
 def _resolve(path: Path):
@@ -43,32 +35,6 @@ def _resolve(path: Path):
     raise InputError(path, "neither a session (no session.toml) nor a recording inside one")
 
 
-def stack_cameras(kpsets: dict[str, KeypointSet], path_of: Callable[[str], Path],
-                  ) -> tuple[Float[np.ndarray, "cams frames joints 3"], Int[np.ndarray, " frames"], str]:
-    """Align per-camera keypoint sets by ``frame_index`` into ``[C, T, J, 3]``.
-
-    Frames missing in a camera are NaN there. Returns ``(keypoints, frame_index, layout)``.
-
-    Raises:
-        InputError: layouts differ across cameras (naming the first mismatching file).
-    """
-    import numpy as np
-
-    from mvbench.errors import InputError
-
-    names = list(kpsets)
-    layout = kpsets[names[0]].layout
-    for n in names[1:]:
-        if kpsets[n].layout != layout:
-            raise InputError(path_of(n), f"layout {kpsets[n].layout} differs from {layout} of camera {names[0]}")
-    frames = np.unique(np.concatenate([kpsets[n].frame_index for n in names]))
-    J = kpsets[names[0]].keypoints.shape[1]
-    out = np.full((len(names), len(frames), J, 3), np.nan)
-    for c, n in enumerate(names):
-        out[c, np.searchsorted(frames, kpsets[n].frame_index)] = kpsets[n].keypoints
-    return out, frames, layout
-
-
 def _format_diagnostics(diag) -> list[str]:
     """The printed per-camera table."""
     lines = ["  camera        used  gated  mean px  median px  bias x  bias y  loo bias  mean w  down-w  σ_px"]
@@ -76,47 +42,6 @@ def _format_diagnostics(diag) -> list[str]:
         lines.append(f"  {name:<12} {n_used:>5} {n_gated:>6} {mean:>8.2f} {med:>10.2f} {bx:>7.2f} {by:>7.2f} "
                      f"{loo:>9.2f} {mw:>7.2f} {down:>7.1%} {sig:>5.1f}")
     return lines
-
-
-def _diagnostics_csv(diag) -> str:
-    import csv
-    import io
-
-    buf = io.StringIO()
-    wr = csv.writer(buf, lineterminator="\n")
-    wr.writerow(diag.COLUMNS)
-    for row in diag.rows():
-        wr.writerow([row[0]] + [f"{v:.6g}" if isinstance(v, float) else int(v) for v in row[1:]])
-    return buf.getvalue()
-
-
-def _temporal(tri, frames, fps: float, cutoff_hz: float, max_gap_s: float):
-    """Smooth ``tri`` on the regular grid of its frames (missing frames become gaps)."""
-    import dataclasses
-
-    import numpy as np
-
-    from mvbench.triangulation._temporal import smooth_trajectories
-
-    step = int(np.gcd.reduce(np.diff(frames))) if len(frames) > 1 else 1
-    grid = np.arange(frames[0], frames[-1] + 1, step) if len(frames) else frames
-    pos = (frames - frames[0]) // step if len(frames) else frames
-    T, J = len(grid), tri.points.shape[1]
-    pts, conf = np.full((T, J, 3), np.nan), np.zeros((T, J))
-    w, ncam = np.zeros((tri.weights.shape[0], T, J)), np.zeros((T, J), dtype=np.int64)
-    pts[pos], conf[pos], w[:, pos], ncam[pos] = tri.points, np.nan_to_num(tri.confidence), tri.weights, tri.n_cameras
-    sm = smooth_trajectories(pts, conf, fps / step, cutoff_hz, max_gap_s)
-    return dataclasses.replace(tri, points=sm, weights=w, confidence=np.where(conf > 0, conf, np.nan),
-                               n_cameras=ncam, n_failed=int(np.isnan(sm[..., 0]).sum())), grid
-
-
-def _on_grid(kp2d, frames, grid):
-    """``kp2d [C, T, J, 3]`` at ``frames`` placed onto ``grid`` (NaN where absent)."""
-    import numpy as np
-
-    out = np.full((kp2d.shape[0], len(grid)) + kp2d.shape[2:], np.nan)
-    out[:, np.searchsorted(grid, frames)] = kp2d
-    return out
 
 
 @app.command()
@@ -145,10 +70,10 @@ def triangulate(
 
     from mvbench import _atomic
     from mvbench.errors import InputError
-    from mvbench.triangulation import METHODS, SOLVES, describe_method, read_triangulation
+    from mvbench.triangulation import (METHODS, SOLVES, camera_diagnostics, describe_method, diagnostics_csv,
+                                       failure_counts, on_grid, read_triangulation, smooth_on_grid, stack_cameras,
+                                       write_triangulation)
     from mvbench.triangulation import triangulate as run_triangulation
-    from mvbench.triangulation import write_triangulation
-    from mvbench.triangulation._diagnostics import camera_diagnostics
 
     if method not in METHODS:
         raise InputError(None, f"--method must be one of {', '.join(METHODS)}, got {method!r}")
@@ -191,8 +116,8 @@ def triangulate(
                                 sigma_px=sigma_px, refine_iters=refine_iters, solve=solve)
         dt = time.perf_counter() - t0
         if temporal is not None:
-            tri, grid = _temporal(tri, frames, session.fps, temporal, max_gap_s)
-            kp2d, frames = _on_grid(kp2d, frames, grid), grid
+            tri, grid = smooth_on_grid(tri, frames, session.fps, temporal, max_gap_s)
+            kp2d, frames = on_grid(kp2d, frames, grid), grid
         out = rec.path / "triangulated" / f"{source}.npz"
         sig = tri.sigma_px if tri.sigma_px is not None else np.full(len(rig), np.nan)
         write_triangulation(out, tri, frames, layout, rig.names, method=method, sigma_mm=sigma_mm,
@@ -201,17 +126,13 @@ def triangulate(
                             temporal_hz=np.nan if temporal is None else temporal, settings=settings)
         diag = camera_diagnostics(rig, kp2d, tri, conf_gate)
         csv_path = out.with_name(f"{source}.cameras.csv")
-        _atomic.write_text(csv_path, _diagnostics_csv(diag))
-        # joints no camera ever detects (e.g. a layout's face the source does not produce) are not failures
-        seen = (np.isfinite(kp2d[..., :2]).all(-1) & (np.nan_to_num(kp2d[..., 2]) > 0)).any(axis=(0, 1))
-        T, J = tri.points.shape[:2]
-        failed = np.isnan(tri.points[..., 0])[:, seen]
-        n_fail, n = int(failed.sum()), int(seen.sum()) * T
-        n_two = int((tri.n_cameras[:, seen] < 2).sum())
-        never = f"; {J - int(seen.sum())} of {J} keypoints never detected by {source} (not counted)" if not seen.all() else ""
-        typer.echo(f"{rec.id}: {len(frames)} frames × {J} keypoints, {n:,} points at {n / max(dt, 1e-9):,.0f} "
-                   f"points/s ({desc}); {n_fail} failed ({n_two} with < 2 usable cameras, {n_fail - n_two} "
-                   f"degenerate){never} → {out}")
+        _atomic.write_text(csv_path, diagnostics_csv(diag))
+        cnt = failure_counts(kp2d, tri)  # joints no camera ever detects are not failures
+        never = (f"; {cnt.never_detected} of {cnt.joints} keypoints never detected by {source} (not counted)"
+                 if cnt.never_detected else "")
+        typer.echo(f"{rec.id}: {len(frames)} frames × {cnt.joints} keypoints, {cnt.points:,} points at "
+                   f"{cnt.points / max(dt, 1e-9):,.0f} points/s ({desc}); {cnt.failed} failed ({cnt.too_few_cameras} "
+                   f"with < 2 usable cameras, {cnt.degenerate} degenerate){never} → {out}")
         for line in _format_diagnostics(diag):
             typer.echo(line)
         for c in diag.biased_cameras():
