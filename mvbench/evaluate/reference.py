@@ -71,7 +71,6 @@ class Reference:
             (and for joints outside ``ReferenceParams.joints``).
         confidence: ``[T, J]`` the triangulation's 3D confidence (NaN where no point).
         n_cameras: ``[T, J]`` cameras used.
-        cameras_present: ``[C]`` bool, cameras whose reference file was read.
         problems: ``[(camera, problem)]`` met while reading.
         from_cache: whether it was loaded rather than computed.
     """
@@ -82,7 +81,6 @@ class Reference:
     points: np.ndarray
     confidence: np.ndarray
     n_cameras: np.ndarray
-    cameras_present: np.ndarray
     problems: list
     from_cache: bool = False
 
@@ -202,12 +200,12 @@ def load_or_build_reference(recording: Recording, rig: Rig, params: ReferencePar
         ref = _read_cache(path, key)
         if ref is not None:
             return ref
-    kp2d, frames, layout, present, problems = read_reference_2d(recording, params)
+    kp2d, frames, layout, _present, problems = read_reference_2d(recording, params)
     points, conf, ncam = build_reference(rig, kp2d, layout, params)
-    ref = Reference(key, frames, layout, points.astype(np.float32), conf.astype(np.float32), ncam, present, problems)
+    ref = Reference(key, frames, layout, points.astype(np.float32), conf.astype(np.float32), ncam, problems)
     if path is not None:
         _atomic.save_npz(path, key=np.array(key), frame_index=frames, layout=np.array(layout), points=ref.points,
-                         confidence=ref.confidence, n_cameras=ncam, cameras_present=present,
+                         confidence=ref.confidence, n_cameras=ncam,
                          problems=np.array(json.dumps(problems)))
     return ref
 
@@ -218,7 +216,7 @@ def _read_cache(path: Path, key: str) -> Reference | None:
             if str(z["key"]) != key:
                 return None
             return Reference(key, z["frame_index"].astype(np.int64), str(z["layout"]), z["points"], z["confidence"],
-                             z["n_cameras"], z["cameras_present"], [tuple(p) for p in json.loads(str(z["problems"]))],
+                             z["n_cameras"], [tuple(p) for p in json.loads(str(z["problems"]))],
                              from_cache=True)
     except Exception:  # noqa: BLE001 - an unreadable cache entry is simply rebuilt
         return None
