@@ -121,18 +121,32 @@ def test_eight_camera_full_resolution_targets():
 
 # ---- issue 19: distortion models, diagnostics, worlds, sparse overlaps --------------------------
 
-# the rational model's bundle adjustment converges slowly (k4-k6 nearly cancel k1-k3: ~6 min on a
-# loaded 2-core box), hence slow
-@pytest.mark.parametrize("model, n_dist", [("k1k2", 5), pytest.param("rational", 8, marks=pytest.mark.slow)])
+def _first_cameras_every_other_frame(det: Detections, n_cams: int) -> Detections:
+    """``det`` restricted to its first ``n_cams`` cameras and every second frame."""
+    import dataclasses
+
+    c, f = slice(0, n_cams), slice(0, None, 2)
+    return dataclasses.replace(det, names=det.names[c], sizes=det.sizes[c], frames=det.frames[f],
+                               corners=det.corners[c, f], searched=np.asarray(det.searched)[c],
+                               partial=np.asarray(det.partial)[c], method=np.asarray(det.method)[c, f],
+                               sharpness=np.asarray(det.sharpness)[c, f], rejected=[])
+
+
+# 3 cameras × 20 frames: the rational model's bundle adjustment on all 4 cameras × 40 frames
+# converges slowly (k4-k6 nearly cancel k1-k3: 206 s on a loaded 2-core box, 108 s with 4 cameras ×
+# 20 frames, 7 s with 3 × 20). k4-k6 dropped to 0 fails the check (measured); k4-k6 held at
+# cv2.calibrateCamera's values in the bundle adjustment would not (the adjustment barely moves them)
+@pytest.mark.parametrize("model, n_dist", [("k1k2", 5), ("rational", 8)])
 def test_distortion_models_are_refined_whole(small, model, n_dist):
     rig, _, det = small
-    est, rep = calibrate(SPEC, {n: n for n in rig.names}, detections=det, distortion=model)
+    det = _first_cameras_every_other_frame(det, 3)
+    est, rep = calibrate(SPEC, {n: n for n in det.names}, detections=det, distortion=model)
     assert rep.distortion == model and all(c.dist.size == n_dist for c in est)
     if model == "k1k2":
         assert all(c.dist[4] == 0 for c in est)  # k3 held at 0
     else:  # the bundle adjustment moves k4-k6 (it used to drop them)
         assert all(np.any(c.dist[5:] != 0) for c in est)
-    err = compare_rigs(est, rig)
+    err = compare_rigs(est, rig.subset(det.names))
     assert err["focal_rel"].max() < 0.005 and rep.rms_px < 0.6
 
 
