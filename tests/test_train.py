@@ -229,18 +229,21 @@ def test_two_devices_match_one(cohort, tmp_path):
 
 @pytest.mark.slow
 def test_short_run_improves_heldout_infants(tmp_path):
-    """A demo-sized CPU run (300 updates, ~2 min): on held-out infants (multi-camera, never trained
-    on) body PCK@10 against the teacher reference goes up and PA-MPJPE core11 against the true 3D
-    goes down, trained head vs base head."""
+    """The Python API end to end (``train`` → ``checkpoint_source`` vs ``base_source``), scored here
+    directly against the true world 3D (``mvbench demo`` scores through the evaluation harness; its
+    per-infant margins are checked in test_demo.py): the quick demo's training (6 single-camera
+    infants × 200 frames, 150 updates) on 2 held-out infants × 3 cameras — body PCK@10 against the
+    teacher reference goes up and PA-MPJPE core11 against the true 3D goes down, trained vs base."""
     from distill.config import dump_config
     from distill.model_source import base_source, checkpoint_source
     from distill.train import train
     from mvbench.synth import SynthConfig, write_cohort
 
     cohort = tmp_path / "cohort"
-    write_cohort(cohort, SynthConfig(subjects=3, train_subjects=12, frames=300, cameras=4,
-                                     recordings_per_session=2, seed=0), overwrite=True)
-    cfg = demo_config(cohort, train={"val_every": 100, "ckpt_every": 300, "progress": False})
+    write_cohort(cohort, SynthConfig(subjects=2, train_subjects=6, frames=200, cameras=3,
+                                     recordings_per_session=1, seed=0), overwrite=True)
+    cfg = demo_config(cohort, optim={"steps": 150},
+                      train={"val_every": 150, "ckpt_every": 150, "progress": False})
     cfg_path = tmp_path / "train.toml"
     cfg_path.write_text(dump_config(cfg.absolute()))
     train(cfg, tmp_path / "run")
