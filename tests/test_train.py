@@ -250,5 +250,7 @@ def test_short_run_improves_heldout_infants(tmp_path):
     before = heldout_metrics(base_source(str(cfg_path)), cohort)
     after = heldout_metrics(checkpoint_source(tmp_path / "run"), cohort)
     print("before", before, "after", after)
+    # measured 2026-12-16: PCK@10 0.048 → 0.063, PA-MPJPE 21.6 → 19.2 mm; 100 updates instead of 150
+    # fail this check (measured), so it is not one that any run passes
     assert after["pck10_body"] > before["pck10_body"]
     assert after["pa_mpjpe_core11_mm"] < before["pa_mpjpe_core11_mm"]
