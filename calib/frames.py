@@ -59,10 +59,6 @@ class FrameSource:
             self.n_frames = n if n > 0 else 1
             self.size = (frame.shape[1], frame.shape[0])
 
-    @property
-    def is_video(self) -> bool:
-        return self.files is None
-
     def read(self, indices: Sequence[int]) -> Iterator[tuple[int, np.ndarray]]:
         """Yield ``(index, grey [H, W] uint8)`` for the sorted ``indices`` (unreadable ones skipped).
 

@@ -12,8 +12,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
-import numpy as np
-from jaxtyping import Array, Bool, Float
+from jaxtyping import Array, Float
 
 from distill.params import ParamLayout
 
@@ -27,7 +26,7 @@ class BodyModel(Protocol):
 
     Attributes:
         layout: the parameter layout (named slices; ``shape`` and ``scale`` are the rows the
-            method keeps frozen, :func:`frozen_rows`).
+            method keeps frozen unless ``train.train_shape_scale``).
         faces: ``[F,3]`` int triangles of ``forward``'s vertices.
         n_keypoints: keypoints ``forward`` returns (308, goliath order; MHR-70 = the first 70).
         units: of ``forward``'s outputs — ``"mm"`` for every body here (MHR's native cm are
@@ -44,9 +43,3 @@ class BodyModel(Protocol):
 
     def forward(self, params: Float[Array, " P"]) -> BodyOutput: ...
 
-
-def frozen_rows(body: BodyModel) -> Bool[np.ndarray, " P"]:
-    """``[P]`` bool: the shape and scale rows (frozen unless ``train.train_shape_scale``)."""
-    from distill.head import output_row_mask
-
-    return ~output_row_mask(body.layout, train_shape_scale=False)

@@ -102,20 +102,11 @@ class MHRAsset(eqx.Module):
         return self.base_shape.shape[0]
 
     @property
-    def n_model_params(self) -> int:
-        return self.parameter_transform.shape[1]
-
-    @property
     def has_correctives(self) -> bool:
         return self.corr_components is not None
 
     def astype(self, dtype: jnp.dtype) -> "MHRAsset":
         return jax.tree_util.tree_map(lambda a: a.astype(dtype) if jnp.issubdtype(a.dtype, jnp.floating) else a, self)
-
-    def without_correctives(self) -> "MHRAsset":
-        import dataclasses
-
-        return dataclasses.replace(self, corr_indices=None, corr_weights=None, corr_components=None)
 
 
 def make_asset(arrays: dict[str, np.ndarray], dtype: jnp.dtype = jnp.float32, lod: int = -1) -> MHRAsset:

@@ -214,6 +214,24 @@ def read_session(path: Path) -> Session:
     return session
 
 
+def resolve_recordings(path: str | Path) -> tuple[Session, list[Recording]]:
+    """``(session, [recordings])`` for a session folder (all its recordings) or a recording folder
+    inside one (that recording); :class:`InputError` naming the path otherwise."""
+    path = Path(path).resolve()
+    if not path.is_dir():
+        raise InputError(path, "not a directory")
+    if (path / "session.toml").exists():
+        session = read_session(path)
+        return session, session.recordings
+    if (path.parent / "session.toml").exists():
+        session = read_session(path.parent)
+        recs = [r for r in session.recordings if r.path.resolve() == path]
+        if not recs:
+            raise InputError(path, "recording has no keypoints/ or videos/ folder")
+        return session, recs
+    raise InputError(path, "neither a session (no session.toml) nor a recording inside one")
+
+
 def load_cohort(path: str | Path, tree_problems: list | None = None) -> Cohort:
     """Index a cohort directory (no keypoint file is opened).
 

@@ -23,11 +23,11 @@ def export(
     keep_empty: bool = typer.Option(False, "--keep-empty", help="also write keypoints never triangulated"),
 ) -> None:
     """Write a recording's triangulated 3D keypoints for OpenSim (TRC), Visual3D (C3D) or anipose (CSV)."""
-    from mvbench.cli.triangulate import _resolve
+    from mvbench.cohort import resolve_recordings
     from mvbench.errors import InputError
     from mvbench.interop.export import export_recording
 
-    session, recs = _resolve(recording)
+    session, recs = resolve_recordings(recording)
     if len(recs) != 1:
         raise InputError(recording, "is a session: give one recording folder")
     if fmt == "csv" and up != "z":

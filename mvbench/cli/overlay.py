@@ -44,13 +44,13 @@ def overlay(
     import numpy as np
 
     from mvbench import _atomic
-    from mvbench.cli.triangulate import _resolve
+    from mvbench.cohort import resolve_recordings
     from mvbench.errors import InputError
     from mvbench.overlay import overlay_frame, read_video_frame
     from mvbench.triangulation import read_triangulation, stack_cameras, triangulate
 
     wanted = np.array(_frames(frames), dtype=np.int64)
-    session, recs = _resolve(recording)
+    session, recs = resolve_recordings(recording)
     if len(recs) != 1 or (recording / "session.toml").exists():
         raise InputError(recording, "give one recording folder, not a session")
     rec = recs[0]

@@ -15,26 +15,6 @@ import typer
 from mvbench.cli import app
 
 
-def _resolve(path: Path):
-    """``(session, [recordings])`` for a session folder or a recording folder."""
-    from mvbench.cohort import read_session
-    from mvbench.errors import InputError
-
-    path = path.resolve()
-    if not path.is_dir():
-        raise InputError(path, "not a directory")
-    if (path / "session.toml").exists():
-        session = read_session(path)
-        return session, session.recordings
-    if (path.parent / "session.toml").exists():
-        session = read_session(path.parent)
-        recs = [r for r in session.recordings if r.path.resolve() == path]
-        if not recs:
-            raise InputError(path, "recording has no keypoints/ or videos/ folder")
-        return session, recs
-    raise InputError(path, "neither a session (no session.toml) nor a recording inside one")
-
-
 def _format_diagnostics(diag) -> list[str]:
     """The printed per-camera table."""
     lines = ["  camera        used  gated  mean px  median px  bias x  bias y  loo bias  mean w  down-w  σ_px"]
@@ -69,6 +49,7 @@ def triangulate(
     import numpy as np
 
     from mvbench import _atomic
+    from mvbench.cohort import resolve_recordings
     from mvbench.errors import InputError
     from mvbench.triangulation import (METHODS, SOLVES, camera_diagnostics, describe_method, diagnostics_csv,
                                        failure_counts, on_grid, read_triangulation, smooth_on_grid, stack_cameras,
@@ -86,7 +67,7 @@ def triangulate(
         if not temporal > 0:
             raise InputError(None, f"--temporal must be a cutoff frequency > 0 Hz, got {temporal}")
         settings += f"; temporal smoothing {temporal:g} Hz, gaps ≤ {max_gap_s:g} s filled"
-    session, recordings = _resolve(target)
+    session, recordings = resolve_recordings(target)
     rig = session.rig()
     todo = [r for r in recordings if (r.path / "keypoints" / source).is_dir()]
     if not todo:
