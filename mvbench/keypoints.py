@@ -138,16 +138,17 @@ def write_keypoints(path: str | Path, kp: KeypointSet, check: bool = True, compr
     Args:
         compressed: ``np.savez_compressed`` (smallest for plain files, slowest to write and read:
             every read decodes all frames); ``False`` writes plain ``np.savez``.
-        packed: the packed form (:mod:`mvbench._packing`: coordinates on a 1/64 px grid, at most
-            0.0078 px off; everything else exact; 6–8 instead of 12 bytes per keypoint, written
-            uncompressed so reads memory-map the sampled rows). Overrides ``compressed``.
+        packed: the packed form (:mod:`mvbench._packing`: 2D and 3D coordinates on a 1/64 px /
+            1/64 mm grid, at most 0.0078 off; confidences in [0, 1] at most 7.7e-6 off; boxes
+            exact; 6 instead of 12 bytes per keypoint, written uncompressed so reads memory-map
+            the sampled rows). Overrides ``compressed``.
     """
     if check:
         validate(kp, path)
     keypoints = np.asarray(kp.keypoints, dtype=np.float32)
-    arrays = _packing.pack(keypoints) if packed else dict(keypoints=keypoints)
+    arrays = _packing.pack(keypoints, kp.keypoints_3d) if packed else dict(keypoints=keypoints)
     arrays.update(frame_index=np.asarray(kp.frame_index, dtype=np.int64), layout=np.array(kp.layout))
-    if kp.keypoints_3d is not None:
+    if kp.keypoints_3d is not None and not packed:
         arrays["keypoints_3d"] = np.asarray(kp.keypoints_3d, dtype=np.float32)
     if kp.bbox is not None:
         arrays["bbox"] = np.asarray(kp.bbox, dtype=np.float32)

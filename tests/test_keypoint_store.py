@@ -60,31 +60,66 @@ def test_selected_frames_equal_the_full_read_selected(tmp_path, form):
             assert np.array_equal(getattr(got, name), getattr(want, name), equal_nan=True), name
 
 
-def test_packed_precision_is_within_the_grid_and_everything_else_exact(tmp_path):
+def test_packed_precision_is_within_the_grid_and_boxes_exact(tmp_path):
     kp = _kp(T=40, seed=1)
     k = kp.keypoints
     k[3, 0, :2] = (-200.0, 50.0)  # this frame spans > 1024 px: stored exactly
     k[3, 0, 2] = 0.9
     k[5, :, :2] += 70000.0  # far off any image: stored exactly (float32 grid too coarse)
+    k3 = kp.keypoints_3d
+    k3[:] = np.clip(k3, -450, 450)  # spans < 1024 mm: on the grid …
+    k3[9, 4] = (5000.0, 0.0, 0.0)  # … but this frame: stored exactly
+    k3[11, 2] = np.nan
     write_keypoints(tmp_path / "p.npz", kp, packed=True)
     got = read_keypoints(tmp_path / "p.npz")
     assert np.array_equal(np.isnan(got.keypoints), np.isnan(k))
     err = np.nanmax(np.abs(got.keypoints[..., :2] - k[..., :2]))
     assert 0.001 < err <= _packing.MAX_ERROR_PX == 1 / 128
     assert np.array_equal(got.keypoints[[3, 5], :, :2], k[[3, 5], :, :2], equal_nan=True)  # the exact frames
-    assert np.array_equal(got.keypoints[..., 2], k[..., 2])
-    assert np.array_equal(got.keypoints_3d, kp.keypoints_3d) and np.array_equal(got.bbox, kp.bbox)
+    conf_err = np.abs(got.keypoints[..., 2].astype(np.float64) - k[..., 2])
+    assert 1e-6 < conf_err.max() <= _packing.MAX_ERROR_CONF * (1 + 1e-3) and _packing.MAX_ERROR_CONF < 1e-5
+    assert np.array_equal(got.keypoints[..., 2] == 0, k[..., 2] == 0)  # zero stays exactly zero
+    assert np.array_equal(np.isnan(got.keypoints_3d), np.isnan(k3))
+    err3 = np.nanmax(np.abs(got.keypoints_3d - k3))
+    assert 0.001 < err3 <= 1 / 128
+    assert np.array_equal(got.keypoints_3d[9], k3[9])
+    assert np.array_equal(got.bbox, kp.bbox)
     with np.load(tmp_path / "p.npz") as z:
-        assert sorted(z["xy_exact_rows"].tolist()) == [3, 5]
-        assert z["xy_q"].dtype == np.uint16
+        assert sorted(z["xy_exact_rows"].tolist()) == [3, 5] and z["xyz_exact_rows"].tolist() == [9]
+        assert z["xy_q"].dtype == z["xyz_q"].dtype == z["confidence_q"].dtype == np.uint16
+        assert "keypoints_3d" not in z and "confidence" not in z
 
 
-def test_packed_is_two_thirds_of_plain_and_memory_mappable(tmp_path):
-    kp = _kp(T=200, with_3d=False)
+def test_packed_keeps_confidences_exact_when_some_are_not_in_0_1(tmp_path):
+    kp = _kp(T=10, seed=2, with_3d=False)
+    kp.keypoints[2, 3, 2] = np.nan  # a finite detection without a confidence (written unchecked)
+    write_keypoints(tmp_path / "p.npz", kp, packed=True, check=False)
+    got = read_keypoints(tmp_path / "p.npz", check=False)
+    assert np.array_equal(got.keypoints[..., 2], kp.keypoints[..., 2], equal_nan=True)
+    with np.load(tmp_path / "p.npz") as z:
+        assert "confidence_q" not in z and z["confidence"].dtype == np.float32
+
+
+def test_packed_version_1_files_are_still_read(tmp_path):
+    kp = _kp(T=12, seed=3)
+    v2 = _packing.pack(kp.keypoints)
+    v1 = {key: v2[key] for key in ("xy_origin", "xy_q", "xy_exact_rows", "xy_exact")}
+    v1.update({_packing.PACKED_KEY: np.array(1), "confidence": kp.keypoints[..., 2], "frame_index": kp.frame_index,
+               "layout": np.array(kp.layout), "keypoints_3d": kp.keypoints_3d, "bbox": kp.bbox})
+    np.savez(tmp_path / "v1.npz", **v1)
+    got = read_keypoints(tmp_path / "v1.npz", frames=kp.frame_index[[1, 4]])
+    assert np.array_equal(got.keypoints[..., 2], kp.keypoints[[1, 4], :, 2])
+    assert np.array_equal(got.keypoints_3d, kp.keypoints_3d[[1, 4]])
+    assert np.nanmax(np.abs(got.keypoints[..., :2] - kp.keypoints[[1, 4], :, :2])) <= 1 / 128
+
+
+def test_packed_is_half_of_plain_and_memory_mappable(tmp_path):
+    kp = _kp(T=200)
+    kp.keypoints_3d[:] = np.clip(kp.keypoints_3d, -450, 450)
     write_keypoints(tmp_path / "plain.npz", kp, compressed=False)
     write_keypoints(tmp_path / "packed.npz", kp, packed=True)
     ratio = (tmp_path / "packed.npz").stat().st_size / (tmp_path / "plain.npz").stat().st_size
-    assert 0.6 < ratio < 0.7  # 8 of 12 bytes per keypoint
+    assert 0.48 < ratio < 0.53  # 6 of 12 bytes per 2D and per 3D keypoint
     with zipfile.ZipFile(tmp_path / "packed.npz") as z:
         assert all(i.compress_type == zipfile.ZIP_STORED for i in z.infolist())
 
