@@ -21,6 +21,7 @@ from mvbench.cohort import load_cohort
 from mvbench.errors import InputError
 from mvbench.evaluate import METRICS, run_evaluation
 from mvbench.layouts import convert
+from mvbench.synth import load_ground_truth
 
 HERE = Path(__file__).resolve()
 
@@ -39,9 +40,9 @@ class TruthModel:
         self.seed = seed
 
     def predict(self, recording, camera, frame_index):
-        with np.load(recording.ground_truth_path) as gt:
-            keep = np.isin(gt["frame_index"], frame_index)
-            X, frames = gt["keypoints_3d"][keep][:, :70], gt["frame_index"][keep]
+        gt = load_ground_truth(recording.ground_truth_path)
+        keep = np.isin(gt["frame_index"], frame_index)
+        X, frames = gt["keypoints_3d"][keep][:, :70], gt["frame_index"][keep]
         cam = recording.session.rig()[camera]
         px = cam.project(X) + self.offset
         kp = np.concatenate([px, np.ones(px.shape[:-1] + (1,))], axis=-1)
@@ -378,9 +379,9 @@ def test_noisy_reference_agrees_with_ground_truth(tmp_path):
         errs = []
         for rec in recs:
             rig = rec.session.rig()
-            with np.load(rec.ground_truth_path) as gt:
-                keep = gt["frame_index"] % 10 == 0
-                truth = rig.world_to_camera(gt["keypoints_3d"][keep][:, core])  # [C, T, 11, 3]
+            gt = load_ground_truth(rec.ground_truth_path)
+            keep = gt["frame_index"] % 10 == 0
+            truth = rig.world_to_camera(gt["keypoints_3d"][keep][:, core])  # [C, T, 11, 3]
             pred = np.stack([rec.load("sam3d-sim", c).keypoints_3d[keep][:, core] for c in rig.names])
             errs.append(pa_mpjpe(pred.reshape(-1, 11, 3), truth.reshape(-1, 11, 3))[0])
         truth_err = np.nanmean(np.concatenate(errs))

@@ -12,6 +12,7 @@ from mvbench.camera import Rig
 from mvbench.cli import main
 from mvbench.keypoints import read_keypoints
 from mvbench.layouts import convert
+from mvbench.synth import load_ground_truth
 
 N_FRAMES = 40
 GAPS = (7, 8, 21)  # frame files that do not exist
@@ -22,7 +23,7 @@ CONF = 0.9
 def _truth(cohort, layout):
     """``(rig, world [T, J, 3] mm in layout, px [C, T, J, 2])`` of the first held-out recording."""
     rec = next(r for r in cohort.recordings if r.session.role == "heldout")
-    gt = np.load(rec.ground_truth_path)
+    gt = load_ground_truth(rec.ground_truth_path)
     rig = rec.session.rig()
     world = convert(gt["keypoints_3d"][FRAMES], "goliath308", layout)
     return rig, world, rig.project(world)
@@ -281,7 +282,7 @@ def anipose_cohort(small_cohort, tmp_path_factory):
     rec = next(r for r in small_cohort.recordings if r.session.role == "heldout")
     rig0 = rec.session.rig()
     rig = Rig([c.replace(name=chr(ord("A") + i)) for i, c in enumerate(rig0.cameras)])
-    world = np.load(rec.ground_truth_path)["keypoints_3d"][:N_FRAMES]
+    world = load_ground_truth(rec.ground_truth_path)["keypoints_3d"][:N_FRAMES]
     from mvbench.layouts import LAYOUTS
 
     world = world[:, LAYOUTS["goliath308"].indices(BODYPARTS)]

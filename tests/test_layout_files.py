@@ -9,6 +9,7 @@ import pytest
 
 from mvbench.errors import InputError
 from mvbench.layouts import LAYOUTS, Layout, get_layout, joint_set, layout_from_dict, missing_joints, read_layout
+from mvbench.synth import load_ground_truth
 
 
 def test_shipped_layouts_official_orders():
@@ -47,7 +48,7 @@ def test_pa_mpjpe_set_a_layout_lacks_is_not_scored_and_said(small_cohort):
 
     rec = next(r for r in small_cohort.recordings if r.session.role == "heldout")
     rig = rec.session.rig()
-    world = np.load(rec.ground_truth_path)["keypoints_3d"][:4]
+    world = load_ground_truth(rec.ground_truth_path)["keypoints_3d"][:4]
     w17 = convert(world, "goliath308", "coco17")
     px = rig.project(w17)
     kp2d = np.concatenate([px, np.ones(px.shape[:-1] + (1,))], axis=-1)

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from mvbench.errors import InputError
+from mvbench.synth import load_ground_truth
 
 
 @pytest.fixture(scope="module")
@@ -73,7 +74,7 @@ def test_base_head_is_biased_toward_adults(cohort, small_cfg):
 
     rec = _heldout(cohort)
     kp = base_source(str(small_cfg[1])).predict(rec, "cam01", np.arange(0, 60, 10))
-    gt = np.load(rec.ground_truth_path)
+    gt = load_ground_truth(rec.ground_truth_path)
     cam = rec.session.rig()["cam01"]
     true_cam = gt["keypoints_3d"][kp.frame_index] @ np.asarray(cam.R).T + cam.t
     core = joint_set("core11", "goliath308")

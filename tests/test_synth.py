@@ -11,14 +11,14 @@ from mvbench.cli import main
 from mvbench.cohort import validate_cohort
 from mvbench.layouts import LAYOUTS
 from mvbench.skeleton import BodyPose
-from mvbench.synth import SynthConfig, sample_motion, visibility, write_cohort
+from mvbench.synth import SynthConfig, load_ground_truth, sample_motion, visibility, write_cohort
 from mvbench.synth.rig import look_at
 
 TINY = dict(subjects=1, train_subjects=1, recordings_per_session=1, frames=30, cameras=3)
 
 
 def _gt(rec):
-    return dict(np.load(rec.ground_truth_path))
+    return load_ground_truth(rec.ground_truth_path)
 
 
 def test_small_cohort_validates_and_has_the_layout(small_cohort):
@@ -299,3 +299,27 @@ def test_cli_synth_renders_board_videos_per_heldout_session(tmp_path):
         assert video.get(cv2.CAP_PROP_FRAME_COUNT) == 3 and video.get(cv2.CAP_PROP_FRAME_WIDTH) == 1920
         video.release()
     assert not (out / "train01" / "s1" / "calibration").exists()  # training sessions have none
+
+
+def test_ground_truth_file_holds_no_world_keypoints_and_the_reader_recomputes_them(tmp_path):
+    from mvbench.errors import InputError
+
+    c = write_cohort(tmp_path / "c", SynthConfig(**TINY, seed=3))
+    rec = c.recordings[0]
+    with np.load(rec.ground_truth_path) as z:
+        stored = {k: z[k] for k in z.files}
+    assert "keypoints_3d" not in stored
+    gt = load_ground_truth(rec.ground_truth_path)
+    pose = BodyPose(**{k: stored[k] for k in ("root_R", "root_t", "joint_rotvec", "log_scale", "expression")})
+    from mvbench.skeleton import keypoints_world
+
+    pos, rot = pose.joints()
+    assert np.array_equal(gt["keypoints_3d"], keypoints_world(pos, rot, pose.log_scale, pose.expression))
+    old = dict(stored, keypoints_3d=gt["keypoints_3d"] + 1.0)  # a file of the earlier form: read as stored
+    np.savez(tmp_path / "old.npz", **old)
+    assert np.array_equal(load_ground_truth(tmp_path / "old.npz")["keypoints_3d"], gt["keypoints_3d"] + 1.0)
+    np.savez(tmp_path / "bad.npz", **{k: v for k, v in stored.items() if k != "root_t"})
+    with pytest.raises(InputError, match="root_t"):
+        load_ground_truth(tmp_path / "bad.npz")
+    with pytest.raises(InputError, match="not found"):
+        load_ground_truth(tmp_path / "missing.npz")

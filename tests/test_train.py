@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from distill.config import demo_config
+from mvbench.synth import load_ground_truth
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +54,7 @@ def heldout_metrics(source, cohort_path, stride: int = 10) -> dict:
         if session_role(session) != "heldout":
             continue
         for rec in session.recordings:
-            gt = np.load(rec.ground_truth_path)
+            gt = load_ground_truth(rec.ground_truth_path)
             for cam in session.cameras:
                 ref = rec.load("sapiens", cam)
                 fi = ref.frame_index[ref.frame_index % stride == 0]

@@ -137,6 +137,7 @@ def _reference(cohort: Path, cache: Path, console) -> dict:
     from mvbench.cohort import load_cohort
     from mvbench.evaluate.reference import ReferenceParams, load_or_build_reference
     from mvbench.layouts import joint_set
+    from mvbench.synth import load_ground_truth
 
     core13 = joint_set("core13", "goliath308")
     errs = []
@@ -145,8 +146,8 @@ def _reference(cohort: Path, cache: Path, console) -> dict:
         sc, R, t = umeyama(np.stack([c.center for c in rig]), np.stack([c.center for c in truth]))
         for rec in s.recordings:
             ref = load_or_build_reference(rec, rig, ReferenceParams(), cache)
-            with np.load(rec.ground_truth_path) as gt:
-                fi, kp = gt["frame_index"], gt["keypoints_3d"]
+            gt = load_ground_truth(rec.ground_truth_path)
+            fi, kp = gt["frame_index"], gt["keypoints_3d"]
             pos = np.clip(np.searchsorted(fi, ref.frame_index), 0, len(fi) - 1)
             hit = fi[pos] == ref.frame_index  # reference frames that have a ground truth
             est = sc * ref.points[hit][:, core13] @ R.T + t

@@ -7,7 +7,7 @@ COHORT/<subject>/<session>/calibration.toml         # the true rig (usable as-is
 COHORT/<subject>/<session>/calibration_true.toml    # the same, kept as ground truth
 COHORT/<subject>/<session>/<recording>/keypoints/sapiens/<cam>.npz     # goliath308
 COHORT/<subject>/<session>/<recording>/keypoints/sam3d-sim/<cam>.npz   # mhr70 (held-out only)
-COHORT/<subject>/<session>/<recording>/ground_truth.npz
+COHORT/<subject>/<session>/<recording>/ground_truth.npz   # pose parameters, masks (load_ground_truth)
 ```
 
 Every random draw comes from a stream keyed by (seed, role, subject, session, recording, purpose),
@@ -31,7 +31,7 @@ from mvbench.camera import Rig
 from mvbench.cohort import GROUND_TRUTH_FILE, Cohort, load_cohort
 from mvbench.errors import InputError
 from mvbench.keypoints import KeypointSet, write_keypoints
-from mvbench.skeleton import keypoints_world
+from mvbench.synth.truth import world_keypoints
 from mvbench.synth.config import SynthConfig
 from mvbench.synth.detections import bbox_from_keypoints, project_rig, sapiens_detections, visibility
 from mvbench.synth.models import sample_model_error, simulate_monocular
@@ -189,8 +189,8 @@ def _write_recording(rdir: Path, config: SynthConfig, rig: Rig, pose, rng_sapien
     T = config.frames
     packed = config.keypoint_form == "packed"
     frame_index = np.arange(T, dtype=np.int64)
+    kw = world_keypoints(pose.root_R, pose.root_t, pose.joint_rotvec, pose.log_scale, pose.expression)  # [T, 308, 3]
     pos, rot = pose.joints()
-    kw = keypoints_world(pos, rot, pose.log_scale, pose.expression)  # [T, 308, 3]
     clean_px, in_front = project_rig(rig, kw)
     visible = visibility(rig, pos, rot, kw, pose.log_scale)
     sapiens, outlier = sapiens_detections(rng_sapiens, clean_px, visible, in_front, config.image_size,
@@ -208,8 +208,7 @@ def _write_recording(rdir: Path, config: SynthConfig, rig: Rig, pose, rng_sapien
         rdir / GROUND_TRUTH_FILE,
         compressed=False,
         deflate=("visibility", "sapiens_outlier"),  # masks: ~2 MB per 400 frames × 8 cameras, ~0.1 MB deflated
-        frame_index=frame_index,
-        keypoints_3d=kw,
+        frame_index=frame_index,  # keypoints_3d (kw) is not stored: load_ground_truth recomputes it
         root_R=pose.root_R,
         root_t=pose.root_t,
         joint_rotvec=pose.joint_rotvec,

@@ -20,6 +20,7 @@ import numpy as np
 from jaxtyping import Float, UInt8
 
 from mvbench.cohort import load_cohort
+from mvbench.synth.truth import load_ground_truth
 
 if TYPE_CHECKING:
     from mvbench.camera import Camera
@@ -142,8 +143,7 @@ def render_cohort_videos(cohort_path: str | Path, on_recording: Callable[[str], 
     cohort = load_cohort(cohort_path)
     n = 0
     for rec in cohort.recordings:
-        with np.load(rec.ground_truth_path) as gt:
-            kw = gt["keypoints_3d"]
+        kw = load_ground_truth(rec.ground_truth_path)["keypoints_3d"]
         rig = rec.session.rig()
         for cam in rig.cameras:
             frames = render_camera(cam, kw, tuple(cam.size))
