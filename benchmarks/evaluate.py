@@ -218,7 +218,7 @@ def io_timings(args) -> None:
     try:
         c = write_cohort(work / "c", SynthConfig(subjects=1, train_subjects=0, recordings_per_session=1,
                                                  frames=args.frames, cameras=1, keypoint_form="plain"))
-        src = c.recordings[0].keypoint_path("sapiens", "cam01")
+        src = c.recordings[0].keypoint_path(args.io_source, "cam01")
         kp = read_keypoints(src)
         frames = kp.frame_index[kp.frame_index % 10 == 0]
 
@@ -233,7 +233,8 @@ def io_timings(args) -> None:
         def today_read(p):  # the reader before this change: np.load of every member, all frames validated
             with np.load(p, allow_pickle=False) as z:
                 whole = KeypointSet(np.asarray(z["keypoints"], np.float32), z["frame_index"].astype(np.int64),
-                                    str(z["layout"]), bbox=np.asarray(z["bbox"], np.float32))
+                                    str(z["layout"]), bbox=np.asarray(z["bbox"], np.float32),
+                                    keypoints_3d=np.asarray(z["keypoints_3d"], np.float32) if "keypoints_3d" in z else None)
             validate(whole, p)
             return whole.select_frames(np.isin(whole.frame_index, frames))
 
@@ -248,9 +249,10 @@ def io_timings(args) -> None:
         writers = {"plain": lambda p: write_keypoints(p, kp, compressed=False),
                    "compressed": lambda p: write_keypoints(p, kp, compressed=True),
                    "packed": lambda p: write_keypoints(p, kp, packed=True)}
-        print(f"one sapiens file: {len(kp)} frames × {kp.keypoints.shape[1]} keypoints, {len(frames)} scored; "
+        print(f"one {args.io_source} file: {len(kp)} frames × {kp.keypoints.shape[1]} keypoints, {len(frames)} scored; "
               f"load {_load()}; best of {args.repeat}, the forms interleaved")
-        ref = kp.select_frames(np.isin(kp.frame_index, frames)).keypoints
+        ref_kp = kp.select_frames(np.isin(kp.frame_index, frames))
+        ref = ref_kp.keypoints
         ops = {}
         for label, form, read_all, read_some in rows:
             p = work / f"{form}.npz"
@@ -263,15 +265,19 @@ def io_timings(args) -> None:
                     t = time.perf_counter()
                     fn()
                     best_ms[label][i] = min(best_ms[label][i], 1e3 * (time.perf_counter() - t))
-        print("| form | MB | write ms | read all ms | read scored frames ms | max |Δxy| px |")
-        print("| --- | --- | --- | --- | --- | --- |")
+        print("| form | MB | write ms | read all ms | read scored frames ms | max |Δxy| px | max |Δconf| | max |Δ3D| mm |")
+        print("| --- | --- | --- | --- | --- | --- | --- | --- |")
         for label, form, _, read_some in rows:
             p = work / f"{form}.npz"
-            got = read_some(p)
-            got = got.keypoints if isinstance(got, KeypointSet) else got
+            got_kp = read_some(p)
+            got = got_kp.keypoints
             err = float(np.nanmax(np.abs(got[..., :2] - ref[..., :2])))
+            err_c = float(np.max(np.abs(got[..., 2].astype(np.float64) - ref[..., 2])))
+            err_3d = (float(np.nanmax(np.abs(got_kp.keypoints_3d - ref_kp.keypoints_3d)))
+                      if ref_kp.keypoints_3d is not None else float("nan"))
             w, r_all, r_some = best_ms[label]
-            print(f"| {label} | {p.stat().st_size / 1e6:.2f} | {w:.1f} | {r_all:.1f} | {r_some:.2f} | {err:.4f} |")
+            print(f"| {label} | {p.stat().st_size / 1e6:.2f} | {w:.1f} | {r_all:.1f} | {r_some:.2f} | {err:.4f} | "
+                  f"{err_c:.1e} | {err_3d:.4f} |")
         try:
             import zarr
         except ImportError:
@@ -311,6 +317,8 @@ def main(argv=None) -> None:
                     help="a checkout of other code (e.g. main), run interleaved; may be repeated")
     ap.add_argument("--keep", type=Path, default=None, help="write the cohort here and keep it (reused when present)")
     ap.add_argument("--io", action="store_true", help="only the file formats side by side")
+    ap.add_argument("--io-source", default="sapiens", choices=("sapiens", "sam3d-sim"),
+                    help="--io: which synthetic source's file (sam3d-sim carries 70 keypoints with 3D)")
     ap.add_argument("--repeat", type=int, default=15, help="--io: repetitions (best is reported)")
     ap.add_argument("--child", type=Path, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--out", type=Path, default=None, help=argparse.SUPPRESS)

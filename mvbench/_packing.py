@@ -49,11 +49,11 @@ def pack(keypoints: Float[np.ndarray, "frames joints 3"],
     k = np.ascontiguousarray(keypoints, dtype=np.float32)
     out = {PACKED_KEY: np.array(VERSION)}
     out.update(_quantise(k, 2, "xy"))
-    conf = k[..., 2]
-    if np.all((conf >= 0.0) & (conf <= 1.0)):  # False on NaN
-        out["confidence_q"] = np.rint(conf.astype(np.float64) * CONF_STEPS).astype(np.uint16)
-    else:
-        out["confidence"] = np.ascontiguousarray(conf)
+    conf_q = np.empty(k.shape[:2], np.uint16)
+    if _confidence_kernel()(k, conf_q):
+        out["confidence_q"] = conf_q
+    else:  # some confidence outside [0, 1] or NaN: stored as written
+        out["confidence"] = np.ascontiguousarray(k[..., 2])
     if keypoints_3d is not None:
         out.update(_quantise(np.ascontiguousarray(keypoints_3d, dtype=np.float32), 3, "xyz"))
     return out
@@ -106,6 +106,27 @@ def _quantise_kernel():
                         q[t, a, j] = nan_code
                         ok = False
             exact[t] = not ok
+
+    return kernel
+
+
+@functools.cache
+def _confidence_kernel():
+    """Confidences ``k[..., 2]`` → ``round(c · 65535)`` in one compiled pass; False (codes
+    unusable) as soon as one is outside [0, 1] or NaN."""
+    import numba
+
+    steps = CONF_STEPS
+
+    @numba.njit(cache=True, nogil=True)
+    def kernel(k, q):
+        for t in range(k.shape[0]):
+            for j in range(k.shape[1]):
+                c = np.float64(k[t, j, 2])
+                if not (c >= 0.0 and c <= 1.0):  # NaN fails both
+                    return False
+                q[t, j] = np.uint16(np.rint(c * steps))
+        return True
 
     return kernel
 
