@@ -6,16 +6,18 @@ detection's weight ``w`` (so the normal matrix carries ``w²``). The homogeneous
 smallest singular vector of those rows in world mm) depends on the world's parameterisation, the
 inhomogeneous one (least squares in ``X``) does not; both are solved in a frame centred on the
 cameras and scaled by their spread, the homogeneous one through the equivalent generalised
-eigenproblem (:func:`mvbench.triangulation._kernels._homogeneous`), so a per-point
+eigenproblem (:func:`mvbench.triangulation._kernels._solve.homogeneous`), so a per-point
 ``np.linalg.svd`` of the world-mm rows gives the same answer.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from jaxtyping import Float
 
 
-def scaled_frame(R: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+def scaled_frame(R: Float[np.ndarray, "cams 3 3"], t: Float[np.ndarray, "cams 3"],
+                 ) -> tuple[Float[np.ndarray, "3"], float, Float[np.ndarray, "cams 3"]]:
     """Centre/scale of a well-conditioned frame and each camera's ``[R | t']`` in it.
 
     World ``X = center + scale·X'``; the camera map becomes ``R X' + (R center + t)/scale`` up to the
