@@ -1,11 +1,31 @@
-"""Similarity (Umeyama) alignment and PA-MPJPE (DESIGN §6), batched over frames."""
+"""Similarity (Umeyama) alignment and PA-MPJPE (DESIGN §6), batched over frames.
+
+The fit is Horn's closed form (1987): the rotation is the unit quaternion of the largest
+eigenvalue of a 4 × 4 symmetric matrix built from the cross-covariance, found by cyclic Jacobi
+rotations in one compiled pass per batch — a proper rotation by construction (the reflection case
+of an SVD-based Umeyama fit needs no special step), with the scale ``λ_max / var_src`` and the
+translation of Umeyama (1991). It agrees with the SVD form (:func:`umeyama_svd`, kept as the
+reference) to rounding: aligned points within ~1e-9 mm on body-sized inputs.
+"""
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
+from jaxtyping import Bool, Float
 
 
-def umeyama(src, dst, valid=None):
+def _valid_pairs(src: np.ndarray, dst: np.ndarray, valid) -> np.ndarray:
+    ok = np.isfinite(src).all(-1) & np.isfinite(dst).all(-1)
+    if valid is not None:
+        ok &= np.asarray(valid, dtype=bool)
+    return ok
+
+
+def umeyama(src: Float[np.ndarray, "*batch n 3"], dst: Float[np.ndarray, "*batch n 3"],
+            valid: Bool[np.ndarray, "*batch n"] | None = None
+            ) -> tuple[Float[np.ndarray, "*batch"], Float[np.ndarray, "*batch 3 3"], Float[np.ndarray, "*batch 3"]]:
     """Least-squares similarity ``dst ≈ s·R·src + t`` (Umeyama 1991), batched.
 
     Args:
@@ -15,15 +35,33 @@ def umeyama(src, dst, valid=None):
             non-finite entries are ignored.
 
     Returns:
-        ``(scale [...], R [..., 3, 3], t [..., 3])`` with ``det R = +1`` (reflection-corrected) and
-        ``t = μ_dst − s·R·μ_src``. Batches with fewer than 3 valid points or a degenerate source get
-        NaN.
+        ``(scale [...], R [..., 3, 3], t [..., 3])`` with ``det R = +1`` (the best proper rotation)
+        and ``t = μ_dst − s·R·μ_src``. Batches with fewer than 3 valid points or a degenerate
+        source get NaN.
     """
     src = np.asarray(src, dtype=np.float64)
     dst = np.asarray(dst, dtype=np.float64)
-    ok = np.isfinite(src).all(-1) & np.isfinite(dst).all(-1)
-    if valid is not None:
-        ok &= np.asarray(valid, dtype=bool)
+    ok = _valid_pairs(src, dst, valid)
+    batch, n = ok.shape[:-1], ok.shape[-1]
+    B = int(np.prod(batch))
+    s = np.empty(B)
+    R = np.empty((B, 3, 3))
+    t = np.empty((B, 3))
+    err = np.empty(B)
+    if B:
+        _kernels()(np.ascontiguousarray(src.reshape(B, n, 3)), np.ascontiguousarray(dst.reshape(B, n, 3)),
+                   np.ascontiguousarray(ok.reshape(B, n)), s, R, t, err)
+    return s.reshape(batch), R.reshape(batch + (3, 3)), t.reshape(batch + (3,))
+
+
+def umeyama_svd(src: Float[np.ndarray, "*batch n 3"], dst: Float[np.ndarray, "*batch n 3"],
+                valid: Bool[np.ndarray, "*batch n"] | None = None
+                ) -> tuple[Float[np.ndarray, "*batch"], Float[np.ndarray, "*batch 3 3"], Float[np.ndarray, "*batch 3"]]:
+    """The same fit by numpy's batched 3 × 3 SVD with Umeyama's reflection correction (the
+    implementation before the closed form; the reference its tests compare against)."""
+    src = np.asarray(src, dtype=np.float64)
+    dst = np.asarray(dst, dtype=np.float64)
+    ok = _valid_pairs(src, dst, valid)
     m = ok[..., None].astype(np.float64)
     n = m.sum(axis=-2)  # [..., 1]
     s0, d0 = np.where(ok[..., None], src, 0.0), np.where(ok[..., None], dst, 0.0)
@@ -51,7 +89,144 @@ def umeyama(src, dst, valid=None):
     return scale, R, t
 
 
-def pa_mpjpe(pred, ref, min_joints: int = 4) -> tuple[np.ndarray, int]:
+@functools.cache
+def _kernels():
+    """The fit (and the mean aligned error) of every batch in one compiled pass; compiled on first
+    use, cached on disk."""
+    import numba
+
+    @numba.njit(cache=True, nogil=True)
+    def top_eigenvector(A, q):
+        """Largest eigenvalue of the symmetric 4 × 4 ``A`` (destroyed) and its unit vector in
+        ``q``, by cyclic Jacobi rotations."""
+        V = np.eye(4)
+        norm = 0.0
+        for i in range(4):
+            for j in range(4):
+                norm += A[i, j] * A[i, j]
+        for _sweep in range(60):
+            off = 0.0
+            for i in range(3):
+                for j in range(i + 1, 4):
+                    off += A[i, j] * A[i, j]
+            if off <= 1e-34 * norm:
+                break
+            for p in range(3):
+                for r in range(p + 1, 4):
+                    apr = A[p, r]
+                    if apr == 0.0:
+                        continue
+                    theta = (A[r, r] - A[p, p]) / (2.0 * apr)
+                    if abs(theta) > 1e150:
+                        tn = 0.5 / theta
+                    else:
+                        tn = (1.0 if theta >= 0 else -1.0) / (abs(theta) + np.sqrt(theta * theta + 1.0))
+                    c = 1.0 / np.sqrt(tn * tn + 1.0)
+                    s = tn * c
+                    for k in range(4):
+                        akp, akr = A[k, p], A[k, r]
+                        A[k, p] = c * akp - s * akr
+                        A[k, r] = s * akp + c * akr
+                    for k in range(4):
+                        apk, ark = A[p, k], A[r, k]
+                        A[p, k] = c * apk - s * ark
+                        A[r, k] = s * apk + c * ark
+                    for k in range(4):
+                        vkp, vkr = V[k, p], V[k, r]
+                        V[k, p] = c * vkp - s * vkr
+                        V[k, r] = s * vkp + c * vkr
+        best = 0
+        for k in range(1, 4):
+            if A[k, k] > A[best, best]:
+                best = k
+        nq = 0.0
+        for k in range(4):
+            nq += V[k, best] * V[k, best]
+        nq = np.sqrt(nq)
+        for k in range(4):
+            q[k] = V[k, best] / nq
+        return A[best, best]
+
+    @numba.njit(cache=True, nogil=True)
+    def fit(src, dst, ok, scale, R, t, err):
+        B, N = ok.shape
+        M = np.empty((3, 3))
+        A = np.empty((4, 4))
+        q = np.empty(4)
+        ms = np.empty(3)
+        md = np.empty(3)
+        for b in range(B):
+            n = 0
+            ms[:] = 0.0
+            md[:] = 0.0
+            for i in range(N):
+                if ok[b, i]:
+                    n += 1
+                    for a in range(3):
+                        ms[a] += src[b, i, a]
+                        md[a] += dst[b, i, a]
+            var = 0.0
+            M[:] = 0.0
+            if n > 0:
+                for a in range(3):
+                    ms[a] /= n
+                    md[a] /= n
+                for i in range(N):
+                    if ok[b, i]:
+                        for a in range(3):
+                            xa = src[b, i, a] - ms[a]
+                            var += xa * xa
+                            for c in range(3):
+                                M[a, c] += xa * (dst[b, i, c] - md[c])  # Σ src_a · dst_c
+                var /= n
+                for a in range(3):
+                    for c in range(3):
+                        M[a, c] /= n
+            finite = True
+            for a in range(3):
+                for c in range(3):
+                    finite &= np.isfinite(M[a, c])
+            if n < 3 or not var > 0.0 or not finite:
+                scale[b] = np.nan
+                R[b] = np.nan
+                t[b] = np.nan
+                err[b] = np.nan
+                continue
+            sxx, sxy, sxz = M[0, 0], M[0, 1], M[0, 2]
+            syx, syy, syz = M[1, 0], M[1, 1], M[1, 2]
+            szx, szy, szz = M[2, 0], M[2, 1], M[2, 2]
+            A[0, 0], A[1, 1], A[2, 2], A[3, 3] = sxx + syy + szz, sxx - syy - szz, -sxx + syy - szz, -sxx - syy + szz
+            A[0, 1] = A[1, 0] = syz - szy
+            A[0, 2] = A[2, 0] = szx - sxz
+            A[0, 3] = A[3, 0] = sxy - syx
+            A[1, 2] = A[2, 1] = sxy + syx
+            A[1, 3] = A[3, 1] = szx + sxz
+            A[2, 3] = A[3, 2] = syz + szy
+            lam = top_eigenvector(A, q)
+            w, x, y, z = q[0], q[1], q[2], q[3]
+            Rb = R[b]
+            Rb[0, 0], Rb[0, 1], Rb[0, 2] = w * w + x * x - y * y - z * z, 2 * (x * y - w * z), 2 * (x * z + w * y)
+            Rb[1, 0], Rb[1, 1], Rb[1, 2] = 2 * (x * y + w * z), w * w - x * x + y * y - z * z, 2 * (y * z - w * x)
+            Rb[2, 0], Rb[2, 1], Rb[2, 2] = 2 * (x * z - w * y), 2 * (y * z + w * x), w * w - x * x - y * y + z * z
+            sc = lam / var
+            scale[b] = sc
+            for a in range(3):
+                t[b, a] = md[a] - sc * (Rb[a, 0] * ms[0] + Rb[a, 1] * ms[1] + Rb[a, 2] * ms[2])
+            total = 0.0
+            for i in range(N):
+                if ok[b, i]:
+                    d2 = 0.0
+                    for a in range(3):
+                        v = sc * (Rb[a, 0] * src[b, i, 0] + Rb[a, 1] * src[b, i, 1] + Rb[a, 2] * src[b, i, 2]) + t[b, a]
+                        d2 += (v - dst[b, i, a]) ** 2
+                    total += np.sqrt(d2)
+            err[b] = total / n
+
+    return fit
+
+
+def pa_mpjpe(pred: Float[np.ndarray, "frames joints 3"], ref: Float[np.ndarray, "frames joints 3"],
+             min_joints: int = 4) -> tuple[Float[np.ndarray, " frames"], int]:
     """Procrustes-aligned mean per-joint position error, per frame.
 
     Per frame, ``pred`` is aligned onto ``ref`` by :func:`umeyama` (with scale) over the joints
@@ -70,12 +245,11 @@ def pa_mpjpe(pred, ref, min_joints: int = 4) -> tuple[np.ndarray, int]:
     ref = np.asarray(ref, dtype=np.float64)
     if pred.shape != ref.shape or pred.ndim != 3 or pred.shape[-1] != 3:
         raise ValueError(f"pred {pred.shape} and ref {ref.shape} must both be [F, J, 3]")
-    ok = np.isfinite(pred).all(-1) & np.isfinite(ref).all(-1)
+    ok = _valid_pairs(pred, ref, None)
+    F = pred.shape[0]
+    s, R, t, err = np.empty(F), np.empty((F, 3, 3)), np.empty((F, 3)), np.empty(F)
+    if F:
+        _kernels()(np.ascontiguousarray(pred), np.ascontiguousarray(ref), ok, s, R, t, err)
     keep = ok.sum(-1) >= max(min_joints, 3)
-    s, R, t = umeyama(pred, ref, ok)
-    aligned = s[:, None, None] * np.einsum("fij,fnj->fni", R, pred) + t[:, None, :]
-    with np.errstate(invalid="ignore"):
-        d = np.where(ok, np.sqrt(np.sum((aligned - ref) ** 2, axis=-1)), 0.0)
-        err = d.sum(-1) / ok.sum(-1)
     err = np.where(keep & np.isfinite(err), err, np.nan)
     return err, int(np.sum(np.isnan(err)))
