@@ -214,10 +214,13 @@ def render_board_images(rig: Rig, board_spec, n_frames: int = 40, seed: int = 0,
 
 
 def render_board_videos(rig: Rig, board_spec, out_dir, n_frames: int = 120, seed: int = 0, noise_sigma: float = 2.0,
-                        blur: bool = True, fps: float = 30, **trajectory) -> dict[str, Path]:
+                        blur: bool = True, fps: float = 30, bitrate: int | None = None, gop: int | None = None,
+                        **trajectory) -> dict[str, Path]:
     """Render frame-synchronised board videos ``<out_dir>/<camera>.mp4`` (mp4v codec).
 
-    Same arguments as :func:`render_board_images`. Returns camera name → video path.
+    Same arguments as :func:`render_board_images`, plus the encoder's target ``bitrate`` (bit/s)
+    and ``gop`` (frames between key frames); ``None`` leaves OpenCV's defaults (~12 Mbit/s at
+    1920 × 1080, a key frame every 12). Returns camera name → video path.
     """
     from mvbench.io import atomic_path
 
@@ -231,7 +234,13 @@ def render_board_videos(rig: Rig, board_spec, out_dir, n_frames: int = 120, seed
     def job(ci, cam):
         with atomic_path(paths[cam.name]) as tmp:
             tmp_mp4 = tmp.with_suffix(".mp4")
-            writer = cv2.VideoWriter(str(tmp_mp4), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), cam.size, isColor=False)
+            params = [cv2.VIDEOWRITER_PROP_IS_COLOR, 0]
+            if bitrate is not None:
+                params += [cv2.VIDEOWRITER_PROP_BITRATE, int(bitrate)]
+            if gop is not None:
+                params += [cv2.VIDEOWRITER_PROP_GOP_SIZE, int(gop)]
+            writer = cv2.VideoWriter(str(tmp_mp4), cv2.CAP_FFMPEG, cv2.VideoWriter_fourcc(*"mp4v"), float(fps), cam.size,
+                                     params)
             if not writer.isOpened():
                 raise RuntimeError(f"cv2.VideoWriter could not open {tmp_mp4}")
             try:

@@ -84,22 +84,26 @@ def _quantise_kernel():
     @numba.njit(cache=True, nogil=True)
     def kernel(k, origin, q, exact):
         T, J, A = k.shape[0], k.shape[1], q.shape[1]
+        lo = np.empty(A)
         for t in range(T):
+            lo[:] = np.inf
+            for j in range(J):  # NaN compares False: ignored
+                for a in range(A):
+                    if k[t, j, a] < lo[a]:
+                        lo[a] = k[t, j, a]
             ok = True
             for a in range(A):
-                lo = np.inf
-                for j in range(J):  # NaN compares False: ignored
-                    if k[t, j, a] < lo:
-                        lo = k[t, j, a]
-                o = np.floor(lo) if np.isfinite(lo) else 0.0
+                o = np.floor(lo[a]) if np.isfinite(lo[a]) else 0.0
                 origin[t, a] = o
+                lo[a] = o
                 ok &= abs(o) < max_origin
-                for j in range(J):
+            for j in range(J):
+                for a in range(A):
                     v = k[t, j, a]
                     if np.isnan(v):
                         q[t, a, j] = nan_code
                         continue
-                    d = np.rint((np.float64(v) - o) * steps)  # exact in float64: the only error is the rounding
+                    d = np.rint((np.float64(v) - lo[a]) * steps)  # exact in float64: the only error is the rounding
                     if d >= 0.0 and d < nan_code:
                         q[t, a, j] = np.uint16(d)
                     else:  # ±inf or beyond the span: the frame is stored exactly
