@@ -84,6 +84,19 @@ def test_video_detection_parallel_equals_sequential(tmp_path):
     assert par.seen.sum() > 6
 
 
+def test_board_video_bitrate_and_key_frame_interval_reach_the_encoder(tmp_path):
+    rig = ring_rig(1, size=(640, 360), seed=0)
+    default = render_board_videos(rig, SPEC, tmp_path / "default", n_frames=12, seed=0)["cam01"]
+    low = render_board_videos(rig, SPEC, tmp_path / "low", n_frames=12, seed=0, bitrate=200_000, gop=12)["cam01"]
+    assert low.stat().st_size < 0.75 * default.stat().st_size
+    images = render_board_images(rig, SPEC, n_frames=12, seed=0)["cam01"]
+    for path, tol in ((default, 3.0), (low, 8.0)):  # mean |grey error| of the decoded frames
+        src = FrameSource(path)
+        assert src.n_frames == 12 and src.size == (640, 360)
+        got = dict(src.read([0, 11]))
+        assert all(np.mean(np.abs(got[f].astype(float) - images[f][0])) < tol for f in (0, 11))
+
+
 @pytest.fixture(scope="module")
 def videos(tmp_path_factory):
     out = tmp_path_factory.mktemp("calib_videos")
