@@ -96,63 +96,11 @@ def _kernels():
     import numba
 
     @numba.njit(cache=True, nogil=True)
-    def top_eigenvector(A, q):
-        """Largest eigenvalue of the symmetric 4 × 4 ``A`` (destroyed) and its unit vector in
-        ``q``, by cyclic Jacobi rotations."""
-        V = np.eye(4)
-        norm = 0.0
-        for i in range(4):
-            for j in range(4):
-                norm += A[i, j] * A[i, j]
-        for _sweep in range(60):
-            off = 0.0
-            for i in range(3):
-                for j in range(i + 1, 4):
-                    off += A[i, j] * A[i, j]
-            if off <= 1e-34 * norm:
-                break
-            for p in range(3):
-                for r in range(p + 1, 4):
-                    apr = A[p, r]
-                    if apr == 0.0:
-                        continue
-                    theta = (A[r, r] - A[p, p]) / (2.0 * apr)
-                    if abs(theta) > 1e150:
-                        tn = 0.5 / theta
-                    else:
-                        tn = (1.0 if theta >= 0 else -1.0) / (abs(theta) + np.sqrt(theta * theta + 1.0))
-                    c = 1.0 / np.sqrt(tn * tn + 1.0)
-                    s = tn * c
-                    for k in range(4):
-                        akp, akr = A[k, p], A[k, r]
-                        A[k, p] = c * akp - s * akr
-                        A[k, r] = s * akp + c * akr
-                    for k in range(4):
-                        apk, ark = A[p, k], A[r, k]
-                        A[p, k] = c * apk - s * ark
-                        A[r, k] = s * apk + c * ark
-                    for k in range(4):
-                        vkp, vkr = V[k, p], V[k, r]
-                        V[k, p] = c * vkp - s * vkr
-                        V[k, r] = s * vkp + c * vkr
-        best = 0
-        for k in range(1, 4):
-            if A[k, k] > A[best, best]:
-                best = k
-        nq = 0.0
-        for k in range(4):
-            nq += V[k, best] * V[k, best]
-        nq = np.sqrt(nq)
-        for k in range(4):
-            q[k] = V[k, best] / nq
-        return A[best, best]
-
-    @numba.njit(cache=True, nogil=True)
     def fit(src, dst, ok, scale, R, t, err):
         B, N = ok.shape
         M = np.empty((3, 3))
         A = np.empty((4, 4))
-        q = np.empty(4)
+        V = np.empty((4, 4))
         ms = np.empty(3)
         md = np.empty(3)
         for b in range(B):
@@ -202,8 +150,53 @@ def _kernels():
             A[1, 2] = A[2, 1] = sxy + syx
             A[1, 3] = A[3, 1] = szx + sxz
             A[2, 3] = A[3, 2] = syz + szy
-            lam = top_eigenvector(A, q)
-            w, x, y, z = q[0], q[1], q[2], q[3]
+            # the largest eigenvalue of the symmetric A and its unit vector q, by cyclic Jacobi
+            # rotations (inline: a kernel calling another compiled closure is not cached on disk)
+            V[:] = 0.0
+            for k in range(4):
+                V[k, k] = 1.0
+            norm = 0.0
+            for i in range(4):
+                for j in range(4):
+                    norm += A[i, j] * A[i, j]
+            for _sweep in range(60):
+                off = 0.0
+                for i in range(3):
+                    for j in range(i + 1, 4):
+                        off += A[i, j] * A[i, j]
+                if off <= 1e-34 * norm:
+                    break
+                for p in range(3):
+                    for r in range(p + 1, 4):
+                        apr = A[p, r]
+                        if apr == 0.0:
+                            continue
+                        theta = (A[r, r] - A[p, p]) / (2.0 * apr)
+                        if abs(theta) > 1e150:
+                            tn = 0.5 / theta
+                        else:
+                            tn = (1.0 if theta >= 0 else -1.0) / (abs(theta) + np.sqrt(theta * theta + 1.0))
+                        c = 1.0 / np.sqrt(tn * tn + 1.0)
+                        sn = tn * c
+                        for k in range(4):
+                            akp, akr = A[k, p], A[k, r]
+                            A[k, p] = c * akp - sn * akr
+                            A[k, r] = sn * akp + c * akr
+                        for k in range(4):
+                            apk, ark = A[p, k], A[r, k]
+                            A[p, k] = c * apk - sn * ark
+                            A[r, k] = sn * apk + c * ark
+                        for k in range(4):
+                            vkp, vkr = V[k, p], V[k, r]
+                            V[k, p] = c * vkp - sn * vkr
+                            V[k, r] = sn * vkp + c * vkr
+            best = 0
+            for k in range(1, 4):
+                if A[k, k] > A[best, best]:
+                    best = k
+            lam = A[best, best]
+            nq = np.sqrt(V[0, best] ** 2 + V[1, best] ** 2 + V[2, best] ** 2 + V[3, best] ** 2)
+            w, x, y, z = V[0, best] / nq, V[1, best] / nq, V[2, best] / nq, V[3, best] / nq
             Rb = R[b]
             Rb[0, 0], Rb[0, 1], Rb[0, 2] = w * w + x * x - y * y - z * z, 2 * (x * y - w * z), 2 * (x * z + w * y)
             Rb[1, 0], Rb[1, 1], Rb[1, 2] = 2 * (x * y + w * z), w * w - x * x + y * y - z * z, 2 * (y * z - w * x)
