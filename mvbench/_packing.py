@@ -1,4 +1,4 @@
-"""The packed keypoint form: the DESIGN §4 arrays in ~5 bytes per 2D keypoint instead of 12 and
+"""The packed keypoint form: the DESIGN §4 arrays in 6 bytes per 2D keypoint instead of 12 and
 6 bytes per 3D keypoint instead of 12.
 
 A packed file is still an ``.npz`` of uncompressed members (so its rows memory-map like a plain
