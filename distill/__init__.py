@@ -1,6 +1,6 @@
 """Render-in-the-loop distillation: differentiable body, renderer, losses, gating, pose head.
 
-Public surface of the core (see ``distill/API.md``); the trainer lives in its own modules.
+Public surface of the core (see ``docs/distill_api.md``); the trainer lives in its own modules.
 """
 
 from distill.body import BodyOutput as BodyOutput
@@ -10,9 +10,10 @@ from distill.body import load_rig as load_rig
 from distill.body import make_lod1_sized_rig as make_lod1_sized_rig
 from distill.body import make_rig as make_rig
 from distill.body import save_rig as save_rig
+from distill.config_sections import LossConfig as LossConfig
 from distill.crop import CropCamera as CropCamera
 from distill.crop import crop_intrinsics as crop_intrinsics
-from distill.crop import project_pinhole as project_pinhole
+from distill.crop import project_to_crop as project_to_crop
 from distill.gating import accept_detection as accept_detection
 from distill.gating import accept_teacher as accept_teacher
 from distill.gating import fraction_inside as fraction_inside
@@ -23,7 +24,6 @@ from distill.head import freeze_rows as freeze_rows
 from distill.head import masked_optimizer as masked_optimizer
 from distill.head import output_row_mask as output_row_mask
 from distill.head import trainable_mask as trainable_mask
-from distill.losses import LossConfig as LossConfig
 from distill.losses import TeacherLabels as TeacherLabels
 from distill.losses import compute_losses as compute_losses
 from distill.losses import depth_loss as depth_loss

@@ -12,11 +12,16 @@ import dataclasses
 import hashlib
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import typer
 
 from mvbench.cli import app
+
+if TYPE_CHECKING:
+    from rich.console import Console
 
 BOARD = "charuco:7x5:109:87.2:DICT_6X6_250"
 
@@ -51,7 +56,7 @@ def _key(*parts) -> str:
 class Steps:
     """Per-step cache keys and timings in ``OUT/steps.json`` (written atomically)."""
 
-    def __init__(self, out: Path, console):
+    def __init__(self, out: Path, console: Console) -> None:
         self.path = out / "steps.json"
         self.console = console
         self.done = json.loads(self.path.read_text()) if self.path.exists() else {}
@@ -59,7 +64,7 @@ class Steps:
     def fresh(self, name: str, key: str) -> bool:
         return self.done.get(name, {}).get("key") == key
 
-    def run(self, number: int, title: str, name: str, key: str, fn):
+    def run(self, number: int, title: str, name: str, key: str, fn: Callable[[], Any]) -> Any:
         from mvbench import _atomic
 
         if self.fresh(name, key):
@@ -98,13 +103,13 @@ def _synth(plan: DemoPlan, cohort: Path, console) -> dict:
 
 
 def _calibrate(cohort: Path, console) -> dict:
-    import numpy as np
     from rich.progress import Progress
 
     from calib import calibrate
     from calib.compare import compare_rigs
     from mvbench.camera import Rig
     from mvbench.cohort import load_cohort
+    from mvbench.evaluate.accuracy import worst_camera, worst_of
 
     sessions = [s for s in load_cohort(cohort).sessions if s.role == "heldout"]
     rows = []
@@ -116,12 +121,9 @@ def _calibrate(cohort: Path, console) -> dict:
             truth = Rig.load(s.path / "calibration_true.toml")
             err = compare_rigs(rig, truth)
             rig.save(s.calibration_path)
-            rows.append(dict(session=f"{s.subject}/{s.name}", rms_px=float(rig.metadata["error"]),
-                             focal_pct=100 * float(np.max(err["focal_rel"])),
-                             rotation_deg=float(np.max(err["rotation_deg"])),
-                             centre_mm=float(np.max(err["centre_mm"]))))
+            rows.append(dict(session=f"{s.subject}/{s.name}", **worst_camera(err, rig.metadata["error"])))
             progress.advance(task)
-    worst = {k: max(r[k] for r in rows) for k in ("rms_px", "focal_pct", "rotation_deg", "centre_mm")}
+    worst = worst_of(rows, ("rms_px", "focal_pct", "rotation_deg", "centre_mm"))
     console.print(f"   {len(rows)} sessions; worst camera: RMS {worst['rms_px']:.2f} px, focal {worst['focal_pct']:.3f} %, "
                   f"rotation {worst['rotation_deg']:.3f}°, centre {worst['centre_mm']:.2f} mm (vs the true rig)")
     return {"sessions": rows, "worst": worst}
@@ -129,12 +131,12 @@ def _calibrate(cohort: Path, console) -> dict:
 
 def _reference(cohort: Path, cache: Path, console) -> dict:
     """Triangulate the `sapiens` reference with the calibrated rigs (into evaluate's cache) and
-    score it against the ground truth, after aligning the calibrated world onto the true one."""
+    score it against the ground truth (:func:`mvbench.evaluate.accuracy.reference_errors_mm`)."""
     import numpy as np
 
-    from mvbench.metrics import umeyama
     from mvbench.camera import Rig
     from mvbench.cohort import load_cohort
+    from mvbench.evaluate.accuracy import error_summary_mm, reference_errors_mm
     from mvbench.evaluate.reference import ReferenceParams, load_or_build_reference
     from mvbench.layouts import joint_set
     from mvbench.synth import load_ground_truth
@@ -143,26 +145,21 @@ def _reference(cohort: Path, cache: Path, console) -> dict:
     errs = []
     for s in (s for s in load_cohort(cohort).sessions if s.role == "heldout"):
         rig, truth = s.rig(), Rig.load(s.path / "calibration_true.toml").subset(s.cameras)
-        sc, R, t = umeyama(np.stack([c.center for c in rig]), np.stack([c.center for c in truth]))
+        centres, true_centres = np.stack([c.center for c in rig]), np.stack([c.center for c in truth])
         for rec in s.recordings:
             ref = load_or_build_reference(rec, rig, ReferenceParams(), cache)
             gt = load_ground_truth(rec.ground_truth_path)
-            fi, kp = gt["frame_index"], gt["keypoints_3d"]
-            pos = np.clip(np.searchsorted(fi, ref.frame_index), 0, len(fi) - 1)
-            hit = fi[pos] == ref.frame_index  # reference frames that have a ground truth
-            est = sc * ref.points[hit][:, core13] @ R.T + t
-            errs.append(np.linalg.norm(est - kp[pos[hit]][:, core13], axis=-1).ravel())
-    e = np.concatenate(errs)
-    e = e[np.isfinite(e)]
-    out = {"median_mm": float(np.median(e)), "mean_mm": float(np.mean(e)), "p95_mm": float(np.percentile(e, 95)),
-           "method": ReferenceParams().method}
+            errs.append(reference_errors_mm(ref.frame_index, ref.points, gt["frame_index"], gt["keypoints_3d"],
+                                            centres, true_centres, core13))
+    out = {**error_summary_mm(np.concatenate(errs)), "method": ReferenceParams().method}
     console.print(f"   reference vs ground truth (core13): median {out['median_mm']:.1f} mm, mean {out['mean_mm']:.1f} mm, "
                   f"95th percentile {out['p95_mm']:.1f} mm ({out['method']})")
     return out
 
 
 def _distill(plan: DemoPlan, cohort: Path, run_dir: Path, console) -> dict:
-    from distill.config import demo_config, dump_config
+    from distill.config import dump_config
+    from distill.demo import demo_config
     from distill.train import train
     from mvbench import _atomic
 
@@ -176,7 +173,8 @@ def _distill(plan: DemoPlan, cohort: Path, run_dir: Path, console) -> dict:
 
 def _distill_settings(plan: DemoPlan) -> str:
     """The demo's trainer config as text, without the cohort path (part of the distil step's key)."""
-    from distill.config import demo_config, dump_config
+    from distill.config import dump_config
+    from distill.demo import demo_config
 
     return dump_config(demo_config("", optim={"steps": plan.steps}, train={"seed": plan.seed}))
 
@@ -194,18 +192,10 @@ def _report(eval_dir: Path, run_dir: Path, out: Path, console) -> dict:
     import pandas as pd
 
     from reports import write_report
-    from reports.stats import comparison_table
+    from reports.stats import headline
 
     index = write_report([eval_dir], "base", out, train_log=run_dir / "log.csv")
-    df = pd.read_csv(eval_dir / "per_infant.csv")
-    comp = comparison_table(df, "base")
-    head = {}
-    for metric in ("pck10_body", "pa_mpjpe_core11_mm"):
-        piv = df[df.metric == metric].groupby("model")["value"].median()
-        row = comp[(comp.model == "distilled") & (comp.metric == metric)]
-        head[metric] = {"base": float(piv.get("base", float("nan"))),
-                        "distilled": float(piv.get("distilled", float("nan"))),
-                        "p": float(row["p_value"].iloc[0]) if len(row) else float("nan")}
+    head = headline(pd.read_csv(eval_dir / "per_infant.csv"), "base", "distilled", ["pck10_body", "pa_mpjpe_core11_mm"])
     return {"index": str(index), "headline": head}
 
 

@@ -8,11 +8,19 @@ settings is not replaced without ``--force``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 
 from mvbench.cli import app
+
+if TYPE_CHECKING:
+    import numpy as np
+    from jaxtyping import Float, Int
+
+    from mvbench.keypoints import KeypointSet
 
 
 def _resolve(path: Path):
@@ -35,7 +43,8 @@ def _resolve(path: Path):
     raise InputError(path, "neither a session (no session.toml) nor a recording inside one")
 
 
-def stack_cameras(kpsets: dict, path_of) -> tuple:
+def stack_cameras(kpsets: dict[str, KeypointSet], path_of: Callable[[str], Path],
+                  ) -> tuple[Float[np.ndarray, "cams frames joints 3"], Int[np.ndarray, " frames"], str]:
     """Align per-camera keypoint sets by ``frame_index`` into ``[C, T, J, 3]``.
 
     Frames missing in a camera are NaN there. Returns ``(keypoints, frame_index, layout)``.
@@ -63,15 +72,15 @@ def stack_cameras(kpsets: dict, path_of) -> tuple:
 def _format_diagnostics(diag) -> list[str]:
     """The printed per-camera table."""
     lines = ["  camera        used  gated  mean px  median px  bias x  bias y  loo bias  mean w  down-w  σ_px"]
-    for (name, n_det, n_gated, n_used, mean, med, bx, by, _mb, loo, _rest, mw, down, sig) in diag.rows():
+    for (name, _n_det, n_gated, n_used, mean, med, bx, by, _mb, loo, _rest, mw, down, sig) in diag.rows():
         lines.append(f"  {name:<12} {n_used:>5} {n_gated:>6} {mean:>8.2f} {med:>10.2f} {bx:>7.2f} {by:>7.2f} "
                      f"{loo:>9.2f} {mw:>7.2f} {down:>7.1%} {sig:>5.1f}")
     return lines
 
 
 def _diagnostics_csv(diag) -> str:
-    import io
     import csv
+    import io
 
     buf = io.StringIO()
     wr = csv.writer(buf, lineterminator="\n")

@@ -21,18 +21,22 @@ import json
 import os
 import shutil
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
 
 from mvbench import _atomic
 from mvbench.evaluate.score import LOWER_IS_BETTER, METRICS, MULTIVIEW_METRICS
+from mvbench.metrics.summary import summarize
 
-NIQR = 0.7413
+if TYPE_CHECKING:
+    from mvbench.evaluate.harness import Evaluation
+
 PROBLEM_COLUMNS = ["model", "subject", "session", "recording", "camera", "problem"]
 
 
-def per_recording_sums(ev) -> pd.DataFrame:
+def per_recording_sums(ev: Evaluation) -> pd.DataFrame:
     """Long table with ``sum`` and ``n`` (and ``value = sum / n``, NaN when n = 0) per model,
     recording and metric."""
     rows = []
@@ -62,24 +66,16 @@ def per_infant(per_rec: pd.DataFrame, models: list[str]) -> pd.DataFrame:
     return g[["model", "subject", "metric", "value", "n"]]
 
 
-def summarise(values: np.ndarray) -> dict:
-    """Median, nIQR (0.7413 × IQR, numpy's linear percentiles), mean, sample std over the finite
-    values; NaN where there are too few."""
-    v = np.asarray(values, dtype=np.float64)
-    v = v[np.isfinite(v)]
-    if v.size == 0:
-        return dict(median=np.nan, niqr=np.nan, mean=np.nan, std=np.nan, n_infants=0)
-    q25, q75 = np.percentile(v, [25, 75])
-    return dict(median=float(np.median(v)), niqr=float(NIQR * (q75 - q25)), mean=float(v.mean()),
-                std=float(v.std(ddof=1)) if v.size > 1 else np.nan, n_infants=int(v.size))
-
-
 def summary_table(per_inf: pd.DataFrame, models: list[str]) -> pd.DataFrame:
+    """Median, nIQR, mean, sample std and count of finite per-infant values for every model and
+    metric (:func:`mvbench.metrics.summarize`; NaN and ``n_infants = 0`` where nothing was scored)."""
     rows = []
     for model in models:
         sub = per_inf[per_inf["model"] == model]
         for m in METRICS:
-            rows.append(dict(model=model, metric=m, **summarise(sub.loc[sub["metric"] == m, "value"].to_numpy())))
+            s = summarize(sub.loc[sub["metric"] == m, "value"].to_numpy())
+            rows.append(dict(model=model, metric=m, median=s.median, niqr=s.niqr, mean=s.mean, std=s.std,
+                             n_infants=s.n))
     return pd.DataFrame(rows, columns=["model", "metric", "median", "niqr", "mean", "std", "n_infants"])
 
 
@@ -115,7 +111,8 @@ def summary_markdown(summary: pd.DataFrame, models: list[str]) -> str:
             "other rows: median (nIQR) over infants.\n\n" + "\n".join(lines) + f"\n\nInfants scored: {foot}\n")
 
 
-def coverage_table(ev) -> pd.DataFrame:
+def coverage_table(ev: Evaluation) -> pd.DataFrame:
+    """Per model and recording: cameras and frames with output, failed triangulations, skipped PA frames."""
     cols = ["cameras", "cameras_with_output", "frames", "frames_with_reference", "tri_failed",
             "pa_skipped_core11", "pa_skipped_core13", "pa_skipped_mhr70"]
     rows = []
@@ -136,7 +133,7 @@ MANIFEST = "manifest.json"
 PER_CAMERA_COLUMNS = ["model", "subject", "session", "camera", "reproj_px", "gc5", "gc10", "n_gated", "n_reprojected"]
 
 
-def per_camera_table(ev) -> pd.DataFrame:
+def per_camera_table(ev: Evaluation) -> pd.DataFrame:
     """Reprojection error (mean over gated detections with a 3D point), GC_5, GC_10 (over gated
     detections) and the counts, per model × session × camera, pooled over the session's recordings."""
     rows = []
@@ -161,7 +158,7 @@ def per_camera_table(ev) -> pd.DataFrame:
     return g[PER_CAMERA_COLUMNS]
 
 
-def write_outputs(out_dir, ev) -> dict[str, pd.DataFrame]:
+def write_outputs(out_dir: str | Path, ev: Evaluation) -> dict[str, pd.DataFrame]:
     """Write every table to ``out_dir`` as one set; returns them by file stem.
 
     The set is first written in full into ``out_dir/.tables.partial/`` with ``manifest.json``
@@ -203,7 +200,7 @@ def write_outputs(out_dir, ev) -> dict[str, pd.DataFrame]:
     return tables
 
 
-def recover_outputs(out_dir) -> None:
+def recover_outputs(out_dir: str | Path) -> None:
     """Finish (if it was complete) or discard (if not) a table set left in ``out_dir`` by an
     interrupted :func:`write_outputs`."""
     stage = Path(out_dir) / STAGING
@@ -216,7 +213,7 @@ def recover_outputs(out_dir) -> None:
     shutil.rmtree(stage)
 
 
-def read_manifest(out_dir) -> dict | None:
+def read_manifest(out_dir: str | Path) -> dict | None:
     """``manifest.json`` of a results folder (``None`` for a folder written before manifests)."""
     path = Path(out_dir) / MANIFEST
     try:
