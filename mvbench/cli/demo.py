@@ -139,6 +139,7 @@ def _reference(cohort: Path, cache: Path, console) -> dict:
     from mvbench.evaluate.accuracy import error_summary_mm, reference_errors_mm
     from mvbench.evaluate.reference import ReferenceParams, load_or_build_reference
     from mvbench.layouts import joint_set
+    from mvbench.synth import load_ground_truth
 
     core13 = joint_set("core13", "goliath308")
     errs = []
@@ -147,9 +148,9 @@ def _reference(cohort: Path, cache: Path, console) -> dict:
         centres, true_centres = np.stack([c.center for c in rig]), np.stack([c.center for c in truth])
         for rec in s.recordings:
             ref = load_or_build_reference(rec, rig, ReferenceParams(), cache)
-            with np.load(rec.ground_truth_path) as gt:
-                errs.append(reference_errors_mm(ref.frame_index, ref.points, gt["frame_index"], gt["keypoints_3d"],
-                                                centres, true_centres, core13))
+            gt = load_ground_truth(rec.ground_truth_path)
+            errs.append(reference_errors_mm(ref.frame_index, ref.points, gt["frame_index"], gt["keypoints_3d"],
+                                            centres, true_centres, core13))
     out = {**error_summary_mm(np.concatenate(errs)), "method": ReferenceParams().method}
     console.print(f"   reference vs ground truth (core13): median {out['median_mm']:.1f} mm, mean {out['mean_mm']:.1f} mm, "
                   f"95th percentile {out['p95_mm']:.1f} mm ({out['method']})")
