@@ -91,129 +91,16 @@ def umeyama_svd(src: Float[np.ndarray, "*batch n 3"], dst: Float[np.ndarray, "*b
 
 @functools.cache
 def _kernels():
-    """The fit (and the mean aligned error) of every batch in one compiled pass; compiled on first
-    use, cached on disk."""
-    import numba
+    """The fit (and the mean aligned error) of every batch in one compiled pass
+    (:func:`mvbench.metrics._horn.fit`); compiled on first use, cached on disk."""
+    from pathlib import Path
 
-    @numba.njit(cache=True, nogil=True)
-    def fit(src, dst, ok, scale, R, t, err):
-        B, N = ok.shape
-        M = np.empty((3, 3))
-        A = np.empty((4, 4))
-        V = np.empty((4, 4))
-        ms = np.empty(3)
-        md = np.empty(3)
-        for b in range(B):
-            n = 0
-            ms[:] = 0.0
-            md[:] = 0.0
-            for i in range(N):
-                if ok[b, i]:
-                    n += 1
-                    for a in range(3):
-                        ms[a] += src[b, i, a]
-                        md[a] += dst[b, i, a]
-            var = 0.0
-            M[:] = 0.0
-            if n > 0:
-                for a in range(3):
-                    ms[a] /= n
-                    md[a] /= n
-                for i in range(N):
-                    if ok[b, i]:
-                        for a in range(3):
-                            xa = src[b, i, a] - ms[a]
-                            var += xa * xa
-                            for c in range(3):
-                                M[a, c] += xa * (dst[b, i, c] - md[c])  # Σ src_a · dst_c
-                var /= n
-                for a in range(3):
-                    for c in range(3):
-                        M[a, c] /= n
-            finite = True
-            for a in range(3):
-                for c in range(3):
-                    finite &= np.isfinite(M[a, c])
-            if n < 3 or not var > 0.0 or not finite:
-                scale[b] = np.nan
-                R[b] = np.nan
-                t[b] = np.nan
-                err[b] = np.nan
-                continue
-            sxx, sxy, sxz = M[0, 0], M[0, 1], M[0, 2]
-            syx, syy, syz = M[1, 0], M[1, 1], M[1, 2]
-            szx, szy, szz = M[2, 0], M[2, 1], M[2, 2]
-            A[0, 0], A[1, 1], A[2, 2], A[3, 3] = sxx + syy + szz, sxx - syy - szz, -sxx + syy - szz, -sxx - syy + szz
-            A[0, 1] = A[1, 0] = syz - szy
-            A[0, 2] = A[2, 0] = szx - sxz
-            A[0, 3] = A[3, 0] = sxy - syx
-            A[1, 2] = A[2, 1] = sxy + syx
-            A[1, 3] = A[3, 1] = szx + sxz
-            A[2, 3] = A[3, 2] = syz + szy
-            # the largest eigenvalue of the symmetric A and its unit vector q, by cyclic Jacobi
-            # rotations (inline: a kernel calling another compiled closure is not cached on disk)
-            V[:] = 0.0
-            for k in range(4):
-                V[k, k] = 1.0
-            norm = 0.0
-            for i in range(4):
-                for j in range(4):
-                    norm += A[i, j] * A[i, j]
-            for _sweep in range(60):
-                off = 0.0
-                for i in range(3):
-                    for j in range(i + 1, 4):
-                        off += A[i, j] * A[i, j]
-                if off <= 1e-34 * norm:
-                    break
-                for p in range(3):
-                    for r in range(p + 1, 4):
-                        apr = A[p, r]
-                        if apr == 0.0:
-                            continue
-                        theta = (A[r, r] - A[p, p]) / (2.0 * apr)
-                        if abs(theta) > 1e150:
-                            tn = 0.5 / theta
-                        else:
-                            tn = (1.0 if theta >= 0 else -1.0) / (abs(theta) + np.sqrt(theta * theta + 1.0))
-                        c = 1.0 / np.sqrt(tn * tn + 1.0)
-                        sn = tn * c
-                        for k in range(4):
-                            akp, akr = A[k, p], A[k, r]
-                            A[k, p] = c * akp - sn * akr
-                            A[k, r] = sn * akp + c * akr
-                        for k in range(4):
-                            apk, ark = A[p, k], A[r, k]
-                            A[p, k] = c * apk - sn * ark
-                            A[r, k] = sn * apk + c * ark
-                        for k in range(4):
-                            vkp, vkr = V[k, p], V[k, r]
-                            V[k, p] = c * vkp - sn * vkr
-                            V[k, r] = sn * vkp + c * vkr
-            best = 0
-            for k in range(1, 4):
-                if A[k, k] > A[best, best]:
-                    best = k
-            lam = A[best, best]
-            nq = np.sqrt(V[0, best] ** 2 + V[1, best] ** 2 + V[2, best] ** 2 + V[3, best] ** 2)
-            w, x, y, z = V[0, best] / nq, V[1, best] / nq, V[2, best] / nq, V[3, best] / nq
-            Rb = R[b]
-            Rb[0, 0], Rb[0, 1], Rb[0, 2] = w * w + x * x - y * y - z * z, 2 * (x * y - w * z), 2 * (x * z + w * y)
-            Rb[1, 0], Rb[1, 1], Rb[1, 2] = 2 * (x * y + w * z), w * w - x * x + y * y - z * z, 2 * (y * z - w * x)
-            Rb[2, 0], Rb[2, 1], Rb[2, 2] = 2 * (x * z - w * y), 2 * (y * z + w * x), w * w - x * x - y * y + z * z
-            sc = lam / var
-            scale[b] = sc
-            for a in range(3):
-                t[b, a] = md[a] - sc * (Rb[a, 0] * ms[0] + Rb[a, 1] * ms[1] + Rb[a, 2] * ms[2])
-            total = 0.0
-            for i in range(N):
-                if ok[b, i]:
-                    d2 = 0.0
-                    for a in range(3):
-                        v = sc * (Rb[a, 0] * src[b, i, 0] + Rb[a, 1] * src[b, i, 1] + Rb[a, 2] * src[b, i, 2]) + t[b, a]
-                        d2 += (v - dst[b, i, a]) ** 2
-                    total += np.sqrt(d2)
-            err[b] = total / n
+    from mvbench import _eig4
+    from mvbench.triangulation._numba_cache import refresh_if_sources_changed
+
+    here = Path(__file__).parent
+    refresh_if_sources_changed([here / "_horn.py", Path(_eig4.__file__)], here / "__pycache__" / "horn_sources.sha256")
+    from mvbench.metrics._horn import fit
 
     return fit
 

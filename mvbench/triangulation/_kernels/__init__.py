@@ -16,7 +16,7 @@ distances (float32, twice the SIMD width). ``fastmath=False`` and ``error_model=
 division, no Python exceptions) everywhere but the Weiszfeld sweep. The kernels are cached on disk
 (``cache=True``): only the first run on a machine pays the compile (~10–15 s). numba's cache only
 notices edits to the file that defines a cached function, so a digest of all these files and
-:mod:`mvbench.lens` is checked at import and every file is recompiled when any changed
+:mod:`mvbench.lens` and :mod:`mvbench._eig4` is checked at import and every file is recompiled when any changed
 (:mod:`mvbench.triangulation._numba_cache`).
 
 The DLT is the *homogeneous* one of the lab's code and aniposelib: the smallest eigenvector of the
@@ -44,11 +44,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from mvbench import lens
+from mvbench import _eig4, lens
 from mvbench.triangulation._numba_cache import refresh_if_sources_changed
 
 _HERE = Path(__file__).parent
-refresh_if_sources_changed([Path(lens.__file__), *sorted(_HERE.glob("*.py"))], _HERE / "__pycache__" / "sources.sha256")
+refresh_if_sources_changed([Path(lens.__file__), Path(_eig4.__file__), *sorted(_HERE.glob("*.py"))],
+                           _HERE / "__pycache__" / "sources.sha256")
 
 from mvbench.triangulation._kernels._common import (  # noqa: E402
     MODE_REFINE as MODE_REFINE,

@@ -3,57 +3,11 @@
 
 from __future__ import annotations
 
-import math
-
 import numba as nb
 import numpy as np
 
+from mvbench._eig4 import jacobi_min_eigvec4
 from mvbench.triangulation._kernels._common import OPT
-
-
-@nb.njit(**OPT)
-def jacobi_min_eigvec4(M, V):
-    """Cyclic Jacobi on the symmetric 4×4 ``M`` (destroyed): ``V`` gets the eigenvectors (columns);
-    returns the column of the smallest eigenvalue. Rotations until the off-diagonal mass is
-    < 1e-30 of the total (≤ 15 sweeps; a 4×4 takes ~5). No allocation, no LAPACK call: this is
-    the fallback of :func:`mvbench.triangulation._kernels._solve.homogeneous`, called for a few % of two-view systems."""
-    for a in range(4):
-        for b in range(4):
-            V[a, b] = 1.0 if a == b else 0.0
-    for _ in range(15):
-        off = 0.0
-        tot = 0.0
-        for a in range(4):
-            tot += M[a, a] * M[a, a]
-            for b in range(a + 1, 4):
-                off += M[a, b] * M[a, b]
-        if off <= 1e-30 * (tot + off):
-            break
-        for p in range(3):
-            for q in range(p + 1, 4):
-                apq = M[p, q]
-                if apq == 0.0:
-                    continue
-                theta = (M[q, q] - M[p, p]) / (2.0 * apq)
-                t = (1.0 if theta >= 0 else -1.0) / (abs(theta) + math.sqrt(theta * theta + 1.0))
-                c = 1.0 / math.sqrt(t * t + 1.0)
-                sn = t * c
-                for k in range(4):  # M ← Jᵀ M J
-                    mkp, mkq = M[k, p], M[k, q]
-                    M[k, p] = c * mkp - sn * mkq
-                    M[k, q] = sn * mkp + c * mkq
-                for k in range(4):
-                    mpk, mqk = M[p, k], M[q, k]
-                    M[p, k] = c * mpk - sn * mqk
-                    M[q, k] = sn * mpk + c * mqk
-                for k in range(4):
-                    vkp, vkq = V[k, p], V[k, q]
-                    V[k, p] = c * vkp - sn * vkq
-                    V[k, q] = sn * vkp + c * vkq
-    best = 0
-    for a in range(1, 4):
-        best = a if M[a, a] < M[best, best] else best
-    return best
 
 
 @nb.njit(**OPT)
