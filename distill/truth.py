@@ -26,15 +26,10 @@ TRUE_CALIBRATION = "calibration_true.toml"
 
 @functools.lru_cache(maxsize=32)
 def _load_gt(path: str) -> dict:
-    p = Path(path)
-    if not p.is_file():
-        raise InputError(p, "ground_truth.npz not found (synthetic teacher/features need a synthetic cohort)")
-    try:
-        with np.load(p, allow_pickle=False) as z:
-            return {k: np.asarray(z[k]) for k in ("frame_index", "root_R", "root_t", "joint_rotvec", "log_scale",
-                                                   "expression")}
-    except (OSError, ValueError, KeyError) as exc:
-        raise InputError(p, f"unreadable ground truth ({type(exc).__name__}: {exc})") from None
+    from mvbench.synth import load_ground_truth
+    from mvbench.synth.truth import POSE_KEYS
+
+    return load_ground_truth(path, keys=("frame_index", *POSE_KEYS))
 
 
 @functools.lru_cache(maxsize=32)

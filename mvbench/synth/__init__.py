@@ -24,4 +24,3 @@ from mvbench.synth.rig import look_at as look_at
 from mvbench.synth.rig import nominal_rig as nominal_rig
 from mvbench.synth.rig import single_camera_rig as single_camera_rig
 from mvbench.synth.truth import load_ground_truth as load_ground_truth
-from mvbench.synth.truth import world_keypoints as world_keypoints

@@ -31,7 +31,7 @@ from mvbench.camera import Rig
 from mvbench.cohort import GROUND_TRUTH_FILE, Cohort, load_cohort
 from mvbench.errors import InputError
 from mvbench.keypoints import KeypointSet, write_keypoints
-from mvbench.synth.truth import world_keypoints
+from mvbench.skeleton import keypoints_world
 from mvbench.synth.config import SynthConfig
 from mvbench.synth.detections import bbox_from_keypoints, project_rig, sapiens_detections, visibility
 from mvbench.synth.models import sample_model_error, simulate_monocular
@@ -189,8 +189,8 @@ def _write_recording(rdir: Path, config: SynthConfig, rig: Rig, pose, rng_sapien
     T = config.frames
     packed = config.keypoint_form == "packed"
     frame_index = np.arange(T, dtype=np.int64)
-    kw = world_keypoints(pose.root_R, pose.root_t, pose.joint_rotvec, pose.log_scale, pose.expression)  # [T, 308, 3]
     pos, rot = pose.joints()
+    kw = keypoints_world(pos, rot, pose.log_scale, pose.expression)  # [T, 308, 3]
     clean_px, in_front = project_rig(rig, kw)
     visible = visibility(rig, pos, rot, kw, pose.log_scale)
     sapiens, outlier = sapiens_detections(rng_sapiens, clean_px, visible, in_front, config.image_size,

@@ -20,35 +20,31 @@ from mvbench.errors import InputError
 POSE_KEYS = ("root_R", "root_t", "joint_rotvec", "log_scale", "expression")
 
 
-def world_keypoints(root_R: np.ndarray, root_t: np.ndarray, joint_rotvec: np.ndarray, log_scale: np.ndarray,
-                    expression: np.ndarray) -> np.ndarray:
-    """``[T, 308, 3]`` float64 goliath308 world keypoints (mm) of a body pose."""
-    from mvbench.skeleton import BodyPose, keypoints_world
-
-    pose = BodyPose(root_R=root_R, root_t=root_t, joint_rotvec=joint_rotvec, log_scale=log_scale,
-                    expression=expression)
-    pos, rot = pose.joints()
-    return keypoints_world(pos, rot, pose.log_scale, pose.expression)
-
-
-def load_ground_truth(path: str | Path) -> dict[str, np.ndarray]:
-    """All arrays of a ``ground_truth.npz``, with ``keypoints_3d`` ``[T, 308, 3]`` float64 world
-    keypoints (mm) recomputed from the pose parameters when the file does not hold them.
+def load_ground_truth(path: str | Path, keys: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
+    """The arrays of a ``ground_truth.npz`` (all, or only ``keys``), with ``keypoints_3d``
+    ``[T, 308, 3]`` float64 world keypoints (mm) recomputed from the pose parameters when the file
+    does not hold them (only when asked for: ``keys`` None or naming it).
 
     Raises:
-        InputError: the file is missing or unreadable, or lacks the pose parameters.
+        InputError: the file is missing or unreadable, or lacks the pose parameters or a key asked for.
     """
+    from mvbench.skeleton import BodyPose
+
     p = Path(path)
     if not p.is_file():
         raise InputError(p, "ground truth not found (only synthetic cohorts have one)")
     try:
         with np.load(p, allow_pickle=False) as z:
-            gt = {k: np.asarray(z[k]) for k in z.files}
+            stored = {k: np.asarray(z[k]) for k in z.files if keys is None or k in keys or k in POSE_KEYS}
     except (OSError, ValueError, zipfile.BadZipFile) as exc:
         raise InputError(p, f"unreadable ground truth ({type(exc).__name__}: {exc})") from None
-    if "keypoints_3d" not in gt:
-        missing = [k for k in POSE_KEYS if k not in gt]
+    want = list(keys) if keys is not None else [*stored, *(["keypoints_3d"] if "keypoints_3d" not in stored else [])]
+    if "keypoints_3d" in want and "keypoints_3d" not in stored:
+        missing = [k for k in POSE_KEYS if k not in stored]
         if missing:
             raise InputError(p, f"no keypoints_3d and no pose parameter(s) {', '.join(missing)} to compute them from")
-        gt["keypoints_3d"] = world_keypoints(*(gt[k] for k in POSE_KEYS))
-    return gt
+        stored["keypoints_3d"] = BodyPose(**{k: stored[k] for k in POSE_KEYS}).keypoints()
+    lacking = [k for k in want if k not in stored]
+    if lacking:
+        raise InputError(p, f"ground truth lacks {', '.join(lacking)}")
+    return {k: stored[k] for k in want}
