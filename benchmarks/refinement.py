@@ -20,7 +20,7 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 import numpy as np  # noqa: E402
 
 from mvbench import Rig  # noqa: E402
-from mvbench.camera import rodrigues_to_matrix  # noqa: E402
+from mvbench.rotations import rotvec_to_matrix  # noqa: E402
 from mvbench.triangulation import triangulate, triangulate_weighted  # noqa: E402
 from triangulation import make_data, make_rig  # noqa: E402  (benchmarks/triangulation.py)
 
@@ -40,7 +40,7 @@ def make_case(n_points: int, outliers: bool, biased: bool, seed: int = 1):
         for c, deg in zip(BIASED, ANGLES_DEG):
             axis = rng.normal(size=3)
             axis[2] = 0.0  # about an image axis: a shift, not a roll about the optical axis
-            dR = rodrigues_to_matrix(np.deg2rad(deg) * axis / np.linalg.norm(axis))
+            dR = rotvec_to_matrix(np.deg2rad(deg) * axis / np.linalg.norm(axis))
             cams[c] = cams[c].replace(R=dR @ cams[c].R, t=dR @ cams[c].t)
     return Rig(cams), X, kp, out
 

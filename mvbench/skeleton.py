@@ -21,6 +21,7 @@ import numpy as np
 from jaxtyping import Float, Int
 
 from mvbench.layouts import FACE_REGIONS, LAYOUTS
+from mvbench.rotations import rotvec_to_matrix
 
 # ---- kinematic tree ---------------------------------------------------------------------------
 # (name, parent, infant rest offset from parent (mm), dof, hinge axis, scale group)
@@ -211,13 +212,6 @@ def bone_offsets(log_scale: Float[np.ndarray, "*batch 11"] | None = None,
         return tpl.copy()
     s = np.exp(np.asarray(log_scale, dtype=np.float64))[..., JOINT_SCALE_GROUP]
     return tpl * s[..., None]
-
-
-def rotvec_to_matrix(rv: Float[np.ndarray, "*batch 3"]) -> Float[np.ndarray, "*batch 3 3"]:
-    """``[..., 3]`` axis-angle → ``[..., 3, 3]`` (Rodrigues)."""
-    from mvbench.camera import rodrigues_to_matrix
-
-    return rodrigues_to_matrix(rv)
 
 
 def forward_kinematics(local_R: Float[np.ndarray, "*batch joints 3 3"], root_R: Float[np.ndarray, "*batch 3 3"],

@@ -13,7 +13,7 @@ from distill import body, params as P
 from distill.crop import CropCamera
 from distill.rig_infant import adult_rig, infant_rig
 from mvbench import skeleton as sk
-from mvbench.camera import project_camera_frame
+from mvbench.lens import project_camera_frame
 from mvbench.rotations import rotvec_to_matrix
 
 

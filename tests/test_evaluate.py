@@ -16,7 +16,7 @@ import pandas as pd
 import pytest
 
 from mvbench import KeypointSet, read_keypoints, write_keypoints
-from mvbench.camera import rodrigues_to_matrix
+from mvbench.rotations import rotvec_to_matrix
 from mvbench.cohort import load_cohort
 from mvbench.errors import InputError
 from mvbench.evaluate import METRICS, run_evaluation
@@ -34,7 +34,7 @@ class TruthModel:
 
     def __init__(self, name, scale, rotvec, shift_mm, noise_mm, offset_px, seed):
         self.name, self.scale, self.noise_mm = name, float(scale), float(noise_mm)
-        self.R = rodrigues_to_matrix(np.asarray(rotvec, dtype=np.float64))
+        self.R = rotvec_to_matrix(np.asarray(rotvec, dtype=np.float64))
         self.shift = np.asarray(shift_mm, dtype=np.float64)
         self.offset = np.asarray(offset_px, dtype=np.float64)
         self.seed = seed

@@ -38,9 +38,9 @@ def _scale_t(doc, f):
 
 
 def _matrix_rotation(doc):
-    from mvbench.camera import rodrigues_to_matrix
+    from mvbench.rotations import rotvec_to_matrix
 
-    R = rodrigues_to_matrix(np.asarray(_cam(doc)["rotation"]))
+    R = rotvec_to_matrix(np.asarray(_cam(doc)["rotation"]))
     R[1] *= 2.0  # a scaled row: not orthonormal
     _cam(doc)["rotation"] = R.tolist()
 

@@ -160,7 +160,7 @@ def _true_body(spacing_mm: float):
 def _true_depth(cfg, rec, cam, frame, batch, i):
     """Camera-frame depth, mm, and mask of the true (infant) body rendered into sample ``i``'s crop."""
     from distill.truth import true_params
-    from mvbench.camera import pad_dist
+    from mvbench.lens import pad_dist
 
     rig, render = _true_body(float(cfg.data.mesh_spacing_mm))
     z, valid = true_params(rig, rec, cam, [frame])

@@ -7,7 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mvbench.camera import Rig, rodrigues_to_matrix
+from mvbench.camera import Rig
+from mvbench.rotations import rotvec_to_matrix
 from mvbench.cohort import load_cohort
 from test_triangulation import reference_published
 
@@ -25,7 +26,7 @@ def biased_cohort(tmp_path_factory):
     session = cohort.recordings[0].session
     rig = Rig.load(session.calibration_path)
     cams = list(rig.cameras)
-    dR = rodrigues_to_matrix(np.array([0.0, np.deg2rad(0.5), 0.0]))
+    dR = rotvec_to_matrix(np.array([0.0, np.deg2rad(0.5), 0.0]))
     cams[2] = cams[2].replace(R=dR @ cams[2].R, t=dR @ cams[2].t)  # turned about its own centre
     Rig(cams).save(session.calibration_path)
     return root

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from mvbench.camera import rodrigues_to_matrix
+from mvbench.rotations import rotvec_to_matrix
 from mvbench.layouts import LAYOUTS
 from mvbench.skeleton import (
     INFANT_OFFSETS,
@@ -31,7 +31,7 @@ def _cumulative_offsets():
 
 def _pose(rng, T=4, scale=None):
     rv = rng.normal(0, 0.4, (T, N_JOINTS, 3))
-    return BodyPose(root_R=rodrigues_to_matrix(rng.normal(0, 1, (T, 3))), root_t=rng.normal(0, 100, (T, 3)),
+    return BodyPose(root_R=rotvec_to_matrix(rng.normal(0, 1, (T, 3))), root_t=rng.normal(0, 100, (T, 3)),
                     joint_rotvec=rv, log_scale=np.zeros(len(SCALE_GROUPS)) if scale is None else scale,
                     expression=np.zeros((T, 6)))
 
@@ -46,7 +46,7 @@ def test_zero_pose_reproduces_cumulative_rest_offsets():
     np.testing.assert_allclose(pos, _cumulative_offsets(), atol=1e-12)
     np.testing.assert_allclose(rot, np.broadcast_to(np.eye(3), rot.shape), atol=1e-15)
     # a root transform moves the whole rest skeleton rigidly
-    R, t = rodrigues_to_matrix(np.array([0.3, -0.2, 1.0])), np.array([10.0, -20.0, 70.0])
+    R, t = rotvec_to_matrix(np.array([0.3, -0.2, 1.0])), np.array([10.0, -20.0, 70.0])
     pos2, _ = forward_kinematics(I, R, t, INFANT_OFFSETS)
     np.testing.assert_allclose(pos2, _cumulative_offsets() @ R.T + t, atol=1e-12)
 

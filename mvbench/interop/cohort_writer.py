@@ -89,6 +89,6 @@ def _same_camera(a, b) -> bool:
 
 
 def _pad(d):
-    from mvbench.camera import pad_dist
+    from mvbench.lens import pad_dist
 
     return pad_dist(d)

@@ -11,7 +11,8 @@ from __future__ import annotations
 import numpy as np
 from jaxtyping import Float
 
-from mvbench.camera import Camera, Rig, matrix_to_rodrigues, rodrigues_to_matrix
+from mvbench.camera import Camera, Rig
+from mvbench.rotations import matrix_to_rotvec, rotvec_to_matrix
 
 
 def look_at(center: Float[np.ndarray, " 3"], target: Float[np.ndarray, " 3"], roll: float = 0.0,
@@ -31,7 +32,7 @@ def look_at(center: Float[np.ndarray, " 3"], target: Float[np.ndarray, " 3"], ro
     y = np.cross(z, x)
     R = np.stack([x, y, z])  # rows: camera axes in world coordinates
     if roll:
-        R = rodrigues_to_matrix(np.array([0.0, 0.0, roll])) @ R
+        R = rotvec_to_matrix(np.array([0.0, 0.0, roll])) @ R
     return R, -R @ center
 
 
@@ -64,7 +65,7 @@ def camera_on_tripod(rng: np.random.Generator, name: str, azimuth: float,
     R, t = look_at(center, target, roll=rng.uniform(-0.05, 0.05))
     K, dist_coef = random_intrinsics(rng, image_size)
     # built from the Rodrigues vector, as a calibration file stores it, so files round-trip exactly
-    return Camera(name, tuple(image_size), K, dist_coef, matrix_to_rodrigues(R), t)
+    return Camera(name, tuple(image_size), K, dist_coef, matrix_to_rotvec(R), t)
 
 
 def camera_names(n: int) -> list[str]:
@@ -109,10 +110,10 @@ def jitter_rig(rig: Rig, rng: np.random.Generator, rot_deg: float = 0.5, trans_m
     moved by ≲ ``trans_mm`` and refocused by ≲ ``focal_rel`` (relative); distortion unchanged."""
     cams = []
     for cam in rig.cameras:
-        dR = rodrigues_to_matrix(rng.normal(0, np.deg2rad(rot_deg) / np.sqrt(3), size=3))
+        dR = rotvec_to_matrix(rng.normal(0, np.deg2rad(rot_deg) / np.sqrt(3), size=3))
         center = cam.center + rng.normal(0, trans_mm / np.sqrt(3), size=3)
-        rvec = matrix_to_rodrigues(dR @ cam.R)
-        R = rodrigues_to_matrix(rvec)
+        rvec = matrix_to_rotvec(dR @ cam.R)
+        R = rotvec_to_matrix(rvec)
         K = cam.K.copy()
         f = 1 + rng.uniform(-focal_rel, focal_rel)
         K[0, 0] *= f
