@@ -16,7 +16,7 @@ distill_app = typer.Typer(help="Render-in-the-loop distillation (train a pose he
 
 @distill_app.command("train")
 def train(
-    config: Path = typer.Argument(..., help="trainer config TOML (every weight and threshold; see distill/config.py)"),
+    config: Path = typer.Argument(..., help="trainer config TOML (every weight and threshold; sections and defaults in distill/config_sections.py)"),
     out: Optional[Path] = typer.Option(None, "--out", help="run directory (default: runs/<config name>)"),
     steps: Optional[int] = typer.Option(None, "--steps", min=1, help="total optimiser updates (overrides [optim] steps)"),
     resume: bool = typer.Option(False, "--resume", help="continue from the newest checkpoint in the run directory"),
