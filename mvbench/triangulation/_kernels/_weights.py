@@ -8,7 +8,7 @@ import math
 import numba as nb
 import numpy as np
 
-from mvbench.triangulation._kernels._common import OPT
+from mvbench.triangulation._kernels._common import INLINE, OPT
 
 EXP_MIN_ARG = -708.39  # below: exp < 2.2e-308 (subnormal) → 0
 
@@ -21,16 +21,76 @@ def _exp_nonpos(a, n):
         a[j] = 0.0 if x < EXP_MIN_ARG else math.exp(x)
 
 
+@nb.njit(**INLINE)
+def _ce(a, b):
+    """A compare-exchange of a sorting network: ``(min, max)``."""
+    return min(a, b), max(a, b)
+
+
+@nb.njit(**OPT)
+def _lower_four_of_seven(E, k, nb_, cnts, alo, ahi):
+    """The middle order statistics of rows ``k [7]`` of ``E`` (``cnts [B]`` float32 of them finite,
+    at the front after sorting) into ``alo, ahi`` (as in :func:`median_weights_block`), with the
+    7 values of a point in registers: Knuth's optimal 16-comparator network for 7 inputs (the
+    compiler drops the comparators that feed only the upper three outputs: with ≤ 7 values the
+    middle ones are among the lower four), vectorised over the points. A camera with fewer than 7
+    pairs (fewer than 8 cameras) has rows of +inf (``E``'s last row) in the spare slots, which
+    sort to the end as the invalid pairs do. Returns the number of points with an even count."""
+    k0, k1, k2, k3, k4, k5, k6 = k[0], k[1], k[2], k[3], k[4], k[5], k[6]
+    n_even = 0
+    for j in range(nb_):
+        v0, v1, v2, v3, v4, v5, v6 = E[k0, j], E[k1, j], E[k2, j], E[k3, j], E[k4, j], E[k5, j], E[k6, j]
+        v0, v6 = _ce(v0, v6)
+        v2, v3 = _ce(v2, v3)
+        v4, v5 = _ce(v4, v5)
+        v0, v2 = _ce(v0, v2)
+        v1, v4 = _ce(v1, v4)
+        v3, v6 = _ce(v3, v6)
+        v0, v1 = _ce(v0, v1)
+        v2, v5 = _ce(v2, v5)
+        v3, v4 = _ce(v3, v4)
+        v1, v2 = _ce(v1, v2)
+        v4, v6 = _ce(v4, v6)
+        v2, v3 = _ce(v2, v3)
+        v4, v5 = _ce(v4, v5)
+        v1, v2 = _ce(v1, v2)
+        v3, v4 = _ce(v3, v4)
+        cnt = cnts[j]  # 0 … 7: the lower middle is sorted[(cnt − 1) // 2], the upper sorted[cnt // 2]
+        lo = v0 if cnt < 3 else (v1 if cnt < 5 else (v2 if cnt < 7 else v3))
+        hi = v0 if cnt < 2 else (v1 if cnt < 4 else (v2 if cnt < 6 else v3))
+        alo[j] = -np.float64(lo) if cnt > 0 else 0.0
+        ahi[j] = -np.float64(hi) if cnt > 0 else 0.0
+        n_even += (cnt == 2) | (cnt == 4) | (cnt == 6) | (cnt == 0)
+    return n_even
+
+
+@nb.njit(**INLINE)
+def _middle_weights(alo, ahi, cnts, mc, n_even, nb_, wc):
+    """One camera's weights ``wc [B]`` from the negated middle squared distances ``alo, ahi`` and
+    the pair counts ``cnts``: ``exp`` of the middle one (odd count) or the mean of the two middle
+    ``exp``'s (even count: ``ahi`` is only exp'd when the block has one), 0 where no pair is valid
+    or the detection is unusable (``mc [B]``)."""
+    _exp_nonpos(alo, nb_)
+    if n_even > 0:  # an even count averages the two middle weights
+        _exp_nonpos(ahi, nb_)
+    for j in range(nb_):
+        cnt = cnts[j]
+        v = alo[j] if cnt % 2 == 1 else 0.5 * (alo[j] + ahi[j])
+        wc[j] = v if (cnt > 0) & (mc[j] > 0) else 0.0
+
+
 @nb.njit(**OPT)
 def median_weights_block(Q, qm, y, m, pidx, nb_, s, w, scratch):
     """Per-camera weights of the published method: the median over the camera's valid pairs of
     ``exp(−e²)``, ``e`` = pair point's distance from ``y`` × ``s`` (scale/σ); 0 where unusable or
     no pair is valid. ``exp`` is monotone, so the squared distances (float32, ``E [K, B]``, +inf
     for invalid pairs) are sorted (branch-free odd-even transposition network over
-    ``V [C−1, B]``) and only the middle one(s) exp'd in float64 (libm's ``exp``: a vectorised
-    polynomial measured only ~1 % faster overall, so there is none). ``scratch``:
-    ``(E, V, cnts, alo, ahi)`` with ``cnts [B]`` int64, ``alo, ahi [B]`` float64."""
-    E, V, cnts, alo, ahi = scratch
+    ``V [C−1, B]``; up to 8 cameras a network in registers instead, :func:`_lower_four_of_seven`)
+    and only the middle one(s) exp'd in float64 (libm's ``exp``: a vectorised polynomial measured
+    only ~1 % faster overall, so there is none). ``scratch``: ``(E, V, cnts, alo, ahi, cf, kr)``
+    with ``E [K + 1, B]`` float32, ``cnts [B]`` int64, ``alo, ahi [B]`` float64, ``cf [B]``
+    float32, ``kr [7]`` int64."""
+    E, V, cnts, alo, ahi, cf, kr = scratch
     K, C = qm.shape[0], m.shape[0]
     s2 = np.float32(s * s)
     inf = np.float32(np.inf)
@@ -41,6 +101,25 @@ def median_weights_block(Q, qm, y, m, pidx, nb_, s, w, scratch):
             d2 = Q[2, i, j] - np.float32(y[2, j])
             E[i, j] = (d0 * d0 + d1 * d1 + d2 * d2) * s2 if qm[i, j] > 0 else inf
     n = C - 1
+    if C <= 8:  # the 7-input network in registers (+inf rows in the spare slots)
+        for j in range(nb_):
+            E[K, j] = inf
+        for c in range(C):
+            r = 0
+            for j in range(nb_):
+                cf[j] = 0.0
+            for d in range(C):
+                if d != c:
+                    kk = pidx[c, d]
+                    kr[r] = kk
+                    for j in range(nb_):
+                        cf[j] += np.float32(1.0) if qm[kk, j] > 0 else np.float32(0.0)
+                    r += 1
+            for r in range(n, 7):
+                kr[r] = K
+            n_even = _lower_four_of_seven(E, kr, nb_, cf, alo, ahi)
+            _middle_weights(alo, ahi, cf, m[c], n_even, nb_, w[c])
+        return
     for c in range(C):
         r = 0
         for j in range(nb_):
@@ -69,10 +148,4 @@ def median_weights_block(Q, qm, y, m, pidx, nb_, s, w, scratch):
                 v = -np.float64(V[r, j])
                 alo[j] = v if r == (cnt - 1) // 2 else alo[j]
                 ahi[j] = v if r == cnt // 2 else ahi[j]
-        _exp_nonpos(alo, nb_)
-        if n_even > 0:  # an even count averages the two middle weights
-            _exp_nonpos(ahi, nb_)
-        for j in range(nb_):
-            cnt = cnts[j]
-            v = alo[j] if cnt % 2 == 1 else 0.5 * (alo[j] + ahi[j])
-            w[c, j] = v if (cnt > 0) & (m[c, j] > 0) else 0.0
+        _middle_weights(alo, ahi, cnts, m[c], n_even, nb_, w[c])
