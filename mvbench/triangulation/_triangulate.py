@@ -93,10 +93,29 @@ def _drop_behind_cameras(pts: np.ndarray, w: np.ndarray, conf3: np.ndarray, R: n
         conf3[behind] = np.nan
 
 
+def _prepare(rig, kp: np.ndarray):
+    """What every kernel call on ``kp [C, *S, 3]`` needs, computed once (the adaptive refinement's
+    two passes share it): ``(rig, kp [C, N, 3], S, R, t, KernelRig)`` with fisheye cameras
+    replaced by their pinhole views (:func:`_pinhole_view`)."""
+    from mvbench.triangulation._kernels import KernelRig
+    from mvbench.triangulation._linear import scaled_frame
+
+    rig, kp = _pinhole_view(rig, kp)
+    C, S = len(rig), kp.shape[1:-1]
+    kp = np.ascontiguousarray(kp.reshape(C, -1, 3))
+    R, t = rig.R.reshape(C, 3, 3), rig.t.reshape(C, 3)
+    center, scale, ts = scaled_frame(R, t)
+    K = rig.K.reshape(C, 3, 3)
+    intr = np.ascontiguousarray(np.stack([K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2], K[:, 0, 1]], -1))
+    krig = KernelRig(intr, np.ascontiguousarray(rig.dist.reshape(C, 8)), np.ascontiguousarray(R),
+                     np.ascontiguousarray(ts), np.ascontiguousarray(center, dtype=np.float64), float(scale))
+    return rig, kp, S, R, t, krig
+
+
 def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool, sigma_mm: float = 150.0,
          sigma_px=10.0, refine_iters: int = 0, solve: str = "homogeneous",
          X_init: np.ndarray | None = None, bias_px: np.ndarray | None = None, residuals: bool = False,
-         und: np.ndarray | None = None):
+         und: np.ndarray | None = None, res: np.ndarray | None = None, prep=None):
     """Run the compiled kernel on ``kp [C, *S, 3]`` and assemble the :class:`Triangulation`.
 
     A detection is usable where its coordinates and confidence (channel 2) are finite, the
@@ -107,27 +126,25 @@ def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool,
     (detection − projection) that the refinement's pixel errors are measured from (None: 0).
     ``residuals``: also return the signed residuals ``[2, C, N]`` float32 of the points (NaN where a
     detection is unusable) and the undistorted detections ``[2, C, N]``, as
-    ``(Triangulation, residuals, undistorted)``; ``und``: those undistorted detections, given back
-    to a refinement from ``X_init`` so it skips the gate and the undistortion.
+    ``(Triangulation, residuals, undistorted)``; ``und``, ``res``: those, given back to a
+    refinement from ``X_init`` (the points they belong to) so it skips the gate and the
+    undistortion and its first round's reprojection. ``prep``: :func:`_prepare` of ``(rig, kp)``
+    when the caller has it.
     """
     import numba
 
-    from mvbench.triangulation._kernels import (MODE_REFINE, MODE_ROBUST, MODE_WEIGHTED, KernelRig, Options, Outputs,
+    from mvbench.triangulation._kernels import (MODE_REFINE, MODE_ROBUST, MODE_WEIGHTED, Options, Outputs,
                                                 triangulate_points)
-    from mvbench.triangulation._linear import scaled_frame
 
-    rig, kp = _pinhole_view(rig, kp)
-    C, S = len(rig), kp.shape[1:-1]
-    kp = np.ascontiguousarray(kp.reshape(C, -1, 3))
-    N = kp.shape[1]
-    R, t = rig.R.reshape(C, 3, 3), rig.t.reshape(C, 3)
-    center, scale, ts = scaled_frame(R, t)
+    rig, kp, S, R, t, krig = _prepare(rig, kp) if prep is None else prep
+    C, N = kp.shape[0], kp.shape[1]
     # every element is written by the kernel (NaN / 0 where a point fails), so no fill here
     pts = np.empty((N, 3))
     w = np.empty((C, N))
     n_cam = np.empty(N, dtype=np.int64)
     conf3 = np.empty(N)
-    res = np.full((2, C, N if residuals else 0), np.nan, dtype=np.float32)
+    if res is None:  # written whole by the kernel where asked for
+        res = np.empty((2, C, N if residuals else 0), dtype=np.float32)
     if und is None:
         und = np.empty((2, C, N if residuals else 0))
     if N and C:
@@ -141,10 +158,6 @@ def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool,
         inv_sp2[:, 0] = 1.0 / np.broadcast_to(np.asarray(sigma_px, dtype=np.float64), (C,)) ** 2
         if bias_px is not None:
             inv_sp2[:, 1:] = bias_px
-        K = rig.K.reshape(C, 3, 3)
-        intr = np.ascontiguousarray(np.stack([K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2], K[:, 0, 1]], -1))
-        krig = KernelRig(intr, np.ascontiguousarray(rig.dist.reshape(C, 8)), np.ascontiguousarray(R),
-                         np.ascontiguousarray(ts), np.ascontiguousarray(center, dtype=np.float64), float(scale))
         opts = Options(float(gate), int(mode), float(sigma_mm), np.ascontiguousarray(inv_sp2), int(refine_iters),
                        solve == "homogeneous")
         # one parallel kernel at a time per process (numba's thread pool is shared); tasks are
@@ -218,29 +231,45 @@ def adaptive_sigma_px(rig: Rig, keypoints: Float[np.ndarray, "cams *batch 3"], p
     return _scale_from_residuals(r[..., 0], r[..., 1], k, floor_px)
 
 
-def _median(v: np.ndarray) -> float:
-    """``np.median`` of a 1-D float64 array without NaN (one ``np.partition`` at the upper middle;
-    the lower middle of an even count is the largest entry below it): ~6× faster than
-    ``np.median``, which partitions at both middles and checks for NaN."""
-    h = v.size // 2
+def _median(v: np.ndarray, n: int, f=float) -> float:
+    """``f`` of the median of the ``n`` non-NaN entries of the 1-D array ``v`` (NaN sort last in
+    ``np.partition``, so no gather), by one ``np.partition`` at the upper middle (the lower middle
+    of an even count is the largest entry below it): ~6× faster than ``np.median``, which
+    partitions at both middles and checks for NaN, and a two-index ``kth`` is ~8× slower than one.
+    ``f`` (monotone) is applied to the order statistics before an even count's mean."""
+    h = n // 2
     p = np.partition(v, h)
-    return float(p[h]) if v.size % 2 else 0.5 * (float(p[:h].max()) + float(p[h]))
+    return f(p[h]) if n % 2 else 0.5 * (f(p[:h].max()) + f(p[h]))
+
+
+def _sqrt(q) -> float:
+    return float(np.sqrt(q))
 
 
 def _scale_from_residuals(rx: np.ndarray, ry: np.ndarray, k: float, floor_px: float):
-    """:func:`adaptive_sigma_px` from signed residuals ``rx, ry [C, N]`` (NaN: not used)."""
+    """:func:`adaptive_sigma_px` from signed residuals ``rx, ry [C, N]`` (float32 or float64; NaN:
+    not used). The bias medians are taken in the residuals' own dtype (exact: the order
+    statistics are the same values), the distances in float64, and the median distance as the
+    square root of the median squared distance (``√`` is monotone: the same order statistics, so
+    the same value, one square root pass fewer)."""
     C = rx.shape[0]
     sig = np.full(C, float(floor_px))
     bias = np.zeros((C, 2))
     use = np.isfinite(rx) & np.isfinite(ry)
+    n_use = use.sum(axis=1)
+    if not use.all():  # one NaN pattern for both coordinates, and no ±inf
+        rx, ry = np.where(use, rx, np.nan).astype(rx.dtype, copy=False), np.where(use, ry, np.nan).astype(ry.dtype, copy=False)
     for c in range(C):  # C medians (the points are vectorised)
-        x, y = rx[c][use[c]].astype(np.float64), ry[c][use[c]].astype(np.float64)
-        if x.size:
-            bias[c] = _median(x), _median(y)
+        n = int(n_use[c])
+        if n:
+            bias[c] = _median(rx[c], n), _median(ry[c], n)
+            x, y = rx[c].astype(np.float64), ry[c].astype(np.float64)
             x -= bias[c, 0]
             y -= bias[c, 1]
-            e = np.sqrt(x * x + y * y)  # np.hypot is ~5× slower (libm), ≤ 1 ulp apart
-            sig[c] = max(float(floor_px), k * _median(e) / RAYLEIGH_MEDIAN)
+            x *= x
+            y *= y
+            x += y  # the squared distances, NaN where unused
+            sig[c] = max(float(floor_px), k * _median(x, n, _sqrt) / RAYLEIGH_MEDIAN)
     return sig, bias
 
 
@@ -313,10 +342,12 @@ def triangulate(
                    refine_iters=refine_iters, solve=solve)
         tri.sigma_px = np.full(len(rig), float(sigma_px))
         return tri
-    pub, res, und = _run(rig, kp, None, conf_gate, robust=True, sigma_mm=sigma_mm, solve=solve, residuals=True)
+    prep = _prepare(rig, kp)
+    pub, res, und = _run(rig, kp, None, conf_gate, robust=True, sigma_mm=sigma_mm, solve=solve, residuals=True,
+                         prep=prep)
     sig, bias = _scale_from_residuals(res[0], res[1], sigma_px_k, sigma_px_floor)
     tri = _run(rig, kp, pub.weights, conf_gate, robust=True, sigma_mm=sigma_mm, sigma_px=sig,
-               refine_iters=refine_iters, solve=solve, X_init=pub.points, bias_px=bias, und=und)
+               refine_iters=refine_iters, solve=solve, X_init=pub.points, bias_px=bias, und=und, res=res, prep=prep)
     tri.sigma_px = sig
     return tri
 

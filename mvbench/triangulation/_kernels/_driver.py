@@ -46,7 +46,8 @@ def triangulate_points(kp, wts, X_init, rig, opts, out):
             published method with ``refine_iters > 0``, ``MODE_REFINE`` refines ``X_init``).
         out: :class:`Outputs`: points NaN where fewer than 2 detections are usable or the system is
             singular; weights 0 where unusable or the point is NaN; confidence Σw²/Σw (NaN where the
-            point is NaN); residuals: signed, float32 (``[2, C, 0]``: not computed); undistorted:
+            point is NaN); residuals: signed, float32 (``[2, C, 0]``: not computed), written by
+            ``MODE_ROBUST`` and read by ``MODE_REFINE`` (its first round's errors); undistorted:
             the normalised detections (NaN where unusable), written by ``MODE_ROBUST`` and read by
             ``MODE_REFINE`` instead of gating and undistorting ``kp`` again (the adaptive
             refinement's second pass); ``[2, C, 0]``: neither.
@@ -98,7 +99,7 @@ def triangulate_points(kp, wts, X_init, rig, opts, out):
                         w[c, j] = wts[c, n0 + j] if m[c, j] > 0 else 0.0
                         w0[c, j] = w[c, j]  # the refined weights are these × the pixel weights
                 refine_block(G, m, pu, pv, rig, opts.inv_sp2, opts.refine_iters, nb_, X, w, w0, homog,
-                             refine_scratch)
+                             refine_scratch, res_out, n0)  # res_out: the first pass's residuals (read)
                 output_block(X, w, m, n0, nb_, rig, out, s4)
                 continue
             if robust and nK > 0:
@@ -121,7 +122,7 @@ def triangulate_points(kp, wts, X_init, rig, opts, out):
                     for j in range(nb_):
                         w0[c, j] = 1.0  # fixed σ_px: the pixel weights replace the published ones
                 refine_block(G, m, pu, pv, rig, opts.inv_sp2, opts.refine_iters, nb_, X, w, w0, homog,
-                             refine_scratch)
+                             refine_scratch, res_out[:, :, :0], n0)
             if res_out.shape[2] > 0:
-                residual_block(X, pu, pv, m, rig, n0, nb_, res_out)
+                residual_block(X, pu, pv, m, rig, n0, nb_, res_out, s4)
             output_block(X, w, m, n0, nb_, rig, out, s4)

@@ -41,8 +41,19 @@ def _reprojection_args(Xf, puf, pvf, R, t, intr, dist, isp, bu, bv, nb_, arg):
         arg[j] = -(du * du + dv * dv) * isp
 
 
+@nb.njit(**INLINE)
+def _stored_args(res0, c, n0, nb_, bu, bv, isp, arg):
+    """What :func:`_reprojection_args` gives, from the signed residuals ``res0 [2, C, N]``
+    (detection − projection, float32 of a float64 projection) the first pass stored for the
+    block's points ``n0 …`` (the adaptive refinement's first round starts from those points)."""
+    for j in range(nb_):
+        du = res0[0, c, n0 + j] - bu
+        dv = res0[1, c, n0 + j] - bv
+        arg[j] = -(du * du + dv * dv) * isp
+
+
 @nb.njit(**OPT)
-def refine_block(G, m, pu, pv, rig, inv_sp2, iters, nb_, X, w, w0, homog, scratch):
+def refine_block(G, m, pu, pv, rig, inv_sp2, iters, nb_, X, w, w0, homog, scratch, res0, n0):
     """Pixel-space refinement: ``iters`` rounds of re-weighting every usable detection by
     ``exp(−e_px²/σ_c²)`` of its reprojection error less the camera's bias (full distortion model;
     ``inv_sp2 [C, 3]`` = 1/σ_c², bias x, bias y px per camera), times the base weights ``w0 [C, B]``
@@ -53,7 +64,11 @@ def refine_block(G, m, pu, pv, rig, inv_sp2, iters, nb_, X, w, w0, homog, scratc
 
     The weights alone are computed in float32 (twice the SIMD width): the projection of the
     scaled-frame point and the residual are good to ~2e-4 px, which moves a weight by < 1e-4
-    relative at e = 10 px (libm's ``expf``: a vectorised polynomial measured no faster). ``scratch``:
+    relative at e = 10 px (libm's ``expf``: a vectorised polynomial measured no faster). Where
+    ``res0 [2, C, N]`` holds the residuals of the starting points ``X`` (the adaptive refinement's
+    first pass stored them; ``[2, C, 0]``: none), the first round takes them instead of projecting
+    ``X`` again (points ``n0 …`` of the batch; a point the first pass left NaN keeps its zero
+    base weights ``w0``, so it stays as it is). ``scratch``:
     ``(Y, wn, S, wmax, F, M4)`` with ``F [2C + 3 + C + C, B]`` float32 (pixels, point, arguments,
     weights)."""
     Y, wn, S, wmax, F, M4 = scratch
@@ -65,12 +80,18 @@ def refine_block(G, m, pu, pv, rig, inv_sp2, iters, nb_, X, w, w0, homog, scratc
         for j in range(nb_):
             puf[c, j] = np.float32(pu[c, j])
             pvf[c, j] = np.float32(pv[c, j])
-    for _ in range(iters):
-        for j in range(nb_):
-            Xf[0, j], Xf[1, j], Xf[2, j] = np.float32(X[0, j]), np.float32(X[1, j]), np.float32(X[2, j])
+    for it in range(iters):
+        stored = (it == 0) & (res0.shape[2] > 0)
+        if not stored:
+            for j in range(nb_):
+                Xf[0, j], Xf[1, j], Xf[2, j] = np.float32(X[0, j]), np.float32(X[1, j]), np.float32(X[2, j])
         for c in range(C):
-            _reprojection_args(Xf, puf[c], pvf[c], R[c], ts[c], intr[c], dist[c], np.float32(inv_sp2[c, 0]),
-                               np.float32(inv_sp2[c, 1]), np.float32(inv_sp2[c, 2]), nb_, arg[c])
+            if stored:
+                _stored_args(res0, c, n0, nb_, np.float32(inv_sp2[c, 1]), np.float32(inv_sp2[c, 2]),
+                             np.float32(inv_sp2[c, 0]), arg[c])
+            else:
+                _reprojection_args(Xf, puf[c], pvf[c], R[c], ts[c], intr[c], dist[c], np.float32(inv_sp2[c, 0]),
+                                   np.float32(inv_sp2[c, 1]), np.float32(inv_sp2[c, 2]), nb_, arg[c])
             for j in range(nb_):
                 a = arg[c, j]
                 wf[c, j] = f32_zero if a < f32_min else math.exp(a)  # 0 instead of a subnormal
@@ -95,13 +116,16 @@ def refine_block(G, m, pu, pv, rig, inv_sp2, iters, nb_, X, w, w0, homog, scratc
 
 
 @nb.njit(**OPT)
-def residual_block(X, pu, pv, m, rig, n0, nb_, res_out):
+def residual_block(X, pu, pv, m, rig, n0, nb_, res_out, T):
     """Signed reprojection residuals (detection − projection, px, float64 projection through the
     full distortion model) of the block's scaled-frame points ``X [3, B]`` into
     ``res_out [2, C, N]`` (float32; NaN where the detection is unusable or the point NaN) — what the
-    adaptive refinement's per-camera scale is estimated from."""
+    adaptive refinement's per-camera scale is estimated from. The projection goes into the
+    scratch ``T [≥ 2, B]`` first: written straight into ``res_out`` the loop did not vectorise
+    (the stage measured ~6× slower)."""
     C = m.shape[0]
     R, ts, intr, dist = rig.R, rig.ts, rig.intr, rig.dist
+    nan32 = np.float32(np.nan)
     for c in range(C):
         r00, r01, r02, r10, r11, r12 = R[c, 0, 0], R[c, 0, 1], R[c, 0, 2], R[c, 1, 0], R[c, 1, 1], R[c, 1, 2]
         r20, r21, r22, t0, t1, t2 = R[c, 2, 0], R[c, 2, 1], R[c, 2, 2], ts[c, 0], ts[c, 1], ts[c, 2]
@@ -114,6 +138,9 @@ def residual_block(X, pu, pv, m, rig, n0, nb_, res_out):
             x = (r00 * X0 + r01 * X1 + r02 * X2 + t0) * iz
             y = (r10 * X0 + r11 * X1 + r12 * X2 + t1) * iz
             u, v = to_pixels(*distort(x, y, k1, k2, p1, p2, k3, k4, k5, k6), fx, fy, cx, cy, sk)
+            T[0, j] = pu[c, j] - u
+            T[1, j] = pv[c, j] - v
+        for j in range(nb_):
             ok = m[c, j] > 0
-            res_out[0, c, n0 + j] = np.float32(pu[c, j] - u) if ok else np.float32(np.nan)
-            res_out[1, c, n0 + j] = np.float32(pv[c, j] - v) if ok else np.float32(np.nan)
+            res_out[0, c, n0 + j] = np.float32(T[0, j]) if ok else nan32
+            res_out[1, c, n0 + j] = np.float32(T[1, j]) if ok else nan32
