@@ -14,6 +14,37 @@ from mvbench.triangulation._kernels._undistort import distort, to_pixels
 
 MIN_REFINE_WEIGHT = 1e-3
 F32_EXP_MIN = -87.33  # below: exp < 1.2e-38 (a float32 subnormal) → 0
+F32_SHIFTER = 12582912.0  # 1.5·2²³: as the float64 one of _weights._exp_nonpos
+F32_SHIFTER_BITS = int(np.float32(F32_SHIFTER).view(np.int32))
+F32_INV_FACTORIAL = tuple(np.float32(1.0 / math.factorial(i)) for i in range(9))
+
+
+@nb.njit(**OPT)
+def _expf_nonpos(a, out, n):
+    """float32 ``out[:n] = exp(a[:n])`` for ``a ≤ 0``, 0 below ``F32_EXP_MIN``, NaN → NaN: the
+    branch-free scheme of :func:`mvbench.triangulation._kernels._weights._exp_nonpos` in float32
+    (Taylor to degree 8, truncation < 1e-9; the shifter's bits are read back through ``a``, which
+    is overwritten). libm's ``expf`` is a call per element: measured ~2× slower."""
+    c = F32_INV_FACTORIAL
+    f32 = np.float32
+    lo, zero, log2e = f32(F32_EXP_MIN), f32(0.0), f32(1.4426950408889634)
+    sh, ln2_hi, ln2_lo = f32(F32_SHIFTER), f32(0.693145751953125), f32(1.428606765330187045e-06)
+    for j in range(n):
+        x = a[j]
+        xc = min(max(x, lo), zero)
+        z = xc * log2e + sh
+        k = z - sh
+        r = (xc - k * ln2_hi) - k * ln2_lo
+        p = c[8]
+        for i in range(7, -1, -1):  # constant trip count: unrolled
+            p = p * r + c[i]
+        out[j] = (p if x >= lo else zero) if x == x else x
+        a[j] = z
+    ai = a.view(np.int32)
+    for j in range(n):  # 2ᵏ: exponent field k + 127 (k ≥ −126 above F32_EXP_MIN)
+        ai[j] = (ai[j] - F32_SHIFTER_BITS + 127) << 23
+    for j in range(n):
+        out[j] *= a[j]
 
 
 @nb.njit(**INLINE)
@@ -74,7 +105,6 @@ def refine_block(G, m, pu, pv, rig, inv_sp2, iters, nb_, X, w, w0, homog, scratc
     Y, wn, S, wmax, F, M4 = scratch
     R, ts, intr, dist = rig.R, rig.ts, rig.intr, rig.dist
     C = m.shape[0]
-    f32_zero, f32_min = np.float32(0.0), np.float32(F32_EXP_MIN)
     puf, pvf, Xf, arg, wf = F[:C], F[C:2 * C], F[2 * C:2 * C + 3], F[2 * C + 3:3 * C + 3], F[3 * C + 3:4 * C + 3]
     for c in range(C):
         for j in range(nb_):
@@ -92,9 +122,7 @@ def refine_block(G, m, pu, pv, rig, inv_sp2, iters, nb_, X, w, w0, homog, scratc
             else:
                 _reprojection_args(Xf, puf[c], pvf[c], R[c], ts[c], intr[c], dist[c], np.float32(inv_sp2[c, 0]),
                                    np.float32(inv_sp2[c, 1]), np.float32(inv_sp2[c, 2]), nb_, arg[c])
-            for j in range(nb_):
-                a = arg[c, j]
-                wf[c, j] = f32_zero if a < f32_min else math.exp(a)  # 0 instead of a subnormal
+            _expf_nonpos(arg[c], wf[c], nb_)  # 0 instead of a subnormal
             for j in range(nb_):
                 q = np.float64(wf[c, j])
                 wn[c, j] = q * w0[c, j] if (m[c, j] > 0) & (q == q) else 0.0

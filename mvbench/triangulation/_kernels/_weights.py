@@ -13,12 +13,41 @@ from mvbench.triangulation._kernels._common import INLINE, OPT
 EXP_MIN_ARG = -708.39  # below: exp < 2.2e-308 (subnormal) → 0
 
 
+LOG2E = 1.4426950408889634
+LN2_HI, LN2_LO = 0.693147180369123816490, 1.90821492927058770002e-10  # Cody–Waite split of ln 2
+SHIFTER = 6755399441055744.0  # 1.5·2⁵²: z = t + SHIFTER rounds t to the integer held in z's low mantissa bits
+SHIFTER_BITS = int(np.float64(SHIFTER).view(np.int64))
+INV_FACTORIAL = tuple(1.0 / math.factorial(i) for i in range(13))
+
+
 @nb.njit(**OPT)
-def _exp_nonpos(a, n):
-    """``a[:n] = exp(a[:n])`` in place, 0 below ``EXP_MIN_ARG`` (instead of a subnormal), NaN → NaN."""
+def _exp_nonpos(a, n, Z):
+    """``a[:n] = exp(a[:n])`` in place for ``a ≤ 0``, 0 below ``EXP_MIN_ARG`` (instead of a
+    subnormal), NaN → NaN; scratch ``Z [≥ n]`` float64.
+
+    Branch-free, so the loops vectorise (libm's ``exp`` is a call per element: 5.2 → 2.3 ns an
+    exp, measured; 8 exps per point): ``exp(x) = 2ᵏ·exp(r)``, ``k`` = ``x·log₂e`` rounded by the
+    shifter, ``r = x − k·ln 2`` (``|r| ≤ ln 2 / 2``, two-part ln 2), ``exp(r)`` by its Taylor
+    polynomial to degree 12 (truncation < 2e-16), ``2ᵏ`` assembled from its bits (``k`` read off
+    the shifted float's bits). Within 1.5 ulp of libm (measured on 80k arguments in
+    [−800, 0])."""
+    c = INV_FACTORIAL
     for j in range(n):
         x = a[j]
-        a[j] = 0.0 if x < EXP_MIN_ARG else math.exp(x)
+        xc = min(max(x, EXP_MIN_ARG), 0.0)
+        z = xc * LOG2E + SHIFTER
+        k = z - SHIFTER
+        r = (xc - k * LN2_HI) - k * LN2_LO
+        p = c[12]
+        for i in range(11, -1, -1):  # constant trip count: unrolled
+            p = p * r + c[i]
+        a[j] = (p if x >= EXP_MIN_ARG else 0.0) if x == x else x
+        Z[j] = z
+    Zi = Z.view(np.int64)
+    for j in range(n):  # 2ᵏ: exponent field k + 1023 (k ≥ −1022 above EXP_MIN_ARG)
+        Zi[j] = (Zi[j] - SHIFTER_BITS + 1023) << 52
+    for j in range(n):
+        a[j] *= Z[j]
 
 
 @nb.njit(**INLINE)
@@ -65,14 +94,14 @@ def _lower_four_of_seven(E, k, nb_, cnts, alo, ahi):
 
 
 @nb.njit(**INLINE)
-def _middle_weights(alo, ahi, cnts, mc, n_even, nb_, wc):
+def _middle_weights(alo, ahi, cnts, mc, n_even, nb_, wc, Z):
     """One camera's weights ``wc [B]`` from the negated middle squared distances ``alo, ahi`` and
     the pair counts ``cnts``: ``exp`` of the middle one (odd count) or the mean of the two middle
     ``exp``'s (even count: ``ahi`` is only exp'd when the block has one), 0 where no pair is valid
-    or the detection is unusable (``mc [B]``)."""
-    _exp_nonpos(alo, nb_)
+    or the detection is unusable (``mc [B]``); scratch ``Z [B]``."""
+    _exp_nonpos(alo, nb_, Z)
     if n_even > 0:  # an even count averages the two middle weights
-        _exp_nonpos(ahi, nb_)
+        _exp_nonpos(ahi, nb_, Z)
     for j in range(nb_):
         cnt = cnts[j]
         v = alo[j] if cnt % 2 == 1 else 0.5 * (alo[j] + ahi[j])
@@ -86,11 +115,10 @@ def median_weights_block(Q, qm, y, m, pidx, nb_, s, w, scratch):
     no pair is valid. ``exp`` is monotone, so the squared distances (float32, ``E [K, B]``, +inf
     for invalid pairs) are sorted (branch-free odd-even transposition network over
     ``V [C−1, B]``; up to 8 cameras a network in registers instead, :func:`_lower_four_of_seven`)
-    and only the middle one(s) exp'd in float64 (libm's ``exp``: a vectorised polynomial measured
-    only ~1 % faster overall, so there is none). ``scratch``: ``(E, V, cnts, alo, ahi, cf, kr)``
-    with ``E [K + 1, B]`` float32, ``cnts [B]`` int64, ``alo, ahi [B]`` float64, ``cf [B]``
-    float32, ``kr [7]`` int64."""
-    E, V, cnts, alo, ahi, cf, kr = scratch
+    and only the middle one(s) exp'd in float64 (:func:`_exp_nonpos`). ``scratch``:
+    ``(E, V, cnts, alo, ahi, cf, kr, Z)`` with ``E [K + 1, B]`` float32, ``cnts [B]`` int64,
+    ``alo, ahi, Z [B]`` float64, ``cf [B]`` float32, ``kr [7]`` int64."""
+    E, V, cnts, alo, ahi, cf, kr, Z = scratch
     K, C = qm.shape[0], m.shape[0]
     s2 = np.float32(s * s)
     inf = np.float32(np.inf)
@@ -118,7 +146,7 @@ def median_weights_block(Q, qm, y, m, pidx, nb_, s, w, scratch):
             for r in range(n, 7):
                 kr[r] = K
             n_even = _lower_four_of_seven(E, kr, nb_, cf, alo, ahi)
-            _middle_weights(alo, ahi, cf, m[c], n_even, nb_, w[c])
+            _middle_weights(alo, ahi, cf, m[c], n_even, nb_, w[c], Z)
         return
     for c in range(C):
         r = 0
@@ -148,4 +176,4 @@ def median_weights_block(Q, qm, y, m, pidx, nb_, s, w, scratch):
                 v = -np.float64(V[r, j])
                 alo[j] = v if r == (cnt - 1) // 2 else alo[j]
                 ahi[j] = v if r == cnt // 2 else ahi[j]
-        _middle_weights(alo, ahi, cnts, m[c], n_even, nb_, w[c])
+        _middle_weights(alo, ahi, cnts, m[c], n_even, nb_, w[c], Z)
