@@ -218,12 +218,13 @@ def test_refine_false_matches_per_point_reference():
     assert np.nanmin(ref_w[ref_w > 0]) < 0.99
 
 
-@pytest.mark.parametrize("C", [4, 8])
+@pytest.mark.parametrize("C", [4, 8, 10])
 def test_published_method_matches_per_point_svd_on_inconsistent_data(C):
     """Detections that disagree with the calibration (two cameras biased by 10–20 px, like a real
-    rig's) plus missing and gated detections: the kernels against the per-point SVD reference."""
+    rig's) plus missing and gated detections: the kernels against the per-point SVD reference
+    (10 cameras: the per-camera medians' general path; up to 8 they sort in registers)."""
     rig = make_rig(C, seed=40 + C)
-    X = np.random.default_rng(41).normal(0, 300, (400 if C == 4 else 250, 3))
+    X = np.random.default_rng(41).normal(0, 300, ({4: 400, 8: 250, 10: 100}[C], 3))
     kp = observe(rig, X, noise_px=2.0, seed=42, conf=0.9)
     kp[0, :, :2] += (-12.0, -1.0)  # the real trial's mean signed residuals
     kp[1, :, :2] += (-13.0, -10.0)
