@@ -156,9 +156,10 @@ def homogeneous_slow(h, fr, M, V, tol=HOMOG_STEP_TOL, S0=np.nan, S1=np.nan, S2=n
     is halved back towards the largest ``μ`` known to lie left of the root (which holds from any
     start: a finite ``S`` is started from instead of the inhomogeneous solution, e.g. a pair's
     inverse-iteration estimate). Scratch ``M, V [4, 4]``. Returns the point."""
-    X0, X1, X2, reg = sym3(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8])
     if math.isfinite(S0) and math.isfinite(S1) and math.isfinite(S2):
         X0, X1, X2 = S0, S1, S2
+    else:
+        X0, X1, X2, _ = sym3(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8])
     lo = 0.0  # ψ(0) ≥ 0: left of (or at) the root
     mu = _rayleigh(h, fr, X0, X1, X2)
     tol2 = tol * tol  # HOMOG_STEP_TOL; PAIR_STEP_TOL for a pair's point

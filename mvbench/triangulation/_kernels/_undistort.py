@@ -57,9 +57,11 @@ def undistort1(x0, y0, d):
 def _undistort_loop(U, V, xs, ys, res, intr, d, rational):
     """The loop of :func:`_undistort_block`, inlined there with a constant ``rational``."""
     fx, fy, cx, cy, sk = intr[0], intr[1], intr[2], intr[3], intr[4]
+    ifx, ify = 1.0 / fx, 1.0 / fy  # two multiplications instead of from_pixels' two divisions (≤ 1 ulp apart)
     k1, k2, p1, p2, k3, k4, k5, k6 = d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7]
     for j in range(U.size):
-        x0, y0 = from_pixels(U[j], V[j], fx, fy, cx, cy, sk)
+        y0 = (V[j] - cy) * ify
+        x0 = (U[j] - cx - sk * y0) * ifx
         x, y = fp_step(x0, y0, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6, rational)
         x, y = fp_step(x, y, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6, rational)
         x, y, s2 = newton_step(x, y, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6, rational)
