@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+import pytest
 
 from mvbench.overlay import BAD_PX, GOOD_PX, draw_camera, residual_bgr, tile
 from test_triangulation import make_rig, run_cli, write_session
@@ -60,3 +61,55 @@ def test_cli_overlay_writes_one_tiled_png_per_frame(tmp_path, capsys):
                     "--frames", "0", "--out", str(out2), "--tile-width", "320"]) == 0
     assert "reference: sapiens.npz (robust published" in capsys.readouterr().out
     np.testing.assert_array_equal(cv2.imread(str(out2 / pngs[0].name)), img)
+
+
+def test_frames_accepts_ranges():
+    from mvbench.cli.overlay import _frames
+    from mvbench.errors import InputError
+
+    assert _frames("0,10,3-6,4") == [0, 10, 3, 4, 5, 6]
+    for bad in ("5-2", "-3", "a", "1-", ""):
+        with pytest.raises(InputError):
+            _frames(bad)
+
+
+def test_cli_overlay_mp4_holds_the_png_frames(tmp_path, capsys):
+    rig = make_rig(4, seed=52, dist=(-0.1, 0.01, 0, 0, 0))
+    X = np.random.default_rng(53).normal(0, 300, (8, 17, 3))
+    sess = write_session(tmp_path, rig, X)
+    png_dir, mp4_dir = tmp_path / "png", tmp_path / "mp4"
+    args = ["overlay", str(sess / "rec01"), "--source", "sapiens", "--tile-width", "322"]
+    frames = "10,15,20,25"  # the session's frames are multiples of 5
+    assert run_cli(args + ["--frames", frames, "--out", str(png_dir)]) == 0
+    assert run_cli(args + ["--frames", frames, "--out", str(mp4_dir), "--mp4", "--fps", "5"]) == 0
+    assert "4 frames at 5 fps" in capsys.readouterr().out
+    (video,) = list(mp4_dir.iterdir())  # only the video, no temporary left beside it
+    assert video.name == "infant01_s1_rec01_frames10-25.mp4"
+    cap = cv2.VideoCapture(str(video))
+    frames = []
+    while True:
+        ok, img = cap.read()
+        if not ok:
+            break
+        frames.append(img)
+    cap.release()
+    assert len(frames) == 4
+    for f, img in zip(range(10, 30, 5), frames):
+        png = cv2.imread(str(png_dir / f"infant01_s1_rec01_frame{f}.png"))
+        h, w = png.shape[:2]
+        assert img.shape[0] == h + h % 2 and img.shape[1] == w + w % 2
+        err = np.abs(img[:h, :w].astype(np.int16) - png.astype(np.int16)).max(-1)
+        drawn = png.max(-1) > 100  # the marks and lines (the canvas is black)
+        assert drawn.sum() > 200 and err[drawn].mean() < 60  # lossy codec, but the same marks where drawn
+
+
+def test_write_mp4_refuses_mixed_sizes_and_leaves_nothing(tmp_path):
+    from mvbench.errors import InputError
+    from mvbench.overlay import write_mp4
+
+    imgs = [np.zeros((64, 96, 3), np.uint8), np.zeros((64, 98, 3), np.uint8)]
+    with pytest.raises(InputError, match="frame 1 is 98×64"):
+        write_mp4(tmp_path / "v.mp4", imgs)
+    with pytest.raises(InputError, match="no frames"):
+        write_mp4(tmp_path / "v.mp4", [])
+    assert list(tmp_path.iterdir()) == []

@@ -5,7 +5,9 @@ camera: the detections, the reference reprojected through the full lens model an
 lines coloured by their length (:mod:`mvbench.overlay`). The reference is
 ``<recording>/triangulated/<source>.npz`` when it holds the frame, else the source's 2D
 triangulated on the spot with the published method. The detections drawn are the source's, or
-``--model``'s 2D when given (its residuals against the reference).
+``--model``'s 2D when given (its residuals against the reference). ``--frames`` takes numbers and
+inclusive ranges (``0,10,100-160``); ``--mp4`` writes the chosen frames, in order, as one short video
+(``DIR/<recording id>_frames<first>-<last>.mp4`` at ``--fps``) instead of the PNGs.
 """
 
 from __future__ import annotations
@@ -20,13 +22,20 @@ from mvbench.cli import app
 def _frames(text: str) -> list[int]:
     from mvbench.errors import InputError
 
+    frames: list[int] = []
     try:
-        frames = [int(t) for t in text.split(",") if t.strip()]
+        for part in (t.strip() for t in text.split(",")):
+            if not part:
+                continue
+            lo, sep, hi = part.partition("-")
+            if sep and (not lo or int(hi) < int(lo)):
+                raise ValueError(part)
+            frames += list(range(int(lo), int(hi) + 1)) if sep else [int(lo)]
     except ValueError:
-        raise InputError(None, f"--frames must be comma-separated frame numbers, got {text!r}") from None
+        raise InputError(None, f"--frames must be comma-separated frame numbers or ranges A-B, got {text!r}") from None
     if not frames or min(frames) < 0:
         raise InputError(None, f"--frames must be non-negative frame numbers, got {text!r}")
-    return frames
+    return list(dict.fromkeys(frames))  # in the order given, each once
 
 
 @app.command()
@@ -38,6 +47,8 @@ def overlay(
     out: Path = typer.Option(..., "--out", help="output folder for the PNGs"),
     tile_width: int = typer.Option(960, "--tile-width", min=64, help="width of each camera's tile, px"),
     conf_gate: float = typer.Option(0.5, "--conf-gate", help="detections below this are not drawn"),
+    mp4: bool = typer.Option(False, "--mp4", help="write the frames as one MP4 instead of one PNG each"),
+    fps: float = typer.Option(10.0, "--fps", min=0.1, help="frame rate of the --mp4 video"),
 ) -> None:
     """Draw detections, the reprojected 3D reference and their residuals per camera, one tiled PNG per frame."""
     import cv2
@@ -46,7 +57,7 @@ def overlay(
     from mvbench import _atomic
     from mvbench.cohort import resolve_recordings
     from mvbench.errors import InputError
-    from mvbench.overlay import overlay_frame, read_video_frame
+    from mvbench.overlay import overlay_frame, read_video_frame, write_mp4
     from mvbench.triangulation import read_triangulation, stack_cameras, triangulate
 
     wanted = np.array(_frames(frames), dtype=np.int64)
@@ -86,16 +97,25 @@ def overlay(
             if pred is None:
                 continue
             kp = convert(pred.keypoints, pred.layout, layout)
-            pos = {int(f): i for i, f in enumerate(pred.frame_index)}
-            for t, f in enumerate(wanted):
-                if int(f) in pos:
-                    drawn[c, t] = kp[pos[int(f)]]
+            have = np.isin(wanted, pred.frame_index)
+            order = np.argsort(pred.frame_index, kind="stable")
+            at = order[np.searchsorted(pred.frame_index, wanted[have], sorter=order)]
+            drawn[c, have] = kp[at]
     out.mkdir(parents=True, exist_ok=True)
     stem = rec.id.replace("/", "_")
-    for t, f in enumerate(wanted):
+
+    def frame_image(t: int, f: int) -> np.ndarray:
         backgrounds = [read_video_frame(rec.video_path(cam), int(f)) if rec.video_path(cam).exists() else None
                        for cam in session.cameras]
-        img = overlay_frame(rig, drawn[:, t], points[t], backgrounds, conf_gate, tile_width=tile_width)
+        return overlay_frame(rig, drawn[:, t], points[t], backgrounds, conf_gate, tile_width=tile_width)
+
+    if mp4:
+        path = out / f"{stem}_frames{int(wanted[0])}-{int(wanted[-1])}.mp4"
+        write_mp4(path, (frame_image(t, f) for t, f in enumerate(wanted)), fps)
+        typer.echo(f"{path} ({len(wanted)} frames at {fps:g} fps, {len(session.cameras)} cameras; reference: {how})")
+        return out
+    for t, f in enumerate(wanted):
+        img = frame_image(t, f)
         ok, buf = cv2.imencode(".png", img)
         if not ok:
             raise InputError(out, "PNG encoding failed")
