@@ -106,7 +106,7 @@ class Session:
     calibration: str
     recordings: list[Recording] = dataclasses.field(default_factory=list)
     role: str = ""  # optional session.toml key; the synthetic cohort writes "heldout" or "train"
-    _rig_cache: tuple = dataclasses.field(default=(), compare=False, repr=False)  # ((mtime_ns, size), rig)
+    _rig_cache: tuple = dataclasses.field(default=(), compare=False, repr=False)  # ((mtime_ns, size, ino, ctime_ns), rig)
 
     @property
     def cohort_root(self) -> Path:
@@ -127,7 +127,7 @@ class Session:
 
         try:
             st = self.calibration_path.stat()
-            stamp = (st.st_mtime_ns, st.st_size)
+            stamp = (st.st_mtime_ns, st.st_size, st.st_ino, st.st_ctime_ns)  # as the keypoint reads' key
         except OSError:
             stamp = None
         if stamp is not None and self._rig_cache and self._rig_cache[0] == stamp:

@@ -152,3 +152,19 @@ def test_bad_cohort_directories(tmp_path, capsys):
     assert main(["validate", str(tmp_path / "bad")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and str(bad / "session.toml") in err[0]
+
+
+def test_session_rig_rereads_a_same_size_rewrite_with_its_mtime_restored(tiny):
+    import os
+
+    session = load_cohort(tiny.path).sessions[0]
+    path = session.calibration_path
+    fx = session.rig().cameras[0].K[0, 0]
+    st = path.stat()
+    text = path.read_text()
+    old = repr(float(fx))
+    assert old in text and old[-1] != "7"
+    path.write_text(text.replace(old, old[:-1] + "7", 1))  # same size, one digit changed
+    os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns))  # as cp -p / rsync -t leave it
+    assert path.stat().st_size == st.st_size and path.stat().st_mtime_ns == st.st_mtime_ns
+    assert session.rig().cameras[0].K[0, 0] != fx
