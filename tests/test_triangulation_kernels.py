@@ -172,21 +172,21 @@ def test_branch_free_exps_match_libm():
     """The kernels' vectorisable exp (float64 for the published weights, float32 for the
     refinement's) against numpy's on [−800, 0]: within a few ulp, exactly 0 below the subnormal
     threshold, NaN kept, exp(0) = 1."""
-    from mvbench.triangulation._kernels._refine import F32_EXP_MIN, _expf_nonpos
-    from mvbench.triangulation._kernels._weights import EXP_MIN_ARG, _exp_nonpos
+    from mvbench.triangulation._kernels._refine import EXP32_F, EXP32_I, F32_EXP_MIN, F32_INV_FACTORIAL
+    from mvbench.triangulation._kernels._weights import EXP64_F, EXP64_I, EXP_MIN_ARG, INV_FACTORIAL, exp_nonpos
 
     rng = np.random.default_rng(70)
     x = -np.concatenate([rng.exponential(2.0, 5000), rng.uniform(0.0, 800.0, 5000), [0.0, 708.3, 708.4, np.inf]])
     x = np.append(x, np.nan)
     a, Z = x.copy(), np.empty(x.size)
-    _exp_nonpos(a, x.size, Z)
+    exp_nonpos(a, a, x.size, Z, Z.view(np.int64), EXP64_F, EXP64_I, INV_FACTORIAL)
     ref = np.where(x < EXP_MIN_ARG, 0.0, np.exp(x))
     pos = ref > 0
     assert np.max(np.abs(a[pos] - ref[pos]) / ref[pos]) < 5e-16
     assert np.all(a[(ref == 0) & ~np.isnan(x)] == 0.0) and np.isnan(a[-1]) and a[x == 0.0][0] == 1.0
     xf = x.astype(np.float32)
     out, scratch = np.empty_like(xf), xf.copy()
-    _expf_nonpos(scratch, out, xf.size)
+    exp_nonpos(scratch, out, xf.size, scratch, scratch.view(np.int32), EXP32_F, EXP32_I, F32_INV_FACTORIAL)
     reff = np.where(xf < np.float32(F32_EXP_MIN), 0.0, np.exp(xf.astype(np.float64)))
     pos = reff > 0
     assert np.max(np.abs(out[pos] - reff[pos]) / reff[pos]) < 2.5e-7

@@ -75,7 +75,7 @@ def triangulate_points(kp, wts, X_init, rig, opts, out):
                              np.empty((3, B), dtype=np.float32), np.empty((5, B), dtype=np.float32), act,
                              np.empty(B, dtype=np.int64))
         weights_scratch = (np.empty((nK + 1, B), dtype=np.float32), np.empty((max(C - 1, 1), B), dtype=np.float32),
-                           act, s4[0], s4[1], np.empty(B, dtype=np.float32), np.empty(7, dtype=np.int64), s4[2])
+                           s4[0], s4[1], np.empty(B, dtype=np.float32), np.empty(max(C - 1, 7), dtype=np.int64), s4[2])
         M4, w0, P15 = np.empty((2, 4, 4)), np.empty((C, B)), np.empty(19 * B, dtype=np.float32)
         refine_scratch = (np.empty((3, B)), np.empty((C, B)), S, wmax, np.empty((4 * C + 3, B), dtype=np.float32),
                           M4)

@@ -11,40 +11,15 @@ import numpy as np
 from mvbench.triangulation._kernels._common import INLINE, OPT
 from mvbench.triangulation._kernels._solve import solve_block
 from mvbench.triangulation._kernels._undistort import distort, to_pixels
+from mvbench.triangulation._kernels._weights import exp_nonpos
 
 MIN_REFINE_WEIGHT = 1e-3
 F32_EXP_MIN = -87.33  # below: exp < 1.2e-38 (a float32 subnormal) → 0
-F32_SHIFTER = 12582912.0  # 1.5·2²³: as the float64 one of _weights._exp_nonpos
-F32_SHIFTER_BITS = int(np.float32(F32_SHIFTER).view(np.int32))
+# the float32 constants of exp_nonpos (Taylor to degree 8: truncation < 1e-9)
+EXP32_F = tuple(np.float32(v) for v in (F32_EXP_MIN, 0.0, 1.4426950408889634, 12582912.0, 0.693145751953125,
+                                        1.428606765330187045e-06))
+EXP32_I = (int(np.float32(12582912.0).view(np.int32)), 127, 23)
 F32_INV_FACTORIAL = tuple(np.float32(1.0 / math.factorial(i)) for i in range(9))
-
-
-@nb.njit(**OPT)
-def _expf_nonpos(a, out, n):
-    """float32 ``out[:n] = exp(a[:n])`` for ``a ≤ 0``, 0 below ``F32_EXP_MIN``, NaN → NaN: the
-    branch-free scheme of :func:`mvbench.triangulation._kernels._weights._exp_nonpos` in float32
-    (Taylor to degree 8, truncation < 1e-9; the shifter's bits are read back through ``a``, which
-    is overwritten). libm's ``expf`` is a call per element: measured ~2× slower."""
-    c = F32_INV_FACTORIAL
-    f32 = np.float32
-    lo, zero, log2e = f32(F32_EXP_MIN), f32(0.0), f32(1.4426950408889634)
-    sh, ln2_hi, ln2_lo = f32(F32_SHIFTER), f32(0.693145751953125), f32(1.428606765330187045e-06)
-    for j in range(n):
-        x = a[j]
-        xc = min(max(x, lo), zero)
-        z = xc * log2e + sh
-        k = z - sh
-        r = (xc - k * ln2_hi) - k * ln2_lo
-        p = c[8]
-        for i in range(7, -1, -1):  # constant trip count: unrolled
-            p = p * r + c[i]
-        out[j] = (p if x >= lo else zero) if x == x else x
-        a[j] = z
-    ai = a.view(np.int32)
-    for j in range(n):  # 2ᵏ: exponent field k + 127 (k ≥ −126 above F32_EXP_MIN)
-        ai[j] = (ai[j] - F32_SHIFTER_BITS + 127) << 23
-    for j in range(n):
-        out[j] *= a[j]
 
 
 @nb.njit(**INLINE)
@@ -95,7 +70,7 @@ def refine_block(G, m, pu, pv, rig, inv_sp2, iters, nb_, X, w, w0, homog, scratc
 
     The weights alone are computed in float32 (twice the SIMD width): the projection of the
     scaled-frame point and the residual are good to ~2e-4 px, which moves a weight by < 1e-4
-    relative at e = 10 px (libm's ``expf``: a vectorised polynomial measured no faster). Where
+    relative at e = 10 px (the exp: :func:`mvbench.triangulation._kernels._weights.exp_nonpos`). Where
     ``res0 [2, C, N]`` holds the residuals of the starting points ``X`` (the adaptive refinement's
     first pass stored them; ``[2, C, 0]``: none), the first round takes them instead of projecting
     ``X`` again (points ``n0 …`` of the batch; a point the first pass left NaN keeps its zero
@@ -122,7 +97,8 @@ def refine_block(G, m, pu, pv, rig, inv_sp2, iters, nb_, X, w, w0, homog, scratc
             else:
                 _reprojection_args(Xf, puf[c], pvf[c], R[c], ts[c], intr[c], dist[c], np.float32(inv_sp2[c, 0]),
                                    np.float32(inv_sp2[c, 1]), np.float32(inv_sp2[c, 2]), nb_, arg[c])
-            _expf_nonpos(arg[c], wf[c], nb_)  # 0 instead of a subnormal
+            ac = arg[c]  # overwritten by exp_nonpos (its scratch)
+            exp_nonpos(ac, wf[c], nb_, ac, ac.view(np.int32), EXP32_F, EXP32_I, F32_INV_FACTORIAL)
             for j in range(nb_):
                 q = np.float64(wf[c, j])
                 wn[c, j] = q * w0[c, j] if (m[c, j] > 0) & (q == q) else 0.0

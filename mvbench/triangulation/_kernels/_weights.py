@@ -13,41 +13,50 @@ from mvbench.triangulation._kernels._common import INLINE, OPT
 EXP_MIN_ARG = -708.39  # below: exp < 2.2e-308 (subnormal) → 0
 
 
-LOG2E = 1.4426950408889634
-LN2_HI, LN2_LO = 0.693147180369123816490, 1.90821492927058770002e-10  # Cody–Waite split of ln 2
-SHIFTER = 6755399441055744.0  # 1.5·2⁵²: z = t + SHIFTER rounds t to the integer held in z's low mantissa bits
-SHIFTER_BITS = int(np.float64(SHIFTER).view(np.int64))
-INV_FACTORIAL = tuple(1.0 / math.factorial(i) for i in range(13))
+INV_FACTORIAL = tuple(1.0 / math.factorial(i) for i in range(13))  # Taylor to degree 12: truncation < 2e-16
+# (lo, 0, log₂e, shifter, ln 2 high, ln 2 low) and (shifter's bits, exponent bias, mantissa bits)
+# of the branch-free exp in float64; the shifter 1.5·2⁵² rounds t in t + shifter to the integer
+# held in the sum's low mantissa bits
+EXP64_F = (EXP_MIN_ARG, 0.0, 1.4426950408889634, 6755399441055744.0, 0.693147180369123816490,
+           1.90821492927058770002e-10)
+EXP64_I = (int(np.float64(6755399441055744.0).view(np.int64)), 1023, 52)
 
 
-@nb.njit(**OPT)
-def _exp_nonpos(a, n, Z):
-    """``a[:n] = exp(a[:n])`` in place for ``a ≤ 0``, 0 below ``EXP_MIN_ARG`` (instead of a
-    subnormal), NaN → NaN; scratch ``Z [≥ n]`` float64.
+@nb.njit(**INLINE)  # inlined: the constants fold into the loops (a call with them as arguments measured 3× slower)
+def exp_nonpos(a, out, n, Z, Zi, kf, ki, c):
+    """``out[:n] = exp(a[:n])`` for ``a ≤ 0`` (float64 or float32: the constants ``kf, ki`` and the
+    Taylor coefficients ``c`` of that type, ``EXP64_*`` / ``_refine.EXP32_*``), 0 below ``kf[0]``
+    (instead of a subnormal), NaN → NaN. ``out`` may be ``a``; scratch ``Z [≥ n]`` of the float type
+    and ``Zi`` its integer view (``Z`` may be ``a`` when ``out`` is not).
 
-    Branch-free, so the loops vectorise (libm's ``exp`` is a call per element: 5.2 → 2.3 ns an
-    exp, measured; 8 exps per point): ``exp(x) = 2ᵏ·exp(r)``, ``k`` = ``x·log₂e`` rounded by the
-    shifter, ``r = x − k·ln 2`` (``|r| ≤ ln 2 / 2``, two-part ln 2), ``exp(r)`` by its Taylor
-    polynomial to degree 12 (truncation < 2e-16), ``2ᵏ`` assembled from its bits (``k`` read off
-    the shifted float's bits). Within 1.5 ulp of libm (measured on 80k arguments in
-    [−800, 0])."""
-    c = INV_FACTORIAL
+    Branch-free, so the loops vectorise (libm's ``exp`` is a call per element: 5.2 → 2.3 ns a
+    float64 exp, measured): ``exp(x) = 2ᵏ·exp(r)``, ``k`` = ``x·log₂e`` rounded by the shifter,
+    ``r = x − k·ln 2`` (``|r| ≤ ln 2 / 2``, two-part ln 2), ``exp(r)`` by its Taylor polynomial,
+    ``2ᵏ`` assembled from its bits (``k`` read off the shifted float's bits). Within 1.5 ulp of
+    libm (tested)."""
+    lo, zero, log2e, sh, ln2_hi, ln2_lo = kf
+    sh_bits, bias, n_mant = ki
     for j in range(n):
         x = a[j]
-        xc = min(max(x, EXP_MIN_ARG), 0.0)
-        z = xc * LOG2E + SHIFTER
-        k = z - SHIFTER
-        r = (xc - k * LN2_HI) - k * LN2_LO
-        p = c[12]
-        for i in range(11, -1, -1):  # constant trip count: unrolled
+        xc = min(max(x, lo), zero)
+        z = xc * log2e + sh
+        k = z - sh
+        r = (xc - k * ln2_hi) - k * ln2_lo
+        p = c[len(c) - 1]
+        for i in range(len(c) - 2, -1, -1):  # constant trip count: unrolled
             p = p * r + c[i]
-        a[j] = (p if x >= EXP_MIN_ARG else 0.0) if x == x else x
+        out[j] = (p if x >= lo else zero) if x == x else x
         Z[j] = z
-    Zi = Z.view(np.int64)
-    for j in range(n):  # 2ᵏ: exponent field k + 1023 (k ≥ −1022 above EXP_MIN_ARG)
-        Zi[j] = (Zi[j] - SHIFTER_BITS + 1023) << 52
+    for j in range(n):  # 2ᵏ: the exponent field k + bias (k ≥ the smallest normal exponent above lo)
+        Zi[j] = (Zi[j] - sh_bits + bias) << n_mant
     for j in range(n):
-        a[j] *= Z[j]
+        out[j] *= Z[j]
+
+
+@nb.njit(**INLINE)
+def _exp64(a, n, Z):
+    """:func:`exp_nonpos` of ``a[:n]`` (float64) in place."""
+    exp_nonpos(a, a, n, Z, Z.view(np.int64), EXP64_F, EXP64_I, INV_FACTORIAL)
 
 
 @nb.njit(**INLINE)
@@ -94,14 +103,30 @@ def _lower_four_of_seven(E, k, nb_, cnts, alo, ahi):
 
 
 @nb.njit(**INLINE)
+def _camera_pairs(qm, pidx, c, nb_, kr, cf):
+    """Camera ``c``'s pair rows ``kr[:C − 1]`` (``pidx``) and, per point, how many of them are
+    valid (``cf [B]`` float32, from ``qm``)."""
+    r = 0
+    for j in range(nb_):
+        cf[j] = 0.0
+    for d in range(pidx.shape[0]):
+        if d != c:
+            k = pidx[c, d]
+            kr[r] = k
+            for j in range(nb_):
+                cf[j] += np.float32(1.0) if qm[k, j] > 0 else np.float32(0.0)
+            r += 1
+
+
+@nb.njit(**INLINE)
 def _middle_weights(alo, ahi, cnts, mc, n_even, nb_, wc, Z):
     """One camera's weights ``wc [B]`` from the negated middle squared distances ``alo, ahi`` and
     the pair counts ``cnts``: ``exp`` of the middle one (odd count) or the mean of the two middle
     ``exp``'s (even count: ``ahi`` is only exp'd when the block has one), 0 where no pair is valid
     or the detection is unusable (``mc [B]``); scratch ``Z [B]``."""
-    _exp_nonpos(alo, nb_, Z)
+    _exp64(alo, nb_, Z)
     if n_even > 0:  # an even count averages the two middle weights
-        _exp_nonpos(ahi, nb_, Z)
+        _exp64(ahi, nb_, Z)
     for j in range(nb_):
         cnt = cnts[j]
         v = alo[j] if cnt % 2 == 1 else 0.5 * (alo[j] + ahi[j])
@@ -115,10 +140,10 @@ def median_weights_block(Q, qm, y, m, pidx, nb_, s, w, scratch):
     no pair is valid. ``exp`` is monotone, so the squared distances (float32, ``E [K, B]``, +inf
     for invalid pairs) are sorted (branch-free odd-even transposition network over
     ``V [C−1, B]``; up to 8 cameras a network in registers instead, :func:`_lower_four_of_seven`)
-    and only the middle one(s) exp'd in float64 (:func:`_exp_nonpos`). ``scratch``:
-    ``(E, V, cnts, alo, ahi, cf, kr, Z)`` with ``E [K + 1, B]`` float32, ``cnts [B]`` int64,
-    ``alo, ahi, Z [B]`` float64, ``cf [B]`` float32, ``kr [7]`` int64."""
-    E, V, cnts, alo, ahi, cf, kr, Z = scratch
+    and only the middle one(s) exp'd in float64 (:func:`exp_nonpos`). ``scratch``:
+    ``(E, V, alo, ahi, cf, kr, Z)`` with ``E [K + 1, B]`` float32, ``alo, ahi, Z [B]`` float64,
+    ``cf [B]`` float32 (pair counts), ``kr [max(C − 1, 7)]`` int64 (a camera's pair rows)."""
+    E, V, alo, ahi, cf, kr, Z = scratch
     K, C = qm.shape[0], m.shape[0]
     s2 = np.float32(s * s)
     inf = np.float32(np.inf)
@@ -133,32 +158,17 @@ def median_weights_block(Q, qm, y, m, pidx, nb_, s, w, scratch):
         for j in range(nb_):
             E[K, j] = inf
         for c in range(C):
-            r = 0
-            for j in range(nb_):
-                cf[j] = 0.0
-            for d in range(C):
-                if d != c:
-                    kk = pidx[c, d]
-                    kr[r] = kk
-                    for j in range(nb_):
-                        cf[j] += np.float32(1.0) if qm[kk, j] > 0 else np.float32(0.0)
-                    r += 1
+            _camera_pairs(qm, pidx, c, nb_, kr, cf)
             for r in range(n, 7):
                 kr[r] = K
             n_even = _lower_four_of_seven(E, kr, nb_, cf, alo, ahi)
             _middle_weights(alo, ahi, cf, m[c], n_even, nb_, w[c], Z)
         return
     for c in range(C):
-        r = 0
-        for j in range(nb_):
-            cnts[j] = 0
-        for d in range(C):
-            if d != c:
-                k = pidx[c, d]
-                for j in range(nb_):
-                    V[r, j] = E[k, j]
-                    cnts[j] += qm[k, j] > 0
-                r += 1
+        _camera_pairs(qm, pidx, c, nb_, kr, cf)
+        for r in range(n):
+            for j in range(nb_):
+                V[r, j] = E[kr[r], j]
         for rnd in range(n):
             for i in range(rnd % 2, n - 1, 2):
                 for j in range(nb_):
@@ -169,11 +179,11 @@ def median_weights_block(Q, qm, y, m, pidx, nb_, s, w, scratch):
         for j in range(nb_):
             alo[j] = 0.0
             ahi[j] = 0.0
-            n_even += cnts[j] % 2 == 0
+            n_even += cf[j] % 2 == 0
         for r in range(n):  # the middle order statistics, selected without a gather
             for j in range(nb_):
-                cnt = cnts[j]
+                cnt = cf[j]
                 v = -np.float64(V[r, j])
                 alo[j] = v if r == (cnt - 1) // 2 else alo[j]
                 ahi[j] = v if r == cnt // 2 else ahi[j]
-        _middle_weights(alo, ahi, cnts, m[c], n_even, nb_, w[c], Z)
+        _middle_weights(alo, ahi, cf, m[c], n_even, nb_, w[c], Z)
