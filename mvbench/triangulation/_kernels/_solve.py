@@ -197,6 +197,32 @@ def _solve_loop(S, nb_, X, slow_out, fr, homog):
     return n_slow
 
 
+@nb.njit(**INLINE)
+def _continue_loop(S, nb_, X, flag, fr):
+    """``HOMOG_STEPS`` more Newton steps of :func:`homogeneous` from ``X``, for every point of the
+    block (branch-free, so vectorised); a point flagged for the slow path (``flag [B]`` > 0) whose
+    steps are all positive definite and whose last step is < ``HOMOG_STEP_TOL`` takes the new point
+    and is unflagged, every other point keeps its own. Returns the number still flagged. (With 5 %
+    gross outliers ~19 % of the final solves need more than the unrolled steps, nearly all of them
+    3 or 4 Newton steps in all, measured; the scalar slow path took ~0.2 µs each.)"""
+    tol2 = HOMOG_STEP_TOL * HOMOG_STEP_TOL
+    n_slow = 0
+    for j in range(nb_):
+        h = (S[0, j], S[1, j], S[2, j], S[3, j], S[4, j], S[5, j], S[6, j], S[7, j], S[8, j], S[9, j])
+        X0, X1, X2 = X[0, j], X[1, j], X[2, j]
+        good = True
+        st = 0.0
+        for _ in range(HOMOG_STEPS):  # constant trip counts: fully unrolled
+            X0, X1, X2, good, st = _homog_step(h, fr, X0, X1, X2, good)
+        done = (flag[j] > 0) & good & (st < tol2)
+        X[0, j] = X0 if done else X[0, j]
+        X[1, j] = X1 if done else X[1, j]
+        X[2, j] = X2 if done else X[2, j]
+        flag[j] = 0.0 if done else flag[j]
+        n_slow += flag[j] > 0
+    return n_slow
+
+
 @nb.njit(**OPT)
 def solve_block(G, w, m, nb_, X, S, wmax, rig, homog, M4):
     """Weighted DLT of every point of the block: rows × w (normal matrix × w², weights normalised by
@@ -233,6 +259,8 @@ def solve_block(G, w, m, nb_, X, S, wmax, rig, homog, M4):
     fr = (rig.center[0], rig.center[1], rig.center[2], rig.scale)
     if homog:
         n_slow = _solve_loop(S, nb_, X, wmax, fr, True)
+        if n_slow > 0:
+            n_slow = _continue_loop(S, nb_, X, wmax, fr)
     else:
         n_slow = _solve_loop(S, nb_, X, wmax, fr, False)
     if n_slow > 0:
