@@ -244,10 +244,13 @@ def io_timings(args) -> None:
                      lambda p: read_keypoints(p), lambda p: read_keypoints(p, frames=frames)))
         rows.append(("np.savez_compressed (this reader: decodes whole)", "compressed",
                      lambda p: read_keypoints(p), lambda p: read_keypoints(p, frames=frames)))
-        rows.append(("packed (write_keypoints packed=True)", "packed",
+        rows.append(("packed v2 (write_keypoints packed=2: uint16 codes, rows memory-mapped)", "packed2",
+                     lambda p: read_keypoints(p), lambda p: read_keypoints(p, frames=frames)))
+        rows.append(("packed v3 (packed=True: the codes entropy-coded in chunks of 50 frames)", "packed",
                      lambda p: read_keypoints(p), lambda p: read_keypoints(p, frames=frames)))
         writers = {"plain": lambda p: write_keypoints(p, kp, compressed=False),
                    "compressed": lambda p: write_keypoints(p, kp, compressed=True),
+                   "packed2": lambda p: write_keypoints(p, kp, packed=2),
                    "packed": lambda p: write_keypoints(p, kp, packed=True)}
         print(f"one {args.io_source} file: {len(kp)} frames × {kp.keypoints.shape[1]} keypoints, {len(frames)} scored; "
               f"load {_load()}; best of {args.repeat}, the forms interleaved")

@@ -1,25 +1,38 @@
-"""The packed keypoint form: the DESIGN §4 arrays in 6 bytes per 2D keypoint instead of 12 and
-6 bytes per 3D keypoint instead of 12.
+"""The packed keypoint form: the DESIGN §4 arrays on a fixed grid as uint16 codes, entropy-coded in
+chunks of frames (version 3: ~5 bytes per 2D keypoint of synthetic detections instead of 12).
 
-A packed file is still an ``.npz`` of uncompressed members (so its rows memory-map like a plain
-``np.savez`` file's) with the same ``frame_index``, ``layout`` and ``bbox`` keys; ``keypoints``
-and ``keypoints_3d`` are replaced by:
+A packed file is still an ``.npz`` (``np.load`` reads it) with the same ``frame_index``, ``layout``
+and ``bbox`` keys; its members are stored uncompressed except, in version 3, the small
+``DEFLATED`` ones (frame numbers and origins: 3–5 kB per 400 frames, a third of it deflated).
+``keypoints`` and ``keypoints_3d`` are replaced by:
 
 | key             | dtype, shape      | meaning                                                       |
 | --------------- | ----------------- | ------------------------------------------------------------- |
-| ``mvbench_packed`` | int () = 2     | marks the form and its version                                |
+| ``mvbench_packed`` | int () = 3     | marks the form and its version                                |
+| ``chunk_frames`` | int ()           | frames per entropy-coded chunk (the last one may be shorter)  |
 | ``xy_origin``   | float32 (T, 2)    | per frame: the floor of the smallest finite x and y, px       |
-| ``xy_q``        | uint16 (T, 2, J)  | ``round((xy − origin) · 64)``; 65535 = NaN                    |
+| ``xy_qz``       | uint8 (B,)        | the codes ``round((xy − origin) · 64)`` (65535 = NaN) ``[T, 2, J]``, in zstd frames … |
+| ``xy_qz_ends``  | int64 (2·chunks,) | … two per chunk (low bytes, high bytes): where each ends      |
+| ``xy_qz_shape`` | int64 (3,)        | ``(T, 2, J)``                                                 |
 | ``xy_exact_rows`` | int64 (K,)      | frames whose offsets do not fit (span ≥ 1024, ±inf, beyond ±2^16) … |
 | ``xy_exact``    | float32 (K, 2, J) | … stored exactly                                              |
-| ``confidence_q`` | uint16 (T, J)    | ``round(confidence · 65535)``, when every confidence is in [0, 1] … |
+| ``confidence_qz`` (+ ``_ends``, ``_shape``) | as ``xy_qz`` | ``round(confidence · 65535)`` ``[T, J]``, when every confidence is in [0, 1] … |
 | ``confidence``  | float32 (T, J)    | … else the confidences as written                             |
-| ``xyz_origin``, ``xyz_q``, ``xyz_exact_rows``, ``xyz_exact`` | as ``xy_*`` with 3 axes | ``keypoints_3d`` (mm), when given |
+| ``xyz_origin``, ``xyz_qz`` (+ ``_ends``, ``_shape``), ``xyz_exact_rows``, ``xyz_exact`` | as ``xy_*`` with 3 axes | ``keypoints_3d`` (mm), when given |
+
+The entropy stage is lossless (the codes decode bit for bit): within a chunk each coordinate code
+becomes its frame-to-frame difference of the absolute position ``code + 64 · origin`` (modulo
+2^16, the first frame of a chunk as it is), confidences stay as they are; then the low and the
+high bytes of the chunk's codes go through zstd as two frames (one Huffman table each: the low
+bytes are nearly uniform, the high bytes few). A read of some frames decodes only the chunks
+holding them.
 
 Precision: 2D and 3D coordinates are on a 1/64 grid (px, mm), so each differs from the written
 float32 by at most 1/128 = 0.0078 (the offset is formed in float64, and the decoded origin + q/64
 is exact in float32 below 2^16); confidences by at most 0.5/65535 = 7.7e-6 (0 and 1 exact); boxes
-exact. Version 1 files (confidences and 3D stored as float32) are still read.
+exact. Version 2 files (the same codes as plain uint16 members ``xy_q``, ``confidence_q``,
+``xyz_q``) and version 1 files (confidences and 3D stored as float32) are still read, and
+:func:`pack` still writes version 2 when asked.
 """
 
 from __future__ import annotations
@@ -32,8 +45,11 @@ from jaxtyping import Float, Int
 from mvbench._npz import NpzMembers, rows_of
 
 PACKED_KEY = "mvbench_packed"
-VERSION = 2
-READS = (1, 2)
+VERSION = 3
+READS = (1, 2, 3)
+CHUNK_FRAMES = 50  # frames per entropy-coded chunk: a contiguous read of a few frames decodes one or two
+ZSTD_LEVEL = 1  # measured on the demo's detections: level 3 is no smaller, 2× slower to write
+DEFLATED = ("frame_index", "xy_origin", "xyz_origin")  # version 3: members zip-deflated (written by the caller)
 STEPS_PER_PX = 64  # also steps per mm for keypoints_3d
 NAN_CODE = np.iinfo(np.uint16).max
 MAX_ORIGIN_PX = 2.0 ** 16  # beyond it origin + q/64 would not be exact in float32
@@ -43,23 +59,97 @@ MAX_ERROR_CONF = 0.5 / CONF_STEPS
 
 
 def pack(keypoints: Float[np.ndarray, "frames joints 3"],
-         keypoints_3d: Float[np.ndarray, "frames joints3 3"] | None = None) -> dict[str, np.ndarray]:
+         keypoints_3d: Float[np.ndarray, "frames joints3 3"] | None = None,
+         version: int = VERSION) -> dict[str, np.ndarray]:
     """``[T, J, 3]`` float32 keypoints (and ``[T, J', 3]`` 3D keypoints) → the packed members
-    (see the module docstring)."""
+    (see the module docstring); ``version`` 2 leaves the codes as plain uint16 members."""
+    if version not in (2, 3):
+        raise ValueError(f"pack writes versions 2 and 3, not {version}")
     k = np.ascontiguousarray(keypoints, dtype=np.float32)
-    out = {PACKED_KEY: np.array(VERSION)}
-    out.update(_quantise(k, 2, "xy"))
+    out = {PACKED_KEY: np.array(version)}
+    if version == 3:
+        out["chunk_frames"] = np.array(CHUNK_FRAMES)
+    out.update(_quantise(k, 2, "xy", version))
     conf_q = np.empty(k.shape[:2], np.uint16)
     if _confidence_kernel()(k, conf_q):
-        out["confidence_q"] = conf_q
+        out.update(_codes_members("confidence_q", conf_q, None) if version == 3 else {"confidence_q": conf_q})
     else:  # some confidence outside [0, 1] or NaN: stored as written
         out["confidence"] = np.ascontiguousarray(k[..., 2])
     if keypoints_3d is not None:
-        out.update(_quantise(np.ascontiguousarray(keypoints_3d, dtype=np.float32), 3, "xyz"))
+        out.update(_quantise(np.ascontiguousarray(keypoints_3d, dtype=np.float32), 3, "xyz", version))
     return out
 
 
-def _quantise(k: np.ndarray, axes: int, prefix: str) -> dict[str, np.ndarray]:
+def _codes_members(name: str, q: np.ndarray, origin: np.ndarray | None) -> dict[str, np.ndarray]:
+    """The version 3 members ``{name}z``, ``{name}z_ends``, ``{name}z_shape`` of codes ``q [T, ...]``
+    (``origin [T, A]`` for coordinate codes ``[T, A, J]``: delta-coded over frames)."""
+    import zstandard
+
+    T = q.shape[0]
+    d = q.reshape(T, int(np.prod(q.shape[1:], dtype=np.int64)))
+    if origin is not None:  # the absolute positions modulo 2^16, differenced over frames within a chunk
+        w = d + np.repeat(_origin_codes(origin), q.shape[2], axis=1)  # uint16 arithmetic wraps
+        d = w.copy()
+        d[1:] -= w[:-1]
+        d[::CHUNK_FRAMES] = w[::CHUNK_FRAMES]
+    planes = d.astype("<u2", copy=False).view(np.uint8).reshape(T, d.shape[1], 2)  # [..., 0]: the low bytes
+    cctx = zstandard.ZstdCompressor(level=ZSTD_LEVEL, write_checksum=False)
+    blobs = [cctx.compress(np.ascontiguousarray(planes[s:s + CHUNK_FRAMES, :, b]))  # a Huffman table per plane
+             for s in range(0, T, CHUNK_FRAMES) for b in (0, 1)]
+    ends = np.cumsum([len(b) for b in blobs], dtype=np.int64)
+    return {f"{name}z": np.frombuffer(b"".join(blobs), np.uint8), f"{name}z_ends": ends,
+            f"{name}z_shape": np.array(q.shape, np.int64)}
+
+
+def _origin_codes(origin: np.ndarray) -> np.ndarray:
+    """``[T, A]`` origins → ``64 · origin`` modulo 2^16 as uint16 (0 where the origin is not a
+    grid origin; any fixed function of the stored origins would do, the codec only needs it the
+    same both ways)."""
+    o = np.where(np.abs(origin) < MAX_ORIGIN_PX, origin, 0.0).astype(np.int64) * STEPS_PER_PX
+    return (o & 0xFFFF).astype(np.uint16)
+
+
+def _read_codes(z: NpzMembers, name: str, rows: Int[np.ndarray, " n"] | None,
+                origin: np.ndarray | None) -> np.ndarray:
+    """The codes ``{name}`` (plain member, version 2) or ``{name}z`` (version 3) of the chosen
+    rows; ``origin`` are those rows' origins (coordinate codes only). Only the chunks holding the
+    rows are decoded."""
+    if name in z.names:
+        return z.read(name, rows)
+    import zstandard
+
+    shape = tuple(int(n) for n in z.read(f"{name}z_shape"))
+    T, M = shape[0], int(np.prod(shape[1:], dtype=np.int64))
+    chunk = int(z.read("chunk_frames"))
+    blob, ends = z.array(f"{name}z"), z.read(f"{name}z_ends")  # two frames per chunk: low, high bytes
+    starts = np.concatenate([[0], ends[:-1]])
+    want = np.arange(T) if rows is None else np.asarray(rows, np.int64)
+    out = np.empty((len(want), M), np.uint16)
+    dctx = zstandard.ZstdDecompressor()
+    which = want // chunk
+    for c in np.unique(which):
+        n = min(chunk, T - c * chunk)
+        planes = np.empty((n, M, 2), np.uint8)
+        for b in (0, 1):
+            i = 2 * c + b
+            try:
+                raw = dctx.decompress(blob[starts[i]:ends[i]], max_output_size=n * M)
+            except zstandard.ZstdError as exc:
+                raise ValueError(f"member {name}z, chunk {c}: {exc}") from None
+            if len(raw) != n * M:
+                raise ValueError(f"member {name}z, chunk {c}: {len(raw)} bytes decoded, {n * M} expected")
+            planes[:, :, b] = np.frombuffer(raw, np.uint8).reshape(n, M)
+        d = planes.view("<u2")[..., 0].astype(np.uint16, copy=False)
+        if origin is not None:
+            np.cumsum(d, axis=0, dtype=np.uint16, out=d)  # the absolute positions (wrapping sums)
+        sel = which == c
+        out[sel] = d[want[sel] - c * chunk]
+    if origin is not None:
+        out -= np.repeat(_origin_codes(origin), shape[2], axis=1)
+    return out.reshape((len(want),) + shape[1:])
+
+
+def _quantise(k: np.ndarray, axes: int, prefix: str, version: int) -> dict[str, np.ndarray]:
     """The first ``axes`` channels of ``k [T, J, C]`` on the 1/64 grid: origin, codes and the
     frames stored exactly."""
     T, J = k.shape[:2]
@@ -69,7 +159,8 @@ def _quantise(k: np.ndarray, axes: int, prefix: str) -> dict[str, np.ndarray]:
     if T:
         _quantise_kernel()(k, origin, q, exact)
     rows = np.flatnonzero(exact)
-    return {f"{prefix}_origin": origin, f"{prefix}_q": q, f"{prefix}_exact_rows": rows.astype(np.int64),
+    codes = _codes_members(f"{prefix}_q", q, origin) if version == 3 else {f"{prefix}_q": q}
+    return {f"{prefix}_origin": origin, **codes, f"{prefix}_exact_rows": rows.astype(np.int64),
             f"{prefix}_exact": np.ascontiguousarray(k[rows, :, :axes].transpose(0, 2, 1))}
 
 
@@ -138,7 +229,7 @@ def _confidence_kernel():
 def _decode(z: NpzMembers, prefix: str, rows: Int[np.ndarray, " n"] | None, n_frames: int) -> np.ndarray:
     """``[T', J, axes]`` float32 coordinates of the chosen rows from the ``prefix_*`` members."""
     origin = z.read(f"{prefix}_origin", rows)
-    q = z.read(f"{prefix}_q", rows)  # [T', A, J]
+    q = _read_codes(z, f"{prefix}_q", rows, origin)  # [T', A, J]
     v = q.astype(np.float32)
     v *= np.float32(1.0 / STEPS_PER_PX)
     v += origin[:, :, None]
@@ -165,15 +256,15 @@ def unpack(z: NpzMembers, frames: Int[np.ndarray, " n"] | None = None, stride: i
     T, J, _ = xy.shape
     keypoints = np.empty((T, J, 3), np.float32)
     keypoints[..., :2] = xy
-    if "confidence_q" in z.names:
-        conf = z.read("confidence_q", rows).astype(np.float32)
+    if "confidence_q" in z.names or "confidence_qz" in z.names:
+        conf = _read_codes(z, "confidence_q", rows, None).astype(np.float32)
         conf *= np.float32(1.0 / CONF_STEPS)
         keypoints[..., 2] = conf
     else:
         keypoints[..., 2] = z.read("confidence", rows)
     raw = {"all_frame_index": fi, "frame_index": fi if rows is None else fi[rows], "layout": z.read("layout"),
            "keypoints": keypoints}
-    if "xyz_q" in z.names:
+    if "xyz_q" in z.names or "xyz_qz" in z.names:
         raw["keypoints_3d"] = _decode(z, "xyz", rows, len(fi))
     elif "keypoints_3d" in z.names:
         raw["keypoints_3d"] = z.read("keypoints_3d", rows)

@@ -132,7 +132,7 @@ def _read_arrays(path: Path, frames, stride) -> dict:
 
 
 def write_keypoints(path: str | Path, kp: KeypointSet, check: bool = True, compressed: bool = True,
-                    packed: bool = False) -> None:
+                    packed: bool | int = False) -> None:
     """Write a :class:`KeypointSet` atomically.
 
     Args:
@@ -140,16 +140,20 @@ def write_keypoints(path: str | Path, kp: KeypointSet, check: bool = True, compr
             every read decodes all frames); ``False`` writes plain ``np.savez``.
         packed: the packed form (:mod:`mvbench._packing`: 2D and 3D coordinates on a 1/64 px /
             1/64 mm grid, at most 0.0078 off; confidences in [0, 1] at most 7.7e-6 off; boxes
-            exact; 6 instead of 12 bytes per keypoint, written uncompressed so reads memory-map
-            the sampled rows). Overrides ``compressed``.
+            exact). ``True`` or ``3``: the codes entropy-coded in chunks of 50 frames (~5
+            bytes per noisy 2D keypoint instead of 12; a read decodes the chunks holding the
+            frames asked for); ``2``: the codes as plain members (6 bytes per keypoint, the rows
+            memory-mapped). Overrides ``compressed``.
     """
     if check:
         validate(kp, path)
     keypoints = np.asarray(kp.keypoints, dtype=np.float32)
-    arrays = _packing.pack(keypoints, kp.keypoints_3d) if packed else dict(keypoints=keypoints)
+    version = _packing.VERSION if packed is True else int(packed)
+    arrays = _packing.pack(keypoints, kp.keypoints_3d, version) if packed else dict(keypoints=keypoints)
     arrays.update(frame_index=np.asarray(kp.frame_index, dtype=np.int64), layout=np.array(kp.layout))
     if kp.keypoints_3d is not None and not packed:
         arrays["keypoints_3d"] = np.asarray(kp.keypoints_3d, dtype=np.float32)
     if kp.bbox is not None:
         arrays["bbox"] = np.asarray(kp.bbox, dtype=np.float32)
-    _atomic.save_npz(path, compressed=compressed and not packed, **arrays)
+    deflate = _packing.DEFLATED if packed and version == 3 else ()
+    _atomic.save_npz(path, compressed=compressed and not packed, deflate=deflate, **arrays)

@@ -28,7 +28,9 @@ def _kp(T=50, J=308, seed=0, with_3d=True) -> KeypointSet:
 
 
 def _write(path, kp, form):
-    if form == "plain":  # the way a user writes it
+    if form == "packed2":
+        write_keypoints(path, kp, packed=2)
+    elif form == "plain":  # the way a user writes it
         arrays = dict(keypoints=kp.keypoints, frame_index=kp.frame_index, layout=np.array(kp.layout), bbox=kp.bbox)
         if kp.keypoints_3d is not None:
             arrays["keypoints_3d"] = kp.keypoints_3d
@@ -39,7 +41,7 @@ def _write(path, kp, form):
         write_keypoints(path, kp, packed=True)
 
 
-@pytest.mark.parametrize("form", ["plain", "compressed", "packed"])
+@pytest.mark.parametrize("form", ["plain", "compressed", "packed", "packed2"])
 def test_selected_frames_equal_the_full_read_selected(tmp_path, form):
     kp = _kp()
     p = tmp_path / "k.npz"
@@ -60,7 +62,8 @@ def test_selected_frames_equal_the_full_read_selected(tmp_path, form):
             assert np.array_equal(getattr(got, name), getattr(want, name), equal_nan=True), name
 
 
-def test_packed_precision_is_within_the_grid_and_boxes_exact(tmp_path):
+@pytest.mark.parametrize("version", [2, 3])
+def test_packed_precision_is_within_the_grid_and_boxes_exact(tmp_path, version):
     kp = _kp(T=40, seed=1)
     k = kp.keypoints
     k[3, 0, :2] = (-200.0, 50.0)  # this frame spans > 1024 px: stored exactly
@@ -70,7 +73,7 @@ def test_packed_precision_is_within_the_grid_and_boxes_exact(tmp_path):
     k3[:] = np.clip(k3, -450, 450)  # spans < 1024 mm: on the grid …
     k3[9, 4] = (5000.0, 0.0, 0.0)  # … but this frame: stored exactly
     k3[11, 2] = np.nan
-    write_keypoints(tmp_path / "p.npz", kp, packed=True)
+    write_keypoints(tmp_path / "p.npz", kp, packed=version)
     got = read_keypoints(tmp_path / "p.npz")
     assert np.array_equal(np.isnan(got.keypoints), np.isnan(k))
     err = np.nanmax(np.abs(got.keypoints[..., :2] - k[..., :2]))
@@ -86,7 +89,9 @@ def test_packed_precision_is_within_the_grid_and_boxes_exact(tmp_path):
     assert np.array_equal(got.bbox, kp.bbox)
     with np.load(tmp_path / "p.npz") as z:
         assert sorted(z["xy_exact_rows"].tolist()) == [3, 5] and z["xyz_exact_rows"].tolist() == [9]
-        assert z["xy_q"].dtype == z["xyz_q"].dtype == z["confidence_q"].dtype == np.uint16
+        assert int(z[_packing.PACKED_KEY]) == version
+        codes = ("xy_q", "xyz_q", "confidence_q") if version == 2 else ("xy_qz", "xyz_qz", "confidence_qz")
+        assert [z[c].dtype for c in codes] == ([np.uint16] * 3 if version == 2 else [np.uint8] * 3)
         assert "keypoints_3d" not in z and "confidence" not in z
 
 
@@ -102,7 +107,7 @@ def test_packed_keeps_confidences_exact_when_some_are_not_in_0_1(tmp_path):
 
 def test_packed_version_1_files_are_still_read(tmp_path):
     kp = _kp(T=12, seed=3)
-    v2 = _packing.pack(kp.keypoints)
+    v2 = _packing.pack(kp.keypoints, version=2)
     v1 = {key: v2[key] for key in ("xy_origin", "xy_q", "xy_exact_rows", "xy_exact")}
     v1.update({_packing.PACKED_KEY: np.array(1), "confidence": kp.keypoints[..., 2], "frame_index": kp.frame_index,
                "layout": np.array(kp.layout), "keypoints_3d": kp.keypoints_3d, "bbox": kp.bbox})
@@ -113,15 +118,78 @@ def test_packed_version_1_files_are_still_read(tmp_path):
     assert np.nanmax(np.abs(got.keypoints[..., :2] - kp.keypoints[[1, 4], :, :2])) <= 1 / 128
 
 
-def test_packed_is_half_of_plain_and_memory_mappable(tmp_path):
-    kp = _kp(T=200)
+@pytest.mark.parametrize("version", [2, 3])
+def test_packed_is_half_of_plain_and_memory_mappable(tmp_path, version):
+    kp = _kp(T=200)  # uniform random positions and confidences: nothing for the entropy stage
     kp.keypoints_3d[:] = np.clip(kp.keypoints_3d, -450, 450)
     write_keypoints(tmp_path / "plain.npz", kp, compressed=False)
-    write_keypoints(tmp_path / "packed.npz", kp, packed=True)
+    write_keypoints(tmp_path / "packed.npz", kp, packed=version)
     ratio = (tmp_path / "packed.npz").stat().st_size / (tmp_path / "plain.npz").stat().st_size
     assert 0.48 < ratio < 0.53  # 6 of 12 bytes per 2D and per 3D keypoint
     with zipfile.ZipFile(tmp_path / "packed.npz") as z:
-        assert all(i.compress_type == zipfile.ZIP_STORED for i in z.infolist())
+        deflated = {i.filename[:-4] for i in z.infolist() if i.compress_type != zipfile.ZIP_STORED}
+    assert deflated == (set() if version == 2 else {"frame_index", "xy_origin", "xyz_origin"})
+
+
+def _tracks(T=130, J=308, seed=4) -> KeypointSet:
+    """Detections as a detector gives them: smooth tracks plus 2 px noise, random confidences,
+    some dropped points, a frame of nothing; 3D tracks with 1 mm noise."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(T)[:, None]
+    centre = np.stack([900 + 200 * np.sin(t / 40.0), 500 + 120 * np.cos(t / 55.0)], -1)  # [T, 1, 2]
+    k = np.empty((T, J, 3), np.float32)
+    k[..., :2] = centre + rng.uniform(-150, 150, (1, J, 2)) + rng.normal(0, 2.0, (T, J, 2))
+    k[..., 2] = 0.7 + 0.28 * rng.random((T, J))
+    k[rng.random((T, J)) < 0.03, :2] = np.nan
+    k[np.isnan(k[..., 0]), 2] = 0.0
+    k[64] = np.nan  # a frame with nothing …
+    k[64, :, 2] = 0.0
+    k[65, 0, :2] = (-900.0, 40.0)  # … and one stored exactly, next to a chunk boundary (50, 100)
+    k3 = (rng.uniform(-300, 300, (1, J, 3)) + 30 * np.sin(t / 30.0)[..., None] + rng.normal(0, 1.0, (T, J, 3)))
+    return KeypointSet(k, np.arange(T, dtype=np.int64) * 2, "goliath308", keypoints_3d=k3.astype(np.float32),
+                       bbox=rng.uniform(0, 1000, (T, 4)).astype(np.float32))
+
+
+def test_packed_v3_decodes_bit_for_bit_what_v2_decodes_and_is_smaller(tmp_path):
+    kp = _tracks()
+    write_keypoints(tmp_path / "v2.npz", kp, packed=2)
+    write_keypoints(tmp_path / "v3.npz", kp, packed=True)
+    for sel in ({}, dict(stride=10), dict(frames=[0, 98, 100, 130, 258]), dict(frames=[128]), dict(frames=[999])):
+        a, b = read_keypoints(tmp_path / "v2.npz", **sel), read_keypoints(tmp_path / "v3.npz", **sel)
+        for name in ("frame_index", "keypoints", "keypoints_3d", "bbox"):
+            x, y = getattr(a, name), getattr(b, name)
+            assert x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes(), (sel, name)
+    assert len(read_keypoints(tmp_path / "v3.npz", frames=[128, 130])) == 2  # frames 64, 65: either side of a gap
+    size = {v: (tmp_path / f"{v}.npz").stat().st_size for v in ("v2", "v3")}
+    # 2 px noise on a 1/64 px grid is ~10.5 bits a coordinate, the confidences ~14.2 bits, 3D with 1 mm noise ~9: ~0.7 of v2
+    assert 0.6 < size["v3"] / size["v2"] < 0.8
+    with np.load(tmp_path / "v3.npz") as z:
+        assert z["chunk_frames"] == 50 and z["xy_qz_ends"].shape == (6,)  # 130 frames: 3 chunks × 2 byte planes
+        assert z["xy_qz_shape"].tolist() == [130, 2, 308] and z["xy_exact_rows"].tolist() == [65]
+
+
+def test_packed_v3_of_no_frames_and_of_one_frame(tmp_path):
+    for T in (0, 1):
+        kp = KeypointSet(np.zeros((T, 308, 3), np.float32), np.zeros(T, np.int64), "goliath308")
+        kp.keypoints[:, :, :2] = np.linspace(10, 900, 308 * 2, dtype=np.float32).reshape(308, 2)
+        write_keypoints(tmp_path / "p.npz", kp, packed=True)
+        got = read_keypoints(tmp_path / "p.npz")
+        assert got.keypoints.shape == (T, 308, 3)
+        if T:
+            assert np.nanmax(np.abs(got.keypoints[..., :2] - kp.keypoints[..., :2])) <= 1 / 128
+
+
+def test_packed_v3_with_a_damaged_chunk_is_an_input_error(tmp_path):
+    kp = _tracks(T=70)
+    arrays = _packing.pack(kp.keypoints, kp.keypoints_3d)
+    blob = arrays["xy_qz"].copy()
+    start = int(arrays["xy_qz_ends"][1])  # the second chunk's low bytes
+    blob[start + 4:start + 40] ^= 0x5A
+    arrays["xy_qz"] = blob
+    np.savez(tmp_path / "bad.npz", frame_index=kp.frame_index, layout=np.array(kp.layout), **arrays)
+    assert len(read_keypoints(tmp_path / "bad.npz", frames=[0, 10])) == 2  # the first chunk is intact
+    with pytest.raises(InputError, match=r"bad\.npz.*xy_qz, chunk 1"):
+        read_keypoints(tmp_path / "bad.npz")
 
 
 def test_only_the_rows_read_are_validated(tmp_path):

@@ -29,7 +29,7 @@ def synth(
     board: str = typer.Option(DEFAULT_BOARD, "--board", help="board SPEC for the calibration videos"),
     board_frames: int = typer.Option(120, "--board-frames", help="frames per board video"),
     keypoint_form: str = typer.Option("packed", "--keypoint-form",
-                                      help="packed (8 bytes per 2D keypoint, ≤ 0.0078 px) or plain (np.savez, exact)"),
+                                      help="packed (~5 bytes per 2D keypoint, ≤ 0.0078 px) or plain (np.savez, exact)"),
     force: bool = typer.Option(False, "--force", help="overwrite a non-empty directory"),
     videos: bool = typer.Option(False, "--videos", help="render videos/<camera>.mp4 of every recording "
                                                        "(the shaded infant on its mat; for mvbench predict)"),

@@ -207,7 +207,9 @@ def _write_recording(rdir: Path, config: SynthConfig, rig: Rig, pose, rng_sapien
     _atomic.save_npz(
         rdir / GROUND_TRUTH_FILE,
         compressed=False,
-        deflate=("visibility", "sapiens_outlier"),  # masks: ~2 MB per 400 frames × 8 cameras, ~0.1 MB deflated
+        # masks: ~2 MB per 400 frames × 8 cameras, ~0.1 MB deflated; joint_rotvec: half its angles are 0
+        # (joints that do not move), 0.47 → 0.25 MB per 400 frames; the other members barely shrink
+        deflate=("visibility", "sapiens_outlier", "joint_rotvec"),
         frame_index=frame_index,  # keypoints_3d (kw) is not stored: load_ground_truth recomputes it
         root_R=pose.root_R,
         root_t=pose.root_t,

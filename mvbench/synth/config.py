@@ -24,9 +24,9 @@ class SynthConfig:
         drop_rate: fraction of dropped Sapiens detections.
         model_bias_mm: size of the simulated monocular model's per-joint bias.
         start_date: ISO date of the first session.
-        keypoint_form: ``"packed"`` (:func:`mvbench.write_keypoints` ``packed=True``: 8 bytes per
-            2D keypoint, coordinates on a 1/64 px grid) or ``"plain"`` (``np.savez`` as users
-            write them, 12 bytes, exact).
+        keypoint_form: ``"packed"`` (:func:`mvbench.write_keypoints` ``packed=True``: coordinates
+            on a 1/64 px grid, confidences as 16-bit codes, entropy-coded: ~5 bytes per
+            synthetic 2D keypoint) or ``"plain"`` (``np.savez`` as users write them, 12 bytes, exact).
     """
 
     subjects: int = 6

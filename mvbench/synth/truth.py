@@ -1,8 +1,8 @@
 """Reading a synthetic recording's ``ground_truth.npz``.
 
 The file holds the body's pose parameters (``root_R``, ``root_t``, ``joint_rotvec``,
-``log_scale``, ``expression``), ``frame_index``, ``cameras`` and the per-camera ``visibility`` and
-``sapiens_outlier`` masks (deflated). Its world keypoints are not stored (they were 3 MB of a
+``log_scale``, ``expression``; ``joint_rotvec`` deflated), ``frame_index``, ``cameras`` and the
+per-camera ``visibility`` and ``sapiens_outlier`` masks (deflated). Its world keypoints are not stored (they were 3 MB of a
 3.5 MB file): :func:`load_ground_truth` recomputes them from the pose parameters with the same
 code that wrote the cohort, bit-for-bit the arrays the detections were drawn from (~50 ms per
 400 frames). Files written before this change, which hold ``keypoints_3d``, are read as they are.
