@@ -124,29 +124,51 @@ def _read_codes(z: NpzMembers, name: str, rows: Int[np.ndarray, " n"] | None,
     blob, ends = z.array(f"{name}z"), z.read(f"{name}z_ends")  # two frames per chunk: low, high bytes
     starts = np.concatenate([[0], ends[:-1]])
     want = np.arange(T) if rows is None else np.asarray(rows, np.int64)
+    order = np.argsort(want, kind="stable")  # rows_of gives them sorted; any order is served
     out = np.empty((len(want), M), np.uint16)
     dctx = zstandard.ZstdDecompressor()
-    which = want // chunk
+    which = want[order] // chunk
+    bounds = np.searchsorted(which, np.arange(which[-1] + 2)) if len(want) else np.zeros(1, np.int64)
     for c in np.unique(which):
         n = min(chunk, T - c * chunk)
-        planes = np.empty((n, M, 2), np.uint8)
-        for b in (0, 1):
-            i = 2 * c + b
+        planes = []
+        for i in (2 * c, 2 * c + 1):  # low bytes, high bytes
             try:
                 raw = dctx.decompress(blob[starts[i]:ends[i]], max_output_size=n * M)
             except zstandard.ZstdError as exc:
                 raise ValueError(f"member {name}z, chunk {c}: {exc}") from None
             if len(raw) != n * M:
                 raise ValueError(f"member {name}z, chunk {c}: {len(raw)} bytes decoded, {n * M} expected")
-            planes[:, :, b] = np.frombuffer(raw, np.uint8).reshape(n, M)
-        d = planes.view("<u2")[..., 0].astype(np.uint16, copy=False)
-        if origin is not None:
-            np.cumsum(d, axis=0, dtype=np.uint16, out=d)  # the absolute positions (wrapping sums)
-        sel = which == c
-        out[sel] = d[want[sel] - c * chunk]
+            planes.append(np.frombuffer(raw, np.uint8).reshape(n, M))
+        sel = order[bounds[c]:bounds[c + 1]]
+        _assemble_kernel()(planes[0], planes[1], origin is not None, want[sel] - c * chunk, sel, out)
     if origin is not None:
         out -= np.repeat(_origin_codes(origin), shape[2], axis=1)
     return out.reshape((len(want),) + shape[1:])
+
+
+@functools.cache
+def _assemble_kernel():
+    """One chunk's byte planes → its codes (running wrapping sums for delta-coded ones), the rows
+    ``local`` (ascending, frame positions in the chunk) copied to ``out[dest]``: one compiled pass."""
+    import numba
+
+    @numba.njit(cache=True, nogil=True)
+    def kernel(lo, hi, delta, local, dest, out):
+        n, M = lo.shape
+        acc = np.zeros(M, np.uint16)
+        r = 0
+        for t in range(n):
+            if r == len(local):
+                break
+            for m in range(M):
+                v = np.uint16(lo[t, m]) | np.uint16(np.uint16(hi[t, m]) << np.uint16(8))
+                acc[m] = np.uint16(acc[m] + v) if delta else v
+            while r < len(local) and local[r] == t:
+                out[dest[r], :] = acc
+                r += 1
+
+    return kernel
 
 
 def _quantise(k: np.ndarray, axes: int, prefix: str, version: int) -> dict[str, np.ndarray]:
