@@ -48,7 +48,7 @@ PACKED_KEY = "mvbench_packed"
 VERSION = 3
 READS = (1, 2, 3)
 CHUNK_FRAMES = 50  # frames per entropy-coded chunk: a contiguous read of a few frames decodes one or two
-ZSTD_LEVEL = 1  # measured on the demo's detections: level 3 is no smaller, 2× slower to write
+ZSTD_LEVEL = 1  # on the demo's detections levels 3–9 were no smaller, 19 ~4 % smaller at ~40× the time
 DEFLATED = ("frame_index", "xy_origin", "xyz_origin")  # version 3: members zip-deflated (written by the caller)
 STEPS_PER_PX = 64  # also steps per mm for keypoints_3d
 NAN_CODE = np.iinfo(np.uint16).max
@@ -122,6 +122,8 @@ def _read_codes(z: NpzMembers, name: str, rows: Int[np.ndarray, " n"] | None,
     T, M = shape[0], int(np.prod(shape[1:], dtype=np.int64))
     chunk = int(z.read("chunk_frames"))
     blob, ends = z.array(f"{name}z"), z.read(f"{name}z_ends")  # two frames per chunk: low, high bytes
+    if chunk < 1 or ends.shape != (2 * -(-T // chunk),) or (len(ends) and not 0 <= ends.min() <= ends[-1] == len(blob)):
+        raise ValueError(f"member {name}z_ends does not fit {T} frames in chunks of {chunk} and {len(blob)} bytes")
     starts = np.concatenate([[0], ends[:-1]])
     want = np.arange(T) if rows is None else np.asarray(rows, np.int64)
     order = np.argsort(want, kind="stable")  # rows_of gives them sorted; any order is served

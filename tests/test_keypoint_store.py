@@ -190,6 +190,10 @@ def test_packed_v3_with_a_damaged_chunk_is_an_input_error(tmp_path):
     assert len(read_keypoints(tmp_path / "bad.npz", frames=[0, 10])) == 2  # the first chunk is intact
     with pytest.raises(InputError, match=r"bad\.npz.*xy_qz, chunk 1"):
         read_keypoints(tmp_path / "bad.npz")
+    arrays["xy_qz"], arrays["chunk_frames"] = blob[:-3], np.array(0)  # a cut blob, a broken chunk size
+    np.savez(tmp_path / "bad.npz", frame_index=kp.frame_index, layout=np.array(kp.layout), **arrays)
+    with pytest.raises(InputError, match=r"bad\.npz.*xy_qz_ends does not fit 70 frames in chunks of 0"):
+        read_keypoints(tmp_path / "bad.npz")
 
 
 def test_only_the_rows_read_are_validated(tmp_path):

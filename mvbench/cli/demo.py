@@ -24,11 +24,14 @@ if TYPE_CHECKING:
     from rich.console import Console
 
 BOARD = "charuco:7x5:109:87.2:DICT_6X6_250"
+BOARD_BITRATE = 8_000_000  # bit/s of the full demo's board videos
 
 
 @dataclasses.dataclass(frozen=True)
 class DemoPlan:
-    """Sizes of one demo run (``quick`` for tests, full for the README)."""
+    """Sizes of one demo run (``quick`` for tests, full for the README). ``board_bitrate`` (bit/s)
+    and ``board_gop`` (frames between key frames) set the board videos' mp4v encoder (``None``:
+    OpenCV's defaults, ~12 Mbit/s and a key frame every 12 at 1920 × 1080)."""
 
     heldout: int
     train: int
@@ -39,14 +42,18 @@ class DemoPlan:
     board_frames: int
     steps: int
     seed: int
+    board_bitrate: int | None = None
+    board_gop: int | None = None
 
     @classmethod
     def make(cls, quick: bool, seed: int) -> "DemoPlan":
         if quick:
             return cls(heldout=6, train=6, recordings=1, frames=200, cameras=8, image_size=(960, 540),
                        board_frames=24, steps=150, seed=seed)
+        # the full demo's videos: one key frame at BOARD_BITRATE, ~30 % smaller (BENCHMARKS.md, "third
+        # session of issue 16": the lowest rate measured whose worst camera stays within ~20 % of before)
         return cls(heldout=10, train=16, recordings=2, frames=400, cameras=8, image_size=(1920, 1080),
-                   board_frames=40, steps=300, seed=seed)
+                   board_frames=40, steps=300, seed=seed, board_bitrate=BOARD_BITRATE, board_gop=40)
 
 
 def _key(*parts) -> str:
@@ -95,7 +102,8 @@ def _synth(plan: DemoPlan, cohort: Path, console) -> dict:
         btask = progress.add_task("board videos", total=len(heldout))
         for i, p in enumerate(heldout):
             render_board_videos(session_rig(cfg, p), BOARD, cohort / p.subject / p.session / "calibration",
-                                n_frames=plan.board_frames, seed=plan.seed * 1000 + i)
+                                n_frames=plan.board_frames, seed=plan.seed * 1000 + i, bitrate=plan.board_bitrate,
+                                gop=plan.board_gop)
             progress.advance(btask)
     console.print(f"   {plan.heldout} held-out infants × {plan.recordings} recording(s) on {plan.cameras} cameras, "
                   f"{plan.train} training infants (one camera each), {plan.frames} frames per recording")
