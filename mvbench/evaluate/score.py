@@ -72,35 +72,44 @@ def triangulate_joints(rig: Rig, kp2d: Float[np.ndarray, "cams frames joints 3"]
                            conf_gate=params.conf_gate, refine=params.refine)
 
 
-def multiview_sums(rig: Rig, kp2d: Float[np.ndarray, "cams frames joints 3"], points_world: Float[np.ndarray, "frames joints 3"],
-                   params: ScoreParams) -> tuple[Sums, dict]:
-    """Reprojection error and GC_5/GC_10 of ``points_world`` ``[T, J, 3]`` against ``kp2d``
-    ``[C, T, J, 3]`` (same joints), over detections with confidence > ``params.conf_gate``; a NaN
-    3D point is a GC miss and is left out of the mean error.
+def multiview_sums(rig: Rig, kp2d: Float[np.ndarray, "cams frames jm 3"], points_world: Float[np.ndarray, "frames joints 3"],
+                   params: ScoreParams, joints: Int[np.ndarray, " joints"] | None = None,
+                   points_cam: Float[np.ndarray, "cams frames joints 3"] | None = None) -> tuple[Sums, dict]:
+    """Reprojection error and GC_5/GC_10 of ``points_world`` ``[T, J, 3]`` against ``kp2d[:, :, joints]``
+    (``kp2d`` ``[C, T, Jm, 3]``; ``joints`` None: all its columns), over detections with confidence
+    > ``params.conf_gate``; a NaN 3D point is a GC miss and is left out of the mean error.
+    ``points_cam``: ``rig.world_to_camera(points_world)`` when the caller has it.
 
     Returns:
         ``(sums, per_camera)``; ``per_camera`` holds ``[C]`` lists: ``gated`` detections,
         ``reprojected`` (gated with a 3D point), ``reproj_sum_px`` over those, ``gc5_hits``,
         ``gc10_hits`` — so one badly calibrated camera shows.
     """
-    from mvbench.metrics import gc, mean_reprojection, reprojection_errors
+    from mvbench.metrics._counts import multiview_counts
+    from mvbench.metrics.reprojection import project_camera_points
 
-    err = reprojection_errors(rig, points_world, kp2d)
-    detected = np.isfinite(kp2d[..., :2]).all(-1)  # NaN coordinates are no detection, whatever the confidence
-    conf = np.where(detected, np.nan_to_num(kp2d[..., 2], nan=0.0), 0.0)
-    mean, n = mean_reprojection(err, conf, gate=params.conf_gate)
-    out = {"reproj_px": _pair(mean, n)}
-    for d in (5, 10):
-        frac, n = gc(err, conf, d, gate=params.conf_gate)
-        out[f"gc{d}"] = _pair(frac, n)
-    C = err.shape[0]
-    gated = (conf > params.conf_gate).reshape(C, -1)
-    e = err.reshape(C, -1)
-    with np.errstate(invalid="ignore"):
-        reprojected = gated & np.isfinite(e)
-        per_camera = dict(gated=gated.sum(1).tolist(), reprojected=reprojected.sum(1).tolist(),
-                          reproj_sum_px=np.where(reprojected, e, 0.0).sum(1).tolist(),
-                          gc5_hits=(gated & (e < 5)).sum(1).tolist(), gc10_hits=(gated & (e < 10)).sum(1).tolist())
+    kp = np.asarray(kp2d)
+    kp = np.ascontiguousarray(kp if kp.dtype in (np.float32, np.float64) else kp.astype(np.float64))
+    joints = np.arange(kp.shape[2]) if joints is None else np.asarray(joints, dtype=np.int64)
+    pts = np.asarray(points_world, dtype=np.float64)
+    if kp.ndim != 4 or kp.shape[0] != len(rig) or kp.shape[1] != pts.shape[0] or pts.shape[1:] != (joints.size, 3):
+        raise ValueError(f"keypoints {kp.shape} (joints {joints.size}) do not match rig of {len(rig)} cameras and "
+                         f"points {pts.shape}")
+    if points_cam is None:
+        points_cam = rig.world_to_camera(pts)
+    proj = np.ascontiguousarray(project_camera_points(rig, points_cam))  # [C, T, J, 2], full distortion model
+    C = len(rig)
+    sel = np.empty(proj[..., 0].size)
+    zeroed = np.empty((C, proj[0, ..., 0].size))
+    counts = np.empty((C, 4), dtype=np.int64)
+    n = multiview_counts(proj, kp, joints, float(params.conf_gate), 5.0, 10.0, sel, zeroed, counts)
+    out = {"reproj_px": _pair(float(sel[:n].mean()), n) if n else (0.0, 0)}
+    gated = int(counts[:, 0].sum())
+    for d, col in ((5, 2), (10, 3)):
+        out[f"gc{d}"] = _pair(float(int(counts[:, col].sum()) / gated), gated) if gated else (0.0, 0)
+    per_camera = dict(gated=counts[:, 0].tolist(), reprojected=counts[:, 1].tolist(),
+                      reproj_sum_px=zeroed.sum(1).tolist(), gc5_hits=counts[:, 2].tolist(),
+                      gc10_hits=counts[:, 3].tolist())
     return out, per_camera
 
 
@@ -112,7 +121,7 @@ def pck_sums(pred2d: Float[np.ndarray, "cams frames jp 3"], pred_layout: str, re
     reference keypoints with confidence ≥ ``params.ref_conf_gate`` are counted; a NaN prediction is
     a miss. A group the model has none of gives ``(0.0, 0)``.
     """
-    from mvbench.metrics.pck import pck_counts
+    from mvbench.metrics.pck import pck_counts_paired
 
     src, dst = mapping(pred_layout, ref_layout)  # the reference joints the model has, by name
     ref_lay = get_layout(ref_layout)
@@ -125,8 +134,8 @@ def pck_sums(pred2d: Float[np.ndarray, "cams frames jp 3"], pred_layout: str, re
         counted = np.count_nonzero(counted, axis=0).astype(np.int64)
         hits = np.repeat(counted[None], len(radii), axis=0)
     else:
-        hits, counted = pck_counts(pred2d[..., src, :2], ref2d[..., dst, :], [float(r) for r in radii],
-                                   conf_gate=params.ref_conf_gate)
+        hits, counted = pck_counts_paired(pred2d, src, ref2d, dst, [float(r) for r in radii],
+                                          conf_gate=params.ref_conf_gate)
     out = {}
     for m in PCK_METRICS:
         r, group = int(m[3:].split("_")[0]), m.split("_")[1]
@@ -147,29 +156,28 @@ def _same_points(pred2d: np.ndarray, ref2d: np.ndarray, src: np.ndarray, dst: np
     return bool(np.array_equal(pred2d[..., :2], ref2d[..., :2], equal_nan=True))
 
 
-def pa_sums(pred3d_cam: Float[np.ndarray, "cams frames joints 3"], ref_cam: Float[np.ndarray, "cams frames joints 3"],
-            params: ScoreParams) -> tuple[tuple[float, int], int]:
-    """PA-MPJPE per frame and camera of ``pred3d_cam`` vs ``ref_cam`` (both ``[C, T, J, 3]`` camera
-    frame mm, same joints). A joint is used only where both are finite.
+def pa_sums(pred3d_cam: Float[np.ndarray, "cams frames jm 3"], ref_cam: Float[np.ndarray, "cams frames joints 3"],
+            params: ScoreParams, joints: Int[np.ndarray, " joints"] | None = None) -> tuple[tuple[float, int], int]:
+    """PA-MPJPE per frame and camera of ``pred3d_cam[:, :, joints]`` vs ``ref_cam`` (``[C, T, J, 3]``
+    camera frame mm, same joints; ``joints`` None: all of ``pred3d_cam``'s). A joint is used only
+    where both are finite.
 
     Returns:
         ``((sum of per-frame errors mm, n frames scored), n frames skipped)``; frames where the model
         has no 3D at all are not counted as skipped.
     """
-    from mvbench.metrics import pa_mpjpe
+    from mvbench.metrics.procrustes import pa_mpjpe_frames
 
-    J = pred3d_cam.shape[-2]
-    pred = pred3d_cam.reshape(-1, J, 3).astype(np.float64)
-    ref = ref_cam.reshape(-1, J, 3).astype(np.float64)
-    has_pred = np.isfinite(pred).all(-1)
-    keep = has_pred.any(-1)  # frames (camera × time) where the model gave any 3D
-    pred, ref = pred[keep], ref[keep]
-    if pred.shape[0] == 0:
-        return (0.0, 0), 0
-    # pa_mpjpe uses a joint only where pred and ref are both finite: the pairs this function scores
-    err, n_skipped = pa_mpjpe(pred, ref, min_joints=params.min_joints)
-    ok = np.isfinite(err)
-    return (float(err[ok].sum()), int(ok.sum())), int(n_skipped)
+    Jm = pred3d_cam.shape[-2]
+    joints = np.arange(Jm) if joints is None else np.asarray(joints, dtype=np.int64)
+    pred = np.asarray(pred3d_cam)
+    pred = np.ascontiguousarray(pred if pred.dtype in (np.float32, np.float64) else pred.astype(np.float64))
+    pred = pred.reshape(-1, Jm, 3)  # float32 or float64 as given: each value widened exactly in the kernel
+    ref = np.asarray(ref_cam, dtype=np.float64).reshape(-1, joints.size, 3)
+    err, status = pa_mpjpe_frames(pred, joints, ref, min_joints=params.min_joints)
+    scored = status == 2
+    # the scored frames' errors summed in frame order (np.sum's pairwise order, as before)
+    return (float(err[scored].sum()), int(np.count_nonzero(scored))), int(np.count_nonzero(status == 1))
 
 
 def score_recording(rig: Rig, model2d: Float[np.ndarray, "cams frames jm 3"], model_layout: str,
@@ -206,7 +214,8 @@ def score_recording(rig: Rig, model2d: Float[np.ndarray, "cams frames jm 3"], mo
         if own_points is None:
             own_points = triangulate_joints(rig, model2d, nonfacial, params).points
         extra["tri_failed"] = int((~np.isfinite(own_points).all(-1)).sum())
-        mv, extra["per_camera"] = multiview_sums(rig, model2d[:, :, nonfacial], own_points, params)
+        own_cam = rig.world_to_camera(own_points)  # [C, T, Jn, 3]: reprojected here, mhr70's reference below
+        mv, extra["per_camera"] = multiview_sums(rig, model2d, own_points, params, joints=nonfacial, points_cam=own_cam)
         sums.update(mv)
     if ref2d is not None:
         sums.update(pck_sums(model2d, model_layout, ref2d, ref_layout, params))
@@ -221,15 +230,15 @@ def score_recording(rig: Rig, model2d: Float[np.ndarray, "cams frames jm 3"], mo
             im, ir = shared_indices(set_name, model_layout, ref_layout)
             if im.size:  # [C, T, J, 3]: the set's reference joints in every camera's frame (per point)
                 sums[f"pa_mpjpe_{set_name}_mm"], extra[f"pa_skipped_{set_name}"] = pa_sums(
-                    model3d[:, :, im], rig.world_to_camera(ref_points[:, ir]), params)
+                    model3d, rig.world_to_camera(ref_points[:, ir]), params, joints=im)
         if nonfacial.size and own_points is not None:
             # own_points is indexed like `nonfacial`; keep the mhr70 names among them
             names = [get_layout(model_layout).keypoints[i] for i in nonfacial]
             mhr70 = set(JOINT_SETS["mhr70"])
             sel = np.array([k for k, n in enumerate(names) if n in mhr70], dtype=np.int64)
             if sel.size:
-                own_cam = rig.world_to_camera(own_points[:, sel])
-                sums["pa_mpjpe_mhr70_mm"], extra["pa_skipped_mhr70"] = pa_sums(model3d[:, :, nonfacial[sel]], own_cam, params)
+                sums["pa_mpjpe_mhr70_mm"], extra["pa_skipped_mhr70"] = pa_sums(model3d, own_cam[:, :, sel], params,
+                                                                                joints=nonfacial[sel])
     return sums, extra
 
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 import functools
 
 import numpy as np
-from jaxtyping import Bool, Float
+from jaxtyping import Bool, Float, Int
 
 
 def _valid_pairs(src: np.ndarray, dst: np.ndarray, valid) -> np.ndarray:
@@ -49,7 +49,7 @@ def umeyama(src: Float[np.ndarray, "*batch n 3"], dst: Float[np.ndarray, "*batch
     t = np.empty((B, 3))
     err = np.empty(B)
     if B:
-        _kernels()(np.ascontiguousarray(src.reshape(B, n, 3)), np.ascontiguousarray(dst.reshape(B, n, 3)),
+        _kernels().fit(np.ascontiguousarray(src.reshape(B, n, 3)), np.ascontiguousarray(dst.reshape(B, n, 3)),
                    np.ascontiguousarray(ok.reshape(B, n)), s, R, t, err)
     return s.reshape(batch), R.reshape(batch + (3, 3)), t.reshape(batch + (3,))
 
@@ -91,8 +91,8 @@ def umeyama_svd(src: Float[np.ndarray, "*batch n 3"], dst: Float[np.ndarray, "*b
 
 @functools.cache
 def _kernels():
-    """The fit (and the mean aligned error) of every batch in one compiled pass
-    (:func:`mvbench.metrics._horn.fit`); compiled on first use, cached on disk."""
+    """:mod:`mvbench.metrics._horn`: the fit (and the mean aligned error) of every batch in one
+    compiled pass, and PA-MPJPE's scoring pass; compiled on first use, cached on disk."""
     from pathlib import Path
 
     from mvbench import _eig4
@@ -100,9 +100,9 @@ def _kernels():
 
     here = Path(__file__).parent
     refresh_if_sources_changed([here / "_horn.py", Path(_eig4.__file__)], here / "__pycache__" / "horn_sources.sha256")
-    from mvbench.metrics._horn import fit
+    from mvbench.metrics import _horn
 
-    return fit
+    return _horn
 
 
 def pa_mpjpe(pred: Float[np.ndarray, "frames joints 3"], ref: Float[np.ndarray, "frames joints 3"],
@@ -129,7 +129,41 @@ def pa_mpjpe(pred: Float[np.ndarray, "frames joints 3"], ref: Float[np.ndarray, 
     F = pred.shape[0]
     s, R, t, err = np.empty(F), np.empty((F, 3, 3)), np.empty((F, 3)), np.empty(F)
     if F:
-        _kernels()(np.ascontiguousarray(pred), np.ascontiguousarray(ref), ok, s, R, t, err)
+        _kernels().fit(np.ascontiguousarray(pred), np.ascontiguousarray(ref), ok, s, R, t, err)
     keep = ok.sum(-1) >= max(min_joints, 3)
     err = np.where(keep & np.isfinite(err), err, np.nan)
     return err, int(np.sum(np.isnan(err)))
+
+
+def pa_mpjpe_frames(pred: Float[np.ndarray, "frames jm 3"], joints: Int[np.ndarray, " joints"],
+                    ref: Float[np.ndarray, "frames joints 3"], min_joints: int = 4,
+                    ) -> tuple[Float[np.ndarray, " frames"], Int[np.ndarray, " frames"]]:
+    """:func:`pa_mpjpe` of ``pred[:, joints]`` against ``ref`` in one compiled pass over the frames,
+    straight from a model's whole output (no gathered or widened copies), with each frame's status.
+
+    Args:
+        pred: ``[F, Jm, 3]`` float32 or float64 predicted 3D (the model's whole layout), mm.
+        joints: ``[J]`` the columns of ``pred`` scored, in ``ref``'s order.
+        ref: ``[F, J, 3]`` reference 3D, mm; NaN where not triangulated.
+        min_joints: frames with fewer valid pairs are skipped.
+
+    Returns:
+        ``(err_mm [F], status [F] int8)``: status 0 where the prediction has no finite joint among
+        ``joints`` (nothing to score), 1 skipped (too few pairs, or no fit), 2 scored; ``err_mm`` is
+        :func:`pa_mpjpe`'s value where scored (bit for bit: the same compiled fit), else NaN.
+    """
+    pred = np.ascontiguousarray(pred)
+    if pred.dtype not in (np.float32, np.float64):
+        pred = pred.astype(np.float64)
+    ref = np.ascontiguousarray(ref, dtype=np.float64)
+    joints = np.ascontiguousarray(joints, dtype=np.int64)
+    if pred.ndim != 3 or ref.ndim != 3 or pred.shape[0] != ref.shape[0] or ref.shape[1:] != (joints.size, 3) \
+            or pred.shape[-1] != 3:
+        raise ValueError(f"pred {pred.shape}, joints ({joints.size},) and ref {ref.shape} must be [F, Jm, 3], [J], [F, J, 3]")
+    if joints.size and (joints.min() < 0 or joints.max() >= pred.shape[1]):
+        raise ValueError(f"joints outside pred's {pred.shape[1]} columns")
+    F = ref.shape[0]
+    err, status = np.empty(F), np.empty(F, dtype=np.int8)
+    if F:
+        _kernels().pa_frames(pred, joints, ref, int(min_joints), err, status)
+    return err, status

@@ -33,6 +33,18 @@ def reprojection_errors(rig: Rig, points_world: Float[np.ndarray, "*S 3"],
     return np.sqrt(np.sum((proj - kp[..., :2]) ** 2, axis=-1))
 
 
+def project_camera_points(rig: Rig, points_cam: Float[np.ndarray, "cams *S 3"]) -> Float[np.ndarray, "cams *S 2"]:
+    """Each camera's camera-frame points (``rig.world_to_camera`` of world points, ``[C, *S, 3]`` mm)
+    → ``[C, *S, 2]`` distorted pixels: the same values as ``rig.project`` of the world points (the
+    same functions on the same camera-frame coordinates), for callers that need those too."""
+    from mvbench.lens import project_camera_frame
+
+    pc = np.asarray(points_cam, dtype=np.float64)
+    if pc.shape[0] != len(rig) or pc.shape[-1] != 3:
+        raise ValueError(f"points_cam {pc.shape} do not match rig of {len(rig)} cameras")
+    return np.stack([project_camera_frame(pc[i], c.K, c.dist, fisheye=c.fisheye) for i, c in enumerate(rig.cameras)])
+
+
 def _gated(err_px, conf, gate):
     err = np.asarray(err_px, dtype=np.float64)
     conf = np.asarray(conf, dtype=np.float64)
