@@ -85,8 +85,7 @@ def multiview_sums(rig: Rig, kp2d: Float[np.ndarray, "cams frames jm 3"], points
         ``reprojected`` (gated with a 3D point), ``reproj_sum_px`` over those, ``gc5_hits``,
         ``gc10_hits`` — so one badly calibrated camera shows.
     """
-    from mvbench.metrics._counts import multiview_counts
-    from mvbench.metrics.reprojection import project_camera_points
+    from mvbench.metrics.reprojection import counts_kernels, project_camera_points
 
     kp = np.asarray(kp2d)
     kp = np.ascontiguousarray(kp if kp.dtype in (np.float32, np.float64) else kp.astype(np.float64))
@@ -102,7 +101,7 @@ def multiview_sums(rig: Rig, kp2d: Float[np.ndarray, "cams frames jm 3"], points
     sel = np.empty(proj[..., 0].size)
     zeroed = np.empty((C, proj[0, ..., 0].size))
     counts = np.empty((C, 4), dtype=np.int64)
-    n = multiview_counts(proj, kp, joints, float(params.conf_gate), 5.0, 10.0, sel, zeroed, counts)
+    n = counts_kernels().multiview_counts(proj, kp, joints, float(params.conf_gate), 5.0, 10.0, sel, zeroed, counts)
     out = {"reproj_px": _pair(float(sel[:n].mean()), n) if n else (0.0, 0)}
     gated = int(counts[:, 0].sum())
     for d, col in ((5, 2), (10, 3)):

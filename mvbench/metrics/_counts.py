@@ -1,6 +1,9 @@
 """Compiled counting passes of the per-recording scores (imported on first use; cached on disk).
 
-Each replaces a chain of numpy temporaries (gathered joints, widened copies, masks) with one sweep
+:func:`project_pinhole` is the lens model's projection compiled from :mod:`mvbench.lens`'s own
+functions (:func:`mvbench.metrics.reprojection.counts_kernels` loads this module, recompiled when that
+file changes). Each of the others
+replaces a chain of numpy temporaries (gathered joints, widened copies, masks) with one sweep
 over cameras × frames × joints that reads the model's float32 arrays in place. The arithmetic is
 numpy's, operation for operation (float64 differences, squares, one sum, a square root), so the
 distances are bit for bit those of :func:`mvbench.metrics.reprojection_errors` and
@@ -13,8 +16,26 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from mvbench import lens
 
-@nb.njit(cache=True, nogil=True)
+OPT = dict(cache=True, nogil=True, error_model="numpy")  # IEEE division (a point at z = 0 → inf / NaN, as numpy)
+_distort = nb.njit(**OPT)(lens.distort_xy)
+_to_pixels = nb.njit(**OPT)(lens.to_pixels)
+
+
+@nb.njit(**OPT)
+def project_pinhole(pc, K, d, out):
+    """:func:`mvbench.lens.project_camera_frame` (OpenCV's pinhole model) of camera-frame points
+    ``pc [N, 3]`` mm → ``out [N, 2]`` px, through the same functions (``d``: the 8 padded terms)."""
+    fx, fy, cx, cy, skew = K[0, 0], K[1, 1], K[0, 2], K[1, 2], K[0, 1]
+    for i in range(pc.shape[0]):
+        x = pc[i, 0] / pc[i, 2]
+        y = pc[i, 1] / pc[i, 2]
+        xd, yd = _distort(x, y, d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7])
+        out[i, 0], out[i, 1] = _to_pixels(xd, yd, fx, fy, cx, cy, skew)
+
+
+@nb.njit(**OPT)
 def multiview_counts(proj, kp, joints, gate, d5, d10, sel, zeroed, counts):
     """Reprojection error and GC counts of detections ``kp [C, T, Jm, ≥3]`` (float32 or float64;
     the columns ``joints [J]``) against the projections ``proj [C, T, J, 2]`` px.
@@ -63,7 +84,7 @@ def multiview_counts(proj, kp, joints, gate, d5, d10, sel, zeroed, counts):
     return n
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(**OPT)
 def pck_hits(pred, src, ref, dst, radii, gate, hits, counted):
     """PCK counts of ``pred[..., src, :2]`` against ``ref[..., dst, :]`` pooled over the leading
     axes: ``pred [N, Jp, ≥2]``, ``ref [N, Jr, 3]`` (float32 or float64), ``src, dst [K]`` the
@@ -85,3 +106,4 @@ def pck_hits(pred, src, ref, dst, radii, gate, hits, counted):
             for m in range(R):
                 if d <= radii[m]:
                     hits[m, k] += 1
+

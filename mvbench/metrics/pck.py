@@ -53,7 +53,7 @@ def pck_counts_paired(pred: Float[np.ndarray, "*S jp c"], src: Int[np.ndarray, "
     Returns:
         ``(hits [R, K], counted [K])`` int64.
     """
-    from mvbench.metrics._counts import pck_hits
+    from mvbench.metrics.reprojection import counts_kernels
 
     pred, ref = _float(pred), _float(ref)
     src = np.ascontiguousarray(src, dtype=np.int64)
@@ -65,7 +65,7 @@ def pck_counts_paired(pred: Float[np.ndarray, "*S jp c"], src: Int[np.ndarray, "
     radii = np.ascontiguousarray(np.atleast_1d(radii_px), dtype=np.float64)
     hits = np.zeros((radii.size, src.size), dtype=np.int64)
     counted = np.zeros(src.size, dtype=np.int64)
-    pck_hits(pred.reshape((-1,) + pred.shape[-2:]), src, ref.reshape((-1,) + ref.shape[-2:]), dst, radii,
+    counts_kernels().pck_hits(pred.reshape((-1,) + pred.shape[-2:]), src, ref.reshape((-1,) + ref.shape[-2:]), dst, radii,
              float(conf_gate), hits, counted)
     return hits, counted
 

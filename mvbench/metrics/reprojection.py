@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -33,16 +35,38 @@ def reprojection_errors(rig: Rig, points_world: Float[np.ndarray, "*S 3"],
     return np.sqrt(np.sum((proj - kp[..., :2]) ** 2, axis=-1))
 
 
+@functools.cache
+def counts_kernels():
+    """:mod:`mvbench.metrics._counts` (compiled passes of the per-recording scores), imported on first
+    use after its numba cache is refreshed if it or :mod:`mvbench.lens` changed."""
+    from mvbench import lens
+    from mvbench.triangulation._numba_cache import refresh_if_sources_changed
+
+    here = Path(__file__).parent
+    refresh_if_sources_changed([here / "_counts.py", Path(lens.__file__)], here / "__pycache__" / "counts_sources.sha256")
+    from mvbench.metrics import _counts
+
+    return _counts
+
+
 def project_camera_points(rig: Rig, points_cam: Float[np.ndarray, "cams *S 3"]) -> Float[np.ndarray, "cams *S 2"]:
     """Each camera's camera-frame points (``rig.world_to_camera`` of world points, ``[C, *S, 3]`` mm)
     → ``[C, *S, 2]`` distorted pixels: the same values as ``rig.project`` of the world points (the
     same functions on the same camera-frame coordinates), for callers that need those too."""
-    from mvbench.lens import project_camera_frame
+    from mvbench.lens import pad_dist, project_camera_frame
 
     pc = np.asarray(points_cam, dtype=np.float64)
     if pc.shape[0] != len(rig) or pc.shape[-1] != 3:
         raise ValueError(f"points_cam {pc.shape} do not match rig of {len(rig)} cameras")
-    return np.stack([project_camera_frame(pc[i], c.K, c.dist, fisheye=c.fisheye) for i, c in enumerate(rig.cameras)])
+    out = np.empty(pc.shape[:-1] + (2,))
+    for i, c in enumerate(rig.cameras):
+        if c.fisheye:  # numpy's own sqrt / arctan, as Camera.project
+            out[i] = project_camera_frame(pc[i], c.K, c.dist, fisheye=True)
+        else:  # the pinhole model compiled from the same functions: the same values, ~4× faster
+            counts_kernels().project_pinhole(np.ascontiguousarray(pc[i]).reshape(-1, 3), np.asarray(c.K, dtype=np.float64),
+                                             np.ascontiguousarray(pad_dist(c.dist), dtype=np.float64),
+                                             out[i].reshape(-1, 2))
+    return out
 
 
 def _gated(err_px, conf, gate):
