@@ -34,7 +34,7 @@ def biased_cohort(tmp_path_factory):
 
 def test_default_reference_is_the_published_method(biased_cohort, tmp_path):
     from mvbench.evaluate import run_evaluation
-    from mvbench.evaluate.reference import ReferenceParams, cache_path, read_reference_2d
+    from mvbench.evaluate.reference import ReferenceParams, cache_path, read_cached_reference, read_reference_2d
     from mvbench.layouts import get_layout
 
     out = tmp_path / "eval"
@@ -44,8 +44,7 @@ def test_default_reference_is_the_published_method(biased_cohort, tmp_path):
     rig = rec.session.rig()
     params = ReferenceParams()
     kp2d, frames, layout, _, _ = read_reference_2d(rec, params)
-    with np.load(cache_path(out / "cache", rec)) as z:
-        ref_pts = z["points"].astype(np.float64)
+    ref_pts = read_cached_reference(cache_path(out / "cache", rec)).points.astype(np.float64)
     joints = get_layout(layout).group(params.joints)
     C, T, J = kp2d.shape[0], len(frames), len(joints)
     mine, _ = reference_published(rig, kp2d[:, :, joints].reshape(C, T * J, 3))

@@ -1,7 +1,8 @@
 """The 3D reference of a recording: robust triangulation of the reference source's 2D keypoints
 at the sampled frames (DESIGN §6), cached on disk.
 
-Cache: ``CACHE/reference/<subject>__<session>__<recording>.npz`` holding the arrays and a key — a
+Cache: ``CACHE/reference/<subject>__<session>__<recording>.npz`` (uncompressed, the triangulated
+joints only; files of the earlier compressed full-layout form are still read) holding the arrays and a key — a
 hash of the reference files' contents (:mod:`mvbench._digest`), the calibration file's bytes and the parameters.
 A file whose key does not match is recomputed, so a changed input is never served stale.
 """
@@ -19,6 +20,7 @@ from jaxtyping import Bool, Float, Int
 
 from mvbench import _atomic, validation
 from mvbench._digest import file_digest
+from mvbench._npz import NpzMembers
 from mvbench.errors import InputError
 from mvbench.evaluate.sampling import sampled_frames, stack_cameras
 from mvbench.layouts import get_layout
@@ -204,22 +206,47 @@ def load_or_build_reference(recording: Recording, rig: Rig, params: ReferencePar
     points, conf, ncam = build_reference(rig, kp2d, layout, params)
     ref = Reference(key, frames, layout, points.astype(np.float32), conf.astype(np.float32), ncam, problems)
     if path is not None:
-        _atomic.save_npz(path, key=np.array(key), frame_index=frames, layout=np.array(layout), points=ref.points,
-                         confidence=ref.confidence, n_cameras=ncam,
-                         problems=np.array(json.dumps(problems)))
+        # only the triangulated joints, uncompressed: read back memory-mapped, nothing to decode
+        # (the full layout's other joints are NaN / 0 and are filled in on reading)
+        joints = get_layout(layout).group(params.joints).astype(np.int64)
+        _atomic.save_npz(path, compressed=False, key=np.array(key), frame_index=frames, layout=np.array(layout),
+                         joints=joints, points_at=ref.points[:, joints], confidence_at=ref.confidence[:, joints],
+                         n_cameras_at=ncam[:, joints], problems=np.array(json.dumps(problems)))
     return ref
 
 
 def _read_cache(path: Path, key: str) -> Reference | None:
     try:
-        with np.load(path, allow_pickle=False) as z:
-            if str(z["key"]) != key:
+        with NpzMembers(path) as z:
+            if str(z.read("key")) != key:
                 return None
-            return Reference(key, z["frame_index"].astype(np.int64), str(z["layout"]), z["points"], z["confidence"],
-                             z["n_cameras"], [tuple(p) for p in json.loads(str(z["problems"]))],
-                             from_cache=True)
+            frames, layout = z.read("frame_index").astype(np.int64), str(z.read("layout"))
+            problems = [tuple(p) for p in json.loads(str(z.read("problems")))]
+            if "points_at" in z.names:  # the triangulated joints only: the full layout around them
+                joints = z.read("joints")
+                T, J = len(frames), len(get_layout(layout))
+                points = np.full((T, J, 3), np.nan, dtype=np.float32)
+                conf = np.full((T, J), np.nan, dtype=np.float32)
+                ncam = np.zeros((T, J), dtype=np.int16)
+                points[:, joints] = z.array("points_at")
+                conf[:, joints] = z.array("confidence_at")
+                ncam[:, joints] = z.array("n_cameras_at")
+            else:  # written before the joints were stored apart (compressed, full layout)
+                points, conf, ncam = z.read("points"), z.read("confidence"), z.read("n_cameras")
+            return Reference(key, frames, layout, points, conf, ncam, problems, from_cache=True)
     except Exception:  # noqa: BLE001 - an unreadable cache entry is simply rebuilt
         return None
+
+
+def read_cached_reference(path: str | Path) -> Reference | None:
+    """The reference cached at ``path`` whatever its key (``None`` when unreadable): for tools and tests
+    that inspect the cache."""
+    try:
+        with NpzMembers(path) as z:
+            key = str(z.read("key"))
+    except Exception:  # noqa: BLE001
+        return None
+    return _read_cache(Path(path), key)
 
 
 def cached_problems(cache_dir: Path | None, recording: Recording, key: str) -> list[tuple[str, ...]]:
@@ -227,7 +254,7 @@ def cached_problems(cache_dir: Path | None, recording: Recording, key: str) -> l
     if cache_dir is None:
         return []
     try:
-        with np.load(cache_path(cache_dir, recording), allow_pickle=False) as z:
-            return [tuple(p) for p in json.loads(str(z["problems"]))] if str(z["key"]) == key else []
+        with NpzMembers(cache_path(cache_dir, recording)) as z:
+            return [tuple(p) for p in json.loads(str(z.read("problems")))] if str(z.read("key")) == key else []
     except Exception:  # noqa: BLE001
         return []

@@ -26,26 +26,40 @@ def sampled_frames(frame_indices, stride: int = 10) -> np.ndarray:
     return allf[allf % int(stride) == 0]
 
 
-def align_frames(kp: KeypointSet, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+def align_frames(kp: KeypointSet, frames: np.ndarray, out2: np.ndarray | None = None,
+                 out3: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
     """Place one camera's keypoints on the frame grid ``frames``.
 
     Args:
         kp: keypoints with any subset of frames (others are ignored).
         frames: ``[T]`` sorted target frame numbers.
+        out2, out3: ``[T, J, 3]`` float32 arrays to fill in place (e.g. one camera of a stack);
+            new ones when ``None`` (``out3`` only where ``kp`` has 3D).
 
     Returns:
         ``(kp2d [T, J, 3], kp3d [T, J, 3] | None)``; frames ``kp`` lacks are NaN (confidence NaN).
     """
-    J = kp.keypoints.shape[1]
-    out2 = np.full((len(frames), J, 3), np.nan, dtype=np.float32)
-    out3 = None if kp.keypoints_3d is None else np.full((len(frames), J, 3), np.nan, dtype=np.float32)
-    if len(frames) and len(kp.frame_index):
-        pos = np.searchsorted(frames, kp.frame_index)
-        pos_c = np.clip(pos, 0, len(frames) - 1)
-        hit = frames[pos_c] == kp.frame_index
-        out2[pos_c[hit]] = kp.keypoints[hit]
-        if out3 is not None:
-            out3[pos_c[hit]] = kp.keypoints_3d[hit]
+    J, T = kp.keypoints.shape[1], len(frames)
+    if out2 is None:
+        out2 = np.empty((T, J, 3), dtype=np.float32)
+    if kp.keypoints_3d is None:
+        out3 = None
+    elif out3 is None:
+        out3 = np.empty((T, J, 3), dtype=np.float32)
+    rows, pos = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    if T and len(kp.frame_index):
+        p = np.searchsorted(frames, kp.frame_index)
+        p_c = np.clip(p, 0, T - 1)
+        rows = np.flatnonzero(frames[p_c] == kp.frame_index)
+        pos = p_c[rows]
+    for out, src in ((out2, kp.keypoints), (out3, kp.keypoints_3d)):
+        if out is None:
+            continue
+        if rows.size == T and (T == len(kp.frame_index)):  # the grid exactly: one copy, nothing to fill
+            out[...] = src
+            continue
+        out[...] = np.nan
+        out[pos] = src[rows]
     return out2, out3
 
 
@@ -58,15 +72,15 @@ def stack_cameras(sets: list[KeypointSet | None], frames: np.ndarray, layout: st
     """
     J = len(get_layout(layout))
     C, T = len(sets), len(frames)
-    kp2d = np.full((C, T, J, 3), np.nan, dtype=np.float32)
+    kp2d = np.empty((C, T, J, 3), dtype=np.float32)
     kp3d = None
+    if any(kp is not None and kp.keypoints_3d is not None for kp in sets):
+        kp3d = np.empty((C, T, J, 3), dtype=np.float32)
     for c, kp in enumerate(sets):
         if kp is None:
-            continue
-        a2, a3 = align_frames(kp, frames)
-        kp2d[c] = a2
-        if a3 is not None:
-            if kp3d is None:
-                kp3d = np.full((C, T, J, 3), np.nan, dtype=np.float32)
-            kp3d[c] = a3
+            kp2d[c] = np.nan
+        else:
+            align_frames(kp, frames, kp2d[c], None if kp3d is None else kp3d[c])
+        if kp3d is not None and (kp is None or kp.keypoints_3d is None):
+            kp3d[c] = np.nan
     return kp2d, kp3d

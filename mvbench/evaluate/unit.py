@@ -25,6 +25,7 @@ from mvbench.evaluate.reference import (ReferenceParams, cached_problems, load_o
                                         reference_key)
 from mvbench.evaluate.sampling import stack_cameras
 from mvbench.evaluate.score import ScoreParams, empty_sums, score_recording
+from mvbench.keypoints import KeypointSet
 from mvbench.layouts import joint_set
 from mvbench.sources.base import ModelSpec, resolve
 from mvbench.sources.keypoints import KeypointsSource
@@ -33,7 +34,6 @@ if TYPE_CHECKING:
     from mvbench.camera import Rig
     from mvbench.cohort import Recording
     from mvbench.evaluate.reference import Reference
-    from mvbench.keypoints import KeypointSet
     from mvbench.sources.base import ModelSource
 
 RESULT_VERSION = 2  # 2: per-camera multi-view counts in extra
@@ -130,9 +130,13 @@ def _predict_all(source: ModelSource, rec: Recording, frames: Int[np.ndarray, " 
                  ) -> tuple[list[KeypointSet | None], str | None, list[dict], bool]:
     """Ask ``source`` for every camera → ``(sets, layout, problems, clean)``."""
     sets, problems, clean = [], [], True
+    # a keypoint file's reader has validated what it returns (read_keypoints): checked once, not twice
+    trusted = type(getattr(source, "inner", source)) is KeypointsSource
     for cam in rec.session.cameras:
         try:
-            kp = validation.check_model_output(source.predict(rec, cam, frames), label, cam)
+            kp = source.predict(rec, cam, frames)
+            if not (trusted and (kp is None or isinstance(kp, KeypointSet))):
+                kp = validation.check_model_output(kp, label, cam)
         except InputError as exc:
             problems.append(_problem(rec, f"{exc}; camera counted as missing", label, cam, unusable=True))
             kp = None
