@@ -85,7 +85,7 @@ def multiview_sums(rig: Rig, kp2d: Float[np.ndarray, "cams frames jm 3"], points
         ``reprojected`` (gated with a 3D point), ``reproj_sum_px`` over those, ``gc5_hits``,
         ``gc10_hits`` — so one badly calibrated camera shows.
     """
-    from mvbench.metrics.reprojection import counts_kernels, project_camera_points
+    from mvbench.metrics.reprojection import counts_kernels, project_camera_points, rig_to_camera
 
     kp = np.asarray(kp2d)
     kp = np.ascontiguousarray(kp if kp.dtype in (np.float32, np.float64) else kp.astype(np.float64))
@@ -95,7 +95,7 @@ def multiview_sums(rig: Rig, kp2d: Float[np.ndarray, "cams frames jm 3"], points
         raise ValueError(f"keypoints {kp.shape} (joints {joints.size}) do not match rig of {len(rig)} cameras and "
                          f"points {pts.shape}")
     if points_cam is None:
-        points_cam = rig.world_to_camera(pts)
+        points_cam = rig_to_camera(rig, pts)
     proj = np.ascontiguousarray(project_camera_points(rig, points_cam))  # [C, T, J, 2], full distortion model
     C = len(rig)
     sel = np.empty(proj[..., 0].size)
@@ -207,13 +207,15 @@ def score_recording(rig: Rig, model2d: Float[np.ndarray, "cams frames jm 3"], mo
         of it, e.g. COCO-17's neck for core11; ``per_camera``: the multi-view counts per camera,
         see :func:`multiview_sums`).
     """
+    from mvbench.metrics.reprojection import rig_to_camera
+
     sums, extra = empty_sums(), {}
     nonfacial = joint_set("nonfacial", model_layout)
     if nonfacial.size:
         if own_points is None:
             own_points = triangulate_joints(rig, model2d, nonfacial, params).points
         extra["tri_failed"] = int((~np.isfinite(own_points).all(-1)).sum())
-        own_cam = rig.world_to_camera(own_points)  # [C, T, Jn, 3]: reprojected here, mhr70's reference below
+        own_cam = rig_to_camera(rig, own_points)  # [C, T, Jn, 3]: reprojected here, mhr70's reference below
         mv, extra["per_camera"] = multiview_sums(rig, model2d, own_points, params, joints=nonfacial, points_cam=own_cam)
         sums.update(mv)
     if ref2d is not None:
@@ -229,7 +231,7 @@ def score_recording(rig: Rig, model2d: Float[np.ndarray, "cams frames jm 3"], mo
             im, ir = shared_indices(set_name, model_layout, ref_layout)
             if im.size:  # [C, T, J, 3]: the set's reference joints in every camera's frame (per point)
                 sums[f"pa_mpjpe_{set_name}_mm"], extra[f"pa_skipped_{set_name}"] = pa_sums(
-                    model3d, rig.world_to_camera(ref_points[:, ir]), params, joints=im)
+                    model3d, rig_to_camera(rig, ref_points[:, ir]), params, joints=im)
         if nonfacial.size and own_points is not None:
             # own_points is indexed like `nonfacial`; keep the mhr70 names among them
             names = [get_layout(model_layout).keypoints[i] for i in nonfacial]

@@ -24,6 +24,19 @@ _to_pixels = nb.njit(**OPT)(lens.to_pixels)
 
 
 @nb.njit(**OPT)
+def to_camera(P, R, t, out):
+    """World points ``P [N, 3]`` (float32 or float64) → ``out [C, N, 3]`` camera frames mm, ``R [C, 3, 3]``,
+    ``t [C, 3]``: each coordinate summed in the order numpy's ``einsum("ij,...j->...i", R, P) + t``
+    sums it on contiguous float64 input with two-lane vectors (``(R₀x + R₂z) + R₁y``, then ``+ t``);
+    :func:`mvbench.metrics.reprojection.rig_to_camera` uses it only where that is checked to hold."""
+    for c in range(R.shape[0]):
+        for q in range(P.shape[0]):
+            x, y, z = np.float64(P[q, 0]), np.float64(P[q, 1]), np.float64(P[q, 2])
+            for i in range(3):
+                out[c, q, i] = ((R[c, i, 0] * x + R[c, i, 2] * z) + R[c, i, 1] * y) + t[c, i]
+
+
+@nb.njit(**OPT)
 def project_pinhole(pc, K, d, out):
     """:func:`mvbench.lens.project_camera_frame` (OpenCV's pinhole model) of camera-frame points
     ``pc [N, 3]`` mm → ``out [N, 2]`` px, through the same functions (``d``: the 8 padded terms)."""

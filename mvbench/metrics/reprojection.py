@@ -49,6 +49,38 @@ def counts_kernels():
     return _counts
 
 
+@functools.cache
+def _compiled_matches_einsum() -> bool:
+    """Whether :func:`mvbench.metrics._counts.to_camera` gives ``Camera.world_to_camera``'s values bit for bit
+    with this numpy (its einsum's summation order is its build's): checked once on random rotations
+    and points at body scale."""
+    rng = np.random.default_rng(20261216)
+    R = np.linalg.qr(rng.normal(size=(4, 3, 3)))[0]
+    t = rng.normal(size=(4, 3)) * 1000.0
+    P = (rng.normal(size=(4096, 3)) * 400.0 + rng.normal(size=3) * 1500.0).astype(np.float32)
+    want = np.stack([np.einsum("ij,...j->...i", R[c], np.asarray(P, dtype=np.float64)) + t[c] for c in range(4)])
+    got = np.empty_like(want)
+    counts_kernels().to_camera(P, R, t, got)
+    return bool(np.array_equal(got, want))
+
+
+def rig_to_camera(rig: Rig, points_world: Float[np.ndarray, "*S 3"]) -> Float[np.ndarray, "cams *S 3"]:
+    """``rig.world_to_camera(points_world)`` (``[*S, 3]`` world mm → ``[C, *S, 3]`` camera frames),
+    the same values, compiled where this numpy's einsum order is reproduced (~8× faster on a
+    recording's points), else numpy's own."""
+    pts = np.asarray(points_world)
+    # numpy widens float32 into a contiguous copy; float64 it reads in place, and strided input may
+    # take another einsum loop: then numpy's own
+    if not (pts.dtype == np.float32 or (pts.dtype == np.float64 and pts.flags.c_contiguous)) \
+            or not _compiled_matches_einsum():
+        return rig.world_to_camera(points_world)
+    C, S = len(rig), pts.shape[:-1]
+    out = np.empty((C,) + S + (3,))
+    counts_kernels().to_camera(np.ascontiguousarray(pts).reshape(-1, 3), np.ascontiguousarray(rig.R, dtype=np.float64),
+                               np.ascontiguousarray(rig.t, dtype=np.float64), out.reshape(C, -1, 3))
+    return out
+
+
 def project_camera_points(rig: Rig, points_cam: Float[np.ndarray, "cams *S 3"]) -> Float[np.ndarray, "cams *S 2"]:
     """Each camera's camera-frame points (``rig.world_to_camera`` of world points, ``[C, *S, 3]`` mm)
     → ``[C, *S, 2]`` distorted pixels: the same values as ``rig.project`` of the world points (the
