@@ -165,7 +165,7 @@ def pa_sums(pred3d_cam: Float[np.ndarray, "cams frames jm 3"], ref_cam: Float[np
         ``((sum of per-frame errors mm, n frames scored), n frames skipped)``; frames where the model
         has no 3D at all are not counted as skipped.
     """
-    from mvbench.metrics.procrustes import pa_mpjpe_frames
+    from mvbench.metrics.procrustes import PA_SCORED, PA_SKIPPED, pa_mpjpe_frames
 
     Jm = pred3d_cam.shape[-2]
     joints = np.arange(Jm) if joints is None else np.asarray(joints, dtype=np.int64)
@@ -174,9 +174,9 @@ def pa_sums(pred3d_cam: Float[np.ndarray, "cams frames jm 3"], ref_cam: Float[np
     pred = pred.reshape(-1, Jm, 3)  # float32 or float64 as given: each value widened exactly in the kernel
     ref = np.asarray(ref_cam, dtype=np.float64).reshape(-1, joints.size, 3)
     err, status = pa_mpjpe_frames(pred, joints, ref, min_joints=params.min_joints)
-    scored = status == 2
+    scored = status == PA_SCORED
     # the scored frames' errors summed in frame order (np.sum's pairwise order, as before)
-    return (float(err[scored].sum()), int(np.count_nonzero(scored))), int(np.count_nonzero(status == 1))
+    return (float(err[scored].sum()), int(np.count_nonzero(scored))), int(np.count_nonzero(status == PA_SKIPPED))
 
 
 def score_recording(rig: Rig, model2d: Float[np.ndarray, "cams frames jm 3"], model_layout: str,

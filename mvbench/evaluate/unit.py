@@ -28,7 +28,7 @@ from mvbench.evaluate.sampling import stack_cameras
 from mvbench.evaluate.score import ScoreParams, empty_sums, score_recording
 from mvbench.keypoints import KeypointSet
 from mvbench.layouts import joint_set
-from mvbench.sources.base import ModelSpec, resolve
+from mvbench.sources.base import Labelled, ModelSpec, resolve
 from mvbench.sources.keypoints import KeypointsSource
 
 if TYPE_CHECKING:
@@ -132,7 +132,7 @@ def _predict_all(source: ModelSource, rec: Recording, frames: Int[np.ndarray, " 
     """Ask ``source`` for every camera → ``(sets, layout, problems, clean)``."""
     sets, problems, clean = [], [], True
     # a keypoint file's reader has validated what it returns (read_keypoints): checked once, not twice
-    trusted = type(getattr(source, "inner", source)) is KeypointsSource
+    trusted = _stored_keypoints(source) is not None
     for cam in rec.session.cameras:
         try:
             kp = source.predict(rec, cam, frames)
@@ -230,6 +230,14 @@ def _evaluate_recording(rec: Recording, models: list[ModelSpec], config: EvalCon
     return out
 
 
+def _stored_keypoints(source: ModelSource) -> KeypointsSource | None:
+    """The :class:`KeypointsSource` whose files ``source`` returns unchanged (itself, or under a
+    label), else ``None`` (a plug-in that merely holds one may change what it reads)."""
+    if type(source) is Labelled:
+        source = source.inner
+    return source if type(source) is KeypointsSource else None
+
+
 def _score_model(rec: Recording, rig: Rig, ref: Reference, ref2d: np.ndarray | None, source: ModelSource,
                  config: EvalConfig) -> tuple[ModelResult, bool]:
     """``(result, clean)``; ``clean`` is False when the model's code raised on some camera."""
@@ -243,8 +251,8 @@ def _score_model(rec: Recording, rig: Rig, ref: Reference, ref2d: np.ndarray | N
         return ModelResult(empty_sums(), extra, problems), clean
     kp2d, kp3d = stack_cameras(sets, frames, layout)
     own = None
-    inner = getattr(source, "inner", source)
-    if (isinstance(inner, KeypointsSource) and inner.source == config.reference.source and layout == ref.layout
+    inner = _stored_keypoints(source)
+    if (inner is not None and inner.source == config.reference.source and layout == ref.layout
             and config.reference.joints in ("nonfacial", "all")):
         own = ref.points[:, joint_set("nonfacial", layout)]  # same files, same triangulation: reuse it
     sums, more = score_recording(rig, kp2d, layout, kp3d, ref.points, ref.layout,

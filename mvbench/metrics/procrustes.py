@@ -135,6 +135,9 @@ def pa_mpjpe(pred: Float[np.ndarray, "frames joints 3"], ref: Float[np.ndarray, 
     return err, int(np.sum(np.isnan(err)))
 
 
+PA_UNSCORED, PA_SKIPPED, PA_SCORED = 0, 1, 2  # pa_mpjpe_frames' status codes (mvbench.metrics._horn's)
+
+
 def pa_mpjpe_frames(pred: Float[np.ndarray, "frames jm 3"], joints: Int[np.ndarray, " joints"],
                     ref: Float[np.ndarray, "frames joints 3"], min_joints: int = 4,
                     ) -> tuple[Float[np.ndarray, " frames"], Int[np.ndarray, " frames"]]:
