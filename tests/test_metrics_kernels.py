@@ -114,7 +114,8 @@ def test_pa_sums_counts_scored_and_skipped_frames():
 
 def test_pck_counts_paired_equals_the_gathered_pck_counts():
     rng = np.random.default_rng(5)
-    ref = np.concatenate([rng.uniform(0, 1000, (3, 50, 20, 2)), rng.uniform(0, 1, (3, 50, 20, 1))], -1).astype(np.float32)
+    ref = np.concatenate([rng.uniform(0, 1000, (3, 50, 20, 2)), rng.uniform(0, 1, (3, 50, 20, 1))], -1)
+    ref = ref.astype(np.float32)
     ref[rng.random(ref.shape[:-1]) < 0.1, :2] = np.nan
     src, dst = np.array([0, 3, 4, 6]), np.array([5, 1, 19, 2])
     pred = np.full((3, 50, 7, 3), np.nan, dtype=np.float32)

@@ -72,8 +72,8 @@ def triangulate_joints(rig: Rig, kp2d: Float[np.ndarray, "cams frames joints 3"]
                            conf_gate=params.conf_gate, refine=params.refine)
 
 
-def multiview_sums(rig: Rig, kp2d: Float[np.ndarray, "cams frames jm 3"], points_world: Float[np.ndarray, "frames joints 3"],
-                   params: ScoreParams, joints: Int[np.ndarray, " joints"] | None = None,
+def multiview_sums(rig: Rig, kp2d: Float[np.ndarray, "cams frames jm 3"],
+                   points_world: Float[np.ndarray, "frames joints 3"], params: ScoreParams, joints: Int[np.ndarray, " joints"] | None = None,
                    points_cam: Float[np.ndarray, "cams frames joints 3"] | None = None) -> tuple[Sums, dict]:
     """Reprojection error and GC_5/GC_10 of ``points_world`` ``[T, J, 3]`` against ``kp2d[:, :, joints]``
     (``kp2d`` ``[C, T, Jm, 3]``; ``joints`` None: all its columns), over detections with confidence

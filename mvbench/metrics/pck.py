@@ -59,14 +59,15 @@ def pck_counts_paired(pred: Float[np.ndarray, "*S jp c"], src: Int[np.ndarray, "
     src = np.ascontiguousarray(src, dtype=np.int64)
     dst = np.ascontiguousarray(dst, dtype=np.int64)
     if pred.shape[:-2] != ref.shape[:-2] or src.shape != dst.shape or pred.shape[-1] < 2 or ref.shape[-1] != 3:
-        raise ValueError(f"pred {pred.shape} and ref {ref.shape} (paired columns {src.shape}, {dst.shape}) do not match")
+        raise ValueError(f"pred {pred.shape} and ref {ref.shape} (paired columns {src.shape}, {dst.shape}) "
+                         f"do not match")
     if src.size and (src.min() < 0 or src.max() >= pred.shape[-2] or dst.min() < 0 or dst.max() >= ref.shape[-2]):
         raise ValueError("paired columns outside pred's or ref's joints")
     radii = np.ascontiguousarray(np.atleast_1d(radii_px), dtype=np.float64)
     hits = np.zeros((radii.size, src.size), dtype=np.int64)
     counted = np.zeros(src.size, dtype=np.int64)
-    counts_kernels().pck_hits(pred.reshape((-1,) + pred.shape[-2:]), src, ref.reshape((-1,) + ref.shape[-2:]), dst, radii,
-             float(conf_gate), hits, counted)
+    counts_kernels().pck_hits(pred.reshape((-1,) + pred.shape[-2:]), src, ref.reshape((-1,) + ref.shape[-2:]), dst,
+                              radii, float(conf_gate), hits, counted)
     return hits, counted
 
 

@@ -162,7 +162,8 @@ def pa_mpjpe_frames(pred: Float[np.ndarray, "frames jm 3"], joints: Int[np.ndarr
     joints = np.ascontiguousarray(joints, dtype=np.int64)
     if pred.ndim != 3 or ref.ndim != 3 or pred.shape[0] != ref.shape[0] or ref.shape[1:] != (joints.size, 3) \
             or pred.shape[-1] != 3:
-        raise ValueError(f"pred {pred.shape}, joints ({joints.size},) and ref {ref.shape} must be [F, Jm, 3], [J], [F, J, 3]")
+        raise ValueError(f"pred {pred.shape}, joints ({joints.size},) and ref {ref.shape} must be "
+                         f"[F, Jm, 3], [J], [F, J, 3]")
     if joints.size and (joints.min() < 0 or joints.max() >= pred.shape[1]):
         raise ValueError(f"joints outside pred's {pred.shape[1]} columns")
     F = ref.shape[0]

@@ -43,7 +43,8 @@ def counts_kernels():
     from mvbench.triangulation._numba_cache import refresh_if_sources_changed
 
     here = Path(__file__).parent
-    refresh_if_sources_changed([here / "_counts.py", Path(lens.__file__)], here / "__pycache__" / "counts_sources.sha256")
+    refresh_if_sources_changed([here / "_counts.py", Path(lens.__file__)],
+                               here / "__pycache__" / "counts_sources.sha256")
     from mvbench.metrics import _counts
 
     return _counts
@@ -95,9 +96,9 @@ def project_camera_points(rig: Rig, points_cam: Float[np.ndarray, "cams *S 3"]) 
         if c.fisheye:  # numpy's own sqrt / arctan, as Camera.project
             out[i] = project_camera_frame(pc[i], c.K, c.dist, fisheye=True)
         else:  # the pinhole model compiled from the same functions: the same values, ~4× faster
-            counts_kernels().project_pinhole(np.ascontiguousarray(pc[i]).reshape(-1, 3), np.asarray(c.K, dtype=np.float64),
-                                             np.ascontiguousarray(pad_dist(c.dist), dtype=np.float64),
-                                             out[i].reshape(-1, 2))
+            counts_kernels().project_pinhole(np.ascontiguousarray(pc[i]).reshape(-1, 3),
+                                             np.asarray(c.K, dtype=np.float64),
+                                             np.ascontiguousarray(pad_dist(c.dist), dtype=np.float64), out[i].reshape(-1, 2))
     return out
 
 
