@@ -35,6 +35,9 @@ def test_rig_to_camera_and_projection_are_numpys_values():
     for pts in (X, X.astype(np.float32), X[:, ::2]):  # float64, float32, strided
         np.testing.assert_array_equal(rig_to_camera(rig, pts), rig.world_to_camera(pts))
     np.testing.assert_array_equal(project_camera_points(rig, rig.world_to_camera(X)), rig.project(X))
+    strided = Rig([Camera(c.name, c.size, c.K, c.dist, np.asfortranarray(c.R), c.t, c.fisheye) for c in rig.cameras])
+    assert not strided.cameras[0].R.flags.c_contiguous
+    np.testing.assert_array_equal(rig_to_camera(strided, X), strided.world_to_camera(X))
 
 
 def _multiview_numpy(rig, kp2d, points, gate):

@@ -70,10 +70,10 @@ def rig_to_camera(rig: Rig, points_world: Float[np.ndarray, "*S 3"]) -> Float[np
     the same values, compiled where this numpy's einsum order is reproduced (~8× faster on a
     recording's points), else numpy's own."""
     pts = np.asarray(points_world)
-    # numpy widens float32 into a contiguous copy; float64 it reads in place, and strided input may
-    # take another einsum loop: then numpy's own
+    # numpy widens float32 into a contiguous copy; float64 it reads in place, and strided input (or
+    # a strided rotation) may take another einsum loop: then numpy's own
     if not (pts.dtype == np.float32 or (pts.dtype == np.float64 and pts.flags.c_contiguous)) \
-            or not _compiled_matches_einsum():
+            or not all(c.R.flags.c_contiguous for c in rig.cameras) or not _compiled_matches_einsum():
         return rig.world_to_camera(points_world)
     C, S = len(rig), pts.shape[:-1]
     out = np.empty((C,) + S + (3,))
