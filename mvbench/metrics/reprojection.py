@@ -50,35 +50,27 @@ def counts_kernels():
     return _counts
 
 
-@functools.cache
-def _compiled_matches_einsum() -> bool:
-    """Whether :func:`mvbench.metrics._counts.to_camera` gives ``Camera.world_to_camera``'s values bit for bit
-    with this numpy (its einsum's summation order is its build's): checked once on random rotations
-    and points at body scale."""
-    rng = np.random.default_rng(20261216)
-    R = np.linalg.qr(rng.normal(size=(4, 3, 3)))[0]
-    t = rng.normal(size=(4, 3)) * 1000.0
-    P = (rng.normal(size=(4096, 3)) * 400.0 + rng.normal(size=3) * 1500.0).astype(np.float32)
-    want = np.stack([np.einsum("ij,...j->...i", R[c], np.asarray(P, dtype=np.float64)) + t[c] for c in range(4)])
-    got = np.empty_like(want)
-    counts_kernels().to_camera(P, R, t, got)
-    return bool(np.array_equal(got, want))
-
-
 def rig_to_camera(rig: Rig, points_world: Float[np.ndarray, "*S 3"]) -> Float[np.ndarray, "cams *S 3"]:
     """``rig.world_to_camera(points_world)`` (``[*S, 3]`` world mm → ``[C, *S, 3]`` camera frames),
-    the same values, compiled where this numpy's einsum order is reproduced (~8× faster on a
-    recording's points), else numpy's own."""
+    the same values bit for bit, compiled where numpy's einsum summation order is reproduced (~8×
+    faster on a recording's points), else numpy's own.
+
+    The compiled pass (:func:`mvbench.metrics._counts.to_camera`) sums each coordinate in the order
+    this numpy's einsum uses on contiguous float64 input; every call checks its first camera against
+    numpy's at the call's own shape (1/C of the cost) and falls back to numpy on any difference, so a
+    numpy build that sums otherwise only loses the speed."""
     pts = np.asarray(points_world)
     # numpy widens float32 into a contiguous copy; float64 it reads in place, and strided input (or
     # a strided rotation) may take another einsum loop: then numpy's own
-    if not (pts.dtype == np.float32 or (pts.dtype == np.float64 and pts.flags.c_contiguous)) \
-            or not all(c.R.flags.c_contiguous for c in rig.cameras) or not _compiled_matches_einsum():
+    if len(rig) < 2 or not (pts.dtype == np.float32 or (pts.dtype == np.float64 and pts.flags.c_contiguous)) \
+            or not all(c.R.flags.c_contiguous for c in rig.cameras):
         return rig.world_to_camera(points_world)
     C, S = len(rig), pts.shape[:-1]
     out = np.empty((C,) + S + (3,))
     counts_kernels().to_camera(np.ascontiguousarray(pts).reshape(-1, 3), np.ascontiguousarray(rig.R, dtype=np.float64),
                                np.ascontiguousarray(rig.t, dtype=np.float64), out.reshape(C, -1, 3))
+    if not np.array_equal(out[0], rig.cameras[0].world_to_camera(pts), equal_nan=True):
+        return rig.world_to_camera(points_world)
     return out
 
 
