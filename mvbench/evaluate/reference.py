@@ -180,8 +180,9 @@ def build_reference(rig: Rig, kp2d: Float[np.ndarray, "cams frames joints 3"], l
     ncam = np.zeros((T, J), dtype=np.int16)
     if T and joints.size:
         with np.errstate(all="ignore"):  # near-singular systems come back NaN and counted, not as warnings
-            tri = triangulate(rig, kp2d[:, :, joints], method="robust", sigma_mm=params.sigma_mm,
-                              conf_gate=params.conf_gate, refine=params.refine)
+            # gathered contiguous and widened once (a strided gather is widened, then copied to flatten)
+            tri = triangulate(rig, np.take(kp2d, joints, axis=2).astype(np.float64), method="robust",
+                              sigma_mm=params.sigma_mm, conf_gate=params.conf_gate, refine=params.refine)
         points[:, joints] = tri.points
         conf[:, joints] = tri.confidence
         ncam[:, joints] = tri.n_cameras

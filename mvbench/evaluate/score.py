@@ -67,8 +67,11 @@ def triangulate_joints(rig: Rig, kp2d: Float[np.ndarray, "cams frames joints 3"]
     """Robust triangulation of ``kp2d[:, :, joints]`` (``[C, T, J, 3]``) → ``Triangulation``."""
     from mvbench.triangulation import triangulate
 
+    # gathered contiguous and widened once (kp2d[:, :, joints] is a strided copy that the
+    # triangulation would widen and then copy again to flatten)
+    kp = np.take(kp2d, np.asarray(joints), axis=2).astype(np.float64)
     with np.errstate(all="ignore"):  # near-singular systems come back NaN and counted, not as warnings
-        return triangulate(rig, kp2d[:, :, joints], method="robust", sigma_mm=params.sigma_mm,
+        return triangulate(rig, kp, method="robust", sigma_mm=params.sigma_mm,
                            conf_gate=params.conf_gate, refine=params.refine)
 
 
@@ -231,14 +234,15 @@ def score_recording(rig: Rig, model2d: Float[np.ndarray, "cams frames jm 3"], mo
             im, ir = shared_indices(set_name, model_layout, ref_layout)
             if im.size:  # [C, T, J, 3]: the set's reference joints in every camera's frame (per point)
                 sums[f"pa_mpjpe_{set_name}_mm"], extra[f"pa_skipped_{set_name}"] = pa_sums(
-                    model3d, rig_to_camera(rig, ref_points[:, ir]), params, joints=im)
+                    model3d, rig_to_camera(rig, np.take(ref_points, ir, axis=1)), params, joints=im)
         if nonfacial.size and own_points is not None:
             # own_points is indexed like `nonfacial`; keep the mhr70 names among them
             names = [get_layout(model_layout).keypoints[i] for i in nonfacial]
             mhr70 = set(JOINT_SETS["mhr70"])
             sel = np.array([k for k, n in enumerate(names) if n in mhr70], dtype=np.int64)
             if sel.size:
-                sums["pa_mpjpe_mhr70_mm"], extra["pa_skipped_mhr70"] = pa_sums(model3d, own_cam[:, :, sel], params,
+                ref_cam = own_cam if sel.size == own_cam.shape[2] else np.take(own_cam, sel, axis=2)
+                sums["pa_mpjpe_mhr70_mm"], extra["pa_skipped_mhr70"] = pa_sums(model3d, ref_cam, params,
                                                                                 joints=nonfacial[sel])
     return sums, extra
 
