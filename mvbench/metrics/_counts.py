@@ -1,12 +1,13 @@
-"""Compiled counting passes of the per-recording scores (imported on first use; cached on disk).
+"""Compiled passes of the per-recording scores (imported on first use; cached on disk).
 
 :func:`project_pinhole` is the lens model's projection compiled from :mod:`mvbench.lens`'s own
-functions (:func:`mvbench.metrics.reprojection.counts_kernels` loads this module, recompiled when that
-file changes). Each of the others
-replaces a chain of numpy temporaries (gathered joints, widened copies, masks) with one sweep
-over cameras × frames × joints that reads the model's float32 arrays in place. The arithmetic is
-numpy's, operation for operation (float64 differences, squares, one sum, a square root), so the
-distances are bit for bit those of :func:`mvbench.metrics.reprojection_errors` and
+functions (:func:`mvbench.metrics.reprojection.counts_kernels` loads this module and recompiles it
+when that file changes); :func:`to_camera` is ``Camera.world_to_camera`` in numpy einsum's
+summation order (its caller checks that order, see :func:`mvbench.metrics.reprojection.rig_to_camera`).
+The counting passes replace a chain of numpy temporaries (gathered joints, widened copies, masks)
+with one sweep over cameras × frames × joints that reads the model's float32 arrays in place. The
+arithmetic is numpy's, operation for operation (float64 differences, squares, one sum, a square
+root), so the distances are bit for bit those of :func:`mvbench.metrics.reprojection_errors` and
 :func:`mvbench.metrics.pck.pck_counts`; float sums stay with numpy (pairwise order), fed the same
 values in the same order.
 """
