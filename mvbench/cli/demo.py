@@ -50,8 +50,8 @@ class DemoPlan:
         if quick:
             return cls(heldout=6, train=6, recordings=1, frames=200, cameras=8, image_size=(960, 540),
                        board_frames=24, steps=150, seed=seed)
-        # the full demo's videos: one key frame at BOARD_BITRATE, ~30 % smaller (BENCHMARKS.md, "third
-        # session of issue 16": the lowest rate measured whose worst camera stays within ~20 % of before)
+        # the full demo's videos: one key frame at BOARD_BITRATE, ~30 % smaller (BENCHMARKS.md, "Third session
+        # (issue 16, helper i16s)": the lowest rate measured whose worst camera stays within ~20 % of before)
         return cls(heldout=10, train=16, recordings=2, frames=400, cameras=8, image_size=(1920, 1080),
                    board_frames=40, steps=300, seed=seed, board_bitrate=BOARD_BITRATE, board_gop=40)
 
