@@ -11,14 +11,14 @@ and ``bbox`` keys; its members are stored uncompressed except, in version 3, the
 | ``mvbench_packed`` | int () = 3     | marks the form and its version                                |
 | ``chunk_frames`` | int ()           | frames per entropy-coded chunk (the last one may be shorter)  |
 | ``xy_origin``   | float32 (T, 2)    | per frame: the floor of the smallest finite x and y, px       |
-| ``xy_qz``       | uint8 (B,)        | the codes ``round((xy − origin) · 64)`` (65535 = NaN) ``[T, 2, J]``, in zstd frames … |
-| ``xy_qz_ends``  | int64 (2·chunks,) | … two per chunk (low bytes, high bytes): where each ends      |
+| ``xy_qz``       | uint8 (B,)        | codes ``round((xy − origin) · 64)`` (65535 = NaN) ``[T, 2, J]`` … |
+| ``xy_qz_ends``  | int64 (2·chunks,) | … as zstd frames, two per chunk (low, high bytes): their ends |
 | ``xy_qz_shape`` | int64 (3,)        | ``(T, 2, J)``                                                 |
 | ``xy_exact_rows`` | int64 (K,)      | frames whose offsets do not fit (span ≥ 1024, ±inf, beyond ±2^16) … |
 | ``xy_exact``    | float32 (K, 2, J) | … stored exactly                                              |
-| ``confidence_qz`` (+ ``_ends``, ``_shape``) | as ``xy_qz`` | ``round(confidence · 65535)`` ``[T, J]``, when every confidence is in [0, 1] … |
+| ``confidence_qz`` (+ ``_ends``, ``_shape``) | as ``xy_qz`` | ``round(confidence · 65535)`` ``[T, J]``, all in [0, 1] … |
 | ``confidence``  | float32 (T, J)    | … else the confidences as written                             |
-| ``xyz_origin``, ``xyz_qz`` (+ ``_ends``, ``_shape``), ``xyz_exact_rows``, ``xyz_exact`` | as ``xy_*`` with 3 axes | ``keypoints_3d`` (mm), when given |
+| ``xyz_origin``, ``xyz_qz`` (+ ``_ends``, ``_shape``), ``xyz_exact*`` | as ``xy_*``, 3 axes | ``keypoints_3d`` (mm), if given |
 
 The entropy stage is lossless (the codes decode bit for bit): within a chunk each coordinate code
 becomes its frame-to-frame difference of the absolute position ``code + 64 · origin`` (modulo

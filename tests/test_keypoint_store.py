@@ -161,7 +161,8 @@ def test_packed_v3_decodes_bit_for_bit_what_v2_decodes_and_is_smaller(tmp_path):
             assert x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes(), (sel, name)
     assert len(read_keypoints(tmp_path / "v3.npz", frames=[128, 130])) == 2  # frames 64, 65: either side of a gap
     size = {v: (tmp_path / f"{v}.npz").stat().st_size for v in ("v2", "v3")}
-    # 2 px noise on a 1/64 px grid is ~10.5 bits a coordinate, the confidences ~14.2 bits, 3D with 1 mm noise ~9: ~0.7 of v2
+    # 2 px noise on a 1/64 px grid is ~10.5 bits a coordinate, the confidences ~14.2 bits,
+    # 3D with 1 mm noise ~9: ~0.7 of v2
     assert 0.6 < size["v3"] / size["v2"] < 0.8
     with np.load(tmp_path / "v3.npz") as z:
         assert z["chunk_frames"] == 50 and z["xy_qz_ends"].shape == (6,)  # 130 frames: 3 chunks × 2 byte planes
