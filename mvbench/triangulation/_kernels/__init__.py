@@ -27,7 +27,8 @@ camera contributes the six unique entries of its 3×3 normal matrix, a 3-vector 
 of cameras is solved by summing them with weights ``w²`` (normalised by the largest weight, so tiny
 weights cannot underflow), a closed-form adjugate solve (the inhomogeneous least squares, NaN when
 ``det / trace³ < 1e-12``: fewer than two cameras, parallel rays) and Newton steps on the secular
-equation from there (``_solve.homogeneous``; a scalar fallback where they do not settle); a pair's
+equation from there (``_solve.homogeneous``; two more for the block where some point has not
+settled, then a scalar fallback); a pair's
 point (only an input of the σ = 150 mm weights) by float32 inverse iteration on its correction
 instead (``_pairs.pair_homogeneous``).
 
@@ -37,7 +38,8 @@ stops after 100 iterations or once a step is < 1e-2 mm (distances floored at 1e-
 steps over-relaxed by ``WEISZFELD_RELAX`` = 1.5, which converges to the same median in ~30 % fewer
 iterations); a pair's weight is ``exp(−e²/σ²)`` with ``e`` its distance (mm) from the median; a
 camera's weight is the median of its valid pairs' weights (mean of the middle two for an even
-count, 0 if none).
+count, 0 if none; up to 8 cameras sorted in registers by a comparator network, the ``exp`` a
+branch-free polynomial, ``_weights.exp_nonpos``, that vectorises).
 """
 
 from __future__ import annotations
