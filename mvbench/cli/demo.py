@@ -24,7 +24,7 @@ if TYPE_CHECKING:
     from rich.console import Console
 
 BOARD = "charuco:7x5:109:87.2:DICT_6X6_250"
-BOARD_BITRATE = 8_000_000  # bit/s of the full demo's board videos
+BOARD_BITRATE = 4_500_000  # bit/s of the full demo's board videos (8_000_000: calibration as at OpenCV's defaults)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,8 +50,9 @@ class DemoPlan:
         if quick:
             return cls(heldout=6, train=6, recordings=1, frames=200, cameras=8, image_size=(960, 540),
                        board_frames=24, steps=150, seed=seed)
-        # the full demo's videos: one key frame at BOARD_BITRATE, ~30 % smaller (BENCHMARKS.md, "Third session
-        # (issue 16, helper i16s)": the lowest rate measured whose worst camera stays within ~20 % of before)
+        # the full demo's videos: one key frame at BOARD_BITRATE, 59 % smaller than OpenCV's defaults so the
+        # cohort fits in 250 MB; the calibration's worst camera is then ~1.5–1.8× worse (0.34 px RMS, 0.17°,
+        # 1.9 mm) and the reference's median error the same (BENCHMARKS.md, "the demo cohort on disk")
         return cls(heldout=10, train=16, recordings=2, frames=400, cameras=8, image_size=(1920, 1080),
                    board_frames=40, steps=300, seed=seed, board_bitrate=BOARD_BITRATE, board_gop=40)
 
