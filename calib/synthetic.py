@@ -219,14 +219,16 @@ def render_board_images(rig: Rig, board_spec: str | Board, n_frames: int = 40, s
 
 def render_board_videos(rig: Rig, board_spec: str | Board, out_dir: str | os.PathLike, n_frames: int = 120,
                         seed: int = 0, noise_sigma: float = 2.0, blur: bool = True, fps: float = 30,
-                        bitrate: int | None = None, gop: int | None = None, **trajectory: Any) -> dict[str, Path]:
-    """Render frame-synchronised board videos ``<out_dir>/<camera>.mp4`` (mp4v codec).
+                        bitrate: int | None = None, gop: int | None = None, codec: str = "mp4v", crf: int = 20,
+                        preset: str = "veryfast", **trajectory: Any) -> dict[str, Path]:
+    """Render frame-synchronised board videos ``<out_dir>/<camera>.mp4``.
 
-    Same arguments as :func:`render_board_images`, plus the encoder's target ``bitrate`` (bit/s)
-    and ``gop`` (frames between key frames); ``None`` leaves OpenCV's defaults (~12 Mbit/s at
-    1920 × 1080, a key frame every 12). Returns camera name → video path.
+    Same arguments as :func:`render_board_images`, plus the encoder (:class:`mvbench.video.VideoWriter`):
+    ``codec`` ``"mp4v"`` (OpenCV; ``bitrate`` bit/s and ``gop`` frames between key frames, ``None``:
+    OpenCV's defaults, ~12 Mbit/s at 1920 × 1080, a key frame every 12) or ``"h264"`` (PyAV's
+    libx264; ``crf``, ``preset``). Returns camera name → video path.
     """
-    from mvbench.io import atomic_path
+    from mvbench.video import VideoWriter
 
     board = parse_board(board_spec)
     out_dir = Path(out_dir)
@@ -236,23 +238,9 @@ def render_board_videos(rig: Rig, board_spec: str | Board, out_dir: str | os.Pat
     paths = {c.name: out_dir / f"{c.name}.mp4" for c in rig}
 
     def job(ci, cam):
-        with atomic_path(paths[cam.name]) as tmp:
-            tmp_mp4 = tmp.with_suffix(".mp4")
-            params = [cv2.VIDEOWRITER_PROP_IS_COLOR, 0]
-            if bitrate is not None:
-                params += [cv2.VIDEOWRITER_PROP_BITRATE, int(bitrate)]
-            if gop is not None:
-                params += [cv2.VIDEOWRITER_PROP_GOP_SIZE, int(gop)]
-            writer = cv2.VideoWriter(str(tmp_mp4), cv2.CAP_FFMPEG, cv2.VideoWriter_fourcc(*"mp4v"), float(fps), cam.size,
-                                     params)
-            if not writer.isOpened():
-                raise RuntimeError(f"cv2.VideoWriter could not open {tmp_mp4}")
-            try:
-                _render_camera(cam, board, drawing, S, R_wb, t_wb, seed + 7919 * (ci + 1), noise_sigma, blur,
-                               lambda f, img, corners: writer.write(img))
-            finally:
-                writer.release()
-            os.replace(tmp_mp4, tmp)
+        with VideoWriter(paths[cam.name], fps, codec=codec, crf=crf, preset=preset, bitrate=bitrate, gop=gop) as w:
+            _render_camera(cam, board, drawing, S, R_wb, t_wb, seed + 7919 * (ci + 1), noise_sigma, blur,
+                           lambda f, img, corners: w.write(img))
 
     with cf.ThreadPoolExecutor(max_workers=min(len(rig), os.cpu_count() or 1)) as pool:
         list(pool.map(lambda a: job(*a), enumerate(rig)))

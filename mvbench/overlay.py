@@ -108,45 +108,13 @@ def read_video_frame(path, frame: int) -> np.ndarray | None:
 
 
 def write_mp4(path: str | os.PathLike, images: Iterable[np.ndarray], fps: float = 10.0) -> int:
-    """Write BGR uint8 images of one size as an MP4 (MPEG-4 part 2, ``mp4v``: what every OpenCV
-    build can write) atomically: nothing at ``path`` unless every frame was written. Odd sizes
-    are padded by one black row/column (the codec's 4:2:0 chroma needs even ones). Returns the
-    number of frames; raises :class:`mvbench.errors.InputError` (naming ``path``) when there are
-    none, their sizes differ or no writer opens."""
-    import cv2
+    """Write BGR uint8 images of one size as an H.264 MP4 (:func:`mvbench.video.write_video`: plays
+    in browsers and players; atomic, nothing at ``path`` unless every frame was written). Returns
+    the number of frames; raises :class:`mvbench.errors.InputError` (naming ``path``) when there are
+    none or their sizes differ."""
+    from mvbench.video import write_video
 
-    from mvbench._atomic import atomic_path
-    from mvbench.errors import InputError
-
-    n, first, size, writer = 0, None, None, None
-    with atomic_path(path) as tmp:
-        tmp_mp4 = tmp.with_suffix(".mp4")  # the FFmpeg backend picks the container by the extension
-        try:
-            for img in images:
-                h, w = img.shape[:2]
-                if first is None:
-                    first, size = (w, h), (w + w % 2, h + h % 2)
-                    writer = cv2.VideoWriter(str(tmp_mp4), cv2.CAP_FFMPEG, cv2.VideoWriter_fourcc(*"mp4v"),
-                                             float(fps), size)
-                    if not writer.isOpened():
-                        raise InputError(path, "cv2.VideoWriter could not open an mp4v writer")
-                elif (w, h) != first:
-                    raise InputError(path, f"frame {n} is {w}×{h}, the first was {first[0]}×{first[1]}")
-                if (w, h) != size:
-                    img = cv2.copyMakeBorder(img, 0, size[1] - h, 0, size[0] - w, cv2.BORDER_CONSTANT)
-                writer.write(np.ascontiguousarray(img))
-                n += 1
-            if writer is not None:
-                writer.release()
-            if n == 0:
-                raise InputError(path, "no frames to write")
-            os.replace(tmp_mp4, tmp)
-        except BaseException:
-            if writer is not None:
-                writer.release()
-            tmp_mp4.unlink(missing_ok=True)
-            raise
-    return n
+    return write_video(path, images, fps, codec="h264", crf=20)
 
 
 def overlay_frame(rig, detections: np.ndarray, points: np.ndarray, backgrounds: list, conf_gate: float = 0.5,

@@ -24,14 +24,18 @@ if TYPE_CHECKING:
     from rich.console import Console
 
 BOARD = "charuco:7x5:109:87.2:DICT_6X6_250"
-BOARD_BITRATE = 4_500_000  # bit/s of the full demo's board videos (8_000_000: calibration as at OpenCV's defaults)
+# the full demo's board videos (mvbench.video): mp4v at 8 Mbit/s with one key frame, 30 % smaller than
+# OpenCV's defaults at the same calibration; H.264 (codec="h264", crf=22, preset="faster") would bring
+# the cohort to 214 MB but moves one session's lens distortion in the image corners (BENCHMARKS.md,
+# "the demo cohort on disk")
+BOARD_VIDEO = dict(codec="mp4v", bitrate=8_000_000, gop=40)
 
 
 @dataclasses.dataclass(frozen=True)
 class DemoPlan:
-    """Sizes of one demo run (``quick`` for tests, full for the README). ``board_bitrate`` (bit/s)
-    and ``board_gop`` (frames between key frames) set the board videos' mp4v encoder (``None``:
-    OpenCV's defaults, ~12 Mbit/s and a key frame every 12 at 1920 × 1080)."""
+    """Sizes of one demo run (``quick`` for tests, full for the README). ``board_video``: the board
+    videos' encoder settings (:class:`mvbench.video.VideoWriter`; empty: mp4v at OpenCV's defaults,
+    ~12 Mbit/s and a key frame every 12 at 1920 × 1080)."""
 
     heldout: int
     train: int
@@ -42,19 +46,15 @@ class DemoPlan:
     board_frames: int
     steps: int
     seed: int
-    board_bitrate: int | None = None
-    board_gop: int | None = None
+    board_video: tuple[tuple[str, object], ...] = ()
 
     @classmethod
     def make(cls, quick: bool, seed: int) -> "DemoPlan":
         if quick:
             return cls(heldout=6, train=6, recordings=1, frames=200, cameras=8, image_size=(960, 540),
                        board_frames=24, steps=150, seed=seed)
-        # the full demo's videos: one key frame at BOARD_BITRATE, 59 % smaller than OpenCV's defaults so the
-        # cohort fits in 250 MB; the calibration's worst camera is then ~1.5–1.8× worse (0.34 px RMS, 0.17°,
-        # 1.9 mm) and the reference's median error the same (BENCHMARKS.md, "the demo cohort on disk")
         return cls(heldout=10, train=16, recordings=2, frames=400, cameras=8, image_size=(1920, 1080),
-                   board_frames=40, steps=300, seed=seed, board_bitrate=BOARD_BITRATE, board_gop=40)
+                   board_frames=40, steps=300, seed=seed, board_video=tuple(BOARD_VIDEO.items()))
 
 
 def _key(*parts) -> str:
@@ -103,8 +103,7 @@ def _synth(plan: DemoPlan, cohort: Path, console) -> dict:
         btask = progress.add_task("board videos", total=len(heldout))
         for i, p in enumerate(heldout):
             render_board_videos(session_rig(cfg, p), BOARD, cohort / p.subject / p.session / "calibration",
-                                n_frames=plan.board_frames, seed=plan.seed * 1000 + i, bitrate=plan.board_bitrate,
-                                gop=plan.board_gop)
+                                n_frames=plan.board_frames, seed=plan.seed * 1000 + i, **dict(plan.board_video))
             progress.advance(btask)
     console.print(f"   {plan.heldout} held-out infants × {plan.recordings} recording(s) on {plan.cameras} cameras, "
                   f"{plan.train} training infants (one camera each), {plan.frames} frames per recording")

@@ -11,8 +11,6 @@ pipeline (decoding, boxes, crops) real frames to run on.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable
 
@@ -115,26 +113,11 @@ def render_camera(camera: Camera, keypoints_world: Float[np.ndarray, "frames 308
 
 
 def write_video_atomic(path: str | Path, frames: UInt8[np.ndarray, "frames h w 3"], fps: float) -> Path:
-    """Write ``[T, H, W, 3]`` BGR frames to ``path`` (mp4v) through a temp file in the same folder."""
-    import cv2
+    """Write ``[T, H, W, 3]`` BGR frames to ``path`` (mp4v, :func:`mvbench.video.write_video`: atomic)."""
+    from mvbench.video import write_video
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".mp4", dir=path.parent)
-    os.close(fd)
-    try:
-        T, H, W, _ = frames.shape
-        vw = cv2.VideoWriter(tmp, cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (W, H))
-        if not vw.isOpened():
-            raise OSError(f"cv2.VideoWriter cannot write {path}")
-        for f in frames:
-            vw.write(f)
-        vw.release()
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    write_video(path, frames, fps, codec="mp4v")
+    return Path(path)
 
 
 def render_cohort_videos(cohort_path: str | Path, on_recording: Callable[[str], None] | None = None) -> int:
