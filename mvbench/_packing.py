@@ -24,8 +24,9 @@ The entropy stage is lossless (the codes decode bit for bit): within a chunk eac
 becomes its frame-to-frame difference of the absolute position ``code + 64 · origin`` (modulo
 2^16, the first frame of a chunk as it is), confidences stay as they are; then the low and the
 high bytes of the chunk's codes go through zstd as two frames (one Huffman table each: the low
-bytes are nearly uniform, the high bytes few). A read of some frames decodes only the chunks
-holding them.
+bytes are nearly uniform, the high bytes few), each frame with its content checksum (the members
+are memory-mapped, so the zip CRC is never checked: a damaged byte is an error, not other
+coordinates). A read of some frames decodes only the chunks holding them.
 
 Precision: 2D and 3D coordinates are on a 1/64 grid (px, mm), so each differs from the written
 float32 by at most 1/128 = 0.0078 (the offset is formed in float64, and the decoded origin + q/64
@@ -93,7 +94,7 @@ def _codes_members(name: str, q: np.ndarray, origin: np.ndarray | None) -> dict[
         d[1:] -= w[:-1]
         d[::CHUNK_FRAMES] = w[::CHUNK_FRAMES]
     planes = d.astype("<u2", copy=False).view(np.uint8).reshape(T, d.shape[1], 2)  # [..., 0]: the low bytes
-    cctx = zstandard.ZstdCompressor(level=ZSTD_LEVEL, write_checksum=False)
+    cctx = zstandard.ZstdCompressor(level=ZSTD_LEVEL, write_checksum=True)  # a damaged frame fails to decode
     blobs = [cctx.compress(np.ascontiguousarray(planes[s:s + CHUNK_FRAMES, :, b]))  # a Huffman table per plane
              for s in range(0, T, CHUNK_FRAMES) for b in (0, 1)]
     ends = np.cumsum([len(b) for b in blobs], dtype=np.int64)

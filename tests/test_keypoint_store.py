@@ -197,6 +197,31 @@ def test_packed_v3_with_a_damaged_chunk_is_an_input_error(tmp_path):
         read_keypoints(tmp_path / "bad.npz")
 
 
+def test_packed_v3_with_one_flipped_payload_byte_is_an_input_error(tmp_path):
+    """The zstd frames carry checksums: a flipped byte that still decodes is caught, not read as
+    other coordinates (the members are memory-mapped, so the zip CRC is not checked)."""
+    kp = _tracks(T=70)
+    arrays = _packing.pack(kp.keypoints, kp.keypoints_3d)
+    caught = 0
+    for at in range(20, int(arrays["xy_qz_ends"][0]) - 8, 61):  # positions inside chunk 0's low-byte frame
+        blob = arrays["xy_qz"].copy()
+        blob[at] ^= 0x01
+        np.savez(tmp_path / "flip.npz", frame_index=kp.frame_index, layout=np.array(kp.layout), **dict(arrays, xy_qz=blob))
+        try:
+            got = read_keypoints(tmp_path / "flip.npz")
+        except InputError as exc:
+            assert "flip.npz" in str(exc) and "xy_qz, chunk 0" in str(exc)
+            caught += 1
+        else:
+            assert np.array_equal(got.keypoints, read_keypoints_of(arrays, kp, tmp_path), equal_nan=True)
+    assert caught > 0
+
+
+def read_keypoints_of(arrays, kp, tmp_path):
+    np.savez(tmp_path / "ok.npz", frame_index=kp.frame_index, layout=np.array(kp.layout), **arrays)
+    return read_keypoints(tmp_path / "ok.npz").keypoints
+
+
 def test_only_the_rows_read_are_validated(tmp_path):
     kp = _kp(T=20, with_3d=False)
     k = kp.keypoints
