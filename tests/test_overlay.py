@@ -8,6 +8,7 @@ import pytest
 
 from mvbench.overlay import BAD_PX, GOOD_PX, draw_camera, residual_bgr, tile
 from test_triangulation import make_rig, run_cli, write_session
+from test_video import read_frames
 
 
 def test_residual_colours_run_green_to_red():
@@ -85,14 +86,7 @@ def test_cli_overlay_mp4_holds_the_png_frames(tmp_path, capsys):
     assert "4 frames at 5 fps" in capsys.readouterr().out
     (video,) = list(mp4_dir.iterdir())  # only the video, no temporary left beside it
     assert video.name == "infant01_s1_rec01_frames10-25.mp4"
-    cap = cv2.VideoCapture(str(video))
-    frames = []
-    while True:
-        ok, img = cap.read()
-        if not ok:
-            break
-        frames.append(img)
-    cap.release()
+    frames = read_frames(video)
     assert len(frames) == 4
     for f, img in zip(range(10, 30, 5), frames):
         png = cv2.imread(str(png_dir / f"infant01_s1_rec01_frame{f}.png"))

@@ -11,7 +11,8 @@ from mvbench.errors import InputError
 from mvbench.video import VideoWriter, write_video
 
 
-def _read(path):
+def read_frames(path):
+    """Every frame of a video, as OpenCV decodes it (BGR)."""
     cap = cv2.VideoCapture(str(path))
     frames = []
     while True:
@@ -42,7 +43,7 @@ def test_colour_frames_round_trip_with_odd_sizes_padded(tmp_path, codec):
     frames = [_scene(t) for t in range(12)]
     path = tmp_path / f"v_{codec}.mp4"
     assert write_video(path, frames, 15.0, codec=codec, crf=18) == 12
-    back = _read(path)
+    back = read_frames(path)
     assert len(back) == 12 and back[0].shape == (90, 162, 3)  # 161 wide → padded to 162
     assert min(_psnr(b[:, :161], f) for b, f in zip(back, frames)) > 30
     assert [p.name for p in tmp_path.iterdir()] == [path.name]  # no temporary left
@@ -59,7 +60,7 @@ def test_h264_board_video_is_far_smaller_and_its_error_below_the_sensor_noise(tm
     h264, mp4v = tmp_path / "h264.mp4", tmp_path / "mp4v.mp4"
     write_video(h264, noisy, 30.0, codec="h264", crf=20)
     write_video(mp4v, noisy, 30.0, codec="mp4v")  # OpenCV's default rate
-    back = [cv2.cvtColor(b, cv2.COLOR_BGR2GRAY) for b in _read(h264)]
+    back = [cv2.cvtColor(b, cv2.COLOR_BGR2GRAY) for b in read_frames(h264)]
     assert len(back) == 16
     # the decoded board is as close to the noise-free one as the noisy input itself is (measured
     # 42.9 dB against 42.1), from well under half mp4v's bytes (measured 0.38)
