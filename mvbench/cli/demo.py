@@ -24,18 +24,20 @@ if TYPE_CHECKING:
     from rich.console import Console
 
 BOARD = "charuco:7x5:109:87.2:DICT_6X6_250"
-# the full demo's board videos (mvbench.video): mp4v at 8 Mbit/s with one key frame, 30 % smaller than
-# OpenCV's defaults at the same calibration; H.264 (codec="h264", crf=22, preset="faster") would bring
-# the cohort to 214 MB but moves one session's lens distortion in the image corners (BENCHMARKS.md,
-# "the demo cohort on disk")
-BOARD_VIDEO = dict(codec="mp4v", bitrate=8_000_000, gop=40)
+# the full demo's board videos (mvbench.video): H.264, a third of mp4v's bytes at the same calibration,
+# the board swept over 1400 × 900 mm so every camera sees it far into its image corners (over the
+# central 700 × 450 mm the corner distortion was left unconstrained and moved with the codec:
+# BENCHMARKS.md, "the demo cohort on disk")
+BOARD_VIDEO = dict(codec="h264", crf=22, preset="faster")
+BOARD_EXTENT_MM = (1400.0, 900.0)
 
 
 @dataclasses.dataclass(frozen=True)
 class DemoPlan:
     """Sizes of one demo run (``quick`` for tests, full for the README). ``board_video``: the board
     videos' encoder settings (:class:`mvbench.video.VideoWriter`; empty: mp4v at OpenCV's defaults,
-    ~12 Mbit/s and a key frame every 12 at 1920 × 1080)."""
+    ~12 Mbit/s and a key frame every 12 at 1920 × 1080); ``board_extent_mm``: the region the board
+    is swept over (None: :func:`calib.synthetic.board_trajectory`'s default)."""
 
     heldout: int
     train: int
@@ -47,6 +49,7 @@ class DemoPlan:
     steps: int
     seed: int
     board_video: tuple[tuple[str, object], ...] = ()
+    board_extent_mm: tuple[float, float] | None = None
 
     @classmethod
     def make(cls, quick: bool, seed: int) -> "DemoPlan":
@@ -54,7 +57,8 @@ class DemoPlan:
             return cls(heldout=6, train=6, recordings=1, frames=200, cameras=8, image_size=(960, 540),
                        board_frames=24, steps=150, seed=seed)
         return cls(heldout=10, train=16, recordings=2, frames=400, cameras=8, image_size=(1920, 1080),
-                   board_frames=40, steps=300, seed=seed, board_video=tuple(BOARD_VIDEO.items()))
+                   board_frames=40, steps=300, seed=seed, board_video=tuple(BOARD_VIDEO.items()),
+                   board_extent_mm=BOARD_EXTENT_MM)
 
 
 def _key(*parts) -> str:
@@ -103,7 +107,8 @@ def _synth(plan: DemoPlan, cohort: Path, console) -> dict:
         btask = progress.add_task("board videos", total=len(heldout))
         for i, p in enumerate(heldout):
             render_board_videos(session_rig(cfg, p), BOARD, cohort / p.subject / p.session / "calibration",
-                                n_frames=plan.board_frames, seed=plan.seed * 1000 + i, **dict(plan.board_video))
+                                n_frames=plan.board_frames, seed=plan.seed * 1000 + i, **dict(plan.board_video),
+                                **({} if plan.board_extent_mm is None else {"extent_mm": plan.board_extent_mm}))
             progress.advance(btask)
     console.print(f"   {plan.heldout} held-out infants × {plan.recordings} recording(s) on {plan.cameras} cameras, "
                   f"{plan.train} training infants (one camera each), {plan.frames} frames per recording")
