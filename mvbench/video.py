@@ -20,14 +20,15 @@ black row or column (4:2:0 chroma needs even ones). OpenCV's ``VideoCapture`` re
 
 from __future__ import annotations
 
+import contextlib
 import os
-import tempfile
 from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
 from jaxtyping import UInt8
 
+from mvbench._atomic import atomic_path
 from mvbench.errors import InputError
 
 CODECS = ("h264", "mp4v")
@@ -54,13 +55,15 @@ class VideoWriter:
         self._first: tuple[int, ...] | None = None
         self._size: tuple[int, int] = (0, 0)
         self._tmp: Path | None = None
+        self._stack = contextlib.ExitStack()
         self._container = self._stream = self._cv = None
 
     def __enter__(self) -> "VideoWriter":
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.stem}.", suffix=".mp4", dir=self.path.parent)
-        os.close(fd)
-        self._tmp = Path(tmp)
+        # atomic_path gives the temporary beside the target (renamed, with the usual file mode, when
+        # the block succeeds); the encoders write to a ".mp4" name next to it (FFmpeg picks the
+        # container by the extension) that replaces it once every frame is in
+        self._target_tmp = self._stack.enter_context(atomic_path(self.path))
+        self._tmp = self._target_tmp.with_suffix(".mp4")
         return self
 
     def write(self, frame: UInt8[np.ndarray, "h w *c"]) -> None:
@@ -130,14 +133,15 @@ class VideoWriter:
                 self._container = self._stream = None
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        try:
-            self._close()
-            if exc_type is None:
+        with self._stack:  # atomic_path: the temporary becomes the target only if this block does not raise
+            try:
+                self._close()
+                if exc is not None:
+                    raise exc
                 if self.n_frames == 0:
                     raise InputError(self.path, "no frames to write")
-                os.replace(self._tmp, self.path)
-        finally:
-            if self._tmp is not None:
+                os.replace(self._tmp, self._target_tmp)
+            finally:
                 self._tmp.unlink(missing_ok=True)
 
 

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from calib.synthetic import render_board_images, ring_rig
+from mvbench._atomic import file_mode
 from mvbench.errors import InputError
 from mvbench.video import VideoWriter, write_video
 
@@ -47,6 +48,7 @@ def test_colour_frames_round_trip_with_odd_sizes_padded(tmp_path, codec):
     assert len(back) == 12 and back[0].shape == (90, 162, 3)  # 161 wide → padded to 162
     assert min(_psnr(b[:, :161], f) for b, f in zip(back, frames)) > 30
     assert [p.name for p in tmp_path.iterdir()] == [path.name]  # no temporary left
+    assert path.stat().st_mode & 0o777 == file_mode()  # as every other file written, not mkstemp's 0600
     cap = cv2.VideoCapture(str(path))
     assert cap.get(cv2.CAP_PROP_FPS) == pytest.approx(15.0, rel=1e-3)
     cap.release()
