@@ -10,8 +10,6 @@ red ≥ 20 px), tiled into one image. Drawing is OpenCV's; the arrays come from 
 from __future__ import annotations
 
 import math
-import os
-from collections.abc import Iterable
 
 import numpy as np
 
@@ -105,16 +103,6 @@ def read_video_frame(path, frame: int) -> np.ndarray | None:
         return img if ok else None
     finally:
         cap.release()
-
-
-def write_mp4(path: str | os.PathLike, images: Iterable[np.ndarray], fps: float = 10.0) -> int:
-    """Write BGR uint8 images of one size as an H.264 MP4 (:func:`mvbench.video.write_video`: plays
-    in browsers and players; atomic, nothing at ``path`` unless every frame was written). Returns
-    the number of frames; raises :class:`mvbench.errors.InputError` (naming ``path``) when there are
-    none or their sizes differ."""
-    from mvbench.video import write_video
-
-    return write_video(path, images, fps, codec="h264", crf=20)
 
 
 def overlay_frame(rig, detections: np.ndarray, points: np.ndarray, backgrounds: list, conf_gate: float = 0.5,

@@ -95,15 +95,3 @@ def test_cli_overlay_mp4_holds_the_png_frames(tmp_path, capsys):
         err = np.abs(img[:h, :w].astype(np.int16) - png.astype(np.int16)).max(-1)
         drawn = png.max(-1) > 100  # the marks and lines (the canvas is black)
         assert drawn.sum() > 200 and err[drawn].mean() < 60  # lossy codec, but the same marks where drawn
-
-
-def test_write_mp4_refuses_mixed_sizes_and_leaves_nothing(tmp_path):
-    from mvbench.errors import InputError
-    from mvbench.overlay import write_mp4
-
-    imgs = [np.zeros((64, 96, 3), np.uint8), np.zeros((64, 98, 3), np.uint8)]
-    with pytest.raises(InputError, match="frame 1 is 98×64"):
-        write_mp4(tmp_path / "v.mp4", imgs)
-    with pytest.raises(InputError, match="no frames"):
-        write_mp4(tmp_path / "v.mp4", [])
-    assert list(tmp_path.iterdir()) == []

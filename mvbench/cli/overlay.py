@@ -57,7 +57,8 @@ def overlay(
     from mvbench import _atomic
     from mvbench.cohort import resolve_recordings
     from mvbench.errors import InputError
-    from mvbench.overlay import overlay_frame, read_video_frame, write_mp4
+    from mvbench.overlay import overlay_frame, read_video_frame
+    from mvbench.video import write_video
     from mvbench.triangulation import read_triangulation, stack_cameras, triangulate
 
     wanted = np.array(_frames(frames), dtype=np.int64)
@@ -111,7 +112,7 @@ def overlay(
 
     if mp4:
         path = out / f"{stem}_frames{int(wanted[0])}-{int(wanted[-1])}.mp4"
-        write_mp4(path, (frame_image(t, f) for t, f in enumerate(wanted)), fps)
+        write_video(path, (frame_image(t, f) for t, f in enumerate(wanted)), fps, codec="h264")  # plays in browsers
         typer.echo(f"{path} ({len(wanted)} frames at {fps:g} fps, {len(session.cameras)} cameras; reference: {how})")
         return out
     for t, f in enumerate(wanted):

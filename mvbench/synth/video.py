@@ -18,6 +18,7 @@ import numpy as np
 from jaxtyping import Float, UInt8
 
 from mvbench.cohort import load_cohort
+from mvbench.video import write_video
 from mvbench.synth.truth import load_ground_truth
 
 if TYPE_CHECKING:
@@ -112,14 +113,6 @@ def render_camera(camera: Camera, keypoints_world: Float[np.ndarray, "frames 308
     return frames
 
 
-def write_video_atomic(path: str | Path, frames: UInt8[np.ndarray, "frames h w 3"], fps: float) -> Path:
-    """Write ``[T, H, W, 3]`` BGR frames to ``path`` (mp4v, :func:`mvbench.video.write_video`: atomic)."""
-    from mvbench.video import write_video
-
-    write_video(path, frames, fps, codec="mp4v")
-    return Path(path)
-
-
 def render_cohort_videos(cohort_path: str | Path, on_recording: Callable[[str], None] | None = None) -> int:
     """Write ``videos/<camera>.mp4`` for every recording of a synthetic cohort (from its
     ``ground_truth.npz`` and calibration). Returns the number of videos written."""
@@ -130,7 +123,7 @@ def render_cohort_videos(cohort_path: str | Path, on_recording: Callable[[str], 
         rig = rec.session.rig()
         for cam in rig.cameras:
             frames = render_camera(cam, kw, tuple(cam.size))
-            write_video_atomic(rec.video_path(cam.name), frames, rec.session.fps)
+            write_video(rec.video_path(cam.name), frames, rec.session.fps, codec="mp4v")
             n += 1
         if on_recording is not None:
             on_recording(rec.id)
