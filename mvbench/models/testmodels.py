@@ -193,19 +193,11 @@ def spot_frames(centres: Float[np.ndarray, "frames spots 2"], colours: Sequence[
 
 
 def write_video(path: str | Path, frames: UInt8[np.ndarray, "frames h w 3"], fps: float = 30.0) -> Path:
-    """Write ``[T, H, W, 3]`` BGR frames as an mp4v ``.mp4`` (OpenCV)."""
-    import cv2
+    """Write ``[T, H, W, 3]`` BGR frames as an mp4v ``.mp4`` (:func:`mvbench.video.write_video`)."""
+    from mvbench.video import write_video as write
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    T, H, W, _ = frames.shape
-    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (W, H))
-    if not vw.isOpened():
-        raise RuntimeError(f"cv2.VideoWriter cannot write {path}")
-    for f in frames:
-        vw.write(f)
-    vw.release()
-    return path
+    write(path, frames, fps, codec="mp4v")
+    return Path(path)
 
 
 def peak_torch_module(n_joints: int, input_wh: tuple[int, int], output: str = "heatmap", *, stride: int = 4,
