@@ -25,9 +25,10 @@ def output_block(X, w, m, n0, nb_, rig, out, T):
         good = (T[0, j] >= 2) & (abs(X[0, j]) < np.inf) & (abs(X[1, j]) < np.inf) & (abs(X[2, j]) < np.inf)
         T[1, j] = 1.0 if good else 0.0
         ncam_out[n0 + j] = np.int64(T[0, j])
-        X_out[n0 + j, 0] = X[0, j] * scale + center[0] if good else np.nan
-        X_out[n0 + j, 1] = X[1, j] * scale + center[1] if good else np.nan
-        X_out[n0 + j, 2] = X[2, j] * scale + center[2] if good else np.nan
+        Y0, Y1, Y2 = X[0, j] * scale + center[0], X[1, j] * scale + center[1], X[2, j] * scale + center[2]
+        X_out[n0 + j, 0] = Y0 if good else np.nan  # computed before the selects (VECTORISE_NOTE)
+        X_out[n0 + j, 1] = Y1 if good else np.nan
+        X_out[n0 + j, 2] = Y2 if good else np.nan
     for c in range(C):
         for j in range(nb_):
             q = w[c, j] if (T[1, j] > 0) & (m[c, j] > 0) else 0.0
@@ -35,4 +36,5 @@ def output_block(X, w, m, n0, nb_, rig, out, T):
             T[2, j] += q
             T[3, j] += q * q
     for j in range(nb_):
-        conf_out[n0 + j] = T[3, j] / T[2, j] if T[1, j] > 0 else np.nan
+        q = T[3, j] / T[2, j]
+        conf_out[n0 + j] = q if T[1, j] > 0 else np.nan

@@ -33,9 +33,10 @@ def _pairs_loop(G, m, a, b, i, nb_, Q, qm, fr, homog):
         h = _pair_system(G, a, b, j)
         X0, X1, X2, reg = sym3(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8])
         ok = reg & (m[a, j] > 0) & (m[b, j] > 0) & (abs(X0) < np.inf) & (abs(X1) < np.inf) & (abs(X2) < np.inf)
-        Q[0, i, j] = np.float32(X0) if ok else np.float32(0.0)
-        Q[1, i, j] = np.float32(X1) if ok else np.float32(0.0)
-        Q[2, i, j] = np.float32(X2) if ok else np.float32(0.0)
+        Y0, Y1, Y2 = np.float32(X0), np.float32(X1), np.float32(X2)  # before the selects: VECTORISE_NOTE
+        Q[0, i, j] = Y0 if ok else np.float32(0.0)
+        Q[1, i, j] = Y1 if ok else np.float32(0.0)
+        Q[2, i, j] = Y2 if ok else np.float32(0.0)
         qm[i, j] = np.float32(1.0) if ok else np.float32(0.0)
     return 0
 
@@ -107,9 +108,10 @@ def _pairs_loop_homogeneous(G, m, a, b, i, nb_, Q, qm, fr, P):
         conv = (st < f32(1e-12)) | ((f32(4.0) * st < st_prev) & (f32(4.0) * st * st < tol2 * st_prev))
         conv = conv & (abs(d0) < np.inf) & (abs(d1) < np.inf) & (abs(d2) < np.inf)
         ok = P[14 * L + j] > zero
-        P[15 * L + j] = (P[11 * L + j] + d0) if ok else zero
-        P[16 * L + j] = (P[12 * L + j] + d1) if ok else zero
-        P[17 * L + j] = (P[13 * L + j] + d2) if ok else zero
+        Y0, Y1, Y2 = P[11 * L + j] + d0, P[12 * L + j] + d1, P[13 * L + j] + d2  # before the selects
+        P[15 * L + j] = Y0 if ok else zero
+        P[16 * L + j] = Y1 if ok else zero
+        P[17 * L + j] = Y2 if ok else zero
         P[18 * L + j] = two if ok & ~conv else (one if ok else zero)
     n_slow = 0
     for j in range(nb_):

@@ -101,7 +101,8 @@ def refine_block(G, m, pu, pv, rig, inv_sp2, iters, nb_, X, w, w0, homog, scratc
             exp_nonpos(ac, wf[c], nb_, ac, ac.view(np.int32), EXP32_F, EXP32_I, F32_INV_FACTORIAL)
             for j in range(nb_):
                 q = np.float64(wf[c, j])
-                wn[c, j] = q * w0[c, j] if (m[c, j] > 0) & (q == q) else 0.0
+                qw = q * w0[c, j]  # before the select (VECTORISE_NOTE)
+                wn[c, j] = qw if (m[c, j] > 0) & (q == q) else 0.0
         solve_block(G, wn, m, nb_, Y, S, wmax, rig, homog, M4)
         for j in range(nb_):
             wmax[j] = 0.0  # now: the number of detections keeping a weight ≥ MIN_REFINE_WEIGHT
@@ -146,5 +147,6 @@ def residual_block(X, pu, pv, m, rig, n0, nb_, res_out, T):
             T[1, j] = pv[c, j] - v
         for j in range(nb_):
             ok = m[c, j] > 0
-            res_out[0, c, n0 + j] = np.float32(T[0, j]) if ok else nan32
-            res_out[1, c, n0 + j] = np.float32(T[1, j]) if ok else nan32
+            r0, r1 = np.float32(T[0, j]), np.float32(T[1, j])  # before the selects (VECTORISE_NOTE)
+            res_out[0, c, n0 + j] = r0 if ok else nan32
+            res_out[1, c, n0 + j] = r1 if ok else nan32

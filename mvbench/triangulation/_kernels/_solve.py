@@ -50,16 +50,19 @@ def normal_block(xs, ys, m, rig, nb_, G):
             a0, a1, a2 = x * r20 - r00, x * r21 - r01, x * r22 - r02
             c0, c1, c2 = y * r20 - r10, y * r21 - r11, y * r22 - r12
             b1, b2 = t0 - x * t2, t1 - y * t2
-            G[c, 0, j] = (a0 * a0 + c0 * c0) if ok else 0.0
-            G[c, 1, j] = (a0 * a1 + c0 * c1) if ok else 0.0
-            G[c, 2, j] = (a0 * a2 + c0 * c2) if ok else 0.0
-            G[c, 3, j] = (a1 * a1 + c1 * c1) if ok else 0.0
-            G[c, 4, j] = (a1 * a2 + c1 * c2) if ok else 0.0
-            G[c, 5, j] = (a2 * a2 + c2 * c2) if ok else 0.0
-            G[c, 6, j] = (a0 * b1 + c0 * b2) if ok else 0.0
-            G[c, 7, j] = (a1 * b1 + c1 * b2) if ok else 0.0
-            G[c, 8, j] = (a2 * b1 + c2 * b2) if ok else 0.0
-            G[c, 9, j] = (b1 * b1 + b2 * b2) if ok else 0.0
+            # every entry computed before its select (VECTORISE_NOTE)
+            g0, g1, g2, g3, g4 = a0 * a0 + c0 * c0, a0 * a1 + c0 * c1, a0 * a2 + c0 * c2, a1 * a1 + c1 * c1, a1 * a2 + c1 * c2
+            g5, g6, g7, g8, g9 = a2 * a2 + c2 * c2, a0 * b1 + c0 * b2, a1 * b1 + c1 * b2, a2 * b1 + c2 * b2, b1 * b1 + b2 * b2
+            G[c, 0, j] = g0 if ok else 0.0
+            G[c, 1, j] = g1 if ok else 0.0
+            G[c, 2, j] = g2 if ok else 0.0
+            G[c, 3, j] = g3 if ok else 0.0
+            G[c, 4, j] = g4 if ok else 0.0
+            G[c, 5, j] = g5 if ok else 0.0
+            G[c, 6, j] = g6 if ok else 0.0
+            G[c, 7, j] = g7 if ok else 0.0
+            G[c, 8, j] = g8 if ok else 0.0
+            G[c, 9, j] = g9 if ok else 0.0
 
 
 @nb.njit(**OPT)
@@ -238,13 +241,15 @@ def solve_block(G, w, m, nb_, X, S, wmax, rig, homog, M4):
             q = w[c, j] if m[c, j] > 0 else 0.0
             wmax[j] = max(wmax[j], q)
     for j in range(nb_):
-        wmax[j] = 1.0 / wmax[j] if wmax[j] > 0 else 0.0
+        inv = 1.0 / wmax[j]
+        wmax[j] = inv if wmax[j] > 0 else 0.0
     for k in range(10):
         for j in range(nb_):
             S[k, j] = 0.0
     for c in range(C):
         for j in range(nb_):
-            q = (w[c, j] * wmax[j]) if m[c, j] > 0 else 0.0
+            q = w[c, j] * wmax[j]
+            q = q if m[c, j] > 0 else 0.0
             q *= q
             S[0, j] += q * G[c, 0, j]
             S[1, j] += q * G[c, 1, j]

@@ -96,8 +96,9 @@ def _lower_four_of_seven(E, k, nb_, cnts, alo, ahi):
         cnt = cnts[j]  # 0 … 7: the lower middle is sorted[(cnt − 1) // 2], the upper sorted[cnt // 2]
         lo = v0 if cnt < 3 else (v1 if cnt < 5 else (v2 if cnt < 7 else v3))
         hi = v0 if cnt < 2 else (v1 if cnt < 4 else (v2 if cnt < 6 else v3))
-        alo[j] = -np.float64(lo) if cnt > 0 else 0.0
-        ahi[j] = -np.float64(hi) if cnt > 0 else 0.0
+        nlo, nhi = -np.float64(lo), -np.float64(hi)  # computed before the selects (see VECTORISE_NOTE)
+        alo[j] = nlo if cnt > 0 else 0.0
+        ahi[j] = nhi if cnt > 0 else 0.0
         n_even += (cnt == 2) | (cnt == 4) | (cnt == 6) | (cnt == 0)
     return n_even
 
@@ -129,7 +130,8 @@ def _middle_weights(alo, ahi, cnts, mc, n_even, nb_, wc, Z):
         _exp64(ahi, nb_, Z)
     for j in range(nb_):
         cnt = cnts[j]
-        v = alo[j] if cnt % 2 == 1 else 0.5 * (alo[j] + ahi[j])
+        mean = 0.5 * (alo[j] + ahi[j])
+        v = alo[j] if cnt % 2 == 1 else mean
         wc[j] = v if (cnt > 0) & (mc[j] > 0) else 0.0
 
 
@@ -152,7 +154,8 @@ def median_weights_block(Q, qm, y, m, pidx, nb_, s, w, scratch):
             d0 = Q[0, i, j] - np.float32(y[0, j])
             d1 = Q[1, i, j] - np.float32(y[1, j])
             d2 = Q[2, i, j] - np.float32(y[2, j])
-            E[i, j] = (d0 * d0 + d1 * d1 + d2 * d2) * s2 if qm[i, j] > 0 else inf
+            e = (d0 * d0 + d1 * d1 + d2 * d2) * s2
+            E[i, j] = e if qm[i, j] > 0 else inf
     n = C - 1
     if C <= 8:  # the 7-input network in registers (+inf rows in the spare slots)
         for j in range(nb_):

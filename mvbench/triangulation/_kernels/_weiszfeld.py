@@ -89,9 +89,10 @@ def weiszfeld_block(Q, qm, nb_, tol, y, scratch):
     _row_sums(qm, nb_, s[0])
     for j in range(nb_):
         n = s[0, j]
-        y[0, j] = z[0, j] / n if n > 0 else np.nan
-        y[1, j] = z[1, j] / n if n > 0 else np.nan
-        y[2, j] = z[2, j] / n if n > 0 else np.nan
+        Y0, Y1, Y2 = z[0, j] / n, z[1, j] / n, z[2, j] / n  # before the selects (VECTORISE_NOTE)
+        y[0, j] = Y0 if n > 0 else np.nan
+        y[1, j] = Y1 if n > 0 else np.nan
+        y[2, j] = Y2 if n > 0 else np.nan
         z[0, j], z[1, j], z[2, j] = np.float32(y[0, j]), np.float32(y[1, j]), np.float32(y[2, j])
         s[3, j] = one if n > 1 else zero  # one candidate: the centroid is the median
         act[j] = j
