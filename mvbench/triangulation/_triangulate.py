@@ -29,7 +29,8 @@ class Triangulation:
     """A triangulated point set.
 
     Attributes:
-        points: ``[*S, 3]`` float64 world points, mm; NaN where fewer than 2 cameras were usable.
+        points: ``[*S, 3]`` float64 world points, mm; NaN where fewer than 2 cameras were usable, the
+            system was singular or the point lies behind a camera that weighs in its solve.
         weights: ``[C, *S]`` final per-camera weights (0 for unusable detections).
         confidence: ``[*S]`` 3D confidence Σw²/Σw over cameras (NaN where the point is NaN).
         n_cameras: ``[*S]`` int, number of usable detections (finite and kept by the gate).
@@ -69,33 +70,9 @@ def _pinhole_view(rig, kp: np.ndarray):
     return Rig([c.pinhole() if c.fisheye else c for c in rig.cameras], rig.metadata), kp
 
 
-# a camera whose weight in the final solve is below this does not vote on the point's side
-CHEIRALITY_MIN_WEIGHT = 1e-3
-
-
-def _drop_behind_cameras(pts: np.ndarray, w: np.ndarray, conf3: np.ndarray, R: np.ndarray, t: np.ndarray) -> None:
-    """Set to NaN (in place) every point that lies behind a camera that weighs in its final solve.
-
-    The homogeneous DLT minimises an algebraic error under ‖X‖ = 1: with two inconsistent views
-    (detections that disagree, nearly parallel rays) its minimiser can land behind the cameras or
-    near infinity, and projecting it gives reprojection errors of 10⁶–10¹¹ px that swamp every mean.
-    A detection cannot see a point behind its camera, so such a point is no answer: it becomes NaN
-    and is counted as failed (a GC miss), with ``n_cameras`` kept so it reads as degenerate rather
-    than as "< 2 cameras". ``pts [N, 3]`` world mm, ``w [C, N]``, ``conf3 [N]``, ``R [C, 3, 3]``,
-    ``t [C, 3]``.
-    """
-    depth = R[:, 2, :] @ pts.T + t[:, 2:3]  # [C, N] camera-frame z, mm (a GEMM: einsum took ~1 ms at 20k points)
-    with np.errstate(invalid="ignore"):
-        behind = ((depth <= 0.0) & (w >= CHEIRALITY_MIN_WEIGHT)).any(axis=0)
-    if behind.any():
-        pts[behind] = np.nan
-        w[:, behind] = 0.0
-        conf3[behind] = np.nan
-
-
 def _prepare(rig, kp: np.ndarray):
     """What every kernel call on ``kp [C, *S, 3]`` needs, computed once (the adaptive refinement's
-    two passes share it): ``(rig, kp [C, N, 3], S, R, t, KernelRig)`` with fisheye cameras
+    two passes share it): ``(rig, kp [C, N, 3], S, KernelRig)`` with fisheye cameras
     replaced by their pinhole views (:func:`_pinhole_view`)."""
     from mvbench.triangulation._kernels import KernelRig
     from mvbench.triangulation._linear import scaled_frame
@@ -109,7 +86,7 @@ def _prepare(rig, kp: np.ndarray):
     intr = np.ascontiguousarray(np.stack([K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2], K[:, 0, 1]], -1))
     krig = KernelRig(intr, np.ascontiguousarray(rig.dist.reshape(C, 8)), np.ascontiguousarray(R),
                      np.ascontiguousarray(ts), np.ascontiguousarray(center, dtype=np.float64), float(scale))
-    return rig, kp, S, R, t, krig
+    return rig, kp, S, krig
 
 
 def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool, sigma_mm: float = 150.0,
@@ -136,7 +113,7 @@ def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool,
     from mvbench.triangulation._kernels import (MODE_REFINE, MODE_ROBUST, MODE_WEIGHTED, Options, Outputs,
                                                 triangulate_points)
 
-    rig, kp, S, R, t, krig = _prepare(rig, kp) if prep is None else prep
+    rig, kp, S, krig = _prepare(rig, kp) if prep is None else prep
     C, N = kp.shape[0], kp.shape[1]
     # every element is written by the kernel (NaN / 0 where a point fails), so no fill here
     pts = np.empty((N, 3))
@@ -165,7 +142,6 @@ def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool,
         # hold back the others as static partitioning would
         with _LOCK, numba.parallel_chunksize(2):
             triangulate_points(kp, wts, X0, krig, opts, Outputs(pts, w, n_cam, conf3, res, und))
-        _drop_behind_cameras(pts, w, conf3, R, t)
     else:
         pts[:] = np.nan
         w[:] = 0.0
