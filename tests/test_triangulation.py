@@ -147,6 +147,23 @@ def test_weighted_dlt_is_scale_invariant_and_survives_tiny_weights():
     assert np.mean(err3d(triangulate_weighted(rig, kp, w), X)) < 5.0
 
 
+def test_a_camera_moved_in_place_is_not_served_from_the_kernel_rig_cache():
+    """The kernels' view of a rig is cached by its cameras' bytes: the same cameras with one
+    translation changed in place (the arrays are shared, not copied) must triangulate with the new
+    pose, i.e. agree with a rig built afresh."""
+    rig = make_rig(4, seed=27)
+    X = np.random.default_rng(28).normal(0, 300, (50, 3))
+    kp = observe(rig, X)
+    before = triangulate(rig, kp).points
+    np.testing.assert_allclose(before, X, atol=1e-6)
+    rig.cameras[1].t[0] += 40.0  # in place
+    moved = triangulate(rig, kp).points
+    fresh = triangulate(type(rig)([type(c)(c.name, c.size, c.K.copy(), c.dist.copy(), c.R.copy(), c.t.copy())
+                                   for c in rig.cameras]), kp).points
+    assert np.max(np.abs(moved - before)) > 1.0
+    np.testing.assert_array_equal(moved, fresh)
+
+
 def test_single_camera_rig_gives_nan_not_exception():
     rig = make_rig(1, seed=14)
     tri = triangulate(rig, observe(rig, np.zeros((3, 3)) + 10.0))

@@ -70,23 +70,43 @@ def _pinhole_view(rig, kp: np.ndarray):
     return Rig([c.pinhole() if c.fisheye else c for c in rig.cameras], rig.metadata), kp
 
 
+_KERNEL_RIGS: dict[bytes, object] = {}  # the kernels' view of a rig, by its cameras' bytes (a few rigs at a time)
+_KERNEL_RIGS_MAX = 8
+
+
+def _kernel_rig(rig):
+    """The :class:`KernelRig` of a pinhole rig (scaled frame, stacked intrinsics, padded
+    distortion), cached by the bytes of every camera's ``K, dist, R, t``: building it stacks and
+    pads the cameras' arrays (~0.45 ms for 8 cameras, ~2 % of a 20k-point call), the key costs
+    ~10 µs, and a camera changed in place gets a new key."""
+    from mvbench.triangulation._kernels import KernelRig
+    from mvbench.triangulation._linear import scaled_frame
+
+    key = b"".join(a.tobytes() for c in rig.cameras for a in (c.K, c.dist, c.R, c.t))
+    krig = _KERNEL_RIGS.get(key)
+    if krig is None:
+        C = len(rig)
+        R, t = rig.R.reshape(C, 3, 3), rig.t.reshape(C, 3)
+        center, scale, ts = scaled_frame(R, t)
+        K = rig.K.reshape(C, 3, 3)
+        intr = np.ascontiguousarray(np.stack([K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2], K[:, 0, 1]], -1))
+        krig = KernelRig(intr, np.ascontiguousarray(rig.dist.reshape(C, 8)), np.ascontiguousarray(R),
+                         np.ascontiguousarray(ts), np.ascontiguousarray(center, dtype=np.float64), float(scale))
+        with _LOCK:  # (its arrays are shared by every later call with this rig: never written)
+            if len(_KERNEL_RIGS) >= _KERNEL_RIGS_MAX:
+                _KERNEL_RIGS.pop(next(iter(_KERNEL_RIGS)))
+            _KERNEL_RIGS[key] = krig
+    return krig
+
+
 def _prepare(rig, kp: np.ndarray):
     """What every kernel call on ``kp [C, *S, 3]`` needs, computed once (the adaptive refinement's
     two passes share it): ``(rig, kp [C, N, 3], S, KernelRig)`` with fisheye cameras
     replaced by their pinhole views (:func:`_pinhole_view`)."""
-    from mvbench.triangulation._kernels import KernelRig
-    from mvbench.triangulation._linear import scaled_frame
-
     rig, kp = _pinhole_view(rig, kp)
     C, S = len(rig), kp.shape[1:-1]
     kp = np.ascontiguousarray(kp.reshape(C, -1, 3))
-    R, t = rig.R.reshape(C, 3, 3), rig.t.reshape(C, 3)
-    center, scale, ts = scaled_frame(R, t)
-    K = rig.K.reshape(C, 3, 3)
-    intr = np.ascontiguousarray(np.stack([K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2], K[:, 0, 1]], -1))
-    krig = KernelRig(intr, np.ascontiguousarray(rig.dist.reshape(C, 8)), np.ascontiguousarray(R),
-                     np.ascontiguousarray(ts), np.ascontiguousarray(center, dtype=np.float64), float(scale))
-    return rig, kp, S, krig
+    return rig, kp, S, _kernel_rig(rig)
 
 
 def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool, sigma_mm: float = 150.0,
