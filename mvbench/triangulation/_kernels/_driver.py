@@ -67,8 +67,8 @@ def triangulate_points(kp, wts, X_init, rig, opts, out):
         # allocations cost ~2 µs, a few % of a block's work)
         pu, pv, pc = np.empty((C, B)), np.empty((C, B)), np.empty(B)
         xs, ys, res, m = np.empty((C, B)), np.empty((C, B)), np.empty((C, B)), np.empty((C, B))
-        G, w, X = np.empty((C, 10, B)), np.empty((C, B)), np.empty((3, B))
-        wmax, S = np.empty(B), np.empty((10, B))
+        G, w, X = np.empty((C, 10 * B)), np.empty((C, B)), np.empty((3, B))
+        wmax, S = np.empty(B), np.empty(10 * B)
         Q, qm = np.empty((3, nK, B), dtype=np.float32), np.empty((nK, B), dtype=np.float32)
         y, act, s4 = np.empty((3, B)), np.empty(B, dtype=np.int64), np.empty((4, B))
         weiszfeld_scratch = (np.empty((2, 3, nK, B), dtype=np.float32), np.empty((2, nK, B), dtype=np.float32),

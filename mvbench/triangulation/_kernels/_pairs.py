@@ -19,10 +19,13 @@ PAIR_STEP_TOL = 1e-4  # the slow path's last Newton step for a pair (scaled unit
 
 @nb.njit(**INLINE)
 def _pair_system(G, a, b, j):
-    """The system of pair ``(a, b)`` at point ``j``: the sum of the two cameras' normal equations."""
-    return (G[a, 0, j] + G[b, 0, j], G[a, 1, j] + G[b, 1, j], G[a, 2, j] + G[b, 2, j], G[a, 3, j] + G[b, 3, j],
-            G[a, 4, j] + G[b, 4, j], G[a, 5, j] + G[b, 5, j], G[a, 6, j] + G[b, 6, j], G[a, 7, j] + G[b, 7, j],
-            G[a, 8, j] + G[b, 8, j], G[a, 9, j] + G[b, 9, j])
+    """The system of pair ``(a, b)`` at point ``j``: the sum of the two cameras' normal equations
+    (``G [C, 10·BLOCK]``, :func:`mvbench.triangulation._kernels._solve.normal_block`)."""
+    L = BLOCK
+    ga, gb = G[a], G[b]
+    return (ga[j] + gb[j], ga[L + j] + gb[L + j], ga[2 * L + j] + gb[2 * L + j], ga[3 * L + j] + gb[3 * L + j],
+            ga[4 * L + j] + gb[4 * L + j], ga[5 * L + j] + gb[5 * L + j], ga[6 * L + j] + gb[6 * L + j],
+            ga[7 * L + j] + gb[7 * L + j], ga[8 * L + j] + gb[8 * L + j], ga[9 * L + j] + gb[9 * L + j])
 
 
 @nb.njit(**INLINE)

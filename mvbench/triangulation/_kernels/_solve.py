@@ -24,7 +24,7 @@ import math
 import numba as nb
 import numpy as np
 
-from mvbench.triangulation._kernels._common import INLINE, OPT
+from mvbench.triangulation._kernels._common import BLOCK, INLINE, OPT
 from mvbench.triangulation._kernels._eigen import homogeneous_exact
 
 DET_RTOL = 1e-12
@@ -35,12 +35,17 @@ HOMOG_STEP_TOL = 1e-7  # scaled-frame units (~3e-4 mm on a 3 m rig): the last Ne
 
 @nb.njit(**OPT)
 def normal_block(xs, ys, m, rig, nb_, G):
-    """Each camera's normal equations ``G [C, 10, B]`` (6 unique matrix entries, the right-hand
-    side, then ``|b|²``, which the homogeneous solve needs) from undistorted ``xs, ys [C, B]``;
-    rows ``a·X' = b`` with ``a = x·R₃ − R₁``, ``b = t₁ − x·t₃`` (and ``y`` with ``R₂, t₂``); exact
-    zeros where ``m`` (usable) is 0."""
+    """Each camera's normal equations ``G [C, 10·B]`` (entry ``k`` of point ``j`` at ``k·B + j``: 6
+    unique matrix entries, the right-hand side, then ``|b|²``, which the homogeneous solve needs)
+    from undistorted ``xs, ys [C, B]``; rows ``a·X' = b`` with ``a = x·R₃ − R₁``, ``b = t₁ − x·t₃``
+    (and ``y`` with ``R₂, t₂``); exact zeros where ``m`` (usable) is 0. One flat row per camera
+    (rows at constant offsets of one base) instead of ``[C, 10, B]``: the compiler then needs no
+    run-time alias checks between ten rows, which kept the loops here and in :func:`solve_block`
+    from vectorising (measured: the weighted sums 1.2 → 0.6 ms a 20k-point call)."""
     R, ts = rig.R, rig.ts
+    L = BLOCK
     for c in range(G.shape[0]):
+        g = G[c]
         r00, r01, r02, r10, r11, r12 = R[c, 0, 0], R[c, 0, 1], R[c, 0, 2], R[c, 1, 0], R[c, 1, 1], R[c, 1, 2]
         r20, r21, r22, t0, t1, t2 = R[c, 2, 0], R[c, 2, 1], R[c, 2, 2], ts[c, 0], ts[c, 1], ts[c, 2]
         for j in range(nb_):
@@ -53,16 +58,16 @@ def normal_block(xs, ys, m, rig, nb_, G):
             # every entry computed before its select (VECTORISE_NOTE)
             g0, g1, g2, g3, g4 = a0 * a0 + c0 * c0, a0 * a1 + c0 * c1, a0 * a2 + c0 * c2, a1 * a1 + c1 * c1, a1 * a2 + c1 * c2
             g5, g6, g7, g8, g9 = a2 * a2 + c2 * c2, a0 * b1 + c0 * b2, a1 * b1 + c1 * b2, a2 * b1 + c2 * b2, b1 * b1 + b2 * b2
-            G[c, 0, j] = g0 if ok else 0.0
-            G[c, 1, j] = g1 if ok else 0.0
-            G[c, 2, j] = g2 if ok else 0.0
-            G[c, 3, j] = g3 if ok else 0.0
-            G[c, 4, j] = g4 if ok else 0.0
-            G[c, 5, j] = g5 if ok else 0.0
-            G[c, 6, j] = g6 if ok else 0.0
-            G[c, 7, j] = g7 if ok else 0.0
-            G[c, 8, j] = g8 if ok else 0.0
-            G[c, 9, j] = g9 if ok else 0.0
+            g[j] = g0 if ok else 0.0
+            g[1 * L + j] = g1 if ok else 0.0
+            g[2 * L + j] = g2 if ok else 0.0
+            g[3 * L + j] = g3 if ok else 0.0
+            g[4 * L + j] = g4 if ok else 0.0
+            g[5 * L + j] = g5 if ok else 0.0
+            g[6 * L + j] = g6 if ok else 0.0
+            g[7 * L + j] = g7 if ok else 0.0
+            g[8 * L + j] = g8 if ok else 0.0
+            g[9 * L + j] = g9 if ok else 0.0
 
 
 @nb.njit(**OPT)
@@ -80,6 +85,14 @@ def sym3(A, B, Cc, D, E, F, g0, g1, g2):
     idet = 1.0 / det
     return ((A00 * g0 + A01 * g1 + A02 * g2) * idet, (A01 * g0 + A11 * g1 + A12 * g2) * idet,
             (A02 * g0 + A12 * g1 + A22 * g2) * idet, det > DET_RTOL * tr * tr * tr)
+
+
+@nb.njit(**INLINE)
+def _system(S, j):
+    """Point ``j``'s system ``h`` from the weighted sums ``S [10·B]`` (entry ``k`` at ``k·B + j``)."""
+    L = BLOCK
+    return (S[j], S[L + j], S[2 * L + j], S[3 * L + j], S[4 * L + j], S[5 * L + j], S[6 * L + j], S[7 * L + j],
+            S[8 * L + j], S[9 * L + j])
 
 
 @nb.njit(**INLINE)
@@ -189,7 +202,7 @@ def _solve_loop(S, nb_, X, slow_out, fr, homog):
     slow path must finish; returns their count."""
     n_slow = 0
     for j in range(nb_):
-        h = (S[0, j], S[1, j], S[2, j], S[3, j], S[4, j], S[5, j], S[6, j], S[7, j], S[8, j], S[9, j])
+        h = _system(S, j)
         X0, X1, X2, reg, conv = homogeneous(h, fr, homog)
         X[0, j] = X0 if reg else np.nan
         X[1, j] = X1 if reg else np.nan
@@ -211,7 +224,7 @@ def _continue_loop(S, nb_, X, flag, fr):
     tol2 = HOMOG_STEP_TOL * HOMOG_STEP_TOL
     n_slow = 0
     for j in range(nb_):
-        h = (S[0, j], S[1, j], S[2, j], S[3, j], S[4, j], S[5, j], S[6, j], S[7, j], S[8, j], S[9, j])
+        h = _system(S, j)
         X0, X1, X2 = X[0, j], X[1, j], X[2, j]
         good = True
         st = 0.0
@@ -231,7 +244,7 @@ def solve_block(G, w, m, nb_, X, S, wmax, rig, homog, M4):
     """Weighted DLT of every point of the block: rows × w (normal matrix × w², weights normalised by
     the largest usable one, so tiny weights cannot underflow), homogeneous where ``homog``
     (:func:`homogeneous`; else inhomogeneous); ``X [3, B]`` scaled frame, NaN where singular or no
-    weight > 0. Scratch ``S [10, B]`` (the weighted sums), ``wmax [B]``, ``M4 [2, 4, 4]``; every
+    weight > 0. Scratch ``S [10·B]`` (the weighted sums, laid out as a row of ``G``), ``wmax [B]``, ``M4 [2, 4, 4]``; every
     loop runs over the points."""
     C = G.shape[0]
     for j in range(nb_):
@@ -243,24 +256,25 @@ def solve_block(G, w, m, nb_, X, S, wmax, rig, homog, M4):
     for j in range(nb_):
         inv = 1.0 / wmax[j]
         wmax[j] = inv if wmax[j] > 0 else 0.0
-    for k in range(10):
-        for j in range(nb_):
-            S[k, j] = 0.0
+    L = BLOCK
+    for k in range(10 * L):
+        S[k] = 0.0
     for c in range(C):
+        g = G[c]
         for j in range(nb_):
             q = w[c, j] * wmax[j]
             q = q if m[c, j] > 0 else 0.0
             q *= q
-            S[0, j] += q * G[c, 0, j]
-            S[1, j] += q * G[c, 1, j]
-            S[2, j] += q * G[c, 2, j]
-            S[3, j] += q * G[c, 3, j]
-            S[4, j] += q * G[c, 4, j]
-            S[5, j] += q * G[c, 5, j]
-            S[6, j] += q * G[c, 6, j]
-            S[7, j] += q * G[c, 7, j]
-            S[8, j] += q * G[c, 8, j]
-            S[9, j] += q * G[c, 9, j]
+            S[j] += q * g[j]
+            S[1 * L + j] += q * g[1 * L + j]
+            S[2 * L + j] += q * g[2 * L + j]
+            S[3 * L + j] += q * g[3 * L + j]
+            S[4 * L + j] += q * g[4 * L + j]
+            S[5 * L + j] += q * g[5 * L + j]
+            S[6 * L + j] += q * g[6 * L + j]
+            S[7 * L + j] += q * g[7 * L + j]
+            S[8 * L + j] += q * g[8 * L + j]
+            S[9 * L + j] += q * g[9 * L + j]
     fr = (rig.center[0], rig.center[1], rig.center[2], rig.scale)
     if homog:
         n_slow = _solve_loop(S, nb_, X, wmax, fr, True)
@@ -271,5 +285,5 @@ def solve_block(G, w, m, nb_, X, S, wmax, rig, homog, M4):
     if n_slow > 0:
         for j in range(nb_):
             if wmax[j] > 0:
-                h = (S[0, j], S[1, j], S[2, j], S[3, j], S[4, j], S[5, j], S[6, j], S[7, j], S[8, j], S[9, j])
+                h = _system(S, j)
                 X[0, j], X[1, j], X[2, j] = homogeneous_slow(h, fr, M4[0], M4[1])
