@@ -10,7 +10,7 @@ import numba as nb
 import numpy as np
 
 from mvbench.triangulation._kernels._common import BLOCK, INLINE, OPT
-from mvbench.triangulation._kernels._solve import homogeneous_slow, sym3
+from mvbench.triangulation._kernels._solve import HOMOG_STEPS, _homog_step, homogeneous_slow, sym3
 
 PAIR_INVERSE_STEPS = 4  # inverse-iteration steps of a pair's point (float32, only feeds the σ = 150 mm weights)
 PAIR_TOL = 1e-5  # scaled units (~0.03 mm on a 3 m rig): the estimated error a pair's point may keep
@@ -127,26 +127,66 @@ def _pairs_loop_homogeneous(G, m, a, b, i, nb_, Q, qm, fr, P):
 
 
 @nb.njit(**OPT)
-def pairs_block(G, m, pa, pb, nb_, Q, qm, rig, homog, M4, P):
+def _finish_slow(G, pa, pb, Q, qm, fr, M4, H, lanes, n):
+    """The ``n`` unsettled pair points listed in ``lanes [2, B]`` (pair, point): two Newton steps
+    on the secular equation (:func:`mvbench.triangulation._kernels._solve._homog_step`, as the
+    final solve's) for all of them at once from their inverse-iteration estimate — a loop over the
+    gathered systems ``H [14, B]`` (system, start, settled flag) that vectorises, where ~80 %
+    settle (5 % outliers, measured) — then the scalar safeguarded path (:func:`homogeneous_slow`) for the rest. A point is taken
+    where every shifted matrix was positive definite and the last step is < ``PAIR_STEP_TOL``."""
+    for k in range(n):  # gather the systems and the starts
+        i, j = lanes[0, k], lanes[1, k]
+        h = _pair_system(G, pa[i], pb[i], j)
+        for r in range(10):
+            H[r, k] = h[r]
+        H[10, k], H[11, k], H[12, k] = np.float64(Q[0, i, j]), np.float64(Q[1, i, j]), np.float64(Q[2, i, j])
+    tol2 = PAIR_STEP_TOL * PAIR_STEP_TOL
+    for k in range(n):  # vectorised over the gathered points
+        h = (H[0, k], H[1, k], H[2, k], H[3, k], H[4, k], H[5, k], H[6, k], H[7, k], H[8, k], H[9, k])
+        X0, X1, X2 = H[10, k], H[11, k], H[12, k]
+        good = True
+        st = 0.0
+        for _ in range(HOMOG_STEPS):  # constant trip count: unrolled
+            X0, X1, X2, good, st = _homog_step(h, fr, X0, X1, X2, good)
+        H[10, k], H[11, k], H[12, k] = X0, X1, X2
+        H[13, k] = 1.0 if good & (st < tol2) else 0.0
+    for k in range(n):
+        i, j = lanes[0, k], lanes[1, k]
+        X0, X1, X2 = H[10, k], H[11, k], H[12, k]
+        if H[13, k] == 0.0:
+            X0, X1, X2 = homogeneous_slow(_pair_system(G, pa[i], pb[i], j), fr, M4[0], M4[1], PAIR_STEP_TOL,
+                                          X0, X1, X2)
+        ok = math.isfinite(X0) and math.isfinite(X1) and math.isfinite(X2)
+        Q[0, i, j] = np.float32(X0) if ok else np.float32(0.0)
+        Q[1, i, j] = np.float32(X1) if ok else np.float32(0.0)
+        Q[2, i, j] = np.float32(X2) if ok else np.float32(0.0)
+        qm[i, j] = np.float32(1.0) if ok else np.float32(0.0)
+
+
+@nb.njit(**OPT)
+def pairs_block(G, m, pa, pb, nb_, Q, qm, rig, homog, M4, P, slow_scratch):
     """Two-view DLT of every pair ``(pa[i], pb[i])`` (homogeneous where ``homog``), solved in float64
     and stored in float32: ``Q [3, K, B]`` (0 where invalid) and ``qm [K, B]`` (1 where both
-    detections are usable and the system is regular). Scratch ``M4 [2, 4, 4]``, ``P [15, B]``
-    float32."""
+    detections are usable and the system is regular). The points the inverse iteration left
+    unsettled (~2 % with 5 % outliers) are gathered, ``B`` at a time, for :func:`_finish_slow`.
+    Scratch ``M4 [2, 4, 4]``, ``P [19·B]`` float32, ``slow_scratch = (H [14, B], lanes [2, B]
+    int64)``."""
+    H, lanes = slow_scratch
     fr = (rig.center[0], rig.center[1], rig.center[2], rig.scale)
+    n = 0
     for i in range(pa.shape[0]):
         a, b = pa[i], pb[i]
         if homog:
             n_slow = _pairs_loop_homogeneous(G, m, a, b, i, nb_, Q, qm, fr, P)
         else:
             n_slow = _pairs_loop(G, m, a, b, i, nb_, Q, qm, fr, False)
-        if n_slow > 0:  # the exact 4×4 eigenvector where the inverse iteration did not settle (rare)
+        if n_slow > 0:
             for j in range(nb_):
                 if qm[i, j] > 1:
-                    X0, X1, X2 = homogeneous_slow(_pair_system(G, a, b, j), fr, M4[0], M4[1], PAIR_STEP_TOL,
-                                                  np.float64(Q[0, i, j]), np.float64(Q[1, i, j]),
-                                                  np.float64(Q[2, i, j]))
-                    ok = math.isfinite(X0) and math.isfinite(X1) and math.isfinite(X2)
-                    Q[0, i, j] = np.float32(X0) if ok else np.float32(0.0)
-                    Q[1, i, j] = np.float32(X1) if ok else np.float32(0.0)
-                    Q[2, i, j] = np.float32(X2) if ok else np.float32(0.0)
-                    qm[i, j] = np.float32(1.0) if ok else np.float32(0.0)
+                    lanes[0, n], lanes[1, n] = i, j
+                    n += 1
+                    if n == BLOCK:
+                        _finish_slow(G, pa, pb, Q, qm, fr, M4, H, lanes, n)
+                        n = 0
+    if n > 0:
+        _finish_slow(G, pa, pb, Q, qm, fr, M4, H, lanes, n)
