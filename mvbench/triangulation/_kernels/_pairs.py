@@ -132,8 +132,9 @@ def _finish_slow(G, pa, pb, Q, qm, fr, M4, H, lanes, n):
     on the secular equation (:func:`mvbench.triangulation._kernels._solve._homog_step`, as the
     final solve's) for all of them at once from their inverse-iteration estimate — a loop over the
     gathered systems ``H [14, B]`` (system, start, settled flag) that vectorises, where ~80 %
-    settle (5 % outliers, measured) — then the scalar safeguarded path (:func:`homogeneous_slow`) for the rest. A point is taken
-    where every shifted matrix was positive definite and the last step is < ``PAIR_STEP_TOL``."""
+    settle (5 % outliers, measured) — then the scalar safeguarded path (:func:`homogeneous_slow`)
+    for the rest. A point is taken where every shifted matrix was positive definite and the last
+    step is < ``PAIR_STEP_TOL``."""
     for k in range(n):  # gather the systems and the starts
         i, j = lanes[0, k], lanes[1, k]
         h = _pair_system(G, pa[i], pb[i], j)
