@@ -168,22 +168,16 @@ def test_kernel_cache_is_refreshed_when_any_source_changes(tmp_path):
     assert not refresh_if_sources_changed([a, b], stamp)
 
 
-def test_branch_free_exps_match_libm():
-    """The kernels' vectorisable exp (float64 for the published weights, float32 for the
-    refinement's) against numpy's on [−800, 0]: within a few ulp, exactly 0 below the subnormal
+def test_branch_free_exp_matches_libm():
+    """The kernels' vectorisable float32 exp (the published weights' and the refinement's) against
+    numpy's float64 exp on [−800, 0]: within 2.5e-7 relative, exactly 0 below the subnormal
     threshold, NaN kept, exp(0) = 1."""
-    from mvbench.triangulation._kernels._refine import EXP32_F, EXP32_I, F32_EXP_MIN, F32_INV_FACTORIAL
-    from mvbench.triangulation._kernels._weights import EXP64_F, EXP64_I, EXP_MIN_ARG, INV_FACTORIAL, exp_nonpos
+    from mvbench.triangulation._kernels._weights import (EXP32_F, EXP32_I, F32_EXP_MIN, F32_INV_FACTORIAL,
+                                                         exp_nonpos)
 
     rng = np.random.default_rng(70)
-    x = -np.concatenate([rng.exponential(2.0, 5000), rng.uniform(0.0, 800.0, 5000), [0.0, 708.3, 708.4, np.inf]])
+    x = -np.concatenate([rng.exponential(2.0, 5000), rng.uniform(0.0, 800.0, 5000), [0.0, 87.3, 87.4, np.inf]])
     x = np.append(x, np.nan)
-    a, Z = x.copy(), np.empty(x.size)
-    exp_nonpos(a, a, x.size, Z, Z.view(np.int64), EXP64_F, EXP64_I, INV_FACTORIAL)
-    ref = np.where(x < EXP_MIN_ARG, 0.0, np.exp(x))
-    pos = ref > 0
-    assert np.max(np.abs(a[pos] - ref[pos]) / ref[pos]) < 5e-16
-    assert np.all(a[(ref == 0) & ~np.isnan(x)] == 0.0) and np.isnan(a[-1]) and a[x == 0.0][0] == 1.0
     xf = x.astype(np.float32)
     out, scratch = np.empty_like(xf), xf.copy()
     exp_nonpos(scratch, out, xf.size, scratch, scratch.view(np.int32), EXP32_F, EXP32_I, F32_INV_FACTORIAL)

@@ -74,8 +74,9 @@ def triangulate_points(kp, wts, X_init, rig, opts, out):
         weiszfeld_scratch = (np.empty((2, 3, nK, B), dtype=np.float32), np.empty((2, nK, B), dtype=np.float32),
                              np.empty((3, B), dtype=np.float32), np.empty((5, B), dtype=np.float32), act,
                              np.empty(B, dtype=np.int64))
+        f3 = np.empty((3, B), dtype=np.float32)
         weights_scratch = (np.empty((nK + 1, B), dtype=np.float32), np.empty((max(C - 1, 1), B), dtype=np.float32),
-                           s4[0], s4[1], np.empty(B, dtype=np.float32), np.empty(max(C - 1, 7), dtype=np.int64), s4[2])
+                           f3[0], f3[1], np.empty(B, dtype=np.float32), np.empty(max(C - 1, 7), dtype=np.int64), f3[2])
         M4, w0, P15 = np.empty((2, 4, 4)), np.empty((C, B)), np.empty(19 * B, dtype=np.float32)
         slow_scratch = (np.empty((14, B)), np.empty((2, B), dtype=np.int64))
         refine_scratch = (np.empty((3, B)), np.empty((C, B)), S, wmax, np.empty((4 * C + 3, B), dtype=np.float32),

@@ -3,7 +3,6 @@ residuals the adaptive pixel scale is estimated from."""
 
 from __future__ import annotations
 
-import math
 
 import numba as nb
 import numpy as np
@@ -11,15 +10,9 @@ import numpy as np
 from mvbench.triangulation._kernels._common import INLINE, OPT
 from mvbench.triangulation._kernels._solve import solve_block
 from mvbench.triangulation._kernels._undistort import distort, to_pixels
-from mvbench.triangulation._kernels._weights import exp_nonpos
+from mvbench.triangulation._kernels._weights import EXP32_F, EXP32_I, F32_INV_FACTORIAL, exp_nonpos
 
 MIN_REFINE_WEIGHT = 1e-3
-F32_EXP_MIN = -87.33  # below: exp < 1.2e-38 (a float32 subnormal) → 0
-# the float32 constants of exp_nonpos (Taylor to degree 8: truncation < 1e-9)
-EXP32_F = tuple(np.float32(v) for v in (F32_EXP_MIN, 0.0, 1.4426950408889634, 12582912.0, 0.693145751953125,
-                                        1.428606765330187045e-06))
-EXP32_I = (int(np.float32(12582912.0).view(np.int32)), 127, 23)
-F32_INV_FACTORIAL = tuple(np.float32(1.0 / math.factorial(i)) for i in range(9))
 
 
 @nb.njit(**INLINE)

@@ -10,30 +10,27 @@ import numpy as np
 
 from mvbench.triangulation._kernels._common import INLINE, OPT
 
-EXP_MIN_ARG = -708.39  # below: exp < 2.2e-308 (subnormal) → 0
-
-
-INV_FACTORIAL = tuple(1.0 / math.factorial(i) for i in range(13))  # Taylor to degree 12: truncation < 2e-16
+F32_EXP_MIN = -87.33  # below: exp < 1.2e-38 (a float32 subnormal) → 0
 # (lo, 0, log₂e, shifter, ln 2 high, ln 2 low) and (shifter's bits, exponent bias, mantissa bits)
-# of the branch-free exp in float64; the shifter 1.5·2⁵² rounds t in t + shifter to the integer
-# held in the sum's low mantissa bits
-EXP64_F = (EXP_MIN_ARG, 0.0, 1.4426950408889634, 6755399441055744.0, 0.693147180369123816490,
-           1.90821492927058770002e-10)
-EXP64_I = (int(np.float64(6755399441055744.0).view(np.int64)), 1023, 52)
+# of the branch-free exp in float32; the shifter 1.5·2²³ rounds t in t + shifter to the integer
+# held in the sum's low mantissa bits; Taylor to degree 8 (truncation < 1e-9)
+EXP32_F = tuple(np.float32(v) for v in (F32_EXP_MIN, 0.0, 1.4426950408889634, 12582912.0, 0.693145751953125,
+                                        1.428606765330187045e-06))
+EXP32_I = (int(np.float32(12582912.0).view(np.int32)), 127, 23)
+F32_INV_FACTORIAL = tuple(np.float32(1.0 / math.factorial(i)) for i in range(9))
 
 
 @nb.njit(**INLINE)  # inlined: the constants fold into the loops (a call with them as arguments measured 3× slower)
 def exp_nonpos(a, out, n, Z, Zi, kf, ki, c):
-    """``out[:n] = exp(a[:n])`` for ``a ≤ 0`` (float64 or float32: the constants ``kf, ki`` and the
-    Taylor coefficients ``c`` of that type, ``EXP64_*`` / ``_refine.EXP32_*``), 0 below ``kf[0]``
-    (instead of a subnormal), NaN → NaN. ``out`` may be ``a``; scratch ``Z [≥ n]`` of the float type
-    and ``Zi`` its integer view (``Z`` may be ``a`` when ``out`` is not).
+    """``out[:n] = exp(a[:n])`` for float32 ``a ≤ 0`` (the constants ``kf, ki`` = ``EXP32_F, EXP32_I``
+    and the Taylor coefficients ``c`` = ``F32_INV_FACTORIAL``), 0 below ``kf[0]`` (instead of a
+    subnormal), NaN → NaN. ``out`` may be ``a``; scratch ``Z [≥ n]`` float32 and ``Zi`` its int32
+    view (``Z`` may be ``a`` when ``out`` is not).
 
-    Branch-free, so the loops vectorise (libm's ``exp`` is a call per element: 5.2 → 2.3 ns a
-    float64 exp, measured): ``exp(x) = 2ᵏ·exp(r)``, ``k`` = ``x·log₂e`` rounded by the shifter,
+    Branch-free, so the loops vectorise (libm's ``exp`` is a call per element): ``exp(x) = 2ᵏ·exp(r)``, ``k`` = ``x·log₂e`` rounded by the shifter,
     ``r = x − k·ln 2`` (``|r| ≤ ln 2 / 2``, two-part ln 2), ``exp(r)`` by its Taylor polynomial,
-    ``2ᵏ`` assembled from its bits (``k`` read off the shifted float's bits). Within 1.5 ulp of
-    libm (tested)."""
+    ``2ᵏ`` assembled from its bits (``k`` read off the shifted float's bits). Within 2.5e-7
+    relative of libm's float64 exp (tested)."""
     lo, zero, log2e, sh, ln2_hi, ln2_lo = kf
     sh_bits, bias, n_mant = ki
     for j in range(n):
@@ -54,9 +51,9 @@ def exp_nonpos(a, out, n, Z, Zi, kf, ki, c):
 
 
 @nb.njit(**INLINE)
-def _exp64(a, n, Z):
-    """:func:`exp_nonpos` of ``a[:n]`` (float64) in place."""
-    exp_nonpos(a, a, n, Z, Z.view(np.int64), EXP64_F, EXP64_I, INV_FACTORIAL)
+def _exp32(a, n, Z):
+    """:func:`exp_nonpos` of ``a[:n]`` (float32) in place (scratch ``Z [≥ n]`` float32)."""
+    exp_nonpos(a, a, n, Z, Z.view(np.int32), EXP32_F, EXP32_I, F32_INV_FACTORIAL)
 
 
 @nb.njit(**INLINE)
@@ -96,9 +93,9 @@ def _lower_four_of_seven(E, k, nb_, cnts, alo, ahi):
         cnt = cnts[j]  # 0 … 7: the lower middle is sorted[(cnt − 1) // 2], the upper sorted[cnt // 2]
         lo = v0 if cnt < 3 else (v1 if cnt < 5 else (v2 if cnt < 7 else v3))
         hi = v0 if cnt < 2 else (v1 if cnt < 4 else (v2 if cnt < 6 else v3))
-        nlo, nhi = -np.float64(lo), -np.float64(hi)  # computed before the selects (see VECTORISE_NOTE)
-        alo[j] = nlo if cnt > 0 else 0.0
-        ahi[j] = nhi if cnt > 0 else 0.0
+        nlo, nhi = -lo, -hi  # computed before the selects (see VECTORISE_NOTE)
+        alo[j] = nlo if cnt > 0 else np.float32(0.0)
+        ahi[j] = nhi if cnt > 0 else np.float32(0.0)
         n_even += (cnt == 2) | (cnt == 4) | (cnt == 6) | (cnt == 0)
     return n_even
 
@@ -125,13 +122,13 @@ def _middle_weights(alo, ahi, cnts, mc, n_even, nb_, wc, Z):
     the pair counts ``cnts``: ``exp`` of the middle one (odd count) or the mean of the two middle
     ``exp``'s (even count: ``ahi`` is only exp'd when the block has one), 0 where no pair is valid
     or the detection is unusable (``mc [B]``); scratch ``Z [B]``."""
-    _exp64(alo, nb_, Z)
+    _exp32(alo, nb_, Z)
     if n_even > 0:  # an even count averages the two middle weights
-        _exp64(ahi, nb_, Z)
+        _exp32(ahi, nb_, Z)
     for j in range(nb_):
         cnt = cnts[j]
-        mean = 0.5 * (alo[j] + ahi[j])
-        v = alo[j] if cnt % 2 == 1 else mean
+        mean = np.float32(0.5) * (alo[j] + ahi[j])
+        v = np.float64(alo[j] if cnt % 2 == 1 else mean)
         wc[j] = v if (cnt > 0) & (mc[j] > 0) else 0.0
 
 
@@ -142,9 +139,13 @@ def median_weights_block(Q, qm, y, m, pidx, nb_, s, w, scratch):
     no pair is valid. ``exp`` is monotone, so the squared distances (float32, ``E [K, B]``, +inf
     for invalid pairs) are sorted (branch-free odd-even transposition network over
     ``V [C−1, B]``; up to 8 cameras a network in registers instead, :func:`_lower_four_of_seven`)
-    and only the middle one(s) exp'd in float64 (:func:`exp_nonpos`). ``scratch``:
-    ``(E, V, alo, ahi, cf, kr, Z)`` with ``E [K + 1, B]`` float32, ``alo, ahi, Z [B]`` float64,
-    ``cf [B]`` float32 (pair counts), ``kr [max(C − 1, 7)]`` int64 (a camera's pair rows)."""
+    and only the middle one(s) exp'd (:func:`exp_nonpos`), in float32 like its argument (the
+    squared distance is a float32 of float32 pair points, so a float64 exp added no accuracy and
+    cost 8 → 3 ns a weight on AVX2; the weights differ from a float64 exp by < 2.5e-7 relative).
+    A weight below 1.2e-38 (the camera's median pair > 9.3 σ, 1.4 m at σ = 150 mm, from the
+    median) is 0. ``scratch``: ``(E, V, alo, ahi, cf, kr, Z)`` with ``E [K + 1, B]`` float32,
+    ``alo, ahi, Z [B]`` float32, ``cf [B]`` float32 (pair counts), ``kr [max(C − 1, 7)]`` int64 (a
+    camera's pair rows)."""
     E, V, alo, ahi, cf, kr, Z = scratch
     K, C = qm.shape[0], m.shape[0]
     s2 = np.float32(s * s)
@@ -180,13 +181,13 @@ def median_weights_block(Q, qm, y, m, pidx, nb_, s, w, scratch):
                     V[i + 1, j] = max(lo, hi)
         n_even = 0
         for j in range(nb_):
-            alo[j] = 0.0
-            ahi[j] = 0.0
+            alo[j] = np.float32(0.0)
+            ahi[j] = np.float32(0.0)
             n_even += cf[j] % 2 == 0
         for r in range(n):  # the middle order statistics, selected without a gather
             for j in range(nb_):
                 cnt = cf[j]
-                v = -np.float64(V[r, j])
+                v = -V[r, j]
                 alo[j] = v if r == (cnt - 1) // 2 else alo[j]
                 ahi[j] = v if r == cnt // 2 else ahi[j]
         _middle_weights(alo, ahi, cf, m[c], n_even, nb_, w[c], Z)
