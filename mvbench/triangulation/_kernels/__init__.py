@@ -10,10 +10,10 @@ pixel re-weighting rounds → NaN/weights/confidence. One module per stage: ``_u
 lens), ``_solve`` (normal equations, DLT; ``_eigen`` its exact fallback), ``_pairs``,
 ``_weiszfeld``, ``_weights``, ``_refine`` (and residuals), ``_output``, ``_driver`` (the
 ``prange`` loop); ``_common`` the grouped arguments (:class:`KernelRig`, :class:`Options`,
-:class:`Outputs`). Everything is float64 except what only feeds
-the σ = 150 mm pair weights: the stored pair points, the Weiszfeld iteration and the pair
-distances (float32, twice the SIMD width). ``fastmath=False`` and ``error_model='numpy'`` (IEEE
-division, no Python exceptions) everywhere but the Weiszfeld sweep. The kernels are cached on disk
+:class:`Outputs`). Everything is float64 except what only feeds the σ = 150 mm pair weights
+(the stored pair points, the Weiszfeld iteration, the pair distances and their exp) and the
+refinement's pixel weights: float32, twice the SIMD width. ``fastmath=False`` and
+``error_model='numpy'`` (IEEE division, no Python exceptions) everywhere but the Weiszfeld sweep. The kernels are cached on disk
 (``cache=True``): only the first run on a machine pays the compile (~10–15 s). numba's cache only
 notices edits to the file that defines a cached function, so a digest of all these files and
 :mod:`mvbench.lens` and :mod:`mvbench._eig4` is checked at import and every file is recompiled when any changed
@@ -30,7 +30,8 @@ weights cannot underflow), a closed-form adjugate solve (the inhomogeneous least
 equation from there (``_solve.homogeneous``; two more for the block where some point has not
 settled, then a scalar fallback); a pair's
 point (only an input of the σ = 150 mm weights) by float32 inverse iteration on its correction
-instead (``_pairs.pair_homogeneous``).
+instead (``_pairs._pairs_loop_homogeneous``; the few it leaves unsettled by vectorised Newton
+steps, then the scalar fallback).
 
 Published method (DESIGN §6), per point: every pair of usable cameras whose two-view system is
 regular gives a point; Weiszfeld's geometric median of those points starts at their centroid and
@@ -39,7 +40,7 @@ steps over-relaxed by ``WEISZFELD_RELAX`` = 1.5, which converges to the same med
 iterations); a pair's weight is ``exp(−e²/σ²)`` with ``e`` its distance (mm) from the median; a
 camera's weight is the median of its valid pairs' weights (mean of the middle two for an even
 count, 0 if none; up to 8 cameras sorted in registers by a comparator network, the ``exp`` a
-branch-free polynomial, ``_weights.exp_nonpos``, that vectorises).
+branch-free float32 polynomial, ``_weights.exp_nonpos``, that vectorises).
 """
 
 from __future__ import annotations
