@@ -10,7 +10,7 @@ import numba as nb
 import numpy as np
 
 from mvbench.triangulation._kernels._common import BLOCK, INLINE, OPT
-from mvbench.triangulation._kernels._solve import HOMOG_STEPS, _homog_step, homogeneous_slow, sym3
+from mvbench.triangulation._kernels._solve import HOMOG_STEPS, homogeneous_slow, homogeneous_step, sym3
 
 PAIR_INVERSE_STEPS = 4  # inverse-iteration steps of a pair's point (float32, only feeds the σ = 150 mm weights)
 PAIR_TOL = 1e-5  # scaled units (~0.03 mm on a 3 m rig): the estimated error a pair's point may keep
@@ -129,7 +129,7 @@ def _pairs_loop_homogeneous(G, m, a, b, i, nb_, Q, qm, fr, P):
 @nb.njit(**OPT)
 def _finish_slow(G, pa, pb, Q, qm, fr, M4, H, lanes, n):
     """The ``n`` unsettled pair points listed in ``lanes [2, B]`` (pair, point): two Newton steps
-    on the secular equation (:func:`mvbench.triangulation._kernels._solve._homog_step`, as the
+    on the secular equation (:func:`mvbench.triangulation._kernels._solve.homogeneous_step`, as the
     final solve's) for all of them at once from their inverse-iteration estimate — a loop over the
     gathered systems ``H [14, B]`` (system, start, settled flag) that vectorises, where ~80 %
     settle (5 % outliers, measured) — then the scalar safeguarded path (:func:`homogeneous_slow`)
@@ -148,7 +148,7 @@ def _finish_slow(G, pa, pb, Q, qm, fr, M4, H, lanes, n):
         good = True
         st = 0.0
         for _ in range(HOMOG_STEPS):  # constant trip count: unrolled
-            X0, X1, X2, good, st = _homog_step(h, fr, X0, X1, X2, good)
+            X0, X1, X2, good, st = homogeneous_step(h, fr, X0, X1, X2, good)
         H[10, k], H[11, k], H[12, k] = X0, X1, X2
         H[13, k] = 1.0 if good & (st < tol2) else 0.0
     for k in range(n):

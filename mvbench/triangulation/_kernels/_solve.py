@@ -96,7 +96,7 @@ def _system(S, j):
 
 
 @nb.njit(**INLINE)
-def _homog_step(h, fr, X0, X1, X2, good):
+def homogeneous_step(h, fr, X0, X1, X2, good):
     """One Newton step of :func:`homogeneous`: ``(X0, X1, X2, good, |step|²)``."""
     A, B, Cc, D, E, F, g0, g1, g2, q0 = h
     c0, c1, c2, s = fr
@@ -134,7 +134,7 @@ def homogeneous(h, fr, homog):
     good = True
     st = 0.0
     for _ in range(HOMOG_STEPS):  # constant trip counts: fully unrolled
-        X0, X1, X2, good, st = _homog_step(h, fr, X0, X1, X2, good)
+        X0, X1, X2, good, st = homogeneous_step(h, fr, X0, X1, X2, good)
     return X0, X1, X2, reg, good & (st < HOMOG_STEP_TOL * HOMOG_STEP_TOL)
 
 
@@ -229,7 +229,7 @@ def _continue_loop(S, nb_, X, flag, fr):
         good = True
         st = 0.0
         for _ in range(HOMOG_STEPS):  # constant trip counts: fully unrolled
-            X0, X1, X2, good, st = _homog_step(h, fr, X0, X1, X2, good)
+            X0, X1, X2, good, st = homogeneous_step(h, fr, X0, X1, X2, good)
         done = (flag[j] > 0) & good & (st < tol2)
         X[0, j] = X0 if done else X[0, j]
         X[1, j] = X1 if done else X[1, j]
