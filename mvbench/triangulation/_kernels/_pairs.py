@@ -10,7 +10,7 @@ import numba as nb
 import numpy as np
 
 from mvbench.triangulation._kernels._common import BLOCK, INLINE, OPT
-from mvbench.triangulation._kernels._solve import HOMOG_STEPS, homogeneous_slow, homogeneous_step, sym3
+from mvbench.triangulation._kernels._solve import DET_RTOL, HOMOG_STEPS, homogeneous_slow, homogeneous_step, sym3
 
 PAIR_INVERSE_STEPS = 4  # inverse-iteration steps of a pair's point (float32, only feeds the σ = 150 mm weights)
 PAIR_TOL = 1e-5  # scaled units (~0.03 mm on a 3 m rig): the estimated error a pair's point may keep
@@ -61,9 +61,11 @@ def _pairs_loop_homogeneous(G, m, a, b, i, nb_, Q, qm, fr, P):
     ``ρ < ½`` and leave an estimated error ``st·ρ/(1 − ρ)`` < ``PAIR_TOL``; the rest (~2 % of the
     pairs with 5 % outliers) are marked ``qm = 2`` for the slow path.
 
-    Three loops over the points: the float64 part (sums, inhomogeneous solve, ``Q₀``) into the
-    float32 scratch ``P [19·BLOCK]`` (flat, rows at constant offsets: no run-time alias checks);
-    the inverse iteration, all float32 (so it vectorises twice as wide as a mixed loop: measured
+    Three loops over the points: the float64 part (sums, inhomogeneous solve by the adjugate as in
+    :func:`sym3`, ``H⁻¹``, ``Q₀``) into the float32 scratch ``P [19·BLOCK]`` (flat, rows at constant
+    offsets: no run-time alias checks); the inverse iteration with that ``H⁻¹`` (rounded once from
+    float64 instead of re-derived from a float32 ``H``: no adjugate and no division per point
+    there, 2–4 % of the stage), all float32 (so it vectorises twice as wide as a mixed loop: measured
     1.4–1.6× faster for the whole stage); the copy into ``Q, qm``. Returns the number of points
     left to the slow path."""
     f32 = np.float32
@@ -71,20 +73,30 @@ def _pairs_loop_homogeneous(G, m, a, b, i, nb_, Q, qm, fr, P):
     L = BLOCK  # P is flat [19·BLOCK]: rows at constant offsets of one base, so no run-time alias checks
     for j in range(nb_):
         h = _pair_system(G, a, b, j)
-        X0, X1, X2, reg = sym3(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8])
+        A, B_, Cc, D, E, F = h[0], h[1], h[2], h[3], h[4], h[5]
+        A00, A01, A02 = D * F - E * E, Cc * E - B_ * F, B_ * E - Cc * D  # adjugate of H, as in sym3
+        A11, A12, A22 = A * F - Cc * Cc, B_ * Cc - A * E, A * D - B_ * B_
+        det = A * A00 + B_ * A01 + Cc * A02
+        tr = A + D + F
+        idet = 1.0 / det
+        g0, g1, g2 = h[6], h[7], h[8]
+        X0 = (A00 * g0 + A01 * g1 + A02 * g2) * idet
+        X1 = (A01 * g0 + A11 * g1 + A12 * g2) * idet
+        X2 = (A02 * g0 + A12 * g1 + A22 * g2) * idet
+        reg = det > DET_RTOL * tr * tr * tr
         ok = reg & (m[a, j] > 0) & (m[b, j] > 0) & (abs(X0) < np.inf) & (abs(X1) < np.inf) & (abs(X2) < np.inf)
         w0, w1, w2 = c0 + s * X0, c1 + s * X1, c2 + s * X2
-        P[j] = f32(h[0])
-        P[L + j] = f32(h[1])
-        P[2 * L + j] = f32(h[2])
-        P[3 * L + j] = f32(h[3])
-        P[4 * L + j] = f32(h[4])
-        P[5 * L + j] = f32(h[5])
+        P[j] = f32(A00 * idet)  # H⁻¹ (float64, rounded once) for the float32 iteration
+        P[L + j] = f32(A01 * idet)
+        P[2 * L + j] = f32(A02 * idet)
+        P[3 * L + j] = f32(A11 * idet)
+        P[4 * L + j] = f32(A12 * idet)
+        P[5 * L + j] = f32(A22 * idet)
         P[6 * L + j] = f32(w0)
         P[7 * L + j] = f32(w1)
         P[8 * L + j] = f32(w2)
         P[9 * L + j] = f32(1.0 + w0 * w0 + w1 * w1 + w2 * w2)
-        P[10 * L + j] = f32(max(h[9] - (h[6] * X0 + h[7] * X1 + h[8] * X2), 0.0) * s)
+        P[10 * L + j] = f32(max(h[9] - (g0 * X0 + g1 * X1 + g2 * X2), 0.0) * s)
         P[11 * L + j] = f32(X0)
         P[12 * L + j] = f32(X1)
         P[13 * L + j] = f32(X2)
@@ -92,19 +104,16 @@ def _pairs_loop_homogeneous(G, m, a, b, i, nb_, Q, qm, fr, P):
     sf, zero, one, two = f32(s), f32(0.0), f32(1.0), f32(2.0)
     tol2 = f32(PAIR_TOL * PAIR_TOL)
     for j in range(nb_):
-        a_, b_, cc, d, e, f = P[j], P[L + j], P[2 * L + j], P[3 * L + j], P[4 * L + j], P[5 * L + j]
+        H00, H01, H02, H11, H12, H22 = P[j], P[L + j], P[2 * L + j], P[3 * L + j], P[4 * L + j], P[5 * L + j]
         v0, v1, v2, Dn0, q = P[6 * L + j], P[7 * L + j], P[8 * L + j], P[9 * L + j], P[10 * L + j]
-        A00, A01, A02 = d * f - e * e, cc * e - b_ * f, b_ * e - cc * d  # adjugate of H
-        A11, A12, A22 = a_ * f - cc * cc, b_ * cc - a_ * e, a_ * d - b_ * b_
-        idet = one / (a_ * A00 + b_ * A01 + cc * A02)
         d0 = d1 = d2 = zero
         st = st_prev = zero
         for _ in range(PAIR_INVERSE_STEPS):  # constant trip count: unrolled
             u0, u1, u2 = v0 + sf * d0, v1 + sf * d1, v2 + sf * d2
-            r = q * idet / (Dn0 + sf * (v0 * d0 + v1 * d1 + v2 * d2))
-            y0 = (A00 * u0 + A01 * u1 + A02 * u2) * r
-            y1 = (A01 * u0 + A11 * u1 + A12 * u2) * r
-            y2 = (A02 * u0 + A12 * u1 + A22 * u2) * r
+            r = q / (Dn0 + sf * (v0 * d0 + v1 * d1 + v2 * d2))
+            y0 = (H00 * u0 + H01 * u1 + H02 * u2) * r
+            y1 = (H01 * u0 + H11 * u1 + H12 * u2) * r
+            y2 = (H02 * u0 + H12 * u1 + H22 * u2) * r
             st_prev = st
             st = (y0 - d0) * (y0 - d0) + (y1 - d1) * (y1 - d1) + (y2 - d2) * (y2 - d2)
             d0, d1, d2 = y0, y1, y2
