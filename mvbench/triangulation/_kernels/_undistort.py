@@ -54,30 +54,46 @@ def undistort1(x0, y0, d):
 
 
 @nb.njit(**INLINE)
+def _normalised(U, V, j, cx, cy, sk, ifx, ify):
+    """Pixel ``j`` of ``U, V`` in distorted normalised coordinates (``ifx, ify = 1/fx, 1/fy``: two
+    multiplications instead of :func:`mvbench.lens.from_pixels`' two divisions, ≤ 1 ulp apart)."""
+    y0 = (V[j] - cy) * ify
+    return (U[j] - cx - sk * y0) * ifx, y0
+
+
+@nb.njit(**INLINE)
 def _undistort_loop(U, V, xs, ys, res, intr, d, rational):
-    """The loop of :func:`_undistort_block`, inlined there with a constant ``rational``."""
+    """The loops of :func:`_undistort_block`, inlined there with a constant ``rational``: one loop
+    per step, the iterate kept in ``xs, ys`` and ``(x0, y0)`` recomputed from the pixels in each.
+
+    One loop doing all four steps runs 1.15× slower (4.7 → 4.1 ms for the benchmark's 160k
+    detections, single thread, AMD EPYC / znver1): its iteration is a chain of four dependent
+    steps, each ending in a division, longer than the out-of-order window, so consecutive
+    iterations barely overlap; a one-step iteration is short enough that several do."""
     fx, fy, cx, cy, sk = intr[0], intr[1], intr[2], intr[3], intr[4]
-    ifx, ify = 1.0 / fx, 1.0 / fy  # two multiplications instead of from_pixels' two divisions (≤ 1 ulp apart)
+    ifx, ify = 1.0 / fx, 1.0 / fy
     k1, k2, p1, p2, k3, k4, k5, k6 = d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7]
     for j in range(U.size):
-        y0 = (V[j] - cy) * ify
-        x0 = (U[j] - cx - sk * y0) * ifx
-        x, y = fp_step(x0, y0, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6, rational)
-        x, y = fp_step(x, y, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6, rational)
-        x, y, s2 = newton_step(x, y, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6, rational)
-        x, y, s2 = newton_step(x, y, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6, rational)
-        xs[j] = x
-        ys[j] = y
-        res[j] = s2
+        x0, y0 = _normalised(U, V, j, cx, cy, sk, ifx, ify)
+        xs[j], ys[j] = fp_step(x0, y0, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6, rational)
+    for j in range(U.size):
+        x0, y0 = _normalised(U, V, j, cx, cy, sk, ifx, ify)
+        xs[j], ys[j] = fp_step(xs[j], ys[j], x0, y0, k1, k2, p1, p2, k3, k4, k5, k6, rational)
+    for j in range(U.size):
+        x0, y0 = _normalised(U, V, j, cx, cy, sk, ifx, ify)
+        xs[j], ys[j], _ = newton_step(xs[j], ys[j], x0, y0, k1, k2, p1, p2, k3, k4, k5, k6, rational)
+    for j in range(U.size):
+        x0, y0 = _normalised(U, V, j, cx, cy, sk, ifx, ify)
+        xs[j], ys[j], res[j] = newton_step(xs[j], ys[j], x0, y0, k1, k2, p1, p2, k3, k4, k5, k6, rational)
 
 
 @nb.njit(**OPT)
 def _undistort_block(U, V, xs, ys, res, intr, d):
     """Undistort pixels ``U, V`` ``[n]`` of one camera (``intr [5]``, ``d [8]``) with a fixed 2
-    fixed-point + 2 Newton steps (a branch-free loop the compiler vectorises) into ``xs, ys``;
+    fixed-point + 2 Newton steps (branch-free loops the compiler vectorises) into ``xs, ys``;
     ``res`` gets the last step², which the caller checks against ``BLOCK_NEWTON_TOL²`` (falling
     back to :func:`undistort1` where it fails: ~1 % of detections at k1 ≈ −0.3). The usual 5-term
-    model (k4 = k5 = k6 = 0) runs a loop compiled without the rational terms."""
+    model (k4 = k5 = k6 = 0) runs loops compiled without the rational terms."""
     if d[5] == 0.0 and d[6] == 0.0 and d[7] == 0.0:
         _undistort_loop(U, V, xs, ys, res, intr, d, False)
     else:
