@@ -8,13 +8,14 @@ import math
 import numba as nb
 import numpy as np
 
-from mvbench.triangulation._kernels._common import OPT
+from mvbench.triangulation._kernels._common import BLOCK, OPT
 
 WEISZFELD_MAX_ITER = 100
 WEISZFELD_TOL_MM = 1e-2
 WEISZFELD_EPS = 1e-12
 WEISZFELD_RELAX = 1.5  # over-relaxed Weiszfeld steps (1 ≤ λ < 2 keeps the descent; ~30 % fewer iterations here)
 COMPACT = 4  # compact the Weiszfeld lanes once ≤ 1/COMPACT of them are still live
+LANES = 8  # float32 lanes of an AVX2 vector: the compacted lanes are padded to a multiple of it
 
 
 @nb.njit(**OPT)
@@ -47,21 +48,29 @@ def _weiszfeld_sweep(Q, qm, z, s, K, L, eps2):
     (``d`` floored at √eps2). Four pairs per pass over the lanes, so the sums and ``z`` stay in
     registers for four pairs (the loop is bound by memory traffic, not arithmetic). The only
     approximate-math code of the kernels (``1/√`` is the hardware estimate refined by one Newton
-    step, ~1e-7 relative, float32 anyway)."""
+    step, ~1e-7 relative, float32 anyway).
+
+    ``s [5, BLOCK]`` is written through a flat view, its rows at constant offsets, with an unsigned
+    lane index: the run-time alias checks of four separately addressed rows against the 19 rows
+    read kept loops of fewer than 16 lanes scalar (AMD EPYC / znver1: 6.0 → 2.0 ns a lane-pair at 8
+    lanes, 1.17 → 1.20 ns at 128)."""
     for l in range(L):
         s[0, l] = s[1, l] = s[2, l] = s[4, l] = np.float32(0.0)
+    sf = s.reshape(s.size)
+    u = np.uint64
+    B1, B2, B4 = u(BLOCK), u(2 * BLOCK), u(4 * BLOCK)
     K4 = K - K % 4
     for i in range(0, K4, 4):
-        for l in range(L):  # vectorised over the active points
+        for l in range(u(L)):  # vectorised over the active points
             z0, z1, z2 = z[0, l], z[1, l], z[2, l]
             qa, a0, a1, a2 = _inv_dist(Q, qm, i, l, z0, z1, z2, eps2)
             qb, b0, b1, b2 = _inv_dist(Q, qm, i + 1, l, z0, z1, z2, eps2)
             qc, c0, c1, c2 = _inv_dist(Q, qm, i + 2, l, z0, z1, z2, eps2)
             qd, e0, e1, e2 = _inv_dist(Q, qm, i + 3, l, z0, z1, z2, eps2)
-            s[0, l] += (qa + qb) + (qc + qd)
-            s[1, l] += (a0 * qa + b0 * qb) + (c0 * qc + e0 * qd)
-            s[2, l] += (a1 * qa + b1 * qb) + (c1 * qc + e1 * qd)
-            s[4, l] += (a2 * qa + b2 * qb) + (c2 * qc + e2 * qd)
+            sf[l] += (qa + qb) + (qc + qd)
+            sf[B1 + l] += (a0 * qa + b0 * qb) + (c0 * qc + e0 * qd)
+            sf[B2 + l] += (a1 * qa + b1 * qb) + (c1 * qc + e1 * qd)
+            sf[B4 + l] += (a2 * qa + b2 * qb) + (c2 * qc + e2 * qd)
     for i in range(K4, K):
         for l in range(L):
             q, d0, d1, d2 = _inv_dist(Q, qm, i, l, z[0, l], z[1, l], z[2, l], eps2)
@@ -85,10 +94,16 @@ def weiszfeld_block(Q, qm, nb_, tol, y, scratch):
     (converged points are frozen by a 0/1 live flag); then the live points are gathered into the
     front of one of the two buffers ``Qc [2, 3, K, B], qmc [2, K, B]`` (``act`` maps them back) and
     the sweeps go on there, re-compacting into the other buffer each time the live share falls to
-    1/``COMPACT`` again. ``Q, qm`` are left unchanged. ``scratch``: ``(Qc, qmc, z, s, act, idx)``
-    with ``z [3, B]``, ``s [5, B]`` float32 (``s[3]``: live flags), ``act, idx [B]`` int64.
+    1/``COMPACT`` again. The compacted lanes are padded to a multiple of ``LANES`` with frozen
+    copies of the first live point (``act`` −1), so those sweeps run without a scalar remainder
+    (with the vectorised short sweeps of :func:`_weiszfeld_sweep`: 7.6 → 7.1 ms per 20k points with
+    5 % outliers, single thread, AMD EPYC / znver1; ~0.1 ms slower clean). ``Q, qm`` are left
+    unchanged. ``scratch``: ``(Qc, qmc, z, s, act, idx)`` with ``z [3, B]``, ``s [5, B]`` float32
+    (``s[3]``: live flags; ``B`` = ``BLOCK``), ``act, idx [B]`` int64.
     """
     Qc, qmc, z, s, act, idx = scratch
+    if s.shape[1] != BLOCK:
+        raise ValueError("the Weiszfeld scratch must be [.., BLOCK]")
     K = qm.shape[0]
     zero, one = np.float32(0.0), np.float32(1.0)
     for c in range(3):  # centroid start
@@ -115,7 +130,8 @@ def weiszfeld_block(Q, qm, nb_, tol, y, scratch):
     for _ in range(WEISZFELD_MAX_ITER):
         if n_live == 0:
             break
-        if n_live * COMPACT <= L:  # compact: write the converged back, gather the live to the front
+        n_pad = (n_live + LANES - 1) // LANES * LANES
+        if n_live * COMPACT <= L and n_pad < L:  # compact: write the converged back, gather the live to the front
             k = 0
             for l in range(L):
                 if s[3, l] > 0:
@@ -127,18 +143,22 @@ def weiszfeld_block(Q, qm, nb_, tol, y, scratch):
                 elif act[l] >= 0:
                     jj = act[l]
                     y[0, jj], y[1, jj], y[2, jj] = z[0, l], z[1, l], z[2, l]
+            for l in range(k, n_pad):  # padding: frozen copies of the first live point
+                idx[l] = idx[0]
+                z[0, l], z[1, l], z[2, l] = z[0, 0], z[1, 0], z[2, 0]
+                s[3, l] = zero
             for l in range(k, L):
                 act[l] = -1
             buf = 1 - buf  # gather into the other buffer (no overlap, so the loops vectorise)
             Qn, qmn = Qc[buf], qmc[buf]
             for i in range(K):
-                for kk in range(k):
+                for kk in range(n_pad):
                     src = idx[kk]
                     Qn[0, i, kk] = Qs[0, i, src]
                     Qn[1, i, kk] = Qs[1, i, src]
                     Qn[2, i, kk] = Qs[2, i, src]
                     qmn[i, kk] = qms[i, src]
-            L = k
+            L = n_pad
             Qs, qms = Qn, qmn
         _weiszfeld_sweep(Qs, qms, z, s, K, L, eps2)
         n_live = 0
