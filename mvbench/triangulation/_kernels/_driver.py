@@ -77,8 +77,9 @@ def triangulate_points(kp, wts, X_init, rig, opts, out):
         f3 = np.empty((3, B), dtype=np.float32)
         weights_scratch = (np.empty((nK + 1, B), dtype=np.float32), np.empty((max(C - 1, 1), B), dtype=np.float32),
                            f3[0], f3[1], np.empty(B, dtype=np.float32), np.empty(max(C - 1, 7), dtype=np.int64), f3[2])
-        M4, w0, P15 = np.empty((2, 4, 4)), np.empty((C, B)), np.empty(19 * B, dtype=np.float32)
-        slow_scratch = (np.empty((14, B)), np.empty((2, B), dtype=np.int64))
+        M4, w0, P16 = np.empty((2, 4, 4)), np.empty((C, B)), np.empty(16 * B, dtype=np.float32)
+        pair_scratch = (np.empty((14, B)), np.empty((2, B), dtype=np.int64), np.empty((14, B), dtype=np.float32),
+                        np.empty((2, B), dtype=np.int64))
         refine_scratch = (np.empty((3, B)), np.empty((C, B)), S, wmax, np.empty((4 * C + 3, B), dtype=np.float32),
                           M4)
         for blk in range(task * TASK_BLOCKS, min(n_blocks, (task + 1) * TASK_BLOCKS)):
@@ -105,7 +106,7 @@ def triangulate_points(kp, wts, X_init, rig, opts, out):
                 output_block(X, w, m, n0, nb_, rig, out, s4)
                 continue
             if robust and nK > 0:
-                pairs_block(G, m, pa, pb, nb_, Q, qm, rig, homog, M4, P15, slow_scratch)
+                pairs_block(G, m, pa, pb, nb_, Q, qm, rig, homog, M4, P16, pair_scratch)
                 weiszfeld_block(Q, qm, nb_, WEISZFELD_TOL_MM / rig.scale, y, weiszfeld_scratch)
                 median_weights_block(Q, qm, y, m, pidx, nb_, rig.scale / opts.sigma_mm, w, weights_scratch)
             elif robust:
