@@ -30,8 +30,9 @@ weights cannot underflow), a closed-form adjugate solve (the inhomogeneous least
 equation from there (``_solve.homogeneous``; two more for the block where some point has not
 settled, then a scalar fallback); a pair's
 point (only an input of the σ = 150 mm weights) by float32 inverse iteration on its correction
-instead (``_pairs._pairs_loop_homogeneous``; the few it leaves unsettled by vectorised Newton
-steps, then the scalar fallback).
+instead (``_pairs._pairs_loop_homogeneous``: one step where an a-priori bound on the convergence
+ratio says it suffices, four for the points gathered where not, vectorised Newton steps for the
+few still unsettled, then the scalar fallback).
 
 Published method (DESIGN §6), per point: every pair of usable cameras whose two-view system is
 regular gives a point; Weiszfeld's geometric median of those points starts at their centroid and
