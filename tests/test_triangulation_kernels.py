@@ -96,6 +96,85 @@ def test_weiszfeld_block_reaches_the_geometric_median():
     assert max(errs) < 0.1
 
 
+def _pair_points_of_the_kernel(rig, kp):
+    """Every pair point of every point as the kernels compute it: ``(Q [N, K, 3] world mm, valid
+    [N, K], pairs)``, through the gate, the normal equations and the pair stage on each block."""
+    import numba as nb
+
+    from mvbench.triangulation._kernels._common import BLOCK
+    from mvbench.triangulation._kernels._driver import _pairs_of
+    from mvbench.triangulation._kernels._pairs import pairs_block
+    from mvbench.triangulation._kernels._solve import normal_block
+    from mvbench.triangulation._triangulate import _prepare
+
+    @nb.njit(error_model="numpy")
+    def run(kp, krig, Q_out, qm_out):
+        C, N, B = kp.shape[0], kp.shape[1], BLOCK
+        pa, pb, _ = _pairs_of(C)
+        K = pa.shape[0]
+        pu, pv, pc = np.empty((C, B)), np.empty((C, B)), np.empty(B)
+        xs, ys, res, m = np.empty((C, B)), np.empty((C, B)), np.empty((C, B)), np.empty((C, B))
+        G, Q, qm = np.empty((C, 10 * B)), np.empty((3, K, B), np.float32), np.empty((K, B), np.float32)
+        scratch = (np.empty((14, B)), np.empty((2, B), np.int64), np.empty((14, B), np.float32),
+                   np.empty((2, B), np.int64))
+        for n0 in range(0, N, B):
+            nb_ = min(N, n0 + B) - n0
+            gate_block(kp, n0, nb_, 0.5, krig, pu, pv, pc, xs, ys, res, m)
+            normal_block(xs, ys, m, krig, nb_, G)
+            pairs_block(G, m, pa, pb, nb_, Q, qm, krig, True, np.empty((2, 4, 4)), np.empty(16 * B, np.float32),
+                        scratch)
+            for i in range(K):
+                for j in range(nb_):
+                    qm_out[n0 + j, i] = qm[i, j]
+                    for d in range(3):
+                        Q_out[n0 + j, i, d] = Q[d, i, j] * krig.scale + krig.center[d]
+
+    _, kp2, _, krig = _prepare(rig, kp)
+    N, C = kp2.shape[1], len(rig)
+    pairs = [(a, b) for a in range(C) for b in range(a + 1, C)]
+    Q, qm = np.empty((N, len(pairs), 3)), np.empty((N, len(pairs)))
+    run(kp2, krig, Q, qm)
+    return Q, qm > 0, pairs
+
+
+def test_pair_points_match_the_two_view_svd_on_inconsistent_data():
+    """Each pair's point (one inverse-iteration step where the a-priori bound on its convergence
+    ratio allows, more where not, Newton and the exact eigensolver where those fail) against the
+    smallest right singular vector of its four homogeneous rows (world mm, OpenCV-undistorted
+    detections), on a rig with two biased cameras, gross outliers and two nearly coincident
+    cameras (a 3° baseline: a poorly conditioned pair): within PAIR_TOL (~0.03 mm) where the
+    ratio is small, and within 0.1 mm everywhere."""
+    rig = make_rig(6, seed=51)
+    cams = list(rig.cameras)
+    c0 = cams[0]
+    turn = cv2.Rodrigues(np.array([0.0, np.radians(3.0), 0.0]))[0]
+    cams[1] = dataclasses.replace(c0, name="cam_near", R=c0.R @ turn.T, t=c0.t)  # cam 0 turned 3° about the origin
+    rig = Rig(cams)
+    X = np.random.default_rng(52).normal(0, 300, (600, 3))
+    kp = observe(rig, X, noise_px=2.0, seed=53)
+    kp[2, :, :2] += (-12.0, -1.0)
+    kp[3, :, :2] += (-13.0, -10.0)
+    kp, _ = add_outliers(kp, frac=0.05, seed=54)
+    Q, valid, pairs = _pair_points_of_the_kernel(rig, kp)
+    xy = np.stack([cv2.undistortPoints(np.ascontiguousarray(kp[c, :, None, :2]), cam.K, cam.dist,
+                                       criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-14))[:, 0]
+                   for c, cam in enumerate(rig.cameras)])
+    err = []
+    for k, (a, b) in enumerate(pairs):
+        rows = []
+        for c in (a, b):
+            P = np.hstack([rig.cameras[c].R, rig.cameras[c].t[:, None]])
+            rows += [xy[c, :, :1] * P[2] - P[0], xy[c, :, 1:] * P[2] - P[1]]
+        A = np.stack(rows, axis=1)  # [N, 4, 4]
+        v = np.linalg.svd(A)[2][:, -1]
+        ref = v[:, :3] / v[:, 3:]
+        ok = valid[:, k] & (np.abs(ref) < 1e5).all(axis=1)
+        err.append(np.linalg.norm(Q[ok, k] - ref[ok], axis=1))
+    err = np.concatenate(err)
+    assert err.size > 0.9 * len(X) * len(pairs)
+    assert np.percentile(err, 99) < 0.03 and np.max(err) < 0.1
+
+
 def test_refinement_weights_match_a_float64_reprojection():
     """The first refinement round's weights (computed in float32) against exp(−e²/σ²) of the
     float64 reprojection of the published point."""
