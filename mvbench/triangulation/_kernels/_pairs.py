@@ -30,9 +30,9 @@ def _pair_system(G, a, b, j):
 
 
 @nb.njit(**INLINE)
-def _pairs_loop(G, m, a, b, i, nb_, Q, qm, fr, homog):
-    """The inhomogeneous loop over the points of :func:`pairs_block` for pair ``i = (a, b)``
-    (``homog`` False; see :func:`_pairs_loop_homogeneous`)."""
+def _pairs_loop(G, m, a, b, i, nb_, Q, qm):
+    """The inhomogeneous loop over the points of :func:`pairs_block` for pair ``i = (a, b)`` (see
+    :func:`_pairs_loop_homogeneous`)."""
     for j in range(nb_):
         h = _pair_system(G, a, b, j)
         X0, X1, X2, reg = sym3(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8])
@@ -42,7 +42,6 @@ def _pairs_loop(G, m, a, b, i, nb_, Q, qm, fr, homog):
         Q[1, i, j] = Y1 if ok else np.float32(0.0)
         Q[2, i, j] = Y2 if ok else np.float32(0.0)
         qm[i, j] = np.float32(1.0) if ok else np.float32(0.0)
-    return 0
 
 
 @nb.njit(**INLINE)
@@ -232,7 +231,7 @@ def pairs_block(G, m, pa, pb, nb_, Q, qm, rig, homog, M4, P, scratch):
         if homog:
             n_cont = _pairs_loop_homogeneous(G, m, pa[i], pb[i], i, nb_, Q, qm, fr, P, C_, cij, n_cont)
         else:
-            _pairs_loop(G, m, pa[i], pb[i], i, nb_, Q, qm, fr, False)
+            _pairs_loop(G, m, pa[i], pb[i], i, nb_, Q, qm)
     if n_cont > 0:
         _more_steps(C_, cij, n_cont, Q, qm, np.float32(rig.scale))
     if not homog:
