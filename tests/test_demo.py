@@ -38,10 +38,12 @@ def test_quick_demo_end_to_end_and_cached_rerun(tmp_path, capsys):
     wide = per_infant[per_infant.metric == "pck10_body"].pivot(index="subject", columns="model", values="value")
     assert len(wide) == 6
     np.testing.assert_allclose(wide["sapiens"], 1.0)  # the reference against itself
-    # the published objective (measured 2026-12-16, seed 0: body PCK@10 0.113 → 0.205, PA-MPJPE core11
-    # 21.2 → 16.3 mm against the published-method reference; every infant better on both, Wilcoxon
-    # p = 0.031, the smallest p 6 pairs allow)
-    assert 0.10 < wide["base"].median() < 0.125 and 0.18 < wide["distilled"].median() < 0.225
+    # the published objective (seed 0, against the published-method reference; every infant better
+    # on both, Wilcoxon p = 0.031, the smallest p 6 pairs allow). Measured body PCK@10 0.113 → 0.205,
+    # PA-MPJPE core11 21.2 → 16.3 mm on an Intel Xeon (2026-12-16) and PCK@10 0.113 → 0.235 on an AMD
+    # EPYC (2026-12-23, the same code): the trained model depends on the CPU (XLA's vectorised
+    # float reductions differ), the base model and the reference do not
+    assert 0.10 < wide["base"].median() < 0.125 and 0.18 < wide["distilled"].median() < 0.26
     mm = per_infant[per_infant.metric == "pa_mpjpe_core11_mm"].pivot(index="subject", columns="model", values="value")
     assert 20.0 < mm["base"].median() < 23.5 and 15.0 < mm["distilled"].median() < 17.5
     # "every infant better" must not hang on rounding: each infant's gain keeps a margin (smallest
