@@ -43,6 +43,14 @@ def _env():
     return dict(os.environ, JAX_PLATFORMS="cpu", PYTHONUNBUFFERED="1")
 
 
+def _sigint_default():
+    """The child's SIGINT disposition back to the default before it execs: a shell runs background
+    jobs (``cmd &``, ``nohup``) with SIGINT ignored and children inherit that, and a Python started
+    with SIGINT ignored installs no KeyboardInterrupt handler — Ctrl-C cannot reach it, rightly, so
+    a test suite run in the background would otherwise wait out the slow model instead."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _interrupt_once(proc, marker, timeout_s: float, never: str) -> str:
     """Wait until the running command writes ``marker``, send it a real SIGINT (Ctrl-C), and return
     its stderr; the process is killed if anything goes wrong."""
@@ -69,7 +77,8 @@ def test_worst_2_ctrl_c_exits_130_with_one_line(tmp_path):
     marker = tmp_path / "marker"
     proc = subprocess.Popen([sys.executable, "-c", RUN_CLI, "evaluate", str(cohort), "--model", "keypoints:sapiens",
                              "--model", f"module:{tmp_path / 'slow.py'}:make:marker='{marker}'", "--out", str(out),
-                             "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
+                             "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(),
+                             preexec_fn=_sigint_default)
     err = _interrupt_once(proc, marker, 120, "the run never reached the model")
     assert proc.returncode == 130, err
     assert "Traceback" not in err
@@ -102,7 +111,8 @@ def test_worst_2_ctrl_c_in_distill_train_exits_130(tmp_path):
                    '[features]\ntoken_dim = 32\nhidden = 32\n[optim]\nsteps = 2\nwarmup_steps = 1\n')
     run = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-c", RUN_CLI, "distill", "train", str(cfg), "--out", str(run),
-                             "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
+                             "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(),
+                             preexec_fn=_sigint_default)
     err = _interrupt_once(proc, marker, 240, "the trainer never asked the teacher")
     assert proc.returncode == 130 and "Traceback" not in err, err
     assert [ln for ln in err.splitlines() if ln.strip()][-1].startswith("mvbench: interrupted (Ctrl-C)")
