@@ -45,8 +45,9 @@ def triangulate_points(kp, wts, X_init, rig, opts, out):
         opts: :class:`Options` (``refine_iters`` 0: no refinement; ``MODE_ROBUST`` refines after the
             published method with ``refine_iters > 0``, ``MODE_REFINE`` refines ``X_init``).
         out: :class:`Outputs`: points NaN where fewer than 2 detections are usable, the system is
-            singular or the point is behind a camera that weighs in (:func:`output_block`); weights 0 where unusable or the point is NaN; confidence Σw²/Σw (NaN where the
-            point is NaN); residuals: signed, float32 (``[2, C, 0]``: not computed), written by
+            singular or the point is behind a camera that weighs in (:func:`output_block`); weights
+            0 where unusable or the point is NaN; confidence Σw²/Σw (NaN where the point is NaN);
+            residuals: signed, float32 (``[2, C, 0]``: not computed), written by
             ``MODE_ROBUST`` and read by ``MODE_REFINE`` (its first round's errors); undistorted:
             the normalised detections (NaN where unusable), written by ``MODE_ROBUST`` and read by
             ``MODE_REFINE`` instead of gating and undistorting ``kp`` again (the adaptive
