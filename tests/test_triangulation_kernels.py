@@ -228,23 +228,39 @@ def test_points_are_independent_of_their_position_in_the_batch(refine):
 
 
 def test_kernel_cache_is_refreshed_when_any_source_changes(tmp_path):
-    """numba checks only a cached function's own file: the digest of all kernel sources bumps
-    every file's mtime (which numba's index does check) as soon as any one of them changed."""
+    """numba checks only a cached function's own file: a caller compiled with a callee from another
+    file keeps the callee's old code after that file changed (shown first, in a process without
+    the refresh), unless the digest of both sources empties the cache when either changed."""
     import os
+    import subprocess
+    import sys
+    import textwrap
 
-    from mvbench.triangulation._numba_cache import refresh_if_sources_changed
+    (tmp_path / "callee.py").write_text("import numba\n\n@numba.njit(cache=True)\ndef g():\n    return 1\n")
+    (tmp_path / "caller.py").write_text("import numba\nfrom callee import g\n\n"
+                                        "@numba.njit(cache=True)\ndef f():\n    return g()\n")
+    script = textwrap.dedent(f"""
+        import sys
+        from pathlib import Path
+        sys.path.insert(0, {str(tmp_path)!r})
+        import callee, caller
+        from mvbench.triangulation._numba_cache import refresh_if_sources_changed
+        if sys.argv[1] == "refresh":
+            print(refresh_if_sources_changed([caller, callee], Path({str(tmp_path)!r}) / "__pycache__" / "s.sha256"))
+        print(caller.f())
+    """)
 
-    a, b = tmp_path / "a.py", tmp_path / "b.py"
-    a.write_text("x = 1\n")
-    b.write_text("y = 2\n")
-    stamp = tmp_path / "__pycache__" / "sources.sha256"
-    assert refresh_if_sources_changed([a, b], stamp)  # no stamp yet
-    assert not refresh_if_sources_changed([a, b], stamp)
-    os.utime(b, (1_000_000, 1_000_000))
-    a.write_text("x = 3\n")  # an edit to a, not to b
-    assert refresh_if_sources_changed([a, b], stamp)
-    assert b.stat().st_mtime > 1_000_000  # b (whose compiled code may inline a) is recompiled too
-    assert not refresh_if_sources_changed([a, b], stamp)
+    def run(mode):
+        env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba-cache"))
+        out = subprocess.run([sys.executable, "-c", script, mode], capture_output=True, text=True, env=env, check=True)
+        return out.stdout.split()
+
+    assert run("refresh") == ["True", "1"]  # no stamp yet
+    assert run("refresh") == ["False", "1"]
+    (tmp_path / "callee.py").write_text("import numba\n\n@numba.njit(cache=True)\ndef g():\n    return 2\n")
+    assert run("plain") == ["1"]  # numba alone: the caller's stale code from its cache
+    assert run("refresh") == ["True", "2"]  # emptied and compiled afresh
+    assert run("refresh") == ["False", "2"]  # and cached again
 
 
 def test_branch_free_exp_matches_libm():

@@ -96,12 +96,10 @@ def _kernels():
     from pathlib import Path
 
     from mvbench import _eig4
+    from mvbench.metrics import _horn
     from mvbench.triangulation._numba_cache import refresh_if_sources_changed
 
-    here = Path(__file__).parent
-    refresh_if_sources_changed([here / "_horn.py", Path(_eig4.__file__)], here / "__pycache__" / "horn_sources.sha256")
-    from mvbench.metrics import _horn
-
+    refresh_if_sources_changed([_horn, _eig4], Path(__file__).parent / "__pycache__" / "horn_sources.sha256")
     return _horn
 
 

@@ -40,13 +40,10 @@ def counts_kernels():
     """:mod:`mvbench.metrics._counts` (compiled passes of the per-recording scores), imported on first
     use after its numba cache is refreshed if it or :mod:`mvbench.lens` changed."""
     from mvbench import lens
+    from mvbench.metrics import _counts
     from mvbench.triangulation._numba_cache import refresh_if_sources_changed
 
-    here = Path(__file__).parent
-    refresh_if_sources_changed([here / "_counts.py", Path(lens.__file__)],
-                               here / "__pycache__" / "counts_sources.sha256")
-    from mvbench.metrics import _counts
-
+    refresh_if_sources_changed([_counts, lens], Path(__file__).parent / "__pycache__" / "counts_sources.sha256")
     return _counts
 
 

@@ -1,11 +1,13 @@
-"""Keep numba's on-disk cache of the triangulation kernels consistent with their sources.
+"""Keep numba's on-disk cache of compiled kernels consistent with their sources.
 
 numba (``cache=True``) checks only the file that defines a cached function: a kernel compiled
-with an inlined or linked function from another file (the lens model in :mod:`mvbench.lens`, a
-stage in a sibling module) would keep running the old code after that other file changed. So a
-digest of every source the kernels are compiled from is kept beside numba's cache; when it
-changes, the sources' modification times are bumped, which makes numba recompile every one of
-them (its index records each file's mtime and size).
+with a function from another file (the lens model in :mod:`mvbench.lens`, a stage in a sibling
+module) links that function's code into its own, and keeps running the old code after the other
+file changed (numba 0.68 stamps a cache entry with its own file's content hash, earlier versions
+with its mtime; neither sees the other file). So a digest of every source the kernels are
+compiled from is kept beside numba's cache; when it changes, the cache index of every compiled
+function of those modules is emptied (numba's ``Cache.flush``, wherever its locator put the
+cache), so each is compiled afresh on first use.
 """
 
 from __future__ import annotations
@@ -13,28 +15,37 @@ from __future__ import annotations
 import hashlib
 import os
 from pathlib import Path
+from types import ModuleType
 from typing import Sequence
 
 import numba
 
 
-def refresh_if_sources_changed(sources: Sequence[Path], stamp: Path) -> bool:
-    """Bump the mtimes of ``sources`` if their digest differs from the one in ``stamp`` (then
-    write it); returns whether it did. Read-only installs (nothing can be written) are left as
-    they are: their sources do not change either."""
+def _digest(sources: Sequence[Path]) -> str:
     h = hashlib.sha256(numba.__version__.encode())
     for src in sorted(sources):
         h.update(src.name.encode())
         h.update(src.read_bytes())
-    digest = h.hexdigest()
+    return h.hexdigest()
+
+
+def refresh_if_sources_changed(modules: Sequence[ModuleType], stamp: Path) -> bool:
+    """Empty the numba cache of every cached function defined in ``modules`` if the digest of
+    their source files differs from the one in ``stamp`` (then write it); returns whether it did.
+    Call it after importing the modules and before their functions are first called. Read-only
+    installs (nothing can be written) are left as they are: their sources do not change either."""
+    digest = _digest([Path(m.__file__) for m in modules])
     try:
         if stamp.read_text() == digest:
             return False
     except OSError:
         pass
     try:
-        for src in sources:
-            os.utime(src)
+        for mod in modules:
+            for obj in vars(mod).values():
+                cache = getattr(obj, "_cache", None)
+                if isinstance(obj, numba.core.dispatcher.Dispatcher) and hasattr(cache, "flush"):
+                    cache.flush()  # an empty index: numba compiles on first use and saves again
         stamp.parent.mkdir(parents=True, exist_ok=True)
         tmp = stamp.with_name(f"{stamp.name}.{os.getpid()}.tmp")
         tmp.write_text(digest)

@@ -16,8 +16,8 @@ refinement's pixel weights: float32, twice the SIMD width. ``fastmath=False`` an
 ``error_model='numpy'`` (IEEE division, no Python exceptions) everywhere but the Weiszfeld sweep. The kernels are cached on disk
 (``cache=True``): only the first run on a machine pays the compile (~10–15 s). numba's cache only
 notices edits to the file that defines a cached function, so a digest of all these files and
-:mod:`mvbench.lens` and :mod:`mvbench._eig4` is checked at import and every file is recompiled when any changed
-(:mod:`mvbench.triangulation._numba_cache`).
+:mod:`mvbench.lens` and :mod:`mvbench._eig4` is checked at import and every kernel is recompiled when
+any changed (:mod:`mvbench.triangulation._numba_cache`).
 
 The DLT is the *homogeneous* one of the lab's code and aniposelib: the smallest eigenvector of the
 weighted 4×4 normal matrix of the rows ``w·(x·P₃ − P₁)``, ``w·(y·P₃ − P₂)`` of ``P = [R | t]``
@@ -46,16 +46,11 @@ branch-free float32 polynomial, ``_weights.exp_nonpos``, that vectorises).
 
 from __future__ import annotations
 
+import importlib
 from pathlib import Path
 
 from mvbench import _eig4, lens
-from mvbench.triangulation._numba_cache import refresh_if_sources_changed
-
-_HERE = Path(__file__).parent
-refresh_if_sources_changed([Path(lens.__file__), Path(_eig4.__file__), *sorted(_HERE.glob("*.py"))],
-                           _HERE / "__pycache__" / "sources.sha256")
-
-from mvbench.triangulation._kernels._common import (  # noqa: E402
+from mvbench.triangulation._kernels._common import (
     MODE_REFINE as MODE_REFINE,
     MODE_ROBUST as MODE_ROBUST,
     MODE_WEIGHTED as MODE_WEIGHTED,
@@ -63,4 +58,11 @@ from mvbench.triangulation._kernels._common import (  # noqa: E402
     Options as Options,
     Outputs as Outputs,
 )
-from mvbench.triangulation._kernels._driver import triangulate_points as triangulate_points  # noqa: E402
+from mvbench.triangulation._kernels._driver import triangulate_points as triangulate_points
+from mvbench.triangulation._numba_cache import refresh_if_sources_changed
+
+_HERE = Path(__file__).parent
+# every stage module (the driver imported them all), checked before any kernel is first called
+refresh_if_sources_changed([lens, _eig4, *(importlib.import_module(f"{__name__}.{p.stem}")
+                                           for p in sorted(_HERE.glob("_*.py")) if p.stem != "__init__")],
+                           _HERE / "__pycache__" / "sources.sha256")
