@@ -412,3 +412,9 @@ def test_a_point_behind_its_cameras_is_failed_not_returned():
             assert np.isnan(tri.points[0]).all() and tri.n_failed == 1, (method, solve)
             assert tri.n_cameras[0] == 2 and np.all(tri.weights[:, 0] == 0)
             np.testing.assert_allclose(tri.points[1], X[1], atol=1e-6)
+    # every camera with a tiny weight (as the published weights give a point whose pair points all
+    # disagree by > ~400 mm): the solve does not depend on the weights' scale, nor does the check
+    for scale in (1e-6, 1e-3, 1.0):
+        tri = triangulate_weighted(rig, kp, np.full((2, 2), scale))
+        assert np.isnan(tri.points[0]).all() and tri.n_failed == 1, scale
+        np.testing.assert_allclose(tri.points[1], X[1], atol=1e-6)

@@ -8,7 +8,8 @@ import numpy as np
 
 from mvbench.triangulation._kernels._common import OPT
 
-# a camera whose weight in the final solve is below this does not vote on the point's side
+# a camera whose weight in the final solve is below this share of the point's heaviest camera's
+# does not vote on the point's side (relative: the solve is invariant to the weights' scale)
 CHEIRALITY_MIN_WEIGHT = 1e-3
 
 
@@ -19,8 +20,10 @@ def output_block(X, w, m, n0, nb_, rig, out, T):
     ``T [4, B]``.
 
     A point is NaN (weights 0, confidence NaN) with fewer than 2 usable detections, a singular
-    system, or when it lies behind a camera whose weight is ≥ ``CHEIRALITY_MIN_WEIGHT`` (depth
-    ``R₃·X' + t'₃ ≤ 0`` in the scaled frame, the world depth ÷ scale). The homogeneous DLT
+    system, or when it lies behind a camera whose weight is ≥ ``CHEIRALITY_MIN_WEIGHT`` times the
+    point's largest weight (depth ``R₃·X' + t'₃ ≤ 0`` in the scaled frame, the world depth ÷
+    scale; relative, so a point whose every camera the published weights turned down — all pair
+    points > ~400 mm apart — is checked like any other). The homogeneous DLT
     minimises an algebraic error under ``‖X‖ = 1``: with two inconsistent views (detections that
     disagree, nearly parallel rays) its minimiser can land behind the cameras or near infinity, and
     projecting it gives reprojection errors of 10⁶–10¹¹ px that swamp every mean. A detection
@@ -37,12 +40,20 @@ def output_block(X, w, m, n0, nb_, rig, out, T):
     for j in range(nb_):
         good = (T[0, j] >= 2) & (abs(X[0, j]) < np.inf) & (abs(X[1, j]) < np.inf) & (abs(X[2, j]) < np.inf)
         T[1, j] = 1.0 if good else 0.0
+    for c in range(C):  # the point's largest usable weight (T[2] is free until the sums below)
+        for j in range(nb_):
+            q = w[c, j] if m[c, j] > 0 else 0.0
+            T[2, j] = max(T[2, j], q)
+    for j in range(nb_):
+        T[2, j] *= CHEIRALITY_MIN_WEIGHT
     for c in range(C):  # cheirality: behind a camera that weighs in (NaN points fail the comparison)
         r0, r1, r2, t2 = R[c, 2, 0], R[c, 2, 1], R[c, 2, 2], ts[c, 2]
         for j in range(nb_):
             depth = r0 * X[0, j] + r1 * X[1, j] + r2 * X[2, j] + t2
-            behind = (depth <= 0.0) & (m[c, j] > 0) & (w[c, j] >= CHEIRALITY_MIN_WEIGHT)
+            behind = (depth <= 0.0) & (m[c, j] > 0) & (w[c, j] > 0.0) & (w[c, j] >= T[2, j])
             T[1, j] = 0.0 if behind else T[1, j]
+    for j in range(nb_):
+        T[2, j] = 0.0
     for j in range(nb_):
         good = T[1, j] > 0
         ncam_out[n0 + j] = np.int64(T[0, j])
