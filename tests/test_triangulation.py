@@ -164,6 +164,31 @@ def test_a_camera_moved_in_place_is_not_served_from_the_kernel_rig_cache():
     np.testing.assert_array_equal(moved, fresh)
 
 
+def test_a_point_far_outside_a_cameras_view_is_failed_not_returned():
+    """A point 30 mm in front of a camera and five times farther off-axis than it is deep (what
+    two disagreeing views can give: its reprojection through a distortion polynomial runs to
+    10⁶–10¹³ px) comes back NaN and counted; a point just outside the image border (1.1 against
+    0.73 for the corner, normalised) is kept, as is a point in view."""
+    from mvbench.camera import Camera, Rig
+    from mvbench.synth.rig import look_at
+
+    K = np.array([[1000.0, 0, 640], [0, 1000.0, 360], [0, 0, 1]])
+    cams = []
+    for i, x in enumerate((-100.0, 100.0)):
+        R, t = look_at(np.array([x, 0.0, -2000.0]), np.array([x, 0.0, 0.0]))
+        cams.append(Camera(f"c{i}", (1280, 720), K, np.array([-0.2, 0.05, 0.0, 0.0, 0.0]), R, t))
+    rig = Rig(cams, {"units": "mm"})
+    c0 = rig.cameras[0]
+    in_cam0 = np.array([[150.0, 0.0, 30.0], [1100.0, 0.0, 1000.0], [50.0, -40.0, 2000.0]])  # r = 5, 1.1, 0.03
+    X = (in_cam0 - c0.t) @ c0.R  # world mm
+    px = np.asarray(rig.project(X))
+    kp = np.concatenate([px, np.ones(px.shape[:-1] + (1,))], -1)
+    for method in ("dlt", "robust"):
+        tri = triangulate(rig, kp, method=method)
+        assert np.isnan(tri.points[0]).all() and tri.n_failed == 1 and tri.n_cameras[0] == 2, method
+        np.testing.assert_allclose(tri.points[1:], X[1:], atol=1e-6)
+
+
 def test_single_camera_rig_gives_nan_not_exception():
     rig = make_rig(1, seed=14)
     tri = triangulate(rig, observe(rig, np.zeros((3, 3)) + 10.0))

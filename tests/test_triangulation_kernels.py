@@ -38,7 +38,7 @@ def test_gate_and_undistortion_match_opencv(dist):
     B = N
     pu, pv, pc = np.empty((C, B)), np.empty((C, B)), np.empty(B)
     xs, ys, res, m = np.empty((C, B)), np.empty((C, B)), np.empty((C, B)), np.empty((C, B))
-    rig = KernelRig(intr, dist8, np.zeros((C, 3, 3)), np.zeros((C, 3)), np.zeros(3), 1.0)
+    rig = KernelRig(intr, dist8, np.zeros((C, 3, 3)), np.zeros((C, 3)), np.zeros(3), 1.0, np.full(C, np.inf))
     gate_block(kp, 0, N, 0.5, rig, pu, pv, pc, xs, ys, res, m)
 
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-15)

@@ -75,23 +75,29 @@ _KERNEL_RIGS_MAX = 8
 
 
 def _kernel_rig(rig):
-    """The :class:`KernelRig` of a pinhole rig (scaled frame, stacked intrinsics, padded
-    distortion), cached by the bytes of every camera's ``K, dist, R, t``: building it stacks and
-    pads the cameras' arrays (~0.45 ms for 8 cameras, ~2 % of a 20k-point call), the key costs
-    ~10 µs, and a camera changed in place gets a new key."""
+    """The :class:`KernelRig` of a rig (scaled frame, stacked intrinsics, padded distortion, each
+    fisheye camera as its pinhole view as in :func:`_pinhole_view`, the field-of-view limits of the
+    real lenses), cached by the bytes of every camera's ``K, dist, R, t``, image size and lens
+    model: building it stacks and pads the cameras' arrays and undistorts their image borders
+    (~1 ms for 8 cameras), the key costs ~10 µs, and a camera changed in place gets a new key."""
     from mvbench.triangulation._kernels import KernelRig
     from mvbench.triangulation._linear import scaled_frame
 
-    key = b"".join(a.tobytes() for c in rig.cameras for a in (c.K, c.dist, c.R, c.t))
+    key = b"".join(np.asarray(a, dtype=np.float64).tobytes() for c in rig.cameras
+                   for a in (c.K, c.dist, c.R, c.t, c.size, c.fisheye))
     krig = _KERNEL_RIGS.get(key)
     if krig is None:
+        fov2 = np.array([_field_of_view2(c) for c in rig.cameras])  # of the real lenses
+        if rig.fisheye.any():
+            rig = rig.__class__([c.pinhole() if c.fisheye else c for c in rig.cameras], rig.metadata)
         C = len(rig)
         R, t = rig.R.reshape(C, 3, 3), rig.t.reshape(C, 3)
         center, scale, ts = scaled_frame(R, t)
         K = rig.K.reshape(C, 3, 3)
         intr = np.ascontiguousarray(np.stack([K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2], K[:, 0, 1]], -1))
         krig = KernelRig(intr, np.ascontiguousarray(rig.dist.reshape(C, 8)), np.ascontiguousarray(R),
-                         np.ascontiguousarray(ts), np.ascontiguousarray(center, dtype=np.float64), float(scale))
+                         np.ascontiguousarray(ts), np.ascontiguousarray(center, dtype=np.float64), float(scale),
+                         fov2)
         with _LOCK:  # (its arrays are shared by every later call with this rig: never written)
             if len(_KERNEL_RIGS) >= _KERNEL_RIGS_MAX:
                 _KERNEL_RIGS.pop(next(iter(_KERNEL_RIGS)))
@@ -99,14 +105,31 @@ def _kernel_rig(rig):
     return krig
 
 
+def _field_of_view2(cam) -> float:
+    """``(FOV_FACTOR · r)²`` with ``r`` the largest normalised radius ``√((x/z)² + (y/z)²)`` of the
+    camera's image border undistorted (32 points around it; ``inf`` where none undistorts): the
+    kernels' output stage fails a point farther off-axis than that in a camera that weighs in."""
+    from mvbench.triangulation._kernels._output import FOV_FACTOR
+
+    w, h = cam.size
+    s = np.linspace(0.0, 1.0, 9)[:-1]
+    border = np.concatenate([np.stack([s * w, 0 * s], -1), np.stack([w + 0 * s, s * h], -1),
+                             np.stack([w - s * w, h + 0 * s], -1), np.stack([0 * s, h - s * h], -1)])
+    with np.errstate(all="ignore"):
+        r2 = np.sum(cam.undistort(border) ** 2, axis=-1)
+    r2 = r2[np.isfinite(r2)]
+    return float(FOV_FACTOR**2 * r2.max()) if r2.size else float("inf")
+
+
 def _prepare(rig, kp: np.ndarray):
     """What every kernel call on ``kp [C, *S, 3]`` needs, computed once (the adaptive refinement's
     two passes share it): ``(rig, kp [C, N, 3], S, KernelRig)`` with fisheye cameras
     replaced by their pinhole views (:func:`_pinhole_view`)."""
+    krig = _kernel_rig(rig)
     rig, kp = _pinhole_view(rig, kp)
     C, S = len(rig), kp.shape[1:-1]
     kp = np.ascontiguousarray(kp.reshape(C, -1, 3))
-    return rig, kp, S, _kernel_rig(rig)
+    return rig, kp, S, krig
 
 
 def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool, sigma_mm: float = 150.0,

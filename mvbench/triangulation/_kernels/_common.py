@@ -22,12 +22,14 @@ MODE_WEIGHTED, MODE_ROBUST, MODE_REFINE = 0, 1, 2
 # per-camera normal equations and outputs likewise). So in the loops over points every value is
 # computed first and the select only picks between computed values; the results are bit-identical.
 
-KernelRig = namedtuple("KernelRig", "intr dist R ts center scale")
+KernelRig = namedtuple("KernelRig", "intr dist R ts center scale fov2")
 KernelRig.__doc__ = """The rig as the kernels see it (scaled frame, :func:`mvbench.triangulation._linear.scaled_frame`).
 
 ``intr [C, 5]`` fx fy cx cy skew; ``dist [C, 8]`` OpenCV k1 k2 p1 p2 k3 k4 k5 k6; ``R [C, 3, 3]``
 world → camera; ``ts [C, 3]`` scaled-frame translations; ``center [3]`` mm and ``scale`` mm: world
-``X = center + scale · X'``."""
+``X = center + scale · X'``; ``fov2 [C]`` the squared normalised radius ``(x/z)² + (y/z)²`` beyond
+which a point is outside what the camera can have seen (:func:`mvbench.triangulation._kernels._output.output_block`;
+``inf``: no limit)."""
 
 Options = namedtuple("Options", "gate mode sigma_mm inv_sp2 refine_iters homogeneous")
 Options.__doc__ = """What to compute: ``gate`` (confidence), ``mode`` (``MODE_*``), ``sigma_mm``

@@ -9,8 +9,12 @@ import numpy as np
 from mvbench.triangulation._kernels._common import OPT
 
 # a camera whose weight in the final solve is below this share of the point's heaviest camera's
-# does not vote on the point's side (relative: the solve is invariant to the weights' scale)
+# does not vote on the point's side or field of view (relative: the solve is invariant to the
+# weights' scale)
 CHEIRALITY_MIN_WEIGHT = 1e-3
+# a point whose normalised radius in a camera that weighs in exceeds this many times the radius of
+# the camera's image border (undistorted) is outside anything that camera's detection can show
+FOV_FACTOR = 2.0
 
 
 @nb.njit(**OPT)
@@ -20,17 +24,20 @@ def output_block(X, w, m, n0, nb_, rig, out, T):
     ``T [4, B]``.
 
     A point is NaN (weights 0, confidence NaN) with fewer than 2 usable detections, a singular
-    system, or when it lies behind a camera whose weight is ≥ ``CHEIRALITY_MIN_WEIGHT`` times the
-    point's largest weight (depth ``R₃·X' + t'₃ ≤ 0`` in the scaled frame, the world depth ÷
-    scale; relative, so a point whose every camera the published weights turned down — all pair
-    points > ~400 mm apart — is checked like any other). The homogeneous DLT
-    minimises an algebraic error under ``‖X‖ = 1``: with two inconsistent views (detections that
-    disagree, nearly parallel rays) its minimiser can land behind the cameras or near infinity, and
-    projecting it gives reprojection errors of 10⁶–10¹¹ px that swamp every mean. A detection
-    cannot see a point behind its camera, so such a point is no answer: it is counted as failed (a
-    GC miss), with ``n_cameras`` kept so it reads as degenerate rather than as "< 2 cameras"."""
+    system, or when a camera whose weight is ≥ ``CHEIRALITY_MIN_WEIGHT`` times the point's largest
+    weight (relative, so a point whose every camera the published weights turned down — all pair
+    points > ~400 mm apart — is checked like any other) cannot have seen it: the point is behind
+    the camera (depth ``R₃·X' + t'₃ ≤ 0`` in the scaled frame, the world depth ÷ scale) or far
+    outside its field of view (normalised radius² > ``fov2``: ``FOV_FACTOR`` × the radius of the
+    undistorted image border, squared). The homogeneous DLT minimises an algebraic error under
+    ``‖X‖ = 1``: with two inconsistent views (detections that disagree, nearly parallel rays) its
+    minimiser can land behind the cameras, near infinity or a few mm in front of one camera, and
+    projecting it gives reprojection errors of 10⁶–10¹³ px (the distortion polynomial far outside
+    the image) that swamp every mean. A detection in the image cannot show such a point, so it is
+    no answer: it is counted as failed (a GC miss), with ``n_cameras`` kept so it reads as
+    degenerate rather than as "< 2 cameras"."""
     C = m.shape[0]
-    center, scale, R, ts = rig.center, rig.scale, rig.R, rig.ts
+    center, scale, R, ts, fov2 = rig.center, rig.scale, rig.R, rig.ts, rig.fov2
     X_out, w_out, ncam_out, conf_out = out.points, out.weights, out.n_cameras, out.confidence
     for j in range(nb_):
         T[0, j] = T[2, j] = T[3, j] = 0.0
@@ -46,12 +53,16 @@ def output_block(X, w, m, n0, nb_, rig, out, T):
             T[2, j] = max(T[2, j], q)
     for j in range(nb_):
         T[2, j] *= CHEIRALITY_MIN_WEIGHT
-    for c in range(C):  # cheirality: behind a camera that weighs in (NaN points fail the comparison)
-        r0, r1, r2, t2 = R[c, 2, 0], R[c, 2, 1], R[c, 2, 2], ts[c, 2]
+    for c in range(C):  # unseen by a camera that weighs in (NaN points fail the comparisons)
+        r00, r01, r02, r10, r11, r12 = R[c, 0, 0], R[c, 0, 1], R[c, 0, 2], R[c, 1, 0], R[c, 1, 1], R[c, 1, 2]
+        r20, r21, r22, t0, t1, t2, f2 = R[c, 2, 0], R[c, 2, 1], R[c, 2, 2], ts[c, 0], ts[c, 1], ts[c, 2], fov2[c]
         for j in range(nb_):
-            depth = r0 * X[0, j] + r1 * X[1, j] + r2 * X[2, j] + t2
-            behind = (depth <= 0.0) & (m[c, j] > 0) & (w[c, j] > 0.0) & (w[c, j] >= T[2, j])
-            T[1, j] = 0.0 if behind else T[1, j]
+            xc = r00 * X[0, j] + r01 * X[1, j] + r02 * X[2, j] + t0
+            yc = r10 * X[0, j] + r11 * X[1, j] + r12 * X[2, j] + t1
+            depth = r20 * X[0, j] + r21 * X[1, j] + r22 * X[2, j] + t2
+            unseen = (depth <= 0.0) | (xc * xc + yc * yc > f2 * depth * depth)
+            votes = (m[c, j] > 0) & (w[c, j] > 0.0) & (w[c, j] >= T[2, j])
+            T[1, j] = 0.0 if unseen & votes else T[1, j]
     for j in range(nb_):
         T[2, j] = 0.0
     for j in range(nb_):
