@@ -62,12 +62,20 @@ def _pinhole_view(rig, kp: np.ndarray):
     fish = rig.fisheye
     if not fish.any():
         return rig, kp
-    from mvbench.camera import Rig
-
     kp = np.array(kp, dtype=np.float64)
     for i in np.flatnonzero(fish):
         kp[i, ..., :2] = rig.cameras[i].undistort_pixels(kp[i, ..., :2])
-    return Rig([c.pinhole() if c.fisheye else c for c in rig.cameras], rig.metadata), kp
+    return _pinhole_rig(rig), kp
+
+
+def _pinhole_rig(rig):
+    """``rig`` with every fisheye camera replaced by its distortion-free view (the rig itself when
+    it has none)."""
+    if not rig.fisheye.any():
+        return rig
+    from mvbench.camera import Rig
+
+    return Rig([c.pinhole() if c.fisheye else c for c in rig.cameras], rig.metadata)
 
 
 _KERNEL_RIGS: dict[bytes, object] = {}  # the kernels' view of a rig, by its cameras' bytes (a few rigs at a time)
@@ -88,8 +96,7 @@ def _kernel_rig(rig):
     krig = _KERNEL_RIGS.get(key)
     if krig is None:
         fov2 = np.array([_field_of_view2(c) for c in rig.cameras])  # of the real lenses
-        if rig.fisheye.any():
-            rig = rig.__class__([c.pinhole() if c.fisheye else c for c in rig.cameras], rig.metadata)
+        rig = _pinhole_rig(rig)
         C = len(rig)
         R, t = rig.R.reshape(C, 3, 3), rig.t.reshape(C, 3)
         center, scale, ts = scaled_frame(R, t)
