@@ -42,11 +42,12 @@ def error_lines(stderr: str) -> list[str]:
     return [ln for ln in stderr.splitlines() if ln.startswith("mvbench: ")]
 
 
-def hashes(folder: Path) -> dict[str, str]:
-    """SHA-256 of every file under ``folder`` (relative path → digest), modes included."""
+def hashes(folder: Path, ignore: tuple[str, ...] = ()) -> dict[str, str]:
+    """SHA-256 of every file under ``folder`` (relative path → digest), modes included; paths
+    starting with one of ``ignore`` left out."""
     out = {}
     for p in sorted(Path(folder).rglob("*")):
-        if p.is_file():
+        if p.is_file() and not str(p.relative_to(folder)).startswith(ignore):
             out[str(p.relative_to(folder))] = hashlib.sha256(p.read_bytes()).hexdigest() + f":{p.stat().st_mode:o}"
     return out
 

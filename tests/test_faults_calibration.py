@@ -97,14 +97,18 @@ def test_no_session_scorable_keeps_existing_tables(base, tmp_path, case):
     cohort = copy_tree(base, tmp_path / "c")
     out = tmp_path / "out"
     assert cli(*evaluate_args(cohort, out))[0] == 0
-    before = hashes(out)
+    # the input-hash store (cache/digests) is left out: a hash taken < 3 s after the copy is not
+    # trusted (mvbench._digest.RACY_NS), so whether the failed run may store it depends on how
+    # long the first run took (it failed under two pytest workers); every result file is compared
+    before = hashes(out, ignore=("cache/digests/",))
+    assert before and not any(k.startswith("cache/digests/") for k in before)
     for calib in cohort.glob("*/*/calibration.toml"):
         _edit(calib, CASES[case][0])
     code, err = cli(*evaluate_args(cohort, out))
     assert code == 2
     (line,) = error_lines(err)
     assert line.startswith(f"mvbench: error: {cohort}: nothing scored in 2 recording(s)") and "calibration.toml" in line
-    assert hashes(out) == before  # the earlier result is untouched
+    assert hashes(out, ignore=("cache/digests/",)) == before  # the earlier result is untouched
 
 
 def test_one_bad_calibration_skips_its_session_and_counts(base, tmp_path):
