@@ -98,10 +98,10 @@ def test_no_session_scorable_keeps_existing_tables(base, tmp_path, case):
     out = tmp_path / "out"
     assert cli(*evaluate_args(cohort, out))[0] == 0
     # the input-hash store (cache/digests) is left out: a hash taken < 3 s after the copy is not
-    # trusted (mvbench._digest.RACY_NS), so whether the failed run may store it depends on how
-    # long the first run took (it failed under two pytest workers); every result file is compared
+    # trusted (mvbench._digest.RACY_NS), so whether the failed run stores it depends on how long
+    # after the copy it hashes (it failed under two pytest workers); every result file is compared
     before = hashes(out, ignore=("cache/digests/",))
-    assert before and not any(k.startswith("cache/digests/") for k in before)
+    assert "per_infant.csv" in before and any(k.startswith("cache/results/") for k in before)
     for calib in cohort.glob("*/*/calibration.toml"):
         _edit(calib, CASES[case][0])
     code, err = cli(*evaluate_args(cohort, out))
