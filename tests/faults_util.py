@@ -47,8 +47,9 @@ def hashes(folder: Path, ignore: tuple[str, ...] = ()) -> dict[str, str]:
     starting with one of ``ignore`` left out."""
     out = {}
     for p in sorted(Path(folder).rglob("*")):
-        if p.is_file() and not str(p.relative_to(folder)).startswith(ignore):
-            out[str(p.relative_to(folder))] = hashlib.sha256(p.read_bytes()).hexdigest() + f":{p.stat().st_mode:o}"
+        rel = str(p.relative_to(folder))
+        if p.is_file() and not rel.startswith(ignore):
+            out[rel] = hashlib.sha256(p.read_bytes()).hexdigest() + f":{p.stat().st_mode:o}"
     return out
 
 

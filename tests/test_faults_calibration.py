@@ -100,7 +100,8 @@ def test_no_session_scorable_keeps_existing_tables(base, tmp_path, case):
     # the input-hash store (cache/digests) is left out: a hash taken < 3 s after the copy is not
     # trusted (mvbench._digest.RACY_NS), so whether the failed run stores it depends on how long
     # after the copy it hashes (it failed under two pytest workers); every result file is compared
-    before = hashes(out, ignore=("cache/digests/",))
+    store = ("cache/digests/",)
+    before = hashes(out, ignore=store)
     assert "per_infant.csv" in before and any(k.startswith("cache/results/") for k in before)
     for calib in cohort.glob("*/*/calibration.toml"):
         _edit(calib, CASES[case][0])
@@ -108,7 +109,7 @@ def test_no_session_scorable_keeps_existing_tables(base, tmp_path, case):
     assert code == 2
     (line,) = error_lines(err)
     assert line.startswith(f"mvbench: error: {cohort}: nothing scored in 2 recording(s)") and "calibration.toml" in line
-    assert hashes(out, ignore=("cache/digests/",)) == before  # the earlier result is untouched
+    assert hashes(out, ignore=store) == before  # the earlier result is untouched
 
 
 def test_one_bad_calibration_skips_its_session_and_counts(base, tmp_path):
