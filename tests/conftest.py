@@ -23,6 +23,20 @@ def pytest_sessionfinish(session, exitstatus):
     if _JAX_CACHE is not None:
         shutil.rmtree(_JAX_CACHE, ignore_errors=True)
 
+
+# The modules that take minutes each (measured on a 2-core box, 2026-12-24, slowest first), run
+# before all others: the two workers then end on short modules instead of one worker running a
+# long one while the other idles. (xdist's ``loadscope`` would order modules by their number of
+# tests and put the one-test demo module last: the README's command passes --no-loadscope-reorder.)
+HEAVY_MODULES = ("test_train.py", "test_demo.py", "test_render.py", "test_calib.py", "test_sweep.py",
+                 "test_sam3dbody.py", "test_evaluate.py", "test_triangulation.py", "test_faults_runs.py",
+                 "test_losses.py", "test_model_source.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: i for i, name in enumerate(HEAVY_MODULES)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: each module's own order kept
+
 SMALL_COHORT = dict(subjects=2, train_subjects=2, sessions_per_subject=1, recordings_per_session=2,
                     frames=120, cameras=4, seed=7)
 
