@@ -37,6 +37,7 @@ def pytest_collection_modifyitems(config, items):
     rank = {name: i for i, name in enumerate(HEAVY_MODULES)}
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: each module's own order kept
 
+
 SMALL_COHORT = dict(subjects=2, train_subjects=2, sessions_per_subject=1, recordings_per_session=2,
                     frames=120, cameras=4, seed=7)
 
