@@ -19,6 +19,7 @@ and ``bbox`` keys; its members are stored uncompressed except, in version 3, the
 | ``confidence_qz`` (+ ``_ends``, ``_shape``) | as ``xy_qz`` | ``round(confidence · 65535)`` ``[T, J]``, all in [0, 1] … |
 | ``confidence``  | float32 (T, J)    | … else the confidences as written                             |
 | ``xyz_origin``, ``xyz_qz`` (+ ``_ends``, ``_shape``), ``xyz_exact*`` | as ``xy_*``, 3 axes | ``keypoints_3d`` (mm), if given |
+| ``people``      | int (), optional  | several people per frame: ``P``; the members above then hold ``P · J`` keypoints per frame, person by person |
 
 The entropy stage is lossless (the codes decode bit for bit): within a chunk each coordinate code
 becomes its frame-to-frame difference of the absolute position ``code + 64 · origin`` (modulo
@@ -68,6 +69,11 @@ def pack(keypoints: Float[np.ndarray, "frames joints 3"],
         raise ValueError(f"pack writes versions 2 and 3, not {version}")
     k = np.ascontiguousarray(keypoints, dtype=np.float32)
     out = {PACKED_KEY: np.array(version)}
+    if k.ndim == 4:  # several people: person by person along the joint axis
+        out["people"] = np.array(k.shape[1])
+        k = k.reshape(k.shape[0], -1, 3)
+        if keypoints_3d is not None:
+            keypoints_3d = np.asarray(keypoints_3d).reshape(k.shape[0], -1, 3)
     if version == 3:
         out["chunk_frames"] = np.array(CHUNK_FRAMES)
     out.update(_quantise(k, 2, "xy", version))
@@ -295,4 +301,12 @@ def unpack(z: NpzMembers, frames: Int[np.ndarray, " n"] | None = None, stride: i
         raw["keypoints_3d"] = z.read("keypoints_3d", rows)
     if "bbox" in z.names:
         raw["bbox"] = z.read("bbox", rows)
+    if "person_id" in z.names:
+        raw["person_id"] = z.read("person_id", rows)
+    if "people" in z.names:  # several people: back to [T, P, J, 3]
+        P = int(z.read("people"))
+        for name in ("keypoints", "keypoints_3d"):
+            if name in raw:
+                a = raw[name]
+                raw[name] = a.reshape(a.shape[0], P, a.shape[1] // P, a.shape[2])
     return raw

@@ -8,6 +8,12 @@
 | ``keypoints_3d`` | float32 (T, J, 3), optional | camera-frame 3D, mm             |
 | ``bbox``       | float32 (T, 4), optional | x0 y0 x1 y1 px                     |
 
+Several people per frame (a caregiver beside the infant): ``keypoints`` is float32 (T, P, J, 3),
+a frame's unused person slots NaN (confidence 0); ``keypoints_3d`` is then (T, P, J, 3) and
+``bbox`` (T, P, 4); an optional ``person_id`` int64 (T, P) carries the tool's own person ids
+(−1 = none; tracking ids from the writer, not an identity mvbench relies on). Slot order within a
+frame carries no meaning. Both forms are valid everywhere; see ``docs/formats.md``.
+
 A missing detection is NaN coordinates or confidence 0; both are legal in ``keypoints``.
 Confidence must be within [0, 1] (NaN allowed only together with NaN coordinates).
 
@@ -35,11 +41,14 @@ class KeypointSet:
     """One camera's keypoints for one recording.
 
     Attributes:
-        keypoints: ``[T, J, 3]`` x px, y px, confidence.
+        keypoints: ``[T, J, 3]`` x px, y px, confidence (one person), or ``[T, P, J, 3]`` (several
+            people per frame, NaN-padded).
         frame_index: ``[T]`` int64, strictly increasing.
         layout: layout name.
-        keypoints_3d: optional ``[T, J, 3]`` camera-frame mm.
-        bbox: optional ``[T, 4]`` px.
+        keypoints_3d: optional ``[T, J, 3]`` (``[T, P, J, 3]``) camera-frame mm.
+        bbox: optional ``[T, 4]`` (``[T, P, 4]``) px.
+        person_id: optional ``[T, P]`` int64 ids the writer gave its people (−1 = none); only
+            with the several-people form.
     """
 
     keypoints: np.ndarray
@@ -47,15 +56,91 @@ class KeypointSet:
     layout: str
     keypoints_3d: np.ndarray | None = None
     bbox: np.ndarray | None = None
+    person_id: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.frame_index)
+
+    @property
+    def multi(self) -> bool:
+        """Whether the set holds the several-people form ``[T, P, J, 3]``."""
+        return np.ndim(self.keypoints) == 4
+
+    @property
+    def n_people(self) -> int:
+        """Person slots per frame (1 for the single-person form)."""
+        return int(np.shape(self.keypoints)[1]) if self.multi else 1
+
+    def people(self) -> np.ndarray:
+        """``[T, P, J, 3]`` whatever the form (a view; the single-person form gives ``P = 1``)."""
+        return self.keypoints if self.multi else self.keypoints[:, None]
+
+    def people_3d(self) -> np.ndarray | None:
+        """``[T, P, J, 3]`` camera-frame mm, or ``None``."""
+        if self.keypoints_3d is None:
+            return None
+        return self.keypoints_3d if self.multi else self.keypoints_3d[:, None]
+
+    def people_bbox(self) -> np.ndarray | None:
+        """``[T, P, 4]`` px, or ``None``."""
+        if self.bbox is None:
+            return None
+        return self.bbox if self.multi else self.bbox[:, None]
 
     def select_frames(self, mask_or_idx) -> "KeypointSet":
         """A copy restricted to some frames (boolean mask or indices)."""
         pick = lambda a: None if a is None else a[mask_or_idx]  # noqa: E731
         return KeypointSet(self.keypoints[mask_or_idx], self.frame_index[mask_or_idx], self.layout,
-                           pick(self.keypoints_3d), pick(self.bbox))
+                           pick(self.keypoints_3d), pick(self.bbox), pick(self.person_id))
+
+    def select_people(self, index: np.ndarray) -> "KeypointSet":
+        """The single-person set of one chosen slot per frame.
+
+        Args:
+            index: ``[T]`` int, the slot of each frame (−1: nobody, NaN keypoints with
+                confidence 0 and a NaN box there).
+        """
+        index = np.asarray(index, dtype=np.int64)
+        if index.shape != (len(self),):
+            raise ValueError(f"index must be ({len(self)},), got {index.shape}")
+        rows, slot = np.arange(len(self)), np.maximum(index, 0)
+        none = index < 0
+
+        def take(a, fill_conf):
+            if a is None:
+                return None
+            a = a if self.multi else a[:, None]
+            out = np.array(a[rows, slot], dtype=np.float32)
+            out[none] = np.nan
+            if fill_conf:
+                out[none, :, 2] = 0.0
+            return out
+
+        return KeypointSet(take(self.keypoints, True), self.frame_index.copy(), self.layout,
+                           take(self.keypoints_3d, False), take(self.bbox, False))
+
+
+def as_people(kp: KeypointSet) -> KeypointSet:
+    """``kp`` in the several-people form (``P = 1`` for a single-person set; the same set if it is
+    one already)."""
+    if kp.multi:
+        return kp
+    return KeypointSet(kp.keypoints[:, None], kp.frame_index, kp.layout,
+                       None if kp.keypoints_3d is None else kp.keypoints_3d[:, None],
+                       None if kp.bbox is None else kp.bbox[:, None])
+
+
+def stack_people(frames: list[np.ndarray], n_joints: int, max_people: int | None = None,
+                 ) -> np.ndarray:
+    """Per-frame person arrays ``[P_t, J, 3]`` (any ``P_t ≥ 0``) → ``[T, P, J, 3]`` float32, NaN-padded
+    with confidence 0 (``P`` = the largest ``P_t``, at least 1; or ``max_people``)."""
+    P = max([len(f) for f in frames] + [1]) if max_people is None else int(max_people)
+    out = np.full((len(frames), P, n_joints, 3), np.nan, dtype=np.float32)
+    out[..., 2] = 0.0
+    for t, f in enumerate(frames):
+        if len(f):
+            out[t, :len(f)] = f
+    return out
 
 
 def validate(kp: KeypointSet, path: str | Path | None = None) -> None:
@@ -103,6 +188,7 @@ def read_keypoints(path: str | Path, check: bool = True, frames: np.ndarray | No
         layout=str(raw["layout"]),
         keypoints_3d=np.asarray(raw["keypoints_3d"], dtype=np.float32) if "keypoints_3d" in raw else None,
         bbox=np.asarray(raw["bbox"], dtype=np.float32) if "bbox" in raw else None,
+        person_id=np.asarray(raw["person_id"]).astype(np.int64) if "person_id" in raw else None,
     )
     if check:
         if frames is not None or stride is not None:  # rows read are checked; the frame numbers of all
@@ -122,7 +208,7 @@ def _read_arrays(path: Path, frames, stride) -> dict:
         fi = z.read("frame_index")
         rows = rows_of(fi, frames, stride)
         raw = {"all_frame_index": fi, "frame_index": fi if rows is None else fi[rows], "layout": z.read("layout")}
-        for name in ("keypoints", "keypoints_3d", "bbox"):
+        for name in ("keypoints", "keypoints_3d", "bbox", "person_id"):
             if name in z.names:
                 a = z.array(name)
                 if rows is not None and (a.ndim == 0 or a.shape[0] != fi.shape[0]):
@@ -155,5 +241,7 @@ def write_keypoints(path: str | Path, kp: KeypointSet, check: bool = True, compr
         arrays["keypoints_3d"] = np.asarray(kp.keypoints_3d, dtype=np.float32)
     if kp.bbox is not None:
         arrays["bbox"] = np.asarray(kp.bbox, dtype=np.float32)
+    if kp.person_id is not None:
+        arrays["person_id"] = np.asarray(kp.person_id, dtype=np.int64)
     deflate = _packing.DEFLATED if packed and version == 3 else ()
     _atomic.save_npz(path, compressed=compressed and not packed, deflate=deflate, **arrays)

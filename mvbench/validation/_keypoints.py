@@ -48,6 +48,9 @@ def check_keypoint_arrays(arrays: Mapping[str, np.ndarray], path: Where) -> None
     truncated every confidence to 0 or 1; strings, complex numbers and objects are no coordinates);
     ``frame_index`` integers (or floats holding whole numbers); ``layout`` one string.
     """
+    pid = arrays.get("person_id")
+    if pid is not None and pid.dtype.kind not in _INT_KINDS:
+        raise InputError(path, f"'person_id' has dtype {pid.dtype}; write it as int64 (−1 = none)")
     for key in ("keypoints", "keypoints_3d", "bbox"):
         a = arrays.get(key)
         if a is None:
@@ -83,8 +86,12 @@ def _layout_size(name: str, where: Where) -> int:
                                 f"or register the layout") from None
 
 
+MAX_PEOPLE = 32  # person slots per frame beyond which a file is refused (a detector gone wild, or the wrong axis)
+
+
 def check_keypoint_set(kp: KeypointSet, where: Where) -> None:
-    """Shape, range and consistency of a :class:`~mvbench.keypoints.KeypointSet`.
+    """Shape, range and consistency of a :class:`~mvbench.keypoints.KeypointSet`, in either form
+    (one person ``[T, J, 3]`` or several ``[T, P, J, 3]``).
 
     Args:
         kp: the set (from a file or a model source).
@@ -99,10 +106,12 @@ def check_keypoint_set(kp: KeypointSet, where: Where) -> None:
     k = np.asarray(kp.keypoints)
     if k.dtype.kind not in _FLOAT_KINDS:
         raise InputError(where, f"'keypoints' has dtype {k.dtype}; must be float (x px, y px, confidence)")
-    if k.ndim != 3 or k.shape[2] != 3:
-        raise InputError(where, f"'keypoints' must be (T, J, 3) = x px, y px, confidence; got shape {k.shape}")
-    if k.shape[1] != J:
-        raise InputError(where, f"layout {kp.layout} has {J} keypoints but 'keypoints' has {k.shape[1]}: "
+    if k.ndim not in (3, 4) or k.shape[-1] != 3:
+        raise InputError(where, f"'keypoints' must be (T, J, 3) = x px, y px, confidence (or (T, P, J, 3) for "
+                                f"several people); got shape {k.shape}")
+    multi = k.ndim == 4
+    if k.shape[-2] != J:
+        raise InputError(where, f"layout {kp.layout} has {J} keypoints but 'keypoints' has {k.shape[-2]}: "
                                 f"set 'layout' to the model's own layout")
     fi = np.asarray(kp.frame_index)
     if fi.ndim != 1 or fi.shape[0] != k.shape[0]:
@@ -129,6 +138,9 @@ def check_keypoint_set(kp: KeypointSet, where: Where) -> None:
     if c.size and (c.min() < 0 or c.max() > 1):
         raise InputError(where, f"'keypoints' confidence outside [0, 1] (range {c.min():.3g}…{c.max():.3g}); "
                                 f"rescale scores to [0, 1]")
+    if multi:
+        _check_people(kp, k, fi, where)
+    lead = k.shape[:-2]  # (T,) or (T, P)
     for name, width in (("keypoints_3d", 3), ("bbox", None)):
         a = getattr(kp, name, None)
         if a is None:
@@ -136,13 +148,44 @@ def check_keypoint_set(kp: KeypointSet, where: Where) -> None:
         a = np.asarray(a)
         if a.dtype.kind not in _FLOAT_KINDS:
             raise InputError(where, f"'{name}' has dtype {a.dtype}; must be float")
-        want = (k.shape[0], J, 3) if width else (k.shape[0], 4)
+        want = lead + ((J, 3) if width else (4,))
         if a.ndim < 1 or a.shape[0] != k.shape[0]:
             raise InputError(where, f"'{name}' has {a.shape[0] if a.ndim else 0} frames but 'keypoints' has {k.shape[0]}")
         if a.shape != want:
-            raise InputError(where, f"'{name}' must be {want}, got {a.shape}")
+            people = f" ({lead[1]} people per frame, as 'keypoints')" if multi else ""
+            raise InputError(where, f"'{name}' must be {want}{people}, got {a.shape}")
         if np.any(np.isinf(a)):
             raise InputError(where, f"'{name}' holds infinite values; write NaN where missing")
+
+
+def _check_people(kp: KeypointSet, k: np.ndarray, fi: np.ndarray, where: Where) -> None:
+    """The several-people form: a sane number of person slots and a ``person_id`` that fits."""
+    T, P = k.shape[:2]
+    present = (np.nan_to_num(k[..., 2]) > 0).any(-1)  # [T, P] slots holding someone
+    if P > MAX_PEOPLE:
+        counts = present.sum(-1)
+        t = int(np.argmax(counts)) if T else 0
+        raise InputError(where, f"frame {int(fi[t]) if T else 0} holds {int(counts[t]) if T else 0} people and the file "
+                                f"{P} person slots (at most {MAX_PEOPLE}): filter the detections (score, size) "
+                                f"before writing them")
+    pid = kp.person_id
+    if pid is None:
+        return
+    pid = np.asarray(pid)
+    if pid.dtype.kind not in _INT_KINDS:
+        raise InputError(where, f"'person_id' has dtype {pid.dtype}; must be int64 ids (−1 = none)")
+    if pid.shape != (T, P):
+        raise InputError(where, f"'person_id' must be ({T}, {P}), one id per frame and person slot of "
+                                f"'keypoints'; got {pid.shape}")
+    if np.any(pid < -1):
+        t, p = np.argwhere(pid < -1)[0]
+        raise InputError(where, f"'person_id' {int(pid[t, p])} at frame {int(fi[t])}: ids are ≥ 0, −1 = none")
+    srt = np.sort(pid, axis=-1)
+    dup = ((srt[:, 1:] == srt[:, :-1]) & (srt[:, 1:] >= 0)).any(-1)
+    if dup.any():
+        t = int(np.argmax(dup))
+        raise InputError(where, f"'person_id' repeats an id within frame {int(fi[t])} ({pid[t].tolist()}): "
+                                f"one id per person")
 
 
 def check_model_output(out: object, label: str, camera: str) -> KeypointSet | None:
