@@ -136,6 +136,7 @@ class Session:
         missing = [c for c in self.cameras if c not in rig.names]
         if missing:
             raise InputError(self.calibration_path, f"calibration lacks camera(s) {', '.join(missing)} listed in session.toml")
+        validation.check_rig_triangulable(rig.subset(self.cameras), self.calibration_path)
         self._rig_cache = (stamp, rig.subset(self.cameras))
         return self._rig_cache[1]
 

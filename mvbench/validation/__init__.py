@@ -20,6 +20,7 @@ from mvbench.validation._cameras import check_distortion as check_distortion
 from mvbench.validation._cameras import check_image_size as check_image_size
 from mvbench.validation._cameras import check_intrinsics as check_intrinsics
 from mvbench.validation._cameras import check_rig_scale as check_rig_scale
+from mvbench.validation._cameras import check_rig_triangulable as check_rig_triangulable
 from mvbench.validation._cameras import check_rotation as check_rotation
 from mvbench.validation._cameras import infer_translation_units as infer_translation_units
 from mvbench.validation._cohort import check_session_fields as check_session_fields

@@ -159,3 +159,37 @@ def check_camera(cam: Camera, where: Where) -> None:
     check_distortion(cam.dist, where, f"camera {cam.name} dist")
     check_rotation(cam.R, where, f"camera {cam.name} R")
     _numbers(cam.t, (3,), f"camera {cam.name} T", where)
+
+
+#: Camera centres closer than this (mm) give no baseline to triangulate from.
+COINCIDENT_MM = 1.0
+
+
+def check_rig_triangulable(rig: Rig, where: Where) -> None:
+    """A rig of two or more cameras must have a baseline: no two camera centres may coincide
+    (within :data:`COINCIDENT_MM`). Every ray of two coincident cameras passes through the same
+    point, so no 3D point can be triangulated from them: an intrinsics-only calibration (every
+    camera at the origin) or the same footage calibrated as two cameras. A single camera passes.
+
+    Raises:
+        InputError: naming the cameras that coincide and what to do.
+    """
+    if len(rig.cameras) < 2:
+        return
+    centres = np.stack([c.center for c in rig.cameras])
+    d = np.linalg.norm(centres[:, None] - centres[None], axis=-1)
+    i, j = np.triu_indices(len(centres), 1)
+    close = d[i, j] < COINCIDENT_MM
+    if not close.any():
+        return
+    names = rig.names
+    if close.all() and np.abs(centres).max() < COINCIDENT_MM:
+        raise InputError(where, f"every camera ({', '.join(names)}) sits at the origin: an intrinsics-only "
+                                "calibration cannot triangulate; calibrate the extrinsics too (mvbench calibrate "
+                                "without --intrinsics-only) or give the rig's full calibration")
+    pairs = [(names[a], names[b], d[a, b]) for a, b in zip(i[close], j[close])]
+    a, b, dist = pairs[0]
+    more = f" (and {len(pairs) - 1} more pair(s))" if len(pairs) > 1 else ""
+    raise InputError(where, f"cameras {a} and {b} coincide (centres {dist:.2f} mm apart){more}: no 3D point can be "
+                            "triangulated from them; was the same footage given for both? Recalibrate with each "
+                            "camera's own video")
