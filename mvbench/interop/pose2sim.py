@@ -4,7 +4,7 @@ Pose2Sim folders (any version since 0.4): ``Config.toml`` in the trial, its pare
 project) or their ``User/`` folder, trial settings overriding the project's; the calibration in the
 ``calibration/`` folder of the trial or the project (``Calib*.toml``, metres); per-camera JSON folders
 in ``pose-associated/`` when it exists (one person per frame after Pose2Sim's association), else
-``pose/`` (the multi-person rule of :mod:`mvbench.interop.openpose` picks one). Camera folders are
+``pose/`` (every person kept, as :mod:`mvbench.interop.openpose` reads them). Camera folders are
 matched to calibration cameras by :func:`~mvbench.interop.matching.match_cameras`.
 """
 
