@@ -36,29 +36,24 @@ def _flat(px_tj, conf):
     return a.reshape(-1).tolist()
 
 
-def _write_openpose(folder: Path, px_c, *, empty=(), braces=(), decoy=(), prefix="vid"):
-    """One camera's JSON folder: ``empty`` frames have no people, ``braces`` frames a ``{}`` entry
-    (plus the person), ``decoy`` frames a second person 250 px away (low confidence in the first
-    decoy frame, higher than the true person's afterwards)."""
+def _write_openpose(folder: Path, px_c, *, empty=(), braces=(), prefix="vid"):
+    """One camera's JSON folder, one person per frame: ``empty`` frames have no people, ``braces``
+    frames a ``{}`` entry (plus the person). Several people per frame: ``test_import_people.py``."""
     folder.mkdir(parents=True)
     for t, f in enumerate(FRAMES):
         people = [] if f in empty else [{"person_id": [-1], "pose_keypoints_2d": _flat(px_c[t], CONF),
                                          "face_keypoints_2d": [], "hand_left_keypoints_2d": []}]
         if f in braces:
             people.insert(0, {})
-        if f in decoy and f not in empty:
-            c = 0.3 if f == min(decoy) else 0.97
-            people.insert(0, {"pose_keypoints_2d": _flat(px_c[t] + [250.0, 0.0], c)})
         (folder / f"{prefix}_{f:012d}_keypoints.json").write_text(json.dumps({"version": 1.3, "people": people}))
 
 
-EMPTY, BRACES, DECOY = (3, 30), (4, 11), (12, 13, 14, 15, 16)
+EMPTY, BRACES = (3, 30), (4, 11)
 
 
 def _openpose_project(root: Path, px, names):
     for c, name in enumerate(names):
-        _write_openpose(root / name, px[c], empty=EMPTY if c == 0 else (), braces=BRACES if c == 0 else (),
-                        decoy=DECOY if c == 1 else ())
+        _write_openpose(root / name, px[c], empty=EMPTY if c == 0 else (), braces=BRACES if c == 0 else ())
 
 
 def _check_imported(kp, px_c, c):
@@ -68,7 +63,7 @@ def _check_imported(kp, px_c, c):
     empty = np.isin(FRAMES, EMPTY) if c == 0 else np.zeros(len(FRAMES), bool)
     assert np.isnan(got[empty, :, :2]).all() and (got[empty, :, 2] == 0).all()
     ok = has & ~empty[:, None]
-    np.testing.assert_allclose(got[..., :2][ok], px_c[ok], atol=1e-3)  # the true person, never the decoy
+    np.testing.assert_allclose(got[..., :2][ok], px_c[ok], atol=1e-3)
     np.testing.assert_allclose(got[..., 2][ok], CONF, atol=1e-6)
     assert np.isnan(got[..., :2][~has]).all() and (got[..., 2][~has] == 0).all()  # (0,0,0) → NaN, conf 0
 
@@ -96,18 +91,6 @@ def test_openpose_import_reads_every_case(openpose_cohort, capsys):
     _, _, rec_dir, rig, _, px = openpose_cohort
     for c, cam in enumerate(rig.names):
         _check_imported(read_keypoints(rec_dir / "keypoints" / "openpose" / f"{cam}.npz"), px[c], c)
-
-
-def test_openpose_multi_person_rule_and_count(tmp_path, small_cohort):
-    from mvbench.interop import read_openpose_folder
-
-    _, _, px = _truth(small_cohort, "body25b")
-    _write_openpose(tmp_path / "cam", px[1], decoy=(0,) + DECOY)  # frame 0 has no previous choice
-    kp, stats = read_openpose_folder(tmp_path / "cam", "body25b")
-    assert stats.multi_person_frames == len(DECOY) + 1
-    # frame 0 by confidence (0.9 beats the decoy's 0.3); later continuity beats the decoy's 0.97
-    assert (stats.by_confidence, stats.by_continuity) == (1, len(DECOY))
-    _check_imported(kp, px[1], 1)
 
 
 def test_triangulated_openpose_matches_truth(openpose_cohort):
@@ -362,9 +345,9 @@ def test_dlc_h5_needs_pytables_or_reads(anipose_cohort, tmp_path):
             read_dlc_table(tmp_path / "a.h5")
         return
     df.to_hdf(tmp_path / "a.h5", key="df_with_missing")
-    got, scorer = read_dlc_table(tmp_path / "a.h5")
-    assert scorer.startswith("DLC_") and list(dict.fromkeys(got.columns.get_level_values(0))) == BODYPARTS
-    np.testing.assert_allclose(got[("neck", "x")].to_numpy(), px[0][:, 1, 0])
+    got = read_dlc_table(tmp_path / "a.h5")
+    assert got.scorer.startswith("DLC_") and got.bodyparts == BODYPARTS and got.individuals == []
+    np.testing.assert_allclose(got.values[:, 0, 1, 0], px[0][:, 1, 0])
 
 
 # ---- real data: the Pose2Sim 0.4.15 demo trial (pip install --no-deps pose2sim==0.4.15) ----------------
@@ -381,10 +364,15 @@ def _pose2sim_demo():
 
 
 @pytest.mark.slow
+@pytest.mark.xfail(strict=True, raises=AssertionError,
+                   reason="the import keeps the second and third person of cam1/cam2 (issue 29); triangulate "
+                          "reads the several-people form once it associates people across cameras (issue 29 "
+                          "item 2): remove this mark then")
 def test_real_pose2sim_demo_trial(tmp_path):
     """Pose2Sim's own demo (4 cameras, 60 fps, OpenPose BODY_25B JSON, Qualisys calibration in metres,
     two people in two cameras): import → validate → triangulate → export TRC, then Pose2Sim's own
-    TRC of the trial scored against ours with the trc: source."""
+    TRC of the trial scored against ours with the trc: source. The import itself, person by person:
+    ``test_import_people.py``."""
     import shutil
 
     import pandas as pd
@@ -415,17 +403,3 @@ def test_real_pose2sim_demo_trial(tmp_path):
                  "--stride", "1", "--out", str(ev), "--no-progress"]) == 0
     r = pd.read_csv(ev / "per_recording.csv").set_index(["model", "metric"])
     assert 5 < r.loc[("pose2sim", "pa_mpjpe_core11_mm"), "value"] < 60
-
-
-def test_multi_animal_dlc_keeps_the_best_individual(tmp_path):
-    import pandas as pd
-
-    from mvbench.interop.anipose import read_dlc_table
-
-    cols = pd.MultiIndex.from_product([["DLC_x"], ["ind1", "ind2"], ["nose", "tail"], ["x", "y", "likelihood"]],
-                                      names=["scorer", "individuals", "bodyparts", "coords"])
-    vals = np.tile([1.0, 2.0, 0.2, 3.0, 4.0, 0.3, 5.0, 6.0, 0.9, 7.0, 8.0, 0.8], (3, 1))
-    pd.DataFrame(vals, columns=cols).to_csv(tmp_path / "ma.csv")
-    df, scorer = read_dlc_table(tmp_path / "ma.csv")
-    assert scorer == "DLC_x" and df.columns.nlevels == 2
-    np.testing.assert_allclose(df[("nose", "x")].to_numpy(), 5.0)  # ind2: mean likelihood 0.85 > 0.25

@@ -132,19 +132,22 @@ def import_anipose(
 
     from mvbench.camera import Rig
     from mvbench.interop import write_imported
-    from mvbench.interop.anipose import bodyparts_of, layout_from_bodyparts, read_dlc, read_dlc_table, read_project
+    from mvbench.interop.anipose import layout_from_bodyparts, read_dlc, read_dlc_table, read_project
     from mvbench.layouts import register_layout
 
     cfg, trials = read_project(project)
     root = Path(project).resolve()
     first = next(iter(trials[0].files.values()))
-    bps = bodyparts_of(read_dlc_table(first)[0])
+    bps = read_dlc_table(first).bodyparts
     name = layout_name or "dlc_" + re.sub(r"[^A-Za-z0-9_]+", "_", str(cfg.get("project", root.name))).strip("_").lower()
     lay = register_layout(layout_from_bodyparts(name, bps))
     typer.echo(f"{root}: {len(trials)} trial(s); layout {lay.name} = {len(bps)} bodyparts from {first.name}")
     for t in trials:
         _print_mapping("", t.files, t.rule)
-        sets = {cam: read_dlc(p, lay) for cam, p in t.files.items()}
+        sets = {}
+        for cam, p in t.files.items():
+            sets[cam], stats = read_dlc(p, lay)
+            typer.echo(f"{cam}: {stats.summary()}")
         sess = t.session_dir.name if t.session_dir != root else "session"
         rec = write_imported(out, subject or root.name, sess, t.trial, Rig.load(t.calibration), fps, source, sets,
                              overwrite=overwrite)

@@ -10,8 +10,15 @@ file name with the camera part removed; its cameras are matched to the calibrati
 DeepLabCut 2D files: a table with a three-level column header (scorer / bodyparts / coords, coords
 ``x, y, likelihood``) and the frame number as the row index; the likelihood is the confidence.
 ``.csv`` always works; ``.h5`` needs PyTables (``pip install tables``, the ``interop`` extra).
-Multi-animal files (a fourth ``individuals`` level) keep the individual with the highest mean
-likelihood over the file.
+Multi-animal files (maDLC: a fourth header level ``individuals`` between scorer and bodyparts) keep
+every individual (:mod:`mvbench.interop.people`): a camera where two or more individuals are
+present in one frame is read in the several-people form, each frame's individuals in header order,
+``person_id`` = the individual's position in the header; at most one per frame, the single-person
+form. An individual is present in a frame when one of its bodyparts has a likelihood > 0 (DLC
+writes NaN for an individual it did not find). DLC's ``single`` individual holds the project's
+unique bodyparts (scene landmarks, not a person): it is left out, and the import says so. Refused,
+naming the file: individuals with different bodypart sets, more than 32 individuals present in a
+frame.
 """
 
 from __future__ import annotations
@@ -27,6 +34,7 @@ from mvbench.calibfiles._toml import load_toml
 from mvbench.errors import InputError
 from mvbench.interop.matching import match_cameras, natural_key
 from mvbench.interop.openpose import clean
+from mvbench.interop.people import PeopleStats, slot_people
 from mvbench.keypoints import KeypointSet
 from mvbench.layouts import Layout
 
@@ -36,73 +44,123 @@ if TYPE_CHECKING:
 DEFAULT_CAM_REGEX = "-cam([A-Z])$"
 
 
-def read_dlc_table(path: str | Path) -> tuple[pd.DataFrame, str]:
-    """The DeepLabCut table of ``path`` (``.csv``/``.h5``) as a pandas DataFrame with columns
-    (bodyparts, coords), and the scorer."""
+UNIQUE_INDIVIDUAL = "single"  # maDLC's individual for the project's unique (non-animal) bodyparts
+
+
+@dataclasses.dataclass
+class DLCTable:
+    """A DeepLabCut 2D file's contents.
+
+    Attributes:
+        scorer: the network's name (the first header level).
+        bodyparts: body-part names, in header order.
+        individuals: individual names in header order (``[]`` for a single-animal file).
+        values: ``[T, I, B, 3]`` x px, y px, likelihood (``I = 1`` for a single-animal file).
+        frame_index: ``[T]`` the row index (``0 … T−1`` where DLC wrote image paths).
+        left_out: the unique bodyparts of maDLC's ``single`` individual (not read).
+    """
+
+    scorer: str
+    bodyparts: list[str]
+    individuals: list[str]
+    values: np.ndarray
+    frame_index: np.ndarray
+    left_out: list[str] = dataclasses.field(default_factory=list)
+
+
+def _read_frame(path: Path) -> pd.DataFrame:
     import pandas as pd
 
-    path = Path(path)
     try:
         if path.suffix.lower() == ".csv":
             df = pd.read_csv(path, header=[0, 1, 2], index_col=0)
             if len(df) and str(df.index[0]).strip().lower() == "coords":  # multi-animal: a fourth header row
                 df = pd.read_csv(path, header=[0, 1, 2, 3], index_col=0)
-        elif path.suffix.lower() in (".h5", ".hdf5"):
+            return df
+        if path.suffix.lower() in (".h5", ".hdf5"):
             try:
                 import tables  # noqa: F401
             except ModuleNotFoundError:
                 raise InputError(path, "reading DeepLabCut .h5 needs PyTables: pip install tables "
                                        "(or pip install 'mvbench[interop]'), or export the .csv instead") from None
-            df = pd.read_hdf(path)
-        else:
-            raise InputError(path, "a DeepLabCut output is .csv or .h5")
+            return pd.read_hdf(path)
+        raise InputError(path, "a DeepLabCut output is .csv or .h5")
     except InputError:
         raise
     except Exception as exc:  # noqa: BLE001
         raise InputError(path, f"unreadable DeepLabCut file ({type(exc).__name__}: {exc})") from None
+
+
+def _unique(names) -> list[str]:
+    return list(dict.fromkeys(str(n) for n in names))
+
+
+def read_dlc_table(path: str | Path) -> DLCTable:
+    """The DeepLabCut table of ``path`` (``.csv``/``.h5``), single- or multi-animal.
+
+    Raises:
+        InputError: unreadable, not a DLC table, or individuals with different bodypart sets.
+    """
+    path = Path(path)
+    df = _read_frame(path)
     cols = df.columns
     if cols.nlevels not in (3, 4) or "likelihood" not in set(cols.get_level_values(-1)):
         raise InputError(path, "not a DeepLabCut table (expected header rows scorer / bodyparts / coords "
                                "with x, y, likelihood)")
     scorer = str(cols.get_level_values(0)[0])
     df = df.droplevel(0, axis=1)
-    if cols.nlevels == 4:  # multi-animal: keep the best-scoring individual
-        like = df.xs("likelihood", axis=1, level=-1)
-        best = like.T.groupby(level=0).mean().mean(axis=1).idxmax()
-        df = df[best]
-    return df, scorer
-
-
-def bodyparts_of(df: pd.DataFrame) -> list[str]:
-    """Body-part names of a DeepLabCut table, in column order."""
-    seen = []
-    for bp in df.columns.get_level_values(0):
-        if bp not in seen:
-            seen.append(str(bp))
-    return seen
-
-
-def read_dlc(path: str | Path, layout: Layout) -> KeypointSet:
-    """One camera's DeepLabCut output as a :class:`KeypointSet` in ``layout`` (bodyparts by name;
-    bodyparts the file lacks are missing). NaN or non-positive likelihood → missing."""
-    df, _ = read_dlc_table(path)
-    bps = bodyparts_of(df)
-    T = len(df)
-    out = np.full((T, len(layout), 3), np.nan)
-    out[..., 2] = 0.0
-    for bp in bps:
-        if bp not in layout.index:
-            raise InputError(path, f"bodypart {bp!r} is not in layout {layout.name}")
-        j = layout.index[bp]
-        out[:, j, 0] = df[(bp, "x")].to_numpy(dtype=np.float64)
-        out[:, j, 1] = df[(bp, "y")].to_numpy(dtype=np.float64)
-        out[:, j, 2] = df[(bp, "likelihood")].to_numpy(dtype=np.float64)
-    out, _ = clean(out)  # the missing-value rule of the OpenPose reader
+    left_out: list[str] = []
+    if cols.nlevels == 4:
+        individuals = _unique(df.columns.get_level_values(0))
+        if UNIQUE_INDIVIDUAL in individuals and len(individuals) > 1:
+            left_out = _unique(df[UNIQUE_INDIVIDUAL].columns.get_level_values(0))
+            individuals.remove(UNIQUE_INDIVIDUAL)
+        parts = {i: _unique(df[i].columns.get_level_values(0)) for i in individuals}
+        bodyparts = parts[individuals[0]]
+        odd = next((i for i in individuals if set(parts[i]) != set(bodyparts)), None)
+        if odd is not None:
+            raise InputError(path, f"individuals hold different bodyparts ({individuals[0]}: "
+                                   f"{', '.join(bodyparts)}; {odd}: {', '.join(parts[odd])}): one bodypart "
+                                   f"set for every individual")
+        keys = [(i, bp, c) for i in individuals for bp in bodyparts for c in ("x", "y", "likelihood")]
+    else:
+        individuals = []
+        bodyparts = _unique(df.columns.get_level_values(0))
+        keys = [(bp, c) for bp in bodyparts for c in ("x", "y", "likelihood")]
+    try:
+        values = df.reindex(columns=keys).to_numpy(dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(path, f"unreadable DeepLabCut columns ({exc})") from None
+    values = values.reshape(len(df), max(len(individuals), 1), len(bodyparts), 3)
     try:
         frames = np.asarray(df.index, dtype=np.int64)
     except (TypeError, ValueError):
-        frames = np.arange(T, dtype=np.int64)  # DLC writes image paths as the index for frame folders
-    return KeypointSet(out.astype(np.float32), frames, layout.name)
+        frames = np.arange(len(df), dtype=np.int64)  # DLC writes image paths as the index for frame folders
+    return DLCTable(scorer, bodyparts, individuals, values, frames, left_out)
+
+
+def read_dlc(path: str | Path, layout: Layout) -> tuple[KeypointSet, PeopleStats]:
+    """One camera's DeepLabCut output as a :class:`KeypointSet` in ``layout`` (bodyparts by name;
+    bodyparts the file lacks are missing), every individual kept (see the module docstring). NaN or
+    non-positive likelihood → missing.
+
+    Returns:
+        The set, and what was met (frames, several individuals, unique bodyparts left out).
+    """
+    table = read_dlc_table(path)
+    odd = [bp for bp in table.bodyparts if bp not in layout.index]
+    if odd:
+        raise InputError(path, f"bodypart {odd[0]!r} is not in layout {layout.name}")
+    T, n_ind = table.values.shape[:2]
+    people = np.full((T, n_ind, len(layout), 3), np.nan)
+    people[..., 2] = 0.0
+    people[:, :, [layout.index[bp] for bp in table.bodyparts]] = table.values
+    people, _ = clean(people)  # the missing-value rule of the OpenPose reader
+    ids = np.broadcast_to(np.arange(n_ind, dtype=np.int64), (T, n_ind)) if table.individuals else None
+    kp, stats = slot_people(people, ids, table.frame_index, layout.name, lambda t: path)
+    if table.left_out:
+        stats.note = f"unique bodyparts of '{UNIQUE_INDIVIDUAL}' left out ({', '.join(table.left_out)})"
+    return kp, stats
 
 
 def layout_from_bodyparts(name: str, bodyparts: list[str]) -> Layout:

@@ -15,24 +15,28 @@ Reading rules:
   nothing (all NaN); a frame file that is absent is a frame that is absent.
 - The frame number is the last integer in the file name (``cam01.0012.json``,
   ``vid_000000000012_keypoints.json`` → 12); gaps stay gaps in ``frame_index``.
-- Several people in a frame: the one closest to the previous frame's choice (mean pixel distance
-  over the keypoints both have) is kept; where there is no previous choice or no shared keypoint,
-  the one with the highest mean confidence (missing keypoints count 0). Continuity first keeps one
-  track through a frame where a second person scores higher; the count of such frames is reported.
+- Several people in a frame: every one is kept (:mod:`mvbench.interop.people`): a camera whose
+  frames ever hold two or more people is read in the several-people form ``[T, P, J, 3]``, each
+  frame's people in file order, with ``person_id`` from the entries' ``person_id`` field where it is
+  ≥ 0 (OpenPose writes ``[-1]`` without tracking); a camera with at most one person per frame is
+  read in the single-person form. Nobody is chosen here.
+- Refused, naming the file: a frame with more than 32 people (``MAX_PEOPLE``), people whose arrays
+  of one kind have different lengths, arrays whose length does not fit the layout, a
+  ``person_id`` given to two people of one frame.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import re
 from pathlib import Path
 
 import numpy as np
-from jaxtyping import Float
+from jaxtyping import Float, Int
 
 from mvbench.errors import InputError
-from mvbench.keypoints import KeypointSet
+from mvbench.interop.people import PeopleStats, check_people_count, slot_people
+from mvbench.keypoints import KeypointSet, stack_people
 from mvbench.layouts import OPENPOSE_PARTS, Layout, get_layout
 
 PART_SIZES = {"face": 70, "hand_left": 21, "hand_right": 21}
@@ -62,8 +66,6 @@ def part_sizes(layout: Layout) -> dict[str, int]:
 
 def _person_array(person: dict, sizes: dict[str, int], path) -> np.ndarray | None:
     """``[J, 3]`` of one person entry, or None when it holds nothing."""
-    if not isinstance(person, dict) or not person:
-        return None
     if "keypoints" in person and "pose_keypoints_2d" not in person:  # mmpose / rtmlib style
         xy = np.asarray(person["keypoints"], dtype=np.float64).reshape(-1, 2)
         sc = np.asarray(person.get("keypoint_scores", np.ones(len(xy))), dtype=np.float64).reshape(-1)
@@ -85,11 +87,38 @@ def _person_array(person: dict, sizes: dict[str, int], path) -> np.ndarray | Non
     return np.concatenate(blocks) if any_data else None
 
 
-def read_people(path: str | Path, layout: str | Layout) -> Float[np.ndarray, "people joints 3"]:
-    """All people of one frame file as ``[P, J, 3]`` (raw values, before the missing-value rule).
+def _person_id(person: dict) -> int:
+    """The entry's ``person_id`` (OpenPose writes ``[-1]``, trackers ``[3]`` or ``3``); −1 when it
+    gives none or not one whole number."""
+    pid = person.get("person_id", -1)
+    if isinstance(pid, (list, tuple)) and len(pid) == 1:
+        pid = pid[0]
+    if isinstance(pid, bool) or not isinstance(pid, (int, float)) or pid != pid or int(pid) != pid:
+        return -1
+    return max(int(pid), -1)
+
+
+def _check_same_lengths(entries: list[dict], keys: list[str], path) -> None:
+    """People of one frame file must hold arrays of one length per kind (an empty one is a part the
+    person lacks): two lengths mean two layouts in one file."""
+    for key in keys:
+        arrays = (p.get(key) for p in entries)
+        lengths = sorted({len(v) for v in arrays if isinstance(v, (list, tuple)) and len(v)})
+        if len(lengths) > 1:
+            both = " and ".join(map(str, lengths))
+            raise InputError(path, f"people have '{key}' arrays of different lengths ({both} values): "
+                                   f"one keypoint layout per file")
+
+
+def read_people(path: str | Path, layout: str | Layout,
+                ) -> tuple[Float[np.ndarray, "people joints 3"], Int[np.ndarray, " people"]]:
+    """All people of one frame file, in file order: ``[P, J, 3]`` (raw values, before the
+    missing-value rule) and their ``person_id`` ``[P]`` (−1 = none). Entries that hold nothing
+    (``{}``, empty arrays) are left out.
 
     Raises:
-        InputError: unreadable JSON, no ``people`` list, or arrays of the wrong length.
+        InputError: unreadable JSON, no ``people`` list, arrays of the wrong length, or people whose
+            arrays differ in length.
     """
     lay = get_layout(layout)
     sizes = part_sizes(lay)
@@ -101,26 +130,16 @@ def read_people(path: str | Path, layout: str | Layout) -> Float[np.ndarray, "pe
     people = doc.get("people") if isinstance(doc, dict) else None
     if not isinstance(people, list):
         raise InputError(path, "no 'people' list (not an OpenPose JSON file)")
-    arrs = [a for a in (_person_array(p, sizes, path) for p in people) if a is not None]
-    return np.stack(arrs) if arrs else np.zeros((0, len(lay), 3))
-
-
-@dataclasses.dataclass
-class ReadStats:
-    """What :func:`read_openpose_folder` met: frames, empty frames, multi-person frames (and how each
-    was decided), confidences clipped to 1."""
-
-    frames: int = 0
-    empty_frames: int = 0
-    multi_person_frames: int = 0
-    by_continuity: int = 0
-    by_confidence: int = 0
-    clipped_confidences: int = 0
-
-    def summary(self) -> str:
-        return (f"{self.frames} frames, {self.empty_frames} with nobody, {self.multi_person_frames} with several "
-                f"people ({self.by_continuity} kept by continuity, {self.by_confidence} by mean confidence)"
-                + (f", {self.clipped_confidences} confidences > 1 clipped" if self.clipped_confidences else ""))
+    entries = [p for p in people if isinstance(p, dict) and p]
+    keys = [OPENPOSE_PARTS[part] for part in sizes] + ["keypoints", "keypoint_scores"]
+    _check_same_lengths(entries, keys, path)
+    arrs, ids = [], []
+    for person in entries:
+        arr = _person_array(person, sizes, path)
+        if arr is not None:
+            arrs.append(arr)
+            ids.append(_person_id(person))
+    return (np.stack(arrs) if arrs else np.zeros((0, len(lay), 3))), np.array(ids, dtype=np.int64)
 
 
 def clean(raw: Float[np.ndarray, "*batch joints 3"]) -> tuple[Float[np.ndarray, "*batch joints 3"], int]:
@@ -135,22 +154,9 @@ def clean(raw: Float[np.ndarray, "*batch joints 3"]) -> tuple[Float[np.ndarray, 
     return out, clipped
 
 
-def choose_person(people: Float[np.ndarray, "people joints 3"], previous: Float[np.ndarray, "joints 3"] | None,
-                  ) -> tuple[int, str]:
-    """Index of the person to keep among ``people`` ``[P, J, 3]`` (already cleaned), and the rule that
-    decided (``"continuity"`` or ``"confidence"``); see the module docstring."""
-    if previous is not None:
-        with np.errstate(invalid="ignore"):
-            d = np.linalg.norm(people[..., :2] - previous[None, :, :2], axis=-1)  # [P, J]
-            shared = np.isfinite(d)
-            mean = np.where(shared.any(-1), np.nansum(d, -1) / np.maximum(shared.sum(-1), 1), np.inf)
-        if np.isfinite(mean).any():
-            return int(np.argmin(mean)), "continuity"
-    return int(np.argmax(people[..., 2].mean(-1))), "confidence"
-
-
-def read_openpose_folder(folder: str | Path, layout: str | Layout) -> tuple[KeypointSet, ReadStats]:
-    """One camera's folder of per-frame JSON files → a :class:`KeypointSet` (and what was met).
+def read_openpose_folder(folder: str | Path, layout: str | Layout) -> tuple[KeypointSet, PeopleStats]:
+    """One camera's folder of per-frame JSON files → a :class:`KeypointSet` holding every person
+    (the several-people form where a frame holds two or more) and what was met.
 
     Raises:
         InputError: no JSON file, two files with the same frame number, or a bad file (named).
@@ -167,26 +173,19 @@ def read_openpose_folder(folder: str | Path, layout: str | Layout) -> tuple[Keyp
     if dup.size:
         a, b = files[order[dup[0]]], files[order[dup[0] + 1]]
         raise InputError(folder, f"{a.name} and {b.name} both have frame number {numbers[dup[0]]}")
-    stats = ReadStats(frames=len(files))
-    out = np.full((len(files), len(lay), 3), np.nan)
-    out[..., 2] = 0.0
-    previous = None
+    clipped_total, frames, frame_ids = 0, [], []
     for t, k in enumerate(order):
-        people, clipped = clean(read_people(files[k], lay))
-        stats.clipped_confidences += clipped
-        people = people[(people[..., 2] > 0).any(-1)]  # people with no keypoint at all are nothing
-        if len(people) == 0:
-            stats.empty_frames += 1
-            continue
-        pick = 0
-        if len(people) > 1:
-            stats.multi_person_frames += 1
-            pick, rule = choose_person(people, previous)
-            if rule == "continuity":
-                stats.by_continuity += 1
-            else:
-                stats.by_confidence += 1
-        out[t] = people[pick]
-        previous = people[pick]
-    kp = KeypointSet(out.astype(np.float32), numbers, lay.name)
+        raw, ids = read_people(files[k], lay)
+        people, clipped = clean(raw)
+        clipped_total += clipped
+        keep = (people[..., 2] > 0).any(-1)  # people with no keypoint at all are nothing
+        check_people_count(int(keep.sum()), files[k], int(numbers[t]))
+        frames.append(people[keep])
+        frame_ids.append(ids[keep])
+    padded = stack_people(frames, len(lay))
+    person_id = np.full(padded.shape[:2], -1, dtype=np.int64)
+    for t, ids in enumerate(frame_ids):
+        person_id[t, :len(ids)] = ids
+    kp, stats = slot_people(padded, person_id, numbers, lay.name, lambda t: files[order[t]])
+    stats.clipped_confidences = clipped_total
     return kp, stats
