@@ -169,8 +169,20 @@ def safe_atan2(y: Float[Array, "*batch"], x: Float[Array, "*batch"], xp: ModuleT
 
 
 def matrix_to_euler_zyx(R: Float[Array, "*batch 3 3"], xp: ModuleType | None = None) -> Float[Array, "*batch 3"]:
-    """Intrinsic ZYX Euler angles ``(θz, θy, θx)`` of ``R = Rz Ry Rx`` (``θy ∈ [−π/2, π/2]``)."""
+    """Intrinsic ZYX Euler angles ``(θz, θy, θx)`` of ``R = Rz Ry Rx`` (``θy ∈ [−π/2, π/2]``).
+
+    ``θx = atan2(R21, R22)``, ``θy = atan2(−R20, √(R00² + R10²))``, and ``θz`` from
+    ``R Rx(θx)ᵀ = Rz Ry``, whose entries (0, 1) and (1, 1) are ``(−sin θz, cos θz)`` whatever ``θy``:
+    ``θz = atan2(sin θx R02 − cos θx R01, cos θx R11 − sin θx R12)``. ``θz`` thus absorbs whatever
+    ``θx`` the nearly vanishing ``R21, R22`` give near gimbal lock, and the angles reproduce ``R`` to
+    rounding there too. At exact lock (``cos θy = 0``: ``R00 = R10 = R21 = R22 = 0``), where only
+    ``θz ∓ θx`` is defined, ``θx = 0`` (``safe_atan2(0, 0)``) and ``θz = atan2(−R01, R11)``: the
+    third angle set to 0, as scipy's ``as_euler`` and roma's ``rotmat_to_euler`` do. Gradients are
+    finite everywhere, the lock included.
+    """
     R, xp = _prepare(R, xp)
-    sy = xp.sqrt(R[..., 0, 0] ** 2 + R[..., 1, 0] ** 2 + 1e-30)
-    return xp.stack([safe_atan2(R[..., 1, 0], R[..., 0, 0], xp), safe_atan2(-R[..., 2, 0], sy, xp),
-                     safe_atan2(R[..., 2, 1], R[..., 2, 2], xp)], -1)
+    tx = safe_atan2(R[..., 2, 1], R[..., 2, 2], xp)
+    sx, cx = xp.sin(tx), xp.cos(tx)
+    cy = xp.sqrt(R[..., 0, 0] ** 2 + R[..., 1, 0] ** 2 + 1e-30)
+    tz = safe_atan2(sx * R[..., 0, 2] - cx * R[..., 0, 1], cx * R[..., 1, 1] - sx * R[..., 1, 2], xp)
+    return xp.stack([tz, safe_atan2(-R[..., 2, 0], cy, xp), tx], -1)

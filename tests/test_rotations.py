@@ -101,3 +101,63 @@ def test_numpy_and_jax_give_the_same_numbers(fn, shape):
     x = np.random.default_rng(6).normal(size=(8,) + shape)
     with jax.enable_x64(True):
         np.testing.assert_allclose(np.asarray(fn(jnp.asarray(x))), fn(x), atol=1e-14, rtol=0)
+
+
+def _locked(theta_z, theta_x, sign):
+    """``Rz(θz) Ry(±π/2) Rx(θx)`` in closed form, with its zeros exact: at ``θy = π/2`` the matrix
+    depends on ``θx − θz`` only, at ``θy = −π/2`` on ``θx + θz``."""
+    a = theta_x - theta_z if sign > 0 else theta_x + theta_z
+    s, c = np.sin(a), np.cos(a)
+    z = np.zeros_like(a)
+    if sign > 0:
+        rows = [[z, s, c], [z, c, -s], [z - 1, z, z]]
+    else:
+        rows = [[z, -s, -c], [z, c, -s], [z + 1, z, z]]
+    return np.stack([np.stack(r, -1) for r in rows], -2)
+
+
+@pytest.mark.parametrize("sign", [1, -1])
+def test_matrix_to_euler_zyx_at_exact_gimbal_lock(sign):
+    """θy = ±π/2 with R00 = R10 = R21 = R22 = 0 exactly: the third angle is 0 and θz carries θz ∓ θx
+    (scipy's choice), in numpy and in JAX (float32 and float64), with finite gradients."""
+    rng = np.random.default_rng(7)
+    tz, tx = rng.uniform(-np.pi, np.pi, 16), rng.uniform(-np.pi, np.pi, 16)
+    R = _locked(tz, tx, sign)
+    np.testing.assert_allclose(R, rot.euler_xyz_to_matrix(np.stack([tx, np.full(16, sign * np.pi / 2), tz], -1)),
+                               atol=1e-15)
+    closed = np.stack([np.angle(np.exp(1j * (tz - sign * tx))), np.full(16, sign * np.pi / 2), np.zeros(16)], -1)
+    e = rot.matrix_to_euler_zyx(R)
+    np.testing.assert_allclose(e, closed, atol=1e-12)
+    with pytest.warns(UserWarning, match="Gimbal lock"):
+        np.testing.assert_allclose(e, Rotation.from_matrix(R).as_euler("ZYX"), atol=1e-12)
+    np.testing.assert_allclose(rot.euler_xyz_to_matrix(e[:, ::-1]), R, atol=1e-15)
+    for dtype, tol in ((jnp.float32, 1e-6), (jnp.float64, 1e-14)):
+        with jax.enable_x64(dtype == jnp.float64):
+            Rj = jnp.asarray(R, dtype)
+            ej = jax.jit(rot.matrix_to_euler_zyx)(Rj)
+            assert ej.dtype == dtype
+            np.testing.assert_allclose(np.asarray(rot.euler_xyz_to_matrix(ej[:, ::-1])), R, atol=tol)
+            np.testing.assert_allclose(np.asarray(ej[:, 1:]), closed[:, 1:], atol=tol)
+            g = jax.grad(lambda r: jnp.sum(rot.matrix_to_euler_zyx(r) * jnp.array([1.0, 2.0, 3.0], dtype)))(Rj)
+            assert bool(jnp.all(jnp.isfinite(g)))
+
+
+def test_matrix_to_euler_zyx_reproduces_the_matrix_near_gimbal_lock():
+    """θy within 1e-12…1e-2 of ±π/2, matrices with relative (6D decode) and absolute (products)
+    rounding: the angles rebuild R to rounding in float32 and float64; outside scipy's lock tolerance
+    (1e-7 rad) they are scipy's angles."""
+    rng = np.random.default_rng(8)
+    n = 64
+    for d in (1e-12, 1e-9, 1e-6, 1e-4, 1e-2):
+        e = np.stack([rng.uniform(-3, 3, n), (np.pi / 2 - d) * rng.choice([-1, 1], n), rng.uniform(-3, 3, n)], -1)
+        R = rot.euler_xyz_to_matrix(e)
+        A = rot.rotvec_to_matrix(rng.normal(size=(n, 3)))
+        if d >= 1e-6:
+            wrapped = np.angle(np.exp(1j * (rot.matrix_to_euler_zyx(R) - Rotation.from_matrix(R).as_euler("ZYX"))))
+            np.testing.assert_allclose(wrapped, 0.0, atol=1e-8)
+        for dtype, tol in ((jnp.float32, 1e-6), (jnp.float64, 1e-14)):
+            with jax.enable_x64(dtype == jnp.float64):
+                for Rm in (rot.rot6d_to_matrix(jnp.asarray(rot.matrix_to_rot6d(R), dtype)),
+                           jnp.asarray(A, dtype) @ jnp.asarray(np.swapaxes(A, -1, -2) @ R, dtype)):
+                    back = rot.euler_xyz_to_matrix(rot.matrix_to_euler_zyx(Rm)[:, ::-1])
+                    assert float(jnp.max(jnp.abs(back - Rm))) < tol
