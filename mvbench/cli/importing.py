@@ -8,7 +8,8 @@ import typer
 
 from mvbench.cli import app
 
-import_app = typer.Typer(help="Other tools' projects and 2D outputs → a cohort (DESIGN §4).", no_args_is_help=True)
+import_app = typer.Typer(help="Other tools' projects and 2D outputs → a cohort, every person kept (docs/import.md).",
+                         no_args_is_help=True)
 app.add_typer(import_app, name="import")
 
 

@@ -11,10 +11,10 @@ DeepLabCut 2D files: a table with a three-level column header (scorer / bodypart
 ``x, y, likelihood``) and the frame number as the row index; the likelihood is the confidence.
 ``.csv`` always works; ``.h5`` needs PyTables (``pip install tables``, the ``interop`` extra).
 Multi-animal files (maDLC: a fourth header level ``individuals`` between scorer and bodyparts) keep
-every individual (:mod:`mvbench.interop.people`): a camera where two or more individuals are
-present in one frame is read in the several-people form, each frame's individuals in header order,
-``person_id`` = the individual's position in the header; at most one per frame, the single-person
-form. An individual is present in a frame when one of its bodyparts has a likelihood > 0 (DLC
+every individual (:mod:`mvbench.interop.people`; ``docs/import.md``, "Several people"): a camera
+where two or more individuals are present in one frame is read in the several-people form, each
+frame's individuals in header order, ``person_id`` = the individual's position in the header; at
+most one per frame, the single-person form. An individual is present in a frame when one of its bodyparts has a likelihood > 0 (DLC
 writes NaN for an individual it did not find). DLC's ``single`` individual holds the project's
 unique bodyparts (scene landmarks, not a person): it is left out, and the import says so. Refused,
 naming the file: individuals with different bodypart sets, more than 32 individuals present in a

@@ -1,4 +1,6 @@
-"""Write imported keypoints, calibration and layout into a cohort (DESIGN §4)."""
+"""Write imported keypoints, calibration and layout into a cohort (``docs/import.md``): keypoint sets
+in either form, one person ``(T, J, 3)`` or several ``(T, P, J, 3)`` with ``person_id``, as the readers
+made them."""
 
 from __future__ import annotations
 

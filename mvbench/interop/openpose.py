@@ -15,11 +15,12 @@ Reading rules:
   nothing (all NaN); a frame file that is absent is a frame that is absent.
 - The frame number is the last integer in the file name (``cam01.0012.json``,
   ``vid_000000000012_keypoints.json`` → 12); gaps stay gaps in ``frame_index``.
-- Several people in a frame: every one is kept (:mod:`mvbench.interop.people`): a camera whose
-  frames ever hold two or more people is read in the several-people form ``[T, P, J, 3]``, each
-  frame's people in file order, with ``person_id`` from the entries' ``person_id`` field where it is
-  ≥ 0 (OpenPose writes ``[-1]`` without tracking); a camera with at most one person per frame is
-  read in the single-person form. Nobody is chosen here.
+- Several people in a frame (``docs/import.md``, "Several people"): every one is kept
+  (:mod:`mvbench.interop.people`): a camera whose frames ever hold two or more people is read in
+  the several-people form ``[T, P, J, 3]``, each frame's people in file order, with ``person_id``
+  from the entries' ``person_id`` field where it is ≥ 0 (OpenPose writes ``[-1]`` without
+  tracking); a camera with at most one person per frame is read in the single-person form. Nobody
+  is chosen here.
 - Refused, naming the file: a frame with more than 32 people (``MAX_PEOPLE``), people whose arrays
   of one kind have different lengths, arrays whose length does not fit the layout, a
   ``person_id`` given to two people of one frame.
