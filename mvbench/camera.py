@@ -250,16 +250,19 @@ class Rig:
     # ---- files --------------------------------------------------------------------------
     @classmethod
     def load(cls, path: str | Path, format: str = "auto") -> "Rig":
-        """Read a calibration file (anipose TOML, Pose2Sim TOML or OpenCV ``intri.yml``/``extri.yml``).
+        """Read a calibration file in any format of :mod:`mvbench.calibfiles` (anipose, Pose2Sim,
+        EasyMocap/OpenCV YAML, Qualisys, Vicon, OptiTrack, caliscope, FreeMoCap), told by its content.
 
-        See :mod:`mvbench.calibfiles`. Raises :class:`mvbench.errors.InputError` naming the file.
+        Raises :class:`mvbench.errors.InputError` naming the file (and, for a file in another
+        format or no calibration at all, what it is).
         """
         from mvbench.calibfiles import read_rig
 
         return read_rig(path, format=format)
 
     def save(self, path: str | Path, format: str = "anipose") -> None:
-        """Write the rig atomically (``format``: ``anipose`` (default), ``pose2sim`` or ``opencv``)."""
+        """Write the rig atomically (``format``: ``anipose`` (default), ``pose2sim``, ``opencv``,
+        ``qualisys``, ``caliscope`` or ``freemocap``)."""
         from mvbench.calibfiles import write_rig
 
         write_rig(self, path, format=format)

@@ -1,60 +1,177 @@
-"""Calibration file formats: anipose TOML (the native one), Pose2Sim TOML and OpenCV YAML.
+"""Calibration file formats, one module each, registered by name in :data:`FORMATS`.
 
-Each format is one module with ``read(path) -> Rig`` and ``write(rig, path)``, registered by name
-in :data:`FORMATS`. Readers convert to mm and the world → camera convention of DESIGN §3.
+Each module has ``read(path) -> Rig`` and ``write(rig, path)`` (formats mvbench cannot write raise
+:class:`~mvbench.errors.InputError` saying so). Readers convert to mm and the world → camera
+convention of the OpenCV camera frame; ``docs/calibration.md`` describes every format.
+
+* ``anipose`` — anipose TOML, the native format (``[cam_N]`` sections ordered by N);
+* ``pose2sim`` — Pose2Sim's TOML (camera-named sections, metres, 4 distortion terms);
+* ``opencv`` (alias ``easymocap``) — EasyMocap's ``intri.yml`` + ``extri.yml``;
+* ``qualisys`` — QTM's ``.qca.txt``; ``vicon`` — ``.xcp``; ``optitrack`` — Motive's ``.mcal``;
+* ``caliscope`` — ``camera_array.toml``; ``freemocap`` — ``*_camera_calibration.toml`` (mm).
+
+The format is read from the content (:func:`identify`), never from the file name alone, so a file
+in the wrong format — or a file that is no calibration at all — is named by what it actually is.
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
-from mvbench.calibfiles import anipose, opencv_yaml, pose2sim
+from mvbench.calibfiles import anipose, caliscope, freemocap, opencv_yaml, optitrack, pose2sim, qualisys, vicon
 from mvbench.errors import InputError
 
 FORMATS = {
     "anipose": anipose,
     "pose2sim": pose2sim,
     "opencv": opencv_yaml,
+    "easymocap": opencv_yaml,
+    "qualisys": qualisys,
+    "vicon": vicon,
+    "optitrack": optitrack,
+    "caliscope": caliscope,
+    "freemocap": freemocap,
 }
+
+#: what each format's file is, in the words of the tool that writes it
+DESCRIPTIONS = {
+    "anipose": "an anipose TOML calibration ([cam_N] sections)",
+    "pose2sim": "a Pose2Sim TOML calibration (sections named after the cameras, metres)",
+    "opencv": "an OpenCV/EasyMocap calibration (intri.yml + extri.yml)",
+    "qualisys": "a Qualisys .qca.txt calibration",
+    "vicon": "a Vicon .xcp calibration",
+    "optitrack": "an OptiTrack Motive .mcal calibration",
+    "caliscope": "a caliscope camera_array.toml",
+    "freemocap": "a FreeMoCap camera calibration TOML (anipose sections, millimetres)",
+}
+_SAME = {"easymocap": "opencv"}
+KNOWN = "anipose, Pose2Sim, EasyMocap/OpenCV, Qualisys, Vicon, OptiTrack, caliscope and FreeMoCap calibrations"
+
+
+def _xml_format(path: Path) -> tuple[str | None, str]:
+    from mvbench.calibfiles._xml import load_xml
+
+    try:
+        root = load_xml(path)
+    except InputError as exc:
+        return None, f"an XML file that does not parse ({exc.problem})"
+    for name, mod in (("qualisys", qualisys), ("vicon", vicon), ("optitrack", optitrack)):
+        if mod.looks_like(root):
+            return name, DESCRIPTIONS[name]
+    return None, f"an XML file whose root is <{root.tag}>, not a Qualisys, Vicon or OptiTrack calibration"
+
+
+def _toml_format(path: Path) -> tuple[str | None, str]:
+    from mvbench.calibfiles._toml import load_toml
+
+    try:
+        data = load_toml(path)
+    except Exception as exc:  # noqa: BLE001 - any parse failure says what the file is
+        return None, f"a file that is not valid TOML ({exc})"
+    if caliscope.looks_like(data):
+        return "caliscope", DESCRIPTIONS["caliscope"]
+    if freemocap.looks_like(data):
+        return "freemocap", DESCRIPTIONS["freemocap"]
+    if pose2sim.looks_like(path):
+        return "pose2sim", DESCRIPTIONS["pose2sim"]
+    if any(anipose.SECTION.match(k) and isinstance(v, dict) for k, v in data.items()):
+        return "anipose", DESCRIPTIONS["anipose"]
+    if any(k in data for k in ("pose", "triangulation", "personAssociation", "synchronization")):
+        return None, "a Pose2Sim Config.toml (the project's settings, not its calibration)"
+    if "calibration" in data and any(k in data for k in ("project", "triangulation", "filter", "pipeline")):
+        return None, "an anipose config.toml (the project's settings, not its calibration)"
+    if "subject" in data and "cameras" in data:
+        return None, "an mvbench session.toml (its calibration is the file it names)"
+    return None, "a TOML file without camera sections"
+
+
+def _sniff_bytes(path: Path, head: bytes) -> tuple[str | None, str] | None:
+    """What a binary (or XML / JSON / known text) file is, from its first bytes; None: look further."""
+    text = head.lstrip()
+    if head[:2] in (b"\xff\xfe", b"\xfe\xff") or head[:3] == b"\xef\xbb\xbf" and head[3:4] == b"<" or text[:1] == b"<":
+        return _xml_format(path)
+    if head[:4] == b"PK\x03\x04":
+        return None, "a NumPy .npz archive (a keypoint file?)" if path.suffix == ".npz" else "a ZIP archive"
+    if head[4:8] == b"ftyp" or head[:4] == b"\x1a\x45\xdf\xa3" or head[:4] == b"RIFF" and head[8:12] == b"AVI ":
+        return None, "a video"
+    if head[:8] == b"\x89PNG\r\n\x1a\n" or head[:3] == b"\xff\xd8\xff":
+        return None, "an image"
+    if len(head) > 1 and head[1] == 0x50 and path.suffix.lower() == ".c3d":
+        return None, "a C3D motion file"
+    if head[:1] == b"\x80":
+        return None, "a Python pickle (OpenCap's calibrations are pickles: convert them with Pose2Sim first)"
+    if text.startswith(b"PathFileType"):
+        return None, "a TRC marker file"
+    if text[:1] in (b"{", b"["):
+        try:
+            doc = json.loads(path.read_text(encoding="utf-8"))
+        except (ValueError, UnicodeDecodeError):
+            return None  # "[section]": TOML
+        if isinstance(doc, dict) and "people" in doc:
+            return None, "an OpenPose keypoint JSON"
+        return None, "a JSON file (no calibration format mvbench reads is JSON)"
+    if text.startswith(b"%YAML"):
+        return "opencv", DESCRIPTIONS["opencv"]
+    return None
+
+
+def identify(path: str | Path) -> tuple[str | None, str]:
+    """What ``path`` holds: ``(format, description)``, format None when it is no calibration mvbench
+    reads (the description then says what it is, e.g. "an OpenPose keypoint JSON")."""
+    path = Path(path)
+    if path.is_dir():
+        if (path / "intri.yml").is_file() and (path / "extri.yml").is_file():
+            return "opencv", DESCRIPTIONS["opencv"]
+        if (path / "camera_array.toml").is_file():
+            return "caliscope", DESCRIPTIONS["caliscope"]
+        return None, "a folder without intri.yml + extri.yml or camera_array.toml"
+    with open(path, "rb") as fh:
+        head = fh.read(4096)
+    found = _sniff_bytes(path, head)
+    if found is not None:
+        return found
+    if path.suffix.lower() in (".yml", ".yaml"):
+        return "opencv", DESCRIPTIONS["opencv"]
+    if b"\0" in head:
+        return None, "a binary file of no known calibration format"
+    return _toml_format(path)
 
 
 def detect_format(path: str | Path) -> str:
-    """Guess a calibration file's format from its name and contents."""
-    path = Path(path)
-    if path.is_dir() or path.suffix.lower() in (".yml", ".yaml"):
-        return "opencv"
-    return "pose2sim" if pose2sim.looks_like(path) else "anipose"
+    """The format of a calibration file (from its content).
 
-
-_TOML_FORMATS = ("anipose", "pose2sim")
+    Raises:
+        InputError: the file is no calibration mvbench reads, naming what it is.
+    """
+    fmt, what = identify(path)
+    if fmt is None:
+        raise InputError(path, f"{what}, not a calibration (mvbench reads {KNOWN})")
+    return fmt
 
 
 def read_rig(path: str | Path, format: str = "auto"):
     """Read a rig from ``path``; ``format`` is a key of :data:`FORMATS` or ``"auto"``.
 
-    Units always come from the content (a Pose2Sim file is in metres whatever it is called). A
-    forced TOML format that the content contradicts (``format="anipose"`` on Pose2Sim's variant, or
-    the reverse) is an :class:`InputError`, never a silent reading in the wrong units.
+    Units always come from the content or the format (a Pose2Sim file is in metres whatever it is
+    called). A forced format that the content contradicts is an :class:`InputError` naming the
+    format the file is in, never a silent reading in the wrong units.
     """
     path = Path(path)
     if not path.exists():
         raise InputError(path, "calibration file not found")
-    fmt = detect_format(path) if format == "auto" else format
-    if fmt not in FORMATS:
-        raise InputError(None, f"unknown calibration format {fmt!r}; choose from {sorted(FORMATS)}")
-    if format in _TOML_FORMATS and path.is_file() and detect_format(path) in _TOML_FORMATS:
-        found = detect_format(path)
-        if found != format:
-            why = ("camera sections not named cam_N, or no [metadata] units and 4 distortion terms (metres)"
-                   if found == "pose2sim" else "[cam_N] sections with [metadata] units or 5+ distortion terms")
-            raise InputError(path, f"format {format!r} was asked for but the content is {found}'s ({why}); "
-                                   f"read it with format='auto' or {found!r}")
+    if format != "auto" and format not in FORMATS:
+        raise InputError(None, f"unknown calibration format {format!r}; choose from {sorted(FORMATS)}")
+    found = detect_format(path)
+    if format != "auto" and _SAME.get(format, format) != found:
+        raise InputError(path, f"format {format!r} was asked for but the content is {found}'s "
+                               f"({DESCRIPTIONS[found]}); read it with format='auto' or {found!r}")
     try:
-        return FORMATS[fmt].read(path)
+        return FORMATS[found].read(path)
     except InputError:
         raise
     except Exception as exc:  # noqa: BLE001 - any parse failure is reported as bad input
-        raise InputError(path, f"cannot read {fmt} calibration: {exc}") from exc
+        raise InputError(path, f"cannot read {DESCRIPTIONS[found]}: {exc}") from exc
 
 
 def write_rig(rig, path: str | Path, format: str = "anipose") -> None:

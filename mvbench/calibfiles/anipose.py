@@ -16,7 +16,7 @@ from mvbench import _atomic, validation
 from mvbench.calibfiles._toml import load_toml, unit_scale
 from mvbench.errors import InputError
 
-_SECTION = re.compile(r"^cam_(\d+)$")
+SECTION = re.compile(r"^cam_(\d+)$")
 
 
 def camera_from_section(name: str, sec: dict, scale_mm: float, path=None):
@@ -29,14 +29,16 @@ def camera_from_section(name: str, sec: dict, scale_mm: float, path=None):
                   fisheye=f["fisheye"])
 
 
-def read(path: Path):
+def read(path: Path, default_units: str | None = None):
+    """The rig of ``path``; a file without ``[metadata] units`` is read in ``default_units`` when
+    given (a format that fixes them), else in the units its rig's scale allows."""
     from mvbench.camera import Rig
 
     data = load_toml(path)
     meta = dict(data.get("metadata", {}))
     sections = []
     for key, sec in data.items():
-        m = _SECTION.match(key)
+        m = SECTION.match(key)
         if m and isinstance(sec, dict):
             sections.append((int(m.group(1)), key, sec))
     if not sections:
@@ -46,6 +48,8 @@ def read(path: Path):
         validation.check_camera_section(key, sec, path)
     if "units" in meta:
         units = str(meta["units"])
+    elif default_units is not None:
+        units = default_units
     else:  # aniposelib writes no units line: decided by the rig's scale, never by a silent default
         as_read = [camera_from_section(key, sec, 1.0, path) for _, key, sec in sections]
         units = validation.infer_translation_units(np.stack([c.center for c in as_read]), path)

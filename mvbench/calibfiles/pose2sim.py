@@ -3,17 +3,14 @@ terms (k1 k2 p1 p2), sections in file order."""
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import tomli_w
 
 from mvbench import _atomic, validation
 from mvbench.calibfiles._toml import load_toml, unit_scale
-from mvbench.calibfiles.anipose import camera_from_section, section_of
+from mvbench.calibfiles.anipose import SECTION, camera_from_section, section_of
 from mvbench.errors import InputError
-
-_ANIPOSE_SECTION = re.compile(r"^cam_\d+$")
 
 
 def looks_like(path: Path) -> bool:
@@ -25,7 +22,7 @@ def looks_like(path: Path) -> bool:
     cams = {k: v for k, v in data.items() if k != "metadata" and isinstance(v, dict) and "matrix" in v}
     if not cams:
         return False
-    if any(not _ANIPOSE_SECTION.match(k) for k in cams):
+    if any(not SECTION.match(k) for k in cams):
         return True
     units_given = "units" in data.get("metadata", {})
     return not units_given and all(len(v.get("distortions", [])) == 4 for v in cams.values())
