@@ -312,12 +312,22 @@ def test_dlc_bad_multi_animal_files(tmp_path):
         read_dlc(tmp_path / "crowd.csv", _dlc_layout())
 
 
-def test_import_anipose_multi_animal_project(tmp_path, capsys):
+@pytest.fixture
+def forget_dlc_layout(tmp_path):
+    """The layout the anipose import registers, dropped afterwards so no other test sees it."""
+    yield "dlc_people29"
+    from mvbench import layouts
+
+    layouts.LAYOUTS._layouts.pop("dlc_people29", None)
+    layouts._COHORT_FOLDERS.pop(str((tmp_path / "cohort" / layouts.COHORT_LAYOUT_FOLDER).resolve()), None)
+
+
+def test_import_anipose_multi_animal_project(tmp_path, capsys, forget_dlc_layout):
     rig = Rig([c.replace(name=n) for c, n in zip(_rig().cameras, ("A", "B"))])
     proj = tmp_path / "infants"
     (proj / "s1" / "calibration").mkdir(parents=True)
     (proj / "s1" / "pose-2d").mkdir()
-    (proj / "config.toml").write_text('project = "infants"\nnesting = 1\n')
+    (proj / "config.toml").write_text('project = "people29"\nnesting = 1\n')
     rig.save(proj / "s1" / "calibration" / "calibration.toml")
     va, vb = _dlc_values(), _dlc_values([("infant",)] * T_DLC)
     h5 = proj / "s1" / "pose-2d" / "trial1-camA.h5"
@@ -334,7 +344,7 @@ def test_import_anipose_multi_animal_project(tmp_path, capsys):
     np.testing.assert_array_equal(a.keypoints, want)
     np.testing.assert_array_equal(a.person_id, pid)
     np.testing.assert_array_equal(b.keypoints, _dlc_expected(vb, [("infant",)] * T_DLC)[0][:, 0])
-    assert a.layout == b.layout == "dlc_infants"
+    assert a.layout == b.layout == forget_dlc_layout
     assert main(["validate", str(out)]) == 0
 
 
