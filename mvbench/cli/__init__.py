@@ -33,7 +33,7 @@ from mvbench.cli import validate as _validate  # noqa: E402,F401
 
 # each module registers its commands on `app`; heavy imports stay inside the command bodies
 for _mod in ("synth", "triangulate", "calibrate", "evaluate", "report", "distill", "demo", "importing", "export", "predict",
-             "overlay"):
+             "overlay", "calibration"):
     __import__(f"mvbench.cli.{_mod}")
 
 
