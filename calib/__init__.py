@@ -9,6 +9,7 @@ from calib.boards import parse_board as parse_board
 from calib.bundle import bundle_adjust as bundle_adjust
 from calib.charuco import CharucoBoard as CharucoBoard
 from calib.checkerboard import Checkerboard as Checkerboard
+from calib.compare import compare_calibrations as compare_calibrations
 from calib.compare import compare_rigs as compare_rigs
 from calib.detect import Detections as Detections
 from calib.detect import detect_all as detect_all

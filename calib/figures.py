@@ -126,3 +126,77 @@ def write_figures(report: CalibrationReport, rig: Rig, out_dir: str | Path, obj:
         fig.tight_layout()
         save(fig, "rig.png")
     return written
+
+
+def write_comparison_figures(cmp, out_dir: str | Path, label_a: str = "A", label_b: str = "B") -> list[Path]:
+    """The figures of :func:`calib.compare.compare_calibrations` into ``out_dir``:
+
+    * ``lens_compare.png`` — per camera, each calibration's lens displacement across the image
+      (arrows, magnified to be seen), titled with the focal, principal point and lens differences;
+    * ``rig_compare.png`` — the camera centres from above, the first rig aligned onto the second
+      (when both have extrinsics).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from mvbench.io import atomic_path
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+
+    def save(fig, name):
+        path = out / name
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format="png", dpi=90)
+        plt.close(fig)
+        written.append(path)
+
+    rows_t = cmp.table.set_index("camera")
+    names = list(cmp.field)
+    rows, cols = _grid(len(names))
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.6 * rows), squeeze=False)
+    biggest = max(float(np.nanmax(np.linalg.norm(np.concatenate([d[1], d[2]]), axis=1))) for d in cmp.field.values())
+    for ax, name in zip(axes.flat, names):
+        px, da, db = cmp.field[name]
+        w, h = px.max(0) + 1
+        xs, ys = np.unique(px[:, 0]), np.unique(px[:, 1])  # a coarser grid of arrows than the sampled one
+        keep = np.isin(px[:, 0], xs[::4]) & np.isin(px[:, 1], ys[::3])
+        scale = 0.1 * max(w, h) / max(biggest, 1e-9)
+        for d, colour, label in ((da, "C0", label_a), (db, "C3", label_b)):
+            if np.isfinite(d).any():
+                ax.quiver(px[keep, 0], px[keep, 1], d[keep, 0] * scale, d[keep, 1] * scale, angles="xy",
+                          scale_units="xy", scale=1, width=0.006, color=colour, label=label, alpha=0.8)
+        r = rows_t.loc[name]
+        ax.set_xlim(-0.05 * w, 1.05 * w)
+        ax.set_ylim(1.05 * h, -0.05 * h)
+        ax.set_aspect("equal")
+        ax.set_title(f"{name}: focal {r.focal_diff_pct:+.2f} %, principal point {r.pp_diff_px:.1f} px\n"
+                     f"lens up to {r.lens_a_max_px:.1f} | {r.lens_b_max_px:.1f} px, differ by "
+                     f"{r.lens_diff_max_px:.1f} px (arrows x{scale:.0f})", fontsize=8)
+        ax.legend(fontsize=6, loc="upper right")
+    for ax in axes.flat[len(names):]:
+        ax.axis("off")
+    fig.suptitle(f"lens displacement across the image: {label_a} against {label_b}")
+    fig.tight_layout()
+    save(fig, "lens_compare.png")
+
+    if cmp.aligned_centres is not None:
+        ca, cb = cmp.aligned_centres
+        fig, ax = plt.subplots(figsize=(6, 6))
+        ax.plot(cb[:, 0], cb[:, 1], "o", color="C3", label=label_b)
+        ax.plot(ca[:, 0], ca[:, 1], "x", color="C0", label=f"{label_a}, aligned (scale {cmp.scale:.4f})")
+        for name, p, q in zip(names, ca, cb):
+            ax.plot([p[0], q[0]], [p[1], q[1]], "-", color="0.5", lw=0.8)
+            ax.annotate(f"{name}: {rows_t.loc[name].centre_mm:.0f} mm, {rows_t.loc[name].rotation_deg:.2f}°", q[:2],
+                        fontsize=7, xytext=(3, 3), textcoords="offset points")
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (mm)")
+        ax.set_ylabel("y (mm)")
+        ax.legend(fontsize=8)
+        ax.set_title("camera centres from above (world of the second calibration)")
+        fig.tight_layout()
+        save(fig, "rig_compare.png")
+    return written
