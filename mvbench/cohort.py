@@ -106,6 +106,7 @@ class Session:
     calibration: str
     recordings: list[Recording] = dataclasses.field(default_factory=list)
     role: str = ""  # optional session.toml key; the synthetic cohort writes "heldout" or "train"
+    subject_rule: str | None = None  # optional [people] subject = "smallest" | "largest" | "track:N" | "point:X,Y,Z"
     _rig_cache: tuple = dataclasses.field(default=(), compare=False, repr=False)  # ((mtime_ns, size, ino, ctime_ns), rig)
 
     @property
@@ -209,10 +210,29 @@ def read_session(path: Path) -> Session:
         cameras=list(cams),
         calibration=str(data.get("calibration", "calibration.toml")),
         role=str(data.get("role", "")),
+        subject_rule=_subject_rule(data, toml_path),
     )
     recs = sorted(p for p in path.iterdir() if p.is_dir() and ((p / "keypoints").is_dir() or (p / "videos").is_dir()))
     session.recordings = [Recording(p.name, p, session) for p in recs]
     return session
+
+
+def _subject_rule(data: dict, toml_path: Path) -> str | None:
+    """``[people] subject`` of a session.toml, checked (the rule that picks the subject among
+    several people; absent: the command's default)."""
+    people = data.get("people")
+    if people is None:
+        return None
+    if not isinstance(people, dict):
+        raise InputError(toml_path, "[people] must be a table, e.g. [people] subject = \"smallest\"")
+    unknown = sorted(set(people) - {"subject"})
+    if unknown:
+        raise InputError(toml_path, f"[people] has unknown key(s) {', '.join(unknown)} (known: subject)")
+    if "subject" not in people:
+        return None
+    from mvbench.people import parse_subject
+
+    return str(parse_subject(people["subject"], f"{toml_path} [people] subject"))
 
 
 def resolve_recordings(path: str | Path) -> tuple[Session, list[Recording]]:

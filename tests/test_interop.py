@@ -364,15 +364,13 @@ def _pose2sim_demo():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="the import keeps the second and third person of cam1/cam2 (issue 29); triangulate "
-                          "reads the several-people form once it associates people across cameras (issue 29 "
-                          "item 2): remove this mark then")
 def test_real_pose2sim_demo_trial(tmp_path):
     """Pose2Sim's own demo (4 cameras, 60 fps, OpenPose BODY_25B JSON, Qualisys calibration in metres,
     two people in two cameras): import → validate → triangulate → export TRC, then Pose2Sim's own
-    TRC of the trial scored against ours with the trc: source. The import itself, person by person:
-    ``test_import_people.py``."""
+    TRC of the trial scored against ours with the trc: source. The import keeps every person
+    (``test_import_people.py``); triangulate associates them and follows the person seen most of
+    the two alike in size (the demo's subject, in all four cameras; the other is a bystander in
+    two), with a warning."""
     import shutil
 
     import pandas as pd
@@ -387,6 +385,8 @@ def test_real_pose2sim_demo_trial(tmp_path):
     sess = out / "Demo" / "session"
     assert main(["validate", str(out)]) == 0
     assert main(["triangulate", str(sess), "--source", "openpose"]) == 0
+    tracks = pd.read_csv(sess / "Demo" / "triangulated" / "openpose.tracks.csv").set_index("track")
+    assert tracks.loc[tracks["subject"] == 1, "cameras"].item() > 3.5  # the subject, not the bystander
     assert main(["export", str(sess / "Demo"), "--source", "openpose", "--format", "trc", "--up", "y",
                  "--out", str(tmp_path / "ours.trc")]) == 0
     ours, theirs = read_trc(tmp_path / "ours.trc"), read_trc(demo / "opensim" / "Balancing_for_IK.trc")

@@ -43,7 +43,7 @@ def test_default_reference_is_the_published_method(biased_cohort, tmp_path):
     rec = load_cohort(biased_cohort).recordings[0]
     rig = rec.session.rig()
     params = ReferenceParams()
-    kp2d, frames, layout, _, _ = read_reference_2d(rec, params)
+    kp2d, frames, layout, _, _, _ = read_reference_2d(rec, params)
     ref_pts = read_cached_reference(cache_path(out / "cache", rec)).points.astype(np.float64)
     joints = get_layout(layout).group(params.joints)
     C, T, J = kp2d.shape[0], len(frames), len(joints)

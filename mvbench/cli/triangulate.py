@@ -41,6 +41,9 @@ def triangulate(
     temporal: float = typer.Option(None, "--temporal", help="optional (never the published protocol): robust "
                                                             "temporal smoothing and gap filling, cutoff in Hz"),
     max_gap_s: float = typer.Option(0.5, "--max-gap-s", help="with --temporal: longest gap filled, s"),
+    subject: str = typer.Option(None, "--subject", help="with several people per camera: smallest (the infant; "
+                                                        "default) | largest | track:N | point:X,Y,Z (world mm); "
+                                                        "default: the session's [people] subject"),
 ) -> None:
     """Triangulate a source's 2D keypoints across the rig into <recording>/triangulated/<source>.npz
     (the published robust method by default) and report each camera's agreement with the result."""
@@ -50,6 +53,7 @@ def triangulate(
 
     from mvbench import _atomic
     from mvbench.cohort import resolve_recordings
+    from mvbench.people import identity_meta, needs_association, subject_sets
     from mvbench.errors import InputError
     from mvbench.triangulation import (METHODS, SOLVES, camera_diagnostics, describe_method, diagnostics_csv,
                                        failure_counts, on_grid, read_triangulation, smooth_on_grid, stack_cameras,
@@ -67,7 +71,13 @@ def triangulate(
         if not temporal > 0:
             raise InputError(None, f"--temporal must be a cutoff frequency > 0 Hz, got {temporal}")
         settings += f"; temporal smoothing {temporal:g} Hz, gaps ≤ {max_gap_s:g} s filled"
+    from mvbench.people import parse_subject
+
+    if subject is not None:
+        parse_subject(subject, "--subject")  # a typo fails before any work
     session, recordings = resolve_recordings(target)
+    rule = parse_subject(subject if subject is not None else session.subject_rule,
+                         "--subject" if subject is not None else session.path / "session.toml")
     rig = session.rig()
     todo = [r for r in recordings if (r.path / "keypoints" / source).is_dir()]
     if not todo:
@@ -79,7 +89,7 @@ def triangulate(
                 old = str(read_triangulation(out)[1].get("settings", ""))
             except InputError:
                 old = "(unreadable)"
-            if old != settings:
+            if old not in (settings, f"{settings}; subject {rule}"):
                 raise InputError(out, f"made with other settings ({old or 'not recorded'}); "
                                       f"pass --force to replace it with: {settings}")
     # compile / load the cached kernels before timing, so points/s is the triangulation's own rate
@@ -91,7 +101,14 @@ def triangulate(
             if stride > 1:
                 kp = kp.select_frames(kp.frame_index % stride == 0)
             kpsets[cam] = kp
+        ident, rec_settings = None, settings
+        if needs_association(list(kpsets.values())):  # several people: keep the subject's detections
+            frames = np.unique(np.concatenate([kp.frame_index for kp in kpsets.values()]))
+            subject_sets_, ident = subject_sets(rig, list(kpsets.values()), frames, session.fps, rule, where=rec.id)
+            kpsets = dict(zip(kpsets, subject_sets_))
+            rec_settings = f"{settings}; subject {rule}"
         kp2d, frames, layout = stack_cameras(kpsets, lambda n: rec.keypoint_path(source, n))
+        id_frames = frames
         t0 = time.perf_counter()
         tri = run_triangulation(rig, kp2d, method=method, sigma_mm=sigma_mm, conf_gate=conf_gate, refine=refined,
                                 sigma_px=sigma_px, refine_iters=refine_iters, solve=solve)
@@ -104,7 +121,8 @@ def triangulate(
         write_triangulation(out, tri, frames, layout, rig.names, method=method, sigma_mm=sigma_mm,
                             conf_gate=conf_gate, refine=refined, sigma_px=sig,
                             refine_iters=refine_iters if refined else 0, solve=solve, stride=stride,
-                            temporal_hz=np.nan if temporal is None else temporal, settings=settings)
+                            temporal_hz=np.nan if temporal is None else temporal, settings=rec_settings,
+                            **({} if ident is None else identity_meta(ident, id_frames)))
         diag = camera_diagnostics(rig, kp2d, tri, conf_gate)
         csv_path = out.with_name(f"{source}.cameras.csv")
         _atomic.write_text(csv_path, diagnostics_csv(diag))
@@ -121,3 +139,9 @@ def triangulate(
                        f"cameras' points (which agree among themselves to {diag.rest_bias_px[c]:.1f} px) — "
                        f"its calibration disagrees with the detections; consider recalibrating it")
         typer.echo(f"  per-camera table → {csv_path}")
+        if ident is not None:
+            tracks_path = out.with_name(f"{source}.tracks.csv")
+            _atomic.write_text(tracks_path, ident.tracks_csv())
+            typer.echo(f"  several people: {ident.describe()}; tracks → {tracks_path}")
+            for w in ident.warnings:
+                typer.echo(f"warning: {w}", err=True)

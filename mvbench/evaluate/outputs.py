@@ -12,6 +12,9 @@ Files in ``DIR``:
 - ``per_camera.csv``: model, subject, session, camera, reproj_px, gc5, gc10, n_gated, n_reprojected
   (the multi-view readouts pooled per camera over a session's recordings: one badly calibrated
   camera stands out)
+- ``identity.csv``: model, camera_frames (the subject in view), detected, missed, identity_errors,
+  missed_share (of camera_frames), identity_error_share (of detected): how often a model's own
+  choice of person would not be the subject (:mod:`mvbench.evaluate.identity`)
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ import numpy as np
 import pandas as pd
 
 from mvbench import _atomic
+from mvbench.evaluate.identity import IDENTITY_KEYS
 from mvbench.evaluate.score import LOWER_IS_BETTER, METRICS, MULTIVIEW_METRICS
 from mvbench.metrics.summary import summarize
 
@@ -114,7 +118,7 @@ def summary_markdown(summary: pd.DataFrame, models: list[str]) -> str:
 def coverage_table(ev: Evaluation) -> pd.DataFrame:
     """Per model and recording: cameras and frames with output, failed triangulations, skipped PA frames."""
     cols = ["cameras", "cameras_with_output", "frames", "frames_with_reference", "tri_failed",
-            "pa_skipped_core11", "pa_skipped_core13", "pa_skipped_mhr70"]
+            "pa_skipped_core11", "pa_skipped_core13", "pa_skipped_mhr70", *IDENTITY_KEYS]
     rows = []
     for o in ev.outcomes:
         for model in ev.models:
@@ -123,6 +127,46 @@ def coverage_table(ev: Evaluation) -> pd.DataFrame:
                 rows.append(dict(model=model, subject=o.subject, session=o.session, recording=o.recording,
                                  **{c: r.extra.get(c, 0) for c in cols}))
     return pd.DataFrame(rows, columns=["model", "subject", "session", "recording"] + cols)
+
+
+IDENTITY_COLUMNS = ["model", "camera_frames", "detected", "missed", "identity_errors", "missed_share",
+                    "identity_error_share", "several_people"]
+
+
+def identity_table(ev: Evaluation) -> pd.DataFrame:
+    """Per model, pooled over the scored recordings: camera-frames with the subject in view, those
+    where the model detected someone, missed the subject, or ranked another person first."""
+    rows = []
+    for model in ev.models:
+        tot = dict.fromkeys(IDENTITY_KEYS, 0)
+        for o in ev.outcomes:
+            r = o.results.get(model)
+            if r is not None:
+                for k in IDENTITY_KEYS:
+                    tot[k] += int(r.extra.get(k, 0))
+        n, det = tot["identity_in_view"], tot["identity_detected"]
+        rows.append(dict(model=model, camera_frames=n, detected=det, missed=tot["identity_missed"],
+                         identity_errors=tot["identity_errors"],
+                         missed_share=tot["identity_missed"] / n if n else np.nan,
+                         identity_error_share=tot["identity_errors"] / det if det else np.nan,
+                         several_people=tot["identity_several"] > 0))
+    return pd.DataFrame(rows, columns=IDENTITY_COLUMNS)
+
+
+def identity_markdown(table: pd.DataFrame) -> str:
+    """The identity lines of ``summary.md`` (empty unless some file, the reference's or a model's,
+    held several people)."""
+    lines = []
+    if not table["several_people"].any():
+        return ""
+    for _, r in table.iterrows():
+        if not r["camera_frames"]:
+            continue
+        err = "—" if not np.isfinite(r["identity_error_share"]) else f"{r['identity_error_share']:.1%}"
+        lines.append(f"- {r['model']}: best-scoring person not the subject in {err} of {int(r['detected']):,} "
+                     f"camera-frames with a detection; subject missed in {r['missed_share']:.1%} of "
+                     f"{int(r['camera_frames']):,} with the subject in view")
+    return ("\n\nIdentity (several people per camera):\n\n" + "\n".join(lines) + "\n") if lines else ""
 
 
 STAGING = ".tables.partial"  # the new set is written here in full before any table in DIR is replaced
@@ -180,11 +224,13 @@ def write_outputs(out_dir: str | Path, ev: Evaluation) -> dict[str, pd.DataFrame
         problems=pd.DataFrame(ev.problems, columns=PROBLEM_COLUMNS),
         coverage=coverage_table(ev),
         per_camera=per_camera_table(ev),
+        identity=identity_table(ev),
     )
     texts = {f"{name}.csv": df.to_csv(index=False) for name, df in tables.items()}
     texts["summary.md"] = summary_markdown(summ, ev.models)
     if getattr(ev, "reference_method", ""):
         texts["summary.md"] = texts["summary.md"].rstrip("\n") + f"\n\n3D reference: {ev.reference_method}.\n"
+    texts["summary.md"] += identity_markdown(tables["identity"])
     recover_outputs(out_dir)
     stage = out_dir / STAGING
     if stage.exists():

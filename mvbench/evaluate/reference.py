@@ -44,6 +44,9 @@ class ReferenceParams:
         sigma_mm: robust weighting scale.
         conf_gate: detections with lower confidence are removed before triangulating.
         joints: named joint set triangulated (the 3D metrics use core13 ⊂ nonfacial).
+        subject: with several people per camera, the rule that picks the subject
+            (:func:`mvbench.people.parse_subject`); ``None``: the session's ``[people] subject``,
+            else the smallest person (the infant).
     """
 
     source: str = "sapiens"
@@ -52,6 +55,15 @@ class ReferenceParams:
     sigma_mm: float = 150.0
     conf_gate: float = 0.5
     joints: str = "nonfacial"
+    subject: str | None = None
+
+    def subject_rule(self, recording: Recording):
+        """The :class:`~mvbench.people.SubjectRule` for ``recording``'s session."""
+        from mvbench.people import parse_subject
+
+        s = recording.session
+        return parse_subject(self.subject if self.subject is not None else s.subject_rule,
+                             "--subject" if self.subject is not None else s.path / "session.toml")
 
     @property
     def method(self) -> str:
@@ -75,6 +87,8 @@ class Reference:
         n_cameras: ``[T, J]`` cameras used.
         problems: ``[(camera, problem)]`` met while reading.
         from_cache: whether it was loaded rather than computed.
+        subject_slot: ``[C, T]`` with several people per camera, the slot of the subject in each
+            camera's file and frame (−1: not seen); ``None`` for single-person files.
     """
 
     key: str
@@ -85,6 +99,7 @@ class Reference:
     n_cameras: np.ndarray
     problems: list
     from_cache: bool = False
+    subject_slot: np.ndarray | None = None
 
     @property
     def n_valid_frames(self) -> int:
@@ -111,19 +126,29 @@ def reference_key(recording: Recording, params: ReferenceParams) -> str:
         calib = b"<missing>"
     h.update(hashlib.sha1(calib).digest())
     stamps = {c: _file_stamp(recording.keypoint_path(params.source, c)) for c in session.cameras}
+    try:
+        rule = str(params.subject_rule(recording))
+    except InputError as exc:
+        rule = f"<invalid: {exc}>"
     h.update(json.dumps({"v": CACHE_VERSION, "params": dataclasses.asdict(params), "cameras": session.cameras,
-                         "files": stamps}, sort_keys=True).encode())
+                         "files": stamps, "subject": rule}, sort_keys=True).encode())
     return h.hexdigest()
 
 
 def read_reference_2d(recording: Recording, params: ReferenceParams, frames: Int[np.ndarray, " frames"] | None = None,
+                      subject_slot: Int[np.ndarray, "cams frames"] | None = None, rig: Rig | None = None,
                       ) -> tuple[Float[np.ndarray, "cams frames joints 3"], Int[np.ndarray, " frames"], str,
-                                 Bool[np.ndarray, " cams"], list[tuple[str, ...]]]:
+                                 Bool[np.ndarray, " cams"], list[tuple[str, ...]], np.ndarray | None]:
     """Read the reference source's files of every camera onto one sampled frame grid.
 
+    Files holding several people are reduced to the subject's detections: by ``subject_slot``
+    (``[C, T]`` on ``frames``, from an earlier read) when given, else by the association and
+    subject rule of :mod:`mvbench.people` on these frames (with ``rig``; default the session's).
+
     Returns:
-        ``(kp2d [C, T, J, 3], frames [T], layout, present [C] bool, problems [(camera, text[, "unusable"])])``.
-        Unreadable or missing files are problems and NaN cameras, never exceptions.
+        ``(kp2d [C, T, J, 3], frames [T], layout, present [C] bool, problems [(camera, text[, "unusable"])],
+        subject_slot [C, T] | None)``. Unreadable or missing files are problems and NaN cameras,
+        never exceptions; the subject rule's warnings are problems too.
 
     Raises:
         InputError: no camera's reference file could be read (nothing to build a reference from).
@@ -158,9 +183,21 @@ def read_reference_2d(recording: Recording, params: ReferenceParams, frames: Int
         sets[i] = None
     if frames is None:
         frames = sampled_frames([kp.frame_index for kp in sets if kp is not None], params.stride)
+    from mvbench.people import needs_association, on_frames, subject_sets
+
+    slots = None
+    if needs_association(sets):
+        if subject_slot is not None:
+            slots = np.asarray(subject_slot)
+            sets = [None if kp is None else on_frames(kp, frames).select_people(slots[c]) for c, kp in enumerate(sets)]
+        else:
+            sets, ident = subject_sets(rig if rig is not None else recording.session.rig(), sets, frames,
+                                       recording.session.fps, params.subject_rule(recording), where=recording.id)
+            slots = ident.subject_slot
+            problems.extend(("", w) for w in ident.warnings)
     kp2d, _ = stack_cameras(sets, frames, layout)
     present = np.array([kp is not None for kp in sets])
-    return kp2d, frames, layout, present, problems
+    return kp2d, frames, layout, present, problems, slots
 
 
 def build_reference(rig: Rig, kp2d: Float[np.ndarray, "cams frames joints 3"], layout: str, params: ReferenceParams,
@@ -203,16 +240,18 @@ def load_or_build_reference(recording: Recording, rig: Rig, params: ReferencePar
         ref = _read_cache(path, key)
         if ref is not None:
             return ref
-    kp2d, frames, layout, _present, problems = read_reference_2d(recording, params)
+    kp2d, frames, layout, _present, problems, slots = read_reference_2d(recording, params, rig=rig)
     points, conf, ncam = build_reference(rig, kp2d, layout, params)
-    ref = Reference(key, frames, layout, points.astype(np.float32), conf.astype(np.float32), ncam, problems)
+    ref = Reference(key, frames, layout, points.astype(np.float32), conf.astype(np.float32), ncam, problems,
+                    subject_slot=slots)
     if path is not None:
         # only the triangulated joints, uncompressed: read back memory-mapped, nothing to decode
         # (the full layout's other joints are NaN / 0 and are filled in on reading)
         joints = get_layout(layout).group(params.joints).astype(np.int64)
         _atomic.save_npz(path, compressed=False, key=np.array(key), frame_index=frames, layout=np.array(layout),
                          joints=joints, points_at=ref.points[:, joints], confidence_at=ref.confidence[:, joints],
-                         n_cameras_at=ncam[:, joints], problems=np.array(json.dumps(problems)))
+                         n_cameras_at=ncam[:, joints], problems=np.array(json.dumps(problems)),
+                         **({} if slots is None else {"subject_slot": slots.astype(np.int16)}))
     return ref
 
 
@@ -234,7 +273,8 @@ def _read_cache(path: Path, key: str) -> Reference | None:
                 ncam[:, joints] = z.array("n_cameras_at")
             else:  # written before the joints were stored apart (compressed, full layout)
                 points, conf, ncam = z.read("points"), z.read("confidence"), z.read("n_cameras")
-            return Reference(key, frames, layout, points, conf, ncam, problems, from_cache=True)
+            slots = z.read("subject_slot").astype(np.int64) if "subject_slot" in z.names else None
+            return Reference(key, frames, layout, points, conf, ncam, problems, from_cache=True, subject_slot=slots)
     except Exception:  # noqa: BLE001 - an unreadable cache entry is simply rebuilt
         return None
 

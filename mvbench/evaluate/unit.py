@@ -23,6 +23,7 @@ from mvbench import _atomic, validation
 from mvbench.errors import InputError
 from mvbench.evaluate.reference import (ReferenceParams, cached_problems, load_or_build_reference, read_reference_2d,
                                         reference_key)
+from mvbench.evaluate.identity import subject_of_model
 from mvbench.evaluate.rigcache import session_rig
 from mvbench.evaluate.sampling import stack_cameras
 from mvbench.evaluate.score import ScoreParams, empty_sums, score_recording
@@ -37,7 +38,7 @@ if TYPE_CHECKING:
     from mvbench.evaluate.reference import Reference
     from mvbench.sources.base import ModelSource
 
-RESULT_VERSION = 2  # 2: per-camera multi-view counts in extra
+RESULT_VERSION = 3  # 2: per-camera multi-view counts in extra; 3: identity counts, several-people outputs
 
 
 @dataclasses.dataclass(frozen=True)
@@ -219,7 +220,8 @@ def _evaluate_recording(rec: Recording, models: list[ModelSpec], config: EvalCon
         return out
     ref2d = None
     if same_view:
-        ref2d, _, _, _, _ = read_reference_2d(rec, config.reference, frames=ref.frame_index)
+        ref2d = read_reference_2d(rec, config.reference, frames=ref.frame_index, subject_slot=ref.subject_slot,
+                                  rig=rig)[0]
     for source, key, path in todo:
         r, clean = _score_model(rec, rig, ref, ref2d, source, config)
         out.results[source.name] = r
@@ -249,11 +251,13 @@ def _score_model(rec: Recording, rig: Rig, ref: Reference, ref2d: np.ndarray | N
     if layout is None:
         problems.append(_problem(rec, f"model {label} has no output for this recording; nothing scored", label))
         return ModelResult(empty_sums(), extra, problems), clean
+    inner = _stored_keypoints(source)
+    is_reference = inner is not None and inner.source == config.reference.source
+    sets, counts = subject_of_model(rig, ref, sets, reference_slots=is_reference)
+    extra.update(counts)
     kp2d, kp3d = stack_cameras(sets, frames, layout)
     own = None
-    inner = _stored_keypoints(source)
-    if (inner is not None and inner.source == config.reference.source and layout == ref.layout
-            and config.reference.joints in ("nonfacial", "all")):
+    if (is_reference and layout == ref.layout and config.reference.joints in ("nonfacial", "all")):
         own = ref.points[:, joint_set("nonfacial", layout)]  # same files, same triangulation: reuse it
     sums, more = score_recording(rig, kp2d, layout, kp3d, ref.points, ref.layout,
                                  ref2d, params=config.score, own_points=own)
