@@ -94,28 +94,46 @@ def _import_json(folders, layout, rig, out, subject, session, recording, source,
 
 @import_app.command("pose2sim")
 def import_pose2sim(
-    trial: Path = typer.Argument(..., help="a Pose2Sim trial or single-trial project folder"),
+    trial: Path = typer.Argument(..., help="a Pose2Sim trial, or a participant, session or batch folder (every "
+                                           "trial in it)"),
     out: Path = typer.Option(..., "--out", help="cohort directory (created or added to)"),
     layout: str = typer.Option(None, "--layout", help="override Config.toml's pose_model"),
-    calibration: Path = typer.Option(None, "--calibration", help="override the calibration/ folder's file"),
+    calibration: Path = typer.Option(None, "--calibration", help="override the calibration folder's file"),
     fps: float = typer.Option(None, "--fps", help="override Config.toml's frame_rate"),
-    subject: str = typer.Option(None, "--subject", help="default: the project folder name"),
-    session: str = typer.Option(None, "--session", help="default: 'session'"),
-    recording: str = typer.Option(None, "--recording", help="default: the trial folder name"),
+    subject: str = typer.Option(None, "--subject", help="default: the participant folder, else the session folder"),
+    session: str = typer.Option(None, "--session", help="default: the session folder with participants, else "
+                                                        "'session'"),
+    recording: str = typer.Option(None, "--recording", help="default: the trial folder name (one trial only)"),
     source: str = typer.Option("openpose", "--source", help="keypoint source name in the cohort"),
-    overwrite: bool = typer.Option(False, "--overwrite", help="replace existing keypoint files"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="replace existing keypoint files and videos"),
 ) -> None:
-    """A Pose2Sim trial (Config.toml, calibration/, pose-associated/ or pose/) → a cohort recording."""
+    """Pose2Sim trials as laid out (session → [participant →] trial; Config.toml merged down the folders,
+    the calibration folder of the session, pose-associated/ or pose/, videos/) → cohort recordings."""
     from mvbench.camera import Rig
-    from mvbench.interop.pose2sim import read_trial
+    from mvbench.errors import InputError
+    from mvbench.interop.pose2sim import copy_videos, find_trials, read_trial
 
-    t = read_trial(trial, layout=_layout_arg(layout) if layout else None, calibration=calibration, fps=fps)
-    typer.echo(f"{t.trial}: config {', '.join(str(p) for p in t.config_files) or 'none'}; calibration "
-               f"{t.calibration}; layout {t.layout}; {t.fps:g} fps; 2D from {t.pose_dir.name}/")
-    _print_mapping("", t.folders, t.rule)
-    rig = Rig.load(t.calibration)
-    _import_json(t.folders, t.layout, rig, out, subject or t.project.name, session or "session",
-                 recording or t.trial.name, source, t.fps, overwrite)
+    trials = find_trials(trial)
+    if recording is not None and len(trials) > 1:
+        raise InputError(trial, f"holds {len(trials)} trials; --recording names one trial's recording")
+    if len(trials) > 1:
+        typer.echo(f"{Path(trial).resolve()}: {len(trials)} trials: {', '.join(t.name for t in trials)}")
+    for folder in trials:
+        t = read_trial(folder, layout=_layout_arg(layout) if layout else None, calibration=calibration, fps=fps)
+        typer.echo(f"{t.trial}: config {', '.join(str(p) for p in t.config_files) or 'none'}; calibration "
+                   f"{t.calibration}; layout {t.layout}; {t.fps:g} fps; 2D from {t.pose_dir.name}/")
+        for note in t.notes:
+            typer.echo(f"  note: {note}")
+        _print_mapping("", t.folders, t.rule)
+        rig = Rig.load(t.calibration)
+        subj = subject or t.participant or t.project.name
+        sess = session or (t.project.name if t.participant else "session")
+        rec_name = recording or t.trial.name
+        _import_json(t.folders, t.layout, rig, out, subj, sess, rec_name, source, t.fps, overwrite)
+        if t.videos:
+            copied = copy_videos(t.videos, Path(out) / subj / sess / rec_name, overwrite=overwrite)
+            typer.echo(f"  videos: {len(copied)} of {len(t.videos)} copied"
+                       + (" (the others exist; --overwrite replaces them)" if len(copied) < len(t.videos) else ""))
 
 
 @import_app.command("anipose")
