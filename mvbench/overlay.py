@@ -4,7 +4,9 @@ The picture a researcher looks at before trusting a reference: for one frame, ev
 (the video frame when there is one, else a blank canvas of the image size) with the 2D detections
 (hollow circles), the reference reprojected through the full lens model (filled dots) and a line
 from each detection to its reprojection coloured by its length (green < 5 px, yellow ≈ 10 px,
-red ≥ 20 px), tiled into one image. Drawing is OpenCV's; the arrays come from the caller.
+red ≥ 20 px), tiled into one image. With several people per camera, the subject's detections are
+drawn so and every other person's as small magenta crosses (no residuals: they are not the
+reference's body). Drawing is OpenCV's; the arrays come from the caller.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import numpy as np
 GOOD_PX, BAD_PX = 5.0, 20.0  # residual colours: green below GOOD_PX, red from BAD_PX
 DETECTION_BGR = (255, 200, 0)
 REFERENCE_BGR = (255, 255, 255)
+OTHER_BGR = (255, 0, 255)  # people other than the subject
 
 
 def residual_bgr(error_px: np.ndarray) -> np.ndarray:
@@ -28,7 +31,7 @@ def residual_bgr(error_px: np.ndarray) -> np.ndarray:
 
 
 def draw_camera(image: np.ndarray, detections: np.ndarray, reprojected: np.ndarray, conf_gate: float = 0.5,
-                label: str = "", scale: float = 1.0) -> np.ndarray:
+                label: str = "", scale: float = 1.0, others: np.ndarray | None = None) -> np.ndarray:
     """Draw one camera's overlay (in place) and return it.
 
     Args:
@@ -38,6 +41,7 @@ def draw_camera(image: np.ndarray, detections: np.ndarray, reprojected: np.ndarr
         conf_gate: detections below it are not drawn.
         label: text drawn in the top-left corner.
         scale: marker and text size relative to a 1920-px-wide image.
+        others: ``[K, J, 3]`` the other people's detections in this camera (``OTHER_BGR`` crosses).
     """
     import cv2
 
@@ -56,6 +60,14 @@ def draw_camera(image: np.ndarray, detections: np.ndarray, reprojected: np.ndarr
         cv2.circle(image, _pt(rep[j]), max(1, r // 2), REFERENCE_BGR, -1, cv2.LINE_AA)
     for j in np.flatnonzero(ok_d):
         cv2.circle(image, _pt(det[j]), r, DETECTION_BGR, th, cv2.LINE_AA)
+    n_others = 0
+    for person in (np.zeros((0,) + det.shape) if others is None else np.asarray(others, dtype=np.float64)):
+        ok_o = np.isfinite(person).all(-1) & (person[:, 2] >= conf_gate)
+        n_others += bool(ok_o.any())
+        for j in np.flatnonzero(ok_o):
+            cv2.drawMarker(image, _pt(person[j]), OTHER_BGR, cv2.MARKER_TILTED_CROSS, 2 * r, th, cv2.LINE_AA)
+    if n_others:
+        label = f"{label}  (+{n_others} other {'person' if n_others == 1 else 'people'})" if label else label
     if label:
         med = np.nanmedian(err) if both.any() else np.nan
         text = f"{label}  median residual {med:.1f} px" if np.isfinite(med) else label
@@ -106,7 +118,7 @@ def read_video_frame(path, frame: int) -> np.ndarray | None:
 
 
 def overlay_frame(rig, detections: np.ndarray, points: np.ndarray, backgrounds: list, conf_gate: float = 0.5,
-                  labels: list[str] | None = None, tile_width: int = 960) -> np.ndarray:
+                  labels: list[str] | None = None, tile_width: int = 960, others: list | None = None) -> np.ndarray:
     """One tiled overlay image of a frame.
 
     Args:
@@ -117,6 +129,7 @@ def overlay_frame(rig, detections: np.ndarray, points: np.ndarray, backgrounds: 
         conf_gate: detections below it are not drawn.
         labels: per-camera labels (default: the camera names).
         tile_width: width of each camera's tile, px.
+        others: per camera ``[K, J, 3]`` the other people's detections (or None).
 
     Returns:
         ``[H, W, 3]`` uint8 BGR.
@@ -133,5 +146,6 @@ def overlay_frame(rig, detections: np.ndarray, points: np.ndarray, backgrounds: 
             pad[:img.shape[0], :img.shape[1]] = img
             img = pad
         label = (labels[c] if labels else cam.name)
-        images.append(draw_camera(img, detections[c], rep[c], conf_gate, label, scale=w / 1920.0))
+        images.append(draw_camera(img, detections[c], rep[c], conf_gate, label, scale=w / 1920.0,
+                                  others=None if others is None else others[c]))
     return tile(images, tile_width)

@@ -1,6 +1,8 @@
 """Several people per camera: association across cameras, tracks, the subject rule, the matching of
 a model's people to the subject (mvbench.people), on synthetic scenes with known identities."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -227,3 +229,93 @@ def test_subject_outside_the_image_is_not_missed():
     slot, in_view = match_subject(people, subject + 5000.0, (1920, 1080))
     assert not in_view.any() and np.all(slot == -1)
     assert MatchCounts.of(slot, best_scoring(people), in_view) == MatchCounts()
+
+
+# ---- the several-people keypoint form: files and bad input ---------------------------------
+
+def _multi(T_=4, P=3, J=17, seed=0):
+    from mvbench.keypoints import KeypointSet
+
+    rng = np.random.default_rng(seed)
+    k = rng.uniform(0, 500, (T_, P, J, 3)).astype(np.float32)
+    k[..., 2] = rng.uniform(0.1, 1, (T_, P, J))
+    k[1, 2] = np.nan
+    k[1, 2, :, 2] = 0.0
+    return KeypointSet(k, np.arange(T_) * 10, "coco17", bbox=rng.uniform(0, 9, (T_, P, 4)).astype(np.float32),
+                       person_id=np.tile(np.arange(P), (T_, 1)))
+
+
+@pytest.mark.parametrize("packed", [False, True])
+def test_several_people_round_trip(tmp_path, packed):
+    from mvbench.keypoints import read_keypoints, write_keypoints
+
+    kp = _multi()
+    write_keypoints(tmp_path / "a.npz", kp, packed=packed)
+    back = read_keypoints(tmp_path / "a.npz")
+    assert back.multi and back.n_people == 3 and back.keypoints.shape == (4, 3, 17, 3)
+    np.testing.assert_allclose(back.keypoints, kp.keypoints, atol=0.008 if packed else 0, equal_nan=True)
+    assert np.array_equal(back.person_id, kp.person_id) and np.array_equal(back.bbox, kp.bbox)
+    sub = read_keypoints(tmp_path / "a.npz", frames=np.array([10, 30]))
+    np.testing.assert_allclose(sub.keypoints, kp.keypoints[[1, 3]], atol=0.008 if packed else 0, equal_nan=True)
+    one = kp.select_people(np.array([2, -1, 0, 1]))
+    assert one.keypoints.shape == (4, 17, 3) and np.isnan(one.keypoints[1, :, :2]).all()
+    assert np.all(one.keypoints[1, :, 2] == 0) and np.array_equal(one.keypoints[0], kp.keypoints[0, 2])
+
+
+def test_several_people_bad_input_exits_2(tmp_path, capsys):
+    from mvbench.cli import main
+    from mvbench.keypoints import KeypointSet, write_keypoints
+
+    kp = _multi()
+    crowd = np.full((4, 40, 17, 3), np.nan, np.float32)
+    crowd[..., 2] = 0.0
+    crowd[2, :, :, :] = 100.0
+    crowd[2, :, :, 2] = 0.9
+    cases = {
+        "crowd": (dict(keypoints=crowd), "frame 20 holds 40 people"),
+        "person_id": (dict(person_id=np.zeros((4, 2), np.int64)), "'person_id' must be (4, 3)"),
+        "bbox": (dict(bbox=np.zeros((4, 2, 4), np.float32)), "'bbox' must be (4, 3, 4)"),
+        "dup_id": (dict(person_id=np.zeros((4, 3), np.int64)), "repeats an id within frame 0"),
+    }
+    for name, (change, msg) in cases.items():
+        arrays = dict(keypoints=kp.keypoints, frame_index=kp.frame_index, layout=np.array("coco17"),
+                      bbox=kp.bbox, person_id=kp.person_id)
+        arrays.update(change)
+        path = tmp_path / f"{name}.npz"
+        np.savez(path, **arrays)
+        from mvbench.keypoints import read_keypoints
+
+        with pytest.raises(InputError, match=re.escape(msg)) as err:
+            read_keypoints(path)
+        assert str(path) in str(err.value)
+    # and validate on a cohort says it in one line, exit 2
+    from mvbench.camera import Rig
+    from mvbench.synth.rig import ring_rig
+
+    sess = tmp_path / "cohort" / "infant01" / "s1"
+    (sess / "rec01" / "keypoints" / "m").mkdir(parents=True)
+    rig: Rig = ring_rig(2)
+    rig.save(sess / "calibration.toml")
+    (sess / "session.toml").write_text('cameras = ["cam01", "cam02"]\n')
+    write_keypoints(sess / "rec01" / "keypoints" / "m" / "cam01.npz", kp)
+    np.savez(sess / "rec01" / "keypoints" / "m" / "cam02.npz", keypoints=crowd, frame_index=kp.frame_index,
+             layout=np.array("coco17"))
+    assert main(["validate", str(tmp_path / "cohort")]) == 2
+    err = capsys.readouterr()
+    assert "cam02.npz" in err.out + err.err and "frame 20 holds 40 people" in err.out + err.err
+    assert "cam01.npz" not in err.out + err.err
+
+
+def test_session_subject_setting(tmp_path):
+    from mvbench.cohort import read_session
+
+    sess = tmp_path / "s1"
+    sess.mkdir()
+    (sess / "session.toml").write_text('cameras = ["cam01"]\n[people]\nsubject = "Track:3"\n')
+    assert read_session(sess).subject_rule == "track:3"
+    (sess / "session.toml").write_text('cameras = ["cam01"]\n[people]\nsubject = "tallest"\n')
+    with pytest.raises(InputError, match=r"session.toml \[people\] subject.*'tallest' is not one of"):
+        read_session(sess)
+    (sess / "session.toml").write_text('cameras = ["cam01"]\n[people]\nsubjet = "largest"\n')
+    with pytest.raises(InputError, match="unknown key"):
+        read_session(sess)

@@ -25,6 +25,9 @@ def evaluate(
     refine: bool = typer.Option(False, "--refine", help="opt in to the reference's pixel refinement (adaptive σ_px)"),
     min_cameras: int = typer.Option(2, "--min-cameras", min=2, help="skip sessions with fewer cameras"),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="show a progress bar"),
+    subject: str = typer.Option(None, "--subject", help="with several people per camera: smallest (the infant; "
+                                                        "default) | largest | track:N | point:X,Y,Z (world mm); "
+                                                        "default: each session's [people] subject"),
     allow_unusable: bool = typer.Option(False, "--allow-unusable",
                                         help="exit 0 even when some input files or model outputs were unusable "
                                              "(corrupt, invalid, crashed); they are listed in problems.csv either way"),
@@ -40,7 +43,8 @@ def evaluate(
     from mvbench.evaluate import run_evaluation
 
     ev = run_evaluation(cohort, model, out, reference=reference, stride=stride, protocol_exact=protocol_exact, refine=refine,
-                        workers=workers, scheduler=scheduler, min_cameras=min_cameras, progress=progress)
+                        workers=workers, scheduler=scheduler, min_cameras=min_cameras, progress=progress,
+                        subject=subject)
     scored = sum(not o.skipped for o in ev.outcomes)
     typer.echo(f"{out}: {len(ev.models)} model(s) on {scored} recording(s); "
                f"{ev.n_references_built} reference(s) triangulated, {len(ev.problems)} problem(s) "

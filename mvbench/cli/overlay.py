@@ -5,7 +5,10 @@ camera: the detections, the reference reprojected through the full lens model an
 lines coloured by their length (:mod:`mvbench.overlay`). The reference is
 ``<recording>/triangulated/<source>.npz`` when it holds the frame, else the source's 2D
 triangulated on the spot with the published method. The detections drawn are the source's, or
-``--model``'s 2D when given (its residuals against the reference). ``--frames`` takes numbers and
+``--model``'s 2D when given (its residuals against the reference). With several people per camera
+the subject's detections are drawn against the reference and the other people as magenta crosses:
+the subject as the triangulation file's identity decisions have it (else associated now), a model's
+person as evaluate matches it to the subject. ``--frames`` takes numbers and
 inclusive ranges (``0,10,100-160``); ``--mp4`` writes the chosen frames, in order, as one short video
 (``DIR/<recording id>_frames<first>-<last>.mp4`` at ``--fps``) instead of the PNGs.
 """
@@ -38,6 +41,45 @@ def _frames(text: str) -> list[int]:
     return list(dict.fromkeys(frames))  # in the order given, each once
 
 
+def _stored_slots(path: Path, frames):
+    """The subject's slots ``[C, T]`` on ``frames`` from a triangulation file's identity decisions
+    (None when it has none, or not for all of these frames)."""
+    import numpy as np
+
+    from mvbench.errors import InputError
+    from mvbench.triangulation import read_triangulation
+
+    if not path.exists():
+        return None
+    try:
+        meta = read_triangulation(path)[1]
+    except InputError:
+        return None
+    if "subject_slot" not in meta:
+        return None
+    have = np.asarray(meta["identity_frame_index"])
+    pos = np.clip(np.searchsorted(have, frames), 0, max(len(have) - 1, 0))
+    if not len(have) or not np.all(have[pos] == frames):
+        return None
+    return np.asarray(meta["subject_slot"], dtype=np.int64)[:, pos]
+
+
+def _others(people, slots):
+    """``[C, T, P - 1, J, 3]``: every person of ``people [C, T, P, J, 3]`` but the subject's slot
+    (``slots [C, T]``, −1: all of them but the last slot, which is then empty)."""
+    import numpy as np
+
+    C, T, P = people.shape[:3]
+    keep = np.ones((C, T, P), bool)
+    c, t = np.nonzero(slots >= 0)
+    keep[c, t, slots[c, t]] = False
+    order = np.argsort(~keep, axis=-1, kind="stable")[..., :P - 1]  # the kept slots first
+    out = np.take_along_axis(people, order[..., None, None], axis=2)
+    dropped = np.take_along_axis(~keep, order, axis=-1)
+    out[dropped] = np.nan
+    return out
+
+
 @app.command()
 def overlay(
     recording: Path = typer.Argument(..., help="a recording folder inside a session"),
@@ -58,6 +100,7 @@ def overlay(
     from mvbench.cohort import resolve_recordings
     from mvbench.errors import InputError
     from mvbench.overlay import overlay_frame, read_video_frame
+    from mvbench.people import needs_association, on_frames, parse_subject, stack_people, subject_sets
     from mvbench.video import write_video
     from mvbench.triangulation import read_triangulation, stack_cameras, triangulate
 
@@ -68,13 +111,24 @@ def overlay(
     rec = recs[0]
     rig = session.rig()
     kpsets = {cam: rec.load(source, cam) for cam in session.cameras}
+    others = None
+    tri_path = rec.path / "triangulated" / f"{source}.npz"
+    if needs_association(list(kpsets.values())):
+        fidx = np.unique(np.concatenate([kp.frame_index for kp in kpsets.values()]))
+        slots = _stored_slots(tri_path, fidx)
+        sets = [on_frames(kp, fidx) for kp in kpsets.values()]
+        if slots is None:
+            _, ident = subject_sets(rig, sets, fidx, session.fps, parse_subject(session.subject_rule), where=rec.id)
+            slots = ident.subject_slot
+        people = stack_people(sets, fidx)  # [C, T, P, J, 3]
+        others = _others(people, slots)
+        kpsets = {cam: kp.select_people(slots[c]) for c, (cam, kp) in enumerate(zip(kpsets, sets))}
     kp2d, fidx, layout = stack_cameras(kpsets, lambda n: rec.keypoint_path(source, n))
     missing = [int(f) for f in wanted if f not in set(fidx.tolist())]
     if missing:
         raise InputError(rec.keypoint_path(source, session.cameras[0]).parent,
                          f"frame(s) {', '.join(map(str, missing))} not in the {source} keypoints")
     sel = np.searchsorted(fidx, wanted)
-    tri_path = rec.path / "triangulated" / f"{source}.npz"
     points = None
     if tri_path.exists():
         tri, meta = read_triangulation(tri_path)
@@ -87,28 +141,37 @@ def overlay(
             points = triangulate(rig, kp2d[:, sel]).points
         how = f"{source} triangulated now (published method)"
     drawn = kp2d[:, sel]
+    others = None if others is None else others[:, sel]
     if model is not None:
         from mvbench.evaluate.harness import resolve_models
         from mvbench.layouts import convert
+        from mvbench.people import match_subject
 
         (_, src), = resolve_models([model])
         drawn = np.full(drawn.shape, np.nan)
+        others = None
+        with np.errstate(all="ignore"):
+            rep = rig.project(points)  # [C, T, J, 2]
         for c, cam in enumerate(session.cameras):
             pred = src.predict(rec, cam, wanted)
             if pred is None:
                 continue
-            kp = convert(pred.keypoints, pred.layout, layout)
-            have = np.isin(wanted, pred.frame_index)
-            order = np.argsort(pred.frame_index, kind="stable")
-            at = order[np.searchsorted(pred.frame_index, wanted[have], sorter=order)]
-            drawn[c, have] = kp[at]
+            placed = on_frames(pred, wanted)
+            people = convert(placed.people(), pred.layout, layout)  # [T, P, J, 3]
+            slot, _ = match_subject(people, rep[c], tuple(rig.cameras[c].size))
+            drawn[c] = np.where((slot >= 0)[:, None, None], people[np.arange(len(wanted)), np.maximum(slot, 0)], np.nan)
+            if people.shape[1] > 1:
+                others = np.full((len(session.cameras), len(wanted), people.shape[1] - 1) + people.shape[2:], np.nan) \
+                    if others is None or others.shape[2] < people.shape[1] - 1 else others
+                others[c, :, :people.shape[1] - 1] = _others(people[None], slot[None])[0]
     out.mkdir(parents=True, exist_ok=True)
     stem = rec.id.replace("/", "_")
 
     def frame_image(t: int, f: int) -> np.ndarray:
         backgrounds = [read_video_frame(rec.video_path(cam), int(f)) if rec.video_path(cam).exists() else None
                        for cam in session.cameras]
-        return overlay_frame(rig, drawn[:, t], points[t], backgrounds, conf_gate, tile_width=tile_width)
+        return overlay_frame(rig, drawn[:, t], points[t], backgrounds, conf_gate, tile_width=tile_width,
+                             others=None if others is None else others[:, t])
 
     if mp4:
         path = out / f"{stem}_frames{int(wanted[0])}-{int(wanted[-1])}.mp4"

@@ -99,7 +99,7 @@ def resolve_models(models: list[str | ModelSpec]) -> list[tuple[ModelSpec, Model
 def run_evaluation(cohort_path: str | Path, models: list[str], out_dir: str | Path, *, reference: str = "sapiens", stride: int = 10,
                    protocol_exact: bool = False, refine: bool = False, workers: int | None = None, scheduler: str | None = None,
                    min_cameras: int = 2, progress: bool = True,
-                   warn: Callable[[str], None] | None = None) -> Evaluation:
+                   warn: Callable[[str], None] | None = None, subject: str | None = None) -> Evaluation:
     """Evaluate ``models`` on a cohort and write the tables to ``out_dir`` (see :func:`write_outputs`).
 
     Args:
@@ -115,6 +115,8 @@ def run_evaluation(cohort_path: str | Path, models: list[str], out_dir: str | Pa
         min_cameras: sessions with fewer cameras are skipped and counted.
         progress: show a rich progress bar.
         warn: called with each problem line (default: printed on stderr).
+        subject: with several people per camera, the subject rule (:func:`mvbench.people.parse_subject`;
+            default: each session's ``[people] subject``, else the smallest person).
 
     Raises:
         InputError: no cohort, a ``reference`` source no recording has, unknown model spec, nothing
@@ -127,8 +129,13 @@ def run_evaluation(cohort_path: str | Path, models: list[str], out_dir: str | Pa
         raise InputError(out_dir, "--out is a file; give a folder for the tables")
     cohort = load_cohort(cohort_path)
     check_source_present(cohort, reference, "--reference")  # a typo would give empty tables
+    if subject is not None:
+        from mvbench.people import parse_subject
+
+        subject = str(parse_subject(subject, "--subject"))  # a typo fails before any work
     resolved = resolve_models(models)
-    config = EvalConfig(reference=ReferenceParams(source=reference, stride=int(stride), refine=refine and not protocol_exact),
+    config = EvalConfig(reference=ReferenceParams(source=reference, stride=int(stride), refine=refine and not protocol_exact,
+                                                  subject=subject),
                         cache_dir=out_dir / "cache")
     chosen, problems = select_recordings(cohort, min_cameras)
     if not chosen:
