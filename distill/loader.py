@@ -61,6 +61,11 @@ def build_index(cohort: Cohort, roles: Sequence[str], reference_source: str) -> 
                 if not path.is_file():
                     continue
                 kp = rec.load(reference_source, cam)
+                if kp.multi:  # the subject's detections, associated across the session's cameras
+                    from mvbench.people import subject_detections
+
+                    _, sets, _ = subject_detections(rec, reference_source)
+                    kp = sets[list(session.cameras).index(cam)]
                 if kp.bbox is None:
                     raise InputError(path, "has no 'bbox' (the loader crops from the reference bbox)")
                 ok = np.all(np.isfinite(kp.bbox), axis=1) & (kp.bbox[:, 2] > kp.bbox[:, 0]) & (kp.bbox[:, 3] > kp.bbox[:, 1])

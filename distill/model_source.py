@@ -119,12 +119,18 @@ class HeadSource:
                            keypoints_3d=kp3d.astype(np.float32), bbox=bbox[ok].astype(np.float32))
 
     def _bboxes(self, recording, camera, fi) -> np.ndarray:
-        """The reference source's bbox at each frame (NaN where it has none)."""
+        """The reference source's bbox at each frame (NaN where it has none); with several people
+        per camera, the subject's (:func:`mvbench.people.subject_detections`)."""
         out = np.full((len(fi), 4), np.nan)
         path = recording.keypoint_path(self.cfg.data.reference_source, camera)
         if path.is_file():
             kp = recording.load(self.cfg.data.reference_source, camera)
-            if kp.bbox is not None:
+            if kp.multi:
+                from mvbench.people import subject_detections
+
+                _, sets, _ = subject_detections(recording, self.cfg.data.reference_source)
+                kp = sets[list(recording.session.cameras).index(camera)]
+            if kp is not None and kp.bbox is not None:
                 pos = np.clip(np.searchsorted(kp.frame_index, fi), 0, len(kp.frame_index) - 1)
                 hit = kp.frame_index[pos] == fi
                 out[hit] = kp.bbox[pos[hit]]

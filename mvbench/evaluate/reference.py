@@ -183,13 +183,13 @@ def read_reference_2d(recording: Recording, params: ReferenceParams, frames: Int
         sets[i] = None
     if frames is None:
         frames = sampled_frames([kp.frame_index for kp in sets if kp is not None], params.stride)
-    from mvbench.people import needs_association, on_frames, subject_sets
+    from mvbench.people import needs_association, select_subject, subject_sets
 
     slots = None
     if needs_association(sets):
         if subject_slot is not None:
             slots = np.asarray(subject_slot)
-            sets = [None if kp is None else on_frames(kp, frames).select_people(slots[c]) for c, kp in enumerate(sets)]
+            sets = select_subject(sets, frames, slots)
         else:
             sets, ident = subject_sets(rig if rig is not None else recording.session.rig(), sets, frames,
                                        recording.session.fps, params.subject_rule(recording), where=recording.id)

@@ -87,8 +87,12 @@ def _reprojection_error(rec, source, meta, tri) -> np.ndarray:
     from mvbench.evaluate.sampling import stack_cameras
     from mvbench.metrics import reprojection_errors
 
+    from mvbench.people import select_subject
+
     rig = rec.session.rig().subset(meta["cameras"])
     sets = [rec.load(source, c) if rec.keypoint_path(source, c).exists() else None for c in meta["cameras"]]
+    if "subject_slot" in meta:  # several people: the subject's detections, as the triangulation chose them
+        sets = select_subject(sets, np.asarray(meta["identity_frame_index"]), np.asarray(meta["subject_slot"]))
     kp2d, _ = stack_cameras(sets, meta["frame_index"], meta["layout"])
     err = reprojection_errors(rig, tri.points, kp2d)  # [C, T, J]
     used = (np.nan_to_num(tri.weights) > 0) & np.isfinite(err)

@@ -55,6 +55,8 @@ from mvbench.people._recording import needs_association as needs_association
 from mvbench.people._recording import identity_meta as identity_meta
 from mvbench.people._recording import on_frames as on_frames
 from mvbench.people._recording import stack_people as stack_people
+from mvbench.people._recording import select_subject as select_subject
+from mvbench.people._recording import subject_detections as subject_detections
 from mvbench.people._recording import subject_sets as subject_sets
 from mvbench.triangulation._kernels import _undistort
 from mvbench.triangulation._numba_cache import refresh_if_sources_changed as _refresh
