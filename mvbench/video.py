@@ -1,8 +1,21 @@
-"""Writing MP4 videos: H.264 through PyAV (FFmpeg's libx264) or MPEG-4 part 2 through OpenCV.
+"""Video files: reading frames (OpenCV or PyAV, optionally decoded ahead in a thread) and writing
+MP4s (H.264 through PyAV's libx264, or MPEG-4 part 2 through OpenCV).
 
-One writer for every video mvbench makes (synthetic board and infant videos, overlays), written
-atomically: frames go to a temporary file beside the target, renamed onto it only when every
-frame was written, so a failure leaves nothing half-written behind.
+Reading (:func:`read_video`): frames are numbered in decoding order from 0, as OpenCV's
+``VideoCapture`` counts them; frames not asked for are decoded but never converted to BGR.
+
+- ``backend="opencv"``: ``cv2.VideoCapture`` (FFmpeg inside); ``grab()`` for the frames skipped.
+- ``backend="pyav"``: PyAV's FFmpeg bindings with FFmpeg's own decoding threads (``threads``: 0 =
+  FFmpeg chooses, 1 = none; frame threading adds latency, slice threading does not).
+- Both give the same BGR pixels (FFmpeg's swscale with the same settings; ``tests/test_video.py``).
+  Which is faster depends on the codec and the free cores (BENCHMARKS.md, predict).
+
+:func:`decode_ahead` runs any frame iterator in a background thread with a bounded queue, so the
+next frames are decoded while the caller works on the current ones (FFmpeg releases the GIL).
+
+Writing (:class:`VideoWriter`): one writer for every video mvbench makes (synthetic board and
+infant videos, overlays), written atomically: frames go to a temporary file beside the target,
+renamed onto it only when every frame was written, so a failure leaves nothing half-written behind.
 
 - ``codec="h264"`` (PyAV, ``libx264``, 4:2:0): what phones, browsers and players play, and at equal
   quality about a third of mp4v's bytes (measured on the synthetic board videos: ~7.5 MB against
@@ -22,16 +35,170 @@ from __future__ import annotations
 
 import contextlib
 import os
-from collections.abc import Iterable
+import queue
+import threading
+from collections.abc import Iterable, Iterator
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
-from jaxtyping import UInt8
+from jaxtyping import Int, UInt8
 
 from mvbench._atomic import atomic_path
 from mvbench.errors import InputError
 
 CODECS = ("h264", "mp4v")
+BACKENDS = ("opencv", "pyav")
+T = TypeVar("T")
+
+
+def read_video(path: str | os.PathLike, frame_index: Int[np.ndarray, " n"] | None = None, *,
+               backend: str = "opencv", threads: int = 0) -> Iterator[tuple[int, UInt8[np.ndarray, "h w 3"]]]:
+    """``(frame number, BGR image [H, W, 3] uint8)`` for ``frame_index`` (sorted on the way; None =
+    every frame) of a video, decoded sequentially (seeking is not frame-exact with every codec).
+
+    Args:
+        backend: ``opencv`` or ``pyav`` (module docstring).
+        threads: decoder threads (0: the library's choice).
+
+    Yields:
+        the frames asked for that the file has (frames past the end are absent).
+
+    Raises:
+        InputError: the file is missing or cannot be opened, or an unknown backend.
+    """
+    wanted = None if frame_index is None else np.unique(np.asarray(frame_index, dtype=np.int64))
+    if backend == "opencv":
+        return _read_opencv(Path(path), wanted, int(threads))
+    if backend == "pyav":
+        return _read_pyav(Path(path), wanted, int(threads))
+    raise InputError(path, f"unknown video backend {backend!r}; choose from {', '.join(BACKENDS)}")
+
+
+def _read_opencv(path: Path, wanted: np.ndarray | None, threads: int) -> Iterator[tuple[int, np.ndarray]]:
+    import cv2
+
+    if threads > 0 and hasattr(cv2, "CAP_PROP_N_THREADS"):
+        cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG, [cv2.CAP_PROP_N_THREADS, threads])
+    else:
+        cap = cv2.VideoCapture(str(path))
+    if not cap.isOpened():
+        raise InputError(path, "video not found or unreadable")
+    return _opencv_frames(cap, wanted)
+
+
+def _opencv_frames(cap, wanted: np.ndarray | None) -> Iterator[tuple[int, np.ndarray]]:
+    try:
+        k, frame = 0, 0
+        while wanted is None or k < len(wanted):
+            if not cap.grab():
+                return
+            if wanted is None or frame == wanted[k]:
+                ok, image = cap.retrieve()
+                if ok:
+                    yield frame, image
+                k += 1
+            frame += 1
+    finally:
+        cap.release()
+
+
+def _read_pyav(path: Path, wanted: np.ndarray | None, threads: int) -> Iterator[tuple[int, np.ndarray]]:
+    import av
+
+    try:
+        container = av.open(str(path))
+    except (av.error.FFmpegError, OSError):
+        raise InputError(path, "video not found or unreadable") from None
+    if not container.streams.video:
+        container.close()
+        raise InputError(path, "video not found or unreadable (no video stream)")
+    stream = container.streams.video[0]
+    stream.thread_type = "SLICE" if threads == 1 else "AUTO"
+    stream.thread_count = threads
+    return _pyav_frames(container, stream, wanted)
+
+
+def _pyav_frames(container, stream, wanted: np.ndarray | None) -> Iterator[tuple[int, np.ndarray]]:
+    import av
+
+    try:
+        k = 0
+        if wanted is not None and not len(wanted):
+            return
+        try:
+            for frame, picture in enumerate(container.decode(stream)):
+                if wanted is None:
+                    yield frame, picture.to_ndarray(format="bgr24")
+                elif frame == wanted[k]:
+                    yield frame, picture.to_ndarray(format="bgr24")
+                    k += 1
+                    if k == len(wanted):
+                        return
+        except av.error.FFmpegError:
+            return  # a damaged tail ends the video, as OpenCV's grab() returning False does
+    finally:
+        container.close()
+
+
+class _Failed:
+    def __init__(self, exc: BaseException) -> None:
+        self.exc = exc
+
+
+_DONE = object()
+
+
+def decode_ahead(items: Iterator[T], depth: int = 8) -> Iterator[T]:
+    """Run ``items`` (e.g. :func:`read_video`) in a background thread, up to ``depth`` items ahead.
+
+    Yields the same items in the same order; an exception of the source is raised here, at the item
+    where it happened. Closing this iterator early (``break``, an exception in the caller) stops
+    the thread and closes the source.
+    """
+    q: queue.Queue = queue.Queue(maxsize=max(int(depth), 1))
+    stop = threading.Event()
+
+    def put(item) -> bool:
+        while not stop.is_set():
+            try:
+                q.put(item, timeout=0.05)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def work() -> None:
+        try:
+            for item in items:
+                if not put(item):
+                    return
+            put(_DONE)
+        except BaseException as exc:  # noqa: BLE001 - handed to the consumer, raised there
+            put(_Failed(exc))
+        finally:
+            close = getattr(items, "close", None)
+            if close is not None:
+                close()
+
+    thread = threading.Thread(target=work, name="mvbench-decode-ahead", daemon=True)
+    thread.start()
+    try:
+        while True:
+            item = q.get()
+            if item is _DONE:
+                return
+            if isinstance(item, _Failed):
+                raise item.exc
+            yield item
+    finally:
+        stop.set()
+        while thread.is_alive():
+            try:
+                q.get(timeout=0.05)
+            except queue.Empty:
+                pass
+        thread.join()
 
 
 class VideoWriter:

@@ -209,3 +209,69 @@ def test_presets_document_their_source_and_parse():
     _, _, cfg = parse_pose_spec("onnx:x.onnx:preset=sapiens-1024x768:batch=2")
     assert cfg.input_wh == (768, 1024) and cfg.layout == "goliath308" and cfg.coords == "udp"
     assert cfg.mean == (123.675, 116.28, 103.53) and cfg.std == (58.395, 57.12, 57.375) and cfg.batch == 2
+
+
+def test_threaded_pipeline_equals_in_order_inference_bit_for_bit(tmp_path):
+    """Decode-ahead, prepare and inference threads; batches cut across frames (frames without a box
+    are not run): the same keypoints as `infer` on all frames at once, with or without padding the
+    last batch to the batch size."""
+    import cv2
+
+    video, red, _, box = _spot_video(tmp_path, T=7)
+    box = box.copy()
+    box[[2, 5]] = np.nan
+    path = tm.peak_model(tmp_path / "m.onnx", 17, (192, 256), "heatmap")
+    model = load_pose_source(f"onnx:{path}:layout=coco17:batch=3:{IMAGENET}")
+    cap = cv2.VideoCapture(str(video))
+    frames = [cap.read()[1] for _ in range(7)]
+    cap.release()
+    expect = model.infer(frames, box)
+    assert np.isnan(expect[[2, 5], :, :2]).all() and (expect[[2, 5], :, 2] == 0).all()
+    got = _run(model, video, box)
+    assert got.keypoints.tobytes() == expect.tobytes() and np.array_equal(got.bbox, box.astype(np.float32), equal_nan=True)
+    padded = load_pose_source(f"onnx:{path}:layout=coco17:batch=3:pad=1:{IMAGENET}")
+    sizes = []
+    runner = padded.runner
+    padded.runner = lambda x: sizes.append(len(x)) or runner(x)  # records the batch shapes it is given
+    assert _run(padded, video, box).keypoints.tobytes() == expect.tobytes()
+    assert sizes == [3, 3]  # 5 boxes: 3 + 2, the last padded to 3
+    pyav = load_pose_source(f"onnx:{path}:layout=coco17:batch=3:video=pyav:video_threads=1:{IMAGENET}")
+    assert _run(pyav, video, box).keypoints.tobytes() == expect.tobytes()  # the same pixels from PyAV
+
+
+def test_several_boxes_per_frame_give_the_several_people_form(tmp_path):
+    video, red, blue, box = _spot_video(tmp_path, T=5)
+    other = box + [60, 90, 60, 90]
+    two = np.stack([box, other], axis=1)  # [T, 2, 4]
+    two[3, 1] = np.nan                    # frame 3: one person only
+    path = tm.peak_model(tmp_path / "m.onnx", 17, (192, 256), "heatmap", channels=[0] * 9 + [2] * 8)
+    model = load_pose_source(f"onnx:{path}:layout=coco17:batch=4:{IMAGENET}")
+    kp = model.run_video(video, lambda f, images=None: two[f])
+    assert kp.multi and kp.keypoints.shape == (5, 2, 17, 3) and kp.bbox.shape == (5, 2, 4)
+    first = _run(model, video, box).keypoints
+    second = _run(model, video, np.where(np.isnan(two[:, 1]), np.nan, other)).keypoints
+    assert kp.keypoints[:, 0].tobytes() == first.tobytes() and kp.keypoints[:, 1].tobytes() == second.tobytes()
+    assert np.isnan(kp.keypoints[3, 1, :, :2]).all() and (kp.keypoints[3, 1, :, 2] == 0).all()
+    from mvbench.keypoints import validate
+
+    validate(kp, "several people")
+
+
+def test_device_choice_and_what_runs_is_reported(tmp_path):
+    from mvbench.models.device import onnx_providers, parse_device, worker_gpus
+
+    path = tm.peak_model(tmp_path / "m.onnx", 17, (192, 256), "heatmap")
+    cpu = load_pose_source(f"onnx:{path}:layout=coco17", device=parse_device("cpu"))
+    assert cpu.device_used == "onnxruntime CPUExecutionProvider"
+    assert load_pose_source(f"onnx:{path}:layout=coco17", device=parse_device("auto")).device_used.startswith("onnxruntime")
+    with pytest.raises(InputError, match="provider cuda: onnxruntime has only"):  # never a silent CPU fall-back
+        load_pose_source(f"onnx:{path}:layout=coco17", device=parse_device("cuda:1"))
+    gpu = ["CUDAExecutionProvider", "TensorrtExecutionProvider", "CPUExecutionProvider"]
+    assert onnx_providers("cuda", gpu, 1) == [("CUDAExecutionProvider", {"device_id": 1}), "CPUExecutionProvider"]
+    assert onnx_providers("tensorrt", gpu, 0)[0] == ("TensorrtExecutionProvider", {"device_id": 0})
+    assert onnx_providers("auto", ["CPUExecutionProvider"]) == ["CPUExecutionProvider"]
+    with pytest.raises(InputError, match="--device must be cpu, cuda, cuda:N or auto"):
+        parse_device("gpu0")
+    assert worker_gpus(2, 1, ["5", "7"]) == ["5", "7"] and worker_gpus(1, 2, ["0", "1", "2"]) == ["0,1"]
+    with pytest.raises(InputError, match="needs 4 GPU"):
+        worker_gpus(2, 2, ["0", "1"])

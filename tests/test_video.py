@@ -86,3 +86,67 @@ def test_bad_frames_and_failures_leave_nothing(tmp_path):
             w.write(np.zeros((64, 96), np.uint8))
             raise RuntimeError("stop")
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("codec", ["h264", "mp4v"])
+def test_pyav_and_opencv_read_the_same_pixels_and_frames(tmp_path, codec):
+    from mvbench.video import read_video
+
+    path = tmp_path / f"v_{codec}.mp4"
+    write_video(path, [_scene(t) for t in range(12)], 15.0, codec=codec)
+    everything = read_frames(path)
+    for backend, threads in (("opencv", 0), ("opencv", 1), ("pyav", 0), ("pyav", 1)):
+        got = list(read_video(path, backend=backend, threads=threads))
+        assert [f for f, _ in got] == list(range(12))
+        assert all(np.array_equal(a, b) for (_, a), b in zip(got, everything)), (backend, threads)
+        some = list(read_video(path, np.array([9, 0, 4, 30]), backend=backend))  # sorted; past the end absent
+        assert [f for f, _ in some] == [0, 4, 9] and np.array_equal(some[2][1], everything[9])
+        assert list(read_video(path, np.array([], np.int64), backend=backend)) == []
+    with pytest.raises(InputError, match="video not found or unreadable"):
+        read_video(tmp_path / "none.mp4", backend="pyav")
+    (tmp_path / "junk.mp4").write_bytes(b"not a video")
+    for backend in ("opencv", "pyav"):
+        with pytest.raises(InputError, match="video not found or unreadable"):
+            list(read_video(tmp_path / "junk.mp4", backend=backend))
+    with pytest.raises(InputError, match="unknown video backend"):
+        read_video(path, backend="gstreamer")
+
+
+def test_decode_ahead_keeps_order_raises_where_the_source_failed_and_stops_early():
+    import threading
+
+    from mvbench.video import decode_ahead
+
+    assert list(decode_ahead(iter(range(50)), depth=3)) == list(range(50))
+    produced, closed = [], threading.Event()
+
+    def source():
+        try:
+            for i in range(1000):
+                produced.append(i)
+                if i == 7:
+                    raise ValueError("frame 7 is damaged")
+                yield i
+        finally:
+            closed.set()
+
+    got = []
+    with pytest.raises(ValueError, match="frame 7 is damaged"):
+        for item in decode_ahead(source(), depth=2):
+            got.append(item)
+    assert got == list(range(7)) and closed.wait(5)
+
+    def endless():
+        try:
+            i = 0
+            while True:
+                yield i
+                i += 1
+        finally:
+            closed.set()
+
+    closed.clear()
+    stream = decode_ahead(endless(), depth=4)
+    assert [next(stream) for _ in range(3)] == [0, 1, 2]
+    stream.close()  # the caller stops early: the thread ends and closes its source
+    assert closed.wait(5) and not any(t.name == "mvbench-decode-ahead" for t in threading.enumerate())

@@ -1,18 +1,23 @@
-"""Person boxes for top-down models (``--boxes``): one subject per recording.
+"""Person boxes for top-down models (``--boxes``): every person a source gives gets its own crop.
 
-| ``--boxes``          | boxes from                                                                  |
-| -------------------- | --------------------------------------------------------------------------- |
-| ``keypoints:SOURCE`` (or bare ``SOURCE``) | the extent of that source's keypoints with confidence ≥ 0.3, grown by ``margin`` (10 %) of its size on every side (keypoints sit inside the body outline) |
-| ``FILE.csv``         | rows ``recording,camera,frame,x0,y0,x1,y1[,score]`` (``recording`` = ``subject/session/recording``) |
-| ``FILE.onnx``        | a YOLO-style person detector (:mod:`mvbench.models.detector`)               |
+| ``--boxes``          | boxes from                                                    | people per frame |
+| -------------------- | ------------------------------------------------------------- | ---------------- |
+| ``keypoints:SOURCE`` (or bare ``SOURCE``) | the extent of that source's keypoints with confidence ≥ 0.3, grown by ``margin`` (10 %) of its size on every side (keypoints sit inside the body outline) | as the file: one, or one per person slot of a several-people file |
+| ``FILE.csv``         | rows ``recording,camera,frame,x0,y0,x1,y1[,score]`` (``recording`` = ``subject/session/recording``); every row a person, best ``score`` first | one where no frame of the file has two rows, else several |
+| ``FILE.onnx``        | a YOLO-style person detector (:mod:`mvbench.models.detector`): every person kept by NMS, best first (at most 32) | several |
+| ``triangulated:SOURCE`` | the subject's 3D reference ``<recording>/triangulated/<SOURCE>.npz`` projected into the camera through the session's calibration (full lens model); the extent of the joints that land inside the image in front of the camera, grown as keypoint boxes; NaN with fewer than 2 such joints; a frame between the reference's frames takes the nearest one within ``max_gap`` (5) frames, else NaN | one (the subject) |
 
-One subject per recording: where a frame has several candidate boxes (CSV rows, detections after
-NMS) the one with the highest score is used, ties going to the larger box. A frame without a box
-(fewer than 2 confident keypoints, no CSV row, no detection) gets a NaN box; the model's keypoints
-there are NaN with confidence 0.
+No person is chosen here: with several boxes per frame every box becomes a person slot and
+``mvbench predict`` writes the several-people keypoint form (``docs/predict.md``); which person is
+the infant is decided later, against the subject's 3D reference. A frame without a box (fewer than
+2 confident keypoints, no CSV row, no detection, no reference nearby) gets a NaN box; the model's
+keypoints there are NaN with confidence 0.
 
-A box source gives ``for_camera(recording, camera) -> fn(frame_index [T], images [T,H,W,3] | None) -> [T, 4]``
-(or ``[T, 5]`` with the detector's score last: a detector and a CSV with ``score`` give it).
+A box source gives ``for_camera(recording, camera) -> fn(frame_index [T], images [T,H,W,3] | None)``
+returning ``[T, 4]`` or ``[T, 5]`` (one person; the 5th column a score) or ``[T, P, 4|5]`` (several;
+NaN rows where a frame has fewer), and ``fingerprint(recording, camera=None)``: a digest of the
+content the boxes come from (:func:`mvbench._digest.file_digest` of the files, the CSV's rows),
+never of paths or modification times.
 """
 
 from __future__ import annotations
@@ -26,40 +31,43 @@ from typing import TYPE_CHECKING
 import numpy as np
 from jaxtyping import Float
 
+from mvbench._digest import file_digest
 from mvbench.errors import InputError
+from mvbench.validation._keypoints import MAX_PEOPLE
 
 if TYPE_CHECKING:
     from mvbench.cohort import Recording
     from mvbench.models.detector import DetectorBoxes
+    from mvbench.models.device import Device
 
 CONF_MIN = 0.3
 
-#: ``fn(frame_index [T], images [T, H, W, 3] | None) -> boxes [T, 4] or [T, 5]`` (module docstring).
-BoxFn = Callable[..., Float[np.ndarray, "frames box"]]
+#: ``fn(frame_index [T], images [T, H, W, 3] | None) -> boxes [T, 4|5] or [T, P, 4|5]`` (module docstring).
+BoxFn = Callable[..., Float[np.ndarray, "frames ..."]]
 
 
-def keypoint_extent(keypoints: Float[np.ndarray, "frames joints 3"], margin: float = 0.1,
-                    conf_min: float = CONF_MIN) -> Float[np.ndarray, "frames 4"]:
-    """``keypoints [T, J, 3]`` → ``[T, 4]`` boxes: extent of confident keypoints, grown by ``margin``.
+def keypoint_extent(keypoints: Float[np.ndarray, "*lead joints 3"], margin: float = 0.1,
+                    conf_min: float = CONF_MIN) -> Float[np.ndarray, "*lead 4"]:
+    """``keypoints [..., J, 3]`` → ``[..., 4]`` boxes: extent of confident keypoints, grown by ``margin``.
 
-    Frames with fewer than 2 keypoints of confidence ≥ ``conf_min`` give NaN.
+    Rows with fewer than 2 keypoints of confidence ≥ ``conf_min`` give NaN.
     """
     k = np.asarray(keypoints, dtype=np.float64)
     ok = (k[..., 2] >= conf_min) & np.isfinite(k[..., :2]).all(axis=-1)
     x = np.where(ok, k[..., 0], np.nan)
     y = np.where(ok, k[..., 1], np.nan)
-    enough = ok.sum(axis=1) >= 2
-    with warnings.catch_warnings():  # all-NaN frames: handled below
+    enough = ok.sum(axis=-1) >= 2
+    with warnings.catch_warnings():  # all-NaN rows: handled below
         warnings.simplefilter("ignore", RuntimeWarning)
-        box = np.stack([np.nanmin(x, 1), np.nanmin(y, 1), np.nanmax(x, 1), np.nanmax(y, 1)], axis=-1)
-    grow = margin * np.maximum(box[:, 2:] - box[:, :2], 1.0)
-    box = np.concatenate([box[:, :2] - grow, box[:, 2:] + grow], axis=-1)
+        box = np.stack([np.nanmin(x, -1), np.nanmin(y, -1), np.nanmax(x, -1), np.nanmax(y, -1)], axis=-1)
+    grow = margin * np.maximum(box[..., 2:] - box[..., :2], 1.0)
+    box = np.concatenate([box[..., :2] - grow, box[..., 2:] + grow], axis=-1)
     box[~enough] = np.nan
     return box
 
 
 class KeypointBoxes:
-    """Boxes from the cohort's keypoint files of ``source``."""
+    """Boxes from the cohort's keypoint files of ``source`` (one per person slot)."""
 
     def __init__(self, source: str, margin: float = 0.1):
         self.source, self.margin = source, margin
@@ -73,17 +81,19 @@ class KeypointBoxes:
         box = keypoint_extent(kp.keypoints, self.margin)
         return lambda frames, images=None: _lookup(kp.frame_index, box, frames)
 
-    def fingerprint(self, recording: Recording) -> str:
+    def fingerprint(self, recording: Recording, camera: str | None = None) -> str:
         d = recording.path / "keypoints" / self.source
-        h = hashlib.sha1(f"{self.name}:{self.margin}".encode())
-        for p in sorted(d.glob("*.npz")) if d.is_dir() else []:
-            st = p.stat()
-            h.update(f"{p.name}:{st.st_size}:{st.st_mtime_ns};".encode())
-        return h.hexdigest()
+        files = [d / f"{camera}.npz"] if camera else (sorted(d.glob("*.npz")) if d.is_dir() else [])
+        return _digest(f"{self.name}:{self.margin}", *(f"{p.name}={file_digest(p)}" for p in files))
 
 
 class CsvBoxes:
-    """Boxes from a CSV file (module table); read once."""
+    """Boxes from a CSV file (module table); read once.
+
+    Raises:
+        InputError: a missing or unreadable file, missing columns, boxes that are not finite with
+            x1 > x0 and y1 > y0, or a frame with more than 32 boxes.
+    """
 
     def __init__(self, path: str | Path) -> None:
         import pandas as pd
@@ -104,29 +114,107 @@ class CsvBoxes:
         if not np.isfinite(xy).all() or np.any(xy[:, 2] <= xy[:, 0]) or np.any(xy[:, 3] <= xy[:, 1]):
             raise InputError(self.path, "boxes must be finite with x1 > x0 and y1 > y0")
         self._has_score = "score" in df
-        df = df.assign(_score=df["score"] if "score" in df else 0.0,
-                       _area=(xy[:, 2] - xy[:, 0]) * (xy[:, 3] - xy[:, 1]))
-        # one subject: the highest score per frame, then the largest box
-        df = df.sort_values(["_score", "_area"], ascending=False).drop_duplicates(["recording", "camera", "frame"])
-        cols = ["x0", "y0", "x1", "y1"] + (["score"] if "score" in df else [])
-        self._by = {key: (g["frame"].to_numpy(np.int64), g[cols].to_numpy(np.float64))
-                    for key, g in df.groupby(["recording", "camera"])}
+        cols = ["x0", "y0", "x1", "y1"] + (["score"] if self._has_score else [])
+        # best score first within a frame (a stable sort keeps the file's order otherwise)
+        df = df.assign(_row=np.arange(len(df)), _score=df["score"] if self._has_score else 0.0)
+        df = df.sort_values(["recording", "camera", "frame", "_score", "_row"],
+                            ascending=[True, True, True, False, True], kind="stable")
+        slot = df.groupby(["recording", "camera", "frame"], sort=False).cumcount().to_numpy()
+        if len(df) and slot.max() >= MAX_PEOPLE:
+            bad = df.iloc[int(np.argmax(slot >= MAX_PEOPLE))]
+            raise InputError(self.path, f"{bad['recording']} {bad['camera']} frame {int(bad['frame'])} has more than "
+                                        f"{MAX_PEOPLE} boxes: filter the detections (score, size) first")
+        self.multi = bool(len(df) and slot.max() > 0)
+        self._by: dict[tuple[str, str], tuple[np.ndarray, np.ndarray]] = {}
+        values, slot_all = df[cols].to_numpy(np.float64), slot
+        for (rec, cam), idx in df.groupby(["recording", "camera"], sort=False).indices.items():
+            frames, first = np.unique(df["frame"].to_numpy(np.int64)[idx], return_inverse=True)
+            box = np.full((len(frames), int(slot_all[idx].max()) + 1, len(cols)), np.nan)
+            box[first, slot_all[idx]] = values[idx]
+            self._by[(str(rec), str(cam))] = (frames, box if self.multi else box[:, 0])
+
+    def _camera(self, recording: Recording, camera: str) -> tuple[np.ndarray, np.ndarray]:
+        width = 5 if self._has_score else 4
+        empty = np.zeros((0, 1, width) if self.multi else (0, width))
+        return self._by.get((recording.id, camera), (np.zeros(0, np.int64), empty))
 
     def for_camera(self, recording: Recording, camera: str) -> BoxFn:
-        width = 5 if self._has_score else 4
-        frames, box = self._by.get((recording.id, camera), (np.zeros(0, np.int64), np.zeros((0, width))))
-        order = np.argsort(frames)
-        return lambda f, images=None: _lookup(frames[order], box[order], f)
+        frames, box = self._camera(recording, camera)
+        return lambda f, images=None: _lookup(frames, box, f)
 
-    def fingerprint(self, recording: Recording) -> str:
-        st = self.path.stat()
-        return f"{self.path}:{st.st_size}:{st.st_mtime_ns}"
+    def fingerprint(self, recording: Recording, camera: str | None = None) -> str:
+        cams = [camera] if camera else recording.session.cameras
+        parts = []
+        for cam in cams:
+            frames, box = self._camera(recording, cam)
+            parts.append(f"{cam}={hashlib.sha1(frames.tobytes() + box.tobytes()).hexdigest()}:{box.shape}")
+        return _digest(f"csv:multi={self.multi}", *parts)
+
+
+class TriangulatedBoxes:
+    """Boxes from the subject's 3D reference reprojected into each camera (module table).
+
+    Args:
+        source: the reference's name (``<recording>/triangulated/<source>.npz``).
+        margin: growth on every side, as :func:`keypoint_extent`.
+        max_gap: frames from the nearest reference frame still given its box.
+    """
+
+    def __init__(self, source: str, margin: float = 0.1, max_gap: int = 5) -> None:
+        self.source, self.margin, self.max_gap = source, margin, int(max_gap)
+        self.name = f"triangulated:{source}"
+
+    def path(self, recording: Recording) -> Path:
+        return recording.path / "triangulated" / f"{self.source}.npz"
+
+    def for_camera(self, recording: Recording, camera: str) -> BoxFn:
+        from mvbench.triangulation import read_triangulation
+
+        path = self.path(recording)
+        if not path.exists():
+            raise InputError(path, f"no triangulated {self.source} reference for the person boxes "
+                                   f"(mvbench triangulate {recording.path} --source {self.source})")
+        tri, meta = read_triangulation(path)
+        box = reprojected_boxes(tri.points, recording.session.rig()[camera], self.margin)
+        have = np.asarray(meta["frame_index"], dtype=np.int64)
+        return lambda frames, images=None: _nearest(have, box, frames, self.max_gap)
+
+    def fingerprint(self, recording: Recording, camera: str | None = None) -> str:
+        return _digest(f"{self.name}:{self.margin}:{self.max_gap}", file_digest(self.path(recording)),
+                       file_digest(recording.session.calibration_path), camera or "")
+
+
+def reprojected_boxes(points_world: Float[np.ndarray, "frames joints 3"], camera, margin: float = 0.1,
+                      ) -> Float[np.ndarray, "frames 4"]:
+    """``[T, J, 3]`` world mm → ``[T, 4]`` boxes in ``camera`` (a :class:`mvbench.Camera`): the
+    extent of the joints projected inside the image and in front of the camera, grown by ``margin``.
+
+    Joints that are NaN, behind the camera or outside the image drop out; a joint whose pinhole
+    projection lies more than an image size beyond the border drops out too (far outside the field
+    of view the lens polynomial can fold a point back into the picture). Fewer than 2 joints: NaN.
+    """
+    pts = np.asarray(points_world, dtype=np.float64)
+    uv = camera.project(pts)
+    cam = camera.world_to_camera(pts)
+    W, H = camera.size
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ideal = np.einsum("ij,...j->...i", camera.K, cam)
+        ideal = ideal[..., :2] / ideal[..., 2:]
+    inside = (np.isfinite(uv).all(-1) & (cam[..., 2] > 0)
+              & (uv[..., 0] >= -0.5) & (uv[..., 0] <= W - 0.5) & (uv[..., 1] >= -0.5) & (uv[..., 1] <= H - 0.5)
+              & (np.abs(ideal[..., 0] - W / 2) <= 1.5 * W) & (np.abs(ideal[..., 1] - H / 2) <= 1.5 * H))
+    kp = np.concatenate([np.where(inside[..., None], uv, np.nan), inside[..., None].astype(np.float64)], axis=-1)
+    return keypoint_extent(kp, margin, conf_min=0.5)
+
+
+def _digest(*parts: str) -> str:
+    return hashlib.sha1("|".join(parts).encode()).hexdigest()
 
 
 def _lookup(have: np.ndarray, box: np.ndarray, frames) -> np.ndarray:
-    """Rows of ``box`` for ``frames`` (``have`` sorted); NaN where a frame has none."""
+    """Rows of ``box [F, ...]`` for ``frames`` (``have [F]`` sorted); NaN where a frame has none."""
     frames = np.asarray(frames, dtype=np.int64)
-    out = np.full((len(frames), box.shape[1]), np.nan)
+    out = np.full((len(frames),) + box.shape[1:], np.nan)
     if len(have):
         i = np.clip(np.searchsorted(have, frames), 0, len(have) - 1)
         hit = have[i] == frames
@@ -134,21 +222,47 @@ def _lookup(have: np.ndarray, box: np.ndarray, frames) -> np.ndarray:
     return out
 
 
-def resolve_boxes(spec: str) -> KeypointBoxes | CsvBoxes | DetectorBoxes:
-    """``keypoints:SOURCE`` | ``SOURCE`` | ``FILE.csv`` | ``FILE.onnx`` → a box source.
+def _nearest(have: np.ndarray, box: np.ndarray, frames, max_gap: int) -> np.ndarray:
+    """Rows of ``box`` at the nearest frame of ``have`` (sorted; ties to the earlier) within ``max_gap``."""
+    frames = np.asarray(frames, dtype=np.int64)
+    out = np.full((len(frames),) + box.shape[1:], np.nan)
+    if not len(have):
+        return out
+    right = np.clip(np.searchsorted(have, frames), 0, len(have) - 1)
+    left = np.clip(right - 1, 0, len(have) - 1)
+    pick = np.where(np.abs(have[left] - frames) <= np.abs(have[right] - frames), left, right)
+    near = np.abs(have[pick] - frames) <= max_gap
+    out[near] = box[pick[near]]
+    return out
+
+
+def resolve_boxes(spec: str, device: Device | None = None) -> KeypointBoxes | CsvBoxes | DetectorBoxes | TriangulatedBoxes:
+    """``keypoints:SOURCE`` | ``SOURCE`` | ``triangulated:SOURCE`` | ``FILE.csv`` | ``FILE.onnx`` → a box source
+    (a detector on ``device``, :mod:`mvbench.models.device`; None: CUDA when present, else CPU).
 
     Raises:
         InputError: a CSV or ONNX file that is missing or unreadable.
     """
     if spec.startswith("keypoints:"):
         return KeypointBoxes(spec.split(":", 1)[1])
+    if spec.startswith("triangulated:"):
+        return TriangulatedBoxes(spec.split(":", 1)[1])
     low = spec.lower()
     if low.endswith(".csv"):
         return CsvBoxes(spec)
     if low.endswith(".onnx"):
         from mvbench.models.detector import DetectorBoxes
+        from mvbench.models.device import provider_for
 
-        return DetectorBoxes(spec)
+        provider, index = provider_for(device, "auto")
+        return DetectorBoxes(spec, provider=provider, device_index=index)
     if not spec:
-        raise InputError(None, "empty --boxes (keypoints:SOURCE, FILE.csv or FILE.onnx)")
+        raise InputError(None, "empty --boxes (keypoints:SOURCE, triangulated:SOURCE, FILE.csv or FILE.onnx)")
     return KeypointBoxes(spec)
+
+
+def absolute_boxes(spec: str) -> str:
+    """``spec`` with a ``FILE.csv`` / ``FILE.onnx`` made absolute (cohort sources unchanged)."""
+    if spec.lower().endswith((".csv", ".onnx")) and not spec.startswith(("keypoints:", "triangulated:")):
+        return str(Path(spec).expanduser().absolute())
+    return spec

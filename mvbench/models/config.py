@@ -16,16 +16,22 @@ Spec: ``onnx:PATH[:key=value|:flag]...`` (``torch:`` the same), e.g.
 | ``refine``   | heatmap sub-pixel step ``dark`` / ``quadratic`` / ``none``; ``blur`` its σ |
 | ``split``    | SimCC bins per input pixel (``simcc_split_ratio``, 2.0 for RTMPose)        |
 | ``batch``    | crops per inference call (default 16)                                     |
+| ``pad``      | ``1``: every call gets exactly ``batch`` crops, the last batch padded with black crops; ``0``: the last call is smaller (default: pad on GPU runtimes, which prefer fixed shapes) |
+| ``threads``  | the runtime's intra-op threads (default: its own, one per core)           |
+| ``video``, ``video_threads`` | frame reader ``opencv`` (default) or ``pyav``, and its decoding threads (0: the library's choice) — :mod:`mvbench.video` |
 | ``boxes``    | where person boxes come from in ``mvbench evaluate`` (:mod:`mvbench.models.boxes`; default the ``sapiens`` keypoints) |
 | ``provider`` | ONNX Runtime: ``auto`` (CUDA when present, else CPU), ``cpu``, ``cuda``, ``tensorrt`` |
-| ``device``   | torch: ``cpu`` (default) or ``cuda``                                      |
+| ``device``   | torch: ``cpu`` (default), ``cuda``, ``cuda:N`` or ``auto``                |
 
-A path containing ``:`` cannot be written in a spec (use a symlink).
+``mvbench predict --device`` overrides ``provider`` and ``device`` (:mod:`mvbench.models.device`).
+A path containing ``:`` cannot be written in a spec (use a symlink); :func:`absolute_spec` makes
+the path absolute, so a spec means the same file in a process with another working directory.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 from mvbench.errors import InputError
 
@@ -50,6 +56,10 @@ class PoseConfig:
     blur: float = 2.0
     split: float = 2.0
     batch: int = 16
+    pad: bool | None = None
+    threads: int | None = None
+    video: str = "opencv"
+    video_threads: int = 0
     boxes: str = "sapiens"
     provider: str = "auto"
     device: str = "cpu"
@@ -102,9 +112,10 @@ PRESETS: dict[str, Preset] = {
 }
 
 _FLOAT_KEYS = {"padding", "aspect", "blur", "split"}
+_INT_KEYS = {"batch": 1, "threads": 1, "video_threads": 0}  # name: smallest value
 _CHOICES = {"decoder": ("heatmap", "simcc"), "coords": ("centre", "mmpose", "udp"),
             "refine": ("dark", "quadratic", "none"), "provider": ("auto", "cpu", "cuda", "tensorrt"),
-            "device": ("cpu", "cuda")}
+            "video": ("opencv", "pyav")}
 
 
 def parse_pose_spec(spec: str) -> tuple[str, str, PoseConfig]:
@@ -158,11 +169,19 @@ def _value(spec: str, name: str, value: str):
             return vals
         if name == "rgb":
             return value.lower() in ("1", "true", "yes")
-        if name == "batch":
+        if name == "pad":
+            if value.lower() not in ("1", "0", "true", "false", "yes", "no"):
+                raise ValueError
+            return value.lower() in ("1", "true", "yes")
+        if name in _INT_KEYS:
             b = int(value)
-            if b < 1:
+            if b < _INT_KEYS[name]:
                 raise ValueError
             return b
+        if name == "device":
+            from mvbench.models.device import parse_device
+
+            return str(parse_device(value, f"model spec {spec!r}: device"))
         if name in _FLOAT_KEYS:
             v = float(value)
             if v <= 0 and name != "blur":
@@ -173,3 +192,18 @@ def _value(spec: str, name: str, value: str):
     if name in _CHOICES and value not in _CHOICES[name]:
         raise InputError(None, f"model spec {spec!r}: {name} must be one of {', '.join(_CHOICES[name])}, got {value!r}")
     return value
+
+
+def absolute_spec(spec: str) -> str:
+    """``onnx:`` / ``torch:`` spec with its model path (and a ``boxes=`` file) made absolute against
+    this process's working directory; other specs unchanged."""
+    kind, sep, rest = spec.partition(":")
+    if kind not in ("onnx", "torch") or not sep:
+        return spec
+    path, *options = rest.split(":")
+    if path:
+        path = str(Path(path).expanduser().absolute())
+    from mvbench.models.boxes import absolute_boxes
+
+    options = [f"boxes={absolute_boxes(o.partition('=')[2])}" if o.startswith("boxes=") else o for o in options]
+    return ":".join([kind, path, *options])

@@ -4,8 +4,9 @@ The frame is letterboxed to the detector's square input (aspect kept, grey 114 p
 0–1 — the Ultralytics export convention). The output is ``[1, 4 + classes, anchors]`` (YOLOv8 /
 v11 layout; ``[1, anchors, 4 + classes]`` is transposed): box centre, size in input px, then
 class scores. Candidates of the ``person`` class (``class_id``, 0 in COCO) above ``score_min``
-go through non-maximum suppression (IoU ``iou_max``); one subject per recording: the
-highest-scoring survivor is the box, mapped back through the letterbox. No candidate → NaN box.
+go through non-maximum suppression (IoU ``iou_max``); every survivor is a person (best first, at
+most ``max_people``), mapped back through the letterbox, with its score. Which one is the infant is
+not decided here. No candidate → a frame of NaN boxes.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import numpy as np
 from jaxtyping import Float, Int, UInt8
 
 from mvbench.errors import InputError
+from mvbench.validation._keypoints import MAX_PEOPLE
 
 if TYPE_CHECKING:
     from mvbench.cohort import Recording
@@ -60,14 +62,15 @@ class DetectorBoxes:
     """A box source running a YOLO-style detector on the frames (module docstring)."""
 
     def __init__(self, path: str | Path, class_id: int = 0, score_min: float = 0.25, iou_max: float = 0.45,
-                 provider: str = "auto") -> None:
+                 provider: str = "auto", max_people: int = MAX_PEOPLE, device_index: int = 0) -> None:
         from mvbench.models.onnx_runner import OnnxRunner
 
-        self.runner = OnnxRunner(path, provider)
+        self.runner = OnnxRunner(path, provider, device_index=device_index)
         if self.runner.input_wh is None:
             raise InputError(path, "detector input size is not fixed in the graph")
         self.path, self.name = self.runner.path, str(path)
         self.class_id, self.score_min, self.iou_max = class_id, score_min, iou_max
+        self.max_people = int(max_people)
 
     def detect(self, image: UInt8[np.ndarray, "h w 3"]) -> tuple[Float[np.ndarray, "k 4"], Float[np.ndarray, " k"]]:
         """``(boxes [K, 4] image px, scores [K])`` after NMS, best first."""
@@ -87,16 +90,19 @@ class DetectorBoxes:
 
     def for_camera(self, recording: Recording, camera: str) -> BoxFn:
         def fn(frames: np.ndarray, images: np.ndarray | None = None) -> np.ndarray:
+            """``[T, P, 5]`` (x0 y0 x1 y1 score; P = the most people in one of these frames, ≥ 1)."""
             if images is None:
                 raise InputError(self.path, "a detector needs the frames")
-            out = np.full((len(frames), 5), np.nan)
-            for i, image in enumerate(images):
-                b, s = self.detect(image)
-                if len(b):
-                    out[i] = [*b[0], s[0]]  # one subject: the best-scoring box after NMS
+            found = [self.detect(image) for image in images]
+            P = max([min(len(b), self.max_people) for b, _ in found] + [1])
+            out = np.full((len(frames), P, 5), np.nan)
+            for i, (b, s) in enumerate(found):
+                n = min(len(b), P)
+                out[i, :n, :4], out[i, :n, 4] = b[:n], s[:n]
             return out
 
         return fn
 
-    def fingerprint(self, recording: Recording) -> str:
-        return hashlib.sha1(f"{self.runner.fingerprint}:{self.class_id}:{self.score_min}:{self.iou_max}".encode()).hexdigest()
+    def fingerprint(self, recording: Recording, camera: str | None = None) -> str:
+        return hashlib.sha1(f"{self.runner.fingerprint}:{self.class_id}:{self.score_min}:{self.iou_max}:"
+                            f"{self.max_people}".encode()).hexdigest()

@@ -1,39 +1,15 @@
 """ONNX Runtime runner for :class:`~mvbench.models.topdown.TopDownModel` (CPU by default; CUDA and
-TensorRT execution providers when the installed onnxruntime has them)."""
+TensorRT execution providers when the installed onnxruntime has them: :mod:`mvbench.models.device`)."""
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 
 import numpy as np
 
+from mvbench._digest import file_digest
 from mvbench.errors import InputError
-
-_PROVIDERS = {"cpu": ["CPUExecutionProvider"],
-              "cuda": ["CUDAExecutionProvider", "CPUExecutionProvider"],
-              "tensorrt": ["TensorrtExecutionProvider", "CUDAExecutionProvider", "CPUExecutionProvider"]}
-
-
-def choose_providers(provider: str = "auto") -> list[str]:
-    """Execution providers for ``provider`` among those this onnxruntime build has.
-
-    ``auto``: CUDA when available, else CPU (TensorRT only when asked: it compiles an engine per
-    input shape, minutes on first use).
-
-    Raises:
-        InputError: ``cuda`` or ``tensorrt`` asked for but not available.
-    """
-    import onnxruntime as ort
-
-    have = set(ort.get_available_providers())
-    if provider == "auto":
-        return [p for p in _PROVIDERS["cuda"] if p in have]
-    wanted = _PROVIDERS[provider]
-    if wanted[0] not in have:
-        raise InputError(None, f"provider={provider}: onnxruntime has only {', '.join(sorted(have))} "
-                               f"(install onnxruntime-gpu for CUDA / TensorRT)")
-    return [p for p in wanted if p in have]
+from mvbench.models.device import GPU_PROVIDERS, onnx_providers
 
 
 class OnnxRunner:
@@ -42,12 +18,23 @@ class OnnxRunner:
     Args:
         path: the ``.onnx`` file.
         provider: ``auto`` | ``cpu`` | ``cuda`` | ``tensorrt``.
+        threads: ONNX Runtime's intra-op threads (None: its default, one per core).
+        device_index: the CUDA device of the GPU providers.
+
+    Attributes:
+        device_used: what runs the model, e.g. ``onnxruntime CPUExecutionProvider`` or
+            ``onnxruntime CUDAExecutionProvider cuda:0``.
+        prefers_fixed_batch: a GPU provider (a fixed input shape reuses its kernels and memory;
+            TensorRT builds an engine per shape).
+        fingerprint: the file's content digest.
 
     Raises:
-        InputError: the file is missing, not a loadable ONNX model, or has no 4-D input.
+        InputError: the file is missing, not a loadable ONNX model, has no 4-D input, or a GPU
+            provider asked for by name did not start.
     """
 
-    def __init__(self, path: str | Path, provider: str = "auto", threads: int | None = None) -> None:
+    def __init__(self, path: str | Path, provider: str = "auto", threads: int | None = None,
+                 device_index: int = 0) -> None:
         import onnxruntime as ort
 
         self.path = Path(path)
@@ -56,11 +43,10 @@ class OnnxRunner:
         opts = ort.SessionOptions()
         opts.log_severity_level = 3
         if threads:
-            opts.intra_op_num_threads = threads
+            opts.intra_op_num_threads = int(threads)
+        providers = onnx_providers(provider, ort.get_available_providers(), device_index)
         try:
-            self.session = ort.InferenceSession(str(self.path), opts, providers=choose_providers(provider))
-        except InputError:
-            raise
+            self.session = ort.InferenceSession(str(self.path), opts, providers=providers)
         except Exception as exc:  # noqa: BLE001 - onnxruntime raises several types for bad files
             raise InputError(self.path, f"not a loadable ONNX model ({type(exc).__name__}: {str(exc)[:200]})") from None
         inputs = self.session.get_inputs()
@@ -73,8 +59,14 @@ class OnnxRunner:
         self.input_wh = (w, h) if isinstance(w, int) and isinstance(h, int) and w > 0 and h > 0 else None
         self.output_names = [o.name for o in self.session.get_outputs()]
         self.providers = self.session.get_providers()
-        st = self.path.stat()
-        self.fingerprint = hashlib.sha1(f"{self.path.resolve()}:{st.st_size}:{st.st_mtime_ns}".encode()).hexdigest()
+        used = self.providers[0]
+        if provider in ("cuda", "tensorrt") and used not in GPU_PROVIDERS:
+            raise InputError(self.path, f"provider {provider}: onnxruntime started {used} instead (no CUDA device "
+                                        f"visible, or its CUDA / cuDNN libraries are missing)")
+        on_gpu = used in GPU_PROVIDERS
+        self.device_used = f"onnxruntime {used}" + (f" cuda:{device_index}" if on_gpu else "")
+        self.prefers_fixed_batch = on_gpu
+        self.fingerprint = file_digest(self.path)
 
     def __call__(self, x: np.ndarray) -> list[np.ndarray]:
         """Outputs for a batch (a graph with a fixed batch size is fed in pieces of that size)."""

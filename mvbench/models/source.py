@@ -11,43 +11,51 @@ from mvbench.models.config import parse_pose_spec
 from mvbench.models.topdown import TopDownModel
 
 if TYPE_CHECKING:
-    from mvbench.models.boxes import CsvBoxes, KeypointBoxes
+    from mvbench.models.boxes import CsvBoxes, KeypointBoxes, TriangulatedBoxes
     from mvbench.models.config import PoseConfig
     from mvbench.models.detector import DetectorBoxes
+    from mvbench.models.device import Device
     from mvbench.models.onnx_runner import OnnxRunner
     from mvbench.models.torch_runner import TorchRunner
 
 
-def make_runner(kind: str, path: str, config: PoseConfig) -> OnnxRunner | TorchRunner:
-    """The runner for ``onnx`` or ``torch`` (the part of a spec before the first ``:``).
+def make_runner(kind: str, path: str, config: PoseConfig, device: Device | None = None) -> OnnxRunner | TorchRunner:
+    """The runner for ``onnx`` or ``torch`` (the part of a spec before the first ``:``), on
+    ``device`` (``--device``; None: the spec's ``provider=`` / ``device=``).
 
     Raises:
         InputError: another kind, or a model that cannot be loaded.
     """
+    from mvbench.models.device import provider_for, torch_device_for
+
     if kind == "onnx":
         from mvbench.models.onnx_runner import OnnxRunner
 
-        return OnnxRunner(path, config.provider)
+        provider, index = provider_for(device, config.provider)
+        return OnnxRunner(path, provider, config.threads, index)
     if kind == "torch":
         from mvbench.models.torch_runner import TorchRunner
 
-        return TorchRunner(path, config.device)
+        return TorchRunner(path, torch_device_for(device, config.device), config.threads)
     raise InputError(None, f"model spec {kind}:{path}: expected onnx:PATH[...] or torch:PATH[...]")
 
 
-def load_pose_source(spec: str, boxes: KeypointBoxes | CsvBoxes | DetectorBoxes | None = None) -> TopDownModel:
+def load_pose_source(spec: str, boxes: KeypointBoxes | CsvBoxes | DetectorBoxes | TriangulatedBoxes | None = None,
+                     device: Device | None = None) -> TopDownModel:
     """Build the :class:`TopDownModel` of an ``onnx:`` / ``torch:`` spec.
 
     Args:
         spec: the spec text.
         boxes: a box source overriding the spec's ``boxes=`` (``mvbench predict --boxes``).
+        device: ``--device`` (None: the spec's own ``provider=`` / ``device=``).
 
     Raises:
-        InputError: a bad spec, a missing or unloadable model, torch not installed.
+        InputError: a bad spec, a missing or unloadable model, torch not installed, a device that
+            does not answer.
     """
     kind, path, config = parse_pose_spec(spec)
-    runner = make_runner(kind, path, config)
-    return TopDownModel(spec, runner, config, boxes if boxes is not None else resolve_boxes(config.boxes), spec)
+    runner = make_runner(kind, path, config, device)
+    return TopDownModel(spec, runner, config, boxes if boxes is not None else resolve_boxes(config.boxes, device), spec)
 
 
 def onnx_source(path: str | Path, **options: str) -> TopDownModel:

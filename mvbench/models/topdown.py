@@ -1,12 +1,17 @@
 """The top-down 2D pipeline shared by every runner (ONNX Runtime, torch):
 
-frames → person box → padded fixed-aspect crop (affine warp) → normalise → batched inference →
-decode (heatmap / SimCC) → confidence → inverse affine → image px.
+frames → person boxes → padded fixed-aspect crop per box (affine warp) → normalise → batched
+inference → decode (heatmap / SimCC) → confidence → inverse affine → image px.
+
+On a video the stages run in three threads (:mod:`mvbench.models.pipeline`); :meth:`TopDownModel.infer`
+runs the same steps in order on frames already in memory, with the same result bit for bit.
 
 A runner is any callable ``runner(x [n, 3, H, W] float32) -> list[np.ndarray]`` (the model's
 outputs, batch first) with attributes ``input_wh`` ((W, H) when the model fixes it, else None)
-and ``path``. :class:`TopDownModel` is a :class:`~mvbench.sources.ModelSource`: in ``mvbench
-evaluate`` it decodes only the sampled frames of ``<recording>/videos/<camera>.mp4``.
+and ``path``; optional ones: ``fingerprint`` (its weights' content digest), ``device_used`` (what
+it runs on, in words) and ``prefers_fixed_batch`` (pad the last batch). :class:`TopDownModel` is a
+:class:`~mvbench.sources.ModelSource`: in ``mvbench evaluate`` it decodes only the sampled frames of
+``<recording>/videos/<camera>.mp4``.
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ from mvbench.models.decoders import decode_heatmap, decode_simcc, output_to_inpu
 if TYPE_CHECKING:
     from mvbench.cohort import Recording
     from mvbench.models.boxes import BoxFn
+    from mvbench.models.pipeline import VideoResult
 
 
 def normalise(crops: UInt8[np.ndarray, "n h w 3"], mean: Sequence[float], std: Sequence[float],
@@ -51,29 +57,13 @@ def normalise(crops: UInt8[np.ndarray, "n h w 3"], mean: Sequence[float], std: S
     return out
 
 
-def iter_frames(path: str | Path, frame_index: Int[np.ndarray, " frames"] | None = None,
-                ) -> Iterator[tuple[int, UInt8[np.ndarray, "h w 3"]]]:
-    """``(frame number, BGR image)`` for ``frame_index`` (None = every frame) of a video."""
-    from mvbench.sources.video import read_frames
+def iter_frames(path: str | Path, frame_index: Int[np.ndarray, " frames"] | None = None, *,
+                backend: str = "opencv", threads: int = 0) -> Iterator[tuple[int, UInt8[np.ndarray, "h w 3"]]]:
+    """``(frame number, BGR image)`` for ``frame_index`` (None = every frame) of a video
+    (:func:`mvbench.video.read_video`)."""
+    from mvbench.video import read_video
 
-    if frame_index is not None:
-        yield from read_frames(path, frame_index)
-        return
-    import cv2
-
-    cap = cv2.VideoCapture(str(path))
-    if not cap.isOpened():
-        raise InputError(path, "video not found or unreadable")
-    try:
-        f = 0
-        while True:
-            ok, image = cap.read()
-            if not ok:
-                return
-            yield f, image
-            f += 1
-    finally:
-        cap.release()
+    return read_video(path, frame_index, backend=backend, threads=threads)
 
 
 class TopDownModel:
@@ -113,27 +103,58 @@ class TopDownModel:
         return len(LAYOUTS[self.config.layout])
 
     # -- the pipeline ------------------------------------------------------------------------
-    def infer(self, images: UInt8[np.ndarray, "n h w 3"] | Sequence[UInt8[np.ndarray, "h w 3"]],
-              bbox: Float[np.ndarray, "n 4"]) -> Float[np.ndarray, "n joints 3"]:
-        """``images [N, H, W, 3]`` uint8 BGR (an array or a list of frames), ``bbox [N, 4]`` image px (NaN = no person) →
-        ``[N, J, 3]`` float32 keypoints (x, y image px, confidence)."""
+    @property
+    def pad(self) -> bool:
+        """Whether every inference call gets exactly ``batch`` crops (config ``pad``, else the runner's
+        preference)."""
+        if self.config.pad is not None:
+            return self.config.pad
+        return bool(getattr(self.runner, "prefers_fixed_batch", False))
+
+    @property
+    def device_used(self) -> str:
+        """What the model runs on, in words (the runner's ``device_used``)."""
+        return str(getattr(self.runner, "device_used", type(self.runner).__name__))
+
+    def crops(self, images: Sequence[UInt8[np.ndarray, "h w 3"]], bbox: Float[np.ndarray, "n 4"],
+              ) -> tuple[Float[np.ndarray, "n 3 h w"], Float[np.ndarray, "n 2 3"]]:
+        """One image per box and ``bbox [n, 4]`` → the normalised crops ``[n, 3, H, W]`` and their
+        image → input affine maps ``[n, 2, 3]``."""
         cfg = self.config
         centre, size = padded_boxes(bbox, cfg.padding, cfg.crop_aspect)
         M = warp_matrices(centre, size, cfg.input_wh, cfg.coords)
-        x = normalise(crop_images(images, M, cfg.input_wh), cfg.mean, cfg.std, cfg.rgb)
-        outs = [self._run(x[i:i + cfg.batch]) for i in range(0, len(x), cfg.batch)]
-        outs = [np.concatenate(o, axis=0) for o in zip(*outs)] if outs else []
-        xy, conf, grid = self._decode(outs, len(x))
+        return normalise(crop_images(images, M, cfg.input_wh), cfg.mean, cfg.std, cfg.rgb), M
+
+    def forward(self, x: Float[np.ndarray, "n 3 h w"]) -> list[np.ndarray]:
+        """The runner on one batch of at most ``batch`` crops (padded with zeros to ``batch`` when
+        :attr:`pad`); the outputs of the ``n`` real crops."""
+        n, B = len(x), self.config.batch
+        if self.pad and n < B:
+            x = np.concatenate([x, np.zeros((B - n,) + x.shape[1:], x.dtype)])
+        return [np.asarray(o)[:n] for o in self.runner(x)]
+
+    def keypoints_from(self, outs: list[np.ndarray], M: Float[np.ndarray, "n 2 3"]) -> Float[np.ndarray, "n joints 3"]:
+        """Outputs of :meth:`forward` and the crops' maps → ``[n, J, 3]`` float32 image px, confidence."""
+        cfg = self.config
+        xy, conf, grid = self._decode(outs, len(M))
         xy = apply_affine(invert_affine(M), output_to_input(xy, grid, cfg.input_wh, cfg.coords))
-        no_box = ~np.isfinite(M).all(axis=(1, 2))
-        xy[no_box] = np.nan
-        conf[no_box] = 0.0
         conf = np.where(np.isfinite(xy).all(axis=-1), conf, 0.0)
         return np.concatenate([xy, conf[..., None]], axis=-1).astype(np.float32)
 
-    def _run(self, x: np.ndarray) -> list[np.ndarray]:
-        outs = self.runner(x)
-        return [np.asarray(o) for o in outs]
+    def infer(self, images: UInt8[np.ndarray, "n h w 3"] | Sequence[UInt8[np.ndarray, "h w 3"]],
+              bbox: Float[np.ndarray, "n 4"]) -> Float[np.ndarray, "n joints 3"]:
+        """``images [N, H, W, 3]`` uint8 BGR (an array or a list of frames), ``bbox [N, 4]`` image px (NaN = no person) →
+        ``[N, J, 3]`` float32 keypoints (x, y image px, confidence; NaN, 0 without a box)."""
+        bbox = np.asarray(bbox, dtype=np.float64).reshape(-1, 4)
+        out = np.full((len(bbox), self.n_joints, 3), np.nan, dtype=np.float32)
+        out[..., 2] = 0.0
+        idx = np.flatnonzero(np.isfinite(bbox).all(axis=1))
+        B = max(self.config.batch, 1)
+        for i in range(0, len(idx), B):
+            part = idx[i:i + B]
+            x, M = self.crops([images[k] for k in part], bbox[part])
+            out[part] = self.keypoints_from(self.forward(x), M)
+        return out
 
     def _decode(self, outs: list[np.ndarray], n: int):
         cfg, path = self.config, getattr(self.runner, "path", None)
@@ -165,37 +186,28 @@ class TopDownModel:
                              f"{self.config.layout} has {self.n_joints}")
 
     # -- video -------------------------------------------------------------------------------
+    def process_video(self, video: str | Path, box_fn: BoxFn, frame_index: Int[np.ndarray, " frames"] | None = None,
+                      on_batch: Callable[[int], None] | None = None) -> VideoResult | None:
+        """Run on ``frame_index`` (None = all) of ``video`` through the threaded pipeline
+        (:mod:`mvbench.models.pipeline`); memory stays flat on long videos. None when no frame was read."""
+        from mvbench.models.pipeline import run_pipeline
+        from mvbench.video import decode_ahead
+
+        cfg = self.config
+        frames = iter_frames(video, frame_index, backend=cfg.video, threads=cfg.video_threads)
+        return run_pipeline(self, decode_ahead(frames, depth=max(cfg.batch, 2)), box_fn, on_batch)
+
     def run_video(self, video: str | Path, box_fn: BoxFn, frame_index: Int[np.ndarray, " frames"] | None = None,
                   on_batch: Callable[[int], None] | None = None) -> KeypointSet | None:
-        """Run on ``frame_index`` (None = all) of ``video``; frames are decoded and inferred in
-        chunks of ``batch`` so memory stays flat on long videos.
-
-        Returns:
-            the keypoints with ``bbox`` (the person boxes used), or None when no frame was read.
-        """
-        frames, kps, boxes, chunk = [], [], [], []
-
-        def flush():
-            numbers = np.array([f for f, _ in chunk], dtype=np.int64)
-            images = [im for _, im in chunk]  # not stacked: a copy of N full frames costs as much as decoding
-            b = np.asarray(box_fn(numbers, images), dtype=np.float64).reshape(len(numbers), -1)[:, :4]
-            kps.append(self.infer(images, b))
-            boxes.append(b.astype(np.float32))
-            frames.append(numbers)
-            if on_batch is not None:
-                on_batch(len(numbers))
-            chunk.clear()
-
-        for item in iter_frames(video, frame_index):
-            chunk.append(item)
-            if len(chunk) >= max(self.config.batch, 1):
-                flush()
-        if chunk:
-            flush()
-        if not frames:
+        """:meth:`process_video` as a :class:`KeypointSet`: the single-person form ``(T, J, 3)`` with
+        ``bbox (T, 4)`` when ``box_fn`` gives one box per frame, else the several-people form
+        ``(T, P, J, 3)``, ``bbox (T, P, 4)``. None when no frame was read."""
+        r = self.process_video(video, box_fn, frame_index, on_batch)
+        if r is None:
             return None
-        return KeypointSet(np.concatenate(kps), np.concatenate(frames), self.config.layout,
-                           bbox=np.concatenate(boxes))
+        if r.multi:
+            return KeypointSet(r.keypoints, r.frame_index, self.config.layout, bbox=r.boxes)
+        return KeypointSet(r.keypoints[:, 0], r.frame_index, self.config.layout, bbox=r.boxes[:, 0])
 
     def predict(self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " frames"]) -> KeypointSet | None:
         """The sampled frames of ``<recording>/videos/<camera>.mp4``; None without that video."""
@@ -207,9 +219,10 @@ class TopDownModel:
             return None
         return self.run_video(path, self.boxes.for_camera(recording, camera), frame_index)
 
-    def fingerprint(self, recording: Recording) -> str:
+    def fingerprint(self, recording: Recording, camera: str | None = None) -> str:
+        """A digest of the spec, the weights' content and the boxes' content (of one camera, or all)."""
         h = hashlib.sha1(self.spec.encode())
         h.update(getattr(self.runner, "fingerprint", "").encode())
         if self.boxes is not None and callable(getattr(self.boxes, "fingerprint", None)):
-            h.update(self.boxes.fingerprint(recording).encode())
+            h.update(self.boxes.fingerprint(recording, camera).encode())
         return h.hexdigest()

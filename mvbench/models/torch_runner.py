@@ -7,11 +7,11 @@ CUDA build yourself for ``device=cuda``).
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 
 import numpy as np
 
+from mvbench._digest import file_digest
 from mvbench.errors import InputError
 
 
@@ -26,20 +26,36 @@ def _torch():
 class TorchRunner:
     """A saved torch model taking ``[N, 3, H, W]`` float32 and returning a tensor or a tuple of them.
 
+    Args:
+        path: the saved model.
+        device: ``cpu``, ``cuda`` or ``cuda:N`` (``auto`` is resolved by :mod:`mvbench.models.device`).
+        threads: torch's intra-op threads for this process (None: torch's default).
+
+    Attributes:
+        device_used: ``torch cpu`` or ``torch cuda:N``; prefers_fixed_batch: on a GPU.
+
     Raises:
-        InputError: torch missing, the file missing or not a TorchScript / exported program.
+        InputError: torch missing, the file missing or not a TorchScript / exported program, or a
+            CUDA device this torch build does not see.
     """
 
     input_wh = None  # torch files do not declare their input size: give input=WxH or a preset
 
-    def __init__(self, path: str | Path, device: str = "cpu") -> None:
+    def __init__(self, path: str | Path, device: str = "cpu", threads: int | None = None) -> None:
         torch = _torch()
         self.path = Path(path)
         if not self.path.is_file():
             raise InputError(self.path, "torch model not found")
-        if device == "cuda" and not torch.cuda.is_available():
-            raise InputError(None, "device=cuda: this torch build sees no CUDA device")
+        if device.startswith("cuda"):
+            index = int(device.partition(":")[2] or 0)
+            if not torch.cuda.is_available() or index >= torch.cuda.device_count():
+                raise InputError(None, f"device {device}: this torch build sees "
+                                       f"{torch.cuda.device_count() if torch.cuda.is_available() else 'no'} CUDA device(s)")
+        if threads:
+            torch.set_num_threads(int(threads))
         self.device = torch.device(device)
+        self.device_used = f"torch {self.device}"
+        self.prefers_fixed_batch = self.device.type == "cuda"
         errors = []
         self.module = None
         loaders = (self._load_script, self._load_export)
@@ -51,8 +67,7 @@ class TorchRunner:
                 errors.append(f"{type(exc).__name__}: {str(exc).splitlines()[0][:120] if str(exc) else ''}")
         if self.module is None:
             raise InputError(self.path, "neither a TorchScript file nor an exported program (" + "; ".join(errors) + ")")
-        st = self.path.stat()
-        self.fingerprint = hashlib.sha1(f"{self.path.resolve()}:{st.st_size}:{st.st_mtime_ns}".encode()).hexdigest()
+        self.fingerprint = file_digest(self.path)
 
     def _load_script(self, torch):
         import warnings
