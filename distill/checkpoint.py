@@ -11,9 +11,13 @@ Keys of a checkpoint ``.npz``:
 
 | key        | content                                                                 |
 | ---------- | ----------------------------------------------------------------------- |
-| ``meta``   | JSON: format_version, step, config (TOML text), layout (ParamLayout JSON), token_dim, hidden, loader state, n_head, n_opt |
+| ``meta``   | JSON: format_version, step, config (TOML text), layout (ParamLayout JSON), token_dim, hidden, loader state, n_head, n_opt, camera_centre |
 | ``head/i`` | leaf ``i`` of the pose head (``jax.tree_util`` flatten order)            |
 | ``opt/i``  | leaf ``i`` of the optimiser state                                        |
+
+``camera_centre`` is the camera centre of a SAM 3D Body head (``"image"`` or ``"intrinsics"``,
+:mod:`distill.sam3dbody_head`; null for heads without a camera): a static setting, not an array,
+so it is stored here and put back on the head when it is read (:meth:`Checkpoint.head`).
 
 Arrays are stored at their exact dtype, so a resumed run continues bit-identically. A file is
 only ever complete: it is written to a temp file and renamed (``mvbench.io``); ``LATEST``
@@ -23,6 +27,7 @@ afterwards (a truncated copy, a full disk) is skipped by :func:`latest_checkpoin
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import re
@@ -85,7 +90,8 @@ def save_checkpoint(path: str | os.PathLike, *, head: PyTree, opt_state: PyTree,
     opt_leaves = [] if opt_state is None else _flatten(opt_state)
     meta = dict(format_version=FORMAT_VERSION, step=int(step), config=config_text, layout=layout_json,
                 token_dim=int(token_dim), hidden=int(hidden), loader_state=loader_state,
-                n_head=len(head_leaves), n_opt=len(opt_leaves), extra=extra or {})
+                n_head=len(head_leaves), n_opt=len(opt_leaves), camera_centre=getattr(head, "centre", None),
+                extra=extra or {})
     arrays = {"meta": np.array(json.dumps(meta))}
     arrays.update({f"head/{i}": a for i, a in enumerate(head_leaves)})
     arrays.update({f"opt/{i}": a for i, a in enumerate(opt_leaves)})
@@ -98,7 +104,8 @@ class Checkpoint:
     """A checkpoint file opened for reading (arrays are loaded eagerly; they are small).
 
     Attributes:
-        path, step, meta (dict), config_text, layout_json, token_dim, hidden, loader_state.
+        path, step, meta (dict), config_text, layout_json, token_dim, hidden, loader_state,
+        camera_centre (a SAM 3D Body head's camera centre, or None).
     """
 
     def __init__(self, path: str | os.PathLike):
@@ -122,9 +129,16 @@ class Checkpoint:
         self.token_dim = int(meta["token_dim"])
         self.hidden = int(meta["hidden"])
         self.loader_state = meta.get("loader_state")
+        self.camera_centre = meta.get("camera_centre")
 
     def head(self, like: PyTree) -> PyTree:
-        """The stored head, poured into the structure of ``like`` (a head of the same sizes)."""
+        """The stored head, poured into the structure of ``like`` (a head of the same sizes), with
+        the stored camera centre (where the head has one) in place of ``like``'s."""
+        if self.camera_centre is not None and getattr(like, "centre", self.camera_centre) != self.camera_centre:
+            try:
+                like = dataclasses.replace(like, centre=self.camera_centre)
+            except ValueError as exc:
+                raise InputError(self.path, f"checkpoint camera_centre: {exc}") from None
         return _unflatten(like, self._head, "head", self.path)
 
     def opt_state(self, like: PyTree) -> PyTree:

@@ -6,10 +6,21 @@ the heads drive: :mod:`distill.sam3dbody`.
 
 **Camera** (``PerspectiveHead.perspective_projection``, ``is_atlas``): ``s ← −s``, ``ty ← −ty``;
 ``b = bbox_size · s``; ``tz = 2f / b``; ``t = (tx + 2(c_x − p_x)/b, ty + 2(c_y − p_y)/b, tz)`` m, with
-``f`` the focal length, ``c`` the box centre and ``p`` the principal point (SAM 3D Body's default
-intrinsics: ``f = √(W² + H²)``, ``p`` = image centre). Here every term is taken from the crop
-camera (``f_crop / W_crop = f / bbox_size``), so the crop intrinsics the trainer already has suffice:
-:meth:`SAM3DHead.resolve_camera`.
+``f`` the focal length, ``c`` the box centre and ``p`` the **camera centre**, a setting
+(:data:`CENTRES`, :attr:`SAM3DHead.centre`; SAM 3D Body's ``MODEL.DECODER.USE_INTRIN_CENTER``):
+
+* ``"intrinsics"`` — ``p`` = the intrinsics' principal point (``USE_INTRIN_CENTER: true``, what the
+  released ``sam-3d-body-dinov3`` config sets; :data:`DEFAULT_CENTRE`);
+* ``"image"`` — ``p`` = the image centre ``(W/2, H/2)`` in the coordinates the box and intrinsics are
+  given in (``USE_INTRIN_CENTER: false``, SAM 3D Body's code default). Its projection to 2D still
+  uses the intrinsics, so where the principal point is off-centre the two settings put the body
+  apart by about ``(image centre − principal point)`` px.
+
+:func:`load_checkpoint` takes the setting from the ``model_config.yaml`` beside the checkpoint (or
+one folder up, where SAM 3D Body's loader looks) when there is one, else :data:`DEFAULT_CENTRE`.
+Here every term is taken from the crop camera (``f_crop / W_crop = f / bbox_size``), so the crop
+intrinsics suffice for ``"intrinsics"``; ``"image"`` also needs the image centre in crop pixels
+(:func:`image_centre_in_crop`): :meth:`SAM3DHead.resolve_camera`.
 
 **Checkpoint → Equinox** (:func:`load_checkpoint`; a SAM 3D Body ``state_dict`` in safetensors, npz,
 or a torch file with the ``torch`` extra; a top-level ``state_dict``/``model`` wrapper and a
@@ -33,19 +44,27 @@ Equinox's ``Linear.weight`` is ``[out, in]`` like torch's, so weights are copied
 from __future__ import annotations
 
 import dataclasses
+import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import os
-
 import numpy as np
 from jaxtyping import Array, Bool, Float, PyTree
 
 from distill.params import ParamLayout
 from distill.sam3dbody import LAYOUT, N_POSE, Sam3dBuffers, zero_pose_init
 from mvbench.errors import InputError
+
+if TYPE_CHECKING:
+    from distill.crop import CropCamera
+
+#: the camera head's centre settings (module docstring)
+CENTRES = ("image", "intrinsics")
+#: what the released SAM 3D Body config uses (``MODEL.DECODER.USE_INTRIN_CENTER: true``)
+DEFAULT_CENTRE = "intrinsics"
 
 
 def _ffn(layers, x):
@@ -59,7 +78,8 @@ class SAM3DHead(eqx.Module):
 
     ``head(token [D]) → [522]`` = ``(init_pose + pose(token), init_camera + camera(token))``; the
     last 3 entries are SAM 3D Body's raw camera ``(s, tx, ty)`` until :meth:`resolve_camera`
-    turns them into the body's ``(x/z, y/z, log z)``.
+    turns them into the body's ``(x/z, y/z, log z)``, about the camera centre ``centre``
+    (:data:`CENTRES`).
     """
 
     pose: list
@@ -67,6 +87,11 @@ class SAM3DHead(eqx.Module):
     init_pose: jax.Array
     init_camera: jax.Array
     layout: ParamLayout = eqx.field(static=True, default=LAYOUT)
+    centre: str = eqx.field(static=True, default=DEFAULT_CENTRE)
+
+    def __check_init__(self):
+        if self.centre not in CENTRES:
+            raise ValueError(f"camera centre must be one of {CENTRES}, got {self.centre!r}")
 
     def __call__(self, token: Float[Array, " D"]) -> Float[Array, " 522"]:
         return jnp.concatenate([self.init_pose + _ffn(self.pose, token), self.init_camera + _ffn(self.camera, token)])
@@ -79,16 +104,29 @@ class SAM3DHead(eqx.Module):
     def hidden(self) -> int:
         return int(self.pose[0].weight.shape[0])
 
-    def resolve_camera(self, params: Float[Array, " 522"], K: Float[Array, "3 3"],
-                       crop_hw: tuple[int, int]) -> Float[Array, " 522"]:
+    def resolve_camera(self, params: Float[Array, " 522"], K: Float[Array, "3 3"], crop_hw: tuple[int, int],
+                       image_centre: Float[Array, " 2"] | None = None) -> Float[Array, " 522"]:
         """Raw ``(s, tx, ty)`` → ``(x/z, y/z, log z)`` (mm) for the crop with intrinsics ``K`` and size
-        ``crop_hw``; ``tz`` is clamped to ≥ 1 mm before the log (a body at or behind the camera)."""
+        ``crop_hw``; ``tz`` is clamped to ≥ 1 mm before the log (a body at or behind the camera).
+
+        The camera centre is ``K``'s principal point (``centre = "intrinsics"``) or ``image_centre``,
+        the full image's centre in crop px (``"image"``; :func:`image_centre_in_crop`), which that
+        setting requires.
+        """
         H, W = crop_hw
+        if self.centre == "image":
+            if image_centre is None:
+                raise InputError(None, "SAM 3D Body's camera centre 'image' (model_config.yaml: USE_INTRIN_CENTER "
+                                       "false) needs the image centre of each crop; this caller passes the crop "
+                                       "intrinsics only (centre 'intrinsics' needs nothing more)")
+            px, py = image_centre[0], image_centre[1]
+        else:
+            px, py = K[0, 2], K[1, 2]
         s, tx, ty = -params[N_POSE], params[N_POSE + 1], -params[N_POSE + 2]
         b = W * s + 1e-8
         tz = 2.0 * K[0, 0] / b
-        x = tx + 2.0 * ((W - 1) / 2.0 - K[0, 2]) / b
-        y = ty + 2.0 * ((H - 1) / 2.0 - K[1, 2]) / b
+        x = tx + 2.0 * ((W - 1) / 2.0 - px) / b
+        y = ty + 2.0 * ((H - 1) / 2.0 - py) / b
         tzc = jnp.maximum(tz, 1e-3)
         return params.at[N_POSE:].set(jnp.stack([x / tzc, y / tzc, jnp.log(1000.0 * tzc)]))
 
@@ -101,6 +139,33 @@ class SAM3DHead(eqx.Module):
         last = self.pose[-1]
         return eqx.tree_at(lambda h: (h.pose[-1].weight, h.pose[-1].bias, h.init_pose), full,
                            (jnp.broadcast_to(rows[:, None], last.weight.shape), rows, rows))
+
+
+def image_centre_in_crop(crop: CropCamera, image_wh: tuple[int, int]) -> Float[np.ndarray, " 2"]:
+    """``[2]`` crop px of the full image's centre ``(W/2, H/2)`` as SAM 3D Body computes it (the
+    ``image`` centre: half the size, in the coordinates the box and intrinsics are given in)."""
+    W, H = (float(v) for v in image_wh)
+    return np.asarray(crop.to_crop(np.array([0.5 * W, 0.5 * H])), np.float64)
+
+
+def centre_from_config(checkpoint: str | os.PathLike) -> str | None:
+    """The camera centre a SAM 3D Body checkpoint's ``model_config.yaml`` (beside it or one folder
+    up) sets — ``MODEL.DECODER.USE_INTRIN_CENTER``, False when absent as in SAM 3D Body's code — or
+    None when there is no such file."""
+    p = Path(checkpoint)
+    for cand in (p.parent / "model_config.yaml", p.parent.parent / "model_config.yaml"):
+        if cand.is_file():
+            import yaml
+
+            try:
+                cfg = yaml.safe_load(cand.read_text()) or {}
+                flag = ((cfg.get("MODEL") or {}).get("DECODER") or {}).get("USE_INTRIN_CENTER", False)
+            except (yaml.YAMLError, AttributeError) as exc:
+                raise InputError(cand, f"unreadable SAM 3D Body config ({type(exc).__name__}: {exc})") from None
+            if not isinstance(flag, bool):
+                raise InputError(cand, f"MODEL.DECODER.USE_INTRIN_CENTER must be true or false, got {flag!r}")
+            return "intrinsics" if flag else "image"
+    return None
 
 
 def _linear(w, b):
@@ -156,9 +221,14 @@ def read_state_dict(path: str | os.PathLike) -> dict[str, np.ndarray]:
     return sd
 
 
-def load_checkpoint(path: str | os.PathLike) -> tuple[SAM3DHead, Sam3dBuffers]:
-    """The pose + camera heads and the MHR-head buffers of a SAM 3D Body checkpoint (the module docstring's table)."""
+def load_checkpoint(path: str | os.PathLike, centre: str | None = None) -> tuple[SAM3DHead, Sam3dBuffers]:
+    """The pose + camera heads and the MHR-head buffers of a SAM 3D Body checkpoint (the module
+    docstring's table). ``centre``: the camera centre (:data:`CENTRES`); None = the one the
+    checkpoint's ``model_config.yaml`` sets (:func:`centre_from_config`), else :data:`DEFAULT_CENTRE`."""
+    if centre is not None and centre not in CENTRES:
+        raise InputError(path, f"camera centre must be one of {CENTRES}, got {centre!r}")
     sd = read_state_dict(path)
+    centre = centre or centre_from_config(path) or DEFAULT_CENTRE
     for k in ("init_pose.weight", "init_camera.weight", "head_pose.scale_mean", "head_pose.scale_comps",
               "head_pose.hand_pose_mean", "head_pose.hand_pose_comps", "head_pose.hand_joint_idxs_left",
               "head_pose.hand_joint_idxs_right"):
@@ -172,7 +242,7 @@ def load_checkpoint(path: str | os.PathLike) -> tuple[SAM3DHead, Sam3dBuffers]:
         raise InputError(path, "camera head must give 3 outputs (s, tx, ty)")
     if pose[0].weight.shape[1] != cam[0].weight.shape[1]:
         raise InputError(path, "pose and camera heads take tokens of different widths")
-    head = SAM3DHead(pose, cam, jnp.asarray(ip, jnp.float32), jnp.asarray(ic, jnp.float32))
+    head = SAM3DHead(pose, cam, jnp.asarray(ip, jnp.float32), jnp.asarray(ic, jnp.float32), centre=centre)
     g = lambda k: np.asarray(sd[f"head_pose.{k}"])  # noqa: E731
     km = g("keypoint_mapping").astype(np.float32) if "head_pose.keypoint_mapping" in sd else None
     buf = Sam3dBuffers(g("scale_mean"), g("scale_comps"), g("hand_pose_mean"), g("hand_pose_comps"),
@@ -198,7 +268,8 @@ def head_state_dict(head: SAM3DHead, buffers: Sam3dBuffers | None = None) -> dic
     return sd
 
 
-def synthetic_head(token_dim: int = 1024, seed: int = 0, f_over_w: float = 1.5, tz_m: float = 2.5) -> SAM3DHead:
+def synthetic_head(token_dim: int = 1024, seed: int = 0, f_over_w: float = 1.5, tz_m: float = 2.5,
+                   centre: str = DEFAULT_CENTRE) -> SAM3DHead:
     """A randomly initialised SAM 3D Body head of the real shapes (``hidden = token_dim // 8``), its
     initial estimate the zero pose at ``tz_m`` for a crop with ``f / W = f_over_w`` (benchmarks)."""
     k = jax.random.split(jax.random.PRNGKey(seed), 4)
@@ -210,4 +281,5 @@ def synthetic_head(token_dim: int = 1024, seed: int = 0, f_over_w: float = 1.5, 
 
     cam0 = jnp.asarray([-2.0 * f_over_w / tz_m, 0.0, 0.0])     # s' = −s = 2 f / (W tz)
     return SAM3DHead([lin(k[0], token_dim, h, 1.0), lin(k[1], h, N_POSE, 1e-2)],
-                     [lin(k[2], token_dim, h, 1.0), lin(k[3], h, 3, 1e-3)], jnp.asarray(zero_pose_init()), cam0)
+                     [lin(k[2], token_dim, h, 1.0), lin(k[3], h, 3, 1e-3)], jnp.asarray(zero_pose_init()), cam0,
+                     centre=centre)

@@ -28,9 +28,14 @@ Cache schema (``DIR/<subject>/<session>/<recording>/<camera>.npz``; what
 | ``bbox`` | float32 (T, 4) | the crop the token is for: ``(x0, y0, x1, y1)`` full-image px as given to the model (it pads by 1.25 and fixes the aspect to 0.75 itself) |
 | ``base_params`` | float32 (T, 522) | raw head outputs: 519 pose (:data:`distill.sam3dbody.LAYOUT`) + camera ``(s, tx, ty)`` |
 | ``cam_K`` | float32 (3, 3) | the intrinsics given to the model (its focal length enters the camera head) |
+| ``cam_centre`` | str | the camera head's centre the model used: ``intrinsics`` or ``image`` (its config's ``MODEL.DECODER.USE_INTRIN_CENTER``) |
+| ``image_wh`` | int64 (2,) | the full frame's width and height (the ``image`` centre is half of it) |
 
-With ``bbox`` and ``cam_K`` recorded, the camera head's output maps back to the image:
-:meth:`distill.sam3dbody_head.SAM3DHead.resolve_camera` with the crop intrinsics of that bbox.
+With ``bbox``, ``cam_K``, ``cam_centre`` and ``image_wh`` recorded, the camera head's output maps
+back to the image: :meth:`distill.sam3dbody_head.SAM3DHead.resolve_camera` with the crop
+intrinsics of that bbox and, for the ``image`` centre,
+:func:`distill.sam3dbody_head.image_centre_in_crop`. One file holds one centre: merging frames
+made with the other is refused.
 """
 
 from __future__ import annotations
@@ -70,6 +75,7 @@ class SAM3DBodyRunner:
         self.model = model
         self.estimator = SAM3DBodyEstimator(model, cfg)
         self.token_dim = int(cfg.MODEL.DECODER.DIM)
+        self.centre = "intrinsics" if cfg.MODEL.DECODER.get("USE_INTRIN_CENTER", False) else "image"
         self._pose, self._cam = [], []
 
         def pose_hook(module, args, kwargs, out):
@@ -100,16 +106,20 @@ class SAM3DBodyFeatures:
     """A feature source running ``runner`` on each requested frame's crop (optionally caching).
 
     Args:
-        runner: an object with ``run(image_rgb, boxes, K) -> (tokens [N,D], base [N,522])`` and
-            ``token_dim`` (:class:`SAM3DBodyRunner`, or a test's own).
+        runner: an object with ``run(image_rgb, boxes, K) -> (tokens [N,D], base [N,522])``,
+            ``token_dim`` and optionally ``centre`` (its camera head's centre; default the released
+            config's, :data:`distill.sam3dbody_head.DEFAULT_CENTRE`) (:class:`SAM3DBodyRunner`, or a test's own).
         cache: folder to write every computed frame to (schema above; merged with what is there).
     """
 
     fixed_crop = False
 
     def __init__(self, runner, cache=None, name: str = "sam3dbody"):
+        from distill.sam3dbody_head import DEFAULT_CENTRE
+
         self.runner = runner
         self.token_dim = int(runner.token_dim)
+        self.centre = str(getattr(runner, "centre", DEFAULT_CENTRE))
         self.cache = None if cache is None else Path(cache)
         self.name = name
 
@@ -127,12 +137,14 @@ class SAM3DBodyFeatures:
             return tok, base
         K = np.asarray(recording.session.rig()[camera].K, np.float32)
         where = {int(f): i for i, f in enumerate(fi)}
+        image_wh = None
         for f, image_bgr in read_frames(recording.video_path(camera), fi[ok]):
             i = where[int(f)]
+            image_wh = (image_bgr.shape[1], image_bgr.shape[0])
             t, b = self.runner.run(image_bgr[..., ::-1], bbox[i][None], K)
             tok[i], base[i] = np.asarray(t, np.float32).reshape(-1), np.asarray(b, np.float32).reshape(-1)
-        if self.cache is not None:
-            write_cache(self.cache, recording, camera, fi, tok, base, bbox, K)
+        if self.cache is not None and image_wh is not None:
+            write_cache(self.cache, recording, camera, fi, tok, base, bbox, K, self.centre, image_wh)
         return tok, base
 
     def tokens(self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " T"],
@@ -142,16 +154,27 @@ class SAM3DBodyFeatures:
 
 def write_cache(root: str | os.PathLike, recording: Recording, camera: str, frame_index: Int[np.ndarray, " T"],
                 tokens: Float[np.ndarray, "T D"], base: Float[np.ndarray, "T 522"], bbox: Float[np.ndarray, "T 4"],
-                K: Float[np.ndarray, "T 3 3"]) -> Path:
-    """Merge frames into ``root``'s cache file for (recording, camera) (atomic; finite rows only)."""
-    from distill.features.cached import token_path
+                K: Float[np.ndarray, "3 3"], centre: str, image_wh: tuple[int, int]) -> Path:
+    """Merge frames into ``root``'s cache file for (recording, camera) (atomic; finite rows only).
 
+    ``centre``: the camera head's centre the frames were made with (``intrinsics`` | ``image``);
+    ``image_wh``: the full frame's size. A file made with another centre, or without the record,
+    is an :class:`~mvbench.errors.InputError` (its base predictions would resolve differently)."""
+    from distill.features.cached import token_path
+    from distill.sam3dbody_head import CENTRES
+
+    if centre not in CENTRES:
+        raise InputError(None, f"camera centre must be one of {CENTRES}, got {centre!r}")
     path = token_path(Path(root), recording, camera)
     keep = np.all(np.isfinite(tokens), 1)
     fi, tok, bas, box = (np.asarray(frame_index, np.int64)[keep], np.asarray(tokens, np.float32)[keep],
                          np.asarray(base, np.float32)[keep], np.asarray(bbox, np.float32)[keep])
     if path.is_file():
         with np.load(path, allow_pickle=False) as z:
+            old = str(z["cam_centre"]) if "cam_centre" in z.files else None
+            if old != centre:
+                raise InputError(path, f"this cache holds frames made with camera centre {old or 'unrecorded'}; "
+                                       f"the runner uses {centre!r} (write to another folder, or delete the file)")
             old_fi = np.asarray(z["frame_index"])
             new = ~np.isin(old_fi, fi)
             fi = np.concatenate([old_fi[new], fi])
@@ -160,7 +183,8 @@ def write_cache(root: str | os.PathLike, recording: Recording, camera: str, fram
             box = np.concatenate([np.asarray(z["bbox"])[new], box])
     order = np.argsort(fi, kind="stable")
     io.save_npz(path, tokens=tok[order], frame_index=fi[order], base_params=bas[order], bbox=box[order],
-                     cam_K=np.asarray(K, np.float32))
+                cam_K=np.asarray(K, np.float32), cam_centre=np.asarray(centre),
+                image_wh=np.asarray(image_wh, np.int64))
     return path
 
 
