@@ -1,23 +1,34 @@
 """Convert the official MHR assets to mvbench's ``.npz`` (:mod:`distill.mhr`); runnable standalone.
 
 The official reader needs ``mhr`` + ``pymomentum-cpu`` (+ torch), and pymomentum publishes wheels
-for CPython ≥ 3.12 only, so this file imports nothing from mvbench and needs only those packages
-and numpy. Run it once in such an environment::
+for CPython ≥ 3.12 only, so this file imports nothing from mvbench (nor anything else outside the
+standard library, numpy and those packages) and runs in such an environment as it is::
 
-    python -m venv mhr-env && mhr-env/bin/pip install mhr pymomentum-cpu torch numpy
+    python3.12 -m venv mhr-env && mhr-env/bin/pip install mhr==1.0.1 pymomentum-cpu==0.1.114.post0 torch==2.8.0
     mhr-env/bin/python distill/convert_mhr.py ASSET_DIR --lod 1 --out mhr_lod1.npz \\
         [--sam3dbody SAM3DBODY_CKPT] [--check 8]
 
 (``mvbench distill convert-mhr`` runs the same code where the official packages import.)
 ``ASSET_DIR`` holds ``compact_v6_1.model``, ``lod{N}.fbx``, ``corrective_blendshapes_lod{N}.npz``
-and ``corrective_activation.npz`` (the gated download). The arrays are read from the official
-``MHR`` module's own buffers — the ones its forward uses: ``character_torch.skeleton``
-(offsets, pre-rotations, parents), ``parameter_transform`` (its 204 model-parameter columns; the
-117 blendshape columns the official forward pads with zeros are dropped), ``linear_blend_skinning``
-(inverse bind pose as a skeleton state, the flattened skin weights regrouped per vertex),
-``blend_shape`` (base shape; the first 45 shape vectors are identity, the next 72 expression),
-``mesh.faces`` and ``pose_correctives_model.pose_dirs_predictor`` (sparse layer indices and
-weights; the final linear layer as ``[H, V, 3]`` components).
+and ``corrective_activation.npz`` (the gated download); ``lod{N}.glb`` may stand in for the first
+two: the same character written by pymomentum's ``Character.save_gltf`` with its parameter
+transform and blend shapes (pymomentum without the Autodesk FBX SDK cannot write FBX; the
+parity check ``benchmarks/official_mhr.py`` writes its random official asset that way).
+
+**pymomentum's C++ runtime.** ``Character.with_blend_shape``, which ``MHR.from_files`` calls,
+crashes (SIGSEGV) unless the ``libstdc++`` bundled in the wheel (``pymomentum_cpu.libs/
+libstdc++-pymomentum.so.6``) is loaded before the system's. Run as a script, this file re-executes
+itself with that library in ``LD_PRELOAD`` when it exists and is not preloaded yet; called as a
+library (:func:`convert`), it runs the conversion in such a child process. By hand, the line is
+``LD_PRELOAD=mhr-env/lib/python3.12/site-packages/pymomentum_cpu.libs/libstdc++-pymomentum.so.6``.
+
+The arrays are read from the official ``MHR`` module's own buffers — the ones its forward uses:
+``character_torch.skeleton`` (offsets, pre-rotations, parents), ``parameter_transform`` (its 204
+model-parameter columns; the 117 blendshape columns the official forward pads with zeros are
+dropped), ``linear_blend_skinning`` (inverse bind pose as a skeleton state, the flattened skin
+weights regrouped per vertex), ``blend_shape`` (base shape; the first 45 shape vectors are
+identity, the next 72 expression), ``mesh.faces`` and ``pose_correctives_model.pose_dirs_predictor``
+(sparse layer indices and weights; the final linear layer as ``[H, V, 3]`` components).
 
 ``--sam3dbody CKPT`` adds SAM 3D Body's keypoint map (sparse) and its scale / hand PCA buffers
 (``s3d_*`` keys), so the MHR body needs no checkpoint at run time. ``--check N`` runs the official
@@ -28,13 +39,17 @@ forward on N random parameter sets and stores inputs and outputs (``check_*`` ke
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import os
+import subprocess
 import sys
 from pathlib import Path
-from typing import Any, Sequence
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
-from jaxtyping import Float, Int
+
+if TYPE_CHECKING:
+    from jaxtyping import Float, Int
 
 N_IDENTITY, N_EXPRESSION = 45, 72
 _S3D = ("scale_mean", "scale_comps", "hand_pose_mean", "hand_pose_comps", "hand_joint_idxs_left",
@@ -136,25 +151,99 @@ def official_check(model: Any, n: int, seed: int = 0) -> dict:
                 check_vertices=_np(verts).astype(np.float32), check_joints=_np(skel)[..., :3].astype(np.float32))
 
 
-def convert(asset_dir: str | os.PathLike, lod: int = 1, out: str | os.PathLike = "mhr_lod1.npz",
-            sam3dbody: str | os.PathLike | None = None, check: int = 0) -> Path:
-    """Read the official assets in ``asset_dir`` and write ``out`` (atomically). Returns ``out``."""
-    import torch
-    from mhr.mhr import MHR
+def bundled_libstdcxx() -> Path | None:
+    """pymomentum's bundled ``libstdc++`` (``pymomentum_*.libs/libstdc++*.so*`` beside the package),
+    or None where pymomentum is not installed or bundles none. Imports nothing."""
+    try:
+        spec = importlib.util.find_spec("pymomentum")
+    except (ImportError, ValueError):
+        return None
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    site = Path(list(spec.submodule_search_locations)[0]).parent
+    libs = sorted(site.glob("pymomentum*.libs/libstdc++*.so*"))
+    return libs[0] if libs else None
 
-    model = MHR.from_files(folder=Path(asset_dir), device=torch.device("cpu"), lod=lod, wants_pose_correctives=True)
-    arrays = extract(model, lod)
-    if sam3dbody:
-        arrays.update(sam3dbody_arrays(sam3dbody))
-    if check:
-        arrays.update(official_check(model, check))
-    arrays["format"], arrays["format_version"] = np.asarray("mhr-npz"), np.int64(1)
+
+def preload_env(environ: dict[str, str] | None = None) -> dict[str, str] | None:
+    """The environment to re-run in with pymomentum's ``libstdc++`` first in ``LD_PRELOAD``, or None
+    when there is nothing to do (no bundled library, or it is preloaded already)."""
+    env = dict(os.environ if environ is None else environ)
+    lib = bundled_libstdcxx()
+    if lib is None:
+        return None
+    current = [p for p in env.get("LD_PRELOAD", "").replace(":", " ").split() if p]
+    if any(Path(p).name == lib.name for p in current):
+        return None
+    env["LD_PRELOAD"] = " ".join([str(lib)] + current)
+    return env
+
+
+def _cli_args(asset_dir, lod, out, sam3dbody, check) -> list[str]:
+    args = [str(asset_dir), "--lod", str(lod), "--out", str(out), "--check", str(check)]
+    return args + (["--sam3dbody", str(sam3dbody)] if sam3dbody else [])
+
+
+def load_official(asset_dir: str | os.PathLike, lod: int = 1) -> Any:
+    """The official ``mhr.mhr.MHR`` (CPU) of an asset folder: ``MHR.from_files`` on the FBX and
+    model files, or the same steps on a ``lod{N}.glb`` (module docstring)."""
+    import torch
+    from mhr import mhr as official
+
+    folder, cpu = Path(asset_dir), torch.device("cpu")
+    if (folder / f"lod{lod}.fbx").is_file() or not (folder / f"lod{lod}.glb").is_file():
+        return official.MHR.from_files(folder=folder, device=cpu, lod=lod, wants_pose_correctives=True)
+    import pymomentum.geometry as pym_geometry
+
+    character = pym_geometry.Character.load_gltf(str(folder / f"lod{lod}.glb"))
+    n_blend = N_IDENTITY + N_EXPRESSION
+    if character.blend_shape is None or character.blend_shape.n_shapes != n_blend:
+        raise ValueError(f"{folder / f'lod{lod}.glb'}: expected {n_blend} blend shapes")
+    if not all(n.startswith("blend_") for n in character.parameter_transform.names[-n_blend:]):
+        character = character.with_blend_shape(character.blend_shape)
+    official.set_blendshape_parameter_sets(character)
+    return official.MHR._create_model(character, str(folder / f"corrective_blendshapes_lod{lod}.npz"),
+                                      str(folder / "corrective_activation.npz"), cpu)
+
+
+def write_npz(out: str | os.PathLike, arrays: dict) -> Path:
+    """Write ``arrays`` with the asset's format keys to ``out`` atomically (temp file + rename)."""
+    arrays = dict(arrays, format=np.asarray("mhr-npz"), format_version=np.int64(1))
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".tmp.npz")
     np.savez(tmp, **arrays)
     os.replace(tmp, out)
     return out
+
+
+def convert_model(model: Any, lod: int, out: str | os.PathLike, sam3dbody: str | os.PathLike | None = None,
+                  check: int = 0) -> Path:
+    """Write an official ``MHR`` module's arrays (+ SAM 3D Body's buffers, + ``check`` official
+    forwards) to ``out``. Returns ``out``."""
+    arrays = extract(model, lod)
+    if sam3dbody:
+        arrays.update(sam3dbody_arrays(sam3dbody))
+    if check:
+        arrays.update(official_check(model, check))
+    return write_npz(out, arrays)
+
+
+def convert(asset_dir: str | os.PathLike, lod: int = 1, out: str | os.PathLike = "mhr_lod1.npz",
+            sam3dbody: str | os.PathLike | None = None, check: int = 0) -> Path:
+    """Read the official assets in ``asset_dir`` and write ``out`` (atomically). Returns ``out``.
+
+    Where pymomentum's ``libstdc++`` is not preloaded in this process, the conversion runs in a
+    child process that preloads it (module docstring)."""
+    env = preload_env()
+    if env is not None:
+        cmd = [sys.executable, str(Path(__file__).resolve()), *_cli_args(asset_dir, lod, out, sam3dbody, check)]
+        done = subprocess.run(cmd, env=env, capture_output=True, text=True)
+        if done.returncode != 0:
+            tail = (done.stderr or done.stdout).strip().splitlines()[-1:] or [f"exit status {done.returncode}"]
+            raise RuntimeError(f"convert_mhr failed on {asset_dir}: {tail[0]}")
+        return Path(out)
+    return convert_model(load_official(asset_dir, lod), lod, out, sam3dbody, check)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -170,5 +259,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
+def reexec_with_preload() -> None:
+    """Replace this process by the same command with pymomentum's ``libstdc++`` preloaded, if needed."""
+    env = preload_env()
+    if env is not None:
+        sys.stdout.flush()
+        os.execve(sys.executable, [sys.executable, *sys.argv], env)
+
+
 if __name__ == "__main__":
+    reexec_with_preload()
     sys.exit(main())
