@@ -10,14 +10,22 @@ here, so the infant ``mask`` is the teacher segmentation's foreground: classes o
 and 2, DESIGN §5). ``det_score`` is the detector's score (``--boxes detector.onnx``, or a CSV
 ``score`` column), else 1;
 ``touches_edge`` is whether the box reaches the frame border; ``depth`` is NaN and ``normals`` 0
-off the mask. Frames without a box are skipped (counted).
+off the mask. Frames without a box are skipped (counted). The boxes must give one person per frame
+(``keypoints:SOURCE`` of a single-person source, ``triangulated:SOURCE``, a CSV with one row per
+frame): the cache labels the subject, and a detector's several boxes do not say which is the infant.
+
+One task per recording and camera (its label files written by the task, atomically), in this
+process or on a Dask cluster (:mod:`mvbench.models.cluster`), the models on ``--device``
+(:mod:`mvbench.models.device`); the frames are decoded ahead in a thread while the four models run
+on the current chunk.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import os
-from typing import Any, Callable, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import numpy as np
 from jaxtyping import UInt8
@@ -25,10 +33,15 @@ from jaxtyping import UInt8
 from distill.teachers.base import TeacherLabel
 from distill.teachers.cached import label_path, write_label
 from mvbench.cohort import load_cohort
+from mvbench.errors import InputError
 from mvbench.layouts import convert
 from mvbench.models.affine import apply_affine
+from mvbench.models.cluster import ClusterOptions, run_tasks
 from mvbench.models.dense import DenseModel, crop_matrices
 from mvbench.models.topdown import TopDownModel, iter_frames
+
+if TYPE_CHECKING:
+    from mvbench.cohort import Recording
 
 
 @dataclasses.dataclass
@@ -37,6 +50,57 @@ class TeachSummary:
     kept: int = 0
     no_box: int = 0
     no_video: int = 0
+    failed: list[str] = dataclasses.field(default_factory=list)   # a worker died twice running it
+    devices: dict[str, int] = dataclasses.field(default_factory=dict)  # what ran the pose model → files
+
+
+@dataclasses.dataclass(frozen=True)
+class TeachModels:
+    """The four model specs (``onnx:`` / ``torch:``, paths made absolute) and the depth task."""
+
+    pose: str
+    depth: str
+    normals: str
+    seg: str
+    depth_task: str = "depth"
+
+    def absolute(self) -> "TeachModels":
+        from mvbench.models.predict import absolute_model_spec
+
+        return TeachModels(absolute_model_spec(self.pose), absolute_model_spec(self.depth),
+                           absolute_model_spec(self.normals), absolute_model_spec(self.seg), self.depth_task)
+
+    def build(self, device: str | None = None, threads: int | None = None,
+              ) -> tuple[TopDownModel, DenseModel, DenseModel, DenseModel]:
+        """``(pose, depth, normals, seg)`` on ``device`` (``--device``; None: each spec's own)."""
+        from mvbench.models.dense import load_dense
+        from mvbench.models.device import parse_device
+        from mvbench.models.source import load_pose_source
+
+        if self.depth_task not in ("depth", "pointmap"):
+            raise InputError(None, f"--depth-task must be depth or pointmap, got {self.depth_task!r}")
+        dev = parse_device(device) if device else None
+        more = f":threads={threads}" if threads else ""
+        return (load_pose_source(self.pose + more, device=dev), load_dense(self.depth_task, self.depth + more, dev),
+                load_dense("normals", self.normals + more, dev), load_dense("seg", self.seg + more, dev))
+
+
+@dataclasses.dataclass(frozen=True)
+class TeachJob:
+    """One recording and camera: all a worker needs (paths absolute)."""
+
+    recording: Recording
+    camera: str
+    video: str
+    out: str
+    models: TeachModels
+    boxes: str
+    device: str | None
+    crop_hw: tuple[int, int]
+    mask_exclude: tuple[int, ...]
+    stride: int
+    force: bool
+    threads: int | None = None
 
 
 def teach_labels(pose: TopDownModel, depth: DenseModel, normals: DenseModel, seg: DenseModel,
@@ -74,49 +138,137 @@ def teach_labels(pose: TopDownModel, depth: DenseModel, normals: DenseModel, seg
     return out
 
 
-def teach_cohort(cohort_path: str | os.PathLike, out: str | os.PathLike, pose: TopDownModel, depth: DenseModel,
-                 normals: DenseModel, seg: DenseModel, boxes: Any, *, crop_hw: tuple[int, int] = (256, 192),
-                 mask_exclude: Sequence[int] = (), stride: int = 10, force: bool = False,
+_WORKER_MODELS: dict[tuple, tuple] = {}  # one set of models per worker process
+
+
+def teach_file(job: TeachJob, built: tuple | None = None, on_frames: Callable[[int], None] | None = None,
+               ) -> dict[str, Any]:
+    """The task: label the sampled frames (``% stride``) of one video, keeping labels that exist
+    unless ``force``.
+
+    Args:
+        built: ``(pose, depth, normals, seg, boxes)`` to use (in process); None builds them from the
+            job, once per process.
+
+    Returns:
+        a status: ``ok``, ``written``, ``kept``, ``no_box``, ``device``; or ``ok`` False with an input
+        error's ``path`` and ``problem``.
+    """
+    from mvbench.layouts import use_cohort_layouts
+    from mvbench.models.boxes import resolve_boxes
+    from mvbench.models.pipeline import box_array
+    from mvbench.video import decode_ahead
+
+    counts = {"written": 0, "kept": 0, "no_box": 0}
+    try:
+        use_cohort_layouts(job.recording.session.cohort_root)
+        if built is None:
+            key = (job.models, job.boxes, job.device, job.threads)
+            if key not in _WORKER_MODELS:
+                _WORKER_MODELS.clear()
+                models = job.models.build(job.device, job.threads)
+                from mvbench.models.device import parse_device
+
+                _WORKER_MODELS[key] = (*models, resolve_boxes(job.boxes, parse_device(job.device) if job.device else None))
+            built = _WORKER_MODELS[key]
+        pose, depth, normals, seg, boxes = built
+        rec, cam = job.recording, job.camera
+        box_fn = boxes.for_camera(rec, cam)
+        batch = max(pose.config.batch, 1)
+        chunk: list = []
+
+        def flush() -> None:
+            frames = np.array([f for f, _ in chunk])
+            images = [im for _, im in chunk]
+            b, several = box_array(box_fn(frames, images), len(frames), job.boxes)
+            if several:
+                raise InputError(job.boxes, "gives several people per frame; the teacher cache labels the subject: "
+                                            "use --boxes triangulated:SOURCE (the subject's 3D reference) or a "
+                                            "single-person keypoints:SOURCE")
+            labels = teach_labels(pose, depth, normals, seg, images, b[:, 0, :4], job.crop_hw, job.mask_exclude,
+                                  det_score=b[:, 0, 4] if b.shape[-1] > 4 else None)
+            for f, label in zip(frames, labels):
+                if label is None:
+                    counts["no_box"] += 1
+                else:
+                    write_label(job.out, rec, cam, int(f), label)
+                    counts["written"] += 1
+            if on_frames is not None:
+                on_frames(len(frames))
+            chunk.clear()
+
+        from mvbench.models.predict import frame_count
+
+        n = frame_count(job.video)  # a container that does not declare its length is read to its end
+        frames = iter_frames(job.video, np.arange(0, n if n > 0 else 10**7, job.stride), backend=pose.config.video,
+                             threads=pose.config.video_threads)
+        for f, image in decode_ahead(frames, depth=batch):
+            if not job.force and label_path(job.out, rec, cam, f).is_file():
+                counts["kept"] += 1
+                continue
+            chunk.append((f, image))
+            if len(chunk) >= batch:
+                flush()
+        if chunk:
+            flush()
+    except InputError as exc:
+        return {"ok": False, "path": exc.path, "problem": exc.problem}
+    return {"ok": True, **counts, "device": pose.device_used}
+
+
+def teach_cohort(cohort_path: str | os.PathLike, out: str | os.PathLike, models: TeachModels, boxes: str, *,
+                 crop_hw: tuple[int, int] = (256, 192), mask_exclude: Sequence[int] = (), stride: int = 10,
+                 force: bool = False, device: str | None = None, cluster: ClusterOptions = ClusterOptions(),
                  on_frames: Callable[[int], None] | None = None) -> TeachSummary:
     """Write the cache for every recording and camera with a video (sampled frames, ``% stride``).
 
     Resumable: a frame whose label file exists is kept unless ``force``.
+
+    Args:
+        models: the four specs; boxes: ``--boxes`` (one person per frame, module docstring).
+        device: ``--device``; cluster: where the tasks run.
+
+    Raises:
+        InputError: a bad spec, boxes or video, boxes with several people per frame.
     """
+    from mvbench.models.boxes import absolute_boxes, resolve_boxes
+    from mvbench.models.device import parse_device
+
     cohort = load_cohort(cohort_path)
+    models = models.absolute()
+    boxes = absolute_boxes(boxes)
+    built = None
+    if cluster.in_process:
+        built = (*models.build(device), resolve_boxes(boxes, parse_device(device) if device else None))
+    else:
+        from mvbench.models.config import parse_pose_spec
+
+        for spec in (models.pose, models.depth, models.normals, models.seg):  # fail before any work
+            path = Path(parse_pose_spec(spec)[1])
+            if not path.is_file():
+                raise InputError(path, "model not found")
+        resolve_boxes(boxes)
     summary = TeachSummary()
-    batch = max(pose.config.batch, 1)
+    todo = []
     for rec in cohort.recordings:
         for cam in rec.session.cameras:
             video = rec.video_path(cam)
             if not video.exists():
                 summary.no_video += 1
                 continue
-            box_fn = boxes.for_camera(rec, cam)
-            chunk = []
+            todo.append(TeachJob(rec, cam, str(video.absolute()), str(Path(out).absolute()), models, boxes, device,
+                                 tuple(crop_hw), tuple(int(c) for c in mask_exclude), int(stride), force,
+                                 cluster.threads_per_task()))
 
-            def flush():
-                frames = np.array([f for f, _ in chunk])
-                images = [im for _, im in chunk]
-                b = np.asarray(box_fn(frames, images), np.float64).reshape(len(frames), -1)
-                labels = teach_labels(pose, depth, normals, seg, images, b[:, :4], crop_hw, mask_exclude,
-                                      det_score=b[:, 4] if b.shape[1] > 4 else None)
-                for f, label in zip(frames, labels):
-                    if label is None:
-                        summary.no_box += 1
-                    else:
-                        write_label(out, rec, cam, int(f), label)
-                        summary.written += 1
-                if on_frames is not None:
-                    on_frames(len(frames))
-                chunk.clear()
+    def collect(job: TeachJob, status: dict) -> None:
+        if not status["ok"]:
+            raise InputError(status["path"], status["problem"])
+        summary.written += status["written"]
+        summary.kept += status["kept"]
+        summary.no_box += status["no_box"]
+        summary.devices[status["device"]] = summary.devices.get(status["device"], 0) + 1
 
-            for f, image in iter_frames(video, np.arange(0, 10**7, stride)):
-                if not force and label_path(out, rec, cam, f).is_file():
-                    summary.kept += 1
-                    continue
-                chunk.append((f, image))
-                if len(chunk) >= batch:
-                    flush()
-            if chunk:
-                flush()
+    task = (lambda job: teach_file(job, built, on_frames)) if cluster.in_process else teach_file
+    failed = run_tasks(task, todo, cluster, collect, label="mvbench-teach")
+    summary.failed = [f"{f.job.recording.id}/{f.job.camera} (its worker died {f.attempts} times)" for f in failed]
     return summary

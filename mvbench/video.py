@@ -67,7 +67,9 @@ def read_video(path: str | os.PathLike, frame_index: Int[np.ndarray, " n"] | Non
     Raises:
         InputError: the file is missing or cannot be opened, or an unknown backend.
     """
-    wanted = None if frame_index is None else np.unique(np.asarray(frame_index, dtype=np.int64))
+    wanted = None if frame_index is None else np.asarray(frame_index, dtype=np.int64).reshape(-1)
+    if wanted is not None and np.any(wanted[1:] <= wanted[:-1]):
+        wanted = np.unique(wanted)
     if backend == "opencv":
         return _read_opencv(Path(path), wanted, int(threads))
     if backend == "pyav":

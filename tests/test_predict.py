@@ -145,3 +145,75 @@ def test_synth_cli_videos(tmp_path):
                  "--frames", "5", "--cameras", "2", "--no-board-videos", "--videos"]) == 0
     assert sorted(p.name for p in (tmp_path / "c" / "infant01" / "s1" / "rec01" / "videos").iterdir()) == \
         ["cam01.mp4", "cam02.mp4"]
+
+
+def test_every_detection_is_a_person_and_resume_follows_the_inputs(video_cohort, tmp_path, capsys):
+    """A detector's several people → the several-people form with their scores; the resume stamp
+    holds the content of the model file and of the boxes: a changed detector (same path, same
+    mtime) redoes the files, an unchanged one keeps them."""
+    import os
+
+    root, spec = video_cohort
+    cohort = tmp_path / "c"
+    shutil.copytree(root / "c", cohort)
+    for p in cohort.glob("infant02/*/*/videos/*.mp4"):
+        p.unlink()
+    # letterboxed 640x360 → 640x640 (pad 140 px at the top): two people, the larger detected more confidently
+    cand = np.array([[320, 320, 300, 300, 0.9], [200, 300, 120, 160, 0.6]] + [[0, 0, 1, 1, 0.0]] * 4)
+    det = tm.constant_detector(tmp_path / "det.onnx", cand)
+    args = ["predict", str(cohort), "--model", spec, "--boxes", str(det), "--out-source", "det", "--no-progress",
+            "--device", "cpu"]
+    capsys.readouterr()
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert "model ran on onnxruntime CPUExecutionProvider (3 file(s), in this process)" in out
+    kp = read_keypoints(cohort / "infant01" / "s1" / "rec01" / "keypoints" / "det" / "cam01.npz")
+    assert kp.multi and kp.keypoints.shape == (3, 2, 17, 3)
+    assert np.allclose(kp.bbox[0], [[170, 30, 470, 330], [140, 80, 260, 240]])
+    with np.load(cohort / "infant01" / "s1" / "rec01" / "keypoints" / "det" / "cam01.npz") as z:
+        assert np.allclose(z["box_score"], [[0.9, 0.6]] * 3) and "inputs" in z.files
+    assert main(args) == 0 and "0 file(s) written (0 frames), 3 kept" in capsys.readouterr().out
+    st = det.stat()
+    cand[1, 4] = 0.7
+    tm.constant_detector(det, cand)
+    os.utime(det, ns=(st.st_atime_ns, st.st_mtime_ns))
+    assert main(args) == 0
+    assert "3 file(s) written (9 frames), 3 redone (model file or boxes changed)" in capsys.readouterr().out
+    with np.load(cohort / "infant01" / "s1" / "rec01" / "keypoints" / "det" / "cam01.npz") as z:
+        assert np.allclose(z["box_score"], [[0.9, 0.7]] * 3)
+
+
+def test_boxes_from_the_triangulated_reference(video_cohort, tmp_path):
+    """`--boxes triangulated:SOURCE`: the subject's 3D reference projected into each camera; the
+    predicted points lie on the infant and inside those boxes."""
+    import cv2
+
+    from mvbench.cohort import load_cohort
+    from mvbench.models.boxes import keypoint_extent
+    from mvbench.synth import load_ground_truth
+    from mvbench.triangulation import Triangulation, write_triangulation
+
+    root, spec = video_cohort
+    cohort = tmp_path / "c"
+    shutil.copytree(root / "c", cohort)
+    for rec in load_cohort(cohort).recordings:
+        world = load_ground_truth(rec.ground_truth_path)["keypoints_3d"][::10]
+        T, J = world.shape[:2]
+        tri = Triangulation(world, np.ones((3, T, J)), np.ones((T, J)), np.full((T, J), 3), 0)
+        write_triangulation(rec.path / "triangulated" / "truth.npz", tri, np.arange(0, 30, 10), "goliath308",
+                            rec.session.cameras, method="robust", sigma_mm=150.0, conf_gate=0.5, refine=False)
+    assert main(["predict", str(cohort), "--model", spec, "--boxes", "triangulated:truth", "--out-source", "tri",
+                 "--no-progress"]) == 0
+    rec = load_cohort(cohort).recordings[0]
+    kp = read_keypoints(rec.keypoint_path("tri", "cam02"))
+    cam = rec.session.rig()["cam02"]
+    world = load_ground_truth(rec.ground_truth_path)["keypoints_3d"][::10]
+    uv = np.stack([cv2.projectPoints(w, cam.rvec, cam.t, cam.K, cam.dist)[0][:, 0] for w in world])
+    assert not kp.multi and np.allclose(kp.bbox, keypoint_extent(np.concatenate([uv, np.ones_like(uv[..., :1])], -1)),
+                                        atol=1e-3)
+    cap = cv2.VideoCapture(str(rec.video_path("cam02")))
+    frames = [cap.read()[1] for _ in range(21)]
+    cap.release()
+    for i, f in enumerate(kp.frame_index):
+        x, y = np.rint(kp.keypoints[i, :, :2]).astype(int).T
+        assert (frames[f][y, x, 2].astype(int) > 150).all()

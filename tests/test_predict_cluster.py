@@ -174,3 +174,23 @@ def test_a_task_whose_worker_always_dies_is_reported_after_one_retry(cluster):
     failed = run_tasks(task, [0, 1, 2, 3], ClusterOptions(scheduler=address), lambda j, r: results.update({j: r}))
     assert results == {0: 0, 1: 10, 3: 30}
     assert [(f.job, f.attempts) for f in failed] == [(2, 2)]
+
+
+def test_distill_teach_on_the_cluster_writes_the_same_cache(study, cluster, tmp_path, capsys):
+    address, _ = cluster
+    cohort, _ = _copy(study, tmp_path, ())
+    wh = (192, 256)
+    pose = f"onnx:{tm.peak_model(tmp_path / 'pose.onnx', 308, wh, 'heatmap')}:layout=goliath308:batch=2:{NORM}"
+    specs = [f"--{t}=onnx:{tm.dense_model(tmp_path / f'{t}.onnx', wh, t)}:{NORM}" for t in ("depth", "normals", "seg")]
+    args = ["distill", "teach", str(cohort), "--pose", pose, *specs, "--device", "cpu"]
+    assert main(args + ["--out", str(tmp_path / "here")]) == 0
+    assert main(args + ["--out", str(tmp_path / "there"), "--scheduler", address]) == 0
+    out = capsys.readouterr().out
+    assert out.count("pose model ran on onnxruntime CPUExecutionProvider (4 video(s))") == 2
+    here = sorted(p.relative_to(tmp_path / "here") for p in (tmp_path / "here").rglob("*.npz"))
+    assert len(here) == 4 * 3  # 4 videos × frames 0, 10, 20
+    assert here == sorted(p.relative_to(tmp_path / "there") for p in (tmp_path / "there").rglob("*.npz"))
+    for rel in here:
+        with np.load(tmp_path / "here" / rel) as a, np.load(tmp_path / "there" / rel) as b:
+            assert sorted(a.files) == sorted(b.files)
+            assert all(a[k].tobytes() == b[k].tobytes() for k in a.files), rel

@@ -76,3 +76,23 @@ def test_distill_teach_cli_writes_a_readable_cache(tmp_path, capsys):
     assert np.allclose(label.bbox, read_label(tmp_path / "cache" / "infant01" / "s1" / "rec01" / "cam01" / "000010.npz").bbox)
     assert main(args) == 0 and "0 label(s) written, 4 kept" in capsys.readouterr().out
     shutil.rmtree(tmp_path / "cache")
+
+
+def test_teach_refuses_boxes_with_several_people(tmp_path, capsys):
+    """The cache labels the subject: a CSV with two boxes on a frame does not say which is the infant."""
+    from mvbench.synth import SynthConfig, write_cohort
+    from mvbench.synth.video import render_cohort_videos
+
+    write_cohort(tmp_path / "c", SynthConfig(subjects=1, train_subjects=0, recordings_per_session=1, frames=3,
+                                             cameras=1, image_size=(320, 240), seed=5))
+    render_cohort_videos(tmp_path / "c")
+    (tmp_path / "b.csv").write_text("recording,camera,frame,x0,y0,x1,y1\n"
+                                    "infant01/s1/rec01,cam01,0,10,10,100,100\ninfant01/s1/rec01,cam01,0,50,50,200,200\n")
+    pose_spec, specs = _models(tmp_path)
+    capsys.readouterr()
+    assert main(["distill", "teach", str(tmp_path / "c"), "--pose", pose_spec, "--depth", specs["depth"],
+                 "--normals", specs["normals"], "--seg", specs["seg"], "--out", str(tmp_path / "cache"),
+                 "--boxes", str(tmp_path / "b.csv")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "gives several people per frame" in err[0] and "triangulated:SOURCE" in err[0]
+    assert not (tmp_path / "cache").exists()

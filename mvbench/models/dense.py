@@ -16,7 +16,7 @@ output maps are resampled to the caller's crop size (``out_hw``, e.g. the distil
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from jaxtyping import Float, UInt8
@@ -25,6 +25,9 @@ from mvbench.errors import InputError
 from mvbench.models.affine import crop_images, padded_boxes, warp_matrices
 from mvbench.models.config import PoseConfig
 from mvbench.models.topdown import normalise
+
+if TYPE_CHECKING:
+    from mvbench.models.device import Device
 
 TASKS = ("depth", "pointmap", "normals", "seg")
 
@@ -78,10 +81,11 @@ class DenseModel:
         return np.argmax(maps, axis=-1).astype(np.int32)
 
 
-def load_dense(task: str, spec: str) -> DenseModel:
-    """``onnx:PATH[:…]`` / ``torch:PATH[:…]`` (options as for pose specs; layout/decoder unused)."""
+def load_dense(task: str, spec: str, device: Device | None = None) -> DenseModel:
+    """``onnx:PATH[:…]`` / ``torch:PATH[:…]`` (options as for pose specs; layout/decoder unused) on
+    ``device`` (``--device``; None: the spec's own)."""
     from mvbench.models.config import parse_pose_spec
     from mvbench.models.source import make_runner
 
     kind, path, config = parse_pose_spec(spec)
-    return DenseModel(task, make_runner(kind, path, config), config)
+    return DenseModel(task, make_runner(kind, path, config, device), config)
