@@ -1,4 +1,4 @@
-"""The ``mvbench`` console script (DESIGN §8).
+"""The ``mvbench`` console script (the commands and their conventions: ``docs/cli.md``).
 
 Each command lives in its own module under ``mvbench/cli/`` and imports its heavy dependencies
 inside the command body, so ``mvbench --help`` stays fast. Bad input (:class:`InputError`) is
@@ -7,26 +7,41 @@ printed as one line on stderr with exit code 2 — never a traceback.
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
 import typer
 
+COMPLETE_VAR = "_MVBENCH_COMPLETE"
+
 app = typer.Typer(
     name="mvbench",
     help="Multi-view markerless pose evaluation and distillation for infant video.",
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,
+    context_settings={"help_option_names": ["-h", "--help"]},  # HELP_OPTIONS
 )
+
+
+def _version(value: bool) -> None:
+    if value:
+        from mvbench import __version__
+
+        typer.echo(f"mvbench {__version__}")
+        raise typer.Exit()
 
 
 @app.callback()
 def _root(
-    debug: bool = typer.Option(False, "--debug", help="show the Python traceback of an error (for bug reports)"),
+    debug: bool = typer.Option(False, "--debug", help="show the Python traceback of an error (for bug reports); "
+                                                      "accepted anywhere on the command line"),
+    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="print the version"),
 ) -> None:
     """Multi-view markerless pose evaluation and distillation for infant video."""
-    del debug  # main() reads --debug from the arguments itself: it must know before any command runs
+    del debug, version  # main() takes --debug out of the arguments itself: it must know before any command runs
 
 
 from mvbench.cli import validate as _validate  # noqa: E402,F401
@@ -40,13 +55,44 @@ for _mod in ("synth", "triangulate", "calibrate", "evaluate", "report", "distill
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
+def split_debug(args: list[str]) -> tuple[list[str], bool]:
+    """``(args without --debug, whether it was given)``: ``--debug`` may come anywhere before a ``--``
+    (after the subcommand too); it is handed to the root command, which is where it is defined."""
+    end = args.index("--") if "--" in args else len(args)
+    debug = "--debug" in args[:end]
+    rest = [a for a in args[:end] if a != "--debug"] + args[end:]
+    return (["--debug", *rest] if debug else rest), debug
+
+
+def command():
+    """The click command tree of :data:`app`, its help in the usual form: boolean flags without a
+    value, other options and arguments with their name in capitals (``--out OUT``, ``COHORT``)."""
+    cmd = typer.main.get_command(app)
+    _conventional_metavars(cmd)
+    return cmd
+
+
+HELP_OPTIONS = ["-h", "--help"]
+
+
+def _conventional_metavars(cmd) -> None:
+    help_option = cmd.get_help_option(cmd.context_class(cmd, info_name=cmd.name, help_option_names=HELP_OPTIONS))
+    for param in [*cmd.params, *([help_option] if help_option is not None else [])]:
+        if param.metavar is None and param.name:
+            # Typer's own would be "<bool>" for a flag (which takes no value), "<list[str]>", "<int range>"
+            param.metavar = "" if getattr(param, "is_flag", False) else param.name.upper()
+    for sub in getattr(cmd, "commands", {}).values():
+        _conventional_metavars(sub)
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point; returns the process exit code (README "Exit codes").
+    """Entry point; returns the process exit code (``docs/cli.md``, "Exit codes").
 
     0 success; 2 bad input or usage (one line naming the file and the problem); 130 interrupted
     (Ctrl-C); 1 an internal error (one line; ``--debug`` prints the traceback). The click command
     is invoked directly (not through Typer's standalone wrapper), so no exception type is
-    swallowed and every exit code a command raises is returned.
+    swallowed and every exit code a command raises is returned. With ``_MVBENCH_COMPLETE`` set
+    (the shell's completion hook) it prints completions instead.
     """
     import traceback
 
@@ -54,12 +100,15 @@ def main(argv: list[str] | None = None) -> int:
 
     Exit, Abort, ClickException = _click_exceptions()
 
-    args = list(sys.argv[1:] if argv is None else argv)
-    debug = "--debug" in args[: next((i for i, a in enumerate(args) if not a.startswith("-")), len(args))]
+    args, debug = split_debug(list(sys.argv[1:] if argv is None else argv))
     try:
-        cmd = typer.main.get_command(app)
+        cmd = command()
+        if os.environ.get(COMPLETE_VAR):
+            cmd._main_shell_completion({}, "mvbench", COMPLETE_VAR)  # exits with the completion's status
         with cmd.make_context("mvbench", args) as ctx:
             cmd.invoke(ctx)
+    except SystemExit as exc:  # --install-completion, --show-completion, the completion hook
+        return exc.code if isinstance(exc.code, int) else (EXIT_OK if exc.code is None else EXIT_INTERNAL)
     except InputError as exc:
         if debug:
             traceback.print_exc()
