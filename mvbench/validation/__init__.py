@@ -25,6 +25,7 @@ from mvbench.validation._cameras import check_rotation as check_rotation
 from mvbench.validation._cameras import infer_translation_units as infer_translation_units
 from mvbench.validation._cohort import check_session_fields as check_session_fields
 from mvbench.validation._cohort import check_source_present as check_source_present
+from mvbench.validation._cohort import PREDICT_HINT as PREDICT_HINT
 from mvbench.validation._cohort import cohort_tree_problems as cohort_tree_problems
 from mvbench.validation._cohort import looks_like_session as looks_like_session
 from mvbench.validation._keypoints import check_name as check_name

@@ -88,5 +88,13 @@ def check_source_present(cohort: Cohort, source: str, option: str = "--reference
         if source in srcs:
             return
         seen.update(srcs)
+    with_video = sum((rec.path / "videos").is_dir() for rec in cohort.recordings)
+    hint = (f"; {with_video} recording(s) have videos: {PREDICT_HINT}" if with_video and not seen else "")
     raise InputError(None, f"{option} {source!r} is a keypoint source of no recording in {cohort.path} "
-                           f"(sources there: {', '.join(sorted(seen)) or 'none'})")
+                           f"(sources there: {', '.join(sorted(seen)) or 'none'}){hint}")
+
+
+#: what to say where a recording has videos but no 2D keypoints
+PREDICT_HINT = ("make 2D keypoints from them with `mvbench predict COHORT --model onnx:PATH|torch:PATH|"
+                "module:pkg.mod:factory --boxes BOXES --out-source NAME` (ONNX or torch top-down models such "
+                "as RTMPose, RTMW, ViTPose or Sapiens: docs/models.md)")
