@@ -187,8 +187,8 @@ def _cli_args(asset_dir, lod, out, sam3dbody, check) -> list[str]:
 def load_official(asset_dir: str | os.PathLike, lod: int = 1) -> Any:
     """The official ``mhr.mhr.MHR`` (CPU) of an asset folder: ``MHR.from_files`` on the FBX and
     model files, or the same steps on a ``lod{N}.glb`` (module docstring)."""
-    import torch
     from mhr import mhr as official
+    import torch
 
     folder, cpu = Path(asset_dir), torch.device("cpu")
     if (folder / f"lod{lod}.fbx").is_file() or not (folder / f"lod{lod}.glb").is_file():
@@ -268,5 +268,9 @@ def reexec_with_preload() -> None:
 
 
 if __name__ == "__main__":
+    # run as `python distill/convert_mhr.py`, this folder is sys.path[0], and its mhr.py (the JAX
+    # model) would shadow the official `mhr` package
+    here = Path(__file__).resolve().parent
+    sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != here]
     reexec_with_preload()
     sys.exit(main())

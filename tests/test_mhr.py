@@ -8,6 +8,10 @@ a Python loop over joints — a different route to the same numbers.
 
 from __future__ import annotations
 
+import os
+import re
+from pathlib import Path
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -246,3 +250,54 @@ def test_convert_mhr_cli_without_official_packages(tmp_path, capsys):
     code = main(["distill", "convert-mhr", str(tmp_path), "--lod", "1", "--out", str(tmp_path / "x.npz")])
     assert code == 2 and "convert_mhr.py standalone" in capsys.readouterr().err
     assert not (tmp_path / "x.npz").exists()
+
+
+@pytest.fixture()
+def fake_pymomentum(tmp_path):
+    """A site folder with a ``pymomentum`` package bundling a ``libstdc++`` (the system's, copied, so
+    that it can be preloaded) and an ``mhr`` whose import prints the LD_PRELOAD it runs under."""
+    import shutil
+
+    site = tmp_path / "site"
+    (site / "pymomentum").mkdir(parents=True)
+    (site / "pymomentum" / "__init__.py").write_text("")
+    (site / "pymomentum_cpu.libs").mkdir()
+    system = next(p for p in ("/usr/lib/x86_64-linux-gnu/libstdc++.so.6", "/usr/lib64/libstdc++.so.6",
+                              "/usr/lib/libstdc++.so.6") if os.path.exists(p))
+    lib = site / "pymomentum_cpu.libs" / "libstdc++-pymomentum.so.6"
+    shutil.copy(system, lib)
+    (site / "mhr").mkdir()
+    (site / "mhr" / "__init__.py").write_text("")
+    (site / "mhr" / "mhr.py").write_text("import os, sys\nprint('LD_PRELOAD=' + os.environ.get('LD_PRELOAD', ''))\n"
+                                         "sys.exit(3)\n")
+    return site, lib
+
+
+def test_convert_mhr_preloads_pymomentums_libstdcxx(fake_pymomentum, tmp_path, monkeypatch):
+    """Run as documented, the script re-executes itself with the bundled libstdc++ first in
+    LD_PRELOAD (and imports the official ``mhr``, not distill/mhr.py beside it); called as a library
+    it converts in such a child; nothing to do where the library is preloaded or absent."""
+    import subprocess
+    import sys
+
+    from distill import convert_mhr
+
+    site, lib = fake_pymomentum
+    env = {k: v for k, v in os.environ.items() if k != "LD_PRELOAD"}
+    env["PYTHONPATH"] = str(site)
+    script = Path(convert_mhr.__file__)
+    r = subprocess.run([sys.executable, str(script), str(tmp_path / "assets"), "--out", str(tmp_path / "x.npz")],
+                       env=env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 3, r.stderr
+    assert r.stdout.strip() == f"LD_PRELOAD={lib}"
+
+    monkeypatch.syspath_prepend(str(site))
+    assert convert_mhr.bundled_libstdcxx() == lib
+    assert convert_mhr.preload_env({})["LD_PRELOAD"] == str(lib)
+    assert convert_mhr.preload_env({"LD_PRELOAD": "/x/a.so"})["LD_PRELOAD"] == f"{lib} /x/a.so"
+    assert convert_mhr.preload_env({"LD_PRELOAD": str(lib)}) is None
+    monkeypatch.setenv("PYTHONPATH", str(site))
+    monkeypatch.delenv("LD_PRELOAD", raising=False)
+    with pytest.raises(RuntimeError, match=re.escape(f"LD_PRELOAD={lib}")):
+        convert_mhr.convert(tmp_path / "assets", out=tmp_path / "y.npz")
+    assert not (tmp_path / "y.npz").exists()

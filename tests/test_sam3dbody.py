@@ -127,26 +127,118 @@ def test_body_cont_to_model_params():
     np.testing.assert_allclose(np.asarray(s3d.body_cont_to_params(jnp.asarray(s3d.zero_pose_init()[6:266]))), 0, atol=1e-6)
 
 
-def test_camera_head_matches_the_full_image_formula():
-    """SAM 3D Body's perspective_projection in full-image terms equals the crop-camera resolution."""
+@pytest.mark.parametrize("centre", ["intrinsics", "image"])
+def test_camera_head_matches_the_full_image_formula(centre):
+    """SAM 3D Body's perspective_projection in full-image terms equals the crop-camera resolution,
+    about the principal point (``USE_INTRIN_CENTER: true``) or the image centre W/2, H/2 (false),
+    with the principal point 140 px right of and 70 px above the image centre."""
     from distill.crop import CropCamera
 
     Wf, Hf = 1920, 1080
     f = np.hypot(Wf, Hf)                     # SAM 3D Body's default focal length
-    K = np.array([[f, 0, Wf / 2], [0, f, Hf / 2], [0, 0, 1.0]])
+    K = np.array([[f, 0, Wf / 2 + 140.5], [0, f, Hf / 2 - 69.75], [0, 0, 1.0]])
     crop = CropCamera.from_bbox([700, 200, 1000, 800], K, size=(256, 192))
     raw = np.zeros(522, np.float32)
     raw[519:] = [-3.0, 0.05, -0.02]
-    head = s3h.SAM3DHead([], [], jnp.zeros(519), jnp.zeros(3))
-    p = np.asarray(head.resolve_camera(jnp.asarray(raw), jnp.asarray(crop.K, jnp.float32), (256, 192)), np.float64)
+    head = s3h.SAM3DHead([], [], jnp.zeros(519), jnp.zeros(3), centre=centre)
+    c = jnp.asarray(s3h.image_centre_in_crop(crop, (Wf, Hf)), jnp.float32)
+    resolve = jax.jit(lambda q, Kc, cc: head.resolve_camera(q, Kc, (256, 192), image_centre=cc))
+    p = np.asarray(resolve(jnp.asarray(raw), jnp.asarray(crop.K, jnp.float32), c), np.float64)
     tz_mm = np.exp(p[521])
     t_mm = np.array([p[519] * tz_mm, p[520] * tz_mm, tz_mm])
-    # full-image formula (camera_head.py): s, ty flipped; bbox_size = box width; centre vs image centre
+    # full-image formula (camera_head.py): s, ty flipped; bbox_size = box width; box centre vs the centre
     s, tx, ty = 3.0, 0.05, 0.02
     x0, y0, w, h = crop.box
     bs = w * s
-    want_m = np.array([tx + 2 * (x0 + w / 2 - Wf / 2) / bs, ty + 2 * (y0 + h / 2 - Hf / 2) / bs, 2 * f / bs])
+    px, py = (K[0, 2], K[1, 2]) if centre == "intrinsics" else (Wf / 2, Hf / 2)
+    want_m = np.array([tx + 2 * (x0 + w / 2 - px) / bs, ty + 2 * (y0 + h / 2 - py) / bs, 2 * f / bs])
     np.testing.assert_allclose(t_mm, 1000 * want_m, rtol=1e-4)
+    # the two settings differ by 2 (p_intrinsics − p_image) / bs in x/z-units: ~0.19 m here
+    other = (Wf / 2, Hf / 2) if centre == "intrinsics" else (K[0, 2], K[1, 2])
+    assert abs(want_m[0] - (tx + 2 * (x0 + w / 2 - other[0]) / bs)) > 0.15
+
+
+def test_camera_centre_setting_is_read_checked_and_required(tmp_path):
+    """load_checkpoint takes the centre from model_config.yaml (beside the checkpoint or one folder
+    up; SAM 3D Body's default false where the key is absent), else the released config's
+    'intrinsics'; an explicit centre wins; 'image' without the image centre is an InputError."""
+    from mvbench.errors import InputError
+
+    ck = tmp_path / "w" / "model.safetensors"
+    ck.parent.mkdir()
+    write_checkpoint(ck, 20, 5, with_kp_map=False)
+    assert s3h.load_checkpoint(ck)[0].centre == s3h.DEFAULT_CENTRE == "intrinsics"
+    cases = [("MODEL:\n  DECODER:\n    USE_INTRIN_CENTER: false\n", "image"),
+             ("MODEL:\n  DECODER:\n    USE_INTRIN_CENTER: true\n", "intrinsics"),
+             ("MODEL:\n  DECODER:\n    DIM: 1024\n", "image")]
+    for where in (ck.parent, tmp_path):
+        for text, want in cases:
+            (where / "model_config.yaml").write_text(text)
+            assert s3h.load_checkpoint(ck)[0].centre == want
+        (where / "model_config.yaml").unlink()
+    assert s3h.load_checkpoint(ck, centre="image")[0].centre == "image"
+    with pytest.raises(InputError, match="camera centre"):
+        s3h.load_checkpoint(ck, centre="principal")
+    (ck.parent / "model_config.yaml").write_text("MODEL:\n  DECODER:\n    USE_INTRIN_CENTER: 1.5\n")
+    with pytest.raises(InputError, match="USE_INTRIN_CENTER"):
+        s3h.load_checkpoint(ck)
+    head = s3h.SAM3DHead([], [], jnp.zeros(519), jnp.zeros(3), centre="image")
+    with pytest.raises(InputError, match="image centre"):
+        head.resolve_camera(jnp.zeros(522), jnp.eye(3), (64, 48))
+
+
+def test_camera_centre_travels_with_the_checkpoint_and_the_token_cache(tmp_path):
+    """The distillation checkpoint stores the head's centre and puts it back on the head it is
+    read into; the SAM 3D Body token cache records the centre and the frame size, and refuses to
+    merge frames made with the other centre."""
+    import types
+
+    from distill.checkpoint import Checkpoint, save_checkpoint
+    from distill.features.sam3dbody import write_cache
+    from mvbench.errors import InputError
+
+    trained = s3h.synthetic_head(token_dim=16, seed=3, centre="image")
+    path = save_checkpoint(tmp_path / "c.npz", head=trained, opt_state=None, step=7, config_text="",
+                           layout_json="{}", token_dim=16, hidden=2)
+    ck = Checkpoint(path)
+    assert ck.camera_centre == "image"
+    back = ck.head(s3h.synthetic_head(token_dim=16, seed=4))        # a like-head with the default centre
+    assert back.centre == "image"
+    np.testing.assert_array_equal(np.asarray(back.init_camera), np.asarray(trained.init_camera))
+
+    rec = types.SimpleNamespace(name="rec", session=types.SimpleNamespace(subject="s01", name="day1"))
+    args = (np.zeros((2, 522), np.float32), np.array([[0, 0, 10, 20], [1, 1, 11, 21]], np.float32), np.eye(3))
+    out = write_cache(tmp_path / "tok", rec, "cam01", np.array([0, 10]), np.ones((2, 4)), *args, "image", (640, 480))
+    with np.load(out) as z:
+        assert str(z["cam_centre"]) == "image" and z["image_wh"].tolist() == [640, 480]
+    write_cache(tmp_path / "tok", rec, "cam01", np.array([20]), np.ones((1, 4)), args[0][:1], args[1][:1], args[2],
+                "image", (640, 480))
+    with pytest.raises(InputError, match="camera centre"):
+        write_cache(tmp_path / "tok", rec, "cam01", np.array([30]), np.ones((1, 4)), args[0][:1], args[1][:1], args[2],
+                    "intrinsics", (640, 480))
+    with np.load(out) as z:
+        assert z["frame_index"].tolist() == [0, 10, 20]
+
+
+def test_joint_rotations_are_returned_in_the_camera_frame(assets):
+    """MHRBody returns MHR's world joint rotations in the camera frame, diag(1, −1, −1)·R (the
+    frame its y/z-flipped vertices are in), where the official head returns R unflipped: a vector
+    between two posed vertices maps like the rotations do."""
+    d, a, sd = assets
+    head, buf = s3h.load_checkpoint(d / "sam3dbody.safetensors")
+    with jax.enable_x64(True):
+        body = s3d.load_body_spec(d / "mhr_small.npz", buf, dtype=jnp.float64)
+        rng = np.random.default_rng(9)
+        params = jnp.asarray(np.concatenate([s3d.zero_pose_init() + rng.normal(0, 0.3, 519), [0.1, 0.0, np.log(3000.0)]]))
+        out, ref = jax.jit(lambda q: (body.forward(q), mhr.forward(body.asset, *body.model_params(q))))(params)
+    Dg = np.diag([1.0, -1.0, -1.0])
+    R_cam, R_mhr = np.asarray(out.joint_rotations), np.asarray(ref.joint_rotations)
+    np.testing.assert_allclose(R_cam, Dg @ R_mhr, atol=1e-12)
+    assert np.abs(R_cam - R_mhr).max() > 0.5                       # not the unflipped rotations
+    # camera-frame vertex differences = 10 · D · (MHR-frame differences): the same D as the rotations
+    dv_cam = np.asarray(out.vertices[1:] - out.vertices[:1])
+    dv_mhr = np.asarray(ref.vertices[1:] - ref.vertices[:1])
+    np.testing.assert_allclose(dv_cam, 10.0 * dv_mhr @ Dg.T, atol=1e-9)
 
 
 def test_mhr_body_forward_matches_reference(assets):
