@@ -38,6 +38,7 @@ class Layout:
             back to the named sets of :data:`JOINT_SETS`.
         aliases: other names → keypoint name (read side only).
         openpose_parts: OpenPose JSON arrays that, concatenated, give the keypoints.
+        bones: ``(a, b)`` name pairs joined by a line in drawings (the skeleton; empty: none).
         path: where the layout was read from ("" for one built in code).
     """
 
@@ -49,6 +50,7 @@ class Layout:
     aliases: Mapping = dataclasses.field(default_factory=dict)
     openpose_parts: tuple[str, ...] = ("pose",)
     path: str = ""
+    bones: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "keypoints", tuple(self.keypoints))
@@ -71,6 +73,11 @@ class Layout:
             bad = [n for n in names if n not in known]
             if bad:
                 raise InputError(where, f"layout {self.name}: group {g} names unknown keypoints {bad[:5]}")
+        bones = tuple((str(a), str(b)) for a, b in self.bones)
+        bad = [n for bone in bones for n in bone if n not in known]
+        if bad:
+            raise InputError(where, f"layout {self.name}: bones name unknown keypoints {bad[:5]}")
+        object.__setattr__(self, "bones", bones)
         bad = [p for p in self.openpose_parts if p not in OPENPOSE_PARTS]
         if bad:
             raise InputError(where, f"layout {self.name}: unknown openpose_parts {bad}; use {sorted(OPENPOSE_PARTS)}")
@@ -112,6 +119,11 @@ class Layout:
         for a, b in self.flip_pairs:
             perm[self.index[a]], perm[self.index[b]] = self.index[b], self.index[a]
         return perm
+
+    @functools.cached_property
+    def bone_indices(self) -> Int[np.ndarray, "bones 2"]:
+        """``[B, 2]`` keypoint indices of :attr:`bones` (int64; ``[0, 2]`` when there are none)."""
+        return np.array([[self.index[a], self.index[b]] for a, b in self.bones], dtype=np.int64).reshape(-1, 2)
 
     @property
     def marker_names(self) -> tuple[str, ...]:
@@ -161,9 +173,12 @@ def layout_from_dict(data: Mapping, path: str | Path | None = None, name: str | 
     pairs = data.get("flip_pairs")
     if pairs is not None and not all(isinstance(p, list) and len(p) == 2 for p in pairs):
         raise InputError(where, "'flip_pairs' must be a list of [left, right] name pairs")
+    bones = data.get("bones", [])
+    if not isinstance(bones, list) or not all(isinstance(b, list) and len(b) == 2 for b in bones):
+        raise InputError(where, "'bones' must be a list of [a, b] keypoint name pairs")
     return Layout(nm, tuple(kps), markers=data.get("markers"), flip_pairs=pairs, groups=groups,
                   aliases=dict(data.get("aliases", {})), openpose_parts=tuple(data.get("openpose_parts", ("pose",))),
-                  path=where or "")
+                  path=where or "", bones=tuple(tuple(b) for b in bones))
 
 
 def read_layout(path: str | Path) -> Layout:
@@ -189,6 +204,8 @@ def layout_to_toml(layout: Layout) -> str:
         doc["flip_pairs"] = [list(p) for p in layout.flip_pairs]
     if layout.openpose_parts != ("pose",):
         doc["openpose_parts"] = list(layout.openpose_parts)
+    if layout.bones:
+        doc["bones"] = [list(b) for b in layout.bones]
     if layout.aliases:
         doc["aliases"] = dict(layout.aliases)
     if layout.groups:

@@ -1,15 +1,17 @@
-"""Keypoint layouts as data (DESIGN §5).
+"""Keypoint layouts as data.
 
 A layout is a small TOML file: ordered keypoint ``names``, optional ``markers`` (the names other
 tools write, e.g. OpenPose's ``LShoulder``, aligned with ``keypoints``), left/right ``flip_pairs``,
 ``groups`` (``body``, ``face``, ``hands``, ``nonfacial``; each a list of names or
 ``{start = i, stop = j}``), optional ``aliases`` (other names → a keypoint name, for reading
-other tools' files) and ``openpose_parts`` (which OpenPose JSON arrays, concatenated, make the
-layout; default ``["pose"]``). Example of a user layout::
+other tools' files), ``openpose_parts`` (which OpenPose JSON arrays, concatenated, make the
+layout; default ``["pose"]``) and ``bones`` (keypoint name pairs joined by a line in overlays: the
+skeleton; the shipped layouts list their body's). Example of a user layout::
 
     name = "mouse4"
     keypoints = ["snout", "left_ear", "right_ear", "tail_base"]
     flip_pairs = [["left_ear", "right_ear"]]
+    bones = [["snout", "left_ear"], ["snout", "right_ear"], ["snout", "tail_base"]]
     [groups]
     nonfacial = ["tail_base"]
 
@@ -174,7 +176,7 @@ _MHR70 = list(LAYOUTS["mhr70"].keypoints)
 _FACE238 = list(LAYOUTS["goliath308"].keypoints[70:])
 _FINGERS = ["thumb", "forefinger", "middle_finger", "ring_finger", "pinky_finger"]
 
-# Named sets, by keypoint name (DESIGN §5). ``body``/``face``/``nonfacial``/``fingers`` are the
+# Named sets, by keypoint name. ``body``/``face``/``nonfacial``/``fingers`` are the
 # fallbacks for layouts that define no such group.
 JOINT_SETS: dict[str, list[str]] = {
     "core11": ["neck", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow",
