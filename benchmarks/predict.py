@@ -1,13 +1,25 @@
-"""Frames/s of the top-down 2D pipeline (`mvbench predict`, `onnx:` sources).
+"""Frames/s of the top-down 2D pipeline (`mvbench predict`, `onnx:` sources), against the same run's
+model-only and decode-only rates, and `mvbench predict --workers 1` against `--workers 2`.
 
 Two test-built ONNX models at a 256×192 crop: ``trivial`` (an average pool: what remains is the
 toolkit's own cost — video decoding, crop warps, normalisation, decoding, inverse affine) and
 ``conv`` (random-weight conv net of ~1.9 GFLOP per crop, about RTMPose-m's compute), each at
-several batch sizes, interleaved rep by rep so machine load hits all alike. Also the video decoding
-alone and the model alone (inference on a ready batch), to split the cost.
+several batch sizes. Per configuration, interleaved rep by rep so machine load hits all alike:
+
+- ``decode <reader>``: the video decoded to BGR frames alone (OpenCV and PyAV, library threads / 1);
+- ``model-only <model> b<B>``: inference on a ready batch, repeated for as many crops as frames;
+- ``sequential <model> b<B>``: decode a chunk, then crop and run it, in one thread (the pipeline
+  before the threaded one, for reference);
+- ``pipeline <model> b<B>``: ``TopDownModel.run_video`` (decode-ahead, prepare and inference
+  threads; :mod:`mvbench.models.pipeline`).
+
+``ratio`` = pipeline / min(model-only, decode-only of the reader the pipeline uses), per batch.
+``--cohort-frames N`` (0 skips it) also times ``predict_cohort`` on a rendered synthetic cohort
+in process, with ``--workers 1`` and ``--workers 2`` (wall time, the cluster's start included and
+alone).
 
 Usage: ``python benchmarks/predict.py [--frames 48] [--size 1920x1080] [--batches 1 8 32] [--reps 3]
-[--provider auto|cpu|cuda]``
+[--device cpu|cuda|auto] [--video opencv|pyav] [--cohort-frames 120]``
 """
 
 from __future__ import annotations
@@ -15,6 +27,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -22,11 +35,12 @@ from pathlib import Path
 import numpy as np
 
 from mvbench.models import testmodels as tm
-from mvbench.models.onnx_runner import OnnxRunner
+from mvbench.models.device import parse_device
 from mvbench.models.source import load_pose_source
 from mvbench.models.topdown import iter_frames
 
 NORM = "rgb:mean=123.675,116.28,103.53:std=58.395,57.12,57.375"
+READERS = {"opencv": ("opencv", 0), "opencv-1thread": ("opencv", 1), "pyav": ("pyav", 0), "pyav-1thread": ("pyav", 1)}
 
 
 def make_video(tmp: Path, T: int, size: tuple[int, int]):
@@ -45,39 +59,110 @@ def time_it(fn) -> float:
     return time.perf_counter() - t0
 
 
+def sequential(model, video, box_fn) -> None:
+    """Decode a chunk, then its crops and inference, in one thread."""
+    B, chunk = model.config.batch, []
+    for item in iter_frames(video):
+        chunk.append(item)
+        if len(chunk) == B:
+            model.infer([im for _, im in chunk], box_fn(np.array([f for f, _ in chunk])))
+            chunk = []
+    if chunk:
+        model.infer([im for _, im in chunk], box_fn(np.array([f for f, _ in chunk])))
+
+
+def pipeline_bench(args, tmp: Path) -> dict:
+    size = tuple(int(v) for v in args.size.split("x"))
+    video, box = make_video(tmp, args.frames, size)
+    paths = {"trivial": tm.trivial_model(tmp / "trivial.onnx", 17, (192, 256)),
+             "conv": tm.conv_model(tmp / "conv.onnx", 17, (192, 256))}
+    device = parse_device(args.device)
+    models = {(name, b): load_pose_source(f"onnx:{p}:layout=coco17:batch={b}:video={args.video}:{NORM}", device=device)
+              for name, p in paths.items() for b in args.batches}
+    box_fn = lambda f, images=None: box[f]  # noqa: E731
+    x = np.random.default_rng(0).standard_normal((max(args.batches), 3, 256, 192)).astype(np.float32)
+    for m in models.values():  # warm up sessions
+        m.infer(np.zeros((1, size[1], size[0], 3), np.uint8), box[:1])
+    times: dict[str, list[float]] = {}
+    for _ in range(args.reps):
+        for name, (backend, threads) in READERS.items():
+            times.setdefault(f"decode {name}", []).append(
+                time_it(lambda: sum(1 for _ in iter_frames(video, backend=backend, threads=threads))))
+        for (name, b), m in models.items():
+            times.setdefault(f"model-only {name} b{b}", []).append(
+                time_it(lambda: [m.runner(x[:b]) for _ in range(-(-args.frames // b))]))
+            times.setdefault(f"sequential {name} b{b}", []).append(time_it(lambda: sequential(m, video, box_fn)))
+            times.setdefault(f"pipeline {name} b{b}", []).append(time_it(lambda: m.run_video(video, box_fn)))
+    fps = {k: round(args.frames / float(np.median(v)), 1) for k, v in times.items()}
+    decode = fps[f"decode {args.video}"]
+    ratio = {f"{name} b{b}": round(fps[f"pipeline {name} b{b}"] / min(fps[f"model-only {name} b{b}"], decode), 3)
+             for name, b in models}
+    best = {name: max((k for k in ratio if k.startswith(name + " ")), key=lambda k: fps[f"pipeline {k}"])
+            for name in paths}
+    return dict(frames_per_s=fps, ratio_to_min_model_decode=ratio, best_batch=best,
+                device_used=models[("conv", args.batches[0])].device_used, frames=args.frames, video=args.size,
+                crop="256x192", reps=args.reps)
+
+
+def cohort_bench(args, tmp: Path) -> dict:
+    from mvbench.models.cluster import ClusterOptions
+    from mvbench.models.predict import predict_cohort
+    from mvbench.synth import SynthConfig, write_cohort
+    from mvbench.synth.video import render_cohort_videos
+
+    write_cohort(tmp / "c", SynthConfig(subjects=1, train_subjects=0, recordings_per_session=2, frames=args.cohort_frames,
+                                        cameras=4, image_size=(1280, 720), seed=3))
+    render_cohort_videos(tmp / "c")
+    spec = f"onnx:{tm.conv_model(tmp / 'c_conv.onnx', 17, (192, 256))}:layout=coco17:batch=8:{NORM}"
+    runs = {"in process": ClusterOptions(), "--workers 1": ClusterOptions(workers=1),
+            "--workers 2": ClusterOptions(workers=2)}
+    wall: dict[str, list[float]] = {}
+    start: dict[str, list[float]] = {}
+    for rep in range(args.reps):
+        for label, options in runs.items():
+            out = f"bench{rep}_{label.strip('-').replace(' ', '')}"
+            t_start = {}
+            if not options.in_process:
+                from mvbench.models.cluster import local_cluster
+
+                t0 = time.perf_counter()
+                local_cluster(options.workers).close()  # the start alone, measured once per rep
+                t_start = {"s": time.perf_counter() - t0}
+            t0 = time.perf_counter()
+            s = predict_cohort(tmp / "c", spec, out, device=args.device, frames="all", cluster=options)
+            wall.setdefault(label, []).append(time.perf_counter() - t0)
+            if t_start:
+                start.setdefault(label, []).append(t_start["s"])
+            for p in s.written:
+                p.unlink()
+    frames = 2 * 4 * args.cohort_frames
+    med = {k: float(np.median(v)) for k, v in wall.items()}
+    return dict(cohort=f"2 recordings × 4 cameras × {args.cohort_frames} frames, 1280×720, conv model, batch 8",
+                wall_s={k: round(v, 2) for k, v in med.items()},
+                frames_per_s={k: round(frames / v, 1) for k, v in med.items()},
+                cluster_start_s={k: round(float(np.median(v)), 2) for k, v in start.items()},
+                workers2_over_workers1=round(med["--workers 1"] / med["--workers 2"], 3))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=48)
     ap.add_argument("--size", default="1920x1080")
     ap.add_argument("--batches", type=int, nargs="+", default=[1, 8, 32])
     ap.add_argument("--reps", type=int, default=3)
-    ap.add_argument("--provider", default="auto")
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--video", default="opencv", choices=("opencv", "pyav"))
+    ap.add_argument("--cohort-frames", type=int, default=120)
     args = ap.parse_args()
-    size = tuple(int(v) for v in args.size.split("x"))
     tmp = Path(tempfile.mkdtemp())
-    video, box = make_video(tmp, args.frames, size)
-    paths = {"trivial": tm.trivial_model(tmp / "trivial.onnx", 17, (192, 256)),
-             "conv": tm.conv_model(tmp / "conv.onnx", 17, (192, 256))}
-    models = {(name, b): load_pose_source(f"onnx:{p}:layout=coco17:batch={b}:provider={args.provider}:{NORM}")
-              for name, p in paths.items() for b in args.batches}
-    box_fn = lambda f, images=None: box[f]  # noqa: E731
-    runners = {name: OnnxRunner(p, args.provider) for name, p in paths.items()}
-    x = np.random.default_rng(0).standard_normal((max(args.batches), 3, 256, 192)).astype(np.float32)
-    for m in models.values():  # warm up sessions
-        m.infer(np.zeros((1, size[1], size[0], 3), np.uint8), box[:1])
-    times: dict[str, list[float]] = {}
-    for _ in range(args.reps):
-        times.setdefault("decode", []).append(time_it(lambda: sum(1 for _ in iter_frames(video))))
-        for name, r in runners.items():
-            for b in args.batches:
-                times.setdefault(f"model-only {name} b{b}", []).append(
-                    time_it(lambda: [r(x[:b]) for _ in range(-(-args.frames // b))]))
-        for (name, b), m in models.items():
-            times.setdefault(f"pipeline {name} b{b}", []).append(time_it(lambda: m.run_video(video, box_fn)))
-    result = {k: round(args.frames / float(np.median(v)), 1) for k, v in times.items()}
-    print(json.dumps(dict(frames_per_s=result, frames=args.frames, video=args.size, crop="256x192",
-                          providers=runners["conv"].providers, reps=args.reps,
-                          load=os.getloadavg(), cpus=os.cpu_count()), indent=1))
+    try:
+        result = pipeline_bench(args, tmp)
+        if args.cohort_frames:
+            result["cohort"] = cohort_bench(args, tmp)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    result.update(load=os.getloadavg(), cpus=os.cpu_count())
+    print(json.dumps(result, indent=1))
 
 
 if __name__ == "__main__":

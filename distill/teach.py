@@ -7,8 +7,7 @@ the pose model's Goliath-308 keypoints are mapped from image px into that crop; 
 predicted on the same crop and resampled to ``crop_hw``. No instance-segmentation detector runs
 here, so the infant ``mask`` is the teacher segmentation's foreground: classes other than 0
 (background) and other than ``mask_exclude`` (configuration: class ids differ between Sapiens 1
-and 2, DESIGN §5). ``det_score`` is the detector's score (``--boxes detector.onnx``, or a CSV
-``score`` column), else 1;
+and 2). ``det_score`` is the boxes' score (a CSV ``score`` column), else 1;
 ``touches_edge`` is whether the box reaches the frame border; ``depth`` is NaN and ``normals`` 0
 off the mask. Frames without a box are skipped (counted). The boxes must give one person per frame
 (``keypoints:SOURCE`` of a single-person source, ``triangulated:SOURCE``, a CSV with one row per

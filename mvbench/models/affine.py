@@ -5,7 +5,7 @@ the way its training pipeline cut it (half a crop pixel is ~1 image pixel for a 
 
 | ``coords`` | warp (image x → input x')                | used by                                    |
 | ---------- | ---------------------------------------- | ------------------------------------------ |
-| ``centre`` | ``x' = (x − cx)·W/w + (W − 1)/2``        | DESIGN §3 (pixel centres at integers); the default for models without a preset |
+| ``centre`` | ``x' = (x − cx)·W/w + (W − 1)/2``        | pixel centres at integers, the toolkit's convention; the default for models without a preset |
 | ``mmpose`` | ``x' = (x − cx)·W/w + W/2``              | mmpose ``get_warp_matrix`` (RTMPose, RTMW, MSRA heatmaps) |
 | ``udp``    | ``x' = (x − cx)·(W − 1)/w + (W − 1)/2``  | mmpose ``get_udp_warp_matrix`` (UDP: ViTPose, Sapiens) |
 
@@ -92,6 +92,6 @@ def crop_images(images: UInt8[np.ndarray, "n h w 3"] | Sequence[UInt8[np.ndarray
     out = np.zeros((len(images), H, W, 3), dtype=np.uint8)
     for i in range(len(images)):  # OpenCV warps one image per call; everything around it is batched
         if np.all(np.isfinite(M[i])):
-            out[i] = cv2.warpAffine(images[i], M[i], (W, H), flags=cv2.INTER_LINEAR,
-                                    borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            cv2.warpAffine(images[i], M[i], (W, H), dst=out[i], flags=cv2.INTER_LINEAR,
+                           borderMode=cv2.BORDER_CONSTANT, borderValue=0)
     return out

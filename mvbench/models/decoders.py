@@ -27,13 +27,18 @@ def decode_heatmap(heatmaps: Float[np.ndarray, "n joints h w"], refine: str = "d
         blur_sigma: Gaussian blur (heatmap px) before DARK's log (mmpose blurs with an 11-px kernel,
             σ = 2, for 64×48 heatmaps; Sapiens' 256×192 heatmaps use a wider one).
     """
-    hm = np.asarray(heatmaps, dtype=np.float64)
+    # the maps stay in their own dtype (float32 from every runtime): only the 3×3 stencil's window
+    # is taken to float64, so the cost does not grow with a copy of every heatmap
+    hm = np.asarray(heatmaps)
+    if hm.dtype.kind != "f":
+        hm = hm.astype(np.float64)
     N, J, h, w = hm.shape
     flat = hm.reshape(N, J, -1)
     bad = ~np.isfinite(flat).all(axis=-1)
-    flat = np.where(bad[..., None], -np.inf, flat)
+    if bad.any():
+        flat = np.where(bad[..., None], -np.inf, flat)
     idx = np.argmax(flat, axis=-1)
-    conf = np.take_along_axis(flat, idx[..., None], axis=-1)[..., 0]
+    conf = np.take_along_axis(flat, idx[..., None], axis=-1)[..., 0].astype(np.float64)
     x, y = (idx % w).astype(np.float64), (idx // w).astype(np.float64)
     if refine == "dark":
         x, y = _dark(hm, x.astype(int), y.astype(int), blur_sigma)
@@ -91,7 +96,7 @@ def _neighbours(a: np.ndarray, x: np.ndarray, y: np.ndarray):
     n, j = np.meshgrid(np.arange(N), np.arange(J), indexing="ij")
 
     def at(dx, dy):
-        return a[n, j, np.clip(y + dy, 0, h - 1), np.clip(x + dx, 0, w - 1)]
+        return a[n, j, np.clip(y + dy, 0, h - 1), np.clip(x + dx, 0, w - 1)].astype(np.float64)
 
     return at
 
@@ -124,13 +129,13 @@ def _blurred_stencil(hm, x, y, sigma):
 
     N, J, h, w = hm.shape
     r = max(int(np.ceil(3 * sigma)), 0) if sigma > 0 else 0
-    pad = r + 1
-    a = np.pad(np.where(np.isfinite(hm), hm, 0.0), ((0, 0), (0, 0), (pad, pad), (pad, pad)))
     off = np.arange(-1 - r, r + 2)
     n, j = np.arange(N)[:, None, None, None], np.arange(J)[None, :, None, None]
-    rows = (y[..., None, None] + pad + off[:, None])
-    cols = (x[..., None, None] + pad + off[None, :])
-    patch = a[n, j, rows, cols]  # [N, J, 2r + 3, 2r + 3]
+    rows = y[..., None, None] + off[:, None]
+    cols = x[..., None, None] + off[None, :]
+    inside = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
+    patch = hm[n, j, np.clip(rows, 0, h - 1), np.clip(cols, 0, w - 1)].astype(np.float64)  # [N, J, 2r + 3, 2r + 3]
+    patch = np.where(inside & np.isfinite(patch), patch, 0.0)
     if r:
         g = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
         g /= g.sum()

@@ -1,7 +1,7 @@
 """Dense top-down models (Sapiens depth / pointmap, surface normals, body-part segmentation).
 
 The same crop as the pose pipeline (person box, padding 1.25, aspect 0.75, the ``centre`` pixel
-convention of DESIGN §3), resampled to the model's input, normalised and run in batches; the
+convention: pixel centres at integers), resampled to the model's input, normalised and run in batches; the
 output maps are resampled to the caller's crop size (``out_hw``, e.g. the distillation's
 256×192), so every map and the keypoints share one crop.
 

@@ -44,6 +44,9 @@ class OnnxRunner:
         opts.log_severity_level = 3
         if threads:
             opts.intra_op_num_threads = int(threads)
+        # idle pool threads sleep instead of spinning: the decode and crop threads of the pipeline
+        # need those cores between batches (BENCHMARKS.md, predict)
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
         providers = onnx_providers(provider, ort.get_available_providers(), device_index)
         try:
             self.session = ort.InferenceSession(str(self.path), opts, providers=providers)
