@@ -12,7 +12,6 @@ from typing import TYPE_CHECKING, Callable, Iterator
 import numpy as np
 from jaxtyping import Int, UInt8
 
-from mvbench.errors import InputError
 from mvbench.keypoints import KeypointSet
 
 if TYPE_CHECKING:
@@ -20,7 +19,8 @@ if TYPE_CHECKING:
 
 
 def read_frames(path: str | Path, frame_index: Int[np.ndarray, " n"]) -> Iterator[tuple[int, UInt8[np.ndarray, "h w 3"]]]:
-    """Decode the frames numbered ``frame_index`` (sorted on the way) from a video file.
+    """Decode the frames numbered ``frame_index`` (sorted on the way) from a video file
+    (:func:`mvbench.video.read_video`, OpenCV).
 
     Frames are read sequentially and the ones in between only grabbed, not decoded (seeking in
     compressed video is not frame-exact with every codec).
@@ -31,25 +31,9 @@ def read_frames(path: str | Path, frame_index: Int[np.ndarray, " n"]) -> Iterato
     Raises:
         InputError: the file is missing or cannot be opened.
     """
-    import cv2
+    from mvbench.video import read_video
 
-    wanted = np.unique(np.asarray(frame_index, dtype=np.int64))
-    cap = cv2.VideoCapture(str(path))
-    if not cap.isOpened():
-        raise InputError(path, "video not found or unreadable")
-    try:
-        k, frame = 0, 0
-        while k < len(wanted):
-            if not cap.grab():
-                return
-            if frame == wanted[k]:
-                ok, image = cap.retrieve()
-                if ok:
-                    yield frame, image
-                k += 1
-            frame += 1
-    finally:
-        cap.release()
+    return read_video(path, frame_index)
 
 
 class FrameModel:
