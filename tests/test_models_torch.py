@@ -82,3 +82,18 @@ def test_example_plugin_wraps_a_state_dict_model(tmp_path):
     b = _run(load_pose_source(f"torch:{traced}:layout=coco17:input=192x256:coords=mmpose:{IMAGENET}"), video, box).keypoints
     assert a.shape == (3, 17, 3) and np.isfinite(a).all()
     assert np.abs(a - b).max() < 1e-3
+
+
+def test_torch_device_choice(tmp_path):
+    from mvbench.models.device import parse_device
+
+    module = tm.peak_torch_module(17, (192, 256))
+    torch.jit.save(_trace(module, 192, 256), str(tmp_path / "m.pt"))
+    spec = f"torch:{tmp_path / 'm.pt'}:layout=coco17:input=192x256"
+    assert load_pose_source(spec, device=parse_device("cpu")).device_used == "torch cpu"
+    if not torch.cuda.is_available():
+        assert load_pose_source(spec, device=parse_device("auto")).device_used == "torch cpu"
+        with pytest.raises(InputError, match="device cuda:1: this torch build sees no CUDA device"):
+            load_pose_source(spec, device=parse_device("cuda:1"))
+        with pytest.raises(InputError, match="device cuda:0"):
+            load_pose_source(spec + ":device=cuda")

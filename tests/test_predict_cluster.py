@@ -29,7 +29,7 @@ def cluster():
     from distributed import Client, LocalCluster
 
     with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
-        lc = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
+        lc = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0")
     client = Client(lc)
     yield lc.scheduler_address, client
     client.close()
@@ -194,3 +194,26 @@ def test_distill_teach_on_the_cluster_writes_the_same_cache(study, cluster, tmp_
         with np.load(tmp_path / "here" / rel) as a, np.load(tmp_path / "there" / rel) as b:
             assert sorted(a.files) == sorted(b.files)
             assert all(a[k].tobytes() == b[k].tobytes() for k in a.files), rel
+
+
+def test_a_gpu_per_worker(study, cluster, tmp_path, monkeypatch, capsys):
+    """`--workers 2 --gpus-per-worker 1`: worker i gets the i-th visible device as its only one and
+    the resource GPU=1 every task asks for (onnxruntime here is CPU-only, so `--device auto` runs on
+    the CPU and says so); a scheduler whose workers offer no GPU is refused before any work."""
+    address, _ = cluster
+    cohort, spec = _copy(study, tmp_path)
+    monkeypatch.setenv("CUDA_VISIBLE_DEVICES", "5,7")
+    capsys.readouterr()
+    assert main(["predict", str(cohort), "--model", spec, "--out-source", "gpu", "--frames", "all",
+                 "--boxes", "keypoints:sapiens", "--workers", "2", "--gpus-per-worker", "1", "--device", "auto",
+                 "--no-progress"]) == 0
+    lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("model ran on")]
+    assert sorted(line.split("(CUDA_VISIBLE_DEVICES=")[1][0] for line in lines) == ["5", "7"]
+    assert all(line.startswith("model ran on onnxruntime CPUExecutionProvider") for line in lines)
+    _assert_same_files(cohort, "ref", "gpu")
+    assert main(["predict", str(cohort), "--model", spec, "--out-source", "gpu2", "--scheduler", address,
+                 "--gpus-per-worker", "1", "--no-progress"]) == 2
+    assert "no worker offers GPU=1" in capsys.readouterr().err
+    assert main(["predict", str(cohort), "--model", spec, "--out-source", "gpu3", "--workers", "3",
+                 "--gpus-per-worker", "1", "--no-progress"]) == 2
+    assert "needs 3 GPU(s); 2 visible (5, 7)" in capsys.readouterr().err

@@ -73,10 +73,11 @@ def local_cluster(n_workers: int, gpus_per_worker: int = 0):
         if devices is not None:
             options.update(env={"CUDA_VISIBLE_DEVICES": devices}, resources={"GPU": gpus_per_worker})
         workers[f"mvbench-{i}"] = {"cls": Nanny, "options": options}
+    # the scheduler's HTTP endpoints (health, metrics) on a free port: never a user's dashboard port
     with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
         return SpecCluster(workers=workers, silence_logs=logging.ERROR,
                            scheduler={"cls": Scheduler, "options": {"host": "127.0.0.1", "port": 0, "dashboard": False,
-                                                                    "dashboard_address": None}})
+                                                                    "dashboard_address": ":0"}})
 
 
 def run_tasks(fn: Callable[[Any], Any], jobs: Sequence[Any], options: ClusterOptions,
@@ -104,8 +105,8 @@ def run_tasks(fn: Callable[[Any], Any], jobs: Sequence[Any], options: ClusterOpt
         cluster = local_cluster(int(options.workers), options.gpus_per_worker)
         client = Client(cluster)
     try:
-        try:
-            client.wait_for_workers(1, timeout=options.connect_timeout_s)
+        try:  # a local cluster's workers are all starting: wait for them, so each gets its share at once
+            client.wait_for_workers(1 if cluster is None else int(options.workers), timeout=options.connect_timeout_s)
         except TimeoutError:
             raise InputError(None, f"--scheduler {options.scheduler}: no worker connected within "
                                    f"{options.connect_timeout_s:.0f} s") from None
