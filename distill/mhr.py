@@ -185,7 +185,11 @@ def load_asset(path: str | os.PathLike, dtype: jnp.dtype = jnp.float32, correcti
 
 class MHROutput(NamedTuple):
     """MHR posed outputs, cm (MHR's own frame): vertices ``[V,3]``, joint positions ``[J,3]``, joint
-    world rotations ``[J,3,3]`` and scales ``[J]``, the joint parameters ``[J,7]``."""
+    world rotations ``[J,3,3]`` and scales ``[J]``, the joint parameters ``[J,7]``.
+
+    ``joint_rotations`` are the official skeleton state's rotations ``R`` (SAM 3D Body's
+    ``joint_global_rots``); :class:`distill.sam3dbody.MHRBody` returns ``diag(1, −1, −1) · R``, the
+    camera frame of its y/z-flipped vertices."""
 
     vertices: jax.Array
     joints: jax.Array
