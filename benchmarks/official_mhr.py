@@ -93,7 +93,8 @@ def random_character(rng: np.random.Generator, chain: int):
     w /= w.sum(1, keepdims=True)
     character = bare.with_mesh_and_skin_weights(g.Mesh(verts, faces), g.SkinWeights(idx.astype(np.int32),
                                                                                       w.astype(np.float32)))
-    shapes = rng.normal(0.0, 0.5, (official.NUM_IDENTITY_BLENDSHAPES + official.NUM_FACE_EXPRESSION_BLENDSHAPES, V, 3))
+    n_shapes = official.NUM_IDENTITY_BLENDSHAPES + official.NUM_FACE_EXPRESSION_BLENDSHAPES
+    shapes = rng.normal(0.0, 0.5, (n_shapes, V, 3))
     character = character.with_blend_shape(g.BlendShape.from_tensors(verts, shapes.astype(np.float32)))
     official.set_blendshape_parameter_sets(character)
     return character
@@ -186,7 +187,8 @@ def run_heads(model, rng: np.random.Generator) -> tuple[dict, dict]:
     mhr_head, camera_head = _official_heads(model)
     torch.manual_seed(int(rng.integers(1 << 31)))
     pose = mhr_head.MHRHead(input_dim=TOKEN_DIM, mlp_depth=2, mhr_model_path="", mlp_channel_div_factor=1)
-    cam = camera_head.PerspectiveHead(input_dim=TOKEN_DIM, img_size=(512, 512), mlp_depth=2, mlp_channel_div_factor=1)
+    cam = camera_head.PerspectiveHead(input_dim=TOKEN_DIM, img_size=(512, 512), mlp_depth=2,
+                                      mlp_channel_div_factor=1)
     hand0 = pose.get_zero_pose_init()[0, 6:60].numpy()               # a plausible hand mean: 6D identities, (0, 1)
     km = np.zeros((308, V + J), np.float32)
     for r in range(308):
@@ -207,17 +209,19 @@ def run_heads(model, rng: np.random.Generator) -> tuple[dict, dict]:
         x = torch.randn(N_TOKENS, TOKEN_DIM)
         raw_pose = pose.proj(x) + init_pose
         raw_cam = cam(x, init_estimate=init_cam.expand(N_TOKENS, -1))
-        used = raw_pose.clone()                                      # the last poses at exact gimbal lock: R00 = R10 = 0
+        used = raw_pose.clone()                      # the last poses at exact gimbal lock: R00 = R10 = 0
         for i, s in zip(range(N_TOKENS - N_LOCKED, N_TOKENS), (1.3, -0.8)):
             used[i, 0:6] = torch.tensor([0.0, 0.0, s, 0.7, -0.4, 0.25])
         init_used = used - pose.proj(x)
         used = pose.proj(x) + init_used
         out = pose(x, init_estimate=init_used)
         h = rng.uniform(300.0, 800.0, N_TOKENS)
-        centre = np.stack([rng.uniform(300, IMAGE_WH[0] - 300, N_TOKENS), rng.uniform(200, IMAGE_WH[1] - 200, N_TOKENS)], 1)
+        centre = np.stack([rng.uniform(300, IMAGE_WH[0] - 300, N_TOKENS),
+                           rng.uniform(200, IMAGE_WH[1] - 200, N_TOKENS)], 1)
         box = np.concatenate([centre - np.stack([0.375 * h, 0.5 * h], 1), np.stack([0.75 * h, h], 1)], 1)
-        res = {"tokens": x.numpy(), "raw_pose": raw_pose.numpy(), "raw_cam": raw_cam.numpy(), "raw_used": used.numpy(),
-               "box": box, "K": K_FULL, "image_wh": np.asarray(IMAGE_WH), "model_params": out["mhr_model_params"].numpy(),
+        res = {"tokens": x.numpy(), "raw_pose": raw_pose.numpy(), "raw_cam": raw_cam.numpy(),
+               "raw_used": used.numpy(), "box": box, "K": K_FULL, "image_wh": np.asarray(IMAGE_WH),
+               "model_params": out["mhr_model_params"].numpy(),
                "keypoints_3d": out["pred_keypoints_3d"].numpy(), "vertices": out["pred_vertices"].numpy(),
                "joints": out["pred_joint_coords"].numpy(), "rotations": out["joint_global_rots"].numpy()}
         n = N_TOKENS
@@ -283,12 +287,14 @@ def compare_mhr(work: Path, ref: dict) -> list[tuple]:
 
         def one(b, t, e, asset=asset):
             o = mhr.forward(asset, b, t, e)
-            return o.vertices, o.joints, o.joint_rotations, o.joint_scales, mhr.pose_correctives(asset, o.joint_params)
+            corr = mhr.pose_correctives(asset, o.joint_params)
+            return o.vertices, o.joints, o.joint_rotations, o.joint_scales, corr
 
         args = [jnp.asarray(ref[f"in_{k}"], dtype) for k in ("identity", "theta", "expression")]
         v, j, R, s, c = jax.jit(jax.vmap(one))(*args)
         rows[name] = {"vertices": _rel(v, ref[f"{name}_vertices"]), "joints": _rel(j, ref[f"{name}_joints"]),
-                      "joint rotations": _abs(R, ref[f"{name}_rotations"]), "joint scales": _rel(s, ref[f"{name}_scales"]),
+                      "joint rotations": _abs(R, ref[f"{name}_rotations"]),
+                      "joint scales": _rel(s, ref[f"{name}_scales"]),
                       "corrective offsets": _rel(c, ref[f"{name}_correctives"])}
     units = {"joint rotations": "max abs, entries of R"}
     return [(k, rows["f32"][k], rows["f64"][k], units.get(k, "relative")) for k in rows["f32"]]
@@ -338,8 +344,8 @@ def compare_head(work: Path, ref: dict) -> list[tuple]:
             rows += [("vertices (camera translation removed)", rel(out.vertices, g["vertices"]), "relative"),
                      ("keypoints 3D (70)", rel(out.keypoints[:, :70], g["keypoints_3d"]), "relative"),
                      ("joints (127)", rel(out.joints, g["joints"]), "relative"),
-                     ("joint rotations vs diag(1,−1,−1)·R_official", _abs(out.joint_rotations, D @ g["rotations"]),
-                      "max abs, entries of R"),
+                     ("joint rotations vs diag(1,−1,−1)·R_official",
+                      _abs(out.joint_rotations, D @ g["rotations"]), "max abs, entries of R"),
                      ("joint rotations vs R_official (unflipped)", _abs(out.joint_rotations, g["rotations"]),
                       "max abs, entries of R")]
     gap = np.linalg.norm(t_mm["image"] - t_mm["intrinsics"], axis=1)
