@@ -12,7 +12,9 @@ from calib.detect import Detections, detect_all, suggest_board
 from calib.extrinsics import board_poses, chain_cameras, initial_board_world, relative_poses
 from calib.frames import FrameSource, sample_indices
 from calib.intrinsics import calibrate_intrinsics, choose_model, coverage_fraction, select_views
+from calib.quality import corners_missed, covered_area, coverage_warning, region_rms, view_residuals
 from calib.report import CalibrationReport, CameraReport
+from mvbench import validation
 from mvbench.camera import Camera, Rig
 from mvbench.rotations import rotvec_to_matrix
 from mvbench.errors import InputError
@@ -97,6 +99,7 @@ def calibrate(board: "str | Board", camera_sources: Mapping[str, str], intrinsic
     paths = dict(camera_sources)
     sources: dict[str, FrameSource] = {}
     if detections is None:
+        _check_distinct_sources(paths)
         for name, path in paths.items():
             try:
                 sources[name] = FrameSource(path)
@@ -141,6 +144,9 @@ def calibrate(board: "str | Board", camera_sources: Mapping[str, str], intrinsic
         rep.dropped_views = [{"frame": int(det.frames[v]), "rms_px": e, "reason": "intrinsic calibration: RMS above "
                               "max(1 px, 4 x median)"} for v, e in sorted(dropped.items())]
         rep.view_rms_px = {int(det.frames[v]): float(e) for v, e in zip(views, per_view)}
+        rep.covered_area = covered_area(det.corners[c], det.sizes[c])
+        rep.corners_missed = corners_missed(det.corners[c], det.sizes[c])
+        rep.video_rotation_deg = int(getattr(sources.get(name), "rotation_deg", 0))
         reports.append(rep)
     dist = np.stack(dist)
     common = dict(board=board.spec, distortion=model, pattern=getattr(board, "pattern", None))
@@ -150,8 +156,12 @@ def calibrate(board: "str | Board", camera_sources: Mapping[str, str], intrinsic
         err = float(np.sqrt(np.sum(n_obs * np.array([r.rms_px for r in reports]) ** 2) / n_obs.sum()))
         cams = [Camera(n, det.sizes[c], K[c], dist[c], np.eye(3), np.zeros(3), fisheye=fisheye)
                 for c, n in enumerate(names)]
+        for c, rep in enumerate(reports):
+            _set_regions(rep, *view_residuals(obj, det.corners[c, kept[c]], K[c], dist[c], fisheye=fisheye),
+                         det.sizes[c])
         report = CalibrationReport(cameras=reports, rms_px=err, intrinsics_only=True, world="none", **common)
         report.detections = det
+        report.warnings = [w for rep in reports if (w := coverage_warning(rep.name, rep.corners_missed))]
         _check_rms(report, max_rms_px, accept_high_rms)
         return Rig(cams, {"units": "mm", "error": err}), report
 
@@ -237,15 +247,38 @@ def calibrate(board: "str | Board", camera_sources: Mapping[str, str], intrinsic
         rep.rms_px = float(np.sqrt(np.mean(np.sum(ba.residuals_px[m] ** 2, 1)))) if m.any() else float("nan")
         rep.observations = int(m.sum())
         rep.view_rms_px = {int(det.frames[used[k]]): float(view_rms[c, k]) for k in np.where(np.isfinite(view_rms[c]))[0]}
+        _set_regions(rep, ba.observed_px[m], ba.residuals_px[m], det.sizes[c])
     rig = Rig(cams, {"units": "mm", "error": ba.rms_px})
+    validation.check_rig_triangulable(rig, None)
     world_name = {"board": "board", "board-at": "board", "board-seen-by": "board"}.get(world_kind, "camera")
     report = CalibrationReport(cameras=reports, rms_px=ba.rms_px, frames_used=int(len(used)),
                                shared_frames=int((n_cams >= 2).sum()), world=world_name if world_name == "board" else
                                f"camera:{names[world_arg] if isinstance(world_arg, int) else world_arg}",
                                world_frame=chosen_frame, outliers=int((~ba.inlier).sum()), **common)
     report.detections, report.bundle, report.frames_bundled = det, ba, det.frames[used]
+    report.warnings = [w for rep in reports if (w := coverage_warning(rep.name, rep.corners_missed))]
     _check_rms(report, max_rms_px, accept_high_rms)
     return rig, report
+
+
+def _set_regions(rep: CameraReport, observed: np.ndarray, residuals: np.ndarray, size) -> None:
+    """The camera's residual RMS per image region (:func:`calib.quality.region_rms`) into ``rep``."""
+    rms, counts = region_rms(observed, residuals, size)
+    rep.region_rms_px = [[None if not np.isfinite(v) else float(v) for v in row] for row in rms]
+    rep.region_points = counts.tolist()
+
+
+def _check_distinct_sources(paths: Mapping[str, str]) -> None:
+    """Two cameras given the same video (or folder, or glob) cannot be calibrated into a rig."""
+    from pathlib import Path
+
+    seen: dict[str, str] = {}
+    for name, path in paths.items():
+        key = str(path) if any(ch in str(path) for ch in "*?[") else str(Path(path).resolve())
+        if key in seen:
+            raise InputError(path, f"cameras {seen[key]} and {name} are given the same footage: each camera needs "
+                                   "its own video of the board (two views of one footage cannot triangulate)")
+        seen[key] = name
 
 
 def _view_rms(ba: BundleResult, C: int, F: int) -> np.ndarray:
@@ -284,6 +317,16 @@ def _too_few_message(board: Board, det: Detections, c: int, n: int, source: Fram
     if n == 0 and source is not None:
         idx = sample_indices(source.n_frames, SUGGEST_FRAMES)
         frames = [g for _, g in source.read(idx)]
+        shown = board.other_dictionary(frames) if hasattr(board, "other_dictionary") else None
+        if shown is not None:
+            name, k, hits = shown
+            spec = board.spec.replace(board.dictionary, name)
+            again = parse_board(spec)
+            fits = sum(bool(again.usable(again.detect_frame(g).corners)) for g in frames)
+            tail = (f"; with it the board is found in {fits} of {len(frames)} frames: try --board {spec}" if fits else
+                    f"; give the printed board's spec with {name}")
+            return (msg + f"; the footage shows {name} markers ({k} found in {hits} of {len(frames)} frames tried), "
+                          f"not the board spec's {board.dictionary}" + tail)
         hit = suggest_board(board, frames)
         if hit is not None:
             cand, k = hit

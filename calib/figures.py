@@ -4,8 +4,12 @@
   the detector that found it (bare patches are where the distortion is extrapolated);
 * ``residuals.png`` — per camera, the final reprojection residual of every corner as a vector
   (magnified), so a bad view or a corner of the image the model does not fit stands out;
+* ``lens_regions.png`` — per camera, the RMS residual in each of 3 x 3 image regions (the lens's
+  quality across the field; blank regions: the board never got there, the lens is extrapolated);
 * ``rig.png`` — the rig from above (world x–y): camera centres with their viewing directions and
-  the board's centre at every frame of the bundle adjustment.
+  the board's centre at every frame of the bundle adjustment;
+* ``lens_compare.png``, ``rig_compare.png`` — two calibrations of one rig side by side
+  (:func:`write_comparison_figures`).
 """
 
 from __future__ import annotations
@@ -100,6 +104,26 @@ def write_figures(report: CalibrationReport, rig: Rig, out_dir: str | Path, obj:
         fig.suptitle("reprojection residuals (x: outliers)")
         fig.tight_layout()
         save(fig, "residuals.png")
+
+    if any(c.region_rms_px for c in report.cameras):
+        fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 2.8 * rows), squeeze=False)
+        vmax = max([v for c in report.cameras for row in c.region_rms_px for v in row if v is not None] + [0.5])
+        for ax, cam in zip(axes.flat, report.cameras):
+            grid = np.array([[np.nan if v is None else v for v in row] for row in cam.region_rms_px], float)
+            ax.imshow(grid, cmap="viridis", vmin=0, vmax=vmax)
+            for (i, j), v in np.ndenumerate(grid):
+                n = cam.region_points[i][j]
+                ax.text(j, i, "no corner" if n == 0 else f"{v:.2f} px\n{n} pts", ha="center", va="center", fontsize=7,
+                        color="w" if n and v < 0.6 * vmax else "k")
+            ax.set_xticks([])
+            ax.set_yticks([])
+            missed = f"; corners never reached: {', '.join(cam.corners_missed)}" if cam.corners_missed else ""
+            ax.set_title(f"{cam.name}: RMS by image region{missed}", fontsize=8)
+        for ax in axes.flat[C:]:
+            ax.axis("off")
+        fig.suptitle("lens quality across the field (reprojection RMS per image region)")
+        fig.tight_layout()
+        save(fig, "lens_regions.png")
 
     if not report.intrinsics_only:
         fig, ax = plt.subplots(figsize=(6, 6))

@@ -1,7 +1,10 @@
 """Frame sources for board detection: a video file, a folder of images or a glob.
 
 Frames are addressed by index (video frame number, or position in the sorted file list), so
-cameras filmed in sync share indices. Reading returns grey uint8 images.
+cameras filmed in sync share indices. Reading returns grey uint8 images, turned as they are shown:
+a video's rotation metadata (phones filming in portrait, cameras mounted upside down) and a photo's
+EXIF orientation are applied, as every OpenCV-based tool reads them, so the calibration is of the
+image the 2D keypoints are found in.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ class FrameSource:
         self.path = str(path)
         p = Path(path)
         self.files: list[Path] | None = None
+        self.rotation_deg = 0  # the rotation a video's metadata asks for (applied to every frame read)
         if any(ch in self.path for ch in "*?["):
             self.files = sorted(Path(f) for f in _glob.glob(self.path) if Path(f).suffix.lower() in IMAGE_SUFFIXES)
             if not self.files:
@@ -49,8 +53,9 @@ class FrameSource:
             self.n_frames = len(self.files)
             self.size = (first.shape[1], first.shape[0])
         else:
-            cap = cv2.VideoCapture(self.path)
+            cap = _open_video(self.path)
             ok, frame = cap.read() if cap.isOpened() else (False, None)
+            self.rotation_deg = int(round(cap.get(cv2.CAP_PROP_ORIENTATION_META) or 0)) % 360
             if not ok:
                 cap.release()
                 raise InputError(path, "unreadable video (no frame could be decoded)")
@@ -75,7 +80,7 @@ class FrameSource:
                     if img is not None:
                         yield i, img
             return
-        cap = cv2.VideoCapture(self.path)
+        cap = _open_video(self.path)
         try:
             if idx[0] > 0:
                 cap.set(cv2.CAP_PROP_POS_FRAMES, idx[0])
@@ -92,6 +97,12 @@ class FrameSource:
                 yield i, (cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if frame.ndim == 3 else frame)
         finally:
             cap.release()
+
+
+def _open_video(path: str) -> cv2.VideoCapture:
+    cap = cv2.VideoCapture(path)
+    cap.set(cv2.CAP_PROP_ORIENTATION_AUTO, 1)  # frames as shown (OpenCV's default, said once here)
+    return cap
 
 
 def sample_indices(n_frames: int, max_frames: int | None) -> np.ndarray:

@@ -26,6 +26,14 @@ class CameraReport:
             grid, too few corners, blurred).
         dropped_views: ``{"frame", "rms_px", "reason"}`` for views dropped by the calibration.
         view_rms_px: frame → RMS of that view in the final solution.
+        covered_area: share of the image inside the convex hull of every detected corner.
+        corners_missed: image corners (``top-left``...) the board never came within 10 % of: the
+            lens model is extrapolated there (:mod:`calib.quality`).
+        region_rms_px: the final residuals' RMS per image region, rows top to bottom of columns left
+            to right (3 x 3; None where a region holds no corner): the lens's quality across the field.
+        region_points: corners per region, same layout.
+        video_rotation_deg: the rotation a video's metadata asks players to apply (its frames are
+            read turned so: the calibration is of the image as shown).
     """
 
     name: str
@@ -41,6 +49,11 @@ class CameraReport:
     rejected: list = dataclasses.field(default_factory=list)
     dropped_views: list = dataclasses.field(default_factory=list)
     view_rms_px: dict = dataclasses.field(default_factory=dict)
+    covered_area: float = 0.0
+    corners_missed: list = dataclasses.field(default_factory=list)
+    region_rms_px: list = dataclasses.field(default_factory=list)
+    region_points: list = dataclasses.field(default_factory=list)
+    video_rotation_deg: int = 0
 
 
 @dataclasses.dataclass
@@ -56,6 +69,7 @@ class CalibrationReport:
         intrinsics_only: no extrinsics were computed. outliers: corners the bundle dropped.
         distortion: the distortion model. pattern: ChArUco pattern used (``legacy``/``new``).
         high_rms: cameras whose RMS is above the limit (kept with ``accept_high_rms``).
+        warnings: what the user should look at (image corners never reached by the board...).
 
     The arrays the figures are drawn from ride along outside the JSON: ``detections``
     (:class:`calib.detect.Detections`), ``bundle`` (:class:`calib.bundle.BundleResult`, None for
@@ -74,6 +88,7 @@ class CalibrationReport:
     distortion: str = "k3"
     pattern: str | None = None
     high_rms: list = dataclasses.field(default_factory=list)
+    warnings: list = dataclasses.field(default_factory=list)
 
     def __post_init__(self):
         self.detections = None
@@ -96,8 +111,11 @@ class CalibrationReport:
         for c in self.cameras:
             dets = ", ".join(f"{k} {v}" for k, v in c.detectors.items())
             extra = f", {len(c.dropped_views)} view(s) dropped" if c.dropped_views else ""
+            regions = [v for row in c.region_rms_px for v in row if v is not None]
+            worst = f", worst image region {max(regions):.2f} px" if regions else ""
             lines.append(f"  {c.name}: {c.detections}/{c.frames_searched} frames with the board ({dets}), "
-                         f"coverage {100 * c.coverage:.0f}%, RMS {c.rms_px:.3f} px{extra}"
+                         f"coverage {100 * c.coverage:.0f}% ({100 * c.covered_area:.0f}% of the image), "
+                         f"RMS {c.rms_px:.3f} px{worst}{extra}"
                          + ("  [above the RMS limit]" if c.name in self.high_rms else ""))
         return "\n".join(lines)
 
@@ -111,5 +129,7 @@ def _plain(v):
     if isinstance(v, (list, tuple)):
         return [_plain(x) for x in v]
     if hasattr(v, "item") and callable(v.item):
-        return v.item()
+        v = v.item()
+    if isinstance(v, float) and v != v:  # NaN: JSON has no such number
+        return None
     return v

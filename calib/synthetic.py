@@ -27,11 +27,13 @@ from mvbench.camera import Camera, Rig
 from mvbench.synth.rig import look_at
 
 BACKGROUND = 110  # grey level of the mat
+BACK_CONTRAST = 0.6  # the print's contrast seen through the sheet, from behind
 
 
 def ring_rig(n_cameras: int = 8, size: tuple[int, int] = (1920, 1080), focal_px: float | None = None,
              distance_mm: tuple[float, float] = (1200.0, 2000.0), elevation_deg: tuple[float, float] = (35.0, 65.0),
-             dist: Sequence[float] = (-0.12, 0.05, 0.0005, -0.0004, -0.01), seed: int = 0) -> Rig:
+             dist: Sequence[float] = (-0.12, 0.05, 0.0005, -0.0004, -0.01), seed: int = 0,
+             roll_deg: Sequence[float] = (), below: Sequence[int] = ()) -> Rig:
     """A ring of cameras around the mat looking at the origin (a rig for synthetic tests).
 
     Args:
@@ -42,6 +44,10 @@ def ring_rig(n_cameras: int = 8, size: tuple[int, int] = (1920, 1080), focal_px:
         elevation_deg: range of elevation angles above the mat.
         dist: base distortion (k1 k2 p1 p2 k3); each camera gets a jittered copy.
         seed: random seed.
+        roll_deg: per camera, a turn of the camera about its optical axis: ±90 mounts it in portrait
+            (its image ``(height, width)``), 180 upside down (missing entries: 0).
+        below: indices of cameras placed under the mat, looking up at the board's back (the board's
+            print seen through the sheet, mirrored).
     """
     rng = np.random.default_rng(seed)
     w, h = size
@@ -49,14 +55,16 @@ def ring_rig(n_cameras: int = 8, size: tuple[int, int] = (1920, 1080), focal_px:
     cams = []
     for i in range(n_cameras):
         az = 2 * np.pi * i / n_cameras + rng.uniform(-0.2, 0.2)
-        el = np.deg2rad(rng.uniform(*elevation_deg))
+        el = np.deg2rad(rng.uniform(*elevation_deg)) * (-1 if i in below else 1)
         d = rng.uniform(*distance_mm)
         eye = d * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
-        R, t = look_at(eye, rng.normal(0, 40, 3) * [1, 1, 0])
+        roll = float(roll_deg[i]) if i < len(roll_deg) else 0.0
+        R, t = look_at(eye, rng.normal(0, 40, 3) * [1, 1, 0], roll=np.deg2rad(roll))
         f = f0 * rng.uniform(0.95, 1.05)
-        K = np.array([[f, 0, w / 2 + rng.uniform(-10, 10)], [0, f * rng.uniform(0.998, 1.002), h / 2 + rng.uniform(-8, 8)], [0, 0, 1]])
+        cw, ch = (h, w) if round(roll / 90) % 2 else (w, h)
+        K = np.array([[f, 0, cw / 2 + rng.uniform(-10, 10)], [0, f * rng.uniform(0.998, 1.002), ch / 2 + rng.uniform(-8, 8)], [0, 0, 1]])
         dd = np.asarray(dist, np.float64) * rng.uniform(0.8, 1.2, len(dist))
-        cams.append(Camera(f"cam{i + 1:02d}", size, K, dd, R, t))
+        cams.append(Camera(f"cam{i + 1:02d}", (cw, ch), K, dd, R, t))
     return Rig(cams, {"units": "mm"})
 
 
@@ -126,11 +134,13 @@ class _CameraRenderer:
             cv2.setRNGSeed(int(seed % 2_147_483_647))  # OpenCV's RNG is per thread
             cv2.randn(self.noise, 0.0, float(noise_sigma))
 
-    def render(self, drawing, S, R_wb, t_wb, board, rng, noise_sigma, blur):
+    def render(self, drawing, S, R_wb, t_wb, board, rng, noise_sigma, blur, back_contrast=BACK_CONTRAST):
         cam = self.cam
         w, h = cam.size
         R_cb = cam.R @ R_wb
         t_cb = cam.R @ t_wb + cam.t
+        # the board frame's z points into the printed face: a camera on the face's side looks along it
+        from_behind = float(R_cb[:, 2] @ t_cb) < 0
         Hn = np.column_stack([R_cb[:, 0], R_cb[:, 1], t_cb])  # board (X, Y, 1) → camera ray
         img = np.full((h, w), BACKGROUND, np.float32)
         # region of interest: the board outline (drawing border) projected with distortion
@@ -155,6 +165,10 @@ class _CameraRenderer:
                     my = np.where(valid, q[..., 1] / q[..., 2], -1e4).astype(np.float32)
                 roi = img[y0:y1, x0:x1]
                 cv2.remap(drawing, mx, my, cv2.INTER_LINEAR, dst=roi, borderMode=cv2.BORDER_TRANSPARENT)
+                if from_behind:  # the print seen through the sheet: mirrored (by the geometry) and dimmer
+                    roi -= BACKGROUND
+                    roi *= back_contrast
+                    roi += BACKGROUND
                 if blur:  # the background is flat: blurring the board's box (+ margin) is enough
                     bx0, by0, bx1, by1 = max(x0 - 4, 0), max(y0 - 4, 0), min(x1 + 4, w), min(y1 + 4, h)
                     img[by0:by1, bx0:bx1] = cv2.GaussianBlur(img[by0:by1, bx0:bx1], (0, 0), 0.8)
@@ -170,10 +184,13 @@ class _CameraRenderer:
         return img.astype(np.uint8), corners
 
 
-def _drawing(board: Board, rig: Rig):
-    """The board drawn at ~2 drawing px per image px at the closest approach, pre-blurred."""
+def _drawing(board: Board, rig: Rig, inverted: bool = False):
+    """The board drawn at ~2 drawing px per image px at the closest approach, pre-blurred;
+    ``inverted``: printed white on black, as some tools print boards."""
     scale = max(c.K[0, 0] / max(np.linalg.norm(c.center) - 600.0, 300.0) for c in rig)
     img, S = board.render(min(2.0 * scale, 4000.0 / max(board.object_points.max(0)[:2].max(), 1.0)))
+    if inverted:
+        img = 255 - img
     return cv2.GaussianBlur(img.astype(np.float32), (0, 0), 1.0), S
 
 
@@ -186,7 +203,8 @@ def _render_camera(cam, board, drawing, S, R_wb, t_wb, seed, noise_sigma, blur, 
 
 
 def render_board_images(rig: Rig, board_spec: str | Board, n_frames: int = 40, seed: int = 0, noise_sigma: float = 2.0,
-                        blur: bool = True, **trajectory: Any) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
+                        blur: bool = True, inverted: bool = False,
+                        **trajectory: Any) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
     """Render board frames in memory (no video codec).
 
     Args:
@@ -196,7 +214,11 @@ def render_board_images(rig: Rig, board_spec: str | Board, n_frames: int = 40, s
         seed: random seed (trajectory and noise).
         noise_sigma: grey-level noise standard deviation (0–255 scale).
         blur: apply a σ = 0.8 px Gaussian blur.
+        inverted: the board printed inverted (white markers and squares on black).
         **trajectory: passed to :func:`board_trajectory`.
+
+    Cameras that see the board's back (e.g. :func:`ring_rig`'s ``below``) see its print mirrored, at
+    :data:`BACK_CONTRAST` of its contrast, as through the sheet.
 
     Returns:
         camera name → list over frames of ``(image [H, W] uint8, corners [N, 2] px)``; ground-truth
@@ -204,7 +226,7 @@ def render_board_images(rig: Rig, board_spec: str | Board, n_frames: int = 40, s
     """
     board = parse_board(board_spec)
     R_wb, t_wb = board_trajectory(board, n_frames, seed=seed, **trajectory)
-    drawing, S = _drawing(board, rig)
+    drawing, S = _drawing(board, rig, inverted)
     out = {c.name: [None] * n_frames for c in rig}
 
     def job(ci, cam):

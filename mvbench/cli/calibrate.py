@@ -29,7 +29,8 @@ def check_output_file(path: Path, option: str, example: str) -> None:
 @app.command()
 def calibrate(
     board: str = typer.Option(..., "--board", help="charuco:COLSxROWS:SQUARE:MARKER:DICT[:legacy|:new] (squares; pattern chosen from the footage when not given) or checkerboard:COLSxROWS:SQUARE (inner corners; mm)"),
-    camera: list[str] = typer.Option(..., "--camera", help="NAME=PATH (a video, an image folder or a glob); repeat per camera"),
+    camera: list[str] = typer.Option(..., "--camera", help="NAME=PATH (a video, an image folder or a glob; frames read "
+                                                           "as shown: rotation metadata applied); repeat per camera"),
     out: Path = typer.Option(..., "--out", help="calibration TOML to write"),
     intrinsics_only: bool = typer.Option(False, "--intrinsics-only", help="calibrate each camera alone"),
     max_frames: int = typer.Option(None, "--max-frames", help="search at most N frames per camera, spread evenly"),
@@ -42,7 +43,8 @@ def calibrate(
     accept_high_rms: bool = typer.Option(False, "--accept-high-rms", help="keep a calibration whose camera RMS exceeds --max-rms"),
     max_rms: float = typer.Option(1.5, "--max-rms", help="largest acceptable per-camera RMS reprojection error, px"),
 ) -> None:
-    """Calibrate a camera rig from synchronised ChArUco or checkerboard footage."""
+    """Calibrate a camera rig from synchronised ChArUco or checkerboard footage, as printed and filmed:
+    inverted prints, boards seen from behind and cameras mounted turned need no option."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
     from calib import calibrate as run_calibration
@@ -91,4 +93,6 @@ def calibrate(
     typer.echo(rep.summary())
     if rep.high_rms:
         typer.echo(f"warning: RMS above {max_rms:g} px in {', '.join(rep.high_rms)} (kept: --accept-high-rms)")
+    for w in rep.warnings:
+        typer.echo(f"warning: {w}")
     typer.echo(f"wrote {out}, {report}" + (f" and {len(figures)} figures in {report.parent}" if figures else ""))
