@@ -100,3 +100,32 @@ def test_rodrigues_matches_opencv():
 def test_camera_rejects_bad_distortion():
     with pytest.raises(ValueError):
         Camera("x", (10, 10), np.eye(3), np.zeros(6), np.zeros(3), np.zeros(3))
+
+
+# ---- a rig that cannot triangulate is refused where a session's calibration is read -------------------
+
+
+def test_intrinsics_only_or_coincident_rig_is_refused_by_validate_and_triangulate(small_cohort, tmp_path):
+    import shutil
+
+    from faults_util import cli, error_lines
+
+    sess = small_cohort.sessions[0]
+    out = tmp_path / "cohort"
+    shutil.copytree(sess.path, out / sess.subject / sess.name)
+    calib = out / sess.subject / sess.name / sess.calibration
+    rig = Rig.load(calib)
+    Rig([c.replace(R=np.eye(3), t=np.zeros(3)) for c in rig]).save(calib)  # what --intrinsics-only writes
+    code, err = cli("validate", out)
+    assert code == 2 and f"{calib}: every camera ({', '.join(rig.names)}) sits at the origin" in err
+    code, err = cli("triangulate", out / sess.subject / sess.name, "--source", "sapiens")
+    (line,) = error_lines(err)
+    assert code == 2 and line.startswith(f"mvbench: error: {calib}: every camera") and "--intrinsics-only" in line
+    twin = [c if i != 1 else rig[0].replace(name=c.name) for i, c in enumerate(rig)]  # cam02 placed on cam01
+    Rig(twin).save(calib)
+    code, err = cli("triangulate", out / sess.subject / sess.name, "--source", "sapiens")
+    (line,) = error_lines(err)
+    assert code == 2 and f"cameras {rig.names[0]} and {rig.names[1]} coincide" in line
+    from mvbench import validation
+
+    validation.check_rig_triangulable(Rig(rig.cameras[:1]), calib)  # one camera (intrinsics only): not refused
