@@ -30,22 +30,35 @@ def synth(
     board_frames: int = typer.Option(120, "--board-frames", help="frames per board video"),
     keypoint_form: str = typer.Option("packed", "--keypoint-form",
                                       help="packed (~5 bytes per 2D keypoint, ≤ 0.0078 px) or plain (np.savez, exact)"),
+    caregiver: float = typer.Option(0.0, "--caregiver", metavar="RATE",
+                                    help="share of held-out recordings with a caregiver in view (0–1; each "
+                                         "recording's own draw decides): both people in the detections"),
     force: bool = typer.Option(False, "--force", help="overwrite a non-empty directory"),
     videos: bool = typer.Option(False, "--videos", help="render videos/<camera>.mp4 of every recording "
-                                                       "(the shaded infant on its mat; for mvbench predict)"),
+                                                       "(the shaded infant on its mat, and the caregiver; "
+                                                       "for mvbench predict)"),
 ) -> None:
-    """Write a synthetic cohort: infants on a mat, a camera rig, Sapiens-like 2D, simulated models, ground truth."""
+    """Write a synthetic cohort: infants on a mat, a camera rig, Sapiens-like 2D, simulated models,
+    ground truth (with --caregiver, an adult beside the mat in some held-out recordings)."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from mvbench.errors import InputError
-    from mvbench.synth import SynthConfig, count_recordings, plan_sessions, session_rig, write_cohort
+    from mvbench.synth import (
+        SynthConfig,
+        caregiver_recordings,
+        count_recordings,
+        plan_sessions,
+        session_rig,
+        write_cohort,
+    )
 
     if cohort.is_dir() and any(cohort.iterdir()) and not force:
         raise InputError(cohort, "directory is not empty (use --force to overwrite)")
 
     config = SynthConfig(subjects=subjects, train_subjects=train_subjects, sessions_per_subject=sessions,
                          recordings_per_session=recordings, frames=frames, cameras=cameras, seed=seed,
-                         noise_px=noise_px, outlier_rate=outlier_rate, drop_rate=drop_rate, keypoint_form=keypoint_form)
+                         noise_px=noise_px, outlier_rate=outlier_rate, drop_rate=drop_rate,
+                         keypoint_form=keypoint_form, caregiver=caregiver)
     columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                TextColumn("{task.fields[item]}"), TimeElapsedColumn())
     with Progress(*columns, transient=False) as progress:
@@ -68,7 +81,9 @@ def synth(
 
             vtask = progress.add_task("videos", total=count_recordings(config), item="")
             render_cohort_videos(cohort, on_recording=lambda rec: progress.update(vtask, advance=1, item=rec))
-    typer.echo(f"{cohort}: {len(c.subjects)} subjects, {len(c.sessions)} sessions, {len(c.recordings)} recordings")
+    with_caregiver = f", {len(caregiver_recordings(config))} with a caregiver" if config.caregiver > 0 else ""
+    typer.echo(f"{cohort}: {len(c.subjects)} subjects, {len(c.sessions)} sessions, {len(c.recordings)} recordings"
+               f"{with_caregiver}")
 
 
 def _board_renderer():

@@ -1,7 +1,8 @@
-"""Write a synthetic infant cohort with ground truth (DESIGN §4 layout).
+"""Write a synthetic infant cohort with ground truth (the cohort layout of ``docs/synthetic.md``).
 
 ```
-COHORT/cohort.toml                                  # the config, heldout = [...], train = [...]
+COHORT/cohort.toml                                  # the config, heldout = [...], train = [...],
+                                                    # caregiver = [...] (recordings with one; only if any)
 COHORT/<subject>/<session>/session.toml             # ..., role = "heldout" | "train"
 COHORT/<subject>/<session>/calibration.toml         # the true rig (usable as-is)
 COHORT/<subject>/<session>/calibration_true.toml    # the same, kept as ground truth
@@ -11,7 +12,9 @@ COHORT/<subject>/<session>/<recording>/ground_truth.npz   # pose parameters, mas
 ```
 
 Every random draw comes from a stream keyed by (seed, role, subject, session, recording, purpose),
-so a seed fixes the cohort, and adding subjects never changes the existing ones.
+so a seed fixes the cohort, and adding subjects never changes the existing ones. A caregiver
+(``SynthConfig.caregiver``, :mod:`mvbench.synth.recording`) draws from streams of its own: with it
+off the cohort is the caregiver-free one bit for bit, and with it on the infant's draws are unchanged.
 """
 
 from __future__ import annotations
@@ -30,21 +33,38 @@ from mvbench.calibfiles._toml import load_toml
 from mvbench.camera import Rig
 from mvbench.cohort import GROUND_TRUTH_FILE, Cohort, load_cohort
 from mvbench.errors import InputError
-from mvbench.keypoints import KeypointSet, write_keypoints
-from mvbench.skeleton import keypoints_world
+from mvbench.keypoints import write_keypoints
+from mvbench.synth.caregiver import sample_caregiver_log_scale
 from mvbench.synth.config import SynthConfig
-from mvbench.synth.detections import bbox_from_keypoints, project_rig, sapiens_detections, visibility
-from mvbench.synth.models import sample_model_error, simulate_monocular
+from mvbench.synth.models import sample_model_error
 from mvbench.synth.motion import sample_log_scale, sample_motion
+from mvbench.synth.recording import (
+    MODEL_SOURCE,
+    REFERENCE_SOURCE,
+    Caregiver,
+    RecordingArrays,
+    simulate_recording,
+)
 from mvbench.synth.rig import jitter_rig, nominal_rig, single_camera_rig
 
 COHORT_FILE = "cohort.toml"
 TRUE_CALIBRATION = "calibration_true.toml"
-REFERENCE_SOURCE = "sapiens"
-MODEL_SOURCE = "sam3d-sim"
 
 _ROLE = {"heldout": 0, "train": 1}
 _RIG, _SESSION_RIG, _SCALE, _MOTION, _SAPIENS, _MODEL_ERROR, _MODEL_NOISE = range(1, 8)
+(_CAREGIVER_PICK, _CAREGIVER_SCALE, _CAREGIVER_MOTION, _CAREGIVER_SAPIENS, _CAREGIVER_MODEL_ERROR,
+ _CAREGIVER_MODEL, _PEOPLE) = range(8, 15)
+# a recording's streams by purpose (simulate_recording's draws): the stream keys before the recording's
+_DRAWS = {
+    "sapiens": (_SAPIENS,),
+    "model": (_MODEL_NOISE,),
+    "caregiver_motion": (_CAREGIVER_MOTION,),
+    "caregiver_sapiens": (_CAREGIVER_SAPIENS,),
+    "caregiver_model": (_CAREGIVER_MODEL, 0),
+    "model_scores": (_CAREGIVER_MODEL, 1),
+    f"people_{REFERENCE_SOURCE}": (_PEOPLE, 0),
+    f"people_{MODEL_SOURCE}": (_PEOPLE, 1),
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -90,6 +110,21 @@ def count_recordings(config: SynthConfig) -> int:
     return len(plan_sessions(config)) * config.recordings_per_session
 
 
+def has_caregiver(config: SynthConfig, plan: SessionPlan, recording: int) -> bool:
+    """Whether a caregiver is in a recording (index ``recording`` of ``plan``): a held-out recording
+    whose own draw falls below ``config.caregiver``; never a training one."""
+    if plan.role != "heldout" or config.caregiver <= 0:
+        return False
+    keys = (_ROLE[plan.role], plan.subject_index, plan.session_index, recording)
+    return bool(stream(config.seed, _CAREGIVER_PICK, *keys).random() < config.caregiver)
+
+
+def caregiver_recordings(config: SynthConfig) -> list[str]:
+    """``subject/session/recording`` of every recording with a caregiver, in cohort order."""
+    return [f"{p.subject}/{p.session}/{rec}" for p in plan_sessions(config)
+            for r, rec in enumerate(p.recordings) if has_caregiver(config, p, r)]
+
+
 def session_rig(config: SynthConfig, plan: SessionPlan) -> Rig:
     """The true rig of a session: the jittered nominal rig (held-out) or one camera (training)."""
     role = _ROLE[plan.role]
@@ -126,6 +161,8 @@ def write_cohort(path: str | Path, config: SynthConfig | None = None, overwrite:
         rig = session_rig(config, plan)
         _write_session(root, config, plan, rig, on_recording)
     doc = {"heldout": heldout, "train": train, "config": config.to_dict()}
+    if config.caregiver > 0:
+        doc["caregiver"] = caregiver_recordings(config)
     _atomic.write_text(root / COHORT_FILE, tomli_w.dumps(doc))
     return load_cohort(root)
 
@@ -175,48 +212,27 @@ def _write_session(root: Path, config: SynthConfig, plan: SessionPlan, rig: Rig,
     model_error = sample_model_error(stream(config.seed, _MODEL_ERROR, role, plan.subject_index),
                                      bias_mm=config.model_bias_mm)
     keys = (role, plan.subject_index, plan.session_index)
+    caregiver = None
+    if any(has_caregiver(config, plan, r) for r in range(len(plan.recordings))):
+        # the subject's caregiver, the same person in every recording; the model (trained on adults)
+        # has its proportions right: no warp
+        error = sample_model_error(stream(config.seed, _CAREGIVER_MODEL_ERROR, role, plan.subject_index),
+                                   bias_mm=config.model_bias_mm)
+        size = sample_caregiver_log_scale(stream(config.seed, _CAREGIVER_SCALE, role, plan.subject_index))
+        caregiver = Caregiver(size, dataclasses.replace(error, adult_warp=0.0))
     for r, rec in enumerate(plan.recordings):
         pose = sample_motion(stream(config.seed, _MOTION, *keys, r), config.frames, config.fps, log_scale)
-        rdir = sdir / rec
-        _write_recording(rdir, config, rig, pose, stream(config.seed, _SAPIENS, *keys, r),
-                         model_error if plan.role == "heldout" else None,
-                         stream(config.seed, _MODEL_NOISE, *keys, r))
+        draws = lambda purpose, r=r: stream(config.seed, *_DRAWS[purpose], *keys, r)  # noqa: E731
+        arrays = simulate_recording(config, rig, pose, draws, model_error if plan.role == "heldout" else None,
+                                    caregiver if has_caregiver(config, plan, r) else None)
+        _write_recording(sdir / rec, config, arrays)
         if on_recording is not None:
             on_recording(f"{plan.subject}/{plan.session}/{rec}")
 
 
-def _write_recording(rdir: Path, config: SynthConfig, rig: Rig, pose, rng_sapiens, model_error, rng_model) -> None:
-    T = config.frames
+def _write_recording(rdir: Path, config: SynthConfig, arrays: RecordingArrays) -> None:
     packed = config.keypoint_form == "packed"
-    frame_index = np.arange(T, dtype=np.int64)
-    pos, rot = pose.joints()
-    kw = keypoints_world(pos, rot, pose.log_scale, pose.expression)  # [T, 308, 3]
-    clean_px, in_front = project_rig(rig, kw)
-    visible = visibility(rig, pos, rot, kw, pose.log_scale)
-    sapiens, outlier = sapiens_detections(rng_sapiens, clean_px, visible, in_front, config.image_size,
-                                          config.noise_px, config.outlier_rate, config.drop_rate)
-    for c, cam in enumerate(rig.names):
-        kp = KeypointSet(sapiens[c], frame_index, "goliath308", bbox=bbox_from_keypoints(sapiens[c]))
-        write_keypoints(rdir / "keypoints" / REFERENCE_SOURCE / f"{cam}.npz", kp, compressed=False, packed=packed)
-    if model_error is not None:
-        model_kp, model_3d = simulate_monocular(rng_model, pose, rig, model_error)
-        for c, cam in enumerate(rig.names):
-            kp = KeypointSet(model_kp[c], frame_index, "mhr70", keypoints_3d=model_3d[c],
-                             bbox=bbox_from_keypoints(model_kp[c]))
-            write_keypoints(rdir / "keypoints" / MODEL_SOURCE / f"{cam}.npz", kp, compressed=False, packed=packed)
-    _atomic.save_npz(
-        rdir / GROUND_TRUTH_FILE,
-        compressed=False,
-        # masks: ~2 MB per 400 frames × 8 cameras, ~0.1 MB deflated; joint_rotvec: half its angles are 0
-        # (joints that do not move), 0.47 → 0.25 MB per 400 frames; the other members barely shrink
-        deflate=("visibility", "sapiens_outlier", "joint_rotvec"),
-        frame_index=frame_index,  # keypoints_3d (kw) is not stored: load_ground_truth recomputes it
-        root_R=pose.root_R,
-        root_t=pose.root_t,
-        joint_rotvec=pose.joint_rotvec,
-        log_scale=pose.log_scale,
-        expression=pose.expression,
-        cameras=np.array(rig.names),
-        visibility=visible,
-        sapiens_outlier=outlier,
-    )
+    for source, sets in arrays.sources.items():
+        for cam, kp in zip(arrays.truth["cameras"].tolist(), sets):
+            write_keypoints(rdir / "keypoints" / source / f"{cam}.npz", kp, compressed=False, packed=packed)
+    _atomic.save_npz(rdir / GROUND_TRUTH_FILE, compressed=False, deflate=arrays.deflate, **arrays.truth)

@@ -27,6 +27,9 @@ class SynthConfig:
         keypoint_form: ``"packed"`` (:func:`mvbench.write_keypoints` ``packed=True``: coordinates
             on a 1/64 px grid, confidences as 16-bit codes, entropy-coded: ~5 bytes per
             synthetic 2D keypoint) or ``"plain"`` (``np.savez`` as users write them, 12 bytes, exact).
+        caregiver: the share of held-out recordings with a caregiver in view (each recording's own
+            draw decides; 0 none, 1 all); training recordings never have one. Written to
+            ``cohort.toml`` only when > 0, so a caregiver-free cohort's files stay as they were.
     """
 
     subjects: int = 6
@@ -44,6 +47,7 @@ class SynthConfig:
     model_bias_mm: float = 12.0
     start_date: str = "2024-03-04"
     keypoint_form: str = "packed"
+    caregiver: float = 0.0
 
     def __post_init__(self):
         object.__setattr__(self, "image_size", (int(self.image_size[0]), int(self.image_size[1])))
@@ -60,6 +64,7 @@ class SynthConfig:
             (self.noise_px >= 0, "noise must be >= 0"),
             (0 <= self.outlier_rate <= 1 and 0 <= self.drop_rate <= 1, "rates must be within [0, 1]"),
             (self.keypoint_form in ("packed", "plain"), "keypoint_form must be 'packed' or 'plain'"),
+            (0 <= self.caregiver <= 1, "the caregiver share must be within [0, 1]"),
         ]
         for ok, problem in checks:
             if not ok:
@@ -68,4 +73,6 @@ class SynthConfig:
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
         d["image_size"] = list(self.image_size)
+        if not self.caregiver:
+            del d["caregiver"]
         return d

@@ -29,6 +29,48 @@ def project_rig(rig: Rig, points_world: Float[np.ndarray, "frames joints 3"],
     return px, cam[..., 2] > 1.0
 
 
+def field_radius2(rig: Rig) -> Float[np.ndarray, " cams"]:
+    """``[C]`` the largest squared normalised radius ``(x/z)² + (y/z)²`` of each camera's image border
+    undistorted (32 points around it; ``inf`` where none undistorts)."""
+    out = np.full(len(rig), np.inf)
+    s = np.linspace(0.0, 1.0, 9)[:-1]
+    for c, camera in enumerate(rig.cameras):
+        w, h = camera.size
+        border = np.concatenate([np.stack([s * w, 0 * s], -1), np.stack([w + 0 * s, s * h], -1),
+                                 np.stack([w - s * w, h + 0 * s], -1), np.stack([0 * s, h - s * h], -1)])
+        with np.errstate(all="ignore"):
+            r2 = np.sum(camera.undistort(border) ** 2, axis=-1)
+        if np.isfinite(r2).any():
+            out[c] = np.nanmax(r2)
+    return out
+
+
+def in_field(points_cam: Float[np.ndarray, "cams *batch 3"], radius2: Float[np.ndarray, " cams"],
+             factor: float = 1.2) -> Bool[np.ndarray, "cams *batch"]:
+    """``[C, ...]`` True where a camera-frame point (mm) is in front of its camera (z > 1 mm) within
+    ``factor`` × the camera's border radius (:func:`field_radius2`): the part of the lens model that
+    describes the lens (beyond it, the distortion polynomial folds points back into the image)."""
+    x, y, z = (points_cam[..., i] for i in range(3))
+    lim = (factor**2 * np.asarray(radius2, dtype=np.float64)).reshape((-1,) + (1,) * (z.ndim - 1))
+    with np.errstate(invalid="ignore", over="ignore"):
+        return (z > 1.0) & (x * x + y * y <= lim * z * z)
+
+
+def project_in_field(rig: Rig, points_world: Float[np.ndarray, "frames joints 3"], radius2: Float[np.ndarray, " cams"],
+                     factor: float = 1.2,
+                     ) -> tuple[Float[np.ndarray, "cams frames joints 2"], Bool[np.ndarray, "cams frames joints"]]:
+    """:func:`project_rig` for a body that comes close to the cameras, in float32 (ample for
+    pixels, half the memory traffic): ``in_field [C, T, J]`` (:func:`in_field`) instead of
+    ``in_front``, and NaN pixels where it is False."""
+    pts = np.asarray(points_world, dtype=np.float32)
+    f32 = lambda a: np.asarray(a, dtype=np.float32)  # noqa: E731
+    cam = np.stack([pts @ f32(c.R).T + f32(c.t) for c in rig.cameras])  # [C, T, J, 3]
+    ok = in_field(cam, radius2, factor)
+    px = np.stack([project_camera_frame(cam[c], f32(c_.K), f32(c_.dist)) for c, c_ in enumerate(rig.cameras)])
+    px[~ok] = np.nan
+    return px, ok
+
+
 def in_image(px: Float[np.ndarray, "*batch 2"], size: tuple[int, int]) -> Bool[np.ndarray, "*batch"]:
     """``[..., 2]`` px → ``[...]`` True where inside ``[0, w−1] × [0, h−1]`` (NaN → False)."""
     w, h = size
@@ -62,7 +104,7 @@ def _segment_distance(p1, q1, p2, q2) -> np.ndarray:
 
 def visibility(rig: Rig, joint_pos: Float[np.ndarray, "frames bones 3"], joint_rot: Float[np.ndarray, "frames bones 3 3"],
                keypoints: Float[np.ndarray, "frames 308 3"], log_scale: Float[np.ndarray, " 11"],
-               ) -> Bool[np.ndarray, "cams frames 308"]:
+               head_by_normals_only: bool = False) -> Bool[np.ndarray, "cams frames 308"]:
     """Self-occlusion of the 308 keypoints as seen by each camera.
 
     Points on the head (face, eyes, ears, nose) are hidden when they lie on the head ellipsoid's
@@ -72,6 +114,8 @@ def visibility(rig: Rig, joint_pos: Float[np.ndarray, "frames bones 3"], joint_r
     Args:
         rig: ``C`` cameras. joint_pos ``[T, N_JOINTS, 3]``, joint_rot ``[T, N_JOINTS, 3, 3]``: the
         skeleton's FK output; keypoints ``[T, 308, 3]`` world mm; log_scale ``[11]``.
+        head_by_normals_only: the head's points get the ellipsoid test alone, not the torso's too
+            (a fifth of the work: for an upright body, whose torso is below its head).
 
     Returns:
         ``[C, T, 308]`` bool, True = visible.
@@ -91,6 +135,20 @@ def visibility(rig: Rig, joint_pos: Float[np.ndarray, "frames bones 3"], joint_r
     n_world = np.einsum("tij,kj->itk", joint_rot[:, head], n_head).astype(np.float32)  # [3, T, Kh]
     head_vis = _dot(n_world, [v[:, :, on_head] for v in to_cam]) > 0
 
+    if head_by_normals_only:
+        body = ~on_head
+        vis = np.empty(head_vis.shape[:2] + (len(joint),), dtype=bool)
+        vis[:, :, on_head] = head_vis
+        vis[:, :, body] = _torso_visibility([c[..., body] for c in to_cam], cam, [k[..., body] for k in kp],
+                                            keypoints[:, body], joint_pos, log_scale)
+        return vis
+    vis = _torso_visibility(to_cam, cam, kp, keypoints, joint_pos, log_scale)
+    vis[:, :, on_head] &= head_vis
+    return vis
+
+
+def _torso_visibility(to_cam, cam, kp, keypoints, joint_pos, log_scale) -> np.ndarray:
+    """``[C, T, K]`` the torso capsule's part of :func:`visibility` (the arguments as it prepares them)."""
     radius = TORSO_RADIUS_MM * np.exp(log_scale[SCALE_GROUPS.index("torso")])
     a = joint_pos[:, JOINT_INDEX["pelvis"]]  # [T, 3]
     b = joint_pos[:, JOINT_INDEX["neck"]]
@@ -106,15 +164,14 @@ def visibility(rig: Rig, joint_pos: Float[np.ndarray, "frames bones 3"], joint_r
     a_soa = [a[None, :, None, i] for i in range(3)]
     b_soa = [b[None, :, None, i] for i in range(3)]
     hit = _segment_distance(cam, kp, a_soa, b_soa) < radius
-    vis = np.where(near[None], faces_cam, ~hit)
-    vis[:, :, on_head] &= head_vis
-    return vis
+    return np.where(near[None], faces_cam, ~hit)
 
 
 def sapiens_detections(rng: np.random.Generator, clean_px: Float[np.ndarray, "cams frames k 2"],
                        visible: Bool[np.ndarray, "cams frames k"], in_front: Bool[np.ndarray, "cams frames k"],
                        image_size: tuple[int, int], noise_px: float = 2.0, outlier_rate: float = 0.04,
                        drop_rate: float = 0.03, layout: str = "goliath308",
+                       conf_visible: tuple[float, float] = (0.7, 0.28), conf_hidden: tuple[float, float] = (0.1, 0.4),
                        ) -> tuple[Float[np.ndarray, "cams frames k 3"], Bool[np.ndarray, "cams frames k"]]:
     """Turn clean projections into Sapiens-like detections.
 
@@ -126,6 +183,8 @@ def sapiens_detections(rng: np.random.Generator, clean_px: Float[np.ndarray, "ca
         noise_px: pixel noise std of visible points (occluded points get 2.5×).
         outlier_rate: fraction of detections replaced by gross outliers (confidence 0.5–0.75).
         drop_rate: fraction of dropped detections (half NaN coordinates, half confidence 0).
+        conf_visible, conf_hidden: ``(lowest, span)``: the confidence of a visible (occluded)
+            point is ``lowest + span · U(0, 1)``.
 
     Returns:
         keypoints ``[C, T, K, 3]`` float32 (x px, y px, confidence; NaN coordinates carry
@@ -136,7 +195,7 @@ def sapiens_detections(rng: np.random.Generator, clean_px: Float[np.ndarray, "ca
     sigma = np.where(visible, noise_px, 2.5 * noise_px).astype(np.float32)[..., None]
     xy = clean_px + sigma * rng.standard_normal(shape + (2,), dtype=np.float32)
     u = rng.random(shape, dtype=np.float32)
-    conf = np.where(visible, 0.7 + 0.28 * u, 0.1 + 0.4 * u)
+    conf = np.where(visible, conf_visible[0] + conf_visible[1] * u, conf_hidden[0] + conf_hidden[1] * u)
 
     # gross outliers, drawn only where they happen
     flip = LAYOUTS[layout].flip_permutation
@@ -156,7 +215,9 @@ def sapiens_detections(rng: np.random.Generator, clean_px: Float[np.ndarray, "ca
     xy[c[nan], t[nan], k[nan]] = np.nan
     xy[~in_front] = np.nan
     conf[drop | ~in_front | ~in_image(xy, image_size)] = 0.0
-    out = np.concatenate([xy, conf[..., None]], axis=-1).astype(np.float32)
+    out = np.empty(shape + (3,), dtype=np.float32)  # filled in place: a float64 concatenation is 3× the traffic
+    out[..., :2] = xy
+    out[..., 2] = conf
     return out, outlier
 
 
@@ -177,12 +238,11 @@ def bbox_from_keypoints(keypoints: Float[np.ndarray, "frames k 3"], conf_min: fl
                         pad_px: float = 8.0) -> Float[np.ndarray, "frames 4"]:
     """``[T, K, 3]`` keypoints → ``[T, 4]`` float32 x0 y0 x1 y1 around the confident ones, padded by
     ``pad_rel`` of the box's larger side plus ``pad_px``; NaN for a frame with none."""
-    xy = keypoints[..., :2]
-    ok = keypoints[..., 2] > conf_min  # NaN coordinates always carry confidence 0 here
-    ok &= ~np.isnan(xy[..., 0]) & ~np.isnan(xy[..., 1])
-    where = np.broadcast_to(ok[..., None], xy.shape)
-    lo = np.min(xy, axis=1, where=where, initial=np.inf)
-    hi = np.max(xy, axis=1, where=where, initial=-np.inf)
+    x, y = keypoints[..., 0], keypoints[..., 1]
+    ok = (keypoints[..., 2] > conf_min) & ~np.isnan(x) & ~np.isnan(y)  # NaN coordinates carry confidence 0
+    # x and y masked by value and reduced along their last axis: ~3× faster than np.min(where=) on [T, K, 2]
+    lo = np.stack([np.where(ok, x, np.inf).min(axis=-1), np.where(ok, y, np.inf).min(axis=-1)], axis=-1)
+    hi = np.stack([np.where(ok, x, -np.inf).max(axis=-1), np.where(ok, y, -np.inf).max(axis=-1)], axis=-1)
     pad = pad_rel * np.max(hi - lo, axis=-1, keepdims=True) + pad_px
     box = np.concatenate([lo - pad, hi + pad], axis=-1)
     box[~ok.any(axis=1)] = np.nan

@@ -15,7 +15,8 @@ import numpy as np
 from jaxtyping import Float
 
 from mvbench.camera import Rig, project_camera_frame
-from mvbench.skeleton import ADULT_LOG_SCALE, BodyPose, keypoints_world
+from mvbench.skeleton import ADULT_LOG_SCALE, BodyPose
+from mvbench.skeleton import keypoints_world as _keypoints_world
 from mvbench.synth.detections import in_image
 
 N_MODEL_KEYPOINTS = 70  # mhr70 = Goliath's first 70
@@ -62,6 +63,7 @@ def adult_log_scale(log_scale: Float[np.ndarray, " 11"], warp: float) -> Float[n
 
 def simulate_monocular(rng: np.random.Generator, pose: BodyPose, rig: Rig, error: ModelError,
                        image_size: tuple[int, int] | None = None,
+                       keypoints_world: Float[np.ndarray, "frames 308 3"] | None = None,
                        ) -> tuple[Float[np.ndarray, "cams frames 70 3"], Float[np.ndarray, "cams frames 70 3"]]:
     """One model's per-camera output for a recording.
 
@@ -70,16 +72,21 @@ def simulate_monocular(rng: np.random.Generator, pose: BodyPose, rig: Rig, error
         pose: the true body (``T`` frames). rig: ``C`` cameras (the true calibration).
         error: the infant's :class:`ModelError`.
         image_size: ``(w, h)`` for the in-image test (default: each camera's size).
+        keypoints_world: ``pose``'s own world keypoints if already computed: used where
+            ``error.adult_warp`` is 0 (a model of an adult), whose body is the true one.
 
     Returns:
         keypoints ``[C, T, 70, 3]`` float32 (x px, y px, confidence 1 inside the image, else 0) and
         keypoints_3d ``[C, T, 70, 3]`` float32 camera-frame mm.
     """
-    warped = adult_log_scale(pose.log_scale, error.adult_warp)
-    # same pose and root, adult proportions: re-run FK with the warped bone lengths
-    warped_pose = dataclasses.replace(pose, log_scale=warped)
-    wpos, wrot = warped_pose.joints()
-    kw = keypoints_world(wpos, wrot, warped, pose.expression)[:, :N_MODEL_KEYPOINTS]  # [T, 70, 3]
+    if error.adult_warp == 0 and keypoints_world is not None:
+        kw = np.asarray(keypoints_world, dtype=np.float64)[:, :N_MODEL_KEYPOINTS]
+    else:
+        warped = adult_log_scale(pose.log_scale, error.adult_warp)
+        # same pose and root, adult proportions: re-run FK with the warped bone lengths
+        warped_pose = dataclasses.replace(pose, log_scale=warped)
+        wpos, wrot = warped_pose.joints()
+        kw = _keypoints_world(wpos, wrot, warped, pose.expression)[:, :N_MODEL_KEYPOINTS]  # [T, 70, 3]
     C = len(rig)
     cam = rig.world_to_camera(kw)  # [C, T, 70, 3]
     cam = cam + error.joint_bias_mm + error.jitter_mm * rng.standard_normal(cam.shape)
