@@ -75,14 +75,32 @@ def command():
 HELP_OPTIONS = ["-h", "--help"]
 
 
+_METAVARS = {"int": "N", "integer": "N", "float": "X", "str": "TEXT", "text": "TEXT", "path": "PATH"}
+
+
 def _conventional_metavars(cmd) -> None:
     help_option = cmd.get_help_option(cmd.context_class(cmd, info_name=cmd.name, help_option_names=HELP_OPTIONS))
     for param in [*cmd.params, *([help_option] if help_option is not None else [])]:
         if param.metavar is None and param.name:
             # Typer's own would be "<bool>" for a flag (which takes no value), "<list[str]>", "<int range>"
-            param.metavar = "" if getattr(param, "is_flag", False) else param.name.upper()
+            param.metavar = "" if getattr(param, "is_flag", False) else _metavar(param)
     for sub in getattr(cmd, "commands", {}).values():
         _conventional_metavars(sub)
+
+
+def _metavar(param) -> str:
+    """An argument's name in capitals (``COHORT``); an option's value type (``N``, ``X``, ``TEXT``,
+    ``PATH``), from click's type or (Typer ≥ 0.20) the annotation; else its name in capitals."""
+    if param.param_type_name == "argument":
+        return param.name.upper()
+    kind = getattr(getattr(param, "type", None), "name", None)
+    if kind is None:
+        annotation = getattr(getattr(param, "type_descriptor", None), "annotation", None)
+        while getattr(annotation, "__args__", None):  # list[str] -> str
+            annotation = annotation.__args__[0]
+        kind = getattr(annotation, "__name__", None)
+    kind = str(kind).lower().replace(" range", "")
+    return _METAVARS.get("path" if kind.endswith("path") else kind, param.name.upper())
 
 
 def main(argv: list[str] | None = None) -> int:
