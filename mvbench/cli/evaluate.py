@@ -7,16 +7,16 @@ from pathlib import Path
 import typer
 
 from mvbench.cli import app
+from mvbench.sources.base import MODEL_SPEC_HELP
 
 
 @app.command()
 def evaluate(
-    cohort: Path = typer.Argument(..., help="cohort directory (DESIGN §4)"),
-    model: list[str] = typer.Option(..., "--model", help="[NAME=]SPEC: keypoints:SOURCE, module:pkg.mod:factory, "
-                                                          "onnx:PATH[:k=v...], torch:PATH[:k=v...], "
-                                                          "a checkpoint path, or an entry-point name; repeatable"),
+    cohort: Path = typer.Argument(..., help="cohort directory (docs/formats.md)"),
+    model: list[str] = typer.Option(..., "--model", metavar="SPEC", help=f"{MODEL_SPEC_HELP}; repeatable"),
     out: Path = typer.Option(..., "--out", help="output directory (tables; cache/ for the reference and results)"),
-    reference: str = typer.Option("sapiens", "--reference", help="keypoint source triangulated into the 3D reference"),
+    reference: str = typer.Option(None, "--reference", help="keypoint source triangulated into the 3D reference "
+                                                             "[default: mvbench.toml's reference, else sapiens]"),
     stride: int = typer.Option(10, "--stride", min=1, help="score frames with frame_index % stride == 0"),
     workers: int = typer.Option(None, "--workers", min=1, help="run on a local Dask cluster of N worker processes"),
     scheduler: str = typer.Option(None, "--scheduler", help="address of an existing Dask scheduler"),
@@ -27,7 +27,8 @@ def evaluate(
     progress: bool = typer.Option(True, "--progress/--no-progress", help="show a progress bar"),
     subject: str = typer.Option(None, "--subject", help="with several people per camera: smallest (the infant; "
                                                         "default) | largest | track:N | point:X,Y,Z (world mm); "
-                                                        "default: each session's [people] subject"),
+                                                        "default: each session's [people] subject, else "
+                                                        "mvbench.toml's subject"),
     allow_unusable: bool = typer.Option(False, "--allow-unusable",
                                         help="exit 0 even when some input files or model outputs were unusable "
                                              "(corrupt, invalid, crashed); they are listed in problems.csv either way"),
@@ -39,12 +40,17 @@ def evaluate(
     Missing files and cameras are normal and scored around. An input that exists but is unusable (a
     corrupt or invalid keypoint file, a rejected model output) is left out of the tables, listed in
     problems.csv and makes the exit code 2 unless --allow-unusable."""
+    from mvbench.cli._defaults import from_settings, settings_for
+    from mvbench.cli._kernels import announce_compile
     from mvbench.errors import InputError
     from mvbench.evaluate import run_evaluation
 
+    settings = settings_for(cohort)
+    reference = from_settings(reference, "reference", settings, "sapiens")
     ev = run_evaluation(cohort, model, out, reference=reference, stride=stride, protocol_exact=protocol_exact, refine=refine,
                         workers=workers, scheduler=scheduler, min_cameras=min_cameras, progress=progress,
-                        subject=subject)
+                        subject=subject, default_subject=None if subject else from_settings(None, "subject", settings),
+                        on_start=lambda: announce_compile(("triangulation", "scores")))
     scored = sum(not o.skipped for o in ev.outcomes)
     typer.echo(f"{out}: {len(ev.models)} model(s) on {scored} recording(s); "
                f"{ev.n_references_built} reference(s) triangulated, {len(ev.problems)} problem(s) "

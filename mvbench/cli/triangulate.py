@@ -27,7 +27,8 @@ def _format_diagnostics(diag) -> list[str]:
 @app.command()
 def triangulate(
     target: Path = typer.Argument(..., help="a session folder (all its recordings) or one recording folder"),
-    source: str = typer.Option("sapiens", "--source", help="keypoint source to triangulate"),
+    source: str = typer.Option(None, "--source", help="keypoint source to triangulate [default: mvbench.toml's "
+                                                       "source, else sapiens]"),
     method: str = typer.Option("robust", "--method", help="robust | dlt"),
     sigma_mm: float = typer.Option(150.0, "--sigma-mm", help="σ of the robust pair weighting, mm"),
     conf_gate: float = typer.Option(0.5, "--conf-gate", help="detections with lower confidence are removed"),
@@ -43,7 +44,8 @@ def triangulate(
     max_gap_s: float = typer.Option(0.5, "--max-gap-s", help="with --temporal: longest gap filled, s"),
     subject: str = typer.Option(None, "--subject", help="with several people per camera: smallest (the infant; "
                                                         "default) | largest | track:N | point:X,Y,Z (world mm); "
-                                                        "default: the session's [people] subject"),
+                                                        "default: the session's [people] subject, else "
+                                                        "mvbench.toml's subject"),
 ) -> None:
     """Triangulate a source's 2D keypoints across the rig into <recording>/triangulated/<source>.npz
     (the published robust method by default) and report each camera's agreement with the result."""
@@ -52,6 +54,8 @@ def triangulate(
     import numpy as np
 
     from mvbench import _atomic
+    from mvbench.cli._defaults import from_settings, settings_for
+    from mvbench.cli._kernels import announce_compile
     from mvbench.cohort import resolve_recordings
     from mvbench.people import identity_meta, needs_association, subject_sets
     from mvbench.errors import InputError
@@ -59,7 +63,10 @@ def triangulate(
                                        failure_counts, on_grid, read_triangulation, smooth_on_grid, stack_cameras,
                                        write_triangulation)
     from mvbench.triangulation import triangulate as run_triangulation
+    from mvbench.validation import PREDICT_HINT
 
+    defaults = settings_for(target)
+    source = from_settings(source, "source", defaults, "sapiens")
     if method not in METHODS:
         raise InputError(None, f"--method must be one of {', '.join(METHODS)}, got {method!r}")
     if solve not in SOLVES:
@@ -76,12 +83,16 @@ def triangulate(
     if subject is not None:
         parse_subject(subject, "--subject")  # a typo fails before any work
     session, recordings = resolve_recordings(target)
+    if subject is None and session.subject_rule is None:
+        session.subject_rule = from_settings(None, "subject", defaults)
     rule = parse_subject(subject if subject is not None else session.subject_rule,
                          "--subject" if subject is not None else session.path / "session.toml")
     rig = session.rig()
     todo = [r for r in recordings if (r.path / "keypoints" / source).is_dir()]
     if not todo:
-        raise InputError(target, f"no recording with keypoints/{source}/")
+        videos = [r for r in recordings if (r.path / "videos").is_dir()]
+        raise InputError(target, f"no recording with keypoints/{source}/"
+                                 + (f"; {len(videos)} have videos/: {PREDICT_HINT}" if videos else ""))
     for rec in todo:  # check every existing output before writing any, so nothing is half-done
         out = rec.path / "triangulated" / f"{source}.npz"
         if out.exists() and not force:
@@ -93,7 +104,11 @@ def triangulate(
                 raise InputError(out, f"made with other settings ({old or 'not recorded'}); "
                                       f"pass --force to replace it with: {settings}")
     # compile / load the cached kernels before timing, so points/s is the triangulation's own rate
+    cold = announce_compile(["triangulation"])
+    t0 = time.perf_counter()
     run_triangulation(rig, np.zeros((len(rig), 1, 3)), method=method, solve=solve)
+    if cold:
+        typer.echo(f"kernels compiled in {time.perf_counter() - t0:.1f} s (not in the rates below)", err=True)
     for rec in todo:
         kpsets = {}
         for cam in session.cameras:

@@ -3,7 +3,9 @@ on each (in-process, on a local Dask cluster with ``workers``, or on an existing
 ``scheduler``), collect tables and write them.
 
 Recordings are the unit of work. Sessions with fewer than ``min_cameras`` cameras are skipped and
-counted. PCK is scored on each subject's earliest scored recording only (DESIGN §6).
+listed in ``problems.csv``; a warning counts those that are not training sessions (``role = "train"``
+in session.toml: single-camera by design, so skipping them is no news). Same-view PCK is scored on each subject's
+earliest scored recording only.
 """
 
 from __future__ import annotations
@@ -39,6 +41,8 @@ class Evaluation:
     n_references_built: int = 0
     timings: dict = dataclasses.field(default_factory=dict)  # seconds: cluster_start_s (Dask), scoring_s
     reference_method: str = ""
+    reference_source: str = ""  # the keypoint source triangulated into the reference
+    reference_models: list[str] = dataclasses.field(default_factory=list)  # labels of keypoints:<reference_source>
 
     @property
     def n_unusable(self) -> int:
@@ -62,8 +66,9 @@ def select_recordings(cohort: Cohort, min_cameras: int = 2) -> tuple[list[tuple[
         first = True
         for session in subj.sessions:
             if len(session.cameras) < min_cameras:
+                why = " (a training session)" if session.role == "train" else ""
                 skipped.append(dict(model="", subject=subj.name, session=session.name, recording="", camera="",
-                                    problem=f"session has {len(session.cameras)} camera(s); multi-view scoring "
+                                    problem=f"session has {len(session.cameras)} camera(s){why}; multi-view scoring "
                                             f"needs ≥ {min_cameras}: skipped"))
                 continue
             for rec in session.recordings:
@@ -99,11 +104,12 @@ def resolve_models(models: list[str | ModelSpec]) -> list[tuple[ModelSpec, Model
 def run_evaluation(cohort_path: str | Path, models: list[str], out_dir: str | Path, *, reference: str = "sapiens", stride: int = 10,
                    protocol_exact: bool = False, refine: bool = False, workers: int | None = None, scheduler: str | None = None,
                    min_cameras: int = 2, progress: bool = True,
-                   warn: Callable[[str], None] | None = None, subject: str | None = None) -> Evaluation:
+                   warn: Callable[[str], None] | None = None, subject: str | None = None,
+                   default_subject: str | None = None, on_start: Callable[[], None] | None = None) -> Evaluation:
     """Evaluate ``models`` on a cohort and write the tables to ``out_dir`` (see :func:`write_outputs`).
 
     Args:
-        cohort_path: cohort directory (DESIGN §4).
+        cohort_path: cohort directory (``docs/formats.md``).
         models: ``--model`` arguments (``[NAME=]SPEC``).
         out_dir: output directory; ``out_dir/cache`` holds the reference and per-result caches.
         reference: keypoint source of the reference model.
@@ -116,11 +122,15 @@ def run_evaluation(cohort_path: str | Path, models: list[str], out_dir: str | Pa
         progress: show a rich progress bar.
         warn: called with each problem line (default: printed on stderr).
         subject: with several people per camera, the subject rule (:func:`mvbench.people.parse_subject`;
-            default: each session's ``[people] subject``, else the smallest person).
+            default: each session's ``[people] subject``, else ``default_subject``, else the smallest person).
+        default_subject: the rule of sessions without their own (a cohort's ``mvbench.toml`` ``subject``).
+        on_start: called once every input has been checked, before the first recording is scored
+            (the CLI says there that numba is about to compile).
 
     Raises:
-        InputError: no cohort, a ``reference`` source no recording has, unknown model spec, nothing
-            to score or nothing scored (then no table is written and an existing result stays).
+        InputError: no cohort, a ``reference`` source no recording has, unknown model spec, a
+            ``keypoints:`` source or ``trc:`` pattern that no scored recording has, nothing to score
+            or nothing scored (then no table is written and an existing result stays).
     """
     from mvbench.evaluate.outputs import write_outputs
 
@@ -129,10 +139,13 @@ def run_evaluation(cohort_path: str | Path, models: list[str], out_dir: str | Pa
         raise InputError(out_dir, "--out is a file; give a folder for the tables")
     cohort = load_cohort(cohort_path)
     check_source_present(cohort, reference, "--reference")  # a typo would give empty tables
-    if subject is not None:
-        from mvbench.people import parse_subject
+    from mvbench.people import parse_subject
+    from mvbench.settings import fill_subject_rule
 
+    if subject is not None:
         subject = str(parse_subject(subject, "--subject"))  # a typo fails before any work
+    if default_subject is not None:
+        fill_subject_rule(cohort.sessions, str(parse_subject(default_subject, "the cohort's subject rule")))
     resolved = resolve_models(models)
     config = EvalConfig(reference=ReferenceParams(source=reference, stride=int(stride), refine=refine and not protocol_exact,
                                                   subject=subject),
@@ -140,14 +153,20 @@ def run_evaluation(cohort_path: str | Path, models: list[str], out_dir: str | Pa
     chosen, problems = select_recordings(cohort, min_cameras)
     if not chosen:
         raise InputError(cohort.path, f"no session with ≥ {min_cameras} cameras to score")
+    check_models_present(cohort, resolved, [rec for rec, _ in chosen])
     warn = warn or _stderr_warn
-    if problems:
-        warn(f"{len(problems)} session(s) with fewer than {min_cameras} cameras skipped (listed in problems.csv)")
+    roles = {(s.subject, s.name): s.role for s in cohort.sessions}
+    unexpected = [p for p in problems if roles.get((p["subject"], p["session"])) != "train"]
+    if unexpected:
+        warn(f"{_count(len(unexpected), 'session')} with fewer than {min_cameras} cameras skipped (listed in "
+             f"problems.csv)")
     labels = [spec.label for spec, _ in resolved]
     outcomes = []
     specs = [spec for spec, _ in resolved]
     built = {spec.label: src for spec, src in resolved}
     timings: dict = {}
+    if on_start is not None:
+        on_start()
     t0 = time.perf_counter()
     for outcome in _run(chosen, specs, built, config, workers, scheduler, progress, timings):
         for p in outcome.problems:
@@ -158,13 +177,29 @@ def run_evaluation(cohort_path: str | Path, models: list[str], out_dir: str | Pa
     outcomes.sort(key=lambda o: key[(o.subject, o.session, o.recording)])
     timings["scoring_s"] = time.perf_counter() - t0 - timings.get("cluster_start_s", 0.0)
     ev = Evaluation(labels, outcomes, problems, sum(o.reference_built for o in outcomes), timings,
-                    reference_method=config.reference.method)
+                    reference_method=config.reference.method, reference_source=reference,
+                    reference_models=[spec.label for spec in specs if spec.spec == f"keypoints:{reference}"])
     if ev.n_scored == 0:  # never replace an existing result with empty tables
         first = next((p["problem"] for p in problems if p.get("problem")), "no problem recorded")
         raise InputError(cohort.path, f"nothing scored in {len(outcomes)} recording(s) (first problem: {first}); "
                                       f"no table written")
     write_outputs(out_dir, ev)
     return ev
+
+
+def check_models_present(cohort: Cohort, resolved: list[tuple[ModelSpec, ModelSource]],
+                         recordings: list[Recording]) -> None:
+    """Every model whose source can tell (``check_present``: ``keypoints:``, ``trc:``) has output
+    for at least one of ``recordings``; :class:`InputError` naming the spec and where it looked."""
+    for _, source in resolved:
+        check = getattr(source, "check_present", None)
+        if callable(check):
+            check(cohort, recordings)
+
+
+def _count(n: int, noun: str, plural: str | None = None) -> str:
+    """``"1 session"``, ``"16 sessions"``."""
+    return f"{n} {noun if n == 1 else (plural or noun + 's')}"
 
 
 def _stderr_warn(text: str) -> None:

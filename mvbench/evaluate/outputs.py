@@ -1,4 +1,4 @@
-"""Result tables (DESIGN §8): per recording, per infant (pooled sums / counts), summary across
+"""Result tables: per recording, per infant (pooled sums / counts), summary across
 infants, a Markdown summary and the problems / coverage lists. All written atomically.
 
 Files in ``DIR``:
@@ -8,7 +8,8 @@ Files in ``DIR``:
 - ``summary.md``: one row per metric, one column per model
 - ``problems.csv``: model, subject, session, recording, camera, problem (every gap, with its reason)
 - ``coverage.csv``: per model and recording, cameras / frames with output and skipped PA frames
-- ``manifest.json``: the set's file names and SHA-256 (written last; see :func:`write_outputs`)
+- ``manifest.json``: the set's file names and SHA-256, the models, and the reference's source with the
+  models that are that source (written last; see :func:`write_outputs`)
 - ``per_camera.csv``: model, subject, session, camera, reproj_px, gc5, gc10, n_gated, n_reprojected
   (the multi-view readouts pooled per camera over a session's recordings: one badly calibrated
   camera stands out)
@@ -239,7 +240,10 @@ def write_outputs(out_dir: str | Path, ev: Evaluation) -> dict[str, pd.DataFrame
     for name, text in texts.items():
         _atomic.write_text(stage / name, text)
     manifest = dict(files={n: hashlib.sha256(t.encode("utf-8")).hexdigest() for n, t in texts.items()},
-                    models=list(ev.models))
+                    models=list(ev.models),
+                    # the reference's source, and the models that are it (their teacher agreement is with themselves)
+                    reference=dict(source=getattr(ev, "reference_source", ""),
+                                   models=list(getattr(ev, "reference_models", []))))
     _atomic.write_text(stage / MANIFEST, json.dumps(manifest, indent=1, sort_keys=True) + "\n")
     _atomic.write_text(stage / COMPLETE, "")
     recover_outputs(out_dir)

@@ -1,4 +1,4 @@
-"""Model sources: things the harness scores (DESIGN §8 model SPEC)."""
+"""Model sources: things the harness scores (the `--model` SPEC kinds: ``docs/cli.md``)."""
 
 from mvbench.sources.base import ENTRY_POINT_GROUP as ENTRY_POINT_GROUP
 from mvbench.sources.base import ModelSource as ModelSource

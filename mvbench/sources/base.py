@@ -2,7 +2,7 @@
 
 A *model source* is anything that gives, for one recording and camera, 2D keypoints with
 confidences in its own layout and optionally camera-frame 3D keypoints, for the sampled frames
-the harness asks for. Specs (DESIGN §8):
+the harness asks for. Specs (``docs/cli.md``):
 
 | spec                              | resolves to                                                       |
 | --------------------------------- | ----------------------------------------------------------------- |
@@ -34,6 +34,12 @@ if TYPE_CHECKING:
     from mvbench.cohort import Recording
 
 ENTRY_POINT_GROUP = "mvbench.models"
+
+#: the ``--model`` help of every command that scores or draws a model (evaluate, overlay)
+MODEL_SPEC_HELP = ("[NAME=]SPEC; SPEC is keypoints:SOURCE (the cohort's files), trc:PATTERN (another tool's 3D; "
+                   "PATTERN relative to each recording folder), onnx:PATH[:k=v...] or torch:PATH[:k=v...] (a 2D "
+                   "model run on the videos), module:pkg.mod:factory, a checkpoint path, or an entry-point name "
+                   "(docs/cli.md)")
 _LABEL_RE = re.compile(r"^[A-Za-z0-9_.\-+]+$")
 
 

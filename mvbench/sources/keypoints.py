@@ -12,11 +12,11 @@ from jaxtyping import Int
 from mvbench.keypoints import KeypointSet
 
 if TYPE_CHECKING:
-    from mvbench.cohort import Recording
+    from mvbench.cohort import Cohort, Recording
 
 
 class KeypointsSource:
-    """Reads ``<recording>/keypoints/<source>/<camera>.npz`` (DESIGN §4).
+    """Reads ``<recording>/keypoints/<source>/<camera>.npz`` (``docs/formats.md``).
 
     Args:
         source: the folder name under ``keypoints/`` (e.g. ``sapiens``, ``sam3d-sim``).
@@ -30,6 +30,17 @@ class KeypointsSource:
 
     def __repr__(self) -> str:
         return f"KeypointsSource({self.source!r})"
+
+    def check_present(self, cohort: Cohort, recordings: list[Recording]) -> None:
+        """:class:`~mvbench.errors.InputError` when no recording of ``cohort`` has this source (a
+        typo would otherwise give a column of dashes), as ``--reference``'s check says it."""
+        from mvbench.validation import check_source_present
+
+        check_source_present(cohort, self.source, f"--model keypoints:{self.source}:")
+
+    def searched(self, recording: Recording) -> str:
+        """The folder looked in for ``recording``'s files."""
+        return str(recording.path / "keypoints" / self.source)
 
     def predict(self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " frames"]) -> KeypointSet | None:
         """The file's frames that are in ``frame_index``; ``None`` when the camera's file is absent.

@@ -33,7 +33,7 @@ from mvbench.errors import InputError
 from mvbench.keypoints import KeypointSet
 
 if TYPE_CHECKING:
-    from mvbench.cohort import Recording
+    from mvbench.cohort import Cohort, Recording
 
 
 def parse_trc_spec(spec: str) -> tuple[str, dict]:
@@ -101,15 +101,27 @@ class TrcSource:
         return f"TrcSource({self.spec!r})"
 
     def file_for(self, recording) -> Path | None:
-        s = recording.session
-        pat = self.pattern.format(subject=s.subject, session=s.name, recording=recording.name,
-                                  cohort=str(s.path.parent.parent))
-        if not Path(pat).is_absolute():
-            pat = str(recording.path / pat)
+        pat = self.searched(recording)
         hits = sorted(glob.glob(pat))
         if len(hits) > 1:
             raise InputError(pat, f"matches {len(hits)} files for recording {recording.id}; make the pattern name one")
         return Path(hits[0]) if hits else None
+
+    def check_present(self, cohort: Cohort, recordings: list[Recording]) -> None:
+        """:class:`~mvbench.errors.InputError` naming the pattern and a folder searched when it
+        matches no file in any of ``recordings`` (the model would otherwise stay unscored)."""
+        if not recordings or any(self.file_for(rec) is not None for rec in recordings):
+            return
+        where = "" if Path(self.pattern).is_absolute() else " (relative to each recording folder)"
+        raise InputError(None, f"--model {self.spec}: the pattern {self.pattern!r}{where} matches no file in any of "
+                               f"the {len(recordings)} recording(s); searched e.g. {self.searched(recordings[0])}")
+
+    def searched(self, recording: Recording) -> str:
+        """The path pattern looked for in ``recording`` (``{...}`` filled in, made absolute)."""
+        s = recording.session
+        pat = self.pattern.format(subject=s.subject, session=s.name, recording=recording.name,
+                                  cohort=str(s.path.parent.parent))
+        return pat if Path(pat).is_absolute() else str(recording.path / pat)
 
     def _world(self, recording, path: Path):
         """``(points [T, J, 3] world mm in the layout, frame_index, layout)``, cached per file."""
