@@ -1,4 +1,4 @@
-"""Per-infant statistics, paper tables, slope plots and loss tables (DESIGN §7)."""
+"""Per-infant statistics, paper tables, slope plots and loss tables."""
 
 from reports.losses import loss_composition as loss_composition
 from reports.losses import loss_table as loss_table
@@ -14,6 +14,7 @@ from reports.render import to_markdown as to_markdown
 from reports.report import write_report as write_report
 from reports.results import load_results as load_results
 from reports.results import read_per_infant as read_per_infant
+from reports.results import reference_models as reference_models
 from reports.slopes import save_figure as save_figure
 from reports.slopes import slope_figure as slope_figure
 from reports.stats import Paired as Paired

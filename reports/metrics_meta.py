@@ -1,8 +1,9 @@
-"""What each metric id means to a table: its label, which way is better, its format and group.
+"""What each metric id means to a table: its label (with its unit), which way is better, its
+format, group and figure axis.
 
-The ids are DESIGN §6's. A metric id not listed here still renders (a generic entry is made from
-its name: ``_px``/``_mm`` suffixes are lower-is-better, anything else higher-is-better), so a new
-metric in ``per_infant.csv`` never breaks a report.
+The ids are the evaluate harness's (``per_infant.csv``). A metric id not listed here still renders
+(a generic entry is made from its name: ``_px``/``_mm`` suffixes are lower-is-better, anything else
+higher-is-better), so a new metric in ``per_infant.csv`` never breaks a report.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ class MetricMeta:
         spread_fmt: format spec for the spread (std or nIQR).
         group: the main table's row group, or ``None`` if not in the main table.
         statistic: ``"mean_std"`` (mean ± std) or ``"median_niqr"`` (median (nIQR)).
+        axis: a figure axis label for the value, with its unit.
     """
 
     id: str
@@ -40,6 +42,7 @@ class MetricMeta:
     spread_fmt: str
     group: str | None
     statistic: Statistic
+    axis: str = ""
 
     @property
     def arrow(self) -> str:
@@ -54,33 +57,48 @@ class MetricMeta:
     def lower_is_better(self) -> bool:
         return self.direction == "lower"
 
+    @property
+    def teacher_agreement(self) -> bool:
+        """Scored against the reference model (same-view PCK, PA-MPJPE): for the model that is the
+        reference's own source, an agreement with itself."""
+        return self.id.startswith(("pck", "pa_mpjpe"))
 
-def _m(id, label, latex, direction, fmt, spread_fmt, group, statistic) -> MetricMeta:
-    return MetricMeta(id, label, latex, direction, fmt, spread_fmt, group, statistic)
+
+def _m(id, label, latex, direction, fmt, spread_fmt, group, statistic, axis) -> MetricMeta:
+    return MetricMeta(id, label, latex, direction, fmt, spread_fmt, group, statistic, axis)
+
+
+def _pck(part: str, r: int, group: str | None) -> MetricMeta:
+    label = f"{part.capitalize()} PCK@{r} px"
+    return _m(f"pck{r}_{part}", label, label, "higher", ".3f", ".2f", group, "median_niqr",
+              f"fraction within {r} px (of the reference's)")
+
+
+def _gc(d: int) -> MetricMeta:
+    return _m(f"gc{d}", f"GC@{d} px", f"GC@{d} px", "higher", ".2f", ".2f", MULTIVIEW, "mean_std",
+              f"fraction reprojected within {d} px")
 
 
 METRICS: dict[str, MetricMeta] = {
     m.id: m
     for m in (
         _m("reproj_px", "Reprojection (px)", "Reprojection (px)", "lower", ".1f", ".1f",
-           MULTIVIEW, "mean_std"),
-        _m("gc5", "GC@5", "GC@5", "higher", ".2f", ".2f", MULTIVIEW, "mean_std"),
-        _m("gc10", "GC@10", "GC@10", "higher", ".2f", ".2f", MULTIVIEW, "mean_std"),
-        _m("pck2_body", "Body PCK@2", "Body PCK@2", "higher", ".3f", ".2f", None, "median_niqr"),
-        _m("pck5_body", "Body PCK@5", "Body PCK@5", "higher", ".3f", ".2f", None, "median_niqr"),
-        _m("pck10_body", "Body PCK@10", "Body PCK@10", "higher", ".3f", ".2f",
-           TEACHER, "median_niqr"),
-        _m("pck2_face", "Face PCK@2", "Face PCK@2", "higher", ".3f", ".2f", None, "median_niqr"),
-        _m("pck5_face", "Face PCK@5", "Face PCK@5", "higher", ".3f", ".2f", None, "median_niqr"),
-        _m("pck10_face", "Face PCK@10", "Face PCK@10", "higher", ".3f", ".2f",
-           TEACHER, "median_niqr"),
-        _m("pck10_all", "All PCK@10", "All PCK@10", "higher", ".3f", ".2f", None, "median_niqr"),
+           MULTIVIEW, "mean_std", "reprojection error, px"),
+        _gc(5),
+        _gc(10),
+        _pck("body", 2, None),
+        _pck("body", 5, None),
+        _pck("body", 10, TEACHER),
+        _pck("face", 2, None),
+        _pck("face", 5, None),
+        _pck("face", 10, TEACHER),
+        _pck("all", 10, None),
         _m("pa_mpjpe_core11_mm", "PA-MPJPE, 11 core joints (mm)",
-           "PA-MPJPE, 11 core joints (mm)", "lower", ".1f", ".1f", TEACHER, "median_niqr"),
+           "PA-MPJPE, 11 core joints (mm)", "lower", ".1f", ".1f", TEACHER, "median_niqr", "PA-MPJPE, mm"),
         _m("pa_mpjpe_core13_mm", "PA-MPJPE, + hips (13 kpt) (mm)",
-           "PA-MPJPE, $+$ hips (13 kpt) (mm)", "lower", ".1f", ".1f", TEACHER, "median_niqr"),
+           "PA-MPJPE, $+$ hips (13 kpt) (mm)", "lower", ".1f", ".1f", TEACHER, "median_niqr", "PA-MPJPE, mm"),
         _m("pa_mpjpe_mhr70_mm", "PA-MPJPE, MHR-70 (mm)", "PA-MPJPE, MHR-70 (mm)", "lower",
-           ".1f", ".1f", TEACHER, "median_niqr"),
+           ".1f", ".1f", TEACHER, "median_niqr", "PA-MPJPE, mm"),
     )
 }
 
@@ -121,5 +139,5 @@ def metric_meta(metric_id: str) -> MetricMeta:
     return MetricMeta(
         id=metric_id, label=metric_id, latex=latex_escape(metric_id),
         direction="lower" if lower else "higher", fmt=".3g", spread_fmt=".2g", group=None,
-        statistic="median_niqr",
+        statistic="median_niqr", axis=f"{metric_id}, {metric_id[-2:]}" if lower else metric_id,
     )

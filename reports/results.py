@@ -1,7 +1,8 @@
 """Reading the evaluate harness's ``per_infant.csv`` from one or several results directories.
 
-Input contract (DESIGN §8): ``RESULTS_DIR/per_infant.csv``, long form, columns
+Input: ``RESULTS_DIR/per_infant.csv`` as ``mvbench evaluate`` writes it, long form, columns
 ``model, subject, metric, value, n``; ``value`` may be NaN (that infant is missing for that metric).
+Its ``manifest.json``, when there is one, names the models that are the 3D reference's own source.
 """
 
 from __future__ import annotations
@@ -130,4 +131,22 @@ def reference_methods(results_dirs: Sequence[str | os.PathLike]) -> list[str]:
         except (ValueError, pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError):
             continue  # no such column: results written before the reference was recorded
         found += [v for v in col.dropna().unique() if v and v not in found]
+    return found
+
+
+def reference_models(results_dirs: Sequence[str | os.PathLike]) -> list[str]:
+    """The models that are the 3D reference's own source (evaluate's ``keypoints:<reference>``), from
+    each directory's ``manifest.json``, in order of appearance; empty when no manifest says (results
+    written before it recorded them, or a bare ``per_infant.csv``)."""
+    from mvbench.evaluate.outputs import read_manifest
+
+    found: list[str] = []
+    for d in results_dirs:
+        if not Path(d).is_dir():
+            continue
+        try:
+            manifest = read_manifest(d) or {}
+        except (ValueError, OSError):  # an unreadable manifest: the tables themselves are checked elsewhere
+            continue
+        found += [m for m in (manifest.get("reference") or {}).get("models", []) if m not in found]
     return found

@@ -1,10 +1,11 @@
-"""Per-infant slope plots, baseline → model (DESIGN §7).
+"""Per-infant slope plots, baseline → model.
 
 One panel per metric; one thin line per infant from the baseline's value (x = 0) to the model's
 (x = 1); the cohort mean ± 1 SEM as a heavy black line with error bars. Lower-is-better panels
 have the y-axis inverted so "up = better" everywhere; infants that regress are red. Each panel's
-title gives the improved / regressed counts. Only infants with a finite value for both models
-are drawn (the same pairs the Wilcoxon test uses).
+title gives the metric with its unit and the improved / regressed counts, its y-axis the value
+with its unit; a legend under the panels says what the lines are. Only infants with a finite value
+for both models are drawn (the same pairs the Wilcoxon test uses).
 """
 
 from __future__ import annotations
@@ -80,7 +81,19 @@ def slope_figure(
     for ax in axes[len(panels):]:
         ax.set_visible(False)
     fig.suptitle(f"{baseline} → {model}: per-infant change (up = better)")
+    fig.legend(handles=_legend_handles(), loc="outside lower center", ncols=3, fontsize=8, frameon=False)
     return fig
+
+
+MEAN_LABEL = "cohort mean ± 1 SEM"
+
+
+def _legend_handles() -> list:
+    from matplotlib.lines import Line2D
+
+    return [Line2D([], [], color=IMPROVE_COLOR, lw=INFANT_LINEWIDTH, marker="o", ms=2.5, label="one infant"),
+            Line2D([], [], color=REGRESS_COLOR, lw=INFANT_LINEWIDTH, marker="o", ms=2.5, label="one infant, worse"),
+            Line2D([], [], color=MEAN_COLOR, lw=MEAN_LINEWIDTH, marker="s", ms=5, label=MEAN_LABEL)]
 
 
 def _panel(ax, metric, subjects, b, m, baseline, model) -> None:
@@ -105,6 +118,7 @@ def _panel(ax, metric, subjects, b, m, baseline, model) -> None:
     p = f"p={res.p_value:.2g}{mark}" if np.isfinite(res.p_value) else "p=n/a"
     ax.set_title(f"{meta.label} {meta.arrow}\nimproved {res.improved} · regressed {res.regressed}"
                  f" · {p}", fontsize=9)
+    ax.set_ylabel(meta.axis or meta.label, fontsize=7)
     ax.grid(axis="y", alpha=0.3)
 
 

@@ -1,4 +1,4 @@
-"""Statistics over infants (DESIGN §7): per-model summaries and paired tests against a baseline.
+"""Statistics over infants: per-model summaries and paired tests against a baseline.
 
 Every value here is one number per infant (the evaluate harness has already pooled that infant's
 frames, cameras and recordings). NaN means "this infant has no value for this metric" and is

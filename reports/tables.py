@@ -1,9 +1,15 @@
 """The paper's tables from per-infant values: the main table and the ablation table.
 
-Cells show ``mean ± std`` for multi-view rows and ``median (nIQR)`` for teacher-agreement rows
-(DESIGN §7). The best value is bold, direction-aware, judged on the statistic shown *as printed*
-(rounded to the row's format), so printed ties are all bold. Marks (``*`` p < 0.05, ``**`` p <
-0.01, ``***`` p < 0.001) come from the paired Wilcoxon test against the baseline.
+Cells show ``mean ± std`` for multi-view rows and ``median (nIQR)`` for teacher-agreement rows.
+The best value is bold, direction-aware, judged on the statistic shown *as printed* (rounded to the
+row's format), so printed ties are all bold. Marks (``*`` p < 0.05, ``**`` p < 0.01, ``***`` p <
+0.001) come from the paired Wilcoxon test against the baseline.
+
+A model that is the 3D reference's own source (``reference_models``: evaluate's ``keypoints:<the
+reference source>``) agrees with itself on every teacher-agreement metric: those cells say
+"reference", are never bold and carry no mark, and when the baseline is such a model no other
+model's teacher-agreement cell carries a mark either (it would be a test against a self-agreement).
+Its multi-view rows are scored like any model's.
 """
 
 from __future__ import annotations
@@ -23,6 +29,7 @@ from reports.render import Cell, Table
 from reports.stats import comparison_table, significance_mark, summary_table
 
 DASH = Cell("—", latex="---")
+REFERENCE = "reference"  # the cell of a self-agreement
 
 
 def read_published(path: str | os.PathLike) -> pd.DataFrame:
@@ -96,8 +103,10 @@ def _mark_best(meta: MetricMeta, cells: list[Cell], centres: list[float]) -> Non
 class _Lookup:
     """Summaries, comparisons and published values, keyed by (model, metric)."""
 
-    def __init__(self, per_infant: pd.DataFrame, baseline: str, published: pd.DataFrame | None):
+    def __init__(self, per_infant: pd.DataFrame, baseline: str, published: pd.DataFrame | None,
+                 reference_models: Sequence[str] = ()):
         self.baseline = baseline
+        self.refs = set(reference_models)
         self.summ = {(r.model, r.metric): r._asdict()
                      for r in summary_table(per_infant).itertuples(index=False)}
         self.comp = {(r.model, r.metric): r._asdict()
@@ -114,11 +123,21 @@ class _Lookup:
         if row is None:
             return Cell(DASH.text, DASH.latex), np.nan
         centre, spread = _centre_spread(meta, row)
+        if meta.teacher_agreement and model in self.refs and np.isfinite(centre):
+            return Cell(REFERENCE, latex=rf"\textit{{{REFERENCE}}}"), np.nan
         cell = _fmt(meta, centre, spread)
         comp = self.comp.get((model, metric))
-        if comp is not None:
+        if comp is not None and not (meta.teacher_agreement and self.baseline in self.refs):
             cell.mark = significance_mark(comp["p_value"])
         return cell, centre
+
+    def reference_note(self, models: Sequence[str]) -> str:
+        """The caption's sentence on the models that are the reference's source (empty if none)."""
+        refs = [m for m in models if m in self.refs]
+        if not refs:
+            return ""
+        return (f" {', '.join(refs)}: the 3D reference's own source, so its teacher agreement is with itself "
+                f"(\"{REFERENCE}\", not ranked or tested).")
 
 
 def _columns(per_infant: pd.DataFrame, baseline: str, models: Sequence[str] | None) -> list[str]:
@@ -142,6 +161,7 @@ def main_table(
     baseline: str,
     models: Sequence[str] | None = None,
     published: pd.DataFrame | None = None,
+    reference_models: Sequence[str] = (),
 ) -> Table:
     """The paper's main table: metric rows grouped, one column per model (baseline first).
 
@@ -151,13 +171,14 @@ def main_table(
         models: the other models, in column order (default: all, in order of appearance).
         published: from :func:`read_published`; each of its models becomes a column after the
             evaluated ones (header marked †), without significance marks.
+        reference_models: the models that are the 3D reference's source (see the module docstring).
 
     Returns:
         A :class:`~reports.render.Table`; rows whose metric has no value anywhere are left out.
     """
     cols = _columns(per_infant, baseline, models)
     pub_models = [] if published is None else list(dict.fromkeys(published["model"]))
-    look = _Lookup(per_infant, baseline, published)
+    look = _Lookup(per_infant, baseline, published, reference_models)
     header = [Cell("Metric")] + [_header_cell(m) for m in cols] + \
              [_header_cell(m, published=True) for m in pub_models]
     have = set(per_infant.loc[per_infant["value"].notna(), "metric"])
@@ -181,7 +202,7 @@ def main_table(
     caption = (f"Per-infant values summarised across infants; baseline {baseline}. "
                "Multi-view rows: mean ± std; teacher-agreement rows: median (nIQR). "
                "Best per row in bold; * p<0.05, ** p<0.01, *** p<0.001 (paired Wilcoxon vs "
-               "baseline)." + (" † published values." if pub_models else ""))
+               "baseline)." + (" † published values." if pub_models else "") + look.reference_note(cols))
     return Table(header=header, sections=sections, caption=caption)
 
 
@@ -190,6 +211,7 @@ def ablation_table(
     baseline: str,
     runs: Sequence[str] | None = None,
     metrics: Sequence[str] = ABLATION_METRICS,
+    reference_models: Sequence[str] = (),
 ) -> Table:
     """Several runs against one baseline: one row per run (baseline first), one column per metric.
 
@@ -201,7 +223,7 @@ def ablation_table(
     metrics = [m for m in metrics if m in present]
     if not metrics:
         raise InputError(None, "none of the chosen metrics is in the results")
-    look = _Lookup(per_infant, baseline, None)
+    look = _Lookup(per_infant, baseline, None, reference_models)
     grid = [[look.cell(model, metric) for metric in metrics] for model in rows_models]
     for j, metric in enumerate(metrics):
         _mark_best(metric_meta(metric), [r[j][0] for r in grid], [r[j][1] for r in grid])
@@ -210,7 +232,7 @@ def ablation_table(
              latex=f"{metric_meta(m).latex} {metric_meta(m).latex_arrow}") for m in metrics]
     rows = [[_header_cell(model)] + [c for c, _ in r] for model, r in zip(rows_models, grid)]
     caption = (f"Runs against baseline {baseline}; best per column in bold; "
-               "* p<0.05, ** p<0.01, *** p<0.001 (paired Wilcoxon vs baseline).")
+               "* p<0.05, ** p<0.01, *** p<0.001 (paired Wilcoxon vs baseline)." + look.reference_note(rows_models))
     return Table(header=header, sections=[(None, rows)], caption=caption)
 
 

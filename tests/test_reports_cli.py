@@ -55,7 +55,7 @@ def test_write_report_several_dirs_published_and_log(tmp_path):
         assert (out / name).is_file(), name
     assert "Sapiens †" in (out / "main.md").read_text()
     abl = (out / "ablation.md").read_text()
-    assert abl.splitlines()[0] == "| Run | Reprojection (px) ↓ | GC@10 ↑ |"
+    assert abl.splitlines()[0] == "| Run | Reprojection (px) ↓ | GC@10 px ↑ |"
     assert [ln.split("|")[1].strip() for ln in abl.splitlines()[2:5]] == ["base", "ours", "sweep"]
     assert "| silh | 1 | 0.5 | 0.5 | 20.0 |" in text  # 0.5 of a 2.5 total
     for link in re.findall(r"\]\(([^)]+)\)", text):

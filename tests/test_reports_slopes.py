@@ -81,3 +81,18 @@ def test_no_pairs_raises():
     df = synthetic_per_infant()
     with pytest.raises(ValueError, match="no metric"):
         slope_figure(df, "base", "ours", metrics=["unknown"])
+
+
+def test_legend_names_the_heavy_line_and_axes_carry_units(fig):
+    from reports.slopes import MEAN_LABEL
+
+    f, _ = fig
+    (legend,) = f.legends
+    assert [t.get_text() for t in legend.get_texts()] == ["one infant", "one infant, worse", MEAN_LABEL]
+    assert MEAN_LABEL == "cohort mean ± 1 SEM"
+    heavy = [h for h in legend.legend_handles if h.get_linewidth() == MEAN_LINEWIDTH]
+    assert len(heavy) == 1 and heavy[0].get_label() == MEAN_LABEL
+    titles = [ax.get_title().splitlines()[0] for ax in panels(f)]
+    assert titles == ["Reprojection (px) ↓", "GC@10 px ↑", "Body PCK@10 px ↑"]
+    ylabels = [ax.get_ylabel() for ax in panels(f)]
+    assert ylabels[0].endswith("px") and all("10 px" in y for y in ylabels[1:])

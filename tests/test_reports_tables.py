@@ -65,11 +65,11 @@ def test_main_table_markdown_bold_and_marks(known):
     # lower is better: ours bold
     assert body["Reprojection (px) ↓"] == ["43.5 ± 2.4", "**33.5 ± 2.4**\\*\\*"]
     # higher is better: base bold; ours significantly *worse* still carries the mark
-    assert body["GC@10 ↑"][0].startswith("**0.54 ± 0.02**")
-    assert not body["GC@10 ↑"][1].startswith("**")
+    assert body["GC@10 px ↑"][0].startswith("**0.54 ± 0.02**")
+    assert not body["GC@10 px ↑"][1].startswith("**")
     k = np.arange(8.0)
     nq = 0.7413 * (np.percentile(0.011 * k, 75) - np.percentile(0.011 * k, 25))
-    assert body["Body PCK@10 ↑"][1] == f"**{np.median(0.4 + 0.011 * k):.3f} ({nq:.2f})**\\*\\*"
+    assert body["Body PCK@10 px ↑"][1] == f"**{np.median(0.4 + 0.011 * k):.3f} ({nq:.2f})**\\*\\*"
     # printed tie (25.70 vs 25.71 → 25.7): both bold
     both = body["PA-MPJPE, 11 core joints (mm) ↓"]
     assert all(c.startswith("**25.7 (") for c in both)
@@ -144,7 +144,7 @@ def test_ablation_table_bold_per_column():
     t = ablation_table(df, "base", ["ours", "swept"],
                        metrics=["pck10_body", "reproj_px", "gc10", "not_a_metric"])
     rows = assert_valid_markdown(to_markdown(t))
-    assert rows[0] == ["Run", "Body PCK@10 ↑", "Reprojection (px) ↓", "GC@10 ↑"]
+    assert rows[0] == ["Run", "Body PCK@10 px ↑", "Reprojection (px) ↓", "GC@10 px ↑"]
     body = {r[0]: r[1:] for r in rows[2:]}
     assert list(body) == ["base", "ours", "swept"]
     assert body["ours"][0].startswith("**") and not body["swept"][0].startswith("**")
