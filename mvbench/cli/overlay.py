@@ -1,14 +1,17 @@
 """``mvbench overlay RECORDING --source NAME [--model SPEC] --frames N[,M...] --out DIR``.
 
 For each chosen frame, one PNG (``DIR/<recording id>_frame<N>.png``, ``/`` → ``_``) tiling every
-camera: the detections, the reference reprojected through the full lens model and the residual
-lines coloured by their length (:mod:`mvbench.overlay`). The reference is
+camera: the detections and the reference reprojected through the full lens model, each joined by
+the layout's bones, the residual lines coloured by their length, each tile's caption and border in
+its camera's agreement colour, and a legend (:mod:`mvbench.overlay`). The reference is
 ``<recording>/triangulated/<source>.npz`` when it holds the frame, else the source's 2D
 triangulated on the spot with the published method. The detections drawn are the source's, or
 ``--model``'s 2D when given (its residuals against the reference). With several people per camera
 the subject's detections are drawn against the reference and the other people as magenta crosses:
 the subject as the triangulation file's identity decisions have it (else associated now), a model's
-person as evaluate matches it to the subject. ``--frames`` takes numbers and
+person as evaluate matches it to the subject. A model of 3D (``trc:``) is drawn as its projection
+into each camera. A ``--model`` that draws nothing in any camera is an error naming it (and where
+it looked); one that draws in some cameras only says which are empty. ``--frames`` takes numbers and
 inclusive ranges (``0,10,100-160``); ``--mp4`` writes the chosen frames, in order, as one short video
 (``DIR/<recording id>_frames<first>-<last>.mp4`` at ``--fps``) instead of the PNGs.
 """
@@ -20,6 +23,7 @@ from pathlib import Path
 import typer
 
 from mvbench.cli import app
+from mvbench.sources.base import MODEL_SPEC_HELP
 
 
 def _frames(text: str) -> list[int]:
@@ -80,11 +84,43 @@ def _others(people, slots):
     return out
 
 
+def _projection_drawn(pred):
+    """A 3D model's keypoint set with its projections drawn: confidence 1 where a point projects."""
+    import dataclasses
+
+    import numpy as np
+
+    kp = np.array(pred.keypoints, dtype=np.float32)
+    kp[..., 2] = np.where(np.isfinite(kp[..., :2]).all(-1), 1.0, 0.0)
+    return dataclasses.replace(pred, keypoints=kp)
+
+
+def _check_drawn(model: str, src, rec, cameras: list[str], drawn, wanted, conf_gate: float) -> None:
+    """Exit 2 naming ``model`` (and where it looked) when it draws nothing in any camera; a
+    warning naming the cameras where it draws nothing when others have something."""
+    import numpy as np
+
+    from mvbench.errors import InputError
+
+    has = (np.isfinite(drawn).all(-1) & (drawn[..., 2] >= conf_gate)).any(axis=(1, 2))  # [C]
+    frames = ", ".join(str(int(f)) for f in wanted[:6]) + ("…" if len(wanted) > 6 else "")
+    if not has.any():
+        where = src.searched(rec) if callable(getattr(src, "searched", None)) else rec.path
+        raise InputError(None, f"--model {model} draws nothing in {rec.id} at frame(s) {frames}: no output in any "
+                               f"camera at or above --conf-gate {conf_gate:g} (looked in {where})")
+    if not has.all():
+        empty = [c for c, h in zip(cameras, has) if not h]
+        typer.echo(f"warning: --model {model} draws nothing in camera(s) {', '.join(empty)} at frame(s) {frames}",
+                   err=True)
+
+
 @app.command()
 def overlay(
     recording: Path = typer.Argument(..., help="a recording folder inside a session"),
-    source: str = typer.Option("sapiens", "--source", help="keypoint source of the reference"),
-    model: str = typer.Option(None, "--model", help="draw this model's 2D against the reference (a model SPEC)"),
+    source: str = typer.Option(None, "--source", help="keypoint source of the reference [default: mvbench.toml's "
+                                                       "source, else sapiens]"),
+    model: str = typer.Option(None, "--model", metavar="SPEC", help=f"draw this model's 2D against the reference; "
+                                                                    f"{MODEL_SPEC_HELP}"),
     frames: str = typer.Option(..., "--frames", help="frame numbers, comma-separated (e.g. 0,120,300)"),
     out: Path = typer.Option(..., "--out", help="output folder for the PNGs"),
     tile_width: int = typer.Option(960, "--tile-width", min=64, help="width of each camera's tile, px"),
@@ -97,15 +133,22 @@ def overlay(
     import numpy as np
 
     from mvbench import _atomic
+    from mvbench.cli._defaults import from_settings, settings_for
+    from mvbench.cli._progress import steps
     from mvbench.cohort import resolve_recordings
     from mvbench.errors import InputError
+    from mvbench.layouts import get_layout
     from mvbench.overlay import overlay_frame, read_video_frame
     from mvbench.people import needs_association, on_frames, parse_subject, stack_people, subject_sets
     from mvbench.video import write_video
     from mvbench.triangulation import read_triangulation, stack_cameras, triangulate
 
     wanted = np.array(_frames(frames), dtype=np.int64)
+    settings = settings_for(recording)
+    source = from_settings(source, "source", settings, "sapiens")
     session, recs = resolve_recordings(recording)
+    if session.subject_rule is None:
+        session.subject_rule = from_settings(None, "subject", settings)
     if len(recs) != 1 or (recording / "session.toml").exists():
         raise InputError(recording, "give one recording folder, not a session")
     rec = recs[0]
@@ -156,6 +199,8 @@ def overlay(
             pred = src.predict(rec, cam, wanted)
             if pred is None:
                 continue
+            if pred.keypoints_3d is not None and not np.any(pred.keypoints[..., 2] > 0):
+                pred = _projection_drawn(pred)  # a 3D model's 2D is its projection, with no confidence
             placed = on_frames(pred, wanted)
             people = convert(placed.people(), pred.layout, layout)  # [T, P, J, 3]
             slot, _ = match_subject(people, rep[c], tuple(rig.cameras[c].size))
@@ -164,6 +209,7 @@ def overlay(
                 others = np.full((len(session.cameras), len(wanted), people.shape[1] - 1) + people.shape[2:], np.nan) \
                     if others is None or others.shape[2] < people.shape[1] - 1 else others
                 others[c, :, :people.shape[1] - 1] = _others(people[None], slot[None])[0]
+        _check_drawn(model, src, rec, session.cameras, drawn, wanted, conf_gate)
     out.mkdir(parents=True, exist_ok=True)
     stem = rec.id.replace("/", "_")
 
@@ -171,11 +217,19 @@ def overlay(
         backgrounds = [read_video_frame(rec.video_path(cam), int(f)) if rec.video_path(cam).exists() else None
                        for cam in session.cameras]
         return overlay_frame(rig, drawn[:, t], points[t], backgrounds, conf_gate, tile_width=tile_width,
-                             others=None if others is None else others[:, t])
+                             others=None if others is None else others[:, t], bones=get_layout(layout).bone_indices,
+                             detection_name=model or source)
 
     if mp4:
         path = out / f"{stem}_frames{int(wanted[0])}-{int(wanted[-1])}.mp4"
-        write_video(path, (frame_image(t, f) for t, f in enumerate(wanted)), fps, codec="h264")  # plays in browsers
+
+        def images(step):
+            for t, f in enumerate(wanted):
+                yield frame_image(t, f)
+                step(f"frame {int(f)}")
+
+        with steps("overlay", len(wanted)) as step:
+            write_video(path, images(step), fps, codec="h264")  # plays in browsers
         typer.echo(f"{path} ({len(wanted)} frames at {fps:g} fps, {len(session.cameras)} cameras; reference: {how})")
         return out
     for t, f in enumerate(wanted):
