@@ -299,9 +299,10 @@ def test_bad_inputs_are_reported_counted_and_the_rest_scored(broken_cohort, tmp_
     assert "rec02/keypoints/sapiens/cam04.npz: reference keypoint file not found" in text
     assert "infant02/s1/rec02: no valid frames" in text
     problems = pd.read_csv(out / "problems.csv")
-    # one warning line per problem; the skipped training session is one summary line and one row;
-    # sapiens-as-a-model misses cam04 too, crashy misses cam02 in the 3 scored recordings
-    assert len(problems) == len(lines) == 6 + 3
+    # one warning line per problem; the skipped training session is a row and no warning (single-camera
+    # by design); sapiens-as-a-model misses cam04 too, crashy misses cam02 in the 3 scored recordings
+    assert len(problems) == 6 + 3 and len(lines) == len(problems) - 1
+    assert "(a training session)" in problems.problem.iloc[0] and "cameras skipped" not in text
     per_rec = pd.read_csv(out / "per_recording.csv")
     cov = pd.read_csv(out / "coverage.csv").set_index(["model", "subject", "recording"])
     assert cov.loc[("sam3d-sim", "infant01", "rec01"), "cameras_with_output"] == 3
