@@ -7,7 +7,7 @@ from typing import Callable, Mapping
 import numpy as np
 
 from calib.boards import Board, parse_board
-from calib.bundle import BundleResult, bundle_adjust
+from calib.bundle import MAX_FRAMES, BundleResult, bundle_adjust, select_frames
 from calib.detect import Detections, detect_all, suggest_board
 from calib.extrinsics import board_poses, chain_cameras, initial_board_world, relative_poses
 from calib.frames import FrameSource, sample_indices
@@ -57,7 +57,8 @@ def calibrate(board: "str | Board", camera_sources: Mapping[str, str], intrinsic
               max_intrinsic_views: int = 40, fit_intrinsics: bool = True, loss: str = "soft_l1",
               workers: int | None = None, progress: Callable[[int, int], None] | None = None,
               detections: Detections | None = None, distortion: str = "auto",
-              max_rms_px: float = MAX_RMS_PX, accept_high_rms: bool = False) -> tuple[Rig, CalibrationReport]:
+              max_rms_px: float = MAX_RMS_PX, accept_high_rms: bool = False,
+              max_bundle_frames: int = MAX_FRAMES) -> tuple[Rig, CalibrationReport]:
     """Calibrate a rig from synchronised board footage.
 
     Args:
@@ -81,6 +82,10 @@ def calibrate(board: "str | Board", camera_sources: Mapping[str, str], intrinsic
             ``rational`` or ``fisheye``.
         max_rms_px: a camera whose final RMS exceeds this is an error...
         accept_high_rms: ...unless this is set (the report still says so).
+        max_bundle_frames: the bundle adjustment refines the rig on at most this many board frames,
+            chosen to cover every camera's image and give each camera its views
+            (:func:`calib.bundle.select_frames`); the intrinsic calibration and the report's coverage
+            use every detection.
 
     Returns:
         ``(rig, report)``; ``rig.metadata["error"]`` is the RMS reprojection error in px.
@@ -183,6 +188,9 @@ def calibrate(board: "str | Board", camera_sources: Mapping[str, str], intrinsic
     rv_b, t_b, frame_seen = initial_board_world(R_cw, t_cw, R_cb, t_cb, ok, n_pts)
     used = np.where(frame_seen)[0]
     corners = np.where(ok[..., None, None], det.corners, np.nan)[:, used]
+    k_world = _world_position(world_kind, world_arg, det.frames[used], ok[:, used].sum(0))
+    pick = select_frames(corners, det.sizes, max_bundle_frames, keep=k_world)
+    used, corners = used[pick], corners[:, pick]
 
     def adjust(corners, start=None):
         # poses first with the intrinsics held (well conditioned, cheap), then everything together;
@@ -219,16 +227,7 @@ def calibrate(board: "str | Board", camera_sources: Mapping[str, str], intrinsic
     chosen_frame = None
     n_cams = ok[:, used].sum(0)
     if world_kind.startswith("board"):
-        if world_kind == "board":
-            k = int(np.argmax(n_cams))
-        elif world_kind == "board-at":
-            k = _frame_position(det.frames[used], world_arg)
-        else:
-            hit = np.where(n_cams >= world_arg)[0]
-            if not len(hit):
-                raise InputError(None, f"--world board-seen-by:{world_arg}: no frame's board is seen by {world_arg} "
-                                       f"cameras (at most {int(n_cams.max())})")
-            k = int(hit[0])
+        k = int(np.searchsorted(pick, k_world))  # the world's frame, always among those bundled
         chosen_frame = int(det.frames[used][k])
         R_wb = rotvec_to_matrix(ba.board_rvec[k])
         A = np.diag([1.0, -1.0, -1.0]) @ R_wb.T  # cam0-world → board frame turned face-up
@@ -359,6 +358,22 @@ def _short_video_hint(det, c: int, sources) -> str:
             return (f" (only the first {lengths[short]} of its {lengths[names[c]]} frames were searched: camera "
                     f"{short}'s video is that short; give it full-length footage)")
     return ""
+
+
+def _world_position(world_kind: str, world_arg, frames: np.ndarray, n_cams: np.ndarray) -> int | None:
+    """Position in ``frames`` of the board frame that defines a board world (None for camera worlds):
+    the earliest seen by the most cameras, ``board-at:FRAME``'s, or the first seen by N cameras."""
+    if not world_kind.startswith("board"):
+        return None
+    if world_kind == "board":
+        return int(np.argmax(n_cams))
+    if world_kind == "board-at":
+        return _frame_position(frames, world_arg)
+    hit = np.where(n_cams >= world_arg)[0]
+    if not len(hit):
+        raise InputError(None, f"--world board-seen-by:{world_arg}: no frame's board is seen by {world_arg} "
+                               f"cameras (at most {int(n_cams.max())})")
+    return int(hit[0])
 
 
 def _frame_position(frames: np.ndarray, frame: int) -> int:

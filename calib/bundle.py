@@ -18,9 +18,53 @@ from scipy.optimize import least_squares
 from scipy.sparse import coo_matrix
 from threadpoolctl import threadpool_limits
 
-from calib.intrinsics import MODELS
+from calib.intrinsics import MODELS, cells_covered
 from mvbench.lens import distort_fisheye, distort_normalized, to_pixels
 from mvbench.rotations import matrix_to_rotvec, rotvec_to_matrix
+
+
+MAX_FRAMES = 100  # board frames in the bundle adjustment (its cost grows with the corners; its accuracy does not)
+VIEWS_PER_CAMERA = 20  # every camera keeps at least this many of its views (all when it has fewer)
+
+
+def select_frames(corners: Float[np.ndarray, "C F N 2"], sizes: list[tuple[int, int]],
+                  max_frames: int = MAX_FRAMES, keep: int | None = None) -> np.ndarray:
+    """At most ``max_frames`` board frames for the bundle adjustment, chosen greedily: each next
+    frame adds the most image cells not yet covered, over all cameras, plus credit for cameras that
+    have fewer than :data:`VIEWS_PER_CAMERA` views so far; the rest, when the coverage is complete,
+    spread evenly. ``keep`` (a frame that must be in, e.g. the world's) goes first. Returns sorted
+    indices into F (all when there are no more than ``max_frames``)."""
+    C, F = corners.shape[:2]
+    if F <= max_frames:
+        return np.arange(F)
+    cells = np.stack([cells_covered(corners[c], sizes[c]) for c in range(C)])  # [C, F, G]
+    seen = np.isfinite(corners[..., 0]).any(-1)  # [C, F]
+    quota = np.minimum(seen.sum(1), VIEWS_PER_CAMERA)
+    covered = np.zeros((C, cells.shape[2]), bool)
+    views = np.zeros(C, int)
+    chosen: list[int] = []
+    free = np.ones(F, bool)
+    if keep is not None:
+        chosen.append(int(keep))
+        free[keep] = False
+        covered |= cells[:, keep]
+        views += seen[:, keep]
+    while len(chosen) < max_frames:
+        new = (cells & ~covered[:, None]).sum(2)  # [C, F]
+        need = seen & (views < quota)[:, None]
+        gain = np.where(free, new.sum(0) + 3.0 * need.sum(0) + 1e-3 * seen.sum(0), -1.0)
+        k = int(np.argmax(gain))
+        if gain[k] < 1:
+            break
+        chosen.append(k)
+        free[k] = False
+        covered |= cells[:, k]
+        views += seen[:, k]
+    rest = np.where(free)[0]
+    n_more = max_frames - len(chosen)
+    if n_more > 0 and len(rest):
+        chosen.extend(rest[np.unique(np.linspace(0, len(rest) - 1, n_more).round().astype(int))].tolist())
+    return np.sort(np.array(chosen[:max_frames]))
 
 
 @dataclasses.dataclass

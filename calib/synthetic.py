@@ -242,7 +242,7 @@ def render_board_images(rig: Rig, board_spec: str | Board, n_frames: int = 40, s
 def render_board_videos(rig: Rig, board_spec: str | Board, out_dir: str | os.PathLike, n_frames: int = 120,
                         seed: int = 0, noise_sigma: float = 2.0, blur: bool = True, fps: float = 30,
                         bitrate: int | None = None, gop: int | None = None, codec: str = "mp4v", crf: int = 20,
-                        preset: str = "veryfast", **trajectory: Any) -> dict[str, Path]:
+                        preset: str = "veryfast", inverted: bool = False, **trajectory: Any) -> dict[str, Path]:
     """Render frame-synchronised board videos ``<out_dir>/<camera>.mp4``.
 
     Same arguments as :func:`render_board_images`, plus the encoder (:class:`mvbench.video.VideoWriter`):
@@ -256,7 +256,7 @@ def render_board_videos(rig: Rig, board_spec: str | Board, out_dir: str | os.Pat
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     R_wb, t_wb = board_trajectory(board, n_frames, seed=seed, fps=fps, **trajectory)
-    drawing, S = _drawing(board, rig)
+    drawing, S = _drawing(board, rig, inverted)
     paths = {c.name: out_dir / f"{c.name}.mp4" for c in rig}
 
     def job(ci, cam):
