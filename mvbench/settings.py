@@ -4,7 +4,7 @@
 
     # COHORT/mvbench.toml
     reference = "openpose"   # evaluate --reference (default: `source`, else "sapiens")
-    source = "openpose"      # --source of triangulate, overlay, export and import (default: `reference`)
+    source = "openpose"      # --source of triangulate, overlay and export (default: `reference`)
     subject = "smallest"     # the subject rule of every session without its own [people] subject
     layout = "body25"        # import openpose --layout
     baseline = "base"        # report --baseline
@@ -30,7 +30,7 @@ FILENAME = "mvbench.toml"
 #: the keys a ``mvbench.toml`` may hold, with what each sets
 KEYS: dict[str, str] = {
     "reference": "the keypoint source triangulated into the 3D reference (evaluate --reference)",
-    "source": "the keypoint source of triangulate, overlay, export and import (--source)",
+    "source": "the keypoint source of triangulate, overlay and export (--source)",
     "subject": "the subject rule of sessions without their own [people] subject (--subject)",
     "layout": "the layout of imported OpenPose JSON (import openpose --layout)",
     "baseline": "the model the others are tested against (report --baseline)",
@@ -48,11 +48,17 @@ class Settings:
 
     def get(self, key: str) -> str | None:
         """The value of ``key`` (or of its partner, ``reference`` ↔ ``source``), None when unset."""
+        found = self.origin(key)
+        return None if found is None else self.values[found]
+
+    def origin(self, key: str) -> str | None:
+        """The key that gives ``key``'s value: ``key`` itself, its partner, or None when neither is set."""
         if key not in KEYS:
             raise KeyError(key)
-        if key in self.values:
-            return self.values[key]
-        return self.values.get(_FALLBACK.get(key, ""))
+        for k in (key, _FALLBACK.get(key)):
+            if k in self.values:
+                return k
+        return None
 
 
 def read_settings(path: str | os.PathLike) -> Settings:

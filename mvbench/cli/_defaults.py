@@ -25,5 +25,5 @@ def from_settings(given, key: str, settings: Settings, fallback=None):
     value = settings.get(key)
     if value is None:
         return fallback
-    typer.echo(f"{key} = {value!r} from {settings.path}", err=True)
+    typer.echo(f"{key}: {value} ({settings.origin(key)} in {settings.path})", err=True)
     return value

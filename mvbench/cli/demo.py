@@ -220,9 +220,9 @@ def demo(
     force: bool = typer.Option(False, "--force", help="recompute every step"),
 ) -> None:
     """The whole study on a synthetic cohort: calibrate, triangulate, distil, evaluate, report."""
-    from rich.console import Console
+    from mvbench.cli._progress import console as log_console
 
-    console = Console(stderr=False)
+    console = log_console()
     plan = DemoPlan.make(quick, seed)
     out.mkdir(parents=True, exist_ok=True)
     steps = Steps(out, console)
@@ -236,9 +236,12 @@ def demo(
     k2 = _key(k1, "calibrate", BOARD)
     steps.run(2, "calibrate each held-out session from its board videos", "calibrate", k2,
               lambda: _calibrate(cohort, console))
+    from mvbench.cli._kernels import announce_compile
     from mvbench.evaluate.reference import ReferenceParams
 
     k3 = _key(k2, "reference", ReferenceParams().method)  # a changed method is a new step
+    if not steps.fresh("reference", k3):  # the first step that calls numba's kernels
+        announce_compile(("triangulation", "scores"))
     steps.run(3, "robust reference triangulation (sapiens, calibrated rig)", "reference", k3,
               lambda: _reference(cohort, eval_dir / "cache", console))
     k4 = _key(k1, "distill", plan.steps, _distill_settings(plan))  # a changed objective is a new run

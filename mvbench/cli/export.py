@@ -12,7 +12,8 @@ from mvbench.cli import app
 @app.command()
 def export(
     recording: Path = typer.Argument(..., help="a recording folder (COHORT/<subject>/<session>/<recording>)"),
-    source: str = typer.Option(..., "--source", help="the keypoint source whose triangulation to export"),
+    source: str = typer.Option(None, "--source", help="the keypoint source whose triangulation to export "
+                                                       "[default: mvbench.toml's source; required without it]"),
     fmt: str = typer.Option("trc", "--format", help="trc (OpenSim, Pose2Sim) | c3d (Visual3D, ezc3d) | csv (anipose)"),
     out: Path = typer.Option(..., "--out", help="output file"),
     up: str = typer.Option("z", "--up", help="z: the rig's world frame; y: Y-up, (X,Y,Z) = (y,z,x) of the world, "
@@ -23,9 +24,14 @@ def export(
     keep_empty: bool = typer.Option(False, "--keep-empty", help="also write keypoints never triangulated"),
 ) -> None:
     """Write a recording's triangulated 3D keypoints for OpenSim (TRC), Visual3D (C3D) or anipose (CSV)."""
+    from mvbench.cli._defaults import from_settings, settings_for
     from mvbench.cohort import resolve_recordings
     from mvbench.errors import InputError
     from mvbench.interop.export import export_recording
+
+    source = from_settings(source, "source", settings_for(recording))
+    if source is None:
+        raise InputError(None, "give --source NAME (or set source or reference in the cohort's mvbench.toml)")
 
     session, recs = resolve_recordings(recording)
     if len(recs) != 1:

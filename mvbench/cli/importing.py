@@ -22,8 +22,9 @@ def import_openpose(
     camera: list[str] = typer.Option(None, "--camera", help="NAME=JSON_DIR, repeatable (NAME: a calibration camera)"),
     cameras_from: Path = typer.Option(None, "--cameras-from", help="a folder with one *_json folder per camera"),
     calibration: Path = typer.Option(..., "--calibration", help="calibration file (anipose, Pose2Sim TOML, OpenCV YAML)"),
-    layout: str = typer.Option("body25", "--layout", help="keypoint layout of the JSON (body25, body25b, halpe26, "
-                                                          "coco_wholebody133, coco17, or a layout TOML path)"),
+    layout: str = typer.Option(None, "--layout", help="keypoint layout of the JSON (body25, body25b, halpe26, "
+                                                       "coco_wholebody133, coco17, or a layout TOML path) "
+                                                       "[default: the --out cohort's mvbench.toml layout, else body25]"),
     out: Path = typer.Option(..., "--out", help="cohort directory (created or added to)"),
     subject: str = typer.Option(None, "--subject", help="default: the JSON folders' parent's parent folder name"),
     session: str = typer.Option(None, "--session", help="default: 'session'"),
@@ -34,11 +35,12 @@ def import_openpose(
 ) -> None:
     """OpenPose / rtmlib JSON folders (one per camera) + a calibration → a cohort recording."""
     from mvbench.camera import Rig
+    from mvbench.cli._defaults import from_settings, settings_for
     from mvbench.errors import InputError
     from mvbench.interop import match_cameras
     from mvbench.interop.matching import natural_key
 
-    layout = _layout_arg(layout)
+    layout = _layout_arg(from_settings(layout, "layout", settings_for(out), "body25"))
     rig = Rig.load(calibration)
     if camera:
         folders = {}

@@ -30,5 +30,7 @@ def validate(
         typer.echo(f"warning: {w}", err=True)
     if problems:
         raise InputError(cohort, f"{len(problems)} problem(s) found")
-    typer.echo(f"{cohort}: {len(c.subjects)} subjects, {len(c.sessions)} sessions, {len(c.recordings)} recordings, OK"
-               + (f" ({len(warnings)} warning(s))" if warnings else ""))
+    counts = ", ".join(f"{n} {noun}{'' if n == 1 else 's'}" for n, noun in (
+        (len(c.subjects), "subject"), (len(c.sessions), "session"), (len(c.recordings), "recording")))
+    typer.echo(f"{cohort}: {counts}, OK" + (f" ({len(warnings)} warning{'' if len(warnings) == 1 else 's'})"
+                                           if warnings else ""))
