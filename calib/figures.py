@@ -23,6 +23,35 @@ from mvbench.camera import Rig
 from mvbench.rotations import rotvec_to_matrix
 
 
+def _saver(out_dir: str | Path):
+    """``(save(fig, name), written)``: each figure written atomically as ``out_dir/name`` (PNG)."""
+    import matplotlib.pyplot as plt
+
+    from mvbench.io import atomic_path
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+
+    def save(fig, name):
+        path = out / name
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format="png", dpi=90)
+        plt.close(fig)
+        written.append(path)
+
+    return save, written
+
+
+def _finish(fig, axes, used: int, title: str, save, name: str) -> None:
+    """Blank the unused panels of a grid, title the figure and save it."""
+    for ax in axes.flat[used:]:
+        ax.axis("off")
+    fig.suptitle(title)
+    fig.tight_layout()
+    save(fig, name)
+
+
 def _grid(n):
     cols = int(np.ceil(np.sqrt(n)))
     return int(np.ceil(n / cols)), cols
@@ -42,22 +71,11 @@ def write_figures(report: CalibrationReport, rig: Rig, out_dir: str | Path, obj:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from mvbench.io import atomic_path
-
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    save, written = _saver(out_dir)
     det = report.detections
     names = det.names
     C = len(names)
     rows, cols = _grid(C)
-    written = []
-
-    def save(fig, name):
-        path = out / name
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, format="png", dpi=90)
-        plt.close(fig)
-        written.append(path)
 
     # coverage
     fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 3.2 * rows), squeeze=False)
@@ -75,11 +93,7 @@ def write_figures(report: CalibrationReport, rig: Rig, out_dir: str | Path, obj:
         ax.set_aspect("equal")
         ax.set_title(f"{names[c]}: coverage {100 * report.cameras[c].coverage:.0f}%", fontsize=9)
         ax.legend(fontsize=6, loc="upper right")
-    for ax in axes.flat[C:]:
-        ax.axis("off")
-    fig.suptitle("detected corners per camera")
-    fig.tight_layout()
-    save(fig, "coverage.png")
+    _finish(fig, axes, C, "detected corners per camera", save, "coverage.png")
 
     ba = report.bundle
     if ba is not None:
@@ -99,11 +113,7 @@ def write_figures(report: CalibrationReport, rig: Rig, out_dir: str | Path, obj:
             ax.set_ylim(h, 0)
             ax.set_aspect("equal")
             ax.set_title(f"{names[c]}: RMS {report.cameras[c].rms_px:.2f} px (vectors x{scale:g})", fontsize=9)
-        for ax in axes.flat[C:]:
-            ax.axis("off")
-        fig.suptitle("reprojection residuals (x: outliers)")
-        fig.tight_layout()
-        save(fig, "residuals.png")
+        _finish(fig, axes, C, "reprojection residuals (x: outliers)", save, "residuals.png")
 
     if any(c.region_rms_px for c in report.cameras):
         fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 2.8 * rows), squeeze=False)
@@ -119,11 +129,8 @@ def write_figures(report: CalibrationReport, rig: Rig, out_dir: str | Path, obj:
             ax.set_yticks([])
             missed = f"; corners never reached: {', '.join(cam.corners_missed)}" if cam.corners_missed else ""
             ax.set_title(f"{cam.name}: RMS by image region{missed}", fontsize=8)
-        for ax in axes.flat[C:]:
-            ax.axis("off")
-        fig.suptitle("lens quality across the field (reprojection RMS per image region)")
-        fig.tight_layout()
-        save(fig, "lens_regions.png")
+        _finish(fig, axes, C, "lens quality across the field (reprojection RMS per image region)", save,
+                "lens_regions.png")
 
     if not report.intrinsics_only:
         fig, ax = plt.subplots(figsize=(6, 6))
@@ -165,19 +172,7 @@ def write_comparison_figures(cmp, out_dir: str | Path, label_a: str = "A", label
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from mvbench.io import atomic_path
-
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    written = []
-
-    def save(fig, name):
-        path = out / name
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, format="png", dpi=90)
-        plt.close(fig)
-        written.append(path)
-
+    save, written = _saver(out_dir)
     rows_t = cmp.table.set_index("camera")
     names = list(cmp.field)
     rows, cols = _grid(len(names))
@@ -201,11 +196,8 @@ def write_comparison_figures(cmp, out_dir: str | Path, label_a: str = "A", label
                      f"lens up to {r.lens_a_max_px:.1f} | {r.lens_b_max_px:.1f} px, differ by "
                      f"{r.lens_diff_max_px:.1f} px (arrows x{scale:.0f})", fontsize=8)
         ax.legend(fontsize=6, loc="upper right")
-    for ax in axes.flat[len(names):]:
-        ax.axis("off")
-    fig.suptitle(f"lens displacement across the image: {label_a} against {label_b}")
-    fig.tight_layout()
-    save(fig, "lens_compare.png")
+    _finish(fig, axes, len(names), f"lens displacement across the image: {label_a} against {label_b}", save,
+            "lens_compare.png")
 
     if cmp.aligned_centres is not None:
         ca, cb = cmp.aligned_centres

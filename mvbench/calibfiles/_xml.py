@@ -42,6 +42,21 @@ def number(el: ET.Element, name: str, path: Path, what: str = "", default: float
     return float(numbers(el, name, path, 1, what)[0])
 
 
+def converted_rig(cameras: list, path: Path, source: str, file_units: str):
+    """The rig of a converted file: cameras in natural order of their names, each checked, the rig's
+    scale checked against the units the file was in (``file_units``); metadata says the source."""
+    from mvbench import validation
+    from mvbench.camera import Rig
+    from mvbench.interop.matching import natural_key
+
+    cameras = sorted(cameras, key=lambda cam: natural_key(cam.name))
+    for cam in cameras:
+        validation.check_camera(cam, path)
+    rig = Rig(cameras, metadata={"units": "mm", "converted_from": source})
+    validation.check_rig_scale(rig, file_units, path)
+    return rig
+
+
 def write_xml(root: ET.Element, path: Path, encoding: str = "ascii") -> None:
     """``root`` written atomically with an XML declaration, indented."""
     from mvbench import _atomic

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from mvbench import validation
-from mvbench.calibfiles._xml import load_xml, number
+from mvbench.calibfiles._xml import converted_rig, load_xml, number
 from mvbench.errors import InputError
 
 FLIP = np.diag([1.0, -1.0, -1.0])  # OpenGL's camera frame → OpenCV's
@@ -30,8 +30,7 @@ def looks_like(root: ET.Element) -> bool:
 
 
 def read(path: Path):
-    from mvbench.camera import Camera, Rig
-    from mvbench.interop.matching import natural_key
+    from mvbench.camera import Camera
 
     root = load_xml(path)
     cams = root.findall(".//Cameras/Camera")
@@ -55,12 +54,7 @@ def read(path: Path):
         pos_mm = 1000.0 * np.array([number(ext, k, path, what) for k in ("X", "Y", "Z")])
         R = validation.check_rotation(FLIP @ M.T, path, f"{what} OrientMatrix")
         out.append(Camera(name, size, K, d, R, -R @ pos_mm))
-    out.sort(key=lambda cam: natural_key(cam.name))
-    for cam in out:
-        validation.check_camera(cam, path)
-    rig = Rig(out, metadata={"units": "mm", "converted_from": "optitrack"})
-    validation.check_rig_scale(rig, "m", path)
-    return rig
+    return converted_rig(out, path, "optitrack", "m")
 
 
 def write(rig, path: Path) -> None:

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from mvbench import validation
-from mvbench.calibfiles._xml import load_xml, number, write_xml
+from mvbench.calibfiles._xml import converted_rig, load_xml, number, write_xml
 from mvbench.errors import InputError
 
 SUBPIXELS = 64.0  # QTM's intrinsics are in 1/64 px
@@ -39,8 +39,7 @@ def _is_video(model: str) -> bool:
 
 
 def read(path: Path):
-    from mvbench.camera import Camera, Rig
-    from mvbench.interop.matching import natural_key
+    from mvbench.camera import Camera
 
     root = load_xml(path)
     if not looks_like(root):
@@ -71,12 +70,7 @@ def read(path: Path):
         pos = np.array([number(tr, k, path, what) for k in ("x", "y", "z")])
         R = validation.check_rotation(FLIP @ M, path, f"{what} transform")
         out.append(Camera(name, size, K, np.array(d), R, -R @ pos))
-    out.sort(key=lambda cam: natural_key(cam.name))
-    for cam in out:
-        validation.check_camera(cam, path)
-    rig = Rig(out, metadata={"units": "mm", "converted_from": "qualisys"})
-    validation.check_rig_scale(rig, "mm", path)
-    return rig
+    return converted_rig(out, path, "qualisys", "mm")
 
 
 def write(rig, path: Path) -> None:

@@ -20,8 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mvbench import validation
-from mvbench.calibfiles._xml import load_xml, number, numbers
+from mvbench.calibfiles._xml import converted_rig, load_xml, number, numbers
 from mvbench.errors import InputError
 
 
@@ -36,8 +35,7 @@ def _is_video(el: ET.Element) -> bool:
 def read(path: Path):
     from scipy.spatial.transform import Rotation
 
-    from mvbench.camera import Camera, Rig
-    from mvbench.interop.matching import natural_key
+    from mvbench.camera import Camera
 
     root = load_xml(path)
     if not looks_like(root):
@@ -72,12 +70,7 @@ def read(path: Path):
         R = Rotation.from_quat(q).as_matrix()  # x y z w, world → camera
         pos = numbers(kf, "POSITION", path, 3, what)
         out.append(Camera(name, (int(round(w)), int(round(h))), K, np.array([k1, k2, 0.0, 0.0, 0.0]), R, -R @ pos))
-    out.sort(key=lambda cam: natural_key(cam.name))
-    for cam in out:
-        validation.check_camera(cam, path)
-    rig = Rig(out, metadata={"units": "mm", "converted_from": "vicon"})
-    validation.check_rig_scale(rig, "mm", path)
-    return rig
+    return converted_rig(out, path, "vicon", "mm")
 
 
 def write(rig, path: Path) -> None:
