@@ -13,6 +13,7 @@ from mvbench.camera import Camera, Rig
 from mvbench.cli import main
 from mvbench.errors import InputError
 from mvbench.keypoints import read_keypoints
+from optional import needs
 
 J = 17  # coco17
 RNG = np.random.default_rng(29)
@@ -245,26 +246,28 @@ def _dlc_layout():
     return layout_from_bodyparts("dlc_people_test", BODYPARTS)
 
 
-def test_dlc_multi_animal_csv_and_h5_keep_every_individual(tmp_path):
+@pytest.mark.parametrize("name", ["v.csv", pytest.param("v.h5", marks=needs("tables"))])
+def test_dlc_multi_animal_csv_and_h5_keep_every_individual(tmp_path, name):
     from mvbench.interop.anipose import read_dlc, read_dlc_table
 
     values = _dlc_values()
     df = _dlc_frame(values, unique=["mat_corner"])
-    df.to_csv(tmp_path / "v.csv")
-    df.to_hdf(tmp_path / "v.h5", key="df_with_missing", format="table", mode="w")  # as DeepLabCut writes it
-    assert (tmp_path / "v.csv").read_text().splitlines()[1].startswith("individuals,infant,infant")
+    if name.endswith(".h5"):
+        df.to_hdf(tmp_path / name, key="df_with_missing", format="table", mode="w")  # as DeepLabCut writes it
+    else:
+        df.to_csv(tmp_path / name)
+        assert (tmp_path / name).read_text().splitlines()[1].startswith("individuals,infant,infant")
     want, pid = _dlc_expected(values)
-    for name in ("v.csv", "v.h5"):
-        table = read_dlc_table(tmp_path / name)
-        assert (table.scorer, table.bodyparts, table.individuals, table.left_out) == (
-            SCORER, BODYPARTS, INDIVIDUALS, ["mat_corner"])
-        kp, stats = read_dlc(tmp_path / name, _dlc_layout())
-        assert kp.multi and kp.keypoints.shape == (T_DLC, 3, len(BODYPARTS), 3)
-        np.testing.assert_array_equal(kp.keypoints, want)
-        np.testing.assert_array_equal(kp.person_id, pid)
-        np.testing.assert_array_equal(kp.frame_index, np.arange(T_DLC))
-        assert stats.summary() == ("6 frames, 1 with nobody, 3 with several people (at most 3 in a frame); "
-                                   "unique bodyparts of 'single' left out (mat_corner)")
+    table = read_dlc_table(tmp_path / name)
+    assert (table.scorer, table.bodyparts, table.individuals, table.left_out) == (
+        SCORER, BODYPARTS, INDIVIDUALS, ["mat_corner"])
+    kp, stats = read_dlc(tmp_path / name, _dlc_layout())
+    assert kp.multi and kp.keypoints.shape == (T_DLC, 3, len(BODYPARTS), 3)
+    np.testing.assert_array_equal(kp.keypoints, want)
+    np.testing.assert_array_equal(kp.person_id, pid)
+    np.testing.assert_array_equal(kp.frame_index, np.arange(T_DLC))
+    assert stats.summary() == ("6 frames, 1 with nobody, 3 with several people (at most 3 in a frame); "
+                               "unique bodyparts of 'single' left out (mat_corner)")
 
 
 def test_dlc_one_individual_per_frame_and_single_animal_stay_single(tmp_path):
@@ -322,6 +325,7 @@ def forget_dlc_layout(tmp_path):
     layouts._COHORT_FOLDERS.pop(str((tmp_path / "cohort" / layouts.COHORT_LAYOUT_FOLDER).resolve()), None)
 
 
+@needs("tables")  # one camera's 2D is DeepLabCut's .h5
 def test_import_anipose_multi_animal_project(tmp_path, capsys, forget_dlc_layout):
     rig = Rig([c.replace(name=n) for c, n in zip(_rig().cameras, ("A", "B"))])
     proj = tmp_path / "infants"

@@ -13,6 +13,7 @@ from mvbench.cli import main
 from mvbench.keypoints import read_keypoints
 from mvbench.layouts import convert
 from mvbench.synth import load_ground_truth
+from optional import needs
 
 N_FRAMES = 40
 GAPS = (7, 8, 21)  # frame files that do not exist
@@ -104,8 +105,7 @@ def test_triangulated_openpose_matches_truth(openpose_cohort):
     assert np.isnan(tri.points[~has]).all()  # head_top: no truth, no point
 
 
-def test_export_trc_c3d_csv_round_trip(openpose_cohort):
-    from mvbench.interop.c3d import read_c3d
+def test_export_trc_csv_round_trip(openpose_cohort):
     from mvbench.interop.csv3d import read_csv3d
     from mvbench.interop.trc import read_trc, to_axes
     from mvbench.layouts import get_layout
@@ -130,14 +130,6 @@ def test_export_trc_c3d_csv_round_trip(openpose_cohort):
     np.testing.assert_allclose(dy.points[..., [2, 0]], dz.points[..., [0, 1]], atol=1e-9)
     assert np.nanmax(np.abs(dz.points - world[:, keep] / 1000.0)) < 1e-4  # against the truth, m
 
-    assert main(["export", str(rec_dir), "--source", "openpose", "--format", "c3d", "--out", str(tmp / "x.c3d")]) == 0
-    c = read_c3d(tmp / "x.c3d")
-    assert c.units == "mm" and c.rate == 30.0
-    rows = np.searchsorted(c.frame_index, FRAMES)
-    np.testing.assert_array_equal(c.frame_index[rows], FRAMES)
-    assert np.isnan(c.points[np.isin(c.frame_index, GAPS)]).all()  # C3D is contiguous: gaps are empty frames
-    assert np.nanmax(np.abs(c.points[rows] - tri.points[:, keep])) / 1000.0 < 1e-6  # m
-
     assert main(["export", str(rec_dir), "--source", "openpose", "--format", "csv", "--out", str(tmp / "x.csv")]) == 0
     pts, names, fi = read_csv3d(tmp / "x.csv")
     import pandas as pd
@@ -147,6 +139,23 @@ def test_export_trc_c3d_csv_round_trip(openpose_cohort):
     assert names == [n for n, k in zip(lay.keypoints, keep) if k]
     assert np.nanmax(np.abs(pts - tri.points[:, keep])) < 1e-6
     assert df["nose_error"].max() < 0.05 and (df["nose_ncams"] >= 3).all()  # clean data: ~0 px
+
+
+@needs("ezc3d")
+def test_export_c3d_round_trip(openpose_cohort):
+    from mvbench.interop.c3d import read_c3d
+    from mvbench.triangulation import read_triangulation
+
+    tmp, _, rec_dir, _, _, _ = openpose_cohort
+    tri, _ = read_triangulation(rec_dir / "triangulated" / "openpose.npz")
+    keep = np.isfinite(tri.points).all(-1).any(0)
+    assert main(["export", str(rec_dir), "--source", "openpose", "--format", "c3d", "--out", str(tmp / "x.c3d")]) == 0
+    c = read_c3d(tmp / "x.c3d")
+    assert c.units == "mm" and c.rate == 30.0
+    rows = np.searchsorted(c.frame_index, FRAMES)
+    np.testing.assert_array_equal(c.frame_index[rows], FRAMES)
+    assert np.isnan(c.points[np.isin(c.frame_index, GAPS)]).all()  # C3D is contiguous: gaps are empty frames
+    assert np.nanmax(np.abs(c.points[rows] - tri.points[:, keep])) / 1000.0 < 1e-6  # m
 
 
 def test_trc_source_scores_pa_mpjpe(openpose_cohort):

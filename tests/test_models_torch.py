@@ -4,7 +4,7 @@ to <= 1 px against bright targets. Skipped only when the optional extra `mvbench
 import numpy as np
 import pytest
 
-torch = pytest.importorskip("torch", reason="optional extra mvbench[torch] not installed")
+torch = pytest.importorskip("torch", reason="needs torch: pip install 'mvbench[torch]'")
 
 from mvbench.errors import InputError  # noqa: E402
 from mvbench.models import testmodels as tm  # noqa: E402
