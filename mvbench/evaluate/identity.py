@@ -18,7 +18,7 @@ import numpy as np
 
 from mvbench.keypoints import KeypointSet
 from mvbench.layouts import mapping
-from mvbench.people import MatchCounts, best_scoring, match_subject, on_frames
+from mvbench.people import MatchCounts, best_scoring, match_joints, match_subject, on_frames
 
 if TYPE_CHECKING:
     from mvbench.camera import Rig
@@ -70,7 +70,8 @@ def subject_of_model(rig: Rig, ref: Reference, sets: list[KeypointSet | None], r
             continue
         placed = on_frames(kp, frames)
         people = placed.people()
-        slot, in_view = match_subject(people, subject_projection(rig, ref, c, kp.layout), tuple(rig.cameras[c].size))
+        slot, in_view = match_subject(people, subject_projection(rig, ref, c, kp.layout), tuple(rig.cameras[c].size),
+                                      joints=match_joints(kp.layout))
         if reference_slots and ref.subject_slot is not None:
             slot = np.asarray(ref.subject_slot[c], dtype=np.int64)
         total = total.add(MatchCounts.of(slot, best_scoring(people), in_view))

@@ -9,13 +9,15 @@ EasyMocap's association, is in ``docs/people.md``.
 
 1. **Across cameras, per frame.** Each detection's joints (a body subset: head, shoulders,
    elbows, wrists, hips, knees, ankles; confidence ≥ 0.3) are undistorted with the full lens
-   model. Two detections of different cameras agree by the mean, over the joints both have, of
-   their symmetric epipolar distance in pixels, each joint capped at ``cap_px`` (75 px), so a
-   hand touching the other person, or a few wrong joints, cannot outvote the rest. Pairs are
+   model. Two detections of different cameras agree by the mean of the best three quarters, over
+   the joints both have, of their symmetric epipolar distances in pixels, each capped at
+   ``cap_px`` (75 px), so a hand touching the other person, or a few wrong joints, cannot outvote
+   the rest. Pairs are
    merged greedily, most agreeing first, into clusters with at most one detection per camera
    (average linkage: every known pair between two clusters must agree on average to within
    ``agree_px``, 25 px). Each cluster is triangulated (per joint, the confidence-weighted point
-   nearest to its rays); a member whose reprojection error exceeds ``agree_px`` is dropped while
+   nearest to its rays); a member whose reprojection error (the same trimmed mean) exceeds
+   ``agree_px`` is dropped while
    more than two remain; a detection left alone joins the cluster whose 3D point it reprojects
    onto best, within ``agree_px``. A person seen by two cameras is a cluster of two; a camera
    that sees only the caregiver puts its one detection in the caregiver's cluster.
@@ -38,6 +40,7 @@ from pathlib import Path as _Path
 
 from mvbench import lens as _lens
 from mvbench.people import _kernels
+from mvbench.people._body import match_joints as match_joints
 from mvbench.people._identify import RULES as RULES
 from mvbench.people._identify import AssociationParams as AssociationParams
 from mvbench.people._identify import Identity as Identity

@@ -43,6 +43,26 @@ def prepare_detections(kp, gate, intr, dist, xn, w):
         w[c, n] = conf if use else 0.0
 
 
+KEEP = 0.75  # the share of a comparison's joints averaged: the best 3 in 4 (a few outliers drop out)
+
+
+@nb.njit(**OPT)
+def _trimmed_mean(buf, k):
+    """Mean of the smallest ``⌈KEEP · k⌉`` of ``buf[:k]`` (sorted in place; ``k ≥ 1``)."""
+    for i in range(1, k):  # insertion sort: at most ~20 values
+        v = buf[i]
+        j = i - 1
+        while j >= 0 and buf[j] > v:
+            buf[j + 1] = buf[j]
+            j -= 1
+        buf[j + 1] = v
+    m = max(1, int(np.ceil(KEEP * k)))
+    s = 0.0
+    for i in range(m):
+        s += buf[i]
+    return s / m
+
+
 @nb.njit(**OPT)
 def _epipolar_px(xa, ya, xb, yb, E, fa, fb):
     """Symmetric epipolar distance (px) of a correspondence: the mean of the distance of b's point
@@ -111,11 +131,11 @@ def _triangulate_cluster(xn, w, t, member_cam, member_slot, n_members, Rt, cente
 
 
 @nb.njit(**OPT)
-def _reprojection_px(X, xn, w, t, c, p, R, tv, focal, cap):
-    """Mean over the joints of detection ``(c, p)`` of ``min(error px, cap)`` against the 3D joints
-    ``X [A, 3]`` (a joint behind the camera counts ``cap``); ``cap`` when no joint is shared."""
+def _reprojection_px(X, xn, w, t, c, p, R, tv, focal, cap, buf):
+    """Trimmed mean (:func:`_trimmed_mean`) over the joints of detection ``(c, p)`` of
+    ``min(error px, cap)`` against the 3D joints ``X [A, 3]`` (a joint behind the camera counts
+    ``cap``); ``cap`` when no joint is shared. ``buf``: scratch of ``A``."""
     A = X.shape[0]
-    s = 0.0
     k = 0
     for j in range(A):
         if not w[c, t, p, j] > 0.0 or not np.isfinite(X[j, 0]):
@@ -127,9 +147,9 @@ def _reprojection_px(X, xn, w, t, c, p, R, tv, focal, cap):
             v = (R[c, 1, 0] * X[j, 0] + R[c, 1, 1] * X[j, 1] + R[c, 1, 2] * X[j, 2] + tv[c, 1]) / z
             du, dv = u - xn[c, t, p, j, 0], v - xn[c, t, p, j, 1]
             e = min(focal[c] * np.sqrt(du * du + dv * dv), cap)
-        s += e
+        buf[k] = e
         k += 1
-    return s / k if k else cap
+    return _trimmed_mean(buf, k) if k else cap
 
 
 @nb.njit(**OPT)
@@ -147,6 +167,7 @@ def _associate_frame(t, xn, w, R, tv, Rt, centers, focal, E, tau, cap, min_joint
                     k += 1
             valid[c * P + p] = k >= min_joints
     # pairwise costs between detections of different cameras
+    buf = np.empty(A)
     cost = np.full((N, N), np.inf)
     n_edges = 0
     for a in range(C):
@@ -159,17 +180,16 @@ def _associate_frame(t, xn, w, R, tv, Rt, centers, focal, E, tau, cap, min_joint
                     nb_ = b * P + q
                     if not valid[nb_]:
                         continue
-                    s = 0.0
                     k = 0
                     for j in range(A):
                         if w[a, t, p, j] > 0.0 and w[b, t, q, j] > 0.0:
                             d = _epipolar_px(xn[a, t, p, j, 0], xn[a, t, p, j, 1], xn[b, t, q, j, 0],
                                              xn[b, t, q, j, 1], E[a, b], focal[a], focal[b])
-                            s += min(d, cap)
+                            buf[k] = min(d, cap)
                             k += 1
                     if k >= min_shared:
-                        cost[na, nb_] = cost[nb_, na] = s / k
-                        if s / k < tau:
+                        cost[na, nb_] = cost[nb_, na] = _trimmed_mean(buf, k)
+                        if cost[na, nb_] < tau:
                             n_edges += 1
     # greedy agglomeration: cheapest edges first, a merge only between clusters with no camera in
     # common whose detections agree on average (mean of their known pairwise costs below tau)
@@ -235,7 +255,7 @@ def _associate_frame(t, xn, w, R, tv, Rt, centers, focal, E, tau, cap, min_joint
             _triangulate_cluster(xn, w, t, member_cam[k], member_slot[k], count[k], Rt, centers, X)
             worst, worst_e = -1, -1.0
             for m in range(count[k]):
-                err[m] = _reprojection_px(X, xn, w, t, member_cam[k, m], member_slot[k, m], R, tv, focal, cap)
+                err[m] = _reprojection_px(X, xn, w, t, member_cam[k, m], member_slot[k, m], R, tv, focal, cap, buf)
                 if err[m] > worst_e:
                     worst, worst_e = m, err[m]
             if count[k] <= 2 or not worst_e > tau:
@@ -258,7 +278,7 @@ def _associate_frame(t, xn, w, R, tv, Rt, centers, focal, E, tau, cap, min_joint
                     taken = True
             if taken:
                 continue
-            e = _reprojection_px(points[t, k], xn, w, t, c, p, R, tv, focal, cap)
+            e = _reprojection_px(points[t, k], xn, w, t, c, p, R, tv, focal, cap, buf)
             if e < best_e:
                 best, best_e = k, e
         if best >= 0:
@@ -271,7 +291,7 @@ def _associate_frame(t, xn, w, R, tv, Rt, centers, focal, E, tau, cap, min_joint
     for k in range(n_cl):
         s = 0.0
         for m in range(count[k]):
-            s += _reprojection_px(points[t, k], xn, w, t, member_cam[k, m], member_slot[k, m], R, tv, focal, cap)
+            s += _reprojection_px(points[t, k], xn, w, t, member_cam[k, m], member_slot[k, m], R, tv, focal, cap, buf)
         n_members[t, k] = count[k]
         reproj[t, k] = s / count[k]
     for n in range(N):

@@ -3,8 +3,15 @@
 Per frame, each of the model's people is compared with the subject's 3D reference projected into
 the camera (with the full lens model), over the joints both layouts share by name: the median
 pixel distance over those the model detects (confidence ≥ ``conf_gate``) and the reference has.
-The nearest person is the subject if that distance is below ``gate_rel`` of the subject's
-projected size (the diagonal of its joints' box), at least ``gate_min_px``. Over the frames whose
+The comparison uses the body joints (:data:`mvbench.people._body.MATCH_JOINTS`: head, shoulders,
+elbows, wrists, hips, knees, ankles; all joints of a layout without them): a hand's 20 finger
+joints would outvote the body. A person is a candidate if that distance is below ``gate_rel``
+of the subject's projected size (the diagonal of its joints' box), at least ``gate_min_px``, and
+at least ``near_share`` of its compared joints (and ``min_joints``) lie within ``near_rel`` of
+that size of the subject's same joints; the candidate with the most such joints is the subject
+(ties: the nearer). Counting same-named joints near their place is what tells a caregiver leaning
+over the infant (its body over the infant's in the image, each joint far from the infant's same
+joint) from the infant half hidden under it. Over the frames whose
 subject projects into the image (≥ ``min_joints`` joints), :class:`MatchCounts` counts those with
 no such person (the subject missed) and those where the model's best-scoring person (highest mean
 confidence) is not the subject (identity errors).
@@ -22,12 +29,16 @@ from jaxtyping import Float, Int
 @dataclasses.dataclass(frozen=True)
 class MatchParams:
     """Attributes: conf_gate (model joints used), gate_rel and gate_min_px (the match gate),
-    min_joints (joints a comparison needs)."""
+    min_joints (joints a comparison needs, and near their place), near_rel (the radius of "near",
+    relative to the subject's projected size; at least ``gate_min_px``), near_share (the share of
+    a candidate's compared joints that must be near)."""
 
     conf_gate: float = 0.3
     gate_rel: float = 0.5
     gate_min_px: float = 20.0
     min_joints: int = 3
+    near_rel: float = 0.3
+    near_share: float = 0.5
 
 
 @dataclasses.dataclass
@@ -64,7 +75,7 @@ def best_scoring(people: Float[np.ndarray, "frames people joints 3"]) -> Int[np.
 
 def match_subject(people: Float[np.ndarray, "frames people jm 3"], subject_px: Float[np.ndarray, "frames jm 2"],
                   image_size: tuple[int, int], params: MatchParams = MatchParams(),
-                  ) -> tuple[Int[np.ndarray, " frames"], np.ndarray]:
+                  joints: Int[np.ndarray, " a"] | None = None) -> tuple[Int[np.ndarray, " frames"], np.ndarray]:
     """The slot of the subject in each frame of one camera.
 
     Args:
@@ -72,6 +83,8 @@ def match_subject(people: Float[np.ndarray, "frames people jm 3"], subject_px: F
         subject_px: ``[T, Jm, 2]`` the subject's reference projected into the camera, in the
             model's joints (NaN where the reference has no such joint or no point).
         image_size: ``(w, h)`` px: a reference joint counts as in view inside it.
+        joints: the joints compared (default: all); :func:`mvbench.people._body.match_joints` of
+            the model's layout is what evaluate passes.
 
     Returns:
         ``(slot [T]`` int (−1: the subject is not among the model's people), ``in_view [T]`` bool:
@@ -79,6 +92,8 @@ def match_subject(people: Float[np.ndarray, "frames people jm 3"], subject_px: F
     """
     k = np.asarray(people, dtype=np.float64)
     ref = np.asarray(subject_px, dtype=np.float64)
+    if joints is not None:
+        k, ref = np.take(k, joints, axis=2), np.take(ref, joints, axis=1)
     w, h = image_size
     with np.errstate(invalid="ignore"):
         inside = np.isfinite(ref).all(-1) & (ref[..., 0] >= 0) & (ref[..., 0] <= w - 1) & (ref[..., 1] >= 0) & (ref[..., 1] <= h - 1)
@@ -94,7 +109,11 @@ def match_subject(people: Float[np.ndarray, "frames people jm 3"], subject_px: F
     diag = np.hypot(*(hi - lo).T) if len(ref) else np.zeros(0)
     gate = np.maximum(params.gate_rel * np.where(np.isfinite(diag), diag, 0.0), params.gate_min_px)
     med = np.where(np.isfinite(med), med, np.inf)
-    slot = np.argmin(med, axis=-1) if med.shape[-1] else np.zeros(len(med), np.int64)
-    best_d = np.take_along_axis(med, slot[:, None], -1)[:, 0] if med.shape[-1] else np.full(len(med), np.inf)
-    matched = np.isfinite(best_d) & (best_d < gate)
+    radius = np.maximum(params.near_rel * np.where(np.isfinite(diag), diag, 0.0), params.gate_min_px)
+    near = (np.where(ok, d, np.inf) < radius[:, None, None]).sum(-1)  # [T, P]
+    candidate = (med < gate[:, None]) & (near >= np.maximum(params.min_joints, params.near_share * n))
+    with np.errstate(invalid="ignore"):
+        rank = np.where(candidate, near - med / (med + 1.0), -np.inf)  # most near joints, then the nearer
+    slot = np.argmax(rank, axis=-1) if rank.shape[-1] else np.zeros(len(rank), np.int64)
+    matched = candidate.any(-1) if rank.shape[-1] else np.zeros(len(rank), bool)
     return np.where(matched, slot, -1), in_view
