@@ -208,3 +208,29 @@ def test_piped_log_lines_are_not_wrapped_and_steps_are_lines():
         for f in (0, 10, 20):
             step(f"frame {f}")
     assert out.getvalue().splitlines() == ["overlay: 1/3 frame 0", "overlay: 2/3 frame 10", "overlay: 3/3 frame 20"]
+
+
+# ---- from video to results ----------------------------------------------------------------------------
+
+
+def test_videos_without_2d_point_to_mvbench_predict(tmp_path, capsys):
+    from test_triangulation import make_rig
+
+    rig = make_rig(2, seed=5)
+    session = tmp_path / "cohort" / "infant01" / "s1"
+    (session / "rec01" / "videos").mkdir(parents=True)
+    (session / "session.toml").write_text(f'subject = "infant01"\nsession = "s1"\nfps = 30.0\n'
+                                          f'cameras = ["{rig.names[0]}", "{rig.names[1]}"]\n')
+    rig.save(session / "calibration.toml")
+    for name in rig.names:
+        (session / "rec01" / "videos" / f"{name}.mp4").write_bytes(b"")
+    trial = tmp_path / "p2s" / "Trial_1"
+    (trial / "videos").mkdir(parents=True)
+    (trial / "videos" / "cam01.mp4").write_bytes(b"")
+    for args in (["triangulate", str(session)],
+                 ["evaluate", str(tmp_path / "cohort"), "--model", "keypoints:sapiens", "--out", str(tmp_path / "o")],
+                 ["import", "pose2sim", str(trial), "--out", str(tmp_path / "c2")]):
+        assert main(args) == 2, args
+        (line,) = capsys.readouterr().err.strip().splitlines()
+        assert "mvbench predict COHORT --model onnx:PATH|torch:PATH|module:pkg.mod:factory" in line, line
+        assert "docs/models.md" in line and "RTMPose" in line

@@ -247,8 +247,22 @@ def find_trials(path: str | Path) -> list[Path]:
     trials = [t for t in found if t.name not in excluded]
     if not trials:
         raise InputError(root, "no Pose2Sim trial here (no pose-associated/ or pose/ folder with per-camera JSON "
-                               f"folders in it or the {LEVELS_UP} levels below; run Pose2Sim's pose estimation first)")
+                               f"folders in it or the {LEVELS_UP} levels below){_no_2d_hint(root)}")
     return trials
+
+
+def _no_2d_hint(folder: Path) -> str:
+    """What to run for 2D keypoints: Pose2Sim's pose estimation, or ``mvbench predict`` on the videos
+    (when the folder or a trial below it has some)."""
+    from mvbench.validation import PREDICT_HINT
+
+    video = next((p for p in folder.rglob("*") if p.suffix.lower() in (".mp4", ".avi", ".mov", ".mkv")
+                  and "calib" not in str(p.relative_to(folder)).lower()), None) if folder.is_dir() else None
+    if video is None:
+        return "; run Pose2Sim's pose estimation first"
+    return (f"; it has videos ({video.relative_to(folder)}, ...) but no 2D keypoints: run Pose2Sim's pose "
+            f"estimation, or put the videos and the calibration in a cohort (COHORT/<subject>/<session>/"
+            f"<recording>/videos/<camera>.mp4, docs/formats.md) and {PREDICT_HINT}")
 
 
 def read_trial(trial: str | Path, calibration_names: list[str] | None = None, layout: str | None = None,
@@ -281,8 +295,7 @@ def read_trial(trial: str | Path, calibration_names: list[str] | None = None, la
         layout = POSE_MODELS[model]
     pose_dir = _pose_dir(trial, cfg)
     if pose_dir is None:
-        raise InputError(trial, "no pose-associated/ or pose/ folder with per-camera JSON folders "
-                                "(run Pose2Sim's pose estimation first)")
+        raise InputError(trial, f"no pose-associated/ or pose/ folder with per-camera JSON folders{_no_2d_hint(trial)}")
     folders = sorted((p for p in pose_dir.iterdir() if p.is_dir() and any(p.glob("*.json"))),
                      key=lambda p: natural_key(p.name))
     if calibration_names is None:
