@@ -30,6 +30,9 @@ BOARD = "charuco:7x5:109:87.2:DICT_6X6_250"
 # BENCHMARKS.md, "the demo cohort on disk")
 BOARD_VIDEO = dict(codec="h264", crf=22, preset="faster")
 BOARD_EXTENT_MM = (1400.0, 900.0)
+# the share of held-out recordings with a caregiver in view (several people per camera): the
+# reference and every score follow the infant only through the association (mvbench.people)
+CAREGIVER = 0.5
 
 
 @dataclasses.dataclass(frozen=True)
@@ -99,7 +102,8 @@ def _synth(plan: DemoPlan, cohort: Path, console) -> dict:
     from mvbench.synth import SynthConfig, count_recordings, plan_sessions, session_rig, write_cohort
 
     cfg = SynthConfig(subjects=plan.heldout, train_subjects=plan.train, recordings_per_session=plan.recordings,
-                      frames=plan.frames, cameras=plan.cameras, image_size=plan.image_size, seed=plan.seed)
+                      frames=plan.frames, cameras=plan.cameras, image_size=plan.image_size, seed=plan.seed,
+                      caregiver=CAREGIVER)
     heldout = [p for p in plan_sessions(cfg) if p.role == "heldout"]
     with Progress(console=console, transient=True) as progress:
         task = progress.add_task("cohort", total=count_recordings(cfg))
@@ -230,7 +234,7 @@ def demo(
         steps.done = {}
     cohort, run_dir, eval_dir, report_dir = out / "cohort", out / "runs" / "distilled", out / "eval", out / "report"
     t0 = time.perf_counter()
-    k1 = _key("synth", dataclasses.asdict(plan))
+    k1 = _key("synth", dataclasses.asdict(plan), CAREGIVER)
     steps.run(1, "synthetic cohort (with ground truth and board videos)", "synth", k1,
               lambda: _synth(plan, cohort, console))
     k2 = _key(k1, "calibrate", BOARD)
