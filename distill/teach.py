@@ -21,6 +21,7 @@ on the current chunk.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 from pathlib import Path
@@ -201,13 +202,14 @@ def teach_file(job: TeachJob, built: tuple | None = None, on_frames: Callable[[i
         n = frame_count(job.video)  # a container that does not declare its length is read to its end
         frames = iter_frames(job.video, np.arange(0, n if n > 0 else 10**7, job.stride), backend=pose.config.video,
                              threads=pose.config.video_threads)
-        for f, image in decode_ahead(frames, depth=batch):
-            if not job.force and label_path(job.out, rec, cam, f).is_file():
-                counts["kept"] += 1
-                continue
-            chunk.append((f, image))
-            if len(chunk) >= batch:
-                flush()
+        with contextlib.closing(decode_ahead(frames, depth=batch)) as ahead:
+            for f, image in ahead:
+                if not job.force and label_path(job.out, rec, cam, f).is_file():
+                    counts["kept"] += 1
+                    continue
+                chunk.append((f, image))
+                if len(chunk) >= batch:
+                    flush()
         if chunk:
             flush()
     except InputError as exc:

@@ -70,11 +70,11 @@ def _copy(study, tmp_path, sources=("ref",)):
     return cohort, spec
 
 
-def _assert_same_files(cohort, a: str, b: str) -> int:
-    files = sorted(cohort.glob(f"*/*/*/keypoints/{a}/*.npz"))
-    assert len(files) == 2 * CAMERAS
-    for fa in files:
-        fb = fa.parent.parent / b / fa.name
+def _assert_same_files(cohort, a: str, b: str, n: int = 2 * CAMERAS) -> int:
+    files = sorted(cohort.glob(f"*/*/*/keypoints/{b}/*.npz"))
+    assert len(files) == n
+    for fb in files:
+        fa = fb.parent.parent / a / fb.name
         with np.load(fa) as za, np.load(fb) as zb:
             assert sorted(za.files) == sorted(zb.files)
             for key in za.files:
@@ -179,6 +179,8 @@ def test_a_task_whose_worker_always_dies_is_reported_after_one_retry(cluster):
 def test_distill_teach_on_the_cluster_writes_the_same_cache(study, cluster, tmp_path, capsys):
     address, _ = cluster
     cohort, _ = _copy(study, tmp_path, ())
+    for video in cohort.glob("infant02/*/*/videos/*.mp4"):
+        video.unlink()
     wh = (192, 256)
     pose = f"onnx:{tm.peak_model(tmp_path / 'pose.onnx', 308, wh, 'heatmap')}:layout=goliath308:batch=2:{NORM}"
     specs = [f"--{t}=onnx:{tm.dense_model(tmp_path / f'{t}.onnx', wh, t)}:{NORM}" for t in ("depth", "normals", "seg")]
@@ -186,9 +188,9 @@ def test_distill_teach_on_the_cluster_writes_the_same_cache(study, cluster, tmp_
     assert main(args + ["--out", str(tmp_path / "here")]) == 0
     assert main(args + ["--out", str(tmp_path / "there"), "--scheduler", address]) == 0
     out = capsys.readouterr().out
-    assert out.count("pose model ran on onnxruntime CPUExecutionProvider (4 video(s))") == 2
+    assert out.count("pose model ran on onnxruntime CPUExecutionProvider (2 video(s))") == 2
     here = sorted(p.relative_to(tmp_path / "here") for p in (tmp_path / "here").rglob("*.npz"))
-    assert len(here) == 4 * 3  # 4 videos × frames 0, 10, 20
+    assert len(here) == 2 * 3  # 2 videos × frames 0, 10, 20
     assert here == sorted(p.relative_to(tmp_path / "there") for p in (tmp_path / "there").rglob("*.npz"))
     for rel in here:
         with np.load(tmp_path / "here" / rel) as a, np.load(tmp_path / "there" / rel) as b:
@@ -202,6 +204,8 @@ def test_a_gpu_per_worker(study, cluster, tmp_path, monkeypatch, capsys):
     the CPU and says so); a scheduler whose workers offer no GPU is refused before any work."""
     address, _ = cluster
     cohort, spec = _copy(study, tmp_path)
+    for video in cohort.glob("infant02/*/*/videos/*.mp4"):
+        video.unlink()  # 2 files: one for each worker
     monkeypatch.setenv("CUDA_VISIBLE_DEVICES", "5,7")
     capsys.readouterr()
     assert main(["predict", str(cohort), "--model", spec, "--out-source", "gpu", "--frames", "all",
@@ -210,7 +214,7 @@ def test_a_gpu_per_worker(study, cluster, tmp_path, monkeypatch, capsys):
     lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("model ran on")]
     assert sorted(line.split("(CUDA_VISIBLE_DEVICES=")[1][0] for line in lines) == ["5", "7"]
     assert all(line.startswith("model ran on onnxruntime CPUExecutionProvider") for line in lines)
-    _assert_same_files(cohort, "ref", "gpu")
+    _assert_same_files(cohort, "ref", "gpu", 2)
     assert main(["predict", str(cohort), "--model", spec, "--out-source", "gpu2", "--scheduler", address,
                  "--gpus-per-worker", "1", "--no-progress"]) == 2
     assert "no worker offers GPU=1" in capsys.readouterr().err

@@ -154,7 +154,7 @@ def run_pipeline(model: TopDownModel, frames: Iterator[tuple[int, np.ndarray]], 
     def collect(block: bool) -> None:
         while state["outstanding"]:
             try:
-                tag, outs, M = worker.done.get(timeout=None if block else 0) if block else worker.done.get_nowait()
+                tag, outs, M = worker.done.get() if block else worker.done.get_nowait()
             except queue.Empty:
                 return
             if tag is None:
@@ -199,6 +199,9 @@ def run_pipeline(model: TopDownModel, frames: Iterator[tuple[int, np.ndarray]], 
         collect(block=True)
     finally:
         worker.close()
+        close = getattr(frames, "close", None)
+        if close is not None:  # stops a decode-ahead thread now, also when a stage failed
+            close()
     if not chunks:
         return None
     P = max(c.boxes.shape[1] for c in chunks)
