@@ -13,6 +13,11 @@ several batch sizes. Per configuration, interleaved rep by rep so machine load h
 - ``pipeline <model> b<B>``: ``TopDownModel.run_video`` (decode-ahead, prepare and inference
   threads; :mod:`mvbench.models.pipeline`).
 
+``conv-1t`` is ``conv`` with one inference thread (``threads=1``): on 2 cores it leaves one to
+decoding and cropping. Besides frames/s (wall time), ``cpu_ms_per_frame`` is the process's CPU time
+(all threads) per frame: on a shared machine the wall time says how much of the cores this process
+got, the CPU time how much work each configuration is.
+
 ``ratio`` = pipeline / min(model-only, decode-only of the reader the pipeline uses), per batch.
 ``--cohort-frames N`` (0 skips it) also times ``predict_cohort`` on a rendered synthetic cohort
 in process, with ``--workers 1`` and ``--workers 2`` (wall time, the cluster's start included and
@@ -27,6 +32,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import shutil
 import tempfile
 import time
@@ -53,10 +59,15 @@ def make_video(tmp: Path, T: int, size: tuple[int, int]):
     return video, box
 
 
-def time_it(fn) -> float:
-    t0 = time.perf_counter()
+def time_it(fn) -> tuple[float, float]:
+    """``(wall s, CPU s of the whole process)`` of ``fn()``."""
+    def cpu() -> float:
+        r = resource.getrusage(resource.RUSAGE_SELF)
+        return r.ru_utime + r.ru_stime
+
+    c0, t0 = cpu(), time.perf_counter()
     fn()
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, cpu() - c0
 
 
 def sequential(model, video, box_fn) -> None:
@@ -74,16 +85,18 @@ def sequential(model, video, box_fn) -> None:
 def pipeline_bench(args, tmp: Path) -> dict:
     size = tuple(int(v) for v in args.size.split("x"))
     video, box = make_video(tmp, args.frames, size)
-    paths = {"trivial": tm.trivial_model(tmp / "trivial.onnx", 17, (192, 256)),
-             "conv": tm.conv_model(tmp / "conv.onnx", 17, (192, 256))}
+    conv = tm.conv_model(tmp / "conv.onnx", 17, (192, 256))
+    paths = {"trivial": (tm.trivial_model(tmp / "trivial.onnx", 17, (192, 256)), ""), "conv": (conv, ""),
+             "conv-1t": (conv, ":threads=1")}
     device = parse_device(args.device)
-    models = {(name, b): load_pose_source(f"onnx:{p}:layout=coco17:batch={b}:video={args.video}:{NORM}", device=device)
-              for name, p in paths.items() for b in args.batches}
+    models = {(name, b): load_pose_source(f"onnx:{p}:layout=coco17:batch={b}:video={args.video}{more}:{NORM}",
+                                          device=device)
+              for name, (p, more) in paths.items() for b in args.batches}
     box_fn = lambda f, images=None: box[f]  # noqa: E731
     x = np.random.default_rng(0).standard_normal((max(args.batches), 3, 256, 192)).astype(np.float32)
     for m in models.values():  # warm up sessions
         m.infer(np.zeros((1, size[1], size[0], 3), np.uint8), box[:1])
-    times: dict[str, list[float]] = {}
+    times: dict[str, list[tuple[float, float]]] = {}
     for _ in range(args.reps):
         for name, (backend, threads) in READERS.items():
             times.setdefault(f"decode {name}", []).append(
@@ -93,13 +106,14 @@ def pipeline_bench(args, tmp: Path) -> dict:
                 time_it(lambda: [m.runner(x[:b]) for _ in range(-(-args.frames // b))]))
             times.setdefault(f"sequential {name} b{b}", []).append(time_it(lambda: sequential(m, video, box_fn)))
             times.setdefault(f"pipeline {name} b{b}", []).append(time_it(lambda: m.run_video(video, box_fn)))
-    fps = {k: round(args.frames / float(np.median(v)), 1) for k, v in times.items()}
+    fps = {k: round(args.frames / float(np.median([w for w, _ in v])), 1) for k, v in times.items()}
+    cpu = {k: round(1000 * float(np.median([c for _, c in v])) / args.frames, 2) for k, v in times.items()}
     decode = fps[f"decode {args.video}"]
     ratio = {f"{name} b{b}": round(fps[f"pipeline {name} b{b}"] / min(fps[f"model-only {name} b{b}"], decode), 3)
              for name, b in models}
     best = {name: max((k for k in ratio if k.startswith(name + " ")), key=lambda k: fps[f"pipeline {k}"])
             for name in paths}
-    return dict(frames_per_s=fps, ratio_to_min_model_decode=ratio, best_batch=best,
+    return dict(frames_per_s=fps, cpu_ms_per_frame=cpu, ratio_to_min_model_decode=ratio, best_batch=best,
                 device_used=models[("conv", args.batches[0])].device_used, frames=args.frames, video=args.size,
                 crop="256x192", reps=args.reps)
 

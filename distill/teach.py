@@ -81,7 +81,8 @@ class TeachModels:
             raise InputError(None, f"--depth-task must be depth or pointmap, got {self.depth_task!r}")
         dev = parse_device(device) if device else None
         more = f":threads={threads}" if threads else ""
-        return (load_pose_source(self.pose + more, device=dev), load_dense(self.depth_task, self.depth + more, dev),
+        return (load_pose_source(self.pose + more, device=dev),
+                load_dense(self.depth_task, self.depth + more, dev),
                 load_dense("normals", self.normals + more, dev), load_dense("seg", self.seg + more, dev))
 
 
@@ -169,7 +170,8 @@ def teach_file(job: TeachJob, built: tuple | None = None, on_frames: Callable[[i
                 models = job.models.build(job.device, job.threads)
                 from mvbench.models.device import parse_device
 
-                _WORKER_MODELS[key] = (*models, resolve_boxes(job.boxes, parse_device(job.device) if job.device else None))
+                dev = parse_device(job.device) if job.device else None
+                _WORKER_MODELS[key] = (*models, resolve_boxes(job.boxes, dev))
             built = _WORKER_MODELS[key]
         pose, depth, normals, seg, boxes = built
         rec, cam = job.recording, job.camera

@@ -66,7 +66,8 @@ def study(tmp_path_factory, cluster):
 def _copy(study, tmp_path, sources=("ref",)):
     root, spec = study
     cohort = tmp_path / "c"
-    shutil.copytree(root / "c", cohort, ignore=shutil.ignore_patterns(*(s for s in ("ref", "ref_csv") if s not in sources)))
+    skip = [s for s in ("ref", "ref_csv") if s not in sources]
+    shutil.copytree(root / "c", cohort, ignore=shutil.ignore_patterns(*skip))
     return cohort, spec
 
 
@@ -183,7 +184,8 @@ def test_distill_teach_on_the_cluster_writes_the_same_cache(study, cluster, tmp_
         video.unlink()
     wh = (192, 256)
     pose = f"onnx:{tm.peak_model(tmp_path / 'pose.onnx', 308, wh, 'heatmap')}:layout=goliath308:batch=2:{NORM}"
-    specs = [f"--{t}=onnx:{tm.dense_model(tmp_path / f'{t}.onnx', wh, t)}:{NORM}" for t in ("depth", "normals", "seg")]
+    specs = [f"--{t}=onnx:{tm.dense_model(tmp_path / f'{t}.onnx', wh, t)}:{NORM}"
+             for t in ("depth", "normals", "seg")]
     args = ["distill", "teach", str(cohort), "--pose", pose, *specs, "--device", "cpu"]
     assert main(args + ["--out", str(tmp_path / "here")]) == 0
     assert main(args + ["--out", str(tmp_path / "there"), "--scheduler", address]) == 0

@@ -75,9 +75,9 @@ def local_cluster(n_workers: int, gpus_per_worker: int = 0):
         workers[f"mvbench-{i}"] = {"cls": Nanny, "options": options}
     # the scheduler's HTTP endpoints (health, metrics) on a free port: never a user's dashboard port
     with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+        scheduler = {"host": "127.0.0.1", "port": 0, "dashboard": False, "dashboard_address": ":0"}
         return SpecCluster(workers=workers, silence_logs=logging.ERROR,
-                           scheduler={"cls": Scheduler, "options": {"host": "127.0.0.1", "port": 0, "dashboard": False,
-                                                                    "dashboard_address": ":0"}})
+                           scheduler={"cls": Scheduler, "options": scheduler})
 
 
 def run_tasks(fn: Callable[[Any], Any], jobs: Sequence[Any], options: ClusterOptions,
@@ -106,7 +106,8 @@ def run_tasks(fn: Callable[[Any], Any], jobs: Sequence[Any], options: ClusterOpt
         client = Client(cluster)
     try:
         try:  # a local cluster's workers are all starting: wait for them, so each gets its share at once
-            client.wait_for_workers(1 if cluster is None else int(options.workers), timeout=options.connect_timeout_s)
+            n = 1 if cluster is None else int(options.workers)
+            client.wait_for_workers(n, timeout=options.connect_timeout_s)
         except TimeoutError:
             raise InputError(None, f"--scheduler {options.scheduler}: no worker connected within "
                                    f"{options.connect_timeout_s:.0f} s") from None

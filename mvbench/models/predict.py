@@ -208,7 +208,8 @@ def _model_digest(spec: str, model: TopDownModel | None) -> str:
 
 def predict_cohort(cohort_path: str | Path, model: str, out_source: str, *, boxes: str | None = None,
                    device: str | None = None, frames: str = "sampled", stride: int = 10, force: bool = False,
-                   cluster: ClusterOptions = ClusterOptions(), on_model: Callable[[TopDownModel], None] | None = None,
+                   cluster: ClusterOptions = ClusterOptions(),
+                   on_model: Callable[[TopDownModel], None] | None = None,
                    on_start: Callable[[int], None] | None = None, on_frames: Callable[[int], None] | None = None,
                    on_file: Callable[[str], None] | None = None) -> PredictSummary:
     """Run ``model`` (a ``--model`` spec) over a cohort, in process or on a cluster.
