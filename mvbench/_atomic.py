@@ -1,6 +1,6 @@
 """Atomic file writes: a temp file in the destination folder, then ``os.replace``.
 
-An interrupted run never leaves a truncated output that a later run would trust (DESIGN §4).
+An interrupted run never leaves a truncated output that a later run would trust.
 Files get the mode an ordinary ``open()`` would give them (0666 less the umask: 0644 under
 umask 022), not ``mkstemp``'s private 0600, so a lab's other users can read tables and checkpoints.
 """

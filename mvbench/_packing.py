@@ -1,4 +1,4 @@
-"""The packed keypoint form: the DESIGN §4 arrays on a fixed grid as uint16 codes, entropy-coded in
+"""The packed keypoint form: a keypoint file's arrays on a fixed grid as uint16 codes, entropy-coded in
 chunks of frames (version 3: ~5 bytes per 2D keypoint of synthetic detections instead of 12).
 
 A packed file is still an ``.npz`` (``np.load`` reads it) with the same ``frame_index``, ``layout``
@@ -276,7 +276,7 @@ def _decode(z: NpzMembers, prefix: str, rows: Int[np.ndarray, " n"] | None, n_fr
 
 
 def unpack(z: NpzMembers, frames: Int[np.ndarray, " n"] | None = None, stride: int | None = None) -> dict[str, np.ndarray]:
-    """The DESIGN §4 arrays of a packed file (only the rows of ``frames`` / on ``stride`` when
+    """The keypoint arrays of a packed file (only the rows of ``frames`` / on ``stride`` when
     given, see :func:`mvbench._npz.rows_of`), plus ``all_frame_index``."""
     version = int(z.read(PACKED_KEY))
     if version not in READS:

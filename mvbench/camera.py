@@ -1,6 +1,6 @@
 """Pinhole cameras with the full OpenCV distortion model, and ordered rigs of them.
 
-Conventions (DESIGN §3): world and camera coordinates in millimetres, camera frame x right,
+Conventions (``docs/formats.md``): world and camera coordinates in millimetres, camera frame x right,
 y down, z forward; ``R``, ``t`` map world → camera (``X_cam = R @ X_world + t``); pixels use
 OpenCV's convention (origin at the centre of the top-left pixel). Distortion is
 ``k1 k2 p1 p2 [k3 [k4 k5 k6]]`` everywhere: projection, undistortion and everything built on them.

@@ -1,4 +1,4 @@
-"""A cohort on disk (DESIGN §4): subjects → sessions → recordings → keypoint sources per camera.
+"""A cohort on disk (``docs/formats.md``): subjects → sessions → recordings → keypoint sources per camera.
 
 ```
 COHORT/<subject>/<session>/session.toml   # subject, session, date, fps, cameras, calibration

@@ -3,7 +3,7 @@
 The public face of ``mvbench._atomic``, ``mvbench.calibfiles._toml`` and ``mvbench._digest``, for ``calib``,
 ``distill``, ``reports``, benchmarks and tests (packages talk through public names). Writes go to
 a temp file beside the destination and are renamed onto it, so an interrupted run never leaves a
-truncated output that a later run would trust (DESIGN §4).
+truncated output that a later run would trust.
 
 Example:
     >>> from mvbench import io

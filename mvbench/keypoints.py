@@ -1,4 +1,4 @@
-"""Keypoint files (``.npz``, DESIGN §4) and the in-memory :class:`KeypointSet`.
+"""Keypoint files (``.npz``, ``docs/formats.md``) and the in-memory :class:`KeypointSet`.
 
 | key            | dtype, shape          | meaning                               |
 | -------------- | --------------------- | ------------------------------------- |
@@ -163,7 +163,7 @@ def read_keypoints(path: str | Path, check: bool = True, frames: np.ndarray | No
     or invalid.
 
     Args:
-        path: a DESIGN §4 file as ``np.savez`` / ``np.savez_compressed`` write it, or the packed
+        path: a keypoint file as ``np.savez`` / ``np.savez_compressed`` write it, or the packed
             form of :func:`write_keypoints` (``packed=True``).
         check: validate what was read.
         frames: read only the frames whose ``frame_index`` is in ``frames`` (e.g. the sampled
@@ -198,7 +198,7 @@ def read_keypoints(path: str | Path, check: bool = True, frames: np.ndarray | No
 
 
 def _read_arrays(path: Path, frames, stride) -> dict:
-    """The DESIGN §4 arrays of a file (the selected rows only, if any) plus ``all_frame_index``."""
+    """The keypoint file's arrays (the selected rows only, if any) plus ``all_frame_index``."""
     with NpzMembers(path) as z:
         if _packing.PACKED_KEY in z.names:
             return _packing.unpack(z, frames, stride)

@@ -203,7 +203,7 @@ def undistort_normalized(xyd: Float[np.ndarray, "*batch 2"], dist: Float[np.ndar
                          tol: float = 1e-14) -> Float[np.ndarray, "*batch 2"]:
     """Invert :func:`distort_normalized` to convergence (numpy).
 
-    OpenCV's default 5 iterations leave ~0.1 px at k1 ≈ −0.25 near the corners (DESIGN §3). Here:
+    OpenCV's default 5 iterations leave ~0.1 px at k1 ≈ −0.25 near the corners. Here:
     two of OpenCV's fixed-point steps, then Newton steps until every point's step is < 1e-10
     (quadratic convergence: the error left is at rounding level, the root OpenCV's iteration
     converges to); points where Newton has not converged after 20 steps (or left the finite

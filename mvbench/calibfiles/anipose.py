@@ -1,4 +1,4 @@
-"""anipose-compatible TOML (DESIGN §4): ``[cam_N]`` sections ordered by the integer N.
+"""anipose-compatible TOML: ``[cam_N]`` sections ordered by the integer N.
 
 aniposelib sorts sections as strings (cam_10 before cam_2); this reader sorts by the integer
 suffix, so rigs of 11+ cameras keep their order.

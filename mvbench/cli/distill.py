@@ -1,4 +1,4 @@
-"""``mvbench distill train CONFIG.toml`` (the distillation trainer, DESIGN §8) and ``mvbench distill
+"""``mvbench distill train CONFIG.toml`` (the distillation trainer) and ``mvbench distill
 sweep CONFIG.toml`` (the shape/scale-constraint ablation, :mod:`distill.sweep`)."""
 
 from __future__ import annotations

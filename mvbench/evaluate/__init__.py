@@ -1,4 +1,4 @@
-"""The evaluation harness (DESIGN §6, §8): sample, build the cached reference, score every model
+"""The evaluation harness: sample, build the cached reference, score every model
 on every recording, pool per infant and summarise."""
 
 from mvbench.evaluate.accuracy import error_summary_mm as error_summary_mm

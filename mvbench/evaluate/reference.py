@@ -1,5 +1,5 @@
 """The 3D reference of a recording: robust triangulation of the reference source's 2D keypoints
-at the sampled frames (DESIGN §6), cached on disk.
+at the sampled frames, cached on disk.
 
 Cache: ``CACHE/reference/<subject>__<session>__<recording>.npz`` (uncompressed, the triangulated
 joints only; files of the earlier compressed full-layout form are still read) holding the arrays and a key — a

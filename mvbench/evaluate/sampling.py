@@ -1,4 +1,4 @@
-"""Frame sampling (DESIGN §6: every frame with ``frame_index % stride == 0``) and the alignment of
+"""Frame sampling (every frame with ``frame_index % stride == 0``) and the alignment of
 per-camera keypoint sets onto one ``[C, T, J, 3]`` array."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Per-recording metric computation (DESIGN §6): pure arrays in, ``{metric: (sum, n)}`` out.
+"""Per-recording metric computation: pure arrays in, ``{metric: (sum, n)}`` out.
 
 Every metric is returned as a *sum* and a *count* so that per-infant values pool frames, cameras
 and recordings (sum of sums / sum of counts), never a mean of means. For a fraction (GC, PCK) the
@@ -35,7 +35,7 @@ Sums = dict  # metric id -> (sum, n)
 
 @dataclasses.dataclass(frozen=True)
 class ScoreParams:
-    """Scoring parameters (DESIGN §6 defaults).
+    """Scoring parameters (the published protocol's defaults).
 
     Attributes:
         conf_gate: a model's detections with confidence > this enter reprojection / GC.

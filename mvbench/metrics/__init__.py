@@ -1,4 +1,4 @@
-"""Multi-view and same-view metrics (DESIGN §6): pure functions on arrays, no I/O."""
+"""Multi-view and same-view metrics: pure functions on arrays, no I/O."""
 
 from mvbench.metrics.consistency import consistency as consistency
 from mvbench.metrics.pck import pck as pck

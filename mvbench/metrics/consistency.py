@@ -1,7 +1,7 @@
 """Multi-view consistency readouts of a model: triangulate its own 2D keypoints, reproject, score.
 
-This composes :func:`mvbench.triangulation.triangulate` with the reprojection metrics (DESIGN §6:
-non-facial keypoints, confidence > 0.5, GC at 5 and 10 px).
+This composes :func:`mvbench.triangulation.triangulate` with the reprojection metrics
+(non-facial keypoints, confidence > 0.5, GC at 5 and 10 px).
 """
 
 from __future__ import annotations

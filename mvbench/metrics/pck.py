@@ -1,4 +1,4 @@
-"""Same-view 2D agreement: PCK@r against a reference model's keypoints (DESIGN §6)."""
+"""Same-view 2D agreement: PCK@r against a reference model's keypoints."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Similarity (Umeyama) alignment and PA-MPJPE (DESIGN §6), batched over frames.
+"""Similarity (Umeyama) alignment and PA-MPJPE, batched over frames.
 
 The fit is Horn's closed form (1987): the rotation is the unit quaternion of the largest
 eigenvalue of a 4 × 4 symmetric matrix built from the cross-covariance, found by cyclic Jacobi

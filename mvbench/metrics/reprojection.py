@@ -1,4 +1,4 @@
-"""Reprojection error of a triangulated reconstruction (DESIGN §6), pure array functions."""
+"""Reprojection error of a triangulated reconstruction, pure array functions."""
 
 from __future__ import annotations
 

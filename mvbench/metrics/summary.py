@@ -1,4 +1,4 @@
-"""Across-infant summary statistics (DESIGN §7): median, nIQR, mean, std, SEM of one value per
+"""Across-infant summary statistics: median, nIQR, mean, std, SEM of one value per
 infant. The one definition that the evaluate harness's ``summary.csv`` and the report's tables use."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Robust, confidence-weighted multi-view triangulation (DESIGN §6) and its files."""
+"""Robust, confidence-weighted multi-view triangulation and its files (``docs/formats.md``)."""
 
 from mvbench.triangulation._io import read_triangulation as read_triangulation
 from mvbench.triangulation._io import write_triangulation as write_triangulation

@@ -312,7 +312,7 @@ def triangulate(
     sigma_px_floor: float = SIGMA_PX_FLOOR,
     solve: str = "homogeneous",
 ) -> Triangulation:
-    """Triangulate 2D keypoints across a rig (DESIGN §6).
+    """Triangulate 2D keypoints across a rig.
 
     Detections are undistorted with each camera's full OpenCV model first. A detection is
     *usable* when its coordinates and confidence are finite and its confidence is ≥ ``conf_gate``.

@@ -34,7 +34,7 @@ instead (``_pairs._pairs_loop_homogeneous``: one step where an a-priori bound on
 ratio says it suffices, four for the points gathered where not, vectorised Newton steps for the
 few still unsettled, then the scalar fallback).
 
-Published method (DESIGN §6), per point: every pair of usable cameras whose two-view system is
+Published method, per point: every pair of usable cameras whose two-view system is
 regular gives a point; Weiszfeld's geometric median of those points starts at their centroid and
 stops after 100 iterations or once a step is < 1e-2 mm (distances floored at 1e-12 scaled units;
 steps over-relaxed by ``WEISZFELD_RELAX`` = 1.5, which converges to the same median in ~30 % fewer
