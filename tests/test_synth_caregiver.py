@@ -354,3 +354,22 @@ def test_cli_synth_caregiver(tmp_path, capsys):
     assert len(err) == 1 and "caregiver" in err[0]
     with pytest.raises(InputError, match="caregiver"):
         SynthConfig(caregiver=-0.1)
+
+
+def test_the_caregiver_is_array_work(tmp_path):
+    """The Python calls a caregiver cohort makes do not grow with its frames: everything per frame,
+    keypoint and camera is vectorised."""
+    import cProfile
+    import pstats
+
+    def calls(frames):
+        prof = cProfile.Profile()
+        prof.enable()
+        write_cohort(tmp_path / f"f{frames}", SynthConfig(subjects=1, train_subjects=0, frames=frames, cameras=4,
+                                                          caregiver=1.0))
+        prof.disable()
+        return pstats.Stats(prof).total_calls
+
+    write_cohort(tmp_path / "warm", SynthConfig(subjects=1, train_subjects=0, frames=8, cameras=4, caregiver=1.0))
+    small, large = calls(16), calls(64)
+    assert large <= small * 1.01 + 50, (small, large)

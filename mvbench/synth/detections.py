@@ -66,7 +66,8 @@ def project_in_field(rig: Rig, points_world: Float[np.ndarray, "frames joints 3"
     f32 = lambda a: np.asarray(a, dtype=np.float32)  # noqa: E731
     cam = np.stack([pts @ f32(c.R).T + f32(c.t) for c in rig.cameras])  # [C, T, J, 3]
     ok = in_field(cam, radius2, factor)
-    px = np.stack([project_camera_frame(cam[c], f32(c_.K), f32(c_.dist)) for c, c_ in enumerate(rig.cameras)])
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # (points near a camera plane: NaN below)
+        px = np.stack([project_camera_frame(cam[c], f32(c_.K), f32(c_.dist)) for c, c_ in enumerate(rig.cameras)])
     px[~ok] = np.nan
     return px, ok
 
@@ -215,7 +216,7 @@ def sapiens_detections(rng: np.random.Generator, clean_px: Float[np.ndarray, "ca
     xy[c[nan], t[nan], k[nan]] = np.nan
     xy[~in_front] = np.nan
     conf[drop | ~in_front | ~in_image(xy, image_size)] = 0.0
-    out = np.empty(shape + (3,), dtype=np.float32)  # filled in place: a float64 concatenation is 3× the traffic
+    out = np.empty(shape + (3,), dtype=np.float32)  # in place: a float64 concatenation is 3× the traffic
     out[..., :2] = xy
     out[..., 2] = conf
     return out, outlier
