@@ -32,7 +32,7 @@ BOARD_VIDEO = dict(codec="h264", crf=22, preset="faster")
 BOARD_EXTENT_MM = (1400.0, 900.0)
 # the share of held-out recordings with a caregiver in view (several people per camera): the
 # reference and every score follow the infant only through the association (mvbench.people)
-CAREGIVER = 0.5
+CAREGIVER = 0.6  # seed 0: 2 of the quick demo's 6 held-out recordings, 12 of the full demo's 20
 
 
 @dataclasses.dataclass(frozen=True)
