@@ -48,7 +48,7 @@ def _batch(rig, crop_hw, n, token_dim, seed=0):
     rng = np.random.default_rng(seed)
     kp = np.concatenate([uv + rng.normal(0, 1, uv.shape), np.full((uv.shape[0], 1), 0.9)], 1).astype(np.float32)
     one = dict(tokens=rng.normal(size=token_dim).astype(np.float32), K=K, K_full=K,
-               dist=np.zeros(5, np.float32), keypoints=kp,
+               dist=np.zeros(5, np.float32), image_centre=K[:2, 2].copy(), keypoints=kp,
                depth=np.where(np.asarray(r.mask), np.asarray(r.depth), np.nan).astype(np.float32),
                normals=np.asarray(r.normals, np.float32), segmentation=np.where(np.asarray(r.mask), 22, 0).astype(np.int32),
                mask=np.asarray(r.mask), det_score=np.float32(0.9))
