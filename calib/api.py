@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Callable, Mapping
 
 import numpy as np
@@ -9,7 +10,7 @@ import numpy as np
 from calib.boards import Board, parse_board
 from calib.bundle import MAX_FRAMES, BundleResult, bundle_adjust, select_frames
 from calib.detect import Detections, detect_all, suggest_board
-from calib.extrinsics import board_poses, chain_cameras, initial_board_world, relative_poses
+from calib.extrinsics import board_poses, chain_cameras, choose_sides, initial_board_world, relative_poses
 from calib.frames import FrameSource, sample_indices
 from calib.intrinsics import calibrate_intrinsics, choose_model, coverage_fraction, select_views
 from calib.quality import corners_missed, covered_area, coverage_warning, region_rms, view_residuals
@@ -152,6 +153,7 @@ def calibrate(board: "str | Board", camera_sources: Mapping[str, str], intrinsic
         rep.covered_area = covered_area(det.corners[c], det.sizes[c])
         rep.corners_missed = corners_missed(det.corners[c], det.sizes[c])
         rep.video_rotation_deg = int(getattr(sources.get(name), "rotation_deg", 0))
+        rep.from_behind_views = int(sum(n for m, n in rep.detectors.items() if "mirrored" in m))
         reports.append(rep)
     dist = np.stack(dist)
     common = dict(board=board.spec, distortion=model, pattern=getattr(board, "pattern", None))
@@ -176,6 +178,17 @@ def calibrate(board: "str | Board", camera_sources: Mapping[str, str], intrinsic
     ok = np.zeros(seen.shape, bool)
     for c in range(C):
         R_cb[c], t_cb[c], ok[c] = board_poses(obj, det.corners[c], K[c], dist[c], fisheye=fisheye)
+    if hasattr(board, "other_side") and C > 1:  # a pattern that looks the same from behind (checkerboards)
+        alt = np.stack([board.other_side(det.corners[c]) for c in range(C)])
+        R_alt, t_alt, ok_alt = np.empty_like(R_cb), np.empty_like(t_cb), np.empty_like(ok)
+        for c in range(C):
+            R_alt[c], t_alt[c], ok_alt[c] = board_poses(obj, alt[c], K[c], dist[c], fisheye=fisheye)
+        behind = choose_sides(R_cb, t_cb, ok, R_alt, t_alt, ok_alt)
+        if behind.any():
+            det = dataclasses.replace(det, corners=np.where(behind[:, None, None, None], alt, det.corners))
+            R_cb[behind], t_cb[behind], ok[behind] = R_alt[behind], t_alt[behind], ok_alt[behind]
+        for c in np.where(behind)[0]:
+            reports[c].from_behind_views = int(det.seen[c].sum())
     count, R_ij, t_ij = relative_poses(R_cb, t_cb, ok)
     R_cw, t_cw, labels = chain_cameras(count, R_ij, t_ij, root=0)
     if len(set(labels)) > 1:

@@ -8,8 +8,8 @@ which dictionary a footage shows.
 * **From behind** (through the sheet, or in a mirror) every marker is mirrored. :func:`FilmedMarkers`
   detects a board's markers and their mirror images in one pass, with a dictionary of both
   (:func:`mirrored_dictionary`; mirror images too close to a marker to be told apart are left out);
-  a mirrored find is turned back into the board's own markers in the mirrored image, where the board
-  is seen from the front (:func:`unmirror`).
+  a frame of mirror images is detected again flipped left to right, where the board is seen from
+  the front.
 * :func:`dictionary_shown` names the predefined dictionary whose markers a footage shows.
 """
 
@@ -36,6 +36,9 @@ FAMILIES = {
 }
 
 
+MIN_MIRRORED = 2  # mirror images (and confirmations in the flipped image) that make a view "from behind"
+
+
 def dictionary_id(name: str) -> int | None:
     """OpenCV's id of a predefined dictionary name (``DICT_APRILTAG_36h11`` has mixed case), or None."""
     dict_id = getattr(cv2.aruco, name, None)
@@ -51,9 +54,9 @@ def _bits(d: cv2.aruco.Dictionary, n: int) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=32)
-def mirrored_dictionary(name: str, n: int, allowed_bits: int) -> tuple[cv2.aruco.Dictionary, np.ndarray]:
+def mirrored_dictionary(name: str, n: int, allowed_bits: int) -> cv2.aruco.Dictionary:
     """A dictionary of the first ``n`` markers of ``name`` (ids 0..n-1) followed by mirror images of
-    them, and ``[m]`` ints: the marker each mirror image (id n + j) is of. A mirror image closer than
+    them (ids n and up, which mark a find as a mirror image). A mirror image closer than
     ``2 * allowed_bits + 2`` bits to any marker (in any of its 4 turns) is left out, so that bit
     errors the detector corrects never swap a marker for a mirror image."""
     base = cv2.aruco.getPredefinedDictionary(dictionary_id(name))
@@ -64,16 +67,7 @@ def mirrored_dictionary(name: str, n: int, allowed_bits: int) -> tuple[cv2.aruco
     of = np.where(dist.min(1) >= 2 * allowed_bits + 2)[0]
     extra = [cv2.aruco.Dictionary.getByteListFromBits(np.ascontiguousarray(mirror[k])) for k in of]
     byte_list = np.concatenate([base.bytesList[:n], *extra])
-    return cv2.aruco.Dictionary(byte_list, base.markerSize, base.maxCorrectionBits), of.astype(np.int32)
-
-
-def unmirror(corners: np.ndarray, width: int) -> np.ndarray:
-    """``[M, 4, 2]`` corners of mirror-image markers → the corners of the board's own markers in the
-    horizontally flipped image (x → width − 1 − x; the corner order of a mirror image is reversed
-    left to right: TL TR BR BL → TR TL BL BR)."""
-    out = corners.copy()
-    out[..., 0] = width - 1 - out[..., 0]
-    return np.ascontiguousarray(out[:, [1, 0, 3, 2]])
+    return cv2.aruco.Dictionary(byte_list, base.markerSize, base.maxCorrectionBits)
 
 
 class FilmedMarkers:
@@ -94,7 +88,7 @@ class FilmedMarkers:
             self._params[either] = p
         allowed = int(cv2.aruco.getPredefinedDictionary(dictionary_id(name)).maxCorrectionBits
                       * self._params[True].errorCorrectionRate)
-        self.dictionary, self.mirror_of = mirrored_dictionary(name, n, allowed)
+        self.dictionary = mirrored_dictionary(name, n, allowed)
         self._base = cv2.aruco.getPredefinedDictionary(dictionary_id(name))
         self.marker_bits = self._base.markerSize
         self._local = threading.local()
@@ -133,21 +127,17 @@ class FilmedMarkers:
         ids = ids.reshape(-1)
         c = _stack(corners)
         front = ids < self.n
-        mirrored = (~front).sum() > front.sum()
-        if mirrored:
-            # seen from behind: the flipped image shows the board from the front, every marker in it
-            # (some have no mirror image in the dictionary); the first pass's finds if this one fails
+        mirrored = False
+        if (~front).sum() >= MIN_MIRRORED and (~front).sum() > front.sum():
+            # seen from behind? The flipped image then shows the board from the front, every marker
+            # in it (some have no mirror image in the dictionary): it must confirm the mirror images
             flipped = cv2.flip(frame, 1)
             again, again_ids, again_rejected = det.detectMarkers(flipped)
-            if again_ids is not None and (again_ids.reshape(-1) < self.n).sum() >= (~front).sum():
-                keep = again_ids.reshape(-1) < self.n
+            keep = np.zeros(0, bool) if again_ids is None else again_ids.reshape(-1) < self.n
+            if keep.sum() >= max(MIN_MIRRORED, (~front).sum() // 2):
                 c, ids, rejected = _stack(again)[keep], again_ids.reshape(-1)[keep].astype(np.int32), again_rejected
-            else:
-                width = gray.shape[1]
-                c, ids = unmirror(c[~front], width), self.mirror_of[ids[~front] - self.n]
-                rejected = tuple(unmirror(_stack([r]), width) for r in rejected)
-            frame = flipped
-        else:
+                frame, mirrored = flipped, True
+        if not mirrored:
             c, ids = c[front], ids[front].astype(np.int32)
         if either:
             # polarity not known yet: the finds tell this frame's, and the frame is detected again with

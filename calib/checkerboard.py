@@ -69,6 +69,16 @@ class Checkerboard(Board):
                 out.append(Checkerboard(c, r, self.square_mm))
         return out
 
+    def other_side(self, corners: Float[np.ndarray, "*batch N 2"]) -> Float[np.ndarray, "*batch N 2"]:
+        """The labelling of detected corners (``[..., N, 2]``) as seen from the board's other side: the
+        grid reversed along the axis whose reversal keeps the square colours (the rows when ROWS is
+        even, else the columns) — what the front shows of the board flipped over, which a view from
+        behind cannot be told from in one image (:func:`calib.extrinsics.choose_sides` tells them
+        apart across cameras)."""
+        g = np.asarray(corners).reshape(*np.shape(corners)[:-2], self.rows, self.cols, 2)
+        g = g[..., ::-1, :, :] if self.rows % 2 == 0 else g[..., :, ::-1, :]
+        return g.reshape(np.shape(corners))
+
     def detect(self, gray: UInt8[np.ndarray, "H W"]) -> tuple[Float[np.ndarray, "N 2"], bool]:
         res = self.detect_frame(gray)
         return res.corners, res.partial

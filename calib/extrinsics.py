@@ -61,6 +61,56 @@ def _medoid_pose(Rs: np.ndarray, ts: np.ndarray):
     return Rs[k], ts[k]
 
 
+def _spread(Ri: np.ndarray, ti: np.ndarray, Rj: np.ndarray, tj: np.ndarray) -> float:
+    """How much the relative pose of two cameras varies over the frames both saw the board in: the
+    median distance (degrees + cm) of each frame's estimate from their medoid (inf: under 3 frames)."""
+    if len(Ri) < 3:
+        return np.inf
+    Rs = np.einsum("fik,fjk->fij", Ri, Rj)
+    ts = ti - np.einsum("fij,fj->fi", Rs, tj)
+    R0, t0 = _medoid_pose(Rs, ts)
+    ang = np.degrees(np.arccos(np.clip((np.trace(np.einsum("fji,jk->fik", Rs, R0), axis1=1, axis2=2) - 1) / 2, -1, 1)))
+    return float(np.median(ang + np.linalg.norm(ts - t0, axis=1) / 10.0))
+
+
+def choose_sides(R_cb: np.ndarray, t_cb: np.ndarray, ok: np.ndarray, R_alt: np.ndarray, t_alt: np.ndarray,
+                 ok_alt: np.ndarray) -> Bool[np.ndarray, " C"]:
+    """Which cameras see the board from its other side, for boards whose pattern cannot say
+    (a checkerboard seen from behind looks like the front of the board flipped over): for each
+    camera, the labelling of its corners (as detected, or the other side's) under which its
+    pose relative to the cameras already placed stays the same from frame to frame. Camera 0 keeps
+    its labelling; cameras are placed in order of the frames they share with those placed.
+
+    Args:
+        R_cb, t_cb, ok: ``[C, F, ...]`` board poses of the corners as detected;
+        R_alt, t_alt, ok_alt: the same for the other side's labelling.
+
+    Returns:
+        ``[C]`` bool: use the other side's labelling.
+    """
+    C = ok.shape[0]
+    flip = np.zeros(C, bool)
+    placed = [0]
+    todo = set(range(1, C))
+    while todo:
+        shared = {c: max(((ok[c] | ok_alt[c]) & ok[p]).sum() for p in placed) for c in todo}
+        c = max(shared, key=shared.get)
+        if shared[c] < 3:
+            break  # the rest share too little with the cameras placed: left as detected
+        scores = []
+        for R, t, o in ((R_cb[c], t_cb[c], ok[c]), (R_alt[c], t_alt[c], ok_alt[c])):
+            vals = []
+            for p in placed:
+                Rp, tp, op = (R_alt[p], t_alt[p], ok_alt[p]) if flip[p] else (R_cb[p], t_cb[p], ok[p])
+                both = o & op
+                vals.append(_spread(R[both], t[both], Rp[both], tp[both]))
+            scores.append(min(vals))
+        flip[c] = scores[1] < 0.5 * scores[0]  # the other side only when clearly more consistent
+        placed.append(c)
+        todo.discard(c)
+    return flip
+
+
 def relative_poses(R_cb: np.ndarray, t_cb: np.ndarray, ok: np.ndarray) -> tuple[Int[np.ndarray, "C C"],
                    Float[np.ndarray, "C C 3 3"], Float[np.ndarray, "C C 3"]]:
     """Pairwise relative poses (camera j → camera i) from shared views.

@@ -34,6 +34,8 @@ class CameraReport:
         region_points: corners per region, same layout.
         video_rotation_deg: the rotation a video's metadata asks players to apply (its frames are
             read turned so: the calibration is of the image as shown).
+        from_behind_views: views of the board seen from behind (ChArUco: found mirrored;
+            checkerboards: every view of a camera whose poses only agree with the others' that way).
     """
 
     name: str
@@ -54,6 +56,7 @@ class CameraReport:
     region_rms_px: list = dataclasses.field(default_factory=list)
     region_points: list = dataclasses.field(default_factory=list)
     video_rotation_deg: int = 0
+    from_behind_views: int = 0
 
 
 @dataclasses.dataclass

@@ -79,6 +79,19 @@ def test_checkerboard_printed_inverted_reads_as_turned_half_a_turn():
     assert hits >= 3
 
 
+def test_checkerboard_seen_from_behind_is_told_by_the_other_cameras():
+    """A checkerboard's back looks like its front flipped over: one image cannot tell them apart, but
+    the camera's pose relative to the others only stays put from frame to frame with the right one."""
+    spec = "checkerboard:7x4:80"
+    rig = ring_rig(4, size=(960, 540), seed=1, below=(2,))
+    frames = render_board_images(rig, spec, n_frames=40, seed=0, max_tilt_deg=40)
+    det = detect_images(parse_board(spec), {n: [im for im, _ in v] for n, v in frames.items()})
+    est, rep = calibrate(spec, {n: n for n in rig.names}, detections=det)
+    assert [c.from_behind_views > 0 for c in rep.cameras] == [False, False, True, False]
+    err = compare_rigs(est, rig)
+    assert err["focal_rel"].max() < 0.003 and err["rotation_deg"].max() < 0.3 and err["centre_mm"].max() < 3.0
+
+
 def _write_rotated_video(path, frames, degrees):
     """Frames as shown (portrait), stored turned back with display-rotation metadata, as phones do."""
     import av
