@@ -40,8 +40,8 @@ def synth(
 ) -> None:
     """Write a synthetic cohort: infants on a mat, a camera rig, Sapiens-like 2D, simulated models,
     ground truth (with --caregiver, an adult beside the mat in some held-out recordings)."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
+    from mvbench._text import count
+    from mvbench.cli._progress import steps
     from mvbench.errors import InputError
     from mvbench.synth import (
         SynthConfig,
@@ -59,31 +59,28 @@ def synth(
                          recordings_per_session=recordings, frames=frames, cameras=cameras, seed=seed,
                          noise_px=noise_px, outlier_rate=outlier_rate, drop_rate=drop_rate,
                          keypoint_form=keypoint_form, caregiver=caregiver)
-    columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-               TextColumn("{task.fields[item]}"), TimeElapsedColumn())
-    with Progress(*columns, transient=False) as progress:
-        task = progress.add_task("synth", total=count_recordings(config), item="")
-        c = write_cohort(cohort, config, overwrite=force,
-                         on_recording=lambda rec: progress.update(task, advance=1, item=rec))
-        if board_videos:
-            render = _board_renderer()
-            heldout = [p for p in plan_sessions(config) if p.role == "heldout"]
-            if render is None:
-                progress.console.print("[yellow]board videos skipped: calib.synthetic.render_board_videos is not available")
-            elif heldout:
-                btask = progress.add_task("boards", total=len(heldout), item="")
+    # a bar on a terminal, a line per recording when logged (a long run shows where it is)
+    with steps("synth", count_recordings(config)) as step:
+        c = write_cohort(cohort, config, overwrite=force, on_recording=step)
+    if board_videos:
+        render = _board_renderer()
+        heldout = [p for p in plan_sessions(config) if p.role == "heldout"]
+        if render is None:
+            typer.echo("warning: board videos skipped: calib.synthetic.render_board_videos is not available", err=True)
+        elif heldout:
+            with steps("board videos", len(heldout)) as step:
                 for i, plan in enumerate(heldout):
                     out_dir = Path(cohort) / plan.subject / plan.session / "calibration"
                     render(session_rig(config, plan), board, out_dir, n_frames=board_frames, seed=seed * 1000 + i)
-                    progress.update(btask, advance=1, item=f"{plan.subject}/{plan.session}")
-        if videos:
-            from mvbench.synth.video import render_cohort_videos
+                    step(f"{plan.subject}/{plan.session}")
+    if videos:
+        from mvbench.synth.video import render_cohort_videos
 
-            vtask = progress.add_task("videos", total=count_recordings(config), item="")
-            render_cohort_videos(cohort, on_recording=lambda rec: progress.update(vtask, advance=1, item=rec))
+        with steps("videos", count_recordings(config)) as step:
+            render_cohort_videos(cohort, on_recording=step)
     with_caregiver = f", {len(caregiver_recordings(config))} with a caregiver" if config.caregiver > 0 else ""
-    typer.echo(f"{cohort}: {len(c.subjects)} subjects, {len(c.sessions)} sessions, {len(c.recordings)} recordings"
-               f"{with_caregiver}")
+    typer.echo(f"{cohort}: {count(len(c.subjects), 'subject')}, {count(len(c.sessions), 'session')}, "
+               f"{count(len(c.recordings), 'recording')}{with_caregiver}")
 
 
 def _board_renderer():

@@ -15,6 +15,7 @@ def validate(
     source: list[str] = typer.Option(None, "--source", help="only check these keypoint sources"),
 ) -> None:
     """Validate a cohort: calibration files, keypoint files per camera, layouts, frame indices."""
+    from mvbench._text import count
     from mvbench.cohort import load_cohort, validate_cohort
     from mvbench.errors import InputError
 
@@ -30,7 +31,7 @@ def validate(
         typer.echo(f"warning: {w}", err=True)
     if problems:
         raise InputError(cohort, f"{len(problems)} problem(s) found")
-    counts = ", ".join(f"{n} {noun}{'' if n == 1 else 's'}" for n, noun in (
+    counts = ", ".join(count(n, noun) for n, noun in (
         (len(c.subjects), "subject"), (len(c.sessions), "session"), (len(c.recordings), "recording")))
-    typer.echo(f"{cohort}: {counts}, OK" + (f" ({len(warnings)} warning{'' if len(warnings) == 1 else 's'})"
+    typer.echo(f"{cohort}: {counts}, OK" + (f" ({count(len(warnings), 'warning')})"
                                            if warnings else ""))

@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable, Iterator
 
+from mvbench._text import count as _count
 from mvbench.cohort import load_cohort
 from mvbench.errors import InputError
 from mvbench.evaluate.reference import ReferenceParams
@@ -195,11 +196,6 @@ def check_models_present(cohort: Cohort, resolved: list[tuple[ModelSpec, ModelSo
         check = getattr(source, "check_present", None)
         if callable(check):
             check(cohort, recordings)
-
-
-def _count(n: int, noun: str, plural: str | None = None) -> str:
-    """``"1 session"``, ``"16 sessions"``."""
-    return f"{n} {noun if n == 1 else (plural or noun + 's')}"
 
 
 def _stderr_warn(text: str) -> None:
