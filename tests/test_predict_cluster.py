@@ -38,8 +38,9 @@ def cluster():
 
 @pytest.fixture(scope="module")
 def study(tmp_path_factory, cluster):
-    """A rendered synthetic cohort (2 recordings × 2 cameras × 24 frames), a conv model (~11 ms a
-    crop here), boxes with two people on some frames, and the single-process reference runs."""
+    """A rendered synthetic cohort (2 recordings × 2 cameras × 24 frames), the ~1.9 GFLOP conv model
+    (a file takes long enough to be killed mid-way), boxes with two people on some frames, and the
+    single-process reference runs."""
     from mvbench.synth import SynthConfig, write_cohort
     from mvbench.synth.video import render_cohort_videos
 
@@ -48,7 +49,7 @@ def study(tmp_path_factory, cluster):
                                          cameras=CAMERAS, image_size=(320, 240), seed=5))
     assert render_cohort_videos(root / "c") == 2 * CAMERAS
     (root / "models").mkdir()
-    tm.conv_model(root / "models" / "conv.onnx", 17, (192, 256), width=64)
+    tm.conv_model(root / "models" / "conv.onnx", 17, (192, 256))
     rows = ["recording,camera,frame,x0,y0,x1,y1,score"]
     for rec in ("infant01/s1/rec01", "infant02/s1/rec01"):
         for cam in ("cam01", "cam02"):
