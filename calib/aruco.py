@@ -123,7 +123,8 @@ class FilmedMarkers:
         det = self._detector(either=either)
         corners, ids, rejected = det.detectMarkers(frame)
         if ids is None or not len(ids):  # (either polarity finds a superset of one's: nothing here either way)
-            return np.zeros((0, 4, 2), np.float32), np.zeros(0, np.int32), rejected, frame, False, bool(printed_inverted)
+            none = np.zeros((0, 4, 2), np.float32), np.zeros(0, np.int32)
+            return *none, rejected, frame, False, bool(printed_inverted)
         ids = ids.reshape(-1)
         c = _stack(corners)
         front = ids < self.n
@@ -135,7 +136,8 @@ class FilmedMarkers:
             again, again_ids, again_rejected = det.detectMarkers(flipped)
             keep = np.zeros(0, bool) if again_ids is None else again_ids.reshape(-1) < self.n
             if keep.sum() >= max(MIN_MIRRORED, (~front).sum() // 2):
-                c, ids, rejected = _stack(again)[keep], again_ids.reshape(-1)[keep].astype(np.int32), again_rejected
+                c, ids = _stack(again)[keep], again_ids.reshape(-1)[keep].astype(np.int32)
+                rejected = again_rejected
                 frame, mirrored = flipped, True
         if not mirrored:
             c, ids = c[front], ids[front].astype(np.int32)

@@ -49,7 +49,8 @@ def compare_rigs(estimate: Rig, truth: Rig) -> dict[str, np.ndarray]:
     rot, centre, s = _aligned_poses(est, truth)
     fe = np.stack([[c.K[0, 0], c.K[1, 1]] for c in est])
     ft = np.stack([[c.K[0, 0], c.K[1, 1]] for c in truth])
-    return {"focal_rel": np.abs(fe / ft - 1).max(1), "rotation_deg": rot, "centre_mm": centre, "scale": np.float64(s)}
+    return {"focal_rel": np.abs(fe / ft - 1).max(1), "rotation_deg": rot, "centre_mm": centre,
+            "scale": np.float64(s)}
 
 
 def field_points(size: tuple[int, int], grid: tuple[int, int] = FIELD_GRID) -> Float[np.ndarray, "n 2"]:

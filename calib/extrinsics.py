@@ -69,7 +69,8 @@ def _spread(Ri: np.ndarray, ti: np.ndarray, Rj: np.ndarray, tj: np.ndarray) -> f
     Rs = np.einsum("fik,fjk->fij", Ri, Rj)
     ts = ti - np.einsum("fij,fj->fi", Rs, tj)
     R0, t0 = _medoid_pose(Rs, ts)
-    ang = np.degrees(np.arccos(np.clip((np.trace(np.einsum("fji,jk->fik", Rs, R0), axis1=1, axis2=2) - 1) / 2, -1, 1)))
+    cos = (np.trace(np.einsum("fji,jk->fik", Rs, R0), axis1=1, axis2=2) - 1) / 2
+    ang = np.degrees(np.arccos(np.clip(cos, -1, 1)))
     return float(np.median(ang + np.linalg.norm(ts - t0, axis=1) / 10.0))
 
 
