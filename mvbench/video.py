@@ -195,12 +195,12 @@ def decode_ahead(items: Iterator[T], depth: int = 8) -> Iterator[T]:
             yield item
     finally:
         stop.set()
-        while thread.is_alive():
+        while thread.is_alive():  # drain, so a thread blocked on a full queue sees the stop
             try:
-                q.get(timeout=0.05)
+                q.get_nowait()
             except queue.Empty:
                 pass
-        thread.join()
+            thread.join(timeout=0.005)
 
 
 class VideoWriter:
