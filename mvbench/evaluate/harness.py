@@ -22,7 +22,7 @@ from mvbench.errors import InputError
 from mvbench.evaluate.reference import ReferenceParams
 from mvbench.evaluate.unit import EvalConfig, RecordingOutcome, evaluate_recording
 from mvbench.sources.base import ModelSpec, parse_model_arg, resolve
-from mvbench.sources.module import absolute_module_spec
+from mvbench.models.predict import absolute_model_spec
 from mvbench.validation import check_source_present
 
 if TYPE_CHECKING:
@@ -92,8 +92,8 @@ def resolve_models(models: list[str | ModelSpec]) -> list[tuple[ModelSpec, Model
     out, seen = [], set()
     for arg in models:
         spec = parse_model_arg(arg) if isinstance(arg, str) else arg
-        if spec.spec.startswith("module:"):
-            spec = ModelSpec(spec.label, absolute_module_spec(spec.spec))
+        if spec.spec.startswith(("module:", "onnx:", "torch:")):  # the same files in a worker elsewhere
+            spec = ModelSpec(spec.label, absolute_model_spec(spec.spec))
         source = resolve(spec)
         if source.name in seen:
             raise InputError(None, f"two models are labelled {source.name!r}; use --model NAME=SPEC to tell them apart")
