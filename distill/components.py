@@ -58,21 +58,28 @@ def _base_head(spacing_mm, token_dim, encoder_seed, domain_shift, hidden, base_s
 
 
 @functools.lru_cache(maxsize=2)
-def _sam3dbody(ckpt: str):
+def _sam3dbody(ckpt: str, centre: str | None):
     from distill.sam3dbody_head import load_checkpoint
 
-    return load_checkpoint(ckpt)
+    return load_checkpoint(ckpt, centre=centre)
 
 
 @functools.lru_cache(maxsize=2)
-def _mhr_body(asset: str, ckpt: str | None):
+def _mhr_body(asset: str, ckpt: str | None, centre: str | None):
     from distill.sam3dbody import load_body_spec
 
-    return load_body_spec(asset, _sam3dbody(ckpt)[1] if ckpt else None)
+    return load_body_spec(asset, _sam3dbody(ckpt, centre)[1] if ckpt else None)
 
 
 def _target(spec: str, cfg: Config) -> str:
     return str(cfg.resolve(spec.split(":", 1)[1]))
+
+
+def camera_centre(cfg: Config) -> str | None:
+    """``[model] camera_centre`` as :func:`distill.sam3dbody_head.load_checkpoint` takes it (None for
+    ``auto``: the checkpoint's ``model_config.yaml``, else ``intrinsics``)."""
+    c = cfg.model.camera_centre
+    return None if c == "auto" else c
 
 
 def student_body(cfg: Config) -> BodyModel:
@@ -82,14 +89,15 @@ def student_body(cfg: Config) -> BodyModel:
     if m.body == "procedural":
         return student_rig(float(cfg.data.mesh_spacing_mm))
     ckpt = _target(m.head, cfg) if m.head.startswith("sam3dbody:") else None
-    return _mhr_body(_target(m.body, cfg), ckpt)
+    return _mhr_body(_target(m.body, cfg), ckpt, camera_centre(cfg))
 
 
 def base_head_for(cfg: Config) -> PoseHead | SAM3DHead:
     """The pretrained base head of a config (deterministic; cached): SAM 3D Body's own heads when
-    ``[model] head = "sam3dbody:CKPT"``, else the closed-form fit of :mod:`distill.base_head`."""
+    ``[model] head = "sam3dbody:CKPT"`` (camera centre: :func:`camera_centre`), else the closed-form
+    fit of :mod:`distill.base_head`."""
     if cfg.model.head.startswith("sam3dbody:"):
-        return _sam3dbody(_target(cfg.model.head, cfg))[0]
+        return _sam3dbody(_target(cfg.model.head, cfg), camera_centre(cfg))[0]
     f = cfg.features
     return _base_head(float(cfg.data.mesh_spacing_mm), f.token_dim, f.encoder_seed, f.domain_shift, f.hidden,
                       cfg.train.base_seed)

@@ -97,6 +97,9 @@ class Config:
         if (m.body == "procedural") != (m.head == "fitted"):
             raise ValueError("model.body = 'mhr:…' goes with model.head = 'sam3dbody:CKPT' (SAM 3D Body's head drives "
                              "MHR), and the procedural body with the fitted head")
+        if m.camera_centre != "auto" and m.head == "fitted":
+            raise ValueError(f"model.camera_centre = {m.camera_centre!r} is the centre of SAM 3D Body's camera "
+                             "head (model.head = 'sam3dbody:CKPT'); the fitted head has no camera of its own")
         if m.body != "procedural" and self.data.features == "synthetic":
             raise ValueError("data.features = 'synthetic' encodes procedural-rig parameters; with model.body = "
                              "'mhr:…' use cached:DIR or module:… pose tokens (e.g. distill.features.sam3dbody)")

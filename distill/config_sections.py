@@ -188,6 +188,9 @@ class ModelConfig:
     head: StrictStr = Field("fitted", pattern=r"^(fitted|sam3dbody:.+)$",
                             description="fitted (the closed-form base head of distill.base_head) | sam3dbody:CKPT "
                                         "(SAM 3D Body's MHRHead.proj + camera head; needs body = mhr:…)")
+    camera_centre: Literal["auto", "intrinsics", "image"] = Field(
+        "auto", description="the SAM 3D Body camera head's centre (distill.sam3dbody_head): auto (what the "
+                            "checkpoint's model_config.yaml sets, else intrinsics) | intrinsics | image")
 
 
 #: TOML section name → its type, in file order

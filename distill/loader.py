@@ -13,6 +13,11 @@ subject, :func:`distill.sampling.split_subjects`) gives a fixed validation set. 
    a photometric draw (:mod:`distill.augment`; its own random stream, so labels and the schedule do
    not depend on it) handed to sources that take one.
 
+A sample carries the crop camera (``K``; the full camera ``K_full``, ``dist``) and ``image_centre``
+``[2]``, the full image's centre ``(W/2, H/2)`` (the calibration's image size) in crop px, which
+SAM 3D Body's camera head with the ``image`` centre resolves its translation about
+(:func:`distill.sam3dbody_head.image_centre_in_crop`).
+
 Deterministic for a seed; :meth:`OnlineLoader.state_dict` (RNG + schedule cursors + counters) is
 JSON-able and saved in checkpoints.
 """
@@ -163,6 +168,7 @@ class OnlineLoader:
         handed to feature sources that take one (None: none). The sample's ``augment`` records it."""
         from distill import gating
         from distill.crop import CropCamera
+        from distill.sam3dbody_head import image_centre_in_crop
 
         info = self._info[key]
         fi, boxes = info.bbox[camera]
@@ -195,6 +201,7 @@ class OnlineLoader:
             return None, "no_token"
         return dict(tokens=np.asarray(tok, np.float32), K=np.asarray(crop.K, np.float32),
                     K_full=np.asarray(info.K[camera], np.float32), dist=np.asarray(info.dist[camera], np.float32),
+                    image_centre=np.asarray(image_centre_in_crop(crop, info.size[camera]), np.float32),
                     keypoints=label.keypoints, depth=label.depth, normals=label.normals,
                     segmentation=label.segmentation, mask=label.mask, det_score=np.float32(label.det_score),
                     meta=(key, camera, int(frame)), augment=aug), None

@@ -8,6 +8,11 @@ source), runs the head, poses the body (:func:`distill.body.forward`, camera fra
 its 308 keypoints through the session's calibrated camera (full OpenCV distortion) into the image.
 Output: goliath308 2D keypoints (confidence 1) and camera-frame ``keypoints_3d``; frames without a
 token are absent.
+
+SAM 3D Body's head (``[model] head = "sam3dbody:CKPT"``) resolves its camera for each frame's crop
+about its camera centre (:mod:`distill.sam3dbody_head`): for ``base`` the config's ``[model]
+camera_centre``, for a checkpoint the centre the run recorded (``meta.camera_centre``); the ``image``
+centre is the calibration's image size halved.
 """
 
 from __future__ import annotations
@@ -28,27 +33,31 @@ if TYPE_CHECKING:
     from mvbench.cohort import Recording
 
 
-def _predict(head, rig, tokens, K_crop=None, crop_hw=None):
+def _predict(head, rig, tokens, K_crop=None, crop_hw=None, image_centre=None):
     """``tokens [T, D]`` → camera-frame keypoints ``[T, 308, 3]`` mm (jit-compiled on first use).
 
     A head with a camera of its own (SAM 3D Body's) resolves it for each frame's crop ``K_crop [T,3,3]``
-    of size ``crop_hw``."""
+    of size ``crop_hw``, about the camera centre the head is set to (the full image's centre in crop
+    px ``image_centre [T,2]`` for ``image``)."""
     import jax
 
     from distill.body import forward
 
-    def run(h, r, t, K, hw):
+    def run(h, r, t, K, c, hw):
         p = jax.vmap(h)(t)
         if hasattr(h, "resolve_camera"):
-            p = jax.vmap(h.resolve_camera, in_axes=(0, 0, None))(p, K, hw)
+            p = jax.vmap(lambda q, Kq, cq: h.resolve_camera(q, Kq, hw, image_centre=cq))(p, K, c)
         return jax.vmap(lambda q: forward(r, q).keypoints)(p)
 
     global _predict_jit
     if _predict_jit is None:
-        _predict_jit = jax.jit(run, static_argnums=4)
+        _predict_jit = jax.jit(run, static_argnums=5)
     if K_crop is None:
         K_crop = np.broadcast_to(np.eye(3, dtype=np.float32), (len(tokens), 3, 3))
-    return _predict_jit(head, rig, tokens, K_crop, None if crop_hw is None else tuple(int(x) for x in crop_hw))
+    if image_centre is None:
+        image_centre = np.asarray(K_crop)[:, :2, 2]
+    return _predict_jit(head, rig, tokens, K_crop, image_centre,
+                        None if crop_hw is None else tuple(int(x) for x in crop_hw))
 
 
 _predict_jit = None
@@ -104,13 +113,16 @@ class HeadSource:
         ok = np.all(np.isfinite(tok), axis=1)
         if not ok.any():
             return None
-        K_crop, hw = None, None
+        K_crop, centre, hw = None, None, None
         if hasattr(self.head, "resolve_camera"):
             from distill.crop import CropCamera
+            from distill.sam3dbody_head import image_centre_in_crop
 
             hw = tuple(int(x) for x in self.cfg.data.crop_hw)
-            K_crop = np.stack([CropCamera.from_bbox(b, np.asarray(cam.K), size=hw).K for b in bbox[ok]]).astype(np.float32)
-        kp3d = np.asarray(_predict(self.head, self.rig, jnp.asarray(tok[ok]), K_crop, hw), np.float64)
+            crops = [CropCamera.from_bbox(b, np.asarray(cam.K), size=hw) for b in bbox[ok]]
+            K_crop = np.stack([c.K for c in crops]).astype(np.float32)
+            centre = np.stack([image_centre_in_crop(c, cam.size) for c in crops]).astype(np.float32)
+        kp3d = np.asarray(_predict(self.head, self.rig, jnp.asarray(tok[ok]), K_crop, hw, centre), np.float64)
         uv = project_camera_frame(kp3d, np.asarray(cam.K), np.asarray(cam.dist))
         behind = ~(kp3d[..., 2] > 1.0)          # also NaN (a frame without a crop box for the camera head)
         uv[behind] = np.nan
@@ -171,6 +183,8 @@ def _head_digest(head, config_text: str) -> str:
     import jax
 
     h = hashlib.sha256(config_text.encode())
+    if hasattr(head, "centre"):      # SAM 3D Body's camera centre: a static setting, not among the leaves
+        h.update(head.centre.encode())
     for leaf in jax.tree_util.tree_leaves(head):
         h.update(np.ascontiguousarray(np.asarray(leaf)).tobytes())
     return h.hexdigest()

@@ -24,7 +24,10 @@ from distill.config_sections import LossConfig
 from distill.losses import TeacherLabels
 
 LABEL_FIELDS = TeacherLabels._fields  # keypoints, depth, normals, segmentation, mask, det_score
-BATCH_KEYS = ("tokens", "K", "K_full", "dist") + LABEL_FIELDS
+#: a batch's arrays: the token, the crop camera (``K``; ``K_full``, ``dist`` of the full camera), the
+#: full image's centre in crop px (``image_centre [2]``, for SAM 3D Body's ``image`` camera centre)
+#: and the teacher's labels
+BATCH_KEYS = ("tokens", "K", "K_full", "dist", "image_centre") + LABEL_FIELDS
 
 
 def lr_schedule(peak: float, warmup_steps: int) -> optax.Schedule:
@@ -47,12 +50,15 @@ def make_optimizer(cfg: Config, head: PyTree) -> optax.GradientTransformation:
 
 def batch_loss(head: PyTree, rig: PyTree, batch: dict[str, Array],
                loss_cfg: LossConfig) -> tuple[Float[Array, ""], dict[str, Float[Array, ""]]]:
-    """Mean over the batch of every loss term; returns ``(total, terms)``."""
+    """Mean over the batch (:data:`BATCH_KEYS`, a leading batch axis) of every loss term; returns
+    ``(total, terms)``."""
     from distill.losses import compute_losses
 
     params = jax.vmap(head)(batch["tokens"])
     if hasattr(head, "resolve_camera"):   # SAM 3D Body's camera head: (s, tx, ty) → translation for the crop
-        params = jax.vmap(head.resolve_camera, in_axes=(0, 0, None))(params, batch["K"], batch["mask"].shape[-2:])
+        hw = batch["mask"].shape[-2:]
+        params = jax.vmap(lambda p, K, c: head.resolve_camera(p, K, hw, image_centre=c))(
+            params, batch["K"], batch["image_centre"])
     labels = TeacherLabels(*(batch[k] for k in LABEL_FIELDS))
     terms = jax.vmap(lambda p, K, Kf, d, lab: compute_losses(rig, p, K, lab, loss_cfg, lens=(Kf, d)))(
         params, batch["K"], batch["K_full"], batch["dist"], labels)

@@ -77,6 +77,8 @@ def test_the_loss_section_is_the_losses_own_type():
     ("[teacher]\ndepth_scale_range = [2.0, 1.0]\n", "teacher.depth_scale_range"),
     ("[model]\nbody = \"mhr:asset.npz\"\n", "model.head"),
     ("[model]\nbody = \"smpl\"\n", "model.body"),
+    ("[model]\ncamera_centre = \"imgae\"\n", "model.camera_centre"),
+    ("[model]\ncamera_centre = \"image\"\n", "model.camera_centre"),          # the fitted head has no camera
     ("base_dir = \"/tmp\"\n", "[base_dir]"),
 ])
 def test_bad_keys_are_rejected_by_name(tmp_path, text, needle):
@@ -85,6 +87,25 @@ def test_bad_keys_are_rejected_by_name(tmp_path, text, needle):
         load_config(p)
     assert needle in str(err.value) and str(p) in str(err.value)
     assert "\n" not in str(err.value)                                   # one line
+
+
+def test_camera_centre_key(tmp_path):
+    """``[model] camera_centre``: ``auto`` by default (the SAM 3D Body checkpoint's model_config.yaml
+    decides); ``intrinsics`` / ``image`` with SAM 3D Body's head round-trip; anything else, or a
+    centre for the fitted head, is one line naming the key and the values it takes."""
+    assert Config().model.camera_centre == "auto"
+    sam = '[model]\nbody = "mhr:a.npz"\nhead = "sam3dbody:c.safetensors"\n[data]\nfeatures = "cached:tok"\n'
+    for centre in ("auto", "intrinsics", "image"):
+        c = load_config(_write(tmp_path, sam.replace("[data]", f'camera_centre = "{centre}"\n[data]')))
+        assert c.model.camera_centre == centre
+        assert config_from_text(dump_config(c)).model.camera_centre == centre
+    p = _write(tmp_path, sam.replace("[data]", 'camera_centre = "principal"\n[data]'))
+    with pytest.raises(InputError) as err:
+        load_config(p)
+    assert str(err.value) == f"{p}: model.camera_centre must be 'auto', 'intrinsics' or 'image', got 'principal'"
+    p = _write(tmp_path, '[model]\ncamera_centre = "intrinsics"\n')
+    with pytest.raises(InputError, match="fitted head has no camera"):
+        load_config(p)
 
 
 def test_missing_file(tmp_path):

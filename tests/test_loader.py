@@ -127,6 +127,14 @@ def test_online_loader_split_stride_determinism_and_state(small):
     subjects = {m[0].split("/")[0] for m in x["meta"]}
     assert subjects <= set(a.train_subjects) and all(m[2] % 10 == 0 for m in x["meta"])
     assert x["tokens"].shape == (6, 32) and x["depth"].shape == (6, 32, 24) and x["K"].shape == (6, 3, 3)
+    # each crop's image centre: the calibration's (W/2, H/2) through the crop's affine map K·K_full⁻¹
+    cohort = small[1]
+    sizes = [cohort.subject(k.split("/")[0]).recordings[0].session.rig()[cam].size for k, cam, _ in x["meta"]]
+    A = x["K"].astype(np.float64) @ np.linalg.inv(x["K_full"].astype(np.float64))
+    want = np.einsum("bij,bj->bi", A, [[w / 2, h / 2, 1.0] for w, h in sizes])[:, :2]
+    assert x["image_centre"].shape == (6, 2)
+    np.testing.assert_allclose(x["image_centre"], want, atol=1e-3)
+    assert np.abs(x["image_centre"] - x["K"][:, :2, 2]).max() > 0.01    # not the crop's principal point
     val = a.validation_batches(1, 2)
     assert val and {m[0].split("/")[0] for v in val for m in v["meta"]} <= set(a.val_subjects)
     state = json.loads(json.dumps(a.state_dict()))

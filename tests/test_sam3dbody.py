@@ -283,9 +283,210 @@ def test_mhr_body_is_differentiable(assets):
     assert float(jnp.abs(g.pose[-1].weight).sum()) > 0 and float(jnp.abs(g.camera[-1].weight).sum()) > 0
 
 
+#: the principal point's offset from the image centre (W/2, H/2) per camera of ``centre_cohort``, px
+PP_OFFSET = {"cam01": (0.0, 0.0), "cam02": (64.5, -40.25)}
+CENTRES_CFG = ("auto", "intrinsics", "image")
+
+
+@pytest.fixture(scope="module")
+def centre_cohort(assets, tmp_path_factory):
+    """A training and a held-out infant (1 recording, 2 cameras, 20 frames) with cached 1024-wide
+    tokens, the calibration's principal point put at the image centre (cam01) and off it
+    (cam02, :data:`PP_OFFSET`), and an MHR + SAM 3D Body trainer config per ``[model]
+    camera_centre`` (:data:`CENTRES_CFG`): ``{centre: (cfg, path)}``."""
+    from distill.config import dump_config
+    from distill.demo import demo_config
+    from distill.features import write_tokens
+    from mvbench.calibfiles import write_rig
+    from mvbench.camera import Rig
+    from mvbench.cohort import load_cohort
+    from mvbench.synth import SynthConfig, write_cohort
+
+    d, _, _ = assets
+    root = tmp_path_factory.mktemp("centre")
+    cohort = root / "cohort"
+    write_cohort(cohort, SynthConfig(subjects=1, train_subjects=1, frames=20, cameras=2,
+                                     recordings_per_session=1, seed=8), overwrite=True)
+    rng = np.random.default_rng(1)
+    for session in load_cohort(cohort).sessions:
+        cams = []
+        for cam in session.rig():
+            K = np.array(cam.K, np.float64)
+            K[:2, 2] = np.asarray(cam.size, np.float64) / 2 + PP_OFFSET[cam.name]
+            cams.append(cam.replace(K=K))
+        write_rig(Rig(cams, session.rig().metadata), session.calibration_path)
+        for rec in session.recordings:
+            for cam in cams:
+                tok = rng.normal(size=(20, D)).astype(np.float32)
+                write_tokens(root / "tokens", rec, cam.name, np.arange(20), tok)
+    cfgs = {}
+    for centre in CENTRES_CFG:
+        model = {"body": f"mhr:{d / 'mhr_small.npz'}", "head": f"sam3dbody:{d / 'sam3dbody.safetensors'}",
+                 "camera_centre": centre}
+        cfg = demo_config(cohort, model=model,
+                          data={"features": f"cached:{root / 'tokens'}", "crop_hw": [32, 24],
+                                "roles": ["train", "heldout"]},      # the held-out infant has both cameras
+                          gate={"min_mask_px": 0}).absolute()
+        path = root / f"train_{centre}.toml"
+        path.write_text(dump_config(cfg))
+        cfgs[centre] = (cfg, path)
+    return load_cohort(cohort), cfgs
+
+
+def _closed_form(head, batch, p_full):
+    """SAM 3D Body's ``perspective_projection`` in full-image px (the module docstring's formula),
+    the crop box recovered from the crop intrinsics: ``[B, 522]`` about the camera centre ``p_full [B, 2]``."""
+    raw = jax.vmap(head)(batch["tokens"])
+    K, Kf = batch["K"], batch["K_full"]
+    Hc, Wc = batch["mask"].shape[-2:]
+    w = Kf[:, 0, 0] * Wc / K[:, 0, 0]                    # box width, full px (one scale on both axes)
+    x0 = Kf[:, 0, 2] - (K[:, 0, 2] + 0.5) * w / Wc
+    y0 = Kf[:, 1, 2] - (K[:, 1, 2] + 0.5) * w / Wc
+    s, tx, ty = -raw[:, 519], raw[:, 520], -raw[:, 521]
+    bs = w * s
+    tz = 2.0 * Kf[:, 0, 0] / bs
+    x = tx + 2.0 * (x0 + w / 2 - p_full[:, 0]) / bs
+    y = ty + 2.0 * (y0 + w * Hc / Wc / 2 - p_full[:, 1]) / bs
+    return raw.at[:, 519:].set(jnp.stack([x / tz, y / tz, jnp.log(1000.0 * tz)], -1))
+
+
+@pytest.mark.slow
+def test_training_step_resolves_the_camera_about_the_configured_centre(centre_cohort):
+    """A training step (loader batch → make_train_step) with ``[model] camera_centre = "image"``
+    and with ``"intrinsics"``: each one's loss is the closed form's about that centre; off-centre
+    (cam02) the translations differ by ``2 (principal point − image centre) / (box width · s)`` and
+    so do the steps, with the principal point at the image centre (cam01) the steps are the same."""
+    import itertools
+
+    import optax
+
+    from distill import components
+    from distill.loader import OnlineLoader, stack
+    from distill.losses import TeacherLabels, compute_losses
+    from distill.step import BATCH_KEYS, LABEL_FIELDS, make_train_step
+
+    cohort, cfgs = centre_cohort
+    cfg = cfgs["image"][0]
+    heads = {c: components.base_head_for(cfgs[c][0]) for c in ("intrinsics", "image")}
+    assert {c: h.centre for c, h in heads.items()} == {"intrinsics": "intrinsics", "image": "image"}
+    assert components.base_head_for(cfgs["auto"][0]).centre == "intrinsics"   # no model_config.yaml here
+    body = components.student_body(cfg)
+    loader = OnlineLoader(cfg, cohort, components.make_teacher(cfg), components.make_features(cfg, body))
+    rig = cohort.sessions[0].rig()
+    step = make_train_step(cfg.loss, optax.sgd(1.0))                  # update = −gradient
+
+    @jax.jit
+    def reference(batch, p_full):
+        params = _closed_form(heads["intrinsics"], batch, p_full)
+        labels = TeacherLabels(*(batch[k] for k in LABEL_FIELDS))
+        terms = jax.vmap(lambda p, K, Kf, dd, lab: compute_losses(body, p, K, lab, cfg.loss, lens=(Kf, dd)))(
+            params, batch["K"], batch["K_full"], batch["dist"], labels)
+        return jnp.mean(terms["total"]), params
+
+    for cam in ("cam01", "cam02"):
+        key = next(k for k in loader._info if cam in loader._info[k].bbox)
+        made = (loader.make_sample(key, cam, int(f), None)[0] for f in loader._info[key].bbox[cam][0])
+        samples = list(itertools.islice((s for s in made if s is not None), 2))
+        assert len(samples) == 2, cam
+        batch = {k: jnp.asarray(v) for k, v in stack(samples).items() if k in BATCH_KEYS}
+        # the loader's image centre: the calibration's (W/2, H/2) through the crop's affine map K·K_full⁻¹
+        A = np.asarray(batch["K"], np.float64) @ np.linalg.inv(np.asarray(batch["K_full"], np.float64))
+        W, H = rig[cam].size
+        want = (A @ [W / 2, H / 2, 1.0])[:, :2]
+        np.testing.assert_allclose(np.asarray(batch["image_centre"]), want, atol=1e-3)
+        centre_full = {"intrinsics": batch["K_full"][:, :2, 2],
+                       "image": jnp.asarray([[W / 2, H / 2]] * 2, jnp.float32)}
+        out = {}
+        for c, h in heads.items():
+            one = jax.tree_util.tree_map(lambda x: x[None], batch)         # [A = 1, B, ...]
+            new, _, terms = step(h, optax.sgd(1.0).init(h), body, one)
+            total, params = reference(batch, centre_full[c])
+            assert float(terms["total"]) == pytest.approx(float(total), rel=1e-4), (cam, c)
+            out[c] = jax.tree_util.tree_leaves(new), float(terms["total"]), np.asarray(params, np.float64)
+        # image − intrinsics translation, mm (z is the same)
+        t = {c: out[c][2][:, 519:521] * np.exp(out[c][2][:, 521:522]) for c in out}
+        dt = t["image"] - t["intrinsics"]
+        moved = [np.abs(np.asarray(a) - np.asarray(b)).max()
+                 for a, b in zip(out["image"][0], out["intrinsics"][0])]
+        if cam == "cam01":
+            np.testing.assert_allclose(dt, 0.0, atol=1e-2)
+            assert out["image"][1] == pytest.approx(out["intrinsics"][1], rel=1e-5)
+            for a, b in zip(out["image"][0], out["intrinsics"][0]):
+                np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+        else:
+            assert np.all(np.abs(dt) > 10.0) and np.all(np.sign(dt) == np.sign(PP_OFFSET[cam]))
+            assert abs(out["image"][1] - out["intrinsics"][1]) > 1e-3 * abs(out["intrinsics"][1])
+            assert max(moved) > 1e-4
+
+
+def test_model_sources_resolve_the_camera_about_the_configured_and_the_recorded_centre(centre_cohort, assets,
+                                                                                      tmp_path):
+    """``base`` with ``[model] camera_centre = "image"`` and ``"intrinsics"``: camera-frame keypoints
+    that differ by the closed form's translation ``2 (principal point − image centre) / (box width · s)``
+    where the principal point is off-centre (cam02), the same where it is the image centre (cam01).
+    A checkpoint scored as a model source resolves about the centre it recorded, whatever its
+    config's ``auto`` gives now; ``auto`` follows the SAM 3D Body checkpoint's model_config.yaml."""
+    import shutil
+
+    from distill import components
+    from distill.checkpoint import save_run_checkpoint
+    from distill.config import dump_config
+    from distill.crop import CropCamera
+    from distill.model_source import base_source, checkpoint_source
+
+    cohort, cfgs = centre_cohort
+    rec = cohort.subject("infant01").recordings[0]
+    frames = np.arange(0, 20, 5)
+    src = {c: base_source(str(cfgs[c][1])) for c in ("intrinsics", "image")}
+    assert src["image"].fingerprint(rec) != src["intrinsics"].fingerprint(rec)
+    kp = {}
+    for cam in ("cam01", "cam02"):
+        a, b = (src[c].predict(rec, cam, frames) for c in ("intrinsics", "image"))
+        kp[cam] = b
+        assert a.frame_index.tolist() == b.frame_index.tolist() and len(a.frame_index) >= 3
+        d = b.keypoints_3d.astype(np.float64) - a.keypoints_3d
+        if cam == "cam01":
+            np.testing.assert_allclose(d, 0.0, atol=0.05)
+            np.testing.assert_allclose(b.keypoints, a.keypoints, atol=1e-3)
+            continue
+        K = np.asarray(rec.session.rig()[cam].K)
+        tok = src["image"].features.tokens(rec, cam, a.frame_index, a.bbox)
+        s = -np.asarray(jax.vmap(src["image"].head)(jnp.asarray(tok)))[:, 519]
+        w = np.array([CropCamera.from_bbox(bb, K, size=(32, 24)).box[2] for bb in a.bbox.astype(np.float64)])
+        want_mm = 1000.0 * 2.0 * np.asarray(PP_OFFSET[cam]) / (w * s)[:, None]
+        np.testing.assert_allclose(d[..., :2], np.broadcast_to(want_mm[:, None], d[..., :2].shape),
+                                   rtol=1e-4, atol=0.05)
+        np.testing.assert_allclose(d[..., 2], 0.0, atol=0.05)
+        assert np.all(np.abs(want_mm[:, 0]) > 20.0)
+        assert np.nanmedian(np.linalg.norm(b.keypoints[..., :2] - a.keypoints[..., :2], axis=-1)) > 5.0
+
+    # a run that recorded "image" (its SAM 3D Body checkpoint's yaml said so then), scored with a
+    # config whose "auto" now gives "intrinsics"
+    for c in ("image", "intrinsics"):
+        h = src[c].head
+        save_run_checkpoint(tmp_path / c, head=h, opt_state=None, step=1,
+                            config_text=dump_config(cfgs["auto"][0]), layout_json=h.layout.to_json(),
+                            token_dim=h.token_dim, hidden=h.hidden)
+    ck = {c: checkpoint_source(tmp_path / c) for c in ("image", "intrinsics")}
+    assert {c: s.head.centre for c, s in ck.items()} == {"image": "image", "intrinsics": "intrinsics"}
+    assert ck["image"].fingerprint(rec) != ck["intrinsics"].fingerprint(rec)
+    for cam in ("cam01", "cam02"):
+        np.testing.assert_array_equal(ck["image"].predict(rec, cam, frames).keypoints_3d, kp[cam].keypoints_3d)
+
+    d, _, _ = assets
+    w_dir = tmp_path / "w"
+    w_dir.mkdir()
+    shutil.copy(d / "sam3dbody.safetensors", w_dir / "model.safetensors")
+    (w_dir / "model_config.yaml").write_text("MODEL:\n  DECODER:\n    USE_INTRIN_CENTER: false\n")
+    spec = f"sam3dbody:{w_dir / 'model.safetensors'}"
+    assert components.base_head_for(cfgs["auto"][0].replace(model={"head": spec})).centre == "image"
+    assert components.base_head_for(cfgs["intrinsics"][0].replace(model={"head": spec})).centre == "intrinsics"
+
+
 @pytest.fixture(scope="module")
 def mhr_run(assets, tmp_path_factory):
-    """A 2-update run of the trainer with the MHR body and SAM 3D Body's head on cached tokens."""
+    """A 2-update run of the trainer with the MHR body and SAM 3D Body's head (its ``image`` camera
+    centre) on cached tokens."""
     from distill.config import dump_config
     from distill.demo import demo_config
     from distill.features import write_tokens
@@ -304,7 +505,8 @@ def mhr_run(assets, tmp_path_factory):
             for cam in rec.session.rig().names:
                 fi = np.arange(40)
                 write_tokens(root / "tokens", rec, cam, fi, rng.normal(size=(40, D)).astype(np.float32))
-    cfg = demo_config(cohort, model={"body": f"mhr:{d / 'mhr_small.npz'}", "head": f"sam3dbody:{d / 'sam3dbody.safetensors'}"},
+    cfg = demo_config(cohort, model={"body": f"mhr:{d / 'mhr_small.npz'}", "head": f"sam3dbody:{d / 'sam3dbody.safetensors'}",
+                                     "camera_centre": "image"},     # SAM 3D Body's code default, end to end
                       data={"features": f"cached:{root / 'tokens'}", "crop_hw": [32, 24]},
                       loader={"stride": 5, "recording_cap": 8},
                       optim={"batch_size": 2, "steps": 2, "warmup_steps": 0, "lr": 1e-3},
@@ -318,10 +520,13 @@ def mhr_run(assets, tmp_path_factory):
 @pytest.mark.slow
 def test_trainer_keeps_shape_scale_rows_bit_identical(mhr_run):
     from distill import components
+    from distill.checkpoint import Checkpoint, latest_checkpoint
 
-    _, _, cfg, _, res = mhr_run
+    root, _, cfg, _, res = mhr_run
     base = components.base_head_for(cfg.absolute())
     assert isinstance(base, s3h.SAM3DHead) and isinstance(res.head, s3h.SAM3DHead)
+    recorded = Checkpoint(latest_checkpoint(root / "run")).camera_centre
+    assert base.centre == res.head.centre == recorded == "image"
     ss = np.zeros(519, bool)
     ss[266:339] = True
     for name in ("weight", "bias"):
