@@ -79,9 +79,44 @@ def test_checkerboard_printed_inverted_reads_as_turned_half_a_turn():
     assert hits >= 3
 
 
+def _checkerboard_as_detected(rig, board, n_frames, seed=0, noise_px=0.2):
+    """Detections of a checkerboard as the detector labels them, without rendering: the true corners,
+    in the labelling of the board's other side where a camera sees its back (one image cannot tell a
+    back view from the front of the board flipped over, and the detector reads it so)."""
+    from calib.detect import Detections
+    from calib.synthetic import board_trajectory
+
+    R_wb, t_wb = board_trajectory(board, n_frames, seed=seed, max_tilt_deg=30)
+    world = np.einsum("fij,nj->fni", R_wb, board.object_points) + t_wb[:, None]
+    rng = np.random.default_rng(seed)
+    corners = []
+    for cam in rig:
+        px = cam.project(world) + rng.normal(0, noise_px, world.shape[:2] + (2,))
+        w, h = cam.size
+        inside = ((px >= 0) & (px <= [w - 1, h - 1])).all(-1).all(-1) & (cam.world_to_camera(world)[..., 2] > 0).all(-1)
+        z_cb = np.einsum("ij,fj->fi", cam.R, R_wb[:, :, 2])  # the board's z (into the print) in the camera
+        back = np.einsum("fi,fi->f", z_cb, np.einsum("ij,fj->fi", cam.R, t_wb) + cam.t) < 0
+        px = np.where(back[:, None, None], board.other_side(px), px)
+        corners.append(np.where(inside[:, None, None], px, np.nan))
+    C, F = len(rig), n_frames
+    return Detections(rig.names, [c.size for c in rig], np.arange(F), np.stack(corners), np.full(C, F), np.zeros(C, int))
+
+
 def test_checkerboard_seen_from_behind_is_told_by_the_other_cameras():
     """A checkerboard's back looks like its front flipped over: one image cannot tell them apart, but
     the camera's pose relative to the others only stays put from frame to frame with the right one."""
+    board = parse_board("checkerboard:7x4:80")
+    rig = ring_rig(4, size=(960, 540), seed=1, below=(2,))
+    det = _checkerboard_as_detected(rig, board, 40)
+    est, rep = calibrate(board, {n: n for n in rig.names}, detections=det)
+    assert [c.from_behind_views > 0 for c in rep.cameras] == [False, False, True, False]
+    err = compare_rigs(est, rig)
+    assert err["focal_rel"].max() < 0.003 and err["rotation_deg"].max() < 0.3 and err["centre_mm"].max() < 3.0
+
+
+@pytest.mark.slow
+def test_rendered_checkerboard_seen_from_behind_calibrates():
+    """The same from rendered footage: the detector's labelling of a back view is the other side's."""
     spec = "checkerboard:7x4:80"
     rig = ring_rig(4, size=(960, 540), seed=1, below=(2,))
     frames = render_board_images(rig, spec, n_frames=40, seed=0, max_tilt_deg=40)
