@@ -1,4 +1,4 @@
-"""Rig calibration from ChArUco and checkerboard footage (DESIGN §8, issue 4).
+"""Rig calibration from ChArUco and checkerboard footage (``mvbench calibrate``, docs/calibration.md).
 
 The public surface, one name per line.
 """

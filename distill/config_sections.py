@@ -80,8 +80,9 @@ class LossConfig:
     """Every weight, sub-weight, gate and class id of the losses (:mod:`distill.losses`), as the
     trainer's ``[loss]`` section and as the static argument of the training step.
 
-    The excluded segmentation classes are ``face_neck_classes + hair_classes`` (DESIGN §5: the ids
-    differ between Sapiens 1 and 2, so they are config): :attr:`exclude_classes`.
+    The excluded segmentation classes are ``face_neck_classes + hair_classes`` (the ids differ
+    between Sapiens 1 and 2 — Sapiens 2: Face_Neck 3, Hair 4; Sapiens 1: 2, 3 — so they are
+    config): :attr:`exclude_classes`.
     """
 
     w_kpt: Number = Field(0.5, ge=0.0, description="weight of the body keypoint group (all 70 body and hand keypoints)")

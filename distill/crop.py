@@ -1,7 +1,7 @@
 """Top-down crop camera: a padded, fixed-aspect box of the full image resampled to a fixed size.
 
 The crop is a pure change of intrinsics (no rotation): the camera frame is the full camera's.
-Pixel convention (DESIGN §3): origin at the top-left pixel's centre, so pixel ``i`` covers
+Pixel convention (docs/formats.md, "Units and conventions"): origin at the top-left pixel's centre, so pixel ``i`` covers
 ``[i − ½, i + ½]``. A crop box ``(x0, y0, w, h)`` is given in those continuous full-image
 coordinates; ``x0`` is the box's left edge; crop pixel ``j`` has its centre at ``x0 + (j + ½)·w/W``.
 Distortion: the crops are of the **distorted** frame (what a teacher sees), and training projects

@@ -1,4 +1,4 @@
-"""The evaluation harness on a synthetic cohort with ground truth (DESIGN §6, §8).
+"""The evaluation harness on a synthetic cohort with ground truth (metric definitions: docs/metrics.md).
 
 The cohort has noise-free Sapiens detections, so the triangulated reference equals the truth and
 every metric has a value known in advance: a model whose 3D is the truth under a similarity

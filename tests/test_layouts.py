@@ -1,4 +1,4 @@
-"""Keypoint layouts: DESIGN §5 indices, named sets, flip permutation, mapping between layouts."""
+"""Keypoint layouts: the Goliath-308 / MHR-70 indices (docs/metrics.md, "Joint sets"), named sets, flip permutation, mapping between layouts."""
 
 import numpy as np
 import pytest
