@@ -52,6 +52,7 @@ class TeachSummary:
     no_video: int = 0
     failed: list[str] = dataclasses.field(default_factory=list)   # a worker died twice running it
     devices: dict[str, int] = dataclasses.field(default_factory=dict)  # what ran the pose model → files
+    warnings: list[str] = dataclasses.field(default_factory=list)  # boxes without rows, videos shorter than declared
 
 
 @dataclasses.dataclass(frozen=True)
@@ -199,13 +200,15 @@ def teach_file(job: TeachJob, built: tuple | None = None, on_frames: Callable[[i
                 on_frames(len(frames))
             chunk.clear()
 
-        from mvbench.models.predict import frame_count
+        from mvbench.video import frame_count, short_video_warning
 
         n = frame_count(job.video)  # a container that does not declare its length is read to its end
-        frames = iter_frames(job.video, np.arange(0, n if n > 0 else 10**7, job.stride), backend=pose.config.video,
-                             threads=pose.config.video_threads)
+        wanted = np.arange(0, n if n > 0 else 10**7, job.stride)
+        frames = iter_frames(job.video, wanted, backend=pose.config.video, threads=pose.config.video_threads)
+        decoded = []
         with contextlib.closing(decode_ahead(frames, depth=batch)) as ahead:
             for f, image in ahead:
+                decoded.append(f)
                 if not job.force and label_path(job.out, rec, cam, f).is_file():
                     counts["kept"] += 1
                     continue
@@ -214,9 +217,10 @@ def teach_file(job: TeachJob, built: tuple | None = None, on_frames: Callable[[i
                     flush()
         if chunk:
             flush()
+        short = short_video_warning(job.video, n, wanted, np.asarray(decoded, dtype=np.int64))
     except InputError as exc:
         return {"ok": False, "path": exc.path, "problem": exc.problem}
-    return {"ok": True, **counts, "device": pose.device_used}
+    return {"ok": True, **counts, "device": pose.device_used, "short": short}
 
 
 def teach_cohort(cohort_path: str | os.PathLike, out: str | os.PathLike, models: TeachModels, boxes: str, *,
@@ -234,15 +238,18 @@ def teach_cohort(cohort_path: str | os.PathLike, out: str | os.PathLike, models:
     Raises:
         InputError: a bad spec, boxes or video, boxes with several people per frame.
     """
+    from mvbench._outputs import check_output
     from mvbench.models.boxes import absolute_boxes, resolve_boxes
     from mvbench.models.device import parse_device
 
     cohort = load_cohort(cohort_path)
+    check_output(out, "--out", "dir", inputs=[cohort_path])
     models = models.absolute()
     boxes = absolute_boxes(boxes)
     built = None
     if cluster.in_process:
         built = (*models.build(device), resolve_boxes(boxes, parse_device(device) if device else None))
+        box_source = built[-1]
     else:
         from mvbench.models.config import parse_pose_spec
 
@@ -250,8 +257,12 @@ def teach_cohort(cohort_path: str | os.PathLike, out: str | os.PathLike, models:
             path = Path(parse_pose_spec(spec)[1])
             if not path.is_file():
                 raise InputError(path, "model not found")
-        resolve_boxes(boxes)
+        box_source = resolve_boxes(boxes)
     summary = TeachSummary()
+    check = getattr(box_source, "check_cohort", None)  # a boxes CSV: names that match, rows for every camera
+    if callable(check):
+        summary.warnings += check([(r, c) for r in cohort.recordings for c in r.session.cameras
+                                   if r.video_path(c).exists()])
     todo = []
     for rec in cohort.recordings:
         for cam in rec.session.cameras:
@@ -269,6 +280,8 @@ def teach_cohort(cohort_path: str | os.PathLike, out: str | os.PathLike, models:
         summary.written += status["written"]
         summary.kept += status["kept"]
         summary.no_box += status["no_box"]
+        if status.get("short"):
+            summary.warnings.append(status["short"])
         summary.devices[status["device"]] = summary.devices.get(status["device"], 0) + 1
 
     task = (lambda job: teach_file(job, built, on_frames)) if cluster.in_process else teach_file

@@ -217,7 +217,7 @@ def check_batch_fits(batch_size: int, n_devices: int, n_triangles: int, patch: i
 
 def train(cfg: Config, run_dir: str | os.PathLike, *, steps: int | None = None, resume: bool = False,
           force: bool = False, allow_config_change: bool = False, progress: bool | None = None,
-          devices: Sequence[jax.Device] | None = None) -> TrainResult:
+          devices: Sequence[jax.Device] | None = None, wait: bool = False) -> TrainResult:
     """Run (or resume) a distillation run.
 
     Args:
@@ -232,12 +232,27 @@ def train(cfg: Config, run_dir: str | os.PathLike, *, steps: int | None = None, 
         allow_config_change: with ``resume``, continue under ``cfg`` although it differs.
         progress: show a Rich progress bar (default ``cfg.train.progress``).
         devices: devices for data parallelism (default: all local devices).
+        wait: when another run holds the run folder's writer lock, wait for it (default: raise).
 
     Raises:
-        InputError: bad cohort or sources; a fresh run into a non-empty folder without ``force``; no
+        InputError: a run folder that cannot be written or that another run is writing
+            (:mod:`mvbench._lock`); bad cohort or sources; a fresh run into a non-empty folder without ``force``; no
             checkpoint to resume; a changed config on resume without ``allow_config_change``; batch
             not divisible by devices or too large for memory.
     """
+    from mvbench._lock import writer_lock
+    from mvbench._outputs import check_output
+
+    run_dir = check_output(run_dir, "--out", "dir")
+    # the lock file beside the run folder: a fresh run refused before it starts leaves no folder behind
+    with writer_lock(run_dir.parent, "mvbench distill train", name=f".{run_dir.name}.mvbench.lock",
+                     what=str(run_dir), clean=run_dir, wait=wait):
+        return _train(cfg, run_dir, steps, resume, force, allow_config_change, progress, devices)
+
+
+def _train(cfg: Config, run_dir: Path, steps: int | None, resume: bool, force: bool, allow_config_change: bool,
+           progress: bool | None, devices: Sequence[jax.Device] | None) -> TrainResult:
+    """:func:`train` under the run folder's writer lock."""
     import jax
 
     from distill import components
@@ -247,7 +262,6 @@ def train(cfg: Config, run_dir: str | os.PathLike, *, steps: int | None = None, 
     from distill.step import Placement
     from mvbench.cohort import load_cohort
 
-    run_dir = Path(run_dir)
     replaced = check_run_dir(run_dir, resume=resume, force=force)
     start, changed = None, []
     if resume:

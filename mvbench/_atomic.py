@@ -1,6 +1,8 @@
 """Atomic file writes: a temp file in the destination folder, then ``os.replace``.
 
-An interrupted run never leaves a truncated output that a later run would trust.
+An interrupted run never leaves a truncated output that a later run would trust. A temporary is
+named ``.<name>.<pid>.<random>.tmp``: one left by a process that was killed (SIGKILL, a power cut)
+is recognised by its dead writer and removed by the next run (:func:`remove_stale`).
 Files get the mode an ordinary ``open()`` would give them (0666 less the umask: 0644 under
 umask 022), not ``mkstemp``'s private 0600, so a lab's other users can read tables and checkpoints.
 """
@@ -9,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import tempfile
 import zipfile
 from pathlib import Path
@@ -36,12 +39,53 @@ def file_mode(executable: bool = False) -> int:
     return (0o777 if executable else 0o666) & ~current_umask()
 
 
+TMP_SUFFIX = ".tmp"
+#: a temporary of :func:`atomic_path` (``.mp4`` added: a video writer's own file beside it)
+_TEMPORARY = re.compile(r"^\.(?P<name>.+)\.(?P<pid>\d+)\.[a-z0-9_]{8}\.tmp(\.mp4)?$")
+
+
+def process_alive(pid: int) -> bool:
+    """Whether process ``pid`` runs on this machine (True when it cannot tell)."""
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    except OSError:
+        return True  # cannot tell: keep its file
+    return True
+
+
+def remove_stale(folder: str | os.PathLike, recursive: bool = True) -> list[Path]:
+    """Delete the temporaries of :func:`atomic_path` under ``folder`` whose writing process no
+    longer runs (on this machine); returns them. Call it holding the folder's writer lock
+    (:mod:`mvbench._lock`), so no other run of the toolkit is writing there."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return []
+    found = folder.rglob(".*.tmp*") if recursive else folder.glob(".*.tmp*")
+    removed = []
+    for p in found:
+        m = _TEMPORARY.match(p.name)
+        if m is None or process_alive(int(m["pid"])):
+            continue
+        try:
+            p.unlink()
+        except (FileNotFoundError, IsADirectoryError, PermissionError):
+            continue
+        removed.append(p)
+    return removed
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` if the block succeeds."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=TMP_SUFFIX, dir=path.parent)
     os.close(fd)
     tmp_path = Path(tmp)
     try:

@@ -77,6 +77,36 @@ def read_video(path: str | os.PathLike, frame_index: Int[np.ndarray, " n"] | Non
     raise InputError(path, f"unknown video backend {backend!r}; choose from {', '.join(BACKENDS)}")
 
 
+def frame_count(path: str | os.PathLike) -> int:
+    """Frames the container declares (0 when it does not say)."""
+    import cv2
+
+    cap = cv2.VideoCapture(str(path))
+    try:
+        return max(int(cap.get(cv2.CAP_PROP_FRAME_COUNT)), 0) if cap.isOpened() else 0
+    finally:
+        cap.release()
+
+
+def short_video_warning(path: str | os.PathLike, declared: int, wanted: Int[np.ndarray, " n"] | None,
+                        decoded: Int[np.ndarray, " m"]) -> str | None:
+    """The warning for a video that ends before its header says (a copy cut short, a recorder
+    that stopped): None when every frame asked for (``wanted``; None: all ``declared``) below the
+    declared length was decoded, else a line naming the file and the frames missing."""
+    if declared <= 0:
+        return None
+    want = np.arange(declared) if wanted is None else np.asarray(wanted, dtype=np.int64)
+    want = want[want < declared]
+    got = np.asarray(decoded, dtype=np.int64)
+    missing = want[~np.isin(want, got)]
+    if not missing.size:
+        return None
+    last = int(got.max()) if got.size else -1
+    frames = f"{missing.size} of {want.size} frames asked for, {int(missing[0])}–{int(missing[-1])}"
+    return (f"{path}: the video declares {declared} frames but decoding stopped after frame {last} "
+            f"({frames}, have no output): a truncated copy?")
+
+
 def _read_opencv(path: Path, wanted: np.ndarray | None, threads: int) -> Iterator[tuple[int, np.ndarray]]:
     import cv2
 
@@ -232,7 +262,7 @@ class VideoWriter:
         # the block succeeds); the encoders write to a ".mp4" name next to it (FFmpeg picks the
         # container by the extension) that replaces it once every frame is in
         self._target_tmp = self._stack.enter_context(atomic_path(self.path))
-        self._tmp = self._target_tmp.with_suffix(".mp4")
+        self._tmp = self._target_tmp.with_name(self._target_tmp.name + ".mp4")  # a stale one is found as the other
         return self
 
     def write(self, frame: UInt8[np.ndarray, "h w *c"]) -> None:

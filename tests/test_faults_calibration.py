@@ -121,7 +121,7 @@ def test_one_bad_calibration_skips_its_session_and_counts(base, tmp_path):
     assert code == 2 and "1 input(s) unusable" in err
     import pandas as pd
 
-    per = pd.read_csv(out / "per_infant.csv").query("metric == 'reproj_px'")
+    per = pd.read_csv(out / "partial" / "per_infant.csv").query("metric == 'reproj_px'")
     assert sorted(per.loc[per["n"] > 0, "subject"].unique()) == ["infant02"]
 
 

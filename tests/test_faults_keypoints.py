@@ -90,7 +90,8 @@ def test_truncated_file_is_one_line(base, tmp_path):
 @pytest.mark.parametrize("case", ["int16", "truncated"])
 def test_worst_10_corrupt_file_evaluate_exits_2_with_count(base, tmp_path, case):
     """Worst #10 / #7: evaluate used to warn, drop the camera and exit 0. Now it still writes the
-    complete tables without the file, lists it, and exits 2 with the count unless --allow-unusable."""
+    complete tables without the file (to OUT/partial/), lists it, and exits 2 with the count unless
+    --allow-unusable (which writes them to OUT)."""
     cohort = copy_tree(base, tmp_path / "c")
     bad = one_camera_file(cohort, source="sam3d-sim")
     if case == "truncated":
@@ -101,12 +102,14 @@ def test_worst_10_corrupt_file_evaluate_exits_2_with_count(base, tmp_path, case)
     code, err = cli(*evaluate_args(cohort, out))
     assert code == 2
     last = err.splitlines()[-1]
-    assert last.startswith(f"mvbench: error: {out / 'problems.csv'}: 1 input(s) unusable") and "--allow-unusable" in last
-    problems = pd.read_csv(out / "problems.csv")
+    tables = out / "partial"
+    assert last.startswith(f"mvbench: error: {tables / 'problems.csv'}: 1 input(s) unusable") and "--allow-unusable" in last
+    assert not (out / "per_infant.csv").exists()  # OUT's own tables: only an accepted run writes them
+    problems = pd.read_csv(tables / "problems.csv")
     row = problems[problems["problem"].str.contains(str(bad), regex=False)]
     assert len(row) == 1 and row["model"].iloc[0] == "sam3d-sim" and row["camera"].iloc[0] == "cam02"
     # the other cameras were scored: the tables are complete and the camera shows as missing
-    cov = pd.read_csv(out / "coverage.csv")
+    cov = pd.read_csv(tables / "coverage.csv")
     first = cov[(cov["model"] == "sam3d-sim")].iloc[0]
     assert first["cameras_with_output"] == first["cameras"] - 1
     code, err = cli(*evaluate_args(cohort, tmp_path / "out2", "--allow-unusable"))
@@ -129,9 +132,9 @@ def test_camera_with_disjoint_frames_is_dropped_not_scored(base, tmp_path):
     out = tmp_path / "out"
     code, err = cli(*evaluate_args(cohort, out))
     assert code == 2 and "1 input(s) unusable" in err
-    problems = pd.read_csv(out / "problems.csv")
+    problems = pd.read_csv(out / "partial" / "problems.csv")
     row = problems[problems["problem"].str.contains("shares no frame", regex=False)]
     assert len(row) == 1 and row["camera"].iloc[0] == "cam02"
-    new = pd.read_csv(out / "per_infant.csv")
+    new = pd.read_csv(out / "partial" / "per_infant.csv")
     ref = pd.read_csv(out_without / "per_infant.csv")
     pd.testing.assert_frame_equal(new, ref)

@@ -94,18 +94,20 @@ def test_worst_6_bad_model_output_is_reported_not_fatal_nor_scored(setup, tmp_pa
                     "--out", out, "--no-progress")
     assert code == 2 and "Traceback" not in err
     # cam02 of each of the 2 recordings
-    assert error_lines(err) == [f"mvbench: error: {out / 'problems.csv'}: 2 input(s) unusable (corrupt or invalid file, "
-                                f"rejected model output): the tables were written without them; fix them, or pass "
-                                f"--allow-unusable to accept the tables"]
-    problems = pd.read_csv(out / "problems.csv")
+    tables = out / "partial"
+    assert error_lines(err) == [f"mvbench: error: {tables / 'problems.csv'}: 2 input(s) unusable (corrupt or invalid "
+                                f"file, rejected model output): the tables without them are in {tables} and {out}'s "
+                                f"own tables are unchanged; fix the inputs, or pass --allow-unusable to write the "
+                                f"tables to {out}"]
+    problems = pd.read_csv(tables / "problems.csv")
     bad = problems[problems["model"] == "plug"]
     assert len(bad) == 2 and (bad["camera"] == "cam02").all()
     assert bad["problem"].str.contains(CASES[kind], regex=False).all(), bad["problem"].iloc[0]
     if kind != "raises":
         assert bad["problem"].str.startswith("model plug camera cam02: ").all()
-    per = pd.read_csv(out / "per_infant.csv").query("metric == 'reproj_px'")
+    per = pd.read_csv(tables / "per_infant.csv").query("metric == 'reproj_px'")
     assert (per["n"] > 0).all()  # both models scored, plug on its two good cameras
-    cov = pd.read_csv(out / "coverage.csv").query("model == 'plug'")
+    cov = pd.read_csv(tables / "coverage.csv").query("model == 'plug'")
     assert (cov["cameras_with_output"] == 2).all()
 
 

@@ -52,7 +52,32 @@ for _mod in ("synth", "triangulate", "calibrate", "evaluate", "report", "distill
     __import__(f"mvbench.cli.{_mod}")
 
 
-EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 2, 130, 143
+
+
+class Terminated(BaseException):
+    """SIGTERM (``kill``, a batch system's time limit) raised in the main thread, so every ``finally``
+    runs (temporaries removed, locks released) as for Ctrl-C; not an ``Exception``, so no handler
+    for errors swallows it."""
+
+
+def _on_sigterm(signum, frame) -> None:
+    raise Terminated()
+
+
+def _sigterm_raises():
+    """Install :func:`_on_sigterm` where SIGTERM has its default action (not where a caller chose
+    to ignore it); returns the handler to restore, or None."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    previous = signal.getsignal(signal.SIGTERM)
+    if previous is not signal.SIG_DFL:
+        return None
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    return previous
 
 
 def split_debug(args: list[str]) -> tuple[list[str], bool]:
@@ -107,18 +132,28 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the process exit code (``docs/cli.md``, "Exit codes").
 
     0 success; 2 bad input or usage (one line naming the file and the problem); 130 interrupted
-    (Ctrl-C); 1 an internal error (one line; ``--debug`` prints the traceback). The click command
-    is invoked directly (not through Typer's standalone wrapper), so no exception type is
-    swallowed and every exit code a command raises is returned. With ``_MVBENCH_COMPLETE`` set
+    (Ctrl-C); 143 terminated (SIGTERM); 1 an internal error (one line; ``--debug`` prints the
+    traceback). The click command is invoked directly (not through Typer's standalone wrapper), so
+    no exception type is swallowed and every exit code a command raises is returned. With ``_MVBENCH_COMPLETE`` set
     (the shell's completion hook) it prints completions instead.
     """
+    args, debug = split_debug(list(sys.argv[1:] if argv is None else argv))
+    previous = _sigterm_raises()
+    try:
+        return _main(args, debug)
+    finally:
+        if previous is not None:
+            import signal
+
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _main(args: list[str], debug: bool) -> int:
     import traceback
 
     from mvbench.errors import InputError
 
     Exit, Abort, ClickException = _click_exceptions()
-
-    args, debug = split_debug(list(sys.argv[1:] if argv is None else argv))
     try:
         cmd = command()
         if os.environ.get(COMPLETE_VAR):
@@ -136,6 +171,10 @@ def main(argv: list[str] | None = None) -> int:
         typer.echo("mvbench: interrupted (Ctrl-C); outputs already complete are kept, nothing half-written",
                    err=True)
         return EXIT_INTERRUPTED
+    except Terminated:
+        typer.echo("mvbench: terminated (SIGTERM); outputs already complete are kept, nothing half-written",
+                   err=True)
+        return EXIT_TERMINATED
     except Exit as exc:
         return int(exc.exit_code)
     except ClickException as exc:

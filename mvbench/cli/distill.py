@@ -26,6 +26,8 @@ def train(
                                              help="with --resume: continue under CONFIG although it differs from "
                                                   "the run's (the changed keys are listed)"),
     no_progress: bool = typer.Option(False, "--no-progress", help="no progress bar"),
+    wait: bool = typer.Option(False, "--wait", help="when another run is writing the run directory, wait for it "
+                                                    "(default: exit 2 naming it)"),
 ) -> None:
     """Train the pose head; checkpoints in OUT/checkpoints are `mvbench evaluate --model OUT` sources.
 
@@ -36,7 +38,7 @@ def train(
     cfg = load_config(config)
     run_dir = out if out is not None else Path("runs") / config.stem
     result = run_train(cfg, run_dir, steps=steps, resume=resume, force=force, allow_config_change=allow_config_change,
-                       progress=False if no_progress else None)
+                       progress=False if no_progress else None, wait=wait)
     val = result.val_terms.get("total")
     typer.echo(f"distill: {result.step} steps → {result.run_dir / 'checkpoints'}"
                + (f" (val loss {val:.4g})" if val is not None else "")

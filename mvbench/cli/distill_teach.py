@@ -46,6 +46,8 @@ def teach(
     cluster = ClusterOptions(workers=None if scheduler else workers, scheduler=scheduler, gpus_per_worker=gpus_per_worker)
     s = teach_cohort(cohort, out, TeachModels(pose, depth, normals, seg, depth_task), boxes, crop_hw=(h, w),
                      mask_exclude=exclude, stride=stride, force=force, device=device, cluster=cluster)
+    for w in s.warnings:
+        typer.echo(f"warning: {w}", err=True)
     for used, n in sorted(s.devices.items()):
         typer.echo(f"pose model ran on {used} ({n} video(s))")
     typer.echo(f"{out}: {s.written} label(s) written, {s.kept} kept, {s.no_box} frame(s) without a box, "

@@ -30,16 +30,21 @@ def evaluate(
                                                         "default: each session's [people] subject, else "
                                                         "mvbench.toml's subject"),
     allow_unusable: bool = typer.Option(False, "--allow-unusable",
-                                        help="exit 0 even when some input files or model outputs were unusable "
-                                             "(corrupt, invalid, crashed); they are listed in problems.csv either way"),
+                                        help="accept the tables when some input files or model outputs were unusable "
+                                             "(corrupt, invalid, crashed): write them to OUT and exit 0; without it "
+                                             "they go to OUT/partial/ and the command exits 2 (problems.csv lists "
+                                             "the inputs either way)"),
+    wait: bool = typer.Option(False, "--wait", help="when another run is writing OUT, wait for it to finish "
+                                                    "(default: exit 2 naming it)"),
 ) -> None:
     """Score models: multi-view consistency, same-view PCK and PA-MPJPE, per recording, per infant
     and across infants (writes per_recording.csv, per_infant.csv, summary.csv, summary.md and
     per_camera.csv: reprojection error, GC and gated detections per model × session × camera).
 
     Missing files and cameras are normal and scored around. An input that exists but is unusable (a
-    corrupt or invalid keypoint file, a rejected model output) is left out of the tables, listed in
-    problems.csv and makes the exit code 2 unless --allow-unusable."""
+    corrupt or invalid keypoint file, a rejected model output) is left out of the tables and listed in
+    problems.csv; the tables then go to OUT/partial/ (OUT's own tables stay as they were) and the exit
+    code is 2, unless --allow-unusable."""
     from mvbench.cli._defaults import from_settings, settings_for
     from mvbench.cli._kernels import announce_compile
     from mvbench.errors import InputError
@@ -50,12 +55,15 @@ def evaluate(
     ev = run_evaluation(cohort, model, out, reference=reference, stride=stride, protocol_exact=protocol_exact, refine=refine,
                         workers=workers, scheduler=scheduler, min_cameras=min_cameras, progress=progress,
                         subject=subject, default_subject=None if subject else from_settings(None, "subject", settings),
-                        on_start=lambda: announce_compile(("triangulation", "scores")))
+                        on_start=lambda: announce_compile(("triangulation", "scores")),
+                        partial_if_unusable=not allow_unusable, wait=wait)
     scored = sum(not o.skipped for o in ev.outcomes)
-    typer.echo(f"{out}: {len(ev.models)} model(s) on {scored} recording(s); "
+    tables = ev.tables_dir
+    typer.echo(f"{tables}: {len(ev.models)} model(s) on {scored} recording(s); "
                f"{ev.n_references_built} reference(s) triangulated, {len(ev.problems)} problem(s) "
-               f"(problems.csv); summary in {out / 'summary.md'}")
+               f"(problems.csv); summary in {tables / 'summary.md'}")
     if ev.n_unusable and not allow_unusable:
-        raise InputError(out / "problems.csv", f"{ev.n_unusable} input(s) unusable (corrupt or invalid file, rejected "
-                                               f"model output): the tables were written without them; fix them, or "
-                                               f"pass --allow-unusable to accept the tables")
+        raise InputError(tables / "problems.csv", f"{ev.n_unusable} input(s) unusable (corrupt or invalid file, "
+                                                  f"rejected model output): the tables without them are in {tables} "
+                                                  f"and {out}'s own tables are unchanged; fix the inputs, or pass "
+                                                  f"--allow-unusable to write the tables to {out}")

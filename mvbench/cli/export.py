@@ -24,10 +24,11 @@ def export(
     keep_empty: bool = typer.Option(False, "--keep-empty", help="also write keypoints never triangulated"),
 ) -> None:
     """Write a recording's triangulated 3D keypoints for OpenSim (TRC), Visual3D (C3D) or anipose (CSV)."""
+    from mvbench._outputs import check_output
     from mvbench.cli._defaults import from_settings, settings_for
     from mvbench.cohort import resolve_recordings
     from mvbench.errors import InputError
-    from mvbench.interop.export import export_recording
+    from mvbench.interop.export import export_recording, triangulation_path
 
     source = from_settings(source, "source", settings_for(recording))
     if source is None:
@@ -40,6 +41,9 @@ def export(
         raise InputError(None, "--up applies to trc and c3d; the anipose CSV is in the rig's world frame")
     if fmt == "csv" and units not in (None, "mm"):
         raise InputError(None, "the anipose CSV is in the calibration's units (mm)")
+    # before any work: --out naming the triangulation it reads (or the calibration) would destroy it
+    check_output(out, "--out", "file", inputs=[triangulation_path(recs[0].path, source, triangulation),
+                                                 session.calibration_path])
     res = export_recording(recs[0], source, fmt, out, up=up, units=units, triangulation=triangulation,
                            keep_empty=keep_empty)
     dropped = f"; {len(res['dropped'])} keypoints never triangulated left out" if res["dropped"] else ""

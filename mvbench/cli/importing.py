@@ -32,6 +32,8 @@ def import_openpose(
     source: str = typer.Option("openpose", "--source", help="keypoint source name in the cohort"),
     fps: float = typer.Option(30.0, "--fps", help="frame rate written to session.toml"),
     overwrite: bool = typer.Option(False, "--overwrite", help="replace existing keypoint files"),
+    wait: bool = typer.Option(False, "--wait", help="when another import is writing --out, wait for it "
+                                                    "(default: exit 2 naming it)"),
 ) -> None:
     """OpenPose / rtmlib JSON folders (one per camera) + a calibration → a cohort recording."""
     from mvbench.camera import Rig
@@ -64,8 +66,19 @@ def import_openpose(
         raise InputError(None, "give --camera NAME=JSON_DIR (repeatable) or --cameras-from DIR")
     _print_mapping("", folders, rule)
     base = next(iter(folders.values())).resolve().parent
-    _import_json(folders, layout, rig, out, subject or base.parent.name, session or "session",
-                 recording or base.name, source, fps, overwrite)
+    with _writing(out, "openpose", [calibration, cameras_from, *folders.values()], wait):
+        _import_json(folders, layout, rig, out, subject or base.parent.name, session or "session",
+                     recording or base.name, source, fps, overwrite)
+
+
+def _writing(out: Path, kind: str, inputs: list, wait: bool):
+    """``--out`` checked (:func:`mvbench._outputs.check_output`: not a file, writable, not an input),
+    then its writer lock (:mod:`mvbench._lock`) for the block that writes the cohort."""
+    from mvbench._lock import writer_lock
+    from mvbench._outputs import check_output
+
+    check_output(out, "--out", "dir", inputs=inputs)
+    return writer_lock(out, f"mvbench import {kind}", wait=wait)
 
 
 def _layout_arg(layout: str) -> str:
@@ -108,6 +121,8 @@ def import_pose2sim(
     recording: str = typer.Option(None, "--recording", help="default: the trial folder name (one trial only)"),
     source: str = typer.Option("openpose", "--source", help="keypoint source name in the cohort"),
     overwrite: bool = typer.Option(False, "--overwrite", help="replace existing keypoint files and videos"),
+    wait: bool = typer.Option(False, "--wait", help="when another import is writing --out, wait for it "
+                                                    "(default: exit 2 naming it)"),
 ) -> None:
     """Pose2Sim trials as laid out (session → [participant →] trial; Config.toml merged down the folders,
     the calibration folder of the session, pose-associated/ or pose/, videos/) → cohort recordings."""
@@ -120,22 +135,23 @@ def import_pose2sim(
         raise InputError(trial, f"holds {len(trials)} trials; --recording names one trial's recording")
     if len(trials) > 1:
         typer.echo(f"{Path(trial).resolve()}: {len(trials)} trials: {', '.join(t.name for t in trials)}")
-    for folder in trials:
-        t = read_trial(folder, layout=_layout_arg(layout) if layout else None, calibration=calibration, fps=fps)
-        typer.echo(f"{t.trial}: config {', '.join(str(p) for p in t.config_files) or 'none'}; calibration "
-                   f"{t.calibration}; layout {t.layout}; {t.fps:g} fps; 2D from {t.pose_dir.name}/")
-        for note in t.notes:
-            typer.echo(f"  note: {note}")
-        _print_mapping("", t.folders, t.rule)
-        rig = Rig.load(t.calibration)
-        subj = subject or t.participant or t.project.name
-        sess = session or (t.project.name if t.participant else "session")
-        rec_name = recording or t.trial.name
-        _import_json(t.folders, t.layout, rig, out, subj, sess, rec_name, source, t.fps, overwrite)
-        if t.videos:
-            copied = copy_videos(t.videos, Path(out) / subj / sess / rec_name, overwrite=overwrite)
-            typer.echo(f"  videos: {len(copied)} of {len(t.videos)} copied"
-                       + (" (the others exist; --overwrite replaces them)" if len(copied) < len(t.videos) else ""))
+    with _writing(out, "pose2sim", [trial], wait):
+        for folder in trials:
+            t = read_trial(folder, layout=_layout_arg(layout) if layout else None, calibration=calibration, fps=fps)
+            typer.echo(f"{t.trial}: config {', '.join(str(p) for p in t.config_files) or 'none'}; calibration "
+                       f"{t.calibration}; layout {t.layout}; {t.fps:g} fps; 2D from {t.pose_dir.name}/")
+            for note in t.notes:
+                typer.echo(f"  note: {note}")
+            _print_mapping("", t.folders, t.rule)
+            rig = Rig.load(t.calibration)
+            subj = subject or t.participant or t.project.name
+            sess = session or (t.project.name if t.participant else "session")
+            rec_name = recording or t.trial.name
+            _import_json(t.folders, t.layout, rig, out, subj, sess, rec_name, source, t.fps, overwrite)
+            if t.videos:
+                copied = copy_videos(t.videos, Path(out) / subj / sess / rec_name, overwrite=overwrite)
+                typer.echo(f"  videos: {len(copied)} of {len(t.videos)} copied"
+                           + (" (the others exist; --overwrite replaces them)" if len(copied) < len(t.videos) else ""))
 
 
 @import_app.command("anipose")
@@ -147,6 +163,8 @@ def import_anipose(
     source: str = typer.Option("dlc", "--source", help="keypoint source name in the cohort"),
     fps: float = typer.Option(30.0, "--fps", help="frame rate written to session.toml"),
     overwrite: bool = typer.Option(False, "--overwrite", help="replace existing keypoint files"),
+    wait: bool = typer.Option(False, "--wait", help="when another import is writing --out, wait for it "
+                                                    "(default: exit 2 naming it)"),
 ) -> None:
     """An anipose project with DeepLabCut 2D outputs → one cohort session per anipose session."""
     import re
@@ -163,13 +181,14 @@ def import_anipose(
     name = layout_name or "dlc_" + re.sub(r"[^A-Za-z0-9_]+", "_", str(cfg.get("project", root.name))).strip("_").lower()
     lay = register_layout(layout_from_bodyparts(name, bps))
     typer.echo(f"{root}: {len(trials)} trial(s); layout {lay.name} = {len(bps)} bodyparts from {first.name}")
-    for t in trials:
-        _print_mapping("", t.files, t.rule)
-        sets = {}
-        for cam, p in t.files.items():
-            sets[cam], stats = read_dlc(p, lay)
-            typer.echo(f"{cam}: {stats.summary()}")
-        sess = t.session_dir.name if t.session_dir != root else "session"
-        rec = write_imported(out, subject or root.name, sess, t.trial, Rig.load(t.calibration), fps, source, sets,
-                             overwrite=overwrite)
-        typer.echo(f"→ {rec} ({len(sets)} cameras)")
+    with _writing(out, "anipose", [project], wait):
+        for t in trials:
+            _print_mapping("", t.files, t.rule)
+            sets = {}
+            for cam, p in t.files.items():
+                sets[cam], stats = read_dlc(p, lay)
+                typer.echo(f"{cam}: {stats.summary()}")
+            sess = t.session_dir.name if t.session_dir != root else "session"
+            rec = write_imported(out, subject or root.name, sess, t.trial, Rig.load(t.calibration), fps, source, sets,
+                                 overwrite=overwrite)
+            typer.echo(f"→ {rec} ({len(sets)} cameras)")

@@ -143,7 +143,10 @@ def overlay(
     from mvbench.video import write_video
     from mvbench.triangulation import read_triangulation, stack_cameras, triangulate
 
+    from mvbench._outputs import check_output
+
     wanted = np.array(_frames(frames), dtype=np.int64)
+    check_output(out, "--out", "dir", inputs=[recording])
     settings = settings_for(recording)
     source = from_settings(source, "source", settings, "sapiens")
     session, recs = resolve_recordings(recording)
@@ -210,8 +213,10 @@ def overlay(
                     if others is None or others.shape[2] < people.shape[1] - 1 else others
                 others[c, :, :people.shape[1] - 1] = _others(people[None], slot[None])[0]
         _check_drawn(model, src, rec, session.cameras, drawn, wanted, conf_gate)
-    out.mkdir(parents=True, exist_ok=True)
     stem = rec.id.replace("/", "_")
+    if mp4:
+        check_output(out / f"{stem}_frames{int(wanted[0])}-{int(wanted[-1])}.mp4", "--mp4", "file")
+    out.mkdir(parents=True, exist_ok=True)
 
     def frame_image(t: int, f: int) -> np.ndarray:
         backgrounds = [read_video_frame(rec.video_path(cam), int(f)) if rec.video_path(cam).exists() else None

@@ -30,6 +30,8 @@ def predict(
                                         help="GPUs per task: local workers get CUDA_VISIBLE_DEVICES and GPU=N; with "
                                              "--scheduler, tasks need workers started with --resources GPU=N"),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="show a progress bar"),
+    wait: bool = typer.Option(False, "--wait", help="when another predict is writing the same --out-source of "
+                                                    "this cohort, wait for it (default: exit 2 naming it)"),
 ) -> None:
     """Run a top-down 2D model (ONNX or torch) over every recording's videos; resumable per file."""
     import os
@@ -60,7 +62,9 @@ def predict(
         s = predict_cohort(cohort, model, out_source, boxes=boxes, device=device, frames=frames, stride=stride,
                            force=force, cluster=cluster,
                            on_start=lambda total: bar.update(task, total=total), on_frames=advance,
-                           on_file=lambda item: bar.update(task, item=item))
+                           on_file=lambda item: bar.update(task, item=item), wait=wait)
+    for w in s.warnings:
+        typer.echo(f"warning: {w}", err=True)
     where = "in this process" if cluster.in_process else (f"on {scheduler}" if scheduler else f"on {workers} local worker(s)")
     for used, n in sorted(s.devices.items()):
         typer.echo(f"model ran on {used} ({n} file(s), {where})")

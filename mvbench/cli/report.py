@@ -26,10 +26,12 @@ def report(
                                         "repeatable [default: what evaluate recorded in manifest.json]"),
 ) -> None:
     """Write the main table, stats.csv, slope plots, ablation and loss tables, and index.md."""
+    from mvbench._outputs import check_output
     from mvbench.cli._defaults import from_settings, settings_for
     from mvbench.errors import InputError
     from reports.report import write_report
 
+    check_output(out, "--out", "dir", inputs=[published, train_log])
     baseline = from_settings(baseline, "baseline", settings_for(results[0]))
     if baseline is None:
         raise InputError(None, "give --baseline NAME (or set baseline in the cohort's mvbench.toml)")

@@ -52,6 +52,9 @@ def synth(
         write_cohort,
     )
 
+    from mvbench._outputs import check_output
+
+    check_output(cohort, "COHORT", "dir")
     if cohort.is_dir() and any(cohort.iterdir()) and not force:
         raise InputError(cohort, "directory is not empty (use --force to overwrite)")
 

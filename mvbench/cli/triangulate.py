@@ -46,6 +46,8 @@ def triangulate(
                                                         "default) | largest | track:N | point:X,Y,Z (world mm); "
                                                         "default: the session's [people] subject, else "
                                                         "mvbench.toml's subject"),
+    wait: bool = typer.Option(False, "--wait", help="when another run is triangulating this session, wait for it "
+                                                    "(default: exit 2 naming it)"),
 ) -> None:
     """Triangulate a source's 2D keypoints across the rig into <recording>/triangulated/<source>.npz
     (the published robust method by default) and report each camera's agreement with the result."""
@@ -54,6 +56,8 @@ def triangulate(
     import numpy as np
 
     from mvbench import _atomic
+    from mvbench._lock import writer_lock
+    from mvbench._outputs import check_output
     from mvbench.cli._defaults import from_settings, settings_for
     from mvbench.cli._kernels import announce_compile
     from mvbench.cohort import resolve_recordings
@@ -93,70 +97,74 @@ def triangulate(
         videos = [r for r in recordings if (r.path / "videos").is_dir()]
         raise InputError(target, f"no recording with keypoints/{source}/"
                                  + (f"; {len(videos)} have videos/: {PREDICT_HINT}" if videos else ""))
-    for rec in todo:  # check every existing output before writing any, so nothing is half-done
-        out = rec.path / "triangulated" / f"{source}.npz"
-        if out.exists() and not force:
-            try:
-                old = str(read_triangulation(out)[1].get("settings", ""))
-            except InputError:
-                old = "(unreadable)"
-            if old not in (settings, f"{settings}; subject {rule}"):
-                raise InputError(out, f"made with other settings ({old or 'not recorded'}); "
-                                      f"pass --force to replace it with: {settings}")
-    # compile / load the cached kernels before timing, so points/s is the triangulation's own rate
-    cold = announce_compile(["triangulation"])
-    t0 = time.perf_counter()
-    run_triangulation(rig, np.zeros((len(rig), 1, 3)), method=method, solve=solve)
-    if cold:
-        typer.echo(f"kernels compiled in {time.perf_counter() - t0:.1f} s (not in the rates below)", err=True)
-    for rec in todo:
-        kpsets = {}
-        for cam in session.cameras:
-            kp = rec.load(source, cam)  # InputError naming the file when missing or corrupt
-            if stride > 1:
-                kp = kp.select_frames(kp.frame_index % stride == 0)
-            kpsets[cam] = kp
-        ident, rec_settings = None, settings
-        if needs_association(list(kpsets.values())):  # several people: keep the subject's detections
-            frames = np.unique(np.concatenate([kp.frame_index for kp in kpsets.values()]))
-            subject_sets_, ident = subject_sets(rig, list(kpsets.values()), frames, session.fps, rule, where=rec.id)
-            kpsets = dict(zip(kpsets, subject_sets_))
-            rec_settings = f"{settings}; subject {rule}"
-        kp2d, frames, layout = stack_cameras(kpsets, lambda n: rec.keypoint_path(source, n))
-        id_frames = frames
+    for rec in todo:  # a read-only cohort, a file named triangulated: one line before any work
+        check_output(rec.path / "triangulated", "the output folder", "dir")
+    with writer_lock(session.path, "mvbench triangulate", wait=wait, name=".mvbench.triangulate.lock",
+                     what=f"the triangulations of {session.path}"):
+        for rec in todo:  # check every existing output before writing any, so nothing is half-done
+            out = rec.path / "triangulated" / f"{source}.npz"
+            if out.exists() and not force:
+                try:
+                    old = str(read_triangulation(out)[1].get("settings", ""))
+                except InputError:
+                    old = "(unreadable)"
+                if old not in (settings, f"{settings}; subject {rule}"):
+                    raise InputError(out, f"made with other settings ({old or 'not recorded'}); "
+                                          f"pass --force to replace it with: {settings}")
+        # compile / load the cached kernels before timing, so points/s is the triangulation's own rate
+        cold = announce_compile(["triangulation"])
         t0 = time.perf_counter()
-        tri = run_triangulation(rig, kp2d, method=method, sigma_mm=sigma_mm, conf_gate=conf_gate, refine=refined,
-                                sigma_px=sigma_px, refine_iters=refine_iters, solve=solve)
-        dt = time.perf_counter() - t0
-        if temporal is not None:
-            tri, grid = smooth_on_grid(tri, frames, session.fps, temporal, max_gap_s)
-            kp2d, frames = on_grid(kp2d, frames, grid), grid
-        out = rec.path / "triangulated" / f"{source}.npz"
-        sig = tri.sigma_px if tri.sigma_px is not None else np.full(len(rig), np.nan)
-        write_triangulation(out, tri, frames, layout, rig.names, method=method, sigma_mm=sigma_mm,
-                            conf_gate=conf_gate, refine=refined, sigma_px=sig,
-                            refine_iters=refine_iters if refined else 0, solve=solve, stride=stride,
-                            temporal_hz=np.nan if temporal is None else temporal, settings=rec_settings,
-                            **({} if ident is None else identity_meta(ident, id_frames)))
-        diag = camera_diagnostics(rig, kp2d, tri, conf_gate)
-        csv_path = out.with_name(f"{source}.cameras.csv")
-        _atomic.write_text(csv_path, diagnostics_csv(diag))
-        cnt = failure_counts(kp2d, tri)  # joints no camera ever detects are not failures
-        never = (f"; {cnt.never_detected} of {cnt.joints} keypoints never detected by {source} (not counted)"
-                 if cnt.never_detected else "")
-        typer.echo(f"{rec.id}: {len(frames)} frames × {cnt.joints} keypoints, {cnt.points:,} points at "
-                   f"{cnt.points / max(dt, 1e-9):,.0f} points/s ({desc}); {cnt.failed} failed ({cnt.too_few_cameras} "
-                   f"with < 2 usable cameras, {cnt.degenerate} degenerate){never} → {out}")
-        for line in _format_diagnostics(diag):
-            typer.echo(line)
-        for c in diag.biased_cameras():
-            typer.echo(f"  camera {diag.names[c]}: residuals biased by {diag.loo_bias_px[c]:.1f} px against the other "
-                       f"cameras' points (which agree among themselves to {diag.rest_bias_px[c]:.1f} px) — "
-                       f"its calibration disagrees with the detections; consider recalibrating it")
-        typer.echo(f"  per-camera table → {csv_path}")
-        if ident is not None:
-            tracks_path = out.with_name(f"{source}.tracks.csv")
-            _atomic.write_text(tracks_path, ident.tracks_csv())
-            typer.echo(f"  several people: {ident.describe()}; tracks → {tracks_path}")
-            for w in ident.warnings:
-                typer.echo(f"warning: {w}", err=True)
+        run_triangulation(rig, np.zeros((len(rig), 1, 3)), method=method, solve=solve)
+        if cold:
+            typer.echo(f"kernels compiled in {time.perf_counter() - t0:.1f} s (not in the rates below)", err=True)
+        for rec in todo:
+            kpsets = {}
+            for cam in session.cameras:
+                kp = rec.load(source, cam)  # InputError naming the file when missing or corrupt
+                if stride > 1:
+                    kp = kp.select_frames(kp.frame_index % stride == 0)
+                kpsets[cam] = kp
+            ident, rec_settings = None, settings
+            if needs_association(list(kpsets.values())):  # several people: keep the subject's detections
+                frames = np.unique(np.concatenate([kp.frame_index for kp in kpsets.values()]))
+                subject_sets_, ident = subject_sets(rig, list(kpsets.values()), frames, session.fps, rule, where=rec.id)
+                kpsets = dict(zip(kpsets, subject_sets_))
+                rec_settings = f"{settings}; subject {rule}"
+            kp2d, frames, layout = stack_cameras(kpsets, lambda n: rec.keypoint_path(source, n))
+            id_frames = frames
+            t0 = time.perf_counter()
+            tri = run_triangulation(rig, kp2d, method=method, sigma_mm=sigma_mm, conf_gate=conf_gate, refine=refined,
+                                    sigma_px=sigma_px, refine_iters=refine_iters, solve=solve)
+            dt = time.perf_counter() - t0
+            if temporal is not None:
+                tri, grid = smooth_on_grid(tri, frames, session.fps, temporal, max_gap_s)
+                kp2d, frames = on_grid(kp2d, frames, grid), grid
+            out = rec.path / "triangulated" / f"{source}.npz"
+            sig = tri.sigma_px if tri.sigma_px is not None else np.full(len(rig), np.nan)
+            write_triangulation(out, tri, frames, layout, rig.names, method=method, sigma_mm=sigma_mm,
+                                conf_gate=conf_gate, refine=refined, sigma_px=sig,
+                                refine_iters=refine_iters if refined else 0, solve=solve, stride=stride,
+                                temporal_hz=np.nan if temporal is None else temporal, settings=rec_settings,
+                                **({} if ident is None else identity_meta(ident, id_frames)))
+            diag = camera_diagnostics(rig, kp2d, tri, conf_gate)
+            csv_path = out.with_name(f"{source}.cameras.csv")
+            _atomic.write_text(csv_path, diagnostics_csv(diag))
+            cnt = failure_counts(kp2d, tri)  # joints no camera ever detects are not failures
+            never = (f"; {cnt.never_detected} of {cnt.joints} keypoints never detected by {source} (not counted)"
+                     if cnt.never_detected else "")
+            typer.echo(f"{rec.id}: {len(frames)} frames × {cnt.joints} keypoints, {cnt.points:,} points at "
+                       f"{cnt.points / max(dt, 1e-9):,.0f} points/s ({desc}); {cnt.failed} failed ({cnt.too_few_cameras} "
+                       f"with < 2 usable cameras, {cnt.degenerate} degenerate){never} → {out}")
+            for line in _format_diagnostics(diag):
+                typer.echo(line)
+            for c in diag.biased_cameras():
+                typer.echo(f"  camera {diag.names[c]}: residuals biased by {diag.loo_bias_px[c]:.1f} px against the other "
+                           f"cameras' points (which agree among themselves to {diag.rest_bias_px[c]:.1f} px) — "
+                           f"its calibration disagrees with the detections; consider recalibrating it")
+            typer.echo(f"  per-camera table → {csv_path}")
+            if ident is not None:
+                tracks_path = out.with_name(f"{source}.tracks.csv")
+                _atomic.write_text(tracks_path, ident.tracks_csv())
+                typer.echo(f"  several people: {ident.describe()}; tracks → {tracks_path}")
+                for w in ident.warnings:
+                    typer.echo(f"warning: {w}", err=True)

@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable, Iterator
 
+from mvbench._lock import writer_lock
 from mvbench._text import count as _count
 from mvbench.cohort import load_cohort
 from mvbench.errors import InputError
@@ -44,6 +45,7 @@ class Evaluation:
     reference_method: str = ""
     reference_source: str = ""  # the keypoint source triangulated into the reference
     reference_models: list[str] = dataclasses.field(default_factory=list)  # labels of keypoints:<reference_source>
+    tables_dir: Path | None = None  # where the tables were written (the --out folder, or its partial/)
 
     @property
     def n_unusable(self) -> int:
@@ -106,7 +108,8 @@ def run_evaluation(cohort_path: str | Path, models: list[str], out_dir: str | Pa
                    protocol_exact: bool = False, refine: bool = False, workers: int | None = None, scheduler: str | None = None,
                    min_cameras: int = 2, progress: bool = True,
                    warn: Callable[[str], None] | None = None, subject: str | None = None,
-                   default_subject: str | None = None, on_start: Callable[[], None] | None = None) -> Evaluation:
+                   default_subject: str | None = None, on_start: Callable[[], None] | None = None,
+                   partial_if_unusable: bool = False, wait: bool = False) -> Evaluation:
     """Evaluate ``models`` on a cohort and write the tables to ``out_dir`` (see :func:`write_outputs`).
 
     Args:
@@ -127,17 +130,22 @@ def run_evaluation(cohort_path: str | Path, models: list[str], out_dir: str | Pa
         default_subject: the rule of sessions without their own (a cohort's ``mvbench.toml`` ``subject``).
         on_start: called once every input has been checked, before the first recording is scored
             (the CLI says there that numba is about to compile).
+        partial_if_unusable: when some input was unusable, write the tables to ``out_dir/partial/``
+            and leave ``out_dir``'s own tables as they are (``mvbench evaluate`` without
+            ``--allow-unusable``, which then exits 2); :attr:`Evaluation.tables_dir` says where they went.
+            A run that writes ``out_dir``'s tables removes an older ``partial/``.
+        wait: when another run holds ``out_dir``'s writer lock (:mod:`mvbench._lock`), wait for it
+            instead of raising.
 
     Raises:
-        InputError: no cohort, a ``reference`` source no recording has, unknown model spec, a
+        InputError: no cohort, an ``out_dir`` that cannot be written (:func:`mvbench._outputs.check_output`)
+            or that another run is writing, a ``reference`` source no recording has, unknown model spec, a
             ``keypoints:`` source or ``trc:`` pattern that no scored recording has, nothing to score
             or nothing scored (then no table is written and an existing result stays).
     """
-    from mvbench.evaluate.outputs import write_outputs
+    from mvbench._outputs import check_output
 
-    out_dir = Path(out_dir)
-    if out_dir.exists() and not out_dir.is_dir():
-        raise InputError(out_dir, "--out is a file; give a folder for the tables")
+    out_dir = check_output(out_dir, "--out", "dir", inputs=[cohort_path])
     cohort = load_cohort(cohort_path)
     check_source_present(cohort, reference, "--reference")  # a typo would give empty tables
     from mvbench.people import parse_subject
@@ -161,6 +169,20 @@ def run_evaluation(cohort_path: str | Path, models: list[str], out_dir: str | Pa
     if unexpected:
         warn(f"{_count(len(unexpected), 'session')} with fewer than {min_cameras} cameras skipped (listed in "
              f"problems.csv)")
+    with writer_lock(out_dir, "mvbench evaluate", wait=wait, notify=warn):
+        return _evaluate(cohort, resolved, chosen, problems, config, out_dir, reference, workers, scheduler,
+                         progress, warn, on_start, partial_if_unusable)
+
+
+def _evaluate(cohort: Cohort, resolved: list[tuple[ModelSpec, ModelSource]], chosen: list[tuple[Recording, bool]],
+              problems: list[dict], config: EvalConfig, out_dir: Path, reference: str, workers: int | None,
+              scheduler: str | None, progress: bool, warn: Callable[[str], None],
+              on_start: Callable[[], None] | None, partial_if_unusable: bool) -> Evaluation:
+    """The scoring and the tables of :func:`run_evaluation`, under ``out_dir``'s writer lock."""
+    import shutil
+
+    from mvbench.evaluate.outputs import PARTIAL_DIR, write_outputs
+
     labels = [spec.label for spec, _ in resolved]
     outcomes = []
     specs = [spec for spec, _ in resolved]
@@ -184,7 +206,13 @@ def run_evaluation(cohort_path: str | Path, models: list[str], out_dir: str | Pa
         first = next((p["problem"] for p in problems if p.get("problem")), "no problem recorded")
         raise InputError(cohort.path, f"nothing scored in {len(outcomes)} recording(s) (first problem: {first}); "
                                       f"no table written")
-    write_outputs(out_dir, ev)
+    if ev.n_unusable and partial_if_unusable:  # a refused run never replaces a complete table set
+        ev.tables_dir = out_dir / PARTIAL_DIR
+    else:
+        ev.tables_dir = out_dir
+        if (out_dir / PARTIAL_DIR).is_dir():  # an earlier refused run's tables: superseded now
+            shutil.rmtree(out_dir / PARTIAL_DIR)
+    write_outputs(ev.tables_dir, ev)
     return ev
 
 

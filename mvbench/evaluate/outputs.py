@@ -170,7 +170,8 @@ def identity_markdown(table: pd.DataFrame) -> str:
     return ("\n\nIdentity (several people per camera):\n\n" + "\n".join(lines) + "\n") if lines else ""
 
 
-STAGING = ".tables.partial"  # the new set is written here in full before any table in DIR is replaced
+STAGING = ".tables.partial"  # + ".<pid>": each run's new set is written there in full before any table in DIR is replaced
+PARTIAL_DIR = "partial"  # the tables of an evaluate that refused some input (exit 2), beside DIR's own
 COMPLETE = "COMPLETE"
 MANIFEST = "manifest.json"
 
@@ -206,12 +207,13 @@ def per_camera_table(ev: Evaluation) -> pd.DataFrame:
 def write_outputs(out_dir: str | Path, ev: Evaluation) -> dict[str, pd.DataFrame]:
     """Write every table to ``out_dir`` as one set; returns them by file stem.
 
-    The set is first written in full into ``out_dir/.tables.partial/`` with ``manifest.json``
-    (file names and SHA-256), then marked complete, then moved into ``out_dir`` file by file
-    (manifest last). An interruption before the mark leaves the old tables untouched (the partial
-    folder is discarded next time); one after it is finished by :func:`recover_outputs`, which the
-    next evaluate or report runs first. Either way ``out_dir`` never holds a mix of two runs' tables
-    once recovered.
+    The set is first written in full into this run's own ``out_dir/.tables.partial.<pid>/`` with
+    ``manifest.json`` (file names and SHA-256), then marked complete, then moved into ``out_dir``
+    file by file (manifest last). An interruption before the mark leaves the old tables untouched
+    (the partial folder is discarded next time); one after it is finished by :func:`recover_outputs`,
+    which the next evaluate or report runs first. Either way ``out_dir`` never holds a mix of two
+    runs' tables once recovered. (``mvbench evaluate`` also holds ``out_dir``'s writer lock,
+    :mod:`mvbench._lock`, so two runs never write one folder at once.)
     """
     out_dir = Path(out_dir)
     per_rec = per_recording_sums(ev)
@@ -233,7 +235,7 @@ def write_outputs(out_dir: str | Path, ev: Evaluation) -> dict[str, pd.DataFrame
         texts["summary.md"] = texts["summary.md"].rstrip("\n") + f"\n\n3D reference: {ev.reference_method}.\n"
     texts["summary.md"] += identity_markdown(tables["identity"])
     recover_outputs(out_dir)
-    stage = out_dir / STAGING
+    stage = out_dir / f"{STAGING}.{os.getpid()}"
     if stage.exists():
         shutil.rmtree(stage)
     stage.mkdir(parents=True)
@@ -246,21 +248,49 @@ def write_outputs(out_dir: str | Path, ev: Evaluation) -> dict[str, pd.DataFrame
                                    models=list(getattr(ev, "reference_models", []))))
     _atomic.write_text(stage / MANIFEST, json.dumps(manifest, indent=1, sort_keys=True) + "\n")
     _atomic.write_text(stage / COMPLETE, "")
-    recover_outputs(out_dir)
+    _finish(stage, out_dir)
     return tables
 
 
-def recover_outputs(out_dir: str | Path) -> None:
-    """Finish (if it was complete) or discard (if not) a table set left in ``out_dir`` by an
-    interrupted :func:`write_outputs`."""
-    stage = Path(out_dir) / STAGING
-    if not stage.is_dir():
-        return
+def _stages(out_dir: Path) -> list[tuple[Path, int | None]]:
+    """The staging folders in ``out_dir`` with their writer's pid (None: a folder of the older,
+    pid-less name), oldest first."""
+    found = []
+    try:
+        entries = list(out_dir.iterdir())
+    except OSError:
+        return []
+    for p in entries:
+        if p.name == STAGING:
+            found.append((p, None))
+        elif p.name.startswith(STAGING + ".") and p.name[len(STAGING) + 1:].isdigit() and p.is_dir():
+            found.append((p, int(p.name[len(STAGING) + 1:])))
+    def mtime(stage: Path) -> int:
+        try:
+            return stage.stat().st_mtime_ns
+        except OSError:
+            return 0
+
+    return sorted(found, key=lambda sp: mtime(sp[0]))
+
+
+def _finish(stage: Path, out_dir: Path) -> None:
+    """Move a complete set's tables into ``out_dir`` (manifest last), or discard an incomplete one."""
     if (stage / COMPLETE).is_file():
         names = sorted(p.name for p in stage.iterdir() if p.name not in (COMPLETE, MANIFEST) and not p.name.startswith("."))
         for name in names + ([MANIFEST] if (stage / MANIFEST).is_file() else []):
             os.replace(stage / name, Path(out_dir) / name)
     shutil.rmtree(stage)
+
+
+def recover_outputs(out_dir: str | Path) -> None:
+    """Finish (if it was complete) or discard (if not) each table set left in ``out_dir`` by an
+    interrupted :func:`write_outputs` whose process is gone; a set still being written by a live
+    process (another run, seen by ``mvbench report``) is left to it."""
+    out_dir = Path(out_dir)
+    for stage, pid in _stages(out_dir):
+        if pid is None or not _atomic.process_alive(pid):
+            _finish(stage, out_dir)
 
 
 def read_manifest(out_dir: str | Path) -> dict | None:

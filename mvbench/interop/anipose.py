@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from mvbench.calibfiles._toml import load_toml
-from mvbench.errors import InputError
+from mvbench.errors import InputError, brief
 from mvbench.interop.matching import match_cameras, natural_key
 from mvbench.interop.openpose import clean
 from mvbench.interop.people import PeopleStats, slot_people
@@ -88,7 +88,7 @@ def _read_frame(path: Path) -> pd.DataFrame:
     except InputError:
         raise
     except Exception as exc:  # noqa: BLE001
-        raise InputError(path, f"unreadable DeepLabCut file ({type(exc).__name__}: {exc})") from None
+        raise InputError(path, f"unreadable DeepLabCut file ({brief(exc)})") from None
 
 
 def _unique(names) -> list[str]:
@@ -185,6 +185,32 @@ def _sessions(project: Path, nesting: int) -> list[Path]:
     return [p for p in level if (p / "pose-2d").is_dir()]
 
 
+MAX_NESTING = 8
+
+
+def _config_values(cfg: dict, cfg_path: Path) -> tuple[re.Pattern, int]:
+    """``(cam_regex compiled, nesting)`` of an anipose ``config.toml``, checked: ``nesting`` a whole
+    number 0…8, ``[triangulation]`` a table, ``cam_regex`` a regular expression with one group."""
+    tri = cfg.get("triangulation", {})
+    if not isinstance(tri, dict):
+        raise InputError(cfg_path, f"'triangulation' must be a table ([triangulation]), got {tri!r}")
+    regex = tri.get("cam_regex", cfg.get("cam_regex", DEFAULT_CAM_REGEX))
+    if not isinstance(regex, str):
+        raise InputError(cfg_path, f"cam_regex must be a string such as {DEFAULT_CAM_REGEX!r}, got {regex!r}")
+    try:
+        cam_re = re.compile(regex)
+    except re.error as exc:
+        raise InputError(cfg_path, f"cam_regex {regex!r} is not a regular expression ({exc})") from None
+    if cam_re.groups < 1:
+        raise InputError(cfg_path, f"cam_regex {regex!r} has no group: put the camera part in parentheses, "
+                                   f"e.g. {DEFAULT_CAM_REGEX!r}")
+    nesting = cfg.get("nesting", 1)
+    if isinstance(nesting, bool) or not isinstance(nesting, int) or not 0 <= nesting <= MAX_NESTING:
+        raise InputError(cfg_path, f"nesting must be a whole number of session folder levels (0 … {MAX_NESTING}; "
+                                   f"0: the project is the session), got {nesting!r}")
+    return cam_re, nesting
+
+
 def read_project(project: str | Path) -> tuple[dict, list[AniposeTrial]]:
     """Every trial of an anipose project (see the module docstring).
 
@@ -201,14 +227,11 @@ def read_project(project: str | Path) -> tuple[dict, list[AniposeTrial]]:
         cfg = load_toml(cfg_path)
     except Exception as exc:  # noqa: BLE001
         raise InputError(cfg_path, f"invalid TOML ({exc})") from None
-    regex = cfg.get("triangulation", {}).get("cam_regex", cfg.get("cam_regex", DEFAULT_CAM_REGEX))
-    try:
-        cam_re = re.compile(regex)
-    except re.error as exc:
-        raise InputError(cfg_path, f"cam_regex {regex!r} is not a regular expression ({exc})") from None
-    sessions = _sessions(project, int(cfg.get("nesting", 1)))
+    cam_re, nesting = _config_values(cfg, cfg_path)
+    regex = cam_re.pattern
+    sessions = _sessions(project, nesting)
     if not sessions:
-        raise InputError(project, f"no session folder with pose-2d/ at nesting {cfg.get('nesting', 1)}")
+        raise InputError(project, f"no session folder with pose-2d/ at nesting {nesting}")
     trials = []
     for sess in sessions:
         calib = sess / "calibration" / "calibration.toml"
@@ -218,7 +241,10 @@ def read_project(project: str | Path) -> tuple[dict, list[AniposeTrial]]:
             raise InputError(sess / "calibration", "no calibration.toml in the session or the project")
         names = Rig.load(calib).names
         groups: dict[str, dict[str, Path]] = {}
-        files = sorted(p for p in (sess / "pose-2d").iterdir() if p.suffix.lower() in (".h5", ".csv"))
+        files = sorted(p for p in (sess / "pose-2d").iterdir() if p.suffix.lower() in (".h5", ".csv") and p.is_file())
+        if not files:
+            raise InputError(sess / "pose-2d", "holds no DeepLabCut output (.h5 or .csv file): run DeepLabCut's "
+                                               "analysis (anipose analyze) first, or point at the right project")
         # a .csv beside the .h5 of the same name is DLC's copy of it
         stems = {p.stem for p in files if p.suffix.lower() == ".csv"}
         files = [p for p in files if p.suffix.lower() == ".csv" or p.stem not in stems]

@@ -26,13 +26,15 @@ def match_cameras(names: list[str], calibration_names: list[str], where: str | P
 
     Rule: an exact name match for all; else by the last number in the names when every name has a
     distinct number and each number is a calibration camera's; else by sorted (natural) order when
-    the counts agree.
+    the counts agree and the names carry no numbers that say otherwise.
 
     Returns:
         ``({name: calibration name}, rule)`` with rule ``"name"``, ``"number"`` or ``"order"``.
 
     Raises:
-        InputError: no rule applies (naming ``where``).
+        InputError: no rule applies, or both sides are numbered and the numbers contradict each
+            other (``cam04_json`` where the calibration has ``cam01``–``cam03``: matching those "by
+            order" would put one camera's 2D on another's calibration); naming ``where``.
     """
     if all(n in calibration_names for n in names):
         return {n: n for n in names}, "name"
@@ -41,6 +43,14 @@ def match_cameras(names: list[str], calibration_names: list[str], where: str | P
     if (None not in nums.values() and len(set(nums.values())) == len(names) and None not in cal
             and len(cal) == len(calibration_names) and all(v in cal for v in nums.values())):
         return {n: cal[nums[n]] for n in names}, "number"
+    numbered = (None not in nums.values() and len(set(nums.values())) == len(names) and None not in cal
+                and len(cal) == len(calibration_names))
+    if numbered:
+        odd = sorted((n for n in names if nums[n] not in cal), key=natural_key)
+        raise InputError(where, f"the camera numbers contradict the calibration: {', '.join(odd)} "
+                                f"{'has' if len(odd) == 1 else 'have'} no camera of that number among "
+                                f"{calibration_names}; rename them so that their numbers are the "
+                                f"calibration cameras'")
     if len(names) == len(calibration_names):
         a, b = sorted(names, key=natural_key), sorted(calibration_names, key=natural_key)
         return dict(zip(a, b)), "order"

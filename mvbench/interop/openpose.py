@@ -22,8 +22,8 @@ Reading rules:
   tracking); a camera with at most one person per frame is read in the single-person form. Nobody
   is chosen here.
 - Refused, naming the file: a frame with more than 32 people (``MAX_PEOPLE``), people whose arrays
-  of one kind have different lengths, arrays whose length does not fit the layout, a
-  ``person_id`` given to two people of one frame.
+  of one kind have different lengths, arrays whose length does not fit the layout, a value that is
+  not a JSON number (``"12.5"``, ``null``, ``true``), a ``person_id`` given to two people of one frame.
 """
 
 from __future__ import annotations
@@ -65,11 +65,34 @@ def part_sizes(layout: Layout) -> dict[str, int]:
     return sizes
 
 
+def _numbers(values, key: str, path) -> np.ndarray:
+    """A JSON array of numbers as float64; :class:`InputError` naming the file, the key and the first
+    value that is not a number (a string such as ``"12.5"``, ``null``, ``true``, a nested list)."""
+    if isinstance(values, (list, tuple)):
+        try:
+            fast = np.asarray(values)
+        except ValueError:  # ragged nesting
+            fast = None
+        if fast is not None and fast.ndim == 1 and fast.dtype.kind in "iuf":
+            return fast.astype(np.float64)
+    arr = np.asarray(values if isinstance(values, (list, tuple)) else [values], dtype=object).reshape(-1)
+    kinds = np.array([type(v) in (int, float) for v in arr], dtype=bool)
+    if not kinds.all() or (isinstance(values, (list, tuple)) and len(arr) != len(values)):
+        i = int(np.argmax(~kinds)) if not kinds.all() else 0
+        bad = arr[i] if not kinds.all() else values
+        raise InputError(path, f"'{key}' holds {json.dumps(bad)} at position {i}: every value must be a number "
+                               f"(x, y, confidence)")
+    return arr.astype(np.float64)
+
+
 def _person_array(person: dict, sizes: dict[str, int], path) -> np.ndarray | None:
     """``[J, 3]`` of one person entry, or None when it holds nothing."""
     if "keypoints" in person and "pose_keypoints_2d" not in person:  # mmpose / rtmlib style
-        xy = np.asarray(person["keypoints"], dtype=np.float64).reshape(-1, 2)
-        sc = np.asarray(person.get("keypoint_scores", np.ones(len(xy))), dtype=np.float64).reshape(-1)
+        kxy = person["keypoints"]
+        flat_xy = [v for pt in kxy for v in (pt if isinstance(pt, (list, tuple)) else [pt])] \
+            if isinstance(kxy, (list, tuple)) else kxy
+        xy = _numbers(flat_xy, "keypoints", path).reshape(-1, 2)
+        sc = _numbers(person.get("keypoint_scores", [1.0] * len(xy)), "keypoint_scores", path).reshape(-1)
         arr = np.column_stack([xy, sc]) if len(sc) == len(xy) else None
         if arr is None or len(arr) != sum(sizes.values()):
             raise InputError(path, f"person has {len(xy)} keypoints / {len(sc)} scores, layout needs {sum(sizes.values())}")
@@ -77,13 +100,15 @@ def _person_array(person: dict, sizes: dict[str, int], path) -> np.ndarray | Non
     blocks, any_data = [], False
     for part, n in sizes.items():
         flat = person.get(OPENPOSE_PARTS[part]) or []
+        if not isinstance(flat, (list, tuple)):
+            raise InputError(path, f"'{OPENPOSE_PARTS[part]}' is {json.dumps(flat)}, not a list of numbers")
         if len(flat) == 0:
             blocks.append(np.zeros((n, 3)))
             continue
         if len(flat) != 3 * n:
             raise InputError(path, f"'{OPENPOSE_PARTS[part]}' has {len(flat)} values, the layout needs "
                                    f"{3 * n} ({n} keypoints × x, y, c): wrong --layout?")
-        blocks.append(np.asarray(flat, dtype=np.float64).reshape(n, 3))
+        blocks.append(_numbers(flat, OPENPOSE_PARTS[part], path).reshape(n, 3))
         any_data = True
     return np.concatenate(blocks) if any_data else None
 

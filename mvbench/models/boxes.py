@@ -91,30 +91,54 @@ class CsvBoxes:
     """Boxes from a CSV file (module table); read once.
 
     Raises:
-        InputError: a missing or unreadable file, missing columns, boxes that are not finite with
-            x1 > x0 and y1 > y0, or a frame with more than 32 boxes.
+        InputError: a missing or unreadable file, missing columns, no rows, a cell that is not a
+            number (naming its line and column), frame numbers that are not whole frames (times in
+            seconds are refused, not rounded), boxes that are not finite with x1 > x0 and y1 > y0,
+            or a frame with more than 32 boxes.
     """
+
+    NEED = ("recording", "camera", "frame", "x0", "y0", "x1", "y1")
 
     def __init__(self, path: str | Path) -> None:
         import pandas as pd
 
         self.path = Path(path)
         self.name = str(self.path)
+        if self.path.is_dir():
+            raise InputError(self.path, "is a folder, not a boxes CSV file")
         try:
-            df = pd.read_csv(self.path)
+            df = pd.read_csv(self.path, dtype={"recording": str, "camera": str})
         except FileNotFoundError:
             raise InputError(self.path, "boxes file not found") from None
         except Exception as exc:  # noqa: BLE001 - any parse failure is a bad file
             raise InputError(self.path, f"unreadable boxes CSV ({type(exc).__name__}: {exc})") from None
-        need = ["recording", "camera", "frame", "x0", "y0", "x1", "y1"]
+        need = list(self.NEED)
         missing = [c for c in need if c not in df.columns]
         if missing:
             raise InputError(self.path, f"boxes CSV lacks column(s) {', '.join(missing)} (need {', '.join(need)}[, score])")
-        xy = df[["x0", "y0", "x1", "y1"]].to_numpy(np.float64)
-        if not np.isfinite(xy).all() or np.any(xy[:, 2] <= xy[:, 0]) or np.any(xy[:, 3] <= xy[:, 1]):
-            raise InputError(self.path, "boxes must be finite with x1 > x0 and y1 > y0")
+        if not len(df):
+            raise InputError(self.path, f"boxes CSV has a header but no rows (one row per person box: {', '.join(need)})")
         self._has_score = "score" in df
         cols = ["x0", "y0", "x1", "y1"] + (["score"] if self._has_score else [])
+        for col in ["frame", *cols]:
+            df[col] = self._numbers(df[col], col)
+        for col in ("recording", "camera"):
+            empty = df[col].isna().to_numpy()
+            if empty.any():
+                raise InputError(self.path, f"line {int(np.argmax(empty)) + 2}: empty {col}")
+        frame = df["frame"].to_numpy(np.float64)
+        whole = np.isfinite(frame) & (frame == np.round(frame)) & (frame >= 0)
+        if not whole.all():
+            row = int(np.argmax(~whole))
+            raise InputError(self.path, f"line {row + 2}: frame {frame[row]:g} is not a frame number (whole, ≥ 0, "
+                                        f"counted from 0 in the video); times in seconds are not frame numbers: "
+                                        f"multiply by the frame rate")
+        xy = df[["x0", "y0", "x1", "y1"]].to_numpy(np.float64)
+        bad = ~np.isfinite(xy).all(1) | (xy[:, 2] <= xy[:, 0]) | (xy[:, 3] <= xy[:, 1])
+        if bad.any():
+            row = int(np.argmax(bad))
+            raise InputError(self.path, f"line {row + 2}: box {xy[row].tolist()}: boxes must be finite with "
+                                        f"x1 > x0 and y1 > y0")
         # best score first within a frame (a stable sort keeps the file's order otherwise)
         df = df.assign(_row=np.arange(len(df)), _score=df["score"] if self._has_score else 0.0)
         df = df.sort_values(["recording", "camera", "frame", "_score", "_row"],
@@ -132,6 +156,51 @@ class CsvBoxes:
             box = np.full((len(frames), int(slot_all[idx].max()) + 1, len(cols)), np.nan)
             box[first, slot_all[idx]] = values[idx]
             self._by[(str(rec), str(cam))] = (frames, box if self.multi else box[:, 0])
+
+    def _numbers(self, column, name: str):
+        """``column`` as floats; :class:`InputError` naming the first line whose cell is not a number."""
+        import pandas as pd
+
+        num = pd.to_numeric(column, errors="coerce")
+        bad = (num.isna() & column.notna()).to_numpy() | column.isna().to_numpy()
+        if bad.any():
+            row = int(np.argmax(bad))
+            cell = column.iloc[row]
+            what = "is empty" if pd.isna(cell) else f"= {cell!r} is not a number"
+            raise InputError(self.path, f"line {row + 2}: {name} {what}")
+        return num.astype(np.float64)
+
+    def check_cohort(self, pairs: list[tuple[Recording, str]]) -> list[str]:
+        """Hold the file against the ``(recording, camera)`` pairs that will be run: rows naming a
+        recording or camera that is not among them are an error when no row matches any (a wrong
+        id form: ``recording`` is ``subject/session/recording``), else a warning naming them; pairs
+        without a row get a warning naming them (their frames get no box, so no keypoints).
+
+        Returns:
+            the warnings.
+
+        Raises:
+            InputError: no row of the file names one of ``pairs``.
+        """
+        wanted = {(rec.id, cam) for rec, cam in pairs}
+        have = set(self._by)
+        stray = sorted(have - wanted)
+        if wanted and not (have & wanted):
+            sample = ", ".join(f"{r} {c}" for r, c in stray[:3])
+            ids = ", ".join(f"{r} {c}" for r, c in sorted(wanted)[:3])
+            raise InputError(self.path, f"no row names a recording and camera of the cohort (the file has {sample}"
+                                        f"{', …' if len(stray) > 3 else ''}; the cohort has {ids}"
+                                        f"{', …' if len(wanted) > 3 else ''}: recording is subject/session/recording, "
+                                        f"camera a name of session.toml)")
+        out = []
+        if stray:
+            out.append(f"{self.path}: {len(stray)} recording/camera name(s) match nothing in the cohort, their rows are "
+                       f"not used: {', '.join(f'{r} {c}' for r, c in stray[:5])}{', …' if len(stray) > 5 else ''}")
+        without = sorted(wanted - have)
+        if without:
+            out.append(f"{self.path}: no box for {len(without)} of {len(wanted)} camera(s) with video, which get no "
+                       f"keypoints: {', '.join(f'{r} {c}' for r, c in without[:5])}{', …' if len(without) > 5 else ''}")
+        return out
 
     def _camera(self, recording: Recording, camera: str) -> tuple[np.ndarray, np.ndarray]:
         width = 5 if self._has_score else 4

@@ -24,10 +24,12 @@ from typing import TYPE_CHECKING, Any, Callable
 import numpy as np
 
 from mvbench import _atomic
+from mvbench._lock import writer_lock
 from mvbench.cohort import load_cohort
 from mvbench.errors import InputError
 from mvbench.keypoints import KeypointSet, validate
 from mvbench.models.cluster import ClusterOptions, run_tasks
+from mvbench.video import frame_count, short_video_warning
 
 if TYPE_CHECKING:
     from mvbench.cohort import Cohort, Recording
@@ -42,6 +44,7 @@ class PredictSummary:
     redone: list[Path] = dataclasses.field(default_factory=list)  # same spec, changed model file or boxes
     no_video: list[str] = dataclasses.field(default_factory=list)
     failed: list[str] = dataclasses.field(default_factory=list)   # a worker died twice running it
+    warnings: list[str] = dataclasses.field(default_factory=list)  # boxes without rows, videos shorter than declared
     frames: int = 0
     devices: dict[str, int] = dataclasses.field(default_factory=dict)  # what ran the model → files
 
@@ -63,17 +66,6 @@ class PredictJob:
     stamp: str
     inputs: str
     threads: int | None = None
-
-
-def frame_count(video: str | Path) -> int:
-    """Frames the container declares (0 when it does not say)."""
-    import cv2
-
-    cap = cv2.VideoCapture(str(video))
-    try:
-        return max(int(cap.get(cv2.CAP_PROP_FRAME_COUNT)), 0) if cap.isOpened() else 0
-    finally:
-        cap.release()
 
 
 def jobs(cohort: Cohort) -> list[tuple[Recording, str]]:
@@ -154,8 +146,7 @@ def predict_file(job: PredictJob, model: TopDownModel | None = None,
         use_cohort_layouts(job.recording.session.cohort_root)
         model = model if model is not None else _model_for(job)
         out = Path(job.out)
-        for stray in out.parent.glob(f".{out.name}.*.tmp"):  # left by a worker killed mid-write
-            stray.unlink(missing_ok=True)
+        _atomic.remove_stale(out.parent, recursive=False)  # left by a worker killed mid-write
         n = job.n_frames
         # a container that does not declare its length is read to its end
         wanted = None if job.frames == "all" else np.arange(0, n if n > 0 else 10**7, job.stride)
@@ -169,13 +160,14 @@ def predict_file(job: PredictJob, model: TopDownModel | None = None,
         else:
             kp = KeypointSet(r.keypoints[:, 0], r.frame_index, layout, bbox=r.boxes[:, 0])
         validate(kp, out)
+        short = short_video_warning(job.video, n, wanted, r.frame_index)
         extra = {} if r.scores is None else {"box_score": r.scores if r.multi else r.scores[:, 0]}
         _atomic.save_npz(out, keypoints=kp.keypoints.astype(np.float32), frame_index=kp.frame_index,
                          layout=np.array(layout), bbox=kp.bbox.astype(np.float32), **extra,
                          model=np.array(job.stamp), inputs=np.array(job.inputs))
     except InputError as exc:
         return {"ok": False, "path": exc.path, "problem": exc.problem}
-    return {"ok": True, "out": job.out, "frames": len(r.frame_index), "device": model.device_used,
+    return {"ok": True, "out": job.out, "frames": len(r.frame_index), "device": model.device_used, "short": short,
             "gpus": os.environ.get("CUDA_VISIBLE_DEVICES"), "host": socket.gethostname(),
             "seconds": time.perf_counter() - t0}
 
@@ -211,7 +203,7 @@ def predict_cohort(cohort_path: str | Path, model: str, out_source: str, *, boxe
                    cluster: ClusterOptions = ClusterOptions(),
                    on_model: Callable[[TopDownModel], None] | None = None,
                    on_start: Callable[[int], None] | None = None, on_frames: Callable[[int], None] | None = None,
-                   on_file: Callable[[str], None] | None = None) -> PredictSummary:
+                   on_file: Callable[[str], None] | None = None, wait: bool = False) -> PredictSummary:
     """Run ``model`` (a ``--model`` spec) over a cohort, in process or on a cluster.
 
     Args:
@@ -222,10 +214,13 @@ def predict_cohort(cohort_path: str | Path, model: str, out_source: str, *, boxe
         on_model: called with the model built here (in process: the one that runs).
         on_start: called with the total number of frames to run (for a progress bar).
         on_frames: called with a number of frames as they finish; on_file with each camera done.
+        wait: when another ``predict`` into the same ``out_source`` of this cohort runs, wait for it
+            (default: raise naming it).
 
     Raises:
         InputError: an unreadable video, a model whose outputs don't match its layout, an output
-            file made by another spec (without ``force``), missing person boxes.
+            file made by another spec (without ``force``), missing person boxes, an output folder
+            that cannot be written or that is the boxes' own source, another run writing it.
     """
     from mvbench.models.device import parse_device
 
@@ -251,7 +246,43 @@ def predict_cohort(cohort_path: str | Path, model: str, out_source: str, *, boxe
     box_source = built.boxes if built is not None else _boxes_of(spec, boxes_spec)
     weights = _model_digest(spec, built)
     stamp = _stamp(spec, frames, stride)
+    _check_outputs(cohort, out_source, box_source)
     summary = PredictSummary()
+    summary.warnings += _box_coverage(cohort, box_source)
+    with writer_lock(cohort.path, "mvbench predict", wait=wait, name=f".mvbench.predict-{out_source}.lock",
+                     what=f"keypoints/{out_source}/ of {cohort.path}"):
+        return _predict(cohort, spec, boxes_spec, box_source, weights, stamp, out_source, device, frames, stride,
+                        force, cluster, built, summary, on_start, on_frames, on_file)
+
+
+def _check_outputs(cohort: Cohort, out_source: str, box_source) -> None:
+    """Every ``keypoints/<out_source>/`` folder writable and not the boxes' own source."""
+    from mvbench._outputs import check_output
+
+    from mvbench.models.boxes import KeypointBoxes
+
+    if isinstance(box_source, KeypointBoxes) and box_source.source == out_source:
+        raise InputError(None, f"--out-source {out_source} is the source the boxes are read from "
+                               f"(--boxes keypoints:{out_source}): its files would be overwritten while "
+                               f"they are read; choose another --out-source")
+    for rec in cohort.recordings:
+        if (rec.path / "videos").is_dir():
+            check_output(rec.path / "keypoints" / out_source, "--out-source", "dir")
+
+
+def _box_coverage(cohort: Cohort, box_source) -> list[str]:
+    """The box source's warnings about the cohort (a boxes CSV's recordings and cameras without a row)."""
+    check = getattr(box_source, "check_cohort", None)
+    if not callable(check):
+        return []
+    pairs = [(rec, cam) for rec, cam in jobs(cohort) if rec.video_path(cam).exists()]
+    return check(pairs)
+
+
+def _predict(cohort: Cohort, spec: str, boxes_spec: str | None, box_source, weights: str, stamp: str, out_source: str,
+             device: str | None, frames: str, stride: int, force: bool, cluster: ClusterOptions, built,
+             summary: PredictSummary, on_start, on_frames, on_file) -> PredictSummary:
+    """The jobs of :func:`predict_cohort`, under the output's writer lock."""
     todo: list[PredictJob] = []
     for rec, cam in jobs(cohort):
         video, out = rec.video_path(cam), rec.keypoint_path(out_source, cam)
@@ -279,6 +310,8 @@ def predict_cohort(cohort_path: str | Path, model: str, out_source: str, *, boxe
             raise InputError(status["path"], status["problem"])
         summary.written.append(Path(job.out))
         summary.frames += status["frames"]
+        if status.get("short"):
+            summary.warnings.append(status["short"])
         where = status["device"] + (f" (CUDA_VISIBLE_DEVICES={status['gpus']})" if status.get("gpus") else "")
         summary.devices[where] = summary.devices.get(where, 0) + 1
         if on_frames is not None and not cluster.in_process:

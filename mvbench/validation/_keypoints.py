@@ -65,7 +65,7 @@ def check_keypoint_arrays(arrays: Mapping[str, np.ndarray], path: Where) -> None
             bad = ~np.isfinite(fi) | (fi != np.round(fi))
             if np.any(bad):
                 pos = int(np.argmax(bad))
-                raise InputError(path, f"'frame_index' holds a non-integer frame number ({fi.reshape(-1)[pos]!r} "
+                raise InputError(path, f"'frame_index' holds a non-integer frame number ({float(fi.reshape(-1)[pos]):g} "
                                        f"at position {pos}); frame numbers are whole video frames: write int64")
         elif fi.dtype.kind not in _INT_KINDS:
             raise InputError(path, f"'frame_index' has dtype {fi.dtype}; write it as int64")
