@@ -130,3 +130,23 @@ def test_removed_keys_are_dropped_from_checkpoint_configs_only(tmp_path):
     assert config_from_text(text).to_dict() == Config().to_dict()
     with pytest.raises(InputError, match="photometric_jitter"):
         load_config(_write(tmp_path, text))
+
+
+def test_the_example_config_is_the_demo_run_every_key_written():
+    """examples/distill_train.toml loads, states every section and key, and is exactly the demo's
+    training run (so the example cannot drift from what `mvbench demo` trains)."""
+    from pathlib import Path
+
+    from distill.config_sections import SECTIONS
+    from distill.demo import demo_config
+    from mvbench.io import read_toml
+
+    path = Path(__file__).resolve().parent.parent / "examples" / "distill_train.toml"
+    cfg = load_config(path)
+    assert cfg.resolve(cfg.data.cohort) == path.parent / "../mvbench-demo/cohort"
+    expected = demo_config(cfg.data.cohort).to_dict()
+    assert cfg.to_dict() == expected
+    written = read_toml(path, "config file")
+    assert list(written) == list(SECTIONS)
+    for name, section in SECTIONS.items():
+        assert set(written[name]) == set(section.__pydantic_fields__), name
