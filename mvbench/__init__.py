@@ -3,6 +3,8 @@
 The public surface, one name per line.
 """
 
+import mvbench._kernel_cache  # noqa: F401  (first, before any kernel is defined: numba's cache folder)
+
 from mvbench.camera import Camera as Camera
 from mvbench.camera import Rig as Rig
 from mvbench.errors import InputError as InputError

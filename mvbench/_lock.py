@@ -4,7 +4,8 @@ holding the writer's pid, host and command line.
 A second run into the same folder exits 2 at once naming the first (``another mvbench evaluate
 (pid 4242) is writing DIR``) or, with ``wait``, says so and waits for it. The lock dies with its
 process (the kernel releases it, even after SIGKILL), so a crashed run never blocks the next; the
-lock file itself is removed on release. Once the lock is held, the temporaries that killed runs
+lock file itself is removed on release, and so is the folder when the lock created it and the
+run left it empty. Once the lock is held, the temporaries that killed runs
 left in the folder are removed (:func:`mvbench._atomic.remove_stale`): nobody else is writing there.
 """
 
@@ -44,7 +45,11 @@ def _open_locked(path: Path, blocking: bool) -> int | None:
     tries again on the new one (``st_ino`` differs), so two runs never both hold 'the' lock.
     """
     while True:
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        except FileNotFoundError:  # the folder a finished holder had created was removed with it
+            path.parent.mkdir(parents=True, exist_ok=True)
+            continue
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | (0 if blocking else fcntl.LOCK_NB))
         except BlockingIOError:
@@ -84,6 +89,7 @@ def writer_lock(folder: str | os.PathLike, command: str, *, wait: bool = False, 
     folder = Path(folder)
     path = folder / name
     where = what or str(folder)
+    created = [p for p in [folder, *folder.parents] if not p.exists()]  # removed again if left empty
     try:
         folder.mkdir(parents=True, exist_ok=True)
         fd = _open_locked(path, blocking=False)
@@ -110,6 +116,11 @@ def writer_lock(folder: str | os.PathLike, command: str, *, wait: bool = False, 
         except FileNotFoundError:
             pass
         os.close(fd)
+        for p in created:  # a run that wrote nothing leaves no new folder behind
+            try:
+                p.rmdir()
+            except OSError:
+                break
 
 
 def _stderr(text: str) -> None:

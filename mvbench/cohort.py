@@ -33,6 +33,7 @@ if TYPE_CHECKING:
     from mvbench.camera import Rig
 
 GROUND_TRUTH_FILE = "ground_truth.npz"  # written by `mvbench synth` beside each recording
+INDEX_FILE = "cohort.toml"  # optional: heldout = [...], train = [...] (the subjects the study expects)
 
 
 @functools.lru_cache(maxsize=48)
@@ -107,6 +108,7 @@ class Session:
     recordings: list[Recording] = dataclasses.field(default_factory=list)
     role: str = ""  # optional session.toml key; the synthetic cohort writes "heldout" or "train"
     subject_rule: str | None = None  # optional [people] subject = "smallest" | "largest" | "track:N" | "point:X,Y,Z"
+    listed: tuple[str, ...] | None = None  # optional recordings = [...]: the recordings the session must have
     _rig_cache: tuple = dataclasses.field(default=(), compare=False, repr=False)  # ((mtime_ns, size, ino, ctime_ns), rig)
 
     @property
@@ -162,6 +164,7 @@ class Subject:
 class Cohort:
     path: Path
     subjects: list[Subject]
+    heldout: tuple[str, ...] | None = None  # cohort.toml's heldout = [...], when it has one
 
     @property
     def recordings(self) -> list[Recording]:
@@ -211,10 +214,23 @@ def read_session(path: Path) -> Session:
         calibration=str(data.get("calibration", "calibration.toml")),
         role=str(data.get("role", "")),
         subject_rule=_subject_rule(data, toml_path),
+        listed=_names_list(data, "recordings", "recording", toml_path),
     )
     recs = sorted(p for p in path.iterdir() if p.is_dir() and ((p / "keypoints").is_dir() or (p / "videos").is_dir()))
     session.recordings = [Recording(p.name, p, session) for p in recs]
     return session
+
+
+def _names_list(data: dict, key: str, kind: str, toml_path: Path) -> tuple[str, ...] | None:
+    """An optional list of plain names (``recordings = ["rec01", ...]``), checked."""
+    if key not in data:
+        return None
+    names = data[key]
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        raise InputError(toml_path, f"'{key}' must be a list of {kind} names, e.g. [\"rec01\"], got {names!r}")
+    for n in names:
+        validation.check_name(kind, n, toml_path)
+    return tuple(names)
 
 
 def _subject_rule(data: dict, toml_path: Path) -> str | None:
@@ -285,7 +301,18 @@ def load_cohort(path: str | Path, tree_problems: list | None = None) -> Cohort:
     for name in sorted(by_subject):
         sessions = sorted(by_subject[name], key=lambda s: (s.date or _dt.date.min, s.name))
         subjects.append(Subject(name, sessions))
-    return Cohort(root, subjects)
+    return Cohort(root, subjects, heldout=_heldout(root / INDEX_FILE))
+
+
+def _heldout(index: Path) -> tuple[str, ...] | None:
+    """``heldout`` of a cohort's ``cohort.toml`` (None without the file or the key)."""
+    if not index.is_file():
+        return None
+    try:
+        data = load_toml(index)
+    except Exception as exc:  # noqa: BLE001
+        raise InputError(index, f"invalid TOML ({exc})") from None
+    return _names_list(data, "heldout", "subject", index)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -302,14 +329,15 @@ class Problem:
 def validate_cohort(cohort: Cohort, sources: list[str] | None = None) -> list[Problem]:
     """Check every session and keypoint file; one :class:`Problem` per fault.
 
-    Checks: calibration file present and readable and holding the session's cameras; every camera of
+    Checks: the recordings a session.toml lists (``recordings``) and the held-out subjects the
+    cohort's cohort.toml lists (``heldout``) exist with data; calibration file present and readable and holding the session's cameras; every camera of
     session.toml has a file in every source folder of each recording; keypoint files readable with
     valid contents (:mod:`mvbench.validation`: dtypes, layout, shapes, increasing integer frame_index,
     confidence in [0, 1] and finite on finite points); one layout per source within a recording; no
     camera whose frames share none with the other cameras'. Tree faults (a session folder without
     session.toml, duplicate subject/session claims, unsafe names) are found by :func:`load_cohort`.
     """
-    problems: list[Problem] = []
+    problems: list[Problem] = [Problem(str(path), text) for path, text, _ in validation.listed_but_missing(cohort)]
     for session in cohort.sessions:
         try:
             session.rig()

@@ -206,14 +206,14 @@ def _read_arrays(path: Path, frames, stride) -> dict:
         if missing:
             raise InputError(path, f"missing key(s) {', '.join(sorted(missing))}")
         fi = z.read("frame_index")
+        members = {name: z.array(name) for name in ("keypoints", "keypoints_3d", "bbox", "person_id") if name in z.names}
+        if frames is not None or stride is not None:  # the whole file's frame numbers and rows, as a full read checks them
+            validation.check_keypoint_arrays({"frame_index": fi}, path)
+            validation.check_row_counts({"frame_index": fi.shape, **{n: a.shape for n, a in members.items()}}, path)
         rows = rows_of(fi, frames, stride)
         raw = {"all_frame_index": fi, "frame_index": fi if rows is None else fi[rows], "layout": z.read("layout")}
-        for name in ("keypoints", "keypoints_3d", "bbox", "person_id"):
-            if name in z.names:
-                a = z.array(name)
-                if rows is not None and (a.ndim == 0 or a.shape[0] != fi.shape[0]):
-                    raise InputError(path, f"'{name}' has {a.shape[:1]} frames but 'frame_index' has {fi.shape[0]}")
-                raw[name] = np.array(a) if rows is None else np.asarray(a[rows])
+        for name, a in members.items():
+            raw[name] = np.array(a) if rows is None else np.asarray(a[rows])
         return raw
 
 

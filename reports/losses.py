@@ -35,8 +35,9 @@ def read_train_log(path: str | os.PathLike) -> pd.DataFrame:
     path = Path(path)
     if not path.is_file():
         raise InputError(path, "training log not found")
+    lines = None
     if path.suffix.lower() in (".jsonl", ".json", ".ndjson"):
-        rows = []
+        rows, lines = [], []
         for i, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
             if not line.strip():
                 continue
@@ -44,6 +45,7 @@ def read_train_log(path: str | os.PathLike) -> pd.DataFrame:
                 rows.append(json.loads(line))
             except json.JSONDecodeError:
                 raise InputError(path, f"line {i}: not JSON") from None
+            lines.append(i)
         df = pd.DataFrame(rows)
     else:
         try:
@@ -60,6 +62,9 @@ def read_train_log(path: str | os.PathLike) -> pd.DataFrame:
         df["weight"] = df["weight"].astype(float)
     except (TypeError, ValueError):
         raise InputError(path, "step, value and weight must be numbers") from None
+    from reports.results import refuse_infinite
+
+    refuse_infinite(df, ("value", "weight"), path, lines=lines)
     df["split"] = df["split"].astype(str)
     df["term"] = df["term"].astype(str)
     return df

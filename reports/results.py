@@ -37,8 +37,8 @@ def read_per_infant(results: str | os.PathLike) -> pd.DataFrame:
         ``n`` (float; NaN where the file leaves it empty).
 
     Raises:
-        InputError: file missing or unreadable, columns missing, non-numeric values, or one
-            (model, subject, metric) given twice with different values.
+        InputError: file missing or unreadable, columns missing, non-numeric or infinite values, or
+            one (model, subject, metric) given twice with different values.
     """
     path = per_infant_path(results)
     if Path(results).is_dir():  # finish or discard a table set an interrupted evaluate left
@@ -62,10 +62,25 @@ def read_per_infant(results: str | os.PathLike) -> pd.DataFrame:
             row = int(np.flatnonzero(bad.to_numpy())[0]) + 2
             raise InputError(path, f"line {row}: {col}={df[col].iloc[row - 2]!r} is not a number")
         df[col] = num.astype(float)
+    refuse_infinite(df, ("value", "n"), path)
     if df[["model", "subject", "metric"]].isna().any().any():
         raise InputError(path, "empty model, subject or metric")
     df = _dedupe(df, path)
     return df.reset_index(drop=True)
+
+
+def refuse_infinite(df: pd.DataFrame, columns: Sequence[str], path: Path, lines: Sequence[int] | None = None,
+                    what: str = "line") -> None:
+    """:class:`InputError` naming the file and the line (``lines[i]`` for row ``i``; default: a CSV's
+    ``i + 2``, after its header) of the first ±inf in ``columns`` (NaN stays: a missing value)."""
+    for col in columns:
+        values = pd.to_numeric(df[col], errors="coerce").to_numpy(dtype=float)
+        bad = np.isinf(values)
+        if bad.any():
+            i = int(np.argmax(bad))
+            where = lines[i] if lines is not None else i + 2
+            raise InputError(path, f"{what} {where}: {col} = {values[i]:g} is not a finite number (write NaN or "
+                                   f"leave the cell empty for a missing value)")
 
 
 def _same(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -68,6 +68,11 @@ def read_published(path: str | os.PathLike) -> pd.DataFrame:
         df["spread"] = pd.to_numeric(df["spread"], errors="raise").astype(float)
     except (TypeError, ValueError):
         raise InputError(path, "value/spread must be numbers") from None
+    from reports.results import refuse_infinite
+
+    toml = path.suffix.lower() == ".toml"
+    refuse_infinite(df, ("value", "spread"), path, lines=list(range(1, len(df) + 1)) if toml else None,
+                    what="[[published]] entry" if toml else "line")
     return df[["model", "metric", "value", "spread"]].reset_index(drop=True)
 
 

@@ -81,6 +81,10 @@ class CachedTeacher:
         self.root = Path(root)
         if not self.root.is_dir():
             raise InputError(self.root, "teacher label directory not found")
+        if next(self.root.glob("*/*/*/*/*.npz"), None) is None:  # else every frame is rejected, as if by [gate]
+            raise InputError(self.root, "teacher label directory holds no label file "
+                                        "(<subject>/<session>/<recording>/<camera>/<frame>.npz): write them with "
+                                        "`mvbench distill teach COHORT ... --out DIR` first")
         self.name = f"cached:{self.root}"
 
     def label(self, recording: Recording, camera: str, frame_index: int, bbox: Float[np.ndarray, "4"] | None = None,

@@ -157,10 +157,8 @@ def triangulate(
                        f"with < 2 usable cameras, {cnt.degenerate} degenerate){never} → {out}")
             for line in _format_diagnostics(diag):
                 typer.echo(line)
-            for c in diag.biased_cameras():
-                typer.echo(f"  camera {diag.names[c]}: residuals biased by {diag.loo_bias_px[c]:.1f} px against the other "
-                           f"cameras' points (which agree among themselves to {diag.rest_bias_px[c]:.1f} px) — "
-                           f"its calibration disagrees with the detections; consider recalibrating it")
+            for _, line in diag.bias_warnings():
+                typer.echo(f"  {line}")
             typer.echo(f"  per-camera table → {csv_path}")
             if ident is not None:
                 tracks_path = out.with_name(f"{source}.tracks.csv")

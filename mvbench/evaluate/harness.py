@@ -24,7 +24,7 @@ from mvbench.evaluate.reference import ReferenceParams
 from mvbench.evaluate.unit import EvalConfig, RecordingOutcome, evaluate_recording
 from mvbench.sources.base import ModelSpec, parse_model_arg, resolve
 from mvbench.models.predict import absolute_model_spec
-from mvbench.validation import check_source_present
+from mvbench.validation import check_source_present, listed_but_missing
 
 if TYPE_CHECKING:
     from rich.progress import Progress
@@ -169,6 +169,9 @@ def run_evaluation(cohort_path: str | Path, models: list[str], out_dir: str | Pa
     if unexpected:
         warn(f"{_count(len(unexpected), 'session')} with fewer than {min_cameras} cameras skipped (listed in "
              f"problems.csv)")
+    for path, text, where in listed_but_missing(cohort):  # as validate lists them: never a silent gap
+        warn(f"{path}: {text}")
+        problems.append(dict(model="", camera="", problem=f"{path}: {text}", unusable=True, **where))
     with writer_lock(out_dir, "mvbench evaluate", wait=wait, notify=warn):
         return _evaluate(cohort, resolved, chosen, problems, config, out_dir, reference, workers, scheduler,
                          progress, warn, on_start, partial_if_unusable)

@@ -29,7 +29,8 @@ if TYPE_CHECKING:
     from mvbench.camera import Rig
     from mvbench.cohort import Recording
 
-CACHE_VERSION = 3  # bumped when the triangulation itself changes (3: homogeneous DLT, adaptive σ_px)
+CACHE_VERSION = 4  # bumped when the triangulation or what is cached with it changes (3: homogeneous DLT,
+# adaptive σ_px; 4: the whole-file checks of validate among its problems)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -137,6 +138,7 @@ def reference_key(recording: Recording, params: ReferenceParams) -> str:
 
 def read_reference_2d(recording: Recording, params: ReferenceParams, frames: Int[np.ndarray, " frames"] | None = None,
                       subject_slot: Int[np.ndarray, "cams frames"] | None = None, rig: Rig | None = None,
+                      refused: set[str] = frozenset(),
                       ) -> tuple[Float[np.ndarray, "cams frames joints 3"], Int[np.ndarray, " frames"], str,
                                  Bool[np.ndarray, " cams"], list[tuple[str, ...]], np.ndarray | None]:
     """Read the reference source's files of every camera onto one sampled frame grid.
@@ -144,6 +146,7 @@ def read_reference_2d(recording: Recording, params: ReferenceParams, frames: Int
     Files holding several people are reduced to the subject's detections: by ``subject_slot``
     (``[C, T]`` on ``frames``, from an earlier read) when given, else by the association and
     subject rule of :mod:`mvbench.people` on these frames (with ``rig``; default the session's).
+    Cameras in ``refused`` (files the whole-file check refused, reported there) are left out.
 
     Returns:
         ``(kp2d [C, T, J, 3], frames [T], layout, present [C] bool, problems [(camera, text[, "unusable"])],
@@ -157,6 +160,9 @@ def read_reference_2d(recording: Recording, params: ReferenceParams, frames: Int
     sets, problems = [], []
     for cam in cams:
         path = recording.keypoint_path(params.source, cam)
+        if cam in refused:
+            sets.append(None)
+            continue
         if not path.exists():
             problems.append((cam, f"{path}: reference keypoint file not found"))
             sets.append(None)
@@ -170,7 +176,8 @@ def read_reference_2d(recording: Recording, params: ReferenceParams, frames: Int
             sets.append(None)
     layouts = {kp.layout for kp in sets if kp is not None}
     if not layouts:
-        raise InputError(recording.path / "keypoints" / params.source, "no readable reference keypoint file")
+        raise InputError(recording.path / "keypoints" / params.source, "no readable reference keypoint file"
+                         + (f" ({len(refused)} refused: run mvbench validate)" if refused else ""))
     layout = next(kp.layout for kp in sets if kp is not None)
     for i, kp in enumerate(sets):
         if kp is not None and kp.layout != layout:
@@ -208,22 +215,31 @@ def build_reference(rig: Rig, kp2d: Float[np.ndarray, "cams frames joints 3"], l
     Returns:
         ``(points [T, J, 3], confidence [T, J], n_cameras [T, J])`` in the full layout.
     """
-    from mvbench.triangulation import triangulate
+    return _triangulated(rig, kp2d, layout, params)[:3]
+
+
+def _triangulated(rig: Rig, kp2d: np.ndarray, layout: str, params: ReferenceParams) -> tuple:
+    """:func:`build_reference`'s arrays and the camera warnings of its triangulation (the ones
+    ``mvbench triangulate`` prints, :meth:`~mvbench.triangulation.CameraDiagnostics.bias_warnings`)."""
+    from mvbench.triangulation import camera_diagnostics, triangulate
 
     C, T, J, _ = kp2d.shape
     joints = get_layout(layout).group(params.joints)
     points = np.full((T, J, 3), np.nan)
     conf = np.full((T, J), np.nan)
     ncam = np.zeros((T, J), dtype=np.int16)
+    warnings: list[tuple[str, str]] = []
     if T and joints.size:
+        # gathered contiguous and widened once (a strided gather is widened, then copied to flatten)
+        sub = np.take(kp2d, joints, axis=2).astype(np.float64)
         with np.errstate(all="ignore"):  # near-singular systems come back NaN and counted, not as warnings
-            # gathered contiguous and widened once (a strided gather is widened, then copied to flatten)
-            tri = triangulate(rig, np.take(kp2d, joints, axis=2).astype(np.float64), method="robust",
-                              sigma_mm=params.sigma_mm, conf_gate=params.conf_gate, refine=params.refine)
+            tri = triangulate(rig, sub, method="robust", sigma_mm=params.sigma_mm, conf_gate=params.conf_gate,
+                              refine=params.refine)
+            warnings = camera_diagnostics(rig, sub, tri, params.conf_gate).bias_warnings()
         points[:, joints] = tri.points
         conf[:, joints] = tri.confidence
         ncam[:, joints] = tri.n_cameras
-    return points, conf, ncam
+    return points, conf, ncam, warnings
 
 
 def load_or_build_reference(recording: Recording, rig: Rig, params: ReferenceParams, cache_dir: Path | None,
@@ -240,8 +256,14 @@ def load_or_build_reference(recording: Recording, rig: Rig, params: ReferencePar
         ref = _read_cache(path, key)
         if ref is not None:
             return ref
-    kp2d, frames, layout, _present, problems, slots = read_reference_2d(recording, params, rig=rig)
-    points, conf, ncam = build_reference(rig, kp2d, layout, params)
+    from mvbench.evaluate.filechecks import file_problems, image_sizes
+
+    found, sizes = image_sizes(recording, rig)
+    checked, refused = file_problems(recording, params.source, sizes)  # as validate judges each file
+    kp2d, frames, layout, _present, problems, slots = read_reference_2d(recording, params, rig=rig, refused=refused)
+    problems = found + checked + problems
+    points, conf, ncam, biased = _triangulated(rig, kp2d, layout, params)
+    problems += [(cam, f"{recording.id}: {line}") for cam, line in biased]
     ref = Reference(key, frames, layout, points.astype(np.float32), conf.astype(np.float32), ncam, problems,
                     subject_slot=slots)
     if path is not None:

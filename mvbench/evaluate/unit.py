@@ -38,7 +38,8 @@ if TYPE_CHECKING:
     from mvbench.evaluate.reference import Reference
     from mvbench.sources.base import ModelSource
 
-RESULT_VERSION = 3  # 2: per-camera multi-view counts in extra; 3: identity counts, several-people outputs
+RESULT_VERSION = 4  # 2: per-camera multi-view counts in extra; 3: identity counts, several-people outputs;
+# 4: the whole-file checks of validate among its problems
 
 
 @dataclasses.dataclass(frozen=True)
@@ -129,12 +130,30 @@ def _read_result(path: Path, key: str) -> ModelResult | None:
 
 
 def _predict_all(source: ModelSource, rec: Recording, frames: Int[np.ndarray, " frames"], label: str,
+                 sizes: dict | None = None, reference_source: str | None = None,
                  ) -> tuple[list[KeypointSet | None], str | None, list[dict], bool]:
-    """Ask ``source`` for every camera → ``(sets, layout, problems, clean)``."""
+    """Ask ``source`` for every camera → ``(sets, layout, problems, clean)``.
+
+    A stored source's files are first judged whole, as validate judges them
+    (:mod:`mvbench.evaluate.filechecks`; the reference's own files were, when the reference was
+    built, and listed there): a refused file's camera is counted as missing, each warning listed."""
     sets, problems, clean = [], [], True
     # a keypoint file's reader has validated what it returns (read_keypoints): checked once, not twice
-    trusted = _stored_keypoints(source) is not None
+    stored = _stored_keypoints(source)
+    trusted = stored is not None
+    refused: set[str] = set()
+    if stored is not None:
+        from mvbench.evaluate.filechecks import file_problems
+
+        checked, refused = file_problems(rec, stored.source, sizes or {})
+        if stored.source != reference_source:
+            for p in checked:
+                text = f"{p[1]}; camera counted as missing" if len(p) > 2 else p[1]
+                problems.append(_problem(rec, text, label, p[0], unusable=len(p) > 2))
     for cam in rec.session.cameras:
+        if cam in refused:
+            sets.append(None)
+            continue
         try:
             kp = source.predict(rec, cam, frames)
             if not (trusted and (kp is None or isinstance(kp, KeypointSet))):
@@ -220,10 +239,16 @@ def _evaluate_recording(rec: Recording, models: list[ModelSpec], config: EvalCon
         return out
     ref2d = None
     if same_view:
+        refused = {p[0] for p in ref.problems if len(p) > 2 and p[0]}  # the cameras the reference left out
         ref2d = read_reference_2d(rec, config.reference, frames=ref.frame_index, subject_slot=ref.subject_slot,
-                                  rig=rig)[0]
+                                  rig=rig, refused=refused)[0]
+    sizes = None
     for source, key, path in todo:
-        r, clean = _score_model(rec, rig, ref, ref2d, source, config)
+        if sizes is None and _stored_keypoints(source) is not None:
+            from mvbench.evaluate.filechecks import image_sizes
+
+            sizes = image_sizes(rec, rig)[1]
+        r, clean = _score_model(rec, rig, ref, ref2d, source, config, sizes or {})
         out.results[source.name] = r
         if path is not None and clean:  # a model that crashed is retried next run, not resumed
             _atomic.write_text(path, json.dumps(dict(key=key, sums=r.sums, extra=r.extra, problems=r.problems)))
@@ -241,10 +266,10 @@ def _stored_keypoints(source: ModelSource) -> KeypointsSource | None:
 
 
 def _score_model(rec: Recording, rig: Rig, ref: Reference, ref2d: np.ndarray | None, source: ModelSource,
-                 config: EvalConfig) -> tuple[ModelResult, bool]:
+                 config: EvalConfig, sizes: dict) -> tuple[ModelResult, bool]:
     """``(result, clean)``; ``clean`` is False when the model's code raised on some camera."""
     label, frames = source.name, ref.frame_index
-    sets, layout, problems, clean = _predict_all(source, rec, frames, label)
+    sets, layout, problems, clean = _predict_all(source, rec, frames, label, sizes, config.reference.source)
     C = len(rec.session.cameras)
     extra = dict(cameras=C, cameras_with_output=sum(kp is not None for kp in sets), frames=int(len(frames)),
                  frames_with_reference=ref.n_valid_frames, camera_names=list(rec.session.cameras))

@@ -31,7 +31,7 @@ import tomli_w
 from mvbench import _atomic
 from mvbench.calibfiles._toml import load_toml
 from mvbench.camera import Rig
-from mvbench.cohort import GROUND_TRUTH_FILE, Cohort, load_cohort
+from mvbench.cohort import GROUND_TRUTH_FILE, INDEX_FILE, Cohort, load_cohort
 from mvbench.errors import InputError
 from mvbench.keypoints import write_keypoints
 from mvbench.synth.caregiver import sample_caregiver_log_scale
@@ -47,7 +47,7 @@ from mvbench.synth.recording import (
 )
 from mvbench.synth.rig import jitter_rig, nominal_rig, single_camera_rig
 
-COHORT_FILE = "cohort.toml"
+COHORT_FILE = INDEX_FILE
 TRUE_CALIBRATION = "calibration_true.toml"
 
 _ROLE = {"heldout": 0, "train": 1}

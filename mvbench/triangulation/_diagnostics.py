@@ -71,6 +71,14 @@ class CameraDiagnostics:
         ok = np.isfinite(b) & np.isfinite(rest)
         return [c for c in range(len(b)) if ok[c] and b[c] >= BIAS_FLOOR_PX and b[c] >= BIAS_RATIO * rest[c]]
 
+    def bias_warnings(self) -> list[tuple[str, str]]:
+        """``(camera, line)`` for each of :meth:`biased_cameras`: the warning ``mvbench triangulate``
+        prints and ``mvbench evaluate`` lists (a camera with wrong or swapped extrinsics)."""
+        return [(self.names[c], f"camera {self.names[c]}: residuals biased by {self.loo_bias_px[c]:.1f} px against "
+                                f"the other cameras' points (which agree among themselves to "
+                                f"{self.rest_bias_px[c]:.1f} px) — its calibration disagrees with the detections; "
+                                f"consider recalibrating it") for c in self.biased_cameras()]
+
 
 def camera_diagnostics(rig: Rig, keypoints: Float[np.ndarray, "cams *batch 3"], tri: Triangulation,
                        conf_gate: float = 0.5) -> CameraDiagnostics:

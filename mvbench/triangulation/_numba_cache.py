@@ -7,7 +7,8 @@ file changed (numba 0.68 stamps a cache entry with its own file's content hash, 
 with its mtime; neither sees the other file). So a digest of every source the kernels are
 compiled from is kept beside numba's cache; when it changes, the cache index of every compiled
 function of those modules is emptied (numba's ``Cache.flush``, wherever its locator put the
-cache), so each is compiled afresh on first use.
+cache), so each is compiled afresh on first use. Where the cache is (a writable folder on a
+read-only install) is chosen when mvbench is imported, :mod:`mvbench._kernel_cache`.
 """
 
 from __future__ import annotations

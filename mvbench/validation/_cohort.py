@@ -78,6 +78,29 @@ def cohort_tree_problems(root: Path, sessions: Sequence[Session]) -> list[tuple[
     return problems
 
 
+def listed_but_missing(cohort: Cohort) -> list[tuple[Path, str, dict]]:
+    """Recordings a ``session.toml`` lists (``recordings = [...]``) that have no folder with
+    ``keypoints/`` or ``videos/``, and held-out subjects the cohort's ``cohort.toml`` lists
+    (``heldout = [...]``) that have no recording: ``(path, problem, where)`` with ``where`` the
+    subject, session and recording names (as a problems.csv row has them). Either would otherwise
+    drop out of every table without a word."""
+    out = []
+    for s in cohort.sessions:
+        have = {r.name for r in s.recordings}
+        for name in s.listed or ():
+            if name not in have:
+                out.append((s.path / name, f"recording {name} is listed in {s.path / 'session.toml'} but missing "
+                                           f"(no folder with keypoints/ or videos/): restore it, or take it off the list",
+                            dict(subject=s.subject, session=s.name, recording=name)))
+    with_data = {subj.name for subj in cohort.subjects if subj.recordings}
+    for name in cohort.heldout or ():
+        if name not in with_data:
+            out.append((cohort.path / name, f"held-out subject {name} is listed in {cohort.path / 'cohort.toml'} but "
+                                            f"has no recording (no <subject>/<session>/session.toml with recordings)",
+                        dict(subject=name, session="", recording="")))
+    return out
+
+
 def check_source_present(cohort: Cohort, source: str, option: str = "--reference") -> None:
     """``source`` must be a keypoint source of at least one recording (a typo otherwise gives
     tables with nothing in them)."""

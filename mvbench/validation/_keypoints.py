@@ -75,6 +75,25 @@ def check_keypoint_arrays(arrays: Mapping[str, np.ndarray], path: Where) -> None
                                f"shape {lay.shape}")
 
 
+def check_row_counts(shapes: Mapping[str, tuple[int, ...]], path: Where) -> None:
+    """Rows of a keypoint file's members (their shapes, before any row is read) against
+    ``keypoints``': the same refusals, word for word, as :func:`check_keypoint_set` gives the whole
+    file, so a read of a few frames (``evaluate``'s sampled ones) refuses what ``validate`` refuses."""
+    k = shapes["keypoints"]
+    T = k[0] if len(k) else 0
+    fi = shapes["frame_index"]
+    if len(fi) != 1 or fi[0] != T:
+        raise InputError(path, f"'frame_index' must be ({T},), one entry per frame; got shape {tuple(fi)}")
+    for name in ("keypoints_3d", "bbox"):
+        if name in shapes:
+            n = shapes[name][0] if len(shapes[name]) else 0
+            if n != T:
+                raise InputError(path, f"'{name}' has {n} frames but 'keypoints' has {T}")
+    if "person_id" in shapes and len(k) == 4 and tuple(shapes["person_id"]) != tuple(k[:2]):
+        raise InputError(path, f"'person_id' must be {tuple(k[:2])}, one id per frame and person slot of "
+                               f"'keypoints'; got {tuple(shapes['person_id'])}")
+
+
 def _layout_size(name: str, where: Where) -> int:
     from mvbench.layouts import get_layout
 
