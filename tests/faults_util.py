@@ -61,3 +61,90 @@ def one_camera_file(cohort: Path, source: str = "sapiens", camera: str = "cam02"
 def evaluate_args(cohort: Path, out: Path, *extra: str) -> list[str]:
     return ["evaluate", str(cohort), "--model", "keypoints:sapiens", "--model", "keypoints:sam3d-sim",
             "--out", str(out), "--no-progress", *extra]
+
+
+# ---- real processes, real read-only folders ------------------------------------------------------
+
+RUN_CLI = "import sys; from mvbench.cli import run; sys.argv[0] = 'mvbench'; run()"
+
+
+def child_env(**extra: str) -> dict:
+    import os
+
+    return dict(os.environ, JAX_PLATFORMS="cpu", PYTHONUNBUFFERED="1", **extra)
+
+
+def cli_process(*args, **popen):
+    """``mvbench ARGS`` as its own process (``subprocess.Popen``, text pipes)."""
+    import subprocess
+    import sys
+
+    popen.setdefault("env", child_env())
+    return subprocess.Popen([sys.executable, "-c", RUN_CLI, *[str(a) for a in args]], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, **popen)
+
+
+def can_mount_readonly() -> bool:
+    """Whether this machine lets a child process bind-mount a folder read-only in its own mount
+    namespace (``unshare -m``: root, or a user namespace) — the tests run as root, for whom file
+    modes are no obstacle, so a read-only mount is what makes a folder really unwritable."""
+    import shutil
+    import subprocess
+
+    if shutil.which("unshare") is None:
+        return False
+    probe = "d=$(mktemp -d) && mount --bind $d $d && mount -o remount,bind,ro $d $d && ! touch $d/x 2>/dev/null"
+    return subprocess.run(["unshare", "-m", "sh", "-c", probe], capture_output=True).returncode == 0
+
+
+def run_readonly(readonly: list[Path], script: str, *args: str, cwd: Path | None = None, env: dict | None = None,
+                 timeout: float = 300, mounts: str = "") -> "subprocess.CompletedProcess":
+    """Run the Python ``script`` (with ``args``) in a child process in which each of ``readonly`` is
+    bind-mounted read-only (its own mount namespace: nothing changes for anyone else); ``mounts``:
+    more shell commands run before it (e.g. a read-only tmpfs over /tmp)."""
+    import shlex
+    import subprocess
+    import sys
+
+    binds = "".join(f"mount --bind {shlex.quote(str(p))} {shlex.quote(str(p))} && "
+                    f"mount -o remount,bind,ro {shlex.quote(str(p))} {shlex.quote(str(p))} && " for p in readonly)
+    cmd = (f"{binds}{mounts}{' && ' if mounts else ''}exec {shlex.quote(sys.executable)} -c {shlex.quote(script)} "
+           + " ".join(shlex.quote(a) for a in args))
+    return subprocess.run(["unshare", "-m", "sh", "-c", cmd], capture_output=True, text=True, timeout=timeout,
+                          cwd=cwd, env=env if env is not None else child_env())
+
+
+# ---- other tools' projects, small ----------------------------------------------------------------
+
+def openpose_folders(root: Path, cameras: list[str], frames: int = 3) -> Path:
+    """``root/<camera>_json/`` folders of OpenPose BODY_25 JSON, one person per frame."""
+    import json
+
+    for c, cam in enumerate(cameras):
+        folder = root / f"{cam}_json"
+        folder.mkdir(parents=True)
+        for f in range(frames):
+            pose = [v for j in range(25) for v in (100.0 + 5 * j + c, 80.0 + 3 * j + f, 0.9)]
+            (folder / f"{cam}_{f:012d}_keypoints.json").write_text(json.dumps({"people": [{"pose_keypoints_2d": pose}]}))
+    return root
+
+
+def anipose_project(root: Path, rig, frames: int = 4, config: str = "nesting = 1\n") -> Path:
+    """An anipose project: ``config.toml``, one session with its calibration and a DeepLabCut CSV
+    per camera (cameras renamed A, B, …, as anipose's default ``cam_regex`` finds them)."""
+    import numpy as np
+    import pandas as pd
+
+    from mvbench.camera import Rig
+
+    lettered = Rig([c.replace(name=chr(ord("A") + i)) for i, c in enumerate(rig.cameras)])
+    (root / "session1" / "calibration").mkdir(parents=True)
+    (root / "session1" / "pose-2d").mkdir()
+    (root / "config.toml").write_text(config)
+    lettered.save(root / "session1" / "calibration" / "calibration.toml")
+    parts = ["nose", "left_hip", "right_hip"]
+    cols = pd.MultiIndex.from_product([["DLC_test"], parts, ["x", "y", "likelihood"]])
+    for c, cam in enumerate(lettered.names):
+        vals = np.tile([100.0 + c, 200.0, 0.9], (frames, len(parts)))
+        pd.DataFrame(vals, columns=cols).to_csv(root / "session1" / "pose-2d" / f"trial1-cam{cam}.csv")
+    return root

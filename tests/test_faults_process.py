@@ -1,21 +1,21 @@
-"""Process faults observed from outside: a real SIGINT (Ctrl-C) to `mvbench evaluate` or `mvbench distill
-train` exits 130 with one line, leaves earlier results untouched and nothing half-written; a real
-SIGKILL while a table set is being written never leaves a mix of two sets once recovered."""
+"""Process faults observed from outside: a real SIGINT (Ctrl-C) or SIGTERM (`kill`, a batch system's time
+limit) to `mvbench evaluate` or `mvbench distill train` exits 130 or 143 with one line, leaves earlier
+results untouched and nothing half-written; a real SIGKILL while a table set is being written never
+leaves a mix of two sets once recovered; the temporary a SIGKILLed writer leaves is removed by the
+next run into that folder (a live writer's is not), a checkpoint's by the resume."""
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
 import textwrap
 import time
+from pathlib import Path
 
 import pytest
 
-from faults_util import cli, evaluate_args, hashes, write_tiny_cohort
-
-RUN_CLI = "import sys; from mvbench.cli import run; sys.argv[0] = 'mvbench'; run()"
+from faults_util import RUN_CLI, child_env, cli, evaluate_args, hashes, write_tiny_cohort
 
 SLOW_PLUGIN = textwrap.dedent('''
     import pathlib, time
@@ -39,8 +39,7 @@ def _tables(out):
     return {k: v for k, v in hashes(out).items() if "/" not in k}
 
 
-def _env():
-    return dict(os.environ, JAX_PLATFORMS="cpu", PYTHONUNBUFFERED="1")
+_env = child_env
 
 
 def _sigint_default():
@@ -51,24 +50,31 @@ def _sigint_default():
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
-def _interrupt_once(proc, marker, timeout_s: float, never: str) -> str:
-    """Wait until the running command writes ``marker``, send it a real SIGINT (Ctrl-C), and return
-    its stderr; the process is killed if anything goes wrong."""
+SIGNALS = {"SIGINT": (signal.SIGINT, 130, "mvbench: interrupted (Ctrl-C)"),
+           "SIGTERM": (signal.SIGTERM, 143, "mvbench: terminated (SIGTERM)")}
+
+
+def _interrupt_once(proc, marker, timeout_s: float, never: str, sig=signal.SIGINT) -> str:
+    """Wait until the running command writes ``marker``, send it a real ``sig`` (SIGINT: Ctrl-C), and
+    return its stderr; the process is killed if anything goes wrong."""
     try:
         deadline = time.monotonic() + timeout_s
         while not marker.exists():
             assert proc.poll() is None, proc.communicate()
             assert time.monotonic() < deadline, never
             time.sleep(0.05)
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(sig)
         return proc.communicate(timeout=60)[1]
     finally:
         if proc.poll() is None:
             proc.kill()
 
 
-def test_worst_2_ctrl_c_exits_130_with_one_line(tmp_path):
-    """Worst #2: Ctrl-C exited 0 and printed nothing, so `evaluate && report` went on with stale tables."""
+@pytest.mark.parametrize("name", sorted(SIGNALS))
+def test_worst_2_ctrl_c_exits_130_with_one_line(tmp_path, name):
+    """Worst #2: Ctrl-C exited 0 and printed nothing, so `evaluate && report` went on with stale tables.
+    SIGTERM, Python's default death without any ``finally``, now exits 143 the same way."""
+    sig, code, line = SIGNALS[name]
     cohort = write_tiny_cohort(tmp_path / "cohort")
     out = tmp_path / "out"
     assert cli(*evaluate_args(cohort, out))[0] == 0
@@ -79,12 +85,13 @@ def test_worst_2_ctrl_c_exits_130_with_one_line(tmp_path):
                              "--model", f"module:{tmp_path / 'slow.py'}:make:marker='{marker}'", "--out", str(out),
                              "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(),
                              preexec_fn=_sigint_default)
-    err = _interrupt_once(proc, marker, 120, "the run never reached the model")
-    assert proc.returncode == 130, err
+    err = _interrupt_once(proc, marker, 120, "the run never reached the model", sig)
+    assert proc.returncode == code, err
     assert "Traceback" not in err
     lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert lines[-1].startswith("mvbench: interrupted (Ctrl-C)")
+    assert lines[-1].startswith(line)
     assert _tables(out) == before
+    assert not list(out.rglob("*.tmp")) and not [p.name for p in out.iterdir() if p.name.startswith(".")]
 
 
 SLOW_TEACHER = textwrap.dedent('''
@@ -98,9 +105,11 @@ SLOW_TEACHER = textwrap.dedent('''
 ''')
 
 
-def test_worst_2_ctrl_c_in_distill_train_exits_130(tmp_path):
+@pytest.mark.parametrize("name", sorted(SIGNALS))
+def test_worst_2_ctrl_c_in_distill_train_exits_130(tmp_path, name):
     from mvbench.synth import SynthConfig, write_cohort
 
+    sig, code, line = SIGNALS[name]
     write_cohort(tmp_path / "cohort", SynthConfig(subjects=1, train_subjects=2, frames=30, cameras=2,
                                                   recordings_per_session=1, seed=2), overwrite=True)
     (tmp_path / "teacher.py").write_text(SLOW_TEACHER)
@@ -113,10 +122,11 @@ def test_worst_2_ctrl_c_in_distill_train_exits_130(tmp_path):
     proc = subprocess.Popen([sys.executable, "-c", RUN_CLI, "distill", "train", str(cfg), "--out", str(run),
                              "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(),
                              preexec_fn=_sigint_default)
-    err = _interrupt_once(proc, marker, 240, "the trainer never asked the teacher")
-    assert proc.returncode == 130 and "Traceback" not in err, err
-    assert [ln for ln in err.splitlines() if ln.strip()][-1].startswith("mvbench: interrupted (Ctrl-C)")
+    err = _interrupt_once(proc, marker, 240, "the trainer never asked the teacher", sig)
+    assert proc.returncode == code and "Traceback" not in err, err
+    assert [ln for ln in err.splitlines() if ln.strip()][-1].startswith(line)
     assert not list(run.rglob("*.tmp")) and not (run / "checkpoints").exists()  # nothing half-written
+    assert not list(tmp_path.glob(".*.lock"))  # the run's writer lock went with it
 
 
 WRITER = textwrap.dedent('''
@@ -159,3 +169,66 @@ def test_sigkill_between_table_writes_never_mixes_two_sets(tmp_path, delay_s):
         assert hashlib.sha256((out / name).read_bytes()).hexdigest() == digest, name
     (model,) = manifest["models"]
     assert f"{model}," in (out / "problems.csv").read_text()  # the tables are of the manifest's set
+
+
+HALF_WRITER = textwrap.dedent('''
+    import sys, time
+    from mvbench._atomic import atomic_path
+
+    with atomic_path(sys.argv[1]) as tmp:
+        tmp.write_bytes(b"half a file")
+        print(tmp, flush=True)
+        time.sleep(120)
+''')
+
+
+def _half_written(target, kill: bool):
+    """A real process in the middle of an atomic write of ``target``: ``(process, its temporary)``,
+    the process SIGKILLed (its temporary stays, as after a power cut) or left running."""
+    proc = subprocess.Popen([sys.executable, "-c", HALF_WRITER, str(target)], stdout=subprocess.PIPE, text=True,
+                            env=_env())
+    tmp = Path(proc.stdout.readline().strip())
+    assert tmp.is_file() and f".{proc.pid}." in tmp.name
+    if kill:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    return proc, tmp
+
+
+def test_next_run_removes_a_killed_writers_temporaries_only(tmp_path):
+    cohort = write_tiny_cohort(tmp_path / "cohort")
+    out = tmp_path / "out"
+    assert cli(*evaluate_args(cohort, out))[0] == 0
+    _, dead = _half_written(out / "cache" / "results" / "x.json", kill=True)
+    live, alive = _half_written(out / "summary.md", kill=False)
+    try:
+        assert dead.exists() and alive.exists()
+        code, err = cli(*evaluate_args(cohort, out))
+        assert code == 0, err
+        assert not dead.exists()  # its writer is gone: removed
+        assert alive.exists()  # its writer still runs: left alone
+    finally:
+        live.kill()
+        live.wait(timeout=30)
+
+
+def test_resume_removes_the_checkpoint_a_killed_save_left(tmp_path):
+    """A SIGTERM'd or SIGKILLed `distill train` left `.step_….npz.<pid>.….tmp` that no resume removed."""
+    import numpy as np
+
+    from distill import checkpoint as ckpt
+
+    run = tmp_path / "run"
+    ckpt.save_run_checkpoint(run, head={"w": np.zeros((3, 2), np.float32)}, opt_state=None, step=10,
+                             config_text="", layout_json="{}", token_dim=2, hidden=3)
+    _, stale = _half_written(run / "checkpoints" / "step_00000020.npz", kill=True)
+    before = hashes(run)
+    assert any(".tmp" in k for k in before)
+    (tmp_path / "cohort").mkdir()
+    cfg = tmp_path / "train.toml"
+    cfg.write_text('[data]\ncohort = "cohort"\n[optim]\nsteps = 10\nwarmup_steps = 1\n')
+    code, err = cli("distill", "train", cfg, "--out", run, "--resume", "--no-progress")
+    assert code == 2  # the stored config (empty) is not this one: refused, as before …
+    assert not stale.exists()  # … but the dead save's temporary is gone
+    assert hashes(run) == {k: v for k, v in before.items() if ".tmp" not in k}  # and nothing else changed
+    assert ckpt.latest_checkpoint(run).name == "step_00000010.npz"

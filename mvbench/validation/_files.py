@@ -36,6 +36,10 @@ def outside_image(keypoints: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     return det & out
 
 
+def _px(v: float) -> str:
+    return f"{v:.0f}" if abs(v) < 1e7 else f"{v:.3g}"
+
+
 def check_keypoint_file(path: str | os.PathLike, image_size: tuple[int, int] | None = None) -> FileCheck:
     """Read the whole keypoint file at ``path`` with every check (:func:`mvbench.keypoints.read_keypoints`)
     and look at its detections against a ``(W, H)`` image (None: not looked at). Memoised per
@@ -72,5 +76,5 @@ def _check(path: str, stamp: tuple | None, size: tuple[int, int] | None) -> File
             xs, ys = k[..., 0][out], k[..., 1][out]
             W, H = size
             warnings.append(f"{path}: {n} of {det} detections lie outside the {W}×{H} image "
-                            f"(x {xs.min():.0f}…{xs.max():.0f}, y {ys.min():.0f}…{ys.max():.0f})")
+                            f"(x {_px(xs.min())}…{_px(xs.max())}, y {_px(ys.min())}…{_px(ys.max())})")
     return FileCheck(None, tuple(warnings))
