@@ -29,12 +29,18 @@ def copy_tree(src: Path, dst: Path) -> Path:
 
 def cli(*args: str) -> tuple[int, str]:
     """``mvbench ARGS`` in-process: ``(exit code, stderr)``."""
+    code, _, err = cli_output(*args)
+    return code, err
+
+
+def cli_output(*args: str) -> tuple[int, str, str]:
+    """``mvbench ARGS`` in-process: ``(exit code, stdout, stderr)``."""
     from mvbench.cli import main
 
-    err = io.StringIO()
-    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
         code = main([str(a) for a in args])
-    return code, err.getvalue()
+    return code, out.getvalue(), err.getvalue()
 
 
 def error_lines(stderr: str) -> list[str]:

@@ -68,13 +68,8 @@ def part_sizes(layout: Layout) -> dict[str, int]:
 def _numbers(values, key: str, path) -> np.ndarray:
     """A JSON array of numbers as float64; :class:`InputError` naming the file, the key and the first
     value that is not a number (a string such as ``"12.5"``, ``null``, ``true``, a nested list)."""
-    if isinstance(values, (list, tuple)):
-        try:
-            fast = np.asarray(values)
-        except ValueError:  # ragged nesting
-            fast = None
-        if fast is not None and fast.ndim == 1 and fast.dtype.kind in "iuf":
-            return fast.astype(np.float64)
+    if isinstance(values, (list, tuple)) and all(type(v) is float or type(v) is int for v in values):
+        return np.asarray(values, dtype=np.float64)  # JSON numbers only (bool is not one: true is no x)
     arr = np.asarray(values if isinstance(values, (list, tuple)) else [values], dtype=object).reshape(-1)
     kinds = np.array([type(v) in (int, float) for v in arr], dtype=bool)
     if not kinds.all() or (isinstance(values, (list, tuple)) and len(arr) != len(values)):
