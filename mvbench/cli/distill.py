@@ -71,13 +71,21 @@ def sweep(
     checkpoint against the base head, write the ablation and loss-composition tables."""
     from distill.config import load_config
     from distill.sweep import PAPER_REBALANCE, sweep as run_sweep
+    from mvbench._outputs import check_output
+    from mvbench.errors import InputError
 
     cfg = load_config(config)
     factors = None
     if rebalance is not None:
         factors = PAPER_REBALANCE if rebalance.strip().lower() == "paper" else _floats(rebalance, "--rebalance")
-    path = run_sweep(cfg, out if out is not None else Path("runs") / f"{config.stem}-sweep",
-                     _floats(lambda_ss, "--lambda-ss"), masked=masked, rebalance=factors, steps=steps,
+    sweep_dir = check_output(out if out is not None else Path("runs") / f"{config.stem}-sweep", "--out", "dir",
+                             inputs=[config])
+    lambdas = _floats(lambda_ss, "--lambda-ss")
+    if not lambdas or any(not v >= 0 for v in lambdas):
+        raise InputError(None, f"--lambda-ss must be one or more weights ≥ 0, got {lambda_ss!r}")
+    if factors is not None and (len(factors) != 3 or any(not v > 0 for v in factors)):
+        raise InputError(None, f"--rebalance must be three factors > 0 (w_normal, w_depth, w_silh), got {rebalance!r}")
+    path = run_sweep(cfg, sweep_dir, lambdas, masked=masked, rebalance=factors, steps=steps,
                      progress=not no_progress, echo=typer.echo)
     typer.echo(f"sweep: tables in {path}")
 
@@ -107,8 +115,10 @@ def convert_mhr(
                                     "for Python ≥ 3.12 only: run distill/convert_mhr.py standalone in such an "
                                     "environment (see its docstring)") from None
     from distill.convert_mhr import convert
+    from mvbench._outputs import check_output
 
-    path = convert(asset_dir, lod, out or Path(f"mhr_lod{lod}.npz"), sam3dbody, check)
+    target = check_output(out or Path(f"mhr_lod{lod}.npz"), "--out", "file", inputs=[asset_dir, sam3dbody])
+    path = convert(asset_dir, lod, target, sam3dbody, check)
     typer.echo(f"convert-mhr: wrote {path}")
 
 

@@ -41,6 +41,10 @@ def teach(
         exclude = tuple(int(c) for c in mask_exclude.split(",") if c.strip())
     except ValueError:
         raise InputError(None, f"--crop must be HxW and --mask-exclude integers, got {crop!r}, {mask_exclude!r}") from None
+    if h < 8 or w < 8:
+        raise InputError(None, f"--crop must be at least 8x8 px, got {crop!r}")
+    if any(c < 0 for c in exclude):
+        raise InputError(None, f"--mask-exclude holds class ids ≥ 0, got {mask_exclude!r}")
     if gpus_per_worker and workers is None and scheduler is None:
         raise InputError(None, "--gpus-per-worker needs --workers N or --scheduler ADDRESS")
     cluster = ClusterOptions(workers=None if scheduler else workers, scheduler=scheduler, gpus_per_worker=gpus_per_worker)

@@ -146,6 +146,8 @@ def overlay(
     from mvbench._outputs import check_output
 
     wanted = np.array(_frames(frames), dtype=np.int64)
+    if not 0.0 <= conf_gate <= 1.0:
+        raise InputError(None, f"--conf-gate must be a confidence in [0, 1], got {conf_gate:g}")
     check_output(out, "--out", "dir", inputs=[recording])
     settings = settings_for(recording)
     source = from_settings(source, "source", settings, "sapiens")

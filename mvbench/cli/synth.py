@@ -27,7 +27,7 @@ def synth(
     board_videos: bool = typer.Option(True, "--board-videos/--no-board-videos",
                                       help="render calibration board videos per held-out session"),
     board: str = typer.Option(DEFAULT_BOARD, "--board", help="board SPEC for the calibration videos"),
-    board_frames: int = typer.Option(120, "--board-frames", help="frames per board video"),
+    board_frames: int = typer.Option(120, "--board-frames", min=2, help="frames per board video (≥ 2)"),
     keypoint_form: str = typer.Option("packed", "--keypoint-form",
                                       help="packed (~5 bytes per 2D keypoint, ≤ 0.0078 px) or plain (np.savez, exact)"),
     caregiver: float = typer.Option(0.0, "--caregiver", metavar="RATE",

@@ -75,6 +75,14 @@ def triangulate(
         raise InputError(None, f"--method must be one of {', '.join(METHODS)}, got {method!r}")
     if solve not in SOLVES:
         raise InputError(None, f"--solve must be one of {', '.join(SOLVES)}, got {solve!r}")
+    if not sigma_mm > 0:  # σ ≤ 0 weights every pair to nothing: every point fails, silently
+        raise InputError(None, f"--sigma-mm must be > 0 mm, got {sigma_mm:g}")
+    if not 0.0 <= conf_gate <= 1.0:
+        raise InputError(None, f"--conf-gate must be a confidence in [0, 1], got {conf_gate:g}")
+    if sigma_px is not None and not sigma_px > 0:
+        raise InputError(None, f"--sigma-px must be > 0 px (or left out: adaptive), got {sigma_px:g}")
+    if not max_gap_s >= 0:
+        raise InputError(None, f"--max-gap-s must be ≥ 0 s, got {max_gap_s:g}")
     refined = method == "robust" and refine
     desc = describe_method(method, refined, sigma_mm, conf_gate, sigma_px if refined else None, refine_iters, solve)
     settings = f"{desc}; stride {stride}"
@@ -87,6 +95,9 @@ def triangulate(
     if subject is not None:
         parse_subject(subject, "--subject")  # a typo fails before any work
     session, recordings = resolve_recordings(target)
+    if temporal is not None and not temporal < session.fps / 2:
+        raise InputError(None, f"--temporal {temporal:g} Hz must be below half the frame rate ({session.fps:g} fps in "
+                               f"{session.path / 'session.toml'}: < {session.fps / 2:g} Hz)")
     if subject is None and session.subject_rule is None:
         session.subject_rule = from_settings(None, "subject", defaults)
     rule = parse_subject(subject if subject is not None else session.subject_rule,

@@ -118,8 +118,9 @@ def failure_counts(kp2d: Float[np.ndarray, "cams frames joints 3"], tri: Triangu
     seen = (np.isfinite(kp2d[..., :2]).all(-1) & (np.nan_to_num(kp2d[..., 2]) > 0)).any(axis=(0, 1))
     T, J = tri.points.shape[:2]
     failed = np.isnan(tri.points[..., 0])[:, seen]
+    # of the failed ones (a gap filled by temporal smoothing has < 2 cameras and a point)
     return FailureCounts(points=int(seen.sum()) * T, failed=int(failed.sum()),
-                         too_few_cameras=int((tri.n_cameras[:, seen] < 2).sum()),
+                         too_few_cameras=int((failed & (tri.n_cameras[:, seen] < 2)).sum()),
                          never_detected=J - int(seen.sum()), joints=J)
 
 
