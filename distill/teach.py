@@ -13,6 +13,11 @@ off the mask. Frames without a box are skipped (counted). The boxes must give on
 (``keypoints:SOURCE`` of a single-person source, ``triangulated:SOURCE``, a CSV with one row per
 frame): the cache labels the subject, and a detector's several boxes do not say which is the infant.
 
+Resumable per camera: each camera folder of the cache keeps a stamp (``.inputs``: a digest of the
+four model files' content, the specs, the boxes' content, the crop and the excluded classes); a
+label is kept when its camera's stamp matches, and the camera is labelled afresh when the models or
+the boxes changed (a folder without a stamp, from an older cache, keeps its labels).
+
 One task per recording and camera (its label files written by the task, atomically), in this
 process or on a Dask cluster (:mod:`mvbench.models.cluster`), the models on ``--device``
 (:mod:`mvbench.models.device`); the frames are decoded ahead in a thread while the four models run
@@ -23,6 +28,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import hashlib
 import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Sequence
@@ -53,6 +59,7 @@ class TeachSummary:
     failed: list[str] = dataclasses.field(default_factory=list)   # a worker died twice running it
     devices: dict[str, int] = dataclasses.field(default_factory=dict)  # what ran the pose model → files
     warnings: list[str] = dataclasses.field(default_factory=list)  # boxes without rows, videos shorter than declared
+    redone: int = 0  # cameras labelled afresh: their models or boxes changed
 
 
 @dataclasses.dataclass(frozen=True)
@@ -64,6 +71,15 @@ class TeachModels:
     normals: str
     seg: str
     depth_task: str = "depth"
+
+    def digest(self) -> str:
+        """The four model files' content digests with the specs (what the labels depend on)."""
+        from mvbench._digest import file_digest
+        from mvbench.models.config import parse_pose_spec
+
+        parts = [self.depth_task] + [f"{spec}={file_digest(parse_pose_spec(spec)[1])}"
+                                     for spec in (self.pose, self.depth, self.normals, self.seg)]
+        return hashlib.sha256("|".join(parts).encode()).hexdigest()
 
     def absolute(self) -> "TeachModels":
         from mvbench.models.predict import absolute_model_spec
@@ -103,6 +119,10 @@ class TeachJob:
     stride: int
     force: bool
     threads: int | None = None
+    inputs: str = ""  # the camera's stamp (module docstring)
+
+
+STAMP = ".inputs"
 
 
 def teach_labels(pose: TopDownModel, depth: DenseModel, normals: DenseModel, seg: DenseModel,
@@ -161,7 +181,7 @@ def teach_file(job: TeachJob, built: tuple | None = None, on_frames: Callable[[i
     from mvbench.models.pipeline import box_array
     from mvbench.video import decode_ahead
 
-    counts = {"written": 0, "kept": 0, "no_box": 0}
+    counts = {"written": 0, "kept": 0, "no_box": 0, "redone": 0}
     try:
         use_cohort_layouts(job.recording.session.cohort_root)
         if built is None:
@@ -176,6 +196,10 @@ def teach_file(job: TeachJob, built: tuple | None = None, on_frames: Callable[[i
             built = _WORKER_MODELS[key]
         pose, depth, normals, seg, boxes = built
         rec, cam = job.recording, job.camera
+        stamp = label_path(job.out, rec, cam, 0).parent / STAMP
+        old = stamp.read_text(encoding="utf-8").strip() if stamp.is_file() else None
+        fresh = job.force or (old is not None and old != job.inputs)  # changed models or boxes: label afresh
+        counts["redone"] = int(old is not None and old != job.inputs and not job.force)
         box_fn = boxes.for_camera(rec, cam)
         batch = max(pose.config.batch, 1)
         chunk: list = []
@@ -209,7 +233,7 @@ def teach_file(job: TeachJob, built: tuple | None = None, on_frames: Callable[[i
         with contextlib.closing(decode_ahead(frames, depth=batch)) as ahead:
             for f, image in ahead:
                 decoded.append(f)
-                if not job.force and label_path(job.out, rec, cam, f).is_file():
+                if not fresh and label_path(job.out, rec, cam, f).is_file():
                     counts["kept"] += 1
                     continue
                 chunk.append((f, image))
@@ -217,6 +241,10 @@ def teach_file(job: TeachJob, built: tuple | None = None, on_frames: Callable[[i
                     flush()
         if chunk:
             flush()
+        if job.inputs:
+            from mvbench import _atomic
+
+            _atomic.write_text(stamp, job.inputs + "\n")
         short = short_video_warning(job.video, n, wanted, np.asarray(decoded, dtype=np.int64))
     except InputError as exc:
         return {"ok": False, "path": exc.path, "problem": exc.problem}
@@ -259,6 +287,7 @@ def teach_cohort(cohort_path: str | os.PathLike, out: str | os.PathLike, models:
                 raise InputError(path, "model not found")
         box_source = resolve_boxes(boxes)
     summary = TeachSummary()
+    settings = f"{models.digest()}|crop={tuple(crop_hw)}|exclude={tuple(int(c) for c in mask_exclude)}"
     check = getattr(box_source, "check_cohort", None)  # a boxes CSV: names that match, rows for every camera
     if callable(check):
         summary.warnings += check([(r, c) for r in cohort.recordings for c in r.session.cameras
@@ -270,9 +299,10 @@ def teach_cohort(cohort_path: str | os.PathLike, out: str | os.PathLike, models:
             if not video.exists():
                 summary.no_video += 1
                 continue
+            inputs = hashlib.sha256(f"{settings}|{box_source.name}:{box_source.fingerprint(rec, cam)}".encode()).hexdigest()
             todo.append(TeachJob(rec, cam, str(video.absolute()), str(Path(out).absolute()), models, boxes, device,
                                  tuple(crop_hw), tuple(int(c) for c in mask_exclude), int(stride), force,
-                                 cluster.threads_per_task()))
+                                 cluster.threads_per_task(), inputs))
 
     def collect(job: TeachJob, status: dict) -> None:
         if not status["ok"]:
@@ -280,6 +310,7 @@ def teach_cohort(cohort_path: str | os.PathLike, out: str | os.PathLike, models:
         summary.written += status["written"]
         summary.kept += status["kept"]
         summary.no_box += status["no_box"]
+        summary.redone += status.get("redone", 0)
         if status.get("short"):
             summary.warnings.append(status["short"])
         summary.devices[status["device"]] = summary.devices.get(status["device"], 0) + 1

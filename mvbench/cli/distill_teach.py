@@ -54,7 +54,8 @@ def teach(
         typer.echo(f"warning: {w}", err=True)
     for used, n in sorted(s.devices.items()):
         typer.echo(f"pose model ran on {used} ({n} video(s))")
-    typer.echo(f"{out}: {s.written} label(s) written, {s.kept} kept, {s.no_box} frame(s) without a box, "
+    redone = f" ({s.redone} camera(s) labelled afresh: models or boxes changed)" if s.redone else ""
+    typer.echo(f"{out}: {s.written} label(s) written{redone}, {s.kept} kept, {s.no_box} frame(s) without a box, "
                f"{s.no_video} camera(s) without video")
     if s.failed:
         raise InputError(cohort, f"{len(s.failed)} video(s) not labelled, their worker died twice: {'; '.join(s.failed)}")
