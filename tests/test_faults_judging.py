@@ -187,3 +187,45 @@ def test_swapped_extrinsics_are_warned_as_triangulate_warns(tmp_path):
     assert code == 0, err
     said = [ln.strip() for ln in printed.splitlines() if "residuals biased" in ln]
     assert [ln.split(":")[0] for ln in said] == ["camera cam01", "camera cam02"]  # the same cameras, the same line
+
+
+def _full_read_verdict(path, size):
+    """What a plain full read says, without check_keypoint_file's shortcut for clean files."""
+    from mvbench.errors import InputError
+    from mvbench.keypoints import read_keypoints
+    from mvbench.validation import FileCheck
+    from mvbench.validation._files import _warnings
+
+    try:
+        kp = read_keypoints(path)
+    except InputError as exc:
+        return FileCheck(str(exc))
+    return FileCheck(None, _warnings(str(path), kp.keypoints, size))
+
+
+def test_the_clean_file_shortcut_gives_the_full_reads_verdict(base, tmp_path):
+    """check_keypoint_file skips the full read for a clean plain file (evaluate judges every file it
+    scores); on every malformed file of the fault tests, and on clean ones, its verdict and words are
+    those of the full read."""
+    from test_faults_keypoints import CASES, _rewrite
+
+    import mvbench.validation._files as files
+    from mvbench.validation import check_keypoint_file
+
+    source = one_camera_file(base)
+    size = (640, 480)
+    cases = {"clean": None, **{f"kp_{k}": v[0] for k, v in CASES.items()}, **{f"edit_{k}": v for k, v in EDITS.items()}}
+    for name, change in cases.items():
+        path = tmp_path / f"{name}.npz"
+        path.write_bytes(source.read_bytes())
+        if name.startswith("kp_"):
+            _rewrite(path, **change(path))
+        elif change is not None:
+            arrays = _arrays(path)
+            change(arrays)
+            np.savez(path, **arrays)
+        files._check.cache_clear()
+        assert check_keypoint_file(path, size) == _full_read_verdict(path, size), name
+    clean = tmp_path / "clean.npz"
+    assert files._screen(clean, size) is not None  # the shortcut is taken for the clean file …
+    assert files._screen(tmp_path / "kp_confidence_5.npz", size) is None  # … and not where a full read refuses

@@ -221,7 +221,7 @@ def build_reference(rig: Rig, kp2d: Float[np.ndarray, "cams frames joints 3"], l
 def _triangulated(rig: Rig, kp2d: np.ndarray, layout: str, params: ReferenceParams) -> tuple:
     """:func:`build_reference`'s arrays and the camera warnings of its triangulation (the ones
     ``mvbench triangulate`` prints, :meth:`~mvbench.triangulation.CameraDiagnostics.bias_warnings`)."""
-    from mvbench.triangulation import camera_diagnostics, triangulate
+    from mvbench.triangulation import camera_diagnostics, suspect_cameras, triangulate
 
     C, T, J, _ = kp2d.shape
     joints = get_layout(layout).group(params.joints)
@@ -235,7 +235,9 @@ def _triangulated(rig: Rig, kp2d: np.ndarray, layout: str, params: ReferencePara
         with np.errstate(all="ignore"):  # near-singular systems come back NaN and counted, not as warnings
             tri = triangulate(rig, sub, method="robust", sigma_mm=params.sigma_mm, conf_gate=params.conf_gate,
                               refine=params.refine)
-            warnings = camera_diagnostics(rig, sub, tri, params.conf_gate).bias_warnings()
+            suspects = suspect_cameras(rig, sub, tri, params.conf_gate)  # the leave-one-out test only where needed
+            if suspects:
+                warnings = camera_diagnostics(rig, sub, tri, params.conf_gate, leave_one_out=suspects).bias_warnings()
         points[:, joints] = tri.points
         conf[:, joints] = tri.confidence
         ncam[:, joints] = tri.n_cameras
@@ -259,7 +261,7 @@ def load_or_build_reference(recording: Recording, rig: Rig, params: ReferencePar
     from mvbench.evaluate.filechecks import file_problems, image_sizes
 
     found, sizes = image_sizes(recording, rig)
-    checked, refused = file_problems(recording, params.source, sizes)  # as validate judges each file
+    checked, refused = file_problems(recording, params.source, sizes, cache_dir)  # as validate judges each file
     kp2d, frames, layout, _present, problems, slots = read_reference_2d(recording, params, rig=rig, refused=refused)
     problems = found + checked + problems
     points, conf, ncam, biased = _triangulated(rig, kp2d, layout, params)

@@ -130,7 +130,7 @@ def _read_result(path: Path, key: str) -> ModelResult | None:
 
 
 def _predict_all(source: ModelSource, rec: Recording, frames: Int[np.ndarray, " frames"], label: str,
-                 sizes: dict | None = None, reference_source: str | None = None,
+                 sizes: dict | None = None, reference_source: str | None = None, cache_dir: Path | None = None,
                  ) -> tuple[list[KeypointSet | None], str | None, list[dict], bool]:
     """Ask ``source`` for every camera → ``(sets, layout, problems, clean)``.
 
@@ -145,7 +145,7 @@ def _predict_all(source: ModelSource, rec: Recording, frames: Int[np.ndarray, " 
     if stored is not None:
         from mvbench.evaluate.filechecks import file_problems
 
-        checked, refused = file_problems(rec, stored.source, sizes or {})
+        checked, refused = file_problems(rec, stored.source, sizes or {}, cache_dir)
         if stored.source != reference_source:
             for p in checked:
                 text = f"{p[1]}; camera counted as missing" if len(p) > 2 else p[1]
@@ -269,7 +269,8 @@ def _score_model(rec: Recording, rig: Rig, ref: Reference, ref2d: np.ndarray | N
                  config: EvalConfig, sizes: dict) -> tuple[ModelResult, bool]:
     """``(result, clean)``; ``clean`` is False when the model's code raised on some camera."""
     label, frames = source.name, ref.frame_index
-    sets, layout, problems, clean = _predict_all(source, rec, frames, label, sizes, config.reference.source)
+    sets, layout, problems, clean = _predict_all(source, rec, frames, label, sizes, config.reference.source,
+                                                 config.cache_dir)
     C = len(rec.session.cameras)
     extra = dict(cameras=C, cameras_with_output=sum(kp is not None for kp in sets), frames=int(len(frames)),
                  frames_with_reference=ref.n_valid_frames, camera_names=list(rec.session.cameras))

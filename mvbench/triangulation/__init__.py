@@ -19,4 +19,5 @@ from mvbench.triangulation.recording import smooth_on_grid as smooth_on_grid
 from mvbench.triangulation.recording import stack_cameras as stack_cameras
 from mvbench.triangulation._diagnostics import CameraDiagnostics as CameraDiagnostics
 from mvbench.triangulation._diagnostics import camera_diagnostics as camera_diagnostics
+from mvbench.triangulation._diagnostics import suspect_cameras as suspect_cameras
 from mvbench.triangulation.recording import diagnostics_csv as diagnostics_csv

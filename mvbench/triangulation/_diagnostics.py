@@ -8,6 +8,7 @@ trusting a reference (and the reason a fixed-σ pixel refinement would silently 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 
 import numpy as np
 from jaxtyping import Float
@@ -18,6 +19,9 @@ from mvbench.triangulation._triangulate import Triangulation
 DOWNWEIGHTED = 0.5  # a usable detection whose final weight is below this counts as down-weighted
 BIAS_FLOOR_PX = 5.0  # a camera is flagged only when its bias is at least this …
 BIAS_RATIO = 3.0  # … and this many times the median bias of the other cameras
+# the cheap screen before the leave-one-out test (suspect_cameras): half the floor, half the ratio
+SUSPECT_FLOOR_PX, SUSPECT_RATIO = BIAS_FLOOR_PX / 2, BIAS_RATIO / 2
+SCREEN_POINTS = 3000
 
 
 @dataclasses.dataclass
@@ -80,23 +84,58 @@ class CameraDiagnostics:
                                 f"consider recalibrating it") for c in self.biased_cameras()]
 
 
+def _residuals(rig: Rig, kp: np.ndarray, points: np.ndarray, conf_gate: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(r [C, N, 2] detection − reprojection, usable [C, N], used [C, N])``."""
+    C = len(rig)
+    with np.errstate(all="ignore"):
+        r = kp[..., :2] - rig.project(points).reshape(C, -1, 2)
+    finite = np.isfinite(kp[..., :2]).all(-1)
+    conf = kp[..., 2]
+    usable = finite & np.isfinite(conf) & (conf >= conf_gate)
+    return r, usable, usable & np.isfinite(r).all(-1)
+
+
+def suspect_cameras(rig: Rig, keypoints: Float[np.ndarray, "cams *batch 3"], tri: Triangulation,
+                    conf_gate: float = 0.5) -> list[int]:
+    """A cheap screen for :meth:`CameraDiagnostics.biased_cameras`: the cameras whose median residual
+    against ``tri`` is at least ``SUSPECT_FLOOR_PX`` and ``SUSPECT_RATIO`` × the median of the other
+    cameras' (half the leave-one-out test's floor and ratio: a camera biased against the others
+    shows, less, against the points it helped make). Only these need the leave-one-out
+    triangulations (``camera_diagnostics(..., leave_one_out=...)``), which cost C robust solves. A
+    median needs no more than ``SCREEN_POINTS`` evenly spaced points per camera."""
+    C = len(rig)
+    kp = np.asarray(keypoints).reshape(C, -1, 3)
+    pts = np.asarray(tri.points).reshape(-1, 3)
+    if pts.shape[0] > SCREEN_POINTS:
+        pick = np.linspace(0, pts.shape[0] - 1, SCREEN_POINTS).astype(np.int64)
+        kp, pts = kp[:, pick], pts[pick]
+    r, _, used = _residuals(rig, kp.astype(np.float64), pts.astype(np.float64), conf_gate)
+    med = np.array([np.median(np.linalg.norm(r[c][used[c]], axis=-1)) if used[c].any() else np.nan for c in range(C)])
+    out = []
+    for c in range(C):
+        rest = np.delete(med, c)
+        if np.isfinite(med[c]) and np.isfinite(rest).any():
+            typical = np.nanmedian(rest)
+            if med[c] >= SUSPECT_FLOOR_PX and med[c] >= SUSPECT_RATIO * typical:
+                out.append(c)
+    return out
+
+
 def camera_diagnostics(rig: Rig, keypoints: Float[np.ndarray, "cams *batch 3"], tri: Triangulation,
-                       conf_gate: float = 0.5) -> CameraDiagnostics:
+                       conf_gate: float = 0.5, leave_one_out: Sequence[int] | None = None) -> CameraDiagnostics:
     """Per-camera diagnostics of ``tri`` (a :class:`~mvbench.triangulation.Triangulation` of
     ``keypoints [C, *S, 3]`` across ``rig``), reprojecting through the full distortion model.
 
     NaN points and unusable detections (NaN, below ``conf_gate``) drop out of the error statistics.
+    ``leave_one_out``: the cameras whose leave-one-out bias is computed (one robust triangulation
+    each; default all; the others' ``loo_bias_px`` is NaN: never flagged).
     """
     C = len(rig)
     kp = np.asarray(keypoints, dtype=np.float64).reshape(C, -1, 3)
     pts = np.asarray(tri.points, dtype=np.float64).reshape(-1, 3)
     w = np.asarray(tri.weights, dtype=np.float64).reshape(C, -1)
-    with np.errstate(all="ignore"):
-        r = kp[..., :2] - rig.project(pts).reshape(C, -1, 2)
+    r, usable, used = _residuals(rig, kp, pts, conf_gate)
     finite = np.isfinite(kp[..., :2]).all(-1)
-    conf = kp[..., 2]
-    usable = finite & np.isfinite(conf) & (conf >= conf_gate)
-    used = usable & np.isfinite(r).all(-1)
     e = np.linalg.norm(np.where(used[..., None], r, 0.0), axis=-1)
     n_used = used.sum(1)
 
@@ -109,7 +148,8 @@ def camera_diagnostics(rig: Rig, keypoints: Float[np.ndarray, "cams *batch 3"], 
     if C >= 3:
         from mvbench.triangulation._triangulate import triangulate
 
-        for c in range(C):  # C triangulations of all points (vectorised), one camera left out each time
+        for c in range(C) if leave_one_out is None else sorted(set(leave_one_out)):
+            # one triangulation of all points (vectorised) per camera, that camera left out
             kq = kp.copy()
             kq[c, :, 2] = 0.0
             with np.errstate(all="ignore"):

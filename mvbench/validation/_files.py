@@ -27,13 +27,15 @@ class FileCheck:
 
 def outside_image(keypoints: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     """``[..., J]`` True where a detection (confidence > 0, finite) lies outside a ``(W, H)`` image
-    (pixel centres 0 … W−1, so the image spans −0.5 … W−0.5)."""
-    k = np.asarray(keypoints, dtype=np.float64)
-    det = (np.nan_to_num(k[..., 2]) > 0) & np.isfinite(k[..., :2]).all(-1)
-    x, y = k[..., 0], k[..., 1]
-    with np.errstate(invalid="ignore"):
-        out = (x < -0.5) | (x > size[0] - 0.5) | (y < -0.5) | (y > size[1] - 0.5)
-    return det & out
+    (pixel centres 0 … W−1, so the image spans −0.5 … W−0.5). In the file's own dtype, no copy:
+    it runs over every frame of every file ``evaluate`` scores."""
+    k = np.asarray(keypoints)
+    x, y, c = k[..., 0], k[..., 1], k[..., 2]
+    with np.errstate(invalid="ignore"):  # NaN compares False: a NaN confidence or coordinate is no detection
+        out = (c > 0) & ((x < -0.5) | (x > size[0] - 0.5) | (y < -0.5) | (y > size[1] - 0.5))
+    if out.any():
+        out &= np.isfinite(x) & np.isfinite(y)
+    return out
 
 
 def _px(v: float) -> str:
@@ -60,21 +62,68 @@ def _check(path: str, stamp: tuple | None, size: tuple[int, int] | None) -> File
     from mvbench.errors import InputError
     from mvbench.keypoints import read_keypoints
 
+    clean = _screen(Path(path), size)
+    if clean is not None:
+        return clean
     try:
         kp = read_keypoints(path)
     except InputError as exc:
         return FileCheck(str(exc))
-    warnings = []
-    if len(kp.frame_index) == 0:
-        warnings.append(f"{path}: holds no frames (an empty file counts as a camera without detections)")
-    if size is not None:
-        out = outside_image(kp.keypoints, size)
-        n = int(out.sum())
-        if n:
-            k = kp.keypoints
-            det = int(((np.nan_to_num(k[..., 2]) > 0) & np.isfinite(k[..., :2]).all(-1)).sum())
-            xs, ys = k[..., 0][out], k[..., 1][out]
-            W, H = size
-            warnings.append(f"{path}: {n} of {det} detections lie outside the {W}×{H} image "
-                            f"(x {_px(xs.min())}…{_px(xs.max())}, y {_px(ys.min())}…{_px(ys.max())})")
-    return FileCheck(None, tuple(warnings))
+    return FileCheck(None, _warnings(path, kp.keypoints, size))
+
+
+def _warnings(path, keypoints: np.ndarray, size: tuple[int, int] | None) -> tuple[str, ...]:
+    """A usable file's warnings: no frames; detections outside the image."""
+    out = []
+    k = np.asarray(keypoints)
+    if k.shape[0] == 0:
+        out.append(f"{path}: holds no frames (an empty file counts as a camera without detections)")
+    if size is None or not k.size:
+        return tuple(out)
+    W, H = size
+    x, y = k[..., 0], k[..., 1]
+    # every coordinate inside (NaN ignored) settles it without the per-detection pass
+    if (np.fmin.reduce(x, axis=None) >= -0.5 and np.fmax.reduce(x, axis=None) <= W - 0.5
+            and np.fmin.reduce(y, axis=None) >= -0.5 and np.fmax.reduce(y, axis=None) <= H - 0.5):
+        return tuple(out)
+    outside = outside_image(k, size)
+    n = int(outside.sum())
+    if n:
+        det = int(((np.nan_to_num(k[..., 2]) > 0) & np.isfinite(k[..., :2]).all(-1)).sum())
+        xs, ys = x[outside], y[outside]
+        out.append(f"{path}: {n} of {det} detections lie outside the {W}×{H} image "
+                   f"(x {_px(xs.min())}…{_px(xs.max())}, y {_px(ys.min())}…{_px(ys.max())})")
+    return tuple(out)
+
+
+def _screen(path: Path, size: tuple[int, int] | None) -> FileCheck | None:
+    """The verdict of a full read for a file that is clean, reached without its copy and its checks'
+    temporaries (evaluate judges every file it scores): a read of no frame checks the header, the
+    dtypes, the layout and the whole file's frame numbers and row counts; one pass per value rule of
+    :func:`mvbench.validation.check_keypoint_set` looks at every row. Anything found, or a file not
+    in the plain single-person form, returns None: the full read then gives the verdict (and its
+    words), so this never decides a refusal."""
+    from mvbench import _packing
+    from mvbench._npz import NpzMembers
+    from mvbench.errors import InputError
+    from mvbench.keypoints import read_keypoints
+
+    try:
+        read_keypoints(path, frames=np.zeros(0, dtype=np.int64))
+        with NpzMembers(path) as z:
+            if _packing.PACKED_KEY in z.names:
+                return None
+            k = z.array("keypoints")
+            if k.ndim != 3 or k.dtype.kind != "f" or (k.shape[0] and z.read("frame_index").min() < 0):
+                return None
+            x, y, c = k[..., 0], k[..., 1], k[..., 2]
+            if np.isinf(k).any() or (np.isnan(c) & ~(np.isnan(x) | np.isnan(y))).any():
+                return None
+            if c.size and (np.fmin.reduce(c, axis=None) < 0 or np.fmax.reduce(c, axis=None) > 1):
+                return None
+            for name in ("keypoints_3d", "bbox"):
+                if name in z.names and np.isinf(z.array(name)).any():
+                    return None
+            return FileCheck(None, _warnings(path, k, size))
+    except (InputError, OSError, ValueError, KeyError):
+        return None
