@@ -245,7 +245,8 @@ def test_short_member_and_truncated_file_are_input_errors(tmp_path):
     kp = _kp(T=10, with_3d=False)
     np.savez(tmp_path / "short.npz", keypoints=kp.keypoints[:5], frame_index=kp.frame_index,
              layout=np.array("goliath308"))
-    with pytest.raises(InputError, match="'keypoints' has \\(5,\\) frames but 'frame_index' has 10"):
+    # the words of a full read (validate's): a read of some frames refuses what a full read refuses
+    with pytest.raises(InputError, match="'frame_index' must be \\(5,\\), one entry per frame; got shape \\(10,\\)"):
         read_keypoints(tmp_path / "short.npz", frames=[2])
     write_keypoints(tmp_path / "ok.npz", kp, compressed=False)
     data = (tmp_path / "ok.npz").read_bytes()

@@ -26,7 +26,7 @@ def match_cameras(names: list[str], calibration_names: list[str], where: str | P
 
     Rule: an exact name match for all; else by the last number in the names when every name has a
     distinct number and each number is a calibration camera's; else by sorted (natural) order when
-    the counts agree and the names carry no numbers that say otherwise.
+    the counts agree and the names do not carry numbers that say otherwise.
 
     Returns:
         ``({name: calibration name}, rule)`` with rule ``"name"``, ``"number"`` or ``"order"``.
@@ -45,7 +45,7 @@ def match_cameras(names: list[str], calibration_names: list[str], where: str | P
         return {n: cal[nums[n]] for n in names}, "number"
     numbered = (None not in nums.values() and len(set(nums.values())) == len(names) and None not in cal
                 and len(cal) == len(calibration_names))
-    if numbered:
+    if numbered and len(names) == len(calibration_names):  # where "by order" would have mapped them
         odd = sorted((n for n in names if nums[n] not in cal), key=natural_key)
         raise InputError(where, f"the camera numbers contradict the calibration: {', '.join(odd)} "
                                 f"{'has' if len(odd) == 1 else 'have'} no camera of that number among "
