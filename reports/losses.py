@@ -33,6 +33,8 @@ def read_train_log(path: str | os.PathLike) -> pd.DataFrame:
         DataFrame ``step`` (int), ``split`` (str), ``term`` (str), ``value``, ``weight`` (float).
     """
     path = Path(path)
+    if path.is_dir():
+        raise InputError(path, "is a folder; give the training log file (log.csv or log.jsonl of a run)")
     if not path.is_file():
         raise InputError(path, "training log not found")
     lines = None

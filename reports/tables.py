@@ -43,6 +43,8 @@ def read_published(path: str | os.PathLike) -> pd.DataFrame:
         DataFrame ``model, metric, value, spread`` (spread NaN where not given).
     """
     path = Path(path)
+    if path.is_dir():
+        raise InputError(path, "is a folder; give the published-values file (.toml or .csv)")
     if not path.is_file():
         raise InputError(path, "published-values file not found")
     if path.suffix.lower() == ".toml":

@@ -141,3 +141,17 @@ def test_an_empty_teacher_cache_is_named_not_the_gate(base, tmp_path):
                                 f"(<subject>/<session>/<recording>/<camera>/<frame>.npz): write them with "
                                 f"`mvbench distill teach COHORT ... --out DIR` first"]
     assert "[gate]" not in err and not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("option, want", [("--published", "is a folder; give the published-values file"),
+                                          ("--train-log", "is a folder; give the training log file")])
+def test_report_input_that_is_a_folder(base, tmp_path, option, want):
+    """Misleading: a folder given as a file said "not found"."""
+    root, _ = base
+    folder = tmp_path / "a_folder.csv"
+    folder.mkdir()
+    code, err = cli("report", root / "results", "--baseline", "sapiens", "--out", tmp_path / "r", option, folder)
+    assert code == 2
+    (line,) = error_lines(err)
+    assert line.startswith(f"mvbench: error: {folder}: {want}")
+    assert not (tmp_path / "r").exists()

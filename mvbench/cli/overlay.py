@@ -219,6 +219,7 @@ def overlay(
     if mp4:
         check_output(out / f"{stem}_frames{int(wanted[0])}-{int(wanted[-1])}.mp4", "--mp4", "file")
     out.mkdir(parents=True, exist_ok=True)
+    _atomic.remove_stale(out, recursive=False)  # temporaries a killed overlay left (their writers are gone)
 
     def frame_image(t: int, f: int) -> np.ndarray:
         backgrounds = [read_video_frame(rec.video_path(cam), int(f)) if rec.video_path(cam).exists() else None

@@ -32,6 +32,9 @@ def report(
     from reports.report import write_report
 
     check_output(out, "--out", "dir", inputs=[published, train_log])
+    from mvbench._atomic import remove_stale
+
+    remove_stale(out)  # temporaries a killed report left (their writers are gone)
     baseline = from_settings(baseline, "baseline", settings_for(results[0]))
     if baseline is None:
         raise InputError(None, "give --baseline NAME (or set baseline in the cohort's mvbench.toml)")
