@@ -1,8 +1,10 @@
 """Atomic file writes: a temp file in the destination folder, then ``os.replace``.
 
 An interrupted run never leaves a truncated output that a later run would trust. A temporary is
-named ``.<name>.<pid>.<random>.tmp``: one left by a process that was killed (SIGKILL, a power cut)
-is recognised by its dead writer and removed by the next run (:func:`remove_stale`).
+named ``.<name>.<pid>-<host>.<random>.tmp`` (``host``: a tag of the machine's name): one left by a
+process that was killed (SIGKILL, a power cut) is recognised by its dead writer on this machine and
+removed by the next run (:func:`remove_stale`); one of another machine's process (a cluster worker
+writing to a shared file system) is never judged from here.
 Files get the mode an ordinary ``open()`` would give them (0666 less the umask: 0644 under
 umask 022), not ``mkstemp``'s private 0600, so a lab's other users can read tables and checkpoints.
 """
@@ -10,8 +12,10 @@ umask 022), not ``mkstemp``'s private 0600, so a lab's other users can read tabl
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import os
 import re
+import socket
 import tempfile
 import zipfile
 from pathlib import Path
@@ -40,8 +44,9 @@ def file_mode(executable: bool = False) -> int:
 
 
 TMP_SUFFIX = ".tmp"
+HOST_TAG = hashlib.sha1(socket.gethostname().encode()).hexdigest()[:8]
 #: a temporary of :func:`atomic_path` (``.mp4`` added: a video writer's own file beside it)
-_TEMPORARY = re.compile(r"^\.(?P<name>.+)\.(?P<pid>\d+)\.[a-z0-9_]{8}\.tmp(\.mp4)?$")
+_TEMPORARY = re.compile(r"^\.(?P<name>.+)\.(?P<pid>\d+)-(?P<host>[0-9a-f]{8})\.[a-z0-9_]{8}\.tmp(\.mp4)?$")
 
 
 def process_alive(pid: int) -> bool:
@@ -60,8 +65,8 @@ def process_alive(pid: int) -> bool:
 
 
 def remove_stale(folder: str | os.PathLike, recursive: bool = True) -> list[Path]:
-    """Delete the temporaries of :func:`atomic_path` under ``folder`` whose writing process no
-    longer runs (on this machine); returns them. Call it holding the folder's writer lock
+    """Delete the temporaries of :func:`atomic_path` under ``folder`` written on this machine by a
+    process that no longer runs; returns them. Call it holding the folder's writer lock
     (:mod:`mvbench._lock`), so no other run of the toolkit is writing there."""
     folder = Path(folder)
     if not folder.is_dir():
@@ -70,7 +75,7 @@ def remove_stale(folder: str | os.PathLike, recursive: bool = True) -> list[Path
     removed = []
     for p in found:
         m = _TEMPORARY.match(p.name)
-        if m is None or process_alive(int(m["pid"])):
+        if m is None or m["host"] != HOST_TAG or process_alive(int(m["pid"])):
             continue
         try:
             p.unlink()
@@ -85,7 +90,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` if the block succeeds."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=TMP_SUFFIX, dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}-{HOST_TAG}.", suffix=TMP_SUFFIX, dir=path.parent)
     os.close(fd)
     tmp_path = Path(tmp)
     try:

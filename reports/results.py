@@ -46,6 +46,12 @@ def read_per_infant(results: str | os.PathLike) -> pd.DataFrame:
 
         recover_outputs(results)
     if not path.is_file():
+        from mvbench.evaluate.outputs import PARTIAL_DIR
+
+        if (path.parent / PARTIAL_DIR / FILENAME).is_file():  # a run that refused some input wrote only those
+            raise InputError(path, f"not found: {path.parent / PARTIAL_DIR} holds the tables of an evaluate that "
+                                   f"refused some input (its problems.csv says which); fix them, or accept those "
+                                   f"tables with evaluate --allow-unusable")
         raise InputError(path, "not found (run `mvbench evaluate ... --out DIR` first)")
     try:
         df = pd.read_csv(path, dtype={"model": str, "subject": str, "metric": str})

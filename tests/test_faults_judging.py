@@ -120,6 +120,13 @@ def test_a_refused_evaluate_keeps_the_complete_table_set(base, tmp_path):
         f"the inputs, or pass --allow-unusable to write the tables to {out}")
     assert {k: v for k, v in hashes(out, ignore=("cache/", "partial/")).items()} == good
     assert (out / "partial" / "manifest.json").is_file()
+    fresh = tmp_path / "fresh"  # a first run refused: report points at partial/
+    assert cli(*evaluate_args(cohort, fresh))[0] == 2
+    code, err = cli("report", fresh, "--baseline", "sapiens", "--out", tmp_path / "report")
+    assert code == 2 and error_lines(err) == [
+        f"mvbench: error: {fresh / 'per_infant.csv'}: not found: {fresh / 'partial'} holds the tables of an evaluate "
+        f"that refused some input (its problems.csv says which); fix them, or accept those tables with evaluate "
+        f"--allow-unusable"]
     # accepted: the tables go to OUT, and the superseded partial/ is removed
     assert cli(*evaluate_args(cohort, out, "--allow-unusable"))[0] == 0
     assert not (out / "partial").exists()

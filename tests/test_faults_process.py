@@ -188,7 +188,7 @@ def _half_written(target, kill: bool):
     proc = subprocess.Popen([sys.executable, "-c", HALF_WRITER, str(target)], stdout=subprocess.PIPE, text=True,
                             env=_env())
     tmp = Path(proc.stdout.readline().strip())
-    assert tmp.is_file() and f".{proc.pid}." in tmp.name
+    assert tmp.is_file() and f".{proc.pid}-" in tmp.name
     if kill:
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=30)
@@ -232,3 +232,19 @@ def test_resume_removes_the_checkpoint_a_killed_save_left(tmp_path):
     assert not stale.exists()  # … but the dead save's temporary is gone
     assert hashes(run) == {k: v for k, v in before.items() if ".tmp" not in k}  # and nothing else changed
     assert ckpt.latest_checkpoint(run).name == "step_00000010.npz"
+
+
+def test_another_machines_temporary_is_not_judged_from_here(tmp_path):
+    """On a shared file system a cluster worker on another machine writes beside us: its pid says
+    nothing here, so its temporary stays; a dead writer's of this machine goes."""
+    from mvbench import _atomic
+
+    done = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    dead = int(done.stdout)  # a process that has exited
+    other_host = "0" * 8 if _atomic.HOST_TAG != "0" * 8 else "1" * 8
+    ours = tmp_path / f".x.json.{dead}-{_atomic.HOST_TAG}.abcd1234.tmp"
+    theirs = tmp_path / f".y.json.{dead}-{other_host}.abcd1234.tmp"
+    for p in (ours, theirs):
+        p.write_text("half")
+    assert _atomic.remove_stale(tmp_path) == [ours]
+    assert not ours.exists() and theirs.exists()
