@@ -181,3 +181,15 @@ def test_outputs_on_a_read_only_mount(project, tmp_path):
         assert code == 2, (args, err)
         assert error_lines(err) == [want], (args, err)
     assert snapshot(project["root"]) == before and snapshot(cohort) == before_cohort
+
+
+def test_overlay_mp4_onto_a_folder(project, tmp_path):
+    """`--mp4`'s video (OUT/<recording>_frames<A>-<B>.mp4) where a folder of that name is."""
+    out = tmp_path / "ov"
+    stem = "_".join(project["rec"].relative_to(project["cohort"]).parts)
+    (out / f"{stem}_frames0-10.mp4").mkdir(parents=True)
+    before = snapshot(tmp_path)
+    code, err = cli("overlay", project["rec"], "--frames", "0,10", "--out", out, "--mp4")
+    assert code == 2
+    assert error_lines(err) == [f"mvbench: error: {out / f'{stem}_frames0-10.mp4'}: --mp4 is a folder; give a file name"]
+    assert snapshot(tmp_path) == before

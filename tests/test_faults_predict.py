@@ -171,3 +171,12 @@ def test_out_source_that_is_the_boxes_source_or_a_file(videos, cohort):
     assert error_lines(err) == [f"mvbench: error: {target}: --out-source is a file; give a folder (the command writes "
                                 f"several files in it)"]
     assert hashes(cohort) == before
+
+
+def test_boxes_path_that_is_a_folder(videos, cohort, tmp_path):
+    folder = tmp_path / "boxes.csv"
+    folder.mkdir()
+    before = hashes(cohort)
+    code, err = _predict(cohort, videos[1], "--boxes", folder)
+    assert code == 2 and error_lines(err) == [f"mvbench: error: {folder}: is a folder, not a boxes CSV file"]
+    assert hashes(cohort) == before
