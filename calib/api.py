@@ -111,6 +111,11 @@ def calibrate(board: "str | Board", camera_sources: Mapping[str, str], intrinsic
                 sources[name] = FrameSource(path)
             except InputError as exc:
                 raise InputError(exc.path, f"camera {name}: {exc.problem}") from None
+            n_frames = sources[name].n_frames
+            if 0 < n_frames < MIN_VIEWS:  # too short to calibrate whatever it shows (0: length unknown)
+                raise InputError(path, f"camera {name}: the footage has only {n_frames} frame(s); a calibration "
+                                       f"needs the board in ≥ {MIN_VIEWS} views per camera (film longer, or give "
+                                       f"more images)")
         total = len(sources) * min(s.n_frames if max_frames is None else min(s.n_frames, max_frames)
                                    for s in sources.values())
         det = detect_all(board, sources, max_frames=max_frames, workers=workers,

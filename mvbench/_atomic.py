@@ -130,3 +130,10 @@ def save_npz(path: str | os.PathLike, *, compressed: bool = True, deflate: tuple
                 info.compress_type = zipfile.ZIP_DEFLATED if name in deflate else zipfile.ZIP_STORED
                 with zf.open(info, "w", force_zip64=True) as fh:
                     np.lib.format.write_array(fh, np.asanyarray(value), allow_pickle=False)
+
+
+def replace(src: str | os.PathLike, dst: str | os.PathLike) -> None:
+    """Move a finished file onto ``dst`` in one step (``os.replace``; both on one file system),
+    with the mode :func:`atomic_path` gives its files."""
+    os.chmod(src, file_mode())
+    os.replace(src, dst)

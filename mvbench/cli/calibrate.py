@@ -9,21 +9,48 @@ import typer
 from mvbench.cli import app
 
 
-def check_output_file(path: Path, option: str, example: str) -> None:
-    """An output path must name a file whose folder exists or can be made (checked before the work)."""
+def _write_together(out: Path, report: Path, rig, rep, board_points) -> list[Path]:
+    """The calibration TOML, its report and (with ``board_points``) the figures, written in full
+    into a staging folder first and then moved into place: a failing write leaves every earlier
+    file as it was (the error names the file that could not be written)."""
+    import shutil
+    import tempfile
+
+    from mvbench import _atomic
     from mvbench.errors import InputError
 
-    if path.is_dir():
-        raise InputError(path, f"{option} is a folder; give a file name, e.g. {option} {path / example}")
-    parent = path.parent
-    while not parent.exists() and parent != parent.parent:
-        parent = parent.parent
-    if not parent.is_dir():
-        raise InputError(path, f"{option}: {parent} is a file, not a folder")
-    import os
+    for target in (out, report):
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise InputError(target, f"cannot write {target.name} ({exc.strerror or exc})") from None
+    stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.staging.", dir=out.parent))
+    try:
+        moves = []
+        if board_points is not None:
+            from calib.figures import write_figures
 
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise InputError(path, f"{option}: folder {parent} is not writable")
+            fig_stage = stage / "figures"
+            try:
+                figs = write_figures(rep, rig, fig_stage, obj=board_points)
+            except OSError as exc:
+                raise InputError(report.parent, f"cannot write the figures ({exc.strerror or exc})") from None
+            moves += [(f, report.parent / f.name) for f in figs]
+        for target, write in ((report, rep.save), (out, rig.save)):
+            staged = stage / f"{len(moves)}_{target.name}"
+            try:
+                write(staged)
+            except OSError as exc:
+                raise InputError(target, f"cannot write {target.name} ({exc.strerror or exc})") from None
+            moves.append((staged, target))
+        for src, dst in moves:  # everything is written: now replace, the calibration TOML last
+            try:
+                _atomic.replace(src, dst)
+            except OSError as exc:
+                raise InputError(dst, f"cannot write {dst.name} ({exc.strerror or exc})") from None
+        return [dst for _, dst in moves[:-2]]
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
 
 
 @app.command()
@@ -49,16 +76,23 @@ def calibrate(
 
     from calib import calibrate as run_calibration
     from calib import parse_board
+    from mvbench._outputs import check_output
     from mvbench.errors import InputError
+    from mvbench.validation import check_name
 
     sources: dict[str, str] = {}
     for item in camera:
         name, sep, path = item.partition("=")
         if not sep or not name or not path:
             raise InputError(None, f"--camera expects NAME=PATH, got {item!r}")
+        check_name("camera", name, f"--camera {item}")  # every session would refuse it later
         if name in sources:
             raise InputError(None, f"camera {name!r} given twice")
         sources[name] = path
+    if max_frames is not None and max_frames < 1:
+        raise InputError(None, f"--max-frames must be ≥ 1, got {max_frames}")
+    if not max_rms > 0:
+        raise InputError(None, f"--max-rms must be a positive RMS in px, got {max_rms:g}")
     from calib.api import parse_world
     from calib.intrinsics import choose_model
 
@@ -66,8 +100,9 @@ def calibrate(
     choose_model(distortion, [0])
     board_obj = parse_board(board)
     report = report if report is not None else out.parent / "calibration_report.json"
-    check_output_file(out, "--out", "calibration.toml")  # ...and a bad --out before the calibration is computed
-    check_output_file(report, "--report", "report.json")
+    inputs = [p for p in sources.values() if "*" not in p]
+    check_output(out, "--out", "file", inputs=inputs)  # ...and a bad --out before the calibration is computed
+    check_output(report, "--report", "file", inputs=[*inputs, out])
 
     with Progress(TextColumn("detecting {task.description}"), BarColumn(), MofNCompleteColumn(),
                   TimeRemainingColumn(), transient=True) as bar:
@@ -80,16 +115,7 @@ def calibrate(
                                    world=world, world_frame=world_frame, fit_intrinsics=not hold_intrinsics,
                                    progress=progress, distortion=distortion, max_rms_px=max_rms,
                                    accept_high_rms=accept_high_rms)
-    figures = []
-    try:
-        if not no_figures:
-            from calib.figures import write_figures
-
-            figures = write_figures(rep, rig, report.parent, obj=board_obj.object_points)
-        rig.save(out)
-        rep.save(report)
-    except OSError as exc:
-        raise InputError(out, f"cannot write the calibration ({exc.strerror or exc})") from None
+    figures = _write_together(out, report, rig, rep, None if no_figures else board_obj.object_points)
     typer.echo(rep.summary())
     if rep.high_rms:
         typer.echo(f"warning: RMS above {max_rms:g} px in {', '.join(rep.high_rms)} (kept: --accept-high-rms)")
