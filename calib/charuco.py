@@ -179,9 +179,19 @@ class CharucoBoard(Board):
         return {True: "legacy", False: "new", None: "undecided"}[self.legacy]
 
     def render(self, px_per_mm: float) -> tuple[UInt8[np.ndarray, "h w"], Float[np.ndarray, "3 3"]]:
-        sq_px = max(8, int(round(self.square_mm * px_per_mm)))
-        ppm = sq_px / self.square_mm
-        margin = sq_px // 2
-        size = (self.cols * sq_px + 2 * margin, self.rows * sq_px + 2 * margin)
-        img = self._make_board().generateImage(size, marginSize=margin, borderBits=1)
-        return img, scale_matrix(ppm, margin)
+        import cv2
+
+        want = max(8, int(round(self.square_mm * px_per_mm)))
+        board = self._make_board()
+        # OpenCV's generateImage asserts on some square sizes (the marker's cell grid does not fit the
+        # square's pixels, e.g. 7x5 109/87.2 mm at 87 px a square): take the nearest size that renders;
+        # the returned matrix follows the size used, so the image and its geometry always agree
+        for sq_px in sorted(range(max(8, want - 4), want + 5), key=lambda s: (abs(s - want), s)):
+            margin = sq_px // 2
+            size = (self.cols * sq_px + 2 * margin, self.rows * sq_px + 2 * margin)
+            try:
+                img = board.generateImage(size, marginSize=margin, borderBits=1)
+            except cv2.error:
+                continue
+            return img, scale_matrix(sq_px / self.square_mm, margin)
+        raise ValueError(f"OpenCV cannot render board {self.spec} near {want} px a square")

@@ -221,3 +221,25 @@ def test_the_same_footage_for_two_cameras_is_refused(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "cameras a and b coincide" in err[0]
     assert not (tmp_path / "y.toml").exists()
+
+
+@pytest.mark.parametrize("px_per_mm", [0.525, 0.8, 1.075, 1.35])
+def test_board_renders_where_opencv_asserts(px_per_mm):
+    """OpenCV's generateImage asserts for some square sizes (7x5, 109/87.2 mm at 57, 87, 117, 147 px a
+    square: the demo's board videos crashed for 10 of 16 seeds); the renderer takes the nearest size
+    that renders, its matrix says which, and the board is found in the image at the corners it gives."""
+    import cv2
+
+    from calib import parse_board
+
+    board = parse_board("charuco:7x5:109:87.2:DICT_6X6_250")
+    img, M = board.render(px_per_mm)
+    sq_px = M[0, 0] * board.square_mm
+    assert abs(sq_px - board.square_mm * px_per_mm) <= 4 and float(sq_px).is_integer()
+    assert img.shape == (board.rows * sq_px + 2 * (sq_px // 2), board.cols * sq_px + 2 * (sq_px // 2))
+    det = cv2.aruco.CharucoDetector(board._make_board())
+    corners, ids, _, _ = det.detectBoard(img)
+    assert ids is not None and len(ids) == (board.cols - 1) * (board.rows - 1)
+    obj = board.object_points[ids.ravel()]
+    want = obj[:, :2] * M[0, 0] + M[:2, 2]
+    np.testing.assert_allclose(corners.reshape(-1, 2), want, atol=0.6)
