@@ -8,12 +8,14 @@ import numpy as np
 import pytest
 
 from mvbench.errors import InputError
-from mvbench.layouts import LAYOUTS, Layout, get_layout, joint_set, layout_from_dict, missing_joints, read_layout
+from mvbench.layouts import BUILTIN, LAYOUTS, Layout, get_layout, joint_set, layout_from_dict, missing_joints, read_layout
 from mvbench.synth import load_ground_truth
 
 
 def test_shipped_layouts_official_orders():
-    assert sorted(LAYOUTS)[:7] == sorted(["body25", "body25b", "coco17", "coco_wholebody133", "goliath308", "halpe26", "mhr70"])
+    # the shipped seven are always there (a test that imported a project before may have added more)
+    shipped = ["body25", "body25b", "coco17", "coco_wholebody133", "goliath308", "halpe26", "mhr70"]
+    assert sorted(BUILTIN) == shipped and set(shipped) <= set(LAYOUTS)
     b25, b25b, h26, cw = (get_layout(n) for n in ("body25", "body25b", "halpe26", "coco_wholebody133"))
     assert (len(b25), len(b25b), len(h26), len(cw)) == (25, 25, 26, 133)
     # OpenPose BODY_25: 1 Neck, 8 MidHip, 4 RWrist, 7 LWrist, 24 RHeel
