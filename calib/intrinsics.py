@@ -118,6 +118,10 @@ def select_views(obj: np.ndarray, corners: np.ndarray, size: tuple[int, int], ma
     return np.sort(has[np.array(chosen[:max_views])])
 
 
+RESTART_RMS_PX = 1.0  # a first fit worse than this is retried from other starting focal lengths
+RESTART_FOCALS = (0.5, 0.8, 1.2)  # starting focal lengths, in image widths
+
+
 def _calibrate_once(obj, corners, size, views, model):
     """One calibration on ``views``: ``(K, dist, rms, per-view RMS [V])``."""
     flags, _, n_dist = MODELS[model]
@@ -128,9 +132,24 @@ def _calibrate_once(obj, corners, size, views, model):
         objs.append(obj[ok].astype(np.float64))
         imgs.append(corners[f, ok].astype(np.float64))
     if model != "fisheye":
-        rms, K, dist, _, _, _, _, per_view = cv2.calibrateCameraExtended(
-            [o.astype(np.float32) for o in objs], [i.astype(np.float32).reshape(-1, 1, 2) for i in imgs],
-            tuple(size), None, None, flags=flags, criteria=crit)
+        o32 = [o.astype(np.float32) for o in objs]
+        i32 = [i.astype(np.float32).reshape(-1, 1, 2) for i in imgs]
+        rms, K, dist, _, _, _, _, per_view = cv2.calibrateCameraExtended(o32, i32, tuple(size), None, None,
+                                                                          flags=flags, criteria=crit)
+        if rms > RESTART_RMS_PX:
+            # OpenCV starts the focal length from the views' homographies, which strong distortion far
+            # into the image corners can send to a local minimum (f 3x too long, k2 = -10, 2.8 px); a
+            # start from plausible focal lengths finds the real one (0.1 px): keep whichever fits best
+            w, h = size
+            for f_rel in RESTART_FOCALS:
+                K0 = np.array([[f_rel * w, 0, (w - 1) / 2], [0, f_rel * w, (h - 1) / 2], [0, 0, 1.0]])
+                try:
+                    out = cv2.calibrateCameraExtended(o32, i32, tuple(size), K0, np.zeros(max(n_dist, 5)),
+                                                      flags=flags | cv2.CALIB_USE_INTRINSIC_GUESS, criteria=crit)
+                except cv2.error:
+                    continue
+                if out[0] < rms:
+                    rms, K, dist, per_view = out[0], out[1], out[2], out[7]
         return K, dist.reshape(-1)[:n_dist].astype(np.float64), float(rms), per_view.ravel()
     fflags = cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_FIX_SKEW
     w, h = size

@@ -207,3 +207,33 @@ def test_cameras_seeing_the_board_only_in_pairs_at_different_times(small):
     err = compare_rigs(est, rig)
     assert err["rotation_deg"].max() < 0.5 and err["centre_mm"].max() < 8.0 and abs(err["scale"] - 1) < 0.005
     assert rep.rms_px < 0.6
+
+
+def test_intrinsics_restart_escapes_opencvs_focal_length_trap():
+    """A strongly distorted wide lens seen to the image corners: OpenCV's homography start lands
+    in a local minimum (a focal length ~1.3–3x too long, ~1–3 px RMS); the fit from other
+    starting focal lengths recovers the lens. The camera is the demo's seed-1 cam01, which failed so."""
+    from calib.intrinsics import _calibrate_once, select_views
+    from calib.synthetic import board_trajectory
+    from mvbench.camera import Camera
+
+    cam = Camera("cam01", (1920, 1080),
+                 [[1113.857, 0.0, 946.540], [0.0, 1111.009, 541.238], [0.0, 0.0, 1.0]],
+                 [-0.28665, 0.066930, 0.00094589, -0.00082442, -0.011036],
+                 [2.5084009, -0.4118868, 0.1452111], [35.35, -18.945, 1640.58])
+    board = parse_board("charuco:7x5:109:87.2:DICT_6X6_250")
+    R_wb, t_wb = board_trajectory(board, 40, seed=1001, extent_mm=(1400.0, 900.0))
+    world = board.object_points @ np.swapaxes(R_wb, 1, 2) + t_wb[:, None]
+    px = cam.project(world)
+    xc = world @ cam.R.T + cam.t
+    w, h = cam.size
+    ok = (xc[..., 2] > 0) & (px[..., 0] >= 0) & (px[..., 0] < w) & (px[..., 1] >= 0) & (px[..., 1] < h)
+    # only where the distortion polynomial is still one-to-one (beyond it no real lens images a corner)
+    ok &= np.linalg.norm(cam.undistort(px) - xc[..., :2] / xc[..., 2:3], axis=-1) < 1e-6
+    rng = np.random.default_rng(0)
+    corners = np.where(ok[..., None], px + rng.normal(0.0, 0.1, px.shape), np.nan)[ok.sum(1) >= 6]
+    views = select_views(board.object_points, corners, cam.size, 40)
+    K, dist, rms, _ = _calibrate_once(board.object_points, corners, cam.size, views, "k3")
+    assert rms < 0.3
+    np.testing.assert_allclose(np.diag(K)[:2], np.diag(cam.K)[:2], rtol=0.01)
+    np.testing.assert_allclose(K[:2, 2], cam.K[:2, 2], atol=8.0)
