@@ -57,18 +57,47 @@ def _base_head(spacing_mm, token_dim, encoder_seed, domain_shift, hidden, base_s
                          seed=base_seed)
 
 
-@functools.lru_cache(maxsize=2)
 def _sam3dbody(ckpt: str, centre: str | None):
+    return _sam3dbody_cached(ckpt, centre, path_digest(ckpt))
+
+
+@functools.lru_cache(maxsize=2)
+def _sam3dbody_cached(ckpt: str, centre: str | None, _digest: str):
     from distill.sam3dbody_head import load_checkpoint
 
     return load_checkpoint(ckpt, centre=centre)
 
 
-@functools.lru_cache(maxsize=2)
 def _mhr_body(asset: str, ckpt: str | None, centre: str | None):
+    return _mhr_body_cached(asset, ckpt, centre, path_digest(asset), path_digest(ckpt) if ckpt else "")
+
+
+@functools.lru_cache(maxsize=2)
+def _mhr_body_cached(asset: str, ckpt: str | None, centre: str | None, _asset_digest: str, _ckpt_digest: str):
     from distill.sam3dbody import load_body_spec
 
     return load_body_spec(asset, _sam3dbody(ckpt, centre)[1] if ckpt else None)
+
+
+def path_digest(path: str) -> str:
+    """The content digest of an asset: a file's, or a folder's files' (names and contents, recursively)."""
+    from pathlib import Path
+
+    from mvbench._digest import file_digest
+
+    p = Path(path)
+    if not p.is_dir():
+        return file_digest(p)
+    return ";".join(f"{f.relative_to(p).as_posix()}={file_digest(f)}" for f in sorted(p.rglob("*")) if f.is_file())
+
+
+def asset_digest(cfg: Config) -> str:
+    """The content digests of the files the student body and head are built from (the MHR asset and
+    SAM 3D Body's checkpoint; empty for the procedural body): part of a model source's fingerprint,
+    so that an asset replaced at the same path invalidates cached predictions."""
+    parts = [f"{spec}={path_digest(_target(spec, cfg))}" for spec in (cfg.model.body, cfg.model.head)
+             if spec.startswith(("mhr:", "sam3dbody:"))]
+    return "|".join(parts)
 
 
 def _target(spec: str, cfg: Config) -> str:

@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from jaxtyping import Int
 
+from mvbench._digest import file_digest
 from mvbench.errors import InputError
 from mvbench.keypoints import KeypointSet
 
@@ -78,7 +79,7 @@ class HeadSource:
         self.head, self.cfg = head, cfg
         self.rig = components.student_body(cfg)
         self._features = None
-        self._key = fingerprint_key
+        self._key = f"{fingerprint_key}|{components.asset_digest(cfg)}"
 
     @property
     def features(self) -> FeatureSource:
@@ -90,7 +91,7 @@ class HeadSource:
 
     def fingerprint(self, recording: Recording) -> str:
         gt = Path(recording.ground_truth_path)
-        stamp = f"{gt.stat().st_size}:{gt.stat().st_mtime_ns}" if gt.is_file() else ""
+        stamp = file_digest(gt) if gt.is_file() else ""
         enc = getattr(self.features, "encoder", None)
         code = "" if enc is None else hashlib.sha256(np.asarray(enc.A).tobytes() + np.asarray(enc.shift).tobytes()).hexdigest()
         return hashlib.sha256(f"{self._key}|{code}|{stamp}".encode()).hexdigest()[:16]

@@ -579,3 +579,43 @@ def test_model_section_is_validated(tmp_path):
     cfg = load_config(p).absolute()
     assert cfg.model.body == f"mhr:{(tmp_path / 'a/x.npz').resolve()}"
     assert cfg.model.head == f"sam3dbody:{(tmp_path / 'c.safetensors').resolve()}"
+
+
+def test_model_source_fingerprint_follows_the_mhr_asset_and_checkpoint_contents(centre_cohort, tmp_path):
+    """An MHR asset or SAM 3D Body checkpoint replaced at the same path changes the model source's
+    fingerprint (cached predictions are not reused) and the body it builds (no stale in-process cache)."""
+    import shutil
+
+    from distill import components
+    from distill.config import dump_config
+    from distill.demo import demo_config
+    from distill.model_source import base_source
+
+    cohort, cfgs = centre_cohort
+    src_cfg = cfgs["intrinsics"][0]
+    d = tmp_path / "assets"
+    d.mkdir()
+    shutil.copy(src_cfg.model.body.split(":", 1)[1], d / "mhr.npz")
+    shutil.copy(src_cfg.model.head.split(":", 1)[1], d / "head.safetensors")
+    cfg = demo_config(cohort.path, model={"body": f"mhr:{d / 'mhr.npz'}", "head": f"sam3dbody:{d / 'head.safetensors'}",
+                                          "camera_centre": "intrinsics"},
+                      data={"features": src_cfg.data.features, "crop_hw": [32, 24], "roles": ["train", "heldout"]},
+                      gate={"min_mask_px": 0}).absolute()
+    path = tmp_path / "train.toml"
+    path.write_text(dump_config(cfg))
+    rec = cohort.sessions[0].recordings[0]
+
+    def state():
+        src = base_source(str(path))
+        return src.fingerprint(rec), [np.asarray(x) for x in jax.tree_util.tree_leaves(src.rig)]
+
+    fp0, body0 = state()
+    assert state()[0] == fp0                                   # stable while nothing changes
+    mhr.save_asset(mhr.make_synthetic_asset(seed=5, n_joints=12, n_vertices=260, n_keypoints=0), d / "mhr.npz")
+    fp1, body1 = state()
+    assert fp1 != fp0
+    assert any(a.shape != b.shape or not np.array_equal(a, b) for a, b in zip(body0, body1))
+    assert components.asset_digest(cfg) != components.asset_digest(src_cfg)
+    write_checkpoint(d / "head.safetensors", 260, 12, seed=3)
+    fp2, _ = state()
+    assert fp2 not in (fp0, fp1)
