@@ -154,3 +154,38 @@ def anipose_project(root: Path, rig, frames: int = 4, config: str = "nesting = 1
         vals = np.tile([100.0 + c, 200.0, 0.9], (frames, len(parts)))
         pd.DataFrame(vals, columns=cols).to_csv(root / "session1" / "pose-2d" / f"trial1-cam{cam}.csv")
     return root
+
+
+def pose2sim_trial(root: Path, rig, frames: int = 3) -> Path:
+    """A Pose2Sim trial as Pose2Sim lays it out: ``Config.toml``, ``calibration/Calib.toml`` and
+    ``pose/<camera>_json/`` OpenPose BODY_25 folders."""
+    import numpy as np
+
+    from mvbench.camera import Rig
+
+    (root / "calibration").mkdir(parents=True)
+    Rig([c.replace(dist=np.zeros(4)) for c in rig.cameras]).save(root / "calibration" / "Calib.toml", format="pose2sim")
+    (root / "Config.toml").write_text("[project]\nframe_rate = 30\n[pose]\npose_model = 'BODY_25'\n")
+    openpose_folders(root / "pose", rig.names, frames=frames)
+    return root
+
+
+def faststart_truncated(video, keep: float) -> int:
+    """Rewrite ``video`` with its index first (``movflags=faststart``: the header declares every
+    frame) and cut it to ``keep`` of its bytes, as a copy that stopped early; returns the frames it declares."""
+    import av
+
+    tmp = video.with_name("full.mp4")
+    with av.open(str(video)) as src, av.open(str(tmp), "w", format="mp4", options={"movflags": "faststart"}) as dst:
+        s = src.streams.video[0]
+        out = dst.add_stream_from_template(s)
+        for pkt in src.demux(s):
+            if pkt.dts is not None:
+                pkt.stream = out
+                dst.mux(pkt)
+    data = tmp.read_bytes()
+    tmp.unlink()
+    video.write_bytes(data[: int(len(data) * keep)])
+    from mvbench.video import frame_count
+
+    return frame_count(video)

@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 from faults_util import (anipose_project, can_mount_readonly, cli, copy_tree, error_lines, hashes, openpose_folders,
-                         run_readonly, write_tiny_cohort)
+                         pose2sim_trial, run_readonly, write_tiny_cohort)
 
 HERE = Path(__file__).parent
 
@@ -34,7 +34,7 @@ def snapshot(root: Path) -> tuple:
 @pytest.fixture(scope="module")
 def project(tmp_path_factory):
     """A tiny cohort with a triangulated recording, an evaluate result, OpenPose folders, an
-    anipose project, a trainer config, a plain file and a symbolic link loop."""
+    anipose project, a Pose2Sim trial, a trainer config, a plain file and a symbolic link loop."""
     root = tmp_path_factory.mktemp("outputs")
     cohort = write_tiny_cohort(root / "cohort")
     rec = sorted(cohort.glob("*/*/rec01"))[0]
@@ -45,6 +45,7 @@ def project(tmp_path_factory):
     rig = Rig.load(rec.parent / "calibration.toml")
     openpose_folders(root / "openpose", rig.names)
     anipose_project(root / "anipose", rig)
+    pose2sim_trial(root / "pose2sim" / "T00", rig)
     (root / "train.toml").write_text(f'[data]\ncohort = "{cohort}"\n[optim]\nsteps = 1\nwarmup_steps = 1\n')
     (root / "afile").write_text("a file, not a folder\n")
     (root / "loop_a").symlink_to(root / "loop_b")
@@ -69,6 +70,10 @@ COMMANDS = {
                         "--out", "dir", lambda p: [p["root"] / "openpose"]),
     "import anipose": (lambda p, out: ["import", "anipose", p["root"] / "anipose", "--out", out], "--out", "dir",
                        lambda p: [p["root"] / "anipose"]),
+    "import pose2sim": (lambda p, out: ["import", "pose2sim", p["root"] / "pose2sim" / "T00", "--out", out], "--out",
+                        "dir", lambda p: [p["root"] / "pose2sim" / "T00"]),
+    "distill sweep": (lambda p, out: ["distill", "sweep", p["root"] / "train.toml", "--out", out, "--no-progress"],
+                      "--out", "dir", None),
     "distill train": (lambda p, out: ["distill", "train", p["root"] / "train.toml", "--out", out, "--no-progress"],
                       "--out", "dir", None),
     "distill teach": (lambda p, out: ["distill", "teach", p["cohort"], "--pose", "onnx:pose.onnx", "--depth",

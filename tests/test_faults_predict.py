@@ -13,7 +13,7 @@ import shutil
 import numpy as np
 import pytest
 
-from faults_util import cli, cli_output, copy_tree, error_lines, hashes
+from faults_util import cli, cli_output, copy_tree, error_lines, faststart_truncated, hashes
 from mvbench.models import testmodels as tm
 
 ROWS = "recording,camera,frame,x0,y0,x1,y1"
@@ -92,31 +92,10 @@ def test_boxes_csv_warns_naming_the_cameras_without_rows(videos, cohort, tmp_pat
     assert (kp.keypoints[..., 2] == 0).all()  # as the warning says
 
 
-def _faststart_truncated(video, keep: float) -> int:
-    """Rewrite ``video`` with its index first (``movflags=faststart``: the header declares every
-    frame) and cut it to ``keep`` of its bytes, as a copy that stopped early; returns the frames it declares."""
-    import av
-
-    tmp = video.with_name("full.mp4")
-    with av.open(str(video)) as src, av.open(str(tmp), "w", format="mp4", options={"movflags": "faststart"}) as dst:
-        s = src.streams.video[0]
-        out = dst.add_stream_from_template(s)
-        for pkt in src.demux(s):
-            if pkt.dts is not None:
-                pkt.stream = out
-                dst.mux(pkt)
-    data = tmp.read_bytes()
-    tmp.unlink()
-    video.write_bytes(data[: int(len(data) * keep)])
-    from mvbench.video import frame_count
-
-    return frame_count(video)
-
-
 def test_truncated_video_is_warned_naming_file_and_frames(videos, cohort):
     """Silent wrong: a truncated video gave fewer frames with no word."""
     video = cohort / "infant01" / "s1" / "rec01" / "videos" / "cam02.mp4"
-    assert _faststart_truncated(video, 0.5) == 30
+    assert faststart_truncated(video, 0.5) == 30
     code, err = _predict(cohort, videos[1])
     assert code == 0, err
     from mvbench.keypoints import read_keypoints

@@ -71,3 +71,33 @@ def test_sweep_end_to_end(tmp_path, capsys):
     assert main(["distill", "sweep", str(path), "--lambda-ss", "0.05,0", "--rebalance", "2,4,8",
                  "--out", str(out), "--no-progress"]) == 0
     assert capsys.readouterr().out.count("finished earlier, reused") == 3
+
+
+BAD_OPTIONS = [
+    (["--lambda-ss", ""], "--lambda-ss must be one or more finite weights ≥ 0, got ''"),
+    (["--lambda-ss", "0.05,-1"], "--lambda-ss must be one or more finite weights ≥ 0, got '0.05,-1'"),
+    (["--lambda-ss", "0.05,nan"], "--lambda-ss must be one or more finite weights ≥ 0, got '0.05,nan'"),
+    (["--lambda-ss", "inf"], "--lambda-ss must be one or more finite weights ≥ 0, got 'inf'"),
+    (["--lambda-ss", "0.05,a"], "--lambda-ss must be comma-separated numbers, got '0.05,a'"),
+    (["--rebalance", "2,4"], "--rebalance must be three finite factors > 0 (w_normal, w_depth, w_silh), got '2,4'"),
+    (["--rebalance", "2,0,8"], "--rebalance must be three finite factors > 0 (w_normal, w_depth, w_silh), got '2,0,8'"),
+    (["--rebalance", "2,inf,8"], "--rebalance must be three finite factors > 0 (w_normal, w_depth, w_silh), got '2,inf,8'"),
+    (["--rebalance", "papers"], "--rebalance must be comma-separated numbers, got 'papers'"),
+]
+
+
+@pytest.mark.parametrize("args, message", BAD_OPTIONS, ids=[" ".join(a) or "empty" for a, _ in BAD_OPTIONS])
+def test_sweep_options_are_checked_before_any_work(tmp_path, args, message):
+    """Bad --lambda-ss / --rebalance values exit 2 with one line naming the option; nothing is created."""
+    from faults_util import cli, error_lines
+
+    from distill.config import dump_config
+    from distill.demo import demo_config
+
+    path = tmp_path / "tiny.toml"
+    path.write_text(dump_config(demo_config(tmp_path / "cohort").absolute()))
+    before = sorted(tmp_path.rglob("*"))
+    code, err = cli("distill", "sweep", path, *args, "--out", tmp_path / "sweep", "--no-progress")
+    assert code == 2, err
+    assert error_lines(err) == [f"mvbench: error: {message}"]
+    assert sorted(tmp_path.rglob("*")) == before

@@ -3,6 +3,7 @@ sweep CONFIG.toml`` (the shape/scale-constraint ablation, :mod:`distill.sweep`).
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Optional
 
@@ -78,13 +79,13 @@ def sweep(
     factors = None
     if rebalance is not None:
         factors = PAPER_REBALANCE if rebalance.strip().lower() == "paper" else _floats(rebalance, "--rebalance")
+    lambdas = _floats(lambda_ss, "--lambda-ss")
+    if not lambdas or any(not 0 <= v < math.inf for v in lambdas):
+        raise InputError(None, f"--lambda-ss must be one or more finite weights ≥ 0, got {lambda_ss!r}")
+    if factors is not None and (len(factors) != 3 or any(not 0 < v < math.inf for v in factors)):
+        raise InputError(None, f"--rebalance must be three finite factors > 0 (w_normal, w_depth, w_silh), got {rebalance!r}")
     sweep_dir = check_output(out if out is not None else Path("runs") / f"{config.stem}-sweep", "--out", "dir",
                              inputs=[config])
-    lambdas = _floats(lambda_ss, "--lambda-ss")
-    if not lambdas or any(not v >= 0 for v in lambdas):
-        raise InputError(None, f"--lambda-ss must be one or more weights ≥ 0, got {lambda_ss!r}")
-    if factors is not None and (len(factors) != 3 or any(not v > 0 for v in factors)):
-        raise InputError(None, f"--rebalance must be three factors > 0 (w_normal, w_depth, w_silh), got {rebalance!r}")
     path = run_sweep(cfg, sweep_dir, lambdas, masked=masked, rebalance=factors, steps=steps,
                      progress=not no_progress, echo=typer.echo)
     typer.echo(f"sweep: tables in {path}")
