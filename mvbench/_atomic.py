@@ -1,12 +1,15 @@
 """Atomic file writes: a temp file in the destination folder, then ``os.replace``.
 
 An interrupted run never leaves a truncated output that a later run would trust. A temporary is
-named ``.<name>.<pid>-<host>.<random>.tmp`` (``host``: a tag of the machine's name): one left by a
+named ``.<name>.<pid>-<host>.<random>.tmp`` (``host``: a tag of the machine's name; a writer that picks
+its format from the name gets that extension after ``.tmp``, e.g. ``.tmp.mp4``): one left by a
 process that was killed (SIGKILL, a power cut) is recognised by its dead writer on this machine and
 removed by the next run (:func:`remove_stale`); one of another machine's process (a cluster worker
 writing to a shared file system) is never judged from here.
 Files get the mode an ordinary ``open()`` would give them (0666 less the umask: 0644 under
 umask 022), not ``mkstemp``'s private 0600, so a lab's other users can read tables and checkpoints.
+Every rename of a finished file onto its name in the library goes through this module
+(:func:`atomic_path`, :func:`replace`, :func:`move`).
 """
 
 from __future__ import annotations
@@ -45,8 +48,8 @@ def file_mode(executable: bool = False) -> int:
 
 TMP_SUFFIX = ".tmp"
 HOST_TAG = hashlib.sha1(socket.gethostname().encode()).hexdigest()[:8]
-#: a temporary of :func:`atomic_path` (``.mp4`` added: a video writer's own file beside it)
-_TEMPORARY = re.compile(r"^\.(?P<name>.+)\.(?P<pid>\d+)-(?P<host>[0-9a-f]{8})\.[a-z0-9_]{8}\.tmp(\.mp4)?$")
+#: a temporary of :func:`atomic_path` (with its ``suffix``, if any)
+_TEMPORARY = re.compile(r"^\.(?P<name>.+)\.(?P<pid>\d+)-(?P<host>[0-9a-f]{8})\.[a-z0-9_]{8}\.tmp(\.[a-z0-9]+)?$")
 
 
 def process_alive(pid: int) -> bool:
@@ -86,11 +89,18 @@ def remove_stale(folder: str | os.PathLike, recursive: bool = True) -> list[Path
 
 
 @contextlib.contextmanager
-def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; rename it onto ``path`` if the block succeeds."""
+def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; rename it onto ``path`` if the block succeeds.
+
+    Args:
+        path: the file to write.
+        suffix: an extension ending the temporary's name (``".mp4"``, ``".c3d"``, ``".yml"``), for
+            writers that pick their format from the name; the yielded file exists (empty).
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}-{HOST_TAG}.", suffix=TMP_SUFFIX, dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}-{HOST_TAG}.", suffix=TMP_SUFFIX + suffix,
+                               dir=path.parent)
     os.close(fd)
     tmp_path = Path(tmp)
     try:
@@ -136,4 +146,10 @@ def replace(src: str | os.PathLike, dst: str | os.PathLike) -> None:
     """Move a finished file onto ``dst`` in one step (``os.replace``; both on one file system),
     with the mode :func:`atomic_path` gives its files."""
     os.chmod(src, file_mode())
+    move(src, dst)
+
+
+def move(src: str | os.PathLike, dst: str | os.PathLike) -> None:
+    """Move a finished file onto ``dst`` in one step, keeping its mode (``os.replace``; both on one
+    file system): a file written here already, e.g. a table of a staged set moved into place."""
     os.replace(src, dst)

@@ -253,16 +253,14 @@ class VideoWriter:
         self.n_frames = 0
         self._first: tuple[int, ...] | None = None
         self._size: tuple[int, int] = (0, 0)
-        self._tmp: Path | None = None
+        self._tmp: Path | None = None  # the file the encoder writes, renamed onto ``path`` at the end
         self._stack = contextlib.ExitStack()
         self._container = self._stream = self._cv = None
 
     def __enter__(self) -> "VideoWriter":
         # atomic_path gives the temporary beside the target (renamed, with the usual file mode, when
-        # the block succeeds); the encoders write to a ".mp4" name next to it (FFmpeg picks the
-        # container by the extension) that replaces it once every frame is in
-        self._target_tmp = self._stack.enter_context(atomic_path(self.path))
-        self._tmp = self._target_tmp.with_name(self._target_tmp.name + ".mp4")  # a stale one is found as the other
+        # the block succeeds), named ".mp4": FFmpeg picks the container by the extension
+        self._tmp = self._stack.enter_context(atomic_path(self.path, suffix=".mp4"))
         return self
 
     def write(self, frame: UInt8[np.ndarray, "h w *c"]) -> None:
@@ -333,15 +331,11 @@ class VideoWriter:
 
     def __exit__(self, exc_type, exc, tb) -> None:
         with self._stack:  # atomic_path: the temporary becomes the target only if this block does not raise
-            try:
-                self._close()
-                if exc is not None:
-                    raise exc
-                if self.n_frames == 0:
-                    raise InputError(self.path, "no frames to write")
-                os.replace(self._tmp, self._target_tmp)
-            finally:
-                self._tmp.unlink(missing_ok=True)
+            self._close()
+            if exc is not None:
+                raise exc
+            if self.n_frames == 0:
+                raise InputError(self.path, "no frames to write")
 
 
 def write_video(path: str | os.PathLike, frames: Iterable[UInt8[np.ndarray, "h w *c"]], fps: float,

@@ -69,9 +69,10 @@ def write(rig, path: Path) -> None:
     folder = path if path.suffix == "" else path.parent
     folder.mkdir(parents=True, exist_ok=True)
     intri, extri = folder / "intri.yml", folder / "extri.yml"
-    with _atomic.atomic_path(intri) as ti, _atomic.atomic_path(extri) as te:
-        fi = cv2.FileStorage(str(ti.with_suffix(".yml")), cv2.FILE_STORAGE_WRITE)
-        fe = cv2.FileStorage(str(te.with_suffix(".yml")), cv2.FILE_STORAGE_WRITE)
+    # OpenCV picks the format from the name
+    with _atomic.atomic_path(intri, suffix=".yml") as ti, _atomic.atomic_path(extri, suffix=".yml") as te:
+        fi = cv2.FileStorage(str(ti), cv2.FILE_STORAGE_WRITE)
+        fe = cv2.FileStorage(str(te), cv2.FILE_STORAGE_WRITE)
         fi.write("names", rig.names)
         fe.write("names", rig.names)
         for cam in rig.cameras:
@@ -84,5 +85,3 @@ def write(rig, path: Path) -> None:
             fe.write(f"T_{cam.name}", (cam.t / 1000.0).reshape(3, 1))
         fi.release()
         fe.release()
-        ti.with_suffix(".yml").replace(ti)
-        te.with_suffix(".yml").replace(te)

@@ -279,7 +279,7 @@ def _finish(stage: Path, out_dir: Path) -> None:
     if (stage / COMPLETE).is_file():
         names = sorted(p.name for p in stage.iterdir() if p.name not in (COMPLETE, MANIFEST) and not p.name.startswith("."))
         for name in names + ([MANIFEST] if (stage / MANIFEST).is_file() else []):
-            os.replace(stage / name, Path(out_dir) / name)
+            _atomic.move(stage / name, Path(out_dir) / name)
     shutil.rmtree(stage)
 
 

@@ -45,10 +45,8 @@ def write_c3d(path: str | Path, data: MarkerData) -> None:
     c3d["data"]["points"] = arr
     start = int(data.frame_index[0]) + 1 if T else 1
     c3d.add_parameter("TRIAL", "ACTUAL_START_FIELD", [start & 0xFFFF, start >> 16])
-    with _atomic.atomic_path(path) as tmp:
-        tmp_c3d = tmp.with_suffix(".c3d")  # ezc3d picks the format from the name
-        c3d.write(str(tmp_c3d))
-        tmp_c3d.replace(tmp)
+    with _atomic.atomic_path(path, suffix=".c3d") as tmp:  # ezc3d picks the format from the name
+        c3d.write(str(tmp))
 
 
 def read_c3d(path: str | Path) -> MarkerData:

@@ -14,12 +14,13 @@ read-only install) is chosen when mvbench is imported, :mod:`mvbench._kernel_cac
 from __future__ import annotations
 
 import hashlib
-import os
 from pathlib import Path
 from types import ModuleType
 from typing import Sequence
 
 import numba
+
+from mvbench import _atomic
 
 
 def _digest(sources: Sequence[Path]) -> str:
@@ -47,10 +48,7 @@ def refresh_if_sources_changed(modules: Sequence[ModuleType], stamp: Path) -> bo
                 cache = getattr(obj, "_cache", None)
                 if isinstance(obj, numba.core.dispatcher.Dispatcher) and hasattr(cache, "flush"):
                     cache.flush()  # an empty index: numba compiles on first use and saves again
-        stamp.parent.mkdir(parents=True, exist_ok=True)
-        tmp = stamp.with_name(f"{stamp.name}.{os.getpid()}.tmp")
-        tmp.write_text(digest)
-        os.replace(tmp, stamp)
+        _atomic.write_text(stamp, digest)
     except OSError:
         return False
     return True
