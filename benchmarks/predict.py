@@ -34,16 +34,21 @@ import json
 import os
 import resource
 import shutil
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-from mvbench.models import testmodels as tm
 from mvbench.models.device import parse_device
 from mvbench.models.source import load_pose_source
 from mvbench.models.topdown import iter_frames
+
+# the test-built ONNX models live beside the tests (tests/models_util.py), not in the library:
+# benchmarks run from a clone, so the tests folder is there to import from
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+import models_util as tm  # noqa: E402
 
 NORM = "rgb:mean=123.675,116.28,103.53:std=58.395,57.12,57.375"
 READERS = {"opencv": ("opencv", 0), "opencv-1thread": ("opencv", 1), "pyav": ("pyav", 0), "pyav-1thread": ("pyav", 1)}

@@ -160,7 +160,7 @@ def test_each_writing_command_takes_its_folder_lock(base, tmp_path, command):
     elif command == "predict":
         (session / "rec01" / "videos").mkdir()
         (session / "rec01" / "videos" / "cam01.mp4").write_bytes(b"")
-        from mvbench.models import testmodels as tm
+        import models_util as tm
 
         model = tm.peak_model(tmp_path / "peak.onnx", 17, (64, 48), "heatmap")
         folder, name = cohort, ".mvbench.predict-peak.lock"

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from faults_util import cli, cli_output, copy_tree, error_lines, faststart_truncated, hashes
-from mvbench.models import testmodels as tm
+import models_util as tm
 
 ROWS = "recording,camera,frame,x0,y0,x1,y1"
 

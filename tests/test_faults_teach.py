@@ -7,7 +7,7 @@ from __future__ import annotations
 import os
 
 from faults_util import cli_output
-from mvbench.models import testmodels as tm
+import models_util as tm
 
 
 def test_teach_relabels_after_a_reexported_model_and_keeps_otherwise(tmp_path):

@@ -72,7 +72,7 @@ def test_bad_csv_is_one_clear_error(tmp_path):
 
 
 def test_yolo_detector_letterbox_nms_and_every_person(tmp_path):
-    from mvbench.models import testmodels as tm
+    import models_util as tm
     from mvbench.models.detector import DetectorBoxes, nms
 
     # letterbox of a 640x360 frame into 640x640: scale 1, 140 px of padding at the top

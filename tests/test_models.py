@@ -6,15 +6,14 @@ import numpy as np
 import pytest
 
 from mvbench.errors import InputError
-from mvbench.models import testmodels as tm
 from mvbench.models.affine import apply_affine, invert_affine, padded_boxes, warp_matrices
 from mvbench.models.config import PRESETS, parse_pose_spec
 from mvbench.models.decoders import decode_heatmap, decode_simcc
 from mvbench.models.source import load_pose_source
 from mvbench.models.topdown import normalise
 
-IMAGENET = "rgb:mean=123.675,116.28,103.53:std=58.395,57.12,57.375"
-RED, BLUE = (0, 0, 255), (255, 0, 0)  # BGR
+import models_util as tm
+from models_util import IMAGENET
 
 
 def _gaussian_heatmaps(centres, shape, sigma=2.0):
@@ -75,30 +74,15 @@ def test_normalise_matches_hand_computation():
     assert np.allclose(x[:, 2], (crops[..., 0] - 30.0) / 8)
 
 
-def _spot_video(tmp_path, T=7, size=(640, 480)):
-    """A video with a red and a blue Gaussian spot at known sub-pixel positions, and person boxes."""
-    rng = np.random.default_rng(3)
-    red = np.stack([200 + 9 * np.arange(T), 150 + 4 * np.arange(T)], -1) + rng.uniform(0, 1, (T, 2))
-    blue = red + [90, 130]
-    frames = tm.spot_frames(np.stack([red, blue], 1), [RED, BLUE], size, sigma_px=6)
-    video = tm.write_video(tmp_path / "spots.mp4", frames)
-    box = np.concatenate([red - [60, 50], red + [170, 230]], -1)
-    return video, red, blue, box
-
-
-def _run(model, video, box):
-    return model.run_video(video, lambda f, images=None: box[f], None)
-
-
 @pytest.mark.parametrize("decoder", ["heatmap", "simcc"])
 @pytest.mark.parametrize("input_wh", [(192, 256), (288, 384)])
 @pytest.mark.parametrize("coords", ["centre", "mmpose"])
 def test_chain_recovers_bright_targets_within_one_pixel(tmp_path, decoder, input_wh, coords):
-    video, red, blue, box = _spot_video(tmp_path)
+    video, red, blue, box = tm.spot_video(tmp_path)
     # keypoints 0–8 follow input channel 0 (R after the rgb flag), 9–16 channel 2 (B)
     path = tm.peak_model(tmp_path / "m.onnx", 17, input_wh, decoder, coords=coords, channels=[0] * 9 + [2] * 8)
     model = load_pose_source(f"onnx:{path}:layout=coco17:decoder={decoder}:coords={coords}:batch=3:{IMAGENET}")
-    kp = _run(model, video, box)
+    kp = tm.run_in_boxes(model, video, box)
     assert kp.keypoints.shape == (7, 17, 3) and np.array_equal(kp.frame_index, np.arange(7))
     err_red = np.linalg.norm(kp.keypoints[:, :9, :2] - red[:, None], axis=-1)
     err_blue = np.linalg.norm(kp.keypoints[:, 9:, :2] - blue[:, None], axis=-1)
@@ -109,77 +93,77 @@ def test_chain_recovers_bright_targets_within_one_pixel(tmp_path, decoder, input
 
 def test_chain_fails_when_the_pixel_convention_or_channel_order_is_wrong(tmp_path):
     """The ≤ 1 px test has teeth: a half-pixel convention mismatch or BGR/RGB swap is caught."""
-    video, red, blue, box = _spot_video(tmp_path, T=3)
+    video, red, blue, box = tm.spot_video(tmp_path, T=3)
     path = tm.peak_model(tmp_path / "m.onnx", 17, (192, 256), "heatmap", coords="mmpose", channels=[0] * 9 + [2] * 8)
     wrong_coords = load_pose_source(f"onnx:{path}:layout=coco17:coords=centre:{IMAGENET}")
-    err = np.linalg.norm(_run(wrong_coords, video, box).keypoints[:, :9, :2] - red[:, None], axis=-1)
+    err = np.linalg.norm(tm.run_in_boxes(wrong_coords, video, box).keypoints[:, :9, :2] - red[:, None], axis=-1)
     assert err.min() > 2.0
     swapped = load_pose_source(f"onnx:{path}:layout=coco17:coords=mmpose:bgr:mean=123.675,116.28,103.53:std=58.395,57.12,57.375")
-    kp = _run(swapped, video, box).keypoints
+    kp = tm.run_in_boxes(swapped, video, box).keypoints
     assert np.linalg.norm(kp[:, :9, :2] - blue[:, None], axis=-1).max() <= 1.0  # channel 0 is now B
 
 
 def test_preset_and_fixed_batch_graph(tmp_path):
     """rtmpose-256x192 (mmpose SimCC, ImageNet RGB) on a graph with a fixed batch of 4 fed 7 frames."""
-    video, red, _, box = _spot_video(tmp_path)
+    video, red, _, box = tm.spot_video(tmp_path)
     path = tm.peak_model(tmp_path / "m.onnx", 17, (192, 256), "simcc", coords="mmpose", fixed_batch=4)
     model = load_pose_source(f"onnx:{path}:preset=rtmpose-256x192:batch=5")
     assert model.config.input_wh == (192, 256) and model.config.rgb
-    kp = _run(model, video, box)
+    kp = tm.run_in_boxes(model, video, box)
     assert np.linalg.norm(kp.keypoints[..., :2] - red[:, None], axis=-1).max() <= 1.0
 
 
 def test_vitpose_preset_udp(tmp_path):
     """vitpose-256x192: UDP warp and UDP heatmap grid, DARK refinement."""
-    video, red, blue, box = _spot_video(tmp_path, T=3)
+    video, red, blue, box = tm.spot_video(tmp_path, T=3)
     path = tm.peak_model(tmp_path / "m.onnx", 17, (192, 256), "heatmap", coords="udp", channels=[0] * 9 + [2] * 8)
-    kp = _run(load_pose_source(f"onnx:{path}:preset=vitpose-256x192"), video, box).keypoints
+    kp = tm.run_in_boxes(load_pose_source(f"onnx:{path}:preset=vitpose-256x192"), video, box).keypoints
     assert np.linalg.norm(kp[:, :9, :2] - red[:, None], axis=-1).max() <= 1.0
     assert np.linalg.norm(kp[:, 9:, :2] - blue[:, None], axis=-1).max() <= 1.0
 
 
 def test_sapiens_preset_at_full_size(tmp_path):
     """sapiens-1024x768: 308 keypoints, 768x1024 input, 192x256 UDP heatmaps."""
-    video, red, _, box = _spot_video(tmp_path, T=2)
+    video, red, _, box = tm.spot_video(tmp_path, T=2)
     path = tm.peak_model(tmp_path / "m.onnx", 308, (768, 1024), "heatmap", coords="udp", sigma_px=6.0)
-    kp = _run(load_pose_source(f"onnx:{path}:preset=sapiens-1024x768:batch=1"), video, box)
+    kp = tm.run_in_boxes(load_pose_source(f"onnx:{path}:preset=sapiens-1024x768:batch=1"), video, box)
     assert kp.layout == "goliath308" and kp.keypoints.shape == (2, 308, 3)
     assert np.linalg.norm(kp.keypoints[..., :2] - red[:, None], axis=-1).max() <= 1.0
 
 
 def test_wholebody_preset(tmp_path):
     """rtmw-384x288: COCO-WholeBody-133 SimCC at 288x384."""
-    video, red, _, box = _spot_video(tmp_path, T=2)
+    video, red, _, box = tm.spot_video(tmp_path, T=2)
     path = tm.peak_model(tmp_path / "m.onnx", 133, (288, 384), "simcc", coords="mmpose")
-    kp = _run(load_pose_source(f"onnx:{path}:preset=rtmw-384x288"), video, box)
+    kp = tm.run_in_boxes(load_pose_source(f"onnx:{path}:preset=rtmw-384x288"), video, box)
     assert kp.layout == "coco_wholebody133" and kp.keypoints.shape == (2, 133, 3)
     assert np.linalg.norm(kp.keypoints[..., :2] - red[:, None], axis=-1).max() <= 1.0
 
 
 def test_frames_without_a_box_give_missing_keypoints(tmp_path):
-    video, red, _, box = _spot_video(tmp_path, T=4)
+    video, red, _, box = tm.spot_video(tmp_path, T=4)
     box = box.copy()
     box[[1, 3]] = np.nan
     path = tm.peak_model(tmp_path / "m.onnx", 17, (192, 256), "heatmap")
-    kp = _run(load_pose_source(f"onnx:{path}:layout=coco17:{IMAGENET}"), video, box).keypoints
+    kp = tm.run_in_boxes(load_pose_source(f"onnx:{path}:layout=coco17:{IMAGENET}"), video, box).keypoints
     assert np.isnan(kp[[1, 3], :, :2]).all() and (kp[[1, 3], :, 2] == 0).all()
     assert np.linalg.norm(kp[[0, 2], :, :2] - red[[0, 2], None], axis=-1).max() <= 1.0
 
 
 def test_unknown_layout_fails_at_first_use(tmp_path):
-    video, _, _, box = _spot_video(tmp_path, T=2)
+    video, _, _, box = tm.spot_video(tmp_path, T=2)
     path = tm.peak_model(tmp_path / "m.onnx", 17, (192, 256), "heatmap")
     model = load_pose_source(f"onnx:{path}:layout=lab_layout")  # may come from COHORT/layouts/ later
     with pytest.raises(InputError, match="unknown layout 'lab_layout'"):
-        _run(model, video, box)
+        tm.run_in_boxes(model, video, box)
 
 
 def test_output_not_matching_layout_is_one_clear_error(tmp_path):
-    video, _, _, box = _spot_video(tmp_path, T=2)
+    video, _, _, box = tm.spot_video(tmp_path, T=2)
     path = tm.peak_model(tmp_path / "m.onnx", 17, (192, 256), "heatmap")
     model = load_pose_source(f"onnx:{path}:layout=goliath308")
     with pytest.raises(InputError, match=r"17 keypoints, but layout goliath308 has 308") as e:
-        _run(model, video, box)
+        tm.run_in_boxes(model, video, box)
     assert e.value.path == str(path)
 
 
@@ -217,7 +201,7 @@ def test_threaded_pipeline_equals_in_order_inference_bit_for_bit(tmp_path):
     last batch to the batch size."""
     import cv2
 
-    video, red, _, box = _spot_video(tmp_path, T=7)
+    video, red, _, box = tm.spot_video(tmp_path, T=7)
     box = box.copy()
     box[[2, 5]] = np.nan
     path = tm.peak_model(tmp_path / "m.onnx", 17, (192, 256), "heatmap")
@@ -227,20 +211,20 @@ def test_threaded_pipeline_equals_in_order_inference_bit_for_bit(tmp_path):
     cap.release()
     expect = model.infer(frames, box)
     assert np.isnan(expect[[2, 5], :, :2]).all() and (expect[[2, 5], :, 2] == 0).all()
-    got = _run(model, video, box)
+    got = tm.run_in_boxes(model, video, box)
     assert got.keypoints.tobytes() == expect.tobytes() and np.array_equal(got.bbox, box.astype(np.float32), equal_nan=True)
     padded = load_pose_source(f"onnx:{path}:layout=coco17:batch=3:pad=1:{IMAGENET}")
     sizes = []
     runner = padded.runner
     padded.runner = lambda x: sizes.append(len(x)) or runner(x)  # records the batch shapes it is given
-    assert _run(padded, video, box).keypoints.tobytes() == expect.tobytes()
+    assert tm.run_in_boxes(padded, video, box).keypoints.tobytes() == expect.tobytes()
     assert sizes == [3, 3]  # 5 boxes: 3 + 2, the last padded to 3
     pyav = load_pose_source(f"onnx:{path}:layout=coco17:batch=3:video=pyav:video_threads=1:{IMAGENET}")
-    assert _run(pyav, video, box).keypoints.tobytes() == expect.tobytes()  # the same pixels from PyAV
+    assert tm.run_in_boxes(pyav, video, box).keypoints.tobytes() == expect.tobytes()  # the same pixels from PyAV
 
 
 def test_several_boxes_per_frame_give_the_several_people_form(tmp_path):
-    video, red, blue, box = _spot_video(tmp_path, T=5)
+    video, red, blue, box = tm.spot_video(tmp_path, T=5)
     other = box + [60, 90, 60, 90]
     two = np.stack([box, other], axis=1)  # [T, 2, 4]
     two[3, 1] = np.nan                    # frame 3: one person only
@@ -248,8 +232,8 @@ def test_several_boxes_per_frame_give_the_several_people_form(tmp_path):
     model = load_pose_source(f"onnx:{path}:layout=coco17:batch=4:{IMAGENET}")
     kp = model.run_video(video, lambda f, images=None: two[f])
     assert kp.multi and kp.keypoints.shape == (5, 2, 17, 3) and kp.bbox.shape == (5, 2, 4)
-    first = _run(model, video, box).keypoints
-    second = _run(model, video, np.where(np.isnan(two[:, 1]), np.nan, other)).keypoints
+    first = tm.run_in_boxes(model, video, box).keypoints
+    second = tm.run_in_boxes(model, video, np.where(np.isnan(two[:, 1]), np.nan, other)).keypoints
     assert kp.keypoints[:, 0].tobytes() == first.tobytes() and kp.keypoints[:, 1].tobytes() == second.tobytes()
     assert np.isnan(kp.keypoints[3, 1, :, :2]).all() and (kp.keypoints[3, 1, :, 2] == 0).all()
     from mvbench.keypoints import validate

@@ -7,10 +7,10 @@ import pytest
 torch = pytest.importorskip("torch", reason="needs torch: pip install 'mvbench[torch]'")
 
 from mvbench.errors import InputError  # noqa: E402
-from mvbench.models import testmodels as tm  # noqa: E402
 from mvbench.models.source import load_pose_source  # noqa: E402
 
-from test_models import IMAGENET, _run, _spot_video  # noqa: E402
+import models_util as tm  # noqa: E402
+from models_util import IMAGENET  # noqa: E402
 
 
 def _trace(module, W, H):
@@ -24,27 +24,27 @@ def _trace(module, W, H):
 @pytest.mark.parametrize("decoder", ["heatmap", "simcc"])
 @pytest.mark.parametrize("input_wh", [(192, 256), (288, 384)])
 def test_torchscript_chain_within_one_pixel(tmp_path, decoder, input_wh):
-    video, red, blue, box = _spot_video(tmp_path)
+    video, red, blue, box = tm.spot_video(tmp_path)
     module = tm.peak_torch_module(17, input_wh, decoder, coords="mmpose", channels=[0] * 9 + [2] * 8)
     path = tmp_path / "m.pt"
     W, H = input_wh
     torch.jit.save(_trace(module, W, H), str(path))
     model = load_pose_source(f"torch:{path}:layout=coco17:input={W}x{H}:decoder={decoder}:coords=mmpose:batch=4:{IMAGENET}")
-    kp = _run(model, video, box).keypoints
+    kp = tm.run_in_boxes(model, video, box).keypoints
     assert np.linalg.norm(kp[:, :9, :2] - red[:, None], axis=-1).max() <= 1.0
     assert np.linalg.norm(kp[:, 9:, :2] - blue[:, None], axis=-1).max() <= 1.0
 
 
 def test_exported_program_matches_onnx(tmp_path):
-    video, red, _, box = _spot_video(tmp_path, T=4)
+    video, red, _, box = tm.spot_video(tmp_path, T=4)
     module = tm.peak_torch_module(17, (192, 256), "heatmap")
     path = tmp_path / "m.pt2"
     ex = torch.export.export(module, (torch.zeros(2, 3, 256, 192),),
                              dynamic_shapes=({0: torch.export.Dim("batch", min=1, max=64)},))
     torch.export.save(ex, str(path))
-    t = _run(load_pose_source(f"torch:{path}:layout=coco17:input=192x256:batch=3:{IMAGENET}"), video, box).keypoints
+    t = tm.run_in_boxes(load_pose_source(f"torch:{path}:layout=coco17:input=192x256:batch=3:{IMAGENET}"), video, box).keypoints
     onnx_path = tm.peak_model(tmp_path / "m.onnx", 17, (192, 256), "heatmap")
-    o = _run(load_pose_source(f"onnx:{onnx_path}:layout=coco17:batch=3:{IMAGENET}"), video, box).keypoints
+    o = tm.run_in_boxes(load_pose_source(f"onnx:{onnx_path}:layout=coco17:batch=3:{IMAGENET}"), video, box).keypoints
     assert np.abs(t - o).max() < 1e-3
     assert np.linalg.norm(t[..., :2] - red[:, None], axis=-1).max() <= 1.0
 
@@ -66,7 +66,7 @@ def test_example_plugin_wraps_a_state_dict_model(tmp_path):
     from mvbench.sources import resolve
 
     example = Path(__file__).resolve().parents[1] / "examples" / "torch_plugin.py"
-    video, _, _, box = _spot_video(tmp_path, T=3)
+    video, _, _, box = tm.spot_video(tmp_path, T=3)
     torch.manual_seed(0)
     import importlib.util
 
@@ -77,9 +77,9 @@ def test_example_plugin_wraps_a_state_dict_model(tmp_path):
     torch.save(mod.LabPoseNet().state_dict(), weights)
     plugin = resolve(f"mylab=module:{example}:make_source:weights='{weights}',batch=2")
     assert plugin.name == "mylab"
-    a = _run(plugin, video, box).keypoints
+    a = tm.run_in_boxes(plugin, video, box).keypoints
     traced = mod.export(str(weights), str(tmp_path / "lab_traced.pt"))
-    b = _run(load_pose_source(f"torch:{traced}:layout=coco17:input=192x256:coords=mmpose:{IMAGENET}"), video, box).keypoints
+    b = tm.run_in_boxes(load_pose_source(f"torch:{traced}:layout=coco17:input=192x256:coords=mmpose:{IMAGENET}"), video, box).keypoints
     assert a.shape == (3, 17, 3) and np.isfinite(a).all()
     assert np.abs(a - b).max() < 1e-3
 

@@ -15,9 +15,10 @@ import numpy as np
 import pytest
 
 from mvbench.cli import main
-from mvbench.models import testmodels as tm
 
-NORM = "rgb:mean=123.675,116.28,103.53:std=58.395,57.12,57.375"
+import models_util as tm
+from models_util import IMAGENET as NORM
+
 CAMERAS = 2
 
 

@@ -8,11 +8,11 @@ import pytest
 from distill.teach import teach_labels
 from distill.teachers.cached import CachedTeacher, read_label
 from mvbench.cli import main
-from mvbench.models import testmodels as tm
 from mvbench.models.dense import load_dense
 from mvbench.models.source import load_pose_source
 
-NORM = "rgb:mean=123.675,116.28,103.53:std=58.395,57.12,57.375"
+import models_util as tm
+from models_util import IMAGENET as NORM
 
 
 def _models(tmp_path, wh=(192, 256)):

@@ -1,6 +1,6 @@
 """Small ONNX graphs whose outputs are known functions of the input, and videos with known bright
 targets: what the tests and ``benchmarks/predict.py`` run the pipeline on (no weights can be
-downloaded here). Built with the ``onnx`` package.
+downloaded here). Built with the ``onnx`` package (the ``test`` extra).
 
 :func:`peak_model`: keypoint ``j`` is where input channel ``channels[j]`` is brightest. The graph
 computes ``relu(x[:, c_j])`` and samples its Gaussian-smoothed copy at the output grid's input
@@ -23,6 +23,8 @@ if TYPE_CHECKING:
     import torch
 
 OPSET = 17
+IMAGENET = "rgb:mean=123.675,116.28,103.53:std=58.395,57.12,57.375"  # the spec options of ImageNet normalisation
+RED, BLUE = (0, 0, 255), (255, 0, 0)  # BGR
 
 
 def _grid_positions(n_out: int, n_in: int, coords: str) -> np.ndarray:
@@ -198,6 +200,23 @@ def write_video(path: str | Path, frames: UInt8[np.ndarray, "frames h w 3"], fps
 
     write(path, frames, fps, codec="mp4v")
     return Path(path)
+
+
+def spot_video(tmp_path: Path, T: int = 7, size: tuple[int, int] = (640, 480)):
+    """A video with a red and a blue Gaussian spot at known sub-pixel positions, and person boxes:
+    ``(video path, red [T, 2] px, blue [T, 2] px, box [T, 4] x0 y0 x1 y1 px)``."""
+    rng = np.random.default_rng(3)
+    red = np.stack([200 + 9 * np.arange(T), 150 + 4 * np.arange(T)], -1) + rng.uniform(0, 1, (T, 2))
+    blue = red + [90, 130]
+    frames = spot_frames(np.stack([red, blue], 1), [RED, BLUE], size, sigma_px=6)
+    video = write_video(tmp_path / "spots.mp4", frames)
+    box = np.concatenate([red - [60, 50], red + [170, 230]], -1)
+    return video, red, blue, box
+
+
+def run_in_boxes(model, video, box):
+    """``model.run_video`` of ``video`` with the person box ``box[f]`` in every frame ``f``."""
+    return model.run_video(video, lambda f, images=None: box[f], None)
 
 
 def peak_torch_module(n_joints: int, input_wh: tuple[int, int], output: str = "heatmap", *, stride: int = 4,
