@@ -14,20 +14,17 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 from jaxtyping import Float, UInt8
-
-if TYPE_CHECKING:
-    import torch
 
 OPSET = 17
 IMAGENET = "rgb:mean=123.675,116.28,103.53:std=58.395,57.12,57.375"  # the spec options of ImageNet normalisation
 RED, BLUE = (0, 0, 255), (255, 0, 0)  # BGR
 
 
-def _grid_positions(n_out: int, n_in: int, coords: str) -> np.ndarray:
+def grid_positions(n_out: int, n_in: int, coords: str) -> np.ndarray:
+    """``[n_out]``: the input position of each output-grid cell under ``coords`` (module docstring)."""
     i = np.arange(n_out, dtype=np.float64)
     s = n_in / n_out
     if coords == "centre":
@@ -39,7 +36,7 @@ def _grid_positions(n_out: int, n_in: int, coords: str) -> np.ndarray:
     raise ValueError(coords)
 
 
-def _smoothing(n_in: int, positions: np.ndarray, sigma: float) -> np.ndarray:
+def smoothing(n_in: int, positions: np.ndarray, sigma: float) -> np.ndarray:
     """``[n_in, n_out]``: column k is a Gaussian over input pixels centred at ``positions[k]``."""
     u = np.arange(n_in, dtype=np.float64)[:, None]
     g = np.exp(-0.5 * ((u - positions[None, :]) / sigma) ** 2)
@@ -83,8 +80,8 @@ def peak_model(path: str | Path, n_joints: int, input_wh: tuple[int, int], outpu
         w_out, h_out = W // stride, H // stride
     else:
         w_out, h_out = int(round(W * split)), int(round(H * split))
-    gx = _smoothing(W, _grid_positions(w_out, W, coords), sigma_px)  # [W, w]
-    gy = _smoothing(H, _grid_positions(h_out, H, coords), sigma_px)  # [H, h]
+    gx = smoothing(W, grid_positions(w_out, W, coords), sigma_px)  # [W, w]
+    gy = smoothing(H, grid_positions(h_out, H, coords), sigma_px)  # [H, h]
     inits = [numpy_helper.from_array(sel, "sel"), numpy_helper.from_array(gx, "gx"),
              numpy_helper.from_array(np.ascontiguousarray(gy.T), "gyT"),
              numpy_helper.from_array(np.array(gain, np.float32), "gain"),
@@ -99,8 +96,8 @@ def peak_model(path: str | Path, n_joints: int, input_wh: tuple[int, int], outpu
         outputs = [helper.make_tensor_value_info("heatmaps", TensorProto.FLOAT, [batch, n_joints, h_out, w_out])]
     elif output == "simcc":
         # smooth along the other axis too, so the 1-D profiles peak at the spot's centre
-        gyy = _smoothing(H, np.arange(H, dtype=np.float64), sigma_px)
-        gxx = _smoothing(W, np.arange(W, dtype=np.float64), sigma_px)
+        gyy = smoothing(H, np.arange(H, dtype=np.float64), sigma_px)
+        gxx = smoothing(W, np.arange(W, dtype=np.float64), sigma_px)
         inits += [numpy_helper.from_array(np.ascontiguousarray(gyy.T), "gyyT"), numpy_helper.from_array(gxx, "gxx"),
 ]
         nodes += [helper.make_node("MatMul", ["gyyT", "r"], ["ry"]), helper.make_node("MatMul", ["ry", "gxx"], ["s"]),
@@ -217,42 +214,6 @@ def spot_video(tmp_path: Path, T: int = 7, size: tuple[int, int] = (640, 480)):
 def run_in_boxes(model, video, box):
     """``model.run_video`` of ``video`` with the person box ``box[f]`` in every frame ``f``."""
     return model.run_video(video, lambda f, images=None: box[f], None)
-
-
-def peak_torch_module(n_joints: int, input_wh: tuple[int, int], output: str = "heatmap", *, stride: int = 4,
-                      split: float = 2.0, coords: str = "centre", sigma_px: float = 2.0,
-                      channels: Sequence[int] | None = None, gain: float = 0.4) -> torch.nn.Module:
-    """The same computation as :func:`peak_model` as a ``torch.nn.Module`` (needs torch)."""
-    import torch
-
-    W, H = input_wh
-    ch = np.zeros(n_joints, int) if channels is None else np.asarray(channels, int)
-    if output == "heatmap":
-        w_out, h_out = W // stride, H // stride
-    else:
-        w_out, h_out = int(round(W * split)), int(round(H * split))
-    gx = torch.from_numpy(_smoothing(W, _grid_positions(w_out, W, coords), sigma_px))
-    gy = torch.from_numpy(_smoothing(H, _grid_positions(h_out, H, coords), sigma_px))
-    gxx = torch.from_numpy(_smoothing(W, np.arange(W, dtype=np.float64), sigma_px))
-    gyy = torch.from_numpy(_smoothing(H, np.arange(H, dtype=np.float64), sigma_px))
-    index = torch.from_numpy(ch.astype(np.int64))
-
-    class Peak(torch.nn.Module):
-        def __init__(self):
-            super().__init__()
-            for name, t in (("gx", gx), ("gy", gy), ("gxx", gxx), ("gyy", gyy), ("index", index)):
-                self.register_buffer(name, t)
-            self.heatmap = output == "heatmap"
-            self.gain = gain
-
-        def forward(self, x: torch.Tensor) -> torch.Tensor:
-            r = torch.relu(x.index_select(1, self.index))  # [N, J, H, W]
-            if self.heatmap:
-                return self.gain * (self.gy.T @ (r @ self.gx))
-            s = self.gyy.T @ r @ self.gxx
-            return self.gain * (s.amax(dim=2) @ self.gx), self.gain * (s.amax(dim=3) @ self.gy)
-
-    return Peak().eval()
 
 
 def dense_model(path: str | Path, input_wh: tuple[int, int], task: str, *, stride: int = 2, classes: int = 5,
