@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Callable, Sequence
 
 from mvbench.io import write_text
 from mvbench.errors import InputError
+from mvbench.progress import SILENT, Progress, as_progress
 
 if TYPE_CHECKING:
     from distill.config import Config
@@ -76,9 +77,12 @@ def _finished(run_dir: Path, steps: int) -> bool:
 
 
 def sweep(cfg: Config, out: str | os.PathLike, lambdas: Sequence[float] = (0.05, 0.005, 0.0), *, masked: bool = True,
-          rebalance: Sequence[float] | None = None, steps: int | None = None, progress: bool = True,
+          rebalance: Sequence[float] | None = None, steps: int | None = None, progress: Progress = SILENT,
           echo: Callable[[str], None] = print) -> Path:
     """Train, evaluate and tabulate the sweep (module docstring). Returns ``OUT/sweep.md``.
+
+    ``progress`` (:mod:`mvbench.progress`) is passed to every run's :func:`distill.train.train` and to the
+    evaluation; ``echo`` gets the sweep's own log lines.
 
     Raises:
         InputError: no cohort in the config, bad λ values, a bad rebalance triple.
@@ -90,6 +94,7 @@ def sweep(cfg: Config, out: str | os.PathLike, lambdas: Sequence[float] = (0.05,
     from reports.losses import loss_composition, loss_table, read_train_log
     from reports.render import to_markdown
 
+    progress = as_progress(progress)
     if not cfg.data.cohort:
         raise InputError(None, "[data] cohort is not set")
     if rebalance is not None and (len(rebalance) != 3 or any(x <= 0 for x in rebalance)):

@@ -27,6 +27,7 @@ from distill import checkpoint as ckpt
 from distill.config import Config, dump_config
 from mvbench import io as mvio
 from mvbench.errors import InputError
+from mvbench.progress import SILENT, Progress, as_progress
 
 if TYPE_CHECKING:
     import jax
@@ -216,7 +217,7 @@ def check_batch_fits(batch_size: int, n_devices: int, n_triangles: int, patch: i
 
 
 def train(cfg: Config, run_dir: str | os.PathLike, *, steps: int | None = None, resume: bool = False,
-          force: bool = False, allow_config_change: bool = False, progress: bool | None = None,
+          force: bool = False, allow_config_change: bool = False, progress: Progress = SILENT,
           devices: Sequence[jax.Device] | None = None, wait: bool = False) -> TrainResult:
     """Run (or resume) a distillation run.
 
@@ -230,7 +231,11 @@ def train(cfg: Config, run_dir: str | os.PathLike, *, steps: int | None = None, 
         force: a fresh run replaces the run already in ``run_dir`` (its files are removed only once
             the new run's setup has succeeded).
         allow_config_change: with ``resume``, continue under ``cfg`` although it differs.
-        progress: show a Rich progress bar (default ``cfg.train.progress``).
+        progress: told of each update (a task ``distill`` of ``steps`` units, those done before a resume
+            already completed, noted with the last train and val loss; :mod:`mvbench.progress`).
+            ``False`` and ``None`` are still accepted as :data:`~mvbench.progress.SILENT`.
+            ``cfg.train.progress`` is for the command line: ``mvbench distill train`` draws a bar
+            when it is true.
         devices: devices for data parallelism (default: all local devices).
         wait: when another run holds the run folder's writer lock, wait for it (default: raise).
 
@@ -243,6 +248,7 @@ def train(cfg: Config, run_dir: str | os.PathLike, *, steps: int | None = None, 
     from mvbench._lock import writer_lock
     from mvbench._outputs import check_output
 
+    progress = as_progress(progress)
     run_dir = check_output(run_dir, "--out", "dir")
     # the lock file beside the run folder: a fresh run refused before it starts leaves no folder behind
     with writer_lock(run_dir.parent, "mvbench distill train", name=f".{run_dir.name}.mvbench.lock",
@@ -251,7 +257,7 @@ def train(cfg: Config, run_dir: str | os.PathLike, *, steps: int | None = None, 
 
 
 def _train(cfg: Config, run_dir: Path, steps: int | None, resume: bool, force: bool, allow_config_change: bool,
-           progress: bool | None, devices: Sequence[jax.Device] | None) -> TrainResult:
+           progress: Progress, devices: Sequence[jax.Device] | None) -> TrainResult:
     """:func:`train` under the run folder's writer lock."""
     import jax
 
@@ -331,10 +337,8 @@ def _train(cfg: Config, run_dir: Path, steps: int | None, resume: bool, force: b
         val_terms = validate(head)
         if val_terms:
             log.write(log_rows(0, "val", val_terms, weights))
-    show = cfg.train.progress if progress is None else progress
-    bar = _progress(show, total_steps, step)
     pending: list[dict] = []
-    with bar:
+    with progress.task("distill", total=total_steps, completed=step) as bar:
         while step < total_steps:
             batch = loader.next_batch(o.accumulation * o.batch_size)
             head, opt_state, terms = train_step(head, opt_state, rig_d, place.batch(_reshape(batch, o.accumulation, o.batch_size)))
@@ -351,40 +355,10 @@ def _train(cfg: Config, run_dir: Path, steps: int | None, resume: bool, force: b
                     log.write(log_rows(step, "val", val_terms, weights))
             if step % cfg.train.ckpt_every == 0 or last:
                 save(head, step, opt_state)
-            bar.advance(train_terms.get("total"), val_terms.get("total"))
+            bar.advance(note=_loss_note(train_terms.get("total"), val_terms.get("total")))
     return TrainResult(run_dir, step, jax.device_get(head), train_terms, val_terms, dict(loader.counts))
 
 
-class _NoBar:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
-
-    def advance(self, *a):
-        pass
-
-
-class _Bar(_NoBar):
-    def __init__(self, total: int, done: int):
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-        self._p = Progress(TextColumn("distill"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
-                           TextColumn("{task.fields[info]}"))
-        self._task = self._p.add_task("train", total=total, completed=done, info="")
-
-    def __enter__(self):
-        self._p.__enter__()
-        return self
-
-    def __exit__(self, *exc):
-        return self._p.__exit__(*exc)
-
-    def advance(self, train_total=None, val_total=None):
-        info = " ".join(f"{k} {v:.4g}" for k, v in (("loss", train_total), ("val", val_total)) if v is not None)
-        self._p.update(self._task, advance=1, info=info)
-
-
-def _progress(show: bool, total: int, done: int):
-    return _Bar(total, done) if show else _NoBar()
+def _loss_note(train_total: float | None, val_total: float | None) -> str:
+    """``loss 0.1234 val 0.5678``, of the losses known so far."""
+    return " ".join(f"{k} {v:.4g}" for k, v in (("loss", train_total), ("val", val_total)) if v is not None)

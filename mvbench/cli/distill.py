@@ -35,11 +35,12 @@ def train(
     A fresh run needs an empty or new OUT (--resume continues the run there, --force replaces it)."""
     from distill.config import load_config
     from distill.train import train as run_train
+    from mvbench.cli._progress import progress_for
 
     cfg = load_config(config)
     run_dir = out if out is not None else Path("runs") / config.stem
     result = run_train(cfg, run_dir, steps=steps, resume=resume, force=force, allow_config_change=allow_config_change,
-                       progress=False if no_progress else None, wait=wait)
+                       progress=progress_for(cfg.train.progress and not no_progress), wait=wait)
     val = result.val_terms.get("total")
     typer.echo(f"distill: {result.step} steps → {result.run_dir / 'checkpoints'}"
                + (f" (val loss {val:.4g})" if val is not None else "")
@@ -73,6 +74,7 @@ def sweep(
     from distill.config import load_config
     from distill.sweep import PAPER_REBALANCE, sweep as run_sweep
     from mvbench._outputs import check_output
+    from mvbench.cli._progress import progress_for
     from mvbench.errors import InputError
 
     cfg = load_config(config)
@@ -87,7 +89,7 @@ def sweep(
     sweep_dir = check_output(out if out is not None else Path("runs") / f"{config.stem}-sweep", "--out", "dir",
                              inputs=[config])
     path = run_sweep(cfg, sweep_dir, lambdas, masked=masked, rebalance=factors, steps=steps,
-                     progress=not no_progress, echo=typer.echo)
+                     progress=progress_for(not no_progress), echo=typer.echo)
     typer.echo(f"sweep: tables in {path}")
 
 

@@ -47,13 +47,15 @@ def evaluate(
     code is 2, unless --allow-unusable."""
     from mvbench.cli._defaults import from_settings, settings_for
     from mvbench.cli._kernels import announce_compile
+    from mvbench.cli._progress import progress_for
     from mvbench.errors import InputError
     from mvbench.evaluate import run_evaluation
 
     settings = settings_for(cohort)
     reference = from_settings(reference, "reference", settings, "sapiens")
     ev = run_evaluation(cohort, model, out, reference=reference, stride=stride, protocol_exact=protocol_exact, refine=refine,
-                        workers=workers, scheduler=scheduler, min_cameras=min_cameras, progress=progress,
+                        workers=workers, scheduler=scheduler, min_cameras=min_cameras,
+                        progress=progress_for(progress, stderr=True),
                         subject=subject, default_subject=None if subject else from_settings(None, "subject", settings),
                         on_start=lambda: announce_compile(("triangulation", "scores")),
                         partial_if_unusable=not allow_unusable, wait=wait)

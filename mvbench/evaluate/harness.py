@@ -24,11 +24,10 @@ from mvbench.evaluate.reference import ReferenceParams
 from mvbench.evaluate.unit import EvalConfig, RecordingOutcome, evaluate_recording
 from mvbench.sources.base import ModelSpec, parse_model_arg, resolve
 from mvbench.models.predict import absolute_model_spec
+from mvbench.progress import SILENT, Progress, as_progress
 from mvbench.validation import check_source_present, listed_but_missing
 
 if TYPE_CHECKING:
-    from rich.progress import Progress
-
     from mvbench.cohort import Cohort, Recording
     from mvbench.sources.base import ModelSource
 
@@ -106,7 +105,7 @@ def resolve_models(models: list[str | ModelSpec]) -> list[tuple[ModelSpec, Model
 
 def run_evaluation(cohort_path: str | Path, models: list[str], out_dir: str | Path, *, reference: str = "sapiens", stride: int = 10,
                    protocol_exact: bool = False, refine: bool = False, workers: int | None = None, scheduler: str | None = None,
-                   min_cameras: int = 2, progress: bool = True,
+                   min_cameras: int = 2, progress: Progress = SILENT,
                    warn: Callable[[str], None] | None = None, subject: str | None = None,
                    default_subject: str | None = None, on_start: Callable[[], None] | None = None,
                    partial_if_unusable: bool = False, wait: bool = False) -> Evaluation:
@@ -123,7 +122,8 @@ def run_evaluation(cohort_path: str | Path, models: list[str], out_dir: str | Pa
         workers: run on a local Dask cluster of this many worker processes.
         scheduler: address of an existing Dask scheduler (wins over ``workers``).
         min_cameras: sessions with fewer cameras are skipped and counted.
-        progress: show a rich progress bar.
+        progress: told of each recording scored (a task ``evaluating`` of one unit per recording;
+            :mod:`mvbench.progress`). ``False`` is still accepted as :data:`~mvbench.progress.SILENT`.
         warn: called with each problem line (default: printed on stderr).
         subject: with several people per camera, the subject rule (:func:`mvbench.people.parse_subject`;
             default: each session's ``[people] subject``, else ``default_subject``, else the smallest person).
@@ -145,6 +145,7 @@ def run_evaluation(cohort_path: str | Path, models: list[str], out_dir: str | Pa
     """
     from mvbench._outputs import check_output
 
+    progress = as_progress(progress)
     out_dir = check_output(out_dir, "--out", "dir", inputs=[cohort_path])
     cohort = load_cohort(cohort_path)
     check_source_present(cohort, reference, "--reference")  # a typo would give empty tables
@@ -179,7 +180,7 @@ def run_evaluation(cohort_path: str | Path, models: list[str], out_dir: str | Pa
 
 def _evaluate(cohort: Cohort, resolved: list[tuple[ModelSpec, ModelSource]], chosen: list[tuple[Recording, bool]],
               problems: list[dict], config: EvalConfig, out_dir: Path, reference: str, workers: int | None,
-              scheduler: str | None, progress: bool, warn: Callable[[str], None],
+              scheduler: str | None, progress: Progress, warn: Callable[[str], None],
               on_start: Callable[[], None] | None, partial_if_unusable: bool) -> Evaluation:
     """The scoring and the tables of :func:`run_evaluation`, under ``out_dir``'s writer lock."""
     import shutil
@@ -233,22 +234,14 @@ def _stderr_warn(text: str) -> None:
     print(f"warning: {text}", file=sys.stderr, flush=True)
 
 
-def _progress_bar(enabled: bool) -> Progress:
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-    return Progress(TextColumn("evaluating"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
-                    console=Console(stderr=True), disable=not enabled, transient=False)
-
-
 def _run(chosen: list[tuple[Recording, bool]], specs: list[ModelSpec], built: dict[str, ModelSource], config: EvalConfig,
-         workers: int | None, scheduler: str | None, progress: bool, timings: dict) -> Iterator[RecordingOutcome]:
-    with _progress_bar(progress) as bar:
-        task = bar.add_task("evaluate", total=len(chosen))
+         workers: int | None, scheduler: str | None, progress: Progress,
+         timings: dict) -> Iterator[RecordingOutcome]:
+    with progress.task("evaluating", total=len(chosen)) as task:
         if workers is None and scheduler is None:
             for rec, same_view in chosen:
                 yield evaluate_recording(rec, specs, config, same_view, built)
-                bar.advance(task)
+                task.advance()
             return
         from dask.distributed import Client, LocalCluster, as_completed
 
@@ -265,7 +258,7 @@ def _run(chosen: list[tuple[Recording, bool]], specs: list[ModelSpec], built: di
             futures = [client.submit(evaluate_recording, rec, specs, config, sv, pure=False) for rec, sv in chosen]
             for fut in as_completed(futures):
                 yield fut.result()
-                bar.advance(task)
+                task.advance()
         finally:
             client.close()
             if cluster is not None:
