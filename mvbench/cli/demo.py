@@ -179,11 +179,13 @@ def _distill(plan: DemoPlan, cohort: Path, run_dir: Path, console) -> dict:
     from distill.demo import demo_config
     from distill.train import train
     from mvbench import _atomic
+    from mvbench.cli._progress import RichProgress
 
     cfg = demo_config(cohort, optim={"steps": plan.steps}, train={"seed": plan.seed})
     run_dir.mkdir(parents=True, exist_ok=True)
     _atomic.write_text(run_dir / "demo_config.toml", dump_config(cfg))
-    result = train(cfg, run_dir, progress=True, force=True)  # the demo's own folder: a rerun redoes the step
+    # the demo's own folder: a rerun redoes the step
+    result = train(cfg, run_dir, progress=RichProgress(), force=True)
     console.print(f"   {result.step} steps; final validation loss {result.val_terms.get('total', float('nan')):.4g}")
     return {"run": str(run_dir), "steps": result.step}
 
@@ -197,11 +199,12 @@ def _distill_settings(plan: DemoPlan) -> str:
 
 
 def _evaluate(cohort: Path, run_dir: Path, out: Path, console) -> dict:
+    from mvbench.cli._progress import RichProgress
     from mvbench.evaluate import run_evaluation
 
     base = f"base=module:distill.model_source:base_source:config='{run_dir / 'demo_config.toml'}'"
     models = ["sapiens=keypoints:sapiens", base, f"distilled={run_dir}"]
-    ev = run_evaluation(cohort, models, out, progress=True)
+    ev = run_evaluation(cohort, models, out, progress=RichProgress(stderr=True))
     return {"models": ev.models, "problems": len(ev.problems)}
 
 
