@@ -17,7 +17,6 @@ centre is the calibration's image size halved.
 
 from __future__ import annotations
 
-import hashlib
 import os
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -25,6 +24,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from jaxtyping import Int
 
+from mvbench import _digest
 from mvbench._digest import file_digest
 from mvbench.errors import InputError
 from mvbench.keypoints import KeypointSet
@@ -93,8 +93,8 @@ class HeadSource:
         gt = Path(recording.ground_truth_path)
         stamp = file_digest(gt) if gt.is_file() else ""
         enc = getattr(self.features, "encoder", None)
-        code = "" if enc is None else hashlib.sha256(np.asarray(enc.A).tobytes() + np.asarray(enc.shift).tobytes()).hexdigest()
-        return hashlib.sha256(f"{self._key}|{code}|{stamp}".encode()).hexdigest()[:16]
+        code = "" if enc is None else _digest.key(np.asarray(enc.A), np.asarray(enc.shift))
+        return _digest.key(f"{self._key}|{code}|{stamp}")[:16]
 
     def predict(self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " T"]) -> KeypointSet | None:
         """2D (image px) and camera-frame 3D (mm) goliath308 keypoints at the requested frames."""
@@ -183,12 +183,8 @@ def _head_digest(head, config_text: str) -> str:
     """Changes whenever the head's arrays or the config (features, rig) change."""
     import jax
 
-    h = hashlib.sha256(config_text.encode())
-    if hasattr(head, "centre"):      # SAM 3D Body's camera centre: a static setting, not among the leaves
-        h.update(head.centre.encode())
-    for leaf in jax.tree_util.tree_leaves(head):
-        h.update(np.ascontiguousarray(np.asarray(leaf)).tobytes())
-    return h.hexdigest()
+    centre = getattr(head, "centre", "")  # SAM 3D Body's camera centre: a static setting, not among the leaves
+    return _digest.key(config_text, centre, *(np.asarray(leaf) for leaf in jax.tree_util.tree_leaves(head)))
 
 
 def _run_base_dir(p: Path) -> str:

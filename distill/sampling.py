@@ -18,10 +18,11 @@ would.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 from typing import Iterable
 
 import numpy as np
+
+from mvbench import _digest
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,8 +75,7 @@ def split_subjects(subjects: Iterable[str], val_fraction: float, seed: int) -> t
     if len(subjects) < 2 or val_fraction <= 0:
         return subjects, []
     n_val = min(len(subjects) - 1, max(1, int(round(val_fraction * len(subjects)))))
-    key = lambda s: hashlib.sha256(f"{seed}:{s}".encode()).hexdigest()  # noqa: E731
-    val = sorted(sorted(subjects, key=key)[:n_val])
+    val = sorted(sorted(subjects, key=lambda s: _digest.key(f"{seed}:{s}"))[:n_val])
     return [s for s in subjects if s not in val], val
 
 

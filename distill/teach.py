@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import hashlib
 import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Sequence
@@ -38,6 +37,7 @@ from jaxtyping import UInt8
 
 from distill.teachers.base import TeacherLabel
 from distill.teachers.cached import label_path, write_label
+from mvbench import _digest
 from mvbench.cohort import load_cohort
 from mvbench.errors import InputError
 from mvbench.layouts import convert
@@ -79,7 +79,7 @@ class TeachModels:
 
         parts = [self.depth_task] + [f"{spec}={file_digest(parse_pose_spec(spec)[1])}"
                                      for spec in (self.pose, self.depth, self.normals, self.seg)]
-        return hashlib.sha256("|".join(parts).encode()).hexdigest()
+        return _digest.key("|".join(parts))
 
     def absolute(self) -> "TeachModels":
         from mvbench.models.predict import absolute_model_spec
@@ -299,7 +299,7 @@ def teach_cohort(cohort_path: str | os.PathLike, out: str | os.PathLike, models:
             if not video.exists():
                 summary.no_video += 1
                 continue
-            inputs = hashlib.sha256(f"{settings}|{box_source.name}:{box_source.fingerprint(rec, cam)}".encode()).hexdigest()
+            inputs = _digest.key(f"{settings}|{box_source.name}:{box_source.fingerprint(rec, cam)}")
             todo.append(TeachJob(rec, cam, str(video.absolute()), str(Path(out).absolute()), models, boxes, device,
                                  tuple(crop_hw), tuple(int(c) for c in mask_exclude), int(stride), force,
                                  cluster.threads_per_task(), inputs))

@@ -15,7 +15,6 @@ Every rename of a finished file onto its name in the library goes through this m
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import os
 import re
 import socket
@@ -25,6 +24,8 @@ from pathlib import Path
 from typing import Iterator
 
 import numpy as np
+
+from mvbench import _digest
 
 
 def current_umask() -> int:
@@ -47,7 +48,7 @@ def file_mode(executable: bool = False) -> int:
 
 
 TMP_SUFFIX = ".tmp"
-HOST_TAG = hashlib.sha1(socket.gethostname().encode()).hexdigest()[:8]
+HOST_TAG = _digest.key(socket.gethostname(), algorithm="sha1")[:8]  # SHA-1: the tag earlier runs left in their names
 #: a temporary of :func:`atomic_path` (with its ``suffix``, if any)
 _TEMPORARY = re.compile(r"^\.(?P<name>.+)\.(?P<pid>\d+)-(?P<host>[0-9a-f]{8})\.[a-z0-9_]{8}\.tmp(\.[a-z0-9]+)?$")
 

@@ -1,6 +1,11 @@
-"""Content digests of input files for the result caches, hashed once and then trusted by ``stat``.
+"""The project's one owner of hashing: :func:`key` for payload and cache keys, :func:`file_digest`
+for input files' fingerprints, hashed once and then trusted by ``stat``.
 
-Size and mtime alone are not enough: a tool that rewrites a file in place within the same second
+:func:`key` is the plain SHA-256 of its parts' bytes, so a single text's key is the digest any tool
+(``sha256sum``) prints for it, and a value once stored or written (a table set's manifest, a subject
+split, a rendered frame's seed via :func:`seed`) stays the same number.
+
+For :func:`file_digest`, size and mtime alone are not enough: a tool that rewrites a file in place within the same second
 (or restores its mtime, as ``rsync -t`` and ``cp -p`` do) leaves both unchanged while the content
 differs, and a cache keyed on them serves a stale result. So the digest is a 128-bit XXH3 hash of
 the bytes (the whole file up to :data:`FULL_HASH_BYTES`, else its first and last
@@ -34,11 +39,51 @@ import time
 from pathlib import Path
 from typing import Iterator
 
+import numpy as np
+
 FULL_HASH_BYTES = 256 * 2**20
 EDGE_BYTES = 8 * 2**20
 RACY_NS = 3 * 10**9  # a hash taken this soon after the file's last change is not trusted by stamp
 _MEMO: dict = {}  # (path, stamp) -> (digest, trusted)
 _LOCAL = threading.local()  # the active store, per thread (recordings may be evaluated in threads)
+
+
+def key(*parts: str | bytes | np.ndarray, algorithm: str = "sha256") -> str:
+    """Hex digest of ``parts`` fed in order with nothing between them: a ``str`` as UTF-8, ``bytes``
+    as they are, an array as its C-order bytes (dtype and shape are not part of the key: a caller
+    that varies them says so in a text part).
+
+    Parts are not delimited (``key("ab") == key("a", "b")``): a caller whose parts could shift across
+    a boundary joins them with a separator (``"|".join(...)``) or puts fixed-length parts (another
+    key) between them.
+
+    Args:
+        parts: what the key depends on.
+        algorithm: a :mod:`hashlib` name; SHA-256 unless a value already stored elsewhere must keep
+            its value (the person boxes' fingerprints kept in prediction files, the temporaries'
+            host tag).
+
+    Returns:
+        The lowercase hex digest (64 characters for SHA-256).
+
+    Example:
+        >>> key("a|b") == hashlib.sha256(b"a|b").hexdigest()
+        True
+    """
+    h = hashlib.new(algorithm)
+    for part in parts:
+        if isinstance(part, str):
+            h.update(part.encode("utf-8"))
+        elif isinstance(part, (bytes, bytearray, memoryview)):
+            h.update(part)
+        else:
+            h.update(np.ascontiguousarray(part).tobytes())
+    return h.hexdigest()
+
+
+def seed(*parts: str | bytes | np.ndarray) -> int:
+    """A 64-bit random seed from ``parts``: the first 8 bytes of their :func:`key`, little-endian."""
+    return int.from_bytes(bytes.fromhex(key(*parts)[:16]), "little")
 
 
 def _active() -> dict:
@@ -81,22 +126,22 @@ def _store_dir(directory: Path) -> dict | None:
     root = state["root"]
     if root is None:
         return None
-    key = str(directory)
-    entries = state["dirs"].get(key)
+    folder = str(directory)
+    entries = state["dirs"].get(folder)
     if entries is None:
         entries = {}
         try:
-            data = json.loads(_store_file(root, key).read_text(encoding="utf-8"))
-            if data.get("dir") == key:
+            data = json.loads(_store_file(root, folder).read_text(encoding="utf-8"))
+            if data.get("dir") == folder:
                 entries = {str(k): list(v) for k, v in data["files"].items()}
         except (OSError, ValueError, KeyError, TypeError, AttributeError):
             pass  # no or unreadable store: every file is hashed
-        state["dirs"][key] = entries
+        state["dirs"][folder] = entries
     return entries
 
 
-def _store_file(root: Path, key: str) -> Path:
-    return root / f"{hashlib.sha1(key.encode()).hexdigest()[:20]}.json"
+def _store_file(root: Path, directory: str) -> Path:
+    return root / f"{key(directory)[:20]}.json"
 
 
 def file_digest(path: str | os.PathLike) -> str:
@@ -147,9 +192,9 @@ def digest_store(root: str | os.PathLike | None) -> Iterator[None]:
         _LOCAL.store = previous
         root_now, dirs, dirty = state["root"], state["dirs"], state["dirty"]
         if root_now is not None:
-            for key in sorted(dirty):
+            for folder in sorted(dirty):
                 try:
-                    _atomic.write_text(_store_file(root_now, key),
-                                       json.dumps({"dir": key, "files": dirs.get(key, {})}, sort_keys=True))
+                    _atomic.write_text(_store_file(root_now, folder),
+                                       json.dumps({"dir": folder, "files": dirs.get(folder, {})}, sort_keys=True))
                 except OSError:
                     pass  # a store that cannot be written only means hashing again next run

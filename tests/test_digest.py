@@ -118,3 +118,19 @@ def test_without_xxhash_blake2b_is_used(tmp_path, monkeypatch):
     import hashlib
 
     assert slow == "b2b:" + hashlib.blake2b(b"abc" * 1000, digest_size=16).hexdigest()
+
+
+def test_key_is_the_plain_sha256_of_its_parts_bytes():
+    """A text's key is what ``sha256sum`` prints (the manifest's file digests rely on it); parts
+    are fed in order, arrays as their C-order bytes."""
+    import hashlib
+
+    import numpy as np
+
+    from mvbench._digest import key, seed
+
+    assert key("a|b") == hashlib.sha256(b"a|b").hexdigest() == key("a|", b"b")
+    a = np.arange(6, dtype=np.float32).reshape(2, 3).T  # not C-contiguous
+    assert key(a, "x") == hashlib.sha256(a.tobytes() + b"x").hexdigest()
+    assert key("host", algorithm="sha1") == hashlib.sha1(b"host").hexdigest()
+    assert seed("rec|cam01") == int.from_bytes(hashlib.sha256(b"rec|cam01").digest()[:8], "little")

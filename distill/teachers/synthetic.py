@@ -22,7 +22,6 @@ the order the loader asks for them (resumed runs see the same labels).
 from __future__ import annotations
 
 import functools
-import hashlib
 from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
@@ -30,7 +29,7 @@ from jaxtyping import Float
 
 from distill.config_sections import LossConfig, TeacherConfig
 from distill.teachers.base import TeacherLabel
-from mvbench import skeleton
+from mvbench import _digest, skeleton
 
 if TYPE_CHECKING:
     from distill.body import BodyRig
@@ -90,8 +89,7 @@ def vertex_classes(rig: BodyRig, face_neck_class: int, hair_class: int) -> np.nd
 
 
 def _frame_rng(seed: int, key: str, camera: str, frame: int) -> np.random.Generator:
-    h = int.from_bytes(hashlib.sha256(f"{key}|{camera}".encode()).digest()[:8], "little")
-    return np.random.default_rng([seed, h, int(frame)])
+    return np.random.default_rng([seed, _digest.seed(f"{key}|{camera}"), int(frame)])
 
 
 @functools.partial(__import__("jax").jit, static_argnames=("size", "patch"))

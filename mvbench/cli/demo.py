@@ -9,7 +9,6 @@ numbers come from ``mvbench.synth``, ``calib``, ``mvbench.evaluate``, ``distill`
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import time
 from collections.abc import Callable
@@ -18,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 import typer
 
+from mvbench import _digest
 from mvbench.cli import app
 
 if TYPE_CHECKING:
@@ -65,7 +65,7 @@ class DemoPlan:
 
 
 def _key(*parts) -> str:
-    return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    return _digest.key(json.dumps(parts, sort_keys=True, default=str))[:16]
 
 
 class Steps:

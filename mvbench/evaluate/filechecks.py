@@ -12,12 +12,11 @@ cached ones, does not read any file again to judge it.
 
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from mvbench import _atomic
+from mvbench import _atomic, _digest
 from mvbench._digest import file_digest
 from mvbench.validation import FileCheck, check_keypoint_file
 
@@ -57,13 +56,13 @@ def file_problems(recording: Recording, source: str, sizes: dict,
         path = recording.keypoint_path(source, cam)
         if not path.exists():
             continue
-        key = hashlib.sha1(f"v{CHECKS_VERSION}|{path}|{file_digest(path)}|{sizes.get(cam)}".encode()).hexdigest()
+        stamp = _digest.key(f"v{CHECKS_VERSION}|{path}|{file_digest(path)}|{sizes.get(cam)}")
         entry = memo.get(cam)
-        if entry is not None and entry.get("key") == key:
+        if entry is not None and entry.get("key") == stamp:
             check = FileCheck(entry.get("error"), tuple(entry.get("warnings", ())))
         else:
             check, changed = check_keypoint_file(path, sizes.get(cam)), True
-        kept[cam] = dict(key=key, error=check.error, warnings=list(check.warnings))
+        kept[cam] = dict(key=stamp, error=check.error, warnings=list(check.warnings))
         if check.error is not None:
             problems.append((cam, check.error, UNUSABLE))
             refused.add(cam)

@@ -20,7 +20,6 @@ Files in ``DIR``:
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import shutil
@@ -30,7 +29,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pandas as pd
 
-from mvbench import _atomic
+from mvbench import _atomic, _digest
 from mvbench.evaluate.identity import IDENTITY_KEYS
 from mvbench.evaluate.score import LOWER_IS_BETTER, METRICS, MULTIVIEW_METRICS
 from mvbench.metrics.summary import summarize
@@ -241,7 +240,7 @@ def write_outputs(out_dir: str | Path, ev: Evaluation) -> dict[str, pd.DataFrame
     stage.mkdir(parents=True)
     for name, text in texts.items():
         _atomic.write_text(stage / name, text)
-    manifest = dict(files={n: hashlib.sha256(t.encode("utf-8")).hexdigest() for n, t in texts.items()},
+    manifest = dict(files={n: _digest.key(t) for n, t in texts.items()},
                     models=list(ev.models),
                     # the reference's source, and the models that are it (their teacher agreement is with themselves)
                     reference=dict(source=getattr(ev, "reference_source", ""),

@@ -10,7 +10,6 @@ A file whose key does not match is recomputed, so a changed input is never serve
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -18,7 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from jaxtyping import Bool, Float, Int
 
-from mvbench import _atomic, validation
+from mvbench import _atomic, _digest, validation
 from mvbench._digest import file_digest
 from mvbench._npz import NpzMembers
 from mvbench.errors import InputError
@@ -120,20 +119,18 @@ def _file_stamp(path: Path) -> str:
 def reference_key(recording: Recording, params: ReferenceParams) -> str:
     """Hash of the inputs' content digests, the calibration bytes and the parameters."""
     session = recording.session
-    h = hashlib.sha1()
     try:
         calib = session.calibration_path.read_bytes()
     except OSError:
         calib = b"<missing>"
-    h.update(hashlib.sha1(calib).digest())
     stamps = {c: _file_stamp(recording.keypoint_path(params.source, c)) for c in session.cameras}
     try:
         rule = str(params.subject_rule(recording))
     except InputError as exc:
         rule = f"<invalid: {exc}>"
-    h.update(json.dumps({"v": CACHE_VERSION, "params": dataclasses.asdict(params), "cameras": session.cameras,
-                         "files": stamps, "subject": rule}, sort_keys=True).encode())
-    return h.hexdigest()
+    payload = json.dumps({"v": CACHE_VERSION, "params": dataclasses.asdict(params), "cameras": session.cameras,
+                          "files": stamps, "subject": rule}, sort_keys=True)
+    return _digest.key(_digest.key(calib), payload)  # the calibration's key: fixed length, so no separator
 
 
 def read_reference_2d(recording: Recording, params: ReferenceParams, frames: Int[np.ndarray, " frames"] | None = None,

@@ -10,14 +10,13 @@ exactly as read (the same arrays bit for bit; a camera read from a rotation vect
 
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from mvbench import _atomic
+from mvbench import _atomic, _digest
 from mvbench._npz import NpzMembers
 
 if TYPE_CHECKING:
@@ -41,10 +40,8 @@ def session_rig(session: Session, cache_dir: Path | None) -> Rig:
         data = path.read_bytes()
     except OSError:
         return session.rig()  # reports the missing / unreadable file
-    h = hashlib.sha1(f"rig-v{RIG_CACHE_VERSION}".encode())
-    h.update(hashlib.sha1(data).digest())
-    h.update(json.dumps(list(session.cameras)).encode())
-    where = Path(cache_dir) / "rigs" / f"{h.hexdigest()}.npz"
+    name = _digest.key(f"rig-v{RIG_CACHE_VERSION}|", _digest.key(data), json.dumps(list(session.cameras)))
+    where = Path(cache_dir) / "rigs" / f"{name}.npz"
     if where.exists():
         rig = _read(where)
         if rig is not None and rig.names == list(session.cameras):

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import hashlib
 import json
 import re
 from pathlib import Path
@@ -19,7 +18,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from jaxtyping import Int
 
-from mvbench import _atomic, validation
+from mvbench import _atomic, _digest, validation
 from mvbench.errors import InputError
 from mvbench.evaluate.reference import (ReferenceParams, cached_problems, load_or_build_reference, read_reference_2d,
                                         reference_key)
@@ -115,7 +114,7 @@ def _result_key(source: ModelSource, spec_text: str, ref_key: str, config: EvalC
     fp = getattr(source, "fingerprint", None)
     payload = dict(v=RESULT_VERSION, label=source.name, spec=spec_text, ref=ref_key, same_view=same_view,
                    score=dataclasses.asdict(config.score), fingerprint=fp(rec) if callable(fp) else "")
-    return hashlib.sha1(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()
+    return _digest.key(json.dumps(payload, sort_keys=True, default=str))
 
 
 def _read_result(path: Path, key: str) -> ModelResult | None:

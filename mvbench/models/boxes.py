@@ -22,7 +22,6 @@ never of paths or modification times.
 
 from __future__ import annotations
 
-import hashlib
 import warnings
 from collections.abc import Callable
 from pathlib import Path
@@ -31,6 +30,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from jaxtyping import Float
 
+from mvbench import _digest
 from mvbench._digest import file_digest
 from mvbench.errors import InputError
 from mvbench.validation._keypoints import MAX_PEOPLE
@@ -84,7 +84,7 @@ class KeypointBoxes:
     def fingerprint(self, recording: Recording, camera: str | None = None) -> str:
         d = recording.path / "keypoints" / self.source
         files = [d / f"{camera}.npz"] if camera else (sorted(d.glob("*.npz")) if d.is_dir() else [])
-        return _digest(f"{self.name}:{self.margin}", *(f"{p.name}={file_digest(p)}" for p in files))
+        return _fingerprint(f"{self.name}:{self.margin}", *(f"{p.name}={file_digest(p)}" for p in files))
 
 
 class CsvBoxes:
@@ -216,8 +216,8 @@ class CsvBoxes:
         parts = []
         for cam in cams:
             frames, box = self._camera(recording, cam)
-            parts.append(f"{cam}={hashlib.sha1(frames.tobytes() + box.tobytes()).hexdigest()}:{box.shape}")
-        return _digest(f"csv:multi={self.multi}", *parts)
+            parts.append(f"{cam}={_digest.key(frames, box, algorithm='sha1')}:{box.shape}")
+        return _fingerprint(f"csv:multi={self.multi}", *parts)
 
 
 class TriangulatedBoxes:
@@ -249,8 +249,8 @@ class TriangulatedBoxes:
         return lambda frames, images=None: _nearest(have, box, frames, self.max_gap)
 
     def fingerprint(self, recording: Recording, camera: str | None = None) -> str:
-        return _digest(f"{self.name}:{self.margin}:{self.max_gap}", file_digest(self.path(recording)),
-                       file_digest(recording.session.calibration_path), camera or "")
+        return _fingerprint(f"{self.name}:{self.margin}:{self.max_gap}", file_digest(self.path(recording)),
+                            file_digest(recording.session.calibration_path), camera or "")
 
 
 def reprojected_boxes(points_world: Float[np.ndarray, "frames joints 3"], camera, margin: float = 0.1,
@@ -276,8 +276,9 @@ def reprojected_boxes(points_world: Float[np.ndarray, "frames joints 3"], camera
     return keypoint_extent(kp, margin, conf_min=0.5)
 
 
-def _digest(*parts: str) -> str:
-    return hashlib.sha1("|".join(parts).encode()).hexdigest()
+def _fingerprint(*parts: str) -> str:
+    # SHA-1: a box source's fingerprint is kept in the prediction files (mvbench.models.predict)
+    return _digest.key("|".join(parts), algorithm="sha1")
 
 
 def _lookup(have: np.ndarray, box: np.ndarray, frames) -> np.ndarray:

@@ -11,13 +11,13 @@ not decided here. No candidate → a frame of NaN boxes.
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 from jaxtyping import Float, Int, UInt8
 
+from mvbench import _digest
 from mvbench.errors import InputError
 from mvbench.validation._keypoints import MAX_PEOPLE
 
@@ -104,5 +104,6 @@ class DetectorBoxes:
         return fn
 
     def fingerprint(self, recording: Recording, camera: str | None = None) -> str:
-        return hashlib.sha1(f"{self.runner.fingerprint}:{self.class_id}:{self.score_min}:{self.iou_max}:"
-                            f"{self.max_people}".encode()).hexdigest()
+        # SHA-1: a box source's fingerprint is kept in the prediction files (mvbench.models.predict)
+        return _digest.key(f"{self.runner.fingerprint}:{self.class_id}:{self.score_min}:{self.iou_max}:{self.max_people}",
+                   algorithm="sha1")

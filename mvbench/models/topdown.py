@@ -16,7 +16,6 @@ it runs on, in words) and ``prefers_fixed_batch`` (pad the last batch). :class:`
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Iterator
@@ -24,6 +23,7 @@ from typing import TYPE_CHECKING, Any, Callable, Iterator
 import numpy as np
 from jaxtyping import Float, Int, UInt8
 
+from mvbench import _digest
 from mvbench.errors import InputError
 from mvbench.keypoints import KeypointSet
 from mvbench.models.affine import (
@@ -221,8 +221,7 @@ class TopDownModel:
 
     def fingerprint(self, recording: Recording, camera: str | None = None) -> str:
         """A digest of the spec, the weights' content and the boxes' content (of one camera, or all)."""
-        h = hashlib.sha1(self.spec.encode())
-        h.update(getattr(self.runner, "fingerprint", "").encode())
+        boxes = ""
         if self.boxes is not None and callable(getattr(self.boxes, "fingerprint", None)):
-            h.update(self.boxes.fingerprint(recording, camera).encode())
-        return h.hexdigest()
+            boxes = self.boxes.fingerprint(recording, camera)
+        return _digest.key(self.spec, "|", getattr(self.runner, "fingerprint", ""), "|", boxes)

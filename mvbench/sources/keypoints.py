@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
-
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -55,11 +53,9 @@ class KeypointsSource:
 
     def fingerprint(self, recording: Recording) -> str:
         """Content digests of this source's files for ``recording`` (:func:`mvbench._digest.file_digest`)."""
+        from mvbench import _digest
         from mvbench._digest import file_digest
 
         d = recording.path / "keypoints" / self.source
-        h = hashlib.sha1(self.source.encode())
-        if d.is_dir():
-            for p in sorted(d.glob("*.npz")):
-                h.update(f"{p.name}:{file_digest(p)};".encode())
-        return h.hexdigest()
+        files = sorted(d.glob("*.npz")) if d.is_dir() else []
+        return _digest.key(self.source, "|", *(f"{p.name}:{file_digest(p)};" for p in files))

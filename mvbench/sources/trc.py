@@ -21,7 +21,6 @@ projection of one 3D answer, have no gated detections and stay unscored.
 from __future__ import annotations
 
 import glob
-import hashlib
 from pathlib import Path
 
 from typing import TYPE_CHECKING
@@ -29,6 +28,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 from jaxtyping import Float, Int
 
+from mvbench import _digest
+from mvbench._digest import file_digest
 from mvbench.errors import InputError
 from mvbench.keypoints import KeypointSet
 
@@ -160,8 +161,4 @@ class TrcSource:
 
     def fingerprint(self, recording: Recording) -> str:
         path = self.file_for(recording)
-        h = hashlib.sha1(self.spec.encode())
-        if path is not None:
-            st = path.stat()
-            h.update(f"{path}:{st.st_size}:{st.st_mtime_ns}".encode())
-        return h.hexdigest()
+        return _digest.key(self.spec, "|", "" if path is None else f"{path}:{file_digest(path)}")

@@ -13,22 +13,17 @@ read-only install) is chosen when mvbench is imported, :mod:`mvbench._kernel_cac
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 from types import ModuleType
 from typing import Sequence
 
 import numba
 
-from mvbench import _atomic
+from mvbench import _atomic, _digest
 
 
-def _digest(sources: Sequence[Path]) -> str:
-    h = hashlib.sha256(numba.__version__.encode())
-    for src in sorted(sources):
-        h.update(src.name.encode())
-        h.update(src.read_bytes())
-    return h.hexdigest()
+def _sources_key(sources: Sequence[Path]) -> str:
+    return _digest.key(numba.__version__, *(part for src in sorted(sources) for part in (src.name, src.read_bytes())))
 
 
 def refresh_if_sources_changed(modules: Sequence[ModuleType], stamp: Path) -> bool:
@@ -36,7 +31,7 @@ def refresh_if_sources_changed(modules: Sequence[ModuleType], stamp: Path) -> bo
     their source files differs from the one in ``stamp`` (then write it); returns whether it did.
     Call it after importing the modules and before their functions are first called. Read-only
     installs (nothing can be written) are left as they are: their sources do not change either."""
-    digest = _digest([Path(m.__file__) for m in modules])
+    digest = _sources_key([Path(m.__file__) for m in modules])
     try:
         if stamp.read_text() == digest:
             return False
