@@ -9,7 +9,7 @@ import math
 
 import numba as nb
 
-OPT = dict(cache=True, fastmath=False, nogil=True, error_model="numpy")  # IEEE division, no exceptions
+from mvbench._numba import OPT
 
 
 @nb.njit(**OPT)

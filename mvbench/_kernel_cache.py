@@ -9,7 +9,7 @@ when none is writable, numba is pointed at a folder in the system's temporary di
 (``NUMBA_CACHE_DIR``, inherited by worker processes); where nothing at all can be written, the
 kernels compile in memory on every run without a disk cache. Either way one line on stderr says so.
 A ``NUMBA_CACHE_DIR`` the user set is never overridden. Keeping the cache consistent with the
-sources is :mod:`mvbench.triangulation._numba_cache`'s part. The choice is made once, when this
+sources is :mod:`mvbench._numba_cache`'s part. The choice is made once, when this
 module is first imported.
 """
 

@@ -45,6 +45,7 @@ import numpy as np
 from jaxtyping import Float, Int
 
 from mvbench._npz import NpzMembers, rows_of
+from mvbench._numba import PYTHON_ERRORS
 
 PACKED_KEY = "mvbench_packed"
 VERSION = 3
@@ -162,7 +163,7 @@ def _assemble_kernel():
     ``local`` (ascending, frame positions in the chunk) copied to ``out[dest]``: one compiled pass."""
     import numba
 
-    @numba.njit(cache=True, nogil=True)
+    @numba.njit(**PYTHON_ERRORS)
     def kernel(lo, hi, delta, local, dest, out):
         n, M = lo.shape
         acc = np.zeros(M, np.uint16)
@@ -203,7 +204,7 @@ def _quantise_kernel():
 
     nan_code, steps, max_origin = NAN_CODE, float(STEPS_PER_PX), MAX_ORIGIN_PX
 
-    @numba.njit(cache=True, nogil=True)
+    @numba.njit(**PYTHON_ERRORS)
     def kernel(k, origin, q, exact):
         T, J, A = k.shape[0], k.shape[1], q.shape[1]
         lo = np.empty(A)
@@ -244,7 +245,7 @@ def _confidence_kernel():
 
     steps = CONF_STEPS
 
-    @numba.njit(cache=True, nogil=True)
+    @numba.njit(**PYTHON_ERRORS)
     def kernel(k, q):
         for t in range(k.shape[0]):
             for j in range(k.shape[1]):

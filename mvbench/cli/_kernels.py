@@ -12,9 +12,9 @@ COMPILE_NOTE = "compiling kernels (first run only, ~40 s)…"
 
 def announce_compile(kinds: Sequence[str]) -> bool:
     """Say :data:`COMPILE_NOTE` on stderr when any of the kernel families ``kinds``
-    (:func:`mvbench.triangulation._numba_cache.cold_kernels`) has no compiled copy on disk yet;
+    (:func:`mvbench._numba_cache.cold_kernels`) has no compiled copy on disk yet;
     returns whether it did."""
-    from mvbench.triangulation._numba_cache import cold_kernels
+    from mvbench._numba_cache import cold_kernels
 
     cold = cold_kernels(kinds)
     if cold:

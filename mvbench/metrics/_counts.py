@@ -18,8 +18,8 @@ import numba as nb
 import numpy as np
 
 from mvbench import lens
+from mvbench._numba import OPT  # IEEE division (a point at z = 0 → inf / NaN, as numpy)
 
-OPT = dict(cache=True, nogil=True, error_model="numpy")  # IEEE division (a point at z = 0 → inf / NaN, as numpy)
 _distort = nb.njit(**OPT)(lens.distort_xy)
 _to_pixels = nb.njit(**OPT)(lens.to_pixels)
 

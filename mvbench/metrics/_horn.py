@@ -16,9 +16,10 @@ import numba as nb
 import numpy as np
 
 from mvbench._eig4 import jacobi_min_eigvec4
+from mvbench._numba import PYTHON_ERRORS
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(**PYTHON_ERRORS)
 def _fit_one(src, dst, ok, M, A, V, ms, md, Rb, tb):
     """The fit of one batch ``src, dst [N, 3]`` float64 over the pairs ``ok [N]``: writes ``Rb``,
     ``tb`` and returns ``(scale, mean aligned error)``; ``(nan, nan)`` (``Rb``, ``tb`` NaN) when
@@ -94,7 +95,7 @@ def _fit_one(src, dst, ok, M, A, V, ms, md, Rb, tb):
     return sc, total / n
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(**PYTHON_ERRORS)
 def fit(src, dst, ok, scale, R, t, err):
     """Every batch ``b`` of ``src, dst [B, N, 3]`` over ``ok [B, N]``: ``scale [B]``, ``R [B, 3, 3]``,
     ``t [B, 3]``, ``err [B]`` (NaN where the fit has no answer)."""
@@ -110,7 +111,7 @@ def fit(src, dst, ok, scale, R, t, err):
 SKIPPED, SCORED = 1, 2  # pa_frames' status codes (0: the model has no 3D at any of the joints)
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(**PYTHON_ERRORS)
 def pa_frames(pred, joints, ref, min_joints, err, status):
     """PA-MPJPE per frame of ``pred[:, joints]`` against ``ref``.
 

@@ -62,7 +62,7 @@ from mvbench.people._recording import select_subject as select_subject
 from mvbench.people._recording import subject_detections as subject_detections
 from mvbench.people._recording import subject_sets as subject_sets
 from mvbench.triangulation._kernels import _undistort
-from mvbench.triangulation._numba_cache import refresh_if_sources_changed as _refresh
+from mvbench._numba_cache import refresh_if_sources_changed as _refresh
 
 # the kernels link the lens model and the triangulation's undistortion: recompile when any changed
 _refresh([_lens, _undistort, _kernels], _Path(__file__).parent / "__pycache__" / "sources.sha256")

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from mvbench.triangulation._kernels._common import OPT
+from mvbench._numba import OPT
 from mvbench.triangulation._kernels._undistort import undistort1
 
 

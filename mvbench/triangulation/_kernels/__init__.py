@@ -17,7 +17,7 @@ refinement's pixel weights: float32, twice the SIMD width. ``fastmath=False`` an
 (``cache=True``): only the first run on a machine pays the compile (~10–15 s). numba's cache only
 notices edits to the file that defines a cached function, so a digest of all these files and
 :mod:`mvbench.lens` and :mod:`mvbench._eig4` is checked at import and every kernel is recompiled when
-any changed (:mod:`mvbench.triangulation._numba_cache`).
+any changed (:mod:`mvbench._numba_cache`).
 
 The DLT is the *homogeneous* one of the lab's code and aniposelib: the smallest eigenvector of the
 weighted 4×4 normal matrix of the rows ``w·(x·P₃ − P₁)``, ``w·(y·P₃ − P₂)`` of ``P = [R | t]``
@@ -59,7 +59,7 @@ from mvbench.triangulation._kernels._common import (
     Outputs as Outputs,
 )
 from mvbench.triangulation._kernels._driver import triangulate_points as triangulate_points
-from mvbench.triangulation._numba_cache import refresh_if_sources_changed
+from mvbench._numba_cache import refresh_if_sources_changed
 
 _HERE = Path(__file__).parent
 # every stage module (the driver imported them all), checked before any kernel is first called

@@ -1,16 +1,9 @@
-"""What every kernel stage shares: numba options, block sizes, the grouped arguments."""
+"""What every kernel stage shares: block sizes, the grouped arguments (numba options: :mod:`mvbench._numba`)."""
 
 from __future__ import annotations
 
-import os
 from collections import namedtuple
 
-# OpenMP threads that spin while idle steal the cores from the busy ones on a shared machine
-# (measured: 2 spinning threads slower than 1 under load); must be set before numba loads OpenMP
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-
-OPT = dict(cache=True, fastmath=False, nogil=True, error_model="numpy")  # IEEE division, no exceptions
-INLINE = dict(OPT, inline="always")  # numba-level inlining: constant flags then compile away
 BLOCK = 128  # points per block: the [.., BLOCK] working arrays of a block stay in cache
 TASK_BLOCKS = 2  # blocks per prange task
 MODE_WEIGHTED, MODE_ROBUST, MODE_REFINE = 0, 1, 2

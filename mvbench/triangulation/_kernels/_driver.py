@@ -5,7 +5,8 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from mvbench.triangulation._kernels._common import BLOCK, MODE_REFINE, MODE_ROBUST, OPT, TASK_BLOCKS
+from mvbench._numba import OPT
+from mvbench.triangulation._kernels._common import BLOCK, MODE_REFINE, MODE_ROBUST, TASK_BLOCKS
 from mvbench.triangulation._kernels._output import output_block
 from mvbench.triangulation._kernels._pairs import pairs_block
 from mvbench.triangulation._kernels._refine import refine_block, residual_block

@@ -7,7 +7,7 @@ import numba as nb
 import numpy as np
 
 from mvbench._eig4 import jacobi_min_eigvec4
-from mvbench.triangulation._kernels._common import OPT
+from mvbench._numba import OPT
 
 
 @nb.njit(**OPT)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from mvbench.triangulation._kernels._common import OPT
+from mvbench._numba import OPT
 
 # a camera whose weight in the final solve is below this share of the point's heaviest camera's
 # does not vote on the point's side or field of view (relative: the solve is invariant to the

@@ -9,7 +9,8 @@ import math
 import numba as nb
 import numpy as np
 
-from mvbench.triangulation._kernels._common import BLOCK, INLINE, OPT
+from mvbench._numba import INLINE, OPT
+from mvbench.triangulation._kernels._common import BLOCK
 from mvbench.triangulation._kernels._solve import DET_RTOL, HOMOG_STEPS, homogeneous_slow, homogeneous_step, sym3
 
 PAIR_INVERSE_STEPS = 4  # inverse-iteration steps (float32) of a pair's point that the first step does not settle

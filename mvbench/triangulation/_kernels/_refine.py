@@ -7,7 +7,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from mvbench.triangulation._kernels._common import INLINE, OPT
+from mvbench._numba import INLINE, OPT
 from mvbench.triangulation._kernels._solve import solve_block
 from mvbench.triangulation._kernels._undistort import distort, to_pixels
 from mvbench.triangulation._kernels._weights import EXP32_F, EXP32_I, F32_INV_FACTORIAL, exp_nonpos

@@ -24,7 +24,8 @@ import math
 import numba as nb
 import numpy as np
 
-from mvbench.triangulation._kernels._common import BLOCK, INLINE, OPT
+from mvbench._numba import INLINE, OPT
+from mvbench.triangulation._kernels._common import BLOCK
 from mvbench.triangulation._kernels._eigen import homogeneous_exact
 
 DET_RTOL = 1e-12

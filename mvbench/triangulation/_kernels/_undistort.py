@@ -9,7 +9,7 @@ import numba as nb
 import numpy as np
 
 from mvbench import lens
-from mvbench.triangulation._kernels._common import INLINE, OPT
+from mvbench._numba import INLINE, OPT
 
 NEWTON_MAX_ITER = 20
 NEWTON_TOL = 1e-10  # |step| below this: the next error would be ~1e-20 (quadratic convergence)

@@ -8,7 +8,7 @@ import math
 import numba as nb
 import numpy as np
 
-from mvbench.triangulation._kernels._common import INLINE, OPT
+from mvbench._numba import INLINE, OPT
 
 F32_EXP_MIN = -87.33  # below: exp < 1.2e-38 (a float32 subnormal) → 0
 # (lo, 0, log₂e, shifter, ln 2 high, ln 2 low) and (shifter's bits, exponent bias, mantissa bits)

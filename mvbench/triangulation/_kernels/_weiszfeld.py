@@ -8,7 +8,8 @@ import math
 import numba as nb
 import numpy as np
 
-from mvbench.triangulation._kernels._common import BLOCK, OPT
+from mvbench._numba import FASTMATH, FASTMATH_INLINE, OPT
+from mvbench.triangulation._kernels._common import BLOCK
 
 WEISZFELD_MAX_ITER = 100
 WEISZFELD_TOL_MM = 1e-2
@@ -35,14 +36,14 @@ def _row_sums(A, nb_, out):
             out[j] += A[i, j]
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy", fastmath={"afn", "arcp", "contract"}, inline="always")
+@nb.njit(**FASTMATH_INLINE)
 def _inv_dist(Q, qm, i, l, z0, z1, z2, eps2):
     """``(q, d0, d1, d2)``: pair ``i``'s offset from ``z`` at lane ``l`` and its weight ``qm / |d|``."""
     d0, d1, d2 = Q[0, i, l] - z0, Q[1, i, l] - z1, Q[2, i, l] - z2
     return qm[i, l] / math.sqrt(max(d0 * d0 + d1 * d1 + d2 * d2, eps2)), d0, d1, d2
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy", fastmath={"afn", "arcp", "contract"})
+@nb.njit(**FASTMATH)
 def _weiszfeld_sweep(Q, qm, z, s, K, L, eps2):
     """One Weiszfeld sweep over the first ``L`` columns: ``s[0] = Σ 1/d``, ``s[1, 2, 4] = Σ (q − z)/d``
     (``d`` floored at √eps2). Four pairs per pass over the lanes, so the sums and ``z`` stay in
