@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
+from pathlib import Path
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
@@ -21,8 +23,12 @@ import numpy as np  # noqa: E402
 
 from mvbench import Rig  # noqa: E402
 from mvbench.rotations import rotvec_to_matrix  # noqa: E402
-from mvbench.triangulation import triangulate, triangulate_weighted  # noqa: E402
+from mvbench.triangulation import triangulate  # noqa: E402
 from triangulation import make_data, make_rig  # noqa: E402  (benchmarks/triangulation.py)
+
+# the oracle DLT is a test reference (tests/helpers.py), not library API: benchmarks run from a clone
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+from helpers import triangulate_weighted  # noqa: E402
 
 BIASED = (2, 5)  # the two cameras whose calibration is off in cases (b) and (c)
 ANGLES_DEG = (0.3, 0.5)

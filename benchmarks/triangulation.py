@@ -25,7 +25,9 @@ import itertools
 import os
 import platform
 import subprocess
+import sys
 import time
+from pathlib import Path
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
@@ -33,7 +35,11 @@ import numpy as np  # noqa: E402
 
 from mvbench import Rig  # noqa: E402
 from mvbench.synth.rig import ring_rig  # noqa: E402
-from mvbench.triangulation import triangulate, triangulate_weighted  # noqa: E402
+from mvbench.triangulation import triangulate  # noqa: E402
+
+# the oracle DLT is a test reference (tests/helpers.py), not library API: benchmarks run from a clone
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+from helpers import triangulate_weighted  # noqa: E402
 
 
 def make_rig(C=8, seed=0) -> Rig:

@@ -214,7 +214,7 @@ def test_piped_log_lines_are_not_wrapped_and_steps_are_lines():
 
 
 def test_videos_without_2d_point_to_mvbench_predict(tmp_path, capsys):
-    from test_triangulation import make_rig
+    from helpers import make_rig
 
     rig = make_rig(2, seed=5)
     session = tmp_path / "cohort" / "infant01" / "s1"

@@ -17,16 +17,12 @@ import pandas as pd
 import pytest
 
 from faults_util import cli, cli_output, copy_tree, error_lines, evaluate_args, hashes, one_camera_file, write_tiny_cohort
+from helpers import KEYPOINT_FAULTS, npz_arrays, rewrite_npz
 
 
 @pytest.fixture(scope="module")
 def base(tmp_path_factory):
     return write_tiny_cohort(tmp_path_factory.mktemp("judging") / "cohort")
-
-
-def _arrays(path):
-    with np.load(path) as z:
-        return {k: z[k] for k in z.files}
 
 
 def _frac_all(a):  # fractional frame numbers
@@ -80,7 +76,7 @@ def _validate_findings(cohort):
 def test_evaluate_lists_what_validate_finds_per_file(base, tmp_path, case, source):
     cohort = copy_tree(base, tmp_path / "c")
     bad = one_camera_file(cohort, source=source)
-    arrays = _arrays(bad)
+    arrays = npz_arrays(bad)
     EDITS[case](arrays)
     np.savez(bad, **arrays)
     v_code, errors, warnings = _validate_findings(cohort)
@@ -214,21 +210,20 @@ def test_the_clean_file_shortcut_gives_the_full_reads_verdict(base, tmp_path):
     """check_keypoint_file skips the full read for a clean plain file (evaluate judges every file it
     scores); on every malformed file of the fault tests, and on clean ones, its verdict and words are
     those of the full read."""
-    from test_faults_keypoints import CASES, _rewrite
-
     import mvbench.validation._files as files
     from mvbench.validation import check_keypoint_file
 
     source = one_camera_file(base)
     size = (640, 480)
-    cases = {"clean": None, **{f"kp_{k}": v[0] for k, v in CASES.items()}, **{f"edit_{k}": v for k, v in EDITS.items()}}
+    cases = {"clean": None, **{f"kp_{k}": v[0] for k, v in KEYPOINT_FAULTS.items()},
+             **{f"edit_{k}": v for k, v in EDITS.items()}}
     for name, change in cases.items():
         path = tmp_path / f"{name}.npz"
         path.write_bytes(source.read_bytes())
         if name.startswith("kp_"):
-            _rewrite(path, **change(path))
+            rewrite_npz(path, **change(path))
         elif change is not None:
-            arrays = _arrays(path)
+            arrays = npz_arrays(path)
             change(arrays)
             np.savez(path, **arrays)
         files._check.cache_clear()

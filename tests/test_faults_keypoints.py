@@ -9,6 +9,7 @@ import pandas as pd
 import pytest
 
 from faults_util import cli, copy_tree, evaluate_args, hashes, one_camera_file, write_tiny_cohort
+from helpers import KEYPOINT_FAULTS, npz_arrays, rewrite_npz
 from mvbench.errors import InputError
 from mvbench.keypoints import read_keypoints
 
@@ -18,54 +19,17 @@ def base(tmp_path_factory):
     return write_tiny_cohort(tmp_path_factory.mktemp("kp") / "cohort")
 
 
-def _rewrite(path, **changes):
-    with np.load(path) as z:
-        arrays = {k: z[k] for k in z.files}
-    arrays.update(changes)
-    with open(path, "wb") as fh:
-        np.savez(fh, **{k: v for k, v in arrays.items() if v is not None})
-
-
-def _arrays(path):
-    with np.load(path) as z:
-        return {k: z[k] for k in z.files}
-
-
 def _shifted(path):
-    fi = _arrays(path)["frame_index"]
+    fi = npz_arrays(path)["frame_index"]
     return dict(frame_index=fi + 100_000)
 
 
-CASES = {
-    # name: (change builder, expected phrase)
-    "int16": (lambda p: dict(keypoints=np.nan_to_num(_arrays(p)["keypoints"]).astype(np.int16)),
-              "'keypoints' has dtype int16"),
-    "strings": (lambda p: dict(keypoints=_arrays(p)["keypoints"].astype(str)), "'keypoints' has dtype <U"),
-    "complex": (lambda p: dict(keypoints=_arrays(p)["keypoints"].astype(np.complex64)), "'keypoints' has dtype complex64"),
-    "fractional_frames": (lambda p: dict(frame_index=_arrays(p)["frame_index"] + 0.5), "non-integer frame number"),
-    "zero_frames": (lambda p: dict(frame_index=np.zeros_like(_arrays(p)["frame_index"])), "not strictly increasing"),
-    "nan_confidence": (lambda p: dict(keypoints=_set(_arrays(p)["keypoints"], (0, 0, 2), np.nan)),
-                       "NaN confidence on 1 detection(s) with finite x/y"),
-    "confidence_5": (lambda p: dict(keypoints=_set(_arrays(p)["keypoints"], (0, 0, 2), 5.0)), "confidence outside [0, 1]"),
-    "layout_number": (lambda p: dict(layout=np.array(308)), "'layout' must be one string"),
-    "negative_frame": (lambda p: dict(frame_index=_arrays(p)["frame_index"] - 5), "negative frame number"),
-}
-
-
-def _set(a, idx, v):
-    a = a.copy()
-    if not np.isfinite(a[idx[:2]][:2]).all():
-        a[idx[0], idx[1], :2] = 100.0
-    a[idx] = v
-    return a
-
-
-@pytest.mark.parametrize("case", sorted(CASES))
+@pytest.mark.parametrize("case", sorted(KEYPOINT_FAULTS))
 def test_validate_names_the_file_and_field(base, tmp_path, case):
     cohort = copy_tree(base, tmp_path / "c")
     bad = one_camera_file(cohort)
-    change, phrase = CASES[case]
-    _rewrite(bad, **change(bad))
+    change, phrase = KEYPOINT_FAULTS[case]
+    rewrite_npz(bad, **change(bad))
     before = hashes(cohort)
     code, err = cli("validate", cohort)
     assert code == 2
@@ -97,7 +61,7 @@ def test_worst_10_corrupt_file_evaluate_exits_2_with_count(base, tmp_path, case)
     if case == "truncated":
         bad.write_bytes(bad.read_bytes()[:200])
     else:
-        _rewrite(bad, **CASES["int16"][0](bad))  # confidences 0.3–0.99 all become 0
+        rewrite_npz(bad, **KEYPOINT_FAULTS["int16"][0](bad))  # confidences 0.3–0.99 all become 0
     out = tmp_path / "out"
     code, err = cli(*evaluate_args(cohort, out))
     assert code == 2
@@ -126,7 +90,7 @@ def test_camera_with_disjoint_frames_is_dropped_not_scored(base, tmp_path):
     one_camera_file(without, source="sapiens").unlink()
     out_without = tmp_path / "out_without"
     assert cli(*evaluate_args(without, out_without))[0] == 0
-    _rewrite(bad, **_shifted(bad))
+    rewrite_npz(bad, **_shifted(bad))
     code, err = cli("validate", cohort)
     assert code == 2 and f"{bad}: 'frame_index' shares no frame with any other camera" in err
     out = tmp_path / "out"

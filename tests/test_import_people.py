@@ -358,9 +358,9 @@ def test_import_anipose_multi_animal_project(tmp_path, capsys, forget_dlc_layout
 def test_real_pose2sim_demo_keeps_every_person(tmp_path):
     """Every person of Pose2Sim's demo JSON, slot for slot as the files list them (people with no
     keypoint dropped, (0, 0, 0) → NaN, confidence 0)."""
-    from test_interop import _pose2sim_demo
+    from helpers import pose2sim_demo
 
-    demo = _pose2sim_demo()
+    demo = pose2sim_demo()
     out = tmp_path / "cohort"
     assert main(["import", "pose2sim", str(demo), "--out", str(out), "--subject", "demo"]) == 0
     folder = out / "demo" / "session" / "Demo" / "keypoints" / "openpose"

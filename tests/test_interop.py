@@ -15,6 +15,8 @@ from mvbench.layouts import convert
 from mvbench.synth import load_ground_truth
 from optional import needs
 
+from helpers import pose2sim_demo
+
 N_FRAMES = 40
 GAPS = (7, 8, 21)  # frame files that do not exist
 FRAMES = np.array([f for f in range(N_FRAMES) if f not in GAPS], dtype=np.int64)
@@ -362,16 +364,6 @@ def test_dlc_h5_needs_pytables_or_reads(anipose_cohort, tmp_path):
 # ---- real data: the Pose2Sim 0.4.15 demo trial (pip install --no-deps pose2sim==0.4.15) ----------------
 
 
-def _pose2sim_demo():
-    import importlib.util
-
-    spec = importlib.util.find_spec("Pose2Sim")  # located, not imported (its dependencies are heavy)
-    demo = Path(spec.submodule_search_locations[0]) / "Demo" if spec and spec.submodule_search_locations else None
-    if demo is None or not (demo / "pose").is_dir():
-        pytest.skip("needs the Pose2Sim demo trial: pip install --no-deps pose2sim==0.4.15")
-    return demo
-
-
 @pytest.mark.slow
 def test_real_pose2sim_demo_trial(tmp_path):
     """Pose2Sim's own demo (4 cameras, 60 fps, OpenPose BODY_25B JSON, Qualisys calibration in metres,
@@ -387,7 +379,7 @@ def test_real_pose2sim_demo_trial(tmp_path):
     from mvbench.interop.trc import read_trc
 
     demo = tmp_path / "Demo"
-    src = _pose2sim_demo()
+    src = pose2sim_demo()
     shutil.copytree(src, demo, ignore=shutil.ignore_patterns("*.png", "*.jpg", "*.vtp", "*.osim"))
     out = tmp_path / "cohort"
     assert main(["import", "pose2sim", str(demo), "--out", str(out)]) == 0

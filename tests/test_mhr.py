@@ -1,9 +1,10 @@
 """MHR in JAX (distill.mhr) against an independent numpy implementation of the official equations.
 
-The reference below is written from the official ``mhr`` package and ``pymomentum.torch.character``
-(read, not copied): quaternion composition for the skeleton (momentum's skeleton state), 4 × 4
-homogeneous matrices for skinning, a dense corrective matrix (as ``SparseLinear`` builds it), and
-a Python loop over joints — a different route to the same numbers.
+The reference (``mhr_reference_forward`` in ``tests/helpers.py``) is written from the official
+``mhr`` package and ``pymomentum.torch.character`` (read, not copied): quaternion composition for the
+skeleton (momentum's skeleton state), 4 × 4 homogeneous matrices for skinning, a dense corrective
+matrix (as ``SparseLinear`` builds it), and a Python loop over joints — a different route to the
+same numbers.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import pytest
 
 from distill import mhr
 
+from helpers import mhr_reference_forward
 
 
 @pytest.fixture(autouse=True)
@@ -26,80 +28,6 @@ def _x64():
     """float64 for the exactness comparisons, without changing the process-wide default."""
     with jax.enable_x64(True):
         yield
-
-
-# ---- the independent reference ------------------------------------------------------------------
-
-
-def _qmul(a, b):
-    """Hamilton product of (x, y, z, w) quaternions."""
-    av, aw, bv, bw = a[:3], a[3], b[:3], b[3]
-    return np.concatenate([aw * bv + bw * av + np.cross(av, bv), [aw * bw - av @ bv]])
-
-
-def _qaxis(axis, angle):
-    return np.concatenate([np.sin(angle / 2) * np.asarray(axis, float), [np.cos(angle / 2)]])
-
-
-def _qrot(q, v):
-    qv = np.concatenate([v, [0.0]])
-    conj = np.concatenate([-q[:3], [q[3]]])
-    return _qmul(_qmul(q, qv), conj)[:3]
-
-
-def _qmat(q):
-    return np.stack([_qrot(q, e) for e in np.eye(3)], 1)
-
-
-def reference_forward(a: dict, identity, model_params, expression, correctives=True):
-    """Numpy MHR: returns vertices [V,3] and joints [J,3], cm."""
-    J = len(a["parents"])
-    jp = (a["parameter_transform"].astype(float) @ model_params).reshape(J, 7)
-    gq, gt, gs = [None] * J, [None] * J, [None] * J
-    for j in range(J):
-        x, y, z = jp[j, 3:6]
-        qe = _qmul(_qaxis([0, 0, 1], z), _qmul(_qaxis([0, 1, 0], y), _qaxis([1, 0, 0], x)))
-        pre = a["joint_prerotations"][j].astype(float)
-        ql = _qmul(pre / np.linalg.norm(pre), qe)
-        tl = jp[j, :3] + a["joint_offsets"][j]
-        sl = 2.0 ** jp[j, 6]
-        p = a["parents"][j]
-        if p < 0:
-            gq[j], gt[j], gs[j] = ql, tl, sl
-        else:
-            gq[j] = _qmul(gq[p], ql)
-            gt[j] = gt[p] + gs[p] * _qrot(gq[p], tl)
-            gs[j] = gs[p] * sl
-    rest = a["base_shape"] + np.tensordot(identity, a["identity_basis"], 1) + np.tensordot(expression, a["expression_basis"], 1)
-    if correctives and "corr_components" in a:
-        feats = []
-        for j in range(2, J):
-            x, y, z = jp[j, 3:6]
-            cx, cy, cz, sx, sy, sz = np.cos(x), np.cos(y), np.cos(z), np.sin(x), np.sin(y), np.sin(z)
-            # batch6DFromXYZ's first two columns, minus the identity's
-            feats += [cy * cz - 1, cy * sz, -sy, -cx * sz + sx * sy * cz, cx * cz + sx * sy * sz - 1, sx * cy]
-        feats = np.asarray(feats)
-        H = a["corr_components"].shape[0]
-        W = np.zeros((H, 6 * (J - 2)))
-        W[a["corr_indices"][0], a["corr_indices"][1]] = a["corr_weights"]
-        hidden = np.maximum(W @ feats, 0.0)
-        lin = a["corr_components"].reshape(H, -1).T             # torch Linear weight [V·3, H]
-        rest = rest + (lin @ hidden).reshape(-1, 3)
-    M = []
-    for j in range(J):
-        G = np.eye(4)
-        G[:3, :3], G[:3, 3] = gs[j] * _qmat(gq[j]), gt[j]
-        ib = a["inverse_bind_pose"][j].astype(float)
-        B = np.eye(4)
-        B[:3, :3], B[:3, 3] = ib[7] * _qmat(ib[3:7] / np.linalg.norm(ib[3:7])), ib[:3]
-        M.append(G @ B)
-    M = np.stack(M)
-    hom = np.concatenate([rest, np.ones((len(rest), 1))], 1)
-    verts = np.zeros_like(rest)
-    for k in range(a["skin_indices"].shape[1]):
-        Mk = M[a["skin_indices"][:, k]]
-        verts += a["skin_weights"][:, k, None] * np.einsum("vab,vb->va", Mk, hom)[:, :3]
-    return verts, np.stack(gt)
 
 
 def _random_inputs(a, seed):
@@ -121,11 +49,11 @@ def test_forward_matches_numpy_reference(small, seed):
     asset = mhr.make_asset(small, dtype=jnp.float64)
     beta, theta, psi = _random_inputs(small, seed)
     out = mhr.forward(asset, jnp.asarray(beta), jnp.asarray(theta), jnp.asarray(psi))
-    v_ref, j_ref = reference_forward(small, beta, theta, psi)
+    v_ref, j_ref = mhr_reference_forward(small, beta, theta, psi)
     np.testing.assert_allclose(np.asarray(out.vertices), v_ref, atol=1e-5, rtol=0)
     np.testing.assert_allclose(np.asarray(out.joints), j_ref, atol=1e-5, rtol=0)
     # the correctives do something here (the comparison is not vacuous)
-    v_nc, _ = reference_forward(small, beta, theta, psi, correctives=False)
+    v_nc, _ = mhr_reference_forward(small, beta, theta, psi, correctives=False)
     assert np.abs(v_ref - v_nc).max() > 0.1
     out_nc = mhr.forward(asset, jnp.asarray(beta), jnp.asarray(theta), jnp.asarray(psi), correctives=False)
     np.testing.assert_allclose(np.asarray(out_nc.vertices), v_nc, atol=1e-5, rtol=0)
@@ -225,7 +153,7 @@ def test_check_mhr_cli(small, tmp_path):
     a = dict(small)
     rng = np.random.default_rng(1)
     ins = [_random_inputs(small, s) for s in range(3)]
-    outs = [reference_forward(small, *x) for x in ins]
+    outs = [mhr_reference_forward(small, *x) for x in ins]
     a.update(check_identity=np.stack([x[0] for x in ins]), check_model_params=np.stack([x[1] for x in ins]),
              check_expression=np.stack([x[2] for x in ins]), check_vertices=np.stack([o[0] for o in outs]),
              check_joints=np.stack([o[1] for o in outs]))

@@ -10,8 +10,8 @@ import pytest
 
 from mvbench.overlay import (BAD_PX, CAPTION_BOX_BGR, DETECTION_BGR, GOOD_PX, OTHER_BGR, REFERENCE_BGR, caption,
                              draw_camera, legend, residual_bgr, tile)
-from test_triangulation import make_rig, run_cli, write_session
-from test_video import read_frames
+
+from helpers import make_rig, read_frames, run_cli, write_session
 
 
 def test_residual_colours_run_green_to_red():

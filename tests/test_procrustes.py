@@ -8,7 +8,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from mvbench.metrics import pa_mpjpe, umeyama
-from mvbench.metrics.procrustes import umeyama_svd
+
+from helpers import umeyama_svd
 
 
 def _pa_svd(pred, ref, min_joints=4):

@@ -10,7 +10,8 @@ import pytest
 from mvbench.camera import Rig
 from mvbench.rotations import rotvec_to_matrix
 from mvbench.cohort import load_cohort
-from test_triangulation import reference_published
+
+from helpers import reference_published, triangulate_weighted
 
 
 @pytest.fixture(scope="module")
@@ -91,7 +92,7 @@ def _case(outliers, biased):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
     from refinement import BIASED, make_case
 
-    from mvbench.triangulation import triangulate, triangulate_weighted
+    from mvbench.triangulation import triangulate
 
     rig, X, kp, out = make_case(4000, outliers, biased)
 

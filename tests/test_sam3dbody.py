@@ -242,7 +242,7 @@ def test_joint_rotations_are_returned_in_the_camera_frame(assets):
 
 
 def test_mhr_body_forward_matches_reference(assets):
-    from test_mhr import reference_forward
+    from helpers import mhr_reference_forward
 
     d, a, sd = assets
     head, buf = s3h.load_checkpoint(d / "sam3dbody.safetensors")
@@ -253,7 +253,7 @@ def test_mhr_body_forward_matches_reference(assets):
         identity, theta, expr = (np.asarray(x) for x in body.model_params(jnp.asarray(params)))
         out = body.forward(jnp.asarray(params))
         a64 = {k: (v.astype(np.float64) if isinstance(v, np.ndarray) and v.dtype.kind == "f" else v) for k, v in a.items()}
-        v_cm, j_cm = reference_forward(a64, identity, theta, expr)
+        v_cm, j_cm = mhr_reference_forward(a64, identity, theta, expr)
     assert np.all(expr == 0) and theta.shape == (204,)
     np.testing.assert_allclose(theta[136:], sd["head_pose.scale_mean"] + params[311:339] @ sd["head_pose.scale_comps"],
                                rtol=1e-5, atol=1e-6)

@@ -45,7 +45,7 @@ def test_smoothing_beats_per_frame_and_fills_short_gaps():
 
 def test_cli_temporal_is_recorded_and_fills_a_missing_frame(tmp_path, capsys):
     from mvbench.triangulation import read_triangulation
-    from test_triangulation import make_rig, run_cli, write_session
+    from helpers import make_rig, run_cli, write_session
 
     rig = make_rig(3, seed=60, dist=(-0.1, 0.01, 0, 0, 0))
     X, _ = _truth(T=40, J=17, fps=30.0)

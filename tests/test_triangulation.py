@@ -2,49 +2,18 @@
 
 from __future__ import annotations
 
-import itertools
-
-import cv2
 import numpy as np
 import pytest
 
 from mvbench.errors import InputError
-from mvbench.synth.rig import ring_rig
 from mvbench.triangulation import (
     read_triangulation,
     triangulate,
-    triangulate_weighted,
     write_triangulation,
 )
 
-STRONG_DIST = (-0.32, 0.11, 0.002, -0.0015, -0.015)
-
-
-def make_rig(C, seed=0, dist=STRONG_DIST, radius=3000.0):
-    """C cameras on a ring around the origin, looking at it, with lens distortion."""
-    return ring_rig(C, seed, dist, radius, elevation=(0.4, 0.9), fy_ratio=1.002)
-
-
-def observe(rig, X, noise_px=0.0, seed=1, conf=1.0):
-    rng = np.random.default_rng(seed)
-    px = rig.project(X)
-    px = px + rng.normal(0, noise_px, px.shape) if noise_px else px
-    return np.concatenate([px, np.full(px.shape[:-1] + (1,), conf)], axis=-1)
-
-
-def add_outliers(kp, frac=0.05, seed=2):
-    """Gross outliers (30–150 px) given mid confidence (0.5–0.75); inliers get 0.6–1.0."""
-    rng = np.random.default_rng(seed)
-    kp = kp.copy()
-    out = rng.random(kp.shape[:-1]) < frac
-    shift = rng.uniform(30, 150, kp.shape[:-1] + (2,)) * rng.choice([-1, 1], kp.shape[:-1] + (2,))
-    kp[..., :2] += out[..., None] * shift
-    kp[..., 2] = np.where(out, rng.uniform(0.5, 0.75, out.shape), rng.uniform(0.6, 1.0, out.shape))
-    return kp, out
-
-
-def err3d(tri, X):
-    return np.linalg.norm(tri.points - X, axis=-1)
+from helpers import (add_outliers, err3d, make_rig, observe, reference_published, run_cli, triangulate_weighted,
+                     write_session)
 
 
 @pytest.mark.parametrize("method,refine", [("dlt", False), ("robust", False), ("robust", True)])
@@ -195,53 +164,7 @@ def test_single_camera_rig_gives_nan_not_exception():
     assert tri.n_failed == 3 and np.all(np.isnan(tri.points))
 
 
-# ---- the published method, written the slow, obvious way -----------------------------------
-
-def reference_published(rig, kp, sigma_mm=150.0, gate=0.5):
-    """Per-point loops: pairs → Weiszfeld → median pair weight per camera → weighted DLT.
-
-    Undistortion through OpenCV (iterated to convergence); each DLT is the homogeneous one of the
-    lab's code and aniposelib: the smallest right singular vector (``np.linalg.svd``) of the rows
-    x·P₃ − P₁, y·P₃ − P₂ of [R | t] (world mm) multiplied by the weights.
-    """
-    C, N = kp.shape[:2]
-    xy = np.full((C, N, 2), np.nan)
-    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-14)
-    for c, cam in enumerate(rig.cameras):
-        src = np.ascontiguousarray(np.nan_to_num(kp[c, :, :2]).reshape(-1, 1, 2))
-        und = cv2.undistortPoints(src, cam.K, cam.dist, R=None, P=None, criteria=crit)
-        xy[c] = und.reshape(-1, 2)
-
-    def dlt(cams, obs, w):
-        A = []
-        for c, (x, y), wc in zip(cams, obs, w):
-            P = np.hstack([rig.cameras[c].R, rig.cameras[c].t[:, None]])
-            A += [wc * (x * P[2] - P[0]), wc * (y * P[2] - P[1])]
-        v = np.linalg.svd(np.array(A))[2][-1]
-        return v[:3] / v[3]
-
-    out = np.full((N, 3), np.nan)
-    weights = np.zeros((C, N))
-    for n in range(N):
-        cams = [c for c in range(C) if np.isfinite(kp[c, n, :3]).all() and kp[c, n, 2] >= gate]
-        if len(cams) < 2:
-            continue
-        pairs = list(itertools.combinations(cams, 2))
-        pts = np.array([dlt(p, xy[list(p), n], [1.0, 1.0]) for p in pairs])
-        y = pts.mean(axis=0)
-        for _ in range(100):
-            d = np.maximum(np.linalg.norm(pts - y, axis=1), 1e-9)
-            y_new = (pts / d[:, None]).sum(0) / (1 / d).sum()
-            step = np.linalg.norm(y_new - y)
-            y = y_new
-            if step < 1e-2:
-                break
-        wp = np.exp(-(np.linalg.norm(pts - y, axis=1) / sigma_mm) ** 2)
-        w = [np.median([wp[k] for k, p in enumerate(pairs) if c in p]) for c in cams]
-        out[n] = dlt(cams, xy[cams, n], w)
-        weights[cams, n] = w
-    return out, weights
-
+# ---- the published method, against its slow, obvious reference (helpers.reference_published) ----
 
 def test_refine_false_matches_per_point_reference():
     rig = make_rig(6, seed=15)
@@ -330,31 +253,6 @@ def test_write_read_roundtrip_and_bad_file(tmp_path):
 
 
 # ---- CLI -------------------------------------------------------------------------------------
-
-def write_session(root, rig, X, frames_per_cam=None, layout="coco17"):
-    """A one-recording session on disk with noise-free keypoints of world points X [T, J, 3]."""
-    from mvbench.keypoints import KeypointSet, write_keypoints
-
-    sess = root / "infant01" / "s1"
-    sess.mkdir(parents=True)
-    (sess / "session.toml").write_text(
-        'subject = "infant01"\nsession = "s1"\ndate = "2026-01-02"\nfps = 29.0\n'
-        f"cameras = {rig.names!r}\n".replace("'", '"'))
-    rig.save(sess / "calibration.toml")
-    kp = observe(rig, X, conf=0.9).astype(np.float32)
-    T = X.shape[0]
-    for c, name in enumerate(rig.names):
-        keep = np.arange(T) if frames_per_cam is None else frames_per_cam[c]
-        write_keypoints(sess / "rec01" / "keypoints" / "sapiens" / f"{name}.npz",
-                        KeypointSet(kp[c, keep], np.arange(T, dtype=np.int64)[keep] * 5, layout))
-    return sess
-
-
-def run_cli(args):
-    from mvbench.cli import main
-
-    return main(args)
-
 
 def test_cli_triangulates_recording_with_frames_missing_in_one_camera(tmp_path, capsys):
     rig = make_rig(4, seed=30, dist=(-0.1, 0.01, 0, 0, 0))

@@ -13,7 +13,8 @@ from mvbench.triangulation._kernels import KernelRig
 from mvbench.triangulation._kernels._undistort import gate_block
 from mvbench.triangulation._kernels._weiszfeld import weiszfeld_block
 from mvbench.triangulation import triangulate
-from test_triangulation import add_outliers, err3d, make_rig, observe
+
+from helpers import add_outliers, err3d, make_rig, observe
 
 RATIONAL_DIST = (-0.28, 0.09, 0.0015, -0.001, -0.01, 0.05, -0.02, 0.004)  # OpenCV's 8-term model
 

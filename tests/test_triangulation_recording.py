@@ -97,7 +97,7 @@ def test_failure_counts_leave_out_joints_never_detected():
 
 
 def test_diagnostics_csv_has_one_row_per_camera():
-    from test_triangulation import make_rig, observe
+    from helpers import make_rig, observe
 
     rig = make_rig(3, seed=5, dist=(-0.1, 0.01, 0, 0, 0))
     X = np.random.default_rng(6).normal(0, 300, (5, 4, 3))

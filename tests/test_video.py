@@ -11,18 +11,7 @@ from mvbench._atomic import file_mode
 from mvbench.errors import InputError
 from mvbench.video import VideoWriter, write_video
 
-
-def read_frames(path):
-    """Every frame of a video, as OpenCV decodes it (BGR)."""
-    cap = cv2.VideoCapture(str(path))
-    frames = []
-    while True:
-        ok, img = cap.read()
-        if not ok:
-            break
-        frames.append(img)
-    cap.release()
-    return frames
+from helpers import read_frames
 
 
 def _psnr(a, b):

@@ -4,8 +4,8 @@ The fit is Horn's closed form (1987): the rotation is the unit quaternion of the
 eigenvalue of a 4 × 4 symmetric matrix built from the cross-covariance, found by cyclic Jacobi
 rotations in one compiled pass per batch — a proper rotation by construction (the reflection case
 of an SVD-based Umeyama fit needs no special step), with the scale ``λ_max / var_src`` and the
-translation of Umeyama (1991). It agrees with the SVD form (:func:`umeyama_svd`, kept as the
-reference) to rounding: aligned points within ~1e-9 mm on body-sized inputs.
+translation of Umeyama (1991). It agrees with the SVD form (the tests' reference) to rounding:
+aligned points within ~1e-9 mm on body-sized inputs.
 """
 
 from __future__ import annotations
@@ -52,41 +52,6 @@ def umeyama(src: Float[np.ndarray, "*batch n 3"], dst: Float[np.ndarray, "*batch
         _kernels().fit(np.ascontiguousarray(src.reshape(B, n, 3)), np.ascontiguousarray(dst.reshape(B, n, 3)),
                    np.ascontiguousarray(ok.reshape(B, n)), s, R, t, err)
     return s.reshape(batch), R.reshape(batch + (3, 3)), t.reshape(batch + (3,))
-
-
-def umeyama_svd(src: Float[np.ndarray, "*batch n 3"], dst: Float[np.ndarray, "*batch n 3"],
-                valid: Bool[np.ndarray, "*batch n"] | None = None
-                ) -> tuple[Float[np.ndarray, "*batch"], Float[np.ndarray, "*batch 3 3"], Float[np.ndarray, "*batch 3"]]:
-    """The same fit by numpy's batched 3 × 3 SVD with Umeyama's reflection correction (the
-    implementation before the closed form; the reference its tests compare against)."""
-    src = np.asarray(src, dtype=np.float64)
-    dst = np.asarray(dst, dtype=np.float64)
-    ok = _valid_pairs(src, dst, valid)
-    m = ok[..., None].astype(np.float64)
-    n = m.sum(axis=-2)  # [..., 1]
-    s0, d0 = np.where(ok[..., None], src, 0.0), np.where(ok[..., None], dst, 0.0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        mu_s = s0.sum(-2) / n
-        mu_d = d0.sum(-2) / n
-        xs = (s0 - mu_s[..., None, :]) * m
-        xd = (d0 - mu_d[..., None, :]) * m
-        var_s = np.sum(xs * xs, axis=(-2, -1)) / n[..., 0]
-        cov = np.einsum("...ni,...nj->...ij", xd, xs) / n[..., None]
-    bad = (n[..., 0] < 3) | ~(var_s > 0) | ~np.isfinite(cov).all((-2, -1))
-    cov = np.where(bad[..., None, None], np.eye(3), cov)
-    U, D, Vt = np.linalg.svd(cov)
-    sign = np.sign(np.linalg.det(U) * np.linalg.det(Vt))
-    sign = np.where(sign == 0, 1.0, sign)
-    S = np.ones(D.shape)
-    S[..., 2] = sign
-    R = np.einsum("...ij,...j,...jk->...ik", U, S, Vt)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        scale = np.sum(D * S, axis=-1) / var_s
-    t = mu_d - scale[..., None] * np.einsum("...ij,...j->...i", R, mu_s)
-    scale = np.where(bad, np.nan, scale)
-    R = np.where(bad[..., None, None], np.nan, R)
-    t = np.where(bad[..., None], np.nan, t)
-    return scale, R, t
 
 
 @functools.cache

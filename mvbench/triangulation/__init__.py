@@ -8,7 +8,6 @@ from mvbench.triangulation._triangulate import Triangulation as Triangulation
 from mvbench.triangulation._triangulate import adaptive_sigma_px as adaptive_sigma_px
 from mvbench.triangulation._triangulate import describe_method as describe_method
 from mvbench.triangulation._triangulate import triangulate as triangulate
-from mvbench.triangulation._triangulate import triangulate_weighted as triangulate_weighted
 from mvbench.triangulation._temporal import smooth_trajectories as smooth_trajectories
 from mvbench.triangulation._temporal import whittaker_lambda as whittaker_lambda
 from mvbench.triangulation.recording import FailureCounts as FailureCounts

@@ -377,21 +377,3 @@ def triangulate(
     tri.sigma_px = sig
     return tri
 
-
-def triangulate_weighted(rig: Rig, keypoints: Float[np.ndarray, "cams *batch 3"], weights: Float[np.ndarray, "cams *batch"],
-                         solve: str = "homogeneous") -> Triangulation:
-    """Weighted DLT with caller-given weights (e.g. an oracle that zeroes known outliers).
-
-    Args:
-        rig: :class:`mvbench.Rig`.
-        keypoints: ``[C, *S, 3]``; the confidence channel is ignored except that NaN coordinates
-            make a detection unusable.
-        weights: ``[C, *S]`` non-negative; 0 removes a detection.
-
-    Returns:
-        :class:`Triangulation` (``n_cameras`` counts detections with weight > 0).
-    """
-    kp = _as_points(rig, keypoints).copy()
-    w = np.asarray(weights, dtype=np.float64).reshape(kp.shape[:-1])
-    kp[..., 2] = np.where(w > 0, 1.0, 0.0)
-    return _run(rig, kp, w, gate=0.5, robust=False, solve=solve)
