@@ -27,17 +27,21 @@ def _body(rng, T, J):
     return rng.normal(0, 250, (T, J, 3)) + np.array([0.0, 0.0, 400.0])
 
 
-def test_rig_to_camera_and_projection_are_numpys_values():
+def test_rig_to_camera_agrees_with_numpy_and_projection_is_numpys_values():
     rig = _rig_with_fisheye()
     rng = np.random.default_rng(0)
     X = _body(rng, 30, 17)
     X[3, 4] = np.nan
+    # the compiled transform: numpy's values to rounding (a numpy that sums in another order differs
+    # in the last bits), NaN where the point is NaN
     for pts in (X, X.astype(np.float32), X[:, ::2]):  # float64, float32, strided
-        np.testing.assert_array_equal(rig_to_camera(rig, pts), rig.world_to_camera(pts))
+        got = rig_to_camera(rig, pts)
+        assert got.shape == (4,) + pts.shape and np.array_equal(np.isnan(got), np.isnan(rig.world_to_camera(pts)))
+        np.testing.assert_allclose(got, rig.world_to_camera(pts), rtol=1e-12, atol=1e-9)
     np.testing.assert_array_equal(project_camera_points(rig, rig.world_to_camera(X)), rig.project(X))
     strided = Rig([Camera(c.name, c.size, c.K, c.dist, np.asfortranarray(c.R), c.t, c.fisheye) for c in rig.cameras])
     assert not strided.cameras[0].R.flags.c_contiguous
-    np.testing.assert_array_equal(rig_to_camera(strided, X), strided.world_to_camera(X))
+    np.testing.assert_allclose(rig_to_camera(strided, X), strided.world_to_camera(X), rtol=1e-12, atol=1e-9)
 
 
 def _multiview_numpy(rig, kp2d, points, gate):

@@ -48,14 +48,12 @@ def counts_kernels():
 
 
 def rig_to_camera(rig: Rig, points_world: Float[np.ndarray, "*S 3"]) -> Float[np.ndarray, "cams *S 3"]:
-    """``rig.world_to_camera(points_world)`` (``[*S, 3]`` world mm → ``[C, *S, 3]`` camera frames),
-    the same values bit for bit, compiled where numpy's einsum summation order is reproduced (~8×
-    faster on a recording's points), else numpy's own.
-
-    The compiled pass (:func:`mvbench.metrics._counts.to_camera`) sums each coordinate in the order
-    this numpy's einsum uses on contiguous float64 input; every call checks its first camera against
-    numpy's at the call's own shape (1/C of the cost) and falls back to numpy on any difference, so a
-    numpy build that sums otherwise only loses the speed."""
+    """``rig.world_to_camera(points_world)``: ``[*S, 3]`` world mm → ``[C, *S, 3]`` camera frames mm,
+    compiled (:func:`mvbench.metrics._counts.to_camera`, ~8× faster on a recording's points) for a
+    rig of two or more cameras with C-contiguous rotations and float32 or C-contiguous float64
+    points, else numpy's own. The compiled pass sums each coordinate in the order numpy's einsum
+    uses on contiguous float64 input: the same values where a numpy build sums that way, the same
+    to rounding where it does not. NaN points give NaN."""
     pts = np.asarray(points_world)
     # numpy widens float32 into a contiguous copy; float64 it reads in place, and strided input (or
     # a strided rotation) may take another einsum loop: then numpy's own
@@ -66,8 +64,6 @@ def rig_to_camera(rig: Rig, points_world: Float[np.ndarray, "*S 3"]) -> Float[np
     out = np.empty((C,) + S + (3,))
     counts_kernels().to_camera(np.ascontiguousarray(pts).reshape(-1, 3), np.ascontiguousarray(rig.R, dtype=np.float64),
                                np.ascontiguousarray(rig.t, dtype=np.float64), out.reshape(C, -1, 3))
-    if not np.array_equal(out[0], rig.cameras[0].world_to_camera(pts), equal_nan=True):
-        return rig.world_to_camera(points_world)
     return out
 
 
