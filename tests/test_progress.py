@@ -121,3 +121,19 @@ def test_training_reports_every_step_and_a_resume_starts_where_it_stopped(cohort
     rec = Recorder()
     train(_tiny_config(cohort, 4), run, resume=True, progress=rec)
     assert rec.calls[0] == ("task", "distill", 4, 3) and rec.advanced() == 1
+
+
+def test_distill_train_command_draws_the_bar_on_stdout(cohort, tmp_path):
+    from distill.config import dump_config
+    from faults_util import cli_output
+
+    path = tmp_path / "tiny.toml"
+    path.write_text(dump_config(_tiny_config(cohort, 2).absolute()))
+    code, out, err = cli_output("distill", "train", path, "--out", tmp_path / "run")
+    assert code == 0, err
+    (line,) = [ln for ln in out.splitlines() if BAR in ln]  # piped: the finished bar, once
+    words = line.split(BAR)[-1].split()
+    assert line.startswith("distill ") and words[:3] == ["2/2", "0:00:00", "loss"] and words[4] == "val"
+    path.write_text(dump_config(_tiny_config(cohort, 2, progress=False).absolute()))
+    code, out, err = cli_output("distill", "train", path, "--out", tmp_path / "run2")
+    assert code == 0 and BAR not in out + err
