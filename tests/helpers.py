@@ -28,7 +28,8 @@ def make_rig(C, seed=0, dist=STRONG_DIST, radius=3000.0):
 
 
 def observe(rig, X, noise_px=0.0, seed=1, conf=1.0):
-    """``[C, *S, 3]`` detections of world points ``X [*S, 3]`` mm: projections (+ N(0, noise_px) px), confidence ``conf``."""
+    """``[C, *S, 3]`` detections of world points ``X [*S, 3]`` mm: their projections (plus N(0, noise_px)
+    px noise) with confidence ``conf``."""
     rng = np.random.default_rng(seed)
     px = rig.project(X)
     px = px + rng.normal(0, noise_px, px.shape) if noise_px else px
@@ -108,7 +109,8 @@ def triangulate_weighted(rig, keypoints, weights, solve="homogeneous"):
     w = np.asarray(weights, dtype=np.float64).reshape(kp.shape[:-1])
     kp[..., 2] = np.where(w > 0, w, 0.0)
     positive = w[w > 0]
-    return triangulate(rig, kp, method="dlt", conf_gate=float(positive.min()) if positive.size else 1.0, solve=solve)
+    gate = float(positive.min()) if positive.size else 1.0
+    return triangulate(rig, kp, method="dlt", conf_gate=gate, solve=solve)
 
 
 def umeyama_svd(src, dst, valid=None):
@@ -284,6 +286,7 @@ def rewrite_npz(path, **changes):
 
 
 def npz_arrays(path):
+    """Every array of the ``.npz`` at ``path``, read into memory."""
     with np.load(path) as z:
         return {k: z[k] for k in z.files}
 
