@@ -24,7 +24,7 @@ import numpy as np
 from jaxtyping import Int
 
 from mvbench import validation
-from mvbench.calibfiles._toml import load_toml
+from mvbench._toml import read_toml
 from mvbench.errors import InputError
 from mvbench.keypoints import KeypointSet, read_keypoints
 from mvbench.layouts import use_cohort_layouts
@@ -185,12 +185,7 @@ def read_session(path: Path) -> Session:
     """Parse ``<session>/session.toml``; :class:`InputError` naming it on any problem."""
     toml_path = path / "session.toml"
     use_cohort_layouts(path.parent.parent)
-    try:
-        data = load_toml(toml_path)
-    except FileNotFoundError:
-        raise InputError(toml_path, "session.toml not found") from None
-    except Exception as exc:  # noqa: BLE001
-        raise InputError(toml_path, f"invalid TOML ({exc})") from None
+    data = read_toml(toml_path, "session.toml")
     missing = [k for k in ("cameras",) if k not in data]
     if missing:
         raise InputError(toml_path, f"missing key(s) {', '.join(missing)}")
@@ -308,10 +303,7 @@ def _heldout(index: Path) -> tuple[str, ...] | None:
     """``heldout`` of a cohort's ``cohort.toml`` (None without the file or the key)."""
     if not index.is_file():
         return None
-    try:
-        data = load_toml(index)
-    except Exception as exc:  # noqa: BLE001
-        raise InputError(index, f"invalid TOML ({exc})") from None
+    data = read_toml(index, "cohort.toml")
     return _names_list(data, "heldout", "subject", index)
 
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 from jaxtyping import Int
 
-from mvbench.calibfiles._toml import load_toml
+from mvbench._toml import read_toml
 from mvbench.errors import InputError
 
 OPENPOSE_PARTS = {"pose": "pose_keypoints_2d", "face": "face_keypoints_2d",
@@ -184,12 +184,7 @@ def layout_from_dict(data: Mapping, path: str | Path | None = None, name: str | 
 def read_layout(path: str | Path) -> Layout:
     """Read a layout TOML file; :class:`InputError` naming it when it is bad."""
     path = Path(path)
-    try:
-        data = load_toml(path)
-    except FileNotFoundError:
-        raise InputError(path, "layout file not found") from None
-    except Exception as exc:  # noqa: BLE001 - any TOML parse failure
-        raise InputError(path, f"invalid TOML ({exc})") from None
+    data = read_toml(path, "layout file")
     return layout_from_dict(data, path)
 
 

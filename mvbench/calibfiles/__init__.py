@@ -63,7 +63,7 @@ def _xml_format(path: Path) -> tuple[str | None, str]:
 
 
 def _toml_format(path: Path) -> tuple[str | None, str]:
-    from mvbench.calibfiles._toml import load_toml
+    from mvbench._toml import load_toml
 
     try:
         data = load_toml(path)

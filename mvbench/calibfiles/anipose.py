@@ -13,7 +13,8 @@ import numpy as np
 import tomli_w
 
 from mvbench import _atomic, validation
-from mvbench.calibfiles._toml import load_toml, unit_scale
+from mvbench._toml import load_toml
+from mvbench.calibfiles._units import unit_scale
 from mvbench.errors import InputError
 
 SECTION = re.compile(r"^cam_(\d+)$")

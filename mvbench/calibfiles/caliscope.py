@@ -18,7 +18,7 @@ from pathlib import Path
 import tomli_w
 
 from mvbench import _atomic, validation
-from mvbench.calibfiles._toml import load_toml
+from mvbench._toml import load_toml
 from mvbench.errors import InputError
 
 

@@ -8,7 +8,8 @@ from pathlib import Path
 import tomli_w
 
 from mvbench import _atomic, validation
-from mvbench.calibfiles._toml import load_toml, unit_scale
+from mvbench._toml import load_toml
+from mvbench.calibfiles._units import unit_scale
 from mvbench.calibfiles.anipose import SECTION, camera_from_section, section_of
 from mvbench.errors import InputError
 

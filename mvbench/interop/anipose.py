@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from mvbench.calibfiles._toml import load_toml
+from mvbench._toml import read_toml
 from mvbench.errors import InputError, brief
 from mvbench.interop.matching import match_cameras, natural_key
 from mvbench.interop.openpose import clean
@@ -223,10 +223,7 @@ def read_project(project: str | Path) -> tuple[dict, list[AniposeTrial]]:
     cfg_path = project / "config.toml"
     if not cfg_path.is_file():
         raise InputError(project, "no config.toml (not an anipose project)")
-    try:
-        cfg = load_toml(cfg_path)
-    except Exception as exc:  # noqa: BLE001
-        raise InputError(cfg_path, f"invalid TOML ({exc})") from None
+    cfg = read_toml(cfg_path, "anipose config")
     cam_re, nesting = _config_values(cfg, cfg_path)
     regex = cam_re.pattern
     sessions = _sessions(project, nesting)

@@ -24,7 +24,7 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-from mvbench.calibfiles._toml import load_toml
+from mvbench._toml import read_toml
 from mvbench.errors import InputError
 from mvbench.interop.matching import match_cameras, natural_key
 
@@ -82,10 +82,7 @@ def read_config(trial: Path, root: Path | None = None) -> tuple[dict, list[Path]
     found = [p for folder in reversed(chain) for p in _configs_in(folder)]
     cfg: dict = {}
     for p in found:
-        try:
-            cfg = _merge(cfg, load_toml(p))
-        except Exception as exc:  # noqa: BLE001
-            raise InputError(p, f"invalid TOML ({exc})") from None
+        cfg = _merge(cfg, read_toml(p, "Pose2Sim config"))
     return cfg, found
 
 

@@ -29,7 +29,7 @@ import numpy as np
 import tomli_w
 
 from mvbench import _atomic
-from mvbench.calibfiles._toml import load_toml
+from mvbench._toml import load_toml
 from mvbench.camera import Rig
 from mvbench.cohort import GROUND_TRUTH_FILE, INDEX_FILE, Cohort, load_cohort
 from mvbench.errors import InputError

@@ -1,18 +1,8 @@
-"""TOML reading shared by the TOML calibration formats."""
+"""Length units of the calibration formats' ``[metadata]`` sections."""
 
 from __future__ import annotations
 
 from pathlib import Path
-
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10
-    import tomli as tomllib
-
-
-def load_toml(path: Path) -> dict:
-    with open(path, "rb") as fh:
-        return tomllib.load(fh)
 
 
 UNIT_TO_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "meters": 1000.0, "metres": 1000.0, "millimeters": 1.0}
