@@ -3,7 +3,7 @@
 :func:`project_pinhole` is the lens model's projection compiled from :mod:`mvbench.lens`'s own
 functions (:func:`mvbench.metrics.reprojection.counts_kernels` loads this module and recompiles it
 when that file changes); :func:`to_camera` is ``Camera.world_to_camera`` in numpy einsum's
-summation order (its caller checks that order, see :func:`mvbench.metrics.reprojection.rig_to_camera`).
+summation order (used by :func:`mvbench.metrics.reprojection.rig_to_camera`; the tests compare it with numpy).
 The counting passes replace a chain of numpy temporaries (gathered joints, widened copies, masks)
 with one sweep over cameras × frames × joints that reads the model's float32 arrays in place. The
 arithmetic is numpy's, operation for operation (float64 differences, squares, one sum, a square
@@ -28,8 +28,8 @@ _to_pixels = nb.njit(**OPT)(lens.to_pixels)
 def to_camera(P, R, t, out):
     """World points ``P [N, 3]`` (float32 or float64) → ``out [C, N, 3]`` camera frames mm, ``R [C, 3, 3]``,
     ``t [C, 3]``: each coordinate summed in the order numpy's ``einsum("ij,...j->...i", R, P) + t``
-    sums it on contiguous float64 input with two-lane vectors (``(R₀x + R₂z) + R₁y``, then ``+ t``);
-    :func:`mvbench.metrics.reprojection.rig_to_camera` uses it only where that is checked to hold."""
+    sums it on contiguous float64 input with two-lane vectors (``(R₀x + R₂z) + R₁y``, then ``+ t``), so
+    the values match numpy's to the last bit where numpy sums so (the tests allow a rounding's difference)."""
     for c in range(R.shape[0]):
         for q in range(P.shape[0]):
             x, y, z = np.float64(P[q, 0]), np.float64(P[q, 1]), np.float64(P[q, 2])
