@@ -245,7 +245,7 @@ def test_kernel_cache_is_refreshed_when_any_source_changes(tmp_path):
         from pathlib import Path
         sys.path.insert(0, {str(tmp_path)!r})
         import callee, caller
-        from mvbench.triangulation._numba_cache import refresh_if_sources_changed
+        from mvbench._numba_cache import refresh_if_sources_changed
         if sys.argv[1] == "refresh":
             print(refresh_if_sources_changed([caller, callee], Path({str(tmp_path)!r}) / "__pycache__" / "s.sha256"))
         print(caller.f())

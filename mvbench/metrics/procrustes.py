@@ -62,7 +62,7 @@ def _kernels():
 
     from mvbench import _eig4
     from mvbench.metrics import _horn
-    from mvbench.triangulation._numba_cache import refresh_if_sources_changed
+    from mvbench._numba_cache import refresh_if_sources_changed
 
     refresh_if_sources_changed([_horn, _eig4], Path(__file__).parent / "__pycache__" / "horn_sources.sha256")
     return _horn

@@ -41,7 +41,7 @@ def counts_kernels():
     use after its numba cache is refreshed if it or :mod:`mvbench.lens` changed."""
     from mvbench import lens
     from mvbench.metrics import _counts
-    from mvbench.triangulation._numba_cache import refresh_if_sources_changed
+    from mvbench._numba_cache import refresh_if_sources_changed
 
     refresh_if_sources_changed([_counts, lens], Path(__file__).parent / "__pycache__" / "counts_sources.sha256")
     return _counts
