@@ -68,3 +68,27 @@ def test_quick_demo_end_to_end_and_cached_rerun(tmp_path, capsys):
     assert "cached" in capsys.readouterr().out
     again = pd.read_csv(out / "eval" / "per_infant.csv")
     pd.testing.assert_frame_equal(per_infant, again)
+
+
+def test_step_cache_reuses_a_step_under_the_same_key_and_reruns_a_changed_one(tmp_path):
+    from distill.demo_pipeline import StepCache, step_key
+
+    calls, lines, heads = [], [], []
+
+    def step(value):
+        calls.append(value)
+        return {"value": value}
+
+    path = tmp_path / "steps.json"
+    cache = StepCache(path, lines.append, heads.append)
+    assert cache.run(1, "first", "a", step_key("a", 1), lambda: step(1)) == {"value": 1}
+    assert heads == ["1. first"] and lines[-1].startswith("   done in ")
+    again = StepCache(path, lines.append, heads.append)  # a second run reads steps.json
+    assert again.fresh("a", step_key("a", 1)) and not again.fresh("a", step_key("a", 2))
+    assert again.run(1, "first", "a", step_key("a", 1), lambda: step(99)) == {"value": 1}
+    assert calls == [1] and lines[-1].startswith("1. first — cached (")
+    assert again.run(1, "first", "a", step_key("a", 2), lambda: step(2)) == {"value": 2}  # a new key
+    assert json.loads(path.read_text())["a"]["result"] == {"value": 2}
+    forced = StepCache(path, lines.append, force=True)
+    forced.run(1, "first", "a", step_key("a", 2), lambda: step(3))
+    assert calls == [1, 2, 3] and lines[-2] == "1. first"  # no heading callable: the heading is a line

@@ -1,222 +1,46 @@
-"""``mvbench demo``: the whole study end to end on a synthetic cohort it writes itself.
-
-synthetic cohort → calibration from board videos → robust reference → distillation → evaluation →
-report. Every step records a key (a hash of what it depends on) in ``OUT/steps.json``; a rerun
-with the same settings reuses finished steps. This module only wires the packages together; the
-numbers come from ``mvbench.synth``, ``calib``, ``mvbench.evaluate``, ``distill`` and ``reports``.
-"""
+"""``mvbench demo``: the whole study end to end on a synthetic cohort it writes itself
+(:func:`distill.demo_pipeline.run_demo`; this module holds the options and the terminal's drawing)."""
 
 from __future__ import annotations
 
-import dataclasses
-import json
-import time
-from collections.abc import Callable
+import contextlib
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
 
 import typer
 
-from mvbench import _digest
 from mvbench.cli import app
 
-if TYPE_CHECKING:
-    from rich.console import Console
 
-BOARD = "charuco:7x5:109:87.2:DICT_6X6_250"
-# the full demo's board videos (mvbench.video): H.264, a third of mp4v's bytes at the same calibration,
-# the board swept over 1400 × 900 mm so every camera sees it far into its image corners (over the
-# central 700 × 450 mm the corner distortion was left unconstrained and moved with the codec:
-# BENCHMARKS.md, "the demo cohort on disk")
-BOARD_VIDEO = dict(codec="h264", crf=22, preset="faster")
-BOARD_EXTENT_MM = (1400.0, 900.0)
-# the share of held-out recordings with a caregiver in view (several people per camera): the
-# reference and every score follow the infant only through the association (mvbench.people)
-CAREGIVER = 0.6  # seed 0: 2 of the quick demo's 6 held-out recordings, 12 of the full demo's 20
+class _DemoBars:
+    """The demo's bars: its own loops (:data:`distill.demo_pipeline.OWN_TASKS`) as transient bars on
+    the log's console, training's bar on stdout, the evaluation's on stderr."""
 
-
-@dataclasses.dataclass(frozen=True)
-class DemoPlan:
-    """Sizes of one demo run (``quick`` for tests, full for the README). ``board_video``: the board
-    videos' encoder settings (:class:`mvbench.video.VideoWriter`; empty: mp4v at OpenCV's defaults,
-    ~12 Mbit/s and a key frame every 12 at 1920 × 1080); ``board_extent_mm``: the region the board
-    is swept over (None: :func:`calib.synthetic.board_trajectory`'s default)."""
-
-    heldout: int
-    train: int
-    recordings: int
-    frames: int
-    cameras: int
-    image_size: tuple[int, int]
-    board_frames: int
-    steps: int
-    seed: int
-    board_video: tuple[tuple[str, object], ...] = ()
-    board_extent_mm: tuple[float, float] | None = None
-
-    @classmethod
-    def make(cls, quick: bool, seed: int) -> "DemoPlan":
-        if quick:
-            return cls(heldout=6, train=6, recordings=1, frames=200, cameras=8, image_size=(960, 540),
-                       board_frames=24, steps=150, seed=seed)
-        return cls(heldout=10, train=16, recordings=2, frames=400, cameras=8, image_size=(1920, 1080),
-                   board_frames=40, steps=300, seed=seed, board_video=tuple(BOARD_VIDEO.items()),
-                   board_extent_mm=BOARD_EXTENT_MM)
-
-
-def _key(*parts) -> str:
-    return _digest.key(json.dumps(parts, sort_keys=True, default=str))[:16]
-
-
-class Steps:
-    """Per-step cache keys and timings in ``OUT/steps.json`` (written atomically)."""
-
-    def __init__(self, out: Path, console: Console) -> None:
-        self.path = out / "steps.json"
+    def __init__(self, console) -> None:
         self.console = console
-        self.done = json.loads(self.path.read_text()) if self.path.exists() else {}
 
-    def fresh(self, name: str, key: str) -> bool:
-        return self.done.get(name, {}).get("key") == key
+    def task(self, description: str, total: int, *, completed: int = 0):
+        from distill.demo_pipeline import OWN_TASKS
+        from mvbench.cli._progress import RichProgress
 
-    def run(self, number: int, title: str, name: str, key: str, fn: Callable[[], Any]) -> Any:
-        from mvbench import _atomic
+        if description in OWN_TASKS:
+            return self._transient(description, total, completed)
+        return RichProgress(stderr=description == "evaluating").task(description, total, completed=completed)
 
-        if self.fresh(name, key):
-            self.console.print(f"[bold]{number}. {title}[/] — cached ({self.done[name]['seconds']:.1f} s when run)")
-            return self.done[name].get("result")
-        self.console.rule(f"[bold]{number}. {title}")
-        t0 = time.perf_counter()
-        result = fn()
-        dt = time.perf_counter() - t0
-        self.done[name] = {"key": key, "seconds": dt, "result": result}
-        _atomic.write_text(self.path, json.dumps(self.done, indent=2, default=str))
-        self.console.print(f"   done in {dt:.1f} s")
-        return result
+    @contextlib.contextmanager
+    def _transient(self, description: str, total: int, completed: int):
+        from rich.progress import Progress
+
+        with Progress(console=self.console, transient=True) as bar:
+            task = bar.add_task(description, total=total, completed=completed)
+            yield _Advance(bar, task)
 
 
-def _synth(plan: DemoPlan, cohort: Path, console) -> dict:
-    from rich.progress import Progress
+class _Advance:
+    def __init__(self, bar, task) -> None:
+        self._bar, self._task = bar, task
 
-    from calib.synthetic import render_board_videos
-    from mvbench.synth import SynthConfig, count_recordings, plan_sessions, session_rig, write_cohort
-
-    cfg = SynthConfig(subjects=plan.heldout, train_subjects=plan.train, recordings_per_session=plan.recordings,
-                      frames=plan.frames, cameras=plan.cameras, image_size=plan.image_size, seed=plan.seed,
-                      caregiver=CAREGIVER)
-    heldout = [p for p in plan_sessions(cfg) if p.role == "heldout"]
-    with Progress(console=console, transient=True) as progress:
-        task = progress.add_task("cohort", total=count_recordings(cfg))
-        write_cohort(cohort, cfg, overwrite=True, on_recording=lambda _r: progress.advance(task))
-        btask = progress.add_task("board videos", total=len(heldout))
-        for i, p in enumerate(heldout):
-            render_board_videos(session_rig(cfg, p), BOARD, cohort / p.subject / p.session / "calibration",
-                                n_frames=plan.board_frames, seed=plan.seed * 1000 + i, **dict(plan.board_video),
-                                **({} if plan.board_extent_mm is None else {"extent_mm": plan.board_extent_mm}))
-            progress.advance(btask)
-    console.print(f"   {plan.heldout} held-out infants × {plan.recordings} recording(s) on {plan.cameras} cameras, "
-                  f"{plan.train} training infants (one camera each), {plan.frames} frames per recording")
-    return {"heldout": [f"{p.subject}/{p.session}" for p in heldout]}
-
-
-def _calibrate(cohort: Path, console) -> dict:
-    from rich.progress import Progress
-
-    from calib import calibrate
-    from calib.compare import compare_rigs
-    from mvbench.camera import Rig
-    from mvbench.cohort import load_cohort
-    from mvbench.evaluate.accuracy import worst_camera, worst_of
-
-    sessions = [s for s in load_cohort(cohort).sessions if s.role == "heldout"]
-    rows = []
-    with Progress(console=console, transient=True) as progress:
-        task = progress.add_task("calibrate", total=len(sessions))
-        for s in sessions:
-            videos = {cam: str(s.path / "calibration" / f"{cam}.mp4") for cam in s.cameras}
-            rig, _report = calibrate(BOARD, videos)
-            truth = Rig.load(s.path / "calibration_true.toml")
-            err = compare_rigs(rig, truth)
-            rig.save(s.calibration_path)
-            rows.append(dict(session=f"{s.subject}/{s.name}", **worst_camera(err, rig.metadata["error"])))
-            progress.advance(task)
-    worst = worst_of(rows, ("rms_px", "focal_pct", "rotation_deg", "centre_mm"))
-    console.print(f"   {len(rows)} sessions; worst camera: RMS {worst['rms_px']:.2f} px, focal {worst['focal_pct']:.3f} %, "
-                  f"rotation {worst['rotation_deg']:.3f}°, centre {worst['centre_mm']:.2f} mm (vs the true rig)")
-    return {"sessions": rows, "worst": worst}
-
-
-def _reference(cohort: Path, cache: Path, console) -> dict:
-    """Triangulate the `sapiens` reference with the calibrated rigs (into evaluate's cache) and
-    score it against the ground truth (:func:`mvbench.evaluate.accuracy.reference_errors_mm`)."""
-    import numpy as np
-
-    from mvbench.camera import Rig
-    from mvbench.cohort import load_cohort
-    from mvbench.evaluate.accuracy import error_summary_mm, reference_errors_mm
-    from mvbench.evaluate.reference import ReferenceParams, load_or_build_reference
-    from mvbench.layouts import joint_set
-    from mvbench.synth import load_ground_truth
-
-    core13 = joint_set("core13", "goliath308")
-    errs = []
-    for s in (s for s in load_cohort(cohort).sessions if s.role == "heldout"):
-        rig, truth = s.rig(), Rig.load(s.path / "calibration_true.toml").subset(s.cameras)
-        centres, true_centres = np.stack([c.center for c in rig]), np.stack([c.center for c in truth])
-        for rec in s.recordings:
-            ref = load_or_build_reference(rec, rig, ReferenceParams(), cache)
-            gt = load_ground_truth(rec.ground_truth_path)
-            errs.append(reference_errors_mm(ref.frame_index, ref.points, gt["frame_index"], gt["keypoints_3d"],
-                                            centres, true_centres, core13))
-    out = {**error_summary_mm(np.concatenate(errs)), "method": ReferenceParams().method}
-    console.print(f"   reference vs ground truth (core13): median {out['median_mm']:.1f} mm, mean {out['mean_mm']:.1f} mm, "
-                  f"95th percentile {out['p95_mm']:.1f} mm ({out['method']})")
-    return out
-
-
-def _distill(plan: DemoPlan, cohort: Path, run_dir: Path, console) -> dict:
-    from distill.config import dump_config
-    from distill.demo import demo_config
-    from distill.train import train
-    from mvbench import _atomic
-    from mvbench.cli._progress import RichProgress
-
-    cfg = demo_config(cohort, optim={"steps": plan.steps}, train={"seed": plan.seed})
-    run_dir.mkdir(parents=True, exist_ok=True)
-    _atomic.write_text(run_dir / "demo_config.toml", dump_config(cfg))
-    # the demo's own folder: a rerun redoes the step
-    result = train(cfg, run_dir, progress=RichProgress(), force=True)
-    console.print(f"   {result.step} steps; final validation loss {result.val_terms.get('total', float('nan')):.4g}")
-    return {"run": str(run_dir), "steps": result.step}
-
-
-def _distill_settings(plan: DemoPlan) -> str:
-    """The demo's trainer config as text, without the cohort path (part of the distil step's key)."""
-    from distill.config import dump_config
-    from distill.demo import demo_config
-
-    return dump_config(demo_config("", optim={"steps": plan.steps}, train={"seed": plan.seed}))
-
-
-def _evaluate(cohort: Path, run_dir: Path, out: Path, console) -> dict:
-    from mvbench.cli._progress import RichProgress
-    from mvbench.evaluate import run_evaluation
-
-    base = f"base=module:distill.model_source:base_source:config='{run_dir / 'demo_config.toml'}'"
-    models = ["sapiens=keypoints:sapiens", base, f"distilled={run_dir}"]
-    ev = run_evaluation(cohort, models, out, progress=RichProgress(stderr=True))
-    return {"models": ev.models, "problems": len(ev.problems)}
-
-
-def _report(eval_dir: Path, run_dir: Path, out: Path, console) -> dict:
-    import pandas as pd
-
-    from reports import write_report
-    from reports.stats import headline
-
-    index = write_report([eval_dir], "base", out, train_log=run_dir / "log.csv")
-    head = headline(pd.read_csv(eval_dir / "per_infant.csv"), "base", "distilled", ["pck10_body", "pa_mpjpe_core11_mm"])
-    return {"index": str(index), "headline": head}
+    def advance(self, n: int = 1, *, note: str = "") -> None:
+        self._bar.advance(self._task, n)
 
 
 @app.command()
@@ -227,55 +51,10 @@ def demo(
     force: bool = typer.Option(False, "--force", help="recompute every step"),
 ) -> None:
     """The whole study on a synthetic cohort: calibrate, triangulate, distil, evaluate, report."""
+    from distill.demo_pipeline import run_demo
+    from mvbench.cli._kernels import announce_compile
     from mvbench.cli._progress import console as log_console
 
     console = log_console()
-    plan = DemoPlan.make(quick, seed)
-    out.mkdir(parents=True, exist_ok=True)
-    steps = Steps(out, console)
-    if force:
-        steps.done = {}
-    cohort, run_dir, eval_dir, report_dir = out / "cohort", out / "runs" / "distilled", out / "eval", out / "report"
-    t0 = time.perf_counter()
-    k1 = _key("synth", dataclasses.asdict(plan), CAREGIVER)
-    steps.run(1, "synthetic cohort (with ground truth and board videos)", "synth", k1,
-              lambda: _synth(plan, cohort, console))
-    k2 = _key(k1, "calibrate", BOARD)
-    steps.run(2, "calibrate each held-out session from its board videos", "calibrate", k2,
-              lambda: _calibrate(cohort, console))
-    from mvbench.cli._kernels import announce_compile
-    from mvbench.evaluate.reference import ReferenceParams
-
-    k3 = _key(k2, "reference", ReferenceParams().method)  # a changed method is a new step
-    if not steps.fresh("reference", k3):  # the first step that calls numba's kernels
-        announce_compile(("triangulation", "scores"))
-    steps.run(3, "robust reference triangulation (sapiens, calibrated rig)", "reference", k3,
-              lambda: _reference(cohort, eval_dir / "cache", console))
-    k4 = _key(k1, "distill", plan.steps, _distill_settings(plan))  # a changed objective is a new run
-    steps.run(4, "distil the teacher into the base head (training infants)", "distill", k4,
-              lambda: _distill(plan, cohort, run_dir, console))
-    k5 = _key(k3, k4, "evaluate")
-    steps.run(5, "evaluate sapiens, base and distilled on the held-out infants", "evaluate", k5,
-              lambda: _evaluate(cohort, run_dir, eval_dir, console))
-    k6 = _key(k5, "report")
-    rep = steps.run(6, "report: tables, slope plots, loss composition", "report", k6,
-                    lambda: _report(eval_dir, run_dir, report_dir, console))
-    _print_headline(console, steps, rep, time.perf_counter() - t0)
-
-
-def _print_headline(console, steps: Steps, rep: dict, seconds: float) -> None:
-    cal = steps.done.get("calibrate", {}).get("result", {}).get("worst", {})
-    ref = steps.done.get("reference", {}).get("result", {})
-    h = rep["headline"]
-    console.rule("[bold]headline")
-    if cal:
-        console.print(f"calibration (worst camera vs truth): focal {cal['focal_pct']:.3f} %, rotation "
-                      f"{cal['rotation_deg']:.3f}°, centre {cal['centre_mm']:.2f} mm, RMS {cal['rms_px']:.2f} px")
-    if ref:
-        console.print(f"reference vs ground truth: median {ref['median_mm']:.1f} mm (core13)")
-    p, m = h["pck10_body"], h["pa_mpjpe_core11_mm"]
-    console.print(f"PCK@10 body (median over infants): base {p['base']:.3f} → distilled {p['distilled']:.3f} "
-                  f"(Wilcoxon p = {p['p']:.3g})")
-    console.print(f"PA-MPJPE core11 (median over infants): base {m['base']:.1f} mm → distilled {m['distilled']:.1f} mm "
-                  f"(Wilcoxon p = {m['p']:.3g})")
-    console.print(f"report: {rep['index']}   ({seconds:.0f} s this run)")
+    run_demo(out, seed, quick, force, progress=_DemoBars(console), echo=console.print,
+             heading=lambda text: console.rule(f"[bold]{text}"), on_compile=announce_compile)
