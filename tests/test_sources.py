@@ -11,7 +11,7 @@ import pytest
 from mvbench import KeypointSet, write_keypoints
 from mvbench.cohort import Recording, Session
 from mvbench.errors import InputError
-from mvbench.sources import KeypointsSource, ModelSpec, base, parse_model_arg, parse_module_spec, resolve
+from mvbench.sources import KeypointsSource, ModelSpec, base, parse_model_arg, parse_module_spec, registry, resolve
 
 
 def _recording(tmp_path):
@@ -123,7 +123,7 @@ def test_entry_points_and_checkpoint_paths(tmp_path, monkeypatch):
     monkeypatch.syspath_prepend(str(tmp_path))
     eps = {"shifter": md.EntryPoint("shifter", "epmodels:make", base.ENTRY_POINT_GROUP),
            "checkpoint": md.EntryPoint("checkpoint", "epmodels:checkpoint", base.ENTRY_POINT_GROUP)}
-    monkeypatch.setattr(base, "registered_models", lambda: eps)
+    monkeypatch.setattr(registry, "registered_models", lambda: eps)
     assert resolve("shifter").name == "offset"
     ckpt = tmp_path / "run1" / "final.eqx"
     ckpt.parent.mkdir()
@@ -136,7 +136,7 @@ def test_entry_points_and_checkpoint_paths(tmp_path, monkeypatch):
 
 
 def test_checkpoint_path_without_registered_checkpoint(tmp_path, monkeypatch):
-    monkeypatch.setattr(base, "registered_models", lambda: {})
+    monkeypatch.setattr(registry, "registered_models", lambda: {})
     p = tmp_path / "model.ckpt"
     p.write_bytes(b"")
     with pytest.raises(InputError, match="no 'checkpoint' model source"):

@@ -23,9 +23,11 @@ Spec: ``onnx:PATH[:key=value|:flag]...`` (``torch:`` the same), e.g.
 | ``provider`` | ONNX Runtime: ``auto`` (CUDA when present, else CPU), ``cpu``, ``cuda``, ``tensorrt`` |
 | ``device``   | torch: ``cpu`` (default), ``cuda``, ``cuda:N`` or ``auto``                |
 
-``mvbench predict --device`` overrides ``provider`` and ``device`` (:mod:`mvbench.models.device`).
-A path containing ``:`` cannot be written in a spec (use a symlink); :func:`absolute_spec` makes
-the path absolute, so a spec means the same file in a process with another working directory.
+The spec follows the one grammar of model specs (:mod:`mvbench.sources.spec`): the path is every
+part before the first option, so a Windows drive letter or a ``:`` in a path stays in it; option
+values cannot hold ``:``. ``mvbench predict --device`` overrides ``provider`` and ``device``
+(:mod:`mvbench.models.device`). :func:`absolute_spec` makes the path absolute, so a spec means the
+same file in a process with another working directory.
 """
 
 from __future__ import annotations
@@ -34,6 +36,10 @@ import dataclasses
 from pathlib import Path
 
 from mvbench.errors import InputError
+from mvbench.sources.spec import Spec, parse_spec
+
+#: the bare words an ``onnx:`` / ``torch:`` spec accepts as options
+FLAGS = ("rgb", "bgr")
 
 IMAGENET_MEAN_255 = (123.675, 116.28, 103.53)  # RGB, 0–255 units
 IMAGENET_STD_255 = (58.395, 57.12, 57.375)
@@ -118,26 +124,22 @@ _CHOICES = {"decoder": ("heatmap", "simcc"), "coords": ("centre", "mmpose", "udp
             "video": ("opencv", "pyav")}
 
 
-def parse_pose_spec(spec: str) -> tuple[str, str, PoseConfig]:
+def parse_pose_spec(spec: str | Spec) -> tuple[str, str, PoseConfig]:
     """``onnx:PATH:k=v:flag…`` → ``(kind, path, PoseConfig)``.
 
     Raises:
-        InputError: unknown key, preset or value (the message names the spec).
+        InputError: no path, unknown key, preset or value (the message names the spec).
     """
-    kind, _, rest = spec.partition(":")
-    parts = rest.split(":")
-    path, options = parts[0], parts[1:]
+    parsed = spec if isinstance(spec, Spec) else parse_spec(spec, FLAGS)
+    kind, path, spec = parsed.kind, parsed.target, parsed.text
     if not path:
         raise InputError(None, f"model spec {spec!r}: no model path ({kind}:PATH[:key=value...])")
     kv: dict[str, str] = {}
-    for opt in options:
-        key, sep, value = opt.partition("=")
-        if not sep:
-            if key in ("rgb", "bgr"):
-                kv["rgb"] = "1" if key == "rgb" else "0"
-                continue
-            raise InputError(None, f"model spec {spec!r}: option {opt!r} is not key=value (or the flag rgb/bgr)")
-        kv[key.strip()] = value.strip()
+    for key, value in parsed.options.items():
+        if value is True:  # the flags
+            kv["rgb"] = "1" if key == "rgb" else "0"
+        else:
+            kv[key] = value
     settings: dict = {}
     if "preset" in kv:
         name = kv.pop("preset")
@@ -197,13 +199,12 @@ def _value(spec: str, name: str, value: str):
 def absolute_spec(spec: str) -> str:
     """``onnx:`` / ``torch:`` spec with its model path (and a ``boxes=`` file) made absolute against
     this process's working directory; other specs unchanged."""
-    kind, sep, rest = spec.partition(":")
+    kind, sep, _ = spec.partition(":")
     if kind not in ("onnx", "torch") or not sep:
         return spec
-    path, *options = rest.split(":")
-    if path:
-        path = str(Path(path).expanduser().absolute())
     from mvbench.models.boxes import absolute_boxes
 
-    options = [f"boxes={absolute_boxes(o.partition('=')[2])}" if o.startswith("boxes=") else o for o in options]
-    return ":".join([kind, path, *options])
+    parsed = parse_spec(spec, FLAGS)
+    path = str(Path(parsed.target).expanduser().absolute()) if parsed.target else ""
+    options = {k: absolute_boxes(v) if k == "boxes" and v is not True else v for k, v in parsed.options.items()}
+    return Spec(kind, path, options).format()

@@ -1,4 +1,5 @@
-"""``onnx:PATH[:…]`` and ``torch:PATH[:…]`` model sources (the spec syntax: :mod:`mvbench.models.config`)."""
+"""``onnx:PATH[:…]`` and ``torch:PATH[:…]`` model sources (the spec syntax: :mod:`mvbench.models.config`),
+registered as the kinds ``onnx`` and ``torch`` (:mod:`mvbench.sources.registry`)."""
 
 from __future__ import annotations
 
@@ -7,8 +8,10 @@ from typing import TYPE_CHECKING
 
 from mvbench.errors import InputError
 from mvbench.models.boxes import resolve_boxes
-from mvbench.models.config import parse_pose_spec
+from mvbench.models.config import FLAGS, parse_pose_spec
 from mvbench.models.topdown import TopDownModel
+from mvbench.sources.registry import register_source
+from mvbench.sources.spec import Spec
 
 if TYPE_CHECKING:
     from mvbench.models.boxes import CsvBoxes, KeypointBoxes, TriangulatedBoxes
@@ -40,7 +43,7 @@ def make_runner(kind: str, path: str, config: PoseConfig, device: Device | None 
     raise InputError(None, f"model spec {kind}:{path}: expected onnx:PATH[...] or torch:PATH[...]")
 
 
-def load_pose_source(spec: str, boxes: KeypointBoxes | CsvBoxes | DetectorBoxes | TriangulatedBoxes | None = None,
+def load_pose_source(spec: str | Spec, boxes: KeypointBoxes | CsvBoxes | DetectorBoxes | TriangulatedBoxes | None = None,
                      device: Device | None = None) -> TopDownModel:
     """Build the :class:`TopDownModel` of an ``onnx:`` / ``torch:`` spec.
 
@@ -54,8 +57,21 @@ def load_pose_source(spec: str, boxes: KeypointBoxes | CsvBoxes | DetectorBoxes 
             does not answer.
     """
     kind, path, config = parse_pose_spec(spec)
+    text = spec.text if isinstance(spec, Spec) else spec
     runner = make_runner(kind, path, config, device)
-    return TopDownModel(spec, runner, config, boxes if boxes is not None else resolve_boxes(config.boxes, device), spec)
+    return TopDownModel(text, runner, config, boxes if boxes is not None else resolve_boxes(config.boxes, device), text)
+
+
+@register_source("onnx", form="onnx:PATH[:key=value...][:rgb|bgr]", flags=FLAGS)
+def onnx_pose_source(spec: Spec) -> TopDownModel:
+    """``onnx:PATH[...]``: an ONNX Runtime top-down model (:func:`load_pose_source`)."""
+    return load_pose_source(spec)
+
+
+@register_source("torch", form="torch:PATH[:key=value...][:rgb|bgr]", flags=FLAGS)
+def torch_pose_source(spec: Spec) -> TopDownModel:
+    """``torch:PATH[...]``: a TorchScript or exported-program top-down model (:func:`load_pose_source`)."""
+    return load_pose_source(spec)
 
 
 def onnx_source(path: str | Path, **options: str) -> TopDownModel:

@@ -2,16 +2,17 @@
 
 A *model source* is anything that gives, for one recording and camera, 2D keypoints with
 confidences in its own layout and optionally camera-frame 3D keypoints, for the sampled frames
-the harness asks for. Specs (``docs/cli.md``):
+the harness asks for. Every spec has one form, ``KIND:TARGET[:key=value...][:flag...]``
+(:mod:`mvbench.sources.spec`); the kind picks the factory (:mod:`mvbench.sources.registry`):
 
 | spec                              | resolves to                                                       |
 | --------------------------------- | ----------------------------------------------------------------- |
 | ``keypoints:SOURCE``              | the files ``<recording>/keypoints/SOURCE/<camera>.npz``           |
-| ``module:pkg.mod:factory[:k=v,…]``| ``factory(**options)`` (``pkg.mod`` may also be a ``.py`` path)    |
+| ``module:pkg.mod:factory[:k=v…]`` | ``factory(**options)`` (``pkg.mod`` may also be a ``.py`` path)    |
 | ``onnx:PATH[:k=v…]``, ``torch:PATH[:k=v…]`` | a top-down 2D model run on the videos (:mod:`mvbench.models`) |
-| ``trc:PATTERN[:up=y,…]``          | another tool's 3D file per recording (:mod:`mvbench.sources.trc`)  |
+| ``trc:PATTERN[:up=y…]``           | another tool's 3D file per recording (:mod:`mvbench.sources.trc`)  |
 | an existing filesystem path       | entry point ``checkpoint`` of group ``mvbench.models``, ``f(path)`` |
-| any other bare name               | entry point of that name, ``factory()``                           |
+| ``NAME[:TARGET][:k=v…]``          | entry point ``NAME``, ``f(TARGET, **options)`` (``f(**options)``)  |
 
 ``NAME=SPEC`` sets the column label. Unknown specs raise :class:`~mvbench.errors.InputError`
 listing what is known.
@@ -29,43 +30,64 @@ from jaxtyping import Int
 
 from mvbench.errors import InputError
 from mvbench.keypoints import KeypointSet
+from mvbench.sources import registry
+from mvbench.sources.registry import ENTRY_POINT_GROUP as ENTRY_POINT_GROUP
+from mvbench.sources.registry import known_specs as known_specs
+from mvbench.sources.registry import registered_models as registered_models
 
 if TYPE_CHECKING:
     from mvbench.cohort import Recording
 
-ENTRY_POINT_GROUP = "mvbench.models"
-
 #: the ``--model`` help of every command that scores or draws a model (evaluate, overlay)
 MODEL_SPEC_HELP = ("[NAME=]SPEC; SPEC is keypoints:SOURCE (the cohort's files), trc:PATTERN (another tool's 3D; "
                    "PATTERN relative to each recording folder), onnx:PATH[:k=v...] or torch:PATH[:k=v...] (a 2D "
-                   "model run on the videos), module:pkg.mod:factory, a checkpoint path, or an entry-point name "
-                   "(docs/cli.md)")
+                   "model run on the videos), module:pkg.mod:factory[:k=v...], a checkpoint path, or an "
+                   "entry-point name[:k=v...] (docs/cli.md)")
 _LABEL_RE = re.compile(r"^[A-Za-z0-9_.\-+]+$")
 
 
 @runtime_checkable
 class ModelSource(Protocol):
-    """A pose model the harness can score.
+    """A pose model the harness can score (what :func:`resolve` returns for every spec).
 
     Attributes:
-        name: the label of this model in result tables.
+        name: the label of this model in result tables (unique within one evaluation).
 
-    ``predict(recording, camera, frame_index)`` returns a :class:`~mvbench.KeypointSet` with 2D
-    ``keypoints`` ``[T', J, 3]`` (x px, y px, confidence) in the source's own ``layout`` and
-    optional ``keypoints_3d`` ``[T', J, 3]`` (camera frame, mm), for frames of ``frame_index``
-    (``[T]`` int64, the sampled frames) — frames it lacks are simply absent, NaN entries are
-    missing detections; or ``None`` when this camera has no output (counted as missing). It may
-    raise :class:`~mvbench.errors.InputError` for a bad file (reported, camera counted missing).
-
-    Optionally ``fingerprint(recording) -> str``: changes whenever the source's output for that
-    recording could change (file sizes and mtimes, a checkpoint hash); cached results are reused
-    only while it is unchanged. A source without it is cached by its spec alone: after changing
-    the model's code, delete ``DIR/cache/results/<label>/`` or use a new label.
+    A plug-in may leave out :meth:`fingerprint`: :func:`resolve` then supplies one that returns
+    ``""``, so its results are cached by its spec alone (after changing the model's code, delete
+    ``DIR/cache/results/<label>/`` or use a new label).
     """
 
     name: str
 
-    def predict(self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " frames"]) -> KeypointSet | None: ...
+    def predict(self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " frames"]) -> KeypointSet | None:
+        """The model's output for one camera of one recording at the sampled frames.
+
+        Args:
+            recording: the recording (its folder, session, rig and files).
+            camera: the camera's name in the session's calibration.
+            frame_index: ``[T]`` int64, the frames the harness samples, ascending.
+
+        Returns:
+            A :class:`~mvbench.KeypointSet` in the source's own ``layout`` (``J`` keypoints) for
+            ``T' <= T`` of those frames: ``frame_index`` ``[T']`` (a subset of the request; frames
+            the source lacks are simply absent), ``keypoints`` ``[T', J, 3]`` (x px, y px in the
+            camera's image, OpenCV pixel centres; confidence in [0, 1]) and optionally
+            ``keypoints_3d`` ``[T', J, 3]`` (camera frame, mm). NaN coordinates or confidence 0
+            mark missing detections. ``None`` when this camera has no output at all (counted as
+            missing, not as an error).
+
+        Raises:
+            InputError: a bad input file (reported; the camera is counted missing).
+        """
+        ...
+
+    def fingerprint(self, recording: Recording) -> str:
+        """A string that changes whenever :meth:`predict`'s output for ``recording`` could change
+        (content digests of the files it reads for that recording, the weights' digest, its
+        settings) and is otherwise the same in every process: cached results are reused only
+        while it is unchanged."""
+        ...
 
 
 @dataclasses.dataclass(frozen=True)
@@ -90,54 +112,23 @@ def parse_model_arg(arg: str) -> ModelSpec:
     return ModelSpec(None, arg)
 
 
-def registered_models() -> dict:
-    """Entry points of group ``mvbench.models``, by name."""
-    from importlib.metadata import entry_points
-
-    return {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
-
-
-def known_specs() -> list[str]:
-    """Human-readable list of what a spec may be (for error messages)."""
-    names = sorted(registered_models())
-    return ["keypoints:SOURCE", "module:pkg.mod:factory", "trc:PATTERN", "onnx:PATH[:k=v...]", "torch:PATH[:k=v...]",
-            "PATH (checkpoint)"] + names
-
-
 def resolve(spec: str | ModelSpec) -> ModelSource:
     """Build the :class:`ModelSource` a spec names, with its label applied.
 
     Raises:
-        InputError: the spec names nothing known, or its factory fails to import.
+        InputError: the spec names nothing known, is malformed, or its factory fails to import.
     """
     ms = parse_model_arg(spec) if isinstance(spec, str) else spec
     s = ms.spec
-    if s.startswith("keypoints:"):
-        from mvbench.sources.keypoints import KeypointsSource
-
-        source = KeypointsSource(s.split(":", 1)[1])
-    elif s.startswith("trc:"):
-        from mvbench.sources.trc import TrcSource
-
-        source = TrcSource(s)
-    elif s.startswith("module:"):
-        from mvbench.sources.module import load_module_source
-
-        source = load_module_source(s)
-    elif s.startswith(("onnx:", "torch:")):
-        from mvbench.models.source import load_pose_source
-
-        source = load_pose_source(s)
-    else:
-        from mvbench.sources.entrypoints import load_entry_point_source
-
-        source = load_entry_point_source(s)
+    source = registry.build(s)
     if not callable(getattr(source, "predict", None)):
         raise InputError(None, f"model spec {s!r} did not give a model source (object without predict())")
     if ms.label:
         source = Labelled(source, ms.label)
     elif not getattr(source, "name", None):
         source = Labelled(source, s)
+    elif not callable(getattr(source, "fingerprint", None)):
+        source = Labelled(source, source.name)
     return source
 
 

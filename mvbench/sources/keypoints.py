@@ -7,7 +7,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 from jaxtyping import Int
 
+from mvbench.errors import InputError
 from mvbench.keypoints import KeypointSet
+from mvbench.sources.registry import register_source
+from mvbench.sources.spec import Spec
 
 if TYPE_CHECKING:
     from mvbench.cohort import Cohort, Recording
@@ -59,3 +62,11 @@ class KeypointsSource:
         d = recording.path / "keypoints" / self.source
         files = sorted(d.glob("*.npz")) if d.is_dir() else []
         return _digest.key(self.source, "|", *(f"{p.name}:{file_digest(p)};" for p in files))
+
+
+@register_source("keypoints", form="keypoints:SOURCE")
+def keypoints_source(spec: Spec) -> KeypointsSource:
+    """``keypoints:SOURCE`` → :class:`KeypointsSource` (no options)."""
+    if spec.options:
+        raise InputError(None, f"model spec {spec.text!r}: keypoints:SOURCE takes no options")
+    return KeypointsSource(spec.target)

@@ -1,8 +1,10 @@
-"""``module:pkg.mod:factory[:key=value,…]``: any Python callable that builds a model source.
+"""``module:pkg.mod:factory[:key=value...]``: any Python callable that builds a model source.
 
 ``pkg.mod`` is an importable module or a path to a ``.py`` file. Options are passed to the factory
 as keyword arguments; values that parse as Python literals (numbers, booleans, quoted strings,
-lists such as ``[1, 2]``) are passed as such, anything else as a string.
+lists such as ``[1, 2]``) are passed as such, anything else as a string. Options may also be
+separated by commas (``module:pkg.mod:factory:a=1,b=x``): a ``,`` followed by ``key=`` starts the
+next option.
 """
 
 from __future__ import annotations
@@ -15,26 +17,31 @@ import sys
 from pathlib import Path
 
 from mvbench.errors import InputError
+from mvbench.sources.registry import register_source
+from mvbench.sources.spec import Spec, parse_spec
+
+_FORM = "module:pkg.mod:factory[:key=value...]"
 
 
 def parse_module_spec(spec: str) -> tuple[str, str, dict]:
-    """``module:pkg.mod:factory:a=1,b=x`` → ``("pkg.mod", "factory", {"a": 1, "b": "x"})``."""
-    rest = spec[len("module:"):] if spec.startswith("module:") else spec
-    parts = rest.split(":")
+    """``module:pkg.mod:factory:a=1:b=x`` (or ``…:a=1,b=x``) → ``("pkg.mod", "factory", {"a": 1, "b": "x"})``.
+
+    Raises:
+        InputError: no module or no factory.
+    """
+    s = parse_spec(spec if spec.startswith("module:") else f"module:{spec}")
+    module, _, factory = s.target.rpartition(":")
+    if not module or not factory:
+        raise InputError(None, f"model spec {spec!r} must be {_FORM}")
     options: dict = {}
-    if len(parts) >= 3 and "=" in parts[-1]:
-        for item in filter(None, re.split(r",(?=\s*[A-Za-z_]\w*=)", parts.pop())):
-            key, sep, value = item.partition("=")
-            if not sep or not key.strip().isidentifier():
-                raise InputError(None, f"model spec {spec!r}: option {item!r} is not key=value")
+    for key, text in s.options.items():
+        first, *more = re.split(r",(?=\s*[A-Za-z_]\w*\s*=)", text)
+        for k, v in [(key, first)] + [tuple(m.split("=", 1)) for m in more]:
             try:
-                options[key.strip()] = ast.literal_eval(value)
+                options[k.strip()] = ast.literal_eval(v.strip())
             except (ValueError, SyntaxError):
-                options[key.strip()] = value
-    if len(parts) < 2 or not parts[-1] or not parts[0]:
-        raise InputError(None, f"model spec {spec!r} must be module:pkg.mod:factory[:key=value,...]")
-    factory = parts.pop()
-    return ":".join(parts), factory, options
+                options[k.strip()] = v.strip()
+    return module, factory, options
 
 
 def _import(module: str):
@@ -76,6 +83,12 @@ def load_module_source(spec: str):
     except Exception as exc:  # noqa: BLE001 - a plug-in's factory failing is bad input for the user
         raise InputError(None, f"model spec {spec!r}: {factory}({', '.join(f'{k}=' for k in options)}) failed "
                                f"({type(exc).__name__}: {exc})") from None
+
+
+@register_source("module", form=_FORM)
+def module_source(spec: Spec):
+    """``module:pkg.mod:factory[...]`` → whatever ``factory(**options)`` returns."""
+    return load_module_source(spec.text)
 
 
 def absolute_module_spec(spec: str) -> str:

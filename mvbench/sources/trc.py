@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import glob
 from pathlib import Path
-
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -32,26 +31,29 @@ from mvbench import _digest
 from mvbench._digest import file_digest
 from mvbench.errors import InputError
 from mvbench.keypoints import KeypointSet
+from mvbench.sources.registry import register_source
+from mvbench.sources.spec import Spec, parse_spec
 
 if TYPE_CHECKING:
     from mvbench.cohort import Cohort, Recording
 
 
+_FORM = "trc:PATTERN[:up=y][:layout=NAME][:units=m]"
+
+
 def parse_trc_spec(spec: str) -> tuple[str, dict]:
-    """``trc:PATTERN[:key=value...]`` → ``(PATTERN, options)`` (a Windows drive letter stays in PATTERN)."""
-    rest = spec[len("trc:"):] if spec.startswith("trc:") else spec
-    parts = rest.split(":")
-    opts = {}
-    while len(parts) > 1 and "=" in parts[-1] and parts[-1].split("=", 1)[0] in ("up", "layout", "units"):
-        k, v = parts.pop().split("=", 1)
-        opts[k] = v
-    pattern = ":".join(parts)
-    if not pattern:
-        raise InputError(None, f"model spec {spec!r} must be trc:PATTERN[:up=y][:layout=NAME][:units=m]")
-    bad = set(opts.get("up", "z")) - {"y", "z"}
-    if bad or len(opts.get("up", "z")) != 1:
+    """``trc:PATTERN[:key=value...]`` → ``(PATTERN, options)`` (a Windows drive letter stays in PATTERN).
+
+    Raises:
+        InputError: no pattern, an unknown option, or ``up`` other than ``y`` / ``z``.
+    """
+    s = parse_spec(spec if spec.startswith("trc:") else f"trc:{spec}")
+    if not s.target:
+        raise InputError(None, f"model spec {spec!r} must be {_FORM}")
+    s.check_options(("up", "layout", "units"))
+    if s.options.get("up", "z") not in ("y", "z"):
         raise InputError(None, f"model spec {spec!r}: up must be y or z")
-    return pattern, opts
+    return s.target, dict(s.options)
 
 
 def read_world_markers(path: Path, units: str | None = None,
@@ -162,3 +164,9 @@ class TrcSource:
     def fingerprint(self, recording: Recording) -> str:
         path = self.file_for(recording)
         return _digest.key(self.spec, "|", "" if path is None else f"{path}:{file_digest(path)}")
+
+
+@register_source("trc", form=_FORM)
+def trc_source(spec: Spec) -> TrcSource:
+    """``trc:PATTERN[...]`` → :class:`TrcSource`."""
+    return TrcSource(spec.text)
