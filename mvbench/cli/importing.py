@@ -13,10 +13,6 @@ import_app = typer.Typer(help="Other tools' projects and 2D outputs → a cohort
 app.add_typer(import_app, name="import")
 
 
-def _print_mapping(what: str, mapping: dict, rule: str) -> None:
-    typer.echo(f"cameras matched by {rule}: " + ", ".join(f"{Path(v).name} → {k}" for k, v in mapping.items()))
-
-
 @import_app.command("openpose")
 def import_openpose(
     camera: list[str] = typer.Option(None, "--camera", help="NAME=JSON_DIR, repeatable (NAME: a calibration camera)"),
@@ -36,14 +32,13 @@ def import_openpose(
                                                     "(default: exit 2 naming it)"),
 ) -> None:
     """OpenPose / rtmlib JSON folders (one per camera) + a calibration → a cohort recording."""
-    from mvbench.camera import Rig
+    from mvbench.calibfiles import read_rig
     from mvbench.cli._defaults import from_settings, settings_for
     from mvbench.errors import InputError
-    from mvbench.interop import match_cameras
-    from mvbench.interop.matching import natural_key
+    from mvbench.interop.importing import ImportTarget, camera_folders, import_json, known_layout, mapping_line
 
-    layout = _layout_arg(from_settings(layout, "layout", settings_for(out), "body25"))
-    rig = Rig.load(calibration)
+    layout = known_layout(from_settings(layout, "layout", settings_for(out), "body25"))
+    rig = read_rig(calibration)
     if camera:
         folders = {}
         for item in camera:
@@ -55,20 +50,14 @@ def import_openpose(
             folders[name] = Path(path)
         rule = "--camera"
     elif cameras_from is not None:
-        subdirs = sorted((p for p in Path(cameras_from).iterdir() if p.is_dir() and any(p.glob("*.json"))),
-                         key=lambda p: natural_key(p.name)) if Path(cameras_from).is_dir() else []
-        if not subdirs:
-            raise InputError(cameras_from, "no sub-folder with .json files")
-        mapping, rule = match_cameras([p.name for p in subdirs], rig.names, where=cameras_from)
-        by_cam = {mapping[p.name]: p for p in subdirs}
-        folders = {c: by_cam[c] for c in rig.names if c in by_cam}
+        folders, rule = camera_folders(cameras_from, rig.names)
     else:
         raise InputError(None, "give --camera NAME=JSON_DIR (repeatable) or --cameras-from DIR")
-    _print_mapping("", folders, rule)
+    typer.echo(mapping_line(folders, rule))
     base = next(iter(folders.values())).resolve().parent
     with _writing(out, "openpose", [calibration, cameras_from, *folders.values()], wait):
-        _import_json(folders, layout, rig, out, subject or base.parent.name, session or "session",
-                     recording or base.name, source, fps, overwrite)
+        import_json(folders, layout, rig, ImportTarget(out, source, fps, overwrite),
+                    (subject or base.parent.name, session or "session", recording or base.name), typer.echo)
 
 
 def _writing(out: Path, kind: str, inputs: list, wait: bool):
@@ -79,32 +68,6 @@ def _writing(out: Path, kind: str, inputs: list, wait: bool):
 
     check_output(out, "--out", "dir", inputs=inputs)
     return writer_lock(out, f"mvbench import {kind}", wait=wait)
-
-
-def _layout_arg(layout: str) -> str:
-    """A layout name, or a TOML path registered now (and copied into the cohort on import)."""
-    if layout.endswith(".toml"):
-        from mvbench.layouts import register_layout
-
-        return register_layout(Path(layout)).name
-    from mvbench.errors import InputError
-    from mvbench.layouts import LAYOUTS
-
-    if layout not in LAYOUTS:
-        raise InputError(None, f"--layout {layout!r} is unknown; known: {', '.join(sorted(LAYOUTS))}, or a .toml path")
-    return layout
-
-
-def _import_json(folders, layout, rig, out, subject, session, recording, source, fps, overwrite) -> None:
-    from mvbench.interop import read_openpose_folder, write_imported
-
-    sets = {}
-    for cam, folder in folders.items():
-        kp, stats = read_openpose_folder(folder, layout)
-        typer.echo(f"{cam}: {stats.summary()}")
-        sets[cam] = kp
-    rec = write_imported(out, subject, session, recording, rig, fps, source, sets, overwrite=overwrite)
-    typer.echo(f"→ {rec} (source {source}, layout {layout}, {len(sets)} cameras)")
 
 
 @import_app.command("pose2sim")
@@ -126,9 +89,9 @@ def import_pose2sim(
 ) -> None:
     """Pose2Sim trials as laid out (session → [participant →] trial; Config.toml merged down the folders,
     the calibration folder of the session, pose-associated/ or pose/, videos/) → cohort recordings."""
-    from mvbench.camera import Rig
     from mvbench.errors import InputError
-    from mvbench.interop.pose2sim import copy_videos, find_trials, read_trial
+    from mvbench.interop.importing import ImportTarget, import_pose2sim_trial, known_layout
+    from mvbench.interop.pose2sim import find_trials
 
     trials = find_trials(trial)
     if recording is not None and len(trials) > 1:
@@ -137,21 +100,8 @@ def import_pose2sim(
         typer.echo(f"{Path(trial).resolve()}: {len(trials)} trials: {', '.join(t.name for t in trials)}")
     with _writing(out, "pose2sim", [trial], wait):
         for folder in trials:
-            t = read_trial(folder, layout=_layout_arg(layout) if layout else None, calibration=calibration, fps=fps)
-            typer.echo(f"{t.trial}: config {', '.join(str(p) for p in t.config_files) or 'none'}; calibration "
-                       f"{t.calibration}; layout {t.layout}; {t.fps:g} fps; 2D from {t.pose_dir.name}/")
-            for note in t.notes:
-                typer.echo(f"  note: {note}")
-            _print_mapping("", t.folders, t.rule)
-            rig = Rig.load(t.calibration)
-            subj = subject or t.participant or t.project.name
-            sess = session or (t.project.name if t.participant else "session")
-            rec_name = recording or t.trial.name
-            _import_json(t.folders, t.layout, rig, out, subj, sess, rec_name, source, t.fps, overwrite)
-            if t.videos:
-                copied = copy_videos(t.videos, Path(out) / subj / sess / rec_name, overwrite=overwrite)
-                typer.echo(f"  videos: {len(copied)} of {len(t.videos)} copied"
-                           + (" (the others exist; --overwrite replaces them)" if len(copied) < len(t.videos) else ""))
+            import_pose2sim_trial(folder, ImportTarget(out, source, fps, overwrite), (subject, session, recording),
+                                  known_layout(layout) if layout else None, calibration, typer.echo)
 
 
 @import_app.command("anipose")
@@ -167,28 +117,8 @@ def import_anipose(
                                                     "(default: exit 2 naming it)"),
 ) -> None:
     """An anipose project with DeepLabCut 2D outputs → one cohort session per anipose session."""
-    import re
+    from mvbench.interop.importing import ImportTarget, import_anipose_trials, read_anipose_project
 
-    from mvbench.camera import Rig
-    from mvbench.interop import write_imported
-    from mvbench.interop.anipose import layout_from_bodyparts, read_dlc, read_dlc_table, read_project
-    from mvbench.layouts import register_layout
-
-    cfg, trials = read_project(project)
-    root = Path(project).resolve()
-    first = next(iter(trials[0].files.values()))
-    bps = read_dlc_table(first).bodyparts
-    name = layout_name or "dlc_" + re.sub(r"[^A-Za-z0-9_]+", "_", str(cfg.get("project", root.name))).strip("_").lower()
-    lay = register_layout(layout_from_bodyparts(name, bps))
-    typer.echo(f"{root}: {len(trials)} trial(s); layout {lay.name} = {len(bps)} bodyparts from {first.name}")
+    read = read_anipose_project(project, layout_name, typer.echo)
     with _writing(out, "anipose", [project], wait):
-        for t in trials:
-            _print_mapping("", t.files, t.rule)
-            sets = {}
-            for cam, p in t.files.items():
-                sets[cam], stats = read_dlc(p, lay)
-                typer.echo(f"{cam}: {stats.summary()}")
-            sess = t.session_dir.name if t.session_dir != root else "session"
-            rec = write_imported(out, subject or root.name, sess, t.trial, Rig.load(t.calibration), fps, source, sets,
-                                 overwrite=overwrite)
-            typer.echo(f"→ {rec} ({len(sets)} cameras)")
+        import_anipose_trials(read, ImportTarget(out, source, fps, overwrite), subject, typer.echo)
