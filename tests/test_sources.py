@@ -172,3 +172,67 @@ def test_frame_model_decodes_only_sampled_frames(tmp_path):
     assert seen == [[0, 10, 20, 30]]  # only the sampled frames, those past the end absent
     np.testing.assert_allclose(got.keypoints[:, 0, 0], [10, 30, 50, 70], atol=0.5)
     assert model.predict(rec, "cam02", np.array([0])) is None  # no video for this camera
+
+
+def test_one_grammar_for_every_kind():
+    from mvbench.sources import Spec, parse_spec
+
+    assert parse_spec("trc:C:\\p2s\\x.trc:up=y") == Spec("trc", "C:\\p2s\\x.trc", {"up": "y"})  # drive letter kept
+    assert parse_spec("onnx:/m/a:b.onnx:rgb:layout=coco17:mean=0,0,0", ("rgb", "bgr")) == \
+        Spec("onnx", "/m/a:b.onnx", {"rgb": True, "layout": "coco17", "mean": "0,0,0"})
+    assert parse_spec("base") == Spec("base") and parse_spec("base:config=t.toml") == Spec("base", "", {"config": "t.toml"})
+    assert parse_spec("trc:/data/run=3/x.trc").target == "/data/run=3/x.trc"  # not key=value: part of the target
+    for text in ("onnx:m.onnx:bgr:batch=2", "module:pkg.mod:make:a=1", "base:config=t.toml", "keypoints:sapiens"):
+        assert str(parse_spec(text, ("rgb", "bgr"))) == text
+    with pytest.raises(InputError, match=r"^model spec 'onnx:m.onnx:layout=x:oops': option 'oops' is not "
+                                         r"key=value \(or the flag rgb/bgr\)$"):
+        parse_spec("onnx:m.onnx:layout=x:oops", ("rgb", "bgr"))
+
+
+def test_module_options_colon_and_comma_forms_agree():
+    colon = parse_module_spec("module:pkg.mod:make:noise_mm=2.5:tag=abc:xs=[1, 2]")
+    comma = parse_module_spec("module:pkg.mod:make:noise_mm=2.5,tag=abc,xs=[1, 2]")
+    assert colon == comma == ("pkg.mod", "make", {"noise_mm": 2.5, "tag": "abc", "xs": [1, 2]})
+    assert parse_module_spec("module:C:\\lab\\m.py:make")[:2] == ("C:\\lab\\m.py", "make")
+
+
+@pytest.mark.parametrize("spec, message", [
+    ("keypoints:m:x=1", "model spec 'keypoints:m:x=1': keypoints:SOURCE takes no options"),
+    ("trc:x.trc:colour=red", "model spec 'trc:x.trc:colour=red': unknown option 'colour'; known: up, layout, units"),
+    ("trc:x.trc:up=x", "model spec 'trc:x.trc:up=x': up must be y or z"),
+    ("trc::up=y", "model spec 'trc::up=y' must be trc:PATTERN"),
+    ("module:pkg.mod:make:a=1:oops", "model spec 'module:pkg.mod:make:a=1:oops': option 'oops' is not key=value"),
+])
+def test_bad_specs_are_one_line_errors_naming_the_spec(spec, message):
+    with pytest.raises(InputError) as exc:
+        resolve(spec)
+    assert message in exc.value.problem and "\n" not in exc.value.problem
+
+
+def test_entry_points_take_a_target_and_options(tmp_path, monkeypatch):
+    (tmp_path / "epopts.py").write_text(_MODULE + textwrap.dedent('''
+        def checkpoint(path, name="ckpt"):
+            return Offset(0.0, name + ":" + str(path))
+    '''))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    eps = {"shifter": md.EntryPoint("shifter", "epopts:make", base.ENTRY_POINT_GROUP),
+           "checkpoint": md.EntryPoint("checkpoint", "epopts:checkpoint", base.ENTRY_POINT_GROUP)}
+    monkeypatch.setattr(registry, "registered_models", lambda: eps)
+    src = resolve("shifter:dx=2:name=two")
+    assert (src.name, src.dx) == ("two", "2")  # entry-point options are strings
+    assert resolve("checkpoint:/runs/a:name=mine").name == "mine:/runs/a"
+    with pytest.raises(InputError, match=r"model spec 'shifter:nope=1': shifter\(nope=\) failed \(TypeError"):
+        resolve("shifter:nope=1")
+
+
+def test_register_source_adds_a_kind(monkeypatch):
+    from mvbench.sources import register_source
+
+    monkeypatch.setattr(registry, "SOURCES", dict(registry.SOURCES))
+
+    @register_source("fixed", form="fixed:NAME[:dx=MM]")
+    def fixed(spec):
+        return KeypointsSource(spec.target)
+
+    assert "fixed" in registry.kinds() and "fixed:NAME[:dx=MM]" in registry.known_specs()
+    assert resolve("fixed:sapiens").source == "sapiens"
