@@ -2,7 +2,8 @@
 
 ``base`` is the untrained, "pretrained" base head (:mod:`distill.base_head`; a pure function of the
 seeds in the default config, so it is the same on every run); ``checkpoint`` is a trained head read
-from a checkpoint file or run directory. For each requested frame the source takes the frame's pose
+from a checkpoint file or run directory. As specs: ``base``, ``base:config=TRAIN.toml``
+(:func:`base_source`), ``checkpoint:RUN`` or the path ``RUN`` itself (:func:`checkpoint_source`). For each requested frame the source takes the frame's pose
 token (synthetic encoder of the recording's ground truth, or the run's cached/callable feature
 source), runs the head, poses the body (:func:`distill.body.forward`, camera frame, mm) and projects
 its 308 keypoints through the session's calibrated camera (full OpenCV distortion) into the image.

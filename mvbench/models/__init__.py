@@ -1,4 +1,7 @@
-"""Real 2D pose models on video: top-down ONNX / torch runners, crops, decoders, presets, boxes."""
+"""Real 2D pose models on video: top-down ONNX / torch runners, crops, decoders, presets, boxes.
+
+Importing :mod:`mvbench.models.source` registers the ``onnx`` and ``torch`` model-source kinds
+(:mod:`mvbench.sources.registry` imports it the first time such a spec is resolved)."""
 
 from mvbench.models.affine import apply_affine as apply_affine
 from mvbench.models.affine import crop_images as crop_images
