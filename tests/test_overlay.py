@@ -120,6 +120,11 @@ def test_cli_overlay_writes_one_tiled_png_per_frame(tmp_path, capsys):
     assert "reference: sapiens.npz (robust published" in capsys.readouterr().out
     again = cv2.imread(str(out2 / pngs[0].name))
     np.testing.assert_array_equal(again[:th], tiles)  # the legend names the model instead of the source
+    # frames out of order: a model's detections are placed on each frame as evaluate places them
+    out3 = tmp_path / "ov3"
+    assert run_cli(["overlay", str(sess / "rec01"), "--source", "sapiens", "--model", "keypoints:sapiens",
+                    "--frames", "10,0", "--out", str(out3), "--tile-width", "320"]) == 0
+    np.testing.assert_array_equal(cv2.imread(str(out3 / pngs[0].name))[:th], tiles)
 
 
 def test_cli_overlay_model_that_draws_nothing_is_an_error(tmp_path, capsys):
