@@ -180,7 +180,8 @@ def test_one_grammar_for_every_kind():
     assert parse_spec("trc:C:\\p2s\\x.trc:up=y") == Spec("trc", "C:\\p2s\\x.trc", {"up": "y"})  # drive letter kept
     assert parse_spec("onnx:/m/a:b.onnx:rgb:layout=coco17:mean=0,0,0", ("rgb", "bgr")) == \
         Spec("onnx", "/m/a:b.onnx", {"rgb": True, "layout": "coco17", "mean": "0,0,0"})
-    assert parse_spec("base") == Spec("base") and parse_spec("base:config=t.toml") == Spec("base", "", {"config": "t.toml"})
+    assert parse_spec("base") == Spec("base")
+    assert parse_spec("base:config=t.toml") == Spec("base", "", {"config": "t.toml"})
     assert parse_spec("trc:/data/run=3/x.trc").target == "/data/run=3/x.trc"  # not key=value: part of the target
     for text in ("onnx:m.onnx:bgr:batch=2", "module:pkg.mod:make:a=1", "base:config=t.toml", "keypoints:sapiens"):
         assert str(parse_spec(text, ("rgb", "bgr"))) == text
