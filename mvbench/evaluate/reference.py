@@ -23,6 +23,7 @@ from mvbench._npz import NpzMembers
 from mvbench.errors import InputError
 from mvbench.evaluate.sampling import sampled_frames, stack_cameras
 from mvbench.layouts import get_layout
+from mvbench.triangulation import TriangulationParams
 
 if TYPE_CHECKING:
     from mvbench.camera import Rig
@@ -39,10 +40,9 @@ class ReferenceParams:
     Attributes:
         source: keypoint source folder of the reference model (``sapiens``).
         stride: frame sampling stride.
-        refine: the robust triangulation's opt-in pixel refinement (default ``False``: the published
-            protocol).
-        sigma_mm: robust weighting scale.
-        conf_gate: detections with lower confidence are removed before triangulating.
+        refine, sigma_mm, conf_gate: the robust triangulation's settings (:class:`TriangulationParams`;
+            its defaults, the published protocol), kept as fields of their own so that the cache key
+            (:func:`reference_key`) names each.
         joints: named joint set triangulated (the 3D metrics use core13 ⊂ nonfacial).
         subject: with several people per camera, the rule that picks the subject
             (:func:`mvbench.people.parse_subject`); ``None``: the session's ``[people] subject``,
@@ -51,9 +51,9 @@ class ReferenceParams:
 
     source: str = "sapiens"
     stride: int = 10
-    refine: bool = False
-    sigma_mm: float = 150.0
-    conf_gate: float = 0.5
+    refine: bool = TriangulationParams.refine
+    sigma_mm: float = TriangulationParams.sigma_mm
+    conf_gate: float = TriangulationParams.conf_gate
     joints: str = "nonfacial"
     subject: str | None = None
 
@@ -66,11 +66,15 @@ class ReferenceParams:
                              "--subject" if self.subject is not None else s.path / "session.toml")
 
     @property
+    def triangulation(self) -> TriangulationParams:
+        """The robust triangulation the reference is built with."""
+        return TriangulationParams(method="robust", sigma_mm=self.sigma_mm, conf_gate=self.conf_gate,
+                                   refine=self.refine)
+
+    @property
     def method(self) -> str:
         """The line naming the triangulation method and its settings (written with the tables)."""
-        from mvbench.triangulation import describe_method
-
-        return describe_method("robust", self.refine, self.sigma_mm, self.conf_gate)
+        return self.triangulation.describe()
 
 
 @dataclasses.dataclass
@@ -230,8 +234,7 @@ def _triangulated(rig: Rig, kp2d: np.ndarray, layout: str, params: ReferencePara
         # gathered contiguous and widened once (a strided gather is widened, then copied to flatten)
         sub = np.take(kp2d, joints, axis=2).astype(np.float64)
         with np.errstate(all="ignore"):  # near-singular systems come back NaN and counted, not as warnings
-            tri = triangulate(rig, sub, method="robust", sigma_mm=params.sigma_mm, conf_gate=params.conf_gate,
-                              refine=params.refine)
+            tri = triangulate(rig, sub, params.triangulation)
             suspects = suspect_cameras(rig, sub, tri, params.conf_gate)  # the leave-one-out test only where needed
             if suspects:
                 warnings = camera_diagnostics(rig, sub, tri, params.conf_gate, leave_one_out=suspects).bias_warnings()

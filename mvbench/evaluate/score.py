@@ -15,6 +15,7 @@ import numpy as np
 from jaxtyping import Float, Int
 
 from mvbench.layouts import JOINT_SETS, get_layout, joint_set, mapping, missing_joints
+from mvbench.triangulation import TriangulationParams
 
 if TYPE_CHECKING:
     from mvbench.camera import Rig
@@ -42,13 +43,21 @@ class ScoreParams:
         ref_conf_gate: reference keypoints with confidence ≥ this enter PCK.
         min_joints: PA-MPJPE frames with fewer valid joints are skipped and counted.
         sigma_mm, refine: robust triangulation parameters (the model's own 2D and the reference).
+
+    The triangulation's defaults are :class:`~mvbench.triangulation.TriangulationParams`'.
     """
 
-    conf_gate: float = 0.5
+    conf_gate: float = TriangulationParams.conf_gate
     ref_conf_gate: float = 0.3
     min_joints: int = 4
-    sigma_mm: float = 150.0
-    refine: bool = False
+    sigma_mm: float = TriangulationParams.sigma_mm
+    refine: bool = TriangulationParams.refine
+
+    @property
+    def triangulation(self) -> TriangulationParams:
+        """The robust triangulation of a model's own 2D keypoints (gated at ``conf_gate``)."""
+        return TriangulationParams(method="robust", sigma_mm=self.sigma_mm, conf_gate=self.conf_gate,
+                                   refine=self.refine)
 
 
 def empty_sums() -> Sums:
@@ -71,8 +80,7 @@ def triangulate_joints(rig: Rig, kp2d: Float[np.ndarray, "cams frames joints 3"]
     # triangulation would widen and then copy again to flatten)
     kp = np.take(kp2d, np.asarray(joints), axis=2).astype(np.float64)
     with np.errstate(all="ignore"):  # near-singular systems come back NaN and counted, not as warnings
-        return triangulate(rig, kp, method="robust", sigma_mm=params.sigma_mm,
-                           conf_gate=params.conf_gate, refine=params.refine)
+        return triangulate(rig, kp, params.triangulation)
 
 
 def multiview_sums(rig: Rig, kp2d: Float[np.ndarray, "cams frames jm 3"],

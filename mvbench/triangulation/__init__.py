@@ -2,8 +2,9 @@
 
 from mvbench.triangulation._io import read_triangulation as read_triangulation
 from mvbench.triangulation._io import write_triangulation as write_triangulation
-from mvbench.triangulation._triangulate import METHODS as METHODS
-from mvbench.triangulation._triangulate import SOLVES as SOLVES
+from mvbench.triangulation._params import METHODS as METHODS
+from mvbench.triangulation._params import SOLVES as SOLVES
+from mvbench.triangulation._params import TriangulationParams as TriangulationParams
 from mvbench.triangulation._triangulate import Triangulation as Triangulation
 from mvbench.triangulation._triangulate import adaptive_sigma_px as adaptive_sigma_px
 from mvbench.triangulation._triangulate import describe_method as describe_method
@@ -20,3 +21,9 @@ from mvbench.triangulation._diagnostics import CameraDiagnostics as CameraDiagno
 from mvbench.triangulation._diagnostics import camera_diagnostics as camera_diagnostics
 from mvbench.triangulation._diagnostics import suspect_cameras as suspect_cameras
 from mvbench.triangulation.recording import diagnostics_csv as diagnostics_csv
+from mvbench.triangulation._session import RecordingTriangulation as RecordingTriangulation
+from mvbench.triangulation._session import TriangulationRun as TriangulationRun
+from mvbench.triangulation._session import settings_line as settings_line
+from mvbench.triangulation._session import triangulate_recording as triangulate_recording
+from mvbench.triangulation._session import triangulate_recordings as triangulate_recordings
+from mvbench.triangulation._session import MAX_GAP_S as MAX_GAP_S

@@ -14,6 +14,7 @@ import numpy as np
 from jaxtyping import Float
 
 from mvbench.camera import Rig
+from mvbench.triangulation._params import TriangulationParams
 from mvbench.triangulation._triangulate import Triangulation
 
 DOWNWEIGHTED = 0.5  # a usable detection whose final weight is below this counts as down-weighted
@@ -96,7 +97,7 @@ def _residuals(rig: Rig, kp: np.ndarray, points: np.ndarray, conf_gate: float) -
 
 
 def suspect_cameras(rig: Rig, keypoints: Float[np.ndarray, "cams *batch 3"], tri: Triangulation,
-                    conf_gate: float = 0.5) -> list[int]:
+                    conf_gate: float = TriangulationParams.conf_gate) -> list[int]:
     """A cheap screen for :meth:`CameraDiagnostics.biased_cameras`: the cameras whose median residual
     against ``tri`` is at least ``SUSPECT_FLOOR_PX`` and ``SUSPECT_RATIO`` × the median of the other
     cameras' (half the leave-one-out test's floor and ratio: a camera biased against the others
@@ -122,7 +123,8 @@ def suspect_cameras(rig: Rig, keypoints: Float[np.ndarray, "cams *batch 3"], tri
 
 
 def camera_diagnostics(rig: Rig, keypoints: Float[np.ndarray, "cams *batch 3"], tri: Triangulation,
-                       conf_gate: float = 0.5, leave_one_out: Sequence[int] | None = None) -> CameraDiagnostics:
+                       conf_gate: float = TriangulationParams.conf_gate, leave_one_out: Sequence[int] | None = None,
+                       ) -> CameraDiagnostics:
     """Per-camera diagnostics of ``tri`` (a :class:`~mvbench.triangulation.Triangulation` of
     ``keypoints [C, *S, 3]`` across ``rig``), reprojecting through the full distortion model.
 

@@ -26,13 +26,15 @@ from jaxtyping import Int
 
 from mvbench import _atomic
 from mvbench.errors import InputError
+from mvbench.triangulation._params import TriangulationParams
 from mvbench.triangulation._triangulate import Triangulation
 
 _REQUIRED = ("points", "weights", "confidence", "n_cameras", "frame_index", "layout", "cameras")
 
 
-def write_triangulation(path: str | Path, tri: Triangulation, frame_index: Int[np.ndarray, " frames"], layout: str,
-                        cameras: Sequence[str], **meta: Any) -> None:
+def write_triangulation(path: str | Path, tri: Triangulation, frame_index: Int[np.ndarray, " frames"],
+                        layout: str, cameras: Sequence[str], params: TriangulationParams | None = None,
+                        **meta: Any) -> None:
     """Write a :class:`Triangulation` atomically.
 
     Args:
@@ -41,8 +43,18 @@ def write_triangulation(path: str | Path, tri: Triangulation, frame_index: Int[n
         frame_index: ``[T]`` frame numbers.
         layout: layout name.
         cameras: the C camera names.
-        **meta: scalar metadata; ``method``, ``sigma_mm``, ``conf_gate``, ``refine`` are expected.
+        params: the settings ``tri`` was made with, written first as
+            :meth:`TriangulationParams.to_meta` of ``tri.sigma_px`` (NaN per camera without it).
+        **meta: further scalar metadata (``stride``, ``settings``, ...); without ``params``,
+            ``method``, ``sigma_mm``, ``conf_gate``, ``refine`` are expected here.
     """
+    if params is not None:
+        sig = tri.sigma_px if tri.sigma_px is not None else np.full(len(cameras), np.nan)
+        made = params.to_meta(sig)
+        both = sorted(set(made) & set(meta))
+        if both:
+            raise TypeError(f"{', '.join(both)} given both by params and as metadata")
+        meta = {**made, **meta}
     T = tri.points.shape[0]
     fi = np.asarray(frame_index, dtype=np.int64)
     if fi.shape != (T,):

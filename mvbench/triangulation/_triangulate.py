@@ -9,18 +9,16 @@ from __future__ import annotations
 
 import dataclasses
 import threading
+from typing import Any
 
 import numpy as np
 from jaxtyping import Float, Int
 
 from mvbench.camera import Rig
+from mvbench.triangulation._params import METHODS, SIGMA_PX_FLOOR, SIGMA_PX_K, SOLVES, TriangulationParams
 
 _LOCK = threading.Lock()
 
-METHODS = ("robust", "dlt")
-SOLVES = ("homogeneous", "inhomogeneous")
-SIGMA_PX_K = 8.0  # adaptive pixel scale: σ_c = max(floor, k · robust per-axis scale of camera c's residuals)
-SIGMA_PX_FLOOR = 3.0
 RAYLEIGH_MEDIAN = 1.1774100225154747  # median |r| / σ for a 2D isotropic Gaussian residual r: √(2 ln 2)
 
 
@@ -139,8 +137,9 @@ def _prepare(rig, kp: np.ndarray):
     return rig, kp, S, krig
 
 
-def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool, sigma_mm: float = 150.0,
-         sigma_px=10.0, refine_iters: int = 0, solve: str = "homogeneous",
+def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool,
+         sigma_mm: float = TriangulationParams.sigma_mm, sigma_px=10.0, refine_iters: int = 0,
+         solve: str = TriangulationParams.solve,
          X_init: np.ndarray | None = None, bias_px: np.ndarray | None = None, residuals: bool = False,
          und: np.ndarray | None = None, res: np.ndarray | None = None, prep=None):
     """Run the compiled kernel on ``kp [C, *S, 3]`` and assemble the :class:`Triangulation`.
@@ -207,25 +206,22 @@ def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool,
     return (tri, res, und) if residuals else tri
 
 
-def describe_method(method: str = "robust", refine: bool = False, sigma_mm: float = 150.0, conf_gate: float = 0.5,
-                    sigma_px: float | None = None, refine_iters: int = 2, solve: str = "homogeneous") -> str:
-    """One line naming how a triangulation was made, for every output that depends on it.
+def describe_method(method: str = TriangulationParams.method, refine: bool = TriangulationParams.refine,
+                    sigma_mm: float = TriangulationParams.sigma_mm, conf_gate: float = TriangulationParams.conf_gate,
+                    sigma_px: float | None = TriangulationParams.sigma_px,
+                    refine_iters: int = TriangulationParams.refine_iters,
+                    solve: str = TriangulationParams.solve) -> str:
+    """:meth:`TriangulationParams.describe` of these settings.
 
     >>> describe_method()
     'robust published (σ 150 mm, gate 0.5, homogeneous DLT)'
     """
-    if method == "dlt":
-        return f"confidence-weighted DLT (gate {conf_gate:g}, {solve} DLT)"
-    base = f"σ {sigma_mm:g} mm, gate {conf_gate:g}, {solve} DLT"
-    if not refine:
-        return f"robust published ({base})"
-    scale = f"σ_px {sigma_px:g} px fixed" if sigma_px is not None else \
-        f"σ_px adaptive per camera (k {SIGMA_PX_K:g}, floor {SIGMA_PX_FLOOR:g} px)"
-    return f"robust + pixel refinement ({base}; {scale}, {refine_iters} rounds)"
+    return TriangulationParams(method, sigma_mm, conf_gate, refine, sigma_px, refine_iters, solve).describe()
 
 
 def adaptive_sigma_px(rig: Rig, keypoints: Float[np.ndarray, "cams *batch 3"], points: Float[np.ndarray, "*batch 3"],
-                      conf_gate: float = 0.5, k: float = SIGMA_PX_K, floor_px: float = SIGMA_PX_FLOOR,
+                      conf_gate: float = TriangulationParams.conf_gate, k: float = SIGMA_PX_K,
+                      floor_px: float = SIGMA_PX_FLOOR,
                       ) -> tuple[Float[np.ndarray, " cams"], Float[np.ndarray, "cams 2"]]:
     """Each camera's pixel scale and bias for the refinement, from the data.
 
@@ -302,15 +298,11 @@ def _scale_from_residuals(rx: np.ndarray, ry: np.ndarray, k: float, floor_px: fl
 def triangulate(
     rig: Rig,
     keypoints: Float[np.ndarray, "cams *batch 3"],
-    method: str = "robust",
-    sigma_mm: float = 150.0,
-    conf_gate: float = 0.5,
-    refine: bool = False,
-    sigma_px: float | None = None,
-    refine_iters: int = 2,
+    params: TriangulationParams | None = None,
+    *,
     sigma_px_k: float = SIGMA_PX_K,
     sigma_px_floor: float = SIGMA_PX_FLOOR,
-    solve: str = "homogeneous",
+    **settings: Any,
 ) -> Triangulation:
     """Triangulate 2D keypoints across a rig.
 
@@ -341,19 +333,28 @@ def triangulate(
         rig: :class:`mvbench.Rig`; camera ``c`` of ``keypoints`` is ``rig.cameras[c]``.
         keypoints: ``[C, *S, 3]`` x px, y px, confidence (e.g. ``[C, T, J, 3]`` or ``[C, N, 3]``);
             NaN coordinates or confidence 0 mark a missing detection.
-        method: ``"robust"`` or ``"dlt"``.
-        sigma_mm: σ of the published pair weighting, mm.
-        conf_gate: confidence gate.
-        refine: run the pixel-space refinement (robust only; off by default: the published method).
-        sigma_px: a fixed σ of the refinement for every camera, px (None: adaptive per camera).
-        refine_iters: refinement rounds.
-        sigma_px_k, sigma_px_floor: the adaptive scale's multiplier and floor (px).
-        solve: ``"homogeneous"`` (default) or ``"inhomogeneous"``.
+        params: the method and its settings (:class:`TriangulationParams`; None: its defaults, the
+            published method).
+        sigma_px_k, sigma_px_floor: the adaptive pixel scale's multiplier and floor (px).
+        **settings: fields of :class:`TriangulationParams` that replace those of ``params``
+            (``method="dlt"``, ``refine=True``, ``conf_gate=0.3``, ...).
 
     Returns:
         :class:`Triangulation`; points with fewer than 2 usable cameras (or a singular system) are
         NaN and counted in ``n_failed`` — never an exception.
+
+    Example:
+        ``triangulate(rig, kp)`` (published), ``triangulate(rig, kp, method="dlt")`` and
+        ``triangulate(rig, kp, TriangulationParams(method="dlt"))`` (the same).
     """
+    if params is None:
+        params = TriangulationParams(**settings)
+    elif not isinstance(params, TriangulationParams):
+        raise TypeError(f"params must be a TriangulationParams (the method is a keyword: method=...), got {params!r}")
+    elif settings:
+        params = dataclasses.replace(params, **settings)
+    method, conf_gate, sigma_mm, solve = params.method, params.conf_gate, params.sigma_mm, params.solve
+    refine, sigma_px, refine_iters = params.refine, params.sigma_px, params.refine_iters
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     if solve not in SOLVES:
