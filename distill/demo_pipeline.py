@@ -225,7 +225,7 @@ def _synth(plan: DemoPlan, cohort: Path, progress: Progress, echo) -> dict:
 def _calibrate(cohort: Path, progress: Progress, echo) -> dict:
     from calib import calibrate
     from calib.compare import compare_rigs
-    from mvbench.camera import Rig
+    from mvbench import read_rig, write_rig
     from mvbench.cohort import load_cohort
     from mvbench.evaluate.accuracy import worst_camera, worst_of
 
@@ -235,9 +235,9 @@ def _calibrate(cohort: Path, progress: Progress, echo) -> dict:
         for s in sessions:
             videos = {cam: str(s.path / "calibration" / f"{cam}.mp4") for cam in s.cameras}
             rig, _report = calibrate(BOARD, videos)
-            truth = Rig.load(s.path / "calibration_true.toml")
+            truth = read_rig(s.path / "calibration_true.toml")
             err = compare_rigs(rig, truth)
-            rig.save(s.calibration_path)
+            write_rig(rig, s.calibration_path)
             rows.append(dict(session=f"{s.subject}/{s.name}", **worst_camera(err, rig.metadata["error"])))
             task.advance()
     worst = worst_of(rows, ("rms_px", "focal_pct", "rotation_deg", "centre_mm"))
@@ -251,7 +251,7 @@ def _reference(cohort: Path, cache: Path, echo) -> dict:
     score it against the ground truth (:func:`mvbench.evaluate.accuracy.reference_errors_mm`)."""
     import numpy as np
 
-    from mvbench.camera import Rig
+    from mvbench import read_rig
     from mvbench.cohort import load_cohort
     from mvbench.evaluate.accuracy import error_summary_mm, reference_errors_mm
     from mvbench.evaluate.reference import ReferenceParams, load_or_build_reference
@@ -261,7 +261,7 @@ def _reference(cohort: Path, cache: Path, echo) -> dict:
     core13 = joint_set("core13", "goliath308")
     errs = []
     for s in (s for s in load_cohort(cohort).sessions if s.role == "heldout"):
-        rig, truth = s.rig(), Rig.load(s.path / "calibration_true.toml").subset(s.cameras)
+        rig, truth = s.rig(), read_rig(s.path / "calibration_true.toml").subset(s.cameras)
         centres, true_centres = np.stack([c.center for c in rig]), np.stack([c.center for c in truth])
         for rec in s.recordings:
             ref = load_or_build_reference(rec, rig, ReferenceParams(), cache)

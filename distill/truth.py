@@ -34,10 +34,10 @@ def _load_gt(path: str) -> dict:
 
 @functools.lru_cache(maxsize=32)
 def _true_rig(session_path: str, calibration: str):
-    from mvbench.camera import Rig
+    from mvbench import read_rig
 
     p = Path(session_path) / TRUE_CALIBRATION
-    return Rig.load(p if p.is_file() else Path(session_path) / calibration)
+    return read_rig(p if p.is_file() else Path(session_path) / calibration)
 
 
 def true_camera(recording: Recording, camera: str) -> Camera:

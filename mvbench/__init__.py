@@ -7,6 +7,8 @@ import mvbench._kernel_cache  # noqa: F401  (first, before any kernel is defined
 
 from mvbench.camera import Camera as Camera
 from mvbench.camera import Rig as Rig
+from mvbench.calibfiles import read_rig as read_rig
+from mvbench.calibfiles import write_rig as write_rig
 from mvbench.errors import InputError as InputError
 from mvbench.keypoints import KeypointSet as KeypointSet
 from mvbench.keypoints import read_keypoints as read_keypoints

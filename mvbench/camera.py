@@ -8,13 +8,14 @@ A camera may instead be a fisheye (``Camera.fisheye``: OpenCV's ``cv2.fisheye`` 
 ``k1 k2 k3 k4`` on the angle θ from the optical axis).
 
 The lens model (projection, undistortion) is :mod:`mvbench.lens`, its one definition, shared by
-the numpy, JAX and numba paths.
+the numpy, JAX and numba paths. Calibration files are read and written by :mod:`mvbench.calibfiles`
+(:func:`~mvbench.calibfiles.read_rig`, :func:`~mvbench.calibfiles.write_rig`); this module holds
+the data only.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 from typing import Any, Iterator, Sequence
 
 import numpy as np
@@ -246,23 +247,3 @@ class Rig:
     def world_to_camera(self, points_world: Float[np.ndarray, "*batch 3"]) -> Float[np.ndarray, "cams *batch 3"]:
         """``[..., 3]`` world → ``[C, ..., 3]`` camera frames, mm."""
         return np.stack([c.world_to_camera(points_world) for c in self.cameras])
-
-    # ---- files --------------------------------------------------------------------------
-    @classmethod
-    def load(cls, path: str | Path, format: str = "auto") -> "Rig":
-        """Read a calibration file in any format of :mod:`mvbench.calibfiles` (anipose, Pose2Sim,
-        EasyMocap/OpenCV YAML, Qualisys, Vicon, OptiTrack, caliscope, FreeMoCap), told by its content.
-
-        Raises :class:`mvbench.errors.InputError` naming the file (and, for a file in another
-        format or no calibration at all, what it is).
-        """
-        from mvbench.calibfiles import read_rig
-
-        return read_rig(path, format=format)
-
-    def save(self, path: str | Path, format: str = "anipose") -> None:
-        """Write the rig atomically (``format``: ``anipose`` (default), ``pose2sim``, ``opencv``,
-        ``qualisys``, ``caliscope`` or ``freemocap``)."""
-        from mvbench.calibfiles import write_rig
-
-        write_rig(self, path, format=format)

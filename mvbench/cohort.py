@@ -126,7 +126,7 @@ class Session:
         Read once per session and reused while the file is unchanged (callers ask per recording
         and per camera).
         """
-        from mvbench.camera import Rig
+        from mvbench.calibfiles import read_rig
 
         try:
             st = self.calibration_path.stat()
@@ -135,7 +135,7 @@ class Session:
             stamp = None
         if stamp is not None and self._rig_cache and self._rig_cache[0] == stamp:
             return self._rig_cache[1]
-        rig = Rig.load(self.calibration_path)
+        rig = read_rig(self.calibration_path)
         missing = [c for c in self.cameras if c not in rig.names]
         if missing:
             raise InputError(self.calibration_path, f"calibration lacks camera(s) {', '.join(missing)} listed in session.toml")

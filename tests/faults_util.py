@@ -142,12 +142,13 @@ def anipose_project(root: Path, rig, frames: int = 4, config: str = "nesting = 1
     import pandas as pd
 
     from mvbench.camera import Rig
+    from mvbench import write_rig
 
     lettered = Rig([c.replace(name=chr(ord("A") + i)) for i, c in enumerate(rig.cameras)])
     (root / "session1" / "calibration").mkdir(parents=True)
     (root / "session1" / "pose-2d").mkdir()
     (root / "config.toml").write_text(config)
-    lettered.save(root / "session1" / "calibration" / "calibration.toml")
+    write_rig(lettered, root / "session1" / "calibration" / "calibration.toml")
     parts = ["nose", "left_hip", "right_hip"]
     cols = pd.MultiIndex.from_product([["DLC_test"], parts, ["x", "y", "likelihood"]])
     for c, cam in enumerate(lettered.names):
@@ -162,9 +163,11 @@ def pose2sim_trial(root: Path, rig, frames: int = 3) -> Path:
     import numpy as np
 
     from mvbench.camera import Rig
+    from mvbench import write_rig
 
     (root / "calibration").mkdir(parents=True)
-    Rig([c.replace(dist=np.zeros(4)) for c in rig.cameras]).save(root / "calibration" / "Calib.toml", format="pose2sim")
+    write_rig(Rig([c.replace(dist=np.zeros(4)) for c in rig.cameras]), root / "calibration" / "Calib.toml",
+              format="pose2sim")
     (root / "Config.toml").write_text("[project]\nframe_rate = 30\n[pose]\npose_model = 'BODY_25'\n")
     openpose_folders(root / "pose", rig.names, frames=frames)
     return root

@@ -14,6 +14,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from mvbench import write_rig
 from mvbench.synth.rig import ring_rig
 from mvbench.triangulation import triangulate
 
@@ -235,7 +236,7 @@ def write_session(root, rig, X, frames_per_cam=None, layout="coco17"):
     (sess / "session.toml").write_text(
         'subject = "infant01"\nsession = "s1"\ndate = "2026-01-02"\nfps = 29.0\n'
         f"cameras = {rig.names!r}\n".replace("'", '"'))
-    rig.save(sess / "calibration.toml")
+    write_rig(rig, sess / "calibration.toml")
     kp = observe(rig, X, conf=0.9).astype(np.float32)
     T = X.shape[0]
     for c, name in enumerate(rig.names):

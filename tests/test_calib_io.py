@@ -10,7 +10,7 @@ from calib import CharucoBoard, Checkerboard, FrameSource, parse_board
 from calib.detect import detect_all
 from calib.frames import sample_indices
 from calib.synthetic import render_board_images, render_board_videos, ring_rig
-from mvbench import Rig
+from mvbench import read_rig
 from mvbench.cli import main
 from mvbench.errors import InputError
 
@@ -112,7 +112,7 @@ def test_cli_calibrate_writes_rig_and_report(videos, tmp_path):
     for n, p in paths.items():
         args += ["--camera", f"{n}={p}"]
     assert main(args) == 0
-    est = Rig.load(out)
+    est = read_rig(out)
     assert est.names == rig.names and est.metadata["error"] < 0.6
     focal = np.array([e.K[0, 0] / t.K[0, 0] - 1 for e, t in zip(est, rig)])
     assert np.abs(focal).max() < 0.01

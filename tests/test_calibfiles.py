@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from mvbench import InputError, Rig
+from mvbench import InputError, Rig, read_rig, write_rig
 from mvbench.calibfiles import detect_format
 from mvbench.camera import Camera
 from mvbench.synth import jitter_rig, nominal_rig
@@ -21,11 +21,11 @@ def _points(n=200, seed=0):
 def test_toml_round_trip_is_exact(tmp_path):
     rig = _rig()
     rig.metadata["error"] = 0.21
-    rig.save(tmp_path / "a.toml")
-    back = Rig.load(tmp_path / "a.toml")
+    write_rig(rig, tmp_path / "a.toml")
+    back = read_rig(tmp_path / "a.toml")
     assert back == rig  # K, dist, R, t, size and names bit-identical
     assert back.metadata["units"] == "mm" and back.metadata["error"] == 0.21
-    back.save(tmp_path / "b.toml")
+    write_rig(back, tmp_path / "b.toml")
     assert (tmp_path / "a.toml").read_text() == (tmp_path / "b.toml").read_text()
     np.testing.assert_array_equal(back.project(_points()), rig.project(_points()))
 
@@ -37,16 +37,16 @@ def test_toml_from_matrix_rotations_round_trips_after_one_write(tmp_path):
     cams = [Camera(f"c{i}", (640, 480), np.diag([500.0, 500.0, 1.0]) + np.array([[0, 0, 320], [0, 0, 240], [0, 0, 0]]),
                    np.zeros(5), Rotation.random(random_state=i).as_matrix(), rng.normal(0, 100, 3)) for i in range(3)]
     rig = Rig(cams)
-    rig.save(tmp_path / "a.toml")
-    back = Rig.load(tmp_path / "a.toml")
+    write_rig(rig, tmp_path / "a.toml")
+    back = read_rig(tmp_path / "a.toml")
     assert max(np.abs(a.R - b.R).max() for a, b in zip(rig, back)) < 1e-14
-    back.save(tmp_path / "b.toml")
+    write_rig(back, tmp_path / "b.toml")
     assert (tmp_path / "a.toml").read_text() == (tmp_path / "b.toml").read_text()
 
 
 def test_twelve_cameras_keep_their_order(tmp_path):
     rig = _rig(12)
-    rig.save(tmp_path / "c.toml")
+    write_rig(rig, tmp_path / "c.toml")
     text = (tmp_path / "c.toml").read_text()
     assert text.index("[cam_2]") < text.index("[cam_10]")
     # shuffle the sections in the file: the reader orders by the integer suffix, not as strings
@@ -54,7 +54,7 @@ def test_twelve_cameras_keep_their_order(tmp_path):
     blocks[0] = blocks[0][1:]
     shuffled = "\n".join(sorted(blocks))  # string order: cam_0, cam_1, cam_10, cam_11, cam_2, ...
     (tmp_path / "s.toml").write_text(shuffled)
-    back = Rig.load(tmp_path / "s.toml")
+    back = read_rig(tmp_path / "s.toml")
     assert back.names == [f"cam{i:02d}" for i in range(1, 13)]
     assert back == rig
 
@@ -83,7 +83,7 @@ def test_pose2sim_toml_imports_to_the_same_projection(tmp_path):
     path = tmp_path / "Calib_pose2sim.toml"
     path.write_text(_pose2sim_text(four))
     assert detect_format(path) == "pose2sim"
-    back = Rig.load(path)
+    back = read_rig(path)
     assert back.names == four.names
     for a, b in zip(back, four):
         np.testing.assert_allclose(a.t, b.t, rtol=1e-12, atol=1e-9)  # metres → mm
@@ -93,20 +93,20 @@ def test_pose2sim_toml_imports_to_the_same_projection(tmp_path):
 
 def test_pose2sim_export_round_trip_and_refuses_k3(tmp_path):
     four = Rig([c.replace(dist=c.dist[:4]) for c in _rig(3)])
-    four.save(tmp_path / "p.toml", format="pose2sim")
+    write_rig(four, tmp_path / "p.toml", format="pose2sim")
     text = (tmp_path / "p.toml").read_text()
     assert "[cam01]" in text and "[cam_0]" not in text
-    back = Rig.load(tmp_path / "p.toml")
+    back = read_rig(tmp_path / "p.toml")
     np.testing.assert_allclose(back.project(_points()), four.project(_points()), atol=1e-6)
     with pytest.raises(InputError, match="k3"):
-        _rig(2).save(tmp_path / "q.toml", format="pose2sim")
+        write_rig(_rig(2), tmp_path / "q.toml", format="pose2sim")
 
 
 def test_opencv_yaml_round_trip(tmp_path):
     rig = _rig(3)
-    rig.save(tmp_path / "yml", format="opencv")
+    write_rig(rig, tmp_path / "yml", format="opencv")
     assert (tmp_path / "yml" / "intri.yml").is_file() and (tmp_path / "yml" / "extri.yml").is_file()
-    back = Rig.load(tmp_path / "yml")
+    back = read_rig(tmp_path / "yml")
     assert back.names == rig.names
     for a, b in zip(back, rig):
         assert a.size == b.size
@@ -114,22 +114,22 @@ def test_opencv_yaml_round_trip(tmp_path):
         np.testing.assert_allclose(a.dist, b.dist, rtol=1e-12, atol=1e-15)
         np.testing.assert_allclose(a.R, b.R, atol=1e-12)
         np.testing.assert_allclose(a.t, b.t, rtol=1e-12, atol=1e-9)
-    back2 = Rig.load(tmp_path / "yml" / "intri.yml")
+    back2 = read_rig(tmp_path / "yml" / "intri.yml")
     np.testing.assert_allclose(back2.project(_points()), rig.project(_points()), atol=1e-6)
 
 
 def test_bad_calibration_files_name_the_file(tmp_path):
     with pytest.raises(InputError, match="not found"):
-        Rig.load(tmp_path / "missing.toml")
+        read_rig(tmp_path / "missing.toml")
     bad = tmp_path / "bad.toml"
     bad.write_text("[cam_0]\nname = 'a'\nmatrix = [[1,0,0],[0,1,0],[0,0,1]]\n")
     with pytest.raises(InputError) as exc:
-        Rig.load(bad)
+        read_rig(bad)
     assert exc.value.path == str(bad) and "lacks" in exc.value.problem
     garbage = tmp_path / "garbage.toml"
     garbage.write_text("this is = = not toml")
     with pytest.raises(InputError) as exc:
-        Rig.load(garbage)
+        read_rig(garbage)
     assert exc.value.path == str(garbage)
 
 
@@ -180,7 +180,7 @@ def test_qualisys_qca_cameras_units_and_axes(tmp_path):
     path = tmp_path / "Calib.qca.txt"
     path.write_text(text)
     assert detect_format(path) == "qualisys"
-    rig = Rig.load(path)
+    rig = read_rig(path)
     assert rig.names == ["cam2", "cam10"] and rig.metadata["units"] == "mm"
     a, b = rig["cam10"], rig["cam2"]
     assert a.size == (1920, 1080) and b.size == (1280, 720)
@@ -195,8 +195,8 @@ def test_qualisys_qca_cameras_units_and_axes(tmp_path):
     assert x[0] > o[0] + 40 and abs(x[1] - o[1]) < 1e-6 and y[1] < o[1] - 40
     np.testing.assert_allclose(b.pinhole().project(np.zeros(3)), [950.0, 530.0], atol=1e-6)
     assert b.world_to_camera(np.zeros(3))[2] > 0  # in front
-    rig.save(tmp_path / "back.qca.txt", format="qualisys")  # written as well
-    back = Rig.load(tmp_path / "back.qca.txt")
+    write_rig(rig, tmp_path / "back.qca.txt", format="qualisys")  # written as well
+    back = read_rig(tmp_path / "back.qca.txt")
     assert back.names == rig.names
     np.testing.assert_allclose(back.project(_points()), rig.project(_points()), atol=1e-6)
 
@@ -217,7 +217,7 @@ def test_pose2sim_demo_qca_reads_as_pose2sim_converted_it_but_for_the_lens(tmp_p
     cameras, sizes, focal lengths, principal points and poses identical; the distortion terms 64x
     Pose2Sim's (its converter divides them by 64 like the focal lengths)."""
     folder = _pose2sim_demo_calibration()
-    q, t = Rig.load(folder / "Calib.qca.txt"), Rig.load(folder / "Calib_qualisys.toml")
+    q, t = read_rig(folder / "Calib.qca.txt"), read_rig(folder / "Calib_qualisys.toml")
     assert q.names == t.names == ["cam_01", "cam_02", "cam_03", "cam_04"]
     for a, b in zip(q, t):
         assert a.size == b.size == (1088, 1920)
@@ -245,7 +245,7 @@ def test_vicon_xcp_video_cameras_quaternion_and_lens(tmp_path):
     path = tmp_path / "session.xcp"
     path.write_text(text)
     assert detect_format(path) == "vicon"
-    rig = Rig.load(path)
+    rig = read_rig(path)
     assert rig.names == ["2107"]  # the optical (marker) camera is left out
     c = rig[0]
     np.testing.assert_allclose(c.K, [[1650.5, 0, 961.2], [0, 1650.5 / 1.002, 538.4], [0, 0, 1]])
@@ -254,7 +254,7 @@ def test_vicon_xcp_video_cameras_quaternion_and_lens(tmp_path):
     np.testing.assert_allclose(c.center, eye, atol=1e-9)
     np.testing.assert_allclose(c.pinhole().project(np.zeros(3)), [961.2, 538.4], atol=1e-6)
     with pytest.raises(InputError, match="not written"):
-        rig.save(tmp_path / "x.xcp", format="vicon")
+        write_rig(rig, tmp_path / "x.xcp", format="vicon")
 
 
 def test_optitrack_mcal_utf16_opengl_camera(tmp_path):
@@ -279,7 +279,7 @@ def test_optitrack_mcal_utf16_opengl_camera(tmp_path):
     path = tmp_path / "Cal.mcal"
     path.write_text(text, encoding="utf-16")
     assert detect_format(path) == "optitrack"
-    c = Rig.load(path)[0]
+    c = read_rig(path)[0]
     assert c.name == "M21234" and c.size == (2048, 1088)
     np.testing.assert_allclose(c.dist, [-0.11, 0.03, 0.001, -0.002, -0.004])  # the standard model, not <Intrinsic>
     np.testing.assert_allclose(c.center, 1000 * eye, atol=1e-9)
@@ -305,11 +305,12 @@ def test_caliscope_camera_array(tmp_path, capsys):
     path = tmp_path / "camera_array.toml"
     path.write_text("\n".join(rows))
     assert detect_format(path) == "caliscope" and detect_format(tmp_path) == "caliscope"
-    back = Rig.load(path)
+    back = read_rig(path)
     assert back.names == ["cam_0", "cam_1", "cam_2"] and "cam_3 have no pose" in capsys.readouterr().err
+    assert read_rig(tmp_path).names == back.names  # the folder holding camera_array.toml
     np.testing.assert_allclose(back.project(_points()), rig.project(_points()), atol=1e-6)
-    back.save(tmp_path / "out.toml", format="caliscope")
-    again = Rig.load(tmp_path / "out.toml")
+    write_rig(back, tmp_path / "out.toml", format="caliscope")
+    again = read_rig(tmp_path / "out.toml")
     assert again.names == back.names
     np.testing.assert_allclose(again.project(_points()), rig.project(_points()), atol=1e-6)
 
@@ -326,12 +327,12 @@ def test_freemocap_calibration_is_millimetres(tmp_path):
     plain = tmp_path / "anipose.toml"
     plain.write_text(tomli_w.dumps(dict(doc, metadata={"adjusted": False})))
     with pytest.raises(InputError, match="fit both mm and m"):
-        Rig.load(plain)
+        read_rig(plain)
     fmc = tmp_path / "recording_camera_calibration.toml"
     fmc.write_text(tomli_w.dumps(dict(doc, metadata={"charuco_square_size": 39.0, "charuco_board_object": "5x3",
                                                      "date_time_calibrated": "2024-05-01T10:00:00"})))
     assert detect_format(fmc) == "freemocap"
-    rig = Rig.load(fmc)
+    rig = read_rig(fmc)
     np.testing.assert_allclose(rig[1].center, [-60.0, 0, 0])
 
 
@@ -346,7 +347,46 @@ def test_a_file_in_the_wrong_format_is_named_by_what_it_is(tmp_path):
     for name, what in (("000_keypoints.json", "an OpenPose keypoint JSON"), ("Config.toml", "Pose2Sim Config.toml"),
                        ("cam01.npz", "NumPy .npz")):
         with pytest.raises(InputError, match=f"{what}.*not a calibration"):
-            Rig.load(tmp_path / name)
-    _rig(2).save(tmp_path / "c.qca.txt", format="qualisys")
+            read_rig(tmp_path / name)
+    write_rig(_rig(2), tmp_path / "c.qca.txt", format="qualisys")
     with pytest.raises(InputError, match="content is qualisys's"):
-        Rig.load(tmp_path / "c.qca.txt", format="anipose")
+        read_rig(tmp_path / "c.qca.txt", format="anipose")
+
+
+@pytest.mark.parametrize("fmt", ["anipose", "anipose-no-units", "pose2sim", "freemocap", "caliscope", "qualisys"])
+@pytest.mark.parametrize("forced", [False, True])
+def test_read_rig_parses_the_file_once_and_checks_each_camera_once(tmp_path, monkeypatch, fmt, forced):
+    """Format detection and the format's reader share one parsed document, and each camera section
+    goes through the validation layer once (also with a forced format, which detection confirms)."""
+    import xml.etree.ElementTree as ET
+
+    import mvbench.validation
+    from mvbench._toml import tomllib
+
+    rig = _rig(4)
+    path = tmp_path / ("c.qca.txt" if fmt == "qualisys" else "camera_array.toml" if fmt == "caliscope" else "c.toml")
+    if fmt == "pose2sim":
+        rig = Rig([c.replace(dist=c.dist[:4]) for c in rig])
+    write_rig(rig, path, format={"anipose-no-units": "anipose"}.get(fmt, fmt))
+    if fmt == "anipose-no-units":
+        path.write_text(path.read_text().replace('units = "mm"\n', ""))
+    elif fmt == "freemocap":
+        path.write_text(path.read_text().replace("[metadata]\n", "[metadata]\ncharuco_square_size = 39.0\n"))
+    assert detect_format(path) == fmt.removesuffix("-no-units")
+    calls = {"parse": 0, "section": 0}
+
+    def counted(real, what):
+        def call(*args, **kwargs):
+            calls[what] += 1
+            return real(*args, **kwargs)
+        return call
+
+    for module, name in ((tomllib, "load"), (tomllib, "loads"), (ET, "parse"), (ET, "fromstring")):
+        monkeypatch.setattr(module, name, counted(getattr(module, name), "parse"))
+    monkeypatch.setattr(mvbench.validation, "check_camera_section",
+                        counted(mvbench.validation.check_camera_section, "section"))
+    back = read_rig(path, format=fmt.removesuffix("-no-units") if forced else None)
+    assert len(back) == len(rig)
+    np.testing.assert_allclose(back.project(_points()), rig.project(_points()), atol=1e-6)
+    assert calls["parse"] == 1
+    assert calls["section"] == (0 if fmt == "qualisys" else len(rig))

@@ -12,7 +12,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from calib.compare import compare_calibrations, lens_displacement
-from mvbench import Rig
+from mvbench import Rig, read_rig, write_rig
 from mvbench.cli import main
 from mvbench.synth import jitter_rig, nominal_rig
 
@@ -93,7 +93,7 @@ def test_reprojection_on_a_recording_tells_the_right_calibration(small_cohort, t
     rig = sess.rig()
     moved = Rig([c.replace(K=c.K + np.array([[0, 0, 15.0], [0, 0, 0], [0, 0, 0]])) if i == 2 else c
                  for i, c in enumerate(rig)])
-    moved.save(tmp_path / "moved.toml")
+    write_rig(moved, tmp_path / "moved.toml")
     out = tmp_path / "cmp"
     assert main(["calibration", "compare", str(sess.calibration_path), str(tmp_path / "moved.toml"),
                  "--recording", str(rec.path), "--source", "sapiens", "--out", str(out)]) == 0
@@ -113,7 +113,7 @@ def test_two_sources_need_a_choice_and_unpaired_cameras_are_refused(small_cohort
     assert "choose one with --source" in capsys.readouterr().err
     rig = sess.rig()
     other = Rig([c.replace(name=f"side{i}") for i, c in enumerate(rig.cameras[:2])])
-    other.save(tmp_path / "two.toml")
+    write_rig(other, tmp_path / "two.toml")
     assert main(["calibration", "compare", str(sess.calibration_path), str(tmp_path / "two.toml")]) == 2
     assert "cannot match cameras" in capsys.readouterr().err
 
@@ -129,7 +129,7 @@ def test_pose2sim_demo_board_calibration_against_qualisys():
     board = parse_board("checkerboard:4x7:60")
     det = detect_all(board, {n: FrameSource(p) for n, p in sources.items()}, workers=2)
     rig, _ = calibrate(board, sources, detections=det, intrinsics_only=True)
-    t = compare_calibrations(rig, Rig.load(folder / "Calib.qca.txt")).table.set_index("camera")
+    t = compare_calibrations(rig, read_rig(folder / "Calib.qca.txt")).table.set_index("camera")
     assert t.focal_diff_pct.abs().max() < 0.5
     dx = (t.cx_a - t.cx_b).abs()
     assert 15 < dx.min() and dx.max() < 43

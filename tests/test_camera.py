@@ -4,6 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
+from mvbench import read_rig, write_rig
 from mvbench.camera import (
     Camera,
     Rig,
@@ -114,15 +115,15 @@ def test_intrinsics_only_or_coincident_rig_is_refused_by_validate_and_triangulat
     out = tmp_path / "cohort"
     shutil.copytree(sess.path, out / sess.subject / sess.name)
     calib = out / sess.subject / sess.name / sess.calibration
-    rig = Rig.load(calib)
-    Rig([c.replace(R=np.eye(3), t=np.zeros(3)) for c in rig]).save(calib)  # what --intrinsics-only writes
+    rig = read_rig(calib)
+    write_rig(Rig([c.replace(R=np.eye(3), t=np.zeros(3)) for c in rig]), calib)  # --intrinsics-only's file
     code, err = cli("validate", out)
     assert code == 2 and f"{calib}: every camera ({', '.join(rig.names)}) sits at the origin" in err
     code, err = cli("triangulate", out / sess.subject / sess.name, "--source", "sapiens")
     (line,) = error_lines(err)
     assert code == 2 and line.startswith(f"mvbench: error: {calib}: every camera") and "--intrinsics-only" in line
     twin = [c if i != 1 else rig[0].replace(name=c.name) for i, c in enumerate(rig)]  # cam02 placed on cam01
-    Rig(twin).save(calib)
+    write_rig(Rig(twin), calib)
     code, err = cli("triangulate", out / sess.subject / sess.name, "--source", "sapiens")
     (line,) = error_lines(err)
     assert code == 2 and f"cameras {rig.names[0]} and {rig.names[1]} coincide" in line

@@ -13,6 +13,7 @@ import pandas as pd
 import pytest
 
 import mvbench
+from mvbench import write_rig
 from mvbench.cli import command, main, split_debug
 
 SCRIPT = shutil.which("mvbench", path=str(Path(sys.executable).parent))
@@ -221,7 +222,7 @@ def test_videos_without_2d_point_to_mvbench_predict(tmp_path, capsys):
     (session / "rec01" / "videos").mkdir(parents=True)
     (session / "session.toml").write_text(f'subject = "infant01"\nsession = "s1"\nfps = 30.0\n'
                                           f'cameras = ["{rig.names[0]}", "{rig.names[1]}"]\n')
-    rig.save(session / "calibration.toml")
+    write_rig(rig, session / "calibration.toml")
     for name in rig.names:
         (session / "rec01" / "videos" / f"{name}.mp4").write_bytes(b"")
     trial = tmp_path / "p2s" / "Trial_1"

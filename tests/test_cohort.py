@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from mvbench import InputError, KeypointSet, load_cohort, read_keypoints, write_keypoints
+from mvbench import InputError, KeypointSet, load_cohort, read_keypoints, write_keypoints, write_rig
 from mvbench.cli import main
 from mvbench.cohort import validate_cohort
 from mvbench.synth import SynthConfig, write_cohort
@@ -76,7 +76,7 @@ def test_missing_calibration(tiny, capsys):
 def test_calibration_lacking_a_camera(tiny, capsys):
     session = tiny.sessions[0]
     path = session.calibration_path
-    session.rig().subset(["cam01"]).save(path)
+    write_rig(session.rig().subset(["cam01"]), path)
     p = _only(validate_cohort(load_cohort(tiny.path)))
     assert p.path == str(path) and "cam02" in p.problem
     _cli_fails_naming(tiny, path, capsys)

@@ -125,9 +125,9 @@ def test_results_are_replaced_together_or_not_at_all(videos, tmp_path):
     with pytest.raises(InputError, match="cannot write"):
         _write_together(out, blocker / "report.json", rig, rep, None)
     assert hashes(tmp_path) == before
-    from mvbench.camera import Rig
+    from mvbench import read_rig
 
     written = _write_together(out, tmp_path / "calibration_report.json", rig, rep, None)
-    back = Rig.load(out)
+    back = read_rig(out)
     assert written == [] and back.names == rig.names and np.allclose(back.K, rig.K) and np.allclose(back.t, rig.t)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["calibration.toml", "calibration_report.json", "figs"]

@@ -12,7 +12,7 @@ import tomli_w
 
 from faults_util import cli, copy_tree, error_lines, evaluate_args, hashes, write_tiny_cohort
 from mvbench.io import load_toml
-from mvbench.camera import Rig
+from mvbench import read_rig
 from mvbench.errors import InputError
 
 
@@ -70,7 +70,7 @@ def test_worst_4_impossible_calibration_is_refused(base, tmp_path, case):
     edit, phrase = CASES[case]
     _edit(calib, edit)
     with pytest.raises(InputError) as exc:
-        Rig.load(calib)
+        read_rig(calib)
     assert exc.value.path == str(calib) and phrase in exc.value.problem, exc.value.problem
     before = hashes(cohort)
     code, err = cli("validate", cohort)
@@ -83,9 +83,9 @@ def test_missing_units_read_from_the_rigs_scale(base, tmp_path, capsys, scale, u
     """aniposelib writes no units line: a rig in mm or in m is read right, and the choice is said."""
     cohort = copy_tree(base, tmp_path / "c")
     calib = sorted(cohort.glob("*/*/calibration.toml"))[0]
-    truth = Rig.load(calib)
+    truth = read_rig(calib)
     _edit(calib, lambda d: (d["metadata"].pop("units"), _scale_t(d, scale)))
-    rig = Rig.load(calib)
+    rig = read_rig(calib)
     assert rig.metadata["units"] == "mm"
     np.testing.assert_allclose(np.stack([c.t for c in rig.cameras]), np.stack([c.t for c in truth.cameras]),
                                rtol=1e-9, atol=1e-9)
@@ -141,7 +141,7 @@ def test_pose2sim_in_mm_is_refused(tmp_path):
     p = tmp_path / "p2s.toml"
     p.write_text("\n".join(lines) + "[metadata]\nadjusted = false\nerror = 0.0\n")
     with pytest.raises(InputError, match="look like millimetres"):
-        Rig.load(p)
+        read_rig(p)
 
 
 def _pose2sim_calibration():
@@ -161,7 +161,7 @@ def test_real_pose2sim_calibration_passes_and_its_broken_copies_do_not(tmp_path)
     """Real data (pose2sim 0.4.15's Demo/calibration/Calib_qualisys.toml, a 4-camera Qualisys rig in
     metres): the checks accept it as it is, and refuse it with its translations in mm or a NaN focal."""
     real = _pose2sim_calibration()
-    rig = Rig.load(real)
+    rig = read_rig(real)
     assert len(rig) == 4
     spread = max(np.linalg.norm(a.center - b.center) for a in rig for b in rig)
     assert 1000 < spread < 20000  # mm: a room-sized rig
@@ -171,10 +171,10 @@ def test_real_pose2sim_calibration_passes_and_its_broken_copies_do_not(tmp_path)
     mm.write_text(tomli_w.dumps({k: (dict(v, translation=[x * 1000 for x in v["translation"]]) if k in cams else v)
                                  for k, v in doc.items()}))
     with pytest.raises(InputError, match="look like millimetres"):
-        Rig.load(mm)
+        read_rig(mm)
     nan = tmp_path / "nan.toml"
     first = cams[0]
     doc[first]["matrix"][0][0] = math.nan
     nan.write_text(tomli_w.dumps(doc))
     with pytest.raises(InputError, match=rf"\[{first}\] matrix holds NaN"):
-        Rig.load(nan)
+        read_rig(nan)

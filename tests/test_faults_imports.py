@@ -80,19 +80,19 @@ CONFIGS = {
 @pytest.mark.parametrize("case", sorted(CONFIGS))
 def test_anipose_config_values(rig_file, tmp_path, case):
     """Misleading: anipose's nesting = "one" was an internal error."""
-    from mvbench.camera import Rig
+    from mvbench import read_rig
 
     config, want = CONFIGS[case]
-    project = anipose_project(tmp_path / "ani", Rig.load(rig_file), config=config)
+    project = anipose_project(tmp_path / "ani", read_rig(rig_file), config=config)
     out = tmp_path / "cohort"
     _refused(["import", "anipose", project, "--out", out], project, out, f"{project / 'config.toml'}: {want}")
 
 
 def test_anipose_empty_pose_2d(rig_file, tmp_path):
     """Misleading: an empty pose-2d/ was an internal error (IndexError)."""
-    from mvbench.camera import Rig
+    from mvbench import read_rig
 
-    project = anipose_project(tmp_path / "ani", Rig.load(rig_file))
+    project = anipose_project(tmp_path / "ani", read_rig(rig_file))
     for p in (project / "session1" / "pose-2d").iterdir():
         p.unlink()
     out = tmp_path / "cohort"
@@ -103,9 +103,9 @@ def test_anipose_empty_pose_2d(rig_file, tmp_path):
 @needs("tables")
 def test_corrupt_dlc_h5_is_one_short_line(rig_file, tmp_path):
     """An HDF5 C error stack of 25 lines was printed inside the one-line error."""
-    from mvbench.camera import Rig
+    from mvbench import read_rig
 
-    project = anipose_project(tmp_path / "ani", Rig.load(rig_file))
+    project = anipose_project(tmp_path / "ani", read_rig(rig_file))
     for p in sorted((project / "session1" / "pose-2d").iterdir()):
         h5 = p.with_suffix(".h5")
         h5.write_bytes(b"\x89HDF\r\n\x1a\n" + bytes(range(256)) * 8)  # the signature, then garbage

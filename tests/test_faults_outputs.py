@@ -40,9 +40,9 @@ def project(tmp_path_factory):
     rec = sorted(cohort.glob("*/*/rec01"))[0]
     assert cli("triangulate", rec, "--source", "sapiens")[0] == 0
     assert cli("evaluate", cohort, "--model", "keypoints:sapiens", "--out", root / "results", "--no-progress")[0] == 0
-    from mvbench.camera import Rig
+    from mvbench import read_rig
 
-    rig = Rig.load(rec.parent / "calibration.toml")
+    rig = read_rig(rec.parent / "calibration.toml")
     openpose_folders(root / "openpose", rig.names)
     anipose_project(root / "anipose", rig)
     pose2sim_trial(root / "pose2sim" / "T00", rig)

@@ -7,6 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
+from mvbench import read_rig, write_rig
 from mvbench.camera import Camera, Rig
 from mvbench.lens import project_camera_frame
 from mvbench.errors import InputError
@@ -44,14 +45,14 @@ def test_fisheye_camera_wires_the_lens_model():
 
 def test_fisheye_round_trips_through_anipose_toml_and_refuses_other_formats(tmp_path):
     rig = Rig([_fisheye_camera(0, "a"), _fisheye_camera(1, "b")], {"units": "mm"})
-    rig.save(tmp_path / "c.toml")
+    write_rig(rig, tmp_path / "c.toml")
     assert "fisheye = true" in (tmp_path / "c.toml").read_text()
-    back = Rig.load(tmp_path / "c.toml")
+    back = read_rig(tmp_path / "c.toml")
     assert all(c.fisheye for c in back)
     np.testing.assert_allclose(back.project(_points(20)), rig.project(_points(20)), atol=1e-9)
     for fmt in ("pose2sim", "opencv"):
         with pytest.raises(InputError, match="fisheye"):
-            rig.save(tmp_path / f"x_{fmt}.toml", format=fmt)
+            write_rig(rig, tmp_path / f"x_{fmt}.toml", format=fmt)
     with pytest.raises(InputError, match="fisheye"):
         rig.dist  # pinhole-only code can't silently misread the 4 fisheye terms
 
@@ -118,5 +119,5 @@ def test_calibrate_a_fisheye_rig_end_to_end(tmp_path):
     # the rotation) is the weakest part: measured 0.4 % focal, 0.59° rotation, 1.2 mm centres
     assert err["focal_rel"].max() < 0.01 and err["rotation_deg"].max() < 1.0 and err["centre_mm"].max() < 3.0
     assert rep.rms_px < 0.6 and abs(err["scale"] - 1) < 0.002
-    est.save(tmp_path / "fe.toml")
+    write_rig(est, tmp_path / "fe.toml")
     assert (tmp_path / "fe.toml").read_text().count("fisheye = true") == 3

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mvbench import write_rig
 from mvbench.camera import Camera, Rig
 from mvbench.cli import main
 from mvbench.errors import InputError
@@ -117,7 +118,7 @@ def test_openpose_one_person_per_frame_stays_single(tmp_path):
 
 def test_import_openpose_cli_writes_both_forms(tmp_path, capsys):
     rig = _rig()
-    rig.save(tmp_path / "calibration.toml")
+    write_rig(rig, tmp_path / "calibration.toml")
     _write(tmp_path / "trial" / "cam1_json", MULTI)
     _write(tmp_path / "trial" / "cam2_json", SINGLE)
     out = tmp_path / "cohort"
@@ -138,7 +139,7 @@ def test_import_openpose_cli_writes_both_forms(tmp_path, capsys):
 def test_pose2sim_pose_folder_keeps_every_person(tmp_path, capsys):
     rig = Rig([c.replace(name=f"cam_{i + 1:02d}") for i, c in enumerate(_rig().cameras)])
     (tmp_path / "calibration").mkdir()
-    rig.save(tmp_path / "calibration" / "Calib.toml", format="pose2sim")
+    write_rig(rig, tmp_path / "calibration" / "Calib.toml", format="pose2sim")
     (tmp_path / "Config.toml").write_text("[project]\nframe_rate = 25\n[pose]\npose_model = 'COCO_17'\n")
     _write(tmp_path / "pose" / "cam01_json", MULTI)
     _write(tmp_path / "pose" / "cam02_json", SINGLE)
@@ -175,7 +176,7 @@ def test_openpose_bad_people_name_the_file_and_frame(tmp_path, capsys):
                                          r"to two people"):
         read_openpose_folder(twice, "coco17")
 
-    _rig().save(tmp_path / "calibration.toml")
+    write_rig(_rig(), tmp_path / "calibration.toml")
     capsys.readouterr()
     calib, out = tmp_path / "calibration.toml", tmp_path / "cohort"
     assert main(["import", "openpose", "--camera", f"cam01={crowd}", "--calibration", str(calib),
@@ -332,7 +333,7 @@ def test_import_anipose_multi_animal_project(tmp_path, capsys, forget_dlc_layout
     (proj / "s1" / "calibration").mkdir(parents=True)
     (proj / "s1" / "pose-2d").mkdir()
     (proj / "config.toml").write_text('project = "people29"\nnesting = 1\n')
-    rig.save(proj / "s1" / "calibration" / "calibration.toml")
+    write_rig(rig, proj / "s1" / "calibration" / "calibration.toml")
     va, vb = _dlc_values(), _dlc_values([("infant",)] * T_DLC)
     h5 = proj / "s1" / "pose-2d" / "trial1-camA.h5"
     _dlc_frame(va).to_hdf(h5, key="df_with_missing", format="table", mode="w")

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mvbench import read_rig, write_rig
 from mvbench.camera import Rig
 from mvbench.cli import main
 from mvbench.keypoints import read_keypoints
@@ -79,7 +80,7 @@ def openpose_cohort(small_cohort, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("openpose")
     rig, world, px = _truth(small_cohort, "body25b")
     calib = tmp / "calibration.toml"
-    rig.save(calib)
+    write_rig(rig, calib)
     _openpose_project(tmp / "trial", px, [f"cam{c + 1}_json" for c in range(len(rig))])  # cam1_json ↔ cam01
     out = tmp / "cohort"
     assert main(["import", "openpose", "--cameras-from", str(tmp / "trial"), "--calibration", str(calib),
@@ -199,7 +200,7 @@ def test_pose2sim_project(small_cohort, tmp_path):
     px = rig.project(world)
     proj = tmp_path / "Project"
     (proj / "calibration").mkdir(parents=True)
-    rig.save(proj / "calibration" / "Calib_board.toml", format="pose2sim")
+    write_rig(rig, proj / "calibration" / "Calib_board.toml", format="pose2sim")
     (proj / "Config.toml").write_text("[project]\nframe_rate = 60\n[pose]\npose_model = 'BODY_25'\n")
     trial = proj / "Trial_1"
     trial.mkdir()
@@ -209,7 +210,7 @@ def test_pose2sim_project(small_cohort, tmp_path):
     assert main(["import", "pose2sim", str(trial), "--out", str(out)]) == 0
     sess = out / "Project" / "session"
     assert "fps = 60.0" in (sess / "session.toml").read_text()
-    loaded = Rig.load(sess / "calibration.toml")
+    loaded = read_rig(sess / "calibration.toml")
     np.testing.assert_allclose(loaded.t, rig.t, atol=1e-9)  # metres became mm, once
     for c, cam in enumerate(rig.names):
         kp = read_keypoints(sess / "Trial_1" / "keypoints" / "openpose" / f"{cam}.npz")
@@ -234,7 +235,7 @@ def test_pose2sim_prefers_pose_associated(small_cohort, tmp_path):
     rig0, world, px = _truth(small_cohort, "body25b")
     rig = Rig([c.replace(name=f"cam_{i + 1:02d}", dist=c.dist[:4]) for i, c in enumerate(rig0.cameras)])
     (tmp_path / "calibration").mkdir()
-    rig.save(tmp_path / "calibration" / "Calib.toml", format="pose2sim")
+    write_rig(rig, tmp_path / "calibration" / "Calib.toml", format="pose2sim")
     (tmp_path / "Config.toml").write_text("[project]\nframe_rate = 25\n[pose]\npose_model = 'Body_with_feet'\n")
     for sub in ("pose", "pose-associated"):
         for c in range(len(rig)):
@@ -285,7 +286,7 @@ def anipose_cohort(small_cohort, tmp_path_factory):
     (proj / "session1" / "calibration").mkdir(parents=True)
     (proj / "session1" / "pose-2d").mkdir()
     (proj / "config.toml").write_text('project = "infants"\nnesting = 1\n[triangulation]\ncam_regex = "-cam([A-Z])$"\n')
-    rig.save(proj / "session1" / "calibration" / "calibration.toml")
+    write_rig(rig, proj / "session1" / "calibration" / "calibration.toml")
     for c, cam in enumerate(rig.names):
         like = np.full(px.shape[1:3], 0.95)
         like[5, 2] = 0.0  # a missed bodypart: DLC still writes a position, the likelihood says it is gone

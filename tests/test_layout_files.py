@@ -7,6 +7,7 @@ import sys
 import numpy as np
 import pytest
 
+from mvbench import write_rig
 from mvbench.errors import InputError
 from mvbench.layouts import BUILTIN, LAYOUTS, Layout, get_layout, joint_set, layout_from_dict, missing_joints, read_layout
 from mvbench.synth import load_ground_truth
@@ -194,13 +195,13 @@ def test_forced_calibration_format_contradicting_content_is_an_error(tmp_path):
 
     rig = ring_rig(3, dist=(-0.2, 0.05, 0.001, -0.001))
     p = tmp_path / "Calib.toml"
-    rig.save(p, format="pose2sim")
+    write_rig(rig, p, format="pose2sim")
     np.testing.assert_allclose(read_rig(p).t, rig.t, atol=1e-9)  # auto: metres → mm
     np.testing.assert_allclose(read_rig(p, format="pose2sim").t, rig.t, atol=1e-9)
     with pytest.raises(InputError, match="content is pose2sim's"):
         read_rig(p, format="anipose")
     q = tmp_path / "calibration.toml"
-    rig.save(q)
+    write_rig(rig, q)
     with pytest.raises(InputError, match="content is anipose's"):
         read_rig(q, format="pose2sim")
 

@@ -290,12 +290,13 @@ def test_several_people_bad_input_exits_2(tmp_path, capsys):
         assert str(path) in str(err.value)
     # and validate on a cohort says it in one line, exit 2
     from mvbench.camera import Rig
+    from mvbench import write_rig
     from mvbench.synth.rig import ring_rig
 
     sess = tmp_path / "cohort" / "infant01" / "s1"
     (sess / "rec01" / "keypoints" / "m").mkdir(parents=True)
     rig: Rig = ring_rig(2)
-    rig.save(sess / "calibration.toml")
+    write_rig(rig, sess / "calibration.toml")
     (sess / "session.toml").write_text('cameras = ["cam01", "cam02"]\n')
     write_keypoints(sess / "rec01" / "keypoints" / "m" / "cam01.npz", kp)
     np.savez(sess / "rec01" / "keypoints" / "m" / "cam02.npz", keypoints=crowd, frame_index=kp.frame_index,

@@ -7,6 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from mvbench import write_rig
 from mvbench.cli import main
 from mvbench.layouts import convert, get_layout
 from mvbench.skeleton import ADULT_LOG_SCALE, keypoints_world
@@ -50,7 +51,7 @@ def study(tmp_path_factory):
     rng = np.random.default_rng(0)
     rig = nominal_rig(np.random.default_rng(11), C)
     calib = root / "calibration.toml"
-    rig.save(calib)
+    write_rig(rig, calib)
     infant = _body(1, False, (0, 0, 0))
     carer = _body(2, True, (850, 0, 0))
     det = {}

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mvbench import Rig
+from mvbench import Rig, read_rig, write_rig
 from mvbench.cli import main
 from mvbench.interop.pose2sim import find_trials, read_config, read_trial
 from mvbench.keypoints import read_keypoints
@@ -55,7 +55,7 @@ def project(tmp_path):
     rig = _rig()
     root = tmp_path / "S00"
     (root / "S00_Calibration").mkdir(parents=True)
-    rig.save(root / "S00_Calibration" / "Calib.qca.txt", format="qualisys")
+    write_rig(rig, root / "S00_Calibration" / "Calib.qca.txt", format="qualisys")
     (root / "Config.toml").write_text("[project]\nframe_rate = 30\nexclude_from_batch = ['T09_skip']\n"
                                       "[pose]\npose_model = 'BODY_25B'\n")
     px = {}
@@ -93,7 +93,7 @@ def test_a_session_imports_every_trial_with_no_options(project, tmp_path, capsys
             np.testing.assert_allclose(kp.keypoints[..., :2], px[part, trial][c], atol=1e-3)
     assert "fps = 25.0" in (out / "P01" / "S00" / "session.toml").read_text()
     # the Qualisys file converted once, into the cohort's mm calibration
-    np.testing.assert_allclose(Rig.load(out / "P00" / "S00" / "calibration.toml").project(np.zeros(3)),
+    np.testing.assert_allclose(read_rig(out / "P00" / "S00" / "calibration.toml").project(np.zeros(3)),
                                rig.project(np.zeros(3)), atol=1e-6)
     for cam in rig.names:  # the trial's videos under the calibration's camera names, as overlays want them
         assert (out / "P00" / "S00" / "T00" / "videos" / f"{cam}.mp4").stat().st_size > 0
@@ -118,7 +118,7 @@ def test_where_the_layout_leaves_no_choice_it_says_what_to_pass(project, tmp_pat
 
 def test_a_pose2sim_toml_beside_its_qualisys_source_is_used_with_a_note(project, tmp_path, capsys):
     root, rig, _ = project
-    rig.save(root / "S00_Calibration" / "Calib_qualisys.toml", format="pose2sim")
+    write_rig(rig, root / "S00_Calibration" / "Calib_qualisys.toml", format="pose2sim")
     t = read_trial(root / "P00" / "T00")
     assert t.calibration.name == "Calib_qualisys.toml"
     assert any("mvbench calibration compare" in n and "Calib.qca.txt" in n for n in t.notes)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from mvbench import read_rig, write_rig
 from mvbench.camera import Rig
 from mvbench.rotations import rotvec_to_matrix
 from mvbench.cohort import load_cohort
@@ -25,11 +26,11 @@ def biased_cohort(tmp_path_factory):
                       noise_px=2.0, outlier_rate=0.03, drop_rate=0.05, seed=11)
     cohort = write_cohort(root, cfg, overwrite=True)
     session = cohort.recordings[0].session
-    rig = Rig.load(session.calibration_path)
+    rig = read_rig(session.calibration_path)
     cams = list(rig.cameras)
     dR = rotvec_to_matrix(np.array([0.0, np.deg2rad(0.5), 0.0]))
     cams[2] = cams[2].replace(R=dR @ cams[2].R, t=dR @ cams[2].t)  # turned about its own centre
-    Rig(cams).save(session.calibration_path)
+    write_rig(Rig(cams), session.calibration_path)
     return root
 
 

@@ -4,7 +4,7 @@ simulated detections and models."""
 import numpy as np
 import pytest
 
-from mvbench import Rig, load_cohort, read_keypoints
+from mvbench import Rig, load_cohort, read_keypoints, read_rig
 from mvbench.io import load_toml
 from mvbench.camera import Camera, project_camera_frame
 from mvbench.cli import main
@@ -28,7 +28,7 @@ def test_small_cohort_validates_and_has_the_layout(small_cohort):
     assert meta["heldout"] == ["infant01", "infant02"] and meta["train"] == ["train01", "train02"]
     assert meta["config"]["frames"] == 120 and meta["config"]["cameras"] == 4
     for s in small_cohort.sessions:
-        assert Rig.load(s.path / "calibration.toml") == Rig.load(s.path / "calibration_true.toml")
+        assert read_rig(s.path / "calibration.toml") == read_rig(s.path / "calibration_true.toml")
         assert s.date is not None and s.fps == 30.0
         for rec in s.recordings:
             gt = _gt(rec)
@@ -50,7 +50,7 @@ def test_ground_truth_projects_onto_clean_detections(tmp_path, form, atol):
     cfg = SynthConfig(**TINY, noise_px=0.0, outlier_rate=0.0, drop_rate=0.0, seed=11, keypoint_form=form)
     c = write_cohort(tmp_path / "clean", cfg)
     for s in c.sessions:
-        rig = Rig.load(s.path / "calibration_true.toml")
+        rig = read_rig(s.path / "calibration_true.toml")
         for rec in s.recordings:
             px = rig.project(_gt(rec)["keypoints_3d"])  # [C, T, 308, 2]
             for ci, cam in enumerate(s.cameras):
@@ -94,7 +94,7 @@ def test_sapiens_detection_statistics(small_cohort):
     for s in small_cohort.sessions:
         if s.role != "heldout":
             continue
-        rig = Rig.load(s.path / "calibration_true.toml")
+        rig = read_rig(s.path / "calibration_true.toml")
         for rec in s.recordings:
             gt = _gt(rec)
             px = rig.project(gt["keypoints_3d"])
@@ -137,7 +137,7 @@ def test_simulated_model_is_self_consistent_and_biased(small_cohort):
     hits, total = 0, 0
     for subj in ("infant01", "infant02"):
         rec = small_cohort.subject(subj).earliest_recording
-        rig = Rig.load(rec.session.path / "calibration_true.toml")
+        rig = read_rig(rec.session.path / "calibration_true.toml")
         gt = _gt(rec)
         for ci, cam in enumerate(rec.session.cameras):
             m = rec.load("sam3d-sim", cam)

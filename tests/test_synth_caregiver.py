@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from faults_util import hashes
-from mvbench import Rig
+from mvbench import Rig, read_rig
 from mvbench.camera import Camera
 from mvbench.cli import main
 from mvbench.cohort import load_cohort, validate_cohort
@@ -98,7 +98,7 @@ def test_sources_hold_both_people_and_the_identities_match_the_slots(pair):
     assert validate_cohort(cohort) == []
     for rec in _heldout(cohort):
         gt = load_ground_truth(rec.ground_truth_path)
-        rig = Rig.load(rec.session.path / "calibration_true.toml")
+        rig = read_rig(rec.session.path / "calibration_true.toml")
         truth = {0: rig.project(gt["keypoints_3d"]), 1: rig.project(gt["caregiver_keypoints_3d"])}
         for source, K in (("sapiens", 308), ("sam3d-sim", 70)):
             ident = gt[f"identity_{source}"]
@@ -139,7 +139,7 @@ def test_caregiver_in_view_is_where_its_slot_is_and_changes_in_some_cameras(pair
         # in view: at least 6 of its main keypoints in the image (recounted here; a point far off-axis
         # that the lens polynomial folds back into the image is told by its pixel not undistorting
         # to its own direction)
-        rig = Rig.load(rec.session.path / "calibration_true.toml")
+        rig = read_rig(rec.session.path / "calibration_true.toml")
         main_kp = gt["caregiver_keypoints_3d"][:, MAIN_KEYPOINTS]
         px, cam = rig.project(main_kp), rig.world_to_camera(main_kp)
         w, h = rig.cameras[0].size
@@ -196,7 +196,7 @@ def test_the_infants_draws_are_those_of_the_caregiver_free_cohort(pair):
         # visibility: the infant's own, less what the caregiver hides
         assert np.array_equal(gt["visibility"], gt_free["visibility"] & ~gt["occluded_by_caregiver"])
         assert gt["occluded_by_caregiver"].any()
-        rig = Rig.load(rec.session.path / "calibration_true.toml")
+        rig = read_rig(rec.session.path / "calibration_true.toml")
         clean = rig.project(gt["keypoints_3d"])
         for source in ("sapiens", "sam3d-sim"):
             ident = gt[f"identity_{source}"]
@@ -323,7 +323,7 @@ def test_video_draws_the_caregiver_over_what_it_hides(pair):
 
     rec = _heldout(pair[0])[0]
     gt = load_ground_truth(rec.ground_truth_path)
-    rig = Rig.load(rec.session.path / "calibration_true.toml")
+    rig = read_rig(rec.session.path / "calibration_true.toml")
     hidden = gt["occluded_by_caregiver"][:, :, :70].sum(-1)  # [C, T]
     c, t = np.unravel_index(np.argmax(hidden), hidden.shape)
     assert hidden[c, t] >= 5

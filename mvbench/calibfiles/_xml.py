@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mvbench.camera import Rig
 from mvbench.errors import InputError
 
 
@@ -46,7 +47,6 @@ def converted_rig(cameras: list, path: Path, source: str, file_units: str):
     """The rig of a converted file: cameras in natural order of their names, each checked, the rig's
     scale checked against the units the file was in (``file_units``); metadata says the source."""
     from mvbench import validation
-    from mvbench.camera import Rig
     from mvbench.interop.matching import natural_key
 
     cameras = sorted(cameras, key=lambda cam: natural_key(cam.name))

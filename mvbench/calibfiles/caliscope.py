@@ -18,7 +18,7 @@ from pathlib import Path
 import tomli_w
 
 from mvbench import _atomic, validation
-from mvbench._toml import load_toml
+from mvbench.camera import Camera, Rig
 from mvbench.errors import InputError
 
 
@@ -28,10 +28,8 @@ def looks_like(data: dict) -> bool:
         "matrix" in v for v in cams.values())
 
 
-def read(path: Path):
-    from mvbench.camera import Camera, Rig
-
-    data = load_toml(path)
+def read(path: Path, data: dict) -> Rig:
+    """The rig of ``path`` from its parsed TOML ``data``."""
     if not looks_like(data):
         raise InputError(path, "not a caliscope camera array (no [cameras.N] tables with a matrix)")
     entries = []
@@ -64,7 +62,7 @@ def read(path: Path):
     return rig
 
 
-def write(rig, path: Path) -> None:
+def write(rig: Rig, path: Path) -> None:
     import re
 
     ids = [int(m[-1]) if (m := re.findall(r"\d+", c.name)) else None for c in rig.cameras]

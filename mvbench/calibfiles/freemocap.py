@@ -11,6 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from mvbench.calibfiles import anipose
+from mvbench.camera import Rig
 
 #: metadata keys that only FreeMoCap writes
 MARKERS = ("charuco_square_size", "charuco_board_object", "date_time_calibrated", "path_to_recorded_videos")
@@ -22,9 +23,9 @@ def looks_like(data: dict) -> bool:
         anipose.SECTION.match(k) for k in data)
 
 
-def read(path: Path):
-    return anipose.read(path, default_units="mm")
+def read(path: Path, data: dict) -> Rig:
+    return anipose.read(path, data, default_units="mm")
 
 
-def write(rig, path: Path) -> None:
+def write(rig: Rig, path: Path) -> None:
     anipose.write(rig, path)

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from mvbench import _atomic, validation
+from mvbench.camera import Camera, Rig
 from mvbench.errors import InputError
 
 
@@ -22,10 +23,9 @@ def _read_names(fs) -> list[str]:
     return [node.at(i).string() for i in range(node.size())]
 
 
-def read(path: Path):
+def read(path: Path, document: None = None) -> Rig:
+    """The rig of the pair at ``path`` (OpenCV reads the YAML itself: ``document`` is unused)."""
     import cv2  # imported here: `import mvbench` and `mvbench --help` should not load OpenCV
-
-    from mvbench.camera import Camera, Rig
 
     intri, extri = _pair(path)
     for p in (intri, extri):
@@ -59,7 +59,7 @@ def read(path: Path):
     return rig
 
 
-def write(rig, path: Path) -> None:
+def write(rig: Rig, path: Path) -> None:
     import cv2
 
     # a path without a suffix is the folder to write into (it may not exist yet)

@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from mvbench import validation
-from mvbench.calibfiles._xml import converted_rig, load_xml, number
+from mvbench.calibfiles._xml import converted_rig, number
+from mvbench.camera import Camera, Rig
 from mvbench.errors import InputError
 
 FLIP = np.diag([1.0, -1.0, -1.0])  # OpenGL's camera frame → OpenCV's
@@ -29,10 +30,8 @@ def looks_like(root: ET.Element) -> bool:
     return root.find("Calibration/Cameras/Camera") is not None or root.find(".//Camera/Extrinsic") is not None
 
 
-def read(path: Path):
-    from mvbench.camera import Camera
-
-    root = load_xml(path)
+def read(path: Path, root: ET.Element) -> Rig:
+    """The rig of ``path`` from its parsed XML ``root``."""
     cams = root.findall(".//Cameras/Camera")
     if not cams:
         raise InputError(path, "not an OptiTrack calibration (no <Cameras><Camera> elements)")
@@ -57,6 +56,6 @@ def read(path: Path):
     return converted_rig(out, path, "optitrack", "m")
 
 
-def write(rig, path: Path) -> None:
+def write(rig: Rig, path: Path) -> None:
     raise InputError(path, "OptiTrack .mcal files are not written (Motive reads its own calibrations only); "
                            "write anipose, pose2sim, qualisys, caliscope or opencv")

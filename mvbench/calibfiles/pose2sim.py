@@ -8,19 +8,19 @@ from pathlib import Path
 import tomli_w
 
 from mvbench import _atomic, validation
-from mvbench._toml import load_toml
 from mvbench.calibfiles._units import unit_scale
-from mvbench.calibfiles.anipose import SECTION, camera_from_section, section_of
+from mvbench.calibfiles.anipose import SECTION, camera_from_fields, section_of
+from mvbench.camera import Rig
 from mvbench.errors import InputError
 
 
-def looks_like(path: Path) -> bool:
+def _camera_sections(data: dict) -> dict:
+    return {k: v for k, v in data.items() if k != "metadata" and isinstance(v, dict) and "matrix" in v}
+
+
+def looks_like(data: dict) -> bool:
     """True for Pose2Sim's variant: camera sections not named ``cam_N``, or no ``units`` and 4 terms."""
-    try:
-        data = load_toml(path)
-    except Exception:  # noqa: BLE001 - let the real reader report the parse error
-        return False
-    cams = {k: v for k, v in data.items() if k != "metadata" and isinstance(v, dict) and "matrix" in v}
+    cams = _camera_sections(data)
     if not cams:
         return False
     if any(not SECTION.match(k) for k in cams):
@@ -29,18 +29,13 @@ def looks_like(path: Path) -> bool:
     return not units_given and all(len(v.get("distortions", [])) == 4 for v in cams.values())
 
 
-def read(path: Path):
-    from mvbench.camera import Rig
-
-    data = load_toml(path)
+def read(path: Path, data: dict) -> Rig:
+    """The rig of ``path`` from its parsed TOML ``data``."""
     meta = dict(data.get("metadata", {}))
     units = str(meta.get("units", "m"))  # Pose2Sim's files are metres by definition
     scale = unit_scale(units, path)
-    cams = [
-        camera_from_section(key, sec, scale, path)
-        for key, sec in data.items()
-        if key != "metadata" and isinstance(sec, dict) and "matrix" in sec
-    ]
+    cams = [camera_from_fields(validation.check_camera_section(key, sec, path), scale)
+            for key, sec in _camera_sections(data).items()]
     if not cams:
         raise InputError(path, "no camera sections found")
     meta["units"] = "mm"
@@ -49,7 +44,7 @@ def read(path: Path):
     return rig
 
 
-def write(rig, path: Path) -> None:
+def write(rig: Rig, path: Path) -> None:
     doc = {}
     for cam in rig.cameras:
         if cam.fisheye:

@@ -22,7 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from mvbench import validation
-from mvbench.calibfiles._xml import converted_rig, load_xml, number, write_xml
+from mvbench.calibfiles._xml import converted_rig, number, write_xml
+from mvbench.camera import Camera, Rig
 from mvbench.errors import InputError
 
 SUBPIXELS = 64.0  # QTM's intrinsics are in 1/64 px
@@ -38,10 +39,8 @@ def _is_video(model: str) -> bool:
     return "video" in m or m == "none"
 
 
-def read(path: Path):
-    from mvbench.camera import Camera
-
-    root = load_xml(path)
+def read(path: Path, root: ET.Element) -> Rig:
+    """The rig of ``path`` from its parsed XML ``root``."""
     if not looks_like(root):
         raise InputError(path, "not a Qualisys calibration (no <calibration><cameras><camera> elements)")
     all_cams = root.findall("cameras/camera")
@@ -73,7 +72,7 @@ def read(path: Path):
     return converted_rig(out, path, "qualisys", "mm")
 
 
-def write(rig, path: Path) -> None:
+def write(rig: Rig, path: Path) -> None:
     root = ET.Element("calibration", {"source": "mvbench", "type": "regular"})
     cams = ET.SubElement(root, "cameras")
     for cam in rig.cameras:

@@ -20,7 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mvbench.calibfiles._xml import converted_rig, load_xml, number, numbers
+from mvbench.calibfiles._xml import converted_rig, number, numbers
+from mvbench.camera import Camera, Rig
 from mvbench.errors import InputError
 
 
@@ -32,12 +33,10 @@ def _is_video(el: ET.Element) -> bool:
     return el.get("ISDV") == "1" or "video" in el.get("TYPE", "").lower()
 
 
-def read(path: Path):
+def read(path: Path, root: ET.Element) -> Rig:
+    """The rig of ``path`` from its parsed XML ``root``."""
     from scipy.spatial.transform import Rotation
 
-    from mvbench.camera import Camera
-
-    root = load_xml(path)
     if not looks_like(root):
         raise InputError(path, "not a Vicon calibration (no <Camera DEVICEID=...> elements)")
     every = root.findall("Camera")
@@ -73,6 +72,6 @@ def read(path: Path):
     return converted_rig(out, path, "vicon", "mm")
 
 
-def write(rig, path: Path) -> None:
+def write(rig: Rig, path: Path) -> None:
     raise InputError(path, "Vicon .xcp files are not written (Vicon's lens model is not OpenCV's); "
                            "write anipose, pose2sim, qualisys, caliscope or opencv")

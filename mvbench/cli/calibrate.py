@@ -17,6 +17,7 @@ def _write_together(out: Path, report: Path, rig, rep, board_points) -> list[Pat
     import tempfile
 
     from mvbench import _atomic
+    from mvbench.calibfiles import write_rig
     from mvbench.errors import InputError
 
     for target in (out, report):
@@ -36,7 +37,7 @@ def _write_together(out: Path, report: Path, rig, rep, board_points) -> list[Pat
             except OSError as exc:
                 raise InputError(report.parent, f"cannot write the figures ({exc.strerror or exc})") from None
             moves += [(f, report.parent / f.name) for f in figs]
-        for target, write in ((report, rep.save), (out, rig.save)):
+        for target, write in ((report, rep.save), (out, lambda p: write_rig(rig, p))):
             staged = stage / f"{len(moves)}_{target.name}"
             try:
                 write(staged)

@@ -83,10 +83,10 @@ def compare(
     import numpy as np
 
     from calib.compare import compare_calibrations, reprojection_by_camera
-    from mvbench.calibfiles import DESCRIPTIONS, detect_format
+    from mvbench.calibfiles import DESCRIPTIONS, detect_format, read_rig
     from mvbench.camera import Rig
 
-    rig_a, rig_b = Rig.load(first), Rig.load(second)
+    rig_a, rig_b = read_rig(first), read_rig(second)
     cmp = compare_calibrations(rig_a, rig_b)
     typer.echo(f"A: {first} ({DESCRIPTIONS[detect_format(first)]}, {len(rig_a)} cameras)")
     typer.echo(f"B: {second} ({DESCRIPTIONS[detect_format(second)]}, {len(rig_b)} cameras)")

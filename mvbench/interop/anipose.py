@@ -217,7 +217,7 @@ def read_project(project: str | Path) -> tuple[dict, list[AniposeTrial]]:
     Raises:
         InputError: no config.toml, no session with pose-2d/, a bad cam_regex or calibration.
     """
-    from mvbench.camera import Rig
+    from mvbench.calibfiles import read_rig
 
     project = Path(project).resolve()
     cfg_path = project / "config.toml"
@@ -236,7 +236,7 @@ def read_project(project: str | Path) -> tuple[dict, list[AniposeTrial]]:
             calib = project / "calibration" / "calibration.toml"
         if not calib.is_file():
             raise InputError(sess / "calibration", "no calibration.toml in the session or the project")
-        names = Rig.load(calib).names
+        names = read_rig(calib).names
         groups: dict[str, dict[str, Path]] = {}
         files = sorted(p for p in (sess / "pose-2d").iterdir() if p.suffix.lower() in (".h5", ".csv") and p.is_file())
         if not files:

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 import tomli_w
 
 from mvbench import _atomic
+from mvbench.calibfiles import read_rig, write_rig
 from mvbench.errors import InputError
 from mvbench.keypoints import KeypointSet, write_keypoints
 from mvbench.layouts import (
@@ -62,15 +63,14 @@ def write_imported(cohort: str | Path, subject: str, session: str, recording: st
         write_layout_into(cohort, kp.layout)
     toml = sess / "session.toml"
     if toml.exists():
-        from mvbench.camera import Rig
         from mvbench.cohort import read_session
 
         old = read_session(sess)
-        old_rig = Rig.load(old.calibration_path)
+        old_rig = read_rig(old.calibration_path)
         if old.cameras != cams or any(not _same_camera(old_rig[c], rig[c]) for c in cams):
             raise InputError(toml, "session exists with other cameras or another calibration; import into another --session")
     else:
-        rig.save(sess / "calibration.toml")
+        write_rig(rig, sess / "calibration.toml")
         doc = {"subject": subject, "session": session, "fps": float(fps), "cameras": cams,
                "calibration": "calibration.toml"}
         _atomic.write_text(toml, "# written by mvbench import\n" + tomli_w.dumps(doc))

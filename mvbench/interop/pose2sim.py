@@ -296,9 +296,9 @@ def read_trial(trial: str | Path, calibration_names: list[str] | None = None, la
     folders = sorted((p for p in pose_dir.iterdir() if p.is_dir() and any(p.glob("*.json"))),
                      key=lambda p: natural_key(p.name))
     if calibration_names is None:
-        from mvbench.camera import Rig
+        from mvbench.calibfiles import read_rig
 
-        calibration_names = Rig.load(calib).names
+        calibration_names = read_rig(calib).names
     mapping, rule = match_cameras([p.name for p in folders], calibration_names, where=pose_dir)
     by_cam = {mapping[p.name]: p for p in folders}
     ordered = {c: by_cam[c] for c in calibration_names if c in by_cam}

@@ -30,6 +30,7 @@ import tomli_w
 
 from mvbench import _atomic
 from mvbench._toml import load_toml
+from mvbench.calibfiles import write_rig
 from mvbench.camera import Rig
 from mvbench.cohort import GROUND_TRUTH_FILE, INDEX_FILE, Cohort, load_cohort
 from mvbench.errors import InputError
@@ -192,8 +193,8 @@ def _write_session(root: Path, config: SynthConfig, plan: SessionPlan, rig: Rig,
     role = _ROLE[plan.role]
     sdir = root / plan.subject / plan.session
     sdir.mkdir(parents=True, exist_ok=True)
-    rig.save(sdir / "calibration.toml")
-    rig.save(sdir / TRUE_CALIBRATION)
+    write_rig(rig, sdir / "calibration.toml")
+    write_rig(rig, sdir / TRUE_CALIBRATION)
     meta = {
         "subject": plan.subject,
         "session": plan.session,
