@@ -9,6 +9,7 @@ from mvbench.triangulation._triangulate import Triangulation as Triangulation
 from mvbench.triangulation._triangulate import adaptive_sigma_px as adaptive_sigma_px
 from mvbench.triangulation._triangulate import describe_method as describe_method
 from mvbench.triangulation._triangulate import triangulate as triangulate
+from mvbench.triangulation._temporal import MAX_GAP_S as MAX_GAP_S
 from mvbench.triangulation._temporal import smooth_trajectories as smooth_trajectories
 from mvbench.triangulation._temporal import whittaker_lambda as whittaker_lambda
 from mvbench.triangulation.recording import FailureCounts as FailureCounts
@@ -26,4 +27,3 @@ from mvbench.triangulation._session import TriangulationRun as TriangulationRun
 from mvbench.triangulation._session import settings_line as settings_line
 from mvbench.triangulation._session import triangulate_recording as triangulate_recording
 from mvbench.triangulation._session import triangulate_recordings as triangulate_recordings
-from mvbench.triangulation._session import MAX_GAP_S as MAX_GAP_S

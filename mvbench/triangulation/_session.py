@@ -23,6 +23,7 @@ import numpy as np
 from mvbench.errors import InputError
 from mvbench.triangulation._diagnostics import CameraDiagnostics
 from mvbench.triangulation._params import METHODS, SOLVES, TriangulationParams
+from mvbench.triangulation._temporal import MAX_GAP_S
 from mvbench.triangulation._triangulate import Triangulation
 from mvbench.triangulation.recording import FailureCounts
 
@@ -30,9 +31,6 @@ if TYPE_CHECKING:
     from mvbench.camera import Rig
     from mvbench.cohort import Recording
     from mvbench.people import Identity, SubjectRule
-
-MAX_GAP_S = 0.5  # the longest gap the temporal smoothing fills by default, s
-
 
 @dataclasses.dataclass(frozen=True)
 class RecordingTriangulation:

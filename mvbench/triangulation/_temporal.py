@@ -18,6 +18,9 @@ from jaxtyping import Float
 HUBER_K = 2.0  # residuals beyond 2 robust σ are down-weighted (Huber)
 
 
+MAX_GAP_S = 0.5  # the longest gap filled by default, s
+
+
 def whittaker_lambda(cutoff_hz: float, fps: float) -> float:
     """``λ`` of the second-difference Whittaker smoother with its half-gain at ``cutoff_hz`` for
     samples ``fps`` apart (per second)."""
@@ -37,7 +40,7 @@ def _gap_mask(valid: np.ndarray, max_gap: int) -> np.ndarray:
 
 
 def smooth_trajectories(points: Float[np.ndarray, "frames joints 3"], confidence: Float[np.ndarray, "frames joints"],
-                        fps: float, cutoff_hz: float = 6.0, max_gap_s: float = 0.5, iters: int = 3,
+                        fps: float, cutoff_hz: float = 6.0, max_gap_s: float = MAX_GAP_S, iters: int = 3,
                         floor_mm: float = 1.0) -> Float[np.ndarray, "frames joints 3"]:
     """Robust confidence-weighted smoothing and gap filling of ``points [T, J, 3]`` (mm, frames
     ``1/fps`` s apart; NaN where missing) with weights ``confidence [T, J]`` (NaN → 0).
