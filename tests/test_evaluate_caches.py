@@ -1,19 +1,16 @@
-"""The evaluation's on-disk caches (reference in its compact form, parsed calibrations) give back
-exactly what they were built from, still read the earlier reference form, and never serve a
-changed input; the camera stack equals a per-frame placement."""
+"""The evaluation's on-disk reference cache (in its compact form) gives back exactly what it was
+built from, still reads the earlier reference form, and never serves a changed input; the camera
+stack equals a per-frame placement."""
 
 from __future__ import annotations
 
 import json
-import shutil
 
 import numpy as np
 
 from mvbench import KeypointSet, io
-from mvbench.cohort import load_cohort
 from mvbench.evaluate.reference import (ReferenceParams, cache_path, load_or_build_reference, read_cached_reference,
                                         reference_key)
-from mvbench.evaluate.rigcache import session_rig
 from mvbench.evaluate.sampling import stack_cameras
 
 
@@ -44,35 +41,6 @@ def test_reference_cache_round_trip_and_the_earlier_form(small_cohort, tmp_path)
     path.write_bytes(b"not a zip")
     assert read_cached_reference(path) is None
     assert not load_or_build_reference(rec, rig, params, tmp_path).from_cache  # rebuilt
-
-
-def _same_rig(a, b):
-    assert a.names == b.names and a.metadata == b.metadata
-    for x, y in zip(a.cameras, b.cameras):
-        for k in ("K", "dist", "R", "t"):
-            np.testing.assert_array_equal(getattr(x, k), getattr(y, k))
-        assert x.size == y.size and x.fisheye == y.fisheye
-        np.testing.assert_array_equal(x.rvec, y.rvec)
-
-
-def test_rig_cache_gives_the_parsed_rig_and_follows_the_file(small_cohort, tmp_path):
-    src = small_cohort.recordings[0].session.path
-    shutil.copytree(src, tmp_path / "s")
-    session = load_cohort(small_cohort.path).recordings[0].session
-    session.path = tmp_path / "s"
-    cache = tmp_path / "cache"
-    first = session_rig(session, cache)
-    assert len(list((cache / "rigs").glob("*.npz"))) == 1
-    _same_rig(session_rig(session, cache), session.rig())
-    _same_rig(first, session.rig())
-    # a changed calibration is a new entry, read anew
-    moved = session.rig()
-    cams = [c.replace(t=c.t + np.array([5.0, 0.0, 0.0])) for c in moved.cameras]
-    type(moved)(cams, moved.metadata).save(session.calibration_path)
-    again = session_rig(session, cache)
-    np.testing.assert_allclose(again.cameras[0].t, first.cameras[0].t + [5.0, 0.0, 0.0])
-    assert len(list((cache / "rigs").glob("*.npz"))) == 2
-    assert session_rig(session, None).names == again.names  # no cache folder: plain read
 
 
 def test_stack_cameras_places_every_frame():

@@ -23,7 +23,6 @@ from mvbench.errors import InputError
 from mvbench.evaluate.reference import (ReferenceParams, cached_problems, load_or_build_reference, read_reference_2d,
                                         reference_key)
 from mvbench.evaluate.identity import subject_of_model
-from mvbench.evaluate.rigcache import session_rig
 from mvbench.evaluate.sampling import stack_cameras
 from mvbench.evaluate.score import ScoreParams, empty_sums, score_recording
 from mvbench.keypoints import KeypointSet
@@ -222,7 +221,7 @@ def _evaluate_recording(rec: Recording, models: list[ModelSpec], config: EvalCon
             out.problems.extend(r.problems)
         return out
     try:
-        rig = session_rig(s, config.cache_dir)
+        rig = s.rig()
         ref = load_or_build_reference(rec, rig, config.reference, config.cache_dir, key=ref_key)
     except InputError as exc:
         out.problems.append(_problem(rec, f"{exc}; recording skipped", unusable=True))
