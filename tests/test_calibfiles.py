@@ -364,7 +364,7 @@ def test_read_rig_parses_the_file_once_and_checks_each_camera_once(tmp_path, mon
     from mvbench._toml import tomllib
 
     rig = _rig(4)
-    path = tmp_path / ("c.qca.txt" if fmt == "qualisys" else "camera_array.toml" if fmt == "caliscope" else "c.toml")
+    path = tmp_path / {"qualisys": "c.qca.txt", "caliscope": "camera_array.toml"}.get(fmt, "c.toml")
     if fmt == "pose2sim":
         rig = Rig([c.replace(dist=c.dist[:4]) for c in rig])
     write_rig(rig, path, format={"anipose-no-units": "anipose"}.get(fmt, fmt))
