@@ -15,6 +15,7 @@ Every rename of a finished file onto its name in the library goes through this m
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import os
 import re
 import socket
@@ -25,7 +26,6 @@ from typing import Iterator
 
 import numpy as np
 
-from mvbench import _digest
 
 
 def current_umask() -> int:
@@ -48,7 +48,9 @@ def file_mode(executable: bool = False) -> int:
 
 
 TMP_SUFFIX = ".tmp"
-HOST_TAG = _digest.key(socket.gethostname(), algorithm="sha1")[:8]  # SHA-1: the tag earlier runs left in their names
+# SHA-1 of the host name: the tag earlier runs left in their names (hashlib here, not mvbench._digest,
+# which writes its store through this module)
+HOST_TAG = hashlib.sha1(socket.gethostname().encode()).hexdigest()[:8]
 #: a temporary of :func:`atomic_path` (with its ``suffix``, if any)
 _TEMPORARY = re.compile(r"^\.(?P<name>.+)\.(?P<pid>\d+)-(?P<host>[0-9a-f]{8})\.[a-z0-9_]{8}\.tmp(\.[a-z0-9]+)?$")
 

@@ -175,7 +175,7 @@ def test_mvbench_toml_subject_fills_sessions_without_their_own():
 
 def test_cold_kernel_cache_is_seen_without_compiling(tmp_path):
     """A fresh numba cache folder: every kernel family is cold, and looking compiles nothing."""
-    code = ("import time; t = time.perf_counter(); from mvbench._numba_cache import cold_kernels; "
+    code = ("import time; t = time.perf_counter(); from mvbench.cli._kernels import cold_kernels; "
             "print(cold_kernels(('triangulation', 'scores', 'people')), round(time.perf_counter() - t))")
     run = subprocess.run([sys.executable, "-c", code], env=dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path)),
                          capture_output=True, text=True, timeout=300)
@@ -187,12 +187,11 @@ def test_cold_kernel_cache_is_seen_without_compiling(tmp_path):
 
 def test_compile_line_is_said_when_cold(monkeypatch, capsys):
     from mvbench.cli import _kernels
-    from mvbench import _numba_cache
 
-    monkeypatch.setattr(_numba_cache, "cold_kernels", lambda kinds: list(kinds))
+    monkeypatch.setattr(_kernels, "cold_kernels", lambda kinds: list(kinds))
     assert _kernels.announce_compile(["triangulation"]) is True
     assert capsys.readouterr().err == f"{_kernels.COMPILE_NOTE} [triangulation]\n"
-    monkeypatch.setattr(_numba_cache, "cold_kernels", lambda kinds: [])
+    monkeypatch.setattr(_kernels, "cold_kernels", lambda kinds: [])
     assert _kernels.announce_compile(["triangulation"]) is False and capsys.readouterr().err == ""
 
 
