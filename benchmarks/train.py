@@ -26,7 +26,6 @@ import numpy as np
 
 
 def _batch(rig, crop_hw, n, token_dim, seed=0):
-    import jax
     import jax.numpy as jnp
 
     from distill.body import forward

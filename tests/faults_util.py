@@ -8,6 +8,7 @@ import contextlib
 import hashlib
 import io
 import shutil
+import subprocess
 from pathlib import Path
 
 TINY = dict(subjects=2, train_subjects=0, sessions_per_subject=1, recordings_per_session=1,
@@ -82,7 +83,6 @@ def child_env(**extra: str) -> dict:
 
 def cli_process(*args, **popen):
     """``mvbench ARGS`` as its own process (``subprocess.Popen``, text pipes)."""
-    import subprocess
     import sys
 
     popen.setdefault("env", child_env())
@@ -95,7 +95,6 @@ def can_mount_readonly() -> bool:
     namespace (``unshare -m``: root, or a user namespace) — the tests run as root, for whom file
     modes are no obstacle, so a read-only mount is what makes a folder really unwritable."""
     import shutil
-    import subprocess
 
     if shutil.which("unshare") is None:
         return False
@@ -109,7 +108,6 @@ def run_readonly(readonly: list[Path], script: str, *args: str, cwd: Path | None
     bind-mounted read-only (its own mount namespace: nothing changes for anyone else); ``mounts``:
     more shell commands run before it (e.g. a read-only tmpfs over /tmp)."""
     import shlex
-    import subprocess
     import sys
 
     binds = "".join(f"mount --bind {shlex.quote(str(p))} {shlex.quote(str(p))} && "

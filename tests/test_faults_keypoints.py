@@ -4,7 +4,6 @@ line naming the file and the field, identically by `mvbench validate` and `mvben
 
 from __future__ import annotations
 
-import numpy as np
 import pandas as pd
 import pytest
 

@@ -264,7 +264,7 @@ def test_several_people_round_trip(tmp_path, packed):
 
 def test_several_people_bad_input_exits_2(tmp_path, capsys):
     from mvbench.cli import main
-    from mvbench.keypoints import KeypointSet, write_keypoints
+    from mvbench.keypoints import write_keypoints
 
     kp = _multi()
     crowd = np.full((4, 40, 17, 3), np.nan, np.float32)

@@ -72,6 +72,7 @@ def test_evaluation_reports_one_advance_per_recording(cohort, tmp_path, capsys):
                          ("close", "evaluating")]
     capsys.readouterr()
     again = run_evaluation(cohort, ["keypoints:sapiens"], tmp_path / "b", warn=lambda _: None)  # SILENT
+    assert len(again.outcomes) == 2
     printed = capsys.readouterr()
     assert BAR not in printed.out + printed.err and "evaluating" not in printed.out + printed.err
     assert (tmp_path / "a" / "per_infant.csv").read_text() == (tmp_path / "b" / "per_infant.csv").read_text()

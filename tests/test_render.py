@@ -8,7 +8,6 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
 from distill.body import uv_sphere
 from distill.losses import LossConfig, TeacherLabels, depth_loss, silhouette_loss
