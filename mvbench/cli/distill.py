@@ -94,10 +94,10 @@ def sweep(
 
 
 app.add_typer(distill_app, name="distill")
-from mvbench.cli import distill_teach as _distill_teach  # noqa: E402,F401  (issue 20: `distill teach`)
+from mvbench.cli import distill_teach as _distill_teach  # noqa: E402,F401  (registers `distill teach`)
 
 
-# ---- MHR asset conversion (issue 21) -------------------------------------------------------------
+# ---- MHR asset conversion -------------------------------------------------------------------------
 
 
 @distill_app.command("convert-mhr")
