@@ -118,7 +118,7 @@ def _onnx(rec: Recording, tmp: Path) -> Case:
 def _torch(rec: Recording, tmp: Path) -> Case:
     import warnings
 
-    import torch
+    torch = pytest.importorskip("torch")  # the case is marked needs("torch"); this keeps collection clean without it
 
     class Peaks(torch.nn.Module):  # 17 heatmaps at stride 4: the mean colour, pooled
         def forward(self, x):
