@@ -81,6 +81,12 @@ def test_nothing_writable_compiles_without_a_disk_cache(tmp_path):
     shm = Path("/dev/shm")
     if not shm.is_dir():
         pytest.skip("needs /dev/shm for the install while /tmp is read-only")
+    import sys
+
+    hidden = [p for p in (Path(sys.executable).absolute(), Path(__file__).resolve())
+              if any(p.is_relative_to(d) for d in (Path("/tmp"), Path("/var/tmp")))]
+    if hidden:  # the read-only /tmp mounted over them would hide the interpreter or the tests
+        pytest.skip(f"the checkout or its Python is under /tmp or /var/tmp ({hidden[0]}), which this test mounts over")
     place = Path(tempfile.mkdtemp(prefix="mvbench-ro-", dir=shm))
     try:
         install = _install(place / "install")
