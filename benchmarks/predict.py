@@ -50,7 +50,7 @@ from mvbench.models.topdown import iter_frames
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 import models_util as tm  # noqa: E402
 
-NORM = "rgb:mean=123.675,116.28,103.53:std=58.395,57.12,57.375"
+NORM = tm.IMAGENET
 READERS = {"opencv": ("opencv", 0), "opencv-1thread": ("opencv", 1), "pyav": ("pyav", 0), "pyav-1thread": ("pyav", 1)}
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import functools
 from typing import TYPE_CHECKING
 
+from mvbench._digest import path_digest
 from mvbench.errors import InputError
 
 if TYPE_CHECKING:
@@ -76,19 +77,7 @@ def _mhr_body(asset: str, ckpt: str | None, centre: str | None):
 def _mhr_body_cached(asset: str, ckpt: str | None, centre: str | None, _asset_digest: str, _ckpt_digest: str):
     from distill.sam3dbody import load_body_spec
 
-    return load_body_spec(asset, _sam3dbody(ckpt, centre)[1] if ckpt else None)
-
-
-def path_digest(path: str) -> str:
-    """The content digest of an asset: a file's, or a folder's files' (names and contents, recursively)."""
-    from pathlib import Path
-
-    from mvbench._digest import file_digest
-
-    p = Path(path)
-    if not p.is_dir():
-        return file_digest(p)
-    return ";".join(f"{f.relative_to(p).as_posix()}={file_digest(f)}" for f in sorted(p.rglob("*")) if f.is_file())
+    return load_body_spec(asset, _sam3dbody_cached(ckpt, centre, _ckpt_digest)[1] if ckpt else None)
 
 
 def asset_digest(cfg: Config) -> str:

@@ -82,7 +82,7 @@ class TeachModels:
         return _digest.key("|".join(parts))
 
     def absolute(self) -> "TeachModels":
-        from mvbench.models.predict import absolute_model_spec
+        from mvbench.models.config import absolute_model_spec
 
         return TeachModels(absolute_model_spec(self.pose), absolute_model_spec(self.depth),
                            absolute_model_spec(self.normals), absolute_model_spec(self.seg), self.depth_task)

@@ -63,10 +63,8 @@ def process_alive(pid: int) -> bool:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
-    except PermissionError:  # another user's process
+    except OSError:  # another user's process (PermissionError), or cannot tell: keep its file
         return True
-    except OSError:
-        return True  # cannot tell: keep its file
     return True
 
 

@@ -60,8 +60,7 @@ def key(*parts: str | bytes | np.ndarray, algorithm: str = "sha256") -> str:
     Args:
         parts: what the key depends on.
         algorithm: a :mod:`hashlib` name; SHA-256 unless a value already stored elsewhere must keep
-            its value (the person boxes' fingerprints kept in prediction files, the temporaries'
-            host tag).
+            its value (the person boxes' fingerprints kept in prediction files).
 
     Returns:
         The lowercase hex digest (64 characters for SHA-256).
@@ -177,6 +176,15 @@ def file_digest(path: str | os.PathLike) -> str:
     _MEMO[memo_key] = (digest, trusted)
     return digest
 
+
+
+def path_digest(path: str | os.PathLike) -> str:
+    """:func:`file_digest` of a file, or of a folder's files (their relative names and digests,
+    recursively, in name order): the fingerprint of an asset that may be either."""
+    p = Path(path)
+    if not p.is_dir():
+        return file_digest(p)
+    return ";".join(f"{f.relative_to(p).as_posix()}={file_digest(f)}" for f in sorted(p.rglob("*")) if f.is_file())
 
 @contextlib.contextmanager
 def digest_store(root: str | os.PathLike | None) -> Iterator[None]:

@@ -102,9 +102,15 @@ def overlay_recording(recording: str | Path, frames: Sequence[int], source: str,
     kpsets = {cam: rec.load(source, cam) for cam in session.cameras}
     others = None
     tri_path = rec.path / "triangulated" / f"{source}.npz"
+    stored, unreadable = None, None  # the triangulation file, read once (its error raised where it is used)
+    if tri_path.exists():
+        try:
+            stored = read_triangulation(tri_path)
+        except InputError as exc:
+            unreadable = exc
     if needs_association(list(kpsets.values())):
         fidx = np.unique(np.concatenate([kp.frame_index for kp in kpsets.values()]))
-        slots = _stored_slots(tri_path, fidx)
+        slots = _stored_slots(None if stored is None else stored[1], fidx)
         sets = [on_frames(kp, fidx) for kp in kpsets.values()]
         if slots is None:
             _, ident = subject_sets(rig, sets, fidx, session.fps, parse_subject(session.subject_rule), where=rec.id)
@@ -112,14 +118,17 @@ def overlay_recording(recording: str | Path, frames: Sequence[int], source: str,
         others = _others(stack_people(sets, fidx), slots)  # [C, T, P - 1, J, 3]
         kpsets = {cam: kp.select_people(slots[c]) for c, (cam, kp) in enumerate(zip(kpsets, sets))}
     kp2d, fidx, layout = stack_cameras(kpsets, lambda n: rec.keypoint_path(source, n))
-    missing = [int(f) for f in wanted if f not in set(fidx.tolist())]
+    have = set(fidx.tolist())
+    missing = [int(f) for f in wanted if f not in have]
     if missing:
         raise InputError(rec.keypoint_path(source, session.cameras[0]).parent,
                          f"frame(s) {', '.join(map(str, missing))} not in the {source} keypoints")
     sel = np.searchsorted(fidx, wanted)
     points = None
-    if tri_path.exists():
-        tri, meta = read_triangulation(tri_path)
+    if unreadable is not None:
+        raise unreadable
+    if stored is not None:
+        tri, meta = stored
         where = {int(f): i for i, f in enumerate(meta["frame_index"])}
         if all(int(f) in where for f in wanted) and tri.points.shape[1] == kp2d.shape[2]:
             points = tri.points[[where[int(f)] for f in wanted]]
@@ -133,6 +142,12 @@ def overlay_recording(recording: str | Path, frames: Sequence[int], source: str,
     if model is not None:
         drawn, others = _model_drawn(model, rec, rig, wanted, points, layout, conf_gate, warn)
     return RecordingOverlay(rec, rig, wanted, drawn, points, others, layout, how, model or source)
+
+
+def video_path(overlay: RecordingOverlay, out: str | Path) -> Path:
+    """Where :func:`write_overlays` puts the video of ``overlay`` in ``out``."""
+    frames = overlay.frames
+    return Path(out) / f"{overlay.recording.id.replace('/', '_')}_frames{int(frames[0])}-{int(frames[-1])}.mp4"
 
 
 def write_overlays(overlay: RecordingOverlay, out: str | Path, conf_gate: float = 0.5, tile_width: int = 960,
@@ -155,7 +170,7 @@ def write_overlays(overlay: RecordingOverlay, out: str | Path, conf_gate: float 
     out.mkdir(parents=True, exist_ok=True)
     _atomic.remove_stale(out, recursive=False)  # temporaries a killed overlay left (their writers are gone)
     if fps is not None:
-        path = out / f"{stem}_frames{int(frames[0])}-{int(frames[-1])}.mp4"
+        path = video_path(overlay, out)
 
         def images(task):
             for t, f in enumerate(frames):
@@ -219,18 +234,10 @@ def _model_drawn(model: str, rec, rig, wanted: np.ndarray, points: np.ndarray, l
     return drawn, others
 
 
-def _stored_slots(path: Path, frames):
+def _stored_slots(meta: dict | None, frames):
     """The subject's slots ``[C, T]`` on ``frames`` from a triangulation file's identity decisions
-    (None when it has none, or not for all of these frames)."""
-    from mvbench.triangulation import read_triangulation
-
-    if not path.exists():
-        return None
-    try:
-        meta = read_triangulation(path)[1]
-    except InputError:
-        return None
-    if "subject_slot" not in meta:
+    (its ``meta``; None when there is no file, it has none, or not for all of these frames)."""
+    if meta is None or "subject_slot" not in meta:
         return None
     have = np.asarray(meta["identity_frame_index"])
     pos = np.clip(np.searchsorted(have, frames), 0, max(len(have) - 1, 0))

@@ -279,8 +279,7 @@ def pose2sim_demo() -> Path:
 
 def rewrite_npz(path, **changes):
     """Rewrite the ``.npz`` at ``path`` with its arrays ``changes`` replaced (None: removed)."""
-    with np.load(path) as z:
-        arrays = {k: z[k] for k in z.files}
+    arrays = npz_arrays(path)
     arrays.update(changes)
     with open(path, "wb") as fh:
         np.savez(fh, **{k: v for k, v in arrays.items() if v is not None})

@@ -1,4 +1,4 @@
-"""Structural measurements of the library packages ``mvbench``, ``calib`` and ``distill`` (issue 33).
+"""Structural measurements of the library packages ``mvbench``, ``calib`` and ``distill``.
 
 Every ``.py`` file under the packages is read with :mod:`ast`; nothing is imported.
 
@@ -21,7 +21,7 @@ Every ``.py`` file under the packages is read with :mod:`ast`; nothing is import
    ``rich.progress.Progress`` outside ``mvbench/cli/``; calling ``cv2.VideoCapture``; calling
    ``tomllib``/``tomli`` ``.load``/``.loads``; "invalid TOML" in a string. Also the numba option
    dicts: module-level assignments of a dict literal or ``dict(...)`` with a ``cache``/``nogil`` key.
-5. The issue's targets, each ``met`` or ``not met``.
+5. The structure targets, each ``met`` or ``not met``.
 
 Usage: ``python tools/structure_report.py [--root PATH] [--packages A,B] [--json] [--check]``: exits
 0 (it measures), or with ``--check`` 1 when a target is not met.

@@ -85,7 +85,7 @@ def overlay(
     from mvbench._outputs import check_output
     from mvbench.cli._defaults import from_settings, settings_for
     from mvbench.errors import InputError
-    from mvbench.overlay_recording import overlay_recording, write_overlays
+    from mvbench.overlay_recording import overlay_recording, video_path, write_overlays
 
     wanted = _frames(frames)
     if not 0.0 <= conf_gate <= 1.0:
@@ -97,8 +97,7 @@ def overlay(
                              warn=lambda line: typer.echo(line, err=True))
     cameras = len(view.recording.session.cameras)
     if mp4:
-        stem = view.recording.id.replace("/", "_")
-        check_output(out / f"{stem}_frames{wanted[0]}-{wanted[-1]}.mp4", "--mp4", "file")
+        check_output(video_path(view, out), "--mp4", "file")
         path, = write_overlays(view, out, conf_gate, tile_width, fps=fps, progress=_StepLines())
         typer.echo(f"{path} ({len(wanted)} frames at {fps:g} fps, {cameras} cameras; reference: {view.how})")
         return

@@ -23,7 +23,7 @@ from mvbench.errors import InputError
 from mvbench.evaluate.reference import ReferenceParams
 from mvbench.evaluate.unit import EvalConfig, RecordingOutcome, evaluate_recording
 from mvbench.sources.base import ModelSpec, parse_model_arg, resolve
-from mvbench.models.predict import absolute_model_spec
+from mvbench.models.config import absolute_model_spec
 from mvbench.progress import SILENT, Progress, as_progress
 from mvbench.validation import check_source_present, listed_but_missing
 

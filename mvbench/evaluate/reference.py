@@ -121,12 +121,9 @@ def _file_stamp(path: Path) -> str:
 
 
 def reference_key(recording: Recording, params: ReferenceParams) -> str:
-    """Hash of the inputs' content digests, the calibration bytes and the parameters."""
+    """Hash of the inputs' content digests (the calibration's among them) and the parameters."""
     session = recording.session
-    try:
-        calib = session.calibration_path.read_bytes()
-    except OSError:
-        calib = b"<missing>"
+    calib = file_digest(session.calibration_path)  # trusted by stat stamp: not re-read per recording
     stamps = {c: _file_stamp(recording.keypoint_path(params.source, c)) for c in session.cameras}
     try:
         rule = str(params.subject_rule(recording))
@@ -134,7 +131,7 @@ def reference_key(recording: Recording, params: ReferenceParams) -> str:
         rule = f"<invalid: {exc}>"
     payload = json.dumps({"v": CACHE_VERSION, "params": dataclasses.asdict(params), "cameras": session.cameras,
                           "files": stamps, "subject": rule}, sort_keys=True)
-    return _digest.key(_digest.key(calib), payload)  # the calibration's key: fixed length, so no separator
+    return _digest.key(calib, "|", payload)
 
 
 def read_reference_2d(recording: Recording, params: ReferenceParams, frames: Int[np.ndarray, " frames"] | None = None,

@@ -162,7 +162,7 @@ class CsvBoxes:
         import pandas as pd
 
         num = pd.to_numeric(column, errors="coerce")
-        bad = (num.isna() & column.notna()).to_numpy() | column.isna().to_numpy()
+        bad = num.isna().to_numpy()  # an empty cell or text
         if bad.any():
             row = int(np.argmax(bad))
             cell = column.iloc[row]

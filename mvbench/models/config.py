@@ -208,3 +208,13 @@ def absolute_spec(spec: str) -> str:
     path = str(Path(parsed.target).expanduser().absolute()) if parsed.target else ""
     options = {k: absolute_boxes(v) if k == "boxes" and v is not True else v for k, v in parsed.options.items()}
     return Spec(kind, path, options).format()
+
+
+def absolute_model_spec(spec: str) -> str:
+    """``spec`` with its file paths absolute (``onnx:``/``torch:`` model and ``boxes=`` file, a
+    ``module:`` ``.py`` file), so it names the same files in a worker with another working directory."""
+    if spec.startswith("module:"):
+        from mvbench.sources.module import absolute_module_spec
+
+        return absolute_module_spec(spec)
+    return absolute_spec(spec)

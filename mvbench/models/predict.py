@@ -28,6 +28,7 @@ from mvbench._lock import writer_lock
 from mvbench.cohort import load_cohort
 from mvbench.errors import InputError
 from mvbench.keypoints import KeypointSet, validate
+from mvbench.models.config import absolute_model_spec
 from mvbench.models.cluster import ClusterOptions, run_tasks
 from mvbench.video import frame_count, short_video_warning
 
@@ -71,18 +72,6 @@ class PredictJob:
 def jobs(cohort: Cohort) -> list[tuple[Recording, str]]:
     """``(recording, camera)`` pairs of the cohort, in study order."""
     return [(rec, cam) for rec in cohort.recordings for cam in rec.session.cameras]
-
-
-def absolute_model_spec(spec: str) -> str:
-    """``spec`` with its file paths absolute (``onnx:``/``torch:`` model and ``boxes=`` file, a
-    ``module:`` ``.py`` file), so it names the same files in a worker with another working directory."""
-    from mvbench.models.config import absolute_spec
-
-    if spec.startswith("module:"):
-        from mvbench.sources.module import absolute_module_spec
-
-        return absolute_module_spec(spec)
-    return absolute_spec(spec)
 
 
 def build_model(spec: str, boxes: str | None = None, device: Device | None = None) -> TopDownModel:
