@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 
 from mvbench.errors import InputError
+from mvbench.video import probe, read_video
 
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp"}
 
@@ -53,22 +54,19 @@ class FrameSource:
             self.n_frames = len(self.files)
             self.size = (first.shape[1], first.shape[0])
         else:
-            cap = _open_video(self.path)
-            ok, frame = cap.read() if cap.isOpened() else (False, None)
-            self.rotation_deg = int(round(cap.get(cv2.CAP_PROP_ORIENTATION_META) or 0)) % 360
-            if not ok:
-                cap.release()
+            info = probe(self.path)
+            first = next(read_video(self.path, np.zeros(1, np.int64)), None) if info is not None else None
+            if first is None:
                 raise InputError(path, "unreadable video (no frame could be decoded)")
-            n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
-            cap.release()
-            self.n_frames = n if n > 0 else 1
-            self.size = (frame.shape[1], frame.shape[0])
+            self.rotation_deg = info.rotation_deg
+            self.n_frames = info.frames if info.frames > 0 else 1
+            self.size = (first[1].shape[1], first[1].shape[0])
 
     def read(self, indices: Sequence[int]) -> Iterator[tuple[int, np.ndarray]]:
         """Yield ``(index, grey [H, W] uint8)`` for the sorted ``indices`` (unreadable ones skipped).
 
-        Videos are decoded sequentially from the first index (``grab`` skips frames without
-        decoding them to images), which is faster and more reliable than seeking.
+        Videos are read from a seek to the first index on, sequentially after it (frames between
+        indices are grabbed, not converted to images).
         """
         idx = sorted(set(int(i) for i in indices))
         if not idx:
@@ -80,29 +78,8 @@ class FrameSource:
                     if img is not None:
                         yield i, img
             return
-        cap = _open_video(self.path)
-        try:
-            if idx[0] > 0:
-                cap.set(cv2.CAP_PROP_POS_FRAMES, idx[0])
-            pos = idx[0]
-            for i in idx:
-                while pos < i:
-                    if not cap.grab():
-                        return
-                    pos += 1
-                ok, frame = cap.read()
-                pos += 1
-                if not ok:
-                    return
-                yield i, (cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if frame.ndim == 3 else frame)
-        finally:
-            cap.release()
-
-
-def _open_video(path: str) -> cv2.VideoCapture:
-    cap = cv2.VideoCapture(path)
-    cap.set(cv2.CAP_PROP_ORIENTATION_AUTO, 1)  # frames as shown (OpenCV's default, said once here)
-    return cap
+        for i, frame in read_video(self.path, np.asarray(idx, np.int64), seek=True):
+            yield i, (cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if frame.ndim == 3 else frame)
 
 
 def sample_indices(n_frames: int, max_frames: int | None) -> np.ndarray:

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 
 from mvbench.cohort import Problem
 from mvbench.errors import InputError
+from mvbench.video import probe
 from mvbench.validation import check_keypoint_file
 from mvbench.validation import outside_image as outside_image
 
@@ -23,16 +24,8 @@ if TYPE_CHECKING:
 
 def video_size(path) -> tuple[int, int] | None:
     """``(width, height)`` of a video file, or None when it cannot be opened."""
-    import cv2
-
-    cap = cv2.VideoCapture(str(path))
-    try:
-        if not cap.isOpened():
-            return None
-        w, h = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
-        return (w, h) if w > 0 and h > 0 else None
-    finally:
-        cap.release()
+    info = probe(path)
+    return (info.width, info.height) if info is not None and info.width > 0 and info.height > 0 else None
 
 
 def camera_sizes(session: Session, rig: Rig) -> tuple[list[Problem], dict[str, tuple[int, int] | None]]:

@@ -1,8 +1,10 @@
 """Video files: reading frames (OpenCV or PyAV, optionally decoded ahead in a thread) and writing
 MP4s (H.264 through PyAV's libx264, or MPEG-4 part 2 through OpenCV).
 
-Reading (:func:`read_video`): frames are numbered in decoding order from 0, as OpenCV's
-``VideoCapture`` counts them; frames not asked for are decoded but never converted to BGR.
+Reading (:func:`read_video`, :func:`read_frame`, :func:`probe`): this module is the one place
+mvbench opens a video to read it. Frames are numbered in decoding order from 0, as OpenCV's
+``VideoCapture`` counts them; frames not asked for are decoded but never converted to BGR. Frames
+come turned as they are shown (a phone's rotation metadata applied, OpenCV's default).
 
 - ``backend="opencv"``: ``cv2.VideoCapture`` (FFmpeg inside); ``grab()`` for the frames skipped.
 - ``backend="pyav"``: PyAV's FFmpeg bindings with FFmpeg's own decoding threads (``threads``: 0 =
@@ -39,7 +41,7 @@ import queue
 import threading
 from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import TypeVar
+from typing import NamedTuple, TypeVar
 
 import numpy as np
 from jaxtyping import Int, UInt8
@@ -52,14 +54,29 @@ BACKENDS = ("opencv", "pyav")
 T = TypeVar("T")
 
 
+class VideoInfo(NamedTuple):
+    """What a video's header says: ``width``/``height`` in pixels as frames are shown, ``frames``
+    (0 when it does not say), ``fps`` (0.0 when it does not say) and ``rotation_deg`` (the rotation
+    its metadata asks for, applied to every frame read)."""
+
+    width: int
+    height: int
+    frames: int
+    fps: float
+    rotation_deg: int
+
+
 def read_video(path: str | os.PathLike, frame_index: Int[np.ndarray, " n"] | None = None, *,
-               backend: str = "opencv", threads: int = 0) -> Iterator[tuple[int, UInt8[np.ndarray, "h w 3"]]]:
+               backend: str = "opencv", threads: int = 0,
+               seek: bool = False) -> Iterator[tuple[int, UInt8[np.ndarray, "h w 3"]]]:
     """``(frame number, BGR image [H, W, 3] uint8)`` for ``frame_index`` (sorted on the way; None =
-    every frame) of a video, decoded sequentially (seeking is not frame-exact with every codec).
+    every frame) of a video, decoded sequentially.
 
     Args:
         backend: ``opencv`` or ``pyav`` (module docstring).
         threads: decoder threads (0: the library's choice).
+        seek: (``opencv`` only) seek to the first frame asked for instead of decoding up to it:
+            faster for a late start, but not frame-exact with every codec (the default decodes).
 
     Yields:
         the frames asked for that the file has (frames past the end are absent).
@@ -71,21 +88,53 @@ def read_video(path: str | os.PathLike, frame_index: Int[np.ndarray, " n"] | Non
     if wanted is not None and np.any(wanted[1:] <= wanted[:-1]):
         wanted = np.unique(wanted)
     if backend == "opencv":
-        return _read_opencv(Path(path), wanted, int(threads))
+        cap = _capture(Path(path), int(threads))
+        if not cap.isOpened():
+            raise InputError(path, "video not found or unreadable")
+        return _opencv_frames(cap, wanted, seek)
     if backend == "pyav":
         return _read_pyav(Path(path), wanted, int(threads))
     raise InputError(path, f"unknown video backend {backend!r}; choose from {', '.join(BACKENDS)}")
 
 
-def frame_count(path: str | os.PathLike) -> int:
-    """Frames the container declares (0 when it does not say)."""
+def read_frame(path: str | os.PathLike, frame: int) -> UInt8[np.ndarray, "h w 3"] | None:
+    """Frame ``frame`` of a video as BGR uint8, found by seeking (one frame of a long video), or
+    None when the file cannot be read or is shorter."""
     import cv2
 
-    cap = cv2.VideoCapture(str(path))
+    cap = _capture(Path(path))
     try:
-        return max(int(cap.get(cv2.CAP_PROP_FRAME_COUNT)), 0) if cap.isOpened() else 0
+        if not cap.isOpened():
+            return None
+        if int(frame) > 0:
+            cap.set(cv2.CAP_PROP_POS_FRAMES, int(frame))
+        ok, img = cap.read()
+        return img if ok else None
     finally:
         cap.release()
+
+
+def probe(path: str | os.PathLike) -> VideoInfo | None:
+    """The header of a video (:class:`VideoInfo`), or None when it cannot be opened."""
+    import cv2
+
+    cap = _capture(Path(path))
+    try:
+        if not cap.isOpened():
+            return None
+        fps = cap.get(cv2.CAP_PROP_FPS)
+        return VideoInfo(width=int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), height=int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)),
+                         frames=max(int(cap.get(cv2.CAP_PROP_FRAME_COUNT)), 0),
+                         fps=float(fps) if fps and fps > 0 else 0.0,
+                         rotation_deg=int(round(cap.get(cv2.CAP_PROP_ORIENTATION_META) or 0)) % 360)
+    finally:
+        cap.release()
+
+
+def frame_count(path: str | os.PathLike) -> int:
+    """Frames the container declares (0 when it does not say or cannot be opened)."""
+    info = probe(path)
+    return info.frames if info is not None else 0
 
 
 def short_video_warning(path: str | os.PathLike, declared: int, wanted: Int[np.ndarray, " n"] | None,
@@ -107,21 +156,27 @@ def short_video_warning(path: str | os.PathLike, declared: int, wanted: Int[np.n
             f"({frames}, have no output): a truncated copy?")
 
 
-def _read_opencv(path: Path, wanted: np.ndarray | None, threads: int) -> Iterator[tuple[int, np.ndarray]]:
+def _capture(path: Path, threads: int = 0):
+    """An OpenCV ``VideoCapture`` of ``path`` (not opened when the file cannot be read), giving
+    frames as shown: the only place mvbench opens one."""
     import cv2
 
     if threads > 0 and hasattr(cv2, "CAP_PROP_N_THREADS"):
         cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG, [cv2.CAP_PROP_N_THREADS, threads])
     else:
         cap = cv2.VideoCapture(str(path))
-    if not cap.isOpened():
-        raise InputError(path, "video not found or unreadable")
-    return _opencv_frames(cap, wanted)
+    cap.set(cv2.CAP_PROP_ORIENTATION_AUTO, 1)  # frames as shown (OpenCV's default, said once here)
+    return cap
 
 
-def _opencv_frames(cap, wanted: np.ndarray | None) -> Iterator[tuple[int, np.ndarray]]:
+def _opencv_frames(cap, wanted: np.ndarray | None, seek: bool = False) -> Iterator[tuple[int, np.ndarray]]:
+    import cv2
+
     try:
         k, frame = 0, 0
+        if seek and wanted is not None and len(wanted) and wanted[0] > 0:
+            cap.set(cv2.CAP_PROP_POS_FRAMES, int(wanted[0]))
+            frame = int(wanted[0])
         while wanted is None or k < len(wanted):
             if not cap.grab():
                 return

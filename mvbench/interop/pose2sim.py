@@ -171,14 +171,12 @@ def _fps(trial: Path, cfg: dict, explicit: float | None) -> float:
     rate = cfg.get("project", {}).get("frame_rate", "auto")
     if isinstance(rate, (int, float)) and rate > 0:
         return float(rate)
-    import cv2
+    from mvbench.video import probe
 
     for video in sorted((trial / "videos").glob("*")) if (trial / "videos").is_dir() else []:
-        cap = cv2.VideoCapture(str(video))
-        fps = cap.get(cv2.CAP_PROP_FPS) if cap.isOpened() else 0.0
-        cap.release()
-        if fps and fps > 0:
-            return float(fps)
+        info = probe(video)
+        if info is not None and info.fps > 0:
+            return info.fps
     raise InputError(trial, f"frame_rate is {rate!r} in Config.toml and no video gives one; pass --fps")
 
 
