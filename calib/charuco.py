@@ -22,7 +22,7 @@ import numpy as np
 from jaxtyping import Float, UInt8
 
 from calib.aruco import FilmedMarkers, dictionary_id, dictionary_shown
-from calib.boards import Board, FrameResult, edge_sharpness, parse_grid, parse_length, register, scale_matrix
+from calib.board_base import Board, FrameResult, edge_sharpness, parse_grid, parse_length, register, scale_matrix
 from mvbench.errors import InputError
 
 

@@ -31,7 +31,7 @@ import cv2
 import numpy as np
 from jaxtyping import Float, UInt8
 
-from calib.boards import Board, FrameResult, edge_sharpness, parse_grid, parse_length, register, scale_matrix
+from calib.board_base import Board, FrameResult, edge_sharpness, parse_grid, parse_length, register, scale_matrix
 from mvbench.errors import InputError
 
 SCALED_MAX_SIDE = 1280  # the classic detector's downscaled copy: longest side, px

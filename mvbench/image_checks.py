@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 from mvbench.cohort import Problem
 from mvbench.errors import InputError
 from mvbench.video import probe
-from mvbench.validation import check_keypoint_file
+from mvbench.keypoint_checks import check_keypoint_file
 from mvbench.validation import outside_image as outside_image
 
 if TYPE_CHECKING:
@@ -50,7 +50,7 @@ def camera_sizes(session: Session, rig: Rig) -> tuple[list[Problem], dict[str, t
 
 def image_warnings(cohort, sources: list[str] | None = None) -> list[Problem]:
     """One :class:`~mvbench.cohort.Problem` per camera whose calibration size differs from its
-    video's, and per warning of a keypoint file (:func:`mvbench.validation.check_keypoint_file`:
+    video's, and per warning of a keypoint file (:func:`mvbench.keypoint_checks.check_keypoint_file`:
     detections outside the image, no frames)."""
     warnings: list[Problem] = []
     for session in cohort.sessions:

@@ -138,14 +138,6 @@ class Layout:
                 raise KeyError(f"layout {self.name} has no keypoints {missing[:5]}{'…' if len(missing) > 5 else ''}")
         return np.array([self.index[n] for n in names if n in self.index], dtype=np.int64)
 
-    def group(self, name: str) -> Int[np.ndarray, " n"]:
-        """Indices of a named group or joint set present in this layout (``all`` = every keypoint)."""
-        if name == "all":
-            return np.arange(len(self), dtype=np.int64)
-        from mvbench.layouts import joint_set
-
-        return joint_set(name, self)
-
 
 def layout_from_dict(data: Mapping, path: str | Path | None = None, name: str | None = None) -> Layout:
     """Build a :class:`Layout` from the TOML document's mapping (see the module docstring).

@@ -217,12 +217,14 @@ def joint_set(set_name: str, layout: str | Layout = "goliath308", strict: bool =
     """Indices in ``layout`` of the named joint set (names the layout lacks are dropped unless strict).
 
     A group the layout defines itself (``body``, ``face``, ``hands``, ``nonfacial``) wins over the
-    name-based set of the same name.
+    name-based set of the same name; ``all`` is every keypoint.
 
     >>> joint_set("core11", "goliath308").tolist()
     [69, 5, 6, 7, 8, 62, 41, 11, 12, 13, 14]
     """
     lay = get_layout(layout)
+    if set_name == "all":
+        return np.arange(len(lay), dtype=np.int64)
     return lay.indices(_set_names(set_name, lay), strict=strict)
 
 

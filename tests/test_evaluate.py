@@ -20,7 +20,7 @@ from mvbench.rotations import rotvec_to_matrix
 from mvbench.cohort import load_cohort
 from mvbench.errors import InputError
 from mvbench.evaluate import METRICS, run_evaluation
-from mvbench.layouts import convert
+from mvbench.layouts import convert, joint_set
 from mvbench.synth import load_ground_truth
 
 HERE = Path(__file__).resolve()
@@ -460,7 +460,7 @@ def test_pck_against_the_reference_itself_counts_as_the_distance_path_does():
     lay = get_layout("goliath308")
     for m in PCK_METRICS:
         r, group = int(m[3:].split("_")[0]), m.split("_")[1]
-        cols = lay.group(group)
+        cols = joint_set(group, lay)
         n = int(counted[cols].sum())
         assert got[m] == (float(hits[[2, 5, 10].index(r), cols].sum() / n) * n, n)
         assert got[m][0] == n  # every counted point hits

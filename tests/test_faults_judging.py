@@ -196,8 +196,8 @@ def _full_read_verdict(path, size):
     """What a plain full read says, without check_keypoint_file's shortcut for clean files."""
     from mvbench.errors import InputError
     from mvbench.keypoints import read_keypoints
-    from mvbench.validation import FileCheck
-    from mvbench.validation._files import _warnings
+    from mvbench.keypoint_checks import FileCheck
+    from mvbench.keypoint_checks import _warnings
 
     try:
         kp = read_keypoints(path)
@@ -210,8 +210,8 @@ def test_the_clean_file_shortcut_gives_the_full_reads_verdict(base, tmp_path):
     """check_keypoint_file skips the full read for a clean plain file (evaluate judges every file it
     scores); on every malformed file of the fault tests, and on clean ones, its verdict and words are
     those of the full read."""
-    import mvbench.validation._files as files
-    from mvbench.validation import check_keypoint_file
+    import mvbench.keypoint_checks as files
+    from mvbench.keypoint_checks import check_keypoint_file
 
     source = one_camera_file(base)
     size = (640, 480)

@@ -47,7 +47,7 @@ def test_named_sets():
         joint_set("no_such_set")
     with pytest.raises(KeyError):
         get_layout("no_such_layout")
-    assert LAYOUTS["goliath308"].group("all").size == 308
+    assert joint_set("all", "goliath308").size == 308
 
 
 @pytest.mark.parametrize("name", sorted(LAYOUTS))

@@ -37,7 +37,7 @@ def biased_cohort(tmp_path_factory):
 def test_default_reference_is_the_published_method(biased_cohort, tmp_path):
     from mvbench.evaluate import run_evaluation
     from mvbench.evaluate.reference import ReferenceParams, cache_path, read_cached_reference, read_reference_2d
-    from mvbench.layouts import get_layout
+    from mvbench.layouts import joint_set
 
     out = tmp_path / "eval"
     ev = run_evaluation(biased_cohort, ["keypoints:sapiens"], out, progress=False, warn=lambda s: None)
@@ -47,7 +47,7 @@ def test_default_reference_is_the_published_method(biased_cohort, tmp_path):
     params = ReferenceParams()
     kp2d, frames, layout, _, _, _ = read_reference_2d(rec, params)
     ref_pts = read_cached_reference(cache_path(out / "cache", rec)).points.astype(np.float64)
-    joints = get_layout(layout).group(params.joints)
+    joints = joint_set(params.joints, layout)
     C, T, J = kp2d.shape[0], len(frames), len(joints)
     mine, _ = reference_published(rig, kp2d[:, :, joints].reshape(C, T * J, 3))
     got = ref_pts[:, joints].reshape(T * J, 3)

@@ -3,7 +3,7 @@
 ``evaluate`` reads only the sampled frames of each file; a file that ``validate`` refuses for a row
 it does not read (a confidence of 7 at frame 3), or warns about (a detection at x = 1e30, no frames
 at all), must still be refused or listed here, per file, so the two commands never disagree
-(:func:`mvbench.validation.check_keypoint_file` judges for both).
+(:func:`mvbench.keypoint_checks.check_keypoint_file` judges for both).
 
 The verdicts are kept in the evaluate cache, ``CACHE/checks/<subject>__<session>__<recording>__<source>.json``,
 keyed per camera on the file's path, content digest and image size: a rerun, or a new model beside
@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING
 
 from mvbench import _atomic, _digest
 from mvbench._digest import file_digest
-from mvbench.validation import FileCheck, check_keypoint_file
+from mvbench.keypoint_checks import FileCheck, check_keypoint_file
 
 if TYPE_CHECKING:
     from mvbench.camera import Rig

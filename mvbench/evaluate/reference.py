@@ -22,7 +22,7 @@ from mvbench._digest import file_digest
 from mvbench._npz import NpzMembers
 from mvbench.errors import InputError
 from mvbench.evaluate.sampling import sampled_frames, stack_cameras
-from mvbench.layouts import get_layout
+from mvbench.layouts import get_layout, joint_set
 from mvbench.triangulation import TriangulationParams
 
 if TYPE_CHECKING:
@@ -222,7 +222,7 @@ def _triangulated(rig: Rig, kp2d: np.ndarray, layout: str, params: ReferencePara
     from mvbench.triangulation import camera_diagnostics, suspect_cameras, triangulate
 
     C, T, J, _ = kp2d.shape
-    joints = get_layout(layout).group(params.joints)
+    joints = joint_set(params.joints, layout)
     points = np.full((T, J, 3), np.nan)
     conf = np.full((T, J), np.nan)
     ncam = np.zeros((T, J), dtype=np.int16)
@@ -268,7 +268,7 @@ def load_or_build_reference(recording: Recording, rig: Rig, params: ReferencePar
     if path is not None:
         # only the triangulated joints, uncompressed: read back memory-mapped, nothing to decode
         # (the full layout's other joints are NaN / 0 and are filled in on reading)
-        joints = get_layout(layout).group(params.joints).astype(np.int64)
+        joints = joint_set(params.joints, layout).astype(np.int64)
         _atomic.save_npz(path, compressed=False, key=np.array(key), frame_index=frames, layout=np.array(layout),
                          joints=joints, points_at=ref.points[:, joints], confidence_at=ref.confidence[:, joints],
                          n_cameras_at=ncam[:, joints], problems=np.array(json.dumps(problems)),

@@ -149,7 +149,7 @@ def pck_sums(pred2d: Float[np.ndarray, "cams frames jp 3"], pred_layout: str, re
     out = {}
     for m in PCK_METRICS:
         r, group = int(m[3:].split("_")[0]), m.split("_")[1]
-        cols = col[ref_lay.group(group)]
+        cols = col[joint_set(group, ref_lay)]
         cols = cols[cols >= 0]
         n = int(counted[cols].sum())
         out[m] = _pair(float(hits[radii.index(r), cols].sum() / n), n) if n else (0.0, 0)

@@ -26,6 +26,7 @@ from mvbench.evaluate.identity import subject_of_model
 from mvbench.evaluate.sampling import stack_cameras
 from mvbench.evaluate.score import ScoreParams, empty_sums, score_recording
 from mvbench.keypoints import KeypointSet
+from mvbench.sources.base import check_model_output
 from mvbench.layouts import joint_set
 from mvbench.sources.base import Labelled, ModelSpec, resolve
 from mvbench.sources.keypoints import KeypointsSource
@@ -155,7 +156,7 @@ def _predict_all(source: ModelSource, rec: Recording, frames: Int[np.ndarray, " 
         try:
             kp = source.predict(rec, cam, frames)
             if not (trusted and (kp is None or isinstance(kp, KeypointSet))):
-                kp = validation.check_model_output(kp, label, cam)
+                kp = check_model_output(kp, label, cam)
         except InputError as exc:
             problems.append(_problem(rec, f"{exc}; camera counted as missing", label, cam, unusable=True))
             kp = None

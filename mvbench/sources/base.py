@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Protocol, runtime_checkable
 import numpy as np
 from jaxtyping import Int
 
+from mvbench import validation
 from mvbench.errors import InputError
 from mvbench.keypoints import KeypointSet
 from mvbench.sources import registry
@@ -150,3 +151,21 @@ class Labelled:
         if item == "inner":
             raise AttributeError(item)
         return getattr(self.inner, item)
+
+
+def check_model_output(out: object, label: str, camera: str) -> KeypointSet | None:
+    """What a model source's ``predict`` returned for one camera: ``None`` (no output) or a valid
+    :class:`~mvbench.keypoints.KeypointSet`.
+
+    Raises:
+        InputError: naming the model and the camera (the harness reports it and counts the camera
+            as unusable, so one bad plug-in never aborts the run).
+    """
+    where = f"model {label} camera {camera}"
+    if out is None:
+        return None
+    if not isinstance(out, KeypointSet):
+        raise InputError(where, f"predict() returned {type(out).__module__}.{type(out).__name__}, not a "
+                                f"mvbench.KeypointSet(keypoints, frame_index, layout)")
+    validation.check_keypoint_set(out, where)
+    return out

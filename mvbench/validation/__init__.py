@@ -9,9 +9,10 @@ file (or model and camera), the field, what is wrong and how to fix it.
 What is *not* an error: missing detections (NaN coordinates or confidence 0), missing cameras,
 cameras with fewer frames. Those are normal in infant video and are handled where they are scored.
 
-One module per kind of input: ``_keypoints`` (names, keypoint files, model outputs), ``_files``
-(a keypoint file judged whole, with its warnings), ``_cameras`` (calibration files), ``_cohort``
-(session files and cohort trees).
+One module per kind of input: ``_keypoints`` (names, keypoint arrays), ``_cameras`` (calibration
+files), ``_cohort`` (session files and cohort trees). These checks read nothing themselves: a keypoint
+file judged whole is :mod:`mvbench.keypoint_checks` (it reads the file), a model's output is checked by
+:func:`mvbench.sources.base.check_model_output`.
 """
 
 from mvbench.validation._cameras import RIG_SPREAD_MM as RIG_SPREAD_MM
@@ -30,12 +31,9 @@ from mvbench.validation._cohort import PREDICT_HINT as PREDICT_HINT
 from mvbench.validation._cohort import cohort_tree_problems as cohort_tree_problems
 from mvbench.validation._cohort import listed_but_missing as listed_but_missing
 from mvbench.validation._cohort import looks_like_session as looks_like_session
-from mvbench.validation._files import FileCheck as FileCheck
-from mvbench.validation._files import check_keypoint_file as check_keypoint_file
-from mvbench.validation._files import outside_image as outside_image
 from mvbench.validation._keypoints import check_name as check_name
 from mvbench.validation._keypoints import check_keypoint_arrays as check_keypoint_arrays
 from mvbench.validation._keypoints import check_keypoint_set as check_keypoint_set
-from mvbench.validation._keypoints import check_model_output as check_model_output
 from mvbench.validation._keypoints import check_row_counts as check_row_counts
 from mvbench.validation._keypoints import disjoint_cameras as disjoint_cameras
+from mvbench.validation._keypoints import outside_image as outside_image

@@ -207,26 +207,6 @@ def _check_people(kp: KeypointSet, k: np.ndarray, fi: np.ndarray, where: Where) 
                                 f"one id per person")
 
 
-def check_model_output(out: object, label: str, camera: str) -> KeypointSet | None:
-    """What a model source's ``predict`` returned for one camera: ``None`` (no output) or a valid
-    :class:`~mvbench.keypoints.KeypointSet`.
-
-    Raises:
-        InputError: naming the model and the camera (the harness reports it and counts the camera
-            as unusable, so one bad plug-in never aborts the run).
-    """
-    from mvbench.keypoints import KeypointSet
-
-    where = f"model {label} camera {camera}"
-    if out is None:
-        return None
-    if not isinstance(out, KeypointSet):
-        raise InputError(where, f"predict() returned {type(out).__module__}.{type(out).__name__}, not a "
-                                f"mvbench.KeypointSet(keypoints, frame_index, layout)")
-    check_keypoint_set(out, where)
-    return out
-
-
 def disjoint_cameras(frame_indices: Sequence[Int[np.ndarray, " frames"] | None]) -> list[int]:
     """Positions of cameras whose frames share no frame number with any other camera (``None``
     entries and empty cameras are ignored; with fewer than two cameras holding frames: none).
@@ -240,3 +220,16 @@ def disjoint_cameras(frame_indices: Sequence[Int[np.ndarray, " frames"] | None])
     uniq, counts = np.unique(allf, return_counts=True)
     shared = uniq[counts > 1]  # each camera's frame_index is strictly increasing: a count > 1 is shared
     return [i for i, f in present if not np.isin(f, shared).any()]
+
+
+def outside_image(keypoints: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """``[..., J]`` True where a detection (confidence > 0, finite) lies outside a ``(W, H)`` image
+    (pixel centres 0 … W−1, so the image spans −0.5 … W−0.5). In the file's own dtype, no copy:
+    it runs over every frame of every file ``evaluate`` scores."""
+    k = np.asarray(keypoints)
+    x, y, c = k[..., 0], k[..., 1], k[..., 2]
+    with np.errstate(invalid="ignore"):  # NaN compares False: a NaN confidence or coordinate is no detection
+        out = (c > 0) & ((x < -0.5) | (x > size[0] - 0.5) | (y < -0.5) | (y > size[1] - 0.5))
+    if out.any():
+        out &= np.isfinite(x) & np.isfinite(y)
+    return out

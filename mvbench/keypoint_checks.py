@@ -10,6 +10,12 @@ from pathlib import Path
 
 import numpy as np
 
+from mvbench import _packing
+from mvbench._npz import NpzMembers
+from mvbench.errors import InputError
+from mvbench.keypoints import read_keypoints
+from mvbench.validation import outside_image
+
 
 @dataclasses.dataclass(frozen=True)
 class FileCheck:
@@ -23,19 +29,6 @@ class FileCheck:
 
     error: str | None
     warnings: tuple[str, ...] = ()
-
-
-def outside_image(keypoints: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """``[..., J]`` True where a detection (confidence > 0, finite) lies outside a ``(W, H)`` image
-    (pixel centres 0 … W−1, so the image spans −0.5 … W−0.5). In the file's own dtype, no copy:
-    it runs over every frame of every file ``evaluate`` scores."""
-    k = np.asarray(keypoints)
-    x, y, c = k[..., 0], k[..., 1], k[..., 2]
-    with np.errstate(invalid="ignore"):  # NaN compares False: a NaN confidence or coordinate is no detection
-        out = (c > 0) & ((x < -0.5) | (x > size[0] - 0.5) | (y < -0.5) | (y > size[1] - 0.5))
-    if out.any():
-        out &= np.isfinite(x) & np.isfinite(y)
-    return out
 
 
 def _px(v: float) -> str:
@@ -59,9 +52,6 @@ def check_keypoint_file(path: str | os.PathLike, image_size: tuple[int, int] | N
 
 @functools.lru_cache(maxsize=256)
 def _check(path: str, stamp: tuple | None, size: tuple[int, int] | None) -> FileCheck:
-    from mvbench.errors import InputError
-    from mvbench.keypoints import read_keypoints
-
     clean = _screen(Path(path), size)
     if clean is not None:
         return clean
@@ -103,11 +93,6 @@ def _screen(path: Path, size: tuple[int, int] | None) -> FileCheck | None:
     :func:`mvbench.validation.check_keypoint_set` looks at every row. Anything found, or a file not
     in the plain single-person form, returns None: the full read then gives the verdict (and its
     words), so this never decides a refusal."""
-    from mvbench import _packing
-    from mvbench._npz import NpzMembers
-    from mvbench.errors import InputError
-    from mvbench.keypoints import read_keypoints
-
     try:
         read_keypoints(path, frames=np.zeros(0, dtype=np.int64))
         with NpzMembers(path) as z:
