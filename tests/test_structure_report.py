@@ -156,6 +156,8 @@ def test_targets_and_check(root, capsys):
         "library modules drawing a progress bar": (1, False),
         "library files importing hashlib (<= 2)": (1, True),
         "files moving files outside mvbench/_atomic.py": (2, False),
+        "files opening a video outside mvbench/video.py": (1, False),
+        "files reading TOML outside mvbench/_toml.py": (2, False),
         "CLI modules over 160 lines": (1, False)}
     assert sr.main(["--root", str(root), "--packages", "pkg,mvbench"]) == 0
     out = capsys.readouterr().out
@@ -174,7 +176,7 @@ def test_repository_json():
     report = json.loads(run.stdout)
     assert set(report) == {"imports", "cycles", "cycles_with_typing", "cycles_outside_registration",
                            "wide_functions", "wide_functions_outside_core", "cli_sizes", "infrastructure",
-                           "targets"}
+                           "standalone", "targets"}
     imports = report["imports"]
     assert imports["internal"] > 200
     assert 0 < imports["deferred_outside_cli"] < imports["deferred"] < imports["internal"]
@@ -185,5 +187,7 @@ def test_repository_json():
     assert len(cli) == 1 and cli[0]["registration"] and "mvbench.cli.validate" in cli[0]["modules"]
     assert "mvbench/_digest.py" in report["infrastructure"]["hashlib"]
     assert "mvbench/_atomic.py" not in report["infrastructure"]["file_moves"]
+    assert "mvbench/video.py" not in report["infrastructure"]["video_capture"]
+    assert "distill/convert_mhr.py" in report["standalone"]
     assert len(report["wide_functions_outside_core"]) <= len(report["wide_functions"])
-    assert len(report["targets"]) == 6 and all(isinstance(t["met"], bool) for t in report["targets"])
+    assert len(report["targets"]) == 8 and all(isinstance(t["met"], bool) for t in report["targets"])

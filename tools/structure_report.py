@@ -21,6 +21,7 @@ Every ``.py`` file under the packages is read with :mod:`ast`; nothing is import
    ``rich.progress.Progress`` outside ``mvbench/cli/``; calling ``cv2.VideoCapture``; calling
    ``tomllib``/``tomli`` ``.load``/``.loads``; "invalid TOML" in a string. Also the numba option
    dicts: module-level assignments of a dict literal or ``dict(...)`` with a ``cache``/``nogil`` key.
+   Files in :data:`STANDALONE` (scripts that must run without mvbench) are not counted, and listed.
 5. The structure targets, each ``met`` or ``not met``.
 
 Usage: ``python tools/structure_report.py [--root PATH] [--packages A,B] [--json] [--check]``: exits
@@ -41,6 +42,10 @@ PACKAGES = ("mvbench", "calib", "distill")
 CLI = "mvbench.cli"
 MAX_PARAMS = 8
 CLI_MAX_LINES = 160
+#: files that run without mvbench (so cannot use its infrastructure), with the reason: not counted
+#: as infrastructure owners, listed apart
+STANDALONE = {"distill/convert_mhr.py": "runs without mvbench, in the official MHR stack's Python 3.12 "
+                                        "environment (mvbench's own call stages its output through _atomic)"}
 #: the kernels and lens core, besides any path containing ``_kernels`` and the CLI package
 CORE = ("mvbench/lens.py", "mvbench/_eig4.py", "mvbench/metrics/_horn.py", "mvbench/metrics/_counts.py",
         "mvbench/_packing.py")
@@ -311,8 +316,12 @@ def infrastructure(root: Path, packages=PACKAGES) -> dict[str, list[str]]:
     found: dict[str, list[str]] = {}
     for path in library_files(root, packages).values():
         rel = path.relative_to(root).as_posix()
+        if rel in STANDALONE:
+            continue
         for key, value in _file_facts(_parse(path)).items():
             owner = (key == "file_moves" and rel == "mvbench/_atomic.py"
+                     or key == "video_capture" and rel == "mvbench/video.py"
+                     or key in ("toml_load", "invalid_toml") and rel == "mvbench/_toml.py"
                      or key == "progress_bars" and rel.startswith("mvbench/cli/"))
             if key == "numba_options":
                 found.setdefault(key, []).extend(f"{rel}:{name}" for name in value)
@@ -339,6 +348,9 @@ def measure(root: Path, packages=PACKAGES) -> dict:
         ("library modules drawing a progress bar", len(infra["progress_bars"]), not infra["progress_bars"]),
         ("library files importing hashlib (<= 2)", len(infra["hashlib"]), len(infra["hashlib"]) <= 2),
         ("files moving files outside mvbench/_atomic.py", len(infra["file_moves"]), not infra["file_moves"]),
+        ("files opening a video outside mvbench/video.py", len(infra["video_capture"]), not infra["video_capture"]),
+        ("files reading TOML outside mvbench/_toml.py", len(infra["toml_load"]) + len(infra["invalid_toml"]),
+         not infra["toml_load"] and not infra["invalid_toml"]),
         (f"CLI modules over {CLI_MAX_LINES} lines", len(over), not over)]
     in_cli = [i for i in imports if (i.source + ".").startswith(CLI + ".")]
     return {
@@ -355,6 +367,7 @@ def measure(root: Path, packages=PACKAGES) -> dict:
         "wide_functions_outside_core": outside_core,
         "cli_sizes": sizes,
         "infrastructure": infra,
+        "standalone": STANDALONE,
         "targets": [{"target": t, "value": v, "met": ok} for t, v, ok in targets],
     }
 
@@ -380,6 +393,7 @@ def _text(r: dict) -> str:
     out += ["", "== infrastructure =="]
     for key, files in r["infrastructure"].items():
         out += [f"{key}: {len(files)}"] + [f"  {f}" for f in files]
+    out += ["not counted (standalone):"] + [f"  {f}: {why}" for f, why in r["standalone"].items()]
     out += ["", "== targets =="]
     out += [f"{t['target']}: {t['value']} ({'met' if t['met'] else 'not met'})" for t in r["targets"]]
     return "\n".join(out)

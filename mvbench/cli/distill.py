@@ -118,11 +118,13 @@ def convert_mhr(
                                     "for Python ≥ 3.12 only: run distill/convert_mhr.py standalone in such an "
                                     "environment (see its docstring)") from None
     from distill.convert_mhr import convert
+    from mvbench._atomic import atomic_path
     from mvbench._outputs import check_output
 
     target = check_output(out or Path(f"mhr_lod{lod}.npz"), "--out", "file", inputs=[asset_dir, sam3dbody])
-    path = convert(asset_dir, lod, target, sam3dbody, check)
-    typer.echo(f"convert-mhr: wrote {path}")
+    with atomic_path(target, suffix=".npz") as staged:  # the standalone converter writes the staged file
+        convert(asset_dir, lod, staged, sam3dbody, check)
+    typer.echo(f"convert-mhr: wrote {target}")
 
 
 @distill_app.command("check-mhr")
