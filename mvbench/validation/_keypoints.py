@@ -77,21 +77,33 @@ def check_keypoint_arrays(arrays: Mapping[str, np.ndarray], path: Where) -> None
 
 def check_row_counts(shapes: Mapping[str, tuple[int, ...]], path: Where) -> None:
     """Rows of a keypoint file's members (their shapes, before any row is read) against
-    ``keypoints``': the same refusals, word for word, as :func:`check_keypoint_set` gives the whole
-    file, so a read of a few frames (``evaluate``'s sampled ones) refuses what ``validate`` refuses."""
+    ``keypoints``': the same refusals (the same message builders) as :func:`check_keypoint_set` gives
+    the whole file, so a read of a few frames (``evaluate``'s sampled ones) refuses what ``validate`` refuses."""
     k = shapes["keypoints"]
     T = k[0] if len(k) else 0
     fi = shapes["frame_index"]
     if len(fi) != 1 or fi[0] != T:
-        raise InputError(path, f"'frame_index' must be ({T},), one entry per frame; got shape {tuple(fi)}")
+        raise InputError(path, _frame_index_shape(T, fi))
     for name in ("keypoints_3d", "bbox"):
         if name in shapes:
             n = shapes[name][0] if len(shapes[name]) else 0
             if n != T:
-                raise InputError(path, f"'{name}' has {n} frames but 'keypoints' has {T}")
+                raise InputError(path, _row_count(name, n, T))
     if "person_id" in shapes and len(k) == 4 and tuple(shapes["person_id"]) != tuple(k[:2]):
-        raise InputError(path, f"'person_id' must be {tuple(k[:2])}, one id per frame and person slot of "
-                               f"'keypoints'; got {tuple(shapes['person_id'])}")
+        raise InputError(path, _person_id_shape(k[:2], shapes["person_id"]))
+
+
+def _frame_index_shape(T: int, shape) -> str:
+    return f"'frame_index' must be ({T},), one entry per frame; got shape {tuple(shape)}"
+
+
+def _row_count(name: str, n: int, T: int) -> str:
+    return f"'{name}' has {n} frames but 'keypoints' has {T}"
+
+
+def _person_id_shape(want, shape) -> str:
+    return (f"'person_id' must be {tuple(int(v) for v in want)}, one id per frame and person slot of "
+            f"'keypoints'; got {tuple(shape)}")
 
 
 def _layout_size(name: str, where: Where) -> int:
@@ -134,7 +146,7 @@ def check_keypoint_set(kp: KeypointSet, where: Where) -> None:
                                 f"set 'layout' to the model's own layout")
     fi = np.asarray(kp.frame_index)
     if fi.ndim != 1 or fi.shape[0] != k.shape[0]:
-        raise InputError(where, f"'frame_index' must be ({k.shape[0]},), one entry per frame; got shape {fi.shape}")
+        raise InputError(where, _frame_index_shape(k.shape[0], fi.shape))
     if fi.dtype.kind not in _INT_KINDS:
         raise InputError(where, f"'frame_index' has dtype {fi.dtype}; must be int64 frame numbers")
     if fi.size and fi.min() < 0:
@@ -169,7 +181,7 @@ def check_keypoint_set(kp: KeypointSet, where: Where) -> None:
             raise InputError(where, f"'{name}' has dtype {a.dtype}; must be float")
         want = lead + ((J, 3) if width else (4,))
         if a.ndim < 1 or a.shape[0] != k.shape[0]:
-            raise InputError(where, f"'{name}' has {a.shape[0] if a.ndim else 0} frames but 'keypoints' has {k.shape[0]}")
+            raise InputError(where, _row_count(name, a.shape[0] if a.ndim else 0, k.shape[0]))
         if a.shape != want:
             people = f" ({lead[1]} people per frame, as 'keypoints')" if multi else ""
             raise InputError(where, f"'{name}' must be {want}{people}, got {a.shape}")
@@ -194,8 +206,7 @@ def _check_people(kp: KeypointSet, k: np.ndarray, fi: np.ndarray, where: Where) 
     if pid.dtype.kind not in _INT_KINDS:
         raise InputError(where, f"'person_id' has dtype {pid.dtype}; must be int64 ids (−1 = none)")
     if pid.shape != (T, P):
-        raise InputError(where, f"'person_id' must be ({T}, {P}), one id per frame and person slot of "
-                                f"'keypoints'; got {pid.shape}")
+        raise InputError(where, _person_id_shape((T, P), pid.shape))
     if np.any(pid < -1):
         t, p = np.argwhere(pid < -1)[0]
         raise InputError(where, f"'person_id' {int(pid[t, p])} at frame {int(fi[t])}: ids are ≥ 0, −1 = none")
