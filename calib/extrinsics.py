@@ -51,13 +51,17 @@ def board_poses(obj: np.ndarray, corners: np.ndarray, K: np.ndarray, dist: np.nd
     return R, t, ok
 
 
+def _pose_distances(Rs: np.ndarray, ts: np.ndarray) -> np.ndarray:
+    """``[F, F]`` distances between candidate poses: rotation degrees + translation cm."""
+    rel = np.einsum("aji,bjk->abik", Rs, Rs)
+    ang = np.degrees(np.arccos(np.clip((np.trace(rel, axis1=-2, axis2=-1) - 1) / 2, -1, 1)))
+    return ang + np.linalg.norm(ts[:, None] - ts[None], axis=-1) / 10.0
+
+
 def _medoid_pose(Rs: np.ndarray, ts: np.ndarray):
     """The candidate pose closest to all others (rotation degrees + translation cm): robust to
     the occasional flipped PnP solution."""
-    rel = np.einsum("aji,bjk->abik", Rs, Rs)
-    ang = np.degrees(np.arccos(np.clip((np.trace(rel, axis1=-2, axis2=-1) - 1) / 2, -1, 1)))
-    dt = np.linalg.norm(ts[:, None] - ts[None], axis=-1) / 10.0
-    k = int(np.argmin(np.median(ang + dt, axis=1)))
+    k = int(np.argmin(np.median(_pose_distances(Rs, ts), axis=1)))
     return Rs[k], ts[k]
 
 
@@ -68,10 +72,8 @@ def _spread(Ri: np.ndarray, ti: np.ndarray, Rj: np.ndarray, tj: np.ndarray) -> f
         return np.inf
     Rs = np.einsum("fik,fjk->fij", Ri, Rj)
     ts = ti - np.einsum("fij,fj->fi", Rs, tj)
-    R0, t0 = _medoid_pose(Rs, ts)
-    cos = (np.trace(np.einsum("fji,jk->fik", Rs, R0), axis1=1, axis2=2) - 1) / 2
-    ang = np.degrees(np.arccos(np.clip(cos, -1, 1)))
-    return float(np.median(ang + np.linalg.norm(ts - t0, axis=1) / 10.0))
+    d = _pose_distances(Rs, ts)
+    return float(np.median(d[int(np.argmin(np.median(d, axis=1)))]))
 
 
 def choose_sides(R_cb: np.ndarray, t_cb: np.ndarray, ok: np.ndarray, R_alt: np.ndarray, t_alt: np.ndarray,
