@@ -31,6 +31,7 @@ Usage: ``python tools/structure_report.py [--root PATH] [--packages A,B] [--json
 from __future__ import annotations
 
 import argparse
+import functools
 import ast
 import json
 import sys
@@ -80,7 +81,14 @@ def library_files(root: Path, packages=PACKAGES) -> dict[str, Path]:
 
 
 def _parse(path: Path) -> ast.Module:
-    return ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    """The file's syntax tree, parsed once per measurement (the trees are only read)."""
+    st = path.stat()
+    return _parse_cached(str(path), st.st_mtime_ns, st.st_size)
+
+
+@functools.lru_cache(maxsize=None)
+def _parse_cached(path: str, mtime_ns: int, size: int) -> ast.Module:
+    return ast.parse(Path(path).read_text(encoding="utf-8"), filename=path)
 
 
 def _strings(node: ast.expr, loops: dict[str, list[str]]) -> list[str]:
