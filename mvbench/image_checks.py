@@ -9,6 +9,8 @@ reported as warnings: the files are readable and the commands run, but the numbe
 
 from __future__ import annotations
 
+import functools
+import os
 from typing import TYPE_CHECKING
 
 from mvbench.cohort import Problem
@@ -23,7 +25,18 @@ if TYPE_CHECKING:
 
 
 def video_size(path) -> tuple[int, int] | None:
-    """``(width, height)`` of a video file, or None when it cannot be opened."""
+    """``(width, height)`` of a video file, or None when it cannot be opened. Memoised per process
+    while the file is unchanged (size, mtime, inode, ctime): evaluate asks once per recording of a
+    session."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return _video_size(str(path), (st.st_size, st.st_mtime_ns, st.st_ino, st.st_ctime_ns))
+
+
+@functools.lru_cache(maxsize=1024)
+def _video_size(path: str, stamp: tuple) -> tuple[int, int] | None:
     info = probe(path)
     return (info.width, info.height) if info is not None and info.width > 0 and info.height > 0 else None
 
