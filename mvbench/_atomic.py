@@ -18,6 +18,7 @@ import contextlib
 import hashlib
 import os
 import re
+import shutil
 import socket
 import tempfile
 import zipfile
@@ -75,18 +76,36 @@ def remove_stale(folder: str | os.PathLike, recursive: bool = True) -> list[Path
     folder = Path(folder)
     if not folder.is_dir():
         return []
-    found = folder.rglob(".*.tmp*") if recursive else folder.glob(".*.tmp*")
+    found = list(folder.rglob(".*.tmp*") if recursive else folder.glob(".*.tmp*"))
     removed = []
     for p in found:
         m = _TEMPORARY.match(p.name)
         if m is None or m["host"] != HOST_TAG or process_alive(int(m["pid"])):
             continue
         try:
-            p.unlink()
+            if p.is_dir() and not p.is_symlink():  # a staging folder (:func:`staging_dir`)
+                shutil.rmtree(p)
+            else:
+                p.unlink()
         except (FileNotFoundError, IsADirectoryError, PermissionError):
             continue
         removed.append(p)
     return removed
+
+
+@contextlib.contextmanager
+def staging_dir(beside: str | os.PathLike) -> Iterator[Path]:
+    """A fresh folder beside ``beside`` (named as :func:`atomic_path`'s temporaries, so a killed
+    writer's is found by :func:`remove_stale`), removed with what is left in it when the block ends:
+    for a set of files written in full before any is moved into place (:func:`replace`)."""
+    beside = Path(beside)
+    beside.parent.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(prefix=f".{beside.name}.{os.getpid()}-{HOST_TAG}.", suffix=TMP_SUFFIX,
+                                  dir=beside.parent))
+    try:
+        yield stage
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
 
 
 @contextlib.contextmanager

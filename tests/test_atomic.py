@@ -38,3 +38,21 @@ def test_move_keeps_the_files_mode(tmp_path):
     src.chmod(0o600)
     _atomic.move(src, dst)
     assert dst.read_text() == "table" and (dst.stat().st_mode & 0o777) == 0o600 and not src.exists()
+
+
+def test_a_killed_writers_staging_folder_is_found_and_removed(tmp_path):
+    """A process SIGKILLed inside ``staging_dir`` (calibrate's TOML + report + figures) leaves its
+    folder; the next run's remove_stale removes it, and leaves a live writer's alone."""
+    code = ("import os, signal, sys; from mvbench import _atomic\n"
+            "with _atomic.staging_dir(sys.argv[1] + '/calibration.toml') as stage:\n"
+            "    (stage / 'figures').mkdir(); (stage / 'figures' / 'a.png').write_bytes(b'png')\n"
+            "    (stage / '1_calibration.toml').write_text('half')\n"
+            "    os.kill(os.getpid(), signal.SIGKILL)\n")
+    done = subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True, text=True)
+    assert done.returncode == -9, done.stderr
+    left = [p for p in tmp_path.iterdir()]
+    assert len(left) == 1 and left[0].is_dir() and left[0].name.startswith(".calibration.toml.")
+    with _atomic.staging_dir(tmp_path / "calibration.toml") as ours:
+        assert _atomic.remove_stale(tmp_path, recursive=False) == left
+        assert list(tmp_path.iterdir()) == [ours]
+    assert list(tmp_path.iterdir()) == []

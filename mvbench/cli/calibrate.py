@@ -13,9 +13,6 @@ def _write_together(out: Path, report: Path, rig, rep, board_points) -> list[Pat
     """The calibration TOML, its report and (with ``board_points``) the figures, written in full
     into a staging folder first and then moved into place: a failing write leaves every earlier
     file as it was (the error names the file that could not be written)."""
-    import shutil
-    import tempfile
-
     from mvbench import _atomic
     from mvbench.calibfiles import write_rig
     from mvbench.errors import InputError
@@ -25,8 +22,8 @@ def _write_together(out: Path, report: Path, rig, rep, board_points) -> list[Pat
             target.parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise InputError(target, f"cannot write {target.name} ({exc.strerror or exc})") from None
-    stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.staging.", dir=out.parent))
-    try:
+    _atomic.remove_stale(out.parent, recursive=False)  # a killed calibrate's staging folder
+    with _atomic.staging_dir(out) as stage:
         moves = []
         if board_points is not None:
             from calib.figures import write_figures
@@ -50,8 +47,6 @@ def _write_together(out: Path, report: Path, rig, rep, board_points) -> list[Pat
             except OSError as exc:
                 raise InputError(dst, f"cannot write {dst.name} ({exc.strerror or exc})") from None
         return [dst for _, dst in moves[:-2]]
-    finally:
-        shutil.rmtree(stage, ignore_errors=True)
 
 
 @app.command()
