@@ -23,16 +23,21 @@ from mvbench.sources.spec import Spec, parse_spec
 _FORM = "module:pkg.mod:factory[:key=value...]"
 
 
-def parse_module_spec(spec: str) -> tuple[str, str, dict]:
-    """``module:pkg.mod:factory:a=1:b=x`` (or ``…:a=1,b=x``) → ``("pkg.mod", "factory", {"a": 1, "b": "x"})``.
+def parse_module_spec(spec: str | Spec) -> tuple[str, str, dict]:
+    """``module:pkg.mod:factory:a=1:b=x`` (or ``…:a=1,b=x``; the text, or its parsed :class:`Spec`)
+    → ``("pkg.mod", "factory", {"a": 1, "b": "x"})``.
 
     Raises:
         InputError: no module or no factory.
     """
-    s = parse_spec(spec if spec.startswith("module:") else f"module:{spec}")
+    if isinstance(spec, str):
+        s = parse_spec(spec if spec.startswith("module:") else f"module:{spec}")
+        text = spec
+    else:
+        s, text = spec, spec.text
     module, _, factory = s.target.rpartition(":")
     if not module or not factory:
-        raise InputError(None, f"model spec {spec!r} must be {_FORM}")
+        raise InputError(None, f"model spec {text!r} must be {_FORM}")
     options: dict = {}
     for key, text in s.options.items():
         first, *more = re.split(r",(?=\s*[A-Za-z_]\w*\s*=)", text)
@@ -60,13 +65,14 @@ def _import(module: str):
     return importlib.import_module(module)
 
 
-def load_module_source(spec: str):
+def load_module_source(spec: str | Spec):
     """Import the module, call ``factory(**options)`` and return what it gives.
 
     Raises:
         InputError: the module cannot be imported or has no such factory.
     """
     module, factory, options = parse_module_spec(spec)
+    spec = spec if isinstance(spec, str) else spec.text
     try:
         mod = _import(module)
     except InputError:
@@ -88,7 +94,7 @@ def load_module_source(spec: str):
 @register_source("module", form=_FORM)
 def module_source(spec: Spec):
     """``module:pkg.mod:factory[...]`` → whatever ``factory(**options)`` returns."""
-    return load_module_source(spec.text)
+    return load_module_source(spec)
 
 
 def absolute_module_spec(spec: str) -> str:

@@ -41,18 +41,23 @@ if TYPE_CHECKING:
 _FORM = "trc:PATTERN[:up=y][:layout=NAME][:units=m]"
 
 
-def parse_trc_spec(spec: str) -> tuple[str, dict]:
-    """``trc:PATTERN[:key=value...]`` → ``(PATTERN, options)`` (a Windows drive letter stays in PATTERN).
+def parse_trc_spec(spec: str | Spec) -> tuple[str, dict]:
+    """``trc:PATTERN[:key=value...]`` (the text, or its parsed :class:`Spec`) → ``(PATTERN, options)``
+    (a Windows drive letter stays in PATTERN).
 
     Raises:
         InputError: no pattern, an unknown option, or ``up`` other than ``y`` / ``z``.
     """
-    s = parse_spec(spec if spec.startswith("trc:") else f"trc:{spec}")
+    if isinstance(spec, str):
+        s = parse_spec(spec if spec.startswith("trc:") else f"trc:{spec}")
+        text = spec
+    else:
+        s, text = spec, spec.text
     if not s.target:
-        raise InputError(None, f"model spec {spec!r} must be {_FORM}")
+        raise InputError(None, f"model spec {text!r} must be {_FORM}")
     s.check_options(("up", "layout", "units"))
     if s.options.get("up", "z") not in ("y", "z"):
-        raise InputError(None, f"model spec {spec!r}: up must be y or z")
+        raise InputError(None, f"model spec {text!r}: up must be y or z")
     return s.target, dict(s.options)
 
 
@@ -91,8 +96,8 @@ def best_layout(names: list[str], path: Path | None = None) -> str:
 class TrcSource:
     """A model source reading 3D files (see the module docstring)."""
 
-    def __init__(self, spec: str):
-        self.spec = spec
+    def __init__(self, spec: str | Spec):
+        self.spec = spec if isinstance(spec, str) else spec.text
         self.pattern, opts = parse_trc_spec(spec)
         self.up = opts.get("up", "z")
         self.layout = opts.get("layout")
@@ -169,4 +174,4 @@ class TrcSource:
 @register_source("trc", form=_FORM)
 def trc_source(spec: Spec) -> TrcSource:
     """``trc:PATTERN[...]`` → :class:`TrcSource`."""
-    return TrcSource(spec.text)
+    return TrcSource(spec)
