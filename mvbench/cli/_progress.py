@@ -67,12 +67,13 @@ class RichProgress:
     """A :class:`mvbench.progress.Progress` that draws each task as a Rich bar
     (``evaluating ━━━━ 3/8 0:00:12 note``) on stdout, or stderr with ``stderr=True``.
 
-    Each task is its own bar, left on screen when done. Written to a file or a pipe, Rich prints a
-    task's final line once, when it closes.
+    Each task is its own bar, left on screen when done (``transient=True``: cleared). Written to a
+    file or a pipe, Rich prints a task's final line once, when it closes. ``console``: a Rich console
+    to draw on (a log's), instead of a new one on stdout or stderr.
     """
 
-    def __init__(self, stderr: bool = False):
-        self.stderr = stderr
+    def __init__(self, stderr: bool = False, *, console=None, transient: bool = False):
+        self.stderr, self.console, self.transient = stderr, console, transient
 
     @contextlib.contextmanager
     def task(self, description: str, total: int, *, completed: int = 0) -> Iterator[_RichTask]:
@@ -80,7 +81,8 @@ class RichProgress:
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
         columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), _remaining_and_note_column()())
-        with Progress(*columns, console=Console(stderr=self.stderr), transient=False) as bar:
+        console = self.console if self.console is not None else Console(stderr=self.stderr)
+        with Progress(*columns, console=console, transient=self.transient) as bar:
             yield _RichTask(bar, bar.add_task(description, total=total, completed=completed, note=""))
 
 

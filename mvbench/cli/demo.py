@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import contextlib
 from pathlib import Path
 
 import typer
@@ -23,24 +22,10 @@ class _DemoBars:
         from mvbench.cli._progress import RichProgress
 
         if description in OWN_TASKS:
-            return self._transient(description, total, completed)
-        return RichProgress(stderr=description == "evaluating").task(description, total, completed=completed)
-
-    @contextlib.contextmanager
-    def _transient(self, description: str, total: int, completed: int):
-        from rich.progress import Progress
-
-        with Progress(console=self.console, transient=True) as bar:
-            task = bar.add_task(description, total=total, completed=completed)
-            yield _Advance(bar, task)
-
-
-class _Advance:
-    def __init__(self, bar, task) -> None:
-        self._bar, self._task = bar, task
-
-    def advance(self, n: int = 1, *, note: str = "") -> None:
-        self._bar.advance(self._task, n)
+            bars = RichProgress(console=self.console, transient=True)
+        else:
+            bars = RichProgress(stderr=description == "evaluating")
+        return bars.task(description, total, completed=completed)
 
 
 @app.command()
