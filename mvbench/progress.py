@@ -13,9 +13,8 @@ notebook or a batch script may pass its own. Two methods make the protocol::
 A task is a bounded loop: ``total`` units, of which ``completed`` are done before the first advance
 (a resumed training run). Tasks are opened one after another, never nested.
 
-Library functions used to take ``progress: bool``; for one release they still accept ``False`` (or
-``None``) as :data:`SILENT`, through :func:`as_progress`. ``True`` is refused: the library never
-draws, the caller passes the bar.
+Library functions also accept ``False`` (or ``None``) as :data:`SILENT`, through
+:func:`as_progress`. ``True`` is refused: the library never draws, the caller passes the bar.
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ The file holds the body's pose parameters (``root_R``, ``root_t``, ``joint_rotve
 per-camera ``visibility`` and ``sapiens_outlier`` masks (deflated). Its world keypoints are not stored (they were 3 MB of a
 3.5 MB file): :func:`load_ground_truth` recomputes them from the pose parameters with the same
 code that wrote the cohort, bit-for-bit the arrays the detections were drawn from (~50 ms per
-400 frames). Files written before this change, which hold ``keypoints_3d``, are read as they are.
+400 frames). A file that does hold ``keypoints_3d`` is read as it is.
 
 A recording with a caregiver also holds the caregiver's pose parameters under the same names
 prefixed ``caregiver_`` (``caregiver_root_R`` …), from which ``caregiver_keypoints_3d`` is

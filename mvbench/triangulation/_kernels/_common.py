@@ -11,8 +11,7 @@ MODE_WEIGHTED, MODE_ROBUST, MODE_REFINE = 0, 1, 2
 # VECTORISE_NOTE: numba lowers ``a if cond else b`` to a branch. LLVM turns it into a vector
 # select only where both arms are already computed; an arm that still computes (``x * s + c if ok
 # else nan``, even a float conversion) is kept as a branch on some targets and the whole loop stays
-# scalar (measured on AMD EPYC / znver1, AVX2: the pair distances 4.6 → 1.2 ns an element, the
-# per-camera normal equations and outputs likewise). So in the loops over points every value is
+# scalar (docs/internals.md, "Why the kernels are written as they are"). So in the loops over points every value is
 # computed first and the select only picks between computed values; the results are bit-identical.
 
 KernelRig = namedtuple("KernelRig", "intr dist R ts center scale fov2")

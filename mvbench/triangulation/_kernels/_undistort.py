@@ -66,10 +66,10 @@ def _undistort_loop(U, V, xs, ys, res, intr, d, rational):
     """The loops of :func:`_undistort_block`, inlined there with a constant ``rational``: one loop
     per step, the iterate kept in ``xs, ys`` and ``(x0, y0)`` recomputed from the pixels in each.
 
-    One loop doing all four steps runs 1.15× slower (4.7 → 4.1 ms for the benchmark's 160k
-    detections, single thread, AMD EPYC / znver1): its iteration is a chain of four dependent
-    steps, each ending in a division, longer than the out-of-order window, so consecutive
-    iterations barely overlap; a one-step iteration is short enough that several do."""
+    One loop doing all four steps is slower (docs/internals.md, "Why the kernels are written as
+    they are"): its iteration is a chain of four dependent steps, each ending in a division, longer
+    than the out-of-order window, so consecutive iterations barely overlap; a one-step iteration is
+    short enough that several do."""
     fx, fy, cx, cy, sk = intr[0], intr[1], intr[2], intr[3], intr[4]
     ifx, ify = 1.0 / fx, 1.0 / fy
     k1, k2, p1, p2, k3, k4, k5, k6 = d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7]

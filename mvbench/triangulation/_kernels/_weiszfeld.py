@@ -53,8 +53,8 @@ def _weiszfeld_sweep(Q, qm, z, s, K, L, eps2):
 
     ``s [5, BLOCK]`` is written through a flat view, its rows at constant offsets, with an unsigned
     lane index: the run-time alias checks of four separately addressed rows against the 19 rows
-    read kept loops of fewer than 16 lanes scalar (AMD EPYC / znver1: 6.0 → 2.0 ns a lane-pair at 8
-    lanes, 1.17 → 1.20 ns at 128)."""
+    read kept loops of fewer than 16 lanes scalar (docs/internals.md, "Why the kernels are written
+    as they are")."""
     for l in range(L):
         s[0, l] = s[1, l] = s[2, l] = s[4, l] = np.float32(0.0)
     sf = s.reshape(s.size)
@@ -97,8 +97,8 @@ def weiszfeld_block(Q, qm, nb_, tol, y, scratch):
     the sweeps go on there, re-compacting into the other buffer each time the live share falls to
     1/``COMPACT`` again. The compacted lanes are padded to a multiple of ``LANES`` with frozen
     copies of the first live point (``act`` −1), so those sweeps run without a scalar remainder
-    (with the vectorised short sweeps of :func:`_weiszfeld_sweep`: 7.6 → 7.1 ms per 20k points with
-    5 % outliers, single thread, AMD EPYC / znver1; ~0.1 ms slower clean). ``Q, qm`` are left
+    (with the vectorised short sweeps of :func:`_weiszfeld_sweep`; faster with outliers, as fast
+    clean: docs/internals.md). ``Q, qm`` are left
     unchanged. ``scratch``: ``(Qc, qmc, z, s, act, idx)`` with ``z [3, B]``, ``s [5, B]`` float32
     (``s[3]``: live flags; ``B`` = ``BLOCK``), ``act, idx [B]`` int64.
     """
