@@ -26,7 +26,7 @@ import time
 import cv2
 
 from calib import FrameSource, calibrate, compare_rigs, detect_all, parse_board
-from calib.synthetic import render_board_videos, ring_rig
+from calib.synthetic import BoardRendering, render_board_videos, ring_rig
 
 SPEC = "charuco:9x6:70:52:DICT_6X6_250"
 
@@ -63,7 +63,8 @@ def main() -> None:
     board = parse_board(SPEC)
     with tempfile.TemporaryDirectory() as tmp:
         t = time.perf_counter()
-        paths = render_board_videos(rig, SPEC, tmp, n_frames=args.frames, seed=5, inverted=args.inverted)
+        rendering = BoardRendering(n_frames=args.frames, inverted=args.inverted)
+        paths = render_board_videos(rig, SPEC, tmp, rendering, seed=5)
         t_render = time.perf_counter() - t
         total = args.cameras * args.frames
 

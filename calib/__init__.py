@@ -3,9 +3,12 @@
 The public surface, one name per line.
 """
 
+from calib.api import CalibrationParams as CalibrationParams
 from calib.api import calibrate as calibrate
 from calib.boards import Board as Board
 from calib.boards import parse_board as parse_board
+from calib.bundle import BundleParams as BundleParams
+from calib.bundle import RigEstimate as RigEstimate
 from calib.bundle import bundle_adjust as bundle_adjust
 from calib.charuco import CharucoBoard as CharucoBoard
 from calib.checkerboard import Checkerboard as Checkerboard

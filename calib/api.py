@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable, Mapping
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
+from calib._params import resolve
 from calib.boards import Board, parse_board
-from calib.bundle import MAX_FRAMES, BundleResult, bundle_adjust, select_frames
+from calib.bundle import MAX_FRAMES, BundleParams, BundleResult, RigEstimate, bundle_adjust, select_frames
 from calib.detect import Detections, detect_all, suggest_board
 from calib.extrinsics import board_poses, chain_cameras, choose_sides, initial_board_world, relative_poses
 from calib.frames import FrameSource, sample_indices
@@ -53,40 +54,65 @@ def parse_world(world: str, world_frame: int | None = None) -> tuple[str, object
     raise InputError(None, f"--world must be board, board-at:FRAME, board-seen-by:N, camera:NAME or camera0; got {w!r}")
 
 
-def calibrate(board: "str | Board", camera_sources: Mapping[str, str], intrinsics_only: bool = False,
-              max_frames: int | None = None, world: str = "board", world_frame: int | None = None,
-              max_intrinsic_views: int = 40, fit_intrinsics: bool = True, loss: str = "soft_l1",
-              workers: int | None = None, progress: Callable[[int, int], None] | None = None,
-              detections: Detections | None = None, distortion: str = "auto",
-              max_rms_px: float = MAX_RMS_PX, accept_high_rms: bool = False,
-              max_bundle_frames: int = MAX_FRAMES) -> tuple[Rig, CalibrationReport]:
+@dataclasses.dataclass(frozen=True)
+class CalibrationParams:
+    """How :func:`calibrate` solves: the world, the lens model, the bundle adjustment and the
+    RMS a camera may have.
+
+    Attributes:
+        intrinsics_only: calibrate each camera alone (poses left at the identity).
+        world: see :func:`parse_world`. Board worlds: origin at the centre of the board's corner
+            grid at that frame, z up out of the printed face, x along the board's columns — a
+            board lying on the mat gives the mat plane z = 0. Camera worlds: that camera's frame.
+            The scale comes from the board's size only.
+        world_frame: frame index for ``world="board"`` (same as ``board-at:FRAME``).
+        distortion: ``auto`` (:func:`calib.intrinsics.choose_model`), ``k1``, ``k1k2``, ``k3``,
+            ``rational`` or ``fisheye``.
+        max_intrinsic_views: views per camera for the initial ``cv2.calibrateCamera``.
+        fit_intrinsics: refine intrinsics in the bundle adjustment (default) or hold them.
+        loss: robust loss of the bundle adjustment (:class:`calib.bundle.BundleParams`).
+        max_bundle_frames: the bundle adjustment refines the rig on at most this many board frames,
+            chosen to cover every camera's image and give each camera its views
+            (:func:`calib.bundle.select_frames`); the intrinsic calibration and the report's coverage
+            use every detection.
+        max_rms_px: a camera whose final RMS exceeds this is an error...
+        accept_high_rms: ...unless this is set (the report still says so).
+    """
+
+    intrinsics_only: bool = False
+    world: str = "board"
+    world_frame: int | None = None
+    distortion: str = "auto"
+    max_intrinsic_views: int = 40
+    fit_intrinsics: bool = True
+    loss: str = "soft_l1"
+    max_bundle_frames: int = MAX_FRAMES
+    max_rms_px: float = MAX_RMS_PX
+    accept_high_rms: bool = False
+
+
+def calibrate(board: "str | Board", camera_sources: Mapping[str, str],
+              params: CalibrationParams | None = None, *, detections: Detections | None = None,
+              max_frames: int | None = None, workers: int | None = None,
+              progress: Callable[[int, int], None] | None = None,
+              **settings: Any) -> tuple[Rig, CalibrationReport]:
     """Calibrate a rig from synchronised board footage.
 
     Args:
         board: a board spec (``charuco:7x5:60:45:DICT_6X6_250``, ``checkerboard:6x5:60``) or Board.
         camera_sources: camera name → video file, image folder or glob, in rig order; frame i
             of every source must show the same instant.
-        intrinsics_only: calibrate each camera alone (poses left at the identity).
+        params: the solver's settings (:class:`CalibrationParams`; None: its defaults).
+        detections: reuse earlier detections instead of reading the sources.
         max_frames: search at most this many frames per camera, spread evenly.
-        world: see :func:`parse_world`. Board worlds: origin at the centre of the board's corner
-            grid at that frame, z up out of the printed face, x along the board's columns — a
-            board lying on the mat gives the mat plane z = 0. Camera worlds: that camera's frame.
-            The scale comes from the board's size only.
-        world_frame: frame index for ``world="board"`` (same as ``board-at:FRAME``).
-        max_intrinsic_views: views per camera for the initial ``cv2.calibrateCamera``.
-        fit_intrinsics: refine intrinsics in the bundle adjustment (default) or hold them.
-        loss: robust loss of the bundle adjustment.
         workers: detection threads (default all cores).
         progress: called as ``progress(frames_just_done, total_frames)`` during detection.
-        detections: reuse earlier detections instead of reading the sources.
-        distortion: ``auto`` (:func:`calib.intrinsics.choose_model`), ``k1``, ``k1k2``, ``k3``,
-            ``rational`` or ``fisheye``.
-        max_rms_px: a camera whose final RMS exceeds this is an error...
-        accept_high_rms: ...unless this is set (the report still says so).
-        max_bundle_frames: the bundle adjustment refines the rig on at most this many board frames,
-            chosen to cover every camera's image and give each camera its views
-            (:func:`calib.bundle.select_frames`); the intrinsic calibration and the report's coverage
-            use every detection.
+        **settings: fields of :class:`CalibrationParams` that replace those of ``params``
+            (``world="camera0"``, ``distortion="k1k2"``, ``intrinsics_only=True``, ...).
+
+    Example:
+        ``calibrate(spec, sources, world="board-at:40")`` and
+        ``calibrate(spec, sources, CalibrationParams(world="board-at:40"))`` are the same.
 
     Returns:
         ``(rig, report)``; ``rig.metadata["error"]`` is the RMS reprojection error in px.
@@ -97,9 +123,11 @@ def calibrate(board: "str | Board", camera_sources: Mapping[str, str], intrinsic
             searched and — when a neighbouring grid is found instead — the board the footage
             shows), cameras that never share a board view with the rest, a camera whose RMS is
             above ``max_rms_px``.
+        TypeError: ``params`` is not a :class:`CalibrationParams`, or a keyword is none of its fields.
     """
+    p = resolve(CalibrationParams, params, settings)
     board = parse_board(board)
-    world_kind, world_arg = parse_world(world, world_frame)
+    world_kind, world_arg = parse_world(p.world, p.world_frame)
     if not camera_sources:
         raise InputError(None, "no cameras given")
     paths = dict(camera_sources)
@@ -134,14 +162,14 @@ def calibrate(board: "str | Board", camera_sources: Mapping[str, str], intrinsic
             hint = _short_video_hint(det, c, sources if detections is None else None)
             raise InputError(paths.get(name), _too_few_message(board, det, c, n, sources.get(name), hint))
 
-    model = choose_model(distortion, seen.sum(1))
+    model = choose_model(p.distortion, seen.sum(1))
     fisheye = model == "fisheye"
     K = np.zeros((C, 3, 3))
     dist = []
     reports = []
     kept = []
     for c, name in enumerate(names):
-        views = select_views(obj, det.corners[c], det.sizes[c], max_intrinsic_views)
+        views = select_views(obj, det.corners[c], det.sizes[c], p.max_intrinsic_views)
         try:
             K[c], d, rms, views, dropped, per_view = calibrate_intrinsics(obj, det.corners[c], det.sizes[c], views, model)
         except InputError as exc:
@@ -163,7 +191,7 @@ def calibrate(board: "str | Board", camera_sources: Mapping[str, str], intrinsic
     dist = np.stack(dist)
     common = dict(board=board.spec, distortion=model, pattern=getattr(board, "pattern", None))
 
-    if intrinsics_only:
+    if p.intrinsics_only:
         n_obs = np.array([np.isfinite(det.corners[c, kept[c], :, 0]).sum() for c in range(C)])
         err = float(np.sqrt(np.sum(n_obs * np.array([r.rms_px for r in reports]) ** 2) / n_obs.sum()))
         cams = [Camera(n, det.sizes[c], K[c], dist[c], np.eye(3), np.zeros(3), fisheye=fisheye)
@@ -174,7 +202,7 @@ def calibrate(board: "str | Board", camera_sources: Mapping[str, str], intrinsic
         report = CalibrationReport(cameras=reports, rms_px=err, intrinsics_only=True, world="none", **common)
         report.detections = det
         report.warnings = [w for rep in reports if (w := coverage_warning(rep.name, rep.corners_missed))]
-        _check_rms(report, max_rms_px, accept_high_rms)
+        _check_rms(report, p.max_rms_px, p.accept_high_rms)
         return Rig(cams, {"units": "mm", "error": err}), report
 
     # ---- extrinsics ----------------------------------------------------------------------
@@ -207,24 +235,23 @@ def calibrate(board: "str | Board", camera_sources: Mapping[str, str], intrinsic
     used = np.where(frame_seen)[0]
     corners = np.where(ok[..., None, None], det.corners, np.nan)[:, used]
     k_world = _world_position(world_kind, world_arg, det.frames[used], ok[:, used].sum(0))
-    pick = select_frames(corners, det.sizes, max_bundle_frames, keep=k_world)
+    pick = select_frames(corners, det.sizes, p.max_bundle_frames, keep=k_world)
     used, corners = used[pick], corners[:, pick]
+
+    held = BundleParams(fit_intrinsics=False, loss=p.loss, model=model)
 
     def adjust(corners, start=None):
         # poses first with the intrinsics held (well conditioned, cheap), then everything together;
         # the rerun after dropping outlier views starts from the first solution (``start``), where the
         # poses-only stage is not needed (same rig to < 1e-4°, 0.001 mm; ~8 % less calibration CPU)
         if start is None:
-            ba = bundle_adjust(obj, corners, K, dist, R_cw, t_cw, rv_b[used], t_b[used], fit_intrinsics=False,
-                               loss=loss, model=model)
-        elif not fit_intrinsics:
-            ba = bundle_adjust(obj, corners, start.K, start.dist, start.R, start.t, start.board_rvec, start.board_t,
-                               fit_intrinsics=False, loss=loss, model=model)
+            ba = bundle_adjust(obj, corners, RigEstimate(K, dist, R_cw, t_cw, rv_b[used], t_b[used]), held)
+        elif not p.fit_intrinsics:
+            ba = bundle_adjust(obj, corners, start, held)
         else:
             ba = start
-        if fit_intrinsics:
-            ba = bundle_adjust(obj, corners, ba.K, ba.dist, ba.R, ba.t, ba.board_rvec, ba.board_t,
-                               fit_intrinsics=True, loss=loss, model=model)
+        if p.fit_intrinsics:
+            ba = bundle_adjust(obj, corners, ba, held, fit_intrinsics=True)
         return ba
 
     ba = adjust(corners)
@@ -274,7 +301,7 @@ def calibrate(board: "str | Board", camera_sources: Mapping[str, str], intrinsic
                                world_frame=chosen_frame, outliers=int((~ba.inlier).sum()), **common)
     report.detections, report.bundle, report.frames_bundled = det, ba, det.frames[used]
     report.warnings = [w for rep in reports if (w := coverage_warning(rep.name, rep.corners_missed))]
-    _check_rms(report, max_rms_px, accept_high_rms)
+    _check_rms(report, p.max_rms_px, p.accept_high_rms)
     return rig, report
 
 

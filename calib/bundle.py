@@ -11,6 +11,7 @@ camera, not just the subset each ``calibrateCamera`` saw. Per frame a board → 
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import numpy as np
 from jaxtyping import Float
@@ -18,6 +19,7 @@ from scipy.optimize import least_squares
 from scipy.sparse import coo_matrix
 from threadpoolctl import threadpool_limits
 
+from calib._params import resolve
 from calib.intrinsics import MODELS, cells_covered
 from mvbench.lens import distort_fisheye, distort_normalized, to_pixels
 from mvbench.rotations import matrix_to_rotvec, rotvec_to_matrix
@@ -67,16 +69,38 @@ def select_frames(corners: Float[np.ndarray, "C F N 2"], sizes: list[tuple[int, 
     return np.sort(np.array(chosen[:max_frames]))
 
 
+@dataclasses.dataclass(frozen=True)
+class BundleParams:
+    """How :func:`bundle_adjust` solves.
+
+    Attributes:
+        fit_intrinsics: refine ``fx fy cx cy`` and the model's distortion terms too; else hold
+            the start's ``K``, ``dist``.
+        loss: ``least_squares`` robust loss (``soft_l1``, ``huber``, ``cauchy``, ``linear``).
+        f_scale_px: where the robust loss bends, px.
+        outlier_px: after a pass, observations with a residual above this are dropped and the
+            problem solved again (up to 3 passes, until the inlier set stops changing).
+        max_nfev: function evaluations per pass.
+        model: distortion model (a key of :data:`calib.intrinsics.MODELS`); every one of its
+            terms is refined, the others held at 0.
+    """
+
+    fit_intrinsics: bool = True
+    loss: str = "soft_l1"
+    f_scale_px: float = 1.0
+    outlier_px: float = 4.0
+    max_nfev: int = 200
+    model: str = "k3"
+
+
 @dataclasses.dataclass
-class BundleResult:
-    """Refined rig parameters and residuals.
+class RigEstimate:
+    """Cameras and board poses: what :func:`bundle_adjust` starts from (and, as its
+    :class:`BundleResult`, returns refined).
 
     Attributes:
         K: ``[C, 3, 3]``. dist: ``[C, 4|5|8]`` (the model's length). R, t: ``[C, 3, 3]``, ``[C, 3]`` world → camera.
         board_rvec, board_t: ``[F, 3]`` board → world per frame.
-        residuals_px: ``[M, 2]`` final reprojection residuals. cam_index: ``[M]`` their camera.
-        inlier: ``[M]`` residuals under the outlier cut of the final pass.
-        rms_px: RMS over inliers (norm of the 2-vector). success, message: optimiser status.
     """
 
     K: np.ndarray
@@ -85,6 +109,18 @@ class BundleResult:
     t: np.ndarray
     board_rvec: np.ndarray
     board_t: np.ndarray
+
+
+@dataclasses.dataclass
+class BundleResult(RigEstimate):
+    """Refined rig parameters (:class:`RigEstimate`'s) and residuals.
+
+    Attributes:
+        residuals_px: ``[M, 2]`` final reprojection residuals. cam_index: ``[M]`` their camera.
+        inlier: ``[M]`` residuals under the outlier cut of the final pass.
+        rms_px: RMS over inliers (norm of the 2-vector). success, message: optimiser status.
+    """
+
     residuals_px: np.ndarray
     cam_index: np.ndarray
     inlier: np.ndarray
@@ -137,10 +173,25 @@ class _Layout:
         return coo_matrix((np.ones(m.sum()), (rows[m], flat[m])), shape=(2 * M, self.size)).tocsr()
 
 
-def _project(x, lay: _Layout, obj, cam, frame, corner, K0, d0, free, fisheye):
-    """Pixels ``[M, 2]`` of the observed corners under parameters ``x`` (``d0`` ``[C, 8|4]`` the
-    held distortion, ``free`` the indices of its terms that ``x`` carries)."""
-    intr, cam_pose, board_pose = lay.unpack(x)
+@dataclasses.dataclass(frozen=True)
+class _Problem:
+    """What the parameter vector does not carry: its layout, the board points ``obj [N, 3]``, the
+    held intrinsics ``K0 [C, 3, 3]`` and distortion ``d0 [C, 8|4]``, the indices ``free`` of the
+    distortion terms that ``x`` carries, and whether the model is the fisheye one."""
+
+    lay: _Layout
+    obj: np.ndarray
+    K0: np.ndarray
+    d0: np.ndarray
+    free: tuple[int, ...]
+    fisheye: bool
+
+
+def _project(x, prob: _Problem, cam, frame, corner):
+    """Pixels ``[M, 2]`` of the observed corners (``cam``, ``frame``, ``corner``: ``[M]`` indices)
+    under parameters ``x``."""
+    obj, K0, d0, free = prob.obj, prob.K0, prob.d0, prob.free
+    intr, cam_pose, board_pose = prob.lay.unpack(x)
     Rc = rotvec_to_matrix(cam_pose[:, :3])
     Rf = rotvec_to_matrix(board_pose[:, :3])
     Xw = np.einsum("mij,mj->mi", Rf[frame], obj[corner]) + board_pose[frame, 3:]
@@ -154,46 +205,43 @@ def _project(x, lay: _Layout, obj, cam, frame, corner, K0, d0, free, fisheye):
     else:
         fx, fy, cx, cy = K0[cam, 0, 0], K0[cam, 1, 1], K0[cam, 0, 2], K0[cam, 1, 2]
         d = d0[cam]
-    xyd = distort_fisheye(xy, d) if fisheye else distort_normalized(xy, d)
+    xyd = distort_fisheye(xy, d) if prob.fisheye else distort_normalized(xy, d)
     return np.stack(to_pixels(xyd[:, 0], xyd[:, 1], fx, fy, cx, cy, 0.0), -1)  # skew is not fitted
 
 
-def bundle_adjust(obj: Float[np.ndarray, "N 3"], corners: Float[np.ndarray, "C F N 2"], K: Float[np.ndarray, "C 3 3"],
-                  dist: Float[np.ndarray, "C n"], R: Float[np.ndarray, "C 3 3"], t: Float[np.ndarray, "C 3"],
-                  board_rvec: Float[np.ndarray, "F 3"], board_t: Float[np.ndarray, "F 3"], fit_intrinsics: bool = True,
-                  loss: str = "soft_l1", f_scale_px: float = 1.0, outlier_px: float = 4.0,
-                  max_nfev: int = 200, model: str = "k3") -> BundleResult:
+def bundle_adjust(obj: Float[np.ndarray, "N 3"], corners: Float[np.ndarray, "C F N 2"], start: RigEstimate,
+                  params: BundleParams | None = None, **settings: Any) -> BundleResult:
     """Refine cameras (and intrinsics) and board poses jointly.
 
     Args:
         obj: ``[N, 3]`` board points, mm.
         corners: ``[C, F, N, 2]`` detections, px (NaN = missing).
-        K, dist: ``[C, 3, 3]``, ``[C, 4|5|8]`` initial intrinsics (skew is dropped when fitting).
-        R, t: ``[C, 3, 3]``, ``[C, 3]`` initial world → camera; camera 0 must be the identity
-            (the world is camera 0's frame during the adjustment).
-        board_rvec, board_t: ``[F, 3]`` initial board → world poses.
-        fit_intrinsics: refine ``fx fy cx cy`` and the model's distortion terms too; else hold
-            ``K``, ``dist``.
-        loss: ``least_squares`` robust loss (``soft_l1``, ``huber``, ``cauchy``, ``linear``).
-        f_scale_px: where the robust loss bends, px.
-        outlier_px: after a pass, observations with a residual above this are dropped and the
-            problem solved again (up to 3 passes, until the inlier set stops changing).
-        model: distortion model (a key of :data:`calib.intrinsics.MODELS`); every one of its
-            terms is refined, the others held at 0.
+        start: the initial cameras and board poses (:class:`RigEstimate`, e.g. an earlier
+            :class:`BundleResult`): ``K``, ``dist`` ``[C, 3, 3]``, ``[C, 4|5|8]`` (skew is dropped
+            when fitting); ``R``, ``t`` ``[C, 3, 3]``, ``[C, 3]`` world → camera, camera 0 the
+            identity (the world is camera 0's frame during the adjustment); ``board_rvec``,
+            ``board_t`` ``[F, 3]`` board → world.
+        params: the solver's settings (:class:`BundleParams`; None: its defaults).
+        **settings: fields of :class:`BundleParams` that replace those of ``params``
+            (``fit_intrinsics=False``, ``model="k1k2"``, ...).
 
     Returns:
         :class:`BundleResult`.
     """
+    params = resolve(BundleParams, params, settings)
+    model = params.model
     C, F = corners.shape[:2]
     cam, frame, corner, uv = _observations(corners)
-    K0 = np.asarray(K, np.float64)
+    K0 = np.asarray(start.K, np.float64)
     _, free, n_dist = MODELS[model]
     fisheye = model == "fisheye"
     d0 = np.zeros((C, 4 if fisheye else 8))
-    d0[:, : np.asarray(dist).shape[1]] = dist
-    lay = _Layout(C, F, fit_intrinsics, 4 + len(free))
+    d0[:, : np.asarray(start.dist).shape[1]] = start.dist
+    lay = _Layout(C, F, params.fit_intrinsics, 4 + len(free))
+    prob = _Problem(lay, obj, K0, d0, tuple(free), fisheye)
     intr0 = np.concatenate([K0[:, 0, 0:1], K0[:, 1, 1:2], K0[:, 0, 2:3], K0[:, 1, 2:3], d0[:, list(free)]], 1)
-    x = lay.pack(intr0, np.concatenate([matrix_to_rotvec(R), t], 1), np.concatenate([board_rvec, board_t], 1))
+    x = lay.pack(intr0, np.concatenate([matrix_to_rotvec(start.R), start.t], 1),
+                 np.concatenate([start.board_rvec, start.board_t], 1))
 
     keep = np.ones(len(cam), bool)
     result = None
@@ -201,17 +249,18 @@ def bundle_adjust(obj: Float[np.ndarray, "N 3"], corners: Float[np.ndarray, "C F
         c_, f_, n_, uv_ = cam[keep], frame[keep], corner[keep], uv[keep]
 
         def fun(x):
-            return (_project(x, lay, obj, c_, f_, n_, K0, d0, free, fisheye) - uv_).ravel()
+            return (_project(x, prob, c_, f_, n_) - uv_).ravel()
 
         # lsmr does thousands of dot products on long vectors: a multi-threaded BLAS spends far
         # more time synchronising its threads than computing them (5x slower on a busy 2-core box)
         with threadpool_limits(1, user_api="blas"):
-            result = least_squares(fun, x, jac_sparsity=lay.sparsity(c_, f_), loss=loss, f_scale=f_scale_px,
-                                   x_scale="jac", method="trf", tr_options={"atol": 1e-8, "btol": 1e-8},
-                                   max_nfev=max_nfev, xtol=1e-8, ftol=1e-9)
+            result = least_squares(fun, x, jac_sparsity=lay.sparsity(c_, f_), loss=params.loss,
+                                   f_scale=params.f_scale_px, x_scale="jac", method="trf",
+                                   tr_options={"atol": 1e-8, "btol": 1e-8}, max_nfev=params.max_nfev,
+                                   xtol=1e-8, ftol=1e-9)
         x = result.x
-        res = _project(x, lay, obj, cam, frame, corner, K0, d0, free, fisheye) - uv
-        new_keep = np.linalg.norm(res, axis=1) < outlier_px
+        res = _project(x, prob, cam, frame, corner) - uv
+        new_keep = np.linalg.norm(res, axis=1) < params.outlier_px
         if np.array_equal(new_keep, keep) or not new_keep.any():
             break
         keep = new_keep

@@ -10,9 +10,10 @@ plane → camera homography, and sampled from a high-resolution drawing of the b
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import concurrent.futures as cf
+import dataclasses
 import os
 from pathlib import Path
 
@@ -30,40 +31,108 @@ BACKGROUND = 110  # grey level of the mat
 BACK_CONTRAST = 0.6  # the print's contrast seen through the sheet, from behind
 
 
-def ring_rig(n_cameras: int = 8, size: tuple[int, int] = (1920, 1080), focal_px: float | None = None,
-             distance_mm: tuple[float, float] = (1200.0, 2000.0), elevation_deg: tuple[float, float] = (35.0, 65.0),
-             dist: Sequence[float] = (-0.12, 0.05, 0.0005, -0.0004, -0.01), seed: int = 0,
-             roll_deg: Sequence[float] = (), below: Sequence[int] = ()) -> Rig:
+@dataclasses.dataclass(frozen=True)
+class BoardRendering:
+    """What :func:`render_board_videos` films: the board's motion and how the images look.
+
+    Attributes:
+        n_frames: frames per camera; frame i shows the same board pose in every camera.
+        noise_sigma: grey-level noise standard deviation (0–255 scale).
+        blur: apply a σ = 0.8 px Gaussian blur.
+        inverted: the board printed inverted (white markers and squares on black).
+        trajectory: keyword arguments of :func:`board_trajectory` (``extent_mm``, ``height_mm``,
+            ``max_tilt_deg``; empty: its defaults).
+
+    :func:`render_board_images` takes the same settings as keywords (40 frames by default).
+    """
+
+    n_frames: int = 120
+    noise_sigma: float = 2.0
+    blur: bool = True
+    inverted: bool = False
+    trajectory: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+
+
+@dataclasses.dataclass(frozen=True)
+class VideoEncoding:
+    """How :func:`render_board_videos` encodes each camera's video (:class:`mvbench.video.VideoWriter`).
+
+    Attributes:
+        fps: frame rate (also the time base of :func:`board_trajectory`'s key positions).
+        codec: ``"mp4v"`` (OpenCV) or ``"h264"`` (PyAV's libx264).
+        bitrate, gop: mp4v's bit/s and frames between key frames (``None``: OpenCV's defaults,
+            ~12 Mbit/s at 1920 × 1080, a key frame every 12).
+        crf, preset: libx264's quality and speed preset.
+    """
+
+    fps: float = 30
+    bitrate: int | None = None
+    gop: int | None = None
+    codec: str = "mp4v"
+    crf: int = 20
+    preset: str = "veryfast"
+
+
+@dataclasses.dataclass(frozen=True)
+class _Scene:
+    """What every camera films: the board, its drawing (``S``: board mm → drawing px) and its
+    board → world pose ``R_wb [F, 3, 3]``, ``t_wb [F, 3]`` at each frame."""
+
+    board: Board
+    drawing: np.ndarray
+    S: np.ndarray
+    R_wb: np.ndarray
+    t_wb: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
+class RingLayout:
+    """Where :func:`ring_rig`'s cameras stand and the lens they share, before each camera's jitter.
+
+    Attributes:
+        focal_px: focal length; ``None``: ``0.9 * width`` (a ~58° horizontal field of view).
+        distance_mm: range of camera distances from the origin.
+        elevation_deg: range of elevation angles above the mat.
+        dist: base distortion (k1 k2 p1 p2 k3); each camera gets a jittered copy.
+    """
+
+    focal_px: float | None = None
+    distance_mm: tuple[float, float] = (1200.0, 2000.0)
+    elevation_deg: tuple[float, float] = (35.0, 65.0)
+    dist: Sequence[float] = (-0.12, 0.05, 0.0005, -0.0004, -0.01)
+
+
+def ring_rig(n_cameras: int = 8, size: tuple[int, int] = (1920, 1080), seed: int = 0,
+             roll_deg: Sequence[float] = (), below: Sequence[int] = (),
+             layout: RingLayout = RingLayout()) -> Rig:
     """A ring of cameras around the mat looking at the origin (a rig for synthetic tests).
 
     Args:
         n_cameras: number of cameras, spread in azimuth with jitter.
         size: image ``(width, height)``.
-        focal_px: focal length; default ``0.9 * width`` (a ~58° horizontal field of view).
-        distance_mm: range of camera distances from the origin.
-        elevation_deg: range of elevation angles above the mat.
-        dist: base distortion (k1 k2 p1 p2 k3); each camera gets a jittered copy.
         seed: random seed.
         roll_deg: per camera, a turn of the camera about its optical axis: ±90 mounts it in portrait
             (its image ``(height, width)``), 180 upside down (missing entries: 0).
         below: indices of cameras placed under the mat, looking up at the board's back (the board's
             print seen through the sheet, mirrored).
+        layout: the ranges the cameras' distances and elevations are drawn from, the focal length
+            and the base distortion (:class:`RingLayout`).
     """
     rng = np.random.default_rng(seed)
     w, h = size
-    f0 = focal_px or 0.9 * w
+    f0 = layout.focal_px or 0.9 * w
     cams = []
     for i in range(n_cameras):
         az = 2 * np.pi * i / n_cameras + rng.uniform(-0.2, 0.2)
-        el = np.deg2rad(rng.uniform(*elevation_deg)) * (-1 if i in below else 1)
-        d = rng.uniform(*distance_mm)
+        el = np.deg2rad(rng.uniform(*layout.elevation_deg)) * (-1 if i in below else 1)
+        d = rng.uniform(*layout.distance_mm)
         eye = d * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
         roll = float(roll_deg[i]) if i < len(roll_deg) else 0.0
         R, t = look_at(eye, rng.normal(0, 40, 3) * [1, 1, 0], roll=np.deg2rad(roll))
         f = f0 * rng.uniform(0.95, 1.05)
         cw, ch = (h, w) if round(roll / 90) % 2 else (w, h)
         K = np.array([[f, 0, cw / 2 + rng.uniform(-10, 10)], [0, f * rng.uniform(0.998, 1.002), ch / 2 + rng.uniform(-8, 8)], [0, 0, 1]])
-        dd = np.asarray(dist, np.float64) * rng.uniform(0.8, 1.2, len(dist))
+        dd = np.asarray(layout.dist, np.float64) * rng.uniform(0.8, 1.2, len(layout.dist))
         cams.append(Camera(f"cam{i + 1:02d}", (cw, ch), K, dd, R, t))
     return Rig(cams, {"units": "mm"})
 
@@ -108,6 +177,7 @@ class _CameraRenderer:
 
     def __init__(self, cam: Camera, step: int = 8, noise_sigma: float = 0.0, seed: int = 0):
         self.cam = cam
+        self.noise_sigma = noise_sigma
         w, h = cam.size
         # the exact undistortion on a coarse grid (every `step` px), then separable linear
         # interpolation: the map is smooth, so this agrees with undistorting every pixel to
@@ -134,8 +204,13 @@ class _CameraRenderer:
             cv2.setRNGSeed(int(seed % 2_147_483_647))  # OpenCV's RNG is per thread
             cv2.randn(self.noise, 0.0, float(noise_sigma))
 
-    def render(self, drawing, S, R_wb, t_wb, board, rng, noise_sigma, blur, back_contrast=BACK_CONTRAST):
+    def render(self, scene: _Scene, f: int, rng: np.random.Generator, blur: bool,
+               back_contrast: float = BACK_CONTRAST) -> tuple[np.ndarray, np.ndarray]:
+        """Frame ``f`` of ``scene``: ``(image [H, W] uint8, corners [N, 2] px)`` (NaN: a corner
+        outside the image or behind the camera); the noise (``noise_sigma`` > 0) cropped with ``rng``."""
         cam = self.cam
+        drawing, S, board = scene.drawing, scene.S, scene.board
+        R_wb, t_wb = scene.R_wb[f], scene.t_wb[f]
         w, h = cam.size
         R_cb = cam.R @ R_wb
         t_cb = cam.R @ t_wb + cam.t
@@ -177,7 +252,7 @@ class _CameraRenderer:
         depth = cam.world_to_camera(world)[:, 2]
         inside = (depth > 0) & (corners[:, 0] >= 0) & (corners[:, 0] <= w - 1) & (corners[:, 1] >= 0) & (corners[:, 1] <= h - 1)
         corners[~inside] = np.nan
-        if noise_sigma > 0:
+        if self.noise_sigma > 0:
             oy, ox = rng.integers(0, self.pad, 2)
             img += self.noise[oy:oy + h, ox:ox + w]
         np.clip(img + 0.5, 0, 255, out=img)
@@ -194,11 +269,22 @@ def _drawing(board: Board, rig: Rig, inverted: bool = False):
     return cv2.GaussianBlur(img.astype(np.float32), (0, 0), 1.0), S
 
 
-def _render_camera(cam, board, drawing, S, R_wb, t_wb, seed, noise_sigma, blur, sink):
-    rend = _CameraRenderer(cam, noise_sigma=noise_sigma, seed=seed)
+def _scene(board: Board, rig: Rig, rendering: BoardRendering, seed: int, fps: float | None = None) -> _Scene:
+    """The board's trajectory (``fps``: its time base; None: :func:`board_trajectory`'s, or the
+    trajectory's own) and drawing for ``rendering``."""
+    timing = {} if fps is None else {"fps": fps}
+    R_wb, t_wb = board_trajectory(board, rendering.n_frames, seed=seed, **timing, **rendering.trajectory)
+    drawing, S = _drawing(board, rig, rendering.inverted)
+    return _Scene(board, drawing, S, R_wb, t_wb)
+
+
+def _render_camera(cam: Camera, scene: _Scene, rendering: BoardRendering, seed: int,
+                   sink: Callable[[int, np.ndarray, np.ndarray], None]) -> None:
+    """Every frame of ``scene`` through ``cam``, each handed to ``sink(frame, image, corners)``."""
+    rend = _CameraRenderer(cam, noise_sigma=rendering.noise_sigma, seed=seed)
     rng = np.random.default_rng(seed)
-    for f in range(len(R_wb)):
-        img, corners = rend.render(drawing, S, R_wb[f], t_wb[f], board, rng, noise_sigma, blur)
+    for f in range(len(scene.R_wb)):
+        img, corners = rend.render(scene, f, rng, rendering.blur)
         sink(f, img, corners)
 
 
@@ -224,44 +310,52 @@ def render_board_images(rig: Rig, board_spec: str | Board, n_frames: int = 40, s
         camera name → list over frames of ``(image [H, W] uint8, corners [N, 2] px)``; ground-truth
         corners outside the image or behind the camera are NaN.
     """
-    board = parse_board(board_spec)
-    R_wb, t_wb = board_trajectory(board, n_frames, seed=seed, **trajectory)
-    drawing, S = _drawing(board, rig, inverted)
+    rendering = BoardRendering(n_frames, noise_sigma, blur, inverted, trajectory)
+    scene = _scene(parse_board(board_spec), rig, rendering, seed)
     out = {c.name: [None] * n_frames for c in rig}
 
     def job(ci, cam):
         def sink(f, img, corners):
             out[cam.name][f] = (img, corners)
-        _render_camera(cam, board, drawing, S, R_wb, t_wb, seed + 7919 * (ci + 1), noise_sigma, blur, sink)
+        _render_camera(cam, scene, rendering, seed + 7919 * (ci + 1), sink)
 
     with cf.ThreadPoolExecutor(max_workers=min(len(rig), os.cpu_count() or 1)) as pool:
         list(pool.map(lambda a: job(*a), enumerate(rig)))
     return out
 
 
-def render_board_videos(rig: Rig, board_spec: str | Board, out_dir: str | os.PathLike, n_frames: int = 120,
-                        seed: int = 0, noise_sigma: float = 2.0, blur: bool = True, fps: float = 30,
-                        bitrate: int | None = None, gop: int | None = None, codec: str = "mp4v", crf: int = 20,
-                        preset: str = "veryfast", inverted: bool = False, **trajectory: Any) -> dict[str, Path]:
+def render_board_videos(rig: Rig, board_spec: str | Board, out_dir: str | os.PathLike,
+                        rendering: BoardRendering | None = None, encoding: VideoEncoding | None = None,
+                        seed: int = 0) -> dict[str, Path]:
     """Render frame-synchronised board videos ``<out_dir>/<camera>.mp4``.
 
-    Same arguments as :func:`render_board_images`, plus the encoder (:class:`mvbench.video.VideoWriter`):
-    ``codec`` ``"mp4v"`` (OpenCV; ``bitrate`` bit/s and ``gop`` frames between key frames, ``None``:
-    OpenCV's defaults, ~12 Mbit/s at 1920 × 1080, a key frame every 12) or ``"h264"`` (PyAV's
-    libx264; ``crf``, ``preset``). Returns camera name → video path.
+    Args:
+        rig, board_spec, seed: as :func:`render_board_images`.
+        out_dir: the folder written (made when missing).
+        rendering: the frames, the board's motion and the images' noise, blur and print
+            (:class:`BoardRendering`; None: its defaults, 120 frames).
+        encoding: the encoder (:class:`VideoEncoding`; None: mp4v at OpenCV's defaults, 30 fps).
+
+    Returns:
+        camera name → video path.
+
+    Example:
+        ``render_board_videos(rig, spec, out, BoardRendering(n_frames=40, trajectory={"max_tilt_deg": 30}),
+        VideoEncoding(codec="h264", crf=22), seed=1)``.
     """
     from mvbench.video import VideoWriter
 
-    board = parse_board(board_spec)
+    rendering = BoardRendering() if rendering is None else rendering
+    enc = VideoEncoding() if encoding is None else encoding
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    R_wb, t_wb = board_trajectory(board, n_frames, seed=seed, fps=fps, **trajectory)
-    drawing, S = _drawing(board, rig, inverted)
+    scene = _scene(parse_board(board_spec), rig, rendering, seed, fps=enc.fps)
     paths = {c.name: out_dir / f"{c.name}.mp4" for c in rig}
 
     def job(ci, cam):
-        with VideoWriter(paths[cam.name], fps, codec=codec, crf=crf, preset=preset, bitrate=bitrate, gop=gop) as w:
-            _render_camera(cam, board, drawing, S, R_wb, t_wb, seed + 7919 * (ci + 1), noise_sigma, blur,
+        with VideoWriter(paths[cam.name], enc.fps, codec=enc.codec, crf=enc.crf, preset=enc.preset,
+                         bitrate=enc.bitrate, gop=enc.gop) as w:
+            _render_camera(cam, scene, rendering, seed + 7919 * (ci + 1),
                            lambda f, img, corners: w.write(img))
 
     with cf.ThreadPoolExecutor(max_workers=min(len(rig), os.cpu_count() or 1)) as pool:

@@ -47,9 +47,9 @@ def _quiet(line: str) -> None:
 @dataclasses.dataclass(frozen=True)
 class DemoPlan:
     """Sizes of one demo run (``quick`` for tests, full for the README). ``board_video``: the board
-    videos' encoder settings (:class:`mvbench.video.VideoWriter`; empty: mp4v at OpenCV's defaults,
-    ~12 Mbit/s and a key frame every 12 at 1920 × 1080); ``board_extent_mm``: the region the board
-    is swept over (None: :func:`calib.synthetic.board_trajectory`'s default)."""
+    videos' encoder settings (fields of :class:`calib.synthetic.VideoEncoding`; empty: mp4v at
+    OpenCV's defaults, ~12 Mbit/s and a key frame every 12 at 1920 × 1080); ``board_extent_mm``: the
+    region the board is swept over (None: :func:`calib.synthetic.board_trajectory`'s default)."""
 
     heldout: int
     train: int
@@ -201,7 +201,7 @@ def headline_lines(result: DemoResult) -> list[str]:
 
 
 def _synth(plan: DemoPlan, cohort: Path, progress: Progress, echo) -> dict:
-    from calib.synthetic import render_board_videos
+    from calib.synthetic import BoardRendering, VideoEncoding, render_board_videos
     from mvbench.synth import SynthConfig, count_recordings, plan_sessions, session_rig, write_cohort
 
     cfg = SynthConfig(subjects=plan.heldout, train_subjects=plan.train, recordings_per_session=plan.recordings,
@@ -211,11 +211,12 @@ def _synth(plan: DemoPlan, cohort: Path, progress: Progress, echo) -> dict:
     with progress.task("cohort", total=count_recordings(cfg)) as task:
         write_cohort(cohort, cfg, overwrite=True, on_recording=lambda _r: task.advance())
     extent = {} if plan.board_extent_mm is None else {"extent_mm": plan.board_extent_mm}
+    rendering = BoardRendering(n_frames=plan.board_frames, trajectory=extent)
+    encoding = VideoEncoding(**dict(plan.board_video))
     with progress.task("board videos", total=len(heldout)) as task:
         for i, p in enumerate(heldout):
             render_board_videos(session_rig(cfg, p), BOARD, cohort / p.subject / p.session / "calibration",
-                                n_frames=plan.board_frames, seed=plan.seed * 1000 + i, **dict(plan.board_video),
-                                **extent)
+                                rendering, encoding, seed=plan.seed * 1000 + i)
             task.advance()
     echo(f"   {plan.heldout} held-out infants × {plan.recordings} recording(s) on {plan.cameras} cameras, "
          f"{plan.train} training infants (one camera each), {plan.frames} frames per recording")

@@ -74,6 +74,32 @@ def test_camera0_world_and_intrinsics_only(small):
     assert max(f_err) < 0.01
 
 
+def test_settings_as_one_value_or_keywords_are_the_same_calibration(small):
+    from calib import BundleParams, CalibrationParams, RigEstimate, bundle_adjust
+
+    rig, _, det = small
+    sources = {n: n for n in rig.names}
+    by_keywords, _ = calibrate(SPEC, sources, detections=det, world="camera0", fit_intrinsics=False)
+    # a value, and a value with a keyword replacing one of its fields
+    for params, extra in ((CalibrationParams(world="camera0", fit_intrinsics=False), {}),
+                          (CalibrationParams(world="camera0"), {"fit_intrinsics": False})):
+        est, _ = calibrate(SPEC, sources, params, detections=det, **extra)
+        for a, b in zip(est, by_keywords):
+            np.testing.assert_array_equal(a.K, b.K)
+            np.testing.assert_array_equal(a.R, b.R)
+            np.testing.assert_array_equal(a.t, b.t)
+    with pytest.raises(TypeError, match="no_such_setting"):
+        calibrate(SPEC, sources, detections=det, no_such_setting=1)
+    with pytest.raises(TypeError, match="CalibrationParams"):
+        calibrate(SPEC, sources, True, detections=det)  # the third argument was intrinsics_only
+    start = RigEstimate(np.eye(3)[None], np.zeros((1, 5)), np.eye(3)[None], np.zeros((1, 3)),
+                        np.zeros((1, 3)), np.zeros((1, 3)))
+    with pytest.raises(TypeError, match="BundleParams"):
+        bundle_adjust(np.zeros((4, 3)), np.full((1, 1, 4, 2), np.nan), start, "huber")
+    with pytest.raises(TypeError, match="no_such_setting"):
+        bundle_adjust(np.zeros((4, 3)), np.full((1, 1, 4, 2), np.nan), start, BundleParams(), no_such_setting=1)
+
+
 def test_disconnected_cameras_are_named(small):
     rig, _, det = small
     corners = det.corners.copy()

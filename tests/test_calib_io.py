@@ -9,7 +9,7 @@ import pytest
 from calib import CharucoBoard, Checkerboard, FrameSource, parse_board
 from calib.detect import detect_all
 from calib.frames import sample_indices
-from calib.synthetic import render_board_images, render_board_videos, ring_rig
+from calib.synthetic import BoardRendering, VideoEncoding, render_board_images, render_board_videos, ring_rig
 from mvbench import read_rig
 from mvbench.cli import main
 from mvbench.errors import InputError
@@ -73,7 +73,7 @@ def test_image_folder_and_glob_sources(tmp_path):
 
 def test_video_detection_parallel_equals_sequential(tmp_path):
     rig = ring_rig(2, size=(640, 360), seed=0)
-    paths = render_board_videos(rig, SPEC, tmp_path, n_frames=20, seed=0)
+    paths = render_board_videos(rig, SPEC, tmp_path, BoardRendering(n_frames=20), seed=0)
     board = parse_board(SPEC)
     sources = {n: FrameSource(p) for n, p in paths.items()}
     assert all(s.n_frames == 20 and s.size == (640, 360) for s in sources.values())
@@ -86,8 +86,10 @@ def test_video_detection_parallel_equals_sequential(tmp_path):
 
 def test_board_video_bitrate_and_key_frame_interval_reach_the_encoder(tmp_path):
     rig = ring_rig(1, size=(640, 360), seed=0)
-    default = render_board_videos(rig, SPEC, tmp_path / "default", n_frames=12, seed=0)["cam01"]
-    low = render_board_videos(rig, SPEC, tmp_path / "low", n_frames=12, seed=0, bitrate=200_000, gop=12)["cam01"]
+    twelve = BoardRendering(n_frames=12)
+    default = render_board_videos(rig, SPEC, tmp_path / "default", twelve, seed=0)["cam01"]
+    low = render_board_videos(rig, SPEC, tmp_path / "low", twelve, VideoEncoding(bitrate=200_000, gop=12),
+                              seed=0)["cam01"]
     assert low.stat().st_size < 0.75 * default.stat().st_size
     images = render_board_images(rig, SPEC, n_frames=12, seed=0)["cam01"]
     for path, tol in ((default, 3.0), (low, 8.0)):  # mean |grey error| of the decoded frames
@@ -97,11 +99,27 @@ def test_board_video_bitrate_and_key_frame_interval_reach_the_encoder(tmp_path):
         assert all(np.mean(np.abs(got[f].astype(float) - images[f][0])) < tol for f in (0, 11))
 
 
+def test_board_rendering_and_encoding_settings_reach_the_renderer_and_the_encoder(tmp_path):
+    from calib.synthetic import RingLayout
+
+    rig = ring_rig(1, size=(640, 360), seed=0, layout=RingLayout(focal_px=500.0, dist=(0.0,) * 5))
+    assert abs(rig[0].K[0, 0] / 500.0 - 1) <= 0.05 and not rig[0].dist.any()
+    rendering = BoardRendering(n_frames=6, inverted=True, trajectory={"max_tilt_deg": 20.0})
+    path = render_board_videos(rig, SPEC, tmp_path, rendering, VideoEncoding(fps=15), seed=3)["cam01"]
+    images = render_board_images(rig, SPEC, n_frames=6, seed=3, inverted=True, max_tilt_deg=20.0, fps=15)["cam01"]
+    cap = cv2.VideoCapture(str(path))
+    assert cap.get(cv2.CAP_PROP_FPS) == pytest.approx(15.0, rel=1e-3)
+    cap.release()
+    src = FrameSource(path)
+    got = dict(src.read([0, 5]))
+    assert src.n_frames == 6 and all(np.mean(np.abs(got[f].astype(float) - images[f][0])) < 3.0 for f in (0, 5))
+
+
 @pytest.fixture(scope="module")
 def videos(tmp_path_factory):
     out = tmp_path_factory.mktemp("calib_videos")
     rig = ring_rig(3, size=(800, 450), seed=4)
-    paths = render_board_videos(rig, SPEC, out, n_frames=36, seed=2)
+    paths = render_board_videos(rig, SPEC, out, BoardRendering(n_frames=36), seed=2)
     return rig, paths, out
 
 

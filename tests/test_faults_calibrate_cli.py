@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from calib.synthetic import render_board_videos, ring_rig
+from calib.synthetic import BoardRendering, render_board_videos, ring_rig
 from faults_util import cli, error_lines
 
 SPEC = "charuco:9x6:70:52:DICT_6X6_250"
@@ -18,7 +18,7 @@ SPEC = "charuco:9x6:70:52:DICT_6X6_250"
 def videos(tmp_path_factory):
     out = tmp_path_factory.mktemp("calib_videos")
     rig = ring_rig(3, size=(800, 450), seed=4)
-    return render_board_videos(rig, SPEC, out, n_frames=36, seed=2), out
+    return render_board_videos(rig, SPEC, out, BoardRendering(n_frames=36), seed=2), out
 
 
 def test_out_folder_is_refused_before_the_work(videos, tmp_path):

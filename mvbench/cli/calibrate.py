@@ -94,7 +94,7 @@ def calibrate(
         raise InputError(None, f"--max-frames must be ≥ 1, got {max_frames}")
     if not max_rms > 0:
         raise InputError(None, f"--max-rms must be a positive RMS in px, got {max_rms:g}")
-    from calib.api import parse_world
+    from calib.api import CalibrationParams, parse_world
     from calib.intrinsics import choose_model
 
     parse_world(world, world_frame)  # bad arguments fail before any video is opened
@@ -112,10 +112,10 @@ def calibrate(
         def progress(n: int, total: int) -> None:
             bar.update(task, advance=n, total=total)
 
-        rig, rep = run_calibration(board_obj, sources, intrinsics_only=intrinsics_only, max_frames=max_frames,
-                                   world=world, world_frame=world_frame, fit_intrinsics=not hold_intrinsics,
-                                   progress=progress, distortion=distortion, max_rms_px=max_rms,
-                                   accept_high_rms=accept_high_rms)
+        params = CalibrationParams(intrinsics_only=intrinsics_only, world=world, world_frame=world_frame,
+                                   distortion=distortion, fit_intrinsics=not hold_intrinsics,
+                                   max_rms_px=max_rms, accept_high_rms=accept_high_rms)
+        rig, rep = run_calibration(board_obj, sources, params, max_frames=max_frames, progress=progress)
     figures = _write_together(out, report, rig, rep, None if no_figures else board_obj.object_points)
     typer.echo(rep.summary())
     if rep.high_rms:

@@ -87,9 +87,13 @@ def synth(
 
 
 def _board_renderer():
-    """``calib.synthetic.render_board_videos`` if that module exists yet, else None."""
+    """``render(rig, board, out_dir, n_frames=, seed=)``: ``calib.synthetic.render_board_videos`` at
+    its default encoding, if that module exists yet, else None."""
     try:
-        from calib.synthetic import render_board_videos
+        from calib.synthetic import BoardRendering, render_board_videos
     except ImportError:
         return None
-    return render_board_videos
+
+    def render(rig, board, out_dir, n_frames, seed):
+        return render_board_videos(rig, board, out_dir, BoardRendering(n_frames=n_frames), seed=seed)
+    return render
