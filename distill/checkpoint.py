@@ -70,9 +70,25 @@ def _unflatten(like, arrays: list[np.ndarray], what: str, path) -> object:
     return jax.tree_util.tree_unflatten(treedef, out)
 
 
-def save_checkpoint(path: str | os.PathLike, *, head: PyTree, opt_state: PyTree, step: int, config_text: str,
-                    layout_json: str, token_dim: int, hidden: int, loader_state: dict | None = None,
-                    extra: dict | None = None) -> Path:
+@dataclasses.dataclass(frozen=True)
+class CheckpointSpec:
+    """What a checkpoint records to rebuild its head and run, beside the arrays.
+
+    Attributes:
+        config_text: the run's config as TOML text.
+        layout_json: ``ParamLayout.to_json()`` of the head's output.
+        token_dim: the head's input token size (features per token).
+        hidden: the head's hidden width.
+    """
+
+    config_text: str
+    layout_json: str
+    token_dim: int
+    hidden: int
+
+
+def save_checkpoint(path: str | os.PathLike, *, head: PyTree, opt_state: PyTree, step: int, spec: CheckpointSpec,
+                    loader_state: dict | None = None, extra: dict | None = None) -> Path:
     """Write one checkpoint file atomically.
 
     Args:
@@ -80,16 +96,14 @@ def save_checkpoint(path: str | os.PathLike, *, head: PyTree, opt_state: PyTree,
         head: the pose head (an Equinox module).
         opt_state: the optimiser state (or None for a head-only checkpoint, e.g. the base head).
         step: optimiser updates done.
-        config_text: the run's config as TOML text.
-        layout_json: ``ParamLayout.to_json()`` of the head's output.
-        token_dim, hidden: head sizes (to rebuild its structure on load).
+        spec: the run's config text, the head's layout and sizes (to rebuild its structure on load).
         loader_state: JSON-able loader state.
         extra: any other JSON-able metadata.
     """
     head_leaves = _flatten(head)
     opt_leaves = [] if opt_state is None else _flatten(opt_state)
-    meta = dict(format_version=FORMAT_VERSION, step=int(step), config=config_text, layout=layout_json,
-                token_dim=int(token_dim), hidden=int(hidden), loader_state=loader_state,
+    meta = dict(format_version=FORMAT_VERSION, step=int(step), config=spec.config_text, layout=spec.layout_json,
+                token_dim=int(spec.token_dim), hidden=int(spec.hidden), loader_state=loader_state,
                 n_head=len(head_leaves), n_opt=len(opt_leaves), camera_centre=getattr(head, "centre", None),
                 extra=extra or {})
     arrays = {"meta": np.array(json.dumps(meta))}
@@ -165,7 +179,8 @@ def run_checkpoints(ckdir: Path) -> list[Path]:
 
 
 def save_run_checkpoint(run_dir: str | os.PathLike, keep: int | None = None, **kwargs: Any) -> Path:
-    """Save into ``RUN/checkpoints/``, prune to the newest ``keep``, then point ``LATEST`` at it.
+    """Save into ``RUN/checkpoints/`` (``kwargs``: :func:`save_checkpoint`'s), prune to the newest
+    ``keep``, then point ``LATEST`` at it.
 
     The checkpoint just written is never pruned (it is kept whatever other files the folder holds)
     and ``LATEST`` is written only once its file exists, so it always names an existing checkpoint.

@@ -326,10 +326,10 @@ def _train(cfg: Config, run_dir: Path, steps: int | None, resume: bool, force: b
         return _mean_terms([jax.device_get(eval_step(h, rig_d, place.batch(b, accumulated=False))) for b in val])
 
     def save(h, s, t) -> None:
+        spec = ckpt.CheckpointSpec(config_text=dump_config(cfg), layout_json=rig.layout.to_json(),
+                                   token_dim=features.token_dim, hidden=int(h.hidden))
         ckpt.save_run_checkpoint(run_dir, keep=cfg.train.keep_checkpoints, head=jax.device_get(h),
-                                 opt_state=jax.device_get(t), step=s, config_text=dump_config(cfg),
-                                 layout_json=rig.layout.to_json(), token_dim=features.token_dim,
-                                 hidden=int(h.hidden), loader_state=loader.state_dict(),
+                                 opt_state=jax.device_get(t), step=s, spec=spec, loader_state=loader.state_dict(),
                                  extra=dict(counts=loader.counts, val_subjects=loader.val_subjects))
 
     val_terms, train_terms = {}, {}

@@ -37,8 +37,8 @@ def test_worst_8_modes_follow_the_umask(tmp_path, mask, file_mode, dir_mode):
         assert io.current_umask() == mask
         io.write_text(tmp_path / "a.txt", "x")
         io.save_npz(tmp_path / "b.npz", a=np.zeros(3))
-        ckpt.save_run_checkpoint(tmp_path / "run", head={"w": np.zeros(2)}, opt_state=None, step=1, config_text="",
-                                 layout_json="{}", token_dim=1, hidden=1)
+        ckpt.save_run_checkpoint(tmp_path / "run", head={"w": np.zeros(2)}, opt_state=None, step=1,
+                                 spec=ckpt.CheckpointSpec(config_text="", layout_json="{}", token_dim=1, hidden=1))
         cohort = write_tiny_cohort(tmp_path / "cohort")
         out = tmp_path / "out"
         assert cli(*evaluate_args(cohort, out))[0] == 0

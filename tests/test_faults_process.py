@@ -220,7 +220,7 @@ def test_resume_removes_the_checkpoint_a_killed_save_left(tmp_path):
 
     run = tmp_path / "run"
     ckpt.save_run_checkpoint(run, head={"w": np.zeros((3, 2), np.float32)}, opt_state=None, step=10,
-                             config_text="", layout_json="{}", token_dim=2, hidden=3)
+                             spec=ckpt.CheckpointSpec(config_text="", layout_json="{}", token_dim=2, hidden=3))
     _, stale = _half_written(run / "checkpoints" / "step_00000020.npz", kill=True)
     before = hashes(run)
     assert any(".tmp" in k for k in before)

@@ -18,7 +18,8 @@ def _head(value: float):
 
 def _save(run, step, value=0.0, config_text="", keep=None):
     return ckpt.save_run_checkpoint(run, keep=keep, head=_head(value), opt_state=None, step=step,
-                                    config_text=config_text, layout_json="{}", token_dim=2, hidden=3)
+                                    spec=ckpt.CheckpointSpec(config_text=config_text, layout_json="{}", token_dim=2,
+                                                             hidden=3))
 
 
 def _old_run(run, cfg_text="old = true\n"):

@@ -193,13 +193,13 @@ def test_camera_centre_travels_with_the_checkpoint_and_the_token_cache(tmp_path)
     merge frames made with the other centre."""
     import types
 
-    from distill.checkpoint import Checkpoint, save_checkpoint
+    from distill.checkpoint import Checkpoint, CheckpointSpec, save_checkpoint
     from distill.features.sam3dbody import write_cache
     from mvbench.errors import InputError
 
     trained = s3h.synthetic_head(token_dim=16, seed=3, centre="image")
-    path = save_checkpoint(tmp_path / "c.npz", head=trained, opt_state=None, step=7, config_text="",
-                           layout_json="{}", token_dim=16, hidden=2)
+    path = save_checkpoint(tmp_path / "c.npz", head=trained, opt_state=None, step=7,
+                           spec=CheckpointSpec(config_text="", layout_json="{}", token_dim=16, hidden=2))
     ck = Checkpoint(path)
     assert ck.camera_centre == "image"
     back = ck.head(s3h.synthetic_head(token_dim=16, seed=4))        # a like-head with the default centre
@@ -429,7 +429,7 @@ def test_model_sources_resolve_the_camera_about_the_configured_and_the_recorded_
     import shutil
 
     from distill import components
-    from distill.checkpoint import save_run_checkpoint
+    from distill.checkpoint import CheckpointSpec, save_run_checkpoint
     from distill.config import dump_config
     from distill.crop import CropCamera
     from distill.model_source import base_source, checkpoint_source
@@ -465,8 +465,8 @@ def test_model_sources_resolve_the_camera_about_the_configured_and_the_recorded_
     for c in ("image", "intrinsics"):
         h = src[c].head
         save_run_checkpoint(tmp_path / c, head=h, opt_state=None, step=1,
-                            config_text=dump_config(cfgs["auto"][0]), layout_json=h.layout.to_json(),
-                            token_dim=h.token_dim, hidden=h.hidden)
+                            spec=CheckpointSpec(config_text=dump_config(cfgs["auto"][0]), layout_json=h.layout.to_json(),
+                                                token_dim=h.token_dim, hidden=h.hidden))
     ck = {c: checkpoint_source(tmp_path / c) for c in ("image", "intrinsics")}
     assert {c: s.head.centre for c, s in ck.items()} == {"image": "image", "intrinsics": "intrinsics"}
     assert ck["image"].fingerprint(rec) != ck["intrinsics"].fingerprint(rec)
