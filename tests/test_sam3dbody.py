@@ -194,7 +194,7 @@ def test_camera_centre_travels_with_the_checkpoint_and_the_token_cache(tmp_path)
     import types
 
     from distill.checkpoint import Checkpoint, CheckpointSpec, save_checkpoint
-    from distill.features.sam3dbody import write_cache
+    from distill.features.sam3dbody import CameraRecord, write_cache
     from mvbench.errors import InputError
 
     trained = s3h.synthetic_head(token_dim=16, seed=3, centre="image")
@@ -208,14 +208,15 @@ def test_camera_centre_travels_with_the_checkpoint_and_the_token_cache(tmp_path)
 
     rec = types.SimpleNamespace(name="rec", session=types.SimpleNamespace(subject="s01", name="day1"))
     args = (np.zeros((2, 522), np.float32), np.array([[0, 0, 10, 20], [1, 1, 11, 21]], np.float32), np.eye(3))
-    out = write_cache(tmp_path / "tok", rec, "cam01", np.array([0, 10]), np.ones((2, 4)), *args, "image", (640, 480))
+    out = write_cache(tmp_path / "tok", rec, "cam01", np.array([0, 10]), np.ones((2, 4)), *args[:2],
+                      CameraRecord(args[2], "image", (640, 480)))
     with np.load(out) as z:
         assert str(z["cam_centre"]) == "image" and z["image_wh"].tolist() == [640, 480]
-    write_cache(tmp_path / "tok", rec, "cam01", np.array([20]), np.ones((1, 4)), args[0][:1], args[1][:1], args[2],
-                "image", (640, 480))
+    write_cache(tmp_path / "tok", rec, "cam01", np.array([20]), np.ones((1, 4)), args[0][:1], args[1][:1],
+                CameraRecord(args[2], "image", (640, 480)))
     with pytest.raises(InputError, match="camera centre"):
-        write_cache(tmp_path / "tok", rec, "cam01", np.array([30]), np.ones((1, 4)), args[0][:1], args[1][:1], args[2],
-                    "intrinsics", (640, 480))
+        write_cache(tmp_path / "tok", rec, "cam01", np.array([30]), np.ones((1, 4)), args[0][:1], args[1][:1],
+                    CameraRecord(args[2], "intrinsics", (640, 480)))
     with np.load(out) as z:
         assert z["frame_index"].tolist() == [0, 10, 20]
 

@@ -40,6 +40,7 @@ made with the other is refused.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -144,7 +145,7 @@ class SAM3DBodyFeatures:
             t, b = self.runner.run(image_bgr[..., ::-1], bbox[i][None], K)
             tok[i], base[i] = np.asarray(t, np.float32).reshape(-1), np.asarray(b, np.float32).reshape(-1)
         if self.cache is not None and image_wh is not None:
-            write_cache(self.cache, recording, camera, fi, tok, base, bbox, K, self.centre, image_wh)
+            write_cache(self.cache, recording, camera, fi, tok, base, bbox, CameraRecord(K, self.centre, image_wh))
         return tok, base
 
     def tokens(self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " T"],
@@ -152,16 +153,34 @@ class SAM3DBodyFeatures:
         return self.compute(recording, camera, frame_index, bbox)[0]
 
 
+@dataclasses.dataclass(frozen=True)
+class CameraRecord:
+    """How the model saw a camera, recorded in each cache file (its ``cam_K``, ``cam_centre`` and
+    ``image_wh``; module docstring).
+
+    Attributes:
+        K: ``[3,3]`` the intrinsics given to the model, full-image px.
+        centre: the camera head's centre the frames were made with (``intrinsics`` | ``image``).
+        image_wh: the full frame's width and height, px.
+    """
+
+    K: Float[np.ndarray, "3 3"]
+    centre: str
+    image_wh: tuple[int, int]
+
+
 def write_cache(root: str | os.PathLike, recording: Recording, camera: str, frame_index: Int[np.ndarray, " T"],
                 tokens: Float[np.ndarray, "T D"], base: Float[np.ndarray, "T 522"], bbox: Float[np.ndarray, "T 4"],
-                K: Float[np.ndarray, "3 3"], centre: str, image_wh: tuple[int, int]) -> Path:
+                record: CameraRecord) -> Path:
     """Merge frames into ``root``'s cache file for (recording, camera) (atomic; finite rows only).
 
-    ``centre``: the camera head's centre the frames were made with (``intrinsics`` | ``image``);
-    ``image_wh``: the full frame's size. A file made with another centre, or without the record,
-    is an :class:`~mvbench.errors.InputError` (its base predictions would resolve differently)."""
+    ``record``: the intrinsics, camera head centre and frame size the frames were made with. A file
+    made with another centre, or without the record, is an :class:`~mvbench.errors.InputError` (its
+    base predictions would resolve differently)."""
     from distill.features.cached import token_path
     from distill.sam3dbody_head import CENTRES
+
+    K, centre, image_wh = record.K, record.centre, record.image_wh
 
     if centre not in CENTRES:
         raise InputError(None, f"camera centre must be one of {CENTRES}, got {centre!r}")
