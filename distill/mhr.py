@@ -46,6 +46,7 @@ Asset ``.npz`` keys (``format`` = ``"mhr-npz"``, ``format_version`` = 1; written
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from typing import NamedTuple
 
@@ -268,18 +269,49 @@ def keypoints(asset: MHRAsset, vertices: Float[Array, "V 3"], joints: Float[Arra
 # ---- synthetic assets (tests, benchmarks) -------------------------------------------------------
 
 
-def make_synthetic_asset(seed: int = 0, n_joints: int = 12, n_vertices: int = 300, n_faces: int | None = None,
-                         n_params: int = N_MODEL_PARAMS, n_identity: int = N_IDENTITY,
-                         n_expression: int = N_EXPRESSION, n_skin: int = 4, hidden_per_joint: int = 4,
-                         n_keypoints: int = 308, correctives: bool = True, dtype: jnp.dtype = np.float32) -> dict:
-    """A random but valid MHR-format asset (numpy dict, cm): a joint chain-tree with pre-rotations and
-    bind pose, a parameter transform whose first 3 columns translate the root, 3 rotate it and the
-    last ``J`` columns drive per-joint log2-scales (the rest random sparse pose columns), nearest-joint
-    skinning, blendshapes, a corrective layer with the block sparsity of MHR's (each joint's 6
-    features feed its own ``hidden_per_joint`` hidden units), and a keypoint map (each keypoint the
-    mean of 3 vertices; the last rows pick joints). For tests and LOD-sized benchmarks, not anatomy."""
+@dataclasses.dataclass(frozen=True)
+class SyntheticSizes:
+    """The sizes of a synthetic MHR asset (:func:`make_synthetic_asset`); counts, no units.
+
+    Attributes:
+        n_joints: joints ``J``.
+        n_vertices: mesh vertices ``V``.
+        n_faces: triangles (None: ``2 V``).
+        n_params: model parameters ``P`` (MHR: 204).
+        n_identity: identity blendshapes (MHR: 45).
+        n_expression: expression blendshapes (MHR: 72).
+        n_skin: skinning influences per vertex (at most ``J``).
+        hidden_per_joint: corrective hidden units per joint.
+        n_keypoints: rows of the keypoint map (0: no map).
+    """
+
+    n_joints: int = 12
+    n_vertices: int = 300
+    n_faces: int | None = None
+    n_params: int = N_MODEL_PARAMS
+    n_identity: int = N_IDENTITY
+    n_expression: int = N_EXPRESSION
+    n_skin: int = 4
+    hidden_per_joint: int = 4
+    n_keypoints: int = 308
+
+
+#: MHR LOD1's sizes (:func:`make_lod1_sized_asset`): 127 joints, 18,439 vertices, 36,874 faces, 8
+#: skin influences, 24 corrective hidden units per joint
+LOD1_SIZES = SyntheticSizes(n_joints=127, n_vertices=18439, n_faces=36874, n_skin=8, hidden_per_joint=24)
+
+
+def make_synthetic_asset(seed: int = 0, sizes: SyntheticSizes = SyntheticSizes(), correctives: bool = True,
+                         dtype: jnp.dtype = np.float32) -> dict:
+    """A random but valid MHR-format asset (numpy dict, cm) of ``sizes``: a joint chain-tree with
+    pre-rotations and bind pose, a parameter transform whose first 3 columns translate the root, 3
+    rotate it and the last ``J`` columns drive per-joint log2-scales (the rest random sparse pose
+    columns), nearest-joint skinning, blendshapes, a corrective layer with the block sparsity of
+    MHR's (each joint's 6 features feed its own ``hidden_per_joint`` hidden units), and a keypoint
+    map (each keypoint the mean of 3 vertices; the last rows pick joints). For tests and LOD-sized
+    benchmarks, not anatomy."""
     rng = np.random.default_rng(seed)
-    J, V, P = n_joints, n_vertices, n_params
+    J, V, P = sizes.n_joints, sizes.n_vertices, sizes.n_params
     parents = np.array([-1] + [int(rng.integers(0, j)) for j in range(1, J)])
     offsets = rng.normal(0, 8.0, (J, 3))
     offsets[0] = rng.normal(0, 2.0, 3)
@@ -308,18 +340,18 @@ def make_synthetic_asset(seed: int = 0, n_joints: int = 12, n_vertices: int = 30
     owner = rng.integers(0, J, V)
     verts = tj[owner] + rng.normal(0, 4.0, (V, 3))
     d = np.linalg.norm(verts[:, None] - tj[None], axis=-1)
-    K = min(n_skin, J)
+    K = min(sizes.n_skin, J)
     sidx = np.argsort(d, axis=1)[:, :K]
     w = np.exp(-np.take_along_axis(d, sidx, 1) / 5.0) + 1e-3
     w /= w.sum(1, keepdims=True)
-    F = n_faces if n_faces is not None else 2 * V
+    F = sizes.n_faces if sizes.n_faces is not None else 2 * V
     faces = np.stack([rng.integers(0, V, F), rng.integers(0, V, F), rng.integers(0, V, F)], -1)
     out = dict(parents=parents, joint_offsets=offsets, joint_prerotations=q, parameter_transform=T,
                inverse_bind_pose=ib, skin_indices=sidx, skin_weights=w, base_shape=verts,
-               identity_basis=rng.normal(0, 0.5, (n_identity, V, 3)),
-               expression_basis=rng.normal(0, 0.2, (n_expression, V, 3)), faces=faces, lod=-1)
+               identity_basis=rng.normal(0, 0.5, (sizes.n_identity, V, 3)),
+               expression_basis=rng.normal(0, 0.2, (sizes.n_expression, V, 3)), faces=faces, lod=-1)
     if correctives:
-        Hj = hidden_per_joint
+        Hj = sizes.hidden_per_joint
         n_in = 6 * (J - 2)
         rows = np.repeat(np.arange((J - 2) * Hj), 6)
         cols = np.repeat(np.arange(J - 2), Hj * 6) * 6 + np.tile(np.arange(6), (J - 2) * Hj)
@@ -327,6 +359,7 @@ def make_synthetic_asset(seed: int = 0, n_joints: int = 12, n_vertices: int = 30
         out["corr_weights"] = rng.normal(0, 1.0, rows.shape[0])
         out["corr_components"] = rng.normal(0, 0.3, ((J - 2) * Hj, V, 3))
         assert int(cols.max()) < n_in
+    n_keypoints = sizes.n_keypoints
     if n_keypoints:
         r = np.repeat(np.arange(n_keypoints), 3)
         c = rng.integers(0, V, 3 * n_keypoints)
@@ -341,8 +374,7 @@ def make_lod1_sized_asset(seed: int = 0, correctives: bool = True) -> dict:
     official layer's sizes: 125 joints × 6D in, 125 × 24 hidden)."""
     from distill.body import uv_sphere
 
-    a = make_synthetic_asset(seed, n_joints=127, n_vertices=18439, n_faces=36874, n_skin=8, hidden_per_joint=24,
-                             correctives=correctives)
+    a = make_synthetic_asset(seed, LOD1_SIZES, correctives=correctives)
     v, f = uv_sphere(103, 179)                   # a closed mesh of exactly 18,439 V / 36,874 F, cm
     v = v * np.array([15.0, 35.0, 8.0])
     a["base_shape"], a["faces"] = v.astype(np.float32), f

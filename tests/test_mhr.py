@@ -41,7 +41,7 @@ def _random_inputs(a, seed):
 
 @pytest.fixture(scope="module")
 def small():
-    return mhr.make_synthetic_asset(seed=3, n_joints=12, n_vertices=240, dtype=np.float64)
+    return mhr.make_synthetic_asset(seed=3, sizes=mhr.SyntheticSizes(n_joints=12, n_vertices=240), dtype=np.float64)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

@@ -56,7 +56,7 @@ def write_checkpoint(path, V, J, seed=0, with_kp_map=True):
 @pytest.fixture(scope="module")
 def assets(tmp_path_factory):
     d = tmp_path_factory.mktemp("s3d")
-    a = mhr.make_synthetic_asset(seed=1, n_joints=12, n_vertices=260, n_keypoints=0)
+    a = mhr.make_synthetic_asset(seed=1, sizes=mhr.SyntheticSizes(n_joints=12, n_vertices=260, n_keypoints=0))
     mhr.save_asset(a, d / "mhr_small.npz")
     sd = write_checkpoint(d / "sam3dbody.safetensors", 260, 12)
     return d, a, sd
@@ -612,7 +612,8 @@ def test_model_source_fingerprint_follows_the_mhr_asset_and_checkpoint_contents(
 
     fp0, body0 = state()
     assert state()[0] == fp0                                   # stable while nothing changes
-    mhr.save_asset(mhr.make_synthetic_asset(seed=5, n_joints=12, n_vertices=260, n_keypoints=0), d / "mhr.npz")
+    mhr.save_asset(mhr.make_synthetic_asset(seed=5, sizes=mhr.SyntheticSizes(n_joints=12, n_vertices=260, n_keypoints=0)),
+                   d / "mhr.npz")
     fp1, body1 = state()
     assert fp1 != fp0
     assert any(a.shape != b.shape or not np.array_equal(a, b) for a, b in zip(body0, body1))
