@@ -39,6 +39,7 @@ from distill.params import decode as decode
 from distill.params import encode as encode
 from distill.params import rest_params as rest_params
 from distill.render import Raster as Raster
+from distill.render import SilhouetteParams as SilhouetteParams
 from distill.render import rasterize as rasterize
 from distill.render import soft_silhouette as soft_silhouette
 from distill.render import to_teacher_normals as to_teacher_normals

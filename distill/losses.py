@@ -45,7 +45,7 @@ from jaxtyping import Array, Bool, Float
 from distill.body import BodyRig, forward
 from distill.config_sections import LossConfig
 from distill.params import ParamLayout
-from distill.render import Lens, Raster, project, rasterize, soft_silhouette, to_teacher_normals
+from distill.render import Lens, Raster, SilhouetteParams, project, rasterize, soft_silhouette, to_teacher_normals
 from mvbench.layouts import joint_set
 
 
@@ -203,8 +203,9 @@ def compute_losses(rig: BodyRig, params: Float[Array, " P"], K: Float[Array, "3 
     proj = lens if (cfg.lens and lens is not None) else None
     out = forward(rig, params)
     raster = rasterize(out.vertices, rig.faces, K, size, patch=cfg.render_patch, lens=proj)
-    silh = soft_silhouette(out.vertices, rig.faces, K, size, cfg.silh_sigma_px, raster=raster,
-                           vis_tol_mm=cfg.vis_tol_mm, lens=proj)
+    silh = soft_silhouette(out.vertices, rig.faces, K, size,
+                           SilhouetteParams(sigma_px=cfg.silh_sigma_px, vis_tol_mm=cfg.vis_tol_mm), raster=raster,
+                           lens=proj)
     kp_px, _ = project(out.keypoints, K, lens=proj)
     scale = 1.0 if lens is None else K[0, 0] / lens[0][0, 0]
     ext, ret = silhouette_loss(silh, labels, cfg)

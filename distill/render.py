@@ -25,6 +25,7 @@ undistorted).
 
 from __future__ import annotations
 
+import dataclasses
 from typing import NamedTuple
 
 import jax
@@ -172,10 +173,29 @@ def rasterize(vertices: Float[Array, "V 3"], faces: Int[Array, "F 3"], K: Float[
                   bary=jnp.where(m, bary, 0.0).reshape(H, W, 3))
 
 
+@dataclasses.dataclass(frozen=True)
+class SilhouetteParams:
+    """Settings of :func:`soft_silhouette`: plain Python numbers, static under ``jax.jit`` (hashable,
+    so a jitted function may take one as a static argument).
+
+    Attributes:
+        sigma_px: the Gaussian kernel's standard deviation, crop px.
+        vis_tol_mm: how far behind the z-buffer a vertex still counts as visible, mm.
+        cull_back: leave out back-facing vertices (area-weighted normal away from the camera).
+        patch: the rasterizer's max triangle footprint, px (used only when no ``raster`` is given).
+        near_mm: the near plane, mm (camera z).
+    """
+
+    sigma_px: float = 2.0
+    vis_tol_mm: float = 15.0
+    cull_back: bool = True
+    patch: int = 16
+    near_mm: float = 1.0
+
+
 def soft_silhouette(vertices: Float[Array, "V 3"], faces: Int[Array, "F 3"], K: Float[Array, "3 3"],
-                    size: tuple[int, int],
-                    sigma_px: float = 2.0, *, raster: Raster | None = None, vis_tol_mm: float = 15.0, patch: int = 16,
-                    near_mm: float = 1.0, lens: Lens | None = None, cull_back: bool = True) -> Float[Array, "H W"]:
+                    size: tuple[int, int], params: SilhouetteParams = SilhouetteParams(), *,
+                    raster: Raster | None = None, lens: Lens | None = None) -> Float[Array, "H W"]:
     """Soft coverage ``[H,W]`` in [0, 1]: max over visible mesh vertices of Gaussian kernels.
 
     A vertex is visible (a hard, detached test) when it is used by a face, in front of ``near_mm``,
@@ -183,11 +203,13 @@ def soft_silhouette(vertices: Float[Array, "V 3"], faces: Int[Array, "F 3"], K: 
     points toward the camera, ``n · v < 0``) and not more than ``vis_tol_mm`` behind the z-buffer at
     its pixel (or its pixel is background / outside the image). Each kernel is splatted over a
     ``(2⌈3σ⌉+1)²`` window with a scatter-max; the value is differentiable in the vertex's projected
-    position.
+    position. ``params``: :class:`SilhouetteParams`; ``raster``: the mesh's :func:`rasterize` output
+    (None: rasterized here, with ``params.patch``); ``lens``: module docstring.
     """
+    sigma_px, vis_tol_mm, near_mm = params.sigma_px, params.vis_tol_mm, params.near_mm
     H, W = size
     if raster is None:
-        raster = rasterize(vertices, faces, K, size, patch=patch, near_mm=near_mm, lens=lens)
+        raster = rasterize(vertices, faces, K, size, patch=params.patch, near_mm=near_mm, lens=lens)
     uv, z = project(vertices, K, near_mm, lens)
     V = vertices.shape[0]
     used = jnp.zeros(V, bool).at[faces.ravel()].set(True)
@@ -197,7 +219,7 @@ def soft_silhouette(vertices: Float[Array, "V 3"], faces: Int[Array, "F 3"], K: 
     zb = jax.lax.stop_gradient(raster.depth)[jnp.clip(c[:, 1], 0, H - 1), jnp.clip(c[:, 0], 0, W - 1)]
     zv = jax.lax.stop_gradient(vertices[:, 2])
     visible = used & (zv > near_mm) & (~inimg | (zb <= 0) | (zv <= zb + vis_tol_mm))
-    if cull_back:
+    if params.cull_back:
         vd = jax.lax.stop_gradient(vertices)
         visible = visible & (jnp.sum(vertex_normals(vd, faces) * vd, -1) < 0)
     r = int(np.ceil(3 * sigma_px))

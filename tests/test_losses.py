@@ -195,7 +195,7 @@ def test_leaving_the_mask_raises_the_dense_terms(sphere_raster):
     """Teacher labels from a sphere; the same sphere rendered shifted sideways, step by step, until
     it leaves the crop: depth and normals rise at every step to the uncovered costs (depth cap 1,
     normals 2); the silhouette stays above its on-mask value (its soft edge) and ends at extend = 1."""
-    from distill.render import soft_silhouette
+    from distill.render import SilhouetteParams, soft_silhouette
 
     r0 = sphere_raster
     lab = labels(depth=0.5 * r0.depth + 7.0, normals=r0.normals, mask=r0.mask,
@@ -206,7 +206,7 @@ def test_leaving_the_mask_raises_the_dense_terms(sphere_raster):
     for dx in (0.0, 60.0, 150.0, 300.0, 1200.0):
         verts = jnp.asarray(v * 200.0 + [dx, 0, 1000.0], jnp.float32)
         r = rasterize(verts, jnp.asarray(f), K, (H, W))
-        s = soft_silhouette(verts, jnp.asarray(f), K, (H, W), cfg.silh_sigma_px, raster=r)
+        s = soft_silhouette(verts, jnp.asarray(f), K, (H, W), SilhouetteParams(sigma_px=cfg.silh_sigma_px), raster=r)
         ext, ret = silhouette_loss(s, lab, cfg)
         out.append((float(depth_loss(r, lab, cfg)), float(normal_loss(r, lab, cfg)), float(ext + ret)))
     out = np.array(out)

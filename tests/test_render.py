@@ -11,7 +11,7 @@ import numpy as np
 
 from distill.body import uv_sphere
 from distill.losses import LossConfig, TeacherLabels, depth_loss, silhouette_loss
-from distill.render import rasterize, soft_silhouette
+from distill.render import SilhouetteParams, rasterize, soft_silhouette
 
 H, W = 48, 64
 K = np.array([[60.0, 0, 31.5], [0, 60.0, 23.5], [0, 0, 1]])
@@ -158,7 +158,7 @@ def test_silhouette_gradient_moves_outline_toward_mask():
     @jax.jit
     def loss(shift):
         vv = jnp.asarray(v, jnp.float32) + shift
-        s = soft_silhouette(vv, fa, Kj, (H, W), sigma_px=1.5)
+        s = soft_silhouette(vv, fa, Kj, (H, W), SilhouetteParams(sigma_px=1.5))
         return sum(silhouette_loss(s, labels, cfg))
 
     grad = jax.jit(jax.grad(loss))
@@ -176,7 +176,7 @@ def test_soft_silhouette_covers_the_rendered_mask():
     v, f = sphere(200.0, (0.0, 0.0, 1000.0), 24, 48)
     Kj, fa = jnp.asarray(K, jnp.float32), jnp.asarray(f)
     r = rasterize(jnp.asarray(v, jnp.float32), fa, Kj, (H, W))
-    s = np.asarray(soft_silhouette(jnp.asarray(v, jnp.float32), fa, Kj, (H, W), sigma_px=1.5, raster=r))
+    s = np.asarray(soft_silhouette(jnp.asarray(v, jnp.float32), fa, Kj, (H, W), SilhouetteParams(sigma_px=1.5), raster=r))
     m = np.asarray(r.mask)
     assert s.min() >= 0 and s.max() <= 1
     assert s[m].mean() > 0.9 and s[~m].mean() < 0.1
@@ -192,7 +192,7 @@ def test_back_faces_do_not_cover_the_silhouette():
     # grid_plane's winding: normal (b − a) × (c − a) along +z, away from the camera
     away = np.asarray(soft_silhouette(va, jnp.asarray(f), Kj, (H, W)))
     toward = np.asarray(soft_silhouette(va, jnp.asarray(f[:, ::-1]), Kj, (H, W)))
-    no_cull = np.asarray(soft_silhouette(va, jnp.asarray(f), Kj, (H, W), cull_back=False))
+    no_cull = np.asarray(soft_silhouette(va, jnp.asarray(f), Kj, (H, W), SilhouetteParams(cull_back=False)))
     assert away.max() == 0.0
     assert toward.max() > 0.9 and toward.mean() > 0.3
     np.testing.assert_array_equal(no_cull, toward)
@@ -205,9 +205,9 @@ def test_back_faces_do_not_cover_the_silhouette():
     # the analytic front: n·v < 0 ⇔ in front of the camera's tangent circle (z < 960 mm)
     band = np.abs(vs[:, 2] - 960.0) < 10.0
     assert np.array_equal(front[~band], vs[~band, 2] < 960.0)
-    wide = np.asarray(soft_silhouette(vsa, fsa, Kj, (H, W), sigma_px=1.5, vis_tol_mm=1e3))
-    ref = np.asarray(soft_silhouette(vsa[front], jnp.asarray(_faces_within(fs, front)), Kj, (H, W), sigma_px=1.5,
-                                     vis_tol_mm=1e3, cull_back=False))
+    wide = np.asarray(soft_silhouette(vsa, fsa, Kj, (H, W), SilhouetteParams(sigma_px=1.5, vis_tol_mm=1e3)))
+    ref = np.asarray(soft_silhouette(vsa[front], jnp.asarray(_faces_within(fs, front)), Kj, (H, W),
+                                     SilhouetteParams(sigma_px=1.5, vis_tol_mm=1e3, cull_back=False)))
     np.testing.assert_allclose(wide, ref, atol=1e-6)
 
 
