@@ -87,9 +87,8 @@ class TeachModels:
         return TeachModels(absolute_model_spec(self.pose), absolute_model_spec(self.depth),
                            absolute_model_spec(self.normals), absolute_model_spec(self.seg), self.depth_task)
 
-    def build(self, device: str | None = None, threads: int | None = None,
-              ) -> tuple[TopDownModel, DenseModel, DenseModel, DenseModel]:
-        """``(pose, depth, normals, seg)`` on ``device`` (``--device``; None: each spec's own)."""
+    def build(self, device: str | None = None, threads: int | None = None) -> TeachNets:
+        """The four models on ``device`` (``--device``; None: each spec's own)."""
         from mvbench.models.dense import load_dense
         from mvbench.models.device import parse_device
         from mvbench.models.source import load_pose_source
@@ -98,9 +97,37 @@ class TeachModels:
             raise InputError(None, f"--depth-task must be depth or pointmap, got {self.depth_task!r}")
         dev = parse_device(device) if device else None
         more = f":threads={threads}" if threads else ""
-        return (load_pose_source(self.pose + more, device=dev),
-                load_dense(self.depth_task, self.depth + more, dev),
-                load_dense("normals", self.normals + more, dev), load_dense("seg", self.seg + more, dev))
+        return TeachNets(load_pose_source(self.pose + more, device=dev),
+                         load_dense(self.depth_task, self.depth + more, dev),
+                         load_dense("normals", self.normals + more, dev), load_dense("seg", self.seg + more, dev))
+
+
+@dataclasses.dataclass(frozen=True)
+class TeachNets:
+    """The four models loaded (:meth:`TeachModels.build`): the Goliath-308 pose model and the
+    depth, normals and segmentation models."""
+
+    pose: TopDownModel
+    depth: DenseModel
+    normals: DenseModel
+    seg: DenseModel
+
+
+@dataclasses.dataclass(frozen=True)
+class TeachSettings:
+    """How the cache is labelled (``mvbench distill teach``'s options).
+
+    Attributes:
+        crop_hw: the label crop's height and width, px (the trainer's ``crop_hw``).
+        mask_exclude: segmentation class ids not counted in the infant mask.
+        stride: label the frames with ``frame_index % stride == 0``.
+        force: redo labels that exist.
+    """
+
+    crop_hw: tuple[int, int] = (256, 192)
+    mask_exclude: tuple[int, ...] = ()
+    stride: int = 10
+    force: bool = False
 
 
 @dataclasses.dataclass(frozen=True)
@@ -114,10 +141,7 @@ class TeachJob:
     models: TeachModels
     boxes: str
     device: str | None
-    crop_hw: tuple[int, int]
-    mask_exclude: tuple[int, ...]
-    stride: int
-    force: bool
+    settings: TeachSettings
     threads: int | None = None
     inputs: str = ""  # the camera's stamp (module docstring)
 
@@ -125,11 +149,12 @@ class TeachJob:
 STAMP = ".inputs"
 
 
-def teach_labels(pose: TopDownModel, depth: DenseModel, normals: DenseModel, seg: DenseModel,
-                 images: UInt8[np.ndarray, "N H W 3"], bbox: np.ndarray, crop_hw: tuple[int, int] = (256, 192),
-                 mask_exclude: Sequence[int] = (), det_score: np.ndarray | None = None) -> list[TeacherLabel | None]:
-    """Labels for N frames (``images``, ``bbox [N, 4]``, optional ``det_score [N]``, else 1); None
-    where the box is NaN."""
+def teach_labels(nets: TeachNets, images: UInt8[np.ndarray, "N H W 3"], bbox: np.ndarray,
+                 crop_hw: tuple[int, int] = (256, 192), mask_exclude: Sequence[int] = (),
+                 det_score: np.ndarray | None = None) -> list[TeacherLabel | None]:
+    """Labels for N frames (``images``, ``bbox [N, 4]``, optional ``det_score [N]``, else 1) from
+    the four models; None where the box is NaN."""
+    pose, depth, normals, seg = nets.pose, nets.depth, nets.normals, nets.seg
     H, W = crop_hw
     ok = np.isfinite(bbox).all(axis=1)
     out: list[TeacherLabel | None] = [None] * len(bbox)
@@ -166,11 +191,11 @@ _WORKER_MODELS: dict[tuple, tuple] = {}  # one set of models per worker process
 def teach_file(job: TeachJob, built: tuple | None = None, on_frames: Callable[[int], None] | None = None,
                ) -> dict[str, Any]:
     """The task: label the sampled frames (``% stride``) of one video, keeping labels that exist
-    unless ``force``.
+    unless ``force`` (the job's settings).
 
     Args:
-        built: ``(pose, depth, normals, seg, boxes)`` to use (in process); None builds them from the
-            job, once per process.
+        built: ``(nets, boxes)`` to use (in process); None builds them from the job, once per
+            process.
 
     Returns:
         a status: ``ok``, ``written``, ``kept``, ``no_box``, ``device``; or ``ok`` False with an input
@@ -192,16 +217,17 @@ def teach_file(job: TeachJob, built: tuple | None = None, on_frames: Callable[[i
                 from mvbench.models.device import parse_device
 
                 dev = parse_device(job.device) if job.device else None
-                _WORKER_MODELS[key] = (*models, resolve_boxes(job.boxes, dev))
+                _WORKER_MODELS[key] = (models, resolve_boxes(job.boxes, dev))
             built = _WORKER_MODELS[key]
-        pose, depth, normals, seg, boxes = built
+        nets, boxes = built
+        settings = job.settings
         rec, cam = job.recording, job.camera
         stamp = label_path(job.out, rec, cam, 0).parent / STAMP
         old = stamp.read_text(encoding="utf-8").strip() if stamp.is_file() else None
-        fresh = job.force or (old is not None and old != job.inputs)  # changed models or boxes: label afresh
-        counts["redone"] = int(old is not None and old != job.inputs and not job.force)
+        fresh = settings.force or (old is not None and old != job.inputs)  # changed models or boxes: label afresh
+        counts["redone"] = int(old is not None and old != job.inputs and not settings.force)
         box_fn = boxes.for_camera(rec, cam)
-        batch = max(pose.config.batch, 1)
+        batch = max(nets.pose.config.batch, 1)
         chunk: list = []
 
         def flush() -> None:
@@ -212,7 +238,7 @@ def teach_file(job: TeachJob, built: tuple | None = None, on_frames: Callable[[i
                 raise InputError(job.boxes, "gives several people per frame; the teacher cache labels the subject: "
                                             "use --boxes triangulated:SOURCE (the subject's 3D reference) or a "
                                             "single-person keypoints:SOURCE")
-            labels = teach_labels(pose, depth, normals, seg, images, b[:, 0, :4], job.crop_hw, job.mask_exclude,
+            labels = teach_labels(nets, images, b[:, 0, :4], settings.crop_hw, settings.mask_exclude,
                                   det_score=b[:, 0, 4] if b.shape[-1] > 4 else None)
             for f, label in zip(frames, labels):
                 if label is None:
@@ -227,8 +253,8 @@ def teach_file(job: TeachJob, built: tuple | None = None, on_frames: Callable[[i
         from mvbench.video import frame_count, short_video_warning
 
         n = frame_count(job.video)  # a container that does not declare its length is read to its end
-        wanted = np.arange(0, n if n > 0 else 10**7, job.stride)
-        frames = iter_frames(job.video, wanted, backend=pose.config.video, threads=pose.config.video_threads)
+        wanted = np.arange(0, n if n > 0 else 10**7, settings.stride)
+        frames = iter_frames(job.video, wanted, backend=nets.pose.config.video, threads=nets.pose.config.video_threads)
         decoded = []
         with contextlib.closing(decode_ahead(frames, depth=batch)) as ahead:
             for f, image in ahead:
@@ -248,19 +274,20 @@ def teach_file(job: TeachJob, built: tuple | None = None, on_frames: Callable[[i
         short = short_video_warning(job.video, n, wanted, np.asarray(decoded, dtype=np.int64))
     except InputError as exc:
         return {"ok": False, "path": exc.path, "problem": exc.problem}
-    return {"ok": True, **counts, "device": pose.device_used, "short": short}
+    return {"ok": True, **counts, "device": nets.pose.device_used, "short": short}
 
 
 def teach_cohort(cohort_path: str | os.PathLike, out: str | os.PathLike, models: TeachModels, boxes: str, *,
-                 crop_hw: tuple[int, int] = (256, 192), mask_exclude: Sequence[int] = (), stride: int = 10,
-                 force: bool = False, device: str | None = None, cluster: ClusterOptions = ClusterOptions(),
-                 on_frames: Callable[[int], None] | None = None) -> TeachSummary:
+                 settings: TeachSettings = TeachSettings(), device: str | None = None,
+                 cluster: ClusterOptions = ClusterOptions(), on_frames: Callable[[int], None] | None = None,
+                 ) -> TeachSummary:
     """Write the cache for every recording and camera with a video (sampled frames, ``% stride``).
 
     Resumable: a frame whose label file exists is kept unless ``force``.
 
     Args:
         models: the four specs; boxes: ``--boxes`` (one person per frame, module docstring).
+        settings: the crop, the excluded classes, the stride and ``force``.
         device: ``--device``; cluster: where the tasks run.
 
     Raises:
@@ -276,7 +303,7 @@ def teach_cohort(cohort_path: str | os.PathLike, out: str | os.PathLike, models:
     boxes = absolute_boxes(boxes)
     built = None
     if cluster.in_process:
-        built = (*models.build(device), resolve_boxes(boxes, parse_device(device) if device else None))
+        built = (models.build(device), resolve_boxes(boxes, parse_device(device) if device else None))
         box_source = built[-1]
     else:
         from mvbench.models.config import parse_pose_spec
@@ -287,7 +314,9 @@ def teach_cohort(cohort_path: str | os.PathLike, out: str | os.PathLike, models:
                 raise InputError(path, "model not found")
         box_source = resolve_boxes(boxes)
     summary = TeachSummary()
-    settings = f"{models.digest()}|crop={tuple(crop_hw)}|exclude={tuple(int(c) for c in mask_exclude)}"
+    settings = dataclasses.replace(settings, crop_hw=tuple(settings.crop_hw), stride=int(settings.stride),
+                                   mask_exclude=tuple(int(c) for c in settings.mask_exclude))
+    label_inputs = f"{models.digest()}|crop={settings.crop_hw}|exclude={settings.mask_exclude}"
     check = getattr(box_source, "check_cohort", None)  # a boxes CSV: names that match, rows for every camera
     if callable(check):
         summary.warnings += check([(r, c) for r in cohort.recordings for c in r.session.cameras
@@ -299,10 +328,9 @@ def teach_cohort(cohort_path: str | os.PathLike, out: str | os.PathLike, models:
             if not video.exists():
                 summary.no_video += 1
                 continue
-            inputs = _digest.key(f"{settings}|{box_source.name}:{box_source.fingerprint(rec, cam)}")
+            inputs = _digest.key(f"{label_inputs}|{box_source.name}:{box_source.fingerprint(rec, cam)}")
             todo.append(TeachJob(rec, cam, str(video.absolute()), str(Path(out).absolute()), models, boxes, device,
-                                 tuple(crop_hw), tuple(int(c) for c in mask_exclude), int(stride), force,
-                                 cluster.threads_per_task(), inputs))
+                                 settings, cluster.threads_per_task(), inputs))
 
     def collect(job: TeachJob, status: dict) -> None:
         if not status["ok"]:

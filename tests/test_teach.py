@@ -5,7 +5,7 @@ import shutil
 import numpy as np
 import pytest
 
-from distill.teach import teach_labels
+from distill.teach import TeachNets, teach_labels
 from distill.teachers.cached import CachedTeacher, read_label
 from mvbench.cli import main
 from mvbench.models.dense import load_dense
@@ -30,8 +30,8 @@ def test_labels_put_keypoints_and_maps_in_the_cache_crop(tmp_path):
     pose_spec, specs = _models(tmp_path)
     pose = load_pose_source(pose_spec)
     dense = {t: load_dense(t, s) for t, s in specs.items()}
-    labels = teach_labels(pose, dense["depth"], dense["normals"], dense["seg"], list(frames), bbox, (256, 192),
-                          det_score=np.array([0.8, 0.6]))
+    nets = TeachNets(pose, dense["depth"], dense["normals"], dense["seg"])
+    labels = teach_labels(nets, list(frames), bbox, (256, 192), det_score=np.array([0.8, 0.6]))
     assert [label.det_score for label in labels] == pytest.approx([0.8, 0.6])
     for k, label in enumerate(labels):
         # expected crop position: the centre convention of distill.crop (u' = (u − x0)·W/w − ½)
@@ -49,8 +49,7 @@ def test_labels_put_keypoints_and_maps_in_the_cache_crop(tmp_path):
         assert np.allclose(np.linalg.norm(label.normals[label.mask], axis=-1), 1, atol=1e-5)
         assert 0 < label.mask_area_px < w * h and not label.touches_edge
     # the excluded class ids are configuration: excluding class 3 leaves no infant mask
-    none = teach_labels(pose, dense["depth"], dense["normals"], dense["seg"], list(frames), bbox, (256, 192),
-                        mask_exclude=(3,))
+    none = teach_labels(nets, list(frames), bbox, (256, 192), mask_exclude=(3,))
     assert not none[0].mask.any()
 
 

@@ -32,7 +32,7 @@ def teach(
     gpus_per_worker: int = typer.Option(0, "--gpus-per-worker", min=0, help="GPUs per task (as mvbench predict)"),
 ) -> None:
     """Run pose, depth, normals and segmentation on the sampled frames and write the teacher cache."""
-    from distill.teach import TeachModels, teach_cohort
+    from distill.teach import TeachModels, TeachSettings, teach_cohort
     from mvbench.errors import InputError
     from mvbench.models.cluster import ClusterOptions
 
@@ -48,8 +48,9 @@ def teach(
     if gpus_per_worker and workers is None and scheduler is None:
         raise InputError(None, "--gpus-per-worker needs --workers N or --scheduler ADDRESS")
     cluster = ClusterOptions(workers=None if scheduler else workers, scheduler=scheduler, gpus_per_worker=gpus_per_worker)
-    s = teach_cohort(cohort, out, TeachModels(pose, depth, normals, seg, depth_task), boxes, crop_hw=(h, w),
-                     mask_exclude=exclude, stride=stride, force=force, device=device, cluster=cluster)
+    settings = TeachSettings(crop_hw=(h, w), mask_exclude=exclude, stride=stride, force=force)
+    s = teach_cohort(cohort, out, TeachModels(pose, depth, normals, seg, depth_task), boxes, settings=settings,
+                     device=device, cluster=cluster)
     for w in s.warnings:
         typer.echo(f"warning: {w}", err=True)
     for used, n in sorted(s.devices.items()):
