@@ -21,6 +21,7 @@ the order the loader asks for them (resumed runs see the same labels).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from typing import TYPE_CHECKING, Sequence
 
@@ -105,6 +106,27 @@ def _render(rig, params, K, K_full, dist, size: tuple[int, int], patch: int):
     return r.depth, r.normals, r.triangle, r.mask, out.keypoints, uv
 
 
+@dataclasses.dataclass(frozen=True)
+class _TrueRender:
+    """The true body rendered into one crop (:func:`_render`'s outputs as numpy arrays).
+
+    Attributes:
+        depth: ``[H,W]`` camera z, mm (0 off the body).
+        normals: ``[H,W,3]`` unit normals, camera frame (0 off the body).
+        triangle: ``[H,W]`` triangle id (−1 off the body).
+        mask: ``[H,W]`` bool silhouette.
+        keypoints: ``[308,3]`` the posed keypoints, camera frame, mm.
+        uv: ``[308,2]`` their projection into the crop (through the lens), crop px, float64.
+    """
+
+    depth: np.ndarray
+    normals: np.ndarray
+    triangle: np.ndarray
+    mask: np.ndarray
+    keypoints: np.ndarray
+    uv: np.ndarray
+
+
 class SyntheticTeacher:
     """Teacher over a synthetic cohort (module docstring).
 
@@ -147,12 +169,16 @@ class SyntheticTeacher:
             self.rig, np.asarray(z[0], np.float32), np.asarray(crop.K, np.float32),
             np.asarray(cam.K, np.float32), np.asarray(pad_dist(np.asarray(cam.dist, np.float64)), np.float32),
             size=tuple(int(v) for v in crop_hw), patch=int(self.loss.render_patch)))
+        truth = _TrueRender(depth, normals, tri, mask, kp3d, uv.astype(np.float64))
         rng = _frame_rng(self.config.seed, recording.id, camera, frame_index)
-        return self._corrupt(rng, crop, cam, depth, normals, tri, mask, kp3d, uv.astype(np.float64),
-                             np.asarray(bbox, np.float32))
+        return self._corrupt(rng, crop, cam, truth, np.asarray(bbox, np.float32))
 
-    def _corrupt(self, rng, crop, cam, depth, normals, tri, mask, kp3d, uv, bbox) -> TeacherLabel:
+    def _corrupt(self, rng: np.random.Generator, crop, cam, truth: _TrueRender, bbox: np.ndarray) -> TeacherLabel:
+        """The teacher's label of the true render: noise and failure modes drawn from ``rng``
+        (module docstring); ``crop`` the crop camera, ``cam`` the true full camera."""
         c = self.config
+        depth, normals, tri, mask, kp3d, uv = (truth.depth, truth.normals, truth.triangle, truth.mask,
+                                               truth.keypoints, truth.uv)
         H, W = depth.shape
         px_per_full = float(crop.K[0, 0] / cam.K[0, 0])
         seg = np.where(tri >= 0, self._fclass[np.clip(tri, 0, None)], BACKGROUND).astype(np.int32)
