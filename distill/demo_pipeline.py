@@ -277,14 +277,14 @@ def _reference(cohort: Path, cache: Path, echo) -> dict:
 def _distill(plan: DemoPlan, cohort: Path, run_dir: Path, progress: Progress, echo) -> dict:
     from distill.config import dump_config
     from distill.demo import demo_config
-    from distill.train import train
+    from distill.train import RunPolicy, train
     from mvbench import _atomic
 
     cfg = demo_config(cohort, optim={"steps": plan.steps}, train={"seed": plan.seed})
     run_dir.mkdir(parents=True, exist_ok=True)
     _atomic.write_text(run_dir / "demo_config.toml", dump_config(cfg))
     # the demo's own folder: a rerun redoes the step
-    result = train(cfg, run_dir, progress=progress, force=True)
+    result = train(cfg, run_dir, progress=progress, policy=RunPolicy(force=True))
     echo(f"   {result.step} steps; final validation loss {result.val_terms.get('total', float('nan')):.4g}")
     return {"run": str(run_dir), "steps": result.step}
 

@@ -88,7 +88,7 @@ def sweep(cfg: Config, out: str | os.PathLike, lambdas: Sequence[float] = (0.05,
         InputError: no cohort in the config, bad λ values, a bad rebalance triple.
     """
     from distill.config import dump_config
-    from distill.train import train
+    from distill.train import RunPolicy, train
     from mvbench.evaluate import run_evaluation
     from reports import write_report
     from reports.losses import loss_composition, loss_table, read_train_log
@@ -120,9 +120,9 @@ def sweep(cfg: Config, out: str | os.PathLike, lambdas: Sequence[float] = (0.05,
 
         partial = rdir.is_dir() and ckpt.latest_checkpoint(rdir) is not None
         if partial:  # an interrupted run continues from its newest checkpoint
-            train(rcfg, rdir, steps=n_steps, resume=True, progress=progress)
+            train(rcfg, rdir, steps=n_steps, policy=RunPolicy(resume=True), progress=progress)
         else:        # a fresh run (a folder left without any checkpoint is replaced)
-            train(rcfg, rdir, steps=n_steps, progress=progress, force=rdir.exists())
+            train(rcfg, rdir, steps=n_steps, progress=progress, policy=RunPolicy(force=rdir.exists()))
     models = [f"base=module:distill.model_source:base_source:config='{base_cfg}'"]
     models += [f"{name}={rdir}" for name, rdir in run_dirs.items()]
     eval_dir = out / "eval"

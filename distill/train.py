@@ -3,8 +3,9 @@
 ``train(cfg, run_dir)`` runs ``cfg.optim.steps`` optimiser updates (each on ``accumulation ×
 batch_size`` accepted frames from :class:`distill.loader.OnlineLoader`), validates on the held-out
 subjects every ``val_every`` updates (and at step 0, before any update), logs every term and
-checkpoints atomically (:mod:`distill.checkpoint`). ``resume=True`` continues from the newest
-checkpoint in ``run_dir``; on CPU the result is bit-identical to an uninterrupted run.
+checkpoints atomically (:mod:`distill.checkpoint`). ``policy=RunPolicy(resume=True)`` continues
+from the newest checkpoint in ``run_dir``; on CPU the result is bit-identical to an uninterrupted
+run.
 
 Logs (``RUN/log.csv`` and ``RUN/log.jsonl``): long rows ``step, split, term, value, weight`` plus
 ``weighted`` (value × weight) and ``percent`` (share of the total); ``term = total`` carries the sum
@@ -216,9 +217,28 @@ def check_batch_fits(batch_size: int, n_devices: int, n_triangles: int, patch: i
                                f"effective batch)")
 
 
-def train(cfg: Config, run_dir: str | os.PathLike, *, steps: int | None = None, resume: bool = False,
-          force: bool = False, allow_config_change: bool = False, progress: Progress = SILENT,
-          devices: Sequence[jax.Device] | None = None, wait: bool = False) -> TrainResult:
+@dataclasses.dataclass(frozen=True)
+class RunPolicy:
+    """What :func:`train` does about a run already in its run folder (``mvbench distill train``'s
+    ``--resume``, ``--force``, ``--allow-config-change`` and ``--wait``).
+
+    Attributes:
+        resume: continue from the newest readable checkpoint in the run folder. The config must
+            equal the run's except ``optim.steps`` (which may extend the run) and ``train.progress``.
+        force: a fresh run replaces the run already there (its files are removed only once the new
+            run's setup has succeeded).
+        allow_config_change: with ``resume``, continue under the given config although it differs.
+        wait: when another run holds the run folder's writer lock, wait for it (default: raise).
+    """
+
+    resume: bool = False
+    force: bool = False
+    allow_config_change: bool = False
+    wait: bool = False
+
+
+def train(cfg: Config, run_dir: str | os.PathLike, *, steps: int | None = None, policy: RunPolicy = RunPolicy(),
+          progress: Progress = SILENT, devices: Sequence[jax.Device] | None = None) -> TrainResult:
     """Run (or resume) a distillation run.
 
     Args:
@@ -226,18 +246,14 @@ def train(cfg: Config, run_dir: str | os.PathLike, *, steps: int | None = None, 
             those done before a resume).
         run_dir: output folder (config.toml, log.csv, log.jsonl, checkpoints/). A fresh run needs it
             empty or absent.
-        resume: continue from the newest readable checkpoint in ``run_dir``. ``cfg`` must equal the
-            run's config except ``optim.steps`` (which may extend the run) and ``train.progress``.
-        force: a fresh run replaces the run already in ``run_dir`` (its files are removed only once
-            the new run's setup has succeeded).
-        allow_config_change: with ``resume``, continue under ``cfg`` although it differs.
+        policy: resume, replace (``force``) or wait for a run already in ``run_dir``
+            (:class:`RunPolicy`; default: a fresh run, refused if one is there or being written).
         progress: told of each update (a task ``distill`` of ``steps`` units, those done before a resume
             already completed, noted with the last train and val loss; :mod:`mvbench.progress`).
             ``False`` and ``None`` are still accepted as :data:`~mvbench.progress.SILENT`.
             ``cfg.train.progress`` is for the command line: ``mvbench distill train`` draws a bar
             when it is true.
         devices: devices for data parallelism (default: all local devices).
-        wait: when another run holds the run folder's writer lock, wait for it (default: raise).
 
     Raises:
         InputError: a run folder that cannot be written or that another run is writing
@@ -252,12 +268,12 @@ def train(cfg: Config, run_dir: str | os.PathLike, *, steps: int | None = None, 
     run_dir = check_output(run_dir, "--out", "dir")
     # the lock file beside the run folder: a fresh run refused before it starts leaves no folder behind
     with writer_lock(run_dir.parent, "mvbench distill train", name=f".{run_dir.name}.mvbench.lock",
-                     what=str(run_dir), clean=run_dir, wait=wait):
-        return _train(cfg, run_dir, steps, resume, force, allow_config_change, progress, devices)
+                     what=str(run_dir), clean=run_dir, wait=policy.wait):
+        return _train(cfg, run_dir, steps, policy, progress, devices)
 
 
-def _train(cfg: Config, run_dir: Path, steps: int | None, resume: bool, force: bool, allow_config_change: bool,
-           progress: Progress, devices: Sequence[jax.Device] | None) -> TrainResult:
+def _train(cfg: Config, run_dir: Path, steps: int | None, policy: RunPolicy, progress: Progress,
+           devices: Sequence[jax.Device] | None) -> TrainResult:
     """:func:`train` under the run folder's writer lock."""
     import jax
 
@@ -268,9 +284,9 @@ def _train(cfg: Config, run_dir: Path, steps: int | None, resume: bool, force: b
     from distill.step import Placement
     from mvbench.cohort import load_cohort
 
-    replaced = check_run_dir(run_dir, resume=resume, force=force)
+    replaced = check_run_dir(run_dir, resume=policy.resume, force=policy.force)
     start, changed = None, []
-    if resume:
+    if policy.resume:
         path = ckpt.latest_checkpoint(run_dir)
         if path is None:
             raise InputError(run_dir, "nothing to resume: no checkpoint in this run directory (a run stopped "
@@ -279,7 +295,7 @@ def _train(cfg: Config, run_dir: Path, steps: int | None, resume: bool, force: b
         stored = config_from_text(start.config_text, base_dir=cfg.base_dir)
         given = cfg.absolute() if cfg.data.cohort else cfg
         changed = config_changes(stored, given)
-        if changed and not allow_config_change:
+        if changed and not policy.allow_config_change:
             listed = "; ".join(f"{k}: {a!r} → {b!r}" for k, a, b in changed[:6])
             more = f"; and {len(changed) - 6} more" if len(changed) > 6 else ""
             raise InputError(run_dir, f"--resume with a changed config ({listed}{more}): restore the run's values, "

@@ -152,7 +152,7 @@ def test_forced_rerun_and_allowed_config_change_end_to_end(tmp_path):
     from distill.config import load_config
     from distill.demo import demo_config
     from distill.model_source import checkpoint_source
-    from distill.train import train
+    from distill.train import RunPolicy, train
     from mvbench.synth import SynthConfig, write_cohort
 
     cohort = tmp_path / "cohort"
@@ -176,5 +176,5 @@ def test_forced_rerun_and_allowed_config_change_end_to_end(tmp_path):
     edited = tmp_path / "edited.toml"
     edited.write_text(dump_config(cfg.replace(optim={"lr": 5e-4, "steps": 3})))
     assert cli("distill", "train", edited, "--out", run, "--resume", "--no-progress")[0] == 2
-    res = train(load_config(edited), run, resume=True, allow_config_change=True, progress=False)
+    res = train(load_config(edited), run, policy=RunPolicy(resume=True, allow_config_change=True), progress=False)
     assert res.step == 3 and load_config(run / "config.toml").optim.lr == 5e-4

@@ -103,7 +103,7 @@ def _tiny_config(cohort, steps: int, progress: bool = True):
 
 
 def test_training_reports_every_step_and_a_resume_starts_where_it_stopped(cohort, tmp_path, capsys):
-    from distill.train import train
+    from distill.train import RunPolicy, train
 
     run = tmp_path / "run"
     rec = Recorder()
@@ -115,12 +115,12 @@ def test_training_reports_every_step_and_a_resume_starts_where_it_stopped(cohort
     assert notes[-1] == f"loss {result.train_terms['total']:.4g} val {result.val_terms['total']:.4g}"
     capsys.readouterr()
     # cfg.train.progress = true asks the command line for a bar; the library still draws none
-    resumed = train(_tiny_config(cohort, 3), run, resume=True)
+    resumed = train(_tiny_config(cohort, 3), run, policy=RunPolicy(resume=True))
     printed = capsys.readouterr()
     assert resumed.step == 3
     assert BAR not in printed.out + printed.err and "distill" not in printed.out + printed.err
     rec = Recorder()
-    train(_tiny_config(cohort, 4), run, resume=True, progress=rec)
+    train(_tiny_config(cohort, 4), run, policy=RunPolicy(resume=True), progress=rec)
     assert rec.calls[0] == ("task", "distill", 4, 3) and rec.advanced() == 1
 
 

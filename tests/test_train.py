@@ -80,13 +80,13 @@ def _ss_rows(layout):
 def runs(cohort, tmp_path_factory):
     """One run of 4 updates straight through, and one "killed" after its step-2 checkpoint and
     resumed to 4."""
-    from distill.train import train
+    from distill.train import RunPolicy, train
 
     root = tmp_path_factory.mktemp("runs")
     cfg = _cfg(cohort)
     straight = train(cfg, root / "a", steps=4)
     train(cfg, root / "b", steps=2)
-    resumed = train(cfg, root / "b", steps=4, resume=True)
+    resumed = train(cfg, root / "b", steps=4, policy=RunPolicy(resume=True))
     return cfg, root, straight, resumed
 
 
@@ -185,11 +185,11 @@ def test_strong_prior_pulls_shape_and_scale_toward_the_prior(cohort, tmp_path):
 
 
 def test_resume_without_checkpoint_is_an_input_error(cohort, tmp_path):
-    from distill.train import train
+    from distill.train import RunPolicy, train
     from mvbench.errors import InputError
 
     with pytest.raises(InputError, match="nothing to resume"):
-        train(_cfg(cohort), tmp_path / "empty", resume=True)
+        train(_cfg(cohort), tmp_path / "empty", policy=RunPolicy(resume=True))
 
 
 @pytest.mark.slow

@@ -34,13 +34,15 @@ def train(
 
     A fresh run needs an empty or new OUT (--resume continues the run there, --force replaces it)."""
     from distill.config import load_config
+    from distill.train import RunPolicy
     from distill.train import train as run_train
     from mvbench.cli._progress import progress_for
 
     cfg = load_config(config)
     run_dir = out if out is not None else Path("runs") / config.stem
-    result = run_train(cfg, run_dir, steps=steps, resume=resume, force=force, allow_config_change=allow_config_change,
-                       progress=progress_for(cfg.train.progress and not no_progress), wait=wait)
+    policy = RunPolicy(resume=resume, force=force, allow_config_change=allow_config_change, wait=wait)
+    result = run_train(cfg, run_dir, steps=steps, policy=policy,
+                       progress=progress_for(cfg.train.progress and not no_progress))
     val = result.val_terms.get("total")
     typer.echo(f"distill: {result.step} steps → {result.run_dir / 'checkpoints'}"
                + (f" (val loss {val:.4g})" if val is not None else "")
