@@ -34,8 +34,7 @@ def train(
 
     A fresh run needs an empty or new OUT (--resume continues the run there, --force replaces it)."""
     from distill.config import load_config
-    from distill.train import RunPolicy
-    from distill.train import train as run_train
+    from distill.train import RunPolicy, train as run_train
     from mvbench.cli._progress import progress_for
 
     cfg = load_config(config)
