@@ -56,7 +56,7 @@ def write_checkpoint(path, V, J, seed=0, with_kp_map=True):
 @pytest.fixture(scope="module")
 def assets(tmp_path_factory):
     d = tmp_path_factory.mktemp("s3d")
-    a = mhr.make_synthetic_asset(seed=1, n_joints=12, n_vertices=260, n_keypoints=0)
+    a = mhr.make_synthetic_asset(seed=1, sizes=mhr.SyntheticSizes(n_joints=12, n_vertices=260, n_keypoints=0))
     mhr.save_asset(a, d / "mhr_small.npz")
     sd = write_checkpoint(d / "sam3dbody.safetensors", 260, 12)
     return d, a, sd
@@ -193,13 +193,13 @@ def test_camera_centre_travels_with_the_checkpoint_and_the_token_cache(tmp_path)
     merge frames made with the other centre."""
     import types
 
-    from distill.checkpoint import Checkpoint, save_checkpoint
-    from distill.features.sam3dbody import write_cache
+    from distill.checkpoint import Checkpoint, CheckpointSpec, save_checkpoint
+    from distill.features.sam3dbody import CameraRecord, write_cache
     from mvbench.errors import InputError
 
     trained = s3h.synthetic_head(token_dim=16, seed=3, centre="image")
-    path = save_checkpoint(tmp_path / "c.npz", head=trained, opt_state=None, step=7, config_text="",
-                           layout_json="{}", token_dim=16, hidden=2)
+    path = save_checkpoint(tmp_path / "c.npz", head=trained, opt_state=None, step=7,
+                           spec=CheckpointSpec(config_text="", layout_json="{}", token_dim=16, hidden=2))
     ck = Checkpoint(path)
     assert ck.camera_centre == "image"
     back = ck.head(s3h.synthetic_head(token_dim=16, seed=4))        # a like-head with the default centre
@@ -208,14 +208,15 @@ def test_camera_centre_travels_with_the_checkpoint_and_the_token_cache(tmp_path)
 
     rec = types.SimpleNamespace(name="rec", session=types.SimpleNamespace(subject="s01", name="day1"))
     args = (np.zeros((2, 522), np.float32), np.array([[0, 0, 10, 20], [1, 1, 11, 21]], np.float32), np.eye(3))
-    out = write_cache(tmp_path / "tok", rec, "cam01", np.array([0, 10]), np.ones((2, 4)), *args, "image", (640, 480))
+    out = write_cache(tmp_path / "tok", rec, "cam01", np.array([0, 10]), np.ones((2, 4)), *args[:2],
+                      CameraRecord(args[2], "image", (640, 480)))
     with np.load(out) as z:
         assert str(z["cam_centre"]) == "image" and z["image_wh"].tolist() == [640, 480]
-    write_cache(tmp_path / "tok", rec, "cam01", np.array([20]), np.ones((1, 4)), args[0][:1], args[1][:1], args[2],
-                "image", (640, 480))
+    write_cache(tmp_path / "tok", rec, "cam01", np.array([20]), np.ones((1, 4)), args[0][:1], args[1][:1],
+                CameraRecord(args[2], "image", (640, 480)))
     with pytest.raises(InputError, match="camera centre"):
-        write_cache(tmp_path / "tok", rec, "cam01", np.array([30]), np.ones((1, 4)), args[0][:1], args[1][:1], args[2],
-                    "intrinsics", (640, 480))
+        write_cache(tmp_path / "tok", rec, "cam01", np.array([30]), np.ones((1, 4)), args[0][:1], args[1][:1],
+                    CameraRecord(args[2], "intrinsics", (640, 480)))
     with np.load(out) as z:
         assert z["frame_index"].tolist() == [0, 10, 20]
 
@@ -429,7 +430,7 @@ def test_model_sources_resolve_the_camera_about_the_configured_and_the_recorded_
     import shutil
 
     from distill import components
-    from distill.checkpoint import save_run_checkpoint
+    from distill.checkpoint import CheckpointSpec, save_run_checkpoint
     from distill.config import dump_config
     from distill.crop import CropCamera
     from distill.model_source import base_source, checkpoint_source
@@ -465,8 +466,8 @@ def test_model_sources_resolve_the_camera_about_the_configured_and_the_recorded_
     for c in ("image", "intrinsics"):
         h = src[c].head
         save_run_checkpoint(tmp_path / c, head=h, opt_state=None, step=1,
-                            config_text=dump_config(cfgs["auto"][0]), layout_json=h.layout.to_json(),
-                            token_dim=h.token_dim, hidden=h.hidden)
+                            spec=CheckpointSpec(config_text=dump_config(cfgs["auto"][0]), layout_json=h.layout.to_json(),
+                                                token_dim=h.token_dim, hidden=h.hidden))
     ck = {c: checkpoint_source(tmp_path / c) for c in ("image", "intrinsics")}
     assert {c: s.head.centre for c, s in ck.items()} == {"image": "image", "intrinsics": "intrinsics"}
     assert ck["image"].fingerprint(rec) != ck["intrinsics"].fingerprint(rec)
@@ -611,7 +612,8 @@ def test_model_source_fingerprint_follows_the_mhr_asset_and_checkpoint_contents(
 
     fp0, body0 = state()
     assert state()[0] == fp0                                   # stable while nothing changes
-    mhr.save_asset(mhr.make_synthetic_asset(seed=5, n_joints=12, n_vertices=260, n_keypoints=0), d / "mhr.npz")
+    mhr.save_asset(mhr.make_synthetic_asset(seed=5, sizes=mhr.SyntheticSizes(n_joints=12, n_vertices=260, n_keypoints=0)),
+                   d / "mhr.npz")
     fp1, body1 = state()
     assert fp1 != fp0
     assert any(a.shape != b.shape or not np.array_equal(a, b) for a, b in zip(body0, body1))
