@@ -7,7 +7,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from calib._params import resolve
+from mvbench._settings import resolve
 from calib.boards import Board, parse_board
 from calib.bundle import MAX_FRAMES, BundleParams, BundleResult, RigEstimate, bundle_adjust, select_frames
 from calib.detect import Detections, detect_all, suggest_board

@@ -19,7 +19,7 @@ from scipy.optimize import least_squares
 from scipy.sparse import coo_matrix
 from threadpoolctl import threadpool_limits
 
-from calib._params import resolve
+from mvbench._settings import resolve
 from calib.intrinsics import MODELS, cells_covered
 from mvbench.lens import distort_fisheye, distort_normalized, to_pixels
 from mvbench.rotations import matrix_to_rotvec, rotvec_to_matrix

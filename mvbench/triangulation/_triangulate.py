@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 from jaxtyping import Float, Int
 
+from mvbench._settings import resolve
 from mvbench.camera import Rig
 from mvbench.triangulation._params import METHODS, SIGMA_PX_FLOOR, SIGMA_PX_K, SOLVES, TriangulationParams
 
@@ -347,12 +348,7 @@ def triangulate(
         ``triangulate(rig, kp)`` (published), ``triangulate(rig, kp, method="dlt")`` and
         ``triangulate(rig, kp, TriangulationParams(method="dlt"))`` (the same).
     """
-    if params is None:
-        params = TriangulationParams(**settings)
-    elif not isinstance(params, TriangulationParams):
-        raise TypeError(f"params must be a TriangulationParams (the method is a keyword: method=...), got {params!r}")
-    elif settings:
-        params = dataclasses.replace(params, **settings)
+    params = resolve(TriangulationParams, params, settings, hint="the method is a keyword: method=...")
     method, conf_gate, sigma_mm, solve = params.method, params.conf_gate, params.sigma_mm, params.solve
     refine, sigma_px, refine_iters = params.refine, params.sigma_px, params.refine_iters
     if method not in METHODS:

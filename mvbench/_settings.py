@@ -1,5 +1,6 @@
-"""The settings values of :func:`calib.calibrate` and :func:`calib.bundle_adjust`: a frozen
-dataclass, or its defaults, with keyword overrides (as :func:`mvbench.triangulation.triangulate`)."""
+"""Settings values with keyword overrides: :func:`mvbench.triangulation.triangulate`,
+:func:`calib.calibrate` and :func:`calib.bundle_adjust` take a frozen settings dataclass, or its
+defaults, with any of its fields replaced by keyword (``triangulate(rig, kp, method="dlt")``)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,8 @@ from typing import Any, TypeVar
 P = TypeVar("P")
 
 
-def resolve(cls: type[P], params: P | None, settings: dict[str, Any]) -> P:
+def resolve(cls: type[P], params: P | None, settings: dict[str, Any],
+            hint: str = "a setting is a keyword: name=...") -> P:
     """``params`` (an instance of the frozen dataclass ``cls``; None: its defaults) with the fields
     named in ``settings`` replaced.
 
@@ -19,5 +21,5 @@ def resolve(cls: type[P], params: P | None, settings: dict[str, Any]) -> P:
     if params is None:
         return cls(**settings)
     if not isinstance(params, cls):
-        raise TypeError(f"params must be a {cls.__name__} (a setting is a keyword: name=...), got {params!r}")
+        raise TypeError(f"params must be a {cls.__name__} ({hint}), got {params!r}")
     return dataclasses.replace(params, **settings) if settings else params
