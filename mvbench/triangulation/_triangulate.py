@@ -137,32 +137,69 @@ def _prepare(rig, kp: np.ndarray):
     return rig, kp, S, krig
 
 
-def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool,
-         sigma_mm: float = TriangulationParams.sigma_mm, sigma_px=10.0, refine_iters: int = 0,
-         solve: str = TriangulationParams.solve,
-         X_init: np.ndarray | None = None, bias_px: np.ndarray | None = None, residuals: bool = False,
-         und: np.ndarray | None = None, res: np.ndarray | None = None, prep=None):
+@dataclasses.dataclass(frozen=True)
+class _Pass:
+    """The settings of one kernel pass of :func:`_run`.
+
+    Attributes:
+        gate: detections with a lower confidence are unusable.
+        robust: the published method (or, with :attr:`_Start.X_init`, its refinement only); else
+            the weighted DLT.
+        sigma_mm: σ of the published pair weighting, mm.
+        sigma_px: the refinement's pixel scale, px: a scalar or ``[C]``.
+        refine_iters: pixel-refinement rounds (0: none).
+        solve: ``homogeneous`` or ``inhomogeneous`` DLT.
+    """
+
+    gate: float
+    robust: bool
+    sigma_mm: float = TriangulationParams.sigma_mm
+    sigma_px: float | np.ndarray = 10.0
+    refine_iters: int = 0
+    solve: str = TriangulationParams.solve
+
+
+@dataclasses.dataclass(frozen=True)
+class _Start:
+    """What a kernel pass of :func:`_run` takes over from the caller or an earlier pass.
+
+    Attributes:
+        prep: :func:`_prepare` of ``(rig, kp)`` when the caller has it.
+        X_init: ``[*S, 3]`` world mm: refine from these points (only the refinement runs; None:
+            solve from the detections).
+        bias_px: ``[C, 2]`` each camera's residual bias (detection − projection) that the
+            refinement's pixel errors are measured from (None: 0).
+        und, res: the undistorted detections and the signed residuals ``[2, C, N]`` of ``X_init``'s
+            pass (``residuals=True``), given back so the refinement skips the gate, the
+            undistortion and its first round's reprojection.
+    """
+
+    prep: tuple | None = None
+    X_init: np.ndarray | None = None
+    bias_px: np.ndarray | None = None
+    und: np.ndarray | None = None
+    res: np.ndarray | None = None
+
+
+def _run(rig, kp: np.ndarray, settings: _Pass, wts: np.ndarray | None = None, start: _Start = _Start(),
+         residuals: bool = False):
     """Run the compiled kernel on ``kp [C, *S, 3]`` and assemble the :class:`Triangulation`.
 
     A detection is usable where its coordinates and confidence (channel 2) are finite, the
-    confidence is ≥ ``gate`` and its undistortion is finite. ``wts [C, *S]``: the weights of the
-    weighted DLT when not ``robust`` (None: the confidences), or the starting weights with
-    ``X_init [*S, 3]`` (world mm): then only the refinement runs, from those points.
-    ``sigma_px``: a scalar or ``[C]``; ``bias_px [C, 2]``: each camera's residual bias
-    (detection − projection) that the refinement's pixel errors are measured from (None: 0).
+    confidence is ≥ ``settings.gate`` and its undistortion is finite. ``wts [C, *S]``: the weights
+    of the weighted DLT when not ``settings.robust`` (None: the confidences), or the starting
+    weights with ``start.X_init``: then only the refinement runs, from those points.
     ``residuals``: also return the signed residuals ``[2, C, N]`` float32 of the points (NaN where a
     detection is unusable) and the undistorted detections ``[2, C, N]``, as
-    ``(Triangulation, residuals, undistorted)``; ``und``, ``res``: those, given back to a
-    refinement from ``X_init`` (the points they belong to) so it skips the gate and the
-    undistortion and its first round's reprojection. ``prep``: :func:`_prepare` of ``(rig, kp)``
-    when the caller has it.
+    ``(Triangulation, residuals, undistorted)`` (for a later pass's :class:`_Start`).
     """
     import numba
 
     from mvbench.triangulation._kernels import (MODE_REFINE, MODE_ROBUST, MODE_WEIGHTED, Options, Outputs,
                                                 triangulate_points)
 
-    rig, kp, S, krig = _prepare(rig, kp) if prep is None else prep
+    robust, X_init, bias_px, res, und = settings.robust, start.X_init, start.bias_px, start.res, start.und
+    rig, kp, S, krig = _prepare(rig, kp) if start.prep is None else start.prep
     C, N = kp.shape[0], kp.shape[1]
     # every element is written by the kernel (NaN / 0 where a point fails), so no fill here
     pts = np.empty((N, 3))
@@ -181,11 +218,11 @@ def _run(rig, kp: np.ndarray, wts: np.ndarray | None, gate: float, robust: bool,
         mode = MODE_WEIGHTED if not robust else (MODE_ROBUST if X_init is None else MODE_REFINE)
         X0 = np.empty((0, 3)) if X_init is None else np.ascontiguousarray(X_init, dtype=np.float64).reshape(N, 3)
         inv_sp2 = np.zeros((C, 3))
-        inv_sp2[:, 0] = 1.0 / np.broadcast_to(np.asarray(sigma_px, dtype=np.float64), (C,)) ** 2
+        inv_sp2[:, 0] = 1.0 / np.broadcast_to(np.asarray(settings.sigma_px, dtype=np.float64), (C,)) ** 2
         if bias_px is not None:
             inv_sp2[:, 1:] = bias_px
-        opts = Options(float(gate), int(mode), float(sigma_mm), np.ascontiguousarray(inv_sp2), int(refine_iters),
-                       solve == "homogeneous")
+        opts = Options(float(settings.gate), int(mode), float(settings.sigma_mm), np.ascontiguousarray(inv_sp2),
+                       int(settings.refine_iters), settings.solve == "homogeneous")
         # one parallel kernel at a time per process (numba's thread pool is shared); tasks are
         # handed out two at a time (dynamic), so a thread descheduled on a busy machine does not
         # hold back the others as static partitioning would
@@ -361,20 +398,19 @@ def triangulate(
         raise ValueError(f"solve must be one of {SOLVES}, got {solve!r}")
     kp = _as_points(rig, keypoints)
     if method == "dlt":
-        return _run(rig, kp, None, conf_gate, robust=False, solve=solve)
+        return _run(rig, kp, _Pass(conf_gate, robust=False, solve=solve))
+    published = _Pass(conf_gate, robust=True, sigma_mm=sigma_mm, solve=solve)
     if not refine or refine_iters <= 0:
-        return _run(rig, kp, None, conf_gate, robust=True, sigma_mm=sigma_mm, solve=solve)
+        return _run(rig, kp, published)
     if sigma_px is not None:
-        tri = _run(rig, kp, None, conf_gate, robust=True, sigma_mm=sigma_mm, sigma_px=sigma_px,
-                   refine_iters=refine_iters, solve=solve)
+        tri = _run(rig, kp, dataclasses.replace(published, sigma_px=sigma_px, refine_iters=refine_iters))
         tri.sigma_px = np.full(len(rig), float(sigma_px))
         return tri
     prep = _prepare(rig, kp)
-    pub, res, und = _run(rig, kp, None, conf_gate, robust=True, sigma_mm=sigma_mm, solve=solve, residuals=True,
-                         prep=prep)
+    pub, res, und = _run(rig, kp, published, start=_Start(prep), residuals=True)
     sig, bias = _scale_from_residuals(res[0], res[1], sigma_px_k, sigma_px_floor)
-    tri = _run(rig, kp, pub.weights, conf_gate, robust=True, sigma_mm=sigma_mm, sigma_px=sig,
-               refine_iters=refine_iters, solve=solve, X_init=pub.points, bias_px=bias, und=und, res=res, prep=prep)
+    tri = _run(rig, kp, dataclasses.replace(published, sigma_px=sig, refine_iters=refine_iters), wts=pub.weights,
+               start=_Start(prep, X_init=pub.points, bias_px=bias, und=und, res=res))
     tri.sigma_px = sig
     return tri
 
