@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from helpers import make_rig, npz_arrays, observe, run_cli, write_session
-from mvbench.triangulation import (TriangulationParams, read_triangulation, triangulate, triangulate_recordings,
-                                   write_triangulation)
+from mvbench.triangulation import (SessionOptions, TriangulationParams, read_triangulation, triangulate,
+                                   triangulate_recordings, write_triangulation)
 
 PUBLISHED = "robust published (σ 150 mm, gate 0.5, homogeneous DLT)"
 DESCRIPTIONS = [
@@ -105,7 +105,8 @@ def test_triangulate_recordings_writes_what_the_cli_writes(tmp_path):
     assert run_cli(["triangulate", str(sess), "--source", "sapiens", *args]) == 0
     params = TriangulationParams(refine=True)
     seen = []
-    run = triangulate_recordings(py, "sapiens", params, stride=2, temporal_hz=5.0, on_recording=seen.append)
+    run = triangulate_recordings(py, "sapiens", params, SessionOptions(stride=2, temporal_hz=5.0),
+                                 on_recording=seen.append)
     assert [r.recording for r in run.recordings] == ["infant01/s1/rec01"] and seen == run.recordings
     done = run.recordings[0]
     cli_file = sess / "rec01" / "triangulated" / "sapiens.npz"
@@ -123,7 +124,7 @@ def test_triangulate_recordings_writes_what_the_cli_writes(tmp_path):
     from mvbench.errors import InputError
 
     with pytest.raises(InputError, match="made with other settings"):
-        triangulate_recordings(py, "sapiens", TriangulationParams(), stride=2)
+        triangulate_recordings(py, "sapiens", TriangulationParams(), SessionOptions(stride=2))
     with pytest.raises(InputError, match="--sigma-mm must be > 0 mm"):
         triangulate_recordings(py, "sapiens", TriangulationParams(sigma_mm=0.0))
     assert npz_arrays(done.path)["settings"] == want["settings"]

@@ -59,7 +59,7 @@ def triangulate(
     (the published robust method by default) and report each camera's agreement with the result."""
     from mvbench.cli._defaults import from_settings, settings_for
     from mvbench.cli._kernels import announce_compile
-    from mvbench.triangulation import triangulate_recordings
+    from mvbench.triangulation import SessionOptions, triangulate_recordings
 
     defaults = settings_for(target)
     source = from_settings(source, "source", defaults, "sapiens")
@@ -71,9 +71,9 @@ def triangulate(
         if cold[0]:
             typer.echo(f"kernels compiled in {seconds:.1f} s (not in the rates below)", err=True)
 
-    triangulate_recordings(target, source, params, stride=stride, temporal_hz=temporal, max_gap_s=max_gap_s,
-                           subject=subject, default_subject=lambda: from_settings(None, "subject", defaults),
-                           force=force, wait=wait, on_ready=compiled, on_recording=_report,
+    options = SessionOptions(stride=stride, temporal_hz=temporal, max_gap_s=max_gap_s, subject=subject,
+                             default_subject=lambda: from_settings(None, "subject", defaults), force=force, wait=wait)
+    triangulate_recordings(target, source, params, options, on_ready=compiled, on_recording=_report,
                            on_start=lambda: cold.append(announce_compile(["triangulation"])))
 
 

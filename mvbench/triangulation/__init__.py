@@ -23,6 +23,7 @@ from mvbench.triangulation._diagnostics import camera_diagnostics as camera_diag
 from mvbench.triangulation._diagnostics import suspect_cameras as suspect_cameras
 from mvbench.triangulation.recording import diagnostics_csv as diagnostics_csv
 from mvbench.triangulation._session import RecordingTriangulation as RecordingTriangulation
+from mvbench.triangulation._session import SessionOptions as SessionOptions
 from mvbench.triangulation._session import TriangulationRun as TriangulationRun
 from mvbench.triangulation._session import settings_line as settings_line
 from mvbench.triangulation._session import triangulate_recording as triangulate_recording

@@ -99,6 +99,33 @@ class TriangulationRun:
     warmup_s: float
 
 
+@dataclasses.dataclass(frozen=True)
+class SessionOptions:
+    """How :func:`triangulate_recordings` runs over a session (``mvbench triangulate``'s options
+    besides the method).
+
+    Attributes:
+        stride: keep frames with ``frame_index % stride == 0``.
+        temporal_hz: the cutoff of the optional temporal smoothing and gap filling, Hz (``None``:
+            none, the published protocol).
+        max_gap_s: with ``temporal_hz``: the longest gap filled, s.
+        subject: with several people per camera, the subject rule of every session
+            (:func:`mvbench.people.parse_subject`; ``None``: the session's ``[people] subject``).
+        default_subject: the rule of a session without its own when ``subject`` is not given, or a
+            function returning it (called only then: ``mvbench triangulate`` says where it came from).
+        force: replace files made with other settings.
+        wait: when another run holds the session's writer lock, wait for it instead of raising.
+    """
+
+    stride: int = 1
+    temporal_hz: float | None = None
+    max_gap_s: float = MAX_GAP_S
+    subject: str | None = None
+    default_subject: str | Callable[[], str | None] | None = None
+    force: bool = False
+    wait: bool = False
+
+
 def settings_line(params: TriangulationParams, stride: int = 1, temporal_hz: float | None = None,
                   max_gap_s: float = MAX_GAP_S) -> str:
     """The ``settings`` line of a triangulation file: the method and every setting that shapes the
@@ -195,14 +222,8 @@ def triangulate_recordings(
     target: str | Path,
     source: str,
     params: TriangulationParams = TriangulationParams(),
+    options: SessionOptions = SessionOptions(),
     *,
-    stride: int = 1,
-    temporal_hz: float | None = None,
-    max_gap_s: float = MAX_GAP_S,
-    subject: str | None = None,
-    default_subject: str | Callable[[], str | None] | None = None,
-    force: bool = False,
-    wait: bool = False,
     on_start: Callable[[], None] | None = None,
     on_ready: Callable[[float], None] | None = None,
     on_recording: Callable[[RecordingTriangulation], None] | None = None,
@@ -211,19 +232,15 @@ def triangulate_recordings(
     recording ``target`` names) with :func:`triangulate_recording`.
 
     Every setting, the recordings and every existing output are checked before anything is
-    written: a file made with another :func:`settings_line` is not replaced without ``force``.
+    written: a file made with another :func:`settings_line` is not replaced without
+    ``options.force``.
 
     Args:
         target: a session folder (all its recordings) or one recording folder.
         source: the keypoint source to triangulate.
         params: how to triangulate.
-        stride, temporal_hz, max_gap_s: as :func:`triangulate_recording`.
-        subject: with several people per camera, the subject rule of every session
-            (:func:`mvbench.people.parse_subject`; ``None``: the session's ``[people] subject``).
-        default_subject: the rule of a session without its own when ``subject`` is not given, or a
-            function returning it (called only then: ``mvbench triangulate`` says where it came from).
-        force: replace files made with other settings.
-        wait: when another run holds the session's writer lock, wait for it instead of raising.
+        options: the frames, the temporal smoothing, the subject rule, ``force`` and ``wait``
+            (:class:`SessionOptions`).
         on_start: called once everything has been checked, before the compiled kernels load (the
             command line says there that numba may compile).
         on_ready: called with the seconds the kernels took to load, before the first recording.
@@ -246,6 +263,8 @@ def triangulate_recordings(
     from mvbench.triangulation._triangulate import triangulate
     from mvbench.validation import PREDICT_HINT
 
+    stride, temporal_hz, max_gap_s, subject = options.stride, options.temporal_hz, options.max_gap_s, options.subject
+    default_subject = options.default_subject
     _check(params, temporal_hz, max_gap_s)
     if subject is not None:
         parse_subject(subject, "--subject")  # a typo fails before any work
@@ -266,11 +285,11 @@ def triangulate_recordings(
     for rec in todo:  # a read-only cohort, a file named triangulated: one line before any work
         check_output(rec.path / "triangulated", "the output folder", "dir")
     settings = settings_line(params, stride, temporal_hz, max_gap_s)
-    with writer_lock(session.path, "mvbench triangulate", wait=wait, name=".mvbench.triangulate.lock",
+    with writer_lock(session.path, "mvbench triangulate", wait=options.wait, name=".mvbench.triangulate.lock",
                      what=f"the triangulations of {session.path}"):
         for rec in todo:  # check every existing output before writing any, so nothing is half-done
             out = rec.path / "triangulated" / f"{source}.npz"
-            if out.exists() and not force:
+            if out.exists() and not options.force:
                 try:
                     old = str(read_triangulation(out)[1].get("settings", ""))
                 except InputError:
