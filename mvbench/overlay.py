@@ -15,6 +15,7 @@ the caller.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -241,9 +242,27 @@ def read_video_frame(path, frame: int) -> np.ndarray | None:
         cap.release()
 
 
-def overlay_frame(rig, detections: np.ndarray, points: np.ndarray, backgrounds: list, conf_gate: float = 0.5,
-                  labels: list[str] | None = None, tile_width: int = 960, others: list | None = None,
-                  bones: Int[np.ndarray, "bones 2"] | None = None, detection_name: str = "detections") -> np.ndarray:
+@dataclasses.dataclass(frozen=True)
+class OverlayStyle:
+    """How :func:`overlay_frame` draws a frame.
+
+    Attributes:
+        conf_gate: detections below this confidence are not drawn.
+        tile_width: width of each camera's tile, px.
+        labels: per-camera labels (None: the camera names).
+        bones: ``[B, 2]`` keypoint index pairs joined by lines (the layout's bones; None: none).
+        detection_name: what the detections are, for the legend (a source or model name).
+    """
+
+    conf_gate: float = 0.5
+    tile_width: int = 960
+    labels: list[str] | None = None
+    bones: Int[np.ndarray, "bones 2"] | None = None
+    detection_name: str = "detections"
+
+
+def overlay_frame(rig, detections: np.ndarray, points: np.ndarray, backgrounds: list,
+                  style: OverlayStyle = OverlayStyle(), others: list | None = None) -> np.ndarray:
     """One tiled overlay image of a frame, with its legend strip below the tiles.
 
     Args:
@@ -251,18 +270,15 @@ def overlay_frame(rig, detections: np.ndarray, points: np.ndarray, backgrounds: 
         detections: ``[C, J, 3]`` 2D detections drawn and compared (x, y px, confidence).
         points: ``[J, 3]`` the 3D reference, world mm (NaN: none).
         backgrounds: C images (BGR uint8) or None for a black canvas of the camera's image size.
-        conf_gate: detections below it are not drawn.
-        labels: per-camera labels (default: the camera names).
-        tile_width: width of each camera's tile, px.
+        style: the gate, tile width, labels, bones and legend name (:class:`OverlayStyle`).
         others: per camera ``[K, J, 3]`` the other people's detections (or None).
-        bones: keypoint index pairs joined by lines (the layout's bones; None: none).
-        detection_name: what the detections are, for the legend (a source or model name).
 
     Returns:
         ``[H, W, 3]`` uint8 BGR.
     """
     import cv2
 
+    conf_gate, tile_width, labels, bones = style.conf_gate, style.tile_width, style.labels, style.bones
     with np.errstate(all="ignore"):
         rep = rig.project(np.asarray(points, dtype=np.float64))  # [C, J, 2]
     w0, h0 = (int(v) for v in rig.cameras[0].size)
@@ -286,4 +302,4 @@ def overlay_frame(rig, detections: np.ndarray, points: np.ndarray, backgrounds: 
                 font_px=font_px)
         tiles.append(small)
     grid = tile(tiles, tile_width)
-    return np.concatenate([grid, legend(grid.shape[1], detection_name, any_others, font_px)], axis=0)
+    return np.concatenate([grid, legend(grid.shape[1], style.detection_name, any_others, font_px)], axis=0)

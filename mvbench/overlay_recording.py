@@ -58,14 +58,15 @@ class RecordingOverlay:
     def image(self, t: int, conf_gate: float = 0.5, tile_width: int = 960) -> np.ndarray:
         """``[H, W, 3]`` uint8 BGR: the tiled overlay of the ``t``-th chosen frame over its videos' frames."""
         from mvbench.layouts import get_layout
-        from mvbench.overlay import overlay_frame, read_video_frame
+        from mvbench.overlay import OverlayStyle, overlay_frame, read_video_frame
 
         f, rec = int(self.frames[t]), self.recording
         backgrounds = [read_video_frame(rec.video_path(cam), f) if rec.video_path(cam).exists() else None
                        for cam in rec.session.cameras]
-        return overlay_frame(self.rig, self.drawn[:, t], self.points[t], backgrounds, conf_gate, tile_width=tile_width,
-                             others=None if self.others is None else self.others[:, t],
-                             bones=get_layout(self.layout).bone_indices, detection_name=self.detection_name)
+        style = OverlayStyle(conf_gate, tile_width, bones=get_layout(self.layout).bone_indices,
+                             detection_name=self.detection_name)
+        return overlay_frame(self.rig, self.drawn[:, t], self.points[t], backgrounds, style,
+                             others=None if self.others is None else self.others[:, t])
 
 
 def overlay_recording(recording: str | Path, frames: Sequence[int], source: str, model: str | None = None,
