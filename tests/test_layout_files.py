@@ -210,7 +210,7 @@ def test_validate_warns_on_image_size_and_out_of_image_detections(tmp_path, caps
     import cv2
 
     from mvbench.cli import main
-    from mvbench.interop import write_imported
+    from mvbench.interop import ImportTarget, write_imported
     from mvbench.keypoints import KeypointSet
     from mvbench.synth.rig import ring_rig
 
@@ -221,7 +221,7 @@ def test_validate_warns_on_image_size_and_out_of_image_detections(tmp_path, caps
     kp[1, 0] = [400.0, 100.0, 0.9]  # x beyond 320 px
     kp[2, 1] = [-3.0, 50.0, 0.9]
     sets = {c: KeypointSet(kp, np.arange(3), "coco17") for c in rig.names}
-    rec = write_imported(tmp_path, "s", "sess", "r1", rig, 30, "op", sets)
+    rec = write_imported(ImportTarget(tmp_path, "op", 30), "s", "sess", "r1", rig, sets)
     (rec / "videos").mkdir()
     vw = cv2.VideoWriter(str(rec / "videos" / f"{rig.names[0]}.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 30, (320, 248))
     for _ in range(2):

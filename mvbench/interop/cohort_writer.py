@@ -4,6 +4,7 @@ made them."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -25,6 +26,18 @@ if TYPE_CHECKING:
     from mvbench.camera import Rig
 
 
+@dataclasses.dataclass(frozen=True)
+class ImportTarget:
+    """Where one import writes: the cohort ``out``, the keypoint ``source`` name, the ``fps`` written
+    to ``session.toml`` (None: the project's own, where it has one), and whether existing keypoint
+    files are replaced (``overwrite``)."""
+
+    out: Path
+    source: str
+    fps: float | None
+    overwrite: bool = False
+
+
 def write_layout_into(cohort: Path, layout_name: str) -> Path | None:
     """Copy a non-shipped layout into ``COHORT/layouts/`` so every command on the cohort sees it."""
     if layout_name in BUILTIN:
@@ -39,14 +52,15 @@ def write_layout_into(cohort: Path, layout_name: str) -> Path | None:
     return path
 
 
-def write_imported(cohort: str | Path, subject: str, session: str, recording: str, rig: Rig, fps: float,
-                   source: str, keypoints: dict[str, KeypointSet], overwrite: bool = False) -> Path:
+def write_imported(target: ImportTarget, subject: str, session: str, recording: str, rig: Rig,
+                   keypoints: dict[str, KeypointSet]) -> Path:
     """Write one recording's keypoints (``{calibration camera name: KeypointSet}``) into
-    ``COHORT/<subject>/<session>/<recording>/keypoints/<source>/``, with the session's
-    ``session.toml`` and ``calibration.toml`` (mm) and the layout (when not a shipped one).
+    ``<target.out>/<subject>/<session>/<recording>/keypoints/<target.source>/``, with the session's
+    ``session.toml`` (``target.fps``, which must be set) and ``calibration.toml`` (mm) and the layout
+    (when not a shipped one).
 
     An existing session is reused when its calibration and cameras agree; keypoint files that exist
-    are kept unless ``overwrite``.
+    are kept unless ``target.overwrite``.
 
     Returns:
         The recording folder.
@@ -54,7 +68,7 @@ def write_imported(cohort: str | Path, subject: str, session: str, recording: st
     Raises:
         InputError: the session exists with another calibration or other cameras, or files exist.
     """
-    cohort = Path(cohort)
+    cohort, fps, source, overwrite = Path(target.out), target.fps, target.source, target.overwrite
     sess = cohort / subject / session
     rec = sess / recording
     cams = list(keypoints)

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from mvbench.errors import InputError
+from mvbench.interop.cohort_writer import ImportTarget as ImportTarget
 
 if TYPE_CHECKING:
     from mvbench.camera import Rig
@@ -16,18 +17,6 @@ if TYPE_CHECKING:
 
 def _quiet(line: str) -> None:
     pass
-
-
-@dataclasses.dataclass(frozen=True)
-class ImportTarget:
-    """Where one import writes: the cohort ``out``, the keypoint ``source`` name, the ``fps`` written
-    to ``session.toml`` (None: the project's own, where it has one), and whether existing keypoint
-    files are replaced (``overwrite``)."""
-
-    out: Path
-    source: str
-    fps: float | None
-    overwrite: bool = False
 
 
 def known_layout(layout: str) -> str:
@@ -88,7 +77,7 @@ def import_json(folders: Mapping[str, Path], layout: str, rig: Rig, target: Impo
         kp, stats = read_openpose_folder(folder, layout)
         echo(f"{cam}: {stats.summary()}")
         sets[cam] = kp
-    rec = write_imported(target.out, *names, rig, target.fps, target.source, sets, overwrite=target.overwrite)
+    rec = write_imported(target, *names, rig, sets)
     echo(f"→ {rec} (source {target.source}, layout {layout}, {len(sets)} cameras)")
     return rec
 
@@ -181,7 +170,6 @@ def import_anipose_trials(project: AniposeProject, target: ImportTarget, subject
             sets[cam], stats = read_dlc(p, project.layout)
             echo(f"{cam}: {stats.summary()}")
         sess = t.session_dir.name if t.session_dir != project.root else "session"
-        recs.append(write_imported(target.out, subject or project.root.name, sess, t.trial, read_rig(t.calibration),
-                                   target.fps, target.source, sets, overwrite=target.overwrite))
+        recs.append(write_imported(target, subject or project.root.name, sess, t.trial, read_rig(t.calibration), sets))
         echo(f"→ {recs[-1]} ({len(sets)} cameras)")
     return recs
