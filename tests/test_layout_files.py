@@ -46,7 +46,7 @@ def test_named_sets_resolve_by_name_or_say_what_is_missing():
 
 def test_pa_mpjpe_set_a_layout_lacks_is_not_scored_and_said(small_cohort):
     """A COCO-17 model with 3D: core11 needs the neck, which COCO-17 lacks → not scored, one line."""
-    from mvbench.evaluate.score import score_recording
+    from mvbench.evaluate.score import ModelOutput, score_recording
     from mvbench.layouts import convert
 
     rec = next(r for r in small_cohort.recordings if r.session.role == "heldout")
@@ -55,7 +55,8 @@ def test_pa_mpjpe_set_a_layout_lacks_is_not_scored_and_said(small_cohort):
     w17 = convert(world, "goliath308", "coco17")
     px = rig.project(w17)
     kp2d = np.concatenate([px, np.ones(px.shape[:-1] + (1,))], axis=-1)
-    sums, extra = score_recording(rig, kp2d, "coco17", rig.world_to_camera(w17), world, "goliath308", None)
+    sums, extra = score_recording(rig, ModelOutput(kp2d, "coco17", rig.world_to_camera(w17)), world, "goliath308",
+                                  None)
     assert sums["pa_mpjpe_core11_mm"] == (0.0, 0)
     assert extra["pa_unscored_core11"] == "pa_mpjpe_core11_mm not scored: layout coco17 has no neck"
     assert "pa_unscored_core13" in extra

@@ -13,6 +13,7 @@ from mvbench.evaluate.reference import ReferenceParams as ReferenceParams
 from mvbench.evaluate.reference import load_or_build_reference as load_or_build_reference
 from mvbench.evaluate.sampling import sampled_frames as sampled_frames
 from mvbench.evaluate.score import METRICS as METRICS
+from mvbench.evaluate.score import ModelOutput as ModelOutput
 from mvbench.evaluate.score import ScoreParams as ScoreParams
 from mvbench.evaluate.score import score_recording as score_recording
 from mvbench.evaluate.unit import EvalConfig as EvalConfig

@@ -60,6 +60,21 @@ class ScoreParams:
                                    refine=self.refine)
 
 
+@dataclasses.dataclass(frozen=True)
+class ModelOutput:
+    """One model's output on a recording, its cameras stacked in the rig's order.
+
+    Attributes:
+        keypoints: ``[C, T, Jm, 3]`` the model's 2D px + confidence (NaN = missing).
+        layout: the model's layout name.
+        keypoints_3d: ``[C, T, Jm, 3]`` camera-frame mm, or ``None`` (no PA-MPJPE).
+    """
+
+    keypoints: Float[np.ndarray, "cams frames jm 3"]
+    layout: str
+    keypoints_3d: Float[np.ndarray, "cams frames jm 3"] | None = None
+
+
 def empty_sums() -> Sums:
     return {m: (0.0, 0) for m in METRICS}
 
@@ -190,8 +205,7 @@ def pa_sums(pred3d_cam: Float[np.ndarray, "cams frames jm 3"], ref_cam: Float[np
     return (float(err[scored].sum()), int(np.count_nonzero(scored))), int(np.count_nonzero(status == PA_SKIPPED))
 
 
-def score_recording(rig: Rig, model2d: Float[np.ndarray, "cams frames jm 3"], model_layout: str,
-                    model3d: Float[np.ndarray, "cams frames jm 3"] | None, ref_points: Float[np.ndarray, "frames jr 3"],
+def score_recording(rig: Rig, model: ModelOutput, ref_points: Float[np.ndarray, "frames jr 3"],
                     ref_layout: str, ref2d: Float[np.ndarray, "cams frames jr 3"] | None,
                     params: ScoreParams = ScoreParams(),
                     own_points: Float[np.ndarray, "frames jn 3"] | None = None) -> tuple[Sums, dict]:
@@ -199,9 +213,7 @@ def score_recording(rig: Rig, model2d: Float[np.ndarray, "cams frames jm 3"], mo
 
     Args:
         rig: the session's :class:`~mvbench.Rig` (``C`` cameras, order of the arrays).
-        model2d: ``[C, T, Jm, 3]`` the model's 2D px + confidence (NaN = missing).
-        model_layout: the model's layout name.
-        model3d: ``[C, T, Jm, 3]`` camera-frame mm, or ``None`` (no PA-MPJPE).
+        model: the model's 2D, layout and 3D (:class:`ModelOutput`).
         ref_points: ``[T, Jr, 3]`` triangulated reference, world mm (NaN where not triangulated).
         ref_layout: the reference's layout.
         ref2d: ``[C, T, Jr, 3]`` the reference's 2D for same-view PCK, or ``None`` (PCK not scored
@@ -220,6 +232,7 @@ def score_recording(rig: Rig, model2d: Float[np.ndarray, "cams frames jm 3"], mo
     """
     from mvbench.metrics.reprojection import rig_to_camera
 
+    model2d, model_layout, model3d = model.keypoints, model.layout, model.keypoints_3d
     sums, extra = empty_sums(), {}
     nonfacial = joint_set("nonfacial", model_layout)
     if nonfacial.size:

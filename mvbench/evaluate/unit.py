@@ -24,7 +24,7 @@ from mvbench.evaluate.reference import (ReferenceParams, cached_problems, load_o
                                         reference_key)
 from mvbench.evaluate.identity import subject_of_model
 from mvbench.evaluate.sampling import stack_cameras
-from mvbench.evaluate.score import ScoreParams, empty_sums, score_recording
+from mvbench.evaluate.score import ModelOutput, ScoreParams, empty_sums, score_recording
 from mvbench.keypoints import KeypointSet
 from mvbench.layouts import joint_set
 from mvbench.sources.base import Labelled, ModelSpec, resolve
@@ -283,7 +283,7 @@ def _score_model(rec: Recording, rig: Rig, ref: Reference, ref2d: np.ndarray | N
     own = None
     if (is_reference and layout == ref.layout and config.reference.joints in ("nonfacial", "all")):
         own = ref.points[:, joint_set("nonfacial", layout)]  # same files, same triangulation: reuse it
-    sums, more = score_recording(rig, kp2d, layout, kp3d, ref.points, ref.layout,
+    sums, more = score_recording(rig, ModelOutput(kp2d, layout, kp3d), ref.points, ref.layout,
                                  ref2d, params=config.score, own_points=own)
     extra.update(more)
     extra["layout"] = layout
