@@ -17,6 +17,7 @@ from mvbench.synth.cohort import write_cohort as write_cohort
 from mvbench.synth.caregiver import sample_caregiver_log_scale as sample_caregiver_log_scale
 from mvbench.synth.caregiver import sample_caregiver_motion as sample_caregiver_motion
 from mvbench.synth.detections import bbox_from_keypoints as bbox_from_keypoints
+from mvbench.synth.detections import DetectionNoise as DetectionNoise
 from mvbench.synth.detections import sapiens_detections as sapiens_detections
 from mvbench.synth.detections import visibility as visibility
 from mvbench.synth.models import ModelError as ModelError

@@ -8,6 +8,7 @@ failure modes the robust triangulation has to survive.
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 
 import numpy as np
@@ -168,11 +169,29 @@ def _torso_visibility(to_cam, cam, kp, keypoints, joint_pos, log_scale) -> np.nd
     return np.where(near[None], faces_cam, ~hit)
 
 
+@dataclasses.dataclass(frozen=True)
+class DetectionNoise:
+    """How :func:`sapiens_detections` corrupts clean projections.
+
+    Attributes:
+        noise_px: pixel noise std of visible points, px (occluded points get 2.5×).
+        outlier_rate: fraction of detections replaced by gross outliers (confidence 0.5–0.75).
+        drop_rate: fraction of dropped detections (half NaN coordinates, half confidence 0).
+        conf_visible, conf_hidden: ``(lowest, span)``: the confidence of a visible (occluded)
+            point is ``lowest + span · U(0, 1)``.
+    """
+
+    noise_px: float = 2.0
+    outlier_rate: float = 0.04
+    drop_rate: float = 0.03
+    conf_visible: tuple[float, float] = (0.7, 0.28)
+    conf_hidden: tuple[float, float] = (0.1, 0.4)
+
+
 def sapiens_detections(rng: np.random.Generator, clean_px: Float[np.ndarray, "cams frames k 2"],
                        visible: Bool[np.ndarray, "cams frames k"], in_front: Bool[np.ndarray, "cams frames k"],
-                       image_size: tuple[int, int], noise_px: float = 2.0, outlier_rate: float = 0.04,
-                       drop_rate: float = 0.03, layout: str = "goliath308",
-                       conf_visible: tuple[float, float] = (0.7, 0.28), conf_hidden: tuple[float, float] = (0.1, 0.4),
+                       image_size: tuple[int, int], noise: DetectionNoise = DetectionNoise(),
+                       layout: str = "goliath308",
                        ) -> tuple[Float[np.ndarray, "cams frames k 3"], Bool[np.ndarray, "cams frames k"]]:
     """Turn clean projections into Sapiens-like detections.
 
@@ -181,16 +200,14 @@ def sapiens_detections(rng: np.random.Generator, clean_px: Float[np.ndarray, "ca
         clean_px: ``[C, T, K, 2]`` true projections, px.
         visible: ``[C, T, K]`` bool from :func:`visibility`; in_front: ``[C, T, K]`` bool.
         image_size: ``(w, h)`` px.
-        noise_px: pixel noise std of visible points (occluded points get 2.5×).
-        outlier_rate: fraction of detections replaced by gross outliers (confidence 0.5–0.75).
-        drop_rate: fraction of dropped detections (half NaN coordinates, half confidence 0).
-        conf_visible, conf_hidden: ``(lowest, span)``: the confidence of a visible (occluded)
-            point is ``lowest + span · U(0, 1)``.
+        noise: the pixel noise, outliers, drops and confidences (:class:`DetectionNoise`).
+        layout: the keypoints' layout (its left/right swaps are outliers).
 
     Returns:
         keypoints ``[C, T, K, 3]`` float32 (x px, y px, confidence; NaN coordinates carry
         confidence 0) and outlier ``[C, T, K]`` bool (which detections were corrupted).
     """
+    noise_px, conf_visible, conf_hidden = noise.noise_px, noise.conf_visible, noise.conf_hidden
     C, T, K, _ = clean_px.shape
     shape = (C, T, K)
     sigma = np.where(visible, noise_px, 2.5 * noise_px).astype(np.float32)[..., None]
@@ -200,7 +217,7 @@ def sapiens_detections(rng: np.random.Generator, clean_px: Float[np.ndarray, "ca
 
     # gross outliers, drawn only where they happen
     flip = LAYOUTS[layout].flip_permutation
-    outlier = rng.random(shape, dtype=np.float32) < outlier_rate
+    outlier = rng.random(shape, dtype=np.float32) < noise.outlier_rate
     c, t, k = np.nonzero(outlier)
     n = c.size
     swap = (rng.random(n) < 0.5) & (flip[k] != k)
@@ -210,7 +227,7 @@ def sapiens_detections(rng: np.random.Generator, clean_px: Float[np.ndarray, "ca
     xy[c, t, k] = wrong
     conf[c, t, k] = rng.uniform(0.5, 0.75, n)
 
-    drop = rng.random(shape, dtype=np.float32) < drop_rate
+    drop = rng.random(shape, dtype=np.float32) < noise.drop_rate
     c, t, k = np.nonzero(drop)
     nan = rng.random(c.size) < 0.5
     xy[c[nan], t[nan], k[nan]] = np.nan

@@ -27,6 +27,7 @@ from mvbench.skeleton import BodyPose, keypoints_world
 from mvbench.synth.caregiver import capsule_ends, sample_caregiver_motion
 from mvbench.synth.config import SynthConfig
 from mvbench.synth.detections import (
+    DetectionNoise,
     bbox_from_keypoints,
     field_radius2,
     in_field,
@@ -103,8 +104,8 @@ def simulate_recording(config: SynthConfig, rig: Rig, pose: BodyPose, draws: Dra
     scene = None if caregiver is None else _caregiver_scene(config, rig, pose, kw, draws, caregiver)
     if scene is not None:
         visible = visible & ~scene["hidden"]
-    sapiens, outlier = sapiens_detections(draws("sapiens"), clean_px, visible, in_front, config.image_size,
-                                          config.noise_px, config.outlier_rate, config.drop_rate)
+    noise = DetectionNoise(config.noise_px, config.outlier_rate, config.drop_rate)
+    sapiens, outlier = sapiens_detections(draws("sapiens"), clean_px, visible, in_front, config.image_size, noise)
     truth.update(visibility=visible, sapiens_outlier=outlier)
     model = None if model_error is None else simulate_monocular(draws("model"), pose, rig, model_error)
     if scene is None:
@@ -114,10 +115,10 @@ def simulate_recording(config: SynthConfig, rig: Rig, pose: BodyPose, draws: Dra
         return RecordingArrays(sources, truth, deflate)
 
     present = scene["in_view"]
-    cg_sapiens, _ = sapiens_detections(
-        draws("caregiver_sapiens"), scene["px"], scene["visible"], scene["in_front"], config.image_size,
-        config.noise_px, config.outlier_rate / 2, config.drop_rate, conf_visible=CAREGIVER_CONF,
-        conf_hidden=CAREGIVER_HIDDEN_CONF)
+    cg_noise = dataclasses.replace(noise, outlier_rate=config.outlier_rate / 2, conf_visible=CAREGIVER_CONF,
+                                   conf_hidden=CAREGIVER_HIDDEN_CONF)
+    cg_sapiens, _ = sapiens_detections(draws("caregiver_sapiens"), scene["px"], scene["visible"], scene["in_front"],
+                                       config.image_size, cg_noise)
     people = {REFERENCE_SOURCE: ([sapiens, cg_sapiens], None, "goliath308")}
     if model is not None:
         with np.errstate(over="ignore", invalid="ignore"):  # its points far off-axis are dropped just below
