@@ -125,7 +125,7 @@ def pipeline_bench(args, tmp: Path) -> dict:
 
 def cohort_bench(args, tmp: Path) -> dict:
     from mvbench.models.cluster import ClusterOptions
-    from mvbench.models.predict import predict_cohort
+    from mvbench.models.predict import PredictOptions, predict_cohort
     from mvbench.synth import SynthConfig, write_cohort
     from mvbench.synth.video import render_cohort_videos
 
@@ -148,7 +148,7 @@ def cohort_bench(args, tmp: Path) -> dict:
                 local_cluster(options.workers).close()  # the start alone, measured once per rep
                 t_start = {"s": time.perf_counter() - t0}
             t0 = time.perf_counter()
-            s = predict_cohort(tmp / "c", spec, out, device=args.device, frames="all", cluster=options)
+            s = predict_cohort(tmp / "c", spec, out, PredictOptions(device=args.device, frames="all"), cluster=options)
             wall.setdefault(label, []).append(time.perf_counter() - t0)
             if t_start:
                 start.setdefault(label, []).append(t_start["s"])

@@ -43,7 +43,7 @@ def predict(
 
     from mvbench.errors import InputError
     from mvbench.models.cluster import ClusterOptions
-    from mvbench.models.predict import predict_cohort
+    from mvbench.models.predict import PredictHooks, PredictOptions, predict_cohort
 
     if gpus_per_worker and workers is None and scheduler is None:
         raise InputError(None, "--gpus-per-worker needs --workers N or --scheduler ADDRESS")
@@ -59,10 +59,10 @@ def predict(
             speed = bar.tasks[task].speed
             bar.update(task, fps=f"{speed:.1f}" if speed else "-")
 
-        s = predict_cohort(cohort, model, out_source, boxes=boxes, device=device, frames=frames, stride=stride,
-                           force=force, cluster=cluster,
-                           on_start=lambda total: bar.update(task, total=total), on_frames=advance,
-                           on_file=lambda item: bar.update(task, item=item), wait=wait)
+        options = PredictOptions(boxes=boxes, device=device, frames=frames, stride=stride, force=force, wait=wait)
+        hooks = PredictHooks(on_start=lambda total: bar.update(task, total=total), on_frames=advance,
+                             on_file=lambda item: bar.update(task, item=item))
+        s = predict_cohort(cohort, model, out_source, options, cluster=cluster, hooks=hooks)
     for w in s.warnings:
         typer.echo(f"warning: {w}", err=True)
     where = "in this process" if cluster.in_process else (f"on {scheduler}" if scheduler else f"on {workers} local worker(s)")

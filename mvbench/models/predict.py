@@ -69,6 +69,60 @@ class PredictJob:
     threads: int | None = None
 
 
+@dataclasses.dataclass(frozen=True)
+class PredictOptions:
+    """How :func:`predict_cohort` runs (``mvbench predict``'s options besides the cluster).
+
+    Attributes:
+        boxes: ``--boxes`` (:mod:`mvbench.models.boxes`; None: the spec's ``boxes=``).
+        device: ``--device`` (:mod:`mvbench.models.device`; None: the spec's own settings).
+        frames: ``sampled`` (frame_index % stride == 0, what ``mvbench evaluate`` scores) or ``all``.
+        stride: the sampling stride of ``frames="sampled"``, frames.
+        force: redo the files that exist (else a file from the same spec and inputs is kept, one from
+            another spec is an error).
+        wait: when another ``predict`` into the same ``out_source`` of this cohort runs, wait for it
+            (default: raise naming it).
+    """
+
+    boxes: str | None = None
+    device: str | None = None
+    frames: str = "sampled"
+    stride: int = 10
+    force: bool = False
+    wait: bool = False
+
+
+@dataclasses.dataclass(frozen=True)
+class PredictHooks:
+    """What :func:`predict_cohort` tells its caller (each None: nothing).
+
+    Attributes:
+        on_model: called with the model built here (in process: the one that runs).
+        on_start: called with the total number of frames to run (for a progress bar).
+        on_frames: called with a number of frames as they finish.
+        on_file: called with each camera done (``subject/session/recording/camera``).
+    """
+
+    on_model: Callable[[TopDownModel], None] | None = None
+    on_start: Callable[[int], None] | None = None
+    on_frames: Callable[[int], None] | None = None
+    on_file: Callable[[str], None] | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class _Model:
+    """The model as :func:`predict_cohort` resolved it: its absolute ``spec`` and ``boxes`` spec,
+    the ``box_source``, the weights' content digest ``weights``, the ``stamp`` its files record and
+    the model ``built`` in this process (None: only the workers build it)."""
+
+    spec: str
+    boxes: str | None
+    box_source: Any
+    weights: str
+    stamp: str
+    built: TopDownModel | None
+
+
 def jobs(cohort: Cohort) -> list[tuple[Recording, str]]:
     """``(recording, camera)`` pairs of the cohort, in study order."""
     return [(rec, cam) for rec in cohort.recordings for cam in rec.session.cameras]
@@ -187,24 +241,14 @@ def _model_digest(spec: str, model: TopDownModel | None) -> str:
     return file_digest(path)
 
 
-def predict_cohort(cohort_path: str | Path, model: str, out_source: str, *, boxes: str | None = None,
-                   device: str | None = None, frames: str = "sampled", stride: int = 10, force: bool = False,
-                   cluster: ClusterOptions = ClusterOptions(),
-                   on_model: Callable[[TopDownModel], None] | None = None,
-                   on_start: Callable[[int], None] | None = None, on_frames: Callable[[int], None] | None = None,
-                   on_file: Callable[[str], None] | None = None, wait: bool = False) -> PredictSummary:
+def predict_cohort(cohort_path: str | Path, model: str, out_source: str, options: PredictOptions = PredictOptions(),
+                   *, cluster: ClusterOptions = ClusterOptions(), hooks: PredictHooks = PredictHooks()) -> PredictSummary:
     """Run ``model`` (a ``--model`` spec) over a cohort, in process or on a cluster.
 
     Args:
-        boxes: ``--boxes`` (:mod:`mvbench.models.boxes`; None: the spec's ``boxes=``).
-        device: ``--device`` (:mod:`mvbench.models.device`; None: the spec's own settings).
-        frames: ``sampled`` (frame_index % stride == 0, what ``mvbench evaluate`` scores) or ``all``.
+        options: the boxes, device, frames, ``force`` and ``wait`` (:class:`PredictOptions`).
         cluster: where the tasks run.
-        on_model: called with the model built here (in process: the one that runs).
-        on_start: called with the total number of frames to run (for a progress bar).
-        on_frames: called with a number of frames as they finish; on_file with each camera done.
-        wait: when another ``predict`` into the same ``out_source`` of this cohort runs, wait for it
-            (default: raise naming it).
+        hooks: the callbacks for a progress bar (:class:`PredictHooks`).
 
     Raises:
         InputError: an unreadable video, a model whose outputs don't match its layout, an output
@@ -213,6 +257,7 @@ def predict_cohort(cohort_path: str | Path, model: str, out_source: str, *, boxe
     """
     from mvbench.models.device import parse_device
 
+    boxes, device, frames, stride = options.boxes, options.device, options.frames, options.stride
     if frames not in ("sampled", "all"):
         raise InputError(None, f"--frames must be sampled or all, got {frames!r}")
     if not out_source or "/" in out_source or out_source.startswith("."):
@@ -230,18 +275,18 @@ def predict_cohort(cohort_path: str | Path, model: str, out_source: str, *, boxe
     built = build_model(spec, boxes_spec, dev if cluster.in_process else parse_device("cpu")) if local else None
     if built is not None:
         built.n_joints  # noqa: B018 - an unknown layout fails here, before any work
-        if on_model is not None:
-            on_model(built)
+        if hooks.on_model is not None:
+            hooks.on_model(built)
     box_source = built.boxes if built is not None else _boxes_of(spec, boxes_spec)
     weights = _model_digest(spec, built)
     stamp = _stamp(spec, frames, stride)
     _check_outputs(cohort, out_source, box_source)
     summary = PredictSummary()
     summary.warnings += _box_coverage(cohort, box_source)
-    with writer_lock(cohort.path, "mvbench predict", wait=wait, name=f".mvbench.predict-{out_source}.lock",
+    resolved = _Model(spec, boxes_spec, box_source, weights, stamp, built)
+    with writer_lock(cohort.path, "mvbench predict", wait=options.wait, name=f".mvbench.predict-{out_source}.lock",
                      what=f"keypoints/{out_source}/ of {cohort.path}"):
-        return _predict(cohort, spec, boxes_spec, box_source, weights, stamp, out_source, device, frames, stride,
-                        force, cluster, built, summary, on_start, on_frames, on_file)
+        return _predict(cohort, out_source, resolved, options, cluster, hooks, summary)
 
 
 def _check_outputs(cohort: Cohort, out_source: str, box_source) -> None:
@@ -268,18 +313,19 @@ def _box_coverage(cohort: Cohort, box_source) -> list[str]:
     return check(pairs)
 
 
-def _predict(cohort: Cohort, spec: str, boxes_spec: str | None, box_source, weights: str, stamp: str, out_source: str,
-             device: str | None, frames: str, stride: int, force: bool, cluster: ClusterOptions, built,
-             summary: PredictSummary, on_start, on_frames, on_file) -> PredictSummary:
+def _predict(cohort: Cohort, out_source: str, model: _Model, options: PredictOptions, cluster: ClusterOptions,
+             hooks: PredictHooks, summary: PredictSummary) -> PredictSummary:
     """The jobs of :func:`predict_cohort`, under the output's writer lock."""
+    box_source, stamp, frames, stride = model.box_source, model.stamp, options.frames, options.stride
+    on_frames, on_file = hooks.on_frames, hooks.on_file
     todo: list[PredictJob] = []
     for rec, cam in jobs(cohort):
         video, out = rec.video_path(cam), rec.keypoint_path(out_source, cam)
         if not video.exists():
             summary.no_video.append(f"{rec.id}/{cam}")
             continue
-        inputs = f"{weights}|{box_source.name}:{box_source.fingerprint(rec, cam)}"
-        if out.exists() and not force:
+        inputs = f"{model.weights}|{box_source.name}:{box_source.fingerprint(rec, cam)}"
+        if out.exists() and not options.force:
             old = _existing(out)
             if old is not None and old[0] == stamp and old[1] == inputs:
                 summary.kept.append(out)
@@ -289,10 +335,11 @@ def _predict(cohort: Cohort, spec: str, boxes_spec: str | None, box_source, weig
                                       f"(use --force or another --out-source)")
             if old is not None:
                 summary.redone.append(out)
-        todo.append(PredictJob(rec, cam, str(video.absolute()), str(out.absolute()), spec, boxes_spec, device,
-                               frames, int(stride), frame_count(video), stamp, inputs, cluster.threads_per_task()))
-    if on_start is not None:
-        on_start(sum(j.n_frames if frames == "all" else -(-j.n_frames // stride) for j in todo))
+        todo.append(PredictJob(rec, cam, str(video.absolute()), str(out.absolute()), model.spec, model.boxes,
+                               options.device, frames, int(stride), frame_count(video), stamp, inputs,
+                               cluster.threads_per_task()))
+    if hooks.on_start is not None:
+        hooks.on_start(sum(j.n_frames if frames == "all" else -(-j.n_frames // stride) for j in todo))
 
     def collect(job: PredictJob, status: dict) -> None:
         if not status["ok"]:
@@ -309,7 +356,7 @@ def _predict(cohort: Cohort, spec: str, boxes_spec: str | None, box_source, weig
             on_file(f"{job.recording.id}/{job.camera}")
 
     if cluster.in_process:
-        task = lambda job: predict_file(job, built, on_frames)  # noqa: E731 - the same task, this model
+        task = lambda job: predict_file(job, model.built, on_frames)  # noqa: E731 - the same task, this model
     else:
         task = predict_file
     failed = run_tasks(task, todo, cluster, collect, label="mvbench-predict")
