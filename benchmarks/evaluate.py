@@ -69,7 +69,12 @@ def child(cohort: Path, out: Path, workers: int | None, pass_key: str) -> None:
     res = {"startup_s": time.perf_counter() - t0, "load_before": _load()}
     models = next(m for key, _, m in PASSES if key == pass_key)
     t, c = time.perf_counter(), _cpu()
-    ev = run_evaluation(cohort, models, out, workers=workers, progress=False, warn=lambda s: None)
+    try:
+        from mvbench.evaluate import EvalOptions
+        settings = {"options": EvalOptions(workers=workers)}
+    except ImportError:  # a --baseline checkout from before EvalOptions
+        settings = {"workers": workers}
+    ev = run_evaluation(cohort, models, out, progress=False, warn=lambda s: None, **settings)
     res[pass_key] = time.perf_counter() - t
     res[f"{pass_key}_cpu"] = _cpu() - c
     res[f"{pass_key}_refs_built"] = ev.n_references_built

@@ -19,7 +19,7 @@ from mvbench import KeypointSet, read_keypoints, write_keypoints
 from mvbench.rotations import rotvec_to_matrix
 from mvbench.cohort import load_cohort
 from mvbench.errors import InputError
-from mvbench.evaluate import METRICS, run_evaluation
+from mvbench.evaluate import METRICS, EvalOptions, run_evaluation
 from mvbench.layouts import convert
 from mvbench.synth import load_ground_truth
 
@@ -264,7 +264,7 @@ def test_reference_cached_once_and_reused_by_new_models(cohort_dir, tmp_path):
 def test_refined_reference_is_a_separate_reference(cohort_dir, tmp_path):
     out = tmp_path / "out"
     run_evaluation(cohort_dir, ["keypoints:sam3d-sim"], out, progress=False, warn=lambda s: None)
-    ev = run_evaluation(cohort_dir, ["keypoints:sam3d-sim"], out, refine=True, progress=False,
+    ev = run_evaluation(cohort_dir, ["keypoints:sam3d-sim"], out, EvalOptions(refine=True), progress=False,
                         warn=lambda s: None)
     assert ev.n_references_built == 4 and not any(o.results["sam3d-sim"].from_cache for o in ev.outcomes)
     assert "robust + pixel refinement" in (out / "summary.md").read_text()
@@ -350,7 +350,7 @@ def test_cli_evaluate_exit_codes(cohort_dir, tmp_path, capsys):
 def test_dask_local_cluster_matches_in_process(cohort_dir, main_run, tmp_path):
     _, out_ref = main_run
     out = tmp_path / "dask"
-    run_evaluation(cohort_dir, ["keypoints:sapiens", RIGID, "keypoints:offset3"], out, workers=2,
+    run_evaluation(cohort_dir, ["keypoints:sapiens", RIGID, "keypoints:offset3"], out, EvalOptions(workers=2),
                    progress=False, warn=lambda s: None)
     a = pd.read_csv(out / "per_recording.csv")
     b = pd.read_csv(out_ref / "per_recording.csv")
@@ -398,8 +398,8 @@ def test_existing_dask_scheduler(cohort_dir, main_run, tmp_path):
 
     _, out_ref = main_run
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
-        ev = run_evaluation(cohort_dir, ["keypoints:offset3"], tmp_path / "o", scheduler=cluster.scheduler_address,
-                            progress=False, warn=lambda s: None)
+        ev = run_evaluation(cohort_dir, ["keypoints:offset3"], tmp_path / "o",
+                            EvalOptions(scheduler=cluster.scheduler_address), progress=False, warn=lambda s: None)
     assert ev.n_references_built == 4
     a = pd.read_csv(tmp_path / "o" / "per_infant.csv")
     b = pd.read_csv(out_ref / "per_infant.csv")

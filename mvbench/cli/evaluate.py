@@ -49,16 +49,16 @@ def evaluate(
     from mvbench.cli._kernels import announce_compile
     from mvbench.cli._progress import progress_for
     from mvbench.errors import InputError
-    from mvbench.evaluate import run_evaluation
+    from mvbench.evaluate import EvalOptions, run_evaluation
 
     settings = settings_for(cohort)
     reference = from_settings(reference, "reference", settings, "sapiens")
-    ev = run_evaluation(cohort, model, out, reference=reference, stride=stride, protocol_exact=protocol_exact, refine=refine,
-                        workers=workers, scheduler=scheduler, min_cameras=min_cameras,
-                        progress=progress_for(progress, stderr=True),
-                        subject=subject, default_subject=None if subject else from_settings(None, "subject", settings),
-                        on_start=lambda: announce_compile(("triangulation", "scores")),
-                        partial_if_unusable=not allow_unusable, wait=wait)
+    options = EvalOptions(reference=reference, stride=stride, protocol_exact=protocol_exact, refine=refine,
+                          min_cameras=min_cameras, subject=subject,
+                          default_subject=None if subject else from_settings(None, "subject", settings),
+                          workers=workers, scheduler=scheduler, partial_if_unusable=not allow_unusable, wait=wait)
+    ev = run_evaluation(cohort, model, out, options, progress=progress_for(progress, stderr=True),
+                        on_start=lambda: announce_compile(("triangulation", "scores")))
     scored = sum(not o.skipped for o in ev.outcomes)
     tables = ev.tables_dir
     typer.echo(f"{tables}: {len(ev.models)} model(s) on {scored} recording(s); "

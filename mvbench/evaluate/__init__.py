@@ -5,6 +5,7 @@ from mvbench.evaluate.accuracy import error_summary_mm as error_summary_mm
 from mvbench.evaluate.accuracy import reference_errors_mm as reference_errors_mm
 from mvbench.evaluate.accuracy import worst_camera as worst_camera
 from mvbench.evaluate.accuracy import worst_of as worst_of
+from mvbench.evaluate.harness import EvalOptions as EvalOptions
 from mvbench.evaluate.harness import Evaluation as Evaluation
 from mvbench.evaluate.harness import run_evaluation as run_evaluation
 from mvbench.evaluate.harness import select_recordings as select_recordings

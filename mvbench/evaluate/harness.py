@@ -1,6 +1,6 @@
 """The evaluation loop over a cohort: choose recordings, run :func:`~mvbench.evaluate.unit.evaluate_recording`
 on each (in-process, on a local Dask cluster with ``workers``, or on an existing one with
-``scheduler``), collect tables and write them.
+``scheduler``: :class:`EvalOptions`), collect tables and write them.
 
 Recordings are the unit of work. Sessions with fewer than ``min_cameras`` cameras are skipped and
 listed in ``problems.csv``; a warning counts those that are not training sessions (``role = "train"``
@@ -103,39 +103,72 @@ def resolve_models(models: list[str | ModelSpec]) -> list[tuple[ModelSpec, Model
     return out
 
 
-def run_evaluation(cohort_path: str | Path, models: list[str], out_dir: str | Path, *, reference: str = "sapiens", stride: int = 10,
-                   protocol_exact: bool = False, refine: bool = False, workers: int | None = None, scheduler: str | None = None,
-                   min_cameras: int = 2, progress: Progress = SILENT,
-                   warn: Callable[[str], None] | None = None, subject: str | None = None,
-                   default_subject: str | None = None, on_start: Callable[[], None] | None = None,
-                   partial_if_unusable: bool = False, wait: bool = False) -> Evaluation:
-    """Evaluate ``models`` on a cohort and write the tables to ``out_dir`` (see :func:`write_outputs`).
+@dataclasses.dataclass(frozen=True)
+class EvalOptions:
+    """How :func:`run_evaluation` runs (``mvbench evaluate``'s options; the worker's own settings
+    are :class:`~mvbench.evaluate.unit.EvalConfig`, built from these).
 
-    Args:
-        cohort_path: cohort directory (``docs/formats.md``).
-        models: ``--model`` arguments (``[NAME=]SPEC``).
-        out_dir: output directory; ``out_dir/cache`` holds the reference and per-result caches.
-        reference: keypoint source of the reference model.
-        stride: frame sampling stride.
+    Attributes:
+        reference: keypoint source of the reference model (``--reference``).
+        stride: frame sampling stride: frames with ``frame_index % stride == 0`` are scored.
         protocol_exact: the published robust triangulation (the default now; wins over ``refine``).
         refine: the opt-in pixel refinement of the robust triangulation (adaptive σ_px).
-        workers: run on a local Dask cluster of this many worker processes.
-        scheduler: address of an existing Dask scheduler (wins over ``workers``).
         min_cameras: sessions with fewer cameras are skipped and counted.
-        progress: told of each recording scored (a task ``evaluating`` of one unit per recording;
-            :mod:`mvbench.progress`). ``False`` is still accepted as :data:`~mvbench.progress.SILENT`.
-        warn: called with each problem line (default: printed on stderr).
         subject: with several people per camera, the subject rule (:func:`mvbench.people.parse_subject`;
             default: each session's ``[people] subject``, else ``default_subject``, else the smallest person).
         default_subject: the rule of sessions without their own (a cohort's ``mvbench.toml`` ``subject``).
-        on_start: called once every input has been checked, before the first recording is scored
-            (the CLI says there that numba is about to compile).
+        workers: run on a local Dask cluster of this many worker processes (None: in this process).
+        scheduler: address of an existing Dask scheduler (wins over ``workers``).
         partial_if_unusable: when some input was unusable, write the tables to ``out_dir/partial/``
             and leave ``out_dir``'s own tables as they are (``mvbench evaluate`` without
             ``--allow-unusable``, which then exits 2); :attr:`Evaluation.tables_dir` says where they went.
             A run that writes ``out_dir``'s tables removes an older ``partial/``.
         wait: when another run holds ``out_dir``'s writer lock (:mod:`mvbench._lock`), wait for it
             instead of raising.
+    """
+
+    reference: str = "sapiens"
+    stride: int = 10
+    protocol_exact: bool = False
+    refine: bool = False
+    min_cameras: int = 2
+    subject: str | None = None
+    default_subject: str | None = None
+    workers: int | None = None
+    scheduler: str | None = None
+    partial_if_unusable: bool = False
+    wait: bool = False
+
+
+@dataclasses.dataclass
+class _Plan:
+    """What :func:`run_evaluation` has checked before scoring: the ``cohort``, the ``resolved``
+    models, the ``chosen`` recordings (with their same-view flag), the ``problems`` so far, the
+    workers' ``config`` and the output folder ``out_dir``."""
+
+    cohort: Cohort
+    resolved: list[tuple[ModelSpec, ModelSource]]
+    chosen: list[tuple[Recording, bool]]
+    problems: list[dict]
+    config: EvalConfig
+    out_dir: Path
+
+
+def run_evaluation(cohort_path: str | Path, models: list[str], out_dir: str | Path,
+                   options: EvalOptions = EvalOptions(), *, progress: Progress = SILENT,
+                   warn: Callable[[str], None] | None = None, on_start: Callable[[], None] | None = None) -> Evaluation:
+    """Evaluate ``models`` on a cohort and write the tables to ``out_dir`` (see :func:`write_outputs`).
+
+    Args:
+        cohort_path: cohort directory (``docs/formats.md``).
+        models: ``--model`` arguments (``[NAME=]SPEC``).
+        out_dir: output directory; ``out_dir/cache`` holds the reference and per-result caches.
+        options: the reference, sampling, cluster and output settings (:class:`EvalOptions`).
+        progress: told of each recording scored (a task ``evaluating`` of one unit per recording;
+            :mod:`mvbench.progress`). ``False`` is still accepted as :data:`~mvbench.progress.SILENT`.
+        warn: called with each problem line (default: printed on stderr).
+        on_start: called once every input has been checked, before the first recording is scored
+            (the CLI says there that numba is about to compile).
 
     Raises:
         InputError: no cohort, an ``out_dir`` that cannot be written (:func:`mvbench._outputs.check_output`)
@@ -148,18 +181,21 @@ def run_evaluation(cohort_path: str | Path, models: list[str], out_dir: str | Pa
     progress = as_progress(progress)
     out_dir = check_output(out_dir, "--out", "dir", inputs=[cohort_path])
     cohort = load_cohort(cohort_path)
-    check_source_present(cohort, reference, "--reference")  # a typo would give empty tables
+    check_source_present(cohort, options.reference, "--reference")  # a typo would give empty tables
     from mvbench.people import parse_subject
     from mvbench.settings import fill_subject_rule
 
+    subject = options.subject
     if subject is not None:
         subject = str(parse_subject(subject, "--subject"))  # a typo fails before any work
-    if default_subject is not None:
-        fill_subject_rule(cohort.sessions, str(parse_subject(default_subject, "the cohort's subject rule")))
+    if options.default_subject is not None:
+        fill_subject_rule(cohort.sessions, str(parse_subject(options.default_subject, "the cohort's subject rule")))
     resolved = resolve_models(models)
-    config = EvalConfig(reference=ReferenceParams(source=reference, stride=int(stride), refine=refine and not protocol_exact,
+    config = EvalConfig(reference=ReferenceParams(source=options.reference, stride=int(options.stride),
+                                                  refine=options.refine and not options.protocol_exact,
                                                   subject=subject),
                         cache_dir=out_dir / "cache")
+    min_cameras = options.min_cameras
     chosen, problems = select_recordings(cohort, min_cameras)
     if not chosen:
         raise InputError(cohort.path, f"no session with ≥ {min_cameras} cameras to score")
@@ -173,29 +209,28 @@ def run_evaluation(cohort_path: str | Path, models: list[str], out_dir: str | Pa
     for path, text, where in listed_but_missing(cohort):  # as validate lists them: never a silent gap
         warn(f"{path}: {text}")
         problems.append(dict(model="", camera="", problem=f"{path}: {text}", unusable=True, **where))
-    with writer_lock(out_dir, "mvbench evaluate", wait=wait, notify=warn):
-        return _evaluate(cohort, resolved, chosen, problems, config, out_dir, reference, workers, scheduler,
-                         progress, warn, on_start, partial_if_unusable)
+    with writer_lock(out_dir, "mvbench evaluate", wait=options.wait, notify=warn):
+        return _evaluate(_Plan(cohort, resolved, chosen, problems, config, out_dir), options, progress, warn, on_start)
 
 
-def _evaluate(cohort: Cohort, resolved: list[tuple[ModelSpec, ModelSource]], chosen: list[tuple[Recording, bool]],
-              problems: list[dict], config: EvalConfig, out_dir: Path, reference: str, workers: int | None,
-              scheduler: str | None, progress: Progress, warn: Callable[[str], None],
-              on_start: Callable[[], None] | None, partial_if_unusable: bool) -> Evaluation:
-    """The scoring and the tables of :func:`run_evaluation`, under ``out_dir``'s writer lock."""
+def _evaluate(plan: _Plan, options: EvalOptions, progress: Progress, warn: Callable[[str], None],
+              on_start: Callable[[], None] | None) -> Evaluation:
+    """The scoring and the tables of :func:`run_evaluation`, under ``plan.out_dir``'s writer lock."""
     import shutil
 
     from mvbench.evaluate.outputs import PARTIAL_DIR, write_outputs
 
-    labels = [spec.label for spec, _ in resolved]
+    cohort, chosen, problems, config, out_dir = plan.cohort, plan.chosen, plan.problems, plan.config, plan.out_dir
+    reference = config.reference.source
+    labels = [spec.label for spec, _ in plan.resolved]
     outcomes = []
-    specs = [spec for spec, _ in resolved]
-    built = {spec.label: src for spec, src in resolved}
+    specs = [spec for spec, _ in plan.resolved]
+    built = {spec.label: src for spec, src in plan.resolved}
     timings: dict = {}
     if on_start is not None:
         on_start()
     t0 = time.perf_counter()
-    for outcome in _run(chosen, specs, built, config, workers, scheduler, progress, timings):
+    for outcome in _run(chosen, specs, built, config, options.workers, options.scheduler, progress, timings):
         for p in outcome.problems:
             warn(p["problem"])
         problems.extend(outcome.problems)
@@ -210,7 +245,7 @@ def _evaluate(cohort: Cohort, resolved: list[tuple[ModelSpec, ModelSource]], cho
         first = next((p["problem"] for p in problems if p.get("problem")), "no problem recorded")
         raise InputError(cohort.path, f"nothing scored in {len(outcomes)} recording(s) (first problem: {first}); "
                                       f"no table written")
-    if ev.n_unusable and partial_if_unusable:  # a refused run never replaces a complete table set
+    if ev.n_unusable and options.partial_if_unusable:  # a refused run never replaces a complete table set
         ev.tables_dir = out_dir / PARTIAL_DIR
     else:
         ev.tables_dir = out_dir
