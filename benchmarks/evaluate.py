@@ -68,12 +68,12 @@ def child(cohort: Path, out: Path, workers: int | None, pass_key: str) -> None:
     triangulate(rig, np.full((2, 1, 3), np.nan))  # loads the compiled kernels (cached on disk)
     res = {"startup_s": time.perf_counter() - t0, "load_before": _load()}
     models = next(m for key, _, m in PASSES if key == pass_key)
-    t, c = time.perf_counter(), _cpu()
     try:
         from mvbench.evaluate import EvalOptions
         settings = {"options": EvalOptions(workers=workers)}
     except ImportError:  # a --baseline checkout from before EvalOptions
         settings = {"workers": workers}
+    t, c = time.perf_counter(), _cpu()
     ev = run_evaluation(cohort, models, out, progress=False, warn=lambda s: None, **settings)
     res[pass_key] = time.perf_counter() - t
     res[f"{pass_key}_cpu"] = _cpu() - c
