@@ -46,7 +46,7 @@ def test_named_sets_resolve_by_name_or_say_what_is_missing():
 
 def test_pa_mpjpe_set_a_layout_lacks_is_not_scored_and_said(small_cohort):
     """A COCO-17 model with 3D: core11 needs the neck, which COCO-17 lacks → not scored, one line."""
-    from mvbench.evaluate.score import score_recording
+    from mvbench.evaluate.score import ModelOutput, score_recording
     from mvbench.layouts import convert
 
     rec = next(r for r in small_cohort.recordings if r.session.role == "heldout")
@@ -55,7 +55,8 @@ def test_pa_mpjpe_set_a_layout_lacks_is_not_scored_and_said(small_cohort):
     w17 = convert(world, "goliath308", "coco17")
     px = rig.project(w17)
     kp2d = np.concatenate([px, np.ones(px.shape[:-1] + (1,))], axis=-1)
-    sums, extra = score_recording(rig, kp2d, "coco17", rig.world_to_camera(w17), world, "goliath308", None)
+    sums, extra = score_recording(rig, ModelOutput(kp2d, "coco17", rig.world_to_camera(w17)), world, "goliath308",
+                                  None)
     assert sums["pa_mpjpe_core11_mm"] == (0.0, 0)
     assert extra["pa_unscored_core11"] == "pa_mpjpe_core11_mm not scored: layout coco17 has no neck"
     assert "pa_unscored_core13" in extra
@@ -210,7 +211,7 @@ def test_validate_warns_on_image_size_and_out_of_image_detections(tmp_path, caps
     import cv2
 
     from mvbench.cli import main
-    from mvbench.interop import write_imported
+    from mvbench.interop import ImportTarget, write_imported
     from mvbench.keypoints import KeypointSet
     from mvbench.synth.rig import ring_rig
 
@@ -221,7 +222,7 @@ def test_validate_warns_on_image_size_and_out_of_image_detections(tmp_path, caps
     kp[1, 0] = [400.0, 100.0, 0.9]  # x beyond 320 px
     kp[2, 1] = [-3.0, 50.0, 0.9]
     sets = {c: KeypointSet(kp, np.arange(3), "coco17") for c in rig.names}
-    rec = write_imported(tmp_path, "s", "sess", "r1", rig, 30, "op", sets)
+    rec = write_imported(ImportTarget(tmp_path, "op", 30), "s", "sess", "r1", rig, sets)
     (rec / "videos").mkdir()
     vw = cv2.VideoWriter(str(rec / "videos" / f"{rig.names[0]}.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 30, (320, 248))
     for _ in range(2):
