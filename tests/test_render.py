@@ -176,7 +176,8 @@ def test_soft_silhouette_covers_the_rendered_mask():
     v, f = sphere(200.0, (0.0, 0.0, 1000.0), 24, 48)
     Kj, fa = jnp.asarray(K, jnp.float32), jnp.asarray(f)
     r = rasterize(jnp.asarray(v, jnp.float32), fa, Kj, (H, W))
-    s = np.asarray(soft_silhouette(jnp.asarray(v, jnp.float32), fa, Kj, (H, W), SilhouetteParams(sigma_px=1.5), raster=r))
+    s = np.asarray(soft_silhouette(jnp.asarray(v, jnp.float32), fa, Kj, (H, W), SilhouetteParams(sigma_px=1.5),
+                                   raster=r))
     m = np.asarray(r.mask)
     assert s.min() >= 0 and s.max() <= 1
     assert s[m].mean() > 0.9 and s[~m].mean() < 0.1

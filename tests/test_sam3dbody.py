@@ -466,8 +466,9 @@ def test_model_sources_resolve_the_camera_about_the_configured_and_the_recorded_
     for c in ("image", "intrinsics"):
         h = src[c].head
         save_run_checkpoint(tmp_path / c, head=h, opt_state=None, step=1,
-                            spec=CheckpointSpec(config_text=dump_config(cfgs["auto"][0]), layout_json=h.layout.to_json(),
-                                                token_dim=h.token_dim, hidden=h.hidden))
+                            spec=CheckpointSpec(config_text=dump_config(cfgs["auto"][0]),
+                                                layout_json=h.layout.to_json(), token_dim=h.token_dim,
+                                                hidden=h.hidden))
     ck = {c: checkpoint_source(tmp_path / c) for c in ("image", "intrinsics")}
     assert {c: s.head.centre for c, s in ck.items()} == {"image": "image", "intrinsics": "intrinsics"}
     assert ck["image"].fingerprint(rec) != ck["intrinsics"].fingerprint(rec)
@@ -612,8 +613,8 @@ def test_model_source_fingerprint_follows_the_mhr_asset_and_checkpoint_contents(
 
     fp0, body0 = state()
     assert state()[0] == fp0                                   # stable while nothing changes
-    mhr.save_asset(mhr.make_synthetic_asset(seed=5, sizes=mhr.SyntheticSizes(n_joints=12, n_vertices=260, n_keypoints=0)),
-                   d / "mhr.npz")
+    sizes = mhr.SyntheticSizes(n_joints=12, n_vertices=260, n_keypoints=0)
+    mhr.save_asset(mhr.make_synthetic_asset(seed=5, sizes=sizes), d / "mhr.npz")
     fp1, body1 = state()
     assert fp1 != fp0
     assert any(a.shape != b.shape or not np.array_equal(a, b) for a, b in zip(body0, body1))

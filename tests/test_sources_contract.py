@@ -159,7 +159,8 @@ def _checkpoint(rec: Recording, tmp: Path) -> Case:
 
     cfg = load_config(_distill_config(rec, tmp))
     head = components.base_head_for(cfg)
-    spec = checkpoint.CheckpointSpec(config_text=dump_config(cfg), layout_json=components.student_body(cfg).layout.to_json(),
+    spec = checkpoint.CheckpointSpec(config_text=dump_config(cfg),
+                                     layout_json=components.student_body(cfg).layout.to_json(),
                                      token_dim=cfg.features.token_dim, hidden=int(head.hidden))
     checkpoint.save_run_checkpoint(tmp / "run", head=head, opt_state=None, step=0, spec=spec)
     return Case(f"checkpoint:{tmp / 'run'}", _touch_ground_truth)
