@@ -14,7 +14,7 @@ if TYPE_CHECKING:
 
 
 def reprojection_errors(rig: Rig, points_world: Float[np.ndarray, "*S 3"],
-                        keypoints: Float[np.ndarray, "cams *S c"]) -> Float[np.ndarray, "cams *S"]:
+                        keypoints: Float[np.ndarray, "cams *S c"]) -> Float[np.ndarray, "cams *S"]:  # noqa: F821 (a jaxtyping shape)
     """Distance between each detection and its 3D point reprojected through that camera.
 
     The projection includes each camera's full distortion model.

@@ -47,7 +47,7 @@ def field_radius2(rig: Rig) -> Float[np.ndarray, " cams"]:
 
 
 def in_field(points_cam: Float[np.ndarray, "cams *batch 3"], radius2: Float[np.ndarray, " cams"],
-             factor: float = 1.2) -> Bool[np.ndarray, "cams *batch"]:
+             factor: float = 1.2) -> Bool[np.ndarray, "cams *batch"]:  # noqa: F821 (a jaxtyping shape)
     """``[C, ...]`` True where a camera-frame point (mm) is in front of its camera (z > 1 mm) within
     ``factor`` × the camera's border radius (:func:`field_radius2`): the part of the lens model that
     describes the lens (beyond it, the distortion polynomial folds points back into the image)."""

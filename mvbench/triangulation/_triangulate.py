@@ -38,7 +38,7 @@ class Triangulation:
     """
 
     points: Float[np.ndarray, "*batch 3"]
-    weights: Float[np.ndarray, "cams *batch"]
+    weights: Float[np.ndarray, "cams *batch"]  # noqa: F821 (a jaxtyping shape)
     confidence: Float[np.ndarray, "*batch"]
     n_cameras: Int[np.ndarray, "*batch"]
     n_failed: int
