@@ -111,7 +111,7 @@ def test_results_are_replaced_together_or_not_at_all(videos, tmp_path):
     leaves the earlier calibration and report as they were, and no staging folder behind."""
     from calib import calibrate
     from faults_util import hashes
-    from mvbench.cli.calibrate import _write_together
+    from calib.write import write_calibration
     from mvbench.errors import InputError
 
     paths, _ = videos
@@ -123,11 +123,11 @@ def test_results_are_replaced_together_or_not_at_all(videos, tmp_path):
     blocker.write_text("a file where the report's folder should be")
     before = hashes(tmp_path)
     with pytest.raises(InputError, match="cannot write"):
-        _write_together(out, blocker / "report.json", rig, rep, None)
+        write_calibration(out, blocker / "report.json", rig, rep, None)
     assert hashes(tmp_path) == before
     from mvbench import read_rig
 
-    written = _write_together(out, tmp_path / "calibration_report.json", rig, rep, None)
+    written = write_calibration(out, tmp_path / "calibration_report.json", rig, rep, None)
     back = read_rig(out)
     assert written == [] and back.names == rig.names and np.allclose(back.K, rig.K) and np.allclose(back.t, rig.t)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["calibration.toml", "calibration_report.json", "figs"]

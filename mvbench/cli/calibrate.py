@@ -9,46 +9,6 @@ import typer
 from mvbench.cli import app
 
 
-def _write_together(out: Path, report: Path, rig, rep, board_points) -> list[Path]:
-    """The calibration TOML, its report and (with ``board_points``) the figures, written in full
-    into a staging folder first and then moved into place: a failing write leaves every earlier
-    file as it was (the error names the file that could not be written)."""
-    from mvbench import _atomic
-    from mvbench.calibfiles import write_rig
-    from mvbench.errors import InputError
-
-    for target in (out, report):
-        try:
-            target.parent.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise InputError(target, f"cannot write {target.name} ({exc.strerror or exc})") from None
-    _atomic.remove_stale(out.parent, recursive=False)  # a killed calibrate's staging folder
-    with _atomic.staging_dir(out) as stage:
-        moves = []
-        if board_points is not None:
-            from calib.figures import write_figures
-
-            fig_stage = stage / "figures"
-            try:
-                figs = write_figures(rep, rig, fig_stage, obj=board_points)
-            except OSError as exc:
-                raise InputError(report.parent, f"cannot write the figures ({exc.strerror or exc})") from None
-            moves += [(f, report.parent / f.name) for f in figs]
-        for target, write in ((report, rep.save), (out, lambda p: write_rig(rig, p))):
-            staged = stage / f"{len(moves)}_{target.name}"
-            try:
-                write(staged)
-            except OSError as exc:
-                raise InputError(target, f"cannot write {target.name} ({exc.strerror or exc})") from None
-            moves.append((staged, target))
-        for src, dst in moves:  # everything is written: now replace, the calibration TOML last
-            try:
-                _atomic.replace(src, dst)
-            except OSError as exc:
-                raise InputError(dst, f"cannot write {dst.name} ({exc.strerror or exc})") from None
-        return [dst for _, dst in moves[:-2]]
-
-
 @app.command()
 def calibrate(
     board: str = typer.Option(..., "--board", help="charuco:COLSxROWS:SQUARE:MARKER:DICT[:legacy|:new] (squares; pattern chosen from the footage when not given) or checkerboard:COLSxROWS:SQUARE (inner corners; mm)"),
@@ -72,6 +32,7 @@ def calibrate(
 
     from calib import calibrate as run_calibration
     from calib import parse_board
+    from calib.write import write_calibration
     from mvbench._outputs import check_output
     from mvbench.errors import InputError
     from mvbench.validation import check_name
@@ -111,7 +72,7 @@ def calibrate(
                                    distortion=distortion, fit_intrinsics=not hold_intrinsics,
                                    max_rms_px=max_rms, accept_high_rms=accept_high_rms)
         rig, rep = run_calibration(board_obj, sources, params, max_frames=max_frames, progress=progress)
-    figures = _write_together(out, report, rig, rep, None if no_figures else board_obj.object_points)
+    figures = write_calibration(out, report, rig, rep, None if no_figures else board_obj.object_points)
     typer.echo(rep.summary())
     if rep.high_rms:
         typer.echo(f"warning: RMS above {max_rms:g} px in {', '.join(rep.high_rms)} (kept: --accept-high-rms)")
