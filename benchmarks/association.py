@@ -40,8 +40,9 @@ def scene(frames: int, cameras: int = 8, seed: int = 0):
     rig = nominal_rig(np.random.default_rng(seed + 1), cameras)
     bodies = []
     for b, (adult, offset) in enumerate([(False, (0, 0, 0)), (True, (850, 0, 0)), (True, (-300, 900, 0))]):
-        pose = sample_motion(np.random.default_rng(seed + 10 + b), frames, FPS,
-                             log_scale=ADULT_LOG_SCALE if adult else None)
+        pose = sample_motion(
+            np.random.default_rng(seed + 10 + b), frames, FPS, log_scale=ADULT_LOG_SCALE if adult else None
+        )
         pos, rot = pose.joints()
         bodies.append(keypoints_world(pos, rot, pose.log_scale, pose.expression) + np.asarray(offset, float))
     C, B = cameras, len(bodies)
@@ -84,15 +85,21 @@ def main() -> None:
     c, t = np.meshgrid(np.arange(C), np.arange(T), indexing="ij")
     subject = kp[c, t, np.maximum(ident.subject_slot, 0)][:, :, joint_set("nonfacial", "goliath308")]
     t_tri = best_of(lambda: triangulate(rig, subject, method="robust"), args.repeat)
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores; "
-          f"{C} cameras × {P} people × {T} frames, best of {args.repeat}\n")
+    print(
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores; "
+        f"{C} cameras × {P} people × {T} frames, best of {args.repeat}\n"
+    )
     print("| step | total s | ms per frame |")
     print("| --- | ---: | ---: |")
     print(f"| association + tracking (`mvbench.people.identify`) | {t_assoc:.3f} | {1e3 * t_assoc / T:.3f} |")
-    print(f"| single-person triangulation of the same frames (70 joints, published method) | {t_tri:.3f} | "
-          f"{1e3 * t_tri / T:.3f} |")
-    print(f"\nsubject slot correct in {correct:.2%} of camera-frames; tracks: "
-          + ", ".join(f"{tr.id} ({tr.size_mm:.0f} mm, {tr.frames} frames)" for tr in ident.tracks))
+    print(
+        f"| single-person triangulation of the same frames (70 joints, published method) | {t_tri:.3f} | "
+        f"{1e3 * t_tri / T:.3f} |"
+    )
+    print(
+        f"\nsubject slot correct in {correct:.2%} of camera-frames; tracks: "
+        + ", ".join(f"{tr.id} ({tr.size_mm:.0f} mm, {tr.frames} frames)" for tr in ident.tracks)
+    )
 
 
 if __name__ == "__main__":

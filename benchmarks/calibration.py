@@ -55,7 +55,9 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=os.cpu_count())
     ap.add_argument("--distortion", default="auto", help="auto | k1 | k1k2 | k3 | rational")
     ap.add_argument("--inverted", action="store_true", help="the board printed inverted")
-    ap.add_argument("--behind", type=int, default=0, help="cameras under the mat, seeing the board from behind")
+    ap.add_argument(
+        "--behind", type=int, default=0, help="cameras under the mat, seeing the board from behind"
+    )
     args = ap.parse_args()
     w, h = (int(v) for v in args.size.split("x"))
     rig = ring_rig(args.cameras, size=(w, h), seed=3, below=tuple(range(args.behind)))
@@ -77,28 +79,45 @@ def main() -> None:
         t_ours, c_ours = time.perf_counter() - t, time.process_time() - c
 
         t, c = time.perf_counter(), time.process_time()
-        est, rep = calibrate(board, {n: str(p) for n, p in paths.items()}, detections=det, distortion=args.distortion)
+        est, rep = calibrate(
+            board, {n: str(p) for n, p in paths.items()}, detections=det, distortion=args.distortion
+        )
         t_cal, c_cal = time.perf_counter() - t, time.process_time() - c
     err = compare_rigs(est, rig)
     load1 = os.getloadavg()
-    print(f"cores: {os.cpu_count()}, {args.cameras} cameras x {args.frames} frames at {w}x{h} ({total} frames)"
-          + (", board inverted" if args.inverted else "") + (f", {args.behind} camera(s) behind it" if args.behind else ""))
+    print(
+        f"cores: {os.cpu_count()}, {args.cameras} cameras x {args.frames} frames at {w}x{h} ({total} frames)"
+        + (", board inverted" if args.inverted else "")
+        + (f", {args.behind} camera(s) behind it" if args.behind else "")
+    )
     print(f"load average (1 min) at start {load0[0]:.1f}, at end {load1[0]:.1f}")
     print(f"render + encode (mp4v):        {t_render:7.1f} s  ({total / t_render:6.1f} frames/s)")
-    print(f"plain sequential OpenCV:       {t_plain:7.1f} s  ({n_plain / t_plain:6.1f} frames/s), CPU {c_plain:6.1f} s")
-    print(f"calib.detect_all ({args.workers} threads):  {t_ours:7.1f} s  ({int(det.searched.sum()) / t_ours:6.1f} frames/s), "
-          f"CPU {c_ours:6.1f} s")
-    print(f"calibrate (intrinsics + BA):   {t_cal:7.1f} s, CPU {c_cal:6.1f} s, on {int(det.seen.sum())} board views, "
-          f"{rep.distortion} distortion, {len(det.rejected)} finds rejected, "
-          f"{sum(len(c.dropped_views) for c in rep.cameras)} views dropped")
-    print(f"calibration (detection + calibrate): {t_ours + t_cal:6.1f} s  (target 90 s for 8 x 300 at 1080p); "
-          f"CPU {c_ours + c_cal:6.1f} s, on {args.workers} idle cores ~ {c_ours / args.workers + c_cal:6.1f} s")
+    print(
+        f"plain sequential OpenCV:       {t_plain:7.1f} s  ({n_plain / t_plain:6.1f} frames/s), CPU {c_plain:6.1f} s"
+    )
+    print(
+        f"calib.detect_all ({args.workers} threads):  {t_ours:7.1f} s  ({int(det.searched.sum()) / t_ours:6.1f} frames/s), "
+        f"CPU {c_ours:6.1f} s"
+    )
+    print(
+        f"calibrate (intrinsics + BA):   {t_cal:7.1f} s, CPU {c_cal:6.1f} s, on {int(det.seen.sum())} board views, "
+        f"{rep.distortion} distortion, {len(det.rejected)} finds rejected, "
+        f"{sum(len(c.dropped_views) for c in rep.cameras)} views dropped"
+    )
+    print(
+        f"calibration (detection + calibrate): {t_ours + t_cal:6.1f} s  (target 90 s for 8 x 300 at 1080p); "
+        f"CPU {c_ours + c_cal:6.1f} s, on {args.workers} idle cores ~ {c_ours / args.workers + c_cal:6.1f} s"
+    )
     methods = collections.Counter()
     for c in range(len(det.names)):
         methods.update(det.method_counts(c))
-    print(f"views per detector: {dict(sorted(methods.items()))}; bundle adjustment on {rep.frames_used} frames")
-    print(f"errors: focal {100 * err['focal_rel'].max():.3f} %, rotation {err['rotation_deg'].max():.3f} deg, "
-          f"centres {err['centre_mm'].max():.2f} mm, RMS {rep.rms_px:.3f} px")
+    print(
+        f"views per detector: {dict(sorted(methods.items()))}; bundle adjustment on {rep.frames_used} frames"
+    )
+    print(
+        f"errors: focal {100 * err['focal_rel'].max():.3f} %, rotation {err['rotation_deg'].max():.3f} deg, "
+        f"centres {err['centre_mm'].max():.2f} mm, RMS {rep.rms_px:.3f} px"
+    )
 
 
 if __name__ == "__main__":

@@ -36,9 +36,19 @@ from pathlib import Path
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
 FULL_RECORDINGS, FULL_CAMERAS, FULL_FRAMES, KEYPOINTS = 173, 8, 1800, 308
-PASSES = [("cold", "cold: reference + 2 models", ["keypoints:sapiens", "keypoints:sam3d-sim"]),
-          ("new_model", "new model, cached reference", ["keypoints:sapiens", "keypoints:sam3d-sim", "again=keypoints:sam3d-sim"]),
-          ("resume", "resume, all cached", ["keypoints:sapiens", "keypoints:sam3d-sim", "again=keypoints:sam3d-sim"])]
+PASSES = [
+    ("cold", "cold: reference + 2 models", ["keypoints:sapiens", "keypoints:sam3d-sim"]),
+    (
+        "new_model",
+        "new model, cached reference",
+        ["keypoints:sapiens", "keypoints:sam3d-sim", "again=keypoints:sam3d-sim"],
+    ),
+    (
+        "resume",
+        "resume, all cached",
+        ["keypoints:sapiens", "keypoints:sam3d-sim", "again=keypoints:sam3d-sim"],
+    ),
+]
 
 
 def _cpu() -> float:
@@ -70,6 +80,7 @@ def child(cohort: Path, out: Path, workers: int | None, pass_key: str) -> None:
     models = next(m for key, _, m in PASSES if key == pass_key)
     try:
         from mvbench.evaluate import EvalOptions
+
         settings = {"options": EvalOptions(workers=workers)}
     except ImportError:  # a --baseline checkout from before EvalOptions
         settings = {"workers": workers}
@@ -95,11 +106,13 @@ def _run_child(code: Path | None, cohort: Path, out: Path, workers: int | None) 
         cmd = [sys.executable, __file__, "--child", str(cohort), "--out", str(out), "--pass", key]
         if workers:
             cmd += ["--workers", str(workers)]
-        p = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=str(code or Path(__file__).parents[1]))
+        p = subprocess.run(
+            cmd, env=env, capture_output=True, text=True, cwd=str(code or Path(__file__).parents[1])
+        )
         line = next((ln for ln in p.stdout.splitlines() if ln.startswith("RESULT ")), None)
         if line is None:
             raise RuntimeError(f"benchmark child failed ({code or 'this checkout'}):\n{p.stdout}\n{p.stderr}")
-        one = json.loads(line[len("RESULT "):])
+        one = json.loads(line[len("RESULT ") :])
         res.setdefault("load_before", one["load_before"])
         res["startup_s"] = max(res.get("startup_s", 0.0), one.pop("startup_s"))
         one.pop("load_before")
@@ -142,34 +155,51 @@ def cohort_timings(args) -> None:
     try:
         t0 = time.perf_counter()
         if not (cohort / "cohort.toml").exists():
-            write_cohort(cohort, SynthConfig(subjects=args.recordings, train_subjects=0, sessions_per_subject=1,
-                                             recordings_per_session=1, frames=args.frames, cameras=args.cameras,
-                                             keypoint_form="plain"), overwrite=True)
+            write_cohort(
+                cohort,
+                SynthConfig(
+                    subjects=args.recordings,
+                    train_subjects=0,
+                    sessions_per_subject=1,
+                    recordings_per_session=1,
+                    frames=args.frames,
+                    cameras=args.cameras,
+                    keypoint_form="plain",
+                ),
+                overwrite=True,
+            )
         subjects = sorted(p.name for p in cohort.iterdir() if p.is_dir())
         sampled = len(range(0, args.frames, 10))
-        print(f"cohort: up to {args.recordings} recordings × {args.cameras} cameras × {args.frames} frames "
-              f"({sampled} scored) × {KEYPOINTS} keypoints, plain np.savez ({time.perf_counter() - t0:.0f} s to write "
-              f"or reuse); sizes {sizes}; {args.rounds} interleaved rounds; "
-              f"mode: {'Dask LocalCluster, %d workers' % args.workers if args.workers else 'in-process'}; "
-              f"CPUs: {os.cpu_count()}; load at start: {_load()}")
+        print(
+            f"cohort: up to {args.recordings} recordings × {args.cameras} cameras × {args.frames} frames "
+            f"({sampled} scored) × {KEYPOINTS} keypoints, plain np.savez ({time.perf_counter() - t0:.0f} s to write "
+            f"or reuse); sizes {sizes}; {args.rounds} interleaved rounds; "
+            f"mode: {'Dask LocalCluster, %d workers' % args.workers if args.workers else 'in-process'}; "
+            f"CPUs: {os.cpu_count()}; load at start: {_load()}"
+        )
         codes = [("this", None)] + [_baseline(b) for b in args.baseline]
         runs: dict = {}
         for r in range(args.rounds):
             for n in sizes:
                 view = _view(cohort.resolve(), subjects[:n], work / f"r{r}_n{n}_view")
-                for name, code in (codes if r % 2 == 0 else codes[::-1]):
+                for name, code in codes if r % 2 == 0 else codes[::-1]:
                     out = work / f"r{r}_n{n}_{name}"
                     res = _run_child(code, view, out, args.workers)
                     res["out"] = str(out)
                     runs.setdefault((name, n), []).append(res)
-                    print(f"  round {r + 1} n={n:3d} {name:5s}: " + ", ".join(f"{k} {res[k]:.2f} s" for k, *_ in PASSES)
-                          + f" (start-up {res['startup_s']:.1f} s; load {res['load_before']} → {res['load_after']})",
-                          flush=True)
+                    print(
+                        f"  round {r + 1} n={n:3d} {name:5s}: "
+                        + ", ".join(f"{k} {res[k]:.2f} s" for k, *_ in PASSES)
+                        + f" (start-up {res['startup_s']:.1f} s; load {res['load_before']} → {res['load_after']})",
+                        flush=True,
+                    )
         _report(runs, codes, sizes, args)
         n = max(sizes)
         for name, _ in codes[1:]:
-            print(f"\nresult tables at n={n}, cold pass, this vs {name}: "
-                  f"{_same_tables(Path(runs[('this', n)][0]['out']), Path(runs[(name, n)][0]['out']))}")
+            print(
+                f"\nresult tables at n={n}, cold pass, this vs {name}: "
+                f"{_same_tables(Path(runs[('this', n)][0]['out']), Path(runs[(name, n)][0]['out']))}"
+            )
         print(f"load at end: {_load()}")
     finally:
         if args.keep is None:
@@ -185,8 +215,11 @@ def _report(runs, codes, sizes, args) -> None:
     measures = [("wall", "")] + ([] if args.workers else [("CPU (all threads)", "_cpu")])
     for title, suffix in measures:
         print(f"\n{title} seconds, median of the rounds:\n")
-        print("| code | pass | " + " | ".join(f"s / rec at n={n}" for n in sizes)
-              + " | slope s / rec | intercept s | projected 173 recordings |")
+        print(
+            "| code | pass | "
+            + " | ".join(f"s / rec at n={n}" for n in sizes)
+            + " | slope s / rec | intercept s | projected 173 recordings |"
+        )
         print("| --- | --- | " + " | ".join("---" for _ in sizes) + " | --- | --- | --- |")
         proj = {}
         for name, _ in codes:
@@ -195,18 +228,30 @@ def _report(runs, codes, sizes, args) -> None:
                 slope, icept = _fit(sizes, med)
                 proj[(name, key)] = icept + FULL_RECORDINGS * slope
                 cells = " | ".join(f"{t / n:.3f}" for t, n in zip(med, sizes))
-                print(f"| {name} | {label} | {cells} | {slope:.3f} | {icept:.2f} | {proj[(name, key)]:.1f} s |")
+                print(
+                    f"| {name} | {label} | {cells} | {slope:.3f} | {icept:.2f} | {proj[(name, key)]:.1f} s |"
+                )
         for name, _ in codes[1:]:
-            print(f"\nsame-run ratio {name} / this (projected 173): "
-                  + ", ".join(f"{key} {proj[(name, key)] / proj[('this', key)]:.1f}×" for key, _, _ in PASSES[:2]))
-    starts = {name: float(np.median([r["startup_s"] for n in sizes for r in runs[(name, n)]])) for name, _ in codes}
-    print("\nprocess start-up (imports + compiled kernels loaded), median wall: "
-          + ", ".join(f"{k} {v:.1f} s" for k, v in starts.items()))
+            print(
+                f"\nsame-run ratio {name} / this (projected 173): "
+                + ", ".join(
+                    f"{key} {proj[(name, key)] / proj[('this', key)]:.1f}×" for key, _, _ in PASSES[:2]
+                )
+            )
+    starts = {
+        name: float(np.median([r["startup_s"] for n in sizes for r in runs[(name, n)]])) for name, _ in codes
+    }
+    print(
+        "\nprocess start-up (imports + compiled kernels loaded), median wall: "
+        + ", ".join(f"{k} {v:.1f} s" for k, v in starts.items())
+    )
     if args.workers:
         cs = [r.get("cold_timings", {}).get("cluster_start_s") for n in sizes for r in runs[("this", n)]]
         cs = [c for c in cs if c is not None]
         if cs:
-            print(f"Dask cluster start ({args.workers} workers), median over the runs: {np.median(cs):.1f} s per pass")
+            print(
+                f"Dask cluster start ({args.workers} workers), median over the runs: {np.median(cs):.1f} s per pass"
+            )
 
 
 # ---- the file formats side by side --------------------------------------------------------------
@@ -221,8 +266,17 @@ def io_timings(args) -> None:
 
     work = Path(tempfile.mkdtemp(prefix="mvbench-io-"))
     try:
-        c = write_cohort(work / "c", SynthConfig(subjects=1, train_subjects=0, recordings_per_session=1,
-                                                 frames=args.frames, cameras=1, keypoint_form="plain"))
+        c = write_cohort(
+            work / "c",
+            SynthConfig(
+                subjects=1,
+                train_subjects=0,
+                recordings_per_session=1,
+                frames=args.frames,
+                cameras=1,
+                keypoint_form="plain",
+            ),
+        )
         src = c.recordings[0].keypoint_path(args.io_source, "cam01")
         kp = read_keypoints(src)
         frames = kp.frame_index[kp.frame_index % 10 == 0]
@@ -237,35 +291,76 @@ def io_timings(args) -> None:
 
         def today_read(p):  # the reader before this change: np.load of every member, all frames validated
             with np.load(p, allow_pickle=False) as z:
-                whole = KeypointSet(np.asarray(z["keypoints"], np.float32), z["frame_index"].astype(np.int64),
-                                    str(z["layout"]), bbox=np.asarray(z["bbox"], np.float32),
-                                    keypoints_3d=np.asarray(z["keypoints_3d"], np.float32) if "keypoints_3d" in z else None)
+                whole = KeypointSet(
+                    np.asarray(z["keypoints"], np.float32),
+                    z["frame_index"].astype(np.int64),
+                    str(z["layout"]),
+                    bbox=np.asarray(z["bbox"], np.float32),
+                    keypoints_3d=np.asarray(z["keypoints_3d"], np.float32) if "keypoints_3d" in z else None,
+                )
             validate(whole, p)
             return whole.select_frames(np.isin(whole.frame_index, frames))
 
-        rows = [("plain np.savez, np.load whole file (today's reader)", "plain", lambda p: today_read(p),
-                 lambda p: today_read(p))]
-        rows.append(("plain np.savez, memory-mapped members (this reader)", "plain",
-                     lambda p: read_keypoints(p), lambda p: read_keypoints(p, frames=frames)))
-        rows.append(("np.savez_compressed (this reader: decodes whole)", "compressed",
-                     lambda p: read_keypoints(p), lambda p: read_keypoints(p, frames=frames)))
-        rows.append(("packed v2 (write_keypoints packed=2: uint16 codes, rows memory-mapped)", "packed2",
-                     lambda p: read_keypoints(p), lambda p: read_keypoints(p, frames=frames)))
-        rows.append(("packed v3 (packed=True: the codes entropy-coded in chunks of 50 frames)", "packed",
-                     lambda p: read_keypoints(p), lambda p: read_keypoints(p, frames=frames)))
-        writers = {"plain": lambda p: write_keypoints(p, kp, compressed=False),
-                   "compressed": lambda p: write_keypoints(p, kp, compressed=True),
-                   "packed2": lambda p: write_keypoints(p, kp, packed=2),
-                   "packed": lambda p: write_keypoints(p, kp, packed=True)}
-        print(f"one {args.io_source} file: {len(kp)} frames × {kp.keypoints.shape[1]} keypoints, {len(frames)} scored; "
-              f"load {_load()}; best of {args.repeat}, the forms interleaved")
+        rows = [
+            (
+                "plain np.savez, np.load whole file (today's reader)",
+                "plain",
+                lambda p: today_read(p),
+                lambda p: today_read(p),
+            )
+        ]
+        rows.append(
+            (
+                "plain np.savez, memory-mapped members (this reader)",
+                "plain",
+                lambda p: read_keypoints(p),
+                lambda p: read_keypoints(p, frames=frames),
+            )
+        )
+        rows.append(
+            (
+                "np.savez_compressed (this reader: decodes whole)",
+                "compressed",
+                lambda p: read_keypoints(p),
+                lambda p: read_keypoints(p, frames=frames),
+            )
+        )
+        rows.append(
+            (
+                "packed v2 (write_keypoints packed=2: uint16 codes, rows memory-mapped)",
+                "packed2",
+                lambda p: read_keypoints(p),
+                lambda p: read_keypoints(p, frames=frames),
+            )
+        )
+        rows.append(
+            (
+                "packed v3 (packed=True: the codes entropy-coded in chunks of 50 frames)",
+                "packed",
+                lambda p: read_keypoints(p),
+                lambda p: read_keypoints(p, frames=frames),
+            )
+        )
+        writers = {
+            "plain": lambda p: write_keypoints(p, kp, compressed=False),
+            "compressed": lambda p: write_keypoints(p, kp, compressed=True),
+            "packed2": lambda p: write_keypoints(p, kp, packed=2),
+            "packed": lambda p: write_keypoints(p, kp, packed=True),
+        }
+        print(
+            f"one {args.io_source} file: {len(kp)} frames × {kp.keypoints.shape[1]} keypoints, {len(frames)} scored; "
+            f"load {_load()}; best of {args.repeat}, the forms interleaved"
+        )
         ref_kp = kp.select_frames(np.isin(kp.frame_index, frames))
         ref = ref_kp.keypoints
         ops = {}
         for label, form, read_all, read_some in rows:
             p = work / f"{form}.npz"
-            ops[label] = [(lambda p=p, form=form: writers[form](p)), (lambda p=p, f=read_all: f(p)),
-                          (lambda p=p, f=read_some: f(p))]
+            ops[label] = [
+                (lambda p=p, form=form: writers[form](p)),
+                (lambda p=p, f=read_all: f(p)),
+                (lambda p=p, f=read_some: f(p)),
+            ]
         best_ms = {label: [np.inf] * 3 for label in ops}
         for _ in range(args.repeat):  # round-robin: a slow spell hits every form alike
             for label, fns in ops.items():
@@ -273,7 +368,9 @@ def io_timings(args) -> None:
                     t = time.perf_counter()
                     fn()
                     best_ms[label][i] = min(best_ms[label][i], 1e3 * (time.perf_counter() - t))
-        print("| form | MB | write ms | read all ms | read scored frames ms | max |Δxy| px | max |Δconf| | max |Δ3D| mm |")
+        print(
+            "| form | MB | write ms | read all ms | read scored frames ms | max |Δxy| px | max |Δconf| | max |Δ3D| mm |"
+        )
         print("| --- | --- | --- | --- | --- | --- | --- | --- |")
         for label, form, _, read_some in rows:
             p = work / f"{form}.npz"
@@ -281,11 +378,16 @@ def io_timings(args) -> None:
             got = got_kp.keypoints
             err = float(np.nanmax(np.abs(got[..., :2] - ref[..., :2])))
             err_c = float(np.max(np.abs(got[..., 2].astype(np.float64) - ref[..., 2])))
-            err_3d = (float(np.nanmax(np.abs(got_kp.keypoints_3d - ref_kp.keypoints_3d)))
-                      if ref_kp.keypoints_3d is not None else float("nan"))
+            err_3d = (
+                float(np.nanmax(np.abs(got_kp.keypoints_3d - ref_kp.keypoints_3d)))
+                if ref_kp.keypoints_3d is not None
+                else float("nan")
+            )
             w, r_all, r_some = best_ms[label]
-            print(f"| {label} | {p.stat().st_size / 1e6:.2f} | {w:.1f} | {r_all:.1f} | {r_some:.2f} | {err:.4f} | "
-                  f"{err_c:.1e} | {err_3d:.4f} |")
+            print(
+                f"| {label} | {p.stat().st_size / 1e6:.2f} | {w:.1f} | {r_all:.1f} | {r_some:.2f} | {err:.4f} | "
+                f"{err_c:.1e} | {err_3d:.4f} |"
+            )
         try:
             import zarr
         except ImportError:
@@ -307,8 +409,10 @@ def io_timings(args) -> None:
 
         tw = best(zwrite, 3)
         size = sum(f.stat().st_size for f in zp.rglob("*") if f.is_file())
-        print(f"| zarr {zarr.__version__}, chunks of 10 frames, default codec | {size / 1e6:.2f} | {tw:.1f} | "
-              f"{best(lambda: zread(False)):.1f} | {best(lambda: zread(True)):.2f} | 0.0000 |")
+        print(
+            f"| zarr {zarr.__version__}, chunks of 10 frames, default codec | {size / 1e6:.2f} | {tw:.1f} | "
+            f"{best(lambda: zread(False)):.1f} | {best(lambda: zread(True)):.2f} | 0.0000 |"
+        )
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
@@ -319,14 +423,29 @@ def main(argv=None) -> None:
     ap.add_argument("--sizes", default="5,10,20", help="cohort sizes timed (comma-separated)")
     ap.add_argument("--rounds", type=int, default=2, help="interleaved rounds (the median is reported)")
     ap.add_argument("--cameras", type=int, default=FULL_CAMERAS)
-    ap.add_argument("--frames", type=int, default=FULL_FRAMES, help="frames per recording (every 10th scored)")
-    ap.add_argument("--workers", type=int, default=None, help="Dask local cluster workers (default in-process)")
-    ap.add_argument("--baseline", action="append", default=[], metavar="[NAME=]DIR",
-                    help="a checkout of other code (e.g. main), run interleaved; may be repeated")
-    ap.add_argument("--keep", type=Path, default=None, help="write the cohort here and keep it (reused when present)")
+    ap.add_argument(
+        "--frames", type=int, default=FULL_FRAMES, help="frames per recording (every 10th scored)"
+    )
+    ap.add_argument(
+        "--workers", type=int, default=None, help="Dask local cluster workers (default in-process)"
+    )
+    ap.add_argument(
+        "--baseline",
+        action="append",
+        default=[],
+        metavar="[NAME=]DIR",
+        help="a checkout of other code (e.g. main), run interleaved; may be repeated",
+    )
+    ap.add_argument(
+        "--keep", type=Path, default=None, help="write the cohort here and keep it (reused when present)"
+    )
     ap.add_argument("--io", action="store_true", help="only the file formats side by side")
-    ap.add_argument("--io-source", default="sapiens", choices=("sapiens", "sam3d-sim"),
-                    help="--io: which synthetic source's file (sam3d-sim carries 70 keypoints with 3D)")
+    ap.add_argument(
+        "--io-source",
+        default="sapiens",
+        choices=("sapiens", "sam3d-sim"),
+        help="--io: which synthetic source's file (sam3d-sim carries 70 keypoints with 3D)",
+    )
     ap.add_argument("--repeat", type=int, default=15, help="--io: repetitions (best is reported)")
     ap.add_argument("--child", type=Path, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--out", type=Path, default=None, help=argparse.SUPPRESS)

@@ -37,10 +37,12 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 J, V, F, N_POSE_COLS, N_SCALE = 127, 1200, 2400, 130, 68
-CHAIN, HEAD_CHAIN = 81, 20            # the deepest joint chain: the MHR stress asset, the head's human-like body
+CHAIN, HEAD_CHAIN = 81, 20  # the deepest joint chain: the MHR stress asset, the head's human-like body
 N_SETS, N_TOKENS, N_LOCKED, TOKEN_DIM = 16, 12, 2, 1024
 IMAGE_WH = (1920, 1080)
-K_FULL = np.array([[1400.0, 0.0, 1100.5], [0.0, 1400.0, 470.25], [0.0, 0.0, 1.0]])   # principal point off-centre
+K_FULL = np.array(
+    [[1400.0, 0.0, 1100.5], [0.0, 1400.0, 470.25], [0.0, 0.0, 1.0]]
+)  # principal point off-centre
 CROP_HW = (256, 192)
 MHR_REL_TOL, HEAD_PX_TOL = 1e-5, 1e-3
 OFFICIAL_PACKAGES = ("pymomentum-cpu", "mhr", "torch", "sam3d", "roma", "numpy")
@@ -66,15 +68,17 @@ def random_character(rng: np.random.Generator, chain: int):
 
     parents = np.array([-1] + list(range(chain - 1)) + [int(rng.integers(0, j)) for j in range(chain, J)])
     q = rng.normal(size=(J, 4))
-    q /= np.linalg.norm(q, axis=1, keepdims=True)                   # uniform on SO(3): anywhere
+    q /= np.linalg.norm(q, axis=1, keepdims=True)  # uniform on SO(3): anywhere
     offsets = rng.normal(0.0, 4.0, (J, 3))
-    joints = [g.Joint(f"joint{j:03d}", int(parents[j]), q[j].astype(np.float32), offsets[j].astype(np.float32))
-              for j in range(J)]
+    joints = [
+        g.Joint(f"joint{j:03d}", int(parents[j]), q[j].astype(np.float32), offsets[j].astype(np.float32))
+        for j in range(J)
+    ]
     skeleton = g.Skeleton(joints)
     P = 6 + N_POSE_COLS + N_SCALE
     T = np.zeros((7 * J, P), np.float32)
     T[0:3, 0:3] = np.eye(3)
-    T[5, 3] = T[4, 4] = T[3, 5] = 1.0                               # (θz, θy, θx) as SAM 3D Body writes them
+    T[5, 3] = T[4, 4] = T[3, 5] = 1.0  # (θz, θy, θx) as SAM 3D Body writes them
     for j in range(1, J):
         for d in range(3, 6):
             cols = rng.choice(np.arange(6, 6 + N_POSE_COLS), size=int(rng.integers(1, 3)), replace=False)
@@ -91,8 +95,9 @@ def random_character(rng: np.random.Generator, chain: int):
     idx = np.argsort(d, axis=1)[:, :8]
     w = np.exp(-np.take_along_axis(d, idx, 1) / 4.0) + 1e-3
     w /= w.sum(1, keepdims=True)
-    character = bare.with_mesh_and_skin_weights(g.Mesh(verts, faces), g.SkinWeights(idx.astype(np.int32),
-                                                                                      w.astype(np.float32)))
+    character = bare.with_mesh_and_skin_weights(
+        g.Mesh(verts, faces), g.SkinWeights(idx.astype(np.int32), w.astype(np.float32))
+    )
     n_shapes = official.NUM_IDENTITY_BLENDSHAPES + official.NUM_FACE_EXPRESSION_BLENDSHAPES
     shapes = rng.normal(0.0, 0.5, (n_shapes, V, 3))
     character = character.with_blend_shape(g.BlendShape.from_tensors(verts, shapes.astype(np.float32)))
@@ -106,11 +111,14 @@ def random_correctives(rng: np.random.Generator) -> tuple[dict, dict]:
     n_in, n_hidden = 6 * (J - 2), 24 * (J - 2)
     mask = np.zeros((n_hidden, n_in), bool)
     for k in range(J - 2):
-        mask[24 * k:24 * (k + 1), 6 * k:6 * (k + 1)] = True
+        mask[24 * k : 24 * (k + 1), 6 * k : 6 * (k + 1)] = True
     mask |= rng.random(mask.shape) < 0.01
     ij = np.stack(np.nonzero(mask)).astype(np.int64)
-    activation = {"posedirs_sparse_mask": mask, "0.sparse_indices": ij,
-                  "0.sparse_weight": rng.normal(0.0, 1.0, ij.shape[1]).astype(np.float32)}
+    activation = {
+        "posedirs_sparse_mask": mask,
+        "0.sparse_indices": ij,
+        "0.sparse_weight": rng.normal(0.0, 1.0, ij.shape[1]).astype(np.float32),
+    }
     return {"corrective_blendshapes": rng.normal(0.0, 0.05, (n_hidden, V, 3)).astype(np.float32)}, activation
 
 
@@ -124,7 +132,9 @@ def random_mhr(rng: np.random.Generator, chain: int, glb_dir: Path | None = None
 
     character = random_character(rng, chain)
     blend, activation = random_correctives(rng)
-    correctives = official.MHRPoseCorrectivesModel(load_pose_dirs_predictor(blend, activation, load_with_cuda=False))
+    correctives = official.MHRPoseCorrectivesModel(
+        load_pose_dirs_predictor(blend, activation, load_with_cuda=False)
+    )
     if glb_dir is not None:
         glb_dir.mkdir(parents=True, exist_ok=True)
         g.Character.save_gltf(str(glb_dir / "lod1.glb"), character)
@@ -138,12 +148,15 @@ def random_inputs(rng: np.random.Generator) -> dict:
     theta = np.zeros((N_SETS, 6 + N_POSE_COLS + N_SCALE))
     theta[:, 0:3] = rng.normal(0.0, 30.0, (N_SETS, 3))
     theta[:, 3:6] = rng.uniform(-np.pi, np.pi, (N_SETS, 3))
-    theta[:, 6:6 + N_POSE_COLS] = rng.normal(0.0, 1.2, (N_SETS, N_POSE_COLS))
+    theta[:, 6 : 6 + N_POSE_COLS] = rng.normal(0.0, 1.2, (N_SETS, N_POSE_COLS))
     scale = rng.normal(0.0, 0.3, (N_SETS, N_SCALE))
-    scale[N_SETS // 2:] = 0.15 + rng.normal(0.0, 0.03, (N_SETS - N_SETS // 2, N_SCALE))
-    theta[:, 6 + N_POSE_COLS:] = scale
-    return {"identity": rng.normal(0.0, 1.0, (N_SETS, 45)).astype(np.float32), "theta": theta.astype(np.float32),
-            "expression": rng.normal(0.0, 0.5, (N_SETS, 72)).astype(np.float32)}
+    scale[N_SETS // 2 :] = 0.15 + rng.normal(0.0, 0.03, (N_SETS - N_SETS // 2, N_SCALE))
+    theta[:, 6 + N_POSE_COLS :] = scale
+    return {
+        "identity": rng.normal(0.0, 1.0, (N_SETS, 45)).astype(np.float32),
+        "theta": theta.astype(np.float32),
+        "expression": rng.normal(0.0, 0.5, (N_SETS, 72)).astype(np.float32),
+    }
 
 
 def official_forward(model, inputs: dict, dtype) -> dict:
@@ -159,8 +172,13 @@ def official_forward(model, inputs: dict, dtype) -> dict:
         jp = model.character_torch.model_parameters_to_joint_parameters(torch.cat([t, pad], 1))
         corr = model.pose_correctives_model(jp)
         rots = roma.unitquat_to_rotmat(skel[..., 3:7])
-    return {"vertices": verts.numpy(), "joints": skel[..., :3].numpy(), "rotations": rots.numpy(),
-            "scales": skel[..., 7].numpy(), "correctives": corr.numpy()}
+    return {
+        "vertices": verts.numpy(),
+        "joints": skel[..., :3].numpy(),
+        "rotations": rots.numpy(),
+        "scales": skel[..., 7].numpy(),
+        "correctives": corr.numpy(),
+    }
 
 
 def _official_heads(model):
@@ -187,49 +205,71 @@ def run_heads(model, rng: np.random.Generator) -> tuple[dict, dict]:
     mhr_head, camera_head = _official_heads(model)
     torch.manual_seed(int(rng.integers(1 << 31)))
     pose = mhr_head.MHRHead(input_dim=TOKEN_DIM, mlp_depth=2, mhr_model_path="", mlp_channel_div_factor=1)
-    cam = camera_head.PerspectiveHead(input_dim=TOKEN_DIM, img_size=(512, 512), mlp_depth=2,
-                                      mlp_channel_div_factor=1)
-    hand0 = pose.get_zero_pose_init()[0, 6:60].numpy()               # a plausible hand mean: 6D identities, (0, 1)
+    cam = camera_head.PerspectiveHead(
+        input_dim=TOKEN_DIM, img_size=(512, 512), mlp_depth=2, mlp_channel_div_factor=1
+    )
+    hand0 = pose.get_zero_pose_init()[0, 6:60].numpy()  # a plausible hand mean: 6D identities, (0, 1)
     km = np.zeros((308, V + J), np.float32)
     for r in range(308):
         km[r, rng.choice(V + J, 3, replace=False)] = rng.dirichlet(np.ones(3))
     perm = rng.permutation(np.arange(62, 116))
     # a body of human size (scales near 1) in front of the camera, so that its 2D keypoints are image pixels
-    buffers = {"scale_mean": rng.normal(0.0, 0.01, 68), "scale_comps": rng.normal(0.0, 0.02, (28, 68)),
-               "hand_pose_mean": hand0 + rng.normal(0.0, 0.1, 54), "hand_pose_comps": rng.normal(0.0, 0.3, (54, 54)),
-               "hand_joint_idxs_left": perm[:27], "hand_joint_idxs_right": perm[27:], "keypoint_mapping": km}
+    buffers = {
+        "scale_mean": rng.normal(0.0, 0.01, 68),
+        "scale_comps": rng.normal(0.0, 0.02, (28, 68)),
+        "hand_pose_mean": hand0 + rng.normal(0.0, 0.1, 54),
+        "hand_pose_comps": rng.normal(0.0, 0.3, (54, 54)),
+        "hand_joint_idxs_left": perm[:27],
+        "hand_joint_idxs_right": perm[27:],
+        "keypoint_mapping": km,
+    }
     with torch.no_grad():
         for name, value in buffers.items():
             kind = torch.long if name.startswith("hand_joint") else torch.float32
             setattr(pose, name, torch.nn.Parameter(torch.as_tensor(value, dtype=kind), requires_grad=False))
-        pose.proj.layers[-2].weight.mul_(3.0)                        # large joint rotations
+        pose.proj.layers[-2].weight.mul_(3.0)  # large joint rotations
         cam.proj.layers[-2].weight.mul_(0.05)
         init_pose = pose.get_zero_pose_init() + 0.05 * torch.randn(1, pose.npose)
         init_cam = torch.tensor([[-2.3, 0.05, -0.02]])
         x = torch.randn(N_TOKENS, TOKEN_DIM)
         raw_pose = pose.proj(x) + init_pose
         raw_cam = cam(x, init_estimate=init_cam.expand(N_TOKENS, -1))
-        used = raw_pose.clone()                      # the last poses at exact gimbal lock: R00 = R10 = 0
+        used = raw_pose.clone()  # the last poses at exact gimbal lock: R00 = R10 = 0
         for i, s in zip(range(N_TOKENS - N_LOCKED, N_TOKENS), (1.3, -0.8)):
             used[i, 0:6] = torch.tensor([0.0, 0.0, s, 0.7, -0.4, 0.25])
         init_used = used - pose.proj(x)
         used = pose.proj(x) + init_used
         out = pose(x, init_estimate=init_used)
         h = rng.uniform(300.0, 800.0, N_TOKENS)
-        centre = np.stack([rng.uniform(300, IMAGE_WH[0] - 300, N_TOKENS),
-                           rng.uniform(200, IMAGE_WH[1] - 200, N_TOKENS)], 1)
+        centre = np.stack(
+            [rng.uniform(300, IMAGE_WH[0] - 300, N_TOKENS), rng.uniform(200, IMAGE_WH[1] - 200, N_TOKENS)], 1
+        )
         box = np.concatenate([centre - np.stack([0.375 * h, 0.5 * h], 1), np.stack([0.75 * h, h], 1)], 1)
-        res = {"tokens": x.numpy(), "raw_pose": raw_pose.numpy(), "raw_cam": raw_cam.numpy(),
-               "raw_used": used.numpy(), "box": box, "K": K_FULL, "image_wh": np.asarray(IMAGE_WH),
-               "model_params": out["mhr_model_params"].numpy(),
-               "keypoints_3d": out["pred_keypoints_3d"].numpy(), "vertices": out["pred_vertices"].numpy(),
-               "joints": out["pred_joint_coords"].numpy(), "rotations": out["joint_global_rots"].numpy()}
+        res = {
+            "tokens": x.numpy(),
+            "raw_pose": raw_pose.numpy(),
+            "raw_cam": raw_cam.numpy(),
+            "raw_used": used.numpy(),
+            "box": box,
+            "K": K_FULL,
+            "image_wh": np.asarray(IMAGE_WH),
+            "model_params": out["mhr_model_params"].numpy(),
+            "keypoints_3d": out["pred_keypoints_3d"].numpy(),
+            "vertices": out["pred_vertices"].numpy(),
+            "joints": out["pred_joint_coords"].numpy(),
+            "rotations": out["joint_global_rots"].numpy(),
+        }
         n = N_TOKENS
-        args = (torch.as_tensor(centre, dtype=torch.float32), torch.as_tensor(box[:, 2], dtype=torch.float32),
-                torch.as_tensor(np.tile(IMAGE_WH, (n, 1)), dtype=torch.float32),
-                torch.as_tensor(np.tile(K_FULL, (n, 1, 1)), dtype=torch.float32))
+        args = (
+            torch.as_tensor(centre, dtype=torch.float32),
+            torch.as_tensor(box[:, 2], dtype=torch.float32),
+            torch.as_tensor(np.tile(IMAGE_WH, (n, 1)), dtype=torch.float32),
+            torch.as_tensor(np.tile(K_FULL, (n, 1, 1)), dtype=torch.float32),
+        )
         for mode, intrin in (("image", False), ("intrinsics", True)):
-            proj = cam.perspective_projection(out["pred_keypoints_3d"], raw_cam, *args, use_intrin_center=intrin)
+            proj = cam.perspective_projection(
+                out["pred_keypoints_3d"], raw_cam, *args, use_intrin_center=intrin
+            )
             res[f"cam_t_{mode}"] = proj["pred_cam_t"].numpy()
             res[f"keypoints_2d_{mode}"] = proj["pred_keypoints_2d"].numpy()
     sd = {f"head_pose.{k}": v.numpy() for k, v in pose.state_dict().items() if not k.startswith("mhr.")}
@@ -292,10 +332,13 @@ def compare_mhr(work: Path, ref: dict) -> list[tuple]:
 
         args = [jnp.asarray(ref[f"in_{k}"], dtype) for k in ("identity", "theta", "expression")]
         v, j, R, s, c = jax.jit(jax.vmap(one))(*args)
-        rows[name] = {"vertices": _rel(v, ref[f"{name}_vertices"]), "joints": _rel(j, ref[f"{name}_joints"]),
-                      "joint rotations": _abs(R, ref[f"{name}_rotations"]),
-                      "joint scales": _rel(s, ref[f"{name}_scales"]),
-                      "corrective offsets": _rel(c, ref[f"{name}_correctives"])}
+        rows[name] = {
+            "vertices": _rel(v, ref[f"{name}_vertices"]),
+            "joints": _rel(j, ref[f"{name}_joints"]),
+            "joint rotations": _abs(R, ref[f"{name}_rotations"]),
+            "joint scales": _rel(s, ref[f"{name}_scales"]),
+            "corrective offsets": _rel(c, ref[f"{name}_correctives"]),
+        }
     units = {"joint rotations": "max abs, entries of R"}
     return [(k, rows["f32"][k], rows["f64"][k], units.get(k, "relative")) for k in rows["f32"]]
 
@@ -315,15 +358,24 @@ def compare_head(work: Path, ref: dict) -> list[tuple]:
     g = {k[5:]: v for k, v in ref.items() if k.startswith("head_")}
     tok = jnp.asarray(g["tokens"])
     raw = np.asarray(jax.vmap(head)(tok))
-    rows = [("raw pose outputs (token → init_pose + proj)", _rel(raw[:, :519], g["raw_pose"]), "relative"),
-            ("raw camera outputs (s, tx, ty)", _rel(raw[:, 519:], g["raw_cam"]), "relative")]
+    rows = [
+        ("raw pose outputs (token → init_pose + proj)", _rel(raw[:, :519], g["raw_pose"]), "relative"),
+        ("raw camera outputs (s, tx, ty)", _rel(raw[:, 519:], g["raw_cam"]), "relative"),
+    ]
     params = jnp.asarray(np.concatenate([g["raw_used"], g["raw_cam"]], 1), jnp.float32)
     theta = np.asarray(jax.vmap(body.model_params)(params)[1])
     locked = slice(N_TOKENS - N_LOCKED, N_TOKENS)
     rows.append(("204 MHR model parameters", _abs(theta, g["model_params"]), "max abs (rad, cm, log2 scale)"))
-    rows.append((f"  of which the {N_LOCKED} poses at gimbal lock", _abs(theta[locked], g["model_params"][locked]),
-                 "max abs"))
-    crops = [CropCamera(tuple(b), CROP_HW, crop_intrinsics(g["K"], tuple(b), CROP_HW), g["K"]) for b in g["box"]]
+    rows.append(
+        (
+            f"  of which the {N_LOCKED} poses at gimbal lock",
+            _abs(theta[locked], g["model_params"][locked]),
+            "max abs",
+        )
+    )
+    crops = [
+        CropCamera(tuple(b), CROP_HW, crop_intrinsics(g["K"], tuple(b), CROP_HW), g["K"]) for b in g["box"]
+    ]
     Kc = jnp.asarray(np.stack([c.K for c in crops]), jnp.float32)
     centre = jnp.asarray(np.stack([image_centre_in_crop(c, g["image_wh"]) for c in crops]), jnp.float32)
     D = np.diag([1.0, -1.0, -1.0])
@@ -337,41 +389,60 @@ def compare_head(work: Path, ref: dict) -> list[tuple]:
         t_mm[mode] = t
         kp = np.asarray(out.keypoints[:, :70], np.float64)
         uv = np.einsum("ab,nkb->nka", g["K"], kp / kp[..., 2:])[..., :2]
-        rows += [(f"[{mode}] camera translation", _rel(t / 1000.0, g[f"cam_t_{mode}"]), "relative"),
-                 (f"[{mode}] 2D keypoints (70)", _abs(uv, g[f"keypoints_2d_{mode}"]), "px")]
+        rows += [
+            (f"[{mode}] camera translation", _rel(t / 1000.0, g[f"cam_t_{mode}"]), "relative"),
+            (f"[{mode}] 2D keypoints (70)", _abs(uv, g[f"keypoints_2d_{mode}"]), "px"),
+        ]
         if mode == "intrinsics":
             rel = lambda a, b: _rel((np.asarray(a) - t[:, None]) / 1000.0, b)  # noqa: E731
-            rows += [("vertices (camera translation removed)", rel(out.vertices, g["vertices"]), "relative"),
-                     ("keypoints 3D (70)", rel(out.keypoints[:, :70], g["keypoints_3d"]), "relative"),
-                     ("joints (127)", rel(out.joints, g["joints"]), "relative"),
-                     ("joint rotations vs diag(1,−1,−1)·R_official",
-                      _abs(out.joint_rotations, D @ g["rotations"]), "max abs, entries of R"),
-                     ("joint rotations vs R_official (unflipped)", _abs(out.joint_rotations, g["rotations"]),
-                      "max abs, entries of R")]
+            rows += [
+                ("vertices (camera translation removed)", rel(out.vertices, g["vertices"]), "relative"),
+                ("keypoints 3D (70)", rel(out.keypoints[:, :70], g["keypoints_3d"]), "relative"),
+                ("joints (127)", rel(out.joints, g["joints"]), "relative"),
+                (
+                    "joint rotations vs diag(1,−1,−1)·R_official",
+                    _abs(out.joint_rotations, D @ g["rotations"]),
+                    "max abs, entries of R",
+                ),
+                (
+                    "joint rotations vs R_official (unflipped)",
+                    _abs(out.joint_rotations, g["rotations"]),
+                    "max abs, entries of R",
+                ),
+            ]
     gap = np.linalg.norm(t_mm["image"] - t_mm["intrinsics"], axis=1)
     share = 100 * float(np.max(gap / np.linalg.norm(t_mm["intrinsics"], axis=1)))
-    rows.append(("camera translation, image against intrinsics centre (the setting's effect)", float(gap.max()),
-                 f"mm ({share:.1f} % of the distance)"))
+    rows.append(
+        (
+            "camera translation, image against intrinsics centre (the setting's effect)",
+            float(gap.max()),
+            f"mm ({share:.1f} % of the distance)",
+        )
+    )
     return rows
 
 
 def compare(work: Path) -> int:
     import jax
 
-    jax.config.update("jax_enable_x64", True)          # the float32 rows keep float32 inputs and assets
+    jax.config.update("jax_enable_x64", True)  # the float32 rows keep float32 inputs and assets
     with np.load(work / "official.npz", allow_pickle=False) as z:
         ref = {k: np.asarray(z[k]) for k in z.files}
     print(f"official code: {ref['versions']}; the project's: jax {jax.__version__}")
-    print(f"\nMHR forward, {N_SETS} parameter sets, random {J}-joint official asset ({V} vertices, a chain "
-          f"{CHAIN} deep, joint scales up to 2^{np.log2(np.max(ref['f64_scales'])):.1f}, |vertex| up to "
-          f"{np.max(np.abs(ref['f64_vertices'])):.3g} cm)\n")
+    print(
+        f"\nMHR forward, {N_SETS} parameter sets, random {J}-joint official asset ({V} vertices, a chain "
+        f"{CHAIN} deep, joint scales up to 2^{np.log2(np.max(ref['f64_scales'])):.1f}, |vertex| up to "
+        f"{np.max(np.abs(ref['f64_vertices'])):.3g} cm)\n"
+    )
     print("| quantity | float32 | float64 | measure |\n| --- | --- | --- | --- |")
     mhr_rows = compare_mhr(work, ref)
     for q, a, b, unit in mhr_rows:
         print(f"| {q} | {a:.2e} | {b:.2e} | {unit} |")
-    print(f"\nSAM 3D Body head end to end, {N_TOKENS} tokens, {N_LOCKED} of them at gimbal lock, {HEAD_CHAIN}-deep "
-          f"body, principal point {K_FULL[0, 2] - IMAGE_WH[0] / 2:+.1f}, {K_FULL[1, 2] - IMAGE_WH[1] / 2:+.1f} px "
-          f"off the image centre (float32)\n")
+    print(
+        f"\nSAM 3D Body head end to end, {N_TOKENS} tokens, {N_LOCKED} of them at gimbal lock, {HEAD_CHAIN}-deep "
+        f"body, principal point {K_FULL[0, 2] - IMAGE_WH[0] / 2:+.1f}, {K_FULL[1, 2] - IMAGE_WH[1] / 2:+.1f} px "
+        f"off the image centre (float32)\n"
+    )
     print("| quantity | value | measure |\n| --- | --- | --- |")
     head_rows = compare_head(work, ref)
     for q, a, unit in head_rows:
@@ -379,8 +450,10 @@ def compare(work: Path) -> int:
     worst_mhr = max(a for q, a, _, _ in mhr_rows if q in ("vertices", "joints"))
     worst_px = max(a for q, a, u in head_rows if u == "px")
     ok = worst_mhr <= MHR_REL_TOL and worst_px <= HEAD_PX_TOL
-    print(f"\nMHR float32 {worst_mhr:.2e} relative (limit {MHR_REL_TOL:g}), head 2D {worst_px:.2e} px "
-          f"(limit {HEAD_PX_TOL:g}): {'PASS' if ok else 'FAIL'}")
+    print(
+        f"\nMHR float32 {worst_mhr:.2e} relative (limit {MHR_REL_TOL:g}), head 2D {worst_px:.2e} px "
+        f"(limit {HEAD_PX_TOL:g}): {'PASS' if ok else 'FAIL'}"
+    )
     return 0 if ok else 1
 
 

@@ -51,7 +51,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 import models_util as tm  # noqa: E402
 
 NORM = tm.IMAGENET
-READERS = {"opencv": ("opencv", 0), "opencv-1thread": ("opencv", 1), "pyav": ("pyav", 0), "pyav-1thread": ("pyav", 1)}
+READERS = {
+    "opencv": ("opencv", 0),
+    "opencv-1thread": ("opencv", 1),
+    "pyav": ("pyav", 0),
+    "pyav-1thread": ("pyav", 1),
+}
 
 
 def make_video(tmp: Path, T: int, size: tuple[int, int]):
@@ -66,6 +71,7 @@ def make_video(tmp: Path, T: int, size: tuple[int, int]):
 
 def time_it(fn) -> tuple[float, float]:
     """``(wall s, CPU s of the whole process)`` of ``fn()``."""
+
     def cpu() -> float:
         r = resource.getrusage(resource.RUSAGE_SELF)
         return r.ru_utime + r.ru_stime
@@ -91,12 +97,19 @@ def pipeline_bench(args, tmp: Path) -> dict:
     size = tuple(int(v) for v in args.size.split("x"))
     video, box = make_video(tmp, args.frames, size)
     conv = tm.conv_model(tmp / "conv.onnx", 17, (192, 256))
-    paths = {"trivial": (tm.trivial_model(tmp / "trivial.onnx", 17, (192, 256)), ""), "conv": (conv, ""),
-             "conv-1t": (conv, ":threads=1")}
+    paths = {
+        "trivial": (tm.trivial_model(tmp / "trivial.onnx", 17, (192, 256)), ""),
+        "conv": (conv, ""),
+        "conv-1t": (conv, ":threads=1"),
+    }
     device = parse_device(args.device)
-    models = {(name, b): load_pose_source(f"onnx:{p}:layout=coco17:batch={b}:video={args.video}{more}:{NORM}",
-                                          device=device)
-              for name, (p, more) in paths.items() for b in args.batches}
+    models = {
+        (name, b): load_pose_source(
+            f"onnx:{p}:layout=coco17:batch={b}:video={args.video}{more}:{NORM}", device=device
+        )
+        for name, (p, more) in paths.items()
+        for b in args.batches
+    }
     box_fn = lambda f, images=None: box[f]  # noqa: E731
     x = np.random.default_rng(0).standard_normal((max(args.batches), 3, 256, 192)).astype(np.float32)
     for m in models.values():  # warm up sessions
@@ -105,22 +118,38 @@ def pipeline_bench(args, tmp: Path) -> dict:
     for _ in range(args.reps):
         for name, (backend, threads) in READERS.items():
             times.setdefault(f"decode {name}", []).append(
-                time_it(lambda: sum(1 for _ in iter_frames(video, backend=backend, threads=threads))))
+                time_it(lambda: sum(1 for _ in iter_frames(video, backend=backend, threads=threads)))
+            )
         for (name, b), m in models.items():
             times.setdefault(f"model-only {name} b{b}", []).append(
-                time_it(lambda: [m.runner(x[:b]) for _ in range(-(-args.frames // b))]))
-            times.setdefault(f"sequential {name} b{b}", []).append(time_it(lambda: sequential(m, video, box_fn)))
+                time_it(lambda: [m.runner(x[:b]) for _ in range(-(-args.frames // b))])
+            )
+            times.setdefault(f"sequential {name} b{b}", []).append(
+                time_it(lambda: sequential(m, video, box_fn))
+            )
             times.setdefault(f"pipeline {name} b{b}", []).append(time_it(lambda: m.run_video(video, box_fn)))
     fps = {k: round(args.frames / float(np.median([w for w, _ in v])), 1) for k, v in times.items()}
     cpu = {k: round(1000 * float(np.median([c for _, c in v])) / args.frames, 2) for k, v in times.items()}
     decode = fps[f"decode {args.video}"]
-    ratio = {f"{name} b{b}": round(fps[f"pipeline {name} b{b}"] / min(fps[f"model-only {name} b{b}"], decode), 3)
-             for name, b in models}
-    best = {name: max((k for k in ratio if k.startswith(name + " ")), key=lambda k: fps[f"pipeline {k}"])
-            for name in paths}
-    return dict(frames_per_s=fps, cpu_ms_per_frame=cpu, ratio_to_min_model_decode=ratio, best_batch=best,
-                device_used=models[("conv", args.batches[0])].device_used, frames=args.frames, video=args.size,
-                crop="256x192", reps=args.reps)
+    ratio = {
+        f"{name} b{b}": round(fps[f"pipeline {name} b{b}"] / min(fps[f"model-only {name} b{b}"], decode), 3)
+        for name, b in models
+    }
+    best = {
+        name: max((k for k in ratio if k.startswith(name + " ")), key=lambda k: fps[f"pipeline {k}"])
+        for name in paths
+    }
+    return dict(
+        frames_per_s=fps,
+        cpu_ms_per_frame=cpu,
+        ratio_to_min_model_decode=ratio,
+        best_batch=best,
+        device_used=models[("conv", args.batches[0])].device_used,
+        frames=args.frames,
+        video=args.size,
+        crop="256x192",
+        reps=args.reps,
+    )
 
 
 def cohort_bench(args, tmp: Path) -> dict:
@@ -129,12 +158,25 @@ def cohort_bench(args, tmp: Path) -> dict:
     from mvbench.synth import SynthConfig, write_cohort
     from mvbench.synth.video import render_cohort_videos
 
-    write_cohort(tmp / "c", SynthConfig(subjects=1, train_subjects=0, recordings_per_session=2, frames=args.cohort_frames,
-                                        cameras=4, image_size=(1280, 720), seed=3))
+    write_cohort(
+        tmp / "c",
+        SynthConfig(
+            subjects=1,
+            train_subjects=0,
+            recordings_per_session=2,
+            frames=args.cohort_frames,
+            cameras=4,
+            image_size=(1280, 720),
+            seed=3,
+        ),
+    )
     render_cohort_videos(tmp / "c")
     spec = f"onnx:{tm.conv_model(tmp / 'c_conv.onnx', 17, (192, 256))}:layout=coco17:batch=8:{NORM}"
-    runs = {"in process": ClusterOptions(), "--workers 1": ClusterOptions(workers=1),
-            "--workers 2": ClusterOptions(workers=2)}
+    runs = {
+        "in process": ClusterOptions(),
+        "--workers 1": ClusterOptions(workers=1),
+        "--workers 2": ClusterOptions(workers=2),
+    }
     wall: dict[str, list[float]] = {}
     start: dict[str, list[float]] = {}
     for rep in range(args.reps):
@@ -148,7 +190,9 @@ def cohort_bench(args, tmp: Path) -> dict:
                 local_cluster(options.workers).close()  # the start alone, measured once per rep
                 t_start = {"s": time.perf_counter() - t0}
             t0 = time.perf_counter()
-            s = predict_cohort(tmp / "c", spec, out, PredictOptions(device=args.device, frames="all"), cluster=options)
+            s = predict_cohort(
+                tmp / "c", spec, out, PredictOptions(device=args.device, frames="all"), cluster=options
+            )
             wall.setdefault(label, []).append(time.perf_counter() - t0)
             if t_start:
                 start.setdefault(label, []).append(t_start["s"])
@@ -156,11 +200,13 @@ def cohort_bench(args, tmp: Path) -> dict:
                 p.unlink()
     frames = 2 * 4 * args.cohort_frames
     med = {k: float(np.median(v)) for k, v in wall.items()}
-    return dict(cohort=f"2 recordings × 4 cameras × {args.cohort_frames} frames, 1280×720, conv model, batch 8",
-                wall_s={k: round(v, 2) for k, v in med.items()},
-                frames_per_s={k: round(frames / v, 1) for k, v in med.items()},
-                cluster_start_s={k: round(float(np.median(v)), 2) for k, v in start.items()},
-                workers2_over_workers1=round(med["--workers 1"] / med["--workers 2"], 3))
+    return dict(
+        cohort=f"2 recordings × 4 cameras × {args.cohort_frames} frames, 1280×720, conv model, batch 8",
+        wall_s={k: round(v, 2) for k, v in med.items()},
+        frames_per_s={k: round(frames / v, 1) for k, v in med.items()},
+        cluster_start_s={k: round(float(np.median(v)), 2) for k, v in start.items()},
+        workers2_over_workers1=round(med["--workers 1"] / med["--workers 2"], 3),
+    )
 
 
 def main() -> None:

@@ -59,11 +59,17 @@ def bias_px(rig_true, rig, X):
 def run_case(n_points: int, outliers: bool, biased: bool) -> dict:
     rig, X, kp, out = make_case(n_points, outliers, biased)
     rows = {}
-    for name, kw in (("published (default)", dict()), ("refine, adaptive σ_px", dict(refine=True)),
-                     ("refine, fixed σ_px = 10", dict(refine=True, sigma_px=10.0))):
+    for name, kw in (
+        ("published (default)", dict()),
+        ("refine, adaptive σ_px", dict(refine=True)),
+        ("refine, fixed σ_px = 10", dict(refine=True, sigma_px=10.0)),
+    ):
         tri = triangulate(rig, kp, **kw)
-        rows[name] = (np.nanmean(np.linalg.norm(tri.points - X, axis=-1)), tri.weights[list(BIASED)].mean(),
-                      np.delete(tri.weights, list(BIASED), axis=0).mean())
+        rows[name] = (
+            np.nanmean(np.linalg.norm(tri.points - X, axis=-1)),
+            tri.weights[list(BIASED)].mean(),
+            np.delete(tri.weights, list(BIASED), axis=0).mean(),
+        )
     tri = triangulate_weighted(rig, kp, (~out).astype(float))
     rows["oracle DLT (told the outliers)"] = (np.nanmean(np.linalg.norm(tri.points - X, axis=-1)), 1.0, 1.0)
     return rows
@@ -76,19 +82,29 @@ def main(argv=None):
     true, X, _, _ = make_case(2000, False, False)
     rig_b, *_ = make_case(2000, False, True)
     shift = bias_px(true, rig_b, X)
-    print(f"{args.points} points × 8 cameras, 1 px noise; biased cameras {BIASED} shifted by "
-          f"{shift[BIASED[0]]:.1f} and {shift[BIASED[1]]:.1f} px on average\n")
-    print("| case | method | mean 3D error (mm) | × oracle | × published | mean weight, biased cams | other cams |")
+    print(
+        f"{args.points} points × 8 cameras, 1 px noise; biased cameras {BIASED} shifted by "
+        f"{shift[BIASED[0]]:.1f} and {shift[BIASED[1]]:.1f} px on average\n"
+    )
+    print(
+        "| case | method | mean 3D error (mm) | × oracle | × published | mean weight, biased cams | other cams |"
+    )
     print("| --- | --- | ---: | ---: | ---: | ---: | ---: |")
-    for label, outliers, biased in (("(a) 5 % outliers", True, False), ("(b) 2 cams 0.3°/0.5° off", False, True),
-                                    ("(c) both", True, True)):
+    for label, outliers, biased in (
+        ("(a) 5 % outliers", True, False),
+        ("(b) 2 cams 0.3°/0.5° off", False, True),
+        ("(c) both", True, True),
+    ):
         rows = run_case(args.points, outliers, biased)
         oracle = rows["oracle DLT (told the outliers)"][0]
         pub = rows["published (default)"][0]
         for name, (e, wb, wo) in rows.items():
             wcol = "—" if name.startswith("oracle") else f"{wb:.2f} | {wo:.2f}"
-            print(f"| {label} | {name} | {e:.3f} | {e / oracle:.2f} | {e / pub:.2f} | {wcol} |"
-                  if not name.startswith("oracle") else f"| {label} | {name} | {e:.3f} | 1.00 | {e / pub:.2f} | — | — |")
+            print(
+                f"| {label} | {name} | {e:.3f} | {e / oracle:.2f} | {e / pub:.2f} | {wcol} |"
+                if not name.startswith("oracle")
+                else f"| {label} | {name} | {e:.3f} | 1.00 | {e / pub:.2f} | — | — |"
+            )
 
 
 if __name__ == "__main__":

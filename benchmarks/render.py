@@ -57,7 +57,9 @@ def setup(rig_name: str, batch: int, cfg: LossConfig, seed: int = 0):
     out = forward(rig, p0)
     r = rasterize(out.vertices, rig.faces, K, SIZE, patch=cfg.render_patch)
     kp = jnp.concatenate([out.keypoints[:, :2] / out.keypoints[:, 2:] * f + K[:2, 2], jnp.ones((308, 1))], -1)
-    lab = TeacherLabels(kp, 0.5 * r.depth + 3.0, r.normals, r.mask.astype(jnp.int32), r.mask, jnp.asarray(1.0))
+    lab = TeacherLabels(
+        kp, 0.5 * r.depth + 3.0, r.normals, r.mask.astype(jnp.int32), r.mask, jnp.asarray(1.0)
+    )
     labels = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (batch,) + a.shape), lab)
     return rig, K, params, labels
 
@@ -85,8 +87,16 @@ def main(argv=None):
         rig, K, params, labels = setup(a.rig, b, cfg)
         if b == a.batches[0]:
             leaves = jax.tree_util.tree_leaves(rig)
-            print(json.dumps({"rig": a.rig, "vertices": int(rig.faces.max()) + 1, "faces": int(rig.faces.shape[0]),
-                              "body_mb": sum(x.size * x.dtype.itemsize for x in leaves) / 2**20}))
+            print(
+                json.dumps(
+                    {
+                        "rig": a.rig,
+                        "vertices": int(rig.faces.max()) + 1,
+                        "faces": int(rig.faces.shape[0]),
+                        "body_mb": sum(x.size * x.dtype.itemsize for x in leaves) / 2**20,
+                    }
+                )
+            )
         compiled = step.lower(params, rig, K, labels).compile()
         mem = compiled.memory_analysis()
         t0 = time.perf_counter()
@@ -99,10 +109,18 @@ def main(argv=None):
             jax.block_until_ready(compiled(params, rig, K, labels))
             times.append(time.perf_counter() - t0)
         assert bool(jnp.all(jnp.isfinite(g))), "non-finite gradient"
-        rows.append({"batch": b, "step_s": float(np.median(times)), "first_call_s": first,
-                     "per_sample_s": float(np.median(times)) / b,
-                     "temp_mb": mem.temp_size_in_bytes / 2**20, "argument_mb": mem.argument_size_in_bytes / 2**20,
-                     "output_mb": mem.output_size_in_bytes / 2**20, "loss": float(val)})
+        rows.append(
+            {
+                "batch": b,
+                "step_s": float(np.median(times)),
+                "first_call_s": first,
+                "per_sample_s": float(np.median(times)) / b,
+                "temp_mb": mem.temp_size_in_bytes / 2**20,
+                "argument_mb": mem.argument_size_in_bytes / 2**20,
+                "output_mb": mem.output_size_in_bytes / 2**20,
+                "loss": float(val),
+            }
+        )
         print(json.dumps(rows[-1]))
     if len(rows) >= 2:
         b0, b1 = rows[0], rows[-1]
@@ -110,9 +128,20 @@ def main(argv=None):
         per = (tot(b1) - tot(b0)) / (b1["batch"] - b0["batch"])
         fixed = tot(b0) - per * b0["batch"]
         fits = int((a.gpu_gb * 1024 - fixed) // max(per, 1e-9))
-        print(json.dumps({"backend": jax.default_backend(), "rig": a.rig, "patch": a.patch,
-                          "per_sample_mb": per, "fixed_mb": fixed, "batch32_mb": fixed + 32 * per,
-                          f"max_batch_{a.gpu_gb:g}gb": fits, "fits_batch32": fits >= 32}))
+        print(
+            json.dumps(
+                {
+                    "backend": jax.default_backend(),
+                    "rig": a.rig,
+                    "patch": a.patch,
+                    "per_sample_mb": per,
+                    "fixed_mb": fixed,
+                    "batch32_mb": fixed + 32 * per,
+                    f"max_batch_{a.gpu_gb:g}gb": fits,
+                    "fits_batch32": fits >= 32,
+                }
+            )
+        )
 
 
 if __name__ == "__main__":

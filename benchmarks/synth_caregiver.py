@@ -47,8 +47,15 @@ def main() -> None:
     ap.add_argument("--train", type=int, default=16)
     ap.add_argument("--rates", type=float, nargs="+", default=[0.0, 0.5, 1.0])
     args = ap.parse_args()
-    base = dict(subjects=args.subjects, train_subjects=args.train, recordings_per_session=2,
-                frames=args.frames, cameras=8, image_size=(1920, 1080), seed=0)
+    base = dict(
+        subjects=args.subjects,
+        train_subjects=args.train,
+        recordings_per_session=2,
+        frames=args.frames,
+        cameras=8,
+        image_size=(1920, 1080),
+        seed=0,
+    )
     with tempfile.TemporaryDirectory() as tmp:
         scratch = Path(tmp)
         on = {"caregiver": 1.0} if max(args.rates) > 0 else {}
@@ -61,16 +68,20 @@ def main() -> None:
                 times[k].append(time_cohort(cfg, scratch / f"c{i}_{k}"))
         rows = [(rate, min(w for w, _ in t), min(c for _, c in t)) for rate, t in zip(args.rates, times)]
     cfg = SynthConfig(**base)
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs; "
-          f"{count_recordings(cfg)} recordings ({args.subjects} held-out × 2 × 8 cameras × {args.frames} "
-          f"frames, "
-          f"{args.train} training × 2 × 1 camera); best of {args.repeat}\n")
+    print(
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs; "
+        f"{count_recordings(cfg)} recordings ({args.subjects} held-out × 2 × 8 cameras × {args.frames} "
+        f"frames, "
+        f"{args.train} training × 2 × 1 camera); best of {args.repeat}\n"
+    )
     print("| caregiver | wall s | CPU s | wall vs 0 | CPU vs 0 |")
     print("| --- | --- | --- | --- | --- |")
     w0, c0 = rows[0][1], rows[0][2]
     for rate, wall, cpu in rows:
-        print(f"| {rate:g} | {wall:.2f} | {cpu:.2f} | {100 * (wall / w0 - 1):+.0f} % "
-              f"| {100 * (cpu / c0 - 1):+.0f} % |")
+        print(
+            f"| {rate:g} | {wall:.2f} | {cpu:.2f} | {100 * (wall / w0 - 1):+.0f} % "
+            f"| {100 * (cpu / c0 - 1):+.0f} % |"
+        )
 
 
 if __name__ == "__main__":

@@ -64,6 +64,7 @@ def make_data(rig, n_points, outliers, seed=1):
 
 # ---- Pose2Sim's best-camera search, re-implemented from its documentation ----------------------
 
+
 def pose2sim_best_cameras(rig, kp, error_px=15.0, likelihood_threshold=0.3, min_cameras=2):
     """Per point: weighted homogeneous DLT (SVD) on undistorted pixels with P = K[R|t]; if the mean
     reprojection error over the used cameras is ≥ ``error_px``, try every combination with 1, 2, …
@@ -101,11 +102,16 @@ def pose2sim_best_cameras(rig, kp, error_px=15.0, likelihood_threshold=0.3, min_
 
 # ---- runner ----------------------------------------------------------------------------------
 
+
 def aniposelib_group(rig):
     from aniposelib.cameras import Camera as ACamera, CameraGroup
 
-    return CameraGroup([ACamera(name=c.name, size=c.size, matrix=c.K, dist=c.dist, rvec=c.rvec, tvec=c.t)
-                        for c in rig.cameras])
+    return CameraGroup(
+        [
+            ACamera(name=c.name, size=c.size, matrix=c.K, dist=c.dist, rvec=c.rvec, tvec=c.t)
+            for c in rig.cameras
+        ]
+    )
 
 
 def timed_round_robin(methods: dict, repeat: int) -> dict:
@@ -128,14 +134,19 @@ def timed_round_robin(methods: dict, repeat: int) -> dict:
 
 def machine() -> str:
     try:
-        model = next(line.split(":", 1)[1].strip() for line in subprocess.run(
-            ["lscpu"], capture_output=True, text=True).stdout.splitlines() if line.startswith("Model name"))
+        model = next(
+            line.split(":", 1)[1].strip()
+            for line in subprocess.run(["lscpu"], capture_output=True, text=True).stdout.splitlines()
+            if line.startswith("Model name")
+        )
     except (StopIteration, OSError):
         model = platform.processor()
     import numba
 
-    return (f"{model}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}, "
-            f"numba {numba.__version__} ({numba.get_num_threads()} threads for mvbench's kernels)")
+    return (
+        f"{model}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}, "
+        f"numba {numba.__version__} ({numba.get_num_threads()} threads for mvbench's kernels)"
+    )
 
 
 def main(argv=None):
@@ -149,7 +160,9 @@ def main(argv=None):
     rig = make_rig()
     cg = None if args.no_peers else aniposelib_group(rig)
     print(f"machine: {machine()}\n")
-    print(f"{args.points} points × 8 cameras, 1 px noise, k1 ≈ −0.25 distortion; best of {args.repeat} warm runs, interleaved\n")
+    print(
+        f"{args.points} points × 8 cameras, 1 px noise, k1 ≈ −0.25 distortion; best of {args.repeat} warm runs, interleaved\n"
+    )
     print("| data | method | points/s | mean 3D error (mm) | median (mm) | × oracle mean | failed |")
     print("| --- | --- | ---: | ---: | ---: | ---: | ---: |")
     ratios = []
@@ -159,12 +172,16 @@ def main(argv=None):
             "mvbench dlt": lambda: triangulate(rig, kp, method="dlt").points,
             "mvbench robust (published, default)": lambda: triangulate(rig, kp).points,
             "mvbench robust refine=True (adaptive σ_px)": lambda: triangulate(rig, kp, refine=True).points,
-            "oracle DLT (told the outliers)": lambda: triangulate_weighted(rig, kp, (~out).astype(float)).points,
+            "oracle DLT (told the outliers)": lambda: (
+                triangulate_weighted(rig, kp, (~out).astype(float)).points
+            ),
         }
         if cg is not None:
             methods["aniposelib CameraGroup.triangulate"] = lambda: cg.triangulate(kp[..., :2].copy())
             m = args.p2s_points
-            methods[f"Pose2Sim best-cameras (re-impl., {m} pts)"] = lambda: pose2sim_best_cameras(rig, kp[:, :m])
+            methods[f"Pose2Sim best-cameras (re-impl., {m} pts)"] = lambda: pose2sim_best_cameras(
+                rig, kp[:, :m]
+            )
         p2s = {k: methods.pop(k) for k in [k for k in methods if "Pose2Sim" in k]}
         times = timed_round_robin(methods, args.repeat)
         for name, fn in p2s.items():  # per-point Python loops: timed once
@@ -179,16 +196,27 @@ def main(argv=None):
             if name.startswith("oracle"):
                 oracle = np.nanmean(e)
         for name, rate, mean, med, failed in rows:
-            print(f"| {'5 % outliers' if outliers else 'clean'} | {name} | {rate:,.0f} | {mean:.3f} | {med:.3f} "
-                  f"| {mean / oracle:.2f} | {failed} |")
+            print(
+                f"| {'5 % outliers' if outliers else 'clean'} | {name} | {rate:,.0f} | {mean:.3f} | {med:.3f} "
+                f"| {mean / oracle:.2f} | {failed} |"
+            )
         rate = {name: r for name, r, *_ in rows}
         peer = rate.get("aniposelib CameraGroup.triangulate")
         if peer:
-            ratios.append((outliers, rate["mvbench robust (published, default)"] / peer,
-                           rate["mvbench robust refine=True (adaptive σ_px)"] / peer, rate["mvbench dlt"] / peer))
+            ratios.append(
+                (
+                    outliers,
+                    rate["mvbench robust (published, default)"] / peer,
+                    rate["mvbench robust refine=True (adaptive σ_px)"] / peer,
+                    rate["mvbench dlt"] / peer,
+                )
+            )
     for outliers, robust, refined, dlt in ratios:
-        print(f"\nsame run, {'5 % outliers' if outliers else 'clean'}: robust {robust:.1f}× aniposelib, "
-              f"robust + refine {refined:.1f}×, dlt {dlt:.1f}× aniposelib", end="")
+        print(
+            f"\nsame run, {'5 % outliers' if outliers else 'clean'}: robust {robust:.1f}× aniposelib, "
+            f"robust + refine {refined:.1f}×, dlt {dlt:.1f}× aniposelib",
+            end="",
+        )
     print(f"\nload average (uptime) after the run: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f}")
 
 

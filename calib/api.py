@@ -46,12 +46,17 @@ def parse_world(world: str, world_frame: int | None = None) -> tuple[str, object
         except ValueError:
             val = -1
         if val < (0 if kind == "board-at" else 1):
-            raise InputError(None, f"--world {w!r}: expected {kind}:{'FRAME' if kind == 'board-at' else 'N'} with a "
-                                   f"{'frame index' if kind == 'board-at' else 'camera count ≥ 1'}")
+            raise InputError(
+                None,
+                f"--world {w!r}: expected {kind}:{'FRAME' if kind == 'board-at' else 'N'} with a "
+                f"{'frame index' if kind == 'board-at' else 'camera count ≥ 1'}",
+            )
         return kind, val
     if sep and kind == "camera" and arg:
         return "camera", arg
-    raise InputError(None, f"--world must be board, board-at:FRAME, board-seen-by:N, camera:NAME or camera0; got {w!r}")
+    raise InputError(
+        None, f"--world must be board, board-at:FRAME, board-seen-by:N, camera:NAME or camera0; got {w!r}"
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,11 +96,17 @@ class CalibrationParams:
     accept_high_rms: bool = False
 
 
-def calibrate(board: "str | Board", camera_sources: Mapping[str, str],
-              params: CalibrationParams | None = None, *, detections: Detections | None = None,
-              max_frames: int | None = None, workers: int | None = None,
-              progress: Callable[[int, int], None] | None = None,
-              **settings: Any) -> tuple[Rig, CalibrationReport]:
+def calibrate(
+    board: "str | Board",
+    camera_sources: Mapping[str, str],
+    params: CalibrationParams | None = None,
+    *,
+    detections: Detections | None = None,
+    max_frames: int | None = None,
+    workers: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    **settings: Any,
+) -> tuple[Rig, CalibrationReport]:
     """Calibrate a rig from synchronised board footage.
 
     Args:
@@ -141,18 +152,29 @@ def calibrate(board: "str | Board", camera_sources: Mapping[str, str],
                 raise InputError(exc.path, f"camera {name}: {exc.problem}") from None
             n_frames = sources[name].n_frames
             if 0 < n_frames < MIN_VIEWS:  # too short to calibrate whatever it shows (0: length unknown)
-                raise InputError(path, f"camera {name}: the footage has only {n_frames} frame(s); a calibration "
-                                       f"needs the board in ≥ {MIN_VIEWS} views per camera (film longer, or give "
-                                       f"more images)")
-        total = len(sources) * min(s.n_frames if max_frames is None else min(s.n_frames, max_frames)
-                                   for s in sources.values())
-        det = detect_all(board, sources, max_frames=max_frames, workers=workers,
-                         progress=None if progress is None else (lambda n: progress(n, total)))
+                raise InputError(
+                    path,
+                    f"camera {name}: the footage has only {n_frames} frame(s); a calibration "
+                    f"needs the board in ≥ {MIN_VIEWS} views per camera (film longer, or give "
+                    f"more images)",
+                )
+        total = len(sources) * min(
+            s.n_frames if max_frames is None else min(s.n_frames, max_frames) for s in sources.values()
+        )
+        det = detect_all(
+            board,
+            sources,
+            max_frames=max_frames,
+            workers=workers,
+            progress=None if progress is None else (lambda n: progress(n, total)),
+        )
     else:
         det = detections
     names, C = det.names, len(det.names)
     if world_kind == "camera" and isinstance(world_arg, str) and world_arg not in names:
-        raise InputError(None, f"--world camera:{world_arg}: no camera of that name (cameras: {', '.join(names)})")
+        raise InputError(
+            None, f"--world camera:{world_arg}: no camera of that name (cameras: {', '.join(names)})"
+        )
     seen = det.seen
     obj = board.object_points
 
@@ -171,17 +193,33 @@ def calibrate(board: "str | Board", camera_sources: Mapping[str, str],
     for c, name in enumerate(names):
         views = select_views(obj, det.corners[c], det.sizes[c], p.max_intrinsic_views)
         try:
-            K[c], d, rms, views, dropped, per_view = calibrate_intrinsics(obj, det.corners[c], det.sizes[c], views, model)
+            K[c], d, rms, views, dropped, per_view = calibrate_intrinsics(
+                obj, det.corners[c], det.sizes[c], views, model
+            )
         except InputError as exc:
             raise InputError(paths.get(name), f"camera {name}: {exc.problem}") from None
         dist.append(d)
         kept.append(views)
-        rep = CameraReport(name, int(det.searched[c]), int(seen[c].sum()), int(det.partial[c]),
-                           coverage_fraction(det.corners[c], det.sizes[c]), int(len(views)), rms, rms)
+        rep = CameraReport(
+            name,
+            int(det.searched[c]),
+            int(seen[c].sum()),
+            int(det.partial[c]),
+            coverage_fraction(det.corners[c], det.sizes[c]),
+            int(len(views)),
+            rms,
+            rms,
+        )
         rep.detectors = det.method_counts(c)
         rep.rejected = [{"frame": f, "reason": r} for cc, f, r in det.rejected if cc == c]
-        rep.dropped_views = [{"frame": int(det.frames[v]), "rms_px": e, "reason": "intrinsic calibration: RMS above "
-                              "max(1 px, 4 x median)"} for v, e in sorted(dropped.items())]
+        rep.dropped_views = [
+            {
+                "frame": int(det.frames[v]),
+                "rms_px": e,
+                "reason": "intrinsic calibration: RMS above max(1 px, 4 x median)",
+            }
+            for v, e in sorted(dropped.items())
+        ]
         rep.view_rms_px = {int(det.frames[v]): float(e) for v, e in zip(views, per_view)}
         rep.covered_area = covered_area(det.corners[c], det.sizes[c])
         rep.corners_missed = corners_missed(det.corners[c], det.sizes[c])
@@ -194,11 +232,16 @@ def calibrate(board: "str | Board", camera_sources: Mapping[str, str],
     if p.intrinsics_only:
         n_obs = np.array([np.isfinite(det.corners[c, kept[c], :, 0]).sum() for c in range(C)])
         err = float(np.sqrt(np.sum(n_obs * np.array([r.rms_px for r in reports]) ** 2) / n_obs.sum()))
-        cams = [Camera(n, det.sizes[c], K[c], dist[c], np.eye(3), np.zeros(3), fisheye=fisheye)
-                for c, n in enumerate(names)]
+        cams = [
+            Camera(n, det.sizes[c], K[c], dist[c], np.eye(3), np.zeros(3), fisheye=fisheye)
+            for c, n in enumerate(names)
+        ]
         for c, rep in enumerate(reports):
-            _set_regions(rep, *view_residuals(obj, det.corners[c, kept[c]], K[c], dist[c], fisheye=fisheye),
-                         det.sizes[c])
+            _set_regions(
+                rep,
+                *view_residuals(obj, det.corners[c, kept[c]], K[c], dist[c], fisheye=fisheye),
+                det.sizes[c],
+            )
         report = CalibrationReport(cameras=reports, rms_px=err, intrinsics_only=True, world="none", **common)
         report.detections = det
         report.warnings = [w for rep in reports if (w := coverage_warning(rep.name, rep.corners_missed))]
@@ -227,9 +270,12 @@ def calibrate(board: "str | Board", camera_sources: Mapping[str, str],
     if len(set(labels)) > 1:
         main = labels[0]
         lonely = [n for n, lab in zip(names, labels) if lab != main]
-        raise InputError(None, f"camera(s) {', '.join(lonely)} never share a board view (same frame) with "
-                               f"{', '.join(n for n, lab in zip(names, labels) if lab == main)}; "
-                               "film the board where they overlap")
+        raise InputError(
+            None,
+            f"camera(s) {', '.join(lonely)} never share a board view (same frame) with "
+            f"{', '.join(n for n, lab in zip(names, labels) if lab == main)}; "
+            "film the board where they overlap",
+        )
     n_pts = np.isfinite(det.corners[..., 0]).sum(-1)
     rv_b, t_b, frame_seen = initial_board_world(R_cw, t_cw, R_cb, t_cb, ok, n_pts)
     used = np.where(frame_seen)[0]
@@ -259,9 +305,14 @@ def calibrate(board: "str | Board", camera_sources: Mapping[str, str],
     bad = _outlier_views(view_rms)
     for c, k in zip(*np.nonzero(bad)):
         med = float(np.nanmedian(view_rms[c]))
-        reports[c].dropped_views.append({"frame": int(det.frames[used[k]]), "rms_px": float(view_rms[c, k]),
-                                         "reason": f"bundle adjustment: RMS above {VIEW_OUTLIER:g} x the camera's "
-                                                   f"median {med:.3f} px and 1 px"})
+        reports[c].dropped_views.append(
+            {
+                "frame": int(det.frames[used[k]]),
+                "rms_px": float(view_rms[c, k]),
+                "reason": f"bundle adjustment: RMS above {VIEW_OUTLIER:g} x the camera's "
+                f"median {med:.3f} px and 1 px",
+            }
+        )
     if bad.any():
         corners = corners.copy()
         corners[bad] = np.nan
@@ -285,20 +336,33 @@ def calibrate(board: "str | Board", camera_sources: Mapping[str, str],
         R_w = np.einsum("cij,kj->cik", ba.R, ba.R[r])  # R_c R_r^T
         t_w = ba.t - np.einsum("cij,j->ci", R_w, ba.t[r])
 
-    cams = [Camera(n, det.sizes[c], ba.K[c], ba.dist[c], R_w[c], t_w[c], fisheye=fisheye) for c, n in enumerate(names)]
+    cams = [
+        Camera(n, det.sizes[c], ba.K[c], ba.dist[c], R_w[c], t_w[c], fisheye=fisheye)
+        for c, n in enumerate(names)
+    ]
     for c, rep in enumerate(reports):
         m = (ba.cam_index == c) & ba.inlier
         rep.rms_px = float(np.sqrt(np.mean(np.sum(ba.residuals_px[m] ** 2, 1)))) if m.any() else float("nan")
         rep.observations = int(m.sum())
-        rep.view_rms_px = {int(det.frames[used[k]]): float(view_rms[c, k]) for k in np.where(np.isfinite(view_rms[c]))[0]}
+        rep.view_rms_px = {
+            int(det.frames[used[k]]): float(view_rms[c, k]) for k in np.where(np.isfinite(view_rms[c]))[0]
+        }
         _set_regions(rep, ba.observed_px[m], ba.residuals_px[m], det.sizes[c])
     rig = Rig(cams, {"units": "mm", "error": ba.rms_px})
     validation.check_rig_triangulable(rig, None)
     world_name = {"board": "board", "board-at": "board", "board-seen-by": "board"}.get(world_kind, "camera")
-    report = CalibrationReport(cameras=reports, rms_px=ba.rms_px, frames_used=int(len(used)),
-                               shared_frames=int((n_cams >= 2).sum()), world=world_name if world_name == "board" else
-                               f"camera:{names[world_arg] if isinstance(world_arg, int) else world_arg}",
-                               world_frame=chosen_frame, outliers=int((~ba.inlier).sum()), **common)
+    report = CalibrationReport(
+        cameras=reports,
+        rms_px=ba.rms_px,
+        frames_used=int(len(used)),
+        shared_frames=int((n_cams >= 2).sum()),
+        world=world_name
+        if world_name == "board"
+        else f"camera:{names[world_arg] if isinstance(world_arg, int) else world_arg}",
+        world_frame=chosen_frame,
+        outliers=int((~ba.inlier).sum()),
+        **common,
+    )
     report.detections, report.bundle, report.frames_bundled = det, ba, det.frames[used]
     report.warnings = [w for rep in reports if (w := coverage_warning(rep.name, rep.corners_missed))]
     _check_rms(report, p.max_rms_px, p.accept_high_rms)
@@ -320,14 +384,17 @@ def _check_distinct_sources(paths: Mapping[str, str]) -> None:
     for name, path in paths.items():
         key = str(path) if any(ch in str(path) for ch in "*?[") else str(Path(path).resolve())
         if key in seen:
-            raise InputError(path, f"cameras {seen[key]} and {name} are given the same footage: each camera needs "
-                                   "its own video of the board (two views of one footage cannot triangulate)")
+            raise InputError(
+                path,
+                f"cameras {seen[key]} and {name} are given the same footage: each camera needs "
+                "its own video of the board (two views of one footage cannot triangulate)",
+            )
         seen[key] = name
 
 
 def _view_rms(ba: BundleResult, C: int, F: int) -> np.ndarray:
     """``[C, F]`` RMS of each view's inlier residuals (NaN: no inliers)."""
-    sq = np.sum(ba.residuals_px ** 2, 1)
+    sq = np.sum(ba.residuals_px**2, 1)
     m = ba.inlier
     tot = np.zeros((C, F))
     n = np.zeros((C, F))
@@ -349,12 +416,16 @@ def _check_rms(report: CalibrationReport, limit: float, accept: bool) -> None:
     report.high_rms = [c.name for c in high]
     if high and not accept:
         worst = ", ".join(f"{c.name} {c.rms_px:.2f} px" for c in high)
-        raise InputError(None, f"camera RMS above {limit:g} px ({worst}): check the board spec, the board's "
-                               "flatness and focus, or pass --accept-high-rms to keep this calibration")
+        raise InputError(
+            None,
+            f"camera RMS above {limit:g} px ({worst}): check the board spec, the board's "
+            "flatness and focus, or pass --accept-high-rms to keep this calibration",
+        )
 
 
-def _too_few_message(board: Board, det: Detections, c: int, n: int, source: FrameSource | None,
-                     hint: str = "") -> str:
+def _too_few_message(
+    board: Board, det: Detections, c: int, n: int, source: FrameSource | None, hint: str = ""
+) -> str:
     name = det.names[c]
     what = "no board found" if n == 0 else f"the board was found in only {n} frame(s)"
     msg = f"camera {name}: {what} in {det.searched[c]} frames searched{hint}"
@@ -367,21 +438,32 @@ def _too_few_message(board: Board, det: Detections, c: int, n: int, source: Fram
             spec = board.spec.replace(board.dictionary, name)
             again = parse_board(spec)
             fits = sum(bool(again.usable(again.detect_frame(g).corners)) for g in frames)
-            tail = (f"; with it the board is found in {fits} of {len(frames)} frames: try --board {spec}" if fits else
-                    f"; give the printed board's spec with {name}")
-            return (msg + f"; the footage shows {name} markers ({k} found in {hits} of {len(frames)} frames tried), "
-                          f"not the board spec's {board.dictionary}" + tail)
+            tail = (
+                f"; with it the board is found in {fits} of {len(frames)} frames: try --board {spec}"
+                if fits
+                else f"; give the printed board's spec with {name}"
+            )
+            return (
+                msg
+                + f"; the footage shows {name} markers ({k} found in {hits} of {len(frames)} frames tried), "
+                f"not the board spec's {board.dictionary}" + tail
+            )
         hit = suggest_board(board, frames)
         if hit is not None:
             cand, k = hit
-            return (msg + f"; the footage shows a {cand.spec} board instead (found in {k} of {len(frames)} frames "
-                          f"tried; COLSxROWS counts inner corners for checkerboards, squares for ChArUco)")
+            return (
+                msg
+                + f"; the footage shows a {cand.spec} board instead (found in {k} of {len(frames)} frames "
+                f"tried; COLSxROWS counts inner corners for checkerboards, squares for ChArUco)"
+            )
     reasons = sorted({r.split(": ", 1)[-1] for cc, _, r in det.rejected if cc == c})
     if det.partial[c] and not hasattr(board, "dictionary"):
         return msg + f"; a grid was found but rejected in {det.partial[c]} frames ({'; '.join(reasons[:3])})"
     if det.partial[c]:
-        return msg + (f"; ChArUco markers were found in {det.partial[c]} frames but no corners were interpolated: "
-                      f"does the board spec {board.spec!r} (size, dictionary, legacy pattern) match the printed board?")
+        return msg + (
+            f"; ChArUco markers were found in {det.partial[c]} frames but no corners were interpolated: "
+            f"does the board spec {board.spec!r} (size, dictionary, legacy pattern) match the printed board?"
+        )
     return msg + f"; check that the board spec {board.spec!r} matches the printed board"
 
 
@@ -391,8 +473,10 @@ def _short_video_hint(det, c: int, sources) -> str:
     search (frames are searched over the shortest source). Names the camera at fault."""
     names, F = det.names, det.corners.shape[1]
     if det.searched[c] < F:
-        return (f" (its video is cut: only {det.searched[c]} of the {F} sampled frames could be decoded; "
-                f"re-export it)")
+        return (
+            f" (its video is cut: only {det.searched[c]} of the {F} sampled frames could be decoded; "
+            f"re-export it)"
+        )
     cut = [n for k, n in enumerate(names) if det.searched[k] < F]
     if cut:
         return f" (camera {', '.join(cut)} has a cut video, which limits the frames compared)"
@@ -400,8 +484,10 @@ def _short_video_hint(det, c: int, sources) -> str:
         lengths = {n: sources[n].n_frames for n in names}
         short = min(lengths, key=lengths.get)
         if lengths[short] < lengths[names[c]] and short != names[c]:
-            return (f" (only the first {lengths[short]} of its {lengths[names[c]]} frames were searched: camera "
-                    f"{short}'s video is that short; give it full-length footage)")
+            return (
+                f" (only the first {lengths[short]} of its {lengths[names[c]]} frames were searched: camera "
+                f"{short}'s video is that short; give it full-length footage)"
+            )
     return ""
 
 
@@ -416,8 +502,11 @@ def _world_position(world_kind: str, world_arg, frames: np.ndarray, n_cams: np.n
         return _frame_position(frames, world_arg)
     hit = np.where(n_cams >= world_arg)[0]
     if not len(hit):
-        raise InputError(None, f"--world board-seen-by:{world_arg}: no frame's board is seen by {world_arg} "
-                               f"cameras (at most {int(n_cams.max())})")
+        raise InputError(
+            None,
+            f"--world board-seen-by:{world_arg}: no frame's board is seen by {world_arg} "
+            f"cameras (at most {int(n_cams.max())})",
+        )
     return int(hit[0])
 
 

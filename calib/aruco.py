@@ -50,7 +50,7 @@ def dictionary_id(name: str) -> int | None:
 def _bits(d: cv2.aruco.Dictionary, n: int) -> np.ndarray:
     """``[n, s, s]`` bit grids of the first ``n`` markers of ``d``."""
     s = d.markerSize
-    return np.stack([d.getBitsFromByteList(d.bytesList[i:i + 1], s) for i in range(n)]).astype(np.uint8)
+    return np.stack([d.getBitsFromByteList(d.bytesList[i : i + 1], s) for i in range(n)]).astype(np.uint8)
 
 
 @functools.lru_cache(maxsize=32)
@@ -86,8 +86,10 @@ class FilmedMarkers:
             p = cv2.aruco.DetectorParameters()
             p.detectInvertedMarker = either
             self._params[either] = p
-        allowed = int(cv2.aruco.getPredefinedDictionary(dictionary_id(name)).maxCorrectionBits
-                      * self._params[True].errorCorrectionRate)
+        allowed = int(
+            cv2.aruco.getPredefinedDictionary(dictionary_id(name)).maxCorrectionBits
+            * self._params[True].errorCorrectionRate
+        )
         self.dictionary = mirrored_dictionary(name, n, allowed)
         self._base = cv2.aruco.getPredefinedDictionary(dictionary_id(name))
         self.marker_bits = self._base.markerSize
@@ -101,17 +103,20 @@ class FilmedMarkers:
             setattr(self._local, key, det)
         return det
 
-    def refine(self, image: np.ndarray, board: cv2.aruco.CharucoBoard, corners: np.ndarray, ids: np.ndarray,
-               rejected) -> tuple[list, np.ndarray]:
+    def refine(
+        self, image: np.ndarray, board: cv2.aruco.CharucoBoard, corners: np.ndarray, ids: np.ndarray, rejected
+    ) -> tuple[list, np.ndarray]:
         """``refineDetectedMarkers``: the markers the first pass missed, found among the rejected
         candidates where ``board``'s layout puts them; returns OpenCV's ``(corners, ids [M, 1])``."""
         mc = [np.ascontiguousarray(q.reshape(1, 4, 2)) for q in corners]
-        mc, mi, _, _ = self._detector(base=True).refineDetectedMarkers(image, board, mc, ids.reshape(-1, 1),
-                                                                      rejected)
+        mc, mi, _, _ = self._detector(base=True).refineDetectedMarkers(
+            image, board, mc, ids.reshape(-1, 1), rejected
+        )
         return list(mc), (np.zeros((0, 1), np.int32) if mi is None else mi)
 
-    def detect(self, gray: np.ndarray, printed_inverted: bool | None = None
-               ) -> tuple[np.ndarray, np.ndarray, tuple, np.ndarray, bool, bool]:
+    def detect(
+        self, gray: np.ndarray, printed_inverted: bool | None = None
+    ) -> tuple[np.ndarray, np.ndarray, tuple, np.ndarray, bool, bool]:
         """``(corners [M, 4, 2], ids [M], rejected, image, mirrored, inverted)``: the markers of the
         family (front or mirror images) with more finds, as the board's own markers in ``image`` — the
         frame as shown, its negative for an inverted print, flipped left to right when the board is
@@ -122,7 +127,9 @@ class FilmedMarkers:
         frame = cv2.bitwise_not(gray) if printed_inverted else gray
         det = self._detector(either=either)
         corners, ids, rejected = det.detectMarkers(frame)
-        if ids is None or not len(ids):  # (either polarity finds a superset of one's: nothing here either way)
+        if ids is None or not len(
+            ids
+        ):  # (either polarity finds a superset of one's: nothing here either way)
             none = np.zeros((0, 4, 2), np.float32), np.zeros(0, np.int32)
             return *none, rejected, frame, False, bool(printed_inverted)
         ids = ids.reshape(-1)
@@ -177,8 +184,9 @@ def inverted(gray: np.ndarray, corners: np.ndarray, marker_bits: int) -> bool:
     return bool(np.median(sample(inner) - sample(outer)) > 0)
 
 
-def dictionary_shown(frames: list[np.ndarray], exclude: str | None = None, min_markers: int = 3
-                     ) -> tuple[str, int, int] | None:
+def dictionary_shown(
+    frames: list[np.ndarray], exclude: str | None = None, min_markers: int = 3
+) -> tuple[str, int, int] | None:
     """The predefined dictionary whose markers ``frames`` (grey images) show most, as
     ``(name, markers found, frames with markers)``: the smallest dictionary of the family holding every
     id found. Front and inverted prints count, mirror images do not. None when no family finds

@@ -72,7 +72,7 @@ def edge_sharpness(gray: np.ndarray, pts: np.ndarray) -> float:
     # percentiles from histograms (grey levels are uint8; gradients binned at 1/64 grey level)
     hist = np.bincount(crop.ravel(), minlength=256).cumsum()
     lo, hi = np.searchsorted(hist, [0.05 * hist[-1], 0.95 * hist[-1]])
-    g = np.minimum(grad * 64, 2 ** 15 - 1).astype(np.int32).ravel()
+    g = np.minimum(grad * 64, 2**15 - 1).astype(np.int32).ravel()
     ghist = np.bincount(g).cumsum()
     g99 = np.searchsorted(ghist, 0.99 * ghist[-1]) / 64.0
     return float(g99 / max(float(hi - lo), 1.0))
@@ -111,8 +111,13 @@ class Board(abc.ABC):
         """:meth:`detect` with the detector used, a rejection reason and the sharpness."""
         corners, partial = self.detect(gray)
         found = bool(np.isfinite(corners[:, 0]).any())
-        return FrameResult(corners, partial, "detect" if found else "", "",
-                           edge_sharpness(gray, corners) if found else float("nan"))
+        return FrameResult(
+            corners,
+            partial,
+            "detect" if found else "",
+            "",
+            edge_sharpness(gray, corners) if found else float("nan"),
+        )
 
     def neighbours(self) -> list["Board"]:
         """Boards a user may have meant instead (grid ±1, squares counted as corners, swapped):

@@ -25,12 +25,18 @@ from mvbench.lens import distort_fisheye, distort_normalized, to_pixels
 from mvbench.rotations import matrix_to_rotvec, rotvec_to_matrix
 
 
-MAX_FRAMES = 100  # board frames in the bundle adjustment (its cost grows with the corners; its accuracy does not)
+MAX_FRAMES = (
+    100  # board frames in the bundle adjustment (its cost grows with the corners; its accuracy does not)
+)
 VIEWS_PER_CAMERA = 20  # every camera keeps at least this many of its views (all when it has fewer)
 
 
-def select_frames(corners: Float[np.ndarray, "C F N 2"], sizes: list[tuple[int, int]],
-                  max_frames: int = MAX_FRAMES, keep: int | None = None) -> np.ndarray:
+def select_frames(
+    corners: Float[np.ndarray, "C F N 2"],
+    sizes: list[tuple[int, int]],
+    max_frames: int = MAX_FRAMES,
+    keep: int | None = None,
+) -> np.ndarray:
     """At most ``max_frames`` board frames for the bundle adjustment, chosen greedily: each next
     frame adds the most image cells not yet covered, over all cameras, plus credit for cameras that
     have fewer than :data:`VIEWS_PER_CAMERA` views so far; the rest, when the coverage is complete,
@@ -154,8 +160,10 @@ class _Layout:
 
     def unpack(self, x):
         intr = x[: self.n_intr].reshape(self.C, self.k) if self.fit else None
-        cam_pose = np.concatenate([np.zeros((1, 6)), x[self.n_intr: self.n_intr + self.n_pose].reshape(-1, 6)])
-        board_pose = x[self.n_intr + self.n_pose:].reshape(self.F, 6)
+        cam_pose = np.concatenate(
+            [np.zeros((1, 6)), x[self.n_intr : self.n_intr + self.n_pose].reshape(-1, 6)]
+        )
+        board_pose = x[self.n_intr + self.n_pose :].reshape(self.F, 6)
         return intr, cam_pose, board_pose
 
     def sparsity(self, cam, frame):
@@ -209,8 +217,13 @@ def _project(x, prob: _Problem, cam, frame, corner):
     return np.stack(to_pixels(xyd[:, 0], xyd[:, 1], fx, fy, cx, cy, 0.0), -1)  # skew is not fitted
 
 
-def bundle_adjust(obj: Float[np.ndarray, "N 3"], corners: Float[np.ndarray, "C F N 2"], start: RigEstimate,
-                  params: BundleParams | None = None, **settings: Any) -> BundleResult:
+def bundle_adjust(
+    obj: Float[np.ndarray, "N 3"],
+    corners: Float[np.ndarray, "C F N 2"],
+    start: RigEstimate,
+    params: BundleParams | None = None,
+    **settings: Any,
+) -> BundleResult:
     """Refine cameras (and intrinsics) and board poses jointly.
 
     Args:
@@ -240,8 +253,11 @@ def bundle_adjust(obj: Float[np.ndarray, "N 3"], corners: Float[np.ndarray, "C F
     lay = _Layout(C, F, params.fit_intrinsics, 4 + len(free))
     prob = _Problem(lay, obj, K0, d0, tuple(free), fisheye)
     intr0 = np.concatenate([K0[:, 0, 0:1], K0[:, 1, 1:2], K0[:, 0, 2:3], K0[:, 1, 2:3], d0[:, list(free)]], 1)
-    x = lay.pack(intr0, np.concatenate([matrix_to_rotvec(start.R), start.t], 1),
-                 np.concatenate([start.board_rvec, start.board_t], 1))
+    x = lay.pack(
+        intr0,
+        np.concatenate([matrix_to_rotvec(start.R), start.t], 1),
+        np.concatenate([start.board_rvec, start.board_t], 1),
+    )
 
     keep = np.ones(len(cam), bool)
     result = None
@@ -254,10 +270,19 @@ def bundle_adjust(obj: Float[np.ndarray, "N 3"], corners: Float[np.ndarray, "C F
         # lsmr does thousands of dot products on long vectors: a multi-threaded BLAS spends far
         # more time synchronising its threads than computing them (5x slower on a busy 2-core box)
         with threadpool_limits(1, user_api="blas"):
-            result = least_squares(fun, x, jac_sparsity=lay.sparsity(c_, f_), loss=params.loss,
-                                   f_scale=params.f_scale_px, x_scale="jac", method="trf",
-                                   tr_options={"atol": 1e-8, "btol": 1e-8}, max_nfev=params.max_nfev,
-                                   xtol=1e-8, ftol=1e-9)
+            result = least_squares(
+                fun,
+                x,
+                jac_sparsity=lay.sparsity(c_, f_),
+                loss=params.loss,
+                f_scale=params.f_scale_px,
+                x_scale="jac",
+                method="trf",
+                tr_options={"atol": 1e-8, "btol": 1e-8},
+                max_nfev=params.max_nfev,
+                xtol=1e-8,
+                ftol=1e-9,
+            )
         x = result.x
         res = _project(x, prob, cam, frame, corner) - uv
         new_keep = np.linalg.norm(res, axis=1) < params.outlier_px
@@ -268,11 +293,30 @@ def bundle_adjust(obj: Float[np.ndarray, "N 3"], corners: Float[np.ndarray, "C F
     intr, cam_pose, board_pose = lay.unpack(x)
     Kout, dout = K0.copy(), d0.copy()
     if intr is not None:
-        Kout[:, 0, 0], Kout[:, 1, 1], Kout[:, 0, 2], Kout[:, 1, 2] = intr[:, 0], intr[:, 1], intr[:, 2], intr[:, 3]
+        Kout[:, 0, 0], Kout[:, 1, 1], Kout[:, 0, 2], Kout[:, 1, 2] = (
+            intr[:, 0],
+            intr[:, 1],
+            intr[:, 2],
+            intr[:, 3],
+        )
         Kout[:, 0, 1] = 0.0
         dout[:, list(free)] = intr[:, 4:]
     dout = dout[:, :n_dist]
     inl = new_keep  # `res` and `new_keep` are the final x's, computed on every way out of the loop
     rms = float(np.sqrt(np.mean(np.sum(res[inl] ** 2, 1)))) if inl.any() else float("nan")
-    return BundleResult(Kout, dout, rotvec_to_matrix(cam_pose[:, :3]), cam_pose[:, 3:], board_pose[:, :3],
-                        board_pose[:, 3:], res, cam, inl, rms, bool(result.success), str(result.message), frame, uv)
+    return BundleResult(
+        Kout,
+        dout,
+        rotvec_to_matrix(cam_pose[:, :3]),
+        cam_pose[:, 3:],
+        board_pose[:, :3],
+        board_pose[:, 3:],
+        res,
+        cam,
+        inl,
+        rms,
+        bool(result.success),
+        str(result.message),
+        frame,
+        uv,
+    )

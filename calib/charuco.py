@@ -22,7 +22,15 @@ import numpy as np
 from jaxtyping import Float, UInt8
 
 from calib.aruco import FilmedMarkers, dictionary_id, dictionary_shown
-from calib.board_base import Board, FrameResult, edge_sharpness, parse_grid, parse_length, register, scale_matrix
+from calib.board_base import (
+    Board,
+    FrameResult,
+    edge_sharpness,
+    parse_grid,
+    parse_length,
+    register,
+    scale_matrix,
+)
 from mvbench.errors import InputError
 
 
@@ -40,10 +48,20 @@ class CharucoBoard(Board):
 
     AUTO_FRAMES = 5  # frames with markers that decide the pattern when the spec doesn't say
 
-    def __init__(self, cols: int, rows: int, square_mm: float, marker_mm: float, dictionary: str,
-                 legacy: bool | None = False, spec: str | None = None):
+    def __init__(
+        self,
+        cols: int,
+        rows: int,
+        square_mm: float,
+        marker_mm: float,
+        dictionary: str,
+        legacy: bool | None = False,
+        spec: str | None = None,
+    ):
         if marker_mm >= square_mm:
-            raise InputError(None, f"board spec {spec!r}: marker ({marker_mm}) must be smaller than square ({square_mm})")
+            raise InputError(
+                None, f"board spec {spec!r}: marker ({marker_mm}) must be smaller than square ({square_mm})"
+            )
         dict_id = dictionary_id(dictionary)
         if dict_id is None:
             raise InputError(None, f"board spec {spec!r}: unknown ArUco dictionary {dictionary!r}")
@@ -74,21 +92,35 @@ class CharucoBoard(Board):
     @classmethod
     def from_fields(cls, fields: list[str], spec: str) -> "CharucoBoard":
         if len(fields) not in (4, 5) or (len(fields) == 5 and fields[4].lower() not in ("legacy", "new")):
-            raise InputError(None, f"board spec {spec!r}: expected charuco:COLSxROWS:SQUARE:MARKER:DICT[:legacy|:new]")
+            raise InputError(
+                None, f"board spec {spec!r}: expected charuco:COLSxROWS:SQUARE:MARKER:DICT[:legacy|:new]"
+            )
         cols, rows = parse_grid(fields[0], spec)
         legacy = None if len(fields) == 4 else fields[4].lower() == "legacy"
-        return cls(cols, rows, parse_length(fields[1], "SQUARE", spec), parse_length(fields[2], "MARKER", spec),
-                   fields[3], legacy=legacy, spec=spec)
+        return cls(
+            cols,
+            rows,
+            parse_length(fields[1], "SQUARE", spec),
+            parse_length(fields[2], "MARKER", spec),
+            fields[3],
+            legacy=legacy,
+            spec=spec,
+        )
 
     def neighbours(self) -> list[Board]:
         out = []
-        grids = [(self.cols + dc, self.rows + dr) for dc, dr in ((-1, 0), (0, -1), (1, 0), (0, 1), (-1, -1), (1, 1))]
+        grids = [
+            (self.cols + dc, self.rows + dr)
+            for dc, dr in ((-1, 0), (0, -1), (1, 0), (0, 1), (-1, -1), (1, 1))
+        ]
         grids += [(self.rows, self.cols), (self.rows + 1, self.cols + 1), (self.rows - 1, self.cols - 1)]
         for c, r in grids:
             if c >= 2 and r >= 2 and (c, r) != (self.cols, self.rows):
-                for legacy in ((None,) if r % 2 == 0 else (False,)):
+                for legacy in (None,) if r % 2 == 0 else (False,):
                     try:
-                        out.append(CharucoBoard(c, r, self.square_mm, self.marker_mm, self.dictionary, legacy))
+                        out.append(
+                            CharucoBoard(c, r, self.square_mm, self.marker_mm, self.dictionary, legacy)
+                        )
                     except InputError:  # too many markers for the dictionary
                         pass
         return out
@@ -152,7 +184,10 @@ class CharucoBoard(Board):
                     votes["frames"] += 1
                     if n_new != n_old:
                         votes["new" if n_new > n_old else "legacy"] += 1
-                    if votes["new"] + votes["legacy"] >= self.AUTO_FRAMES or votes["frames"] >= 4 * self.AUTO_FRAMES:
+                    if (
+                        votes["new"] + votes["legacy"] >= self.AUTO_FRAMES
+                        or votes["frames"] >= 4 * self.AUTO_FRAMES
+                    ):
                         self.legacy = votes["legacy"] > votes["new"]
             use_old = n_old > n_new
             corners, partial = (old if use_old else new)[:2]
@@ -164,9 +199,13 @@ class CharucoBoard(Board):
             if mirrored:
                 corners[:, 0] = gray.shape[1] - 1 - corners[:, 0]
                 method += "-mirrored"
-        return FrameResult(corners, partial, method if found else "",
-                           "markers found but no corner interpolated" if partial else "",
-                           edge_sharpness(gray, corners) if found else float("nan"))
+        return FrameResult(
+            corners,
+            partial,
+            method if found else "",
+            "markers found but no corner interpolated" if partial else "",
+            edge_sharpness(gray, corners) if found else float("nan"),
+        )
 
     def other_dictionary(self, frames: list[np.ndarray]) -> tuple[str, int, int] | None:
         """The predefined dictionary the footage shows instead of the spec's, as

@@ -31,7 +31,15 @@ import cv2
 import numpy as np
 from jaxtyping import Float, UInt8
 
-from calib.board_base import Board, FrameResult, edge_sharpness, parse_grid, parse_length, register, scale_matrix
+from calib.board_base import (
+    Board,
+    FrameResult,
+    edge_sharpness,
+    parse_grid,
+    parse_length,
+    register,
+    scale_matrix,
+)
 from mvbench.errors import InputError
 
 SCALED_MAX_SIDE = 1280  # the classic detector's downscaled copy: longest side, px
@@ -48,8 +56,9 @@ class Checkerboard(Board):
         self.spec = spec or f"checkerboard:{cols}x{rows}:{square_mm:g}"
         gx, gy = np.meshgrid(np.arange(cols), np.arange(rows))
         # corner (0, 0) sits one square in from the board's top-left edge
-        self.object_points = np.stack([(gx.ravel() + 1) * square_mm, (gy.ravel() + 1) * square_mm,
-                                       np.zeros(cols * rows)], axis=1)
+        self.object_points = np.stack(
+            [(gx.ravel() + 1) * square_mm, (gy.ravel() + 1) * square_mm, np.zeros(cols * rows)], axis=1
+        )
 
     @classmethod
     def from_fields(cls, fields: list[str], spec: str) -> "Checkerboard":
@@ -129,8 +138,10 @@ class Checkerboard(Board):
     def _refine(self, gray, pts):
         """``cornerSubPix`` with a window of a quarter of the smallest square side (2–12 px)."""
         grid = pts.reshape(self.rows, self.cols, 2)
-        side = min(np.linalg.norm(np.diff(grid, axis=0), axis=-1).min() if self.rows > 1 else np.inf,
-                   np.linalg.norm(np.diff(grid, axis=1), axis=-1).min() if self.cols > 1 else np.inf)
+        side = min(
+            np.linalg.norm(np.diff(grid, axis=0), axis=-1).min() if self.rows > 1 else np.inf,
+            np.linalg.norm(np.diff(grid, axis=1), axis=-1).min() if self.cols > 1 else np.inf,
+        )
         half = int(np.clip(side / 4, 2, 12))
         crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-3)
         out = cv2.cornerSubPix(gray, pts.astype(np.float32).reshape(-1, 1, 2), (half, half), (-1, -1), crit)
@@ -141,11 +152,15 @@ class Checkerboard(Board):
         pattern (square (0, 0) black), in [−1, 1]: +1 for a correct order, −1 for the 180°-turned
         order, in between when the detected grid is shifted onto the white margin."""
         gx, gy = np.meshgrid(np.arange(self.cols), np.arange(self.rows))
-        H, _ = cv2.findHomography(np.stack([gx.ravel(), gy.ravel()], 1).astype(np.float64), pts.reshape(-1, 2))
+        H, _ = cv2.findHomography(
+            np.stack([gx.ravel(), gy.ravel()], 1).astype(np.float64), pts.reshape(-1, 2)
+        )
         if H is None:
             return 0.0
         sx, sy = np.meshgrid(np.arange(self.cols + 1) - 0.5, np.arange(self.rows + 1) - 0.5)
-        q = cv2.perspectiveTransform(np.stack([sx.ravel(), sy.ravel()], 1)[:, None].astype(np.float64), H)[:, 0]
+        q = cv2.perspectiveTransform(np.stack([sx.ravel(), sy.ravel()], 1)[:, None].astype(np.float64), H)[
+            :, 0
+        ]
         h, w = gray.shape
         xi = np.clip(np.round(q[:, 0]).astype(int), 0, w - 1)
         yi = np.clip(np.round(q[:, 1]).astype(int), 0, h - 1)
@@ -162,10 +177,10 @@ class Checkerboard(Board):
         ppm = sq / self.square_mm
         margin = sq  # a full white square around the grid, as printed boards have
         nx, ny = self.cols + 1, self.rows + 1
-        iy, ix = np.mgrid[0:ny * sq, 0:nx * sq] // sq
+        iy, ix = np.mgrid[0 : ny * sq, 0 : nx * sq] // sq
         squares = np.where((ix + iy) % 2 == 0, 0, 255).astype(np.uint8)
         img = np.full((ny * sq + 2 * margin, nx * sq + 2 * margin), 255, np.uint8)
-        img[margin:margin + ny * sq, margin:margin + nx * sq] = squares
+        img[margin : margin + ny * sq, margin : margin + nx * sq] = squares
         return img, scale_matrix(ppm, margin)
 
 

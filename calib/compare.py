@@ -49,8 +49,12 @@ def compare_rigs(estimate: Rig, truth: Rig) -> dict[str, np.ndarray]:
     rot, centre, s = _aligned_poses(est, truth)
     fe = np.stack([[c.K[0, 0], c.K[1, 1]] for c in est])
     ft = np.stack([[c.K[0, 0], c.K[1, 1]] for c in truth])
-    return {"focal_rel": np.abs(fe / ft - 1).max(1), "rotation_deg": rot, "centre_mm": centre,
-            "scale": np.float64(s)}
+    return {
+        "focal_rel": np.abs(fe / ft - 1).max(1),
+        "rotation_deg": rot,
+        "centre_mm": centre,
+        "scale": np.float64(s),
+    }
 
 
 def field_points(size: tuple[int, int], grid: tuple[int, int] = FIELD_GRID) -> Float[np.ndarray, "n 2"]:
@@ -126,32 +130,51 @@ def compare_calibrations(a: Rig, b: Rig, grid: tuple[int, int] = FIELD_GRID) -> 
         raise InputError(None, "the two calibrations have no camera in common")
     ra = a.subset([p for p, _ in pairs])
     rb = Rig([b[q].replace(name=p) for p, q in pairs], b.metadata)
-    notes = [f"cameras paired by {rule}: " + ", ".join(f"{p} ↔ {q}" for p, q in pairs)] if rule != "name" else []
+    notes = (
+        [f"cameras paired by {rule}: " + ", ".join(f"{p} ↔ {q}" for p, q in pairs)] if rule != "name" else []
+    )
     rows, field = [], {}
     for (p, q), ca, cb in zip(pairs, ra, rb):
         px = field_points(ca.size, grid)
         da = lens_displacement(ca, px)
         db = lens_displacement(cb, px) if cb.size == ca.size else np.full_like(da, np.nan)
         if cb.size != ca.size:
-            notes.append(f"{p}: image sizes differ ({ca.size[0]}x{ca.size[1]} against {cb.size[0]}x{cb.size[1]}); "
-                         "lens displacements not compared")
+            notes.append(
+                f"{p}: image sizes differ ({ca.size[0]}x{ca.size[1]} against {cb.size[0]}x{cb.size[1]}); "
+                "lens displacements not compared"
+            )
         field[p] = (px, da, db)
         diff = np.linalg.norm(da - db, axis=1)
         fa, fb = np.array([ca.K[0, 0], ca.K[1, 1]]), np.array([cb.K[0, 0], cb.K[1, 1]])
         rel = fb / fa - 1
-        rows.append({
-            "camera": p, "camera_b": q,
-            "fx_a": ca.K[0, 0], "fx_b": cb.K[0, 0], "fy_a": ca.K[1, 1], "fy_b": cb.K[1, 1],
-            "focal_diff_pct": 100 * rel[np.argmax(np.abs(rel))],
-            "cx_a": ca.K[0, 2], "cy_a": ca.K[1, 2], "cx_b": cb.K[0, 2], "cy_b": cb.K[1, 2],
-            "pp_diff_px": float(np.hypot(cb.K[0, 2] - ca.K[0, 2], cb.K[1, 2] - ca.K[1, 2])),
-            "lens_a_max_px": float(np.nanmax(np.linalg.norm(da, axis=1))),
-            "lens_b_max_px": float(np.nanmax(np.linalg.norm(db, axis=1))) if np.isfinite(db).any() else np.nan,
-            "lens_diff_max_px": float(np.nanmax(diff)) if np.isfinite(diff).any() else np.nan,
-            "lens_diff_rms_px": float(np.sqrt(np.nanmean(diff ** 2))) if np.isfinite(diff).any() else np.nan,
-        })
+        rows.append(
+            {
+                "camera": p,
+                "camera_b": q,
+                "fx_a": ca.K[0, 0],
+                "fx_b": cb.K[0, 0],
+                "fy_a": ca.K[1, 1],
+                "fy_b": cb.K[1, 1],
+                "focal_diff_pct": 100 * rel[np.argmax(np.abs(rel))],
+                "cx_a": ca.K[0, 2],
+                "cy_a": ca.K[1, 2],
+                "cx_b": cb.K[0, 2],
+                "cy_b": cb.K[1, 2],
+                "pp_diff_px": float(np.hypot(cb.K[0, 2] - ca.K[0, 2], cb.K[1, 2] - ca.K[1, 2])),
+                "lens_a_max_px": float(np.nanmax(np.linalg.norm(da, axis=1))),
+                "lens_b_max_px": float(np.nanmax(np.linalg.norm(db, axis=1)))
+                if np.isfinite(db).any()
+                else np.nan,
+                "lens_diff_max_px": float(np.nanmax(diff)) if np.isfinite(diff).any() else np.nan,
+                "lens_diff_rms_px": float(np.sqrt(np.nanmean(diff**2)))
+                if np.isfinite(diff).any()
+                else np.nan,
+            }
+        )
     table = pd.DataFrame(rows)
-    why = [f"{name}: {w}" for name, w in (("first", _has_extrinsics(ra)), ("second", _has_extrinsics(rb))) if w]
+    why = [
+        f"{name}: {w}" for name, w in (("first", _has_extrinsics(ra)), ("second", _has_extrinsics(rb))) if w
+    ]
     scale, centres = float("nan"), None
     if why or len(pairs) < 2:
         table["rotation_deg"] = np.nan
@@ -171,12 +194,15 @@ def _similarity(a: Rig, b: Rig):
     if len(ca) >= 3:
         return umeyama(ca, cb)
     # two centres don't fix a rotation: add a point 1 m along each optical axis
-    return umeyama(np.concatenate([ca, ca + 1000 * np.stack([c.R[2] for c in a])]),
-                   np.concatenate([cb, cb + 1000 * np.stack([c.R[2] for c in b])]))
+    return umeyama(
+        np.concatenate([ca, ca + 1000 * np.stack([c.R[2] for c in a])]),
+        np.concatenate([cb, cb + 1000 * np.stack([c.R[2] for c in b])]),
+    )
 
 
-def reprojection_by_camera(rig: Rig, keypoints: Float[np.ndarray, "cams frames joints 3"], gate: float = 0.5
-                           ) -> tuple[Float[np.ndarray, " cams"], Float[np.ndarray, " cams"], np.ndarray]:
+def reprojection_by_camera(
+    rig: Rig, keypoints: Float[np.ndarray, "cams frames joints 3"], gate: float = 0.5
+) -> tuple[Float[np.ndarray, " cams"], Float[np.ndarray, " cams"], np.ndarray]:
     """Triangulate ``keypoints`` (``[C, T, J, 3]`` px, px, confidence) across ``rig`` with the
     default robust method and reproject them: per camera the mean and median error (px) over the
     detections whose confidence is above ``gate``, and their count. Points that fail to

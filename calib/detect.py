@@ -78,8 +78,11 @@ def _detect_one(board: Board, gray: np.ndarray):
     ok = board.usable(res.corners)
     if found and not ok:
         n = int(np.isfinite(res.corners[:, 0]).sum())
-        res.reason = res.reason or (f"only {n} corners (fewer than {board.min_corners})" if n < board.min_corners
-                                    else f"{n} corners all on one line of the board")
+        res.reason = res.reason or (
+            f"only {n} corners (fewer than {board.min_corners})"
+            if n < board.min_corners
+            else f"{n} corners all on one line of the board"
+        )
     return res, ok
 
 
@@ -105,7 +108,9 @@ def _store(det_arrays, c, k, res, ok):
         rejected.append((c, int(frame), res.reason))
 
 
-def drop_blurred(det: "Detections", fraction: float = BLUR_FRACTION, min_views: int = BLUR_MIN_VIEWS) -> "Detections":
+def drop_blurred(
+    det: "Detections", fraction: float = BLUR_FRACTION, min_views: int = BLUR_MIN_VIEWS
+) -> "Detections":
     """Drop (in place) views whose sharpness is below ``fraction`` x their camera's median, in
     cameras with at least ``min_views`` detections; each is recorded in ``det.rejected``."""
     for c in range(len(det.names)):
@@ -116,15 +121,22 @@ def drop_blurred(det: "Detections", fraction: float = BLUR_FRACTION, min_views: 
             continue
         med = float(np.median(s[ok]))
         for k in np.where(ok & (s < fraction * med))[0]:
-            det.rejected.append((c, int(det.frames[k]), f"blurred (sharpness {s[k]:.3f} < {fraction:g} x median {med:.3f})"))
+            det.rejected.append(
+                (c, int(det.frames[k]), f"blurred (sharpness {s[k]:.3f} < {fraction:g} x median {med:.3f})")
+            )
             det.corners[c, k] = np.nan
             det.method[c, k] = ""
     return det
 
 
-def detect_all(board: Board, sources: Mapping[str, FrameSource], max_frames: int | None = None,
-               workers: int | None = None, chunk: int = 64,
-               progress: Callable[[int], None] | None = None) -> Detections:
+def detect_all(
+    board: Board,
+    sources: Mapping[str, FrameSource],
+    max_frames: int | None = None,
+    workers: int | None = None,
+    chunk: int = 64,
+    progress: Callable[[int], None] | None = None,
+) -> Detections:
     """Detect ``board`` in every camera's frames.
 
     Args:
@@ -149,7 +161,7 @@ def detect_all(board: Board, sources: Mapping[str, FrameSource], max_frames: int
     searched = np.zeros(C, np.int64)
     partial = np.zeros(C, np.int64)
     pos = {int(f): k for k, f in enumerate(frames)}
-    tasks = [(c, frames[a:a + chunk]) for c in range(C) for a in range(0, F, chunk)]
+    tasks = [(c, frames[a : a + chunk]) for c in range(C) for a in range(0, F, chunk)]
     workers = workers or os.cpu_count() or 1
 
     def collect(c, idx, result):
@@ -169,18 +181,24 @@ def detect_all(board: Board, sources: Mapping[str, FrameSource], max_frames: int
         cv2.setNumThreads(1)  # parallelism comes from the pool; nested OpenCV threads only contend
         try:
             with cf.ThreadPoolExecutor(max_workers=workers) as pool:
-                futs = {pool.submit(_detect_chunk, board, sources[names[c]], idx): (c, idx) for c, idx in tasks}
+                futs = {
+                    pool.submit(_detect_chunk, board, sources[names[c]], idx): (c, idx) for c, idx in tasks
+                }
                 for fut in cf.as_completed(futs):
                     c, idx = futs[fut]
                     collect(c, idx, fut.result())
         finally:
             cv2.setNumThreads(prev)
     rejected.sort()
-    det = Detections(names, [sources[n].size for n in names], frames, corners, searched, partial, method, sharp, rejected)
+    det = Detections(
+        names, [sources[n].size for n in names], frames, corners, searched, partial, method, sharp, rejected
+    )
     return drop_blurred(det)
 
 
-def detect_images(board: Board, images: Mapping[str, list[np.ndarray]], workers: int | None = None) -> Detections:
+def detect_images(
+    board: Board, images: Mapping[str, list[np.ndarray]], workers: int | None = None
+) -> Detections:
     """Detect ``board`` in in-memory frames (camera name → list of grey ``[H, W]`` uint8 frames,
     frame-synchronised) — the path tests and synthetic pipelines take without a video codec."""
     names = list(images)
@@ -202,7 +220,9 @@ def detect_images(board: Board, images: Mapping[str, list[np.ndarray]], workers:
         list(pool.map(one, range(C)))
     sizes = [(images[n][0].shape[1], images[n][0].shape[0]) for n in names]
     rejected.sort()
-    det = Detections(names, sizes, np.arange(F), corners, np.full(C, F, np.int64), partial, method, sharp, rejected)
+    det = Detections(
+        names, sizes, np.arange(F), corners, np.full(C, F, np.int64), partial, method, sharp, rejected
+    )
     return drop_blurred(det)
 
 

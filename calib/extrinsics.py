@@ -16,9 +16,9 @@ from scipy.sparse.csgraph import breadth_first_order, connected_components, mini
 from mvbench.rotations import matrix_to_rotvec
 
 
-def board_poses(obj: np.ndarray, corners: np.ndarray, K: np.ndarray, dist: np.ndarray,
-                fisheye: bool = False) -> tuple[Float[np.ndarray, "F 3 3"], Float[np.ndarray, "F 3"], Bool[np.ndarray,
-                " F"]]:
+def board_poses(
+    obj: np.ndarray, corners: np.ndarray, K: np.ndarray, dist: np.ndarray, fisheye: bool = False
+) -> tuple[Float[np.ndarray, "F 3 3"], Float[np.ndarray, "F 3"], Bool[np.ndarray, " F"]]:
     """Board → camera pose of every view by PnP (IPPE, then Levenberg–Marquardt refinement).
 
     Args:
@@ -76,8 +76,14 @@ def _spread(Ri: np.ndarray, ti: np.ndarray, Rj: np.ndarray, tj: np.ndarray) -> f
     return float(np.median(d[int(np.argmin(np.median(d, axis=1)))]))
 
 
-def choose_sides(R_cb: np.ndarray, t_cb: np.ndarray, ok: np.ndarray, R_alt: np.ndarray, t_alt: np.ndarray,
-                 ok_alt: np.ndarray) -> Bool[np.ndarray, " C"]:
+def choose_sides(
+    R_cb: np.ndarray,
+    t_cb: np.ndarray,
+    ok: np.ndarray,
+    R_alt: np.ndarray,
+    t_alt: np.ndarray,
+    ok_alt: np.ndarray,
+) -> Bool[np.ndarray, " C"]:
     """Which cameras see the board from its other side, for boards whose pattern cannot say
     (a checkerboard seen from behind looks like the front of the board flipped over): for each
     camera, the labelling of its corners (as detected, or the other side's) under which its
@@ -114,8 +120,9 @@ def choose_sides(R_cb: np.ndarray, t_cb: np.ndarray, ok: np.ndarray, R_alt: np.n
     return flip
 
 
-def relative_poses(R_cb: np.ndarray, t_cb: np.ndarray, ok: np.ndarray) -> tuple[Int[np.ndarray, "C C"],
-                   Float[np.ndarray, "C C 3 3"], Float[np.ndarray, "C C 3"]]:
+def relative_poses(
+    R_cb: np.ndarray, t_cb: np.ndarray, ok: np.ndarray
+) -> tuple[Int[np.ndarray, "C C"], Float[np.ndarray, "C C 3 3"], Float[np.ndarray, "C C 3"]]:
     """Pairwise relative poses (camera j → camera i) from shared views.
 
     Args:
@@ -139,8 +146,9 @@ def relative_poses(R_cb: np.ndarray, t_cb: np.ndarray, ok: np.ndarray) -> tuple[
     return count, R_ij, t_ij
 
 
-def chain_cameras(count: np.ndarray, R_ij: np.ndarray, t_ij: np.ndarray,
-                  root: int = 0) -> tuple[Float[np.ndarray, "C 3 3"], Float[np.ndarray, "C 3"], Int[np.ndarray, " C"]]:
+def chain_cameras(
+    count: np.ndarray, R_ij: np.ndarray, t_ij: np.ndarray, root: int = 0
+) -> tuple[Float[np.ndarray, "C 3 3"], Float[np.ndarray, "C 3"], Int[np.ndarray, " C"]]:
     """Camera poses in the root camera's frame along a maximum spanning tree of shared views.
 
     Returns:
@@ -164,10 +172,14 @@ def chain_cameras(count: np.ndarray, R_ij: np.ndarray, t_ij: np.ndarray,
     return R, t, labels
 
 
-def initial_board_world(R_cw: Float[np.ndarray, "C 3 3"], t_cw: Float[np.ndarray, "C 3"],
-                        R_cb: Float[np.ndarray, "C F 3 3"], t_cb: Float[np.ndarray, "C F 3"], ok: Bool[np.ndarray, "C F"],
-                        n_pts: Int[np.ndarray, "C F"]
-                        ) -> tuple[Float[np.ndarray, "F 3"], Float[np.ndarray, "F 3"], Bool[np.ndarray, " F"]]:
+def initial_board_world(
+    R_cw: Float[np.ndarray, "C 3 3"],
+    t_cw: Float[np.ndarray, "C 3"],
+    R_cb: Float[np.ndarray, "C F 3 3"],
+    t_cb: Float[np.ndarray, "C F 3"],
+    ok: Bool[np.ndarray, "C F"],
+    n_pts: Int[np.ndarray, "C F"],
+) -> tuple[Float[np.ndarray, "F 3"], Float[np.ndarray, "F 3"], Bool[np.ndarray, " F"]]:
     """World pose of the board at every frame from the camera that sees most of it.
 
     Args:
@@ -188,4 +200,3 @@ def initial_board_world(R_cw: Float[np.ndarray, "C 3 3"], t_cw: Float[np.ndarray
     Rb[~seen] = np.eye(3)
     tb[~seen] = 0.0
     return matrix_to_rotvec(Rb), tb, seen
-

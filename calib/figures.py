@@ -57,7 +57,9 @@ def _grid(n):
     return int(np.ceil(n / cols)), cols
 
 
-def write_figures(report: CalibrationReport, rig: Rig, out_dir: str | Path, obj: np.ndarray | None = None) -> list[Path]:
+def write_figures(
+    report: CalibrationReport, rig: Rig, out_dir: str | Path, obj: np.ndarray | None = None
+) -> list[Path]:
     """Draw the figures of ``report`` into ``out_dir`` (atomically each); returns their paths.
 
     Args:
@@ -105,40 +107,74 @@ def write_figures(report: CalibrationReport, rig: Rig, out_dir: str | Path, obj:
             w, h = det.sizes[c]
             m = cam == c
             inl = m & ba.inlier
-            ax.quiver(uv[inl, 0], uv[inl, 1], res[inl, 0] * scale, res[inl, 1] * scale, angles="xy",
-                      scale_units="xy", scale=1, width=0.002, color="C0")
+            ax.quiver(
+                uv[inl, 0],
+                uv[inl, 1],
+                res[inl, 0] * scale,
+                res[inl, 1] * scale,
+                angles="xy",
+                scale_units="xy",
+                scale=1,
+                width=0.002,
+                color="C0",
+            )
             out_ = m & ~ba.inlier
             ax.plot(uv[out_, 0], uv[out_, 1], "x", color="C3", ms=3)
             ax.set_xlim(0, w)
             ax.set_ylim(h, 0)
             ax.set_aspect("equal")
-            ax.set_title(f"{names[c]}: RMS {report.cameras[c].rms_px:.2f} px (vectors x{scale:g})", fontsize=9)
+            ax.set_title(
+                f"{names[c]}: RMS {report.cameras[c].rms_px:.2f} px (vectors x{scale:g})", fontsize=9
+            )
         _finish(fig, axes, C, "reprojection residuals (x: outliers)", save, "residuals.png")
 
     if any(c.region_rms_px for c in report.cameras):
         fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 2.8 * rows), squeeze=False)
-        vmax = max([v for c in report.cameras for row in c.region_rms_px for v in row if v is not None] + [0.5])
+        vmax = max(
+            [v for c in report.cameras for row in c.region_rms_px for v in row if v is not None] + [0.5]
+        )
         for ax, cam in zip(axes.flat, report.cameras):
             grid = np.array([[np.nan if v is None else v for v in row] for row in cam.region_rms_px], float)
             ax.imshow(grid, cmap="viridis", vmin=0, vmax=vmax)
             for (i, j), v in np.ndenumerate(grid):
                 n = cam.region_points[i][j]
-                ax.text(j, i, "no corner" if n == 0 else f"{v:.2f} px\n{n} pts", ha="center", va="center", fontsize=7,
-                        color="w" if n and v < 0.6 * vmax else "k")
+                ax.text(
+                    j,
+                    i,
+                    "no corner" if n == 0 else f"{v:.2f} px\n{n} pts",
+                    ha="center",
+                    va="center",
+                    fontsize=7,
+                    color="w" if n and v < 0.6 * vmax else "k",
+                )
             ax.set_xticks([])
             ax.set_yticks([])
             missed = f"; corners never reached: {', '.join(cam.corners_missed)}" if cam.corners_missed else ""
             ax.set_title(f"{cam.name}: RMS by image region{missed}", fontsize=8)
-        _finish(fig, axes, C, "lens quality across the field (reprojection RMS per image region)", save,
-                "lens_regions.png")
+        _finish(
+            fig,
+            axes,
+            C,
+            "lens quality across the field (reprojection RMS per image region)",
+            save,
+            "lens_regions.png",
+        )
 
     if not report.intrinsics_only:
         fig, ax = plt.subplots(figsize=(6, 6))
         centres = np.stack([c.center for c in rig])
         axis = np.stack([c.R[2] for c in rig])  # viewing direction in the world
         span = max(np.ptp(centres[:, :2], axis=0).max(), 1.0)
-        ax.quiver(centres[:, 0], centres[:, 1], axis[:, 0] * 0.15 * span, axis[:, 1] * 0.15 * span, angles="xy",
-                  scale_units="xy", scale=1, color="C0")
+        ax.quiver(
+            centres[:, 0],
+            centres[:, 1],
+            axis[:, 0] * 0.15 * span,
+            axis[:, 1] * 0.15 * span,
+            angles="xy",
+            scale_units="xy",
+            scale=1,
+            color="C0",
+        )
         ax.plot(centres[:, 0], centres[:, 1], "o", color="C0")
         for c, p in zip(rig, centres):
             ax.annotate(c.name, p[:2], fontsize=8, xytext=(3, 3), textcoords="offset points")
@@ -177,7 +213,9 @@ def write_comparison_figures(cmp, out_dir: str | Path, label_a: str = "A", label
     names = list(cmp.field)
     rows, cols = _grid(len(names))
     fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.6 * rows), squeeze=False)
-    biggest = max(float(np.nanmax(np.linalg.norm(np.concatenate([d[1], d[2]]), axis=1))) for d in cmp.field.values())
+    biggest = max(
+        float(np.nanmax(np.linalg.norm(np.concatenate([d[1], d[2]]), axis=1))) for d in cmp.field.values()
+    )
     for ax, name in zip(axes.flat, names):
         px, da, db = cmp.field[name]
         w, h = px.max(0) + 1
@@ -186,18 +224,38 @@ def write_comparison_figures(cmp, out_dir: str | Path, label_a: str = "A", label
         scale = 0.1 * max(w, h) / max(biggest, 1e-9)
         for d, colour, label in ((da, "C0", label_a), (db, "C3", label_b)):
             if np.isfinite(d).any():
-                ax.quiver(px[keep, 0], px[keep, 1], d[keep, 0] * scale, d[keep, 1] * scale, angles="xy",
-                          scale_units="xy", scale=1, width=0.006, color=colour, label=label, alpha=0.8)
+                ax.quiver(
+                    px[keep, 0],
+                    px[keep, 1],
+                    d[keep, 0] * scale,
+                    d[keep, 1] * scale,
+                    angles="xy",
+                    scale_units="xy",
+                    scale=1,
+                    width=0.006,
+                    color=colour,
+                    label=label,
+                    alpha=0.8,
+                )
         r = rows_t.loc[name]
         ax.set_xlim(-0.05 * w, 1.05 * w)
         ax.set_ylim(1.05 * h, -0.05 * h)
         ax.set_aspect("equal")
-        ax.set_title(f"{name}: focal {r.focal_diff_pct:+.2f} %, principal point {r.pp_diff_px:.1f} px\n"
-                     f"lens up to {r.lens_a_max_px:.1f} | {r.lens_b_max_px:.1f} px, differ by "
-                     f"{r.lens_diff_max_px:.1f} px (arrows x{scale:.0f})", fontsize=8)
+        ax.set_title(
+            f"{name}: focal {r.focal_diff_pct:+.2f} %, principal point {r.pp_diff_px:.1f} px\n"
+            f"lens up to {r.lens_a_max_px:.1f} | {r.lens_b_max_px:.1f} px, differ by "
+            f"{r.lens_diff_max_px:.1f} px (arrows x{scale:.0f})",
+            fontsize=8,
+        )
         ax.legend(fontsize=6, loc="upper right")
-    _finish(fig, axes, len(names), f"lens displacement across the image: {label_a} against {label_b}", save,
-            "lens_compare.png")
+    _finish(
+        fig,
+        axes,
+        len(names),
+        f"lens displacement across the image: {label_a} against {label_b}",
+        save,
+        "lens_compare.png",
+    )
 
     if cmp.aligned_centres is not None:
         ca, cb = cmp.aligned_centres
@@ -206,8 +264,13 @@ def write_comparison_figures(cmp, out_dir: str | Path, label_a: str = "A", label
         ax.plot(ca[:, 0], ca[:, 1], "x", color="C0", label=f"{label_a}, aligned (scale {cmp.scale:.4f})")
         for name, p, q in zip(names, ca, cb):
             ax.plot([p[0], q[0]], [p[1], q[1]], "-", color="0.5", lw=0.8)
-            ax.annotate(f"{name}: {rows_t.loc[name].centre_mm:.0f} mm, {rows_t.loc[name].rotation_deg:.2f}°", q[:2],
-                        fontsize=7, xytext=(3, 3), textcoords="offset points")
+            ax.annotate(
+                f"{name}: {rows_t.loc[name].centre_mm:.0f} mm, {rows_t.loc[name].rotation_deg:.2f}°",
+                q[:2],
+                fontsize=7,
+                xytext=(3, 3),
+                textcoords="offset points",
+            )
         ax.set_aspect("equal")
         ax.set_xlabel("x (mm)")
         ax.set_ylabel("y (mm)")

@@ -38,7 +38,9 @@ class FrameSource:
         self.files: list[Path] | None = None
         self.rotation_deg = 0  # the rotation a video's metadata asks for (applied to every frame read)
         if any(ch in self.path for ch in "*?["):
-            self.files = sorted(Path(f) for f in _glob.glob(self.path) if Path(f).suffix.lower() in IMAGE_SUFFIXES)
+            self.files = sorted(
+                Path(f) for f in _glob.glob(self.path) if Path(f).suffix.lower() in IMAGE_SUFFIXES
+            )
             if not self.files:
                 raise InputError(path, "glob matches no images")
         elif p.is_dir():

@@ -81,7 +81,9 @@ def tilt_bins(obj: np.ndarray, corners: np.ndarray) -> np.ndarray:
     return out
 
 
-def select_views(obj: np.ndarray, corners: np.ndarray, size: tuple[int, int], max_views: int = 40) -> np.ndarray:
+def select_views(
+    obj: np.ndarray, corners: np.ndarray, size: tuple[int, int], max_views: int = 40
+) -> np.ndarray:
     """Greedy choice of views that cover the image cells and the tilt bins, then an even spread.
 
     Args:
@@ -103,7 +105,9 @@ def select_views(obj: np.ndarray, corners: np.ndarray, size: tuple[int, int], ma
     seen_cells = np.zeros(cells.shape[1], bool)
     seen_tilts: set[int] = set()
     while len(chosen) < max_views:
-        gain = (cells & ~seen_cells).sum(1) + 3.0 * np.array([t not in seen_tilts for t in tilts]) + 1e-3 * n_pts
+        gain = (
+            (cells & ~seen_cells).sum(1) + 3.0 * np.array([t not in seen_tilts for t in tilts]) + 1e-3 * n_pts
+        )
         gain[chosen] = -1
         k = int(np.argmax(gain))
         if gain[k] < 1:
@@ -134,8 +138,9 @@ def _calibrate_once(obj, corners, size, views, model):
     if model != "fisheye":
         o32 = [o.astype(np.float32) for o in objs]
         i32 = [i.astype(np.float32).reshape(-1, 1, 2) for i in imgs]
-        rms, K, dist, _, _, _, _, per_view = cv2.calibrateCameraExtended(o32, i32, tuple(size), None, None,
-                                                                          flags=flags, criteria=crit)
+        rms, K, dist, _, _, _, _, per_view = cv2.calibrateCameraExtended(
+            o32, i32, tuple(size), None, None, flags=flags, criteria=crit
+        )
         if rms > RESTART_RMS_PX:
             # OpenCV starts the focal length from the views' homographies, which strong distortion far
             # into the image corners can send to a local minimum (f 3x too long, k2 = -10, 2.8 px); a
@@ -144,8 +149,15 @@ def _calibrate_once(obj, corners, size, views, model):
             for f_rel in RESTART_FOCALS:
                 K0 = np.array([[f_rel * w, 0, (w - 1) / 2], [0, f_rel * w, (h - 1) / 2], [0, 0, 1.0]])
                 try:
-                    out = cv2.calibrateCameraExtended(o32, i32, tuple(size), K0, np.zeros(max(n_dist, 5)),
-                                                      flags=flags | cv2.CALIB_USE_INTRINSIC_GUESS, criteria=crit)
+                    out = cv2.calibrateCameraExtended(
+                        o32,
+                        i32,
+                        tuple(size),
+                        K0,
+                        np.zeros(max(n_dist, 5)),
+                        flags=flags | cv2.CALIB_USE_INTRINSIC_GUESS,
+                        criteria=crit,
+                    )
                 except cv2.error:
                     continue
                 if out[0] < rms:
@@ -156,13 +168,22 @@ def _calibrate_once(obj, corners, size, views, model):
     K0 = np.array([[0.5 * w, 0, w / 2 - 0.5], [0, 0.5 * w, h / 2 - 0.5], [0, 0, 1.0]])
     try:
         rms, K, dist, rvecs, tvecs = cv2.fisheye.calibrate(
-            [o.reshape(1, -1, 3) for o in objs], [i.reshape(1, -1, 2) for i in imgs], tuple(size), K0, np.zeros(4),
-            flags=fflags, criteria=crit)
+            [o.reshape(1, -1, 3) for o in objs],
+            [i.reshape(1, -1, 2) for i in imgs],
+            tuple(size),
+            K0,
+            np.zeros(4),
+            flags=fflags,
+            criteria=crit,
+        )
     except cv2.error as exc:
         from mvbench.errors import InputError
 
-        raise InputError(None, f"cv2.fisheye.calibrate failed ({str(exc).strip().splitlines()[-1]}); "
-                               "too few or too similar views for a fisheye model?") from None
+        raise InputError(
+            None,
+            f"cv2.fisheye.calibrate failed ({str(exc).strip().splitlines()[-1]}); "
+            "too few or too similar views for a fisheye model?",
+        ) from None
     per_view = []
     for o, i, rv, tv in zip(objs, imgs, rvecs, tvecs):
         p, _ = cv2.fisheye.projectPoints(o.reshape(-1, 1, 3), rv, tv, K, dist)
@@ -170,10 +191,21 @@ def _calibrate_once(obj, corners, size, views, model):
     return K, dist.reshape(-1).astype(np.float64), float(rms), np.asarray(per_view)
 
 
-def calibrate_intrinsics(obj: np.ndarray, corners: np.ndarray, size: tuple[int, int], views: np.ndarray,
-                         model: str = "k3", max_rounds: int = 5
-                         ) -> tuple[Float[np.ndarray, "3 3"], Float[np.ndarray, " n"], float, Int[np.ndarray, " V"],
-                                    dict[int, float], Float[np.ndarray, " V"]]:
+def calibrate_intrinsics(
+    obj: np.ndarray,
+    corners: np.ndarray,
+    size: tuple[int, int],
+    views: np.ndarray,
+    model: str = "k3",
+    max_rounds: int = 5,
+) -> tuple[
+    Float[np.ndarray, "3 3"],
+    Float[np.ndarray, " n"],
+    float,
+    Int[np.ndarray, " V"],
+    dict[int, float],
+    Float[np.ndarray, " V"],
+]:
     """``cv2.calibrateCamera`` (``cv2.fisheye.calibrate`` for ``fisheye``) on the chosen views,
     dropping views that don't fit.
 

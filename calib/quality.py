@@ -24,8 +24,9 @@ def covered_area(corners: Float[np.ndarray, "*batch 2"], size: tuple[int, int]) 
     return float(cv2.contourArea(hull) / (size[0] * size[1]))
 
 
-def corners_missed(corners: Float[np.ndarray, "*batch 2"], size: tuple[int, int],
-                   fraction: float = CORNER_FRACTION) -> list[str]:
+def corners_missed(
+    corners: Float[np.ndarray, "*batch 2"], size: tuple[int, int], fraction: float = CORNER_FRACTION
+) -> list[str]:
     """The image corners (:data:`CORNER_NAMES`) no detected corner came within ``fraction`` of the
     width and height of."""
     pts = np.asarray(corners, np.float64).reshape(-1, 2)
@@ -41,12 +42,18 @@ def coverage_warning(name: str, missed: list[str]) -> str:
     """The warning for a camera whose board never reached some image corners ("" when none)."""
     if not missed:
         return ""
-    return (f"camera {name}: the board never reached the image's {', '.join(missed)} corner(s); the lens model is "
-            "extrapolated there (film the board into every corner of each camera's image)")
+    return (
+        f"camera {name}: the board never reached the image's {', '.join(missed)} corner(s); the lens model is "
+        "extrapolated there (film the board into every corner of each camera's image)"
+    )
 
 
-def region_rms(points: Float[np.ndarray, "m 2"], residuals: Float[np.ndarray, "m 2"], size: tuple[int, int],
-               regions: tuple[int, int] = REGIONS) -> tuple[np.ndarray, np.ndarray]:
+def region_rms(
+    points: Float[np.ndarray, "m 2"],
+    residuals: Float[np.ndarray, "m 2"],
+    size: tuple[int, int],
+    regions: tuple[int, int] = REGIONS,
+) -> tuple[np.ndarray, np.ndarray]:
     """RMS reprojection residual (px) of the observations in each image region.
 
     Args:
@@ -71,8 +78,13 @@ def region_rms(points: Float[np.ndarray, "m 2"], residuals: Float[np.ndarray, "m
     return rms.reshape(ny, nx), counts.reshape(ny, nx)
 
 
-def view_residuals(obj: Float[np.ndarray, "n 3"], corners: Float[np.ndarray, "f n 2"], K: Float[np.ndarray, "3 3"],
-                   dist: Float[np.ndarray, " k"], fisheye: bool = False) -> tuple[np.ndarray, np.ndarray]:
+def view_residuals(
+    obj: Float[np.ndarray, "n 3"],
+    corners: Float[np.ndarray, "f n 2"],
+    K: Float[np.ndarray, "3 3"],
+    dist: Float[np.ndarray, " k"],
+    fisheye: bool = False,
+) -> tuple[np.ndarray, np.ndarray]:
     """``(observed [M, 2], residuals [M, 2])`` of one camera's views under its intrinsics, each
     view's board pose solved by PnP (for calibrations without a bundle adjustment)."""
     from calib.extrinsics import board_poses

@@ -109,17 +109,21 @@ class CalibrationReport:
 
     def summary(self) -> str:
         """A few human-readable lines."""
-        lines = [f"board {self.board} ({self.distortion} distortion): RMS {self.rms_px:.3f} px, "
-                 f"{self.frames_used} frames used, {self.shared_frames} seen by ≥2 cameras"]
+        lines = [
+            f"board {self.board} ({self.distortion} distortion): RMS {self.rms_px:.3f} px, "
+            f"{self.frames_used} frames used, {self.shared_frames} seen by ≥2 cameras"
+        ]
         for c in self.cameras:
             dets = ", ".join(f"{k} {v}" for k, v in c.detectors.items())
             extra = f", {len(c.dropped_views)} view(s) dropped" if c.dropped_views else ""
             regions = [v for row in c.region_rms_px for v in row if v is not None]
             worst = f", worst image region {max(regions):.2f} px" if regions else ""
-            lines.append(f"  {c.name}: {c.detections}/{c.frames_searched} frames with the board ({dets}), "
-                         f"coverage {100 * c.coverage:.0f}% ({100 * c.covered_area:.0f}% of the image), "
-                         f"RMS {c.rms_px:.3f} px{worst}{extra}"
-                         + ("  [above the RMS limit]" if c.name in self.high_rms else ""))
+            lines.append(
+                f"  {c.name}: {c.detections}/{c.frames_searched} frames with the board ({dets}), "
+                f"coverage {100 * c.coverage:.0f}% ({100 * c.covered_area:.0f}% of the image), "
+                f"RMS {c.rms_px:.3f} px{worst}{extra}"
+                + ("  [above the RMS limit]" if c.name in self.high_rms else "")
+            )
         return "\n".join(lines)
 
 

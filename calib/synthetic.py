@@ -102,9 +102,14 @@ class RingLayout:
     dist: Sequence[float] = (-0.12, 0.05, 0.0005, -0.0004, -0.01)
 
 
-def ring_rig(n_cameras: int = 8, size: tuple[int, int] = (1920, 1080), seed: int = 0,
-             roll_deg: Sequence[float] = (), below: Sequence[int] = (),
-             layout: RingLayout = RingLayout()) -> Rig:
+def ring_rig(
+    n_cameras: int = 8,
+    size: tuple[int, int] = (1920, 1080),
+    seed: int = 0,
+    roll_deg: Sequence[float] = (),
+    below: Sequence[int] = (),
+    layout: RingLayout = RingLayout(),
+) -> Rig:
     """A ring of cameras around the mat looking at the origin (a rig for synthetic tests).
 
     Args:
@@ -131,15 +136,27 @@ def ring_rig(n_cameras: int = 8, size: tuple[int, int] = (1920, 1080), seed: int
         R, t = look_at(eye, rng.normal(0, 40, 3) * [1, 1, 0], roll=np.deg2rad(roll))
         f = f0 * rng.uniform(0.95, 1.05)
         cw, ch = (h, w) if round(roll / 90) % 2 else (w, h)
-        K = np.array([[f, 0, cw / 2 + rng.uniform(-10, 10)], [0, f * rng.uniform(0.998, 1.002), ch / 2 + rng.uniform(-8, 8)], [0, 0, 1]])
+        K = np.array(
+            [
+                [f, 0, cw / 2 + rng.uniform(-10, 10)],
+                [0, f * rng.uniform(0.998, 1.002), ch / 2 + rng.uniform(-8, 8)],
+                [0, 0, 1],
+            ]
+        )
         dd = np.asarray(layout.dist, np.float64) * rng.uniform(0.8, 1.2, len(layout.dist))
         cams.append(Camera(f"cam{i + 1:02d}", (cw, ch), K, dd, R, t))
     return Rig(cams, {"units": "mm"})
 
 
-def board_trajectory(board: Board, n_frames: int, seed: int = 0, extent_mm: tuple[float, float] = (700.0, 450.0),
-                     height_mm: tuple[float, float] = (0.0, 400.0), max_tilt_deg: float = 45.0,
-                     fps: float = 30.0) -> tuple[Float[np.ndarray, "F 3 3"], Float[np.ndarray, "F 3"]]:
+def board_trajectory(
+    board: Board,
+    n_frames: int,
+    seed: int = 0,
+    extent_mm: tuple[float, float] = (700.0, 450.0),
+    height_mm: tuple[float, float] = (0.0, 400.0),
+    max_tilt_deg: float = 45.0,
+    fps: float = 30.0,
+) -> tuple[Float[np.ndarray, "F 3 3"], Float[np.ndarray, "F 3"]]:
     """Smooth random board poses over the mat.
 
     Returns:
@@ -149,8 +166,14 @@ def board_trajectory(board: Board, n_frames: int, seed: int = 0, extent_mm: tupl
     rng = np.random.default_rng(seed)
     n_key = max(4, int(np.ceil(n_frames / (0.4 * fps))) + 2)
     tk = np.linspace(0, n_frames - 1, n_key)
-    centre = np.stack([rng.uniform(-extent_mm[0], extent_mm[0], n_key), rng.uniform(-extent_mm[1], extent_mm[1], n_key),
-                       rng.uniform(*height_mm, n_key)], axis=1)
+    centre = np.stack(
+        [
+            rng.uniform(-extent_mm[0], extent_mm[0], n_key),
+            rng.uniform(-extent_mm[1], extent_mm[1], n_key),
+            rng.uniform(*height_mm, n_key),
+        ],
+        axis=1,
+    )
     # tilt as a 2-vector (axis in the mat plane × angle) so the spline never exceeds max_tilt
     tilt_dir = rng.uniform(0, 2 * np.pi, n_key)
     tilt_amt = np.deg2rad(max_tilt_deg) * np.sqrt(rng.uniform(0, 1, n_key))
@@ -165,7 +188,11 @@ def board_trajectory(board: Board, n_frames: int, seed: int = 0, extent_mm: tupl
     yw = CubicSpline(tk, yaw, bc_type="natural")(tt)
     # board frame has z into the printed face: flip it so the face looks up (+z world)
     face_up = Rotation.from_euler("x", 180, degrees=True)
-    rot = Rotation.from_rotvec(np.concatenate([tl, np.zeros((n_frames, 1))], 1)) * Rotation.from_euler("z", yw[:, None]) * face_up
+    rot = (
+        Rotation.from_rotvec(np.concatenate([tl, np.zeros((n_frames, 1))], 1))
+        * Rotation.from_euler("z", yw[:, None])
+        * face_up
+    )
     R_wb = rot.as_matrix()
     mid = board.object_points.mean(axis=0)
     t_wb = c - np.einsum("fij,j->fi", R_wb, mid)
@@ -204,8 +231,14 @@ class _CameraRenderer:
             cv2.setRNGSeed(int(seed % 2_147_483_647))  # OpenCV's RNG is per thread
             cv2.randn(self.noise, 0.0, float(noise_sigma))
 
-    def render(self, scene: _Scene, f: int, rng: np.random.Generator, blur: bool,
-               back_contrast: float = BACK_CONTRAST) -> tuple[np.ndarray, np.ndarray]:
+    def render(
+        self,
+        scene: _Scene,
+        f: int,
+        rng: np.random.Generator,
+        blur: bool,
+        back_contrast: float = BACK_CONTRAST,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Frame ``f`` of ``scene``: ``(image [H, W] uint8, corners [N, 2] px)`` (NaN: a corner
         outside the image or behind the camera); the noise (``noise_sigma`` > 0) cropped with ``rng``."""
         cam = self.cam
@@ -222,12 +255,20 @@ class _CameraRenderer:
         dh, dw = drawing.shape
         Sinv = np.linalg.inv(S)
         edge = np.linspace(0, 1, 16)
-        border = np.concatenate([np.stack([edge * dw, np.zeros(16)], 1), np.stack([edge * dw, np.full(16, dh)], 1),
-                                 np.stack([np.zeros(16), edge * dh], 1), np.stack([np.full(16, dw), edge * dh], 1)])
+        border = np.concatenate(
+            [
+                np.stack([edge * dw, np.zeros(16)], 1),
+                np.stack([edge * dw, np.full(16, dh)], 1),
+                np.stack([np.zeros(16), edge * dh], 1),
+                np.stack([np.full(16, dw), edge * dh], 1),
+            ]
+        )
         bmm = (Sinv @ np.column_stack([border - 0.5, np.ones(len(border))]).T).T
         pc = (R_cb @ np.column_stack([bmm[:, :2], np.zeros(len(bmm))]).T).T + t_cb
         if np.all(pc[:, 2] > 1):
-            px = cam.project(np.einsum("ij,nj->ni", R_wb, np.column_stack([bmm[:, :2], np.zeros(len(bmm))])) + t_wb)
+            px = cam.project(
+                np.einsum("ij,nj->ni", R_wb, np.column_stack([bmm[:, :2], np.zeros(len(bmm))])) + t_wb
+            )
             x0, y0 = np.floor(np.clip(px.min(0) - 4, 0, [w, h])).astype(int)
             x1, y1 = np.ceil(np.clip(px.max(0) + 4, 0, [w, h])).astype(int)
             if x1 > x0 and y1 > y0:
@@ -250,11 +291,17 @@ class _CameraRenderer:
         world = np.einsum("ij,nj->ni", R_wb, board.object_points) + t_wb
         corners = cam.project(world)
         depth = cam.world_to_camera(world)[:, 2]
-        inside = (depth > 0) & (corners[:, 0] >= 0) & (corners[:, 0] <= w - 1) & (corners[:, 1] >= 0) & (corners[:, 1] <= h - 1)
+        inside = (
+            (depth > 0)
+            & (corners[:, 0] >= 0)
+            & (corners[:, 0] <= w - 1)
+            & (corners[:, 1] >= 0)
+            & (corners[:, 1] <= h - 1)
+        )
         corners[~inside] = np.nan
         if self.noise_sigma > 0:
             oy, ox = rng.integers(0, self.pad, 2)
-            img += self.noise[oy:oy + h, ox:ox + w]
+            img += self.noise[oy : oy + h, ox : ox + w]
         np.clip(img + 0.5, 0, 255, out=img)
         return img.astype(np.uint8), corners
 
@@ -278,8 +325,13 @@ def _scene(board: Board, rig: Rig, rendering: BoardRendering, seed: int, fps: fl
     return _Scene(board, drawing, S, R_wb, t_wb)
 
 
-def _render_camera(cam: Camera, scene: _Scene, rendering: BoardRendering, seed: int,
-                   sink: Callable[[int, np.ndarray, np.ndarray], None]) -> None:
+def _render_camera(
+    cam: Camera,
+    scene: _Scene,
+    rendering: BoardRendering,
+    seed: int,
+    sink: Callable[[int, np.ndarray, np.ndarray], None],
+) -> None:
     """Every frame of ``scene`` through ``cam``, each handed to ``sink(frame, image, corners)``."""
     rend = _CameraRenderer(cam, noise_sigma=rendering.noise_sigma, seed=seed)
     rng = np.random.default_rng(seed)
@@ -288,9 +340,16 @@ def _render_camera(cam: Camera, scene: _Scene, rendering: BoardRendering, seed: 
         sink(f, img, corners)
 
 
-def render_board_images(rig: Rig, board_spec: str | Board, n_frames: int = 40, seed: int = 0, noise_sigma: float = 2.0,
-                        blur: bool = True, inverted: bool = False,
-                        **trajectory: Any) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
+def render_board_images(
+    rig: Rig,
+    board_spec: str | Board,
+    n_frames: int = 40,
+    seed: int = 0,
+    noise_sigma: float = 2.0,
+    blur: bool = True,
+    inverted: bool = False,
+    **trajectory: Any,
+) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
     """Render board frames in memory (no video codec).
 
     Args:
@@ -317,6 +376,7 @@ def render_board_images(rig: Rig, board_spec: str | Board, n_frames: int = 40, s
     def job(ci, cam):
         def sink(f, img, corners):
             out[cam.name][f] = (img, corners)
+
         _render_camera(cam, scene, rendering, seed + 7919 * (ci + 1), sink)
 
     with cf.ThreadPoolExecutor(max_workers=min(len(rig), os.cpu_count() or 1)) as pool:
@@ -324,9 +384,14 @@ def render_board_images(rig: Rig, board_spec: str | Board, n_frames: int = 40, s
     return out
 
 
-def render_board_videos(rig: Rig, board_spec: str | Board, out_dir: str | os.PathLike,
-                        rendering: BoardRendering | None = None, encoding: VideoEncoding | None = None,
-                        seed: int = 0) -> dict[str, Path]:
+def render_board_videos(
+    rig: Rig,
+    board_spec: str | Board,
+    out_dir: str | os.PathLike,
+    rendering: BoardRendering | None = None,
+    encoding: VideoEncoding | None = None,
+    seed: int = 0,
+) -> dict[str, Path]:
     """Render frame-synchronised board videos ``<out_dir>/<camera>.mp4``.
 
     Args:
@@ -353,10 +418,18 @@ def render_board_videos(rig: Rig, board_spec: str | Board, out_dir: str | os.Pat
     paths = {c.name: out_dir / f"{c.name}.mp4" for c in rig}
 
     def job(ci, cam):
-        with VideoWriter(paths[cam.name], enc.fps, codec=enc.codec, crf=enc.crf, preset=enc.preset,
-                         bitrate=enc.bitrate, gop=enc.gop) as w:
-            _render_camera(cam, scene, rendering, seed + 7919 * (ci + 1),
-                           lambda f, img, corners: w.write(img))
+        with VideoWriter(
+            paths[cam.name],
+            enc.fps,
+            codec=enc.codec,
+            crf=enc.crf,
+            preset=enc.preset,
+            bitrate=enc.bitrate,
+            gop=enc.gop,
+        ) as w:
+            _render_camera(
+                cam, scene, rendering, seed + 7919 * (ci + 1), lambda f, img, corners: w.write(img)
+            )
 
     with cf.ThreadPoolExecutor(max_workers=min(len(rig), os.cpu_count() or 1)) as pool:
         list(pool.map(lambda a: job(*a), enumerate(rig)))

@@ -17,8 +17,9 @@ if TYPE_CHECKING:
     from mvbench.camera import Rig
 
 
-def write_calibration(out: Path, report: Path, rig: Rig, rep: CalibrationReport,
-                      board_points: np.ndarray | None) -> list[Path]:
+def write_calibration(
+    out: Path, report: Path, rig: Rig, rep: CalibrationReport, board_points: np.ndarray | None
+) -> list[Path]:
     """The calibration TOML, its report and (with ``board_points``) the figures, written in full
     into a staging folder first and then moved into place: a failing write leaves every earlier
     file as it was (the error names the file that could not be written). Returns the figures

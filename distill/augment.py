@@ -45,8 +45,9 @@ class Photometric:
         return self == Photometric()
 
 
-def sample_photometric(rng: np.random.Generator, brightness: float, contrast: float, colour: float,
-                       blur_max_px: float) -> Photometric:
+def sample_photometric(
+    rng: np.random.Generator, brightness: float, contrast: float, colour: float, blur_max_px: float
+) -> Photometric:
     """Brightness ``U(−b, b)``, contrast and colour gains ``exp(U(−j, j))``, blur σ ``U(0, blur_max_px)``."""
     b = rng.uniform(-brightness, brightness) if brightness > 0 else 0.0
     c = float(np.exp(rng.uniform(-contrast, contrast))) if contrast > 0 else 1.0

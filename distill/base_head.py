@@ -27,8 +27,9 @@ if TYPE_CHECKING:
     from distill.head import PoseHead
 
 
-def adult_samples(rig: BodyRig, n: int, seed: int, adult_fraction_min: float = 0.1,
-                  pose_spread: float = 0.45) -> Float[np.ndarray, "n P"]:
+def adult_samples(
+    rig: BodyRig, n: int, seed: int, adult_fraction_min: float = 0.1, pose_spread: float = 0.45
+) -> Float[np.ndarray, "n P"]:
     """``[n, P]`` parameter vectors of adult bodies under ``rig``'s layout (camera frame).
 
     Views: facing the camera at any in-plane angle, tilted ≤ 1 rad; body 0.9–3 m away within ±0.2
@@ -67,8 +68,15 @@ def adult_samples(rig: BodyRig, n: int, seed: int, adult_fraction_min: float = 0
     return encode(rig, root_R, root_t, rv, log_scale, expression)
 
 
-def fit_base_head(rig: BodyRig, encoder: SyntheticEncoder, hidden: int = 512, seed: int = 0, n_samples: int = 4096,
-                  ridge: float = 1e-2, feature_gain: float = 1.0) -> PoseHead:
+def fit_base_head(
+    rig: BodyRig,
+    encoder: SyntheticEncoder,
+    hidden: int = 512,
+    seed: int = 0,
+    n_samples: int = 4096,
+    ridge: float = 1e-2,
+    feature_gain: float = 1.0,
+) -> PoseHead:
     """The base :class:`distill.head.PoseHead` (deterministic for its arguments).
 
     Args:
@@ -88,8 +96,13 @@ def fit_base_head(rig: BodyRig, encoder: SyntheticEncoder, hidden: int = 512, se
     z = adult_samples(rig, n_samples, seed + 1)
     tokens = encoder.encode(z, infant=False)
     offset = rest_params(rig, tz_mm=1500.0).astype(np.float32)
-    head = PoseHead(encoder.token_dim, rig.layout, hidden=hidden, init_params=jnp.asarray(offset),
-                    key=jax.random.PRNGKey(seed))
+    head = PoseHead(
+        encoder.token_dim,
+        rig.layout,
+        hidden=hidden,
+        init_params=jnp.asarray(offset),
+        key=jax.random.PRNGKey(seed),
+    )
     # first layer: paired rows [V; −V] so relu features keep every linear function of the token
     # (relu(u) − relu(−u) = u); the readout below is then an (approximately) linear inverse
     k = jax.random.fold_in(jax.random.PRNGKey(seed), 1)

@@ -43,9 +43,25 @@ if TYPE_CHECKING:
     from distill.body_model import BodyModel
 
 FORMAT_VERSION = 1
-_ARRAYS = ("template", "faces", "rest_offsets", "skin_indices", "skin_weights", "shape_basis",
-           "expression_basis", "scale_mean", "scale_basis", "joint_scale_group", "vertex_scale_group",
-           "hand_mean", "hand_basis", "kp_rows", "kp_cols", "kp_weights", "hinge_axes")
+_ARRAYS = (
+    "template",
+    "faces",
+    "rest_offsets",
+    "skin_indices",
+    "skin_weights",
+    "shape_basis",
+    "expression_basis",
+    "scale_mean",
+    "scale_basis",
+    "joint_scale_group",
+    "vertex_scale_group",
+    "hand_mean",
+    "hand_basis",
+    "kp_rows",
+    "kp_cols",
+    "kp_weights",
+    "hinge_axes",
+)
 _INT = {"faces", "skin_indices", "joint_scale_group", "vertex_scale_group", "kp_rows", "kp_cols"}
 
 
@@ -95,19 +111,36 @@ class BodyRig(eqx.Module):
 
     def astype(self, dtype: jnp.dtype) -> "BodyRig":
         """Copy with floating arrays cast to ``dtype`` (e.g. float64 for exactness tests)."""
-        return jax.tree_util.tree_map(lambda a: a.astype(dtype) if jnp.issubdtype(a.dtype, jnp.floating) else a, self)
+        return jax.tree_util.tree_map(
+            lambda a: a.astype(dtype) if jnp.issubdtype(a.dtype, jnp.floating) else a, self
+        )
 
 
-def make_rig(*, parents: Sequence[int], dof: Sequence[str], ball_joints: Sequence[int] | None = None,
-             hinge_joints: Sequence[int] | None = None,
-             hand_joints: tuple[Sequence[int], Sequence[int]] = ((), ()), n_keypoints: int = 308,
-             dtype: jnp.dtype = jnp.float32, **arrays: np.ndarray) -> BodyRig:
+def make_rig(
+    *,
+    parents: Sequence[int],
+    dof: Sequence[str],
+    ball_joints: Sequence[int] | None = None,
+    hinge_joints: Sequence[int] | None = None,
+    hand_joints: tuple[Sequence[int], Sequence[int]] = ((), ()),
+    n_keypoints: int = 308,
+    dtype: jnp.dtype = jnp.float32,
+    **arrays: np.ndarray,
+) -> BodyRig:
     """Build a :class:`BodyRig` from numpy arrays (keys as in the module docstring); the layout
     is derived from the array sizes."""
     parents = tuple(int(p) for p in parents)
     dof = tuple(str(d) for d in dof)
-    ball = tuple(int(j) for j in (ball_joints if ball_joints is not None else [i for i, d in enumerate(dof) if d == "ball"]))
-    hinge = tuple(int(j) for j in (hinge_joints if hinge_joints is not None else [i for i, d in enumerate(dof) if d == "hinge"]))
+    ball = tuple(
+        int(j)
+        for j in (ball_joints if ball_joints is not None else [i for i, d in enumerate(dof) if d == "ball"])
+    )
+    hinge = tuple(
+        int(j)
+        for j in (
+            hinge_joints if hinge_joints is not None else [i for i, d in enumerate(dof) if d == "hinge"]
+        )
+    )
     hands = tuple(tuple(int(j) for j in h) for h in hand_joints)
     if any(p >= j for j, p in enumerate(parents)) or parents[0] != -1:
         raise ValueError("parents must be topologically ordered with the root first")
@@ -115,11 +148,24 @@ def make_rig(*, parents: Sequence[int], dof: Sequence[str], ball_joints: Sequenc
     for k in _ARRAYS:
         a = np.asarray(arrays[k])
         out[k] = jnp.asarray(a, dtype=jnp.int32 if k in _INT else dtype)
-    layout = ParamLayout(n_ball=len(ball), n_hinge=len(hinge), n_shape=out["shape_basis"].shape[0],
-                         n_scale=out["scale_basis"].shape[0], n_hand=out["hand_basis"].shape[1],
-                         n_expr=out["expression_basis"].shape[0])
-    return BodyRig(**out, parents=parents, dof=dof, ball_joints=ball, hinge_joints=hinge, hand_joints=hands,
-                   layout=layout, n_keypoints=int(n_keypoints))
+    layout = ParamLayout(
+        n_ball=len(ball),
+        n_hinge=len(hinge),
+        n_shape=out["shape_basis"].shape[0],
+        n_scale=out["scale_basis"].shape[0],
+        n_hand=out["hand_basis"].shape[1],
+        n_expr=out["expression_basis"].shape[0],
+    )
+    return BodyRig(
+        **out,
+        parents=parents,
+        dof=dof,
+        ball_joints=ball,
+        hinge_joints=hinge,
+        hand_joints=hands,
+        layout=layout,
+        n_keypoints=int(n_keypoints),
+    )
 
 
 class BodyOutput(NamedTuple):
@@ -140,9 +186,13 @@ def _levels(parents: tuple) -> list[np.ndarray]:
     return [np.array([j for j in range(len(parents)) if depth[j] == d]) for d in range(1, max(depth) + 1)]
 
 
-def joint_transforms(rig: BodyRig, local_R: Float[Array, "J 3 3"], root_R: Float[Array, "3 3"],
-                     root_t: Float[Array, "3"],
-                     log_scale: Float[Array, " G"]) -> tuple[Float[Array, "J 3"], Float[Array, "J 3 3"]]:
+def joint_transforms(
+    rig: BodyRig,
+    local_R: Float[Array, "J 3 3"],
+    root_R: Float[Array, "3 3"],
+    root_t: Float[Array, "3"],
+    log_scale: Float[Array, " G"],
+) -> tuple[Float[Array, "J 3"], Float[Array, "J 3 3"]]:
     """Forward kinematics, vectorised per tree level.
 
     Args:
@@ -168,11 +218,18 @@ def joint_transforms(rig: BodyRig, local_R: Float[Array, "J 3 3"], root_R: Float
 def rest_joints(rig: BodyRig) -> Float[Array, "J 3"]:
     """``[J,3]`` unscaled rest joint positions in the body frame."""
     eye = jnp.broadcast_to(jnp.eye(3, dtype=rig.rest_offsets.dtype), (rig.n_joints, 3, 3))
-    return joint_transforms(rig, eye, eye[0], jnp.zeros(3, rig.rest_offsets.dtype), jnp.zeros_like(rig.scale_mean))[0]
+    return joint_transforms(
+        rig, eye, eye[0], jnp.zeros(3, rig.rest_offsets.dtype), jnp.zeros_like(rig.scale_mean)
+    )[0]
 
 
-def skin(rig: BodyRig, v_rest: Float[Array, "V 3"], pos: Float[Array, "J 3"], rot: Float[Array, "J 3 3"],
-         log_scale: Float[Array, " G"]) -> Float[Array, "V 3"]:
+def skin(
+    rig: BodyRig,
+    v_rest: Float[Array, "V 3"],
+    pos: Float[Array, "J 3"],
+    rot: Float[Array, "J 3 3"],
+    log_scale: Float[Array, " G"],
+) -> Float[Array, "V 3"]:
     """Linear blend skinning with per-vertex scale: ``v_rest [V,3]`` → posed ``[V,3]``."""
     J_rest = rest_joints(rig)
     idx, w = rig.skin_indices, rig.skin_weights
@@ -183,10 +240,14 @@ def skin(rig: BodyRig, v_rest: Float[Array, "V 3"], pos: Float[Array, "J 3"], ro
     return s_v * (jnp.einsum("vab,vb->va", Rb, v_rest) - cb) + pb
 
 
-def keypoints_from(rig: BodyRig, vertices: Float[Array, "V 3"], joints: Float[Array, "J 3"]) -> Float[Array, "K 3"]:
+def keypoints_from(
+    rig: BodyRig, vertices: Float[Array, "V 3"], joints: Float[Array, "J 3"]
+) -> Float[Array, "K 3"]:
     """``[K,3]`` keypoints = sparse map over ``[vertices; joints]``."""
     X = jnp.concatenate([vertices, joints], 0)
-    return jax.ops.segment_sum(rig.kp_weights[:, None] * X[rig.kp_cols], rig.kp_rows, num_segments=rig.n_keypoints)
+    return jax.ops.segment_sum(
+        rig.kp_weights[:, None] * X[rig.kp_cols], rig.kp_rows, num_segments=rig.n_keypoints
+    )
 
 
 def forward(rig: BodyModel, params: Float[Array, " P"]) -> BodyOutput:
@@ -205,8 +266,11 @@ def forward(rig: BodyModel, params: Float[Array, " P"]) -> BodyOutput:
 def _forward_rig(rig: BodyRig, params) -> BodyOutput:
     L = rig.layout
     local_R, root_R, root_t, log_scale = decode_pose(rig, params)
-    v_rest = (rig.template + jnp.einsum("s,svd->vd", params[L.slice("shape")], rig.shape_basis)
-              + jnp.einsum("e,evd->vd", params[L.slice("expression")], rig.expression_basis))
+    v_rest = (
+        rig.template
+        + jnp.einsum("s,svd->vd", params[L.slice("shape")], rig.shape_basis)
+        + jnp.einsum("e,evd->vd", params[L.slice("expression")], rig.expression_basis)
+    )
     pos, rot = joint_transforms(rig, local_R, root_R, root_t, log_scale)
     verts = skin(rig, v_rest, pos, rot, log_scale)
     return BodyOutput(verts, pos, keypoints_from(rig, verts, pos), rot, log_scale)
@@ -218,12 +282,18 @@ def _forward_rig(rig: BodyRig, params) -> BodyOutput:
 def save_rig(rig: BodyRig, path: str | os.PathLike) -> None:
     """Write the rig as ``.npz`` (atomic)."""
     arrays = {k: np.asarray(getattr(rig, k)) for k in _ARRAYS}
-    save_npz(path, **arrays, parents=np.asarray(rig.parents, dtype=np.int64), dof=np.asarray(rig.dof),
-             ball_joints=np.asarray(rig.ball_joints, dtype=np.int64),
-             hinge_joints=np.asarray(rig.hinge_joints, dtype=np.int64),
-             hand_joints=np.asarray(rig.hand_joints, dtype=np.int64).reshape(2, -1),
-             n_keypoints=np.int64(rig.n_keypoints), layout_json=np.asarray(rig.layout.to_json()),
-             format_version=np.int64(FORMAT_VERSION))
+    save_npz(
+        path,
+        **arrays,
+        parents=np.asarray(rig.parents, dtype=np.int64),
+        dof=np.asarray(rig.dof),
+        ball_joints=np.asarray(rig.ball_joints, dtype=np.int64),
+        hinge_joints=np.asarray(rig.hinge_joints, dtype=np.int64),
+        hand_joints=np.asarray(rig.hand_joints, dtype=np.int64).reshape(2, -1),
+        n_keypoints=np.int64(rig.n_keypoints),
+        layout_json=np.asarray(rig.layout.to_json()),
+        format_version=np.int64(FORMAT_VERSION),
+    )
 
 
 def load_rig(path: str | os.PathLike, dtype: jnp.dtype = jnp.float32) -> BodyRig:
@@ -232,22 +302,39 @@ def load_rig(path: str | os.PathLike, dtype: jnp.dtype = jnp.float32) -> BodyRig
         z = np.load(path, allow_pickle=False)
     except (OSError, ValueError) as e:
         raise InputError(path, f"cannot read rig: {e}") from None
-    need = set(_ARRAYS) | {"parents", "dof", "ball_joints", "hinge_joints", "hand_joints", "n_keypoints", "layout_json"}
+    need = set(_ARRAYS) | {
+        "parents",
+        "dof",
+        "ball_joints",
+        "hinge_joints",
+        "hand_joints",
+        "n_keypoints",
+        "layout_json",
+    }
     missing = sorted(need - set(z.files))
     if missing:
         raise InputError(path, f"rig file lacks keys {missing}")
     V, J = z["template"].shape[0], z["parents"].shape[0]
-    checks = [(z["skin_indices"].shape[0] == V, "skin_indices rows != vertices"),
-              (z["shape_basis"].shape[1:] == (V, 3), "shape_basis is not [S, V, 3]"),
-              (z["rest_offsets"].shape == (J, 3), "rest_offsets is not [J, 3]"),
-              (int(z["faces"].max(initial=0)) < V, "faces index past the vertices"),
-              (int(z["kp_cols"].max(initial=0)) < V + J, "keypoint map column past [vertices; joints]")]
+    checks = [
+        (z["skin_indices"].shape[0] == V, "skin_indices rows != vertices"),
+        (z["shape_basis"].shape[1:] == (V, 3), "shape_basis is not [S, V, 3]"),
+        (z["rest_offsets"].shape == (J, 3), "rest_offsets is not [J, 3]"),
+        (int(z["faces"].max(initial=0)) < V, "faces index past the vertices"),
+        (int(z["kp_cols"].max(initial=0)) < V + J, "keypoint map column past [vertices; joints]"),
+    ]
     for ok, problem in checks:
         if not ok:
             raise InputError(path, problem)
-    rig = make_rig(parents=z["parents"], dof=z["dof"], ball_joints=z["ball_joints"], hinge_joints=z["hinge_joints"],
-                   hand_joints=z["hand_joints"], n_keypoints=int(z["n_keypoints"]), dtype=dtype,
-                   **{k: z[k] for k in _ARRAYS})
+    rig = make_rig(
+        parents=z["parents"],
+        dof=z["dof"],
+        ball_joints=z["ball_joints"],
+        hinge_joints=z["hinge_joints"],
+        hand_joints=z["hand_joints"],
+        n_keypoints=int(z["n_keypoints"]),
+        dtype=dtype,
+        **{k: z[k] for k in _ARRAYS},
+    )
     if rig.layout != ParamLayout.from_json(str(z["layout_json"])):
         raise InputError(path, "layout_json disagrees with the array sizes")
     return rig
@@ -257,8 +344,14 @@ def uv_sphere(n_rings: int, n_around: int) -> tuple[np.ndarray, np.ndarray]:
     """Closed unit sphere: ``2 + n_rings·n_around`` vertices, ``2·n_rings·n_around`` outward faces."""
     th = np.pi * (np.arange(n_rings) + 1) / (n_rings + 1)
     ph = 2 * np.pi * np.arange(n_around) / n_around
-    ring = np.stack([np.sin(th)[:, None] * np.cos(ph), np.cos(th)[:, None] * np.ones_like(ph),
-                     np.sin(th)[:, None] * np.sin(ph)], -1).reshape(-1, 3)
+    ring = np.stack(
+        [
+            np.sin(th)[:, None] * np.cos(ph),
+            np.cos(th)[:, None] * np.ones_like(ph),
+            np.sin(th)[:, None] * np.sin(ph),
+        ],
+        -1,
+    ).reshape(-1, 3)
     verts = np.concatenate([[[0, 1, 0]], ring, [[0, -1, 0]]])
     return verts, ring_faces(n_rings, n_around)
 
@@ -276,15 +369,23 @@ def ring_faces(n_rings: int, n_around: int) -> Int[np.ndarray, "F 3"]:
     return np.concatenate([first, mid, last]).astype(np.int64)
 
 
-def make_lod1_sized_rig(seed: int = 0, n_vertices_rings: tuple[int, int] = (103, 179), n_joints: int = 127,
-                        n_shape: int = 45, n_scale: int = 28, n_skin: int = 8) -> BodyRig:
+def make_lod1_sized_rig(
+    seed: int = 0,
+    n_vertices_rings: tuple[int, int] = (103, 179),
+    n_joints: int = 127,
+    n_shape: int = 45,
+    n_scale: int = 28,
+    n_skin: int = 8,
+) -> BodyRig:
     """A random but valid rig at MHR LOD1 sizes (18,439 V, 36,874 F, 127 J, 45 shape, 28 scale):
     an ellipsoidal closed mesh ~ 300 × 700 × 160 mm, a random joint tree inside it, nearest-joint
     skinning. For benchmarks of memory and speed, not for anatomy."""
     rng = np.random.default_rng(seed)
     v, f = uv_sphere(*n_vertices_rings)
     v = v * np.array([150.0, 350.0, 80.0])
-    parents = np.array([-1] + [int(rng.integers(0, max(j - 1, 1))) if j > 1 else 0 for j in range(1, n_joints)])
+    parents = np.array(
+        [-1] + [int(rng.integers(0, max(j - 1, 1))) if j > 1 else 0 for j in range(1, n_joints)]
+    )
     joints = rng.uniform(-1, 1, (n_joints, 3)) * np.array([100.0, 300.0, 50.0])
     joints[0] = 0
     offsets = joints - np.where(parents[:, None] >= 0, joints[np.maximum(parents, 0)], 0)
@@ -301,11 +402,25 @@ def make_lod1_sized_rig(seed: int = 0, n_vertices_rings: tuple[int, int] = (103,
     for j in hand[0] + hand[1]:
         dof[j] = "hand"
     axes = rng.normal(size=(n_joints, 3))
-    return make_rig(parents=parents, dof=dof, hand_joints=hand, template=v, faces=f, rest_offsets=offsets,
-                    skin_indices=idx, skin_weights=w, shape_basis=rng.normal(size=(n_shape, vs, 3)) * 2.0,
-                    expression_basis=np.zeros((6, vs, 3)), scale_mean=np.zeros(n_groups),
-                    scale_basis=rng.normal(size=(n_scale, n_groups)) * 0.05,
-                    joint_scale_group=rng.integers(0, n_groups, n_joints),
-                    vertex_scale_group=rng.integers(0, n_groups, vs), hand_mean=np.zeros((2, 15)),
-                    hand_basis=rng.normal(size=(2, 6, 15)) * 0.3, kp_rows=kp_rows, kp_cols=kp_cols,
-                    kp_weights=np.full(308 * 3, 1 / 3), hinge_axes=axes / np.linalg.norm(axes, axis=1, keepdims=True))
+    return make_rig(
+        parents=parents,
+        dof=dof,
+        hand_joints=hand,
+        template=v,
+        faces=f,
+        rest_offsets=offsets,
+        skin_indices=idx,
+        skin_weights=w,
+        shape_basis=rng.normal(size=(n_shape, vs, 3)) * 2.0,
+        expression_basis=np.zeros((6, vs, 3)),
+        scale_mean=np.zeros(n_groups),
+        scale_basis=rng.normal(size=(n_scale, n_groups)) * 0.05,
+        joint_scale_group=rng.integers(0, n_groups, n_joints),
+        vertex_scale_group=rng.integers(0, n_groups, vs),
+        hand_mean=np.zeros((2, 15)),
+        hand_basis=rng.normal(size=(2, 6, 15)) * 0.3,
+        kp_rows=kp_rows,
+        kp_cols=kp_cols,
+        kp_weights=np.full(308 * 3, 1 / 3),
+        hinge_axes=axes / np.linalg.norm(axes, axis=1, keepdims=True),
+    )

@@ -42,4 +42,3 @@ class BodyModel(Protocol):
     units: str
 
     def forward(self, params: Float[Array, " P"]) -> BodyOutput: ...
-

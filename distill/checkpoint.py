@@ -87,8 +87,16 @@ class CheckpointSpec:
     hidden: int
 
 
-def save_checkpoint(path: str | os.PathLike, *, head: PyTree, opt_state: PyTree, step: int, spec: CheckpointSpec,
-                    loader_state: dict | None = None, extra: dict | None = None) -> Path:
+def save_checkpoint(
+    path: str | os.PathLike,
+    *,
+    head: PyTree,
+    opt_state: PyTree,
+    step: int,
+    spec: CheckpointSpec,
+    loader_state: dict | None = None,
+    extra: dict | None = None,
+) -> Path:
     """Write one checkpoint file atomically.
 
     Args:
@@ -102,10 +110,19 @@ def save_checkpoint(path: str | os.PathLike, *, head: PyTree, opt_state: PyTree,
     """
     head_leaves = _flatten(head)
     opt_leaves = [] if opt_state is None else _flatten(opt_state)
-    meta = dict(format_version=FORMAT_VERSION, step=int(step), config=spec.config_text, layout=spec.layout_json,
-                token_dim=int(spec.token_dim), hidden=int(spec.hidden), loader_state=loader_state,
-                n_head=len(head_leaves), n_opt=len(opt_leaves), camera_centre=getattr(head, "centre", None),
-                extra=extra or {})
+    meta = dict(
+        format_version=FORMAT_VERSION,
+        step=int(step),
+        config=spec.config_text,
+        layout=spec.layout_json,
+        token_dim=int(spec.token_dim),
+        hidden=int(spec.hidden),
+        loader_state=loader_state,
+        n_head=len(head_leaves),
+        n_opt=len(opt_leaves),
+        camera_centre=getattr(head, "centre", None),
+        extra=extra or {},
+    )
     arrays = {"meta": np.array(json.dumps(meta))}
     arrays.update({f"head/{i}": a for i, a in enumerate(head_leaves)})
     arrays.update({f"opt/{i}": a for i, a in enumerate(opt_leaves)})
@@ -131,7 +148,15 @@ class Checkpoint:
                 self._opt = [z[f"opt/{i}"] for i in range(meta["n_opt"])]
         except FileNotFoundError:
             raise InputError(path, "checkpoint not found") from None
-        except (OSError, ValueError, KeyError, json.JSONDecodeError, zipfile.BadZipFile, EOFError, zlib.error) as exc:
+        except (
+            OSError,
+            ValueError,
+            KeyError,
+            json.JSONDecodeError,
+            zipfile.BadZipFile,
+            EOFError,
+            zlib.error,
+        ) as exc:
             raise InputError(path, f"unreadable checkpoint ({type(exc).__name__}: {exc})") from None
         if meta.get("format_version") != FORMAT_VERSION:
             raise InputError(path, f"checkpoint format {meta.get('format_version')} is not {FORMAT_VERSION}")
@@ -148,7 +173,10 @@ class Checkpoint:
     def head(self, like: PyTree) -> PyTree:
         """The stored head, poured into the structure of ``like`` (a head of the same sizes), with
         the stored camera centre (where the head has one) in place of ``like``'s."""
-        if self.camera_centre is not None and getattr(like, "centre", self.camera_centre) != self.camera_centre:
+        if (
+            self.camera_centre is not None
+            and getattr(like, "centre", self.camera_centre) != self.camera_centre
+        ):
             try:
                 like = dataclasses.replace(like, centre=self.camera_centre)
             except ValueError as exc:
@@ -210,7 +238,9 @@ def _warn_stderr(text: str) -> None:
     print(f"warning: {text}", file=sys.stderr, flush=True)
 
 
-def latest_checkpoint(path: str | os.PathLike, warn: Callable[[str], None] | None = _warn_stderr) -> Path | None:
+def latest_checkpoint(
+    path: str | os.PathLike, warn: Callable[[str], None] | None = _warn_stderr
+) -> Path | None:
     """The checkpoint a path means: a ``.npz`` itself, or the newest *readable* one in a run or
     checkpoints folder (``LATEST``'s target first, then by step). A truncated or corrupt newer file is
     skipped with a warning (``warn``), so a run killed while a disk filled up still resumes and
@@ -232,8 +262,10 @@ def latest_checkpoint(path: str | os.PathLike, warn: Callable[[str], None] | Non
         for cand in cands:
             if is_readable(cand):
                 if skipped and warn is not None:
-                    warn(f"{', '.join(str(p) for p in skipped)}: truncated or corrupt checkpoint skipped; "
-                         f"using {cand.name} (step {checkpoint_step(cand)})")
+                    warn(
+                        f"{', '.join(str(p) for p in skipped)}: truncated or corrupt checkpoint skipped; "
+                        f"using {cand.name} (step {checkpoint_step(cand)})"
+                    )
                 return cand
             skipped.append(cand)
         if skipped:

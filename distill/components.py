@@ -54,8 +54,9 @@ def _base_head(spacing_mm, token_dim, encoder_seed, domain_shift, hidden, base_s
     from distill.features.synthetic import default_encoder
 
     rig = student_rig(spacing_mm)
-    return fit_base_head(rig, default_encoder(rig, token_dim, encoder_seed, domain_shift), hidden=hidden,
-                         seed=base_seed)
+    return fit_base_head(
+        rig, default_encoder(rig, token_dim, encoder_seed, domain_shift), hidden=hidden, seed=base_seed
+    )
 
 
 def _sam3dbody(ckpt: str, centre: str | None):
@@ -84,8 +85,11 @@ def asset_digest(cfg: Config) -> str:
     """The content digests of the files the student body and head are built from (the MHR asset and
     SAM 3D Body's checkpoint; empty for the procedural body): part of a model source's fingerprint,
     so that an asset replaced at the same path invalidates cached predictions."""
-    parts = [f"{spec}={path_digest(_target(spec, cfg))}" for spec in (cfg.model.body, cfg.model.head)
-             if spec.startswith(("mhr:", "sam3dbody:"))]
+    parts = [
+        f"{spec}={path_digest(_target(spec, cfg))}"
+        for spec in (cfg.model.body, cfg.model.head)
+        if spec.startswith(("mhr:", "sam3dbody:"))
+    ]
     return "|".join(parts)
 
 
@@ -117,8 +121,14 @@ def base_head_for(cfg: Config) -> PoseHead | SAM3DHead:
     if cfg.model.head.startswith("sam3dbody:"):
         return _sam3dbody(_target(cfg.model.head, cfg), camera_centre(cfg))[0]
     f = cfg.features
-    return _base_head(float(cfg.data.mesh_spacing_mm), f.token_dim, f.encoder_seed, f.domain_shift, f.hidden,
-                      cfg.train.base_seed)
+    return _base_head(
+        float(cfg.data.mesh_spacing_mm),
+        f.token_dim,
+        f.encoder_seed,
+        f.domain_shift,
+        f.hidden,
+        cfg.train.base_seed,
+    )
 
 
 def token_dim(cfg: Config) -> int:

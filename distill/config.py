@@ -95,14 +95,20 @@ class Config:
     def _sections_agree(self) -> "Config":
         m = self.model
         if (m.body == "procedural") != (m.head == "fitted"):
-            raise ValueError("model.body = 'mhr:…' goes with model.head = 'sam3dbody:CKPT' (SAM 3D Body's head drives "
-                             "MHR), and the procedural body with the fitted head")
+            raise ValueError(
+                "model.body = 'mhr:…' goes with model.head = 'sam3dbody:CKPT' (SAM 3D Body's head drives "
+                "MHR), and the procedural body with the fitted head"
+            )
         if m.camera_centre != "auto" and m.head == "fitted":
-            raise ValueError(f"model.camera_centre = {m.camera_centre!r} is the centre of SAM 3D Body's camera "
-                             "head (model.head = 'sam3dbody:CKPT'); the fitted head has no camera of its own")
+            raise ValueError(
+                f"model.camera_centre = {m.camera_centre!r} is the centre of SAM 3D Body's camera "
+                "head (model.head = 'sam3dbody:CKPT'); the fitted head has no camera of its own"
+            )
         if m.body != "procedural" and self.data.features == "synthetic":
-            raise ValueError("data.features = 'synthetic' encodes procedural-rig parameters; with model.body = "
-                             "'mhr:…' use cached:DIR or module:… pose tokens (e.g. distill.features.sam3dbody)")
+            raise ValueError(
+                "data.features = 'synthetic' encodes procedural-rig parameters; with model.body = "
+                "'mhr:…' use cached:DIR or module:… pose tokens (e.g. distill.features.sam3dbody)"
+            )
         return self
 
 
@@ -117,7 +123,9 @@ def _plain(value: Any) -> Any:
 _ADAPTER = pydantic.TypeAdapter(Config)
 
 
-def config_from_dict(data: dict[str, Any], path: str | os.PathLike | None = None, base_dir: str = "") -> Config:
+def config_from_dict(
+    data: dict[str, Any], path: str | os.PathLike | None = None, base_dir: str = ""
+) -> Config:
     """Build and validate a :class:`Config` from a nested dict (as read from TOML).
 
     Raises:
@@ -136,7 +144,7 @@ def config_from_dict(data: dict[str, Any], path: str | os.PathLike | None = None
 def _problem(e: dict[str, Any]) -> str:
     """One pydantic error as one line: ``section.key: what is wrong, got value``."""
     loc, kind = [str(x) for x in e["loc"]], e["type"]
-    if kind == "value_error":                       # the validators' own messages name their keys
+    if kind == "value_error":  # the validators' own messages name their keys
         return str(e["ctx"]["error"])
     if kind == "unexpected_keyword_argument":
         if len(loc) == 1:
@@ -146,7 +154,7 @@ def _problem(e: dict[str, Any]) -> str:
     if len(loc) == 1:
         return f"[{loc[0]}] must be a table"
     key = ".".join(loc[:2])
-    if kind in ("missing", "too_long", "too_short"):                # a fixed-length list (tuple)
+    if kind in ("missing", "too_long", "too_short"):  # a fixed-length list (tuple)
         return f"{key} has the wrong number of entries, got {e['input']!r}"
     if kind == "string_pattern_mismatch":
         return f"{key} must be {SECTIONS[loc[0]].__pydantic_fields__[loc[1]].description}, got {e['input']!r}"
@@ -158,10 +166,17 @@ def _problem(e: dict[str, Any]) -> str:
 
 #: pydantic error types → what the value must be, in the words of the config's documentation
 _RULES = {
-    "greater_than": "> {gt}", "greater_than_equal": "≥ {ge}", "less_than_equal": "≤ {le}",
-    "int_type": "an integer", "bool_type": "true or false", "string_type": "a string",
-    "float_type": "a number", "finite_number": "a finite number", "literal_error": "{expected}",
-    "tuple_type": "a list", "dataclass_type": "a table",
+    "greater_than": "> {gt}",
+    "greater_than_equal": "≥ {ge}",
+    "less_than_equal": "≤ {le}",
+    "int_type": "an integer",
+    "bool_type": "true or false",
+    "string_type": "a string",
+    "float_type": "a number",
+    "finite_number": "a finite number",
+    "literal_error": "{expected}",
+    "tuple_type": "a list",
+    "dataclass_type": "a table",
 }
 
 

@@ -52,16 +52,26 @@ if TYPE_CHECKING:
     from jaxtyping import Float, Int
 
 N_IDENTITY, N_EXPRESSION = 45, 72
-_S3D = ("scale_mean", "scale_comps", "hand_pose_mean", "hand_pose_comps", "hand_joint_idxs_left",
-        "hand_joint_idxs_right")
+_S3D = (
+    "scale_mean",
+    "scale_comps",
+    "hand_pose_mean",
+    "hand_pose_comps",
+    "hand_joint_idxs_left",
+    "hand_joint_idxs_right",
+)
 
 
 def _np(x) -> np.ndarray:
     return np.asarray(x.detach().cpu().numpy() if hasattr(x, "detach") else x)
 
 
-def regroup_skinning(joint_idx: Int[np.ndarray, " n"], weights: Float[np.ndarray, " n"],
-                     vert_idx: Int[np.ndarray, " n"], n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
+def regroup_skinning(
+    joint_idx: Int[np.ndarray, " n"],
+    weights: Float[np.ndarray, " n"],
+    vert_idx: Int[np.ndarray, " n"],
+    n_vertices: int,
+) -> tuple[np.ndarray, np.ndarray]:
     """Flattened ``(joint, weight, vertex)`` triplets → ``[V, K]`` indices and weights (zero padded)."""
     joint_idx, weights, vert_idx = (np.asarray(a).reshape(-1) for a in (joint_idx, weights, vert_idx))
     order = np.argsort(vert_idx, kind="stable")
@@ -91,17 +101,27 @@ def extract(model: Any, lod: int) -> dict:
         raise ValueError(f"expected {n_blend} blendshapes, got {shapes.shape[0]}")
     base = _np(bs.base_shape).astype(np.float32)
     V = base.shape[0]
-    sidx, sw = regroup_skinning(_np(lbs.skin_indices_flattened), _np(lbs.skin_weights_flattened),
-                                _np(lbs.vert_indices_flattened), V)
-    out = dict(parents=parents, joint_offsets=_np(sk.joint_translation_offsets).astype(np.float32),
-               joint_prerotations=_np(sk.joint_prerotations).astype(np.float32),
-               parameter_transform=T[:, : T.shape[1] - n_blend], inverse_bind_pose=_np(lbs.inverse_bind_pose).astype(np.float32),
-               skin_indices=sidx, skin_weights=sw, base_shape=base, identity_basis=shapes[:N_IDENTITY],
-               expression_basis=shapes[N_IDENTITY:], faces=_np(ct.mesh.faces).astype(np.int64), lod=np.int64(lod))
+    sidx, sw = regroup_skinning(
+        _np(lbs.skin_indices_flattened), _np(lbs.skin_weights_flattened), _np(lbs.vert_indices_flattened), V
+    )
+    out = dict(
+        parents=parents,
+        joint_offsets=_np(sk.joint_translation_offsets).astype(np.float32),
+        joint_prerotations=_np(sk.joint_prerotations).astype(np.float32),
+        parameter_transform=T[:, : T.shape[1] - n_blend],
+        inverse_bind_pose=_np(lbs.inverse_bind_pose).astype(np.float32),
+        skin_indices=sidx,
+        skin_weights=sw,
+        base_shape=base,
+        identity_basis=shapes[:N_IDENTITY],
+        expression_basis=shapes[N_IDENTITY:],
+        faces=_np(ct.mesh.faces).astype(np.int64),
+        lod=np.int64(lod),
+    )
     pc = model.pose_correctives_model
     if pc is not None:
         sparse, dense = pc.pose_dirs_predictor[0], pc.pose_dirs_predictor[2]
-        W = _np(dense.weight).astype(np.float32)                     # [V·3, H]
+        W = _np(dense.weight).astype(np.float32)  # [V·3, H]
         out["corr_indices"] = _np(sparse.sparse_indices).astype(np.int64)
         out["corr_weights"] = _np(sparse.sparse_weight).astype(np.float32)
         out["corr_components"] = np.ascontiguousarray(W.T.reshape(W.shape[1], V, 3))
@@ -125,12 +145,16 @@ def sam3dbody_arrays(path: str | os.PathLike) -> dict:
         sd = {k: _np(v) for k, v in obj.items() if hasattr(v, "detach")}
     for pre in ("module.", "model."):
         if sd and all(k.startswith(pre) for k in sd):
-            sd = {k[len(pre):]: v for k, v in sd.items()}
+            sd = {k[len(pre) :]: v for k, v in sd.items()}
     out = {f"s3d_{n}": np.asarray(sd[f"head_pose.{n}"]) for n in _S3D}
     km = np.asarray(sd["head_pose.keypoint_mapping"], np.float32)
     r, c = np.nonzero(km)
-    out.update(kp_rows=r.astype(np.int64), kp_cols=c.astype(np.int64), kp_weights=km[r, c],
-               n_keypoints=np.int64(km.shape[0]))
+    out.update(
+        kp_rows=r.astype(np.int64),
+        kp_cols=c.astype(np.int64),
+        kp_weights=km[r, c],
+        n_keypoints=np.int64(km.shape[0]),
+    )
     return out
 
 
@@ -143,12 +167,17 @@ def official_check(model: Any, n: int, seed: int = 0) -> dict:
     ident = rng.normal(0, 1.0, (n, N_IDENTITY)).astype(np.float32)
     theta = rng.normal(0, 0.3, (n, P)).astype(np.float32)
     theta[:, :3] = rng.normal(0, 10.0, (n, 3))
-    theta[:, P - 68:] = rng.normal(0, 0.1, (n, 68))
+    theta[:, P - 68 :] = rng.normal(0, 0.1, (n, 68))
     expr = rng.normal(0, 0.5, (n, N_EXPRESSION)).astype(np.float32)
     with torch.no_grad():
         verts, skel = model(torch.from_numpy(ident), torch.from_numpy(theta), torch.from_numpy(expr))
-    return dict(check_identity=ident, check_model_params=theta, check_expression=expr,
-                check_vertices=_np(verts).astype(np.float32), check_joints=_np(skel)[..., :3].astype(np.float32))
+    return dict(
+        check_identity=ident,
+        check_model_params=theta,
+        check_expression=expr,
+        check_vertices=_np(verts).astype(np.float32),
+        check_joints=_np(skel)[..., :3].astype(np.float32),
+    )
 
 
 def bundled_libstdcxx() -> Path | None:
@@ -202,8 +231,12 @@ def load_official(asset_dir: str | os.PathLike, lod: int = 1) -> Any:
     if not all(n.startswith("blend_") for n in character.parameter_transform.names[-n_blend:]):
         character = character.with_blend_shape(character.blend_shape)
     official.set_blendshape_parameter_sets(character)
-    return official.MHR._create_model(character, str(folder / f"corrective_blendshapes_lod{lod}.npz"),
-                                      str(folder / "corrective_activation.npz"), cpu)
+    return official.MHR._create_model(
+        character,
+        str(folder / f"corrective_blendshapes_lod{lod}.npz"),
+        str(folder / "corrective_activation.npz"),
+        cpu,
+    )
 
 
 def write_npz(out: str | os.PathLike, arrays: dict) -> Path:
@@ -217,8 +250,9 @@ def write_npz(out: str | os.PathLike, arrays: dict) -> Path:
     return out
 
 
-def convert_model(model: Any, lod: int, out: str | os.PathLike, sam3dbody: str | os.PathLike | None = None,
-                  check: int = 0) -> Path:
+def convert_model(
+    model: Any, lod: int, out: str | os.PathLike, sam3dbody: str | os.PathLike | None = None, check: int = 0
+) -> Path:
     """Write an official ``MHR`` module's arrays (+ SAM 3D Body's buffers, + ``check`` official
     forwards) to ``out``. Returns ``out``."""
     arrays = extract(model, lod)
@@ -229,18 +263,29 @@ def convert_model(model: Any, lod: int, out: str | os.PathLike, sam3dbody: str |
     return write_npz(out, arrays)
 
 
-def convert(asset_dir: str | os.PathLike, lod: int = 1, out: str | os.PathLike = "mhr_lod1.npz",
-            sam3dbody: str | os.PathLike | None = None, check: int = 0) -> Path:
+def convert(
+    asset_dir: str | os.PathLike,
+    lod: int = 1,
+    out: str | os.PathLike = "mhr_lod1.npz",
+    sam3dbody: str | os.PathLike | None = None,
+    check: int = 0,
+) -> Path:
     """Read the official assets in ``asset_dir`` and write ``out`` (atomically). Returns ``out``.
 
     Where pymomentum's ``libstdc++`` is not preloaded in this process, the conversion runs in a
     child process that preloads it (module docstring)."""
     env = preload_env()
     if env is not None:
-        cmd = [sys.executable, str(Path(__file__).resolve()), *_cli_args(asset_dir, lod, out, sam3dbody, check)]
+        cmd = [
+            sys.executable,
+            str(Path(__file__).resolve()),
+            *_cli_args(asset_dir, lod, out, sam3dbody, check),
+        ]
         done = subprocess.run(cmd, env=env, capture_output=True, text=True)
         if done.returncode != 0:
-            tail = (done.stderr or done.stdout).strip().splitlines()[-1:] or [f"exit status {done.returncode}"]
+            tail = (done.stderr or done.stdout).strip().splitlines()[-1:] or [
+                f"exit status {done.returncode}"
+            ]
             raise RuntimeError(f"convert_mhr failed on {asset_dir}: {tail[0]}")
         return Path(out)
     return convert_model(load_official(asset_dir, lod), lod, out, sam3dbody, check)
@@ -251,8 +296,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("asset_dir")
     ap.add_argument("--lod", type=int, default=1)
     ap.add_argument("--out", default=None, help="default: mhr_lod{LOD}.npz")
-    ap.add_argument("--sam3dbody", default=None, help="SAM 3D Body checkpoint: add its keypoint map and PCA buffers")
-    ap.add_argument("--check", type=int, default=8, help="random official forwards stored for `mvbench distill check-mhr`")
+    ap.add_argument(
+        "--sam3dbody", default=None, help="SAM 3D Body checkpoint: add its keypoint map and PCA buffers"
+    )
+    ap.add_argument(
+        "--check", type=int, default=8, help="random official forwards stored for `mvbench distill check-mhr`"
+    )
     a = ap.parse_args(argv)
     out = convert(a.asset_dir, a.lod, a.out or f"mhr_lod{a.lod}.npz", a.sam3dbody, a.check)
     print(f"wrote {out}")

@@ -24,8 +24,11 @@ from jaxtyping import Array, Float
 from mvbench.lens import N_DIST, project_camera_frame
 
 
-def crop_box(bbox: Float[np.ndarray, "4"] | tuple[float, float, float, float], padding: float = 1.25,
-             aspect: float = 0.75) -> tuple[float, float, float, float]:
+def crop_box(
+    bbox: Float[np.ndarray, "4"] | tuple[float, float, float, float],
+    padding: float = 1.25,
+    aspect: float = 0.75,
+) -> tuple[float, float, float, float]:
     """``bbox (x0, y0, x1, y1)`` px → padded box ``(x0, y0, w, h)`` with ``w / h = aspect``, same centre."""
     x0, y0, x1, y1 = [float(v) for v in bbox]
     cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
@@ -37,8 +40,9 @@ def crop_box(bbox: Float[np.ndarray, "4"] | tuple[float, float, float, float], p
     return cx - 0.5 * w, cy - 0.5 * h, w, h
 
 
-def crop_intrinsics(K_full: Float[np.ndarray, "3 3"], box: tuple[float, float, float, float],
-                    size: tuple[int, int]) -> Float[np.ndarray, "3 3"]:
+def crop_intrinsics(
+    K_full: Float[np.ndarray, "3 3"], box: tuple[float, float, float, float], size: tuple[int, int]
+) -> Float[np.ndarray, "3 3"]:
     """``[3,3]`` intrinsics of the crop ``box (x0, y0, w, h)`` resampled to ``size (H, W)``."""
     x0, y0, w, h = box
     H, W = size
@@ -48,9 +52,12 @@ def crop_intrinsics(K_full: Float[np.ndarray, "3 3"], box: tuple[float, float, f
     return A @ np.asarray(K_full, dtype=np.float64)
 
 
-def project_to_crop(points_cam: Float[np.ndarray | Array, "*batch 3"], K_crop: Float[np.ndarray | Array, "3 3"],
-                    dist: Float[np.ndarray | Array, " n"] | None = None,
-                    xp: ModuleType = np) -> Float[np.ndarray | Array, "*batch 2"]:
+def project_to_crop(
+    points_cam: Float[np.ndarray | Array, "*batch 3"],
+    K_crop: Float[np.ndarray | Array, "3 3"],
+    dist: Float[np.ndarray | Array, " n"] | None = None,
+    xp: ModuleType = np,
+) -> Float[np.ndarray | Array, "*batch 2"]:
     """``[...,3]`` camera-frame mm → ``[...,2]`` crop px: the full camera's lens (``dist``, 4, 5 or
     8 OpenCV terms; None = pinhole) then the crop's intrinsics ``K_crop``.
 
@@ -78,11 +85,18 @@ class CropCamera:
     K_full: np.ndarray
 
     @classmethod
-    def from_bbox(cls, bbox: Float[np.ndarray, "4"] | tuple[float, float, float, float],
-                  K_full: Float[np.ndarray, "3 3"],
-                  size: tuple[int, int] = (256, 192), padding: float = 1.25, aspect: float = 0.75) -> "CropCamera":
+    def from_bbox(
+        cls,
+        bbox: Float[np.ndarray, "4"] | tuple[float, float, float, float],
+        K_full: Float[np.ndarray, "3 3"],
+        size: tuple[int, int] = (256, 192),
+        padding: float = 1.25,
+        aspect: float = 0.75,
+    ) -> "CropCamera":
         box = crop_box(bbox, padding, aspect)
-        return cls(box=box, size=tuple(size), K=crop_intrinsics(K_full, box, size), K_full=np.asarray(K_full, float))
+        return cls(
+            box=box, size=tuple(size), K=crop_intrinsics(K_full, box, size), K_full=np.asarray(K_full, float)
+        )
 
     @property
     def scale(self) -> float:
@@ -101,9 +115,12 @@ class CropCamera:
         s = np.array([self.size[1] / w, self.size[0] / h])
         return (np.asarray(uv_crop) + 0.5) / s + np.array([x0, y0])
 
-    def project(self, points_cam: Float[np.ndarray | Array, "*batch 3"],
-                dist: Float[np.ndarray | Array, " n"] | None = None,
-                xp: ModuleType = np) -> Float[np.ndarray | Array, "*batch 2"]:
+    def project(
+        self,
+        points_cam: Float[np.ndarray | Array, "*batch 3"],
+        dist: Float[np.ndarray | Array, " n"] | None = None,
+        xp: ModuleType = np,
+    ) -> Float[np.ndarray | Array, "*batch 2"]:
         """``[...,3]`` camera-frame mm → ``[...,2]`` crop px (with the full camera's distortion if
         given): :func:`project_to_crop` with this crop's ``K``."""
         return project_to_crop(xp.asarray(points_cam), xp.asarray(self.K), dist, xp=xp)

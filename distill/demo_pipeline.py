@@ -66,11 +66,30 @@ class DemoPlan:
     @classmethod
     def make(cls, quick: bool, seed: int) -> "DemoPlan":
         if quick:
-            return cls(heldout=6, train=6, recordings=1, frames=200, cameras=8, image_size=(960, 540),
-                       board_frames=24, steps=150, seed=seed)
-        return cls(heldout=10, train=16, recordings=2, frames=400, cameras=8, image_size=(1920, 1080),
-                   board_frames=40, steps=300, seed=seed, board_video=tuple(BOARD_VIDEO.items()),
-                   board_extent_mm=BOARD_EXTENT_MM)
+            return cls(
+                heldout=6,
+                train=6,
+                recordings=1,
+                frames=200,
+                cameras=8,
+                image_size=(960, 540),
+                board_frames=24,
+                steps=150,
+                seed=seed,
+            )
+        return cls(
+            heldout=10,
+            train=16,
+            recordings=2,
+            frames=400,
+            cameras=8,
+            image_size=(1920, 1080),
+            board_frames=40,
+            steps=300,
+            seed=seed,
+            board_video=tuple(BOARD_VIDEO.items()),
+            board_extent_mm=BOARD_EXTENT_MM,
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -99,8 +118,13 @@ class StepCache:
     runs, ``echo`` its closing line, or the one line of a step reused.
     """
 
-    def __init__(self, path: Path, echo: Callable[[str], None] = _quiet,
-                 heading: Callable[[str], None] | None = None, force: bool = False) -> None:
+    def __init__(
+        self,
+        path: Path,
+        echo: Callable[[str], None] = _quiet,
+        heading: Callable[[str], None] | None = None,
+        force: bool = False,
+    ) -> None:
         self.path = Path(path)
         self.echo, self.heading = echo, heading or echo
         self.done = {} if force or not self.path.exists() else json.loads(self.path.read_text())
@@ -124,10 +148,17 @@ class StepCache:
         return result
 
 
-def run_demo(out: str | Path = "mvbench-demo", seed: int = 0, quick: bool = False, force: bool = False, *,
-             progress: Progress = SILENT, echo: Callable[[str], None] = _quiet,
-             heading: Callable[[str], None] | None = None,
-             on_compile: Callable[[Sequence[str]], object] | None = None) -> DemoResult:
+def run_demo(
+    out: str | Path = "mvbench-demo",
+    seed: int = 0,
+    quick: bool = False,
+    force: bool = False,
+    *,
+    progress: Progress = SILENT,
+    echo: Callable[[str], None] = _quiet,
+    heading: Callable[[str], None] | None = None,
+    on_compile: Callable[[Sequence[str]], object] | None = None,
+) -> DemoResult:
     """The whole study on a synthetic cohort in ``out``: calibrate, triangulate, distil, evaluate, report.
 
     Args:
@@ -151,28 +182,65 @@ def run_demo(out: str | Path = "mvbench-demo", seed: int = 0, quick: bool = Fals
     plan = DemoPlan.make(quick, seed)
     out.mkdir(parents=True, exist_ok=True)
     steps = StepCache(out / "steps.json", echo, heading, force=force)
-    cohort, run_dir, eval_dir, report_dir = out / "cohort", out / "runs" / "distilled", out / "eval", out / "report"
+    cohort, run_dir, eval_dir, report_dir = (
+        out / "cohort",
+        out / "runs" / "distilled",
+        out / "eval",
+        out / "report",
+    )
     t0 = time.perf_counter()
     k1 = step_key("synth", dataclasses.asdict(plan), CAREGIVER)
-    steps.run(1, "synthetic cohort (with ground truth and board videos)", "synth", k1,
-              lambda: _synth(plan, cohort, progress, echo))
+    steps.run(
+        1,
+        "synthetic cohort (with ground truth and board videos)",
+        "synth",
+        k1,
+        lambda: _synth(plan, cohort, progress, echo),
+    )
     k2 = step_key(k1, "calibrate", BOARD)
-    steps.run(2, "calibrate each held-out session from its board videos", "calibrate", k2,
-              lambda: _calibrate(cohort, progress, echo))
+    steps.run(
+        2,
+        "calibrate each held-out session from its board videos",
+        "calibrate",
+        k2,
+        lambda: _calibrate(cohort, progress, echo),
+    )
     k3 = step_key(k2, "reference", ReferenceParams().method)  # a changed method is a new step
-    if on_compile is not None and not steps.fresh("reference", k3):  # the first step that calls numba's kernels
+    if on_compile is not None and not steps.fresh(
+        "reference", k3
+    ):  # the first step that calls numba's kernels
         on_compile(KERNELS)
-    steps.run(3, "robust reference triangulation (sapiens, calibrated rig)", "reference", k3,
-              lambda: _reference(cohort, eval_dir / "cache", echo))
+    steps.run(
+        3,
+        "robust reference triangulation (sapiens, calibrated rig)",
+        "reference",
+        k3,
+        lambda: _reference(cohort, eval_dir / "cache", echo),
+    )
     k4 = step_key(k1, "distill", plan.steps, _distill_settings(plan))  # a changed objective is a new run
-    steps.run(4, "distil the teacher into the base head (training infants)", "distill", k4,
-              lambda: _distill(plan, cohort, run_dir, progress, echo))
+    steps.run(
+        4,
+        "distil the teacher into the base head (training infants)",
+        "distill",
+        k4,
+        lambda: _distill(plan, cohort, run_dir, progress, echo),
+    )
     k5 = step_key(k3, k4, "evaluate")
-    steps.run(5, "evaluate sapiens, base and distilled on the held-out infants", "evaluate", k5,
-              lambda: _evaluate(cohort, run_dir, eval_dir, progress))
+    steps.run(
+        5,
+        "evaluate sapiens, base and distilled on the held-out infants",
+        "evaluate",
+        k5,
+        lambda: _evaluate(cohort, run_dir, eval_dir, progress),
+    )
     k6 = step_key(k5, "report")
-    rep = steps.run(6, "report: tables, slope plots, loss composition", "report", k6,
-                    lambda: _report(eval_dir, run_dir, report_dir))
+    rep = steps.run(
+        6,
+        "report: tables, slope plots, loss composition",
+        "report",
+        k6,
+        lambda: _report(eval_dir, run_dir, report_dir),
+    )
     result = DemoResult(out, steps.done, Path(rep["index"]), rep["headline"], time.perf_counter() - t0)
     (heading or echo)("headline")
     for line in headline_lines(result):
@@ -188,14 +256,20 @@ def headline_lines(result: DemoResult) -> list[str]:
     p, m = result.headline["pck10_body"], result.headline["pa_mpjpe_core11_mm"]
     lines = []
     if cal:
-        lines.append(f"calibration (worst camera vs truth): focal {cal['focal_pct']:.3f} %, rotation "
-                     f"{cal['rotation_deg']:.3f}°, centre {cal['centre_mm']:.2f} mm, RMS {cal['rms_px']:.2f} px")
+        lines.append(
+            f"calibration (worst camera vs truth): focal {cal['focal_pct']:.3f} %, rotation "
+            f"{cal['rotation_deg']:.3f}°, centre {cal['centre_mm']:.2f} mm, RMS {cal['rms_px']:.2f} px"
+        )
     if ref:
         lines.append(f"reference vs ground truth: median {ref['median_mm']:.1f} mm (core13)")
-    lines.append(f"PCK@10 body (median over infants): base {p['base']:.3f} → distilled {p['distilled']:.3f} "
-                 f"(Wilcoxon p = {p['p']:.3g})")
-    lines.append(f"PA-MPJPE core11 (median over infants): base {m['base']:.1f} mm → distilled "
-                 f"{m['distilled']:.1f} mm (Wilcoxon p = {m['p']:.3g})")
+    lines.append(
+        f"PCK@10 body (median over infants): base {p['base']:.3f} → distilled {p['distilled']:.3f} "
+        f"(Wilcoxon p = {p['p']:.3g})"
+    )
+    lines.append(
+        f"PA-MPJPE core11 (median over infants): base {m['base']:.1f} mm → distilled "
+        f"{m['distilled']:.1f} mm (Wilcoxon p = {m['p']:.3g})"
+    )
     lines.append(f"report: {result.report}   ({result.seconds:.0f} s this run)")
     return lines
 
@@ -204,9 +278,16 @@ def _synth(plan: DemoPlan, cohort: Path, progress: Progress, echo) -> dict:
     from calib.synthetic import BoardRendering, VideoEncoding, render_board_videos
     from mvbench.synth import SynthConfig, count_recordings, plan_sessions, session_rig, write_cohort
 
-    cfg = SynthConfig(subjects=plan.heldout, train_subjects=plan.train, recordings_per_session=plan.recordings,
-                      frames=plan.frames, cameras=plan.cameras, image_size=plan.image_size, seed=plan.seed,
-                      caregiver=CAREGIVER)
+    cfg = SynthConfig(
+        subjects=plan.heldout,
+        train_subjects=plan.train,
+        recordings_per_session=plan.recordings,
+        frames=plan.frames,
+        cameras=plan.cameras,
+        image_size=plan.image_size,
+        seed=plan.seed,
+        caregiver=CAREGIVER,
+    )
     heldout = [p for p in plan_sessions(cfg) if p.role == "heldout"]
     with progress.task("cohort", total=count_recordings(cfg)) as task:
         write_cohort(cohort, cfg, overwrite=True, on_recording=lambda _r: task.advance())
@@ -215,11 +296,19 @@ def _synth(plan: DemoPlan, cohort: Path, progress: Progress, echo) -> dict:
     encoding = VideoEncoding(**dict(plan.board_video))
     with progress.task("board videos", total=len(heldout)) as task:
         for i, p in enumerate(heldout):
-            render_board_videos(session_rig(cfg, p), BOARD, cohort / p.subject / p.session / "calibration",
-                                rendering, encoding, seed=plan.seed * 1000 + i)
+            render_board_videos(
+                session_rig(cfg, p),
+                BOARD,
+                cohort / p.subject / p.session / "calibration",
+                rendering,
+                encoding,
+                seed=plan.seed * 1000 + i,
+            )
             task.advance()
-    echo(f"   {plan.heldout} held-out infants × {plan.recordings} recording(s) on {plan.cameras} cameras, "
-         f"{plan.train} training infants (one camera each), {plan.frames} frames per recording")
+    echo(
+        f"   {plan.heldout} held-out infants × {plan.recordings} recording(s) on {plan.cameras} cameras, "
+        f"{plan.train} training infants (one camera each), {plan.frames} frames per recording"
+    )
     return {"heldout": [f"{p.subject}/{p.session}" for p in heldout]}
 
 
@@ -242,8 +331,10 @@ def _calibrate(cohort: Path, progress: Progress, echo) -> dict:
             rows.append(dict(session=f"{s.subject}/{s.name}", **worst_camera(err, rig.metadata["error"])))
             task.advance()
     worst = worst_of(rows, ("rms_px", "focal_pct", "rotation_deg", "centre_mm"))
-    echo(f"   {len(rows)} sessions; worst camera: RMS {worst['rms_px']:.2f} px, focal {worst['focal_pct']:.3f} %, "
-         f"rotation {worst['rotation_deg']:.3f}°, centre {worst['centre_mm']:.2f} mm (vs the true rig)")
+    echo(
+        f"   {len(rows)} sessions; worst camera: RMS {worst['rms_px']:.2f} px, focal {worst['focal_pct']:.3f} %, "
+        f"rotation {worst['rotation_deg']:.3f}°, centre {worst['centre_mm']:.2f} mm (vs the true rig)"
+    )
     return {"sessions": rows, "worst": worst}
 
 
@@ -267,11 +358,22 @@ def _reference(cohort: Path, cache: Path, echo) -> dict:
         for rec in s.recordings:
             ref = load_or_build_reference(rec, rig, ReferenceParams(), cache)
             gt = load_ground_truth(rec.ground_truth_path)
-            errs.append(reference_errors_mm(ref.frame_index, ref.points, gt["frame_index"], gt["keypoints_3d"],
-                                            centres, true_centres, core13))
+            errs.append(
+                reference_errors_mm(
+                    ref.frame_index,
+                    ref.points,
+                    gt["frame_index"],
+                    gt["keypoints_3d"],
+                    centres,
+                    true_centres,
+                    core13,
+                )
+            )
     out = {**error_summary_mm(np.concatenate(errs)), "method": ReferenceParams().method}
-    echo(f"   reference vs ground truth (core13): median {out['median_mm']:.1f} mm, mean {out['mean_mm']:.1f} mm, "
-         f"95th percentile {out['p95_mm']:.1f} mm ({out['method']})")
+    echo(
+        f"   reference vs ground truth (core13): median {out['median_mm']:.1f} mm, mean {out['mean_mm']:.1f} mm, "
+        f"95th percentile {out['p95_mm']:.1f} mm ({out['method']})"
+    )
     return out
 
 
@@ -314,5 +416,7 @@ def _report(eval_dir: Path, run_dir: Path, out: Path) -> dict:
     from reports.stats import headline
 
     index = write_report([eval_dir], "base", out, train_log=run_dir / "log.csv")
-    head = headline(pd.read_csv(eval_dir / "per_infant.csv"), "base", "distilled", ["pck10_body", "pa_mpjpe_core11_mm"])
+    head = headline(
+        pd.read_csv(eval_dir / "per_infant.csv"), "base", "distilled", ["pck10_body", "pa_mpjpe_core11_mm"]
+    )
     return {"index": str(index), "headline": head}

@@ -21,8 +21,15 @@ def touches_edge(mask: Mask, margin_px: int = 1, xp: ModuleType = np) -> Bool[np
     return xp.any(mask[:m]) | xp.any(mask[-m:]) | xp.any(mask[:, :m]) | xp.any(mask[:, -m:])
 
 
-def accept_detection(det_score: float | Float[np.ndarray | Array, ""], mask: Mask, *, min_score: float = 0.5,
-                     min_mask_px: int = 5000, edge_margin_px: int = 1, xp: ModuleType = np) -> Bool[np.ndarray | Array, ""]:
+def accept_detection(
+    det_score: float | Float[np.ndarray | Array, ""],
+    mask: Mask,
+    *,
+    min_score: float = 0.5,
+    min_mask_px: int = 5000,
+    edge_margin_px: int = 1,
+    xp: ModuleType = np,
+) -> Bool[np.ndarray | Array, ""]:
     """Pre-teacher gate on a full-frame detection (``mask [H,W]`` bool; NaN score rejects)."""
     return (det_score > min_score) & (xp.sum(mask) >= min_mask_px) & ~touches_edge(mask, edge_margin_px, xp)
 
@@ -40,8 +47,15 @@ def fraction_inside(a: Mask, b: Mask, xp: ModuleType = np) -> Float[np.ndarray |
     return xp.where(n > 0, xp.sum(a & b) / xp.maximum(n, 1), 0.0)
 
 
-def accept_teacher(mask: Mask, segmentation: Int[np.ndarray | Array, "H W"], *, min_iou: float = 0.35,
-                   min_inside: float = 0.7, background_class: int = 0, xp: ModuleType = np) -> Bool[np.ndarray | Array, ""]:
+def accept_teacher(
+    mask: Mask,
+    segmentation: Int[np.ndarray | Array, "H W"],
+    *,
+    min_iou: float = 0.35,
+    min_inside: float = 0.7,
+    background_class: int = 0,
+    xp: ModuleType = np,
+) -> Bool[np.ndarray | Array, ""]:
     """Post-teacher gate: the infant mask agrees with the teacher's body segmentation
     (``segmentation [H,W]`` int, body = any class other than ``background_class``)."""
     body = segmentation != background_class

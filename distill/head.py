@@ -34,13 +34,25 @@ class PoseHead(eqx.Module):
     init_offset: jax.Array
     layout: ParamLayout = eqx.field(static=True)
 
-    def __init__(self, token_dim: int, layout: ParamLayout, hidden: int = 1024, init_params=None, *, key,
-                 out_scale: float = 1e-2):
+    def __init__(
+        self,
+        token_dim: int,
+        layout: ParamLayout,
+        hidden: int = 1024,
+        init_params=None,
+        *,
+        key,
+        out_scale: float = 1e-2,
+    ):
         k1, k2 = jax.random.split(key)
         self.lin1 = eqx.nn.Linear(token_dim, hidden, key=k1)
         lin2 = eqx.nn.Linear(hidden, layout.size, key=k2)
-        self.lin2 = eqx.tree_at(lambda m: (m.weight, m.bias), lin2, (lin2.weight * out_scale, jnp.zeros(layout.size)))
-        self.init_offset = jnp.zeros(layout.size) if init_params is None else jnp.asarray(init_params, jnp.float32)
+        self.lin2 = eqx.tree_at(
+            lambda m: (m.weight, m.bias), lin2, (lin2.weight * out_scale, jnp.zeros(layout.size))
+        )
+        self.init_offset = (
+            jnp.zeros(layout.size) if init_params is None else jnp.asarray(init_params, jnp.float32)
+        )
         self.layout = layout
 
     def __call__(self, token: Float[Array, " D"]) -> Float[Array, " P"]:
@@ -72,8 +84,11 @@ def trainable_mask(head: PoseHead, train_shape_scale: bool) -> PyTree[Bool[Array
         return head.trainable_mask(train_shape_scale)
     rows = jnp.asarray(output_row_mask(head.layout, train_shape_scale))
     full = jax.tree_util.tree_map(lambda a: jnp.ones(a.shape, bool), eqx.filter(head, eqx.is_array))
-    return eqx.tree_at(lambda h: (h.lin2.weight, h.lin2.bias, h.init_offset), full,
-                       (jnp.broadcast_to(rows[:, None], head.lin2.weight.shape), rows, rows))
+    return eqx.tree_at(
+        lambda h: (h.lin2.weight, h.lin2.bias, h.init_offset),
+        full,
+        (jnp.broadcast_to(rows[:, None], head.lin2.weight.shape), rows, rows),
+    )
 
 
 def freeze_rows(head: PoseHead, train_shape_scale: bool) -> optax.GradientTransformation:
@@ -82,13 +97,16 @@ def freeze_rows(head: PoseHead, train_shape_scale: bool) -> optax.GradientTransf
 
     def update(updates, state, params=None):
         del params
-        return jax.tree_util.tree_map(lambda u, m: jnp.where(m, u, jnp.asarray(-0.0, u.dtype)), updates, mask), state
+        return jax.tree_util.tree_map(
+            lambda u, m: jnp.where(m, u, jnp.asarray(-0.0, u.dtype)), updates, mask
+        ), state
 
     return optax.GradientTransformation(lambda params: optax.EmptyState(), update)
 
 
-def masked_optimizer(inner: optax.GradientTransformation, head: PoseHead,
-                     train_shape_scale: bool) -> optax.GradientTransformation:
+def masked_optimizer(
+    inner: optax.GradientTransformation, head: PoseHead, train_shape_scale: bool
+) -> optax.GradientTransformation:
     """``chain(freeze, inner, freeze)``: frozen gradients never reach clipping norms or moments,
     and frozen updates are exactly −0.0."""
     f = freeze_rows(head, train_shape_scale)

@@ -39,13 +39,15 @@ if TYPE_CHECKING:
 @dataclasses.dataclass
 class _RecInfo:
     recording: object
-    K: dict        # camera → [3,3]
-    dist: dict     # camera → [8] OpenCV distortion
-    size: dict     # camera → (w, h)
-    bbox: dict     # camera → (frame_index [T], bbox [T,4])
+    K: dict  # camera → [3,3]
+    dist: dict  # camera → [8] OpenCV distortion
+    size: dict  # camera → (w, h)
+    bbox: dict  # camera → (frame_index [T], bbox [T,4])
 
 
-def build_index(cohort: Cohort, roles: Sequence[str], reference_source: str) -> list[tuple[RecordingFrames, _RecInfo]]:
+def build_index(
+    cohort: Cohort, roles: Sequence[str], reference_source: str
+) -> list[tuple[RecordingFrames, _RecInfo]]:
     """Every recording of sessions whose role is in ``roles``, with its frames that have a bbox.
 
     Raises:
@@ -73,25 +75,40 @@ def build_index(cohort: Cohort, roles: Sequence[str], reference_source: str) -> 
                     kp = sets[list(session.cameras).index(cam)]
                 if kp.bbox is None:
                     raise InputError(path, "has no 'bbox' (the loader crops from the reference bbox)")
-                ok = np.all(np.isfinite(kp.bbox), axis=1) & (kp.bbox[:, 2] > kp.bbox[:, 0]) & (kp.bbox[:, 3] > kp.bbox[:, 1])
+                ok = (
+                    np.all(np.isfinite(kp.bbox), axis=1)
+                    & (kp.bbox[:, 2] > kp.bbox[:, 0])
+                    & (kp.bbox[:, 3] > kp.bbox[:, 1])
+                )
                 frames[cam] = kp.frame_index[ok]
                 boxes[cam] = (kp.frame_index[ok], kp.bbox[ok].astype(np.float64))
             fish = [c for c in frames if getattr(rig[c], "fisheye", False)]
             if fish:
-                raise InputError(session.calibration_path, f"camera {fish[0]} is a fisheye; distillation's crop "
-                                 "projection models the OpenCV pinhole + distortion lens only")
+                raise InputError(
+                    session.calibration_path,
+                    f"camera {fish[0]} is a fisheye; distillation's crop "
+                    "projection models the OpenCV pinhole + distortion lens only",
+                )
             if frames:
-                info = _RecInfo(rec, {c: np.asarray(rig[c].K, np.float64) for c in frames},
-                                {c: pad_dist(np.asarray(rig[c].dist, np.float64)) for c in frames},
-                                {c: tuple(rig[c].size) for c in frames}, boxes)
+                info = _RecInfo(
+                    rec,
+                    {c: np.asarray(rig[c].K, np.float64) for c in frames},
+                    {c: pad_dist(np.asarray(rig[c].dist, np.float64)) for c in frames},
+                    {c: tuple(rig[c].size) for c in frames},
+                    boxes,
+                )
                 out.append((RecordingFrames(rec.id, session.subject, frames), info))
     if not out:
-        raise InputError(cohort.path, f"no recording in a session with role {' / '.join(roles)} has "
-                                      f"'{reference_source}' keypoints")
+        raise InputError(
+            cohort.path,
+            f"no recording in a session with role {' / '.join(roles)} has '{reference_source}' keypoints",
+        )
     return out
 
 
-def jitter_bbox(bbox: np.ndarray, rng: np.random.Generator, scale_jitter: float, shift_jitter: float) -> np.ndarray:
+def jitter_bbox(
+    bbox: np.ndarray, rng: np.random.Generator, scale_jitter: float, shift_jitter: float
+) -> np.ndarray:
     """Scale ``[4]`` x0 y0 x1 y1 about its centre by ``exp(U(−s, s))`` and shift by ``U(−t, t)·size``."""
     x0, y0, x1, y1 = bbox
     c = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
@@ -135,22 +152,36 @@ class OnlineLoader:
         self.teacher, self.features = teacher, features
         self.crop_hw = tuple(cfg.data.crop_hw)
         index = build_index(cohort, cfg.data.roles, cfg.data.reference_source)
-        train_s, val_s = split_subjects([r.subject for r, _ in index], cfg.loader.val_fraction, cfg.train.seed)
+        train_s, val_s = split_subjects(
+            [r.subject for r, _ in index], cfg.loader.val_fraction, cfg.train.seed
+        )
         self.train_subjects, self.val_subjects = train_s, val_s
         self._info = {r.key: info for r, info in index}
         self._train = [r for r, _ in index if r.subject in train_s]
         self._val = [r for r, _ in index if r.subject in val_s]
         L = cfg.loader
-        self.schedule = Schedule(self._train, L.stride, L.run_length, L.recording_cap, L.interleave, cfg.train.seed)
+        self.schedule = Schedule(
+            self._train, L.stride, L.run_length, L.recording_cap, L.interleave, cfg.train.seed
+        )
         self._rng = np.random.default_rng([cfg.train.seed, 17])
         self._aug_rng = np.random.default_rng([cfg.train.seed, 23])
-        self.counts = {"accepted": 0, "rejected_detection": 0, "rejected_teacher": 0, "no_label": 0, "no_token": 0}
+        self.counts = {
+            "accepted": 0,
+            "rejected_detection": 0,
+            "rejected_teacher": 0,
+            "no_label": 0,
+            "no_token": 0,
+        }
         self._val_cache: list | None = None
 
     # -- state --------------------------------------------------------------------------------
     def state_dict(self) -> dict:
-        return dict(schedule=self.schedule.state_dict(), rng=self._rng.bit_generator.state,
-                    aug_rng=self._aug_rng.bit_generator.state, counts=dict(self.counts))
+        return dict(
+            schedule=self.schedule.state_dict(),
+            rng=self._rng.bit_generator.state,
+            aug_rng=self._aug_rng.bit_generator.state,
+            counts=dict(self.counts),
+        )
 
     def load_state_dict(self, state: dict) -> None:
         self.schedule.load_state_dict(state["schedule"])
@@ -160,8 +191,14 @@ class OnlineLoader:
         self.counts = dict(state["counts"])
 
     # -- one frame ----------------------------------------------------------------------------
-    def make_sample(self, key: str, camera: str, frame: int, rng: np.random.Generator | None,
-                    aug_rng: np.random.Generator | None = None) -> dict[str, np.ndarray] | None:
+    def make_sample(
+        self,
+        key: str,
+        camera: str,
+        frame: int,
+        rng: np.random.Generator | None,
+        aug_rng: np.random.Generator | None = None,
+    ) -> dict[str, np.ndarray] | None:
         """Crop, label, gate and tokenise one frame; ``(sample dict, None)`` or ``(None, reason)``.
 
         ``rng`` draws the crop jitter (None: no jitter); ``aug_rng`` the photometric augmentation
@@ -177,34 +214,56 @@ class OnlineLoader:
             return None, "no_label"
         bbox = boxes[pos]
         if rng is not None and not self.teacher.fixed_crop:
-            bbox = jitter_bbox(bbox, rng, self.cfg.loader.crop_scale_jitter, self.cfg.loader.crop_shift_jitter)
+            bbox = jitter_bbox(
+                bbox, rng, self.cfg.loader.crop_scale_jitter, self.cfg.loader.crop_shift_jitter
+            )
         label = self.teacher.label(info.recording, camera, frame, bbox, self.crop_hw)
         if label is None:
             return None, "no_label"
         crop = CropCamera.from_bbox(np.asarray(label.bbox, np.float64), info.K[camera], size=self.crop_hw)
         g = self.cfg.gate
         full = _full_frame_mask(label.mask, crop, info.size[camera])
-        if not gating.accept_detection(label.det_score, full, min_score=g.min_score, min_mask_px=g.min_mask_px,
-                                       edge_margin_px=g.edge_margin_px):
+        if not gating.accept_detection(
+            label.det_score,
+            full,
+            min_score=g.min_score,
+            min_mask_px=g.min_mask_px,
+            edge_margin_px=g.edge_margin_px,
+        ):
             return None, "rejected_detection"
-        if not gating.accept_teacher(label.mask, label.segmentation, min_iou=g.min_iou, min_inside=g.min_inside):
+        if not gating.accept_teacher(
+            label.mask, label.segmentation, min_iou=g.min_iou, min_inside=g.min_inside
+        ):
             return None, "rejected_teacher"
         aug = None
         if aug_rng is not None and getattr(self.features, "takes_augment", False):
             from distill.augment import sample_photometric
 
             L = self.cfg.loader
-            aug = sample_photometric(aug_rng, L.brightness_jitter, L.contrast_jitter, L.colour_jitter, L.blur_max_px)
+            aug = sample_photometric(
+                aug_rng, L.brightness_jitter, L.contrast_jitter, L.colour_jitter, L.blur_max_px
+            )
         kw = {"augment": [aug]} if getattr(self.features, "takes_augment", False) else {}
-        tok = self.features.tokens(info.recording, camera, np.array([frame]), np.asarray(label.bbox)[None], **kw)[0]
+        tok = self.features.tokens(
+            info.recording, camera, np.array([frame]), np.asarray(label.bbox)[None], **kw
+        )[0]
         if not np.all(np.isfinite(tok)):
             return None, "no_token"
-        return dict(tokens=np.asarray(tok, np.float32), K=np.asarray(crop.K, np.float32),
-                    K_full=np.asarray(info.K[camera], np.float32), dist=np.asarray(info.dist[camera], np.float32),
-                    image_centre=np.asarray(image_centre_in_crop(crop, info.size[camera]), np.float32),
-                    keypoints=label.keypoints, depth=label.depth, normals=label.normals,
-                    segmentation=label.segmentation, mask=label.mask, det_score=np.float32(label.det_score),
-                    meta=(key, camera, int(frame)), augment=aug), None
+        return dict(
+            tokens=np.asarray(tok, np.float32),
+            K=np.asarray(crop.K, np.float32),
+            K_full=np.asarray(info.K[camera], np.float32),
+            dist=np.asarray(info.dist[camera], np.float32),
+            image_centre=np.asarray(image_centre_in_crop(crop, info.size[camera]), np.float32),
+            keypoints=label.keypoints,
+            depth=label.depth,
+            normals=label.normals,
+            segmentation=label.segmentation,
+            mask=label.mask,
+            det_score=np.float32(label.det_score),
+            meta=(key, camera, int(frame)),
+            augment=aug,
+        ), None
 
     # -- batches ------------------------------------------------------------------------------
     def next_batch(self, n: int) -> dict:
@@ -212,13 +271,18 @@ class OnlineLoader:
         out, misses = [], 0
         while len(out) < n:
             rec, cam, frame = self.schedule.next()
-            sample, reason = self.make_sample(self.schedule.recordings[rec].key, cam, frame, self._rng, self._aug_rng)
+            sample, reason = self.make_sample(
+                self.schedule.recordings[rec].key, cam, frame, self._rng, self._aug_rng
+            )
             if sample is None:
                 self.counts[reason] += 1
                 misses += 1
                 if misses > self.cfg.loader.max_rejections:
-                    raise InputError(None, f"the loader rejected {misses} frames in a row ({self.counts}); "
-                                           "check the gate thresholds in [gate] and the teacher")
+                    raise InputError(
+                        None,
+                        f"the loader rejected {misses} frames in a row ({self.counts}); "
+                        "check the gate thresholds in [gate] and the teacher",
+                    )
                 continue
             misses = 0
             self.schedule.accept(rec)
@@ -232,7 +296,9 @@ class OnlineLoader:
             self._val_cache = []
             if self._val:
                 L = self.cfg.loader
-                sched = Schedule(self._val, L.stride, L.run_length, L.recording_cap, L.interleave, self.cfg.train.seed + 1)
+                sched = Schedule(
+                    self._val, L.stride, L.run_length, L.recording_cap, L.interleave, self.cfg.train.seed + 1
+                )
                 samples, tries = [], 0
                 while len(samples) < n_batches * batch_size and tries < 20 * n_batches * batch_size + 100:
                     rec, cam, frame = sched.next()
@@ -241,7 +307,10 @@ class OnlineLoader:
                     if s is not None:
                         sched.accept(rec)
                         samples.append(s)
-                self._val_cache = [stack(samples[i:i + batch_size]) for i in range(0, len(samples) - batch_size + 1, batch_size)]
+                self._val_cache = [
+                    stack(samples[i : i + batch_size])
+                    for i in range(0, len(samples) - batch_size + 1, batch_size)
+                ]
         return self._val_cache
 
 

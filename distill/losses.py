@@ -45,7 +45,15 @@ from jaxtyping import Array, Bool, Float
 from distill.body import BodyRig, forward
 from distill.config_sections import LossConfig
 from distill.params import ParamLayout
-from distill.render import Lens, Raster, SilhouetteParams, project, rasterize, soft_silhouette, to_teacher_normals
+from distill.render import (
+    Lens,
+    Raster,
+    SilhouetteParams,
+    project,
+    rasterize,
+    soft_silhouette,
+    to_teacher_normals,
+)
 from mvbench.layouts import joint_set
 
 
@@ -70,8 +78,12 @@ class TeacherLabels(NamedTuple):
 
 
 #: keypoint groups, in log order: (term name, Goliath-308 indices, LossConfig weight field)
-KPT_GROUPS = (("kpt_major", "major12", "kpt_w_major12"), ("kpt_head", "head5", "kpt_w_head5"),
-              ("kpt_body", "body70", "w_kpt"), ("kpt_face", "face238", "kpt_w_face"))
+KPT_GROUPS = (
+    ("kpt_major", "major12", "kpt_w_major12"),
+    ("kpt_head", "head5", "kpt_w_head5"),
+    ("kpt_body", "body70", "w_kpt"),
+    ("kpt_face", "face238", "kpt_w_face"),
+)
 
 
 def keypoint_groups() -> dict[str, np.ndarray]:
@@ -92,8 +104,12 @@ def _robust(r2, cfg: LossConfig):
     return jnp.where(r <= s, 0.5 * r2 / s, r - 0.5 * s) / s
 
 
-def keypoint_losses(kp_px: Float[Array, "308 2"], labels: TeacherLabels, cfg: LossConfig,
-                    px_per_image_px: float | Float[Array, ""] = 1.0) -> dict[str, Float[Array, ""]]:
+def keypoint_losses(
+    kp_px: Float[Array, "308 2"],
+    labels: TeacherLabels,
+    cfg: LossConfig,
+    px_per_image_px: float | Float[Array, ""] = 1.0,
+) -> dict[str, Float[Array, ""]]:
     """``kp_px [308,2]`` predicted crop px vs ``labels.keypoints`` → ``{group term: scalar}``.
 
     ``px_per_image_px``: crop px per full-image px (residuals are scored in image px).
@@ -163,8 +179,9 @@ def depth_loss(raster: Raster, labels: TeacherLabels, cfg: LossConfig) -> Float[
     return (jnp.sum(wt * e) + cfg.depth_cap * jnp.sum(uncovered)) / jnp.maximum(jnp.sum(mask), 1.0)
 
 
-def silhouette_loss(silh: Float[Array, "H W"], labels: TeacherLabels,
-                    cfg: LossConfig) -> tuple[Float[Array, ""], Float[Array, ""]]:
+def silhouette_loss(
+    silh: Float[Array, "H W"], labels: TeacherLabels, cfg: LossConfig
+) -> tuple[Float[Array, ""], Float[Array, ""]]:
     """(extend, retract) of the soft silhouette ``[H,W]`` against the infant mask."""
     keep = ~_excluded(labels, cfg)
     M = (labels.mask & keep).astype(silh.dtype)
@@ -181,12 +198,22 @@ def prior_loss(params: Float[Array, " P"], layout: ParamLayout) -> Float[Array, 
 def loss_weights(cfg: LossConfig) -> dict[str, float]:
     """Weight of each term in ``total`` (log order: keypoint groups, dense terms, prior)."""
     kpt = {term: float(getattr(cfg, field)) for term, _, field in KPT_GROUPS}
-    return kpt | {"normals": cfg.w_normal, "depth": cfg.w_depth, "silhouette": cfg.w_silh, "prior": cfg.lambda_ss}
+    return kpt | {
+        "normals": cfg.w_normal,
+        "depth": cfg.w_depth,
+        "silhouette": cfg.w_silh,
+        "prior": cfg.lambda_ss,
+    }
 
 
-def compute_losses(rig: BodyRig, params: Float[Array, " P"], K: Float[Array, "3 3"], labels: TeacherLabels,
-                   cfg: LossConfig,
-                   lens: Lens | None = None) -> dict[str, Float[Array, ""]]:
+def compute_losses(
+    rig: BodyRig,
+    params: Float[Array, " P"],
+    K: Float[Array, "3 3"],
+    labels: TeacherLabels,
+    cfg: LossConfig,
+    lens: Lens | None = None,
+) -> dict[str, Float[Array, ""]]:
     """Body → render → every term for one crop.
 
     Args:
@@ -203,14 +230,23 @@ def compute_losses(rig: BodyRig, params: Float[Array, " P"], K: Float[Array, "3 
     proj = lens if (cfg.lens and lens is not None) else None
     out = forward(rig, params)
     raster = rasterize(out.vertices, rig.faces, K, size, patch=cfg.render_patch, lens=proj)
-    silh = soft_silhouette(out.vertices, rig.faces, K, size,
-                           SilhouetteParams(sigma_px=cfg.silh_sigma_px, vis_tol_mm=cfg.vis_tol_mm), raster=raster,
-                           lens=proj)
+    silh = soft_silhouette(
+        out.vertices,
+        rig.faces,
+        K,
+        size,
+        SilhouetteParams(sigma_px=cfg.silh_sigma_px, vis_tol_mm=cfg.vis_tol_mm),
+        raster=raster,
+        lens=proj,
+    )
     kp_px, _ = project(out.keypoints, K, lens=proj)
     scale = 1.0 if lens is None else K[0, 0] / lens[0][0, 0]
     ext, ret = silhouette_loss(silh, labels, cfg)
     terms = keypoint_losses(kp_px, labels, cfg, scale) | {
-        "normals": normal_loss(raster, labels, cfg), "depth": depth_loss(raster, labels, cfg),
-        "silhouette": ext + ret, "prior": prior_loss(params, rig.layout)}
+        "normals": normal_loss(raster, labels, cfg),
+        "depth": depth_loss(raster, labels, cfg),
+        "silhouette": ext + ret,
+        "prior": prior_loss(params, rig.layout),
+    }
     total = sum(w * terms[k] for k, w in loss_weights(cfg).items())
     return terms | {"silhouette_extend": ext, "silhouette_retract": ret, "total": total}

@@ -66,8 +66,19 @@ FORMAT_VERSION = 1
 N_IDENTITY, N_EXPRESSION, N_MODEL_PARAMS = 45, 72, 204
 LN2 = float(np.log(2.0))
 
-_REQUIRED = ("parents", "joint_offsets", "joint_prerotations", "parameter_transform", "inverse_bind_pose",
-             "skin_indices", "skin_weights", "base_shape", "identity_basis", "expression_basis", "faces")
+_REQUIRED = (
+    "parents",
+    "joint_offsets",
+    "joint_prerotations",
+    "parameter_transform",
+    "inverse_bind_pose",
+    "skin_indices",
+    "skin_weights",
+    "base_shape",
+    "identity_basis",
+    "expression_basis",
+    "faces",
+)
 _INT = {"parents", "skin_indices", "faces", "corr_indices", "kp_rows", "kp_cols"}
 
 
@@ -107,7 +118,9 @@ class MHRAsset(eqx.Module):
         return self.corr_components is not None
 
     def astype(self, dtype: jnp.dtype) -> "MHRAsset":
-        return jax.tree_util.tree_map(lambda a: a.astype(dtype) if jnp.issubdtype(a.dtype, jnp.floating) else a, self)
+        return jax.tree_util.tree_map(
+            lambda a: a.astype(dtype) if jnp.issubdtype(a.dtype, jnp.floating) else a, self
+        )
 
 
 def make_asset(arrays: dict[str, np.ndarray], dtype: jnp.dtype = jnp.float32, lod: int = -1) -> MHRAsset:
@@ -123,16 +136,32 @@ def make_asset(arrays: dict[str, np.ndarray], dtype: jnp.dtype = jnp.float32, lo
 
     opt = ("corr_indices", "corr_weights", "corr_components", "kp_rows", "kp_cols", "kp_weights")
     n_kp = int(arrays.get("n_keypoints", 0)) if arrays.get("kp_rows") is not None else 0
-    return MHRAsset(**{k: conv(k) for k in _REQUIRED if k != "parents"}, **{k: conv(k) for k in opt},
-                    parents=parents, n_keypoints=n_kp, lod=int(lod))
+    return MHRAsset(
+        **{k: conv(k) for k in _REQUIRED if k != "parents"},
+        **{k: conv(k) for k in opt},
+        parents=parents,
+        n_keypoints=n_kp,
+        lod=int(lod),
+    )
 
 
 def save_asset(asset: MHRAsset | dict, path: str | os.PathLike) -> None:
     """Write an asset ``.npz`` (atomic)."""
     if isinstance(asset, MHRAsset):
         d = {k: getattr(asset, k) for k in _REQUIRED if k != "parents"}
-        d.update({k: getattr(asset, k) for k in ("corr_indices", "corr_weights", "corr_components", "kp_rows",
-                                                 "kp_cols", "kp_weights")})
+        d.update(
+            {
+                k: getattr(asset, k)
+                for k in (
+                    "corr_indices",
+                    "corr_weights",
+                    "corr_components",
+                    "kp_rows",
+                    "kp_cols",
+                    "kp_weights",
+                )
+            }
+        )
         d["parents"] = np.asarray(asset.parents)
         d["n_keypoints"], d["lod"] = asset.n_keypoints, asset.lod
     else:
@@ -149,29 +178,42 @@ def load_asset(path: str | os.PathLike, dtype: jnp.dtype = jnp.float32, correcti
     except (OSError, ValueError) as e:
         raise InputError(path, f"cannot read MHR asset: {e}") from None
     if str(z.get("format", "")) != FORMAT:
-        raise InputError(path, f"not an MHR asset (format {str(z.get('format', '?'))!r}, expected {FORMAT!r}; "
-                               "convert the official assets with `mvbench distill convert-mhr`)")
+        raise InputError(
+            path,
+            f"not an MHR asset (format {str(z.get('format', '?'))!r}, expected {FORMAT!r}; "
+            "convert the official assets with `mvbench distill convert-mhr`)",
+        )
     missing = [k for k in _REQUIRED if k not in z]
     if missing:
         raise InputError(path, f"MHR asset lacks keys {missing}")
     J, V = z["parents"].shape[0], z["base_shape"].shape[0]
-    checks = [(z["parameter_transform"].shape[0] == 7 * J, "parameter_transform rows != 7 × joints"),
-              (z["joint_offsets"].shape == (J, 3), "joint_offsets is not [J, 3]"),
-              (z["joint_prerotations"].shape == (J, 4), "joint_prerotations is not [J, 4]"),
-              (z["inverse_bind_pose"].shape == (J, 8), "inverse_bind_pose is not [J, 8]"),
-              (z["skin_indices"].shape[0] == V and z["skin_weights"].shape == z["skin_indices"].shape,
-               "skin_indices / skin_weights are not [V, K]"),
-              (int(z["skin_indices"].max(initial=0)) < J, "skin index past the joints"),
-              (z["identity_basis"].shape[1:] == (V, 3), "identity_basis is not [S, V, 3]"),
-              (z["expression_basis"].shape[1:] == (V, 3), "expression_basis is not [E, V, 3]"),
-              (int(z["faces"].max(initial=0)) < V, "faces index past the vertices")]
+    checks = [
+        (z["parameter_transform"].shape[0] == 7 * J, "parameter_transform rows != 7 × joints"),
+        (z["joint_offsets"].shape == (J, 3), "joint_offsets is not [J, 3]"),
+        (z["joint_prerotations"].shape == (J, 4), "joint_prerotations is not [J, 4]"),
+        (z["inverse_bind_pose"].shape == (J, 8), "inverse_bind_pose is not [J, 8]"),
+        (
+            z["skin_indices"].shape[0] == V and z["skin_weights"].shape == z["skin_indices"].shape,
+            "skin_indices / skin_weights are not [V, K]",
+        ),
+        (int(z["skin_indices"].max(initial=0)) < J, "skin index past the joints"),
+        (z["identity_basis"].shape[1:] == (V, 3), "identity_basis is not [S, V, 3]"),
+        (z["expression_basis"].shape[1:] == (V, 3), "expression_basis is not [E, V, 3]"),
+        (int(z["faces"].max(initial=0)) < V, "faces index past the vertices"),
+    ]
     if "corr_components" in z:
-        checks += [(z["corr_components"].shape[1:] == (V, 3), "corr_components is not [H, V, 3]"),
-                   (int(z["corr_indices"][1].max(initial=0)) < 6 * (J - 2), "corrective input index past 6 (J − 2)"),
-                   (int(z["corr_indices"][0].max(initial=0)) < z["corr_components"].shape[0],
-                    "corrective hidden index past the components")]
+        checks += [
+            (z["corr_components"].shape[1:] == (V, 3), "corr_components is not [H, V, 3]"),
+            (int(z["corr_indices"][1].max(initial=0)) < 6 * (J - 2), "corrective input index past 6 (J − 2)"),
+            (
+                int(z["corr_indices"][0].max(initial=0)) < z["corr_components"].shape[0],
+                "corrective hidden index past the components",
+            ),
+        ]
     if "kp_rows" in z:
-        checks.append((int(z["kp_cols"].max(initial=0)) < V + J, "keypoint map column past [vertices; joints]"))
+        checks.append(
+            (int(z["kp_cols"].max(initial=0)) < V + J, "keypoint map column past [vertices; joints]")
+        )
     for ok, problem in checks:
         if not ok:
             raise InputError(path, problem)
@@ -199,8 +241,9 @@ class MHROutput(NamedTuple):
     joint_params: jax.Array
 
 
-def skeleton_state(asset: MHRAsset, joint_params: Float[Array, "J 7"]
-                   ) -> tuple[Float[Array, "J 3"], Float[Array, "J 3 3"], Float[Array, " J"]]:
+def skeleton_state(
+    asset: MHRAsset, joint_params: Float[Array, "J 7"]
+) -> tuple[Float[Array, "J 3"], Float[Array, "J 3 3"], Float[Array, " J"]]:
     """Joint parameters ``[J,7]`` → global ``(t [J,3], R [J,3,3], s [J])`` (FK, vectorised per tree level)."""
     t_loc = joint_params[:, :3] + asset.joint_offsets
     R_loc = quat_to_matrix(asset.joint_prerotations) @ euler_xyz_to_matrix(joint_params[:, 3:6])
@@ -219,8 +262,8 @@ def pose_correctives(asset: MHRAsset, joint_params: Float[Array, "J 7"]) -> Floa
     """``[V,3]`` corrective offsets, cm (zeros when the asset has none)."""
     if not asset.has_correctives:
         return jnp.zeros_like(asset.base_shape)
-    Rf = euler_xyz_to_matrix(joint_params[2:, 3:6])                              # [J-2,3,3]
-    f = jnp.concatenate([Rf[..., :, 0], Rf[..., :, 1]], -1)                      # [J-2,6]
+    Rf = euler_xyz_to_matrix(joint_params[2:, 3:6])  # [J-2,3,3]
+    f = jnp.concatenate([Rf[..., :, 0], Rf[..., :, 1]], -1)  # [J-2,6]
     f = (f - jnp.asarray([1.0, 0, 0, 0, 1.0, 0], f.dtype)).reshape(-1)
     out, inp = asset.corr_indices[0], asset.corr_indices[1]
     H = asset.corr_components.shape[0]
@@ -231,21 +274,32 @@ def pose_correctives(asset: MHRAsset, joint_params: Float[Array, "J 7"]) -> Floa
     return (h @ C.reshape(C.shape[0], -1)).reshape(C.shape[1], 3)
 
 
-def skin(asset: MHRAsset, rest_vertices: Float[Array, "V 3"], t: Float[Array, "J 3"], R: Float[Array, "J 3 3"],
-         s: Float[Array, " J"]) -> Float[Array, "V 3"]:
+def skin(
+    asset: MHRAsset,
+    rest_vertices: Float[Array, "V 3"],
+    t: Float[Array, "J 3"],
+    R: Float[Array, "J 3 3"],
+    s: Float[Array, " J"],
+) -> Float[Array, "V 3"]:
     """Linear blend skinning of ``rest_vertices [V,3]`` by the global state, through the inverse bind pose."""
     ib = asset.inverse_bind_pose
     R_ib, t_ib, s_ib = quat_to_matrix(ib[:, 3:7]), ib[:, :3], ib[:, 7]
-    A = (s * s_ib)[:, None, None] * (R @ R_ib)                                   # [J,3,3]
-    b = t + s[:, None] * jnp.einsum("jab,jb->ja", R, t_ib)                       # [J,3]
+    A = (s * s_ib)[:, None, None] * (R @ R_ib)  # [J,3,3]
+    b = t + s[:, None] * jnp.einsum("jab,jb->ja", R, t_ib)  # [J,3]
     idx, w = asset.skin_indices, asset.skin_weights
     Av = jnp.einsum("vk,vkab->vab", w, A[idx])
     bv = jnp.einsum("vk,vka->va", w, b[idx])
     return jnp.einsum("vab,vb->va", Av, rest_vertices) + bv
 
 
-def forward(asset: MHRAsset, identity: Float[Array, " 45"], model_params: Float[Array, " 204"],
-            expression: Float[Array, " 72"] | None = None, *, correctives: bool = True) -> MHROutput:
+def forward(
+    asset: MHRAsset,
+    identity: Float[Array, " 45"],
+    model_params: Float[Array, " 204"],
+    expression: Float[Array, " 72"] | None = None,
+    *,
+    correctives: bool = True,
+) -> MHROutput:
     """MHR's forward for one body: ``identity [S]``, ``model_params [P]``, ``expression [E]`` (None = 0) → cm."""
     jp = (asset.parameter_transform @ model_params).reshape(asset.n_joints, 7)
     t, R, s = skeleton_state(asset, jp)
@@ -257,13 +311,16 @@ def forward(asset: MHRAsset, identity: Float[Array, " 45"], model_params: Float[
     return MHROutput(skin(asset, rest, t, R, s), t, R, s, jp)
 
 
-def keypoints(asset: MHRAsset, vertices: Float[Array, "V 3"], joints: Float[Array, "J 3"]) -> Float[Array, "K 3"]:
+def keypoints(
+    asset: MHRAsset, vertices: Float[Array, "V 3"], joints: Float[Array, "J 3"]
+) -> Float[Array, "K 3"]:
     """``[K,3]`` = the asset's keypoint map over ``[vertices; joints]``."""
     if asset.kp_rows is None:
         raise ValueError("this MHR asset has no keypoint map")
     X = jnp.concatenate([vertices, joints], 0)
-    return jax.ops.segment_sum(asset.kp_weights[:, None] * X[asset.kp_cols], asset.kp_rows,
-                               num_segments=asset.n_keypoints)
+    return jax.ops.segment_sum(
+        asset.kp_weights[:, None] * X[asset.kp_cols], asset.kp_rows, num_segments=asset.n_keypoints
+    )
 
 
 # ---- synthetic assets (tests, benchmarks) -------------------------------------------------------
@@ -301,8 +358,12 @@ class SyntheticSizes:
 LOD1_SIZES = SyntheticSizes(n_joints=127, n_vertices=18439, n_faces=36874, n_skin=8, hidden_per_joint=24)
 
 
-def make_synthetic_asset(seed: int = 0, sizes: SyntheticSizes = SyntheticSizes(), correctives: bool = True,
-                         dtype: jnp.dtype = np.float32) -> dict:
+def make_synthetic_asset(
+    seed: int = 0,
+    sizes: SyntheticSizes = SyntheticSizes(),
+    correctives: bool = True,
+    dtype: jnp.dtype = np.float32,
+) -> dict:
     """A random but valid MHR-format asset (numpy dict, cm) of ``sizes``: a joint chain-tree with
     pre-rotations and bind pose, a parameter transform whose first 3 columns translate the root, 3
     rotate it and the last ``J`` columns drive per-joint log2-scales (the rest random sparse pose
@@ -321,14 +382,14 @@ def make_synthetic_asset(seed: int = 0, sizes: SyntheticSizes = SyntheticSizes()
     T[0:3, 0:3] = np.eye(3)
     T[3:6, 3:6] = np.eye(3)
     n_scale = min(J, max(P - 6 - 6, 0))
-    for j in range(n_scale):                     # scales: last columns
+    for j in range(n_scale):  # scales: last columns
         T[7 * j + 6, P - n_scale + j] = 1.0
     pose_cols = np.arange(6, P - n_scale)
-    for j in range(1, J):                        # pose: each rotation dof from 1–2 random pose columns
+    for j in range(1, J):  # pose: each rotation dof from 1–2 random pose columns
         for d in range(3, 6):
             cols = rng.choice(pose_cols, size=int(rng.integers(1, 3)), replace=False)
             T[7 * j + d, cols] = rng.uniform(0.5, 1.5, len(cols))
-        if rng.random() < 0.3:                   # a few translation dofs
+        if rng.random() < 0.3:  # a few translation dofs
             T[7 * j + int(rng.integers(0, 3)), rng.choice(pose_cols)] = rng.uniform(0.5, 2.0)
     # rest pose joint positions (zero params) → bind pose = inverse of the rest global state
     tj, Rj, sj = _np_fk(parents, offsets, q, np.zeros((J, 7)))
@@ -346,10 +407,20 @@ def make_synthetic_asset(seed: int = 0, sizes: SyntheticSizes = SyntheticSizes()
     w /= w.sum(1, keepdims=True)
     F = sizes.n_faces if sizes.n_faces is not None else 2 * V
     faces = np.stack([rng.integers(0, V, F), rng.integers(0, V, F), rng.integers(0, V, F)], -1)
-    out = dict(parents=parents, joint_offsets=offsets, joint_prerotations=q, parameter_transform=T,
-               inverse_bind_pose=ib, skin_indices=sidx, skin_weights=w, base_shape=verts,
-               identity_basis=rng.normal(0, 0.5, (sizes.n_identity, V, 3)),
-               expression_basis=rng.normal(0, 0.2, (sizes.n_expression, V, 3)), faces=faces, lod=-1)
+    out = dict(
+        parents=parents,
+        joint_offsets=offsets,
+        joint_prerotations=q,
+        parameter_transform=T,
+        inverse_bind_pose=ib,
+        skin_indices=sidx,
+        skin_weights=w,
+        base_shape=verts,
+        identity_basis=rng.normal(0, 0.5, (sizes.n_identity, V, 3)),
+        expression_basis=rng.normal(0, 0.2, (sizes.n_expression, V, 3)),
+        faces=faces,
+        lod=-1,
+    )
     if correctives:
         Hj = sizes.hidden_per_joint
         n_in = 6 * (J - 2)
@@ -363,9 +434,12 @@ def make_synthetic_asset(seed: int = 0, sizes: SyntheticSizes = SyntheticSizes()
     if n_keypoints:
         r = np.repeat(np.arange(n_keypoints), 3)
         c = rng.integers(0, V, 3 * n_keypoints)
-        c[-9:] = V + rng.integers(0, J, 9)       # the last 3 keypoints are joints
+        c[-9:] = V + rng.integers(0, J, 9)  # the last 3 keypoints are joints
         out.update(kp_rows=r, kp_cols=c, kp_weights=np.full(3 * n_keypoints, 1 / 3), n_keypoints=n_keypoints)
-    return {k: (v.astype(dtype) if isinstance(v, np.ndarray) and v.dtype.kind == "f" else v) for k, v in out.items()}
+    return {
+        k: (v.astype(dtype) if isinstance(v, np.ndarray) and v.dtype.kind == "f" else v)
+        for k, v in out.items()
+    }
 
 
 def make_lod1_sized_asset(seed: int = 0, correctives: bool = True) -> dict:
@@ -375,7 +449,7 @@ def make_lod1_sized_asset(seed: int = 0, correctives: bool = True) -> dict:
     from distill.body import uv_sphere
 
     a = make_synthetic_asset(seed, LOD1_SIZES, correctives=correctives)
-    v, f = uv_sphere(103, 179)                   # a closed mesh of exactly 18,439 V / 36,874 F, cm
+    v, f = uv_sphere(103, 179)  # a closed mesh of exactly 18,439 V / 36,874 F, cm
     v = v * np.array([15.0, 35.0, 8.0])
     a["base_shape"], a["faces"] = v.astype(np.float32), f
     return a
@@ -384,7 +458,7 @@ def make_lod1_sized_asset(seed: int = 0, correctives: bool = True) -> dict:
 def _np_matrix_to_quat(R) -> np.ndarray:
     from scipy.spatial.transform import Rotation
 
-    return Rotation.from_matrix(R).as_quat()    # (x, y, z, w)
+    return Rotation.from_matrix(R).as_quat()  # (x, y, z, w)
 
 
 def _np_fk(parents, offsets, quats, jp):
@@ -419,7 +493,13 @@ def check_against_official(path: str | os.PathLike) -> dict:
         c = {k: np.asarray(z[k]) for k in z.files if k.startswith("check_")}
     asset = load_asset(path)
     fwd = jax.jit(jax.vmap(lambda b, t, e: forward(asset, b, t, e)[:2]))
-    v, j = fwd(jnp.asarray(c["check_identity"]), jnp.asarray(c["check_model_params"]), jnp.asarray(c["check_expression"]))
-    return {"n": int(c["check_vertices"].shape[0]),
-            "max_vertex_cm": float(np.max(np.abs(np.asarray(v) - c["check_vertices"]))),
-            "max_joint_cm": float(np.max(np.abs(np.asarray(j) - c["check_joints"])))}
+    v, j = fwd(
+        jnp.asarray(c["check_identity"]),
+        jnp.asarray(c["check_model_params"]),
+        jnp.asarray(c["check_expression"]),
+    )
+    return {
+        "n": int(c["check_vertices"].shape[0]),
+        "max_vertex_cm": float(np.max(np.abs(np.asarray(v) - c["check_vertices"]))),
+        "max_joint_cm": float(np.max(np.abs(np.asarray(j) - c["check_joints"]))),
+    }

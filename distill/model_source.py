@@ -58,8 +58,9 @@ def _predict(head, rig, tokens, K_crop=None, crop_hw=None, image_centre=None):
         K_crop = np.broadcast_to(np.eye(3, dtype=np.float32), (len(tokens), 3, 3))
     if image_centre is None:
         image_centre = np.asarray(K_crop)[:, :2, 2]
-    return _predict_jit(head, rig, tokens, K_crop, image_centre,
-                        None if crop_hw is None else tuple(int(x) for x in crop_hw))
+    return _predict_jit(
+        head, rig, tokens, K_crop, image_centre, None if crop_hw is None else tuple(int(x) for x in crop_hw)
+    )
 
 
 _predict_jit = None
@@ -97,7 +98,9 @@ class HeadSource:
         code = "" if enc is None else _digest.key(np.asarray(enc.A), np.asarray(enc.shift))
         return _digest.key(f"{self._key}|{code}|{stamp}")[:16]
 
-    def predict(self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " T"]) -> KeypointSet | None:
+    def predict(
+        self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " T"]
+    ) -> KeypointSet | None:
         """2D (image px) and camera-frame 3D (mm) goliath308 keypoints at the requested frames."""
         import jax.numpy as jnp
 
@@ -126,11 +129,16 @@ class HeadSource:
             centre = np.stack([image_centre_in_crop(c, cam.size) for c in crops]).astype(np.float32)
         kp3d = np.asarray(_predict(self.head, self.rig, jnp.asarray(tok[ok]), K_crop, hw, centre), np.float64)
         uv = project_camera_frame(kp3d, np.asarray(cam.K), np.asarray(cam.dist))
-        behind = ~(kp3d[..., 2] > 1.0)          # also NaN (a frame without a crop box for the camera head)
+        behind = ~(kp3d[..., 2] > 1.0)  # also NaN (a frame without a crop box for the camera head)
         uv[behind] = np.nan
         conf = np.where(behind, 0.0, 1.0)[..., None]
-        return KeypointSet(np.concatenate([uv, conf], -1).astype(np.float32), fi[ok], "goliath308",
-                           keypoints_3d=kp3d.astype(np.float32), bbox=bbox[ok].astype(np.float32))
+        return KeypointSet(
+            np.concatenate([uv, conf], -1).astype(np.float32),
+            fi[ok],
+            "goliath308",
+            keypoints_3d=kp3d.astype(np.float32),
+            bbox=bbox[ok].astype(np.float32),
+        )
 
     def _bboxes(self, recording, camera, fi) -> np.ndarray:
         """The reference source's bbox at each frame (NaN where it has none); with several people
@@ -184,7 +192,9 @@ def _head_digest(head, config_text: str) -> str:
     """Changes whenever the head's arrays or the config (features, rig) change."""
     import jax
 
-    centre = getattr(head, "centre", "")  # SAM 3D Body's camera centre: a static setting, not among the leaves
+    centre = getattr(
+        head, "centre", ""
+    )  # SAM 3D Body's camera centre: a static setting, not among the leaves
     return _digest.key(config_text, centre, *(np.asarray(leaf) for leaf in jax.tree_util.tree_leaves(head)))
 
 

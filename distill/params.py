@@ -54,8 +54,15 @@ class ParamLayout:
     n_body_extra: int = 0
 
     def sizes(self) -> dict[str, int]:
-        return {"global_rot": 6, "body_pose": 6 * self.n_ball + 2 * self.n_hinge + self.n_body_extra, "shape": self.n_shape,
-                "scale": self.n_scale, "hands": 2 * self.n_hand, "expression": self.n_expr, "cam": 3}
+        return {
+            "global_rot": 6,
+            "body_pose": 6 * self.n_ball + 2 * self.n_hinge + self.n_body_extra,
+            "shape": self.n_shape,
+            "scale": self.n_scale,
+            "hands": 2 * self.n_hand,
+            "expression": self.n_expr,
+            "cam": 3,
+        }
 
     def slice(self, name: str) -> slice:
         start = 0
@@ -70,8 +77,10 @@ class ParamLayout:
         return sum(self.sizes().values())
 
     def to_json(self) -> str:
-        return json.dumps(dataclasses.asdict(self) | {"slices": {n: [self.slice(n).start, self.slice(n).stop]
-                                                                   for n in _NAMES}})
+        return json.dumps(
+            dataclasses.asdict(self)
+            | {"slices": {n: [self.slice(n).start, self.slice(n).stop] for n in _NAMES}}
+        )
 
     @classmethod
     def from_json(cls, s: str) -> "ParamLayout":
@@ -79,8 +88,9 @@ class ParamLayout:
         return cls(**{f.name: int(d.get(f.name, f.default)) for f in dataclasses.fields(cls)})
 
 
-def split(layout: ParamLayout,
-          params: Float[np.ndarray | Array, "*batch P"]) -> dict[str, Float[np.ndarray | Array, "*batch _"]]:
+def split(
+    layout: ParamLayout, params: Float[np.ndarray | Array, "*batch P"]
+) -> dict[str, Float[np.ndarray | Array, "*batch _"]]:
     """``params [..., P]`` → dict of the named slices ``[..., n]``."""
     return {n: params[..., layout.slice(n)] for n in _NAMES}
 
@@ -88,10 +98,15 @@ def split(layout: ParamLayout,
 # ---- encode / decode (numpy, for synthetic truth) -------------------------------------------
 
 
-def encode(rig: BodyRig, root_R: Float[np.ndarray, "*batch 3 3"], root_t: Float[np.ndarray, "*batch 3"],
-           joint_rotvec: Float[np.ndarray, "*batch J 3"], log_scale: Float[np.ndarray, "*#batch G"],
-           expression: Float[np.ndarray, "*batch E"] | None = None,
-           shape: Float[np.ndarray, "*batch S"] | None = None) -> Float[np.ndarray, "*batch P"]:
+def encode(
+    rig: BodyRig,
+    root_R: Float[np.ndarray, "*batch 3 3"],
+    root_t: Float[np.ndarray, "*batch 3"],
+    joint_rotvec: Float[np.ndarray, "*batch J 3"],
+    log_scale: Float[np.ndarray, "*#batch G"],
+    expression: Float[np.ndarray, "*batch E"] | None = None,
+    shape: Float[np.ndarray, "*batch S"] | None = None,
+) -> Float[np.ndarray, "*batch P"]:
     """True body parameters → parameter vector (numpy float64).
 
     Args:
@@ -113,18 +128,28 @@ def encode(rig: BodyRig, root_R: Float[np.ndarray, "*batch 3 3"], root_t: Float[
     out[..., L.slice("global_rot")] = matrix_to_rot6d(root_R, xp=np)
     ball = matrix_to_rot6d(rotvec_to_matrix(rv[..., list(rig.ball_joints), :]), xp=np)
     axes = np.asarray(rig.hinge_axes, dtype=np.float64)
-    hinge_angle = np.einsum("...jd,jd->...j", rv[..., list(rig.hinge_joints), :], axes[list(rig.hinge_joints)])
-    body = np.concatenate([ball.reshape(lead + (-1,)), angle_to_sincos(hinge_angle, xp=np).reshape(lead + (-1,))], -1)
+    hinge_angle = np.einsum(
+        "...jd,jd->...j", rv[..., list(rig.hinge_joints), :], axes[list(rig.hinge_joints)]
+    )
+    body = np.concatenate(
+        [ball.reshape(lead + (-1,)), angle_to_sincos(hinge_angle, xp=np).reshape(lead + (-1,))], -1
+    )
     out[..., L.slice("body_pose")] = body
     basis = np.asarray(rig.scale_basis, dtype=np.float64)
-    resid = np.broadcast_to(np.asarray(log_scale, dtype=np.float64), lead + basis.shape[1:]) - np.asarray(rig.scale_mean)
-    out[..., L.slice("scale")] = np.linalg.lstsq(basis.T, resid.reshape(-1, basis.shape[1]).T, rcond=None)[0].T.reshape(lead + (-1,))
+    resid = np.broadcast_to(np.asarray(log_scale, dtype=np.float64), lead + basis.shape[1:]) - np.asarray(
+        rig.scale_mean
+    )
+    out[..., L.slice("scale")] = np.linalg.lstsq(basis.T, resid.reshape(-1, basis.shape[1]).T, rcond=None)[
+        0
+    ].T.reshape(lead + (-1,))
     hands = []
     for side in range(2):
         idx = list(rig.hand_joints[side])
         ang = np.einsum("...jd,jd->...j", rv[..., idx, :], axes[idx]) - np.asarray(rig.hand_mean[side])
         hb = np.asarray(rig.hand_basis[side], dtype=np.float64)
-        hands.append(np.linalg.lstsq(hb.T, ang.reshape(-1, hb.shape[1]).T, rcond=None)[0].T.reshape(lead + (-1,)))
+        hands.append(
+            np.linalg.lstsq(hb.T, ang.reshape(-1, hb.shape[1]).T, rcond=None)[0].T.reshape(lead + (-1,))
+        )
     out[..., L.slice("hands")] = np.concatenate(hands, -1)
     if expression is not None:
         out[..., L.slice("expression")] = expression
@@ -135,8 +160,9 @@ def encode(rig: BodyRig, root_R: Float[np.ndarray, "*batch 3 3"], root_t: Float[
     return out
 
 
-def decode_pose(rig: BodyRig, params: Float[np.ndarray | Array, " P"], xp: ModuleType = jnp
-                ) -> tuple[Float[Array, "J 3 3"], Float[Array, "3 3"], Float[Array, "3"], Float[Array, " G"]]:
+def decode_pose(
+    rig: BodyRig, params: Float[np.ndarray | Array, " P"], xp: ModuleType = jnp
+) -> tuple[Float[Array, "J 3 3"], Float[Array, "3 3"], Float[Array, "3"], Float[Array, " G"]]:
     """Parameter vector ``[P]`` → local joint rotations ``[J, 3, 3]``, root R ``[3,3]``, root t ``[3]``
     (mm, camera frame), log_scale ``[G]`` (jnp by default; used by :func:`distill.body.forward`)."""
     L = rig.layout
@@ -151,7 +177,7 @@ def decode_pose(rig: BodyRig, params: Float[np.ndarray | Array, " P"], xp: Modul
         Rb = rot6d_to_matrix(bp[: 6 * nb].reshape(nb, 6), xp)
         local = _set_rows(local, rig.ball_joints, Rb, xp)
     if rig.hinge_joints:
-        sc = bp[6 * nb:].reshape(-1, 2)
+        sc = bp[6 * nb :].reshape(-1, 2)
         Rh = sincos_to_matrix(sc, axes[np.asarray(rig.hinge_joints)], xp)
         local = _set_rows(local, rig.hinge_joints, Rh, xp)
     hc = p["hands"].reshape(2, -1)
@@ -186,14 +212,22 @@ def decode(rig: BodyRig, params: Float[np.ndarray, "*batch P"]) -> dict[str, np.
     recs = [decode_pose(rig, q, xp=np) for q in flat]
     local = np.stack([r[0] for r in recs])
     p = split(rig.layout, params)
-    fingers = np.stack([np.asarray(rig.hand_mean)[s] + p["hands"].reshape(lead + (2, -1))[..., s, :]
-                        @ np.asarray(rig.hand_basis)[s] for s in range(2)], -2)
+    fingers = np.stack(
+        [
+            np.asarray(rig.hand_mean)[s]
+            + p["hands"].reshape(lead + (2, -1))[..., s, :] @ np.asarray(rig.hand_basis)[s]
+            for s in range(2)
+        ],
+        -2,
+    )
     return {
         "root_R": np.stack([r[1] for r in recs]).reshape(lead + (3, 3)),
         "root_t": np.stack([r[2] for r in recs]).reshape(lead + (3,)),
         "joint_rotvec": matrix_to_rotvec(local).reshape(lead + local.shape[1:2] + (3,)),
         "log_scale": np.stack([r[3] for r in recs]).reshape(lead + (-1,)),
-        "shape": p["shape"], "expression": p["expression"], "finger_angles": fingers,
+        "shape": p["shape"],
+        "expression": p["expression"],
+        "finger_angles": fingers,
     }
 
 

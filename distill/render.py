@@ -59,8 +59,9 @@ class Raster(NamedTuple):
     bary: jax.Array
 
 
-def project(vertices: Float[Array, "V 3"], K: Float[Array, "3 3"], near_mm: float = 1.0,
-            lens: Lens | None = None) -> tuple[Float[Array, "V 2"], Float[Array, " V"]]:
+def project(
+    vertices: Float[Array, "V 3"], K: Float[Array, "3 3"], near_mm: float = 1.0, lens: Lens | None = None
+) -> tuple[Float[Array, "V 2"], Float[Array, " V"]]:
     """``[V,3]`` camera-frame mm → (``uv [V,2]`` crop px, ``z [V]`` clamped to ``near_mm``).
 
     ``K`` is the crop's intrinsics; ``lens = (K_full, dist)`` adds the full camera's distortion
@@ -74,11 +75,15 @@ def project(vertices: Float[Array, "V 3"], K: Float[Array, "3 3"], near_mm: floa
 def _edge_bary(uv, p):
     """Screen-space barycentrics of points ``p [...,2]`` in triangles ``uv [...,3,2]`` and signed area."""
     a, b, c = uv[..., 0, :], uv[..., 1, :], uv[..., 2, :]
-    area = (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0])
+    area = (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (
+        c[..., 0] - a[..., 0]
+    )
     safe = jnp.where(jnp.abs(area) > _AREA_EPS, area, 1.0)
 
     def e(p0, p1):
-        return (p1[..., 0] - p0[..., 0]) * (p[..., 1] - p0[..., 1]) - (p1[..., 1] - p0[..., 1]) * (p[..., 0] - p0[..., 0])
+        return (p1[..., 0] - p0[..., 0]) * (p[..., 1] - p0[..., 1]) - (p1[..., 1] - p0[..., 1]) * (
+            p[..., 0] - p0[..., 0]
+        )
 
     bary = jnp.stack([e(b, c), e(c, a), e(a, b)], -1) / safe[..., None]
     return bary, area
@@ -88,7 +93,7 @@ def _visibility(uv, z, faces, valid, size, patch):
     """Detached z-test → ``[H·W]`` triangle id (−1 background)."""
     H, W = size
     F = faces.shape[0]
-    tuv, tz = uv[faces], z[faces]                                     # [F,3,2], [F,3]
+    tuv, tz = uv[faces], z[faces]  # [F,3,2], [F,3]
     x0 = jnp.clip(jnp.ceil(tuv[..., 0].min(-1)), 0, W - 1).astype(jnp.int32)
     y0 = jnp.clip(jnp.ceil(tuv[..., 1].min(-1)), 0, H - 1).astype(jnp.int32)
     x1 = jnp.floor(tuv[..., 0].max(-1)).astype(jnp.int32)
@@ -97,7 +102,7 @@ def _visibility(uv, z, faces, valid, size, patch):
     tid = jnp.arange(F, dtype=jnp.int32)
 
     def candidates(dy):
-        px = x0[:, None] + dx[None]                                  # [F,P]
+        px = x0[:, None] + dx[None]  # [F,P]
         py = jnp.broadcast_to((y0 + dy)[:, None], px.shape)
         ok = valid[:, None] & (px <= x1[:, None]) & (py <= y1[:, None]) & (px < W) & (py < H)
         p = jnp.stack([px, py], -1).astype(uv.dtype)
@@ -117,7 +122,9 @@ def _visibility(uv, z, faces, valid, size, patch):
     def idpass(dy, ids):
         flat, depth = candidates(dy)
         win = jnp.isfinite(depth) & (depth <= zbuf[jnp.minimum(flat, H * W - 1)])
-        return ids.at[flat].max(jnp.where(win, jnp.broadcast_to(tid[:, None], (F, patch)).ravel(), -1), mode="drop")
+        return ids.at[flat].max(
+            jnp.where(win, jnp.broadcast_to(tid[:, None], (F, patch)).ravel(), -1), mode="drop"
+        )
 
     return jax.lax.fori_loop(0, patch, idpass, jnp.full(H * W, -1, jnp.int32))
 
@@ -130,8 +137,16 @@ def vertex_normals(vertices: Float[Array, "V 3"], faces: Int[Array, "F 3"]) -> F
     return acc / jnp.sqrt(jnp.maximum(jnp.sum(acc * acc, -1, keepdims=True), 1e-20))
 
 
-def rasterize(vertices: Float[Array, "V 3"], faces: Int[Array, "F 3"], K: Float[Array, "3 3"], size: tuple[int, int], *,
-              patch: int = 16, near_mm: float = 1.0, lens: Lens | None = None) -> Raster:
+def rasterize(
+    vertices: Float[Array, "V 3"],
+    faces: Int[Array, "F 3"],
+    K: Float[Array, "3 3"],
+    size: tuple[int, int],
+    *,
+    patch: int = 16,
+    near_mm: float = 1.0,
+    lens: Lens | None = None,
+) -> Raster:
     """Rasterize a triangle mesh into an ``size = (H, W)`` image.
 
     Args:
@@ -149,7 +164,7 @@ def rasterize(vertices: Float[Array, "V 3"], faces: Int[Array, "F 3"], K: Float[
     valid = jnp.all(jax.lax.stop_gradient(vertices)[faces][..., 2] > near_mm, -1) & (jnp.abs(area) > 1e-6)
     tri = _visibility(uv_d, z_d, faces, valid, size, patch)
     mask = tri >= 0
-    f = faces[jnp.maximum(tri, 0)]                                   # [HW,3]
+    f = faces[jnp.maximum(tri, 0)]  # [HW,3]
     jj, ii = jnp.meshgrid(jnp.arange(W), jnp.arange(H))
     pix = jnp.stack([jj.ravel(), ii.ravel()], -1).astype(uv.dtype)
     b_scr, _ = _edge_bary(uv[f], pix)
@@ -167,10 +182,13 @@ def rasterize(vertices: Float[Array, "V 3"], faces: Int[Array, "F 3"], K: Float[
     flip = jax.lax.stop_gradient(jnp.sum(n * p, -1) > 0)
     n = jnp.where(flip[:, None], -n, n)
     m = mask[:, None]
-    return Raster(depth=jnp.where(mask, depth, 0.0).reshape(H, W),
-                  normals=jnp.where(m, n, 0.0).reshape(H, W, 3),
-                  triangle=tri.reshape(H, W), mask=mask.reshape(H, W),
-                  bary=jnp.where(m, bary, 0.0).reshape(H, W, 3))
+    return Raster(
+        depth=jnp.where(mask, depth, 0.0).reshape(H, W),
+        normals=jnp.where(m, n, 0.0).reshape(H, W, 3),
+        triangle=tri.reshape(H, W),
+        mask=mask.reshape(H, W),
+        bary=jnp.where(m, bary, 0.0).reshape(H, W, 3),
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -193,9 +211,16 @@ class SilhouetteParams:
     near_mm: float = 1.0
 
 
-def soft_silhouette(vertices: Float[Array, "V 3"], faces: Int[Array, "F 3"], K: Float[Array, "3 3"],
-                    size: tuple[int, int], params: SilhouetteParams = SilhouetteParams(), *,
-                    raster: Raster | None = None, lens: Lens | None = None) -> Float[Array, "H W"]:
+def soft_silhouette(
+    vertices: Float[Array, "V 3"],
+    faces: Int[Array, "F 3"],
+    K: Float[Array, "3 3"],
+    size: tuple[int, int],
+    params: SilhouetteParams = SilhouetteParams(),
+    *,
+    raster: Raster | None = None,
+    lens: Lens | None = None,
+) -> Float[Array, "H W"]:
     """Soft coverage ``[H,W]`` in [0, 1]: max over visible mesh vertices of Gaussian kernels.
 
     A vertex is visible (a hard, detached test) when it is used by a face, in front of ``near_mm``,
@@ -225,16 +250,17 @@ def soft_silhouette(vertices: Float[Array, "V 3"], faces: Int[Array, "F 3"], K: 
     r = int(np.ceil(3 * sigma_px))
     o = jnp.arange(-r, r + 1)
     ox, oy = [a.ravel() for a in jnp.meshgrid(o, o)]
-    px, py = c[:, 0:1] + ox[None], c[:, 1:2] + oy[None]             # [V,(2r+1)²]
+    px, py = c[:, 0:1] + ox[None], c[:, 1:2] + oy[None]  # [V,(2r+1)²]
     d2 = (px - uv[:, 0:1]) ** 2 + (py - uv[:, 1:2]) ** 2
-    val = jnp.where(visible[:, None], jnp.exp(-d2 / (2 * sigma_px ** 2)), 0.0)
+    val = jnp.where(visible[:, None], jnp.exp(-d2 / (2 * sigma_px**2)), 0.0)
     ok = (px >= 0) & (px < W) & (py >= 0) & (py < H)
     flat = jnp.where(ok, py * W + px, H * W)
     return jnp.zeros(H * W, vertices.dtype).at[flat.ravel()].max(val.ravel(), mode="drop").reshape(H, W)
 
 
-def to_teacher_normals(normals: Float[Array, "*batch 3"],
-                       transform: Float[Array, "3 3"] | tuple[tuple[float, float, float], ...]) -> Float[Array, "*batch 3"]:
+def to_teacher_normals(
+    normals: Float[Array, "*batch 3"], transform: Float[Array, "3 3"] | tuple[tuple[float, float, float], ...]
+) -> Float[Array, "*batch 3"]:
     """Map camera-frame normals ``[...,3]`` into a teacher's convention: ``n' = transform @ n``
     (e.g. ``diag(1, −1, −1)`` for an x-right, y-up, z-toward-viewer convention)."""
     return jnp.einsum("ij,...j->...i", jnp.asarray(transform, normals.dtype), normals)

@@ -53,15 +53,97 @@ LAYOUT = ParamLayout(n_ball=23, n_hinge=58, n_shape=45, n_scale=28, n_hand=54, n
 N_POSE = 519
 
 # SAM 3D Body's index tables (mhr_utils.compact_cont_to_model_params_body), into the 133 body params
-BODY_3DOF = np.array([(0, 2, 4), (6, 8, 10), (12, 13, 14), (15, 16, 17), (18, 19, 20), (21, 22, 23), (24, 25, 26),
-                      (27, 28, 29), (34, 35, 36), (37, 38, 39), (44, 45, 46), (53, 54, 55), (64, 65, 66), (85, 69, 73),
-                      (86, 70, 79), (87, 71, 82), (88, 72, 76), (91, 92, 93), (112, 96, 100), (113, 97, 106),
-                      (114, 98, 109), (115, 99, 103), (130, 131, 132)])
-BODY_1DOF = np.array([1, 3, 5, 7, 9, 11, 30, 31, 32, 33, 40, 41, 42, 43, 47, 48, 49, 50, 51, 52, 56, 57, 58, 59,
-                      60, 61, 62, 63, 67, 68, 74, 75, 77, 78, 80, 81, 83, 84, 89, 90, 94, 95, 101, 102, 104, 105,
-                      107, 108, 110, 111, 116, 117, 118, 119, 120, 121, 122, 123])
+BODY_3DOF = np.array(
+    [
+        (0, 2, 4),
+        (6, 8, 10),
+        (12, 13, 14),
+        (15, 16, 17),
+        (18, 19, 20),
+        (21, 22, 23),
+        (24, 25, 26),
+        (27, 28, 29),
+        (34, 35, 36),
+        (37, 38, 39),
+        (44, 45, 46),
+        (53, 54, 55),
+        (64, 65, 66),
+        (85, 69, 73),
+        (86, 70, 79),
+        (87, 71, 82),
+        (88, 72, 76),
+        (91, 92, 93),
+        (112, 96, 100),
+        (113, 97, 106),
+        (114, 98, 109),
+        (115, 99, 103),
+        (130, 131, 132),
+    ]
+)
+BODY_1DOF = np.array(
+    [
+        1,
+        3,
+        5,
+        7,
+        9,
+        11,
+        30,
+        31,
+        32,
+        33,
+        40,
+        41,
+        42,
+        43,
+        47,
+        48,
+        49,
+        50,
+        51,
+        52,
+        56,
+        57,
+        58,
+        59,
+        60,
+        61,
+        62,
+        63,
+        67,
+        68,
+        74,
+        75,
+        77,
+        78,
+        80,
+        81,
+        83,
+        84,
+        89,
+        90,
+        94,
+        95,
+        101,
+        102,
+        104,
+        105,
+        107,
+        108,
+        110,
+        111,
+        116,
+        117,
+        118,
+        119,
+        120,
+        121,
+        122,
+        123,
+    ]
+)
 BODY_TRANS = np.arange(124, 130)
-BODY_HAND = np.arange(62, 116)            # mhr_param_hand_idxs: zeroed (the hand PCA drives them)
+BODY_HAND = np.arange(62, 116)  # mhr_param_hand_idxs: zeroed (the hand PCA drives them)
 HAND_DOFS = (3, 1, 1, 3, 1, 1, 3, 1, 1, 3, 1, 1, 2, 3, 1, 1)
 
 
@@ -100,10 +182,10 @@ def body_cont_to_params(cont: Float[Array, " 260"]) -> Float[Array, " 133"]:
     """``[260]`` body cont → ``[133]`` body model parameters (hands and jaw zeroed)."""
     n3 = 6 * len(BODY_3DOF)
     e3 = xyz_from_6d(cont[:n3].reshape(-1, 6)).reshape(-1)
-    sc = cont[n3:n3 + 2 * len(BODY_1DOF)].reshape(-1, 2)
+    sc = cont[n3 : n3 + 2 * len(BODY_1DOF)].reshape(-1, 2)
     out = jnp.zeros(133, cont.dtype)
     out = out.at[BODY_3DOF.reshape(-1)].set(e3).at[BODY_1DOF].set(safe_atan2(sc[:, 0], sc[:, 1]))
-    out = out.at[BODY_TRANS].set(cont[n3 + 2 * len(BODY_1DOF):])
+    out = out.at[BODY_TRANS].set(cont[n3 + 2 * len(BODY_1DOF) :])
     return out.at[BODY_HAND].set(0.0).at[130:].set(0.0)
 
 
@@ -118,11 +200,11 @@ def hand_cont_to_params(cont: Float[Array, " 54"]) -> Float[Array, " 27"]:
 class Sam3dBuffers:
     """SAM 3D Body's fixed MHR-head buffers (numpy)."""
 
-    scale_mean: np.ndarray          # [68]
-    scale_comps: np.ndarray         # [28, 68]
-    hand_pose_mean: np.ndarray      # [54]
-    hand_pose_comps: np.ndarray     # [54, 54]
-    hand_joint_idxs_left: np.ndarray   # [27] into the 136 pose model parameters
+    scale_mean: np.ndarray  # [68]
+    scale_comps: np.ndarray  # [28, 68]
+    hand_pose_mean: np.ndarray  # [54]
+    hand_pose_comps: np.ndarray  # [54, 54]
+    hand_joint_idxs_left: np.ndarray  # [27] into the 136 pose model parameters
     hand_joint_idxs_right: np.ndarray  # [27]
     keypoint_mapping: np.ndarray | None = None  # [308, V + J] dense, or None
 
@@ -136,7 +218,7 @@ class MHRBody(eqx.Module):
     the first 70).
     """
 
-    asset: object                 # distill.mhr.MHRAsset
+    asset: object  # distill.mhr.MHRAsset
     scale_mean: jax.Array
     scale_comps: jax.Array
     hand_pose_mean: jax.Array
@@ -158,8 +240,9 @@ class MHRBody(eqx.Module):
     def n_vertices(self) -> int:
         return self.asset.n_vertices
 
-    def model_params(self, params: Float[Array, " 522"]
-                     ) -> tuple[Float[Array, " 45"], Float[Array, " 204"], Float[Array, " 72"]]:
+    def model_params(
+        self, params: Float[Array, " 522"]
+    ) -> tuple[Float[Array, " 45"], Float[Array, " 204"], Float[Array, " 72"]]:
         """``[522]`` → MHR ``(identity [45], model_params [204], expression [72])``."""
         L = self.layout
         R = rot6d_to_matrix(params[L.slice("global_rot")])
@@ -178,35 +261,59 @@ class MHRBody(eqx.Module):
         identity, theta, expr = self.model_params(params)
         out = mhr.forward(self.asset, identity, theta, expr)
         kp = mhr.keypoints(self.asset, out.vertices, out.joints)
-        flip = jnp.asarray([10.0, -10.0, -10.0], params.dtype)     # cm → mm, y/z flip
+        flip = jnp.asarray([10.0, -10.0, -10.0], params.dtype)  # cm → mm, y/z flip
         c = params[self.layout.slice("cam")]
         tz = jnp.exp(c[2])
         t = jnp.stack([c[0] * tz, c[1] * tz, tz])
         D = jnp.diag(jnp.asarray([1.0, -1.0, -1.0], params.dtype))
-        return BodyOutput(out.vertices * flip + t, out.joints * flip + t, kp * flip + t,
-                          jnp.einsum("ab,jbc->jac", D, out.joint_rotations), theta[136:])
+        return BodyOutput(
+            out.vertices * flip + t,
+            out.joints * flip + t,
+            kp * flip + t,
+            jnp.einsum("ab,jbc->jac", D, out.joint_rotations),
+            theta[136:],
+        )
 
 
 def make_body(asset: MHRAsset, buffers: Sam3dBuffers | None, dtype: jnp.dtype = jnp.float32) -> MHRBody:
     """An :class:`MHRBody` from an :class:`distill.mhr.MHRAsset` and SAM 3D Body's buffers (the
     keypoint map comes from the asset, else from ``buffers.keypoint_mapping``)."""
     if buffers is None:
-        raise InputError(None, "the MHR body needs SAM 3D Body's scale/hand PCA buffers: set "
-                               "[model] head = \"sam3dbody:CKPT\" (or convert the asset with --sam3dbody CKPT)")
+        raise InputError(
+            None,
+            "the MHR body needs SAM 3D Body's scale/hand PCA buffers: set "
+            '[model] head = "sam3dbody:CKPT" (or convert the asset with --sam3dbody CKPT)',
+        )
     if asset.kp_rows is None:
         km = buffers.keypoint_mapping
         if km is None:
-            raise InputError(None, "no keypoint map: neither the MHR asset nor the SAM 3D Body checkpoint has one")
+            raise InputError(
+                None, "no keypoint map: neither the MHR asset nor the SAM 3D Body checkpoint has one"
+            )
         if km.shape[1] != asset.n_vertices + asset.n_joints:
-            raise InputError(None, f"SAM 3D Body keypoint_mapping is {km.shape}, the MHR asset has "
-                                   f"{asset.n_vertices} vertices + {asset.n_joints} joints")
+            raise InputError(
+                None,
+                f"SAM 3D Body keypoint_mapping is {km.shape}, the MHR asset has "
+                f"{asset.n_vertices} vertices + {asset.n_joints} joints",
+            )
         r, c = np.nonzero(km)
-        asset = dataclasses.replace(asset, kp_rows=jnp.asarray(r, jnp.int32), kp_cols=jnp.asarray(c, jnp.int32),
-                                    kp_weights=jnp.asarray(km[r, c], dtype), n_keypoints=int(km.shape[0]))
+        asset = dataclasses.replace(
+            asset,
+            kp_rows=jnp.asarray(r, jnp.int32),
+            kp_cols=jnp.asarray(c, jnp.int32),
+            kp_weights=jnp.asarray(km[r, c], dtype),
+            n_keypoints=int(km.shape[0]),
+        )
     f = lambda a: jnp.asarray(np.asarray(a), dtype)  # noqa: E731
-    return MHRBody(asset, f(buffers.scale_mean), f(buffers.scale_comps), f(buffers.hand_pose_mean),
-                   f(buffers.hand_pose_comps), jnp.asarray(buffers.hand_joint_idxs_left, jnp.int32),
-                   jnp.asarray(buffers.hand_joint_idxs_right, jnp.int32))
+    return MHRBody(
+        asset,
+        f(buffers.scale_mean),
+        f(buffers.scale_comps),
+        f(buffers.hand_pose_mean),
+        f(buffers.hand_pose_comps),
+        jnp.asarray(buffers.hand_joint_idxs_left, jnp.int32),
+        jnp.asarray(buffers.hand_joint_idxs_right, jnp.int32),
+    )
 
 
 def buffers_from_npz(z: Mapping[str, np.ndarray]) -> Sam3dBuffers | None:
@@ -223,13 +330,14 @@ def zero_pose_init() -> Float[np.ndarray, " 519"]:
     v = np.zeros(N_POSE, np.float32)
     v[:6] = [1, 0, 0, 0, 1, 0]
     n3 = len(BODY_3DOF)
-    v[6:6 + 6 * n3] = np.tile([1, 0, 0, 0, 1, 0], n3)
-    v[6 + 6 * n3:6 + 6 * n3 + 2 * len(BODY_1DOF)] = np.tile([0, 1], len(BODY_1DOF))
+    v[6 : 6 + 6 * n3] = np.tile([1, 0, 0, 0, 1, 0], n3)
+    v[6 + 6 * n3 : 6 + 6 * n3 + 2 * len(BODY_1DOF)] = np.tile([0, 1], len(BODY_1DOF))
     return v
 
 
-def load_body_spec(asset_path: str | os.PathLike, buffers: Sam3dBuffers | None,
-                   dtype: jnp.dtype = jnp.float32) -> MHRBody:
+def load_body_spec(
+    asset_path: str | os.PathLike, buffers: Sam3dBuffers | None, dtype: jnp.dtype = jnp.float32
+) -> MHRBody:
     """``mhr:PATH`` → an :class:`MHRBody` (PATH = an asset npz, or a folder holding one named ``mhr*.npz``)."""
     from distill import mhr
 
@@ -253,7 +361,13 @@ def synthetic_buffers(seed: int = 0) -> Sam3dBuffers:
     hand0 = np.zeros(54, np.float32)
     i = 0
     for k in HAND_DOFS:
-        hand0[i:i + 2 * k] = [1, 0, 0, 0, 1, 0] if k == 3 else np.tile([0.0, 1.0], k)
+        hand0[i : i + 2 * k] = [1, 0, 0, 0, 1, 0] if k == 3 else np.tile([0.0, 1.0], k)
         i += 2 * k
-    return Sam3dBuffers(np.zeros(68, np.float32), rng.normal(0, 0.05, (28, 68)).astype(np.float32), hand0,
-                        np.eye(54, dtype=np.float32), np.arange(68, 95), np.arange(95, 122))
+    return Sam3dBuffers(
+        np.zeros(68, np.float32),
+        rng.normal(0, 0.05, (28, 68)).astype(np.float32),
+        hand0,
+        np.eye(54, dtype=np.float32),
+        np.arange(68, 95),
+        np.arange(95, 122),
+    )

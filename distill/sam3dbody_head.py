@@ -94,7 +94,9 @@ class SAM3DHead(eqx.Module):
             raise ValueError(f"camera centre must be one of {CENTRES}, got {self.centre!r}")
 
     def __call__(self, token: Float[Array, " D"]) -> Float[Array, " 522"]:
-        return jnp.concatenate([self.init_pose + _ffn(self.pose, token), self.init_camera + _ffn(self.camera, token)])
+        return jnp.concatenate(
+            [self.init_pose + _ffn(self.pose, token), self.init_camera + _ffn(self.camera, token)]
+        )
 
     @property
     def token_dim(self) -> int:
@@ -104,8 +106,13 @@ class SAM3DHead(eqx.Module):
     def hidden(self) -> int:
         return int(self.pose[0].weight.shape[0])
 
-    def resolve_camera(self, params: Float[Array, " 522"], K: Float[Array, "3 3"], crop_hw: tuple[int, int],
-                       image_centre: Float[Array, " 2"] | None = None) -> Float[Array, " 522"]:
+    def resolve_camera(
+        self,
+        params: Float[Array, " 522"],
+        K: Float[Array, "3 3"],
+        crop_hw: tuple[int, int],
+        image_centre: Float[Array, " 2"] | None = None,
+    ) -> Float[Array, " 522"]:
         """Raw ``(s, tx, ty)`` → ``(x/z, y/z, log z)`` (mm) for the crop with intrinsics ``K`` and size
         ``crop_hw``; ``tz`` is clamped to ≥ 1 mm before the log (a body at or behind the camera).
 
@@ -116,9 +123,12 @@ class SAM3DHead(eqx.Module):
         H, W = crop_hw
         if self.centre == "image":
             if image_centre is None:
-                raise InputError(None, "SAM 3D Body's camera centre 'image' (model_config.yaml: USE_INTRIN_CENTER "
-                                       "false) needs the image centre of each crop; this caller passes the crop "
-                                       "intrinsics only (centre 'intrinsics' needs nothing more)")
+                raise InputError(
+                    None,
+                    "SAM 3D Body's camera centre 'image' (model_config.yaml: USE_INTRIN_CENTER "
+                    "false) needs the image centre of each crop; this caller passes the crop "
+                    "intrinsics only (centre 'intrinsics' needs nothing more)",
+                )
             px, py = image_centre[0], image_centre[1]
         else:
             px, py = K[0, 2], K[1, 2]
@@ -137,8 +147,11 @@ class SAM3DHead(eqx.Module):
         rows = jnp.asarray(output_row_mask(self.layout, train_shape_scale)[:N_POSE])
         full = jax.tree_util.tree_map(lambda a: jnp.ones(a.shape, bool), eqx.filter(self, eqx.is_array))
         last = self.pose[-1]
-        return eqx.tree_at(lambda h: (h.pose[-1].weight, h.pose[-1].bias, h.init_pose), full,
-                           (jnp.broadcast_to(rows[:, None], last.weight.shape), rows, rows))
+        return eqx.tree_at(
+            lambda h: (h.pose[-1].weight, h.pose[-1].bias, h.init_pose),
+            full,
+            (jnp.broadcast_to(rows[:, None], last.weight.shape), rows, rows),
+        )
 
 
 def image_centre_in_crop(crop: CropCamera, image_wh: tuple[int, int]) -> Float[np.ndarray, " 2"]:
@@ -161,7 +174,9 @@ def centre_from_config(checkpoint: str | os.PathLike) -> str | None:
                 cfg = yaml.safe_load(cand.read_text()) or {}
                 flag = ((cfg.get("MODEL") or {}).get("DECODER") or {}).get("USE_INTRIN_CENTER", False)
             except (yaml.YAMLError, AttributeError) as exc:
-                raise InputError(cand, f"unreadable SAM 3D Body config ({type(exc).__name__}: {exc})") from None
+                raise InputError(
+                    cand, f"unreadable SAM 3D Body config ({type(exc).__name__}: {exc})"
+                ) from None
             if not isinstance(flag, bool):
                 raise InputError(cand, f"MODEL.DECODER.USE_INTRIN_CENTER must be true or false, got {flag!r}")
             return "intrinsics" if flag else "image"
@@ -170,7 +185,9 @@ def centre_from_config(checkpoint: str | os.PathLike) -> str | None:
 
 def _linear(w, b):
     lin = eqx.nn.Linear(w.shape[1], w.shape[0], key=jax.random.PRNGKey(0))
-    return eqx.tree_at(lambda m: (m.weight, m.bias), lin, (jnp.asarray(w, jnp.float32), jnp.asarray(b, jnp.float32)))
+    return eqx.tree_at(
+        lambda m: (m.weight, m.bias), lin, (jnp.asarray(w, jnp.float32), jnp.asarray(b, jnp.float32))
+    )
 
 
 def _ffn_from(sd: dict, prefix: str, path) -> list:
@@ -183,7 +200,9 @@ def _ffn_from(sd: dict, prefix: str, path) -> list:
     layers.append(_linear(sd[f"{prefix}.layers.{i}.weight"], sd[f"{prefix}.layers.{i}.bias"]))
     for a, b in zip(layers[:-1], layers[1:]):
         if a.weight.shape[0] != b.weight.shape[1]:
-            raise InputError(path, f"{prefix}: layer widths do not chain ({a.weight.shape} → {b.weight.shape})")
+            raise InputError(
+                path, f"{prefix}: layer widths do not chain ({a.weight.shape} → {b.weight.shape})"
+            )
     return layers
 
 
@@ -204,8 +223,11 @@ def read_state_dict(path: str | os.PathLike) -> dict[str, np.ndarray]:
             try:
                 import torch
             except ImportError:
-                raise InputError(p, "a torch checkpoint needs the 'torch' extra (pip install mvbench[torch]); "
-                                    "or convert it to .safetensors") from None
+                raise InputError(
+                    p,
+                    "a torch checkpoint needs the 'torch' extra (pip install mvbench[torch]); "
+                    "or convert it to .safetensors",
+                ) from None
             obj = torch.load(str(p), map_location="cpu", weights_only=True)
             for key in ("state_dict", "model"):
                 if isinstance(obj, dict) and key in obj and isinstance(obj[key], dict):
@@ -217,7 +239,7 @@ def read_state_dict(path: str | os.PathLike) -> dict[str, np.ndarray]:
         raise InputError(p, f"unreadable SAM 3D Body checkpoint ({type(exc).__name__}: {exc})") from None
     for pre in ("module.", "model."):
         if sd and all(k.startswith(pre) for k in sd):
-            sd = {k[len(pre):]: v for k, v in sd.items()}
+            sd = {k[len(pre) :]: v for k, v in sd.items()}
     return sd
 
 
@@ -229,15 +251,25 @@ def load_checkpoint(path: str | os.PathLike, centre: str | None = None) -> tuple
         raise InputError(path, f"camera centre must be one of {CENTRES}, got {centre!r}")
     sd = read_state_dict(path)
     centre = centre or centre_from_config(path) or DEFAULT_CENTRE
-    for k in ("init_pose.weight", "init_camera.weight", "head_pose.scale_mean", "head_pose.scale_comps",
-              "head_pose.hand_pose_mean", "head_pose.hand_pose_comps", "head_pose.hand_joint_idxs_left",
-              "head_pose.hand_joint_idxs_right"):
+    for k in (
+        "init_pose.weight",
+        "init_camera.weight",
+        "head_pose.scale_mean",
+        "head_pose.scale_comps",
+        "head_pose.hand_pose_mean",
+        "head_pose.hand_pose_comps",
+        "head_pose.hand_joint_idxs_left",
+        "head_pose.hand_joint_idxs_right",
+    ):
         if k not in sd:
             raise InputError(path, f"not a SAM 3D Body checkpoint: no {k!r}")
     pose, cam = _ffn_from(sd, "head_pose.proj", path), _ffn_from(sd, "head_camera.proj", path)
     ip, ic = np.asarray(sd["init_pose.weight"]).reshape(-1), np.asarray(sd["init_camera.weight"]).reshape(-1)
     if pose[-1].weight.shape[0] != N_POSE or ip.shape != (N_POSE,):
-        raise InputError(path, f"pose head gives {pose[-1].weight.shape[0]} outputs / init_pose {ip.shape}; expected {N_POSE}")
+        raise InputError(
+            path,
+            f"pose head gives {pose[-1].weight.shape[0]} outputs / init_pose {ip.shape}; expected {N_POSE}",
+        )
     if cam[-1].weight.shape[0] != 3 or ic.shape != (3,):
         raise InputError(path, "camera head must give 3 outputs (s, tx, ty)")
     if pose[0].weight.shape[1] != cam[0].weight.shape[1]:
@@ -245,8 +277,15 @@ def load_checkpoint(path: str | os.PathLike, centre: str | None = None) -> tuple
     head = SAM3DHead(pose, cam, jnp.asarray(ip, jnp.float32), jnp.asarray(ic, jnp.float32), centre=centre)
     g = lambda k: np.asarray(sd[f"head_pose.{k}"])  # noqa: E731
     km = g("keypoint_mapping").astype(np.float32) if "head_pose.keypoint_mapping" in sd else None
-    buf = Sam3dBuffers(g("scale_mean"), g("scale_comps"), g("hand_pose_mean"), g("hand_pose_comps"),
-                       g("hand_joint_idxs_left").astype(np.int64), g("hand_joint_idxs_right").astype(np.int64), km)
+    buf = Sam3dBuffers(
+        g("scale_mean"),
+        g("scale_comps"),
+        g("hand_pose_mean"),
+        g("hand_pose_comps"),
+        g("hand_joint_idxs_left").astype(np.int64),
+        g("hand_joint_idxs_right").astype(np.int64),
+        km,
+    )
     if buf.scale_comps.shape != (28, buf.scale_mean.shape[0]) or buf.hand_pose_comps.shape != (54, 54):
         raise InputError(path, "scale_comps / hand_pose_comps have unexpected shapes")
     return head, buf
@@ -259,7 +298,10 @@ def head_state_dict(head: SAM3DHead, buffers: Sam3dBuffers | None = None) -> dic
         for i, lin in enumerate(layers):
             key = f"{prefix}.layers.{i}" + ("" if i == len(layers) - 1 else ".0")
             sd[f"{key}.weight"], sd[f"{key}.bias"] = np.asarray(lin.weight), np.asarray(lin.bias)
-    sd["init_pose.weight"], sd["init_camera.weight"] = np.asarray(head.init_pose)[None], np.asarray(head.init_camera)[None]
+    sd["init_pose.weight"], sd["init_camera.weight"] = (
+        np.asarray(head.init_pose)[None],
+        np.asarray(head.init_camera)[None],
+    )
     if buffers is not None:
         for f in dataclasses.fields(buffers):
             v = getattr(buffers, f.name)
@@ -268,8 +310,13 @@ def head_state_dict(head: SAM3DHead, buffers: Sam3dBuffers | None = None) -> dic
     return sd
 
 
-def synthetic_head(token_dim: int = 1024, seed: int = 0, f_over_w: float = 1.5, tz_m: float = 2.5,
-                   centre: str = DEFAULT_CENTRE) -> SAM3DHead:
+def synthetic_head(
+    token_dim: int = 1024,
+    seed: int = 0,
+    f_over_w: float = 1.5,
+    tz_m: float = 2.5,
+    centre: str = DEFAULT_CENTRE,
+) -> SAM3DHead:
     """A randomly initialised SAM 3D Body head of the real shapes (``hidden = token_dim // 8``), its
     initial estimate the zero pose at ``tz_m`` for a crop with ``f / W = f_over_w`` (benchmarks)."""
     k = jax.random.split(jax.random.PRNGKey(seed), 4)
@@ -279,7 +326,11 @@ def synthetic_head(token_dim: int = 1024, seed: int = 0, f_over_w: float = 1.5, 
         m = eqx.nn.Linear(i, o, key=key)
         return eqx.tree_at(lambda l: (l.weight, l.bias), m, (m.weight * scale, jnp.zeros(o)))
 
-    cam0 = jnp.asarray([-2.0 * f_over_w / tz_m, 0.0, 0.0])     # s' = −s = 2 f / (W tz)
-    return SAM3DHead([lin(k[0], token_dim, h, 1.0), lin(k[1], h, N_POSE, 1e-2)],
-                     [lin(k[2], token_dim, h, 1.0), lin(k[3], h, 3, 1e-3)], jnp.asarray(zero_pose_init()), cam0,
-                     centre=centre)
+    cam0 = jnp.asarray([-2.0 * f_over_w / tz_m, 0.0, 0.0])  # s' = −s = 2 f / (W tz)
+    return SAM3DHead(
+        [lin(k[0], token_dim, h, 1.0), lin(k[1], h, N_POSE, 1e-2)],
+        [lin(k[2], token_dim, h, 1.0), lin(k[3], h, 3, 1e-3)],
+        jnp.asarray(zero_pose_init()),
+        cam0,
+        centre=centre,
+    )

@@ -57,7 +57,7 @@ def strided_blocks(frames: dict, stride: int, run_length: int) -> list[tuple[str
         breaks = np.flatnonzero(np.diff(f) != stride) + 1
         for seg in np.split(f, breaks):
             for i in range(0, len(seg), run_length):
-                blocks.append((cam, seg[i:i + run_length].tolist()))
+                blocks.append((cam, seg[i : i + run_length].tolist()))
     return blocks
 
 
@@ -88,8 +88,15 @@ class Schedule:
         seed: RNG seed; the same seed gives the same sequence.
     """
 
-    def __init__(self, recordings: list[RecordingFrames], stride: int, run_length: int, cap: int,
-                 interleave: int, seed: int):
+    def __init__(
+        self,
+        recordings: list[RecordingFrames],
+        stride: int,
+        run_length: int,
+        cap: int,
+        interleave: int,
+        seed: int,
+    ):
         if not recordings:
             raise ValueError("no recordings to sample from")
         self.recordings = list(recordings)
@@ -105,15 +112,28 @@ class Schedule:
     # -- state --------------------------------------------------------------------------------
     def state_dict(self) -> dict:
         """JSON-able state: RNG, epoch, queue, open slots with their cursors, per-recording counts."""
-        return dict(rng=self._rng.bit_generator.state, epoch=self.epoch, queue=list(self._queue),
-                    slots=[dict(s) for s in self._slots], turn=self._turn, count=list(self._count))
+        return dict(
+            rng=self._rng.bit_generator.state,
+            epoch=self.epoch,
+            queue=list(self._queue),
+            slots=[dict(s) for s in self._slots],
+            turn=self._turn,
+            count=list(self._count),
+        )
 
     def load_state_dict(self, state: dict) -> None:
         self._rng.bit_generator.state = state["rng"]
         self.epoch = int(state["epoch"])
         self._queue = [int(i) for i in state["queue"]]
-        self._slots = [dict(rec=int(s["rec"]), order=[int(b) for b in s["order"]], block=int(s["block"]),
-                            pos=int(s["pos"])) for s in state["slots"]]
+        self._slots = [
+            dict(
+                rec=int(s["rec"]),
+                order=[int(b) for b in s["order"]],
+                block=int(s["block"]),
+                pos=int(s["pos"]),
+            )
+            for s in state["slots"]
+        ]
         self._turn = int(state["turn"])
         self._count = [int(c) for c in state["count"]]
 
@@ -130,7 +150,9 @@ class Schedule:
     def _open_next(self) -> None:
         """Open the first queued recording whose subject is not already open (else the first)."""
         open_subjects = {self.recordings[s["rec"]].subject for s in self._slots}
-        pick = next((k for k, r in enumerate(self._queue) if self.recordings[r].subject not in open_subjects), 0)
+        pick = next(
+            (k for k, r in enumerate(self._queue) if self.recordings[r].subject not in open_subjects), 0
+        )
         rec = self._queue.pop(pick)
         order = [int(b) for b in self._rng.permutation(len(self._blocks[rec]))]
         self._slots.append(dict(rec=rec, order=order, block=0, pos=0))

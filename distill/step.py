@@ -34,8 +34,9 @@ def lr_schedule(peak: float, warmup_steps: int) -> optax.Schedule:
     """Linear warmup from 0 to ``peak`` over ``warmup_steps`` updates, then constant."""
     if warmup_steps <= 0:
         return optax.constant_schedule(peak)
-    return optax.join_schedules([optax.linear_schedule(0.0, peak, warmup_steps), optax.constant_schedule(peak)],
-                                [warmup_steps])
+    return optax.join_schedules(
+        [optax.linear_schedule(0.0, peak, warmup_steps), optax.constant_schedule(peak)], [warmup_steps]
+    )
 
 
 def make_optimizer(cfg: Config, head: PyTree) -> optax.GradientTransformation:
@@ -43,25 +44,30 @@ def make_optimizer(cfg: Config, head: PyTree) -> optax.GradientTransformation:
     from distill.head import masked_optimizer
 
     o = cfg.optim
-    inner = optax.chain(optax.clip_by_global_norm(o.clip_norm),
-                        optax.adam(lr_schedule(o.lr, o.warmup_steps), b1=o.b1, b2=o.b2))
+    inner = optax.chain(
+        optax.clip_by_global_norm(o.clip_norm),
+        optax.adam(lr_schedule(o.lr, o.warmup_steps), b1=o.b1, b2=o.b2),
+    )
     return masked_optimizer(inner, head, cfg.train.train_shape_scale)
 
 
-def batch_loss(head: PyTree, rig: PyTree, batch: dict[str, Array],
-               loss_cfg: LossConfig) -> tuple[Float[Array, ""], dict[str, Float[Array, ""]]]:
+def batch_loss(
+    head: PyTree, rig: PyTree, batch: dict[str, Array], loss_cfg: LossConfig
+) -> tuple[Float[Array, ""], dict[str, Float[Array, ""]]]:
     """Mean over the batch (:data:`BATCH_KEYS`, a leading batch axis) of every loss term; returns
     ``(total, terms)``."""
     from distill.losses import compute_losses
 
     params = jax.vmap(head)(batch["tokens"])
-    if hasattr(head, "resolve_camera"):   # SAM 3D Body's camera head: (s, tx, ty) → translation for the crop
+    if hasattr(head, "resolve_camera"):  # SAM 3D Body's camera head: (s, tx, ty) → translation for the crop
         hw = batch["mask"].shape[-2:]
         params = jax.vmap(lambda p, K, c: head.resolve_camera(p, K, hw, image_centre=c))(
-            params, batch["K"], batch["image_centre"])
+            params, batch["K"], batch["image_centre"]
+        )
     labels = TeacherLabels(*(batch[k] for k in LABEL_FIELDS))
     terms = jax.vmap(lambda p, K, Kf, d, lab: compute_losses(rig, p, K, lab, loss_cfg, lens=(Kf, d)))(
-        params, batch["K"], batch["K_full"], batch["dist"], labels)
+        params, batch["K"], batch["K_full"], batch["dist"], labels
+    )
     terms = {k: jnp.mean(v) for k, v in terms.items()}
     return terms["total"], terms
 
@@ -74,12 +80,17 @@ def make_train_step(loss_cfg: LossConfig, optimizer: optax.GradientTransformatio
         def micro(carry, mb):
             g_acc, t_acc = carry
             (_, terms), g = grad_fn(head, rig, mb)
-            return (jax.tree_util.tree_map(jnp.add, g_acc, g), jax.tree_util.tree_map(jnp.add, t_acc, terms)), None
+            return (
+                jax.tree_util.tree_map(jnp.add, g_acc, g),
+                jax.tree_util.tree_map(jnp.add, t_acc, terms),
+            ), None
 
         first = jax.tree_util.tree_map(lambda x: x[0], batch)
         t_shape = jax.eval_shape(lambda h, r, b: batch_loss(h, r, b, loss_cfg)[1], head, rig, first)
-        zeros = (jax.tree_util.tree_map(jnp.zeros_like, head),
-                 jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), t_shape))
+        zeros = (
+            jax.tree_util.tree_map(jnp.zeros_like, head),
+            jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), t_shape),
+        )
         (g, t), _ = jax.lax.scan(micro, zeros, batch)
         n = batch["tokens"].shape[0]
         g = jax.tree_util.tree_map(lambda x: x / n, g)
@@ -107,7 +118,7 @@ class Placement:
             mesh = Mesh(np.array(self.devices), ("data",))
             self.replicated = NamedSharding(mesh, PartitionSpec())
             self.micro = NamedSharding(mesh, PartitionSpec(None, "data"))  # [A, B, ...]: shard B
-            self.flat = NamedSharding(mesh, PartitionSpec("data"))          # [B, ...]
+            self.flat = NamedSharding(mesh, PartitionSpec("data"))  # [B, ...]
 
     def replicate(self, tree: PyTree) -> PyTree:
         return tree if self.n == 1 else jax.device_put(tree, self.replicated)

@@ -47,8 +47,9 @@ class SweepRun:
     rebalanced: bool
 
 
-def plan_runs(lambdas: Sequence[float], masked: bool = True,
-              rebalance: Sequence[float] | None = None) -> list[SweepRun]:
+def plan_runs(
+    lambdas: Sequence[float], masked: bool = True, rebalance: Sequence[float] | None = None
+) -> list[SweepRun]:
     """The runs, ordered by decreasing constraint (masked first, then λ from strong to none)."""
     runs = [SweepRun("masked", False, 0.0, False)] if masked else []
     for lam in sorted({float(x) for x in lambdas}, reverse=True):
@@ -65,7 +66,11 @@ def run_config(cfg: Config, run: SweepRun, rebalance: Sequence[float] | None = N
     loss = {"lambda_ss": run.lambda_ss}
     if run.rebalanced:
         a, b, c = rebalance
-        loss |= {"w_normal": cfg.loss.w_normal * a, "w_depth": cfg.loss.w_depth * b, "w_silh": cfg.loss.w_silh * c}
+        loss |= {
+            "w_normal": cfg.loss.w_normal * a,
+            "w_depth": cfg.loss.w_depth * b,
+            "w_silh": cfg.loss.w_silh * c,
+        }
     return cfg.replace(train={"train_shape_scale": run.train_shape_scale}, loss=loss)
 
 
@@ -76,9 +81,17 @@ def _finished(run_dir: Path, steps: int) -> bool:
     return p is not None and ckpt.Checkpoint(p).step >= steps
 
 
-def sweep(cfg: Config, out: str | os.PathLike, lambdas: Sequence[float] = (0.05, 0.005, 0.0), *, masked: bool = True,
-          rebalance: Sequence[float] | None = None, steps: int | None = None, progress: Progress = SILENT,
-          echo: Callable[[str], None] = print) -> Path:
+def sweep(
+    cfg: Config,
+    out: str | os.PathLike,
+    lambdas: Sequence[float] = (0.05, 0.005, 0.0),
+    *,
+    masked: bool = True,
+    rebalance: Sequence[float] | None = None,
+    steps: int | None = None,
+    progress: Progress = SILENT,
+    echo: Callable[[str], None] = print,
+) -> Path:
     """Train, evaluate and tabulate the sweep (module docstring). Returns ``OUT/sweep.md``.
 
     ``progress`` (:mod:`mvbench.progress`) is passed to every run's :func:`distill.train.train` and to the
@@ -98,7 +111,9 @@ def sweep(cfg: Config, out: str | os.PathLike, lambdas: Sequence[float] = (0.05,
     if not cfg.data.cohort:
         raise InputError(None, "[data] cohort is not set")
     if rebalance is not None and (len(rebalance) != 3 or any(x <= 0 for x in rebalance)):
-        raise InputError(None, f"rebalance needs three positive factors (normals, depth, silhouette), got {rebalance}")
+        raise InputError(
+            None, f"rebalance needs three positive factors (normals, depth, silhouette), got {rebalance}"
+        )
     cfg = cfg.absolute()
     out = Path(out)
     runs = plan_runs(lambdas, masked, rebalance)
@@ -114,14 +129,16 @@ def sweep(cfg: Config, out: str | os.PathLike, lambdas: Sequence[float] = (0.05,
             echo(f"sweep: {run.name} — finished earlier, reused")
             continue
         rcfg = run_config(cfg, run, rebalance)
-        echo(f"sweep: {run.name} (readout {'trained' if run.train_shape_scale else 'masked'}, "
-             f"λ_ss {run.lambda_ss:g}{', dense weights rebalanced' if run.rebalanced else ''}), {n_steps} steps")
+        echo(
+            f"sweep: {run.name} (readout {'trained' if run.train_shape_scale else 'masked'}, "
+            f"λ_ss {run.lambda_ss:g}{', dense weights rebalanced' if run.rebalanced else ''}), {n_steps} steps"
+        )
         from distill import checkpoint as ckpt
 
         partial = rdir.is_dir() and ckpt.latest_checkpoint(rdir) is not None
         if partial:  # an interrupted run continues from its newest checkpoint
             train(rcfg, rdir, steps=n_steps, policy=RunPolicy(resume=True), progress=progress)
-        else:        # a fresh run (a folder left without any checkpoint is replaced)
+        else:  # a fresh run (a folder left without any checkpoint is replaced)
             train(rcfg, rdir, steps=n_steps, progress=progress, policy=RunPolicy(force=rdir.exists()))
     models = [f"base=module:distill.model_source:base_source:config='{base_cfg}'"]
     models += [f"{name}={rdir}" for name, rdir in run_dirs.items()]
@@ -131,16 +148,26 @@ def sweep(cfg: Config, out: str | os.PathLike, lambdas: Sequence[float] = (0.05,
     report_dir = out / "report"
     reported = "masked" if "masked" in run_dirs else runs[0].name
     write_report([eval_dir], "base", report_dir, train_log=run_dirs[reported] / "log.csv")
-    md = ["# Shape/scale-constraint sweep\n",
-          f"Config: `{base_cfg}` · {n_steps} steps per run · each run at its final checkpoint · "
-          f"cohort `{cfg.resolve(cfg.data.cohort)}`\n",
-          "| run | readout | λ_ss | dense weights (normal, depth, silh) |", "|---|---|---|---|"]
+    md = [
+        "# Shape/scale-constraint sweep\n",
+        f"Config: `{base_cfg}` · {n_steps} steps per run · each run at its final checkpoint · "
+        f"cohort `{cfg.resolve(cfg.data.cohort)}`\n",
+        "| run | readout | λ_ss | dense weights (normal, depth, silh) |",
+        "|---|---|---|---|",
+    ]
     for run in runs:
         lc = run_config(cfg, run, rebalance).loss
-        md.append(f"| {run.name} | {'trained' if run.train_shape_scale else 'masked'} | "
-                  f"{run.lambda_ss:g} | {lc.w_normal:g}, {lc.w_depth:g}, {lc.w_silh:g} |")
-    md += ["", "## Ablation (held-out infants)\n", (report_dir / "ablation.md").read_text()
-           if (report_dir / "ablation.md").is_file() else "(one run: no ablation table)\n"]
+        md.append(
+            f"| {run.name} | {'trained' if run.train_shape_scale else 'masked'} | "
+            f"{run.lambda_ss:g} | {lc.w_normal:g}, {lc.w_depth:g}, {lc.w_silh:g} |"
+        )
+    md += [
+        "",
+        "## Ablation (held-out infants)\n",
+        (report_dir / "ablation.md").read_text()
+        if (report_dir / "ablation.md").is_file()
+        else "(one run: no ablation table)\n",
+    ]
     md.append("## Loss composition (last validation step of each run's own log)\n")
     for name, rdir in run_dirs.items():
         comp = loss_composition(read_train_log(rdir / "log.csv"), split="val")

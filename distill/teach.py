@@ -56,9 +56,11 @@ class TeachSummary:
     kept: int = 0
     no_box: int = 0
     no_video: int = 0
-    failed: list[str] = dataclasses.field(default_factory=list)   # a worker died twice running it
+    failed: list[str] = dataclasses.field(default_factory=list)  # a worker died twice running it
     devices: dict[str, int] = dataclasses.field(default_factory=dict)  # what ran the pose model → files
-    warnings: list[str] = dataclasses.field(default_factory=list)  # boxes without rows, videos shorter than declared
+    warnings: list[str] = dataclasses.field(
+        default_factory=list
+    )  # boxes without rows, videos shorter than declared
     redone: int = 0  # cameras labelled afresh: their models or boxes changed
 
 
@@ -77,15 +79,22 @@ class TeachModels:
         from mvbench._digest import file_digest
         from mvbench.models.config import parse_pose_spec
 
-        parts = [self.depth_task] + [f"{spec}={file_digest(parse_pose_spec(spec)[1])}"
-                                     for spec in (self.pose, self.depth, self.normals, self.seg)]
+        parts = [self.depth_task] + [
+            f"{spec}={file_digest(parse_pose_spec(spec)[1])}"
+            for spec in (self.pose, self.depth, self.normals, self.seg)
+        ]
         return _digest.key("|".join(parts))
 
     def absolute(self) -> "TeachModels":
         from mvbench.models.config import absolute_model_spec
 
-        return TeachModels(absolute_model_spec(self.pose), absolute_model_spec(self.depth),
-                           absolute_model_spec(self.normals), absolute_model_spec(self.seg), self.depth_task)
+        return TeachModels(
+            absolute_model_spec(self.pose),
+            absolute_model_spec(self.depth),
+            absolute_model_spec(self.normals),
+            absolute_model_spec(self.seg),
+            self.depth_task,
+        )
 
     def build(self, device: str | None = None, threads: int | None = None) -> TeachNets:
         """The four models on ``device`` (``--device``; None: each spec's own)."""
@@ -97,9 +106,12 @@ class TeachModels:
             raise InputError(None, f"--depth-task must be depth or pointmap, got {self.depth_task!r}")
         dev = parse_device(device) if device else None
         more = f":threads={threads}" if threads else ""
-        return TeachNets(load_pose_source(self.pose + more, device=dev),
-                         load_dense(self.depth_task, self.depth + more, dev),
-                         load_dense("normals", self.normals + more, dev), load_dense("seg", self.seg + more, dev))
+        return TeachNets(
+            load_pose_source(self.pose + more, device=dev),
+            load_dense(self.depth_task, self.depth + more, dev),
+            load_dense("normals", self.normals + more, dev),
+            load_dense("seg", self.seg + more, dev),
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -149,9 +161,14 @@ class TeachJob:
 STAMP = ".inputs"
 
 
-def teach_labels(nets: TeachNets, images: UInt8[np.ndarray, "N H W 3"], bbox: np.ndarray,
-                 crop_hw: tuple[int, int] = (256, 192), mask_exclude: Sequence[int] = (),
-                 det_score: np.ndarray | None = None) -> list[TeacherLabel | None]:
+def teach_labels(
+    nets: TeachNets,
+    images: UInt8[np.ndarray, "N H W 3"],
+    bbox: np.ndarray,
+    crop_hw: tuple[int, int] = (256, 192),
+    mask_exclude: Sequence[int] = (),
+    det_score: np.ndarray | None = None,
+) -> list[TeacherLabel | None]:
     """Labels for N frames (``images``, ``bbox [N, 4]``, optional ``det_score [N]``, else 1) from
     the four models; None where the box is NaN."""
     pose, depth, normals, seg = nets.pose, nets.depth, nets.normals, nets.seg
@@ -178,18 +195,28 @@ def teach_labels(nets: TeachNets, images: UInt8[np.ndarray, "N H W 3"], bbox: np
     for k, i in enumerate(idx):
         fh, fw = images[i].shape[:2]
         x0, y0, x1, y1 = b[k]
-        out[i] = TeacherLabel(keypoints=kp[k], depth=d[k], normals=n[k], segmentation=s[k], mask=mask[k],
-                              det_score=1.0 if det_score is None else float(det_score[i]), bbox=b[k].astype(np.float32),
-                              mask_area_px=float(mask[k].sum() * full_px_per_crop_px[k]),
-                              touches_edge=bool(x0 <= 0 or y0 <= 0 or x1 >= fw - 1 or y1 >= fh - 1))
+        out[i] = TeacherLabel(
+            keypoints=kp[k],
+            depth=d[k],
+            normals=n[k],
+            segmentation=s[k],
+            mask=mask[k],
+            det_score=1.0 if det_score is None else float(det_score[i]),
+            bbox=b[k].astype(np.float32),
+            mask_area_px=float(mask[k].sum() * full_px_per_crop_px[k]),
+            touches_edge=bool(x0 <= 0 or y0 <= 0 or x1 >= fw - 1 or y1 >= fh - 1),
+        )
     return out
 
 
 _WORKER_MODELS: dict[tuple, tuple] = {}  # one set of models per worker process
 
 
-def teach_file(job: TeachJob, built: tuple | None = None, on_frames: Callable[[int], None] | None = None,
-               ) -> dict[str, Any]:
+def teach_file(
+    job: TeachJob,
+    built: tuple | None = None,
+    on_frames: Callable[[int], None] | None = None,
+) -> dict[str, Any]:
     """The task: label the sampled frames (``% stride``) of one video, keeping labels that exist
     unless ``force`` (the job's settings).
 
@@ -224,7 +251,9 @@ def teach_file(job: TeachJob, built: tuple | None = None, on_frames: Callable[[i
         rec, cam = job.recording, job.camera
         stamp = label_path(job.out, rec, cam, 0).parent / STAMP
         old = stamp.read_text(encoding="utf-8").strip() if stamp.is_file() else None
-        fresh = settings.force or (old is not None and old != job.inputs)  # changed models or boxes: label afresh
+        fresh = settings.force or (
+            old is not None and old != job.inputs
+        )  # changed models or boxes: label afresh
         counts["redone"] = int(old is not None and old != job.inputs and not settings.force)
         box_fn = boxes.for_camera(rec, cam)
         batch = max(nets.pose.config.batch, 1)
@@ -235,11 +264,20 @@ def teach_file(job: TeachJob, built: tuple | None = None, on_frames: Callable[[i
             images = [im for _, im in chunk]
             b, several = box_array(box_fn(frames, images), len(frames), job.boxes)
             if several:
-                raise InputError(job.boxes, "gives several people per frame; the teacher cache labels the subject: "
-                                            "use --boxes triangulated:SOURCE (the subject's 3D reference) or a "
-                                            "single-person keypoints:SOURCE")
-            labels = teach_labels(nets, images, b[:, 0, :4], settings.crop_hw, settings.mask_exclude,
-                                  det_score=b[:, 0, 4] if b.shape[-1] > 4 else None)
+                raise InputError(
+                    job.boxes,
+                    "gives several people per frame; the teacher cache labels the subject: "
+                    "use --boxes triangulated:SOURCE (the subject's 3D reference) or a "
+                    "single-person keypoints:SOURCE",
+                )
+            labels = teach_labels(
+                nets,
+                images,
+                b[:, 0, :4],
+                settings.crop_hw,
+                settings.mask_exclude,
+                det_score=b[:, 0, 4] if b.shape[-1] > 4 else None,
+            )
             for f, label in zip(frames, labels):
                 if label is None:
                     counts["no_box"] += 1
@@ -254,7 +292,9 @@ def teach_file(job: TeachJob, built: tuple | None = None, on_frames: Callable[[i
 
         n = frame_count(job.video)  # a container that does not declare its length is read to its end
         wanted = np.arange(0, n if n > 0 else 10**7, settings.stride)
-        frames = iter_frames(job.video, wanted, backend=nets.pose.config.video, threads=nets.pose.config.video_threads)
+        frames = iter_frames(
+            job.video, wanted, backend=nets.pose.config.video, threads=nets.pose.config.video_threads
+        )
         decoded = []
         with contextlib.closing(decode_ahead(frames, depth=batch)) as ahead:
             for f, image in ahead:
@@ -277,10 +317,17 @@ def teach_file(job: TeachJob, built: tuple | None = None, on_frames: Callable[[i
     return {"ok": True, **counts, "device": nets.pose.device_used, "short": short}
 
 
-def teach_cohort(cohort_path: str | os.PathLike, out: str | os.PathLike, models: TeachModels, boxes: str, *,
-                 settings: TeachSettings = TeachSettings(), device: str | None = None,
-                 cluster: ClusterOptions = ClusterOptions(), on_frames: Callable[[int], None] | None = None,
-                 ) -> TeachSummary:
+def teach_cohort(
+    cohort_path: str | os.PathLike,
+    out: str | os.PathLike,
+    models: TeachModels,
+    boxes: str,
+    *,
+    settings: TeachSettings = TeachSettings(),
+    device: str | None = None,
+    cluster: ClusterOptions = ClusterOptions(),
+    on_frames: Callable[[int], None] | None = None,
+) -> TeachSummary:
     """Write the cache for every recording and camera with a video (sampled frames, ``% stride``).
 
     Resumable: a frame whose label file exists is kept unless ``force``.
@@ -314,13 +361,18 @@ def teach_cohort(cohort_path: str | os.PathLike, out: str | os.PathLike, models:
                 raise InputError(path, "model not found")
         box_source = resolve_boxes(boxes)
     summary = TeachSummary()
-    settings = dataclasses.replace(settings, crop_hw=tuple(settings.crop_hw), stride=int(settings.stride),
-                                   mask_exclude=tuple(int(c) for c in settings.mask_exclude))
+    settings = dataclasses.replace(
+        settings,
+        crop_hw=tuple(settings.crop_hw),
+        stride=int(settings.stride),
+        mask_exclude=tuple(int(c) for c in settings.mask_exclude),
+    )
     label_inputs = f"{models.digest()}|crop={settings.crop_hw}|exclude={settings.mask_exclude}"
     check = getattr(box_source, "check_cohort", None)  # a boxes CSV: names that match, rows for every camera
     if callable(check):
-        summary.warnings += check([(r, c) for r in cohort.recordings for c in r.session.cameras
-                                   if r.video_path(c).exists()])
+        summary.warnings += check(
+            [(r, c) for r in cohort.recordings for c in r.session.cameras if r.video_path(c).exists()]
+        )
     todo = []
     for rec in cohort.recordings:
         for cam in rec.session.cameras:
@@ -329,8 +381,20 @@ def teach_cohort(cohort_path: str | os.PathLike, out: str | os.PathLike, models:
                 summary.no_video += 1
                 continue
             inputs = _digest.key(f"{label_inputs}|{box_source.name}:{box_source.fingerprint(rec, cam)}")
-            todo.append(TeachJob(rec, cam, str(video.absolute()), str(Path(out).absolute()), models, boxes, device,
-                                 settings, cluster.threads_per_task(), inputs))
+            todo.append(
+                TeachJob(
+                    rec,
+                    cam,
+                    str(video.absolute()),
+                    str(Path(out).absolute()),
+                    models,
+                    boxes,
+                    device,
+                    settings,
+                    cluster.threads_per_task(),
+                    inputs,
+                )
+            )
 
     def collect(job: TeachJob, status: dict) -> None:
         if not status["ok"]:
@@ -345,5 +409,7 @@ def teach_cohort(cohort_path: str | os.PathLike, out: str | os.PathLike, models:
 
     task = (lambda job: teach_file(job, built, on_frames)) if cluster.in_process else teach_file
     failed = run_tasks(task, todo, cluster, collect, label="mvbench-teach")
-    summary.failed = [f"{f.job.recording.id}/{f.job.camera} (its worker died {f.attempts} times)" for f in failed]
+    summary.failed = [
+        f"{f.job.recording.id}/{f.job.camera} (its worker died {f.attempts} times)" for f in failed
+    ]
     return summary

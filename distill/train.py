@@ -54,9 +54,20 @@ def log_rows(step: int, split: str, terms: dict, weights: dict) -> list[dict]:
     rows = []
     for term, w in weights.items():
         v = float(terms[term])
-        rows.append(dict(step=step, split=split, term=term, value=v, weight=float(w), weighted=v * w,
-                         percent=100.0 * v * w / total if total else float("nan")))
-    rows.append(dict(step=step, split=split, term="total", value=total, weight=1.0, weighted=total, percent=100.0))
+        rows.append(
+            dict(
+                step=step,
+                split=split,
+                term=term,
+                value=v,
+                weight=float(w),
+                weighted=v * w,
+                percent=100.0 * v * w / total if total else float("nan"),
+            )
+        )
+    rows.append(
+        dict(step=step, split=split, term="total", value=total, weight=1.0, weighted=total, percent=100.0)
+    )
     return rows
 
 
@@ -79,7 +90,11 @@ class RunLog:
                     keep_csv.append(",".join(row[k] for k in LOG_FIELDS))
         keep_json = []
         if self.jsonl_path.is_file():
-            keep_json = [ln for ln in self.jsonl_path.read_text().splitlines() if ln.strip() and json.loads(ln)["step"] <= step]
+            keep_json = [
+                ln
+                for ln in self.jsonl_path.read_text().splitlines()
+                if ln.strip() and json.loads(ln)["step"] <= step
+            ]
         mvio.write_text(self.csv_path, "\n".join(keep_csv) + "\n")
         mvio.write_text(self.jsonl_path, "".join(ln + "\n" for ln in keep_json))
 
@@ -125,8 +140,9 @@ RUN_FILES = ("config.toml", "log.csv", "log.jsonl", ckpt.CKPT_DIR)
 RESUME_FREE_KEYS = ("optim.steps", "train.progress")  # may change on --resume without asking
 
 
-def config_changes(old: Config, new: Config,
-                   ignore: Sequence[str] = RESUME_FREE_KEYS) -> list[tuple[str, object, object]]:
+def config_changes(
+    old: Config, new: Config, ignore: Sequence[str] = RESUME_FREE_KEYS
+) -> list[tuple[str, object, object]]:
     """``[(section.key, old value, new value)]`` where two configs differ (keys in ``ignore`` left out)."""
     a, b = old.to_dict(), new.to_dict()
     out = []
@@ -156,9 +172,12 @@ def check_run_dir(run_dir: Path, *, resume: bool, force: bool) -> list[Path]:
     entries = sorted(p.name for p in run_dir.iterdir())
     if entries and not force:
         n_ck = len(ckpt.run_checkpoints(run_dir / ckpt.CKPT_DIR))
-        raise InputError(run_dir, f"is not empty ({', '.join(entries[:4])}{', …' if len(entries) > 4 else ''}; "
-                                  f"{n_ck} checkpoint(s)): pass --resume to continue that run, --force to replace "
-                                  f"it, or choose another --out")
+        raise InputError(
+            run_dir,
+            f"is not empty ({', '.join(entries[:4])}{', …' if len(entries) > 4 else ''}; "
+            f"{n_ck} checkpoint(s)): pass --resume to continue that run, --force to replace "
+            f"it, or choose another --out",
+        )
     return [run_dir / n for n in RUN_FILES if (run_dir / n).exists()]
 
 
@@ -181,7 +200,9 @@ BYTES_PER_CROP_PX = 200
 
 def step_bytes_per_frame(n_triangles: int, patch: int, crop_hw: Sequence[int]) -> int:
     """Estimated peak bytes one frame of a micro-batch needs in the train step."""
-    return int(n_triangles * patch * patch * BYTES_PER_TRIANGLE_PX + crop_hw[0] * crop_hw[1] * BYTES_PER_CROP_PX)
+    return int(
+        n_triangles * patch * patch * BYTES_PER_TRIANGLE_PX + crop_hw[0] * crop_hw[1] * BYTES_PER_CROP_PX
+    )
 
 
 def available_bytes(device: jax.Device) -> int | None:
@@ -202,8 +223,9 @@ def available_bytes(device: jax.Device) -> int | None:
     return None
 
 
-def check_batch_fits(batch_size: int, n_devices: int, n_triangles: int, patch: int, crop_hw: Sequence[int],
-                     device: jax.Device) -> None:
+def check_batch_fits(
+    batch_size: int, n_devices: int, n_triangles: int, patch: int, crop_hw: Sequence[int], device: jax.Device
+) -> None:
     """Refuse, before any frame is loaded, a micro-batch whose estimated step memory exceeds what the
     device has (a batch of 100 000 would otherwise load frames for many minutes and then fail)."""
     per_frame = step_bytes_per_frame(n_triangles, patch, crop_hw)
@@ -211,10 +233,13 @@ def check_batch_fits(batch_size: int, n_devices: int, n_triangles: int, patch: i
     have = available_bytes(device)
     if have is not None and need > have:
         fit = max(1, have // per_frame) * max(n_devices, 1)
-        raise InputError(None, f"optim.batch_size = {batch_size} needs ≈ {need / 2**30:.1f} GiB per device in the "
-                               f"train step ({per_frame / 2**20:.0f} MiB per frame) but {have / 2**30:.1f} GiB is "
-                               f"available: use optim.batch_size ≤ {fit} (and optim.accumulation for a larger "
-                               f"effective batch)")
+        raise InputError(
+            None,
+            f"optim.batch_size = {batch_size} needs ≈ {need / 2**30:.1f} GiB per device in the "
+            f"train step ({per_frame / 2**20:.0f} MiB per frame) but {have / 2**30:.1f} GiB is "
+            f"available: use optim.batch_size ≤ {fit} (and optim.accumulation for a larger "
+            f"effective batch)",
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -237,8 +262,15 @@ class RunPolicy:
     wait: bool = False
 
 
-def train(cfg: Config, run_dir: str | os.PathLike, *, steps: int | None = None, policy: RunPolicy = RunPolicy(),
-          progress: Progress = SILENT, devices: Sequence[jax.Device] | None = None) -> TrainResult:
+def train(
+    cfg: Config,
+    run_dir: str | os.PathLike,
+    *,
+    steps: int | None = None,
+    policy: RunPolicy = RunPolicy(),
+    progress: Progress = SILENT,
+    devices: Sequence[jax.Device] | None = None,
+) -> TrainResult:
     """Run (or resume) a distillation run.
 
     Args:
@@ -267,13 +299,25 @@ def train(cfg: Config, run_dir: str | os.PathLike, *, steps: int | None = None, 
     progress = as_progress(progress)
     run_dir = check_output(run_dir, "--out", "dir")
     # the lock file beside the run folder: a fresh run refused before it starts leaves no folder behind
-    with writer_lock(run_dir.parent, "mvbench distill train", name=f".{run_dir.name}.mvbench.lock",
-                     what=str(run_dir), clean=run_dir, wait=policy.wait):
+    with writer_lock(
+        run_dir.parent,
+        "mvbench distill train",
+        name=f".{run_dir.name}.mvbench.lock",
+        what=str(run_dir),
+        clean=run_dir,
+        wait=policy.wait,
+    ):
         return _train(cfg, run_dir, steps, policy, progress, devices)
 
 
-def _train(cfg: Config, run_dir: Path, steps: int | None, policy: RunPolicy, progress: Progress,
-           devices: Sequence[jax.Device] | None) -> TrainResult:
+def _train(
+    cfg: Config,
+    run_dir: Path,
+    steps: int | None,
+    policy: RunPolicy,
+    progress: Progress,
+    devices: Sequence[jax.Device] | None,
+) -> TrainResult:
     """:func:`train` under the run folder's writer lock."""
     import jax
 
@@ -289,8 +333,11 @@ def _train(cfg: Config, run_dir: Path, steps: int | None, policy: RunPolicy, pro
     if policy.resume:
         path = ckpt.latest_checkpoint(run_dir)
         if path is None:
-            raise InputError(run_dir, "nothing to resume: no checkpoint in this run directory (a run stopped "
-                                      "before its first checkpoint: start it again with --force)")
+            raise InputError(
+                run_dir,
+                "nothing to resume: no checkpoint in this run directory (a run stopped "
+                "before its first checkpoint: start it again with --force)",
+            )
         start = ckpt.Checkpoint(path)
         stored = config_from_text(start.config_text, base_dir=cfg.base_dir)
         given = cfg.absolute() if cfg.data.cohort else cfg
@@ -298,10 +345,16 @@ def _train(cfg: Config, run_dir: Path, steps: int | None, policy: RunPolicy, pro
         if changed and not policy.allow_config_change:
             listed = "; ".join(f"{k}: {a!r} → {b!r}" for k, a, b in changed[:6])
             more = f"; and {len(changed) - 6} more" if len(changed) > 6 else ""
-            raise InputError(run_dir, f"--resume with a changed config ({listed}{more}): restore the run's values, "
-                                      f"or pass --allow-config-change to continue under the new ones")
-        cfg = given if changed else stored.replace(optim={"steps": given.optim.steps},
-                                                   train={"progress": given.train.progress})
+            raise InputError(
+                run_dir,
+                f"--resume with a changed config ({listed}{more}): restore the run's values, "
+                f"or pass --allow-config-change to continue under the new ones",
+            )
+        cfg = (
+            given
+            if changed
+            else stored.replace(optim={"steps": given.optim.steps}, train={"progress": given.train.progress})
+        )
     if not cfg.data.cohort:
         raise InputError(None, "[data] cohort is not set")
     cfg = cfg.absolute()
@@ -312,14 +365,22 @@ def _train(cfg: Config, run_dir: Path, steps: int | None, policy: RunPolicy, pro
         raise InputError(None, f"optim.batch_size = {o.batch_size} is not divisible by the {place.n} devices")
 
     rig = components.student_body(cfg)
-    check_batch_fits(o.batch_size, place.n, int(rig.faces.shape[0]), cfg.loss.render_patch, cfg.data.crop_hw,
-                     place.devices[0])
+    check_batch_fits(
+        o.batch_size,
+        place.n,
+        int(rig.faces.shape[0]),
+        cfg.loss.render_patch,
+        cfg.data.crop_hw,
+        place.devices[0],
+    )
     features = components.make_features(cfg, rig)
     teacher = components.make_teacher(cfg)
     loader = OnlineLoader(cfg, load_cohort(cfg.resolve(cfg.data.cohort)), teacher, features)
     base = components.base_head_for(cfg)
     if features.token_dim != base.token_dim:
-        raise InputError(None, f"feature source gives {features.token_dim}-d tokens; the head takes {base.token_dim}")
+        raise InputError(
+            None, f"feature source gives {features.token_dim}-d tokens; the head takes {base.token_dim}"
+        )
     loss_cfg = cfg.loss
     optimizer, train_step, eval_step = _steps(cfg, loss_cfg, base)
     weights = loss_weights(loss_cfg)
@@ -339,14 +400,27 @@ def _train(cfg: Config, run_dir: Path, steps: int | None, policy: RunPolicy, pro
     def validate(h) -> dict:
         if not val:
             return {}
-        return _mean_terms([jax.device_get(eval_step(h, rig_d, place.batch(b, accumulated=False))) for b in val])
+        return _mean_terms(
+            [jax.device_get(eval_step(h, rig_d, place.batch(b, accumulated=False))) for b in val]
+        )
 
     def save(h, s, t) -> None:
-        spec = ckpt.CheckpointSpec(config_text=dump_config(cfg), layout_json=rig.layout.to_json(),
-                                   token_dim=features.token_dim, hidden=int(h.hidden))
-        ckpt.save_run_checkpoint(run_dir, keep=cfg.train.keep_checkpoints, head=jax.device_get(h),
-                                 opt_state=jax.device_get(t), step=s, spec=spec, loader_state=loader.state_dict(),
-                                 extra=dict(counts=loader.counts, val_subjects=loader.val_subjects))
+        spec = ckpt.CheckpointSpec(
+            config_text=dump_config(cfg),
+            layout_json=rig.layout.to_json(),
+            token_dim=features.token_dim,
+            hidden=int(h.hidden),
+        )
+        ckpt.save_run_checkpoint(
+            run_dir,
+            keep=cfg.train.keep_checkpoints,
+            head=jax.device_get(h),
+            opt_state=jax.device_get(t),
+            step=s,
+            spec=spec,
+            loader_state=loader.state_dict(),
+            extra=dict(counts=loader.counts, val_subjects=loader.val_subjects),
+        )
 
     val_terms, train_terms = {}, {}
     if start is None:
@@ -357,7 +431,9 @@ def _train(cfg: Config, run_dir: Path, steps: int | None, policy: RunPolicy, pro
     with progress.task("distill", total=total_steps, completed=step) as bar:
         while step < total_steps:
             batch = loader.next_batch(o.accumulation * o.batch_size)
-            head, opt_state, terms = train_step(head, opt_state, rig_d, place.batch(_reshape(batch, o.accumulation, o.batch_size)))
+            head, opt_state, terms = train_step(
+                head, opt_state, rig_d, place.batch(_reshape(batch, o.accumulation, o.batch_size))
+            )
             step += 1
             pending.append(terms)
             last = step == total_steps

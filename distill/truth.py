@@ -48,7 +48,9 @@ def true_camera(recording: Recording, camera: str) -> Camera:
     return rig[camera]
 
 
-def true_pose_camera(recording: Recording, camera: str, frame_index: Int[np.ndarray, " T"]) -> dict[str, np.ndarray]:
+def true_pose_camera(
+    recording: Recording, camera: str, frame_index: Int[np.ndarray, " T"]
+) -> dict[str, np.ndarray]:
     """True pose of the requested frames in ``camera``'s frame.
 
     Returns:
@@ -64,13 +66,19 @@ def true_pose_camera(recording: Recording, camera: str, frame_index: Int[np.ndar
     valid = (pos < len(gt["frame_index"])) & (gt["frame_index"][pos_c] == fi)
     pos_c = np.where(valid, pos_c, 0)
     R, t = np.asarray(cam.R, np.float64), np.asarray(cam.t, np.float64)
-    return dict(valid=valid, root_R=np.einsum("ij,tjk->tik", R, gt["root_R"][pos_c]),
-                root_t=gt["root_t"][pos_c] @ R.T + t, joint_rotvec=gt["joint_rotvec"][pos_c],
-                log_scale=gt["log_scale"], expression=gt["expression"][pos_c])
+    return dict(
+        valid=valid,
+        root_R=np.einsum("ij,tjk->tik", R, gt["root_R"][pos_c]),
+        root_t=gt["root_t"][pos_c] @ R.T + t,
+        joint_rotvec=gt["joint_rotvec"][pos_c],
+        log_scale=gt["log_scale"],
+        expression=gt["expression"][pos_c],
+    )
 
 
-def true_params(rig: BodyRig, recording: Recording, camera: str,
-                frame_index: Int[np.ndarray, " T"]) -> tuple[Float[np.ndarray, "T P"], Bool[np.ndarray, " T"]]:
+def true_params(
+    rig: BodyRig, recording: Recording, camera: str, frame_index: Int[np.ndarray, " T"]
+) -> tuple[Float[np.ndarray, "T P"], Bool[np.ndarray, " T"]]:
     """``([T, P] float64 parameter vectors in the camera frame, [T] valid)`` under ``rig``'s layout."""
     from distill.params import encode
 

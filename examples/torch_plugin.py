@@ -34,9 +34,13 @@ class LabPoseNet(torch.nn.Module):
     def __init__(self, n_joints: int = 17, width: int = 32):
         super().__init__()
         self.body = torch.nn.Sequential(
-            torch.nn.Conv2d(3, width, 3, stride=2, padding=1), torch.nn.ReLU(),
-            torch.nn.Conv2d(width, width, 3, stride=2, padding=1), torch.nn.ReLU(),
-            torch.nn.Conv2d(width, n_joints, 1), torch.nn.Sigmoid())
+            torch.nn.Conv2d(3, width, 3, stride=2, padding=1),
+            torch.nn.ReLU(),
+            torch.nn.Conv2d(width, width, 3, stride=2, padding=1),
+            torch.nn.ReLU(),
+            torch.nn.Conv2d(width, n_joints, 1),
+            torch.nn.Sigmoid(),
+        )
 
     def forward(self, x):
         return self.body(x)
@@ -54,8 +58,13 @@ class _Runner:
             return [self.net(torch.from_numpy(x).to(self.device)).float().cpu().numpy()]
 
 
-def make_source(weights: str | None = None, boxes: str = "sapiens", device: str = "cpu", batch: int = 16,
-                name: str = "mylab") -> TopDownModel:
+def make_source(
+    weights: str | None = None,
+    boxes: str = "sapiens",
+    device: str = "cpu",
+    batch: int = 16,
+    name: str = "mylab",
+) -> TopDownModel:
     """The lab model as a mvbench model source.
 
     Args:
@@ -73,9 +82,17 @@ def make_source(weights: str | None = None, boxes: str = "sapiens", device: str 
 
         runner.fingerprint = hashlib.sha1(Path(weights).read_bytes()).hexdigest()
     # the preprocessing the lab trained with: ImageNet mean/std in 0–255 units, RGB, padding 1.25
-    config = PoseConfig(layout="coco17", input_wh=INPUT_WH, decoder="heatmap", rgb=True,
-                        mean=(123.675, 116.28, 103.53), std=(58.395, 57.12, 57.375), coords="mmpose",
-                        refine="dark", batch=batch)
+    config = PoseConfig(
+        layout="coco17",
+        input_wh=INPUT_WH,
+        decoder="heatmap",
+        rgb=True,
+        mean=(123.675, 116.28, 103.53),
+        std=(58.395, 57.12, 57.375),
+        coords="mmpose",
+        refine="dark",
+        batch=batch,
+    )
     return TopDownModel(name, runner, config, resolve_boxes(boxes), spec=f"examples/torch_plugin:{weights}")
 
 

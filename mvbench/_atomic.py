@@ -28,7 +28,6 @@ from typing import Iterator
 import numpy as np
 
 
-
 def current_umask() -> int:
     """The process umask, read without changing it where the OS allows (Linux ``/proc``)."""
     try:
@@ -53,7 +52,9 @@ TMP_SUFFIX = ".tmp"
 # which writes its store through this module)
 HOST_TAG = hashlib.sha1(socket.gethostname().encode()).hexdigest()[:8]
 #: a temporary of :func:`atomic_path` (with its ``suffix``, if any)
-_TEMPORARY = re.compile(r"^\.(?P<name>.+)\.(?P<pid>\d+)-(?P<host>[0-9a-f]{8})\.[a-z0-9_]{8}\.tmp(\.[a-z0-9]+)?$")
+_TEMPORARY = re.compile(
+    r"^\.(?P<name>.+)\.(?P<pid>\d+)-(?P<host>[0-9a-f]{8})\.[a-z0-9_]{8}\.tmp(\.[a-z0-9]+)?$"
+)
 
 
 def process_alive(pid: int) -> bool:
@@ -100,8 +101,11 @@ def staging_dir(beside: str | os.PathLike) -> Iterator[Path]:
     for a set of files written in full before any is moved into place (:func:`replace`)."""
     beside = Path(beside)
     beside.parent.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=f".{beside.name}.{os.getpid()}-{HOST_TAG}.", suffix=TMP_SUFFIX,
-                                  dir=beside.parent))
+    stage = Path(
+        tempfile.mkdtemp(
+            prefix=f".{beside.name}.{os.getpid()}-{HOST_TAG}.", suffix=TMP_SUFFIX, dir=beside.parent
+        )
+    )
     try:
         yield stage
     finally:
@@ -119,8 +123,9 @@ def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[Path]:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}-{HOST_TAG}.", suffix=TMP_SUFFIX + suffix,
-                               dir=path.parent)
+    fd, tmp = tempfile.mkstemp(
+        prefix=f".{path.name}.{os.getpid()}-{HOST_TAG}.", suffix=TMP_SUFFIX + suffix, dir=path.parent
+    )
     os.close(fd)
     tmp_path = Path(tmp)
     try:
@@ -144,7 +149,9 @@ def write_bytes(path: str | os.PathLike, data: bytes) -> None:
         tmp.write_bytes(data)
 
 
-def save_npz(path: str | os.PathLike, *, compressed: bool = True, deflate: tuple[str, ...] = (), **arrays) -> None:
+def save_npz(
+    path: str | os.PathLike, *, compressed: bool = True, deflate: tuple[str, ...] = (), **arrays
+) -> None:
     """``np.savez_compressed`` (or ``np.savez`` with ``compressed=False``, much faster for noisy
     float data that barely compresses) to ``path`` atomically (the name is kept exactly, no
     ``.npz`` added). ``deflate``: members compressed even when ``compressed=False`` (e.g. boolean

@@ -177,14 +177,16 @@ def file_digest(path: str | os.PathLike) -> str:
     return digest
 
 
-
 def path_digest(path: str | os.PathLike) -> str:
     """:func:`file_digest` of a file, or of a folder's files (their relative names and digests,
     recursively, in name order): the fingerprint of an asset that may be either."""
     p = Path(path)
     if not p.is_dir():
         return file_digest(p)
-    return ";".join(f"{f.relative_to(p).as_posix()}={file_digest(f)}" for f in sorted(p.rglob("*")) if f.is_file())
+    return ";".join(
+        f"{f.relative_to(p).as_posix()}={file_digest(f)}" for f in sorted(p.rglob("*")) if f.is_file()
+    )
+
 
 @contextlib.contextmanager
 def digest_store(root: str | os.PathLike | None) -> Iterator[None]:
@@ -202,7 +204,9 @@ def digest_store(root: str | os.PathLike | None) -> Iterator[None]:
         if root_now is not None:
             for folder in sorted(dirty):
                 try:
-                    _atomic.write_text(_store_file(root_now, folder),
-                                       json.dumps({"dir": folder, "files": dirs.get(folder, {})}, sort_keys=True))
+                    _atomic.write_text(
+                        _store_file(root_now, folder),
+                        json.dumps({"dir": folder, "files": dirs.get(folder, {})}, sort_keys=True),
+                    )
                 except OSError:
                     pass  # a store that cannot be written only means hashing again next run

@@ -69,15 +69,21 @@ def choose_cache_dir(package: Path | None = None) -> str | None:
             import numba
 
             numba.config.CACHE_DIR = str(folder)
-        line = (f"mvbench: numba cannot cache compiled kernels beside the installed package ({package}) or in "
-                f"{_user_cache()}; caching them in {folder} (set {ENV} to choose a folder)")
+        line = (
+            f"mvbench: numba cannot cache compiled kernels beside the installed package ({package}) or in "
+            f"{_user_cache()}; caching them in {folder} (set {ENV} to choose a folder)"
+        )
     else:
         import numba.core.dispatcher
 
-        numba.core.dispatcher.Dispatcher.enable_caching = lambda self: None  # its NullCache stays: no disk cache
-        line = (f"mvbench: nothing can be written for numba's cache of compiled kernels (the installed package "
-                f"{package}, {_user_cache()}, a temporary folder): kernels are compiled on every run (set {ENV} "
-                f"to a writable folder to keep them)")
+        numba.core.dispatcher.Dispatcher.enable_caching = lambda self: (
+            None
+        )  # its NullCache stays: no disk cache
+        line = (
+            f"mvbench: nothing can be written for numba's cache of compiled kernels (the installed package "
+            f"{package}, {_user_cache()}, a temporary folder): kernels are compiled on every run (set {ENV} "
+            f"to a writable folder to keep them)"
+        )
     print(line, file=sys.stderr, flush=True)
     return line
 

@@ -29,7 +29,9 @@ LOCK_NAME = ".mvbench.lock"
 def _holder(path: Path) -> str:
     """``mvbench evaluate (pid 4242)`` from a lock file's contents (``another run`` when unreadable)."""
     try:
-        fields = dict(line.split("=", 1) for line in path.read_text(encoding="utf-8").splitlines() if "=" in line)
+        fields = dict(
+            line.split("=", 1) for line in path.read_text(encoding="utf-8").splitlines() if "=" in line
+        )
     except OSError:
         return "another run"
     who = fields.get("command", "a run").strip()
@@ -68,9 +70,16 @@ def _open_locked(path: Path, blocking: bool) -> int | None:
 
 
 @contextlib.contextmanager
-def writer_lock(folder: str | os.PathLike, command: str, *, wait: bool = False, what: str | None = None,
-                name: str = LOCK_NAME, notify: Callable[[str], None] | None = None,
-                clean: str | os.PathLike | None = None) -> Iterator[Path]:
+def writer_lock(
+    folder: str | os.PathLike,
+    command: str,
+    *,
+    wait: bool = False,
+    what: str | None = None,
+    name: str = LOCK_NAME,
+    notify: Callable[[str], None] | None = None,
+    clean: str | os.PathLike | None = None,
+) -> Iterator[Path]:
     """Hold the writer lock of ``folder`` (created if absent) while the block runs.
 
     Args:
@@ -98,14 +107,18 @@ def writer_lock(folder: str | os.PathLike, command: str, *, wait: bool = False, 
     if fd is None:
         holder = _holder(path)
         if not wait:
-            raise InputError(folder, f"another {holder} is writing {where}; wait for it to finish (or pass "
-                                     f"--wait to wait for it)")
+            raise InputError(
+                folder,
+                f"another {holder} is writing {where}; wait for it to finish (or pass --wait to wait for it)",
+            )
         (notify or _stderr)(f"waiting for {holder}, which is writing {where} …")
         t0 = time.monotonic()
         fd = _open_locked(path, blocking=True)
         (notify or _stderr)(f"{where}: the other run finished after {time.monotonic() - t0:.0f} s; starting")
     try:
-        text = f"pid={os.getpid()}\nhost={socket.gethostname()}\ncommand={command}\nstarted={time.time():.0f}\n"
+        text = (
+            f"pid={os.getpid()}\nhost={socket.gethostname()}\ncommand={command}\nstarted={time.time():.0f}\n"
+        )
         os.ftruncate(fd, 0)
         os.pwrite(fd, text.encode("utf-8"), 0)
         _atomic.remove_stale(folder if clean is None else clean)

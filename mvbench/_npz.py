@@ -93,9 +93,12 @@ class NpzMembers:
             return np.array(a)
         return np.asarray(a[rows])
 
+
 # the header np.save writes (numpy's own reader parses it with ast.literal_eval, ~0.2 ms a member)
-_HEADER = re.compile(r"\{'descr': '([<>|=]?[a-zA-Z]\d*)', 'fortran_order': (True|False), "
-                     r"'shape': \(((?:\d+, ?)*\d*)\), \} *\n")
+_HEADER = re.compile(
+    r"\{'descr': '([<>|=]?[a-zA-Z]\d*)', 'fortran_order': (True|False), "
+    r"'shape': \(((?:\d+, ?)*\d*)\), \} *\n"
+)
 
 
 def _read_header(f, version: tuple[int, int]) -> tuple[tuple[int, ...], bool, np.dtype]:
@@ -108,14 +111,21 @@ def _read_header(f, version: tuple[int, int]) -> tuple[tuple[int, ...], bool, np
     if m is not None:
         dtype = np.dtype(m.group(1))
         if dtype.names is None and dtype.subdtype is None:
-            return tuple(int(d) for d in m.group(3).replace(" ", "").split(",") if d), m.group(2) == "True", dtype
+            return (
+                tuple(int(d) for d in m.group(3).replace(" ", "").split(",") if d),
+                m.group(2) == "True",
+                dtype,
+            )
     f.seek(pos)
     reader = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
     return reader(f)
 
 
-def rows_of(frame_index: Int[np.ndarray, " frames"], frames: Int[np.ndarray, " n"] | None = None,
-            stride: int | None = None) -> Int[np.ndarray, " rows"] | None:
+def rows_of(
+    frame_index: Int[np.ndarray, " frames"],
+    frames: Int[np.ndarray, " n"] | None = None,
+    stride: int | None = None,
+) -> Int[np.ndarray, " rows"] | None:
     """Positions in ``frame_index`` (``[T]``) of the frames listed in ``frames`` and on ``stride``
     (``frame_index % stride == 0``), in file order; ``None`` (all rows) when neither is given or
     the index is not 1-D (reported by validation)."""

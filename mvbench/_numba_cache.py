@@ -25,7 +25,9 @@ from mvbench import _atomic, _digest, _numba
 
 
 def _sources_key(sources: Sequence[Path]) -> str:
-    return _digest.key(numba.__version__, *(part for src in sorted(sources) for part in (src.name, src.read_bytes())))
+    return _digest.key(
+        numba.__version__, *(part for src in sorted(sources) for part in (src.name, src.read_bytes()))
+    )
 
 
 def refresh_if_sources_changed(modules: Sequence[ModuleType], stamp: Path) -> bool:

@@ -66,8 +66,9 @@ def probe_writable(folder: Path) -> str | None:
     return None
 
 
-def check_output(path: str | os.PathLike, option: str, kind: str = "dir",
-                 inputs: Iterable[str | os.PathLike | None] = ()) -> Path:
+def check_output(
+    path: str | os.PathLike, option: str, kind: str = "dir", inputs: Iterable[str | os.PathLike | None] = ()
+) -> Path:
     """Refuse an output path the command could not or must not write (module docstring).
 
     Args:
@@ -93,15 +94,20 @@ def check_output(path: str | os.PathLike, option: str, kind: str = "dir",
         what = "is a symbolic link loop" if os.path.islink(path) else "passes through a symbolic link loop"
         raise InputError(path, f"{option} {what}; give a real {want}")
     if there == "broken":
-        raise InputError(path, f"{option} is a symbolic link to nothing ({os.readlink(path)}); give a real {want}")
+        raise InputError(
+            path, f"{option} is a symbolic link to nothing ({os.readlink(path)}); give a real {want}"
+        )
     if there == "file" and kind == "dir":
         raise InputError(path, f"{option} is a file; give a folder (the command writes several files in it)")
     if there == "dir" and kind == "file":
         raise InputError(path, f"{option} is a folder; give a file name")
     for given in inputs:
         if given is not None and _same(path, Path(given)):
-            raise InputError(path, f"{option} is an input of this command ({given}): writing it would destroy "
-                                   f"what is read; give another {want}")
+            raise InputError(
+                path,
+                f"{option} is an input of this command ({given}): writing it would destroy "
+                f"what is read; give another {want}",
+            )
     anc = _nearest_existing(path if there is None else (path if kind == "dir" else path.parent))
     if _kind_of(anc) != "dir":
         raise InputError(path, f"{option}: {anc} is a file, not a folder, so nothing can be written under it")

@@ -52,18 +52,24 @@ VERSION = 3
 READS = (1, 2, 3)
 CHUNK_FRAMES = 50  # frames per entropy-coded chunk: a contiguous read of a few frames decodes one or two
 ZSTD_LEVEL = 1  # on the demo's detections levels 3–9 were no smaller, 19 ~4 % smaller at ~40× the time
-DEFLATED = ("frame_index", "xy_origin", "xyz_origin")  # version 3: members zip-deflated (written by the caller)
+DEFLATED = (
+    "frame_index",
+    "xy_origin",
+    "xyz_origin",
+)  # version 3: members zip-deflated (written by the caller)
 STEPS_PER_PX = 64  # also steps per mm for keypoints_3d
 NAN_CODE = np.iinfo(np.uint16).max
-MAX_ORIGIN_PX = 2.0 ** 16  # beyond it origin + q/64 would not be exact in float32
+MAX_ORIGIN_PX = 2.0**16  # beyond it origin + q/64 would not be exact in float32
 MAX_ERROR_PX = 0.5 / STEPS_PER_PX
 CONF_STEPS = float(NAN_CODE)  # confidence 1 → 65535
 MAX_ERROR_CONF = 0.5 / CONF_STEPS
 
 
-def pack(keypoints: Float[np.ndarray, "frames joints 3"],
-         keypoints_3d: Float[np.ndarray, "frames joints3 3"] | None = None,
-         version: int = VERSION) -> dict[str, np.ndarray]:
+def pack(
+    keypoints: Float[np.ndarray, "frames joints 3"],
+    keypoints_3d: Float[np.ndarray, "frames joints3 3"] | None = None,
+    version: int = VERSION,
+) -> dict[str, np.ndarray]:
     """``[T, J, 3]`` float32 keypoints (and ``[T, J', 3]`` 3D keypoints) → the packed members
     (see the module docstring); ``version`` 2 leaves the codes as plain uint16 members."""
     if version not in (2, 3):
@@ -102,11 +108,17 @@ def _codes_members(name: str, q: np.ndarray, origin: np.ndarray | None) -> dict[
         d[::CHUNK_FRAMES] = w[::CHUNK_FRAMES]
     planes = d.astype("<u2", copy=False).view(np.uint8).reshape(T, d.shape[1], 2)  # [..., 0]: the low bytes
     cctx = zstandard.ZstdCompressor(level=ZSTD_LEVEL, write_checksum=True)  # a damaged frame fails to decode
-    blobs = [cctx.compress(np.ascontiguousarray(planes[s:s + CHUNK_FRAMES, :, b]))  # a Huffman table per plane
-             for s in range(0, T, CHUNK_FRAMES) for b in (0, 1)]
+    blobs = [
+        cctx.compress(np.ascontiguousarray(planes[s : s + CHUNK_FRAMES, :, b]))  # a Huffman table per plane
+        for s in range(0, T, CHUNK_FRAMES)
+        for b in (0, 1)
+    ]
     ends = np.cumsum([len(b) for b in blobs], dtype=np.int64)
-    return {f"{name}z": np.frombuffer(b"".join(blobs), np.uint8), f"{name}z_ends": ends,
-            f"{name}z_shape": np.array(q.shape, np.int64)}
+    return {
+        f"{name}z": np.frombuffer(b"".join(blobs), np.uint8),
+        f"{name}z_ends": ends,
+        f"{name}z_shape": np.array(q.shape, np.int64),
+    }
 
 
 def _origin_codes(origin: np.ndarray) -> np.ndarray:
@@ -117,8 +129,9 @@ def _origin_codes(origin: np.ndarray) -> np.ndarray:
     return (o & 0xFFFF).astype(np.uint16)
 
 
-def _read_codes(z: NpzMembers, name: str, rows: Int[np.ndarray, " n"] | None,
-                origin: np.ndarray | None) -> np.ndarray:
+def _read_codes(
+    z: NpzMembers, name: str, rows: Int[np.ndarray, " n"] | None, origin: np.ndarray | None
+) -> np.ndarray:
     """The codes ``{name}`` (plain member, version 2) or ``{name}z`` (version 3) of the chosen
     rows; ``origin`` are those rows' origins (coordinate codes only). Only the chunks holding the
     rows are decoded."""
@@ -130,8 +143,14 @@ def _read_codes(z: NpzMembers, name: str, rows: Int[np.ndarray, " n"] | None,
     T, M = shape[0], int(np.prod(shape[1:], dtype=np.int64))
     chunk = int(z.read("chunk_frames"))
     blob, ends = z.array(f"{name}z"), z.read(f"{name}z_ends")  # two frames per chunk: low, high bytes
-    if chunk < 1 or ends.shape != (2 * -(-T // chunk),) or (len(ends) and not 0 <= ends.min() <= ends[-1] == len(blob)):
-        raise ValueError(f"member {name}z_ends does not fit {T} frames in chunks of {chunk} and {len(blob)} bytes")
+    if (
+        chunk < 1
+        or ends.shape != (2 * -(-T // chunk),)
+        or (len(ends) and not 0 <= ends.min() <= ends[-1] == len(blob))
+    ):
+        raise ValueError(
+            f"member {name}z_ends does not fit {T} frames in chunks of {chunk} and {len(blob)} bytes"
+        )
     starts = np.concatenate([[0], ends[:-1]])
     want = np.arange(T) if rows is None else np.asarray(rows, np.int64)
     order = np.argsort(want, kind="stable")  # rows_of gives them sorted; any order is served
@@ -144,13 +163,13 @@ def _read_codes(z: NpzMembers, name: str, rows: Int[np.ndarray, " n"] | None,
         planes = []
         for i in (2 * c, 2 * c + 1):  # low bytes, high bytes
             try:
-                raw = dctx.decompress(blob[starts[i]:ends[i]], max_output_size=n * M)
+                raw = dctx.decompress(blob[starts[i] : ends[i]], max_output_size=n * M)
             except zstandard.ZstdError as exc:
                 raise ValueError(f"member {name}z, chunk {c}: {exc}") from None
             if len(raw) != n * M:
                 raise ValueError(f"member {name}z, chunk {c}: {len(raw)} bytes decoded, {n * M} expected")
             planes.append(np.frombuffer(raw, np.uint8).reshape(n, M))
-        sel = order[bounds[c]:bounds[c + 1]]
+        sel = order[bounds[c] : bounds[c + 1]]
         _assemble_kernel()(planes[0], planes[1], origin is not None, want[sel] - c * chunk, sel, out)
     if origin is not None:
         out -= np.repeat(_origin_codes(origin), shape[2], axis=1)
@@ -192,8 +211,12 @@ def _quantise(k: np.ndarray, axes: int, prefix: str, version: int) -> dict[str, 
         _quantise_kernel()(k, origin, q, exact)
     rows = np.flatnonzero(exact)
     codes = _codes_members(f"{prefix}_q", q, origin) if version == 3 else {f"{prefix}_q": q}
-    return {f"{prefix}_origin": origin, **codes, f"{prefix}_exact_rows": rows.astype(np.int64),
-            f"{prefix}_exact": np.ascontiguousarray(k[rows, :, :axes].transpose(0, 2, 1))}
+    return {
+        f"{prefix}_origin": origin,
+        **codes,
+        f"{prefix}_exact_rows": rows.astype(np.int64),
+        f"{prefix}_exact": np.ascontiguousarray(k[rows, :, :axes].transpose(0, 2, 1)),
+    }
 
 
 @functools.cache
@@ -226,7 +249,9 @@ def _quantise_kernel():
                     if np.isnan(v):
                         q[t, a, j] = nan_code
                         continue
-                    d = np.rint((np.float64(v) - lo[a]) * steps)  # exact in float64: the only error is the rounding
+                    d = np.rint(
+                        (np.float64(v) - lo[a]) * steps
+                    )  # exact in float64: the only error is the rounding
                     if d >= 0.0 and d < nan_code:
                         q[t, a, j] = np.uint16(d)
                     else:  # ±inf or beyond the span: the frame is stored exactly
@@ -276,12 +301,16 @@ def _decode(z: NpzMembers, prefix: str, rows: Int[np.ndarray, " n"] | None, n_fr
     return v.transpose(0, 2, 1)
 
 
-def unpack(z: NpzMembers, frames: Int[np.ndarray, " n"] | None = None, stride: int | None = None) -> dict[str, np.ndarray]:
+def unpack(
+    z: NpzMembers, frames: Int[np.ndarray, " n"] | None = None, stride: int | None = None
+) -> dict[str, np.ndarray]:
     """The keypoint arrays of a packed file (only the rows of ``frames`` / on ``stride`` when
     given, see :func:`mvbench._npz.rows_of`), plus ``all_frame_index``."""
     version = int(z.read(PACKED_KEY))
     if version not in READS:
-        raise ValueError(f"packed keypoint form version {version} (this mvbench reads {', '.join(map(str, READS))})")
+        raise ValueError(
+            f"packed keypoint form version {version} (this mvbench reads {', '.join(map(str, READS))})"
+        )
     fi = z.read("frame_index")
     rows = rows_of(fi, frames, stride)
     xy = _decode(z, "xy", rows, len(fi))
@@ -294,8 +323,12 @@ def unpack(z: NpzMembers, frames: Int[np.ndarray, " n"] | None = None, stride: i
         keypoints[..., 2] = conf
     else:
         keypoints[..., 2] = z.read("confidence", rows)
-    raw = {"all_frame_index": fi, "frame_index": fi if rows is None else fi[rows], "layout": z.read("layout"),
-           "keypoints": keypoints}
+    raw = {
+        "all_frame_index": fi,
+        "frame_index": fi if rows is None else fi[rows],
+        "layout": z.read("layout"),
+        "keypoints": keypoints,
+    }
     if "xyz_q" in z.names or "xyz_qz" in z.names:
         raw["keypoints_3d"] = _decode(z, "xyz", rows, len(fi))
     elif "keypoints_3d" in z.names:

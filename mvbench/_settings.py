@@ -10,8 +10,9 @@ from typing import Any, TypeVar
 P = TypeVar("P")
 
 
-def resolve(cls: type[P], params: P | None, settings: dict[str, Any],
-            hint: str = "a setting is a keyword: name=...") -> P:
+def resolve(
+    cls: type[P], params: P | None, settings: dict[str, Any], hint: str = "a setting is a keyword: name=..."
+) -> P:
     """``params`` (an instance of the frozen dataclass ``cls``; None: its defaults) with the fields
     named in ``settings`` replaced.
 

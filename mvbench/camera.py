@@ -76,7 +76,9 @@ class Camera:
         object.__setattr__(self, "_rvec", rvec)
         t = np.asarray(self.t, dtype=np.float64).reshape(3)
         if self.fisheye and dist.size != 4:
-            raise ValueError(f"camera {self.name}: a fisheye camera has 4 distortion terms (k1 k2 k3 k4), got {dist.size}")
+            raise ValueError(
+                f"camera {self.name}: a fisheye camera has 4 distortion terms (k1 k2 k3 k4), got {dist.size}"
+            )
         if dist.size not in (4, 5, 8):
             raise ValueError(f"camera {self.name}: distortion must have 4, 5 or 8 terms, got {dist.size}")
         object.__setattr__(self, "fisheye", bool(self.fisheye))
@@ -125,7 +127,9 @@ class Camera:
         and no distortion would see (NaN where the undistortion has no answer)."""
         xy = self.undistort(pixels)
         K = self.K
-        return np.stack([K[0, 0] * xy[..., 0] + K[0, 1] * xy[..., 1] + K[0, 2], K[1, 1] * xy[..., 1] + K[1, 2]], -1)
+        return np.stack(
+            [K[0, 0] * xy[..., 0] + K[0, 1] * xy[..., 1] + K[0, 2], K[1, 1] * xy[..., 1] + K[1, 2]], -1
+        )
 
     def pinhole(self) -> "Camera":
         """The same camera without distortion (what :meth:`undistort_pixels` maps onto)."""
@@ -199,8 +203,11 @@ class Rig:
         if fish:
             from mvbench.errors import InputError
 
-            raise InputError(None, f"camera(s) {', '.join(fish)} are fisheye: this step needs pinhole distortion "
-                                   "terms (undistort the points with Rig.undistort_pixels and use Rig.pinhole)")
+            raise InputError(
+                None,
+                f"camera(s) {', '.join(fish)} are fisheye: this step needs pinhole distortion "
+                "terms (undistort the points with Rig.undistort_pixels and use Rig.pinhole)",
+            )
         return np.stack([pad_dist(c.dist) for c in self.cameras])
 
     @property
@@ -215,7 +222,9 @@ class Rig:
         triangulating ``px`` with ``rig``."""
         return Rig([c.pinhole() for c in self.cameras], self.metadata)
 
-    def undistort_pixels(self, pixels: Float[np.ndarray, "cams *batch 2"]) -> Float[np.ndarray, "cams *batch 2"]:
+    def undistort_pixels(
+        self, pixels: Float[np.ndarray, "cams *batch 2"]
+    ) -> Float[np.ndarray, "cams *batch 2"]:
         """``[C, ..., 2]`` distorted pixels → ``[C, ..., 2]`` pixels of :meth:`pinhole`'s cameras."""
         px = np.asarray(pixels, dtype=np.float64)
         return np.stack([c.undistort_pixels(px[i]) for i, c in enumerate(self.cameras)])
@@ -244,6 +253,8 @@ class Rig:
         px = np.asarray(pixels, dtype=np.float64)
         return np.stack([c.undistort(px[i]) for i, c in enumerate(self.cameras)])
 
-    def world_to_camera(self, points_world: Float[np.ndarray, "*batch 3"]) -> Float[np.ndarray, "cams *batch 3"]:
+    def world_to_camera(
+        self, points_world: Float[np.ndarray, "*batch 3"]
+    ) -> Float[np.ndarray, "cams *batch 3"]:
         """``[..., 3]`` world → ``[C, ..., 3]`` camera frames, mm."""
         return np.stack([c.world_to_camera(points_world) for c in self.cameras])

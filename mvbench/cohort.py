@@ -39,8 +39,9 @@ INDEX_FILE = "cohort.toml"  # optional: heldout = [...], train = [...] (the subj
 @functools.lru_cache(maxsize=48)
 def _read_scored(path: str, stamp: tuple, frames: bytes | None, stride: int | None) -> KeypointSet:
     """One memoised selective read (``stamp``: size, mtime, inode, so a changed file is re-read)."""
-    kp = read_keypoints(path, frames=None if frames is None else np.frombuffer(frames, dtype=np.int64),
-                        stride=stride)
+    kp = read_keypoints(
+        path, frames=None if frames is None else np.frombuffer(frames, dtype=np.int64), stride=stride
+    )
     for a in (kp.keypoints, kp.frame_index, kp.keypoints_3d, kp.bbox):
         if a is not None:
             a.setflags(write=False)
@@ -70,8 +71,9 @@ class Recording:
     def video_path(self, camera: str) -> Path:
         return self.path / "videos" / f"{camera}.mp4"
 
-    def load(self, source: str, camera: str, frames: Int[np.ndarray, " n"] | None = None,
-             stride: int | None = None) -> KeypointSet:
+    def load(
+        self, source: str, camera: str, frames: Int[np.ndarray, " n"] | None = None, stride: int | None = None
+    ) -> KeypointSet:
         """Read one camera's keypoints of ``source``; :class:`InputError` naming the file if bad.
 
         ``frames`` / ``stride``: only those frames (see :func:`mvbench.keypoints.read_keypoints`).
@@ -89,7 +91,9 @@ class Recording:
             return read_keypoints(path, frames=frames, stride=stride)  # reports the missing file
         chosen = None if frames is None else np.asarray(frames, dtype=np.int64).tobytes()
         # ctime too: a rewrite that keeps size and restores mtime (cp -p, rsync -t, os.utime) still moves it
-        return _read_scored(str(path), (st.st_size, st.st_mtime_ns, st.st_ino, st.st_ctime_ns), chosen, stride)
+        return _read_scored(
+            str(path), (st.st_size, st.st_mtime_ns, st.st_ino, st.st_ctime_ns), chosen, stride
+        )
 
     @property
     def ground_truth_path(self) -> Path:
@@ -107,9 +111,13 @@ class Session:
     calibration: str
     recordings: list[Recording] = dataclasses.field(default_factory=list)
     role: str = ""  # optional session.toml key; the synthetic cohort writes "heldout" or "train"
-    subject_rule: str | None = None  # optional [people] subject = "smallest" | "largest" | "track:N" | "point:X,Y,Z"
+    subject_rule: str | None = (
+        None  # optional [people] subject = "smallest" | "largest" | "track:N" | "point:X,Y,Z"
+    )
     listed: tuple[str, ...] | None = None  # optional recordings = [...]: the recordings the session must have
-    _rig_cache: tuple = dataclasses.field(default=(), compare=False, repr=False)  # ((mtime_ns, size, ino, ctime_ns), rig)
+    _rig_cache: tuple = dataclasses.field(
+        default=(), compare=False, repr=False
+    )  # ((mtime_ns, size, ino, ctime_ns), rig)
 
     @property
     def cohort_root(self) -> Path:
@@ -138,7 +146,10 @@ class Session:
         rig = read_rig(self.calibration_path)
         missing = [c for c in self.cameras if c not in rig.names]
         if missing:
-            raise InputError(self.calibration_path, f"calibration lacks camera(s) {', '.join(missing)} listed in session.toml")
+            raise InputError(
+                self.calibration_path,
+                f"calibration lacks camera(s) {', '.join(missing)} listed in session.toml",
+            )
         validation.check_rig_triangulable(rig.subset(self.cameras), self.calibration_path)
         self._rig_cache = (stamp, rig.subset(self.cameras))
         return self._rig_cache[1]
@@ -211,7 +222,9 @@ def read_session(path: Path) -> Session:
         subject_rule=_subject_rule(data, toml_path),
         listed=_names_list(data, "recordings", "recording", toml_path),
     )
-    recs = sorted(p for p in path.iterdir() if p.is_dir() and ((p / "keypoints").is_dir() or (p / "videos").is_dir()))
+    recs = sorted(
+        p for p in path.iterdir() if p.is_dir() and ((p / "keypoints").is_dir() or (p / "videos").is_dir())
+    )
     session.recordings = [Recording(p.name, p, session) for p in recs]
     return session
 
@@ -222,7 +235,9 @@ def _names_list(data: dict, key: str, kind: str, toml_path: Path) -> tuple[str, 
         return None
     names = data[key]
     if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
-        raise InputError(toml_path, f"'{key}' must be a list of {kind} names, e.g. [\"rec01\"], got {names!r}")
+        raise InputError(
+            toml_path, f"'{key}' must be a list of {kind} names, e.g. [\"rec01\"], got {names!r}"
+        )
     for n in names:
         validation.check_name(kind, n, toml_path)
     return tuple(names)
@@ -235,7 +250,7 @@ def _subject_rule(data: dict, toml_path: Path) -> str | None:
     if people is None:
         return None
     if not isinstance(people, dict):
-        raise InputError(toml_path, "[people] must be a table, e.g. [people] subject = \"smallest\"")
+        raise InputError(toml_path, '[people] must be a table, e.g. [people] subject = "smallest"')
     unknown = sorted(set(people) - {"subject"})
     if unknown:
         raise InputError(toml_path, f"[people] has unknown key(s) {', '.join(unknown)} (known: subject)")
@@ -329,7 +344,9 @@ def validate_cohort(cohort: Cohort, sources: list[str] | None = None) -> list[Pr
     camera whose frames share none with the other cameras'. Tree faults (a session folder without
     session.toml, duplicate subject/session claims, unsafe names) are found by :func:`load_cohort`.
     """
-    problems: list[Problem] = [Problem(str(path), text) for path, text, _ in validation.listed_but_missing(cohort)]
+    problems: list[Problem] = [
+        Problem(str(path), text) for path, text, _ in validation.listed_but_missing(cohort)
+    ]
     for session in cohort.sessions:
         try:
             session.rig()
@@ -341,7 +358,12 @@ def validate_cohort(cohort: Cohort, sources: list[str] | None = None) -> list[Pr
                 for cam in session.cameras:
                     p = rec.keypoint_path(source, cam)
                     if not p.exists():
-                        problems.append(Problem(str(p), f"camera {cam} is listed in session.toml but has no {source} keypoint file"))
+                        problems.append(
+                            Problem(
+                                str(p),
+                                f"camera {cam} is listed in session.toml but has no {source} keypoint file",
+                            )
+                        )
                         continue
                     try:
                         kp = read_keypoints(p)
@@ -352,10 +374,17 @@ def validate_cohort(cohort: Cohort, sources: list[str] | None = None) -> list[Pr
                     frames[cam] = kp.frame_index
                 names = list(frames)
                 for i in validation.disjoint_cameras([frames[c] for c in names]):
-                    problems.append(Problem(str(rec.keypoint_path(source, names[i])),
-                                            "'frame_index' shares no frame with any other camera (a shifted or "
-                                            "re-numbered file?): it cannot be triangulated; fix its frame numbers"))
+                    problems.append(
+                        Problem(
+                            str(rec.keypoint_path(source, names[i])),
+                            "'frame_index' shares no frame with any other camera (a shifted or "
+                            "re-numbered file?): it cannot be triangulated; fix its frame numbers",
+                        )
+                    )
                 if len(set(layouts.values())) > 1:
-                    problems.append(Problem(str(rec.path / "keypoints" / source),
-                                            f"layout mismatch across cameras: {layouts}"))
+                    problems.append(
+                        Problem(
+                            str(rec.path / "keypoints" / source), f"layout mismatch across cameras: {layouts}"
+                        )
+                    )
     return problems

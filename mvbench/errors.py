@@ -32,7 +32,9 @@ def brief(exc: BaseException) -> str:
         cause = ""
         if "HDF5 error back trace" in text:
             stack = text.split("HDF5 error back trace", 1)[1].split("End of HDF5 error back trace", 1)[0]
-            msgs = [ln.strip() for ln in stack.splitlines() if ln.strip() and not ln.strip().startswith("File ")]
+            msgs = [
+                ln.strip() for ln in stack.splitlines() if ln.strip() and not ln.strip().startswith("File ")
+            ]
             cause = msgs[-1] if msgs else ""
         text = lines[-1] + (f" ({cause})" if cause and cause != lines[-1] else "")
     return f"{type(exc).__name__}: {text}"

@@ -54,8 +54,13 @@ def camera_sizes(session: Session, rig: Rig) -> tuple[list[Problem], dict[str, t
             if vid.exists():
                 seen = video_size(vid)
                 if seen is not None and cal != (0, 0) and seen != cal:
-                    warnings.append(Problem(str(vid), f"video is {seen[0]}×{seen[1]} but the calibration of camera "
-                                                      f"{cam} says {cal[0]}×{cal[1]} ({session.calibration_path})"))
+                    warnings.append(
+                        Problem(
+                            str(vid),
+                            f"video is {seen[0]}×{seen[1]} but the calibration of camera "
+                            f"{cam} says {cal[0]}×{cal[1]} ({session.calibration_path})",
+                        )
+                    )
                 break
         sizes[cam] = seen or (cal if cal != (0, 0) else None)
     return warnings, sizes

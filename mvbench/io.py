@@ -25,5 +25,16 @@ from mvbench._toml import load_toml as load_toml
 from mvbench._toml import parse_toml as parse_toml
 from mvbench._toml import read_toml as read_toml
 
-__all__ = ["TOMLDecodeError", "atomic_path", "current_umask", "file_digest", "file_mode", "load_toml", "parse_toml",
-           "read_toml", "save_npz", "write_bytes", "write_text"]
+__all__ = [
+    "TOMLDecodeError",
+    "atomic_path",
+    "current_umask",
+    "file_digest",
+    "file_mode",
+    "load_toml",
+    "parse_toml",
+    "read_toml",
+    "save_npz",
+    "write_bytes",
+    "write_text",
+]

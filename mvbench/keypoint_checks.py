@@ -73,16 +73,22 @@ def _warnings(path, keypoints: np.ndarray, size: tuple[int, int] | None) -> tupl
     W, H = size
     x, y = k[..., 0], k[..., 1]
     # every coordinate inside (NaN ignored) settles it without the per-detection pass
-    if (np.fmin.reduce(x, axis=None) >= -0.5 and np.fmax.reduce(x, axis=None) <= W - 0.5
-            and np.fmin.reduce(y, axis=None) >= -0.5 and np.fmax.reduce(y, axis=None) <= H - 0.5):
+    if (
+        np.fmin.reduce(x, axis=None) >= -0.5
+        and np.fmax.reduce(x, axis=None) <= W - 0.5
+        and np.fmin.reduce(y, axis=None) >= -0.5
+        and np.fmax.reduce(y, axis=None) <= H - 0.5
+    ):
         return tuple(out)
     outside = outside_image(k, size)
     n = int(outside.sum())
     if n:
         det = int(((np.nan_to_num(k[..., 2]) > 0) & np.isfinite(k[..., :2]).all(-1)).sum())
         xs, ys = x[outside], y[outside]
-        out.append(f"{path}: {n} of {det} detections lie outside the {W}×{H} image "
-                   f"(x {_px(xs.min())}…{_px(xs.max())}, y {_px(ys.min())}…{_px(ys.max())})")
+        out.append(
+            f"{path}: {n} of {det} detections lie outside the {W}×{H} image "
+            f"(x {_px(xs.min())}…{_px(xs.max())}, y {_px(ys.min())}…{_px(ys.max())})"
+        )
     return tuple(out)
 
 

@@ -90,8 +90,14 @@ class KeypointSet:
     def select_frames(self, mask_or_idx) -> "KeypointSet":
         """A copy restricted to some frames (boolean mask or indices)."""
         pick = lambda a: None if a is None else a[mask_or_idx]  # noqa: E731
-        return KeypointSet(self.keypoints[mask_or_idx], self.frame_index[mask_or_idx], self.layout,
-                           pick(self.keypoints_3d), pick(self.bbox), pick(self.person_id))
+        return KeypointSet(
+            self.keypoints[mask_or_idx],
+            self.frame_index[mask_or_idx],
+            self.layout,
+            pick(self.keypoints_3d),
+            pick(self.bbox),
+            pick(self.person_id),
+        )
 
     def select_people(self, index: np.ndarray) -> "KeypointSet":
         """The single-person set of one chosen slot per frame.
@@ -116,8 +122,13 @@ class KeypointSet:
                 out[none, :, 2] = 0.0
             return out
 
-        return KeypointSet(take(self.keypoints, True), self.frame_index.copy(), self.layout,
-                           take(self.keypoints_3d, False), take(self.bbox, False))
+        return KeypointSet(
+            take(self.keypoints, True),
+            self.frame_index.copy(),
+            self.layout,
+            take(self.keypoints_3d, False),
+            take(self.bbox, False),
+        )
 
 
 def as_people(kp: KeypointSet) -> KeypointSet:
@@ -125,13 +136,20 @@ def as_people(kp: KeypointSet) -> KeypointSet:
     one already)."""
     if kp.multi:
         return kp
-    return KeypointSet(kp.keypoints[:, None], kp.frame_index, kp.layout,
-                       None if kp.keypoints_3d is None else kp.keypoints_3d[:, None],
-                       None if kp.bbox is None else kp.bbox[:, None])
+    return KeypointSet(
+        kp.keypoints[:, None],
+        kp.frame_index,
+        kp.layout,
+        None if kp.keypoints_3d is None else kp.keypoints_3d[:, None],
+        None if kp.bbox is None else kp.bbox[:, None],
+    )
 
 
-def stack_people(frames: list[np.ndarray], n_joints: int, max_people: int | None = None,
-                 ) -> np.ndarray:
+def stack_people(
+    frames: list[np.ndarray],
+    n_joints: int,
+    max_people: int | None = None,
+) -> np.ndarray:
     """Per-frame person arrays ``[P_t, J, 3]`` (any ``P_t ≥ 0``) → ``[T, P, J, 3]`` float32, NaN-padded
     with confidence 0 (``P`` = the largest ``P_t``, at least 1; or ``max_people``)."""
     P = max([len(f) for f in frames] + [1]) if max_people is None else int(max_people)
@@ -139,7 +157,7 @@ def stack_people(frames: list[np.ndarray], n_joints: int, max_people: int | None
     out[..., 2] = 0.0
     for t, f in enumerate(frames):
         if len(f):
-            out[t, :len(f)] = f
+            out[t, : len(f)] = f
     return out
 
 
@@ -154,11 +172,14 @@ def check_frame_index(fi: np.ndarray, path: str | Path | None = None) -> None:
     fi = np.asarray(fi)
     if fi.ndim == 1 and fi.size > 1 and np.any(np.diff(fi) <= 0):
         bad = int(np.argmax(np.diff(fi) <= 0))
-        raise InputError(path, f"frame_index not strictly increasing at position {bad + 1} ({fi[bad]} → {fi[bad + 1]})")
+        raise InputError(
+            path, f"frame_index not strictly increasing at position {bad + 1} ({fi[bad]} → {fi[bad + 1]})"
+        )
 
 
-def read_keypoints(path: str | Path, check: bool = True, frames: np.ndarray | None = None,
-                   stride: int | None = None) -> KeypointSet:
+def read_keypoints(
+    path: str | Path, check: bool = True, frames: np.ndarray | None = None, stride: int | None = None
+) -> KeypointSet:
     """Load a keypoint ``.npz``; raises :class:`InputError` naming the file when it is unreadable
     or invalid.
 
@@ -206,19 +227,32 @@ def _read_arrays(path: Path, frames, stride) -> dict:
         if missing:
             raise InputError(path, f"missing key(s) {', '.join(sorted(missing))}")
         fi = z.read("frame_index")
-        members = {name: z.array(name) for name in ("keypoints", "keypoints_3d", "bbox", "person_id") if name in z.names}
-        if frames is not None or stride is not None:  # the whole file's frame numbers and rows, as a full read checks them
+        members = {
+            name: z.array(name)
+            for name in ("keypoints", "keypoints_3d", "bbox", "person_id")
+            if name in z.names
+        }
+        if (
+            frames is not None or stride is not None
+        ):  # the whole file's frame numbers and rows, as a full read checks them
             validation.check_keypoint_arrays({"frame_index": fi}, path)
-            validation.check_row_counts({"frame_index": fi.shape, **{n: a.shape for n, a in members.items()}}, path)
+            validation.check_row_counts(
+                {"frame_index": fi.shape, **{n: a.shape for n, a in members.items()}}, path
+            )
         rows = rows_of(fi, frames, stride)
-        raw = {"all_frame_index": fi, "frame_index": fi if rows is None else fi[rows], "layout": z.read("layout")}
+        raw = {
+            "all_frame_index": fi,
+            "frame_index": fi if rows is None else fi[rows],
+            "layout": z.read("layout"),
+        }
         for name, a in members.items():
             raw[name] = np.array(a) if rows is None else np.asarray(a[rows])
         return raw
 
 
-def write_keypoints(path: str | Path, kp: KeypointSet, check: bool = True, compressed: bool = True,
-                    packed: bool | int = False) -> None:
+def write_keypoints(
+    path: str | Path, kp: KeypointSet, check: bool = True, compressed: bool = True, packed: bool | int = False
+) -> None:
     """Write a :class:`KeypointSet` atomically.
 
     Args:

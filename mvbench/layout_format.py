@@ -14,8 +14,12 @@ from jaxtyping import Int
 from mvbench._toml import read_toml
 from mvbench.errors import InputError
 
-OPENPOSE_PARTS = {"pose": "pose_keypoints_2d", "face": "face_keypoints_2d",
-                  "hand_left": "hand_left_keypoints_2d", "hand_right": "hand_right_keypoints_2d"}
+OPENPOSE_PARTS = {
+    "pose": "pose_keypoints_2d",
+    "face": "face_keypoints_2d",
+    "hand_left": "hand_left_keypoints_2d",
+    "hand_right": "hand_right_keypoints_2d",
+}
 
 
 def _swap_side(name: str) -> str:
@@ -61,7 +65,10 @@ class Layout:
         if self.markers is not None:
             object.__setattr__(self, "markers", tuple(self.markers))
             if len(self.markers) != len(self.keypoints):
-                raise InputError(where, f"layout {self.name}: {len(self.markers)} markers for {len(self.keypoints)} keypoints")
+                raise InputError(
+                    where,
+                    f"layout {self.name}: {len(self.markers)} markers for {len(self.keypoints)} keypoints",
+                )
         known = set(self.keypoints)
         if self.flip_pairs is not None:
             pairs = tuple((str(a), str(b)) for a, b in self.flip_pairs)
@@ -80,7 +87,9 @@ class Layout:
         object.__setattr__(self, "bones", bones)
         bad = [p for p in self.openpose_parts if p not in OPENPOSE_PARTS]
         if bad:
-            raise InputError(where, f"layout {self.name}: unknown openpose_parts {bad}; use {sorted(OPENPOSE_PARTS)}")
+            raise InputError(
+                where, f"layout {self.name}: unknown openpose_parts {bad}; use {sorted(OPENPOSE_PARTS)}"
+            )
 
     def __len__(self) -> int:
         return len(self.keypoints)
@@ -88,10 +97,23 @@ class Layout:
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Layout):
             return NotImplemented
-        return (self.name, self.keypoints, self.markers, self.flip_permutation.tolist(), dict(self.groups),
-                dict(self.aliases), self.openpose_parts) == (
-                other.name, other.keypoints, other.markers, other.flip_permutation.tolist(), dict(other.groups),
-                dict(other.aliases), other.openpose_parts)
+        return (
+            self.name,
+            self.keypoints,
+            self.markers,
+            self.flip_permutation.tolist(),
+            dict(self.groups),
+            dict(self.aliases),
+            self.openpose_parts,
+        ) == (
+            other.name,
+            other.keypoints,
+            other.markers,
+            other.flip_permutation.tolist(),
+            dict(other.groups),
+            dict(other.aliases),
+            other.openpose_parts,
+        )
 
     def __hash__(self) -> int:
         return hash((self.name, self.keypoints))
@@ -104,8 +126,11 @@ class Layout:
     def lookup(self) -> dict[str, int]:
         """Index by keypoint name, marker name or alias, case-insensitive (reading other tools' files)."""
         out = {}
-        for table in ((self.aliases and {a: self.index[k] for a, k in self.aliases.items() if k in self.index}),
-                      self.markers and {m: i for i, m in enumerate(self.markers)}, self.index):
+        for table in (
+            (self.aliases and {a: self.index[k] for a, k in self.aliases.items() if k in self.index}),
+            self.markers and {m: i for i, m in enumerate(self.markers)},
+            self.index,
+        ):
             for k, i in (table or {}).items():
                 out[k.lower()] = i
         return out
@@ -114,7 +139,9 @@ class Layout:
     def flip_permutation(self) -> Int[np.ndarray, " keypoints"]:
         """``perm`` such that ``kpts[..., perm, :]`` is the left/right mirror's keypoints."""
         if self.flip_pairs is None:
-            return np.array([self.index.get(_swap_side(n), i) for i, n in enumerate(self.keypoints)], dtype=np.int64)
+            return np.array(
+                [self.index.get(_swap_side(n), i) for i, n in enumerate(self.keypoints)], dtype=np.int64
+            )
         perm = np.arange(len(self), dtype=np.int64)
         for a, b in self.flip_pairs:
             perm[self.index[a]], perm[self.index[b]] = self.index[b], self.index[a]
@@ -123,7 +150,9 @@ class Layout:
     @functools.cached_property
     def bone_indices(self) -> Int[np.ndarray, "bones 2"]:
         """``[B, 2]`` keypoint indices of :attr:`bones` (int64; ``[0, 2]`` when there are none)."""
-        return np.array([[self.index[a], self.index[b]] for a, b in self.bones], dtype=np.int64).reshape(-1, 2)
+        return np.array([[self.index[a], self.index[b]] for a, b in self.bones], dtype=np.int64).reshape(
+            -1, 2
+        )
 
     @property
     def marker_names(self) -> tuple[str, ...]:
@@ -135,7 +164,9 @@ class Layout:
         if strict:
             missing = [n for n in names if n not in self.index]
             if missing:
-                raise KeyError(f"layout {self.name} has no keypoints {missing[:5]}{'…' if len(missing) > 5 else ''}")
+                raise KeyError(
+                    f"layout {self.name} has no keypoints {missing[:5]}{'…' if len(missing) > 5 else ''}"
+                )
         return np.array([self.index[n] for n in names if n in self.index], dtype=np.int64)
 
 
@@ -154,7 +185,7 @@ def layout_from_dict(data: Mapping, path: str | Path | None = None, name: str | 
     def names_of(g, spec):
         if isinstance(spec, Mapping):
             try:
-                return tuple(kps[int(spec["start"]):int(spec["stop"])])
+                return tuple(kps[int(spec["start"]) : int(spec["stop"])])
             except (KeyError, TypeError, ValueError):
                 raise InputError(where, f"group {g}: a range is {{start = i, stop = j}}") from None
         if isinstance(spec, list) and all(isinstance(s, str) for s in spec):
@@ -168,9 +199,17 @@ def layout_from_dict(data: Mapping, path: str | Path | None = None, name: str | 
     bones = data.get("bones", [])
     if not isinstance(bones, list) or not all(isinstance(b, list) and len(b) == 2 for b in bones):
         raise InputError(where, "'bones' must be a list of [a, b] keypoint name pairs")
-    return Layout(nm, tuple(kps), markers=data.get("markers"), flip_pairs=pairs, groups=groups,
-                  aliases=dict(data.get("aliases", {})), openpose_parts=tuple(data.get("openpose_parts", ("pose",))),
-                  path=where or "", bones=tuple(tuple(b) for b in bones))
+    return Layout(
+        nm,
+        tuple(kps),
+        markers=data.get("markers"),
+        flip_pairs=pairs,
+        groups=groups,
+        aliases=dict(data.get("aliases", {})),
+        openpose_parts=tuple(data.get("openpose_parts", ("pose",))),
+        path=where or "",
+        bones=tuple(tuple(b) for b in bones),
+    )
 
 
 def read_layout(path: str | Path) -> Layout:

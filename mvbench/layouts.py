@@ -100,8 +100,10 @@ class _Registry(Mapping):
     def add(self, layout: Layout, replace: bool = False) -> None:
         old = self._layouts.get(layout.name)
         if old is not None and not replace and old != layout:
-            raise InputError(layout.path or None, f"layout {layout.name!r} is already defined differently "
-                                                  f"({old.path or 'in code'}); rename it")
+            raise InputError(
+                layout.path or None,
+                f"layout {layout.name!r} is already defined differently ({old.path or 'in code'}); rename it",
+            )
         self._layouts[layout.name] = layout
 
 
@@ -128,8 +130,9 @@ def _load_entry_points(reg: _Registry) -> None:
             if callable(obj) and not isinstance(obj, (Layout, Mapping)):
                 obj = obj()
         except Exception as exc:  # noqa: BLE001 - a broken plug-in is bad input, not a crash
-            raise InputError(None, f"layout entry point {ep.name} ({ep.value}) failed to load: "
-                                   f"{type(exc).__name__}: {exc}") from None
+            raise InputError(
+                None, f"layout entry point {ep.name} ({ep.value}) failed to load: {type(exc).__name__}: {exc}"
+            ) from None
         for item in obj if isinstance(obj, (list, tuple)) else [obj]:
             if isinstance(item, Layout):
                 reg.add(item)
@@ -179,10 +182,33 @@ _FINGERS = ["thumb", "forefinger", "middle_finger", "ring_finger", "pinky_finger
 # Named sets, by keypoint name. ``body``/``face``/``nonfacial``/``fingers`` are the
 # fallbacks for layouts that define no such group.
 JOINT_SETS: dict[str, list[str]] = {
-    "core11": ["neck", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow",
-               "left_wrist", "right_wrist", "left_knee", "right_knee", "left_ankle", "right_ankle"],
-    "major12": ["left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist",
-                "left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle"],
+    "core11": [
+        "neck",
+        "left_shoulder",
+        "right_shoulder",
+        "left_elbow",
+        "right_elbow",
+        "left_wrist",
+        "right_wrist",
+        "left_knee",
+        "right_knee",
+        "left_ankle",
+        "right_ankle",
+    ],
+    "major12": [
+        "left_shoulder",
+        "right_shoulder",
+        "left_elbow",
+        "right_elbow",
+        "left_wrist",
+        "right_wrist",
+        "left_hip",
+        "right_hip",
+        "left_knee",
+        "right_knee",
+        "left_ankle",
+        "right_ankle",
+    ],
     "head5": ["nose", "left_eye", "right_eye", "left_ear", "right_ear"],
     "mhr70": list(_MHR70),
     "face238": list(_FACE238),
@@ -213,7 +239,9 @@ def _set_names(set_name: str, lay: Layout) -> list[str]:
         raise KeyError(f"unknown joint set {set_name!r}; known: {sorted(JOINT_SETS)}") from None
 
 
-def joint_set(set_name: str, layout: str | Layout = "goliath308", strict: bool = False) -> Int[np.ndarray, " n"]:
+def joint_set(
+    set_name: str, layout: str | Layout = "goliath308", strict: bool = False
+) -> Int[np.ndarray, " n"]:
     """Indices in ``layout`` of the named joint set (names the layout lacks are dropped unless strict).
 
     A group the layout defines itself (``body``, ``face``, ``hands``, ``nonfacial``) wins over the
@@ -239,7 +267,9 @@ def missing_joints(set_name: str, *layouts: str | Layout) -> list[str]:
     return [n for n in names if any(n not in lay.index for lay in lays)]
 
 
-def mapping(src: str | Layout, dst: str | Layout) -> tuple[Int[np.ndarray, " shared"], Int[np.ndarray, " shared"]]:
+def mapping(
+    src: str | Layout, dst: str | Layout
+) -> tuple[Int[np.ndarray, " shared"], Int[np.ndarray, " shared"]]:
     """Keypoints the two layouts share, by name: ``(src_idx, dst_idx)`` with
     ``dst_kpts[..., dst_idx, :] = src_kpts[..., src_idx, :]``."""
     s, d = get_layout(src), get_layout(dst)
@@ -247,12 +277,18 @@ def mapping(src: str | Layout, dst: str | Layout) -> tuple[Int[np.ndarray, " sha
     return s.indices(shared), d.indices(shared)
 
 
-def convert(keypoints: Float[np.ndarray, "*batch src_joints d"], src: str | Layout, dst: str | Layout,
-            fill: float = np.nan) -> Float[np.ndarray, "*batch dst_joints d"]:
+def convert(
+    keypoints: Float[np.ndarray, "*batch src_joints d"],
+    src: str | Layout,
+    dst: str | Layout,
+    fill: float = np.nan,
+) -> Float[np.ndarray, "*batch dst_joints d"]:
     """Re-index ``[..., J_src, D]`` keypoints into ``dst``'s layout; keypoints ``src`` lacks are ``fill``
     (NaN by default, so they count as missing, never as zero)."""
     s_idx, d_idx = mapping(src, dst)
     kp = np.asarray(keypoints)
-    out = np.full(kp.shape[:-2] + (len(get_layout(dst)), kp.shape[-1]), fill, dtype=np.result_type(kp, np.float32))
+    out = np.full(
+        kp.shape[:-2] + (len(get_layout(dst)), kp.shape[-1]), fill, dtype=np.result_type(kp, np.float32)
+    )
     out[..., d_idx, :] = kp[..., s_idx, :]
     return out

@@ -52,6 +52,7 @@ Array = Any  # a numpy or JAX array (or a numba scalar inside a kernel)
 
 # ---- pure core ---------------------------------------------------------------------------------
 
+
 def distort_xy(x, y, k1, k2, p1, p2, k3, k4, k5, k6, rational=True, one=1.0):
     """OpenCV's distortion of undistorted normalised coordinates ``(x, y)`` → ``(xd, yd)``."""
     two = one + one
@@ -90,8 +91,10 @@ def undistort_fixed_point_step(x, y, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6, rat
     r2 = x * x + y * y
     den = one + r2 * (k1 + r2 * (k2 + r2 * k3))
     icd = ((one + r2 * (k4 + r2 * (k5 + r2 * k6))) / den) if rational else one / den
-    return ((x0 - two * p1 * x * y - p2 * (r2 + two * x * x)) * icd,
-            (y0 - p1 * (r2 + two * y * y) - two * p2 * x * y) * icd)
+    return (
+        (x0 - two * p1 * x * y - p2 * (r2 + two * x * x)) * icd,
+        (y0 - p1 * (r2 + two * y * y) - two * p2 * x * y) * icd,
+    )
 
 
 def undistort_newton_step(x, y, x0, y0, k1, k2, p1, p2, k3, k4, k5, k6, rational=True, one=1.0):
@@ -146,19 +149,23 @@ def from_pixels(u, v, fx, fy, cx, cy, skew):
 
 # ---- array API ---------------------------------------------------------------------------------
 
+
 def pad_dist(dist: Float[Array, "*batch n"], xp: Any = np) -> Float[Array, "*batch 8"]:
     """Pad a distortion vector (4, 5 or 8 terms, leading dims allowed) to the 8-term model."""
     dist = xp.asarray(dist)
     n = dist.shape[-1]
     if n > N_DIST:
-        raise ValueError(f"distortion has {n} terms; at most {N_DIST} (k1 k2 p1 p2 k3 k4 k5 k6) are supported")
+        raise ValueError(
+            f"distortion has {n} terms; at most {N_DIST} (k1 k2 p1 p2 k3 k4 k5 k6) are supported"
+        )
     if n == N_DIST:
         return dist
     return xp.concatenate([dist, xp.zeros(dist.shape[:-1] + (N_DIST - n,), dtype=dist.dtype)], axis=-1)
 
 
-def distort_normalized(xy: Float[Array, "*batch 2"], dist: Float[Array, "*#batch 8"],
-                       xp: Any = np) -> Float[Array, "*batch 2"]:
+def distort_normalized(
+    xy: Float[Array, "*batch 2"], dist: Float[Array, "*#batch 8"], xp: Any = np
+) -> Float[Array, "*batch 2"]:
     """:func:`distort_xy` on ``[..., 2]`` normalised coordinates; ``dist`` ``[8]`` (or
     broadcastable ``[..., 8]``). NaN in → NaN out."""
     k = [dist[..., i] for i in range(N_DIST)]
@@ -166,16 +173,22 @@ def distort_normalized(xy: Float[Array, "*batch 2"], dist: Float[Array, "*#batch
     return xp.stack([xd, yd], axis=-1)
 
 
-def distort_fisheye(xy: Float[Array, "*batch 2"], dist: Float[Array, "*#batch 4"],
-                    xp: Any = np) -> Float[Array, "*batch 2"]:
+def distort_fisheye(
+    xy: Float[Array, "*batch 2"], dist: Float[Array, "*#batch 4"], xp: Any = np
+) -> Float[Array, "*batch 2"]:
     """:func:`distort_fisheye_xy` on ``[..., 2]`` normalised coordinates; ``dist`` k1 k2 k3 k4."""
     k = [dist[..., i] for i in range(4)]
     xd, yd = distort_fisheye_xy(xy[..., 0], xy[..., 1], *k, xp.sqrt, xp.arctan)
     return xp.stack([xd, yd], axis=-1)
 
 
-def project_camera_frame(points_cam: Float[Array, "*batch 3"], K: Float[Array, "3 3"], dist: Float[Array, " n"],
-                         xp: Any = np, fisheye: bool = False) -> Float[Array, "*batch 2"]:
+def project_camera_frame(
+    points_cam: Float[Array, "*batch 3"],
+    K: Float[Array, "3 3"],
+    dist: Float[Array, " n"],
+    xp: Any = np,
+    fisheye: bool = False,
+) -> Float[Array, "*batch 2"]:
     """Camera-frame points (mm) → distorted pixels (``fisheye``: ``dist`` is the 4-term
     ``cv2.fisheye`` model, else 4, 5 or 8 OpenCV terms). Points at or behind the camera plane go
     through the same formula (callers decide what that means)."""
@@ -191,16 +204,23 @@ def project_camera_frame(points_cam: Float[Array, "*batch 3"], K: Float[Array, "
     return xp.stack([u, v], axis=-1)
 
 
-def project_points(points_world: Float[Array, "*batch 3"], K: Float[Array, "3 3"], dist: Float[Array, " n"],
-                   R: Float[Array, "3 3"], t: Float[Array, "3"], xp: Any = np) -> Float[Array, "*batch 2"]:
+def project_points(
+    points_world: Float[Array, "*batch 3"],
+    K: Float[Array, "3 3"],
+    dist: Float[Array, " n"],
+    R: Float[Array, "3 3"],
+    t: Float[Array, "3"],
+    xp: Any = np,
+) -> Float[Array, "*batch 2"]:
     """World points (mm) → distorted pixels through one pinhole camera (``X_cam = R X + t``);
     pass ``xp=jax.numpy`` for a differentiable, jit-able projection."""
     points_cam = xp.einsum("ij,...j->...i", R, points_world) + t
     return project_camera_frame(points_cam, K, dist, xp=xp)
 
 
-def undistort_normalized(xyd: Float[np.ndarray, "*batch 2"], dist: Float[np.ndarray, " n"], max_iter: int = 200,
-                         tol: float = 1e-14) -> Float[np.ndarray, "*batch 2"]:
+def undistort_normalized(
+    xyd: Float[np.ndarray, "*batch 2"], dist: Float[np.ndarray, " n"], max_iter: int = 200, tol: float = 1e-14
+) -> Float[np.ndarray, "*batch 2"]:
     """Invert :func:`distort_normalized` to convergence (numpy).
 
     OpenCV's default 5 iterations leave ~0.1 px at k1 ≈ −0.25 near the corners. Here:
@@ -238,16 +258,19 @@ def _fixed_point_to_convergence(x0, y0, d, max_iter, tol):
     finite = np.isfinite(x) & np.isfinite(y)
     for _ in range(max_iter):
         xn, yn = undistort_fixed_point_step(x, y, x0, y0, *d)
-        step = max(np.max(np.abs(np.where(finite, xn - x, 0.0)), initial=0.0),
-                   np.max(np.abs(np.where(finite, yn - y, 0.0)), initial=0.0))
+        step = max(
+            np.max(np.abs(np.where(finite, xn - x, 0.0)), initial=0.0),
+            np.max(np.abs(np.where(finite, yn - y, 0.0)), initial=0.0),
+        )
         x, y = xn, yn
         if step < tol:
             break
     return x, y
 
 
-def undistort_fisheye(xyd: Float[np.ndarray, "*batch 2"], dist: Float[np.ndarray, "4"],
-                      n_iter: int = 30) -> Float[np.ndarray, "*batch 2"]:
+def undistort_fisheye(
+    xyd: Float[np.ndarray, "*batch 2"], dist: Float[np.ndarray, "4"], n_iter: int = 30
+) -> Float[np.ndarray, "*batch 2"]:
     """Invert :func:`distort_fisheye` (numpy): Newton on θ from ``θd = |xyd|`` to convergence.
     NaN stays NaN, and so does a point whose θd is beyond the model's monotonic range (no θ in
     [0, π/2) maps to it)."""

@@ -44,8 +44,11 @@ def _bgr(colour) -> tuple[int, int, int]:
     return tuple(int(v) for v in colour)
 
 
-def residuals_px(detections: Float[np.ndarray, "joints 3"], reprojected: Float[np.ndarray, "joints 2"],
-                 conf_gate: float = 0.5) -> Float[np.ndarray, " joints"]:
+def residuals_px(
+    detections: Float[np.ndarray, "joints 3"],
+    reprojected: Float[np.ndarray, "joints 2"],
+    conf_gate: float = 0.5,
+) -> Float[np.ndarray, " joints"]:
     """Distance (px) of each detection (confidence ≥ ``conf_gate``) from its reprojection; NaN where
     either is missing."""
     det = np.asarray(detections, dtype=np.float64)
@@ -57,14 +60,21 @@ def residuals_px(detections: Float[np.ndarray, "joints 3"], reprojected: Float[n
 def _bones(image, xy: np.ndarray, ok: np.ndarray, bones, colour, thickness: int) -> None:
     import cv2
 
-    for a, b in (np.zeros((0, 2), np.int64) if bones is None else np.asarray(bones, np.int64)):
+    for a, b in np.zeros((0, 2), np.int64) if bones is None else np.asarray(bones, np.int64):
         if ok[a] and ok[b]:
             cv2.line(image, _pt(xy[a]), _pt(xy[b]), colour, thickness, cv2.LINE_AA)
 
 
-def draw_camera(image: np.ndarray, detections: np.ndarray, reprojected: np.ndarray, conf_gate: float = 0.5,
-                label: str = "", scale: float = 1.0, others: np.ndarray | None = None,
-                bones: np.ndarray | None = None) -> np.ndarray:
+def draw_camera(
+    image: np.ndarray,
+    detections: np.ndarray,
+    reprojected: np.ndarray,
+    conf_gate: float = 0.5,
+    label: str = "",
+    scale: float = 1.0,
+    others: np.ndarray | None = None,
+    bones: np.ndarray | None = None,
+) -> np.ndarray:
     """Draw one camera's overlay (in place) and return it.
 
     Args:
@@ -90,7 +100,7 @@ def draw_camera(image: np.ndarray, detections: np.ndarray, reprojected: np.ndarr
     err = residuals_px(det, rep, conf_gate)
     both = np.isfinite(err)
     colours = residual_bgr(np.nan_to_num(err))
-    for person in (np.zeros((0,) + det.shape) if others is None else np.asarray(others, dtype=np.float64)):
+    for person in np.zeros((0,) + det.shape) if others is None else np.asarray(others, dtype=np.float64):
         ok_o = np.isfinite(person).all(-1) & (person[:, 2] >= conf_gate)
         _bones(image, person, ok_o, bones, OTHER_BGR, th)
         for j in np.flatnonzero(ok_o):
@@ -123,7 +133,10 @@ def camera_caption(label: str, err: np.ndarray, others: np.ndarray | None, conf_
         if n:
             parts.append((f"  +{n} other {'person' if n == 1 else 'people'}", OTHER_BGR))
     if np.isfinite(err).any():
-        parts += [("  median residual ", (255, 255, 255)), (f"{np.nanmedian(err):.1f} px", _agreement_bgr(err))]
+        parts += [
+            ("  median residual ", (255, 255, 255)),
+            (f"{np.nanmedian(err):.1f} px", _agreement_bgr(err)),
+        ]
     return parts
 
 
@@ -168,8 +181,11 @@ def tile(images: list[np.ndarray], tile_width: int = 960, columns: int | None = 
     out = np.zeros((rows * th, cols * tile_width, 3), dtype=np.uint8)
     for i, im in enumerate(images):
         r, c = divmod(i, cols)
-        out[r * th:(r + 1) * th, c * tile_width:(c + 1) * tile_width] = (
-            im if im.shape[:2] == (th, tile_width) else cv2.resize(im, (tile_width, th), interpolation=cv2.INTER_AREA))
+        out[r * th : (r + 1) * th, c * tile_width : (c + 1) * tile_width] = (
+            im
+            if im.shape[:2] == (th, tile_width)
+            else cv2.resize(im, (tile_width, th), interpolation=cv2.INTER_AREA)
+        )
     return out
 
 
@@ -178,8 +194,9 @@ def _tile_height(image: np.ndarray, tile_width: int) -> int:
     return int(round(tile_width * h0 / w0))
 
 
-def legend(width: int, detection_name: str = "detections", others: bool = False,
-           font_px: float = 14.0) -> UInt8[np.ndarray, "h width 3"]:
+def legend(
+    width: int, detection_name: str = "detections", others: bool = False, font_px: float = 14.0
+) -> UInt8[np.ndarray, "h width 3"]:
     """A strip ``width`` px wide that says what the marks are: the detections' rings and bones, the
     reprojected reference's dots and bones, the residual colours (which also colour each tile's
     border and median), and (``others``) the other people's crosses. Items wrap onto more rows."""
@@ -187,13 +204,21 @@ def legend(width: int, detection_name: str = "detections", others: bool = False,
 
     font, fs = cv2.FONT_HERSHEY_SIMPLEX, font_px / 22.0
     th = max(1, int(round(fs * 1.6)))
-    glyph, gap, pad = int(round(2.2 * font_px)), int(round(1.5 * font_px)), int(round(0.6 * font_px + MARKER_PX))
+    glyph, gap, pad = (
+        int(round(2.2 * font_px)),
+        int(round(1.5 * font_px)),
+        int(round(0.6 * font_px + MARKER_PX)),
+    )
     row_h = int(round(2.0 * font_px))
     r = max(2, int(round(MARKER_PX)))
-    items = [("detection", f"{detection_name} 2D" + (" (the subject)" if others else "")),
-             ("reference", "3D reference, reprojected"),
-             ("residual", f"residual, green < {GOOD_PX:g} px to red >= {BAD_PX:g} px (tile border: the camera's "
-                          f"median)")]
+    items = [
+        ("detection", f"{detection_name} 2D" + (" (the subject)" if others else "")),
+        ("reference", "3D reference, reprojected"),
+        (
+            "residual",
+            f"residual, green < {GOOD_PX:g} px to red >= {BAD_PX:g} px (tile border: the camera's median)",
+        ),
+    ]
     if others:
         items.append(("other", "other people"))
     placed, x, y = [], pad, 0
@@ -217,13 +242,21 @@ def legend(width: int, detection_name: str = "detections", others: bool = False,
                 cv2.circle(out, p, max(1, r // 2), REFERENCE_BGR, -1, cv2.LINE_AA)
         elif kind == "residual":
             ramp = residual_bgr(np.linspace(GOOD_PX - 2.0, BAD_PX + 2.0, glyph))
-            out[cy - 2:cy + 3, x:x + glyph] = ramp[None]
+            out[cy - 2 : cy + 3, x : x + glyph] = ramp[None]
         else:
             for p in (a, b):
                 cv2.drawMarker(out, p, OTHER_BGR, cv2.MARKER_TILTED_CROSS, 2 * r, 2, cv2.LINE_AA)
             cv2.line(out, a, b, OTHER_BGR, 2, cv2.LINE_AA)
-        cv2.putText(out, text, (x + glyph + pad, cy + int(round(font_px / 2))), font, fs, (230, 230, 230), th,
-                    cv2.LINE_AA)
+        cv2.putText(
+            out,
+            text,
+            (x + glyph + pad, cy + int(round(font_px / 2))),
+            font,
+            fs,
+            (230, 230, 230),
+            th,
+            cv2.LINE_AA,
+        )
     return out
 
 
@@ -246,8 +279,14 @@ class OverlayStyle:
     detection_name: str = "detections"
 
 
-def overlay_frame(rig, detections: np.ndarray, points: np.ndarray, backgrounds: list,
-                  style: OverlayStyle = OverlayStyle(), others: list | None = None) -> np.ndarray:
+def overlay_frame(
+    rig,
+    detections: np.ndarray,
+    points: np.ndarray,
+    backgrounds: list,
+    style: OverlayStyle = OverlayStyle(),
+    others: list | None = None,
+) -> np.ndarray:
     """One tiled overlay image of a frame, with its legend strip below the tiles.
 
     Args:
@@ -276,15 +315,19 @@ def overlay_frame(rig, detections: np.ndarray, points: np.ndarray, backgrounds: 
         img = np.zeros((h, w, 3), dtype=np.uint8) if bg is None else np.ascontiguousarray(bg[:h, :w]).copy()
         if img.shape[:2] != (h, w):  # a video smaller than the calibration's image: pad
             pad = np.zeros((h, w, 3), dtype=np.uint8)
-            pad[:img.shape[0], :img.shape[1]] = img
+            pad[: img.shape[0], : img.shape[1]] = img
             img = pad
         mine = None if others is None else others[c]
         any_others |= mine is not None and np.isfinite(np.asarray(mine, dtype=np.float64)).any()
         draw_camera(img, detections[c], rep[c], conf_gate, scale=w / tile_width, others=mine, bones=bones)
         small = cv2.resize(img, (tile_width, th), interpolation=cv2.INTER_AREA)
         err = residuals_px(detections[c], rep[c], conf_gate)
-        caption(small, camera_caption(labels[c] if labels else cam.name, err, mine, conf_gate), _agreement_bgr(err),
-                font_px=font_px)
+        caption(
+            small,
+            camera_caption(labels[c] if labels else cam.name, err, mine, conf_gate),
+            _agreement_bgr(err),
+            font_px=font_px,
+        )
         tiles.append(small)
     grid = tile(tiles, tile_width)
     return np.concatenate([grid, legend(grid.shape[1], style.detection_name, any_others, font_px)], axis=0)

@@ -62,17 +62,35 @@ class RecordingOverlay:
         from mvbench.video import read_frame
 
         f, rec = int(self.frames[t]), self.recording
-        backgrounds = [read_frame(rec.video_path(cam), f) if rec.video_path(cam).exists() else None
-                       for cam in rec.session.cameras]
-        style = OverlayStyle(conf_gate, tile_width, bones=get_layout(self.layout).bone_indices,
-                             detection_name=self.detection_name)
-        return overlay_frame(self.rig, self.drawn[:, t], self.points[t], backgrounds, style,
-                             others=None if self.others is None else self.others[:, t])
+        backgrounds = [
+            read_frame(rec.video_path(cam), f) if rec.video_path(cam).exists() else None
+            for cam in rec.session.cameras
+        ]
+        style = OverlayStyle(
+            conf_gate,
+            tile_width,
+            bones=get_layout(self.layout).bone_indices,
+            detection_name=self.detection_name,
+        )
+        return overlay_frame(
+            self.rig,
+            self.drawn[:, t],
+            self.points[t],
+            backgrounds,
+            style,
+            others=None if self.others is None else self.others[:, t],
+        )
 
 
-def overlay_recording(recording: str | Path, frames: Sequence[int], source: str, model: str | None = None,
-                      conf_gate: float = 0.5, subject: str | None = None,
-                      warn: Callable[[str], None] = _warn) -> RecordingOverlay:
+def overlay_recording(
+    recording: str | Path,
+    frames: Sequence[int],
+    source: str,
+    model: str | None = None,
+    conf_gate: float = 0.5,
+    subject: str | None = None,
+    warn: Callable[[str], None] = _warn,
+) -> RecordingOverlay:
     """What the overlays of ``recording`` on ``frames`` draw (module docstring).
 
     Args:
@@ -115,7 +133,9 @@ def overlay_recording(recording: str | Path, frames: Sequence[int], source: str,
         slots = _stored_slots(None if stored is None else stored[1], fidx)
         sets = [on_frames(kp, fidx) for kp in kpsets.values()]
         if slots is None:
-            _, ident = subject_sets(rig, sets, fidx, session.fps, parse_subject(session.subject_rule), where=rec.id)
+            _, ident = subject_sets(
+                rig, sets, fidx, session.fps, parse_subject(session.subject_rule), where=rec.id
+            )
             slots = ident.subject_slot
         others = _others(stack_people(sets, fidx), slots)  # [C, T, P - 1, J, 3]
         kpsets = {cam: kp.select_people(slots[c]) for c, (cam, kp) in enumerate(zip(kpsets, sets))}
@@ -123,8 +143,10 @@ def overlay_recording(recording: str | Path, frames: Sequence[int], source: str,
     have = set(fidx.tolist())
     missing = [int(f) for f in wanted if f not in have]
     if missing:
-        raise InputError(rec.keypoint_path(source, session.cameras[0]).parent,
-                         f"frame(s) {', '.join(map(str, missing))} not in the {source} keypoints")
+        raise InputError(
+            rec.keypoint_path(source, session.cameras[0]).parent,
+            f"frame(s) {', '.join(map(str, missing))} not in the {source} keypoints",
+        )
     sel = np.searchsorted(fidx, wanted)
     points = None
     if unreadable is not None:
@@ -149,11 +171,19 @@ def overlay_recording(recording: str | Path, frames: Sequence[int], source: str,
 def video_path(overlay: RecordingOverlay, out: str | Path) -> Path:
     """Where :func:`write_overlays` puts the video of ``overlay`` in ``out``."""
     frames = overlay.frames
-    return Path(out) / f"{overlay.recording.id.replace('/', '_')}_frames{int(frames[0])}-{int(frames[-1])}.mp4"
+    return (
+        Path(out) / f"{overlay.recording.id.replace('/', '_')}_frames{int(frames[0])}-{int(frames[-1])}.mp4"
+    )
 
 
-def write_overlays(overlay: RecordingOverlay, out: str | Path, conf_gate: float = 0.5, tile_width: int = 960,
-                   fps: float | None = None, progress: Progress = SILENT) -> list[Path]:
+def write_overlays(
+    overlay: RecordingOverlay,
+    out: str | Path,
+    conf_gate: float = 0.5,
+    tile_width: int = 960,
+    fps: float | None = None,
+    progress: Progress = SILENT,
+) -> list[Path]:
     """Write ``overlay``'s images into ``out`` (created): one PNG per frame
     (``<recording id>_frame<N>.png``, ``/`` → ``_``), or with ``fps`` one H.264 video of the frames
     in order (``<recording id>_frames<first>-<last>.mp4``; ``progress`` gets a task ``overlay`` of a
@@ -192,8 +222,16 @@ def write_overlays(overlay: RecordingOverlay, out: str | Path, conf_gate: float 
     return paths
 
 
-def _model_drawn(model: str, rec, rig, wanted: np.ndarray, points: np.ndarray, layout: str, conf_gate: float,
-                 warn: Callable[[str], None]) -> tuple[np.ndarray, np.ndarray | None]:
+def _model_drawn(
+    model: str,
+    rec,
+    rig,
+    wanted: np.ndarray,
+    points: np.ndarray,
+    layout: str,
+    conf_gate: float,
+    warn: Callable[[str], None],
+) -> tuple[np.ndarray, np.ndarray | None]:
     """``(drawn [C, T, J, 3], others [C, T, K, J, 3] | None)`` of ``model`` on ``wanted``, in
     ``layout``: per camera the person evaluate matches to the subject's reference ``points``."""
     from mvbench.evaluate.harness import resolve_models
@@ -203,12 +241,19 @@ def _model_drawn(model: str, rec, rig, wanted: np.ndarray, points: np.ndarray, l
     from mvbench.layouts import convert
     from mvbench.people import match_joints, match_subject, on_frames
 
-    (_, src), = resolve_models([model])
+    ((_, src),) = resolve_models([model])
     cameras = rec.session.cameras
     order = np.argsort(wanted, kind="stable")  # evaluate's frame grids are sorted; --frames keeps its order
     grid, back = wanted[order], np.argsort(order)
-    ref = Reference(key="", frame_index=grid, layout=layout, points=points[order], problems=[],
-                    confidence=np.full(points.shape[:2], np.nan), n_cameras=np.zeros(points.shape[:2], np.int64))
+    ref = Reference(
+        key="",
+        frame_index=grid,
+        layout=layout,
+        points=points[order],
+        problems=[],
+        confidence=np.full(points.shape[:2], np.nan),
+        n_cameras=np.zeros(points.shape[:2], np.int64),
+    )
     subject, rest, model_layout = [], [None] * len(cameras), layout
     for c, cam in enumerate(cameras):
         pred = src.predict(rec, cam, grid)
@@ -219,8 +264,12 @@ def _model_drawn(model: str, rec, rig, wanted: np.ndarray, points: np.ndarray, l
             pred = _projection_drawn(pred)  # a 3D model's 2D is its projection, with no confidence
         placed, model_layout = on_frames(pred, grid), pred.layout
         people = placed.people()  # [T, P, Jm, 3]
-        slot, _ = match_subject(people, subject_projection(rig, ref, c, pred.layout), tuple(rig.cameras[c].size),
-                                joints=match_joints(pred.layout))
+        slot, _ = match_subject(
+            people,
+            subject_projection(rig, ref, c, pred.layout),
+            tuple(rig.cameras[c].size),
+            joints=match_joints(pred.layout),
+        )
         subject.append(placed.select_people(slot))
         if people.shape[1] > 1:
             rest[c] = _others(people[None], slot[None])[0]
@@ -231,7 +280,7 @@ def _model_drawn(model: str, rec, rig, wanted: np.ndarray, points: np.ndarray, l
         others = np.full((len(cameras), len(wanted), K) + drawn.shape[2:], np.nan)
         for c, r in enumerate(rest):
             if r is not None:
-                others[c, :, :r.shape[1]] = convert(r, model_layout, layout)[back]
+                others[c, :, : r.shape[1]] = convert(r, model_layout, layout)[back]
     _check_drawn(model, src, rec, cameras, drawn, wanted, conf_gate, warn)
     return drawn, others
 
@@ -255,7 +304,7 @@ def _others(people, slots):
     keep = np.ones((C, T, P), bool)
     c, t = np.nonzero(slots >= 0)
     keep[c, t, slots[c, t]] = False
-    order = np.argsort(~keep, axis=-1, kind="stable")[..., :P - 1]  # the kept slots first
+    order = np.argsort(~keep, axis=-1, kind="stable")[..., : P - 1]  # the kept slots first
     out = np.take_along_axis(people, order[..., None, None], axis=2)
     dropped = np.take_along_axis(~keep, order, axis=-1)
     out[dropped] = np.nan
@@ -276,8 +325,11 @@ def _check_drawn(model: str, src, rec, cameras: list[str], drawn, wanted, conf_g
     frames = ", ".join(str(int(f)) for f in wanted[:6]) + ("…" if len(wanted) > 6 else "")
     if not has.any():
         where = src.searched(rec) if callable(getattr(src, "searched", None)) else rec.path
-        raise InputError(None, f"--model {model} draws nothing in {rec.id} at frame(s) {frames}: no output in any "
-                               f"camera at or above --conf-gate {conf_gate:g} (looked in {where})")
+        raise InputError(
+            None,
+            f"--model {model} draws nothing in {rec.id} at frame(s) {frames}: no output in any "
+            f"camera at or above --conf-gate {conf_gate:g} (looked in {where})",
+        )
     if not has.all():
         empty = [c for c, h in zip(cameras, has) if not h]
         warn(f"warning: --model {model} draws nothing in camera(s) {', '.join(empty)} at frame(s) {frames}")

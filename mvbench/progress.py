@@ -80,7 +80,9 @@ class Callback:
 
 
 class _CallbackTask:
-    def __init__(self, fn: Callable[[str, int, int, str], None], description: str, total: int, completed: int):
+    def __init__(
+        self, fn: Callable[[str, int, int, str], None], description: str, total: int, completed: int
+    ):
         self.fn, self.description, self.total, self.completed = fn, description, total, completed
 
     def advance(self, n: int = 1, *, note: str = "") -> None:
@@ -99,9 +101,13 @@ def as_progress(progress: Progress | bool | None) -> Progress:
     if progress is None or progress is False:
         return SILENT
     if progress is True:
-        raise TypeError("progress=True: library functions draw no bars; pass a Progress object "
-                        "(mvbench.progress; the command line's Rich bars are "
-                        "mvbench.cli._progress.RichProgress()) or leave it out for none")
+        raise TypeError(
+            "progress=True: library functions draw no bars; pass a Progress object "
+            "(mvbench.progress; the command line's Rich bars are "
+            "mvbench.cli._progress.RichProgress()) or leave it out for none"
+        )
     if not isinstance(progress, Progress):
-        raise TypeError(f"progress must be a mvbench.progress.Progress (with a task method), got {progress!r}")
+        raise TypeError(
+            f"progress must be a mvbench.progress.Progress (with a task method), got {progress!r}"
+        )
     return progress

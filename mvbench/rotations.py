@@ -60,7 +60,9 @@ def skew(v: Float[Array, "*batch 3"], xp: ModuleType | None = None) -> Float[Arr
     return xp.stack([xp.stack([z, -w, y], -1), xp.stack([w, z, -x], -1), xp.stack([-y, x, z], -1)], -2)
 
 
-def rotvec_to_matrix(rvec: Float[Array, "*batch 3"], xp: ModuleType | None = None) -> Float[Array, "*batch 3 3"]:
+def rotvec_to_matrix(
+    rvec: Float[Array, "*batch 3"], xp: ModuleType | None = None
+) -> Float[Array, "*batch 3 3"]:
     """Rotation vectors → rotation matrices (Rodrigues: ``R = I + a [r]× + b [r]×²``).
 
     ``a = sin θ / θ`` and ``b = (1 − cos θ) / θ² = 2 sin²(θ/2) / θ²`` (no cancellation at small
@@ -118,8 +120,9 @@ def angle_to_sincos(angle: Float[Array, "*batch"], xp: ModuleType | None = None)
     return xp.stack([xp.sin(a), xp.cos(a)], axis=-1)
 
 
-def sincos_to_matrix(sc: Float[Array, "*batch 2"], axis: Float[Array, "*batch 3"],
-                     xp: ModuleType | None = None) -> Float[Array, "*batch 3 3"]:
+def sincos_to_matrix(
+    sc: Float[Array, "*batch 2"], axis: Float[Array, "*batch 3"], xp: ModuleType | None = None
+) -> Float[Array, "*batch 3 3"]:
     """Rotation about unit ``axis`` by the angle whose (sin, cos) is ``sc``.
 
     ``sc`` is normalised first (safe at zero), so no ``atan2`` is needed: ``R = I + s K + (1 − c) K²``.
@@ -132,8 +135,9 @@ def sincos_to_matrix(sc: Float[Array, "*batch 2"], axis: Float[Array, "*batch 3"
     return xp.eye(3, dtype=Kx.dtype) + s * Kx + (1 - c) * (Kx @ Kx)
 
 
-def angle_axis_to_matrix(angle: Float[Array, "*batch"], axis: Float[Array, "*batch 3"],
-                         xp: ModuleType | None = None) -> Float[Array, "*batch 3 3"]:
+def angle_axis_to_matrix(
+    angle: Float[Array, "*batch"], axis: Float[Array, "*batch 3"], xp: ModuleType | None = None
+) -> Float[Array, "*batch 3 3"]:
     """Rotation by ``angle`` radians about unit ``axis``."""
     xp = array_namespace(angle, axis) if xp is None else xp
     return sincos_to_matrix(angle_to_sincos(angle, xp), axis, xp)
@@ -144,31 +148,41 @@ def quat_to_matrix(q: Float[Array, "*batch 4"], xp: ModuleType | None = None) ->
     q, xp = _prepare(q, xp)
     q = q / xp.sqrt(xp.maximum(xp.sum(q * q, -1, keepdims=True), 1e-30))
     x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    rows = [xp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-            xp.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-            xp.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1)]
+    rows = [
+        xp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+        xp.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+        xp.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+    ]
     return xp.stack(rows, -2)
 
 
-def euler_xyz_to_matrix(e: Float[Array, "*batch 3"], xp: ModuleType | None = None) -> Float[Array, "*batch 3 3"]:
+def euler_xyz_to_matrix(
+    e: Float[Array, "*batch 3"], xp: ModuleType | None = None
+) -> Float[Array, "*batch 3 3"]:
     """Angles ``(rx, ry, rz)`` → ``Rz(rz) @ Ry(ry) @ Rx(rx)`` (scipy's extrinsic ``"xyz"``; MHR's Euler)."""
     e, xp = _prepare(e, xp)
     c, s = xp.cos(e), xp.sin(e)
     cx, cy, cz, sx, sy, sz = c[..., 0], c[..., 1], c[..., 2], s[..., 0], s[..., 1], s[..., 2]
-    rows = [xp.stack([cy * cz, -cx * sz + sx * sy * cz, sx * sz + cx * sy * cz], -1),
-            xp.stack([cy * sz, cx * cz + sx * sy * sz, -sx * cz + cx * sy * sz], -1),
-            xp.stack([-sy, sx * cy, cx * cy], -1)]
+    rows = [
+        xp.stack([cy * cz, -cx * sz + sx * sy * cz, sx * sz + cx * sy * cz], -1),
+        xp.stack([cy * sz, cx * cz + sx * sy * sz, -sx * cz + cx * sy * sz], -1),
+        xp.stack([-sy, sx * cy, cx * cy], -1),
+    ]
     return xp.stack(rows, -2)
 
 
-def safe_atan2(y: Float[Array, "*batch"], x: Float[Array, "*batch"], xp: ModuleType | None = None) -> Float[Array, "*batch"]:
+def safe_atan2(
+    y: Float[Array, "*batch"], x: Float[Array, "*batch"], xp: ModuleType | None = None
+) -> Float[Array, "*batch"]:
     """``atan2(y, x)``, 0 at the origin with a zero (not NaN) gradient there."""
     xp = array_namespace(y, x) if xp is None else xp
     ok = (x * x + y * y) > 0
     return xp.where(ok, xp.arctan2(y, xp.where(ok, x, 1.0)), 0.0)
 
 
-def matrix_to_euler_zyx(R: Float[Array, "*batch 3 3"], xp: ModuleType | None = None) -> Float[Array, "*batch 3"]:
+def matrix_to_euler_zyx(
+    R: Float[Array, "*batch 3 3"], xp: ModuleType | None = None
+) -> Float[Array, "*batch 3"]:
     """Intrinsic ZYX Euler angles ``(θz, θy, θx)`` of ``R = Rz Ry Rx`` (``θy ∈ [−π/2, π/2]``).
 
     ``θx = atan2(R21, R22)``, ``θy = atan2(−R20, √(R00² + R10²))``, and ``θz`` from

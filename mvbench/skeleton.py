@@ -27,8 +27,19 @@ from mvbench.rotations import rotvec_to_matrix
 # (name, parent, infant rest offset from parent (mm), dof, hinge axis, scale group)
 _L, _R = 1.0, -1.0
 
-SCALE_GROUPS = ["torso", "neck", "head", "shoulder_width", "upper_arm", "forearm", "hand",
-                "hip_width", "thigh", "shin", "foot"]
+SCALE_GROUPS = [
+    "torso",
+    "neck",
+    "head",
+    "shoulder_width",
+    "upper_arm",
+    "forearm",
+    "hand",
+    "hip_width",
+    "thigh",
+    "shin",
+    "foot",
+]
 _G = {g: i for i, g in enumerate(SCALE_GROUPS)}
 
 
@@ -57,10 +68,20 @@ def _tree():
         ]
     # Hands hang palm-medial: fingers along -y, spread along z (thumb forward); flexion curls
     # toward the palm (medial, -x for the left hand) about ∓z.
-    finger_base = {"thumb": (0, -14, 14), "forefinger": (0, -32, 9), "middle_finger": (0, -33, 3),
-                   "ring_finger": (0, -31, -3), "pinky_finger": (0, -28, -9)}
-    phalanx = {"thumb": (11, 9), "forefinger": (13, 8), "middle_finger": (14, 9),
-               "ring_finger": (13, 8), "pinky_finger": (10, 7)}
+    finger_base = {
+        "thumb": (0, -14, 14),
+        "forefinger": (0, -32, 9),
+        "middle_finger": (0, -33, 3),
+        "ring_finger": (0, -31, -3),
+        "pinky_finger": (0, -28, -9),
+    }
+    phalanx = {
+        "thumb": (11, 9),
+        "forefinger": (13, 8),
+        "middle_finger": (14, 9),
+        "ring_finger": (13, 8),
+        "pinky_finger": (10, 7),
+    }
     for side, s in (("left", _L), ("right", _R)):
         wrist = [n for n, *_ in j].index(f"{side}_wrist")
         for finger, base in finger_base.items():
@@ -128,7 +149,9 @@ def _face_points() -> np.ndarray:
         pts[f"{side}_ear"] = np.stack([np.full(26, s * 57.0), eyy, ez], -1)
     yn = np.concatenate([np.linspace(0, -18, 5), np.full(5, -20.0)])
     xn = np.concatenate([np.zeros(5), np.linspace(-10, 10, 5)])
-    pts["nose"] = np.stack([xn, yn, _ellipsoid_z(xn, yn) + np.concatenate([np.linspace(2, 9, 5), np.full(5, 4.0)])], -1)
+    pts["nose"] = np.stack(
+        [xn, yn, _ellipsoid_z(xn, yn) + np.concatenate([np.linspace(2, 9, 5), np.full(5, 4.0)])], -1
+    )
     ang = np.linspace(0, 2 * np.pi, 16, endpoint=False)
     xl = np.concatenate([16 * np.cos(ang), 11 * np.cos(ang)])
     yl = np.concatenate([-34 + 6 * np.sin(ang), -34 + 2.5 * np.sin(ang)])
@@ -139,7 +162,9 @@ def _face_points() -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=None)
-def keypoint_definition() -> tuple[Int[np.ndarray, " 308"], Float[np.ndarray, "308 3"], Int[np.ndarray, " 308"]]:
+def keypoint_definition() -> tuple[
+    Int[np.ndarray, " 308"], Float[np.ndarray, "308 3"], Int[np.ndarray, " 308"]
+]:
     """The Goliath-308 keypoints on the skeleton.
 
     Returns:
@@ -192,20 +217,22 @@ def expression_basis() -> Float[np.ndarray, "6 238 3"]:
     face = _face_points()
     x, y = face[:, 0], face[:, 1]
     basis = np.zeros((N_EXPRESSION, 238, 3))
-    basis[0, :, 1] = -8 * np.clip((-y - 25) / 15, 0, 1)            # jaw open
-    basis[1, :, 0] = 4 * np.sign(x) * np.exp(-((y + 34) / 6) ** 2)  # smile widens the mouth
-    basis[2, :, 1] = 4 * np.exp(-((y - 21) / 5) ** 2)               # brow raise
-    basis[3, :, 1] = -2 * np.exp(-((y - 8) / 2.5) ** 2)             # eye close
-    basis[4, :, 2] = 4 * np.exp(-((y + 34) / 6) ** 2 - (x / 14) ** 2)  # pout
-    basis[5, :, 0] = 3 * np.sign(x) * np.exp(-((y + 15) / 10) ** 2) * (np.abs(x) > 20)  # cheeks
+    basis[0, :, 1] = -8 * np.clip((-y - 25) / 15, 0, 1)  # jaw open
+    basis[1, :, 0] = 4 * np.sign(x) * np.exp(-(((y + 34) / 6) ** 2))  # smile widens the mouth
+    basis[2, :, 1] = 4 * np.exp(-(((y - 21) / 5) ** 2))  # brow raise
+    basis[3, :, 1] = -2 * np.exp(-(((y - 8) / 2.5) ** 2))  # eye close
+    basis[4, :, 2] = 4 * np.exp(-(((y + 34) / 6) ** 2) - (x / 14) ** 2)  # pout
+    basis[5, :, 0] = 3 * np.sign(x) * np.exp(-(((y + 15) / 10) ** 2)) * (np.abs(x) > 20)  # cheeks
     return basis
 
 
 # ---- forward kinematics -----------------------------------------------------------------------
 
 
-def bone_offsets(log_scale: Float[np.ndarray, "*batch 11"] | None = None,
-                 template: Float[np.ndarray, "joints 3"] | None = None) -> Float[np.ndarray, "*batch joints 3"]:
+def bone_offsets(
+    log_scale: Float[np.ndarray, "*batch 11"] | None = None,
+    template: Float[np.ndarray, "joints 3"] | None = None,
+) -> Float[np.ndarray, "*batch joints 3"]:
     """``[..., J, 3]`` rest offsets scaled by ``exp(log_scale)`` per group (``log_scale [..., 11]``)."""
     tpl = INFANT_OFFSETS if template is None else template
     if log_scale is None:
@@ -214,9 +241,12 @@ def bone_offsets(log_scale: Float[np.ndarray, "*batch 11"] | None = None,
     return tpl * s[..., None]
 
 
-def forward_kinematics(local_R: Float[np.ndarray, "*batch joints 3 3"], root_R: Float[np.ndarray, "*batch 3 3"],
-                       root_t: Float[np.ndarray, "*batch 3"], offsets: Float[np.ndarray, "*#batch joints 3"],
-                       ) -> tuple[Float[np.ndarray, "*batch joints 3"], Float[np.ndarray, "*batch joints 3 3"]]:
+def forward_kinematics(
+    local_R: Float[np.ndarray, "*batch joints 3 3"],
+    root_R: Float[np.ndarray, "*batch 3 3"],
+    root_t: Float[np.ndarray, "*batch 3"],
+    offsets: Float[np.ndarray, "*#batch joints 3"],
+) -> tuple[Float[np.ndarray, "*batch joints 3"], Float[np.ndarray, "*batch joints 3 3"]]:
     """Joint world transforms.
 
     Args:
@@ -241,14 +271,19 @@ def forward_kinematics(local_R: Float[np.ndarray, "*batch joints 3 3"], root_R: 
     return pos, rot
 
 
-def keypoints_world(pos: Float[np.ndarray, "*batch joints 3"], rot: Float[np.ndarray, "*batch joints 3 3"],
-                    log_scale: Float[np.ndarray, "*#batch 11"] | None = None,
-                    expression: Float[np.ndarray, "*#batch 6"] | None = None) -> Float[np.ndarray, "*batch 308 3"]:
+def keypoints_world(
+    pos: Float[np.ndarray, "*batch joints 3"],
+    rot: Float[np.ndarray, "*batch joints 3 3"],
+    log_scale: Float[np.ndarray, "*#batch 11"] | None = None,
+    expression: Float[np.ndarray, "*#batch 6"] | None = None,
+) -> Float[np.ndarray, "*batch 308 3"]:
     """``[..., 308, 3]`` keypoints from FK output (``pos``, ``rot``), scaled offsets and expression."""
     joint, offset, group = keypoint_definition()
     off = np.broadcast_to(offset, pos.shape[:-2] + (308, 3)).copy()
     if expression is not None:
-        off[..., 70:, :] += np.einsum("...e,evd->...vd", np.asarray(expression, dtype=np.float64), expression_basis())
+        off[..., 70:, :] += np.einsum(
+            "...e,evd->...vd", np.asarray(expression, dtype=np.float64), expression_basis()
+        )
     if log_scale is not None:
         off = off * np.exp(np.asarray(log_scale, dtype=np.float64))[..., group][..., None]
     return np.einsum("...kij,...kj->...ki", rot[..., joint, :, :], off) + pos[..., joint, :]

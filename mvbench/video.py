@@ -66,9 +66,14 @@ class VideoInfo(NamedTuple):
     rotation_deg: int
 
 
-def read_video(path: str | os.PathLike, frame_index: Int[np.ndarray, " n"] | None = None, *,
-               backend: str = "opencv", threads: int = 0,
-               seek: bool = False) -> Iterator[tuple[int, UInt8[np.ndarray, "h w 3"]]]:
+def read_video(
+    path: str | os.PathLike,
+    frame_index: Int[np.ndarray, " n"] | None = None,
+    *,
+    backend: str = "opencv",
+    threads: int = 0,
+    seek: bool = False,
+) -> Iterator[tuple[int, UInt8[np.ndarray, "h w 3"]]]:
     """``(frame number, BGR image [H, W, 3] uint8)`` for ``frame_index`` (sorted on the way; None =
     every frame) of a video, decoded sequentially.
 
@@ -123,10 +128,13 @@ def probe(path: str | os.PathLike) -> VideoInfo | None:
         if not cap.isOpened():
             return None
         fps = cap.get(cv2.CAP_PROP_FPS)
-        return VideoInfo(width=int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), height=int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)),
-                         frames=max(int(cap.get(cv2.CAP_PROP_FRAME_COUNT)), 0),
-                         fps=float(fps) if fps and fps > 0 else 0.0,
-                         rotation_deg=int(round(cap.get(cv2.CAP_PROP_ORIENTATION_META) or 0)) % 360)
+        return VideoInfo(
+            width=int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)),
+            height=int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)),
+            frames=max(int(cap.get(cv2.CAP_PROP_FRAME_COUNT)), 0),
+            fps=float(fps) if fps and fps > 0 else 0.0,
+            rotation_deg=int(round(cap.get(cv2.CAP_PROP_ORIENTATION_META) or 0)) % 360,
+        )
     finally:
         cap.release()
 
@@ -137,8 +145,12 @@ def frame_count(path: str | os.PathLike) -> int:
     return info.frames if info is not None else 0
 
 
-def short_video_warning(path: str | os.PathLike, declared: int, wanted: Int[np.ndarray, " n"] | None,
-                        decoded: Int[np.ndarray, " m"]) -> str | None:
+def short_video_warning(
+    path: str | os.PathLike,
+    declared: int,
+    wanted: Int[np.ndarray, " n"] | None,
+    decoded: Int[np.ndarray, " m"],
+) -> str | None:
     """The warning for a video that ends before its header says (a copy cut short, a recorder
     that stopped): None when every frame asked for (``wanted``; None: all ``declared``) below the
     declared length was decoded, else a line naming the file and the frames missing."""
@@ -152,8 +164,10 @@ def short_video_warning(path: str | os.PathLike, declared: int, wanted: Int[np.n
         return None
     last = int(got.max()) if got.size else -1
     frames = f"{missing.size} of {want.size} frames asked for, {int(missing[0])}–{int(missing[-1])}"
-    return (f"{path}: the video declares {declared} frames but decoding stopped after frame {last} "
-            f"({frames}, have no output): a truncated copy?")
+    return (
+        f"{path}: the video declares {declared} frames but decoding stopped after frame {last} "
+        f"({frames}, have no output): a truncated copy?"
+    )
 
 
 def _capture(path: Path, threads: int = 0):
@@ -297,8 +311,16 @@ class VideoWriter:
             encoder that does not open.
     """
 
-    def __init__(self, path: str | os.PathLike, fps: float, codec: str = "h264", crf: int = 20,
-                 preset: str = "veryfast", bitrate: int | None = None, gop: int | None = None) -> None:
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        fps: float,
+        codec: str = "h264",
+        crf: int = 20,
+        preset: str = "veryfast",
+        bitrate: int | None = None,
+        gop: int | None = None,
+    ) -> None:
         if codec not in CODECS:
             raise InputError(path, f"unknown video codec {codec!r}; choose from {', '.join(CODECS)}")
         if not fps > 0:
@@ -322,13 +344,18 @@ class VideoWriter:
         """Append one frame (grey ``[H, W]`` or BGR ``[H, W, 3]`` uint8)."""
         img = np.asarray(frame)
         if img.dtype != np.uint8 or img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] != 3):
-            raise InputError(self.path, f"frame {self.n_frames} is {img.dtype} {img.shape}; "
-                                        "expected uint8 [H, W] or [H, W, 3]")
+            raise InputError(
+                self.path,
+                f"frame {self.n_frames} is {img.dtype} {img.shape}; expected uint8 [H, W] or [H, W, 3]",
+            )
         if self._first is None:
             self._open(img)
         elif img.shape != self._first:
-            raise InputError(self.path, f"frame {self.n_frames} is {img.shape[1]}×{img.shape[0]}, "
-                                        f"the first was {self._first[1]}×{self._first[0]}")
+            raise InputError(
+                self.path,
+                f"frame {self.n_frames} is {img.shape[1]}×{img.shape[0]}, "
+                f"the first was {self._first[1]}×{self._first[0]}",
+            )
         h, w = img.shape[:2]
         if (w, h) != self._size:
             pad = ((0, self._size[1] - h), (0, self._size[0] - w)) + (((0, 0),) if img.ndim == 3 else ())
@@ -338,7 +365,9 @@ class VideoWriter:
         else:
             import av
 
-            vf = av.VideoFrame.from_ndarray(np.ascontiguousarray(img), format="gray" if img.ndim == 2 else "bgr24")
+            vf = av.VideoFrame.from_ndarray(
+                np.ascontiguousarray(img), format="gray" if img.ndim == 2 else "bgr24"
+            )
             for packet in self._stream.encode(vf):
                 self._container.mux(packet)
         self.n_frames += 1
@@ -354,8 +383,9 @@ class VideoWriter:
                 params += [cv2.VIDEOWRITER_PROP_BITRATE, int(self.bitrate)]
             if self.gop is not None:
                 params += [cv2.VIDEOWRITER_PROP_GOP_SIZE, int(self.gop)]
-            self._cv = cv2.VideoWriter(str(self._tmp), cv2.CAP_FFMPEG, cv2.VideoWriter_fourcc(*"mp4v"), self.fps,
-                                       self._size, params)
+            self._cv = cv2.VideoWriter(
+                str(self._tmp), cv2.CAP_FFMPEG, cv2.VideoWriter_fourcc(*"mp4v"), self.fps, self._size, params
+            )
             if not self._cv.isOpened():
                 raise InputError(self.path, "cv2.VideoWriter could not open an mp4v writer")
             return
@@ -393,8 +423,9 @@ class VideoWriter:
                 raise InputError(self.path, "no frames to write")
 
 
-def write_video(path: str | os.PathLike, frames: Iterable[UInt8[np.ndarray, "h w *c"]], fps: float,
-                **options) -> int:
+def write_video(
+    path: str | os.PathLike, frames: Iterable[UInt8[np.ndarray, "h w *c"]], fps: float, **options
+) -> int:
     """Write ``frames`` to ``path`` with :class:`VideoWriter` (``options``: its codec settings);
     returns the number of frames."""
     with VideoWriter(path, fps, **options) as writer:

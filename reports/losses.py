@@ -72,9 +72,7 @@ def read_train_log(path: str | os.PathLike) -> pd.DataFrame:
     return df
 
 
-def loss_composition(
-    log: pd.DataFrame, split: str = "val", step: int | None = None
-) -> pd.DataFrame:
+def loss_composition(log: pd.DataFrame, split: str = "val", step: int | None = None) -> pd.DataFrame:
     """Each term's share of the objective at one step.
 
     Args:
@@ -112,12 +110,30 @@ def _g(x: float) -> str:
 def loss_table(composition: pd.DataFrame) -> Table:
     """:func:`loss_composition` as a renderable table (values to 3 significant digits, % to 0.1)."""
     header = [Cell(h, latex=latex_escape(h)) for h in ("Term", "Value", "Weight", "Weighted", "%")]
-    rows = [[Cell(str(r.term)), Cell(_g(r.value)), Cell(_g(r.weight)), Cell(_g(r.weighted)),
-             Cell("—" if not np.isfinite(r.percent) else f"{r.percent:.1f}")]
-            for r in composition.itertuples(index=False)]
+    rows = [
+        [
+            Cell(str(r.term)),
+            Cell(_g(r.value)),
+            Cell(_g(r.weight)),
+            Cell(_g(r.weighted)),
+            Cell("—" if not np.isfinite(r.percent) else f"{r.percent:.1f}"),
+        ]
+        for r in composition.itertuples(index=False)
+    ]
     total = composition["weighted"].sum()
-    rows.append([Cell("Total", bold=True), Cell(""), Cell(""), Cell(_g(total), bold=True),
-                 Cell("100.0" if total != 0 else "—", bold=True)])
+    rows.append(
+        [
+            Cell("Total", bold=True),
+            Cell(""),
+            Cell(""),
+            Cell(_g(total), bold=True),
+            Cell("100.0" if total != 0 else "—", bold=True),
+        ]
+    )
     split, step = composition.attrs.get("split", "?"), composition.attrs.get("step", "?")
-    return Table(header=header, sections=[(None, rows)], align="lcccc",
-                 caption=f"Loss composition at step {step} ({split}); weighted = weight × value.")
+    return Table(
+        header=header,
+        sections=[(None, rows)],
+        align="lcccc",
+        caption=f"Loss composition at step {step} ({split}); weighted = weight × value.",
+    )

@@ -70,20 +70,47 @@ def _m(id, label, latex, direction, fmt, spread_fmt, group, statistic, axis) -> 
 
 def _pck(part: str, r: int, group: str | None) -> MetricMeta:
     label = f"{part.capitalize()} PCK@{r} px"
-    return _m(f"pck{r}_{part}", label, label, "higher", ".3f", ".2f", group, "median_niqr",
-              f"fraction within {r} px (of the reference's)")
+    return _m(
+        f"pck{r}_{part}",
+        label,
+        label,
+        "higher",
+        ".3f",
+        ".2f",
+        group,
+        "median_niqr",
+        f"fraction within {r} px (of the reference's)",
+    )
 
 
 def _gc(d: int) -> MetricMeta:
-    return _m(f"gc{d}", f"GC@{d} px", f"GC@{d} px", "higher", ".2f", ".2f", MULTIVIEW, "mean_std",
-              f"fraction reprojected within {d} px")
+    return _m(
+        f"gc{d}",
+        f"GC@{d} px",
+        f"GC@{d} px",
+        "higher",
+        ".2f",
+        ".2f",
+        MULTIVIEW,
+        "mean_std",
+        f"fraction reprojected within {d} px",
+    )
 
 
 METRICS: dict[str, MetricMeta] = {
     m.id: m
     for m in (
-        _m("reproj_px", "Reprojection (px)", "Reprojection (px)", "lower", ".1f", ".1f",
-           MULTIVIEW, "mean_std", "reprojection error, px"),
+        _m(
+            "reproj_px",
+            "Reprojection (px)",
+            "Reprojection (px)",
+            "lower",
+            ".1f",
+            ".1f",
+            MULTIVIEW,
+            "mean_std",
+            "reprojection error, px",
+        ),
         _gc(5),
         _gc(10),
         _pck("body", 2, None),
@@ -93,25 +120,56 @@ METRICS: dict[str, MetricMeta] = {
         _pck("face", 5, None),
         _pck("face", 10, TEACHER),
         _pck("all", 10, None),
-        _m("pa_mpjpe_core11_mm", "PA-MPJPE, 11 core joints (mm)",
-           "PA-MPJPE, 11 core joints (mm)", "lower", ".1f", ".1f", TEACHER, "median_niqr", "PA-MPJPE, mm"),
-        _m("pa_mpjpe_core13_mm", "PA-MPJPE, + hips (13 kpt) (mm)",
-           "PA-MPJPE, $+$ hips (13 kpt) (mm)", "lower", ".1f", ".1f", TEACHER, "median_niqr", "PA-MPJPE, mm"),
-        _m("pa_mpjpe_mhr70_mm", "PA-MPJPE, MHR-70 (mm)", "PA-MPJPE, MHR-70 (mm)", "lower",
-           ".1f", ".1f", TEACHER, "median_niqr", "PA-MPJPE, mm"),
+        _m(
+            "pa_mpjpe_core11_mm",
+            "PA-MPJPE, 11 core joints (mm)",
+            "PA-MPJPE, 11 core joints (mm)",
+            "lower",
+            ".1f",
+            ".1f",
+            TEACHER,
+            "median_niqr",
+            "PA-MPJPE, mm",
+        ),
+        _m(
+            "pa_mpjpe_core13_mm",
+            "PA-MPJPE, + hips (13 kpt) (mm)",
+            "PA-MPJPE, $+$ hips (13 kpt) (mm)",
+            "lower",
+            ".1f",
+            ".1f",
+            TEACHER,
+            "median_niqr",
+            "PA-MPJPE, mm",
+        ),
+        _m(
+            "pa_mpjpe_mhr70_mm",
+            "PA-MPJPE, MHR-70 (mm)",
+            "PA-MPJPE, MHR-70 (mm)",
+            "lower",
+            ".1f",
+            ".1f",
+            TEACHER,
+            "median_niqr",
+            "PA-MPJPE, mm",
+        ),
     )
 }
 
 #: The main table's rows in order, by group (the paper's Table 1 plus GC@5).
 MAIN_ROWS: tuple[tuple[str, tuple[str, ...]], ...] = (
     (MULTIVIEW, ("reproj_px", "gc5", "gc10")),
-    (TEACHER, ("pck10_body", "pck10_face", "pa_mpjpe_core11_mm", "pa_mpjpe_core13_mm",
-               "pa_mpjpe_mhr70_mm")),
+    (TEACHER, ("pck10_body", "pck10_face", "pa_mpjpe_core11_mm", "pa_mpjpe_core13_mm", "pa_mpjpe_mhr70_mm")),
 )
 
 #: Default ablation columns (the paper's Table S1).
 ABLATION_METRICS: tuple[str, ...] = (
-    "pck10_body", "pck10_face", "pa_mpjpe_core11_mm", "reproj_px", "gc10", "pa_mpjpe_mhr70_mm",
+    "pck10_body",
+    "pck10_face",
+    "pa_mpjpe_core11_mm",
+    "reproj_px",
+    "gc10",
+    "pa_mpjpe_mhr70_mm",
 )
 
 
@@ -122,11 +180,26 @@ def latex_escape(text: str) -> str:
     output compiles with plain pdflatex.
     """
     repl = {
-        "\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_",
-        "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}",
-        "±": r"$\pm$", "×": r"$\times$", "·": r"$\cdot$", "†": r"$^\dagger$",
-        "↑": r"$\uparrow$", "↓": r"$\downarrow$", "→": r"$\rightarrow$", "—": "---",
-        "<": r"$<$", ">": r"$>$",
+        "\\": r"\textbackslash{}",
+        "&": r"\&",
+        "%": r"\%",
+        "$": r"\$",
+        "#": r"\#",
+        "_": r"\_",
+        "{": r"\{",
+        "}": r"\}",
+        "~": r"\textasciitilde{}",
+        "^": r"\textasciicircum{}",
+        "±": r"$\pm$",
+        "×": r"$\times$",
+        "·": r"$\cdot$",
+        "†": r"$^\dagger$",
+        "↑": r"$\uparrow$",
+        "↓": r"$\downarrow$",
+        "→": r"$\rightarrow$",
+        "—": "---",
+        "<": r"$<$",
+        ">": r"$>$",
     }
     return "".join(repl.get(c, c) for c in text)
 
@@ -137,7 +210,13 @@ def metric_meta(metric_id: str) -> MetricMeta:
         return METRICS[metric_id]
     lower = metric_id.endswith(("_px", "_mm"))
     return MetricMeta(
-        id=metric_id, label=metric_id, latex=latex_escape(metric_id),
-        direction="lower" if lower else "higher", fmt=".3g", spread_fmt=".2g", group=None,
-        statistic="median_niqr", axis=f"{metric_id}, {metric_id[-2:]}" if lower else metric_id,
+        id=metric_id,
+        label=metric_id,
+        latex=latex_escape(metric_id),
+        direction="lower" if lower else "higher",
+        fmt=".3g",
+        spread_fmt=".2g",
+        group=None,
+        statistic="median_niqr",
+        axis=f"{metric_id}, {metric_id[-2:]}" if lower else metric_id,
     )

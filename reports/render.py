@@ -64,8 +64,10 @@ def _md_cell(c: Cell) -> str:
 def to_markdown(table: Table) -> str:
     """GitHub-flavoured Markdown: header, separator, one line per row; group labels in italics."""
     k = table.n_cols
-    lines = ["| " + " | ".join(_md_cell(c) for c in table.header) + " |",
-             "| " + " | ".join([":---"] + [":---:"] * (k - 1)) + " |"]
+    lines = [
+        "| " + " | ".join(_md_cell(c) for c in table.header) + " |",
+        "| " + " | ".join([":---"] + [":---:"] * (k - 1)) + " |",
+    ]
     for group, rows in table.sections:
         if group:
             lines.append("| " + " | ".join([f"*{_md_escape(group)}*"] + [""] * (k - 1)) + " |")
@@ -94,8 +96,12 @@ def to_latex(table: Table, standalone: bool = False) -> str:
     """
     k = table.n_cols
     align = table.align or ("l" + "c" * (k - 1))
-    lines = [rf"\begin{{tabular}}{{@{{}}{align}@{{}}}}", r"\toprule",
-             " & ".join(_tex_cell(c) for c in table.header) + r" \\", r"\midrule"]
+    lines = [
+        rf"\begin{{tabular}}{{@{{}}{align}@{{}}}}",
+        r"\toprule",
+        " & ".join(_tex_cell(c) for c in table.header) + r" \\",
+        r"\midrule",
+    ]
     for i, (group, rows) in enumerate(table.sections):
         if i > 0:
             lines.append(r"\addlinespace[2pt]")
@@ -109,23 +115,25 @@ def to_latex(table: Table, standalone: bool = False) -> str:
     if not standalone:
         return body
     caption = latex_escape(table.caption)
-    return "\n".join([
-        r"\documentclass{article}",
-        r"\usepackage[T1]{fontenc}",
-        r"\usepackage{booktabs}",
-        r"\pagestyle{empty}",
-        r"\begin{document}",
-        r"\begin{table}[h]",
-        r"\centering",
-        rf"\caption{{{caption}}}" if caption else "",
-        r"{\scriptsize",
-        r"\setlength{\tabcolsep}{3pt}",
-        body.rstrip("\n"),
-        r"}",
-        r"\end{table}",
-        r"\end{document}",
-        "",
-    ])
+    return "\n".join(
+        [
+            r"\documentclass{article}",
+            r"\usepackage[T1]{fontenc}",
+            r"\usepackage{booktabs}",
+            r"\pagestyle{empty}",
+            r"\begin{document}",
+            r"\begin{table}[h]",
+            r"\centering",
+            rf"\caption{{{caption}}}" if caption else "",
+            r"{\scriptsize",
+            r"\setlength{\tabcolsep}{3pt}",
+            body.rstrip("\n"),
+            r"}",
+            r"\end{table}",
+            r"\end{document}",
+            "",
+        ]
+    )
 
 
 def to_csv(table: Table) -> str:

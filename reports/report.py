@@ -118,34 +118,47 @@ def write_report(
     _write_table(main, out_dir, "main", standalone=True)
 
     n_subjects = per_infant["subject"].nunique()
-    md = ["# mvbench report\n",
-          f"Baseline: **{baseline}** · models: {', '.join(others) or '(none)'} · "
-          f"{n_subjects} infant{'' if n_subjects == 1 else 's'} · results: "
-          f"{', '.join(str(d) for d in results_dirs)}\n",
-          "## Main table\n", to_markdown(main), _links("main", standalone=True)]
+    md = [
+        "# mvbench report\n",
+        f"Baseline: **{baseline}** · models: {', '.join(others) or '(none)'} · "
+        f"{n_subjects} infant{'' if n_subjects == 1 else 's'} · results: "
+        f"{', '.join(str(d) for d in results_dirs)}\n",
+        "## Main table\n",
+        to_markdown(main),
+        _links("main", standalone=True),
+    ]
     main_ids = {m for _, ids in MAIN_ROWS for m in ids}
     extra = [m for m in present if m not in main_ids]
     if extra:
-        md.append(f"Metrics not in the main table (see stats.csv): "
-                  f"{', '.join(metric_meta(m).label for m in extra)}\n")
+        md.append(
+            f"Metrics not in the main table (see stats.csv): "
+            f"{', '.join(metric_meta(m).label for m in extra)}\n"
+        )
 
     comp = stats[(stats["model"] != baseline) & (stats["note"] != SELF_AGREEMENT)].dropna(subset=["n_paired"])
     if len(comp):
-        md += ["## Paired tests vs baseline\n",
-               "Paired Wilcoxon signed-rank (scipy.stats.wilcoxon, two-sided) on the infants both "
-               "models have; improved/regressed are direction-aware. Underpowered: fewer than 6 "
-               "pairs (p < 0.05 unreachable) or no non-zero difference.\n",
-               to_markdown(wilcoxon_table(comp)), "All statistics: [stats.csv](stats.csv)\n"]
+        md += [
+            "## Paired tests vs baseline\n",
+            "Paired Wilcoxon signed-rank (scipy.stats.wilcoxon, two-sided) on the infants both "
+            "models have; improved/regressed are direction-aware. Underpowered: fewer than 6 "
+            "pairs (p < 0.05 unreachable) or no non-zero difference.\n",
+            to_markdown(wilcoxon_table(comp)),
+            "All statistics: [stats.csv](stats.csv)\n",
+        ]
 
     if others:
         md.append("## Per-infant slope plots\n")
-        md.append("One line per infant from the baseline to the model (red: worse); the heavy black line is the "
-                  "cohort mean ± 1 SEM (the table shows medians for the teacher-agreement rows). Lower-is-better "
-                  "panels are inverted: up is better everywhere.\n")
+        md.append(
+            "One line per infant from the baseline to the model (red: worse); the heavy black line is the "
+            "cohort mean ± 1 SEM (the table shows medians for the teacher-agreement rows). Lower-is-better "
+            "panels are inverted: up is better everywhere.\n"
+        )
     for model in others:
         if model in refs:
-            md.append(f"*{model}: no slope plot (the 3D reference's own source: its teacher agreement is with "
-                      f"itself; its multi-view rows are in the main table).*\n")
+            md.append(
+                f"*{model}: no slope plot (the 3D reference's own source: its teacher agreement is with "
+                f"itself; its multi-view rows are in the main table).*\n"
+            )
             continue
         panels = metrics or list(dict.fromkeys(per_infant["metric"]))
         if baseline in refs:  # against a self-agreement baseline only the multi-view panels mean anything
@@ -157,12 +170,12 @@ def write_report(
             continue
         stem = f"slopes_{slug(model)}"
         save_figure(fig, out_dir / stem)
-        md.append(f"### {baseline} → {model}\n\n![{model} vs {baseline}]({stem}.png)\n\n"
-                  f"[PDF]({stem}.pdf)\n")
+        md.append(f"### {baseline} → {model}\n\n![{model} vs {baseline}]({stem}.png)\n\n[PDF]({stem}.pdf)\n")
 
     if len(others) >= 2:
-        abl = ablation_table(per_infant, baseline, others, metrics=metrics or ABLATION_METRICS,
-                             reference_models=refs)
+        abl = ablation_table(
+            per_infant, baseline, others, metrics=metrics or ABLATION_METRICS, reference_models=refs
+        )
         _write_table(abl, out_dir, "ablation")
         md += ["## Ablation\n", to_markdown(abl), _links("ablation")]
 

@@ -49,9 +49,12 @@ def read_per_infant(results: str | os.PathLike) -> pd.DataFrame:
         from mvbench.evaluate.outputs import PARTIAL_DIR
 
         if (path.parent / PARTIAL_DIR / FILENAME).is_file():  # a run that refused some input wrote only those
-            raise InputError(path, f"not found: {path.parent / PARTIAL_DIR} holds the tables of an evaluate that "
-                                   f"refused some input (its problems.csv says which); fix them, or accept those "
-                                   f"tables with evaluate --allow-unusable")
+            raise InputError(
+                path,
+                f"not found: {path.parent / PARTIAL_DIR} holds the tables of an evaluate that "
+                f"refused some input (its problems.csv says which); fix them, or accept those "
+                f"tables with evaluate --allow-unusable",
+            )
         raise InputError(path, "not found (run `mvbench evaluate ... --out DIR` first)")
     try:
         df = pd.read_csv(path, dtype={"model": str, "subject": str, "metric": str})
@@ -75,8 +78,13 @@ def read_per_infant(results: str | os.PathLike) -> pd.DataFrame:
     return df.reset_index(drop=True)
 
 
-def refuse_infinite(df: pd.DataFrame, columns: Sequence[str], path: Path, lines: Sequence[int] | None = None,
-                    what: str = "line") -> None:
+def refuse_infinite(
+    df: pd.DataFrame,
+    columns: Sequence[str],
+    path: Path,
+    lines: Sequence[int] | None = None,
+    what: str = "line",
+) -> None:
     """:class:`InputError` naming the file and the line (``lines[i]`` for row ``i``; default: a CSV's
     ``i + 2``, after its header) of the first ±inf in ``columns`` (NaN stays: a missing value)."""
     for col in columns:
@@ -85,8 +93,11 @@ def refuse_infinite(df: pd.DataFrame, columns: Sequence[str], path: Path, lines:
         if bad.any():
             i = int(np.argmax(bad))
             where = lines[i] if lines is not None else i + 2
-            raise InputError(path, f"{what} {where}: {col} = {values[i]:g} is not a finite number (write NaN or "
-                                   f"leave the cell empty for a missing value)")
+            raise InputError(
+                path,
+                f"{what} {where}: {col} = {values[i]:g} is not a finite number (write NaN or "
+                f"leave the cell empty for a missing value)",
+            )
 
 
 def _same(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -132,8 +143,11 @@ def load_results(results_dirs: Sequence[str | os.PathLike]) -> pd.DataFrame:
         vals = allrows["value"].to_numpy(float)
         first = allrows.groupby(key, sort=False)["value"].transform("first").to_numpy(float)
         if not _same(vals, first).all():  # two directories with the same basename
-            raise InputError(None, f"model(s) {', '.join(sorted(conflicted))} differ between "
-                                   "directories that share a name; rename the directories")
+            raise InputError(
+                None,
+                f"model(s) {', '.join(sorted(conflicted))} differ between "
+                "directories that share a name; rename the directories",
+            )
     return allrows.drop_duplicates(subset=key, keep="first").reset_index(drop=True)
 
 

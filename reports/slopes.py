@@ -78,7 +78,7 @@ def slope_figure(
     axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
     for ax, (metric, subjects, b, m) in zip(axes, panels):
         _panel(ax, metric, subjects, b, m, baseline, model)
-    for ax in axes[len(panels):]:
+    for ax in axes[len(panels) :]:
         ax.set_visible(False)
     fig.suptitle(f"{baseline} → {model}: per-infant change (up = better)")
     fig.legend(handles=_legend_handles(), loc="outside lower center", ncols=3, fontsize=8, frameon=False)
@@ -91,9 +91,13 @@ MEAN_LABEL = "cohort mean ± 1 SEM"
 def _legend_handles() -> list:
     from matplotlib.lines import Line2D
 
-    return [Line2D([], [], color=IMPROVE_COLOR, lw=INFANT_LINEWIDTH, marker="o", ms=2.5, label="one infant"),
-            Line2D([], [], color=REGRESS_COLOR, lw=INFANT_LINEWIDTH, marker="o", ms=2.5, label="one infant, worse"),
-            Line2D([], [], color=MEAN_COLOR, lw=MEAN_LINEWIDTH, marker="s", ms=5, label=MEAN_LABEL)]
+    return [
+        Line2D([], [], color=IMPROVE_COLOR, lw=INFANT_LINEWIDTH, marker="o", ms=2.5, label="one infant"),
+        Line2D(
+            [], [], color=REGRESS_COLOR, lw=INFANT_LINEWIDTH, marker="o", ms=2.5, label="one infant, worse"
+        ),
+        Line2D([], [], color=MEAN_COLOR, lw=MEAN_LINEWIDTH, marker="s", ms=5, label=MEAN_LABEL),
+    ]
 
 
 def _panel(ax, metric, subjects, b, m, baseline, model) -> None:
@@ -101,14 +105,32 @@ def _panel(ax, metric, subjects, b, m, baseline, model) -> None:
     res = paired_wilcoxon(b, m, meta.direction)
     better = (b - m) if meta.lower_is_better else (m - b)
     for subject, yb, ym, g in zip(subjects, b, m, better):
-        ax.plot([0, 1], [yb, ym], color=REGRESS_COLOR if g < 0 else IMPROVE_COLOR,
-                lw=INFANT_LINEWIDTH, alpha=0.9, marker="o", ms=2.5, gid=f"infant:{subject}",
-                zorder=2)
+        ax.plot(
+            [0, 1],
+            [yb, ym],
+            color=REGRESS_COLOR if g < 0 else IMPROVE_COLOR,
+            lw=INFANT_LINEWIDTH,
+            alpha=0.9,
+            marker="o",
+            ms=2.5,
+            gid=f"infant:{subject}",
+            zorder=2,
+        )
     n = len(b)
     means = np.array([b.mean(), m.mean()])
     sems = np.array([b.std(ddof=1), m.std(ddof=1)]) / np.sqrt(n) if n > 1 else np.zeros(2)
-    container = ax.errorbar([0, 1], means, yerr=sems, color=MEAN_COLOR, lw=MEAN_LINEWIDTH,
-                            capsize=4, capthick=MEAN_LINEWIDTH / 1.5, marker="s", ms=5, zorder=3)
+    container = ax.errorbar(
+        [0, 1],
+        means,
+        yerr=sems,
+        color=MEAN_COLOR,
+        lw=MEAN_LINEWIDTH,
+        capsize=4,
+        capthick=MEAN_LINEWIDTH / 1.5,
+        marker="s",
+        ms=5,
+        zorder=3,
+    )
     container.lines[0].set_gid("cohort_mean")
     ax.set_xticks([0, 1], [baseline, model], fontsize=8)
     ax.set_xlim(-0.25, 1.25)
@@ -116,8 +138,9 @@ def _panel(ax, metric, subjects, b, m, baseline, model) -> None:
         ax.invert_yaxis()
     mark = significance_mark(res.p_value)
     p = f"p={res.p_value:.2g}{mark}" if np.isfinite(res.p_value) else "p=n/a"
-    ax.set_title(f"{meta.label} {meta.arrow}\nimproved {res.improved} · regressed {res.regressed}"
-                 f" · {p}", fontsize=9)
+    ax.set_title(
+        f"{meta.label} {meta.arrow}\nimproved {res.improved} · regressed {res.regressed} · {p}", fontsize=9
+    )
     ax.set_ylabel(meta.axis or meta.label, fontsize=7)
     ax.grid(axis="y", alpha=0.3)
 

@@ -49,8 +49,9 @@ class Paired:
     note: str
 
 
-def paired_wilcoxon(baseline: Float[np.ndarray, " infants"], model: Float[np.ndarray, " infants"],
-                    direction: Direction) -> Paired:
+def paired_wilcoxon(
+    baseline: Float[np.ndarray, " infants"], model: Float[np.ndarray, " infants"], direction: Direction
+) -> Paired:
     """Paired Wilcoxon signed-rank test of ``model`` against ``baseline`` (same infant order).
 
     Args:
@@ -99,9 +100,16 @@ def paired_wilcoxon(baseline: Float[np.ndarray, " infants"], model: Float[np.nda
         statistic, p = nan, 1.0
         notes.append(f"scipy raised ({exc}); p set to 1.0")
     return Paired(
-        n_paired=n, improved=improved, regressed=regressed, unchanged=unchanged,
-        mean_diff=mean_diff, median_diff=median_diff, statistic=statistic, p_value=p,
-        underpowered=bool(n < MIN_PAIRED_N or np.all(d == 0)), note="; ".join(notes),
+        n_paired=n,
+        improved=improved,
+        regressed=regressed,
+        unchanged=unchanged,
+        mean_diff=mean_diff,
+        median_diff=median_diff,
+        statistic=statistic,
+        p_value=p,
+        underpowered=bool(n < MIN_PAIRED_N or np.all(d == 0)),
+        note="; ".join(notes),
     )
 
 
@@ -115,8 +123,7 @@ def significance_mark(p: float) -> str:
 def _wide(per_infant: pd.DataFrame, metric: str) -> pd.DataFrame:
     """(subjects × models) table of one metric's values; missing pairs are NaN."""
     sub = per_infant[per_infant["metric"] == metric]
-    return sub.pivot_table(index="subject", columns="model", values="value", aggfunc="first",
-                           dropna=False)
+    return sub.pivot_table(index="subject", columns="model", values="value", aggfunc="first", dropna=False)
 
 
 def summary_table(per_infant: pd.DataFrame) -> pd.DataFrame:
@@ -136,8 +143,7 @@ def summary_table(per_infant: pd.DataFrame) -> pd.DataFrame:
     for model in models:
         for metric in metrics:
             if (model, metric) in grouped:
-                rows.append({"model": model, "metric": metric,
-                             **asdict(summarize(grouped[(model, metric)]))})
+                rows.append({"model": model, "metric": metric, **asdict(summarize(grouped[(model, metric)]))})
     return pd.DataFrame(rows, columns=["model", "metric", *Summary.__dataclass_fields__])
 
 
@@ -157,8 +163,7 @@ def comparison_table(per_infant: pd.DataFrame, baseline: str) -> pd.DataFrame:
         for model in models:
             if model not in wide:
                 continue
-            res = paired_wilcoxon(wide[baseline].to_numpy(float), wide[model].to_numpy(float),
-                                  direction)
+            res = paired_wilcoxon(wide[baseline].to_numpy(float), wide[model].to_numpy(float), direction)
             rows.append({"model": model, "metric": metric, "baseline": baseline, **asdict(res)})
     cols = ["model", "metric", "baseline", *Paired.__dataclass_fields__]
     return pd.DataFrame(rows, columns=cols)
@@ -176,7 +181,9 @@ def stats_table(per_infant: pd.DataFrame, baseline: str) -> pd.DataFrame:
     return out
 
 
-def headline(per_infant: pd.DataFrame, baseline: str, model: str, metrics: list[str]) -> dict[str, dict[str, float]]:
+def headline(
+    per_infant: pd.DataFrame, baseline: str, model: str, metrics: list[str]
+) -> dict[str, dict[str, float]]:
     """The demo's headline: per metric, the median over infants of ``baseline`` and ``model`` and the
     paired Wilcoxon p of ``model`` against ``baseline``.
 
@@ -194,7 +201,9 @@ def headline(per_infant: pd.DataFrame, baseline: str, model: str, metrics: list[
     for metric in metrics:
         sub = per_infant[per_infant["metric"] == metric]
         row = comp[(comp["model"] == model) & (comp["metric"] == metric)]
-        out[metric] = {"base": summarize(sub.loc[sub["model"] == baseline, "value"].to_numpy(float)).median,
-                       "distilled": summarize(sub.loc[sub["model"] == model, "value"].to_numpy(float)).median,
-                       "p": float(row["p_value"].iloc[0]) if len(row) else float("nan")}
+        out[metric] = {
+            "base": summarize(sub.loc[sub["model"] == baseline, "value"].to_numpy(float)).median,
+            "distilled": summarize(sub.loc[sub["model"] == model, "value"].to_numpy(float)).median,
+            "p": float(row["p_value"].iloc[0]) if len(row) else float("nan"),
+        }
     return out

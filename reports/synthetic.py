@@ -9,12 +9,19 @@ from reports.metrics_meta import METRICS
 
 #: (baseline centre, spread across infants, improvement of "ours" in the better direction).
 _PLAUSIBLE = {
-    "reproj_px": (39.8, 5.7, 3.0), "gc5": (0.15, 0.06, 0.03), "gc10": (0.31, 0.12, 0.05),
-    "pck2_body": (0.04, 0.02, 0.03), "pck5_body": (0.09, 0.04, 0.10),
-    "pck10_body": (0.216, 0.08, 0.2), "pck2_face": (0.05, 0.02, 0.03),
-    "pck5_face": (0.10, 0.03, 0.10), "pck10_face": (0.219, 0.03, 0.2),
-    "pck10_all": (0.218, 0.04, 0.2), "pa_mpjpe_core11_mm": (25.5, 5.4, 3.3),
-    "pa_mpjpe_core13_mm": (33.4, 20.8, 8.0), "pa_mpjpe_mhr70_mm": (27.3, 10.1, 3.6),
+    "reproj_px": (39.8, 5.7, 3.0),
+    "gc5": (0.15, 0.06, 0.03),
+    "gc10": (0.31, 0.12, 0.05),
+    "pck2_body": (0.04, 0.02, 0.03),
+    "pck5_body": (0.09, 0.04, 0.10),
+    "pck10_body": (0.216, 0.08, 0.2),
+    "pck2_face": (0.05, 0.02, 0.03),
+    "pck5_face": (0.10, 0.03, 0.10),
+    "pck10_face": (0.219, 0.03, 0.2),
+    "pck10_all": (0.218, 0.04, 0.2),
+    "pa_mpjpe_core11_mm": (25.5, 5.4, 3.3),
+    "pa_mpjpe_core13_mm": (33.4, 20.8, 8.0),
+    "pa_mpjpe_mhr70_mm": (27.3, 10.1, 3.6),
 }
 
 
@@ -46,6 +53,8 @@ def synthetic_per_infant(
         ours = base + (-1.0 if lower else 1.0) * sign * step
         n = rng.integers(200, 2000, n_infants)
         for model, vals in zip(models, (base, ours)):
-            rows += [{"model": model, "subject": s, "metric": metric, "value": float(v),
-                      "n": int(k)} for s, v, k in zip(subjects, vals, n)]
+            rows += [
+                {"model": model, "subject": s, "metric": metric, "value": float(v), "n": int(k)}
+                for s, v, k in zip(subjects, vals, n)
+            ]
     return pd.DataFrame(rows)

@@ -23,7 +23,11 @@ import pandas as pd
 
 from mvbench.errors import InputError
 from reports.metrics_meta import (
-    ABLATION_METRICS, MAIN_ROWS, MetricMeta, latex_escape, metric_meta,
+    ABLATION_METRICS,
+    MAIN_ROWS,
+    MetricMeta,
+    latex_escape,
+    metric_meta,
 )
 from reports.render import Cell, Table
 from reports.stats import comparison_table, significance_mark, summary_table
@@ -73,8 +77,13 @@ def read_published(path: str | os.PathLike) -> pd.DataFrame:
     from reports.results import refuse_infinite
 
     toml = path.suffix.lower() == ".toml"
-    refuse_infinite(df, ("value", "spread"), path, lines=list(range(1, len(df) + 1)) if toml else None,
-                    what="[[published]] entry" if toml else "line")
+    refuse_infinite(
+        df,
+        ("value", "spread"),
+        path,
+        lines=list(range(1, len(df) + 1)) if toml else None,
+        what="[[published]] entry" if toml else "line",
+    )
     return df[["model", "metric", "value", "spread"]].reset_index(drop=True)
 
 
@@ -110,16 +119,27 @@ def _mark_best(meta: MetricMeta, cells: list[Cell], centres: list[float]) -> Non
 class _Lookup:
     """Summaries, comparisons and published values, keyed by (model, metric)."""
 
-    def __init__(self, per_infant: pd.DataFrame, baseline: str, published: pd.DataFrame | None,
-                 reference_models: Sequence[str] = ()):
+    def __init__(
+        self,
+        per_infant: pd.DataFrame,
+        baseline: str,
+        published: pd.DataFrame | None,
+        reference_models: Sequence[str] = (),
+    ):
         self.baseline = baseline
         self.refs = set(reference_models)
-        self.summ = {(r.model, r.metric): r._asdict()
-                     for r in summary_table(per_infant).itertuples(index=False)}
-        self.comp = {(r.model, r.metric): r._asdict()
-                     for r in comparison_table(per_infant, baseline).itertuples(index=False)}
-        self.pub = {} if published is None else {
-            (r.model, r.metric): (r.value, r.spread) for r in published.itertuples(index=False)}
+        self.summ = {
+            (r.model, r.metric): r._asdict() for r in summary_table(per_infant).itertuples(index=False)
+        }
+        self.comp = {
+            (r.model, r.metric): r._asdict()
+            for r in comparison_table(per_infant, baseline).itertuples(index=False)
+        }
+        self.pub = (
+            {}
+            if published is None
+            else {(r.model, r.metric): (r.value, r.spread) for r in published.itertuples(index=False)}
+        )
 
     def cell(self, model: str, metric: str, published: bool = False) -> tuple[Cell, float]:
         meta = metric_meta(metric)
@@ -143,8 +163,10 @@ class _Lookup:
         refs = [m for m in models if m in self.refs]
         if not refs:
             return ""
-        return (f" {', '.join(refs)}: the 3D reference's own source, so its teacher agreement is with itself "
-                f"(\"{REFERENCE}\", not ranked or tested).")
+        return (
+            f" {', '.join(refs)}: the 3D reference's own source, so its teacher agreement is with itself "
+            f'("{REFERENCE}", not ranked or tested).'
+        )
 
 
 def _columns(per_infant: pd.DataFrame, baseline: str, models: Sequence[str] | None) -> list[str]:
@@ -159,8 +181,9 @@ def _columns(per_infant: pd.DataFrame, baseline: str, models: Sequence[str] | No
 
 
 def _header_cell(name: str, published: bool = False) -> Cell:
-    return Cell(name + (" †" if published else ""),
-                latex=latex_escape(name) + (r"$^\dagger$" if published else ""))
+    return Cell(
+        name + (" †" if published else ""), latex=latex_escape(name) + (r"$^\dagger$" if published else "")
+    )
 
 
 def main_table(
@@ -186,8 +209,11 @@ def main_table(
     cols = _columns(per_infant, baseline, models)
     pub_models = [] if published is None else list(dict.fromkeys(published["model"]))
     look = _Lookup(per_infant, baseline, published, reference_models)
-    header = [Cell("Metric")] + [_header_cell(m) for m in cols] + \
-             [_header_cell(m, published=True) for m in pub_models]
+    header = (
+        [Cell("Metric")]
+        + [_header_cell(m) for m in cols]
+        + [_header_cell(m, published=True) for m in pub_models]
+    )
     have = set(per_infant.loc[per_infant["value"].notna(), "metric"])
     if published is not None:
         have |= set(published["metric"])
@@ -198,18 +224,21 @@ def main_table(
             if metric not in have:
                 continue
             meta = metric_meta(metric)
-            pairs = [look.cell(m, metric) for m in cols] + \
-                    [look.cell(m, metric, published=True) for m in pub_models]
+            pairs = [look.cell(m, metric) for m in cols] + [
+                look.cell(m, metric, published=True) for m in pub_models
+            ]
             cells = [p[0] for p in pairs]
             _mark_best(meta, cells, [p[1] for p in pairs])
             label = Cell(f"{meta.label} {meta.arrow}", latex=f"{meta.latex} {meta.latex_arrow}")
             rows.append([label, *cells])
         if rows:
             sections.append((group, rows))
-    caption = (f"Per-infant values summarised across infants; baseline {baseline}. "
-               "Multi-view rows: mean ± std; teacher-agreement rows: median (nIQR). "
-               "Best per row in bold; * p<0.05, ** p<0.01, *** p<0.001 (paired Wilcoxon vs "
-               "baseline)." + (" † published values." if pub_models else "") + look.reference_note(cols))
+    caption = (
+        f"Per-infant values summarised across infants; baseline {baseline}. "
+        "Multi-view rows: mean ± std; teacher-agreement rows: median (nIQR). "
+        "Best per row in bold; * p<0.05, ** p<0.01, *** p<0.001 (paired Wilcoxon vs "
+        "baseline)." + (" † published values." if pub_models else "") + look.reference_note(cols)
+    )
     return Table(header=header, sections=sections, caption=caption)
 
 
@@ -235,11 +264,17 @@ def ablation_table(
     for j, metric in enumerate(metrics):
         _mark_best(metric_meta(metric), [r[j][0] for r in grid], [r[j][1] for r in grid])
     header = [Cell("Run")] + [
-        Cell(f"{metric_meta(m).label} {metric_meta(m).arrow}",
-             latex=f"{metric_meta(m).latex} {metric_meta(m).latex_arrow}") for m in metrics]
+        Cell(
+            f"{metric_meta(m).label} {metric_meta(m).arrow}",
+            latex=f"{metric_meta(m).latex} {metric_meta(m).latex_arrow}",
+        )
+        for m in metrics
+    ]
     rows = [[_header_cell(model)] + [c for c, _ in r] for model, r in zip(rows_models, grid)]
-    caption = (f"Runs against baseline {baseline}; best per column in bold; "
-               "* p<0.05, ** p<0.01, *** p<0.001 (paired Wilcoxon vs baseline)." + look.reference_note(rows_models))
+    caption = (
+        f"Runs against baseline {baseline}; best per column in bold; "
+        "* p<0.05, ** p<0.01, *** p<0.001 (paired Wilcoxon vs baseline)." + look.reference_note(rows_models)
+    )
     return Table(header=header, sections=[(None, rows)], caption=caption)
 
 
@@ -250,8 +285,15 @@ def wilcoxon_table(comparisons: pd.DataFrame) -> Table:
     for r in comparisons.itertuples(index=False):
         p = "—" if not np.isfinite(r.p_value) else f"{r.p_value:.3g}"
         note = ("underpowered: " if r.underpowered else "") + (r.note or "")
-        rows.append([Cell(str(r.model)), Cell(metric_meta(r.metric).label),
-                     Cell(str(int(r.n_paired))), Cell(str(int(r.improved))),
-                     Cell(str(int(r.regressed))),
-                     Cell(p, mark=significance_mark(r.p_value)), Cell(note)])
+        rows.append(
+            [
+                Cell(str(r.model)),
+                Cell(metric_meta(r.metric).label),
+                Cell(str(int(r.n_paired))),
+                Cell(str(int(r.improved))),
+                Cell(str(int(r.regressed))),
+                Cell(p, mark=significance_mark(r.p_value)),
+                Cell(note),
+            ]
+        )
     return Table(header=header, sections=[(None, rows)], align="llccccl")

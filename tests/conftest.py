@@ -28,9 +28,19 @@ def pytest_sessionfinish(session, exitstatus):
 # before all others: the two workers then end on short modules instead of one worker running a
 # long one while the other idles. (xdist's ``loadscope`` would order modules by their number of
 # tests and put the one-test demo module last: the README's command passes --no-loadscope-reorder.)
-HEAVY_MODULES = ("test_train.py", "test_demo.py", "test_render.py", "test_calib.py", "test_sweep.py",
-                 "test_sam3dbody.py", "test_evaluate.py", "test_triangulation.py", "test_faults_runs.py",
-                 "test_losses.py", "test_model_source.py")
+HEAVY_MODULES = (
+    "test_train.py",
+    "test_demo.py",
+    "test_render.py",
+    "test_calib.py",
+    "test_sweep.py",
+    "test_sam3dbody.py",
+    "test_evaluate.py",
+    "test_triangulation.py",
+    "test_faults_runs.py",
+    "test_losses.py",
+    "test_model_source.py",
+)
 
 
 def pytest_collection_modifyitems(config, items):
@@ -38,8 +48,15 @@ def pytest_collection_modifyitems(config, items):
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: each module's own order kept
 
 
-SMALL_COHORT = dict(subjects=2, train_subjects=2, sessions_per_subject=1, recordings_per_session=2,
-                    frames=120, cameras=4, seed=7)
+SMALL_COHORT = dict(
+    subjects=2,
+    train_subjects=2,
+    sessions_per_subject=1,
+    recordings_per_session=2,
+    frames=120,
+    cameras=4,
+    seed=7,
+)
 
 
 @pytest.fixture(scope="session")

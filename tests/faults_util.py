@@ -11,8 +11,16 @@ import shutil
 import subprocess
 from pathlib import Path
 
-TINY = dict(subjects=2, train_subjects=0, sessions_per_subject=1, recordings_per_session=1,
-            frames=40, cameras=3, image_size=(640, 480), seed=11)
+TINY = dict(
+    subjects=2,
+    train_subjects=0,
+    sessions_per_subject=1,
+    recordings_per_session=1,
+    frames=40,
+    cameras=3,
+    image_size=(640, 480),
+    seed=11,
+)
 
 
 def write_tiny_cohort(path: Path) -> Path:
@@ -66,8 +74,18 @@ def one_camera_file(cohort: Path, source: str = "sapiens", camera: str = "cam02"
 
 
 def evaluate_args(cohort: Path, out: Path, *extra: str) -> list[str]:
-    return ["evaluate", str(cohort), "--model", "keypoints:sapiens", "--model", "keypoints:sam3d-sim",
-            "--out", str(out), "--no-progress", *extra]
+    return [
+        "evaluate",
+        str(cohort),
+        "--model",
+        "keypoints:sapiens",
+        "--model",
+        "keypoints:sam3d-sim",
+        "--out",
+        str(out),
+        "--no-progress",
+        *extra,
+    ]
 
 
 # ---- real processes, real read-only folders ------------------------------------------------------
@@ -86,8 +104,13 @@ def cli_process(*args, **popen):
     import sys
 
     popen.setdefault("env", child_env())
-    return subprocess.Popen([sys.executable, "-c", RUN_CLI, *[str(a) for a in args]], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, **popen)
+    return subprocess.Popen(
+        [sys.executable, "-c", RUN_CLI, *[str(a) for a in args]],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        **popen,
+    )
 
 
 def can_mount_readonly() -> bool:
@@ -98,27 +121,48 @@ def can_mount_readonly() -> bool:
 
     if shutil.which("unshare") is None:
         return False
-    probe = "d=$(mktemp -d) && mount --bind $d $d && mount -o remount,bind,ro $d $d && ! touch $d/x 2>/dev/null"
+    probe = (
+        "d=$(mktemp -d) && mount --bind $d $d && mount -o remount,bind,ro $d $d && ! touch $d/x 2>/dev/null"
+    )
     return subprocess.run(["unshare", "-m", "sh", "-c", probe], capture_output=True).returncode == 0
 
 
-def run_readonly(readonly: list[Path], script: str, *args: str, cwd: Path | None = None, env: dict | None = None,
-                 timeout: float = 300, mounts: str = "") -> "subprocess.CompletedProcess":
+def run_readonly(
+    readonly: list[Path],
+    script: str,
+    *args: str,
+    cwd: Path | None = None,
+    env: dict | None = None,
+    timeout: float = 300,
+    mounts: str = "",
+) -> "subprocess.CompletedProcess":
     """Run the Python ``script`` (with ``args``) in a child process in which each of ``readonly`` is
     bind-mounted read-only (its own mount namespace: nothing changes for anyone else); ``mounts``:
     more shell commands run before it (e.g. a read-only tmpfs over /tmp)."""
     import shlex
     import sys
 
-    binds = "".join(f"mount --bind {shlex.quote(str(p))} {shlex.quote(str(p))} && "
-                    f"mount -o remount,bind,ro {shlex.quote(str(p))} {shlex.quote(str(p))} && " for p in readonly)
-    cmd = (f"{binds}{mounts}{' && ' if mounts else ''}exec {shlex.quote(sys.executable)} -c {shlex.quote(script)} "
-           + " ".join(shlex.quote(a) for a in args))
-    return subprocess.run(["unshare", "-m", "sh", "-c", cmd], capture_output=True, text=True, timeout=timeout,
-                          cwd=cwd, env=env if env is not None else child_env())
+    binds = "".join(
+        f"mount --bind {shlex.quote(str(p))} {shlex.quote(str(p))} && "
+        f"mount -o remount,bind,ro {shlex.quote(str(p))} {shlex.quote(str(p))} && "
+        for p in readonly
+    )
+    cmd = (
+        f"{binds}{mounts}{' && ' if mounts else ''}exec {shlex.quote(sys.executable)} -c {shlex.quote(script)} "
+        + " ".join(shlex.quote(a) for a in args)
+    )
+    return subprocess.run(
+        ["unshare", "-m", "sh", "-c", cmd],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=cwd,
+        env=env if env is not None else child_env(),
+    )
 
 
 # ---- other tools' projects, small ----------------------------------------------------------------
+
 
 def openpose_folders(root: Path, cameras: list[str], frames: int = 3) -> Path:
     """``root/<camera>_json/`` folders of OpenPose BODY_25 JSON, one person per frame."""
@@ -129,7 +173,9 @@ def openpose_folders(root: Path, cameras: list[str], frames: int = 3) -> Path:
         folder.mkdir(parents=True)
         for f in range(frames):
             pose = [v for j in range(25) for v in (100.0 + 5 * j + c, 80.0 + 3 * j + f, 0.9)]
-            (folder / f"{cam}_{f:012d}_keypoints.json").write_text(json.dumps({"people": [{"pose_keypoints_2d": pose}]}))
+            (folder / f"{cam}_{f:012d}_keypoints.json").write_text(
+                json.dumps({"people": [{"pose_keypoints_2d": pose}]})
+            )
     return root
 
 
@@ -164,8 +210,11 @@ def pose2sim_trial(root: Path, rig, frames: int = 3) -> Path:
     from mvbench import write_rig
 
     (root / "calibration").mkdir(parents=True)
-    write_rig(Rig([c.replace(dist=np.zeros(4)) for c in rig.cameras]), root / "calibration" / "Calib.toml",
-              format="pose2sim")
+    write_rig(
+        Rig([c.replace(dist=np.zeros(4)) for c in rig.cameras]),
+        root / "calibration" / "Calib.toml",
+        format="pose2sim",
+    )
     (root / "Config.toml").write_text("[project]\nframe_rate = 30\n[pose]\npose_model = 'BODY_25'\n")
     openpose_folders(root / "pose", rig.names, frames=frames)
     return root
@@ -177,7 +226,10 @@ def faststart_truncated(video, keep: float) -> int:
     import av
 
     tmp = video.with_name("full.mp4")
-    with av.open(str(video)) as src, av.open(str(tmp), "w", format="mp4", options={"movflags": "faststart"}) as dst:
+    with (
+        av.open(str(video)) as src,
+        av.open(str(tmp), "w", format="mp4", options={"movflags": "faststart"}) as dst,
+    ):
         s = src.streams.video[0]
         out = dst.add_stream_from_template(s)
         for pkt in src.demux(s):

@@ -55,6 +55,7 @@ def err3d(tri, X):
 
 # ---- references written the slow, obvious way (oracles) -----------------------------------------
 
+
 def reference_published(rig, kp, sigma_mm=150.0, gate=0.5):
     """Per-point loops: pairs → Weiszfeld → median pair weight per camera → weighted DLT.
 
@@ -94,7 +95,7 @@ def reference_published(rig, kp, sigma_mm=150.0, gate=0.5):
             y = y_new
             if step < 1e-2:
                 break
-        wp = np.exp(-(np.linalg.norm(pts - y, axis=1) / sigma_mm) ** 2)
+        wp = np.exp(-((np.linalg.norm(pts - y, axis=1) / sigma_mm) ** 2))
         w = [np.median([wp[k] for k, p in enumerate(pairs) if c in p]) for c in cams]
         out[n] = dlt(cams, xy[cams, n], w)
         weights[cams, n] = w
@@ -152,6 +153,7 @@ def umeyama_svd(src, dst, valid=None):
 
 # ---- MHR, in numpy ------------------------------------------------------------------------------
 
+
 def _qmul(a, b):
     """Hamilton product of (x, y, z, w) quaternions."""
     av, aw, bv, bw = a[:3], a[3], b[:3], b[3]
@@ -193,7 +195,11 @@ def mhr_reference_forward(a: dict, identity, model_params, expression, correctiv
             gq[j] = _qmul(gq[p], ql)
             gt[j] = gt[p] + gs[p] * _qrot(gq[p], tl)
             gs[j] = gs[p] * sl
-    rest = a["base_shape"] + np.tensordot(identity, a["identity_basis"], 1) + np.tensordot(expression, a["expression_basis"], 1)
+    rest = (
+        a["base_shape"]
+        + np.tensordot(identity, a["identity_basis"], 1)
+        + np.tensordot(expression, a["expression_basis"], 1)
+    )
     if correctives and "corr_components" in a:
         feats = []
         for j in range(2, J):
@@ -206,7 +212,7 @@ def mhr_reference_forward(a: dict, identity, model_params, expression, correctiv
         W = np.zeros((H, 6 * (J - 2)))
         W[a["corr_indices"][0], a["corr_indices"][1]] = a["corr_weights"]
         hidden = np.maximum(W @ feats, 0.0)
-        lin = a["corr_components"].reshape(H, -1).T             # torch Linear weight [V·3, H]
+        lin = a["corr_components"].reshape(H, -1).T  # torch Linear weight [V·3, H]
         rest = rest + (lin @ hidden).reshape(-1, 3)
     M = []
     for j in range(J):
@@ -227,6 +233,7 @@ def mhr_reference_forward(a: dict, identity, model_params, expression, correctiv
 
 # ---- files ------------------------------------------------------------------------------------
 
+
 def write_session(root, rig, X, frames_per_cam=None, layout="coco17"):
     """A one-recording session on disk with noise-free keypoints of world points X [T, J, 3]."""
     from mvbench.keypoints import KeypointSet, write_keypoints
@@ -235,14 +242,17 @@ def write_session(root, rig, X, frames_per_cam=None, layout="coco17"):
     sess.mkdir(parents=True)
     (sess / "session.toml").write_text(
         'subject = "infant01"\nsession = "s1"\ndate = "2026-01-02"\nfps = 29.0\n'
-        f"cameras = {rig.names!r}\n".replace("'", '"'))
+        f"cameras = {rig.names!r}\n".replace("'", '"')
+    )
     write_rig(rig, sess / "calibration.toml")
     kp = observe(rig, X, conf=0.9).astype(np.float32)
     T = X.shape[0]
     for c, name in enumerate(rig.names):
         keep = np.arange(T) if frames_per_cam is None else frames_per_cam[c]
-        write_keypoints(sess / "rec01" / "keypoints" / "sapiens" / f"{name}.npz",
-                        KeypointSet(kp[c, keep], np.arange(T, dtype=np.int64)[keep] * 5, layout))
+        write_keypoints(
+            sess / "rec01" / "keypoints" / "sapiens" / f"{name}.npz",
+            KeypointSet(kp[c, keep], np.arange(T, dtype=np.int64)[keep] * 5, layout),
+        )
     return sess
 
 
@@ -271,7 +281,11 @@ def pose2sim_demo() -> Path:
     import pytest  # here: the benchmarks import this module without pytest
 
     spec = importlib.util.find_spec("Pose2Sim")  # located, not imported (its dependencies are heavy)
-    demo = Path(spec.submodule_search_locations[0]) / "Demo" if spec and spec.submodule_search_locations else None
+    demo = (
+        Path(spec.submodule_search_locations[0]) / "Demo"
+        if spec and spec.submodule_search_locations
+        else None
+    )
     if demo is None or not (demo / "pose").is_dir():
         pytest.skip("needs the Pose2Sim demo trial: pip install --no-deps pose2sim==0.4.15")
     return demo
@@ -293,15 +307,31 @@ def npz_arrays(path):
 
 KEYPOINT_FAULTS = {
     # name: (change builder: path → arrays for rewrite_npz, the phrase its validation error contains)
-    "int16": (lambda p: dict(keypoints=np.nan_to_num(npz_arrays(p)["keypoints"]).astype(np.int16)),
-              "'keypoints' has dtype int16"),
+    "int16": (
+        lambda p: dict(keypoints=np.nan_to_num(npz_arrays(p)["keypoints"]).astype(np.int16)),
+        "'keypoints' has dtype int16",
+    ),
     "strings": (lambda p: dict(keypoints=npz_arrays(p)["keypoints"].astype(str)), "'keypoints' has dtype <U"),
-    "complex": (lambda p: dict(keypoints=npz_arrays(p)["keypoints"].astype(np.complex64)), "'keypoints' has dtype complex64"),
-    "fractional_frames": (lambda p: dict(frame_index=npz_arrays(p)["frame_index"] + 0.5), "non-integer frame number"),
-    "zero_frames": (lambda p: dict(frame_index=np.zeros_like(npz_arrays(p)["frame_index"])), "not strictly increasing"),
-    "nan_confidence": (lambda p: dict(keypoints=_with_entry(npz_arrays(p)["keypoints"], (0, 0, 2), np.nan)),
-                       "NaN confidence on 1 detection(s) with finite x/y"),
-    "confidence_5": (lambda p: dict(keypoints=_with_entry(npz_arrays(p)["keypoints"], (0, 0, 2), 5.0)), "confidence outside [0, 1]"),
+    "complex": (
+        lambda p: dict(keypoints=npz_arrays(p)["keypoints"].astype(np.complex64)),
+        "'keypoints' has dtype complex64",
+    ),
+    "fractional_frames": (
+        lambda p: dict(frame_index=npz_arrays(p)["frame_index"] + 0.5),
+        "non-integer frame number",
+    ),
+    "zero_frames": (
+        lambda p: dict(frame_index=np.zeros_like(npz_arrays(p)["frame_index"])),
+        "not strictly increasing",
+    ),
+    "nan_confidence": (
+        lambda p: dict(keypoints=_with_entry(npz_arrays(p)["keypoints"], (0, 0, 2), np.nan)),
+        "NaN confidence on 1 detection(s) with finite x/y",
+    ),
+    "confidence_5": (
+        lambda p: dict(keypoints=_with_entry(npz_arrays(p)["keypoints"], (0, 0, 2), 5.0)),
+        "confidence outside [0, 1]",
+    ),
     "layout_number": (lambda p: dict(layout=np.array(308)), "'layout' must be one string"),
     "negative_frame": (lambda p: dict(frame_index=npz_arrays(p)["frame_index"] - 5), "negative frame number"),
 }

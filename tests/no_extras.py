@@ -16,15 +16,22 @@ import importlib.util
 import sys
 
 #: top-level modules hidden, and the distributions that install them
-HIDDEN = {"ezc3d": "ezc3d", "tables": "tables", "torch": "torch", "aniposelib": "aniposelib", "zarr": "zarr",
-          "Pose2Sim": "pose2sim"}
+HIDDEN = {
+    "ezc3d": "ezc3d",
+    "tables": "tables",
+    "torch": "torch",
+    "aniposelib": "aniposelib",
+    "zarr": "zarr",
+    "Pose2Sim": "pose2sim",
+}
 
 
 class _Hide(importlib.abc.MetaPathFinder):
     def find_spec(self, name, path=None, target=None):
         if name.split(".")[0] in HIDDEN:
-            raise ModuleNotFoundError(f"No module named {name!r} (hidden: not installed without the extras)",
-                                      name=name)
+            raise ModuleNotFoundError(
+                f"No module named {name!r} (hidden: not installed without the extras)", name=name
+            )
         return None
 
 

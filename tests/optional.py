@@ -15,5 +15,7 @@ EXTRAS = {"ezc3d": "interop", "tables": "interop", "torch": "torch"}
 
 def needs(module: str):
     """A skip mark for a test that needs ``module``, naming the extra that installs it."""
-    return pytest.mark.skipif(importlib.util.find_spec(module) is None,
-                              reason=f"needs {module}: pip install 'mvbench[{EXTRAS[module]}]'")
+    return pytest.mark.skipif(
+        importlib.util.find_spec(module) is None,
+        reason=f"needs {module}: pip install 'mvbench[{EXTRAS[module]}]'",
+    )

@@ -26,7 +26,9 @@ def test_a_failed_block_leaves_neither_the_target_nor_its_suffixed_temporary(tmp
 
 @pytest.mark.parametrize("suffix", ["", ".mp4", ".c3d", ".yml"])
 def test_a_dead_writers_suffixed_temporary_is_removed(tmp_path, suffix):
-    done = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    done = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True
+    )
     stale = tmp_path / f".x.c3d.{int(done.stdout)}-{_atomic.HOST_TAG}.abcd1234.tmp{suffix}"
     stale.write_text("half")
     assert _atomic.remove_stale(tmp_path) == [stale]
@@ -43,11 +45,13 @@ def test_move_keeps_the_files_mode(tmp_path):
 def test_a_killed_writers_staging_folder_is_found_and_removed(tmp_path):
     """A process SIGKILLed inside ``staging_dir`` (calibrate's TOML + report + figures) leaves its
     folder; the next run's remove_stale removes it, and leaves a live writer's alone."""
-    code = ("import os, signal, sys; from mvbench import _atomic\n"
-            "with _atomic.staging_dir(sys.argv[1] + '/calibration.toml') as stage:\n"
-            "    (stage / 'figures').mkdir(); (stage / 'figures' / 'a.png').write_bytes(b'png')\n"
-            "    (stage / '1_calibration.toml').write_text('half')\n"
-            "    os.kill(os.getpid(), signal.SIGKILL)\n")
+    code = (
+        "import os, signal, sys; from mvbench import _atomic\n"
+        "with _atomic.staging_dir(sys.argv[1] + '/calibration.toml') as stage:\n"
+        "    (stage / 'figures').mkdir(); (stage / 'figures' / 'a.png').write_bytes(b'png')\n"
+        "    (stage / '1_calibration.toml').write_text('half')\n"
+        "    os.kill(os.getpid(), signal.SIGKILL)\n"
+    )
     done = subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True, text=True)
     assert done.returncode == -9, done.stderr
     left = [p for p in tmp_path.iterdir()]

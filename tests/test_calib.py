@@ -37,7 +37,9 @@ def test_calibrate_small_rig_recovers_truth(small):
     est, rep = calibrate(SPEC, {n: n for n in rig.names}, detections=det)
     err = compare_rigs(est, rig)
     assert err["focal_rel"].max() < 0.003
-    assert err["rotation_deg"].max() < 0.3  # 4 cameras x 40 frames at 960x540: looser than the 8-camera target
+    assert (
+        err["rotation_deg"].max() < 0.3
+    )  # 4 cameras x 40 frames at 960x540: looser than the 8-camera target
     assert err["centre_mm"].max() < 3.0
     assert abs(err["scale"] - 1) < 0.002  # the board's known size fixes the scale
     assert est.metadata["error"] == pytest.approx(rep.rms_px) and rep.rms_px < 0.6
@@ -81,8 +83,10 @@ def test_settings_as_one_value_or_keywords_are_the_same_calibration(small):
     sources = {n: n for n in rig.names}
     by_keywords, _ = calibrate(SPEC, sources, detections=det, world="camera0", fit_intrinsics=False)
     # a value, and a value with a keyword replacing one of its fields
-    for params, extra in ((CalibrationParams(world="camera0", fit_intrinsics=False), {}),
-                          (CalibrationParams(world="camera0"), {"fit_intrinsics": False})):
+    for params, extra in (
+        (CalibrationParams(world="camera0", fit_intrinsics=False), {}),
+        (CalibrationParams(world="camera0"), {"fit_intrinsics": False}),
+    ):
         est, _ = calibrate(SPEC, sources, params, detections=det, **extra)
         for a, b in zip(est, by_keywords):
             np.testing.assert_array_equal(a.K, b.K)
@@ -92,19 +96,27 @@ def test_settings_as_one_value_or_keywords_are_the_same_calibration(small):
         calibrate(SPEC, sources, detections=det, no_such_setting=1)
     with pytest.raises(TypeError, match="CalibrationParams"):
         calibrate(SPEC, sources, True, detections=det)  # the third argument was intrinsics_only
-    start = RigEstimate(np.eye(3)[None], np.zeros((1, 5)), np.eye(3)[None], np.zeros((1, 3)),
-                        np.zeros((1, 3)), np.zeros((1, 3)))
+    start = RigEstimate(
+        np.eye(3)[None],
+        np.zeros((1, 5)),
+        np.eye(3)[None],
+        np.zeros((1, 3)),
+        np.zeros((1, 3)),
+        np.zeros((1, 3)),
+    )
     with pytest.raises(TypeError, match="BundleParams"):
         bundle_adjust(np.zeros((4, 3)), np.full((1, 1, 4, 2), np.nan), start, "huber")
     with pytest.raises(TypeError, match="no_such_setting"):
-        bundle_adjust(np.zeros((4, 3)), np.full((1, 1, 4, 2), np.nan), start, BundleParams(), no_such_setting=1)
+        bundle_adjust(
+            np.zeros((4, 3)), np.full((1, 1, 4, 2), np.nan), start, BundleParams(), no_such_setting=1
+        )
 
 
 def test_disconnected_cameras_are_named(small):
     rig, _, det = small
     corners = det.corners.copy()
     F = corners.shape[1]
-    corners[:2, F // 2:] = np.nan  # cam01, cam02 see only the first half, cam03, cam04 the second
+    corners[:2, F // 2 :] = np.nan  # cam01, cam02 see only the first half, cam03, cam04 the second
     corners[2:, : F // 2] = np.nan
     split = Detections(det.names, det.sizes, det.frames, corners, det.searched, det.partial)
     with pytest.raises(InputError, match=r"cam03, cam04 never share a board view"):
@@ -147,15 +159,24 @@ def test_eight_camera_full_resolution_targets():
 
 # ---- issue 19: distortion models, diagnostics, worlds, sparse overlaps --------------------------
 
+
 def _first_cameras_every_other_frame(det: Detections, n_cams: int) -> Detections:
     """``det`` restricted to its first ``n_cams`` cameras and every second frame."""
     import dataclasses
 
     c, f = slice(0, n_cams), slice(0, None, 2)
-    return dataclasses.replace(det, names=det.names[c], sizes=det.sizes[c], frames=det.frames[f],
-                               corners=det.corners[c, f], searched=np.asarray(det.searched)[c],
-                               partial=np.asarray(det.partial)[c], method=np.asarray(det.method)[c, f],
-                               sharpness=np.asarray(det.sharpness)[c, f], rejected=[])
+    return dataclasses.replace(
+        det,
+        names=det.names[c],
+        sizes=det.sizes[c],
+        frames=det.frames[f],
+        corners=det.corners[c, f],
+        searched=np.asarray(det.searched)[c],
+        partial=np.asarray(det.partial)[c],
+        method=np.asarray(det.method)[c, f],
+        sharpness=np.asarray(det.sharpness)[c, f],
+        rejected=[],
+    )
 
 
 # 3 cameras × 20 frames: the rational model's bundle adjustment on all 4 cameras × 40 frames
@@ -194,21 +215,33 @@ def test_view_rms_and_outlier_view_dropped_with_reason(small):
 
 def test_high_rms_is_an_error_unless_accepted(small):
     rig, _, det = small
-    noisy = Detections(det.names, det.sizes, det.frames,
-                       det.corners + np.random.default_rng(1).normal(0, 1.6, det.corners.shape), det.searched, det.partial)
+    noisy = Detections(
+        det.names,
+        det.sizes,
+        det.frames,
+        det.corners + np.random.default_rng(1).normal(0, 1.6, det.corners.shape),
+        det.searched,
+        det.partial,
+    )
     with pytest.raises(InputError, match=r"camera RMS above 1.5 px \(cam01 .*--accept-high-rms"):
         calibrate(SPEC, {n: n for n in rig.names}, detections=noisy, intrinsics_only=True)
-    _, rep = calibrate(SPEC, {n: n for n in rig.names}, detections=noisy, intrinsics_only=True, accept_high_rms=True)
+    _, rep = calibrate(
+        SPEC, {n: n for n in rig.names}, detections=noisy, intrinsics_only=True, accept_high_rms=True
+    )
     assert rep.high_rms == rig.names
 
 
 def test_world_from_a_named_camera_and_first_frame_seen_by_n(small):
     rig, _, det = small
-    est, rep = calibrate(SPEC, {n: n for n in rig.names}, detections=det, world="camera:cam03", fit_intrinsics=False)
+    est, rep = calibrate(
+        SPEC, {n: n for n in rig.names}, detections=det, world="camera:cam03", fit_intrinsics=False
+    )
     np.testing.assert_allclose(est["cam03"].R, np.eye(3), atol=1e-12)
     np.testing.assert_allclose(est["cam03"].t, 0, atol=1e-9)
     assert rep.world == "camera:cam03"
-    est, rep = calibrate(SPEC, {n: n for n in rig.names}, detections=det, world="board-seen-by:3", fit_intrinsics=False)
+    est, rep = calibrate(
+        SPEC, {n: n for n in rig.names}, detections=det, world="board-seen-by:3", fit_intrinsics=False
+    )
     first = int(det.frames[np.where(det.seen.sum(0) >= 3)[0][0]])
     assert rep.world_frame == first
     for bad in ("board-seen-by:0", "camera:nope", "floor"):
@@ -225,7 +258,7 @@ def test_cameras_seeing_the_board_only_in_pairs_at_different_times(small):
     thirds = np.array_split(np.arange(F), 3)
     keep = np.zeros(corners.shape[:2], bool)
     for k, fr in enumerate(thirds):
-        keep[k:k + 2, fr] = True
+        keep[k : k + 2, fr] = True
     corners[~keep] = np.nan
     pairs = Detections(det.names, det.sizes, det.frames, corners, det.searched, det.partial)
     assert (pairs.seen.sum(0) <= 2).all() and not (pairs.seen[0] & pairs.seen[3]).any()
@@ -243,10 +276,14 @@ def test_intrinsics_restart_escapes_opencvs_focal_length_trap():
     from calib.synthetic import board_trajectory
     from mvbench.camera import Camera
 
-    cam = Camera("cam01", (1920, 1080),
-                 [[1113.857, 0.0, 946.540], [0.0, 1111.009, 541.238], [0.0, 0.0, 1.0]],
-                 [-0.28665, 0.066930, 0.00094589, -0.00082442, -0.011036],
-                 [2.5084009, -0.4118868, 0.1452111], [35.35, -18.945, 1640.58])
+    cam = Camera(
+        "cam01",
+        (1920, 1080),
+        [[1113.857, 0.0, 946.540], [0.0, 1111.009, 541.238], [0.0, 0.0, 1.0]],
+        [-0.28665, 0.066930, 0.00094589, -0.00082442, -0.011036],
+        [2.5084009, -0.4118868, 0.1452111],
+        [35.35, -18.945, 1640.58],
+    )
     board = parse_board("charuco:7x5:109:87.2:DICT_6X6_250")
     R_wb, t_wb = board_trajectory(board, 40, seed=1001, extent_mm=(1400.0, 900.0))
     world = board.object_points @ np.swapaxes(R_wb, 1, 2) + t_wb[:, None]

@@ -43,7 +43,7 @@ def test_checkerboard_cascade_under_uneven_light_and_blur(checker_frames):
     found = det.seen & full
     assert (det.seen & visible).sum() >= 0.8 * visible.sum() and visible.sum() >= 10
     err = det.corners[found] - truth[found]
-    assert np.sqrt(np.mean(np.sum(err ** 2, -1))) < 0.5  # and in the right order (no 180° swap)
+    assert np.sqrt(np.mean(np.sum(err**2, -1))) < 0.5  # and in the right order (no 180° swap)
     assert set(det.method[det.seen]) <= {"sb", "classic"} and det.seen.any()
     assert not any("blurred" in r for _, _, r in det.rejected)  # 16 frames: a photo set, nothing dropped
     # sharpness tracks the blur, whatever the light
@@ -69,17 +69,23 @@ def test_wrong_grid_size_says_what_the_footage_shows(checker_frames, tmp_path):
     rig, frames = checker_frames
     name = rig.names[1]
     for f in (3, 4, 5, 6):  # the board fully in view
-        cv2.imwrite(str(tmp_path / f"{f:03d}.png"), cv2.resize(frames[name][f][0], (640, 360), interpolation=cv2.INTER_AREA))
+        cv2.imwrite(
+            str(tmp_path / f"{f:03d}.png"),
+            cv2.resize(frames[name][f][0], (640, 360), interpolation=cv2.INTER_AREA),
+        )
     # squares counted instead of inner corners: 7x6 given for a 6x5 board
-    with pytest.raises(InputError, match=r"no board found in 4 frames.*the footage shows a checkerboard:6x5:80 board"):
+    with pytest.raises(
+        InputError, match=r"no board found in 4 frames.*the footage shows a checkerboard:6x5:80 board"
+    ):
         calibrate("checkerboard:7x6:80", {name: str(tmp_path)}, intrinsics_only=True)
 
 
 @pytest.fixture(scope="module")
 def charuco_frames():
     rig = ring_rig(2, size=(960, 540), seed=5)
-    frames = render_board_images(rig, "charuco:7x6:90:68:DICT_5X5_100:legacy", n_frames=24, seed=6,
-                                 extent_mm=(900.0, 600.0))
+    frames = render_board_images(
+        rig, "charuco:7x6:90:68:DICT_5X5_100:legacy", n_frames=24, seed=6, extent_mm=(900.0, 600.0)
+    )
     return rig, frames
 
 

@@ -39,9 +39,13 @@ def test_inverted_mirrored_and_turned_boards_are_found_where_they_are(filmed):
         err = det.corners[c][both[c]] - truth[c][both[c]]
         assert both[c].sum() > 300, name
         # every id on its own corner, as accurate as a normal print of this rig (0.13-0.36 px RMS)
-        assert np.sqrt(np.mean(np.sum(err ** 2, -1))) < 0.45 and np.median(np.linalg.norm(err, axis=-1)) < 0.16, name
+        assert (
+            np.sqrt(np.mean(np.sum(err**2, -1))) < 0.45 and np.median(np.linalg.norm(err, axis=-1)) < 0.16
+        ), name
         # the board is found wherever it is well in view (not at a grazing angle: squares ≳ 15 px)
-        good = (np.isfinite(truth[c, ..., 0]).sum(-1) >= 20) & (np.nan_to_num(np.ptp(truth[c], axis=1)).min(-1) > 100)
+        good = (np.isfinite(truth[c, ..., 0]).sum(-1) >= 20) & (
+            np.nan_to_num(np.ptp(truth[c], axis=1)).min(-1) > 100
+        )
         assert good.sum() >= 5 and det.seen[c][good].mean() >= 0.85, name
     methods = {n: set(det.method_counts(c)) for c, n in enumerate(rig.names)}
     assert methods["cam03"] == {"charuco-inverted-mirrored"}  # from behind, through the sheet
@@ -93,13 +97,17 @@ def _checkerboard_as_detected(rig, board, n_frames, seed=0, noise_px=0.2):
     for cam in rig:
         px = cam.project(world) + rng.normal(0, noise_px, world.shape[:2] + (2,))
         w, h = cam.size
-        inside = ((px >= 0) & (px <= [w - 1, h - 1])).all(-1).all(-1) & (cam.world_to_camera(world)[..., 2] > 0).all(-1)
+        inside = ((px >= 0) & (px <= [w - 1, h - 1])).all(-1).all(-1) & (
+            cam.world_to_camera(world)[..., 2] > 0
+        ).all(-1)
         z_cb = np.einsum("ij,fj->fi", cam.R, R_wb[:, :, 2])  # the board's z (into the print) in the camera
         back = np.einsum("fi,fi->f", z_cb, np.einsum("ij,fj->fi", cam.R, t_wb) + cam.t) < 0
         px = np.where(back[:, None, None], board.other_side(px), px)
         corners.append(np.where(inside[:, None, None], px, np.nan))
     C, F = len(rig), n_frames
-    return Detections(rig.names, [c.size for c in rig], np.arange(F), np.stack(corners), np.full(C, F), np.zeros(C, int))
+    return Detections(
+        rig.names, [c.size for c in rig], np.arange(F), np.stack(corners), np.full(C, F), np.zeros(C, int)
+    )
 
 
 def test_checkerboard_seen_from_behind_is_told_by_the_other_cameras():
@@ -140,7 +148,9 @@ def _write_rotated_video(path, frames, degrees):
         st.options = {"crf": "0"}
         st.set_display_rotation(degrees)
         for f in stored:
-            for pkt in st.encode(av.VideoFrame.from_ndarray(cv2.cvtColor(f, cv2.COLOR_GRAY2BGR), format="bgr24")):
+            for pkt in st.encode(
+                av.VideoFrame.from_ndarray(cv2.cvtColor(f, cv2.COLOR_GRAY2BGR), format="bgr24")
+            ):
                 out.mux(pkt)
         for pkt in st.encode():
             out.mux(pkt)
@@ -164,8 +174,12 @@ def test_video_with_rotation_metadata_is_read_as_shown(tmp_path):
         ok = np.isfinite(res.corners[:, 0]) & np.isfinite(gt[:, 0]) & np.isfinite(ref.corners[:, 0])
         if ok.sum() > 10:
             found += 1
-            assert np.sqrt(np.mean(np.sum((res.corners[ok] - gt[ok]) ** 2, -1))) < 1.0  # the render's own noise
-            assert np.median(np.linalg.norm(res.corners[ok] - ref.corners[ok], axis=-1)) < 0.05  # what was filmed
+            assert (
+                np.sqrt(np.mean(np.sum((res.corners[ok] - gt[ok]) ** 2, -1))) < 1.0
+            )  # the render's own noise
+            assert (
+                np.median(np.linalg.norm(res.corners[ok] - ref.corners[ok], axis=-1)) < 0.05
+            )  # what was filmed
     assert found >= 2
 
 
@@ -184,22 +198,38 @@ def test_nothing_found_names_the_dictionary_the_footage_shows(tmp_path):
     rig = ring_rig(2, size=(640, 360), seed=1)
     frames = render_board_images(rig, "charuco:9x6:70:52:DICT_4X4_50", n_frames=6, seed=0)
     sources = _image_folders(tmp_path, frames)
-    with pytest.raises(InputError, match=r"the footage shows DICT_4X4_50 markers .* not the board spec's DICT_6X6_250; with it "
-                                         r"the board is found in \d of 3 frames: try --board "
-                                         r"charuco:9x6:70:52:DICT_4X4_50"):
+    with pytest.raises(
+        InputError,
+        match=r"the footage shows DICT_4X4_50 markers .* not the board spec's DICT_6X6_250; with it "
+        r"the board is found in \d of 3 frames: try --board "
+        r"charuco:9x6:70:52:DICT_4X4_50",
+    ):
         calibrate(SPEC, sources)
 
 
 def test_calibrate_cli_warns_of_unreached_corners_and_draws_the_lens_regions(tmp_path, capsys):
     rig = ring_rig(2, size=(640, 360), seed=3)
-    frames = render_board_images(rig, SPEC, n_frames=16, seed=1, extent_mm=(80.0, 60.0), height_mm=(0.0, 100.0))
+    frames = render_board_images(
+        rig, SPEC, n_frames=16, seed=1, extent_mm=(80.0, 60.0), height_mm=(0.0, 100.0)
+    )
     sources = _image_folders(tmp_path, frames)
     out = tmp_path / "cal" / "calibration.toml"
-    code = main(["calibrate", "--board", SPEC, *[f"--camera={n}={p}" for n, p in sources.items()], "--out", str(out),
-                 "--accept-high-rms"])
+    code = main(
+        [
+            "calibrate",
+            "--board",
+            SPEC,
+            *[f"--camera={n}={p}" for n, p in sources.items()],
+            "--out",
+            str(out),
+            "--accept-high-rms",
+        ]
+    )
     printed = capsys.readouterr().out
     assert code == 0
-    assert "warning: camera cam01: the board never reached the image's" in printed and "extrapolated" in printed
+    assert (
+        "warning: camera cam01: the board never reached the image's" in printed and "extrapolated" in printed
+    )
     import json
 
     rep = json.loads((out.parent / "calibration_report.json").read_text())
@@ -211,13 +241,32 @@ def test_the_same_footage_for_two_cameras_is_refused(tmp_path, capsys):
     rig = ring_rig(2, size=(640, 360), seed=3)
     frames = render_board_images(rig, SPEC, n_frames=12, seed=1)
     sources = _image_folders(tmp_path, frames)
-    code = main(["calibrate", "--board", SPEC, f"--camera=a={sources['cam01']}", f"--camera=b={sources['cam01']}",
-                 "--out", str(tmp_path / "x.toml")])
+    code = main(
+        [
+            "calibrate",
+            "--board",
+            SPEC,
+            f"--camera=a={sources['cam01']}",
+            f"--camera=b={sources['cam01']}",
+            "--out",
+            str(tmp_path / "x.toml"),
+        ]
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "cameras a and b are given the same footage" in err[0]
     shutil.copytree(sources["cam01"], tmp_path / "copy")  # the same video under another name
-    code = main(["calibrate", "--board", SPEC, f"--camera=a={sources['cam01']}", f"--camera=b={tmp_path / 'copy'}",
-                 f"--camera=c={sources['cam02']}", "--out", str(tmp_path / "y.toml")])
+    code = main(
+        [
+            "calibrate",
+            "--board",
+            SPEC,
+            f"--camera=a={sources['cam01']}",
+            f"--camera=b={tmp_path / 'copy'}",
+            f"--camera=c={sources['cam02']}",
+            "--out",
+            str(tmp_path / "y.toml"),
+        ]
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "cameras a and b coincide" in err[0]
     assert not (tmp_path / "y.toml").exists()

@@ -26,8 +26,15 @@ def test_parse_specs():
     c = parse_board("checkerboard:4x7:60")
     assert isinstance(c, Checkerboard) and c.n_corners == 28
     np.testing.assert_allclose(c.object_points[[0, 1, 4]], [[60, 60, 0], [120, 60, 0], [60, 120, 0]])
-    for bad in ("charuco:7x5:109:87.2", "charuco:7x5:50:60:DICT_6X6_250", "charuco:7x5:50:30:DICT_NOPE",
-                "checkerboard:4-7:60", "checkerboard:4x7:-1", "hexboard:3x3:1", "charuco:7x5:50:30:DICT_6X6_250:old"):
+    for bad in (
+        "charuco:7x5:109:87.2",
+        "charuco:7x5:50:60:DICT_6X6_250",
+        "charuco:7x5:50:30:DICT_NOPE",
+        "checkerboard:4-7:60",
+        "checkerboard:4x7:-1",
+        "hexboard:3x3:1",
+        "charuco:7x5:50:30:DICT_6X6_250:old",
+    ):
         with pytest.raises(InputError):
             parse_board(bad)
 
@@ -88,8 +95,9 @@ def test_board_video_bitrate_and_key_frame_interval_reach_the_encoder(tmp_path):
     rig = ring_rig(1, size=(640, 360), seed=0)
     twelve = BoardRendering(n_frames=12)
     default = render_board_videos(rig, SPEC, tmp_path / "default", twelve, seed=0)["cam01"]
-    low = render_board_videos(rig, SPEC, tmp_path / "low", twelve, VideoEncoding(bitrate=200_000, gop=12),
-                              seed=0)["cam01"]
+    low = render_board_videos(
+        rig, SPEC, tmp_path / "low", twelve, VideoEncoding(bitrate=200_000, gop=12), seed=0
+    )["cam01"]
     assert low.stat().st_size < 0.75 * default.stat().st_size
     images = render_board_images(rig, SPEC, n_frames=12, seed=0)["cam01"]
     for path, tol in ((default, 3.0), (low, 8.0)):  # mean |grey error| of the decoded frames
@@ -106,13 +114,17 @@ def test_board_rendering_and_encoding_settings_reach_the_renderer_and_the_encode
     assert abs(rig[0].K[0, 0] / 500.0 - 1) <= 0.05 and not rig[0].dist.any()
     rendering = BoardRendering(n_frames=6, inverted=True, trajectory={"max_tilt_deg": 20.0})
     path = render_board_videos(rig, SPEC, tmp_path, rendering, VideoEncoding(fps=15), seed=3)["cam01"]
-    images = render_board_images(rig, SPEC, n_frames=6, seed=3, inverted=True, max_tilt_deg=20.0, fps=15)["cam01"]
+    images = render_board_images(rig, SPEC, n_frames=6, seed=3, inverted=True, max_tilt_deg=20.0, fps=15)[
+        "cam01"
+    ]
     cap = cv2.VideoCapture(str(path))
     assert cap.get(cv2.CAP_PROP_FPS) == pytest.approx(15.0, rel=1e-3)
     cap.release()
     src = FrameSource(path)
     got = dict(src.read([0, 5]))
-    assert src.n_frames == 6 and all(np.mean(np.abs(got[f].astype(float) - images[f][0])) < 3.0 for f in (0, 5))
+    assert src.n_frames == 6 and all(
+        np.mean(np.abs(got[f].astype(float) - images[f][0])) < 3.0 for f in (0, 5)
+    )
 
 
 @pytest.fixture(scope="module")

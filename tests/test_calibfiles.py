@@ -34,8 +34,17 @@ def test_toml_from_matrix_rotations_round_trips_after_one_write(tmp_path):
     rng = np.random.default_rng(3)
     from scipy.spatial.transform import Rotation
 
-    cams = [Camera(f"c{i}", (640, 480), np.diag([500.0, 500.0, 1.0]) + np.array([[0, 0, 320], [0, 0, 240], [0, 0, 0]]),
-                   np.zeros(5), Rotation.random(random_state=i).as_matrix(), rng.normal(0, 100, 3)) for i in range(3)]
+    cams = [
+        Camera(
+            f"c{i}",
+            (640, 480),
+            np.diag([500.0, 500.0, 1.0]) + np.array([[0, 0, 320], [0, 0, 240], [0, 0, 0]]),
+            np.zeros(5),
+            Rotation.random(random_state=i).as_matrix(),
+            rng.normal(0, 100, 3),
+        )
+        for i in range(3)
+    ]
     rig = Rig(cams)
     write_rig(rig, tmp_path / "a.toml")
     back = read_rig(tmp_path / "a.toml")
@@ -68,9 +77,9 @@ def _pose2sim_text(rig):
 name = "{cam.name}"
 size = [ {cam.size[0]}.0, {cam.size[1]}.0,]
 matrix = [ [ {K[0][0]!r}, 0.0, {K[0][2]!r},], [ 0.0, {K[1][1]!r}, {K[1][2]!r},], [ 0.0, 0.0, 1.0,],]
-distortions = [ {', '.join(repr(float(v)) for v in cam.dist[:4])},]
-rotation = [ {', '.join(repr(float(v)) for v in cam.rvec)},]
-translation = [ {', '.join(repr(float(v) / 1000.0) for v in cam.t)},]
+distortions = [ {", ".join(repr(float(v)) for v in cam.dist[:4])},]
+rotation = [ {", ".join(repr(float(v)) for v in cam.rvec)},]
+translation = [ {", ".join(repr(float(v) / 1000.0) for v in cam.t)},]
 fisheye = false
 """)
     out.append("[metadata]\nadjusted = false\nerror = 0.0\n")
@@ -135,6 +144,7 @@ def test_bad_calibration_files_name_the_file(tmp_path):
 
 # ---- other tools' files, each written by hand from the format's description ------------------------
 
+
 def _look_at_opencv(eye, target=(0.0, 0.0, 0.0), up=(0.0, 0.0, 1.0)):
     """World → camera rotation of an OpenCV camera at ``eye`` looking at ``target`` (rows: x right,
     y down, z forward, in world coordinates)."""
@@ -170,13 +180,29 @@ def test_qualisys_qca_cameras_units_and_axes(tmp_path):
     camera's position in mm, its frame y up and z backwards; marker-only cameras left out; natural order."""
     K = [[1500.0, 0.0, 950.0], [0.0, 1499.0, 530.0], [0.0, 0.0, 1.0]]
     eye = np.array([0.0, 0.0, 3000.0])  # above the origin, looking down; image x = world x
-    M_down = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]  # QTM axes: x right, y up (world y), z back (up)
+    M_down = [
+        [1.0, 0.0, 0.0],
+        [0.0, 1.0, 0.0],
+        [0.0, 0.0, 1.0],
+    ]  # QTM axes: x right, y up (world y), z back (up)
     eye2 = np.array([2500.0, 0.0, 1500.0])
     R2 = _look_at_opencv(eye2)
     M2 = (np.diag([1.0, -1.0, -1.0]) @ R2).tolist()  # QTM's y and z are OpenCV's negated
-    text = _qca([("cam10", "Miqus Video", (0, 0, 1920, 1080), K, (-0.1, 0.05, 0.001, 0.0005, -0.0002), eye, M_down),
-                 ("cam2", "Miqus Video", (64, 32, 1280, 720), K, (0, 0, 0, 0, 0), eye2, M2),
-                 ("marker1", "Miqus M3", (0, 0, 1824, 1088), K, (0, 0, 0, 0, 0), eye2, M2)])
+    text = _qca(
+        [
+            (
+                "cam10",
+                "Miqus Video",
+                (0, 0, 1920, 1080),
+                K,
+                (-0.1, 0.05, 0.001, 0.0005, -0.0002),
+                eye,
+                M_down,
+            ),
+            ("cam2", "Miqus Video", (64, 32, 1280, 720), K, (0, 0, 0, 0, 0), eye2, M2),
+            ("marker1", "Miqus M3", (0, 0, 1824, 1088), K, (0, 0, 0, 0, 0), eye2, M2),
+        ]
+    )
     path = tmp_path / "Calib.qca.txt"
     path.write_text(text)
     assert detect_format(path) == "qualisys"
@@ -186,7 +212,9 @@ def test_qualisys_qca_cameras_units_and_axes(tmp_path):
     assert a.size == (1920, 1080) and b.size == (1280, 720)
     np.testing.assert_allclose(a.K, K)
     np.testing.assert_allclose(b.K, K)  # the window's (64, 32) offset taken off the sensor's centre
-    np.testing.assert_allclose(a.dist, [-0.1, 0.05, 0.0005, -0.0002, 0.001])  # k1 k2 p1 p2 k3, not divided by 64
+    np.testing.assert_allclose(
+        a.dist, [-0.1, 0.05, 0.0005, -0.0002, 0.001]
+    )  # k1 k2 p1 p2 k3, not divided by 64
     np.testing.assert_allclose(a.center, eye, atol=1e-9)
     np.testing.assert_allclose(b.center, eye2, atol=1e-9)
     # looking down from above: the origin at the principal point, +x to the right, +y (QTM's up) upwards
@@ -233,15 +261,20 @@ def test_vicon_xcp_video_cameras_quaternion_and_lens(tmp_path):
     eye = np.array([1800.0, -2400.0, 1600.0])
     R = _look_at_opencv(eye)
     x, y, z, w = Rotation.from_matrix(R).as_quat()
-    cam = ('<Camera DEVICEID="{id}" TYPE="{type}" SENSOR_SIZE="1920 1080" PIXEL_ASPECT_RATIO="1.002" ISDV="{dv}">'
-           '<KeyFrames><KeyFrame FOCAL_LENGTH="1650.5" PRINCIPAL_POINT="961.2 538.4" ORIENTATION="{q}" '
-           'POSITION="{p}" VICON_RADIAL2="ViconThirdOrder 960 540 -0.12 0.04 0.0" WORLD_ERROR="0.2"/></KeyFrames>'
-           '</Camera>')
+    cam = (
+        '<Camera DEVICEID="{id}" TYPE="{type}" SENSOR_SIZE="1920 1080" PIXEL_ASPECT_RATIO="1.002" ISDV="{dv}">'
+        '<KeyFrames><KeyFrame FOCAL_LENGTH="1650.5" PRINCIPAL_POINT="961.2 538.4" ORIENTATION="{q}" '
+        'POSITION="{p}" VICON_RADIAL2="ViconThirdOrder 960 540 -0.12 0.04 0.0" WORLD_ERROR="0.2"/></KeyFrames>'
+        "</Camera>"
+    )
     q = " ".join(repr(float(v)) for v in (x, y, z, w))
     p = " ".join(repr(float(v)) for v in eye)
-    text = ('<?xml version="1.0" encoding="UTF-8"?>\n<Cameras VERSION="1.0">'
-            + cam.format(id="2107", type="VideoCamera", dv="1", q=q, p=p)
-            + cam.format(id="2099", type="Vantage V5", dv="0", q=q, p=p) + "</Cameras>\n")
+    text = (
+        '<?xml version="1.0" encoding="UTF-8"?>\n<Cameras VERSION="1.0">'
+        + cam.format(id="2107", type="VideoCamera", dv="1", q=q, p=p)
+        + cam.format(id="2099", type="Vantage V5", dv="0", q=q, p=p)
+        + "</Cameras>\n"
+    )
     path = tmp_path / "session.xcp"
     path.write_text(text)
     assert detect_format(path) == "vicon"
@@ -281,7 +314,9 @@ def test_optitrack_mcal_utf16_opengl_camera(tmp_path):
     assert detect_format(path) == "optitrack"
     c = read_rig(path)[0]
     assert c.name == "M21234" and c.size == (2048, 1088)
-    np.testing.assert_allclose(c.dist, [-0.11, 0.03, 0.001, -0.002, -0.004])  # the standard model, not <Intrinsic>
+    np.testing.assert_allclose(
+        c.dist, [-0.11, 0.03, 0.001, -0.002, -0.004]
+    )  # the standard model, not <Intrinsic>
     np.testing.assert_allclose(c.center, 1000 * eye, atol=1e-9)
     o, r, u = c.pinhole().project(np.stack([np.zeros(3), 100 * right, 100 * up]))
     np.testing.assert_allclose(o, [1020.5, 541.5], atol=1e-6)  # looks at the origin
@@ -295,13 +330,20 @@ def test_caliscope_camera_array(tmp_path, capsys):
     rows = []
     for i, cam in enumerate(rig):
         rot = cam.R.tolist() if i == 0 else cam.rvec.tolist()
-        rows.append(f"[cameras.{i}]\ncam_id = {i}\nrotation_count = {i - 1}\nerror = 0.3\nexposure = -6\n"
-                    f"grid_count = 20\nignore = false\nsize = {list(cam.size)}\nmatrix = {cam.K.tolist()}\n"
-                    f"distortions = {cam.dist.tolist()}\ntranslation = {(cam.t / 1000).tolist()}\nrotation = {rot}\n")
-    rows.append("[cameras.3]\ncam_id = 3\nsize = [1280, 720]\nmatrix = [[900.0, 0.0, 640.0], [0.0, 900.0, 360.0], "
-                "[0.0, 0.0, 1.0]]\ndistortions = [0.0, 0.0, 0.0, 0.0, 0.0]\nignore = false\n")  # never posed
-    rows.append(rows[1].replace("[cameras.1]\ncam_id = 1", "[cameras.7]\ncam_id = 7").replace("ignore = false",
-                                                                                         "ignore = true"))
+        rows.append(
+            f"[cameras.{i}]\ncam_id = {i}\nrotation_count = {i - 1}\nerror = 0.3\nexposure = -6\n"
+            f"grid_count = 20\nignore = false\nsize = {list(cam.size)}\nmatrix = {cam.K.tolist()}\n"
+            f"distortions = {cam.dist.tolist()}\ntranslation = {(cam.t / 1000).tolist()}\nrotation = {rot}\n"
+        )
+    rows.append(
+        "[cameras.3]\ncam_id = 3\nsize = [1280, 720]\nmatrix = [[900.0, 0.0, 640.0], [0.0, 900.0, 360.0], "
+        "[0.0, 0.0, 1.0]]\ndistortions = [0.0, 0.0, 0.0, 0.0, 0.0]\nignore = false\n"
+    )  # never posed
+    rows.append(
+        rows[1]
+        .replace("[cameras.1]\ncam_id = 1", "[cameras.7]\ncam_id = 7")
+        .replace("ignore = false", "ignore = true")
+    )
     path = tmp_path / "camera_array.toml"
     path.write_text("\n".join(rows))
     assert detect_format(path) == "caliscope" and detect_format(tmp_path) == "caliscope"
@@ -319,9 +361,20 @@ def test_freemocap_calibration_is_millimetres(tmp_path):
     """FreeMoCap writes anipose sections without units, in mm; a rig of two cameras 60 mm apart would fit
     both mm and m, which an anipose file without units refuses, but FreeMoCap's metadata settles it."""
     K = np.array([[900.0, 0, 640], [0, 900.0, 360], [0, 0, 1]])
-    cams = [Camera(f"sesh_cam{i}", (1280, 720), K, np.zeros(5), np.eye(3), [60.0 * i, 0.0, 0.0]) for i in range(2)]
-    doc = {f"cam_{i}": {"name": c.name, "size": list(c.size), "matrix": c.K.tolist(), "distortions": c.dist.tolist(),
-                        "rotation": [0.0, 0.0, 0.0], "translation": c.t.tolist()} for i, c in enumerate(cams)}
+    cams = [
+        Camera(f"sesh_cam{i}", (1280, 720), K, np.zeros(5), np.eye(3), [60.0 * i, 0.0, 0.0]) for i in range(2)
+    ]
+    doc = {
+        f"cam_{i}": {
+            "name": c.name,
+            "size": list(c.size),
+            "matrix": c.K.tolist(),
+            "distortions": c.dist.tolist(),
+            "rotation": [0.0, 0.0, 0.0],
+            "translation": c.t.tolist(),
+        }
+        for i, c in enumerate(cams)
+    }
     import tomli_w
 
     plain = tmp_path / "anipose.toml"
@@ -329,8 +382,18 @@ def test_freemocap_calibration_is_millimetres(tmp_path):
     with pytest.raises(InputError, match="fit both mm and m"):
         read_rig(plain)
     fmc = tmp_path / "recording_camera_calibration.toml"
-    fmc.write_text(tomli_w.dumps(dict(doc, metadata={"charuco_square_size": 39.0, "charuco_board_object": "5x3",
-                                                     "date_time_calibrated": "2024-05-01T10:00:00"})))
+    fmc.write_text(
+        tomli_w.dumps(
+            dict(
+                doc,
+                metadata={
+                    "charuco_square_size": 39.0,
+                    "charuco_board_object": "5x3",
+                    "date_time_calibrated": "2024-05-01T10:00:00",
+                },
+            )
+        )
+    )
     assert detect_format(fmc) == "freemocap"
     rig = read_rig(fmc)
     np.testing.assert_allclose(rig[1].center, [-60.0, 0, 0])
@@ -343,9 +406,14 @@ def test_a_file_in_the_wrong_format_is_named_by_what_it_is(tmp_path):
 
     (tmp_path / "000_keypoints.json").write_text(json.dumps({"version": 1.3, "people": []}))
     (tmp_path / "Config.toml").write_text("[project]\nframe_rate = 60\n[pose]\npose_model = 'BODY_25B'\n")
-    write_keypoints(tmp_path / "cam01.npz", KeypointSet(np.zeros((2, 17, 3), np.float32), np.arange(2), "coco17"))
-    for name, what in (("000_keypoints.json", "an OpenPose keypoint JSON"), ("Config.toml", "Pose2Sim Config.toml"),
-                       ("cam01.npz", "NumPy .npz")):
+    write_keypoints(
+        tmp_path / "cam01.npz", KeypointSet(np.zeros((2, 17, 3), np.float32), np.arange(2), "coco17")
+    )
+    for name, what in (
+        ("000_keypoints.json", "an OpenPose keypoint JSON"),
+        ("Config.toml", "Pose2Sim Config.toml"),
+        ("cam01.npz", "NumPy .npz"),
+    ):
         with pytest.raises(InputError, match=f"{what}.*not a calibration"):
             read_rig(tmp_path / name)
     write_rig(_rig(2), tmp_path / "c.qca.txt", format="qualisys")
@@ -353,7 +421,9 @@ def test_a_file_in_the_wrong_format_is_named_by_what_it_is(tmp_path):
         read_rig(tmp_path / "c.qca.txt", format="anipose")
 
 
-@pytest.mark.parametrize("fmt", ["anipose", "anipose-no-units", "pose2sim", "freemocap", "caliscope", "qualisys"])
+@pytest.mark.parametrize(
+    "fmt", ["anipose", "anipose-no-units", "pose2sim", "freemocap", "caliscope", "qualisys"]
+)
 @pytest.mark.parametrize("forced", [False, True])
 def test_read_rig_parses_the_file_once_and_checks_each_camera_once(tmp_path, monkeypatch, fmt, forced):
     """Format detection and the format's reader share one parsed document, and each camera section
@@ -379,12 +449,16 @@ def test_read_rig_parses_the_file_once_and_checks_each_camera_once(tmp_path, mon
         def call(*args, **kwargs):
             calls[what] += 1
             return real(*args, **kwargs)
+
         return call
 
     for module, name in ((tomllib, "load"), (tomllib, "loads"), (ET, "parse"), (ET, "fromstring")):
         monkeypatch.setattr(module, name, counted(getattr(module, name), "parse"))
-    monkeypatch.setattr(mvbench.validation, "check_camera_section",
-                        counted(mvbench.validation.check_camera_section, "section"))
+    monkeypatch.setattr(
+        mvbench.validation,
+        "check_camera_section",
+        counted(mvbench.validation.check_camera_section, "section"),
+    )
     back = read_rig(path, format=fmt.removesuffix("-no-units") if forced else None)
     assert len(back) == len(rig)
     np.testing.assert_allclose(back.project(_points()), rig.project(_points()), atol=1e-6)

@@ -31,8 +31,19 @@ def test_pose2sim_demo_toml_against_its_qca(tmp_path, capsys):
     displacement at the image corners against 5–9 px in the Qualisys calibration."""
     folder = _demo_calibration()
     out = tmp_path / "cmp"
-    assert main(["calibration", "compare", str(folder / "Calib_qualisys.toml"), str(folder / "Calib.qca.txt"),
-                 "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "calibration",
+                "compare",
+                str(folder / "Calib_qualisys.toml"),
+                str(folder / "Calib.qca.txt"),
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     text = capsys.readouterr().out
     assert "a Qualisys .qca.txt calibration" in text and "lens Δ max px" in text
     t = pd.read_csv(out / "comparison.csv").set_index("camera")
@@ -77,13 +88,20 @@ def test_each_difference_is_found_where_it_was_made():
     assert t.lens_diff_max_px[names[3]] > 5  # (a new K moves the lens's pixels too, by less)
     assert t.lens_diff_max_px[[names[0], names[5]]].max() < 1e-9
     np.testing.assert_allclose(cmp.scale, 1.0, rtol=3e-3)  # the moved camera pulls it a little
-    assert t.centre_mm[names[4]] > 8 and t.centre_mm.drop(names[4]).max() < 5  # the alignment spreads it a little
+    assert (
+        t.centre_mm[names[4]] > 8 and t.centre_mm.drop(names[4]).max() < 5
+    )  # the alignment spreads it a little
     assert t.rotation_deg.max() < 0.05
     # the displacement at an image corner from OpenCV's own undistortion
     c = rig[3]
     corner = np.array([[c.size[0] - 1.0, c.size[1] - 1.0]])
-    ideal = cv2.undistortPoints(corner.reshape(1, 1, 2), c.K, c.dist, P=c.K,
-                                criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12)).reshape(1, 2)
+    ideal = cv2.undistortPoints(
+        corner.reshape(1, 1, 2),
+        c.K,
+        c.dist,
+        P=c.K,
+        criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12),
+    ).reshape(1, 2)
     np.testing.assert_allclose(lens_displacement(c, corner), corner - ideal, atol=1e-4)
 
 
@@ -91,12 +109,31 @@ def test_reprojection_on_a_recording_tells_the_right_calibration(small_cohort, t
     sess = small_cohort.sessions[0]
     rec = sess.recordings[0]
     rig = sess.rig()
-    moved = Rig([c.replace(K=c.K + np.array([[0, 0, 15.0], [0, 0, 0], [0, 0, 0]])) if i == 2 else c
-                 for i, c in enumerate(rig)])
+    moved = Rig(
+        [
+            c.replace(K=c.K + np.array([[0, 0, 15.0], [0, 0, 0], [0, 0, 0]])) if i == 2 else c
+            for i, c in enumerate(rig)
+        ]
+    )
     write_rig(moved, tmp_path / "moved.toml")
     out = tmp_path / "cmp"
-    assert main(["calibration", "compare", str(sess.calibration_path), str(tmp_path / "moved.toml"),
-                 "--recording", str(rec.path), "--source", "sapiens", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "calibration",
+                "compare",
+                str(sess.calibration_path),
+                str(tmp_path / "moved.toml"),
+                "--recording",
+                str(rec.path),
+                "--source",
+                "sapiens",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     t = pd.read_csv(out / "comparison.csv").set_index("camera")
     cam = rig.names[2]
     # the synthetic teacher's 2D carries errors of its own (~16-21 px mean): the moved camera stands out
@@ -108,8 +145,19 @@ def test_reprojection_on_a_recording_tells_the_right_calibration(small_cohort, t
 def test_two_sources_need_a_choice_and_unpaired_cameras_are_refused(small_cohort, tmp_path, capsys):
     sess = small_cohort.sessions[0]
     rec = sess.recordings[0]
-    assert main(["calibration", "compare", str(sess.calibration_path), str(sess.calibration_path),
-                 "--recording", str(rec.path)]) == 2
+    assert (
+        main(
+            [
+                "calibration",
+                "compare",
+                str(sess.calibration_path),
+                str(sess.calibration_path),
+                "--recording",
+                str(rec.path),
+            ]
+        )
+        == 2
+    )
     assert "choose one with --source" in capsys.readouterr().err
     rig = sess.rig()
     other = Rig([c.replace(name=f"side{i}") for i, c in enumerate(rig.cameras[:2])])

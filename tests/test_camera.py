@@ -14,13 +14,29 @@ from mvbench.camera import (
     rodrigues_to_matrix,
 )
 
+
 def random_camera(rng, name="cam", n_dist=8, skew=0.0):
     """A camera with all distortion terms (k1 k2 p1 p2 k3 k4 k5 k6) that stays monotonic in view."""
     fx = rng.uniform(1100, 1600)
-    K = np.array([[fx, skew, rng.uniform(930, 990)], [0, fx * rng.uniform(0.99, 1.01), rng.uniform(520, 560)], [0, 0, 1]])
-    dist = np.array([rng.uniform(-0.3, -0.1), rng.uniform(0.05, 0.15), rng.uniform(-1e-3, 1e-3),
-                     rng.uniform(-1e-3, 1e-3), rng.uniform(-0.02, 0.02), rng.uniform(-0.05, 0.05),
-                     rng.uniform(-0.02, 0.02), rng.uniform(-0.01, 0.01)])[:n_dist]
+    K = np.array(
+        [
+            [fx, skew, rng.uniform(930, 990)],
+            [0, fx * rng.uniform(0.99, 1.01), rng.uniform(520, 560)],
+            [0, 0, 1],
+        ]
+    )
+    dist = np.array(
+        [
+            rng.uniform(-0.3, -0.1),
+            rng.uniform(0.05, 0.15),
+            rng.uniform(-1e-3, 1e-3),
+            rng.uniform(-1e-3, 1e-3),
+            rng.uniform(-0.02, 0.02),
+            rng.uniform(-0.05, 0.05),
+            rng.uniform(-0.02, 0.02),
+            rng.uniform(-0.01, 0.01),
+        ]
+    )[:n_dist]
     rvec = rng.normal(0, 0.8, 3)
     t = rng.normal(0, 200, 3) + np.array([0, 0, 1500.0])
     return Camera(name, (1920, 1080), K, dist, rvec, t)
@@ -46,7 +62,9 @@ def test_camera_wires_the_lens_model(n_dist):
     pc = cam.world_to_camera(X)
     np.testing.assert_array_equal(ours, project_camera_frame(pc, cam.K, cam.dist))
     np.testing.assert_allclose(cam.undistort(ours), pc[:, :2] / pc[:, 2:], rtol=0, atol=1e-12)
-    ref, _ = cv2.projectPoints(X.reshape(-1, 1, 3), cam.rvec, cam.t, cam.K, cam.dist)  # R, t as OpenCV reads them
+    ref, _ = cv2.projectPoints(
+        X.reshape(-1, 1, 3), cam.rvec, cam.t, cam.K, cam.dist
+    )  # R, t as OpenCV reads them
     np.testing.assert_allclose(ours, ref.reshape(-1, 2), atol=1e-9, rtol=0)
 
 
@@ -121,7 +139,11 @@ def test_intrinsics_only_or_coincident_rig_is_refused_by_validate_and_triangulat
     assert code == 2 and f"{calib}: every camera ({', '.join(rig.names)}) sits at the origin" in err
     code, err = cli("triangulate", out / sess.subject / sess.name, "--source", "sapiens")
     (line,) = error_lines(err)
-    assert code == 2 and line.startswith(f"mvbench: error: {calib}: every camera") and "--intrinsics-only" in line
+    assert (
+        code == 2
+        and line.startswith(f"mvbench: error: {calib}: every camera")
+        and "--intrinsics-only" in line
+    )
     twin = [c if i != 1 else rig[0].replace(name=c.name) for i, c in enumerate(rig)]  # cam02 placed on cam01
     write_rig(Rig(twin), calib)
     code, err = cli("triangulate", out / sess.subject / sess.name, "--source", "sapiens")
@@ -129,4 +151,6 @@ def test_intrinsics_only_or_coincident_rig_is_refused_by_validate_and_triangulat
     assert code == 2 and f"cameras {rig.names[0]} and {rig.names[1]} coincide" in line
     from mvbench import validation
 
-    validation.check_rig_triangulable(Rig(rig.cameras[:1]), calib)  # one camera (intrinsics only): not refused
+    validation.check_rig_triangulable(
+        Rig(rig.cameras[:1]), calib
+    )  # one camera (intrinsics only): not refused

@@ -58,7 +58,9 @@ def test_debug_is_accepted_after_the_subcommand(tmp_path, capsys):
         err = capsys.readouterr().err
         assert "Traceback (most recent call last)" in err and err.rstrip().endswith(plain.strip())
     assert split_debug(["evaluate", "c", "--debug", "--", "--debug"]) == (
-        ["--debug", "evaluate", "c", "--", "--debug"], True)  # after "--" it is an argument
+        ["--debug", "evaluate", "c", "--", "--debug"],
+        True,
+    )  # after "--" it is an argument
 
 
 def test_help_fits_80_columns_flags_take_no_value_and_model_lists_every_kind(monkeypatch):
@@ -73,24 +75,39 @@ def test_help_fits_80_columns_flags_take_no_value_and_model_lists_every_kind(mon
         assert not wide, (path, wide)
     for cmd in ("evaluate", "overlay"):
         text = " ".join(_help([cmd, "-h"])[1].split())
-        for kind in ("keypoints:SOURCE", "trc:PATTERN", "onnx:PATH", "torch:PATH", "module:pkg.mod:factory",
-                     "a checkpoint path", "an entry-point name", "relative to each recording folder"):
+        for kind in (
+            "keypoints:SOURCE",
+            "trc:PATTERN",
+            "onnx:PATH",
+            "torch:PATH",
+            "module:pkg.mod:factory",
+            "a checkpoint path",
+            "an entry-point name",
+            "relative to each recording folder",
+        ):
             assert kind in text, (cmd, kind)
     text = _help(["evaluate", "-h"])[1]
     assert "  --refine  " in text and "  --progress / --no-progress  " in text  # no value after a flag
 
 
-@pytest.mark.skipif(SCRIPT is None or shutil.which("bash") is None, reason="needs bash and the console script")
+@pytest.mark.skipif(
+    SCRIPT is None or shutil.which("bash") is None, reason="needs bash and the console script"
+)
 def test_shell_completion_hook(tmp_path):
     env = dict(os.environ, PATH=f"{Path(SCRIPT).parent}{os.pathsep}{os.environ.get('PATH', '')}")
-    script = subprocess.run([SCRIPT], env={**env, "_MVBENCH_COMPLETE": "source_bash"}, capture_output=True,
-                            text=True, timeout=120)
+    script = subprocess.run(
+        [SCRIPT], env={**env, "_MVBENCH_COMPLETE": "source_bash"}, capture_output=True, text=True, timeout=120
+    )
     assert script.returncode == 0 and "complete -o default -F _mvbench_completion mvbench" in script.stdout
     (tmp_path / "complete.sh").write_text(script.stdout)
-    probe = ('source complete.sh; COMP_WORDS=(mvbench tri); COMP_CWORD=1; _mvbench_completion mvbench; '
-             'echo "${COMPREPLY[@]}"; COMP_WORDS=(mvbench evaluate --refe); COMP_CWORD=2; '
-             '_mvbench_completion mvbench; echo "${COMPREPLY[@]}"')
-    got = subprocess.run(["bash", "-c", probe], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
+    probe = (
+        "source complete.sh; COMP_WORDS=(mvbench tri); COMP_CWORD=1; _mvbench_completion mvbench; "
+        'echo "${COMPREPLY[@]}"; COMP_WORDS=(mvbench evaluate --refe); COMP_CWORD=2; '
+        '_mvbench_completion mvbench; echo "${COMPREPLY[@]}"'
+    )
+    got = subprocess.run(
+        ["bash", "-c", probe], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120
+    )
     assert got.stdout.split("\n")[:2] == ["triangulate", "--reference"], got.stderr
 
 
@@ -117,8 +134,13 @@ def test_settings_file_is_checked(tmp_path):
     found = find_settings(tmp_path / "a" / "b")  # the nearest one above
     assert found.path == tmp_path / "mvbench.toml" and found.get("source") == "openpose"
     assert found.origin("source") == "reference" and found.get("subject") is None
-    for text, said in (('refrence = "x"', "unknown key 'refrence'"), ("reference = 3", "non-empty string"),
-                       ('source = "../x"', "plain name"), ('subject = "tallest"', "tallest"), ("x = [", "TOML")):
+    for text, said in (
+        ('refrence = "x"', "unknown key 'refrence'"),
+        ("reference = 3", "non-empty string"),
+        ('source = "../x"', "plain name"),
+        ('subject = "tallest"', "tallest"),
+        ("x = [", "TOML"),
+    ):
         (tmp_path / "bad.toml").write_text(text)
         with pytest.raises(InputError, match=said) as exc:
             read_settings(tmp_path / "bad.toml")
@@ -127,17 +149,28 @@ def test_settings_file_is_checked(tmp_path):
 
 def test_mvbench_toml_sets_the_reference_once(cohort, tmp_path, capsys):
     common = ["--model", "keypoints:sam3d-sim", "--no-progress"]
-    assert main(["evaluate", str(cohort), *common, "--out", str(tmp_path / "e0")]) == 2  # the default: sapiens
+    assert (
+        main(["evaluate", str(cohort), *common, "--out", str(tmp_path / "e0")]) == 2
+    )  # the default: sapiens
     assert "--reference 'sapiens' is a keypoint source of no recording" in capsys.readouterr().err
     # the study folder's file: found from the cohort, its sessions and recordings, and the results beside it
     (tmp_path / "mvbench.toml").write_text('reference = "openpose"\nbaseline = "sam3d-sim"\n')
-    assert main(["evaluate", str(cohort), *common, "--model", "keypoints:openpose", "--out", str(tmp_path / "e1")]) == 0
+    assert (
+        main(
+            ["evaluate", str(cohort), *common, "--model", "keypoints:openpose", "--out", str(tmp_path / "e1")]
+        )
+        == 0
+    )
     err = capsys.readouterr().err
     assert f"reference: openpose (reference in {tmp_path / 'mvbench.toml'})" in err
     assert "cameras skipped" not in err  # the training sessions: rows in problems.csv, no warning
-    assert (pd.read_csv(tmp_path / "e1" / "problems.csv").problem.str.contains("a training session")).sum() == 2
+    assert (
+        pd.read_csv(tmp_path / "e1" / "problems.csv").problem.str.contains("a training session")
+    ).sum() == 2
     # the option wins
-    assert main(["evaluate", str(cohort), *common, "--reference", "sapiens", "--out", str(tmp_path / "e2")]) == 2
+    assert (
+        main(["evaluate", str(cohort), *common, "--reference", "sapiens", "--out", str(tmp_path / "e2")]) == 2
+    )
     # triangulate and export take the source from it, report the baseline
     session = next(cohort.glob("infant01/*"))
     assert main(["triangulate", str(session)]) == 0
@@ -149,10 +182,18 @@ def test_mvbench_toml_sets_the_reference_once(cohort, tmp_path, capsys):
 
 def test_unmatched_model_specs_exit_2_naming_them(cohort, tmp_path, capsys):
     (cohort / "mvbench.toml").write_text('reference = "openpose"\n')
-    for spec, said in (("trc:pose-3d/*.trc", "the pattern 'pose-3d/*.trc' (relative to each recording folder) "
-                                             "matches no file in any of the 4 recording(s); searched e.g. "),
-                       ("keypoints:nosuch", "--model keypoints:nosuch: 'nosuch' is a keypoint source of no recording")):
-        assert main(["evaluate", str(cohort), "--model", spec, "--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    for spec, said in (
+        (
+            "trc:pose-3d/*.trc",
+            "the pattern 'pose-3d/*.trc' (relative to each recording folder) "
+            "matches no file in any of the 4 recording(s); searched e.g. ",
+        ),
+        ("keypoints:nosuch", "--model keypoints:nosuch: 'nosuch' is a keypoint source of no recording"),
+    ):
+        assert (
+            main(["evaluate", str(cohort), "--model", spec, "--out", str(tmp_path / "o"), "--no-progress"])
+            == 2
+        )
         (line,) = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("mvbench:")]
         assert said in line, line
         if spec.startswith("trc:"):
@@ -175,10 +216,17 @@ def test_mvbench_toml_subject_fills_sessions_without_their_own():
 
 def test_cold_kernel_cache_is_seen_without_compiling(tmp_path):
     """A fresh numba cache folder: every kernel family is cold, and looking compiles nothing."""
-    code = ("import time; t = time.perf_counter(); from mvbench.cli._kernels import cold_kernels; "
-            "print(cold_kernels(('triangulation', 'scores', 'people')), round(time.perf_counter() - t))")
-    run = subprocess.run([sys.executable, "-c", code], env=dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path)),
-                         capture_output=True, text=True, timeout=300)
+    code = (
+        "import time; t = time.perf_counter(); from mvbench.cli._kernels import cold_kernels; "
+        "print(cold_kernels(('triangulation', 'scores', 'people')), round(time.perf_counter() - t))"
+    )
+    run = subprocess.run(
+        [sys.executable, "-c", code],
+        env=dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path)),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     cold, seconds = run.stdout.rsplit(" ", 1)
     assert cold == "['triangulation', 'scores', 'people']", run.stderr
     assert int(seconds) < 15  # compiling would take ~40 s or more
@@ -207,7 +255,11 @@ def test_piped_log_lines_are_not_wrapped_and_steps_are_lines():
     with steps("overlay", 3, stream=out) as step:
         for f in (0, 10, 20):
             step(f"frame {f}")
-    assert out.getvalue().splitlines() == ["overlay: 1/3 frame 0", "overlay: 2/3 frame 10", "overlay: 3/3 frame 20"]
+    assert out.getvalue().splitlines() == [
+        "overlay: 1/3 frame 0",
+        "overlay: 2/3 frame 10",
+        "overlay: 3/3 frame 20",
+    ]
 
 
 # ---- from video to results ----------------------------------------------------------------------------
@@ -219,17 +271,20 @@ def test_videos_without_2d_point_to_mvbench_predict(tmp_path, capsys):
     rig = make_rig(2, seed=5)
     session = tmp_path / "cohort" / "infant01" / "s1"
     (session / "rec01" / "videos").mkdir(parents=True)
-    (session / "session.toml").write_text(f'subject = "infant01"\nsession = "s1"\nfps = 30.0\n'
-                                          f'cameras = ["{rig.names[0]}", "{rig.names[1]}"]\n')
+    (session / "session.toml").write_text(
+        f'subject = "infant01"\nsession = "s1"\nfps = 30.0\ncameras = ["{rig.names[0]}", "{rig.names[1]}"]\n'
+    )
     write_rig(rig, session / "calibration.toml")
     for name in rig.names:
         (session / "rec01" / "videos" / f"{name}.mp4").write_bytes(b"")
     trial = tmp_path / "p2s" / "Trial_1"
     (trial / "videos").mkdir(parents=True)
     (trial / "videos" / "cam01.mp4").write_bytes(b"")
-    for args in (["triangulate", str(session)],
-                 ["evaluate", str(tmp_path / "cohort"), "--model", "keypoints:sapiens", "--out", str(tmp_path / "o")],
-                 ["import", "pose2sim", str(trial), "--out", str(tmp_path / "c2")]):
+    for args in (
+        ["triangulate", str(session)],
+        ["evaluate", str(tmp_path / "cohort"), "--model", "keypoints:sapiens", "--out", str(tmp_path / "o")],
+        ["import", "pose2sim", str(trial), "--out", str(tmp_path / "c2")],
+    ):
         assert main(args) == 2, args
         (line,) = capsys.readouterr().err.strip().splitlines()
         assert "mvbench predict COHORT --model onnx:PATH|torch:PATH|module:pkg.mod:factory" in line, line

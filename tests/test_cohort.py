@@ -34,8 +34,9 @@ def test_loader_indexes_subjects_sessions_recordings(small_cohort):
 
 
 def test_study_order_is_by_session_date(tmp_path):
-    cfg = SynthConfig(subjects=1, train_subjects=0, sessions_per_subject=2, recordings_per_session=1,
-                      frames=3, cameras=2)
+    cfg = SynthConfig(
+        subjects=1, train_subjects=0, sessions_per_subject=2, recordings_per_session=1, frames=3, cameras=2
+    )
     c = write_cohort(tmp_path / "c", cfg)
     # make s2 the earlier session: the order follows the dates, not the names
     for name, date in (("s1", "2024-06-01"), ("s2", "2024-05-01")):

@@ -35,7 +35,9 @@ def test_quick_demo_end_to_end_and_cached_rerun(tmp_path, capsys):
 
     per_infant = pd.read_csv(out / "eval" / "per_infant.csv")
     assert set(per_infant.model) == {"sapiens", "base", "distilled"}
-    wide = per_infant[per_infant.metric == "pck10_body"].pivot(index="subject", columns="model", values="value")
+    wide = per_infant[per_infant.metric == "pck10_body"].pivot(
+        index="subject", columns="model", values="value"
+    )
     assert len(wide) == 6
     np.testing.assert_allclose(wide["sapiens"], 1.0)  # the reference against itself
     # the published objective (seed 0, against the published-method reference; every infant better
@@ -44,7 +46,9 @@ def test_quick_demo_end_to_end_and_cached_rerun(tmp_path, capsys):
     # EPYC (2026-12-23, the same code): the trained model depends on the CPU (XLA's vectorised
     # float reductions differ), the base model and the reference do not
     assert 0.10 < wide["base"].median() < 0.125 and 0.18 < wide["distilled"].median() < 0.26
-    mm = per_infant[per_infant.metric == "pa_mpjpe_core11_mm"].pivot(index="subject", columns="model", values="value")
+    mm = per_infant[per_infant.metric == "pa_mpjpe_core11_mm"].pivot(
+        index="subject", columns="model", values="value"
+    )
     assert 20.0 < mm["base"].median() < 23.5 and 15.0 < mm["distilled"].median() < 17.5
     # "every infant better" must not hang on rounding: each infant's gain keeps a margin (smallest
     # measured: +0.052 PCK, −1.67 mm) far above what a change of summation order in the projection

@@ -42,7 +42,11 @@ def test_rewrite_with_size_and_mtime_restored_is_seen(tmp_path, monkeypatch, has
     with open(p, "r+b") as fh:  # in place: same inode, same size
         fh.write(b"b" * 100)
     os.utime(p, ns=(st.st_atime_ns, st.st_mtime_ns))
-    assert (p.stat().st_size, p.stat().st_mtime_ns, p.stat().st_ino) == (st.st_size, st.st_mtime_ns, st.st_ino)
+    assert (p.stat().st_size, p.stat().st_mtime_ns, p.stat().st_ino) == (
+        st.st_size,
+        st.st_mtime_ns,
+        st.st_ino,
+    )
     with digest_store(store):
         d2 = file_digest(p)  # same process: the memo must not serve the old hash
     _new_process(monkeypatch)

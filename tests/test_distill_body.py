@@ -56,17 +56,21 @@ def test_forward_reproduces_skeleton_keypoints(rig64):
             # decode inverts encode
             d = P.decode(rig64, p)
             np.testing.assert_allclose(d["log_scale"], ls, atol=1e-10)
-            np.testing.assert_allclose(rotvec_to_matrix(d["joint_rotvec"][1:]),
-                                       rotvec_to_matrix(rv[1:]), atol=1e-9)
+            np.testing.assert_allclose(
+                rotvec_to_matrix(d["joint_rotvec"][1:]), rotvec_to_matrix(rv[1:]), atol=1e-9
+            )
 
 
 def test_zero_pose_is_rest_skeleton_and_mesh(rig64):
     with jax.enable_x64(True):
         out = body.forward(rig64, jnp.asarray(P.rest_params(rig64, tz_mm=1000.0)))
-        rest = sk.forward_kinematics(np.broadcast_to(np.eye(3), (sk.N_JOINTS, 3, 3)), np.eye(3), np.zeros(3),
-                                     sk.INFANT_OFFSETS)[0]
+        rest = sk.forward_kinematics(
+            np.broadcast_to(np.eye(3), (sk.N_JOINTS, 3, 3)), np.eye(3), np.zeros(3), sk.INFANT_OFFSETS
+        )[0]
         np.testing.assert_allclose(np.asarray(out.joints), rest + [0, 0, 1000.0], atol=1e-9)
-        np.testing.assert_allclose(np.asarray(out.vertices), np.asarray(rig64.template) + [0, 0, 1000.0], atol=1e-9)
+        np.testing.assert_allclose(
+            np.asarray(out.vertices), np.asarray(rig64.template) + [0, 0, 1000.0], atol=1e-9
+        )
 
 
 def test_scale_lengthens_bones_without_rotating(rig64):
@@ -86,8 +90,9 @@ def test_scale_lengthens_bones_without_rotating(rig64):
             np.testing.assert_allclose(b1, 1.5 * b0, atol=1e-9)  # same direction, 1.5× length
         # a bone of another group is unchanged
         sh, el = sk.JOINT_INDEX["left_shoulder"], sk.JOINT_INDEX["left_elbow"]
-        np.testing.assert_allclose(np.asarray(o1.joints[el] - o1.joints[sh]), np.asarray(o0.joints[el] - o0.joints[sh]),
-                                   atol=1e-9)
+        np.testing.assert_allclose(
+            np.asarray(o1.joints[el] - o1.joints[sh]), np.asarray(o0.joints[el] - o0.joints[sh]), atol=1e-9
+        )
 
 
 def test_one_bone_skinning_is_rigid(rig64):
@@ -101,7 +106,9 @@ def test_one_bone_skinning_is_rigid(rig64):
         rv[el] = sk.HINGE_AXES[el] * 1.1
         rv[sk.JOINT_INDEX["left_shoulder"]] = [0.3, -0.2, 0.5]
         R_g = rotvec_to_matrix([0.1, 0.7, -0.2])
-        out = body.forward(rig64, jnp.asarray(P.encode(rig64, R_g, np.array([5, 6, 900.0]), rv, np.zeros(11))))
+        out = body.forward(
+            rig64, jnp.asarray(P.encode(rig64, R_g, np.array([5, 6, 900.0]), rv, np.zeros(11)))
+        )
         v = np.asarray(out.vertices)[rigid]
         v_rest = np.asarray(rig64.template)[rigid]
         R, t = np.asarray(out.joint_rotations[el]), np.asarray(out.joints[el])
@@ -121,9 +128,20 @@ def test_keypoint_map_reproduces_named_joints(rig64):
         from mvbench.layouts import LAYOUTS
 
         lay = LAYOUTS["goliath308"]
-        for name in ("left_shoulder", "right_elbow", "left_wrist", "right_hip", "left_knee", "right_ankle", "neck"):
-            np.testing.assert_allclose(np.asarray(out.keypoints[lay.index[name]]),
-                                       np.asarray(out.joints[sk.JOINT_INDEX[name]]), atol=1e-9)
+        for name in (
+            "left_shoulder",
+            "right_elbow",
+            "left_wrist",
+            "right_hip",
+            "left_knee",
+            "right_ankle",
+            "neck",
+        ):
+            np.testing.assert_allclose(
+                np.asarray(out.keypoints[lay.index[name]]),
+                np.asarray(out.joints[sk.JOINT_INDEX[name]]),
+                atol=1e-9,
+            )
 
 
 def test_adult_rig_mean_is_adult_proportions():
@@ -144,7 +162,9 @@ def test_rig_round_trip_and_lod1_sizes(tmp_path):
     body.save_rig(r, tmp_path / "lod1.npz")
     r2 = body.load_rig(tmp_path / "lod1.npz")
     assert r2.layout == r.layout and r2.parents == r.parents and r2.dof == r.dof
-    p = jnp.asarray(P.rest_params(r, 2000.0)) + 0.05 * jax.random.normal(jax.random.PRNGKey(0), (r.layout.size,))
+    p = jnp.asarray(P.rest_params(r, 2000.0)) + 0.05 * jax.random.normal(
+        jax.random.PRNGKey(0), (r.layout.size,)
+    )
     fwd = jax.jit(body.forward)  # one compile serves both (same static structure)
     np.testing.assert_array_equal(np.asarray(fwd(r, p).keypoints), np.asarray(fwd(r2, p).keypoints))
     from mvbench.errors import InputError
@@ -170,7 +190,9 @@ def test_crop_camera_matches_resampling_geometry():
     uv_full = project_camera_frame(pts, K, np.zeros(5))
     np.testing.assert_allclose(cam.project(pts), cam.to_crop(uv_full), atol=1e-9)
     dist = np.array([-0.2, 0.05, 0.001, -0.001, 0.0])
-    np.testing.assert_allclose(cam.project(pts, dist), cam.to_crop(project_camera_frame(pts, K, dist)), atol=1e-9)
+    np.testing.assert_allclose(
+        cam.project(pts, dist), cam.to_crop(project_camera_frame(pts, K, dist)), atol=1e-9
+    )
 
 
 def test_infant_mesh_is_local_and_renders_a_body():

@@ -84,8 +84,15 @@ def crashing_model():
     return Crashing("crashy", 1.0, (0, 0, 0), (0, 0, 0), 0.0, (0, 0), 0)
 
 
-def truth_model(name="truth", scale=1.0, rotvec=(0.0, 0.0, 0.0), shift_mm=(0.0, 0.0, 0.0), noise_mm=0.0,
-                offset_px=(0.0, 0.0), seed=0):
+def truth_model(
+    name="truth",
+    scale=1.0,
+    rotvec=(0.0, 0.0, 0.0),
+    shift_mm=(0.0, 0.0, 0.0),
+    noise_mm=0.0,
+    offset_px=(0.0, 0.0),
+    seed=0,
+):
     return TruthModel(name, scale, rotvec, shift_mm, noise_mm, offset_px, seed)
 
 
@@ -114,8 +121,17 @@ def cohort_dir(tmp_path_factory):
     from mvbench.synth import SynthConfig, write_cohort
 
     root = tmp_path_factory.mktemp("cohort")
-    cfg = SynthConfig(subjects=2, train_subjects=1, recordings_per_session=2, frames=60, cameras=4,
-                      noise_px=0.0, outlier_rate=0.0, drop_rate=0.0, seed=3)
+    cfg = SynthConfig(
+        subjects=2,
+        train_subjects=1,
+        recordings_per_session=2,
+        frames=60,
+        cameras=4,
+        noise_px=0.0,
+        outlier_rate=0.0,
+        drop_rate=0.0,
+        seed=3,
+    )
     cohort = write_cohort(root, cfg, overwrite=True)
     _derive_source(cohort, "offset3", _offset3)
     _derive_source(cohort, "coco", _coco)
@@ -143,13 +159,29 @@ def _infant(out, model, metric):
 def test_tables_have_the_contract_columns_and_metric_ids(main_run):
     ev, out = main_run
     per_rec = pd.read_csv(out / "per_recording.csv")
-    assert list(per_rec.columns) == ["model", "subject", "session", "recording", "metric", "value", "n", "reference"]
+    assert list(per_rec.columns) == [
+        "model",
+        "subject",
+        "session",
+        "recording",
+        "metric",
+        "value",
+        "n",
+        "reference",
+    ]
     assert set(per_rec.reference) == {"robust published (σ 150 mm, gate 0.5, homogeneous DLT)"}
     per_inf = pd.read_csv(out / "per_infant.csv")
     assert list(per_inf.columns) == ["model", "subject", "metric", "value", "n"]
     assert set(per_inf.metric) == set(METRICS)
-    assert list(pd.read_csv(out / "summary.csv").columns) == ["model", "metric", "median", "niqr", "mean", "std",
-                                                              "n_infants"]
+    assert list(pd.read_csv(out / "summary.csv").columns) == [
+        "model",
+        "metric",
+        "median",
+        "niqr",
+        "mean",
+        "std",
+        "n_infants",
+    ]
     assert ev.models == ["sapiens", "rigid", "noisy", "offset3", "coco"]
     assert len(per_rec) == 5 * 4 * len(METRICS)  # 5 models × 4 multi-camera recordings
     md = (out / "summary.md").read_text()
@@ -214,7 +246,9 @@ def test_layout_mapping_reports_missing_not_zero(main_run):
 def test_per_infant_pools_sums_not_means(main_run):
     _, out = main_run
     per_rec = pd.read_csv(out / "per_recording.csv")
-    sub = per_rec[(per_rec.model == "offset3") & (per_rec.metric == "reproj_px") & (per_rec.subject == "infant01")]
+    sub = per_rec[
+        (per_rec.model == "offset3") & (per_rec.metric == "reproj_px") & (per_rec.subject == "infant01")
+    ]
     pooled = (sub.value * sub.n).sum() / sub.n.sum()
     row = _infant(out, "offset3", "reproj_px").iloc[0]
     assert row.value == pytest.approx(pooled, rel=1e-9) and row.n == sub.n.sum()
@@ -228,26 +262,40 @@ def test_per_infant_pools_sums_not_means(main_run):
 
 def test_reference_cached_once_and_reused_by_new_models(cohort_dir, tmp_path):
     out = tmp_path / "out"
-    ev = run_evaluation(cohort_dir, ["keypoints:sapiens", "keypoints:sam3d-sim", "keypoints:offset3"], out,
-                        progress=False, warn=lambda s: None)
+    ev = run_evaluation(
+        cohort_dir,
+        ["keypoints:sapiens", "keypoints:sam3d-sim", "keypoints:offset3"],
+        out,
+        progress=False,
+        warn=lambda s: None,
+    )
     assert ev.n_references_built == 4  # once per recording, not once per model
     refs = sorted((out / "cache" / "reference").glob("*.npz"))
     assert [p.name for p in refs] == [f"infant0{i}__s1__rec0{j}.npz" for i in (1, 2) for j in (1, 2)]
     stamps = {p: p.stat().st_mtime_ns for p in refs}
     first = pd.read_csv(out / "per_infant.csv")
     # a new model: reference reused, old results resumed from the result cache
-    ev2 = run_evaluation(cohort_dir, ["keypoints:sapiens", "keypoints:sam3d-sim", "keypoints:coco", "off=keypoints:offset3"],
-                         out, progress=False, warn=lambda s: None)
+    ev2 = run_evaluation(
+        cohort_dir,
+        ["keypoints:sapiens", "keypoints:sam3d-sim", "keypoints:coco", "off=keypoints:offset3"],
+        out,
+        progress=False,
+        warn=lambda s: None,
+    )
     assert ev2.n_references_built == 0
     assert {p: p.stat().st_mtime_ns for p in refs} == stamps
     assert all(o.results["sam3d-sim"].from_cache and not o.results["coco"].from_cache for o in ev2.outcomes)
     second = pd.read_csv(out / "per_infant.csv")
-    ev2b = run_evaluation(cohort_dir, ["off=keypoints:offset3", f"{RIGID}"], out, progress=False, warn=lambda s: None)
+    ev2b = run_evaluation(
+        cohort_dir, ["off=keypoints:offset3", f"{RIGID}"], out, progress=False, warn=lambda s: None
+    )
     assert all(o.results["off"].from_cache and not o.results["rigid"].from_cache for o in ev2b.outcomes)
     ev2c = run_evaluation(cohort_dir, [f"{RIGID}"], out, progress=False, warn=lambda s: None)
     assert all(o.results["rigid"].from_cache for o in ev2c.outcomes)  # labelled module sources resume too
-    pd.testing.assert_frame_equal(first[first.model == "sam3d-sim"].reset_index(drop=True),
-                                  second[second.model == "sam3d-sim"].reset_index(drop=True))
+    pd.testing.assert_frame_equal(
+        first[first.model == "sam3d-sim"].reset_index(drop=True),
+        second[second.model == "sam3d-sim"].reset_index(drop=True),
+    )
     # an interrupted run: a lost result is recomputed, the rest resumed
     (out / "cache" / "results" / "coco" / "infant02__s1__rec01.json").unlink()
     ev3 = run_evaluation(cohort_dir, ["keypoints:coco"], out, progress=False, warn=lambda s: None)
@@ -264,8 +312,14 @@ def test_reference_cached_once_and_reused_by_new_models(cohort_dir, tmp_path):
 def test_refined_reference_is_a_separate_reference(cohort_dir, tmp_path):
     out = tmp_path / "out"
     run_evaluation(cohort_dir, ["keypoints:sam3d-sim"], out, progress=False, warn=lambda s: None)
-    ev = run_evaluation(cohort_dir, ["keypoints:sam3d-sim"], out, EvalOptions(refine=True), progress=False,
-                        warn=lambda s: None)
+    ev = run_evaluation(
+        cohort_dir,
+        ["keypoints:sam3d-sim"],
+        out,
+        EvalOptions(refine=True),
+        progress=False,
+        warn=lambda s: None,
+    )
     assert ev.n_references_built == 4 and not any(o.results["sam3d-sim"].from_cache for o in ev.outcomes)
     assert "robust + pixel refinement" in (out / "summary.md").read_text()
 
@@ -293,7 +347,10 @@ def test_bad_inputs_are_reported_counted_and_the_rest_scored(broken_cohort, tmp_
     models = ["keypoints:sapiens", "keypoints:sam3d-sim", f"module:{HERE}:crashing_model"]
     run_evaluation(broken_cohort, models, out, progress=False, warn=lines.append)
     text = "\n".join(lines)
-    assert "model crashy failed on camera cam02 (RuntimeError: out of GPU memory); camera counted as missing" in text
+    assert (
+        "model crashy failed on camera cam02 (RuntimeError: out of GPU memory); camera counted as missing"
+        in text
+    )
     assert "infant01/s1/rec01/keypoints/sam3d-sim/cam02.npz" in text
     assert "model sam3d-sim has no output for camera cam03" in text
     assert "rec02/keypoints/sapiens/cam04.npz: reference keypoint file not found" in text
@@ -308,20 +365,31 @@ def test_bad_inputs_are_reported_counted_and_the_rest_scored(broken_cohort, tmp_
     assert cov.loc[("sam3d-sim", "infant01", "rec01"), "cameras_with_output"] == 3
     assert cov.loc[("sam3d-sim", "infant02", "rec01"), "cameras_with_output"] == 3
     # the skipped recording is absent; the others are scored with the gap in n
-    assert set(zip(per_rec.subject, per_rec.recording)) == {("infant01", "rec01"), ("infant01", "rec02"),
-                                                            ("infant02", "rec01")}
-    pa = per_rec[(per_rec.model == "sam3d-sim") & (per_rec.metric == "pa_mpjpe_core11_mm")].set_index(
-        ["subject", "recording"]).n
+    assert set(zip(per_rec.subject, per_rec.recording)) == {
+        ("infant01", "rec01"),
+        ("infant01", "rec02"),
+        ("infant02", "rec01"),
+    }
+    pa = (
+        per_rec[(per_rec.model == "sam3d-sim") & (per_rec.metric == "pa_mpjpe_core11_mm")]
+        .set_index(["subject", "recording"])
+        .n
+    )
     assert pa[("infant01", "rec01")] == 3 * 6 and pa[("infant02", "rec01")] == 3 * 6
     assert pa[("infant01", "rec02")] == 4 * 6  # the reference still triangulates from 3 cameras
     assert (per_rec.groupby("model").value.count() > 0).all()
     # a rerun resumes the clean results, retries the crashed model and lists the same problems
     ev2 = run_evaluation(broken_cohort, models, out, progress=False, warn=lambda s: None)
-    assert all(o.results["sam3d-sim"].from_cache and not o.results["crashy"].from_cache
-               for o in ev2.outcomes if not o.skipped)
+    assert all(
+        o.results["sam3d-sim"].from_cache and not o.results["crashy"].from_cache
+        for o in ev2.outcomes
+        if not o.skipped
+    )
     again = pd.read_csv(out / "problems.csv")
-    pd.testing.assert_frame_equal(again.sort_values("problem").reset_index(drop=True),
-                                  problems.sort_values("problem").reset_index(drop=True))
+    pd.testing.assert_frame_equal(
+        again.sort_values("problem").reset_index(drop=True),
+        problems.sort_values("problem").reset_index(drop=True),
+    )
 
 
 def test_run_level_errors_are_input_errors(cohort_dir, tmp_path):
@@ -330,16 +398,28 @@ def test_run_level_errors_are_input_errors(cohort_dir, tmp_path):
     with pytest.raises(InputError, match="unknown model spec"):
         run_evaluation(cohort_dir, ["definitely-not-a-model"], tmp_path / "o", progress=False)
     with pytest.raises(InputError, match="two models are labelled"):
-        run_evaluation(cohort_dir, ["keypoints:sapiens", "sapiens=keypoints:offset3"], tmp_path / "o",
-                       progress=False)
+        run_evaluation(
+            cohort_dir, ["keypoints:sapiens", "sapiens=keypoints:offset3"], tmp_path / "o", progress=False
+        )
 
 
 def test_cli_evaluate_exit_codes(cohort_dir, tmp_path, capsys):
     from mvbench.cli import main
 
     out = tmp_path / "cli"
-    rc = main(["evaluate", str(cohort_dir), "--model", "keypoints:sapiens", "--model", "base=keypoints:sam3d-sim",
-               "--out", str(out), "--no-progress"])
+    rc = main(
+        [
+            "evaluate",
+            str(cohort_dir),
+            "--model",
+            "keypoints:sapiens",
+            "--model",
+            "base=keypoints:sam3d-sim",
+            "--out",
+            str(out),
+            "--no-progress",
+        ]
+    )
     assert rc == 0
     assert set(pd.read_csv(out / "summary.csv").model) == {"sapiens", "base"}
     assert main(["evaluate", str(cohort_dir), "--model", "nope:nope", "--out", str(out)]) == 2
@@ -350,8 +430,14 @@ def test_cli_evaluate_exit_codes(cohort_dir, tmp_path, capsys):
 def test_dask_local_cluster_matches_in_process(cohort_dir, main_run, tmp_path):
     _, out_ref = main_run
     out = tmp_path / "dask"
-    run_evaluation(cohort_dir, ["keypoints:sapiens", RIGID, "keypoints:offset3"], out, EvalOptions(workers=2),
-                   progress=False, warn=lambda s: None)
+    run_evaluation(
+        cohort_dir,
+        ["keypoints:sapiens", RIGID, "keypoints:offset3"],
+        out,
+        EvalOptions(workers=2),
+        progress=False,
+        warn=lambda s: None,
+    )
     a = pd.read_csv(out / "per_recording.csv")
     b = pd.read_csv(out_ref / "per_recording.csv")
     b = b[b.model.isin(a.model.unique())].reset_index(drop=True)
@@ -366,11 +452,23 @@ def test_noisy_reference_agrees_with_ground_truth(tmp_path):
     from mvbench.metrics import pa_mpjpe
     from mvbench.synth import SynthConfig, write_cohort
 
-    cohort = write_cohort(tmp_path / "c", SynthConfig(subjects=2, train_subjects=0, recordings_per_session=2,
-                                                      frames=120, cameras=4, noise_px=2.0, outlier_rate=0.0,
-                                                      drop_rate=0.05, seed=11))
-    ev = run_evaluation(cohort.path, ["keypoints:sam3d-sim", RIGID], tmp_path / "out", progress=False,
-                        warn=lambda s: None)
+    cohort = write_cohort(
+        tmp_path / "c",
+        SynthConfig(
+            subjects=2,
+            train_subjects=0,
+            recordings_per_session=2,
+            frames=120,
+            cameras=4,
+            noise_px=2.0,
+            outlier_rate=0.0,
+            drop_rate=0.05,
+            seed=11,
+        ),
+    )
+    ev = run_evaluation(
+        cohort.path, ["keypoints:sam3d-sim", RIGID], tmp_path / "out", progress=False, warn=lambda s: None
+    )
     per_inf = pd.read_csv(tmp_path / "out" / "per_infant.csv").set_index(["model", "subject", "metric"])
     core = joint_set("core11", "mhr70")
     for subj in cohort.subjects:
@@ -388,7 +486,9 @@ def test_noisy_reference_agrees_with_ground_truth(tmp_path):
         truth_err = np.nanmean(np.concatenate(errs))
         got = per_inf.loc[("sam3d-sim", subj.name, "pa_mpjpe_core11_mm"), "value"]
         assert abs(got - truth_err) < 0.1 * truth_err, (subj.name, got, truth_err)
-        assert per_inf.loc[("rigid", subj.name, "pa_mpjpe_core11_mm"), "value"] < 0.3 * truth_err  # reference noise only
+        assert (
+            per_inf.loc[("rigid", subj.name, "pa_mpjpe_core11_mm"), "value"] < 0.3 * truth_err
+        )  # reference noise only
     assert ev.n_references_built == 4
 
 
@@ -398,12 +498,20 @@ def test_existing_dask_scheduler(cohort_dir, main_run, tmp_path):
 
     _, out_ref = main_run
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
-        ev = run_evaluation(cohort_dir, ["keypoints:offset3"], tmp_path / "o",
-                            EvalOptions(scheduler=cluster.scheduler_address), progress=False, warn=lambda s: None)
+        ev = run_evaluation(
+            cohort_dir,
+            ["keypoints:offset3"],
+            tmp_path / "o",
+            EvalOptions(scheduler=cluster.scheduler_address),
+            progress=False,
+            warn=lambda s: None,
+        )
     assert ev.n_references_built == 4
     a = pd.read_csv(tmp_path / "o" / "per_infant.csv")
     b = pd.read_csv(out_ref / "per_infant.csv")
-    pd.testing.assert_frame_equal(a, b[b.model == "offset3"].reset_index(drop=True), check_exact=False, rtol=1e-9)
+    pd.testing.assert_frame_equal(
+        a, b[b.model == "offset3"].reset_index(drop=True), check_exact=False, rtol=1e-9
+    )
 
 
 def test_sampling_and_alignment():
@@ -412,20 +520,38 @@ def test_sampling_and_alignment():
     frames = sampled_frames([np.arange(3, 45), np.array([0, 50, 51]), None], stride=10)
     assert frames.tolist() == [0, 10, 20, 30, 40, 50]
     a = KeypointSet(np.full((3, 17, 3), 1.0, np.float32), np.array([10, 11, 40]), "coco17")
-    b = KeypointSet(np.full((1, 17, 3), 2.0, np.float32), np.array([50]), "coco17",
-                    keypoints_3d=np.full((1, 17, 3), 7.0, np.float32))
+    b = KeypointSet(
+        np.full((1, 17, 3), 2.0, np.float32),
+        np.array([50]),
+        "coco17",
+        keypoints_3d=np.full((1, 17, 3), 7.0, np.float32),
+    )
     kp2d, kp3d = stack_cameras([a, None, b], frames, "coco17")
     assert kp2d.shape == (3, 6, 17, 3) and kp3d.shape == (3, 6, 17, 3)
     assert np.isfinite(kp2d[0, :, 0, 0]).tolist() == [False, True, False, False, True, False]
-    assert np.isnan(kp2d[1]).all() and kp2d[2, 5, 0, 0] == 2.0 and np.isnan(kp3d[0]).all() and kp3d[2, 5, 0, 0] == 7.0
+    assert (
+        np.isnan(kp2d[1]).all()
+        and kp2d[2, 5, 0, 0] == 2.0
+        and np.isnan(kp3d[0]).all()
+        and kp3d[2, 5, 0, 0] == 7.0
+    )
 
 
 def test_per_camera_table_singles_out_the_camera_that_disagrees(cohort_dir, tmp_path):
     out = tmp_path / "pc"
     run_evaluation(cohort_dir, [f"module:{HERE}:one_camera_off"], out, progress=False, warn=lambda s: None)
     df = pd.read_csv(out / "per_camera.csv")
-    assert list(df.columns) == ["model", "subject", "session", "camera", "reproj_px", "gc5", "gc10", "n_gated",
-                                "n_reprojected"]
+    assert list(df.columns) == [
+        "model",
+        "subject",
+        "session",
+        "camera",
+        "reproj_px",
+        "gc5",
+        "gc10",
+        "n_gated",
+        "n_reprojected",
+    ]
     cohort = load_cohort(cohort_dir)
     heldout = [s for s in cohort.sessions if len(s.cameras) > 1]
     assert len(df) == sum(len(s.cameras) for s in heldout)  # one row per session × camera

@@ -9,8 +9,13 @@ import json
 import numpy as np
 
 from mvbench import KeypointSet, io
-from mvbench.evaluate.reference import (ReferenceParams, cache_path, load_or_build_reference, read_cached_reference,
-                                        reference_key)
+from mvbench.evaluate.reference import (
+    ReferenceParams,
+    cache_path,
+    load_or_build_reference,
+    read_cached_reference,
+    reference_key,
+)
 from mvbench.evaluate.sampling import stack_cameras
 
 
@@ -30,9 +35,16 @@ def test_reference_cache_round_trip_and_the_earlier_form(small_cohort, tmp_path)
         assert z["points_at"].shape[1] == 70 and "points" not in z
     # a file of the earlier form (full layout, compressed) is still served
     key = reference_key(rec, params)
-    io.save_npz(path, key=np.array(key), frame_index=built.frame_index, layout=np.array(built.layout),
-                points=built.points, confidence=built.confidence, n_cameras=built.n_cameras,
-                problems=np.array(json.dumps(built.problems)))
+    io.save_npz(
+        path,
+        key=np.array(key),
+        frame_index=built.frame_index,
+        layout=np.array(built.layout),
+        points=built.points,
+        confidence=built.confidence,
+        n_cameras=built.n_cameras,
+        problems=np.array(json.dumps(built.problems)),
+    )
     old = load_or_build_reference(rec, rig, params, tmp_path)
     assert old.from_cache
     np.testing.assert_array_equal(old.points, built.points)
@@ -46,8 +58,12 @@ def test_reference_cache_round_trip_and_the_earlier_form(small_cohort, tmp_path)
 def test_stack_cameras_places_every_frame():
     rng = np.random.default_rng(0)
     frames = np.arange(0, 100, 10)
-    a = KeypointSet(rng.normal(size=(10, 70, 3)).astype(np.float32), frames.copy(), "mhr70",
-                    keypoints_3d=rng.normal(size=(10, 70, 3)).astype(np.float32))
+    a = KeypointSet(
+        rng.normal(size=(10, 70, 3)).astype(np.float32),
+        frames.copy(),
+        "mhr70",
+        keypoints_3d=rng.normal(size=(10, 70, 3)).astype(np.float32),
+    )
     b = KeypointSet(rng.normal(size=(4, 70, 3)).astype(np.float32), np.array([10, 30, 35, 90]), "mhr70")
     kp2d, kp3d = stack_cameras([a, None, b], frames, "mhr70")
     np.testing.assert_array_equal(kp2d[0], a.keypoints)

@@ -14,20 +14,40 @@ from optional import EXTRAS
 
 HERE = Path(__file__).resolve().parent
 # what marks a module as touching an extra or the Pose2Sim demo data (directly or through the CLI)
-TOUCHES = re.compile(r'needs\(|importorskip\(|to_hdf\(|"c3d"|find_spec\("Pose2Sim"\)|distribution\("pose2sim"\)|'
-                     r"^\s*(import|from) (ezc3d|tables|torch)\b", re.M)
+TOUCHES = re.compile(
+    r'needs\(|importorskip\(|to_hdf\(|"c3d"|find_spec\("Pose2Sim"\)|distribution\("pose2sim"\)|'
+    r"^\s*(import|from) (ezc3d|tables|torch)\b",
+    re.M,
+)
 
 
 def _touching_modules() -> list[Path]:
-    return sorted(p for p in HERE.glob("test_*.py") if p.name != Path(__file__).name and TOUCHES.search(p.read_text()))
+    return sorted(
+        p for p in HERE.glob("test_*.py") if p.name != Path(__file__).name and TOUCHES.search(p.read_text())
+    )
 
 
 def test_tests_that_need_an_extra_skip_without_it():
     modules = _touching_modules()
     assert {"test_interop.py", "test_import_people.py", "test_models_torch.py"} <= {p.name for p in modules}
     t0 = time.perf_counter()
-    run = subprocess.run([sys.executable, str(HERE / "no_extras.py"), "-q", "-p", "no:cacheprovider", "-p", "no:xdist",
-                          "-rs", *map(str, modules)], cwd=HERE.parent, capture_output=True, text=True, timeout=900)
+    run = subprocess.run(
+        [
+            sys.executable,
+            str(HERE / "no_extras.py"),
+            "-q",
+            "-p",
+            "no:cacheprovider",
+            "-p",
+            "no:xdist",
+            "-rs",
+            *map(str, modules),
+        ],
+        cwd=HERE.parent,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
     tail = run.stdout[-3000:]
     assert run.returncode == 0, tail + run.stderr[-2000:]
     summary = run.stdout.strip().splitlines()[-1]
@@ -45,7 +65,12 @@ def _guarded(node: ast.AST, parents: dict) -> bool:
         node = parents[node]
         if isinstance(node, ast.Try):
             names = {getattr(h.type, "id", None) for h in node.handlers}
-            names |= {getattr(e, "id", None) for h in node.handlers if isinstance(h.type, ast.Tuple) for e in h.type.elts}
+            names |= {
+                getattr(e, "id", None)
+                for h in node.handlers
+                if isinstance(h.type, ast.Tuple)
+                for e in h.type.elts
+            }
             if names & {"ImportError", "ModuleNotFoundError", "Exception"}:
                 return True
     return False

@@ -60,8 +60,10 @@ def test_cut_video_is_named(videos, tmp_path):
     code, err = cli("calibrate", "--board", SPEC, "--out", tmp_path / "c.toml", *cams)
     assert code == 2 and not (tmp_path / "c.toml").exists()
     (line,) = error_lines(err)
-    assert line == (f"mvbench: error: {cut}: camera cam02: the footage has only 3 frame(s); a calibration needs "
-                    f"the board in ≥ 4 views per camera (film longer, or give more images)")
+    assert line == (
+        f"mvbench: error: {cut}: camera cam02: the footage has only 3 frame(s); a calibration needs "
+        f"the board in ≥ 4 views per camera (film longer, or give more images)"
+    )
     _cut(paths["cam02"], cut, 8)
     cams = [f"--camera=cam01={paths['cam01']}", f"--camera=cam02={cut}", f"--camera=cam03={paths['cam03']}"]
     out = tmp_path / "c.toml"
@@ -85,19 +87,30 @@ def test_an_earlier_calibration_survives_a_bad_report_path(videos, tmp_path):
     (out_dir / "calibration.toml").write_text("# an earlier calibration\n")
     before = hashes(out_dir)
     cams = [f"--camera={n}={p}" for n, p in paths.items()]
-    code, err = cli("calibrate", "--board", SPEC, "--out", out_dir / "calibration.toml", "--report",
-                    "/proc/mvbench_report.json", *cams)
+    code, err = cli(
+        "calibrate",
+        "--board",
+        SPEC,
+        "--out",
+        out_dir / "calibration.toml",
+        "--report",
+        "/proc/mvbench_report.json",
+        *cams,
+    )
     assert code == 2
     (line,) = error_lines(err)
     assert line.startswith("mvbench: error: /proc/mvbench_report.json: --report is not writable")
     assert hashes(out_dir) == before
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--camera=../cam01=x.mp4"], "camera name '../cam01' must be a plain name"),
-    (["--max-frames", "0"], "--max-frames must be ≥ 1, got 0"),
-    (["--max-rms", "-1"], "--max-rms must be a positive RMS in px, got -1"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--camera=../cam01=x.mp4"], "camera name '../cam01' must be a plain name"),
+        (["--max-frames", "0"], "--max-frames must be ≥ 1, got 0"),
+        (["--max-rms", "-1"], "--max-rms must be a positive RMS in px, got -1"),
+    ],
+)
 def test_bad_options_refused_before_the_work(videos, tmp_path, args, message):
     paths, _ = videos
     cams = [f"--camera={n}={p}" for n, p in paths.items()]
@@ -129,5 +142,14 @@ def test_results_are_replaced_together_or_not_at_all(videos, tmp_path):
 
     written = write_calibration(out, tmp_path / "calibration_report.json", rig, rep, None)
     back = read_rig(out)
-    assert written == [] and back.names == rig.names and np.allclose(back.K, rig.K) and np.allclose(back.t, rig.t)
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["calibration.toml", "calibration_report.json", "figs"]
+    assert (
+        written == []
+        and back.names == rig.names
+        and np.allclose(back.K, rig.K)
+        and np.allclose(back.t, rig.t)
+    )
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "calibration.toml",
+        "calibration_report.json",
+        "figs",
+    ]

@@ -47,18 +47,41 @@ def _matrix_rotation(doc):
 
 CASES = {
     # name: (edit, phrase in the one line)
-    "nan_focal": (lambda d: _cam(d)["matrix"][0].__setitem__(0, math.nan), "[cam_1] matrix holds NaN or infinite values"),
-    "zero_focal": (lambda d: _cam(d)["matrix"][1].__setitem__(1, 0.0), "[cam_1] matrix focal lengths must be > 0 px"),
+    "nan_focal": (
+        lambda d: _cam(d)["matrix"][0].__setitem__(0, math.nan),
+        "[cam_1] matrix holds NaN or infinite values",
+    ),
+    "zero_focal": (
+        lambda d: _cam(d)["matrix"][1].__setitem__(1, 0.0),
+        "[cam_1] matrix focal lengths must be > 0 px",
+    ),
     "not_a_rotation": (_matrix_rotation, "[cam_1] rotation is not a rotation matrix"),
-    "size_string": (lambda d: _cam(d).__setitem__("size", "1920x1080"), "[cam_1] size must be [width, height] in px"),
-    "size_negative": (lambda d: _cam(d).__setitem__("size", [640, -480]), "[cam_1] size must be two positive whole numbers"),
-    "units_m_on_mm": (lambda d: d["metadata"].__setitem__("units", "m"), "the translations look like millimetres: set units = \"mm\""),
-    "units_mm_on_m": (lambda d: _scale_t(d, 1e-3), "the translations look like metres: set units = \"m\""),
-    "units_missing_ambiguous": (lambda d: (d["metadata"].pop("units"), _scale_t(d, 0.03)),
-                                "[metadata] has no 'units' and the translations fit both mm and m"),
+    "size_string": (
+        lambda d: _cam(d).__setitem__("size", "1920x1080"),
+        "[cam_1] size must be [width, height] in px",
+    ),
+    "size_negative": (
+        lambda d: _cam(d).__setitem__("size", [640, -480]),
+        "[cam_1] size must be two positive whole numbers",
+    ),
+    "units_m_on_mm": (
+        lambda d: d["metadata"].__setitem__("units", "m"),
+        'the translations look like millimetres: set units = "mm"',
+    ),
+    "units_mm_on_m": (lambda d: _scale_t(d, 1e-3), 'the translations look like metres: set units = "m"'),
+    "units_missing_ambiguous": (
+        lambda d: (d["metadata"].pop("units"), _scale_t(d, 0.03)),
+        "[metadata] has no 'units' and the translations fit both mm and m",
+    ),
     "units_unknown": (lambda d: d["metadata"].__setitem__("units", "furlong"), "unknown units 'furlong'"),
-    "camera_name_escapes": (lambda d: _cam(d).__setitem__("name", "../sam3d-sim/cam02"), "camera name '../sam3d-sim/cam02' must be a plain name"),
-    "distortion_terms": (lambda d: _cam(d).__setitem__("distortions", [0.1, 0.0, 0.0]), "[cam_1] distortions must have 4, 5 or 8 terms"),
+    "camera_name_escapes": (
+        lambda d: _cam(d).__setitem__("name", "../sam3d-sim/cam02"),
+        "camera name '../sam3d-sim/cam02' must be a plain name",
+    ),
+    "distortion_terms": (
+        lambda d: _cam(d).__setitem__("distortions", [0.1, 0.0, 0.0]),
+        "[cam_1] distortions must have 4, 5 or 8 terms",
+    ),
 }
 
 
@@ -87,8 +110,9 @@ def test_missing_units_read_from_the_rigs_scale(base, tmp_path, capsys, scale, u
     _edit(calib, lambda d: (d["metadata"].pop("units"), _scale_t(d, scale)))
     rig = read_rig(calib)
     assert rig.metadata["units"] == "mm"
-    np.testing.assert_allclose(np.stack([c.t for c in rig.cameras]), np.stack([c.t for c in truth.cameras]),
-                               rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(
+        np.stack([c.t for c in rig.cameras]), np.stack([c.t for c in truth.cameras]), rtol=1e-9, atol=1e-9
+    )
     assert f"translations read as {units}" in capsys.readouterr().err
 
 
@@ -108,7 +132,10 @@ def test_no_session_scorable_keeps_existing_tables(base, tmp_path, case):
     code, err = cli(*evaluate_args(cohort, out))
     assert code == 2
     (line,) = error_lines(err)
-    assert line.startswith(f"mvbench: error: {cohort}: nothing scored in 2 recording(s)") and "calibration.toml" in line
+    assert (
+        line.startswith(f"mvbench: error: {cohort}: nothing scored in 2 recording(s)")
+        and "calibration.toml" in line
+    )
     assert hashes(out, ignore=store) == before  # the earlier result is untouched
 
 
@@ -134,10 +161,12 @@ def test_pose2sim_in_mm_is_refused(tmp_path):
     lines = []
     for cam in rig:
         K = cam.K.tolist()
-        lines.append(f"[{cam.name}]\nname = \"{cam.name}\"\nsize = [640.0, 480.0]\n"
-                     f"matrix = [[{K[0][0]}, 0.0, {K[0][2]}], [0.0, {K[1][1]}, {K[1][2]}], [0.0, 0.0, 1.0]]\n"
-                     f"distortions = [0.0, 0.0, 0.0, 0.0]\nrotation = {cam.rvec.tolist()}\n"
-                     f"translation = {cam.t.tolist()}\nfisheye = false\n")
+        lines.append(
+            f'[{cam.name}]\nname = "{cam.name}"\nsize = [640.0, 480.0]\n'
+            f"matrix = [[{K[0][0]}, 0.0, {K[0][2]}], [0.0, {K[1][1]}, {K[1][2]}], [0.0, 0.0, 1.0]]\n"
+            f"distortions = [0.0, 0.0, 0.0, 0.0]\nrotation = {cam.rvec.tolist()}\n"
+            f"translation = {cam.t.tolist()}\nfisheye = false\n"
+        )
     p = tmp_path / "p2s.toml"
     p.write_text("\n".join(lines) + "[metadata]\nadjusted = false\nerror = 0.0\n")
     with pytest.raises(InputError, match="look like millimetres"):
@@ -168,8 +197,14 @@ def test_real_pose2sim_calibration_passes_and_its_broken_copies_do_not(tmp_path)
     doc = load_toml(real)
     cams = [k for k, v in doc.items() if isinstance(v, dict) and "matrix" in v]
     mm = tmp_path / "mm.toml"
-    mm.write_text(tomli_w.dumps({k: (dict(v, translation=[x * 1000 for x in v["translation"]]) if k in cams else v)
-                                 for k, v in doc.items()}))
+    mm.write_text(
+        tomli_w.dumps(
+            {
+                k: (dict(v, translation=[x * 1000 for x in v["translation"]]) if k in cams else v)
+                for k, v in doc.items()
+            }
+        )
+    )
     with pytest.raises(InputError, match="look like millimetres"):
         read_rig(mm)
     nan = tmp_path / "nan.toml"

@@ -58,11 +58,14 @@ def test_worst_5_duplicate_subject_session_claim(scored, tmp_path):
     _refused_everywhere(cohort, out, f"claims subject 'infant01' session 's1', as {first} does", second)
 
 
-@pytest.mark.parametrize("cams, phrase", [
-    (["cam01", "../sam3d-sim/cam02", "cam03"], "camera name '../sam3d-sim/cam02' must be a plain name"),
-    (["cam01", "cam01", "cam03"], "'cameras' lists cam01 more than once"),
-    ([], "'cameras' must be a non-empty list"),
-])
+@pytest.mark.parametrize(
+    "cams, phrase",
+    [
+        (["cam01", "../sam3d-sim/cam02", "cam03"], "camera name '../sam3d-sim/cam02' must be a plain name"),
+        (["cam01", "cam01", "cam03"], "'cameras' lists cam01 more than once"),
+        ([], "'cameras' must be a non-empty list"),
+    ],
+)
 def test_worst_5_camera_names_that_escape_or_repeat(scored, tmp_path, cams, phrase):
     """Worst #5: a camera named ../sam3d-sim/cam02 read another source's file."""
     cohort, out0 = scored
@@ -72,12 +75,15 @@ def test_worst_5_camera_names_that_escape_or_repeat(scored, tmp_path, cams, phra
     _refused_everywhere(cohort, out, phrase, toml)
 
 
-@pytest.mark.parametrize("changes, phrase", [
-    (dict(calibration="../../infant01/s1/calibration.toml"), "points outside the session folder"),
-    (dict(fps=-30), "'fps' must be a positive number"),
-    (dict(fps="thirty"), "'fps' must be a positive number"),
-    (dict(subject="a/b"), "subject name 'a/b' must be a plain name"),
-])
+@pytest.mark.parametrize(
+    "changes, phrase",
+    [
+        (dict(calibration="../../infant01/s1/calibration.toml"), "points outside the session folder"),
+        (dict(fps=-30), "'fps' must be a positive number"),
+        (dict(fps="thirty"), "'fps' must be a positive number"),
+        (dict(subject="a/b"), "subject name 'a/b' must be a plain name"),
+    ],
+)
 def test_bad_session_fields(scored, tmp_path, changes, phrase):
     cohort, out0 = scored
     cohort, out = copy_tree(cohort, tmp_path / "c"), copy_tree(out0, tmp_path / "out")
@@ -94,8 +100,10 @@ def test_worst_3_reference_typo_keeps_existing_tables(scored, tmp_path):
     code, err = cli(*evaluate_args(cohort, out, "--reference", "sapien"))
     assert code == 2
     (line,) = error_lines(err)
-    assert line.startswith("mvbench: error: --reference 'sapien' is a keypoint source of no recording") \
+    assert (
+        line.startswith("mvbench: error: --reference 'sapien' is a keypoint source of no recording")
         and "sam3d-sim, sapiens" in line
+    )
     assert hashes(out) == before
 
 

@@ -20,8 +20,18 @@ from pathlib import Path
 
 import pytest
 
-from faults_util import (RUN_CLI, child_env, cli, cli_process, copy_tree, error_lines, evaluate_args, hashes,
-                         openpose_folders, write_tiny_cohort)
+from faults_util import (
+    RUN_CLI,
+    child_env,
+    cli,
+    cli_process,
+    copy_tree,
+    error_lines,
+    evaluate_args,
+    hashes,
+    openpose_folders,
+    write_tiny_cohort,
+)
 
 GATE_PLUGIN = textwrap.dedent('''
     import pathlib, time
@@ -82,18 +92,25 @@ def test_second_evaluate_exits_2_naming_the_first_and_wait_waits(base, tmp_path)
     (tmp_path / "gate.py").write_text(GATE_PLUGIN)
     marker, release = tmp_path / "marker", tmp_path / "release"
     gate = f"module:{tmp_path / 'gate.py'}:make:marker='{marker}',release='{release}'"
-    first = cli_process("evaluate", cohort, "--model", "keypoints:sapiens", "--model", gate, "--out", out,
-                        "--no-progress")
+    first = cli_process(
+        "evaluate", cohort, "--model", "keypoints:sapiens", "--model", gate, "--out", out, "--no-progress"
+    )
     waiting = None
     try:
         _wait_for(marker, first)  # the first run holds the lock, inside its scoring loop
         before = hashes(out)
-        second = subprocess.run([sys.executable, "-c", RUN_CLI, *evaluate_args(cohort, out)], capture_output=True,
-                                text=True, env=child_env(), timeout=120)
+        second = subprocess.run(
+            [sys.executable, "-c", RUN_CLI, *evaluate_args(cohort, out)],
+            capture_output=True,
+            text=True,
+            env=child_env(),
+            timeout=120,
+        )
         assert second.returncode == 2, second.stderr
         assert error_lines(second.stderr) == [
             f"mvbench: error: {out}: another mvbench evaluate (pid {first.pid}) is writing {out}; wait for it to "
-            f"finish (or pass --wait to wait for it)"]
+            f"finish (or pass --wait to wait for it)"
+        ]
         assert hashes(out) == before  # the refused run wrote nothing
         waiting = cli_process(*evaluate_args(cohort, out, "--wait"))
         time.sleep(2.0)
@@ -114,23 +131,36 @@ def test_runs_started_together_serialise_and_leave_one_consistent_set(base, tmp_
     """The issue's case: several evaluate runs into one --out at once (--wait): all exit 0, one after
     the other, and the tables are one complete set whose manifest matches every file."""
     out = tmp_path / "out"
-    sets = [["keypoints:sapiens"], ["keypoints:sam3d-sim"], ["keypoints:sapiens", "keypoints:sam3d-sim"],
-            ["a=keypoints:sapiens"]]
+    sets = [
+        ["keypoints:sapiens"],
+        ["keypoints:sam3d-sim"],
+        ["keypoints:sapiens", "keypoints:sam3d-sim"],
+        ["a=keypoints:sapiens"],
+    ]
     procs = []
     try:
         for models in sets:
-            args = ["evaluate", base, *[a for m in models for a in ("--model", m)], "--out", out, "--no-progress",
-                    "--wait"]
+            args = [
+                "evaluate",
+                base,
+                *[a for m in models for a in ("--model", m)],
+                "--out",
+                out,
+                "--no-progress",
+                "--wait",
+            ]
             procs.append(cli_process(*args))
         results = [(p.wait(timeout=300), p.communicate()[1]) for p in procs]
     finally:
         _kill(*procs)
     assert [code for code, _ in results] == [0] * len(sets), [err for _, err in results]
     manifest = _consistent(out)
-    assert manifest["models"] in [[m.split("=")[0] if "=" in m else m.split(":")[1] for m in models] for models in sets]
+    assert manifest["models"] in [
+        [m.split("=")[0] if "=" in m else m.split(":")[1] for m in models] for models in sets
+    ]
 
 
-HOLDER = textwrap.dedent('''
+HOLDER = textwrap.dedent("""
     import sys, time
     from mvbench._lock import writer_lock
 
@@ -138,12 +168,16 @@ HOLDER = textwrap.dedent('''
     with writer_lock(folder, command, name=name):
         print("holding", flush=True)
         time.sleep(120)
-''')
+""")
 
 
 def _holder(folder: Path, command: str, name: str):
-    proc = subprocess.Popen([sys.executable, "-c", HOLDER, str(folder), command, name], stdout=subprocess.PIPE,
-                            text=True, env=child_env())
+    proc = subprocess.Popen(
+        [sys.executable, "-c", HOLDER, str(folder), command, name],
+        stdout=subprocess.PIPE,
+        text=True,
+        env=child_env(),
+    )
     assert proc.stdout.readline().strip() == "holding"
     return proc
 
@@ -155,7 +189,11 @@ def test_each_writing_command_takes_its_folder_lock(base, tmp_path, command):
     cohort = copy_tree(base, tmp_path / "cohort")
     session = sorted(cohort.glob("*/*/session.toml"))[0].parent
     if command == "triangulate":
-        folder, name, args = session, ".mvbench.triangulate.lock", ["triangulate", session, "--source", "sapiens"]
+        folder, name, args = (
+            session,
+            ".mvbench.triangulate.lock",
+            ["triangulate", session, "--source", "sapiens"],
+        )
         where = f"the triangulations of {session}"
     elif command == "predict":
         (session / "rec01" / "videos").mkdir()
@@ -164,17 +202,35 @@ def test_each_writing_command_takes_its_folder_lock(base, tmp_path, command):
 
         model = tm.peak_model(tmp_path / "peak.onnx", 17, (64, 48), "heatmap")
         folder, name = cohort, ".mvbench.predict-peak.lock"
-        args = ["predict", cohort, "--model", f"onnx:{model}:layout=coco17", "--out-source", "peak", "--no-progress"]
+        args = [
+            "predict",
+            cohort,
+            "--model",
+            f"onnx:{model}:layout=coco17",
+            "--out-source",
+            "peak",
+            "--no-progress",
+        ]
         where = f"keypoints/peak/ of {cohort}"
     elif command == "import openpose":
         openpose_folders(tmp_path / "op", ["cam01", "cam02", "cam03"])
         folder, name = tmp_path / "imported", ".mvbench.lock"
-        args = ["import", "openpose", "--cameras-from", tmp_path / "op", "--calibration", session / "calibration.toml",
-                "--out", folder]
+        args = [
+            "import",
+            "openpose",
+            "--cameras-from",
+            tmp_path / "op",
+            "--calibration",
+            session / "calibration.toml",
+            "--out",
+            folder,
+        ]
         where = str(folder)
     else:
         run = tmp_path / "run"
-        (tmp_path / "train.toml").write_text(f'[data]\ncohort = "{cohort}"\n[optim]\nsteps = 1\nwarmup_steps = 1\n')
+        (tmp_path / "train.toml").write_text(
+            f'[data]\ncohort = "{cohort}"\n[optim]\nsteps = 1\nwarmup_steps = 1\n'
+        )
         folder, name = tmp_path, ".run.mvbench.lock"
         args = ["distill", "train", tmp_path / "train.toml", "--out", run, "--no-progress"]
         where = str(run)
@@ -201,7 +257,7 @@ def test_a_killed_holder_blocks_nobody(base, tmp_path):
     _consistent(out)
 
 
-LIVE_WRITER = textwrap.dedent('''
+LIVE_WRITER = textwrap.dedent("""
     import sys, time
     import mvbench.evaluate.outputs as outputs
     from mvbench.evaluate.harness import Evaluation
@@ -209,7 +265,7 @@ LIVE_WRITER = textwrap.dedent('''
     outputs._finish = lambda stage, out: (print("staged", flush=True), time.sleep(120))  # complete, not moved yet
     ev = Evaluation(["m9"], [], [dict(model="m9", subject="s", session="x", recording="r", camera="c", problem="new")])
     outputs.write_outputs(sys.argv[1], ev)
-''')
+""")
 
 
 def test_a_set_a_live_run_is_staging_is_left_to_it(base, tmp_path):
@@ -218,8 +274,9 @@ def test_a_set_a_live_run_is_staging_is_left_to_it(base, tmp_path):
     out = tmp_path / "out"
     assert cli(*evaluate_args(base, out))[0] == 0
     tables = {k: v for k, v in hashes(out).items() if "/" not in k}
-    writer = subprocess.Popen([sys.executable, "-c", LIVE_WRITER, str(out)], stdout=subprocess.PIPE, text=True,
-                              env=child_env())
+    writer = subprocess.Popen(
+        [sys.executable, "-c", LIVE_WRITER, str(out)], stdout=subprocess.PIPE, text=True, env=child_env()
+    )
     try:
         assert writer.stdout.readline().strip() == "staged"
         stage = out / f".tables.partial.{writer.pid}"

@@ -37,14 +37,27 @@ def test_worst_8_modes_follow_the_umask(tmp_path, mask, file_mode, dir_mode):
         assert io.current_umask() == mask
         io.write_text(tmp_path / "a.txt", "x")
         io.save_npz(tmp_path / "b.npz", a=np.zeros(3))
-        ckpt.save_run_checkpoint(tmp_path / "run", head={"w": np.zeros(2)}, opt_state=None, step=1,
-                                 spec=ckpt.CheckpointSpec(config_text="", layout_json="{}", token_dim=1, hidden=1))
+        ckpt.save_run_checkpoint(
+            tmp_path / "run",
+            head={"w": np.zeros(2)},
+            opt_state=None,
+            step=1,
+            spec=ckpt.CheckpointSpec(config_text="", layout_json="{}", token_dim=1, hidden=1),
+        )
         cohort = write_tiny_cohort(tmp_path / "cohort")
         out = tmp_path / "out"
         assert cli(*evaluate_args(cohort, out))[0] == 0
-    files = [tmp_path / "a.txt", tmp_path / "b.npz", tmp_path / "run" / "checkpoints" / "step_00000001.npz",
-             tmp_path / "run" / "checkpoints" / "LATEST", one_camera_file(cohort), next(cohort.glob("*/*/session.toml")),
-             out / "summary.md", out / "per_infant.csv", out / "manifest.json"]
+    files = [
+        tmp_path / "a.txt",
+        tmp_path / "b.npz",
+        tmp_path / "run" / "checkpoints" / "step_00000001.npz",
+        tmp_path / "run" / "checkpoints" / "LATEST",
+        one_camera_file(cohort),
+        next(cohort.glob("*/*/session.toml")),
+        out / "summary.md",
+        out / "per_infant.csv",
+        out / "manifest.json",
+    ]
     files += list((out / "cache").rglob("*.*"))
     assert {str(p): oct(_mode(p)) for p in files} == {str(p): oct(file_mode) for p in files}
     dirs = [out, out / "cache", tmp_path / "run" / "checkpoints"]

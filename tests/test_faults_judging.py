@@ -16,7 +16,16 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from faults_util import cli, cli_output, copy_tree, error_lines, evaluate_args, hashes, one_camera_file, write_tiny_cohort
+from faults_util import (
+    cli,
+    cli_output,
+    copy_tree,
+    error_lines,
+    evaluate_args,
+    hashes,
+    one_camera_file,
+    write_tiny_cohort,
+)
 from helpers import KEYPOINT_FAULTS, npz_arrays, rewrite_npz
 
 
@@ -57,16 +66,22 @@ def _zero_frames_stale_bbox(a):
     a["keypoints"], a["frame_index"] = a["keypoints"][:0], a["frame_index"][:0]
 
 
-EDITS = {"fractional_frames": _frac_all, "fractional_unsampled": _frac_unsampled, "x_1e30_sampled": _huge_x_sampled,
-         "x_1e30_unsampled": _huge_x_unsampled, "confidence_unsampled": _conf_unsampled, "zero_frames": _zero_frames,
-         "zero_frames_stale_bbox": _zero_frames_stale_bbox}
+EDITS = {
+    "fractional_frames": _frac_all,
+    "fractional_unsampled": _frac_unsampled,
+    "x_1e30_sampled": _huge_x_sampled,
+    "x_1e30_unsampled": _huge_x_unsampled,
+    "confidence_unsampled": _conf_unsampled,
+    "zero_frames": _zero_frames,
+    "zero_frames_stale_bbox": _zero_frames_stale_bbox,
+}
 
 
 def _validate_findings(cohort):
     """``(code, errors, warnings)``: validate's ``PATH: PROBLEM`` lines."""
     code, err = cli("validate", cohort)
     lines = [ln for ln in err.splitlines() if ln.strip()]
-    warnings = [ln[len("warning: "):] for ln in lines if ln.startswith("warning: ")]
+    warnings = [ln[len("warning: ") :] for ln in lines if ln.startswith("warning: ")]
     errors = [ln for ln in lines if not ln.startswith(("warning: ", "mvbench: "))]
     return code, errors, warnings
 
@@ -96,7 +111,9 @@ def test_evaluate_lists_what_validate_finds_per_file(base, tmp_path, case, sourc
     assert v_code == (2 if errors else 0)
     assert code == (2 if errors else 0), err
     if errors:
-        assert error_lines(err)[-1].startswith(f"mvbench: error: {tables / 'problems.csv'}: 1 input(s) unusable")
+        assert error_lines(err)[-1].startswith(
+            f"mvbench: error: {tables / 'problems.csv'}: 1 input(s) unusable"
+        )
         assert not (out / "per_infant.csv").exists()  # OUT's own tables: only an accepted set
 
 
@@ -113,7 +130,8 @@ def test_a_refused_evaluate_keeps_the_complete_table_set(base, tmp_path):
     assert error_lines(err)[-1] == (
         f"mvbench: error: {out / 'partial' / 'problems.csv'}: 1 input(s) unusable (corrupt or invalid file, rejected "
         f"model output): the tables without them are in {out / 'partial'} and {out}'s own tables are unchanged; fix "
-        f"the inputs, or pass --allow-unusable to write the tables to {out}")
+        f"the inputs, or pass --allow-unusable to write the tables to {out}"
+    )
     assert {k: v for k, v in hashes(out, ignore=("cache/", "partial/")).items()} == good
     assert (out / "partial" / "manifest.json").is_file()
     fresh = tmp_path / "fresh"  # a first run refused: report points at partial/
@@ -122,7 +140,8 @@ def test_a_refused_evaluate_keeps_the_complete_table_set(base, tmp_path):
     assert code == 2 and error_lines(err) == [
         f"mvbench: error: {fresh / 'per_infant.csv'}: not found: {fresh / 'partial'} holds the tables of an evaluate "
         f"that refused some input (its problems.csv says which); fix them, or accept those tables with evaluate "
-        f"--allow-unusable"]
+        f"--allow-unusable"
+    ]
     # accepted: the tables go to OUT, and the superseded partial/ is removed
     assert cli(*evaluate_args(cohort, out, "--allow-unusable"))[0] == 0
     assert not (out / "partial").exists()
@@ -139,10 +158,14 @@ def test_listed_recording_and_heldout_subject_without_data(base, tmp_path):
     toml = session / "session.toml"
     toml.write_text(toml.read_text().replace('"rec01",', '"rec01",\n    "rec02",'))
     shutil.rmtree(cohort / "infant02")
-    missing_rec = (f"{session / 'rec02'}: recording rec02 is listed in {toml} but missing (no folder with keypoints/ "
-                   f"or videos/): restore it, or take it off the list")
-    missing_subject = (f"{cohort / 'infant02'}: held-out subject infant02 is listed in {cohort / 'cohort.toml'} but "
-                       f"has no recording (no <subject>/<session>/session.toml with recordings)")
+    missing_rec = (
+        f"{session / 'rec02'}: recording rec02 is listed in {toml} but missing (no folder with keypoints/ "
+        f"or videos/): restore it, or take it off the list"
+    )
+    missing_subject = (
+        f"{cohort / 'infant02'}: held-out subject infant02 is listed in {cohort / 'cohort.toml'} but "
+        f"has no recording (no <subject>/<session>/session.toml with recordings)"
+    )
     code, errors, _ = _validate_findings(cohort)
     assert code == 2 and errors == [missing_rec, missing_subject]
     out = tmp_path / "out"
@@ -150,8 +173,13 @@ def test_listed_recording_and_heldout_subject_without_data(base, tmp_path):
     assert code == 2 and f"warning: {missing_rec}" in err and f"warning: {missing_subject}" in err
     problems = pd.read_csv(out / "partial" / "problems.csv")
     rows = problems[problems["problem"].isin([missing_rec, missing_subject])]
-    assert rows[["subject", "recording"]].fillna("").values.tolist() == [["infant01", "rec02"], ["infant02", ""]]
-    assert error_lines(err)[-1].startswith(f"mvbench: error: {out / 'partial' / 'problems.csv'}: 2 input(s) unusable")
+    assert rows[["subject", "recording"]].fillna("").values.tolist() == [
+        ["infant01", "rec02"],
+        ["infant02", ""],
+    ]
+    assert error_lines(err)[-1].startswith(
+        f"mvbench: error: {out / 'partial' / 'problems.csv'}: 2 input(s) unusable"
+    )
     assert cli(*evaluate_args(cohort, out, "--allow-unusable"))[0] == 0
 
 
@@ -165,11 +193,25 @@ def test_swapped_extrinsics_are_warned_as_triangulate_warns(tmp_path):
     from mvbench.synth import SynthConfig, write_cohort
 
     cohort = tmp_path / "c"
-    write_cohort(cohort, SynthConfig(subjects=2, train_subjects=0, sessions_per_subject=1, recordings_per_session=1,
-                                     frames=100, cameras=5, image_size=(640, 480), seed=11, keypoint_form="plain"),
-                 overwrite=True)
+    write_cohort(
+        cohort,
+        SynthConfig(
+            subjects=2,
+            train_subjects=0,
+            sessions_per_subject=1,
+            recordings_per_session=1,
+            frames=100,
+            cameras=5,
+            image_size=(640, 480),
+            seed=11,
+            keypoint_form="plain",
+        ),
+        overwrite=True,
+    )
     out = tmp_path / "out"
-    code, err = cli("evaluate", cohort, "--model", "keypoints:sapiens", "--out", tmp_path / "clean", "--no-progress")
+    code, err = cli(
+        "evaluate", cohort, "--model", "keypoints:sapiens", "--out", tmp_path / "clean", "--no-progress"
+    )
     assert code == 0 and "residuals biased" not in err  # the true calibration: no warning
     calib = cohort / "infant01" / "s1" / "calibration.toml"
     doc = tomllib.loads(calib.read_text())
@@ -183,13 +225,22 @@ def test_swapped_extrinsics_are_warned_as_triangulate_warns(tmp_path):
     assert [ln.split(": camera ")[1].split(":")[0] for ln in flagged] == ["cam01", "cam02"]
     for ln in flagged:
         assert ln.startswith("warning: infant01/s1/rec01: camera cam0") and ln.endswith(
-            "its calibration disagrees with the detections; consider recalibrating it")
+            "its calibration disagrees with the detections; consider recalibrating it"
+        )
     problems = pd.read_csv(out / "problems.csv")
-    assert sorted(problems.loc[problems["problem"].str.contains("residuals biased"), "camera"]) == ["cam01", "cam02"]
-    code, printed, err = cli_output("triangulate", cohort / "infant01" / "s1", "--source", "sapiens", "--stride", "10")
+    assert sorted(problems.loc[problems["problem"].str.contains("residuals biased"), "camera"]) == [
+        "cam01",
+        "cam02",
+    ]
+    code, printed, err = cli_output(
+        "triangulate", cohort / "infant01" / "s1", "--source", "sapiens", "--stride", "10"
+    )
     assert code == 0, err
     said = [ln.strip() for ln in printed.splitlines() if "residuals biased" in ln]
-    assert [ln.split(":")[0] for ln in said] == ["camera cam01", "camera cam02"]  # the same cameras, the same line
+    assert [ln.split(":")[0] for ln in said] == [
+        "camera cam01",
+        "camera cam02",
+    ]  # the same cameras, the same line
 
 
 def _full_read_verdict(path, size):
@@ -215,8 +266,11 @@ def test_the_clean_file_shortcut_gives_the_full_reads_verdict(base, tmp_path):
 
     source = one_camera_file(base)
     size = (640, 480)
-    cases = {"clean": None, **{f"kp_{k}": v[0] for k, v in KEYPOINT_FAULTS.items()},
-             **{f"edit_{k}": v for k, v in EDITS.items()}}
+    cases = {
+        "clean": None,
+        **{f"kp_{k}": v[0] for k, v in KEYPOINT_FAULTS.items()},
+        **{f"edit_{k}": v for k, v in EDITS.items()},
+    }
     for name, change in cases.items():
         path = tmp_path / f"{name}.npz"
         path.write_bytes(source.read_bytes())
@@ -230,4 +284,6 @@ def test_the_clean_file_shortcut_gives_the_full_reads_verdict(base, tmp_path):
         assert check_keypoint_file(path, size) == _full_read_verdict(path, size), name
     clean = tmp_path / "clean.npz"
     assert files._screen(clean, size) is not None  # the shortcut is taken for the clean file …
-    assert files._screen(tmp_path / "kp_confidence_5.npz", size) is None  # … and not where a full read refuses
+    assert (
+        files._screen(tmp_path / "kp_confidence_5.npz", size) is None
+    )  # … and not where a full read refuses

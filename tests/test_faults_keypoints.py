@@ -66,7 +66,10 @@ def test_worst_10_corrupt_file_evaluate_exits_2_with_count(base, tmp_path, case)
     assert code == 2
     last = err.splitlines()[-1]
     tables = out / "partial"
-    assert last.startswith(f"mvbench: error: {tables / 'problems.csv'}: 1 input(s) unusable") and "--allow-unusable" in last
+    assert (
+        last.startswith(f"mvbench: error: {tables / 'problems.csv'}: 1 input(s) unusable")
+        and "--allow-unusable" in last
+    )
     assert not (out / "per_infant.csv").exists()  # OUT's own tables: only an accepted run writes them
     problems = pd.read_csv(tables / "problems.csv")
     row = problems[problems["problem"].str.contains(str(bad), regex=False)]

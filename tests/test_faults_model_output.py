@@ -13,7 +13,7 @@ import pytest
 
 from faults_util import cli, error_lines, write_tiny_cohort
 
-PLUGIN = textwrap.dedent('''
+PLUGIN = textwrap.dedent("""
     import numpy as np
     from mvbench.keypoints import KeypointSet
     from mvbench.sources.keypoints import KeypointsSource
@@ -64,7 +64,7 @@ PLUGIN = textwrap.dedent('''
 
     def bad_name():
         return BadName()
-''')
+""")
 
 CASES = {
     "xy2": "'keypoints' must be (T, J, 3)",
@@ -90,15 +90,26 @@ def test_worst_6_bad_model_output_is_reported_not_fatal_nor_scored(setup, tmp_pa
     """Worst #6: these aborted the run with a traceback or were scored silently."""
     cohort, plug = setup
     out = tmp_path / "out"
-    code, err = cli("evaluate", cohort, "--model", "keypoints:sapiens", "--model", f"module:{plug}:make:kind='{kind}'",
-                    "--out", out, "--no-progress")
+    code, err = cli(
+        "evaluate",
+        cohort,
+        "--model",
+        "keypoints:sapiens",
+        "--model",
+        f"module:{plug}:make:kind='{kind}'",
+        "--out",
+        out,
+        "--no-progress",
+    )
     assert code == 2 and "Traceback" not in err
     # cam02 of each of the 2 recordings
     tables = out / "partial"
-    assert error_lines(err) == [f"mvbench: error: {tables / 'problems.csv'}: 2 input(s) unusable (corrupt or invalid "
-                                f"file, rejected model output): the tables without them are in {tables} and {out}'s "
-                                f"own tables are unchanged; fix the inputs, or pass --allow-unusable to write the "
-                                f"tables to {out}"]
+    assert error_lines(err) == [
+        f"mvbench: error: {tables / 'problems.csv'}: 2 input(s) unusable (corrupt or invalid "
+        f"file, rejected model output): the tables without them are in {tables} and {out}'s "
+        f"own tables are unchanged; fix the inputs, or pass --allow-unusable to write the "
+        f"tables to {out}"
+    ]
     problems = pd.read_csv(tables / "problems.csv")
     bad = problems[problems["model"] == "plug"]
     assert len(bad) == 2 and (bad["camera"] == "cam02").all()
@@ -113,7 +124,15 @@ def test_worst_6_bad_model_output_is_reported_not_fatal_nor_scored(setup, tmp_pa
 
 def test_plugin_bug_outside_predict_is_one_line_exit_1(setup, tmp_path):
     cohort, plug = setup
-    args = ["evaluate", cohort, "--model", f"module:{plug}:bad_name", "--out", tmp_path / "o", "--no-progress"]
+    args = [
+        "evaluate",
+        cohort,
+        "--model",
+        f"module:{plug}:bad_name",
+        "--out",
+        tmp_path / "o",
+        "--no-progress",
+    ]
     code, err = cli(*args)
     assert code == 1 and "Traceback" not in err
     (line,) = error_lines(err)
@@ -125,7 +144,9 @@ def test_plugin_bug_outside_predict_is_one_line_exit_1(setup, tmp_path):
 
 def test_factory_failure_is_bad_input(setup, tmp_path):
     cohort, plug = setup
-    code, err = cli("evaluate", cohort, "--model", f"module:{plug}:make:kind=1,extra=2", "--out", tmp_path / "o")
+    code, err = cli(
+        "evaluate", cohort, "--model", f"module:{plug}:make:kind=1,extra=2", "--out", tmp_path / "o"
+    )
     assert code == 2
     (line,) = error_lines(err)
     assert "make(kind=, extra=) failed (TypeError" in line and not (tmp_path / "o").exists()

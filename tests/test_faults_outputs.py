@@ -19,8 +19,18 @@ from pathlib import Path
 
 import pytest
 
-from faults_util import (anipose_project, can_mount_readonly, cli, copy_tree, error_lines, hashes, openpose_folders,
-                         pose2sim_trial, run_readonly, write_tiny_cohort)
+from faults_util import (
+    anipose_project,
+    can_mount_readonly,
+    cli,
+    copy_tree,
+    error_lines,
+    hashes,
+    openpose_folders,
+    pose2sim_trial,
+    run_readonly,
+    write_tiny_cohort,
+)
 
 HERE = Path(__file__).parent
 
@@ -39,7 +49,10 @@ def project(tmp_path_factory):
     cohort = write_tiny_cohort(root / "cohort")
     rec = sorted(cohort.glob("*/*/rec01"))[0]
     assert cli("triangulate", rec, "--source", "sapiens")[0] == 0
-    assert cli("evaluate", cohort, "--model", "keypoints:sapiens", "--out", root / "results", "--no-progress")[0] == 0
+    assert (
+        cli("evaluate", cohort, "--model", "keypoints:sapiens", "--out", root / "results", "--no-progress")[0]
+        == 0
+    )
     from mvbench import read_rig
 
     rig = read_rig(rec.parent / "calibration.toml")
@@ -55,30 +68,115 @@ def project(tmp_path_factory):
 
 # command → (its arguments with OUT for the output path, the option named, kind written, its inputs)
 COMMANDS = {
-    "evaluate": (lambda p, out: ["evaluate", p["cohort"], "--model", "keypoints:sapiens", "--out", out, "--no-progress"],
-                 "--out", "dir", lambda p: [p["cohort"]]),
-    "report": (lambda p, out: ["report", p["root"] / "results", "--baseline", "sapiens", "--out", out],
-               "--out", "dir", None),
-    "export": (lambda p, out: ["export", p["rec"], "--source", "sapiens", "--out", out],
-               "--out", "file", lambda p: [p["rec"] / "triangulated" / "sapiens.npz", p["calibration"]]),
-    "overlay": (lambda p, out: ["overlay", p["rec"], "--frames", "0", "--out", out], "--out", "dir",
-                lambda p: [p["rec"]]),
-    "synth": (lambda p, out: ["synth", out, "--subjects", "1", "--train-subjects", "0", "--frames", "5",
-                              "--cameras", "2", "--no-board-videos"], "COHORT", "dir", None),
-    "import openpose": (lambda p, out: ["import", "openpose", "--cameras-from", p["root"] / "openpose",
-                                        "--calibration", p["calibration"], "--out", out],
-                        "--out", "dir", lambda p: [p["root"] / "openpose"]),
-    "import anipose": (lambda p, out: ["import", "anipose", p["root"] / "anipose", "--out", out], "--out", "dir",
-                       lambda p: [p["root"] / "anipose"]),
-    "import pose2sim": (lambda p, out: ["import", "pose2sim", p["root"] / "pose2sim" / "T00", "--out", out], "--out",
-                        "dir", lambda p: [p["root"] / "pose2sim" / "T00"]),
-    "distill sweep": (lambda p, out: ["distill", "sweep", p["root"] / "train.toml", "--out", out, "--no-progress"],
-                      "--out", "dir", None),
-    "distill train": (lambda p, out: ["distill", "train", p["root"] / "train.toml", "--out", out, "--no-progress"],
-                      "--out", "dir", None),
-    "distill teach": (lambda p, out: ["distill", "teach", p["cohort"], "--pose", "onnx:pose.onnx", "--depth",
-                                      "onnx:depth.onnx", "--normals", "onnx:normals.onnx", "--seg", "onnx:seg.onnx",
-                                      "--out", out], "--out", "dir", None),
+    "evaluate": (
+        lambda p, out: [
+            "evaluate",
+            p["cohort"],
+            "--model",
+            "keypoints:sapiens",
+            "--out",
+            out,
+            "--no-progress",
+        ],
+        "--out",
+        "dir",
+        lambda p: [p["cohort"]],
+    ),
+    "report": (
+        lambda p, out: ["report", p["root"] / "results", "--baseline", "sapiens", "--out", out],
+        "--out",
+        "dir",
+        None,
+    ),
+    "export": (
+        lambda p, out: ["export", p["rec"], "--source", "sapiens", "--out", out],
+        "--out",
+        "file",
+        lambda p: [p["rec"] / "triangulated" / "sapiens.npz", p["calibration"]],
+    ),
+    "overlay": (
+        lambda p, out: ["overlay", p["rec"], "--frames", "0", "--out", out],
+        "--out",
+        "dir",
+        lambda p: [p["rec"]],
+    ),
+    "synth": (
+        lambda p, out: [
+            "synth",
+            out,
+            "--subjects",
+            "1",
+            "--train-subjects",
+            "0",
+            "--frames",
+            "5",
+            "--cameras",
+            "2",
+            "--no-board-videos",
+        ],
+        "COHORT",
+        "dir",
+        None,
+    ),
+    "import openpose": (
+        lambda p, out: [
+            "import",
+            "openpose",
+            "--cameras-from",
+            p["root"] / "openpose",
+            "--calibration",
+            p["calibration"],
+            "--out",
+            out,
+        ],
+        "--out",
+        "dir",
+        lambda p: [p["root"] / "openpose"],
+    ),
+    "import anipose": (
+        lambda p, out: ["import", "anipose", p["root"] / "anipose", "--out", out],
+        "--out",
+        "dir",
+        lambda p: [p["root"] / "anipose"],
+    ),
+    "import pose2sim": (
+        lambda p, out: ["import", "pose2sim", p["root"] / "pose2sim" / "T00", "--out", out],
+        "--out",
+        "dir",
+        lambda p: [p["root"] / "pose2sim" / "T00"],
+    ),
+    "distill sweep": (
+        lambda p, out: ["distill", "sweep", p["root"] / "train.toml", "--out", out, "--no-progress"],
+        "--out",
+        "dir",
+        None,
+    ),
+    "distill train": (
+        lambda p, out: ["distill", "train", p["root"] / "train.toml", "--out", out, "--no-progress"],
+        "--out",
+        "dir",
+        None,
+    ),
+    "distill teach": (
+        lambda p, out: [
+            "distill",
+            "teach",
+            p["cohort"],
+            "--pose",
+            "onnx:pose.onnx",
+            "--depth",
+            "onnx:depth.onnx",
+            "--normals",
+            "onnx:normals.onnx",
+            "--seg",
+            "onnx:seg.onnx",
+            "--out",
+            out,
+        ],
+        "--out",
+        "dir",
+        None,
+    ),
 }
 
 
@@ -86,7 +184,8 @@ def _expect(case: str, option: str, kind: str, out: Path, project: dict) -> str:
     """The start of the one error line each case must give."""
     want = "folder" if kind == "dir" else "file"
     return {
-        "wrong_kind": f"{out}: {option} is a file; give a folder" if kind == "dir"
+        "wrong_kind": f"{out}: {option} is a file; give a folder"
+        if kind == "dir"
         else f"{out}: {option} is a folder; give a file name",
         "under_a_file": f"{out}: {option}: {project['root'] / 'afile'} is a file, not a folder",
         "proc": f"{out}: {option} is not writable (cannot create files in /proc",
@@ -108,8 +207,12 @@ def _out_for(case: str, kind: str, project: dict, command: str) -> Path:
     return COMMANDS[command][3](project)[0]  # "input"
 
 
-CASES = [(command, case) for command in COMMANDS for case in ("wrong_kind", "under_a_file", "proc", "loop", "input")
-         if case != "input" or COMMANDS[command][3] is not None]
+CASES = [
+    (command, case)
+    for command in COMMANDS
+    for case in ("wrong_kind", "under_a_file", "proc", "loop", "input")
+    if case != "input" or COMMANDS[command][3] is not None
+]
 
 
 @pytest.mark.parametrize("command, case", CASES, ids=[f"{c}-{k}" for c, k in CASES])
@@ -131,8 +234,10 @@ def test_export_onto_its_own_input_keeps_the_triangulation(project):
     digest = hashes(tri.parent)
     code, err = cli("export", project["rec"], "--source", "sapiens", "--format", "csv", "--out", tri)
     assert code == 2
-    assert error_lines(err) == [f"mvbench: error: {tri}: --out is an input of this command ({tri}): writing it would "
-                                f"destroy what is read; give another file"]
+    assert error_lines(err) == [
+        f"mvbench: error: {tri}: --out is an input of this command ({tri}): writing it would "
+        f"destroy what is read; give another file"
+    ]
     assert hashes(tri.parent) == digest
     from mvbench.triangulation import read_triangulation
 
@@ -148,17 +253,19 @@ def test_triangulate_into_a_file_named_triangulated(project, tmp_path):
     before = snapshot(tmp_path)
     code, err = cli("triangulate", rec, "--source", "sapiens")
     assert code == 2
-    assert error_lines(err) == [f"mvbench: error: {rec / 'triangulated'}: the output folder is a file; give a folder "
-                                f"(the command writes several files in it)"]
+    assert error_lines(err) == [
+        f"mvbench: error: {rec / 'triangulated'}: the output folder is a file; give a folder "
+        f"(the command writes several files in it)"
+    ]
     assert snapshot(tmp_path) == before
 
 
-READONLY_SCRIPT = textwrap.dedent('''
+READONLY_SCRIPT = textwrap.dedent("""
     import json, sys
     sys.path.insert(0, {tests!r})
     from faults_util import cli
     print(json.dumps([cli(*args) for args in json.loads(sys.argv[1])]))
-''')
+""")
 
 
 @pytest.mark.skipif(not can_mount_readonly(), reason="needs unshare -m and mount (a read-only bind mount)")
@@ -173,11 +280,15 @@ def test_outputs_on_a_read_only_mount(project, tmp_path):
     for command, (args, option, kind, _) in COMMANDS.items():
         out = ro / ("out.trc" if kind == "file" else "out")
         runs.append([str(a) for a in args(project, out)])
-        expected.append(f"mvbench: error: {out}: {option} is not writable (cannot create files in {ro}: "
-                        f"Read-only file system)")
+        expected.append(
+            f"mvbench: error: {out}: {option} is not writable (cannot create files in {ro}: "
+            f"Read-only file system)"
+        )
     runs.append(["triangulate", str(rec), "--source", "sapiens", "--force"])
-    expected.append(f"mvbench: error: {rec / 'triangulated'}: the output folder is not writable (cannot create files "
-                    f"in it: Read-only file system)")
+    expected.append(
+        f"mvbench: error: {rec / 'triangulated'}: the output folder is not writable (cannot create files "
+        f"in it: Read-only file system)"
+    )
     before, before_cohort = snapshot(project["root"]), snapshot(cohort)
     done = run_readonly([ro, cohort], READONLY_SCRIPT.format(tests=str(HERE)), json.dumps(runs), timeout=600)
     assert done.returncode == 0, done.stderr
@@ -196,5 +307,7 @@ def test_overlay_mp4_onto_a_folder(project, tmp_path):
     before = snapshot(tmp_path)
     code, err = cli("overlay", project["rec"], "--frames", "0,10", "--out", out, "--mp4")
     assert code == 2
-    assert error_lines(err) == [f"mvbench: error: {out / f'{stem}_frames0-10.mp4'}: --mp4 is a folder; give a file name"]
+    assert error_lines(err) == [
+        f"mvbench: error: {out / f'{stem}_frames0-10.mp4'}: --mp4 is a folder; give a file name"
+    ]
     assert snapshot(tmp_path) == before

@@ -17,7 +17,7 @@ import pytest
 
 from faults_util import RUN_CLI, child_env, cli, evaluate_args, hashes, write_tiny_cohort
 
-SLOW_PLUGIN = textwrap.dedent('''
+SLOW_PLUGIN = textwrap.dedent("""
     import pathlib, time
 
     class Slow:
@@ -32,7 +32,7 @@ SLOW_PLUGIN = textwrap.dedent('''
 
     def make(marker):
         return Slow(marker)
-''')
+""")
 
 
 def _tables(out):
@@ -50,8 +50,10 @@ def _sigint_default():
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
-SIGNALS = {"SIGINT": (signal.SIGINT, 130, "mvbench: interrupted (Ctrl-C)"),
-           "SIGTERM": (signal.SIGTERM, 143, "mvbench: terminated (SIGTERM)")}
+SIGNALS = {
+    "SIGINT": (signal.SIGINT, 130, "mvbench: interrupted (Ctrl-C)"),
+    "SIGTERM": (signal.SIGTERM, 143, "mvbench: terminated (SIGTERM)"),
+}
 
 
 def _interrupt_once(proc, marker, timeout_s: float, never: str, sig=signal.SIGINT) -> str:
@@ -81,10 +83,27 @@ def test_worst_2_ctrl_c_exits_130_with_one_line(tmp_path, name):
     before = _tables(out)
     (tmp_path / "slow.py").write_text(SLOW_PLUGIN)
     marker = tmp_path / "marker"
-    proc = subprocess.Popen([sys.executable, "-c", RUN_CLI, "evaluate", str(cohort), "--model", "keypoints:sapiens",
-                             "--model", f"module:{tmp_path / 'slow.py'}:make:marker='{marker}'", "--out", str(out),
-                             "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(),
-                             preexec_fn=_sigint_default)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            RUN_CLI,
+            "evaluate",
+            str(cohort),
+            "--model",
+            "keypoints:sapiens",
+            "--model",
+            f"module:{tmp_path / 'slow.py'}:make:marker='{marker}'",
+            "--out",
+            str(out),
+            "--no-progress",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=_env(),
+        preexec_fn=_sigint_default,
+    )
     err = _interrupt_once(proc, marker, 120, "the run never reached the model", sig)
     assert proc.returncode == code, err
     assert "Traceback" not in err
@@ -94,7 +113,7 @@ def test_worst_2_ctrl_c_exits_130_with_one_line(tmp_path, name):
     assert not list(out.rglob("*.tmp")) and not [p.name for p in out.iterdir() if p.name.startswith(".")]
 
 
-SLOW_TEACHER = textwrap.dedent('''
+SLOW_TEACHER = textwrap.dedent("""
     import pathlib, time
 
     def make(marker):
@@ -102,7 +121,7 @@ SLOW_TEACHER = textwrap.dedent('''
             pathlib.Path(marker).write_text("labelling")  # the trainer is loading its first frames
             time.sleep(120)
         return label
-''')
+""")
 
 
 @pytest.mark.parametrize("name", sorted(SIGNALS))
@@ -110,18 +129,28 @@ def test_worst_2_ctrl_c_in_distill_train_exits_130(tmp_path, name):
     from mvbench.synth import SynthConfig, write_cohort
 
     sig, code, line = SIGNALS[name]
-    write_cohort(tmp_path / "cohort", SynthConfig(subjects=1, train_subjects=2, frames=30, cameras=2,
-                                                  recordings_per_session=1, seed=2), overwrite=True)
+    write_cohort(
+        tmp_path / "cohort",
+        SynthConfig(subjects=1, train_subjects=2, frames=30, cameras=2, recordings_per_session=1, seed=2),
+        overwrite=True,
+    )
     (tmp_path / "teacher.py").write_text(SLOW_TEACHER)
     marker = tmp_path / "marker"
     cfg = tmp_path / "train.toml"
     teacher = f"module:{tmp_path / 'teacher.py'}:make:marker='{marker}'"
-    cfg.write_text(f'[data]\ncohort = "cohort"\nteacher = "{teacher}"\ncrop_hw = [32, 24]\nmesh_spacing_mm = 30.0\n'
-                   '[features]\ntoken_dim = 32\nhidden = 32\n[optim]\nsteps = 2\nwarmup_steps = 1\n')
+    cfg.write_text(
+        f'[data]\ncohort = "cohort"\nteacher = "{teacher}"\ncrop_hw = [32, 24]\nmesh_spacing_mm = 30.0\n'
+        "[features]\ntoken_dim = 32\nhidden = 32\n[optim]\nsteps = 2\nwarmup_steps = 1\n"
+    )
     run = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-c", RUN_CLI, "distill", "train", str(cfg), "--out", str(run),
-                             "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(),
-                             preexec_fn=_sigint_default)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", RUN_CLI, "distill", "train", str(cfg), "--out", str(run), "--no-progress"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=_env(),
+        preexec_fn=_sigint_default,
+    )
     err = _interrupt_once(proc, marker, 240, "the trainer never asked the teacher", sig)
     assert proc.returncode == code and "Traceback" not in err, err
     assert [ln for ln in err.splitlines() if ln.strip()][-1].startswith(line)
@@ -129,7 +158,7 @@ def test_worst_2_ctrl_c_in_distill_train_exits_130(tmp_path, name):
     assert not list(tmp_path.glob(".*.lock"))  # the run's writer lock went with it
 
 
-WRITER = textwrap.dedent('''
+WRITER = textwrap.dedent("""
     import sys
     from mvbench.evaluate.harness import Evaluation
     from mvbench.evaluate.outputs import write_outputs
@@ -142,7 +171,7 @@ WRITER = textwrap.dedent('''
                                             problem=f"set {i}")])
         write_outputs(out, ev)
         print(i, flush=True)
-''')
+""")
 
 
 @pytest.mark.parametrize("delay_s", [0.3, 0.7, 1.3])
@@ -155,7 +184,9 @@ def test_sigkill_between_table_writes_never_mixes_two_sets(tmp_path, delay_s):
     out = tmp_path / "out"
     script = tmp_path / "writer.py"
     script.write_text(WRITER)
-    proc = subprocess.Popen([sys.executable, str(script), str(out)], stdout=subprocess.PIPE, text=True, env=_env())
+    proc = subprocess.Popen(
+        [sys.executable, str(script), str(out)], stdout=subprocess.PIPE, text=True, env=_env()
+    )
     first = proc.stdout.readline()  # one complete set exists
     assert first.strip() == "1"
     time.sleep(delay_s)
@@ -171,7 +202,7 @@ def test_sigkill_between_table_writes_never_mixes_two_sets(tmp_path, delay_s):
     assert f"{model}," in (out / "problems.csv").read_text()  # the tables are of the manifest's set
 
 
-HALF_WRITER = textwrap.dedent('''
+HALF_WRITER = textwrap.dedent("""
     import sys, time
     from mvbench._atomic import atomic_path
 
@@ -179,14 +210,15 @@ HALF_WRITER = textwrap.dedent('''
         tmp.write_bytes(b"half a file")
         print(tmp, flush=True)
         time.sleep(120)
-''')
+""")
 
 
 def _half_written(target, kill: bool):
     """A real process in the middle of an atomic write of ``target``: ``(process, its temporary)``,
     the process SIGKILLed (its temporary stays, as after a power cut) or left running."""
-    proc = subprocess.Popen([sys.executable, "-c", HALF_WRITER, str(target)], stdout=subprocess.PIPE, text=True,
-                            env=_env())
+    proc = subprocess.Popen(
+        [sys.executable, "-c", HALF_WRITER, str(target)], stdout=subprocess.PIPE, text=True, env=_env()
+    )
     tmp = Path(proc.stdout.readline().strip())
     assert tmp.is_file() and f".{proc.pid}-" in tmp.name
     if kill:
@@ -219,8 +251,13 @@ def test_resume_removes_the_checkpoint_a_killed_save_left(tmp_path):
     from distill import checkpoint as ckpt
 
     run = tmp_path / "run"
-    ckpt.save_run_checkpoint(run, head={"w": np.zeros((3, 2), np.float32)}, opt_state=None, step=10,
-                             spec=ckpt.CheckpointSpec(config_text="", layout_json="{}", token_dim=2, hidden=3))
+    ckpt.save_run_checkpoint(
+        run,
+        head={"w": np.zeros((3, 2), np.float32)},
+        opt_state=None,
+        step=10,
+        spec=ckpt.CheckpointSpec(config_text="", layout_json="{}", token_dim=2, hidden=3),
+    )
     _, stale = _half_written(run / "checkpoints" / "step_00000020.npz", kill=True)
     before = hashes(run)
     assert any(".tmp" in k for k in before)
@@ -239,7 +276,9 @@ def test_another_machines_temporary_is_not_judged_from_here(tmp_path):
     nothing here, so its temporary stays; a dead writer's of this machine goes."""
     from mvbench import _atomic
 
-    done = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    done = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True
+    )
     dead = int(done.stdout)  # a process that has exited
     other_host = "0" * 8 if _atomic.HOST_TAG != "0" * 8 else "1" * 8
     ours = tmp_path / f".x.json.{dead}-{_atomic.HOST_TAG}.abcd1234.tmp"

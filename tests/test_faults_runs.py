@@ -17,9 +17,14 @@ def _head(value: float):
 
 
 def _save(run, step, value=0.0, config_text="", keep=None):
-    return ckpt.save_run_checkpoint(run, keep=keep, head=_head(value), opt_state=None, step=step,
-                                    spec=ckpt.CheckpointSpec(config_text=config_text, layout_json="{}", token_dim=2,
-                                                             hidden=3))
+    return ckpt.save_run_checkpoint(
+        run,
+        keep=keep,
+        head=_head(value),
+        opt_state=None,
+        step=step,
+        spec=ckpt.CheckpointSpec(config_text=config_text, layout_json="{}", token_dim=2, hidden=3),
+    )
 
 
 def _old_run(run, cfg_text="old = true\n"):
@@ -48,7 +53,9 @@ def test_worst_1_fresh_run_into_existing_run_is_refused(tmp_path):
     code, err = cli("distill", "train", _config_file(tmp_path), "--out", run, "--no-progress")
     assert code == 2
     (line,) = error_lines(err)
-    assert line.startswith(f"mvbench: error: {run}: is not empty (checkpoints, config.toml, log.csv; 2 checkpoint(s))")
+    assert line.startswith(
+        f"mvbench: error: {run}: is not empty (checkpoints, config.toml, log.csv; 2 checkpoint(s))"
+    )
     assert "--resume" in line and "--force" in line
     assert hashes(run) == before
 
@@ -62,8 +69,9 @@ def test_worst_1_failing_config_never_overwrites_the_runs_config(tmp_path):
     code, err = cli("distill", "train", bad, "--out", run, "--force", "--no-progress")
     assert code == 2 and "optim.lr must be > 0.0" in err
     # a config that parses but cannot start (no such cohort), even with --force
-    code, err = cli("distill", "train", _config_file(tmp_path, cohort="nowhere"), "--out", run, "--force",
-                    "--no-progress")
+    code, err = cli(
+        "distill", "train", _config_file(tmp_path, cohort="nowhere"), "--out", run, "--force", "--no-progress"
+    )
     assert code == 2 and "cohort directory not found" in err
     assert hashes(run) == before
 
@@ -126,7 +134,9 @@ def test_resume_with_changed_config_lists_the_keys(tmp_path):
 
 
 def test_resume_and_force_together_is_refused(tmp_path):
-    code, err = cli("distill", "train", _config_file(tmp_path), "--out", tmp_path / "r", "--resume", "--force")
+    code, err = cli(
+        "distill", "train", _config_file(tmp_path), "--out", tmp_path / "r", "--resume", "--force"
+    )
     assert code == 2 and "give one of them" in err
 
 
@@ -136,8 +146,14 @@ def test_batch_too_large_for_memory_is_refused_early(tmp_path):
 
     (tmp_path / "cohort").mkdir()
     t0 = time.perf_counter()
-    code, err = cli("distill", "train", _config_file(tmp_path, batch_size=100000), "--out", tmp_path / "r",
-                    "--no-progress")
+    code, err = cli(
+        "distill",
+        "train",
+        _config_file(tmp_path, batch_size=100000),
+        "--out",
+        tmp_path / "r",
+        "--no-progress",
+    )
     assert code == 2
     (line,) = error_lines(err)
     assert "optim.batch_size = 100000 needs ≈" in line and "use optim.batch_size ≤" in line
@@ -156,13 +172,25 @@ def test_forced_rerun_and_allowed_config_change_end_to_end(tmp_path):
     from mvbench.synth import SynthConfig, write_cohort
 
     cohort = tmp_path / "cohort"
-    write_cohort(cohort, SynthConfig(subjects=1, train_subjects=3, frames=60, cameras=2, recordings_per_session=1,
-                                     seed=5), overwrite=True)
-    cfg = demo_config(cohort, data={"crop_hw": [32, 24], "mesh_spacing_mm": 30.0},
-                      optim={"batch_size": 2, "steps": 2, "warmup_steps": 1, "lr": 1e-3},
-                      features={"token_dim": 32, "hidden": 32},
-                      train={"val_every": 1, "val_batches": 1, "log_every": 1, "ckpt_every": 1, "progress": False,
-                             "keep_checkpoints": 1})
+    write_cohort(
+        cohort,
+        SynthConfig(subjects=1, train_subjects=3, frames=60, cameras=2, recordings_per_session=1, seed=5),
+        overwrite=True,
+    )
+    cfg = demo_config(
+        cohort,
+        data={"crop_hw": [32, 24], "mesh_spacing_mm": 30.0},
+        optim={"batch_size": 2, "steps": 2, "warmup_steps": 1, "lr": 1e-3},
+        features={"token_dim": 32, "hidden": 32},
+        train={
+            "val_every": 1,
+            "val_batches": 1,
+            "log_every": 1,
+            "ckpt_every": 1,
+            "progress": False,
+            "keep_checkpoints": 1,
+        },
+    )
     run = tmp_path / "run"
     _old_run(run)
     cfg_path = tmp_path / "cfg.toml"
@@ -172,9 +200,13 @@ def test_forced_rerun_and_allowed_config_change_end_to_end(tmp_path):
     assert [p.name for p in ckpt.run_checkpoints(ckdir)] == ["step_00000002.npz"]
     assert (ckdir / (ckdir / "LATEST").read_text().strip()).is_file()
     assert load_config(run / "config.toml").to_dict() == cfg.absolute().to_dict()
-    assert checkpoint_source(run)._key == checkpoint_source(ckdir / "step_00000002.npz")._key  # the head digest
+    assert (
+        checkpoint_source(run)._key == checkpoint_source(ckdir / "step_00000002.npz")._key
+    )  # the head digest
     edited = tmp_path / "edited.toml"
     edited.write_text(dump_config(cfg.replace(optim={"lr": 5e-4, "steps": 3})))
     assert cli("distill", "train", edited, "--out", run, "--resume", "--no-progress")[0] == 2
-    res = train(load_config(edited), run, policy=RunPolicy(resume=True, allow_config_change=True), progress=False)
+    res = train(
+        load_config(edited), run, policy=RunPolicy(resume=True, allow_config_change=True), progress=False
+    )
     assert res.step == 3 and load_config(run / "config.toml").optim.lr == 5e-4

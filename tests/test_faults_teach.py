@@ -15,15 +15,39 @@ def test_teach_relabels_after_a_reexported_model_and_keeps_otherwise(tmp_path):
     from mvbench.synth import SynthConfig, write_cohort
     from mvbench.synth.video import render_cohort_videos
 
-    write_cohort(tmp_path / "c", SynthConfig(subjects=1, train_subjects=0, recordings_per_session=1, frames=20,
-                                             cameras=2, image_size=(320, 240), seed=5))
+    write_cohort(
+        tmp_path / "c",
+        SynthConfig(
+            subjects=1,
+            train_subjects=0,
+            recordings_per_session=1,
+            frames=20,
+            cameras=2,
+            image_size=(320, 240),
+            seed=5,
+        ),
+    )
     render_cohort_videos(tmp_path / "c")
     wh = (48, 64)
     pose = tm.peak_model(tmp_path / "pose.onnx", 308, wh, "heatmap")
     dense = {t: tm.dense_model(tmp_path / f"{t}.onnx", wh, t) for t in ("depth", "normals", "seg")}
-    args = ["distill", "teach", tmp_path / "c", "--pose", f"onnx:{pose}:layout=goliath308", "--depth",
-            f"onnx:{dense['depth']}", "--normals", f"onnx:{dense['normals']}", "--seg", f"onnx:{dense['seg']}",
-            "--out", tmp_path / "cache", "--crop", "64x48"]
+    args = [
+        "distill",
+        "teach",
+        tmp_path / "c",
+        "--pose",
+        f"onnx:{pose}:layout=goliath308",
+        "--depth",
+        f"onnx:{dense['depth']}",
+        "--normals",
+        f"onnx:{dense['normals']}",
+        "--seg",
+        f"onnx:{dense['seg']}",
+        "--out",
+        tmp_path / "cache",
+        "--crop",
+        "64x48",
+    ]
     code, out, err = cli_output(*args)
     assert code == 0 and "4 label(s) written, 0 kept" in out, err  # 2 cameras × frames 0, 10
     label = tmp_path / "cache" / "infant01" / "s1" / "rec01" / "cam01" / "000010.npz"
@@ -47,19 +71,45 @@ def test_teach_warns_of_a_video_shorter_than_its_header(tmp_path):
     from mvbench.synth import SynthConfig, write_cohort
     from mvbench.synth.video import render_cohort_videos
 
-    write_cohort(tmp_path / "c", SynthConfig(subjects=1, train_subjects=0, recordings_per_session=1, frames=30,
-                                             cameras=2, image_size=(320, 240), seed=5))
+    write_cohort(
+        tmp_path / "c",
+        SynthConfig(
+            subjects=1,
+            train_subjects=0,
+            recordings_per_session=1,
+            frames=30,
+            cameras=2,
+            image_size=(320, 240),
+            seed=5,
+        ),
+    )
     render_cohort_videos(tmp_path / "c")
     video = tmp_path / "c" / "infant01" / "s1" / "rec01" / "videos" / "cam02.mp4"
     assert faststart_truncated(video, 0.4) == 30
     wh = (48, 64)
     pose = tm.peak_model(tmp_path / "pose.onnx", 308, wh, "heatmap")
     dense = {t: tm.dense_model(tmp_path / f"{t}.onnx", wh, t) for t in ("depth", "normals", "seg")}
-    code, out, err = cli_output("distill", "teach", tmp_path / "c", "--pose", f"onnx:{pose}:layout=goliath308",
-                                "--depth", f"onnx:{dense['depth']}", "--normals", f"onnx:{dense['normals']}",
-                                "--seg", f"onnx:{dense['seg']}", "--out", tmp_path / "cache", "--crop", "64x48")
+    code, out, err = cli_output(
+        "distill",
+        "teach",
+        tmp_path / "c",
+        "--pose",
+        f"onnx:{pose}:layout=goliath308",
+        "--depth",
+        f"onnx:{dense['depth']}",
+        "--normals",
+        f"onnx:{dense['normals']}",
+        "--seg",
+        f"onnx:{dense['seg']}",
+        "--out",
+        tmp_path / "cache",
+        "--crop",
+        "64x48",
+    )
     assert code == 0, err
-    labels = sorted(p.stem for p in (tmp_path / "cache" / "infant01" / "s1" / "rec01" / "cam02").glob("*.npz"))
+    labels = sorted(
+        p.stem for p in (tmp_path / "cache" / "infant01" / "s1" / "rec01" / "cam02").glob("*.npz")
+    )
     full = sorted(p.stem for p in (tmp_path / "cache" / "infant01" / "s1" / "rec01" / "cam01").glob("*.npz"))
     assert len(labels) < len(full) == 3
     warned = [ln for ln in (out + err).splitlines() if str(video) in ln]

@@ -20,7 +20,7 @@ class MeanColourRunner:
     def run(self, image_rgb, boxes, K):
         self.calls.append((np.asarray(boxes).copy(), np.asarray(K).copy(), image_rgb.shape))
         x0, y0, x1, y1 = np.round(boxes[0]).astype(int)
-        patch = image_rgb[max(y0, 0):y1, max(x0, 0):x1].reshape(-1, 3).astype(np.float32)
+        patch = image_rgb[max(y0, 0) : y1, max(x0, 0) : x1].reshape(-1, 3).astype(np.float32)
         tok = np.concatenate([patch.mean(0) / 255.0, boxes[0] / 100.0, [1.0]])[None]
         return tok, np.zeros((1, 522), np.float32)
 
@@ -30,8 +30,11 @@ def cohort(tmp_path_factory):
     from mvbench.synth import SynthConfig, write_cohort
 
     path = tmp_path_factory.mktemp("feat_cohort")
-    write_cohort(path, SynthConfig(subjects=1, train_subjects=0, frames=12, cameras=2, recordings_per_session=1,
-                                   seed=2), overwrite=True)
+    write_cohort(
+        path,
+        SynthConfig(subjects=1, train_subjects=0, frames=12, cameras=2, recordings_per_session=1, seed=2),
+        overwrite=True,
+    )
     return path
 
 
@@ -44,7 +47,7 @@ def _write_video(rec, cam, n, size):
     for f in range(n):
         img = np.zeros((H, W, 3), np.uint8)
         img[:, : W // 2, 2] = 10 * f
-        img[:, W // 2:, 1] = 200
+        img[:, W // 2 :, 1] = 200
         vw.write(img)
     vw.release()
 
@@ -59,7 +62,7 @@ def test_plugin_reads_crops_and_writes_the_cache(cohort, tmp_path):
     _write_video(rec, cam, 12, (160, 120))
     runner = MeanColourRunner()
     feats = SAM3DBodyFeatures(runner, cache=tmp_path / "tokens")
-    fi = np.array([2, 5, 9, 30])                     # 30 is past the video's end
+    fi = np.array([2, 5, 9, 30])  # 30 is past the video's end
     bbox = np.array([[0, 0, 40, 60], [0, 0, 40, 60], [100, 10, 150, 90], [0, 0, 40, 60]], float)
     bbox_nan = bbox.copy()
     tok = feats.tokens(rec, cam, fi, bbox)
@@ -92,7 +95,7 @@ def test_nan_bbox_and_missing_video(cohort, tmp_path):
     from mvbench.errors import InputError
 
     rec = load_cohort(cohort).subjects[0].recordings[0]
-    cam = rec.session.rig().names[1]                 # no video written for this camera
+    cam = rec.session.rig().names[1]  # no video written for this camera
     feats = SAM3DBodyFeatures(MeanColourRunner())
     assert np.all(np.isnan(feats.tokens(rec, cam, np.array([0]), np.full((1, 4), np.nan))))
     with pytest.raises(InputError, match="video"):

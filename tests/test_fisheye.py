@@ -19,13 +19,17 @@ DIST = np.array([0.05, -0.02, 0.004, -0.0007])
 def _fisheye_camera(seed=0, name="fe"):
     rng = np.random.default_rng(seed)
     R, t = look_at(np.array([rng.uniform(-900, 900), rng.uniform(-900, 900), 1500.0]), np.zeros(3))
-    K = np.array([[620.0, 0.4, 640.0 + rng.uniform(-5, 5)], [0, 618.0, 400.0 + rng.uniform(-5, 5)], [0, 0, 1]])
+    K = np.array(
+        [[620.0, 0.4, 640.0 + rng.uniform(-5, 5)], [0, 618.0, 400.0 + rng.uniform(-5, 5)], [0, 0, 1]]
+    )
     return Camera(name, (1280, 800), K, DIST * rng.uniform(0.8, 1.2, 4), R, t, fisheye=True)
 
 
 def _points(n=500, seed=1):
     rng = np.random.default_rng(seed)
-    return np.column_stack([rng.uniform(-1500, 1500, n), rng.uniform(-1500, 1500, n), rng.uniform(-300, 300, n)])
+    return np.column_stack(
+        [rng.uniform(-1500, 1500, n), rng.uniform(-1500, 1500, n), rng.uniform(-300, 300, n)]
+    )
 
 
 def test_fisheye_camera_wires_the_lens_model():
@@ -36,8 +40,9 @@ def test_fisheye_camera_wires_the_lens_model():
     Xc = cam.world_to_camera(X)
     px = cam.project(X)
     np.testing.assert_array_equal(px, project_camera_frame(Xc, cam.K, cam.dist, fisheye=True))
-    ref, _ = cv2.fisheye.projectPoints(X.reshape(-1, 1, 3), cam.rvec, cam.t, cam.K, cam.dist,
-                                       alpha=cam.K[0, 1] / cam.K[0, 0])
+    ref, _ = cv2.fisheye.projectPoints(
+        X.reshape(-1, 1, 3), cam.rvec, cam.t, cam.K, cam.dist, alpha=cam.K[0, 1] / cam.K[0, 0]
+    )
     np.testing.assert_allclose(px, ref.reshape(-1, 2), atol=1e-9)  # R, t and skew as OpenCV reads them
     np.testing.assert_allclose(cam.undistort(px), Xc[:, :2] / Xc[:, 2:3], atol=1e-12)
     assert np.all(np.isnan(cam.undistort(np.array([[np.nan, 3.0]]))))
@@ -78,8 +83,10 @@ def test_triangulate_takes_a_mixed_fisheye_and_pinhole_rig():
     method, and a fisheye camera's gross outlier is still caught by the robust method."""
     from mvbench.triangulation import triangulate
 
-    pin = [_fisheye_camera(s, f"p{s}").replace(fisheye=False, dist=np.array([-0.2, 0.05, 0, 0, 0.0]))
-           for s in (4, 5)]
+    pin = [
+        _fisheye_camera(s, f"p{s}").replace(fisheye=False, dist=np.array([-0.2, 0.05, 0, 0, 0.0]))
+        for s in (4, 5)
+    ]
     rig = Rig([_fisheye_camera(s, f"c{s}") for s in range(2)] + pin, {"units": "mm"})
     X = _points(200, seed=9) * 0.4
     px = rig.project(X)

@@ -17,8 +17,12 @@ LAYOUT = ParamLayout(n_ball=3, n_hinge=2, n_shape=4, n_scale=5, n_hand=2, n_expr
 
 
 def train(train_shape_scale, steps=3):
-    head = PoseHead(16, LAYOUT, hidden=32, init_params=np.linspace(-1, 1, LAYOUT.size), key=jax.random.PRNGKey(0))
-    opt = masked_optimizer(optax.chain(optax.clip_by_global_norm(1.0), optax.adam(1e-2)), head, train_shape_scale)
+    head = PoseHead(
+        16, LAYOUT, hidden=32, init_params=np.linspace(-1, 1, LAYOUT.size), key=jax.random.PRNGKey(0)
+    )
+    opt = masked_optimizer(
+        optax.chain(optax.clip_by_global_norm(1.0), optax.adam(1e-2)), head, train_shape_scale
+    )
     state = opt.init(eqx.filter(head, eqx.is_array))
     tok = jax.random.normal(jax.random.PRNGKey(1), (8, 16))
     target = jax.random.normal(jax.random.PRNGKey(2), (8, LAYOUT.size))

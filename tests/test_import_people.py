@@ -43,8 +43,12 @@ def _person(conf=0.8, missing=()) -> np.ndarray:
 
 
 def _entry(p: np.ndarray, person_id=None) -> dict:
-    e = {"pose_keypoints_2d": p.astype(np.float64).reshape(-1).tolist(), "face_keypoints_2d": [],
-         "hand_left_keypoints_2d": [], "hand_right_keypoints_2d": []}
+    e = {
+        "pose_keypoints_2d": p.astype(np.float64).reshape(-1).tolist(),
+        "face_keypoints_2d": [],
+        "hand_left_keypoints_2d": [],
+        "hand_right_keypoints_2d": [],
+    }
     if person_id is not None:
         e["person_id"] = person_id
     return e
@@ -79,13 +83,15 @@ A = [_person(0.95, missing=(3,)) for _ in range(7)]
 B = [_person(0.6, missing=(10, 11)) for _ in range(7)]
 C = _person(0.4)
 NOTHING = np.zeros((J, 3), np.float32)  # an entry whose keypoints are all (0, 0, 0): nobody
-MULTI = {0: [_entry(A[0], [4]), _entry(B[0], [1])],
-         1: [_entry(B[1], [1]), _entry(A[1], [4])],  # order swapped
-         2: [_entry(B[2], [1])],  # one person
-         3: [],  # nobody
-         # three people, one untracked; an id as a bare number; `{}` and an all-zero entry: nobody
-         4: [{}, _entry(NOTHING, [7]), _entry(A[4], [4]), _entry(C, [-1]), _entry(B[4], 1)],
-         6: [_entry(A[6]), _entry(B[6], [-1])]}  # frame 5 absent; no ids
+MULTI = {
+    0: [_entry(A[0], [4]), _entry(B[0], [1])],
+    1: [_entry(B[1], [1]), _entry(A[1], [4])],  # order swapped
+    2: [_entry(B[2], [1])],  # one person
+    3: [],  # nobody
+    # three people, one untracked; an id as a bare number; `{}` and an all-zero entry: nobody
+    4: [{}, _entry(NOTHING, [7]), _entry(A[4], [4]), _entry(C, [-1]), _entry(B[4], 1)],
+    6: [_entry(A[6]), _entry(B[6], [-1])],
+}  # frame 5 absent; no ids
 MULTI_SLOTS = [[A[0], B[0]], [B[1], A[1]], [B[2]], [], [A[4], C, B[4]], [A[6], B[6]]]
 MULTI_IDS = [[4, 1, -1], [1, 4, -1], [1, -1, -1], [-1, -1, -1], [4, -1, 1], [-1, -1, -1]]
 SINGLE = {0: [_entry(A[0], [-1])], 1: [{}, _entry(A[1], [-1])], 2: [], 4: [_entry(NOTHING), _entry(A[4])]}
@@ -122,9 +128,25 @@ def test_import_openpose_cli_writes_both_forms(tmp_path, capsys):
     _write(tmp_path / "trial" / "cam1_json", MULTI)
     _write(tmp_path / "trial" / "cam2_json", SINGLE)
     out = tmp_path / "cohort"
-    assert main(["import", "openpose", "--cameras-from", str(tmp_path / "trial"), "--calibration",
-                 str(tmp_path / "calibration.toml"), "--layout", "coco17", "--out", str(out),
-                 "--subject", "s1"]) == 0
+    assert (
+        main(
+            [
+                "import",
+                "openpose",
+                "--cameras-from",
+                str(tmp_path / "trial"),
+                "--calibration",
+                str(tmp_path / "calibration.toml"),
+                "--layout",
+                "coco17",
+                "--out",
+                str(out),
+                "--subject",
+                "s1",
+            ]
+        )
+        == 0
+    )
     said = capsys.readouterr().out
     assert "cam01: 6 frames, 1 with nobody, 4 with several people (at most 3 in a frame)" in said
     assert "cam02: 4 frames, 1 with nobody, one person at most per frame" in said
@@ -158,8 +180,11 @@ def test_openpose_bad_people_name_the_file_and_frame(tmp_path, capsys):
     from mvbench.interop import read_openpose_folder
 
     crowd = _write(tmp_path / "crowd", {0: [_entry(A[0])], 9: [_entry(_person()) for _ in range(33)]})
-    with pytest.raises(InputError, match=r"run_000000000009_keypoints\.json: frame 9 holds 33 people, "
-                                         r"more than the 32"):
+    with pytest.raises(
+        InputError,
+        match=r"run_000000000009_keypoints\.json: frame 9 holds 33 people, "
+        r"more than the 32",
+    ):
         read_openpose_folder(crowd, "coco17")
     # 32 is still fine
     many = _write(tmp_path / "many", {0: [_entry(_person()) for _ in range(32)]})
@@ -167,20 +192,41 @@ def test_openpose_bad_people_name_the_file_and_frame(tmp_path, capsys):
     assert kp.keypoints.shape == (1, 32, J, 3)
 
     mixed = _write(tmp_path / "mixed", {3: [_entry(A[0]), {"pose_keypoints_2d": [1.0, 2.0, 0.5] * 25}]})
-    with pytest.raises(InputError, match=r"run_000000000003_keypoints\.json: people have 'pose_keypoints_2d' "
-                                         r"arrays of different lengths \(51 and 75 values\)"):
+    with pytest.raises(
+        InputError,
+        match=r"run_000000000003_keypoints\.json: people have 'pose_keypoints_2d' "
+        r"arrays of different lengths \(51 and 75 values\)",
+    ):
         read_openpose_folder(mixed, "coco17")
 
     twice = _write(tmp_path / "twice", {0: [_entry(A[0], [2])], 5: [_entry(A[5], [2]), _entry(B[5], [2])]})
-    with pytest.raises(InputError, match=r"run_000000000005_keypoints\.json: frame 5: person_id 2 is given "
-                                         r"to two people"):
+    with pytest.raises(
+        InputError,
+        match=r"run_000000000005_keypoints\.json: frame 5: person_id 2 is given "
+        r"to two people",
+    ):
         read_openpose_folder(twice, "coco17")
 
     write_rig(_rig(), tmp_path / "calibration.toml")
     capsys.readouterr()
     calib, out = tmp_path / "calibration.toml", tmp_path / "cohort"
-    assert main(["import", "openpose", "--camera", f"cam01={crowd}", "--calibration", str(calib),
-                 "--layout", "coco17", "--out", str(out)]) == 2
+    assert (
+        main(
+            [
+                "import",
+                "openpose",
+                "--camera",
+                f"cam01={crowd}",
+                "--calibration",
+                str(calib),
+                "--layout",
+                "coco17",
+                "--out",
+                str(out),
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "frame 9 holds 33 people" in err and "crowd" in err
     assert not out.exists()  # nothing half-written
@@ -193,15 +239,26 @@ INDIVIDUALS = ["infant", "caregiver", "sibling"]
 SCORER = "DLC_dlcrnetms5_infantsJan1shuffle1_200000"
 T_DLC = 6
 # which individuals DLC found in each frame (NaN for the others, as its tracker writes them)
-FOUND = [("infant", "caregiver"), ("caregiver",), (), ("infant", "sibling"),
-         ("infant", "caregiver", "sibling"), ("sibling",)]
+FOUND = [
+    ("infant", "caregiver"),
+    ("caregiver",),
+    (),
+    ("infant", "sibling"),
+    ("infant", "caregiver", "sibling"),
+    ("sibling",),
+]
 
 
 def _dlc_values(found=FOUND):
     """``[T, I, B, 3]`` x, y, likelihood: NaN where an individual was not found; one bodypart of
     the sibling at likelihood 0 in frame 5 (DLC keeps a position, the likelihood says it is gone)."""
-    v = np.concatenate([RNG.uniform(1, 600, (T_DLC, len(INDIVIDUALS), len(BODYPARTS), 2)).round(3),
-                        RNG.uniform(0.5, 1.0, (T_DLC, len(INDIVIDUALS), len(BODYPARTS), 1)).round(4)], -1)
+    v = np.concatenate(
+        [
+            RNG.uniform(1, 600, (T_DLC, len(INDIVIDUALS), len(BODYPARTS), 2)).round(3),
+            RNG.uniform(0.5, 1.0, (T_DLC, len(INDIVIDUALS), len(BODYPARTS), 1)).round(4),
+        ],
+        -1,
+    )
     for t in range(T_DLC):
         for i, name in enumerate(INDIVIDUALS):
             if name not in found[t]:
@@ -261,14 +318,20 @@ def test_dlc_multi_animal_csv_and_h5_keep_every_individual(tmp_path, name):
     want, pid = _dlc_expected(values)
     table = read_dlc_table(tmp_path / name)
     assert (table.scorer, table.bodyparts, table.individuals, table.left_out) == (
-        SCORER, BODYPARTS, INDIVIDUALS, ["mat_corner"])
+        SCORER,
+        BODYPARTS,
+        INDIVIDUALS,
+        ["mat_corner"],
+    )
     kp, stats = read_dlc(tmp_path / name, _dlc_layout())
     assert kp.multi and kp.keypoints.shape == (T_DLC, 3, len(BODYPARTS), 3)
     np.testing.assert_array_equal(kp.keypoints, want)
     np.testing.assert_array_equal(kp.person_id, pid)
     np.testing.assert_array_equal(kp.frame_index, np.arange(T_DLC))
-    assert stats.summary() == ("6 frames, 1 with nobody, 3 with several people (at most 3 in a frame); "
-                               "unique bodyparts of 'single' left out (mat_corner)")
+    assert stats.summary() == (
+        "6 frames, 1 with nobody, 3 with several people (at most 3 in a frame); "
+        "unique bodyparts of 'single' left out (mat_corner)"
+    )
 
 
 def test_dlc_one_individual_per_frame_and_single_animal_stay_single(tmp_path):
@@ -284,8 +347,9 @@ def test_dlc_one_individual_per_frame_and_single_animal_stay_single(tmp_path):
     np.testing.assert_array_equal(kp.keypoints, _dlc_expected(values, found)[0][:, 0])
 
     # a single-animal file (three header rows): the single-person form, values as written
-    cols = pd.MultiIndex.from_product([[SCORER], BODYPARTS, ["x", "y", "likelihood"]],
-                                      names=["scorer", "bodyparts", "coords"])
+    cols = pd.MultiIndex.from_product(
+        [[SCORER], BODYPARTS, ["x", "y", "likelihood"]], names=["scorer", "bodyparts", "coords"]
+    )
     pd.DataFrame(values[:, 0].reshape(T_DLC, -1), columns=cols).to_csv(tmp_path / "single.csv")
     kp, stats = read_dlc(tmp_path / "single.csv", _dlc_layout())
     assert not kp.multi and stats.summary() == "6 frames, 3 with nobody, one person at most per frame"
@@ -302,13 +366,18 @@ def test_dlc_bad_multi_animal_files(tmp_path):
     df = _dlc_frame(_dlc_values())
     df = df.drop(columns=[(SCORER, "sibling", "nose", c) for c in ("x", "y", "likelihood")])
     df.to_csv(tmp_path / "odd.csv")
-    with pytest.raises(InputError, match=r"odd\.csv: individuals hold different bodyparts \(infant: nose, "
-                                         r"left_shoulder.*; sibling: left_shoulder, .*\)"):
+    with pytest.raises(
+        InputError,
+        match=r"odd\.csv: individuals hold different bodyparts \(infant: nose, "
+        r"left_shoulder.*; sibling: left_shoulder, .*\)",
+    ):
         read_dlc_table(tmp_path / "odd.csv")
 
     crowd = [f"ind{i}" for i in range(33)]
-    cols = pd.MultiIndex.from_product([[SCORER], crowd, BODYPARTS, ["x", "y", "likelihood"]],
-                                      names=["scorer", "individuals", "bodyparts", "coords"])
+    cols = pd.MultiIndex.from_product(
+        [[SCORER], crowd, BODYPARTS, ["x", "y", "likelihood"]],
+        names=["scorer", "individuals", "bodyparts", "coords"],
+    )
     v = np.full((3, len(crowd), len(BODYPARTS), 3), 0.9)
     v[:2, 2:] = np.nan  # two individuals in frames 10 and 11, all 33 in frame 12
     pd.DataFrame(v.reshape(3, -1), columns=cols, index=[10, 11, 12]).to_csv(tmp_path / "crowd.csv")
@@ -370,8 +439,10 @@ def test_real_pose2sim_demo_keeps_every_person(tmp_path):
         files = sorted((demo / "pose" / f"{cam}_json").glob("*.json"))
         frames = []
         for f in files:
-            people = [np.asarray(p["pose_keypoints_2d"], np.float64).reshape(-1, 3)
-                      for p in json.loads(f.read_text())["people"]]
+            people = [
+                np.asarray(p["pose_keypoints_2d"], np.float64).reshape(-1, 3)
+                for p in json.loads(f.read_text())["people"]
+            ]
             people = [p.astype(np.float32) for p in people if (p[:, 2] > 0).any()]
             for p in people:
                 p[p[:, 2] <= 0] = [np.nan, np.nan, 0.0]
@@ -380,9 +451,13 @@ def test_real_pose2sim_demo_keeps_every_person(tmp_path):
         want = np.full((len(files), P, 25, 3), np.nan, np.float32)
         want[..., 2] = 0.0
         for t, people in enumerate(frames):
-            want[t, :len(people)] = people
+            want[t, : len(people)] = people
         kp = read_keypoints(folder / f"cam_0{cam[-1]}.npz")
         np.testing.assert_array_equal(kp.keypoints, want if P > 1 else want[:, 0])
         shapes[cam] = kp.keypoints.shape
-    assert shapes == {"cam1": (100, 3, 25, 3), "cam2": (100, 2, 25, 3),
-                      "cam3": (100, 25, 3), "cam4": (100, 25, 3)}
+    assert shapes == {
+        "cam1": (100, 3, 25, 3),
+        "cam2": (100, 2, 25, 3),
+        "cam3": (100, 25, 3),
+        "cam4": (100, 25, 3),
+    }

@@ -45,11 +45,23 @@ def _write_openpose(folder: Path, px_c, *, empty=(), braces=(), prefix="vid"):
     frames a ``{}`` entry (plus the person). Several people per frame: ``test_import_people.py``."""
     folder.mkdir(parents=True)
     for t, f in enumerate(FRAMES):
-        people = [] if f in empty else [{"person_id": [-1], "pose_keypoints_2d": _flat(px_c[t], CONF),
-                                         "face_keypoints_2d": [], "hand_left_keypoints_2d": []}]
+        people = (
+            []
+            if f in empty
+            else [
+                {
+                    "person_id": [-1],
+                    "pose_keypoints_2d": _flat(px_c[t], CONF),
+                    "face_keypoints_2d": [],
+                    "hand_left_keypoints_2d": [],
+                }
+            ]
+        )
         if f in braces:
             people.insert(0, {})
-        (folder / f"{prefix}_{f:012d}_keypoints.json").write_text(json.dumps({"version": 1.3, "people": people}))
+        (folder / f"{prefix}_{f:012d}_keypoints.json").write_text(
+            json.dumps({"version": 1.3, "people": people})
+        )
 
 
 EMPTY, BRACES = (3, 30), (4, 11)
@@ -83,8 +95,27 @@ def openpose_cohort(small_cohort, tmp_path_factory):
     write_rig(rig, calib)
     _openpose_project(tmp / "trial", px, [f"cam{c + 1}_json" for c in range(len(rig))])  # cam1_json ↔ cam01
     out = tmp / "cohort"
-    assert main(["import", "openpose", "--cameras-from", str(tmp / "trial"), "--calibration", str(calib),
-                 "--layout", "body25b", "--out", str(out), "--subject", "s1", "--fps", "30"]) == 0
+    assert (
+        main(
+            [
+                "import",
+                "openpose",
+                "--cameras-from",
+                str(tmp / "trial"),
+                "--calibration",
+                str(calib),
+                "--layout",
+                "body25b",
+                "--out",
+                str(out),
+                "--subject",
+                "s1",
+                "--fps",
+                "30",
+            ]
+        )
+        == 0
+    )
     rec_dir = out / "s1" / "session" / "trial"
     assert main(["validate", str(out)]) == 0
     assert main(["triangulate", str(rec_dir.parent), "--source", "openpose"]) == 0
@@ -119,8 +150,23 @@ def test_export_trc_csv_round_trip(openpose_cohort):
     keep = np.isfinite(tri.points).all(-1).any(0)
     lay = get_layout("body25b")
     for up in ("z", "y"):
-        assert main(["export", str(rec_dir), "--source", "openpose", "--format", "trc", "--up", up,
-                     "--out", str(tmp / f"x_{up}.trc")]) == 0
+        assert (
+            main(
+                [
+                    "export",
+                    str(rec_dir),
+                    "--source",
+                    "openpose",
+                    "--format",
+                    "trc",
+                    "--up",
+                    up,
+                    "--out",
+                    str(tmp / f"x_{up}.trc"),
+                ]
+            )
+            == 0
+        )
         d = read_trc(tmp / f"x_{up}.trc")
         assert d.units == "m" and d.rate == 30.0 and d.names == [n for n, k in zip(lay.markers, keep) if k]
         np.testing.assert_array_equal(d.frame_index, FRAMES)
@@ -133,7 +179,10 @@ def test_export_trc_csv_round_trip(openpose_cohort):
     np.testing.assert_allclose(dy.points[..., [2, 0]], dz.points[..., [0, 1]], atol=1e-9)
     assert np.nanmax(np.abs(dz.points - world[:, keep] / 1000.0)) < 1e-4  # against the truth, m
 
-    assert main(["export", str(rec_dir), "--source", "openpose", "--format", "csv", "--out", str(tmp / "x.csv")]) == 0
+    assert (
+        main(["export", str(rec_dir), "--source", "openpose", "--format", "csv", "--out", str(tmp / "x.csv")])
+        == 0
+    )
     pts, names, fi = read_csv3d(tmp / "x.csv")
     import pandas as pd
 
@@ -152,7 +201,10 @@ def test_export_c3d_round_trip(openpose_cohort):
     tmp, _, rec_dir, _, _, _ = openpose_cohort
     tri, _ = read_triangulation(rec_dir / "triangulated" / "openpose.npz")
     keep = np.isfinite(tri.points).all(-1).any(0)
-    assert main(["export", str(rec_dir), "--source", "openpose", "--format", "c3d", "--out", str(tmp / "x.c3d")]) == 0
+    assert (
+        main(["export", str(rec_dir), "--source", "openpose", "--format", "c3d", "--out", str(tmp / "x.c3d")])
+        == 0
+    )
     c = read_c3d(tmp / "x.c3d")
     assert c.units == "mm" and c.rate == 30.0
     rows = np.searchsorted(c.frame_index, FRAMES)
@@ -181,8 +233,26 @@ def test_trc_source_scores_pa_mpjpe(openpose_cohort):
     np.testing.assert_allclose(kp.keypoints[..., :2][has], rig[2].project(world)[has], atol=0.05)
     assert (kp.keypoints[..., 2] == 0).all()
     ev = tmp / "eval"
-    assert main(["evaluate", str(out), "--model", "keypoints:openpose", "--model", f"p2s=trc:{tmp / 'x_y.trc'}:up=y",
-                 "--reference", "openpose", "--stride", "1", "--out", str(ev), "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                str(out),
+                "--model",
+                "keypoints:openpose",
+                "--model",
+                f"p2s=trc:{tmp / 'x_y.trc'}:up=y",
+                "--reference",
+                "openpose",
+                "--stride",
+                "1",
+                "--out",
+                str(ev),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     r = pd.read_csv(ev / "per_recording.csv").set_index(["model", "metric"])
     assert r.loc[("p2s", "pa_mpjpe_core11_mm"), "value"] < 0.05
     assert r.loc[("p2s", "pa_mpjpe_core11_mm"), "n"] > 0
@@ -204,7 +274,9 @@ def test_pose2sim_project(small_cohort, tmp_path):
     (proj / "Config.toml").write_text("[project]\nframe_rate = 60\n[pose]\npose_model = 'BODY_25'\n")
     trial = proj / "Trial_1"
     trial.mkdir()
-    (trial / "Config.toml").write_text("[pose]\npose_model = 'BODY_25B'\n")  # the trial's overrides the project's
+    (trial / "Config.toml").write_text(
+        "[pose]\npose_model = 'BODY_25B'\n"
+    )  # the trial's overrides the project's
     _openpose_project(trial / "pose", px, [f"cam{c + 1:02d}_json" for c in range(len(rig))])
     out = tmp_path / "cohort"
     assert main(["import", "pose2sim", str(trial), "--out", str(out)]) == 0
@@ -218,8 +290,23 @@ def test_pose2sim_project(small_cohort, tmp_path):
         _check_imported(kp, px[c], c)
     assert main(["validate", str(out)]) == 0
     assert main(["triangulate", str(sess), "--source", "openpose", "--method", "dlt"]) == 0
-    assert main(["export", str(sess / "Trial_1"), "--source", "openpose", "--format", "trc", "--up", "y",
-                 "--out", str(tmp_path / "t.trc")]) == 0
+    assert (
+        main(
+            [
+                "export",
+                str(sess / "Trial_1"),
+                "--source",
+                "openpose",
+                "--format",
+                "trc",
+                "--up",
+                "y",
+                "--out",
+                str(tmp_path / "t.trc"),
+            ]
+        )
+        == 0
+    )
     from mvbench.interop.trc import from_axes, read_trc
 
     d = read_trc(tmp_path / "t.trc")
@@ -236,7 +323,9 @@ def test_pose2sim_prefers_pose_associated(small_cohort, tmp_path):
     rig = Rig([c.replace(name=f"cam_{i + 1:02d}", dist=c.dist[:4]) for i, c in enumerate(rig0.cameras)])
     (tmp_path / "calibration").mkdir()
     write_rig(rig, tmp_path / "calibration" / "Calib.toml", format="pose2sim")
-    (tmp_path / "Config.toml").write_text("[project]\nframe_rate = 25\n[pose]\npose_model = 'Body_with_feet'\n")
+    (tmp_path / "Config.toml").write_text(
+        "[project]\nframe_rate = 25\n[pose]\npose_model = 'Body_with_feet'\n"
+    )
     for sub in ("pose", "pose-associated"):
         for c in range(len(rig)):
             (tmp_path / sub / f"cam{c + 1}_json").mkdir(parents=True)
@@ -249,15 +338,31 @@ def test_pose2sim_prefers_pose_associated(small_cohort, tmp_path):
 
 # ---- anipose + DeepLabCut: bodyparts layout in COHORT/layouts, seen by every command -------------------
 
-BODYPARTS = ["nose", "neck", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist",
-             "right_wrist", "left_knee", "right_knee", "left_ankle", "right_ankle", "left_hip", "right_hip"]
+BODYPARTS = [
+    "nose",
+    "neck",
+    "left_shoulder",
+    "right_shoulder",
+    "left_elbow",
+    "right_elbow",
+    "left_wrist",
+    "right_wrist",
+    "left_knee",
+    "right_knee",
+    "left_ankle",
+    "right_ankle",
+    "left_hip",
+    "right_hip",
+]
 
 
 def _dlc_frame(px_c, likelihood):
     import pandas as pd
 
-    cols = pd.MultiIndex.from_product([["DLC_resnet50_infantsJan1shuffle1_1000"], BODYPARTS, ["x", "y", "likelihood"]],
-                                      names=["scorer", "bodyparts", "coords"])
+    cols = pd.MultiIndex.from_product(
+        [["DLC_resnet50_infantsJan1shuffle1_1000"], BODYPARTS, ["x", "y", "likelihood"]],
+        names=["scorer", "bodyparts", "coords"],
+    )
     vals = np.concatenate([px_c, np.broadcast_to(likelihood, px_c.shape[:-1])[..., None]], axis=-1)
     return pd.DataFrame(vals.reshape(len(px_c), -1), columns=cols)
 
@@ -285,7 +390,9 @@ def anipose_cohort(small_cohort, tmp_path_factory):
     proj = tmp / "infants"
     (proj / "session1" / "calibration").mkdir(parents=True)
     (proj / "session1" / "pose-2d").mkdir()
-    (proj / "config.toml").write_text('project = "infants"\nnesting = 1\n[triangulation]\ncam_regex = "-cam([A-Z])$"\n')
+    (proj / "config.toml").write_text(
+        'project = "infants"\nnesting = 1\n[triangulation]\ncam_regex = "-cam([A-Z])$"\n'
+    )
     write_rig(rig, proj / "session1" / "calibration" / "calibration.toml")
     for c, cam in enumerate(rig.names):
         like = np.full(px.shape[1:3], 0.95)
@@ -307,8 +414,11 @@ def test_anipose_import_and_layout_file(anipose_cohort):
         kp = read_keypoints(out / "infants" / "session1" / "trial1" / "keypoints" / "dlc" / f"{cam}.npz")
         assert kp.layout == "dlc_infants"
         np.testing.assert_array_equal(kp.frame_index, np.arange(N_FRAMES))
-        np.testing.assert_allclose(kp.keypoints[..., :2][np.isfinite(kp.keypoints[..., 0])],
-                                   px[c][np.isfinite(kp.keypoints[..., 0])], atol=1e-3)
+        np.testing.assert_allclose(
+            kp.keypoints[..., :2][np.isfinite(kp.keypoints[..., 0])],
+            px[c][np.isfinite(kp.keypoints[..., 0])],
+            atol=1e-3,
+        )
         assert np.isnan(kp.keypoints[5, 2, :2]).all() and kp.keypoints[5, 2, 2] == 0
         assert np.isfinite(kp.keypoints[..., 0]).sum() == px.shape[1] * px.shape[2] - 1
 
@@ -333,8 +443,26 @@ def test_user_layout_seen_by_every_command(anipose_cohort):
     assert main(["export", str(rec), "--source", "dlc", "--format", "trc", "--out", str(tmp / "d.trc")]) == 0
     _forget_layout("dlc_infants")
     ev = tmp / "eval"
-    assert main(["evaluate", str(out), "--model", "keypoints:dlc", "--model", "shift=keypoints:dlc",
-                 "--reference", "dlc", "--stride", "1", "--out", str(ev), "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                str(out),
+                "--model",
+                "keypoints:dlc",
+                "--model",
+                "shift=keypoints:dlc",
+                "--reference",
+                "dlc",
+                "--stride",
+                "1",
+                "--out",
+                str(ev),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     r = pd.read_csv(ev / "per_recording.csv").set_index(["model", "metric"])
     assert r.loc[("dlc", "pck2_body"), "value"] == pytest.approx(1.0)
     assert r.loc[("dlc", "reproj_px"), "value"] < 0.05 and r.loc[("dlc", "reproj_px"), "n"] > 0
@@ -389,8 +517,23 @@ def test_real_pose2sim_demo_trial(tmp_path):
     assert main(["triangulate", str(sess), "--source", "openpose"]) == 0
     tracks = pd.read_csv(sess / "Demo" / "triangulated" / "openpose.tracks.csv").set_index("track")
     assert tracks.loc[tracks["subject"] == 1, "cameras"].item() > 3.5  # the subject, not the bystander
-    assert main(["export", str(sess / "Demo"), "--source", "openpose", "--format", "trc", "--up", "y",
-                 "--out", str(tmp_path / "ours.trc")]) == 0
+    assert (
+        main(
+            [
+                "export",
+                str(sess / "Demo"),
+                "--source",
+                "openpose",
+                "--format",
+                "trc",
+                "--up",
+                "y",
+                "--out",
+                str(tmp_path / "ours.trc"),
+            ]
+        )
+        == 0
+    )
     ours, theirs = read_trc(tmp_path / "ours.trc"), read_trc(demo / "opensim" / "Balancing_for_IK.trc")
     assert ours.units == "m" and ours.rate == 60.0 and len(ours.frame_index) == 100
     shared = [n for n in theirs.names if n in ours.names]
@@ -401,7 +544,23 @@ def test_real_pose2sim_demo_trial(tmp_path):
     assert dist_mm < 60  # same axes, same metres: the two tools' 3D agree to a few cm (measured 27 mm)
     ev = tmp_path / "eval"
     trc = demo / "opensim" / "Balancing_for_IK.trc"
-    assert main(["evaluate", str(out), "--model", f"pose2sim=trc:{trc}:up=y", "--reference", "openpose",
-                 "--stride", "1", "--out", str(ev), "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                str(out),
+                "--model",
+                f"pose2sim=trc:{trc}:up=y",
+                "--reference",
+                "openpose",
+                "--stride",
+                "1",
+                "--out",
+                str(ev),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     r = pd.read_csv(ev / "per_recording.csv").set_index(["model", "metric"])
     assert 5 < r.loc[("pose2sim", "pa_mpjpe_core11_mm"), "value"] < 60

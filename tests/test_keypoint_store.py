@@ -31,7 +31,9 @@ def _write(path, kp, form):
     if form == "packed2":
         write_keypoints(path, kp, packed=2)
     elif form == "plain":  # the way a user writes it
-        arrays = dict(keypoints=kp.keypoints, frame_index=kp.frame_index, layout=np.array(kp.layout), bbox=kp.bbox)
+        arrays = dict(
+            keypoints=kp.keypoints, frame_index=kp.frame_index, layout=np.array(kp.layout), bbox=kp.bbox
+        )
         if kp.keypoints_3d is not None:
             arrays["keypoints_3d"] = kp.keypoints_3d
         np.savez(path, **arrays)
@@ -109,8 +111,16 @@ def test_packed_version_1_files_are_still_read(tmp_path):
     kp = _kp(T=12, seed=3)
     v2 = _packing.pack(kp.keypoints, version=2)
     v1 = {key: v2[key] for key in ("xy_origin", "xy_q", "xy_exact_rows", "xy_exact")}
-    v1.update({_packing.PACKED_KEY: np.array(1), "confidence": kp.keypoints[..., 2], "frame_index": kp.frame_index,
-               "layout": np.array(kp.layout), "keypoints_3d": kp.keypoints_3d, "bbox": kp.bbox})
+    v1.update(
+        {
+            _packing.PACKED_KEY: np.array(1),
+            "confidence": kp.keypoints[..., 2],
+            "frame_index": kp.frame_index,
+            "layout": np.array(kp.layout),
+            "keypoints_3d": kp.keypoints_3d,
+            "bbox": kp.bbox,
+        }
+    )
     np.savez(tmp_path / "v1.npz", **v1)
     got = read_keypoints(tmp_path / "v1.npz", frames=kp.frame_index[[1, 4]])
     assert np.array_equal(got.keypoints[..., 2], kp.keypoints[[1, 4], :, 2])
@@ -145,27 +155,42 @@ def _tracks(T=130, J=308, seed=4) -> KeypointSet:
     k[64] = np.nan  # a frame with nothing …
     k[64, :, 2] = 0.0
     k[65, 0, :2] = (-900.0, 40.0)  # … and one stored exactly, next to a chunk boundary (50, 100)
-    k3 = (rng.uniform(-300, 300, (1, J, 3)) + 30 * np.sin(t / 30.0)[..., None] + rng.normal(0, 1.0, (T, J, 3)))
-    return KeypointSet(k, np.arange(T, dtype=np.int64) * 2, "goliath308", keypoints_3d=k3.astype(np.float32),
-                       bbox=rng.uniform(0, 1000, (T, 4)).astype(np.float32))
+    k3 = rng.uniform(-300, 300, (1, J, 3)) + 30 * np.sin(t / 30.0)[..., None] + rng.normal(0, 1.0, (T, J, 3))
+    return KeypointSet(
+        k,
+        np.arange(T, dtype=np.int64) * 2,
+        "goliath308",
+        keypoints_3d=k3.astype(np.float32),
+        bbox=rng.uniform(0, 1000, (T, 4)).astype(np.float32),
+    )
 
 
 def test_packed_v3_decodes_bit_for_bit_what_v2_decodes_and_is_smaller(tmp_path):
     kp = _tracks()
     write_keypoints(tmp_path / "v2.npz", kp, packed=2)
     write_keypoints(tmp_path / "v3.npz", kp, packed=True)
-    for sel in ({}, dict(stride=10), dict(frames=[0, 98, 100, 130, 258]), dict(frames=[128]), dict(frames=[999])):
+    for sel in (
+        {},
+        dict(stride=10),
+        dict(frames=[0, 98, 100, 130, 258]),
+        dict(frames=[128]),
+        dict(frames=[999]),
+    ):
         a, b = read_keypoints(tmp_path / "v2.npz", **sel), read_keypoints(tmp_path / "v3.npz", **sel)
         for name in ("frame_index", "keypoints", "keypoints_3d", "bbox"):
             x, y = getattr(a, name), getattr(b, name)
             assert x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes(), (sel, name)
-    assert len(read_keypoints(tmp_path / "v3.npz", frames=[128, 130])) == 2  # frames 64, 65: either side of a gap
+    assert (
+        len(read_keypoints(tmp_path / "v3.npz", frames=[128, 130])) == 2
+    )  # frames 64, 65: either side of a gap
     size = {v: (tmp_path / f"{v}.npz").stat().st_size for v in ("v2", "v3")}
     # 2 px noise on a 1/64 px grid is ~10.5 bits a coordinate, the confidences ~14.2 bits,
     # 3D with 1 mm noise ~9: ~0.7 of v2
     assert 0.6 < size["v3"] / size["v2"] < 0.8
     with np.load(tmp_path / "v3.npz") as z:
-        assert z["chunk_frames"] == 50 and z["xy_qz_ends"].shape == (6,)  # 130 frames: 3 chunks × 2 byte planes
+        assert z["chunk_frames"] == 50 and z["xy_qz_ends"].shape == (
+            6,
+        )  # 130 frames: 3 chunks × 2 byte planes
         assert z["xy_qz_shape"].tolist() == [130, 2, 308] and z["xy_exact_rows"].tolist() == [65]
 
 
@@ -185,7 +210,7 @@ def test_packed_v3_with_a_damaged_chunk_is_an_input_error(tmp_path):
     arrays = _packing.pack(kp.keypoints, kp.keypoints_3d)
     blob = arrays["xy_qz"].copy()
     start = int(arrays["xy_qz_ends"][1])  # the second chunk's low bytes
-    blob[start + 4:start + 40] ^= 0x5A
+    blob[start + 4 : start + 40] ^= 0x5A
     arrays["xy_qz"] = blob
     np.savez(tmp_path / "bad.npz", frame_index=kp.frame_index, layout=np.array(kp.layout), **arrays)
     assert len(read_keypoints(tmp_path / "bad.npz", frames=[0, 10])) == 2  # the first chunk is intact
@@ -206,7 +231,12 @@ def test_packed_v3_with_one_flipped_payload_byte_is_an_input_error(tmp_path):
     for at in range(20, int(arrays["xy_qz_ends"][0]) - 8, 61):  # positions inside chunk 0's low-byte frame
         blob = arrays["xy_qz"].copy()
         blob[at] ^= 0x01
-        np.savez(tmp_path / "flip.npz", frame_index=kp.frame_index, layout=np.array(kp.layout), **dict(arrays, xy_qz=blob))
+        np.savez(
+            tmp_path / "flip.npz",
+            frame_index=kp.frame_index,
+            layout=np.array(kp.layout),
+            **dict(arrays, xy_qz=blob),
+        )
         try:
             got = read_keypoints(tmp_path / "flip.npz")
         except InputError as exc:
@@ -243,10 +273,16 @@ def test_frame_index_is_checked_whole_even_when_rows_are_selected(tmp_path):
 
 def test_short_member_and_truncated_file_are_input_errors(tmp_path):
     kp = _kp(T=10, with_3d=False)
-    np.savez(tmp_path / "short.npz", keypoints=kp.keypoints[:5], frame_index=kp.frame_index,
-             layout=np.array("goliath308"))
+    np.savez(
+        tmp_path / "short.npz",
+        keypoints=kp.keypoints[:5],
+        frame_index=kp.frame_index,
+        layout=np.array("goliath308"),
+    )
     # the words of a full read (validate's): a read of some frames refuses what a full read refuses
-    with pytest.raises(InputError, match="'frame_index' must be \\(5,\\), one entry per frame; got shape \\(10,\\)"):
+    with pytest.raises(
+        InputError, match="'frame_index' must be \\(5,\\), one entry per frame; got shape \\(10,\\)"
+    ):
         read_keypoints(tmp_path / "short.npz", frames=[2])
     write_keypoints(tmp_path / "ok.npz", kp, compressed=False)
     data = (tmp_path / "ok.npz").read_bytes()
@@ -272,10 +308,18 @@ def test_member_headers_of_every_kind_read_as_numpy_reads_them(tmp_path):
     """The fast path for np.save's standard header and numpy's parser for the rest give the same arrays."""
     from mvbench._npz import NpzMembers
 
-    arrays = dict(f4=np.arange(12, dtype="<f4").reshape(3, 4), fortran=np.asfortranarray(np.ones((2, 3))),
-                  text=np.array("goliath308"), empty=np.zeros((0, 3), np.int16), big_endian=np.array(5, dtype=">i8"),
-                  scalar=np.float64(2.5), raw=np.array([b"ab", b"c"]), record=np.zeros(3, dtype=[("x", "<f4")]),
-                  sub=np.zeros(2, dtype=("<f4", (2,))), u1=np.arange(3, dtype=np.uint8))
+    arrays = dict(
+        f4=np.arange(12, dtype="<f4").reshape(3, 4),
+        fortran=np.asfortranarray(np.ones((2, 3))),
+        text=np.array("goliath308"),
+        empty=np.zeros((0, 3), np.int16),
+        big_endian=np.array(5, dtype=">i8"),
+        scalar=np.float64(2.5),
+        raw=np.array([b"ab", b"c"]),
+        record=np.zeros(3, dtype=[("x", "<f4")]),
+        sub=np.zeros(2, dtype=("<f4", (2,))),
+        u1=np.arange(3, dtype=np.uint8),
+    )
     p = tmp_path / "x.npz"
     np.savez(p, **arrays)
     with np.load(p) as ref, NpzMembers(p) as z:

@@ -11,11 +11,15 @@ def _kp(T=5, J=70, layout="mhr70", seed=0, with_3d=True):
     rng = np.random.default_rng(seed)
     k = np.concatenate([rng.uniform(0, 1000, (T, J, 2)), rng.uniform(0, 1, (T, J, 1))], -1).astype(np.float32)
     k[1, 3, :2] = np.nan  # a missing detection: NaN coordinates ...
-    k[1, 3, 2] = np.nan   # ... may carry NaN confidence
-    k[2, 4, 2] = 0.0      # or confidence 0
-    return KeypointSet(k, np.arange(0, 10 * T, 10, dtype=np.int64), layout,
-                       keypoints_3d=rng.normal(0, 500, (T, J, 3)).astype(np.float32) if with_3d else None,
-                       bbox=rng.uniform(0, 1000, (T, 4)).astype(np.float32))
+    k[1, 3, 2] = np.nan  # ... may carry NaN confidence
+    k[2, 4, 2] = 0.0  # or confidence 0
+    return KeypointSet(
+        k,
+        np.arange(0, 10 * T, 10, dtype=np.int64),
+        layout,
+        keypoints_3d=rng.normal(0, 500, (T, J, 3)).astype(np.float32) if with_3d else None,
+        bbox=rng.uniform(0, 1000, (T, 4)).astype(np.float32),
+    )
 
 
 @pytest.mark.parametrize("compressed", [True, False])
@@ -24,7 +28,9 @@ def test_round_trip_is_exact(tmp_path, compressed):
     path = tmp_path / "cam01.npz"
     write_keypoints(path, kp, compressed=compressed)
     back = read_keypoints(path)
-    assert back.layout == "mhr70" and back.frame_index.dtype == np.int64 and back.keypoints.dtype == np.float32
+    assert (
+        back.layout == "mhr70" and back.frame_index.dtype == np.int64 and back.keypoints.dtype == np.float32
+    )
     for name in ("keypoints", "frame_index", "keypoints_3d", "bbox"):
         np.testing.assert_array_equal(getattr(back, name), getattr(kp, name))
     assert list(tmp_path.iterdir()) == [path]  # atomic write leaves no temp file behind

@@ -9,7 +9,16 @@ import pytest
 
 from mvbench import write_rig
 from mvbench.errors import InputError
-from mvbench.layouts import BUILTIN, LAYOUTS, Layout, get_layout, joint_set, layout_from_dict, missing_joints, read_layout
+from mvbench.layouts import (
+    BUILTIN,
+    LAYOUTS,
+    Layout,
+    get_layout,
+    joint_set,
+    layout_from_dict,
+    missing_joints,
+    read_layout,
+)
 from mvbench.synth import load_ground_truth
 
 
@@ -55,8 +64,9 @@ def test_pa_mpjpe_set_a_layout_lacks_is_not_scored_and_said(small_cohort):
     w17 = convert(world, "goliath308", "coco17")
     px = rig.project(w17)
     kp2d = np.concatenate([px, np.ones(px.shape[:-1] + (1,))], axis=-1)
-    sums, extra = score_recording(rig, ModelOutput(kp2d, "coco17", rig.world_to_camera(w17)), world, "goliath308",
-                                  None)
+    sums, extra = score_recording(
+        rig, ModelOutput(kp2d, "coco17", rig.world_to_camera(w17)), world, "goliath308", None
+    )
     assert sums["pa_mpjpe_core11_mm"] == (0.0, 0)
     assert extra["pa_unscored_core11"] == "pa_mpjpe_core11_mm not scored: layout coco17 has no neck"
     assert "pa_unscored_core13" in extra
@@ -64,8 +74,10 @@ def test_pa_mpjpe_set_a_layout_lacks_is_not_scored_and_said(small_cohort):
 
 def test_user_layout_toml_round_trip_and_errors(tmp_path):
     p = tmp_path / "mouse4.toml"
-    p.write_text('name = "mouse4"\nkeypoints = ["snout", "ear_l", "ear_r", "tail"]\nflip_pairs = [["ear_l", "ear_r"]]\n'
-                 '[groups]\nnonfacial = ["tail"]\nbody = {start = 0, stop = 4}\n')
+    p.write_text(
+        'name = "mouse4"\nkeypoints = ["snout", "ear_l", "ear_r", "tail"]\nflip_pairs = [["ear_l", "ear_r"]]\n'
+        '[groups]\nnonfacial = ["tail"]\nbody = {start = 0, stop = 4}\n'
+    )
     lay = read_layout(p)
     assert lay.flip_permutation.tolist() == [0, 2, 1, 3]
     assert joint_set("nonfacial", lay).tolist() == [3] and joint_set("body", lay).tolist() == [0, 1, 2, 3]
@@ -90,7 +102,8 @@ def test_entry_point_layout(tmp_path, monkeypatch):
     (tmp_path / "toyplug.py").write_text(
         "from pathlib import Path\nfrom mvbench.layouts import Layout\n"
         "TOML = Path(__file__).with_name('toy3.toml')\n"
-        "def more():\n    return [Layout('toy2', ('left_a', 'right_a'))]\n")
+        "def more():\n    return [Layout('toy2', ('left_a', 'right_a'))]\n"
+    )
     (tmp_path / "toy3.toml").write_text('name = "toy3"\nkeypoints = ["p", "q", "r"]\n')
     dist = tmp_path / "toyplug-0.1.dist-info"
     dist.mkdir()
@@ -136,15 +149,22 @@ def test_openpose_parts_rtmlib_style_clipping_and_errors(tmp_path):
     from mvbench.interop import read_openpose_folder
     from mvbench.layouts import register_layout
 
-    lay = register_layout(Layout("b25hands", tuple(f"p{i}" for i in range(25 + 42)),
-                                 openpose_parts=("pose", "hand_left", "hand_right")))
+    lay = register_layout(
+        Layout(
+            "b25hands",
+            tuple(f"p{i}" for i in range(25 + 42)),
+            openpose_parts=("pose", "hand_left", "hand_right"),
+        )
+    )
     rng = np.random.default_rng(0)
     pose, hl = rng.uniform(10, 500, (25, 3)), rng.uniform(10, 500, (21, 3))
     pose[:, 2] = 0.8
     hl[:, 2] = 1.4  # above 1: clipped and counted
     d = tmp_path / "cam"
     d.mkdir()
-    (d / "f_0.json").write_text(json.dumps({"people": [_person(pose_keypoints_2d=pose, hand_left_keypoints_2d=hl)]}))
+    (d / "f_0.json").write_text(
+        json.dumps({"people": [_person(pose_keypoints_2d=pose, hand_left_keypoints_2d=hl)]})
+    )
     (d / "f_5.json").write_text(json.dumps({"people": [{}]}))  # `{}` only: a frame with nothing
     kp, stats = read_openpose_folder(d, lay)
     from mvbench import layouts
@@ -161,7 +181,9 @@ def test_openpose_parts_rtmlib_style_clipping_and_errors(tmp_path):
     r.mkdir()
     xy = rng.uniform(0, 100, (26, 2))
     sc = np.linspace(0.0, 1.0, 26)
-    (r / "0001.json").write_text(json.dumps({"people": [{"keypoints": xy.tolist(), "keypoint_scores": sc.tolist()}]}))
+    (r / "0001.json").write_text(
+        json.dumps({"people": [{"keypoints": xy.tolist(), "keypoint_scores": sc.tolist()}]})
+    )
     kp, _ = read_openpose_folder(r, "halpe26")
     assert np.isnan(kp.keypoints[0, 0, :2]).all() and kp.keypoints[0, 0, 2] == 0  # score 0 → missing
     np.testing.assert_allclose(kp.keypoints[0, 1:, :2], xy[1:], rtol=1e-6)
@@ -180,7 +202,9 @@ def test_match_cameras_rules():
     from mvbench.interop import match_cameras
 
     assert match_cameras(["cam1_json", "cam2_json", "cam10_json"], ["cam_01", "cam_02", "cam_10"]) == (
-        {"cam1_json": "cam_01", "cam2_json": "cam_02", "cam10_json": "cam_10"}, "number")
+        {"cam1_json": "cam_01", "cam2_json": "cam_02", "cam10_json": "cam_10"},
+        "number",
+    )
     assert match_cameras(["left", "right"], ["A", "B"])[1] == "order"
     assert match_cameras(["A", "B"], ["B", "A"]) == ({"A": "A", "B": "B"}, "name")
     with pytest.raises(InputError, match="cannot match"):
@@ -224,7 +248,9 @@ def test_validate_warns_on_image_size_and_out_of_image_detections(tmp_path, caps
     sets = {c: KeypointSet(kp, np.arange(3), "coco17") for c in rig.names}
     rec = write_imported(ImportTarget(tmp_path, "op", 30), "s", "sess", "r1", rig, sets)
     (rec / "videos").mkdir()
-    vw = cv2.VideoWriter(str(rec / "videos" / f"{rig.names[0]}.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 30, (320, 248))
+    vw = cv2.VideoWriter(
+        str(rec / "videos" / f"{rig.names[0]}.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 30, (320, 248)
+    )
     for _ in range(2):
         vw.write(np.zeros((248, 320, 3), np.uint8))
     vw.release()

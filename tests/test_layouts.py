@@ -15,16 +15,38 @@ def test_sizes_and_mhr70_is_goliaths_first_70():
 
 def test_design_indices():
     g = LAYOUTS["goliath308"]
-    named = {0: "nose", 1: "left_eye", 2: "right_eye", 5: "left_shoulder", 9: "left_hip", 14: "right_ankle",
-             15: "left_big_toe", 20: "right_heel", 41: "right_wrist", 62: "left_wrist", 63: "left_olecranon",
-             68: "right_acromion", 69: "neck"}
+    named = {
+        0: "nose",
+        1: "left_eye",
+        2: "right_eye",
+        5: "left_shoulder",
+        9: "left_hip",
+        14: "right_ankle",
+        15: "left_big_toe",
+        20: "right_heel",
+        41: "right_wrist",
+        62: "left_wrist",
+        63: "left_olecranon",
+        68: "right_acromion",
+        69: "neck",
+    }
     for i, n in named.items():
         assert g.keypoints[i] == n
     assert all(g.keypoints[i].startswith("right_") for i in range(21, 41))
     assert all(g.keypoints[i].startswith("left_") for i in range(42, 62))
     assert g.keypoints[21] == "right_thumb4" and g.keypoints[24] == "right_thumb_third_joint"
-    regions = {70: "midline", 78: "right_eyebrow", 87: "left_eyebrow", 96: "left_upper_eye", 178: "nose",
-               188: "lips", 220: "left_ear", 246: "right_ear", 272: "left_iris", 299: "right_pupil"}
+    regions = {
+        70: "midline",
+        78: "right_eyebrow",
+        87: "left_eyebrow",
+        96: "left_upper_eye",
+        178: "nose",
+        188: "lips",
+        220: "left_ear",
+        246: "right_ear",
+        272: "left_iris",
+        299: "right_pupil",
+    }
     for i, r in regions.items():
         assert g.keypoints[i] == f"face_{r}_0"
     assert g.keypoints[307] == "face_right_pupil_8"

@@ -19,11 +19,25 @@ FISHEYE = np.array([0.05, -0.02, 0.004, -0.0007])
 def _pinhole(rng, n_dist=8, skew=0.0):
     """K and a distortion with every term (k1 k2 p1 p2 k3 k4 k5 k6) that stays monotonic in view."""
     fx = rng.uniform(1100, 1600)
-    K = np.array([[fx, skew, rng.uniform(930, 990)], [0, fx * rng.uniform(0.99, 1.01), rng.uniform(520, 560)],
-                  [0, 0, 1]])
-    dist = np.array([rng.uniform(-0.3, -0.1), rng.uniform(0.05, 0.15), rng.uniform(-1e-3, 1e-3),
-                     rng.uniform(-1e-3, 1e-3), rng.uniform(-0.02, 0.02), rng.uniform(-0.05, 0.05),
-                     rng.uniform(-0.02, 0.02), rng.uniform(-0.01, 0.01)])[:n_dist]
+    K = np.array(
+        [
+            [fx, skew, rng.uniform(930, 990)],
+            [0, fx * rng.uniform(0.99, 1.01), rng.uniform(520, 560)],
+            [0, 0, 1],
+        ]
+    )
+    dist = np.array(
+        [
+            rng.uniform(-0.3, -0.1),
+            rng.uniform(0.05, 0.15),
+            rng.uniform(-1e-3, 1e-3),
+            rng.uniform(-1e-3, 1e-3),
+            rng.uniform(-0.02, 0.02),
+            rng.uniform(-0.05, 0.05),
+            rng.uniform(-0.02, 0.02),
+            rng.uniform(-0.01, 0.01),
+        ]
+    )[:n_dist]
     return K, dist
 
 
@@ -76,7 +90,9 @@ def test_nan_in_nan_out_and_leading_shapes():
     for fisheye, d in ((False, dist), (True, FISHEYE)):
         px = lens.project_camera_frame(pc, K, d, fisheye=fisheye)
         assert px.shape == (2, 3, 4, 2) and np.isnan(px[0, 1, 2]).all() and np.isfinite(px).sum() == 46
-    und = lens.undistort_normalized(lens.distort_normalized(pc[..., :2] / pc[..., 2:], lens.pad_dist(dist)), dist)
+    und = lens.undistort_normalized(
+        lens.distort_normalized(pc[..., :2] / pc[..., 2:], lens.pad_dist(dist)), dist
+    )
     assert und.shape == (2, 3, 4, 2) and np.isnan(und[0, 1, 2]).all() and np.isfinite(und).sum() == 46
 
 
@@ -92,14 +108,24 @@ def test_one_source_numpy_numba_jax():
     for projection, both undistortion steps and the fisheye model."""
     x, y, d = _inputs()
     xd, yd = lens.distort_xy(x, y, *d)
-    fns = {"distort": (lens.distort_xy, lambda f, i: f(x[i], y[i], *d), lambda f: f(x, y, *d)),
-           "fixed_point": (lens.undistort_fixed_point_step, lambda f, i: f(xd[i], yd[i], xd[i], yd[i], *d),
-                           lambda f: f(xd, yd, xd, yd, *d)),
-           "newton": (lens.undistort_newton_step, lambda f, i: f(x[i] + 1e-3, y[i], xd[i], yd[i], *d),
-                      lambda f: f(x + 1e-3, y, xd, yd, *d)),
-           "newton_5term": (lens.undistort_newton_step,
-                            lambda f, i: f(x[i] + 1e-3, y[i], xd[i], yd[i], *d, False),
-                            lambda f: f(x + 1e-3, y, xd, yd, *d, False))}
+    fns = {
+        "distort": (lens.distort_xy, lambda f, i: f(x[i], y[i], *d), lambda f: f(x, y, *d)),
+        "fixed_point": (
+            lens.undistort_fixed_point_step,
+            lambda f, i: f(xd[i], yd[i], xd[i], yd[i], *d),
+            lambda f: f(xd, yd, xd, yd, *d),
+        ),
+        "newton": (
+            lens.undistort_newton_step,
+            lambda f, i: f(x[i] + 1e-3, y[i], xd[i], yd[i], *d),
+            lambda f: f(x + 1e-3, y, xd, yd, *d),
+        ),
+        "newton_5term": (
+            lens.undistort_newton_step,
+            lambda f, i: f(x[i] + 1e-3, y[i], xd[i], yd[i], *d, False),
+            lambda f: f(x + 1e-3, y, xd, yd, *d, False),
+        ),
+    }
     with jax.enable_x64(True):
         for name, (fn, scalar_call, array_call) in fns.items():
             ref = np.stack(array_call(fn))
@@ -172,13 +198,17 @@ def test_jax_projection_is_differentiable():
             dp, dm = dist.copy(), dist.copy()
             dp[k] += h
             dm[k] -= h
-            fd = (float(loss(args[0], args[1], jnp.asarray(dp), *args[3:]))
-                  - float(loss(args[0], args[1], jnp.asarray(dm), *args[3:]))) / (2 * h)
+            fd = (
+                float(loss(args[0], args[1], jnp.asarray(dp), *args[3:]))
+                - float(loss(args[0], args[1], jnp.asarray(dm), *args[3:]))
+            ) / (2 * h)
             assert abs(float(grads[2][k]) - fd) < 1e-5 * max(1.0, abs(fd))
-        fe = jax.jit(lambda p: lens.project_camera_frame(p, jnp.asarray(K), jnp.asarray(FISHEYE), xp=jnp,
-                                                         fisheye=True))(jnp.asarray(pc))
-        np.testing.assert_allclose(np.asarray(fe), lens.project_camera_frame(pc, K, FISHEYE, fisheye=True),
-                                   rtol=1e-12)
+        fe = jax.jit(
+            lambda p: lens.project_camera_frame(p, jnp.asarray(K), jnp.asarray(FISHEYE), xp=jnp, fisheye=True)
+        )(jnp.asarray(pc))
+        np.testing.assert_allclose(
+            np.asarray(fe), lens.project_camera_frame(pc, K, FISHEYE, fisheye=True), rtol=1e-12
+        )
 
 
 def test_pad_dist_and_bad_length():

@@ -33,17 +33,17 @@ def _draw(sched, n, accept=True):
 def test_stride_runs_and_cap():
     recs = _recs()
     sched = Schedule(recs, stride=10, run_length=4, cap=12, interleave=3, seed=0)
-    draws = _draw(sched, 10 * 12)   # exactly one epoch: 10 recordings × cap
+    draws = _draw(sched, 10 * 12)  # exactly one epoch: 10 recordings × cap
     assert all(f % 10 == 0 for _, _, f in draws)
     per_rec = {}
     for rec, cam, f in draws:
         per_rec.setdefault(rec, []).append(f)
     assert sorted(per_rec) == list(range(10))
-    assert all(len(v) == 12 for v in per_rec.values())       # cap reached, never exceeded
-    for frames in per_rec.values():                           # runs of 4 adjacent strided frames
+    assert all(len(v) == 12 for v in per_rec.values())  # cap reached, never exceeded
+    for frames in per_rec.values():  # runs of 4 adjacent strided frames
         runs = np.array(frames).reshape(-1, 4)
         assert np.all(np.diff(runs, axis=1) == 10)
-        assert len(set(frames)) == len(frames)                # no frame twice within an epoch
+        assert len(set(frames)) == len(frames)  # no frame twice within an epoch
     assert sched.epoch == 0
     _draw(sched, 1)
     assert sched.epoch == 1
@@ -61,7 +61,7 @@ def test_consecutive_samples_rotate_recordings_and_subjects():
 def test_rejected_frames_do_not_count_toward_the_cap():
     sched = Schedule(_recs(1, 1), stride=10, run_length=2, cap=3, interleave=1, seed=0)
     draws = _draw(sched, 8, accept=False)
-    assert len({f for _, _, f in draws}) == 8                 # never set aside: nothing accepted
+    assert len({f for _, _, f in draws}) == 8  # never set aside: nothing accepted
 
 
 def test_blocks_break_at_gaps():
@@ -74,24 +74,27 @@ def test_deterministic_and_resumable():
     a = Schedule(_recs(), 10, 4, 12, 3, seed=5)
     b = Schedule(_recs(), 10, 4, 12, 3, seed=5)
     assert _draw(a, 50) == _draw(b, 50)
-    state = json.loads(json.dumps(a.state_dict()))            # survives JSON (checkpoints)
+    state = json.loads(json.dumps(a.state_dict()))  # survives JSON (checkpoints)
     rest = _draw(a, 100)
     c = Schedule(_recs(), 10, 4, 12, 3, seed=5)
     c.load_state_dict(state)
     assert _draw(c, 100) == rest
-    assert _draw(Schedule(_recs(), 10, 4, 12, 3, seed=6), 50) != _draw(Schedule(_recs(), 10, 4, 12, 3, seed=5), 50)
+    assert _draw(Schedule(_recs(), 10, 4, 12, 3, seed=6), 50) != _draw(
+        Schedule(_recs(), 10, 4, 12, 3, seed=5), 50
+    )
 
 
 def test_subject_split():
     subjects = [f"s{i:02d}" for i in range(25)]
     train, val = split_subjects(subjects, 0.1, seed=0)
     assert len(val) == 2 and not set(train) & set(val) and sorted(train + val) == subjects
-    assert split_subjects(subjects[::-1], 0.1, seed=0) == (train, val)   # order-independent
-    assert len(split_subjects(subjects[:3], 0.1, seed=0)[1]) == 1        # at least one
+    assert split_subjects(subjects[::-1], 0.1, seed=0) == (train, val)  # order-independent
+    assert len(split_subjects(subjects[:3], 0.1, seed=0)[1]) == 1  # at least one
     assert split_subjects(["only"], 0.1, seed=0) == (["only"], [])
 
 
 # ---- the online loader over a synthetic cohort ------------------------------------------------
+
 
 @pytest.fixture(scope="module")
 def small(tmp_path_factory):
@@ -101,11 +104,17 @@ def small(tmp_path_factory):
     from mvbench.synth import SynthConfig, write_cohort
 
     path = tmp_path_factory.mktemp("cohort")
-    write_cohort(path, SynthConfig(subjects=1, train_subjects=4, frames=80, cameras=2, recordings_per_session=1,
-                                   seed=2), overwrite=True)
-    cfg = demo_config(path, data={"crop_hw": [32, 24], "mesh_spacing_mm": 30.0},
-                      loader={"run_length": 2, "recording_cap": 5, "interleave": 2},
-                      features={"token_dim": 32, "hidden": 32}).absolute()
+    write_cohort(
+        path,
+        SynthConfig(subjects=1, train_subjects=4, frames=80, cameras=2, recordings_per_session=1, seed=2),
+        overwrite=True,
+    )
+    cfg = demo_config(
+        path,
+        data={"crop_hw": [32, 24], "mesh_spacing_mm": 30.0},
+        loader={"run_length": 2, "recording_cap": 5, "interleave": 2},
+        features={"token_dim": 32, "hidden": 32},
+    ).absolute()
     rig = components.student_rig(30.0)
     return cfg, load_cohort(path), rig
 
@@ -115,13 +124,15 @@ def _loader(small, teacher=None):
     from distill.loader import OnlineLoader
 
     cfg, cohort, rig = small
-    return OnlineLoader(cfg, cohort, teacher or components.make_teacher(cfg), components.make_features(cfg, rig))
+    return OnlineLoader(
+        cfg, cohort, teacher or components.make_teacher(cfg), components.make_features(cfg, rig)
+    )
 
 
 def test_online_loader_split_stride_determinism_and_state(small):
     a, b = _loader(small), _loader(small)
     assert len(a.val_subjects) == 1 and not set(a.val_subjects) & set(a.train_subjects)
-    assert all(s.startswith("train") for s in a.train_subjects)     # held-out infants never trained on
+    assert all(s.startswith("train") for s in a.train_subjects)  # held-out infants never trained on
     x = a.next_batch(6)
     assert [m for m in x["meta"]] == [m for m in b.next_batch(6)["meta"]]
     subjects = {m[0].split("/")[0] for m in x["meta"]}
@@ -134,7 +145,7 @@ def test_online_loader_split_stride_determinism_and_state(small):
     want = np.einsum("bij,bj->bi", A, [[w / 2, h / 2, 1.0] for w, h in sizes])[:, :2]
     assert x["image_centre"].shape == (6, 2)
     np.testing.assert_allclose(x["image_centre"], want, atol=1e-3)
-    assert np.abs(x["image_centre"] - x["K"][:, :2, 2]).max() > 0.01    # not the crop's principal point
+    assert np.abs(x["image_centre"] - x["K"][:, :2, 2]).max() > 0.01  # not the crop's principal point
     val = a.validation_batches(1, 2)
     assert val and {m[0].split("/")[0] for v in val for m in v["meta"]} <= set(a.val_subjects)
     state = json.loads(json.dumps(a.state_dict()))
@@ -143,7 +154,7 @@ def test_online_loader_split_stride_determinism_and_state(small):
     c.load_state_dict(state)
     again = c.next_batch(4)
     assert nxt["meta"] == again["meta"] and np.array_equal(nxt["keypoints"], again["keypoints"])
-    assert np.array_equal(nxt["K"], again["K"])                      # same crop jitter
+    assert np.array_equal(nxt["K"], again["K"])  # same crop jitter
 
 
 @functools.lru_cache(maxsize=1)
@@ -174,8 +185,9 @@ def _true_depth(cfg, rec, cam, frame, batch, i):
     z, valid = true_params(rig, rec, cam, [frame])
     assert valid[0]
     dist = np.asarray(pad_dist(batch["dist"][i].astype(np.float64)), np.float32)
-    depth, mask = render(np.asarray(z[0], np.float32), batch["K"][i], batch["K_full"][i], dist,
-                         tuple(batch["depth"].shape[1:]))
+    depth, mask = render(
+        np.asarray(z[0], np.float32), batch["K"][i], batch["K_full"][i], dist, tuple(batch["depth"].shape[1:])
+    )
     return np.asarray(depth, np.float64), np.asarray(mask)
 
 
@@ -190,13 +202,15 @@ def test_synthetic_teacher_keypoints_match_the_true_projection(small):
     for i, (key, cam, frame) in enumerate(x["meta"]):
         rec = next(r for r in cohort.recordings if r.id == key)
         p = true_pose_camera(rec, cam, [frame])
-        kp_cam = BodyPose(p["root_R"], p["root_t"], p["joint_rotvec"], p["log_scale"], p["expression"]).keypoints()[0]
+        kp_cam = BodyPose(
+            p["root_R"], p["root_t"], p["joint_rotvec"], p["log_scale"], p["expression"]
+        ).keypoints()[0]
         K = x["K"][i].astype(np.float64)
         uv = kp_cam[:, :2] / kp_cam[:, 2:3] @ K[:2, :2].T + K[:2, 2]
         kp = x["keypoints"][i]
         good = kp[:, 2] >= 0.6
         err = np.linalg.norm(kp[good, :2] - uv[good], axis=1)
-        assert good.sum() > 50 and np.median(err) < 0.5             # crop px (32 × 24 crop)
+        assert good.sum() > 50 and np.median(err) < 0.5  # crop px (32 × 24 crop)
         # relative depth = a·z + b of the true body's depth in the crop (the same body rendered
         # through the batch's own crop and lens), NaN off the body
         z_true, mask = _true_depth(cfg, rec, cam, frame, x, i)
@@ -207,7 +221,7 @@ def test_synthetic_teacher_keypoints_match_the_true_projection(small):
         A = np.stack([z_true[both], np.ones(both.sum())], 1)
         (a, b), *_ = np.linalg.lstsq(A, d[both], rcond=None)
         resid = d[both] - A @ (a, b)
-        assert 0.5 <= a <= 2.0                                        # depth_scale_range
+        assert 0.5 <= a <= 2.0  # depth_scale_range
         # measured RMS residual 1.1–1.8e-7 of the depth (float32 labels); bound 50× that
         assert np.sqrt(np.mean(resid**2)) < 1e-5 * np.median(np.abs(d[both]))
 
@@ -221,8 +235,12 @@ def test_cached_teacher_round_trip(small, tmp_path):
     rec = next(r for r in cohort.recordings if r.id.startswith("train"))
     bb = rec.load("sapiens", "cam01")
     items = [(rec, "cam01", f) for f in (0, 10, 20)]
-    assert dump_teacher(teacher, tmp_path, items, (32, 24),
-                        lambda r, c, f: bb.bbox[list(bb.frame_index).index(f)]) == 3
+    assert (
+        dump_teacher(
+            teacher, tmp_path, items, (32, 24), lambda r, c, f: bb.bbox[list(bb.frame_index).index(f)]
+        )
+        == 3
+    )
     cached = CachedTeacher(tmp_path)
     for _, cam, f in items:
         a = teacher.label(rec, cam, f, bb.bbox[list(bb.frame_index).index(f)], (32, 24))
@@ -269,13 +287,13 @@ def test_cached_and_callable_features(small, tmp_path):
     fi = np.arange(0, 80, 10)
     tok = syn.tokens(rec, "cam01", fi, None)
     assert tok.shape == (8, 32) and np.isfinite(tok).all()
-    assert np.isnan(syn.tokens(rec, "cam01", np.array([10_000]), None)).all()   # no truth there
+    assert np.isnan(syn.tokens(rec, "cam01", np.array([10_000]), None)).all()  # no truth there
     write_tokens(tmp_path, rec, "cam01", fi, tok)
     cached = CachedFeatures(tmp_path)
     assert cached.token_dim == 32
     back = cached.tokens(rec, "cam01", np.array([10, 15, 70]), None)
     assert np.array_equal(back[[0, 2]], tok[[1, 7]]) and np.isnan(back[1]).all()
-    assert np.isnan(cached.tokens(rec, "cam02", fi, None)).all()               # no file: missing
+    assert np.isnan(cached.tokens(rec, "cam02", fi, None)).all()  # no file: missing
     fn = CallableFeatures(lambda r, c, f, b: np.zeros((len(f), 32)), 32)
     assert fn.tokens(rec, "cam01", fi, np.zeros((8, 4))).shape == (8, 32)
     with pytest.raises(InputError, match="returned"):
@@ -293,7 +311,11 @@ def _pattern_features(calls):
         out = []
         for f, a in zip(frame_index, augment):
             yy, xx = np.mgrid[0:32, 0:24]
-            img = np.stack([(xx + f) % 7 / 7.0, (yy % 5) / 5.0, ((xx + yy) % 3) / 3.0], -1).astype(np.float32) * 0.8 + 0.1
+            img = (
+                np.stack([(xx + f) % 7 / 7.0, (yy % 5) / 5.0, ((xx + yy) % 3) / 3.0], -1).astype(np.float32)
+                * 0.8
+                + 0.1
+            )
             img = apply_photometric(img, a)
             hf = np.abs(np.diff(img, axis=1)).mean()
             out.append(np.r_[img.mean((0, 1)), img.std(), hf, np.zeros(27)])
@@ -315,9 +337,9 @@ def test_augmentation_changes_the_input_not_the_labels(small):
     plain, _ = loader.make_sample(key, cam, frame, None, None)
     aug, _ = loader.make_sample(key, cam, frame, None, np.random.default_rng(5))
     assert plain["augment"] is None and aug["augment"] is not None and not aug["augment"].identity
-    for k in ("keypoints", "depth", "normals", "segmentation", "mask", "K"):   # labels and crop unchanged
+    for k in ("keypoints", "depth", "normals", "segmentation", "mask", "K"):  # labels and crop unchanged
         np.testing.assert_array_equal(plain[k], aug[k])
-    assert np.abs(plain["tokens"] - aug["tokens"]).max() > 1e-3               # the input changed
+    assert np.abs(plain["tokens"] - aug["tokens"]).max() > 1e-3  # the input changed
     # crop-scale jitter: the features get the jittered box; labels are made for that crop, so the
     # teacher's keypoints are the same points of the image (noise is drawn in image px per frame)
     from distill.crop import CropCamera
@@ -354,6 +376,8 @@ def test_photometric_draws_act_as_configured():
     out = apply_photometric(u8, Photometric(brightness=0.05))
     assert out.dtype == np.uint8 and int(out.astype(int).mean() - u8.astype(int).mean()) in (12, 13)
     draws = [sample_photometric(rng, 0.1, 0.2, 0.1, 1.0) for _ in range(200)]
-    assert max(abs(d.brightness) for d in draws) <= 0.1 and all(np.exp(-0.2) <= d.contrast <= np.exp(0.2) for d in draws)
+    assert max(abs(d.brightness) for d in draws) <= 0.1 and all(
+        np.exp(-0.2) <= d.contrast <= np.exp(0.2) for d in draws
+    )
     assert all(0 <= d.blur_px <= 1.0 for d in draws) and len({d.colour for d in draws}) == 200
     assert sample_photometric(rng, 0, 0, 0, 0).identity

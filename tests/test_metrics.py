@@ -14,18 +14,22 @@ from mvbench.metrics import consistency, gc, mean_reprojection, pa_mpjpe, pck, r
 
 def small_rig():
     cams = []
-    for c, (az, dist) in enumerate([(0.0, (-0.2, 0.05, 0.001, 0.0, 0.0)), (1.8, (0.1, 0, 0, 0.002, 0)),
-                                    (3.6, (-0.1, 0.02, 0, 0, 0.01))]):
+    for c, (az, dist) in enumerate(
+        [(0.0, (-0.2, 0.05, 0.001, 0.0, 0.0)), (1.8, (0.1, 0, 0, 0.002, 0)), (3.6, (-0.1, 0.02, 0, 0, 0.01))]
+    ):
         center = 2500 * np.array([np.cos(az), np.sin(az), 0.6])
         z = -center / np.linalg.norm(center)
         x = np.cross(z, [0, 0, 1.0])
         x /= np.linalg.norm(x)
         R = np.stack([x, np.cross(z, x), z])
-        cams.append(Camera(f"c{c}", (1280, 960), [[1100, 0, 640], [0, 1100, 480], [0, 0, 1]], dist, R, -R @ center))
+        cams.append(
+            Camera(f"c{c}", (1280, 960), [[1100, 0, 640], [0, 1100, 480], [0, 0, 1]], dist, R, -R @ center)
+        )
     return Rig(cams)
 
 
 # ---- reprojection, GC ------------------------------------------------------------------------
+
 
 def test_reprojection_errors_match_opencv_projection():
     rig = small_rig()
@@ -70,6 +74,7 @@ def test_mean_reprojection_and_gc_hand_computed():
 
 # ---- PCK -------------------------------------------------------------------------------------
 
+
 def test_pck_hand_computed():
     ref = np.array([[[0, 0, 0.9], [10, 0, 0.3], [0, 10, 0.29], [5, 5, 1.0], [np.nan, 0, 1.0], [20, 20, 0.5]]])
     pred = np.array([[[3, 4], [10, 2.5], [0, 10], [np.nan, np.nan], [0, 0], [20, 30.0]]])
@@ -85,6 +90,7 @@ def test_pck_hand_computed():
 
 
 # ---- Umeyama / PA-MPJPE ----------------------------------------------------------------------
+
 
 def random_similarity(rng):
     return rng.uniform(0.5, 2.0), Rotation.random(random_state=rng).as_matrix(), rng.normal(0, 500, 3)
@@ -133,7 +139,9 @@ def test_pa_mpjpe_zero_for_similarity_and_known_offset():
     assert skipped == 0 and np.max(err) < 1e-9
     # a symmetric pair of offsets along a principal axis leaves the optimal alignment at identity:
     # frame 0 of a symmetric configuration, joints ±e₁·a, ±e₂·b, ±e₃·c and the origin
-    base = np.array([[100, 0, 0], [-100, 0, 0], [0, 60, 0], [0, -60, 0], [0, 0, 30], [0, 0, -30], [0, 0, 0.0]])
+    base = np.array(
+        [[100, 0, 0], [-100, 0, 0], [0, 60, 0], [0, -60, 0], [0, 0, 30], [0, 0, -30], [0, 0, 0.0]]
+    )
     pred = base.copy()
     pred[6] = [0, 0, 21.0]  # one joint (the centre) off by 21 mm along z
     err, _ = pa_mpjpe(pred[None], base[None])
@@ -209,12 +217,22 @@ def test_evaluate_and_report_summaries_are_the_same_numbers():
     from reports.stats import summary_table as report_summary
 
     rng = np.random.default_rng(5)
-    rows = [(m, f"s{i}", metric, np.nan if (i + k) % 7 == 0 else rng.normal(10 * k + 1, 2), 5)
-            for m in ("a", "b") for k, metric in enumerate(METRICS) for i in range(8)]
+    rows = [
+        (m, f"s{i}", metric, np.nan if (i + k) % 7 == 0 else rng.normal(10 * k + 1, 2), 5)
+        for m in ("a", "b")
+        for k, metric in enumerate(METRICS)
+        for i in range(8)
+    ]
     per_inf = pd.DataFrame(rows, columns=["model", "subject", "metric", "value", "n"])
     ev = eval_summary(per_inf, ["a", "b"]).set_index(["model", "metric"])
     rep = report_summary(per_inf).set_index(["model", "metric"])
     assert len(ev) == len(rep) == 2 * len(METRICS)
-    for col_ev, col_rep in (("median", "median"), ("niqr", "niqr"), ("mean", "mean"), ("std", "std"), ("n_infants", "n")):
+    for col_ev, col_rep in (
+        ("median", "median"),
+        ("niqr", "niqr"),
+        ("mean", "mean"),
+        ("std", "std"),
+        ("n_infants", "n"),
+    ):
         np.testing.assert_array_equal(ev[col_ev].to_numpy(), rep.loc[ev.index, col_rep].to_numpy())
     assert set(ev["n_infants"]) == {6, 7}  # NaN infants dropped

@@ -18,8 +18,15 @@ from mvbench.synth import nominal_rig
 def _rig_with_fisheye() -> Rig:
     rig = nominal_rig(np.random.default_rng(3), 4)
     cams = list(rig.cameras)
-    cams[2] = Camera(cams[2].name, cams[2].size, cams[2].K, [0.05, -0.01, 0.002, -0.0005], cams[2].R, cams[2].t,
-                     fisheye=True)
+    cams[2] = Camera(
+        cams[2].name,
+        cams[2].size,
+        cams[2].K,
+        [0.05, -0.01, 0.002, -0.0005],
+        cams[2].R,
+        cams[2].t,
+        fisheye=True,
+    )
     return Rig(cams, rig.metadata)
 
 
@@ -36,10 +43,14 @@ def test_rig_to_camera_agrees_with_numpy_and_projection_is_numpys_values():
     # in the last bits), NaN where the point is NaN
     for pts in (X, X.astype(np.float32), X[:, ::2]):  # float64, float32, strided
         got = rig_to_camera(rig, pts)
-        assert got.shape == (4,) + pts.shape and np.array_equal(np.isnan(got), np.isnan(rig.world_to_camera(pts)))
+        assert got.shape == (4,) + pts.shape and np.array_equal(
+            np.isnan(got), np.isnan(rig.world_to_camera(pts))
+        )
         np.testing.assert_allclose(got, rig.world_to_camera(pts), rtol=1e-12, atol=1e-9)
     np.testing.assert_array_equal(project_camera_points(rig, rig.world_to_camera(X)), rig.project(X))
-    strided = Rig([Camera(c.name, c.size, c.K, c.dist, np.asfortranarray(c.R), c.t, c.fisheye) for c in rig.cameras])
+    strided = Rig(
+        [Camera(c.name, c.size, c.K, c.dist, np.asfortranarray(c.R), c.t, c.fisheye) for c in rig.cameras]
+    )
     assert not strided.cameras[0].R.flags.c_contiguous
     np.testing.assert_allclose(rig_to_camera(strided, X), strided.world_to_camera(X), rtol=1e-12, atol=1e-9)
 
@@ -59,9 +70,13 @@ def _multiview_numpy(rig, kp2d, points, gate):
     e = err.reshape(C, -1)
     with np.errstate(invalid="ignore"):
         rep = gated & np.isfinite(e)
-        per = dict(gated=gated.sum(1).tolist(), reprojected=rep.sum(1).tolist(),
-                   reproj_sum_px=np.where(rep, e, 0.0).sum(1).tolist(), gc5_hits=(gated & (e < 5)).sum(1).tolist(),
-                   gc10_hits=(gated & (e < 10)).sum(1).tolist())
+        per = dict(
+            gated=gated.sum(1).tolist(),
+            reprojected=rep.sum(1).tolist(),
+            reproj_sum_px=np.where(rep, e, 0.0).sum(1).tolist(),
+            gc5_hits=(gated & (e < 5)).sum(1).tolist(),
+            gc10_hits=(gated & (e < 10)).sum(1).tolist(),
+        )
     return out, per
 
 
@@ -92,7 +107,9 @@ def test_pa_mpjpe_frames_bit_identical_to_pa_mpjpe_and_classifies_frames():
     joints = np.array([8, 1, 4, 6, 0])
     ref = _body(rng, F, joints.size)
     pred = np.full((F, Jm, 3), np.nan)
-    pred[:, joints] = 1.2 * ref @ np.linalg.qr(rng.normal(size=(3, 3)))[0].T + 30 + rng.normal(0, 15, ref.shape)
+    pred[:, joints] = (
+        1.2 * ref @ np.linalg.qr(rng.normal(size=(3, 3)))[0].T + 30 + rng.normal(0, 15, ref.shape)
+    )
     pred[rng.random((F, Jm)) < 0.15] = np.nan
     ref[rng.random((F, joints.size)) < 0.15] = np.nan
     pred[:20] = np.nan  # no 3D from the model: nothing to score

@@ -36,12 +36,18 @@ def _random_inputs(a, seed):
     theta = rng.normal(0, 0.4, P)
     theta[:3] = rng.normal(0, 5.0, 3)
     theta[-12:] = rng.normal(0, 0.2, 12)
-    return (rng.normal(size=a["identity_basis"].shape[0]), theta, rng.normal(size=a["expression_basis"].shape[0]))
+    return (
+        rng.normal(size=a["identity_basis"].shape[0]),
+        theta,
+        rng.normal(size=a["expression_basis"].shape[0]),
+    )
 
 
 @pytest.fixture(scope="module")
 def small():
-    return mhr.make_synthetic_asset(seed=3, sizes=mhr.SyntheticSizes(n_joints=12, n_vertices=240), dtype=np.float64)
+    return mhr.make_synthetic_asset(
+        seed=3, sizes=mhr.SyntheticSizes(n_joints=12, n_vertices=240), dtype=np.float64
+    )
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -111,21 +117,33 @@ def _official_like(a: dict):
     V, K = a["skin_indices"].shape
     keep = a["skin_weights"] > 0
     vert = np.repeat(np.arange(V), K).reshape(V, K)[keep]
-    perm = np.random.default_rng(0).permutation(vert.size)             # any order of triplets
+    perm = np.random.default_rng(0).permutation(vert.size)  # any order of triplets
     T = np.concatenate([a["parameter_transform"], np.zeros((a["parameter_transform"].shape[0], 117))], 1)
-    ct = NS(skeleton=NS(joint_parents=np.asarray(a["parents"]), joint_translation_offsets=a["joint_offsets"],
-                        joint_prerotations=a["joint_prerotations"]),
-            parameter_transform=NS(parameter_transform=T),
-            linear_blend_skinning=NS(inverse_bind_pose=a["inverse_bind_pose"],
-                                     skin_indices_flattened=a["skin_indices"][keep][perm],
-                                     skin_weights_flattened=a["skin_weights"][keep][perm],
-                                     vert_indices_flattened=vert[perm]),
-            blend_shape=NS(shape_vectors=np.concatenate([a["identity_basis"], a["expression_basis"]]),
-                           base_shape=a["base_shape"]),
-            mesh=NS(faces=a["faces"]))
+    ct = NS(
+        skeleton=NS(
+            joint_parents=np.asarray(a["parents"]),
+            joint_translation_offsets=a["joint_offsets"],
+            joint_prerotations=a["joint_prerotations"],
+        ),
+        parameter_transform=NS(parameter_transform=T),
+        linear_blend_skinning=NS(
+            inverse_bind_pose=a["inverse_bind_pose"],
+            skin_indices_flattened=a["skin_indices"][keep][perm],
+            skin_weights_flattened=a["skin_weights"][keep][perm],
+            vert_indices_flattened=vert[perm],
+        ),
+        blend_shape=NS(
+            shape_vectors=np.concatenate([a["identity_basis"], a["expression_basis"]]),
+            base_shape=a["base_shape"],
+        ),
+        mesh=NS(faces=a["faces"]),
+    )
     H = a["corr_components"].shape[0]
-    layers = [NS(sparse_indices=a["corr_indices"], sparse_weight=a["corr_weights"]), None,
-              NS(weight=a["corr_components"].reshape(H, -1).T)]
+    layers = [
+        NS(sparse_indices=a["corr_indices"], sparse_weight=a["corr_weights"]),
+        None,
+        NS(weight=a["corr_components"].reshape(H, -1).T),
+    ]
     return NS(character_torch=ct, pose_correctives_model=NS(pose_dirs_predictor=layers))
 
 
@@ -141,8 +159,11 @@ def test_convert_extract_reproduces_the_asset(small, tmp_path):
     orig = mhr.make_asset(small, dtype=jnp.float64)
     beta, theta, psi = _random_inputs(small, 9)
     args = (jnp.asarray(beta), jnp.asarray(theta), jnp.asarray(psi))
-    np.testing.assert_allclose(np.asarray(mhr.forward(conv, *args).vertices), np.asarray(mhr.forward(orig, *args).vertices),
-                               atol=1e-5)
+    np.testing.assert_allclose(
+        np.asarray(mhr.forward(conv, *args).vertices),
+        np.asarray(mhr.forward(orig, *args).vertices),
+        atol=1e-5,
+    )
 
 
 def test_check_mhr_cli(small, tmp_path):
@@ -154,9 +175,13 @@ def test_check_mhr_cli(small, tmp_path):
     rng = np.random.default_rng(1)
     ins = [_random_inputs(small, s) for s in range(3)]
     outs = [mhr_reference_forward(small, *x) for x in ins]
-    a.update(check_identity=np.stack([x[0] for x in ins]), check_model_params=np.stack([x[1] for x in ins]),
-             check_expression=np.stack([x[2] for x in ins]), check_vertices=np.stack([o[0] for o in outs]),
-             check_joints=np.stack([o[1] for o in outs]))
+    a.update(
+        check_identity=np.stack([x[0] for x in ins]),
+        check_model_params=np.stack([x[1] for x in ins]),
+        check_expression=np.stack([x[2] for x in ins]),
+        check_vertices=np.stack([o[0] for o in outs]),
+        check_joints=np.stack([o[1] for o in outs]),
+    )
     mhr.save_asset(a, tmp_path / "ok.npz")
     r = CliRunner().invoke(app, ["distill", "check-mhr", str(tmp_path / "ok.npz")])
     assert r.exit_code == 0 and "OK" in r.output, r.output
@@ -172,6 +197,7 @@ def test_convert_mhr_cli_without_official_packages(tmp_path, capsys):
 
     try:
         import mhr.mhr  # noqa: F401
+
         pytest.skip("the official packages are installed here")
     except ImportError:
         pass
@@ -190,14 +216,22 @@ def fake_pymomentum(tmp_path):
     (site / "pymomentum").mkdir(parents=True)
     (site / "pymomentum" / "__init__.py").write_text("")
     (site / "pymomentum_cpu.libs").mkdir()
-    system = next(p for p in ("/usr/lib/x86_64-linux-gnu/libstdc++.so.6", "/usr/lib64/libstdc++.so.6",
-                              "/usr/lib/libstdc++.so.6") if os.path.exists(p))
+    system = next(
+        p
+        for p in (
+            "/usr/lib/x86_64-linux-gnu/libstdc++.so.6",
+            "/usr/lib64/libstdc++.so.6",
+            "/usr/lib/libstdc++.so.6",
+        )
+        if os.path.exists(p)
+    )
     lib = site / "pymomentum_cpu.libs" / "libstdc++-pymomentum.so.6"
     shutil.copy(system, lib)
     (site / "mhr").mkdir()
     (site / "mhr" / "__init__.py").write_text("")
-    (site / "mhr" / "mhr.py").write_text("import os, sys\nprint('LD_PRELOAD=' + os.environ.get('LD_PRELOAD', ''))\n"
-                                         "sys.exit(3)\n")
+    (site / "mhr" / "mhr.py").write_text(
+        "import os, sys\nprint('LD_PRELOAD=' + os.environ.get('LD_PRELOAD', ''))\nsys.exit(3)\n"
+    )
     return site, lib
 
 
@@ -214,8 +248,13 @@ def test_convert_mhr_preloads_pymomentums_libstdcxx(fake_pymomentum, tmp_path, m
     env = {k: v for k, v in os.environ.items() if k != "LD_PRELOAD"}
     env["PYTHONPATH"] = str(site)
     script = Path(convert_mhr.__file__)
-    r = subprocess.run([sys.executable, str(script), str(tmp_path / "assets"), "--out", str(tmp_path / "x.npz")],
-                       env=env, capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [sys.executable, str(script), str(tmp_path / "assets"), "--out", str(tmp_path / "x.npz")],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 3, r.stderr
     assert r.stdout.strip() == f"LD_PRELOAD={lib}"
 

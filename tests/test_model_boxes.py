@@ -10,8 +10,13 @@ from mvbench.models.boxes import CsvBoxes, keypoint_extent, resolve_boxes
 
 
 def test_keypoint_extent_uses_confident_points_and_grows_by_margin():
-    kp = np.array([[[10, 20, 0.9], [50, 100, 0.8], [500, 500, 0.1]],   # the low-confidence one is ignored
-                   [[10, 20, 0.9], [np.nan, np.nan, 0.0], [0, 0, 0.2]]], np.float32)
+    kp = np.array(
+        [
+            [[10, 20, 0.9], [50, 100, 0.8], [500, 500, 0.1]],  # the low-confidence one is ignored
+            [[10, 20, 0.9], [np.nan, np.nan, 0.0], [0, 0, 0.2]],
+        ],
+        np.float32,
+    )
     box = keypoint_extent(kp, margin=0.1)
     assert np.allclose(box[0], [10 - 4, 20 - 8, 50 + 4, 100 + 8])
     assert np.isnan(box[1]).all()  # fewer than 2 confident points
@@ -23,11 +28,13 @@ class _Rec:
 
 def test_csv_boxes_keep_every_box_best_score_first(tmp_path):
     p = tmp_path / "boxes.csv"
-    p.write_text("recording,camera,frame,x0,y0,x1,y1,score\n"
-                 "infant01/s1/rec01,cam01,0,0,0,10,10,0.5\n"
-                 "infant01/s1/rec01,cam01,0,5,5,50,50,0.9\n"
-                 "infant01/s1/rec01,cam01,20,1,2,3,4,0.7\n"
-                 "infant01/s1/rec01,cam02,0,7,7,9,9,0.7\n")
+    p.write_text(
+        "recording,camera,frame,x0,y0,x1,y1,score\n"
+        "infant01/s1/rec01,cam01,0,0,0,10,10,0.5\n"
+        "infant01/s1/rec01,cam01,0,5,5,50,50,0.9\n"
+        "infant01/s1/rec01,cam01,20,1,2,3,4,0.7\n"
+        "infant01/s1/rec01,cam02,0,7,7,9,9,0.7\n"
+    )
     boxes = CsvBoxes(p)
     assert boxes.multi
     out = boxes.for_camera(_Rec(), "cam01")(np.array([0, 10, 20]))
@@ -40,12 +47,18 @@ def test_csv_boxes_keep_every_box_best_score_first(tmp_path):
 
 def test_csv_with_one_box_per_frame_stays_single_person_and_fingerprints_its_rows(tmp_path):
     p = tmp_path / "boxes.csv"
-    rows = ["recording,camera,frame,x0,y0,x1,y1", "infant01/s1/rec01,cam01,0,0,0,10,10",
-            "infant01/s1/rec01,cam01,3,1,1,20,20", "infant01/s1/rec01,cam02,0,7,7,9,9"]
+    rows = [
+        "recording,camera,frame,x0,y0,x1,y1",
+        "infant01/s1/rec01,cam01,0,0,0,10,10",
+        "infant01/s1/rec01,cam01,3,1,1,20,20",
+        "infant01/s1/rec01,cam02,0,7,7,9,9",
+    ]
     p.write_text("\n".join(rows) + "\n")
     boxes = CsvBoxes(p)
     out = boxes.for_camera(_Rec(), "cam01")(np.array([0, 1, 3]))
-    assert not boxes.multi and out.shape == (3, 4) and np.allclose(out[[0, 2]], [[0, 0, 10, 10], [1, 1, 20, 20]])
+    assert (
+        not boxes.multi and out.shape == (3, 4) and np.allclose(out[[0, 2]], [[0, 0, 10, 10], [1, 1, 20, 20]])
+    )
     a1, a2 = boxes.fingerprint(_Rec(), "cam01"), boxes.fingerprint(_Rec(), "cam02")
     # another camera's row changes: this camera's boxes, and so its fingerprint, do not
     p.write_text("\n".join(rows[:-1] + ["infant01/s1/rec01,cam02,0,7,7,9,10"]) + "\n")
@@ -54,7 +67,10 @@ def test_csv_with_one_box_per_frame_stays_single_person_and_fingerprints_its_row
 
 def test_a_frame_with_too_many_boxes_is_one_line(tmp_path):
     p = tmp_path / "boxes.csv"
-    p.write_text("recording,camera,frame,x0,y0,x1,y1\n" + "".join(f"r/s/x,cam01,7,{i},0,{i + 5},5\n" for i in range(33)))
+    p.write_text(
+        "recording,camera,frame,x0,y0,x1,y1\n"
+        + "".join(f"r/s/x,cam01,7,{i},0,{i + 5},5\n" for i in range(33))
+    )
     with pytest.raises(InputError, match=r"r/s/x cam01 frame 7 has more than 32 boxes"):
         CsvBoxes(p)
 
@@ -76,11 +92,15 @@ def test_yolo_detector_letterbox_nms_and_every_person(tmp_path):
     from mvbench.models.detector import DetectorBoxes, nms
 
     # letterbox of a 640x360 frame into 640x640: scale 1, 140 px of padding at the top
-    cand = np.array([[300, 300, 100, 200, 0.9, 0.1],   # the person
-                     [305, 305, 100, 200, 0.8, 0.0],   # a duplicate of it (suppressed)
-                     [500, 400, 60, 60, 0.5, 0.9],     # a second, weaker person
-                     [100, 200, 50, 50, 0.1, 0.9]]     # below the score threshold
-                    + [[0, 0, 1, 1, 0, 0]] * 6)       # empty anchors (a real head has thousands)
+    cand = np.array(
+        [
+            [300, 300, 100, 200, 0.9, 0.1],  # the person
+            [305, 305, 100, 200, 0.8, 0.0],  # a duplicate of it (suppressed)
+            [500, 400, 60, 60, 0.5, 0.9],  # a second, weaker person
+            [100, 200, 50, 50, 0.1, 0.9],
+        ]  # below the score threshold
+        + [[0, 0, 1, 1, 0, 0]] * 6
+    )  # empty anchors (a real head has thousands)
     det = DetectorBoxes(tm.constant_detector(tmp_path / "det.onnx", cand))
     boxes, scores = det.detect(np.zeros((360, 640, 3), np.uint8))
     assert np.allclose(scores, [0.9, 0.5])
@@ -90,7 +110,8 @@ def test_yolo_detector_letterbox_nms_and_every_person(tmp_path):
     assert both.shape == (2, 2, 5)  # both people kept, best first: which is the infant is not decided here
     assert np.allclose(both[1], [[*boxes[0], 0.9], [*boxes[1], 0.5]])
     assert DetectorBoxes(det.path, max_people=1).for_camera(None, "cam01")(
-        np.array([0]), np.zeros((1, 360, 640, 3), np.uint8)).shape == (1, 1, 5)
+        np.array([0]), np.zeros((1, 360, 640, 3), np.uint8)
+    ).shape == (1, 1, 5)
     # a 1280x720 frame is halved: image px = (input px − pad) / 0.5
     boxes, _ = det.detect(np.zeros((720, 1280, 3), np.uint8))
     assert np.allclose(boxes[0], [500, 120, 700, 520])
@@ -126,7 +147,9 @@ def test_keypoint_boxes_of_a_several_people_file_and_content_fingerprints(small_
     changed[-40] ^= 0xFF
     path.write_bytes(bytes(changed))
     os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns))
-    assert src.fingerprint(rec, "cam01") != fp and src.fingerprint(rec, "cam02") == src.fingerprint(rec, "cam02")
+    assert src.fingerprint(rec, "cam01") != fp and src.fingerprint(rec, "cam02") == src.fingerprint(
+        rec, "cam02"
+    )
 
 
 def test_triangulated_boxes_reproject_the_reference_with_the_full_lens(small_cohort, tmp_path):
@@ -150,8 +173,17 @@ def test_triangulated_boxes_reproject_the_reference_with_the_full_lens(small_coh
     world[2, 2:] = np.nan  # frame 20: only 2
     world[3, 1:] = np.nan  # frame 30: 1 joint → no box
     tri = Triangulation(world, np.ones((2, T, J)), np.ones((T, J)), np.full((T, J), 2), 0)
-    write_triangulation(rec.path / "triangulated" / "gt.npz", tri, np.arange(0, 50, 10), "goliath308",
-                        ["cam01", "cam02"], method="robust", sigma_mm=150.0, conf_gate=0.5, refine=False)
+    write_triangulation(
+        rec.path / "triangulated" / "gt.npz",
+        tri,
+        np.arange(0, 50, 10),
+        "goliath308",
+        ["cam01", "cam02"],
+        method="robust",
+        sigma_mm=150.0,
+        conf_gate=0.5,
+        refine=False,
+    )
     cam = rec.session.rig()["cam02"]
     fn = TriangulatedBoxes("gt").for_camera(rec, "cam02")
     got = fn(np.array([0, 3, 5, 6, 10, 20, 30, 46, 41]))
@@ -163,7 +195,9 @@ def test_triangulated_boxes_reproject_the_reference_with_the_full_lens(small_coh
         lo, hi = uv.min(0), uv.max(0)
         grow = 0.1 * np.maximum(hi - lo, 1.0)
         assert np.allclose(got[row], [*(lo - grow), *(hi + grow)], atol=1e-6), row
-    assert np.isnan(got[6]).all() and np.isnan(got[7]).all() and np.isfinite(got[8]).all()  # 30: 1 joint; 46, 41: 6, 1 from 40
+    assert (
+        np.isnan(got[6]).all() and np.isnan(got[7]).all() and np.isfinite(got[8]).all()
+    )  # 30: 1 joint; 46, 41: 6, 1 from 40
     # a joint behind the camera never widens the box, wherever its projection lands
     behind = world[0].copy()
     centre, axis = cam.center, cam.R[2]

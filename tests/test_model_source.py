@@ -16,8 +16,11 @@ def cohort(tmp_path_factory):
     from mvbench.synth import SynthConfig, write_cohort
 
     path = tmp_path_factory.mktemp("cohort")
-    write_cohort(path, SynthConfig(subjects=1, train_subjects=3, frames=60, cameras=2,
-                                   recordings_per_session=1, seed=4), overwrite=True)
+    write_cohort(
+        path,
+        SynthConfig(subjects=1, train_subjects=3, frames=60, cameras=2, recordings_per_session=1, seed=4),
+        overwrite=True,
+    )
     return path
 
 
@@ -26,10 +29,13 @@ def small_cfg(cohort, tmp_path_factory):
     from distill.config import dump_config
     from distill.demo import demo_config
 
-    cfg = demo_config(cohort, data={"crop_hw": [32, 24], "mesh_spacing_mm": 30.0},
-                      optim={"batch_size": 2, "steps": 1, "warmup_steps": 0},
-                      features={"token_dim": 32, "hidden": 32},
-                      train={"val_every": 1, "val_batches": 1, "log_every": 1, "ckpt_every": 1, "progress": False})
+    cfg = demo_config(
+        cohort,
+        data={"crop_hw": [32, 24], "mesh_spacing_mm": 30.0},
+        optim={"batch_size": 2, "steps": 1, "warmup_steps": 0},
+        features={"token_dim": 32, "hidden": 32},
+        train={"val_every": 1, "val_batches": 1, "log_every": 1, "ckpt_every": 1, "progress": False},
+    )
     path = tmp_path_factory.mktemp("cfg") / "train.toml"
     path.write_text(dump_config(cfg.absolute()))
     return cfg, path
@@ -52,15 +58,20 @@ def test_base_is_deterministic_and_projects_like_opencv(cohort, small_cfg):
     from distill.model_source import base_source
 
     rec = _heldout(cohort)
-    frames = np.array([0, 10, 20, 30, 999])           # 999 is past the recording's end
+    frames = np.array([0, 10, 20, 30, 999])  # 999 is past the recording's end
     a = base_source(str(small_cfg[1])).predict(rec, "cam02", frames)
-    components._base_head.cache_clear()               # refit from scratch
+    components._base_head.cache_clear()  # refit from scratch
     b = base_source(str(small_cfg[1])).predict(rec, "cam02", frames)
     assert a.layout == "goliath308" and a.frame_index.tolist() == [0, 10, 20, 30]
     assert np.array_equal(a.keypoints, b.keypoints) and np.array_equal(a.keypoints_3d, b.keypoints_3d)
     cam = rec.session.rig()["cam02"]
-    ref, _ = cv2.projectPoints(a.keypoints_3d.reshape(-1, 3).astype(np.float64), np.zeros(3), np.zeros(3),
-                               np.asarray(cam.K, np.float64), np.asarray(cam.dist, np.float64))
+    ref, _ = cv2.projectPoints(
+        a.keypoints_3d.reshape(-1, 3).astype(np.float64),
+        np.zeros(3),
+        np.zeros(3),
+        np.asarray(cam.K, np.float64),
+        np.asarray(cam.dist, np.float64),
+    )
     np.testing.assert_allclose(a.keypoints[..., :2].reshape(-1, 2), ref.reshape(-1, 2), atol=1e-2)
     assert np.all(a.keypoints_3d[..., 2] > 0)
     assert rec.session.rig()["cam02"] is not None and b.keypoints.shape == (4, 308, 3)

@@ -20,7 +20,7 @@ def _gaussian_heatmaps(centres, shape, sigma=2.0):
     h, w = shape
     ys, xs = np.mgrid[0:h, 0:w]
     c = np.asarray(centres, float)
-    return np.exp(-0.5 * ((xs - c[..., 0, None, None]) ** 2 + (ys - c[..., 1, None, None]) ** 2) / sigma ** 2)
+    return np.exp(-0.5 * ((xs - c[..., 0, None, None]) ** 2 + (ys - c[..., 1, None, None]) ** 2) / sigma**2)
 
 
 def test_dark_and_quadratic_recover_a_subpixel_gaussian_peak():
@@ -80,8 +80,12 @@ def test_normalise_matches_hand_computation():
 def test_chain_recovers_bright_targets_within_one_pixel(tmp_path, decoder, input_wh, coords):
     video, red, blue, box = tm.spot_video(tmp_path)
     # keypoints 0–8 follow input channel 0 (R after the rgb flag), 9–16 channel 2 (B)
-    path = tm.peak_model(tmp_path / "m.onnx", 17, input_wh, decoder, coords=coords, channels=[0] * 9 + [2] * 8)
-    model = load_pose_source(f"onnx:{path}:layout=coco17:decoder={decoder}:coords={coords}:batch=3:{IMAGENET}")
+    path = tm.peak_model(
+        tmp_path / "m.onnx", 17, input_wh, decoder, coords=coords, channels=[0] * 9 + [2] * 8
+    )
+    model = load_pose_source(
+        f"onnx:{path}:layout=coco17:decoder={decoder}:coords={coords}:batch=3:{IMAGENET}"
+    )
     kp = tm.run_in_boxes(model, video, box)
     assert kp.keypoints.shape == (7, 17, 3) and np.array_equal(kp.frame_index, np.arange(7))
     err_red = np.linalg.norm(kp.keypoints[:, :9, :2] - red[:, None], axis=-1)
@@ -94,11 +98,17 @@ def test_chain_recovers_bright_targets_within_one_pixel(tmp_path, decoder, input
 def test_chain_fails_when_the_pixel_convention_or_channel_order_is_wrong(tmp_path):
     """The ≤ 1 px test has teeth: a half-pixel convention mismatch or BGR/RGB swap is caught."""
     video, red, blue, box = tm.spot_video(tmp_path, T=3)
-    path = tm.peak_model(tmp_path / "m.onnx", 17, (192, 256), "heatmap", coords="mmpose", channels=[0] * 9 + [2] * 8)
+    path = tm.peak_model(
+        tmp_path / "m.onnx", 17, (192, 256), "heatmap", coords="mmpose", channels=[0] * 9 + [2] * 8
+    )
     wrong_coords = load_pose_source(f"onnx:{path}:layout=coco17:coords=centre:{IMAGENET}")
-    err = np.linalg.norm(tm.run_in_boxes(wrong_coords, video, box).keypoints[:, :9, :2] - red[:, None], axis=-1)
+    err = np.linalg.norm(
+        tm.run_in_boxes(wrong_coords, video, box).keypoints[:, :9, :2] - red[:, None], axis=-1
+    )
     assert err.min() > 2.0
-    swapped = load_pose_source(f"onnx:{path}:layout=coco17:coords=mmpose:bgr:mean=123.675,116.28,103.53:std=58.395,57.12,57.375")
+    swapped = load_pose_source(
+        f"onnx:{path}:layout=coco17:coords=mmpose:bgr:mean=123.675,116.28,103.53:std=58.395,57.12,57.375"
+    )
     kp = tm.run_in_boxes(swapped, video, box).keypoints
     assert np.linalg.norm(kp[:, :9, :2] - blue[:, None], axis=-1).max() <= 1.0  # channel 0 is now B
 
@@ -116,7 +126,9 @@ def test_preset_and_fixed_batch_graph(tmp_path):
 def test_vitpose_preset_udp(tmp_path):
     """vitpose-256x192: UDP warp and UDP heatmap grid, DARK refinement."""
     video, red, blue, box = tm.spot_video(tmp_path, T=3)
-    path = tm.peak_model(tmp_path / "m.onnx", 17, (192, 256), "heatmap", coords="udp", channels=[0] * 9 + [2] * 8)
+    path = tm.peak_model(
+        tmp_path / "m.onnx", 17, (192, 256), "heatmap", coords="udp", channels=[0] * 9 + [2] * 8
+    )
     kp = tm.run_in_boxes(load_pose_source(f"onnx:{path}:preset=vitpose-256x192"), video, box).keypoints
     assert np.linalg.norm(kp[:, :9, :2] - red[:, None], axis=-1).max() <= 1.0
     assert np.linalg.norm(kp[:, 9:, :2] - blue[:, None], axis=-1).max() <= 1.0
@@ -167,16 +179,19 @@ def test_output_not_matching_layout_is_one_clear_error(tmp_path):
     assert e.value.path == str(path)
 
 
-@pytest.mark.parametrize("spec, message", [
-    ("onnx:{p}:layout=coco17:input=abc", "bad value 'abc' for input_wh"),
-    ("onnx:{p}:layout=coco17:decoder=argmax", "decoder must be one of heatmap, simcc"),
-    ("onnx:{p}:preset=nope", "unknown preset 'nope'"),
-    ("onnx:{p}:colour=red", "unknown option 'colour'"),
-    ("onnx:{p}", "needs layout=NAME or preset=NAME"),
-    ("onnx:{p}:layout=coco17:input=100x100", "input=100x100 but the model takes 192x256"),
-    ("onnx:{missing}:layout=coco17", "ONNX model not found"),
-    ("onnx:{bad}:layout=coco17", "not a loadable ONNX model"),
-])
+@pytest.mark.parametrize(
+    "spec, message",
+    [
+        ("onnx:{p}:layout=coco17:input=abc", "bad value 'abc' for input_wh"),
+        ("onnx:{p}:layout=coco17:decoder=argmax", "decoder must be one of heatmap, simcc"),
+        ("onnx:{p}:preset=nope", "unknown preset 'nope'"),
+        ("onnx:{p}:colour=red", "unknown option 'colour'"),
+        ("onnx:{p}", "needs layout=NAME or preset=NAME"),
+        ("onnx:{p}:layout=coco17:input=100x100", "input=100x100 but the model takes 192x256"),
+        ("onnx:{missing}:layout=coco17", "ONNX model not found"),
+        ("onnx:{bad}:layout=coco17", "not a loadable ONNX model"),
+    ],
+)
 def test_bad_specs_are_one_line_errors(tmp_path, spec, message):
     p = tm.peak_model(tmp_path / "m.onnx", 17, (192, 256), "heatmap", fixed_batch=1)
     (tmp_path / "bad.onnx").write_bytes(b"not a model")
@@ -212,7 +227,9 @@ def test_threaded_pipeline_equals_in_order_inference_bit_for_bit(tmp_path):
     expect = model.infer(frames, box)
     assert np.isnan(expect[[2, 5], :, :2]).all() and (expect[[2, 5], :, 2] == 0).all()
     got = tm.run_in_boxes(model, video, box)
-    assert got.keypoints.tobytes() == expect.tobytes() and np.array_equal(got.bbox, box.astype(np.float32), equal_nan=True)
+    assert got.keypoints.tobytes() == expect.tobytes() and np.array_equal(
+        got.bbox, box.astype(np.float32), equal_nan=True
+    )
     padded = load_pose_source(f"onnx:{path}:layout=coco17:batch=3:pad=1:{IMAGENET}")
     sizes = []
     runner = padded.runner
@@ -220,21 +237,25 @@ def test_threaded_pipeline_equals_in_order_inference_bit_for_bit(tmp_path):
     assert tm.run_in_boxes(padded, video, box).keypoints.tobytes() == expect.tobytes()
     assert sizes == [3, 3]  # 5 boxes: 3 + 2, the last padded to 3
     pyav = load_pose_source(f"onnx:{path}:layout=coco17:batch=3:video=pyav:video_threads=1:{IMAGENET}")
-    assert tm.run_in_boxes(pyav, video, box).keypoints.tobytes() == expect.tobytes()  # the same pixels from PyAV
+    assert (
+        tm.run_in_boxes(pyav, video, box).keypoints.tobytes() == expect.tobytes()
+    )  # the same pixels from PyAV
 
 
 def test_several_boxes_per_frame_give_the_several_people_form(tmp_path):
     video, red, blue, box = tm.spot_video(tmp_path, T=5)
     other = box + [60, 90, 60, 90]
     two = np.stack([box, other], axis=1)  # [T, 2, 4]
-    two[3, 1] = np.nan                    # frame 3: one person only
+    two[3, 1] = np.nan  # frame 3: one person only
     path = tm.peak_model(tmp_path / "m.onnx", 17, (192, 256), "heatmap", channels=[0] * 9 + [2] * 8)
     model = load_pose_source(f"onnx:{path}:layout=coco17:batch=4:{IMAGENET}")
     kp = model.run_video(video, lambda f, images=None: two[f])
     assert kp.multi and kp.keypoints.shape == (5, 2, 17, 3) and kp.bbox.shape == (5, 2, 4)
     first = tm.run_in_boxes(model, video, box).keypoints
     second = tm.run_in_boxes(model, video, np.where(np.isnan(two[:, 1]), np.nan, other)).keypoints
-    assert kp.keypoints[:, 0].tobytes() == first.tobytes() and kp.keypoints[:, 1].tobytes() == second.tobytes()
+    assert (
+        kp.keypoints[:, 0].tobytes() == first.tobytes() and kp.keypoints[:, 1].tobytes() == second.tobytes()
+    )
     assert np.isnan(kp.keypoints[3, 1, :, :2]).all() and (kp.keypoints[3, 1, :, 2] == 0).all()
     from mvbench.keypoints import validate
 
@@ -247,11 +268,18 @@ def test_device_choice_and_what_runs_is_reported(tmp_path):
     path = tm.peak_model(tmp_path / "m.onnx", 17, (192, 256), "heatmap")
     cpu = load_pose_source(f"onnx:{path}:layout=coco17", device=parse_device("cpu"))
     assert cpu.device_used == "onnxruntime CPUExecutionProvider"
-    assert load_pose_source(f"onnx:{path}:layout=coco17", device=parse_device("auto")).device_used.startswith("onnxruntime")
-    with pytest.raises(InputError, match="provider cuda: onnxruntime has only"):  # never a silent CPU fall-back
+    assert load_pose_source(f"onnx:{path}:layout=coco17", device=parse_device("auto")).device_used.startswith(
+        "onnxruntime"
+    )
+    with pytest.raises(
+        InputError, match="provider cuda: onnxruntime has only"
+    ):  # never a silent CPU fall-back
         load_pose_source(f"onnx:{path}:layout=coco17", device=parse_device("cuda:1"))
     gpu = ["CUDAExecutionProvider", "TensorrtExecutionProvider", "CPUExecutionProvider"]
-    assert onnx_providers("cuda", gpu, 1) == [("CUDAExecutionProvider", {"device_id": 1}), "CPUExecutionProvider"]
+    assert onnx_providers("cuda", gpu, 1) == [
+        ("CUDAExecutionProvider", {"device_id": 1}),
+        "CPUExecutionProvider",
+    ]
     assert onnx_providers("tensorrt", gpu, 0)[0] == ("TensorrtExecutionProvider", {"device_id": 0})
     assert onnx_providers("auto", ["CPUExecutionProvider"]) == ["CPUExecutionProvider"]
     with pytest.raises(InputError, match="--device must be cpu, cuda, cuda:N or auto"):

@@ -15,9 +15,18 @@ import models_util as tm  # noqa: E402
 from models_util import IMAGENET  # noqa: E402
 
 
-def peak_torch_module(n_joints: int, input_wh: tuple[int, int], output: str = "heatmap", *, stride: int = 4,
-                      split: float = 2.0, coords: str = "centre", sigma_px: float = 2.0,
-                      channels: Sequence[int] | None = None, gain: float = 0.4) -> torch.nn.Module:
+def peak_torch_module(
+    n_joints: int,
+    input_wh: tuple[int, int],
+    output: str = "heatmap",
+    *,
+    stride: int = 4,
+    split: float = 2.0,
+    coords: str = "centre",
+    sigma_px: float = 2.0,
+    channels: Sequence[int] | None = None,
+    gain: float = 0.4,
+) -> torch.nn.Module:
     """The same computation as :func:`models_util.peak_model` as a ``torch.nn.Module``."""
     W, H = input_wh
     ch = np.zeros(n_joints, int) if channels is None else np.asarray(channels, int)
@@ -65,7 +74,9 @@ def test_torchscript_chain_within_one_pixel(tmp_path, decoder, input_wh):
     path = tmp_path / "m.pt"
     W, H = input_wh
     torch.jit.save(_trace(module, W, H), str(path))
-    model = load_pose_source(f"torch:{path}:layout=coco17:input={W}x{H}:decoder={decoder}:coords=mmpose:batch=4:{IMAGENET}")
+    model = load_pose_source(
+        f"torch:{path}:layout=coco17:input={W}x{H}:decoder={decoder}:coords=mmpose:batch=4:{IMAGENET}"
+    )
     kp = tm.run_in_boxes(model, video, box).keypoints
     assert np.linalg.norm(kp[:, :9, :2] - red[:, None], axis=-1).max() <= 1.0
     assert np.linalg.norm(kp[:, 9:, :2] - blue[:, None], axis=-1).max() <= 1.0
@@ -75,12 +86,19 @@ def test_exported_program_matches_onnx(tmp_path):
     video, red, _, box = tm.spot_video(tmp_path, T=4)
     module = peak_torch_module(17, (192, 256), "heatmap")
     path = tmp_path / "m.pt2"
-    ex = torch.export.export(module, (torch.zeros(2, 3, 256, 192),),
-                             dynamic_shapes=({0: torch.export.Dim("batch", min=1, max=64)},))
+    ex = torch.export.export(
+        module,
+        (torch.zeros(2, 3, 256, 192),),
+        dynamic_shapes=({0: torch.export.Dim("batch", min=1, max=64)},),
+    )
     torch.export.save(ex, str(path))
-    t = tm.run_in_boxes(load_pose_source(f"torch:{path}:layout=coco17:input=192x256:batch=3:{IMAGENET}"), video, box).keypoints
+    t = tm.run_in_boxes(
+        load_pose_source(f"torch:{path}:layout=coco17:input=192x256:batch=3:{IMAGENET}"), video, box
+    ).keypoints
     onnx_path = tm.peak_model(tmp_path / "m.onnx", 17, (192, 256), "heatmap")
-    o = tm.run_in_boxes(load_pose_source(f"onnx:{onnx_path}:layout=coco17:batch=3:{IMAGENET}"), video, box).keypoints
+    o = tm.run_in_boxes(
+        load_pose_source(f"onnx:{onnx_path}:layout=coco17:batch=3:{IMAGENET}"), video, box
+    ).keypoints
     assert np.abs(t - o).max() < 1e-3
     assert np.linalg.norm(t[..., :2] - red[:, None], axis=-1).max() <= 1.0
 
@@ -115,7 +133,9 @@ def test_example_plugin_wraps_a_state_dict_model(tmp_path):
     assert plugin.name == "mylab"
     a = tm.run_in_boxes(plugin, video, box).keypoints
     traced = mod.export(str(weights), str(tmp_path / "lab_traced.pt"))
-    b = tm.run_in_boxes(load_pose_source(f"torch:{traced}:layout=coco17:input=192x256:coords=mmpose:{IMAGENET}"), video, box).keypoints
+    b = tm.run_in_boxes(
+        load_pose_source(f"torch:{traced}:layout=coco17:input=192x256:coords=mmpose:{IMAGENET}"), video, box
+    ).keypoints
     assert a.shape == (3, 17, 3) and np.isfinite(a).all()
     assert np.abs(a - b).max() < 1e-3
 

@@ -8,8 +8,19 @@ import cv2
 import numpy as np
 import pytest
 
-from mvbench.overlay import (BAD_PX, CAPTION_BOX_BGR, DETECTION_BGR, GOOD_PX, OTHER_BGR, REFERENCE_BGR, caption,
-                             draw_camera, legend, residual_bgr, tile)
+from mvbench.overlay import (
+    BAD_PX,
+    CAPTION_BOX_BGR,
+    DETECTION_BGR,
+    GOOD_PX,
+    OTHER_BGR,
+    REFERENCE_BGR,
+    caption,
+    draw_camera,
+    legend,
+    residual_bgr,
+    tile,
+)
 
 from helpers import make_rig, read_frames, run_cli, write_session
 
@@ -44,8 +55,13 @@ def test_bones_join_keypoints_and_markers_keep_their_size_on_the_tile():
     small = cv2.resize(big, (600, 400), interpolation=cv2.INTER_AREA)
     assert small[95, 100].max() > 150  # the ring is where the 1× ring is, once shrunk
     # another person: magenta crosses and bones, not in the subject's colour
-    other = draw_camera(np.zeros((400, 600, 3), np.uint8), np.full((3, 3), np.nan), rep,
-                        others=det[None] + [0, 50, 0], bones=np.array([[0, 1]]))
+    other = draw_camera(
+        np.zeros((400, 600, 3), np.uint8),
+        np.full((3, 3), np.nan),
+        rep,
+        others=det[None] + [0, 50, 0],
+        bones=np.array([[0, 1]]),
+    )
     assert tuple(other[150, 200]) == OTHER_BGR and not np.all(other == DETECTION_BGR, axis=-1).any()
 
 
@@ -63,8 +79,10 @@ def test_caption_sits_on_a_backing_box_with_the_agreement_border():
     img = np.full((120, 400, 3), 255, np.uint8)  # a bright video frame
     caption(img, [("cam01", (255, 255, 255)), (" 12.0 px", (0, 255, 255))], (0, 255, 255), font_px=14)
     box = img[6:24, 6:60]
-    assert (np.all(box == CAPTION_BOX_BGR, axis=-1).mean() > 0.5  # dark behind the white text
-            and np.all(box == (255, 255, 255), axis=-1).any())
+    assert (
+        np.all(box == CAPTION_BOX_BGR, axis=-1).mean() > 0.5  # dark behind the white text
+        and np.all(box == (255, 255, 255), axis=-1).any()
+    )
     assert tuple(img[60, 0]) == (0, 255, 255) and tuple(img[119, 200]) == (0, 255, 255)  # the border
     assert tuple(img[60, 200]) == (255, 255, 255)  # the picture itself is untouched
 
@@ -95,8 +113,23 @@ def test_cli_overlay_writes_one_tiled_png_per_frame(tmp_path, capsys):
     X = np.random.default_rng(51).normal(0, 300, (6, 17, 3))
     sess = write_session(tmp_path, rig, X)
     out = tmp_path / "ov"
-    assert run_cli(["overlay", str(sess / "rec01"), "--source", "sapiens", "--frames", "0,10", "--out", str(out),
-                    "--tile-width", "320"]) == 0
+    assert (
+        run_cli(
+            [
+                "overlay",
+                str(sess / "rec01"),
+                "--source",
+                "sapiens",
+                "--frames",
+                "0,10",
+                "--out",
+                str(out),
+                "--tile-width",
+                "320",
+            ]
+        )
+        == 0
+    )
     pngs = sorted(out.glob("*.png"))
     assert [p.name for p in pngs] == ["infant01_s1_rec01_frame0.png", "infant01_s1_rec01_frame10.png"]
     img = cv2.imread(str(pngs[0]))
@@ -109,21 +142,58 @@ def test_cli_overlay_writes_one_tiled_png_per_frame(tmp_path, capsys):
     for r0, c0 in ((0, 0), (0, 320), (th // 2, 0), (th // 2, 320)):
         assert tuple(tiles[r0 + th // 4, c0]) == (0, 255, 0)
     assert "triangulated now" in capsys.readouterr().out
-    assert run_cli(["overlay", str(sess / "rec01"), "--source", "sapiens", "--frames", "3", "--out", str(out)]) == 2
+    assert (
+        run_cli(["overlay", str(sess / "rec01"), "--source", "sapiens", "--frames", "3", "--out", str(out)])
+        == 2
+    )
     assert "frame(s) 3 not in the sapiens keypoints" in capsys.readouterr().err
     # with a stored triangulation and a model spec: the same detections drawn on the same reference
     assert run_cli(["triangulate", str(sess / "rec01"), "--source", "sapiens"]) == 0
     capsys.readouterr()
     out2 = tmp_path / "ov2"
-    assert run_cli(["overlay", str(sess / "rec01"), "--source", "sapiens", "--model", "keypoints:sapiens",
-                    "--frames", "0", "--out", str(out2), "--tile-width", "320"]) == 0
+    assert (
+        run_cli(
+            [
+                "overlay",
+                str(sess / "rec01"),
+                "--source",
+                "sapiens",
+                "--model",
+                "keypoints:sapiens",
+                "--frames",
+                "0",
+                "--out",
+                str(out2),
+                "--tile-width",
+                "320",
+            ]
+        )
+        == 0
+    )
     assert "reference: sapiens.npz (robust published" in capsys.readouterr().out
     again = cv2.imread(str(out2 / pngs[0].name))
     np.testing.assert_array_equal(again[:th], tiles)  # the legend names the model instead of the source
     # frames out of order: a model's detections are placed on each frame as evaluate places them
     out3 = tmp_path / "ov3"
-    assert run_cli(["overlay", str(sess / "rec01"), "--source", "sapiens", "--model", "keypoints:sapiens",
-                    "--frames", "10,0", "--out", str(out3), "--tile-width", "320"]) == 0
+    assert (
+        run_cli(
+            [
+                "overlay",
+                str(sess / "rec01"),
+                "--source",
+                "sapiens",
+                "--model",
+                "keypoints:sapiens",
+                "--frames",
+                "10,0",
+                "--out",
+                str(out3),
+                "--tile-width",
+                "320",
+            ]
+        )
+        == 0
+    )
     np.testing.assert_array_equal(cv2.imread(str(out3 / pngs[0].name))[:th], tiles)
 
 
@@ -135,8 +205,21 @@ def test_cli_overlay_model_that_draws_nothing_is_an_error(tmp_path, capsys):
     sess = write_session(tmp_path, rig, X)
     rec = sess / "rec01"
     assert run_cli(["triangulate", str(rec), "--source", "sapiens"]) == 0
-    assert run_cli(["export", str(rec), "--source", "sapiens", "--format", "trc", "--out",
-                    str(rec / "pose-3d" / "tool.trc")]) == 0
+    assert (
+        run_cli(
+            [
+                "export",
+                str(rec),
+                "--source",
+                "sapiens",
+                "--format",
+                "trc",
+                "--out",
+                str(rec / "pose-3d" / "tool.trc"),
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
     base = ["overlay", str(rec), "--source", "sapiens", "--frames", "0", "--tile-width", "320"]
     assert run_cli(base + ["--out", str(tmp_path / "a")]) == 0
@@ -150,13 +233,19 @@ def test_cli_overlay_model_that_draws_nothing_is_an_error(tmp_path, capsys):
     for spec, said in (("trc:pose-3d/*.c3d", "pose-3d/*.c3d"), ("keypoints:nosuch", "keypoints/nosuch")):
         assert run_cli(base + ["--out", str(tmp_path / "c"), "--model", spec]) == 2
         (line,) = capsys.readouterr().err.strip().splitlines()
-        assert line.startswith(f"mvbench: error: --model {spec} draws nothing in infant01/s1/rec01") and said in line
+        assert (
+            line.startswith(f"mvbench: error: --model {spec} draws nothing in infant01/s1/rec01")
+            and said in line
+        )
     # one camera without the model's file: drawn in the other three, that one named
     (rec / "keypoints" / "other").mkdir()
     for name in rig.names[1:]:
         shutil.copy(rec / "keypoints" / "sapiens" / f"{name}.npz", rec / "keypoints" / "other")
     assert run_cli(base + ["--out", str(tmp_path / "d"), "--model", "keypoints:other"]) == 0
-    assert f"warning: --model keypoints:other draws nothing in camera(s) {rig.names[0]}" in capsys.readouterr().err
+    assert (
+        f"warning: --model keypoints:other draws nothing in camera(s) {rig.names[0]}"
+        in capsys.readouterr().err
+    )
 
 
 def test_frames_accepts_ranges():
@@ -183,7 +272,8 @@ def test_cli_overlay_mp4_holds_the_png_frames(tmp_path, capsys):
     assert "4 frames at 5 fps" in said.out
     # not a terminal: a line per frame written, so a log shows where a long video is
     assert [line for line in said.err.splitlines() if line.startswith("overlay:")] == [
-        f"overlay: {k}/4 frame {f}" for k, f in enumerate((10, 15, 20, 25), 1)]
+        f"overlay: {k}/4 frame {f}" for k, f in enumerate((10, 15, 20, 25), 1)
+    ]
     (video,) = list(mp4_dir.iterdir())  # only the video, no temporary left beside it
     assert video.name == "infant01_s1_rec01_frames10-25.mp4"
     frames = read_frames(video)

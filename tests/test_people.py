@@ -7,8 +7,15 @@ import numpy as np
 import pytest
 
 from mvbench.errors import InputError
-from mvbench.people import (AssociationParams, MatchCounts, SubjectRule, best_scoring, identify, match_subject,
-                            parse_subject)
+from mvbench.people import (
+    AssociationParams,
+    MatchCounts,
+    SubjectRule,
+    best_scoring,
+    identify,
+    match_subject,
+    parse_subject,
+)
 from mvbench.skeleton import ADULT_LOG_SCALE, keypoints_world
 from mvbench.synth import nominal_rig, sample_motion
 from mvbench.synth.detections import project_rig
@@ -18,7 +25,9 @@ FPS = 30.0
 
 
 def _body(seed: int, frames: int, adult: bool, offset=(0.0, 0.0, 0.0)) -> np.ndarray:
-    pose = sample_motion(np.random.default_rng(seed), frames, FPS, log_scale=ADULT_LOG_SCALE if adult else None)
+    pose = sample_motion(
+        np.random.default_rng(seed), frames, FPS, log_scale=ADULT_LOG_SCALE if adult else None
+    )
     pos, rot = pose.joints()
     return keypoints_world(pos, rot, pose.log_scale, pose.expression) + np.asarray(offset)
 
@@ -39,7 +48,9 @@ def detect(rig, bodies, seed=0, noise_px=2.0, conf=(0.8, 0.95), shuffle=True):
     frames = bodies[0].shape[0]
     kp = np.full((C, frames, B, 308, 3), np.nan)
     kp[..., 2] = 0.0
-    order = np.stack([rng.permutation(B) if shuffle else np.arange(B) for _ in range(C * frames)]).reshape(C, frames, B)
+    order = np.stack([rng.permutation(B) if shuffle else np.arange(B) for _ in range(C * frames)]).reshape(
+        C, frames, B
+    )
     for b, body in enumerate(bodies):
         px, front = project_rig(rig, body)
         xy = px + noise_px * rng.standard_normal(px.shape)
@@ -62,7 +73,9 @@ def remove(kp, slot_of, body, cams=slice(None), frames=slice(None)):
 
 
 def run(rig, kp, rule=SubjectRule(), **kw):
-    return identify(rig, kp, "goliath308", np.arange(kp.shape[1]), FPS, rule, AssociationParams(**kw), where="rec01")
+    return identify(
+        rig, kp, "goliath308", np.arange(kp.shape[1]), FPS, rule, AssociationParams(**kw), where="rec01"
+    )
 
 
 def test_subject_is_the_infant_through_slot_order_changes(scene):
@@ -186,6 +199,7 @@ def test_no_person_in_two_cameras(scene):
 
 # ---- a model's people matched to the subject ------------------------------------------------
 
+
 def _two(frames=6, gap=400.0):
     """A subject at a known place and a second person ``gap`` px to its right, in every frame."""
     rng = np.random.default_rng(0)
@@ -233,6 +247,7 @@ def test_subject_outside_the_image_is_not_missed():
 
 # ---- the several-people keypoint form: files and bad input ---------------------------------
 
+
 def _multi(T_=4, P=3, J=17, seed=0):
     from mvbench.keypoints import KeypointSet
 
@@ -241,8 +256,13 @@ def _multi(T_=4, P=3, J=17, seed=0):
     k[..., 2] = rng.uniform(0.1, 1, (T_, P, J))
     k[1, 2] = np.nan
     k[1, 2, :, 2] = 0.0
-    return KeypointSet(k, np.arange(T_) * 10, "coco17", bbox=rng.uniform(0, 9, (T_, P, 4)).astype(np.float32),
-                       person_id=np.tile(np.arange(P), (T_, 1)))
+    return KeypointSet(
+        k,
+        np.arange(T_) * 10,
+        "coco17",
+        bbox=rng.uniform(0, 9, (T_, P, 4)).astype(np.float32),
+        person_id=np.tile(np.arange(P), (T_, 1)),
+    )
 
 
 @pytest.mark.parametrize("packed", [False, True])
@@ -256,7 +276,9 @@ def test_several_people_round_trip(tmp_path, packed):
     np.testing.assert_allclose(back.keypoints, kp.keypoints, atol=0.008 if packed else 0, equal_nan=True)
     assert np.array_equal(back.person_id, kp.person_id) and np.array_equal(back.bbox, kp.bbox)
     sub = read_keypoints(tmp_path / "a.npz", frames=np.array([10, 30]))
-    np.testing.assert_allclose(sub.keypoints, kp.keypoints[[1, 3]], atol=0.008 if packed else 0, equal_nan=True)
+    np.testing.assert_allclose(
+        sub.keypoints, kp.keypoints[[1, 3]], atol=0.008 if packed else 0, equal_nan=True
+    )
     one = kp.select_people(np.array([2, -1, 0, 1]))
     assert one.keypoints.shape == (4, 17, 3) and np.isnan(one.keypoints[1, :, :2]).all()
     assert np.all(one.keypoints[1, :, 2] == 0) and np.array_equal(one.keypoints[0], kp.keypoints[0, 2])
@@ -278,8 +300,13 @@ def test_several_people_bad_input_exits_2(tmp_path, capsys):
         "dup_id": (dict(person_id=np.zeros((4, 3), np.int64)), "repeats an id within frame 0"),
     }
     for name, (change, msg) in cases.items():
-        arrays = dict(keypoints=kp.keypoints, frame_index=kp.frame_index, layout=np.array("coco17"),
-                      bbox=kp.bbox, person_id=kp.person_id)
+        arrays = dict(
+            keypoints=kp.keypoints,
+            frame_index=kp.frame_index,
+            layout=np.array("coco17"),
+            bbox=kp.bbox,
+            person_id=kp.person_id,
+        )
         arrays.update(change)
         path = tmp_path / f"{name}.npz"
         np.savez(path, **arrays)
@@ -299,8 +326,12 @@ def test_several_people_bad_input_exits_2(tmp_path, capsys):
     write_rig(rig, sess / "calibration.toml")
     (sess / "session.toml").write_text('cameras = ["cam01", "cam02"]\n')
     write_keypoints(sess / "rec01" / "keypoints" / "m" / "cam01.npz", kp)
-    np.savez(sess / "rec01" / "keypoints" / "m" / "cam02.npz", keypoints=crowd, frame_index=kp.frame_index,
-             layout=np.array("coco17"))
+    np.savez(
+        sess / "rec01" / "keypoints" / "m" / "cam02.npz",
+        keypoints=crowd,
+        frame_index=kp.frame_index,
+        layout=np.array("coco17"),
+    )
     assert main(["validate", str(tmp_path / "cohort")]) == 2
     err = capsys.readouterr()
     assert "cam02.npz" in err.out + err.err and "frame 20 holds 40 people" in err.out + err.err

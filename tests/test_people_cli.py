@@ -38,8 +38,10 @@ def _write_json(folder, cams, people_per_frame):
         d = folder / f"{cam}_json"
         d.mkdir(parents=True)
         for t in range(T):
-            entries = [{"person_id": [-1], "pose_keypoints_2d": np.nan_to_num(p).ravel().round(3).tolist()}
-                       for p in people_per_frame[c][t]]
+            entries = [
+                {"person_id": [-1], "pose_keypoints_2d": np.nan_to_num(p).ravel().round(3).tolist()}
+                for p in people_per_frame[c][t]
+            ]
             (d / f"{cam}_{t:012d}_keypoints.json").write_text(json.dumps({"version": 1.3, "people": entries}))
 
 
@@ -76,17 +78,51 @@ def study(tmp_path_factory):
             _write_json(jroot / name / "rec01", rig.names, frames)
         out = root / ("with" if with_carer else "without")
         for name, source in (("ref", "openpose"), ("model", "model2")):
-            assert main(["import", "openpose", "--cameras-from", str(jroot / name / "rec01"), "--calibration",
-                         str(calib), "--layout", "body25", "--out", str(out), "--subject", "infant01",
-                         "--recording", "rec01", "--source", source, "--fps", str(FPS)]) == 0
+            assert (
+                main(
+                    [
+                        "import",
+                        "openpose",
+                        "--cameras-from",
+                        str(jroot / name / "rec01"),
+                        "--calibration",
+                        str(calib),
+                        "--layout",
+                        "body25",
+                        "--out",
+                        str(out),
+                        "--subject",
+                        "infant01",
+                        "--recording",
+                        "rec01",
+                        "--source",
+                        source,
+                        "--fps",
+                        str(FPS),
+                    ]
+                )
+                == 0
+            )
         cohorts[with_carer] = out
     # the model's own first choice (highest mean confidence, missing joints 0) is the caregiver where it
     # is in view and scores higher, or where the infant was missed
     score = lambda kp: np.nan_to_num(kp[..., 2]).mean(-1)  # noqa: E731
     inf_m, car_m = det["model"]
-    carer_first = carer_in & (infant_missed | (score(car_m) > score(inf_m))) & (np.nan_to_num(car_m[..., 2]) > 0).any(-1)
-    return dict(rig=rig, infant=infant, carer=carer, cohorts=cohorts, missed=infant_missed, order=order,
-                carer_in=carer_in, carer_first=carer_first)
+    carer_first = (
+        carer_in
+        & (infant_missed | (score(car_m) > score(inf_m)))
+        & (np.nan_to_num(car_m[..., 2]) > 0).any(-1)
+    )
+    return dict(
+        rig=rig,
+        infant=infant,
+        carer=carer,
+        cohorts=cohorts,
+        missed=infant_missed,
+        order=order,
+        carer_in=carer_in,
+        carer_first=carer_first,
+    )
 
 
 def _reference(cohort):
@@ -99,9 +135,25 @@ def _reference(cohort):
 
 def test_the_reference_follows_the_infant(study, capsys):
     lay = get_layout("body25")
-    body = [lay.index[n] for n in ("neck", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist",
-                                   "right_wrist", "left_hip", "right_hip", "left_knee", "right_knee", "left_ankle",
-                                   "right_ankle", "nose")]
+    body = [
+        lay.index[n]
+        for n in (
+            "neck",
+            "left_shoulder",
+            "right_shoulder",
+            "left_elbow",
+            "right_elbow",
+            "left_wrist",
+            "right_wrist",
+            "left_hip",
+            "right_hip",
+            "left_knee",
+            "right_knee",
+            "left_ankle",
+            "right_ankle",
+            "nose",
+        )
+    ]
     truth_inf = convert(study["infant"], "goliath308", "body25")[:, body]
     truth_car = convert(study["carer"], "goliath308", "body25")[:, body]
     (tri, meta), (clean, _) = _reference(study["cohorts"][True]), _reference(study["cohorts"][False])
@@ -116,10 +168,15 @@ def test_the_reference_follows_the_infant(study, capsys):
     assert ok.mean() >= 0.99 * np.isfinite(err_clean).mean()
     # the identity decisions: the infant's slot where it was detected, −1 where missed
     slots = meta["subject_slot"]
-    want = np.where(study["missed"], -1, np.where(study["order"] & study["carer_in"], 0,
-                                                  np.where(study["carer_in"], 1, 0)))
+    want = np.where(
+        study["missed"],
+        -1,
+        np.where(study["order"] & study["carer_in"], 0, np.where(study["carer_in"], 1, 0)),
+    )
     assert np.mean(slots == want) >= 0.99
-    tracks = pd.read_csv(study["cohorts"][True] / "infant01" / "session" / "rec01" / "triangulated" / "openpose.tracks.csv")
+    tracks = pd.read_csv(
+        study["cohorts"][True] / "infant01" / "session" / "rec01" / "triangulated" / "openpose.tracks.csv"
+    )
     subj = tracks[tracks["subject"] == 1].iloc[0]
     assert 350 < subj["size_mm"] < 750 and tracks["size_mm"].max() > 1400
     assert meta["settings"].endswith("; subject smallest")
@@ -129,8 +186,24 @@ def test_the_models_scores_do_not_move(study, tmp_path):
     scores = {}
     for with_carer, cohort in study["cohorts"].items():
         out = tmp_path / f"eval_{with_carer}"
-        assert main(["evaluate", str(cohort), "--model", "keypoints:model2", "--reference", "openpose",
-                     "--out", str(out), "--no-progress", "--stride", "1"]) == 0
+        assert (
+            main(
+                [
+                    "evaluate",
+                    str(cohort),
+                    "--model",
+                    "keypoints:model2",
+                    "--reference",
+                    "openpose",
+                    "--out",
+                    str(out),
+                    "--no-progress",
+                    "--stride",
+                    "1",
+                ]
+            )
+            == 0
+        )
         r = pd.read_csv(out / "per_recording.csv").set_index(["model", "metric"])["value"]
         scores[with_carer] = r
         ident = pd.read_csv(out / "identity.csv").set_index("model").loc["model2"]

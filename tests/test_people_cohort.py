@@ -28,8 +28,10 @@ def _infant_only(src, dst):
                 kp = rec.load(source, cam)
                 if kp.multi:
                     infant = gt[f"identity_{source}"][c] == 0
-                    write_keypoints(rec.keypoint_path(source, cam),
-                                    kp.select_people(np.where(infant.any(-1), infant.argmax(-1), -1)))
+                    write_keypoints(
+                        rec.keypoint_path(source, cam),
+                        kp.select_people(np.where(infant.any(-1), infant.argmax(-1), -1)),
+                    )
 
 
 def _reference_errors(root):
@@ -55,7 +57,9 @@ def runs(tmp_path_factory):
     _infant_only(root / "with", root / "infant_only")
     out = {}
     for name in ("with", "infant_only"):
-        ev = run_evaluation(root / name, MODELS, root / name / "eval", progress=False, warn=lambda _line: None)
+        ev = run_evaluation(
+            root / name, MODELS, root / name / "eval", progress=False, warn=lambda _line: None
+        )
         out[name] = (ev, pd.read_csv(root / name / "eval" / "per_recording.csv"))
     return root, out
 

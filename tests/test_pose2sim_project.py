@@ -23,8 +23,12 @@ FRAMES = np.arange(6)
 def _rig():
     """3 cameras 3 m away, their images 320x180 (a sixth of 1080p, as K)."""
     scale = np.diag([1 / 6, 1 / 6, 1.0])
-    return Rig([c.replace(name=f"cam_{i + 1:02d}", size=(320, 180), K=scale @ c.K, dist=np.zeros(5))
-                for i, c in enumerate(ring_rig(3))])
+    return Rig(
+        [
+            c.replace(name=f"cam_{i + 1:02d}", size=(320, 180), K=scale @ c.K, dist=np.zeros(5))
+            for i, c in enumerate(ring_rig(3))
+        ]
+    )
 
 
 def _world(seed):
@@ -39,7 +43,9 @@ def _trial(folder: Path, rig: Rig, seed: int, video: bool = True):
         d.mkdir(parents=True)
         for t, f in enumerate(FRAMES):
             kp = np.column_stack([px[c, t], np.full(25, 0.9)]).ravel().tolist()
-            (d / f"trial_{f:012d}_keypoints.json").write_text(json.dumps({"people": [{"pose_keypoints_2d": kp}]}))
+            (d / f"trial_{f:012d}_keypoints.json").write_text(
+                json.dumps({"people": [{"pose_keypoints_2d": kp}]})
+            )
         if video:
             w, h = rig[c].size
             with VideoWriter(folder / "videos" / f"cam{c + 1:02d}.mp4", 30, codec="mp4v") as vw:
@@ -56,8 +62,9 @@ def project(tmp_path):
     root = tmp_path / "S00"
     (root / "S00_Calibration").mkdir(parents=True)
     write_rig(rig, root / "S00_Calibration" / "Calib.qca.txt", format="qualisys")
-    (root / "Config.toml").write_text("[project]\nframe_rate = 30\nexclude_from_batch = ['T09_skip']\n"
-                                      "[pose]\npose_model = 'BODY_25B'\n")
+    (root / "Config.toml").write_text(
+        "[project]\nframe_rate = 30\nexclude_from_batch = ['T09_skip']\n[pose]\npose_model = 'BODY_25B'\n"
+    )
     px = {}
     for part, trial in (("P00", "T00"), ("P00", "T01"), ("P01", "T00"), ("P01", "T09_skip")):
         px[part, trial] = _trial(root / part / trial, rig, seed=len(px), video=part == "P00")
@@ -75,7 +82,11 @@ def test_settings_merge_down_the_folders_and_the_calibration_is_the_sessions(pro
     assert t.calibration == root / "S00_Calibration" / "Calib.qca.txt" and t.project == root
     assert t.layout == "body25" and t.fps == 30.0 and t.participant == "P00"  # the trial's pose model
     assert list(t.videos) == rig.names and t.rule == "number"
-    assert find_trials(root) == [root / "P00" / "T00", root / "P00" / "T01", root / "P01" / "T00"]  # T09 excluded
+    assert find_trials(root) == [
+        root / "P00" / "T00",
+        root / "P00" / "T01",
+        root / "P01" / "T00",
+    ]  # T09 excluded
     assert find_trials(root / "P00") == [root / "P00" / "T00", root / "P00" / "T01"]
 
 
@@ -93,14 +104,32 @@ def test_a_session_imports_every_trial_with_no_options(project, tmp_path, capsys
             np.testing.assert_allclose(kp.keypoints[..., :2], px[part, trial][c], atol=1e-3)
     assert "fps = 25.0" in (out / "P01" / "S00" / "session.toml").read_text()
     # the Qualisys file converted once, into the cohort's mm calibration
-    np.testing.assert_allclose(read_rig(out / "P00" / "S00" / "calibration.toml").project(np.zeros(3)),
-                               rig.project(np.zeros(3)), atol=1e-6)
+    np.testing.assert_allclose(
+        read_rig(out / "P00" / "S00" / "calibration.toml").project(np.zeros(3)),
+        rig.project(np.zeros(3)),
+        atol=1e-6,
+    )
     for cam in rig.names:  # the trial's videos under the calibration's camera names, as overlays want them
         assert (out / "P00" / "S00" / "T00" / "videos" / f"{cam}.mp4").stat().st_size > 0
     assert not (out / "P01" / "S00" / "T00" / "videos").exists()
     assert main(["validate", str(out)]) == 0
-    assert main(["overlay", str(out / "P00" / "S00" / "T00"), "--source", "openpose", "--frames", "0,3",
-                 "--tile-width", "160", "--out", str(tmp_path / "ov")]) == 0
+    assert (
+        main(
+            [
+                "overlay",
+                str(out / "P00" / "S00" / "T00"),
+                "--source",
+                "openpose",
+                "--frames",
+                "0,3",
+                "--tile-width",
+                "160",
+                "--out",
+                str(tmp_path / "ov"),
+            ]
+        )
+        == 0
+    )
     assert len(list((tmp_path / "ov").glob("*.png"))) == 2
 
 
@@ -111,8 +140,20 @@ def test_where_the_layout_leaves_no_choice_it_says_what_to_pass(project, tmp_pat
     err = capsys.readouterr().err
     assert "no [pose] pose_model" in err and str(root / "Config.toml") in err and "--layout" in err
     (root / "S01_calib_old").mkdir()
-    assert main(["import", "pose2sim", str(root / "P01" / "T00"), "--layout", "body25b",
-                 "--out", str(tmp_path / "c")]) == 2
+    assert (
+        main(
+            [
+                "import",
+                "pose2sim",
+                str(root / "P01" / "T00"),
+                "--layout",
+                "body25b",
+                "--out",
+                str(tmp_path / "c"),
+            ]
+        )
+        == 2
+    )
     assert "several calibration folders" in capsys.readouterr().err
 
 

@@ -19,8 +19,18 @@ def video_cohort(tmp_path_factory):
     from mvbench.synth.video import render_cohort_videos
 
     root = tmp_path_factory.mktemp("video_cohort")
-    write_cohort(root / "c", SynthConfig(subjects=2, train_subjects=0, recordings_per_session=1, frames=30,
-                                         cameras=3, image_size=(640, 360), seed=3))
+    write_cohort(
+        root / "c",
+        SynthConfig(
+            subjects=2,
+            train_subjects=0,
+            recordings_per_session=1,
+            frames=30,
+            cameras=3,
+            image_size=(640, 360),
+            seed=3,
+        ),
+    )
     assert render_cohort_videos(root / "c") == 6
     # keypoint j of this model is where the crop's red channel is brightest: the infant's skin
     model = tm.peak_model(root / "peak.onnx", 17, (192, 256), "heatmap")
@@ -49,8 +59,22 @@ def test_predict_evaluate_report(video_cohort, tmp_path, capsys):
     root, spec = video_cohort
     cohort = tmp_path / "c"
     shutil.copytree(root / "c", cohort)
-    assert main(["predict", str(cohort), "--model", spec, "--boxes", "keypoints:sapiens", "--out-source", "peak",
-                 "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "predict",
+                str(cohort),
+                "--model",
+                spec,
+                "--boxes",
+                "keypoints:sapiens",
+                "--out-source",
+                "peak",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     rec = cohort / "infant01" / "s1" / "rec01"
     kp = read_keypoints(rec / "keypoints" / "peak" / "cam02.npz")
     assert kp.layout == "coco17" and kp.frame_index.tolist() == [0, 10, 20] and kp.bbox.shape == (3, 4)
@@ -64,7 +88,9 @@ def test_predict_evaluate_report(video_cohort, tmp_path, capsys):
         x, y = np.rint(kp.keypoints[i, :, :2]).astype(int).T
         red = frames[f][y, x, 2].astype(int)
         assert (red > 150).all()
-        assert (kp.keypoints[i, :, 0] >= kp.bbox[i, 0]).all() and (kp.keypoints[i, :, 0] <= kp.bbox[i, 2]).all()
+        assert (kp.keypoints[i, :, 0] >= kp.bbox[i, 0]).all() and (
+            kp.keypoints[i, :, 0] <= kp.bbox[i, 2]
+        ).all()
 
     # resumable: a second run keeps every file; another spec into the same source is refused
     capsys.readouterr()
@@ -76,8 +102,22 @@ def test_predict_evaluate_report(video_cohort, tmp_path, capsys):
 
     # evaluate the written files and the same spec run directly (sampled frames only): identical
     out = tmp_path / "ev"
-    assert main(["evaluate", str(cohort), "--model", "keypoints:peak", "--model", f"direct={spec}",
-                 "--out", str(out), "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                str(cohort),
+                "--model",
+                "keypoints:peak",
+                "--model",
+                f"direct={spec}",
+                "--out",
+                str(out),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     import pandas as pd
 
     per = pd.read_csv(out / "per_infant.csv")
@@ -110,10 +150,28 @@ def test_predict_all_frames_and_csv_boxes(video_cohort, tmp_path):
     shutil.copytree(root / "c", cohort)
     for p in cohort.glob("*/*/*/videos/cam0[23].mp4"):
         p.unlink()  # cameras without video are skipped, not errors
-    rows = ["recording,camera,frame,x0,y0,x1,y1"] + [f"infant01/s1/rec01,cam01,{f},100,50,400,300" for f in range(0, 30, 2)]
+    rows = ["recording,camera,frame,x0,y0,x1,y1"] + [
+        f"infant01/s1/rec01,cam01,{f},100,50,400,300" for f in range(0, 30, 2)
+    ]
     (tmp_path / "boxes.csv").write_text("\n".join(rows) + "\n")
-    assert main(["predict", str(cohort), "--model", spec, "--boxes", str(tmp_path / "boxes.csv"),
-                 "--out-source", "peak", "--frames", "all", "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "predict",
+                str(cohort),
+                "--model",
+                spec,
+                "--boxes",
+                str(tmp_path / "boxes.csv"),
+                "--out-source",
+                "peak",
+                "--frames",
+                "all",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     kp = read_keypoints(cohort / "infant01" / "s1" / "rec01" / "keypoints" / "peak" / "cam01.npz")
     assert kp.frame_index.tolist() == list(range(30))
     has_box = kp.frame_index % 2 == 0
@@ -130,21 +188,47 @@ def test_predict_module_factory(video_cohort, tmp_path):
     cohort = tmp_path / "c"
     shutil.copytree(root / "c", cohort)
     model = root / "peak.onnx"
-    factory = (f"module:mvbench.models.source:onnx_source:path='{model}',layout='coco17',rgb='1',"
-               f"mean='123.675,116.28,103.53',std='58.395,57.12,57.375'")
+    factory = (
+        f"module:mvbench.models.source:onnx_source:path='{model}',layout='coco17',rgb='1',"
+        f"mean='123.675,116.28,103.53',std='58.395,57.12,57.375'"
+    )
     assert main(["predict", str(cohort), "--model", factory, "--out-source", "fac", "--no-progress"]) == 0
     assert main(["predict", str(cohort), "--model", spec, "--out-source", "direct", "--no-progress"]) == 0
     kp = cohort / "infant02" / "s1" / "rec01" / "keypoints"
     a, b = read_keypoints(kp / "fac" / "cam01.npz"), read_keypoints(kp / "direct" / "cam01.npz")
     assert np.array_equal(a.keypoints, b.keypoints) and np.array_equal(a.bbox, b.bbox)
-    assert main(["predict", str(cohort), "--model", "keypoints:sapiens", "--out-source", "x", "--no-progress"]) == 2
+    assert (
+        main(["predict", str(cohort), "--model", "keypoints:sapiens", "--out-source", "x", "--no-progress"])
+        == 2
+    )
 
 
 def test_synth_cli_videos(tmp_path):
-    assert main(["synth", str(tmp_path / "c"), "--subjects", "1", "--train-subjects", "0", "--recordings", "1",
-                 "--frames", "5", "--cameras", "2", "--no-board-videos", "--videos"]) == 0
-    assert sorted(p.name for p in (tmp_path / "c" / "infant01" / "s1" / "rec01" / "videos").iterdir()) == \
-        ["cam01.mp4", "cam02.mp4"]
+    assert (
+        main(
+            [
+                "synth",
+                str(tmp_path / "c"),
+                "--subjects",
+                "1",
+                "--train-subjects",
+                "0",
+                "--recordings",
+                "1",
+                "--frames",
+                "5",
+                "--cameras",
+                "2",
+                "--no-board-videos",
+                "--videos",
+            ]
+        )
+        == 0
+    )
+    assert sorted(p.name for p in (tmp_path / "c" / "infant01" / "s1" / "rec01" / "videos").iterdir()) == [
+        "cam01.mp4",
+        "cam02.mp4",
+    ]
 
 
 def test_every_detection_is_a_person_and_resume_follows_the_inputs(video_cohort, tmp_path, capsys):
@@ -161,8 +245,19 @@ def test_every_detection_is_a_person_and_resume_follows_the_inputs(video_cohort,
     # letterboxed 640x360 → 640x640 (pad 140 px at the top): two people, the larger detected more confidently
     cand = np.array([[320, 320, 300, 300, 0.9], [200, 300, 120, 160, 0.6]] + [[0, 0, 1, 1, 0.0]] * 4)
     det = tm.constant_detector(tmp_path / "det.onnx", cand)
-    args = ["predict", str(cohort), "--model", spec, "--boxes", str(det), "--out-source", "det", "--no-progress",
-            "--device", "cpu"]
+    args = [
+        "predict",
+        str(cohort),
+        "--model",
+        spec,
+        "--boxes",
+        str(det),
+        "--out-source",
+        "det",
+        "--no-progress",
+        "--device",
+        "cpu",
+    ]
     capsys.readouterr()
     assert main(args) == 0
     out = capsys.readouterr().out
@@ -200,17 +295,41 @@ def test_boxes_from_the_triangulated_reference(video_cohort, tmp_path):
         world = load_ground_truth(rec.ground_truth_path)["keypoints_3d"][::10]
         T, J = world.shape[:2]
         tri = Triangulation(world, np.ones((3, T, J)), np.ones((T, J)), np.full((T, J), 3), 0)
-        write_triangulation(rec.path / "triangulated" / "truth.npz", tri, np.arange(0, 30, 10), "goliath308",
-                            rec.session.cameras, method="robust", sigma_mm=150.0, conf_gate=0.5, refine=False)
-    assert main(["predict", str(cohort), "--model", spec, "--boxes", "triangulated:truth", "--out-source", "tri",
-                 "--no-progress"]) == 0
+        write_triangulation(
+            rec.path / "triangulated" / "truth.npz",
+            tri,
+            np.arange(0, 30, 10),
+            "goliath308",
+            rec.session.cameras,
+            method="robust",
+            sigma_mm=150.0,
+            conf_gate=0.5,
+            refine=False,
+        )
+    assert (
+        main(
+            [
+                "predict",
+                str(cohort),
+                "--model",
+                spec,
+                "--boxes",
+                "triangulated:truth",
+                "--out-source",
+                "tri",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     rec = load_cohort(cohort).recordings[0]
     kp = read_keypoints(rec.keypoint_path("tri", "cam02"))
     cam = rec.session.rig()["cam02"]
     world = load_ground_truth(rec.ground_truth_path)["keypoints_3d"][::10]
     uv = np.stack([cv2.projectPoints(w, cam.rvec, cam.t, cam.K, cam.dist)[0][:, 0] for w in world])
-    assert not kp.multi and np.allclose(kp.bbox, keypoint_extent(np.concatenate([uv, np.ones_like(uv[..., :1])], -1)),
-                                        atol=1e-3)
+    assert not kp.multi and np.allclose(
+        kp.bbox, keypoint_extent(np.concatenate([uv, np.ones_like(uv[..., :1])], -1)), atol=1e-3
+    )
     cap = cv2.VideoCapture(str(rec.video_path("cam02")))
     frames = [cap.read()[1] for _ in range(21)]
     cap.release()

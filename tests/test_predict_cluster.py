@@ -46,8 +46,18 @@ def study(tmp_path_factory, cluster):
     from mvbench.synth.video import render_cohort_videos
 
     root = tmp_path_factory.mktemp("cluster_study")
-    write_cohort(root / "c", SynthConfig(subjects=2, train_subjects=0, recordings_per_session=1, frames=24,
-                                         cameras=CAMERAS, image_size=(320, 240), seed=5))
+    write_cohort(
+        root / "c",
+        SynthConfig(
+            subjects=2,
+            train_subjects=0,
+            recordings_per_session=1,
+            frames=24,
+            cameras=CAMERAS,
+            image_size=(320, 240),
+            seed=5,
+        ),
+    )
     assert render_cohort_videos(root / "c") == 2 * CAMERAS
     (root / "models").mkdir()
     tm.conv_model(root / "models" / "conv.onnx", 17, (192, 256))
@@ -58,10 +68,42 @@ def study(tmp_path_factory, cluster):
             rows += [f"{rec},{cam},{f},150,60,300,230,0.6" for f in range(0, 24, 6)]  # a second person
     (root / "models" / "boxes.csv").write_text("\n".join(rows) + "\n")
     spec = f"onnx:{root / 'models' / 'conv.onnx'}:layout=coco17:batch=4:{NORM}"
-    assert main(["predict", str(root / "c"), "--model", spec, "--out-source", "ref", "--frames", "all",
-                 "--boxes", "keypoints:sapiens", "--no-progress"]) == 0
-    assert main(["predict", str(root / "c"), "--model", spec, "--out-source", "ref_csv", "--frames", "all",
-                 "--boxes", str(root / "models" / "boxes.csv"), "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "predict",
+                str(root / "c"),
+                "--model",
+                spec,
+                "--out-source",
+                "ref",
+                "--frames",
+                "all",
+                "--boxes",
+                "keypoints:sapiens",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
+    assert (
+        main(
+            [
+                "predict",
+                str(root / "c"),
+                "--model",
+                spec,
+                "--out-source",
+                "ref_csv",
+                "--frames",
+                "all",
+                "--boxes",
+                str(root / "models" / "boxes.csv"),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     return root, spec
 
 
@@ -91,14 +133,48 @@ def _assert_same_files(cohort, a: str, b: str, n: int = 2 * CAMERAS) -> int:
 def test_workers_2_write_the_single_process_files(study, tmp_path, capsys):
     cohort, spec = _copy(study, tmp_path)
     capsys.readouterr()
-    assert main(["predict", str(cohort), "--model", spec, "--out-source", "w2", "--frames", "all",
-                 "--boxes", "keypoints:sapiens", "--workers", "2", "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "predict",
+                str(cohort),
+                "--model",
+                spec,
+                "--out-source",
+                "w2",
+                "--frames",
+                "all",
+                "--boxes",
+                "keypoints:sapiens",
+                "--workers",
+                "2",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert "model ran on onnxruntime CPUExecutionProvider (4 file(s), on 2 local worker(s))" in out
     # the same model stamp and inputs digest: a later single-process run keeps every file
     _assert_same_files(cohort, "ref", "w2")
-    assert main(["predict", str(cohort), "--model", spec, "--out-source", "w2", "--frames", "all",
-                 "--boxes", "keypoints:sapiens", "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "predict",
+                str(cohort),
+                "--model",
+                spec,
+                "--out-source",
+                "w2",
+                "--frames",
+                "all",
+                "--boxes",
+                "keypoints:sapiens",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     assert "0 file(s) written (0 frames), 4 kept" in capsys.readouterr().out
 
 
@@ -111,8 +187,26 @@ def test_scheduler_with_relative_paths_and_several_people(study, cluster, tmp_pa
     monkeypatch.chdir(root)  # the workers were started elsewhere
     relative = spec.replace(str(root / "models" / "conv.onnx"), "models/conv.onnx")
     assert relative != spec
-    assert main(["predict", str(cohort), "--model", relative, "--out-source", "sch", "--frames", "all",
-                 "--boxes", "models/boxes.csv", "--scheduler", address, "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "predict",
+                str(cohort),
+                "--model",
+                relative,
+                "--out-source",
+                "sch",
+                "--frames",
+                "all",
+                "--boxes",
+                "models/boxes.csv",
+                "--scheduler",
+                address,
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     assert "4 file(s) written (96 frames)" in capsys.readouterr().out
     _assert_same_files(cohort, "ref_csv", "sch")
     with np.load(next(cohort.glob("infant01/*/*/keypoints/sch/cam01.npz"))) as z:
@@ -147,8 +241,23 @@ def test_a_worker_killed_mid_file_costs_only_that_file(study, cluster, tmp_path,
     killer = threading.Thread(target=_kill_a_running_worker, args=(client, seen, stop), daemon=True)
     killer.start()
     try:
-        code = main(["predict", str(cohort), "--model", spec, "--out-source", "kill", "--frames", "all",
-                     "--boxes", "keypoints:sapiens", "--scheduler", address, "--no-progress"])
+        code = main(
+            [
+                "predict",
+                str(cohort),
+                "--model",
+                spec,
+                "--out-source",
+                "kill",
+                "--frames",
+                "all",
+                "--boxes",
+                "keypoints:sapiens",
+                "--scheduler",
+                address,
+                "--no-progress",
+            ]
+        )
     finally:
         stop.set()
         killer.join()
@@ -156,7 +265,9 @@ def test_a_worker_killed_mid_file_costs_only_that_file(study, cluster, tmp_path,
     run, index, attempt = seen["key"].rsplit("-", 3)[1:]
     assert attempt == "1"
     jobs = sorted(p.relative_to(cohort) for p in cohort.glob("*/*/*/videos/*.mp4"))
-    killed = jobs[int(index)].parent.parent / "keypoints" / "kill" / jobs[int(index)].name.replace(".mp4", ".npz")
+    killed = (
+        jobs[int(index)].parent.parent / "keypoints" / "kill" / jobs[int(index)].name.replace(".mp4", ".npz")
+    )
     assert killed not in seen["files"]  # it was interrupted before its file was written …
     assert "4 file(s) written (96 frames)" in capsys.readouterr().out
     _assert_same_files(cohort, "ref", "kill")  # … and redone: every file as the uninterrupted run's
@@ -174,7 +285,9 @@ def test_a_task_whose_worker_always_dies_is_reported_after_one_retry(cluster):
         return job * 10
 
     results = {}
-    failed = run_tasks(task, [0, 1, 2, 3], ClusterOptions(scheduler=address), lambda j, r: results.update({j: r}))
+    failed = run_tasks(
+        task, [0, 1, 2, 3], ClusterOptions(scheduler=address), lambda j, r: results.update({j: r})
+    )
     assert results == {0: 0, 1: 10, 3: 30}
     assert [(f.job, f.attempts) for f in failed] == [(2, 2)]
 
@@ -185,9 +298,13 @@ def test_distill_teach_on_the_cluster_writes_the_same_cache(study, cluster, tmp_
     for video in cohort.glob("infant02/*/*/videos/*.mp4"):
         video.unlink()
     wh = (192, 256)
-    pose = f"onnx:{tm.peak_model(tmp_path / 'pose.onnx', 308, wh, 'heatmap')}:layout=goliath308:batch=2:{NORM}"
-    specs = [f"--{t}=onnx:{tm.dense_model(tmp_path / f'{t}.onnx', wh, t)}:{NORM}"
-             for t in ("depth", "normals", "seg")]
+    pose = (
+        f"onnx:{tm.peak_model(tmp_path / 'pose.onnx', 308, wh, 'heatmap')}:layout=goliath308:batch=2:{NORM}"
+    )
+    specs = [
+        f"--{t}=onnx:{tm.dense_model(tmp_path / f'{t}.onnx', wh, t)}:{NORM}"
+        for t in ("depth", "normals", "seg")
+    ]
     args = ["distill", "teach", str(cohort), "--pose", pose, *specs, "--device", "cpu"]
     assert main(args + ["--out", str(tmp_path / "here")]) == 0
     assert main(args + ["--out", str(tmp_path / "there"), "--scheduler", address]) == 0
@@ -212,16 +329,69 @@ def test_a_gpu_per_worker(study, cluster, tmp_path, monkeypatch, capsys):
         video.unlink()  # 2 files: one for each worker
     monkeypatch.setenv("CUDA_VISIBLE_DEVICES", "5,7")
     capsys.readouterr()
-    assert main(["predict", str(cohort), "--model", spec, "--out-source", "gpu", "--frames", "all",
-                 "--boxes", "keypoints:sapiens", "--workers", "2", "--gpus-per-worker", "1", "--device", "auto",
-                 "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "predict",
+                str(cohort),
+                "--model",
+                spec,
+                "--out-source",
+                "gpu",
+                "--frames",
+                "all",
+                "--boxes",
+                "keypoints:sapiens",
+                "--workers",
+                "2",
+                "--gpus-per-worker",
+                "1",
+                "--device",
+                "auto",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("model ran on")]
     assert sorted(line.split("(CUDA_VISIBLE_DEVICES=")[1][0] for line in lines) == ["5", "7"]
     assert all(line.startswith("model ran on onnxruntime CPUExecutionProvider") for line in lines)
     _assert_same_files(cohort, "ref", "gpu", 2)
-    assert main(["predict", str(cohort), "--model", spec, "--out-source", "gpu2", "--scheduler", address,
-                 "--gpus-per-worker", "1", "--no-progress"]) == 2
+    assert (
+        main(
+            [
+                "predict",
+                str(cohort),
+                "--model",
+                spec,
+                "--out-source",
+                "gpu2",
+                "--scheduler",
+                address,
+                "--gpus-per-worker",
+                "1",
+                "--no-progress",
+            ]
+        )
+        == 2
+    )
     assert "no worker offers GPU=1" in capsys.readouterr().err
-    assert main(["predict", str(cohort), "--model", spec, "--out-source", "gpu3", "--workers", "3",
-                 "--gpus-per-worker", "1", "--no-progress"]) == 2
+    assert (
+        main(
+            [
+                "predict",
+                str(cohort),
+                "--model",
+                spec,
+                "--out-source",
+                "gpu3",
+                "--workers",
+                "3",
+                "--gpus-per-worker",
+                "1",
+                "--no-progress",
+            ]
+        )
+        == 2
+    )
     assert "needs 3 GPU(s); 2 visible (5, 7)" in capsys.readouterr().err

@@ -68,7 +68,9 @@ def test_umeyama_aligns_like_the_svd_fit_and_always_rotates():
     assert np.all(np.nanmax(np.abs(aligned[fit] - aligned0[fit]), axis=(1, 2)) <= 1e-12 * scale + 1e-9)
     np.testing.assert_allclose(s[fit], s0[fit], rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(np.linalg.det(R[fit]), 1.0, atol=1e-12)
-    np.testing.assert_allclose(np.einsum("fji,fjk->fik", R[fit], R[fit]), np.broadcast_to(np.eye(3), R[fit].shape), atol=1e-12)
+    np.testing.assert_allclose(
+        np.einsum("fji,fjk->fik", R[fit], R[fit]), np.broadcast_to(np.eye(3), R[fit].shape), atol=1e-12
+    )
     # where the rotation is determined (not a collinear source, not a single-point target), it is the same one
     determined = fit.copy()
     determined[[0, 7]] = False

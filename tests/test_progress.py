@@ -38,8 +38,11 @@ def cohort(tmp_path_factory):
     from mvbench.synth import SynthConfig, write_cohort
 
     path = tmp_path_factory.mktemp("progress") / "cohort"
-    write_cohort(path, SynthConfig(subjects=2, train_subjects=2, frames=60, cameras=3, recordings_per_session=1,
-                                   seed=3), overwrite=True)
+    write_cohort(
+        path,
+        SynthConfig(subjects=2, train_subjects=2, frames=60, cameras=3, recordings_per_session=1, seed=3),
+        overwrite=True,
+    )
     return path
 
 
@@ -68,8 +71,12 @@ def test_evaluation_reports_one_advance_per_recording(cohort, tmp_path, capsys):
     rec = Recorder()
     ev = run_evaluation(cohort, ["keypoints:sapiens"], tmp_path / "a", progress=rec, warn=lambda _: None)
     assert len(ev.outcomes) == 2  # the training sessions (one camera) are not scored
-    assert rec.calls == [("task", "evaluating", 2, 0), ("advance", 1, ""), ("advance", 1, ""),
-                         ("close", "evaluating")]
+    assert rec.calls == [
+        ("task", "evaluating", 2, 0),
+        ("advance", 1, ""),
+        ("advance", 1, ""),
+        ("close", "evaluating"),
+    ]
     capsys.readouterr()
     again = run_evaluation(cohort, ["keypoints:sapiens"], tmp_path / "b", warn=lambda _: None)  # SILENT
     assert len(again.outcomes) == 2
@@ -87,19 +94,22 @@ def test_evaluate_command_draws_the_bar_on_stderr(cohort, tmp_path):
     (line,) = [ln for ln in err.splitlines() if BAR in ln]
     assert line.startswith("evaluating ") and line.split(BAR)[-1].split() == ["2/2", "0:00:00"]
     assert BAR not in out
-    code, out, err = cli_output("evaluate", cohort, "--model", "keypoints:sapiens", "--out", tmp_path / "b",
-                                "--no-progress")
+    code, out, err = cli_output(
+        "evaluate", cohort, "--model", "keypoints:sapiens", "--out", tmp_path / "b", "--no-progress"
+    )
     assert code == 0 and BAR not in out + err
 
 
 def _tiny_config(cohort, steps: int, progress: bool = True):
     from distill.demo import demo_config
 
-    return demo_config(cohort, data={"crop_hw": [32, 24], "mesh_spacing_mm": 30.0},
-                       optim={"batch_size": 2, "steps": steps, "warmup_steps": 1, "lr": 1e-3},
-                       features={"token_dim": 32, "hidden": 32},
-                       train={"val_every": 2, "val_batches": 1, "log_every": 1, "ckpt_every": 2,
-                              "progress": progress})
+    return demo_config(
+        cohort,
+        data={"crop_hw": [32, 24], "mesh_spacing_mm": 30.0},
+        optim={"batch_size": 2, "steps": steps, "warmup_steps": 1, "lr": 1e-3},
+        features={"token_dim": 32, "hidden": 32},
+        train={"val_every": 2, "val_batches": 1, "log_every": 1, "ckpt_every": 2, "progress": progress},
+    )
 
 
 def test_training_reports_every_step_and_a_resume_starts_where_it_stopped(cohort, tmp_path, capsys):

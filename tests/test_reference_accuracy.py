@@ -34,8 +34,9 @@ def test_errors_after_alignment_are_the_added_offsets_in_true_mm():
     ref[[0, 2, 3, 4]] = _to_calibrated(truth[pos] + offset, sim)
     ref[2, 1] = np.nan  # a failed point is dropped
     joints = np.array([0, 1, 3, 5])
-    e = reference_errors_mm(ref_frames, ref, truth_frames, truth, _to_calibrated(true_centres, sim), true_centres,
-                            joints)
+    e = reference_errors_mm(
+        ref_frames, ref, truth_frames, truth, _to_calibrated(true_centres, sim), true_centres, joints
+    )
     want = offset[..., 0][:, joints].ravel()
     want = np.delete(want, 4 + 1)  # frame 4's joint 1
     np.testing.assert_allclose(e, want, atol=1e-7)
@@ -51,10 +52,15 @@ def test_error_summary_matches_numpy_and_handles_empty():
 def test_worst_camera_and_worst_over_sessions():
     from mvbench.evaluate import worst_camera, worst_of
 
-    err = {"focal_rel": np.array([0.001, 0.004, 0.002]), "rotation_deg": np.array([0.3, 0.1, 0.2]),
-           "centre_mm": np.array([1.0, 2.5, 0.5]), "scale": np.float64(1.0)}
+    err = {
+        "focal_rel": np.array([0.001, 0.004, 0.002]),
+        "rotation_deg": np.array([0.3, 0.1, 0.2]),
+        "centre_mm": np.array([1.0, 2.5, 0.5]),
+        "scale": np.float64(1.0),
+    }
     w = worst_camera(err, 0.27)
     assert w == {"rms_px": 0.27, "focal_pct": pytest.approx(0.4), "rotation_deg": 0.3, "centre_mm": 2.5}
     rows = [w, {"rms_px": 0.31, "focal_pct": 0.1, "rotation_deg": 0.5, "centre_mm": 1.0, "session": "x"}]
     assert worst_of(rows, ("rms_px", "focal_pct", "rotation_deg", "centre_mm")) == pytest.approx(
-        {"rms_px": 0.31, "focal_pct": 0.4, "rotation_deg": 0.5, "centre_mm": 2.5})
+        {"rms_px": 0.31, "focal_pct": 0.4, "rotation_deg": 0.5, "centre_mm": 2.5}
+    )

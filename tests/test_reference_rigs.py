@@ -22,8 +22,17 @@ def biased_cohort(tmp_path_factory):
     from mvbench.synth import SynthConfig, write_cohort
 
     root = tmp_path_factory.mktemp("biased")
-    cfg = SynthConfig(subjects=1, train_subjects=0, recordings_per_session=1, frames=40, cameras=4,
-                      noise_px=2.0, outlier_rate=0.03, drop_rate=0.05, seed=11)
+    cfg = SynthConfig(
+        subjects=1,
+        train_subjects=0,
+        recordings_per_session=1,
+        frames=40,
+        cameras=4,
+        noise_px=2.0,
+        outlier_rate=0.03,
+        drop_rate=0.05,
+        seed=11,
+    )
     cohort = write_cohort(root, cfg, overwrite=True)
     session = cohort.recordings[0].session
     rig = read_rig(session.calibration_path)
@@ -36,7 +45,12 @@ def biased_cohort(tmp_path_factory):
 
 def test_default_reference_is_the_published_method(biased_cohort, tmp_path):
     from mvbench.evaluate import run_evaluation
-    from mvbench.evaluate.reference import ReferenceParams, cache_path, read_cached_reference, read_reference_2d
+    from mvbench.evaluate.reference import (
+        ReferenceParams,
+        cache_path,
+        read_cached_reference,
+        read_reference_2d,
+    )
     from mvbench.layouts import joint_set
 
     out = tmp_path / "eval"
@@ -71,7 +85,9 @@ def test_triangulate_names_the_perturbed_camera(biased_cohort, capsys):
     text = capsys.readouterr().out
     flagged = [line for line in text.splitlines() if "recalibrating" in line]
     assert len(flagged) == 1 and f"camera {names[2]}:" in flagged[0]
-    assert "never detected by sapiens (not counted)" not in text  # goliath's face is produced by the synth source
+    assert (
+        "never detected by sapiens (not counted)" not in text
+    )  # goliath's face is produced by the synth source
     diag = pd.read_csv(rec.path / "triangulated" / "sapiens.cameras.csv")
     assert list(diag.camera) == names
     assert diag.loo_bias_px.idxmax() == 2 and diag.loo_bias_px[2] > 8.0
@@ -85,6 +101,7 @@ def test_triangulate_names_the_perturbed_camera(biased_cohort, capsys):
 
 
 # ---- the adaptive refinement on the three synthetic cases (benchmarks/refinement.py, smaller) ----
+
 
 def _case(outliers, biased):
     import sys

@@ -41,14 +41,18 @@ def pixel_rays():
 
 def test_plane_depth_exact():
     v, f = grid_plane(tilt=0.3)
-    r = jax.jit(rasterize, static_argnums=(3,))(jnp.asarray(v, jnp.float32), jnp.asarray(f), jnp.asarray(K, jnp.float32), (H, W))
+    r = jax.jit(rasterize, static_argnums=(3,))(
+        jnp.asarray(v, jnp.float32), jnp.asarray(f), jnp.asarray(K, jnp.float32), (H, W)
+    )
     rays = pixel_rays()
     z_true = 1000.0 / (1 - 0.3 * rays[..., 0])  # ray (x, y, 1)·z meets z = 1000 + 0.3 x
     assert bool(r.mask.all())
     np.testing.assert_allclose(np.asarray(r.depth), z_true, rtol=2e-6)
     n_true = np.array([-0.3, 0, 1]) / np.hypot(0.3, 1)
     n_true = -n_true  # facing the camera
-    np.testing.assert_allclose(np.asarray(r.normals).reshape(-1, 3), np.broadcast_to(n_true, (H * W, 3)), atol=1e-5)
+    np.testing.assert_allclose(
+        np.asarray(r.normals).reshape(-1, 3), np.broadcast_to(n_true, (H * W, 3)), atol=1e-5
+    )
 
 
 def test_sphere_normals_match_analytic():
@@ -59,7 +63,7 @@ def test_sphere_normals_match_analytic():
     rays = pixel_rays()[m]
     d = rays / np.linalg.norm(rays, axis=-1, keepdims=True)
     b = d @ c
-    disc = b ** 2 - (c @ c - 200.0 ** 2)
+    disc = b**2 - (c @ c - 200.0**2)
     assert (disc > 0).all()  # every rendered pixel's ray meets the analytic sphere
     p = d * (b - np.sqrt(disc))[:, None]
     n_true = (p - c) / 200.0
@@ -67,17 +71,22 @@ def test_sphere_normals_match_analytic():
     ang = np.degrees(np.arccos(np.clip(cosang, -1, 1)))
     assert np.median(ang) < 0.5 and ang.max() < 3.0
     # disc coverage ≈ analytic projected radius
-    r_px = 60.0 * 200.0 / np.sqrt(1000.0 ** 2 - 200.0 ** 2)
-    assert abs(m.sum() - np.pi * r_px ** 2) / (np.pi * r_px ** 2) < 0.03
+    r_px = 60.0 * 200.0 / np.sqrt(1000.0**2 - 200.0**2)
+    assert abs(m.sum() - np.pi * r_px**2) / (np.pi * r_px**2) < 0.03
 
 
 def brute_force_ids(v, f):
     uv = v[:, :2] / v[:, 2:] @ K[:2, :2].T + K[:2, 2]
     jj, ii = np.meshgrid(np.arange(W), np.arange(H))
-    p = np.stack([jj.ravel(), ii.ravel()], -1).astype(float)[:, None]      # [HW,1,2]
+    p = np.stack([jj.ravel(), ii.ravel()], -1).astype(float)[:, None]  # [HW,1,2]
     a, b, c = [uv[f[:, k]][None] for k in range(3)]
-    area = (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0])
-    e = lambda p0, p1: (p1[..., 0] - p0[..., 0]) * (p[..., 1] - p0[..., 1]) - (p1[..., 1] - p0[..., 1]) * (p[..., 0] - p0[..., 0])  # noqa: E731
+    area = (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (
+        c[..., 0] - a[..., 0]
+    )
+    e = lambda p0, p1: (
+        (p1[..., 0] - p0[..., 0]) * (p[..., 1] - p0[..., 1])
+        - (p1[..., 1] - p0[..., 1]) * (p[..., 0] - p0[..., 0])
+    )  # noqa: E731
     bary = np.stack([e(b, c), e(c, a), e(a, b)], -1) / area[..., None]
     inside = (bary >= -1e-9).all(-1)
     z = 1 / np.sum(bary / v[f][:, :, 2][None], -1)
@@ -114,7 +123,11 @@ def test_degenerate_triangles_and_background_give_finite_gradients():
     @jax.jit
     def loss(vv):
         r = rasterize(vv, fa, jnp.asarray(K, jnp.float32), (H, W), patch=32)
-        return jnp.sum(r.depth) + jnp.sum(r.normals) + jnp.sum(soft_silhouette(vv, fa, jnp.asarray(K, jnp.float32), (H, W)))
+        return (
+            jnp.sum(r.depth)
+            + jnp.sum(r.normals)
+            + jnp.sum(soft_silhouette(vv, fa, jnp.asarray(K, jnp.float32), (H, W)))
+        )
 
     g = jax.grad(loss)(jnp.asarray(v, jnp.float32))
     assert bool(jnp.all(jnp.isfinite(g)))
@@ -127,8 +140,14 @@ def test_depth_loss_gradient_matches_finite_differences():
         vt, _ = sphere(160.0, (25.0, 5.0, 1010.0), 8, 16)
         Kj, fa = jnp.asarray(K), jnp.asarray(f)
         rt = rasterize(jnp.asarray(vt), fa, Kj, (H, W), patch=32)
-        labels = TeacherLabels(jnp.zeros((308, 3)), 3.0 * rt.depth - 100.0 + 0.01 * rt.depth ** 1.5,
-                               jnp.zeros((H, W, 3)), jnp.zeros((H, W), jnp.int32), rt.mask, jnp.asarray(1.0))
+        labels = TeacherLabels(
+            jnp.zeros((308, 3)),
+            3.0 * rt.depth - 100.0 + 0.01 * rt.depth**1.5,
+            jnp.zeros((H, W, 3)),
+            jnp.zeros((H, W), jnp.int32),
+            rt.mask,
+            jnp.asarray(1.0),
+        )
         cfg = LossConfig()
 
         @jax.jit
@@ -138,7 +157,11 @@ def test_depth_loss_gradient_matches_finite_differences():
         v0 = jnp.asarray(v)
         g = np.asarray(jax.grad(loss)(v0))
         rng = np.random.default_rng(0)
-        picks = [(i, k) for i in rng.choice(np.nonzero(np.abs(g).sum(1) > 0)[0], 5, replace=False) for k in range(3)]
+        picks = [
+            (i, k)
+            for i in rng.choice(np.nonzero(np.abs(g).sum(1) > 0)[0], 5, replace=False)
+            for k in range(3)
+        ]
         eps = 1e-4
         for i, k in picks:
             d = jnp.zeros_like(v0).at[i, k].set(eps)
@@ -151,8 +174,14 @@ def test_silhouette_gradient_moves_outline_toward_mask():
     vt, _ = sphere(150.0, (60.0, 0.0, 1000.0), 16, 32)
     Kj, fa = jnp.asarray(K, jnp.float32), jnp.asarray(f)
     mask = rasterize(jnp.asarray(vt, jnp.float32), fa, Kj, (H, W)).mask
-    labels = TeacherLabels(jnp.zeros((308, 3)), jnp.zeros((H, W)), jnp.zeros((H, W, 3)),
-                           jnp.zeros((H, W), jnp.int32), mask, jnp.asarray(1.0))
+    labels = TeacherLabels(
+        jnp.zeros((308, 3)),
+        jnp.zeros((H, W)),
+        jnp.zeros((H, W, 3)),
+        jnp.zeros((H, W), jnp.int32),
+        mask,
+        jnp.asarray(1.0),
+    )
     cfg = LossConfig()
 
     @jax.jit
@@ -176,8 +205,9 @@ def test_soft_silhouette_covers_the_rendered_mask():
     v, f = sphere(200.0, (0.0, 0.0, 1000.0), 24, 48)
     Kj, fa = jnp.asarray(K, jnp.float32), jnp.asarray(f)
     r = rasterize(jnp.asarray(v, jnp.float32), fa, Kj, (H, W))
-    s = np.asarray(soft_silhouette(jnp.asarray(v, jnp.float32), fa, Kj, (H, W), SilhouetteParams(sigma_px=1.5),
-                                   raster=r))
+    s = np.asarray(
+        soft_silhouette(jnp.asarray(v, jnp.float32), fa, Kj, (H, W), SilhouetteParams(sigma_px=1.5), raster=r)
+    )
     m = np.asarray(r.mask)
     assert s.min() >= 0 and s.max() <= 1
     assert s[m].mean() > 0.9 and s[~m].mean() < 0.1
@@ -207,8 +237,15 @@ def test_back_faces_do_not_cover_the_silhouette():
     band = np.abs(vs[:, 2] - 960.0) < 10.0
     assert np.array_equal(front[~band], vs[~band, 2] < 960.0)
     wide = np.asarray(soft_silhouette(vsa, fsa, Kj, (H, W), SilhouetteParams(sigma_px=1.5, vis_tol_mm=1e3)))
-    ref = np.asarray(soft_silhouette(vsa[front], jnp.asarray(_faces_within(fs, front)), Kj, (H, W),
-                                     SilhouetteParams(sigma_px=1.5, vis_tol_mm=1e3, cull_back=False)))
+    ref = np.asarray(
+        soft_silhouette(
+            vsa[front],
+            jnp.asarray(_faces_within(fs, front)),
+            Kj,
+            (H, W),
+            SilhouetteParams(sigma_px=1.5, vis_tol_mm=1e3, cull_back=False),
+        )
+    )
     np.testing.assert_allclose(wide, ref, atol=1e-6)
 
 
@@ -235,17 +272,21 @@ def test_lens_projection_matches_the_camera_model():
     rng = np.random.default_rng(0)
     pts = np.stack([rng.uniform(200, 500, 200), rng.uniform(50, 350, 200), rng.uniform(1400, 1600, 200)], -1)
     full = cv2.projectPoints(pts, np.zeros(3), np.zeros(3), K_full, dist)[0].reshape(-1, 2)
-    ref = crop.to_crop(full)                                            # OpenCV, then the crop's affine map
+    ref = crop.to_crop(full)  # OpenCV, then the crop's affine map
     np.testing.assert_allclose(crop.project(pts, dist), ref, atol=1e-9)
     uv, _ = project(jnp.asarray(pts), jnp.asarray(crop.K), lens=(jnp.asarray(K_full), jnp.asarray(dist)))
-    np.testing.assert_allclose(np.asarray(uv), ref, atol=1e-4)           # float32
+    np.testing.assert_allclose(np.asarray(uv), ref, atol=1e-4)  # float32
     with jax.enable_x64(True):
-        uv64, _ = project(jnp.asarray(pts), jnp.asarray(crop.K), lens=(jnp.asarray(K_full), jnp.asarray(dist)))
+        uv64, _ = project(
+            jnp.asarray(pts), jnp.asarray(crop.K), lens=(jnp.asarray(K_full), jnp.asarray(dist))
+        )
         np.testing.assert_allclose(np.asarray(uv64), ref, atol=1e-9)
     assert np.abs(np.asarray(uv) - crop.project(pts)).max() > 1.0  # distortion moves crop px here
     v, f = sphere(120.0, (350.0, 200.0, 1500.0), 12, 24)
     lens = (jnp.asarray(K_full, jnp.float32), jnp.asarray(dist, jnp.float32))
-    r_lens = rasterize(jnp.asarray(v, jnp.float32), jnp.asarray(f), jnp.asarray(crop.K, jnp.float32), (H, W), lens=lens)
+    r_lens = rasterize(
+        jnp.asarray(v, jnp.float32), jnp.asarray(f), jnp.asarray(crop.K, jnp.float32), (H, W), lens=lens
+    )
     r_pin = rasterize(jnp.asarray(v, jnp.float32), jnp.asarray(f), jnp.asarray(crop.K, jnp.float32), (H, W))
     ys, xs = np.nonzero(np.asarray(r_lens.mask))
     c_pred = crop.project(np.array([[350.0, 200.0, 1500.0]]), dist)[0]

@@ -16,8 +16,7 @@ def _results(tmp_path):
     run_a.mkdir()
     df.to_csv(run_a / "per_infant.csv", index=False)
     other = synthetic_per_infant(seed=7)
-    other = pd.concat([df[df.model == "base"],
-                       other[other.model == "ours"].assign(model="sweep")])
+    other = pd.concat([df[df.model == "base"], other[other.model == "ours"].assign(model="sweep")])
     run_b = tmp_path / "runB"
     run_b.mkdir()
     other.to_csv(run_b / "per_infant.csv", index=False)
@@ -29,8 +28,15 @@ def test_cli_report_writes_index(tmp_path, capsys):
     out = tmp_path / "rep"
     assert main(["report", str(run_a), "--baseline", "base", "--out", str(out)]) == 0
     index = (out / "index.md").read_text()
-    for name in ("main.md", "main.tex", "main_standalone.tex", "main.csv", "stats.csv",
-                 "slopes_ours.png", "slopes_ours.pdf"):
+    for name in (
+        "main.md",
+        "main.tex",
+        "main_standalone.tex",
+        "main.csv",
+        "stats.csv",
+        "slopes_ours.png",
+        "slopes_ours.pdf",
+    ):
         assert (out / name).is_file(), name
     assert "![ours vs base](slopes_ours.png)" in index
     for link in re.findall(r"\]\(([^)]+)\)", index):  # every relative link resolves
@@ -43,12 +49,23 @@ def test_cli_report_writes_index(tmp_path, capsys):
 def test_write_report_several_dirs_published_and_log(tmp_path):
     run_a, run_b = _results(tmp_path)
     (tmp_path / "pub.csv").write_text("model,metric,value\nSapiens,reproj_px,22.8\n")
-    log = pd.DataFrame([{"step": s, "split": sp, "term": t, "value": v, "weight": w}
-                        for s in (1, 2) for sp in ("train", "val")
-                        for t, v, w in (("kpt", 2.0, 1.0), ("silh", 1.0, 0.5))])
+    log = pd.DataFrame(
+        [
+            {"step": s, "split": sp, "term": t, "value": v, "weight": w}
+            for s in (1, 2)
+            for sp in ("train", "val")
+            for t, v, w in (("kpt", 2.0, 1.0), ("silh", 1.0, 0.5))
+        ]
+    )
     log.to_csv(tmp_path / "log.csv", index=False)
-    index = write_report([run_a, run_b], "base", tmp_path / "rep", published=tmp_path / "pub.csv",
-                         train_log=tmp_path / "log.csv", metrics=["reproj_px", "gc10"])
+    index = write_report(
+        [run_a, run_b],
+        "base",
+        tmp_path / "rep",
+        published=tmp_path / "pub.csv",
+        train_log=tmp_path / "log.csv",
+        metrics=["reproj_px", "gc10"],
+    )
     text = index.read_text()
     out = index.parent
     for name in ("ablation.md", "ablation.tex", "ablation.csv", "losses.md", "slopes_sweep.png"):
@@ -64,8 +81,7 @@ def test_write_report_several_dirs_published_and_log(tmp_path):
 
 def test_cli_missing_per_infant_is_one_line(tmp_path, capsys):
     (tmp_path / "empty").mkdir()
-    code = main(["report", str(tmp_path / "empty"), "--baseline", "base", "--out",
-                 str(tmp_path / "rep")])
+    code = main(["report", str(tmp_path / "empty"), "--baseline", "base", "--out", str(tmp_path / "rep")])
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1
     assert "per_infant.csv" in err and "Traceback" not in err
@@ -82,8 +98,18 @@ def test_cli_missing_baseline_is_one_line(tmp_path, capsys):
 
 def test_cli_unknown_metric_is_one_line(tmp_path, capsys):
     run_a, _ = _results(tmp_path)
-    code = main(["report", str(run_a), "--baseline", "base", "--out", str(tmp_path / "rep"),
-                 "--metrics", "gc10,bogus"])
+    code = main(
+        [
+            "report",
+            str(run_a),
+            "--baseline",
+            "base",
+            "--out",
+            str(tmp_path / "rep"),
+            "--metrics",
+            "gc10,bogus",
+        ]
+    )
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and "bogus" in err
 
@@ -92,8 +118,18 @@ def test_cli_unknown_metric_is_one_line(tmp_path, capsys):
 def test_cli_missing_optional_files(tmp_path, capsys, bad):
     run_a, _ = _results(tmp_path)
     flag = "--train-log" if bad == "log" else "--published"
-    code = main(["report", str(run_a), "--baseline", "base", "--out", str(tmp_path / "rep"),
-                 flag, str(tmp_path / "missing.csv")])
+    code = main(
+        [
+            "report",
+            str(run_a),
+            "--baseline",
+            "base",
+            "--out",
+            str(tmp_path / "rep"),
+            flag,
+            str(tmp_path / "missing.csv"),
+        ]
+    )
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and "missing.csv" in err
 

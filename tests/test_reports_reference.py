@@ -19,9 +19,18 @@ def test_caption_names_the_reference_and_its_settings(tmp_path):
         d.mkdir()
         df.to_csv(d / "per_infant.csv", index=False)
         if refs:
-            pd.DataFrame({"model": ["base", "ours"], "subject": "s1", "session": "a", "recording": "r",
-                          "metric": "mpjpe", "value": [1.0, 2.0], "n": 1, "reference": refs}
-                         ).to_csv(d / "per_recording.csv", index=False)
+            pd.DataFrame(
+                {
+                    "model": ["base", "ours"],
+                    "subject": "s1",
+                    "session": "a",
+                    "recording": "r",
+                    "metric": "mpjpe",
+                    "value": [1.0, 2.0],
+                    "n": 1,
+                    "reference": refs,
+                }
+            ).to_csv(d / "per_recording.csv", index=False)
         write_report([d], "base", tmp_path / f"rep_{name}")
     main_with = (tmp_path / "rep_with" / "main.md").read_text()
     assert f"3D reference: {ref}." in main_with and main_with.count("3D reference") == 1
@@ -47,7 +56,9 @@ def _with_reference_model(n_infants=11):
 
 def _cells(md):
     """``{row label: {column: cell}}`` of a Markdown table."""
-    rows = [[c.strip() for c in re.split(r"(?<!\\)\|", ln)[1:-1]] for ln in md.splitlines() if ln.startswith("|")]
+    rows = [
+        [c.strip() for c in re.split(r"(?<!\\)\|", ln)[1:-1]] for ln in md.splitlines() if ln.startswith("|")
+    ]
     return {r[0]: dict(zip(rows[0][1:], r[1:])) for r in rows[2:]}
 
 
@@ -57,18 +68,34 @@ def test_reference_model_cells_say_reference_not_bold_not_starred():
 
     df = _with_reference_model()
     plain = _cells(to_markdown(main_table(df, "base", ["ours", "sapiens"])))
-    assert plain["Body PCK@10 px ↑"]["sapiens"].startswith("**1.000") and "\\*" in plain["Body PCK@10 px ↑"]["sapiens"]
+    assert (
+        plain["Body PCK@10 px ↑"]["sapiens"].startswith("**1.000")
+        and "\\*" in plain["Body PCK@10 px ↑"]["sapiens"]
+    )
     table = main_table(df, "base", ["ours", "sapiens"], reference_models=["sapiens"])
     cells = _cells(to_markdown(table))
     for row in ("Body PCK@10 px ↑", "Face PCK@10 px ↑"):
         assert cells[row]["sapiens"] == "reference"  # no bold, no mark
-        assert cells[row]["ours"].startswith("**") and cells[row]["ours"].endswith("\\*\\*\\*")  # ours is the best
+        assert cells[row]["ours"].startswith("**") and cells[row]["ours"].endswith(
+            "\\*\\*\\*"
+        )  # ours is the best
     assert cells["Reprojection (px) ↓"]["sapiens"].startswith("**5.5 ± 0.3**")  # multi-view: a score like any
     assert "sapiens: the 3D reference's own source" in table.caption
     assert r"\textit{reference}" in to_latex(table) and r"\textbf{1.000" not in to_latex(table)
-    abl = _cells(to_markdown(ablation_table(df, "base", ["ours", "sapiens"], metrics=["pck10_body", "reproj_px"],
-                                            reference_models=["sapiens"])))
-    assert abl["sapiens"]["Body PCK@10 px ↑"] == "reference" and abl["ours"]["Body PCK@10 px ↑"].startswith("**")
+    abl = _cells(
+        to_markdown(
+            ablation_table(
+                df,
+                "base",
+                ["ours", "sapiens"],
+                metrics=["pck10_body", "reproj_px"],
+                reference_models=["sapiens"],
+            )
+        )
+    )
+    assert abl["sapiens"]["Body PCK@10 px ↑"] == "reference" and abl["ours"]["Body PCK@10 px ↑"].startswith(
+        "**"
+    )
     # the reference's source as the baseline: no teacher-agreement row is tested against it
     vs_ref = _cells(to_markdown(main_table(df, "sapiens", ["base", "ours"], reference_models=["sapiens"])))
     assert "\\*" not in vs_ref["Body PCK@10 px ↑"]["ours"] and "\\*" in vs_ref["Reprojection (px) ↓"]["ours"]
@@ -80,8 +107,13 @@ def test_report_from_a_real_evaluation_knows_its_reference_model(small_cohort, t
     from mvbench.evaluate import run_evaluation
 
     ev_dir = tmp_path / "eval"
-    ev = run_evaluation(small_cohort.path, ["teacher=keypoints:sapiens", "keypoints:sam3d-sim"], ev_dir,
-                        progress=False, warn=lambda _line: None)
+    ev = run_evaluation(
+        small_cohort.path,
+        ["teacher=keypoints:sapiens", "keypoints:sam3d-sim"],
+        ev_dir,
+        progress=False,
+        warn=lambda _line: None,
+    )
     assert ev.reference_models == ["teacher"]
     index = write_report([ev_dir], "sam3d-sim", tmp_path / "rep")
     main = _cells((tmp_path / "rep" / "main.md").read_text())

@@ -22,8 +22,9 @@ def panels(fig):
 
 
 def infant_lines(ax):
-    return {ln.get_gid().split(":", 1)[1]: ln for ln in ax.lines
-            if (ln.get_gid() or "").startswith("infant:")}
+    return {
+        ln.get_gid().split(":", 1)[1]: ln for ln in ax.lines if (ln.get_gid() or "").startswith("infant:")
+    }
 
 
 def test_inverted_axis_only_for_lower_is_better(fig):
@@ -35,8 +36,7 @@ def test_inverted_axis_only_for_lower_is_better(fig):
 
 def test_red_lines_exactly_the_regressing_infants(fig):
     f, df = fig
-    for ax, metric, lower in zip(panels(f), ["reproj_px", "gc10", "pck10_body"],
-                                 [True, False, False]):
+    for ax, metric, lower in zip(panels(f), ["reproj_px", "gc10", "pck10_body"], [True, False, False]):
         b = df[(df.model == "base") & (df.metric == metric)].set_index("subject")["value"]
         o = df[(df.model == "ours") & (df.metric == metric)].set_index("subject")["value"]
         diff = (o - b).dropna()
@@ -49,8 +49,10 @@ def test_red_lines_exactly_the_regressing_infants(fig):
             assert np.allclose(ln.get_ydata(), [b[s], o[s]])
         improved = len(diff) - len(regressing) - int((diff == 0).sum())
         assert f"improved {improved} · regressed {len(regressing)}" in ax.get_title()
-    assert {s for s, ln in infant_lines(panels(f)[0]).items()
-            if to_rgba(ln.get_color()) == RED} == {"s03", "s07"}
+    assert {s for s, ln in infant_lines(panels(f)[0]).items() if to_rgba(ln.get_color()) == RED} == {
+        "s03",
+        "s07",
+    }
 
 
 def test_mean_line_black_heavy_with_sem(fig):

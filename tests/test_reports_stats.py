@@ -8,7 +8,12 @@ from scipy import stats as sps
 from mvbench.errors import InputError
 from reports.results import load_results, read_per_infant
 from reports.stats import (
-    comparison_table, paired_wilcoxon, significance_mark, stats_table, summarize, summary_table,
+    comparison_table,
+    paired_wilcoxon,
+    significance_mark,
+    stats_table,
+    summarize,
+    summary_table,
 )
 from reports.synthetic import synthetic_per_infant
 
@@ -54,8 +59,7 @@ def test_wilcoxon_p_equals_scipy_and_counts_direction_aware():
     for metric in ("reproj_px", "gc10", "pck10_body", "pa_mpjpe_core11_mm"):
         b = df[(df.model == "base") & (df.metric == metric)].set_index("subject")["value"]
         o = df[(df.model == "ours") & (df.metric == metric)].set_index("subject")["value"]
-        assert comp.loc[metric, "p_value"] == pytest.approx(sps.wilcoxon(o, b[o.index]).pvalue,
-                                                            rel=1e-12)
+        assert comp.loc[metric, "p_value"] == pytest.approx(sps.wilcoxon(o, b[o.index]).pvalue, rel=1e-12)
     assert comp.loc["reproj_px", ["improved", "regressed"]].tolist() == [9, 2]
     assert comp.loc["gc10", ["improved", "regressed"]].tolist() == [11, 0]
     assert comp.loc["pa_mpjpe_core11_mm", ["improved", "regressed"]].tolist() == [10, 1]
@@ -74,7 +78,8 @@ def test_pairs_matched_by_subject_not_row_order():
     o = df[(df.model == "ours") & (df.metric == m) & (df.subject != "s03")].sort_values("subject")
     assert comp.loc[m, "n_paired"] == 10
     assert comp.loc[m, "p_value"] == pytest.approx(
-        sps.wilcoxon(o["value"].to_numpy(), b["value"].to_numpy()).pvalue, rel=1e-12)
+        sps.wilcoxon(o["value"].to_numpy(), b["value"].to_numpy()).pvalue, rel=1e-12
+    )
 
 
 def test_ties_and_zero_differences_match_scipy():
@@ -107,8 +112,14 @@ def test_no_common_infants():
 
 
 def test_significance_marks():
-    assert [significance_mark(p) for p in (0.0009, 0.001, 0.009, 0.049, 0.05, np.nan)] == \
-        ["***", "**", "**", "*", "", ""]
+    assert [significance_mark(p) for p in (0.0009, 0.001, 0.009, 0.049, 0.05, np.nan)] == [
+        "***",
+        "**",
+        "**",
+        "*",
+        "",
+        "",
+    ]
 
 
 def test_stats_table_has_baseline_rows_without_tests():
@@ -144,19 +155,21 @@ def test_read_per_infant_errors(tmp_path):
     with pytest.raises(InputError, match="not found"):
         read_per_infant(tmp_path)
     pd.DataFrame({"model": ["a"], "subject": ["s"], "value": [1.0]}).to_csv(
-        tmp_path / "per_infant.csv", index=False)
+        tmp_path / "per_infant.csv", index=False
+    )
     with pytest.raises(InputError, match="missing column"):
         read_per_infant(tmp_path)
-    pd.DataFrame({"model": ["a", "a"], "subject": ["s", "s"], "metric": ["gc5"] * 2,
-                  "value": [1.0, 2.0], "n": [3, 3]}).to_csv(tmp_path / "per_infant.csv",
-                                                            index=False)
+    pd.DataFrame(
+        {"model": ["a", "a"], "subject": ["s", "s"], "metric": ["gc5"] * 2, "value": [1.0, 2.0], "n": [3, 3]}
+    ).to_csv(tmp_path / "per_infant.csv", index=False)
     with pytest.raises(InputError, match="two values"):
         read_per_infant(tmp_path)
 
 
 def test_read_per_infant_nan_values(tmp_path):
     (tmp_path / "per_infant.csv").write_text(
-        "model,subject,metric,value,n\nbase,s01,gc5,0.5,10\nbase,s02,gc5,,0\nbase,s03,gc5,nan,0\n")
+        "model,subject,metric,value,n\nbase,s01,gc5,0.5,10\nbase,s02,gc5,,0\nbase,s03,gc5,nan,0\n"
+    )
     df = read_per_infant(tmp_path)
     assert df["value"].isna().tolist() == [False, True, True]
 
@@ -167,7 +180,11 @@ def test_headline_medians_and_p_against_scipy():
     rng = np.random.default_rng(3)
     base = rng.normal(0.3, 0.05, 9)
     dist = base + rng.normal(0.05, 0.02, 9)
-    rows = [(m, f"s{i}", "pck10_body", v) for m, vals in (("base", base), ("distilled", dist)) for i, v in enumerate(vals)]
+    rows = [
+        (m, f"s{i}", "pck10_body", v)
+        for m, vals in (("base", base), ("distilled", dist))
+        for i, v in enumerate(vals)
+    ]
     rows.append(("distilled", "s9", "pck10_body", np.nan))  # an unscored infant is dropped
     df = pd.DataFrame(rows, columns=["model", "subject", "metric", "value"])
     h = headline(df, "base", "distilled", ["pck10_body", "gc10"])

@@ -38,8 +38,10 @@ def table_df(values: dict[str, dict[str, list[float]]]) -> pd.DataFrame:
     rows = []
     for model, by_metric in values.items():
         for metric, vals in by_metric.items():
-            rows += [{"model": model, "subject": f"s{i:02d}", "metric": metric, "value": v, "n": 9}
-                     for i, v in enumerate(vals)]
+            rows += [
+                {"model": model, "subject": f"s{i:02d}", "metric": metric, "value": v, "n": 9}
+                for i, v in enumerate(vals)
+            ]
     return pd.DataFrame(rows)
 
 
@@ -48,12 +50,22 @@ def known():
     """reproj (lower): ours better everywhere; gc10 (higher): base better; pck10_body: ours better
     in median; core11 (lower): tie in printed median."""
     k = np.arange(8.0)
-    return table_df({
-        "base": {"reproj_px": 40 + k, "gc10": 0.5 + 0.01 * k, "pck10_body": 0.2 + 0.01 * k,
-                 "pa_mpjpe_core11_mm": 25.0 + 0.2 * k},
-        "ours": {"reproj_px": 30 + k, "gc10": 0.3 + 0.011 * k, "pck10_body": 0.4 + 0.011 * k,
-                 "pa_mpjpe_core11_mm": 25.0 + 0.2 * k + 0.01},
-    })
+    return table_df(
+        {
+            "base": {
+                "reproj_px": 40 + k,
+                "gc10": 0.5 + 0.01 * k,
+                "pck10_body": 0.2 + 0.01 * k,
+                "pa_mpjpe_core11_mm": 25.0 + 0.2 * k,
+            },
+            "ours": {
+                "reproj_px": 30 + k,
+                "gc10": 0.3 + 0.011 * k,
+                "pck10_body": 0.4 + 0.011 * k,
+                "pa_mpjpe_core11_mm": 25.0 + 0.2 * k + 0.01,
+            },
+        }
+    )
 
 
 def test_main_table_markdown_bold_and_marks(known):
@@ -79,8 +91,14 @@ def test_main_table_markdown_bold_and_marks(known):
 
 
 def test_main_table_latex_structure_and_compile(known, tmp_path):
-    pub = pd.DataFrame({"model": ["Sapiens", "Sapiens"], "metric": ["reproj_px", "gc10"],
-                        "value": [22.8, 0.82], "spread": [np.nan, 0.05]})
+    pub = pd.DataFrame(
+        {
+            "model": ["Sapiens", "Sapiens"],
+            "metric": ["reproj_px", "gc10"],
+            "value": [22.8, 0.82],
+            "spread": [np.nan, 0.05],
+        }
+    )
     t = main_table(known, "base", published=pub)
     tex = to_latex(t)
     assert tex.startswith(r"\begin{tabular}{@{}lccc@{}}") and r"\toprule" in tex
@@ -99,8 +117,7 @@ def test_main_table_latex_structure_and_compile(known, tmp_path):
     if engine is None:
         pytest.skip("no TeX engine on PATH")
     (tmp_path / "t.tex").write_text(doc)
-    args = [engine, "-interaction=nonstopmode", "t.tex"] if "pdflatex" in engine else \
-        [engine, "t.tex"]
+    args = [engine, "-interaction=nonstopmode", "t.tex"] if "pdflatex" in engine else [engine, "t.tex"]
     res = subprocess.run(args, cwd=tmp_path, capture_output=True, timeout=120)
     assert res.returncode == 0 and (tmp_path / "t.pdf").is_file(), res.stdout[-2000:]
 
@@ -111,8 +128,7 @@ def test_main_table_csv(known):
     assert rows[0] == ["group", "Metric", "base", "ours"]
     assert len({len(r) for r in rows}) == 1
     reproj = next(r for r in rows if r[1].startswith("Reprojection"))
-    assert reproj == ["Multi-view consistency", "Reprojection (px) ↓", "43.5 ± 2.4",
-                      "33.5 ± 2.4**"]
+    assert reproj == ["Multi-view consistency", "Reprojection (px) ↓", "43.5 ± 2.4", "33.5 ± 2.4**"]
 
 
 def test_unknown_baseline_raises(known):
@@ -123,7 +139,8 @@ def test_unknown_baseline_raises(known):
 def test_published_toml_and_csv(tmp_path):
     (tmp_path / "p.toml").write_text(
         '[[published]]\nmodel = "Sapiens"\nmetric = "reproj_px"\nvalue = 22.8\n\n'
-        '[[published]]\nmodel = "Sapiens"\nmetric = "gc10"\nvalue = 0.82\nspread = 0.1\n')
+        '[[published]]\nmodel = "Sapiens"\nmetric = "gc10"\nvalue = 0.82\nspread = 0.1\n'
+    )
     (tmp_path / "p.csv").write_text("model,metric,value\nSapiens,reproj_px,22.8\n")
     t = read_published(tmp_path / "p.toml")
     assert t["value"].tolist() == [22.8, 0.82] and np.isnan(t["spread"][0])
@@ -141,8 +158,9 @@ def test_ablation_table_bold_per_column():
     other = other[other.model == "ours"].assign(model="swept")
     other["value"] = other["value"] * 0.5  # halves every metric: best px/mm, worst PCK/GC
     df = pd.concat([df, other])
-    t = ablation_table(df, "base", ["ours", "swept"],
-                       metrics=["pck10_body", "reproj_px", "gc10", "not_a_metric"])
+    t = ablation_table(
+        df, "base", ["ours", "swept"], metrics=["pck10_body", "reproj_px", "gc10", "not_a_metric"]
+    )
     rows = assert_valid_markdown(to_markdown(t))
     assert rows[0] == ["Run", "Body PCK@10 px ↑", "Reprojection (px) ↓", "GC@10 px ↑"]
     body = {r[0]: r[1:] for r in rows[2:]}
@@ -155,8 +173,12 @@ def test_ablation_table_bold_per_column():
 
 LOG_TERMS = [  # a hand-made log (term, value, weight → % of the total 8.0); the table from a real
     # training run's log is tested in tests/test_train.py
-    ("kpt_major", 3.0, 1.0, 37.5), ("kpt_head", 2.0, 1.0, 25.0), ("kpt_body", 4.0, 0.5, 25.0),
-    ("kpt_face", 6.0, 0.1, 7.5), ("normals", 0.4, 0.5, 2.5), ("silhouette", 2.0, 0.1, 2.5),
+    ("kpt_major", 3.0, 1.0, 37.5),
+    ("kpt_head", 2.0, 1.0, 25.0),
+    ("kpt_body", 4.0, 0.5, 25.0),
+    ("kpt_face", 6.0, 0.1, 7.5),
+    ("normals", 0.4, 0.5, 2.5),
+    ("silhouette", 2.0, 0.1, 2.5),
 ]
 
 
@@ -165,8 +187,10 @@ def _log_rows():
     for step in (100, 200):
         for split in ("train", "val"):
             scale = 1.0 if (step == 200 and split == "val") else 3.0
-            rows += [{"step": step, "split": split, "term": t, "value": v * scale, "weight": w}
-                     for t, v, w, _ in LOG_TERMS]
+            rows += [
+                {"step": step, "split": split, "term": t, "value": v * scale, "weight": w}
+                for t, v, w, _ in LOG_TERMS
+            ]
             rows.append({"step": step, "split": split, "term": "total", "value": 8.0, "weight": 1})
     return rows
 
@@ -179,6 +203,7 @@ def test_loss_composition_of_a_log(tmp_path, fmt):
         pd.DataFrame(rows).to_csv(path, index=False)
     else:
         import json
+
         path.write_text("\n".join(json.dumps(r) for r in rows) + "\n")
     comp = loss_composition(read_train_log(path))  # default: val, last step (200)
     assert comp.attrs == {"split": "val", "step": 200}

@@ -17,7 +17,9 @@ def _rotvecs(rng, n=50):
     """Random directions at angles from 1e-10 rad (the series branch) to just below π."""
     axis = rng.normal(size=(n, 3))
     axis /= np.linalg.norm(axis, axis=1, keepdims=True)
-    theta = np.concatenate([[0.0, 1e-10, 1e-6, 9.9e-5, 1.01e-4, 1e-3], rng.uniform(0, np.pi - 1e-3, n - 7), [np.pi - 1e-6]])
+    theta = np.concatenate(
+        [[0.0, 1e-10, 1e-6, 9.9e-5, 1.01e-4, 1e-3], rng.uniform(0, np.pi - 1e-3, n - 7), [np.pi - 1e-6]]
+    )
     return axis * theta[:, None]
 
 
@@ -30,7 +32,7 @@ def test_rotvec_to_matrix_matches_opencv_and_inverts():
     np.testing.assert_allclose(rot.matrix_to_rotvec(R), rv, atol=1e-9, rtol=0)
     np.testing.assert_array_equal(rot.rotvec_to_matrix(np.zeros(3)), np.eye(3))
     assert rot.rotvec_to_matrix(rv.reshape(5, 10, 3)).shape == (5, 10, 3, 3)
-    assert rot.rotvec_to_matrix([0.1, 0.2, 0.3]).shape == (3, 3)   # lists are accepted
+    assert rot.rotvec_to_matrix([0.1, 0.2, 0.3]).shape == (3, 3)  # lists are accepted
 
 
 def test_jax_follows_the_input_and_agrees_with_numpy():
@@ -38,13 +40,13 @@ def test_jax_follows_the_input_and_agrees_with_numpy():
     Rj = jax.jit(rot.rotvec_to_matrix)(jnp.asarray(rv, jnp.float32))
     assert isinstance(Rj, jax.Array) and Rj.dtype == jnp.float32
     np.testing.assert_allclose(np.asarray(Rj), rot.rotvec_to_matrix(rv), atol=1e-6)
-    np.testing.assert_allclose(np.asarray(rot.matrix_to_rotvec(Rj)), rv, atol=5e-3)   # float32 near π
+    np.testing.assert_allclose(np.asarray(rot.matrix_to_rotvec(Rj)), rv, atol=5e-3)  # float32 near π
     assert rot.array_namespace(np.zeros(3)) is np and rot.array_namespace(np.zeros(3), jnp.zeros(3)) is jnp
 
 
 def test_rotvec_gradient_is_finite_and_exact_at_zero_and_continuous_at_the_switch():
     jac = jax.jacfwd(rot.rotvec_to_matrix)
-    J0 = np.asarray(jac(jnp.zeros(3)))                       # [3, 3, 3]: dR/dr_i = [e_i]x at r = 0
+    J0 = np.asarray(jac(jnp.zeros(3)))  # [3, 3, 3]: dR/dr_i = [e_i]x at r = 0
     np.testing.assert_allclose(np.moveaxis(J0, -1, 0), rot.skew(np.eye(3)), atol=1e-7)
     g = jax.grad(lambda r: (rot.rotvec_to_matrix(r) @ jnp.array([1.0, 2.0, 3.0])).sum())(jnp.zeros(3))
     assert bool(jnp.all(jnp.isfinite(g)))
@@ -54,8 +56,13 @@ def test_rotvec_gradient_is_finite_and_exact_at_zero_and_continuous_at_the_switc
         axis = np.array([0.6, -0.8, 0.0])
         h = 1e-7
         for r in (axis * 0.99e-4, axis * 1.01e-4, np.array([0.3, -0.2, 0.9])):
-            fd = np.stack([(rot.rotvec_to_matrix(r + h * e) - rot.rotvec_to_matrix(r - h * e)) / (2 * h)
-                           for e in np.eye(3)], -1)
+            fd = np.stack(
+                [
+                    (rot.rotvec_to_matrix(r + h * e) - rot.rotvec_to_matrix(r - h * e)) / (2 * h)
+                    for e in np.eye(3)
+                ],
+                -1,
+            )
             np.testing.assert_allclose(np.asarray(jac(jnp.asarray(r))), fd, atol=1e-8)
 
 
@@ -87,16 +94,27 @@ def test_quaternion_and_euler_conventions_match_scipy():
     q = rng.normal(size=(30, 4))
     np.testing.assert_allclose(rot.quat_to_matrix(4.0 * q), Rotation.from_quat(q).as_matrix(), atol=1e-12)
     e = rng.uniform(-np.pi, np.pi, (30, 3))
-    np.testing.assert_allclose(rot.euler_xyz_to_matrix(e), Rotation.from_euler("xyz", e).as_matrix(), atol=1e-12)
+    np.testing.assert_allclose(
+        rot.euler_xyz_to_matrix(e), Rotation.from_euler("xyz", e).as_matrix(), atol=1e-12
+    )
     R = Rotation.from_euler("ZYX", rng.uniform(-1.5, 1.5, (30, 3))).as_matrix()
-    np.testing.assert_allclose(rot.matrix_to_euler_zyx(R), Rotation.from_matrix(R).as_euler("ZYX"), atol=1e-10)
+    np.testing.assert_allclose(
+        rot.matrix_to_euler_zyx(R), Rotation.from_matrix(R).as_euler("ZYX"), atol=1e-10
+    )
     assert rot.safe_atan2(np.array(0.0), np.array(0.0)) == 0.0
     g = jax.grad(lambda v: rot.safe_atan2(v[0], v[1]))(jnp.zeros(2))
     assert bool(jnp.all(g == 0))
 
 
-@pytest.mark.parametrize("fn, shape", [(rot.rotvec_to_matrix, (3,)), (rot.rot6d_to_matrix, (6,)),
-                                       (rot.quat_to_matrix, (4,)), (rot.euler_xyz_to_matrix, (3,))])
+@pytest.mark.parametrize(
+    "fn, shape",
+    [
+        (rot.rotvec_to_matrix, (3,)),
+        (rot.rot6d_to_matrix, (6,)),
+        (rot.quat_to_matrix, (4,)),
+        (rot.euler_xyz_to_matrix, (3,)),
+    ],
+)
 def test_numpy_and_jax_give_the_same_numbers(fn, shape):
     x = np.random.default_rng(6).normal(size=(8,) + shape)
     with jax.enable_x64(True):
@@ -123,9 +141,12 @@ def test_matrix_to_euler_zyx_at_exact_gimbal_lock(sign):
     rng = np.random.default_rng(7)
     tz, tx = rng.uniform(-np.pi, np.pi, 16), rng.uniform(-np.pi, np.pi, 16)
     R = _locked(tz, tx, sign)
-    np.testing.assert_allclose(R, rot.euler_xyz_to_matrix(np.stack([tx, np.full(16, sign * np.pi / 2), tz], -1)),
-                               atol=1e-15)
-    closed = np.stack([np.angle(np.exp(1j * (tz - sign * tx))), np.full(16, sign * np.pi / 2), np.zeros(16)], -1)
+    np.testing.assert_allclose(
+        R, rot.euler_xyz_to_matrix(np.stack([tx, np.full(16, sign * np.pi / 2), tz], -1)), atol=1e-15
+    )
+    closed = np.stack(
+        [np.angle(np.exp(1j * (tz - sign * tx))), np.full(16, sign * np.pi / 2), np.zeros(16)], -1
+    )
     e = rot.matrix_to_euler_zyx(R)
     np.testing.assert_allclose(e, closed, atol=1e-12)
     with pytest.warns(UserWarning, match="Gimbal lock"):
@@ -138,7 +159,9 @@ def test_matrix_to_euler_zyx_at_exact_gimbal_lock(sign):
             assert ej.dtype == dtype
             np.testing.assert_allclose(np.asarray(rot.euler_xyz_to_matrix(ej[:, ::-1])), R, atol=tol)
             np.testing.assert_allclose(np.asarray(ej[:, 1:]), closed[:, 1:], atol=tol)
-            g = jax.grad(lambda r: jnp.sum(rot.matrix_to_euler_zyx(r) * jnp.array([1.0, 2.0, 3.0], dtype)))(Rj)
+            g = jax.grad(lambda r: jnp.sum(rot.matrix_to_euler_zyx(r) * jnp.array([1.0, 2.0, 3.0], dtype)))(
+                Rj
+            )
             assert bool(jnp.all(jnp.isfinite(g)))
 
 
@@ -149,15 +172,21 @@ def test_matrix_to_euler_zyx_reproduces_the_matrix_near_gimbal_lock():
     rng = np.random.default_rng(8)
     n = 64
     for d in (1e-12, 1e-9, 1e-6, 1e-4, 1e-2):
-        e = np.stack([rng.uniform(-3, 3, n), (np.pi / 2 - d) * rng.choice([-1, 1], n), rng.uniform(-3, 3, n)], -1)
+        e = np.stack(
+            [rng.uniform(-3, 3, n), (np.pi / 2 - d) * rng.choice([-1, 1], n), rng.uniform(-3, 3, n)], -1
+        )
         R = rot.euler_xyz_to_matrix(e)
         A = rot.rotvec_to_matrix(rng.normal(size=(n, 3)))
         if d >= 1e-6:
-            wrapped = np.angle(np.exp(1j * (rot.matrix_to_euler_zyx(R) - Rotation.from_matrix(R).as_euler("ZYX"))))
+            wrapped = np.angle(
+                np.exp(1j * (rot.matrix_to_euler_zyx(R) - Rotation.from_matrix(R).as_euler("ZYX")))
+            )
             np.testing.assert_allclose(wrapped, 0.0, atol=1e-8)
         for dtype, tol in ((jnp.float32, 1e-6), (jnp.float64, 1e-14)):
             with jax.enable_x64(dtype == jnp.float64):
-                for Rm in (rot.rot6d_to_matrix(jnp.asarray(rot.matrix_to_rot6d(R), dtype)),
-                           jnp.asarray(A, dtype) @ jnp.asarray(np.swapaxes(A, -1, -2) @ R, dtype)):
+                for Rm in (
+                    rot.rot6d_to_matrix(jnp.asarray(rot.matrix_to_rot6d(R), dtype)),
+                    jnp.asarray(A, dtype) @ jnp.asarray(np.swapaxes(A, -1, -2) @ R, dtype),
+                ):
                     back = rot.euler_xyz_to_matrix(rot.matrix_to_euler_zyx(Rm)[:, ::-1])
                     assert float(jnp.max(jnp.abs(back - Rm))) < tol

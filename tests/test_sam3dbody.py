@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from distill import mhr, sam3dbody as s3d, sam3dbody_head as s3h
 
-D, HID = 1024, 128        # SAM 3D Body: DECODER.DIM = 1024, MLP_CHANNEL_DIV_FACTOR = 8
+D, HID = 1024, 128  # SAM 3D Body: DECODER.DIM = 1024, MLP_CHANNEL_DIV_FACTOR = 8
 
 
 def write_checkpoint(path, V, J, seed=0, with_kp_map=True):
@@ -22,9 +22,9 @@ def write_checkpoint(path, V, J, seed=0, with_kp_map=True):
     rng = np.random.default_rng(seed)
     f = np.float32
     init_pose = s3d.zero_pose_init()
-    init_pose[266:339] = rng.normal(0, 0.3, 73)          # some identity / scale in the base prediction
+    init_pose[266:339] = rng.normal(0, 0.3, 73)  # some identity / scale in the base prediction
     sd = {
-        "backbone.patch_embed.proj.weight": rng.normal(size=(8, 3, 4, 4)).astype(f),   # ignored
+        "backbone.patch_embed.proj.weight": rng.normal(size=(8, 3, 4, 4)).astype(f),  # ignored
         "head_pose.proj.layers.0.0.weight": rng.normal(0, 1 / np.sqrt(D), (HID, D)).astype(f),
         "head_pose.proj.layers.0.0.bias": rng.normal(0, 0.1, HID).astype(f),
         "head_pose.proj.layers.1.weight": rng.normal(0, 0.02, (519, HID)).astype(f),
@@ -38,7 +38,8 @@ def write_checkpoint(path, V, J, seed=0, with_kp_map=True):
         "init_camera.weight": np.array([[-4.0, 0.0, 0.0]], f),
         "head_pose.scale_mean": rng.normal(0, 0.05, 68).astype(f),
         "head_pose.scale_comps": rng.normal(0, 0.05, (28, 68)).astype(f),
-        "head_pose.hand_pose_mean": s3d.zero_pose_init()[:54] * 0 + np.tile([1, 0, 0, 0, 1, 0], 9)[:54].astype(f),
+        "head_pose.hand_pose_mean": s3d.zero_pose_init()[:54] * 0
+        + np.tile([1, 0, 0, 0, 1, 0], 9)[:54].astype(f),
         "head_pose.hand_pose_comps": np.eye(54, dtype=f),
         "head_pose.hand_joint_idxs_left": np.arange(68, 95).astype(np.int64),
         "head_pose.hand_joint_idxs_right": np.arange(95, 122).astype(np.int64),
@@ -68,10 +69,15 @@ def test_checkpoint_keys_map_to_the_heads(assets):
     assert head.token_dim == D and head.hidden == HID and len(head.pose) == 2 and len(head.camera) == 2
     tok = np.random.default_rng(3).normal(size=D).astype(np.float32)
     relu = lambda x: np.maximum(x, 0)  # noqa: E731
-    pose = sd["init_pose.weight"][0] + sd["head_pose.proj.layers.1.weight"] @ relu(
-        sd["head_pose.proj.layers.0.0.weight"] @ tok + sd["head_pose.proj.layers.0.0.bias"]) + sd["head_pose.proj.layers.1.bias"]
+    pose = (
+        sd["init_pose.weight"][0]
+        + sd["head_pose.proj.layers.1.weight"]
+        @ relu(sd["head_pose.proj.layers.0.0.weight"] @ tok + sd["head_pose.proj.layers.0.0.bias"])
+        + sd["head_pose.proj.layers.1.bias"]
+    )
     cam = sd["init_camera.weight"][0] + sd["head_camera.proj.layers.1.weight"] @ relu(
-        sd["head_camera.proj.layers.0.0.weight"] @ tok + sd["head_camera.proj.layers.0.0.bias"])
+        sd["head_camera.proj.layers.0.0.weight"] @ tok + sd["head_camera.proj.layers.0.0.bias"]
+    )
     out = np.asarray(head(jnp.asarray(tok)))
     np.testing.assert_allclose(out, np.concatenate([pose, cam]), rtol=1e-5, atol=1e-5)
     np.testing.assert_array_equal(buf.scale_comps, sd["head_pose.scale_comps"])
@@ -94,7 +100,7 @@ def test_bad_checkpoint_is_an_input_error(tmp_path):
 
 
 def _euler_to_6d(e):
-    R = Rotation.from_euler("xyz", e).as_matrix()     # extrinsic xyz = Rz Ry Rx, MHR's XYZ Euler
+    R = Rotation.from_euler("xyz", e).as_matrix()  # extrinsic xyz = Rz Ry Rx, MHR's XYZ Euler
     return np.concatenate([R[..., :, 0], R[..., :, 1]], -1)
 
 
@@ -104,9 +110,13 @@ def test_body_cont_to_model_params():
     truth[s3d.BODY_3DOF.reshape(-1)] = rng.uniform(-1.2, 1.2, s3d.BODY_3DOF.size)
     truth[s3d.BODY_1DOF] = rng.uniform(-3.0, 3.0, s3d.BODY_1DOF.size)
     truth[s3d.BODY_TRANS] = rng.normal(size=6)
-    cont = np.concatenate([_euler_to_6d(truth[s3d.BODY_3DOF]).reshape(-1) * 1.7,      # 6D need not be unit
-                           np.stack([np.sin(truth[s3d.BODY_1DOF]), np.cos(truth[s3d.BODY_1DOF])], -1).reshape(-1) * 0.8,
-                           truth[s3d.BODY_TRANS]])
+    cont = np.concatenate(
+        [
+            _euler_to_6d(truth[s3d.BODY_3DOF]).reshape(-1) * 1.7,  # 6D need not be unit
+            np.stack([np.sin(truth[s3d.BODY_1DOF]), np.cos(truth[s3d.BODY_1DOF])], -1).reshape(-1) * 0.8,
+            truth[s3d.BODY_TRANS],
+        ]
+    )
     assert cont.shape == (260,)
     got = np.asarray(s3d.body_cont_to_params(jnp.asarray(cont)))
     want = truth.copy()
@@ -118,13 +128,19 @@ def test_body_cont_to_model_params():
     pieces, mi = [], 0
     for k in s3d.HAND_DOFS:
         if k == 3:
-            pieces.append(_euler_to_6d(h_truth[mi:mi + 3]))
+            pieces.append(_euler_to_6d(h_truth[mi : mi + 3]))
         else:
-            pieces.append(np.stack([np.sin(h_truth[mi:mi + k]), np.cos(h_truth[mi:mi + k])], -1).reshape(-1))
+            pieces.append(
+                np.stack([np.sin(h_truth[mi : mi + k]), np.cos(h_truth[mi : mi + k])], -1).reshape(-1)
+            )
         mi += k
-    np.testing.assert_allclose(np.asarray(s3d.hand_cont_to_params(jnp.asarray(np.concatenate(pieces)))), h_truth, atol=1e-5)
+    np.testing.assert_allclose(
+        np.asarray(s3d.hand_cont_to_params(jnp.asarray(np.concatenate(pieces)))), h_truth, atol=1e-5
+    )
     # the zero-pose init decodes to all-zero angles
-    np.testing.assert_allclose(np.asarray(s3d.body_cont_to_params(jnp.asarray(s3d.zero_pose_init()[6:266]))), 0, atol=1e-6)
+    np.testing.assert_allclose(
+        np.asarray(s3d.body_cont_to_params(jnp.asarray(s3d.zero_pose_init()[6:266]))), 0, atol=1e-6
+    )
 
 
 @pytest.mark.parametrize("centre", ["intrinsics", "image"])
@@ -135,7 +151,7 @@ def test_camera_head_matches_the_full_image_formula(centre):
     from distill.crop import CropCamera
 
     Wf, Hf = 1920, 1080
-    f = np.hypot(Wf, Hf)                     # SAM 3D Body's default focal length
+    f = np.hypot(Wf, Hf)  # SAM 3D Body's default focal length
     K = np.array([[f, 0, Wf / 2 + 140.5], [0, f, Hf / 2 - 69.75], [0, 0, 1.0]])
     crop = CropCamera.from_bbox([700, 200, 1000, 800], K, size=(256, 192))
     raw = np.zeros(522, np.float32)
@@ -168,9 +184,11 @@ def test_camera_centre_setting_is_read_checked_and_required(tmp_path):
     ck.parent.mkdir()
     write_checkpoint(ck, 20, 5, with_kp_map=False)
     assert s3h.load_checkpoint(ck)[0].centre == s3h.DEFAULT_CENTRE == "intrinsics"
-    cases = [("MODEL:\n  DECODER:\n    USE_INTRIN_CENTER: false\n", "image"),
-             ("MODEL:\n  DECODER:\n    USE_INTRIN_CENTER: true\n", "intrinsics"),
-             ("MODEL:\n  DECODER:\n    DIM: 1024\n", "image")]
+    cases = [
+        ("MODEL:\n  DECODER:\n    USE_INTRIN_CENTER: false\n", "image"),
+        ("MODEL:\n  DECODER:\n    USE_INTRIN_CENTER: true\n", "intrinsics"),
+        ("MODEL:\n  DECODER:\n    DIM: 1024\n", "image"),
+    ]
     for where in (ck.parent, tmp_path):
         for text, want in cases:
             (where / "model_config.yaml").write_text(text)
@@ -198,25 +216,53 @@ def test_camera_centre_travels_with_the_checkpoint_and_the_token_cache(tmp_path)
     from mvbench.errors import InputError
 
     trained = s3h.synthetic_head(token_dim=16, seed=3, centre="image")
-    path = save_checkpoint(tmp_path / "c.npz", head=trained, opt_state=None, step=7,
-                           spec=CheckpointSpec(config_text="", layout_json="{}", token_dim=16, hidden=2))
+    path = save_checkpoint(
+        tmp_path / "c.npz",
+        head=trained,
+        opt_state=None,
+        step=7,
+        spec=CheckpointSpec(config_text="", layout_json="{}", token_dim=16, hidden=2),
+    )
     ck = Checkpoint(path)
     assert ck.camera_centre == "image"
-    back = ck.head(s3h.synthetic_head(token_dim=16, seed=4))        # a like-head with the default centre
+    back = ck.head(s3h.synthetic_head(token_dim=16, seed=4))  # a like-head with the default centre
     assert back.centre == "image"
     np.testing.assert_array_equal(np.asarray(back.init_camera), np.asarray(trained.init_camera))
 
     rec = types.SimpleNamespace(name="rec", session=types.SimpleNamespace(subject="s01", name="day1"))
     args = (np.zeros((2, 522), np.float32), np.array([[0, 0, 10, 20], [1, 1, 11, 21]], np.float32), np.eye(3))
-    out = write_cache(tmp_path / "tok", rec, "cam01", np.array([0, 10]), np.ones((2, 4)), *args[:2],
-                      CameraRecord(args[2], "image", (640, 480)))
+    out = write_cache(
+        tmp_path / "tok",
+        rec,
+        "cam01",
+        np.array([0, 10]),
+        np.ones((2, 4)),
+        *args[:2],
+        CameraRecord(args[2], "image", (640, 480)),
+    )
     with np.load(out) as z:
         assert str(z["cam_centre"]) == "image" and z["image_wh"].tolist() == [640, 480]
-    write_cache(tmp_path / "tok", rec, "cam01", np.array([20]), np.ones((1, 4)), args[0][:1], args[1][:1],
-                CameraRecord(args[2], "image", (640, 480)))
+    write_cache(
+        tmp_path / "tok",
+        rec,
+        "cam01",
+        np.array([20]),
+        np.ones((1, 4)),
+        args[0][:1],
+        args[1][:1],
+        CameraRecord(args[2], "image", (640, 480)),
+    )
     with pytest.raises(InputError, match="camera centre"):
-        write_cache(tmp_path / "tok", rec, "cam01", np.array([30]), np.ones((1, 4)), args[0][:1], args[1][:1],
-                    CameraRecord(args[2], "intrinsics", (640, 480)))
+        write_cache(
+            tmp_path / "tok",
+            rec,
+            "cam01",
+            np.array([30]),
+            np.ones((1, 4)),
+            args[0][:1],
+            args[1][:1],
+            CameraRecord(args[2], "intrinsics", (640, 480)),
+        )
     with np.load(out) as z:
         assert z["frame_index"].tolist() == [0, 10, 20]
 
@@ -230,12 +276,16 @@ def test_joint_rotations_are_returned_in_the_camera_frame(assets):
     with jax.enable_x64(True):
         body = s3d.load_body_spec(d / "mhr_small.npz", buf, dtype=jnp.float64)
         rng = np.random.default_rng(9)
-        params = jnp.asarray(np.concatenate([s3d.zero_pose_init() + rng.normal(0, 0.3, 519), [0.1, 0.0, np.log(3000.0)]]))
-        out, ref = jax.jit(lambda q: (body.forward(q), mhr.forward(body.asset, *body.model_params(q))))(params)
+        params = jnp.asarray(
+            np.concatenate([s3d.zero_pose_init() + rng.normal(0, 0.3, 519), [0.1, 0.0, np.log(3000.0)]])
+        )
+        out, ref = jax.jit(lambda q: (body.forward(q), mhr.forward(body.asset, *body.model_params(q))))(
+            params
+        )
     Dg = np.diag([1.0, -1.0, -1.0])
     R_cam, R_mhr = np.asarray(out.joint_rotations), np.asarray(ref.joint_rotations)
     np.testing.assert_allclose(R_cam, Dg @ R_mhr, atol=1e-12)
-    assert np.abs(R_cam - R_mhr).max() > 0.5                       # not the unflipped rotations
+    assert np.abs(R_cam - R_mhr).max() > 0.5  # not the unflipped rotations
     # camera-frame vertex differences = 10 · D · (MHR-frame differences): the same D as the rotations
     dv_cam = np.asarray(out.vertices[1:] - out.vertices[:1])
     dv_mhr = np.asarray(ref.vertices[1:] - ref.vertices[:1])
@@ -250,14 +300,23 @@ def test_mhr_body_forward_matches_reference(assets):
     with jax.enable_x64(True):
         body = s3d.load_body_spec(d / "mhr_small.npz", buf, dtype=jnp.float64)
         rng = np.random.default_rng(5)
-        params = np.concatenate([s3d.zero_pose_init() + rng.normal(0, 0.2, 519), [0.02, -0.01, np.log(2500.0)]])
+        params = np.concatenate(
+            [s3d.zero_pose_init() + rng.normal(0, 0.2, 519), [0.02, -0.01, np.log(2500.0)]]
+        )
         identity, theta, expr = (np.asarray(x) for x in body.model_params(jnp.asarray(params)))
         out = body.forward(jnp.asarray(params))
-        a64 = {k: (v.astype(np.float64) if isinstance(v, np.ndarray) and v.dtype.kind == "f" else v) for k, v in a.items()}
+        a64 = {
+            k: (v.astype(np.float64) if isinstance(v, np.ndarray) and v.dtype.kind == "f" else v)
+            for k, v in a.items()
+        }
         v_cm, j_cm = mhr_reference_forward(a64, identity, theta, expr)
     assert np.all(expr == 0) and theta.shape == (204,)
-    np.testing.assert_allclose(theta[136:], sd["head_pose.scale_mean"] + params[311:339] @ sd["head_pose.scale_comps"],
-                               rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(
+        theta[136:],
+        sd["head_pose.scale_mean"] + params[311:339] @ sd["head_pose.scale_comps"],
+        rtol=1e-5,
+        atol=1e-6,
+    )
     t = np.array([0.02 * 2500, -0.01 * 2500, 2500.0])
     flip = np.array([10.0, -10.0, -10.0])
     np.testing.assert_allclose(np.asarray(out.vertices), v_cm * flip + t, atol=1e-4)
@@ -306,8 +365,11 @@ def centre_cohort(assets, tmp_path_factory):
     d, _, _ = assets
     root = tmp_path_factory.mktemp("centre")
     cohort = root / "cohort"
-    write_cohort(cohort, SynthConfig(subjects=1, train_subjects=1, frames=20, cameras=2,
-                                     recordings_per_session=1, seed=8), overwrite=True)
+    write_cohort(
+        cohort,
+        SynthConfig(subjects=1, train_subjects=1, frames=20, cameras=2, recordings_per_session=1, seed=8),
+        overwrite=True,
+    )
     rng = np.random.default_rng(1)
     for session in load_cohort(cohort).sessions:
         cams = []
@@ -322,12 +384,21 @@ def centre_cohort(assets, tmp_path_factory):
                 write_tokens(root / "tokens", rec, cam.name, np.arange(20), tok)
     cfgs = {}
     for centre in CENTRES_CFG:
-        model = {"body": f"mhr:{d / 'mhr_small.npz'}", "head": f"sam3dbody:{d / 'sam3dbody.safetensors'}",
-                 "camera_centre": centre}
-        cfg = demo_config(cohort, model=model,
-                          data={"features": f"cached:{root / 'tokens'}", "crop_hw": [32, 24],
-                                "roles": ["train", "heldout"]},      # the held-out infant has both cameras
-                          gate={"min_mask_px": 0}).absolute()
+        model = {
+            "body": f"mhr:{d / 'mhr_small.npz'}",
+            "head": f"sam3dbody:{d / 'sam3dbody.safetensors'}",
+            "camera_centre": centre,
+        }
+        cfg = demo_config(
+            cohort,
+            model=model,
+            data={
+                "features": f"cached:{root / 'tokens'}",
+                "crop_hw": [32, 24],
+                "roles": ["train", "heldout"],
+            },  # the held-out infant has both cameras
+            gate={"min_mask_px": 0},
+        ).absolute()
         path = root / f"train_{centre}.toml"
         path.write_text(dump_config(cfg))
         cfgs[centre] = (cfg, path)
@@ -340,7 +411,7 @@ def _closed_form(head, batch, p_full):
     raw = jax.vmap(head)(batch["tokens"])
     K, Kf = batch["K"], batch["K_full"]
     Hc, Wc = batch["mask"].shape[-2:]
-    w = Kf[:, 0, 0] * Wc / K[:, 0, 0]                    # box width, full px (one scale on both axes)
+    w = Kf[:, 0, 0] * Wc / K[:, 0, 0]  # box width, full px (one scale on both axes)
     x0 = Kf[:, 0, 2] - (K[:, 0, 2] + 0.5) * w / Wc
     y0 = Kf[:, 1, 2] - (K[:, 1, 2] + 0.5) * w / Wc
     s, tx, ty = -raw[:, 519], raw[:, 520], -raw[:, 521]
@@ -370,18 +441,19 @@ def test_training_step_resolves_the_camera_about_the_configured_centre(centre_co
     cfg = cfgs["image"][0]
     heads = {c: components.base_head_for(cfgs[c][0]) for c in ("intrinsics", "image")}
     assert {c: h.centre for c, h in heads.items()} == {"intrinsics": "intrinsics", "image": "image"}
-    assert components.base_head_for(cfgs["auto"][0]).centre == "intrinsics"   # no model_config.yaml here
+    assert components.base_head_for(cfgs["auto"][0]).centre == "intrinsics"  # no model_config.yaml here
     body = components.student_body(cfg)
     loader = OnlineLoader(cfg, cohort, components.make_teacher(cfg), components.make_features(cfg, body))
     rig = cohort.sessions[0].rig()
-    step = make_train_step(cfg.loss, optax.sgd(1.0))                  # update = −gradient
+    step = make_train_step(cfg.loss, optax.sgd(1.0))  # update = −gradient
 
     @jax.jit
     def reference(batch, p_full):
         params = _closed_form(heads["intrinsics"], batch, p_full)
         labels = TeacherLabels(*(batch[k] for k in LABEL_FIELDS))
         terms = jax.vmap(lambda p, K, Kf, dd, lab: compute_losses(body, p, K, lab, cfg.loss, lens=(Kf, dd)))(
-            params, batch["K"], batch["K_full"], batch["dist"], labels)
+            params, batch["K"], batch["K_full"], batch["dist"], labels
+        )
         return jnp.mean(terms["total"]), params
 
     for cam in ("cam01", "cam02"):
@@ -395,11 +467,13 @@ def test_training_step_resolves_the_camera_about_the_configured_centre(centre_co
         W, H = rig[cam].size
         want = (A @ [W / 2, H / 2, 1.0])[:, :2]
         np.testing.assert_allclose(np.asarray(batch["image_centre"]), want, atol=1e-3)
-        centre_full = {"intrinsics": batch["K_full"][:, :2, 2],
-                       "image": jnp.asarray([[W / 2, H / 2]] * 2, jnp.float32)}
+        centre_full = {
+            "intrinsics": batch["K_full"][:, :2, 2],
+            "image": jnp.asarray([[W / 2, H / 2]] * 2, jnp.float32),
+        }
         out = {}
         for c, h in heads.items():
-            one = jax.tree_util.tree_map(lambda x: x[None], batch)         # [A = 1, B, ...]
+            one = jax.tree_util.tree_map(lambda x: x[None], batch)  # [A = 1, B, ...]
             new, _, terms = step(h, optax.sgd(1.0).init(h), body, one)
             total, params = reference(batch, centre_full[c])
             assert float(terms["total"]) == pytest.approx(float(total), rel=1e-4), (cam, c)
@@ -407,8 +481,9 @@ def test_training_step_resolves_the_camera_about_the_configured_centre(centre_co
         # image − intrinsics translation, mm (z is the same)
         t = {c: out[c][2][:, 519:521] * np.exp(out[c][2][:, 521:522]) for c in out}
         dt = t["image"] - t["intrinsics"]
-        moved = [np.abs(np.asarray(a) - np.asarray(b)).max()
-                 for a, b in zip(out["image"][0], out["intrinsics"][0])]
+        moved = [
+            np.abs(np.asarray(a) - np.asarray(b)).max() for a, b in zip(out["image"][0], out["intrinsics"][0])
+        ]
         if cam == "cam01":
             np.testing.assert_allclose(dt, 0.0, atol=1e-2)
             assert out["image"][1] == pytest.approx(out["intrinsics"][1], rel=1e-5)
@@ -420,8 +495,9 @@ def test_training_step_resolves_the_camera_about_the_configured_centre(centre_co
             assert max(moved) > 1e-4
 
 
-def test_model_sources_resolve_the_camera_about_the_configured_and_the_recorded_centre(centre_cohort, assets,
-                                                                                      tmp_path):
+def test_model_sources_resolve_the_camera_about_the_configured_and_the_recorded_centre(
+    centre_cohort, assets, tmp_path
+):
     """``base`` with ``[model] camera_centre = "image"`` and ``"intrinsics"``: camera-frame keypoints
     that differ by the closed form's translation ``2 (principal point − image centre) / (box width · s)``
     where the principal point is off-centre (cam02), the same where it is the image centre (cam01).
@@ -455,8 +531,9 @@ def test_model_sources_resolve_the_camera_about_the_configured_and_the_recorded_
         s = -np.asarray(jax.vmap(src["image"].head)(jnp.asarray(tok)))[:, 519]
         w = np.array([CropCamera.from_bbox(bb, K, size=(32, 24)).box[2] for bb in a.bbox.astype(np.float64)])
         want_mm = 1000.0 * 2.0 * np.asarray(PP_OFFSET[cam]) / (w * s)[:, None]
-        np.testing.assert_allclose(d[..., :2], np.broadcast_to(want_mm[:, None], d[..., :2].shape),
-                                   rtol=1e-4, atol=0.05)
+        np.testing.assert_allclose(
+            d[..., :2], np.broadcast_to(want_mm[:, None], d[..., :2].shape), rtol=1e-4, atol=0.05
+        )
         np.testing.assert_allclose(d[..., 2], 0.0, atol=0.05)
         assert np.all(np.abs(want_mm[:, 0]) > 20.0)
         assert np.nanmedian(np.linalg.norm(b.keypoints[..., :2] - a.keypoints[..., :2], axis=-1)) > 5.0
@@ -465,15 +542,25 @@ def test_model_sources_resolve_the_camera_about_the_configured_and_the_recorded_
     # config whose "auto" now gives "intrinsics"
     for c in ("image", "intrinsics"):
         h = src[c].head
-        save_run_checkpoint(tmp_path / c, head=h, opt_state=None, step=1,
-                            spec=CheckpointSpec(config_text=dump_config(cfgs["auto"][0]),
-                                                layout_json=h.layout.to_json(), token_dim=h.token_dim,
-                                                hidden=h.hidden))
+        save_run_checkpoint(
+            tmp_path / c,
+            head=h,
+            opt_state=None,
+            step=1,
+            spec=CheckpointSpec(
+                config_text=dump_config(cfgs["auto"][0]),
+                layout_json=h.layout.to_json(),
+                token_dim=h.token_dim,
+                hidden=h.hidden,
+            ),
+        )
     ck = {c: checkpoint_source(tmp_path / c) for c in ("image", "intrinsics")}
     assert {c: s.head.centre for c, s in ck.items()} == {"image": "image", "intrinsics": "intrinsics"}
     assert ck["image"].fingerprint(rec) != ck["intrinsics"].fingerprint(rec)
     for cam in ("cam01", "cam02"):
-        np.testing.assert_array_equal(ck["image"].predict(rec, cam, frames).keypoints_3d, kp[cam].keypoints_3d)
+        np.testing.assert_array_equal(
+            ck["image"].predict(rec, cam, frames).keypoints_3d, kp[cam].keypoints_3d
+        )
 
     d, _, _ = assets
     w_dir = tmp_path / "w"
@@ -482,7 +569,9 @@ def test_model_sources_resolve_the_camera_about_the_configured_and_the_recorded_
     (w_dir / "model_config.yaml").write_text("MODEL:\n  DECODER:\n    USE_INTRIN_CENTER: false\n")
     spec = f"sam3dbody:{w_dir / 'model.safetensors'}"
     assert components.base_head_for(cfgs["auto"][0].replace(model={"head": spec})).centre == "image"
-    assert components.base_head_for(cfgs["intrinsics"][0].replace(model={"head": spec})).centre == "intrinsics"
+    assert (
+        components.base_head_for(cfgs["intrinsics"][0].replace(model={"head": spec})).centre == "intrinsics"
+    )
 
 
 @pytest.fixture(scope="module")
@@ -499,20 +588,29 @@ def mhr_run(assets, tmp_path_factory):
     d, _, _ = assets
     root = tmp_path_factory.mktemp("mhr_run")
     cohort = root / "cohort"
-    write_cohort(cohort, SynthConfig(subjects=1, train_subjects=2, frames=40, cameras=2, recordings_per_session=1,
-                                     seed=8), overwrite=True)
+    write_cohort(
+        cohort,
+        SynthConfig(subjects=1, train_subjects=2, frames=40, cameras=2, recordings_per_session=1, seed=8),
+        overwrite=True,
+    )
     rng = np.random.default_rng(0)
     for subject in load_cohort(cohort).subjects:
         for rec in subject.recordings:
             for cam in rec.session.rig().names:
                 fi = np.arange(40)
                 write_tokens(root / "tokens", rec, cam, fi, rng.normal(size=(40, D)).astype(np.float32))
-    cfg = demo_config(cohort, model={"body": f"mhr:{d / 'mhr_small.npz'}", "head": f"sam3dbody:{d / 'sam3dbody.safetensors'}",
-                                     "camera_centre": "image"},     # SAM 3D Body's code default, end to end
-                      data={"features": f"cached:{root / 'tokens'}", "crop_hw": [32, 24]},
-                      loader={"stride": 5, "recording_cap": 8},
-                      optim={"batch_size": 2, "steps": 2, "warmup_steps": 0, "lr": 1e-3},
-                      train={"val_every": 2, "val_batches": 1, "log_every": 1, "ckpt_every": 2, "progress": False})
+    cfg = demo_config(
+        cohort,
+        model={
+            "body": f"mhr:{d / 'mhr_small.npz'}",
+            "head": f"sam3dbody:{d / 'sam3dbody.safetensors'}",
+            "camera_centre": "image",
+        },  # SAM 3D Body's code default, end to end
+        data={"features": f"cached:{root / 'tokens'}", "crop_hw": [32, 24]},
+        loader={"stride": 5, "recording_cap": 8},
+        optim={"batch_size": 2, "steps": 2, "warmup_steps": 0, "lr": 1e-3},
+        train={"val_every": 2, "val_batches": 1, "log_every": 1, "ckpt_every": 2, "progress": False},
+    )
     cfg_path = root / "train.toml"
     cfg_path.write_text(dump_config(cfg.absolute()))
     res = train(cfg, root / "run")
@@ -548,17 +646,33 @@ def test_evaluate_base_and_run_with_the_mhr_body(mhr_run):
 
     root, cohort, _, cfg_path, _ = mhr_run
     out = root / "eval"
-    r = CliRunner().invoke(app, ["evaluate", str(cohort), "--model",
-                                 f"base=module:distill.model_source:base_source:config={cfg_path}",
-                                 "--model", f"distilled={root / 'run'}", "--out", str(out), "--stride", "10",
-                                 "--no-progress"])
+    r = CliRunner().invoke(
+        app,
+        [
+            "evaluate",
+            str(cohort),
+            "--model",
+            f"base=module:distill.model_source:base_source:config={cfg_path}",
+            "--model",
+            f"distilled={root / 'run'}",
+            "--out",
+            str(out),
+            "--stride",
+            "10",
+            "--no-progress",
+        ],
+    )
     assert r.exit_code == 0, r.output
     import csv
 
     rows = list(csv.DictReader(open(out / "summary.csv")))
     models = {row["model"] for row in rows}
     assert {"base", "distilled"} <= models
-    vals = [float(row["median"]) for row in rows if row["model"] in ("base", "distilled") and row["median"] not in ("", "nan")]
+    vals = [
+        float(row["median"])
+        for row in rows
+        if row["model"] in ("base", "distilled") and row["median"] not in ("", "nan")
+    ]
     assert vals and all(np.isfinite(vals))
 
 
@@ -577,7 +691,9 @@ def test_model_section_is_validated(tmp_path):
         p.write_text("[model]\n" + text)
         with pytest.raises(InputError, match=msg):
             load_config(p)
-    p.write_text('[model]\nbody = "mhr:a/x.npz"\nhead = "sam3dbody:c.safetensors"\n[data]\nfeatures = "cached:tok"\n')
+    p.write_text(
+        '[model]\nbody = "mhr:a/x.npz"\nhead = "sam3dbody:c.safetensors"\n[data]\nfeatures = "cached:tok"\n'
+    )
     cfg = load_config(p).absolute()
     assert cfg.model.body == f"mhr:{(tmp_path / 'a/x.npz').resolve()}"
     assert cfg.model.head == f"sam3dbody:{(tmp_path / 'c.safetensors').resolve()}"
@@ -599,10 +715,16 @@ def test_model_source_fingerprint_follows_the_mhr_asset_and_checkpoint_contents(
     d.mkdir()
     shutil.copy(src_cfg.model.body.split(":", 1)[1], d / "mhr.npz")
     shutil.copy(src_cfg.model.head.split(":", 1)[1], d / "head.safetensors")
-    cfg = demo_config(cohort.path, model={"body": f"mhr:{d / 'mhr.npz'}", "head": f"sam3dbody:{d / 'head.safetensors'}",
-                                          "camera_centre": "intrinsics"},
-                      data={"features": src_cfg.data.features, "crop_hw": [32, 24], "roles": ["train", "heldout"]},
-                      gate={"min_mask_px": 0}).absolute()
+    cfg = demo_config(
+        cohort.path,
+        model={
+            "body": f"mhr:{d / 'mhr.npz'}",
+            "head": f"sam3dbody:{d / 'head.safetensors'}",
+            "camera_centre": "intrinsics",
+        },
+        data={"features": src_cfg.data.features, "crop_hw": [32, 24], "roles": ["train", "heldout"]},
+        gate={"min_mask_px": 0},
+    ).absolute()
     path = tmp_path / "train.toml"
     path.write_text(dump_config(cfg))
     rec = cohort.sessions[0].recordings[0]
@@ -612,7 +734,7 @@ def test_model_source_fingerprint_follows_the_mhr_asset_and_checkpoint_contents(
         return src.fingerprint(rec), [np.asarray(x) for x in jax.tree_util.tree_leaves(src.rig)]
 
     fp0, body0 = state()
-    assert state()[0] == fp0                                   # stable while nothing changes
+    assert state()[0] == fp0  # stable while nothing changes
     sizes = mhr.SyntheticSizes(n_joints=12, n_vertices=260, n_keypoints=0)
     mhr.save_asset(mhr.make_synthetic_asset(seed=5, sizes=sizes), d / "mhr.npz")
     fp1, body1 = state()

@@ -31,9 +31,13 @@ def _cumulative_offsets():
 
 def _pose(rng, T=4, scale=None):
     rv = rng.normal(0, 0.4, (T, N_JOINTS, 3))
-    return BodyPose(root_R=rotvec_to_matrix(rng.normal(0, 1, (T, 3))), root_t=rng.normal(0, 100, (T, 3)),
-                    joint_rotvec=rv, log_scale=np.zeros(len(SCALE_GROUPS)) if scale is None else scale,
-                    expression=np.zeros((T, 6)))
+    return BodyPose(
+        root_R=rotvec_to_matrix(rng.normal(0, 1, (T, 3))),
+        root_t=rng.normal(0, 100, (T, 3)),
+        joint_rotvec=rv,
+        log_scale=np.zeros(len(SCALE_GROUPS)) if scale is None else scale,
+        expression=np.zeros((T, 6)),
+    )
 
 
 def test_tree_is_topologically_ordered():
@@ -62,7 +66,9 @@ def test_scale_lengthens_bones_without_changing_directions():
     b1 = p1[:, 1:] - p1[:, PARENTS[1:]]
     ratio = np.exp(scale)[JOINT_SCALE_GROUP[1:]]
     np.testing.assert_allclose(b1, b0 * ratio[:, None], atol=1e-9)
-    np.testing.assert_allclose(bone_offsets(scale), INFANT_OFFSETS * np.exp(scale)[JOINT_SCALE_GROUP][:, None])
+    np.testing.assert_allclose(
+        bone_offsets(scale), INFANT_OFFSETS * np.exp(scale)[JOINT_SCALE_GROUP][:, None]
+    )
 
 
 def test_joint_rotations_stay_orthonormal():
@@ -83,7 +89,10 @@ def test_keypoints_ride_on_their_joints():
         np.testing.assert_allclose(kp[:, g.index[name]], pos[:, JOINT_INDEX[name]], atol=1e-9)
     joint, offset, group = keypoint_definition()
     i = g.index["nose"]
-    expect = np.einsum("tij,j->ti", rot[:, joint[i]], offset[i] * np.exp(pose.log_scale[group[i]])) + pos[:, joint[i]]
+    expect = (
+        np.einsum("tij,j->ti", rot[:, joint[i]], offset[i] * np.exp(pose.log_scale[group[i]]))
+        + pos[:, joint[i]]
+    )
     np.testing.assert_allclose(kp[:, i], expect, atol=1e-9)
     # expression moves only face points, and moves them
     expr = np.zeros((4, 6))

@@ -11,11 +11,21 @@ import pytest
 from mvbench import KeypointSet, write_keypoints
 from mvbench.cohort import Recording, Session
 from mvbench.errors import InputError
-from mvbench.sources import KeypointsSource, ModelSpec, base, parse_model_arg, parse_module_spec, registry, resolve
+from mvbench.sources import (
+    KeypointsSource,
+    ModelSpec,
+    base,
+    parse_model_arg,
+    parse_module_spec,
+    registry,
+    resolve,
+)
 
 
 def _recording(tmp_path):
-    session = Session("s01", "sess1", tmp_path / "s01" / "sess1", None, 30.0, ["cam01", "cam02"], "calibration.toml")
+    session = Session(
+        "s01", "sess1", tmp_path / "s01" / "sess1", None, 30.0, ["cam01", "cam02"], "calibration.toml"
+    )
     rec = Recording("rec1", session.path / "rec1", session)
     session.recordings = [rec]
     return rec
@@ -33,7 +43,9 @@ def test_parse_model_arg_labels_and_bare_specs():
     assert parse_model_arg("keypoints:sapiens") == ModelSpec(None, "keypoints:sapiens")
     # options of a module spec are not a label
     assert parse_model_arg("module:pkg.mod:make:noise=3") == ModelSpec(None, "module:pkg.mod:make:noise=3")
-    assert parse_model_arg("mine=module:pkg.mod:make:noise=3") == ModelSpec("mine", "module:pkg.mod:make:noise=3")
+    assert parse_model_arg("mine=module:pkg.mod:make:noise=3") == ModelSpec(
+        "mine", "module:pkg.mod:make:noise=3"
+    )
 
 
 def test_parse_module_spec_options_are_literals():
@@ -86,7 +98,7 @@ def test_label_applies_to_any_source(tmp_path):
     assert src.fingerprint(rec) == KeypointsSource("m").fingerprint(rec)
 
 
-_MODULE = textwrap.dedent('''
+_MODULE = textwrap.dedent("""
     class Offset:
         def __init__(self, dx, name):
             self.dx, self.name = dx, name
@@ -96,7 +108,7 @@ _MODULE = textwrap.dedent('''
         return Offset(dx, name)
     def not_a_source():
         return 42
-''')
+""")
 
 
 def test_module_source_from_file_and_package(tmp_path, monkeypatch):
@@ -116,13 +128,18 @@ def test_module_source_from_file_and_package(tmp_path, monkeypatch):
 
 
 def test_entry_points_and_checkpoint_paths(tmp_path, monkeypatch):
-    (tmp_path / "epmodels.py").write_text(_MODULE + textwrap.dedent('''
+    (tmp_path / "epmodels.py").write_text(
+        _MODULE
+        + textwrap.dedent("""
         def checkpoint(path):
             return Offset(0.0, "ckpt:" + str(path))
-    '''))
+    """)
+    )
     monkeypatch.syspath_prepend(str(tmp_path))
-    eps = {"shifter": md.EntryPoint("shifter", "epmodels:make", base.ENTRY_POINT_GROUP),
-           "checkpoint": md.EntryPoint("checkpoint", "epmodels:checkpoint", base.ENTRY_POINT_GROUP)}
+    eps = {
+        "shifter": md.EntryPoint("shifter", "epmodels:make", base.ENTRY_POINT_GROUP),
+        "checkpoint": md.EntryPoint("checkpoint", "epmodels:checkpoint", base.ENTRY_POINT_GROUP),
+    }
     monkeypatch.setattr(registry, "registered_models", lambda: eps)
     assert resolve("shifter").name == "offset"
     ckpt = tmp_path / "run1" / "final.eqx"
@@ -177,16 +194,29 @@ def test_frame_model_decodes_only_sampled_frames(tmp_path):
 def test_one_grammar_for_every_kind():
     from mvbench.sources import Spec, parse_spec
 
-    assert parse_spec("trc:C:\\p2s\\x.trc:up=y") == Spec("trc", "C:\\p2s\\x.trc", {"up": "y"})  # drive letter kept
-    assert parse_spec("onnx:/m/a:b.onnx:rgb:layout=coco17:mean=0,0,0", ("rgb", "bgr")) == \
-        Spec("onnx", "/m/a:b.onnx", {"rgb": True, "layout": "coco17", "mean": "0,0,0"})
+    assert parse_spec("trc:C:\\p2s\\x.trc:up=y") == Spec(
+        "trc", "C:\\p2s\\x.trc", {"up": "y"}
+    )  # drive letter kept
+    assert parse_spec("onnx:/m/a:b.onnx:rgb:layout=coco17:mean=0,0,0", ("rgb", "bgr")) == Spec(
+        "onnx", "/m/a:b.onnx", {"rgb": True, "layout": "coco17", "mean": "0,0,0"}
+    )
     assert parse_spec("base") == Spec("base")
     assert parse_spec("base:config=t.toml") == Spec("base", "", {"config": "t.toml"})
-    assert parse_spec("trc:/data/run=3/x.trc").target == "/data/run=3/x.trc"  # not key=value: part of the target
-    for text in ("onnx:m.onnx:bgr:batch=2", "module:pkg.mod:make:a=1", "base:config=t.toml", "keypoints:sapiens"):
+    assert (
+        parse_spec("trc:/data/run=3/x.trc").target == "/data/run=3/x.trc"
+    )  # not key=value: part of the target
+    for text in (
+        "onnx:m.onnx:bgr:batch=2",
+        "module:pkg.mod:make:a=1",
+        "base:config=t.toml",
+        "keypoints:sapiens",
+    ):
         assert str(parse_spec(text, ("rgb", "bgr"))) == text
-    with pytest.raises(InputError, match=r"^model spec 'onnx:m.onnx:layout=x:oops': option 'oops' is not "
-                                         r"key=value \(or the flag rgb/bgr\)$"):
+    with pytest.raises(
+        InputError,
+        match=r"^model spec 'onnx:m.onnx:layout=x:oops': option 'oops' is not "
+        r"key=value \(or the flag rgb/bgr\)$",
+    ):
         parse_spec("onnx:m.onnx:layout=x:oops", ("rgb", "bgr"))
 
 
@@ -197,13 +227,22 @@ def test_module_options_colon_and_comma_forms_agree():
     assert parse_module_spec("module:C:\\lab\\m.py:make")[:2] == ("C:\\lab\\m.py", "make")
 
 
-@pytest.mark.parametrize("spec, message", [
-    ("keypoints:m:x=1", "model spec 'keypoints:m:x=1': keypoints:SOURCE takes no options"),
-    ("trc:x.trc:colour=red", "model spec 'trc:x.trc:colour=red': unknown option 'colour'; known: up, layout, units"),
-    ("trc:x.trc:up=x", "model spec 'trc:x.trc:up=x': up must be y or z"),
-    ("trc::up=y", "model spec 'trc::up=y' must be trc:PATTERN"),
-    ("module:pkg.mod:make:a=1:oops", "model spec 'module:pkg.mod:make:a=1:oops': option 'oops' is not key=value"),
-])
+@pytest.mark.parametrize(
+    "spec, message",
+    [
+        ("keypoints:m:x=1", "model spec 'keypoints:m:x=1': keypoints:SOURCE takes no options"),
+        (
+            "trc:x.trc:colour=red",
+            "model spec 'trc:x.trc:colour=red': unknown option 'colour'; known: up, layout, units",
+        ),
+        ("trc:x.trc:up=x", "model spec 'trc:x.trc:up=x': up must be y or z"),
+        ("trc::up=y", "model spec 'trc::up=y' must be trc:PATTERN"),
+        (
+            "module:pkg.mod:make:a=1:oops",
+            "model spec 'module:pkg.mod:make:a=1:oops': option 'oops' is not key=value",
+        ),
+    ],
+)
 def test_bad_specs_are_one_line_errors_naming_the_spec(spec, message):
     with pytest.raises(InputError) as exc:
         resolve(spec)
@@ -211,13 +250,18 @@ def test_bad_specs_are_one_line_errors_naming_the_spec(spec, message):
 
 
 def test_entry_points_take_a_target_and_options(tmp_path, monkeypatch):
-    (tmp_path / "epopts.py").write_text(_MODULE + textwrap.dedent('''
+    (tmp_path / "epopts.py").write_text(
+        _MODULE
+        + textwrap.dedent("""
         def checkpoint(path, name="ckpt"):
             return Offset(0.0, name + ":" + str(path))
-    '''))
+    """)
+    )
     monkeypatch.syspath_prepend(str(tmp_path))
-    eps = {"shifter": md.EntryPoint("shifter", "epopts:make", base.ENTRY_POINT_GROUP),
-           "checkpoint": md.EntryPoint("checkpoint", "epopts:checkpoint", base.ENTRY_POINT_GROUP)}
+    eps = {
+        "shifter": md.EntryPoint("shifter", "epopts:make", base.ENTRY_POINT_GROUP),
+        "checkpoint": md.EntryPoint("checkpoint", "epopts:checkpoint", base.ENTRY_POINT_GROUP),
+    }
     monkeypatch.setattr(registry, "registered_models", lambda: eps)
     src = resolve("shifter:dx=2:name=two")
     assert (src.name, src.dx) == ("two", "2")  # entry-point options are strings

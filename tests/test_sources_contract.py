@@ -37,8 +37,19 @@ def cohort_template(tmp_path_factory) -> Path:
     from mvbench.synth.video import render_cohort_videos
 
     path = tmp_path_factory.mktemp("contract") / "cohort"
-    write_cohort(path, SynthConfig(subjects=1, train_subjects=0, frames=20, cameras=2, recordings_per_session=1,
-                                   image_size=(320, 240), seed=3), overwrite=True)
+    write_cohort(
+        path,
+        SynthConfig(
+            subjects=1,
+            train_subjects=0,
+            frames=20,
+            cameras=2,
+            recordings_per_session=1,
+            image_size=(320, 240),
+            seed=3,
+        ),
+        overwrite=True,
+    )
     render_cohort_videos(path)
     return path
 
@@ -74,8 +85,10 @@ def _trc(rec: Recording, tmp: Path) -> Case:
     world = gt[:, [goliath[n] for n in names]]
 
     def write(offset_mm: float) -> None:
-        write_trc(rec.path / "pose-3d" / "x.trc", MarkerData(world + offset_mm, names, np.arange(len(world)),
-                                                              rec.session.fps, "mm"))
+        write_trc(
+            rec.path / "pose-3d" / "x.trc",
+            MarkerData(world + offset_mm, names, np.arange(len(world)), rec.session.fps, "mm"),
+        )
 
     (rec.path / "pose-3d").mkdir()
     write(0.0)
@@ -118,7 +131,9 @@ def _onnx(rec: Recording, tmp: Path) -> Case:
 def _torch(rec: Recording, tmp: Path) -> Case:
     import warnings
 
-    torch = pytest.importorskip("torch")  # the case is marked needs("torch"); this keeps collection clean without it
+    torch = pytest.importorskip(
+        "torch"
+    )  # the case is marked needs("torch"); this keeps collection clean without it
 
     class Peaks(torch.nn.Module):  # 17 heatmaps at stride 4: the mean colour, pooled
         def forward(self, x):
@@ -135,8 +150,11 @@ def _distill_config(rec: Recording, tmp: Path) -> Path:
     from distill.config import dump_config
     from distill.demo import demo_config
 
-    cfg = demo_config(rec.session.cohort_root, data={"crop_hw": [32, 24], "mesh_spacing_mm": 30.0},
-                      features={"token_dim": 32, "hidden": 32})
+    cfg = demo_config(
+        rec.session.cohort_root,
+        data={"crop_hw": [32, 24], "mesh_spacing_mm": 30.0},
+        features={"token_dim": 32, "hidden": 32},
+    )
     path = tmp / "train.toml"
     path.write_text(dump_config(cfg.absolute()))
     return path
@@ -159,15 +177,23 @@ def _checkpoint(rec: Recording, tmp: Path) -> Case:
 
     cfg = load_config(_distill_config(rec, tmp))
     head = components.base_head_for(cfg)
-    spec = checkpoint.CheckpointSpec(config_text=dump_config(cfg),
-                                     layout_json=components.student_body(cfg).layout.to_json(),
-                                     token_dim=cfg.features.token_dim, hidden=int(head.hidden))
+    spec = checkpoint.CheckpointSpec(
+        config_text=dump_config(cfg),
+        layout_json=components.student_body(cfg).layout.to_json(),
+        token_dim=cfg.features.token_dim,
+        hidden=int(head.hidden),
+    )
     checkpoint.save_run_checkpoint(tmp / "run", head=head, opt_state=None, step=0, spec=spec)
     return Case(f"checkpoint:{tmp / 'run'}", _touch_ground_truth)
 
 
 CASES: dict[str, Callable[[Recording, Path], Case]] = {
-    "keypoints": _keypoints, "trc": _trc, "module": _module, "onnx": _onnx, "torch": _torch, "base": _base,
+    "keypoints": _keypoints,
+    "trc": _trc,
+    "module": _module,
+    "onnx": _onnx,
+    "torch": _torch,
+    "base": _base,
     "checkpoint": _checkpoint,
 }
 MARKS = {"torch": needs("torch")}

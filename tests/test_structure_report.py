@@ -34,7 +34,7 @@ TREE = {
     "pkg/e.py": "thing = 1\n\ndef later():\n    from pkg import d\n    return d\n",
     # f <-> g only through a TYPE_CHECKING import
     "pkg/f.py": "from typing import TYPE_CHECKING\n\nif TYPE_CHECKING:\n    from pkg.g import G\n"
-                "else:\n    G = None\n",
+    "else:\n    G = None\n",
     "pkg/g.py": "from pkg.f import G as F\n\nclass G:\n    pass\n",
     "pkg/sub/__init__.py": "",
     "pkg/sub/h.py": "from ..a import x\nfrom .. import e\n",  # relative, two levels: pkg.a and pkg.e
@@ -68,21 +68,20 @@ TREE = {
     # str.replace takes two arguments; a literal receiver is a string
     "pkg/text.py": "def clean(s):\n    return s.replace('a', 'b') + 'x'.replace('y') + f'{s}'.rename(s)\n",
     "pkg/opts.py": "OPT = dict(cache=True, nogil=True)\nFAST = {'fastmath': True}\n"
-                   "JIT: dict = {'cache': True}\n",
+    "JIT: dict = {'cache': True}\n",
     "pkg/bars.py": "def bar():\n    from rich.progress import Progress as P\n    return P()\n",
     "pkg/notbar.py": "class Progress:\n    pass\n\nProgress()\n",
     "pkg/frames.py": "import cv2 as cv\n\ncap = cv.VideoCapture(0)\n",
     "pkg/toml.py": "import tomli as tomllib\n\ndef read(t):\n    if not t:\n"
-                   "        raise ValueError('invalid TOML')\n    return tomllib.loads(t)\n",
+    "        raise ValueError('invalid TOML')\n    return tomllib.loads(t)\n",
     # the CLI: the package imports a command module, which registers on its `app`; the loop is dynamic
     "mvbench/__init__.py": "",
     "mvbench/cli/__init__.py": "app = object()\n\nfrom mvbench.cli import cmd\n\nfor _m in ('other',):\n"
-                               "    __import__(f'mvbench.cli.{_m}')\n",
+    "    __import__(f'mvbench.cli.{_m}')\n",
     "mvbench/cli/cmd.py": "from mvbench.cli import app\n\n@app.command()\n"
-                          "def cmd(a, b, c, d, e, f, g, h, i):\n    from pkg import bars\n"
-                          + "# padding\n" * 160,
+    "def cmd(a, b, c, d, e, f, g, h, i):\n    from pkg import bars\n" + "# padding\n" * 160,
     "mvbench/cli/other.py": "from mvbench.cli import app\n\n@app.command()\ndef other():\n"
-                            "    from rich.progress import Progress\n    Progress()\n",
+    "    from rich.progress import Progress\n    Progress()\n",
 }
 PACKAGES = ("pkg", "mvbench")
 
@@ -97,14 +96,24 @@ def root(tmp_path):
 
 def test_imports_kinds_and_resolution(root):
     found = {(i.source, i.target, i.kind) for i in sr.find_imports(root, PACKAGES)}
-    assert {("pkg.a", "pkg.b", "module"), ("pkg.b", "pkg.c", "module"), ("pkg.c", "pkg.a", "module"),
-            ("pkg.d", "pkg.e", "module"), ("pkg.e", "pkg.d", "deferred"), ("pkg.f", "pkg.g", "typing"),
-            ("pkg.g", "pkg.f", "module"), ("pkg.sub.h", "pkg.a", "module"), ("pkg.sub.h", "pkg.e", "module"),
-            ("mvbench.cli", "mvbench.cli.other", "module"),  # the dynamic __import__ loop
-            ("mvbench.cli.cmd", "pkg.bars", "deferred")} <= found
+    assert {
+        ("pkg.a", "pkg.b", "module"),
+        ("pkg.b", "pkg.c", "module"),
+        ("pkg.c", "pkg.a", "module"),
+        ("pkg.d", "pkg.e", "module"),
+        ("pkg.e", "pkg.d", "deferred"),
+        ("pkg.f", "pkg.g", "typing"),
+        ("pkg.g", "pkg.f", "module"),
+        ("pkg.sub.h", "pkg.a", "module"),
+        ("pkg.sub.h", "pkg.e", "module"),
+        ("mvbench.cli", "mvbench.cli.other", "module"),  # the dynamic __import__ loop
+        ("mvbench.cli.cmd", "pkg.bars", "deferred"),
+    } <= found
     assert len(found) == 14  # the 11 above, cli -> cmd, cmd -> cli, other -> cli
     assert sr.registration_edges(sr.find_imports(root, PACKAGES)) == {
-        ("mvbench.cli.cmd", "mvbench.cli"), ("mvbench.cli.other", "mvbench.cli")}
+        ("mvbench.cli.cmd", "mvbench.cli"),
+        ("mvbench.cli.other", "mvbench.cli"),
+    }
 
 
 def test_cycles(root):
@@ -112,11 +121,18 @@ def test_cycles(root):
     cli = ["mvbench.cli", "mvbench.cli.cmd", "mvbench.cli.other"]
     assert sr.cycles(sr.import_graph(imports)) == [cli, ["pkg.a", "pkg.b", "pkg.c"], ["pkg.d", "pkg.e"]]
     assert sr.cycles(sr.import_graph(imports, kinds=("module", "deferred", "typing"))) == [
-        cli, ["pkg.a", "pkg.b", "pkg.c"], ["pkg.d", "pkg.e"], ["pkg.f", "pkg.g"]]
+        cli,
+        ["pkg.a", "pkg.b", "pkg.c"],
+        ["pkg.d", "pkg.e"],
+        ["pkg.f", "pkg.g"],
+    ]
     assert sr.cycles(sr.import_graph(imports, kinds=("module",))) == [cli, ["pkg.a", "pkg.b", "pkg.c"]]
     report = sr.measure(root, PACKAGES)
     assert [(c["modules"][0], c["deferred"], c["registration"]) for c in report["cycles"]] == [
-        ("mvbench.cli", False, True), ("pkg.a", False, False), ("pkg.d", True, False)]
+        ("mvbench.cli", False, True),
+        ("pkg.a", False, False),
+        ("pkg.d", True, False),
+    ]
     assert report["cycles_outside_registration"] == [["pkg.a", "pkg.b", "pkg.c"], ["pkg.d", "pkg.e"]]
     assert report["imports"] == {"internal": 13, "deferred": 2, "deferred_outside_cli": 1, "typing": 1}
 
@@ -129,14 +145,21 @@ def test_cycles_of_a_long_chain_and_self_loops():
 def test_wide_functions(root):
     wide = sr.wide_functions(root, PACKAGES)
     assert [str(w) for w in wide] == [
-        "pkg._kernels.k:kernel (11)", "pkg.wide:nine (9)", "pkg.wide:Box.build (9)",
-        "pkg.wide:Box.build.<locals>.inner (10)", "mvbench.cli.cmd:cmd (9)"]
+        "pkg._kernels.k:kernel (11)",
+        "pkg.wide:nine (9)",
+        "pkg.wide:Box.build (9)",
+        "pkg.wide:Box.build.<locals>.inner (10)",
+        "mvbench.cli.cmd:cmd (9)",
+    ]
     assert [w.qualname for w in wide if not w.core] == ["nine", "Box.build", "Box.build.<locals>.inner"]
 
 
 def test_cli_sizes_and_infrastructure(root):
-    assert sr.cli_sizes(root) == [("mvbench/cli/cmd.py", 165), ("mvbench/cli/__init__.py", 6),
-                                  ("mvbench/cli/other.py", 6)]
+    assert sr.cli_sizes(root) == [
+        ("mvbench/cli/cmd.py", 165),
+        ("mvbench/cli/__init__.py", 6),
+        ("mvbench/cli/other.py", 6),
+    ]
     assert sr.infrastructure(root, PACKAGES) == {
         "hashlib": ["pkg/digests.py"],
         "file_moves": ["pkg/moves.py", "pkg/renames.py"],
@@ -158,7 +181,8 @@ def test_targets_and_check(root, capsys):
         "files moving files outside mvbench/_atomic.py": (2, False),
         "files opening a video outside mvbench/video.py": (1, False),
         "files reading TOML outside mvbench/_toml.py": (2, False),
-        "CLI modules over 160 lines": (1, False)}
+        "CLI modules over 160 lines": (1, False),
+    }
     assert sr.main(["--root", str(root), "--packages", "pkg,mvbench"]) == 0
     out = capsys.readouterr().out
     assert "cycles outside the CLI's command registration: 2 (not met)" in out
@@ -166,17 +190,28 @@ def test_targets_and_check(root, capsys):
     assert sr.main(["--root", str(root), "--packages", "pkg,mvbench", "--check"]) == 1
     capsys.readouterr()
     assert sr.main(["--root", str(root), "--packages", "pkg", "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["cycles_outside_registration"] == [["pkg.a", "pkg.b", "pkg.c"],
-                                                                                   ["pkg.d", "pkg.e"]]
+    assert json.loads(capsys.readouterr().out)["cycles_outside_registration"] == [
+        ["pkg.a", "pkg.b", "pkg.c"],
+        ["pkg.d", "pkg.e"],
+    ]
 
 
 def test_repository_json():
     run = subprocess.run([sys.executable, str(SCRIPT), "--json"], capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr
     report = json.loads(run.stdout)
-    assert set(report) == {"imports", "cycles", "cycles_with_typing", "cycles_outside_registration",
-                           "wide_functions", "wide_functions_outside_core", "cli_sizes", "infrastructure",
-                           "standalone", "targets"}
+    assert set(report) == {
+        "imports",
+        "cycles",
+        "cycles_with_typing",
+        "cycles_outside_registration",
+        "wide_functions",
+        "wide_functions_outside_core",
+        "cli_sizes",
+        "infrastructure",
+        "standalone",
+        "targets",
+    }
     imports = report["imports"]
     assert imports["internal"] > 200
     assert 0 < imports["deferred_outside_cli"] < imports["deferred"] < imports["internal"]

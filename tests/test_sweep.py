@@ -33,24 +33,47 @@ def test_sweep_end_to_end(tmp_path, capsys):
     from mvbench.synth import SynthConfig, write_cohort
 
     cohort = tmp_path / "cohort"
-    write_cohort(cohort, SynthConfig(subjects=2, train_subjects=4, frames=60, cameras=3,
-                                     recordings_per_session=1, seed=3), overwrite=True)
-    cfg = demo_config(cohort, data={"crop_hw": [32, 24], "mesh_spacing_mm": 30.0},
-                      optim={"batch_size": 2, "steps": 3, "warmup_steps": 1, "lr": 1e-3},
-                      features={"token_dim": 32, "hidden": 32},
-                      train={"val_every": 3, "val_batches": 1, "log_every": 1, "ckpt_every": 2, "progress": False})
+    write_cohort(
+        cohort,
+        SynthConfig(subjects=2, train_subjects=4, frames=60, cameras=3, recordings_per_session=1, seed=3),
+        overwrite=True,
+    )
+    cfg = demo_config(
+        cohort,
+        data={"crop_hw": [32, 24], "mesh_spacing_mm": 30.0},
+        optim={"batch_size": 2, "steps": 3, "warmup_steps": 1, "lr": 1e-3},
+        features={"token_dim": 32, "hidden": 32},
+        train={"val_every": 3, "val_batches": 1, "log_every": 1, "ckpt_every": 2, "progress": False},
+    )
     path = tmp_path / "tiny.toml"
     path.write_text(dump_config(cfg.absolute()))
     out = tmp_path / "sweep"
-    assert main(["distill", "sweep", str(path), "--lambda-ss", "0.05,0", "--rebalance", "2,4,8",
-                 "--out", str(out), "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "distill",
+                "sweep",
+                str(path),
+                "--lambda-ss",
+                "0.05,0",
+                "--rebalance",
+                "2,4,8",
+                "--out",
+                str(out),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     runs = ["masked", "lambda_0.05", "lambda_0"]
     for name in runs:  # every run trained to its last step; the evaluated checkpoint is that one
         ck = Checkpoint(latest_checkpoint(out / "runs" / name))
         assert ck.step == 3
         c = config_from_text(ck.config_text)
         assert c.train.train_shape_scale == (name != "masked")
-        assert (c.loss.w_normal, c.loss.w_depth, c.loss.w_silh) == ((0.5, 0.5, 0.1) if name == "masked" else (1.0, 2.0, 0.8))
+        assert (c.loss.w_normal, c.loss.w_depth, c.loss.w_silh) == (
+            (0.5, 0.5, 0.1) if name == "masked" else (1.0, 2.0, 0.8)
+        )
         assert c.loss.lambda_ss == {"masked": 0.0, "lambda_0.05": 0.05, "lambda_0": 0.0}[name]
     per_infant = pd.read_csv(out / "eval" / "per_infant.csv")
     assert set(per_infant.model) == {"base", *runs}
@@ -60,7 +83,9 @@ def test_sweep_end_to_end(tmp_path, capsys):
     for name in runs:
         rows = [r for r in csv.DictReader(open(out / "runs" / name / "log.csv")) if r["split"] == "val"]
         last = max(int(r["step"]) for r in rows)
-        logged = {r["term"]: float(r["value"]) for r in rows if int(r["step"]) == last and r["term"] != "total"}
+        logged = {
+            r["term"]: float(r["value"]) for r in rows if int(r["step"]) == last and r["term"] != "total"
+        }
         table = pd.read_csv(out / "report" / f"losses_{name}.csv")
         assert table["term"].tolist() == list(logged)
         assert table["value"].tolist() == pytest.approx(list(logged.values()), rel=1e-6)
@@ -68,8 +93,23 @@ def test_sweep_end_to_end(tmp_path, capsys):
     text = (out / "sweep.md").read_text()
     assert "## Ablation" in text and "### lambda_0.05" in text and "1, 2, 0.8" in text
     # a second call reuses the finished runs
-    assert main(["distill", "sweep", str(path), "--lambda-ss", "0.05,0", "--rebalance", "2,4,8",
-                 "--out", str(out), "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "distill",
+                "sweep",
+                str(path),
+                "--lambda-ss",
+                "0.05,0",
+                "--rebalance",
+                "2,4,8",
+                "--out",
+                str(out),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     assert capsys.readouterr().out.count("finished earlier, reused") == 3
 
 
@@ -79,9 +119,18 @@ BAD_OPTIONS = [
     (["--lambda-ss", "0.05,nan"], "--lambda-ss must be one or more finite weights ≥ 0, got '0.05,nan'"),
     (["--lambda-ss", "inf"], "--lambda-ss must be one or more finite weights ≥ 0, got 'inf'"),
     (["--lambda-ss", "0.05,a"], "--lambda-ss must be comma-separated numbers, got '0.05,a'"),
-    (["--rebalance", "2,4"], "--rebalance must be three finite factors > 0 (w_normal, w_depth, w_silh), got '2,4'"),
-    (["--rebalance", "2,0,8"], "--rebalance must be three finite factors > 0 (w_normal, w_depth, w_silh), got '2,0,8'"),
-    (["--rebalance", "2,inf,8"], "--rebalance must be three finite factors > 0 (w_normal, w_depth, w_silh), got '2,inf,8'"),
+    (
+        ["--rebalance", "2,4"],
+        "--rebalance must be three finite factors > 0 (w_normal, w_depth, w_silh), got '2,4'",
+    ),
+    (
+        ["--rebalance", "2,0,8"],
+        "--rebalance must be three finite factors > 0 (w_normal, w_depth, w_silh), got '2,0,8'",
+    ),
+    (
+        ["--rebalance", "2,inf,8"],
+        "--rebalance must be three finite factors > 0 (w_normal, w_depth, w_silh), got '2,inf,8'",
+    ),
     (["--rebalance", "papers"], "--rebalance must be comma-separated numbers, got 'papers'"),
 ]
 

@@ -45,7 +45,9 @@ def test_small_cohort_validates_and_has_the_layout(small_cohort):
             assert rec.sources() == expected
 
 
-@pytest.mark.parametrize("form, atol", [("plain", 3e-4), ("packed", 3e-4 + 1 / 128)])  # float32; + the 1/64 px grid
+@pytest.mark.parametrize(
+    "form, atol", [("plain", 3e-4), ("packed", 3e-4 + 1 / 128)]
+)  # float32; + the 1/64 px grid
 def test_ground_truth_projects_onto_clean_detections(tmp_path, form, atol):
     cfg = SynthConfig(**TINY, noise_px=0.0, outlier_rate=0.0, drop_rate=0.0, seed=11, keypoint_form=form)
     c = write_cohort(tmp_path / "clean", cfg)
@@ -58,7 +60,12 @@ def test_ground_truth_projects_onto_clean_detections(tmp_path, form, atol):
                 assert np.isfinite(kp[..., :2]).all()
                 np.testing.assert_allclose(kp[..., :2], px[ci], atol=atol, rtol=0)
                 w, h = rig[cam].size
-                inside = (px[ci, ..., 0] >= 0) & (px[ci, ..., 0] <= w - 1) & (px[ci, ..., 1] >= 0) & (px[ci, ..., 1] <= h - 1)
+                inside = (
+                    (px[ci, ..., 0] >= 0)
+                    & (px[ci, ..., 0] <= w - 1)
+                    & (px[ci, ..., 1] >= 0)
+                    & (px[ci, ..., 1] <= h - 1)
+                )
                 assert inside.mean() > 0.99  # the infant is in view
                 assert np.all(kp[..., 2][inside] > 0) and np.all(kp[..., 2][~inside] == 0)
 
@@ -77,7 +84,9 @@ def test_same_seed_same_arrays_other_seed_other_arrays(tmp_path):
                     assert ka.keypoints_3d.tobytes() == kb.keypoints_3d.tobytes()
         ga, gb = _gt(ra), _gt(rb)
         assert all(np.array_equal(ga[k], gb[k]) for k in ga)
-    assert (a.path / "infant01/s1/calibration.toml").read_text() == (b.path / "infant01/s1/calibration.toml").read_text()
+    assert (a.path / "infant01/s1/calibration.toml").read_text() == (
+        b.path / "infant01/s1/calibration.toml"
+    ).read_text()
 
 
 def test_adding_subjects_keeps_existing_ones(tmp_path):
@@ -208,7 +217,9 @@ def test_rig_geometry(small_cohort):
 
 def test_visibility_faces_and_torso_occlusion():
     T = 1
-    pose = BodyPose(np.eye(3)[None], np.array([[0, 0, 70.0]]), np.zeros((T, 49, 3)), np.zeros(11), np.zeros((T, 6)))
+    pose = BodyPose(
+        np.eye(3)[None], np.array([[0, 0, 70.0]]), np.zeros((T, 49, 3)), np.zeros(11), np.zeros((T, 6))
+    )
     pos, rot = pose.joints()
     kp = pose.keypoints()
     g = LAYOUTS["goliath308"].index
@@ -232,8 +243,23 @@ def test_visibility_faces_and_torso_occlusion():
 
 def test_cli_synth_writes_and_refuses_to_overwrite(tmp_path, capsys):
     out = tmp_path / "cli"
-    args = ["synth", str(out), "--subjects", "1", "--train-subjects", "1", "--recordings", "1",
-            "--frames", "12", "--cameras", "2", "--seed", "4", "--no-board-videos"]
+    args = [
+        "synth",
+        str(out),
+        "--subjects",
+        "1",
+        "--train-subjects",
+        "1",
+        "--recordings",
+        "1",
+        "--frames",
+        "12",
+        "--cameras",
+        "2",
+        "--seed",
+        "4",
+        "--no-board-videos",
+    ]
     assert main(args) == 0
     c = load_cohort(out)
     assert validate_cohort(c) == [] and [s.name for s in c.subjects] == ["infant01", "train01"]
@@ -279,10 +305,15 @@ def test_default_cohort_is_fast(tmp_path):
     are the same for 4× the frames (everything per frame, joint and camera is array work), and the
     default cohort costs this process < 30 CPU seconds (~3.5 s measured; CPU time moves little with
     the machine's load, unlike wall time)."""
-    write_cohort(tmp_path / "warm", SynthConfig(subjects=1, train_subjects=1, frames=5))  # imports, first calls
-    small, large = (_python_calls(lambda f=f: write_cohort(tmp_path / f"f{f}", SynthConfig(subjects=1, train_subjects=1,
-                                                                                           frames=f)))
-                    for f in (8, 32))
+    write_cohort(
+        tmp_path / "warm", SynthConfig(subjects=1, train_subjects=1, frames=5)
+    )  # imports, first calls
+    small, large = (
+        _python_calls(
+            lambda f=f: write_cohort(tmp_path / f"f{f}", SynthConfig(subjects=1, train_subjects=1, frames=f))
+        )
+        for f in (8, 32)
+    )
     assert large <= small * 1.01 + 50, (small, large)
     c0 = _cpu_s()
     c = write_cohort(tmp_path / "default", SynthConfig(subjects=2, train_subjects=2))
@@ -294,8 +325,27 @@ def test_cli_synth_renders_board_videos_per_heldout_session(tmp_path):
     import cv2
 
     out = tmp_path / "bv"
-    assert main(["synth", str(out), "--subjects", "1", "--train-subjects", "1", "--recordings", "1",
-                 "--frames", "5", "--cameras", "2", "--board-frames", "3"]) == 0
+    assert (
+        main(
+            [
+                "synth",
+                str(out),
+                "--subjects",
+                "1",
+                "--train-subjects",
+                "1",
+                "--recordings",
+                "1",
+                "--frames",
+                "5",
+                "--cameras",
+                "2",
+                "--board-frames",
+                "3",
+            ]
+        )
+        == 0
+    )
     for cam in ("cam01", "cam02"):
         video = cv2.VideoCapture(str(out / "infant01" / "s1" / "calibration" / f"{cam}.mp4"))
         assert video.get(cv2.CAP_PROP_FRAME_COUNT) == 3 and video.get(cv2.CAP_PROP_FRAME_WIDTH) == 1920

@@ -29,8 +29,15 @@ from mvbench.synth.rig import look_at
 # the code just before the caregiver: a caregiver-free cohort must come out of both bit for bit
 BEFORE_CAREGIVER = "136e39ad7f90e696e99b92c195f68ecc0f844fd6"
 REPO = Path(__file__).resolve().parents[1]
-COHORT = dict(subjects=2, train_subjects=1, recordings_per_session=1, frames=240, cameras=6, seed=21,
-              keypoint_form="plain")
+COHORT = dict(
+    subjects=2,
+    train_subjects=1,
+    recordings_per_session=1,
+    frames=240,
+    cameras=6,
+    seed=21,
+    keypoint_form="plain",
+)
 FRAMES = COHORT["frames"]
 G = LAYOUTS["goliath308"].index
 HAND = [i for n, i in G.items() if i < 70 and ("finger" in n or "thumb" in n or n.endswith("wrist"))]
@@ -40,8 +47,10 @@ HAND = [i for n, i in G.items() if i < 70 and ("finger" in n or "thumb" in n or 
 def pair(tmp_path_factory):
     """``(with, without)``: the same cohort with a caregiver in every held-out recording and without."""
     root = tmp_path_factory.mktemp("caregiver")
-    return (write_cohort(root / "with", SynthConfig(**COHORT, caregiver=1.0)),
-            write_cohort(root / "without", SynthConfig(**COHORT)))
+    return (
+        write_cohort(root / "with", SynthConfig(**COHORT, caregiver=1.0)),
+        write_cohort(root / "without", SynthConfig(**COHORT)),
+    )
 
 
 def _heldout(cohort):
@@ -54,8 +63,12 @@ def _stack(rec, source):
 
 def _git_archive_ok(commit: str) -> bool:
     try:
-        return subprocess.run(["git", "-C", str(REPO), "cat-file", "-e", f"{commit}^{{commit}}"],
-                              capture_output=True).returncode == 0
+        return (
+            subprocess.run(
+                ["git", "-C", str(REPO), "cat-file", "-e", f"{commit}^{{commit}}"], capture_output=True
+            ).returncode
+            == 0
+        )
     except OSError:
         return False
 
@@ -65,14 +78,17 @@ def test_caregiver_off_is_the_cohort_of_the_code_before_it(tmp_path):
         pytest.skip("the repository's history (the commit before the caregiver) is not available")
     old = tmp_path / "old_src"
     old.mkdir()
-    archive = subprocess.run(["git", "-C", str(REPO), "archive", BEFORE_CAREGIVER, "mvbench"],
-                             capture_output=True, check=True).stdout
+    archive = subprocess.run(
+        ["git", "-C", str(REPO), "archive", BEFORE_CAREGIVER, "mvbench"], capture_output=True, check=True
+    ).stdout
     subprocess.run(["tar", "-x", "-C", str(old)], input=archive, check=True)
     cfg = dict(subjects=1, train_subjects=1, recordings_per_session=2, frames=24, cameras=3, seed=4)
-    script = ("import sys; from mvbench.synth import SynthConfig, write_cohort; import mvbench; "
-              f"assert mvbench.__file__.startswith({str(old)!r}); "
-              f"[write_cohort(sys.argv[1] + '/' + f, SynthConfig(**{cfg!r}, keypoint_form=f))"
-              " for f in ('packed', 'plain')]")
+    script = (
+        "import sys; from mvbench.synth import SynthConfig, write_cohort; import mvbench; "
+        f"assert mvbench.__file__.startswith({str(old)!r}); "
+        f"[write_cohort(sys.argv[1] + '/' + f, SynthConfig(**{cfg!r}, keypoint_form=f))"
+        " for f in ('packed', 'plain')]"
+    )
     env = dict(os.environ, PYTHONPATH=str(old))
     subprocess.run([sys.executable, "-c", script, str(tmp_path / "old")], check=True, env=env, cwd=tmp_path)
     for form in ("packed", "plain"):
@@ -146,8 +162,14 @@ def test_caregiver_in_view_is_where_its_slot_is_and_changes_in_some_cameras(pair
         with np.errstate(all="ignore"):
             back = rig.undistort(px)
             own = np.linalg.norm(back - cam[..., :2] / cam[..., 2:], axis=-1) < 1e-4
-        inside = ((cam[..., 2] > 1) & own & (px[..., 0] >= 0) & (px[..., 0] <= w - 1)
-                  & (px[..., 1] >= 0) & (px[..., 1] <= h - 1))
+        inside = (
+            (cam[..., 2] > 1)
+            & own
+            & (px[..., 0] >= 0)
+            & (px[..., 0] <= w - 1)
+            & (px[..., 1] >= 0)
+            & (px[..., 1] <= h - 1)
+        )
         assert np.mean((inside.sum(-1) >= 6) == in_view) > 0.995
 
 
@@ -205,8 +227,10 @@ def test_the_infants_draws_are_those_of_the_caregiver_free_cohort(pair):
             theirs = _stack(free, source)[c, t]
             if source == "sam3d-sim":  # the same 2D and 3D, other confidences (person scores)
                 np.testing.assert_array_equal(mine[..., :2], theirs[..., :2])
-                m3, f3 = (np.stack([r.load(source, cam).people_3d() for cam in r.session.cameras])
-                          for r in (rec, free))
+                m3, f3 = (
+                    np.stack([r.load(source, cam).people_3d() for cam in r.session.cameras])
+                    for r in (rec, free)
+                )
                 np.testing.assert_array_equal(m3[c, t, s], f3[c, t, 0])
                 continue
             same = (gt["visibility"] == gt_free["visibility"])[c, t]
@@ -230,8 +254,13 @@ def test_the_caregiver_reaches_over_and_touches_the_infant(pair):
         assert np.mean(hand < 100.0) > 0.05, rec.id  # a hand at the infant's body in some frames
         assert np.mean(hand > 250.0) > 0.2  # and away from it in others
         # adult limbs (~3.9× the infant template's); kneeling: its head 0.35-1 m above the floor
-        pairs = [("left_shoulder", "left_elbow"), ("left_elbow", "left_wrist"), ("left_hip", "left_knee"),
-                 ("left_knee", "left_ankle")]
+        pairs = [
+            ("left_shoulder", "left_elbow"),
+            ("left_elbow", "left_wrist"),
+            ("left_hip", "left_knee"),
+            ("left_knee", "left_ankle"),
+        ]
+
         def limbs(k):
             return sum(np.linalg.norm(k[:, G[a]] - k[:, G[b]], axis=-1).mean() for a, b in pairs)
 
@@ -248,9 +277,17 @@ def test_ground_truth_keys(pair):
     rec = _heldout(cohort)[0]
     with np.load(rec.ground_truth_path) as z:
         stored = set(z.files)
-    assert {"caregiver_root_R", "caregiver_root_t", "caregiver_joint_rotvec", "caregiver_log_scale",
-            "caregiver_expression", "caregiver_in_view", "occluded_by_caregiver", "identity_sapiens",
-            "identity_sam3d-sim"} <= stored
+    assert {
+        "caregiver_root_R",
+        "caregiver_root_t",
+        "caregiver_joint_rotvec",
+        "caregiver_log_scale",
+        "caregiver_expression",
+        "caregiver_in_view",
+        "occluded_by_caregiver",
+        "identity_sapiens",
+        "identity_sam3d-sim",
+    } <= stored
     assert "caregiver_keypoints_3d" not in stored
     gt = load_ground_truth(rec.ground_truth_path)
     pose = BodyPose(**{k: gt[f"caregiver_{k}"] for k in POSE_KEYS})
@@ -328,12 +365,19 @@ def test_video_draws_the_caregiver_over_what_it_hides(pair):
     c, t = np.unravel_index(np.argmax(hidden), hidden.shape)
     assert hidden[c, t] >= 5
     cam = rig.cameras[c]
-    frames = [render_camera(cam, gt["keypoints_3d"][t:t + 1], cam.size, cg)[0]
-              for cg in (None, gt["caregiver_keypoints_3d"][t:t + 1])]
+    frames = [
+        render_camera(cam, gt["keypoints_3d"][t : t + 1], cam.size, cg)[0]
+        for cg in (None, gt["caregiver_keypoints_3d"][t : t + 1])
+    ]
     px = np.rint(cam.project(gt["keypoints_3d"][t, :70])).astype(int)
     w, h = cam.size
-    k = np.nonzero(gt["occluded_by_caregiver"][c, t, :70] & (px[:, 0] >= 0) & (px[:, 0] < w)
-                   & (px[:, 1] >= 0) & (px[:, 1] < h))[0]
+    k = np.nonzero(
+        gt["occluded_by_caregiver"][c, t, :70]
+        & (px[:, 0] >= 0)
+        & (px[:, 0] < w)
+        & (px[:, 1] >= 0)
+        & (px[:, 1] < h)
+    )[0]
     changed = np.any(frames[0][px[k, 1], px[k, 0]] != frames[1][px[k, 1], px[k, 0]], axis=-1)
     assert changed.mean() > 0.8  # the caregiver is painted over the infant's hidden keypoints
     assert len(CAPSULES) == 12
@@ -341,8 +385,25 @@ def test_video_draws_the_caregiver_over_what_it_hides(pair):
 
 def test_cli_synth_caregiver(tmp_path, capsys):
     out = tmp_path / "cli"
-    args = ["synth", str(out), "--subjects", "1", "--train-subjects", "1", "--recordings", "2",
-            "--frames", "12", "--cameras", "3", "--seed", "4", "--no-board-videos", "--caregiver", "1"]
+    args = [
+        "synth",
+        str(out),
+        "--subjects",
+        "1",
+        "--train-subjects",
+        "1",
+        "--recordings",
+        "2",
+        "--frames",
+        "12",
+        "--cameras",
+        "3",
+        "--seed",
+        "4",
+        "--no-board-videos",
+        "--caregiver",
+        "1",
+    ]
     assert main(args) == 0
     assert "2 with a caregiver" in capsys.readouterr().out
     c = load_cohort(out)
@@ -365,11 +426,15 @@ def test_the_caregiver_is_array_work(tmp_path):
     def calls(frames):
         prof = cProfile.Profile()
         prof.enable()
-        write_cohort(tmp_path / f"f{frames}", SynthConfig(subjects=1, train_subjects=0, frames=frames, cameras=4,
-                                                          caregiver=1.0))
+        write_cohort(
+            tmp_path / f"f{frames}",
+            SynthConfig(subjects=1, train_subjects=0, frames=frames, cameras=4, caregiver=1.0),
+        )
         prof.disable()
         return pstats.Stats(prof).total_calls
 
-    write_cohort(tmp_path / "warm", SynthConfig(subjects=1, train_subjects=0, frames=8, cameras=4, caregiver=1.0))
+    write_cohort(
+        tmp_path / "warm", SynthConfig(subjects=1, train_subjects=0, frames=8, cameras=4, caregiver=1.0)
+    )
     small, large = calls(16), calls(64)
     assert large <= small * 1.01 + 50, (small, large)

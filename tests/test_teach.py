@@ -17,7 +17,9 @@ from models_util import IMAGENET as NORM
 
 def _models(tmp_path, wh=(192, 256)):
     pose = tm.peak_model(tmp_path / "pose.onnx", 308, wh, "heatmap")
-    specs = {t: f"onnx:{tm.dense_model(tmp_path / f'{t}.onnx', wh, t)}:{NORM}" for t in ("depth", "normals", "seg")}
+    specs = {
+        t: f"onnx:{tm.dense_model(tmp_path / f'{t}.onnx', wh, t)}:{NORM}" for t in ("depth", "normals", "seg")
+    }
     return f"onnx:{pose}:layout=goliath308:{NORM}", specs
 
 
@@ -25,7 +27,12 @@ def test_labels_put_keypoints_and_maps_in_the_cache_crop(tmp_path):
     W, H = 640, 480
     red = np.array([[300.3, 200.7], [310.8, 190.1]])
     frames = tm.spot_frames(red[:, None], [(0, 0, 255)], (W, H), sigma_px=8)
-    bbox = np.stack([[250, 120, 380, 330], [np.nan] * 4, ]).astype(float)
+    bbox = np.stack(
+        [
+            [250, 120, 380, 330],
+            [np.nan] * 4,
+        ]
+    ).astype(float)
     bbox[1] = [260, 110, 390, 320]
     pose_spec, specs = _models(tmp_path)
     pose = load_pose_source(pose_spec)
@@ -58,12 +65,35 @@ def test_distill_teach_cli_writes_a_readable_cache(tmp_path, capsys):
     from mvbench.synth import SynthConfig, write_cohort
     from mvbench.synth.video import render_cohort_videos
 
-    write_cohort(tmp_path / "c", SynthConfig(subjects=1, train_subjects=0, recordings_per_session=1, frames=20,
-                                             cameras=2, image_size=(640, 360), seed=5))
+    write_cohort(
+        tmp_path / "c",
+        SynthConfig(
+            subjects=1,
+            train_subjects=0,
+            recordings_per_session=1,
+            frames=20,
+            cameras=2,
+            image_size=(640, 360),
+            seed=5,
+        ),
+    )
     render_cohort_videos(tmp_path / "c")
     pose_spec, specs = _models(tmp_path)
-    args = ["distill", "teach", str(tmp_path / "c"), "--pose", pose_spec, "--depth", specs["depth"],
-            "--normals", specs["normals"], "--seg", specs["seg"], "--out", str(tmp_path / "cache")]
+    args = [
+        "distill",
+        "teach",
+        str(tmp_path / "c"),
+        "--pose",
+        pose_spec,
+        "--depth",
+        specs["depth"],
+        "--normals",
+        specs["normals"],
+        "--seg",
+        specs["seg"],
+        "--out",
+        str(tmp_path / "cache"),
+    ]
     assert main(args) == 0
     assert "4 label(s) written" in capsys.readouterr().out  # 2 cameras × frames 0, 10
     from mvbench.cohort import load_cohort
@@ -72,7 +102,9 @@ def test_distill_teach_cli_writes_a_readable_cache(tmp_path, capsys):
     teacher = CachedTeacher(tmp_path / "cache")
     label = teacher.label(rec, "cam01", 10, crop_hw=(256, 192))
     assert label is not None and label.keypoints.shape == (308, 3) and label.mask.any()
-    assert np.allclose(label.bbox, read_label(tmp_path / "cache" / "infant01" / "s1" / "rec01" / "cam01" / "000010.npz").bbox)
+    assert np.allclose(
+        label.bbox, read_label(tmp_path / "cache" / "infant01" / "s1" / "rec01" / "cam01" / "000010.npz").bbox
+    )
     assert main(args) == 0 and "0 label(s) written, 4 kept" in capsys.readouterr().out
     shutil.rmtree(tmp_path / "cache")
 
@@ -82,16 +114,47 @@ def test_teach_refuses_boxes_with_several_people(tmp_path, capsys):
     from mvbench.synth import SynthConfig, write_cohort
     from mvbench.synth.video import render_cohort_videos
 
-    write_cohort(tmp_path / "c", SynthConfig(subjects=1, train_subjects=0, recordings_per_session=1, frames=3,
-                                             cameras=1, image_size=(320, 240), seed=5))
+    write_cohort(
+        tmp_path / "c",
+        SynthConfig(
+            subjects=1,
+            train_subjects=0,
+            recordings_per_session=1,
+            frames=3,
+            cameras=1,
+            image_size=(320, 240),
+            seed=5,
+        ),
+    )
     render_cohort_videos(tmp_path / "c")
-    (tmp_path / "b.csv").write_text("recording,camera,frame,x0,y0,x1,y1\n"
-                                    "infant01/s1/rec01,cam01,0,10,10,100,100\ninfant01/s1/rec01,cam01,0,50,50,200,200\n")
+    (tmp_path / "b.csv").write_text(
+        "recording,camera,frame,x0,y0,x1,y1\n"
+        "infant01/s1/rec01,cam01,0,10,10,100,100\ninfant01/s1/rec01,cam01,0,50,50,200,200\n"
+    )
     pose_spec, specs = _models(tmp_path)
     capsys.readouterr()
-    assert main(["distill", "teach", str(tmp_path / "c"), "--pose", pose_spec, "--depth", specs["depth"],
-                 "--normals", specs["normals"], "--seg", specs["seg"], "--out", str(tmp_path / "cache"),
-                 "--boxes", str(tmp_path / "b.csv")]) == 2
+    assert (
+        main(
+            [
+                "distill",
+                "teach",
+                str(tmp_path / "c"),
+                "--pose",
+                pose_spec,
+                "--depth",
+                specs["depth"],
+                "--normals",
+                specs["normals"],
+                "--seg",
+                specs["seg"],
+                "--out",
+                str(tmp_path / "cache"),
+                "--boxes",
+                str(tmp_path / "b.csv"),
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "gives several people per frame" in err[0] and "triangulated:SOURCE" in err[0]
     assert not (tmp_path / "cache").exists()

@@ -33,7 +33,9 @@ def test_smoothing_beats_per_frame_and_fills_short_gaps():
     sm = smooth_trajectories(noisy, conf, fps, cutoff_hz=4.0, max_gap_s=0.5)
     e = np.linalg.norm(noisy - X, axis=-1)
     e_temp = np.nanmean(np.linalg.norm(sm - X, axis=-1))
-    assert e_temp < 0.4 * np.nanmean(e) and e_temp < 0.7 * np.nanmean(e[~out])  # better than the inliers alone
+    assert e_temp < 0.4 * np.nanmean(e) and e_temp < 0.7 * np.nanmean(
+        e[~out]
+    )  # better than the inliers alone
     plain = smooth_trajectories(noisy, conf, fps, cutoff_hz=4.0, max_gap_s=0.5, iters=1)  # not robust
     assert e_temp < 0.6 * np.nanmean(np.linalg.norm(plain - X, axis=-1))
     gap = np.linalg.norm(sm[100:106, 2] - X[100:106, 2], axis=-1)

@@ -23,16 +23,21 @@ def cohort(tmp_path_factory):
     from mvbench.synth import SynthConfig, write_cohort
 
     path = tmp_path_factory.mktemp("cohort")
-    write_cohort(path, SynthConfig(subjects=2, train_subjects=4, frames=120, cameras=3,
-                                   recordings_per_session=1, seed=3), overwrite=True)
+    write_cohort(
+        path,
+        SynthConfig(subjects=2, train_subjects=4, frames=120, cameras=3, recordings_per_session=1, seed=3),
+        overwrite=True,
+    )
     return path
 
 
 def _cfg(cohort, **over):
-    base = dict(data={"crop_hw": [32, 24], "mesh_spacing_mm": 30.0},
-                optim={"batch_size": 2, "steps": 4, "warmup_steps": 1, "lr": 1e-3},
-                features={"token_dim": 32, "hidden": 32},
-                train={"val_every": 2, "val_batches": 1, "log_every": 1, "ckpt_every": 2, "progress": False})
+    base = dict(
+        data={"crop_hw": [32, 24], "mesh_spacing_mm": 30.0},
+        optim={"batch_size": 2, "steps": 4, "warmup_steps": 1, "lr": 1e-3},
+        features={"token_dim": 32, "hidden": 32},
+        train={"val_every": 2, "val_batches": 1, "log_every": 1, "ckpt_every": 2, "progress": False},
+    )
     for k, v in over.items():
         base.setdefault(k, {}).update(v)
     return demo_config(cohort, **base)
@@ -158,7 +163,7 @@ def test_kill_and_resume_is_bit_identical(runs):
     steps_b = [int(r["step"]) for r in csv.DictReader(open(root / "b" / "log.csv")) if r["split"] == "train"]
     from distill.losses import loss_weights
 
-    n_rows = len(loss_weights(runs[0].loss)) + 1                 # every weighted term + total
+    n_rows = len(loss_weights(runs[0].loss)) + 1  # every weighted term + total
     assert sorted(set(steps_b)) == [1, 2, 3, 4] and len(steps_b) == len(set(steps_b)) * n_rows
 
 
@@ -170,12 +175,16 @@ def test_strong_prior_pulls_shape_and_scale_toward_the_prior(cohort, tmp_path):
     from distill import components
     from distill.train import train
 
-    over = dict(optim={"lr": 3e-3, "steps": 8, "warmup_steps": 1}, train={"train_shape_scale": True, "val_every": 8})
+    over = dict(
+        optim={"lr": 3e-3, "steps": 8, "warmup_steps": 1}, train={"train_shape_scale": True, "val_every": 8}
+    )
     strong_cfg = _cfg(cohort, loss={"lambda_ss": 5.0}, **over)
     strong = train(strong_cfg, tmp_path / "strong")
     free = train(_cfg(cohort, loss={"lambda_ss": 0.0}, **over), tmp_path / "free")
     rows = list(csv.DictReader(open(tmp_path / "strong" / "log.csv")))
-    start = next(float(r["value"]) for r in rows if r["split"] == "val" and r["step"] == "0" and r["term"] == "prior")
+    start = next(
+        float(r["value"]) for r in rows if r["split"] == "val" and r["step"] == "0" and r["term"] == "prior"
+    )
     print("prior: base", start, "strong", strong.val_terms["prior"], "free", free.val_terms["prior"])
     assert strong.val_terms["prior"] < 0.8 * start
     assert strong.val_terms["prior"] < 0.6 * free.val_terms["prior"]
@@ -215,8 +224,8 @@ def test_two_devices_match_one(cohort, tmp_path):
                           features={{"token_dim": 32, "hidden": 32}},
                           train={{"val_every": 2, "val_batches": 1, "log_every": 1, "ckpt_every": 2, "progress": False}})
         assert jax.local_device_count() == 2
-        two = train(cfg, {str(tmp_path / 'two')!r})
-        one = train(cfg, {str(tmp_path / 'one')!r}, devices=jax.local_devices()[:1])
+        two = train(cfg, {str(tmp_path / "two")!r})
+        one = train(cfg, {str(tmp_path / "one")!r}, devices=jax.local_devices()[:1])
         d = max(float(np.abs(np.asarray(a) - np.asarray(b)).max()) for a, b in
                 zip(jax.tree_util.tree_leaves(two.head), jax.tree_util.tree_leaves(one.head)))
         print("MAXDIFF", d)
@@ -241,10 +250,14 @@ def test_short_run_improves_heldout_infants(tmp_path):
     from mvbench.synth import SynthConfig, write_cohort
 
     cohort = tmp_path / "cohort"
-    write_cohort(cohort, SynthConfig(subjects=2, train_subjects=6, frames=200, cameras=3,
-                                     recordings_per_session=1, seed=0), overwrite=True)
-    cfg = demo_config(cohort, optim={"steps": 150},
-                      train={"val_every": 150, "ckpt_every": 150, "progress": False})
+    write_cohort(
+        cohort,
+        SynthConfig(subjects=2, train_subjects=6, frames=200, cameras=3, recordings_per_session=1, seed=0),
+        overwrite=True,
+    )
+    cfg = demo_config(
+        cohort, optim={"steps": 150}, train={"val_every": 150, "ckpt_every": 150, "progress": False}
+    )
     cfg_path = tmp_path / "train.toml"
     cfg_path.write_text(dump_config(cfg.absolute()))
     train(cfg, tmp_path / "run")

@@ -12,8 +12,16 @@ from mvbench.triangulation import (
     write_triangulation,
 )
 
-from helpers import (add_outliers, err3d, make_rig, observe, reference_published, run_cli, triangulate_weighted,
-                     write_session)
+from helpers import (
+    add_outliers,
+    err3d,
+    make_rig,
+    observe,
+    reference_published,
+    run_cli,
+    triangulate_weighted,
+    write_session,
+)
 
 
 @pytest.mark.parametrize("method,refine", [("dlt", False), ("robust", False), ("robust", True)])
@@ -127,8 +135,12 @@ def test_a_camera_moved_in_place_is_not_served_from_the_kernel_rig_cache():
     np.testing.assert_allclose(before, X, atol=1e-6)
     rig.cameras[1].t[0] += 40.0  # in place
     moved = triangulate(rig, kp).points
-    fresh = triangulate(type(rig)([type(c)(c.name, c.size, c.K.copy(), c.dist.copy(), c.R.copy(), c.t.copy())
-                                   for c in rig.cameras]), kp).points
+    fresh = triangulate(
+        type(rig)(
+            [type(c)(c.name, c.size, c.K.copy(), c.dist.copy(), c.R.copy(), c.t.copy()) for c in rig.cameras]
+        ),
+        kp,
+    ).points
     assert np.max(np.abs(moved - before)) > 1.0
     np.testing.assert_array_equal(moved, fresh)
 
@@ -165,6 +177,7 @@ def test_single_camera_rig_gives_nan_not_exception():
 
 
 # ---- the published method, against its slow, obvious reference (helpers.reference_published) ----
+
 
 def test_refine_false_matches_per_point_reference():
     rig = make_rig(6, seed=15)
@@ -236,8 +249,17 @@ def test_write_read_roundtrip_and_bad_file(tmp_path):
     kp[:2, 0, 0, 2] = 0
     tri = triangulate(rig, kp)
     p = tmp_path / "triangulated" / "sapiens.npz"
-    write_triangulation(p, tri, np.arange(0, 50, 10), "coco17", rig.names, method="robust", sigma_mm=150.0,
-                        conf_gate=0.5, refine=True)
+    write_triangulation(
+        p,
+        tri,
+        np.arange(0, 50, 10),
+        "coco17",
+        rig.names,
+        method="robust",
+        sigma_mm=150.0,
+        conf_gate=0.5,
+        refine=True,
+    )
     back, meta = read_triangulation(p)
     np.testing.assert_array_equal(back.points, tri.points)
     np.testing.assert_allclose(back.weights, tri.weights, rtol=1e-6)
@@ -254,12 +276,15 @@ def test_write_read_roundtrip_and_bad_file(tmp_path):
 
 # ---- CLI -------------------------------------------------------------------------------------
 
+
 def test_cli_triangulates_recording_with_frames_missing_in_one_camera(tmp_path, capsys):
     rig = make_rig(4, seed=30, dist=(-0.1, 0.01, 0, 0, 0))
     X = np.random.default_rng(31).normal(0, 300, (12, 17, 3))
     frames = [np.arange(12), np.arange(12), np.arange(12), np.arange(0, 12, 2)]  # cam 4 lacks odd frames
     sess = write_session(tmp_path, rig, X, frames)
-    assert run_cli(["triangulate", str(sess / "rec01"), "--source", "sapiens", "--stride", "2", "--refine"]) == 0
+    assert (
+        run_cli(["triangulate", str(sess / "rec01"), "--source", "sapiens", "--stride", "2", "--refine"]) == 0
+    )
     assert "points/s" in capsys.readouterr().out
     tri, meta = read_triangulation(sess / "rec01" / "triangulated" / "sapiens.npz")
     np.testing.assert_array_equal(meta["frame_index"], np.arange(0, 60, 10))

@@ -33,7 +33,7 @@ def test_gate_and_undistortion_match_opencv(dist):
     kp[0, :5, 0] = np.nan
     kp[1, 5:10, 2] = np.inf
     d = np.zeros(8)
-    d[:len(dist)] = dist
+    d[: len(dist)] = dist
     dist8 = np.tile(d, (C, 1))
     intr = np.tile([Kmat[0, 0], Kmat[1, 1], Kmat[0, 2], Kmat[1, 2], 0.0], (C, 1))
     B = N
@@ -116,14 +116,30 @@ def _pair_points_of_the_kernel(rig, kp):
         pu, pv, pc = np.empty((C, B)), np.empty((C, B)), np.empty(B)
         xs, ys, res, m = np.empty((C, B)), np.empty((C, B)), np.empty((C, B)), np.empty((C, B))
         G, Q, qm = np.empty((C, 10 * B)), np.empty((3, K, B), np.float32), np.empty((K, B), np.float32)
-        scratch = (np.empty((14, B)), np.empty((2, B), np.int64), np.empty((14, B), np.float32),
-                   np.empty((2, B), np.int64))
+        scratch = (
+            np.empty((14, B)),
+            np.empty((2, B), np.int64),
+            np.empty((14, B), np.float32),
+            np.empty((2, B), np.int64),
+        )
         for n0 in range(0, N, B):
             nb_ = min(N, n0 + B) - n0
             gate_block(kp, n0, nb_, 0.5, krig, pu, pv, pc, xs, ys, res, m)
             normal_block(xs, ys, m, krig, nb_, G)
-            pairs_block(G, m, pa, pb, nb_, Q, qm, krig, True, np.empty((2, 4, 4)), np.empty(16 * B, np.float32),
-                        scratch)
+            pairs_block(
+                G,
+                m,
+                pa,
+                pb,
+                nb_,
+                Q,
+                qm,
+                krig,
+                True,
+                np.empty((2, 4, 4)),
+                np.empty(16 * B, np.float32),
+                scratch,
+            )
             for i in range(K):
                 for j in range(nb_):
                     qm_out[n0 + j, i] = qm[i, j]
@@ -149,7 +165,9 @@ def test_pair_points_match_the_two_view_svd_on_inconsistent_data():
     cams = list(rig.cameras)
     c0 = cams[0]
     turn = cv2.Rodrigues(np.array([0.0, np.radians(3.0), 0.0]))[0]
-    cams[1] = dataclasses.replace(c0, name="cam_near", R=c0.R @ turn.T, t=c0.t)  # cam 0 turned 3° about the origin
+    cams[1] = dataclasses.replace(
+        c0, name="cam_near", R=c0.R @ turn.T, t=c0.t
+    )  # cam 0 turned 3° about the origin
     rig = Rig(cams)
     X = np.random.default_rng(52).normal(0, 300, (600, 3))
     kp = observe(rig, X, noise_px=2.0, seed=53)
@@ -157,9 +175,17 @@ def test_pair_points_match_the_two_view_svd_on_inconsistent_data():
     kp[3, :, :2] += (-13.0, -10.0)
     kp, _ = add_outliers(kp, frac=0.05, seed=54)
     Q, valid, pairs = _pair_points_of_the_kernel(rig, kp)
-    xy = np.stack([cv2.undistortPoints(np.ascontiguousarray(kp[c, :, None, :2]), cam.K, cam.dist,
-                                       criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-14))[:, 0]
-                   for c, cam in enumerate(rig.cameras)])
+    xy = np.stack(
+        [
+            cv2.undistortPoints(
+                np.ascontiguousarray(kp[c, :, None, :2]),
+                cam.K,
+                cam.dist,
+                criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-14),
+            )[:, 0]
+            for c, cam in enumerate(rig.cameras)
+        ]
+    )
     err = []
     for k, (a, b) in enumerate(pairs):
         rows = []
@@ -187,7 +213,7 @@ def test_refinement_weights_match_a_float64_reprojection():
     pub = triangulate(rig, kp, refine=False).points
     one = triangulate(rig, kp, refine=True, sigma_px=10.0, refine_iters=1)
     e2 = np.sum((rig.project(pub) - kp[..., :2]) ** 2, axis=-1)
-    ref = np.where(kp[..., 2] >= 0.5, np.exp(-e2 / 10.0 ** 2), 0.0)
+    ref = np.where(kp[..., 2] >= 0.5, np.exp(-e2 / 10.0**2), 0.0)
     assert np.max(np.abs(one.weights - ref)) < 1e-4  # float32: ~2e-4 px of reprojection
     assert np.min(ref[ref > 0]) < 0.01 and np.max(ref) > 0.9
     # adaptive: per camera, the published weight × exp(−|r − b_c|²/σ_c²), b_c the camera's median
@@ -197,7 +223,9 @@ def test_refinement_weights_match_a_float64_reprojection():
     use = kp[..., 2] >= 0.5
     b = np.stack([np.median(r[c][use[c]], axis=0) for c in range(6)])
     e2b = np.sum((r - b[:, None]) ** 2, axis=-1)
-    sig = np.array([max(3.0, 8.0 * np.median(np.sqrt(e2b[c][use[c]])) / np.sqrt(2 * np.log(2))) for c in range(6)])
+    sig = np.array(
+        [max(3.0, 8.0 * np.median(np.sqrt(e2b[c][use[c]])) / np.sqrt(2 * np.log(2))) for c in range(6)]
+    )
     np.testing.assert_allclose(ada.sigma_px, sig, rtol=1e-6)  # the kernel keeps the residuals in float32
     w_pub = triangulate(rig, kp).weights
     ref = np.where(use, w_pub * np.exp(-e2b / sig[:, None] ** 2), 0.0)
@@ -222,7 +250,7 @@ def test_points_are_independent_of_their_position_in_the_batch(refine):
     np.testing.assert_allclose(shuf.points, full.points[perm], atol=1e-6)
     np.testing.assert_allclose(shuf.weights, full.weights[:, perm], atol=1e-6)
     for n in (0, 499, 901, 960):
-        one = triangulate(rig, kp[:, n:n + 1], **kw)
+        one = triangulate(rig, kp[:, n : n + 1], **kw)
         np.testing.assert_allclose(one.points[0], full.points[n], atol=1e-6)
         assert one.n_cameras[0] == full.n_cameras[n]
     assert full.n_failed == 50 and np.all(full.n_cameras[950:] == 1)
@@ -238,8 +266,9 @@ def test_kernel_cache_is_refreshed_when_any_source_changes(tmp_path):
     import textwrap
 
     (tmp_path / "callee.py").write_text("import numba\n\n@numba.njit(cache=True)\ndef g():\n    return 1\n")
-    (tmp_path / "caller.py").write_text("import numba\nfrom callee import g\n\n"
-                                        "@numba.njit(cache=True)\ndef f():\n    return g()\n")
+    (tmp_path / "caller.py").write_text(
+        "import numba\nfrom callee import g\n\n@numba.njit(cache=True)\ndef f():\n    return g()\n"
+    )
     script = textwrap.dedent(f"""
         import sys
         from pathlib import Path
@@ -253,7 +282,9 @@ def test_kernel_cache_is_refreshed_when_any_source_changes(tmp_path):
 
     def run(mode):
         env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba-cache"))
-        out = subprocess.run([sys.executable, "-c", script, mode], capture_output=True, text=True, env=env, check=True)
+        out = subprocess.run(
+            [sys.executable, "-c", script, mode], capture_output=True, text=True, env=env, check=True
+        )
         return out.stdout.split()
 
     assert run("refresh") == ["True", "1"]  # no stamp yet
@@ -268,11 +299,18 @@ def test_branch_free_exp_matches_libm():
     """The kernels' vectorisable float32 exp (the published weights' and the refinement's) against
     numpy's float64 exp on [−800, 0]: within 2.5e-7 relative, exactly 0 below the subnormal
     threshold, NaN kept, exp(0) = 1."""
-    from mvbench.triangulation._kernels._weights import (EXP32_F, EXP32_I, F32_EXP_MIN, F32_INV_FACTORIAL,
-                                                         exp_nonpos)
+    from mvbench.triangulation._kernels._weights import (
+        EXP32_F,
+        EXP32_I,
+        F32_EXP_MIN,
+        F32_INV_FACTORIAL,
+        exp_nonpos,
+    )
 
     rng = np.random.default_rng(70)
-    x = -np.concatenate([rng.exponential(2.0, 5000), rng.uniform(0.0, 800.0, 5000), [0.0, 87.3, 87.4, np.inf]])
+    x = -np.concatenate(
+        [rng.exponential(2.0, 5000), rng.uniform(0.0, 800.0, 5000), [0.0, 87.3, 87.4, np.inf]]
+    )
     x = np.append(x, np.nan)
     xf = x.astype(np.float32)
     out, scratch = np.empty_like(xf), xf.copy()

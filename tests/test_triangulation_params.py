@@ -9,21 +9,36 @@ import numpy as np
 import pytest
 
 from helpers import make_rig, npz_arrays, observe, run_cli, write_session
-from mvbench.triangulation import (SessionOptions, TriangulationParams, read_triangulation, triangulate,
-                                   triangulate_recordings, write_triangulation)
+from mvbench.triangulation import (
+    SessionOptions,
+    TriangulationParams,
+    read_triangulation,
+    triangulate,
+    triangulate_recordings,
+    write_triangulation,
+)
 
 PUBLISHED = "robust published (σ 150 mm, gate 0.5, homogeneous DLT)"
 DESCRIPTIONS = [
     (TriangulationParams(), PUBLISHED),
     (TriangulationParams(method="dlt", conf_gate=0.3), "confidence-weighted DLT (gate 0.3, homogeneous DLT)"),
-    (TriangulationParams(method="dlt", refine=True, solve="inhomogeneous"),
-     "confidence-weighted DLT (gate 0.5, inhomogeneous DLT)"),
-    (TriangulationParams(sigma_mm=120.0, conf_gate=0.4, solve="inhomogeneous"),
-     "robust published (σ 120 mm, gate 0.4, inhomogeneous DLT)"),
-    (TriangulationParams(refine=True), "robust + pixel refinement (σ 150 mm, gate 0.5, homogeneous DLT; "
-                                       "σ_px adaptive per camera (k 8, floor 3 px), 2 rounds)"),
-    (TriangulationParams(refine=True, sigma_px=10.0, refine_iters=3),
-     "robust + pixel refinement (σ 150 mm, gate 0.5, homogeneous DLT; σ_px 10 px fixed, 3 rounds)"),
+    (
+        TriangulationParams(method="dlt", refine=True, solve="inhomogeneous"),
+        "confidence-weighted DLT (gate 0.5, inhomogeneous DLT)",
+    ),
+    (
+        TriangulationParams(sigma_mm=120.0, conf_gate=0.4, solve="inhomogeneous"),
+        "robust published (σ 120 mm, gate 0.4, inhomogeneous DLT)",
+    ),
+    (
+        TriangulationParams(refine=True),
+        "robust + pixel refinement (σ 150 mm, gate 0.5, homogeneous DLT; "
+        "σ_px adaptive per camera (k 8, floor 3 px), 2 rounds)",
+    ),
+    (
+        TriangulationParams(refine=True, sigma_px=10.0, refine_iters=3),
+        "robust + pixel refinement (σ 150 mm, gate 0.5, homogeneous DLT; σ_px 10 px fixed, 3 rounds)",
+    ),
 ]
 
 
@@ -63,8 +78,9 @@ def test_meta_round_trips_through_a_file(tmp_path, params):
     assert TriangulationParams.from_meta(meta) == params
     assert TriangulationParams.from_meta(params.to_meta(meta["sigma_px"])) == params  # no settings line
     # settings without effect are not recorded: they come back as the defaults
-    assert TriangulationParams.from_meta(TriangulationParams(method="dlt", refine=True, sigma_px=3.0)
-                                         .to_meta(np.full(3, np.nan))) == TriangulationParams(method="dlt")
+    assert TriangulationParams.from_meta(
+        TriangulationParams(method="dlt", refine=True, sigma_px=3.0).to_meta(np.full(3, np.nan))
+    ) == TriangulationParams(method="dlt")
 
 
 def test_an_adaptive_scale_equal_in_every_camera_stays_adaptive():
@@ -83,8 +99,12 @@ def test_triangulate_takes_params_or_their_fields():
     for fields in (dict(method="dlt", conf_gate=0.4), dict(refine=True, sigma_px=8.0), dict(sigma_mm=60.0)):
         a = triangulate(rig, kp, TriangulationParams(**fields))
         b = triangulate(rig, kp, **fields)
-        c = triangulate(rig, kp, TriangulationParams(method="dlt", sigma_mm=1.0), **{"method": "robust",
-                                                                                      "sigma_mm": 150.0, **fields})
+        c = triangulate(
+            rig,
+            kp,
+            TriangulationParams(method="dlt", sigma_mm=1.0),
+            **{"method": "robust", "sigma_mm": 150.0, **fields},
+        )
         np.testing.assert_array_equal(a.points, b.points)
         np.testing.assert_array_equal(a.points, c.points)
     assert not np.array_equal(triangulate(rig, kp, conf_gate=0.6).points, triangulate(rig, kp).points)
@@ -105,8 +125,9 @@ def test_triangulate_recordings_writes_what_the_cli_writes(tmp_path):
     assert run_cli(["triangulate", str(sess), "--source", "sapiens", *args]) == 0
     params = TriangulationParams(refine=True)
     seen = []
-    run = triangulate_recordings(py, "sapiens", params, SessionOptions(stride=2, temporal_hz=5.0),
-                                 on_recording=seen.append)
+    run = triangulate_recordings(
+        py, "sapiens", params, SessionOptions(stride=2, temporal_hz=5.0), on_recording=seen.append
+    )
     assert [r.recording for r in run.recordings] == ["infant01/s1/rec01"] and seen == run.recordings
     done = run.recordings[0]
     cli_file = sess / "rec01" / "triangulated" / "sapiens.npz"
@@ -117,7 +138,9 @@ def test_triangulate_recordings_writes_what_the_cli_writes(tmp_path):
     assert done.cameras_csv.read_text() == cli_file.with_name("sapiens.cameras.csv").read_text()
     assert TriangulationParams.from_meta(read_triangulation(done.path)[1]) == params
     assert done.settings == str(want["settings"])
-    assert done.summary.startswith(f"infant01/s1/rec01: 15 frames × 17 keypoints, {done.counts.points:,} points at ")
+    assert done.summary.startswith(
+        f"infant01/s1/rec01: 15 frames × 17 keypoints, {done.counts.points:,} points at "
+    )
     assert done.summary.endswith(f"→ {done.path}") and params.describe() in done.summary
     np.testing.assert_array_equal(done.triangulation.points, want["points"])
     # made with other settings: refused before anything is written, unless forced

@@ -11,8 +11,17 @@ import pytest
 
 from mvbench.errors import InputError
 from mvbench.keypoints import KeypointSet
-from mvbench.triangulation import (Triangulation, camera_diagnostics, diagnostics_csv, failure_counts, on_grid,
-                                   regular_grid, smooth_on_grid, stack_cameras, triangulate)
+from mvbench.triangulation import (
+    Triangulation,
+    camera_diagnostics,
+    diagnostics_csv,
+    failure_counts,
+    on_grid,
+    regular_grid,
+    smooth_on_grid,
+    stack_cameras,
+    triangulate,
+)
 
 
 def _kp(frames, value, J=2, layout="coco17"):
@@ -58,8 +67,13 @@ def _line_triangulation(frames, J=2, C=3):
     f = np.asarray(frames, float)
     pts = np.stack([2.0 * f, -1.0 * f + 5, 0.5 * f], -1)[:, None, :] + 100.0 * np.arange(J)[None, :, None]
     T = len(frames)
-    return Triangulation(points=pts, weights=np.ones((C, T, J)), confidence=np.ones((T, J)),
-                         n_cameras=np.full((T, J), C), n_failed=0)
+    return Triangulation(
+        points=pts,
+        weights=np.ones((C, T, J)),
+        confidence=np.ones((T, J)),
+        n_cameras=np.full((T, J), C),
+        n_failed=0,
+    )
 
 
 def test_smooth_on_grid_fills_a_short_gap_and_keeps_a_long_one():
@@ -89,8 +103,13 @@ def test_failure_counts_leave_out_joints_never_detected():
     pts[:, 2] = np.nan  # never detected: not counted
     ncam = np.full((T, J), 3)
     ncam[0, 0], ncam[:, 2] = 1, 0
-    tri = Triangulation(points=pts, weights=np.ones((C, T, J)), confidence=np.ones((T, J)), n_cameras=ncam,
-                        n_failed=int(np.isnan(pts[..., 0]).sum()))
+    tri = Triangulation(
+        points=pts,
+        weights=np.ones((C, T, J)),
+        confidence=np.ones((T, J)),
+        n_cameras=ncam,
+        n_failed=int(np.isnan(pts[..., 0]).sum()),
+    )
     cnt = failure_counts(kp2d, tri)
     assert (cnt.points, cnt.failed, cnt.too_few_cameras, cnt.degenerate) == (8, 2, 1, 1)
     assert (cnt.never_detected, cnt.joints) == (1, 3)

@@ -16,15 +16,17 @@ from helpers import read_frames
 
 def _psnr(a, b):
     mse = np.mean((a.astype(np.float64) - b.astype(np.float64)) ** 2)
-    return 10 * np.log10(255.0 ** 2 / mse)
+    return 10 * np.log10(255.0**2 / mse)
 
 
 def _scene(t, h=90, w=161):
     """A smooth moving pattern (BGR) with a hard-edged square: something a codec must keep."""
     y, x = np.mgrid[0:h, 0:w]
-    img = np.stack([128 + 100 * np.sin((x + 3 * t) / 9.0), 128 + 100 * np.cos((y - 2 * t) / 7.0),
-                    np.full((h, w), 90.0)], -1)
-    img[20:50, 30 + t:60 + t] = 250
+    img = np.stack(
+        [128 + 100 * np.sin((x + 3 * t) / 9.0), 128 + 100 * np.cos((y - 2 * t) / 7.0), np.full((h, w), 90.0)],
+        -1,
+    )
+    img[20:50, 30 + t : 60 + t] = 250
     return img.clip(0, 255).astype(np.uint8)
 
 
@@ -46,7 +48,9 @@ def test_colour_frames_round_trip_with_odd_sizes_padded(tmp_path, codec):
 def test_h264_board_video_is_far_smaller_and_its_error_below_the_sensor_noise(tmp_path):
     rig = ring_rig(1, size=(640, 480), seed=3)
     spec = "charuco:7x5:60:45:DICT_6X6_250"
-    noisy = [im for im, _ in render_board_images(rig, spec, n_frames=16, seed=1)["cam01"]]  # σ = 2 grey levels
+    noisy = [
+        im for im, _ in render_board_images(rig, spec, n_frames=16, seed=1)["cam01"]
+    ]  # σ = 2 grey levels
     clean = [im for im, _ in render_board_images(rig, spec, n_frames=16, seed=1, noise_sigma=0.0)["cam01"]]
     h264, mp4v = tmp_path / "h264.mp4", tmp_path / "mp4v.mp4"
     write_video(h264, noisy, 30.0, codec="h264", crf=20)

@@ -45,11 +45,18 @@ MAX_PARAMS = 8
 CLI_MAX_LINES = 160
 #: files that run without mvbench (so cannot use its infrastructure), with the reason: not counted
 #: as infrastructure owners, listed apart
-STANDALONE = {"distill/convert_mhr.py": "runs without mvbench, in the official MHR stack's Python 3.12 "
-                                        "environment (mvbench's own call stages its output through _atomic)"}
+STANDALONE = {
+    "distill/convert_mhr.py": "runs without mvbench, in the official MHR stack's Python 3.12 "
+    "environment (mvbench's own call stages its output through _atomic)"
+}
 #: the kernels and lens core, besides any path containing ``_kernels`` and the CLI package
-CORE = ("mvbench/lens.py", "mvbench/_eig4.py", "mvbench/metrics/_horn.py", "mvbench/metrics/_counts.py",
-        "mvbench/_packing.py")
+CORE = (
+    "mvbench/lens.py",
+    "mvbench/_eig4.py",
+    "mvbench/metrics/_horn.py",
+    "mvbench/metrics/_counts.py",
+    "mvbench/_packing.py",
+)
 
 
 class Import(NamedTuple):
@@ -132,8 +139,10 @@ class _ImportVisitor(ast.NodeVisitor):
         if node.level:
             parts = self.package.split(".")
             base = ".".join(parts[: len(parts) - node.level + 1] + ([node.module] if node.module else []))
-        targets = [f"{base}.{a.name}" if f"{base}.{a.name}" in self.known else self._resolve(base)
-                   for a in node.names]
+        targets = [
+            f"{base}.{a.name}" if f"{base}.{a.name}" in self.known else self._resolve(base)
+            for a in node.names
+        ]
         self._add(targets, node.lineno, [a.asname or a.name for a in node.names])
 
     def visit_FunctionDef(self, node) -> None:
@@ -172,8 +181,13 @@ def find_imports(root: Path, packages=PACKAGES) -> list[Import]:
     found = []
     for module, path in files.items():
         tree = _parse(path)
-        registrars = {n.value.id for n in ast.walk(tree) if isinstance(n, ast.Attribute)
-                      and n.attr in ("command", "add_typer") and isinstance(n.value, ast.Name)}
+        registrars = {
+            n.value.id
+            for n in ast.walk(tree)
+            if isinstance(n, ast.Attribute)
+            and n.attr in ("command", "add_typer")
+            and isinstance(n.value, ast.Name)
+        }
         visitor = _ImportVisitor(module, path.name == "__init__.py", set(files), registrars)
         visitor.visit(tree)
         found += visitor.found
@@ -228,8 +242,14 @@ def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 def registration_edges(imports: list[Import]) -> set[tuple[str, str]]:
     """Module-level imports, between CLI modules, of the app a command registers on."""
-    return {(i.source, i.target) for i in imports if i.kind == "module" and i.registers
-            and i.source.startswith(CLI + ".") and (i.target + ".").startswith(CLI + ".")}
+    return {
+        (i.source, i.target)
+        for i in imports
+        if i.kind == "module"
+        and i.registers
+        and i.source.startswith(CLI + ".")
+        and (i.target + ".").startswith(CLI + ".")
+    }
 
 
 def _functions(node: ast.AST, prefix: str = ""):
@@ -262,8 +282,10 @@ def wide_functions(root: Path, packages=PACKAGES, limit: int = MAX_PARAMS) -> li
 
 def cli_sizes(root: Path) -> list[tuple[str, int]]:
     """``(path, lines)`` of each ``mvbench/cli/*.py``, longest first."""
-    sizes = [(p.relative_to(root).as_posix(), len(p.read_text(encoding="utf-8").splitlines()))
-             for p in (root / "mvbench" / "cli").glob("*.py")]
+    sizes = [
+        (p.relative_to(root).as_posix(), len(p.read_text(encoding="utf-8").splitlines()))
+        for p in (root / "mvbench" / "cli").glob("*.py")
+    ]
     return sorted(sizes, key=lambda s: (-s[1], s[0]))
 
 
@@ -303,19 +325,30 @@ def _file_facts(tree: ast.Module) -> dict:
     progress = _bound(tree, "rich.progress", "Progress") | {"rich.progress.Progress"}
     calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call)]
     called = [ast.unparse(c.func).rpartition(".") for c in calls]  # (receiver, ".", name)
-    options = [t.id for node in tree.body if isinstance(node, (ast.Assign, ast.AnnAssign))
-               and _option_keys(node.value) & {"cache", "nogil"}
-               for t in getattr(node, "targets", [getattr(node, "target", None)]) if isinstance(t, ast.Name)]
+    options = [
+        t.id
+        for node in tree.body
+        if isinstance(node, (ast.Assign, ast.AnnAssign)) and _option_keys(node.value) & {"cache", "nogil"}
+        for t in getattr(node, "targets", [getattr(node, "target", None)])
+        if isinstance(t, ast.Name)
+    ]
     return {
-        "hashlib": any(isinstance(n, ast.Import) and any(a.name == "hashlib" for a in n.names)
-                       or isinstance(n, ast.ImportFrom) and n.module == "hashlib" for n in ast.walk(tree)),
+        "hashlib": any(
+            isinstance(n, ast.Import)
+            and any(a.name == "hashlib" for a in n.names)
+            or isinstance(n, ast.ImportFrom)
+            and n.module == "hashlib"
+            for n in ast.walk(tree)
+        ),
         "file_moves": any(_moves(c, os_names) for c in calls),
         "progress_bars": any("".join(c) in progress for c in called),
         "video_capture": any(r in cv2_names and n == "VideoCapture" for r, _, n in called),
         "numba_options": options,
         "toml_load": any(r in toml_names and n in ("load", "loads") for r, _, n in called),
-        "invalid_toml": any(isinstance(n, ast.Constant) and isinstance(n.value, str)
-                            and "invalid toml" in n.value.lower() for n in ast.walk(tree)),
+        "invalid_toml": any(
+            isinstance(n, ast.Constant) and isinstance(n.value, str) and "invalid toml" in n.value.lower()
+            for n in ast.walk(tree)
+        ),
     }
 
 
@@ -327,10 +360,16 @@ def infrastructure(root: Path, packages=PACKAGES) -> dict[str, list[str]]:
         if rel in STANDALONE:
             continue
         for key, value in _file_facts(_parse(path)).items():
-            owner = (key == "file_moves" and rel == "mvbench/_atomic.py"
-                     or key == "video_capture" and rel == "mvbench/video.py"
-                     or key in ("toml_load", "invalid_toml") and rel == "mvbench/_toml.py"
-                     or key == "progress_bars" and rel.startswith("mvbench/cli/"))
+            owner = (
+                key == "file_moves"
+                and rel == "mvbench/_atomic.py"
+                or key == "video_capture"
+                and rel == "mvbench/video.py"
+                or key in ("toml_load", "invalid_toml")
+                and rel == "mvbench/_toml.py"
+                or key == "progress_bars"
+                and rel.startswith("mvbench/cli/")
+            )
             if key == "numba_options":
                 found.setdefault(key, []).extend(f"{rel}:{name}" for name in value)
             else:
@@ -351,24 +390,43 @@ def measure(root: Path, packages=PACKAGES) -> dict:
     over = [s["path"] for s in sizes if s["over"]]
     targets = [
         ("cycles outside the CLI's command registration", len(residual), not residual),
-        (f"functions with > {MAX_PARAMS} parameters outside kernels and lens core", len(outside_core),
-         len(outside_core) <= MAX_PARAMS),
+        (
+            f"functions with > {MAX_PARAMS} parameters outside kernels and lens core",
+            len(outside_core),
+            len(outside_core) <= MAX_PARAMS,
+        ),
         ("library modules drawing a progress bar", len(infra["progress_bars"]), not infra["progress_bars"]),
         ("library files importing hashlib (<= 2)", len(infra["hashlib"]), len(infra["hashlib"]) <= 2),
         ("files moving files outside mvbench/_atomic.py", len(infra["file_moves"]), not infra["file_moves"]),
-        ("files opening a video outside mvbench/video.py", len(infra["video_capture"]), not infra["video_capture"]),
-        ("files reading TOML outside mvbench/_toml.py", len(infra["toml_load"]) + len(infra["invalid_toml"]),
-         not infra["toml_load"] and not infra["invalid_toml"]),
-        (f"CLI modules over {CLI_MAX_LINES} lines", len(over), not over)]
+        (
+            "files opening a video outside mvbench/video.py",
+            len(infra["video_capture"]),
+            not infra["video_capture"],
+        ),
+        (
+            "files reading TOML outside mvbench/_toml.py",
+            len(infra["toml_load"]) + len(infra["invalid_toml"]),
+            not infra["toml_load"] and not infra["invalid_toml"],
+        ),
+        (f"CLI modules over {CLI_MAX_LINES} lines", len(over), not over),
+    ]
     in_cli = [i for i in imports if (i.source + ".").startswith(CLI + ".")]
     return {
-        "imports": {"internal": sum(i.kind != "typing" for i in imports),
-                    "deferred": sum(i.kind == "deferred" for i in imports),
-                    "deferred_outside_cli": sum(i.kind == "deferred" for i in imports)
-                    - sum(i.kind == "deferred" for i in in_cli),
-                    "typing": sum(i.kind == "typing" for i in imports)},
-        "cycles": [{"modules": c, "deferred": c not in module_level,
-                    "registration": not any(set(r) <= set(c) for r in residual)} for c in runtime],
+        "imports": {
+            "internal": sum(i.kind != "typing" for i in imports),
+            "deferred": sum(i.kind == "deferred" for i in imports),
+            "deferred_outside_cli": sum(i.kind == "deferred" for i in imports)
+            - sum(i.kind == "deferred" for i in in_cli),
+            "typing": sum(i.kind == "typing" for i in imports),
+        },
+        "cycles": [
+            {
+                "modules": c,
+                "deferred": c not in module_level,
+                "registration": not any(set(r) <= set(c) for r in residual),
+            }
+            for c in runtime
+        ],
         "cycles_with_typing": cycles(import_graph(imports, kinds=("module", "deferred", "typing"))),
         "cycles_outside_registration": residual,
         "wide_functions": [str(w) for w in wide],
@@ -382,19 +440,29 @@ def measure(root: Path, packages=PACKAGES) -> dict:
 
 def _text(r: dict) -> str:
     imp, wide = r["imports"], r["wide_functions_outside_core"]
-    out = ["== import cycles ==",
-           f"internal imports: {imp['internal']} ({imp['deferred']} inside functions, "
-           f"{imp['deferred_outside_cli']} of those outside {CLI}); TYPE_CHECKING imports: {imp['typing']}",
-           f"cycles without TYPE_CHECKING imports: {len(r['cycles'])}"]
+    out = [
+        "== import cycles ==",
+        f"internal imports: {imp['internal']} ({imp['deferred']} inside functions, "
+        f"{imp['deferred_outside_cli']} of those outside {CLI}); TYPE_CHECKING imports: {imp['typing']}",
+        f"cycles without TYPE_CHECKING imports: {len(r['cycles'])}",
+    ]
     for c in r["cycles"]:
-        notes = [str(len(c["modules"]))] + ["through deferred imports"] * c["deferred"] \
+        notes = (
+            [str(len(c["modules"]))]
+            + ["through deferred imports"] * c["deferred"]
             + ["the CLI's command registration"] * c["registration"]
+        )
         out.append(f"  [{', '.join(notes)}] {' '.join(c['modules'])}")
-    for title, found in (("cycles with TYPE_CHECKING imports", r["cycles_with_typing"]),
-                         ("cycles left without the command registration", r["cycles_outside_registration"])):
+    for title, found in (
+        ("cycles with TYPE_CHECKING imports", r["cycles_with_typing"]),
+        ("cycles left without the command registration", r["cycles_outside_registration"]),
+    ):
         out += [f"{title}: {len(found)}"] + [f"  [{len(c)}] {' '.join(c)}" for c in found]
-    out += ["", f"== functions with more than {MAX_PARAMS} parameters ==",
-            f"all: {len(r['wide_functions'])}; outside kernels and lens core: {len(wide)}"]
+    out += [
+        "",
+        f"== functions with more than {MAX_PARAMS} parameters ==",
+        f"all: {len(r['wide_functions'])}; outside kernels and lens core: {len(wide)}",
+    ]
     out += [f"  {w}" + ("" if w in wide else "  [core]") for w in r["wide_functions"]]
     out += ["", "== CLI module sizes (lines) =="]
     out += [f"  {s['lines']:5d}  {s['path']}" + ("  over" if s["over"] else "") for s in r["cli_sizes"]]
@@ -409,8 +477,12 @@ def _text(r: dict) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--root", type=Path, default=Path(__file__).resolve().parent.parent,
-                        help="repository root (default: this script's parent's parent)")
+    parser.add_argument(
+        "--root",
+        type=Path,
+        default=Path(__file__).resolve().parent.parent,
+        help="repository root (default: this script's parent's parent)",
+    )
     parser.add_argument("--packages", default=",".join(PACKAGES), help="comma-separated packages to measure")
     parser.add_argument("--json", action="store_true", help="print the measurements as JSON")
     parser.add_argument("--check", action="store_true", help="exit 1 when a target is not met")

@@ -32,4 +32,6 @@ class FeatureSource(Protocol):
     name: str
     token_dim: int
 
-    def tokens(self, recording: Recording, camera: str, frame_index: np.ndarray, bbox: np.ndarray) -> np.ndarray: ...
+    def tokens(
+        self, recording: Recording, camera: str, frame_index: np.ndarray, bbox: np.ndarray
+    ) -> np.ndarray: ...

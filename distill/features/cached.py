@@ -33,8 +33,9 @@ def token_path(root: Path, recording: Recording, camera: str, ext: str = ".npz")
     return Path(root) / s.subject / s.name / recording.name / f"{camera}{ext}"
 
 
-def write_tokens(root: str | os.PathLike, recording: Recording, camera: str, frame_index: np.ndarray,
-                 tokens: np.ndarray) -> Path:
+def write_tokens(
+    root: str | os.PathLike, recording: Recording, camera: str, frame_index: np.ndarray, tokens: np.ndarray
+) -> Path:
     """Write one camera's tokens in the cached schema (atomically)."""
     path = token_path(root, recording, camera)
     io.save_npz(path, tokens=np.asarray(tokens, np.float32), frame_index=np.asarray(frame_index, np.int64))
@@ -79,8 +80,13 @@ class CachedFeatures:
         except (OSError, ValueError, KeyError) as exc:
             raise InputError(p, f"unreadable token file ({type(exc).__name__}: {exc})") from None
 
-    def tokens(self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " T"],
-               bbox: Float[np.ndarray, "T 4"] | None = None) -> np.ndarray:
+    def tokens(
+        self,
+        recording: Recording,
+        camera: str,
+        frame_index: Int[np.ndarray, " T"],
+        bbox: Float[np.ndarray, "T 4"] | None = None,
+    ) -> np.ndarray:
         frame_index = np.asarray(frame_index, np.int64)
         out = np.full((len(frame_index), self.token_dim), np.nan, np.float32)
         for ext in (".npz", ".npy"):

@@ -37,14 +37,28 @@ class CallableFeatures:
         except (TypeError, ValueError):
             self.takes_augment = False
 
-    def tokens(self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " T"],
-               bbox: Float[np.ndarray, "T 4"], augment: Photometric | None = None) -> np.ndarray:
-        kw = {"augment": list(augment) if augment is not None else [None] * len(frame_index)} \
-            if self.takes_augment else {}
-        out = np.asarray(self._fn(recording, camera, np.asarray(frame_index), np.asarray(bbox), **kw), np.float32)
+    def tokens(
+        self,
+        recording: Recording,
+        camera: str,
+        frame_index: Int[np.ndarray, " T"],
+        bbox: Float[np.ndarray, "T 4"],
+        augment: Photometric | None = None,
+    ) -> np.ndarray:
+        kw = (
+            {"augment": list(augment) if augment is not None else [None] * len(frame_index)}
+            if self.takes_augment
+            else {}
+        )
+        out = np.asarray(
+            self._fn(recording, camera, np.asarray(frame_index), np.asarray(bbox), **kw), np.float32
+        )
         if out.shape != (len(frame_index), self.token_dim):
-            raise InputError(None, f"feature function {self.name} returned {out.shape}, expected "
-                                   f"({len(frame_index)}, {self.token_dim})")
+            raise InputError(
+                None,
+                f"feature function {self.name} returned {out.shape}, expected "
+                f"({len(frame_index)}, {self.token_dim})",
+            )
         return out
 
 

@@ -70,7 +70,9 @@ class SAM3DBodyRunner:
             from sam_3d_body import SAM3DBodyEstimator
             from sam_3d_body.build_models import load_sam_3d_body
         except ImportError as exc:
-            raise InputError(checkpoint, f"SAM 3D Body is not installed ({exc}); install its package and torch") from None
+            raise InputError(
+                checkpoint, f"SAM 3D Body is not installed ({exc}); install its package and torch"
+            ) from None
         self._torch = torch
         model, cfg = load_sam_3d_body(str(checkpoint), device=device, mhr_path=str(mhr_path))
         self.model = model
@@ -91,15 +93,23 @@ class SAM3DBodyRunner:
         model.head_pose.register_forward_hook(pose_hook, with_kwargs=True)
         model.head_camera.register_forward_hook(cam_hook, with_kwargs=True)
 
-    def run(self, image_rgb: UInt8[np.ndarray, "H W 3"], boxes: Float[np.ndarray, "N 4"],
-            K: Float[np.ndarray, "3 3"]) -> tuple[Float[np.ndarray, "N D"], Float[np.ndarray, "N 522"]]:
+    def run(
+        self,
+        image_rgb: UInt8[np.ndarray, "H W 3"],
+        boxes: Float[np.ndarray, "N 4"],
+        K: Float[np.ndarray, "3 3"],
+    ) -> tuple[Float[np.ndarray, "N D"], Float[np.ndarray, "N 522"]]:
         self._pose, self._cam = [], []
         cam_int = self._torch.as_tensor(np.asarray(K, np.float32))[None]
-        self.estimator.process_one_image(np.asarray(image_rgb), bboxes=np.asarray(boxes, np.float32),
-                                         cam_int=cam_int, inference_type="body")
+        self.estimator.process_one_image(
+            np.asarray(image_rgb),
+            bboxes=np.asarray(boxes, np.float32),
+            cam_int=cam_int,
+            inference_type="body",
+        )
         if not self._pose or not self._cam:
             raise RuntimeError("SAM 3D Body ran but its heads were not called")
-        tok, pose = self._pose[-1]         # the last decoder layer's call
+        tok, pose = self._pose[-1]  # the last decoder layer's call
         return tok, np.concatenate([pose, self._cam[-1]], -1)
 
 
@@ -124,8 +134,13 @@ class SAM3DBodyFeatures:
         self.cache = None if cache is None else Path(cache)
         self.name = name
 
-    def compute(self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " T"],
-                bbox: Float[np.ndarray, "T 4"]) -> tuple[np.ndarray, np.ndarray]:
+    def compute(
+        self,
+        recording: Recording,
+        camera: str,
+        frame_index: Int[np.ndarray, " T"],
+        bbox: Float[np.ndarray, "T 4"],
+    ) -> tuple[np.ndarray, np.ndarray]:
         """``(tokens [T,D], base [T,522])``; NaN rows where the frame is missing or its bbox is NaN."""
         from mvbench.sources.video import read_frames
 
@@ -145,11 +160,18 @@ class SAM3DBodyFeatures:
             t, b = self.runner.run(image_bgr[..., ::-1], bbox[i][None], K)
             tok[i], base[i] = np.asarray(t, np.float32).reshape(-1), np.asarray(b, np.float32).reshape(-1)
         if self.cache is not None and image_wh is not None:
-            write_cache(self.cache, recording, camera, fi, tok, base, bbox, CameraRecord(K, self.centre, image_wh))
+            write_cache(
+                self.cache, recording, camera, fi, tok, base, bbox, CameraRecord(K, self.centre, image_wh)
+            )
         return tok, base
 
-    def tokens(self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " T"],
-               bbox: Float[np.ndarray, "T 4"]) -> np.ndarray:
+    def tokens(
+        self,
+        recording: Recording,
+        camera: str,
+        frame_index: Int[np.ndarray, " T"],
+        bbox: Float[np.ndarray, "T 4"],
+    ) -> np.ndarray:
         return self.compute(recording, camera, frame_index, bbox)[0]
 
 
@@ -169,9 +191,16 @@ class CameraRecord:
     image_wh: tuple[int, int]
 
 
-def write_cache(root: str | os.PathLike, recording: Recording, camera: str, frame_index: Int[np.ndarray, " T"],
-                tokens: Float[np.ndarray, "T D"], base: Float[np.ndarray, "T 522"], bbox: Float[np.ndarray, "T 4"],
-                record: CameraRecord) -> Path:
+def write_cache(
+    root: str | os.PathLike,
+    recording: Recording,
+    camera: str,
+    frame_index: Int[np.ndarray, " T"],
+    tokens: Float[np.ndarray, "T D"],
+    base: Float[np.ndarray, "T 522"],
+    bbox: Float[np.ndarray, "T 4"],
+    record: CameraRecord,
+) -> Path:
     """Merge frames into ``root``'s cache file for (recording, camera) (atomic; finite rows only).
 
     ``record``: the intrinsics, camera head centre and frame size the frames were made with. A file
@@ -186,14 +215,21 @@ def write_cache(root: str | os.PathLike, recording: Recording, camera: str, fram
         raise InputError(None, f"camera centre must be one of {CENTRES}, got {centre!r}")
     path = token_path(Path(root), recording, camera)
     keep = np.all(np.isfinite(tokens), 1)
-    fi, tok, bas, box = (np.asarray(frame_index, np.int64)[keep], np.asarray(tokens, np.float32)[keep],
-                         np.asarray(base, np.float32)[keep], np.asarray(bbox, np.float32)[keep])
+    fi, tok, bas, box = (
+        np.asarray(frame_index, np.int64)[keep],
+        np.asarray(tokens, np.float32)[keep],
+        np.asarray(base, np.float32)[keep],
+        np.asarray(bbox, np.float32)[keep],
+    )
     if path.is_file():
         with np.load(path, allow_pickle=False) as z:
             old = str(z["cam_centre"]) if "cam_centre" in z.files else None
             if old != centre:
-                raise InputError(path, f"this cache holds frames made with camera centre {old or 'unrecorded'}; "
-                                       f"the runner uses {centre!r} (write to another folder, or delete the file)")
+                raise InputError(
+                    path,
+                    f"this cache holds frames made with camera centre {old or 'unrecorded'}; "
+                    f"the runner uses {centre!r} (write to another folder, or delete the file)",
+                )
             old_fi = np.asarray(z["frame_index"])
             new = ~np.isin(old_fi, fi)
             fi = np.concatenate([old_fi[new], fi])
@@ -201,14 +237,26 @@ def write_cache(root: str | os.PathLike, recording: Recording, camera: str, fram
             bas = np.concatenate([np.asarray(z["base_params"])[new], bas])
             box = np.concatenate([np.asarray(z["bbox"])[new], box])
     order = np.argsort(fi, kind="stable")
-    io.save_npz(path, tokens=tok[order], frame_index=fi[order], base_params=bas[order], bbox=box[order],
-                cam_K=np.asarray(K, np.float32), cam_centre=np.asarray(centre),
-                image_wh=np.asarray(image_wh, np.int64))
+    io.save_npz(
+        path,
+        tokens=tok[order],
+        frame_index=fi[order],
+        base_params=bas[order],
+        bbox=box[order],
+        cam_K=np.asarray(K, np.float32),
+        cam_centre=np.asarray(centre),
+        image_wh=np.asarray(image_wh, np.int64),
+    )
     return path
 
 
-def dump(cohort: str | os.PathLike, out: str | os.PathLike, runner: SAM3DBodyRunner, reference: str = "sapiens",
-         stride: int = 1) -> int:
+def dump(
+    cohort: str | os.PathLike,
+    out: str | os.PathLike,
+    runner: SAM3DBodyRunner,
+    reference: str = "sapiens",
+    stride: int = 1,
+) -> int:
     """Run ``runner`` over every recording and camera of ``cohort`` at the reference source's bboxes
     (every ``stride``-th frame) and write the cache to ``out``. Returns the frames written."""
     from mvbench.cohort import load_cohort
@@ -229,6 +277,8 @@ def dump(cohort: str | os.PathLike, out: str | os.PathLike, runner: SAM3DBodyRun
     return n
 
 
-def factory(checkpoint: str, mhr_path: str = "", cache: str | None = None, device: str = "cpu") -> SAM3DBodyFeatures:
+def factory(
+    checkpoint: str, mhr_path: str = "", cache: str | None = None, device: str = "cpu"
+) -> SAM3DBodyFeatures:
     """``module:distill.features.sam3dbody:factory:checkpoint=…[,mhr_path=…][,cache=…][,device=…]``."""
     return SAM3DBodyFeatures(SAM3DBodyRunner(checkpoint, mhr_path, device), cache=cache)

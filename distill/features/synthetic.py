@@ -39,15 +39,22 @@ class SyntheticEncoder:
         gain: pre-activation scale.
     """
 
-    def __init__(self, layout: ParamLayout, centre: np.ndarray, token_dim: int = 256, seed: int = 1234,
-                 domain_shift: float = 0.1, gain: float = 0.5):
+    def __init__(
+        self,
+        layout: ParamLayout,
+        centre: np.ndarray,
+        token_dim: int = 256,
+        seed: int = 1234,
+        domain_shift: float = 0.1,
+        gain: float = 0.5,
+    ):
         rng = np.random.default_rng(seed)
         P = layout.size
         self.layout, self.token_dim = layout, int(token_dim)
         self.centre = np.asarray(centre, np.float64)
         scale = np.ones(P)
         cam = layout.slice("cam")
-        scale[cam] = (0.05, 0.05, 0.1)        # where the body is matters more than its pose detail
+        scale[cam] = (0.05, 0.05, 0.1)  # where the body is matters more than its pose detail
         self.scale = scale
         self.A = rng.normal(size=(token_dim, P)) * gain / np.sqrt(P)
         self._scale_idx = np.arange(P)[layout.slice("scale")]
@@ -74,8 +81,9 @@ class SyntheticEncoder:
         return np.tanh(pre).astype(np.float32)
 
 
-def default_encoder(rig: BodyRig, token_dim: int = 256, seed: int = 1234,
-                    domain_shift: float = 0.1) -> SyntheticEncoder:
+def default_encoder(
+    rig: BodyRig, token_dim: int = 256, seed: int = 1234, domain_shift: float = 0.1
+) -> SyntheticEncoder:
     """The encoder for a student rig: centred on its rest pose at 1.5 m."""
     from distill.params import rest_params
 
@@ -96,8 +104,13 @@ class SyntheticFeatures:
         self.token_dim = encoder.token_dim
         self.name = "synthetic"
 
-    def tokens(self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " T"],
-               bbox: Float[np.ndarray, "T 4"] | None = None) -> np.ndarray:
+    def tokens(
+        self,
+        recording: Recording,
+        camera: str,
+        frame_index: Int[np.ndarray, " T"],
+        bbox: Float[np.ndarray, "T 4"] | None = None,
+    ) -> np.ndarray:
         from distill.truth import true_params
 
         z, valid = true_params(self.rig, recording, camera, frame_index)

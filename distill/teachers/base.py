@@ -50,20 +50,31 @@ class TeacherLabel:
 
     def arrays(self) -> dict:
         """The label as a dict of numpy arrays (what the cached format stores)."""
-        return dict(keypoints=np.asarray(self.keypoints, np.float32), depth=np.asarray(self.depth, np.float32),
-                    normals=np.asarray(self.normals, np.float32),
-                    segmentation=np.asarray(self.segmentation, np.int32), mask=np.asarray(self.mask, bool),
-                    det_score=np.float32(self.det_score), bbox=np.asarray(self.bbox, np.float32),
-                    mask_area_px=np.float32(self.mask_area_px), touches_edge=np.bool_(self.touches_edge))
+        return dict(
+            keypoints=np.asarray(self.keypoints, np.float32),
+            depth=np.asarray(self.depth, np.float32),
+            normals=np.asarray(self.normals, np.float32),
+            segmentation=np.asarray(self.segmentation, np.int32),
+            mask=np.asarray(self.mask, bool),
+            det_score=np.float32(self.det_score),
+            bbox=np.asarray(self.bbox, np.float32),
+            mask_area_px=np.float32(self.mask_area_px),
+            touches_edge=np.bool_(self.touches_edge),
+        )
 
     @classmethod
     def from_arrays(cls, a: Mapping[str, Any]) -> "TeacherLabel":
-        return cls(keypoints=np.asarray(a["keypoints"], np.float32), depth=np.asarray(a["depth"], np.float32),
-                   normals=np.asarray(a["normals"], np.float32),
-                   segmentation=np.asarray(a["segmentation"], np.int32), mask=np.asarray(a["mask"], bool),
-                   det_score=float(a["det_score"]), bbox=np.asarray(a["bbox"], np.float32),
-                   mask_area_px=float(a["mask_area_px"]),
-                   touches_edge=bool(a["touches_edge"]) if "touches_edge" in a else False)
+        return cls(
+            keypoints=np.asarray(a["keypoints"], np.float32),
+            depth=np.asarray(a["depth"], np.float32),
+            normals=np.asarray(a["normals"], np.float32),
+            segmentation=np.asarray(a["segmentation"], np.int32),
+            mask=np.asarray(a["mask"], bool),
+            det_score=float(a["det_score"]),
+            bbox=np.asarray(a["bbox"], np.float32),
+            mask_area_px=float(a["mask_area_px"]),
+            touches_edge=bool(a["touches_edge"]) if "touches_edge" in a else False,
+        )
 
 
 @runtime_checkable
@@ -82,5 +93,6 @@ class Teacher(Protocol):
     name: str
     fixed_crop: bool
 
-    def label(self, recording: Recording, camera: str, frame_index: int, bbox: np.ndarray,
-              crop_hw: tuple[int, int]) -> TeacherLabel | None: ...
+    def label(
+        self, recording: Recording, camera: str, frame_index: int, bbox: np.ndarray, crop_hw: tuple[int, int]
+    ) -> TeacherLabel | None: ...

@@ -44,8 +44,9 @@ def label_path(root: str | os.PathLike, recording: Recording, camera: str, frame
     return Path(root) / s.subject / s.name / recording.name / camera / f"{int(frame_index):06d}.npz"
 
 
-def write_label(root: str | os.PathLike, recording: Recording, camera: str, frame_index: int,
-                label: TeacherLabel) -> Path:
+def write_label(
+    root: str | os.PathLike, recording: Recording, camera: str, frame_index: int, label: TeacherLabel
+) -> Path:
     """Write one label file (atomically)."""
     path = label_path(root, recording, camera, frame_index)
     io.save_npz(path, **label.arrays())
@@ -65,10 +66,17 @@ def read_label(path: str | os.PathLike) -> TeacherLabel:
     except (OSError, ValueError, KeyError) as exc:
         raise InputError(path, f"unreadable label file ({type(exc).__name__}: {exc})") from None
     H, W = label.depth.shape
-    if label.keypoints.shape != (308, 3) or label.normals.shape != (H, W, 3) or label.mask.shape != (H, W) \
-            or label.segmentation.shape != (H, W):
-        raise InputError(path, "label arrays have inconsistent shapes (keypoints (308,3); depth, normals, "
-                               "segmentation, mask (H,W[,3]))")
+    if (
+        label.keypoints.shape != (308, 3)
+        or label.normals.shape != (H, W, 3)
+        or label.mask.shape != (H, W)
+        or label.segmentation.shape != (H, W)
+    ):
+        raise InputError(
+            path,
+            "label arrays have inconsistent shapes (keypoints (308,3); depth, normals, "
+            "segmentation, mask (H,W[,3]))",
+        )
     return label
 
 
@@ -81,25 +89,43 @@ class CachedTeacher:
         self.root = Path(root)
         if not self.root.is_dir():
             raise InputError(self.root, "teacher label directory not found")
-        if next(self.root.glob("*/*/*/*/*.npz"), None) is None:  # else every frame is rejected, as if by [gate]
-            raise InputError(self.root, "teacher label directory holds no label file "
-                                        "(<subject>/<session>/<recording>/<camera>/<frame>.npz): write them with "
-                                        "`mvbench distill teach COHORT ... --out DIR` first")
+        if (
+            next(self.root.glob("*/*/*/*/*.npz"), None) is None
+        ):  # else every frame is rejected, as if by [gate]
+            raise InputError(
+                self.root,
+                "teacher label directory holds no label file "
+                "(<subject>/<session>/<recording>/<camera>/<frame>.npz): write them with "
+                "`mvbench distill teach COHORT ... --out DIR` first",
+            )
         self.name = f"cached:{self.root}"
 
-    def label(self, recording: Recording, camera: str, frame_index: int, bbox: Float[np.ndarray, "4"] | None = None,
-              crop_hw: tuple[int, int] | None = None) -> TeacherLabel | None:
+    def label(
+        self,
+        recording: Recording,
+        camera: str,
+        frame_index: int,
+        bbox: Float[np.ndarray, "4"] | None = None,
+        crop_hw: tuple[int, int] | None = None,
+    ) -> TeacherLabel | None:
         path = label_path(self.root, recording, camera, frame_index)
         if not path.is_file():
             return None
         label = read_label(path)
         if crop_hw is not None and label.depth.shape != tuple(crop_hw):
-            raise InputError(path, f"label crop is {label.depth.shape} but the run's crop_hw is {tuple(crop_hw)}")
+            raise InputError(
+                path, f"label crop is {label.depth.shape} but the run's crop_hw is {tuple(crop_hw)}"
+            )
         return label
 
 
-def dump_teacher(teacher: Teacher, root: str | os.PathLike, items: Iterable[tuple[Recording, str, int]],
-                 crop_hw: tuple[int, int], bbox_of: Callable[[Recording, str, int], Float[np.ndarray, "4"]]) -> int:
+def dump_teacher(
+    teacher: Teacher,
+    root: str | os.PathLike,
+    items: Iterable[tuple[Recording, str, int]],
+    crop_hw: tuple[int, int],
+    bbox_of: Callable[[Recording, str, int], Float[np.ndarray, "4"]],
+) -> int:
     """Label ``items`` with ``teacher`` and write them in the cached schema.
 
     Args:

@@ -25,8 +25,14 @@ class CallableTeacher:
         self.name = name
         self.fixed_crop = bool(getattr(fn, "fixed_crop", fixed_crop))
 
-    def label(self, recording: Recording, camera: str, frame_index: int, bbox: Float[np.ndarray, "4"],
-              crop_hw: tuple[int, int]) -> TeacherLabel | None:
+    def label(
+        self,
+        recording: Recording,
+        camera: str,
+        frame_index: int,
+        bbox: Float[np.ndarray, "4"],
+        crop_hw: tuple[int, int],
+    ) -> TeacherLabel | None:
         out = self._fn(recording, camera, frame_index, bbox, crop_hw)
         if out is None or isinstance(out, TeacherLabel):
             return out

@@ -38,9 +38,21 @@ if TYPE_CHECKING:
 
 # Body-part ids of the synthetic segmentation (face/neck and hair ids come from the config).
 BACKGROUND = 0
-PART_IDS = {"torso": 22, "left_upper_arm": 11, "left_lower_arm": 7, "left_hand": 6, "right_upper_arm": 21,
-            "right_lower_arm": 17, "right_hand": 16, "left_upper_leg": 12, "left_lower_leg": 8,
-            "left_foot": 5, "right_upper_leg": 23, "right_lower_leg": 18, "right_foot": 14}
+PART_IDS = {
+    "torso": 22,
+    "left_upper_arm": 11,
+    "left_lower_arm": 7,
+    "left_hand": 6,
+    "right_upper_arm": 21,
+    "right_lower_arm": 17,
+    "right_hand": 16,
+    "left_upper_leg": 12,
+    "left_lower_leg": 8,
+    "left_foot": 5,
+    "right_upper_leg": 23,
+    "right_lower_leg": 18,
+    "right_foot": 14,
+}
 _LIMBS = {  # goliath308 keypoint names per limb (for the low-confidence limb failure)
     "left_arm": ["left_elbow", "left_wrist", "left_olecranon", "left_cubital_fossa"],
     "right_arm": ["right_elbow", "right_wrist", "right_olecranon", "right_cubital_fossa"],
@@ -53,8 +65,16 @@ def _part_of_joint(name: str) -> str:
     if name in ("pelvis", "spine", "chest") or name.endswith("clavicle"):
         return "torso"
     side = name.split("_", 1)[0]
-    for key, part in (("shoulder", "upper_arm"), ("elbow", "lower_arm"), ("wrist", "hand"), ("finger", "hand"),
-                      ("thumb", "hand"), ("hip", "upper_leg"), ("knee", "lower_leg"), ("ankle", "foot")):
+    for key, part in (
+        ("shoulder", "upper_arm"),
+        ("elbow", "lower_arm"),
+        ("wrist", "hand"),
+        ("finger", "hand"),
+        ("thumb", "hand"),
+        ("hip", "upper_leg"),
+        ("knee", "lower_leg"),
+        ("ankle", "foot"),
+    ):
         if key in name:
             return f"{side}_{part}"
     return name  # neck, head
@@ -150,11 +170,25 @@ class SyntheticTeacher:
         self._fclass = self._vclass[np.asarray(rig.faces)[:, 0]]
         self._limbs = {k: joint_set_names(v) for k, v in _LIMBS.items()}
         self._legs = np.concatenate([self._limbs["left_leg"], self._limbs["right_leg"]])
-        self._hands = {s: np.array([i for i, n in enumerate(_goliath()) if n.startswith(f"{s}_") and
-                                    any(f in n for f in ("thumb", "finger"))]) for s in ("left", "right")}
+        self._hands = {
+            s: np.array(
+                [
+                    i
+                    for i, n in enumerate(_goliath())
+                    if n.startswith(f"{s}_") and any(f in n for f in ("thumb", "finger"))
+                ]
+            )
+            for s in ("left", "right")
+        }
 
-    def label(self, recording: Recording, camera: str, frame_index: int, bbox: Float[np.ndarray, "4"],
-              crop_hw: tuple[int, int]) -> TeacherLabel | None:
+    def label(
+        self,
+        recording: Recording,
+        camera: str,
+        frame_index: int,
+        bbox: Float[np.ndarray, "4"],
+        crop_hw: tuple[int, int],
+    ) -> TeacherLabel | None:
         from distill.crop import CropCamera
         from distill.truth import true_camera, true_params
 
@@ -165,20 +199,36 @@ class SyntheticTeacher:
         crop = CropCamera.from_bbox(np.asarray(bbox, np.float64), np.asarray(cam.K), size=tuple(crop_hw))
         from mvbench.lens import pad_dist
 
-        depth, normals, tri, mask, kp3d, uv = (np.asarray(a) for a in _render(
-            self.rig, np.asarray(z[0], np.float32), np.asarray(crop.K, np.float32),
-            np.asarray(cam.K, np.float32), np.asarray(pad_dist(np.asarray(cam.dist, np.float64)), np.float32),
-            size=tuple(int(v) for v in crop_hw), patch=int(self.loss.render_patch)))
+        depth, normals, tri, mask, kp3d, uv = (
+            np.asarray(a)
+            for a in _render(
+                self.rig,
+                np.asarray(z[0], np.float32),
+                np.asarray(crop.K, np.float32),
+                np.asarray(cam.K, np.float32),
+                np.asarray(pad_dist(np.asarray(cam.dist, np.float64)), np.float32),
+                size=tuple(int(v) for v in crop_hw),
+                patch=int(self.loss.render_patch),
+            )
+        )
         truth = _TrueRender(depth, normals, tri, mask, kp3d, uv.astype(np.float64))
         rng = _frame_rng(self.config.seed, recording.id, camera, frame_index)
         return self._corrupt(rng, crop, cam, truth, np.asarray(bbox, np.float32))
 
-    def _corrupt(self, rng: np.random.Generator, crop, cam, truth: _TrueRender, bbox: np.ndarray) -> TeacherLabel:
+    def _corrupt(
+        self, rng: np.random.Generator, crop, cam, truth: _TrueRender, bbox: np.ndarray
+    ) -> TeacherLabel:
         """The teacher's label of the true render: noise and failure modes drawn from ``rng``
         (module docstring); ``crop`` the crop camera, ``cam`` the true full camera."""
         c = self.config
-        depth, normals, tri, mask, kp3d, uv = (truth.depth, truth.normals, truth.triangle, truth.mask,
-                                               truth.keypoints, truth.uv)
+        depth, normals, tri, mask, kp3d, uv = (
+            truth.depth,
+            truth.normals,
+            truth.triangle,
+            truth.mask,
+            truth.keypoints,
+            truth.uv,
+        )
         H, W = depth.shape
         px_per_full = float(crop.K[0, 0] / cam.K[0, 0])
         seg = np.where(tri >= 0, self._fclass[np.clip(tri, 0, None)], BACKGROUND).astype(np.int32)
@@ -225,11 +275,21 @@ class SyntheticTeacher:
             det_mask = np.roll(det_mask, (H // 2, W // 2), axis=(0, 1)) & ~mask
         full_box = _mask_box_full(xs, ys, crop)
         w_img, h_img = cam.size
-        edge = bool(full_box is not None and (full_box[0] <= 1 or full_box[1] <= 1 or full_box[2] >= w_img - 2
-                                              or full_box[3] >= h_img - 2))
-        return TeacherLabel(keypoints=keypoints, depth=rel_depth, normals=n.astype(np.float32), segmentation=seg,
-                            mask=det_mask.astype(bool), det_score=float(det), bbox=bbox,
-                            mask_area_px=float(mask.sum()) / px_per_full ** 2, touches_edge=edge)
+        edge = bool(
+            full_box is not None
+            and (full_box[0] <= 1 or full_box[1] <= 1 or full_box[2] >= w_img - 2 or full_box[3] >= h_img - 2)
+        )
+        return TeacherLabel(
+            keypoints=keypoints,
+            depth=rel_depth,
+            normals=n.astype(np.float32),
+            segmentation=seg,
+            mask=det_mask.astype(bool),
+            det_score=float(det),
+            bbox=bbox,
+            mask_area_px=float(mask.sum()) / px_per_full**2,
+            touches_edge=edge,
+        )
 
 
 def _goliath() -> tuple[str, ...]:

@@ -25,7 +25,16 @@ from pathlib import Path
 from typing import Any
 
 from mvbench._toml import load_toml
-from mvbench.calibfiles import anipose, caliscope, freemocap, opencv_yaml, optitrack, pose2sim, qualisys, vicon
+from mvbench.calibfiles import (
+    anipose,
+    caliscope,
+    freemocap,
+    opencv_yaml,
+    optitrack,
+    pose2sim,
+    qualisys,
+    vicon,
+)
 from mvbench.calibfiles._xml import load_xml
 from mvbench.camera import Rig
 from mvbench.errors import InputError
@@ -57,7 +66,9 @@ _SAME = {"easymocap": "opencv"}
 #: (format or None, what the file is, the parsed document its format's reader takes)
 _Examined = tuple[str | None, str, Any]
 PICKLE = "a Python pickle (OpenCap's calibrations are pickles: convert them with Pose2Sim first)"
-KNOWN = "anipose, Pose2Sim, EasyMocap/OpenCV, Qualisys, Vicon, OptiTrack, caliscope and FreeMoCap calibrations"
+KNOWN = (
+    "anipose, Pose2Sim, EasyMocap/OpenCV, Qualisys, Vicon, OptiTrack, caliscope and FreeMoCap calibrations"
+)
 
 
 def _xml_format(path: Path) -> tuple[str | None, str, ET.Element | None]:
@@ -94,12 +105,22 @@ def _toml_format(path: Path) -> tuple[str | None, str, dict | None]:
 def _sniff_bytes(path: Path, head: bytes) -> _Examined | None:
     """What a binary (or XML / JSON / known text) file is, from its first bytes; None: look further."""
     text = head.lstrip()
-    if head[:2] in (b"\xff\xfe", b"\xfe\xff") or head[:3] == b"\xef\xbb\xbf" and head[3:4] == b"<" or text[:1] == b"<":
+    if (
+        head[:2] in (b"\xff\xfe", b"\xfe\xff")
+        or head[:3] == b"\xef\xbb\xbf"
+        and head[3:4] == b"<"
+        or text[:1] == b"<"
+    ):
         return _xml_format(path)
     if head[:4] == b"PK\x03\x04":
         what = "a NumPy .npz archive (a keypoint file?)" if path.suffix == ".npz" else "a ZIP archive"
         return None, what, None
-    if head[4:8] == b"ftyp" or head[:4] == b"\x1a\x45\xdf\xa3" or head[:4] == b"RIFF" and head[8:12] == b"AVI ":
+    if (
+        head[4:8] == b"ftyp"
+        or head[:4] == b"\x1a\x45\xdf\xa3"
+        or head[:4] == b"RIFF"
+        and head[8:12] == b"AVI "
+    ):
         return None, "a video", None
     if head[:8] == b"\x89PNG\r\n\x1a\n" or head[:3] == b"\xff\xd8\xff":
         return None, "an image", None
@@ -194,8 +215,11 @@ def read_rig(path: str | Path, format: str | None = None) -> Rig:
     if found is None:
         raise _refused(path, what)
     if format is not None and _SAME.get(format, format) != found:
-        raise InputError(path, f"format {format!r} was asked for but the content is {found}'s "
-                               f"({DESCRIPTIONS[found]}); read it without a format or with {found!r}")
+        raise InputError(
+            path,
+            f"format {format!r} was asked for but the content is {found}'s "
+            f"({DESCRIPTIONS[found]}); read it without a format or with {found!r}",
+        )
     try:
         return FORMATS[found].read(path, doc)
     except InputError:

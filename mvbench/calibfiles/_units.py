@@ -14,4 +14,6 @@ def unit_scale(units: str, path: Path) -> float:
     try:
         return UNIT_TO_MM[units.lower()]
     except KeyError:
-        raise InputError(path, f"unknown units {units!r} in [metadata]; use one of {sorted(UNIT_TO_MM)}") from None
+        raise InputError(
+            path, f"unknown units {units!r} in [metadata]; use one of {sorted(UNIT_TO_MM)}"
+        ) from None

@@ -23,8 +23,15 @@ SECTION = re.compile(r"^cam_(\d+)$")
 def camera_from_fields(f: dict, scale_mm: float) -> Camera:
     """The :class:`~mvbench.camera.Camera` of one section's checked fields (what
     :func:`mvbench.validation.check_camera_section` returns), the translation scaled to mm."""
-    return Camera(name=f["name"], size=f["size"], K=f["K"], dist=f["dist"], R=f["R"], t=f["t"] * scale_mm,
-                  fisheye=f["fisheye"])
+    return Camera(
+        name=f["name"],
+        size=f["size"],
+        K=f["K"],
+        dist=f["dist"],
+        R=f["R"],
+        t=f["t"] * scale_mm,
+        fisheye=f["fisheye"],
+    )
 
 
 def read(path: Path, data: dict, default_units: str | None = None) -> Rig:

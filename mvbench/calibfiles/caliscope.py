@@ -24,8 +24,12 @@ from mvbench.errors import InputError
 
 def looks_like(data: dict) -> bool:
     cams = data.get("cameras")
-    return isinstance(cams, dict) and bool(cams) and all(isinstance(v, dict) for v in cams.values()) and any(
-        "matrix" in v for v in cams.values())
+    return (
+        isinstance(cams, dict)
+        and bool(cams)
+        and all(isinstance(v, dict) for v in cams.values())
+        and any("matrix" in v for v in cams.values())
+    )
 
 
 def read(path: Path, data: dict) -> Rig:
@@ -47,16 +51,25 @@ def read(path: Path, data: dict) -> Rig:
     posed = [e for e in entries if e[2].get("rotation") is not None and e[2].get("translation") is not None]
     if posed and len(posed) < len(entries):
         left = [f"cam_{i}" for i, _, s in entries if (i, _, s) not in posed]
-        print(f"mvbench: warning: {path}: camera(s) {', '.join(left)} have no pose (not calibrated into the array); "
-              "left out", file=sys.stderr)
+        print(
+            f"mvbench: warning: {path}: camera(s) {', '.join(left)} have no pose (not calibrated into the array); "
+            "left out",
+            file=sys.stderr,
+        )
         entries = posed
     cams = []
     for cam_id, key, sec in entries:
         where = f"[cameras.{key}]"
-        sec = dict(sec, rotation=sec.get("rotation", [0.0, 0.0, 0.0]), translation=sec.get("translation", [0.0, 0.0, 0.0]),
-                   name=f"cam_{cam_id}")
+        sec = dict(
+            sec,
+            rotation=sec.get("rotation", [0.0, 0.0, 0.0]),
+            translation=sec.get("translation", [0.0, 0.0, 0.0]),
+            name=f"cam_{cam_id}",
+        )
         f = validation.check_camera_section(where, sec, path)
-        cams.append(Camera(f["name"], f["size"], f["K"], f["dist"], f["R"], f["t"] * 1000.0, fisheye=f["fisheye"]))
+        cams.append(
+            Camera(f["name"], f["size"], f["K"], f["dist"], f["R"], f["t"] * 1000.0, fisheye=f["fisheye"])
+        )
     rig = Rig(cams, metadata={"units": "mm", "converted_from": "caliscope"})
     validation.check_rig_scale(rig, "m", path)
     return rig
@@ -71,7 +84,14 @@ def write(rig: Rig, path: Path) -> None:
     doc = {"cameras": {}}
     for cam_id, cam in zip(ids, rig.cameras):
         doc["cameras"][str(cam_id)] = {
-            "cam_id": int(cam_id), "size": [int(cam.size[0]), int(cam.size[1])], "rotation_count": 0,
-            "matrix": cam.K.tolist(), "distortions": cam.dist.tolist(), "rotation": cam.rvec.tolist(),
-            "translation": (cam.t / 1000.0).tolist(), "fisheye": bool(cam.fisheye), "ignore": False}
+            "cam_id": int(cam_id),
+            "size": [int(cam.size[0]), int(cam.size[1])],
+            "rotation_count": 0,
+            "matrix": cam.K.tolist(),
+            "distortions": cam.dist.tolist(),
+            "rotation": cam.rvec.tolist(),
+            "translation": (cam.t / 1000.0).tolist(),
+            "fisheye": bool(cam.fisheye),
+            "ignore": False,
+        }
     _atomic.write_text(path, tomli_w.dumps(doc))

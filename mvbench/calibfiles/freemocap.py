@@ -19,8 +19,11 @@ MARKERS = ("charuco_square_size", "charuco_board_object", "date_time_calibrated"
 
 def looks_like(data: dict) -> bool:
     meta = data.get("metadata", {})
-    return isinstance(meta, dict) and any(k in meta for k in MARKERS) and any(
-        anipose.SECTION.match(k) for k in data)
+    return (
+        isinstance(meta, dict)
+        and any(k in meta for k in MARKERS)
+        and any(anipose.SECTION.match(k) for k in data)
+    )
 
 
 def read(path: Path, data: dict) -> Rig:

@@ -65,7 +65,10 @@ def write(rig: Rig, path: Path) -> None:
     # a path without a suffix is the folder to write into (it may not exist yet)
     fish = [c.name for c in rig.cameras if c.fisheye]
     if fish:
-        raise InputError(path, f"camera(s) {', '.join(fish)} are fisheye: intri.yml has no field to say so; use the anipose TOML")
+        raise InputError(
+            path,
+            f"camera(s) {', '.join(fish)} are fisheye: intri.yml has no field to say so; use the anipose TOML",
+        )
     folder = path if path.suffix == "" else path.parent
     folder.mkdir(parents=True, exist_ok=True)
     intri, extri = folder / "intri.yml", folder / "extri.yml"

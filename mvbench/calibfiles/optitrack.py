@@ -44,11 +44,31 @@ def read(path: Path, root: ET.Element) -> Rig:
         intr = intr if intr is not None else c.find("Intrinsic")
         if attrs is None or ext is None or intr is None:
             raise InputError(path, f"{what} lacks <Attributes>, <Extrinsic> or an intrinsic model")
-        size = (int(number(attrs, "ImagerPixelWidth", path, what)), int(number(attrs, "ImagerPixelHeight", path, what)))
-        K = np.array([[number(intr, "HorizontalFocalLength", path, what), 0.0, number(intr, "LensCenterX", path, what)],
-                      [0.0, number(intr, "VerticalFocalLength", path, what), number(intr, "LensCenterY", path, what)],
-                      [0.0, 0.0, 1.0]])
-        d = np.array([number(intr, k, path, what, default=0.0) for k in ("k1", "k2", "TangentialX", "TangentialY", "k3")])
+        size = (
+            int(number(attrs, "ImagerPixelWidth", path, what)),
+            int(number(attrs, "ImagerPixelHeight", path, what)),
+        )
+        K = np.array(
+            [
+                [
+                    number(intr, "HorizontalFocalLength", path, what),
+                    0.0,
+                    number(intr, "LensCenterX", path, what),
+                ],
+                [
+                    0.0,
+                    number(intr, "VerticalFocalLength", path, what),
+                    number(intr, "LensCenterY", path, what),
+                ],
+                [0.0, 0.0, 1.0],
+            ]
+        )
+        d = np.array(
+            [
+                number(intr, k, path, what, default=0.0)
+                for k in ("k1", "k2", "TangentialX", "TangentialY", "k3")
+            ]
+        )
         M = np.array([number(ext, f"OrientMatrix{k}", path, what) for k in range(9)]).reshape(3, 3)
         pos_mm = 1000.0 * np.array([number(ext, k, path, what) for k in ("X", "Y", "Z")])
         R = validation.check_rotation(FLIP @ M.T, path, f"{what} OrientMatrix")
@@ -57,5 +77,8 @@ def read(path: Path, root: ET.Element) -> Rig:
 
 
 def write(rig: Rig, path: Path) -> None:
-    raise InputError(path, "OptiTrack .mcal files are not written (Motive reads its own calibrations only); "
-                           "write anipose, pose2sim, qualisys, caliscope or opencv")
+    raise InputError(
+        path,
+        "OptiTrack .mcal files are not written (Motive reads its own calibrations only); "
+        "write anipose, pose2sim, qualisys, caliscope or opencv",
+    )

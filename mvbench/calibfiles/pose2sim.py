@@ -34,8 +34,10 @@ def read(path: Path, data: dict) -> Rig:
     meta = dict(data.get("metadata", {}))
     units = str(meta.get("units", "m"))  # Pose2Sim's files are metres by definition
     scale = unit_scale(units, path)
-    cams = [camera_from_fields(validation.check_camera_section(key, sec, path), scale)
-            for key, sec in _camera_sections(data).items()]
+    cams = [
+        camera_from_fields(validation.check_camera_section(key, sec, path), scale)
+        for key, sec in _camera_sections(data).items()
+    ]
     if not cams:
         raise InputError(path, "no camera sections found")
     meta["units"] = "mm"
@@ -48,9 +50,13 @@ def write(rig: Rig, path: Path) -> None:
     doc = {}
     for cam in rig.cameras:
         if cam.fisheye:
-            raise InputError(path, f"camera {cam.name} is a fisheye camera, which Pose2Sim's model cannot hold")
+            raise InputError(
+                path, f"camera {cam.name} is a fisheye camera, which Pose2Sim's model cannot hold"
+            )
         if cam.dist.size > 4 and any(abs(v) > 0 for v in cam.dist[4:]):
-            raise InputError(path, f"camera {cam.name} uses k3+ distortion, which Pose2Sim's 4-term model cannot hold")
+            raise InputError(
+                path, f"camera {cam.name} uses k3+ distortion, which Pose2Sim's 4-term model cannot hold"
+            )
         sec = section_of(cam, scale_from_mm=1e-3)
         sec["distortions"] = cam.dist[:4].tolist()
         doc[cam.name] = sec

@@ -47,8 +47,11 @@ def read(path: Path, root: ET.Element) -> Rig:
     cams = [c for c in all_cams if _is_video(c.get("model", ""))]
     if not cams:
         models = sorted({c.get("model", "?") for c in all_cams})
-        raise InputError(path, f"no video camera among the {len(all_cams)} cameras (models: {', '.join(models)}); "
-                               "export the calibration with the video cameras included")
+        raise InputError(
+            path,
+            f"no video camera among the {len(all_cams)} cameras (models: {', '.join(models)}); "
+            "export the calibration with the video cameras included",
+        )
     out = []
     for c in cams:
         name = c.get("serial") or f"cam_{len(out) + 1:02d}"
@@ -57,14 +60,32 @@ def read(path: Path, root: ET.Element) -> Rig:
         if fov is None or intr is None or tr is None:
             raise InputError(path, f"{what} lacks <fov_video>, <intrinsic> or <transform>")
         left, top = number(fov, "left", path, what), number(fov, "top", path, what)
-        size = (int(round(number(fov, "right", path, what) - left + 1)), int(round(number(fov, "bottom", path, what) - top + 1)))
-        g = {k: number(intr, k, path, what) for k in ("focalLengthU", "focalLengthV", "centerPointU", "centerPointV")}
+        size = (
+            int(round(number(fov, "right", path, what) - left + 1)),
+            int(round(number(fov, "bottom", path, what) - top + 1)),
+        )
+        g = {
+            k: number(intr, k, path, what)
+            for k in ("focalLengthU", "focalLengthV", "centerPointU", "centerPointV")
+        }
         skew = number(intr, "skew", path, what, default=0.0)
-        K = np.array([[g["focalLengthU"] / SUBPIXELS, skew / SUBPIXELS, g["centerPointU"] / SUBPIXELS - left],
-                      [0.0, g["focalLengthV"] / SUBPIXELS, g["centerPointV"] / SUBPIXELS - top], [0.0, 0.0, 1.0]])
-        d = [number(intr, k, path, what, default=0.0) for k in ("radialDistortion1", "radialDistortion2",
-                                                                 "tangentalDistortion1", "tangentalDistortion2",
-                                                                 "radialDistortion3")]
+        K = np.array(
+            [
+                [g["focalLengthU"] / SUBPIXELS, skew / SUBPIXELS, g["centerPointU"] / SUBPIXELS - left],
+                [0.0, g["focalLengthV"] / SUBPIXELS, g["centerPointV"] / SUBPIXELS - top],
+                [0.0, 0.0, 1.0],
+            ]
+        )
+        d = [
+            number(intr, k, path, what, default=0.0)
+            for k in (
+                "radialDistortion1",
+                "radialDistortion2",
+                "tangentalDistortion1",
+                "tangentalDistortion2",
+                "radialDistortion3",
+            )
+        ]
         M = np.array([[number(tr, f"r{i}{j}", path, what) for j in (1, 2, 3)] for i in (1, 2, 3)])
         pos = np.array([number(tr, k, path, what) for k in ("x", "y", "z")])
         R = validation.check_rotation(FLIP @ M, path, f"{what} transform")
@@ -77,13 +98,19 @@ def write(rig: Rig, path: Path) -> None:
     cams = ET.SubElement(root, "cameras")
     for cam in rig.cameras:
         if cam.fisheye or (cam.dist.size > 5 and np.any(cam.dist[5:] != 0)):
-            raise InputError(path, f"camera {cam.name} uses a {'fisheye' if cam.fisheye else 'rational'} lens model, "
-                                   "which a Qualisys calibration cannot hold")
+            raise InputError(
+                path,
+                f"camera {cam.name} uses a {'fisheye' if cam.fisheye else 'rational'} lens model, "
+                "which a Qualisys calibration cannot hold",
+            )
         d = np.zeros(5)
         d[: min(5, cam.dist.size)] = cam.dist[:5]
         w, h = cam.size
-        el = ET.SubElement(cams, "camera", {"active": "1", "avg-residual": "0", "model": "none",
-                                            "serial": cam.name, "viewrotation": "0"})
+        el = ET.SubElement(
+            cams,
+            "camera",
+            {"active": "1", "avg-residual": "0", "model": "none", "serial": cam.name, "viewrotation": "0"},
+        )
         for tag in ("fov_marker", "fov_marker_max", "fov_video", "fov_video_max"):
             ET.SubElement(el, tag, {"left": "0", "top": "0", "right": str(w - 1), "bottom": str(h - 1)})
         M = FLIP @ cam.R
@@ -92,12 +119,24 @@ def write(rig: Rig, path: Path) -> None:
         attrs.update(x=repr(float(pos[0])), y=repr(float(pos[1])), z=repr(float(pos[2])))
         ET.SubElement(el, "transform", attrs)
         K = cam.K * SUBPIXELS
-        ET.SubElement(el, "intrinsic", {
-            "focalLengthU": repr(float(K[0, 0])), "focalLengthV": repr(float(K[1, 1])),
-            "centerPointU": repr(float(K[0, 2])), "centerPointV": repr(float(K[1, 2])), "skew": repr(float(K[0, 1])),
-            "radialDistortion1": repr(float(d[0])), "radialDistortion2": repr(float(d[1])),
-            "radialDistortion3": repr(float(d[4])), "tangentalDistortion1": repr(float(d[2])),
-            "tangentalDistortion2": repr(float(d[3])),
-            "sensorMinU": "0", "sensorMinV": "0", "sensorMaxU": repr((w - 1) * SUBPIXELS),
-            "sensorMaxV": repr((h - 1) * SUBPIXELS)})
+        ET.SubElement(
+            el,
+            "intrinsic",
+            {
+                "focalLengthU": repr(float(K[0, 0])),
+                "focalLengthV": repr(float(K[1, 1])),
+                "centerPointU": repr(float(K[0, 2])),
+                "centerPointV": repr(float(K[1, 2])),
+                "skew": repr(float(K[0, 1])),
+                "radialDistortion1": repr(float(d[0])),
+                "radialDistortion2": repr(float(d[1])),
+                "radialDistortion3": repr(float(d[4])),
+                "tangentalDistortion1": repr(float(d[2])),
+                "tangentalDistortion2": repr(float(d[3])),
+                "sensorMinU": "0",
+                "sensorMinV": "0",
+                "sensorMaxU": repr((w - 1) * SUBPIXELS),
+                "sensorMaxV": repr((h - 1) * SUBPIXELS),
+            },
+        )
     write_xml(root, path)

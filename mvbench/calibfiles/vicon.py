@@ -61,17 +61,25 @@ def read(path: Path, root: ET.Element) -> Rig:
         try:
             k1, k2 = (float(v) for v in terms)
         except ValueError:
-            raise InputError(path, f"{what}: VICON_RADIAL2 must read '<model> <cx> <cy> <w1> <w2> ...', "
-                                   f"got {kf.get('VICON_RADIAL2')!r}") from None
+            raise InputError(
+                path,
+                f"{what}: VICON_RADIAL2 must read '<model> <cx> <cy> <w1> <w2> ...', "
+                f"got {kf.get('VICON_RADIAL2')!r}",
+            ) from None
         q = numbers(kf, "ORIENTATION", path, 4, what)
         if not np.isclose(np.linalg.norm(q), 1.0, atol=1e-3):
             raise InputError(path, f"{what}: ORIENTATION {q.tolist()} is not a unit quaternion")
         R = Rotation.from_quat(q).as_matrix()  # x y z w, world → camera
         pos = numbers(kf, "POSITION", path, 3, what)
-        out.append(Camera(name, (int(round(w)), int(round(h))), K, np.array([k1, k2, 0.0, 0.0, 0.0]), R, -R @ pos))
+        out.append(
+            Camera(name, (int(round(w)), int(round(h))), K, np.array([k1, k2, 0.0, 0.0, 0.0]), R, -R @ pos)
+        )
     return converted_rig(out, path, "vicon", "mm")
 
 
 def write(rig: Rig, path: Path) -> None:
-    raise InputError(path, "Vicon .xcp files are not written (Vicon's lens model is not OpenCV's); "
-                           "write anipose, pose2sim, qualisys, caliscope or opencv")
+    raise InputError(
+        path,
+        "Vicon .xcp files are not written (Vicon's lens model is not OpenCV's); "
+        "write anipose, pose2sim, qualisys, caliscope or opencv",
+    )

@@ -42,19 +42,39 @@ def _version(value: bool) -> None:
 
 @app.callback()
 def _root(
-    debug: bool = typer.Option(False, "--debug", help="show the Python traceback of an error (for bug reports); "
-                                                      "accepted anywhere on the command line"),
-    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="print the version"),
+    debug: bool = typer.Option(
+        False,
+        "--debug",
+        help="show the Python traceback of an error (for bug reports); accepted anywhere on the command line",
+    ),
+    version: bool = typer.Option(
+        False, "--version", callback=_version, is_eager=True, help="print the version"
+    ),
 ) -> None:
     """Multi-view markerless pose evaluation and distillation for infant video."""
-    del debug, version  # main() takes --debug out of the arguments itself: it must know before any command runs
+    del (
+        debug,
+        version,
+    )  # main() takes --debug out of the arguments itself: it must know before any command runs
 
 
 from mvbench.cli import validate as _validate  # noqa: E402,F401
 
 # each module registers its commands on `app`; heavy imports stay inside the command bodies
-for _mod in ("synth", "triangulate", "calibrate", "evaluate", "report", "distill", "demo", "importing", "export", "predict",
-             "overlay", "calibration"):
+for _mod in (
+    "synth",
+    "triangulate",
+    "calibrate",
+    "evaluate",
+    "report",
+    "distill",
+    "demo",
+    "importing",
+    "export",
+    "predict",
+    "overlay",
+    "calibration",
+):
     __import__(f"mvbench.cli.{_mod}")
 
 
@@ -70,7 +90,9 @@ _METAVARS = {"int": "N", "integer": "N", "float": "X", "str": "TEXT", "text": "T
 
 
 def _conventional_metavars(cmd) -> None:
-    help_option = cmd.get_help_option(cmd.context_class(cmd, info_name=cmd.name, help_option_names=HELP_OPTIONS))
+    help_option = cmd.get_help_option(
+        cmd.context_class(cmd, info_name=cmd.name, help_option_names=HELP_OPTIONS)
+    )
     for param in [*cmd.params, *([help_option] if help_option is not None else [])]:
         if param.metavar is None and param.name:
             # Typer's own would be "<bool>" for a flag (which takes no value), "<list[str]>", "<int range>"

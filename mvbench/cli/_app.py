@@ -89,12 +89,14 @@ def invoke(make_command: Callable[[], Any], args: list[str], debug: bool) -> int
         typer.echo(f"mvbench: error: {exc}", err=True)
         return EXIT_INPUT
     except (KeyboardInterrupt, *Abort):
-        typer.echo("mvbench: interrupted (Ctrl-C); outputs already complete are kept, nothing half-written",
-                   err=True)
+        typer.echo(
+            "mvbench: interrupted (Ctrl-C); outputs already complete are kept, nothing half-written", err=True
+        )
         return EXIT_INTERRUPTED
     except Terminated:
-        typer.echo("mvbench: terminated (SIGTERM); outputs already complete are kept, nothing half-written",
-                   err=True)
+        typer.echo(
+            "mvbench: terminated (SIGTERM); outputs already complete are kept, nothing half-written", err=True
+        )
         return EXIT_TERMINATED
     except Exit as exc:
         return int(exc.exit_code)
@@ -113,8 +115,11 @@ def invoke(make_command: Callable[[], Any], args: list[str], debug: bool) -> int
         tb = traceback.extract_tb(exc.__traceback__)
         if tb:
             where = f" at {Path(tb[-1].filename).name}:{tb[-1].lineno}"
-        typer.echo(f"mvbench: internal error: {type(exc).__name__}: {exc}{where} "
-                   f"(a bug: please report it; run again with --debug for the traceback)", err=True)
+        typer.echo(
+            f"mvbench: internal error: {type(exc).__name__}: {exc}{where} "
+            f"(a bug: please report it; run again with --debug for the traceback)",
+            err=True,
+        )
         return EXIT_INTERNAL
     return EXIT_OK
 

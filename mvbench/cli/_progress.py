@@ -28,8 +28,15 @@ def steps(what: str, total: int, stream=None) -> Iterator[Callable[[str], None]]
         from rich.console import Console
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-        with Progress(TextColumn(what), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[note]}"),
-                      TimeRemainingColumn(), console=Console(file=stream), transient=False) as bar:
+        with Progress(
+            TextColumn(what),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("{task.fields[note]}"),
+            TimeRemainingColumn(),
+            console=Console(file=stream),
+            transient=False,
+        ) as bar:
             task = bar.add_task(what, total=total, note="")
             yield lambda note="": bar.update(task, advance=1, note=note)
         return
@@ -80,7 +87,12 @@ class RichProgress:
         from rich.console import Console
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
-        columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), _remaining_and_note_column()())
+        columns = (
+            TextColumn("{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            _remaining_and_note_column()(),
+        )
         console = self.console if self.console is not None else Console(stderr=self.stderr)
         with Progress(*columns, console=console, transient=self.transient) as bar:
             yield _RichTask(bar, bar.add_task(description, total=total, completed=completed, note=""))

@@ -13,13 +13,22 @@ app.add_typer(calibration_app, name="calibration")
 
 _COLUMNS = [  # (column, header, format)
     ("camera", "camera", "{}"),
-    ("fx_a", "fx A", "{:.1f}"), ("fx_b", "fx B", "{:.1f}"), ("focal_diff_pct", "focal Δ %", "{:+.2f}"),
-    ("cx_a", "cx A", "{:.1f}"), ("cy_a", "cy A", "{:.1f}"), ("cx_b", "cx B", "{:.1f}"), ("cy_b", "cy B", "{:.1f}"),
+    ("fx_a", "fx A", "{:.1f}"),
+    ("fx_b", "fx B", "{:.1f}"),
+    ("focal_diff_pct", "focal Δ %", "{:+.2f}"),
+    ("cx_a", "cx A", "{:.1f}"),
+    ("cy_a", "cy A", "{:.1f}"),
+    ("cx_b", "cx B", "{:.1f}"),
+    ("cy_b", "cy B", "{:.1f}"),
     ("pp_diff_px", "pp Δ px", "{:.1f}"),
-    ("lens_a_max_px", "lens A px", "{:.2f}"), ("lens_b_max_px", "lens B px", "{:.2f}"),
-    ("lens_diff_max_px", "lens Δ max px", "{:.2f}"), ("lens_diff_rms_px", "lens Δ rms px", "{:.2f}"),
-    ("rotation_deg", "rotation °", "{:.3f}"), ("centre_mm", "centre mm", "{:.1f}"),
-    ("reproj_a_px", "reproj A px", "{:.2f}"), ("reproj_b_px", "reproj B px", "{:.2f}"),
+    ("lens_a_max_px", "lens A px", "{:.2f}"),
+    ("lens_b_max_px", "lens B px", "{:.2f}"),
+    ("lens_diff_max_px", "lens Δ max px", "{:.2f}"),
+    ("lens_diff_rms_px", "lens Δ rms px", "{:.2f}"),
+    ("rotation_deg", "rotation °", "{:.3f}"),
+    ("centre_mm", "centre mm", "{:.1f}"),
+    ("reproj_a_px", "reproj A px", "{:.2f}"),
+    ("reproj_b_px", "reproj B px", "{:.2f}"),
 ]
 
 
@@ -30,9 +39,16 @@ def format_table(table) -> str:
     cols = [(c, h, f) for c, h, f in _COLUMNS if c in table.columns]
     cells = [[h for _, h, _ in cols]]
     for _, row in table.iterrows():
-        cells.append([("—" if isinstance(row[c], float) and math.isnan(row[c]) else f.format(row[c])) for c, _, f in cols])
+        cells.append(
+            [
+                ("—" if isinstance(row[c], float) and math.isnan(row[c]) else f.format(row[c]))
+                for c, _, f in cols
+            ]
+        )
     widths = [max(len(r[i]) for r in cells) for i in range(len(cols))]
-    return "\n".join("  ".join(v.rjust(w) if i else v.ljust(w) for i, (v, w) in enumerate(zip(r, widths))) for r in cells)
+    return "\n".join(
+        "  ".join(v.rjust(w) if i else v.ljust(w) for i, (v, w) in enumerate(zip(r, widths))) for r in cells
+    )
 
 
 def _recording_keypoints(recording: Path, source: str | None, names: list[str]):
@@ -52,7 +68,9 @@ def _recording_keypoints(recording: Path, source: str | None, names: list[str]):
     sources = rec.sources()
     if source is None:
         if len(sources) != 1:
-            raise InputError(rec.path, f"holds the sources {', '.join(sources) or '(none)'}; choose one with --source")
+            raise InputError(
+                rec.path, f"holds the sources {', '.join(sources) or '(none)'}; choose one with --source"
+            )
         source = sources[0]
     elif source not in sources:
         raise InputError(rec.path, f"has no keypoints/{source}/ (sources: {', '.join(sources) or 'none'})")
@@ -63,7 +81,9 @@ def _recording_keypoints(recording: Path, source: str | None, names: list[str]):
         raise InputError(rec.path, f"has no camera for calibration camera(s) {', '.join(missing)}")
     sets = {n: rec.load(source, by_cal[n]) for n in names}
     if any(np.asarray(kp.keypoints).ndim == 4 for kp in sets.values()):
-        raise InputError(rec.path, f"{source} holds several people per frame; compare on a source of one person")
+        raise InputError(
+            rec.path, f"{source} holds several people per frame; compare on a source of one person"
+        )
     kp2d, _, _ = stack_cameras(sets, lambda n: rec.keypoint_path(source, by_cal[n]))
     return kp2d, source
 
@@ -72,9 +92,14 @@ def _recording_keypoints(recording: Path, source: str | None, names: list[str]):
 def compare(
     first: Path = typer.Argument(..., help="a calibration file (any format mvbench reads)"),
     second: Path = typer.Argument(..., help="another calibration of the same cameras"),
-    recording: Path = typer.Option(None, "--recording", help="a cohort recording: the reprojection error each "
-                                                             "calibration leaves on its 2D keypoints"),
-    source: str = typer.Option(None, "--source", help="the recording's keypoint source (default: its only one)"),
+    recording: Path = typer.Option(
+        None,
+        "--recording",
+        help="a cohort recording: the reprojection error each calibration leaves on its 2D keypoints",
+    ),
+    source: str = typer.Option(
+        None, "--source", help="the recording's keypoint source (default: its only one)"
+    ),
     out: Path = typer.Option(None, "--out", help="folder for comparison.csv and the figures"),
 ) -> None:
     """Two calibrations of one rig side by side, per camera: focal length and principal point, the
@@ -97,8 +122,10 @@ def compare(
         for label, rig in (("a", a), ("b", b)):
             mean, _, n = reprojection_by_camera(rig, kp2d)
             cmp.table[f"reproj_{label}_px"] = mean
-        typer.echo(f"reprojection: {used} 2D of {recording} ({int(n.sum())} detections with confidence > 0.5), "
-                   "triangulated with each calibration (robust method)")
+        typer.echo(
+            f"reprojection: {used} 2D of {recording} ({int(n.sum())} detections with confidence > 0.5), "
+            "triangulated with each calibration (robust method)"
+        )
     typer.echo(format_table(cmp.table))
     if np.isfinite(cmp.scale):
         typer.echo(f"poses after the similarity alignment of A onto B (scale {cmp.scale:.5f})")
@@ -111,4 +138,3 @@ def compare(
         _atomic.write_text(out / "comparison.csv", cmp.table.to_csv(index=False))
         figs = write_comparison_figures(cmp, out, label_a=f"A {first.name}", label_b=f"B {second.name}")
         typer.echo(f"wrote {out / 'comparison.csv'} and {len(figs)} figure(s) in {out}")
-

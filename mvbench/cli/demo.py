@@ -31,7 +31,9 @@ class _DemoBars:
 @app.command()
 def demo(
     out: Path = typer.Option(Path("mvbench-demo"), "--out", help="output folder (reused by a second run)"),
-    quick: bool = typer.Option(False, "--quick", help="a smaller cohort and a shorter run (what the tests run)"),
+    quick: bool = typer.Option(
+        False, "--quick", help="a smaller cohort and a shorter run (what the tests run)"
+    ),
     seed: int = typer.Option(0, "--seed", help="random seed: the same seed gives the same numbers"),
     force: bool = typer.Option(False, "--force", help="recompute every step"),
 ) -> None:
@@ -41,5 +43,13 @@ def demo(
     from mvbench.cli._progress import console as log_console
 
     console = log_console()
-    run_demo(out, seed, quick, force, progress=_DemoBars(console), echo=console.print,
-             heading=lambda text: console.rule(f"[bold]{text}"), on_compile=announce_compile)
+    run_demo(
+        out,
+        seed,
+        quick,
+        force,
+        progress=_DemoBars(console),
+        echo=console.print,
+        heading=lambda text: console.rule(f"[bold]{text}"),
+        on_compile=announce_compile,
+    )

@@ -13,10 +13,14 @@ from mvbench.cli.distill import distill_app
 
 @distill_app.command("convert-mhr")
 def convert_mhr(
-    asset_dir: Path = typer.Argument(..., help="the official MHR assets (compact_v6_1.model, lod{N}.fbx, corrective_*.npz)"),
+    asset_dir: Path = typer.Argument(
+        ..., help="the official MHR assets (compact_v6_1.model, lod{N}.fbx, corrective_*.npz)"
+    ),
     lod: int = typer.Option(1, "--lod", min=0, max=6, help="level of detail"),
     out: Optional[Path] = typer.Option(None, "--out", help="output npz (default mhr_lod{LOD}.npz)"),
-    sam3dbody: Optional[Path] = typer.Option(None, "--sam3dbody", help="SAM 3D Body checkpoint: add its keypoint map and PCA buffers"),
+    sam3dbody: Optional[Path] = typer.Option(
+        None, "--sam3dbody", help="SAM 3D Body checkpoint: add its keypoint map and PCA buffers"
+    ),
     check: int = typer.Option(8, "--check", min=0, help="random official forwards stored for check-mhr"),
 ) -> None:
     """Convert the official MHR assets to the npz `[model] body = "mhr:…"` reads (needs `mhr` + `pymomentum-cpu`)."""
@@ -25,9 +29,12 @@ def convert_mhr(
     try:
         import mhr.mhr  # noqa: F401
     except ImportError as exc:
-        raise InputError(asset_dir, f"the official reader is not importable here ({exc}); pymomentum-cpu has wheels "
-                                    "for Python ≥ 3.12 only: run distill/convert_mhr.py standalone in such an "
-                                    "environment (see its docstring)") from None
+        raise InputError(
+            asset_dir,
+            f"the official reader is not importable here ({exc}); pymomentum-cpu has wheels "
+            "for Python ≥ 3.12 only: run distill/convert_mhr.py standalone in such an "
+            "environment (see its docstring)",
+        ) from None
     from distill.convert_mhr import convert
     from mvbench._atomic import atomic_path
     from mvbench._outputs import check_output
@@ -45,7 +52,9 @@ def check_mhr(asset: Path = typer.Argument(..., help="an asset written by conver
 
     r = check_against_official(asset)
     ok = max(r["max_vertex_cm"], r["max_joint_cm"]) <= 1e-3
-    typer.echo(f"check-mhr: {r['n']} parameter sets, max |Δ| vertices {r['max_vertex_cm']:.3g} cm, joints "
-               f"{r['max_joint_cm']:.3g} cm — {'OK (≤ 1e-3 cm)' if ok else 'MISMATCH (> 1e-3 cm)'}")
+    typer.echo(
+        f"check-mhr: {r['n']} parameter sets, max |Δ| vertices {r['max_vertex_cm']:.3g} cm, joints "
+        f"{r['max_joint_cm']:.3g} cm — {'OK (≤ 1e-3 cm)' if ok else 'MISMATCH (> 1e-3 cm)'}"
+    )
     if not ok:
         raise typer.Exit(1)

@@ -8,34 +8,55 @@ import typer
 
 from mvbench.cli import app
 
-import_app = typer.Typer(help="Other tools' projects and 2D outputs → a cohort, every person kept (docs/import.md).",
-                         no_args_is_help=True)
+import_app = typer.Typer(
+    help="Other tools' projects and 2D outputs → a cohort, every person kept (docs/import.md).",
+    no_args_is_help=True,
+)
 app.add_typer(import_app, name="import")
 
 
 @import_app.command("openpose")
 def import_openpose(
-    camera: list[str] = typer.Option(None, "--camera", help="NAME=JSON_DIR, repeatable (NAME: a calibration camera)"),
-    cameras_from: Path = typer.Option(None, "--cameras-from", help="a folder with one *_json folder per camera"),
-    calibration: Path = typer.Option(..., "--calibration", help="calibration file (anipose, Pose2Sim TOML, OpenCV YAML)"),
-    layout: str = typer.Option(None, "--layout", help="keypoint layout of the JSON (body25, body25b, halpe26, "
-                                                       "coco_wholebody133, coco17, or a layout TOML path) "
-                                                       "[default: the --out cohort's mvbench.toml layout, else body25]"),
+    camera: list[str] = typer.Option(
+        None, "--camera", help="NAME=JSON_DIR, repeatable (NAME: a calibration camera)"
+    ),
+    cameras_from: Path = typer.Option(
+        None, "--cameras-from", help="a folder with one *_json folder per camera"
+    ),
+    calibration: Path = typer.Option(
+        ..., "--calibration", help="calibration file (anipose, Pose2Sim TOML, OpenCV YAML)"
+    ),
+    layout: str = typer.Option(
+        None,
+        "--layout",
+        help="keypoint layout of the JSON (body25, body25b, halpe26, "
+        "coco_wholebody133, coco17, or a layout TOML path) "
+        "[default: the --out cohort's mvbench.toml layout, else body25]",
+    ),
     out: Path = typer.Option(..., "--out", help="cohort directory (created or added to)"),
-    subject: str = typer.Option(None, "--subject", help="default: the JSON folders' parent's parent folder name"),
+    subject: str = typer.Option(
+        None, "--subject", help="default: the JSON folders' parent's parent folder name"
+    ),
     session: str = typer.Option(None, "--session", help="default: 'session'"),
     recording: str = typer.Option(None, "--recording", help="default: the JSON folders' parent folder name"),
     source: str = typer.Option("openpose", "--source", help="keypoint source name in the cohort"),
     fps: float = typer.Option(30.0, "--fps", help="frame rate written to session.toml"),
     overwrite: bool = typer.Option(False, "--overwrite", help="replace existing keypoint files"),
-    wait: bool = typer.Option(False, "--wait", help="when another import is writing --out, wait for it "
-                                                    "(default: exit 2 naming it)"),
+    wait: bool = typer.Option(
+        False, "--wait", help="when another import is writing --out, wait for it (default: exit 2 naming it)"
+    ),
 ) -> None:
     """OpenPose / rtmlib JSON folders (one per camera) + a calibration → a cohort recording."""
     from mvbench.calibfiles import read_rig
     from mvbench.cli._defaults import from_settings, settings_for
     from mvbench.errors import InputError
-    from mvbench.interop.importing import ImportTarget, camera_folders, import_json, known_layout, mapping_line
+    from mvbench.interop.importing import (
+        ImportTarget,
+        camera_folders,
+        import_json,
+        known_layout,
+        mapping_line,
+    )
 
     layout = known_layout(from_settings(layout, "layout", settings_for(out), "body25"))
     rig = read_rig(calibration)
@@ -46,7 +67,9 @@ def import_openpose(
             if not sep or not name or not path:
                 raise InputError(None, f"--camera {item!r} must be NAME=JSON_DIR")
             if name not in rig.names:
-                raise InputError(calibration, f"has no camera {name!r} (given in --camera); cameras: {rig.names}")
+                raise InputError(
+                    calibration, f"has no camera {name!r} (given in --camera); cameras: {rig.names}"
+                )
             folders[name] = Path(path)
         rule = "--camera"
     elif cameras_from is not None:
@@ -56,8 +79,14 @@ def import_openpose(
     typer.echo(mapping_line(folders, rule))
     base = next(iter(folders.values())).resolve().parent
     with _writing(out, "openpose", [calibration, cameras_from, *folders.values()], wait):
-        import_json(folders, layout, rig, ImportTarget(out, source, fps, overwrite),
-                    (subject or base.parent.name, session or "session", recording or base.name), typer.echo)
+        import_json(
+            folders,
+            layout,
+            rig,
+            ImportTarget(out, source, fps, overwrite),
+            (subject or base.parent.name, session or "session", recording or base.name),
+            typer.echo,
+        )
 
 
 def _writing(out: Path, kind: str, inputs: list, wait: bool):
@@ -72,20 +101,27 @@ def _writing(out: Path, kind: str, inputs: list, wait: bool):
 
 @import_app.command("pose2sim")
 def import_pose2sim(
-    trial: Path = typer.Argument(..., help="a Pose2Sim trial, or a participant, session or batch folder (every "
-                                           "trial in it)"),
+    trial: Path = typer.Argument(
+        ..., help="a Pose2Sim trial, or a participant, session or batch folder (every trial in it)"
+    ),
     out: Path = typer.Option(..., "--out", help="cohort directory (created or added to)"),
     layout: str = typer.Option(None, "--layout", help="override Config.toml's pose_model"),
     calibration: Path = typer.Option(None, "--calibration", help="override the calibration folder's file"),
     fps: float = typer.Option(None, "--fps", help="override Config.toml's frame_rate"),
-    subject: str = typer.Option(None, "--subject", help="default: the participant folder, else the session folder"),
-    session: str = typer.Option(None, "--session", help="default: the session folder with participants, else "
-                                                        "'session'"),
-    recording: str = typer.Option(None, "--recording", help="default: the trial folder name (one trial only)"),
+    subject: str = typer.Option(
+        None, "--subject", help="default: the participant folder, else the session folder"
+    ),
+    session: str = typer.Option(
+        None, "--session", help="default: the session folder with participants, else 'session'"
+    ),
+    recording: str = typer.Option(
+        None, "--recording", help="default: the trial folder name (one trial only)"
+    ),
     source: str = typer.Option("openpose", "--source", help="keypoint source name in the cohort"),
     overwrite: bool = typer.Option(False, "--overwrite", help="replace existing keypoint files and videos"),
-    wait: bool = typer.Option(False, "--wait", help="when another import is writing --out, wait for it "
-                                                    "(default: exit 2 naming it)"),
+    wait: bool = typer.Option(
+        False, "--wait", help="when another import is writing --out, wait for it (default: exit 2 naming it)"
+    ),
 ) -> None:
     """Pose2Sim trials as laid out (session → [participant →] trial; Config.toml merged down the folders,
     the calibration folder of the session, pose-associated/ or pose/, videos/) → cohort recordings."""
@@ -100,8 +136,14 @@ def import_pose2sim(
         typer.echo(f"{Path(trial).resolve()}: {len(trials)} trials: {', '.join(t.name for t in trials)}")
     with _writing(out, "pose2sim", [trial], wait):
         for folder in trials:
-            import_pose2sim_trial(folder, ImportTarget(out, source, fps, overwrite), (subject, session, recording),
-                                  known_layout(layout) if layout else None, calibration, typer.echo)
+            import_pose2sim_trial(
+                folder,
+                ImportTarget(out, source, fps, overwrite),
+                (subject, session, recording),
+                known_layout(layout) if layout else None,
+                calibration,
+                typer.echo,
+            )
 
 
 from mvbench.cli import importing_anipose as _importing_anipose  # noqa: E402,F401  (registers `import anipose`)

@@ -11,15 +11,20 @@ from mvbench.cli.importing import _writing, import_app
 
 @import_app.command("anipose")
 def import_anipose(
-    project: Path = typer.Argument(..., help="an anipose project folder (config.toml, sessions with pose-2d/)"),
+    project: Path = typer.Argument(
+        ..., help="an anipose project folder (config.toml, sessions with pose-2d/)"
+    ),
     out: Path = typer.Option(..., "--out", help="cohort directory (created or added to)"),
-    layout_name: str = typer.Option(None, "--layout-name", help="name of the bodyparts layout (default dlc_<project>)"),
+    layout_name: str = typer.Option(
+        None, "--layout-name", help="name of the bodyparts layout (default dlc_<project>)"
+    ),
     subject: str = typer.Option(None, "--subject", help="default: the project folder name"),
     source: str = typer.Option("dlc", "--source", help="keypoint source name in the cohort"),
     fps: float = typer.Option(30.0, "--fps", help="frame rate written to session.toml"),
     overwrite: bool = typer.Option(False, "--overwrite", help="replace existing keypoint files"),
-    wait: bool = typer.Option(False, "--wait", help="when another import is writing --out, wait for it "
-                                                    "(default: exit 2 naming it)"),
+    wait: bool = typer.Option(
+        False, "--wait", help="when another import is writing --out, wait for it (default: exit 2 naming it)"
+    ),
 ) -> None:
     """An anipose project with DeepLabCut 2D outputs → one cohort session per anipose session."""
     from mvbench.interop.importing import ImportTarget, import_anipose_trials, read_anipose_project

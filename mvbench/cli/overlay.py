@@ -40,7 +40,9 @@ def _frames(text: str) -> list[int]:
                 raise ValueError(part)
             frames += list(range(int(lo), int(hi) + 1)) if sep else [int(lo)]
     except ValueError:
-        raise InputError(None, f"--frames must be comma-separated frame numbers or ranges A-B, got {text!r}") from None
+        raise InputError(
+            None, f"--frames must be comma-separated frame numbers or ranges A-B, got {text!r}"
+        ) from None
     if not frames or min(frames) < 0:
         raise InputError(None, f"--frames must be non-negative frame numbers, got {text!r}")
     return list(dict.fromkeys(frames))  # in the order given, each once
@@ -70,10 +72,14 @@ class _Step:
 @app.command()
 def overlay(
     recording: Path = typer.Argument(..., help="a recording folder inside a session"),
-    source: str = typer.Option(None, "--source", help="keypoint source of the reference [default: mvbench.toml's "
-                                                       "source, else sapiens]"),
-    model: str = typer.Option(None, "--model", metavar="SPEC", help=f"draw this model's 2D against the reference; "
-                                                                    f"{MODEL_SPEC_HELP}"),
+    source: str = typer.Option(
+        None,
+        "--source",
+        help="keypoint source of the reference [default: mvbench.toml's source, else sapiens]",
+    ),
+    model: str = typer.Option(
+        None, "--model", metavar="SPEC", help=f"draw this model's 2D against the reference; {MODEL_SPEC_HELP}"
+    ),
     frames: str = typer.Option(..., "--frames", help="frame numbers, comma-separated (e.g. 0,120,300)"),
     out: Path = typer.Option(..., "--out", help="output folder for the PNGs"),
     tile_width: int = typer.Option(960, "--tile-width", min=64, help="width of each camera's tile, px"),
@@ -93,12 +99,19 @@ def overlay(
     check_output(out, "--out", "dir", inputs=[recording])
     settings = settings_for(recording)
     source = from_settings(source, "source", settings, "sapiens")
-    view = overlay_recording(recording, wanted, source, model, conf_gate, from_settings(None, "subject", settings),
-                             warn=lambda line: typer.echo(line, err=True))
+    view = overlay_recording(
+        recording,
+        wanted,
+        source,
+        model,
+        conf_gate,
+        from_settings(None, "subject", settings),
+        warn=lambda line: typer.echo(line, err=True),
+    )
     cameras = len(view.recording.session.cameras)
     if mp4:
         check_output(video_path(view, out), "--mp4", "file")
-        path, = write_overlays(view, out, conf_gate, tile_width, fps=fps, progress=_StepLines())
+        (path,) = write_overlays(view, out, conf_gate, tile_width, fps=fps, progress=_StepLines())
         typer.echo(f"{path} ({len(wanted)} frames at {fps:g} fps, {cameras} cameras; reference: {view.how})")
         return
     for path in write_overlays(view, out, conf_gate, tile_width):

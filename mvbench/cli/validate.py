@@ -31,7 +31,12 @@ def validate(
         typer.echo(f"warning: {w}", err=True)
     if problems:
         raise InputError(cohort, f"{len(problems)} problem(s) found")
-    counts = ", ".join(count(n, noun) for n, noun in (
-        (len(c.subjects), "subject"), (len(c.sessions), "session"), (len(c.recordings), "recording")))
-    typer.echo(f"{cohort}: {counts}, OK" + (f" ({count(len(warnings), 'warning')})"
-                                           if warnings else ""))
+    counts = ", ".join(
+        count(n, noun)
+        for n, noun in (
+            (len(c.subjects), "subject"),
+            (len(c.sessions), "session"),
+            (len(c.recordings), "recording"),
+        )
+    )
+    typer.echo(f"{cohort}: {counts}, OK" + (f" ({count(len(warnings), 'warning')})" if warnings else ""))

@@ -57,7 +57,11 @@ def error_summary_mm(errors: Float[np.ndarray, " n"]) -> dict[str, float]:
     e = e[np.isfinite(e)]
     if e.size == 0:
         return {"median_mm": float("nan"), "mean_mm": float("nan"), "p95_mm": float("nan")}
-    return {"median_mm": float(np.median(e)), "mean_mm": float(np.mean(e)), "p95_mm": float(np.percentile(e, 95))}
+    return {
+        "median_mm": float(np.median(e)),
+        "mean_mm": float(np.mean(e)),
+        "p95_mm": float(np.percentile(e, 95)),
+    }
 
 
 def worst_camera(errors: Mapping[str, Float[np.ndarray, " cams"]], rms_px: float) -> dict[str, float]:
@@ -72,8 +76,12 @@ def worst_camera(errors: Mapping[str, Float[np.ndarray, " cams"]], rms_px: float
         ``rms_px``, ``focal_pct`` (100 × the largest relative focal error), ``rotation_deg`` and
         ``centre_mm`` (largest over cameras).
     """
-    return {"rms_px": float(rms_px), "focal_pct": 100 * float(np.max(errors["focal_rel"])),
-            "rotation_deg": float(np.max(errors["rotation_deg"])), "centre_mm": float(np.max(errors["centre_mm"]))}
+    return {
+        "rms_px": float(rms_px),
+        "focal_pct": 100 * float(np.max(errors["focal_rel"])),
+        "rotation_deg": float(np.max(errors["rotation_deg"])),
+        "centre_mm": float(np.max(errors["centre_mm"])),
+    }
 
 
 def worst_of(rows: Sequence[Mapping[str, float]], keys: Sequence[str]) -> dict[str, float]:

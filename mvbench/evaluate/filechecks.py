@@ -41,14 +41,18 @@ def image_sizes(recording: Recording, rig: Rig) -> tuple[list[tuple[str, ...]], 
     return problems, sizes
 
 
-def file_problems(recording: Recording, source: str, sizes: dict,
-                  cache_dir: str | Path | None = None) -> tuple[list[tuple[str, ...]], set[str]]:
+def file_problems(
+    recording: Recording, source: str, sizes: dict, cache_dir: str | Path | None = None
+) -> tuple[list[tuple[str, ...]], set[str]]:
     """``(problems, refused)`` for ``source``'s files of ``recording``: ``(camera, text, "unusable")``
     for a file validate refuses (its camera in ``refused``), ``(camera, text)`` for each warning;
     the verdicts kept in ``cache_dir`` (module docstring)."""
     s = recording.session
-    memo_path = None if cache_dir is None else (Path(cache_dir) / "checks" /
-                                                f"{s.subject}__{s.name}__{recording.name}__{source}.json")
+    memo_path = (
+        None
+        if cache_dir is None
+        else (Path(cache_dir) / "checks" / f"{s.subject}__{s.name}__{recording.name}__{source}.json")
+    )
     memo = _read(memo_path)
     kept, changed = {}, False
     problems, refused = [], set()

@@ -43,7 +43,9 @@ class Evaluation:
     timings: dict = dataclasses.field(default_factory=dict)  # seconds: cluster_start_s (Dask), scoring_s
     reference_method: str = ""
     reference_source: str = ""  # the keypoint source triangulated into the reference
-    reference_models: list[str] = dataclasses.field(default_factory=list)  # labels of keypoints:<reference_source>
+    reference_models: list[str] = dataclasses.field(
+        default_factory=list
+    )  # labels of keypoints:<reference_source>
     tables_dir: Path | None = None  # where the tables were written (the --out folder, or its partial/)
 
     @property
@@ -58,7 +60,9 @@ class Evaluation:
         return sum(any(n for r in o.results.values() for _, n in r.sums.values()) for o in self.outcomes)
 
 
-def select_recordings(cohort: Cohort, min_cameras: int = 2) -> tuple[list[tuple[Recording, bool]], list[dict]]:
+def select_recordings(
+    cohort: Cohort, min_cameras: int = 2
+) -> tuple[list[tuple[Recording, bool]], list[dict]]:
     """``([(recording, same_view)], skipped_problems)`` in study order.
 
     ``same_view`` marks each subject's earliest recording among the scored (multi-camera) ones.
@@ -69,9 +73,17 @@ def select_recordings(cohort: Cohort, min_cameras: int = 2) -> tuple[list[tuple[
         for session in subj.sessions:
             if len(session.cameras) < min_cameras:
                 why = " (a training session)" if session.role == "train" else ""
-                skipped.append(dict(model="", subject=subj.name, session=session.name, recording="", camera="",
-                                    problem=f"session has {len(session.cameras)} camera(s){why}; multi-view scoring "
-                                            f"needs ≥ {min_cameras}: skipped"))
+                skipped.append(
+                    dict(
+                        model="",
+                        subject=subj.name,
+                        session=session.name,
+                        recording="",
+                        camera="",
+                        problem=f"session has {len(session.cameras)} camera(s){why}; multi-view scoring "
+                        f"needs ≥ {min_cameras}: skipped",
+                    )
+                )
                 continue
             for rec in session.recordings:
                 chosen.append((rec, first))
@@ -97,7 +109,9 @@ def resolve_models(models: list[str | ModelSpec]) -> list[tuple[ModelSpec, Model
             spec = ModelSpec(spec.label, absolute_model_spec(spec.spec))
         source = resolve(spec)
         if source.name in seen:
-            raise InputError(None, f"two models are labelled {source.name!r}; use --model NAME=SPEC to tell them apart")
+            raise InputError(
+                None, f"two models are labelled {source.name!r}; use --model NAME=SPEC to tell them apart"
+            )
         seen.add(source.name)
         out.append((ModelSpec(source.name, spec.spec), source))
     return out
@@ -154,9 +168,16 @@ class _Plan:
     out_dir: Path
 
 
-def run_evaluation(cohort_path: str | Path, models: list[str], out_dir: str | Path,
-                   options: EvalOptions = EvalOptions(), *, progress: Progress = SILENT,
-                   warn: Callable[[str], None] | None = None, on_start: Callable[[], None] | None = None) -> Evaluation:
+def run_evaluation(
+    cohort_path: str | Path,
+    models: list[str],
+    out_dir: str | Path,
+    options: EvalOptions = EvalOptions(),
+    *,
+    progress: Progress = SILENT,
+    warn: Callable[[str], None] | None = None,
+    on_start: Callable[[], None] | None = None,
+) -> Evaluation:
     """Evaluate ``models`` on a cohort and write the tables to ``out_dir`` (see :func:`write_outputs`).
 
     Args:
@@ -189,12 +210,19 @@ def run_evaluation(cohort_path: str | Path, models: list[str], out_dir: str | Pa
     if subject is not None:
         subject = str(parse_subject(subject, "--subject"))  # a typo fails before any work
     if options.default_subject is not None:
-        fill_subject_rule(cohort.sessions, str(parse_subject(options.default_subject, "the cohort's subject rule")))
+        fill_subject_rule(
+            cohort.sessions, str(parse_subject(options.default_subject, "the cohort's subject rule"))
+        )
     resolved = resolve_models(models)
-    config = EvalConfig(reference=ReferenceParams(source=options.reference, stride=int(options.stride),
-                                                  refine=options.refine and not options.protocol_exact,
-                                                  subject=subject),
-                        cache_dir=out_dir / "cache")
+    config = EvalConfig(
+        reference=ReferenceParams(
+            source=options.reference,
+            stride=int(options.stride),
+            refine=options.refine and not options.protocol_exact,
+            subject=subject,
+        ),
+        cache_dir=out_dir / "cache",
+    )
     min_cameras = options.min_cameras
     chosen, problems = select_recordings(cohort, min_cameras)
     if not chosen:
@@ -204,23 +232,38 @@ def run_evaluation(cohort_path: str | Path, models: list[str], out_dir: str | Pa
     roles = {(s.subject, s.name): s.role for s in cohort.sessions}
     unexpected = [p for p in problems if roles.get((p["subject"], p["session"])) != "train"]
     if unexpected:
-        warn(f"{_count(len(unexpected), 'session')} with fewer than {min_cameras} cameras skipped (listed in "
-             f"problems.csv)")
+        warn(
+            f"{_count(len(unexpected), 'session')} with fewer than {min_cameras} cameras skipped (listed in "
+            f"problems.csv)"
+        )
     for path, text, where in listed_but_missing(cohort):  # as validate lists them: never a silent gap
         warn(f"{path}: {text}")
         problems.append(dict(model="", camera="", problem=f"{path}: {text}", unusable=True, **where))
     with writer_lock(out_dir, "mvbench evaluate", wait=options.wait, notify=warn):
-        return _evaluate(_Plan(cohort, resolved, chosen, problems, config, out_dir), options, progress, warn, on_start)
+        return _evaluate(
+            _Plan(cohort, resolved, chosen, problems, config, out_dir), options, progress, warn, on_start
+        )
 
 
-def _evaluate(plan: _Plan, options: EvalOptions, progress: Progress, warn: Callable[[str], None],
-              on_start: Callable[[], None] | None) -> Evaluation:
+def _evaluate(
+    plan: _Plan,
+    options: EvalOptions,
+    progress: Progress,
+    warn: Callable[[str], None],
+    on_start: Callable[[], None] | None,
+) -> Evaluation:
     """The scoring and the tables of :func:`run_evaluation`, under ``plan.out_dir``'s writer lock."""
     import shutil
 
     from mvbench.evaluate.outputs import PARTIAL_DIR, write_outputs
 
-    cohort, chosen, problems, config, out_dir = plan.cohort, plan.chosen, plan.problems, plan.config, plan.out_dir
+    cohort, chosen, problems, config, out_dir = (
+        plan.cohort,
+        plan.chosen,
+        plan.problems,
+        plan.config,
+        plan.out_dir,
+    )
     reference = config.reference.source
     labels = [spec.label for spec, _ in plan.resolved]
     outcomes = []
@@ -238,13 +281,22 @@ def _evaluate(plan: _Plan, options: EvalOptions, progress: Progress, warn: Calla
     key = {(r.session.subject, r.session.name, r.name): i for i, (r, _) in enumerate(chosen)}
     outcomes.sort(key=lambda o: key[(o.subject, o.session, o.recording)])
     timings["scoring_s"] = time.perf_counter() - t0 - timings.get("cluster_start_s", 0.0)
-    ev = Evaluation(labels, outcomes, problems, sum(o.reference_built for o in outcomes), timings,
-                    reference_method=config.reference.method, reference_source=reference,
-                    reference_models=[spec.label for spec in specs if spec.spec == f"keypoints:{reference}"])
+    ev = Evaluation(
+        labels,
+        outcomes,
+        problems,
+        sum(o.reference_built for o in outcomes),
+        timings,
+        reference_method=config.reference.method,
+        reference_source=reference,
+        reference_models=[spec.label for spec in specs if spec.spec == f"keypoints:{reference}"],
+    )
     if ev.n_scored == 0:  # never replace an existing result with empty tables
         first = next((p["problem"] for p in problems if p.get("problem")), "no problem recorded")
-        raise InputError(cohort.path, f"nothing scored in {len(outcomes)} recording(s) (first problem: {first}); "
-                                      f"no table written")
+        raise InputError(
+            cohort.path,
+            f"nothing scored in {len(outcomes)} recording(s) (first problem: {first}); no table written",
+        )
     if ev.n_unusable and options.partial_if_unusable:  # a refused run never replaces a complete table set
         ev.tables_dir = out_dir / PARTIAL_DIR
     else:
@@ -255,8 +307,9 @@ def _evaluate(plan: _Plan, options: EvalOptions, progress: Progress, warn: Calla
     return ev
 
 
-def check_models_present(cohort: Cohort, resolved: list[tuple[ModelSpec, ModelSource]],
-                         recordings: list[Recording]) -> None:
+def check_models_present(
+    cohort: Cohort, resolved: list[tuple[ModelSpec, ModelSource]], recordings: list[Recording]
+) -> None:
     """Every model whose source can tell (``check_present``: ``keypoints:``, ``trc:``) has output
     for at least one of ``recordings``; :class:`InputError` naming the spec and where it looked."""
     for _, source in resolved:
@@ -269,9 +322,16 @@ def _stderr_warn(text: str) -> None:
     print(f"warning: {text}", file=sys.stderr, flush=True)
 
 
-def _run(chosen: list[tuple[Recording, bool]], specs: list[ModelSpec], built: dict[str, ModelSource], config: EvalConfig,
-         workers: int | None, scheduler: str | None, progress: Progress,
-         timings: dict) -> Iterator[RecordingOutcome]:
+def _run(
+    chosen: list[tuple[Recording, bool]],
+    specs: list[ModelSpec],
+    built: dict[str, ModelSource],
+    config: EvalConfig,
+    workers: int | None,
+    scheduler: str | None,
+    progress: Progress,
+    timings: dict,
+) -> Iterator[RecordingOutcome]:
     with progress.task("evaluating", total=len(chosen)) as task:
         if workers is None and scheduler is None:
             for rec, same_view in chosen:
@@ -285,12 +345,15 @@ def _run(chosen: list[tuple[Recording, bool]], specs: list[ModelSpec], built: di
         if scheduler is not None:
             client = Client(scheduler)
         else:
-            cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
-                                   dashboard_address=None)
+            cluster = LocalCluster(
+                n_workers=int(workers), threads_per_worker=1, processes=True, dashboard_address=None
+            )
             client = Client(cluster)
         timings["cluster_start_s"] = time.perf_counter() - t0
         try:
-            futures = [client.submit(evaluate_recording, rec, specs, config, sv, pure=False) for rec, sv in chosen]
+            futures = [
+                client.submit(evaluate_recording, rec, specs, config, sv, pure=False) for rec, sv in chosen
+            ]
             for fut in as_completed(futures):
                 yield fut.result()
                 task.advance()

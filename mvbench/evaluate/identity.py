@@ -24,7 +24,13 @@ if TYPE_CHECKING:
     from mvbench.camera import Rig
     from mvbench.evaluate.reference import Reference
 
-IDENTITY_KEYS = ("identity_in_view", "identity_detected", "identity_missed", "identity_errors", "identity_several")
+IDENTITY_KEYS = (
+    "identity_in_view",
+    "identity_detected",
+    "identity_missed",
+    "identity_errors",
+    "identity_several",
+)
 
 
 def subject_projection(rig: Rig, ref: Reference, camera: int, layout: str) -> np.ndarray:
@@ -44,8 +50,12 @@ def subject_projection(rig: Rig, ref: Reference, camera: int, layout: str) -> np
     return out
 
 
-def subject_of_model(rig: Rig, ref: Reference, sets: list[KeypointSet | None], reference_slots: bool,
-                     ) -> tuple[list[KeypointSet | None], dict]:
+def subject_of_model(
+    rig: Rig,
+    ref: Reference,
+    sets: list[KeypointSet | None],
+    reference_slots: bool,
+) -> tuple[list[KeypointSet | None], dict]:
     """The sets to score (single-person, on the reference's frames where a camera held several
     people) and the identity counts.
 
@@ -70,13 +80,21 @@ def subject_of_model(rig: Rig, ref: Reference, sets: list[KeypointSet | None], r
             continue
         placed = on_frames(kp, frames)
         people = placed.people()
-        slot, in_view = match_subject(people, subject_projection(rig, ref, c, kp.layout), tuple(rig.cameras[c].size),
-                                      joints=match_joints(kp.layout))
+        slot, in_view = match_subject(
+            people,
+            subject_projection(rig, ref, c, kp.layout),
+            tuple(rig.cameras[c].size),
+            joints=match_joints(kp.layout),
+        )
         if reference_slots and ref.subject_slot is not None:
             slot = np.asarray(ref.subject_slot[c], dtype=np.int64)
         total = total.add(MatchCounts.of(slot, best_scoring(people), in_view))
         out.append(placed.select_people(slot) if kp.multi else kp)
         several += int(kp.multi and kp.n_people > 1)
-    return out, {"identity_in_view": total.in_view, "identity_detected": total.detected,
-                 "identity_missed": total.missed, "identity_errors": total.identity_errors,
-                 "identity_several": several}
+    return out, {
+        "identity_in_view": total.in_view,
+        "identity_detected": total.detected,
+        "identity_missed": total.missed,
+        "identity_errors": total.identity_errors,
+        "identity_several": several,
+    }

@@ -78,8 +78,11 @@ def summary_table(per_inf: pd.DataFrame, models: list[str]) -> pd.DataFrame:
         sub = per_inf[per_inf["model"] == model]
         for m in METRICS:
             s = summarize(sub.loc[sub["metric"] == m, "value"].to_numpy())
-            rows.append(dict(model=model, metric=m, median=s.median, niqr=s.niqr, mean=s.mean, std=s.std,
-                             n_infants=s.n))
+            rows.append(
+                dict(
+                    model=model, metric=m, median=s.median, niqr=s.niqr, mean=s.mean, std=s.std, n_infants=s.n
+                )
+            )
     return pd.DataFrame(rows, columns=["model", "metric", "median", "niqr", "mean", "std", "n_infants"])
 
 
@@ -111,26 +114,52 @@ def summary_markdown(summary: pd.DataFrame, models: list[str]) -> str:
         lines.append(f"| {m} {arrow} | " + " | ".join(cells) + " |")
     n = summary.groupby("model")["n_infants"].max()
     foot = ", ".join(f"{k}: {int(n.get(k, 0))}" for k in models)
-    return ("# Evaluation summary\n\nMulti-view rows (reproj_px, gc5, gc10): mean ± std over infants; "
-            "other rows: median (nIQR) over infants.\n\n" + "\n".join(lines) + f"\n\nInfants scored: {foot}\n")
+    return (
+        "# Evaluation summary\n\nMulti-view rows (reproj_px, gc5, gc10): mean ± std over infants; "
+        "other rows: median (nIQR) over infants.\n\n" + "\n".join(lines) + f"\n\nInfants scored: {foot}\n"
+    )
 
 
 def coverage_table(ev: Evaluation) -> pd.DataFrame:
     """Per model and recording: cameras and frames with output, failed triangulations, skipped PA frames."""
-    cols = ["cameras", "cameras_with_output", "frames", "frames_with_reference", "tri_failed",
-            "pa_skipped_core11", "pa_skipped_core13", "pa_skipped_mhr70", *IDENTITY_KEYS]
+    cols = [
+        "cameras",
+        "cameras_with_output",
+        "frames",
+        "frames_with_reference",
+        "tri_failed",
+        "pa_skipped_core11",
+        "pa_skipped_core13",
+        "pa_skipped_mhr70",
+        *IDENTITY_KEYS,
+    ]
     rows = []
     for o in ev.outcomes:
         for model in ev.models:
             r = o.results.get(model)
             if r is not None:
-                rows.append(dict(model=model, subject=o.subject, session=o.session, recording=o.recording,
-                                 **{c: r.extra.get(c, 0) for c in cols}))
+                rows.append(
+                    dict(
+                        model=model,
+                        subject=o.subject,
+                        session=o.session,
+                        recording=o.recording,
+                        **{c: r.extra.get(c, 0) for c in cols},
+                    )
+                )
     return pd.DataFrame(rows, columns=["model", "subject", "session", "recording"] + cols)
 
 
-IDENTITY_COLUMNS = ["model", "camera_frames", "detected", "missed", "identity_errors", "missed_share",
-                    "identity_error_share", "several_people"]
+IDENTITY_COLUMNS = [
+    "model",
+    "camera_frames",
+    "detected",
+    "missed",
+    "identity_errors",
+    "missed_share",
+    "identity_error_share",
+    "several_people",
+]
 
 
 def identity_table(ev: Evaluation) -> pd.DataFrame:
@@ -145,11 +174,18 @@ def identity_table(ev: Evaluation) -> pd.DataFrame:
                 for k in IDENTITY_KEYS:
                     tot[k] += int(r.extra.get(k, 0))
         n, det = tot["identity_in_view"], tot["identity_detected"]
-        rows.append(dict(model=model, camera_frames=n, detected=det, missed=tot["identity_missed"],
-                         identity_errors=tot["identity_errors"],
-                         missed_share=tot["identity_missed"] / n if n else np.nan,
-                         identity_error_share=tot["identity_errors"] / det if det else np.nan,
-                         several_people=tot["identity_several"] > 0))
+        rows.append(
+            dict(
+                model=model,
+                camera_frames=n,
+                detected=det,
+                missed=tot["identity_missed"],
+                identity_errors=tot["identity_errors"],
+                missed_share=tot["identity_missed"] / n if n else np.nan,
+                identity_error_share=tot["identity_errors"] / det if det else np.nan,
+                several_people=tot["identity_several"] > 0,
+            )
+        )
     return pd.DataFrame(rows, columns=IDENTITY_COLUMNS)
 
 
@@ -163,9 +199,11 @@ def identity_markdown(table: pd.DataFrame) -> str:
         if not r["camera_frames"]:
             continue
         err = "—" if not np.isfinite(r["identity_error_share"]) else f"{r['identity_error_share']:.1%}"
-        lines.append(f"- {r['model']}: best-scoring person not the subject in {err} of {int(r['detected']):,} "
-                     f"camera-frames with a detection; subject missed in {r['missed_share']:.1%} of "
-                     f"{int(r['camera_frames']):,} with the subject in view")
+        lines.append(
+            f"- {r['model']}: best-scoring person not the subject in {err} of {int(r['detected']):,} "
+            f"camera-frames with a detection; subject missed in {r['missed_share']:.1%} of "
+            f"{int(r['camera_frames']):,} with the subject in view"
+        )
     return ("\n\nIdentity (several people per camera):\n\n" + "\n".join(lines) + "\n") if lines else ""
 
 
@@ -175,7 +213,17 @@ COMPLETE = "COMPLETE"
 MANIFEST = "manifest.json"
 
 
-PER_CAMERA_COLUMNS = ["model", "subject", "session", "camera", "reproj_px", "gc5", "gc10", "n_gated", "n_reprojected"]
+PER_CAMERA_COLUMNS = [
+    "model",
+    "subject",
+    "session",
+    "camera",
+    "reproj_px",
+    "gc5",
+    "gc10",
+    "n_gated",
+    "n_reprojected",
+]
 
 
 def per_camera_table(ev: Evaluation) -> pd.DataFrame:
@@ -189,11 +237,24 @@ def per_camera_table(ev: Evaluation) -> pd.DataFrame:
             if not pc:
                 continue
             for c, cam in enumerate(r.extra.get("camera_names", [])):
-                rows.append((model, o.subject, o.session, cam, pc["reproj_sum_px"][c], pc["reprojected"][c],
-                             pc["gc5_hits"][c], pc["gc10_hits"][c], pc["gated"][c]))
+                rows.append(
+                    (
+                        model,
+                        o.subject,
+                        o.session,
+                        cam,
+                        pc["reproj_sum_px"][c],
+                        pc["reprojected"][c],
+                        pc["gc5_hits"][c],
+                        pc["gc10_hits"][c],
+                        pc["gated"][c],
+                    )
+                )
     cols = ["model", "subject", "session", "camera", "s", "nr", "h5", "h10", "ng"]
     df = pd.DataFrame(rows, columns=cols)
-    g = df.groupby(["model", "subject", "session", "camera"], sort=False, as_index=False)[["s", "nr", "h5", "h10", "ng"]].sum()
+    g = df.groupby(["model", "subject", "session", "camera"], sort=False, as_index=False)[
+        ["s", "nr", "h5", "h10", "ng"]
+    ].sum()
     with np.errstate(invalid="ignore", divide="ignore"):
         g["reproj_px"] = np.where(g["nr"] > 0, g["s"] / g["nr"].where(g["nr"] > 0, 1), np.nan)
         g["gc5"] = np.where(g["ng"] > 0, g["h5"] / g["ng"].where(g["ng"] > 0, 1), np.nan)
@@ -220,7 +281,9 @@ def write_outputs(out_dir: str | Path, ev: Evaluation) -> dict[str, pd.DataFrame
     summ = summary_table(per_inf, ev.models)
     per_rec = per_rec.assign(reference=getattr(ev, "reference_method", ""))
     tables = dict(
-        per_recording=per_rec[["model", "subject", "session", "recording", "metric", "value", "n", "reference"]],
+        per_recording=per_rec[
+            ["model", "subject", "session", "recording", "metric", "value", "n", "reference"]
+        ],
         per_infant=per_inf,
         summary=summ,
         problems=pd.DataFrame(ev.problems, columns=PROBLEM_COLUMNS),
@@ -240,11 +303,14 @@ def write_outputs(out_dir: str | Path, ev: Evaluation) -> dict[str, pd.DataFrame
     stage.mkdir(parents=True)
     for name, text in texts.items():
         _atomic.write_text(stage / name, text)
-    manifest = dict(files={n: _digest.key(t) for n, t in texts.items()},
-                    models=list(ev.models),
-                    # the reference's source, and the models that are it (their teacher agreement is with themselves)
-                    reference=dict(source=getattr(ev, "reference_source", ""),
-                                   models=list(getattr(ev, "reference_models", []))))
+    manifest = dict(
+        files={n: _digest.key(t) for n, t in texts.items()},
+        models=list(ev.models),
+        # the reference's source, and the models that are it (their teacher agreement is with themselves)
+        reference=dict(
+            source=getattr(ev, "reference_source", ""), models=list(getattr(ev, "reference_models", []))
+        ),
+    )
     _atomic.write_text(stage / MANIFEST, json.dumps(manifest, indent=1, sort_keys=True) + "\n")
     _atomic.write_text(stage / COMPLETE, "")
     _finish(stage, out_dir)
@@ -262,8 +328,9 @@ def _stages(out_dir: Path) -> list[tuple[Path, int | None]]:
     for p in entries:
         if p.name == STAGING:
             found.append((p, None))
-        elif p.name.startswith(STAGING + ".") and p.name[len(STAGING) + 1:].isdigit() and p.is_dir():
-            found.append((p, int(p.name[len(STAGING) + 1:])))
+        elif p.name.startswith(STAGING + ".") and p.name[len(STAGING) + 1 :].isdigit() and p.is_dir():
+            found.append((p, int(p.name[len(STAGING) + 1 :])))
+
     def mtime(stage: Path) -> int:
         try:
             return stage.stat().st_mtime_ns
@@ -276,7 +343,11 @@ def _stages(out_dir: Path) -> list[tuple[Path, int | None]]:
 def _finish(stage: Path, out_dir: Path) -> None:
     """Move a complete set's tables into ``out_dir`` (manifest last), or discard an incomplete one."""
     if (stage / COMPLETE).is_file():
-        names = sorted(p.name for p in stage.iterdir() if p.name not in (COMPLETE, MANIFEST) and not p.name.startswith("."))
+        names = sorted(
+            p.name
+            for p in stage.iterdir()
+            if p.name not in (COMPLETE, MANIFEST) and not p.name.startswith(".")
+        )
         for name in names + ([MANIFEST] if (stage / MANIFEST).is_file() else []):
             _atomic.move(stage / name, Path(out_dir) / name)
     shutil.rmtree(stage)

@@ -62,14 +62,17 @@ class ReferenceParams:
         from mvbench.people import parse_subject
 
         s = recording.session
-        return parse_subject(self.subject if self.subject is not None else s.subject_rule,
-                             "--subject" if self.subject is not None else s.path / "session.toml")
+        return parse_subject(
+            self.subject if self.subject is not None else s.subject_rule,
+            "--subject" if self.subject is not None else s.path / "session.toml",
+        )
 
     @property
     def triangulation(self) -> TriangulationParams:
         """The robust triangulation the reference is built with."""
-        return TriangulationParams(method="robust", sigma_mm=self.sigma_mm, conf_gate=self.conf_gate,
-                                   refine=self.refine)
+        return TriangulationParams(
+            method="robust", sigma_mm=self.sigma_mm, conf_gate=self.conf_gate, refine=self.refine
+        )
 
     @property
     def method(self) -> str:
@@ -129,16 +132,34 @@ def reference_key(recording: Recording, params: ReferenceParams) -> str:
         rule = str(params.subject_rule(recording))
     except InputError as exc:
         rule = f"<invalid: {exc}>"
-    payload = json.dumps({"v": CACHE_VERSION, "params": dataclasses.asdict(params), "cameras": session.cameras,
-                          "files": stamps, "subject": rule}, sort_keys=True)
+    payload = json.dumps(
+        {
+            "v": CACHE_VERSION,
+            "params": dataclasses.asdict(params),
+            "cameras": session.cameras,
+            "files": stamps,
+            "subject": rule,
+        },
+        sort_keys=True,
+    )
     return _digest.key(calib, "|", payload)
 
 
-def read_reference_2d(recording: Recording, params: ReferenceParams, frames: Int[np.ndarray, " frames"] | None = None,
-                      subject_slot: Int[np.ndarray, "cams frames"] | None = None, rig: Rig | None = None,
-                      refused: set[str] = frozenset(),
-                      ) -> tuple[Float[np.ndarray, "cams frames joints 3"], Int[np.ndarray, " frames"], str,
-                                 Bool[np.ndarray, " cams"], list[tuple[str, ...]], np.ndarray | None]:
+def read_reference_2d(
+    recording: Recording,
+    params: ReferenceParams,
+    frames: Int[np.ndarray, " frames"] | None = None,
+    subject_slot: Int[np.ndarray, "cams frames"] | None = None,
+    rig: Rig | None = None,
+    refused: set[str] = frozenset(),
+) -> tuple[
+    Float[np.ndarray, "cams frames joints 3"],
+    Int[np.ndarray, " frames"],
+    str,
+    Bool[np.ndarray, " cams"],
+    list[tuple[str, ...]],
+    np.ndarray | None,
+]:
     """Read the reference source's files of every camera onto one sampled frame grid.
 
     Files holding several people are reduced to the subject's detections: by ``subject_slot``
@@ -167,24 +188,42 @@ def read_reference_2d(recording: Recording, params: ReferenceParams, frames: Int
             continue
         try:
             # with the frames known (PCK's read), the same read as the reference model's own
-            sets.append(recording.load(params.source, cam, frames=frames) if frames is not None
-                        else recording.load(params.source, cam, stride=params.stride))
+            sets.append(
+                recording.load(params.source, cam, frames=frames)
+                if frames is not None
+                else recording.load(params.source, cam, stride=params.stride)
+            )
         except InputError as exc:
             problems.append((cam, str(exc), "unusable"))
             sets.append(None)
     layouts = {kp.layout for kp in sets if kp is not None}
     if not layouts:
-        raise InputError(recording.path / "keypoints" / params.source, "no readable reference keypoint file"
-                         + (f" ({len(refused)} refused: run mvbench validate)" if refused else ""))
+        raise InputError(
+            recording.path / "keypoints" / params.source,
+            "no readable reference keypoint file"
+            + (f" ({len(refused)} refused: run mvbench validate)" if refused else ""),
+        )
     layout = next(kp.layout for kp in sets if kp is not None)
     for i, kp in enumerate(sets):
         if kp is not None and kp.layout != layout:
-            problems.append((cams[i], f"{recording.keypoint_path(params.source, cams[i])}: layout {kp.layout} "
-                                      f"differs from the other cameras' {layout}; camera dropped", "unusable"))
+            problems.append(
+                (
+                    cams[i],
+                    f"{recording.keypoint_path(params.source, cams[i])}: layout {kp.layout} "
+                    f"differs from the other cameras' {layout}; camera dropped",
+                    "unusable",
+                )
+            )
             sets[i] = None
     for i in validation.disjoint_cameras([None if kp is None else kp.frame_index for kp in sets]):
-        problems.append((cams[i], f"{recording.keypoint_path(params.source, cams[i])}: 'frame_index' shares no "
-                                  f"frame with the other cameras'; camera dropped (fix its frame numbers)", "unusable"))
+        problems.append(
+            (
+                cams[i],
+                f"{recording.keypoint_path(params.source, cams[i])}: 'frame_index' shares no "
+                f"frame with the other cameras'; camera dropped (fix its frame numbers)",
+                "unusable",
+            )
+        )
         sets[i] = None
     if frames is None:
         frames = sampled_frames([kp.frame_index for kp in sets if kp is not None], params.stride)
@@ -196,8 +235,14 @@ def read_reference_2d(recording: Recording, params: ReferenceParams, frames: Int
             slots = np.asarray(subject_slot)
             sets = select_subject(sets, frames, slots)
         else:
-            sets, ident = subject_sets(rig if rig is not None else recording.session.rig(), sets, frames,
-                                       recording.session.fps, params.subject_rule(recording), where=recording.id)
+            sets, ident = subject_sets(
+                rig if rig is not None else recording.session.rig(),
+                sets,
+                frames,
+                recording.session.fps,
+                params.subject_rule(recording),
+                where=recording.id,
+            )
             slots = ident.subject_slot
             problems.extend(("", w) for w in ident.warnings)
     kp2d, _ = stack_cameras(sets, frames, layout)
@@ -205,9 +250,14 @@ def read_reference_2d(recording: Recording, params: ReferenceParams, frames: Int
     return kp2d, frames, layout, present, problems, slots
 
 
-def build_reference(rig: Rig, kp2d: Float[np.ndarray, "cams frames joints 3"], layout: str, params: ReferenceParams,
-                    ) -> tuple[Float[np.ndarray, "frames joints 3"], Float[np.ndarray, "frames joints"],
-                               Int[np.ndarray, "frames joints"]]:
+def build_reference(
+    rig: Rig,
+    kp2d: Float[np.ndarray, "cams frames joints 3"],
+    layout: str,
+    params: ReferenceParams,
+) -> tuple[
+    Float[np.ndarray, "frames joints 3"], Float[np.ndarray, "frames joints"], Int[np.ndarray, "frames joints"]
+]:
     """Triangulate ``kp2d`` ``[C, T, J, 3]`` robustly over ``params.joints``.
 
     Returns:
@@ -232,17 +282,22 @@ def _triangulated(rig: Rig, kp2d: np.ndarray, layout: str, params: ReferencePara
         sub = np.take(kp2d, joints, axis=2).astype(np.float64)
         with np.errstate(all="ignore"):  # near-singular systems come back NaN and counted, not as warnings
             tri = triangulate(rig, sub, params.triangulation)
-            suspects = suspect_cameras(rig, sub, tri, params.conf_gate)  # the leave-one-out test only where needed
+            suspects = suspect_cameras(
+                rig, sub, tri, params.conf_gate
+            )  # the leave-one-out test only where needed
             if suspects:
-                warnings = camera_diagnostics(rig, sub, tri, params.conf_gate, leave_one_out=suspects).bias_warnings()
+                warnings = camera_diagnostics(
+                    rig, sub, tri, params.conf_gate, leave_one_out=suspects
+                ).bias_warnings()
         points[:, joints] = tri.points
         conf[:, joints] = tri.confidence
         ncam[:, joints] = tri.n_cameras
     return points, conf, ncam, warnings
 
 
-def load_or_build_reference(recording: Recording, rig: Rig, params: ReferenceParams, cache_dir: Path | None,
-                            key: str | None = None) -> Reference:
+def load_or_build_reference(
+    recording: Recording, rig: Rig, params: ReferenceParams, cache_dir: Path | None, key: str | None = None
+) -> Reference:
     """The cached reference if its key matches, else triangulate and cache it (``key``: the
     :func:`reference_key` when the caller has already computed it).
 
@@ -258,21 +313,42 @@ def load_or_build_reference(recording: Recording, rig: Rig, params: ReferencePar
     from mvbench.evaluate.filechecks import file_problems, image_sizes
 
     found, sizes = image_sizes(recording, rig)
-    checked, refused = file_problems(recording, params.source, sizes, cache_dir)  # as validate judges each file
-    kp2d, frames, layout, _present, problems, slots = read_reference_2d(recording, params, rig=rig, refused=refused)
+    checked, refused = file_problems(
+        recording, params.source, sizes, cache_dir
+    )  # as validate judges each file
+    kp2d, frames, layout, _present, problems, slots = read_reference_2d(
+        recording, params, rig=rig, refused=refused
+    )
     problems = found + checked + problems
     points, conf, ncam, biased = _triangulated(rig, kp2d, layout, params)
     problems += [(cam, f"{recording.id}: {line}") for cam, line in biased]
-    ref = Reference(key, frames, layout, points.astype(np.float32), conf.astype(np.float32), ncam, problems,
-                    subject_slot=slots)
+    ref = Reference(
+        key,
+        frames,
+        layout,
+        points.astype(np.float32),
+        conf.astype(np.float32),
+        ncam,
+        problems,
+        subject_slot=slots,
+    )
     if path is not None:
         # only the triangulated joints, uncompressed: read back memory-mapped, nothing to decode
         # (the full layout's other joints are NaN / 0 and are filled in on reading)
         joints = joint_set(params.joints, layout).astype(np.int64)
-        _atomic.save_npz(path, compressed=False, key=np.array(key), frame_index=frames, layout=np.array(layout),
-                         joints=joints, points_at=ref.points[:, joints], confidence_at=ref.confidence[:, joints],
-                         n_cameras_at=ncam[:, joints], problems=np.array(json.dumps(problems)),
-                         **({} if slots is None else {"subject_slot": slots.astype(np.int16)}))
+        _atomic.save_npz(
+            path,
+            compressed=False,
+            key=np.array(key),
+            frame_index=frames,
+            layout=np.array(layout),
+            joints=joints,
+            points_at=ref.points[:, joints],
+            confidence_at=ref.confidence[:, joints],
+            n_cameras_at=ncam[:, joints],
+            problems=np.array(json.dumps(problems)),
+            **({} if slots is None else {"subject_slot": slots.astype(np.int16)}),
+        )
     return ref
 
 
@@ -295,7 +371,9 @@ def _read_cache(path: Path, key: str) -> Reference | None:
             else:  # written before the joints were stored apart (compressed, full layout)
                 points, conf, ncam = z.read("points"), z.read("confidence"), z.read("n_cameras")
             slots = z.read("subject_slot").astype(np.int64) if "subject_slot" in z.names else None
-            return Reference(key, frames, layout, points, conf, ncam, problems, from_cache=True, subject_slot=slots)
+            return Reference(
+                key, frames, layout, points, conf, ncam, problems, from_cache=True, subject_slot=slots
+            )
     except Exception:  # noqa: BLE001 - an unreadable cache entry is simply rebuilt
         return None
 
@@ -317,6 +395,8 @@ def cached_problems(cache_dir: Path | None, recording: Recording, key: str) -> l
         return []
     try:
         with NpzMembers(cache_path(cache_dir, recording)) as z:
-            return [tuple(p) for p in json.loads(str(z.read("problems")))] if str(z.read("key")) == key else []
+            return (
+                [tuple(p) for p in json.loads(str(z.read("problems")))] if str(z.read("key")) == key else []
+            )
     except Exception:  # noqa: BLE001
         return []

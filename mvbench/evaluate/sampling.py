@@ -26,8 +26,9 @@ def sampled_frames(frame_indices, stride: int = 10) -> np.ndarray:
     return allf[allf % int(stride) == 0]
 
 
-def align_frames(kp: KeypointSet, frames: np.ndarray, out2: np.ndarray | None = None,
-                 out3: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+def align_frames(
+    kp: KeypointSet, frames: np.ndarray, out2: np.ndarray | None = None, out3: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray | None]:
     """Place one camera's keypoints on the frame grid ``frames``.
 
     Args:
@@ -63,7 +64,9 @@ def align_frames(kp: KeypointSet, frames: np.ndarray, out2: np.ndarray | None = 
     return out2, out3
 
 
-def stack_cameras(sets: list[KeypointSet | None], frames: np.ndarray, layout: str) -> tuple[np.ndarray, np.ndarray | None]:
+def stack_cameras(
+    sets: list[KeypointSet | None], frames: np.ndarray, layout: str
+) -> tuple[np.ndarray, np.ndarray | None]:
     """Stack per-camera sets (``None`` = camera missing) in ``layout`` onto ``[C, T, J, 3]``.
 
     Returns:

@@ -22,10 +22,19 @@ if TYPE_CHECKING:
     from mvbench.triangulation import Triangulation
 
 METRICS = (
-    "reproj_px", "gc5", "gc10",
-    "pck2_body", "pck5_body", "pck10_body",
-    "pck2_face", "pck5_face", "pck10_face", "pck10_all",
-    "pa_mpjpe_core11_mm", "pa_mpjpe_core13_mm", "pa_mpjpe_mhr70_mm",
+    "reproj_px",
+    "gc5",
+    "gc10",
+    "pck2_body",
+    "pck5_body",
+    "pck10_body",
+    "pck2_face",
+    "pck5_face",
+    "pck10_face",
+    "pck10_all",
+    "pa_mpjpe_core11_mm",
+    "pa_mpjpe_core13_mm",
+    "pa_mpjpe_mhr70_mm",
 )
 MULTIVIEW_METRICS = ("reproj_px", "gc5", "gc10")
 PCK_METRICS = tuple(m for m in METRICS if m.startswith("pck"))
@@ -56,8 +65,9 @@ class ScoreParams:
     @property
     def triangulation(self) -> TriangulationParams:
         """The robust triangulation of a model's own 2D keypoints (gated at ``conf_gate``)."""
-        return TriangulationParams(method="robust", sigma_mm=self.sigma_mm, conf_gate=self.conf_gate,
-                                   refine=self.refine)
+        return TriangulationParams(
+            method="robust", sigma_mm=self.sigma_mm, conf_gate=self.conf_gate, refine=self.refine
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,15 +89,21 @@ def empty_sums() -> Sums:
     return {m: (0.0, 0) for m in METRICS}
 
 
-def shared_indices(set_name: str, layout_a: str, layout_b: str) -> tuple[Int[np.ndarray, " n"], Int[np.ndarray, " n"]]:
+def shared_indices(
+    set_name: str, layout_a: str, layout_b: str
+) -> tuple[Int[np.ndarray, " n"], Int[np.ndarray, " n"]]:
     """Indices in ``layout_a`` and ``layout_b`` of the named set's joints present in both, by name."""
     a, b = get_layout(layout_a), get_layout(layout_b)
     names = [n for n in JOINT_SETS[set_name] if n in a.index and n in b.index]
     return a.indices(names), b.indices(names)
 
 
-def triangulate_joints(rig: Rig, kp2d: Float[np.ndarray, "cams frames joints 3"], joints: Int[np.ndarray, " j"],
-                       params: ScoreParams) -> Triangulation:
+def triangulate_joints(
+    rig: Rig,
+    kp2d: Float[np.ndarray, "cams frames joints 3"],
+    joints: Int[np.ndarray, " j"],
+    params: ScoreParams,
+) -> Triangulation:
     """Robust triangulation of ``kp2d[:, :, joints]`` (``[C, T, J, 3]``) → ``Triangulation``."""
     from mvbench.triangulation import triangulate
 
@@ -98,9 +114,14 @@ def triangulate_joints(rig: Rig, kp2d: Float[np.ndarray, "cams frames joints 3"]
         return triangulate(rig, kp, params.triangulation)
 
 
-def multiview_sums(rig: Rig, kp2d: Float[np.ndarray, "cams frames jm 3"],
-                   points_world: Float[np.ndarray, "frames joints 3"], params: ScoreParams, joints: Int[np.ndarray, " joints"] | None = None,
-                   points_cam: Float[np.ndarray, "cams frames joints 3"] | None = None) -> tuple[Sums, dict]:
+def multiview_sums(
+    rig: Rig,
+    kp2d: Float[np.ndarray, "cams frames jm 3"],
+    points_world: Float[np.ndarray, "frames joints 3"],
+    params: ScoreParams,
+    joints: Int[np.ndarray, " joints"] | None = None,
+    points_cam: Float[np.ndarray, "cams frames joints 3"] | None = None,
+) -> tuple[Sums, dict]:
     """Reprojection error and GC_5/GC_10 of ``points_world`` ``[T, J, 3]`` against ``kp2d[:, :, joints]``
     (``kp2d`` ``[C, T, Jm, 3]``; ``joints`` None: all its columns), over detections with confidence
     > ``params.conf_gate``; a NaN 3D point is a GC miss and is left out of the mean error.
@@ -117,9 +138,16 @@ def multiview_sums(rig: Rig, kp2d: Float[np.ndarray, "cams frames jm 3"],
     kp = np.ascontiguousarray(kp if kp.dtype in (np.float32, np.float64) else kp.astype(np.float64))
     joints = np.arange(kp.shape[2]) if joints is None else np.asarray(joints, dtype=np.int64)
     pts = np.asarray(points_world, dtype=np.float64)
-    if kp.ndim != 4 or kp.shape[0] != len(rig) or kp.shape[1] != pts.shape[0] or pts.shape[1:] != (joints.size, 3):
-        raise ValueError(f"keypoints {kp.shape} (joints {joints.size}) do not match rig of {len(rig)} cameras and "
-                         f"points {pts.shape}")
+    if (
+        kp.ndim != 4
+        or kp.shape[0] != len(rig)
+        or kp.shape[1] != pts.shape[0]
+        or pts.shape[1:] != (joints.size, 3)
+    ):
+        raise ValueError(
+            f"keypoints {kp.shape} (joints {joints.size}) do not match rig of {len(rig)} cameras and "
+            f"points {pts.shape}"
+        )
     if points_cam is None:
         points_cam = rig_to_camera(rig, pts)
     proj = np.ascontiguousarray(project_camera_points(rig, points_cam))  # [C, T, J, 2], full distortion model
@@ -127,19 +155,30 @@ def multiview_sums(rig: Rig, kp2d: Float[np.ndarray, "cams frames jm 3"],
     sel = np.empty(proj[..., 0].size)
     zeroed = np.empty((C, proj[0, ..., 0].size))
     counts = np.empty((C, 4), dtype=np.int64)
-    n = counts_kernels().multiview_counts(proj, kp, joints, float(params.conf_gate), 5.0, 10.0, sel, zeroed, counts)
+    n = counts_kernels().multiview_counts(
+        proj, kp, joints, float(params.conf_gate), 5.0, 10.0, sel, zeroed, counts
+    )
     out = {"reproj_px": _pair(float(sel[:n].mean()), n) if n else (0.0, 0)}
     gated = int(counts[:, 0].sum())
     for d, col in ((5, 2), (10, 3)):
         out[f"gc{d}"] = _pair(float(int(counts[:, col].sum()) / gated), gated) if gated else (0.0, 0)
-    per_camera = dict(gated=counts[:, 0].tolist(), reprojected=counts[:, 1].tolist(),
-                      reproj_sum_px=zeroed.sum(1).tolist(), gc5_hits=counts[:, 2].tolist(),
-                      gc10_hits=counts[:, 3].tolist())
+    per_camera = dict(
+        gated=counts[:, 0].tolist(),
+        reprojected=counts[:, 1].tolist(),
+        reproj_sum_px=zeroed.sum(1).tolist(),
+        gc5_hits=counts[:, 2].tolist(),
+        gc10_hits=counts[:, 3].tolist(),
+    )
     return out, per_camera
 
 
-def pck_sums(pred2d: Float[np.ndarray, "cams frames jp 3"], pred_layout: str, ref2d: Float[np.ndarray, "cams frames jr 3"],
-             ref_layout: str, params: ScoreParams) -> Sums:
+def pck_sums(
+    pred2d: Float[np.ndarray, "cams frames jp 3"],
+    pred_layout: str,
+    ref2d: Float[np.ndarray, "cams frames jr 3"],
+    ref_layout: str,
+    params: ScoreParams,
+) -> Sums:
     """Same-view PCK@2/5/10 px of ``pred2d`` ``[C, T, Jp, 3]`` against ``ref2d`` ``[C, T, Jr, 3]``.
 
     Groups body (0–69), face (70–307), all, restricted to the joints the predicting layout has;
@@ -153,14 +192,19 @@ def pck_sums(pred2d: Float[np.ndarray, "cams frames jp 3"], pred_layout: str, re
     col = np.full(len(ref_lay), -1)
     col[dst] = np.arange(dst.size)  # reference joint → its column in the counts
     radii = sorted({int(m[3:].split("_")[0]) for m in PCK_METRICS})
-    if _same_points(pred2d, ref2d, src, dst):  # the reference source scored as a model: every counted point hits
+    if _same_points(
+        pred2d, ref2d, src, dst
+    ):  # the reference source scored as a model: every counted point hits
         ref = np.asarray(ref2d, dtype=np.float64)  # the gate compared in float64, as pck_counts does
-        counted = (np.isfinite(ref[..., :2]).all(-1) & (ref[..., 2] >= params.ref_conf_gate)).reshape(-1, ref.shape[-2])
+        counted = (np.isfinite(ref[..., :2]).all(-1) & (ref[..., 2] >= params.ref_conf_gate)).reshape(
+            -1, ref.shape[-2]
+        )
         counted = np.count_nonzero(counted, axis=0).astype(np.int64)
         hits = np.repeat(counted[None], len(radii), axis=0)
     else:
-        hits, counted = pck_counts_paired(pred2d, src, ref2d, dst, [float(r) for r in radii],
-                                          conf_gate=params.ref_conf_gate)
+        hits, counted = pck_counts_paired(
+            pred2d, src, ref2d, dst, [float(r) for r in radii], conf_gate=params.ref_conf_gate
+        )
     out = {}
     for m in PCK_METRICS:
         r, group = int(m[3:].split("_")[0]), m.split("_")[1]
@@ -175,14 +219,21 @@ def _same_points(pred2d: np.ndarray, ref2d: np.ndarray, src: np.ndarray, dst: np
     """Whether the prediction's pixels are the reference's own at every joint (same joints in the
     same order, equal or both NaN): then every distance is 0 (the radii are positive)."""
     J = ref2d.shape[-2]
-    if pred2d.shape != ref2d.shape or src.size != J or not (np.array_equal(src, np.arange(J))
-                                                             and np.array_equal(dst, np.arange(J))):
+    if (
+        pred2d.shape != ref2d.shape
+        or src.size != J
+        or not (np.array_equal(src, np.arange(J)) and np.array_equal(dst, np.arange(J)))
+    ):
         return False
     return bool(np.array_equal(pred2d[..., :2], ref2d[..., :2], equal_nan=True))
 
 
-def pa_sums(pred3d_cam: Float[np.ndarray, "cams frames jm 3"], ref_cam: Float[np.ndarray, "cams frames joints 3"],
-            params: ScoreParams, joints: Int[np.ndarray, " joints"] | None = None) -> tuple[tuple[float, int], int]:
+def pa_sums(
+    pred3d_cam: Float[np.ndarray, "cams frames jm 3"],
+    ref_cam: Float[np.ndarray, "cams frames joints 3"],
+    params: ScoreParams,
+    joints: Int[np.ndarray, " joints"] | None = None,
+) -> tuple[tuple[float, int], int]:
     """PA-MPJPE per frame and camera of ``pred3d_cam[:, :, joints]`` vs ``ref_cam`` (``[C, T, J, 3]``
     camera frame mm, same joints; ``joints`` None: all of ``pred3d_cam``'s). A joint is used only
     where both are finite.
@@ -202,13 +253,20 @@ def pa_sums(pred3d_cam: Float[np.ndarray, "cams frames jm 3"], ref_cam: Float[np
     err, status = pa_mpjpe_frames(pred, joints, ref, min_joints=params.min_joints)
     scored = status == PA_SCORED
     # the scored frames' errors summed in frame order (np.sum's pairwise order, as before)
-    return (float(err[scored].sum()), int(np.count_nonzero(scored))), int(np.count_nonzero(status == PA_SKIPPED))
+    return (float(err[scored].sum()), int(np.count_nonzero(scored))), int(
+        np.count_nonzero(status == PA_SKIPPED)
+    )
 
 
-def score_recording(rig: Rig, model: ModelOutput, ref_points: Float[np.ndarray, "frames jr 3"],
-                    ref_layout: str, ref2d: Float[np.ndarray, "cams frames jr 3"] | None,
-                    params: ScoreParams = ScoreParams(),
-                    own_points: Float[np.ndarray, "frames jn 3"] | None = None) -> tuple[Sums, dict]:
+def score_recording(
+    rig: Rig,
+    model: ModelOutput,
+    ref_points: Float[np.ndarray, "frames jr 3"],
+    ref_layout: str,
+    ref2d: Float[np.ndarray, "cams frames jr 3"] | None,
+    params: ScoreParams = ScoreParams(),
+    own_points: Float[np.ndarray, "frames jn 3"] | None = None,
+) -> tuple[Sums, dict]:
     """All metrics of one model on one recording.
 
     Args:
@@ -240,7 +298,9 @@ def score_recording(rig: Rig, model: ModelOutput, ref_points: Float[np.ndarray, 
             own_points = triangulate_joints(rig, model2d, nonfacial, params).points
         extra["tri_failed"] = int((~np.isfinite(own_points).all(-1)).sum())
         own_cam = rig_to_camera(rig, own_points)  # [C, T, Jn, 3]: reprojected here, mhr70's reference below
-        mv, extra["per_camera"] = multiview_sums(rig, model2d, own_points, params, joints=nonfacial, points_cam=own_cam)
+        mv, extra["per_camera"] = multiview_sums(
+            rig, model2d, own_points, params, joints=nonfacial, points_cam=own_cam
+        )
         sums.update(mv)
     if ref2d is not None:
         sums.update(pck_sums(model2d, model_layout, ref2d, ref_layout, params))
@@ -248,14 +308,17 @@ def score_recording(rig: Rig, model: ModelOutput, ref_points: Float[np.ndarray, 
         for set_name in ("core11", "core13"):
             lacking = missing_joints(set_name, model_layout, ref_layout)
             if lacking:  # never score a different set under this set's name
-                extra[f"pa_unscored_{set_name}"] = (f"pa_mpjpe_{set_name}_mm not scored: layout "
-                                                    f"{_lacking_layout(lacking, model_layout, ref_layout)} has no "
-                                                    f"{', '.join(lacking)}")
+                extra[f"pa_unscored_{set_name}"] = (
+                    f"pa_mpjpe_{set_name}_mm not scored: layout "
+                    f"{_lacking_layout(lacking, model_layout, ref_layout)} has no "
+                    f"{', '.join(lacking)}"
+                )
                 continue
             im, ir = shared_indices(set_name, model_layout, ref_layout)
             if im.size:  # [C, T, J, 3]: the set's reference joints in every camera's frame (per point)
                 sums[f"pa_mpjpe_{set_name}_mm"], extra[f"pa_skipped_{set_name}"] = pa_sums(
-                    model3d, rig_to_camera(rig, np.take(ref_points, ir, axis=1)), params, joints=im)
+                    model3d, rig_to_camera(rig, np.take(ref_points, ir, axis=1)), params, joints=im
+                )
         if nonfacial.size and own_points is not None:
             # own_points is indexed like `nonfacial`; keep the mhr70 names among them
             names = [get_layout(model_layout).keypoints[i] for i in nonfacial]
@@ -263,8 +326,9 @@ def score_recording(rig: Rig, model: ModelOutput, ref_points: Float[np.ndarray, 
             sel = np.array([k for k, n in enumerate(names) if n in mhr70], dtype=np.int64)
             if sel.size:
                 ref_cam = own_cam if sel.size == own_cam.shape[2] else np.take(own_cam, sel, axis=2)
-                sums["pa_mpjpe_mhr70_mm"], extra["pa_skipped_mhr70"] = pa_sums(model3d, ref_cam, params,
-                                                                                joints=nonfacial[sel])
+                sums["pa_mpjpe_mhr70_mm"], extra["pa_skipped_mhr70"] = pa_sums(
+                    model3d, ref_cam, params, joints=nonfacial[sel]
+                )
     return sums, extra
 
 

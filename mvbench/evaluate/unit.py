@@ -20,8 +20,13 @@ from jaxtyping import Int
 
 from mvbench import _atomic, _digest, validation
 from mvbench.errors import InputError
-from mvbench.evaluate.reference import (ReferenceParams, cached_problems, load_or_build_reference, read_reference_2d,
-                                        reference_key)
+from mvbench.evaluate.reference import (
+    ReferenceParams,
+    cached_problems,
+    load_or_build_reference,
+    read_reference_2d,
+    reference_key,
+)
 from mvbench.evaluate.identity import subject_of_model
 from mvbench.evaluate.sampling import stack_cameras
 from mvbench.evaluate.score import ModelOutput, ScoreParams, empty_sums, score_recording
@@ -53,8 +58,13 @@ class EvalConfig:
     @property
     def score(self) -> ScoreParams:
         r = self.reference
-        return ScoreParams(conf_gate=r.conf_gate, ref_conf_gate=self.ref_conf_gate, min_joints=self.min_joints,
-                           sigma_mm=r.sigma_mm, refine=r.refine)
+        return ScoreParams(
+            conf_gate=r.conf_gate,
+            ref_conf_gate=self.ref_conf_gate,
+            min_joints=self.min_joints,
+            sigma_mm=r.sigma_mm,
+            refine=r.refine,
+        )
 
 
 @dataclasses.dataclass
@@ -84,7 +94,9 @@ def _problem(rec: Recording, text: str, model: str = "", camera: str = "", unusa
     """A problems.csv row; ``unusable`` marks an input that exists but could not be used (a corrupt or
     invalid file, a rejected model output, a crashed model) as opposed to data that is simply absent."""
     s = rec.session
-    row = dict(model=model, subject=s.subject, session=s.name, recording=rec.name, camera=camera, problem=text)
+    row = dict(
+        model=model, subject=s.subject, session=s.name, recording=rec.name, camera=camera, problem=text
+    )
     if unusable:
         row["unusable"] = True
     return row
@@ -109,11 +121,19 @@ def _result_path(cache_dir: Path, label: str, rec: Recording) -> Path:
     return Path(cache_dir) / "results" / _safe(label) / f"{s.subject}__{s.name}__{rec.name}.json"
 
 
-def _result_key(source: ModelSource, spec_text: str, ref_key: str, config: EvalConfig, same_view: bool,
-                rec: Recording) -> str:
+def _result_key(
+    source: ModelSource, spec_text: str, ref_key: str, config: EvalConfig, same_view: bool, rec: Recording
+) -> str:
     fp = getattr(source, "fingerprint", None)
-    payload = dict(v=RESULT_VERSION, label=source.name, spec=spec_text, ref=ref_key, same_view=same_view,
-                   score=dataclasses.asdict(config.score), fingerprint=fp(rec) if callable(fp) else "")
+    payload = dict(
+        v=RESULT_VERSION,
+        label=source.name,
+        spec=spec_text,
+        ref=ref_key,
+        same_view=same_view,
+        score=dataclasses.asdict(config.score),
+        fingerprint=fp(rec) if callable(fp) else "",
+    )
     return _digest.key(json.dumps(payload, sort_keys=True, default=str))
 
 
@@ -128,9 +148,15 @@ def _read_result(path: Path, key: str) -> ModelResult | None:
     return ModelResult(sums, data.get("extra", {}), data.get("problems", []), from_cache=True)
 
 
-def _predict_all(source: ModelSource, rec: Recording, frames: Int[np.ndarray, " frames"], label: str,
-                 sizes: dict | None = None, reference_source: str | None = None, cache_dir: Path | None = None,
-                 ) -> tuple[list[KeypointSet | None], str | None, list[dict], bool]:
+def _predict_all(
+    source: ModelSource,
+    rec: Recording,
+    frames: Int[np.ndarray, " frames"],
+    label: str,
+    sizes: dict | None = None,
+    reference_source: str | None = None,
+    cache_dir: Path | None = None,
+) -> tuple[list[KeypointSet | None], str | None, list[dict], bool]:
     """Ask ``source`` for every camera → ``(sets, layout, problems, clean)``.
 
     A stored source's files are first judged whole, as validate judges them
@@ -161,30 +187,63 @@ def _predict_all(source: ModelSource, rec: Recording, frames: Int[np.ndarray, " 
             problems.append(_problem(rec, f"{exc}; camera counted as missing", label, cam, unusable=True))
             kp = None
         except Exception as exc:  # noqa: BLE001 - a model's own code failing on one camera
-            problems.append(_problem(rec, f"model {label} failed on camera {cam} ({type(exc).__name__}: {exc}); "
-                                          "camera counted as missing", label, cam, unusable=True))
+            problems.append(
+                _problem(
+                    rec,
+                    f"model {label} failed on camera {cam} ({type(exc).__name__}: {exc}); "
+                    "camera counted as missing",
+                    label,
+                    cam,
+                    unusable=True,
+                )
+            )
             kp, clean = None, False
         else:
             if kp is None:
-                problems.append(_problem(rec, f"model {label} has no output for camera {cam}; counted as missing", label, cam))
+                problems.append(
+                    _problem(
+                        rec, f"model {label} has no output for camera {cam}; counted as missing", label, cam
+                    )
+                )
         sets.append(kp)
     layouts = [kp.layout for kp in sets if kp is not None]
     layout = layouts[0] if layouts else None
     for i, kp in enumerate(sets):
         if kp is not None and kp.layout != layout:
-            problems.append(_problem(rec, f"model {label} camera {rec.session.cameras[i]}: layout {kp.layout} differs "
-                                          f"from {layout}; camera dropped", label, rec.session.cameras[i], unusable=True))
+            problems.append(
+                _problem(
+                    rec,
+                    f"model {label} camera {rec.session.cameras[i]}: layout {kp.layout} differs "
+                    f"from {layout}; camera dropped",
+                    label,
+                    rec.session.cameras[i],
+                    unusable=True,
+                )
+            )
             sets[i] = None
     for i in validation.disjoint_cameras([None if kp is None else kp.frame_index for kp in sets]):
         cam = rec.session.cameras[i]
-        problems.append(_problem(rec, f"model {label} camera {cam}: its frames share none with the other cameras' "
-                                      f"(check its frame_index); camera dropped", label, cam, unusable=True))
+        problems.append(
+            _problem(
+                rec,
+                f"model {label} camera {cam}: its frames share none with the other cameras' "
+                f"(check its frame_index); camera dropped",
+                label,
+                cam,
+                unusable=True,
+            )
+        )
         sets[i] = None
     return sets, layout, problems, clean
 
 
-def evaluate_recording(rec: Recording, models: list[ModelSpec], config: EvalConfig, same_view: bool,
-                       sources: dict[str, ModelSource] | None = None) -> RecordingOutcome:
+def evaluate_recording(
+    rec: Recording,
+    models: list[ModelSpec],
+    config: EvalConfig,
+    same_view: bool,
+    sources: dict[str, ModelSource] | None = None,
+) -> RecordingOutcome:
     """Score every model on one recording (see the module docstring).
 
     Args:
@@ -201,8 +260,13 @@ def evaluate_recording(rec: Recording, models: list[ModelSpec], config: EvalConf
         return _evaluate_recording(rec, models, config, same_view, sources)
 
 
-def _evaluate_recording(rec: Recording, models: list[ModelSpec], config: EvalConfig, same_view: bool,
-                        sources: dict[str, ModelSource] | None) -> RecordingOutcome:
+def _evaluate_recording(
+    rec: Recording,
+    models: list[ModelSpec],
+    config: EvalConfig,
+    same_view: bool,
+    sources: dict[str, ModelSource] | None,
+) -> RecordingOutcome:
     s = rec.session
     out = RecordingOutcome(s.subject, s.name, rec.name, {}, [])
     sources = [((sources or {}).get(m.label) or _resolve_cached(m), str(m.spec)) for m in models]
@@ -231,16 +295,25 @@ def _evaluate_recording(rec: Recording, models: list[ModelSpec], config: EvalCon
     out.reference_built = not ref.from_cache
     out.problems.extend(_ref_problem(rec, p) for p in ref.problems)
     if len(ref.frame_index) == 0 or ref.n_valid_frames == 0:
-        why = ("no frame on the sampling stride" if len(ref.frame_index) == 0
-               else f"the reference triangulates no keypoint in any of {len(ref.frame_index)} sampled frames")
+        why = (
+            "no frame on the sampling stride"
+            if len(ref.frame_index) == 0
+            else f"the reference triangulates no keypoint in any of {len(ref.frame_index)} sampled frames"
+        )
         out.problems.append(_problem(rec, f"{rec.path}: no valid frames ({why}); recording skipped"))
         out.skipped = True
         return out
     ref2d = None
     if same_view:
         refused = {p[0] for p in ref.problems if len(p) > 2 and p[0]}  # the cameras the reference left out
-        ref2d = read_reference_2d(rec, config.reference, frames=ref.frame_index, subject_slot=ref.subject_slot,
-                                  rig=rig, refused=refused)[0]
+        ref2d = read_reference_2d(
+            rec,
+            config.reference,
+            frames=ref.frame_index,
+            subject_slot=ref.subject_slot,
+            rig=rig,
+            refused=refused,
+        )[0]
     sizes = None
     for source, key, path in todo:
         if sizes is None and _stored_keypoints(source) is not None:
@@ -250,7 +323,9 @@ def _evaluate_recording(rec: Recording, models: list[ModelSpec], config: EvalCon
         r, clean = _score_model(rec, rig, ref, ref2d, source, config, sizes or {})
         out.results[source.name] = r
         if path is not None and clean:  # a model that crashed is retried next run, not resumed
-            _atomic.write_text(path, json.dumps(dict(key=key, sums=r.sums, extra=r.extra, problems=r.problems)))
+            _atomic.write_text(
+                path, json.dumps(dict(key=key, sums=r.sums, extra=r.extra, problems=r.problems))
+            )
     for r in out.results.values():
         out.problems.extend(r.problems)
     return out
@@ -264,17 +339,32 @@ def _stored_keypoints(source: ModelSource) -> KeypointsSource | None:
     return source if type(source) is KeypointsSource else None
 
 
-def _score_model(rec: Recording, rig: Rig, ref: Reference, ref2d: np.ndarray | None, source: ModelSource,
-                 config: EvalConfig, sizes: dict) -> tuple[ModelResult, bool]:
+def _score_model(
+    rec: Recording,
+    rig: Rig,
+    ref: Reference,
+    ref2d: np.ndarray | None,
+    source: ModelSource,
+    config: EvalConfig,
+    sizes: dict,
+) -> tuple[ModelResult, bool]:
     """``(result, clean)``; ``clean`` is False when the model's code raised on some camera."""
     label, frames = source.name, ref.frame_index
-    sets, layout, problems, clean = _predict_all(source, rec, frames, label, sizes, config.reference.source,
-                                                 config.cache_dir)
+    sets, layout, problems, clean = _predict_all(
+        source, rec, frames, label, sizes, config.reference.source, config.cache_dir
+    )
     C = len(rec.session.cameras)
-    extra = dict(cameras=C, cameras_with_output=sum(kp is not None for kp in sets), frames=int(len(frames)),
-                 frames_with_reference=ref.n_valid_frames, camera_names=list(rec.session.cameras))
+    extra = dict(
+        cameras=C,
+        cameras_with_output=sum(kp is not None for kp in sets),
+        frames=int(len(frames)),
+        frames_with_reference=ref.n_valid_frames,
+        camera_names=list(rec.session.cameras),
+    )
     if layout is None:
-        problems.append(_problem(rec, f"model {label} has no output for this recording; nothing scored", label))
+        problems.append(
+            _problem(rec, f"model {label} has no output for this recording; nothing scored", label)
+        )
         return ModelResult(empty_sums(), extra, problems), clean
     inner = _stored_keypoints(source)
     is_reference = inner is not None and inner.source == config.reference.source
@@ -282,11 +372,20 @@ def _score_model(rec: Recording, rig: Rig, ref: Reference, ref2d: np.ndarray | N
     extra.update(counts)
     kp2d, kp3d = stack_cameras(sets, frames, layout)
     own = None
-    if (is_reference and layout == ref.layout and config.reference.joints in ("nonfacial", "all")):
+    if is_reference and layout == ref.layout and config.reference.joints in ("nonfacial", "all"):
         own = ref.points[:, joint_set("nonfacial", layout)]  # same files, same triangulation: reuse it
-    sums, more = score_recording(rig, ModelOutput(kp2d, layout, kp3d), ref.points, ref.layout,
-                                 ref2d, params=config.score, own_points=own)
+    sums, more = score_recording(
+        rig,
+        ModelOutput(kp2d, layout, kp3d),
+        ref.points,
+        ref.layout,
+        ref2d,
+        params=config.score,
+        own_points=own,
+    )
     extra.update(more)
     extra["layout"] = layout
-    problems.extend(_problem(rec, f"model {label}: {v}", label) for k, v in more.items() if k.startswith("pa_unscored_"))
+    problems.extend(
+        _problem(rec, f"model {label}: {v}", label) for k, v in more.items() if k.startswith("pa_unscored_")
+    )
     return ModelResult(sums, extra, problems), clean

@@ -81,8 +81,11 @@ def _read_frame(path: Path) -> pd.DataFrame:
             try:
                 import tables  # noqa: F401
             except ModuleNotFoundError:
-                raise InputError(path, "reading DeepLabCut .h5 needs PyTables: pip install tables "
-                                       "(or pip install 'mvbench[interop]'), or export the .csv instead") from None
+                raise InputError(
+                    path,
+                    "reading DeepLabCut .h5 needs PyTables: pip install tables "
+                    "(or pip install 'mvbench[interop]'), or export the .csv instead",
+                ) from None
             return pd.read_hdf(path)
         raise InputError(path, "a DeepLabCut output is .csv or .h5")
     except InputError:
@@ -105,8 +108,10 @@ def read_dlc_table(path: str | Path) -> DLCTable:
     df = _read_frame(path)
     cols = df.columns
     if cols.nlevels not in (3, 4) or "likelihood" not in set(cols.get_level_values(-1)):
-        raise InputError(path, "not a DeepLabCut table (expected header rows scorer / bodyparts / coords "
-                               "with x, y, likelihood)")
+        raise InputError(
+            path,
+            "not a DeepLabCut table (expected header rows scorer / bodyparts / coords with x, y, likelihood)",
+        )
     scorer = str(cols.get_level_values(0)[0])
     df = df.droplevel(0, axis=1)
     left_out: list[str] = []
@@ -119,9 +124,12 @@ def read_dlc_table(path: str | Path) -> DLCTable:
         bodyparts = parts[individuals[0]]
         odd = next((i for i in individuals if set(parts[i]) != set(bodyparts)), None)
         if odd is not None:
-            raise InputError(path, f"individuals hold different bodyparts ({individuals[0]}: "
-                                   f"{', '.join(bodyparts)}; {odd}: {', '.join(parts[odd])}): one bodypart "
-                                   f"set for every individual")
+            raise InputError(
+                path,
+                f"individuals hold different bodyparts ({individuals[0]}: "
+                f"{', '.join(bodyparts)}; {odd}: {', '.join(parts[odd])}): one bodypart "
+                f"set for every individual",
+            )
         keys = [(i, bp, c) for i in individuals for bp in bodyparts for c in ("x", "y", "likelihood")]
     else:
         individuals = []
@@ -165,8 +173,11 @@ def read_dlc(path: str | Path, layout: Layout) -> tuple[KeypointSet, PeopleStats
 
 def layout_from_bodyparts(name: str, bodyparts: list[str]) -> Layout:
     """A layout of DLC bodyparts: all of them body and non-facial; left/right pairs from the names."""
-    return Layout(name, tuple(bodyparts), groups={"body": tuple(bodyparts), "nonfacial": tuple(bodyparts),
-                                                   "face": (), "hands": ()})
+    return Layout(
+        name,
+        tuple(bodyparts),
+        groups={"body": tuple(bodyparts), "nonfacial": tuple(bodyparts), "face": (), "hands": ()},
+    )
 
 
 @dataclasses.dataclass
@@ -181,7 +192,9 @@ class AniposeTrial:
 def _sessions(project: Path, nesting: int) -> list[Path]:
     level = [project]
     for _ in range(nesting):
-        level = sorted((d for p in level for d in p.iterdir() if d.is_dir()), key=lambda p: natural_key(p.name))
+        level = sorted(
+            (d for p in level for d in p.iterdir() if d.is_dir()), key=lambda p: natural_key(p.name)
+        )
     return [p for p in level if (p / "pose-2d").is_dir()]
 
 
@@ -202,12 +215,18 @@ def _config_values(cfg: dict, cfg_path: Path) -> tuple[re.Pattern, int]:
     except re.error as exc:
         raise InputError(cfg_path, f"cam_regex {regex!r} is not a regular expression ({exc})") from None
     if cam_re.groups < 1:
-        raise InputError(cfg_path, f"cam_regex {regex!r} has no group: put the camera part in parentheses, "
-                                   f"e.g. {DEFAULT_CAM_REGEX!r}")
+        raise InputError(
+            cfg_path,
+            f"cam_regex {regex!r} has no group: put the camera part in parentheses, "
+            f"e.g. {DEFAULT_CAM_REGEX!r}",
+        )
     nesting = cfg.get("nesting", 1)
     if isinstance(nesting, bool) or not isinstance(nesting, int) or not 0 <= nesting <= MAX_NESTING:
-        raise InputError(cfg_path, f"nesting must be a whole number of session folder levels (0 … {MAX_NESTING}; "
-                                   f"0: the project is the session), got {nesting!r}")
+        raise InputError(
+            cfg_path,
+            f"nesting must be a whole number of session folder levels (0 … {MAX_NESTING}; "
+            f"0: the project is the session), got {nesting!r}",
+        )
     return cam_re, nesting
 
 
@@ -238,21 +257,30 @@ def read_project(project: str | Path) -> tuple[dict, list[AniposeTrial]]:
             raise InputError(sess / "calibration", "no calibration.toml in the session or the project")
         names = read_rig(calib).names
         groups: dict[str, dict[str, Path]] = {}
-        files = sorted(p for p in (sess / "pose-2d").iterdir() if p.suffix.lower() in (".h5", ".csv") and p.is_file())
+        files = sorted(
+            p for p in (sess / "pose-2d").iterdir() if p.suffix.lower() in (".h5", ".csv") and p.is_file()
+        )
         if not files:
-            raise InputError(sess / "pose-2d", "holds no DeepLabCut output (.h5 or .csv file): run DeepLabCut's "
-                                               "analysis (anipose analyze) first, or point at the right project")
+            raise InputError(
+                sess / "pose-2d",
+                "holds no DeepLabCut output (.h5 or .csv file): run DeepLabCut's "
+                "analysis (anipose analyze) first, or point at the right project",
+            )
         # a .csv beside the .h5 of the same name is DLC's copy of it
         stems = {p.stem for p in files if p.suffix.lower() == ".csv"}
         files = [p for p in files if p.suffix.lower() == ".csv" or p.stem not in stems]
         for p in files:
             m = cam_re.search(p.stem)
             if m is None or not m.groups():
-                raise InputError(p, f"cam_regex {regex!r} of {cfg_path.name} does not find a camera in the name")
-            trial = (p.stem[:m.start()] + p.stem[m.end():]).strip("-_ ") or "trial"
+                raise InputError(
+                    p, f"cam_regex {regex!r} of {cfg_path.name} does not find a camera in the name"
+                )
+            trial = (p.stem[: m.start()] + p.stem[m.end() :]).strip("-_ ") or "trial"
             groups.setdefault(trial, {})[m.group(1)] = p
         for trial in sorted(groups, key=natural_key):
             mapping, rule = match_cameras(list(groups[trial]), names, where=sess / "pose-2d")
             by_cam = {mapping[c]: p for c, p in groups[trial].items()}
-            trials.append(AniposeTrial(sess, trial, calib, {c: by_cam[c] for c in names if c in by_cam}, rule))
+            trials.append(
+                AniposeTrial(sess, trial, calib, {c: by_cam[c] for c in names if c in by_cam}, rule)
+            )
     return cfg, trials

@@ -22,7 +22,9 @@ def _ezc3d(path):
     try:
         import ezc3d
     except ModuleNotFoundError:
-        raise InputError(path, "C3D needs ezc3d: pip install ezc3d (or pip install 'mvbench[interop]')") from None
+        raise InputError(
+            path, "C3D needs ezc3d: pip install ezc3d (or pip install 'mvbench[interop]')"
+        ) from None
     return ezc3d
 
 

@@ -48,12 +48,20 @@ def write_layout_into(cohort: Path, layout_name: str) -> Path | None:
         if read_layout(path) != lay:
             raise InputError(path, f"the cohort already has a different layout {lay.name!r}")
         return path
-    _atomic.write_text(path, f"# keypoint layout {lay.name}, written by mvbench import\n" + layout_to_toml(lay))
+    _atomic.write_text(
+        path, f"# keypoint layout {lay.name}, written by mvbench import\n" + layout_to_toml(lay)
+    )
     return path
 
 
-def write_imported(target: ImportTarget, subject: str, session: str, recording: str, rig: Rig,
-                   keypoints: dict[str, KeypointSet]) -> Path:
+def write_imported(
+    target: ImportTarget,
+    subject: str,
+    session: str,
+    recording: str,
+    rig: Rig,
+    keypoints: dict[str, KeypointSet],
+) -> Path:
     """Write one recording's keypoints (``{calibration camera name: KeypointSet}``) into
     ``<target.out>/<subject>/<session>/<recording>/keypoints/<target.source>/``, with the session's
     ``session.toml`` (``target.fps``, which must be set) and ``calibration.toml`` (mm) and the layout
@@ -82,16 +90,26 @@ def write_imported(target: ImportTarget, subject: str, session: str, recording: 
         old = read_session(sess)
         old_rig = read_rig(old.calibration_path)
         if old.cameras != cams or any(not _same_camera(old_rig[c], rig[c]) for c in cams):
-            raise InputError(toml, "session exists with other cameras or another calibration; import into another --session")
+            raise InputError(
+                toml,
+                "session exists with other cameras or another calibration; import into another --session",
+            )
     else:
         write_rig(rig, sess / "calibration.toml")
-        doc = {"subject": subject, "session": session, "fps": float(fps), "cameras": cams,
-               "calibration": "calibration.toml"}
+        doc = {
+            "subject": subject,
+            "session": session,
+            "fps": float(fps),
+            "cameras": cams,
+            "calibration": "calibration.toml",
+        }
         _atomic.write_text(toml, "# written by mvbench import\n" + tomli_w.dumps(doc))
     folder = rec / "keypoints" / source
     clash = [c for c in cams if (folder / f"{c}.npz").exists()]
     if clash and not overwrite:
-        raise InputError(folder, f"keypoint files exist for {', '.join(clash)}; pass --overwrite to replace them")
+        raise InputError(
+            folder, f"keypoint files exist for {', '.join(clash)}; pass --overwrite to replace them"
+        )
     for cam, kp in keypoints.items():
         write_keypoints(folder / f"{cam}.npz", kp)
     return rec
@@ -100,8 +118,13 @@ def write_imported(target: ImportTarget, subject: str, session: str, recording: 
 def _same_camera(a, b) -> bool:
     import numpy as np
 
-    return (a.size == b.size and np.allclose(a.K, b.K) and np.allclose(a.R, b.R, atol=1e-9)
-            and np.allclose(a.t, b.t, atol=1e-6) and np.allclose(_pad(a.dist), _pad(b.dist)))
+    return (
+        a.size == b.size
+        and np.allclose(a.K, b.K)
+        and np.allclose(a.R, b.R, atol=1e-9)
+        and np.allclose(a.t, b.t, atol=1e-6)
+        and np.allclose(_pad(a.dist), _pad(b.dist))
+    )
 
 
 def _pad(d):

@@ -18,10 +18,15 @@ from mvbench.errors import InputError
 _FIELDS = ("x", "y", "z", "error", "ncams", "score")
 
 
-def write_csv3d(path: str | Path, points: Float[np.ndarray, "frames joints 3"], names: Sequence[str],
-                frame_index: Int[np.ndarray, " frames"], error: Float[np.ndarray, "frames joints"] | None = None,
-                ncams: Int[np.ndarray, "frames joints"] | None = None,
-                score: Float[np.ndarray, "frames joints"] | None = None) -> None:
+def write_csv3d(
+    path: str | Path,
+    points: Float[np.ndarray, "frames joints 3"],
+    names: Sequence[str],
+    frame_index: Int[np.ndarray, " frames"],
+    error: Float[np.ndarray, "frames joints"] | None = None,
+    ncams: Int[np.ndarray, "frames joints"] | None = None,
+    score: Float[np.ndarray, "frames joints"] | None = None,
+) -> None:
     """Write ``points`` ``[T, J, 3]`` (and optional ``[T, J]`` error px, ncams, score) atomically."""
     import pandas as pd
 
@@ -40,7 +45,9 @@ def write_csv3d(path: str | Path, points: Float[np.ndarray, "frames joints 3"], 
         pd.DataFrame(cols).to_csv(tmp, index=False, float_format="%.10g")
 
 
-def read_csv3d(path: str | Path) -> tuple[Float[np.ndarray, "frames joints 3"], list[str], Int[np.ndarray, " frames"]]:
+def read_csv3d(
+    path: str | Path,
+) -> tuple[Float[np.ndarray, "frames joints 3"], list[str], Int[np.ndarray, " frames"]]:
     """``(points [T, J, 3], joint names, frame_index)`` of an anipose-style 3D CSV.
 
     Raises:

@@ -28,13 +28,24 @@ def triangulation_path(rec_path: Path, source: str, explicit: Path | None = None
     if len(cands) == 1:
         return cands[0]
     if cands:
-        raise InputError(folder, f"several triangulations of {source} ({', '.join(p.name for p in cands)}); "
-                                 "choose one with --triangulation")
+        raise InputError(
+            folder,
+            f"several triangulations of {source} ({', '.join(p.name for p in cands)}); "
+            "choose one with --triangulation",
+        )
     raise InputError(plain, f"no triangulation of source {source}: run mvbench triangulate first")
 
 
-def export_recording(rec: Recording, source: str, fmt: str, out: str | Path, up: str = "z", units: str | None = None,
-                     triangulation: Path | None = None, keep_empty: bool = False) -> dict[str, Any]:
+def export_recording(
+    rec: Recording,
+    source: str,
+    fmt: str,
+    out: str | Path,
+    up: str = "z",
+    units: str | None = None,
+    triangulation: Path | None = None,
+    keep_empty: bool = False,
+) -> dict[str, Any]:
     """Write ``rec``'s triangulation of ``source`` as ``fmt`` to ``out``.
 
     Args:
@@ -65,8 +76,15 @@ def export_recording(rec: Recording, source: str, fmt: str, out: str | Path, up:
 
         err = _reprojection_error(rec, source, meta, tri)
         sel = np.flatnonzero(keep)
-        write_csv3d(out, pts[:, sel], [lay.keypoints[j] for j in sel], fi, error=err[:, sel],
-                    ncams=tri.n_cameras[:, sel], score=tri.confidence[:, sel])
+        write_csv3d(
+            out,
+            pts[:, sel],
+            [lay.keypoints[j] for j in sel],
+            fi,
+            error=err[:, sel],
+            ncams=tri.n_cameras[:, sel],
+            score=tri.confidence[:, sel],
+        )
     else:
         units = units or ("m" if fmt == "trc" else "mm")
         data = MarkerData(to_axes(pts[:, keep], up) * unit_scale(units), names, fi, fps, units)
@@ -78,8 +96,13 @@ def export_recording(rec: Recording, source: str, fmt: str, out: str | Path, up:
             from mvbench.interop.c3d import write_c3d
 
             write_c3d(out, data)
-    return {"path": Path(out), "frames": len(fi), "markers": int(keep.sum()),
-            "dropped": [lay.keypoints[j] for j in np.flatnonzero(~keep)], "triangulation": path}
+    return {
+        "path": Path(out),
+        "frames": len(fi),
+        "markers": int(keep.sum()),
+        "dropped": [lay.keypoints[j] for j in np.flatnonzero(~keep)],
+        "triangulation": path,
+    }
 
 
 def _reprojection_error(rec, source, meta, tri) -> np.ndarray:
@@ -92,7 +115,9 @@ def _reprojection_error(rec, source, meta, tri) -> np.ndarray:
     rig = rec.session.rig().subset(meta["cameras"])
     sets = [rec.load(source, c) if rec.keypoint_path(source, c).exists() else None for c in meta["cameras"]]
     if "subject_slot" in meta:  # several people: the subject's detections, as the triangulation chose them
-        sets = select_subject(sets, np.asarray(meta["identity_frame_index"]), np.asarray(meta["subject_slot"]))
+        sets = select_subject(
+            sets, np.asarray(meta["identity_frame_index"]), np.asarray(meta["subject_slot"])
+        )
     kp2d, _ = stack_cameras(sets, meta["frame_index"], meta["layout"])
     err = reprojection_errors(rig, tri.points, kp2d)  # [C, T, J]
     used = (np.nan_to_num(tri.weights) > 0) & np.isfinite(err)

@@ -32,7 +32,9 @@ def known_layout(layout: str) -> str:
     from mvbench.layouts import LAYOUTS
 
     if layout not in LAYOUTS:
-        raise InputError(None, f"--layout {layout!r} is unknown; known: {', '.join(sorted(LAYOUTS))}, or a .toml path")
+        raise InputError(
+            None, f"--layout {layout!r} is unknown; known: {', '.join(sorted(LAYOUTS))}, or a .toml path"
+        )
     return layout
 
 
@@ -47,8 +49,14 @@ def camera_folders(folder: str | Path, calibration_names: list[str]) -> tuple[di
     from mvbench.interop.matching import match_cameras, natural_key
 
     folder = Path(folder)
-    subdirs = sorted((p for p in folder.iterdir() if p.is_dir() and any(p.glob("*.json"))),
-                     key=lambda p: natural_key(p.name)) if folder.is_dir() else []
+    subdirs = (
+        sorted(
+            (p for p in folder.iterdir() if p.is_dir() and any(p.glob("*.json"))),
+            key=lambda p: natural_key(p.name),
+        )
+        if folder.is_dir()
+        else []
+    )
     if not subdirs:
         raise InputError(folder, "no sub-folder with .json files")
     mapping, rule = match_cameras([p.name for p in subdirs], calibration_names, where=folder)
@@ -61,8 +69,14 @@ def mapping_line(mapping: Mapping[str, str | Path], rule: str) -> str:
     return f"cameras matched by {rule}: " + ", ".join(f"{Path(v).name} → {k}" for k, v in mapping.items())
 
 
-def import_json(folders: Mapping[str, Path], layout: str, rig: Rig, target: ImportTarget,
-                names: tuple[str, str, str], echo: Callable[[str], None] = _quiet) -> Path:
+def import_json(
+    folders: Mapping[str, Path],
+    layout: str,
+    rig: Rig,
+    target: ImportTarget,
+    names: tuple[str, str, str],
+    echo: Callable[[str], None] = _quiet,
+) -> Path:
     """OpenPose-style JSON folders (``{calibration camera: folder}``) in ``layout`` → the recording
     ``names`` (subject, session, recording) of ``target``'s cohort; a line per camera read and
     one for the recording written go to ``echo``.
@@ -82,9 +96,14 @@ def import_json(folders: Mapping[str, Path], layout: str, rig: Rig, target: Impo
     return rec
 
 
-def import_pose2sim_trial(folder: Path, target: ImportTarget, names: tuple[str | None, str | None, str | None],
-                          layout: str | None = None, calibration: Path | None = None,
-                          echo: Callable[[str], None] = _quiet) -> Path:
+def import_pose2sim_trial(
+    folder: Path,
+    target: ImportTarget,
+    names: tuple[str | None, str | None, str | None],
+    layout: str | None = None,
+    calibration: Path | None = None,
+    echo: Callable[[str], None] = _quiet,
+) -> Path:
     """One Pose2Sim trial → a cohort recording: its 2D, and its videos when it has them.
 
     Args:
@@ -103,8 +122,10 @@ def import_pose2sim_trial(folder: Path, target: ImportTarget, names: tuple[str |
     from mvbench.interop.pose2sim import copy_videos, read_trial
 
     t = read_trial(folder, layout=layout, calibration=calibration, fps=target.fps)
-    echo(f"{t.trial}: config {', '.join(str(p) for p in t.config_files) or 'none'}; calibration "
-         f"{t.calibration}; layout {t.layout}; {t.fps:g} fps; 2D from {t.pose_dir.name}/")
+    echo(
+        f"{t.trial}: config {', '.join(str(p) for p in t.config_files) or 'none'}; calibration "
+        f"{t.calibration}; layout {t.layout}; {t.fps:g} fps; 2D from {t.pose_dir.name}/"
+    )
     for note in t.notes:
         echo(f"  note: {note}")
     echo(mapping_line(t.folders, t.rule))
@@ -112,12 +133,20 @@ def import_pose2sim_trial(folder: Path, target: ImportTarget, names: tuple[str |
     subj = subject or t.participant or t.project.name
     sess = session or (t.project.name if t.participant else "session")
     rec_name = recording or t.trial.name
-    rec = import_json(t.folders, t.layout, read_rig(t.calibration), dataclasses.replace(target, fps=t.fps),
-                      (subj, sess, rec_name), echo)
+    rec = import_json(
+        t.folders,
+        t.layout,
+        read_rig(t.calibration),
+        dataclasses.replace(target, fps=t.fps),
+        (subj, sess, rec_name),
+        echo,
+    )
     if t.videos:
         copied = copy_videos(t.videos, Path(target.out) / subj / sess / rec_name, overwrite=target.overwrite)
-        echo(f"  videos: {len(copied)} of {len(t.videos)} copied"
-             + (" (the others exist; --overwrite replaces them)" if len(copied) < len(t.videos) else ""))
+        echo(
+            f"  videos: {len(copied)} of {len(t.videos)} copied"
+            + (" (the others exist; --overwrite replaces them)" if len(copied) < len(t.videos) else "")
+        )
     return rec
 
 
@@ -131,8 +160,9 @@ class AniposeProject:
     layout: object
 
 
-def read_anipose_project(project: str | Path, layout_name: str | None = None,
-                         echo: Callable[[str], None] = _quiet) -> AniposeProject:
+def read_anipose_project(
+    project: str | Path, layout_name: str | None = None, echo: Callable[[str], None] = _quiet
+) -> AniposeProject:
     """An anipose project with DeepLabCut 2D outputs, its bodyparts registered as the layout
     ``layout_name`` (default ``dlc_<project>``); a summary line goes to ``echo``."""
     import re
@@ -144,14 +174,21 @@ def read_anipose_project(project: str | Path, layout_name: str | None = None,
     root = Path(project).resolve()
     first = next(iter(trials[0].files.values()))
     bps = read_dlc_table(first).bodyparts
-    name = layout_name or "dlc_" + re.sub(r"[^A-Za-z0-9_]+", "_", str(cfg.get("project", root.name))).strip("_").lower()
+    name = (
+        layout_name
+        or "dlc_" + re.sub(r"[^A-Za-z0-9_]+", "_", str(cfg.get("project", root.name))).strip("_").lower()
+    )
     lay = register_layout(layout_from_bodyparts(name, bps))
     echo(f"{root}: {len(trials)} trial(s); layout {lay.name} = {len(bps)} bodyparts from {first.name}")
     return AniposeProject(root, trials, lay)
 
 
-def import_anipose_trials(project: AniposeProject, target: ImportTarget, subject: str | None = None,
-                          echo: Callable[[str], None] = _quiet) -> list[Path]:
+def import_anipose_trials(
+    project: AniposeProject,
+    target: ImportTarget,
+    subject: str | None = None,
+    echo: Callable[[str], None] = _quiet,
+) -> list[Path]:
     """Each trial of ``project`` → a cohort recording, one cohort session per anipose session,
     under ``subject`` (default: the project folder's name); lines go to ``echo``.
 
@@ -170,6 +207,8 @@ def import_anipose_trials(project: AniposeProject, target: ImportTarget, subject
             sets[cam], stats = read_dlc(p, project.layout)
             echo(f"{cam}: {stats.summary()}")
         sess = t.session_dir.name if t.session_dir != project.root else "session"
-        recs.append(write_imported(target, subject or project.root.name, sess, t.trial, read_rig(t.calibration), sets))
+        recs.append(
+            write_imported(target, subject or project.root.name, sess, t.trial, read_rig(t.calibration), sets)
+        )
         echo(f"→ {recs[-1]} ({len(sets)} cameras)")
     return recs

@@ -20,8 +20,11 @@ def natural_key(name: str) -> list[int | str]:
     return [int(p) if p.isdigit() else p.lower() for p in re.split(r"(\d+)", name)]
 
 
-def match_cameras(names: list[str], calibration_names: list[str], where: str | Path | None = None,
-                  ) -> tuple[dict[str, str], str]:
+def match_cameras(
+    names: list[str],
+    calibration_names: list[str],
+    where: str | Path | None = None,
+) -> tuple[dict[str, str], str]:
     """Map each of ``names`` (e.g. ``cam1_json``) to a calibration camera (e.g. ``cam_01``).
 
     Rule: an exact name match for all; else by the last number in the names when every name has a
@@ -40,19 +43,34 @@ def match_cameras(names: list[str], calibration_names: list[str], where: str | P
         return {n: n for n in names}, "name"
     nums = {n: _number(n) for n in names}
     cal = {_number(c): c for c in calibration_names}
-    if (None not in nums.values() and len(set(nums.values())) == len(names) and None not in cal
-            and len(cal) == len(calibration_names) and all(v in cal for v in nums.values())):
+    if (
+        None not in nums.values()
+        and len(set(nums.values())) == len(names)
+        and None not in cal
+        and len(cal) == len(calibration_names)
+        and all(v in cal for v in nums.values())
+    ):
         return {n: cal[nums[n]] for n in names}, "number"
-    numbered = (None not in nums.values() and len(set(nums.values())) == len(names) and None not in cal
-                and len(cal) == len(calibration_names))
+    numbered = (
+        None not in nums.values()
+        and len(set(nums.values())) == len(names)
+        and None not in cal
+        and len(cal) == len(calibration_names)
+    )
     if numbered and len(names) == len(calibration_names):  # where "by order" would have mapped them
         odd = sorted((n for n in names if nums[n] not in cal), key=natural_key)
-        raise InputError(where, f"the camera numbers contradict the calibration: {', '.join(odd)} "
-                                f"{'has' if len(odd) == 1 else 'have'} no camera of that number among "
-                                f"{calibration_names}; rename them so that their numbers are the "
-                                f"calibration cameras'")
+        raise InputError(
+            where,
+            f"the camera numbers contradict the calibration: {', '.join(odd)} "
+            f"{'has' if len(odd) == 1 else 'have'} no camera of that number among "
+            f"{calibration_names}; rename them so that their numbers are the "
+            f"calibration cameras'",
+        )
     if len(names) == len(calibration_names):
         a, b = sorted(names, key=natural_key), sorted(calibration_names, key=natural_key)
         return dict(zip(a, b)), "order"
-    raise InputError(where, f"cannot match cameras {sorted(names, key=natural_key)} to the calibration's "
-                            f"{calibration_names}: neither their numbers nor their counts agree")
+    raise InputError(
+        where,
+        f"cannot match cameras {sorted(names, key=natural_key)} to the calibration's "
+        f"{calibration_names}: neither their numbers nor their counts agree",
+    )

@@ -60,8 +60,11 @@ def part_sizes(layout: Layout) -> dict[str, int]:
     if "pose" in sizes:
         sizes["pose"] = len(layout) - sum(v for k, v in sizes.items() if k != "pose")
     if sum(sizes.values()) != len(layout) or min(sizes.values()) <= 0:
-        raise InputError(layout.path or None, f"layout {layout.name}: openpose_parts {list(layout.openpose_parts)} "
-                                              f"cannot make {len(layout)} keypoints")
+        raise InputError(
+            layout.path or None,
+            f"layout {layout.name}: openpose_parts {list(layout.openpose_parts)} "
+            f"cannot make {len(layout)} keypoints",
+        )
     return sizes
 
 
@@ -75,8 +78,11 @@ def _numbers(values, key: str, path) -> np.ndarray:
     if not kinds.all() or (isinstance(values, (list, tuple)) and len(arr) != len(values)):
         i = int(np.argmax(~kinds)) if not kinds.all() else 0
         bad = arr[i] if not kinds.all() else values
-        raise InputError(path, f"'{key}' holds {json.dumps(bad)} at position {i}: every value must be a number "
-                               f"(x, y, confidence)")
+        raise InputError(
+            path,
+            f"'{key}' holds {json.dumps(bad)} at position {i}: every value must be a number "
+            f"(x, y, confidence)",
+        )
     return arr.astype(np.float64)
 
 
@@ -84,13 +90,18 @@ def _person_array(person: dict, sizes: dict[str, int], path) -> np.ndarray | Non
     """``[J, 3]`` of one person entry, or None when it holds nothing."""
     if "keypoints" in person and "pose_keypoints_2d" not in person:  # mmpose / rtmlib style
         kxy = person["keypoints"]
-        flat_xy = [v for pt in kxy for v in (pt if isinstance(pt, (list, tuple)) else [pt])] \
-            if isinstance(kxy, (list, tuple)) else kxy
+        flat_xy = (
+            [v for pt in kxy for v in (pt if isinstance(pt, (list, tuple)) else [pt])]
+            if isinstance(kxy, (list, tuple))
+            else kxy
+        )
         xy = _numbers(flat_xy, "keypoints", path).reshape(-1, 2)
         sc = _numbers(person.get("keypoint_scores", [1.0] * len(xy)), "keypoint_scores", path).reshape(-1)
         arr = np.column_stack([xy, sc]) if len(sc) == len(xy) else None
         if arr is None or len(arr) != sum(sizes.values()):
-            raise InputError(path, f"person has {len(xy)} keypoints / {len(sc)} scores, layout needs {sum(sizes.values())}")
+            raise InputError(
+                path, f"person has {len(xy)} keypoints / {len(sc)} scores, layout needs {sum(sizes.values())}"
+            )
         return arr
     blocks, any_data = [], False
     for part, n in sizes.items():
@@ -101,8 +112,11 @@ def _person_array(person: dict, sizes: dict[str, int], path) -> np.ndarray | Non
             blocks.append(np.zeros((n, 3)))
             continue
         if len(flat) != 3 * n:
-            raise InputError(path, f"'{OPENPOSE_PARTS[part]}' has {len(flat)} values, the layout needs "
-                                   f"{3 * n} ({n} keypoints × x, y, c): wrong --layout?")
+            raise InputError(
+                path,
+                f"'{OPENPOSE_PARTS[part]}' has {len(flat)} values, the layout needs "
+                f"{3 * n} ({n} keypoints × x, y, c): wrong --layout?",
+            )
         blocks.append(_numbers(flat, OPENPOSE_PARTS[part], path).reshape(n, 3))
         any_data = True
     return np.concatenate(blocks) if any_data else None
@@ -127,12 +141,17 @@ def _check_same_lengths(entries: list[dict], keys: list[str], path) -> None:
         lengths = sorted({len(v) for v in arrays if isinstance(v, (list, tuple)) and len(v)})
         if len(lengths) > 1:
             both = " and ".join(map(str, lengths))
-            raise InputError(path, f"people have '{key}' arrays of different lengths ({both} values): "
-                                   f"one keypoint layout per file")
+            raise InputError(
+                path,
+                f"people have '{key}' arrays of different lengths ({both} values): "
+                f"one keypoint layout per file",
+            )
 
 
-def read_people(path: str | Path, layout: str | Layout,
-                ) -> tuple[Float[np.ndarray, "people joints 3"], Int[np.ndarray, " people"]]:
+def read_people(
+    path: str | Path,
+    layout: str | Layout,
+) -> tuple[Float[np.ndarray, "people joints 3"], Int[np.ndarray, " people"]]:
     """All people of one frame file, in file order: ``[P, J, 3]`` (raw values, before the
     missing-value rule) and their ``person_id`` ``[P]`` (−1 = none). Entries that hold nothing
     (``{}``, empty arrays) are left out.
@@ -206,7 +225,7 @@ def read_openpose_folder(folder: str | Path, layout: str | Layout) -> tuple[Keyp
     padded = stack_people(frames, len(lay))
     person_id = np.full(padded.shape[:2], -1, dtype=np.int64)
     for t, ids in enumerate(frame_ids):
-        person_id[t, :len(ids)] = ids
+        person_id[t, : len(ids)] = ids
     kp, stats = slot_people(padded, person_id, numbers, lay.name, lambda t: files[order[t]])
     stats.clipped_confidences = clipped_total
     return kp, stats

@@ -42,24 +42,35 @@ class PeopleStats:
     note: str = ""
 
     def summary(self) -> str:
-        several = (f"{self.multi_person_frames} with several people (at most {self.max_people} in a frame)"
-                   if self.multi_person_frames else "one person at most per frame")
-        return (f"{self.frames} frames, {self.empty_frames} with nobody, {several}"
-                + (f", {self.clipped_confidences} confidences > 1 clipped" if self.clipped_confidences
-                   else "")
-                + (f"; {self.note}" if self.note else ""))
+        several = (
+            f"{self.multi_person_frames} with several people (at most {self.max_people} in a frame)"
+            if self.multi_person_frames
+            else "one person at most per frame"
+        )
+        return (
+            f"{self.frames} frames, {self.empty_frames} with nobody, {several}"
+            + (f", {self.clipped_confidences} confidences > 1 clipped" if self.clipped_confidences else "")
+            + (f"; {self.note}" if self.note else "")
+        )
 
 
 def check_people_count(n: int, where: Where, frame: int) -> None:
     """Refuse a frame holding more than ``MAX_PEOPLE`` people (a detector gone wild, or the wrong file)."""
     if n > MAX_PEOPLE:
-        raise InputError(where, f"frame {frame} holds {n} people, more than the {MAX_PEOPLE} a keypoint file "
-                                f"takes: filter the detections (score, size) before importing")
+        raise InputError(
+            where,
+            f"frame {frame} holds {n} people, more than the {MAX_PEOPLE} a keypoint file "
+            f"takes: filter the detections (score, size) before importing",
+        )
 
 
-def slot_people(people: Float[np.ndarray, "frames people joints 3"],
-                person_id: Int[np.ndarray, "frames people"] | None, frame_index: Int[np.ndarray, " frames"],
-                layout: str, where: Callable[[int], Where]) -> tuple[KeypointSet, PeopleStats]:
+def slot_people(
+    people: Float[np.ndarray, "frames people joints 3"],
+    person_id: Int[np.ndarray, "frames people"] | None,
+    frame_index: Int[np.ndarray, " frames"],
+    layout: str,
+    where: Callable[[int], Where],
+) -> tuple[KeypointSet, PeopleStats]:
     """Slot every present person of each frame (see the module docstring).
 
     Args:
@@ -81,8 +92,12 @@ def slot_people(people: Float[np.ndarray, "frames people joints 3"],
     if most > MAX_PEOPLE:
         t = int(np.argmax(count))
         check_people_count(most, where(t), int(frame_index[t]))
-    stats = PeopleStats(frames=T, empty_frames=int((count == 0).sum()),
-                        multi_person_frames=int((count > 1).sum()), max_people=most)
+    stats = PeopleStats(
+        frames=T,
+        empty_frames=int((count == 0).sum()),
+        multi_person_frames=int((count > 1).sum()),
+        max_people=most,
+    )
     rows, cols = np.nonzero(present)
     if most <= 1:
         out = np.full((T, J, 3), np.nan, dtype=np.float32)
@@ -102,6 +117,9 @@ def slot_people(people: Float[np.ndarray, "frames people joints 3"],
         if dup.any():
             t = int(np.argmax(dup))
             ids = srt[t, 1:][(srt[t, 1:] == srt[t, :-1]) & (srt[t, 1:] >= 0)]
-            raise InputError(where(t), f"frame {int(frame_index[t])}: person_id {int(ids[0])} is given to "
-                                       f"two people (ids must be unique within a frame)")
+            raise InputError(
+                where(t),
+                f"frame {int(frame_index[t])}: person_id {int(ids[0])} is given to "
+                f"two people (ids must be unique within a frame)",
+            )
     return KeypointSet(out, np.asarray(frame_index, dtype=np.int64), layout, person_id=pid), stats

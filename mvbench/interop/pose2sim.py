@@ -30,10 +30,19 @@ from mvbench.interop.matching import match_cameras, natural_key
 
 # Config.toml's pose_model → layout; the RTMLib names of Pose2Sim ≥ 0.10 too (Body_with_feet is HALPE_26,
 # Whole_body(_wrist) COCO_133, Body COCO_17; Lower_body runs HALPE_26)
-POSE_MODELS = {"BODY_25B": "body25b", "BODY_25": "body25", "HALPE_26": "halpe26", "COCO_133": "coco_wholebody133",
-               "COCO_17": "coco17", "COCO_133_WRIST": "coco_wholebody133", "BODY_WITH_FEET": "halpe26",
-               "WHOLE_BODY": "coco_wholebody133", "WHOLE_BODY_WRIST": "coco_wholebody133", "BODY": "coco17",
-               "LOWER_BODY": "halpe26"}
+POSE_MODELS = {
+    "BODY_25B": "body25b",
+    "BODY_25": "body25",
+    "HALPE_26": "halpe26",
+    "COCO_133": "coco_wholebody133",
+    "COCO_17": "coco17",
+    "COCO_133_WRIST": "coco_wholebody133",
+    "BODY_WITH_FEET": "halpe26",
+    "WHOLE_BODY": "coco_wholebody133",
+    "WHOLE_BODY_WRIST": "coco_wholebody133",
+    "BODY": "coco17",
+    "LOWER_BODY": "halpe26",
+}
 LEVELS_UP = 3  # a trial's session folder is at most this many levels above it (session/participant/trial)
 VIDEO_SUFFIXES = {".mp4", ".mov", ".m4v", ".avi", ".mkv"}
 COHORT_VIDEO_SUFFIXES = {".mp4", ".mov", ".m4v"}  # containers a cohort's <camera>.mp4 may hold as they are
@@ -52,8 +61,10 @@ def _configs_in(folder: Path) -> list[Path]:
 
 def _calib_folders(folder: Path) -> list[Path]:
     try:
-        return sorted((p for p in folder.iterdir() if p.is_dir() and "calib" in p.name.lower()),
-                      key=lambda p: natural_key(p.name))
+        return sorted(
+            (p for p in folder.iterdir() if p.is_dir() and "calib" in p.name.lower()),
+            key=lambda p: natural_key(p.name),
+        )
     except OSError:
         return []
 
@@ -117,7 +128,16 @@ def _calibration_in(folder: Path, notes: list[str]) -> Path:
 
     candidates = []
     for p in sorted(folder.iterdir(), key=lambda p: natural_key(p.name)):
-        if p.is_file() and p.suffix.lower() not in {".png", ".jpg", ".jpeg", ".mp4", ".avi", ".mov", ".json", ".py"}:
+        if p.is_file() and p.suffix.lower() not in {
+            ".png",
+            ".jpg",
+            ".jpeg",
+            ".mp4",
+            ".avi",
+            ".mov",
+            ".json",
+            ".py",
+        }:
             fmt, _ = identify(p)
             if fmt is not None:
                 candidates.append((fmt, p))
@@ -131,17 +151,25 @@ def _calibration_in(folder: Path, notes: list[str]) -> Path:
     if len(pick) > 1:
         if {f for f, _ in pick} == {"opencv"}:
             return folder
-        raise InputError(folder, f"several calibration files ({', '.join(p.name for _, p in pick)}); "
-                                 "choose one with --calibration")
+        raise InputError(
+            folder,
+            f"several calibration files ({', '.join(p.name for _, p in pick)}); "
+            "choose one with --calibration",
+        )
     if not pick:
-        raise InputError(folder, "no calibration file (a Pose2Sim/anipose TOML, Qualisys .qca.txt, Vicon .xcp, "
-                                 "OptiTrack .mcal, EasyMocap intri.yml + extri.yml, caliscope or FreeMoCap TOML); "
-                                 "pass --calibration")
+        raise InputError(
+            folder,
+            "no calibration file (a Pose2Sim/anipose TOML, Qualisys .qca.txt, Vicon .xcp, "
+            "OptiTrack .mcal, EasyMocap intri.yml + extri.yml, caliscope or FreeMoCap TOML); "
+            "pass --calibration",
+        )
     chosen = pick[0][1]
     others = [p.name for _, p in candidates if p != chosen]
     if others:
-        notes.append(f"calibration {chosen.name} used (as Pose2Sim does); also in {folder.name}/: {', '.join(others)} "
-                     f"— see how they differ with: mvbench calibration compare {chosen} {folder / others[0]}")
+        notes.append(
+            f"calibration {chosen.name} used (as Pose2Sim does); also in {folder.name}/: {', '.join(others)} "
+            f"— see how they differ with: mvbench calibration compare {chosen} {folder / others[0]}"
+        )
     return chosen
 
 
@@ -157,12 +185,17 @@ def _find_calibration(trial: Path, cfg: dict, explicit: Path | None, notes: list
             return _calibration_in(named, notes), folder
         found = _calib_folders(folder)
         if len(found) > 1:
-            raise InputError(folder, f"several calibration folders ({', '.join(p.name for p in found)}); "
-                                     "pass --calibration")
+            raise InputError(
+                folder,
+                f"several calibration folders ({', '.join(p.name for p in found)}); pass --calibration",
+            )
         if found:
             return _calibration_in(found[0], notes), folder
-    raise InputError(trial, f"no folder whose name contains 'calib' in the trial or the {LEVELS_UP} folders above "
-                            "it (Pose2Sim's session layout); pass --calibration")
+    raise InputError(
+        trial,
+        f"no folder whose name contains 'calib' in the trial or the {LEVELS_UP} folders above "
+        "it (Pose2Sim's session layout); pass --calibration",
+    )
 
 
 def _fps(trial: Path, cfg: dict, explicit: float | None) -> float:
@@ -183,8 +216,14 @@ def _fps(trial: Path, cfg: dict, explicit: float | None) -> float:
 def _videos(trial: Path, cfg: dict, names: list[str], notes: list[str]) -> dict[str, Path]:
     """The trial's videos per calibration camera (none when it has no ``videos/`` folder)."""
     folder = trial / cfg.get("project", {}).get("videos_folder_name", "videos")
-    files = sorted((p for p in folder.glob("*") if p.is_file() and p.suffix.lower() in VIDEO_SUFFIXES),
-                   key=lambda p: natural_key(p.name)) if folder.is_dir() else []
+    files = (
+        sorted(
+            (p for p in folder.glob("*") if p.is_file() and p.suffix.lower() in VIDEO_SUFFIXES),
+            key=lambda p: natural_key(p.name),
+        )
+        if folder.is_dir()
+        else []
+    )
     if not files:
         return {}
     try:
@@ -195,8 +234,10 @@ def _videos(trial: Path, cfg: dict, names: list[str], notes: list[str]) -> dict[
     out = {}
     for p in files:
         if p.suffix.lower() not in COHORT_VIDEO_SUFFIXES:
-            notes.append(f"{p.name} not imported: a cohort holds MP4 videos (convert it, e.g. ffmpeg -i {p.name} "
-                         f"{p.stem}.mp4)")
+            notes.append(
+                f"{p.name} not imported: a cohort holds MP4 videos (convert it, e.g. ffmpeg -i {p.name} "
+                f"{p.stem}.mp4)"
+            )
             continue
         out[mapping[p.stem]] = p
     return {c: out[c] for c in names if c in out}
@@ -204,7 +245,10 @@ def _videos(trial: Path, cfg: dict, names: list[str], notes: list[str]) -> dict[
 
 def _pose_dir(trial: Path, cfg: dict) -> Path | None:
     proj = cfg.get("project", {})
-    for name in (proj.get("poseAssociated_folder_name", "pose-associated"), proj.get("pose_folder_name", "pose")):
+    for name in (
+        proj.get("poseAssociated_folder_name", "pose-associated"),
+        proj.get("pose_folder_name", "pose"),
+    ):
         d = trial / name
         if d.is_dir() and any(p.is_dir() and any(p.glob("*.json")) for p in d.iterdir()):
             return d
@@ -241,8 +285,11 @@ def find_trials(path: str | Path) -> list[Path]:
     excluded = set(read_config(root)[0].get("project", {}).get("exclude_from_batch", []) or [])
     trials = [t for t in found if t.name not in excluded]
     if not trials:
-        raise InputError(root, "no Pose2Sim trial here (no pose-associated/ or pose/ folder with per-camera JSON "
-                               f"folders in it or the {LEVELS_UP} levels below){_no_2d_hint(root)}")
+        raise InputError(
+            root,
+            "no Pose2Sim trial here (no pose-associated/ or pose/ folder with per-camera JSON "
+            f"folders in it or the {LEVELS_UP} levels below){_no_2d_hint(root)}",
+        )
     return trials
 
 
@@ -251,17 +298,35 @@ def _no_2d_hint(folder: Path) -> str:
     (when the folder or a trial below it has some)."""
     from mvbench.validation import PREDICT_HINT
 
-    video = next((p for p in folder.rglob("*") if p.suffix.lower() in (".mp4", ".avi", ".mov", ".mkv")
-                  and "calib" not in str(p.relative_to(folder)).lower()), None) if folder.is_dir() else None
+    video = (
+        next(
+            (
+                p
+                for p in folder.rglob("*")
+                if p.suffix.lower() in (".mp4", ".avi", ".mov", ".mkv")
+                and "calib" not in str(p.relative_to(folder)).lower()
+            ),
+            None,
+        )
+        if folder.is_dir()
+        else None
+    )
     if video is None:
         return "; run Pose2Sim's pose estimation first"
-    return (f"; it has videos ({video.relative_to(folder)}, ...) but no 2D keypoints: run Pose2Sim's pose "
-            f"estimation, or put the videos and the calibration in a cohort (COHORT/<subject>/<session>/"
-            f"<recording>/videos/<camera>.mp4, docs/formats.md) and {PREDICT_HINT}")
+    return (
+        f"; it has videos ({video.relative_to(folder)}, ...) but no 2D keypoints: run Pose2Sim's pose "
+        f"estimation, or put the videos and the calibration in a cohort (COHORT/<subject>/<session>/"
+        f"<recording>/videos/<camera>.mp4, docs/formats.md) and {PREDICT_HINT}"
+    )
 
 
-def read_trial(trial: str | Path, calibration_names: list[str] | None = None, layout: str | None = None,
-               calibration: str | Path | None = None, fps: float | None = None) -> Pose2SimTrial:
+def read_trial(
+    trial: str | Path,
+    calibration_names: list[str] | None = None,
+    layout: str | None = None,
+    calibration: str | Path | None = None,
+    fps: float | None = None,
+) -> Pose2SimTrial:
     """Locate everything of a Pose2Sim trial (see the module docstring).
 
     Args:
@@ -282,17 +347,27 @@ def read_trial(trial: str | Path, calibration_names: list[str] | None = None, la
         model = str(cfg.get("pose", {}).get("pose_model", "")).upper()
         if not model:
             where = ", ".join(str(p) for p in files) or "no Config.toml found"
-            raise InputError(trial, f"no [pose] pose_model in the Config.toml files from the session down ({where}); "
-                                    "pass --layout")
+            raise InputError(
+                trial,
+                f"no [pose] pose_model in the Config.toml files from the session down ({where}); "
+                "pass --layout",
+            )
         if model not in POSE_MODELS:
-            raise InputError(files[-1] if files else trial, f"pose_model {model!r} has no shipped layout "
-                             f"(known: {', '.join(sorted(POSE_MODELS))}); pass --layout with a layout of yours")
+            raise InputError(
+                files[-1] if files else trial,
+                f"pose_model {model!r} has no shipped layout "
+                f"(known: {', '.join(sorted(POSE_MODELS))}); pass --layout with a layout of yours",
+            )
         layout = POSE_MODELS[model]
     pose_dir = _pose_dir(trial, cfg)
     if pose_dir is None:
-        raise InputError(trial, f"no pose-associated/ or pose/ folder with per-camera JSON folders{_no_2d_hint(trial)}")
-    folders = sorted((p for p in pose_dir.iterdir() if p.is_dir() and any(p.glob("*.json"))),
-                     key=lambda p: natural_key(p.name))
+        raise InputError(
+            trial, f"no pose-associated/ or pose/ folder with per-camera JSON folders{_no_2d_hint(trial)}"
+        )
+    folders = sorted(
+        (p for p in pose_dir.iterdir() if p.is_dir() and any(p.glob("*.json"))),
+        key=lambda p: natural_key(p.name),
+    )
     if calibration_names is None:
         from mvbench.calibfiles import read_rig
 
@@ -301,8 +376,9 @@ def read_trial(trial: str | Path, calibration_names: list[str] | None = None, la
     by_cam = {mapping[p.name]: p for p in folders}
     ordered = {c: by_cam[c] for c in calibration_names if c in by_cam}
     videos = _videos(trial, cfg, list(ordered), notes)
-    return Pose2SimTrial(trial, project, files, calib, layout, _fps(trial, cfg, fps), pose_dir, ordered, rule,
-                         videos, notes)
+    return Pose2SimTrial(
+        trial, project, files, calib, layout, _fps(trial, cfg, fps), pose_dir, ordered, rule, videos, notes
+    )
 
 
 def copy_videos(videos: dict[str, Path], recording: Path, overwrite: bool = False) -> list[Path]:

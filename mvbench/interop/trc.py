@@ -113,8 +113,9 @@ def read_trc(path: str | Path) -> MarkerData:
     width = 2 + 3 * len(names)
     text = "\n".join("\t".join((ln.split("\t") + [""] * width)[:width]) for ln in rows)
     try:
-        table = np.genfromtxt(io.StringIO(text), delimiter="\t", dtype=np.float64, missing_values="",
-                              filling_values=np.nan)
+        table = np.genfromtxt(
+            io.StringIO(text), delimiter="\t", dtype=np.float64, missing_values="", filling_values=np.nan
+        )
     except ValueError as exc:
         raise InputError(path, f"malformed data rows ({exc})") from None
     table = np.atleast_2d(table)

@@ -120,4 +120,3 @@ def pck_hits(pred, src, ref, dst, radii, gate, hits, counted):
             for m in range(R):
                 if d <= radii[m]:
                     hits[m, k] += 1
-

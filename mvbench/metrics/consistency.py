@@ -18,8 +18,14 @@ if TYPE_CHECKING:
     from mvbench.camera import Rig
 
 
-def consistency(rig: Rig, keypoints: Float[np.ndarray, "cams frames joints 3"], joints: Int[np.ndarray, " k"] | None = None,
-                gate: float = 0.5, d_px: Sequence[float] = (5.0, 10.0), **triangulate_kw: Any) -> dict[str, tuple[float, int]]:
+def consistency(
+    rig: Rig,
+    keypoints: Float[np.ndarray, "cams frames joints 3"],
+    joints: Int[np.ndarray, " k"] | None = None,
+    gate: float = 0.5,
+    d_px: Sequence[float] = (5.0, 10.0),
+    **triangulate_kw: Any,
+) -> dict[str, tuple[float, int]]:
     """Reprojection error and GC_d of a model's own keypoints across a rig.
 
     Args:

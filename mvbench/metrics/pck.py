@@ -8,9 +8,12 @@ import numpy as np
 from jaxtyping import Float, Int
 
 
-def pck_counts(pred_xy: Float[np.ndarray, "*S joints c"], ref: Float[np.ndarray, "*S joints 3"],
-               radii_px: Float[np.ndarray, " radii"] | Sequence[float], conf_gate: float = 0.3,
-               ) -> tuple[Int[np.ndarray, "radii joints"], Int[np.ndarray, " joints"]]:
+def pck_counts(
+    pred_xy: Float[np.ndarray, "*S joints c"],
+    ref: Float[np.ndarray, "*S joints 3"],
+    radii_px: Float[np.ndarray, " radii"] | Sequence[float],
+    conf_gate: float = 0.3,
+) -> tuple[Int[np.ndarray, "radii joints"], Int[np.ndarray, " joints"]]:
     """Per-keypoint PCK counts for several radii at once, pooled over the leading axes.
 
     Args:
@@ -37,9 +40,14 @@ def pck_counts(pred_xy: Float[np.ndarray, "*S joints c"], ref: Float[np.ndarray,
     return hits, np.count_nonzero(counted.reshape(-1, J), axis=0).astype(np.int64)
 
 
-def pck_counts_paired(pred: Float[np.ndarray, "*S jp c"], src: Int[np.ndarray, " k"], ref: Float[np.ndarray, "*S jr 3"],
-                      dst: Int[np.ndarray, " k"], radii_px: Float[np.ndarray, " radii"] | Sequence[float],
-                      conf_gate: float = 0.3) -> tuple[Int[np.ndarray, "radii k"], Int[np.ndarray, " k"]]:
+def pck_counts_paired(
+    pred: Float[np.ndarray, "*S jp c"],
+    src: Int[np.ndarray, " k"],
+    ref: Float[np.ndarray, "*S jr 3"],
+    dst: Int[np.ndarray, " k"],
+    radii_px: Float[np.ndarray, " radii"] | Sequence[float],
+    conf_gate: float = 0.3,
+) -> tuple[Int[np.ndarray, "radii k"], Int[np.ndarray, " k"]]:
     """:func:`pck_counts` of ``pred[..., src, :]`` against ``ref[..., dst, :]`` (the paired columns
     of two layouts) in one compiled pass that reads both in place (no gathered or widened copies);
     the same counts, the distances computed in float64 as there.
@@ -58,16 +66,32 @@ def pck_counts_paired(pred: Float[np.ndarray, "*S jp c"], src: Int[np.ndarray, "
     pred, ref = _float(pred), _float(ref)
     src = np.ascontiguousarray(src, dtype=np.int64)
     dst = np.ascontiguousarray(dst, dtype=np.int64)
-    if pred.shape[:-2] != ref.shape[:-2] or src.shape != dst.shape or pred.shape[-1] < 2 or ref.shape[-1] != 3:
-        raise ValueError(f"pred {pred.shape} and ref {ref.shape} (paired columns {src.shape}, {dst.shape}) "
-                         f"do not match")
-    if src.size and (src.min() < 0 or src.max() >= pred.shape[-2] or dst.min() < 0 or dst.max() >= ref.shape[-2]):
+    if (
+        pred.shape[:-2] != ref.shape[:-2]
+        or src.shape != dst.shape
+        or pred.shape[-1] < 2
+        or ref.shape[-1] != 3
+    ):
+        raise ValueError(
+            f"pred {pred.shape} and ref {ref.shape} (paired columns {src.shape}, {dst.shape}) do not match"
+        )
+    if src.size and (
+        src.min() < 0 or src.max() >= pred.shape[-2] or dst.min() < 0 or dst.max() >= ref.shape[-2]
+    ):
         raise ValueError("paired columns outside pred's or ref's joints")
     radii = np.ascontiguousarray(np.atleast_1d(radii_px), dtype=np.float64)
     hits = np.zeros((radii.size, src.size), dtype=np.int64)
     counted = np.zeros(src.size, dtype=np.int64)
-    counts_kernels().pck_hits(pred.reshape((-1,) + pred.shape[-2:]), src, ref.reshape((-1,) + ref.shape[-2:]), dst,
-                              radii, float(conf_gate), hits, counted)
+    counts_kernels().pck_hits(
+        pred.reshape((-1,) + pred.shape[-2:]),
+        src,
+        ref.reshape((-1,) + ref.shape[-2:]),
+        dst,
+        radii,
+        float(conf_gate),
+        hits,
+        counted,
+    )
     return hits, counted
 
 
@@ -76,8 +100,13 @@ def _float(a) -> np.ndarray:
     return np.ascontiguousarray(a if a.dtype in (np.float32, np.float64) else a.astype(np.float64))
 
 
-def pck(pred_xy: Float[np.ndarray, "*S joints c"], ref: Float[np.ndarray, "*S joints 3"], radius_px: float,
-        conf_gate: float = 0.3, joints: Int[np.ndarray, " k"] | None = None) -> tuple[float, int]:
+def pck(
+    pred_xy: Float[np.ndarray, "*S joints c"],
+    ref: Float[np.ndarray, "*S joints 3"],
+    radius_px: float,
+    conf_gate: float = 0.3,
+    joints: Int[np.ndarray, " k"] | None = None,
+) -> tuple[float, int]:
     """Fraction of reference keypoints that the prediction hits within ``radius_px``.
 
     Args:

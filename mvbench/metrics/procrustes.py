@@ -23,9 +23,11 @@ def _valid_pairs(src: np.ndarray, dst: np.ndarray, valid) -> np.ndarray:
     return ok
 
 
-def umeyama(src: Float[np.ndarray, "*batch n 3"], dst: Float[np.ndarray, "*batch n 3"],
-            valid: Bool[np.ndarray, "*batch n"] | None = None
-            ) -> tuple[Float[np.ndarray, "*batch"], Float[np.ndarray, "*batch 3 3"], Float[np.ndarray, "*batch 3"]]:
+def umeyama(
+    src: Float[np.ndarray, "*batch n 3"],
+    dst: Float[np.ndarray, "*batch n 3"],
+    valid: Bool[np.ndarray, "*batch n"] | None = None,
+) -> tuple[Float[np.ndarray, "*batch"], Float[np.ndarray, "*batch 3 3"], Float[np.ndarray, "*batch 3"]]:
     """Least-squares similarity ``dst ≈ s·R·src + t`` (Umeyama 1991), batched.
 
     Args:
@@ -49,8 +51,15 @@ def umeyama(src: Float[np.ndarray, "*batch n 3"], dst: Float[np.ndarray, "*batch
     t = np.empty((B, 3))
     err = np.empty(B)
     if B:
-        _kernels().fit(np.ascontiguousarray(src.reshape(B, n, 3)), np.ascontiguousarray(dst.reshape(B, n, 3)),
-                   np.ascontiguousarray(ok.reshape(B, n)), s, R, t, err)
+        _kernels().fit(
+            np.ascontiguousarray(src.reshape(B, n, 3)),
+            np.ascontiguousarray(dst.reshape(B, n, 3)),
+            np.ascontiguousarray(ok.reshape(B, n)),
+            s,
+            R,
+            t,
+            err,
+        )
     return s.reshape(batch), R.reshape(batch + (3, 3)), t.reshape(batch + (3,))
 
 
@@ -68,8 +77,9 @@ def _kernels():
     return _horn
 
 
-def pa_mpjpe(pred: Float[np.ndarray, "frames joints 3"], ref: Float[np.ndarray, "frames joints 3"],
-             min_joints: int = 4) -> tuple[Float[np.ndarray, " frames"], int]:
+def pa_mpjpe(
+    pred: Float[np.ndarray, "frames joints 3"], ref: Float[np.ndarray, "frames joints 3"], min_joints: int = 4
+) -> tuple[Float[np.ndarray, " frames"], int]:
     """Procrustes-aligned mean per-joint position error, per frame.
 
     Per frame, ``pred`` is aligned onto ``ref`` by :func:`umeyama` (with scale) over the joints
@@ -101,9 +111,12 @@ def pa_mpjpe(pred: Float[np.ndarray, "frames joints 3"], ref: Float[np.ndarray, 
 PA_UNSCORED, PA_SKIPPED, PA_SCORED = 0, 1, 2  # pa_mpjpe_frames' status codes (mvbench.metrics._horn's)
 
 
-def pa_mpjpe_frames(pred: Float[np.ndarray, "frames jm 3"], joints: Int[np.ndarray, " joints"],
-                    ref: Float[np.ndarray, "frames joints 3"], min_joints: int = 4,
-                    ) -> tuple[Float[np.ndarray, " frames"], Int[np.ndarray, " frames"]]:
+def pa_mpjpe_frames(
+    pred: Float[np.ndarray, "frames jm 3"],
+    joints: Int[np.ndarray, " joints"],
+    ref: Float[np.ndarray, "frames joints 3"],
+    min_joints: int = 4,
+) -> tuple[Float[np.ndarray, " frames"], Int[np.ndarray, " frames"]]:
     """:func:`pa_mpjpe` of ``pred[:, joints]`` against ``ref`` in one compiled pass over the frames,
     straight from a model's whole output (no gathered or widened copies), with each frame's status.
 
@@ -123,10 +136,17 @@ def pa_mpjpe_frames(pred: Float[np.ndarray, "frames jm 3"], joints: Int[np.ndarr
         pred = pred.astype(np.float64)
     ref = np.ascontiguousarray(ref, dtype=np.float64)
     joints = np.ascontiguousarray(joints, dtype=np.int64)
-    if pred.ndim != 3 or ref.ndim != 3 or pred.shape[0] != ref.shape[0] or ref.shape[1:] != (joints.size, 3) \
-            or pred.shape[-1] != 3:
-        raise ValueError(f"pred {pred.shape}, joints ({joints.size},) and ref {ref.shape} must be "
-                         f"[F, Jm, 3], [J], [F, J, 3]")
+    if (
+        pred.ndim != 3
+        or ref.ndim != 3
+        or pred.shape[0] != ref.shape[0]
+        or ref.shape[1:] != (joints.size, 3)
+        or pred.shape[-1] != 3
+    ):
+        raise ValueError(
+            f"pred {pred.shape}, joints ({joints.size},) and ref {ref.shape} must be "
+            f"[F, Jm, 3], [J], [F, J, 3]"
+        )
     if joints.size and (joints.min() < 0 or joints.max() >= pred.shape[1]):
         raise ValueError(f"joints outside pred's {pred.shape[1]} columns")
     F = ref.shape[0]

@@ -13,8 +13,9 @@ if TYPE_CHECKING:
     from mvbench.camera import Rig
 
 
-def reprojection_errors(rig: Rig, points_world: Float[np.ndarray, "*S 3"],
-                        keypoints: Float[np.ndarray, "cams *S c"]) -> Float[np.ndarray, "cams *S"]:  # noqa: F821 (a jaxtyping shape)
+def reprojection_errors(
+    rig: Rig, points_world: Float[np.ndarray, "*S 3"], keypoints: Float[np.ndarray, "cams *S c"]
+) -> Float[np.ndarray, "cams *S"]:  # noqa: F821 (a jaxtyping shape)
     """Distance between each detection and its 3D point reprojected through that camera.
 
     The projection includes each camera's full distortion model.
@@ -30,7 +31,9 @@ def reprojection_errors(rig: Rig, points_world: Float[np.ndarray, "*S 3"],
     pts = np.asarray(points_world, dtype=np.float64)
     kp = np.asarray(keypoints, dtype=np.float64)
     if kp.shape[0] != len(rig) or kp.shape[1:-1] != pts.shape[:-1]:
-        raise ValueError(f"keypoints {kp.shape} do not match rig of {len(rig)} cameras and points {pts.shape}")
+        raise ValueError(
+            f"keypoints {kp.shape} do not match rig of {len(rig)} cameras and points {pts.shape}"
+        )
     proj = rig.project(pts)
     return np.sqrt(np.sum((proj - kp[..., :2]) ** 2, axis=-1))
 
@@ -43,7 +46,9 @@ def counts_kernels():
     from mvbench.metrics import _counts
     from mvbench._numba_cache import refresh_if_sources_changed
 
-    refresh_if_sources_changed([_counts, lens], Path(__file__).parent / "__pycache__" / "counts_sources.sha256")
+    refresh_if_sources_changed(
+        [_counts, lens], Path(__file__).parent / "__pycache__" / "counts_sources.sha256"
+    )
     return _counts
 
 
@@ -57,17 +62,26 @@ def rig_to_camera(rig: Rig, points_world: Float[np.ndarray, "*S 3"]) -> Float[np
     pts = np.asarray(points_world)
     # numpy widens float32 into a contiguous copy; float64 it reads in place, and strided input (or
     # a strided rotation) may take another einsum loop: then numpy's own
-    if len(rig) < 2 or not (pts.dtype == np.float32 or (pts.dtype == np.float64 and pts.flags.c_contiguous)) \
-            or not all(c.R.flags.c_contiguous for c in rig.cameras):
+    if (
+        len(rig) < 2
+        or not (pts.dtype == np.float32 or (pts.dtype == np.float64 and pts.flags.c_contiguous))
+        or not all(c.R.flags.c_contiguous for c in rig.cameras)
+    ):
         return rig.world_to_camera(points_world)
     C, S = len(rig), pts.shape[:-1]
     out = np.empty((C,) + S + (3,))
-    counts_kernels().to_camera(np.ascontiguousarray(pts).reshape(-1, 3), np.ascontiguousarray(rig.R, dtype=np.float64),
-                               np.ascontiguousarray(rig.t, dtype=np.float64), out.reshape(C, -1, 3))
+    counts_kernels().to_camera(
+        np.ascontiguousarray(pts).reshape(-1, 3),
+        np.ascontiguousarray(rig.R, dtype=np.float64),
+        np.ascontiguousarray(rig.t, dtype=np.float64),
+        out.reshape(C, -1, 3),
+    )
     return out
 
 
-def project_camera_points(rig: Rig, points_cam: Float[np.ndarray, "cams *S 3"]) -> Float[np.ndarray, "cams *S 2"]:
+def project_camera_points(
+    rig: Rig, points_cam: Float[np.ndarray, "cams *S 3"]
+) -> Float[np.ndarray, "cams *S 2"]:
     """Each camera's camera-frame points (``rig.world_to_camera`` of world points, ``[C, *S, 3]`` mm)
     → ``[C, *S, 2]`` distorted pixels: the same values as ``rig.project`` of the world points (the
     same functions on the same camera-frame coordinates), for callers that need those too."""
@@ -81,9 +95,12 @@ def project_camera_points(rig: Rig, points_cam: Float[np.ndarray, "cams *S 3"]) 
         if c.fisheye:  # numpy's own sqrt / arctan, as Camera.project
             out[i] = project_camera_frame(pc[i], c.K, c.dist, fisheye=True)
         else:  # the pinhole model compiled from the same functions: the same values, ~4× faster
-            counts_kernels().project_pinhole(np.ascontiguousarray(pc[i]).reshape(-1, 3),
-                                             np.asarray(c.K, dtype=np.float64),
-                                             np.ascontiguousarray(pad_dist(c.dist), dtype=np.float64), out[i].reshape(-1, 2))
+            counts_kernels().project_pinhole(
+                np.ascontiguousarray(pc[i]).reshape(-1, 3),
+                np.asarray(c.K, dtype=np.float64),
+                np.ascontiguousarray(pad_dist(c.dist), dtype=np.float64),
+                out[i].reshape(-1, 2),
+            )
     return out
 
 
@@ -96,7 +113,9 @@ def _gated(err_px, conf, gate):
         return err, conf > gate
 
 
-def mean_reprojection(err_px: Float[np.ndarray, "*S"], conf: Float[np.ndarray, "*S"], gate: float = 0.5) -> tuple[float, int]:
+def mean_reprojection(
+    err_px: Float[np.ndarray, "*S"], conf: Float[np.ndarray, "*S"], gate: float = 0.5
+) -> tuple[float, int]:
     """Mean reprojection error over the detections with confidence > ``gate``.
 
     Args:
@@ -113,8 +132,13 @@ def mean_reprojection(err_px: Float[np.ndarray, "*S"], conf: Float[np.ndarray, "
     return (float(sel.mean()) if sel.size else float("nan")), int(sel.size)
 
 
-def gc(err_px: Float[np.ndarray, "*S"], conf: Float[np.ndarray, "*S"], d: float, gate: float = 0.5,
-       detected: Bool[np.ndarray, "*S"] | None = None) -> tuple[float, int]:
+def gc(
+    err_px: Float[np.ndarray, "*S"],
+    conf: Float[np.ndarray, "*S"],
+    d: float,
+    gate: float = 0.5,
+    detected: Bool[np.ndarray, "*S"] | None = None,
+) -> tuple[float, int]:
     """Geometric consistency GC_d: fraction of gated detections reprojecting within ``d`` px.
 
     Args:

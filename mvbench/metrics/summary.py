@@ -52,5 +52,6 @@ def summarize(values: Float[np.ndarray, " infants"]) -> Summary:
         nan = float("nan")
         return Summary(0, nan, nan, nan, nan, nan)
     std = float(np.std(v, ddof=1)) if n > 1 else float("nan")
-    return Summary(n=n, median=float(np.median(v)), niqr=niqr(v), mean=float(np.mean(v)), std=std,
-                   sem=std / np.sqrt(n))
+    return Summary(
+        n=n, median=float(np.median(v)), niqr=niqr(v), mean=float(np.mean(v)), std=std, sem=std / np.sqrt(n)
+    )

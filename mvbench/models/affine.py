@@ -23,8 +23,11 @@ import numpy as np
 from jaxtyping import Float, UInt8
 
 
-def padded_boxes(bbox: Float[np.ndarray, "n 4"], padding: float = 1.25, aspect: float = 0.75,
-                 ) -> tuple[Float[np.ndarray, "n 2"], Float[np.ndarray, "n 2"]]:
+def padded_boxes(
+    bbox: Float[np.ndarray, "n 4"],
+    padding: float = 1.25,
+    aspect: float = 0.75,
+) -> tuple[Float[np.ndarray, "n 2"], Float[np.ndarray, "n 2"]]:
     """``bbox [N, 4]`` (x0, y0, x1, y1 px) → ``(centre [N, 2], size [N, 2])`` of the crop region.
 
     The box is scaled by ``padding`` about its centre, then its short side is grown until
@@ -40,8 +43,12 @@ def padded_boxes(bbox: Float[np.ndarray, "n 4"], padding: float = 1.25, aspect: 
     return centre, np.stack([w, h], axis=-1)
 
 
-def warp_matrices(centre: Float[np.ndarray, "n 2"], size: Float[np.ndarray, "n 2"], input_wh: tuple[int, int],
-                  coords: str = "centre") -> Float[np.ndarray, "n 2 3"]:
+def warp_matrices(
+    centre: Float[np.ndarray, "n 2"],
+    size: Float[np.ndarray, "n 2"],
+    input_wh: tuple[int, int],
+    coords: str = "centre",
+) -> Float[np.ndarray, "n 2 3"]:
     """``[N, 2, 3]`` affine maps from image px to model-input px (no rotation).
 
     Args:
@@ -74,13 +81,18 @@ def invert_affine(M: Float[np.ndarray, "n 2 3"]) -> Float[np.ndarray, "n 2 3"]:
     return np.concatenate([Ai, -np.einsum("nij,nj->ni", Ai, t)[:, :, None]], axis=2)
 
 
-def apply_affine(M: Float[np.ndarray, "n 2 3"], points: Float[np.ndarray, "n joints 2"]) -> Float[np.ndarray, "n joints 2"]:
+def apply_affine(
+    M: Float[np.ndarray, "n 2 3"], points: Float[np.ndarray, "n joints 2"]
+) -> Float[np.ndarray, "n joints 2"]:
     """Map ``points [N, J, 2]`` through ``M [N, 2, 3]``."""
     return np.einsum("nij,nkj->nki", M[:, :, :2], points) + M[:, None, :, 2]
 
 
-def crop_images(images: UInt8[np.ndarray, "n h w 3"] | Sequence[UInt8[np.ndarray, "h w 3"]], M: Float[np.ndarray, "n 2 3"],
-                input_wh: tuple[int, int]) -> UInt8[np.ndarray, "n crop_h crop_w 3"]:
+def crop_images(
+    images: UInt8[np.ndarray, "n h w 3"] | Sequence[UInt8[np.ndarray, "h w 3"]],
+    M: Float[np.ndarray, "n 2 3"],
+    input_wh: tuple[int, int],
+) -> UInt8[np.ndarray, "n crop_h crop_w 3"]:
     """``images [N, H, W, 3]`` uint8 (an array or a list of frames) cut through ``M [N, 2, 3]`` → ``[N, h, w, 3]`` uint8 crops.
 
     Bilinear; outside the frame is black (the value mmpose and Sapiens pad with). A NaN matrix (no
@@ -92,6 +104,13 @@ def crop_images(images: UInt8[np.ndarray, "n h w 3"] | Sequence[UInt8[np.ndarray
     out = np.zeros((len(images), H, W, 3), dtype=np.uint8)
     for i in range(len(images)):  # OpenCV warps one image per call; everything around it is batched
         if np.all(np.isfinite(M[i])):
-            cv2.warpAffine(images[i], M[i], (W, H), dst=out[i], flags=cv2.INTER_LINEAR,
-                           borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            cv2.warpAffine(
+                images[i],
+                M[i],
+                (W, H),
+                dst=out[i],
+                flags=cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_CONSTANT,
+                borderValue=0,
+            )
     return out

@@ -46,8 +46,9 @@ CONF_MIN = 0.3
 BoxFn = Callable[..., Float[np.ndarray, "frames ..."]]
 
 
-def keypoint_extent(keypoints: Float[np.ndarray, "*lead joints 3"], margin: float = 0.1,
-                    conf_min: float = CONF_MIN) -> Float[np.ndarray, "*lead 4"]:
+def keypoint_extent(
+    keypoints: Float[np.ndarray, "*lead joints 3"], margin: float = 0.1, conf_min: float = CONF_MIN
+) -> Float[np.ndarray, "*lead 4"]:
     """``keypoints [..., J, 3]`` → ``[..., 4]`` boxes: extent of confident keypoints, grown by ``margin``.
 
     Rows with fewer than 2 keypoints of confidence ≥ ``conf_min`` give NaN.
@@ -115,9 +116,13 @@ class CsvBoxes:
         need = list(self.NEED)
         missing = [c for c in need if c not in df.columns]
         if missing:
-            raise InputError(self.path, f"boxes CSV lacks column(s) {', '.join(missing)} (need {', '.join(need)}[, score])")
+            raise InputError(
+                self.path, f"boxes CSV lacks column(s) {', '.join(missing)} (need {', '.join(need)}[, score])"
+            )
         if not len(df):
-            raise InputError(self.path, f"boxes CSV has a header but no rows (one row per person box: {', '.join(need)})")
+            raise InputError(
+                self.path, f"boxes CSV has a header but no rows (one row per person box: {', '.join(need)})"
+            )
         self._has_score = "score" in df
         cols = ["x0", "y0", "x1", "y1"] + (["score"] if self._has_score else [])
         for col in ["frame", *cols]:
@@ -130,24 +135,35 @@ class CsvBoxes:
         whole = np.isfinite(frame) & (frame == np.round(frame)) & (frame >= 0)
         if not whole.all():
             row = int(np.argmax(~whole))
-            raise InputError(self.path, f"line {row + 2}: frame {frame[row]:g} is not a frame number (whole, ≥ 0, "
-                                        f"counted from 0 in the video); times in seconds are not frame numbers: "
-                                        f"multiply by the frame rate")
+            raise InputError(
+                self.path,
+                f"line {row + 2}: frame {frame[row]:g} is not a frame number (whole, ≥ 0, "
+                f"counted from 0 in the video); times in seconds are not frame numbers: "
+                f"multiply by the frame rate",
+            )
         xy = df[["x0", "y0", "x1", "y1"]].to_numpy(np.float64)
         bad = ~np.isfinite(xy).all(1) | (xy[:, 2] <= xy[:, 0]) | (xy[:, 3] <= xy[:, 1])
         if bad.any():
             row = int(np.argmax(bad))
-            raise InputError(self.path, f"line {row + 2}: box {xy[row].tolist()}: boxes must be finite with "
-                                        f"x1 > x0 and y1 > y0")
+            raise InputError(
+                self.path,
+                f"line {row + 2}: box {xy[row].tolist()}: boxes must be finite with x1 > x0 and y1 > y0",
+            )
         # best score first within a frame (a stable sort keeps the file's order otherwise)
         df = df.assign(_row=np.arange(len(df)), _score=df["score"] if self._has_score else 0.0)
-        df = df.sort_values(["recording", "camera", "frame", "_score", "_row"],
-                            ascending=[True, True, True, False, True], kind="stable")
+        df = df.sort_values(
+            ["recording", "camera", "frame", "_score", "_row"],
+            ascending=[True, True, True, False, True],
+            kind="stable",
+        )
         slot = df.groupby(["recording", "camera", "frame"], sort=False).cumcount().to_numpy()
         if len(df) and slot.max() >= MAX_PEOPLE:
             bad = df.iloc[int(np.argmax(slot >= MAX_PEOPLE))]
-            raise InputError(self.path, f"{bad['recording']} {bad['camera']} frame {int(bad['frame'])} has more than "
-                                        f"{MAX_PEOPLE} boxes: filter the detections (score, size) first")
+            raise InputError(
+                self.path,
+                f"{bad['recording']} {bad['camera']} frame {int(bad['frame'])} has more than "
+                f"{MAX_PEOPLE} boxes: filter the detections (score, size) first",
+            )
         self.multi = bool(len(df) and slot.max() > 0)
         self._by: dict[tuple[str, str], tuple[np.ndarray, np.ndarray]] = {}
         values, slot_all = df[cols].to_numpy(np.float64), slot
@@ -188,18 +204,25 @@ class CsvBoxes:
         if wanted and not (have & wanted):
             sample = ", ".join(f"{r} {c}" for r, c in stray[:3])
             ids = ", ".join(f"{r} {c}" for r, c in sorted(wanted)[:3])
-            raise InputError(self.path, f"no row names a recording and camera of the cohort (the file has {sample}"
-                                        f"{', …' if len(stray) > 3 else ''}; the cohort has {ids}"
-                                        f"{', …' if len(wanted) > 3 else ''}: recording is subject/session/recording, "
-                                        f"camera a name of session.toml)")
+            raise InputError(
+                self.path,
+                f"no row names a recording and camera of the cohort (the file has {sample}"
+                f"{', …' if len(stray) > 3 else ''}; the cohort has {ids}"
+                f"{', …' if len(wanted) > 3 else ''}: recording is subject/session/recording, "
+                f"camera a name of session.toml)",
+            )
         out = []
         if stray:
-            out.append(f"{self.path}: {len(stray)} recording/camera name(s) match nothing in the cohort, their rows are "
-                       f"not used: {', '.join(f'{r} {c}' for r, c in stray[:5])}{', …' if len(stray) > 5 else ''}")
+            out.append(
+                f"{self.path}: {len(stray)} recording/camera name(s) match nothing in the cohort, their rows are "
+                f"not used: {', '.join(f'{r} {c}' for r, c in stray[:5])}{', …' if len(stray) > 5 else ''}"
+            )
         without = sorted(wanted - have)
         if without:
-            out.append(f"{self.path}: no box for {len(without)} of {len(wanted)} camera(s) with video, which get no "
-                       f"keypoints: {', '.join(f'{r} {c}' for r, c in without[:5])}{', …' if len(without) > 5 else ''}")
+            out.append(
+                f"{self.path}: no box for {len(without)} of {len(wanted)} camera(s) with video, which get no "
+                f"keypoints: {', '.join(f'{r} {c}' for r, c in without[:5])}{', …' if len(without) > 5 else ''}"
+            )
         return out
 
     def _camera(self, recording: Recording, camera: str) -> tuple[np.ndarray, np.ndarray]:
@@ -241,20 +264,30 @@ class TriangulatedBoxes:
 
         path = self.path(recording)
         if not path.exists():
-            raise InputError(path, f"no triangulated {self.source} reference for the person boxes "
-                                   f"(mvbench triangulate {recording.path} --source {self.source})")
+            raise InputError(
+                path,
+                f"no triangulated {self.source} reference for the person boxes "
+                f"(mvbench triangulate {recording.path} --source {self.source})",
+            )
         tri, meta = read_triangulation(path)
         box = reprojected_boxes(tri.points, recording.session.rig()[camera], self.margin)
         have = np.asarray(meta["frame_index"], dtype=np.int64)
         return lambda frames, images=None: _nearest(have, box, frames, self.max_gap)
 
     def fingerprint(self, recording: Recording, camera: str | None = None) -> str:
-        return _fingerprint(f"{self.name}:{self.margin}:{self.max_gap}", file_digest(self.path(recording)),
-                            file_digest(recording.session.calibration_path), camera or "")
+        return _fingerprint(
+            f"{self.name}:{self.margin}:{self.max_gap}",
+            file_digest(self.path(recording)),
+            file_digest(recording.session.calibration_path),
+            camera or "",
+        )
 
 
-def reprojected_boxes(points_world: Float[np.ndarray, "frames joints 3"], camera, margin: float = 0.1,
-                      ) -> Float[np.ndarray, "frames 4"]:
+def reprojected_boxes(
+    points_world: Float[np.ndarray, "frames joints 3"],
+    camera,
+    margin: float = 0.1,
+) -> Float[np.ndarray, "frames 4"]:
     """``[T, J, 3]`` world mm → ``[T, 4]`` boxes in ``camera`` (a :class:`mvbench.Camera`): the
     extent of the joints projected inside the image and in front of the camera, grown by ``margin``.
 
@@ -269,10 +302,19 @@ def reprojected_boxes(points_world: Float[np.ndarray, "frames joints 3"], camera
     with np.errstate(divide="ignore", invalid="ignore"):
         ideal = np.einsum("ij,...j->...i", camera.K, cam)
         ideal = ideal[..., :2] / ideal[..., 2:]
-    inside = (np.isfinite(uv).all(-1) & (cam[..., 2] > 0)
-              & (uv[..., 0] >= -0.5) & (uv[..., 0] <= W - 0.5) & (uv[..., 1] >= -0.5) & (uv[..., 1] <= H - 0.5)
-              & (np.abs(ideal[..., 0] - W / 2) <= 1.5 * W) & (np.abs(ideal[..., 1] - H / 2) <= 1.5 * H))
-    kp = np.concatenate([np.where(inside[..., None], uv, np.nan), inside[..., None].astype(np.float64)], axis=-1)
+    inside = (
+        np.isfinite(uv).all(-1)
+        & (cam[..., 2] > 0)
+        & (uv[..., 0] >= -0.5)
+        & (uv[..., 0] <= W - 0.5)
+        & (uv[..., 1] >= -0.5)
+        & (uv[..., 1] <= H - 0.5)
+        & (np.abs(ideal[..., 0] - W / 2) <= 1.5 * W)
+        & (np.abs(ideal[..., 1] - H / 2) <= 1.5 * H)
+    )
+    kp = np.concatenate(
+        [np.where(inside[..., None], uv, np.nan), inside[..., None].astype(np.float64)], axis=-1
+    )
     return keypoint_extent(kp, margin, conf_min=0.5)
 
 
@@ -306,7 +348,9 @@ def _nearest(have: np.ndarray, box: np.ndarray, frames, max_gap: int) -> np.ndar
     return out
 
 
-def resolve_boxes(spec: str, device: Device | None = None) -> KeypointBoxes | CsvBoxes | DetectorBoxes | TriangulatedBoxes:
+def resolve_boxes(
+    spec: str, device: Device | None = None
+) -> KeypointBoxes | CsvBoxes | DetectorBoxes | TriangulatedBoxes:
     """``keypoints:SOURCE`` | ``SOURCE`` | ``triangulated:SOURCE`` | ``FILE.csv`` | ``FILE.onnx`` → a box source
     (a detector on ``device``, :mod:`mvbench.models.device`; None: CUDA when present, else CPU).
 

@@ -47,8 +47,11 @@ class ClusterOptions:
         """Inference threads per task on a local cluster (its share of this machine's cores)."""
         if self.workers is None or self.scheduler is not None:
             return None
-        return max((len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
-                   // int(self.workers), 1)
+        return max(
+            (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+            // int(self.workers),
+            1,
+        )
 
 
 @dataclasses.dataclass
@@ -69,19 +72,30 @@ def local_cluster(n_workers: int, gpus_per_worker: int = 0):
     gpus = worker_gpus(n_workers, gpus_per_worker) if gpus_per_worker else [None] * int(n_workers)
     workers = {}
     for i, devices in enumerate(gpus):
-        options: dict = {"nthreads": 1, "host": "127.0.0.1", "dashboard": False, "silence_logs": logging.ERROR}
+        options: dict = {
+            "nthreads": 1,
+            "host": "127.0.0.1",
+            "dashboard": False,
+            "silence_logs": logging.ERROR,
+        }
         if devices is not None:
             options.update(env={"CUDA_VISIBLE_DEVICES": devices}, resources={"GPU": gpus_per_worker})
         workers[f"mvbench-{i}"] = {"cls": Nanny, "options": options}
     # the scheduler's HTTP endpoints (health, metrics) on a free port: never a user's dashboard port
     with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
         scheduler = {"host": "127.0.0.1", "port": 0, "dashboard": False, "dashboard_address": ":0"}
-        return SpecCluster(workers=workers, silence_logs=logging.ERROR,
-                           scheduler={"cls": Scheduler, "options": scheduler})
+        return SpecCluster(
+            workers=workers, silence_logs=logging.ERROR, scheduler={"cls": Scheduler, "options": scheduler}
+        )
 
 
-def run_tasks(fn: Callable[[Any], Any], jobs: Sequence[Any], options: ClusterOptions,
-              on_result: Callable[[Any, Any], None], label: str = "mvbench") -> list[Failed]:
+def run_tasks(
+    fn: Callable[[Any], Any],
+    jobs: Sequence[Any],
+    options: ClusterOptions,
+    on_result: Callable[[Any, Any], None],
+    label: str = "mvbench",
+) -> list[Failed]:
     """``fn(job)`` for every job, here or on a cluster; ``on_result(job, result)`` in this process as
     each finishes (an exception there stops the run). Returns the jobs given up on.
 
@@ -100,7 +114,9 @@ def run_tasks(fn: Callable[[Any], Any], jobs: Sequence[Any], options: ClusterOpt
         try:
             client = Client(options.scheduler, timeout=options.connect_timeout_s)
         except (OSError, TimeoutError) as exc:
-            raise InputError(None, f"--scheduler {options.scheduler}: no scheduler answered ({exc})") from None
+            raise InputError(
+                None, f"--scheduler {options.scheduler}: no scheduler answered ({exc})"
+            ) from None
     else:
         cluster = local_cluster(int(options.workers), options.gpus_per_worker)
         client = Client(cluster)
@@ -109,8 +125,11 @@ def run_tasks(fn: Callable[[Any], Any], jobs: Sequence[Any], options: ClusterOpt
             n = 1 if cluster is None else int(options.workers)
             client.wait_for_workers(n, timeout=options.connect_timeout_s)
         except TimeoutError:
-            raise InputError(None, f"--scheduler {options.scheduler}: no worker connected within "
-                                   f"{options.connect_timeout_s:.0f} s") from None
+            raise InputError(
+                None,
+                f"--scheduler {options.scheduler}: no worker connected within "
+                f"{options.connect_timeout_s:.0f} s",
+            ) from None
         resources = {"GPU": options.gpus_per_worker} if options.gpus_per_worker else None
         if resources and options.scheduler is not None:
             _check_gpu_workers(client, options)
@@ -124,8 +143,9 @@ def run_tasks(fn: Callable[[Any], Any], jobs: Sequence[Any], options: ClusterOpt
             while todo and done.count() < slots:
                 i = todo.pop()
                 attempts[i] += 1
-                fut = client.submit(fn, jobs[i], key=f"{label}-{run}-{i}-{attempts[i]}", pure=False,
-                                    resources=resources)
+                fut = client.submit(
+                    fn, jobs[i], key=f"{label}-{run}-{i}-{attempts[i]}", pure=False, resources=resources
+                )
                 index[fut.key] = i
                 done.add(fut)
 
@@ -153,6 +173,9 @@ def run_tasks(fn: Callable[[Any], Any], jobs: Sequence[Any], options: ClusterOpt
 def _check_gpu_workers(client, options: ClusterOptions) -> None:
     info = client.scheduler_info()["workers"]
     if not any(w.get("resources", {}).get("GPU", 0) >= options.gpus_per_worker for w in info.values()):
-        raise InputError(None, f"--scheduler {options.scheduler}: no worker offers GPU={options.gpus_per_worker} "
-                               f"(start one worker per GPU: CUDA_VISIBLE_DEVICES=N dask worker ADDRESS "
-                               f"--nthreads 1 --resources GPU=1)")
+        raise InputError(
+            None,
+            f"--scheduler {options.scheduler}: no worker offers GPU={options.gpus_per_worker} "
+            f"(start one worker per GPU: CUDA_VISIBLE_DEVICES=N dask worker ADDRESS "
+            f"--nthreads 1 --resources GPU=1)",
+        )

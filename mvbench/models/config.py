@@ -84,44 +84,84 @@ class Preset:
 
 
 _MMPOSE_NORM = dict(mean=IMAGENET_MEAN_255, std=IMAGENET_STD_255, rgb=True)
-_RTM = "mmpose data_preprocessor (mean/std, bgr_to_rgb=True), codec SimCCLabel(simcc_split_ratio=2.0), " \
-       "GetBBoxCenterScale(padding=1.25) + TopdownAffine (non-UDP warp)"
+_RTM = (
+    "mmpose data_preprocessor (mean/std, bgr_to_rgb=True), codec SimCCLabel(simcc_split_ratio=2.0), "
+    "GetBBoxCenterScale(padding=1.25) + TopdownAffine (non-UDP warp)"
+)
 
 
 def _simcc(layout: str, input_wh: tuple[int, int], what: str) -> Preset:
     """An RTMPose-family preset (they share preprocessing and SimCC decoding)."""
-    return Preset(dict(layout=layout, input_wh=input_wh, decoder="simcc", split=2.0, coords="mmpose",
-                       **_MMPOSE_NORM), f"{what}: {_RTM}")
+    return Preset(
+        dict(layout=layout, input_wh=input_wh, decoder="simcc", split=2.0, coords="mmpose", **_MMPOSE_NORM),
+        f"{what}: {_RTM}",
+    )
 
 
 PRESETS: dict[str, Preset] = {
-    "rtmpose-256x192": _simcc("coco17", (192, 256), "RTMPose body, mmpose projects/rtmpose rtmpose-*_coco-256x192.py"),
-    "rtmpose-384x288": _simcc("coco17", (288, 384), "RTMPose body, mmpose projects/rtmpose rtmpose-*_coco-384x288.py"),
-    "rtmw-256x192": _simcc("coco_wholebody133", (192, 256),
-                           "RTMW whole-body, mmpose projects/rtmpose rtmw-*_cocktail14-256x192.py"),
-    "rtmw-384x288": _simcc("coco_wholebody133", (288, 384),
-                           "RTMW whole-body, mmpose projects/rtmpose rtmw-*_cocktail14-384x288.py"),
-    "dwpose-384x288": _simcc("coco_wholebody133", (288, 384), "DWPose (RTMPose-l distilled, dw-ll_ucoco_384.onnx)"),
-    "vitpose-256x192": Preset(dict(layout="coco17", input_wh=(192, 256), decoder="heatmap", coords="udp",
-                                   refine="dark", blur=2.0, **_MMPOSE_NORM),
-                              "ViTPose, mmpose td-hm_ViTPose-*_8xb64-210e_coco-256x192.py: UDPHeatmap "
-                              "(input 192x256, heatmap 48x64), UDP warp, DARK-UDP refinement (blur kernel 11), "
-                              "ImageNet mean/std 0-255, bgr_to_rgb=True"),
-    "sapiens-1024x768": Preset(dict(layout="goliath308", input_wh=(768, 1024), decoder="heatmap", coords="udp",
-                                    refine="dark", blur=2.0, **_MMPOSE_NORM),
-                               "Sapiens pose (facebookresearch/sapiens pose/configs/sapiens_pose/goliath/"
-                               "sapiens_*-210e_goliath-1024x768.py): UDPHeatmap input 768x1024 → heatmap 192x256, "
-                               "308 Goliath keypoints, ImageNet mean/std 0-255, RGB"),
-    "sapiens-dense-1024x768": Preset(dict(input_wh=(768, 1024), **_MMPOSE_NORM),
-                                     "Sapiens depth / normal / seg (facebookresearch/sapiens lite demos): input "
-                                     "1024x768 (H x W), ImageNet mean/std 0-255, RGB; here cut top-down like the pose"),
+    "rtmpose-256x192": _simcc(
+        "coco17", (192, 256), "RTMPose body, mmpose projects/rtmpose rtmpose-*_coco-256x192.py"
+    ),
+    "rtmpose-384x288": _simcc(
+        "coco17", (288, 384), "RTMPose body, mmpose projects/rtmpose rtmpose-*_coco-384x288.py"
+    ),
+    "rtmw-256x192": _simcc(
+        "coco_wholebody133",
+        (192, 256),
+        "RTMW whole-body, mmpose projects/rtmpose rtmw-*_cocktail14-256x192.py",
+    ),
+    "rtmw-384x288": _simcc(
+        "coco_wholebody133",
+        (288, 384),
+        "RTMW whole-body, mmpose projects/rtmpose rtmw-*_cocktail14-384x288.py",
+    ),
+    "dwpose-384x288": _simcc(
+        "coco_wholebody133", (288, 384), "DWPose (RTMPose-l distilled, dw-ll_ucoco_384.onnx)"
+    ),
+    "vitpose-256x192": Preset(
+        dict(
+            layout="coco17",
+            input_wh=(192, 256),
+            decoder="heatmap",
+            coords="udp",
+            refine="dark",
+            blur=2.0,
+            **_MMPOSE_NORM,
+        ),
+        "ViTPose, mmpose td-hm_ViTPose-*_8xb64-210e_coco-256x192.py: UDPHeatmap "
+        "(input 192x256, heatmap 48x64), UDP warp, DARK-UDP refinement (blur kernel 11), "
+        "ImageNet mean/std 0-255, bgr_to_rgb=True",
+    ),
+    "sapiens-1024x768": Preset(
+        dict(
+            layout="goliath308",
+            input_wh=(768, 1024),
+            decoder="heatmap",
+            coords="udp",
+            refine="dark",
+            blur=2.0,
+            **_MMPOSE_NORM,
+        ),
+        "Sapiens pose (facebookresearch/sapiens pose/configs/sapiens_pose/goliath/"
+        "sapiens_*-210e_goliath-1024x768.py): UDPHeatmap input 768x1024 → heatmap 192x256, "
+        "308 Goliath keypoints, ImageNet mean/std 0-255, RGB",
+    ),
+    "sapiens-dense-1024x768": Preset(
+        dict(input_wh=(768, 1024), **_MMPOSE_NORM),
+        "Sapiens depth / normal / seg (facebookresearch/sapiens lite demos): input "
+        "1024x768 (H x W), ImageNet mean/std 0-255, RGB; here cut top-down like the pose",
+    ),
 }
 
 _FLOAT_KEYS = {"padding", "aspect", "blur", "split"}
 _INT_KEYS = {"batch": 1, "threads": 1, "video_threads": 0}  # name: smallest value
-_CHOICES = {"decoder": ("heatmap", "simcc"), "coords": ("centre", "mmpose", "udp"),
-            "refine": ("dark", "quadratic", "none"), "provider": ("auto", "cpu", "cuda", "tensorrt"),
-            "video": ("opencv", "pyav")}
+_CHOICES = {
+    "decoder": ("heatmap", "simcc"),
+    "coords": ("centre", "mmpose", "udp"),
+    "refine": ("dark", "quadratic", "none"),
+    "provider": ("auto", "cpu", "cuda", "tensorrt"),
+    "video": ("opencv", "pyav"),
+}
 
 
 def parse_pose_spec(spec: str | Spec) -> tuple[str, str, PoseConfig]:
@@ -144,14 +184,19 @@ def parse_pose_spec(spec: str | Spec) -> tuple[str, str, PoseConfig]:
     if "preset" in kv:
         name = kv.pop("preset")
         if name not in PRESETS:
-            raise InputError(None, f"model spec {spec!r}: unknown preset {name!r}; known: {', '.join(PRESETS)}")
+            raise InputError(
+                None, f"model spec {spec!r}: unknown preset {name!r}; known: {', '.join(PRESETS)}"
+            )
         settings.update(PRESETS[name].config)
     fields = {f.name for f in dataclasses.fields(PoseConfig)}
     for key, value in kv.items():
         name = "input_wh" if key == "input" else key
         if name not in fields:
-            raise InputError(None, f"model spec {spec!r}: unknown option {key!r}; known: "
-                                   f"preset, input, {', '.join(sorted(fields - {'input_wh'}))}")
+            raise InputError(
+                None,
+                f"model spec {spec!r}: unknown option {key!r}; known: "
+                f"preset, input, {', '.join(sorted(fields - {'input_wh'}))}",
+            )
         settings[name] = _value(spec, name, value)
     return kind, path, PoseConfig(**settings)
 
@@ -192,7 +237,9 @@ def _value(spec: str, name: str, value: str):
     except ValueError:
         raise InputError(None, f"model spec {spec!r}: bad value {value!r} for {name}") from None
     if name in _CHOICES and value not in _CHOICES[name]:
-        raise InputError(None, f"model spec {spec!r}: {name} must be one of {', '.join(_CHOICES[name])}, got {value!r}")
+        raise InputError(
+            None, f"model spec {spec!r}: {name} must be one of {', '.join(_CHOICES[name])}, got {value!r}"
+        )
     return value
 
 
@@ -206,7 +253,9 @@ def absolute_spec(spec: str) -> str:
 
     parsed = parse_spec(spec, FLAGS)
     path = str(Path(parsed.target).expanduser().absolute()) if parsed.target else ""
-    options = {k: absolute_boxes(v) if k == "boxes" and v is not True else v for k, v in parsed.options.items()}
+    options = {
+        k: absolute_boxes(v) if k == "boxes" and v is not True else v for k, v in parsed.options.items()
+    }
     return Spec(kind, path, options).format()
 
 

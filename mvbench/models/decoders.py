@@ -18,8 +18,11 @@ import numpy as np
 from jaxtyping import Float
 
 
-def decode_heatmap(heatmaps: Float[np.ndarray, "n joints h w"], refine: str = "dark", blur_sigma: float = 2.0,
-                   ) -> tuple[Float[np.ndarray, "n joints 2"], Float[np.ndarray, "n joints"]]:
+def decode_heatmap(
+    heatmaps: Float[np.ndarray, "n joints h w"],
+    refine: str = "dark",
+    blur_sigma: float = 2.0,
+) -> tuple[Float[np.ndarray, "n joints 2"], Float[np.ndarray, "n joints"]]:
     """``heatmaps [N, J, h, w]`` → ``(xy [N, J, 2] heatmap px, confidence [N, J])``.
 
     Args:
@@ -51,8 +54,10 @@ def decode_heatmap(heatmaps: Float[np.ndarray, "n joints h w"], refine: str = "d
     return xy, _confidence(conf, bad)
 
 
-def decode_simcc(simcc_x: Float[np.ndarray, "n joints wr"], simcc_y: Float[np.ndarray, "n joints hr"],
-                 ) -> tuple[Float[np.ndarray, "n joints 2"], Float[np.ndarray, "n joints"]]:
+def decode_simcc(
+    simcc_x: Float[np.ndarray, "n joints wr"],
+    simcc_y: Float[np.ndarray, "n joints hr"],
+) -> tuple[Float[np.ndarray, "n joints 2"], Float[np.ndarray, "n joints"]]:
     """``simcc_x [N, J, Wr]``, ``simcc_y [N, J, Hr]`` → ``(xy [N, J, 2] in SimCC bins, confidence [N, J])``."""
     sx, sy = np.asarray(simcc_x, dtype=np.float64), np.asarray(simcc_y, dtype=np.float64)
     bad = ~(np.isfinite(sx).all(axis=-1) & np.isfinite(sy).all(axis=-1))
@@ -66,8 +71,12 @@ def decode_simcc(simcc_x: Float[np.ndarray, "n joints wr"], simcc_y: Float[np.nd
     return xy, _confidence(np.minimum(vx, vy), bad)
 
 
-def output_to_input(xy: Float[np.ndarray, "*batch 2"], output_wh: tuple[float, float], input_wh: tuple[int, int],
-                    coords: str = "centre") -> Float[np.ndarray, "*batch 2"]:
+def output_to_input(
+    xy: Float[np.ndarray, "*batch 2"],
+    output_wh: tuple[float, float],
+    input_wh: tuple[int, int],
+    coords: str = "centre",
+) -> Float[np.ndarray, "*batch 2"]:
     """Keypoints on the output grid (heatmap px or SimCC bins, ``[..., 2]``) → model-input px.
 
     ``centre``: bin ``i`` covers input ``[i·s, (i+1)·s]`` (s = input/output), so its centre is
@@ -134,13 +143,15 @@ def _blurred_stencil(hm, x, y, sigma):
     rows = y[..., None, None] + off[:, None]
     cols = x[..., None, None] + off[None, :]
     inside = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
-    patch = hm[n, j, np.clip(rows, 0, h - 1), np.clip(cols, 0, w - 1)].astype(np.float64)  # [N, J, 2r + 3, 2r + 3]
+    patch = hm[n, j, np.clip(rows, 0, h - 1), np.clip(cols, 0, w - 1)].astype(
+        np.float64
+    )  # [N, J, 2r + 3, 2r + 3]
     patch = np.where(inside & np.isfinite(patch), patch, 0.0)
     if r:
         g = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
         g /= g.sum()
-        patch = sliding_window_view(patch, 2 * r + 1, axis=-1) @ g                      # [N, J, 2r+3, 3]
-        patch = sliding_window_view(patch, 2 * r + 1, axis=-2) @ g                      # [N, J, 3, 3]
+        patch = sliding_window_view(patch, 2 * r + 1, axis=-1) @ g  # [N, J, 2r+3, 3]
+        patch = sliding_window_view(patch, 2 * r + 1, axis=-2) @ g  # [N, J, 3, 3]
     return np.log(np.maximum(patch, 1e-10))
 
 

@@ -32,8 +32,9 @@ if TYPE_CHECKING:
 TASKS = ("depth", "pointmap", "normals", "seg")
 
 
-def crop_matrices(bbox: Float[np.ndarray, "n 4"], wh: tuple[int, int], padding: float = 1.25,
-                  aspect: float = 0.75) -> Float[np.ndarray, "n 2 3"]:
+def crop_matrices(
+    bbox: Float[np.ndarray, "n 4"], wh: tuple[int, int], padding: float = 1.25, aspect: float = 0.75
+) -> Float[np.ndarray, "n 2 3"]:
     """``[N, 2, 3]`` image → crop px for the cache's crop of ``bbox`` at ``wh`` (centre convention)."""
     centre, size = padded_boxes(bbox, padding, aspect)
     return warp_matrices(centre, size, wh, "centre")
@@ -51,26 +52,45 @@ class DenseModel:
         if self.input_wh is None:
             raise InputError(getattr(runner, "path", None), f"{task} model: give input=WxH")
 
-    def infer(self, images: UInt8[np.ndarray, "n h w 3"] | Sequence[UInt8[np.ndarray, "h w 3"]], bbox: Float[np.ndarray, "n 4"],
-              out_hw: tuple[int, int], padding: float = 1.25, aspect: float = 0.75) -> Float[np.ndarray, "n ..."]:
+    def infer(
+        self,
+        images: UInt8[np.ndarray, "n h w 3"] | Sequence[UInt8[np.ndarray, "h w 3"]],
+        bbox: Float[np.ndarray, "n 4"],
+        out_hw: tuple[int, int],
+        padding: float = 1.25,
+        aspect: float = 0.75,
+    ) -> Float[np.ndarray, "n ..."]:
         """``images`` (N frames) and ``bbox [N, 4]`` → the task's maps at ``out_hw`` (table above)."""
         import cv2
 
         cfg = self.config
         M = crop_matrices(bbox, self.input_wh, padding, aspect)
         x = normalise(crop_images(images, M, self.input_wh), cfg.mean, cfg.std, cfg.rgb)
-        outs = [np.asarray(self.runner(x[i:i + cfg.batch])[0]) for i in range(0, len(x), cfg.batch)]
+        outs = [np.asarray(self.runner(x[i : i + cfg.batch])[0]) for i in range(0, len(x), cfg.batch)]
         y = np.concatenate(outs, axis=0).astype(np.float32)
         if y.ndim == 3:
             y = y[:, None]
         want = {"depth": 1, "pointmap": 3, "normals": 3}.get(self.task)
-        if y.ndim != 4 or y.shape[0] != len(x) or (want and y.shape[1] != want) or (self.task == "seg" and y.shape[1] < 2):
+        if (
+            y.ndim != 4
+            or y.shape[0] != len(x)
+            or (want and y.shape[1] != want)
+            or (self.task == "seg" and y.shape[1] < 2)
+        ):
             need = f"(N, {want}, h, w)" if want else "(N, classes, h, w) logits"
-            raise InputError(getattr(self.runner, "path", None), f"{self.task} model output {y.shape} is not {need}")
+            raise InputError(
+                getattr(self.runner, "path", None), f"{self.task} model output {y.shape} is not {need}"
+            )
         H, W = out_hw
         # cv2.resize samples pixel centres (half-pixel), the same convention as the crops
-        maps = np.stack([cv2.resize(np.ascontiguousarray(m.transpose(1, 2, 0)), (W, H), interpolation=cv2.INTER_LINEAR)
-                         .reshape(H, W, -1) for m in y])  # [N, H, W, C]
+        maps = np.stack(
+            [
+                cv2.resize(
+                    np.ascontiguousarray(m.transpose(1, 2, 0)), (W, H), interpolation=cv2.INTER_LINEAR
+                ).reshape(H, W, -1)
+                for m in y
+            ]
+        )  # [N, H, W, C]
         if self.task == "depth":
             return maps[..., 0]
         if self.task == "pointmap":

@@ -26,7 +26,9 @@ if TYPE_CHECKING:
     from mvbench.models.boxes import BoxFn
 
 
-def nms(boxes: Float[np.ndarray, "a 4"], scores: Float[np.ndarray, " a"], iou_max: float = 0.45) -> Int[np.ndarray, " kept"]:
+def nms(
+    boxes: Float[np.ndarray, "a 4"], scores: Float[np.ndarray, " a"], iou_max: float = 0.45
+) -> Int[np.ndarray, " kept"]:
     """Indices kept by greedy non-maximum suppression, best first (``boxes [A, 4]`` x0 y0 x1 y1)."""
     order = np.argsort(-scores, kind="stable")
     b = boxes[order]
@@ -38,12 +40,14 @@ def nms(boxes: Float[np.ndarray, "a 4"], scores: Float[np.ndarray, " a"], iou_ma
     keep = np.ones(len(b), bool)
     for i in range(len(b)):  # greedy by nature; each step is a vector operation over the rest
         if keep[i]:
-            keep[i + 1:] &= iou[i, i + 1:] <= iou_max
+            keep[i + 1 :] &= iou[i, i + 1 :] <= iou_max
     return order[keep]
 
 
-def letterbox(image: UInt8[np.ndarray, "h w 3"], size_wh: tuple[int, int],
-              ) -> tuple[UInt8[np.ndarray, "hi wi 3"], float, Float[np.ndarray, " 2"]]:
+def letterbox(
+    image: UInt8[np.ndarray, "h w 3"],
+    size_wh: tuple[int, int],
+) -> tuple[UInt8[np.ndarray, "hi wi 3"], float, Float[np.ndarray, " 2"]]:
     """``image [H, W, 3]`` → ``(canvas [h, w, 3], scale, pad [2])``: input px = image px·scale + pad."""
     import cv2
 
@@ -54,15 +58,23 @@ def letterbox(image: UInt8[np.ndarray, "h w 3"], size_wh: tuple[int, int],
     pad = np.array([(w - nw) / 2, (h - nh) / 2])
     canvas = np.full((h, w, 3), 114, np.uint8)
     x0, y0 = int(round(pad[0] - 0.1)), int(round(pad[1] - 0.1))
-    canvas[y0:y0 + nh, x0:x0 + nw] = cv2.resize(image, (nw, nh), interpolation=cv2.INTER_LINEAR)
+    canvas[y0 : y0 + nh, x0 : x0 + nw] = cv2.resize(image, (nw, nh), interpolation=cv2.INTER_LINEAR)
     return canvas, r, np.array([x0, y0], float)
 
 
 class DetectorBoxes:
     """A box source running a YOLO-style detector on the frames (module docstring)."""
 
-    def __init__(self, path: str | Path, class_id: int = 0, score_min: float = 0.25, iou_max: float = 0.45,
-                 provider: str = "auto", max_people: int = MAX_PEOPLE, device_index: int = 0) -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        class_id: int = 0,
+        score_min: float = 0.25,
+        iou_max: float = 0.45,
+        provider: str = "auto",
+        max_people: int = MAX_PEOPLE,
+        device_index: int = 0,
+    ) -> None:
         from mvbench.models.onnx_runner import OnnxRunner
 
         self.runner = OnnxRunner(path, provider, device_index=device_index)
@@ -72,7 +84,9 @@ class DetectorBoxes:
         self.class_id, self.score_min, self.iou_max = class_id, score_min, iou_max
         self.max_people = int(max_people)
 
-    def detect(self, image: UInt8[np.ndarray, "h w 3"]) -> tuple[Float[np.ndarray, "k 4"], Float[np.ndarray, " k"]]:
+    def detect(
+        self, image: UInt8[np.ndarray, "h w 3"]
+    ) -> tuple[Float[np.ndarray, "k 4"], Float[np.ndarray, " k"]]:
         """``(boxes [K, 4] image px, scores [K])`` after NMS, best first."""
         canvas, r, pad = letterbox(image, self.runner.input_wh)
         x = np.ascontiguousarray(canvas[..., ::-1].transpose(2, 0, 1)[None], dtype=np.float32) / 255.0
@@ -105,5 +119,7 @@ class DetectorBoxes:
 
     def fingerprint(self, recording: Recording, camera: str | None = None) -> str:
         # SHA-1: a box source's fingerprint is kept in the prediction files (mvbench.models.predict)
-        return _digest.key(f"{self.runner.fingerprint}:{self.class_id}:{self.score_min}:{self.iou_max}:{self.max_people}",
-                   algorithm="sha1")
+        return _digest.key(
+            f"{self.runner.fingerprint}:{self.class_id}:{self.score_min}:{self.iou_max}:{self.max_people}",
+            algorithm="sha1",
+        )

@@ -52,14 +52,19 @@ def parse_device(text: str, what: str = "--device") -> Device:
     return Device(m.group(1), int(m.group(2) or 0))
 
 
-_ORT_CHAINS = {"cpu": ["CPUExecutionProvider"],
-               "cuda": ["CUDAExecutionProvider", "CPUExecutionProvider"],
-               "tensorrt": ["TensorrtExecutionProvider", "CUDAExecutionProvider", "CPUExecutionProvider"]}
+_ORT_CHAINS = {
+    "cpu": ["CPUExecutionProvider"],
+    "cuda": ["CUDAExecutionProvider", "CPUExecutionProvider"],
+    "tensorrt": ["TensorrtExecutionProvider", "CUDAExecutionProvider", "CPUExecutionProvider"],
+}
 GPU_PROVIDERS = ("CUDAExecutionProvider", "TensorrtExecutionProvider")
 
 
-def onnx_providers(provider: str, available: list[str] | tuple[str, ...], device_index: int = 0,
-                   ) -> list[str | tuple[str, dict]]:
+def onnx_providers(
+    provider: str,
+    available: list[str] | tuple[str, ...],
+    device_index: int = 0,
+) -> list[str | tuple[str, dict]]:
     """The ``providers`` argument of ``ort.InferenceSession`` for ``provider`` (``auto`` | ``cpu`` |
     ``cuda`` | ``tensorrt``) among the ``available`` ones, GPU providers on ``device_index``.
 
@@ -75,8 +80,11 @@ def onnx_providers(provider: str, available: list[str] | tuple[str, ...], device
     else:
         chain = _ORT_CHAINS[provider]
         if chain[0] not in have:
-            raise InputError(None, f"provider {provider}: onnxruntime has only {', '.join(sorted(have))} "
-                                   f"(install onnxruntime-gpu for CUDA / TensorRT)")
+            raise InputError(
+                None,
+                f"provider {provider}: onnxruntime has only {', '.join(sorted(have))} "
+                f"(install onnxruntime-gpu for CUDA / TensorRT)",
+            )
         chain = [p for p in chain if p in have]
     return [(p, {"device_id": int(device_index)}) if p in GPU_PROVIDERS else p for p in chain]
 
@@ -126,7 +134,10 @@ def worker_gpus(n_workers: int, gpus_per_worker: int, visible: list[str] | None 
     visible = visible_gpus() if visible is None else visible
     need = int(n_workers) * int(gpus_per_worker)
     if need > len(visible):
-        raise InputError(None, f"--workers {n_workers} --gpus-per-worker {gpus_per_worker} needs {need} GPU(s); "
-                               f"{len(visible)} visible ({', '.join(visible) or 'none'})")
+        raise InputError(
+            None,
+            f"--workers {n_workers} --gpus-per-worker {gpus_per_worker} needs {need} GPU(s); "
+            f"{len(visible)} visible ({', '.join(visible) or 'none'})",
+        )
     g = int(gpus_per_worker)
-    return [",".join(visible[i * g:(i + 1) * g]) for i in range(int(n_workers))]
+    return [",".join(visible[i * g : (i + 1) * g]) for i in range(int(n_workers))]

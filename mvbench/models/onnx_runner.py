@@ -33,8 +33,9 @@ class OnnxRunner:
             provider asked for by name did not start.
     """
 
-    def __init__(self, path: str | Path, provider: str = "auto", threads: int | None = None,
-                 device_index: int = 0) -> None:
+    def __init__(
+        self, path: str | Path, provider: str = "auto", threads: int | None = None, device_index: int = 0
+    ) -> None:
         import onnxruntime as ort
 
         self.path = Path(path)
@@ -51,11 +52,15 @@ class OnnxRunner:
         try:
             self.session = ort.InferenceSession(str(self.path), opts, providers=providers)
         except Exception as exc:  # noqa: BLE001 - onnxruntime raises several types for bad files
-            raise InputError(self.path, f"not a loadable ONNX model ({type(exc).__name__}: {str(exc)[:200]})") from None
+            raise InputError(
+                self.path, f"not a loadable ONNX model ({type(exc).__name__}: {str(exc)[:200]})"
+            ) from None
         inputs = self.session.get_inputs()
         if len(inputs) != 1 or len(inputs[0].shape) != 4:
-            raise InputError(self.path, f"expected one image input (N, 3, H, W); the model has "
-                                        f"{[(i.name, i.shape) for i in inputs]}")
+            raise InputError(
+                self.path,
+                f"expected one image input (N, 3, H, W); the model has {[(i.name, i.shape) for i in inputs]}",
+            )
         self.input_name = inputs[0].name
         n, c, h, w = inputs[0].shape
         self.fixed_batch = n if isinstance(n, int) and n > 0 else None
@@ -64,8 +69,11 @@ class OnnxRunner:
         self.providers = self.session.get_providers()
         used = self.providers[0]
         if provider in ("cuda", "tensorrt") and used not in GPU_PROVIDERS:
-            raise InputError(self.path, f"provider {provider}: onnxruntime started {used} instead (no CUDA device "
-                                        f"visible, or its CUDA / cuDNN libraries are missing)")
+            raise InputError(
+                self.path,
+                f"provider {provider}: onnxruntime started {used} instead (no CUDA device "
+                f"visible, or its CUDA / cuDNN libraries are missing)",
+            )
         on_gpu = used in GPU_PROVIDERS
         self.device_used = f"onnxruntime {used}" + (f" cuda:{device_index}" if on_gpu else "")
         self.prefers_fixed_batch = on_gpu
@@ -78,8 +86,8 @@ class OnnxRunner:
         b, n = self.fixed_batch, len(x)
         parts = []
         for i in range(0, n, b):
-            piece = x[i:i + b]
+            piece = x[i : i + b]
             if len(piece) < b:
                 piece = np.concatenate([piece, np.zeros((b - len(piece),) + piece.shape[1:], piece.dtype)])
-            parts.append([o[:min(b, n - i)] for o in self.session.run(None, {self.input_name: piece})])
+            parts.append([o[: min(b, n - i)] for o in self.session.run(None, {self.input_name: piece})])
         return [np.concatenate(o, axis=0) for o in zip(*parts)]

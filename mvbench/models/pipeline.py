@@ -57,7 +57,7 @@ class VideoResult:
 @dataclasses.dataclass
 class _Chunk:
     numbers: np.ndarray
-    boxes: np.ndarray      # [n, P, w]
+    boxes: np.ndarray  # [n, P, w]
     keypoints: np.ndarray  # [n, P, J, 3]
     pending: int = 0
 
@@ -81,8 +81,9 @@ def box_array(raw, n: int, where) -> tuple[np.ndarray, bool]:
     """
     b = np.asarray(raw, dtype=np.float64)
     if b.ndim not in (2, 3) or b.shape[0] != n or b.shape[-1] not in (4, 5):
-        raise InputError(where, f"person boxes for {n} frame(s) have shape {b.shape}; expected ({n}, 4|5) or "
-                                f"({n}, P, 4|5)")
+        raise InputError(
+            where, f"person boxes for {n} frame(s) have shape {b.shape}; expected ({n}, 4|5) or ({n}, P, 4|5)"
+        )
     return (b if b.ndim == 3 else b[:, None]), b.ndim == 3
 
 
@@ -129,8 +130,12 @@ class _Inference(threading.Thread):
             self.join(timeout=0.05)
 
 
-def run_pipeline(model: TopDownModel, frames: Iterator[tuple[int, np.ndarray]], box_fn: BoxFn,
-                 on_batch: Callable[[int], None] | None = None) -> VideoResult | None:
+def run_pipeline(
+    model: TopDownModel,
+    frames: Iterator[tuple[int, np.ndarray]],
+    box_fn: BoxFn,
+    on_batch: Callable[[int], None] | None = None,
+) -> VideoResult | None:
     """Run ``model`` on ``frames`` (``(number, BGR image)``, e.g. decoded ahead) with ``box_fn``'s
     boxes (module docstring); None when ``frames`` is empty.
 
@@ -208,11 +213,16 @@ def run_pipeline(model: TopDownModel, frames: Iterator[tuple[int, np.ndarray]], 
 
     def padded(a: np.ndarray, fill: float = np.nan) -> np.ndarray:
         out = np.full((a.shape[0], P) + a.shape[2:], fill, dtype=np.float32)
-        out[:, :a.shape[1]] = a
+        out[:, : a.shape[1]] = a
         return out
 
     keypoints = np.concatenate([padded(c.keypoints) for c in chunks])
     keypoints[np.isnan(keypoints[..., 0]), 2] = 0.0
     boxes = np.concatenate([padded(c.boxes) for c in chunks])
-    return VideoResult(np.concatenate([c.numbers for c in chunks]), keypoints, boxes[..., :4],
-                       boxes[..., 4] if state["scored"] else None, bool(state["multi"]))
+    return VideoResult(
+        np.concatenate([c.numbers for c in chunks]),
+        keypoints,
+        boxes[..., :4],
+        boxes[..., 4] if state["scored"] else None,
+        bool(state["multi"]),
+    )

@@ -44,8 +44,10 @@ class PredictSummary:
     kept: list[Path] = dataclasses.field(default_factory=list)
     redone: list[Path] = dataclasses.field(default_factory=list)  # same spec, changed model file or boxes
     no_video: list[str] = dataclasses.field(default_factory=list)
-    failed: list[str] = dataclasses.field(default_factory=list)   # a worker died twice running it
-    warnings: list[str] = dataclasses.field(default_factory=list)  # boxes without rows, videos shorter than declared
+    failed: list[str] = dataclasses.field(default_factory=list)  # a worker died twice running it
+    warnings: list[str] = dataclasses.field(
+        default_factory=list
+    )  # boxes without rows, videos shorter than declared
     frames: int = 0
     devices: dict[str, int] = dataclasses.field(default_factory=dict)  # what ran the model → files
 
@@ -146,8 +148,11 @@ def build_model(spec: str, boxes: str | None = None, device: Device | None = Non
     source = resolve(spec)
     model = getattr(source, "inner", source)
     if not callable(getattr(model, "process_video", None)):
-        raise InputError(None, f"--model {spec!r}: predict runs onnx:, torch: or a module: factory that "
-                               f"returns a mvbench.models.TopDownModel")
+        raise InputError(
+            None,
+            f"--model {spec!r}: predict runs onnx:, torch: or a module: factory that "
+            f"returns a mvbench.models.TopDownModel",
+        )
     if boxes:
         model.boxes = resolve_boxes(boxes, device)
     model.spec = model.spec or spec
@@ -170,8 +175,9 @@ def _model_for(job: PredictJob) -> TopDownModel:
     return _WORKER_MODEL[key]
 
 
-def predict_file(job: PredictJob, model: TopDownModel | None = None,
-                 on_frames: Callable[[int], None] | None = None) -> dict[str, Any]:
+def predict_file(
+    job: PredictJob, model: TopDownModel | None = None, on_frames: Callable[[int], None] | None = None
+) -> dict[str, Any]:
     """The task: run the model on one video and write its keypoint file atomically.
 
     Args:
@@ -193,8 +199,9 @@ def predict_file(job: PredictJob, model: TopDownModel | None = None,
         n = job.n_frames
         # a container that does not declare its length is read to its end
         wanted = None if job.frames == "all" else np.arange(0, n if n > 0 else 10**7, job.stride)
-        r = model.process_video(job.video, model.boxes.for_camera(job.recording, job.camera), wanted,
-                                on_batch=on_frames)
+        r = model.process_video(
+            job.video, model.boxes.for_camera(job.recording, job.camera), wanted, on_batch=on_frames
+        )
         if r is None:
             raise InputError(job.video, "no frame could be decoded (empty or unreadable video)")
         layout = model.config.layout
@@ -205,14 +212,28 @@ def predict_file(job: PredictJob, model: TopDownModel | None = None,
         validate(kp, out)
         short = short_video_warning(job.video, n, wanted, r.frame_index)
         extra = {} if r.scores is None else {"box_score": r.scores if r.multi else r.scores[:, 0]}
-        _atomic.save_npz(out, keypoints=kp.keypoints.astype(np.float32), frame_index=kp.frame_index,
-                         layout=np.array(layout), bbox=kp.bbox.astype(np.float32), **extra,
-                         model=np.array(job.stamp), inputs=np.array(job.inputs))
+        _atomic.save_npz(
+            out,
+            keypoints=kp.keypoints.astype(np.float32),
+            frame_index=kp.frame_index,
+            layout=np.array(layout),
+            bbox=kp.bbox.astype(np.float32),
+            **extra,
+            model=np.array(job.stamp),
+            inputs=np.array(job.inputs),
+        )
     except InputError as exc:
         return {"ok": False, "path": exc.path, "problem": exc.problem}
-    return {"ok": True, "out": job.out, "frames": len(r.frame_index), "device": model.device_used, "short": short,
-            "gpus": os.environ.get("CUDA_VISIBLE_DEVICES"), "host": socket.gethostname(),
-            "seconds": time.perf_counter() - t0}
+    return {
+        "ok": True,
+        "out": job.out,
+        "frames": len(r.frame_index),
+        "device": model.device_used,
+        "short": short,
+        "gpus": os.environ.get("CUDA_VISIBLE_DEVICES"),
+        "host": socket.gethostname(),
+        "seconds": time.perf_counter() - t0,
+    }
 
 
 def _stamp(spec: str, frames: str, stride: int) -> str:
@@ -223,7 +244,10 @@ def _existing(path: Path) -> tuple[str, str] | None:
     """``(model stamp, inputs digest)`` of a file written earlier (``""`` where absent), or None."""
     try:
         with np.load(path, allow_pickle=False) as z:
-            return (str(z["model"]) if "model" in z.files else "", str(z["inputs"]) if "inputs" in z.files else "")
+            return (
+                str(z["model"]) if "model" in z.files else "",
+                str(z["inputs"]) if "inputs" in z.files else "",
+            )
     except Exception:  # noqa: BLE001 - an unreadable old file is simply redone
         return None
 
@@ -241,8 +265,15 @@ def _model_digest(spec: str, model: TopDownModel | None) -> str:
     return file_digest(path)
 
 
-def predict_cohort(cohort_path: str | Path, model: str, out_source: str, options: PredictOptions = PredictOptions(),
-                   *, cluster: ClusterOptions = ClusterOptions(), hooks: PredictHooks = PredictHooks()) -> PredictSummary:
+def predict_cohort(
+    cohort_path: str | Path,
+    model: str,
+    out_source: str,
+    options: PredictOptions = PredictOptions(),
+    *,
+    cluster: ClusterOptions = ClusterOptions(),
+    hooks: PredictHooks = PredictHooks(),
+) -> PredictSummary:
     """Run ``model`` (a ``--model`` spec) over a cohort, in process or on a cluster.
 
     Args:
@@ -272,7 +303,9 @@ def predict_cohort(cohort_path: str | Path, model: str, out_source: str, options
         boxes_spec = absolute_boxes(boxes)
     local = cluster.in_process or spec.startswith("module:")
     # on a cluster the driver does not load the weights (only the workers run them, maybe on GPUs)
-    built = build_model(spec, boxes_spec, dev if cluster.in_process else parse_device("cpu")) if local else None
+    built = (
+        build_model(spec, boxes_spec, dev if cluster.in_process else parse_device("cpu")) if local else None
+    )
     if built is not None:
         built.n_joints  # noqa: B018 - an unknown layout fails here, before any work
         if hooks.on_model is not None:
@@ -284,8 +317,13 @@ def predict_cohort(cohort_path: str | Path, model: str, out_source: str, options
     summary = PredictSummary()
     summary.warnings += _box_coverage(cohort, box_source)
     resolved = _Model(spec, boxes_spec, box_source, weights, stamp, built)
-    with writer_lock(cohort.path, "mvbench predict", wait=options.wait, name=f".mvbench.predict-{out_source}.lock",
-                     what=f"keypoints/{out_source}/ of {cohort.path}"):
+    with writer_lock(
+        cohort.path,
+        "mvbench predict",
+        wait=options.wait,
+        name=f".mvbench.predict-{out_source}.lock",
+        what=f"keypoints/{out_source}/ of {cohort.path}",
+    ):
         return _predict(cohort, out_source, resolved, options, cluster, hooks, summary)
 
 
@@ -296,9 +334,12 @@ def _check_outputs(cohort: Cohort, out_source: str, box_source) -> None:
     from mvbench.models.boxes import KeypointBoxes
 
     if isinstance(box_source, KeypointBoxes) and box_source.source == out_source:
-        raise InputError(None, f"--out-source {out_source} is the source the boxes are read from "
-                               f"(--boxes keypoints:{out_source}): its files would be overwritten while "
-                               f"they are read; choose another --out-source")
+        raise InputError(
+            None,
+            f"--out-source {out_source} is the source the boxes are read from "
+            f"(--boxes keypoints:{out_source}): its files would be overwritten while "
+            f"they are read; choose another --out-source",
+        )
     for rec in cohort.recordings:
         if (rec.path / "videos").is_dir():
             check_output(rec.path / "keypoints" / out_source, "--out-source", "dir")
@@ -313,8 +354,15 @@ def _box_coverage(cohort: Cohort, box_source) -> list[str]:
     return check(pairs)
 
 
-def _predict(cohort: Cohort, out_source: str, model: _Model, options: PredictOptions, cluster: ClusterOptions,
-             hooks: PredictHooks, summary: PredictSummary) -> PredictSummary:
+def _predict(
+    cohort: Cohort,
+    out_source: str,
+    model: _Model,
+    options: PredictOptions,
+    cluster: ClusterOptions,
+    hooks: PredictHooks,
+    summary: PredictSummary,
+) -> PredictSummary:
     """The jobs of :func:`predict_cohort`, under the output's writer lock."""
     box_source, stamp, frames, stride = model.box_source, model.stamp, options.frames, options.stride
     on_frames, on_file = hooks.on_frames, hooks.on_file
@@ -331,13 +379,30 @@ def _predict(cohort: Cohort, out_source: str, model: _Model, options: PredictOpt
                 summary.kept.append(out)
                 continue
             if old is not None and old[0] != stamp:
-                raise InputError(out, f"exists, written by {old[0] or 'another tool'!r}, not {stamp!r} "
-                                      f"(use --force or another --out-source)")
+                raise InputError(
+                    out,
+                    f"exists, written by {old[0] or 'another tool'!r}, not {stamp!r} "
+                    f"(use --force or another --out-source)",
+                )
             if old is not None:
                 summary.redone.append(out)
-        todo.append(PredictJob(rec, cam, str(video.absolute()), str(out.absolute()), model.spec, model.boxes,
-                               options.device, frames, int(stride), frame_count(video), stamp, inputs,
-                               cluster.threads_per_task()))
+        todo.append(
+            PredictJob(
+                rec,
+                cam,
+                str(video.absolute()),
+                str(out.absolute()),
+                model.spec,
+                model.boxes,
+                options.device,
+                frames,
+                int(stride),
+                frame_count(video),
+                stamp,
+                inputs,
+                cluster.threads_per_task(),
+            )
+        )
     if hooks.on_start is not None:
         hooks.on_start(sum(j.n_frames if frames == "all" else -(-j.n_frames // stride) for j in todo))
 
@@ -360,7 +425,9 @@ def _predict(cohort: Cohort, out_source: str, model: _Model, options: PredictOpt
     else:
         task = predict_file
     failed = run_tasks(task, todo, cluster, collect, label="mvbench-predict")
-    summary.failed = [f"{f.job.recording.id}/{f.job.camera} (its worker died {f.attempts} times)" for f in failed]
+    summary.failed = [
+        f"{f.job.recording.id}/{f.job.camera} (its worker died {f.attempts} times)" for f in failed
+    ]
     return summary
 
 

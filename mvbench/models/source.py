@@ -22,7 +22,9 @@ if TYPE_CHECKING:
     from mvbench.models.torch_runner import TorchRunner
 
 
-def make_runner(kind: str, path: str, config: PoseConfig, device: Device | None = None) -> OnnxRunner | TorchRunner:
+def make_runner(
+    kind: str, path: str, config: PoseConfig, device: Device | None = None
+) -> OnnxRunner | TorchRunner:
     """The runner for ``onnx`` or ``torch`` (the part of a spec before the first ``:``), on
     ``device`` (``--device``; None: the spec's ``provider=`` / ``device=``).
 
@@ -43,8 +45,11 @@ def make_runner(kind: str, path: str, config: PoseConfig, device: Device | None 
     raise InputError(None, f"model spec {kind}:{path}: expected onnx:PATH[...] or torch:PATH[...]")
 
 
-def load_pose_source(spec: str | Spec, boxes: KeypointBoxes | CsvBoxes | DetectorBoxes | TriangulatedBoxes | None = None,
-                     device: Device | None = None) -> TopDownModel:
+def load_pose_source(
+    spec: str | Spec,
+    boxes: KeypointBoxes | CsvBoxes | DetectorBoxes | TriangulatedBoxes | None = None,
+    device: Device | None = None,
+) -> TopDownModel:
     """Build the :class:`TopDownModel` of an ``onnx:`` / ``torch:`` spec.
 
     Args:
@@ -59,7 +64,9 @@ def load_pose_source(spec: str | Spec, boxes: KeypointBoxes | CsvBoxes | Detecto
     kind, path, config = parse_pose_spec(spec)
     text = spec.text if isinstance(spec, Spec) else spec
     runner = make_runner(kind, path, config, device)
-    return TopDownModel(text, runner, config, boxes if boxes is not None else resolve_boxes(config.boxes, device), text)
+    return TopDownModel(
+        text, runner, config, boxes if boxes is not None else resolve_boxes(config.boxes, device), text
+    )
 
 
 @register_source("onnx", form="onnx:PATH[:key=value...][:rgb|bgr]", flags=FLAGS)

@@ -49,8 +49,11 @@ class TorchRunner:
         if device.startswith("cuda"):
             index = int(device.partition(":")[2] or 0)
             if not torch.cuda.is_available() or index >= torch.cuda.device_count():
-                raise InputError(None, f"device {device}: this torch build sees "
-                                       f"{torch.cuda.device_count() if torch.cuda.is_available() else 'no'} CUDA device(s)")
+                raise InputError(
+                    None,
+                    f"device {device}: this torch build sees "
+                    f"{torch.cuda.device_count() if torch.cuda.is_available() else 'no'} CUDA device(s)",
+                )
         if threads:
             torch.set_num_threads(int(threads))
         self.device = torch.device(device)
@@ -66,7 +69,9 @@ class TorchRunner:
             except Exception as exc:  # noqa: BLE001 - try the other format, report both
                 errors.append(f"{type(exc).__name__}: {str(exc).splitlines()[0][:120] if str(exc) else ''}")
         if self.module is None:
-            raise InputError(self.path, "neither a TorchScript file nor an exported program (" + "; ".join(errors) + ")")
+            raise InputError(
+                self.path, "neither a TorchScript file nor an exported program (" + "; ".join(errors) + ")"
+            )
         self.fingerprint = file_digest(self.path)
 
     def _load_script(self, torch):

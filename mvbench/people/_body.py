@@ -9,20 +9,43 @@ from jaxtyping import Int
 from mvbench.layouts import get_layout
 
 # joints seen well by every body model and far apart on the body: they tell two people apart
-MATCH_JOINTS = ("nose", "left_eye", "right_eye", "left_ear", "right_ear", "neck", "left_shoulder", "right_shoulder",
-                "left_elbow", "right_elbow", "left_wrist", "right_wrist", "left_hip", "right_hip", "left_knee",
-                "right_knee", "left_ankle", "right_ankle")
+MATCH_JOINTS = (
+    "nose",
+    "left_eye",
+    "right_eye",
+    "left_ear",
+    "right_ear",
+    "neck",
+    "left_shoulder",
+    "right_shoulder",
+    "left_elbow",
+    "right_elbow",
+    "left_wrist",
+    "right_wrist",
+    "left_hip",
+    "right_hip",
+    "left_knee",
+    "right_knee",
+    "left_ankle",
+    "right_ankle",
+)
 
 # (joint a, joint b, an adult's length in mm): the bones whose lengths give a person's size. The
 # adult lengths are keypoint-to-keypoint distances of a 1.7 m adult; only their ratios matter (a
 # size is 1.7 m times the median ratio of a person's bones to these)
 BONES = (
-    ("left_shoulder", "left_elbow", 290.0), ("right_shoulder", "right_elbow", 290.0),
-    ("left_elbow", "left_wrist", 250.0), ("right_elbow", "right_wrist", 250.0),
-    ("left_hip", "left_knee", 420.0), ("right_hip", "right_knee", 420.0),
-    ("left_knee", "left_ankle", 400.0), ("right_knee", "right_ankle", 400.0),
-    ("left_shoulder", "right_shoulder", 340.0), ("left_hip", "right_hip", 250.0),
-    ("left_shoulder", "left_hip", 500.0), ("right_shoulder", "right_hip", 500.0),
+    ("left_shoulder", "left_elbow", 290.0),
+    ("right_shoulder", "right_elbow", 290.0),
+    ("left_elbow", "left_wrist", 250.0),
+    ("right_elbow", "right_wrist", 250.0),
+    ("left_hip", "left_knee", 420.0),
+    ("right_hip", "right_knee", 420.0),
+    ("left_knee", "left_ankle", 400.0),
+    ("right_knee", "right_ankle", 400.0),
+    ("left_shoulder", "right_shoulder", 340.0),
+    ("left_hip", "right_hip", 250.0),
+    ("left_shoulder", "left_hip", 500.0),
+    ("right_shoulder", "right_hip", 500.0),
 )
 ADULT_HEIGHT_MM = 1700.0
 MIN_MATCH_JOINTS = 6  # a layout with fewer of MATCH_JOINTS matches people on all its joints

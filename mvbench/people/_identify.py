@@ -54,8 +54,10 @@ class AssociationParams:
     min_track_share: float = 0.05
 
     def describe(self) -> str:
-        return (f"association: joints ≥ {self.conf_gate:g} confidence, agreement {self.agree_px:g} px, "
-                f"tracks gated at {self.gate_mm:g} mm + {self.speed_mm_s:g} mm/s")
+        return (
+            f"association: joints ≥ {self.conf_gate:g} confidence, agreement {self.agree_px:g} px, "
+            f"tracks gated at {self.gate_mm:g} mm + {self.speed_mm_s:g} mm/s"
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -95,7 +97,9 @@ def parse_subject(text: str | None, where=None) -> SubjectRule:
     m = re.fullmatch(rf"point:({_NUM}),({_NUM}),({_NUM})", s.replace(" ", ""))
     if m:
         return SubjectRule("point", point=tuple(float(v) for v in m.groups()))
-    raise InputError(where, f"subject {text!r} is not one of {', '.join(RULES)} (e.g. track:2, point:0,0,100)")
+    raise InputError(
+        where, f"subject {text!r} is not one of {', '.join(RULES)} (e.g. track:2, point:0,0,100)"
+    )
 
 
 @dataclasses.dataclass
@@ -121,8 +125,19 @@ class Track:
     reproj_px: float
     centre: np.ndarray
 
-    COLUMNS = ("track", "first_frame", "last_frame", "frames", "cameras", "size_mm", "reproj_px",
-               "centre_x_mm", "centre_y_mm", "centre_z_mm", "subject")
+    COLUMNS = (
+        "track",
+        "first_frame",
+        "last_frame",
+        "frames",
+        "cameras",
+        "size_mm",
+        "reproj_px",
+        "centre_x_mm",
+        "centre_y_mm",
+        "centre_z_mm",
+        "subject",
+    )
 
 
 @dataclasses.dataclass
@@ -149,9 +164,21 @@ class Identity:
         """The tracks table: :attr:`Track.COLUMNS`, one row per track."""
         lines = [",".join(Track.COLUMNS)]
         for tr in self.tracks:
-            lines.append(",".join([str(tr.id), str(tr.first_frame), str(tr.last_frame), str(tr.frames),
-                                   f"{tr.cameras:.2f}", f"{tr.size_mm:.1f}", f"{tr.reproj_px:.2f}",
-                                   *(f"{v:.1f}" for v in tr.centre), "1" if tr.id == self.subject else "0"]))
+            lines.append(
+                ",".join(
+                    [
+                        str(tr.id),
+                        str(tr.first_frame),
+                        str(tr.last_frame),
+                        str(tr.frames),
+                        f"{tr.cameras:.2f}",
+                        f"{tr.size_mm:.1f}",
+                        f"{tr.reproj_px:.2f}",
+                        *(f"{v:.1f}" for v in tr.centre),
+                        "1" if tr.id == self.subject else "0",
+                    ]
+                )
+            )
         return "\n".join(lines) + "\n"
 
     def describe(self) -> str:
@@ -161,8 +188,9 @@ class Identity:
         tr = next(t for t in self.tracks if t.id == self.subject)
         main = [t for t in self.tracks if t.frames >= 3]
         others = ", ".join(f"{t.id} ({t.size_mm:.0f} mm, {t.frames} frames)" for t in main if t.id != tr.id)
-        return (f"subject ({self.rule}): track {tr.id}, size {tr.size_mm:.0f} mm, in {tr.frames} frames"
-                + (f"; other people: track {others}" if others else ""))
+        return f"subject ({self.rule}): track {tr.id}, size {tr.size_mm:.0f} mm, in {tr.frames} frames" + (
+            f"; other people: track {others}" if others else ""
+        )
 
 
 def _essentials(R: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -190,7 +218,9 @@ def _prepare(rig, sub: np.ndarray, gate: float) -> tuple[np.ndarray, np.ndarray]
         with np.errstate(invalid="ignore"):
             xn = rig.undistort(np.where(ok[..., None], sub[..., :2], np.nan))
         ok &= np.isfinite(xn).all(-1)
-        return np.ascontiguousarray(np.where(ok[..., None], xn, 0.0)), np.ascontiguousarray(np.where(ok, conf, 0.0))
+        return np.ascontiguousarray(np.where(ok[..., None], xn, 0.0)), np.ascontiguousarray(
+            np.where(ok, conf, 0.0)
+        )
     K = rig.K
     intr = np.ascontiguousarray(np.stack([K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2], K[:, 0, 1]], -1))
     flat = np.ascontiguousarray(sub.reshape(C, -1, 3))
@@ -198,12 +228,18 @@ def _prepare(rig, sub: np.ndarray, gate: float) -> tuple[np.ndarray, np.ndarray]
         flat = flat.astype(np.float64)
     xn = np.empty(flat.shape[:2] + (2,))
     w = np.empty(flat.shape[:2])
-    _kernels.prepare_detections(flat, float(gate), intr, np.ascontiguousarray(rig.dist, dtype=np.float64), xn, w)
+    _kernels.prepare_detections(
+        flat, float(gate), intr, np.ascontiguousarray(rig.dist, dtype=np.float64), xn, w
+    )
     return xn.reshape(sub.shape[:-1] + (2,)), w.reshape(sub.shape[:-1])
 
 
-def associate(rig, people: Float[np.ndarray, "cams frames people joints 3"], layout: str,
-              params: AssociationParams = AssociationParams()):
+def associate(
+    rig,
+    people: Float[np.ndarray, "cams frames people joints 3"],
+    layout: str,
+    params: AssociationParams = AssociationParams(),
+):
     """Cross-view association of every frame.
 
     Args:
@@ -229,9 +265,23 @@ def associate(rig, people: Float[np.ndarray, "cams frames people joints 3"], lay
     n_members = np.empty((T, K), np.int64)
     reproj = np.empty((T, K))
     if T and C >= 2 and P:
-        _kernels.associate_frames(xn, w, R, tv, centers, focal, _essentials(R, tv),
-                                  float(params.agree_px), float(params.cap_px), int(params.min_joints),
-                                  int(min(params.min_joints, 3)), node_cluster, points, n_members, reproj)
+        _kernels.associate_frames(
+            xn,
+            w,
+            R,
+            tv,
+            centers,
+            focal,
+            _essentials(R, tv),
+            float(params.agree_px),
+            float(params.cap_px),
+            int(params.min_joints),
+            int(min(params.min_joints, 3)),
+            node_cluster,
+            points,
+            n_members,
+            reproj,
+        )
     else:
         node_cluster[:] = -1
         points[:] = np.nan
@@ -240,9 +290,16 @@ def associate(rig, people: Float[np.ndarray, "cams frames people joints 3"], lay
     return node_cluster, points, n_members, reproj, joints
 
 
-def identify(rig, people: Float[np.ndarray, "cams frames people joints 3"], layout: str,
-             frame_index: Int[np.ndarray, " frames"], fps: float, rule: SubjectRule = SubjectRule(),
-             params: AssociationParams = AssociationParams(), where: str = "") -> Identity:
+def identify(
+    rig,
+    people: Float[np.ndarray, "cams frames people joints 3"],
+    layout: str,
+    frame_index: Int[np.ndarray, " frames"],
+    fps: float,
+    rule: SubjectRule = SubjectRule(),
+    params: AssociationParams = AssociationParams(),
+    where: str = "",
+) -> Identity:
     """Associate, track and choose the subject of one recording.
 
     Args:
@@ -267,9 +324,17 @@ def identify(rig, people: Float[np.ndarray, "cams frames people joints 3"], layo
         log_size = np.log(size)
     n_tracks = 0
     if T:
-        n_tracks = _kernels.link_tracks(points, n_members, log_size, times, float(params.gate_mm),
-                                        float(params.speed_mm_s), float(params.max_gap_s), float(params.size_tol),
-                                        track_of)
+        n_tracks = _kernels.link_tracks(
+            points,
+            n_members,
+            log_size,
+            times,
+            float(params.gate_mm),
+            float(params.speed_mm_s),
+            float(params.max_gap_s),
+            float(params.size_tol),
+            track_of,
+        )
     track_of = _reidentify(track_of, n_tracks, log_size, params)
     tracks, ids = _summarise(track_of, frame_index, points, n_members, reproj, size)
     # detections → their cluster's track (renumbered 1… by first appearance)
@@ -285,7 +350,9 @@ def identify(rig, people: Float[np.ndarray, "cams frames people joints 3"], layo
     return Identity(person_track, subject_slot, tracks, subject, rule, warnings)
 
 
-def _reidentify(track_of: np.ndarray, n_tracks: int, log_size: np.ndarray, params: AssociationParams) -> np.ndarray:
+def _reidentify(
+    track_of: np.ndarray, n_tracks: int, log_size: np.ndarray, params: AssociationParams
+) -> np.ndarray:
     """Join tracks that never coexist and agree in size (a person who left and came back, or was
     lost behind the other one): greedily, the closest sizes first. Tracks of fewer than 3 frames
     are left as they are."""
@@ -304,7 +371,7 @@ def _reidentify(track_of: np.ndarray, n_tracks: int, log_size: np.ndarray, param
             med[i] = np.median(v)
     long = np.flatnonzero((seen.sum(1) >= 3) & np.isfinite(med))
     parent = np.arange(n_tracks)
-    pairs = sorted((abs(med[a] - med[b]), a, b) for i, a in enumerate(long) for b in long[i + 1:])
+    pairs = sorted((abs(med[a] - med[b]), a, b) for i, a in enumerate(long) for b in long[i + 1 :])
     for d, a, b in pairs:
         if d > params.reid_tol:
             break
@@ -344,16 +411,28 @@ def _summarise(track_of, frame_index, points, n_members, reproj, size) -> tuple[
         s = s[np.isfinite(s)]
         c = centre[g]
         c = c[np.isfinite(c).all(-1)]
-        tracks.append(Track(id=new, frames=int(len(np.unique(tt))), first_frame=int(fi[tt[0]]),
-                            last_frame=int(fi[tt[-1]]), cameras=float(n_members[tt, k_idx[g]].mean()),
-                            size_mm=float(np.median(s)) if s.size else float("nan"),
-                            reproj_px=float(np.nanmean(reproj[tt, k_idx[g]])),
-                            centre=np.median(c, axis=0) if len(c) else np.full(3, np.nan)))
+        tracks.append(
+            Track(
+                id=new,
+                frames=int(len(np.unique(tt))),
+                first_frame=int(fi[tt[0]]),
+                last_frame=int(fi[tt[-1]]),
+                cameras=float(n_members[tt, k_idx[g]].mean()),
+                size_mm=float(np.median(s)) if s.size else float("nan"),
+                reproj_px=float(np.nanmean(reproj[tt, k_idx[g]])),
+                centre=np.median(c, axis=0) if len(c) else np.full(3, np.nan),
+            )
+        )
     return tracks, ids
 
 
-def choose_subject(tracks: list[Track], rule: SubjectRule, n_frames: int, where: str = "",
-                   params: AssociationParams = AssociationParams()) -> tuple[int, list[str]]:
+def choose_subject(
+    tracks: list[Track],
+    rule: SubjectRule,
+    n_frames: int,
+    where: str = "",
+    params: AssociationParams = AssociationParams(),
+) -> tuple[int, list[str]]:
     """The subject's track id by ``rule`` (−1 when no track qualifies) and warnings.
 
     A size rule considers the tracks seen in at least 3 frames and ``params.min_track_share`` of
@@ -368,8 +447,11 @@ def choose_subject(tracks: list[Track], rule: SubjectRule, n_frames: int, where:
     if rule.kind == "track":
         if not any(t.id == rule.track for t in tracks):
             have = ", ".join(f"{t.id} ({t.size_mm:.0f} mm, {t.frames} frames)" for t in tracks) or "none"
-            raise InputError(where or None, f"subject track:{rule.track} does not exist (tracks: {have}); see the "
-                                            f"tracks table written beside the triangulation")
+            raise InputError(
+                where or None,
+                f"subject track:{rule.track} does not exist (tracks: {have}); see the "
+                f"tracks table written beside the triangulation",
+            )
         return int(rule.track), warnings
     frames_any = max((t.frames for t in tracks), default=0)
     need = max(3, int(np.ceil(params.min_track_share * frames_any)))
@@ -382,11 +464,19 @@ def choose_subject(tracks: list[Track], rule: SubjectRule, n_frames: int, where:
         return cand[int(np.argmin(dist))].id, warnings
     cand.sort(key=lambda t: t.size_mm, reverse=rule.kind == "largest")
     first = cand[0]
-    alike = [t for t in cand if max(t.size_mm, first.size_mm) / min(t.size_mm, first.size_mm) < params.ambiguous_ratio]
+    alike = [
+        t
+        for t in cand
+        if max(t.size_mm, first.size_mm) / min(t.size_mm, first.size_mm) < params.ambiguous_ratio
+    ]
     best = max(alike, key=lambda t: (t.frames * t.cameras, -t.id))  # of those alike: the one seen most
     if len(alike) > 1:
-        sizes = ", ".join(f"track {t.id}: {t.size_mm:.0f} mm, {t.frames} frames × {t.cameras:.1f} cameras" for t in alike)
-        warnings.append(f"{where}: people too alike in size for the '{rule}' rule ({sizes}); chose track {best.id}, "
-                        f"the one seen most — check the tracks table and choose with --subject track:N or "
-                        f"point:X,Y,Z (or [people] subject = \"...\" in session.toml)")
+        sizes = ", ".join(
+            f"track {t.id}: {t.size_mm:.0f} mm, {t.frames} frames × {t.cameras:.1f} cameras" for t in alike
+        )
+        warnings.append(
+            f"{where}: people too alike in size for the '{rule}' rule ({sizes}); chose track {best.id}, "
+            f"the one seen most — check the tracks table and choose with --subject track:N or "
+            f'point:X,Y,Z (or [people] subject = "..." in session.toml)'
+        )
     return best.id, warnings

@@ -153,8 +153,25 @@ def _reprojection_px(X, xn, w, t, c, p, R, tv, focal, cap, buf):
 
 
 @nb.njit(**OPT)
-def _associate_frame(t, xn, w, R, tv, Rt, centers, focal, E, tau, cap, min_joints, min_shared,
-                     node_cluster, points, n_members, reproj):
+def _associate_frame(
+    t,
+    xn,
+    w,
+    R,
+    tv,
+    Rt,
+    centers,
+    focal,
+    E,
+    tau,
+    cap,
+    min_joints,
+    min_shared,
+    node_cluster,
+    points,
+    n_members,
+    reproj,
+):
     C, _, P, A = w.shape
     N = C * P
     K = points.shape[1]
@@ -183,8 +200,15 @@ def _associate_frame(t, xn, w, R, tv, Rt, centers, focal, E, tau, cap, min_joint
                     k = 0
                     for j in range(A):
                         if w[a, t, p, j] > 0.0 and w[b, t, q, j] > 0.0:
-                            d = _epipolar_px(xn[a, t, p, j, 0], xn[a, t, p, j, 1], xn[b, t, q, j, 0],
-                                             xn[b, t, q, j, 1], E[a, b], focal[a], focal[b])
+                            d = _epipolar_px(
+                                xn[a, t, p, j, 0],
+                                xn[a, t, p, j, 1],
+                                xn[b, t, q, j, 0],
+                                xn[b, t, q, j, 1],
+                                E[a, b],
+                                focal[a],
+                                focal[b],
+                            )
                             buf[k] = min(d, cap)
                             k += 1
                     if k >= min_shared:
@@ -255,7 +279,9 @@ def _associate_frame(t, xn, w, R, tv, Rt, centers, focal, E, tau, cap, min_joint
             _triangulate_cluster(xn, w, t, member_cam[k], member_slot[k], count[k], Rt, centers, X)
             worst, worst_e = -1, -1.0
             for m in range(count[k]):
-                err[m] = _reprojection_px(X, xn, w, t, member_cam[k, m], member_slot[k, m], R, tv, focal, cap, buf)
+                err[m] = _reprojection_px(
+                    X, xn, w, t, member_cam[k, m], member_slot[k, m], R, tv, focal, cap, buf
+                )
                 if err[m] > worst_e:
                     worst, worst_e = m, err[m]
             if count[k] <= 2 or not worst_e > tau:
@@ -291,7 +317,9 @@ def _associate_frame(t, xn, w, R, tv, Rt, centers, focal, E, tau, cap, min_joint
     for k in range(n_cl):
         s = 0.0
         for m in range(count[k]):
-            s += _reprojection_px(points[t, k], xn, w, t, member_cam[k, m], member_slot[k, m], R, tv, focal, cap, buf)
+            s += _reprojection_px(
+                points[t, k], xn, w, t, member_cam[k, m], member_slot[k, m], R, tv, focal, cap, buf
+            )
         n_members[t, k] = count[k]
         reproj[t, k] = s / count[k]
     for n in range(N):
@@ -299,8 +327,9 @@ def _associate_frame(t, xn, w, R, tv, Rt, centers, focal, E, tau, cap, min_joint
 
 
 @nb.njit(parallel=True, **OPT)
-def associate_frames(xn, w, R, tv, centers, focal, E, tau, cap, min_joints, min_shared,
-                     node_cluster, points, n_members, reproj):
+def associate_frames(
+    xn, w, R, tv, centers, focal, E, tau, cap, min_joints, min_shared, node_cluster, points, n_members, reproj
+):
     """Every frame's association (frames in parallel).
 
     Args:
@@ -323,8 +352,25 @@ def associate_frames(xn, w, R, tv, centers, focal, E, tau, cap, min_joints, min_
         n_members[t] = 0
         reproj[t] = np.nan
         points[t] = np.nan
-        _associate_frame(t, xn, w, R, tv, Rt, centers, focal, E, tau, cap, min_joints, min_shared,
-                         node_cluster, points, n_members, reproj)
+        _associate_frame(
+            t,
+            xn,
+            w,
+            R,
+            tv,
+            Rt,
+            centers,
+            focal,
+            E,
+            tau,
+            cap,
+            min_joints,
+            min_shared,
+            node_cluster,
+            points,
+            n_members,
+            reproj,
+        )
 
 
 @nb.njit(**OPT)

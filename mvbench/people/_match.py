@@ -61,8 +61,12 @@ class MatchCounts:
         """Counts from per-frame ``slot`` (the subject's, −1 none), ``top`` (the best-scoring, −1
         nobody) and ``in_view`` (bool)."""
         has = top >= 0
-        return cls(in_view=int(in_view.sum()), detected=int((in_view & has).sum()),
-                   missed=int((in_view & (slot < 0)).sum()), identity_errors=int((in_view & has & (top != slot)).sum()))
+        return cls(
+            in_view=int(in_view.sum()),
+            detected=int((in_view & has).sum()),
+            missed=int((in_view & (slot < 0)).sum()),
+            identity_errors=int((in_view & has & (top != slot)).sum()),
+        )
 
 
 def best_scoring(people: Float[np.ndarray, "frames people joints 3"]) -> Int[np.ndarray, " frames"]:
@@ -73,9 +77,13 @@ def best_scoring(people: Float[np.ndarray, "frames people joints 3"]) -> Int[np.
     return np.where(present.any(-1), conf.argmax(-1), -1)
 
 
-def match_subject(people: Float[np.ndarray, "frames people jm 3"], subject_px: Float[np.ndarray, "frames jm 2"],
-                  image_size: tuple[int, int], params: MatchParams = MatchParams(),
-                  joints: Int[np.ndarray, " a"] | None = None) -> tuple[Int[np.ndarray, " frames"], np.ndarray]:
+def match_subject(
+    people: Float[np.ndarray, "frames people jm 3"],
+    subject_px: Float[np.ndarray, "frames jm 2"],
+    image_size: tuple[int, int],
+    params: MatchParams = MatchParams(),
+    joints: Int[np.ndarray, " a"] | None = None,
+) -> tuple[Int[np.ndarray, " frames"], np.ndarray]:
     """The slot of the subject in each frame of one camera.
 
     Args:
@@ -96,16 +104,29 @@ def match_subject(people: Float[np.ndarray, "frames people jm 3"], subject_px: F
         k, ref = np.take(k, joints, axis=2), np.take(ref, joints, axis=1)
     w, h = image_size
     with np.errstate(invalid="ignore"):
-        inside = np.isfinite(ref).all(-1) & (ref[..., 0] >= 0) & (ref[..., 0] <= w - 1) & (ref[..., 1] >= 0) & (ref[..., 1] <= h - 1)
+        inside = (
+            np.isfinite(ref).all(-1)
+            & (ref[..., 0] >= 0)
+            & (ref[..., 0] <= w - 1)
+            & (ref[..., 1] >= 0)
+            & (ref[..., 1] <= h - 1)
+        )
     in_view = inside.sum(-1) >= params.min_joints  # [T]
-    ok = np.isfinite(ref).all(-1)[:, None] & (np.nan_to_num(k[..., 2]) >= params.conf_gate) & np.isfinite(k[..., :2]).all(-1)
+    ok = (
+        np.isfinite(ref).all(-1)[:, None]
+        & (np.nan_to_num(k[..., 2]) >= params.conf_gate)
+        & np.isfinite(k[..., :2]).all(-1)
+    )
     d = np.linalg.norm(np.where(ok[..., None], k[..., :2] - ref[:, None], np.nan), axis=-1)  # [T, P, Jm]
     n = ok.sum(-1)
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # people with too few joints: all-NaN rows
         d = np.where(n[..., None] >= params.min_joints, d, np.nan)
         med = np.nanmedian(np.where(ok, d, np.nan), axis=-1) if d.size else np.zeros(n.shape)
-        lo, hi = np.nanmin(np.where(np.isfinite(ref), ref, np.inf), 1), np.nanmax(np.where(np.isfinite(ref), ref, -np.inf), 1)
+        lo, hi = (
+            np.nanmin(np.where(np.isfinite(ref), ref, np.inf), 1),
+            np.nanmax(np.where(np.isfinite(ref), ref, -np.inf), 1),
+        )
     diag = np.hypot(*(hi - lo).T) if len(ref) else np.zeros(0)
     gate = np.maximum(params.gate_rel * np.where(np.isfinite(diag), diag, 0.0), params.gate_min_px)
     med = np.where(np.isfinite(med), med, np.inf)

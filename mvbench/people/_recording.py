@@ -16,8 +16,10 @@ def needs_association(sets: Sequence[KeypointSet | None]) -> bool:
     return any(kp is not None and kp.multi and kp.n_people > 1 for kp in sets)
 
 
-def stack_people(sets: Sequence[KeypointSet | None], frames: Int[np.ndarray, " frames"],
-                 ) -> Float[np.ndarray, "cams frames people joints 3"]:
+def stack_people(
+    sets: Sequence[KeypointSet | None],
+    frames: Int[np.ndarray, " frames"],
+) -> Float[np.ndarray, "cams frames people joints 3"]:
     """Per-camera sets (either form; ``None``: camera missing) on the frame grid ``frames`` as
     ``[C, T, P, J, 3]`` float64, ``P`` the most slots of any camera; absent frames, cameras and
     slots are NaN with confidence 0."""
@@ -32,7 +34,7 @@ def stack_people(sets: Sequence[KeypointSet | None], frames: Int[np.ndarray, " f
         pos = np.clip(np.searchsorted(frames, kp.frame_index), 0, len(frames) - 1)
         rows = np.flatnonzero(frames[pos] == kp.frame_index)
         people = kp.people()
-        out[c, pos[rows], :people.shape[1]] = people[rows]
+        out[c, pos[rows], : people.shape[1]] = people[rows]
     return out
 
 
@@ -55,21 +57,38 @@ def on_frames(kp: KeypointSet, frames: Int[np.ndarray, " frames"]) -> KeypointSe
     if kp.person_id is not None:
         pid = np.full((T,) + kp.person_id.shape[1:], -1, np.int64)
         pid[pos[rows]] = kp.person_id[rows]
-    return KeypointSet(place(kp.keypoints, True), np.asarray(frames, np.int64), kp.layout,
-                       place(kp.keypoints_3d, False), place(kp.bbox, False), pid)
+    return KeypointSet(
+        place(kp.keypoints, True),
+        np.asarray(frames, np.int64),
+        kp.layout,
+        place(kp.keypoints_3d, False),
+        place(kp.bbox, False),
+        pid,
+    )
 
 
-def select_subject(sets: Sequence[KeypointSet | None], frames: Int[np.ndarray, " frames"],
-                   slots: Int[np.ndarray, "cams frames"]) -> list[KeypointSet | None]:
+def select_subject(
+    sets: Sequence[KeypointSet | None],
+    frames: Int[np.ndarray, " frames"],
+    slots: Int[np.ndarray, "cams frames"],
+) -> list[KeypointSet | None]:
     """Each camera's set (either form) on ``frames``, reduced to the slot ``slots[c]`` chose in
     each frame (−1: nobody), as single-person sets (``None`` stays ``None``)."""
-    return [None if kp is None else on_frames(kp, frames).select_people(np.asarray(slots[c]))
-            for c, kp in enumerate(sets)]
+    return [
+        None if kp is None else on_frames(kp, frames).select_people(np.asarray(slots[c]))
+        for c, kp in enumerate(sets)
+    ]
 
 
-def subject_sets(rig, sets: Sequence[KeypointSet | None], frames: Int[np.ndarray, " frames"], fps: float,
-                 rule: SubjectRule = SubjectRule(), params: AssociationParams = AssociationParams(),
-                 where: str = "") -> tuple[list[KeypointSet | None], Identity]:
+def subject_sets(
+    rig,
+    sets: Sequence[KeypointSet | None],
+    frames: Int[np.ndarray, " frames"],
+    fps: float,
+    rule: SubjectRule = SubjectRule(),
+    params: AssociationParams = AssociationParams(),
+    where: str = "",
+) -> tuple[list[KeypointSet | None], Identity]:
     """The subject's detections of every camera, on ``frames``.
 
     Args:
@@ -90,16 +109,23 @@ def identity_meta(ident: Identity, frames: Int[np.ndarray, " frames"]) -> dict[s
     """The identity decisions as members of a triangulation file: ``subject_slot [C, T]``,
     ``person_track [C, T, P]`` (int16, −1: none), ``identity_frame_index [T]``, ``subject_track``
     and ``subject_rule``."""
-    return dict(subject_slot=ident.subject_slot.astype(np.int16), person_track=ident.person_track.astype(np.int16),
-                identity_frame_index=np.asarray(frames, np.int64), subject_track=np.array(int(ident.subject)),
-                subject_rule=np.array(str(ident.rule)))
+    return dict(
+        subject_slot=ident.subject_slot.astype(np.int16),
+        person_track=ident.person_track.astype(np.int16),
+        identity_frame_index=np.asarray(frames, np.int64),
+        subject_track=np.array(int(ident.subject)),
+        subject_rule=np.array(str(ident.rule)),
+    )
 
 
 _MEMO: dict = {}  # (recording path, source, rule, file digests) -> (frames, sets, identity); a few entries
 
 
-def subject_detections(recording, source: str, rule: SubjectRule | None = None,
-                       ) -> tuple[Int[np.ndarray, " frames"], list[KeypointSet | None], Identity | None]:
+def subject_detections(
+    recording,
+    source: str,
+    rule: SubjectRule | None = None,
+) -> tuple[Int[np.ndarray, " frames"], list[KeypointSet | None], Identity | None]:
     """The subject's detections of a recording's ``source``, for every camera, on the union of
     the cameras' frames: what a model source or a box source needs when the files hold several
     people (crops, boxes around the subject, never around "the most confident person").
@@ -131,13 +157,18 @@ def subject_detections(recording, source: str, rule: SubjectRule | None = None,
         return hit
     sets = [recording.load(source, cam) if p.is_file() else None for cam, p in zip(session.cameras, paths)]
     present = [kp for kp in sets if kp is not None]
-    frames = np.unique(np.concatenate([kp.frame_index for kp in present])) if present else np.zeros(0, np.int64)
+    frames = (
+        np.unique(np.concatenate([kp.frame_index for kp in present])) if present else np.zeros(0, np.int64)
+    )
     ident = None
     if needs_association(sets):
         if len(session.cameras) < 2:
             where = next(p for p, kp in zip(paths, sets) if kp is not None and kp.multi)
-            raise InputError(where, "holds several people, but one camera cannot tell which is the subject (the "
-                                    "association needs ≥ 2 calibrated cameras): keep the subject's detections only")
+            raise InputError(
+                where,
+                "holds several people, but one camera cannot tell which is the subject (the "
+                "association needs ≥ 2 calibrated cameras): keep the subject's detections only",
+            )
         sets, ident = subject_sets(session.rig(), sets, frames, session.fps, rule, where=recording.id)
     out = (frames, sets, ident)
     if len(_MEMO) > 8:

@@ -40,10 +40,12 @@ if TYPE_CHECKING:
     from mvbench.cohort import Recording
 
 #: the ``--model`` help of every command that scores or draws a model (evaluate, overlay)
-MODEL_SPEC_HELP = ("[NAME=]SPEC; SPEC is keypoints:SOURCE (the cohort's files), trc:PATTERN (another tool's 3D; "
-                   "PATTERN relative to each recording folder), onnx:PATH[:k=v...] or torch:PATH[:k=v...] (a 2D "
-                   "model run on the videos), module:pkg.mod:factory[:k=v...], a checkpoint path, or an "
-                   "entry-point name[:k=v...] (docs/cli.md)")
+MODEL_SPEC_HELP = (
+    "[NAME=]SPEC; SPEC is keypoints:SOURCE (the cohort's files), trc:PATTERN (another tool's 3D; "
+    "PATTERN relative to each recording folder), onnx:PATH[:k=v...] or torch:PATH[:k=v...] (a 2D "
+    "model run on the videos), module:pkg.mod:factory[:k=v...], a checkpoint path, or an "
+    "entry-point name[:k=v...] (docs/cli.md)"
+)
 _LABEL_RE = re.compile(r"^[A-Za-z0-9_.\-+]+$")
 
 
@@ -61,7 +63,9 @@ class ModelSource(Protocol):
 
     name: str
 
-    def predict(self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " frames"]) -> KeypointSet | None:
+    def predict(
+        self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " frames"]
+    ) -> KeypointSet | None:
         """The model's output for one camera of one recording at the sampled frames.
 
         Args:
@@ -140,7 +144,9 @@ class Labelled:
         self.inner = inner
         self.name = name
 
-    def predict(self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " frames"]) -> KeypointSet | None:
+    def predict(
+        self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " frames"]
+    ) -> KeypointSet | None:
         return self.inner.predict(recording, camera, frame_index)
 
     def fingerprint(self, recording: Recording) -> str:
@@ -165,7 +171,10 @@ def check_model_output(out: object, label: str, camera: str) -> KeypointSet | No
     if out is None:
         return None
     if not isinstance(out, KeypointSet):
-        raise InputError(where, f"predict() returned {type(out).__module__}.{type(out).__name__}, not a "
-                                f"mvbench.KeypointSet(keypoints, frame_index, layout)")
+        raise InputError(
+            where,
+            f"predict() returned {type(out).__module__}.{type(out).__name__}, not a "
+            f"mvbench.KeypointSet(keypoints, frame_index, layout)",
+        )
     validation.check_keypoint_set(out, where)
     return out

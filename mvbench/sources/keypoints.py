@@ -43,7 +43,9 @@ class KeypointsSource:
         """The folder looked in for ``recording``'s files."""
         return str(recording.path / "keypoints" / self.source)
 
-    def predict(self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " frames"]) -> KeypointSet | None:
+    def predict(
+        self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " frames"]
+    ) -> KeypointSet | None:
         """The file's frames that are in ``frame_index``; ``None`` when the camera's file is absent.
 
         Raises:

@@ -78,7 +78,9 @@ def load_module_source(spec: str | Spec):
     except InputError:
         raise
     except Exception as exc:  # noqa: BLE001 - any import failure is a bad spec for the user
-        raise InputError(None, f"model spec {spec!r}: cannot import {module} ({type(exc).__name__}: {exc})") from None
+        raise InputError(
+            None, f"model spec {spec!r}: cannot import {module} ({type(exc).__name__}: {exc})"
+        ) from None
     fn = getattr(mod, factory, None)
     if not callable(fn):
         raise InputError(None, f"model spec {spec!r}: {module} has no callable {factory!r}")
@@ -87,8 +89,11 @@ def load_module_source(spec: str | Spec):
     except InputError:
         raise
     except Exception as exc:  # noqa: BLE001 - a plug-in's factory failing is bad input for the user
-        raise InputError(None, f"model spec {spec!r}: {factory}({', '.join(f'{k}=' for k in options)}) failed "
-                               f"({type(exc).__name__}: {exc})") from None
+        raise InputError(
+            None,
+            f"model spec {spec!r}: {factory}({', '.join(f'{k}=' for k in options)}) failed "
+            f"({type(exc).__name__}: {exc})",
+        ) from None
 
 
 @register_source("module", form=_FORM)
@@ -103,5 +108,5 @@ def absolute_module_spec(spec: str) -> str:
     module, factory, _ = parse_module_spec(spec)
     if not module.endswith(".py") or Path(module).is_absolute():
         return spec
-    rest = spec[len("module:") + len(module):]
+    rest = spec[len("module:") + len(module) :]
     return f"module:{Path(module).resolve()}{rest}"

@@ -123,6 +123,7 @@ def build(text: str) -> Any:
 
 # ---- entry points: how distill's checkpoints and third-party models plug in ----------------------
 
+
 def entry_point_source(text: str):
     """An existing path → entry point ``checkpoint`` called as ``factory(path)``;
     ``NAME[:TARGET][:key=value...]`` → entry point ``NAME`` called as ``factory(TARGET, **options)``
@@ -136,8 +137,11 @@ def entry_point_source(text: str):
     path = Path(text)
     if path.exists():  # before names: a run folder called `base` is the folder
         if "checkpoint" not in eps:
-            raise InputError(path, f"is a path, but no 'checkpoint' model source is registered in "
-                                   f"entry-point group {ENTRY_POINT_GROUP} (is distill installed?)")
+            raise InputError(
+                path,
+                f"is a path, but no 'checkpoint' model source is registered in "
+                f"entry-point group {ENTRY_POINT_GROUP} (is distill installed?)",
+            )
         return _load(eps["checkpoint"], text)(path)
     name = text.partition(":")[0]
     if name not in eps:
@@ -151,12 +155,15 @@ def entry_point_source(text: str):
         raise
     except Exception as exc:  # noqa: BLE001 - a plug-in refusing its arguments is a bad spec for the user
         shown = ", ".join([repr(spec.target)] * bool(args) + [f"{k}=" for k in spec.options])
-        raise InputError(None, f"model spec {text!r}: {name}({shown}) failed ({type(exc).__name__}: {exc})") from None
+        raise InputError(
+            None, f"model spec {text!r}: {name}({shown}) failed ({type(exc).__name__}: {exc})"
+        ) from None
 
 
 def _load(ep, spec: str):
     try:
         return ep.load()
     except Exception as exc:  # noqa: BLE001
-        raise InputError(None, f"model spec {spec!r}: entry point {ep.value} failed to load "
-                               f"({type(exc).__name__}: {exc})") from None
+        raise InputError(
+            None, f"model spec {spec!r}: entry point {ep.value} failed to load ({type(exc).__name__}: {exc})"
+        ) from None

@@ -55,8 +55,11 @@ class Spec:
         known = list(known)
         for key in self.options:
             if key not in known:
-                raise InputError(None, f"model spec {self.text!r}: unknown option {key!r}; "
-                                       f"known: {', '.join(known) if known else 'none'}")
+                raise InputError(
+                    None,
+                    f"model spec {self.text!r}: unknown option {key!r}; "
+                    f"known: {', '.join(known) if known else 'none'}",
+                )
 
 
 def is_option(part: str, flags: Iterable[str] = ()) -> bool:

@@ -61,8 +61,10 @@ def parse_trc_spec(spec: str | Spec) -> tuple[str, dict]:
     return s.target, dict(s.options)
 
 
-def read_world_markers(path: Path, units: str | None = None,
-                       ) -> tuple[Float[np.ndarray, "frames markers 3"], list[str], Int[np.ndarray, " frames"]]:
+def read_world_markers(
+    path: Path,
+    units: str | None = None,
+) -> tuple[Float[np.ndarray, "frames markers 3"], list[str], Int[np.ndarray, " frames"]]:
     """``(points [T, M, 3] world mm in the file's axes, names, frame_index)`` of a TRC or 3D CSV."""
     from mvbench.interop.trc import read_trc, unit_scale
 
@@ -112,7 +114,9 @@ class TrcSource:
         pat = self.searched(recording)
         hits = sorted(glob.glob(pat))
         if len(hits) > 1:
-            raise InputError(pat, f"matches {len(hits)} files for recording {recording.id}; make the pattern name one")
+            raise InputError(
+                pat, f"matches {len(hits)} files for recording {recording.id}; make the pattern name one"
+            )
         return Path(hits[0]) if hits else None
 
     def check_present(self, cohort: Cohort, recordings: list[Recording]) -> None:
@@ -121,14 +125,18 @@ class TrcSource:
         if not recordings or any(self.file_for(rec) is not None for rec in recordings):
             return
         where = "" if Path(self.pattern).is_absolute() else " (relative to each recording folder)"
-        raise InputError(None, f"--model {self.spec}: the pattern {self.pattern!r}{where} matches no file in any of "
-                               f"the {len(recordings)} recording(s); searched e.g. {self.searched(recordings[0])}")
+        raise InputError(
+            None,
+            f"--model {self.spec}: the pattern {self.pattern!r}{where} matches no file in any of "
+            f"the {len(recordings)} recording(s); searched e.g. {self.searched(recordings[0])}",
+        )
 
     def searched(self, recording: Recording) -> str:
         """The path pattern looked for in ``recording`` (``{...}`` filled in, made absolute)."""
         s = recording.session
-        pat = self.pattern.format(subject=s.subject, session=s.name, recording=recording.name,
-                                  cohort=str(s.path.parent.parent))
+        pat = self.pattern.format(
+            subject=s.subject, session=s.name, recording=recording.name, cohort=str(s.path.parent.parent)
+        )
         return pat if Path(pat).is_absolute() else str(recording.path / pat)
 
     def _world(self, recording, path: Path):
@@ -149,7 +157,9 @@ class TrcSource:
             self._cache = {key: (from_axes(out, self.up), fi, lay.name)}
         return self._cache[key]
 
-    def predict(self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " frames"]) -> KeypointSet | None:
+    def predict(
+        self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " frames"]
+    ) -> KeypointSet | None:
         from mvbench.layouts import use_cohort_layouts
 
         use_cohort_layouts(recording.session.cohort_root)  # a layout of the cohort's (also in workers)

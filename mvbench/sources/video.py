@@ -18,7 +18,9 @@ if TYPE_CHECKING:
     from mvbench.cohort import Recording
 
 
-def read_frames(path: str | Path, frame_index: Int[np.ndarray, " n"]) -> Iterator[tuple[int, UInt8[np.ndarray, "h w 3"]]]:
+def read_frames(
+    path: str | Path, frame_index: Int[np.ndarray, " n"]
+) -> Iterator[tuple[int, UInt8[np.ndarray, "h w 3"]]]:
     """Decode the frames numbered ``frame_index`` (sorted on the way) from a video file
     (:func:`mvbench.video.read_video`, OpenCV).
 
@@ -50,7 +52,9 @@ class FrameModel:
     def __init__(self, name: str, fn: Callable, fingerprint: str = ""):
         self.name, self.fn, self._fingerprint = name, fn, fingerprint
 
-    def predict(self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " frames"]) -> KeypointSet | None:
+    def predict(
+        self, recording: Recording, camera: str, frame_index: Int[np.ndarray, " frames"]
+    ) -> KeypointSet | None:
         path = recording.video_path(camera)
         if not path.exists():
             return None

@@ -153,8 +153,15 @@ def _lean_needed(q: np.ndarray, chain: np.ndarray, reach_mm: float) -> np.ndarra
     return gamma - beta - np.arccos(kappa)
 
 
-def _two_bone_ik(shoulder: np.ndarray, parent_R: np.ndarray, bend_axis_world: np.ndarray, target: np.ndarray,
-                 upper: np.ndarray, lower: np.ndarray, hinge: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _two_bone_ik(
+    shoulder: np.ndarray,
+    parent_R: np.ndarray,
+    bend_axis_world: np.ndarray,
+    target: np.ndarray,
+    upper: np.ndarray,
+    lower: np.ndarray,
+    hinge: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
     """Shoulder rotvec ``[T, 3]`` (in its parent's frame) and elbow angle ``[T]`` that put the wrist at
     ``target`` ``[T, 3]`` (or as near as the arm reaches), the elbow's hinge axis as close to
     ``bend_axis_world`` ``[T, 3]`` as the reach direction allows.
@@ -178,9 +185,14 @@ def _two_bone_ik(shoulder: np.ndarray, parent_R: np.ndarray, bend_axis_world: np
     return matrix_to_rotvec(np.swapaxes(parent_R, -1, -2) @ world), bend
 
 
-def sample_caregiver_motion(rng: np.random.Generator, infant: BodyPose, frames: int, fps: float,
-                            log_scale: Float[np.ndarray, " 11"],
-                            infant_keypoints: Float[np.ndarray, "frames 308 3"] | None = None) -> BodyPose:
+def sample_caregiver_motion(
+    rng: np.random.Generator,
+    infant: BodyPose,
+    frames: int,
+    fps: float,
+    log_scale: Float[np.ndarray, " 11"],
+    infant_keypoints: Float[np.ndarray, "frames 308 3"] | None = None,
+) -> BodyPose:
     """A recording's worth of the caregiver beside the infant (see the module docstring).
 
     Args:
@@ -222,9 +234,13 @@ def sample_caregiver_motion(rng: np.random.Generator, infant: BodyPose, frames: 
 
     # away: coming in, leaning out for a stretch, leaving
     enter, leave = rng.random(2) < 0.3
-    u_enter, u_out, out_len, out_amount, u_leave = (rng.uniform(0.08, 0.25), rng.uniform(0.4, 0.5),
-                                                     rng.uniform(0.12, 0.22), rng.uniform(0.3, 0.7),
-                                                     rng.uniform(0.85, 0.9))
+    u_enter, u_out, out_len, out_amount, u_leave = (
+        rng.uniform(0.08, 0.25),
+        rng.uniform(0.4, 0.5),
+        rng.uniform(0.12, 0.22),
+        rng.uniform(0.3, 0.7),
+        rng.uniform(0.85, 0.9),
+    )
     away = out_amount * (_ramp(u, u_out, width) - _ramp(u, u_out + out_len, width))
     if enter:
         away = away + 1.0 - _ramp(u, u_enter, width)
@@ -235,8 +251,12 @@ def sample_caregiver_motion(rng: np.random.Generator, infant: BodyPose, frames: 
     away_mm = min(rng.uniform(800.0, 1100.0), _MAX_SPEED_MM_S * width * T / fps / (np.pi / 2))
     away_dir = phi + rng.uniform(-0.4, 0.4)
     sway = smooth_signals(rng, 8, T, fps, f_lo=0.05, f_hi=0.5)  # [T, 8]
-    xy = (centre + r_near * out + away[:, None] * away_mm * np.array([np.cos(away_dir), np.sin(away_dir)])
-          + 25.0 * np.tanh(sway[:, :2]))
+    xy = (
+        centre
+        + r_near * out
+        + away[:, None] * away_mm * np.array([np.cos(away_dir), np.sin(away_dir)])
+        + 25.0 * np.tanh(sway[:, :2])
+    )
     root_t = np.concatenate([xy, (pelvis_z + 8.0 * np.tanh(sway[:, 2]))[:, None]], -1)
 
     # reach bouts: the first in the longest stretch beside the mat, a second (6 in 10) anywhere
@@ -252,7 +272,7 @@ def sample_caregiver_motion(rng: np.random.Generator, infant: BodyPose, frames: 
         names, weights, lift, _ = _TARGETS[c]
         w = np.array(weights, dtype=np.float64) / np.sum(weights)
         point = np.einsum("k,tkd->td", w, ikw[:, [_G[n] for n in names]]) + lift * anterior
-        touch.append(point + 15.0 * np.tanh(stroke[:, 3 * k:3 * k + 3]))
+        touch.append(point + 15.0 * np.tanh(stroke[:, 3 * k : 3 * k + 3]))
 
     # the wrist above and before the touched point, so that the fingers, continuing the forearm, rest on it
     finger = [offsets[_J[f"left_middle_finger_{p}"]] for p in ("mcp", "pip", "dip")]
@@ -271,8 +291,10 @@ def sample_caregiver_motion(rng: np.random.Generator, infant: BodyPose, frames: 
         num[s] = num[s] + b[:, None] * t
     # an arm's target: its bouts' points weighted by the bouts (the infant's centre while it rests)
     rest_point = np.concatenate([np.broadcast_to(centre, (T, 2)), np.full((T, 1), 100.0)], -1)
-    target = {s: np.where(reach[s][:, None] > 1e-9, num[s] / np.maximum(reach[s], 1e-9)[:, None], rest_point)
-              for s in reach}
+    target = {
+        s: np.where(reach[s][:, None] > 1e-9, num[s] / np.maximum(reach[s], 1e-9)[:, None], rest_point)
+        for s in reach
+    }
     reach = {s: np.clip(r, 0.0, 1.0) for s, r in reach.items()}
     # turn toward the reached point, a little
     yaw = 0.08 * np.tanh(sway[:, 3])
@@ -329,14 +351,22 @@ def sample_caregiver_motion(rng: np.random.Generator, infant: BodyPose, frames: 
             continue
         sh, el = _J[f"{s}_shoulder"], _J[f"{s}_elbow"]
         bend_axis = -rot[:, _J["chest"], :, 0]  # the body's right: where the elbow's hinge points at rest
-        ik_rv, ik_bend = _two_bone_ik(pos[:, sh], rot[:, _J[f"{s}_clavicle"]], bend_axis, target[s],
-                                      offsets[el], offsets[_J[f"{s}_wrist"]], HINGE_AXES[el])
+        ik_rv, ik_bend = _two_bone_ik(
+            pos[:, sh],
+            rot[:, _J[f"{s}_clavicle"]],
+            bend_axis,
+            target[s],
+            offsets[el],
+            offsets[_J[f"{s}_wrist"]],
+            HINGE_AXES[el],
+        )
         w = reach[s][:, None]
         rotvec[:, sh] = (1 - w) * rotvec[:, sh] + w * ik_rv
         bent = (1 - reach[s]) * angle[:, el] + reach[s] * ik_bend
         rotvec[:, el] = bent[:, None] * HINGE_AXES[el]
-    return BodyPose(root_R=root_R, root_t=root_t, joint_rotvec=rotvec, log_scale=log_scale,
-                    expression=expression)
+    return BodyPose(
+        root_R=root_R, root_t=root_t, joint_rotvec=rotvec, log_scale=log_scale, expression=expression
+    )
 
 
 def caregiver_keypoints(pose: BodyPose) -> Float[np.ndarray, "frames 308 3"]:
@@ -350,19 +380,27 @@ def caregiver_keypoints(pose: BodyPose) -> Float[np.ndarray, "frames 308 3"]:
 CAPSULES = [
     (("left_hip", "right_hip"), ("neck",), 130.0),
     (("left_ear", "right_ear"), ("nose",), 85.0),
-    *[cap for s in ("left", "right") for cap in (
-        ((f"{s}_shoulder",), (f"{s}_elbow",), 50.0),
-        ((f"{s}_elbow",), (f"{s}_wrist",), 40.0),
-        ((f"{s}_wrist",), (f"{s}_middle_finger_third_joint",), 45.0),
-        ((f"{s}_hip",), (f"{s}_knee",), 75.0),
-        ((f"{s}_knee",), (f"{s}_ankle",), 50.0),
-    )],
+    *[
+        cap
+        for s in ("left", "right")
+        for cap in (
+            ((f"{s}_shoulder",), (f"{s}_elbow",), 50.0),
+            ((f"{s}_elbow",), (f"{s}_wrist",), 40.0),
+            ((f"{s}_wrist",), (f"{s}_middle_finger_third_joint",), 45.0),
+            ((f"{s}_hip",), (f"{s}_knee",), 75.0),
+            ((f"{s}_knee",), (f"{s}_ankle",), 50.0),
+        )
+    ],
 ]
 
 
-def capsule_ends(keypoints_world: Float[np.ndarray, "frames 308 3"]) -> tuple[
-        Float[np.ndarray, "frames caps 3"], Float[np.ndarray, "frames caps 3"], Float[np.ndarray, " caps"]]:
+def capsule_ends(
+    keypoints_world: Float[np.ndarray, "frames 308 3"],
+) -> tuple[
+    Float[np.ndarray, "frames caps 3"], Float[np.ndarray, "frames caps 3"], Float[np.ndarray, " caps"]
+]:
     """The caregiver's :data:`CAPSULES` from its keypoints: ends ``a, b [T, S, 3]`` mm, radii ``[S]`` mm."""
+
     def end(names):
         return keypoints_world[:, [_G[n] for n in names]].mean(axis=1)
 

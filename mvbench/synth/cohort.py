@@ -53,8 +53,15 @@ TRUE_CALIBRATION = "calibration_true.toml"
 
 _ROLE = {"heldout": 0, "train": 1}
 _RIG, _SESSION_RIG, _SCALE, _MOTION, _SAPIENS, _MODEL_ERROR, _MODEL_NOISE = range(1, 8)
-(_CAREGIVER_PICK, _CAREGIVER_SCALE, _CAREGIVER_MOTION, _CAREGIVER_SAPIENS, _CAREGIVER_MODEL_ERROR,
- _CAREGIVER_MODEL, _PEOPLE) = range(8, 15)
+(
+    _CAREGIVER_PICK,
+    _CAREGIVER_SCALE,
+    _CAREGIVER_MOTION,
+    _CAREGIVER_SAPIENS,
+    _CAREGIVER_MODEL_ERROR,
+    _CAREGIVER_MODEL,
+    _PEOPLE,
+) = range(8, 15)
 # a recording's streams by purpose (simulate_recording's draws): the stream keys before the recording's
 _DRAWS = {
     "sapiens": (_SAPIENS,),
@@ -88,8 +95,10 @@ def stream(seed: int, *keys: int) -> np.random.Generator:
 
 def subject_names(config: SynthConfig) -> tuple[list[str], list[str]]:
     """``(heldout, train)`` subject names: ``infant01`` …, ``train01`` …."""
-    return ([f"infant{i + 1:02d}" for i in range(config.subjects)],
-            [f"train{i + 1:02d}" for i in range(config.train_subjects)])
+    return (
+        [f"infant{i + 1:02d}" for i in range(config.subjects)],
+        [f"train{i + 1:02d}" for i in range(config.train_subjects)],
+    )
 
 
 def plan_sessions(config: SynthConfig) -> list[SessionPlan]:
@@ -122,8 +131,12 @@ def has_caregiver(config: SynthConfig, plan: SessionPlan, recording: int) -> boo
 
 def caregiver_recordings(config: SynthConfig) -> list[str]:
     """``subject/session/recording`` of every recording with a caregiver, in cohort order."""
-    return [f"{p.subject}/{p.session}/{rec}" for p in plan_sessions(config)
-            for r, rec in enumerate(p.recordings) if has_caregiver(config, p, r)]
+    return [
+        f"{p.subject}/{p.session}/{rec}"
+        for p in plan_sessions(config)
+        for r, rec in enumerate(p.recordings)
+        if has_caregiver(config, p, r)
+    ]
 
 
 def session_rig(config: SynthConfig, plan: SessionPlan) -> Rig:
@@ -137,8 +150,12 @@ def session_rig(config: SynthConfig, plan: SessionPlan) -> Rig:
     return single_camera_rig(rng, "cam01", config.image_size)
 
 
-def write_cohort(path: str | Path, config: SynthConfig | None = None, overwrite: bool = False,
-                 on_recording: Callable[[str], None] | None = None) -> Cohort:
+def write_cohort(
+    path: str | Path,
+    config: SynthConfig | None = None,
+    overwrite: bool = False,
+    on_recording: Callable[[str], None] | None = None,
+) -> Cohort:
     """Generate and write a synthetic cohort.
 
     Args:
@@ -188,8 +205,9 @@ def _prepare_dir(root: Path, overwrite: bool) -> None:
     root.mkdir(parents=True, exist_ok=True)
 
 
-def _write_session(root: Path, config: SynthConfig, plan: SessionPlan, rig: Rig,
-                   on_recording: Callable[[str], None] | None) -> None:
+def _write_session(
+    root: Path, config: SynthConfig, plan: SessionPlan, rig: Rig, on_recording: Callable[[str], None] | None
+) -> None:
     role = _ROLE[plan.role]
     sdir = root / plan.subject / plan.session
     sdir.mkdir(parents=True, exist_ok=True)
@@ -210,22 +228,31 @@ def _write_session(root: Path, config: SynthConfig, plan: SessionPlan, rig: Rig,
     # the infant: proportions fixed per subject, growing a little between sessions
     log_scale = sample_log_scale(stream(config.seed, _SCALE, role, plan.subject_index))
     log_scale = log_scale + 0.03 * plan.session_index
-    model_error = sample_model_error(stream(config.seed, _MODEL_ERROR, role, plan.subject_index),
-                                     bias_mm=config.model_bias_mm)
+    model_error = sample_model_error(
+        stream(config.seed, _MODEL_ERROR, role, plan.subject_index), bias_mm=config.model_bias_mm
+    )
     keys = (role, plan.subject_index, plan.session_index)
     caregiver = None
     if any(has_caregiver(config, plan, r) for r in range(len(plan.recordings))):
         # the subject's caregiver, the same person in every recording; the model (trained on adults)
         # has its proportions right: no warp
-        error = sample_model_error(stream(config.seed, _CAREGIVER_MODEL_ERROR, role, plan.subject_index),
-                                   bias_mm=config.model_bias_mm)
+        error = sample_model_error(
+            stream(config.seed, _CAREGIVER_MODEL_ERROR, role, plan.subject_index),
+            bias_mm=config.model_bias_mm,
+        )
         size = sample_caregiver_log_scale(stream(config.seed, _CAREGIVER_SCALE, role, plan.subject_index))
         caregiver = Caregiver(size, dataclasses.replace(error, adult_warp=0.0))
     for r, rec in enumerate(plan.recordings):
         pose = sample_motion(stream(config.seed, _MOTION, *keys, r), config.frames, config.fps, log_scale)
         draws = lambda purpose, r=r: stream(config.seed, *_DRAWS[purpose], *keys, r)  # noqa: E731
-        arrays = simulate_recording(config, rig, pose, draws, model_error if plan.role == "heldout" else None,
-                                    caregiver if has_caregiver(config, plan, r) else None)
+        arrays = simulate_recording(
+            config,
+            rig,
+            pose,
+            draws,
+            model_error if plan.role == "heldout" else None,
+            caregiver if has_caregiver(config, plan, r) else None,
+        )
         _write_recording(sdir / rec, config, arrays)
         if on_recording is not None:
             on_recording(f"{plan.subject}/{plan.session}/{rec}")

@@ -22,8 +22,10 @@ HEAD_RADII_MM = np.array([55.0, 65.0, 60.0])  # the head ellipsoid the face poin
 TORSO_RADIUS_MM = 55.0  # the torso as a capsule from the pelvis to the neck
 
 
-def project_rig(rig: Rig, points_world: Float[np.ndarray, "frames joints 3"],
-                ) -> tuple[Float[np.ndarray, "cams frames joints 2"], Bool[np.ndarray, "cams frames joints"]]:
+def project_rig(
+    rig: Rig,
+    points_world: Float[np.ndarray, "frames joints 3"],
+) -> tuple[Float[np.ndarray, "cams frames joints 2"], Bool[np.ndarray, "cams frames joints"]]:
     """``[T, J, 3]`` world mm → pixels ``[C, T, J, 2]`` and ``in_front [C, T, J]`` (camera z > 0)."""
     cam = rig.world_to_camera(points_world)  # [C, T, J, 3], computed once for both outputs
     px = np.stack([project_camera_frame(cam[c], c_.K, c_.dist) for c, c_ in enumerate(rig.cameras)])
@@ -37,8 +39,14 @@ def field_radius2(rig: Rig) -> Float[np.ndarray, " cams"]:
     s = np.linspace(0.0, 1.0, 9)[:-1]
     for c, camera in enumerate(rig.cameras):
         w, h = camera.size
-        border = np.concatenate([np.stack([s * w, 0 * s], -1), np.stack([w + 0 * s, s * h], -1),
-                                 np.stack([w - s * w, h + 0 * s], -1), np.stack([0 * s, h - s * h], -1)])
+        border = np.concatenate(
+            [
+                np.stack([s * w, 0 * s], -1),
+                np.stack([w + 0 * s, s * h], -1),
+                np.stack([w - s * w, h + 0 * s], -1),
+                np.stack([0 * s, h - s * h], -1),
+            ]
+        )
         with np.errstate(all="ignore"):
             r2 = np.sum(camera.undistort(border) ** 2, axis=-1)
         if np.isfinite(r2).any():
@@ -46,8 +54,9 @@ def field_radius2(rig: Rig) -> Float[np.ndarray, " cams"]:
     return out
 
 
-def in_field(points_cam: Float[np.ndarray, "cams *batch 3"], radius2: Float[np.ndarray, " cams"],
-             factor: float = 1.2) -> Bool[np.ndarray, "cams *batch"]:  # noqa: F821 (a jaxtyping shape)
+def in_field(
+    points_cam: Float[np.ndarray, "cams *batch 3"], radius2: Float[np.ndarray, " cams"], factor: float = 1.2
+) -> Bool[np.ndarray, "cams *batch"]:  # noqa: F821 (a jaxtyping shape)
     """``[C, ...]`` True where a camera-frame point (mm) is in front of its camera (z > 1 mm) within
     ``factor`` × the camera's border radius (:func:`field_radius2`): the part of the lens model that
     describes the lens (beyond it, the distortion polynomial folds points back into the image)."""
@@ -57,9 +66,12 @@ def in_field(points_cam: Float[np.ndarray, "cams *batch 3"], radius2: Float[np.n
         return (z > 1.0) & (x * x + y * y <= lim * z * z)
 
 
-def project_in_field(rig: Rig, points_world: Float[np.ndarray, "frames joints 3"], radius2: Float[np.ndarray, " cams"],
-                     factor: float = 1.2,
-                     ) -> tuple[Float[np.ndarray, "cams frames joints 2"], Bool[np.ndarray, "cams frames joints"]]:
+def project_in_field(
+    rig: Rig,
+    points_world: Float[np.ndarray, "frames joints 3"],
+    radius2: Float[np.ndarray, " cams"],
+    factor: float = 1.2,
+) -> tuple[Float[np.ndarray, "cams frames joints 2"], Bool[np.ndarray, "cams frames joints"]]:
     """:func:`project_rig` for a body that comes close to the cameras, in float32 (ample for
     pixels, half the memory traffic): ``in_field [C, T, J]`` (:func:`in_field`) instead of
     ``in_front``, and NaN pixels where it is False."""
@@ -67,8 +79,12 @@ def project_in_field(rig: Rig, points_world: Float[np.ndarray, "frames joints 3"
     f32 = lambda a: np.asarray(a, dtype=np.float32)  # noqa: E731
     cam = np.stack([pts @ f32(c.R).T + f32(c.t) for c in rig.cameras])  # [C, T, J, 3]
     ok = in_field(cam, radius2, factor)
-    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # (points near a camera plane: NaN below)
-        px = np.stack([project_camera_frame(cam[c], f32(c_.K), f32(c_.dist)) for c, c_ in enumerate(rig.cameras)])
+    with np.errstate(
+        over="ignore", invalid="ignore", divide="ignore"
+    ):  # (points near a camera plane: NaN below)
+        px = np.stack(
+            [project_camera_frame(cam[c], f32(c_.K), f32(c_.dist)) for c, c_ in enumerate(rig.cameras)]
+        )
     px[~ok] = np.nan
     return px, ok
 
@@ -104,9 +120,14 @@ def _segment_distance(p1, q1, p2, q2) -> np.ndarray:
     return np.sqrt(_dot(diff, diff))
 
 
-def visibility(rig: Rig, joint_pos: Float[np.ndarray, "frames bones 3"], joint_rot: Float[np.ndarray, "frames bones 3 3"],
-               keypoints: Float[np.ndarray, "frames 308 3"], log_scale: Float[np.ndarray, " 11"],
-               head_by_normals_only: bool = False) -> Bool[np.ndarray, "cams frames 308"]:
+def visibility(
+    rig: Rig,
+    joint_pos: Float[np.ndarray, "frames bones 3"],
+    joint_rot: Float[np.ndarray, "frames bones 3 3"],
+    keypoints: Float[np.ndarray, "frames 308 3"],
+    log_scale: Float[np.ndarray, " 11"],
+    head_by_normals_only: bool = False,
+) -> Bool[np.ndarray, "cams frames 308"]:
     """Self-occlusion of the 308 keypoints as seen by each camera.
 
     Points on the head (face, eyes, ears, nose) are hidden when they lie on the head ellipsoid's
@@ -141,8 +162,14 @@ def visibility(rig: Rig, joint_pos: Float[np.ndarray, "frames bones 3"], joint_r
         body = ~on_head
         vis = np.empty(head_vis.shape[:2] + (len(joint),), dtype=bool)
         vis[:, :, on_head] = head_vis
-        vis[:, :, body] = _torso_visibility([c[..., body] for c in to_cam], cam, [k[..., body] for k in kp],
-                                            keypoints[:, body], joint_pos, log_scale)
+        vis[:, :, body] = _torso_visibility(
+            [c[..., body] for c in to_cam],
+            cam,
+            [k[..., body] for k in kp],
+            keypoints[:, body],
+            joint_pos,
+            log_scale,
+        )
         return vis
     vis = _torso_visibility(to_cam, cam, kp, keypoints, joint_pos, log_scale)
     vis[:, :, on_head] &= head_vis
@@ -188,11 +215,15 @@ class DetectionNoise:
     conf_hidden: tuple[float, float] = (0.1, 0.4)
 
 
-def sapiens_detections(rng: np.random.Generator, clean_px: Float[np.ndarray, "cams frames k 2"],
-                       visible: Bool[np.ndarray, "cams frames k"], in_front: Bool[np.ndarray, "cams frames k"],
-                       image_size: tuple[int, int], noise: DetectionNoise = DetectionNoise(),
-                       layout: str = "goliath308",
-                       ) -> tuple[Float[np.ndarray, "cams frames k 3"], Bool[np.ndarray, "cams frames k"]]:
+def sapiens_detections(
+    rng: np.random.Generator,
+    clean_px: Float[np.ndarray, "cams frames k 2"],
+    visible: Bool[np.ndarray, "cams frames k"],
+    in_front: Bool[np.ndarray, "cams frames k"],
+    image_size: tuple[int, int],
+    noise: DetectionNoise = DetectionNoise(),
+    layout: str = "goliath308",
+) -> tuple[Float[np.ndarray, "cams frames k 3"], Bool[np.ndarray, "cams frames k"]]:
     """Turn clean projections into Sapiens-like detections.
 
     Args:
@@ -222,8 +253,11 @@ def sapiens_detections(rng: np.random.Generator, clean_px: Float[np.ndarray, "ca
     n = c.size
     swap = (rng.random(n) < 0.5) & (flip[k] != k)
     hand = _caregiver_hand(rng, clean_px, image_size)  # [C, T, 2]
-    wrong = np.where(swap[:, None], clean_px[c, t, flip[k]] + noise_px * rng.standard_normal((n, 2)),
-                     hand[c, t] + 8.0 * rng.standard_normal((n, 2)))
+    wrong = np.where(
+        swap[:, None],
+        clean_px[c, t, flip[k]] + noise_px * rng.standard_normal((n, 2)),
+        hand[c, t] + 8.0 * rng.standard_normal((n, 2)),
+    )
     xy[c, t, k] = wrong
     conf[c, t, k] = rng.uniform(0.5, 0.75, n)
 
@@ -252,8 +286,12 @@ def _caregiver_hand(rng: np.random.Generator, clean_px: np.ndarray, image_size) 
     return centre + radius[..., None] * np.stack([np.cos(angle), np.sin(angle)], -1)
 
 
-def bbox_from_keypoints(keypoints: Float[np.ndarray, "frames k 3"], conf_min: float = 0.3, pad_rel: float = 0.1,
-                        pad_px: float = 8.0) -> Float[np.ndarray, "frames 4"]:
+def bbox_from_keypoints(
+    keypoints: Float[np.ndarray, "frames k 3"],
+    conf_min: float = 0.3,
+    pad_rel: float = 0.1,
+    pad_px: float = 8.0,
+) -> Float[np.ndarray, "frames 4"]:
     """``[T, K, 3]`` keypoints → ``[T, 4]`` float32 x0 y0 x1 y1 around the confident ones, padded by
     ``pad_rel`` of the box's larger side plus ``pad_px``; NaN for a frame with none."""
     x, y = keypoints[..., 0], keypoints[..., 1]

@@ -61,10 +61,14 @@ def adult_log_scale(log_scale: Float[np.ndarray, " 11"], warp: float) -> Float[n
     return np.asarray(log_scale, dtype=np.float64) + warp * (adult - (log_scale - np.mean(log_scale)))
 
 
-def simulate_monocular(rng: np.random.Generator, pose: BodyPose, rig: Rig, error: ModelError,
-                       image_size: tuple[int, int] | None = None,
-                       keypoints_world: Float[np.ndarray, "frames 308 3"] | None = None,
-                       ) -> tuple[Float[np.ndarray, "cams frames 70 3"], Float[np.ndarray, "cams frames 70 3"]]:
+def simulate_monocular(
+    rng: np.random.Generator,
+    pose: BodyPose,
+    rig: Rig,
+    error: ModelError,
+    image_size: tuple[int, int] | None = None,
+    keypoints_world: Float[np.ndarray, "frames 308 3"] | None = None,
+) -> tuple[Float[np.ndarray, "cams frames 70 3"], Float[np.ndarray, "cams frames 70 3"]]:
     """One model's per-camera output for a recording.
 
     Args:

@@ -24,8 +24,15 @@ from mvbench.skeleton import (
 )
 
 
-def smooth_signals(rng: np.random.Generator, n: int, frames: int, fps: float,
-                   f_lo: float = 0.05, f_hi: float = 0.8, n_components: int = 6) -> Float[np.ndarray, "frames n"]:
+def smooth_signals(
+    rng: np.random.Generator,
+    n: int,
+    frames: int,
+    fps: float,
+    f_lo: float = 0.05,
+    f_hi: float = 0.8,
+    n_components: int = 6,
+) -> Float[np.ndarray, "frames n"]:
     """``[frames, n]`` independent smooth signals with unit variance (over random phases).
 
     Each is a sum of ``n_components`` sinusoids with frequencies uniform in ``[f_lo, f_hi]`` Hz and
@@ -80,16 +87,21 @@ def _ball_table() -> tuple[np.ndarray, np.ndarray]:
 _BALL_MEAN, _BALL_AMP = _ball_table()
 
 
-def sample_log_scale(rng: np.random.Generator, spread: float = 0.04,
-                     global_spread: float = 0.05) -> Float[np.ndarray, " 11"]:
+def sample_log_scale(
+    rng: np.random.Generator, spread: float = 0.04, global_spread: float = 0.05
+) -> Float[np.ndarray, " 11"]:
     """``[11]`` per-infant skeletal log-scales around the infant template (0): a common size
     factor plus a per-group proportion change."""
     return rng.normal(0, global_spread) + rng.normal(0, spread, size=len(SCALE_GROUPS))
 
 
-def sample_motion(rng: np.random.Generator, frames: int, fps: float = 30.0,
-                  log_scale: Float[np.ndarray, " 11"] | None = None,
-                  heading: float | None = None) -> BodyPose:
+def sample_motion(
+    rng: np.random.Generator,
+    frames: int,
+    fps: float = 30.0,
+    log_scale: Float[np.ndarray, " 11"] | None = None,
+    heading: float | None = None,
+) -> BodyPose:
     """A recording's worth of supine spontaneous movement.
 
     Args:
@@ -131,7 +143,7 @@ def sample_motion(rng: np.random.Generator, frames: int, fps: float = 30.0,
     rotvec[:, 0] = 0.0
 
     root_s = smooth_signals(rng, 6, T, fps, f_lo=0.03, f_hi=0.3)
-    roll = 0.12 * np.tanh(root_s[:, 0])        # about the body's long axis
+    roll = 0.12 * np.tanh(root_s[:, 0])  # about the body's long axis
     pitch = 0.03 * np.tanh(root_s[:, 1])
     yaw = heading + 0.05 * np.tanh(root_s[:, 2])
     Rz = rotvec_to_matrix(np.stack([np.zeros(T), np.zeros(T), yaw], -1))
@@ -140,9 +152,17 @@ def sample_motion(rng: np.random.Generator, frames: int, fps: float = 30.0,
     root_R = Rz @ Ry @ Rx
     height = rng.uniform(65.0, 78.0) + 3.0 * np.tanh(root_s[:, 5])
     # the pelvis sits ~60 mm caudal of the body's middle (head top to heels)
-    local = np.stack([15.0 * np.tanh(root_s[:, 3]), -60.0 * np.exp(log_scale[0]) + 15.0 * np.tanh(root_s[:, 4]),
-                      np.zeros(T)], -1)
+    local = np.stack(
+        [
+            15.0 * np.tanh(root_s[:, 3]),
+            -60.0 * np.exp(log_scale[0]) + 15.0 * np.tanh(root_s[:, 4]),
+            np.zeros(T),
+        ],
+        -1,
+    )
     root_t = np.einsum("tij,tj->ti", Rz, local) + height[:, None] * np.array([0.0, 0.0, 1.0])
 
     expression = 0.5 + 0.5 * np.tanh(smooth_signals(rng, N_EXPRESSION, T, fps, f_lo=0.1, f_hi=1.0) - 1.0)
-    return BodyPose(root_R=root_R, root_t=root_t, joint_rotvec=rotvec, log_scale=log_scale, expression=expression)
+    return BodyPose(
+        root_R=root_R, root_t=root_t, joint_rotvec=rotvec, log_scale=log_scale, expression=expression
+    )

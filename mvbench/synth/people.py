@@ -25,18 +25,25 @@ MISS_RUN_FRAMES = (1, 5)  # a whole-person miss lasts 1–5 frames (uniform)
 _OCCLUSION_GROUPS = (np.array([*range(5), *range(70, 308)]), np.arange(5, 70))
 
 
-def in_view(px: Float[np.ndarray, "cams frames k 2"], in_front: Bool[np.ndarray, "cams frames k"],
-            image_size: tuple[int, int], min_points: int = MIN_MAIN_IN_VIEW,
-            ) -> Bool[np.ndarray, "cams frames"]:
+def in_view(
+    px: Float[np.ndarray, "cams frames k 2"],
+    in_front: Bool[np.ndarray, "cams frames k"],
+    image_size: tuple[int, int],
+    min_points: int = MIN_MAIN_IN_VIEW,
+) -> Bool[np.ndarray, "cams frames"]:
     """``[C, T]`` whether a body is detectable: at least ``min_points`` of its :data:`MAIN_KEYPOINTS`
     (of ``px [C, T, 308, 2]``, true projections) inside the image and in front of the camera."""
     inside = in_image(px[:, :, MAIN_KEYPOINTS], image_size) & in_front[:, :, MAIN_KEYPOINTS]
     return inside.sum(-1) >= min_points
 
 
-def occluded_by_capsules(centers: Float[np.ndarray, "cams 3"], points: Float[np.ndarray, "frames k 3"],
-                         a: Float[np.ndarray, "frames caps 3"], b: Float[np.ndarray, "frames caps 3"],
-                         radius: Float[np.ndarray, " caps"]) -> Bool[np.ndarray, "cams frames k"]:
+def occluded_by_capsules(
+    centers: Float[np.ndarray, "cams 3"],
+    points: Float[np.ndarray, "frames k 3"],
+    a: Float[np.ndarray, "frames caps 3"],
+    b: Float[np.ndarray, "frames caps 3"],
+    radius: Float[np.ndarray, " caps"],
+) -> Bool[np.ndarray, "cams frames k"]:
     """``[C, T, K]`` True where the line of sight from a camera to a point passes through one of
     another body's capsules (segment ``a → b``, ``radius`` mm): hidden behind that body.
 
@@ -61,14 +68,19 @@ def occluded_by_capsules(centers: Float[np.ndarray, "cams 3"], points: Float[np.
             c, t = np.nonzero(near < reach[None] + radius[s])
             if c.size == 0:
                 continue
-            d = _segment_distance(soa(centers[c, None]), soa(pts[t]), soa(a[t, s][:, None]),
-                                  soa(b[t, s][:, None]))
+            d = _segment_distance(
+                soa(centers[c, None]), soa(pts[t]), soa(a[t, s][:, None]), soa(b[t, s][:, None])
+            )
             hidden[c[:, None], t[:, None], group[None]] |= d < radius[s]
     return hidden
 
 
-def whole_person_misses(rng: np.random.Generator, shape: tuple[int, int], rate: float,
-                        run_frames: tuple[int, int] = MISS_RUN_FRAMES) -> Bool[np.ndarray, "cams frames"]:
+def whole_person_misses(
+    rng: np.random.Generator,
+    shape: tuple[int, int],
+    rate: float,
+    run_frames: tuple[int, int] = MISS_RUN_FRAMES,
+) -> Bool[np.ndarray, "cams frames"]:
     """``[C, T]`` frames in which a detector misses a person altogether, in runs of ``run_frames``
     (uniform, inclusive) whose starts are drawn so that a share ``rate`` of frames is covered."""
     C, T = shape
@@ -79,7 +91,7 @@ def whole_person_misses(rng: np.random.Generator, shape: tuple[int, int], rate: 
     length = rng.integers(lo, hi + 1, size=(C, T))
     miss = np.zeros((C, T), dtype=bool)
     for k in range(hi):
-        covers = start[:, :T - k] & (length[:, :T - k] > k)
+        covers = start[:, : T - k] & (length[:, : T - k] > k)
         miss[:, k:] |= covers
     return miss
 
@@ -97,8 +109,10 @@ def _start_rate(rate: float, lengths: np.ndarray) -> float:
     return 0.5 * (lo + hi)
 
 
-def arrange_slots(rng: np.random.Generator, present: Bool[np.ndarray, "cams frames people"],
-                  ) -> Int[np.ndarray, "cams frames people"]:
+def arrange_slots(
+    rng: np.random.Generator,
+    present: Bool[np.ndarray, "cams frames people"],
+) -> Int[np.ndarray, "cams frames people"]:
     """``[C, T, P]`` int8 whose person each slot holds (the index into ``present``'s last axis, −1 for
     an empty slot): the people present first, in an order drawn per camera and frame."""
     key = rng.random(present.shape) + 2.0 * ~present
@@ -107,9 +121,11 @@ def arrange_slots(rng: np.random.Generator, present: Bool[np.ndarray, "cams fram
     return np.where(filled, order, -1).astype(np.int8)
 
 
-def fill_slots(identity: Int[np.ndarray, "cams frames people"],
-               people: list[Float[np.ndarray, "cams frames k d"]],
-               empty_conf: bool = True) -> Float[np.ndarray, "cams frames people k d"]:
+def fill_slots(
+    identity: Int[np.ndarray, "cams frames people"],
+    people: list[Float[np.ndarray, "cams frames k d"]],
+    empty_conf: bool = True,
+) -> Float[np.ndarray, "cams frames people k d"]:
     """``[C, T, P, K, D]`` float32 each slot's person (``people[identity]``) — NaN in an empty slot,
     with confidence (the last channel) 0 if ``empty_conf``."""
     C, T, P = identity.shape

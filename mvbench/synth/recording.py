@@ -75,8 +75,14 @@ class RecordingArrays:
     deflate: tuple[str, ...]
 
 
-def simulate_recording(config: SynthConfig, rig: Rig, pose: BodyPose, draws: Draws,
-                       model_error: ModelError | None, caregiver: Caregiver | None = None) -> RecordingArrays:
+def simulate_recording(
+    config: SynthConfig,
+    rig: Rig,
+    pose: BodyPose,
+    draws: Draws,
+    model_error: ModelError | None,
+    caregiver: Caregiver | None = None,
+) -> RecordingArrays:
     """The arrays of one recording (see the module docstring).
 
     Args:
@@ -95,9 +101,15 @@ def simulate_recording(config: SynthConfig, rig: Rig, pose: BodyPose, draws: Dra
     kw = keypoints_world(pos, rot, pose.log_scale, pose.expression)  # [T, 308, 3]
     clean_px, in_front = project_rig(rig, kw)
     visible = visibility(rig, pos, rot, kw, pose.log_scale)
-    truth = dict(frame_index=frame_index,  # keypoints_3d (kw) is not stored: load_ground_truth recomputes it
-                 root_R=pose.root_R, root_t=pose.root_t, joint_rotvec=pose.joint_rotvec,
-                 log_scale=pose.log_scale, expression=pose.expression, cameras=np.array(rig.names))
+    truth = dict(
+        frame_index=frame_index,  # keypoints_3d (kw) is not stored: load_ground_truth recomputes it
+        root_R=pose.root_R,
+        root_t=pose.root_t,
+        joint_rotvec=pose.joint_rotvec,
+        log_scale=pose.log_scale,
+        expression=pose.expression,
+        cameras=np.array(rig.names),
+    )
     # masks: ~2 MB per 400 frames × 8 cameras, ~0.1 MB deflated; joint_rotvec: half its angles are 0
     # (joints that do not move), 0.47 → 0.25 MB per 400 frames; the other members barely shrink
     deflate = ("visibility", "sapiens_outlier", "joint_rotvec")
@@ -105,7 +117,9 @@ def simulate_recording(config: SynthConfig, rig: Rig, pose: BodyPose, draws: Dra
     if scene is not None:
         visible = visible & ~scene["hidden"]
     noise = DetectionNoise(config.noise_px, config.outlier_rate, config.drop_rate)
-    sapiens, outlier = sapiens_detections(draws("sapiens"), clean_px, visible, in_front, config.image_size, noise)
+    sapiens, outlier = sapiens_detections(
+        draws("sapiens"), clean_px, visible, in_front, config.image_size, noise
+    )
     truth.update(visibility=visible, sapiens_outlier=outlier)
     model = None if model_error is None else simulate_monocular(draws("model"), pose, rig, model_error)
     if scene is None:
@@ -115,20 +129,35 @@ def simulate_recording(config: SynthConfig, rig: Rig, pose: BodyPose, draws: Dra
         return RecordingArrays(sources, truth, deflate)
 
     present = scene["in_view"]
-    cg_noise = dataclasses.replace(noise, outlier_rate=config.outlier_rate / 2, conf_visible=CAREGIVER_CONF,
-                                   conf_hidden=CAREGIVER_HIDDEN_CONF)
-    cg_sapiens, _ = sapiens_detections(draws("caregiver_sapiens"), scene["px"], scene["visible"], scene["in_front"],
-                                       config.image_size, cg_noise)
+    cg_noise = dataclasses.replace(
+        noise,
+        outlier_rate=config.outlier_rate / 2,
+        conf_visible=CAREGIVER_CONF,
+        conf_hidden=CAREGIVER_HIDDEN_CONF,
+    )
+    cg_sapiens, _ = sapiens_detections(
+        draws("caregiver_sapiens"),
+        scene["px"],
+        scene["visible"],
+        scene["in_front"],
+        config.image_size,
+        cg_noise,
+    )
     people = {REFERENCE_SOURCE: ([sapiens, cg_sapiens], None, "goliath308")}
     if model is not None:
         with np.errstate(over="ignore", invalid="ignore"):  # its points far off-axis are dropped just below
-            cg_model = simulate_monocular(draws("caregiver_model"), scene["pose"], rig, caregiver.model_error,
-                                          keypoints_world=scene["keypoints"])
+            cg_model = simulate_monocular(
+                draws("caregiver_model"),
+                scene["pose"],
+                rig,
+                caregiver.model_error,
+                keypoints_world=scene["keypoints"],
+            )
         outside = ~in_field(cg_model[1], scene["field_radius2"], FIELD_FACTOR)
         cg_model[0][outside] = np.nan
         cg_model[0][..., 2][outside] = 0.0
         conf_rng = draws("model_scores")
-        infant_kp = _scored(conf_rng, model[0], MODEL_SCORE_INFANT, scene["hidden"][..., :model[0].shape[2]])
+        infant_kp = _scored(conf_rng, model[0], MODEL_SCORE_INFANT, scene["hidden"][..., : model[0].shape[2]])
         cg_kp = _scored(conf_rng, cg_model[0], MODEL_SCORE_CAREGIVER, None)
         people[MODEL_SOURCE] = ([infant_kp, cg_kp], [model[1], cg_model[1]], "mhr70")
     sources = {}
@@ -147,25 +176,34 @@ def simulate_recording(config: SynthConfig, rig: Rig, pose: BodyPose, draws: Dra
     return RecordingArrays(sources, truth, deflate)
 
 
-def _caregiver_scene(config: SynthConfig, rig: Rig, pose: BodyPose, kw: np.ndarray, draws: Draws,
-                     caregiver: Caregiver) -> dict:
+def _caregiver_scene(
+    config: SynthConfig, rig: Rig, pose: BodyPose, kw: np.ndarray, draws: Draws, caregiver: Caregiver
+) -> dict:
     """The caregiver's pose and its true projections, self-visibility, presence per camera and
     frame, and the infant's keypoints it hides."""
-    cg = sample_caregiver_motion(draws("caregiver_motion"), pose, config.frames, config.fps,
-                                 caregiver.log_scale, infant_keypoints=kw)
+    cg = sample_caregiver_motion(
+        draws("caregiver_motion"), pose, config.frames, config.fps, caregiver.log_scale, infant_keypoints=kw
+    )
     pos, rot = cg.joints()
     ckw = keypoints_world(pos, rot, cg.log_scale, cg.expression)
     radius2 = field_radius2(rig)
     px, front = project_in_field(rig, ckw, radius2, FIELD_FACTOR)
     centers = np.stack([c.center for c in rig.cameras])
-    return dict(pose=cg, keypoints=ckw, px=px, in_front=front, field_radius2=radius2,
-                visible=visibility(rig, pos, rot, ckw, cg.log_scale, head_by_normals_only=True),
-                in_view=in_view(px, front, config.image_size),
-                hidden=occluded_by_capsules(centers, kw, *capsule_ends(ckw)))
+    return dict(
+        pose=cg,
+        keypoints=ckw,
+        px=px,
+        in_front=front,
+        field_radius2=radius2,
+        visible=visibility(rig, pos, rot, ckw, cg.log_scale, head_by_normals_only=True),
+        in_view=in_view(px, front, config.image_size),
+        hidden=occluded_by_capsules(centers, kw, *capsule_ends(ckw)),
+    )
 
 
-def _scored(rng: np.random.Generator, kp: np.ndarray, score: tuple[float, float],
-            hidden: np.ndarray | None) -> np.ndarray:
+def _scored(
+    rng: np.random.Generator, kp: np.ndarray, score: tuple[float, float], hidden: np.ndarray | None
+) -> np.ndarray:
     """A simulated model's ``[C, T, K, 3]`` keypoints with graded confidences: a person score per
     camera and frame (uniform in ``score``) ± 0.03 per keypoint, halved where ``hidden``; 0 stays 0."""
     C, T, K, _ = kp.shape
@@ -177,8 +215,9 @@ def _scored(rng: np.random.Generator, kp: np.ndarray, score: tuple[float, float]
     return out
 
 
-def _keypoint_sets(kp: np.ndarray, frame_index: np.ndarray, layout: str,
-                   kp_3d: np.ndarray | None = None) -> list[KeypointSet]:
+def _keypoint_sets(
+    kp: np.ndarray, frame_index: np.ndarray, layout: str, kp_3d: np.ndarray | None = None
+) -> list[KeypointSet]:
     """Per camera of ``kp`` ``[C, T, (P,) K, 3]``: a :class:`KeypointSet` with boxes around the
     confident keypoints of each person."""
     sets = []

@@ -15,8 +15,12 @@ from mvbench.camera import Camera, Rig
 from mvbench.rotations import matrix_to_rotvec, rotvec_to_matrix
 
 
-def look_at(center: Float[np.ndarray, " 3"], target: Float[np.ndarray, " 3"], roll: float = 0.0,
-            up: tuple[float, float, float] = (0.0, 0.0, 1.0)) -> tuple[Float[np.ndarray, "3 3"], Float[np.ndarray, " 3"]]:
+def look_at(
+    center: Float[np.ndarray, " 3"],
+    target: Float[np.ndarray, " 3"],
+    roll: float = 0.0,
+    up: tuple[float, float, float] = (0.0, 0.0, 1.0),
+) -> tuple[Float[np.ndarray, "3 3"], Float[np.ndarray, " 3"]]:
     """World → camera ``R [3, 3]``, ``t [3]`` (mm) for a camera at ``center`` looking at ``target``.
 
     The camera's z axis points at the target; its image "up" (−y) is as close to world ``up`` as
@@ -36,8 +40,10 @@ def look_at(center: Float[np.ndarray, " 3"], target: Float[np.ndarray, " 3"], ro
     return R, -R @ center
 
 
-def random_intrinsics(rng: np.random.Generator, image_size: tuple[int, int] = (1920, 1080),
-                      ) -> tuple[Float[np.ndarray, "3 3"], Float[np.ndarray, " 5"]]:
+def random_intrinsics(
+    rng: np.random.Generator,
+    image_size: tuple[int, int] = (1920, 1080),
+) -> tuple[Float[np.ndarray, "3 3"], Float[np.ndarray, " 5"]]:
     """``K [3, 3]`` (fx≈fy in 1100–1600 px, principal point near the centre, no skew) and a
     5-term distortion (k1 −0.3…−0.1 and k2, k3 chosen so the lens stays monotonic over the image)."""
     w, h = image_size
@@ -54,8 +60,9 @@ def random_intrinsics(rng: np.random.Generator, image_size: tuple[int, int] = (1
     return K, np.array([k1, k2, p1, p2, k3])
 
 
-def camera_on_tripod(rng: np.random.Generator, name: str, azimuth: float,
-                     image_size: tuple[int, int] = (1920, 1080)) -> Camera:
+def camera_on_tripod(
+    rng: np.random.Generator, name: str, azimuth: float, image_size: tuple[int, int] = (1920, 1080)
+) -> Camera:
     """One camera at ``azimuth`` (rad, about world z), 1.2–2 m from the mat centre, 35–65° above
     the mat plane, looking at a point within ~5 cm of the centre."""
     dist = rng.uniform(1200.0, 2000.0)
@@ -73,7 +80,9 @@ def camera_names(n: int) -> list[str]:
     return [f"cam{i + 1:02d}" for i in range(n)]
 
 
-def nominal_rig(rng: np.random.Generator, n_cameras: int = 8, image_size: tuple[int, int] = (1920, 1080)) -> Rig:
+def nominal_rig(
+    rng: np.random.Generator, n_cameras: int = 8, image_size: tuple[int, int] = (1920, 1080)
+) -> Rig:
     """``n_cameras`` tripods spread evenly around the mat (±10° azimuth jitter)."""
     az0 = rng.uniform(0, 2 * np.pi)
     cams = []
@@ -83,9 +92,15 @@ def nominal_rig(rng: np.random.Generator, n_cameras: int = 8, image_size: tuple[
     return Rig(cams, metadata={"units": "mm", "error": 0.0})
 
 
-def ring_rig(n_cameras: int, seed: int = 0, dist: tuple[float, ...] = (-0.25, 0.08, 0.001, -0.001, -0.01),
-             radius: float = 3000.0, elevation: tuple[float, float] = (0.35, 0.9), fy_ratio: float = 1.0,
-             image_size: tuple[int, int] = (1920, 1080)) -> Rig:
+def ring_rig(
+    n_cameras: int,
+    seed: int = 0,
+    dist: tuple[float, ...] = (-0.25, 0.08, 0.001, -0.001, -0.01),
+    radius: float = 3000.0,
+    elevation: tuple[float, float] = (0.35, 0.9),
+    fy_ratio: float = 1.0,
+    image_size: tuple[int, int] = (1920, 1080),
+) -> Rig:
     """A test/benchmark rig: ``n_cameras`` on a ring of ``radius`` mm around the origin (±0.2 rad
     azimuth jitter, ``elevation`` rad range), looking at a point ~N(0, 50 mm) from it; focal
     1300–1500 px (fy = fx·``fy_ratio``), principal point within ±20 px of the image centre and
@@ -100,12 +115,15 @@ def ring_rig(n_cameras: int, seed: int = 0, dist: tuple[float, ...] = (-0.25, 0.
         R, t = look_at(center, rng.normal(0, 50, 3))
         f = rng.uniform(1300, 1500)
         K = [[f, 0, w / 2 + rng.uniform(-20, 20)], [0, f * fy_ratio, h / 2 + rng.uniform(-20, 20)], [0, 0, 1]]
-        cams.append(Camera(name, tuple(image_size), K, np.array(dist) * rng.uniform(0.8, 1.2, len(dist)), R, t))
+        cams.append(
+            Camera(name, tuple(image_size), K, np.array(dist) * rng.uniform(0.8, 1.2, len(dist)), R, t)
+        )
     return Rig(cams)
 
 
-def jitter_rig(rig: Rig, rng: np.random.Generator, rot_deg: float = 0.5, trans_mm: float = 10.0,
-               focal_rel: float = 0.005) -> Rig:
+def jitter_rig(
+    rig: Rig, rng: np.random.Generator, rot_deg: float = 0.5, trans_mm: float = 10.0, focal_rel: float = 0.005
+) -> Rig:
     """The same rig after the tripods were set up again: each camera rotated by ≲ ``rot_deg``,
     moved by ≲ ``trans_mm`` and refocused by ≲ ``focal_rel`` (relative); distortion unchanged."""
     cams = []
@@ -122,7 +140,11 @@ def jitter_rig(rig: Rig, rng: np.random.Generator, rot_deg: float = 0.5, trans_m
     return Rig(cams, metadata=dict(rig.metadata))
 
 
-def single_camera_rig(rng: np.random.Generator, name: str = "cam01", image_size: tuple[int, int] = (1920, 1080)) -> Rig:
+def single_camera_rig(
+    rng: np.random.Generator, name: str = "cam01", image_size: tuple[int, int] = (1920, 1080)
+) -> Rig:
     """A one-camera rig at a random azimuth (a training infant's home recording)."""
-    return Rig([camera_on_tripod(rng, name, rng.uniform(0, 2 * np.pi), image_size)],
-               metadata={"units": "mm", "error": 0.0})
+    return Rig(
+        [camera_on_tripod(rng, name, rng.uniform(0, 2 * np.pi), image_size)],
+        metadata={"units": "mm", "error": 0.0},
+    )

@@ -53,8 +53,14 @@ def load_ground_truth(path: str | Path, keys: tuple[str, ...] | None = None) -> 
         raise InputError(p, "ground truth not found (only synthetic cohorts have one)")
     try:
         with np.load(p, allow_pickle=False) as z:
-            stored = {k: np.asarray(z[k]) for k in z.files if keys is None or k in keys or k in POSE_KEYS
-                      or (k in CAREGIVER_POSE_KEYS and CAREGIVER_PREFIX + "keypoints_3d" in keys)}
+            stored = {
+                k: np.asarray(z[k])
+                for k in z.files
+                if keys is None
+                or k in keys
+                or k in POSE_KEYS
+                or (k in CAREGIVER_POSE_KEYS and CAREGIVER_PREFIX + "keypoints_3d" in keys)
+            }
     except (OSError, ValueError, zipfile.BadZipFile) as exc:
         raise InputError(p, f"unreadable ground truth ({type(exc).__name__}: {exc})") from None
     if keys is not None:
@@ -70,7 +76,9 @@ def load_ground_truth(path: str | Path, keys: tuple[str, ...] | None = None) -> 
             raise InputError(p, "ground truth lacks caregiver_keypoints_3d (no caregiver in this recording)")
         missing = [prefix + k for k in POSE_KEYS if prefix + k not in stored]
         if missing:
-            raise InputError(p, f"no {name} and no pose parameter(s) {', '.join(missing)} to compute them from")
+            raise InputError(
+                p, f"no {name} and no pose parameter(s) {', '.join(missing)} to compute them from"
+            )
         stored[name] = BodyPose(**{k: stored[prefix + k] for k in POSE_KEYS}).keypoints()
     lacking = [k for k in want if k not in stored]
     if lacking:

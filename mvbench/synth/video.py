@@ -30,10 +30,14 @@ _SEGMENTS = [
     (69, "pelvis", 55.0, (150, 170, 215)),
     (5, 6, 35.0, (150, 170, 215)),
     (9, 10, 40.0, (150, 170, 215)),
-    (5, 7, 20.0, (140, 165, 210)), (7, 62, 16.0, (135, 160, 205)),
-    (6, 8, 20.0, (140, 165, 210)), (8, 41, 16.0, (135, 160, 205)),
-    (9, 11, 28.0, (200, 170, 120)), (11, 13, 22.0, (195, 165, 115)),
-    (10, 12, 28.0, (200, 170, 120)), (12, 14, 22.0, (195, 165, 115)),
+    (5, 7, 20.0, (140, 165, 210)),
+    (7, 62, 16.0, (135, 160, 205)),
+    (6, 8, 20.0, (140, 165, 210)),
+    (8, 41, 16.0, (135, 160, 205)),
+    (9, 11, 28.0, (200, 170, 120)),
+    (11, 13, 22.0, (195, 165, 115)),
+    (10, 12, 28.0, (200, 170, 120)),
+    (12, 14, 22.0, (195, 165, 115)),
     (69, 0, 22.0, (150, 175, 220)),
 ]
 _HEAD_RADIUS_MM = 60.0
@@ -65,9 +69,12 @@ def _caregiver_parts(kw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return a, b, radius, np.array(_CAREGIVER_COLOURS, np.float64)
 
 
-def render_camera(camera: Camera, keypoints_world: Float[np.ndarray, "frames 308 3"],
-                  image_size: tuple[int, int], caregiver: Float[np.ndarray, "frames 308 3"] | None = None,
-                  ) -> UInt8[np.ndarray, "frames h w 3"]:
+def render_camera(
+    camera: Camera,
+    keypoints_world: Float[np.ndarray, "frames 308 3"],
+    image_size: tuple[int, int],
+    caregiver: Float[np.ndarray, "frames 308 3"] | None = None,
+) -> UInt8[np.ndarray, "frames h w 3"]:
     """``[T, H, W, 3]`` uint8 BGR frames of one camera (the module's drawing): the infant from its
     world keypoints ``[T, 308, 3]`` mm and, if given, the caregiver from its own, in one painter's order."""
     import cv2
@@ -110,8 +117,14 @@ def render_camera(camera: Camera, keypoints_world: Float[np.ndarray, "frames 308
             else:
                 ci, r = tuple(np.rint(p).astype(int)), max(int(r_px[t, s]), 1)
                 cv2.circle(img, ci, r, tuple(float(v) for v in 0.75 * col), -1, cv2.LINE_AA)
-                cv2.circle(img, (ci[0] - r // 5, ci[1] - r // 5), max(int(0.7 * r), 1),
-                           tuple(float(v) for v in col), -1, cv2.LINE_AA)
+                cv2.circle(
+                    img,
+                    (ci[0] - r // 5, ci[1] - r // 5),
+                    max(int(0.7 * r), 1),
+                    tuple(float(v) for v in col),
+                    -1,
+                    cv2.LINE_AA,
+                )
         frames[t] = img
     return frames
 
@@ -131,11 +144,15 @@ def _mat_backdrop(camera: Camera, W: int, H: int) -> UInt8[np.ndarray, "h w 3"]:
     for i in range(gx.shape[0] - 1):
         for j in range(gx.shape[1] - 1):
             quad = np.array([mat_px[i, j], mat_px[i, j + 1], mat_px[i + 1, j + 1], mat_px[i + 1, j]])
-            if np.all(mat_cam_z[i:i + 2, j:j + 2] > 1) and np.isfinite(quad).all():
+            if np.all(mat_cam_z[i : i + 2, j : j + 2] > 1) and np.isfinite(quad).all():
                 checker = 0.92 if (i + j) % 2 else 1.0
-                cv2.fillConvexPoly(backdrop, np.rint(quad * 16).astype(np.int32),
-                                   tuple(float(v) for v in np.clip(_MAT_COLOUR * lit[i, j] * checker, 0, 255)),
-                                   lineType=cv2.LINE_AA, shift=4)
+                cv2.fillConvexPoly(
+                    backdrop,
+                    np.rint(quad * 16).astype(np.int32),
+                    tuple(float(v) for v in np.clip(_MAT_COLOUR * lit[i, j] * checker, 0, 255)),
+                    lineType=cv2.LINE_AA,
+                    shift=4,
+                )
     return backdrop
 
 

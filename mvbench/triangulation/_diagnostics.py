@@ -62,12 +62,29 @@ class CameraDiagnostics:
     share_downweighted: np.ndarray
     sigma_px: np.ndarray
 
-    COLUMNS = ("camera", "n_detections", "n_gated", "n_used", "mean_error_px", "median_error_px", "bias_x_px",
-               "bias_y_px", "median_bias_px", "loo_bias_px", "rest_bias_px", "mean_weight", "share_downweighted", "sigma_px")
+    COLUMNS = (
+        "camera",
+        "n_detections",
+        "n_gated",
+        "n_used",
+        "mean_error_px",
+        "median_error_px",
+        "bias_x_px",
+        "bias_y_px",
+        "median_bias_px",
+        "loo_bias_px",
+        "rest_bias_px",
+        "mean_weight",
+        "share_downweighted",
+        "sigma_px",
+    )
 
     def rows(self) -> list[tuple]:
         """One tuple per camera in the order of ``COLUMNS``."""
-        return [(self.names[c],) + tuple(getattr(self, k)[c] for k in self.COLUMNS[1:]) for c in range(len(self.names))]
+        return [
+            (self.names[c],) + tuple(getattr(self, k)[c] for k in self.COLUMNS[1:])
+            for c in range(len(self.names))
+        ]
 
     def biased_cameras(self) -> list[int]:
         """Cameras that disagree with the rest of the rig: leave-one-out bias ≥ ``BIAS_FLOOR_PX``
@@ -79,13 +96,21 @@ class CameraDiagnostics:
     def bias_warnings(self) -> list[tuple[str, str]]:
         """``(camera, line)`` for each of :meth:`biased_cameras`: the warning ``mvbench triangulate``
         prints and ``mvbench evaluate`` lists (a camera with wrong or swapped extrinsics)."""
-        return [(self.names[c], f"camera {self.names[c]}: residuals biased by {self.loo_bias_px[c]:.1f} px against "
-                                f"the other cameras' points (which agree among themselves to "
-                                f"{self.rest_bias_px[c]:.1f} px) — its calibration disagrees with the detections; "
-                                f"consider recalibrating it") for c in self.biased_cameras()]
+        return [
+            (
+                self.names[c],
+                f"camera {self.names[c]}: residuals biased by {self.loo_bias_px[c]:.1f} px against "
+                f"the other cameras' points (which agree among themselves to "
+                f"{self.rest_bias_px[c]:.1f} px) — its calibration disagrees with the detections; "
+                f"consider recalibrating it",
+            )
+            for c in self.biased_cameras()
+        ]
 
 
-def _residuals(rig: Rig, kp: np.ndarray, points: np.ndarray, conf_gate: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _residuals(
+    rig: Rig, kp: np.ndarray, points: np.ndarray, conf_gate: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(r [C, N, 2] detection − reprojection, usable [C, N], used [C, N])``."""
     C = len(rig)
     with np.errstate(all="ignore"):
@@ -96,8 +121,12 @@ def _residuals(rig: Rig, kp: np.ndarray, points: np.ndarray, conf_gate: float) -
     return r, usable, usable & np.isfinite(r).all(-1)
 
 
-def suspect_cameras(rig: Rig, keypoints: Float[np.ndarray, "cams *batch 3"], tri: Triangulation,
-                    conf_gate: float = TriangulationParams.conf_gate) -> list[int]:
+def suspect_cameras(
+    rig: Rig,
+    keypoints: Float[np.ndarray, "cams *batch 3"],
+    tri: Triangulation,
+    conf_gate: float = TriangulationParams.conf_gate,
+) -> list[int]:
     """A cheap screen for :meth:`CameraDiagnostics.biased_cameras`: the cameras whose median residual
     against ``tri`` is at least ``SUSPECT_FLOOR_PX`` and ``SUSPECT_RATIO`` × the median of the other
     cameras' (half the leave-one-out test's floor and ratio: a camera biased against the others
@@ -111,7 +140,9 @@ def suspect_cameras(rig: Rig, keypoints: Float[np.ndarray, "cams *batch 3"], tri
         pick = np.linspace(0, pts.shape[0] - 1, SCREEN_POINTS).astype(np.int64)
         kp, pts = kp[:, pick], pts[pick]
     r, _, used = _residuals(rig, kp.astype(np.float64), pts.astype(np.float64), conf_gate)
-    med = np.array([np.median(np.linalg.norm(r[c][used[c]], axis=-1)) if used[c].any() else np.nan for c in range(C)])
+    med = np.array(
+        [np.median(np.linalg.norm(r[c][used[c]], axis=-1)) if used[c].any() else np.nan for c in range(C)]
+    )
     out = []
     for c in range(C):
         rest = np.delete(med, c)
@@ -122,9 +153,13 @@ def suspect_cameras(rig: Rig, keypoints: Float[np.ndarray, "cams *batch 3"], tri
     return out
 
 
-def camera_diagnostics(rig: Rig, keypoints: Float[np.ndarray, "cams *batch 3"], tri: Triangulation,
-                       conf_gate: float = TriangulationParams.conf_gate, leave_one_out: Sequence[int] | None = None,
-                       ) -> CameraDiagnostics:
+def camera_diagnostics(
+    rig: Rig,
+    keypoints: Float[np.ndarray, "cams *batch 3"],
+    tri: Triangulation,
+    conf_gate: float = TriangulationParams.conf_gate,
+    leave_one_out: Sequence[int] | None = None,
+) -> CameraDiagnostics:
     """Per-camera diagnostics of ``tri`` (a :class:`~mvbench.triangulation.Triangulation` of
     ``keypoints [C, *S, 3]`` across ``rig``), reprojecting through the full distortion model.
 
@@ -144,8 +179,9 @@ def camera_diagnostics(rig: Rig, keypoints: Float[np.ndarray, "cams *batch 3"], 
     def per_cam(fn, values):
         return np.array([fn(values[c][used[c]]) if n_used[c] else np.nan for c in range(C)])
 
-    med_bias = np.array([np.linalg.norm(np.median(r[c][used[c]], axis=0)) if n_used[c] else np.nan
-                         for c in range(C)])
+    med_bias = np.array(
+        [np.linalg.norm(np.median(r[c][used[c]], axis=0)) if n_used[c] else np.nan for c in range(C)]
+    )
     loo, rest = np.full(C, np.nan), np.full(C, np.nan)
     if C >= 3:
         from mvbench.triangulation._triangulate import triangulate
@@ -164,8 +200,18 @@ def camera_diagnostics(rig: Rig, keypoints: Float[np.ndarray, "cams *batch 3"], 
             rest[c] = np.nanmedian(np.delete(bias, c)) if np.isfinite(np.delete(bias, c)).any() else np.nan
     sig = np.full(C, np.nan) if tri.sigma_px is None else np.asarray(tri.sigma_px, dtype=np.float64)
     return CameraDiagnostics(
-        names=list(rig.names), n_detections=finite.sum(1), n_gated=(finite & ~usable).sum(1), n_used=n_used,
-        mean_error_px=per_cam(np.mean, e), median_error_px=per_cam(np.median, e),
-        bias_x_px=per_cam(np.mean, r[..., 0]), bias_y_px=per_cam(np.mean, r[..., 1]), median_bias_px=med_bias, loo_bias_px=loo, rest_bias_px=rest,
-        mean_weight=per_cam(np.mean, w), share_downweighted=per_cam(lambda v: np.mean(v < DOWNWEIGHTED), w),
-        sigma_px=sig)
+        names=list(rig.names),
+        n_detections=finite.sum(1),
+        n_gated=(finite & ~usable).sum(1),
+        n_used=n_used,
+        mean_error_px=per_cam(np.mean, e),
+        median_error_px=per_cam(np.median, e),
+        bias_x_px=per_cam(np.mean, r[..., 0]),
+        bias_y_px=per_cam(np.mean, r[..., 1]),
+        median_bias_px=med_bias,
+        loo_bias_px=loo,
+        rest_bias_px=rest,
+        mean_weight=per_cam(np.mean, w),
+        share_downweighted=per_cam(lambda v: np.mean(v < DOWNWEIGHTED), w),
+        sigma_px=sig,
+    )

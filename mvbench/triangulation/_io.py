@@ -32,9 +32,15 @@ from mvbench.triangulation._triangulate import Triangulation
 _REQUIRED = ("points", "weights", "confidence", "n_cameras", "frame_index", "layout", "cameras")
 
 
-def write_triangulation(path: str | Path, tri: Triangulation, frame_index: Int[np.ndarray, " frames"],
-                        layout: str, cameras: Sequence[str], params: TriangulationParams | None = None,
-                        **meta: Any) -> None:
+def write_triangulation(
+    path: str | Path,
+    tri: Triangulation,
+    frame_index: Int[np.ndarray, " frames"],
+    layout: str,
+    cameras: Sequence[str],
+    params: TriangulationParams | None = None,
+    **meta: Any,
+) -> None:
     """Write a :class:`Triangulation` atomically.
 
     Args:
@@ -108,9 +114,11 @@ def read_triangulation(path: str | Path) -> tuple[Triangulation, dict[str, Any]]
     )
     if tri.weights.shape[1:] != pts.shape[:2] or tri.confidence.shape != pts.shape[:2]:
         raise InputError(path, "'weights'/'confidence' shapes do not match 'points'")
-    meta = {"frame_index": np.asarray(data.pop("frame_index"), dtype=np.int64),
-            "layout": str(data.pop("layout")),
-            "cameras": [str(c) for c in data.pop("cameras")]}
+    meta = {
+        "frame_index": np.asarray(data.pop("frame_index"), dtype=np.int64),
+        "layout": str(data.pop("layout")),
+        "cameras": [str(c) for c in data.pop("cameras")],
+    }
     for k, v in data.items():
         meta[k] = v.item() if v.ndim == 0 else v
     if meta["frame_index"].shape != (pts.shape[0],):

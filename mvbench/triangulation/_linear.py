@@ -16,8 +16,10 @@ import numpy as np
 from jaxtyping import Float
 
 
-def scaled_frame(R: Float[np.ndarray, "cams 3 3"], t: Float[np.ndarray, "cams 3"],
-                 ) -> tuple[Float[np.ndarray, "3"], float, Float[np.ndarray, "cams 3"]]:
+def scaled_frame(
+    R: Float[np.ndarray, "cams 3 3"],
+    t: Float[np.ndarray, "cams 3"],
+) -> tuple[Float[np.ndarray, "3"], float, Float[np.ndarray, "cams 3"]]:
     """Centre/scale of a well-conditioned frame and each camera's ``[R | t']`` in it.
 
     World ``X = center + scale·X'``; the camera map becomes ``R X' + (R center + t)/scale`` up to the

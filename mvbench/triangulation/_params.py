@@ -62,8 +62,11 @@ class TriangulationParams:
         base = f"σ {self.sigma_mm:g} mm, gate {self.conf_gate:g}, {self.solve} DLT"
         if not self.refine:
             return f"robust published ({base})"
-        scale = f"σ_px {self.sigma_px:g} px fixed" if self.sigma_px is not None else \
-            f"σ_px adaptive per camera (k {SIGMA_PX_K:g}, floor {SIGMA_PX_FLOOR:g} px)"
+        scale = (
+            f"σ_px {self.sigma_px:g} px fixed"
+            if self.sigma_px is not None
+            else f"σ_px adaptive per camera (k {SIGMA_PX_K:g}, floor {SIGMA_PX_FLOOR:g} px)"
+        )
         return f"robust + pixel refinement ({base}; {scale}, {self.refine_iters} rounds)"
 
     def to_meta(self, sigma_px: Float[np.ndarray, " cams"]) -> dict[str, Any]:
@@ -76,9 +79,15 @@ class TriangulationParams:
                 (:attr:`~mvbench.triangulation.Triangulation.sigma_px`; NaN without the refinement).
         """
         refined = self.refines
-        return dict(method=str(self.method), sigma_mm=float(self.sigma_mm), conf_gate=float(self.conf_gate),
-                    refine=refined, sigma_px=np.asarray(sigma_px, dtype=np.float64),
-                    refine_iters=int(self.refine_iters) if refined else 0, solve=str(self.solve))
+        return dict(
+            method=str(self.method),
+            sigma_mm=float(self.sigma_mm),
+            conf_gate=float(self.conf_gate),
+            refine=refined,
+            sigma_px=np.asarray(sigma_px, dtype=np.float64),
+            refine_iters=int(self.refine_iters) if refined else 0,
+            solve=str(self.solve),
+        )
 
     @classmethod
     def from_meta(cls, meta: Mapping[str, Any]) -> TriangulationParams:
@@ -96,8 +105,12 @@ class TriangulationParams:
         missing = [k for k in _META_KEYS if k not in meta]
         if missing:
             raise ValueError(f"no {', '.join(missing)} among the triangulation's metadata")
-        common = dict(method=str(meta["method"]), sigma_mm=float(meta["sigma_mm"]),
-                      conf_gate=float(meta["conf_gate"]), solve=str(meta["solve"]))
+        common = dict(
+            method=str(meta["method"]),
+            sigma_mm=float(meta["sigma_mm"]),
+            conf_gate=float(meta["conf_gate"]),
+            solve=str(meta["solve"]),
+        )
         if not bool(meta["refine"]):
             return cls(**common)
         adaptive = cls(**common, refine=True, refine_iters=int(meta["refine_iters"]))

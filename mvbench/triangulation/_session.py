@@ -32,6 +32,7 @@ if TYPE_CHECKING:
     from mvbench.cohort import Recording
     from mvbench.people import Identity, SubjectRule
 
+
 @dataclasses.dataclass(frozen=True)
 class RecordingTriangulation:
     """One recording triangulated and written by :func:`triangulate_recording`.
@@ -78,12 +79,17 @@ class RecordingTriangulation:
     def summary(self) -> str:
         """The recording's line in ``mvbench triangulate``'s output: sizes, rate, method, failures, file."""
         cnt = self.counts
-        never = (f"; {cnt.never_detected} of {cnt.joints} keypoints never detected by {self.source} "
-                 f"(not counted)" if cnt.never_detected else "")
-        return (f"{self.recording}: {len(self.frame_index)} frames × {cnt.joints} keypoints, {cnt.points:,} "
-                f"points at {self.points_per_s:,.0f} points/s ({self.params.describe()}); {cnt.failed} failed "
-                f"({cnt.too_few_cameras} with < 2 usable cameras, {cnt.degenerate} degenerate){never} "
-                f"→ {self.path}")
+        never = (
+            f"; {cnt.never_detected} of {cnt.joints} keypoints never detected by {self.source} (not counted)"
+            if cnt.never_detected
+            else ""
+        )
+        return (
+            f"{self.recording}: {len(self.frame_index)} frames × {cnt.joints} keypoints, {cnt.points:,} "
+            f"points at {self.points_per_s:,.0f} points/s ({self.params.describe()}); {cnt.failed} failed "
+            f"({cnt.too_few_cameras} with < 2 usable cameras, {cnt.degenerate} degenerate){never} "
+            f"→ {self.path}"
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -126,8 +132,12 @@ class SessionOptions:
     wait: bool = False
 
 
-def settings_line(params: TriangulationParams, stride: int = 1, temporal_hz: float | None = None,
-                  max_gap_s: float = MAX_GAP_S) -> str:
+def settings_line(
+    params: TriangulationParams,
+    stride: int = 1,
+    temporal_hz: float | None = None,
+    max_gap_s: float = MAX_GAP_S,
+) -> str:
     """The ``settings`` line of a triangulation file: the method and every setting that shapes the
     file (``mvbench triangulate`` replaces a file made with another line only with ``--force``).
 
@@ -140,10 +150,17 @@ def settings_line(params: TriangulationParams, stride: int = 1, temporal_hz: flo
     return line
 
 
-def triangulate_recording(recording: Recording, rig: Rig, source: str,
-                          params: TriangulationParams = TriangulationParams(), *, stride: int = 1,
-                          temporal_hz: float | None = None, max_gap_s: float = MAX_GAP_S,
-                          subject: SubjectRule | None = None) -> RecordingTriangulation:
+def triangulate_recording(
+    recording: Recording,
+    rig: Rig,
+    source: str,
+    params: TriangulationParams = TriangulationParams(),
+    *,
+    stride: int = 1,
+    temporal_hz: float | None = None,
+    max_gap_s: float = MAX_GAP_S,
+    subject: SubjectRule | None = None,
+) -> RecordingTriangulation:
     """Triangulate one recording's ``source`` keypoints across ``rig`` and write its files,
     replacing any there.
 
@@ -172,8 +189,13 @@ def triangulate_recording(recording: Recording, rig: Rig, source: str,
     from mvbench.triangulation._diagnostics import camera_diagnostics
     from mvbench.triangulation._io import write_triangulation
     from mvbench.triangulation._triangulate import triangulate
-    from mvbench.triangulation.recording import (diagnostics_csv, failure_counts, on_grid, smooth_on_grid,
-                                                 stack_cameras)
+    from mvbench.triangulation.recording import (
+        diagnostics_csv,
+        failure_counts,
+        on_grid,
+        smooth_on_grid,
+        stack_cameras,
+    )
 
     start = time.perf_counter()
     session = recording.session
@@ -186,10 +208,15 @@ def triangulate_recording(recording: Recording, rig: Rig, source: str,
     settings = settings_line(params, stride, temporal_hz, max_gap_s)
     ident = None
     if needs_association(list(kpsets.values())):  # several people: keep the subject's detections
-        rule = subject if subject is not None else parse_subject(session.subject_rule,
-                                                                 session.path / "session.toml")
+        rule = (
+            subject
+            if subject is not None
+            else parse_subject(session.subject_rule, session.path / "session.toml")
+        )
         frames = np.unique(np.concatenate([kp.frame_index for kp in kpsets.values()]))
-        chosen, ident = subject_sets(rig, list(kpsets.values()), frames, session.fps, rule, where=recording.id)
+        chosen, ident = subject_sets(
+            rig, list(kpsets.values()), frames, session.fps, rule, where=recording.id
+        )
         kpsets = dict(zip(kpsets, chosen))
         settings = f"{settings}; subject {rule}"
     kp2d, frames, layout = stack_cameras(kpsets, lambda n: recording.keypoint_path(source, n))
@@ -201,9 +228,18 @@ def triangulate_recording(recording: Recording, rig: Rig, source: str,
         tri, grid = smooth_on_grid(tri, frames, session.fps, temporal_hz, max_gap_s)
         kp2d, frames = on_grid(kp2d, frames, grid), grid
     out = recording.path / "triangulated" / f"{source}.npz"
-    write_triangulation(out, tri, frames, layout, rig.names, params, stride=stride,
-                        temporal_hz=np.nan if temporal_hz is None else temporal_hz, settings=settings,
-                        **({} if ident is None else identity_meta(ident, id_frames)))
+    write_triangulation(
+        out,
+        tri,
+        frames,
+        layout,
+        rig.names,
+        params,
+        stride=stride,
+        temporal_hz=np.nan if temporal_hz is None else temporal_hz,
+        settings=settings,
+        **({} if ident is None else identity_meta(ident, id_frames)),
+    )
     diag = camera_diagnostics(rig, kp2d, tri, params.conf_gate)
     csv_path = out.with_name(f"{source}.cameras.csv")
     _atomic.write_text(csv_path, diagnostics_csv(diag))
@@ -212,10 +248,21 @@ def triangulate_recording(recording: Recording, rig: Rig, source: str,
         tracks_path = out.with_name(f"{source}.tracks.csv")
         _atomic.write_text(tracks_path, ident.tracks_csv())
     return RecordingTriangulation(
-        recording=recording.id, source=source, params=params, triangulation=tri, frame_index=frames,
+        recording=recording.id,
+        source=source,
+        params=params,
+        triangulation=tri,
+        frame_index=frames,
         counts=failure_counts(kp2d, tri),  # joints no camera ever detects are not failures
-        diagnostics=diag, identity=ident, path=out, cameras_csv=csv_path, tracks_csv=tracks_path,
-        settings=settings, triangulate_s=dt, total_s=time.perf_counter() - start)
+        diagnostics=diag,
+        identity=ident,
+        path=out,
+        cameras_csv=csv_path,
+        tracks_csv=tracks_path,
+        settings=settings,
+        triangulate_s=dt,
+        total_s=time.perf_counter() - start,
+    )
 
 
 def triangulate_recordings(
@@ -263,30 +310,48 @@ def triangulate_recordings(
     from mvbench.triangulation._triangulate import triangulate
     from mvbench.validation import PREDICT_HINT
 
-    stride, temporal_hz, max_gap_s, subject = options.stride, options.temporal_hz, options.max_gap_s, options.subject
+    stride, temporal_hz, max_gap_s, subject = (
+        options.stride,
+        options.temporal_hz,
+        options.max_gap_s,
+        options.subject,
+    )
     default_subject = options.default_subject
     _check(params, temporal_hz, max_gap_s)
     if subject is not None:
         parse_subject(subject, "--subject")  # a typo fails before any work
     session, recordings = resolve_recordings(target)
     if temporal_hz is not None and not temporal_hz < session.fps / 2:
-        raise InputError(None, f"--temporal {temporal_hz:g} Hz must be below half the frame rate "
-                               f"({session.fps:g} fps in {session.path / 'session.toml'}: < {session.fps / 2:g} Hz)")
+        raise InputError(
+            None,
+            f"--temporal {temporal_hz:g} Hz must be below half the frame rate "
+            f"({session.fps:g} fps in {session.path / 'session.toml'}: < {session.fps / 2:g} Hz)",
+        )
     if subject is None and session.subject_rule is None:
         session.subject_rule = default_subject() if callable(default_subject) else default_subject
-    rule = parse_subject(subject if subject is not None else session.subject_rule,
-                         "--subject" if subject is not None else session.path / "session.toml")
+    rule = parse_subject(
+        subject if subject is not None else session.subject_rule,
+        "--subject" if subject is not None else session.path / "session.toml",
+    )
     rig = session.rig()
     todo = [r for r in recordings if (r.path / "keypoints" / source).is_dir()]
     if not todo:
         videos = [r for r in recordings if (r.path / "videos").is_dir()]
-        raise InputError(target, f"no recording with keypoints/{source}/"
-                                 + (f"; {len(videos)} have videos/: {PREDICT_HINT}" if videos else ""))
+        raise InputError(
+            target,
+            f"no recording with keypoints/{source}/"
+            + (f"; {len(videos)} have videos/: {PREDICT_HINT}" if videos else ""),
+        )
     for rec in todo:  # a read-only cohort, a file named triangulated: one line before any work
         check_output(rec.path / "triangulated", "the output folder", "dir")
     settings = settings_line(params, stride, temporal_hz, max_gap_s)
-    with writer_lock(session.path, "mvbench triangulate", wait=options.wait, name=".mvbench.triangulate.lock",
-                     what=f"the triangulations of {session.path}"):
+    with writer_lock(
+        session.path,
+        "mvbench triangulate",
+        wait=options.wait,
+        name=".mvbench.triangulate.lock",
+        what=f"the triangulations of {session.path}",
+    ):
         for rec in todo:  # check every existing output before writing any, so nothing is half-done
             out = rec.path / "triangulated" / f"{source}.npz"
             if out.exists() and not options.force:
@@ -295,8 +360,11 @@ def triangulate_recordings(
                 except InputError:
                     old = "(unreadable)"
                 if old not in (settings, f"{settings}; subject {rule}"):
-                    raise InputError(out, f"made with other settings ({old or 'not recorded'}); "
-                                          f"pass --force to replace it with: {settings}")
+                    raise InputError(
+                        out,
+                        f"made with other settings ({old or 'not recorded'}); "
+                        f"pass --force to replace it with: {settings}",
+                    )
         if on_start is not None:
             on_start()
         # load (or compile) the kernels before timing, so points/s is the triangulation's own rate
@@ -307,8 +375,16 @@ def triangulate_recordings(
             on_ready(warmup_s)
         done = []
         for rec in todo:
-            result = triangulate_recording(rec, rig, source, params, stride=stride, temporal_hz=temporal_hz,
-                                           max_gap_s=max_gap_s, subject=rule)
+            result = triangulate_recording(
+                rec,
+                rig,
+                source,
+                params,
+                stride=stride,
+                temporal_hz=temporal_hz,
+                max_gap_s=max_gap_s,
+                subject=rule,
+            )
             done.append(result)
             if on_recording is not None:
                 on_recording(result)

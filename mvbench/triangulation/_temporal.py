@@ -39,9 +39,15 @@ def _gap_mask(valid: np.ndarray, max_gap: int) -> np.ndarray:
     return valid | (inside & (nxt - last - 1 <= max_gap))
 
 
-def smooth_trajectories(points: Float[np.ndarray, "frames joints 3"], confidence: Float[np.ndarray, "frames joints"],
-                        fps: float, cutoff_hz: float = 6.0, max_gap_s: float = MAX_GAP_S, iters: int = 3,
-                        floor_mm: float = 1.0) -> Float[np.ndarray, "frames joints 3"]:
+def smooth_trajectories(
+    points: Float[np.ndarray, "frames joints 3"],
+    confidence: Float[np.ndarray, "frames joints"],
+    fps: float,
+    cutoff_hz: float = 6.0,
+    max_gap_s: float = MAX_GAP_S,
+    iters: int = 3,
+    floor_mm: float = 1.0,
+) -> Float[np.ndarray, "frames joints 3"]:
     """Robust confidence-weighted smoothing and gap filling of ``points [T, J, 3]`` (mm, frames
     ``1/fps`` s apart; NaN where missing) with weights ``confidence [T, J]`` (NaN → 0).
 

@@ -77,7 +77,9 @@ def _pinhole_rig(rig):
     return Rig([c.pinhole() if c.fisheye else c for c in rig.cameras], rig.metadata)
 
 
-_KERNEL_RIGS: dict[bytes, object] = {}  # the kernels' view of a rig, by its cameras' bytes (a few rigs at a time)
+_KERNEL_RIGS: dict[
+    bytes, object
+] = {}  # the kernels' view of a rig, by its cameras' bytes (a few rigs at a time)
 _KERNEL_RIGS_MAX = 8
 
 
@@ -90,8 +92,11 @@ def _kernel_rig(rig):
     from mvbench.triangulation._kernels import KernelRig
     from mvbench.triangulation._linear import scaled_frame
 
-    key = b"".join(np.asarray(a, dtype=np.float64).tobytes() for c in rig.cameras
-                   for a in (c.K, c.dist, c.R, c.t, c.size, c.fisheye))
+    key = b"".join(
+        np.asarray(a, dtype=np.float64).tobytes()
+        for c in rig.cameras
+        for a in (c.K, c.dist, c.R, c.t, c.size, c.fisheye)
+    )
     krig = _KERNEL_RIGS.get(key)
     if krig is None:
         fov2 = np.array([_field_of_view2(c) for c in rig.cameras])  # of the real lenses
@@ -100,10 +105,18 @@ def _kernel_rig(rig):
         R, t = rig.R.reshape(C, 3, 3), rig.t.reshape(C, 3)
         center, scale, ts = scaled_frame(R, t)
         K = rig.K.reshape(C, 3, 3)
-        intr = np.ascontiguousarray(np.stack([K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2], K[:, 0, 1]], -1))
-        krig = KernelRig(intr, np.ascontiguousarray(rig.dist.reshape(C, 8)), np.ascontiguousarray(R),
-                         np.ascontiguousarray(ts), np.ascontiguousarray(center, dtype=np.float64), float(scale),
-                         fov2)
+        intr = np.ascontiguousarray(
+            np.stack([K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2], K[:, 0, 1]], -1)
+        )
+        krig = KernelRig(
+            intr,
+            np.ascontiguousarray(rig.dist.reshape(C, 8)),
+            np.ascontiguousarray(R),
+            np.ascontiguousarray(ts),
+            np.ascontiguousarray(center, dtype=np.float64),
+            float(scale),
+            fov2,
+        )
         with _LOCK:  # (its arrays are shared by every later call with this rig: never written)
             if len(_KERNEL_RIGS) >= _KERNEL_RIGS_MAX:
                 _KERNEL_RIGS.pop(next(iter(_KERNEL_RIGS)))
@@ -119,8 +132,14 @@ def _field_of_view2(cam) -> float:
 
     w, h = cam.size
     s = np.linspace(0.0, 1.0, 9)[:-1]
-    border = np.concatenate([np.stack([s * w, 0 * s], -1), np.stack([w + 0 * s, s * h], -1),
-                             np.stack([w - s * w, h + 0 * s], -1), np.stack([0 * s, h - s * h], -1)])
+    border = np.concatenate(
+        [
+            np.stack([s * w, 0 * s], -1),
+            np.stack([w + 0 * s, s * h], -1),
+            np.stack([w - s * w, h + 0 * s], -1),
+            np.stack([0 * s, h - s * h], -1),
+        ]
+    )
     with np.errstate(all="ignore"):
         r2 = np.sum(cam.undistort(border) ** 2, axis=-1)
     r2 = r2[np.isfinite(r2)]
@@ -182,8 +201,14 @@ class _Start:
     res: np.ndarray | None = None
 
 
-def _run(rig, kp: np.ndarray, settings: _Pass, wts: np.ndarray | None = None, start: _Start = _Start(),
-         residuals: bool = False):
+def _run(
+    rig,
+    kp: np.ndarray,
+    settings: _Pass,
+    wts: np.ndarray | None = None,
+    start: _Start = _Start(),
+    residuals: bool = False,
+):
     """Run the compiled kernel on ``kp [C, *S, 3]`` and assemble the :class:`Triangulation`.
 
     A detection is usable where its coordinates and confidence (channel 2) are finite, the
@@ -196,8 +221,14 @@ def _run(rig, kp: np.ndarray, settings: _Pass, wts: np.ndarray | None = None, st
     """
     import numba
 
-    from mvbench.triangulation._kernels import (MODE_REFINE, MODE_ROBUST, MODE_WEIGHTED, Options, Outputs,
-                                                triangulate_points)
+    from mvbench.triangulation._kernels import (
+        MODE_REFINE,
+        MODE_ROBUST,
+        MODE_WEIGHTED,
+        Options,
+        Outputs,
+        triangulate_points,
+    )
 
     robust, X_init, bias_px, res, und = settings.robust, start.X_init, start.bias_px, start.res, start.und
     rig, kp, S, krig = _prepare(rig, kp) if start.prep is None else start.prep
@@ -217,13 +248,23 @@ def _run(rig, kp: np.ndarray, settings: _Pass, wts: np.ndarray | None = None, st
         else:
             wts = np.ascontiguousarray(wts, dtype=np.float64).reshape(C, N)
         mode = MODE_WEIGHTED if not robust else (MODE_ROBUST if X_init is None else MODE_REFINE)
-        X0 = np.empty((0, 3)) if X_init is None else np.ascontiguousarray(X_init, dtype=np.float64).reshape(N, 3)
+        X0 = (
+            np.empty((0, 3))
+            if X_init is None
+            else np.ascontiguousarray(X_init, dtype=np.float64).reshape(N, 3)
+        )
         inv_sp2 = np.zeros((C, 3))
         inv_sp2[:, 0] = 1.0 / np.broadcast_to(np.asarray(settings.sigma_px, dtype=np.float64), (C,)) ** 2
         if bias_px is not None:
             inv_sp2[:, 1:] = bias_px
-        opts = Options(float(settings.gate), int(mode), float(settings.sigma_mm), np.ascontiguousarray(inv_sp2),
-                       int(settings.refine_iters), settings.solve == "homogeneous")
+        opts = Options(
+            float(settings.gate),
+            int(mode),
+            float(settings.sigma_mm),
+            np.ascontiguousarray(inv_sp2),
+            int(settings.refine_iters),
+            settings.solve == "homogeneous",
+        )
         # one parallel kernel at a time per process (numba's thread pool is shared); tasks are
         # handed out two at a time (dynamic), so a thread descheduled on a busy machine does not
         # hold back the others as static partitioning would
@@ -244,11 +285,15 @@ def _run(rig, kp: np.ndarray, settings: _Pass, wts: np.ndarray | None = None, st
     return (tri, res, und) if residuals else tri
 
 
-def describe_method(method: str = TriangulationParams.method, refine: bool = TriangulationParams.refine,
-                    sigma_mm: float = TriangulationParams.sigma_mm, conf_gate: float = TriangulationParams.conf_gate,
-                    sigma_px: float | None = TriangulationParams.sigma_px,
-                    refine_iters: int = TriangulationParams.refine_iters,
-                    solve: str = TriangulationParams.solve) -> str:
+def describe_method(
+    method: str = TriangulationParams.method,
+    refine: bool = TriangulationParams.refine,
+    sigma_mm: float = TriangulationParams.sigma_mm,
+    conf_gate: float = TriangulationParams.conf_gate,
+    sigma_px: float | None = TriangulationParams.sigma_px,
+    refine_iters: int = TriangulationParams.refine_iters,
+    solve: str = TriangulationParams.solve,
+) -> str:
     """:meth:`TriangulationParams.describe` of these settings.
 
     >>> describe_method()
@@ -257,10 +302,14 @@ def describe_method(method: str = TriangulationParams.method, refine: bool = Tri
     return TriangulationParams(method, sigma_mm, conf_gate, refine, sigma_px, refine_iters, solve).describe()
 
 
-def adaptive_sigma_px(rig: Rig, keypoints: Float[np.ndarray, "cams *batch 3"], points: Float[np.ndarray, "*batch 3"],
-                      conf_gate: float = TriangulationParams.conf_gate, k: float = SIGMA_PX_K,
-                      floor_px: float = SIGMA_PX_FLOOR,
-                      ) -> tuple[Float[np.ndarray, " cams"], Float[np.ndarray, "cams 2"]]:
+def adaptive_sigma_px(
+    rig: Rig,
+    keypoints: Float[np.ndarray, "cams *batch 3"],
+    points: Float[np.ndarray, "*batch 3"],
+    conf_gate: float = TriangulationParams.conf_gate,
+    k: float = SIGMA_PX_K,
+    floor_px: float = SIGMA_PX_FLOOR,
+) -> tuple[Float[np.ndarray, " cams"], Float[np.ndarray, "cams 2"]]:
     """Each camera's pixel scale and bias for the refinement, from the data.
 
     Camera ``c``'s bias ``b_c`` is the median signed residual ``r = detection − projection`` (px,
@@ -284,7 +333,9 @@ def adaptive_sigma_px(rig: Rig, keypoints: Float[np.ndarray, "cams *batch 3"], p
     kp = _as_points(rig, keypoints)
     C = len(rig)
     with np.errstate(all="ignore"):
-        r = kp[..., :2].reshape(C, -1, 2) - rig.project(np.asarray(points, dtype=np.float64)).reshape(C, -1, 2)
+        r = kp[..., :2].reshape(C, -1, 2) - rig.project(np.asarray(points, dtype=np.float64)).reshape(
+            C, -1, 2
+        )
     conf = kp[..., 2].reshape(C, -1)
     use = np.isfinite(r).all(-1) & np.isfinite(conf) & (conf >= conf_gate)
     r = np.where(use[..., None], r, np.nan)
@@ -318,7 +369,10 @@ def _scale_from_residuals(rx: np.ndarray, ry: np.ndarray, k: float, floor_px: fl
     use = np.isfinite(rx) & np.isfinite(ry)
     n_use = use.sum(axis=1)
     if not use.all():  # one NaN pattern for both coordinates, and no ±inf
-        rx, ry = np.where(use, rx, np.nan).astype(rx.dtype, copy=False), np.where(use, ry, np.nan).astype(ry.dtype, copy=False)
+        rx, ry = (
+            np.where(use, rx, np.nan).astype(rx.dtype, copy=False),
+            np.where(use, ry, np.nan).astype(ry.dtype, copy=False),
+        )
     for c in range(C):  # C medians (the points are vectorised)
         n = int(n_use[c])
         if n:
@@ -405,8 +459,12 @@ def triangulate(
     prep = _prepare(rig, kp)
     pub, res, und = _run(rig, kp, published, start=_Start(prep), residuals=True)
     sig, bias = _scale_from_residuals(res[0], res[1], sigma_px_k, sigma_px_floor)
-    tri = _run(rig, kp, dataclasses.replace(published, sigma_px=sig, refine_iters=refine_iters), wts=pub.weights,
-               start=_Start(prep, X_init=pub.points, bias_px=bias, und=und, res=res))
+    tri = _run(
+        rig,
+        kp,
+        dataclasses.replace(published, sigma_px=sig, refine_iters=refine_iters),
+        wts=pub.weights,
+        start=_Start(prep, X_init=pub.points, bias_px=bias, und=und, res=res),
+    )
     tri.sigma_px = sig
     return tri
-

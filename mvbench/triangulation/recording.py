@@ -24,8 +24,10 @@ from mvbench.triangulation._temporal import smooth_trajectories
 from mvbench.triangulation._triangulate import Triangulation
 
 
-def stack_cameras(kpsets: Mapping[str, KeypointSet], path_of: Callable[[str], Path],
-                  ) -> tuple[Float[np.ndarray, "cams frames joints 3"], Int[np.ndarray, " frames"], str]:
+def stack_cameras(
+    kpsets: Mapping[str, KeypointSet],
+    path_of: Callable[[str], Path],
+) -> tuple[Float[np.ndarray, "cams frames joints 3"], Int[np.ndarray, " frames"], str]:
     """Align per-camera keypoint sets by ``frame_index`` into ``[C, T, J, 3]`` (float64), in the
     mapping's camera order, on the union of their frames.
 
@@ -38,7 +40,9 @@ def stack_cameras(kpsets: Mapping[str, KeypointSet], path_of: Callable[[str], Pa
     layout = kpsets[names[0]].layout
     for n in names[1:]:
         if kpsets[n].layout != layout:
-            raise InputError(path_of(n), f"layout {kpsets[n].layout} differs from {layout} of camera {names[0]}")
+            raise InputError(
+                path_of(n), f"layout {kpsets[n].layout} differs from {layout} of camera {names[0]}"
+            )
     frames = np.unique(np.concatenate([kpsets[n].frame_index for n in names]))
     J = kpsets[names[0]].keypoints.shape[1]
     out = np.full((len(names), len(frames), J, 3), np.nan)
@@ -47,7 +51,9 @@ def stack_cameras(kpsets: Mapping[str, KeypointSet], path_of: Callable[[str], Pa
     return out, frames, layout
 
 
-def regular_grid(frames: Int[np.ndarray, " frames"]) -> tuple[Int[np.ndarray, " grid"], Int[np.ndarray, " frames"], int]:
+def regular_grid(
+    frames: Int[np.ndarray, " frames"],
+) -> tuple[Int[np.ndarray, " grid"], Int[np.ndarray, " frames"], int]:
     """The regular grid through sorted ``frames``: step = the gcd of their spacings (1 for one frame).
 
     Returns:
@@ -60,16 +66,20 @@ def regular_grid(frames: Int[np.ndarray, " frames"]) -> tuple[Int[np.ndarray, " 
     return grid, pos, step
 
 
-def on_grid(kp2d: Float[np.ndarray, "cams frames joints 3"], frames: Int[np.ndarray, " frames"],
-            grid: Int[np.ndarray, " grid"]) -> Float[np.ndarray, "cams grid joints 3"]:
+def on_grid(
+    kp2d: Float[np.ndarray, "cams frames joints 3"],
+    frames: Int[np.ndarray, " frames"],
+    grid: Int[np.ndarray, " grid"],
+) -> Float[np.ndarray, "cams grid joints 3"]:
     """``kp2d`` at ``frames`` placed onto ``grid`` (a superset of ``frames``; NaN where absent)."""
     out = np.full((kp2d.shape[0], len(grid)) + kp2d.shape[2:], np.nan)
     out[:, np.searchsorted(grid, frames)] = kp2d
     return out
 
 
-def smooth_on_grid(tri: Triangulation, frames: Int[np.ndarray, " frames"], fps: float, cutoff_hz: float,
-                   max_gap_s: float) -> tuple[Triangulation, Int[np.ndarray, " grid"]]:
+def smooth_on_grid(
+    tri: Triangulation, frames: Int[np.ndarray, " frames"], fps: float, cutoff_hz: float, max_gap_s: float
+) -> tuple[Triangulation, Int[np.ndarray, " grid"]]:
     """Smooth a per-frame triangulation ``[T, J]`` on the regular grid of its ``frames``.
 
     Frames absent from ``frames`` become gaps (weights 0, ``n_cameras`` 0, confidence NaN) that the
@@ -82,10 +92,21 @@ def smooth_on_grid(tri: Triangulation, frames: Int[np.ndarray, " frames"], fps: 
     T, J = len(grid), tri.points.shape[1]
     pts, conf = np.full((T, J, 3), np.nan), np.zeros((T, J))
     w, ncam = np.zeros((tri.weights.shape[0], T, J)), np.zeros((T, J), dtype=np.int64)
-    pts[pos], conf[pos], w[:, pos], ncam[pos] = tri.points, np.nan_to_num(tri.confidence), tri.weights, tri.n_cameras
+    pts[pos], conf[pos], w[:, pos], ncam[pos] = (
+        tri.points,
+        np.nan_to_num(tri.confidence),
+        tri.weights,
+        tri.n_cameras,
+    )
     sm = smooth_trajectories(pts, conf, fps / step, cutoff_hz, max_gap_s)
-    return dataclasses.replace(tri, points=sm, weights=w, confidence=np.where(conf > 0, conf, np.nan),
-                               n_cameras=ncam, n_failed=int(np.isnan(sm[..., 0]).sum())), grid
+    return dataclasses.replace(
+        tri,
+        points=sm,
+        weights=w,
+        confidence=np.where(conf > 0, conf, np.nan),
+        n_cameras=ncam,
+        n_failed=int(np.isnan(sm[..., 0]).sum()),
+    ), grid
 
 
 @dataclasses.dataclass(frozen=True)
@@ -119,9 +140,13 @@ def failure_counts(kp2d: Float[np.ndarray, "cams frames joints 3"], tri: Triangu
     T, J = tri.points.shape[:2]
     failed = np.isnan(tri.points[..., 0])[:, seen]
     # of the failed ones (a gap filled by temporal smoothing has < 2 cameras and a point)
-    return FailureCounts(points=int(seen.sum()) * T, failed=int(failed.sum()),
-                         too_few_cameras=int((failed & (tri.n_cameras[:, seen] < 2)).sum()),
-                         never_detected=J - int(seen.sum()), joints=J)
+    return FailureCounts(
+        points=int(seen.sum()) * T,
+        failed=int(failed.sum()),
+        too_few_cameras=int((failed & (tri.n_cameras[:, seen] < 2)).sum()),
+        never_detected=J - int(seen.sum()),
+        joints=J,
+    )
 
 
 def diagnostics_csv(diag: CameraDiagnostics) -> str:

@@ -29,9 +29,12 @@ def check_name(kind: str, name: object, path: Where) -> str:
     if not isinstance(name, str) or not name.strip():
         raise InputError(path, f"{kind} name {name!r} must be a non-empty string")
     if _BAD_NAME.search(name) or name.startswith(".") or name != name.strip():
-        raise InputError(path, f"{kind} name {name!r} must be a plain name (no '/', '\\', leading '.', "
-                               f"control characters or surrounding spaces): rename it, e.g. "
-                               f"{re.sub(r'[^A-Za-z0-9_.+-]', '_', name.strip()).lstrip('._') or 'cam01'!r}")
+        raise InputError(
+            path,
+            f"{kind} name {name!r} must be a plain name (no '/', '\\', leading '.', "
+            f"control characters or surrounding spaces): rename it, e.g. "
+            f"{re.sub(r'[^A-Za-z0-9_.+-]', '_', name.strip()).lstrip('._') or 'cam01'!r}",
+        )
     return name
 
 
@@ -56,8 +59,11 @@ def check_keypoint_arrays(arrays: Mapping[str, np.ndarray], path: Where) -> None
         if a is None:
             continue
         if a.dtype.kind not in _FLOAT_KINDS:
-            hint = (" (integer keypoints truncate every confidence to 0 or 1)" if a.dtype.kind in _INT_KINDS
-                    and key == "keypoints" else "")
+            hint = (
+                " (integer keypoints truncate every confidence to 0 or 1)"
+                if a.dtype.kind in _INT_KINDS and key == "keypoints"
+                else ""
+            )
             raise InputError(path, f"'{key}' has dtype {a.dtype}{hint}; write it as float32")
     fi = arrays.get("frame_index")
     if fi is not None:
@@ -65,14 +71,18 @@ def check_keypoint_arrays(arrays: Mapping[str, np.ndarray], path: Where) -> None
             bad = ~np.isfinite(fi) | (fi != np.round(fi))
             if np.any(bad):
                 pos = int(np.argmax(bad))
-                raise InputError(path, f"'frame_index' holds a non-integer frame number ({float(fi.reshape(-1)[pos]):g} "
-                                       f"at position {pos}); frame numbers are whole video frames: write int64")
+                raise InputError(
+                    path,
+                    f"'frame_index' holds a non-integer frame number ({float(fi.reshape(-1)[pos]):g} "
+                    f"at position {pos}); frame numbers are whole video frames: write int64",
+                )
         elif fi.dtype.kind not in _INT_KINDS:
             raise InputError(path, f"'frame_index' has dtype {fi.dtype}; write it as int64")
     lay = arrays.get("layout")
     if lay is not None and (lay.dtype.kind not in "US" or lay.ndim != 0):
-        raise InputError(path, f"'layout' must be one string (e.g. 'goliath308'), got dtype {lay.dtype} "
-                               f"shape {lay.shape}")
+        raise InputError(
+            path, f"'layout' must be one string (e.g. 'goliath308'), got dtype {lay.dtype} shape {lay.shape}"
+        )
 
 
 def check_row_counts(shapes: Mapping[str, tuple[int, ...]], path: Where) -> None:
@@ -102,8 +112,10 @@ def _row_count(name: str, n: int, T: int) -> str:
 
 
 def _person_id_shape(want, shape) -> str:
-    return (f"'person_id' must be {tuple(int(v) for v in want)}, one id per frame and person slot of "
-            f"'keypoints'; got {tuple(shape)}")
+    return (
+        f"'person_id' must be {tuple(int(v) for v in want)}, one id per frame and person slot of "
+        f"'keypoints'; got {tuple(shape)}"
+    )
 
 
 def _layout_size(name: str, where: Where) -> int:
@@ -113,11 +125,15 @@ def _layout_size(name: str, where: Where) -> int:
         return len(get_layout(name))
     except KeyError as exc:  # the lookup's own message lists the known layouts
         known = str(exc.args[0]).split("known:", 1)[-1].strip() if exc.args else "?"
-        raise InputError(where, f"unknown layout {name!r} (known: {known}); set 'layout' to one of them, "
-                                f"or register the layout") from None
+        raise InputError(
+            where,
+            f"unknown layout {name!r} (known: {known}); set 'layout' to one of them, or register the layout",
+        ) from None
 
 
-MAX_PEOPLE = 32  # person slots per frame beyond which a file is refused (a detector gone wild, or the wrong axis)
+MAX_PEOPLE = (
+    32  # person slots per frame beyond which a file is refused (a detector gone wild, or the wrong axis)
+)
 
 
 def check_keypoint_set(kp: KeypointSet, where: Where) -> None:
@@ -138,37 +154,54 @@ def check_keypoint_set(kp: KeypointSet, where: Where) -> None:
     if k.dtype.kind not in _FLOAT_KINDS:
         raise InputError(where, f"'keypoints' has dtype {k.dtype}; must be float (x px, y px, confidence)")
     if k.ndim not in (3, 4) or k.shape[-1] != 3:
-        raise InputError(where, f"'keypoints' must be (T, J, 3) = x px, y px, confidence (or (T, P, J, 3) for "
-                                f"several people); got shape {k.shape}")
+        raise InputError(
+            where,
+            f"'keypoints' must be (T, J, 3) = x px, y px, confidence (or (T, P, J, 3) for "
+            f"several people); got shape {k.shape}",
+        )
     multi = k.ndim == 4
     if k.shape[-2] != J:
-        raise InputError(where, f"layout {kp.layout} has {J} keypoints but 'keypoints' has {k.shape[-2]}: "
-                                f"set 'layout' to the model's own layout")
+        raise InputError(
+            where,
+            f"layout {kp.layout} has {J} keypoints but 'keypoints' has {k.shape[-2]}: "
+            f"set 'layout' to the model's own layout",
+        )
     fi = np.asarray(kp.frame_index)
     if fi.ndim != 1 or fi.shape[0] != k.shape[0]:
         raise InputError(where, _frame_index_shape(k.shape[0], fi.shape))
     if fi.dtype.kind not in _INT_KINDS:
         raise InputError(where, f"'frame_index' has dtype {fi.dtype}; must be int64 frame numbers")
     if fi.size and fi.min() < 0:
-        raise InputError(where, f"'frame_index' has a negative frame number ({int(fi.min())}); frames count from 0")
+        raise InputError(
+            where, f"'frame_index' has a negative frame number ({int(fi.min())}); frames count from 0"
+        )
     if fi.size > 1:
         step = np.diff(fi)
         if np.any(step <= 0):
             bad = int(np.argmax(step <= 0))
-            raise InputError(where, f"'frame_index' is not strictly increasing at position {bad + 1} "
-                                    f"({fi[bad]} → {fi[bad + 1]}): one row per video frame, in order")
+            raise InputError(
+                where,
+                f"'frame_index' is not strictly increasing at position {bad + 1} "
+                f"({fi[bad]} → {fi[bad + 1]}): one row per video frame, in order",
+            )
     if np.any(np.isinf(k)):
         raise InputError(where, "'keypoints' holds infinite values; write NaN for a missing detection")
     xy_nan = np.isnan(k[..., 0]) | np.isnan(k[..., 1])
     conf = k[..., 2]
     if np.any(np.isnan(conf) & ~xy_nan):
         n = int(np.sum(np.isnan(conf) & ~xy_nan))
-        raise InputError(where, f"'keypoints' has NaN confidence on {n} detection(s) with finite x/y; "
-                                f"use confidence 0 (or NaN x/y) for a missing detection")
+        raise InputError(
+            where,
+            f"'keypoints' has NaN confidence on {n} detection(s) with finite x/y; "
+            f"use confidence 0 (or NaN x/y) for a missing detection",
+        )
     c = conf[np.isfinite(conf)]
     if c.size and (c.min() < 0 or c.max() > 1):
-        raise InputError(where, f"'keypoints' confidence outside [0, 1] (range {c.min():.3g}…{c.max():.3g}); "
-                                f"rescale scores to [0, 1]")
+        raise InputError(
+            where,
+            f"'keypoints' confidence outside [0, 1] (range {c.min():.3g}…{c.max():.3g}); "
+            f"rescale scores to [0, 1]",
+        )
     if multi:
         _check_people(kp, k, fi, where)
     lead = k.shape[:-2]  # (T,) or (T, P)
@@ -196,9 +229,12 @@ def _check_people(kp: KeypointSet, k: np.ndarray, fi: np.ndarray, where: Where) 
     if P > MAX_PEOPLE:
         counts = present.sum(-1)
         t = int(np.argmax(counts)) if T else 0
-        raise InputError(where, f"frame {int(fi[t]) if T else 0} holds {int(counts[t]) if T else 0} people and the file "
-                                f"{P} person slots (at most {MAX_PEOPLE}): filter the detections (score, size) "
-                                f"before writing them")
+        raise InputError(
+            where,
+            f"frame {int(fi[t]) if T else 0} holds {int(counts[t]) if T else 0} people and the file "
+            f"{P} person slots (at most {MAX_PEOPLE}): filter the detections (score, size) "
+            f"before writing them",
+        )
     pid = kp.person_id
     if pid is None:
         return
@@ -214,8 +250,10 @@ def _check_people(kp: KeypointSet, k: np.ndarray, fi: np.ndarray, where: Where) 
     dup = ((srt[:, 1:] == srt[:, :-1]) & (srt[:, 1:] >= 0)).any(-1)
     if dup.any():
         t = int(np.argmax(dup))
-        raise InputError(where, f"'person_id' repeats an id within frame {int(fi[t])} ({pid[t].tolist()}): "
-                                f"one id per person")
+        raise InputError(
+            where,
+            f"'person_id' repeats an id within frame {int(fi[t])} ({pid[t].tolist()}): one id per person",
+        )
 
 
 def disjoint_cameras(frame_indices: Sequence[Int[np.ndarray, " frames"] | None]) -> list[int]:

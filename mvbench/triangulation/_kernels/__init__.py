@@ -63,6 +63,15 @@ from mvbench._numba_cache import refresh_if_sources_changed
 
 _HERE = Path(__file__).parent
 # every stage module (the driver imported them all), checked before any kernel is first called
-refresh_if_sources_changed([lens, _eig4, *(importlib.import_module(f"{__name__}.{p.stem}")
-                                           for p in sorted(_HERE.glob("_*.py")) if p.stem != "__init__")],
-                           _HERE / "__pycache__" / "sources.sha256")
+refresh_if_sources_changed(
+    [
+        lens,
+        _eig4,
+        *(
+            importlib.import_module(f"{__name__}.{p.stem}")
+            for p in sorted(_HERE.glob("_*.py"))
+            if p.stem != "__init__"
+        ),
+    ],
+    _HERE / "__pycache__" / "sources.sha256",
+)

@@ -73,17 +73,39 @@ def triangulate_points(kp, wts, X_init, rig, opts, out):
         wmax, S = np.empty(B), np.empty(10 * B)
         Q, qm = np.empty((3, nK, B), dtype=np.float32), np.empty((nK, B), dtype=np.float32)
         y, act, s4 = np.empty((3, B)), np.empty(B, dtype=np.int64), np.empty((4, B))
-        weiszfeld_scratch = (np.empty((2, 3, nK, B), dtype=np.float32), np.empty((2, nK, B), dtype=np.float32),
-                             np.empty((3, B), dtype=np.float32), np.empty((5, B), dtype=np.float32), act,
-                             np.empty(B, dtype=np.int64))
+        weiszfeld_scratch = (
+            np.empty((2, 3, nK, B), dtype=np.float32),
+            np.empty((2, nK, B), dtype=np.float32),
+            np.empty((3, B), dtype=np.float32),
+            np.empty((5, B), dtype=np.float32),
+            act,
+            np.empty(B, dtype=np.int64),
+        )
         f3 = np.empty((3, B), dtype=np.float32)
-        weights_scratch = (np.empty((nK + 1, B), dtype=np.float32), np.empty((max(C - 1, 1), B), dtype=np.float32),
-                           f3[0], f3[1], np.empty(B, dtype=np.float32), np.empty(max(C - 1, 7), dtype=np.int64), f3[2])
+        weights_scratch = (
+            np.empty((nK + 1, B), dtype=np.float32),
+            np.empty((max(C - 1, 1), B), dtype=np.float32),
+            f3[0],
+            f3[1],
+            np.empty(B, dtype=np.float32),
+            np.empty(max(C - 1, 7), dtype=np.int64),
+            f3[2],
+        )
         M4, w0, P16 = np.empty((2, 4, 4)), np.empty((C, B)), np.empty(16 * B, dtype=np.float32)
-        pair_scratch = (np.empty((14, B)), np.empty((2, B), dtype=np.int64), np.empty((14, B), dtype=np.float32),
-                        np.empty((2, B), dtype=np.int64))
-        refine_scratch = (np.empty((3, B)), np.empty((C, B)), S, wmax, np.empty((4 * C + 3, B), dtype=np.float32),
-                          M4)
+        pair_scratch = (
+            np.empty((14, B)),
+            np.empty((2, B), dtype=np.int64),
+            np.empty((14, B), dtype=np.float32),
+            np.empty((2, B), dtype=np.int64),
+        )
+        refine_scratch = (
+            np.empty((3, B)),
+            np.empty((C, B)),
+            S,
+            wmax,
+            np.empty((4 * C + 3, B), dtype=np.float32),
+            M4,
+        )
         for blk in range(task * TASK_BLOCKS, min(n_blocks, (task + 1) * TASK_BLOCKS)):
             n0 = blk * B
             nb_ = min(N, n0 + B) - n0
@@ -103,8 +125,23 @@ def triangulate_points(kp, wts, X_init, rig, opts, out):
                     for j in range(nb_):
                         w[c, j] = wts[c, n0 + j] if m[c, j] > 0 else 0.0
                         w0[c, j] = w[c, j]  # the refined weights are these × the pixel weights
-                refine_block(G, m, pu, pv, rig, opts.inv_sp2, opts.refine_iters, nb_, X, w, w0, homog,
-                             refine_scratch, res_out, n0)  # res_out: the first pass's residuals (read)
+                refine_block(
+                    G,
+                    m,
+                    pu,
+                    pv,
+                    rig,
+                    opts.inv_sp2,
+                    opts.refine_iters,
+                    nb_,
+                    X,
+                    w,
+                    w0,
+                    homog,
+                    refine_scratch,
+                    res_out,
+                    n0,
+                )  # res_out: the first pass's residuals (read)
                 output_block(X, w, m, n0, nb_, rig, out, s4)
                 continue
             if robust and nK > 0:
@@ -126,8 +163,23 @@ def triangulate_points(kp, wts, X_init, rig, opts, out):
                 for c in range(C):
                     for j in range(nb_):
                         w0[c, j] = 1.0  # fixed σ_px: the pixel weights replace the published ones
-                refine_block(G, m, pu, pv, rig, opts.inv_sp2, opts.refine_iters, nb_, X, w, w0, homog,
-                             refine_scratch, res_out[:, :, :0], n0)
+                refine_block(
+                    G,
+                    m,
+                    pu,
+                    pv,
+                    rig,
+                    opts.inv_sp2,
+                    opts.refine_iters,
+                    nb_,
+                    X,
+                    w,
+                    w0,
+                    homog,
+                    refine_scratch,
+                    res_out[:, :, :0],
+                    n0,
+                )
             if res_out.shape[2] > 0:
                 residual_block(X, pu, pv, m, rig, n0, nb_, res_out, s4)
             output_block(X, w, m, n0, nb_, rig, out, s4)

@@ -20,11 +20,20 @@ def homogeneous_exact(h, fr, M, V):
     A, B, Cc, D, E, F, g0, g1, g2, q0 = h
     c0, c1, c2, s = fr
     # T⁻¹ = [[I/s, −c/s], [0, 1]]:  Mw = T⁻ᵀ M' T⁻¹, with M' = [[H, −g], [−gᵀ, q0]]
-    H00, H01, H02, H11, H12, H22 = A / (s * s), B / (s * s), Cc / (s * s), D / (s * s), E / (s * s), F / (s * s)
+    H00, H01, H02, H11, H12, H22 = (
+        A / (s * s),
+        B / (s * s),
+        Cc / (s * s),
+        D / (s * s),
+        E / (s * s),
+        F / (s * s),
+    )
     h0 = -(A * c0 + B * c1 + Cc * c2) / (s * s) - g0 / s  # Mw[i, 3]
     h1 = -(B * c0 + D * c1 + E * c2) / (s * s) - g1 / s
     h2 = -(Cc * c0 + E * c1 + F * c2) / (s * s) - g2 / s
-    cHc = (c0 * (A * c0 + B * c1 + Cc * c2) + c1 * (B * c0 + D * c1 + E * c2) + c2 * (Cc * c0 + E * c1 + F * c2))
+    cHc = (
+        c0 * (A * c0 + B * c1 + Cc * c2) + c1 * (B * c0 + D * c1 + E * c2) + c2 * (Cc * c0 + E * c1 + F * c2)
+    )
     h3 = cHc / (s * s) + 2.0 * (g0 * c0 + g1 * c1 + g2 * c2) / s + q0
     M[0, 0], M[0, 1], M[0, 2], M[0, 3] = H00, H01, H02, h0
     M[1, 1], M[1, 2], M[1, 3] = H11, H12, h1

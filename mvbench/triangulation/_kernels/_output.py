@@ -55,7 +55,15 @@ def output_block(X, w, m, n0, nb_, rig, out, T):
         T[2, j] *= CHEIRALITY_MIN_WEIGHT
     for c in range(C):  # unseen by a camera that weighs in (NaN points fail the comparisons)
         r00, r01, r02, r10, r11, r12 = R[c, 0, 0], R[c, 0, 1], R[c, 0, 2], R[c, 1, 0], R[c, 1, 1], R[c, 1, 2]
-        r20, r21, r22, t0, t1, t2, f2 = R[c, 2, 0], R[c, 2, 1], R[c, 2, 2], ts[c, 0], ts[c, 1], ts[c, 2], fov2[c]
+        r20, r21, r22, t0, t1, t2, f2 = (
+            R[c, 2, 0],
+            R[c, 2, 1],
+            R[c, 2, 2],
+            ts[c, 0],
+            ts[c, 1],
+            ts[c, 2],
+            fov2[c],
+        )
         for j in range(nb_):
             xc = r00 * X[0, j] + r01 * X[1, j] + r02 * X[2, j] + t0
             yc = r10 * X[0, j] + r11 * X[1, j] + r12 * X[2, j] + t1

@@ -11,9 +11,17 @@ import numpy as np
 
 from mvbench._numba import INLINE, OPT
 from mvbench.triangulation._kernels._common import BLOCK
-from mvbench.triangulation._kernels._solve import DET_RTOL, HOMOG_STEPS, homogeneous_slow, homogeneous_step, sym3
+from mvbench.triangulation._kernels._solve import (
+    DET_RTOL,
+    HOMOG_STEPS,
+    homogeneous_slow,
+    homogeneous_step,
+    sym3,
+)
 
-PAIR_INVERSE_STEPS = 4  # inverse-iteration steps (float32) of a pair's point that the first step does not settle
+PAIR_INVERSE_STEPS = (
+    4  # inverse-iteration steps (float32) of a pair's point that the first step does not settle
+)
 PAIR_RHO_SAFETY = 4.0  # the one-step test's margin on the a-priori bound of the convergence ratio
 PAIR_TOL = 1e-5  # scaled units (~0.03 mm on a 3 m rig): the estimated error a pair's point may keep
 PAIR_STEP_TOL = 1e-4  # the slow path's last Newton step for a pair (scaled units; the error after it ≤ ~3e-3 mm, measured)
@@ -25,9 +33,18 @@ def _pair_system(G, a, b, j):
     (``G [C, 10·BLOCK]``, :func:`mvbench.triangulation._kernels._solve.normal_block`)."""
     L = BLOCK
     ga, gb = G[a], G[b]
-    return (ga[j] + gb[j], ga[L + j] + gb[L + j], ga[2 * L + j] + gb[2 * L + j], ga[3 * L + j] + gb[3 * L + j],
-            ga[4 * L + j] + gb[4 * L + j], ga[5 * L + j] + gb[5 * L + j], ga[6 * L + j] + gb[6 * L + j],
-            ga[7 * L + j] + gb[7 * L + j], ga[8 * L + j] + gb[8 * L + j], ga[9 * L + j] + gb[9 * L + j])
+    return (
+        ga[j] + gb[j],
+        ga[L + j] + gb[L + j],
+        ga[2 * L + j] + gb[2 * L + j],
+        ga[3 * L + j] + gb[3 * L + j],
+        ga[4 * L + j] + gb[4 * L + j],
+        ga[5 * L + j] + gb[5 * L + j],
+        ga[6 * L + j] + gb[6 * L + j],
+        ga[7 * L + j] + gb[7 * L + j],
+        ga[8 * L + j] + gb[8 * L + j],
+        ga[9 * L + j] + gb[9 * L + j],
+    )
 
 
 @nb.njit(**INLINE)
@@ -37,7 +54,9 @@ def _pairs_loop(G, m, a, b, i, nb_, Q, qm):
     for j in range(nb_):
         h = _pair_system(G, a, b, j)
         X0, X1, X2, reg = sym3(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8])
-        ok = reg & (m[a, j] > 0) & (m[b, j] > 0) & (abs(X0) < np.inf) & (abs(X1) < np.inf) & (abs(X2) < np.inf)
+        ok = (
+            reg & (m[a, j] > 0) & (m[b, j] > 0) & (abs(X0) < np.inf) & (abs(X1) < np.inf) & (abs(X2) < np.inf)
+        )
         Y0, Y1, Y2 = np.float32(X0), np.float32(X1), np.float32(X2)  # before the selects: VECTORISE_NOTE
         Q[0, i, j] = Y0 if ok else np.float32(0.0)
         Q[1, i, j] = Y1 if ok else np.float32(0.0)
@@ -89,7 +108,9 @@ def _pairs_loop_homogeneous(G, m, a, b, i, nb_, Q, qm, fr, P, C_, cij, n_cont):
         X1 = (A01 * g0 + A11 * g1 + A12 * g2) * idet
         X2 = (A02 * g0 + A12 * g1 + A22 * g2) * idet
         reg = det > DET_RTOL * tr * tr * tr
-        ok = reg & (m[a, j] > 0) & (m[b, j] > 0) & (abs(X0) < np.inf) & (abs(X1) < np.inf) & (abs(X2) < np.inf)
+        ok = (
+            reg & (m[a, j] > 0) & (m[b, j] > 0) & (abs(X0) < np.inf) & (abs(X1) < np.inf) & (abs(X2) < np.inf)
+        )
         w0, w1, w2 = c0 + s * X0, c1 + s * X1, c2 + s * X2
         Q0s = max(h[9] - (g0 * X0 + g1 * X1 + g2 * X2), 0.0) * s
         P[j] = f32(A00 * idet)  # H⁻¹ (float64, rounded once) for the float32 iteration
@@ -122,7 +143,11 @@ def _pairs_loop_homogeneous(G, m, a, b, i, nb_, Q, qm, fr, P, C_, cij, n_cont):
         d2 = (H02 * v0 + H12 * v1 + H22 * v2) * r
         rho = P[15 * L + j] * iD
         st = d0 * d0 + d1 * d1 + d2 * d2
-        done = (f32(PAIR_RHO_SAFETY) * rho < f32(0.5)) & (k2 * rho * rho * st < tol2) & (abs(d0 + d1 + d2) < np.inf)
+        done = (
+            (f32(PAIR_RHO_SAFETY) * rho < f32(0.5))
+            & (k2 * rho * rho * st < tol2)
+            & (abs(d0 + d1 + d2) < np.inf)
+        )
         ok = P[14 * L + j] > zero
         Y0, Y1, Y2 = P[11 * L + j] + d0, P[12 * L + j] + d1, P[13 * L + j] + d2  # before the selects
         Q[0, i, j] = Y0 if ok else zero
@@ -206,8 +231,9 @@ def _finish_slow(G, pa, pb, Q, qm, fr, M4, H, lanes, n):
         i, j = lanes[0, k], lanes[1, k]
         X0, X1, X2 = H[10, k], H[11, k], H[12, k]
         if H[13, k] == 0.0:
-            X0, X1, X2 = homogeneous_slow(_pair_system(G, pa[i], pb[i], j), fr, M4[0], M4[1], PAIR_STEP_TOL,
-                                          X0, X1, X2)
+            X0, X1, X2 = homogeneous_slow(
+                _pair_system(G, pa[i], pb[i], j), fr, M4[0], M4[1], PAIR_STEP_TOL, X0, X1, X2
+            )
         ok = math.isfinite(X0) and math.isfinite(X1) and math.isfinite(X2)
         Q[0, i, j] = np.float32(X0) if ok else np.float32(0.0)
         Q[1, i, j] = np.float32(X1) if ok else np.float32(0.0)

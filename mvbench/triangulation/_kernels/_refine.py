@@ -24,7 +24,13 @@ def _reprojection_args(Xf, puf, pvf, R, t, intr, dist, isp, bu, bv, nb_, arg):
     r10, r11, r12 = np.float32(R[1, 0]), np.float32(R[1, 1]), np.float32(R[1, 2])
     r20, r21, r22 = np.float32(R[2, 0]), np.float32(R[2, 1]), np.float32(R[2, 2])
     t0, t1, t2 = np.float32(t[0]), np.float32(t[1]), np.float32(t[2])
-    fx, fy, cx, cy, sk = np.float32(intr[0]), np.float32(intr[1]), np.float32(intr[2]), np.float32(intr[3]), np.float32(intr[4])
+    fx, fy, cx, cy, sk = (
+        np.float32(intr[0]),
+        np.float32(intr[1]),
+        np.float32(intr[2]),
+        np.float32(intr[3]),
+        np.float32(intr[4]),
+    )
     k1, k2, p1, p2 = np.float32(dist[0]), np.float32(dist[1]), np.float32(dist[2]), np.float32(dist[3])
     k3, k4, k5, k6 = np.float32(dist[4]), np.float32(dist[5]), np.float32(dist[6]), np.float32(dist[7])
     one = np.float32(1.0)
@@ -73,7 +79,13 @@ def refine_block(G, m, pu, pv, rig, inv_sp2, iters, nb_, X, w, w0, homog, scratc
     Y, wn, S, wmax, F, M4 = scratch
     R, ts, intr, dist = rig.R, rig.ts, rig.intr, rig.dist
     C = m.shape[0]
-    puf, pvf, Xf, arg, wf = F[:C], F[C:2 * C], F[2 * C:2 * C + 3], F[2 * C + 3:3 * C + 3], F[3 * C + 3:4 * C + 3]
+    puf, pvf, Xf, arg, wf = (
+        F[:C],
+        F[C : 2 * C],
+        F[2 * C : 2 * C + 3],
+        F[2 * C + 3 : 3 * C + 3],
+        F[3 * C + 3 : 4 * C + 3],
+    )
     for c in range(C):
         for j in range(nb_):
             puf[c, j] = np.float32(pu[c, j])
@@ -85,11 +97,31 @@ def refine_block(G, m, pu, pv, rig, inv_sp2, iters, nb_, X, w, w0, homog, scratc
                 Xf[0, j], Xf[1, j], Xf[2, j] = np.float32(X[0, j]), np.float32(X[1, j]), np.float32(X[2, j])
         for c in range(C):
             if stored:
-                _stored_args(res0, c, n0, nb_, np.float32(inv_sp2[c, 1]), np.float32(inv_sp2[c, 2]),
-                             np.float32(inv_sp2[c, 0]), arg[c])
+                _stored_args(
+                    res0,
+                    c,
+                    n0,
+                    nb_,
+                    np.float32(inv_sp2[c, 1]),
+                    np.float32(inv_sp2[c, 2]),
+                    np.float32(inv_sp2[c, 0]),
+                    arg[c],
+                )
             else:
-                _reprojection_args(Xf, puf[c], pvf[c], R[c], ts[c], intr[c], dist[c], np.float32(inv_sp2[c, 0]),
-                                   np.float32(inv_sp2[c, 1]), np.float32(inv_sp2[c, 2]), nb_, arg[c])
+                _reprojection_args(
+                    Xf,
+                    puf[c],
+                    pvf[c],
+                    R[c],
+                    ts[c],
+                    intr[c],
+                    dist[c],
+                    np.float32(inv_sp2[c, 0]),
+                    np.float32(inv_sp2[c, 1]),
+                    np.float32(inv_sp2[c, 2]),
+                    nb_,
+                    arg[c],
+                )
             ac = arg[c]  # overwritten by exp_nonpos (its scratch)
             exp_nonpos(ac, wf[c], nb_, ac, ac.view(np.int32), EXP32_F, EXP32_I, F32_INV_FACTORIAL)
             for j in range(nb_):
@@ -103,7 +135,9 @@ def refine_block(G, m, pu, pv, rig, inv_sp2, iters, nb_, X, w, w0, homog, scratc
             for j in range(nb_):
                 wmax[j] += 1.0 if wn[c, j] >= MIN_REFINE_WEIGHT else 0.0
         for j in range(nb_):
-            keep = (wmax[j] >= 2) & (abs(Y[0, j]) < np.inf) & (abs(Y[1, j]) < np.inf) & (abs(Y[2, j]) < np.inf)
+            keep = (
+                (wmax[j] >= 2) & (abs(Y[0, j]) < np.inf) & (abs(Y[1, j]) < np.inf) & (abs(Y[2, j]) < np.inf)
+            )
             wmax[j] = 1.0 if keep else 0.0
             X[0, j] = Y[0, j] if keep else X[0, j]
             X[1, j] = Y[1, j] if keep else X[1, j]
@@ -128,8 +162,16 @@ def residual_block(X, pu, pv, m, rig, n0, nb_, res_out, T):
         r00, r01, r02, r10, r11, r12 = R[c, 0, 0], R[c, 0, 1], R[c, 0, 2], R[c, 1, 0], R[c, 1, 1], R[c, 1, 2]
         r20, r21, r22, t0, t1, t2 = R[c, 2, 0], R[c, 2, 1], R[c, 2, 2], ts[c, 0], ts[c, 1], ts[c, 2]
         fx, fy, cx, cy, sk = intr[c, 0], intr[c, 1], intr[c, 2], intr[c, 3], intr[c, 4]
-        k1, k2, p1, p2, k3, k4, k5, k6 = (dist[c, 0], dist[c, 1], dist[c, 2], dist[c, 3], dist[c, 4], dist[c, 5],
-                                          dist[c, 6], dist[c, 7])
+        k1, k2, p1, p2, k3, k4, k5, k6 = (
+            dist[c, 0],
+            dist[c, 1],
+            dist[c, 2],
+            dist[c, 3],
+            dist[c, 4],
+            dist[c, 5],
+            dist[c, 6],
+            dist[c, 7],
+        )
         for j in range(nb_):  # vectorised projection
             X0, X1, X2 = X[0, j], X[1, j], X[2, j]
             iz = 1.0 / (r20 * X0 + r21 * X1 + r22 * X2 + t2)

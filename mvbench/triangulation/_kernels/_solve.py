@@ -31,7 +31,9 @@ from mvbench.triangulation._kernels._eigen import homogeneous_exact
 DET_RTOL = 1e-12
 HOMOG_STEPS = 2  # Newton steps of the homogeneous DLT (unrolled; 3 measured several times slower: the loop over points stops vectorising)
 HOMOG_SLOW_STEPS = 40  # the scalar continuation of the points whose unrolled steps did not settle
-HOMOG_STEP_TOL = 1e-7  # scaled-frame units (~3e-4 mm on a 3 m rig): the last Newton step of the homogeneous DLT
+HOMOG_STEP_TOL = (
+    1e-7  # scaled-frame units (~3e-4 mm on a 3 m rig): the last Newton step of the homogeneous DLT
+)
 
 
 @nb.njit(**OPT)
@@ -57,8 +59,20 @@ def normal_block(xs, ys, m, rig, nb_, G):
             c0, c1, c2 = y * r20 - r10, y * r21 - r11, y * r22 - r12
             b1, b2 = t0 - x * t2, t1 - y * t2
             # every entry computed before its select (VECTORISE_NOTE)
-            g0, g1, g2, g3, g4 = a0 * a0 + c0 * c0, a0 * a1 + c0 * c1, a0 * a2 + c0 * c2, a1 * a1 + c1 * c1, a1 * a2 + c1 * c2
-            g5, g6, g7, g8, g9 = a2 * a2 + c2 * c2, a0 * b1 + c0 * b2, a1 * b1 + c1 * b2, a2 * b1 + c2 * b2, b1 * b1 + b2 * b2
+            g0, g1, g2, g3, g4 = (
+                a0 * a0 + c0 * c0,
+                a0 * a1 + c0 * c1,
+                a0 * a2 + c0 * c2,
+                a1 * a1 + c1 * c1,
+                a1 * a2 + c1 * c2,
+            )
+            g5, g6, g7, g8, g9 = (
+                a2 * a2 + c2 * c2,
+                a0 * b1 + c0 * b2,
+                a1 * b1 + c1 * b2,
+                a2 * b1 + c2 * b2,
+                b1 * b1 + b2 * b2,
+            )
             g[j] = g0 if ok else 0.0
             g[1 * L + j] = g1 if ok else 0.0
             g[2 * L + j] = g2 if ok else 0.0
@@ -84,16 +98,30 @@ def sym3(A, B, Cc, D, E, F, g0, g1, g2):
     det = A * A00 + B * A01 + Cc * A02
     tr = A + D + F
     idet = 1.0 / det
-    return ((A00 * g0 + A01 * g1 + A02 * g2) * idet, (A01 * g0 + A11 * g1 + A12 * g2) * idet,
-            (A02 * g0 + A12 * g1 + A22 * g2) * idet, det > DET_RTOL * tr * tr * tr)
+    return (
+        (A00 * g0 + A01 * g1 + A02 * g2) * idet,
+        (A01 * g0 + A11 * g1 + A12 * g2) * idet,
+        (A02 * g0 + A12 * g1 + A22 * g2) * idet,
+        det > DET_RTOL * tr * tr * tr,
+    )
 
 
 @nb.njit(**INLINE)
 def _system(S, j):
     """Point ``j``'s system ``h`` from the weighted sums ``S [10·B]`` (entry ``k`` at ``k·B + j``)."""
     L = BLOCK
-    return (S[j], S[L + j], S[2 * L + j], S[3 * L + j], S[4 * L + j], S[5 * L + j], S[6 * L + j], S[7 * L + j],
-            S[8 * L + j], S[9 * L + j])
+    return (
+        S[j],
+        S[L + j],
+        S[2 * L + j],
+        S[3 * L + j],
+        S[4 * L + j],
+        S[5 * L + j],
+        S[6 * L + j],
+        S[7 * L + j],
+        S[8 * L + j],
+        S[9 * L + j],
+    )
 
 
 @nb.njit(**INLINE)
@@ -101,8 +129,13 @@ def homogeneous_step(h, fr, X0, X1, X2, good):
     """One Newton step of :func:`homogeneous`: ``(X0, X1, X2, good, |step|²)``."""
     A, B, Cc, D, E, F, g0, g1, g2, q0 = h
     c0, c1, c2, s = fr
-    Q = (X0 * (A * X0 + B * X1 + Cc * X2) + X1 * (B * X0 + D * X1 + E * X2) + X2 * (Cc * X0 + E * X1 + F * X2)
-         - 2.0 * (g0 * X0 + g1 * X1 + g2 * X2) + q0)
+    Q = (
+        X0 * (A * X0 + B * X1 + Cc * X2)
+        + X1 * (B * X0 + D * X1 + E * X2)
+        + X2 * (Cc * X0 + E * X1 + F * X2)
+        - 2.0 * (g0 * X0 + g1 * X1 + g2 * X2)
+        + q0
+    )
     w0, w1, w2 = c0 + s * X0, c1 + s * X1, c2 + s * X2
     # the shifted system (H − μs²I)Y = g + μs·c with μ = Q/Dn, multiplied through by Dn: the
     # same Y and positive definiteness with one division (the solve's) instead of two
@@ -110,7 +143,11 @@ def homogeneous_step(h, fr, X0, X1, X2, good):
     Qp = max(Q, 0.0)
     sh = Qp * s * s
     a, b, cc, d, e, f = Dn * A - sh, Dn * B, Dn * Cc, Dn * D - sh, Dn * E, Dn * F - sh
-    pd = (a > 0) & (a * d - b * b > 0) & (a * (d * f - e * e) - b * (b * f - e * cc) + cc * (b * e - d * cc) > 0)
+    pd = (
+        (a > 0)
+        & (a * d - b * b > 0)
+        & (a * (d * f - e * e) - b * (b * f - e * cc) + cc * (b * e - d * cc) > 0)
+    )
     Qs = Qp * s
     Y0, Y1, Y2, ok = sym3(a, b, cc, d, e, f, Dn * g0 + Qs * c0, Dn * g1 + Qs * c1, Dn * g2 + Qs * c2)
     ok = ok & pd & (abs(Y0) < np.inf) & (abs(Y1) < np.inf) & (abs(Y2) < np.inf)
@@ -144,8 +181,13 @@ def _rayleigh(h, fr, X0, X1, X2):
     """``μ = Q(X')/D(X')`` of :func:`homogeneous` (clamped at 0)."""
     A, B, Cc, D, E, F, g0, g1, g2, q0 = h
     c0, c1, c2, s = fr
-    Q = (X0 * (A * X0 + B * X1 + Cc * X2) + X1 * (B * X0 + D * X1 + E * X2) + X2 * (Cc * X0 + E * X1 + F * X2)
-         - 2.0 * (g0 * X0 + g1 * X1 + g2 * X2) + q0)
+    Q = (
+        X0 * (A * X0 + B * X1 + Cc * X2)
+        + X1 * (B * X0 + D * X1 + E * X2)
+        + X2 * (Cc * X0 + E * X1 + F * X2)
+        - 2.0 * (g0 * X0 + g1 * X1 + g2 * X2)
+        + q0
+    )
     w0, w1, w2 = c0 + s * X0, c1 + s * X1, c2 + s * X2
     return max(Q, 0.0) / (1.0 + w0 * w0 + w1 * w1 + w2 * w2)
 
@@ -157,7 +199,11 @@ def _shifted_solve(h, fr, mu):
     c0, c1, c2, s = fr
     sh = mu * s * s
     a, d, f = A - sh, D - sh, F - sh
-    pd = (a > 0) & (a * d - B * B > 0) & (a * (d * f - E * E) - B * (B * f - E * Cc) + Cc * (B * E - d * Cc) > 0)
+    pd = (
+        (a > 0)
+        & (a * d - B * B > 0)
+        & (a * (d * f - E * E) - B * (B * f - E * Cc) + Cc * (B * E - d * Cc) > 0)
+    )
     Y0, Y1, Y2, ok = sym3(a, B, Cc, d, E, f, g0 + mu * s * c0, g1 + mu * s * c1, g2 + mu * s * c2)
     ok = ok & pd & (abs(Y0) < np.inf) & (abs(Y1) < np.inf) & (abs(Y2) < np.inf)
     return Y0, Y1, Y2, ok

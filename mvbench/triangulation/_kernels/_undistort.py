@@ -128,8 +128,9 @@ def gate_block(kp, n0, nb_, gate, rig, pu, pv, pc, xs, ys, res, m):
             for j in range(nb_):
                 ok = (abs(pu[c, j]) < inf) & (abs(pv[c, j]) < inf) & (abs(pc[j]) < inf) & (pc[j] >= gate)
                 if ok and not res[c, j] < tol2:
-                    xd, yd = from_pixels(pu[c, j], pv[c, j], intr[c, 0], intr[c, 1], intr[c, 2], intr[c, 3],
-                                         intr[c, 4])
+                    xd, yd = from_pixels(
+                        pu[c, j], pv[c, j], intr[c, 0], intr[c, 1], intr[c, 2], intr[c, 3], intr[c, 4]
+                    )
                     xs[c, j], ys[c, j] = undistort1(xd, yd, dist[c])
                     m[c, j] = 1.0 if math.isfinite(xs[c, j]) and math.isfinite(ys[c, j]) else 0.0
 

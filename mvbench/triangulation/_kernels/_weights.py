@@ -14,13 +14,17 @@ F32_EXP_MIN = -87.33  # below: exp < 1.2e-38 (a float32 subnormal) → 0
 # (lo, 0, log₂e, shifter, ln 2 high, ln 2 low) and (shifter's bits, exponent bias, mantissa bits)
 # of the branch-free exp in float32; the shifter 1.5·2²³ rounds t in t + shifter to the integer
 # held in the sum's low mantissa bits; Taylor to degree 8 (truncation < 1e-9)
-EXP32_F = tuple(np.float32(v) for v in (F32_EXP_MIN, 0.0, 1.4426950408889634, 12582912.0, 0.693145751953125,
-                                        1.428606765330187045e-06))
+EXP32_F = tuple(
+    np.float32(v)
+    for v in (F32_EXP_MIN, 0.0, 1.4426950408889634, 12582912.0, 0.693145751953125, 1.428606765330187045e-06)
+)
 EXP32_I = (int(np.float32(12582912.0).view(np.int32)), 127, 23)
 F32_INV_FACTORIAL = tuple(np.float32(1.0 / math.factorial(i)) for i in range(9))
 
 
-@nb.njit(**INLINE)  # inlined: the constants fold into the loops (a call with them as arguments measured 3× slower)
+@nb.njit(
+    **INLINE
+)  # inlined: the constants fold into the loops (a call with them as arguments measured 3× slower)
 def exp_nonpos(a, out, n, Z, Zi, kf, ki, c):
     """``out[:n] = exp(a[:n])`` for float32 ``a ≤ 0`` (the constants ``kf, ki`` = ``EXP32_F, EXP32_I``
     and the Taylor coefficients ``c`` = ``F32_INV_FACTORIAL``), 0 below ``kf[0]`` (instead of a

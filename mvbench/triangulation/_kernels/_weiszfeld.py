@@ -14,7 +14,9 @@ from mvbench.triangulation._kernels._common import BLOCK
 WEISZFELD_MAX_ITER = 100
 WEISZFELD_TOL_MM = 1e-2
 WEISZFELD_EPS = 1e-12
-WEISZFELD_RELAX = 1.5  # over-relaxed Weiszfeld steps (1 ≤ λ < 2 keeps the descent; ~30 % fewer iterations here)
+WEISZFELD_RELAX = (
+    1.5  # over-relaxed Weiszfeld steps (1 ≤ λ < 2 keeps the descent; ~30 % fewer iterations here)
+)
 COMPACT = 4  # compact the Weiszfeld lanes once ≤ 1/COMPACT of them are still live
 LANES = 8  # float32 lanes of an AVX2 vector: the compacted lanes are padded to a multiple of it
 
@@ -132,7 +134,9 @@ def weiszfeld_block(Q, qm, nb_, tol, y, scratch):
         if n_live == 0:
             break
         n_pad = (n_live + LANES - 1) // LANES * LANES
-        if n_live * COMPACT <= L and n_pad < L:  # compact: write the converged back, gather the live to the front
+        if (
+            n_live * COMPACT <= L and n_pad < L
+        ):  # compact: write the converged back, gather the live to the front
             k = 0
             for l in range(L):
                 if s[3, l] > 0:
