@@ -234,6 +234,31 @@ def mhr_reference_forward(a: dict, identity, model_params, expression, correctiv
 # ---- files ------------------------------------------------------------------------------------
 
 
+def random_pinhole(rng, n_dist=8, skew=0.0):
+    """K and a distortion with every term (k1 k2 p1 p2 k3 k4 k5 k6) that stays monotonic in view."""
+    fx = rng.uniform(1100, 1600)
+    K = np.array(
+        [
+            [fx, skew, rng.uniform(930, 990)],
+            [0, fx * rng.uniform(0.99, 1.01), rng.uniform(520, 560)],
+            [0, 0, 1],
+        ]
+    )
+    dist = np.array(
+        [
+            rng.uniform(-0.3, -0.1),
+            rng.uniform(0.05, 0.15),
+            rng.uniform(-1e-3, 1e-3),
+            rng.uniform(-1e-3, 1e-3),
+            rng.uniform(-0.02, 0.02),
+            rng.uniform(-0.05, 0.05),
+            rng.uniform(-0.02, 0.02),
+            rng.uniform(-0.01, 0.01),
+        ]
+    )[:n_dist]
+    return K, dist
+
+
 def write_session(root, rig, X, frames_per_cam=None, layout="coco17"):
     """A one-recording session on disk with noise-free keypoints of world points X [T, J, 3]."""
     from mvbench.keypoints import KeypointSet, write_keypoints

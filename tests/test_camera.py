@@ -4,6 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
+from helpers import random_pinhole
 from mvbench import read_rig, write_rig
 from mvbench.camera import (
     Camera,
@@ -17,26 +18,7 @@ from mvbench.camera import (
 
 def random_camera(rng, name="cam", n_dist=8, skew=0.0):
     """A camera with all distortion terms (k1 k2 p1 p2 k3 k4 k5 k6) that stays monotonic in view."""
-    fx = rng.uniform(1100, 1600)
-    K = np.array(
-        [
-            [fx, skew, rng.uniform(930, 990)],
-            [0, fx * rng.uniform(0.99, 1.01), rng.uniform(520, 560)],
-            [0, 0, 1],
-        ]
-    )
-    dist = np.array(
-        [
-            rng.uniform(-0.3, -0.1),
-            rng.uniform(0.05, 0.15),
-            rng.uniform(-1e-3, 1e-3),
-            rng.uniform(-1e-3, 1e-3),
-            rng.uniform(-0.02, 0.02),
-            rng.uniform(-0.05, 0.05),
-            rng.uniform(-0.02, 0.02),
-            rng.uniform(-0.01, 0.01),
-        ]
-    )[:n_dist]
+    K, dist = random_pinhole(rng, n_dist, skew)
     rvec = rng.normal(0, 0.8, 3)
     t = rng.normal(0, 200, 3) + np.array([0, 0, 1500.0])
     return Camera(name, (1920, 1080), K, dist, rvec, t)

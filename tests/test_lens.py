@@ -10,35 +10,11 @@ import numba
 import numpy as np
 import pytest
 
+from helpers import random_pinhole
 from mvbench import lens
 
 CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 1000, 1e-15)
 FISHEYE = np.array([0.05, -0.02, 0.004, -0.0007])
-
-
-def _pinhole(rng, n_dist=8, skew=0.0):
-    """K and a distortion with every term (k1 k2 p1 p2 k3 k4 k5 k6) that stays monotonic in view."""
-    fx = rng.uniform(1100, 1600)
-    K = np.array(
-        [
-            [fx, skew, rng.uniform(930, 990)],
-            [0, fx * rng.uniform(0.99, 1.01), rng.uniform(520, 560)],
-            [0, 0, 1],
-        ]
-    )
-    dist = np.array(
-        [
-            rng.uniform(-0.3, -0.1),
-            rng.uniform(0.05, 0.15),
-            rng.uniform(-1e-3, 1e-3),
-            rng.uniform(-1e-3, 1e-3),
-            rng.uniform(-0.02, 0.02),
-            rng.uniform(-0.05, 0.05),
-            rng.uniform(-0.02, 0.02),
-            rng.uniform(-0.01, 0.01),
-        ]
-    )[:n_dist]
-    return K, dist
 
 
 def _points_cam(rng, n=500, half_width=0.8):
@@ -56,7 +32,7 @@ def _rel(ours, ref):
 @pytest.mark.parametrize("n_dist", [4, 5, 8])
 def test_pinhole_projection_and_undistortion_match_opencv(seed, n_dist):
     rng = np.random.default_rng(seed)
-    K, dist = _pinhole(rng, n_dist)  # OpenCV has no skew term (test_camera checks ours)
+    K, dist = random_pinhole(rng, n_dist)  # OpenCV has no skew term (test_camera checks ours)
     pc = _points_cam(rng)
     px = lens.project_camera_frame(pc, K, dist)
     ref, _ = cv2.projectPoints(pc.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K, dist)
@@ -84,7 +60,7 @@ def test_fisheye_projection_and_undistortion_match_opencv():
 
 def test_nan_in_nan_out_and_leading_shapes():
     rng = np.random.default_rng(4)
-    K, dist = _pinhole(rng)
+    K, dist = random_pinhole(rng)
     pc = _points_cam(rng, 24).reshape(2, 3, 4, 3)
     pc[0, 1, 2] = np.nan
     for fisheye, d in ((False, dist), (True, FISHEYE)):
@@ -98,7 +74,7 @@ def test_nan_in_nan_out_and_leading_shapes():
 
 def _inputs(n=200, seed=8):
     rng = np.random.default_rng(seed)
-    _, dist = _pinhole(rng)
+    _, dist = random_pinhole(rng)
     xy = rng.uniform(-0.8, 0.8, (n, 2)) * np.array([1.0, 0.55])
     return xy[:, 0], xy[:, 1], [float(v) for v in dist]
 
@@ -176,7 +152,7 @@ def test_float32_stays_float32_in_numba_and_numpy():
 
 def test_jax_projection_is_differentiable():
     rng = np.random.default_rng(7)
-    K, dist = _pinhole(rng)
+    K, dist = random_pinhole(rng)
     pc = _points_cam(rng, 64)
     R = cv2.Rodrigues(np.array([0.1, -0.2, 0.3]))[0]
     t = np.array([10.0, -20.0, 30.0])

@@ -6,29 +6,10 @@ from __future__ import annotations
 import numpy as np
 from jaxtyping import Int
 
-from mvbench.layouts import get_layout
+from mvbench.layouts import JOINT_SETS, get_layout
 
 # joints seen well by every body model and far apart on the body: they tell two people apart
-MATCH_JOINTS = (
-    "nose",
-    "left_eye",
-    "right_eye",
-    "left_ear",
-    "right_ear",
-    "neck",
-    "left_shoulder",
-    "right_shoulder",
-    "left_elbow",
-    "right_elbow",
-    "left_wrist",
-    "right_wrist",
-    "left_hip",
-    "right_hip",
-    "left_knee",
-    "right_knee",
-    "left_ankle",
-    "right_ankle",
-)
+MATCH_JOINTS = tuple(JOINT_SETS["head5"]) + ("neck",) + tuple(JOINT_SETS["major12"])
 
 # (joint a, joint b, an adult's length in mm): the bones whose lengths give a person's size. The
 # adult lengths are keypoint-to-keypoint distances of a 1.7 m adult; only their ratios matter (a
