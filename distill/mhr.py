@@ -175,8 +175,10 @@ def load_asset(path: str | os.PathLike, dtype: jnp.dtype = jnp.float32, correcti
     """Read an asset ``.npz``; a missing key or inconsistent shape raises :class:`InputError`."""
     try:
         z = dict(np.load(path, allow_pickle=False))
-    except (OSError, ValueError) as e:
-        raise InputError(path, f"cannot read MHR asset: {e}") from None
+    except OSError as e:
+        raise InputError(path, f"cannot read MHR asset ({e.strerror or e})") from None
+    except ValueError:  # numpy's word for a file that is no .npz
+        raise InputError(path, "cannot read MHR asset (not an .npz file)") from None
     if str(z.get("format", "")) != FORMAT:
         raise InputError(
             path,
@@ -487,11 +489,11 @@ def check_against_official(path: str | os.PathLike) -> dict:
     Returns:
         dict with ``n`` (parameter sets), ``max_vertex_cm``, ``max_joint_cm``.
     """
+    asset = load_asset(path)  # first: a file that is no asset is refused in one line there
     with np.load(path, allow_pickle=False) as z:
         if "check_vertices" not in z.files:
             raise InputError(path, "no official reference outputs here (convert with --check N)")
         c = {k: np.asarray(z[k]) for k in z.files if k.startswith("check_")}
-    asset = load_asset(path)
     fwd = jax.jit(jax.vmap(lambda b, t, e: forward(asset, b, t, e)[:2]))
     v, j = fwd(
         jnp.asarray(c["check_identity"]),

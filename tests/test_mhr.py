@@ -191,6 +191,19 @@ def test_check_mhr_cli(small, tmp_path):
     assert r.exit_code == 1 and "MISMATCH" in r.output
 
 
+def test_check_mhr_refuses_a_file_that_is_no_asset(tmp_path, capsys):
+    """A text file, a missing file, an npz that is no MHR asset: one line naming the file, exit 2."""
+    from mvbench.cli import main
+
+    (tmp_path / "notes.npz").write_text("not an archive")
+    np.savez(tmp_path / "other.npz", x=np.zeros(3))
+    cases = {"notes.npz": "not an .npz file", "missing.npz": "No such file", "other.npz": "not an MHR asset"}
+    for name, words in cases.items():
+        assert main(["distill", "check-mhr", str(tmp_path / name)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and str(tmp_path / name) in err[0] and words in err[0], err
+
+
 def test_convert_mhr_cli_without_official_packages(tmp_path, capsys):
     """Here (Python 3.11, no pymomentum) the command says where to run the standalone script."""
     from mvbench.cli import main
